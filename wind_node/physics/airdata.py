@@ -1,0 +1,64 @@
+"""Air data: moist-air gas properties, Mach number, static temperature and true airspeed.
+
+Pure functions on numpy arrays (any shape). Pressures in Pa, temperatures in K, speeds in m/s.
+The moist-air mixture follows NCAR nimbus (tas.c, gas_const.c): with the vapour mole fraction
+x = e/p, R = R_d / (1 + (M_w/M_d - 1) x), c_v = c_vd (R/R_d)(1 + x/5), c_p = c_pd (R/R_d)(1 + x/7)
+(dry air diatomic, vapour triatomic), kappa = c_p / c_v.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+R_DRY = 287.05  # J/(kg K)
+CP_DRY = 1004.67  # J/(kg K)
+CV_DRY = CP_DRY - R_DRY
+KAPPA_DRY = CP_DRY / CV_DRY
+MW_OVER_MD = 18.01528 / 28.9645
+T0_C = 273.15
+
+
+def saturation_vapour_pressure(T):
+    """Saturation vapour pressure over water, Pa (Bolton 1980), T in K."""
+    return 611.2 * np.exp(17.67 * (T - T0_C) / (T - 29.65))
+
+
+def moist_gas(rh, T_s, p_s):
+    """Gas constant R (J/(kg K)) and kappa = c_p/c_v of moist air.
+
+    rh: relative humidity 0..1 (w.r.t. water); T_s static temperature K; p_s static pressure Pa.
+    """
+    x = np.clip(rh, 0.0, 1.5) * saturation_vapour_pressure(T_s) / p_s
+    fr = 1.0 / (1.0 + (MW_OVER_MD - 1.0) * x)
+    R = R_DRY * fr
+    kappa = (CP_DRY * (1.0 + x / 7.0)) / (CV_DRY * (1.0 + x / 5.0))
+    return R, kappa
+
+
+def mach(q_c, p_s, kappa=KAPPA_DRY):
+    """Mach number from dynamic (impact) pressure q_c and static pressure p_s (subsonic)."""
+    ratio = np.maximum(1.0 + q_c / p_s, 1.0)
+    return np.sqrt(2.0 / (kappa - 1.0) * (ratio ** ((kappa - 1.0) / kappa) - 1.0))
+
+
+def static_temperature(T_total, mach_number, kappa=KAPPA_DRY, recovery=1.0):
+    """Static air temperature T_s (K) from the probe's total temperature T_total (K).
+
+    T_total = T_s (1 + r (kappa-1)/2 Ma^2), r the housing's recovery factor.
+    """
+    return T_total / (1.0 + recovery * 0.5 * (kappa - 1.0) * mach_number * mach_number)
+
+
+def true_airspeed(q_c, p_s, T_s, R=R_DRY, kappa=KAPPA_DRY):
+    """True airspeed, m/s (Mallaun et al. 2015, Eq. 2)."""
+    ratio = np.maximum(1.0 + q_c / p_s, 1.0)
+    return np.sqrt(2.0 * kappa / (kappa - 1.0) * R * T_s * (ratio ** ((kappa - 1.0) / kappa) - 1.0))
+
+
+def dynamic_pressure_from_tas(tas, p_s, T_s, R=R_DRY, kappa=KAPPA_DRY):
+    """Inverse of :func:`true_airspeed`: impact pressure q_c (Pa) for a TAS (m/s)."""
+    return p_s * ((1.0 + tas * tas * (kappa - 1.0) / (2.0 * kappa * R * T_s)) ** (kappa / (kappa - 1.0)) - 1.0)
+
+
+def hydrostatic_pressure(p0, dh, T_v, g=9.80665):
+    """Reference pressure at a height dh (m) above a point of pressure p0 (Mallaun Eq. 12)."""
+    return p0 * np.exp(-g * dh / (R_DRY * T_v))

@@ -1,0 +1,142 @@
+"""The estimator: probe, INS and meteorological streams in, wind and air data out.
+
+``estimate(streams, inst)`` = ``align`` (every input at the probe's physical times) followed by
+``estimate_aligned`` (pressures -> flow angles -> TAS -> wind), which works on blocks of samples
+so that N = 1 (live) and N = 10^7 (batch) run the same code with bounded temporaries.
+
+Streams are the physics-frame dicts documented in the README ("Internal data model"): ``probe``
+(t, p_si, q_ci, dp_alpha, dp_beta), ``temperature`` (t, T_total), ``humidity`` (t, rh), ``attitude``
+(t, roll, pitch, heading, p, q, r), ``velocity`` (t, v_n, v_e, v_d), optional ``fix`` (t, lat, lon, alt).
+
+Every output sample exists (nothing is dropped); a sample that cannot be computed has NaN values
+and non-zero ``flags`` (bits below).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import flow_angles
+from .alignment import align_stream
+from .static_error import solve_air_data
+from .wind import wind_met
+
+DEG = np.pi / 180.0
+
+# Flag bits of the ``flags`` output (0 = valid). NaN_BITS make the sample NaN.
+NO_INS = 1 << 0  # no attitude or velocity within ins_max_gap_s
+NO_TEMPERATURE = 1 << 1
+HUMIDITY_ASSUMED = 1 << 2  # no humidity within slow_max_gap_s: RH 0.5 assumed (as NCAR nimbus)
+LOW_TAS = 1 << 3
+OUT_OF_RANGE = 1 << 4  # non-positive pressure, flow angle beyond max_flow_angle_deg
+NAN_INPUT = 1 << 5
+DUPLICATE_STAMP = 1 << 6  # same probe stamp as the previous scan (computed, but flagged)
+OUT_OF_ORDER = 1 << 7  # probe stamp earlier than the previous scan (computed, but flagged)
+NAN_BITS = NO_INS | NO_TEMPERATURE | LOW_TAS | OUT_OF_RANGE | NAN_INPUT
+FLAG_NAMES = {NO_INS: "no_ins", NO_TEMPERATURE: "no_temperature", HUMIDITY_ASSUMED: "humidity_assumed",
+              LOW_TAS: "low_tas", OUT_OF_RANGE: "out_of_range", NAN_INPUT: "nan_input",
+              DUPLICATE_STAMP: "duplicate_stamp", OUT_OF_ORDER: "out_of_order"}
+
+ALIGNED_KEYS = ("t", "p_si", "q_ci", "dp_alpha", "dp_beta", "T_total", "rh", "roll", "pitch",
+                "heading", "p", "q", "r", "v_n", "v_e", "v_d", "alt", "lat", "lon")
+OUTPUT_KEYS = ("t", "u", "v", "w", "tas", "alpha", "beta", "p_s", "q_c", "T_s", "mach",
+               "ua_x", "ua_y", "ua_z", "alpha_i", "beta_i", "dps")
+BLOCK = 16384
+
+
+def align(streams, inst):
+    """All inputs at the probe's physical times t = stamp - pressure_delay_s (dict of arrays).
+
+    Heading is corrected for ``heading_offset_deg`` (true = INS - offset). Includes ``flags`` with
+    the alignment bits set.
+    """
+    probe = streams.get("probe") or {}
+    if "t" not in probe:
+        raise ValueError("no probe stream: the recording has no /probe/* pressures")
+    stamp = np.asarray(probe["t"], dtype=float)
+    t = stamp - inst.pressure_delay_s
+    n = t.size
+    flags = np.zeros(n, dtype=np.uint32)
+    if n > 1:
+        dt = np.diff(stamp)
+        flags[1:][dt == 0] |= DUPLICATE_STAMP
+        flags[1:][dt < 0] |= OUT_OF_ORDER
+    out = {"t": t}
+    if "t_ns" in probe:  # exact integer stamps survive for the output messages
+        out["t_ns"] = np.asarray(probe["t_ns"], dtype=np.int64) - np.int64(round(inst.pressure_delay_s * 1e9))
+    for k in ("p_si", "q_ci", "dp_alpha", "dp_beta"):
+        out[k] = np.asarray(probe[k], dtype=float)
+    att, ok_att = align_stream(t, streams.get("attitude"), ("roll", "pitch", "heading", "p", "q", "r"),
+                               inst.ins_max_gap_s, unwrap=("heading", "roll"))
+    vel, ok_vel = align_stream(t, streams.get("velocity"), ("v_n", "v_e", "v_d"), inst.ins_max_gap_s)
+    att["roll"] = np.mod(att["roll"] + np.pi, 2.0 * np.pi) - np.pi
+    att["heading"] = np.mod(att["heading"] - inst.heading_offset_deg * DEG, 2.0 * np.pi)
+    tem, ok_tem = align_stream(t, streams.get("temperature"), ("T_total",), inst.slow_max_gap_s)
+    hum, ok_hum = align_stream(t, streams.get("humidity"), ("rh",), inst.slow_max_gap_s)
+    fix, _ = align_stream(t, streams.get("fix"), ("alt", "lat", "lon"), inst.slow_max_gap_s)
+    flags[~(ok_att & ok_vel)] |= NO_INS
+    flags[~ok_tem] |= NO_TEMPERATURE
+    bad_rh = ~ok_hum | ~np.isfinite(hum["rh"])
+    hum["rh"] = np.where(bad_rh, 0.5, hum["rh"])
+    flags[bad_rh] |= HUMIDITY_ASSUMED
+    for d in (att, vel, tem, hum, fix):
+        out.update(d)
+    out["flags"] = flags
+    return out
+
+
+def estimate_aligned(a, inst, block=BLOCK):
+    """Wind and air data from aligned inputs (see :func:`align`); returns the ``air`` columns."""
+    n = len(a["t"])
+    out = {k: np.empty(n) for k in OUTPUT_KEYS}
+    out["t"][:] = a["t"]
+    if "t_ns" in a:
+        out["t_ns"] = a["t_ns"]
+    flags = np.array(a.get("flags", np.zeros(n, dtype=np.uint32)), dtype=np.uint32, copy=True)
+    max_ang = inst.max_flow_angle_deg * DEG
+    lever = tuple(inst.lever_arm)
+    for i0 in range(0, n, block):
+        s = slice(i0, min(n, i0 + block))
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            p_si, q_ci = a["p_si"][s], a["q_ci"][s]
+            ad = solve_air_data(p_si, q_ci, a["dp_alpha"][s], a["dp_beta"][s],
+                                a["T_total"][s], a["rh"][s], inst)
+            alpha, beta = flow_angles.corrected_angles(ad["alpha_i"], ad["beta_i"], inst)
+            tas = ad["tas"]
+            ta, tb = np.tan(alpha), np.tan(beta)
+            ua = tas / np.sqrt(1.0 + ta * ta + tb * tb)
+            u, v, w = wind_met(tas, alpha, beta, a["roll"][s], a["pitch"][s], a["heading"][s],
+                               a["v_n"][s], a["v_e"][s], a["v_d"][s], a["p"][s], a["q"][s], a["r"][s],
+                               lever, body_air=(ua, ua * tb, ua * ta))
+            f = flags[s]
+            # NaN anywhere in the inputs or results shows in the sum; the causes are told apart below
+            finite_out = np.isfinite(u + v + w + tas)
+            raw_nan = ~np.isfinite(p_si + q_ci + a["dp_alpha"][s] + a["dp_beta"][s])
+            f |= raw_nan.view(np.uint8) * np.uint32(NAN_INPUT)
+            rng = (p_si <= 0) | (ad["p_s"] <= 0) | (np.abs(alpha) > max_ang) | (np.abs(beta) > max_ang)
+            f |= rng.view(np.uint8) * np.uint32(OUT_OF_RANGE)
+            f |= (~raw_nan & ~(tas >= inst.min_tas)).view(np.uint8) * np.uint32(LOW_TAS)
+            f |= (~finite_out & ((f & NAN_BITS) == 0)).view(np.uint8) * np.uint32(NAN_INPUT)
+        vals = {"u": u, "v": v, "w": w, "tas": tas, "alpha": alpha, "beta": beta, "p_s": ad["p_s"],
+                "q_c": ad["q_c"], "T_s": ad["T_s"], "mach": ad["mach"], "ua_x": ua, "ua_y": ua * tb,
+                "ua_z": ua * ta, "alpha_i": ad["alpha_i"], "beta_i": ad["beta_i"], "dps": ad["dps"]}
+        bad = (f & NAN_BITS) != 0
+        any_bad = bad.any()
+        for k, val in vals.items():
+            dst = out[k][s]
+            dst[...] = val
+            if any_bad:
+                dst[bad] = np.nan
+    out["flags"] = flags
+    return out
+
+
+def estimate(streams, inst, block=BLOCK):
+    """Align the streams and estimate wind and air data at every probe sample."""
+    return estimate_aligned(align(streams, inst), inst, block=block)
+
+
+def flag_counts(flags):
+    """{flag name: number of samples with that bit} for the bits that occur."""
+    flags = np.asarray(flags, dtype=np.uint32)
+    return {name: int(np.count_nonzero(flags & bit)) for bit, name in FLAG_NAMES.items()
+            if np.any(flags & bit)}

@@ -1,0 +1,131 @@
+"""Rotations between the body frame and the earth frame, elementwise on numpy arrays.
+
+Inside the physics the aerospace frames are used: earth NED (x north, y east, z down) and body
+FRD (x forward, y right, z down), attitude as ZYX Euler angles (heading psi from true north
+clockwise, pitch theta nose up, roll phi right wing down), all in radians. The ROS frames (ENU,
+FLU, quaternions) are met only in the conversion functions at the end of this file, which the
+message adapters call; nothing else in the project converts frames.
+
+Rotation matrices are never materialised as (N, 3, 3) arrays: for N = 10^7 that would cost 720 MB.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+TWO_PI = 2.0 * np.pi
+
+
+def sincos(angle):
+    """(sin, cos) of an array via the half-angle tangent.
+
+    numpy's float64 sin and cos cost ~10 ns an element here against ~2 ns for tan, and the
+    estimator needs three pairs a sample; the identities are exact to rounding (|error| < 3e-16).
+    """
+    t = np.tan(0.5 * np.asarray(angle, dtype=float))
+    t2 = t * t
+    inv = 1.0 / (1.0 + t2)
+    return 2.0 * t * inv, (1.0 - t2) * inv
+
+
+def body_to_ned(x, y, z, roll, pitch, heading):
+    """Rotate a body-FRD vector (x, y, z) into NED with R_nb = Rz(psi) Ry(theta) Rx(phi).
+
+    Returns (north, east, down) with the units of the input.
+    """
+    sp, cp = sincos(roll)
+    st, ct = sincos(pitch)
+    ss, cs = sincos(heading)
+    n = ct * cs * x + (sp * st * cs - cp * ss) * y + (cp * st * cs + sp * ss) * z
+    e = ct * ss * x + (sp * st * ss + cp * cs) * y + (cp * st * ss - sp * cs) * z
+    d = -st * x + sp * ct * y + cp * ct * z
+    return n, e, d
+
+
+def ned_to_body(n, e, d, roll, pitch, heading):
+    """Rotate an NED vector into body FRD (the transpose of :func:`body_to_ned`)."""
+    sp, cp = sincos(roll)
+    st, ct = sincos(pitch)
+    ss, cs = sincos(heading)
+    x = ct * cs * n + ct * ss * e - st * d
+    y = (sp * st * cs - cp * ss) * n + (sp * st * ss + cp * cs) * e + sp * ct * d
+    z = (cp * st * cs + sp * ss) * n + (cp * st * ss - sp * cs) * e + cp * ct * d
+    return x, y, z
+
+
+def euler_rates_to_body(roll, pitch, roll_rate, pitch_rate, heading_rate):
+    """Body rates (p, q, r), FRD rad/s, from Euler-angle rates (phi', theta', psi') rad/s."""
+    sp, cp = np.sin(roll), np.cos(roll)
+    st, ct = np.sin(pitch), np.cos(pitch)
+    p = roll_rate - heading_rate * st
+    q = pitch_rate * cp + heading_rate * ct * sp
+    r = heading_rate * ct * cp - pitch_rate * sp
+    return p, q, r
+
+
+def body_to_euler_rates(roll, pitch, p, q, r):
+    """Euler-angle rates (phi', theta', psi') from body rates (p, q, r); singular at pitch +-90 deg."""
+    sp, cp = np.sin(roll), np.cos(roll)
+    ct, tt = np.cos(pitch), np.tan(pitch)
+    roll_rate = p + (q * sp + r * cp) * tt
+    pitch_rate = q * cp - r * sp
+    heading_rate = (q * sp + r * cp) / ct
+    return roll_rate, pitch_rate, heading_rate
+
+
+def wrap_2pi(angle):
+    """Angle wrapped into [0, 2 pi)."""
+    return np.mod(angle, TWO_PI)
+
+
+# --- ROS edge: base_link (FLU) in enu, as a quaternion ---------------------------------------
+# R_enu_flu = R_enu_ned . R_nb . R_frd_flu, with R_enu_ned = [[0,1,0],[1,0,0],[0,0,-1]] and
+# R_frd_flu = diag(1,-1,-1). Its ZYX Euler angles are (yaw, pitch, roll) = (pi/2 - psi, -theta, phi).
+
+def quat_enu_flu_from_euler(roll, pitch, heading):
+    """Quaternion (x, y, z, w) of base_link (FLU) in enu from NED/FRD Euler angles (rad)."""
+    yaw = 0.5 * (0.5 * np.pi - np.asarray(heading, dtype=float))
+    pit = 0.5 * -np.asarray(pitch, dtype=float)
+    rol = 0.5 * np.asarray(roll, dtype=float)
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    cp, sp = np.cos(pit), np.sin(pit)
+    cr, sr = np.cos(rol), np.sin(rol)
+    w = cr * cp * cy + sr * sp * sy
+    x = sr * cp * cy - cr * sp * sy
+    y = cr * sp * cy + sr * cp * sy
+    z = cr * cp * sy - sr * sp * cy
+    return x, y, z, w
+
+
+def euler_from_quat_enu_flu(x, y, z, w):
+    """NED/FRD Euler angles (roll, pitch, heading in [0, 2 pi)) from a base_link-in-enu quaternion.
+
+    The quaternion need not be normalised; a zero quaternion gives NaN.
+    """
+    x, y, z, w = (np.asarray(c, dtype=float) for c in (x, y, z, w))
+    n2 = x * x + y * y + z * z + w * w
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.where(n2 > 0, 2.0 / n2, np.nan)
+    e00 = 1.0 - s * (y * y + z * z)
+    e10 = s * (x * y + w * z)
+    e20 = s * (x * z - w * y)
+    e21 = s * (y * z + w * x)
+    e22 = 1.0 - s * (x * x + y * y)
+    heading = wrap_2pi(np.arctan2(e00, e10))
+    pitch = np.arcsin(np.clip(e20, -1.0, 1.0))
+    roll = np.arctan2(e21, e22)
+    return roll, pitch, heading
+
+
+def frd_to_flu(x, y, z):
+    """Body FRD vector to FLU (x, -y, -z); the same map converts FLU back to FRD."""
+    return x, -np.asarray(y), -np.asarray(z)
+
+
+def ned_to_enu(n, e, d):
+    """NED vector to ENU (east, north, up)."""
+    return e, n, -np.asarray(d)
+
+
+def enu_to_ned(e, n, u):
+    """ENU vector to NED (north, east, down)."""
+    return n, e, -np.asarray(u)

@@ -1,0 +1,132 @@
+"""Installation parameters of a probe/INS installation, as plain data.
+
+Every field has the physical sense given in ../shared/INTERFACE.md ("Installation parameters"):
+the simulator applies them forward, the estimator inverts them. Angles in degrees where the name
+says ``_deg``; the flow-angle polynomials take indicated angles in degrees; the lever arm is in body
+FRD axes (x forward, y right, z down), metres, probe relative to the INS reference point.
+
+This module imports nothing of the project; ``wind_node.config`` reads and writes the YAML form.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+FLOW_ANGLE_MODELS = ("k_factor", "aventech", "radome")
+
+
+@dataclass(frozen=True)
+class Installation:
+    """Aircraft installation of the gust probe and INS (see INTERFACE.md for each sign)."""
+
+    lever_arm: tuple = (0.0, 0.0, 0.0)  # probe - INS, body FRD, m
+    k_factor: tuple = (0.0789, 0.0001)  # K = k0 + k1*Ma, per degree (Mallaun Eq. 14)
+    alpha_gain: float = 1.0  # alpha = gain*alpha_i + offset (upwash)
+    alpha_offset_deg: float = 0.0  # epsilon_b
+    beta_gain: float = 1.0  # beta = gain*beta_i + offset (sidewash)
+    beta_offset_deg: float = 0.0  # eta_b
+    static_error_poly: tuple = (0.0, 0.0, 0.0, 0.0)  # dps = sum c_i q_c^i, Pa
+    static_error_beta_poly: tuple = (0.0, 0.0, 0.0)  # + sum b_i beta_i^i, beta_i in deg
+    static_error_alpha_poly: tuple = (0.0, 0.0, 0.0)  # + sum a_i alpha_i^i, alpha_i in deg
+    pressure_delay_s: float = 0.0  # probe pressures lag the INS by this, s
+    heading_offset_deg: float = 0.0  # INS heading = true heading + offset
+    stagnation_loss: float = 0.0  # q_ci = (q_c - dps)(1 - s(alpha_i^2 + beta_i^2)), rad
+    temperature_recovery: float = 1.0  # T_total = T_s (1 + r (kappa-1)/2 Ma^2)
+    flow_angle_model: str = "k_factor"  # k_factor | aventech | radome
+    # Delene & Kruse Eqs. 1-3: [a0, a_alpha, a_beta, b0, b_alpha, b_beta, c0, c_alpha, c_beta]
+    aventech_coefficients: tuple = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    # NCAR radome form (extension): alpha_i = a0 + r_a (a1 + a2 Ma); beta_i = b0 + r_b (b1 + b2 Ma), deg
+    radome_alpha: tuple = (0.0, 0.0, 0.0)
+    radome_beta: tuple = (0.0, 0.0, 0.0)
+    moist_air: bool = True  # gas constant and kappa of moist air in TAS (False: dry air)
+    min_tas: float = 30.0  # below this TAS the sample is flagged invalid, m/s
+    max_flow_angle_deg: float = 30.0  # |alpha| or |beta| above this is flagged invalid
+    ins_max_gap_s: float = 0.1  # INS samples further apart than this are not interpolated across
+    slow_max_gap_s: float = 2.0  # the same for temperature, humidity and position
+
+    def replace(self, **changes) -> "Installation":
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Installation":
+        """Build from a parameter mapping; raises ValueError naming the first bad parameter."""
+        known = {f.name: f for f in dataclasses.fields(cls)}
+        kwargs = {}
+        for key, value in d.items():
+            if key not in known:
+                continue  # other nodes' parameters may share the file
+            default = known[key].default
+            kwargs[key] = _coerce(key, value, default)
+        inst = cls(**kwargs)
+        inst.validate()
+        return inst
+
+    def validate(self) -> None:
+        """Raise ValueError with a one-line reason for a missing or nonsensical parameter."""
+        if self.flow_angle_model not in FLOW_ANGLE_MODELS:
+            raise ValueError(f"flow_angle_model must be one of {', '.join(FLOW_ANGLE_MODELS)}, "
+                             f"not {self.flow_angle_model!r}")
+        for name, n in (("lever_arm", 3), ("k_factor", 2), ("static_error_poly", 4),
+                        ("static_error_beta_poly", 3), ("static_error_alpha_poly", 3),
+                        ("aventech_coefficients", 9), ("radome_alpha", 3), ("radome_beta", 3)):
+            v = getattr(self, name)
+            if len(v) != n:
+                raise ValueError(f"{name} needs {n} numbers, got {len(v)}")
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            vals = v if isinstance(v, tuple) else (v,)
+            for x in vals:
+                if isinstance(x, float) and not math.isfinite(x):
+                    raise ValueError(f"{f.name} is not a finite number")
+        if any(abs(x) > 50.0 for x in self.lever_arm):
+            raise ValueError("lever_arm component over 50 m: check units (metres, body FRD)")
+        if self.flow_angle_model == "k_factor":
+            k0, k1 = self.k_factor
+            if not (k0 + k1 * 0.0 > 0 and k0 + k1 * 1.0 > 0):
+                raise ValueError("k_factor gives K <= 0 for Mach 0..1")
+        if not (0.1 <= self.alpha_gain <= 10.0):
+            raise ValueError(f"alpha_gain {self.alpha_gain} outside 0.1..10")
+        if not (0.1 <= self.beta_gain <= 10.0):
+            raise ValueError(f"beta_gain {self.beta_gain} outside 0.1..10")
+        if abs(self.alpha_offset_deg) > 20 or abs(self.beta_offset_deg) > 20:
+            raise ValueError("flow-angle offset over 20 degrees")
+        if not (0.0 <= self.pressure_delay_s <= 2.0):
+            raise ValueError(f"pressure_delay_s {self.pressure_delay_s} outside 0..2 s")
+        if abs(self.heading_offset_deg) > 30:
+            raise ValueError("heading_offset_deg over 30 degrees")
+        if not (0.0 <= self.stagnation_loss < 5.0):
+            raise ValueError(f"stagnation_loss {self.stagnation_loss} outside 0..5")
+        if not (0.0 <= self.temperature_recovery <= 1.2):
+            raise ValueError(f"temperature_recovery {self.temperature_recovery} outside 0..1.2")
+        if not (0.0 < self.ins_max_gap_s <= 10.0) or not (0.0 < self.slow_max_gap_s <= 60.0):
+            raise ValueError("ins_max_gap_s must be in (0, 10] s and slow_max_gap_s in (0, 60] s")
+        if not (0.0 <= self.min_tas < 300.0):
+            raise ValueError(f"min_tas {self.min_tas} outside 0..300 m/s")
+
+
+def _coerce(key, value, default):
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ValueError(f"{key} must be true or false, got {value!r}")
+        return value
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise ValueError(f"{key} must be a string, got {value!r}")
+        return value
+    if isinstance(default, tuple):
+        if not isinstance(value, (list, tuple)):
+            raise ValueError(f"{key} must be a list of numbers, got {value!r}")
+        out = []
+        for x in value:
+            if isinstance(x, bool) or not isinstance(x, (int, float)):
+                raise ValueError(f"{key} must be a list of numbers, got {value!r}")
+            out.append(float(x))
+        return tuple(out)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{key} must be a number, got {value!r}")
+    return float(value)
