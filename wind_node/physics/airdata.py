@@ -27,10 +27,9 @@ def moist_gas(rh, T_s, p_s):
 
     rh: relative humidity 0..1 (w.r.t. water); T_s static temperature K; p_s static pressure Pa.
     """
-    x = np.clip(rh, 0.0, 1.5) * saturation_vapour_pressure(T_s) / p_s
-    fr = 1.0 / (1.0 + (MW_OVER_MD - 1.0) * x)
-    R = R_DRY * fr
-    kappa = (CP_DRY * (1.0 + x / 7.0)) / (CV_DRY * (1.0 + x / 5.0))
+    x = np.minimum(np.maximum(rh, 0.0), 1.5) * saturation_vapour_pressure(T_s) / p_s
+    R = R_DRY / (1.0 + (MW_OVER_MD - 1.0) * x)
+    kappa = KAPPA_DRY * (1.0 + x / 7.0) / (1.0 + x / 5.0)
     return R, kappa
 
 

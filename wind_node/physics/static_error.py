@@ -41,44 +41,63 @@ def static_source_error(q_c, alpha_i_deg, beta_i_deg, inst):
             + polyval(inst.static_error_alpha_poly, alpha_i_deg))
 
 
+def _poly_or_none(coeffs):
+    """The coefficients, or None when every one is zero (the term is skipped)."""
+    return tuple(coeffs) if any(c != 0.0 for c in coeffs) else None
+
+
 def solve_air_data(p_si, q_ci, dp_alpha, dp_beta, T_total, rh, inst, passes=3):
     """Corrected pressures, indicated angles, Mach, static temperature and TAS from probe readings.
 
     Inputs: Pa, Pa, Pa, Pa, K, 0..1 (arrays of one shape). Returns a dict of arrays: p_s, q_c, dps
     (Pa), alpha_i, beta_i (deg), mach, T_s (K), R (J/(kg K)), kappa, tas (m/s).
+
+    With X = (1 + q_c/p_s)^((kappa-1)/kappa) - 1 the Mach relation is (kappa-1)/2 Ma^2 = X, so the
+    recovery relation is T_s = T_total / (1 + r X) and Eq. 2 is TAS^2 = 2 kappa/(kappa-1) R T_s X:
+    one power per pass serves Mach, temperature and TAS.
     """
     poly = tuple(inst.static_error_poly)
-    has_poly = any(c != 0.0 for c in poly[1:])
+    cubic = any(c != 0.0 for c in poly[2:])
+    beta_poly = _poly_or_none(inst.static_error_beta_poly)
+    alpha_poly = _poly_or_none(inst.static_error_alpha_poly)
+    aventech = inst.flow_angle_model == "aventech"
     s = inst.stagnation_loss
-    p_s = p_si
-    q_c = q_ci
-    dps = np.zeros_like(p_si)
-    kappa = np.full_like(p_si, airdata.KAPPA_DRY)
-    R = np.full_like(p_si, airdata.R_DRY)
+    r_rec = inst.temperature_recovery
+    p_s, q_c = p_si, q_ci
+    dps = None
+    kappa = airdata.KAPPA_DRY
+    R = airdata.R_DRY
     for _ in range(passes):
-        ma = airdata.mach(q_c, p_s, kappa)
-        T_s = airdata.static_temperature(T_total, ma, kappa, inst.temperature_recovery)
+        X = (1.0 + q_c / p_s) ** ((kappa - 1.0) / kappa) - 1.0
+        ma = np.sqrt((2.0 / (kappa - 1.0)) * X)
         if inst.moist_air:
-            R, kappa = airdata.moist_gas(rh, T_s, p_s)
-            ma = airdata.mach(q_c, p_s, kappa)
+            R, kappa = airdata.moist_gas(rh, T_total / (1.0 + r_rec * X), p_s)
         alpha_i, beta_i = flow_angles.indicated_angles(dp_alpha, dp_beta, q_ci, ma, inst)
         q_pitot = q_ci
         if s != 0.0:
-            q_pitot = q_ci / (1.0 - s * ((alpha_i * DEG) ** 2 + (beta_i * DEG) ** 2))
-        extra = (polyval(inst.static_error_beta_poly, beta_i)
-                 + polyval(inst.static_error_alpha_poly, alpha_i))
-        if inst.flow_angle_model == "aventech":
+            q_pitot = q_ci / (1.0 - s * DEG * DEG * (alpha_i * alpha_i + beta_i * beta_i))
+        extra = poly[0]
+        if beta_poly:
+            extra = extra + polyval(beta_poly, beta_i)
+        if alpha_poly:
+            extra = extra + polyval(alpha_poly, alpha_i)
+        if aventech:
             extra = extra + flow_angles.aventech_pressure_coefficient(dp_alpha, dp_beta, q_ci, inst) * q_ci
-        if has_poly:
-            for _newton in range(2):
-                x = q_pitot + dps
-                dps = dps - (dps - polyval(poly, x) - extra) / (1.0 - polyder_val(poly, x))
+        # dps = c0 + c1 q_c + c2 q_c^2 + c3 q_c^3 + extra with q_c = q_pitot + dps
+        if not cubic:
+            dps = (extra + poly[1] * q_pitot) / (1.0 - poly[1])
         else:
-            dps = poly[0] + extra
+            if dps is None:
+                dps = (extra + poly[1] * q_pitot) / (1.0 - poly[1])
+            x = q_pitot + dps  # one Newton step a pass, warm-started
+            dps = dps - (dps - polyval(poly, x) - (extra - poly[0])) / (1.0 - polyder_val(poly, x))
         q_c = q_pitot + dps
         p_s = p_si - dps
-    ma = airdata.mach(q_c, p_s, kappa)
-    T_s = airdata.static_temperature(T_total, ma, kappa, inst.temperature_recovery)
-    tas = airdata.true_airspeed(q_c, p_s, T_s, R, kappa)
+    X = (1.0 + q_c / p_s) ** ((kappa - 1.0) / kappa) - 1.0
+    T_s = T_total / (1.0 + r_rec * X)
+    tas = np.sqrt((2.0 * kappa / (kappa - 1.0)) * R * T_s * X)
+    ma = np.sqrt((2.0 / (kappa - 1.0)) * X)
+    if np.ndim(dps) == 0:
+        dps = np.full_like(p_si, dps)
     return {"p_s": p_s, "q_c": q_c, "dps": dps, "alpha_i": alpha_i, "beta_i": beta_i,
             "mach": ma, "T_s": T_s, "R": R, "kappa": kappa, "tas": tas}

@@ -1,0 +1,55 @@
+"""The ``windcomp`` command: one console command with the contract's subcommands.
+
+Each subcommand lives in the module that does the work and gives this file two functions:
+``add_arguments(parser)`` and ``main(args) -> int``. Bad input ends with a one-line reason on
+stderr and a non-zero exit, never a traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+
+# subcommand -> (module, one-line help)
+SUBCOMMANDS = {
+    "simulate": ("wind_node.commands.simulate", "simulate a flight: a recording (MCAP bag) plus its truth"),
+    "process": ("wind_node.commands.process", "run the estimator over a recording and write the output topics"),
+    "import": ("wind_node.commands.importer", "turn another recording format into a recording"),
+}
+
+
+class CommandError(Exception):
+    """A user-facing failure: the message is printed as one line and the exit status is 2."""
+
+
+def build_parser(subcommands=None):
+    parser = argparse.ArgumentParser(prog="windcomp", description="Onboard wind computer for research aircraft.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name, (module, text) in (subcommands or SUBCOMMANDS).items():
+        p = sub.add_parser(name, help=text, description=text)
+        mod = importlib.import_module(module)
+        mod.add_arguments(p)
+        p.set_defaults(_main=mod.main)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args._main(args) or 0)
+    except KeyboardInterrupt:
+        print("windcomp: interrupted", file=sys.stderr)
+        return 130
+    except (CommandError, ValueError, OSError) as exc:
+        if os.environ.get("WINDCOMP_DEBUG"):
+            raise
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        print(f"windcomp {args.command}: error: {msg}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
