@@ -1,0 +1,40 @@
+"""Short run of tools/fuzz_parsers.py (the full run is a benchmark script)."""
+
+import importlib.util
+import pathlib
+
+_PATH = pathlib.Path(__file__).resolve().parents[2] / "tools" / "fuzz_parsers.py"
+
+
+def _load():
+    spec = importlib.util.spec_from_file_location("fuzz_parsers", _PATH)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_fuzz_short_run():
+    fz = _load()
+    results = fz.run(frames=20_000, seed=7)
+    assert [r["kind"] for r in results] == list(fz.KINDS)
+    for r in results:
+        assert r["ok"], fz._fmt(r)
+        assert r["expected"] > 2000 and r["recovered"] >= r["expected"] - r["missed_explained"]
+        assert r["counters"]["checksum_errors"] > 0 and r["counters"]["resync_bytes"] > 0
+        assert r["counters"]["internal_errors"] == 0
+        if r["kind"] != "aimms":  # line framing: nothing may be lost at all
+            assert r["recovered"] == r["expected"]
+
+
+def test_aligner_detects_a_loss():
+    # The checker itself must be able to fail: drop one expected frame.
+    fz = _load()
+    al = fz._Aligner()
+    al.add_expected([("P", i) for i in range(10)])
+    al.begin_read(False)
+    for i in range(10):
+        if i != 4:
+            al.output(("P", i))
+    al.end_read()
+    al.finish()
+    assert al.missed_unexplained == 1 and al.recovered == 9
