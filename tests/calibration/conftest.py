@@ -1,0 +1,60 @@
+"""Shared simulated flights for the calibration tests (built once per session).
+
+The calibration flight is the simulator's ``calibration`` scenario (turbulence sigma 0.15 m/s,
+Mallaun Table-3 sensor noise, Caravan-like truth installation) with longer sideslip holds and two
+more sideslip sequences: the sidewash gain is fitted from steady sideslip points (Mallaun had 159),
+and 12 points of 8 s leave its turbulence scatter near 1 %. The truth is the simulator's own
+installation; the fits start from a deliberately wrong one.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from wind_node.sim import programme as P
+from wind_node.sim.scenarios import get_scenario
+from wind_node.sim.simulate import simulate
+
+from wind_node.calibration.flight import PressureReference
+
+
+def wrong_installation(truth):
+    """Every fitted parameter off: gains 10-15 %, offsets 1-1.5 deg, no static error model."""
+    return truth.replace(alpha_gain=0.9, alpha_offset_deg=1.0, beta_gain=0.9, beta_offset_deg=-1.2,
+                         static_error_poly=(0.0, 0.0, 0.0, 0.0), static_error_beta_poly=(0.0, 0.0, 0.0),
+                         static_error_alpha_poly=(0.0, 0.0, 0.0))
+
+
+def calibration_config(seed=2026):
+    cfg = get_scenario("calibration", seed=seed, duration_scale=1.0)
+    segs = []
+    for s in cfg.programme.segments:
+        if s.kind == "sideslip":
+            s = dataclasses.replace(s, params=dict(s.params, hold_s=20.0))
+        segs.append(s)
+        if s.kind == "sideslip" and len([x for x in segs if x.kind == "sideslip"]) == 2:
+            segs += [P.level(15.0), P.turn(90.0, 25.0), P.level(15.0),
+                     P.sideslip(hold_s=20.0, between_s=8.0), P.turn(180.0, 25.0), P.level(15.0),
+                     P.sideslip(hold_s=20.0, between_s=8.0), P.turn(-270.0, 25.0), P.level(15.0)]
+    prog = dataclasses.replace(cfg.programme, segments=tuple(segs))
+    return cfg.replace(programme=prog)
+
+
+@pytest.fixture(scope="session")
+def cal_sim():
+    return simulate(calibration_config())
+
+
+@pytest.fixture(scope="session")
+def cal_reference(cal_sim):
+    atm = cal_sim.config.atmosphere
+    # the tower's barometer: ground pressure and temperature at the ground height
+    return PressureReference(atm.p0, atm.ground_alt, atm.T0)
+
+
+@pytest.fixture(scope="session")
+def cal_outcome(cal_sim, cal_reference):
+    from wind_node.calibration.pipeline import calibrate_streams
+    return calibrate_streams(cal_sim.streams, wrong_installation(cal_sim.installation),
+                             reference=cal_reference)

@@ -1,0 +1,92 @@
+"""DLR calibration steps on a simulated calibration flight (turbulence + Table-3 noise), started
+from a deliberately wrong installation; truth = the simulator's installation."""
+import numpy as np
+import pytest
+
+from wind_node.physics.static_error import polyval
+from wind_node.sim.scenarios import get_scenario
+from wind_node.sim.simulate import simulate
+
+from wind_node.calibration import dlr
+from wind_node.calibration.flight import Flight
+
+from conftest import wrong_installation
+
+
+def test_offsets_eps_eta(cal_outcome, cal_sim):
+    f, t = cal_outcome.fitted, cal_sim.installation
+    assert abs(f.alpha_offset_deg - t.alpha_offset_deg) < 0.05
+    assert abs(f.beta_offset_deg - t.beta_offset_deg) < 0.1
+    # the start was off by more than the tolerance: the steps did the work
+    s = cal_outcome.initial
+    assert abs(s.alpha_offset_deg - t.alpha_offset_deg) > 1.0 and abs(s.beta_offset_deg - t.beta_offset_deg) > 1.0
+
+
+def test_upwash_and_sidewash_gains(cal_outcome, cal_sim):
+    f, t = cal_outcome.fitted, cal_sim.installation
+    assert abs(f.alpha_gain / t.alpha_gain - 1) < 0.01
+    assert abs(f.beta_gain / t.beta_gain - 1) < 0.01
+
+
+def test_static_source_error_over_speed_range(cal_outcome, cal_sim):
+    f, t = cal_outcome.fitted, cal_sim.installation
+    step = next(s for s in cal_outcome.steps["dlr"] if s.name == "static_source_error")
+    q = step.points["q_c"]
+    assert q.max() - q.min() > 2000.0  # 55..85 m/s flown
+    qq = np.linspace(q.min(), q.max(), 50)
+    # b0 and c0 both act at level flight; compare the level-flight error (beta_i = 0)
+    err = (polyval(f.static_error_poly, qq) + polyval(f.static_error_beta_poly, 0.0)
+           - polyval(t.static_error_poly, qq) - polyval(t.static_error_beta_poly, 0.0))
+    assert np.max(np.abs(err)) < 10.0
+    assert step.notes and "absolute" in step.notes[0]
+
+
+def test_sideslip_pressure_term_at_7_deg(cal_outcome, cal_sim):
+    f, t = cal_outcome.fitted, cal_sim.installation
+    for b in (-7.0, 7.0):
+        fit = polyval(f.static_error_beta_poly, b) - polyval(f.static_error_beta_poly, 0.0)
+        tru = polyval(t.static_error_beta_poly, b) - polyval(t.static_error_beta_poly, 0.0)
+        assert abs(fit - tru) < 15.0, (b, fit, tru)
+    # the truth has a real effect there (about -150 Pa at +7 deg): the test can fail
+    assert abs(polyval(t.static_error_beta_poly, 7.0)) > 100.0
+
+
+def test_every_step_reports_what_it_used(cal_outcome):
+    for s in cal_outcome.steps["dlr"]:
+        if s.name == "static_pressure_attack":
+            continue  # may be "not significant"
+        assert s.ok, s.reason
+        assert s.n_points > 0 and s.intervals and s.found and s.sigma
+        for k, v in s.found.items():
+            assert k in s.sigma
+
+
+def test_sigmas_are_honest(cal_outcome, cal_sim):
+    """The reported sigma covers the actual error (within 4 sigma) for gains and offsets."""
+    t = cal_sim.installation
+    by = {s.name: s for s in cal_outcome.steps["dlr"]}
+    g = by["attack_gain"]
+    assert abs(g.found["alpha_gain"] - t.alpha_gain) < 4 * g.sigma["alpha_gain"] + 1e-4
+    o = by["flow_angle_offsets"]
+    assert abs(o.found["alpha_offset_deg"] - t.alpha_offset_deg) < 4 * o.sigma["alpha_offset_deg"] + 0.01
+
+
+@pytest.fixture(scope="module")
+def level_only():
+    return simulate(get_scenario("level", seed=4, duration_scale=0.3))
+
+
+def test_refuses_without_manoeuvres(level_only):
+    inst = wrong_installation(level_only.installation)
+    fl = Flight.from_streams(level_only.streams, inst)
+    fit, steps = dlr.calibrate(fl, inst)
+    by = {s.name: s for s in steps}
+    assert not by["attack_gain"].ok and "speed" in by["attack_gain"].reason
+    assert not by["sideslip_gain"].ok and "sideslip" in by["sideslip_gain"].reason
+    assert not by["static_pressure_sideslip"].ok
+    assert not by["static_source_error"].ok and by["static_source_error"].reason
+    # refused steps leave their parameters alone
+    assert fit.alpha_gain == inst.alpha_gain and fit.beta_gain == inst.beta_gain
+    assert fit.static_error_poly == inst.static_error_poly
+    off = by["flow_angle_offsets"]
+    assert off.ok and "beta_offset_deg" not in off.found and "no turns" in off.notes[0]

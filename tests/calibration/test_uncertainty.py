@@ -1,0 +1,66 @@
+"""Error propagation: white noise (Mallaun Sect. 6) and the analytic first-order form."""
+import math
+
+import numpy as np
+import pytest
+
+from wind_node.physics import estimator
+from wind_node.sim.scenarios import get_scenario
+from wind_node.sim.simulate import simulate
+
+from wind_node.calibration import uncertainty as U
+
+
+def test_eq18_recovers_white_noise_on_red_signal():
+    rng = np.random.default_rng(0)
+    n = 20000
+    red = np.cumsum(rng.standard_normal(n)) * 0.01  # smooth, strongly correlated
+    red = red - np.convolve(red, np.ones(2001) / 2001, "same")
+    x = red + 0.3 * rng.standard_normal(n)
+    assert abs(U.white_noise_sigma(x, lag=2) - 0.3) < 0.01
+    assert U.white_noise_sigma(red, lag=2) < 0.02
+
+
+@pytest.fixture(scope="module")
+def caravan_leg():
+    # Caravan-like: 70 m/s at 3000 m, alpha ~ 2.6 deg, truth installation of Mallaun's values
+    r = simulate(get_scenario("level", seed=5, duration_scale=0.4))
+    aligned = estimator.align(r.streams, r.installation)
+    return r, aligned
+
+
+def test_table5_reproduced(caravan_leg):
+    r, aligned = caravan_leg
+    res = U.white_noise_propagation(aligned, r.installation, U.InputSigmas(), per_input=False)
+    c = res["combined"]
+    # Mallaun Table 5: along- and cross-wind 0.3 m/s, vertical 0.25 m/s (within 20 %)
+    assert abs(c["u_f"] / 0.3 - 1) < 0.2, c
+    assert abs(c["v_f"] / 0.3 - 1) < 0.2, c
+    assert abs(c["w"] / 0.25 - 1) < 0.2, c
+
+
+def test_analytic_agrees_with_white_noise(caravan_leg):
+    r, aligned = caravan_leg
+    wn = U.white_noise_propagation(aligned, r.installation, U.InputSigmas())
+    air = estimator.estimate_aligned(aligned, r.installation)
+    an = U.analytic_sigmas(aligned, air, r.installation, U.InputSigmas())
+    for k in ("u_f", "v_f", "w", "u", "v"):
+        assert abs(an["combined"][k] / wn["combined"][k] - 1) < 0.1, (k, an["combined"][k], wn["combined"][k])
+    # per input, for the ones that matter (>= 0.05 m/s)
+    for src, d in wn["per_input"].items():
+        for k in ("u_f", "v_f", "w"):
+            if d[k] >= 0.05:
+                assert abs(an["per_input"][src][k] / d[k] - 1) < 0.15, (src, k)
+
+
+def test_covariance_for_the_outputs(caravan_leg):
+    r, aligned = caravan_leg
+    air = estimator.estimate_aligned(aligned, r.installation)
+    cw, ca = U.wind_covariance(aligned, air, r.installation)
+    n = len(aligned["t"])
+    assert cw.shape == (n, 3, 3) and ca.shape == (n, 3, 3)
+    i = n // 2
+    assert np.allclose(cw[i], cw[i].T) and np.all(np.linalg.eigvalsh(cw[i]) >= -1e-12)
+    # heading north: along-wind = v (north), cross-wind = u (east); w variance ~ 0.25^2
+    assert 0.15 < math.sqrt(cw[i, 2, 2]) < 0.35
+    assert 0.15 < math.sqrt(ca[i, 0, 0]) < 0.4  # TAS along body x

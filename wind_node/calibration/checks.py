@@ -1,0 +1,282 @@
+"""Quality checks of a calibrated wind (Mallaun Sect. 5; Delene & Kruse Tables 3-4).
+
+- :func:`oscillation_checks`: in harmonic yaw oscillations the horizontal wind must not follow the
+  induced cross-wind TAS sin(beta), in pitch oscillations the vertical wind must not follow the
+  aircraft's vertical speed: the residual coherent with the manoeuvre must stay under 10 % of it
+  (Lenschow & Spyers-Duran 1989; Mallaun Figs. 9-10). The residual is regressed on the induced
+  signal and its quadrature, so a wrong gain (in phase) and a wrong delay (quadrature) both show.
+- :func:`reverse_heading_consistency`: the mean wind of reverse-heading legs must agree.
+- :func:`correlations`: w against pitch, u, v against beta (should be uncorrelated).
+- :func:`leg_statistics`: box-plot statistics per leg at 1 Hz and the Table 3-4 summary.
+- :func:`spectra`: wind spectra of the straight legs against the -5/3 law (Fig. 11).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import signal
+
+from .common import DEG, index_range, running_mean
+from .flight import Flight, valid
+
+COMPONENT_HINT = {
+    "cross-wind v_f": "sideslip gain, eta_b or the pressure delay",
+    "along-wind u_f": "dynamic pressure / TAS (static source error, dps_beta) or the pressure delay",
+    "vertical wind w": "attack-angle gain, eps_b or the pressure delay",
+}
+
+
+@dataclass
+class CheckResult:
+    name: str
+    passed: bool
+    detail: str
+    values: dict = field(default_factory=dict)
+    series: dict = field(default_factory=dict)
+
+    def to_dict(self):
+        return {"name": self.name, "passed": bool(self.passed), "detail": self.detail,
+                "values": {k: (float(v) if isinstance(v, (int, float, np.floating)) else v)
+                           for k, v in self.values.items()}}
+
+
+def _flight_frame(u, v, heading_mean):
+    s, c = math.sin(heading_mean), math.cos(heading_mean)
+    return u * s + v * c, u * c - v * s
+
+
+def _dominant_period(x, dt):
+    x = np.asarray(x) - np.mean(x)
+    f = np.fft.rfftfreq(x.size, dt)
+    P = np.abs(np.fft.rfft(x * np.hanning(x.size))) ** 2
+    band = (f > 1 / 60.0) & (f < 2.0)
+    if not band.any():
+        return float("nan")
+    return 1.0 / f[band][np.argmax(P[band])]
+
+
+def coherent_ratio(resid, induced, dt):
+    """Amplitude of the part of `resid` coherent with `induced` (in phase and quadrature) / amplitude
+    of `induced`; returns (ratio, in-phase gain, quadrature gain, period s)."""
+    per = _dominant_period(induced, dt)
+    w = 2 * math.pi / per
+    x = induced - induced.mean()
+    xq = np.gradient(x, dt) / w
+    X = np.column_stack([x, xq, np.ones_like(x)])
+    c, *_ = np.linalg.lstsq(X, resid, rcond=None)
+    return float(math.hypot(c[0], c[1])), float(c[0]), float(c[1]), float(per)
+
+
+def oscillation_checks(flight: Flight, inst, air=None, limit=0.10, highpass_s=20.0):
+    """The harmonic-oscillation criterion for every yaw and pitch oscillation of the flight."""
+    air = flight.run(inst) if air is None else air
+    good = valid(air)
+    out = []
+    n_hp = flight.n(highpass_s)
+    a = flight.aligned
+    for iv in flight.of("yaw_oscillation", "pitch_oscillation"):
+        i0, i1 = index_range(flight.t, iv)
+        # the wave's first and last period fade in and out: skip 5 s at each end
+        pad = flight.n(3.0)
+        j0, j1 = max(i0 - n_hp, 0), min(i1 + n_hp, flight.t.size)
+        sl = slice(j0, j1)
+        inner = slice(i0 + pad - j0, i1 - pad - j0)
+        if inner.stop - inner.start < flight.n(10.0) or not good[i0:i1].all():
+            continue
+
+        def hp(x):
+            x = np.asarray(x, dtype=float)[sl]
+            return (x - running_mean(x, n_hp))[inner]
+        tas = np.asarray(air["tas"])
+        if iv.label == "yaw_oscillation":
+            hm = float(np.angle(np.mean(np.exp(1j * np.asarray(a["heading"])[i0:i1]))))
+            uf, vf = _flight_frame(np.asarray(air["u"]), np.asarray(air["v"]), hm)
+            induced = hp(tas * np.sin(np.asarray(air["beta"])))
+            comps = {"cross-wind v_f": hp(vf), "along-wind u_f": hp(uf)}
+            amp_name = "TAS sin(beta)"
+        else:
+            induced = hp(-np.asarray(a["v_d"]))
+            comps = {"vertical wind w": hp(air["w"])}
+            amp_name = "aircraft vertical speed"
+        amp = math.sqrt(2.0) * float(np.std(induced))
+        worst = None
+        vals = {"induced_amplitude": amp, "limit": limit}
+        for cname, r in comps.items():
+            ratio, g_in, g_q, per = coherent_ratio(r, induced, flight.dt)
+            vals[f"{cname} ratio"] = ratio
+            vals[f"{cname} in_phase"] = g_in
+            vals[f"{cname} quadrature"] = g_q
+            vals[f"{cname} residual_peak"] = float(np.max(np.abs(r)))
+            vals["period_s"] = per
+            if worst is None or ratio > worst[1]:
+                worst = (cname, ratio, g_in, g_q)
+        passed = worst[1] < limit
+        cname, ratio, g_in, g_q = worst
+        kind = "yaw" if iv.label == "yaw_oscillation" else "pitch"
+        t0 = flight.t[0]
+        detail = (f"{kind} oscillation {iv.t_start - t0:.0f}-{iv.t_end - t0:.0f} s: {cname} follows {amp_name} "
+                  f"(amplitude {amp:.2f} m/s) by {100 * ratio:.1f} % (limit {100 * limit:.0f} %)")
+        if not passed:
+            what = "a gain" if abs(g_in) >= abs(g_q) else "a delay"
+            detail += f" - FAILED in {cname}: looks like {what} error ({COMPONENT_HINT[cname]})"
+        t_loc = flight.t[sl][inner]
+        out.append(CheckResult(f"{kind}_oscillation", passed, detail, dict(vals, component=cname),
+                               {"t": t_loc, "induced": induced, **comps}))
+    return out
+
+
+def reverse_heading_consistency(flight: Flight, inst, air=None, limit=0.5):
+    """Mean wind difference of each reverse-heading pair (m/s): along and across the legs."""
+    air = flight.run(inst) if air is None else air
+    good = valid(air)
+    out = []
+    for a_iv, b_iv in flight.pairs:
+        means = []
+        for iv in (a_iv, b_iv):
+            i0, i1 = index_range(flight.t, iv)
+            g = good[i0:i1]
+            means.append((float(np.mean(np.asarray(air["u"])[i0:i1][g])),
+                          float(np.mean(np.asarray(air["v"])[i0:i1][g]))))
+        du = means[1][0] - means[0][0]
+        dv = means[1][1] - means[0][1]
+        hm = math.radians(a_iv.info["heading_deg"])
+        d_along, d_cross = _flight_frame(du, dv, hm)
+        mag = math.hypot(du, dv)
+        passed = mag < limit
+        out.append(CheckResult("reverse_heading", passed,
+                               f"legs at {a_iv.t_start - flight.t[0]:.0f} s and {b_iv.t_start - flight.t[0]:.0f} s "
+                               f"(TAS {a_iv.info['tas']:.0f} m/s): mean wind differs by {mag:.2f} m/s "
+                               f"(along {d_along:+.2f}, across {d_cross:+.2f}; limit {limit})",
+                               {"du": du, "dv": dv, "along": d_along, "across": d_cross,
+                                "tas": a_iv.info["tas"], "u_a": means[0][0], "v_a": means[0][1],
+                                "u_b": means[1][0], "v_b": means[1][1]}))
+    return out
+
+
+def correlations(flight: Flight, inst, air=None, limit=0.3, highpass_s=20.0):
+    """Correlation coefficients of w with pitch (pitch oscillations) and of u, v with beta (yaw
+    oscillations and sideslip steps), after removing a 20-s running mean."""
+    air = flight.run(inst) if air is None else air
+    good = valid(air)
+    n_hp = flight.n(highpass_s)
+    out = []
+
+    def hp(x):
+        x = np.asarray(x, dtype=float)
+        return x - running_mean(x, n_hp)
+    sets = {"w-pitch": (("pitch_oscillation",), hp(air["w"]), hp(flight.aligned["pitch"])),
+            "u-beta": (("yaw_oscillation", "sideslip_step"), hp(air["u"]), hp(air["beta"])),
+            "v-beta": (("yaw_oscillation", "sideslip_step"), hp(air["v"]), hp(air["beta"]))}
+    for name, (labels, x, y) in sets.items():
+        m = flight.mask(*labels) & good
+        if m.sum() < flight.n(20.0):
+            continue
+        r = float(np.corrcoef(x[m], y[m])[0, 1])
+        out.append(CheckResult(f"correlation {name}", abs(r) < limit,
+                               f"{name}: r = {r:+.2f} over {m.sum() * flight.dt:.0f} s of "
+                               f"{'/'.join(labels)} (limit |r| < {limit})", {"r": r}))
+    return out
+
+
+def leg_statistics(flight: Flight, inst, air=None):
+    """Box-plot statistics of u, v, w at 1 Hz per leg, and the Delene & Kruse Table 3-4 summary.
+
+    Returns {"legs": [ {label, t_start, t_end, u: {mean, median, std, p5, p25, p75, p95}, ...} ],
+             "summary": {category: {component: {mean_of_means, std_of_means, mean_std, std_std}}},
+             "std_difference": {component: manoeuvre mean STDEV - level mean STDEV}}.
+    """
+    air = flight.run(inst) if air is None else air
+    good = valid(air)
+    n1 = flight.n(1.0)
+    legs = []
+    cats = {"level": ("straight_level",), "porpoise": ("pitch_oscillation",),
+            "sideslip": ("yaw_oscillation", "sideslip_step")}
+    for iv in flight.of("straight_level", "pitch_oscillation", "yaw_oscillation", "sideslip_step"):
+        i0, i1 = index_range(flight.t, iv)
+        nb = (i1 - i0) // n1
+        if nb < 5:
+            continue
+        row = {"label": iv.label, "t_start": iv.t_start, "t_end": iv.t_end}
+        for c in ("u", "v", "w"):
+            x = np.asarray(air[c])[i0:i0 + nb * n1]
+            g = good[i0:i0 + nb * n1]
+            x1 = np.where(g, x, np.nan).reshape(nb, n1)
+            x1 = np.nanmean(x1, axis=1)
+            x1 = x1[np.isfinite(x1)]
+            p = np.percentile(x1, [5, 25, 50, 75, 95])
+            row[c] = {"mean": float(x1.mean()), "median": float(p[2]), "std": float(x1.std(ddof=1)),
+                      "p5": float(p[0]), "p25": float(p[1]), "p75": float(p[3]), "p95": float(p[4])}
+        legs.append(row)
+    summary = {}
+    for cat, labs in cats.items():
+        rows = [r for r in legs if r["label"] in labs]
+        if not rows:
+            continue
+        summary[cat] = {}
+        for c in ("u", "v", "w"):
+            means = np.array([r[c]["mean"] for r in rows])
+            stds = np.array([r[c]["std"] for r in rows])
+            summary[cat][c] = {"mean_of_means": float(means.mean()),
+                               "std_of_means": float(means.std(ddof=1)) if means.size > 1 else 0.0,
+                               "mean_std": float(stds.mean()),
+                               "std_std": float(stds.std(ddof=1)) if stds.size > 1 else 0.0, "n_legs": len(rows)}
+    diff = {}
+    if "level" in summary:
+        if "porpoise" in summary:
+            diff["w"] = summary["porpoise"]["w"]["mean_std"] - summary["level"]["w"]["mean_std"]
+        if "sideslip" in summary:
+            diff["u"] = summary["sideslip"]["u"]["mean_std"] - summary["level"]["u"]["mean_std"]
+            diff["v"] = summary["sideslip"]["v"]["mean_std"] - summary["level"]["v"]["mean_std"]
+    return {"legs": legs, "summary": summary, "std_difference": diff}
+
+
+def spectra(flight: Flight, inst, air=None, band=(0.1, 5.0), min_leg_s=30.0, tol=0.35):
+    """Welch spectra of the wind in flight axes over the straight legs, and the log-log slope in
+    `band` (Hz) against -5/3 (Mallaun Fig. 11)."""
+    air = flight.run(inst) if air is None else air
+    good = valid(air)
+    legs = [iv for iv in flight.of("straight_level", "tower_flyby") if iv.duration >= min_leg_s]
+    if not legs:
+        return None, [CheckResult("spectra", False, f"no straight leg of >= {min_leg_s:.0f} s for spectra")]
+    fs = 1.0 / flight.dt
+    nper = int(2 ** math.floor(math.log2(min(flight.n(min_leg_s), flight.n(120.0)))))
+    acc = {}
+    count = 0
+    for iv in legs:
+        i0, i1 = index_range(flight.t, iv)
+        if not good[i0:i1].all():
+            continue
+        hm = float(np.angle(np.mean(np.exp(1j * np.asarray(flight.aligned["heading"])[i0:i1]))))
+        uf, vf = _flight_frame(np.asarray(air["u"])[i0:i1], np.asarray(air["v"])[i0:i1], hm)
+        for name, x in (("u_f", uf), ("v_f", vf), ("w", np.asarray(air["w"])[i0:i1])):
+            f, P = signal.welch(x, fs=fs, nperseg=min(nper, x.size), detrend="linear")
+            acc[name] = acc.get(name, 0.0) + P
+        count += 1
+    if count == 0:
+        return None, [CheckResult("spectra", False, "no complete straight leg for spectra")]
+    res = {"f": f}
+    checks = []
+    for name in ("u_f", "v_f", "w"):
+        P = acc[name] / count
+        res[name] = P
+        m = (f >= band[0]) & (f <= min(band[1], 0.4 * fs))
+        slope = float(np.polyfit(np.log(f[m]), np.log(P[m]), 1)[0])
+        res[f"{name}_slope"] = slope
+        checks.append(CheckResult(f"spectrum {name}", abs(slope + 5.0 / 3.0) < tol,
+                                  f"{name}: log-log slope {slope:.2f} in {band[0]}-{band[1]} Hz "
+                                  f"(-5/3 = -1.67, tolerance {tol})", {"slope": slope}))
+    return res, checks
+
+
+def run_all(flight: Flight, inst, air=None):
+    """Every check; returns (list of CheckResult, leg statistics dict, spectra dict or None)."""
+    air = flight.run(inst) if air is None else air
+    checks = []
+    checks += oscillation_checks(flight, inst, air)
+    checks += reverse_heading_consistency(flight, inst, air)
+    checks += correlations(flight, inst, air)
+    spec, sc = spectra(flight, inst, air)
+    checks += sc
+    return checks, leg_statistics(flight, inst, air), spec

@@ -1,0 +1,253 @@
+"""Shared pieces of the in-flight calibration: result objects, intervals, fast running statistics.
+
+Everything here is plain numpy on 1-D float64 arrays (the "aligned" and "air" column dicts of the
+estimator). Times in seconds, angles in radians unless a name ends in ``_deg``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+DEG = math.pi / 180.0
+G0 = 9.80665  # m/s^2, standard gravity (Mallaun Eq. 12)
+
+
+class CalibrationError(ValueError):
+    """A calibration input that cannot be used (one-line reason)."""
+
+
+@dataclass
+class Interval:
+    """A labelled manoeuvre interval [t_start, t_end] (s, probe time)."""
+
+    label: str
+    t_start: float
+    t_end: float
+    info: dict = field(default_factory=dict)
+
+    @property
+    def duration(self) -> float:
+        return self.t_end - self.t_start
+
+    def to_dict(self) -> dict:
+        return {"label": self.label, "t_start": float(self.t_start), "t_end": float(self.t_end),
+                **{k: _plain(v) for k, v in self.info.items()}}
+
+
+@dataclass
+class StepResult:
+    """What one calibration step used, found and how sure it is, or why it refused.
+
+    ``found`` and ``sigma`` map installation parameter names (or derived quantities) to values;
+    ``points`` holds the arrays the report plots (fit points and residuals); ``applied`` tells
+    whether the step's result went into the fitted installation.
+    """
+
+    name: str
+    method: str
+    title: str
+    ok: bool = False
+    reason: str = ""
+    intervals: list = field(default_factory=list)
+    n_points: int = 0
+    n_samples: int = 0
+    found: dict = field(default_factory=dict)
+    sigma: dict = field(default_factory=dict)
+    before: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
+    points: dict = field(default_factory=dict)
+    applied: bool = False
+
+    def refuse(self, reason: str) -> "StepResult":
+        self.ok = False
+        self.reason = reason
+        return self
+
+    def summary(self) -> str:
+        if not self.ok:
+            return f"{self.title}: refused - {self.reason}"
+        parts = []
+        for k, v in self.found.items():
+            s = self.sigma.get(k)
+            parts.append(f"{k}={_fmt(v)}" + (f" +- {_fmt(s)}" if s is not None else ""))
+        return (f"{self.title}: {', '.join(parts)} ({self.n_points} points from "
+                f"{len(self.intervals)} intervals)")
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "method": self.method, "title": self.title, "ok": self.ok,
+                "reason": self.reason, "applied": self.applied,
+                "intervals": [iv.to_dict() if isinstance(iv, Interval) else iv for iv in self.intervals],
+                "n_points": int(self.n_points), "n_samples": int(self.n_samples),
+                "found": _plain(self.found), "sigma": _plain(self.sigma),
+                "before": _plain(self.before), "notes": list(self.notes)}
+
+
+def _fmt(v):
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    if isinstance(v, float):
+        return f"{v:.5g}"
+    return str(v)
+
+
+def _plain(v):
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return [_plain(x) for x in v.tolist()]
+    if isinstance(v, (np.floating, float)):
+        return float(v)
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, (np.bool_,)):
+        return bool(v)
+    return v
+
+
+# --- running statistics (centred windows, O(N) via cumulative sums) ----------------------------
+
+def sample_period(t) -> float:
+    """Median sample period of a time column, s."""
+    t = np.asarray(t, dtype=float)
+    if t.size < 2:
+        raise CalibrationError("recording too short: fewer than two probe samples")
+    dt = float(np.median(np.diff(t)))
+    if not dt > 0:
+        raise CalibrationError("probe time stamps are not increasing")
+    return dt
+
+
+def running_mean(x, n: int):
+    """Centred running mean over n samples; NaNs are ignored, edges use the samples available."""
+    x = np.asarray(x, dtype=float)
+    n = max(int(n), 1)
+    if n == 1:
+        return x.copy()
+    good = np.isfinite(x)
+    xs = np.where(good, x, 0.0)
+    c = np.concatenate(([0.0], np.cumsum(xs)))
+    k = np.concatenate(([0], np.cumsum(good)))
+    N = x.size
+    lo = np.clip(np.arange(N) - n // 2, 0, N)
+    hi = np.clip(np.arange(N) - n // 2 + n, 0, N)
+    cnt = k[hi] - k[lo]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(cnt > 0, (c[hi] - c[lo]) / np.maximum(cnt, 1), np.nan)
+
+
+def running_std(x, n: int):
+    """Centred running standard deviation over n samples (NaN-aware)."""
+    m = running_mean(x, n)
+    m2 = running_mean(np.asarray(x, dtype=float) ** 2, n)
+    return np.sqrt(np.maximum(m2 - m * m, 0.0))
+
+
+def runs(mask, min_len: int = 1):
+    """(start, stop) index pairs (stop exclusive) of the True runs of a boolean mask."""
+    m = np.asarray(mask, dtype=bool)
+    if m.size == 0:
+        return []
+    d = np.diff(np.concatenate(([0], m.view(np.int8), [0])))
+    starts = np.flatnonzero(d == 1)
+    stops = np.flatnonzero(d == -1)
+    return [(int(a), int(b)) for a, b in zip(starts, stops) if b - a >= min_len]
+
+
+def close_gaps(mask, max_gap: int):
+    """Fill False gaps shorter than max_gap samples lying between True runs."""
+    m = np.asarray(mask, dtype=bool).copy()
+    r = runs(~m)
+    for a, b in r:
+        if a > 0 and b < m.size and b - a < max_gap:
+            m[a:b] = True
+    return m
+
+
+def interval_mask(t, intervals, labels=None):
+    """Boolean mask of the samples of t inside any of the intervals (optionally of given labels)."""
+    t = np.asarray(t, dtype=float)
+    m = np.zeros(t.size, dtype=bool)
+    for iv in intervals:
+        if labels is not None and iv.label not in labels:
+            continue
+        a, b = np.searchsorted(t, [iv.t_start, iv.t_end])
+        m[a:b] = True
+    return m
+
+
+def index_range(t, iv: Interval):
+    a, b = np.searchsorted(np.asarray(t), [iv.t_start, iv.t_end])
+    return int(a), int(b)
+
+
+def block_slices(a: int, b: int, n: int):
+    """Consecutive slices of n samples covering [a, b) (the last partial block dropped if short)."""
+    out = []
+    i = a
+    while i + n <= b:
+        out.append(slice(i, i + n))
+        i += n
+    if not out and b - a >= max(n // 2, 1):
+        out.append(slice(a, b))
+    return out
+
+
+def unwrap_heading(h):
+    return np.unwrap(np.asarray(h, dtype=float))
+
+
+def wrap_pi(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def nanmean(x):
+    x = np.asarray(x, dtype=float)
+    g = np.isfinite(x)
+    return float(x[g].mean()) if g.any() else float("nan")
+
+
+def autocorr_length(x, max_lag: int):
+    """Integral time scale (in samples) of x, from its autocorrelation up to the first zero."""
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size < 4:
+        return 1.0
+    x = x - x.mean()
+    v = float(np.dot(x, x))
+    if v <= 0:
+        return 1.0
+    n = x.size
+    nfft = 1 << int(np.ceil(np.log2(2 * n)))
+    f = np.fft.rfft(x, nfft)
+    ac = np.fft.irfft(f * np.conj(f), nfft)[: min(max_lag, n)] / v
+    neg = np.flatnonzero(ac <= 0)
+    end = int(neg[0]) if neg.size else ac.size
+    return max(1.0, float(ac[:end].sum()))
+
+
+def effective_sigma_of_mean(x, max_lag: int = 20000):
+    """Standard error of the mean of a serially correlated series (integral time-scale method)."""
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size < 2:
+        return float("nan")
+    tau = autocorr_length(x, max_lag)
+    n_eff = max(x.size / (2.0 * tau), 1.0)
+    return float(np.std(x) / math.sqrt(n_eff))
+
+
+def replace_inst(inst, **changes):
+    """Installation with changed fields (tuples kept as tuples)."""
+    def conv(v):
+        if isinstance(v, (list, tuple, np.ndarray)):
+            return tuple(float(x) for x in v)
+        if isinstance(v, (np.floating, np.integer)):
+            return float(v)
+        return v
+    ch = {k: conv(v) for k, v in changes.items()}
+    return dataclasses.replace(inst, **ch)

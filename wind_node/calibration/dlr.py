@@ -1,0 +1,630 @@
+"""The DLR in-flight calibration (Mallaun et al. 2015, Sects. 2.2 and 4), step by step.
+
+In the paper's order, each step starting from the installation the previous steps produced:
+
+1. :func:`static_source_error` - dps = sum c_i q_c^i from a pressure reference: the tower fly-by
+   (ground pressure and DGPS height, Eq. 12, absolute) and hydrostatic references taken at the start
+   of each stabilised sequence (relative: one unknown constant per sequence).
+2. :func:`attack_gain` - upwash: alpha_ref (alpha that makes w = 0, i.e. Theta in stabilised level
+   flight) against alpha_i over level test points at several speeds; linear fit (Fig. 5).
+3. :func:`pressure_flow_angle_terms` - dps_beta (steady sideslip steps, Fig. 6) and dps_alpha (pitch
+   oscillations) against the hydrostatic reference, second-order polynomials in beta_i, alpha_i.
+4. :func:`sideslip_gain` - sidewash: beta_ref from Eq. 17 (mean wind of the nearby level flight)
+   over >= 4 s of constant beta_i in the sideslip steps; linear fit (Fig. 7).
+5. :func:`flow_angle_offsets` - eps_b from <w> = 0 on straight legs and eta_b from
+   Cov(w, sin phi) = 0 in turns, iterated (Eqs. 7-10, Appendix A).
+
+Every step returns a :class:`StepResult` (what it used, what it found, sigma, or why it refused).
+Angles in the installation are degrees (indicated angles alpha_i, beta_i in degrees); pressures Pa.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from wind_node.physics.static_error import polyval
+
+from .common import DEG, G0, StepResult, block_slices, index_range, replace_inst
+from .flight import Flight, dw_d_offsets, valid
+
+Q_SCALE = 1000.0  # Pa: q_c is scaled for a well-conditioned polynomial fit
+
+
+# --- helpers -------------------------------------------------------------------------------------
+
+def _blocks(flight, intervals, seconds, trim_s=0.0):
+    """(interval, slice) pairs of `seconds`-long blocks inside the intervals (edges trimmed);
+    seconds=None: one block per interval."""
+    out = []
+    nt = flight.n(trim_s) if trim_s > 0 else 0
+    for iv in intervals:
+        a, b = index_range(flight.t, iv)
+        a, b = a + nt, b - nt
+        nb = (b - a) if seconds is None else flight.n(seconds)
+        if b - a < max(nb // 2, 2):
+            continue
+        for sl in block_slices(a, b, nb):
+            out.append((iv, sl))
+    return out
+
+
+def _bmean(x, sl, good):
+    g = good[sl]
+    if g.sum() < max(0.5 * (sl.stop - sl.start), 2):
+        return np.nan
+    return float(np.mean(np.asarray(x)[sl][g]))
+
+
+def _sequence_index(flight):
+    """Map id(interval) -> sequence number."""
+    m = {}
+    for k, seq in enumerate(flight.sequences):
+        for iv in seq:
+            m[id(iv)] = k
+    return m
+
+
+def _reduced_pressure(flight, inst, air):
+    """p_si reduced hydrostatically to a fixed height h_ref per stabilised sequence (Eq. 12).
+
+    Returns (y, h): y = p_si * exp(g (h - h_ref) / (R T_v)) = p(h_ref) + dps, so that within one
+    sequence y - dps is constant; h the probe height (m).
+    """
+    h = flight.probe_height(inst)
+    Tv = flight.virtual_temperature(air)
+    y = np.full_like(flight.t, np.nan)
+    p_si = np.asarray(flight.aligned["p_si"], dtype=float)
+    for seq in flight.sequences:
+        a = index_range(flight.t, seq[0])[0]
+        b = index_range(flight.t, seq[-1])[1]
+        b = max(b, max(index_range(flight.t, iv)[1] for iv in seq))
+        sl = slice(a, b)
+        first = [iv for iv in seq if iv.label in ("straight_level", "tower_flyby")]
+        i0, i1 = index_range(flight.t, first[0] if first else seq[0])
+        i1 = min(i1, i0 + flight.n(5.0))
+        h_ref = np.nanmean(h[i0:i1])
+        tv = np.nanmean(Tv[sl])
+        y[sl] = p_si[sl] * np.exp(G0 * (h[sl] - h_ref) / (287.05 * tv))
+    return y, h
+
+
+def _absolute_dps(flight, inst, air):
+    """dps measured against the ground reference (tower fly-by): p_si - p_ref(h) (Pa), or None."""
+    ref = flight.reference
+    if ref is None:
+        return None
+    h = flight.probe_height(inst)
+    Tv = flight.virtual_temperature(air)
+    Tmean = Tv if ref.T0 is None else 0.5 * (Tv + ref.T0)
+    p_ref = ref.p0 * np.exp(-G0 * (h - ref.h0) / (287.05 * Tmean))
+    return np.asarray(flight.aligned["p_si"], dtype=float) - p_ref
+
+
+def _lstsq(X, y, w=None):
+    """Weighted least squares: (coefficients, covariance, residuals, residual sigma)."""
+    if w is None:
+        w = np.ones_like(y)
+    sw = np.sqrt(w)
+    A = X * sw[:, None]
+    coef, *_ = np.linalg.lstsq(A, y * sw, rcond=None)
+    res = y - X @ coef
+    dof = max(len(y) - X.shape[1], 1)
+    s2 = float(np.sum(w * res ** 2) / dof)
+    try:
+        cov = np.linalg.inv(A.T @ A) * s2
+    except np.linalg.LinAlgError:
+        cov = np.full((X.shape[1], X.shape[1]), np.nan)
+    return coef, cov, res, math.sqrt(s2)
+
+
+def _cross_validate(X, y, groups, fit_cols=None, k=None, seed=0):
+    """Leave-one-group-out prediction residuals of a linear model (Wilks 2006 cross-validation)."""
+    groups = np.asarray(groups)
+    ug = np.unique(groups)
+    if ug.size < 3:
+        return np.array([])
+    out = []
+    for g in ug:
+        test = groups == g
+        train = ~test
+        if np.linalg.matrix_rank(X[train]) < X.shape[1]:
+            continue
+        c, *_ = np.linalg.lstsq(X[train], y[train], rcond=None)
+        out.append(y[test] - X[test] @ c)
+    return np.concatenate(out) if out else np.array([])
+
+
+# --- step 1: static source error -----------------------------------------------------------------
+
+def static_source_error(flight: Flight, inst, *, max_degree: int = 3, block_s: float = 2.0):
+    """Fit static_error_poly from the tower fly-by and the hydrostatic references.
+
+    Points: `block_s` means in straight-and-level legs, tower fly-bys and speed changes (beta_i ~ 0).
+    Model: y = sum c_i q_c^i + [k_s per relative sequence]; the beta/alpha terms of the current
+    installation are subtracted first. Without an absolute reference c0 stays as it is.
+    """
+    res = StepResult("static_source_error", "dlr", "Static source error dps(q_c) (Mallaun Sect. 4.1)")
+    res.before = {"static_error_poly": list(inst.static_error_poly)}
+    ivs = flight.of("straight_level", "tower_flyby", "speed_change")
+    if not ivs:
+        return res.refuse("no straight-and-level legs, tower fly-bys or speed changes found")
+    cur = inst
+    for _pass in range(2):
+        air = flight.run(cur)
+        good = valid(air)
+        y_rel, _ = _reduced_pressure(flight, cur, air)
+        y_abs = _absolute_dps(flight, cur, air)
+        extra = (polyval(cur.static_error_beta_poly, np.asarray(air["beta_i"]))
+                 + polyval(cur.static_error_alpha_poly, np.asarray(air["alpha_i"])))
+        q_pitot = np.asarray(air["q_c"]) - np.asarray(air["dps"])
+        seq_of = _sequence_index(flight)
+        rows = []  # (q_c, y, group, is_absolute, interval)
+        for iv, sl in _blocks(flight, ivs, block_s):
+            if iv.label == "tower_flyby" and y_abs is not None:
+                dps = _bmean(y_abs - extra, sl, good)
+                q = _bmean(q_pitot, sl, good) + dps + _bmean(extra, sl, good)
+                rows.append((q, dps, -1, True, iv))
+            elif id(iv) in seq_of:
+                yy = _bmean(y_rel - extra, sl, good)
+                q = _bmean(np.asarray(air["q_c"]), sl, good)
+                rows.append((q, yy, seq_of[id(iv)], False, iv))
+        rows = [r for r in rows if np.isfinite(r[0]) and np.isfinite(r[1])]
+        n_abs = sum(1 for r in rows if r[3])
+        rel_groups = sorted({r[2] for r in rows if not r[3]})
+        # a relative sequence only tells the shape if it spans several speeds
+        q_all = np.array([r[0] for r in rows]) if rows else np.array([])
+        if q_all.size < 3:
+            return res.refuse(f"only {q_all.size} usable test points (need >= 3)")
+        span = q_all.max() - q_all.min()
+        levels = _distinct_levels(q_all, max(0.04 * q_all.mean(), 20.0))
+        # polynomial terms c1..cd are identifiable from absolute points or multi-speed sequences
+        informative = n_abs + sum(1 for g in rel_groups
+                                  if np.ptp([r[0] for r in rows if r[2] == g]) > 0.1 * span)
+        if informative == 0 or levels < 2:
+            return res.refuse(f"test points cover {levels} speed level(s), {n_abs} tower fly-by points: "
+                              "need a tower fly-by or level legs at >= 2 speeds in one sequence")
+        degree = int(min(max_degree, levels - 1))
+        absolute = n_abs > 0
+        qn = q_all / Q_SCALE
+        cols = [qn ** i for i in range(1, degree + 1)]
+        names = [f"c{i}" for i in range(1, degree + 1)]
+        yv = np.array([r[1] for r in rows])
+        if absolute:
+            cols.insert(0, np.array([1.0 if r[3] else 0.0 for r in rows]))
+            names.insert(0, "c0")
+        else:
+            yv = yv - 0.0  # c0 held: the sequence constants absorb it
+        for g in rel_groups:
+            cols.append(np.array([1.0 if (not r[3] and r[2] == g) else 0.0 for r in rows]))
+            names.append(f"k{g}")
+        X = np.column_stack(cols)
+        coef, cov, resid, s = _lstsq(X, yv)
+        c = [inst.static_error_poly[0] if not absolute else 0.0, 0.0, 0.0, 0.0]
+        sig = [float("nan")] * 4
+        for j, nm in enumerate(names):
+            if nm.startswith("c"):
+                i = int(nm[1:])
+                c[i] = float(coef[j]) / Q_SCALE ** i
+                sig[i] = float(math.sqrt(max(cov[j, j], 0.0))) / Q_SCALE ** i
+        if not absolute:
+            c[0] = float(inst.static_error_poly[0])
+        cur = replace_inst(cur, static_error_poly=tuple(c))
+    # residuals of every point against the fitted curve (relative points shifted by their constant)
+    shift = np.zeros(len(rows))
+    for j, nm in enumerate(names):
+        if nm.startswith("k"):
+            shift += coef[j] * X[:, j]
+    groups = np.array([r[2] if not r[3] else -1 for r in rows]) * 1000 + \
+        np.array([_leg_id(flight, r[4]) for r in rows])
+    cv = _cross_validate(X, yv, groups)
+    jpoly = [j for j, nm in enumerate(names) if nm.startswith("c")]
+    Xp = X[:, jpoly]
+    # sigma of the fitted curve over the speed range flown (the acceptance quantity)
+    qgrid = np.linspace(q_all.min(), q_all.max(), 25)
+    G = np.column_stack([(np.ones_like(qgrid) if nm == "c0" else (qgrid / Q_SCALE) ** int(nm[1:]))
+                         for nm in (names[j] for j in jpoly)])
+    cpp = cov[np.ix_(jpoly, jpoly)]
+    curve_sigma = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", G, cpp, G), 0.0))
+    res.ok = True
+    res.applied = True
+    res.found = {"static_error_poly": c}
+    res.sigma = {"static_error_poly": sig, "point_residual_pa": s,
+                 "curve_max_pa": float(np.nanmax(curve_sigma)),
+                 "cross_validation_pa": float(np.sqrt(np.mean(cv ** 2))) if cv.size else float("nan")}
+    res.n_points = len(rows)
+    res.intervals = sorted({id(r[4]): r[4] for r in rows}.values(), key=lambda iv: iv.t_start)
+    res.n_samples = int(sum(index_range(flight.t, iv)[1] - index_range(flight.t, iv)[0] for iv in res.intervals))
+    res.notes.append(f"polynomial degree {degree} over q_c {q_all.min():.0f}..{q_all.max():.0f} Pa "
+                     f"({levels} speed levels); {n_abs} absolute (tower fly-by) points, "
+                     f"{len(rel_groups)} hydrostatic sequences")
+    if not absolute:
+        res.notes.append("no absolute pressure reference (tower fly-by with ground pressure): "
+                         "c0 kept from the installation file")
+    is_abs = np.array([r[3] for r in rows])
+    # relative points carry their sequence constant in place of c0
+    y_plot = yv - shift + np.where(is_abs, 0.0, c[0] if absolute else 0.0)
+    res.points = {"q_c": q_all, "dps": y_plot, "fit": polyval(c, q_all) - (0.0 if absolute else c[0]),
+                  "residual": resid, "absolute": np.array([r[3] for r in rows]),
+                  "q_grid": qgrid, "curve_sigma": curve_sigma, "c0_held": not absolute}
+    if not absolute:
+        # relative points carry no c0: plot them with the held c0
+        res.points["dps"] = res.points["dps"] + 0.0
+        res.points["fit"] = polyval([0.0] + c[1:], q_all)
+    return res
+
+
+def _leg_id(flight, iv):
+    for k, x in enumerate(flight.intervals):
+        if x is iv:
+            return k
+    return -1
+
+
+def _distinct_levels(x, tol):
+    xs = np.sort(np.asarray(x))
+    if xs.size == 0:
+        return 0
+    return int(1 + np.count_nonzero(np.diff(xs) > tol))
+
+
+# --- step 2: attack angle gain (upwash) ----------------------------------------------------------
+
+def attack_gain(flight: Flight, inst, *, block_s: float = 10.0):
+    """Fit alpha = gain * alpha_i + offset from alpha_ref = Theta (w = 0) in stabilised level flight."""
+    res = StepResult("attack_gain", "dlr", "Attack angle: upwash gain (Mallaun Sect. 4.2.1)")
+    res.before = {"alpha_gain": inst.alpha_gain, "alpha_offset_deg": inst.alpha_offset_deg}
+    ivs = flight.of("straight_level", "tower_flyby")
+    if not ivs:
+        return res.refuse("no stabilised straight-and-level legs found")
+    air = flight.run(inst)
+    good = valid(air)
+    dwe, _ = dw_d_offsets(air, flight.aligned)
+    # the angle of attack that would make the vertical wind vanish (one Newton step, exact to 1e-6)
+    a_ref = (np.asarray(air["alpha"]) - np.asarray(air["w"]) / dwe) / DEG
+    pts = []
+    for iv, sl in _blocks(flight, ivs, block_s):
+        ai = _bmean(air["alpha_i"], sl, good)
+        ar = _bmean(a_ref, sl, good)
+        if np.isfinite(ai) and np.isfinite(ar):
+            pts.append((ai, ar, _leg_id(flight, iv), iv))
+    if len(pts) < 4:
+        return res.refuse(f"only {len(pts)} level test points (need >= 4)")
+    ai = np.array([p[0] for p in pts])
+    ar = np.array([p[1] for p in pts])
+    if np.ptp(ai) < 1.5:
+        return res.refuse(f"level legs span only {np.ptp(ai):.2f} deg of alpha_i (need >= 1.5 deg: "
+                          "fly level legs over the speed range)")
+    X = np.column_stack([ai, np.ones_like(ai)])
+    coef, cov, resid, s = _lstsq(X, ar)
+    cv = _cross_validate(X, ar, np.array([p[2] for p in pts]))
+    res.ok = True
+    res.applied = True
+    res.found = {"alpha_gain": float(coef[0]), "alpha_offset_deg": float(coef[1])}
+    res.sigma = {"alpha_gain": float(math.sqrt(cov[0, 0])), "alpha_offset_deg": float(math.sqrt(cov[1, 1])),
+                 "point_residual_deg": s,
+                 "cross_validation_deg": float(np.sqrt(np.mean(cv ** 2))) if cv.size else float("nan")}
+    res.n_points = len(pts)
+    res.intervals = sorted({id(p[3]): p[3] for p in pts}.values(), key=lambda iv: iv.t_start)
+    res.notes.append(f"alpha_i {ai.min():.2f}..{ai.max():.2f} deg; the offset is refined by the "
+                     "eps_b step (Sect. 2.2)")
+    res.points = {"alpha_i": ai, "alpha_ref": ar, "residual": resid}
+    return res
+
+
+# --- step 3: flow-angle terms of the static pressure --------------------------------------------
+
+def pressure_flow_angle_terms(flight: Flight, inst, *, significance: float = 3.0):
+    """dps_beta from the sideslip steps and dps_alpha from the pitch oscillations (Sect. 4.2.2).
+
+    y = p_si reduced to the sequence's reference height - c-polynomial(q_c) = b1 beta_i + b2 beta_i^2
+    (+ a1 alpha_i + a2 alpha_i^2) + k_s; b0 = a0 = 0 (they are not separable from c0). The alpha
+    terms are applied only when significant (t > `significance`); Mallaun found them negligible.
+    """
+    rb = StepResult("static_pressure_sideslip", "dlr",
+                    "Static pressure vs sideslip dps_beta (Mallaun Sect. 4.2.2, Fig. 6)")
+    ra = StepResult("static_pressure_attack", "dlr",
+                    "Static pressure vs attack angle dps_alpha (Mallaun Sect. 4.2.2)")
+    rb.before = {"static_error_beta_poly": list(inst.static_error_beta_poly)}
+    ra.before = {"static_error_alpha_poly": list(inst.static_error_alpha_poly)}
+    steps = flight.of("sideslip_step")
+    posc = flight.of("pitch_oscillation")
+    cur = inst
+    seq_of = _sequence_index(flight)
+    for kind, ivs, r, col, key in (("beta", steps, rb, "beta_i", "static_error_beta_poly"),
+                                   ("alpha", posc, ra, "alpha_i", "static_error_alpha_poly")):
+        if not ivs:
+            r.refuse(f"no {'steady sideslip steps' if kind == 'beta' else 'pitch oscillations'} found")
+            continue
+        for _pass in range(2):
+            air = flight.run(cur)
+            good = valid(air)
+            y_rel, _ = _reduced_pressure(flight, cur, air)
+            other = "static_error_alpha_poly" if kind == "beta" else "static_error_beta_poly"
+            ocol = "alpha_i" if kind == "beta" else "beta_i"
+            y = y_rel - polyval(cur.static_error_poly, np.asarray(air["q_c"])) \
+                - polyval(getattr(cur, other), np.asarray(air[ocol]))
+            x = np.asarray(air[col])
+            pts = []
+            blocks = (_blocks(flight, ivs, None, trim_s=0.5) if kind == "beta"
+                      else _blocks(flight, ivs, 0.5))
+            # steps: one point per step (>= 4 s means); pitch oscillation: 0.5-s means
+            for iv, sl in blocks:
+                if id(iv) not in seq_of:
+                    continue
+                pts.append((_bmean(x, sl, good), _bmean(y, sl, good), seq_of[id(iv)], iv))
+            # level flight of the same sequences anchors x ~ 0
+            seqs = {p[2] for p in pts}
+            for iv, sl in _blocks(flight, flight.of("straight_level"), 5.0):
+                if seq_of.get(id(iv)) in seqs:
+                    pts.append((_bmean(x, sl, good), _bmean(y, sl, good), seq_of[id(iv)], iv))
+            pts = [p for p in pts if np.isfinite(p[0]) and np.isfinite(p[1])]
+            if len(pts) < 4:
+                r.refuse(f"only {len(pts)} usable points")
+                break
+            xv = np.array([p[0] for p in pts])
+            yv = np.array([p[1] for p in pts])
+            g = np.array([p[2] for p in pts])
+            if kind == "beta" and (xv.max() < 2.0 or xv.min() > -2.0):
+                r.refuse(f"sideslip steps cover beta_i {xv.min():.1f}..{xv.max():.1f} deg: need steps to "
+                         "both sides (|beta_i| >= 2 deg)")
+                break
+            # for alpha: the mean alpha_i of each sequence is absorbed by k_s, so centre the regressor
+            ug = sorted(set(g))
+            X = np.column_stack([xv, xv ** 2] + [(g == s).astype(float) for s in ug])
+            coef, cov, resid, s = _lstsq(X, yv)
+            b = (0.0, float(coef[0]), float(coef[1]))
+            sig = (0.0, float(math.sqrt(cov[0, 0])), float(math.sqrt(cov[1, 1])))
+            r.ok = True
+            r.found = {key: list(b)}
+            r.sigma = {key: list(sig), "point_residual_pa": s}
+            r.n_points = len(pts)
+            r.intervals = sorted({id(p[3]): p[3] for p in pts if p[3].label != "straight_level"}.values(),
+                                 key=lambda iv: iv.t_start)
+            shift = X[:, 2:] @ coef[2:]
+            r.points = {"x": xv, "dps": yv - shift, "fit": polyval(b, xv), "residual": resid,
+                        "is_level": np.array([p[3].label == "straight_level" for p in pts])}
+            tstat = max(abs(coef[0]) / max(sig[1], 1e-12), abs(coef[1]) / max(sig[2], 1e-12))
+            span = max(abs(xv.min()), abs(xv.max()))
+            effect = max(abs(polyval(b, span)), abs(polyval(b, -span)))
+            if kind == "alpha" and tstat < significance:
+                r.applied = False
+                r.notes.append(f"not significant (t = {tstat:.1f} < {significance}; largest effect "
+                               f"{effect:.1f} Pa): not applied, as in Mallaun Sect. 4.2.2")
+                break
+            r.applied = True
+            r.notes.append(f"{col} {xv.min():.1f}..{xv.max():.1f} deg; effect up to {effect:.1f} Pa; t = {tstat:.1f}")
+            cur = replace_inst(cur, **{key: b})
+    return rb, ra, cur
+
+
+# --- step 4: sideslip gain (sidewash) ------------------------------------------------------------
+
+def reference_wind(flight: Flight, air, t_centre, half_window_s=150.0, heading=None, tol_deg=30.0):
+    """Mean wind (NED, m/s) of the straight-and-level flight within +-half_window_s (5-min mean),
+    on the same heading (within tol_deg) when `heading` (rad) is given, so that a heading-dependent
+    error of the not yet calibrated wind cancels."""
+    good = valid(air)
+    lev = flight.mask("straight_level", "tower_flyby") & good
+    near = np.abs(flight.t - t_centre) <= half_window_s
+    if heading is not None:
+        dh = np.abs(np.angle(np.exp(1j * (np.asarray(flight.aligned["heading"]) - heading))))
+        near &= dh < math.radians(tol_deg)
+    m = lev & near
+    if m.sum() < flight.n(10.0):
+        m = near & good & ~flight.mask("turn_left", "turn_right", "sideslip_step", "yaw_oscillation")
+    if m.sum() < flight.n(10.0):
+        m = near & good
+    n, e, d = flight.wind_ned(air)
+    return float(np.mean(n[m])), float(np.mean(e[m])), float(np.mean(d[m])), int(m.sum())
+
+
+def sideslip_gain(flight: Flight, inst):
+    """Fit beta = gain * beta_i + offset from beta_ref (Eq. 17) in steady sideslip steps."""
+    res = StepResult("sideslip_gain", "dlr", "Sideslip: sidewash gain (Mallaun Sect. 4.2.3, Eq. 17)")
+    res.before = {"beta_gain": inst.beta_gain, "beta_offset_deg": inst.beta_offset_deg}
+    steps = [iv for iv in flight.of("sideslip_step") if iv.duration >= 4.0]
+    if len(steps) < 3:
+        return res.refuse(f"{len(steps)} steady sideslip steps of >= 4 s found (need >= 3)")
+    air = flight.run(inst)
+    good = valid(air)
+    hdg = np.asarray(flight.aligned["heading"])
+
+    def head(a, b):
+        return float(np.angle(np.mean(np.exp(1j * hdg[a:b]))))
+    pts = []
+    for iv in steps:
+        a, b = index_range(flight.t, iv)
+        nt = flight.n(0.5)
+        sl = slice(a + nt, b - nt)
+        if sl.stop - sl.start < flight.n(3.0):
+            continue
+        wn, we, wd, _ = reference_wind(flight, air, 0.5 * (iv.t_start + iv.t_end), heading=head(a, b))
+        ux, uy, _uz = _body_air_slice(flight, air, sl, (wn, we, wd))
+        g = good[sl]
+        bref = math.degrees(math.atan2(float(np.mean(uy[g])), float(np.mean(ux[g]))))
+        pts.append((float(np.mean(np.asarray(air["beta_i"])[sl][g])), bref, iv))
+    # level legs near the steps anchor beta ~ 0
+    for iv in flight.of("straight_level"):
+        if not any(abs(iv.t_start - s.t_end) < 300 or abs(s.t_start - iv.t_end) < 300 for s in steps):
+            continue
+        a, b = index_range(flight.t, iv)
+        sl = slice(a, b)
+        wn, we, wd, _ = reference_wind(flight, air, 0.5 * (iv.t_start + iv.t_end), heading=head(a, b))
+        ux, uy, _ = _body_air_slice(flight, air, sl, (wn, we, wd))
+        g = good[sl]
+        pts.append((float(np.mean(np.asarray(air["beta_i"])[sl][g])),
+                    math.degrees(math.atan2(float(np.mean(uy[g])), float(np.mean(ux[g])))), iv))
+    bi = np.array([p[0] for p in pts])
+    br = np.array([p[1] for p in pts])
+    if np.ptp(bi) < 4.0:
+        return res.refuse(f"sideslip steps span only {np.ptp(bi):.1f} deg of beta_i (need >= 4 deg)")
+    X = np.column_stack([bi, np.ones_like(bi)])
+    coef, cov, resid, s = _lstsq(X, br)
+    res.ok = True
+    res.applied = True
+    res.found = {"beta_gain": float(coef[0]), "beta_offset_deg": float(coef[1])}
+    res.sigma = {"beta_gain": float(math.sqrt(cov[0, 0])), "beta_offset_deg": float(math.sqrt(cov[1, 1])),
+                 "point_residual_deg": s}
+    res.n_points = len(pts)
+    res.intervals = steps
+    res.notes.append(f"beta_i {bi.min():.1f}..{bi.max():.1f} deg; reference wind: mean of the level "
+                     "flight within +-150 s on the same heading; the offset is refined by the eta_b "
+                     "step (Sect. 2.2)")
+    res.points = {"beta_i": bi, "beta_ref": br, "residual": resid,
+                  "is_level": np.array([p[2].label == "straight_level" for p in pts])}
+    return res
+
+
+def _body_air_slice(flight, air, sl, wind_ref):
+    a = flight.aligned
+    from wind_node.physics.frames import ned_to_body
+    dn = np.asarray(air["v"])[sl] - wind_ref[0]
+    de = np.asarray(air["u"])[sl] - wind_ref[1]
+    dd = -np.asarray(air["w"])[sl] - wind_ref[2]
+    x, y, z = ned_to_body(dn, de, dd, a["roll"][sl], a["pitch"][sl], a["heading"][sl])
+    return np.asarray(air["ua_x"])[sl] + x, np.asarray(air["ua_y"])[sl] + y, np.asarray(air["ua_z"])[sl] + z
+
+
+# --- step 5: flow angle offsets eps_b, eta_b ------------------------------------------------------
+
+def flow_angle_offsets(flight: Flight, inst, *, iterations: int = 4, turn_roll_deg: float = 10.0,
+                       tol_deg: float = 1e-4):
+    """eps_b from <w> = 0 on straight legs, eta_b from Cov(w, sin phi) = 0 in turns (Eqs. 7-10)."""
+    res = StepResult("flow_angle_offsets", "dlr",
+                     "Flow angle offsets eps_b, eta_b (Mallaun Sect. 2.2, Eqs. 7-10)")
+    res.before = {"alpha_offset_deg": inst.alpha_offset_deg, "beta_offset_deg": inst.beta_offset_deg}
+    straight = flight.mask("straight_level", "tower_flyby", "speed_change")
+    roll = np.asarray(flight.aligned["roll"])
+    turns = flight.mask("turn_left", "turn_right") & (np.abs(roll) > turn_roll_deg * DEG)
+    legs = flight.of("straight_level", "tower_flyby", "speed_change")
+    tlist = flight.of("turn_left", "turn_right")
+    if straight.sum() < flight.n(30.0):
+        return res.refuse("less than 30 s of straight flight for <w> = 0")
+    have_l = any(iv.label == "turn_left" for iv in tlist)
+    have_r = any(iv.label == "turn_right" for iv in tlist)
+    do_eta = turns.sum() >= flight.n(10.0) and have_l and have_r
+    if not do_eta:
+        res.notes.append("no turns to both sides (|roll| > 10 deg): eta_b kept, only eps_b fitted")
+    cur = inst
+    history = []
+    for it in range(iterations):
+        air = flight.run(cur)
+        good = valid(air)
+        w = np.asarray(air["w"])
+        dwe, dwh = dw_d_offsets(air, flight.aligned)
+        d_eta = 0.0
+        if do_eta:
+            m = turns & good
+            s = np.sin(roll[m])
+            cw = np.cov(w[m], s)[0, 1]
+            ch = np.cov(dwh[m], s)[0, 1]
+            d_eta = -cw / ch / DEG
+            cur = replace_inst(cur, beta_offset_deg=cur.beta_offset_deg + d_eta)
+            air = flight.run(cur)
+            good = valid(air)
+            w = np.asarray(air["w"])
+            dwe, dwh = dw_d_offsets(air, flight.aligned)
+        m = straight & good
+        d_eps = -float(np.mean(w[m])) / float(np.mean(dwe[m])) / DEG
+        cur = replace_inst(cur, alpha_offset_deg=cur.alpha_offset_deg + d_eps)
+        history.append((cur.alpha_offset_deg, cur.beta_offset_deg, d_eps, d_eta))
+        if abs(d_eps) < tol_deg and abs(d_eta) < tol_deg:
+            break
+    air = flight.run(cur)
+    good = valid(air)
+    w = np.asarray(air["w"])
+    dwe, dwh = dw_d_offsets(air, flight.aligned)
+    # sigma of eps_b: scatter of the per-leg estimates over the number of legs
+    eps_legs = []
+    for iv in legs:
+        a, b = index_range(flight.t, iv)
+        g = good[a:b]
+        if g.sum() > flight.n(5.0):
+            eps_legs.append(cur.alpha_offset_deg - np.mean(w[a:b][g]) / np.mean(dwe[a:b][g]) / DEG)
+    eps_legs = np.array(eps_legs)
+    sig_eps = float(np.std(eps_legs, ddof=1) / math.sqrt(eps_legs.size)) if eps_legs.size > 2 else float("nan")
+    sig_eta = float("nan")
+    eta_jack = []
+    if do_eta:
+        # jackknife over the turns
+        m_all = turns & good
+        s_all = np.sin(roll)
+        for iv in tlist:
+            a, b = index_range(flight.t, iv)
+            m = m_all.copy()
+            m[a:b] = False
+            if m.sum() < flight.n(5.0):
+                continue
+            lab = [x.label for x in tlist if x is not iv]
+            if "turn_left" not in lab or "turn_right" not in lab:
+                continue
+            cw = np.cov(w[m], s_all[m])[0, 1]
+            ch = np.cov(dwh[m], s_all[m])[0, 1]
+            eta_jack.append(cur.beta_offset_deg - cw / ch / DEG)
+        if len(eta_jack) >= 3:
+            ej = np.array(eta_jack)
+            sig_eta = float(math.sqrt((ej.size - 1) / ej.size * np.sum((ej - ej.mean()) ** 2)))
+    res.ok = True
+    res.applied = True
+    res.found = {"alpha_offset_deg": cur.alpha_offset_deg}
+    res.sigma = {"alpha_offset_deg": sig_eps}
+    if do_eta:
+        res.found["beta_offset_deg"] = cur.beta_offset_deg
+        res.sigma["beta_offset_deg"] = sig_eta
+    res.n_points = int((straight & good).sum() + (turns & good).sum())
+    res.n_samples = res.n_points
+    res.intervals = legs + tlist
+    res.notes.append(f"{len(history)} iterations; last changes d_eps {history[-1][2]:+.5f} deg, "
+                     f"d_eta {history[-1][3]:+.5f} deg; {len(legs)} straight legs, {len(tlist)} turns")
+    m = turns & good
+    step = max(1, int(m.sum() // 4000))
+    res.points = {"eps_legs": eps_legs, "eta_jackknife": np.array(eta_jack),
+                  "turn_sin_roll": np.sin(roll[m])[::step], "turn_w": w[m][::step],
+                  "history": np.array(history)}
+    return res, cur
+
+
+# --- the whole DLR sequence -----------------------------------------------------------------------
+
+def calibrate(flight: Flight, inst, progress=None):
+    """Run the DLR steps in order; returns (fitted installation, [StepResult, ...]).
+
+    A refused step leaves its parameters as they were; later steps go on with them.
+    """
+    say = progress or (lambda msg: None)
+    results = []
+    cur = inst
+    say("DLR 1/5: static source error")
+    r1 = static_source_error(flight, cur)
+    results.append(r1)
+    if r1.ok:
+        cur = replace_inst(cur, static_error_poly=tuple(r1.found["static_error_poly"]))
+    say("DLR 2/5: attack angle gain")
+    r2 = attack_gain(flight, cur)
+    results.append(r2)
+    if r2.ok:
+        cur = replace_inst(cur, alpha_gain=r2.found["alpha_gain"], alpha_offset_deg=r2.found["alpha_offset_deg"])
+    say("DLR 3/5: flow-angle dependence of the static pressure")
+    rb, ra, cur3 = pressure_flow_angle_terms(flight, cur)
+    results += [rb, ra]
+    if (rb.ok and rb.applied) or (ra.ok and ra.applied):
+        cur = cur3
+        # the q_c polynomial absorbed part of the angle terms at level flight: fit it again
+        r1b = static_source_error(flight, cur)
+        if r1b.ok:
+            r1b.name = "static_source_error"
+            r1b.notes.append("refitted after the flow-angle terms")
+            results[0] = r1b
+            cur = replace_inst(cur, static_error_poly=tuple(r1b.found["static_error_poly"]))
+    say("DLR 4/5: sideslip gain")
+    r4 = sideslip_gain(flight, cur)
+    results.append(r4)
+    if r4.ok:
+        cur = replace_inst(cur, beta_gain=r4.found["beta_gain"], beta_offset_deg=r4.found["beta_offset_deg"])
+    say("DLR 5/5: flow angle offsets")
+    r5, cur5 = flow_angle_offsets(flight, cur)
+    results.append(r5)
+    if r5.ok:
+        cur = cur5
+    return cur, results

@@ -1,0 +1,150 @@
+"""A calibration flight: aligned inputs, manoeuvres, references, and the estimator re-run cheaply.
+
+The estimator (``wind_node.physics.estimator``) is re-run for every trial installation; results are
+cached per installation (the dataclass is frozen and hashable). Only ``pressure_delay_s`` and
+``heading_offset_deg`` change the alignment, so a trial that changes them re-aligns.
+"""
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+
+from wind_node.physics import airdata, estimator
+from wind_node.physics.frames import body_to_ned, ned_to_body
+
+from . import manoeuvres
+from .common import CalibrationError, DEG, G0, Interval, interval_mask, sample_period
+
+
+@dataclass(frozen=True)
+class PressureReference:
+    """A ground pressure reference for the tower fly-by (Mallaun Sect. 4.1, Eq. 12).
+
+    p0: pressure at the reference (Pa); h0: its height (m, the datum of the INS altitude);
+    T0: air temperature there (K) or None to use the aircraft's static temperature only.
+    """
+
+    p0: float
+    h0: float
+    T0: float | None = None
+
+    def __post_init__(self):
+        if not (30000.0 < self.p0 < 110000.0):
+            raise CalibrationError(f"ground reference pressure {self.p0} Pa outside 300..1100 hPa")
+        if self.T0 is not None and not (180.0 < self.T0 < 340.0):
+            raise CalibrationError(f"ground reference temperature {self.T0} K outside 180..340 K")
+
+
+class Flight:
+    """Aligned recording + manoeuvres + an estimator cache."""
+
+    def __init__(self, aligned: dict, inst, intervals=None, reference: PressureReference | None = None,
+                 detection: manoeuvres.DetectionParams = manoeuvres.DetectionParams(), streams=None):
+        self.streams = streams
+        self.aligned = aligned
+        self.t = np.asarray(aligned["t"], dtype=float)
+        if self.t.size < 100:
+            raise CalibrationError(f"recording too short for a calibration: {self.t.size} probe samples")
+        self.dt = sample_period(self.t)
+        self.reference = reference
+        self.detection = detection
+        self._cache: OrderedDict = OrderedDict()
+        self._align_key = (inst.pressure_delay_s, inst.heading_offset_deg)
+        self.inst0 = inst
+        air = self.run(inst)
+        if not np.isfinite(air["tas"]).any():
+            raise CalibrationError("no valid air data in the recording (all samples flagged)")
+        if intervals is None:
+            intervals = manoeuvres.detect(aligned, air, ground_altitude=None if reference is None
+                                          else reference.h0, params=detection)
+            self.detected = True
+        else:
+            intervals = manoeuvres.annotate(list(intervals), aligned, air)
+            self.detected = False
+        self.intervals = intervals
+        self.pairs = manoeuvres.reverse_heading_pairs(intervals, detection)
+        self.sequences = manoeuvres.stabilised_sequences(self.t, intervals)
+
+    @classmethod
+    def from_streams(cls, streams, inst, **kw):
+        return cls(estimator.align(streams, inst), inst, streams=streams, **kw)
+
+    # -- estimator -----------------------------------------------------------------------------
+    def run(self, inst):
+        """The estimator's air columns for a trial installation (cached)."""
+        if inst in self._cache:
+            self._cache.move_to_end(inst)
+            return self._cache[inst]
+        key = (inst.pressure_delay_s, inst.heading_offset_deg)
+        if key != self._align_key:
+            if self.streams is None:
+                raise CalibrationError("changing the delay or heading offset needs the raw streams")
+            aligned = estimator.align(self.streams, inst)
+        else:
+            aligned = self.aligned
+        air = estimator.estimate_aligned(aligned, inst)
+        self._cache[inst] = air
+        if len(self._cache) > 6:
+            self._cache.popitem(last=False)
+        return air
+
+    # -- selections ----------------------------------------------------------------------------
+    def of(self, *labels):
+        return [iv for iv in self.intervals if iv.label in labels]
+
+    def mask(self, *labels):
+        return interval_mask(self.t, self.intervals, labels)
+
+    def n(self, seconds):
+        return max(int(round(seconds / self.dt)), 1)
+
+    # -- derived inputs ------------------------------------------------------------------------
+    def probe_height(self, inst):
+        """Height of the probe's pressure ports (m): INS altitude minus the rotated lever arm's down part."""
+        a = self.aligned
+        lx, ly, lz = (float(c) for c in inst.lever_arm)
+        z = np.zeros_like(self.t)
+        _, _, d = body_to_ned(z + lx, z + ly, z + lz, a["roll"], a["pitch"], a["heading"])
+        return np.asarray(a["alt"], dtype=float) - d
+
+    def virtual_temperature(self, air):
+        """Virtual temperature T_v (K) from the static temperature and humidity."""
+        T = np.asarray(air["T_s"], dtype=float)
+        e = np.clip(self.aligned["rh"], 0, 1.5) * airdata.saturation_vapour_pressure(T)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return T / (1.0 - e / np.asarray(air["p_s"]) * (1.0 - airdata.MW_OVER_MD))
+
+    def wind_ned(self, air):
+        return np.asarray(air["v"]), np.asarray(air["u"]), -np.asarray(air["w"])
+
+    def body_air_from_wind(self, air, wind_ref_ned, inst):
+        """Aircraft velocity relative to the air (FRD) that a reference wind implies (Mallaun Eq. 15).
+
+        ua = R^T (gs - wind) + omega x L, computed from the estimate by replacing its wind.
+        """
+        a = self.aligned
+        n, e, d = self.wind_ned(air)
+        dn, de, dd = n - wind_ref_ned[0], e - wind_ref_ned[1], d - wind_ref_ned[2]
+        x, y, z = ned_to_body(dn, de, dd, a["roll"], a["pitch"], a["heading"])
+        return air["ua_x"] + x, air["ua_y"] + y, air["ua_z"] + z
+
+
+def dw_d_offsets(air, aligned):
+    """(dw/d eps_b, dw/d eta_b), m/s per rad (Mallaun Eqs. A4, A5)."""
+    al, be = np.asarray(air["alpha"]), np.asarray(air["beta"])
+    tas = np.asarray(air["tas"])
+    ph, th = np.asarray(aligned["roll"]), np.asarray(aligned["pitch"])
+    sa, ca, sb, cb = np.sin(al), np.cos(al), np.sin(be), np.cos(be)
+    sp, cp, st, ct = np.sin(ph), np.cos(ph), np.sin(th), np.cos(th)
+    dwe = tas * (sa * cb * st + ca * cb * cp * ct)
+    dwh = tas * (ca * sb * st + cb * sp * ct - sa * sb * cp * ct)
+    return dwe, dwh
+
+
+def valid(air):
+    return (np.asarray(air["flags"]) & estimator.NAN_BITS) == 0
+
+
+__all__ = ["Flight", "PressureReference", "dw_d_offsets", "valid", "Interval", "DEG", "G0"]

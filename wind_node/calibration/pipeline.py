@@ -1,0 +1,156 @@
+"""The whole calibration of one recording: detect, fit (DLR, UND, Aventech), check, propagate errors.
+
+``calibrate_streams(streams, inst, ...)`` -> :class:`Outcome` with the fitted installation of the
+chosen method, every step's result, the quality checks before and after, and the uncertainty.
+No ROS, no files: the CLI (``cli.py``) reads the bag and writes the config and the report.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from wind_node.physics import estimator
+
+from . import aventech, checks, dlr, und, uncertainty
+from .common import CalibrationError, index_range
+from .flight import Flight, PressureReference
+
+METHODS = ("dlr", "und", "aventech")
+
+
+@dataclass
+class Outcome:
+    method: str
+    initial: object
+    fitted: object
+    flight: Flight
+    steps: dict = field(default_factory=dict)  # method -> [StepResult]
+    fitted_by: dict = field(default_factory=dict)  # method -> Installation
+    checks_before: list = field(default_factory=list)
+    checks_after: list = field(default_factory=list)
+    legs_before: dict = field(default_factory=dict)
+    legs_after: dict = field(default_factory=dict)
+    spectra: dict | None = None
+    uncertainty: dict | None = None
+    uncertainty_window: tuple | None = None
+    sigmas: object = None
+    timings: dict = field(default_factory=dict)
+
+    def summary_lines(self):
+        out = []
+        for m, steps in self.steps.items():
+            for s in steps:
+                out.append(f"[{m}] {s.summary()}")
+        for c in self.checks_after:
+            out.append(("PASS " if c.passed else "FAIL ") + c.detail)
+        return out
+
+
+def uncertainty_window(flight: Flight, max_s=120.0):
+    """The longest straight-and-level leg (at most max_s) for the white-noise propagation."""
+    legs = sorted(flight.of("straight_level", "tower_flyby"), key=lambda iv: -iv.duration)
+    if not legs:
+        return None
+    iv = legs[0]
+    a, b = index_range(flight.t, iv)
+    b = min(b, a + flight.n(max_s))
+    return a, b
+
+
+def calibrate_streams(streams, inst, *, method="dlr", intervals=None, reference=None,
+                      sigmas: uncertainty.InputSigmas | None = None, run_methods=METHODS,
+                      progress=None, do_checks=True, do_uncertainty=True):
+    """Calibrate a recording's streams starting from `inst`; returns an :class:`Outcome`."""
+    if method not in METHODS:
+        raise CalibrationError(f"method must be one of {', '.join(METHODS)}, not {method!r}")
+    say = progress or (lambda m: None)
+    tm = {}
+    t0 = time.perf_counter()
+    say("aligning the streams and detecting the manoeuvres")
+    flight = Flight.from_streams(streams, inst, intervals=intervals, reference=reference)
+    tm["detect"] = time.perf_counter() - t0
+    counts = {}
+    for iv in flight.intervals:
+        counts[iv.label] = counts.get(iv.label, 0) + 1
+    say("found " + (", ".join(f"{n} {k}" for k, n in sorted(counts.items())) or "no manoeuvres")
+        + f", {len(flight.pairs)} reverse-heading pairs")
+    out = Outcome(method=method, initial=inst, fitted=inst, flight=flight)
+    runners = {"dlr": dlr.calibrate, "und": und.calibrate, "aventech": aventech.calibrate}
+    for m in dict.fromkeys([method] + [x for x in run_methods if x != method]):
+        t1 = time.perf_counter()
+        try:
+            fit, steps = runners[m](flight, inst, progress=say)
+        except (ValueError, np.linalg.LinAlgError) as exc:  # a method that cannot run at all
+            from .common import StepResult
+            steps = [StepResult(m, m, f"{m.upper()} calibration").refuse(str(exc).splitlines()[0])]
+            fit = inst
+        out.steps[m] = steps
+        out.fitted_by[m] = fit
+        tm[m] = time.perf_counter() - t1
+    out.fitted = out.fitted_by[method]
+    if do_checks:
+        t1 = time.perf_counter()
+        say("quality checks")
+        out.checks_before, out.legs_before, _ = checks.run_all(flight, inst)
+        out.checks_after, out.legs_after, out.spectra = checks.run_all(flight, out.fitted)
+        tm["checks"] = time.perf_counter() - t1
+    out.sigmas = sigmas or sigmas_from_steps(out.steps.get("dlr", []))
+    if do_uncertainty:
+        win = uncertainty_window(flight)
+        if win is not None:
+            t1 = time.perf_counter()
+            say("white-noise error propagation")
+            a, b = win
+            aligned = flight.aligned if out.fitted.pressure_delay_s == inst.pressure_delay_s else \
+                estimator.align(streams, out.fitted)
+            sub = {k: (v[a:b] if isinstance(v, np.ndarray) and v.shape[:1] == flight.t.shape else v)
+                   for k, v in aligned.items()}
+            wn = uncertainty.white_noise_propagation(sub, out.fitted, out.sigmas)
+            air = estimator.estimate_aligned(sub, out.fitted)
+            an = uncertainty.analytic_sigmas(sub, air, out.fitted, out.sigmas)
+            out.uncertainty = {"white_noise": wn, "analytic": an, "t_start": float(flight.t[a]),
+                               "t_end": float(flight.t[b - 1]),
+                               "autocov_w": uncertainty.autocovariance(air["w"], 30)}
+            rng = np.random.default_rng(7)
+            pert = estimator.estimate_aligned(uncertainty.perturb(sub, air, out.fitted, out.sigmas,
+                                                                   uncertainty.SOURCES, rng), out.fitted)
+            out.uncertainty["autocov_w_noisy"] = uncertainty.autocovariance(pert["w"], 30)
+            out.uncertainty["series"] = {"t": sub["t"], "w": air["w"], "w_noisy": pert["w"]}
+            out.uncertainty_window = (float(flight.t[a]), float(flight.t[b - 1]))
+            tm["uncertainty"] = time.perf_counter() - t1
+    tm["total"] = time.perf_counter() - t0
+    out.timings = tm
+    return out
+
+
+def sigmas_from_steps(steps, base: uncertainty.InputSigmas | None = None):
+    """Input sigmas with the calibration terms of this flight where they are larger than Table 3's.
+
+    The in-flight calibration uncertainties (eps_b, eta_b, beta gain) come from the fit's own
+    sigma when it exceeds the default (Mallaun's flight-to-flight variability), so the published
+    uncertainty is never smaller than the paper's.
+    """
+    s = base or uncertainty.InputSigmas()
+    ch = {}
+    for st in steps:
+        if not st.ok:
+            continue
+        if st.name == "flow_angle_offsets":
+            v = st.sigma.get("alpha_offset_deg")
+            if v is not None and math.isfinite(v) and v > s.alpha_offset_deg:
+                ch["alpha_offset_deg"] = float(v)
+            v = st.sigma.get("beta_offset_deg")
+            if v is not None and math.isfinite(v) and v > s.beta_offset_deg:
+                ch["beta_offset_deg"] = float(v)
+        if st.name == "sideslip_gain":
+            v = st.sigma.get("beta_gain")
+            g = st.found.get("beta_gain", 1.0)
+            if v is not None and math.isfinite(v) and v / g > s.beta_rel:
+                ch["beta_rel"] = float(v / g)
+    return s.replace(**ch) if ch else s
+
+
+__all__ = ["calibrate_streams", "Outcome", "PressureReference", "METHODS", "uncertainty_window"]

@@ -1,0 +1,381 @@
+"""HTML calibration report with PNG figures (matplotlib, Agg backend).
+
+Figures follow the papers: the flight with its manoeuvres marked; static source error (Mallaun
+Fig. 4), upwash (Fig. 5), dps_beta (Fig. 6b), sidewash (Fig. 7), flow-angle offsets (Figs. 2, 8),
+the oscillation checks (Figs. 9-10), spectra (Fig. 11), the white-noise autocovariance (Fig. 12),
+and box plots per leg (Delene & Kruse Fig. 9). Tables: parameters before/after with sigma, every
+step's what-used/what-found/refusal, the checks, the leg statistics and the uncertainty budget.
+"""
+from __future__ import annotations
+
+import html
+import json
+import math
+import os
+
+import numpy as np
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from wind_node.physics.static_error import polyval  # noqa: E402
+
+from .common import _plain  # noqa: E402
+
+COLORS = {"straight_level": "#9ecae1", "tower_flyby": "#3182bd", "turn_left": "#fdae6b",
+          "turn_right": "#e6550d", "pitch_oscillation": "#a1d99b", "yaw_oscillation": "#31a354",
+          "sideslip_step": "#bcbddc", "speed_change": "#fdd0a2"}
+PARAMS = ("static_error_poly", "static_error_beta_poly", "static_error_alpha_poly", "alpha_gain",
+          "alpha_offset_deg", "beta_gain", "beta_offset_deg", "flow_angle_model", "aventech_coefficients")
+
+
+def _save(fig, d, name):
+    fig.tight_layout()
+    fig.savefig(os.path.join(d, name), dpi=90)
+    plt.close(fig)
+    return name
+
+
+def _tmin(flight, t):
+    return (np.asarray(t) - flight.t[0]) / 60.0
+
+
+def fig_overview(out, d):
+    fl = out.flight
+    air = fl.run(out.fitted)
+    a = fl.aligned
+    step = max(1, fl.t.size // 20000)
+    tm = _tmin(fl, fl.t)[::step]
+    fig, ax = plt.subplots(4, 1, figsize=(11, 8), sharex=True)
+    ax[0].plot(tm, np.asarray(a["alt"])[::step], "k", lw=0.8)
+    ax[0].set_ylabel("altitude (m)")
+    ax[1].plot(tm, np.asarray(air["tas"])[::step], "k", lw=0.8)
+    ax[1].set_ylabel("TAS (m/s)")
+    ax[2].plot(tm, np.degrees(np.asarray(a["roll"]))[::step], "k", lw=0.8, label="roll")
+    ax[2].plot(tm, np.degrees(np.asarray(a["pitch"]))[::step] * 3, "g", lw=0.8, label="pitch x3")
+    ax[2].set_ylabel("deg")
+    ax[2].legend(loc="upper right", fontsize=7)
+    ax[3].plot(tm, np.asarray(air["beta_i"])[::step], "k", lw=0.8)
+    ax[3].set_ylabel("beta_i (deg)")
+    seen = set()
+    for iv in fl.intervals:
+        for axx in ax:
+            axx.axvspan(_tmin(fl, iv.t_start), _tmin(fl, iv.t_end), color=COLORS.get(iv.label, "#ddd"),
+                        alpha=0.5, lw=0, label=None)
+        seen.add(iv.label)
+    handles = [plt.Rectangle((0, 0), 1, 1, color=COLORS[k]) for k in COLORS if k in seen]
+    ax[0].legend(handles, [k for k in COLORS if k in seen], ncol=4, fontsize=7, loc="upper right")
+    ax[-1].set_xlabel("time (min)")
+    ax[0].set_title("Calibration flight and detected manoeuvres")
+    return _save(fig, d, "overview.png")
+
+
+def _fit_fig(x, y, fitx, fity, resid, xl, yl, title, d, name, oneone=False, marks=None):
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    if marks is not None and np.any(marks):
+        ax[0].plot(x[~marks], y[~marks], "o", ms=4, color="#3182bd", label="test points")
+        ax[0].plot(x[marks], y[marks], "s", ms=4, color="#e6550d", label="reference/absolute")
+    else:
+        ax[0].plot(x, y, "o", ms=4, color="#3182bd", label="test points")
+    o = np.argsort(fitx)
+    ax[0].plot(np.asarray(fitx)[o], np.asarray(fity)[o], "k-", lw=1.5, label="fit")
+    if oneone:
+        lim = [min(np.min(x), np.min(y)), max(np.max(x), np.max(y))]
+        ax[0].plot(lim, lim, color="grey", lw=0.8, label="1:1")
+    ax[0].set_xlabel(xl)
+    ax[0].set_ylabel(yl)
+    ax[0].legend(fontsize=8)
+    ax[0].set_title(title)
+    ax[1].plot(x, resid, "o", ms=4, color="#31a354")
+    ax[1].axhline(0, color="k", lw=0.8)
+    s = float(np.std(resid)) if len(resid) > 1 else 0.0
+    for k in (-1, 1):
+        ax[1].axhline(k * s, color="grey", ls="--", lw=0.8)
+    ax[1].set_xlabel(xl)
+    ax[1].set_ylabel("residual")
+    ax[1].set_title(f"residuals (sigma {s:.3g})")
+    return _save(fig, d, name)
+
+
+def step_figures(out, d):
+    figs = {}
+    for s in out.steps.get("dlr", []):
+        p = s.points
+        if not s.ok or not p:
+            continue
+        if s.name == "static_source_error":
+            figs[s.name] = _fit_fig(p["q_c"], p["dps"], p["q_c"], p["fit"], p["residual"], "q_c (Pa)",
+                                    "dps = p_si - p_ref (Pa)", "Static source error (Mallaun Fig. 4)", d,
+                                    "static_error.png", marks=np.asarray(p["absolute"], bool))
+        elif s.name == "attack_gain":
+            g, e = s.found["alpha_gain"], s.found["alpha_offset_deg"]
+            figs[s.name] = _fit_fig(p["alpha_i"], p["alpha_ref"], p["alpha_i"], g * p["alpha_i"] + e,
+                                    p["residual"], "alpha_i (deg)", "alpha_ref = Theta (deg)",
+                                    "Upwash (Mallaun Fig. 5)", d, "alpha_gain.png", oneone=True)
+        elif s.name in ("static_pressure_sideslip", "static_pressure_attack"):
+            col = "beta_i" if "sideslip" in s.name else "alpha_i"
+            figs[s.name] = _fit_fig(p["x"], p["dps"], p["x"], p["fit"], p["residual"], f"{col} (deg)",
+                                    "p_si - p_ref - dps(q_c) (Pa)",
+                                    f"Static pressure vs {col} (Mallaun Fig. 6b)", d, f"{s.name}.png",
+                                    marks=np.asarray(p["is_level"], bool))
+        elif s.name == "sideslip_gain":
+            g, e = s.found["beta_gain"], s.found["beta_offset_deg"]
+            figs[s.name] = _fit_fig(p["beta_i"], p["beta_ref"], p["beta_i"], g * p["beta_i"] + e,
+                                    p["residual"], "beta_i (deg)", "beta_ref, Eq. 17 (deg)",
+                                    "Sidewash (Mallaun Fig. 7)", d, "beta_gain.png", oneone=True,
+                                    marks=np.asarray(p["is_level"], bool))
+        elif s.name == "flow_angle_offsets":
+            fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+            if len(p["turn_w"]):
+                ax[0].plot(p["turn_sin_roll"], p["turn_w"], ".", ms=1, color="#e6550d")
+                ax[0].set_xlabel("sin(roll) in turns")
+                ax[0].set_ylabel("w (m/s)")
+                ax[0].set_title("Cov(w, sin roll) = 0 after eta_b (Eq. 9)")
+            el = p["eps_legs"]
+            ax[1].plot(np.arange(len(el)), el, "o", color="#3182bd")
+            ax[1].axhline(s.found["alpha_offset_deg"], color="k")
+            ax[1].set_xlabel("straight leg")
+            ax[1].set_ylabel("eps_b from the leg alone (deg)")
+            ax[1].set_title("<w> = 0 per leg (Eq. 8)")
+            figs[s.name] = _save(fig, d, "offsets.png")
+    return figs
+
+
+def fig_oscillations(out, d, checks, name="oscillations.png", title="after calibration"):
+    osc = [c for c in checks if c.name.endswith("_oscillation")][:4]
+    if not osc:
+        return None
+    fig, ax = plt.subplots(len(osc), 1, figsize=(11, 2.6 * len(osc)), squeeze=False)
+    for k, c in enumerate(osc):
+        s = c.series
+        t = s["t"] - s["t"][0]
+        a = ax[k, 0]
+        a.plot(t, s["induced"], color="grey", lw=1, label="induced (TAS sin beta / aircraft v_z)")
+        for cname in [x for x in s if x not in ("t", "induced")]:
+            a.plot(t, s[cname], lw=1, label=cname)
+        amp = c.values["induced_amplitude"]
+        a.axhline(0.1 * amp, color="r", ls=":", lw=1)
+        a.axhline(-0.1 * amp, color="r", ls=":", lw=1, label="10 % of the induced amplitude")
+        a.set_ylabel("m/s")
+        a.set_title(("PASS: " if c.passed else "FAIL: ") + c.detail, fontsize=8)
+        a.legend(fontsize=7, loc="upper right")
+    ax[-1, 0].set_xlabel("s")
+    fig.suptitle(f"Harmonic oscillation checks, {title} (Mallaun Figs. 9-10)", fontsize=10)
+    return _save(fig, d, name)
+
+
+def fig_spectra(out, d):
+    sp = out.spectra
+    if not sp:
+        return None
+    fig, ax = plt.subplots(figsize=(7, 5))
+    f = sp["f"]
+    m = f > 0
+    for name, shift, col in (("w", 10.0, "#e6550d"), ("v_f", 1.0, "#31a354"), ("u_f", 0.1, "#3182bd")):
+        ax.loglog(f[m], sp[name][m] * shift, color=col, lw=0.8,
+                  label=f"{name} (x{shift:g}), slope {sp[name + '_slope']:.2f}")
+    ref = sp["v_f"][m]
+    i = np.searchsorted(f[m], 1.0)
+    if 0 < i < ref.size:
+        ax.loglog(f[m], ref[i] * f[m] ** (-5 / 3), "k--", lw=1, label="-5/3")
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("PSD (m^2/s^2/Hz)")
+    ax.set_title("Wind spectra, straight legs, flight axes (Mallaun Fig. 11)")
+    ax.legend(fontsize=8)
+    return _save(fig, d, "spectra.png")
+
+
+def fig_autocov(out, d):
+    u = out.uncertainty
+    if not u:
+        return None
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    s = u["series"]
+    t = s["t"] - s["t"][0]
+    ax[0].plot(t, s["w_noisy"], color="k", lw=0.4, label="with added white noise")
+    ax[0].plot(t, s["w"], color="r", lw=0.6, label="original")
+    ax[0].set_xlabel("s")
+    ax[0].set_ylabel("w (m/s)")
+    ax[0].legend(fontsize=8)
+    lags = np.arange(u["autocov_w"].size)
+    ax[1].plot(lags, u["autocov_w_noisy"], "k.-", label="with noise")
+    ax[1].plot(lags, u["autocov_w"], "r.-", label="original")
+    ax[1].set_xlabel("lag (samples)")
+    ax[1].set_ylabel("autocovariance of w (m^2/s^2)")
+    ax[1].set_title("white-noise peak at lag 0 (Mallaun Fig. 12, Eq. 18)")
+    ax[1].legend(fontsize=8)
+    return _save(fig, d, "autocovariance.png")
+
+
+def fig_boxes(out, d):
+    legs = out.legs_after.get("legs", [])
+    if not legs:
+        return None
+    fig, ax = plt.subplots(3, 1, figsize=(11, 8), sharex=True)
+    for k, c in enumerate("uvw"):
+        stats = []
+        for r in legs:
+            s = r[c]
+            stats.append({"med": s["median"], "q1": s["p25"], "q3": s["p75"], "whislo": s["p5"],
+                          "whishi": s["p95"], "mean": s["mean"], "label": r["label"][:6]})
+        ax[k].bxp(stats, showmeans=True, showfliers=False)
+        ax[k].set_ylabel(f"{c} (m/s)")
+    ax[-1].tick_params(axis="x", rotation=90, labelsize=6)
+    ax[0].set_title("1-Hz wind per leg: 5/25/50/75/95 % and mean (Delene & Kruse Fig. 9)")
+    return _save(fig, d, "legs_box.png")
+
+
+def _fmt(v):
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    if isinstance(v, float):
+        if v == 0.0:
+            return "0"
+        return f"{v:.5g}"
+    return html.escape(str(v))
+
+
+def _param_table(out):
+    rows = []
+    sig = {}
+    for s in out.steps.get(out.method, []):
+        for k, v in s.sigma.items():
+            sig.setdefault(k, v)
+    for p in PARAMS:
+        b, a = getattr(out.initial, p), getattr(out.fitted, p)
+        ch = " class='changed'" if b != a else ""
+        rows.append(f"<tr{ch}><td>{p}</td><td>{_fmt(b)}</td><td>{_fmt(a)}</td><td>{_fmt(sig.get(p, ''))}</td></tr>")
+    return ("<table><tr><th>parameter</th><th>before</th><th>after</th><th>sigma</th></tr>"
+            + "".join(rows) + "</table>")
+
+
+def _steps_table(steps):
+    rows = []
+    for s in steps:
+        used = f"{len(s.intervals)} intervals, {s.n_points} points"
+        if s.ok:
+            found = "<br>".join(f"{html.escape(k)} = {_fmt(v)}" for k, v in s.found.items())
+            sg = "<br>".join(f"{html.escape(k)} = {_fmt(v)}" for k, v in s.sigma.items())
+            state = "applied" if s.applied else "not applied"
+        else:
+            found, sg, state = "", "", "<b>refused</b>: " + html.escape(s.reason)
+        notes = "<br>".join(html.escape(n) for n in s.notes)
+        rows.append(f"<tr><td>{html.escape(s.title)}</td><td>{used}</td><td>{found}</td><td>{sg}</td>"
+                    f"<td>{state}<br><small>{notes}</small></td></tr>")
+    return ("<table><tr><th>step</th><th>used</th><th>found</th><th>sigma</th><th>result</th></tr>"
+            + "".join(rows) + "</table>")
+
+
+def _checks_table(before, after):
+    rows = []
+    for c in after:
+        b = next((x for x in before if x.name == c.name and x.detail.split(":")[0] == c.detail.split(":")[0]), None)
+        bs = ("PASS" if b.passed else "FAIL") if b else ""
+        cls = "pass" if c.passed else "fail"
+        rows.append(f"<tr><td>{html.escape(c.name)}</td><td>{bs}</td><td class='{cls}'>"
+                    f"{'PASS' if c.passed else 'FAIL'}</td><td>{html.escape(c.detail)}</td></tr>")
+    return ("<table><tr><th>check</th><th>before</th><th>after</th><th>detail (after)</th></tr>"
+            + "".join(rows) + "</table>")
+
+
+def _legs_table(legs):
+    summ = legs.get("summary", {})
+    rows = []
+    for cat, comps in summ.items():
+        for c, s in comps.items():
+            rows.append(f"<tr><td>{cat}</td><td>{c}</td><td>{s['n_legs']}</td><td>{s['mean_of_means']:+.3f} "
+                        f"&plusmn; {s['std_of_means']:.3f}</td><td>{s['mean_std']:.3f} &plusmn; {s['std_std']:.3f}</td></tr>")
+    diff = legs.get("std_difference", {})
+    d = ", ".join(f"{k}: {v:+.3f} m/s" for k, v in diff.items())
+    return ("<table><tr><th>legs</th><th>comp.</th><th>n</th><th>average of leg means (m/s)</th>"
+            "<th>average of leg STDEV (m/s)</th></tr>" + "".join(rows) + "</table>"
+            + f"<p>STDEV difference manoeuvre - level (D&amp;K Tables 3-4): {d or 'n/a'}</p>")
+
+
+def _unc_table(out):
+    u = out.uncertainty
+    if not u:
+        return "<p>No straight leg for the error propagation.</p>"
+    wn, an = u["white_noise"], u["analytic"]
+    keys = ("u_f", "v_f", "w", "u", "v")
+    head = "".join(f"<th>{k} white noise</th><th>{k} analytic</th>" for k in keys[:3])
+    rows = []
+    for s in list(wn["per_input"].keys()):
+        cells = "".join(f"<td>{wn['per_input'][s][k]:.4f}</td><td>{an['per_input'][s][k]:.4f}</td>" for k in keys[:3])
+        rows.append(f"<tr><td>{s}</td>{cells}</tr>")
+    cells = "".join(f"<td><b>{wn['combined'][k]:.3f}</b></td><td><b>{an['combined'][k]:.3f}</b></td>" for k in keys[:3])
+    rows.append(f"<tr><td><b>combined</b></td>{cells}</tr>")
+    extra = ", ".join(f"{k} {wn['combined'][k]:.3f}" for k in ("tas", "alpha", "beta"))
+    return (f"<p>Leg {u['t_start'] - out.flight.t[0]:.0f}-{u['t_end'] - out.flight.t[0]:.0f} s. "
+            f"Sigma (m/s) of the along-wind u_f, cross-wind v_f and vertical wind w; white noise "
+            f"(Mallaun Sect. 6, Eq. 18) and first-order analytic. Also: {extra} (m/s, deg, deg). "
+            f"Mallaun Table 5: 0.3, 0.3, 0.25 m/s.</p><table><tr><th>input</th>{head}</tr>"
+            + "".join(rows) + "</table><p>Input sigmas: "
+            + html.escape(json.dumps(out.sigmas.to_dict())) + "</p>")
+
+
+def write_report(out, directory, config_path=None):
+    """Write index.html, the PNG figures and report.json into `directory`; returns the html path."""
+    os.makedirs(directory, exist_ok=True)
+    figs = {"overview": fig_overview(out, directory)}
+    figs.update(step_figures(out, directory))
+    figs["osc_before"] = fig_oscillations(out, directory, out.checks_before, "oscillations_before.png",
+                                          "before calibration")
+    figs["osc_after"] = fig_oscillations(out, directory, out.checks_after)
+    figs["spectra"] = fig_spectra(out, directory)
+    figs["autocov"] = fig_autocov(out, directory)
+    figs["boxes"] = fig_boxes(out, directory)
+
+    def img(k):
+        return f"<img src='{figs[k]}'>" if figs.get(k) else ""
+    parts = ["<!DOCTYPE html><html><head><meta charset='utf-8'><title>windcomp calibration</title><style>"
+             "body{font-family:sans-serif;margin:2em;max-width:1200px}table{border-collapse:collapse;margin:1em 0}"
+             "td,th{border:1px solid #ccc;padding:3px 6px;font-size:13px;vertical-align:top}"
+             ".changed td{background:#fff6d5}.pass{color:#080}.fail{color:#c00;font-weight:bold}"
+             "img{max-width:100%;display:block;margin:0.5em 0}</style></head><body>",
+             f"<h1>In-flight calibration ({out.method.upper()})</h1>",
+             f"<p>Fitted installation: {html.escape(str(config_path or ''))}. Recording of "
+             f"{(out.flight.t[-1] - out.flight.t[0]) / 60:.1f} min, {out.flight.t.size} probe samples; "
+             f"{len(out.flight.intervals)} manoeuvre intervals ({'detected' if out.flight.detected else 'given'}), "
+             f"{len(out.flight.pairs)} reverse-heading pairs. Computed in {out.timings.get('total', 0):.1f} s.</p>",
+             "<h2>Parameters before and after</h2>", _param_table(out),
+             "<h2>The flight</h2>", img("overview"),
+             "<h2>DLR steps (Mallaun et al. 2015)</h2>", _steps_table(out.steps.get("dlr", []))]
+    for k in ("static_source_error", "attack_gain", "static_pressure_sideslip", "static_pressure_attack",
+              "sideslip_gain", "flow_angle_offsets"):
+        parts.append(img(k))
+    for m, title in (("und", "UND/ADPAA steps (Delene & Kruse Sect. 3)"),
+                     ("aventech", "Aventech form (Delene & Kruse Eqs. 1-3)")):
+        if m in out.steps:
+            parts += [f"<h2>{title}</h2>", _steps_table(out.steps[m])]
+    parts += ["<h2>Quality checks</h2>", _checks_table(out.checks_before, out.checks_after),
+              img("osc_after"), img("osc_before"), img("spectra"),
+              "<h2>Wind per leg</h2>", _legs_table(out.legs_after), img("boxes"),
+              "<h2>Uncertainty</h2>", _unc_table(out), img("autocov"), "</body></html>"]
+    path = os.path.join(directory, "index.html")
+    with open(path, "w", encoding="utf-8") as f:
+        f.write("\n".join(parts))
+    with open(os.path.join(directory, "report.json"), "w", encoding="utf-8") as f:
+        json.dump(report_dict(out), f, indent=1)
+    return path
+
+
+def report_dict(out):
+    """The report's numbers as plain JSON-able data."""
+    u = out.uncertainty
+    return _plain({
+        "method": out.method,
+        "before": out.initial.to_dict(), "after": out.fitted.to_dict(),
+        "steps": {m: [s.to_dict() for s in steps] for m, steps in out.steps.items()},
+        "fitted_by": {m: i.to_dict() for m, i in out.fitted_by.items()},
+        "intervals": [iv.to_dict() for iv in out.flight.intervals],
+        "checks_before": [c.to_dict() for c in out.checks_before],
+        "checks_after": [c.to_dict() for c in out.checks_after],
+        "leg_summary": out.legs_after.get("summary", {}),
+        "uncertainty": None if not u else {"white_noise": u["white_noise"], "analytic": u["analytic"],
+                                           "t_start": u["t_start"], "t_end": u["t_end"]},
+        "sigmas": out.sigmas.to_dict() if out.sigmas else None,
+        "timings_s": out.timings,
+    })

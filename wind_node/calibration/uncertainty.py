@@ -1,0 +1,414 @@
+"""Uncertainty of the wind: white-noise propagation (Mallaun Sect. 6) and first-order analytics.
+
+White-noise propagation (Giez et al. 2005; Mallaun Sect. 6.1): white noise with each input's sigma
+is added to the input time series (own seed per input; the static source error with one seed and
+opposite signs on p_s and q_c), the estimator is run again, and the white-noise part of each
+output is read off its autocovariance, sigma = sqrt(Psi(0) - Psi(dtau)) (Eq. 18), less the white
+noise the unperturbed output already had. In-flight calibration errors (eps_b, eta_b, relative
+alpha error, beta gain) depend on derived quantities, so they are injected in the flow-angle step
+(Sect. 6.2): as the differential-pressure change that moves alpha/beta by the drawn error.
+
+The analytic propagation differentiates the same chain by hand - TAS (Eq. 2 with the recovery
+correction), the flow angles (Eqs. 5, 13), the air velocity (Eq. 3) and the wind equation (Eq. 1)
+with the rotation derivatives as cross products - and sums sigma_k^2 J_k J_k^T. It gives the
+per-sample covariance of the wind (ENU) and of the air velocity (body FLU) for the outputs.
+
+Units: Pa, K, rad (attitude sigmas are given in degrees), m/s.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from wind_node.physics import airdata, estimator, flow_angles
+from wind_node.physics.frames import body_to_ned
+from wind_node.physics.static_error import polyder_val
+
+DEG = math.pi / 180.0
+
+
+@dataclass(frozen=True)
+class InputSigmas:
+    """1-sigma uncertainty of each input (defaults: Mallaun Table 3 and Sect. 4).
+
+    p_s and q_c of Table 3 (25 and 15 Pa) include the 10 Pa static-source calibration error
+    (Sect. 4.1), which acts with opposite signs on both; the independent parts are the remainder.
+    The flow-angle calibration errors are Sect. 4.2-4.3: eps_b 0.1 deg, eta_b 0.2 deg, beta gain 1 %,
+    and the alpha calibration's relative error (0.2 deg cross-validation at the Caravan's ~4 deg).
+    """
+
+    p_s: float = 25.0  # Pa, static pressure, total
+    q_c: float = 15.0  # Pa, dynamic pressure, total
+    static_source: float = 10.0  # Pa, correlated part (p_s - d, q_c + d)
+    dp_alpha: float = 10.0  # Pa
+    dp_beta: float = 10.0  # Pa
+    T_total: float = 0.15  # K
+    rh: float = 0.03  # 0..1
+    roll_deg: float = 0.004
+    pitch_deg: float = 0.004
+    heading_deg: float = 0.01
+    v_ne: float = 0.005  # m/s, each horizontal component
+    v_d: float = 0.005  # m/s
+    alt: float = 0.05  # m
+    alpha_offset_deg: float = 0.1  # eps_b
+    beta_offset_deg: float = 0.2  # eta_b
+    alpha_rel: float = 0.05  # relative error of alpha
+    beta_rel: float = 0.01  # relative error of beta (gain)
+
+    @property
+    def p_si_independent(self):
+        return math.sqrt(max(self.p_s ** 2 - self.static_source ** 2, 0.0))
+
+    @property
+    def q_ci_independent(self):
+        return math.sqrt(max(self.q_c ** 2 - self.static_source ** 2, 0.0))
+
+    def replace(self, **kw):
+        return dataclasses.replace(self, **kw)
+
+    def to_dict(self):
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d):
+        known = {f.name for f in dataclasses.fields(cls)}
+        bad = [k for k in d if k not in known]
+        if bad:
+            raise ValueError(f"unknown uncertainty parameter {bad[0]!r}")
+        return cls(**{k: float(v) for k, v in d.items()})
+
+
+# Sources of the white-noise propagation: name -> function(sigmas) giving the noise description.
+SOURCES = ("p_si", "q_ci", "static_source", "dp_alpha", "dp_beta", "T_total", "rh", "roll", "pitch",
+           "heading", "v_n", "v_e", "v_d", "alpha_offset", "alpha_rel", "beta_offset", "beta_rel")
+
+OUTPUTS = ("u", "v", "w", "u_f", "v_f", "tas", "alpha", "beta")
+
+
+def _sigma_of(sig: InputSigmas, name):
+    return {"p_si": sig.p_si_independent, "q_ci": sig.q_ci_independent, "static_source": sig.static_source,
+            "dp_alpha": sig.dp_alpha, "dp_beta": sig.dp_beta, "T_total": sig.T_total, "rh": sig.rh,
+            "roll": sig.roll_deg * DEG, "pitch": sig.pitch_deg * DEG, "heading": sig.heading_deg * DEG,
+            "v_n": sig.v_ne, "v_e": sig.v_ne, "v_d": sig.v_d, "alpha_offset": sig.alpha_offset_deg,
+            "alpha_rel": sig.alpha_rel, "beta_offset": sig.beta_offset_deg, "beta_rel": sig.beta_rel}[name]
+
+
+def white_noise_sigma(x, lag: int = 2):
+    """White-noise amplitude of a series from its autocovariance: sqrt(Psi(0) - Psi(lag)) (Eq. 18)."""
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size <= lag + 2:
+        return float("nan")
+    x = x - x.mean()
+    n = x.size
+    psi0 = float(np.dot(x, x)) / n
+    psil = float(np.dot(x[:-lag], x[lag:])) / (n - lag)
+    return math.sqrt(max(psi0 - psil, 0.0))
+
+
+def autocovariance(x, max_lag: int):
+    """Autocovariance Psi(tau) for tau = 0..max_lag samples (for Fig. 12)."""
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    x = x - x.mean()
+    n = x.size
+    return np.array([np.dot(x[: n - k], x[k:]) / (n - k) for k in range(max_lag + 1)])
+
+
+def _flight_frame(air, aligned):
+    """Along- and cross-track wind (m/s) in the mean flight direction of the window."""
+    h = np.asarray(aligned["heading"])
+    hm = float(np.angle(np.nanmean(np.exp(1j * h))))
+    s, c = math.sin(hm), math.cos(hm)
+    u, v = np.asarray(air["u"]), np.asarray(air["v"])
+    return u * s + v * c, u * c - v * s
+
+
+def _outputs(air, aligned):
+    uf, vf = _flight_frame(air, aligned)
+    return {"u": air["u"], "v": air["v"], "w": air["w"], "u_f": uf, "v_f": vf, "tas": air["tas"],
+            "alpha": np.asarray(air["alpha"]) / DEG, "beta": np.asarray(air["beta"]) / DEG}
+
+
+def _angle_jacobian(aligned, air, inst):
+    """d(alpha_i, beta_i)/d(dp_alpha, dp_beta) in deg/Pa (2x2 per sample) of the flow-angle model."""
+    q = np.asarray(aligned["q_ci"])
+    ma = np.asarray(air["mach"])
+    da, db = np.asarray(aligned["dp_alpha"]), np.asarray(aligned["dp_beta"])
+    h = 1.0
+    a0, b0 = flow_angles.indicated_angles(da, db, q, ma, inst)
+    a1, b1 = flow_angles.indicated_angles(da + h, db, q, ma, inst)
+    a2, b2 = flow_angles.indicated_angles(da, db + h, q, ma, inst)
+    return (a1 - a0) / h, (a2 - a0) / h, (b1 - b0) / h, (b2 - b0) / h
+
+
+def perturb(aligned, air, inst, sig: InputSigmas, sources, rng):
+    """A copy of the aligned inputs with white noise of the given sources added (Sect. 6.1 ii)."""
+    a = dict(aligned)
+    n = len(aligned["t"])
+
+    def noise(name):
+        return rng.standard_normal(n) * _sigma_of(sig, name)
+
+    direct = {"p_si": "p_si", "q_ci": "q_ci", "dp_alpha": "dp_alpha", "dp_beta": "dp_beta",
+              "T_total": "T_total", "rh": "rh", "roll": "roll", "pitch": "pitch", "heading": "heading",
+              "v_n": "v_n", "v_e": "v_e", "v_d": "v_d"}
+    for s in sources:
+        if s in direct:
+            a[direct[s]] = np.asarray(a[direct[s]], dtype=float) + noise(s)
+    if "static_source" in sources:
+        d = noise("static_source")  # one seed, opposite signs: p_s - d, q_c + d
+        a["p_si"] = np.asarray(a["p_si"], dtype=float) - d
+        a["q_ci"] = np.asarray(a["q_ci"], dtype=float) + d
+    cal = [s for s in sources if s in ("alpha_offset", "alpha_rel", "beta_offset", "beta_rel")]
+    if cal:
+        d_alpha = np.zeros(n)
+        d_beta = np.zeros(n)
+        if "alpha_offset" in cal:
+            d_alpha += noise("alpha_offset")
+        if "alpha_rel" in cal:
+            d_alpha += noise("alpha_rel") * np.asarray(air["alpha"]) / DEG
+        if "beta_offset" in cal:
+            d_beta += noise("beta_offset")
+        if "beta_rel" in cal:
+            d_beta += noise("beta_rel") * np.asarray(air["beta"]) / DEG
+        # in the flow-angle step: the dp change that moves the corrected angles by the drawn error
+        j11, j12, j21, j22 = _angle_jacobian(aligned, air, inst)
+        ra, rb = d_alpha / inst.alpha_gain, d_beta / inst.beta_gain
+        det = j11 * j22 - j12 * j21
+        with np.errstate(invalid="ignore", divide="ignore"):
+            a["dp_alpha"] = np.asarray(a["dp_alpha"], dtype=float) + (j22 * ra - j12 * rb) / det
+            a["dp_beta"] = np.asarray(a["dp_beta"], dtype=float) + (-j21 * ra + j11 * rb) / det
+    return a
+
+
+def white_noise_propagation(aligned, inst, sigmas: InputSigmas = InputSigmas(), *, sources=SOURCES,
+                            per_input=True, seed=2015, lag=2):
+    """Propagate the input sigmas through the estimator (Mallaun Sect. 6.1).
+
+    aligned: estimator-aligned inputs of one stabilised stretch (a straight leg of a few minutes).
+    Returns {"combined": {output: sigma}, "per_input": {source: {output: sigma}},
+    "natural": {output: white-noise sigma already in the unperturbed output}}.
+    """
+    base = estimator.estimate_aligned(aligned, inst)
+    good = (np.asarray(base["flags"]) & estimator.NAN_BITS) == 0
+    if good.sum() < 200:
+        raise ValueError("white-noise propagation needs a stretch of >= 200 valid samples")
+    b_out = _outputs(base, aligned)
+    natural = {k: white_noise_sigma(np.where(good, v, np.nan), lag) for k, v in b_out.items()}
+
+    def run(srcs, seed_k):
+        rng = np.random.default_rng(seed_k)
+        pa = perturb(aligned, base, inst, sigmas, srcs, rng)
+        out = _outputs(estimator.estimate_aligned(pa, inst), aligned)
+        res = {}
+        for k, v in out.items():
+            tot = white_noise_sigma(np.where(good, v, np.nan), lag)
+            res[k] = math.sqrt(max(tot ** 2 - natural[k] ** 2, 0.0))
+        return res
+
+    result = {"combined": run(tuple(sources), seed), "natural": natural, "per_input": {}}
+    if per_input:
+        for k, s in enumerate(sources):
+            result["per_input"][s] = run((s,), seed + 1 + k)
+    return result
+
+
+# --- analytic first-order propagation ------------------------------------------------------------
+
+def _tas_partials(q_c, p_s, T_total, rh, inst):
+    """TAS and dTAS/dq_c, dTAS/dp_s, dTAS/dT_total, dTAS/drh (analytic in q, p, T; numeric in rh)."""
+    ma = airdata.mach(q_c, p_s)
+    T_s = airdata.static_temperature(T_total, ma, airdata.KAPPA_DRY, inst.temperature_recovery)
+    if inst.moist_air:
+        R, kappa = airdata.moist_gas(rh, T_s, p_s)
+    else:
+        R, kappa = np.full_like(q_c, airdata.R_DRY), np.full_like(q_c, airdata.KAPPA_DRY)
+    m = (kappa - 1.0) / kappa
+    r = inst.temperature_recovery
+    ratio = 1.0 + q_c / p_s
+    X = ratio ** m - 1.0
+    c = 2.0 * kappa / (kappa - 1.0) * R
+    tas2 = c * T_total * X / (1.0 + r * X)  # T_s = T_t / (1 + r X): Eq. 2 with the recovery
+    tas = np.sqrt(tas2)
+    dlnt_dX = 0.5 / (X * (1.0 + r * X))
+    dX_dq = m * ratio ** (m - 1.0) / p_s
+    dX_dp = -m * ratio ** (m - 1.0) * q_c / p_s ** 2
+    d_q = tas * dlnt_dX * dX_dq
+    d_p = tas * dlnt_dX * dX_dp
+    d_T = 0.5 * tas / T_total
+    if inst.moist_air:
+        h = 0.01
+        R2, k2 = airdata.moist_gas(rh + h, T_s, p_s)
+        m2 = (k2 - 1.0) / k2
+        X2 = ratio ** m2 - 1.0
+        tas_2 = np.sqrt(2.0 * k2 / (k2 - 1.0) * R2 * T_total * X2 / (1.0 + r * X2))
+        d_rh = (tas_2 - tas) / h
+    else:
+        d_rh = np.zeros_like(tas)
+    return tas, d_q, d_p, d_T, d_rh
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def analytic_jacobians(aligned, air, inst):
+    """Per-sample Jacobians of the wind (NED) and body air velocity (FRD) with respect to each source.
+
+    Returns {source: (dW_ned (3 arrays), dUa_frd (3 arrays))} per unit of the source (Pa, K, rad,
+    m/s; angle-calibration sources per degree of alpha/beta error or per unit relative error).
+    """
+    a = aligned
+    q_ci = np.asarray(a["q_ci"], dtype=float)
+    dps = np.asarray(air["dps"])
+    q_c = np.asarray(air["q_c"])
+    p_s = np.asarray(air["p_s"])
+    alpha, beta = np.asarray(air["alpha"]), np.asarray(air["beta"])
+    roll, pitch, hdg = (np.asarray(a[k], dtype=float) for k in ("roll", "pitch", "heading"))
+    # static-source slope: q_c = q_pitot + P(q_c)  ->  dq_c/dq_ci = 1/(1 - P')
+    sl = polyder_val(tuple(inst.static_error_poly), q_c)
+    dqc_dqci = 1.0 / (1.0 - sl)
+    dps_dqci = sl * dqc_dqci
+    tas, t_q, t_p, t_T, t_rh = _tas_partials(q_c, p_s, np.asarray(a["T_total"], dtype=float),
+                                             np.asarray(a["rh"], dtype=float), inst)
+    # TAS w.r.t. the raw pressures: q_ci moves q_c by dqc_dqci and p_s by -dps_dqci; p_si moves p_s
+    tas_qci = t_q * dqc_dqci - t_p * dps_dqci
+    tas_psi = t_p
+    # flow angles (rad) w.r.t. dp and q_ci through the indicated angles (deg)
+    j11, j12, j21, j22 = _angle_jacobian(a, air, inst)
+    ga, gb = inst.alpha_gain * DEG, inst.beta_gain * DEG
+    ai, bi = np.asarray(air["alpha_i"]), np.asarray(air["beta_i"])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # indicated angles scale with 1/q_ci at fixed dp (all three models are linear in dp/q_ci)
+        ai0, bi0 = flow_angles.indicated_angles(np.zeros_like(q_ci), np.zeros_like(q_ci), q_ci,
+                                                np.asarray(air["mach"]), inst)
+        dai_dq = -(ai - ai0) / q_ci
+        dbi_dq = -(bi - bi0) / q_ci
+    # body air velocity derivatives (Eq. 3)
+    ta, tb = np.tan(alpha), np.tan(beta)
+    D = np.sqrt(1.0 + ta * ta + tb * tb)
+    sa2, sb2 = 1.0 + ta * ta, 1.0 + tb * tb
+    e = (1.0 / D, tb / D, ta / D)  # ua / TAS
+    de_da = (-ta * sa2 / D ** 3, -tb * ta * sa2 / D ** 3, sa2 / D - ta * ta * sa2 / D ** 3)
+    de_db = (-tb * sb2 / D ** 3, sb2 / D - tb * tb * sb2 / D ** 3, -ta * tb * sb2 / D ** 3)
+
+    def ua_d(d_tas, d_al, d_be):
+        return tuple(d_tas * e[i] + tas * (d_al * de_da[i] + d_be * de_db[i]) for i in range(3))
+
+    def rot(v):
+        return body_to_ned(v[0], v[1], v[2], roll, pitch, hdg)
+
+    def wind_from_ua(dua):
+        n, e_, d = rot(dua)
+        return (-n, -e_, -d)
+
+    z = np.zeros_like(tas)
+    J = {}
+    dal_dp_a, dbe_dp_a = ga * j11, gb * j21
+    dal_dp_b, dbe_dp_b = ga * j12, gb * j22
+    dal_dq, dbe_dq = ga * dai_dq, gb * dbi_dq
+    for name, (dt, dal, dbe) in {
+            "p_si": (tas_psi, z, z),
+            "q_ci": (tas_qci, dal_dq, dbe_dq),
+            "dp_alpha": (z, dal_dp_a, dbe_dp_a),
+            "dp_beta": (z, dal_dp_b, dbe_dp_b),
+            "T_total": (t_T, z, z),
+            "rh": (t_rh, z, z),
+            "alpha_offset": (z, z + DEG, z),
+            "alpha_rel": (z, alpha, z),
+            "beta_offset": (z, z, z + DEG),
+            "beta_rel": (z, z, beta)}.items():
+        dua = ua_d(dt, dal, dbe)
+        J[name] = (wind_from_ua(dua), dua)
+    # static source: p_si - d, q_ci + d
+    J["static_source"] = (tuple(J["q_ci"][0][i] - J["p_si"][0][i] for i in range(3)),
+                          tuple(J["q_ci"][1][i] - J["p_si"][1][i] for i in range(3)))
+    # attitude: derivatives of R_nb b with b = -ua + omega x L (body), as cross products
+    lx, ly, lz = (float(c) for c in inst.lever_arm)
+    pr, qr, rr = (np.asarray(a[k], dtype=float) for k in ("p", "q", "r"))
+    ua = (np.asarray(air["ua_x"]), np.asarray(air["ua_y"]), np.asarray(air["ua_z"]))
+    lev = (qr * lz - rr * ly, rr * lx - pr * lz, pr * ly - qr * lx)
+    b = tuple(lev[i] - ua[i] for i in range(3))
+    Rb = rot(b)
+    J["heading"] = ((-Rb[1], Rb[0], z), (z, z, z))  # e_z x (R b)
+    # pitch: Rz (e_y x (Ry Rx b)); roll: R (e_x x b)
+    sp, cp = np.sin(roll), np.cos(roll)
+    bx, by, bz = b[0], cp * b[1] - sp * b[2], sp * b[1] + cp * b[2]  # Rx b
+    st, ct = np.sin(pitch), np.cos(pitch)
+    yx, yy, yz = ct * bx + st * bz, by, -st * bx + ct * bz  # Ry Rx b
+    cx, cy, cz = yz, z, -yx  # e_y x (.)
+    ss, cs = np.sin(hdg), np.cos(hdg)
+    J["pitch"] = ((cs * cx - ss * cy, ss * cx + cs * cy, cz), (z, z, z))
+    J["roll"] = (rot((z, -b[2], b[1])), (z, z, z))
+    one = z + 1.0
+    J["v_n"] = ((one, z, z), (z, z, z))
+    J["v_e"] = ((z, one, z), (z, z, z))
+    J["v_d"] = ((z, z, one), (z, z, z))
+    return J
+
+
+def analytic_covariance(aligned, air, inst, sigmas: InputSigmas = InputSigmas(), sources=SOURCES):
+    """First-order covariance, per sample, of the wind (ENU, m^2/s^2) and air velocity (FLU).
+
+    Returns {"wind": (N, 3, 3) array in ENU (east, north, up), "air_velocity": (N, 3, 3) in FLU,
+    "per_input": {source: (N, 3) variances of (u, v, w)}}.
+    """
+    J = analytic_jacobians(aligned, air, inst)
+    n = len(aligned["t"])
+    Cw = np.zeros((n, 3, 3))
+    Ca = np.zeros((n, 3, 3))
+    per = {}
+    # NED -> ENU and FRD -> FLU as index/sign maps
+    enu = ((1, 1.0), (0, 1.0), (2, -1.0))
+    flu = ((0, 1.0), (1, -1.0), (2, -1.0))
+    for s in sources:
+        sig = _sigma_of(sigmas, s)
+        jw, ja = J[s]
+        vw = np.stack([jw[i] * sg for i, sg in enu], axis=1) * sig
+        va = np.stack([ja[i] * sg for i, sg in flu], axis=1) * sig
+        if s == "alpha_rel" or s == "beta_rel":
+            pass  # per unit relative error already times the angle
+        elif s in ("alpha_offset", "beta_offset"):
+            pass  # per degree
+        Cw += vw[:, :, None] * vw[:, None, :]
+        Ca += va[:, :, None] * va[:, None, :]
+        per[s] = vw ** 2
+    return {"wind": Cw, "air_velocity": Ca, "per_input": per}
+
+
+def analytic_sigmas(aligned, air, inst, sigmas: InputSigmas = InputSigmas(), sources=SOURCES):
+    """RMS over the samples of the analytic sigmas of the outputs (same keys as the white-noise run)."""
+    J = analytic_jacobians(aligned, air, inst)
+    good = (np.asarray(air["flags"]) & estimator.NAN_BITS) == 0
+    hm = float(np.angle(np.nanmean(np.exp(1j * np.asarray(aligned["heading"])))))
+    s_, c_ = math.sin(hm), math.cos(hm)
+
+    def comps(jw):
+        n, e, d = jw
+        return {"u": e, "v": n, "w": -d, "u_f": e * s_ + n * c_, "v_f": e * c_ - n * s_}
+
+    tot = {k: 0.0 for k in ("u", "v", "w", "u_f", "v_f")}
+    per = {}
+    for s in sources:
+        sig = _sigma_of(sigmas, s)
+        c = comps(J[s][0])
+        per[s] = {k: float(np.sqrt(np.mean((v[good] * sig) ** 2))) for k, v in c.items()}
+        for k in tot:
+            tot[k] += per[s][k] ** 2
+    return {"combined": {k: math.sqrt(v) for k, v in tot.items()}, "per_input": per}
+
+
+def wind_covariance(aligned, air, inst, sigmas: InputSigmas = InputSigmas()):
+    """Covariances for the output messages: (wind ENU (N,3,3), air velocity FLU (N,3,3)), m^2/s^2.
+
+    NaN where the sample is invalid. This is what fills /wind and /air_data/velocity covariance.
+    """
+    c = analytic_covariance(aligned, air, inst, sigmas)
+    bad = (np.asarray(air["flags"]) & estimator.NAN_BITS) != 0
+    c["wind"][bad] = np.nan
+    c["air_velocity"][bad] = np.nan
+    return c["wind"], c["air_velocity"]

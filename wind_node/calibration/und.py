@@ -1,0 +1,236 @@
+"""The UND/ADPAA calibration (Delene & Kruse Sect. 3) as an alternative to the DLR steps.
+
+1. :func:`dynamic_pressure` - q_c = I + S q_ci (Eq. 8), I and S minimising the mean-wind
+   difference between reverse-heading legs. In the installation's terms (total pressure conserved):
+   dps = q_c - q_ci = I/S + (1 - 1/S) q_c, i.e. static_error_poly = [I/S, 1 - 1/S, 0, 0].
+2. :func:`attack_coefficients` - alpha = a0 + a_alpha r_a + a_beta r_b (Eq. 1, r = dp/q_ci) by
+   minimum vertical-wind variance with zero mean over the porpoise (and level) manoeuvres.
+3. :func:`sideslip_coefficients` - beta = b0 + b_alpha r_a + b_beta r_b (Eq. 2) minimising Eq. 9:
+   (mu_u,beta - mu_u)^2 + s_u,beta + (mu_v,beta - mu_v)^2 + s_v,beta over the yawing manoeuvres,
+   mu_u, mu_v the mean wind computed with beta = 0.
+
+The result is an installation in the ``aventech`` flow-angle form with C_p = 0 (the UND method has
+no flow-angle term in the static pressure) and unit gains, zero offsets.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import optimize
+
+from wind_node.physics import estimator
+
+from .common import DEG, StepResult, index_range, replace_inst
+from .flight import Flight
+
+
+def _subset(flight, intervals, step_s=0.1):
+    """Aligned inputs restricted to the intervals, decimated to `step_s`; plus per-sample group ids."""
+    k = max(1, flight.n(step_s))
+    idx, grp = [], []
+    for g, iv in enumerate(intervals):
+        a, b = index_range(flight.t, iv)
+        ii = np.arange(a, b, k)
+        idx.append(ii)
+        grp.append(np.full(ii.size, g))
+    idx = np.concatenate(idx) if idx else np.array([], int)
+    sub = {key: (np.asarray(v)[idx] if isinstance(v, np.ndarray) and np.ndim(v) == 1
+                 and len(v) == flight.t.size else v) for key, v in flight.aligned.items()}
+    return sub, np.concatenate(grp) if grp else np.array([], int)
+
+
+def _good(air):
+    return (np.asarray(air["flags"]) & estimator.NAN_BITS) == 0
+
+
+def to_aventech(inst):
+    """Start values of the aventech form from a k_factor installation (mean Mach 0.2)."""
+    if inst.flow_angle_model == "aventech":
+        return inst
+    k0, k1 = inst.k_factor
+    K = k0 + k1 * 0.2
+    co = (inst.alpha_offset_deg, inst.alpha_gain / K, 0.0, inst.beta_offset_deg, 0.0, inst.beta_gain / K,
+          0.0, 0.0, 0.0)
+    return replace_inst(inst, flow_angle_model="aventech", aventech_coefficients=co, alpha_gain=1.0,
+                        alpha_offset_deg=0.0, beta_gain=1.0, beta_offset_deg=0.0)
+
+
+def dynamic_pressure(flight: Flight, inst):
+    """I, S of Eq. 8 from the reverse-heading pairs."""
+    res = StepResult("und_dynamic_pressure", "und", "UND dynamic pressure q_c = I + S q_ci (D&K Eq. 8)")
+    res.before = {"static_error_poly": list(inst.static_error_poly)}
+    pairs = flight.pairs
+    if not pairs:
+        return res.refuse("no reverse-heading pairs of straight-and-level legs found"), inst
+    legs = [iv for p in pairs for iv in p]
+    sub, grp = _subset(flight, legs)
+    speeds = sorted(p[0].info["tas"] for p in pairs)
+    n_speeds = 1 + sum(1 for a, b in zip(speeds, speeds[1:]) if b - a > 5.0)
+    fit_I = n_speeds >= 2
+    base = replace_inst(inst, static_error_beta_poly=(0.0, 0.0, 0.0), static_error_alpha_poly=(0.0, 0.0, 0.0))
+
+    def inst_of(x):
+        I, S = (x[0], x[1]) if fit_I else (0.0, x[0])
+        return replace_inst(base, static_error_poly=(I / S, 1.0 - 1.0 / S, 0.0, 0.0))
+
+    def resid(x):
+        air = estimator.estimate_aligned(sub, inst_of(x))
+        g = _good(air)
+        r = []
+        for k in range(len(pairs)):
+            ma = (grp == 2 * k) & g
+            mb = (grp == 2 * k + 1) & g
+            r += [np.mean(air["u"][mb]) - np.mean(air["u"][ma]), np.mean(air["v"][mb]) - np.mean(air["v"][ma])]
+        return np.array(r)
+    x0 = [0.0, 1.0] if fit_I else [1.0]
+    sol = optimize.least_squares(resid, x0, x_scale=[100.0, 0.01] if fit_I else [0.01],
+                                 diff_step=[1e-3, 1e-4] if fit_I else [1e-4])
+    J = sol.jac
+    dof = max(sol.fun.size - len(x0), 1)
+    s2 = float(np.sum(sol.fun ** 2) / dof)
+    try:
+        cov = np.linalg.inv(J.T @ J) * s2
+    except np.linalg.LinAlgError:
+        cov = np.full((len(x0), len(x0)), np.nan)
+    I, S = (sol.x[0], sol.x[1]) if fit_I else (0.0, sol.x[0])
+    res.ok = True
+    res.found = {"I_pa": float(I), "S": float(S),
+                 "static_error_poly": [I / S, 1.0 - 1.0 / S, 0.0, 0.0]}
+    res.sigma = {"S": float(math.sqrt(cov[-1, -1]))}
+    if fit_I:
+        res.sigma["I_pa"] = float(math.sqrt(cov[0, 0]))
+    else:
+        res.notes.append("reverse-heading pairs at one speed only: I held at 0, only S fitted")
+    res.n_points = len(pairs)
+    res.intervals = legs
+    res.notes.append(f"{len(pairs)} reverse-heading pairs at {n_speeds} speed level(s); "
+                     f"residual mean-wind difference rms {math.sqrt(np.mean(sol.fun ** 2)):.3f} m/s")
+    res.points = {"diff_after": sol.fun, "diff_before": resid(x0)}
+    return res, inst_of(sol.x)
+
+
+def attack_coefficients(flight: Flight, inst):
+    """a0, a_alpha, a_beta of Eq. 1 by minimum vertical-wind variance with zero mean."""
+    res = StepResult("und_attack", "und", "UND attack angle coefficients (D&K Sect. 3c, Eq. 1)")
+    cur = to_aventech(inst)
+    res.before = {"aventech_coefficients": list(cur.aventech_coefficients[:3])}
+    ivs = flight.of("pitch_oscillation")
+    if not ivs:
+        return res.refuse("no porpoise (pitch oscillation) manoeuvres found"), cur
+    ivs = ivs + flight.of("straight_level")
+    sub, grp = _subset(flight, ivs)
+    rb = np.asarray(sub["dp_beta"]) / np.asarray(sub["q_ci"])
+    use_ab = float(np.nanstd(rb)) > 0.01
+    co0 = list(cur.aventech_coefficients)
+
+    def inst_of(x):
+        co = list(co0)
+        co[0], co[1] = x[0], x[1]
+        if use_ab:
+            co[2] = x[2]
+        return replace_inst(cur, aventech_coefficients=tuple(co))
+
+    def resid(x):
+        air = estimator.estimate_aligned(sub, inst_of(x))
+        w = np.asarray(air["w"])
+        return np.where(np.isfinite(w), w, 0.0)  # sum w^2 = n (var + mean^2)
+    x0 = co0[:3] if use_ab else co0[:2]
+    sol = optimize.least_squares(resid, x0, x_scale=[1.0, 1.0, 1.0][:len(x0)], diff_step=1e-5)
+    sig = _jack(flight, ivs, grp, lambda m: optimize.least_squares(
+        lambda x: resid(x)[m], sol.x, diff_step=1e-5).x, sol.x)
+    fitted = inst_of(sol.x)
+    res.ok = True
+    names = ["a0", "a_alpha", "a_beta"]
+    res.found = {names[i]: float(v) for i, v in enumerate(sol.x)}
+    res.sigma = {names[i]: float(s) for i, s in enumerate(sig)}
+    if not use_ab:
+        res.notes.append("beta hardly varies in the porpoises: a_beta held")
+    air = estimator.estimate_aligned(sub, fitted)
+    res.notes.append(f"vertical wind over {len(ivs)} intervals: mean {np.nanmean(air['w']):+.3f} m/s, "
+                     f"std {np.nanstd(air['w']):.3f} m/s")
+    res.n_points = int(sub["t"].size)
+    res.intervals = ivs
+    return res, fitted
+
+
+def sideslip_coefficients(flight: Flight, inst):
+    """b0, b_alpha, b_beta of Eq. 2 by minimising the beta variance of Eq. 9 in yawing manoeuvres."""
+    res = StepResult("und_sideslip", "und", "UND sideslip coefficients (D&K Sect. 3c, Eq. 9)")
+    cur = to_aventech(inst)
+    res.before = {"aventech_coefficients": list(cur.aventech_coefficients[3:6])}
+    ivs = flight.of("yaw_oscillation")
+    if not ivs:
+        return res.refuse("no yawing (yaw oscillation) manoeuvres found"), cur
+    sub, grp = _subset(flight, ivs)
+    co0 = list(cur.aventech_coefficients)
+    nob = list(co0)
+    nob[3] = nob[4] = nob[5] = 0.0
+    air0 = estimator.estimate_aligned(sub, replace_inst(cur, aventech_coefficients=tuple(nob)))
+    mu = [(np.nanmean(air0["u"][grp == g]), np.nanmean(air0["v"][grp == g])) for g in range(len(ivs))]
+    ra = np.asarray(sub["dp_alpha"]) / np.asarray(sub["q_ci"])
+    use_ba = float(np.nanstd(ra)) > 0.01
+
+    def inst_of(x):
+        co = list(co0)
+        co[3], co[5] = x[0], x[1]
+        if use_ba:
+            co[4] = x[2]
+        return replace_inst(cur, aventech_coefficients=tuple(co))
+
+    def objective(x, groups=None):
+        air = estimator.estimate_aligned(sub, inst_of(x))
+        tot = 0.0
+        for g in (range(len(ivs)) if groups is None else groups):
+            m = grp == g
+            u, v = air["u"][m], air["v"][m]
+            tot += (np.nanmean(u) - mu[g][0]) ** 2 + np.nanstd(u) + (np.nanmean(v) - mu[g][1]) ** 2 + np.nanstd(v)
+        return tot
+    x0 = [co0[3], co0[5]] + ([co0[4]] if use_ba else [])
+    sol = optimize.minimize(objective, x0, method="Nelder-Mead",
+                            options={"xatol": 1e-4, "fatol": 1e-7, "maxiter": 600})
+    sig = [float("nan")] * len(x0)
+    if len(ivs) >= 3:
+        jk = []
+        for g in range(len(ivs)):
+            keep = [h for h in range(len(ivs)) if h != g]
+            jk.append(optimize.minimize(lambda x: objective(x, keep), sol.x, method="Nelder-Mead",
+                                        options={"xatol": 1e-4, "fatol": 1e-7, "maxiter": 300}).x)
+        jk = np.array(jk)
+        sig = list(np.sqrt((len(jk) - 1) / len(jk) * np.sum((jk - jk.mean(0)) ** 2, axis=0)))
+    fitted = inst_of(sol.x)
+    res.ok = True
+    names = ["b0", "b_beta", "b_alpha"]
+    res.found = {names[i]: float(v) for i, v in enumerate(sol.x)}
+    res.sigma = {names[i]: float(s) for i, s in enumerate(sig)}
+    res.notes.append(f"Eq. 9 objective {objective(x0):.3f} -> {sol.fun:.3f} over {len(ivs)} yawing manoeuvres")
+    if not use_ba:
+        res.notes.append("alpha hardly varies in the yawing manoeuvres: b_alpha held")
+    res.n_points = int(sub["t"].size)
+    res.intervals = ivs
+    return res, fitted
+
+
+def _jack(flight, ivs, grp, refit, x):
+    if len(ivs) < 3:
+        return [float("nan")] * len(x)
+    out = []
+    for g in range(len(ivs)):
+        m = grp != g
+        out.append(refit(m))
+    out = np.array(out)
+    return list(np.sqrt((len(out) - 1) / len(out) * np.sum((out - out.mean(0)) ** 2, axis=0)))
+
+
+def calibrate(flight: Flight, inst, progress=None):
+    """UND steps in order; returns (installation in aventech form, [StepResult, ...])."""
+    say = progress or (lambda m: None)
+    say("UND 1/3: dynamic pressure from reverse headings")
+    r1, cur = dynamic_pressure(flight, inst)
+    say("UND 2/3: attack angle coefficients")
+    r2, cur = attack_coefficients(flight, cur)
+    say("UND 3/3: sideslip coefficients")
+    r3, cur = sideslip_coefficients(flight, cur)
+    for r in (r1, r2, r3):
+        r.applied = r.ok
+    return cur, [r1, r2, r3]

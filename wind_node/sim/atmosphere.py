@@ -1,0 +1,240 @@
+"""Simulator atmosphere: ISA-like hydrostatic p and T, humidity, mean wind profile, turbulence.
+
+Written independently of ``wind_node.physics`` (the estimator): the truth of the simulation.
+Heights are ellipsoidal altitudes in metres; ``ground_alt`` is the surface where p0 and T0 hold.
+Winds here are NED vectors (m/s, the direction the air moves TO); profiles are given with the
+meteorological direction the wind blows FROM (degrees true).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.fft import irfft, next_fast_len, rfft
+from scipy.interpolate import PchipInterpolator
+
+R_D = 287.05  # J/(kg K), dry air (brief; ISA uses 287.053)
+CP_D = 1004.67  # J/(kg K)
+CV_D = CP_D - R_D
+EPS_W = 18.01528 / 28.9645  # M_w / M_d
+G0 = 9.80665
+
+TURBULENCE_MODELS = ("dryden", "von_karman")
+
+
+def _real(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def e_sat(T):
+    """Saturation vapour pressure over water (Pa), Bolton (1980): 611.2·exp(17.67·Tc/(Tc+243.5))."""
+    T = np.asarray(T, dtype=float)
+    return 611.2 * np.exp(17.67 * (T - 273.15) / (T - 29.65))
+
+
+def moist_air(p, T, rh):
+    """Gas constant, κ, c_p, c_v of moist air (NCAR nimbus gas_const.c form).
+
+    p (Pa), T (K), rh (0..1). x = e/p the vapour mole fraction;
+    R = R_d/(1 + (M_w/M_d − 1)x); c_v = c_vd (R/R_d)(1 + x/5); c_p = c_pd (R/R_d)(1 + x/7).
+    Returns (R, kappa, cp, cv) arrays.
+    """
+    x = np.asarray(rh, dtype=float) * e_sat(T) / np.asarray(p, dtype=float)
+    fr = 1.0 / (1.0 + (EPS_W - 1.0) * x)
+    R = R_D * fr
+    cv = CV_D * fr * (1.0 + x / 5.0)
+    cp = CP_D * fr * (1.0 + x / 7.0)
+    return R, cp / cv, cp, cv
+
+
+@dataclass(frozen=True)
+class Turbulence:
+    """Frozen turbulence along the flight path (MIL-F-8785C / MIL-HDBK-1797 spectra).
+
+    Components in path axes: along the air-relative track, across it (to the right), vertical (up).
+    ``sigma`` (m/s) and ``length_scale`` L (m) per component. The integral scale of the
+    along-path component is L, that of the transverse components L/2 (the standard's definition).
+    ``model``: 'dryden' (rational spectra) or 'von_karman'. All sigma zero = laminar.
+    """
+    sigma: tuple = (0.0, 0.0, 0.0)
+    length_scale: tuple = (300.0, 300.0, 300.0)
+    model: str = "dryden"
+
+    @classmethod
+    def isotropic(cls, sigma: float, length_scale: float = 300.0, model: str = "dryden"):
+        return cls((sigma,) * 3, (length_scale,) * 3, model)
+
+    @property
+    def active(self) -> bool:
+        return any(s > 0 for s in self.sigma)
+
+    def validate(self):
+        if not all(_real(x) for x in tuple(self.sigma) + tuple(self.length_scale)):
+            raise ValueError("turbulence sigma and length_scale must be numbers")
+        if self.model not in TURBULENCE_MODELS:
+            raise ValueError(f"turbulence model must be one of {TURBULENCE_MODELS}, "
+                             f"not {self.model!r}")
+        if len(self.sigma) != 3 or len(self.length_scale) != 3:
+            raise ValueError("turbulence sigma and length_scale need 3 numbers each")
+        if any((not math.isfinite(s)) or s < 0 for s in self.sigma):
+            raise ValueError("turbulence sigma must be finite and >= 0")
+        if any((not math.isfinite(L)) or L <= 0 for L in self.length_scale):
+            raise ValueError("turbulence length_scale must be > 0")
+
+
+def turbulence_spectrum(omega, sigma, L, model, transverse):
+    """One-sided spatial spectrum Φ(Ω) (m³/s² per rad/m), ∫₀^∞ Φ dΩ = σ²."""
+    om = np.asarray(omega, dtype=float)
+    if model == "dryden":
+        x2 = (L * om) ** 2
+        if transverse:
+            return sigma ** 2 * (L / math.pi) * (1.0 + 3.0 * x2) / (1.0 + x2) ** 2
+        return sigma ** 2 * (2.0 * L / math.pi) / (1.0 + x2)
+    a2 = (1.339 * L * om) ** 2
+    if transverse:
+        return sigma ** 2 * (L / math.pi) * (1.0 + 8.0 / 3.0 * a2) / (1.0 + a2) ** (11.0 / 6.0)
+    return sigma ** 2 * (2.0 * L / math.pi) / (1.0 + a2) ** (5.0 / 6.0)
+
+
+class TurbulenceField:
+    """Gaussian frozen turbulence on a uniform path grid, synthesised by FFT filtering of white
+    noise (|H|² = π Φ / ds), evaluated by linear interpolation at any path coordinate."""
+
+    def __init__(self, turb: Turbulence, s_min: float, s_max: float, ds: float, rng):
+        turb.validate()
+        self.turb = turb
+        pad = 10.0 * max(turb.length_scale)
+        self.s0 = s_min - 2.0 * ds
+        n = int(math.ceil((s_max - s_min + 4.0 * ds + pad) / ds)) + 1
+        n = next_fast_len(n, real=True)
+        self.ds = ds
+        self.n = n
+        om = 2.0 * math.pi * np.fft.rfftfreq(n, d=ds)
+        self.values = np.zeros((3, n))
+        for i in range(3):
+            sig = turb.sigma[i]
+            white = rng.standard_normal(n)  # drawn even for sigma 0: realisations stay paired
+            if sig <= 0:
+                continue
+            phi = turbulence_spectrum(om, sig, turb.length_scale[i], turb.model, transverse=i > 0)
+            self.values[i] = irfft(rfft(white) * np.sqrt(math.pi * phi / ds), n=n)
+        self.grid_end = self.s0 + (n - 1) * ds
+
+    def __call__(self, s):
+        """(3, N) along, across (right), up components (m/s) at path coordinates s (m)."""
+        s = np.asarray(s, dtype=float)
+        x = (s - self.s0) / self.ds
+        if x.size and (x.min() < 0 or x.max() > self.n - 1):
+            raise ValueError("path coordinate outside the turbulence grid")
+        i = np.clip(np.floor(x).astype(np.int64), 0, self.n - 2)
+        f = x - i
+        v = self.values
+        return v[:, i] * (1.0 - f) + v[:, i + 1] * f
+
+
+@dataclass(frozen=True)
+class Atmosphere:
+    """ISA-like atmosphere.
+
+    T(h) = T0 + lapse_rate·(h − ground_alt); p hydrostatic with dry R (the virtual-temperature
+    correction is < 1 Pa per 30 m at moderate humidity and is left out).
+    ``wind_profile``: rows (alt_m, speed_ms, from_deg), interpolated (PCHIP) in height, held
+    constant outside the table. ``w_mean``: mean vertical wind (m/s, up; the aircraft does not
+    follow it). ``rh`` relative humidity over water (0..1) at the ground, ``rh_gradient`` per m.
+    """
+    p0: float = 101325.0
+    T0: float = 288.15
+    lapse_rate: float = -0.0065
+    ground_alt: float = 0.0
+    rh: float = 0.5
+    rh_gradient: float = 0.0
+    wind_profile: tuple = ((0.0, 0.0, 270.0),)
+    w_mean: float = 0.0
+    turbulence: Turbulence = field(default_factory=Turbulence)
+
+    def validate(self):
+        for k in ("p0", "T0", "lapse_rate", "ground_alt", "rh", "rh_gradient", "w_mean"):
+            if not _real(getattr(self, k)):
+                raise ValueError(f"atmosphere {k} must be a finite number, "
+                                 f"got {getattr(self, k)!r}")
+        if not isinstance(self.turbulence, Turbulence):
+            raise ValueError("atmosphere turbulence must be a Turbulence")
+        if not (20000.0 <= self.p0 <= 120000.0):
+            raise ValueError(f"atmosphere p0 {self.p0} Pa outside 20000..120000")
+        if not (180.0 <= self.T0 <= 340.0):
+            raise ValueError(f"atmosphere T0 {self.T0} K outside 180..340")
+        if not (-0.02 <= self.lapse_rate <= 0.02):
+            raise ValueError(f"lapse_rate {self.lapse_rate} K/m outside ±0.02")
+        if not (0.0 <= self.rh <= 1.0):
+            raise ValueError(f"rh {self.rh} outside 0..1")
+        if not self.wind_profile:
+            raise ValueError("wind_profile needs at least one row (alt_m, speed_ms, from_deg)")
+        for row in self.wind_profile:
+            if len(row) != 3 or not all(_real(x) for x in row):
+                raise ValueError(f"wind_profile row {row!r} must be (alt_m, speed_ms, from_deg)")
+            if row[1] < 0:
+                raise ValueError(f"wind speed {row[1]} < 0 in wind_profile")
+        hs = [r[0] for r in self.wind_profile]
+        if any(b <= a for a, b in zip(hs, hs[1:])):
+            raise ValueError("wind_profile altitudes must increase")
+        self.turbulence.validate()
+
+    # --- thermodynamics
+    def temperature(self, h):
+        return self.T0 + self.lapse_rate * (np.asarray(h, dtype=float) - self.ground_alt)
+
+    def pressure(self, h):
+        dh = np.asarray(h, dtype=float) - self.ground_alt
+        if abs(self.lapse_rate) < 1e-9:
+            return self.p0 * np.exp(-G0 * dh / (R_D * self.T0))
+        T = self.T0 + self.lapse_rate * dh
+        return self.p0 * (T / self.T0) ** (-G0 / (R_D * self.lapse_rate))
+
+    def humidity(self, h):
+        dh = np.asarray(h, dtype=float) - self.ground_alt
+        return np.clip(self.rh + self.rh_gradient * dh, 0.0, 1.0)
+
+    def density(self, h):
+        """Dry-air density (kg/m³), used only for the aircraft's trim."""
+        return self.pressure(h) / (R_D * self.temperature(h))
+
+    # --- wind
+    def _profile(self):
+        rows = np.asarray(self.wind_profile, dtype=float)
+        if rows.shape[0] == 1:
+            return None, rows[0]
+        h = rows[:, 0]
+        frm = np.radians(rows[:, 2])
+        # blow-to vector components, interpolated smoothly (C1) in height
+        vn = -rows[:, 1] * np.cos(frm)
+        ve = -rows[:, 1] * np.sin(frm)
+        return (PchipInterpolator(h, vn, extrapolate=False),
+                PchipInterpolator(h, ve, extrapolate=False), h[0], h[-1]), None
+
+    def mean_wind(self, h):
+        """Horizontal mean wind (NED, m/s) and its height derivative (1/s): two (3, N) arrays."""
+        h = np.asarray(h, dtype=float)
+        interp, const = self._profile_cached()
+        w = np.zeros((3,) + h.shape)
+        dw = np.zeros((3,) + h.shape)
+        if interp is None:
+            frm = math.radians(const[2])
+            w[0] = -const[1] * math.cos(frm)
+            w[1] = -const[1] * math.sin(frm)
+            return w, dw
+        fn, fe, hlo, hhi = interp
+        hc = np.clip(h, hlo, hhi)
+        inside = (h > hlo) & (h < hhi)
+        w[0] = fn(hc)
+        w[1] = fe(hc)
+        dw[0] = np.where(inside, fn(hc, 1), 0.0)
+        dw[1] = np.where(inside, fe(hc, 1), 0.0)
+        return w, dw
+
+    def _profile_cached(self):
+        cache = self.__dict__.get("_pcache")
+        if cache is None:
+            cache = self._profile()
+            object.__setattr__(self, "_pcache", cache)
+        return cache
