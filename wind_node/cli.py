@@ -16,6 +16,7 @@ SUBCOMMANDS = {
     "simulate": ("wind_node.commands.simulate", "simulate a flight: a recording (MCAP bag) plus its truth"),
     "process": ("wind_node.commands.process", "run the estimator over a recording and write the output topics"),
     "import": ("wind_node.commands.importer", "turn another recording format into a recording"),
+    "calibrate": ("wind_node.calibration.cli", "in-flight calibration: fitted installation file and HTML report"),
 }
 
 

@@ -60,6 +60,16 @@ def load_config(path) -> Installation:
         raise ConfigError(f"{path}: {exc}") from None
 
 
+def load_sigmas(path):
+    """The input uncertainties of the installation file (``wind_node.uncertainty``; Table 3 defaults)."""
+    from wind_node.pipeline import sigmas_from_params
+    params = wind_node_parameters(read_parameter_file(path), path)
+    try:
+        return sigmas_from_params(params)
+    except ValueError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
 def node_parameters(path, node):
     """``ros__parameters`` of another node in the same file ({} when the file has no such section)."""
     doc = read_parameter_file(path)

@@ -12,8 +12,9 @@ import time
 import numpy as np
 
 from msgs_adapters.convert import INPUT_TOPICS, OUTPUT_TOPICS, PROBE_TOPICS, air_to_columns, columns_to_streams
-from wind_node.config import load_config
+from wind_node.config import load_config, load_sigmas
 from wind_node.physics import estimator
+from wind_node.pipeline import estimate_streams
 
 REQUIRED_TOPICS = tuple(PROBE_TOPICS) + ("/ins/imu", "/ins/velocity", "/air/total_temperature")
 
@@ -40,12 +41,15 @@ def check_topics(path):
     return topics
 
 
-def process_recording(path, inst, out, window_s=600.0, compression="zstd", progress=None):
+def process_recording(path, inst, out, window_s=600.0, compression="zstd", progress=None, sigmas=None):
     """Estimate every probe sample of ``path`` with ``inst`` and write the output topics to ``out``.
 
+    ``sigmas``: input uncertainties for the covariance of /wind and /air_data/velocity (None: Table 3).
     Returns {'samples': n, 'flags': {name: count}, 'seconds': wall time}.
     """
     from wind_node.bag import BagWriter, iter_windows
+    from wind_node.calibration.uncertainty import InputSigmas
+    sigmas = InputSigmas() if sigmas is None else sigmas
     t_start = time.perf_counter()
     topics = check_topics(path)
     wanted = [t for t in INPUT_TOPICS if t in topics]
@@ -65,7 +69,7 @@ def process_recording(path, inst, out, window_s=600.0, compression="zstd", progr
             if not own.any():
                 continue
             streams["probe"] = {k: v[own] for k, v in probe.items()}
-            air = estimator.estimate(streams, inst)
+            air = estimate_streams(streams, inst, sigmas)
             for topic, cols in air_to_columns(air).items():
                 writer.write_columns(topic, cols)
             n_total += int(own.sum())
@@ -80,11 +84,12 @@ def process_recording(path, inst, out, window_s=600.0, compression="zstd", progr
 
 def main(args):
     inst = load_config(args.config)
+    sigmas = load_sigmas(args.config)
     progress = None
     if not args.quiet:
         def progress(n, win):
             print(f"  {n} samples processed (to t = {win.stop_ns / 1e9:.1f} s)", file=sys.stderr)
-    res = process_recording(args.input, inst, args.out, args.window, args.compression, progress)
+    res = process_recording(args.input, inst, args.out, args.window, args.compression, progress, sigmas)
     bad = ", ".join(f"{k} {v}" for k, v in sorted(res["flags"].items())) or "none"
     print(f"processed {res['samples']} samples in {res['seconds']:.2f} s -> {args.out}; flagged: {bad}")
     return 0

@@ -1,0 +1,51 @@
+"""The estimator with its uncertainty: what `windcomp process` and the live wind node both run.
+
+``estimate_streams(streams, inst, sigmas)`` aligns, estimates and fills the covariance columns of
+the ``air`` dict (var_u, var_v, var_w, cov_uv, cov_uw, cov_vw in ENU; var_ua_x.. in body FRD) by the
+first-order propagation of the input uncertainties (wind_node.calibration.uncertainty), so a
+published wind always carries its uncertainty. One code path for one sample and for a flight.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from wind_node.calibration.uncertainty import InputSigmas, wind_covariance
+from wind_node.physics import estimator
+
+_PAIRS = {"var_u": (0, 0), "var_v": (1, 1), "var_w": (2, 2), "cov_uv": (0, 1), "cov_uw": (0, 2), "cov_vw": (1, 2)}
+
+
+def add_covariance(aligned, air, inst, sigmas):
+    """Fill the covariance columns of ``air`` in place (m^2/s^2) and return it."""
+    cw, ca = wind_covariance(aligned, air, inst, sigmas)
+    for key, (i, j) in _PAIRS.items():
+        air[key] = cw[:, i, j]
+    # air velocity comes back in FLU; the air columns are FRD: flip y and z (variances unchanged)
+    air["var_ua_x"], air["var_ua_y"], air["var_ua_z"] = ca[:, 0, 0], ca[:, 1, 1], ca[:, 2, 2]
+    air["cov_ua_xy"], air["cov_ua_xz"], air["cov_ua_yz"] = -ca[:, 0, 1], -ca[:, 0, 2], ca[:, 1, 2]
+    return air
+
+
+def estimate_streams(streams, inst, sigmas: InputSigmas | None = InputSigmas()):
+    """Air data and wind at every probe sample, with covariance unless ``sigmas`` is None."""
+    aligned = estimator.align(streams, inst)
+    air = estimator.estimate_aligned(aligned, inst)
+    if sigmas is not None and len(air["t"]):
+        add_covariance(aligned, air, inst, sigmas)
+    return air
+
+
+def sigmas_from_params(params: dict) -> InputSigmas:
+    """InputSigmas from the wind node's ``uncertainty`` parameters (Table 3 defaults for the rest)."""
+    block = params.get("uncertainty") or {}
+    flat = {k.split(".", 1)[1]: v for k, v in params.items() if k.startswith("uncertainty.")}
+    block = {**block, **flat}
+    fields = InputSigmas.__dataclass_fields__
+    kw = {}
+    for k, v in block.items():
+        if k not in fields:
+            raise ValueError(f"unknown uncertainty parameter {k!r} (one of {', '.join(fields)})")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
+            raise ValueError(f"uncertainty.{k} must be a number >= 0, got {v!r}")
+        kw[k] = float(v)
+    return InputSigmas(**kw)
