@@ -110,8 +110,10 @@ def test_cli_missing_recording(tmp_path):
 
 
 def test_cli_simulate_and_import_end_to_end(tmp_path):
-    r = windcomp("simulate", "--scenario", "level", "--seed", "3", "--duration-scale", "0.05", "--out", str(tmp_path / "s"))
+    r = windcomp("simulate", "--scenario", "level", "--seed", "3", "--duration-scale", "0.05", "--out", str(tmp_path / "s"),
+                 "--set", "installation.pressure_delay_s=0.03")
     assert r.returncode == 0, r.stderr
+    assert load_config(str(tmp_path / "s" / "installation.yaml")).pressure_delay_s == 0.03
     r = windcomp("process", str(tmp_path / "s" / "recording"), "--config", str(tmp_path / "s" / "installation.yaml"),
                  "--out", str(tmp_path / "p"), "--quiet")
     assert r.returncode == 0, r.stderr
