@@ -9,8 +9,9 @@ q_ci = (q_c - dps)(1 - s (alpha_i^2 + beta_i^2)) (angles in radians). The error 
 
 with q_c the *corrected* dynamic pressure, so dps, q_c, the Mach number (through K), the moist-air
 kappa and the static temperature depend on each other: :func:`solve_air_data` solves them together
-(a Newton step on dps inside a few outer passes; each pass reduces the error by the small slopes
-d(dps)/dq_c and dK/dMa, so three passes reach far below a millipascal).
+(a warm-started Newton step on dps inside outer passes; each pass shrinks the error by the small
+slopes d(dps)/dq_c, dK/dMa and dkappa/dT_s, and the passes stop once one moved dps by < 1e-3 Pa
+and T_s by < 1e-3 K everywhere, which leaves TAS within 1e-4 m/s of the exact solution).
 """
 from __future__ import annotations
 
@@ -46,7 +47,8 @@ def _poly_or_none(coeffs):
     return tuple(coeffs) if any(c != 0.0 for c in coeffs) else None
 
 
-def solve_air_data(p_si, q_ci, dp_alpha, dp_beta, T_total, rh, inst, passes=3):
+def solve_air_data(p_si, q_ci, dp_alpha, dp_beta, T_total, rh, inst, passes=2, max_passes=6, tol_pa=1e-3,
+                   tol_k=1e-3):
     """Corrected pressures, indicated angles, Mach, static temperature and TAS from probe readings.
 
     Inputs: Pa, Pa, Pa, Pa, K, 0..1 (arrays of one shape). Returns a dict of arrays: p_s, q_c, dps
@@ -54,7 +56,9 @@ def solve_air_data(p_si, q_ci, dp_alpha, dp_beta, T_total, rh, inst, passes=3):
 
     With X = (1 + q_c/p_s)^((kappa-1)/kappa) - 1 the Mach relation is (kappa-1)/2 Ma^2 = X, so the
     recovery relation is T_s = T_total / (1 + r X) and Eq. 2 is TAS^2 = 2 kappa/(kappa-1) R T_s X:
-    one power per pass serves Mach, temperature and TAS.
+    one power per pass serves Mach, temperature and TAS. At least ``passes`` passes are made, more
+    (up to ``max_passes``) while dps still moves by more than ``tol_pa`` or the static temperature
+behind the moist-air kappa by more than ``tol_k`` somewhere in the block.
     """
     poly = tuple(inst.static_error_poly)
     cubic = any(c != 0.0 for c in poly[2:])
@@ -67,11 +71,14 @@ def solve_air_data(p_si, q_ci, dp_alpha, dp_beta, T_total, rh, inst, passes=3):
     dps = None
     kappa = airdata.KAPPA_DRY
     R = airdata.R_DRY
-    for _ in range(passes):
+    T_prev = None
+    for k in range(max_passes):
+        dps_prev = dps
         X = (1.0 + q_c / p_s) ** ((kappa - 1.0) / kappa) - 1.0
         ma = np.sqrt((2.0 / (kappa - 1.0)) * X)
+        T_s = T_total / (1.0 + r_rec * X)
         if inst.moist_air:
-            R, kappa = airdata.moist_gas(rh, T_total / (1.0 + r_rec * X), p_s)
+            R, kappa = airdata.moist_gas(rh, T_s, p_s)
         alpha_i, beta_i = flow_angles.indicated_angles(dp_alpha, dp_beta, q_ci, ma, inst)
         q_pitot = q_ci
         if s != 0.0:
@@ -93,6 +100,14 @@ def solve_air_data(p_si, q_ci, dp_alpha, dp_beta, T_total, rh, inst, passes=3):
             dps = dps - (dps - polyval(poly, x) - (extra - poly[0])) / (1.0 - polyder_val(poly, x))
         q_c = q_pitot + dps
         p_s = p_si - dps
+        if k + 1 >= passes and dps_prev is not None:
+            with np.errstate(invalid="ignore"):
+                moved = np.fmax.reduce(np.abs(dps - dps_prev) - tol_pa) if np.ndim(dps) else abs(dps - dps_prev) - tol_pa
+                if inst.moist_air and T_prev is not None:  # kappa follows T_s one pass late
+                    moved = max(moved, np.fmax.reduce(np.abs(T_s - T_prev)) - tol_k)
+            if not moved > 0:  # NaN-safe: all-NaN blocks stop too
+                break
+        T_prev = T_s
     X = (1.0 + q_c / p_s) ** ((kappa - 1.0) / kappa) - 1.0
     T_s = T_total / (1.0 + r_rec * X)
     tas = np.sqrt((2.0 * kappa / (kappa - 1.0)) * R * T_s * X)
