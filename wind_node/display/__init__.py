@@ -1,0 +1,22 @@
+"""Cabin operator displays: web page (SSE), IWG1 UDP feed, Foxglove WebSocket server.
+
+`start_display(context, params) -> DisplayHandle` and `DisplayNode` need rclpy; they are
+imported lazily so `format_iwg1`/`parse_iwg1` work without ROS.
+"""
+
+from .iwg1 import format_iwg1, parse_iwg1
+from .params import CONTRACT_TOPICS, DisplayParams
+
+__all__ = ['CONTRACT_TOPICS', 'DisplayParams', 'format_iwg1', 'parse_iwg1',
+           'DisplayNode', 'DisplayHandle', 'start_display', 'main_display', 'add_arguments',
+           'add_display_options', 'display_params_from_args', 'params_from_config']
+
+_LAZY = {'DisplayNode', 'DisplayHandle', 'start_display', 'main_display', 'add_arguments',
+         'add_display_options', 'display_params_from_args', 'params_from_config'}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        from . import node
+        return getattr(node, name)
+    raise AttributeError(name)

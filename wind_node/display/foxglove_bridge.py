@@ -1,0 +1,74 @@
+"""Foxglove WebSocket server carrying the graph's topics as raw CDR with ROS 2 schemas.
+
+Foxglove and Lichtblick decode `cdr` channels whose schema is a `ros2msg` definition (the
+same pair foxglove_bridge uses).  The schema text is rosbags' generated ROS 2 msgdef of the
+contract type; the payload is the DDS message bytes as received (never re-encoded).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import foxglove
+
+from .state import typestore
+
+_log = logging.getLogger(__name__)
+
+
+def ros2_schema(msgtype: str) -> foxglove.Schema:
+    """foxglove.Schema of a ROS 2 type, e.g. 'geometry_msgs/msg/TwistWithCovarianceStamped'."""
+    text, _ = typestore().generate_msgdef(msgtype, ros_version=2)
+    return foxglove.Schema(name=msgtype, encoding='ros2msg', data=text.encode('utf-8'))
+
+
+class FoxgloveBridge:
+    """One Foxglove server on its own foxglove.Context (several may run in one process)."""
+
+    def __init__(self, topics: dict[str, str], host: str = '127.0.0.1', port: int = 8765,
+                 name: str = 'windcomp'):
+        self.context = foxglove.Context()
+        self.channels: dict[str, foxglove.Channel] = {}
+        for topic, msgtype in topics.items():
+            try:
+                schema = ros2_schema(msgtype)
+            except Exception as exc:  # noqa: BLE001
+                raise ValueError(f'foxglove: unknown ROS 2 type {msgtype!r} for {topic}: '
+                                 f'{exc}') from None
+            self.channels[topic] = foxglove.Channel(topic, message_encoding='cdr',
+                                                    schema=schema, context=self.context)
+        try:
+            self.server = foxglove.start_server(name=name, host=host, port=port,
+                                                context=self.context)
+        except Exception as exc:  # noqa: BLE001 — the SDK raises RuntimeError on bind errors
+            raise ValueError(f'foxglove: cannot start the server on {host}:{port}: '
+                             f'{exc}') from None
+        self.logged = 0
+        self.errors = 0
+
+    @property
+    def port(self) -> int:
+        return self.server.port
+
+    def log(self, topic: str, raw: bytes, log_time_ns: int | None = None) -> None:
+        """Forward one message's CDR bytes; cheap when no client is subscribed."""
+        ch = self.channels.get(topic)
+        if ch is None:
+            return
+        try:
+            ch.log(bytes(raw), log_time=log_time_ns)
+            self.logged += 1
+        except Exception:  # noqa: BLE001 — a viewer problem never reaches the graph
+            self.errors += 1
+            if self.errors == 1:
+                _log.exception('foxglove: log failed on %s', topic)
+
+    def stop(self) -> None:
+        try:
+            self.server.stop()
+        finally:
+            for ch in self.channels.values():
+                try:
+                    ch.close()
+                except Exception:  # noqa: BLE001
+                    pass

@@ -1,0 +1,337 @@
+"""The display node: subscribes (raw CDR) to the graph's topics and feeds three sinks —
+the cabin web page, the IWG1 UDP feed and the Foxglove WebSocket server.
+
+Use from the graph:  ``h = start_display(ctx, {'web_port': 8080}); ...; h.stop()``.
+Standalone:          ``windcomp display [--config CFG] [--web-port N] ...``.
+
+The ROS callbacks only decode (rosbags) and update `DisplayState` under a short lock;
+browsers, sockets and viewers are served from their own threads, so none of them can
+slow the graph.  Subscriptions are BEST_EFFORT (compatible with reliable and best-effort
+publishers): the display may skip a sample under load, the recorder never does.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import signal
+import sys
+import threading
+from pathlib import Path
+from typing import Any, Mapping
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from msgs_adapters.ros import drain, quiet_subscription_events, raw_stamp_ns
+
+from .foxglove_bridge import FoxgloveBridge
+from .iwg1 import IWG1Sender
+from .params import CONTRACT_TOPICS, DISPLAY_TOPICS, DisplayParams, _coerce
+from .state import DisplayState
+from .web import WebDisplay
+
+_log = logging.getLogger(__name__)
+
+
+def _msg_class(msgtype: str):
+    pkg, kind, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+
+
+class DisplayNode(Node):
+    """rclpy node of the display; the sinks start with it and stop in `close()`.
+
+    `params`: a mapping of `DisplayParams` names; ROS parameter overrides of the context
+    (e.g. ``--params-file``) take precedence over it.
+    """
+
+    def __init__(self, node_name: str = 'display', params: Mapping[str, Any] | None = None,
+                 *, context=None, **node_kwargs):
+        super().__init__(node_name, context=context, **node_kwargs)
+        self.web: WebDisplay | None = None
+        self.iwg1: IWG1Sender | None = None
+        self.foxglove: FoxgloveBridge | None = None
+        try:
+            self.params = p = self._declare(DisplayParams.from_mapping(params))
+            self.state = DisplayState(p)
+            if p.foxglove_enable:
+                self.foxglove = FoxgloveBridge(p.foxglove_topic_types(), p.foxglove_host,
+                                               p.foxglove_port)
+            self._subscribe()
+            # The servers start last: once a browser can connect, the node is complete.
+            if p.web_enable:
+                self.web = WebDisplay(self.state, p).start()
+            if p.iwg1_enable:
+                self.iwg1 = IWG1Sender(self.state.iwg1_sample, p.iwg1_host, p.iwg1_port,
+                                       p.iwg1_rate_hz).start()
+        except OSError as exc:
+            self._abort()
+            raise ValueError(f'display: cannot open a server socket: {exc}') from None
+        except BaseException:
+            self._abort()
+            raise
+        self.get_logger().info(self.describe())
+
+    def _abort(self) -> None:
+        # A node that failed to start leaves nothing behind in the caller's context.
+        self.close_sinks()
+        Node.destroy_node(self)
+
+    def _subscribe(self) -> None:
+        p = self.params
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p.qos_depth,
+                         reliability=ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.VOLATILE)
+        # Every contract topic (health rows) plus any extra Foxglove topic.
+        fox_types = p.foxglove_topic_types()
+        self._subs = []
+        for topic in self.state.topics:
+            msgtype = fox_types.get(topic) or CONTRACT_TOPICS[topic]
+            try:
+                cls = _msg_class(msgtype)
+            except (ImportError, AttributeError, ValueError):
+                raise ValueError(f'display: no ROS 2 message type {msgtype!r} for {topic}') \
+                    from None
+            holder: list = []
+            sub = self.create_subscription(cls, topic, self._make_callback(topic, holder), qos,
+                                           raw=True, event_callbacks=quiet_subscription_events())
+            holder.append(sub)
+            self._subs.append(sub)
+
+    def _declare(self, p: DisplayParams) -> DisplayParams:
+        values = {}
+        for key, default in p.as_dict().items():
+            desc = ParameterDescriptor(dynamic_typing=True)
+            if isinstance(default, list):
+                desc = ParameterDescriptor(type=ParameterType.PARAMETER_STRING_ARRAY)
+            val = self.declare_parameter(key, default, desc).value
+            values[key] = _coerce(key, default, val)
+        return DisplayParams.from_mapping(values)
+
+    def _make_callback(self, topic: str, holder: list):
+        take = (self.state.ingest_raw if topic in DISPLAY_TOPICS
+                else lambda _topic, _raw: self.state.note(_topic))
+        fox = self.foxglove if (self.foxglove and topic in self.foxglove.channels) else None
+
+        def callback(raw: bytes) -> None:
+            # Take every waiting message in one wake-up (the executor's per-wake-up cost
+            # dominates at 100-200 Hz).
+            for r in drain(holder[0], raw):
+                take(topic, r)
+                if fox is not None:
+                    fox.log(topic, r, raw_stamp_ns(r))
+        return callback
+
+    def describe(self) -> str:
+        parts = []
+        if self.web:
+            parts.append(f'web {self.web.url}')
+        if self.iwg1:
+            parts.append(f'IWG1 udp://{self.iwg1.host}:{self.iwg1.port} '
+                         f'at {self.iwg1.rate_hz:g} Hz')
+        if self.foxglove:
+            parts.append(f'foxglove ws://{self.params.foxglove_host}:{self.foxglove.port}')
+        return 'display: ' + (', '.join(parts) if parts else 'all sinks disabled')
+
+    def close_sinks(self) -> None:
+        for sink in (self.iwg1, self.web, self.foxglove):
+            if sink is not None:
+                try:
+                    sink.stop()
+                except Exception:  # noqa: BLE001 — stop the others regardless
+                    _log.exception('display: stopping %r failed', sink)
+        self.iwg1 = self.web = self.foxglove = None
+
+    def destroy_node(self):
+        self.close_sinks()
+        return super().destroy_node()
+
+
+class DisplayHandle:
+    """What `start_display` returns: the node, the bound ports, and `stop()`."""
+
+    def __init__(self, node: DisplayNode, executor=None, thread: threading.Thread | None = None,
+                 stop_event: threading.Event | None = None):
+        self.node = node
+        self.state = node.state
+        self._executor = executor
+        self._thread = thread
+        self._stop_event = stop_event
+        self._stopped = False
+
+    @property
+    def web_url(self) -> str | None:
+        return self.node.web.url if self.node.web else None
+
+    @property
+    def web_port(self) -> int | None:
+        return self.node.web.port if self.node.web else None
+
+    @property
+    def foxglove_port(self) -> int | None:
+        return self.node.foxglove.port if self.node.foxglove else None
+
+    @property
+    def iwg1_sender(self) -> IWG1Sender | None:
+        return self.node.iwg1
+
+    def stop(self) -> None:
+        """Stop the sinks and (if it owns one) the spin thread; then destroy the node.
+
+        Call before `rclpy.shutdown(context=...)`.
+        """
+        if self._stopped:
+            return
+        self._stopped = True
+        if self._stop_event is not None:
+            self._stop_event.set()
+        if self._thread is not None:
+            self._thread.join(timeout=10.0)
+        self.node.close_sinks()
+        if self._executor is not None:
+            self._executor.remove_node(self.node)
+            if self._thread is not None:
+                self._executor.shutdown(timeout_sec=2.0)
+        self.node.destroy_node()
+
+
+def start_display(context, params: Mapping[str, Any] | None = None, *,
+                  node_name: str = 'display', executor=None) -> DisplayHandle:
+    """Create the display node on `context` and serve it.
+
+    With `executor=None` the node gets its own SingleThreadedExecutor in a daemon thread
+    (so a busy display never delays the wind node's callbacks); otherwise it is added to
+    the given executor, which the caller spins.  Raises ValueError on bad parameters or a
+    port that cannot be bound.
+    """
+    node = DisplayNode(node_name, params, context=context)
+    if executor is not None:
+        executor.add_node(node)
+        return DisplayHandle(node, executor)
+    own = SingleThreadedExecutor(context=context)
+    own.add_node(node)
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set() and context.ok():
+            try:
+                own.spin_once(timeout_sec=0.1)
+            except Exception:  # noqa: BLE001 — shutdown races; a callback never raises
+                if stop.is_set() or not context.ok():
+                    break
+                _log.exception('display: spin error')
+
+    th = threading.Thread(target=spin, name=f'{node_name}-spin', daemon=True)
+    th.start()
+    return DisplayHandle(node, own, th, stop)
+
+
+# ------------------------------------------------------------------------ CLI
+def params_from_config(path: str | Path, node_name: str = 'display') -> dict[str, Any]:
+    """The `node_name:` → `ros__parameters:` section of a ROS 2 parameters file ({} if absent)."""
+    import yaml
+    try:
+        doc = yaml.safe_load(Path(path).read_text())
+    except OSError as exc:
+        raise ValueError(f'cannot read config {path}: {exc.strerror}') from None
+    except yaml.YAMLError as exc:
+        raise ValueError(f'config {path} is not YAML: {exc}') from None
+    if doc is None:
+        return {}
+    if not isinstance(doc, dict):
+        raise ValueError(f'config {path}: not a ROS 2 parameters file')
+    for key in (node_name, '/' + node_name):
+        sect = doc.get(key)
+        if isinstance(sect, dict):
+            params = sect.get('ros__parameters', {})
+            if not isinstance(params, dict):
+                raise ValueError(f'config {path}: {key}.ros__parameters is not a mapping')
+            return dict(params)
+    return {}
+
+
+def add_arguments(subparsers) -> argparse.ArgumentParser:
+    """Add the `display` subcommand to a `windcomp` subparsers object; returns its parser."""
+    ap = subparsers.add_parser(
+        'display', help='serve the cabin web display, IWG1 feed and Foxglove server',
+        description='Subscribe to the running graph and serve the cabin web display, the '
+                    'IWG1 UDP feed and a Foxglove WebSocket server (all on 127.0.0.1 '
+                    'unless configured otherwise).')
+    add_display_options(ap)
+    ap.set_defaults(func=main_display)
+    return ap
+
+
+def add_display_options(ap: argparse.ArgumentParser, with_config: bool = True) -> None:
+    """The display options.  `windcomp run` calls it with ``with_config=False``: its own
+    ``--config`` (the same ROS 2 parameters file) then supplies the ``display:`` section."""
+    g = ap.add_argument_group('display')
+    if with_config:
+        g.add_argument('--config', help='ROS 2 parameters file; reads its display: section')
+    g.add_argument('--web-host', help='web display bind address (default 127.0.0.1)')
+    g.add_argument('--web-port', type=int, help='web display port (default 8080; 0 = any)')
+    g.add_argument('--iwg1-host', help='IWG1 UDP destination (default 127.0.0.1)')
+    g.add_argument('--iwg1-port', type=int, help='IWG1 UDP port (default 31000)')
+    g.add_argument('--iwg1-rate', type=float, help='IWG1 packets per second (default 1)')
+    g.add_argument('--foxglove-host', help='Foxglove server bind address (default 127.0.0.1)')
+    g.add_argument('--foxglove-port', type=int, help='Foxglove server port (default 8765)')
+    g.add_argument('--no-web', action='store_true', help='do not serve the web display')
+    g.add_argument('--no-iwg1', action='store_true', help='do not send IWG1')
+    g.add_argument('--no-foxglove', action='store_true', help='do not run the Foxglove server')
+
+
+def display_params_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """Config file section overlaid with the command-line options."""
+    params = params_from_config(args.config) if getattr(args, 'config', None) else {}
+    for opt, key in (('web_host', 'web_host'), ('web_port', 'web_port'),
+                     ('iwg1_host', 'iwg1_host'), ('iwg1_port', 'iwg1_port'),
+                     ('iwg1_rate', 'iwg1_rate_hz'), ('foxglove_host', 'foxglove_host'),
+                     ('foxglove_port', 'foxglove_port')):
+        val = getattr(args, opt, None)
+        if val is not None:
+            params[key] = val
+    for opt, key in (('no_web', 'web_enable'), ('no_iwg1', 'iwg1_enable'),
+                     ('no_foxglove', 'foxglove_enable')):
+        if getattr(args, opt, False):
+            params[key] = False
+    DisplayParams.from_mapping(params)   # fail early with a one-line reason
+    return params
+
+
+def main_display(args: argparse.Namespace) -> int:
+    """`windcomp display`: run until SIGINT/SIGTERM. Returns the exit code."""
+    try:
+        params = display_params_from_args(args)
+    except ValueError as exc:
+        print(f'windcomp display: {exc}', file=sys.stderr)
+        return 2
+    done = threading.Event()
+
+    def _quit(*_):
+        done.set()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    # Our handlers (after rclpy's): a signal during start-up still ends cleanly.
+    old = {s: signal.signal(s, _quit) for s in (signal.SIGINT, signal.SIGTERM)}
+    handle = None
+    try:
+        try:
+            handle = start_display(ctx, params)
+        except ValueError as exc:
+            print(f'windcomp display: {exc}', file=sys.stderr)
+            return 1
+        print(handle.node.describe(), flush=True)
+        while not done.wait(0.5):
+            pass
+        return 0
+    finally:
+        if handle is not None:
+            handle.stop()
+        for s, h in old.items():
+            signal.signal(s, h)
+        rclpy.shutdown(context=ctx)
