@@ -17,6 +17,7 @@ SUBCOMMANDS = {
     "process": ("wind_node.commands.process", "run the estimator over a recording and write the output topics"),
     "import": ("wind_node.commands.importer", "turn another recording format into a recording"),
     "calibrate": ("wind_node.calibration.cli", "in-flight calibration: fitted installation file and HTML report"),
+    "display": ("wind_node.commands.display", "serve the cabin web display, IWG1 feed and Foxglove server"),
 }
 
 
