@@ -25,20 +25,24 @@ class CommandError(Exception):
     """A user-facing failure: the message is printed as one line and the exit status is 2."""
 
 
-def build_parser(subcommands=None):
+def build_parser(selected=None):
+    """The argument parser; only the selected subcommand's module is imported (fast start-up)."""
     parser = argparse.ArgumentParser(prog="windcomp", description="Onboard wind computer for research aircraft.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name, (module, text) in (subcommands or SUBCOMMANDS).items():
+    for name, (module, text) in SUBCOMMANDS.items():
         p = sub.add_parser(name, help=text, description=text)
-        mod = importlib.import_module(module)
-        mod.add_arguments(p)
-        p.set_defaults(_main=mod.main)
+        if name == selected:
+            mod = importlib.import_module(module)
+            mod.add_arguments(p)
+            p.set_defaults(_main=mod.main)
     return parser
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    selected = next((a for a in argv if not a.startswith("-")), None)
+    parser = build_parser(selected if selected in SUBCOMMANDS else None)
     args = parser.parse_args(argv)
     try:
         return int(args._main(args) or 0)
