@@ -1,0 +1,154 @@
+"""Bags written by BagWriter, read by rosbags (Reader, AnyReader), mcap/mcap_ros2 and us."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import yaml
+from bagtools import (FIXED_TOPICS, T0, anyreader_messages, assert_matches, mcap_file,
+                      mcap_messages, random_columns, rosbags_messages)
+from rosbags.rosbag2 import Reader
+
+from msgs_adapters import cdr
+from msgs_adapters.topics import TOPICS
+from wind_node.bag import BagWriter, bag_info, bag_topics, read_bag
+
+
+@pytest.fixture(scope='module')
+def written(tmp_path_factory):
+    """Every contract topic for 2.5 s at 100 Hz (fix at 10 Hz with mixed frames), written in
+    two windows, plus /diagnostics; returns (bag path, {topic: columns written})."""
+    rng = np.random.default_rng(11)
+    bag = tmp_path_factory.mktemp('rt') / 'flight'
+    data = {}
+    for i, topic in enumerate(FIXED_TOPICS):
+        msgtype = TOPICS[topic].msgtype
+        step = 100_000_000 if topic == '/ins/fix' else 10_000_000
+        stamps = T0 + np.arange(0, 2_500_000_000, step) + i * 1000
+        frames = None
+        if topic == '/ins/fix':
+            frames = np.array(['gps', 'gnss_antenna_2', 'abcd'] * 9, object)[:len(stamps)]
+        data[topic] = random_columns(msgtype, stamps, rng, frames)
+    with BagWriter(bag, chunk_seconds=0.5) as writer:
+        for lo, hi in ((0, T0 + 1_200_000_000), (T0 + 1_200_000_000, T0 + 10**10)):
+            for topic, columns in data.items():
+                key = 'clock_ns' if topic == '/clock' else 'stamp_ns'
+                sel = (columns[key] >= lo) & (columns[key] < hi)
+                writer.write_columns(topic, {k: v if isinstance(v, str) else v[sel]
+                                             for k, v in columns.items()})
+        diag_type = cdr.TYPESTORE.types['diagnostic_msgs/msg/DiagnosticArray']
+        status_type = cdr.TYPESTORE.types['diagnostic_msgs/msg/DiagnosticStatus']
+        header_type = cdr.TYPESTORE.types['std_msgs/msg/Header']
+        time_type = cdr.TYPESTORE.types['builtin_interfaces/msg/Time']
+        diags = [diag_type(header=header_type(stamp=time_type(sec=T0 // 10**9 + k, nanosec=0),
+                                              frame_id=''),
+                           status=[status_type(level=k % 3, name=f'stream{k}', message='ok',
+                                               hardware_id='', values=[])])
+                 for k in range(2)]
+        writer.write_columns('/diagnostics', {'message': diags})
+    # Written keys and defaults as the reader is expected to return them.
+    for topic, columns in data.items():
+        if cdr.string_column(TOPICS[topic].msgtype) and 'frame_id' not in columns:
+            columns['frame_id'] = TOPICS[topic].frame_id
+    return bag, data
+
+
+def test_our_reader_returns_every_column(written):
+    bag, data = written
+    back = read_bag(bag)
+    assert set(back) == set(data) | {'/diagnostics'}
+    for topic, columns in data.items():
+        got = back[topic]
+        assert set(got) == set(columns) | {'log_time_ns'}, topic
+        key = 'clock_ns' if topic == '/clock' else 'stamp_ns'
+        np.testing.assert_array_equal(got['log_time_ns'], columns[key])
+        for name, value in columns.items():
+            if isinstance(value, str):
+                assert got[name] == value, (topic, name)
+            else:
+                np.testing.assert_array_equal(got[name], value, err_msg=f'{topic} {name}')
+    assert [m.status[0].name for m in back['/diagnostics']['message']] == ['stream0', 'stream1']
+
+
+@pytest.mark.parametrize('reader', [rosbags_messages, anyreader_messages, mcap_messages])
+def test_independent_readers_see_every_message(written, reader):
+    bag, data = written
+    path = mcap_file(bag) if reader is mcap_messages else bag
+    messages = reader(path)
+    assert set(messages) == set(data) | {'/diagnostics'}
+    for topic, columns in data.items():
+        key = 'clock_ns' if topic == '/clock' else 'stamp_ns'
+        times = np.array([t for t, _ in messages[topic]])
+        # Log time = header stamp, messages in log-time order.
+        np.testing.assert_array_equal(times, columns[key], err_msg=topic)
+        assert_matches(columns, [m for _, m in messages[topic]], f'{reader.__name__} {topic}')
+    assert len(messages['/diagnostics']) == 2
+
+
+def test_metadata_is_rosbag2_version_9(written):
+    bag, data = written
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['version'] == 9
+    assert info['storage_identifier'] == 'mcap'
+    assert info['relative_file_paths'] == [mcap_file(bag).name]
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in info['topics_with_message_count']}
+    assert counts == {**{t: len(c['clock_ns' if t == '/clock' else 'stamp_ns'])
+                         for t, c in data.items()}, '/diagnostics': 2}
+    assert info['message_count'] == sum(counts.values())
+    wind = next(t['topic_metadata'] for t in info['topics_with_message_count']
+                if t['topic_metadata']['name'] == '/wind')
+    assert wind['offered_qos_profiles'][0]['reliability'] == 'reliable'
+    assert wind['type_description_hash'] == cdr.TYPESTORE.hash_rihs01(
+        'geometry_msgs/msg/TwistWithCovarianceStamped')
+    with Reader(bag) as reader:  # rosbags matches metadata.yaml topics to MCAP channels
+        assert reader.message_count == info['message_count']
+        imu = next(c for c in reader.connections if c.topic == '/ins/imu')
+        assert imu.ext.offered_qos_profiles[0].reliability.name == 'BEST_EFFORT'
+        assert imu.msgdef.data == cdr.TYPESTORE.generate_msgdef('sensor_msgs/msg/Imu',
+                                                                ros_version=2)[0]
+
+
+def test_info_and_topics(written):
+    bag, data = written
+    assert bag_topics(bag) == {t: TOPICS[t].msgtype for t in [*data, '/diagnostics']}
+    info = bag_info(bag)
+    assert info['complete'] and info['storage'] == 'mcap'
+    assert info['start_ns'] == T0
+    assert info['topics']['/ins/fix']['message_count'] == 25
+
+
+def test_time_range_and_topic_selection(written):
+    bag, data = written
+    lo, hi = T0 + 500_000_000, T0 + 1_700_000_000
+    back = read_bag(bag, topics=['/ins/imu', '/ins/fix'], start_ns=lo, stop_ns=hi)
+    assert set(back) == {'/ins/imu', '/ins/fix'}
+    for topic in back:
+        sel = (data[topic]['stamp_ns'] >= lo) & (data[topic]['stamp_ns'] < hi)
+        np.testing.assert_array_equal(back[topic]['stamp_ns'], data[topic]['stamp_ns'][sel])
+        np.testing.assert_array_equal(back[topic]['latitude' if topic == '/ins/fix'
+                                                  else 'orientation.w'],
+                                      data[topic]['latitude' if topic == '/ins/fix'
+                                                  else 'orientation.w'][sel])
+    assert list(back['/ins/fix']['frame_id']) == list(data['/ins/fix']['frame_id'][sel])
+
+
+def test_bare_mcap_file_is_read(written):
+    bag, data = written
+    back = read_bag(mcap_file(bag), topics=['/probe/static_pressure'])
+    np.testing.assert_array_equal(back['/probe/static_pressure']['fluid_pressure'],
+                                  data['/probe/static_pressure']['fluid_pressure'])
+
+
+@pytest.mark.parametrize('compression', ['lz4', 'none'])
+def test_other_compressions(tmp_path, compression):
+    rng = np.random.default_rng(5)
+    columns = random_columns('sensor_msgs/msg/Imu', T0 + np.arange(300) * 10_000_000, rng)
+    with BagWriter(tmp_path / 'b', compression=compression) as writer:
+        writer.write_columns('/ins/imu', columns)
+    assert bag_info(tmp_path / 'b')['compression'] == [compression]
+    messages = rosbags_messages(tmp_path / 'b')['/ins/imu']
+    assert_matches({**columns, 'frame_id': 'base_link'}, [m for _, m in messages], compression)
+    back = read_bag(tmp_path / 'b')['/ins/imu']
+    np.testing.assert_array_equal(back['angular_velocity_covariance'],
+                                  columns['angular_velocity_covariance'])

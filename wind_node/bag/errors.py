@@ -1,0 +1,7 @@
+"""The one exception of the bag package."""
+
+from __future__ import annotations
+
+
+class BagError(ValueError):
+    """A bag that cannot be read or written as asked; the message is one line for the CLI."""

@@ -1,0 +1,399 @@
+"""Recovery of a bag whose writer died (SIGKILL, power cut) before writing its summary.
+
+The MCAP data section is walked record by record. Every complete chunk whose data decompress
+to the announced size and CRC is kept as it is, with its message indexes (reused when complete,
+else rebuilt from the chunk); the complete Message records inside a chunk cut off by the end of
+the file, loose Message records and those of a corrupt chunk are salvaged into new chunks.
+A new file is then written (the kept chunks, the salvaged messages, summary, footer), checked by
+reading it back, and put in place of the old one, which is kept as ``*.mcap.orig``;
+``metadata.yaml`` is rewritten from the recovered content.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from msgs_adapters import cdr
+
+from . import records as rec
+from .errors import BagError
+from .metadata import TopicInfo, bag_information, dump, parse_qos_yaml, write_metadata
+from .reader import open_source
+from .writer import MAX_CHUNK_BYTES, McapFile, copy_segments, index_groups
+
+
+@dataclass
+class RecoveryReport:
+    """What ``recover`` did; times in ns."""
+
+    path: str
+    files: list[str] = field(default_factory=list)
+    already_complete: bool = True
+    messages: int = 0
+    chunks_kept: int = 0
+    indexes_rebuilt: int = 0
+    salvaged_messages: int = 0
+    corrupt_chunks: int = 0
+    dropped_bytes: int = 0
+    start_ns: int = 0
+    end_ns: int = 0
+    backups: list[str] = field(default_factory=list)
+
+    def line(self) -> str:
+        """One line for the terminal."""
+        if self.already_complete:
+            return f'{self.path}: already complete, {self.messages} messages (metadata checked)'
+        return (f'{self.path}: recovered {self.messages} messages '
+                f'({(self.end_ns - self.start_ns) / 1e9:.1f} s) in {self.chunks_kept} chunks, '
+                f'{self.salvaged_messages} salvaged from a cut or loose part, '
+                f'{self.indexes_rebuilt} indexes rebuilt, {self.corrupt_chunks} corrupt chunks, '
+                f'{self.dropped_bytes} bytes of incomplete records dropped; original kept as '
+                f'{", ".join(self.backups)}')
+
+
+@dataclass
+class _Scan:
+    """What the data section of a damaged file holds."""
+
+    library: str = 'windcomp'
+    schemas: dict[int, rec.Schema] = field(default_factory=dict)
+    channels: dict[int, rec.Channel] = field(default_factory=dict)
+    # ('chunk', file offset, record length, header, channel ids, entries) of a complete chunk,
+    # or ('loose', records (uint8), channel ids, entries) of salvaged messages
+    items: list[tuple] = field(default_factory=list)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    good_end: int = 0
+    indexes_rebuilt: int = 0
+    salvaged: int = 0
+    corrupt: int = 0
+
+
+def _loose_item(data: bytes | memoryview, ids: np.ndarray, entries: np.ndarray) -> tuple:
+    """Copy the complete Message records at ``entries`` out of ``data`` into their own buffer."""
+    buf = np.frombuffer(data, np.uint8)
+    src = entries[:, 1].astype(np.int64)
+    lengths = cdr.gather(buf, src + 1, 8).view('<u8').astype(np.int64) + rec.RECORD_PREFIX
+    dst = np.zeros(len(src), np.int64)
+    np.cumsum(lengths[:-1], out=dst[1:])
+    out = np.empty(int(lengths.sum()), np.uint8)
+    copy_segments(buf, src, lengths, out, dst)
+    moved = entries.copy()
+    moved[:, 1] = dst
+    return ('loose', out, ids, moved)
+
+
+def _scan_chunk_content(scan: _Scan, data: bytes | memoryview) -> tuple[np.ndarray, np.ndarray]:
+    ids, entries, schemas, channels, _ = rec.scan_messages(data)
+    for body in schemas:
+        schema = rec.parse_schema(body)
+        scan.schemas[schema.id] = schema
+    for body in channels:
+        channel = rec.parse_channel(body)
+        scan.channels[channel.id] = channel
+    return ids, entries
+
+
+def _scan(fd: int, size: int) -> _Scan:
+    scan = _Scan()
+    head = os.pread(fd, 8 + rec.RECORD_PREFIX, 0)
+    if len(head) < 8 + rec.RECORD_PREFIX or head[:8] != rec.MAGIC or head[8] != rec.OP_HEADER:
+        raise BagError('not an MCAP file, or cut before its header: nothing to recover')
+    header_len = int.from_bytes(head[9:17], 'little')
+    pos = 8 + rec.RECORD_PREFIX + header_len
+    if pos > size:
+        raise BagError('file cut inside its header: nothing to recover')
+    scan.library = rec.parse_header(os.pread(fd, header_len, 8 + rec.RECORD_PREFIX))[1] \
+        or 'windcomp'
+    scan.good_end = pos
+    pending_chunk: list | None = None  # [offset, length, header, data, index records]
+
+    def finish_chunk(trusted_index: bool) -> None:
+        nonlocal pending_chunk
+        if pending_chunk is None:
+            return
+        offset, length, header, data, index = pending_chunk
+        pending_chunk = None
+        if index and trusted_index:
+            ids = np.concatenate([np.full(len(e), ch, np.uint16) for ch, e in index])
+            entries = np.concatenate([e for _, e in index])
+        else:
+            ids, entries = _scan_chunk_content(scan, data)
+            scan.indexes_rebuilt += 1
+        if not set(np.unique(ids).tolist()) <= set(scan.channels):
+            _scan_chunk_content(scan, data)
+        if len(entries):
+            scan.items.append(('chunk', offset, length, header, ids, entries))
+
+    while pos + rec.RECORD_PREFIX <= size:
+        prefix = os.pread(fd, rec.RECORD_PREFIX, pos)
+        op = prefix[0]
+        length = int.from_bytes(prefix[1:9], 'little')
+        nxt = pos + rec.RECORD_PREFIX + length
+        if op not in rec.KNOWN_OPCODES or op in (rec.OP_HEADER, rec.OP_FOOTER):
+            break
+        if nxt > size:
+            if op == rec.OP_CHUNK:  # a new chunk began: the previous one's index is whole
+                finish_chunk(trusted_index=True)
+                _salvage_cut_chunk(scan, os.pread(fd, size - pos, pos))
+            break
+        if op == rec.OP_DATA_END:
+            finish_chunk(trusted_index=True)
+            scan.good_end = nxt
+            break
+        if op == rec.OP_MESSAGE_INDEX and pending_chunk is not None:
+            try:
+                pending_chunk[4].append(
+                    rec.parse_message_index(os.pread(fd, nxt - pos, pos), 0))
+            except (ValueError, struct.error):
+                break
+        else:
+            finish_chunk(trusted_index=True)
+            if op == rec.OP_CHUNK:
+                record = os.pread(fd, nxt - pos, pos)
+                header = rec.parse_chunk_header(memoryview(record)[rec.RECORD_PREFIX:])
+                compressed = memoryview(record)[rec.RECORD_PREFIX + header.data_offset:][
+                    :header.compressed_size]
+                try:
+                    data = rec.decompress(compressed, header.compression,
+                                          header.uncompressed_size)
+                    if header.crc and rec.crc32(data) != header.crc:
+                        raise BagError('CRC mismatch')
+                    pending_chunk = [pos, nxt - pos, header, data, []]
+                except BagError:
+                    scan.corrupt += 1
+                    partial = rec.decompress_prefix(compressed, header.compression)
+                    ids, entries = _scan_chunk_content(scan, partial)
+                    if len(entries):
+                        scan.items.append(_loose_item(partial, ids, entries))
+                        scan.salvaged += len(entries)
+            elif op in (rec.OP_SCHEMA, rec.OP_CHANNEL):
+                body = os.pread(fd, length, pos + rec.RECORD_PREFIX)
+                if op == rec.OP_SCHEMA:
+                    schema = rec.parse_schema(body)
+                    scan.schemas[schema.id] = schema
+                else:
+                    channel = rec.parse_channel(body)
+                    scan.channels[channel.id] = channel
+            elif op == rec.OP_MESSAGE:
+                data = os.pread(fd, nxt - pos, pos)
+                ids, entries = _scan_chunk_content(scan, data)
+                scan.items.append(('loose', np.frombuffer(data, np.uint8), ids, entries))
+                scan.salvaged += len(entries)
+            elif op == rec.OP_METADATA:
+                name, values = rec.parse_metadata(os.pread(fd, length, pos + rec.RECORD_PREFIX))
+                if name != 'rosbag2':  # rewritten from the recovered content
+                    scan.metadata[name] = values
+        pos = nxt
+        scan.good_end = pos
+    # Cut inside or right after the last chunk's indexes: they may be incomplete.
+    finish_chunk(trusted_index=False)
+    return scan
+
+
+def _salvage_cut_chunk(scan: _Scan, partial: bytes) -> None:
+    """Complete Message records of a Chunk record cut off by the end of the file."""
+    body = memoryview(partial)[rec.RECORD_PREFIX:]
+    try:
+        header = rec.parse_chunk_header(body)
+    except Exception:  # noqa: BLE001 - the header itself is cut: nothing inside is readable
+        return
+    data = rec.decompress_prefix(body[header.data_offset:][:header.compressed_size],
+                                 header.compression)
+    ids, entries = _scan_chunk_content(scan, data)
+    if len(entries):
+        scan.items.append(_loose_item(data, ids, entries))
+        scan.salvaged += len(entries)
+
+
+def _merge_loose(items: list[tuple]) -> list[tuple]:
+    """Consecutive loose parts joined, then cut into chunks of at most MAX_CHUNK_BYTES."""
+    out: list[tuple] = []
+    run: list[tuple] = []
+
+    def close_run() -> None:
+        if not run:
+            return
+        buf = np.concatenate([r[1] for r in run])
+        ids = np.concatenate([r[2] for r in run])
+        bases = np.cumsum([0] + [len(r[1]) for r in run[:-1]])
+        entries = np.concatenate([r[3] for r in run])
+        entries[:, 1] += np.repeat(bases, [len(r[3]) for r in run]).astype(np.uint64)
+        offs = entries[:, 1].astype(np.int64)
+        cut = offs // MAX_CHUNK_BYTES
+        bounds = np.r_[0, np.flatnonzero(np.diff(cut)) + 1, len(offs)]
+        for lo, hi in zip(bounds[:-1].tolist(), bounds[1:].tolist()):
+            start = int(offs[lo])
+            stop = int(offs[hi]) if hi < len(offs) else len(buf)
+            part = entries[lo:hi].copy()
+            part[:, 1] -= np.uint64(start)
+            out.append(('loose', buf[start:stop], ids[lo:hi], part))
+        run.clear()
+
+    for item in items:
+        if item[0] == 'loose':
+            run.append(item)
+        else:
+            close_run()
+            out.append(item)
+    close_run()
+    return out
+
+
+def _recover_file(path: Path, report: RecoveryReport, keep_original: bool) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        size = os.fstat(fd).st_size
+        scan = _scan(fd, size)
+        expected = _rewrite(fd, path, scan)
+    finally:
+        os.close(fd)
+    tmp = path.with_name(path.name + '.recovering')
+    check = open_source(tmp)
+    try:
+        if check.statistics is None or check.statistics.message_count != expected:
+            raise BagError(f'{path}: recovered file does not read back ({expected} expected)')
+    finally:
+        check.close()
+    if keep_original:
+        backup = path.with_name(path.name + '.orig')
+        os.replace(path, backup)
+        report.backups.append(str(backup))
+    os.replace(tmp, path)
+    report.already_complete = False
+    report.chunks_kept += sum(item[0] == 'chunk' for item in scan.items)
+    report.indexes_rebuilt += scan.indexes_rebuilt
+    report.salvaged_messages += scan.salvaged
+    report.corrupt_chunks += scan.corrupt
+    report.dropped_bytes += size - scan.good_end
+
+
+def _rewrite(fd: int, path: Path, scan: _Scan) -> int:
+    """Write ``<path>.recovering`` from the scan; returns its message count."""
+    tmp = path.with_name(path.name + '.recovering')
+    if tmp.exists():
+        tmp.unlink()
+    out = McapFile(tmp, 'zstd', library=scan.library)
+    try:
+        for schema in scan.schemas.values():
+            out.add_schema(schema)
+        for channel in scan.channels.values():
+            out.add_channel(channel)
+        expected = 0
+        for item in _merge_loose(scan.items):
+            if item[0] == 'chunk':
+                _, offset, length, header, ids, entries = item
+                out.copy_chunk(os.pread(fd, length, offset), header, index_groups(ids, entries))
+            else:
+                _, data, ids, entries = item
+                out.write_chunk(data, int(entries[:, 0].min()), int(entries[:, 0].max()),
+                                index_groups(ids, entries))
+            expected += len(entries)
+        info = _information(path.name, scan.channels, scan.schemas, out.stats)
+        out.close({'rosbag2': {'serialized_metadata': dump(info)}, **scan.metadata})
+    except BaseException:
+        out.abandon()
+        tmp.unlink(missing_ok=True)
+        raise
+    return expected
+
+
+def _information(file_name: str, channels: dict[int, rec.Channel],
+                 schemas: dict[int, rec.Schema], stats: rec.Statistics) -> dict:
+    topics = []
+    for channel in channels.values():
+        msgtype = schemas[channel.schema_id].name if channel.schema_id in schemas else ''
+        type_hash = channel.metadata.get('topic_type_hash', '')
+        if not type_hash and cdr.known_msgtype(msgtype):
+            type_hash = cdr.TYPESTORE.hash_rihs01(msgtype)
+        topics.append(TopicInfo(channel.topic, msgtype,
+                                stats.channel_message_counts.get(channel.id, 0),
+                                parse_qos_yaml(channel.metadata.get('offered_qos_profiles', '')),
+                                type_hash, channel.message_encoding))
+    count = stats.message_count
+    start = stats.message_start_time if count else 0
+    duration = stats.message_end_time - stats.message_start_time if count else 0
+    return bag_information([(file_name, start, duration, count)], topics)
+
+
+def recover(path: str | os.PathLike, keep_original: bool = True) -> RecoveryReport:
+    """Make the bag (directory or ``.mcap`` file) of a killed writer readable again.
+
+    Complete files are left as they are (only a missing ``metadata.yaml`` is written). Damaged
+    files are rewritten (see the module docstring); ``keep_original`` keeps the damaged file
+    as ``<name>.mcap.orig``. Raises ``BagError`` when there is nothing to recover.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise BagError(f'{p}: no such file or directory')
+    if p.is_dir():
+        files = sorted(f for f in p.glob('*.mcap') if f.is_file())
+        if not files:
+            raise BagError(f'{p}: no .mcap file to recover')
+        bag_dir: Path | None = p
+    else:
+        files, bag_dir = [p], None
+    report = RecoveryReport(str(p))
+    file_infos = []
+    all_channels: dict[tuple[str, str], TopicInfo] = {}
+    for file in files:
+        report.files.append(str(file))
+        try:
+            src = open_source(file)
+        except BagError:
+            try:
+                _recover_file(file, report, keep_original)
+            except BagError as exc:
+                raise BagError(f'{file}: {exc}') from None
+            src = open_source(file)
+        try:
+            stats = src.statistics or rec.Statistics()
+            info = _information(file.name, src.channels, src.schemas, stats)
+        finally:
+            src.close()
+        report.messages += stats.message_count
+        if stats.message_count:
+            report.start_ns = (stats.message_start_time if not report.start_ns
+                               else min(report.start_ns, stats.message_start_time))
+            report.end_ns = max(report.end_ns, stats.message_end_time)
+        file_infos.append(info['files'][0])
+        for topic in info['topics_with_message_count']:
+            meta = topic['topic_metadata']
+            key = (meta['name'], meta['type'])
+            if key in all_channels:
+                all_channels[key].message_count += topic['message_count']
+            else:
+                all_channels[key] = TopicInfo(
+                    meta['name'], meta['type'], topic['message_count'],
+                    meta['offered_qos_profiles'], meta['type_description_hash'],
+                    meta['serialization_format'])
+    if bag_dir is not None and (not report.already_complete
+                                or not (bag_dir / 'metadata.yaml').exists()):
+        write_metadata(bag_dir, bag_information(
+            [(f['path'], f['starting_time']['nanoseconds_since_epoch'],
+              f['duration']['nanoseconds'], f['message_count']) for f in file_infos],
+            list(all_channels.values())))
+    return report
+
+
+def add_recover_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``windcomp recover``."""
+    parser.add_argument('bag', help='bag directory (or .mcap file) left by a killed recorder')
+    parser.add_argument('--no-backup', action='store_true',
+                        help='do not keep the damaged file as <name>.mcap.orig')
+
+
+def main_recover(args: argparse.Namespace) -> int:
+    """``windcomp recover BAG``: prints one line; exit status 0, or 1 with the reason."""
+    try:
+        report = recover(args.bag, keep_original=not args.no_backup)
+    except BagError as exc:
+        print(f'windcomp recover: {exc}')
+        return 1
+    print(report.line())
+    return 0
