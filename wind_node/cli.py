@@ -11,13 +11,22 @@ import importlib
 import os
 import sys
 
-# subcommand -> (module, one-line help)
+# subcommand -> (module, its add-arguments function, its main function, one-line help)
 SUBCOMMANDS = {
-    "simulate": ("wind_node.commands.simulate", "simulate a flight: a recording (MCAP bag) plus its truth"),
-    "process": ("wind_node.commands.process", "run the estimator over a recording and write the output topics"),
-    "import": ("wind_node.commands.importer", "turn another recording format into a recording"),
-    "calibrate": ("wind_node.calibration.cli", "in-flight calibration: fitted installation file and HTML report"),
-    "display": ("wind_node.commands.display", "serve the cabin web display, IWG1 feed and Foxglove server"),
+    "simulate": ("wind_node.commands.simulate", "add_arguments", "main",
+                 "simulate a flight: a recording (MCAP bag) plus its truth"),
+    "process": ("wind_node.commands.process", "add_arguments", "main",
+                "run the estimator over a recording and write the output topics"),
+    "import": ("wind_node.commands.importer", "add_arguments", "main",
+               "turn another recording format into a recording"),
+    "calibrate": ("wind_node.calibration.cli", "add_arguments", "main_calibrate",
+                  "in-flight calibration: fitted installation file and HTML report"),
+    "display": ("wind_node.display.node", "add_display_options", "main_display",
+                "serve the cabin web display, IWG1 feed and Foxglove server"),
+    "info": ("wind_node.bag.cli", "add_info_arguments", "main_info",
+             "topics, counts, duration of a recording (ros2 bag info)"),
+    "recover": ("wind_node.bag.recover", "add_recover_arguments", "main_recover",
+                "make a recording cut off mid-write (power cut, kill) readable again"),
 }
 
 
@@ -30,12 +39,12 @@ def build_parser(selected=None):
     parser = argparse.ArgumentParser(prog="windcomp", description="Onboard wind computer for research aircraft.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name, (module, text) in SUBCOMMANDS.items():
+    for name, (module, add, run, text) in SUBCOMMANDS.items():
         p = sub.add_parser(name, help=text, description=text)
         if name == selected:
             mod = importlib.import_module(module)
-            mod.add_arguments(p)
-            p.set_defaults(_main=mod.main)
+            getattr(mod, add)(p)
+            p.set_defaults(_main=getattr(mod, run))
     return parser
 
 
