@@ -55,6 +55,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args._main(args) or 0)
+    except BrokenPipeError:  # output piped into head & co.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt:
         print("windcomp: interrupted", file=sys.stderr)
         return 130
