@@ -17,14 +17,18 @@ import time
 
 
 def make_recording(hours, where):
+    """Simulate the calibration programme stretched to about ``hours`` and write it to ``where``."""
     from wind_node.commands.simulate import write_simulation
     from wind_node.sim import get_scenario, simulate
-    base = get_scenario("calibration", seed=1)
-    res0 = simulate(get_scenario("calibration", seed=1, duration_scale=0.05))
-    per_scale = (res0.truth["t"][-1] - res0.truth["t"][0]) / 0.05
-    scale = hours * 3600.0 / per_scale
-    if scale > 10:
-        raise SystemExit(f"{hours} h is longer than the calibration programme stretches (x10)")
+
+    # the programme's turns do not stretch: find the scale by proportional steps on the result
+    scale, res = 1.0, None
+    for _ in range(3):
+        res = simulate(get_scenario("calibration", seed=1, duration_scale=scale))
+        dur = res.truth["t"][-1] - res.truth["t"][0]
+        if abs(dur - hours * 3600) < 0.02 * hours * 3600:
+            break
+        scale = min(10.0, scale * hours * 3600 / dur)
     t0 = time.perf_counter()
     res = simulate(get_scenario("calibration", seed=1, duration_scale=scale))
     t_sim = time.perf_counter() - t0
@@ -32,7 +36,6 @@ def make_recording(hours, where):
     n = write_simulation(res, where)
     t_write = time.perf_counter() - t0
     dur = res.truth["t"][-1] - res.truth["t"][0]
-    del base
     return dur, len(res.truth["t"]), n, t_sim, t_write
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from wind_node.calibration.uncertainty import InputSigmas, wind_covariance
+from wind_node.calibration.uncertainty import InputSigmas, covariance_elements
 from wind_node.physics import estimator
 
 _PAIRS = {"var_u": (0, 0), "var_v": (1, 1), "var_w": (2, 2), "cov_uv": (0, 1), "cov_uw": (0, 2), "cov_vw": (1, 2)}
@@ -17,12 +17,12 @@ _PAIRS = {"var_u": (0, 0), "var_v": (1, 1), "var_w": (2, 2), "cov_uv": (0, 1), "
 
 def add_covariance(aligned, air, inst, sigmas):
     """Fill the covariance columns of ``air`` in place (m^2/s^2) and return it."""
-    cw, ca = wind_covariance(aligned, air, inst, sigmas)
-    for key, (i, j) in _PAIRS.items():
-        air[key] = cw[:, i, j]
+    cw, ca = covariance_elements(aligned, air, inst, sigmas)
+    for key, ij in _PAIRS.items():
+        air[key] = cw[ij]
     # air velocity comes back in FLU; the air columns are FRD: flip y and z (variances unchanged)
-    air["var_ua_x"], air["var_ua_y"], air["var_ua_z"] = ca[:, 0, 0], ca[:, 1, 1], ca[:, 2, 2]
-    air["cov_ua_xy"], air["cov_ua_xz"], air["cov_ua_yz"] = -ca[:, 0, 1], -ca[:, 0, 2], ca[:, 1, 2]
+    air["var_ua_x"], air["var_ua_y"], air["var_ua_z"] = ca[0, 0], ca[1, 1], ca[2, 2]
+    air["cov_ua_xy"], air["cov_ua_xz"], air["cov_ua_yz"] = -ca[0, 1], -ca[0, 2], ca[1, 2]
     return air
 
 

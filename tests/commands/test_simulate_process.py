@@ -56,6 +56,17 @@ def test_noiseless_round_trip_returns_the_truth(noiseless):
         assert err < tol, (k, err)
 
 
+def test_published_wind_carries_its_covariance(noiseless):
+    # Mallaun Table 5: about 0.3 m/s horizontal, 0.25 m/s vertical for Table-3 inputs; the /wind
+    # covariance must be filled (not the "unknown" zero) and be a valid covariance matrix
+    air = noiseless[2]
+    ok = np.isfinite(air["u"])
+    for k in ("var_u", "var_v", "var_w"):
+        sd = np.sqrt(np.median(air[k][ok]))
+        assert 0.1 < sd < 0.5, (k, sd)
+    assert np.all(np.isnan(air["var_u"][~ok]))
+
+
 def test_process_window_size_does_not_change_results(noiseless, tmp_path):
     # windows with margins: one long window and many short ones give the same samples
     res = noiseless[0]

@@ -402,13 +402,47 @@ def analytic_sigmas(aligned, air, inst, sigmas: InputSigmas = InputSigmas(), sou
     return {"combined": {k: math.sqrt(v) for k, v in tot.items()}, "per_input": per}
 
 
+_PAIRS = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+
+
+def covariance_elements(aligned, air, inst, sigmas: InputSigmas = InputSigmas(), sources=SOURCES):
+    """The six distinct elements of the first-order covariances, per sample, without (N, 3, 3) arrays.
+
+    Returns ({(i, j): wind ENU element}, {(i, j): air velocity FLU element}) for i <= j, m^2/s^2,
+    NaN where the sample is invalid. Same propagation as :func:`analytic_covariance`, cheaper: this
+    is what the live node and `windcomp process` run for every published wind.
+    """
+    J = analytic_jacobians(aligned, air, inst)
+    n = len(aligned["t"])
+    cw = {ij: np.zeros(n) for ij in _PAIRS}
+    ca = {ij: np.zeros(n) for ij in _PAIRS}
+    for s in sources:
+        sig = _sigma_of(sigmas, s)
+        jw, ja = J[s]
+        w = (jw[1] * sig, jw[0] * sig, jw[2] * -sig)  # NED -> ENU
+        a = (ja[0] * sig, ja[1] * -sig, ja[2] * -sig)  # FRD -> FLU
+        for i, j in _PAIRS:
+            cw[i, j] += w[i] * w[j]
+            ca[i, j] += a[i] * a[j]
+    bad = (np.asarray(air["flags"]) & estimator.NAN_BITS) != 0
+    if bad.any():
+        for d in (cw, ca):
+            for v in d.values():
+                v[bad] = np.nan
+    return cw, ca
+
+
 def wind_covariance(aligned, air, inst, sigmas: InputSigmas = InputSigmas()):
     """Covariances for the output messages: (wind ENU (N,3,3), air velocity FLU (N,3,3)), m^2/s^2.
 
     NaN where the sample is invalid. This is what fills /wind and /air_data/velocity covariance.
     """
-    c = analytic_covariance(aligned, air, inst, sigmas)
-    bad = (np.asarray(air["flags"]) & estimator.NAN_BITS) != 0
-    c["wind"][bad] = np.nan
-    c["air_velocity"][bad] = np.nan
-    return c["wind"], c["air_velocity"]
+    cw, ca = covariance_elements(aligned, air, inst, sigmas)
+    n = len(aligned["t"])
+    out = []
+    for d in (cw, ca):
+        m = np.empty((n, 3, 3))
+        for (i, j), v in d.items():
+            m[:, i, j] = m[:, j, i] = v
+        out.append(m)
+    return out[0], out[1]
