@@ -27,7 +27,7 @@ def add_arguments(p):
     p.add_argument("input", help="input recording (rosbag2 directory or .mcap)")
     p.add_argument("--config", required=True, help="installation file (ROS 2 parameters YAML)")
     p.add_argument("--out", required=True, help="output bag directory (must not exist)")
-    p.add_argument("--window", type=float, default=600.0, help="seconds of recording per processing window")
+    p.add_argument("--window", type=float, default=120.0, help="seconds of recording per processing window")
     p.add_argument("--compression", default="zstd", choices=("zstd", "lz4", "none"))
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
@@ -41,7 +41,7 @@ def check_topics(path):
     return topics
 
 
-def process_recording(path, inst, out, window_s=600.0, compression="zstd", progress=None, sigmas=None):
+def process_recording(path, inst, out, window_s=120.0, compression="zstd", progress=None, sigmas=None):
     """Estimate every probe sample of ``path`` with ``inst`` and write the output topics to ``out``.
 
     ``sigmas``: input uncertainties for the covariance of /wind and /air_data/velocity (None: Table 3).
