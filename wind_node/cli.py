@@ -21,6 +21,8 @@ SUBCOMMANDS = {
                "turn another recording format into a recording"),
     "calibrate": ("wind_node.calibration.cli", "add_arguments", "main_calibrate",
                   "in-flight calibration: fitted installation file and HTML report"),
+    "diagnose": ("wind_node.diagnosis.cli", "add_arguments", "main",
+                 "mismatch diagnosis: where a recording and a simulation disagree, and which installation effect explains it"),
     "display": ("wind_node.display.node", "add_display_options", "main_display",
                 "serve the cabin web display, IWG1 feed and Foxglove server"),
     "info": ("wind_node.bag.cli", "add_info_arguments", "main_info",

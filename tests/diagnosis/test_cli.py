@@ -1,0 +1,113 @@
+"""``windcomp diagnose`` end to end: a recording on disk, the report, the fitted file, plots,
+the summary, a given simulation as the reference, bad input."""
+import argparse
+import json
+
+import numpy as np
+import pytest
+
+from wind_node.config import load_config, save_config
+from wind_node.diagnosis import cli
+from wind_node.diagnosis.concealed import CASES, file_installation, sim_config
+from wind_node.diagnosis.core import diagnose
+from wind_node.sim.simulate import simulate
+
+CONTRACT_KEYS = {"mismatches", "explanations", "unexplained"}
+MISMATCH_KEYS = {"channel", "t_start", "t_end", "segment", "rms"}
+EXPLANATION_KEYS = {"effect", "parameters", "evidence", "residual_rms_before", "residual_rms_after"}
+
+
+def _parser():
+    p = argparse.ArgumentParser()
+    cli.add_arguments(p)
+    return p
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    from wind_node.commands.simulate import write_recording
+    d = tmp_path_factory.mktemp("diag")
+    case = CASES["static_pressure_sideslip"]
+    res = simulate(sim_config(case, 7, 0.4))
+    bag = d / "recording"
+    write_recording(res.streams, str(bag))
+    cfg = d / "installation.yaml"
+    save_config(file_installation(case), str(cfg))
+    return d, bag, cfg, res
+
+
+def test_cli_writes_report_fitted_file_and_plots(recorded, capsys):
+    d, bag, cfg, res = recorded
+    rep_path = d / "report.json"
+    fitted = d / "fitted.yaml"
+    args = _parser().parse_args([str(bag), "--config", str(cfg), "--report", str(rep_path),
+                                 "--write-config", str(fitted)])
+    assert cli.main(args) == 0
+    rep = json.loads(rep_path.read_text())
+    assert CONTRACT_KEYS <= set(rep)
+    assert rep["unexplained"] is False
+    assert rep["mismatches"] and all(MISMATCH_KEYS <= set(m) for m in rep["mismatches"])
+    assert any(m["channel"] in ("p_s", "p_si") and "sideslip_step" in m["segment"]
+               for m in rep["mismatches"])
+    ex = rep["explanations"]
+    assert ex and all(EXPLANATION_KEYS <= set(e) for e in ex)
+    first = ex[0]
+    assert first["effect"] == "static_pressure_sideslip"
+    assert first["residual_rms_after"] < 0.5 * first["residual_rms_before"]
+    # the evidence carries the numbers of this recording, e.g. its largest sideslip
+    assert "beta_i" in first["evidence"] and "deg" in first["evidence"] and "Pa" in first["evidence"]
+    b2 = load_config(str(fitted)).static_error_beta_poly[2]
+    assert b2 == pytest.approx(res.installation.static_error_beta_poly[2], abs=0.15)
+    assert first["parameters"]["static_error_beta_poly"][2] == pytest.approx(b2)
+    png = d / "report_1_static_pressure_sideslip.png"
+    assert png.exists() and png.stat().st_size > 5000
+    assert first["plot"].endswith(".png")
+    out = capsys.readouterr().out
+    assert "static_pressure_sideslip" in out and "unexplained: no" in out
+    assert "fitted installation" in out
+
+
+def test_a_given_simulation_as_the_reference(recorded):
+    """The simulation is flown with the installation file (which lacks the effect), the
+    recording with the truth; the diagnosis must find what the file left out."""
+    d, bag, cfg, res = recorded
+    case = CASES["static_pressure_sideslip"]
+    sim_cfg = sim_config(case, 8, 0.4).replace(installation=file_installation(case))
+    sim = simulate(sim_cfg)
+    dg = diagnose(res.streams, file_installation(case), simulation=sim.streams)
+    assert dg.mode == "simulation"
+    assert [e.effect for e in dg.explanations][:1] == ["static_pressure_sideslip"]
+    b2 = dg.inst_fit.static_error_beta_poly[2]
+    assert b2 == pytest.approx(-1.63, abs=0.2)
+
+
+def test_bad_input_gives_one_line_errors(recorded, tmp_path):
+    d, bag, cfg, res = recorded
+    p = _parser()
+    with pytest.raises(ValueError, match="no such recording"):
+        cli.main(p.parse_args([str(tmp_path / "nope"), "--config", str(cfg), "--report",
+                               str(tmp_path / "r.json")]))
+    with pytest.raises(ValueError, match="no such installation file"):
+        cli.main(p.parse_args([str(bag), "--config", str(tmp_path / "none.yaml"), "--report",
+                               str(tmp_path / "r.json")]))
+    with pytest.raises(ValueError, match="stores a solution"):
+        cli.main(p.parse_args([str(bag), "--config", str(cfg), "--report", str(tmp_path / "r.json"),
+                               "--against-solution"]))
+    with pytest.raises(ValueError, match="directory"):
+        cli.main(p.parse_args([str(bag), "--config", str(cfg), "--quiet", "--report",
+                               str(tmp_path / "no" / "dir" / "r.json")]))
+
+
+def test_report_is_plain_json_with_per_manoeuvre_tables(recorded):
+    from wind_node.diagnosis import report as R
+    d, bag, cfg, res = recorded
+    dg = diagnose(res.streams, file_installation(CASES["static_pressure_sideslip"]))
+    rep = R.build(dg)
+    json.dumps(rep)  # plain types only
+    before = rep["residuals"]["before"]["p_s"]
+    after = rep["residuals"]["after"]["p_s"]
+    assert after["sideslip_step"] < 0.5 * before["sideslip_step"]
+    assert set(rep["channels"]) >= {"wind_along", "wind_cross", "wind_up", "p_s", "T_s"}
+    assert all(np.isfinite(c["noise_sigma"]) for c in rep["channels"].values())
+    text = R.summary(dg, rep)
+    assert "explanations (best first)" in text

@@ -1,0 +1,74 @@
+"""The diagnosis on the real NCAR GV recording (../shared/data, 301 s at 1 Hz), against what is
+known about it (../shared/reference/peer-equations.md section 5):
+
+- NCAR's stored wind matches the wind equations once the raw IRS heading THDG is raised by
+  0.127 deg (true = THDG + 0.127, i.e. the contract's heading_offset_deg = -0.127);
+- ATTACK lies 0.061 deg +- 0.004 below the radome formula evaluated with QCXC (nimbus divides by
+  the raw QCF, which the file lacks): in the contract's terms our alpha is 0.06 deg too high;
+- the vertical wind from these inputs has a mean of about +0.44 m/s against NCAR's WIC.
+"""
+import os
+
+import numpy as np
+import pytest
+
+from wind_node.config import load_config
+from wind_node.diagnosis import report as R
+from wind_node.diagnosis.core import diagnose
+from wind_node.importers.ncar import read_ncar_netcdf
+from wind_node.physics import estimator
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+NC = os.path.join(HERE, "..", "..", "..", "shared", "data", "ncar-gv-rafdata.nc")
+CFG = os.path.join(HERE, "..", "..", "config", "ncar-gv.yaml")
+
+
+@pytest.fixture(scope="module")
+def ncar():
+    streams, ref, _ = read_ncar_netcdf(NC)
+    return streams, ref, load_config(CFG)
+
+
+def _named(d):
+    return {ex.effect: ex for ex in d.explanations}
+
+
+def test_against_ncar_solution_finds_the_heading_offset(ncar):
+    streams, ref, inst = ncar
+    d = diagnose(streams, inst.replace(heading_offset_deg=0.0), solution=ref)
+    named = _named(d)
+    assert d.explanations[0].effect == "heading_offset"
+    assert d.inst_fit.heading_offset_deg == pytest.approx(-0.127, abs=0.01)
+    assert not {"beta_offset", "sidewash"} & set(named)  # SSLIP agrees: the sideslip is not it
+    rep = R.build(d)
+    e = rep["explanations"][0]
+    assert e["residual_rms_after"] < 0.25 * e["residual_rms_before"]  # 0.5 m/s cross wind -> < 0.1
+
+
+def test_with_ncars_file_the_heading_is_fine_and_the_known_attack_difference_shows(ncar):
+    streams, ref, inst = ncar
+    d = diagnose(streams, inst, solution=ref)
+    named = _named(d)
+    assert "heading_offset" not in named
+    assert named and set(named) <= {"alpha_offset", "upwash"}  # the attack angle only
+    # the fitted file lowers our alpha by the known 0.061 deg and then matches ATTACK
+    a0 = estimator.estimate(streams, inst)["alpha"]
+    a1 = estimator.estimate(streams, d.inst_fit)["alpha"]
+    assert np.degrees(np.mean(a1 - a0)) == pytest.approx(-0.061, abs=0.01)
+    rms_before = np.sqrt(np.mean((np.degrees(a0) - ref["ATTACK"]) ** 2))
+    rms_after = np.sqrt(np.mean((np.degrees(a1) - ref["ATTACK"]) ** 2))
+    assert rms_before > 0.05 and rms_after < 0.01
+
+
+def test_against_the_self_simulation_the_mean_vertical_wind_shows_as_an_attack_offset(ncar):
+    streams, ref, inst = ncar
+    d = diagnose(streams, inst)
+    assert d.mode == "self"
+    named = _named(d)
+    assert "alpha_offset" in named
+    da = d.inst_fit.alpha_offset_deg - inst.alpha_offset_deg
+    tas = float(ref["TASX"].mean())
+    w_shift = -tas * da * 3.141592653589793 / 180.0
+    assert 0.3 < w_shift < 0.6  # the known ~0.44 m/s mean vertical wind against WIC
+    rep = R.build(d)
+    assert set(rep) >= {"mismatches", "explanations", "unexplained"}

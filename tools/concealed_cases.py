@@ -1,0 +1,122 @@
+#!/usr/bin/env python3
+"""Run the concealed-case suite of the mismatch diagnosis at full size; print the README table.
+
+For every case of ``wind_node.diagnosis.concealed.CASES`` (each effect of the contract's list
+hidden in a simulated recording beside correctly modelled ones, two effects at once, a clean
+recording, a tube resonance and a boom vibration) and several seeds (turbulence and noise) and
+starting headings, simulate, diagnose and check:
+
+- detected: the concealed effect named first and its parameter within the stated tolerance
+  (for ``two_effects``: both named first and second, both parameters within tolerance);
+- closer: reprocessing with the fitted installation brings the wind >= 50 % closer to the truth;
+- false attribution: a run that names an effect that is not hidden in it (for the clean and
+  outside-the-list cases: any explanation);
+- unexplained: the ``unexplained`` flag (expected true only for effects outside the list);
+- size: the concealed effect over turbulence + noise on its most visible residual channel, per
+  sample and per 1-s mean (median over seeds).
+
+Usage: python3 tools/concealed_cases.py [--seeds 5] [--scale 1.0] [--cases a,b,...]
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import statistics
+import sys
+import time
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+from wind_node.diagnosis.concealed import CASES, PROGRAMMES, run_case  # noqa: E402
+
+HEADINGS = (None, 40.0, 160.0, 290.0, 200.0, 330.0, 110.0)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=5, help="seeds per case (default 5)")
+    ap.add_argument("--scale", type=float, default=1.0, help="programme duration scale (default 1)")
+    ap.add_argument("--cases", default="", help="comma-separated case names (default all)")
+    ap.add_argument("--turb-factor", type=float, default=1.0,
+                    help="multiply every case's turbulence sigma (harder cases: > 1)")
+    args = ap.parse_args(argv)
+    names = [c for c in args.cases.split(",") if c] or list(CASES)
+    rows = []
+    t_all = time.perf_counter()
+    tot = {"runs": 0, "det": 0, "det_n": 0, "false": 0, "listed_false": 0, "listed_runs": 0}
+    for name in names:
+        case = CASES[name]
+        if args.turb_factor != 1.0:
+            case = dataclasses.replace(case, turb_sigma=case.turb_sigma * args.turb_factor)
+        res = []
+        for k in range(args.seeds):
+            seed = 1000 + 17 * k + 3 * list(CASES).index(name)
+            heading = HEADINGS[k % len(HEADINGS)]
+            t0 = time.perf_counter()
+            o = run_case(case, seed, args.scale, heading=heading)
+            dt = time.perf_counter() - t0
+            hidden = {e for e in (case.effect, case.second) if e}
+            false = [e for e in o.named if e not in hidden]
+            if case.second:
+                detected = set(o.named[:2]) == hidden and o.params_ok
+            elif case.effect:
+                detected = o.first_ok and o.params_ok
+            else:
+                detected = None
+            res.append((o, detected, false, dt))
+            print(f"  {name:25s} seed {seed:5d} heading {heading if heading is not None else 'default':>7} "
+                  f"{dt:5.1f} s  named {o.named}  params {o.fitted}  closer "
+                  f"{'-' if o.closer_pct is None else f'{o.closer_pct:.0f} %'}  "
+                  f"unexplained {o.unexplained}" + (f"  ambiguous {o.ambiguous}" if o.ambiguous else ""),
+                  file=sys.stderr, flush=True)
+        n = len(res)
+        det = [d for _, d, _, _ in res if d is not None]
+        closer = [o.closer_pct for o, _, _, _ in res if o.closer_pct is not None]
+        sizes = [o.size_ratio for o, _, _, _ in res if o.size_ratio]
+        nfalse = sum(1 for _, _, f, _ in res if f)
+        namb = sum(1 for o, _, f, _ in res if f and all(e in o.ambiguous for e in f))
+        unexpl = sum(1 for o, _, _, _ in res if o.unexplained)
+        tot["runs"] += n
+        tot["false"] += nfalse
+        if det:
+            tot["det"] += sum(det)
+            tot["det_n"] += len(det)
+            tot["listed_runs"] += n
+            tot["listed_false"] += nfalse
+        rows.append({
+            "case": name, "programme": case.programme, "runs": n,
+            "detected": f"{sum(det)}/{len(det)}" if det else "-",
+            "closer": (f"{sum(1 for c in closer if c >= 50)}/{len(closer)} (median {statistics.median(closer):.0f} %)"
+                       if closer else "-"),
+            "false": f"{nfalse}/{n}" + (f" ({namb} flagged ambiguous)" if namb else ""),
+            "unexplained": f"{unexpl}/{n}",
+            "size": (f"{statistics.median(s[0] for s in sizes):.2f} / {statistics.median(s[1] for s in sizes):.2f}"
+                     if sizes else "-"),
+            "time": f"{statistics.mean(r[3] for r in res):.1f}",
+        })
+    print()
+    print("| case | programme | detected (named first, parameter in tolerance) | wind >= 50 % closer | "
+          "false attribution | unexplained | size / (turbulence+noise), per sample / 1-s | s per run |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['case']} | {r['programme']} | {r['detected']} | {r['closer']} | {r['false']} | "
+              f"{r['unexplained']} | {r['size']} | {r['time']} |")
+    print()
+    if tot["det_n"]:
+        print(f"detection rate over the concealed listed effects: {tot['det']}/{tot['det_n']} = "
+              f"{100.0 * tot['det'] / tot['det_n']:.1f} %")
+    print(f"false-attribution rate over the concealed cases (runs naming an effect not hidden in "
+          f"them): {tot['listed_false']}/{tot['listed_runs']} = "
+          f"{100.0 * tot['listed_false'] / max(tot['listed_runs'], 1):.1f} %")
+    print(f"false-attribution rate over all runs (incl. clean and outside-the-list): "
+          f"{tot['false']}/{tot['runs']} = {100.0 * tot['false'] / max(tot['runs'], 1):.1f} %")
+    print("programmes: " + "; ".join(f"{k}: {(v.__doc__ or k).strip().splitlines()[0]}"
+                                     for k, v in PROGRAMMES.items()))
+    print(f"scale {args.scale}, {args.seeds} seeds per case, turbulence x{args.turb_factor:g}, "
+          f"total {time.perf_counter() - t_all:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,207 @@
+"""The recording as the diagnosis sees it: estimator runs for any installation, reduced to blocks.
+
+:class:`Evaluator` runs ``physics.estimator`` on the recording's streams for a given installation
+(re-aligning only when the delay, heading offset or gap limits change) and returns the
+full-rate quantities the diagnosis compares (wind, corrected static pressure, static temperature,
+TAS, flow angles). :class:`Blocks` averages full-rate columns over fixed blocks of probe samples
+(1 s by default): the systematic mismatches the diagnosis looks for last seconds to minutes, while
+sensor noise averages down by the square root of the block's sample count.
+
+Blocks are defined on probe sample indices, not on time, so that runs with a different
+``pressure_delay_s`` (whose output times shift) compare the same probe scans.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from wind_node.physics import estimator
+
+DEG = math.pi / 180.0
+G0 = 9.80665
+R_DRY = 287.05
+
+# full-rate columns compared between installations
+COMPARED = ("u", "v", "w", "p_s", "T_s", "tas", "alpha", "beta")
+
+
+class Evaluator:
+    """Estimator runs on one recording (streams as in the internal data model)."""
+
+    def __init__(self, streams, inst, phi_ref=None):
+        self.streams = streams
+        self.inst = inst
+        self._aligned = {}
+        self.aligned = self.align(inst)
+        self.out = estimator.estimate_aligned(self.aligned, inst)
+        self.runs = 1
+        ok = (self.out["flags"] & estimator.NAN_BITS) == 0
+        for k in COMPARED:
+            ok &= np.isfinite(self.out[k])
+        self.valid = ok
+        if np.count_nonzero(ok) < 10:
+            raise ValueError("fewer than 10 valid samples: the recording cannot be diagnosed "
+                             "(check the probe, INS and temperature streams)")
+        alt = self.aligned["alt"]
+        self.has_alt = bool(np.count_nonzero(np.isfinite(alt[ok])) > 0.5 * np.count_nonzero(ok))
+        self.phi_ref = None
+        if self.has_alt:
+            phi = hydrostatic_exponent(probe_altitude(self.aligned, inst), self.out["T_s"])
+            self.phi_ref = float(np.nanmean(phi[ok])) if phi_ref is None else float(phi_ref)
+            self.p_scale = np.exp(phi - self.phi_ref)
+        self.base = self._columns(self.aligned, self.out, inst)
+
+    def align(self, inst):
+        key = (inst.pressure_delay_s, inst.heading_offset_deg, inst.ins_max_gap_s, inst.slow_max_gap_s)
+        a = self._aligned.get(key)
+        if a is None:
+            if len(self._aligned) > 6:  # finite differences come in pairs: keep few
+                self._aligned.clear()
+            a = estimator.align(self.streams, inst)
+            self._aligned[key] = a
+        return a
+
+    def _columns(self, a, out, inst):
+        cols = {k: out[k] for k in COMPARED}
+        if self.phi_ref is not None:
+            # static pressure reduced along the probe's own altitude (which moves with the lever
+            # arm): p_s exp(Phi) is constant in a hydrostatic atmosphere
+            phi = hydrostatic_exponent(probe_altitude(a, inst), out["T_s"])
+            cols["p_red"] = out["p_s"] * np.exp(phi - self.phi_ref)
+        return cols
+
+    def run(self, inst):
+        """Full-rate compared columns for an installation; NaN samples take the base values."""
+        if inst == self.inst:
+            return self.base
+        a = self.align(inst)
+        out = estimator.estimate_aligned(a, inst)
+        self.runs += 1
+        cols = self._columns(a, out, inst)
+        for k, v in cols.items():
+            bad = ~np.isfinite(v)
+            if bad.any():
+                v = v.copy()
+                v[bad] = self.base[k][bad]
+                cols[k] = v
+        return cols
+
+    def run_full(self, inst):
+        """(aligned, estimator output) of an installation (for the forward simulation)."""
+        a = self.align(inst)
+        return a, estimator.estimate_aligned(a, inst)
+
+
+class Blocks:
+    """Averaging of full-rate columns over blocks of ``block_s`` seconds of probe samples."""
+
+    def __init__(self, t, valid, block_s=1.0, min_fill=0.5):
+        t = np.asarray(t, dtype=float)
+        n = t.size
+        dt = np.nanmedian(np.diff(t)) if n > 1 else 1.0
+        if not np.isfinite(dt) or dt <= 0:
+            dt = 1.0
+        self.dt = float(dt)
+        per = max(1, int(round(block_s / dt)))
+        self.per = per
+        self.block_s = per * dt
+        self.nb = max(1, int(math.ceil(n / per)))
+        self.index = np.minimum(np.arange(n) // per, self.nb - 1)
+        self.sample_valid = np.asarray(valid, dtype=bool)
+        w = self.sample_valid.astype(float)
+        self.count = np.bincount(self.index, weights=w, minlength=self.nb)
+        full = np.bincount(self.index, minlength=self.nb).astype(float)
+        self.valid = self.count >= np.maximum(1.0, min_fill * full)
+        self._w = w
+        self._inv = np.where(self.count > 0, 1.0 / np.maximum(self.count, 1.0), 0.0)
+        self.t = self.mean(t)
+
+    def mean(self, x):
+        """Block means over valid samples (NaN samples count as missing); invalid blocks NaN."""
+        x = np.asarray(x, dtype=float)
+        good = self.sample_valid & np.isfinite(x)
+        s = np.bincount(self.index, weights=np.where(good, x, 0.0), minlength=self.nb)
+        c = np.bincount(self.index, weights=good.astype(float), minlength=self.nb)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            m = s / c
+        m[~self.valid | (c == 0)] = np.nan
+        return m
+
+    def circular_mean(self, angle):
+        s = self.mean(np.sin(angle))
+        c = self.mean(np.cos(angle))
+        return np.mod(np.arctan2(s, c), 2.0 * math.pi)
+
+    def expand(self, xb):
+        """Block values back to samples."""
+        return np.asarray(xb)[self.index]
+
+
+def probe_altitude(a, inst):
+    """Altitude of the probe (m): INS altitude minus the down component of R_nb * lever arm."""
+    lx, ly, lz = (float(c) for c in inst.lever_arm)
+    sr, cr = np.sin(a["roll"]), np.cos(a["roll"])
+    sp, cp = np.sin(a["pitch"]), np.cos(a["pitch"])
+    down = -sp * lx + sr * cp * ly + cr * cp * lz
+    return a["alt"] - down
+
+
+def hydrostatic_exponent(h, T):
+    """Phi(t) = integral of g dh / (R_d T) along the flight (dimensionless), Phi(0) = 0.
+
+    p_s exp(Phi) is constant in a hydrostatic atmosphere (Mallaun et al. 2015, Eq. 12 in
+    differential form), whatever the altitude changes; NaN stretches hold the last value."""
+    h = np.asarray(h, dtype=float)
+    T = np.asarray(T, dtype=float)
+    good = np.isfinite(h) & np.isfinite(T) & (T > 100.0)
+    if not good.any():
+        return np.zeros_like(h)
+    idx = np.flatnonzero(good)
+    hh = np.interp(np.arange(h.size), idx, h[idx])
+    TT = np.interp(np.arange(h.size), idx, T[idx])
+    dphi = np.zeros_like(hh)
+    dphi[1:] = G0 * np.diff(hh) / (R_DRY * 0.5 * (TT[1:] + TT[:-1]))
+    return np.cumsum(dphi)
+
+
+def block_drivers(blocks: Blocks, a, out, inst):
+    """Block means of the motion and flow quantities the diagnosis regresses on and plots."""
+    d = {"t": blocks.t}
+    d["heading"] = blocks.circular_mean(a["heading"])
+    for k in ("roll", "pitch", "p", "q", "r", "alt"):
+        d[k] = blocks.mean(a[k])
+    d["v_z"] = blocks.mean(-a["v_d"])
+    for k in ("alpha_i", "beta_i", "q_c", "mach", "tas", "T_s", "p_s"):
+        d[k] = blocks.mean(out[k])
+    d["rh"] = blocks.mean(a["rh"])
+    d["alpha_deg"] = blocks.mean(out["alpha"]) / DEG
+    d["beta_deg"] = blocks.mean(out["beta"]) / DEG
+    bt = blocks.block_s
+    for k in ("alpha_i", "beta_i", "tas", "pitch", "heading"):
+        x = d[k] if k != "heading" else np.unwrap(np.nan_to_num(d["heading"]))
+        g = np.full_like(x, np.nan)
+        if x.size > 2:
+            g[1:-1] = (x[2:] - x[:-2]) / (2.0 * bt)
+        d["d_" + k] = g
+    # the same from the INS and a smooth (61 s) wind: gusts do not move them, manoeuvres do
+    from wind_node.physics import frames
+
+    def smooth(x, n=61):
+        n = max(1, min(n, x.size - (1 - x.size % 2)))  # odd and no longer than x
+        good = np.isfinite(x)
+        k = np.ones(n)
+        num = np.convolve(np.where(good, x, 0.0), k, "same")
+        den = np.convolve(good.astype(float), k, "same")
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return num / den
+
+    n61 = max(3, int(round(61.0 / blocks.block_s)) | 1)
+    wu, wv, ww = (smooth(blocks.mean(out[k]), n61) for k in ("u", "v", "w"))
+    vn, ve, vd = (blocks.mean(a[k]) for k in ("v_n", "v_e", "v_d"))
+    bx, by, bz = frames.ned_to_body(vn - wv, ve - wu, vd + ww, d["roll"], d["pitch"], d["heading"])
+    d["beta_kin"] = np.degrees(np.arctan2(by, bx))
+    d["tas_kin"] = np.sqrt(bx * bx + by * by + bz * bz)
+    d["mach2"] = d["mach"] ** 2
+    d["flow2"] = d["alpha_i"] ** 2 + d["beta_i"] ** 2
+    return d
