@@ -1,0 +1,133 @@
+"""The whole graph: a simulated recording through the serial drivers (pseudo-terminals), the wind
+node and the recorder; the NCAR recording through the nodes.
+
+References: ``windcomp process`` (the batch estimator) on the same messages, the original
+recording (what the fake devices were fed with), and the simulation's truth."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from msgs_adapters.convert import OUTPUT_TOPICS, PROBE_TOPICS, columns_to_streams
+from node_helpers import wait_until
+from test_wind_replay import VALUE_KEYS, replay_through_graph
+from wind_node.bag import read_bag
+from wind_node.commands.process import process_recording
+from wind_node.commands.simulate import write_simulation
+from wind_node.config import load_config
+from wind_node.drivers.ins_node import InsDriver
+from wind_node.drivers.probe_node import ProbeDriver
+from wind_node.nodes.common import Graph
+from wind_node.nodes.devices import FlightEncoder, SimulatedDevices
+from wind_node.nodes.recorder import RecorderNode
+from wind_node.nodes.wind import WindNode
+from wind_node.sim import get_scenario, simulate
+
+NCAR = Path(__file__).resolve().parents[3] / 'shared' / 'data' / 'ncar-gv-rafdata.nc'
+CONFIG = Path(__file__).resolve().parents[2] / 'config'
+
+
+def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, domain_id):
+    res = simulate(get_scenario('level', seed=5, duration_scale=0.02))  # 10 s at 100 Hz
+    write_simulation(res, str(tmp_path / 'flight'))
+    original = read_bag(tmp_path / 'flight' / 'recording')
+    streams = columns_to_streams(original)
+    n_scans = len(streams['probe']['t'])
+    enc = FlightEncoder(streams, devices=('probe', 'ins'))
+    devs = SimulatedDevices(enc, tmp_path / 'pty', rate=1.0)
+    out = tmp_path / 'live'
+    inst = res.installation
+    try:
+        with Graph(domain_id) as g:
+            probe = g.add(ProbeDriver('probe_driver', {'port': devs.paths['probe'],
+                                                       'replay': 'never'}, context=g.context))
+            ins = g.add(InsDriver('ins_driver', {'port': devs.paths['ins'], 'replay': 'never'},
+                                  context=g.context))
+            wind = g.add(WindNode(inst, {}, context=g.context))
+            rec = g.add(RecorderNode('recorder', {'out': str(out)}, context=g.context))
+            g.start()
+            assert wait_until(lambda: probe.mode == 'live' and ins.mode == 'live', 5)
+            assert wait_until(lambda: all(wind.pubs.subscribers(t) for t in OUTPUT_TOPICS), 5)
+            devs.start()
+            assert devs.done.wait(30)
+            assert wait_until(lambda: rec.counts.get('/wind', 0) >= n_scans, 10), rec.counts
+            stats = dict(wind.stats)
+    finally:
+        devs.stop()
+    assert devs.dropped == {'probe': 0, 'ins': 0}
+    live = read_bag(out)
+    # no sample lost anywhere: every scan in, every output out
+    for topic in PROBE_TOPICS:
+        assert len(live[topic]['stamp_ns']) == n_scans, topic
+    assert len(live['/ins/imu']['stamp_ns']) == len(streams['attitude']['t'])
+    assert stats['computed'] == n_scans
+    for topic in OUTPUT_TOPICS:
+        assert len(live[topic]['stamp_ns']) == n_scans, topic
+    # the driver outputs are the recording's readings (to the formats' resolution)
+    st = columns_to_streams(live)
+    for k, tol in (('p_si', 0.006), ('q_ci', 6e-4), ('dp_alpha', 6e-4), ('dp_beta', 6e-4)):
+        np.testing.assert_allclose(st['probe'][k], streams['probe'][k], atol=tol, rtol=0, err_msg=k)
+    for k, tol in (('roll', 1e-5), ('pitch', 1e-5), ('p', 1e-6), ('q', 1e-6), ('r', 1e-6)):
+        np.testing.assert_allclose(st['attitude'][k], streams['attitude'][k], atol=tol, err_msg=k)
+    np.testing.assert_allclose(st['velocity']['v_n'], streams['velocity']['v_n'], atol=6e-4)
+    # stamps follow the device clocks: the scan spacing of the recording, not the pty's jitter
+    d_live = np.diff(st['probe']['t_ns'])[50:] / 1e9
+    assert np.median(np.abs(d_live - 0.01)) < 1e-5
+    # sample for sample what `windcomp process` computes from the same recorded inputs
+    inputs_only = tmp_path / 'inputs'
+    _write_inputs(live, inputs_only)
+    ref = tmp_path / 'processed'
+    process_recording(str(inputs_only), inst, str(ref))
+    batch = read_bag(ref)
+    for topic, keys in VALUE_KEYS.items():
+        a, b = live[topic], batch[topic]
+        np.testing.assert_array_equal(a['stamp_ns'], b['stamp_ns'])
+        for k in keys:
+            np.testing.assert_allclose(a[k], b[k], rtol=1e-9, atol=1e-8, equal_nan=True,
+                                       err_msg=f'{topic} {k}')
+    # and close to processing the original recording (format resolution, independent clocks)
+    orig = tmp_path / 'orig_processed'
+    process_recording(str(tmp_path / 'flight' / 'recording'), inst, str(orig))
+    o = read_bag(orig)['/wind']
+    w = live['/wind']
+    ok = np.isfinite(w['twist.twist.linear.x']) & np.isfinite(o['twist.twist.linear.x'])
+    assert ok.sum() > 0.98 * n_scans
+    for k in VALUE_KEYS['/wind']:
+        assert np.max(np.abs(w[k][ok] - o[k][ok])) < 0.02, k
+
+
+def _write_inputs(columns, out):
+    from msgs_adapters.convert import INPUT_TOPICS
+    from wind_node.bag import BagWriter
+    with BagWriter(out) as w:
+        for topic in INPUT_TOPICS:
+            if topic in columns:
+                cols = {k: v for k, v in columns[topic].items() if k != 'log_time_ns'}
+                w.write_columns(topic, cols)
+
+
+@pytest.mark.skipif(not NCAR.exists(), reason='shared NCAR recording not present')
+def test_ncar_recording_replays_through_the_nodes(tmp_path, domain_id):
+    from wind_node.commands.importer import import_ncar
+    bag = tmp_path / 'ncar'
+    import_ncar(str(NCAR), str(bag))
+    inst = load_config(CONFIG / 'ncar-gv.yaml')
+    ref = tmp_path / 'processed'
+    process_recording(str(bag), inst, str(ref))
+    out = tmp_path / 'live'
+    n, stats = replay_through_graph(domain_id, bag, inst, out)
+    assert n == 301 and stats['computed'] == 301
+    live, batch = read_bag(out), read_bag(ref)
+    for topic, keys in VALUE_KEYS.items():
+        np.testing.assert_array_equal(live[topic]['stamp_ns'], batch[topic]['stamp_ns'])
+        for k in keys:
+            np.testing.assert_allclose(live[topic][k], batch[topic][k], rtol=1e-9, atol=1e-8,
+                                       equal_nan=True, err_msg=f'{topic} {k}')
+    # NCAR's own solution for the same seconds (nimbus; independent of this code)
+    ncar = read_bag(bag, ['/ncar/wind'])['/ncar/wind']
+    u = live['/wind']['twist.twist.linear.x']
+    ok = np.isfinite(u)
+    assert ok.sum() > 290
+    du = u[ok] - ncar['twist.twist.linear.x'][ok]
+    dv = live['/wind']['twist.twist.linear.y'][ok] - ncar['twist.twist.linear.y'][ok]
+    assert np.sqrt(np.mean(du ** 2 + dv ** 2)) < 0.5

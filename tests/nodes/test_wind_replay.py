@@ -1,0 +1,86 @@
+"""The wind node on a replayed recording gives, sample for sample, what ``windcomp process`` gives.
+
+"The same" is to 1e-9 (relative): numpy's vectorised transcendental functions (SIMD) and its
+scalar tail loop differ in the last bits, so one sample computed alone and the same sample inside
+a 10^4-sample block can differ by ~1e-11 after the iterative static-error solution, and the
+vertical wind (a small difference of ~100 m/s terms) by ~1e-9 m/s: atol 1e-8 m/s.
+
+Independent reference: ``windcomp process`` (batch estimator over the whole recording, windowed
+reader) versus the live path (player -> raw DDS -> wind node's streaming alignment -> recorder).
+"""
+import numpy as np
+import pytest
+
+from msgs_adapters.convert import INPUT_TOPICS, OUTPUT_TOPICS
+from node_helpers import wait_until
+from wind_node.bag import read_bag
+from wind_node.commands.process import process_recording
+from wind_node.commands.simulate import write_simulation
+from wind_node.nodes.common import Graph
+from wind_node.nodes.player import PlayerNode
+from wind_node.nodes.recorder import RecorderNode
+from wind_node.nodes.wind import WindNode
+from wind_node.sim import get_scenario, simulate
+
+VALUE_KEYS = {
+    '/wind': ('twist.twist.linear.x', 'twist.twist.linear.y', 'twist.twist.linear.z'),
+    '/air_data/flow': ('vector.x', 'vector.y', 'vector.z'),
+    '/air_data/velocity': ('twist.twist.linear.x', 'twist.twist.linear.y', 'twist.twist.linear.z'),
+    '/air_data/static_pressure': ('fluid_pressure',),
+    '/air_data/dynamic_pressure': ('fluid_pressure',),
+    '/air_data/static_temperature': ('temperature',),
+}
+
+
+@pytest.fixture(scope='module')
+def simulated(tmp_path_factory):
+    d = tmp_path_factory.mktemp('sim')
+    res = simulate(get_scenario('level', seed=3, duration_scale=0.05))
+    write_simulation(res, str(d / 'flight'))
+    rec = d / 'flight' / 'recording'
+    ref = d / 'processed'
+    process_recording(str(rec), res.installation, str(ref))
+    return res, rec, ref
+
+
+def replay_through_graph(domain_id, recording, inst, out, rate=0.0):
+    topics = [t for t in INPUT_TOPICS if t in read_bag(recording, None).keys()]
+    n_probe = len(read_bag(recording, ['/probe/static_pressure'])['/probe/static_pressure']['stamp_ns'])
+    with Graph(domain_id) as g:
+        rec = g.add(RecorderNode('recorder', {'out': str(out), 'topics': list(OUTPUT_TOPICS)},
+                                 context=g.context))
+        wind = g.add(WindNode(inst, {}, context=g.context))
+        assert wait_until(lambda: all(wind.pubs.subscribers(t) for t in OUTPUT_TOPICS), 10)
+        player = g.add(PlayerNode('player', {'bag': str(recording), 'rate': rate, 'topics': topics,
+                                             'pace_topic': '/wind' if rate == 0 else '',
+                                             'wait_for_subscribers_s': 5.0}, context=g.context))
+        g.start()
+        assert wait_until(lambda: player.done.is_set(), 60), 'player did not finish'
+        assert wait_until(lambda: all(rec.counts.get(t, 0) >= n_probe for t in OUTPUT_TOPICS), 20), \
+            f'recorded {rec.counts}, expected {n_probe} each'
+        stats = dict(wind.stats)
+    return n_probe, stats
+
+
+def test_replay_matches_process_sample_for_sample(simulated, tmp_path, domain_id):
+    res, rec, ref = simulated
+    out = tmp_path / 'live'
+    n_probe, stats = replay_through_graph(domain_id, rec, res.installation, out)
+    assert stats['computed'] == n_probe
+    # only the last scans, after the last temperature sample, wait in vain (NaN in both paths)
+    assert stats['computed_waiting'] <= 5
+    live = read_bag(out)
+    batch = read_bag(ref)
+    for topic, keys in VALUE_KEYS.items():
+        a, b = live[topic], batch[topic]
+        assert len(a['stamp_ns']) == len(b['stamp_ns']) == n_probe, topic
+        np.testing.assert_array_equal(a['stamp_ns'], b['stamp_ns'])
+        for k in keys:
+            np.testing.assert_allclose(a[k], b[k], rtol=1e-9, atol=1e-8, equal_nan=True,
+                                       err_msg=f'{topic} {k}')
+    # the comparison is not NaN against NaN: all valid but the ends (no INS before the first
+    # scan, no temperature after the last 20 Hz sample)
+    u = live['/wind']['twist.twist.linear.x']
+    assert np.isfinite(u[1:-5]).all()
+    # and it is the true wind of the simulation (independent of both code paths)
+    assert abs(np.nanmean(u) - np.mean(res.truth['u'])) < 0.3

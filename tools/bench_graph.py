@@ -1,0 +1,261 @@
+#!/usr/bin/env python3
+"""Benchmarks of the live node graph (figures for the README).
+
+    python3 tools/bench_graph.py live   [--seconds 20] [--domain-id 45]
+    python3 tools/bench_graph.py replay [--minutes 30] [--domain-id 46] [--no-record]
+    python3 tools/bench_graph.py all
+
+``live``: ``windcomp run`` (a separate process: the probe and INS drivers, the wind node) reads two
+pseudo-terminals that this script feeds in real time with a simulated flight ($PSCAN at 100 Hz,
+$VNINS + $VNYMR at 100 Hz). Prints the latency from the probe sample stamp to the reception of
+/wind by a subscriber in this process (median, 99th percentile, max), the wind node's own
+stamp-to-publication latency (from /diagnostics) and the CPU of the graph process as a share of
+one core (from /proc, over the measurement window only).
+
+``replay``: a simulated flight of ``--minutes`` (cached under /tmp/windcomp-bench) is replayed
+with ``windcomp run --replay BAG --rate 0 --record OUT`` (player -> wind node -> recorder, as
+fast as the graph takes it). Prints the wall time, the speed-up over real time and the messages
+lost (input messages and output samples missing from the recorded bag).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+CONFIG = ROOT / 'config' / 'caravan-boom.yaml'
+CACHE = Path(tempfile.gettempdir()) / 'windcomp-bench'
+RUN = ('import sys, argparse; from wind_node.nodes.run import add_arguments, main; '
+       'p = argparse.ArgumentParser(); add_arguments(p); sys.exit(main(p.parse_args()))')
+ENV = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+
+
+def proc_cpu(pid: int) -> float:
+    """utime + stime of a process (all its threads), seconds."""
+    with open(f'/proc/{pid}/stat') as fh:
+        parts = fh.read().rsplit(')', 1)[1].split()
+    return (int(parts[11]) + int(parts[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def task_cpu(pid: int) -> dict:
+    """{thread id: (comm, cpu seconds)} of a process's threads."""
+    out = {}
+    tick = os.sysconf('SC_CLK_TCK')
+    for tid in os.listdir(f'/proc/{pid}/task'):
+        try:
+            with open(f'/proc/{pid}/task/{tid}/stat') as fh:
+                head, rest = fh.read().rsplit(')', 1)
+            parts = rest.split()
+            out[tid] = (head.split('(', 1)[1], (int(parts[11]) + int(parts[12])) / tick)
+        except OSError:
+            continue
+    return out
+
+
+def pct(x, q):
+    return float(np.percentile(x, q)) if len(x) else float('nan')
+
+
+# ------------------------------------------------------------------------------------------ live
+
+def bench_live(seconds: float, domain_id: int, warmup: float = 4.0) -> dict:
+    from rclpy.node import Node
+
+    from msgs_adapters.ros import drain, msg_class, raw_stamp_ns, subscriber_qos
+    from wind_node.nodes.common import Graph
+    from wind_node.nodes.devices import FlightEncoder, SimulatedDevices
+    from wind_node.sim import get_scenario, simulate
+
+    res = simulate(get_scenario('demo', seed=1))
+    enc = FlightEncoder(res.streams, res.truth, devices=('probe', 'ins'))
+    tmp = tempfile.TemporaryDirectory(prefix='windcomp-bench-')
+    devs = SimulatedDevices(enc, tmp.name, rate=1.0)
+    graph = Path(tmp.name) / 'graph.yaml'
+    graph.write_text(
+        'graph:\n  ros__parameters:\n    drivers: [probe, ins]\n    simulate_when_no_port: false\n'
+        '    summary_period_s: 1000.0\n'
+        f'probe_driver:\n  ros__parameters:\n    port: {devs.paths["probe"]}\n    replay: never\n'
+        f'ins_driver:\n  ros__parameters:\n    port: {devs.paths["ins"]}\n    replay: never\n')
+    total = warmup + seconds + 2.0
+    proc = subprocess.Popen([sys.executable, '-c', RUN, '--config', str(CONFIG), '--graph',
+                             str(graph), '--duration', str(total + 5.0), '--domain-id',
+                             str(domain_id), '--quiet'], env=ENV, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    lat: list = []
+    diag: dict = {}
+    lock = threading.Lock()
+    measuring = threading.Event()
+    try:
+        with Graph(domain_id) as g:
+            node = g.add(Node('bench', context=g.context, start_parameter_services=False))
+            subs = {}
+
+            def on_wind(raw):
+                now = time.time_ns()
+                msgs = drain(subs['w'], raw)
+                if measuring.is_set():
+                    with lock:
+                        lat.extend(now - raw_stamp_ns(m) for m in msgs)
+
+            def on_diag(raw):
+                from msgs_adapters import cdr
+                for m in drain(subs['d'], raw):
+                    try:
+                        arr = cdr.decode('diagnostic_msgs/msg/DiagnosticArray', [m])['message'][0]
+                    except Exception:  # noqa: BLE001
+                        continue
+                    for st in arr.status:
+                        if st.name.endswith('outputs') and measuring.is_set():
+                            vals = {kv.key: kv.value for kv in st.values}
+                            for k in ('latency_median_ms', 'latency_p99_ms'):
+                                if k in vals:
+                                    diag.setdefault(k, []).append(float(vals[k]))
+
+            subs['w'] = node.create_subscription(
+                msg_class('geometry_msgs/msg/TwistWithCovarianceStamped'), '/wind', on_wind,
+                subscriber_qos(True), raw=True)
+            subs['d'] = node.create_subscription(
+                msg_class('diagnostic_msgs/msg/DiagnosticArray'), '/diagnostics', on_diag,
+                subscriber_qos(False, depth=50), raw=True)
+            g.start()
+            deadline = time.monotonic() + 30
+            while node.count_publishers('/wind') < 1 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            time.sleep(1.0)  # drivers open their ports
+            devs.start()
+            time.sleep(warmup)
+            c0, t0, k0 = proc_cpu(proc.pid), time.monotonic(), task_cpu(proc.pid)
+            measuring.set()
+            time.sleep(seconds)
+            measuring.clear()
+            c1, t1, k1 = proc_cpu(proc.pid), time.monotonic(), task_cpu(proc.pid)
+    finally:
+        devs.stop()
+        try:
+            proc.wait(total + 20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        tmp.cleanup()
+    ms = np.array(lat, float) / 1e6
+    return {'samples': len(ms), 'rate_hz': len(ms) / (t1 - t0),
+            'latency_median_ms': pct(ms, 50), 'latency_p99_ms': pct(ms, 99),
+            'latency_max_ms': float(ms.max()) if len(ms) else float('nan'),
+            'node_latency_median_ms': float(np.median(diag.get('latency_median_ms', [np.nan]))),
+            'node_latency_p99_ms': float(np.median(diag.get('latency_p99_ms', [np.nan]))),
+            'cpu_share_of_one_core': (c1 - c0) / (t1 - t0),
+            'threads': sorted(((k1[t][0], (k1[t][1] - k0.get(t, ('', 0.0))[1]) / (t1 - t0))
+                               for t in k1), key=lambda x: -x[1])}
+
+
+# ---------------------------------------------------------------------------------------- replay
+
+def long_flight(minutes: float) -> Path:
+    """A simulated flight of ``minutes`` as a recording (cached)."""
+    from wind_node.commands.simulate import write_simulation
+    from wind_node.sim import get_scenario, simulate
+    from wind_node.sim import programme as P
+    out = CACHE / f'flight{minutes:g}min'
+    rec = out / 'recording'
+    if (rec / 'metadata.yaml').exists():
+        return rec
+    total = minutes * 60.0
+    base = get_scenario('demo', seed=7)
+    unit = (P.level(120.0), P.turn(180.0, 25.0), P.level(60.0), P.pitch_osc(6),
+            P.level(60.0), P.yaw_osc(6), P.turn(-180.0, 20.0))
+    segs = []
+    while True:
+        segs.extend(unit)
+        cfg = base.replace(programme=P.Programme(segments=tuple(segs), tas=70.0, heading_deg=90.0,
+                                                 alt=1500.0))
+        if P.build(cfg.programme).duration >= total:
+            break
+    res = simulate(cfg)
+    if out.exists():
+        import shutil
+        shutil.rmtree(out)
+    write_simulation(res, str(out))
+    return rec
+
+
+def bench_replay(minutes: float, domain_id: int, record: bool = True) -> dict:
+    from wind_node.bag import BagReader
+    rec = long_flight(minutes)
+    with BagReader(rec) as r:
+        info = r.info()
+    counts_in = {t: v['message_count'] for t, v in info['topics'].items()}
+    n_probe = counts_in['/probe/static_pressure']
+    tmp = tempfile.TemporaryDirectory(prefix='windcomp-bench-')
+    out = Path(tmp.name) / 'replayed'
+    cmd = [sys.executable, '-c', RUN, '--config', str(CONFIG), '--replay', str(rec), '--rate', '0',
+           '--domain-id', str(domain_id), '--quiet']
+    if record:
+        cmd += ['--record', str(out)]
+    t0 = time.monotonic()
+    proc = subprocess.run(cmd, env=ENV, capture_output=True, text=True)
+    wall = time.monotonic() - t0
+    if proc.returncode != 0:
+        raise SystemExit(f'replay failed: {proc.stderr[-1000:]}')
+    line = proc.stdout.strip().splitlines()[-1]
+    # "run (replay): N samples in X s, ..."
+    computed = int(line.split(':')[1].split('samples')[0])
+    graph_s = float(line.split(' in ')[1].split(' s')[0])
+    result = {'flight_s': info['duration_s'], 'input_messages': sum(counts_in.values()),
+              'probe_scans': n_probe, 'computed': computed, 'graph_wall_s': graph_s,
+              'process_wall_s': wall, 'speed_up': info['duration_s'] / graph_s,
+              'output_samples_lost': n_probe - computed}
+    if record:
+        with BagReader(out) as r:
+            got = r.message_counts()
+        result['recorded_wind'] = got.get('/wind', 0)
+        result['output_samples_lost'] = n_probe - got.get('/wind', 0)
+        result['input_messages_lost'] = sum(max(0, n - got.get(t, 0))
+                                            for t, n in counts_in.items())
+    tmp.cleanup()
+    return result
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('what', choices=('live', 'replay', 'all'))
+    ap.add_argument('--seconds', type=float, default=20.0, help='live: measurement window')
+    ap.add_argument('--minutes', type=float, default=30.0, help='replay: flight length')
+    ap.add_argument('--no-record', action='store_true', help='replay: without the recorder')
+    ap.add_argument('--domain-id', type=int, default=45)
+    a = ap.parse_args(argv)
+    if a.what in ('live', 'all'):
+        r = bench_live(a.seconds, a.domain_id)
+        print(f'live graph at 100 Hz ({r["samples"]} /wind samples in {a.seconds:.0f} s, '
+              f'{r["rate_hz"]:.1f} Hz):')
+        print(f'  probe stamp -> /wind received: median {r["latency_median_ms"]:.2f} ms, '
+              f'p99 {r["latency_p99_ms"]:.2f} ms, max {r["latency_max_ms"]:.2f} ms')
+        print(f'  probe stamp -> /wind published (wind node): median '
+              f'{r["node_latency_median_ms"]:.2f} ms, p99 {r["node_latency_p99_ms"]:.2f} ms')
+        print(f'  CPU of the graph process (drivers + wind node): '
+              f'{100 * r["cpu_share_of_one_core"]:.1f} % of one core')
+        busy = [f'{name} {100 * c:.1f} %' for name, c in r['threads'] if c >= 0.005]
+        print(f'  by thread: {", ".join(busy)}')
+    if a.what in ('replay', 'all'):
+        r = bench_replay(a.minutes, a.domain_id + 1, record=not a.no_record)
+        print(f'replay of a {r["flight_s"] / 60:.1f}-minute flight ({r["input_messages"]} input '
+              f'messages, {r["probe_scans"]} scans) as fast as it goes'
+              f'{" with the recorder" if not a.no_record else ""}:')
+        print(f'  graph time {r["graph_wall_s"]:.1f} s -> {r["speed_up"]:.1f} x real time '
+              f'(process wall time {r["process_wall_s"]:.1f} s)')
+        lost = f'output samples lost: {r["output_samples_lost"]}'
+        if 'input_messages_lost' in r:
+            lost += f', input messages lost: {r["input_messages_lost"]}'
+        print(f'  {lost}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,264 @@
+"""Plumbing shared by the graph's nodes: one context + one executor + a spin thread, parameters,
+raw publishers, diagnostics.
+
+``Graph`` owns an ``rclpy.Context`` (its own domain id), a ``SingleThreadedExecutor`` and the
+thread that spins it; nodes are added to it and destroyed with it, in the order the ROS 2 notes
+(section 7) require: executor shutdown, join the spin thread, destroy the nodes, shut the context.
+The EventsExecutor of rclpy 7.1.6 did not deliver in-process messages here (it spun at 100 % CPU
+with nothing received), so the graph uses the SingleThreadedExecutor and drains each subscription
+in its callback (``msgs_adapters.ros.drain``) to keep the per-message cost low.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from typing import Any, Mapping
+
+from msgs_adapters import cdr
+import numpy as np
+
+from msgs_adapters.ros import diagnostic_array, header_doubles_encoder, msg_class, publisher_qos
+from msgs_adapters.topics import DIAGNOSTICS_TOPIC, topic_spec
+
+_log = logging.getLogger(__name__)
+
+
+def _ensure_env() -> None:
+    # DDS discovery stays on this machine (the project's loopback-only rule).
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+
+class Graph:
+    """One rclpy context, one SingleThreadedExecutor and its spin thread.
+
+    ``with Graph(domain_id=12) as g: g.add(node_factory(g.context)); g.start(); ...``.
+    """
+
+    def __init__(self, domain_id: int | None = None):
+        _ensure_env()
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+        self.context = Context()
+        kwargs = {'context': self.context, 'signal_handler_options': SignalHandlerOptions.NO}
+        if domain_id is not None:
+            if not 0 <= int(domain_id) <= 232:
+                raise ValueError(f'ROS domain id {domain_id} outside 0..232')
+            kwargs['domain_id'] = int(domain_id)
+        rclpy.init(**kwargs)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.nodes: list = []
+        self._thread: threading.Thread | None = None
+        self._closed = False
+        self.error: BaseException | None = None
+
+    def add(self, node):
+        """Own ``node``; it is spun by the executor unless it says ``NEEDS_EXECUTOR = False``
+        (driver nodes only publish, from their own threads)."""
+        if getattr(node, 'NEEDS_EXECUTOR', True):
+            self.executor.add_node(node)
+        self.nodes.append(node)
+        return node
+
+    def start(self) -> 'Graph':
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._spin, name='ros-spin', daemon=True)
+            self._thread.start()
+        return self
+
+    def _spin(self) -> None:
+        from rclpy.executors import ExternalShutdownException
+        try:
+            self.executor.spin()
+        except ExternalShutdownException:
+            pass
+        except BaseException as exc:  # noqa: BLE001 - reported by close()/alive()
+            self.error = exc
+            _log.exception('executor stopped')
+
+    def alive(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        import rclpy
+        try:
+            self.executor.shutdown(timeout_sec=5.0)
+        except Exception:  # noqa: BLE001
+            _log.exception('executor shutdown')
+        if self._thread is not None:
+            self._thread.join(10.0)
+        # Nodes stop after the executor, sources first (order added, CLOSE_LAST ones at the
+        # end): a recorder then drains its queues alone, after the last output was published.
+        for node in sorted(self.nodes, key=lambda n: bool(getattr(n, 'CLOSE_LAST', False))):
+            for meth in ('stop', 'close'):
+                fn = getattr(node, meth, None)
+                if fn is not None:
+                    try:
+                        fn()
+                    except Exception:  # noqa: BLE001 - shutting down anyway
+                        _log.exception('%s of %s', meth, node.get_name())
+            try:
+                node.destroy_node()
+            except Exception:  # noqa: BLE001
+                pass
+        try:
+            rclpy.shutdown(context=self.context)
+        except Exception:  # noqa: BLE001 - already shut down
+            pass
+
+    def __enter__(self) -> 'Graph':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def node_kwargs() -> dict:
+    """Keyword arguments of every graph node: no parameter services (each adds six services to
+    the executor's wait set, and there is no ``ros2 param`` here)."""
+    return {'start_parameter_services': False}
+
+
+def declare_parameters(node, defaults: Mapping[str, Any], overrides: Mapping[str, Any] | None):
+    """Declare ``defaults`` on ``node`` with values from ``overrides``; return the final dict.
+
+    ValueError (one line) for an unknown parameter or a value of the wrong kind.
+    """
+    overrides = dict(overrides or {})
+    name = node.get_name()
+    unknown = sorted(set(overrides) - set(defaults))
+    if unknown:
+        raise ValueError(f'{name}: unknown parameter(s) {", ".join(unknown)} '
+                         f'(known: {", ".join(sorted(defaults))})')
+    out = {}
+    for key, default in defaults.items():
+        value = overrides.get(key, default)
+        value = _coerce(name, key, value, default)
+        node.declare_parameter(key, value)
+        out[key] = node.get_parameter(key).value
+    return out
+
+
+def _coerce(node, key, value, default):
+    bad = ValueError(f'{node}: parameter {key} must be like {default!r}, got {value!r}')
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise bad
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise bad
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise bad
+        return value
+    if isinstance(default, (list, tuple)):
+        if not isinstance(value, (list, tuple)):
+            raise bad
+        if default and all(isinstance(x, str) for x in default) or (not default and all(
+                isinstance(x, str) for x in value)):
+            if not all(isinstance(x, str) for x in value):
+                raise bad
+            return list(value)
+        if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value):
+            raise bad
+        return [float(x) for x in value]
+    return value
+
+
+class RawPublishers:
+    """Raw CDR publishers of one node, keyed by topic; encodes columns with ``msgs_adapters.cdr``.
+
+    Message type and frame come from the contract (``msgs_adapters.topics``) unless given.
+    """
+
+    def __init__(self, node, depth: int = 100):
+        self.node = node
+        self.depth = depth
+        self.pubs: dict[str, Any] = {}
+        self.types: dict[str, str] = {}
+        self.frames: dict[str, str] = {}
+        self.counts: dict[str, int] = {}
+
+    def add(self, topic: str, msgtype: str | None = None, frame_id: str | None = None):
+        spec = topic_spec(topic)
+        if msgtype is None:
+            if spec is None:
+                raise ValueError(f'{topic}: not a contract topic; give its message type')
+            msgtype = spec.msgtype
+        if frame_id is None:
+            frame_id = spec.frame_id if spec is not None else ''
+        if topic not in self.pubs:
+            self.pubs[topic] = self.node.create_publisher(
+                msg_class(msgtype), topic, publisher_qos(self.depth),
+                event_callbacks=quiet_publisher_events())
+            self.types[topic] = msgtype
+            self.frames[topic] = frame_id
+            self.counts[topic] = 0
+        return self.pubs[topic]
+
+    def publish_raw(self, topic: str, payload: bytes) -> None:
+        self.pubs[topic].publish(payload)
+        self.counts[topic] += 1
+
+    def publish_columns(self, topic: str, columns: Mapping[str, Any]) -> int:
+        """Encode N messages from ``columns`` and publish them in order; returns N.
+
+        A few messages of a header-plus-doubles type go through ``HeaderDoublesEncoder``
+        (byte-identical to ``cdr.encode``, 3x faster for one message); batches through ``cdr``.
+        """
+        pub = self.pubs[topic]
+        fast = header_doubles_encoder(self.types[topic], self.frames[topic])
+        if fast is not None and np.size(columns['stamp_ns']) <= 16:
+            payloads = fast.encode(columns)
+            for raw in payloads:
+                pub.publish(raw)
+            self.counts[topic] += len(payloads)
+            return len(payloads)
+        p = cdr.encode(self.types[topic], columns, self.frames[topic])
+        buf = cdr.as_u8(p.buffer).tobytes()
+        offs, lens = p.offsets.tolist(), p.lengths.tolist()
+        for o, n in zip(offs, lens):
+            pub.publish(buf[o:o + n])
+        self.counts[topic] += len(offs)
+        return len(offs)
+
+    def subscribers(self, topic: str) -> int:
+        return self.pubs[topic].get_subscription_count()
+
+
+class Diagnostics:
+    """/diagnostics publisher of one node: ``publish(statuses)`` with the node's clock stamp."""
+
+    def __init__(self, node):
+        self.node = node
+        self.pub = node.create_publisher(msg_class('diagnostic_msgs/msg/DiagnosticArray'),
+                                         DIAGNOSTICS_TOPIC, publisher_qos(10),
+                                         event_callbacks=quiet_publisher_events())
+
+    def publish(self, statuses) -> None:
+        stamp = self.node.get_clock().now().nanoseconds
+        self.pub.publish(diagnostic_array(stamp, statuses))
+
+
+def quiet_publisher_events():
+    """Publisher event callbacks without rclpy's defaults: each default handler is one more
+    waitable in the executor's wait set, rebuilt on every wake-up. (Subscriptions keep theirs:
+    the incompatible-QoS warning belongs to the reader.)"""
+    from rclpy.event_handler import PublisherEventCallbacks
+    return PublisherEventCallbacks(use_default_callbacks=False)
+
+
+def wall_ns() -> int:
+    return time.time_ns()

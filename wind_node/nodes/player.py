@@ -1,0 +1,362 @@
+"""``windcomp play BAG [--rate R] [--loop]``: republish a recording with its recorded timing.
+
+The payloads of the bag are published raw (no decoding, no re-serialisation) at their log times
+(the header stamps), scaled by ``rate``; ``rate`` 0 plays as fast as the graph takes it. With
+``clock`` the player publishes ``/clock`` (rosgraph_msgs/Clock) with the recorded time, so nodes
+started with ``use_sim_time`` follow the recording.
+
+Flow control for fast replays: publishers are RELIABLE and the graph's readers KEEP_ALL, so no
+message is overwritten; with ``pace_topic`` (e.g. ``/wind``) the player also stays at most
+``pace_window_s`` of recorded time ahead of the newest stamp seen on that topic (it moves on after
+``pace_timeout_s`` without progress, so a gap in the recording cannot stall it).
+"""
+from __future__ import annotations
+
+import heapq
+import os
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+from rclpy.node import Node
+
+from msgs_adapters import cdr
+from msgs_adapters.ros import clock_payload, drain, msg_class, publisher_qos, raw_stamp_ns, \
+    subscriber_qos
+from msgs_adapters.topics import CLOCK_TOPIC, CLOCK_QOS, rclpy_qos
+
+from .common import Diagnostics, Graph, declare_parameters, node_kwargs
+
+NS = 1_000_000_000
+
+PLAYER_DEFAULTS = {
+    'bag': '',
+    'rate': 1.0,
+    'loop': False,
+    'topics': [''],  # [''] = every topic of the bag
+    'exclude': [CLOCK_TOPIC],
+    'clock': True,
+    'clock_period_s': 0.01,  # recorded time between /clock messages
+    'wait_for_subscribers_s': 2.0,
+    'min_subscribers': 1,  # per topic, before playing starts (e.g. 2: the wind node and a recorder)
+    'start_delay_s': 0.0,
+    'pace_topic': '',
+    'pace_window_s': 1.0,
+    'pace_timeout_s': 0.5,
+    'qos_depth': 5000,
+    'diagnostics_period_s': 1.0,
+    'exact_bytes': False,  # True: the stored payload bytes (slower); False: re-encoded values
+}
+
+
+def bag_files(path: str | os.PathLike) -> list[Path]:
+    """The MCAP files of a bag directory (metadata order, else sorted) or a bare ``.mcap``."""
+    p = Path(path)
+    if p.is_file():
+        return [p]
+    if not p.is_dir():
+        raise ValueError(f'{p}: no such bag')
+    meta = p / 'metadata.yaml'
+    files: list[Path] = []
+    if meta.exists():
+        import yaml
+        try:
+            info = (yaml.safe_load(meta.read_text()) or {}).get('rosbag2_bagfile_information', {})
+            files = [p / f for f in info.get('relative_file_paths', []) if (p / f).exists()]
+        except yaml.YAMLError:
+            files = []
+    if not files:
+        files = sorted(p.glob('*.mcap'))
+    if not files:
+        raise ValueError(f'{p}: no .mcap file in the bag')
+    return files
+
+
+def bag_topic_types(path) -> dict[str, str]:
+    """{topic: msgtype} of a bag (from the MCAP channels and schemas)."""
+    from mcap.reader import make_reader
+    out: dict[str, str] = {}
+    for f in bag_files(path):
+        with open(f, 'rb') as fh:
+            reader = make_reader(fh)
+            try:
+                summary = reader.get_summary()
+            except Exception:  # noqa: BLE001 - truncated file: fall back to a scan
+                summary = None
+            if summary is not None:
+                for ch in summary.channels.values():
+                    sc = summary.schemas.get(ch.schema_id)
+                    out[ch.topic] = sc.name if sc else ''
+                continue
+            for schema, channel, _msg in reader.iter_messages(log_time_order=False):
+                out.setdefault(channel.topic, schema.name if schema else '')
+    return out
+
+
+def iter_bag_messages(path, topics=None, exact=True, window_s: float = 5.0):
+    """Yield ``(topic, msgtype, log_time_ns, payload bytes)`` of a bag in log-time order.
+
+    ``exact``: the stored bytes (mcap's reader, ~13 us a message). Otherwise the bag is read in
+    ``window_s`` windows by the vectorised reader and re-encoded by ``msgs_adapters.cdr`` (~2 us a
+    message): the same decoded values, alignment padding zeroed.
+    """
+    if not exact:
+        yield from _iter_reencoded(path, topics, window_s)
+        return
+    from mcap.reader import make_reader
+    files = bag_files(path)
+    wanted = None if topics is None else list(topics)
+
+    def one(f):
+        with open(f, 'rb') as fh:
+            reader = make_reader(fh)
+            for schema, channel, msg in reader.iter_messages(topics=wanted, log_time_order=True):
+                yield msg.log_time, channel.topic, schema.name if schema else '', bytes(msg.data)
+
+    streams = [one(f) for f in files]
+    it = streams[0] if len(streams) == 1 else heapq.merge(*streams, key=lambda m: m[0])
+    for log_time, topic, msgtype, data in it:
+        yield topic, msgtype, log_time, data
+
+
+def _iter_reencoded(path, topics, window_s: float):
+    import numpy as np
+
+    from wind_node.bag import BagReader, iter_windows
+    with BagReader(path, allow_truncated=True) as reader:
+        types = dict(reader.topics)
+    wanted = [t for t in (topics if topics is not None else types) if t in types]
+    for win in iter_windows(path, window_s=window_s, topics=wanted):
+        names, times, index, bufs = [], [], [], []
+        for k, topic in enumerate(wanted):
+            cols = win.columns.get(topic)
+            if cols is None or not len(cols['log_time_ns']):
+                continue
+            enc = {c: v for c, v in cols.items() if c != 'log_time_ns'}
+            p = cdr.encode(types[topic], enc)
+            buf = cdr.as_u8(p.buffer).tobytes()
+            offs, lens = p.offsets.tolist(), p.lengths.tolist()
+            bufs.append([buf[o:o + n] for o, n in zip(offs, lens)])
+            names.append(topic)
+            times.append(np.asarray(cols['log_time_ns'], np.int64))
+            index.append(np.full(len(offs), len(names) - 1, np.int32))
+        if not times:
+            continue
+        t = np.concatenate(times)
+        src = np.concatenate(index)
+        pos = np.concatenate([np.arange(len(x)) for x in times])
+        order = np.argsort(t, kind='stable')
+        for tt, s_, p_ in zip(t[order].tolist(), src[order].tolist(), pos[order].tolist()):
+            yield names[s_], types[names[s_]], tt, bufs[s_][p_]
+
+
+class PlayerNode(Node):
+    """Publishes the messages of a bag at their recorded times (see the module docstring)."""
+
+    def __init__(self, node_name: str = 'player', params=None, *, context=None):
+        super().__init__(node_name, context=context, **node_kwargs())
+        self.p = declare_parameters(self, PLAYER_DEFAULTS, params)
+        p = self.p
+        if not p['bag']:
+            raise ValueError(f'{node_name}: parameter bag is empty')
+        if p['rate'] < 0:
+            raise ValueError(f'{node_name}: rate must be >= 0 (0 = as fast as possible)')
+        types = bag_topic_types(p['bag'])
+        wanted = [t for t in p['topics'] if t]
+        missing = [t for t in wanted if t not in types]
+        if missing:
+            raise ValueError(f'{p["bag"]}: no topic {", ".join(missing)} in the bag')
+        self.topics = [t for t in (wanted or sorted(types)) if t not in p['exclude']]
+        self.types = {t: types[t] for t in self.topics}
+        self.pubs = {}
+        for t in self.topics:
+            if not cdr.known_msgtype(self.types[t]):
+                self.get_logger().warn(f'{t}: unknown type {self.types[t]!r}; not played')
+                continue
+            try:
+                cls = msg_class(self.types[t])
+            except ValueError:
+                self.get_logger().warn(f'{t}: no rclpy class for {self.types[t]}; not played')
+                continue
+            self.pubs[t] = self.create_publisher(cls, t, publisher_qos(p['qos_depth']))
+        self.clock_pub = (self.create_publisher(msg_class('rosgraph_msgs/msg/Clock'), CLOCK_TOPIC,
+                                                rclpy_qos(CLOCK_QOS)) if p['clock'] else None)
+        self.pace_t = -1
+        self.pace_wall = time.monotonic()
+        if p['pace_topic']:
+            pace_type = types.get(p['pace_topic'], 'geometry_msgs/msg/TwistWithCovarianceStamped')
+            self._pace_sub = self.create_subscription(
+                msg_class(pace_type), p['pace_topic'], self._on_pace, subscriber_qos(True),
+                raw=True)
+        self.counts = {t: 0 for t in self.pubs}
+        self.published = 0
+        self.loops = 0
+        self.done = threading.Event()
+        self.error = ''
+        self.first_ns = self.last_ns = None
+        self.diag = Diagnostics(self)
+        self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name='player', daemon=True)
+        self._thread.start()
+
+    def _on_pace(self, raw) -> None:
+        for m in drain(self._pace_sub, raw):
+            t = raw_stamp_ns(m)
+            if t is not None and t > self.pace_t:
+                self.pace_t = t
+                self.pace_wall = time.monotonic()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(5.0)
+
+    def _wait_subscribers(self) -> None:
+        deadline = time.monotonic() + self.p['wait_for_subscribers_s']
+        while time.monotonic() < deadline and not self._stop.is_set():
+            need = self.p['min_subscribers']
+            if all(pub.get_subscription_count() >= need for pub in self.pubs.values()):
+                break
+            time.sleep(0.02)
+
+    def _run(self) -> None:
+        try:
+            self._wait_subscribers()
+            if self.p['start_delay_s'] > 0:
+                self._stop.wait(self.p['start_delay_s'])
+            while not self._stop.is_set():
+                self._play_once()
+                self.loops += 1
+                if not self.p['loop']:
+                    break
+        except Exception as exc:  # noqa: BLE001 - reported on /diagnostics and by main_play
+            self.error = f'{type(exc).__name__}: {exc}'.splitlines()[0]
+            self.get_logger().error(f'playback failed: {self.error}')
+        finally:
+            self.done.set()
+
+    def _play_once(self) -> None:
+        p = self.p
+        rate = p['rate']
+        period = int(p['clock_period_s'] * NS)
+        window = int(p['pace_window_s'] * NS)
+        t0_rec = t0_wall = None
+        next_clock = None
+        pubs = self.pubs
+        for topic, _type, log_ns, data in iter_bag_messages(p['bag'], list(pubs),
+                                                            exact=p['exact_bytes']):
+            if self._stop.is_set():
+                return
+            if t0_rec is None:
+                t0_rec, t0_wall = log_ns, time.monotonic()
+                next_clock = log_ns
+                if self.first_ns is None:
+                    self.first_ns = log_ns
+            elif rate > 0:
+                wait = t0_wall + (log_ns - t0_rec) / NS / rate - time.monotonic()
+                if wait > 0 and self._stop.wait(wait):
+                    return
+            if self.clock_pub is not None and log_ns >= next_clock:
+                self.clock_pub.publish(clock_payload(log_ns))
+                next_clock = log_ns + period - period // 10  # stamps jitter by a few us
+            if p['pace_topic'] and rate == 0:
+                self._pace(log_ns, window)
+            pubs[topic].publish(data)
+            self.counts[topic] += 1
+            self.published += 1
+            self.last_ns = log_ns
+
+    def _pace(self, log_ns: int, window: int) -> None:
+        """Hold back while the graph's output is more than ``window`` ns behind ``log_ns``."""
+        timeout = self.p['pace_timeout_s']
+        while not self._stop.is_set():
+            if self.pace_t >= 0 and log_ns - self.pace_t <= window:
+                return
+            if self.pace_t < 0 and self.published < 1000:
+                return  # nothing to pace against yet
+            if time.monotonic() - self.pace_wall > timeout:
+                self.pace_wall = time.monotonic()
+                self.pace_t = max(self.pace_t, log_ns - window)
+                return
+            time.sleep(0.0005)
+
+    def _publish_diagnostics(self) -> None:
+        level = 'error' if self.error else ('ok' if not self.done.is_set() else 'warn')
+        msg = self.error or ('playing' if not self.done.is_set() else 'playback finished')
+        values = {'bag': self.p['bag'], 'rate': self.p['rate'], 'published': self.published,
+                  'loops': self.loops}
+        values.update({f'published {t}': n for t, n in self.counts.items()})
+        try:
+            self.diag.publish([(f'{self.get_name()}: player', level, msg, self.p['bag'], values)])
+        except Exception:  # noqa: BLE001
+            pass
+
+
+# ------------------------------------------------------------------------------ command line
+
+def add_play_arguments(p) -> None:
+    p.add_argument('bag', help='recording to play (rosbag2 directory or .mcap)')
+    p.add_argument('--rate', type=float, default=1.0,
+                   help='speed factor over recorded time (0 = as fast as possible; default 1)')
+    p.add_argument('--loop', action='store_true', help='start again at the end')
+    p.add_argument('--topics', nargs='+', default=None, metavar='TOPIC',
+                   help='topics to play (default: all but /clock)')
+    p.add_argument('--no-clock', action='store_true', help='do not publish /clock')
+    p.add_argument('--exact', action='store_true',
+                   help='publish the stored payload bytes (default: the decoded values re-encoded, '
+                        'several times faster)')
+    p.add_argument('--pace-topic', default='', metavar='TOPIC',
+                   help='with --rate 0: stay within --pace-window seconds of this topic\'s stamps')
+    p.add_argument('--pace-window', type=float, default=1.0)
+    p.add_argument('--wait-subscribers', type=float, default=2.0, metavar='S',
+                   help='wait up to S seconds for subscribers before playing (default 2)')
+    p.add_argument('--domain-id', type=int, default=None, help='ROS domain id (default: ROS_DOMAIN_ID)')
+
+
+def main_play(args) -> int:
+    params = {'bag': args.bag, 'rate': float(args.rate), 'loop': bool(args.loop),
+              'clock': not args.no_clock, 'pace_topic': args.pace_topic,
+              'pace_window_s': float(args.pace_window),
+              'wait_for_subscribers_s': float(args.wait_subscribers),
+              'exact_bytes': bool(args.exact)}
+    if args.topics:
+        params['topics'] = list(args.topics)
+    bag_files(args.bag)  # one-line error for a missing bag before ROS starts
+    stop = threading.Event()
+    with Graph(args.domain_id) as g:
+        node = g.add(PlayerNode('player', params, context=g.context))
+        g.start()
+        _install_stop(stop)
+        t0 = time.monotonic()
+        last = t0
+        while not node.done.wait(0.2):
+            if stop.is_set():
+                break
+            if time.monotonic() - last >= 5.0:
+                last = time.monotonic()
+                print(f'play: {node.published} messages in {last - t0:.0f} s', file=sys.stderr)
+        node.stop()
+        span = ((node.last_ns or 0) - (node.first_ns or 0)) / NS
+        print(f'played {node.published} messages ({span:.1f} s of recording, {node.loops} '
+              f'loop(s)) in {time.monotonic() - t0:.1f} s')
+        if node.error:
+            raise ValueError(node.error)
+    return 0
+
+
+def _install_stop(event: threading.Event) -> None:
+    def handler(signum, frame):
+        event.set()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            signal.signal(sig, handler)
+        except ValueError:  # not the main thread
+            pass
+
+
+# the interface of wind_node.cli: add_arguments(parser), main(args)
+add_arguments = add_play_arguments
+main = main_play

@@ -1,0 +1,220 @@
+"""``windcomp record OUT [--topics T ...]``: the graph's recorder (``ros2 bag record`` equivalent).
+
+Subscriptions are raw (the CDR bytes are written as received, never re-serialised) and lossless
+(RELIABLE KEEP_ALL, or BEST_EFFORT where the publishers offer nothing else). Topics are
+discovered every ``discovery_period_s``: every topic of the graph, or those listed. The log time of
+a message is its header stamp (INTERFACE.md "Recordings"), the receive time for a message without
+one. The bag (``wind_node.bag.BagWriter``, rosbag2 + MCAP) is flushed and fsync'ed every
+``chunk_seconds`` (0.5 s) of wall time, so a power cut or SIGKILL loses less than the last second;
+``windcomp recover OUT`` makes such a bag readable again.
+"""
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+import time
+
+from rclpy.node import Node
+
+from msgs_adapters import cdr
+from msgs_adapters.ros import adapted_qos, drain, msg_class, qos_spec_of_profile, raw_stamp_ns, \
+    subscriber_qos
+from msgs_adapters.topics import INPUT_TOPICS, TOPICS, topic_spec
+
+from .common import Graph, declare_parameters, node_kwargs
+
+RECORDER_DEFAULTS = {
+    'out': '',
+    'topics': [''],  # [''] = every topic
+    'exclude': ['/rosout', '/parameter_events'],
+    'compression': 'zstd',
+    'chunk_seconds': 0.5,  # flush + fsync period (wall time): a power cut loses less than 1 s
+    'discovery_period_s': 0.25,
+    'lossless': True,
+    'presubscribe_contract': True,  # subscribe the contract's topics before any publisher appears
+}
+
+
+def stamped_first(msgtype: str) -> bool:
+    """True when the first field of ``msgtype`` is a time: ``std_msgs/Header`` or a
+    ``builtin_interfaces/Time`` (rosgraph_msgs/Clock)."""
+    try:
+        fields = cdr.TYPESTORE.fielddefs[msgtype][1]
+    except KeyError:
+        return False
+    if not fields:
+        return False
+    _name, (kind, detail) = fields[0]
+    return int(kind) == 2 and detail in ('std_msgs/msg/Header', 'builtin_interfaces/msg/Time')
+
+
+class RecorderNode(Node):
+    """Writes every message of the recorded topics into a bag (see the module docstring)."""
+
+    CLOSE_LAST = True  # Graph.close: after every publisher has stopped
+
+    def __init__(self, node_name: str = 'recorder', params=None, *, context=None):
+        super().__init__(node_name, context=context, **node_kwargs())
+        self.p = declare_parameters(self, RECORDER_DEFAULTS, params)
+        if not self.p['out']:
+            raise ValueError(f'{node_name}: parameter out is empty')
+        from wind_node.bag import BagWriter
+        self.writer = BagWriter(self.p['out'], compression=self.p['compression'],
+                                chunk_seconds=self.p['chunk_seconds'])
+        self.wanted = [t for t in self.p['topics'] if t]
+        self.subs: dict[str, object] = {}
+        self.counts: dict[str, int] = {}
+        self.unstamped: dict[str, int] = {}
+        self._stamped: dict[str, bool] = {}
+        self._lock = threading.Lock()
+        self._closed = False
+        self.errors = 0
+        self.last_error = ''
+        if self.p['presubscribe_contract']:
+            for topic in TOPICS:
+                if topic in self.p['exclude'] or (self.wanted and topic not in self.wanted):
+                    continue
+                if TOPICS[topic].qos.reliability == 'best_effort' and topic not in INPUT_TOPICS:
+                    continue  # /clock: found by discovery, with its publisher's QoS
+                self._subscribe(topic, TOPICS[topic].msgtype, None, subscriber_qos(
+                    lossless=self.p['lossless']))
+        self._discover()
+        self.create_timer(self.p['discovery_period_s'], self._discover)
+        self.create_timer(0.1, self._poll)
+
+    def _discover(self) -> None:
+        if self._closed:
+            return
+        own = {self.get_name()}
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self.subs or topic in self.p['exclude']:
+                continue
+            if self.wanted and topic not in self.wanted:
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if not infos or all(i.node_name in own for i in infos):
+                continue  # nobody publishes it (yet)
+            msgtype = types[0]
+            if not cdr.known_msgtype(msgtype):
+                self.get_logger().warn(f'{topic}: unknown type {msgtype}; not recorded')
+                self.subs[topic] = None
+                continue
+            qos, offered = adapted_qos(self, topic, lossless=self.p['lossless'])
+            self._subscribe(topic, msgtype, [qos_spec_of_profile(q) for q in offered] or None, qos)
+
+    def _subscribe(self, topic: str, msgtype: str, offered, qos) -> None:
+        """Add ``topic`` to the bag (with the ``offered`` QoS specs, else the contract's) and
+        subscribe to it raw."""
+        spec = topic_spec(topic)
+        frame = spec.frame_id if spec is not None and spec.msgtype == msgtype else ''
+        with self._lock:
+            self.writer.add_topic(topic, msgtype, qos=offered, frame_id=frame)
+        self._stamped[topic] = stamped_first(msgtype)
+        self.counts[topic] = 0
+        self.unstamped[topic] = 0
+        self.subs[topic] = self.create_subscription(
+            msg_class(msgtype), topic, self._callback(topic), qos, raw=True)
+
+    def _callback(self, topic: str):
+        def cb(raw):
+            self._write(topic, drain(self.subs[topic], raw))
+        return cb
+
+    def _write(self, topic: str, msgs: list) -> None:
+        stamped = self._stamped[topic]
+        now = time.time_ns()
+        with self._lock:
+            if self._closed:
+                return
+            for m in msgs:
+                t = raw_stamp_ns(m) if stamped else None
+                if not t:
+                    t = now
+                    self.unstamped[topic] += 1
+                try:
+                    self.writer.write_raw(topic, t, m)
+                except Exception as exc:  # noqa: BLE001 - count, never lose the rest
+                    self.errors += 1
+                    self.last_error = str(exc)
+                    continue
+                self.counts[topic] += 1
+
+    def _poll(self) -> None:
+        with self._lock:
+            if not self._closed:
+                self.writer.poll()
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+    def close(self) -> None:
+        """Take what is still queued (call with the executor stopped), write everything pending
+        and the bag's summary (idempotent)."""
+        if not self._closed:
+            for topic, sub in list(self.subs.items()):
+                if sub is not None:
+                    try:
+                        self._write(topic, drain(sub))
+                    except Exception:  # noqa: BLE001 - subscription already gone
+                        pass
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self.writer.close()
+
+    stop = close
+
+
+# ------------------------------------------------------------------------------ command line
+
+def add_record_arguments(p) -> None:
+    p.add_argument('out', help='bag directory to write (must not exist)')
+    p.add_argument('--topics', nargs='+', default=None, metavar='TOPIC',
+                   help='topics to record (default: every topic)')
+    p.add_argument('--exclude', nargs='+', default=['/rosout', '/parameter_events'],
+                   metavar='TOPIC')
+    p.add_argument('--compression', default='zstd', choices=('zstd', 'lz4', 'none'))
+    p.add_argument('--chunk-seconds', type=float, default=0.5,
+                   help='flush + fsync interval (default 0.5 s): a power cut loses less than 1 s')
+    p.add_argument('--duration', type=float, default=0.0, metavar='S',
+                   help='stop after S seconds (default: until Ctrl-C / SIGTERM)')
+    p.add_argument('--domain-id', type=int, default=None, help='ROS domain id (default: ROS_DOMAIN_ID)')
+
+
+def main_record(args) -> int:
+    params = {'out': args.out, 'compression': args.compression,
+              'chunk_seconds': float(args.chunk_seconds), 'exclude': list(args.exclude)}
+    if args.topics:
+        params['topics'] = list(args.topics)
+    stop = threading.Event()
+
+    def handler(signum, frame):
+        stop.set()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, handler)
+    with Graph(args.domain_id) as g:
+        node = g.add(RecorderNode('recorder', params, context=g.context))
+        g.start()
+        print(f'recording to {args.out} (Ctrl-C to stop)', file=sys.stderr)
+        t0 = time.monotonic()
+        last = t0
+        while not stop.wait(0.2):
+            now = time.monotonic()
+            if args.duration and now - t0 >= args.duration:
+                break
+            if now - last >= 5.0:
+                last = now
+                print(f'record: {node.total} messages on {len(node.counts)} topics',
+                      file=sys.stderr)
+        g.close()
+        per = ', '.join(f'{t} {n}' for t, n in sorted(node.counts.items()))
+        print(f'recorded {node.total} messages -> {args.out} ({per or "no topics"})')
+    return 0
+
+
+# the interface of wind_node.cli: add_arguments(parser), main(args)
+add_arguments = add_record_arguments
+main = main_record

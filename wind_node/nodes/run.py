@@ -1,0 +1,319 @@
+"""``windcomp run --config CFG [--replay BAG]``: the whole live graph on one command.
+
+One process, one executor: the driver nodes (each reading its port in its own thread), the wind
+node, the cabin display feeds (web page, IWG1, Foxglove; ``--no-display`` to leave them out) and
+optionally the recorder (``--record OUT``).
+
+- **live**: the drivers read the ports of ``config/graph.yaml`` (or of the CFG's own driver
+  sections); a driver whose port never answers replays its ``replay_file`` if it has one;
+- **simulate** (``--simulate``, or when none of the configured ports exists, as on a machine
+  without the serial hardware): the built-in simulated flight (``graph.scenario``, flown with
+  the CFG's installation) is encoded in the drivers' byte formats and written in real time into
+  pseudo-terminals that the very same drivers read;
+- **replay** (``--replay BAG``): the recording's input topics are played (recorded timing,
+  ``--rate``; 0 = as fast as the graph takes it, paced by ``/wind``) into the wind node.
+
+A summary line every ``graph.summary_period_s`` (rates, wind, NaN count, driver modes); Ctrl-C or
+SIGTERM stop the graph cleanly.
+"""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from wind_node.config import load_config, read_parameter_file, wind_node_parameters
+
+from .common import Graph
+
+DEFAULT_GRAPH = Path(__file__).resolve().parents[2] / 'config' / 'graph.yaml'
+DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'caravan-boom.yaml'
+GRAPH_DEFAULTS = {'drivers': ['probe', 'ins', 'aimms'], 'simulate_when_no_port': True,
+                  'scenario': 'demo', 'seed': 0, 'duration_scale': 1.0, 'duration_s': 0.0,
+                  'summary_period_s': 5.0}
+DRIVER_NODES = {'probe': 'probe_driver', 'ins': 'ins_driver', 'aimms': 'aimms_driver'}
+URL_SCHEMES = ('socket://', 'rfc2217://', 'loop://', 'spy://', 'alt://', 'hwgrep://', 'cp2110://')
+
+
+class RunError(ValueError):
+    """A graph that cannot start (one-line message)."""
+
+
+def _section(doc: dict, node: str) -> dict:
+    sec = doc.get(node) or {}
+    if not isinstance(sec, dict):
+        raise RunError(f'section {node} is not a mapping')
+    return dict(sec.get('ros__parameters') or {})
+
+
+def graph_parameters(config_path, graph_path=None) -> dict:
+    """{node name: parameters} for the graph: ``graph_path`` (default config/graph.yaml when it
+    exists) overridden key by key by the node sections of the installation file."""
+    doc_cfg = read_parameter_file(config_path)
+    gp = graph_path if graph_path is not None else (DEFAULT_GRAPH if DEFAULT_GRAPH.exists()
+                                                    else None)
+    doc_graph = read_parameter_file(gp) if gp is not None else {}
+    names = set(doc_graph) | set(doc_cfg)
+    out = {}
+    for node in names:
+        merged = _section(doc_graph, node)
+        merged.update(_section(doc_cfg, node))
+        out[node] = merged
+    g = dict(GRAPH_DEFAULTS)
+    g.update(out.get('graph', {}))
+    unknown = set(g) - set(GRAPH_DEFAULTS)
+    if unknown:
+        raise RunError(f'graph: unknown parameter(s) {", ".join(sorted(unknown))}')
+    bad = [d for d in g['drivers'] if d not in DRIVER_NODES]
+    if bad:
+        raise RunError(f'graph.drivers: unknown driver(s) {", ".join(bad)} '
+                       f'(known: {", ".join(DRIVER_NODES)})')
+    out['graph'] = g
+    out['wind_node'] = wind_node_parameters(doc_cfg, str(config_path))
+    return out
+
+
+def port_present(port: str) -> bool:
+    """True for a pyserial URL or an existing device path."""
+    if not port:
+        return False
+    if port.startswith(URL_SCHEMES):
+        return True
+    return os.path.exists(port)
+
+
+def make_driver(kind: str, params: dict, context):
+    if kind == 'probe':
+        from wind_node.drivers.probe_node import ProbeDriver as cls
+    elif kind == 'ins':
+        from wind_node.drivers.ins_node import InsDriver as cls
+    else:
+        from wind_node.drivers.aimms_node import AimmsDriver as cls
+    return cls(DRIVER_NODES[kind], params, context=context)
+
+
+def simulated_flight(graph: dict, inst):
+    """The built-in simulated flight, flown with installation ``inst``."""
+    from wind_node.sim import get_scenario, simulate
+    cfg = get_scenario(graph['scenario'], seed=int(graph['seed']),
+                       duration_scale=float(graph['duration_scale']),
+                       installation=inst.to_dict())
+    return simulate(cfg)
+
+
+def _wind_params(section: dict) -> dict:
+    from .wind import WIND_DEFAULTS
+    return {k: v for k, v in section.items() if k in WIND_DEFAULTS}
+
+
+def summary_line(elapsed: float, wind, drivers: dict, player=None) -> str:
+    st = wind.stats
+    rate = getattr(wind, '_summary_rate', 0.0)
+    last = wind.last
+    if last:
+        u, v, w = last['u'], last['v'], last['w']
+        speed = math.hypot(u, v)
+        frm = math.degrees(math.atan2(-u, -v)) % 360.0
+        txt = (f'wind {u:+6.2f} {v:+6.2f} {w:+5.2f} m/s ({speed:4.1f} m/s from {frm:3.0f} deg) '
+               f'TAS {last["tas"]:5.1f} m/s')
+    else:
+        txt = 'no valid wind yet'
+    modes = ' '.join(f'{k}:{d.mode}' for k, d in drivers.items())
+    if player is not None:
+        modes = (modes + ' ' if modes else '') + (
+            f'replay:{"done" if player.done.is_set() else "playing"} ({player.published} msgs)')
+    return (f'[{elapsed:6.1f} s] {rate:5.1f} Hz, {st["computed"]} samples ({st["nan"]} NaN) | '
+            f'{txt} | {modes}')
+
+
+def add_run_arguments(p) -> None:
+    p.add_argument('--config', default=str(DEFAULT_CONFIG),
+                   help=f'installation file (ROS 2 parameters YAML; default {DEFAULT_CONFIG.name})')
+    p.add_argument('--replay', metavar='BAG', default=None,
+                   help='replay this recording through the wind node instead of the drivers')
+    p.add_argument('--simulate', action='store_true',
+                   help='fly the built-in simulated flight even if ports exist')
+    p.add_argument('--graph', default=None, metavar='YAML',
+                   help=f'graph parameters (default {DEFAULT_GRAPH.name} of the config directory)')
+    p.add_argument('--duration', type=float, default=None, metavar='S',
+                   help='stop after S seconds (default: the flight or recording, or forever live)')
+    p.add_argument('--rate', type=float, default=1.0,
+                   help='replay/simulation speed over real time (replay: 0 = as fast as possible)')
+    p.add_argument('--scenario', default=None, help='simulated flight (default graph.scenario)')
+    p.add_argument('--record', metavar='OUT', default=None,
+                   help='also record every topic into this bag')
+    p.add_argument('--no-display', dest='display', action='store_false',
+                   help='do not serve the cabin display feeds (web page, IWG1, Foxglove)')
+    from wind_node.display.node import add_display_options
+    add_display_options(p, with_config=False)
+    p.add_argument('--domain-id', type=int, default=None, help='ROS domain id (default: ROS_DOMAIN_ID)')
+    p.add_argument('--quiet', action='store_true', help='no summary lines')
+
+
+def main_run(args) -> int:
+    # threads (port readers, executor) hand the GIL over every 0.5 ms instead of 5 ms: a sample
+    # that is ready does not wait for a reader thread's time slice
+    sys.setswitchinterval(0.0005)
+    inst = load_config(args.config)
+    params = graph_parameters(args.config, args.graph)
+    graph = params['graph']
+    if args.scenario:
+        graph['scenario'] = args.scenario
+    if args.rate < 0 or (args.rate == 0 and not args.replay):
+        raise RunError('--rate must be > 0 (0 only with --replay)')
+    if args.replay and not os.path.exists(args.replay):
+        raise RunError(f'{args.replay}: no such recording')
+    if args.record and os.path.exists(args.record):
+        raise RunError(f'{args.record} exists already; not overwriting')
+    kinds = list(graph['drivers'])
+    if args.replay:
+        mode = 'replay'
+    elif args.simulate or (graph['simulate_when_no_port'] and not any(
+            port_present(str(params.get(DRIVER_NODES[k], {}).get('port', ''))) for k in kinds)):
+        mode = 'simulate'
+    else:
+        mode = 'live'
+    duration = args.duration if args.duration is not None else (graph['duration_s'] or None)
+    stop = threading.Event()
+
+    def handler(signum, frame):
+        stop.set()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, handler)
+
+    say = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr,
+                                                                  flush=True))
+    tmp = None
+    devices = None
+    player = None
+    display = None
+    from .wind import WindNode
+    with Graph(args.domain_id) as g:
+        drivers = {}
+        recorder = None
+        if args.record:
+            from .recorder import RecorderNode
+            rp = dict(params.get('recorder', {}))
+            rp['out'] = args.record
+            recorder = g.add(RecorderNode('recorder', rp, context=g.context))
+        if mode == 'simulate':
+            from .devices import FlightEncoder, SimulatedDevices
+            res = simulated_flight(graph, inst)
+            enc = FlightEncoder(res.streams, res.truth, devices=kinds)
+            tmp = tempfile.TemporaryDirectory(prefix='windcomp-sim-')
+            devices = SimulatedDevices(enc, tmp.name, rate=args.rate, duration=duration)
+            if duration is None:
+                duration = enc.duration / args.rate + 2.0
+            for k in kinds:
+                if k not in devices.paths:
+                    continue
+                p = dict(params.get(DRIVER_NODES[k], {}))
+                p.update({'port': devices.paths[k], 'replay': 'never', 'replay_file': ''})
+                if args.rate != 1.0:  # device clocks run at rate x host time: stamp on receipt
+                    p['stamping'] = 'receive'
+                drivers[k] = g.add(make_driver(k, p, g.context))
+            say(f'run: no serial port answering: flying the simulated "{graph["scenario"]}" '
+                f'flight ({enc.duration:.0f} s) through the drivers (pseudo-terminals)')
+        elif mode == 'live':
+            for k in kinds:
+                p = dict(params.get(DRIVER_NODES[k], {}))
+                if recorder is not None:  # every byte read is recorded
+                    p.setdefault('wait_for_subscribers_s', 3.0)
+                drivers[k] = g.add(make_driver(k, p, g.context))
+        wind = g.add(WindNode(inst, _wind_params(params['wind_node']), context=g.context))
+        if mode == 'replay':
+            from msgs_adapters.convert import INPUT_TOPICS
+
+            from .player import PlayerNode, bag_topic_types
+            present = [t for t in INPUT_TOPICS if t in bag_topic_types(args.replay)]
+            if not present:
+                raise RunError(f'{args.replay}: no input topic of the contract in the recording')
+            pp = dict(params.get('player', {}))
+            pp.update({'bag': args.replay, 'rate': float(args.rate), 'topics': present,
+                       'pace_topic': '/wind' if args.rate == 0 else '',
+                       'min_subscribers': 2 if recorder is not None else 1,
+                       'wait_for_subscribers_s': 10.0})
+            player = g.add(PlayerNode('player', pp, context=g.context))
+        if recorder is not None:  # nothing published before the recorder listens
+            _wait(lambda: all(wind.pubs.subscribers(t) for t in wind.pubs.pubs), 5.0)
+        if args.display:
+            from wind_node.display.node import display_params_from_args, start_display
+            dparams = {**params.get('display', {}), **display_params_from_args(args)}
+            display = start_display(g.context, dparams)
+            if display.web_url:
+                say(f'run: cabin display on {display.web_url}')
+        g.start()
+        if devices is not None:
+            time.sleep(0.3)  # drivers open their ptys
+            devices.start()
+        say(f'run: {mode} graph up ({", ".join(drivers) or "player"} -> wind_node'
+            f'{" -> recorder " + args.record if recorder else ""})')
+        t0 = time.monotonic()
+        last_summary = t0
+        last_count = 0
+        period = float(graph['summary_period_s'])
+        try:
+            while not stop.wait(0.1):
+                now = time.monotonic()
+                if g.error is not None:
+                    raise RunError(f'executor failed: {g.error}')
+                if duration is not None and now - t0 >= duration:
+                    break
+                if devices is not None and devices.done.is_set() and now - t0 > 1.0 and \
+                        _idle(wind, 1.0):
+                    break
+                if player is not None and player.done.is_set() and _idle(wind, 1.0):
+                    if player.error:
+                        raise RunError(f'replay failed: {player.error}')
+                    break
+                if now - last_summary >= period:
+                    wind._summary_rate = (wind.stats['computed'] - last_count) / (now - last_summary)
+                    last_count = wind.stats['computed']
+                    last_summary = now
+                    say(summary_line(now - t0, wind, drivers, player))
+        finally:
+            if devices is not None:
+                devices.stop()
+            if display is not None:
+                display.stop()
+            g.close()
+            if tmp is not None:
+                tmp.cleanup()
+        elapsed = time.monotonic() - t0
+        st = wind.stats
+        print(f'run ({mode}): {st["computed"]} samples in {elapsed:.1f} s, {st["nan"]} NaN, '
+              f'{st["computed_waiting"]} computed after max_wait'
+              + (f'; recorded {recorder.total} messages -> {args.record}' if recorder else ''))
+    return 0
+
+
+def _wait(pred, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.02)
+    return pred()
+
+
+def _idle(wind, seconds: float) -> bool:
+    """True when the wind node has had nothing pending for ``seconds`` of wall time."""
+    now = time.monotonic()
+    if wind.scans or any(f for f in wind.fifos.values()):
+        wind._idle_since = None
+        return False
+    since = getattr(wind, '_idle_since', None)
+    if since is None:
+        wind._idle_since = now
+        return False
+    return now - since >= seconds
+
+
+# the interface of wind_node.cli: add_arguments(parser), main(args)
+add_arguments = add_run_arguments
+main = main_run

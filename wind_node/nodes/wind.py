@@ -1,0 +1,678 @@
+"""The wind node: the contract's input topics in, every output topic out, at the probe rate.
+
+Subscriptions are raw (CDR bytes): a callback only reads the header stamp and queues the bytes;
+decoding (one call per topic for everything pending: ``msgs_adapters.ros.SmallCodec`` for a few
+messages, ``msgs_adapters.cdr.decode`` for batches), the frame
+conversion (``msgs_adapters.convert``), the estimator (``wind_node.physics.estimator``) and the
+encoding of the outputs happen once per batch of ready probe scans.
+
+Alignment rule (the same result as ``windcomp process`` on the same messages): the four
+``/probe/*`` pressures pair into a scan by identical stamp; a scan stamped t is computed at
+t - pressure_delay_s once every waited stream (attitude ``/ins/imu``, velocity ``/ins/velocity``,
+temperature, humidity) has delivered a sample stamped at or after that time, because the estimator
+interpolates linearly between the two neighbouring samples and never extrapolates. A stream that
+has been silent for ``stream_timeout_s`` is not waited for. A scan still waiting ``max_wait_s``
+(wall time) after it arrived is computed with what is there: the estimator then flags the missing
+inputs and the outputs are NaN (never a stale value presented as fresh); both are counted on
+/diagnostics. Scans leave in arrival order.
+
+A stream's stamp that jumps more than ``jump_threshold_s`` ahead of its predecessor counts for
+readiness only once the next sample confirms the new time line (a single glitched stamp cannot make
+every later scan look ready). The position (``/ins/fix``) is checked and counted but not decoded:
+no output depends on it.
+
+Batching: everything pending is handled in one pass, at most every ``min_batch_interval_s`` from
+the subscription callbacks plus a housekeeping timer (``check_period_s``) that also applies the
+``max_wait_s`` rule, so a fast replay costs one estimator call per batch, not per sample. Live,
+a callback that sees a scan under way polls the queues for up to ``coalesce_s`` for the rest of
+it, which saves the executor wake-ups of the scan's other messages.
+
+Outputs carry the first-order covariance of ``wind_node.calibration.uncertainty.wind_covariance``
+(refreshed every ``covariance_period_s``; in between the latest one is used, NaN on NaN samples).
+"""
+from __future__ import annotations
+
+import struct
+import time
+from collections import deque
+
+import numpy as np
+from rclpy.node import Node
+
+from msgs_adapters import cdr
+from msgs_adapters.convert import OUTPUT_TOPICS, PROBE_TOPICS, air_to_columns, columns_to_streams
+from msgs_adapters.ros import drain, msg_class, quiet_subscription_events, small_codec, \
+    subscriber_qos
+from msgs_adapters.topics import topic_spec
+from wind_node.physics import estimator
+from wind_node.physics.installation import Installation
+
+from .common import Diagnostics, RawPublishers, declare_parameters, node_kwargs
+
+NS = 1_000_000_000
+FP = 'sensor_msgs/msg/FluidPressure'
+
+WIND_DEFAULTS = {
+    'max_wait_s': 0.5,
+    'stream_timeout_s': 1.0,
+    'check_period_s': 0.05,
+    'min_batch_interval_s': 0.002,
+    'coalesce_s': 0.002,  # wait this long in a callback for the rest of a scan (0: off)
+    'covariance': True,
+    'covariance_period_s': 0.1,
+    'lossless': True,
+    'best_effort_inputs': False,
+    'history_samples': 2000,
+    'jump_threshold_s': 2.0,  # a stamp this far ahead of its stream's last needs confirming
+    'diagnostics_period_s': 1.0,
+    'qos_depth': 5000,  # publisher history: a whole batch of a fast replay stays queued
+}
+
+PROBE_LIST = tuple(PROBE_TOPICS)  # static, dynamic, alpha, beta
+STREAM_OF = {'/ins/imu': 'attitude', '/ins/velocity': 'velocity', '/ins/fix': 'fix',
+             '/air/total_temperature': 'temperature', '/air/relative_humidity': 'humidity'}
+WAITED = ('attitude', 'velocity', 'temperature', 'humidity')
+# Streams the outputs depend on. The position (/ins/fix) only gives the estimator's aligned
+# 'alt', 'lat', 'lon', which no output uses: not decoding it saves a fifth of the alignment
+# work per scan. (tests/nodes compare every output with `windcomp process`, which does use it.)
+USED = WAITED
+
+
+class _Input:
+    """Bookkeeping of one non-probe input topic."""
+
+    __slots__ = ('topic', 'stream', 'msgtype', 'codec', 'raw', 'last_stamp', 'ready_stamp',
+                 'jump_stamp', 'last_arrival', 'count', 'count_prev', 'dups', 'backwards', 'jumps',
+                 'max_gap', 'bad', 'late')
+
+    def __init__(self, topic: str):
+        self.topic = topic
+        self.stream = STREAM_OF[topic]
+        self.msgtype = topic_spec(topic).msgtype
+        self.codec = small_codec(self.msgtype)
+        self.raw: list[bytes] = []
+        self.last_stamp = None  # stamp (ns) of the most recent message
+        self.ready_stamp = None  # newest stamp that counts for readiness (jumps confirmed)
+        self.jump_stamp = None  # an unconfirmed forward jump
+        self.last_arrival = None  # monotonic s
+        self.count = self.count_prev = 0
+        self.dups = self.backwards = self.jumps = self.bad = self.late = 0
+        self.max_gap = 0
+
+
+class _History:
+    """The recent samples of one input stream: columns sorted by ``t``, equal stamps dropped (the
+    first received wins, as ``alignment.clean_source``), at most ``cap`` samples kept. Appending in
+    order is O(new samples) (preallocated arrays, compacted when full)."""
+
+    def __init__(self, cap: int):
+        self.cap = max(4, int(cap))
+        self.cols: dict | None = None
+        self.n = 0
+
+    def append(self, new: dict) -> None:
+        m = len(new['t'])
+        if m == 0:
+            return
+        if self.cols is None:
+            size = 2 * self.cap + m
+            self.cols = {k: np.empty(size, dtype=np.asarray(v).dtype) for k, v in new.items()}
+        cols, n = self.cols, self.n
+        t_new = np.asarray(new['t'])
+        in_order = (n == 0 or t_new[0] > cols['t'][n - 1]) and (
+            m == 1 or bool(np.all(t_new[1:] > t_new[:-1])))
+        if not in_order:
+            self._merge_unordered(new)
+            return
+        if n + m > len(cols['t']):
+            keep = min(n, self.cap)
+            for v in cols.values():
+                v[:keep] = v[n - keep:n]
+            n = keep
+            if n + m > len(cols['t']):  # a huge batch: grow
+                self.cols = cols = {k: np.concatenate((v[:n], np.empty(m, v.dtype)))
+                                    for k, v in cols.items()}
+        for k, v in cols.items():
+            v[n:n + m] = new[k]
+        self.n = n + m
+
+    def _merge_unordered(self, new: dict) -> None:
+        cols, n = self.cols, self.n
+        cat = {k: np.concatenate((cols[k][:n], np.asarray(new[k]))) for k in cols}
+        order = np.argsort(cat['t'], kind='stable')
+        ts = cat['t'][order]
+        keep = np.ones(len(ts), bool)
+        keep[1:] = ts[1:] != ts[:-1]
+        idx = order[keep][-2 * self.cap:]
+        self.cols = {k: np.concatenate((v[idx], np.empty(self.cap, v.dtype))) for k, v in cat.items()}
+        self.n = len(idx)
+
+    def window(self, lo_t: float, hi_t: float) -> dict:
+        """The samples from the last one at or before ``lo_t`` to the first one at or after
+        ``hi_t``: all that linear interpolation on [lo_t, hi_t] can use."""
+        n = self.n
+        ts = self.cols['t'][:n]
+        lo = max(0, int(ts.searchsorted(lo_t, 'right')) - 1)
+        hi = min(n, int(ts.searchsorted(hi_t, 'left')) + 1)
+        return {k: v[lo:hi] for k, v in self.cols.items()}
+
+
+class WindNode(Node):
+    """Live estimator node (see the module docstring). ``inst``: the installation
+    (``wind_node.config.load_config``); ``params``: the node's own parameters (WIND_DEFAULTS)."""
+
+    def __init__(self, inst: Installation, params=None, node_name: str = 'wind_node', *,
+                 context=None):
+        super().__init__(node_name, context=context, **node_kwargs())
+        self.p = declare_parameters(self, WIND_DEFAULTS, params)
+        self.inst = inst
+        for key, value in inst.to_dict().items():  # visible, read-only copies
+            self.declare_parameter(f'installation.{key}', value)
+        p = self.p
+        self.delay_s = float(inst.pressure_delay_s)
+        self.jump_ns = int(max(p['jump_threshold_s'], 2.0 * inst.ins_max_gap_s,
+                               2.0 * inst.slow_max_gap_s) * NS)
+        self.max_wait = p['max_wait_s']
+        self.stream_timeout = p['stream_timeout_s']
+        self.min_interval = p['min_batch_interval_s']
+        self.coalesce = p['coalesce_s']
+        self.coalesce_poll = max(1e-5, p['coalesce_s'] / 8.0)
+        self.pubs = RawPublishers(self, p['qos_depth'])
+        for topic in OUTPUT_TOPICS:
+            self.pubs.add(topic)
+        qos = subscriber_qos(lossless=p['lossless'], depth=p['qos_depth'],
+                             best_effort=p['best_effort_inputs'])
+        self.inputs = {t: _Input(t) for t in STREAM_OF}
+        self.fifos = {t: deque() for t in PROBE_LIST}  # (stamp_ns, raw, arrival)
+        self.probe_bad = 0
+        self.probe_count = 0
+        self._fp_codec = small_codec(FP)
+        self.subs = {}
+        for topic in PROBE_LIST:
+            self.subs[topic] = self.create_subscription(
+                msg_class(FP), topic, self._probe_cb(topic), qos, raw=True,
+                event_callbacks=quiet_subscription_events())
+        for topic, inp in self.inputs.items():
+            self.subs[topic] = self.create_subscription(
+                msg_class(inp.msgtype), topic, self._input_cb(inp), qos, raw=True,
+                event_callbacks=quiet_subscription_events())
+        self.scans: list[tuple] = []  # (stamp_ns, [raw|None]*4, arrival)
+        self.hist: dict[str, dict] = {}
+        self.last_stamp = None
+        self.last: dict = {}  # the latest valid output sample (summary lines)
+        self.t_start = time.monotonic()
+        self.first_probe_arrival = None
+        self._last_process = 0.0
+        self.stats = {'computed': 0, 'valid': 0, 'nan': 0, 'computed_waiting': 0,
+                      'incomplete_scans': 0, 'bad_payloads': 0, 'batches': 0,
+                      'duplicate_scans': 0, 'out_of_order_scans': 0, 'compute_errors': 0}
+        self.wait_missing = {s: 0 for s in WAITED}
+        self.flag_counts: dict[str, int] = {}
+        self.latency_ns: deque = deque(maxlen=2000)
+        # CPU seconds of the spin thread per phase (diagnostics, benchmarks)
+        self.timing = {'decode': 0.0, 'estimate': 0.0, 'covariance': 0.0, 'publish': 0.0}
+        self._computed_prev = 0
+        self._diag_prev = time.monotonic()
+        self.diag = Diagnostics(self)
+        self.create_timer(p['check_period_s'], self._housekeeping)
+        self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
+        self._cov = None
+        self._cov_last = None
+        self._cov_time = 0.0
+        if p['covariance']:
+            from wind_node.calibration.uncertainty import wind_covariance
+            self._cov = wind_covariance
+        self._warm_up()
+
+    # ------------------------------------------------------------------ callbacks
+    def _probe_cb(self, topic: str):
+        fifo = self.fifos[topic]
+
+        def cb(raw):
+            now = time.monotonic()
+            self._take_probe(fifo, [raw], now)
+            self._drain_all(now)
+            self._maybe_process(now)
+        return cb
+
+    def _input_cb(self, inp: _Input):
+        def cb(raw):
+            now = time.monotonic()
+            self._take(inp, [raw], now)
+            self._drain_all(now)
+            self._maybe_process(now)
+        return cb
+
+    def _drain_all(self, now: float) -> None:
+        """Take what is waiting on every input: one executor wake-up then serves a whole scan
+        (each wake-up rebuilds the wait set, ~0.1 ms)."""
+        for topic in PROBE_LIST:
+            msgs = drain(self.subs[topic])
+            if msgs:
+                self._take_probe(self.fifos[topic], msgs, now)
+        for topic, inp in self.inputs.items():
+            msgs = drain(self.subs[topic])
+            if msgs:
+                self._take(inp, msgs, now)
+
+    def _take_probe(self, fifo, msgs: list, now: float) -> None:
+        if self.first_probe_arrival is None:
+            self.first_probe_arrival = now
+        check = self._fp_codec.plausible
+        for m in msgs:
+            t = _stamp(m)
+            if t is None or not check(m):
+                self.probe_bad += 1
+                continue
+            fifo.append((t, m, now))
+            self.probe_count += 1
+
+    def _take(self, inp: _Input, msgs: list, now: float) -> None:
+        jump = self.jump_ns
+        check = inp.codec.plausible
+        for m in msgs:
+            t = _stamp(m)
+            if t is None or not check(m):
+                inp.bad += 1
+                continue
+            prev = inp.last_stamp
+            if prev is None:
+                inp.ready_stamp = t
+            else:
+                dt = t - prev
+                if dt == 0:
+                    inp.dups += 1
+                elif dt < 0:
+                    inp.backwards += 1
+                    if dt < -jump:
+                        inp.jumps += 1
+                elif dt > inp.max_gap:
+                    inp.max_gap = dt
+                if dt > jump:
+                    # a stamp far ahead: a glitch, or a clock that jumped; it counts for
+                    # readiness once the next sample confirms the new time line
+                    inp.jumps += 1
+                    inp.jump_stamp = t
+                elif inp.jump_stamp is not None and 0 < t - inp.jump_stamp <= jump:
+                    inp.ready_stamp = t
+                    inp.jump_stamp = None
+                else:
+                    inp.ready_stamp = t
+                    if dt < 0:
+                        inp.jump_stamp = None
+            if self.last_stamp is not None and t < self.last_stamp - self.delay_ns():
+                inp.late += 1  # a sample for a time already computed
+            inp.raw.append(m)
+            inp.last_stamp = t
+            inp.count += 1
+        if msgs:
+            inp.last_arrival = now
+
+    def delay_ns(self) -> int:
+        return int(round(self.delay_s * NS))
+
+    def _housekeeping(self) -> None:
+        now = time.monotonic()
+        # take whatever the executor has not handed us yet, so that max_wait only counts
+        # samples that really are late
+        self._drain_all(now)
+        self._process(now, stale_ok=True)
+
+    def _maybe_process(self, now: float) -> None:
+        if now - self._last_process < self.min_interval:
+            return
+        done = self._process(now, stale_ok=False)
+        # The messages of one scan arrive within a fraction of a millisecond from two driver
+        # threads; each would cost an executor wake-up (~0.1-0.2 ms of wait-set handling). When
+        # a scan is under way, wait for the rest here (polling the queues) instead.
+        end = now + self.coalesce
+        while not done and self._scan_under_way() and time.monotonic() < end:
+            time.sleep(self.coalesce_poll)
+            t = time.monotonic()
+            self._drain_all(t)
+            done = self._process(t, stale_ok=False)
+
+    def _scan_under_way(self) -> bool:
+        """A scan is partly here (some ports) or complete but waiting for a stream that
+        delivers (its next sample is due within milliseconds)."""
+        if any(self.fifos.values()):
+            return True
+        return bool(self.scans)
+
+    # ------------------------------------------------------------------ pairing + readiness
+    def _pair(self, now: float, stale_ok: bool) -> None:
+        fifos = [self.fifos[t] for t in PROBE_LIST]
+        while True:
+            heads = [f[0] if f else None for f in fifos]
+            present = [h for h in heads if h is not None]
+            if not present:
+                return
+            s = min(h[0] for h in present)
+            if len(present) == 4 and all(h[0] == s for h in heads):
+                raws = [f.popleft()[1] for f in fifos]
+                self.scans.append((s, raws, max(h[2] for h in heads)))
+                continue
+            if len(present) < 4:
+                arrival = min(h[2] for h in present if h[0] == s)
+                if not (stale_ok and now - arrival > self.max_wait):
+                    return  # the other ports of this scan may still come
+            raws = [f.popleft()[1] if (f and f[0][0] == s) else None for f in fifos]
+            self.stats['incomplete_scans'] += 1
+            self.scans.append((s, raws, min(h[2] for h in present if h[0] == s)))
+
+    def _waiting_for(self, t_ns: int, now: float) -> list:
+        out = []
+        for inp in self.inputs.values():
+            if inp.stream not in WAITED:
+                continue
+            if inp.ready_stamp is not None and inp.ready_stamp >= t_ns:
+                continue
+            seen = inp.last_arrival if inp.last_arrival is not None else (
+                self.first_probe_arrival if self.first_probe_arrival is not None else now)
+            if now - seen > self.stream_timeout:
+                continue  # silent stream: not waited for (the estimator flags it)
+            out.append(inp.stream)
+        return out
+
+    def _process(self, now: float, stale_ok: bool) -> bool:
+        """Compute every ready scan; True when something was computed."""
+        self._pair(now, stale_ok)
+        if not self.scans:
+            return False
+        delay = self.delay_ns()
+        ready = 0
+        waited = 0
+        for stamp, _raws, arrival in self.scans:
+            missing = self._waiting_for(stamp - delay, now)
+            if missing:
+                if stale_ok and now - arrival > self.max_wait:
+                    waited += 1
+                    for s in missing:
+                        self.wait_missing[s] += 1
+                else:
+                    break
+            ready += 1
+        if not ready:
+            return False
+        batch = self.scans[:ready]
+        del self.scans[:ready]
+        self._last_process = now
+        self.stats['computed_waiting'] += waited
+        try:
+            self._compute(batch)
+        except Exception as exc:  # noqa: BLE001 - never die: the samples go out as NaN
+            self.stats['compute_errors'] += 1
+            self.get_logger().error(f'batch of {len(batch)} scans failed: {exc!r}')
+            try:
+                self._publish_nan(batch)
+            except Exception:  # noqa: BLE001
+                pass
+        return True
+
+    def _publish_nan(self, batch) -> None:
+        """NaN outputs (counted) for scans whose computation failed: never silently dropped."""
+        t_ns = np.fromiter((b[0] for b in batch), np.int64, len(batch)) - self.delay_ns()
+        nan = np.full(len(batch), np.nan)
+        air = {'t_ns': t_ns, 't': t_ns / 1e9}
+        for k in estimator.OUTPUT_KEYS[1:]:
+            air[k] = nan
+        for topic, cols in air_to_columns(air).items():
+            self.pubs.publish_columns(topic, cols)
+        self.stats['computed'] += len(batch)
+        self.stats['nan'] += len(batch)
+
+    # ------------------------------------------------------------------ computing
+    def _decode_inputs(self) -> None:
+        """Decode every queued input message into the stream histories."""
+        for inp in self.inputs.values():
+            if not inp.raw:
+                continue
+            if inp.stream not in USED:
+                inp.raw.clear()  # counted and checked, but no output depends on it
+                continue
+            raws, inp.raw = inp.raw, []
+            cols = _decode(inp.msgtype, raws, inp.codec)
+            if cols is None:
+                cols, bad = _decode_each(inp.msgtype, raws)
+                inp.bad += bad
+                if cols is None:
+                    continue
+            st = columns_to_streams({inp.topic: cols}).get(inp.stream)
+            if st:
+                self._merge(inp.stream, st)
+
+    def _merge(self, name: str, new: dict) -> None:
+        h = self.hist.get(name)
+        if h is None:
+            h = self.hist[name] = _History(self.p['history_samples'])
+        h.append(new)
+
+    def _probe_stream(self, batch) -> dict:
+        n = len(batch)
+        stamps = np.fromiter((b[0] for b in batch), np.int64, n)
+        cols = {}
+        flat, where = [], []
+        for i, (_s, raws, _a) in enumerate(batch):
+            for k, r in enumerate(raws):
+                if r is not None:
+                    flat.append(r)
+                    where.append((i, k))
+        values = np.full((n, 4), np.nan)
+        dec = _decode(FP, flat, self._fp_codec) if flat else {'fluid_pressure': np.empty(0)}
+        if dec is None:
+            dec, bad = _decode_each(FP, flat, keep_rows=True)
+            self.stats['bad_payloads'] += bad
+        if where:
+            rows = np.array(where, dtype=np.int64)
+            values[rows[:, 0], rows[:, 1]] = dec['fluid_pressure']
+        for k, topic in enumerate(PROBE_LIST):
+            cols[PROBE_TOPICS[topic]] = values[:, k]
+        cols['t_ns'] = stamps
+        cols['t'] = stamps / 1e9
+        return cols
+
+    def _compute(self, batch) -> None:
+        tm = self.timing
+        c0 = time.thread_time()
+        self._decode_inputs()
+        probe = self._probe_stream(batch)
+        c1 = time.thread_time()
+        tm['decode'] += c1 - c0
+        t_target = probe['t'] - self.delay_s
+        streams = {'probe': probe}
+        lo_t, hi_t = float(np.min(t_target)), float(np.max(t_target))
+        for name, h in self.hist.items():
+            streams[name] = h.window(lo_t, hi_t)
+        aligned = estimator.align(streams, self.inst)
+        air = estimator.estimate_aligned(aligned, self.inst)
+        c2 = time.thread_time()
+        tm['estimate'] += c2 - c1
+        flags = air['flags']
+        stamps = probe['t_ns']
+        if self.last_stamp is not None:
+            if stamps[0] == self.last_stamp:
+                flags[0] |= estimator.DUPLICATE_STAMP
+            elif stamps[0] < self.last_stamp:
+                flags[0] |= estimator.OUT_OF_ORDER
+        self.last_stamp = int(stamps[-1])
+        if self._cov is not None:
+            self._covariance(aligned, air)
+        c3 = time.thread_time()
+        tm['covariance'] += c3 - c2
+        for topic, cols in air_to_columns(air).items():
+            self.pubs.publish_columns(topic, cols)
+        tm['publish'] += time.thread_time() - c3
+        done = time.time_ns()
+        self.latency_ns.extend((done - stamps).tolist())
+        n = len(stamps)
+        bad = (flags & estimator.NAN_BITS) != 0
+        good = np.flatnonzero(~bad)
+        if good.size:
+            i = int(good[-1])
+            self.last = {k: float(air[k][i]) for k in ('u', 'v', 'w', 'tas', 'alpha', 'beta',
+                                                       'p_s', 'T_s')}
+            self.last['stamp_ns'] = int(stamps[i])
+        self.stats['computed'] += n
+        self.stats['batches'] += 1
+        self.stats['nan'] += int(bad.sum())
+        self.stats['valid'] += n - int(bad.sum())
+        self.stats['duplicate_scans'] += int(np.count_nonzero(flags & estimator.DUPLICATE_STAMP))
+        self.stats['out_of_order_scans'] += int(np.count_nonzero(flags & estimator.OUT_OF_ORDER))
+        if flags.any():
+            for name, c in estimator.flag_counts(flags).items():
+                self.flag_counts[name] = self.flag_counts.get(name, 0) + c
+
+    def _warm_up(self) -> None:
+        """One throw-away sample through the estimator (and covariance), so that compiling or
+        loading its kernel does not delay the first live scan."""
+        t = np.array([0.0, 1.0])
+        one = lambda v: np.full(2, float(v))  # noqa: E731
+        streams = {'probe': {'t': t, 'p_si': one(8e4), 'q_ci': one(2e3), 'dp_alpha': one(0.0),
+                             'dp_beta': one(0.0)},
+                   'attitude': {'t': t, 'roll': one(0), 'pitch': one(0), 'heading': one(0),
+                                'p': one(0), 'q': one(0), 'r': one(0)},
+                   'velocity': {'t': t, 'v_n': one(60), 'v_e': one(0), 'v_d': one(0)},
+                   'temperature': {'t': t, 'T_total': one(290)},
+                   'humidity': {'t': t, 'rh': one(0.5)}}
+        try:
+            aligned = estimator.align(streams, self.inst)
+            air = estimator.estimate_aligned(aligned, self.inst)
+            if self._cov is not None:
+                self._cov(aligned, air, self.inst)
+        except Exception:  # noqa: BLE001 - a real scan will show the problem on /diagnostics
+            pass
+
+    def _covariance(self, aligned: dict, air: dict) -> None:
+        """First-order covariance of the wind and air velocity (``wind_covariance``), computed
+        for a whole batch at most every ``covariance_period_s``: at one sample a batch it costs
+        more than the estimator itself, and it varies slowly (TAS, attitude, flow angles).
+        In between, a sample carries the latest computed covariance (NaN where invalid)."""
+        now = time.monotonic()
+        period = self.p['covariance_period_s']
+        if self._cov_last is None or now - self._cov_time >= period:
+            cw, ca = self._cov(aligned, air, self.inst)
+            self._cov_time = now
+            good = np.flatnonzero(np.isfinite(cw[:, 0, 0]))
+            if good.size:
+                self._cov_last = (cw[good[-1]].copy(), ca[good[-1]].copy())
+        else:
+            n = len(air['t'])
+            cw = np.repeat(self._cov_last[0][None], n, axis=0)
+            ca = np.repeat(self._cov_last[1][None], n, axis=0)
+            bad = (air['flags'] & estimator.NAN_BITS) != 0
+            cw[bad] = np.nan
+            ca[bad] = np.nan
+        _add_covariance(air, (cw, ca))
+
+    # ------------------------------------------------------------------ diagnostics
+    def _publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        dt = max(1e-6, now - self._diag_prev)
+        self._diag_prev = now
+        st = self.stats
+        rate = (st['computed'] - self._computed_prev) / dt
+        self._computed_prev = st['computed']
+        lat = np.array(self.latency_ns, dtype=float) / 1e6
+        self.latency_ns.clear()
+        values = dict(st)
+        values['rate_hz'] = rate
+        values['pending_scans'] = len(self.scans)
+        values['probe_messages'] = self.probe_count
+        values['probe_bad_payloads'] = self.probe_bad
+        if lat.size:
+            values['latency_median_ms'] = float(np.median(lat))
+            values['latency_p99_ms'] = float(np.percentile(lat, 99))
+        for name, c in self.flag_counts.items():
+            values[f'flag {name}'] = c
+        for s, c in self.wait_missing.items():
+            values[f'computed without {s}'] = c
+        if rate <= 0:
+            level, msg = 'warn', 'no probe scans computed'
+        elif st['nan'] and self._nan_prev() < st['nan']:
+            level, msg = 'warn', f'{rate:.1f} Hz, some outputs NaN ({self._flag_text()})'
+        else:
+            level, msg = 'ok', f'{rate:.1f} Hz'
+        self._nan_seen = st['nan']
+        statuses = [(f'{self.get_name()}: outputs', level, msg, 'wind_node', values)]
+        for inp in self.inputs.values():
+            n = inp.count - inp.count_prev
+            inp.count_prev = inp.count
+            silent = inp.last_arrival is None or now - inp.last_arrival > self.stream_timeout
+            lvl = 'ok'
+            text = f'{n / dt:.1f} Hz'
+            if inp.last_arrival is None:
+                lvl, text = ('error' if inp.stream in WAITED else 'warn'), 'no message yet'
+            elif silent:
+                lvl, text = 'error' if inp.stream in WAITED else 'warn', \
+                    f'silent for {now - inp.last_arrival:.1f} s'
+            statuses.append((f'{self.get_name()}: input {inp.topic}', lvl, text, inp.topic, {
+                'rate_hz': n / dt, 'messages': inp.count, 'duplicate_stamps': inp.dups,
+                'backward_stamps': inp.backwards, 'clock_jumps': inp.jumps,
+                'max_gap_s': inp.max_gap / NS, 'bad_payloads': inp.bad,
+                'late_samples': inp.late}))
+            inp.max_gap = 0
+        try:
+            self.diag.publish(statuses)
+        except Exception:  # noqa: BLE001 - context going down
+            pass
+
+    def _nan_prev(self) -> int:
+        return getattr(self, '_nan_seen', 0)
+
+    def _flag_text(self) -> str:
+        return ', '.join(f'{k} {v}' for k, v in sorted(self.flag_counts.items())) or 'none'
+
+    def stop(self) -> None:
+        """Compute whatever is still pending (the executor is stopped by then)."""
+        try:
+            now = time.monotonic() + 10 * max(self.max_wait, self.stream_timeout)
+            self._process(now, stale_ok=True)
+        except Exception:  # noqa: BLE001
+            pass
+
+
+def _stamp(raw) -> int | None:
+    if len(raw) < 12:
+        return None
+    sec = int.from_bytes(raw[4:8], 'little' if raw[1] & 1 else 'big', signed=True)
+    nsec = int.from_bytes(raw[8:12], 'little' if raw[1] & 1 else 'big')
+    if sec < 0 or nsec >= NS:
+        return None
+    return sec * NS + nsec
+
+
+def _decode(msgtype: str, raws: list, codec=None):
+    try:
+        return codec.decode(raws) if codec is not None else cdr.decode(msgtype, raws)
+    except (cdr.CdrError, ValueError, struct.error):
+        return None
+
+
+def _decode_each(msgtype: str, raws: list, keep_rows: bool = False):
+    """Decode one by one; bad payloads are dropped (or NaN rows with ``keep_rows``)."""
+    good, bad_idx = [], []
+    for i, r in enumerate(raws):
+        if _decode(msgtype, [r]) is None:
+            bad_idx.append(i)
+        else:
+            good.append(r)
+    if not keep_rows:
+        return (cdr.decode(msgtype, good) if good else None), len(bad_idx)
+    fill = cdr.decode(msgtype, good) if good else None
+    out = {'fluid_pressure': np.full(len(raws), np.nan)}
+    if fill is not None:
+        mask = np.ones(len(raws), bool)
+        mask[bad_idx] = False
+        out['fluid_pressure'][mask] = fill['fluid_pressure']
+    return out, len(bad_idx)
+
+
+def _add_covariance(air: dict, cov) -> None:
+    """Covariance keys of ``msgs_adapters.convert.air_to_columns`` from
+    ``wind_covariance`` (wind ENU, air velocity FLU; the ua keys are body FRD)."""
+    cw, ca = cov
+    air['var_u'], air['var_v'], air['var_w'] = cw[:, 0, 0], cw[:, 1, 1], cw[:, 2, 2]
+    air['cov_uv'], air['cov_uw'], air['cov_vw'] = cw[:, 0, 1], cw[:, 0, 2], cw[:, 1, 2]
+    air['var_ua_x'], air['var_ua_y'], air['var_ua_z'] = ca[:, 0, 0], ca[:, 1, 1], ca[:, 2, 2]
+    # FLU -> FRD flips y and z: x-y and x-z change sign, y-z keeps it
+    air['cov_ua_xy'], air['cov_ua_xz'], air['cov_ua_yz'] = -ca[:, 0, 1], -ca[:, 0, 2], ca[:, 1, 2]
