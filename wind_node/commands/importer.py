@@ -5,17 +5,20 @@ import numpy as np
 
 from msgs_adapters.convert import air_to_columns, streams_to_columns
 
-FORMATS = ("ncar-netcdf",)
+FORMATS = ("ncar-netcdf", "aimms-capture")
 
 NCAR_REFERENCE_TOPICS = {"/ncar/wind": "geometry_msgs/msg/TwistWithCovarianceStamped",
                          "/ncar/air_data/flow": "geometry_msgs/msg/Vector3Stamped"}
 
 
 def add_arguments(p):
-    p.add_argument("format", choices=FORMATS, help="input format: ncar-netcdf (NCAR RAF nimbus netCDF)")
+    p.add_argument("format", choices=FORMATS,
+                   help="ncar-netcdf (NCAR RAF nimbus netCDF) or aimms-capture (a raw capture of the AIMMS-20 port)")
     p.add_argument("file", help="the file to import")
     p.add_argument("--out", required=True, help="output bag directory (must not exist)")
     p.add_argument("--compression", default="zstd", choices=("zstd", "lz4", "none"))
+    p.add_argument("--aimms-checksum", default="sum", choices=("sum", "twos_complement", "sum_without_soh"),
+                   help="AIMMS frame checksum variant (the algorithm is not confirmed by Aventech)")
 
 
 def ncar_reference_columns(ref):
@@ -46,9 +49,50 @@ def import_ncar(path, out, compression="zstd"):
     return n, attrs
 
 
+def import_aimms_capture(path, out, compression="zstd", checksum="sum"):
+    """A raw AIMMS-20 capture -> the topics its packets carry (wind_node.drivers.aimms_topics),
+    stamped by the packets' sample clock exactly as the live driver stamps them."""
+    from wind_node.bag import BagWriter
+    from wind_node.drivers.aimms import AimmsMet, AimmsParser, AimmsState
+    from wind_node.drivers.aimms_topics import AIMMS_TOPICS, met_columns, state_columns, vertical_wind_for
+    from wind_node.drivers.capture import parse_capture
+    parser = AimmsParser(checksum=checksum)
+    records, reader = parse_capture(path, parser)
+    met_clock, state_clock = AimmsParser.make_sample_clock(), AimmsParser.make_sample_clock()
+    mets = [r for r in records if isinstance(r, AimmsMet)]
+    states = [r for r in records if isinstance(r, AimmsState)]
+    if not mets and not states:
+        raise ValueError(f"{path}: no valid AIMMS-20 packet in the capture "
+                         f"({parser.counters.get('checksum_errors', 0)} checksum errors; try --aimms-checksum)")
+    ns = lambda clock, rs: np.array([int(round(clock.stamp(r.t_sample, r.t_rx) * 1e9)) for r in rs],  # noqa: E731
+                                    dtype=np.int64)
+    t_met, t_state = ns(met_clock, mets), ns(state_clock, states)
+    cols = {}
+    if states:
+        cols.update(state_columns(t_state, states))
+    if mets:
+        w = vertical_wind_for(t_met, t_state, [s.w_wind for s in states])
+        cols.update(met_columns(t_met, mets, w))
+    n = 0
+    with BagWriter(out, compression=compression) as writer:
+        for topic, c in cols.items():
+            if topic in AIMMS_TOPICS:
+                msgtype, frame = AIMMS_TOPICS[topic]
+                writer.add_topic(topic, msgtype, frame_id=frame)
+            n += writer.write_columns(topic, c)
+    return n, len(mets), len(states), dict(parser.counters), reader
+
+
 def main(args):
     if args.format == "ncar-netcdf":
         n, attrs = import_ncar(args.file, args.out, args.compression)
         print(f"imported {attrs.get('Platform', '?')} {attrs.get('ProjectName', '')} "
               f"{attrs.get('FlightNumber', '')}: {n} messages -> {args.out}")
+    elif args.format == "aimms-capture":
+        n, n_met, n_state, counters, reader = import_aimms_capture(args.file, args.out, args.compression,
+                                                                    args.aimms_checksum)
+        bad = ", ".join(f"{k} {v}" for k, v in counters.items() if v and k not in ("bytes_rx", "frames_ok"))
+        cut = "; the capture ends in a truncated record" if reader.truncated else ""
+        print(f"imported AIMMS-20 capture: {n_met} met and {n_state} state packets, {n} messages -> "
+              f"{args.out} (rejected: {bad or 'none'}){cut}")
     return 0

@@ -22,20 +22,10 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 
-from msgs_adapters.convert import T0_C, streams_to_columns
 from wind_node.drivers.aimms import AimmsMet, AimmsParser, AimmsState
+from wind_node.drivers.aimms_topics import AIMMS_TOPICS, VERTICAL_WIND_MAX_AGE_NS, met_columns, state_columns
 from wind_node.nodes.serial_driver import SerialDriver
-
-TWIST = 'geometry_msgs/msg/TwistWithCovarianceStamped'
-AIMMS_TOPICS = {
-    '/aimms/wind': (TWIST, 'enu'),
-    '/aimms/air_temperature': ('sensor_msgs/msg/Temperature', 'probe'),
-    '/aimms/static_pressure': ('sensor_msgs/msg/FluidPressure', 'probe'),
-    '/aimms/relative_humidity': ('sensor_msgs/msg/RelativeHumidity', 'probe'),
-    '/aimms/flow': ('geometry_msgs/msg/Vector3Stamped', 'base_link'),
-}
 
 
 class AimmsDriver(SerialDriver):
@@ -74,55 +64,27 @@ class AimmsDriver(SerialDriver):
 
     def _met(self, r: AimmsMet) -> None:
         self.extra['met_packets'] += 1
-        t = np.array([self.stamp_ns(self.met_clock, r.t_sample, r.t_rx)], np.int64)
-        valid = r.wind_valid
-        if not valid:
+        t_ns = self.stamp_ns(self.met_clock, r.t_sample, r.t_rx)
+        if not r.wind_valid:
             self.extra['wind_invalid'] += 1
         w = math.nan
-        if self._w is not None and abs(int(t[0]) - self._w[0]) <= 1_000_000_000:
+        if self._w is not None and abs(t_ns - self._w[0]) <= VERTICAL_WIND_MAX_AGE_NS:
             w = self._w[1]
-        nan = math.nan
-        cov = np.zeros((1, 36))
-        cov[:, 21] = cov[:, 28] = cov[:, 35] = -1.0
-        z = np.zeros(1)
-        self.pubs.publish_columns('/aimms/wind', {
-            'stamp_ns': t, 'twist.twist.linear.x': np.array([r.wind_e if valid else nan]),
-            'twist.twist.linear.y': np.array([r.wind_n if valid else nan]),
-            'twist.twist.linear.z': np.array([w if valid else nan]),
-            'twist.twist.angular.x': z, 'twist.twist.angular.y': z, 'twist.twist.angular.z': z,
-            'twist.covariance': cov})
-        self.pubs.publish_columns('/aimms/air_temperature', {
-            'stamp_ns': t, 'temperature': np.array([r.temperature - T0_C]), 'variance': z})
-        self.pubs.publish_columns('/aimms/static_pressure', {
-            'stamp_ns': t, 'fluid_pressure': np.array([r.p_static]), 'variance': z})
-        rh = {'stamp_ns': t, 'relative_humidity': np.array([r.rh]), 'variance': z}
-        self.pubs.publish_columns('/aimms/relative_humidity', rh)
+        cols = met_columns([t_ns], [r], [w])
+        for topic, c in cols.items():
+            self.pubs.publish_columns(topic, c)
         if self.p['publish_humidity']:
+            rh = cols['/aimms/relative_humidity']
             self.pubs.publish_columns('/air/relative_humidity', rh)
 
     def _state(self, r: AimmsState) -> None:
         self.extra['state_packets'] += 1
         t_ns = self.stamp_ns(self.state_clock, r.t_sample, r.t_rx)
-        t = np.array([t_ns], np.int64)
         self._w = (t_ns, r.w_wind)
-        self.pubs.publish_columns('/aimms/flow', {
-            'stamp_ns': t, 'vector.x': np.array([r.tas]), 'vector.y': np.array([math.nan]),
-            'vector.z': np.array([r.sideslip])})
+        cols = state_columns([t_ns], [r])
+        self.pubs.publish_columns('/aimms/flow', cols['/aimms/flow'])
         if not self.p['publish_ins']:
             return
-        one = lambda x: np.array([x], float)  # noqa: E731
-        streams = {
-            'attitude': {'t_ns': t, 'roll': one(r.roll), 'pitch': one(r.pitch),
-                         'heading': one(r.heading % (2 * math.pi)), 'p': one(0.0),
-                         'q': one(0.0), 'r': one(0.0)},
-            'velocity': {'t_ns': t, 'v_n': one(r.v_n), 'v_e': one(r.v_e), 'v_d': one(r.v_d)},
-            'fix': {'t_ns': t, 'lat': one(r.lat), 'lon': one(r.lon), 'alt': one(r.alt)},
-        }
-        cols = streams_to_columns(streams)
-        for key in ('angular_velocity_covariance', 'linear_acceleration_covariance'):
-            c = np.array(cols['/ins/imu'][key], dtype=float)
-            c[:, 0] = -1.0  # the packet has no rates or accelerations
-            cols['/ins/imu'][key] = c
         for topic in ('/ins/imu', '/ins/velocity', '/ins/fix'):
             self.pubs.publish_columns(topic, cols[topic])
 
