@@ -1,43 +1,43 @@
-"""Benchmark of ``windcomp calibrate`` on a long 100 Hz calibration flight.
+"""Benchmark of ``windcomp calibrate`` on a 2-hour 100 Hz calibration flight: wall time and peak memory.
 
-Simulates the ``calibration`` scenario stretched to about 2 hours (duration_scale 3, 100 Hz probe
-and INS, turbulence and Table-3 noise), writes it as a bag, and runs the calibrate command on it
-(read the bag, detect, DLR + UND + Aventech, checks, error propagation, fitted file, HTML report).
-Prints the wall time of each stage and the peak memory (ru_maxrss of this process).
+Simulates the ``calibration`` scenario stretched by ``--scale`` (4 = 1.94 h, 697k probe samples at
+100 Hz, turbulence and Table-3 noise), writes it as a bag with a deliberately wrong installation file,
+then runs ``python3 -m wind_node calibrate`` on it as a subprocess (read the bag, detect, DLR + UND +
+Aventech, checks, error propagation, fitted file, HTML report). Prints the command's wall time,
+its CPU time and peak memory (``ru_maxrss`` of the child: the calibrate command alone, not the
+simulation), and the wall/CPU seconds of each stage from the report's ``report.json``.
 
-    python3 tools/bench_calibrate.py [--scale 3.0] [--keep DIR]
+    python3 tools/bench_calibrate.py [--scale 4] [--keep DIR] [--reuse] [--methods dlr,und,aventech]
+
+``--keep DIR`` keeps the recording and outputs; with ``--reuse`` a recording kept there before is
+used again (no simulation). The machine may be shared: the CPU times are the comparable figures.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
 import shutil
+import subprocess
 import sys
 import tempfile
 import time
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
+sys.path.insert(0, ROOT)
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scale", type=float, default=3.0, help="duration_scale of the calibration scenario")
-    ap.add_argument("--keep", default=None, help="keep the recording and outputs in this directory")
-    ap.add_argument("--methods", default="dlr,und,aventech")
-    a = ap.parse_args()
-    from wind_node.calibration import cli
+def _prepare(d, scale):
+    """Simulate and write the flight, the wrong start file and the ground reference; returns the
+    truth installation's fitted fields (dict) for the comparison."""
     from wind_node.commands.simulate import write_simulation
     from wind_node.config import save_config
     from wind_node.sim.scenarios import get_scenario
     from wind_node.sim.simulate import simulate
 
-    d = a.keep or tempfile.mkdtemp(prefix="bench_cal_")
-    os.makedirs(d, exist_ok=True)
     t0 = time.perf_counter()
-    r = simulate(get_scenario("calibration", seed=1, duration_scale=a.scale))
-    n = len(r.truth["t"])
-    dur = (r.truth["t"][-1] - r.truth["t"][0]) / 3600.0
+    r = simulate(get_scenario("calibration", seed=1, duration_scale=scale))
     sim_dir = os.path.join(d, "sim")
     if os.path.exists(sim_dir):
         shutil.rmtree(sim_dir)
@@ -45,41 +45,84 @@ def main():
     truth = r.installation
     wrong = truth.replace(alpha_gain=0.9, alpha_offset_deg=1.0, beta_gain=0.9, beta_offset_deg=-1.2,
                           static_error_poly=(0.0, 0.0, 0.0, 0.0), static_error_beta_poly=(0.0, 0.0, 0.0))
-    cfg = os.path.join(d, "start.yaml")
-    save_config(wrong, cfg)
+    save_config(wrong, os.path.join(d, "start.yaml"))
     atm = r.config.atmosphere
-    t_sim = time.perf_counter() - t0
-    del r
-    print(f"flight: {dur:.2f} h, {n} probe samples at 100 Hz (simulated and written in {t_sim:.1f} s)")
-    p = argparse.ArgumentParser()
-    cli.add_arguments(p)
-    args = p.parse_args([os.path.join(sim_dir, "recording"), "--config", cfg, "--out",
-                         os.path.join(d, "fitted.yaml"), "--ground-pressure", str(atm.p0),
-                         "--ground-altitude", str(atm.ground_alt), "--ground-temperature", str(atm.T0),
-                         "--methods", a.methods, "--quiet"])
-    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    meta = {"n": int(len(r.truth["t"])), "hours": float((r.truth["t"][-1] - r.truth["t"][0]) / 3600.0),
+            "p0": atm.p0, "h0": atm.ground_alt, "T0": atm.T0, "scale": scale,
+            "truth": {k: getattr(truth, k) for k in ("alpha_gain", "beta_gain", "alpha_offset_deg",
+                                                      "beta_offset_deg")},
+            "simulate_s": time.perf_counter() - t0}
+    with open(os.path.join(d, "bench.json"), "w", encoding="utf-8") as f:
+        json.dump(meta, f)
+    return meta
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scale", type=float, default=4.0, help="duration_scale of the calibration scenario")
+    ap.add_argument("--keep", default=None, help="keep the recording and outputs in this directory")
+    ap.add_argument("--reuse", action="store_true", help="reuse the recording kept in --keep DIR")
+    ap.add_argument("--methods", default="dlr,und,aventech")
+    a = ap.parse_args()
+
+    d = a.keep or tempfile.mkdtemp(prefix="bench_cal_")
+    os.makedirs(d, exist_ok=True)
+    meta_path = os.path.join(d, "bench.json")
+    meta = None
+    if a.reuse and os.path.exists(meta_path):
+        with open(meta_path, encoding="utf-8") as f:
+            meta = json.load(f)
+        if meta.get("scale") != a.scale:
+            meta = None
+    if meta is None:
+        meta = _prepare(d, a.scale)
+        print(f"flight: {meta['hours']:.2f} h, {meta['n']} probe samples at 100 Hz "
+              f"(simulated and written in {meta['simulate_s']:.1f} s)")
+    else:
+        print(f"flight: {meta['hours']:.2f} h, {meta['n']} probe samples at 100 Hz (reused from {d})")
+
+    out = os.path.join(d, "fitted.yaml")
+    cmd = [sys.executable, "-m", "wind_node", "calibrate", os.path.join(d, "sim", "recording"),
+           "--config", os.path.join(d, "start.yaml"), "--out", out,
+           "--ground-pressure", str(meta["p0"]), "--ground-altitude", str(meta["h0"]),
+           "--ground-temperature", str(meta["T0"]), "--methods", a.methods, "--quiet"]
+    env = dict(os.environ, PYTHONPATH=os.path.abspath(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t1 = time.perf_counter()
-    import io
-    import contextlib
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        cli.main_calibrate(args)
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     wall = time.perf_counter() - t1
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    import json
-    rep = json.load(open(os.path.join(d, "fitted_report", "report.json")))
-    print(f"windcomp calibrate wall time: {wall:.1f} s (aim < 30 s)")
-    print("  stages (s): " + ", ".join(f"{k} {v:.2f}" for k, v in rep["timings_s"].items()))
-    print(f"  bag read + config + report: {wall - rep['timings_s']['total']:.1f} s")
-    print(f"peak memory (ru_maxrss of the process): {rss / 1024:.0f} MB "
-          f"(before calibrate, after simulating: {rss0 / 1024:.0f} MB)")
-    after = rep["after"]
-    print(f"fitted: alpha_gain {after['alpha_gain']:.4f} (truth {truth.alpha_gain}), beta_gain "
-          f"{after['beta_gain']:.4f} ({truth.beta_gain}), eps_b {after['alpha_offset_deg']:.3f} "
-          f"({truth.alpha_offset_deg}), eta_b {after['beta_offset_deg']:.3f} ({truth.beta_offset_deg})")
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if proc.returncode != 0:
+        print(f"windcomp calibrate failed (exit {proc.returncode}): {proc.stderr.strip()}")
+        return 1
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    with open(os.path.join(d, "fitted_report", "report.json"), encoding="utf-8") as f:
+        rep = json.load(f)
+    tw, tc = rep["timings_s"], rep.get("cpu_s", {})
+    print(f"windcomp calibrate (subprocess): wall {wall:.1f} s (aim < 30 s), CPU {cpu:.1f} s")
+    # ru_maxrss of RUSAGE_CHILDREN is the largest waited-for child so far: the calibrate command,
+    # unless a helper process of the simulation step was larger
+    print(f"peak memory of the calibrate command (ru_maxrss of the child): {after.ru_maxrss / 1024:.0f} MB"
+          + (" (NOT the calibrate command's: an earlier child was as large)"
+             if before.ru_maxrss >= after.ru_maxrss else ""))
+    print(f"  {'stage':<14}{'wall s':>8}{'CPU s':>8}")
+    staged_w = staged_c = 0.0
+    for k, v in tw.items():
+        if k == "total":
+            continue
+        staged_w += v
+        staged_c += tc.get(k, float("nan"))
+        print(f"  {k:<14}{v:8.2f}{tc.get(k, float('nan')):8.2f}")
+    print(f"  {'other':<14}{wall - staged_w:8.2f}{cpu - staged_c:8.2f}   (python start-up, imports, "
+          "config files, fitted file)")
+    af, tr = rep["after"], meta["truth"]
+    print(f"fitted: alpha_gain {af['alpha_gain']:.4f} (truth {tr['alpha_gain']}), beta_gain "
+          f"{af['beta_gain']:.4f} ({tr['beta_gain']}), eps_b {af['alpha_offset_deg']:.3f} "
+          f"({tr['alpha_offset_deg']}), eta_b {af['beta_offset_deg']:.3f} ({tr['beta_offset_deg']})")
     if not a.keep:
         shutil.rmtree(d)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

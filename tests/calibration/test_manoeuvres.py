@@ -1,7 +1,6 @@
 """Manoeuvre detection against the simulator's truth segment labels."""
 import numpy as np
 
-from wind_node.calibration.flight import Flight
 
 # truth segment kind -> detected label(s)
 EXPECT = {"level": ("straight_level", "tower_flyby"), "tower": ("tower_flyby",),

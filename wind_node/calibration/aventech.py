@@ -13,11 +13,9 @@ fitted one.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from .common import DEG, StepResult, index_range, replace_inst
+from .common import DEG, Blocks, StepResult, fixed_blocks, index_range, replace_inst
 from .dlr import _absolute_dps, _body_air_slice, _lstsq, _reduced_pressure, _sequence_index, reference_wind
 from .flight import Flight, dw_d_offsets, valid
 
@@ -48,17 +46,19 @@ def calibrate(flight: Flight, inst, progress=None, block_s=1.0):
     good = valid(air)
     y_rel, _ = _reduced_pressure(flight, cur, air)
     y_abs = _absolute_dps(flight, cur, air)
+    blocks = [(iv, sl) for iv in ivs for sl in fixed_blocks(*index_range(flight.t, iv), nb)]
+    B = Blocks([sl for _, sl in blocks])
+    ok = B.all_good(good)
+    mq, ma, mb, mrel = (B.plain_mean(x) for x in (q_ci, dpa, dpb, y_rel))
+    mabs = B.plain_mean(y_abs) if y_abs is not None else None
     rows = []
-    for iv in ivs:
-        i0, i1 = index_range(flight.t, iv)
-        for j in range(i0, i1 - nb + 1, nb):
-            sl = slice(j, j + nb)
-            if not good[sl].all():
-                continue
-            if iv.label == "tower_flyby" and y_abs is not None:
-                rows.append((q_ci[sl].mean(), dpa[sl].mean(), dpb[sl].mean(), y_abs[sl].mean(), -1))
-            elif id(iv) in seq_of:
-                rows.append((q_ci[sl].mean(), dpa[sl].mean(), dpb[sl].mean(), y_rel[sl].mean(), seq_of[id(iv)]))
+    for k, (iv, sl) in enumerate(blocks):
+        if not ok[k]:
+            continue
+        if iv.label == "tower_flyby" and y_abs is not None:
+            rows.append((mq[k], ma[k], mb[k], mabs[k], -1))
+        elif id(iv) in seq_of:
+            rows.append((mq[k], ma[k], mb[k], mrel[k], seq_of[id(iv)]))
     R = np.array(rows)
     groups = sorted({int(g) for g in R[:, 4] if g >= 0})
     X = np.column_stack([R[:, 0], R[:, 1], R[:, 2]] + [(R[:, 4] == g).astype(float) for g in groups])
@@ -79,22 +79,18 @@ def calibrate(flight: Flight, inst, progress=None, block_s=1.0):
     dwe, _ = dw_d_offsets(air, a)
     a_ref = (np.asarray(air["alpha"]) - np.asarray(air["w"]) / dwe) / DEG
     ra, rb = dpa / q_ci, dpb / q_ci
-    pts = []
-    wind_cache = {}
+    b_ref = []  # per block, with the reference wind of its own interval
     for iv in ivs:
         i0, i1 = index_range(flight.t, iv)
-        key = id(iv)
-        if key not in wind_cache:
-            wind_cache[key] = reference_wind(flight, air, 0.5 * (iv.t_start + iv.t_end))
-        wn, we, wd, _ = wind_cache[key]
-        ux, uy, _ = _body_air_slice(flight, air, slice(i0, i1), (wn, we, wd))
-        bref = np.degrees(np.arctan2(uy, ux))
-        for j in range(0, i1 - i0 - nb + 1, nb):
-            sl = slice(i0 + j, i0 + j + nb)
-            if not good[sl].all():
-                continue
-            pts.append((ra[sl].mean(), rb[sl].mean(), a_ref[sl].mean(), bref[j:j + nb].mean()))
-    P = np.array(pts)
+        nblk = (i1 - i0) // nb
+        if nblk == 0:
+            continue
+        wn, we, wd, _ = reference_wind(flight, air, 0.5 * (iv.t_start + iv.t_end))
+        ux, uy, _ = _body_air_slice(flight, air, slice(i0, i0 + nblk * nb), (wn, we, wd))
+        b_ref.append(np.degrees(np.arctan2(uy, ux)).reshape(nblk, nb).mean(axis=1))
+    b_ref = np.concatenate(b_ref) if b_ref else np.zeros(0)
+    ok = B.all_good(good)
+    P = np.column_stack([B.plain_mean(x) for x in (ra, rb, a_ref)] + [b_ref])[ok]
     Xa = np.column_stack([np.ones(len(P)), P[:, 0], P[:, 1]])
     ca, cova, resa, sa = _lstsq(Xa, P[:, 2])
     cb, covb, resb, sb = _lstsq(Xa, P[:, 3])

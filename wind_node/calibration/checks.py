@@ -8,7 +8,10 @@
 - :func:`reverse_heading_consistency`: the mean wind of reverse-heading legs must agree.
 - :func:`correlations`: w against pitch, u, v against beta (should be uncorrelated).
 - :func:`leg_statistics`: box-plot statistics per leg at 1 Hz and the Table 3-4 summary.
-- :func:`spectra`: wind spectra of the straight legs against the -5/3 law (Fig. 11).
+- :func:`spectra`: wind spectra of the straight legs against the -5/3 law (Fig. 11), fitted only
+  where the spectrum stands above the white-noise floor (:func:`slope_test`).
+
+A check passes (``passed`` True), fails (False) or cannot be made (None, ``status`` INCONCLUSIVE).
 """
 from __future__ import annotations
 
@@ -18,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import signal
 
-from .common import DEG, index_range, running_mean
+from .common import cov2, index_range, running_mean, runs
 from .flight import Flight, valid
 
 COMPONENT_HINT = {
@@ -30,15 +33,23 @@ COMPONENT_HINT = {
 
 @dataclass
 class CheckResult:
+    """One check: ``passed`` True (pass), False (fail) or None (inconclusive: could not be tested)."""
+
     name: str
-    passed: bool
+    passed: bool | None
     detail: str
     values: dict = field(default_factory=dict)
     series: dict = field(default_factory=dict)
 
+    @property
+    def status(self) -> str:
+        return "INCONCLUSIVE" if self.passed is None else ("PASS" if self.passed else "FAIL")
+
     def to_dict(self):
-        return {"name": self.name, "passed": bool(self.passed), "detail": self.detail,
-                "values": {k: (float(v) if isinstance(v, (int, float, np.floating)) else v)
+        return {"name": self.name, "passed": None if self.passed is None else bool(self.passed),
+                "status": self.status, "detail": self.detail,
+                "values": {k: (bool(v) if isinstance(v, (bool, np.bool_)) else float(v)
+                               if isinstance(v, (int, float, np.floating, np.integer)) else v)
                            for k, v in self.values.items()}}
 
 
@@ -65,7 +76,7 @@ def coherent_ratio(resid, induced, dt):
     x = induced - induced.mean()
     xq = np.gradient(x, dt) / w
     X = np.column_stack([x, xq, np.ones_like(x)])
-    c, *_ = np.linalg.lstsq(X, resid, rcond=None)
+    c = np.linalg.solve(np.einsum("ni,nj->ij", X, X), np.einsum("ni,n->i", X, resid))  # 3x3 normal equations
     return float(math.hypot(c[0], c[1])), float(c[0]), float(c[1]), float(per)
 
 
@@ -173,7 +184,8 @@ def correlations(flight: Flight, inst, air=None, limit=0.3, highpass_s=20.0):
         m = flight.mask(*labels) & good
         if m.sum() < flight.n(20.0):
             continue
-        r = float(np.corrcoef(x[m], y[m])[0, 1])
+        xm, ym = x[m], y[m]
+        r = cov2(xm, ym) / math.sqrt(cov2(xm, xm) * cov2(ym, ym))
         out.append(CheckResult(f"correlation {name}", abs(r) < limit,
                                f"{name}: r = {r:+.2f} over {m.sum() * flight.dt:.0f} s of "
                                f"{'/'.join(labels)} (limit |r| < {limit})", {"r": r}))
@@ -232,42 +244,131 @@ def leg_statistics(flight: Flight, inst, air=None):
     return {"legs": legs, "summary": summary, "std_difference": diff}
 
 
-def spectra(flight: Flight, inst, air=None, band=(0.1, 5.0), min_leg_s=30.0, tol=0.35):
-    """Welch spectra of the wind in flight axes over the straight legs, and the log-log slope in
-    `band` (Hz) against -5/3 (Mallaun Fig. 11)."""
+def spectra(flight: Flight, inst, air=None, band=(0.1, 5.0), min_leg_s=30.0, tol=0.35,
+            floor_factor=3.0):
+    """Welch spectra of the wind in flight axes over the straight legs, and the -5/3 test of each
+    component where turbulence stands above the white noise (Mallaun Fig. 11).
+
+    The inputs' white noise (Table 3: q_c 15 Pa ...) flattens the wind spectra above some
+    frequency; fitted over a fixed band the slope would say more about the sensors than about the
+    turbulence. So :func:`slope_test` fits the slope only where the spectrum is more than
+    `floor_factor` times the noise floor, within the inertial-subrange limits `band` (Hz), and calls
+    the test inconclusive where that leaves too narrow a band. Returns (spectra dict or None,
+    [CheckResult]); the dict holds ``f``, each component's PSD (m^2/s^2/Hz) and its test's values.
+    """
     air = flight.run(inst) if air is None else air
     good = valid(air)
     legs = [iv for iv in flight.of("straight_level", "tower_flyby") if iv.duration >= min_leg_s]
     if not legs:
-        return None, [CheckResult("spectra", False, f"no straight leg of >= {min_leg_s:.0f} s for spectra")]
+        return None, [CheckResult("spectra", None, f"no straight leg of >= {min_leg_s:.0f} s for spectra: "
+                                  "not tested")]
     fs = 1.0 / flight.dt
     nper = int(2 ** math.floor(math.log2(min(flight.n(min_leg_s), flight.n(120.0)))))
     acc = {}
     count = 0
+    n_seg = 0
+    pieces = []  # stretches of valid samples of the legs (a flagged sample splits a leg)
     for iv in legs:
         i0, i1 = index_range(flight.t, iv)
-        if not good[i0:i1].all():
-            continue
+        pieces += [(i0 + a, i0 + b) for a, b in runs(good[i0:i1], flight.n(min_leg_s))]
+    for i0, i1 in pieces:
         hm = float(np.angle(np.mean(np.exp(1j * np.asarray(flight.aligned["heading"])[i0:i1]))))
         uf, vf = _flight_frame(np.asarray(air["u"])[i0:i1], np.asarray(air["v"])[i0:i1], hm)
         for name, x in (("u_f", uf), ("v_f", vf), ("w", np.asarray(air["w"])[i0:i1])):
-            f, P = signal.welch(x, fs=fs, nperseg=min(nper, x.size), detrend="linear")
+            f, P = signal.welch(x, fs=fs, nperseg=nper, detrend="linear")
             acc[name] = acc.get(name, 0.0) + P
+        n_seg += (i1 - i0 - nper) // (nper // 2) + 1
         count += 1
     if count == 0:
-        return None, [CheckResult("spectra", False, "no complete straight leg for spectra")]
-    res = {"f": f}
+        return None, [CheckResult("spectra", None, f"no straight leg with {min_leg_s:.0f} s of valid "
+                                  "samples for spectra: not tested")]
+    res = {"f": f, "n_legs": count, "n_segments": n_seg}
     checks = []
     for name in ("u_f", "v_f", "w"):
         P = acc[name] / count
         res[name] = P
-        m = (f >= band[0]) & (f <= min(band[1], 0.4 * fs))
-        slope = float(np.polyfit(np.log(f[m]), np.log(P[m]), 1)[0])
-        res[f"{name}_slope"] = slope
-        checks.append(CheckResult(f"spectrum {name}", abs(slope + 5.0 / 3.0) < tol,
-                                  f"{name}: log-log slope {slope:.2f} in {band[0]}-{band[1]} Hz "
-                                  f"(-5/3 = -1.67, tolerance {tol})", {"slope": slope}))
+        c = slope_test(f, P, n_seg, fs, band=band, tol=tol, floor_factor=floor_factor, name=name)
+        for k, v in c.values.items():
+            res[f"{name}_{k}"] = v
+        checks.append(c)
     return res, checks
+
+
+def slope_test(f, P, n_segments, fs, *, band=(0.1, 5.0), tol=0.35, floor_factor=3.0,
+               floor_band=(0.25, 0.45), bins_per_decade=10, min_ratio=3.0, min_bins=4, name="w"):
+    """The -5/3 test of one averaged spectrum P(f) (one-sided PSD, f in Hz).
+
+    1. White-noise floor: the mean PSD over ``floor_band`` (fractions of the sampling rate fs),
+       the spectrum's high-frequency plateau. If the spectrum still falls there (local slope
+       < -0.5) the "floor" is turbulence, an upper bound of the noise, and it is not subtracted.
+    2. Band: log-spaced bins (``bins_per_decade``) within ``band`` (and below 0.4 fs), from the
+       lowest one up to the first whose PSD is below ``floor_factor`` times the floor.
+    3. Fit: weighted least squares of log(P - floor) on log f over the band (Welch statistics:
+       var(ln P) ~ 1.5 / (segments x frequencies in the bin)); the slope's sigma is the larger of
+       that a-priori value and the one from the fit's residuals.
+    Passes when |slope + 5/3| < tol, fails otherwise; inconclusive (``passed`` None) when the
+    band spans less than ``min_ratio`` in frequency or fewer than ``min_bins`` bins, or when the
+    slope's 2-sigma exceeds tol (too few data to tell).
+    """
+    f = np.asarray(f, dtype=float)
+    P = np.asarray(P, dtype=float)
+    vals = {"slope": float("nan"), "slope_sigma": float("nan"), "f_lo": float("nan"),
+            "f_hi": float("nan"), "noise_floor": float("nan"), "floor_is_plateau": False, "n_bins": 0}
+    label = f"spectrum {name}"
+    fb = (f >= floor_band[0] * fs) & (f <= floor_band[1] * fs) & (P > 0)
+    if fb.sum() < 3:
+        return CheckResult(label, None, f"{name}: spectrum too short for a noise floor: not tested", vals)
+    floor = float(np.mean(P[fb]))
+    floor_slope = float(np.polyfit(np.log(f[fb]), np.log(P[fb]), 1)[0])
+    plateau = floor_slope > -0.5
+    # the white noise (m/s) that gives this one-sided floor: sigma^2 = floor * fs / 2
+    vals.update(noise_floor=floor, floor_is_plateau=bool(plateau), floor_slope=floor_slope,
+                noise_sigma=math.sqrt(floor * fs / 2.0))
+    lo, hi = band[0], min(band[1], 0.4 * fs)
+    k = np.arange(math.floor(math.log10(lo) * bins_per_decade), math.ceil(math.log10(hi) * bins_per_decade) + 1)
+    edges = np.unique(np.clip(10.0 ** (k / bins_per_decade), lo, hi))
+    fc, pc, nc = [], [], []
+    for a, b in zip(edges[:-1], edges[1:]):
+        m = (f >= a) & (f < b) & (P > 0)
+        if not m.any():
+            continue
+        pm = float(np.mean(P[m]))
+        if pm <= floor_factor * floor:
+            break  # the band ends where the noise begins
+        fc.append(float(np.exp(np.mean(np.log(f[m])))))
+        pc.append(pm)
+        nc.append(int(m.sum()))
+    fl_txt = f"{floor:.2g} m^2/s^2/Hz" + ("" if plateau else " (spectrum still falling there: an upper bound)")
+    if len(fc) < min_bins or fc[-1] / fc[0] < min_ratio:
+        where = f"{fc[0]:.2f}-{fc[-1]:.2f} Hz" if fc else "nowhere"
+        vals.update(n_bins=len(fc), f_lo=fc[0] if fc else float("nan"), f_hi=fc[-1] if fc else float("nan"))
+        return CheckResult(label, None,
+                           f"{name}: not enough turbulence above the noise floor to test the -5/3 law "
+                           f"(spectrum > {floor_factor:g}x the white-noise floor {fl_txt} {where} "
+                           f"within {lo:g}-{hi:g} Hz; need a factor {min_ratio:g} in frequency)", vals)
+    fc, pc, nc = np.array(fc), np.array(pc), np.array(nc)
+    sub = floor if plateau else 0.0
+    y = np.log(pc - sub)
+    x = np.log(fc)
+    var = 1.5 / (max(n_segments, 1) * nc) * (pc / (pc - sub)) ** 2
+    w = 1.0 / var
+    X = np.column_stack([x, np.ones_like(x)])
+    A = X.T @ (X * w[:, None])
+    cov = np.linalg.inv(A)
+    coef = cov @ (X.T @ (w * y))
+    resid = y - X @ coef
+    chi2 = float(np.sum(w * resid ** 2) / max(len(x) - 2, 1))
+    slope = float(coef[0])
+    sig = float(math.sqrt(cov[0, 0] * max(chi2, 1.0)))
+    vals.update(slope=slope, slope_sigma=sig, f_lo=float(fc[0]), f_hi=float(fc[-1]), n_bins=int(len(fc)),
+                intercept=float(coef[1]))
+    band_txt = (f"log-log slope {slope:.2f} +- {sig:.2f} over {fc[0]:.2f}-{fc[-1]:.2f} Hz, where the "
+                f"spectrum is > {floor_factor:g}x the white-noise floor {fl_txt}")
+    if 2.0 * sig > tol:
+        return CheckResult(label, None, f"{name}: not enough turbulence above the noise floor to test "
+                           f"the -5/3 law: {band_txt}, too uncertain (2 sigma > tolerance {tol})", vals)
+    passed = abs(slope + 5.0 / 3.0) < tol
+    return CheckResult(label, passed, f"{name}: {band_txt} (-5/3 = -1.67, tolerance {tol})", vals)
 
 
 def run_all(flight: Flight, inst, air=None):

@@ -11,7 +11,7 @@ import os
 import sys
 import time
 
-from .common import CalibrationError
+from .common import CalibrationError, Stopwatch
 
 
 def add_arguments(parser: argparse.ArgumentParser):
@@ -46,8 +46,9 @@ def _progress(quiet):
 
 
 def main_calibrate(args) -> int:
-    from msgs_adapters.convert import columns_to_streams
-    from wind_node.bag import BagError, read_bag
+    from msgs_adapters.convert import INPUT_TOPICS, PROBE_TOPICS, columns_to_streams
+    from wind_node.bag import BagError
+    from wind_node.bag.reader import BagReader
     from wind_node.config import ConfigError, load_config, save_config
 
     from . import manoeuvres
@@ -73,11 +74,23 @@ def main_calibrate(args) -> int:
     if not os.path.isdir(out_dir):
         raise CalibrationError(f"directory of --out does not exist: {out_dir}")
     say(f"reading {args.bag}")
-    try:
-        cols = read_bag(args.bag)
-    except BagError as exc:
-        raise CalibrationError(str(exc)) from None
-    streams = columns_to_streams(cols)
+    sw = Stopwatch()
+    with sw("read_bag"):
+        streams = {}
+        try:
+            with BagReader(args.bag) as reader:
+                # only the input topics (the bag may hold outputs), a few at a time: the message
+                # columns the streams do not use (covariances, quaternions) go before the next
+                # group is read (a 2-h flight: 450 MB peak instead of 680 MB, and faster)
+                have = [t for t in INPUT_TOPICS if t in reader.topics]
+                big = ("/ins/imu", "/ins/velocity")
+                groups = [[t for t in have if t in PROBE_TOPICS]] + [[t] for t in big if t in have] \
+                    + [[t for t in have if t not in PROBE_TOPICS and t not in big]]
+                for g in groups:
+                    if g:
+                        streams.update(columns_to_streams(reader.read(g)))
+        except BagError as exc:
+            raise CalibrationError(str(exc)) from None
     missing = [k for k in ("probe", "attitude", "velocity", "temperature") if k not in streams]
     if missing:
         raise CalibrationError(f"recording lacks the {', '.join(missing)} stream(s) needed for a calibration")
@@ -85,6 +98,9 @@ def main_calibrate(args) -> int:
         raise CalibrationError("recording has no /ins/fix altitude: the pressure references need the DGPS height")
     outcome = calibrate_streams(streams, inst, method=args.method, intervals=intervals, reference=ref,
                                 run_methods=methods, progress=say)
+    # the bag's reading is part of the command's time: first in the report's table
+    outcome.timings = {**sw.wall, **outcome.timings}
+    outcome.cpu_timings = {**sw.cpu, **outcome.cpu_timings}
     for line in outcome.summary_lines():
         print(line)
     comment = (f"fitted by windcomp calibrate ({args.method}) from {os.path.basename(str(args.bag))} "

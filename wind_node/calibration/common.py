@@ -218,7 +218,7 @@ def autocorr_length(x, max_lag: int):
     if x.size < 4:
         return 1.0
     x = x - x.mean()
-    v = float(np.dot(x, x))
+    v = dot(x, x)
     if v <= 0:
         return 1.0
     n = x.size
@@ -251,3 +251,101 @@ def replace_inst(inst, **changes):
         return v
     ch = {k: conv(v) for k, v in changes.items()}
     return dataclasses.replace(inst, **ch)
+
+
+class Blocks:
+    """Means of columns over many index blocks at once (one gather + ``np.add.reduceat``).
+
+    ``slices``: list of ``slice(a, b)`` into the flight's sample arrays. ``mean(x, good)`` returns,
+    per block, the mean of x over its good samples, NaN where fewer than ``max(min_frac * length, 2)``
+    samples are good or a good sample of x is not finite (the rule of a per-block mean loop).
+    """
+
+    def __init__(self, slices, min_frac: float = 0.5):
+        self.slices = list(slices)
+        starts = np.array([s.start for s in self.slices], dtype=np.intp)
+        lens = np.array([s.stop - s.start for s in self.slices], dtype=np.intp)
+        self.n = len(self.slices)
+        self.lens = lens
+        if self.n:
+            off = np.concatenate(([0], np.cumsum(lens)[:-1]))
+            self.offsets = off
+            self.idx = np.repeat(starts - off, lens) + np.arange(int(lens.sum()))
+        else:
+            self.offsets = np.zeros(0, np.intp)
+            self.idx = np.zeros(0, np.intp)
+        self.need = np.maximum(min_frac * lens, 2)
+        self._good = None
+
+    def _sums(self, v):
+        return np.add.reduceat(v, self.offsets) if self.n else np.zeros(0)
+
+    def mean(self, x, good):
+        if not self.n:
+            return np.zeros(0)
+        x = np.asarray(x, dtype=float)[self.idx]
+        g = np.asarray(good, dtype=bool)[self.idx]
+        fin = np.isfinite(x)
+        cnt = self._sums(g.astype(np.intp))
+        bad = self._sums((g & ~fin).astype(np.intp))
+        s = self._sums(np.where(g & fin, x, 0.0))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            m = s / cnt
+        return np.where((cnt < self.need) | (bad > 0), np.nan, m)
+
+    def plain_mean(self, x):
+        """Per block: the plain mean of x (NaN if any sample is NaN)."""
+        if not self.n:
+            return np.zeros(0)
+        return self._sums(np.asarray(x, dtype=float)[self.idx]) / self.lens
+
+    def all_good(self, good):
+        """Per block: every sample good."""
+        if not self.n:
+            return np.zeros(0, bool)
+        g = np.asarray(good, dtype=bool)[self.idx]
+        return self._sums(g.astype(np.intp)) == self.lens
+
+
+def fixed_blocks(a: int, b: int, n: int):
+    """Consecutive [start, start + n) slices inside [a, b) (the incomplete tail dropped)."""
+    return [slice(j, j + n) for j in range(a, b - n + 1, n)]
+
+
+def dot(x, y) -> float:
+    """Sum of x*y without BLAS (OpenBLAS threads stall on a shared 2-core machine for 1-D dots)."""
+    return float(np.einsum("i,i->", np.asarray(x, dtype=float), np.asarray(y, dtype=float)))
+
+
+def cov2(x, y) -> float:
+    """Sample covariance (ddof 1) of two 1-D series, as ``np.cov(x, y)[0, 1]`` but without BLAS."""
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    return dot(x - x.mean(), y - y.mean()) / (x.size - 1)
+
+
+class Stopwatch:
+    """Wall and CPU seconds per named stage: ``with sw("dlr"): ...``; ``sw.wall``, ``sw.cpu`` dicts."""
+
+    def __init__(self):
+        self.wall: dict = {}
+        self.cpu: dict = {}
+
+    def __call__(self, name):
+        return _Lap(self, name)
+
+
+class _Lap:
+    def __init__(self, sw, name):
+        self.sw, self.name = sw, name
+
+    def __enter__(self):
+        import time
+        self._w, self._c = time.perf_counter(), time.process_time()
+        return self
+
+    def __exit__(self, *exc):
+        import time
+        self.sw.wall[self.name] = self.sw.wall.get(self.name, 0.0) + time.perf_counter() - self._w
+        self.sw.cpu[self.name] = self.sw.cpu.get(self.name, 0.0) + time.process_time() - self._c
+        return False

@@ -23,9 +23,10 @@ import math
 
 import numpy as np
 
+from wind_node.physics.estimator import NAN_BITS
 from wind_node.physics.static_error import polyval
 
-from .common import DEG, G0, StepResult, block_slices, index_range, replace_inst
+from .common import DEG, G0, Blocks, StepResult, block_slices, cov2, index_range, replace_inst
 from .flight import Flight, dw_d_offsets, valid
 
 Q_SCALE = 1000.0  # Pa: q_c is scaled for a well-conditioned polynomial fit
@@ -47,13 +48,6 @@ def _blocks(flight, intervals, seconds, trim_s=0.0):
         for sl in block_slices(a, b, nb):
             out.append((iv, sl))
     return out
-
-
-def _bmean(x, sl, good):
-    g = good[sl]
-    if g.sum() < max(0.5 * (sl.stop - sl.start), 2):
-        return np.nan
-    return float(np.mean(np.asarray(x)[sl][g]))
 
 
 def _sequence_index(flight):
@@ -119,19 +113,31 @@ def _lstsq(X, y, w=None):
 
 
 def _cross_validate(X, y, groups, fit_cols=None, k=None, seed=0):
-    """Leave-one-group-out prediction residuals of a linear model (Wilks 2006 cross-validation)."""
+    """Leave-one-group-out prediction residuals of a linear model (Wilks 2006 cross-validation).
+
+    Each fold solves the normal equations of the training rows (the full Gram matrix minus the
+    group's part); a fold whose training rows do not determine every coefficient is skipped.
+    """
     groups = np.asarray(groups)
     ug = np.unique(groups)
     if ug.size < 3:
         return np.array([])
+    # scale the columns so that the Gram matrices are well conditioned
+    scale = np.sqrt(np.einsum("ij,ij->j", X, X))
+    scale[scale == 0] = 1.0
+    Xs = X / scale
+    G = Xs.T @ Xs
+    b = Xs.T @ y
     out = []
     for g in ug:
         test = groups == g
-        train = ~test
-        if np.linalg.matrix_rank(X[train]) < X.shape[1]:
+        Xt = Xs[test]
+        Gt = G - Xt.T @ Xt
+        w, V = np.linalg.eigh(Gt)
+        if w.min() <= w.max() * 1e-12:  # rank deficient without this group
             continue
-        c, *_ = np.linalg.lstsq(X[train], y[train], rcond=None)
-        out.append(y[test] - X[test] @ c)
+        c = V @ ((V.T @ (b - Xt.T @ y[test])) / w)
+        out.append(y[test] - Xt @ c)
     return np.concatenate(out) if out else np.array([])
 
 
@@ -150,6 +156,8 @@ def static_source_error(flight: Flight, inst, *, max_degree: int = 3, block_s: f
     if not ivs:
         return res.refuse("no straight-and-level legs, tower fly-bys or speed changes found")
     cur = inst
+    blocks = _blocks(flight, ivs, block_s)
+    B = Blocks([sl for _, sl in blocks])
     for _pass in range(2):
         air = flight.run(cur)
         good = valid(air)
@@ -160,15 +168,15 @@ def static_source_error(flight: Flight, inst, *, max_degree: int = 3, block_s: f
         q_pitot = np.asarray(air["q_c"]) - np.asarray(air["dps"])
         seq_of = _sequence_index(flight)
         rows = []  # (q_c, y, group, is_absolute, interval)
-        for iv, sl in _blocks(flight, ivs, block_s):
+        if y_abs is not None:
+            m_abs, m_qp, m_ex = (B.mean(x, good) for x in (y_abs - extra, q_pitot, extra))
+        m_rel, m_q = B.mean(y_rel - extra, good), B.mean(air["q_c"], good)
+        for k, (iv, sl) in enumerate(blocks):
             if iv.label == "tower_flyby" and y_abs is not None:
-                dps = _bmean(y_abs - extra, sl, good)
-                q = _bmean(q_pitot, sl, good) + dps + _bmean(extra, sl, good)
-                rows.append((q, dps, -1, True, iv))
+                dps = m_abs[k]
+                rows.append((m_qp[k] + dps + m_ex[k], dps, -1, True, iv))
             elif id(iv) in seq_of:
-                yy = _bmean(y_rel - extra, sl, good)
-                q = _bmean(np.asarray(air["q_c"]), sl, good)
-                rows.append((q, yy, seq_of[id(iv)], False, iv))
+                rows.append((m_q[k], m_rel[k], seq_of[id(iv)], False, iv))
         rows = [r for r in rows if np.isfinite(r[0]) and np.isfinite(r[1])]
         n_abs = sum(1 for r in rows if r[3])
         rel_groups = sorted({r[2] for r in rows if not r[3]})
@@ -216,10 +224,9 @@ def static_source_error(flight: Flight, inst, *, max_degree: int = 3, block_s: f
         if nm.startswith("k"):
             shift += coef[j] * X[:, j]
     groups = np.array([r[2] if not r[3] else -1 for r in rows]) * 1000 + \
-        np.array([_leg_id(flight, r[4]) for r in rows])
+        np.array([flight.leg_id(r[4]) for r in rows])
     cv = _cross_validate(X, yv, groups)
     jpoly = [j for j, nm in enumerate(names) if nm.startswith("c")]
-    Xp = X[:, jpoly]
     # sigma of the fitted curve over the speed range flown (the acceptance quantity)
     qgrid = np.linspace(q_all.min(), q_all.max(), 25)
     G = np.column_stack([(np.ones_like(qgrid) if nm == "c0" else (qgrid / Q_SCALE) ** int(nm[1:]))
@@ -255,10 +262,7 @@ def static_source_error(flight: Flight, inst, *, max_degree: int = 3, block_s: f
 
 
 def _leg_id(flight, iv):
-    for k, x in enumerate(flight.intervals):
-        if x is iv:
-            return k
-    return -1
+    return flight.leg_id(iv)
 
 
 def _distinct_levels(x, tol):
@@ -283,11 +287,13 @@ def attack_gain(flight: Flight, inst, *, block_s: float = 10.0):
     # the angle of attack that would make the vertical wind vanish (one Newton step, exact to 1e-6)
     a_ref = (np.asarray(air["alpha"]) - np.asarray(air["w"]) / dwe) / DEG
     pts = []
-    for iv, sl in _blocks(flight, ivs, block_s):
-        ai = _bmean(air["alpha_i"], sl, good)
-        ar = _bmean(a_ref, sl, good)
+    blocks = _blocks(flight, ivs, block_s)
+    B = Blocks([sl for _, sl in blocks])
+    m_ai, m_ar = B.mean(air["alpha_i"], good), B.mean(a_ref, good)
+    for k, (iv, sl) in enumerate(blocks):
+        ai, ar = m_ai[k], m_ar[k]
         if np.isfinite(ai) and np.isfinite(ar):
-            pts.append((ai, ar, _leg_id(flight, iv), iv))
+            pts.append((float(ai), float(ar), flight.leg_id(iv), iv))
     if len(pts) < 4:
         return res.refuse(f"only {len(pts)} level test points (need >= 4)")
     ai = np.array([p[0] for p in pts])
@@ -346,18 +352,16 @@ def pressure_flow_angle_terms(flight: Flight, inst, *, significance: float = 3.0
                 - polyval(getattr(cur, other), np.asarray(air[ocol]))
             x = np.asarray(air[col])
             pts = []
-            blocks = (_blocks(flight, ivs, None, trim_s=0.5) if kind == "beta"
-                      else _blocks(flight, ivs, 0.5))
             # steps: one point per step (>= 4 s means); pitch oscillation: 0.5-s means
-            for iv, sl in blocks:
-                if id(iv) not in seq_of:
-                    continue
-                pts.append((_bmean(x, sl, good), _bmean(y, sl, good), seq_of[id(iv)], iv))
+            blocks = [(iv, sl) for iv, sl in (_blocks(flight, ivs, None, trim_s=0.5) if kind == "beta"
+                                              else _blocks(flight, ivs, 0.5)) if id(iv) in seq_of]
+            seqs = {seq_of[id(iv)] for iv, _ in blocks}
             # level flight of the same sequences anchors x ~ 0
-            seqs = {p[2] for p in pts}
-            for iv, sl in _blocks(flight, flight.of("straight_level"), 5.0):
-                if seq_of.get(id(iv)) in seqs:
-                    pts.append((_bmean(x, sl, good), _bmean(y, sl, good), seq_of[id(iv)], iv))
+            blocks += [(iv, sl) for iv, sl in _blocks(flight, flight.of("straight_level"), 5.0)
+                       if seq_of.get(id(iv)) in seqs]
+            B = Blocks([sl for _, sl in blocks])
+            mx, my = B.mean(x, good), B.mean(y, good)
+            pts = [(float(mx[k]), float(my[k]), seq_of[id(iv)], iv) for k, (iv, _) in enumerate(blocks)]
             pts = [p for p in pts if np.isfinite(p[0]) and np.isfinite(p[1])]
             if len(pts) < 4:
                 r.refuse(f"only {len(pts)} usable points")
@@ -403,20 +407,25 @@ def pressure_flow_angle_terms(flight: Flight, inst, *, significance: float = 3.0
 def reference_wind(flight: Flight, air, t_centre, half_window_s=150.0, heading=None, tol_deg=30.0):
     """Mean wind (NED, m/s) of the straight-and-level flight within +-half_window_s (5-min mean),
     on the same heading (within tol_deg) when `heading` (rad) is given, so that a heading-dependent
-    error of the not yet calibrated wind cancels."""
-    good = valid(air)
-    lev = flight.mask("straight_level", "tower_flyby") & good
-    near = np.abs(flight.t - t_centre) <= half_window_s
+    error of the not yet calibrated wind cancels. Returns (n, e, d, number of samples)."""
+    # the window is contiguous in time: work on its slice only
+    a = int(np.searchsorted(flight.t, t_centre - half_window_s, side="left"))
+    b = int(np.searchsorted(flight.t, t_centre + half_window_s, side="right"))
+    sl = slice(a, b)
+    good = (np.asarray(air["flags"])[sl] & NAN_BITS) == 0
+    lev = flight.mask("straight_level", "tower_flyby")[sl] & good
+    near = np.ones(b - a, dtype=bool)
     if heading is not None:
-        dh = np.abs(np.angle(np.exp(1j * (np.asarray(flight.aligned["heading"]) - heading))))
+        dh = np.abs(np.angle(np.exp(1j * (np.asarray(flight.aligned["heading"])[sl] - heading))))
         near &= dh < math.radians(tol_deg)
     m = lev & near
     if m.sum() < flight.n(10.0):
-        m = near & good & ~flight.mask("turn_left", "turn_right", "sideslip_step", "yaw_oscillation")
+        m = near & good & ~flight.mask("turn_left", "turn_right", "sideslip_step", "yaw_oscillation")[sl]
     if m.sum() < flight.n(10.0):
         m = near & good
-    n, e, d = flight.wind_ned(air)
-    return float(np.mean(n[m])), float(np.mean(e[m])), float(np.mean(d[m])), int(m.sum())
+    n, e = np.asarray(air["v"])[sl][m], np.asarray(air["u"])[sl][m]
+    d = -np.asarray(air["w"])[sl][m]
+    return float(np.mean(n)), float(np.mean(e)), float(np.mean(d)), int(m.sum())
 
 
 def sideslip_gain(flight: Flight, inst):
@@ -506,62 +515,61 @@ def flow_angle_offsets(flight: Flight, inst, *, iterations: int = 4, turn_roll_d
     do_eta = turns.sum() >= flight.n(10.0) and have_l and have_r
     if not do_eta:
         res.notes.append("no turns to both sides (|roll| > 10 deg): eta_b kept, only eps_b fitted")
+    # the estimator runs only on the straight and turning samples this step uses
+    idx = np.flatnonzero(straight | turns)
+    sub = flight.subset(idx)
+    st_s, tu_s, roll_s = straight[idx], turns[idx], roll[idx]
+    sin_s = np.sin(roll_s)
+
+    def run(inst_):
+        air = flight.run_subset(inst_, idx, "offsets", cache=False)  # every trial is new
+        dwe, dwh = dw_d_offsets(air, sub)
+        return valid(air), np.asarray(air["w"]), dwe, dwh
+
     cur = inst
     history = []
     for it in range(iterations):
-        air = flight.run(cur)
-        good = valid(air)
-        w = np.asarray(air["w"])
-        dwe, dwh = dw_d_offsets(air, flight.aligned)
+        good, w, dwe, dwh = run(cur)
         d_eta = 0.0
         if do_eta:
-            m = turns & good
-            s = np.sin(roll[m])
-            cw = np.cov(w[m], s)[0, 1]
-            ch = np.cov(dwh[m], s)[0, 1]
-            d_eta = -cw / ch / DEG
+            m = tu_s & good
+            d_eta = -cov2(w[m], sin_s[m]) / cov2(dwh[m], sin_s[m]) / DEG
             cur = replace_inst(cur, beta_offset_deg=cur.beta_offset_deg + d_eta)
-            air = flight.run(cur)
-            good = valid(air)
-            w = np.asarray(air["w"])
-            dwe, dwh = dw_d_offsets(air, flight.aligned)
-        m = straight & good
+            good, w, dwe, dwh = run(cur)
+        m = st_s & good
         d_eps = -float(np.mean(w[m])) / float(np.mean(dwe[m])) / DEG
         cur = replace_inst(cur, alpha_offset_deg=cur.alpha_offset_deg + d_eps)
         history.append((cur.alpha_offset_deg, cur.beta_offset_deg, d_eps, d_eta))
         if abs(d_eps) < tol_deg and abs(d_eta) < tol_deg:
             break
-    air = flight.run(cur)
-    good = valid(air)
-    w = np.asarray(air["w"])
-    dwe, dwh = dw_d_offsets(air, flight.aligned)
+    good, w, dwe, dwh = run(cur)
+
+    def pos(iv):  # the interval's samples in the subset
+        a, b = index_range(flight.t, iv)
+        return slice(*np.searchsorted(idx, [a, b]))
     # sigma of eps_b: scatter of the per-leg estimates over the number of legs
     eps_legs = []
     for iv in legs:
-        a, b = index_range(flight.t, iv)
-        g = good[a:b]
+        sl = pos(iv)
+        g = good[sl]
         if g.sum() > flight.n(5.0):
-            eps_legs.append(cur.alpha_offset_deg - np.mean(w[a:b][g]) / np.mean(dwe[a:b][g]) / DEG)
+            eps_legs.append(cur.alpha_offset_deg - np.mean(w[sl][g]) / np.mean(dwe[sl][g]) / DEG)
     eps_legs = np.array(eps_legs)
     sig_eps = float(np.std(eps_legs, ddof=1) / math.sqrt(eps_legs.size)) if eps_legs.size > 2 else float("nan")
     sig_eta = float("nan")
     eta_jack = []
     if do_eta:
         # jackknife over the turns
-        m_all = turns & good
-        s_all = np.sin(roll)
+        m_all = tu_s & good
         for iv in tlist:
-            a, b = index_range(flight.t, iv)
             m = m_all.copy()
-            m[a:b] = False
+            m[pos(iv)] = False
             if m.sum() < flight.n(5.0):
                 continue
             lab = [x.label for x in tlist if x is not iv]
             if "turn_left" not in lab or "turn_right" not in lab:
                 continue
-            cw = np.cov(w[m], s_all[m])[0, 1]
-            ch = np.cov(dwh[m], s_all[m])[0, 1]
-            eta_jack.append(cur.beta_offset_deg - cw / ch / DEG)
+            eta_jack.append(cur.beta_offset_deg - cov2(w[m], sin_s[m]) / cov2(dwh[m], sin_s[m]) / DEG)
         if len(eta_jack) >= 3:
             ej = np.array(eta_jack)
             sig_eta = float(math.sqrt((ej.size - 1) / ej.size * np.sum((ej - ej.mean()) ** 2)))
@@ -572,15 +580,15 @@ def flow_angle_offsets(flight: Flight, inst, *, iterations: int = 4, turn_roll_d
     if do_eta:
         res.found["beta_offset_deg"] = cur.beta_offset_deg
         res.sigma["beta_offset_deg"] = sig_eta
-    res.n_points = int((straight & good).sum() + (turns & good).sum())
+    res.n_points = int((st_s & good).sum() + (tu_s & good).sum())
     res.n_samples = res.n_points
     res.intervals = legs + tlist
     res.notes.append(f"{len(history)} iterations; last changes d_eps {history[-1][2]:+.5f} deg, "
                      f"d_eta {history[-1][3]:+.5f} deg; {len(legs)} straight legs, {len(tlist)} turns")
-    m = turns & good
+    m = tu_s & good
     step = max(1, int(m.sum() // 4000))
     res.points = {"eps_legs": eps_legs, "eta_jackknife": np.array(eta_jack),
-                  "turn_sin_roll": np.sin(roll[m])[::step], "turn_w": w[m][::step],
+                  "turn_sin_roll": sin_s[m][::step], "turn_w": w[m][::step],
                   "history": np.array(history)}
     return res, cur
 

@@ -1,8 +1,11 @@
 """A calibration flight: aligned inputs, manoeuvres, references, and the estimator re-run cheaply.
 
 The estimator (``wind_node.physics.estimator``) is re-run for every trial installation; results are
-cached per installation (the dataclass is frozen and hashable). Only ``pressure_delay_s`` and
-``heading_offset_deg`` change the alignment, so a trial that changes them re-aligns.
+cached per installation (the dataclass is frozen and hashable), the start installation's and the
+last trial's for the whole flight, and the last one of a subset (``run_subset``: a step that needs
+only some samples runs the estimator on those, which gives the same values, sample by sample).
+Only ``pressure_delay_s`` and ``heading_offset_deg`` change the alignment, so a trial that changes
+them re-aligns.
 """
 from __future__ import annotations
 
@@ -40,6 +43,9 @@ class PressureReference:
 class Flight:
     """Aligned recording + manoeuvres + an estimator cache."""
 
+    CACHE_FULL = 1  # whole-flight estimator outputs kept besides the start installation's
+    CACHE_SUBSET = 1
+
     def __init__(self, aligned: dict, inst, intervals=None, reference: PressureReference | None = None,
                  detection: manoeuvres.DetectionParams = manoeuvres.DetectionParams(), streams=None):
         self.streams = streams
@@ -51,6 +57,8 @@ class Flight:
         self.reference = reference
         self.detection = detection
         self._cache: OrderedDict = OrderedDict()
+        self._masks: dict = {}
+        self._derived: dict = {}
         self._align_key = (inst.pressure_delay_s, inst.heading_offset_deg)
         self.inst0 = inst
         air = self.run(inst)
@@ -64,6 +72,7 @@ class Flight:
             intervals = manoeuvres.annotate(list(intervals), aligned, air)
             self.detected = False
         self.intervals = intervals
+        self._leg_ids = {id(iv): k for k, iv in enumerate(intervals)}
         self.pairs = manoeuvres.reverse_heading_pairs(intervals, detection)
         self.sequences = manoeuvres.stabilised_sequences(self.t, intervals)
 
@@ -77,25 +86,74 @@ class Flight:
         if inst in self._cache:
             self._cache.move_to_end(inst)
             return self._cache[inst]
-        key = (inst.pressure_delay_s, inst.heading_offset_deg)
-        if key != self._align_key:
-            if self.streams is None:
-                raise CalibrationError("changing the delay or heading offset needs the raw streams")
-            aligned = estimator.align(self.streams, inst)
-        else:
-            aligned = self.aligned
-        air = estimator.estimate_aligned(aligned, inst)
+        air = estimator.estimate_aligned(self._aligned_for(inst), inst)
         self._cache[inst] = air
-        if len(self._cache) > 6:
-            self._cache.popitem(last=False)
+        self._trim()
         return air
+
+    def _aligned_for(self, inst):
+        key = (inst.pressure_delay_s, inst.heading_offset_deg)
+        if key == self._align_key:
+            return self.aligned
+        if self.streams is None:
+            raise CalibrationError("changing the delay or heading offset needs the raw streams")
+        return estimator.align(self.streams, inst)
+
+    def _trim(self):
+        # an entry is ~18 columns of the flight (100 MB for 2 h at 100 Hz): keep the start
+        # installation (the checks compare with it at the end) and the last few trials; a step
+        # re-uses at most its previous trial
+        full = [k for k in self._cache if not isinstance(k, tuple) and k != self.inst0]
+        while len(full) > self.CACHE_FULL:
+            del self._cache[full.pop(0)]
+        sub = [k for k in self._cache if isinstance(k, tuple)]
+        while len(sub) > self.CACHE_SUBSET:
+            del self._cache[sub.pop(0)]
 
     # -- selections ----------------------------------------------------------------------------
     def of(self, *labels):
         return [iv for iv in self.intervals if iv.label in labels]
 
     def mask(self, *labels):
-        return interval_mask(self.t, self.intervals, labels)
+        """Samples inside intervals of the labels (cached, read-only: combine with ``&``, never in place)."""
+        key = tuple(sorted(labels))
+        m = self._masks.get(key)
+        if m is None:
+            m = interval_mask(self.t, self.intervals, labels)
+            m.flags.writeable = False
+            self._masks[key] = m
+        return m
+
+    def leg_id(self, iv) -> int:
+        """Position of an interval in ``self.intervals`` (-1 if it is not one of them)."""
+        return self._leg_ids.get(id(iv), -1)
+
+    def subset(self, idx, aligned=None):
+        """The aligned columns at sample indices `idx` (the estimator works sample by sample, so
+        ``estimate_aligned(flight.subset(idx), inst)`` equals ``flight.run(inst)`` at idx)."""
+        a = self.aligned if aligned is None else aligned
+        n = self.t.size
+        return {k: (v[idx] if isinstance(v, np.ndarray) and v.ndim == 1 and v.size == n else v)
+                for k, v in a.items()}
+
+    def run_subset(self, inst, idx, key, cache=True):
+        """Estimator outputs at the sample indices `idx` only; `key` names the subset for the cache
+        (``cache=False``: a trial that will not come again, kept out of memory)."""
+        ck = (key, inst)
+        if ck in self._cache:
+            self._cache.move_to_end(ck)
+            return self._cache[ck]
+        if inst in self._cache:  # the whole flight is there already
+            full = self._cache[inst]
+            air = {k: (v[idx] if isinstance(v, np.ndarray) and v.ndim == 1 and v.size == self.t.size
+                       else v) for k, v in full.items()}
+        else:
+            aligned = self._aligned_for(inst)
+            air = estimator.estimate_aligned(self.subset(idx, aligned), inst)
+        if cache:
+            self._cache[ck] = air
+            self._trim()
+        return air
 
     def n(self, seconds):
         return max(int(round(seconds / self.dt)), 1)
@@ -103,11 +161,17 @@ class Flight:
     # -- derived inputs ------------------------------------------------------------------------
     def probe_height(self, inst):
         """Height of the probe's pressure ports (m): INS altitude minus the rotated lever arm's down part."""
-        a = self.aligned
-        lx, ly, lz = (float(c) for c in inst.lever_arm)
-        z = np.zeros_like(self.t)
-        _, _, d = body_to_ned(z + lx, z + ly, z + lz, a["roll"], a["pitch"], a["heading"])
-        return np.asarray(a["alt"], dtype=float) - d
+        key = ("height",) + tuple(float(c) for c in inst.lever_arm)
+        h = self._derived.get(key)
+        if h is None:
+            a = self.aligned
+            lx, ly, lz = key[1:]
+            z = np.zeros_like(self.t)
+            _, _, d = body_to_ned(z + lx, z + ly, z + lz, a["roll"], a["pitch"], a["heading"])
+            h = np.asarray(a["alt"], dtype=float) - d
+            h.flags.writeable = False
+            self._derived[key] = h
+        return h
 
     def virtual_temperature(self, air):
         """Virtual temperature T_v (K) from the static temperature and humidity."""

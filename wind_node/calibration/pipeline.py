@@ -7,7 +7,6 @@ No ROS, no files: the CLI (``cli.py``) reads the bag and writes the config and t
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,7 +14,7 @@ import numpy as np
 from wind_node.physics import estimator
 
 from . import aventech, checks, dlr, und, uncertainty
-from .common import CalibrationError, index_range
+from .common import CalibrationError, Stopwatch, index_range
 from .flight import Flight, PressureReference
 
 METHODS = ("dlr", "und", "aventech")
@@ -37,7 +36,8 @@ class Outcome:
     uncertainty: dict | None = None
     uncertainty_window: tuple | None = None
     sigmas: object = None
-    timings: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)  # stage -> wall seconds
+    cpu_timings: dict = field(default_factory=dict)  # stage -> CPU seconds of this process
 
     def summary_lines(self):
         out = []
@@ -45,7 +45,7 @@ class Outcome:
             for s in steps:
                 out.append(f"[{m}] {s.summary()}")
         for c in self.checks_after:
-            out.append(("PASS " if c.passed else "FAIL ") + c.detail)
+            out.append(f"{c.status} {c.detail}")
         return out
 
 
@@ -67,11 +67,19 @@ def calibrate_streams(streams, inst, *, method="dlr", intervals=None, reference=
     if method not in METHODS:
         raise CalibrationError(f"method must be one of {', '.join(METHODS)}, not {method!r}")
     say = progress or (lambda m: None)
-    tm = {}
-    t0 = time.perf_counter()
-    say("aligning the streams and detecting the manoeuvres")
-    flight = Flight.from_streams(streams, inst, intervals=intervals, reference=reference)
-    tm["detect"] = time.perf_counter() - t0
+    sw = Stopwatch()
+    with sw("total"):
+        out = _calibrate(streams, inst, sw, say, method, intervals, reference, sigmas, run_methods,
+                         do_checks, do_uncertainty)
+    out.timings, out.cpu_timings = sw.wall, sw.cpu
+    return out
+
+
+def _calibrate(streams, inst, sw, say, method, intervals, reference, sigmas, run_methods, do_checks,
+               do_uncertainty):
+    with sw("detect"):
+        say("aligning the streams and detecting the manoeuvres")
+        flight = Flight.from_streams(streams, inst, intervals=intervals, reference=reference)
     counts = {}
     for iv in flight.intervals:
         counts[iv.label] = counts.get(iv.label, 0) + 1
@@ -80,50 +88,50 @@ def calibrate_streams(streams, inst, *, method="dlr", intervals=None, reference=
     out = Outcome(method=method, initial=inst, fitted=inst, flight=flight)
     runners = {"dlr": dlr.calibrate, "und": und.calibrate, "aventech": aventech.calibrate}
     for m in dict.fromkeys([method] + [x for x in run_methods if x != method]):
-        t1 = time.perf_counter()
-        try:
-            fit, steps = runners[m](flight, inst, progress=say)
-        except (ValueError, np.linalg.LinAlgError) as exc:  # a method that cannot run at all
-            from .common import StepResult
-            steps = [StepResult(m, m, f"{m.upper()} calibration").refuse(str(exc).splitlines()[0])]
-            fit = inst
+        with sw(m):
+            try:
+                fit, steps = runners[m](flight, inst, progress=say)
+            except (ValueError, np.linalg.LinAlgError) as exc:  # a method that cannot run at all
+                from .common import StepResult
+                steps = [StepResult(m, m, f"{m.upper()} calibration").refuse(str(exc).splitlines()[0])]
+                fit = inst
         out.steps[m] = steps
         out.fitted_by[m] = fit
-        tm[m] = time.perf_counter() - t1
     out.fitted = out.fitted_by[method]
     if do_checks:
-        t1 = time.perf_counter()
-        say("quality checks")
-        out.checks_before, out.legs_before, _ = checks.run_all(flight, inst)
-        out.checks_after, out.legs_after, out.spectra = checks.run_all(flight, out.fitted)
-        tm["checks"] = time.perf_counter() - t1
+        with sw("checks"):
+            say("quality checks")
+            out.checks_before, out.legs_before, _ = checks.run_all(flight, inst)
+            out.checks_after, out.legs_after, out.spectra = checks.run_all(flight, out.fitted)
     out.sigmas = sigmas or sigmas_from_steps(out.steps.get("dlr", []))
     if do_uncertainty:
         win = uncertainty_window(flight)
         if win is not None:
-            t1 = time.perf_counter()
-            say("white-noise error propagation")
-            a, b = win
-            aligned = flight.aligned if out.fitted.pressure_delay_s == inst.pressure_delay_s else \
-                estimator.align(streams, out.fitted)
-            sub = {k: (v[a:b] if isinstance(v, np.ndarray) and v.shape[:1] == flight.t.shape else v)
-                   for k, v in aligned.items()}
-            wn = uncertainty.white_noise_propagation(sub, out.fitted, out.sigmas)
-            air = estimator.estimate_aligned(sub, out.fitted)
-            an = uncertainty.analytic_sigmas(sub, air, out.fitted, out.sigmas)
-            out.uncertainty = {"white_noise": wn, "analytic": an, "t_start": float(flight.t[a]),
-                               "t_end": float(flight.t[b - 1]),
-                               "autocov_w": uncertainty.autocovariance(air["w"], 30)}
-            rng = np.random.default_rng(7)
-            pert = estimator.estimate_aligned(uncertainty.perturb(sub, air, out.fitted, out.sigmas,
-                                                                   uncertainty.SOURCES, rng), out.fitted)
-            out.uncertainty["autocov_w_noisy"] = uncertainty.autocovariance(pert["w"], 30)
-            out.uncertainty["series"] = {"t": sub["t"], "w": air["w"], "w_noisy": pert["w"]}
-            out.uncertainty_window = (float(flight.t[a]), float(flight.t[b - 1]))
-            tm["uncertainty"] = time.perf_counter() - t1
-    tm["total"] = time.perf_counter() - t0
-    out.timings = tm
+            with sw("uncertainty"):
+                say("white-noise error propagation")
+                _propagate(out, streams, inst, win)
     return out
+
+
+def _propagate(out, streams, inst, win):
+    flight = out.flight
+    a, b = win
+    aligned = flight.aligned if out.fitted.pressure_delay_s == inst.pressure_delay_s else \
+        estimator.align(streams, out.fitted)
+    sub = {k: (v[a:b] if isinstance(v, np.ndarray) and v.shape[:1] == flight.t.shape else v)
+           for k, v in aligned.items()}
+    wn = uncertainty.white_noise_propagation(sub, out.fitted, out.sigmas)
+    air = estimator.estimate_aligned(sub, out.fitted)
+    an = uncertainty.analytic_sigmas(sub, air, out.fitted, out.sigmas)
+    out.uncertainty = {"white_noise": wn, "analytic": an, "t_start": float(flight.t[a]),
+                       "t_end": float(flight.t[b - 1]),
+                       "autocov_w": uncertainty.autocovariance(air["w"], 30)}
+    rng = np.random.default_rng(7)
+    pert = estimator.estimate_aligned(uncertainty.perturb(sub, air, out.fitted, out.sigmas,
+                                                           uncertainty.SOURCES, rng), out.fitted)
+    out.uncertainty["autocov_w_noisy"] = uncertainty.autocovariance(pert["w"], 30)
+    out.uncertainty["series"] = {"t": sub["t"], "w": air["w"], "w_noisy": pert["w"]}
+    out.uncertainty_window = (float(flight.t[a]), float(flight.t[b - 1]))
 
 
 def sigmas_from_steps(steps, base: uncertainty.InputSigmas | None = None):

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import html
 import json
-import math
 import os
 
 import numpy as np
@@ -19,8 +18,6 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-
-from wind_node.physics.static_error import polyval  # noqa: E402
 
 from .common import _plain  # noqa: E402
 
@@ -31,11 +28,48 @@ PARAMS = ("static_error_poly", "static_error_beta_poly", "static_error_alpha_pol
           "alpha_offset_deg", "beta_gain", "beta_offset_deg", "flow_angle_model", "aventech_coefficients")
 
 
-def _save(fig, d, name):
-    fig.tight_layout()
+def _save(fig, d, name, **margins):
+    # fixed margins: tight_layout would draw every figure twice (a third of the report's time)
+    w, h = fig.get_size_inches()  # margins in inches: room for tick labels, axis labels, title
+    m = dict(left=0.85 / w, right=1.0 - 0.2 / w, bottom=0.6 / h, top=1.0 - 0.4 / h, hspace=0.35,
+             wspace=0.25)
+    m.update(margins)
+    fig.subplots_adjust(**m)
     fig.savefig(os.path.join(d, name), dpi=90)
     plt.close(fig)
     return name
+
+
+def envelope(x, y, n_bins=1500):
+    """(x, y) reduced for plotting to the minimum and maximum of y in each of ~n_bins bins, in
+    time order, so that a line drawn at a few pixels per bin keeps every peak (NaN bins stay gaps)."""
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    n = y.size
+    k = n // n_bins
+    if k < 3:
+        return x, y
+    m = (n // k) * k
+    yb = y[:m].reshape(-1, k)
+    lo = np.argmin(np.where(np.isnan(yb), np.inf, yb), axis=1)
+    hi = np.argmax(np.where(np.isnan(yb), -np.inf, yb), axis=1)
+    base = np.arange(yb.shape[0]) * k
+    idx = np.sort(np.column_stack([base + np.minimum(lo, hi), base + np.maximum(lo, hi)]), axis=1).ravel()
+    idx = np.concatenate([idx, np.arange(m, n)])
+    return x[idx], y[idx]
+
+
+def _spans(fl, ax):
+    """Shade the manoeuvre intervals (one collection per label and axes); returns the labels seen."""
+    by = {}
+    for iv in fl.intervals:
+        by.setdefault(iv.label, []).append((_tmin(fl, iv.t_start), _tmin(fl, iv.t_end) - _tmin(fl, iv.t_start)))
+    for axx in ax:
+        tr = axx.get_xaxis_transform()
+        for lab, xr in by.items():
+            axx.broken_barh(xr, (0.0, 1.0), transform=tr, facecolors=COLORS.get(lab, "#ddd"),
+                            alpha=0.5, lw=0)
+    return set(by)
 
 
 def _tmin(flight, t):
@@ -46,30 +80,24 @@ def fig_overview(out, d):
     fl = out.flight
     air = fl.run(out.fitted)
     a = fl.aligned
-    step = max(1, fl.t.size // 20000)
-    tm = _tmin(fl, fl.t)[::step]
+    tm = _tmin(fl, fl.t)
     fig, ax = plt.subplots(4, 1, figsize=(11, 8), sharex=True)
-    ax[0].plot(tm, np.asarray(a["alt"])[::step], "k", lw=0.8)
+    ax[0].plot(*envelope(tm, a["alt"]), "k", lw=0.8)
     ax[0].set_ylabel("altitude (m)")
-    ax[1].plot(tm, np.asarray(air["tas"])[::step], "k", lw=0.8)
+    ax[1].plot(*envelope(tm, air["tas"]), "k", lw=0.8)
     ax[1].set_ylabel("TAS (m/s)")
-    ax[2].plot(tm, np.degrees(np.asarray(a["roll"]))[::step], "k", lw=0.8, label="roll")
-    ax[2].plot(tm, np.degrees(np.asarray(a["pitch"]))[::step] * 3, "g", lw=0.8, label="pitch x3")
+    ax[2].plot(*envelope(tm, np.degrees(np.asarray(a["roll"]))), "k", lw=0.8, label="roll")
+    ax[2].plot(*envelope(tm, np.degrees(np.asarray(a["pitch"])) * 3), "g", lw=0.8, label="pitch x3")
     ax[2].set_ylabel("deg")
     ax[2].legend(loc="upper right", fontsize=7)
-    ax[3].plot(tm, np.asarray(air["beta_i"])[::step], "k", lw=0.8)
+    ax[3].plot(*envelope(tm, air["beta_i"]), "k", lw=0.8)
     ax[3].set_ylabel("beta_i (deg)")
-    seen = set()
-    for iv in fl.intervals:
-        for axx in ax:
-            axx.axvspan(_tmin(fl, iv.t_start), _tmin(fl, iv.t_end), color=COLORS.get(iv.label, "#ddd"),
-                        alpha=0.5, lw=0, label=None)
-        seen.add(iv.label)
+    seen = _spans(fl, ax)
     handles = [plt.Rectangle((0, 0), 1, 1, color=COLORS[k]) for k in COLORS if k in seen]
     ax[0].legend(handles, [k for k in COLORS if k in seen], ncol=4, fontsize=7, loc="upper right")
     ax[-1].set_xlabel("time (min)")
     ax[0].set_title("Calibration flight and detected manoeuvres")
-    return _save(fig, d, "overview.png")
+    return _save(fig, d, "overview.png", hspace=0.1)
 
 
 def _fit_fig(x, y, fitx, fity, resid, xl, yl, title, d, name, oneone=False, marks=None):
@@ -152,38 +180,51 @@ def fig_oscillations(out, d, checks, name="oscillations.png", title="after calib
         s = c.series
         t = s["t"] - s["t"][0]
         a = ax[k, 0]
-        a.plot(t, s["induced"], color="grey", lw=1, label="induced (TAS sin beta / aircraft v_z)")
+        a.plot(*envelope(t, s["induced"]), color="grey", lw=1, label="induced (TAS sin beta / aircraft v_z)")
         for cname in [x for x in s if x not in ("t", "induced")]:
-            a.plot(t, s[cname], lw=1, label=cname)
+            a.plot(*envelope(t, s[cname]), lw=1, label=cname)
         amp = c.values["induced_amplitude"]
         a.axhline(0.1 * amp, color="r", ls=":", lw=1)
         a.axhline(-0.1 * amp, color="r", ls=":", lw=1, label="10 % of the induced amplitude")
         a.set_ylabel("m/s")
-        a.set_title(("PASS: " if c.passed else "FAIL: ") + c.detail, fontsize=8)
+        a.set_title(f"{c.status}: {c.detail}", fontsize=8)
         a.legend(fontsize=7, loc="upper right")
     ax[-1, 0].set_xlabel("s")
     fig.suptitle(f"Harmonic oscillation checks, {title} (Mallaun Figs. 9-10)", fontsize=10)
-    return _save(fig, d, name)
+    return _save(fig, d, name, top=1.0 - 0.75 / fig.get_figheight(), hspace=0.45)
 
 
 def fig_spectra(out, d):
     sp = out.spectra
     if not sp:
         return None
-    fig, ax = plt.subplots(figsize=(7, 5))
+    fig, ax = plt.subplots(figsize=(8, 5.5))
     f = sp["f"]
     m = f > 0
     for name, shift, col in (("w", 10.0, "#e6550d"), ("v_f", 1.0, "#31a354"), ("u_f", 0.1, "#3182bd")):
-        ax.loglog(f[m], sp[name][m] * shift, color=col, lw=0.8,
-                  label=f"{name} (x{shift:g}), slope {sp[name + '_slope']:.2f}")
+        slope, sig = sp.get(name + "_slope", np.nan), sp.get(name + "_slope_sigma", np.nan)
+        txt = f"slope {slope:.2f} +- {sig:.2f}" if np.isfinite(slope) else "not testable"
+        ax.loglog(f[m], sp[name][m] * shift, color=col, lw=0.8, label=f"{name} (x{shift:g}), {txt}")
+        floor = sp.get(name + "_noise_floor", np.nan)
+        if np.isfinite(floor):
+            ax.axhline(floor * shift, color=col, ls=":", lw=0.8)
+        lo, hi = sp.get(name + "_f_lo", np.nan), sp.get(name + "_f_hi", np.nan)
+        if np.isfinite(slope) and np.isfinite(lo):
+            ff = np.array([lo, hi])
+            fit = np.exp(sp[name + "_intercept"]) * ff ** slope
+            if sp.get(name + "_floor_is_plateau"):
+                fit = fit + floor
+            ax.loglog(ff, fit * shift, color="k", lw=2.0, alpha=0.6)
     ref = sp["v_f"][m]
     i = np.searchsorted(f[m], 1.0)
     if 0 < i < ref.size:
         ax.loglog(f[m], ref[i] * f[m] ** (-5 / 3), "k--", lw=1, label="-5/3")
+    ax.plot([], [], color="k", lw=2.0, alpha=0.6, label="fit over the band above the noise")
+    ax.plot([], [], color="grey", ls=":", lw=0.8, label="white-noise floor")
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel("PSD (m^2/s^2/Hz)")
     ax.set_title("Wind spectra, straight legs, flight axes (Mallaun Fig. 11)")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7)
     return _save(fig, d, "spectra.png")
 
 
@@ -194,8 +235,8 @@ def fig_autocov(out, d):
     fig, ax = plt.subplots(1, 2, figsize=(11, 4))
     s = u["series"]
     t = s["t"] - s["t"][0]
-    ax[0].plot(t, s["w_noisy"], color="k", lw=0.4, label="with added white noise")
-    ax[0].plot(t, s["w"], color="r", lw=0.6, label="original")
+    ax[0].plot(*envelope(t, s["w_noisy"]), color="k", lw=0.4, label="with added white noise")
+    ax[0].plot(*envelope(t, s["w"]), color="r", lw=0.6, label="original")
     ax[0].set_xlabel("s")
     ax[0].set_ylabel("w (m/s)")
     ax[0].legend(fontsize=8)
@@ -214,17 +255,21 @@ def fig_boxes(out, d):
     if not legs:
         return None
     fig, ax = plt.subplots(3, 1, figsize=(11, 8), sharex=True)
+    x = np.arange(1, len(legs) + 1)
     for k, c in enumerate("uvw"):
-        stats = []
-        for r in legs:
-            s = r[c]
-            stats.append({"med": s["median"], "q1": s["p25"], "q3": s["p75"], "whislo": s["p5"],
-                          "whishi": s["p95"], "mean": s["mean"], "label": r["label"][:6]})
-        ax[k].bxp(stats, showmeans=True, showfliers=False)
+        st = {q: np.array([r[c][q] for r in legs]) for q in ("p5", "p25", "median", "p75", "p95", "mean")}
+        # drawn as collections (a few artists per axes, not six per box): whiskers 5-95 %, box 25-75 %
+        ax[k].vlines(x, st["p5"], st["p95"], color="k", lw=0.8)
+        ax[k].bar(x, st["p75"] - st["p25"], bottom=st["p25"], width=0.6, facecolor="white",
+                  edgecolor="k", lw=0.8)
+        ax[k].hlines(st["median"], x - 0.3, x + 0.3, color="#e6550d", lw=1.2)
+        ax[k].plot(x, st["mean"], "^", ms=4, color="#31a354")
         ax[k].set_ylabel(f"{c} (m/s)")
+    ax[-1].set_xticks(x, [r["label"][:6] for r in legs])
     ax[-1].tick_params(axis="x", rotation=90, labelsize=6)
-    ax[0].set_title("1-Hz wind per leg: 5/25/50/75/95 % and mean (Delene & Kruse Fig. 9)")
-    return _save(fig, d, "legs_box.png")
+    ax[-1].set_xlim(0.3, len(legs) + 0.7)
+    ax[0].set_title("1-Hz wind per leg: 5/25/50/75/95 % (median red) and mean (triangle) (Delene & Kruse Fig. 9)")
+    return _save(fig, d, "legs_box.png", hspace=0.08, bottom=0.8 / fig.get_figheight())
 
 
 def _fmt(v):
@@ -272,10 +317,10 @@ def _checks_table(before, after):
     rows = []
     for c in after:
         b = next((x for x in before if x.name == c.name and x.detail.split(":")[0] == c.detail.split(":")[0]), None)
-        bs = ("PASS" if b.passed else "FAIL") if b else ""
-        cls = "pass" if c.passed else "fail"
+        bs = b.status if b else ""
+        cls = c.status.lower()
         rows.append(f"<tr><td>{html.escape(c.name)}</td><td>{bs}</td><td class='{cls}'>"
-                    f"{'PASS' if c.passed else 'FAIL'}</td><td>{html.escape(c.detail)}</td></tr>")
+                    f"{c.status}</td><td>{html.escape(c.detail)}</td></tr>")
     return ("<table><tr><th>check</th><th>before</th><th>after</th><th>detail (after)</th></tr>"
             + "".join(rows) + "</table>")
 
@@ -318,6 +363,8 @@ def _unc_table(out):
 
 def write_report(out, directory, config_path=None):
     """Write index.html, the PNG figures and report.json into `directory`; returns the html path."""
+    import time
+    w0, c0 = time.perf_counter(), time.process_time()
     os.makedirs(directory, exist_ok=True)
     figs = {"overview": fig_overview(out, directory)}
     figs.update(step_figures(out, directory))
@@ -334,6 +381,7 @@ def write_report(out, directory, config_path=None):
              "body{font-family:sans-serif;margin:2em;max-width:1200px}table{border-collapse:collapse;margin:1em 0}"
              "td,th{border:1px solid #ccc;padding:3px 6px;font-size:13px;vertical-align:top}"
              ".changed td{background:#fff6d5}.pass{color:#080}.fail{color:#c00;font-weight:bold}"
+             ".inconclusive{color:#777}"
              "img{max-width:100%;display:block;margin:0.5em 0}</style></head><body>",
              f"<h1>In-flight calibration ({out.method.upper()})</h1>",
              f"<p>Fitted installation: {html.escape(str(config_path or ''))}. Recording of "
@@ -354,6 +402,8 @@ def write_report(out, directory, config_path=None):
               img("osc_after"), img("osc_before"), img("spectra"),
               "<h2>Wind per leg</h2>", _legs_table(out.legs_after), img("boxes"),
               "<h2>Uncertainty</h2>", _unc_table(out), img("autocov"), "</body></html>"]
+    out.timings["report"] = time.perf_counter() - w0
+    out.cpu_timings["report"] = time.process_time() - c0
     path = os.path.join(directory, "index.html")
     with open(path, "w", encoding="utf-8") as f:
         f.write("\n".join(parts))
@@ -378,4 +428,5 @@ def report_dict(out):
                                            "t_start": u["t_start"], "t_end": u["t_end"]},
         "sigmas": out.sigmas.to_dict() if out.sigmas else None,
         "timings_s": out.timings,
+        "cpu_s": out.cpu_timings,
     })

@@ -27,6 +27,8 @@ from wind_node.physics import airdata, estimator, flow_angles
 from wind_node.physics.frames import body_to_ned
 from wind_node.physics.static_error import polyder_val
 
+from .common import dot
+
 DEG = math.pi / 180.0
 
 
@@ -104,8 +106,8 @@ def white_noise_sigma(x, lag: int = 2):
         return float("nan")
     x = x - x.mean()
     n = x.size
-    psi0 = float(np.dot(x, x)) / n
-    psil = float(np.dot(x[:-lag], x[lag:])) / (n - lag)
+    psi0 = dot(x, x) / n
+    psil = dot(x[:-lag], x[lag:]) / (n - lag)
     return math.sqrt(max(psi0 - psil, 0.0))
 
 
@@ -115,7 +117,7 @@ def autocovariance(x, max_lag: int):
     x = x[np.isfinite(x)]
     x = x - x.mean()
     n = x.size
-    return np.array([np.dot(x[: n - k], x[k:]) / (n - k) for k in range(max_lag + 1)])
+    return np.array([dot(x[: n - k], x[k:]) / (n - k) for k in range(max_lag + 1)])
 
 
 def _flight_frame(air, aligned):
@@ -264,7 +266,6 @@ def analytic_jacobians(aligned, air, inst):
     """
     a = aligned
     q_ci = np.asarray(a["q_ci"], dtype=float)
-    dps = np.asarray(air["dps"])
     q_c = np.asarray(air["q_c"])
     p_s = np.asarray(air["p_s"])
     alpha, beta = np.asarray(air["alpha"]), np.asarray(air["beta"])

@@ -21,7 +21,7 @@ from scipy import optimize
 
 from wind_node.physics import estimator
 
-from .common import DEG, StepResult, index_range, replace_inst
+from .common import StepResult, index_range, replace_inst
 from .flight import Flight
 
 
@@ -137,8 +137,13 @@ def attack_coefficients(flight: Flight, inst):
         return np.where(np.isfinite(w), w, 0.0)  # sum w^2 = n (var + mean^2)
     x0 = co0[:3] if use_ab else co0[:2]
     sol = optimize.least_squares(resid, x0, x_scale=[1.0, 1.0, 1.0][:len(x0)], diff_step=1e-5)
-    sig = _jack(flight, ivs, grp, lambda m: optimize.least_squares(
-        lambda x: resid(x)[m], sol.x, diff_step=1e-5).x, sol.x)
+    # jackknife over the intervals, each leave-one-out fit as one Gauss-Newton step from the full
+    # fit with its Jacobian: w is nearly linear in the coefficients (alpha enters through sin/cos of
+    # a few degrees), so the step lands on the refit to second order in the (tiny) shift
+    J, r = sol.jac, sol.fun
+    JJ = np.einsum("ni,nj->nij", J, J)  # per-sample normal-equation terms (no BLAS threads)
+    Jr = J * r[:, None]
+    sig = _jack(flight, ivs, grp, lambda m: sol.x - np.linalg.solve(JJ[m].sum(0), Jr[m].sum(0)), sol.x)
     fitted = inst_of(sol.x)
     res.ok = True
     names = ["a0", "a_alpha", "a_beta"]
