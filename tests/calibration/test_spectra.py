@@ -116,16 +116,17 @@ def test_slope_test_refuses_a_narrow_band():
 
 
 def test_calibration_flight(cal_outcome):
-    """The calm calibration flight (Dryden turbulence, sigma 0.15 m/s, L 200 m): the q_c noise
-    swamps the along-wind turbulence above ~0.5 Hz, so u_f is not testable (it used to fail at
-    slope -0.76, the noise's flattening); across and vertical the fit sees the simulator's own
-    Dryden law, which tends to f^-2 (local slope -1.6 at 0.15 Hz, -2.0 at 2 Hz)."""
+    """The calm calibration flight (von Karman turbulence, sigma 0.15 m/s, L 200 m, -5/3 in the
+    inertial range): the q_c noise swamps the along-wind turbulence above ~0.7 Hz, so u_f is fitted
+    over a narrow band or not testable; across and vertical the fit finds the -5/3 law. Never FAIL."""
     by = _by(cal_outcome.checks_after)
     u = by["spectrum u_f"]
-    assert u.passed is None and "not enough turbulence above the noise floor" in u.detail
+    assert u.passed is not False, u.detail
     assert u.values["noise_floor"] > 3 * by["spectrum w"].values["noise_floor"]
+    if u.passed:
+        assert abs(u.values["slope"] + 5 / 3) < 0.35, u.detail
     for k in ("spectrum v_f", "spectrum w"):
         v = by[k].values
-        assert by[k].passed is not None, by[k].detail
-        assert -2.1 < v["slope"] < -1.75 and v["f_hi"] / v["f_lo"] > 10.0, by[k].detail
+        assert by[k].passed, by[k].detail
+        assert abs(v["slope"] + 5 / 3) < 0.25 and v["f_hi"] / v["f_lo"] > 10.0, by[k].detail
         assert math.isfinite(v["noise_floor"]) and v["floor_is_plateau"]

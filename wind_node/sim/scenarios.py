@@ -48,7 +48,7 @@ def _atm_calm(ground_alt=580.0):
                       rh_gradient=-5e-5,
                       wind_profile=((ground_alt, 3.0, 240.0), (ground_alt + 500.0, 6.0, 250.0),
                                     (ground_alt + 3000.0, 9.0, 265.0)),
-                      turbulence=Turbulence.isotropic(0.15, 200.0))
+                      turbulence=Turbulence.isotropic(0.15, 200.0, "von_karman"))
 
 
 def _n(x, scale, lo=1):
