@@ -1,20 +1,28 @@
 #!/usr/bin/env python3
-"""Benchmark: the estimator on N samples in one call (default 10^7), one core.
+"""Benchmark: the estimator on N samples in one call (default 10^7), one core, both paths.
 
-Prints samples per second, the real-time factor at 100 Hz, peak memory (RSS), and how close the
-run comes to the machine's memory-bandwidth limit (measured here with a large numpy copy, against
-the bytes the estimator must at least read and write per sample).
-Usage: python3 tools/bench_estimator.py [--n 10000000] [--repeat 3]
+For the numba kernel (physics/kernel.py) and the numpy reference path of ``estimate_aligned``:
+samples per second by process time and by wall time (best of --repeat), the real-time factor at
+100 Hz, the peak memory (RSS) of a run, and how close the run comes to the machine's
+memory-bandwidth limit (measured here with a large numpy copy, against the bytes the estimator
+must at least read and write per sample). Also the kernel's JIT cost: the first call of a fresh
+process (compile, or load from numba's cache) and a call of N = 1 against the numpy path's.
+Each path runs in its own child process so that its peak RSS is its own.
+Usage: python3 tools/bench_estimator.py [--n 10000000] [--repeat 3] [--backend both|numba|numpy]
 """
 import argparse
+import json
 import os
 import resource
+import subprocess
+import sys
 import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 from wind_node.physics import estimator  # noqa: E402
 from wind_node.physics.installation import Installation  # noqa: E402
 
@@ -56,31 +64,72 @@ def copy_bandwidth(nbytes=800_000_000):
     return best
 
 
+def child(n, repeat, backend):
+    """One path in this process: prints a JSON line of its figures."""
+    t0 = time.perf_counter()
+    a1 = aligned_inputs(1, np.random.default_rng(1))
+    estimator.estimate_aligned(a1, INST, backend=backend)  # JIT: compile or load from the cache
+    first = time.perf_counter() - t0
+    reps = 300
+    t0 = time.process_time()
+    for _ in range(reps):
+        estimator.estimate_aligned(a1, INST, backend=backend)
+    one = (time.process_time() - t0) / reps
+    a = aligned_inputs(n, np.random.default_rng(0))
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    best_cpu = best_wall = float("inf")
+    for _ in range(repeat):
+        c0, w0 = time.process_time(), time.perf_counter()
+        out = estimator.estimate_aligned(a, INST, backend=backend)
+        best_cpu = min(best_cpu, time.process_time() - c0)
+        best_wall = min(best_wall, time.perf_counter() - w0)
+        del out
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(json.dumps({"backend": backend, "first_call_s": first, "one_sample_us": one * 1e6,
+                      "cpu_s": best_cpu, "wall_s": best_wall, "rss_mb": rss, "rss_inputs_mb": rss0}))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=10_000_000)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--backend", choices=("both", "numba", "numpy"), default="both")
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
-    rng = np.random.default_rng(0)
-    a = aligned_inputs(args.n, rng)
-    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    best = float("inf")
-    for _ in range(args.repeat):
-        t0 = time.perf_counter()
-        out = estimator.estimate_aligned(a, INST)
-        best = min(best, time.perf_counter() - t0)
-        del out
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    rate = args.n / best
-    bw = copy_bandwidth()
-    n_in = sum(1 for k in a if k not in ("t", "flags", "alt", "lat", "lon"))
+    if args.child:
+        child(args.n, args.repeat, args.backend)
+        return
+    from wind_node.physics import kernel
+    if args.backend in ("both", "numba") and not kernel.available():
+        print(f"numba kernel unavailable: {kernel.unavailable_reason()}")
+        if args.backend == "numba":
+            sys.exit(1)
+    backends = [b for b in ("numba", "numpy") if args.backend in ("both", b)
+                and (b == "numpy" or kernel.available())]
+    n_in = len(kernel.IN_ORDER)
     bytes_per_sample = 8 * (n_in + len(estimator.OUTPUT_KEYS)) + 4 + 4  # float64 in/out + flags in/out
+    bw = copy_bandwidth()
     limit = bw / bytes_per_sample
-    print(f"estimator: {args.n:,} samples in {best:.2f} s (best of {args.repeat}) = {rate / 1e6:.2f} M samples/s "
-          f"on one core = {rate / 100:,.0f} x real time at 100 Hz")
-    print(f"peak RSS {rss:,.0f} MB (inputs alone {rss0:,.0f} MB); {bytes_per_sample} B/sample must move")
-    print(f"memory bandwidth (numpy copy) {bw / 1e9:.1f} GB/s -> bound {limit / 1e6:.1f} M samples/s; "
-          f"the estimator reaches {rate / limit:.0%} of it (it is compute-bound: transcendental functions)")
+    print(f"estimator on {args.n:,} samples in one call, one core, best of {args.repeat}; "
+          f"{bytes_per_sample} B/sample must move; memory bandwidth (numpy copy) {bw / 1e9:.1f} GB/s "
+          f"-> bound {limit / 1e6:.1f} M samples/s")
+    for b in backends:
+        res = subprocess.run([sys.executable, os.path.abspath(__file__), "--child", "--n", str(args.n),
+                              "--repeat", str(args.repeat), "--backend", b],
+                             capture_output=True, text=True, check=False)
+        if res.returncode != 0:
+            print(f"{b}: failed\n{res.stderr.strip()}")
+            continue
+        r = json.loads(res.stdout.strip().splitlines()[-1])
+        cpu, wall = args.n / r["cpu_s"], args.n / r["wall_s"]
+        print(f"{b:5s}: {cpu / 1e6:6.2f} M samples/s (process time), {wall / 1e6:6.2f} M samples/s (wall) "
+              f"= {cpu / 100:,.0f} x real time at 100 Hz; {cpu / limit:.0%} of the bandwidth bound; "
+              f"peak RSS {r['rss_mb']:,.0f} MB (inputs {r['rss_inputs_mb']:,.0f} MB); "
+              f"N = 1: {r['one_sample_us']:.0f} us a call; "
+              f"first call of the process {r['first_call_s']:.2f} s")
+    if "numba" in backends:
+        print("(numba first call: JIT compile when numba's cache in wind_node/physics/__pycache__ is "
+              "cold or stale, else a cache load; delete kernel.*.nbi/nbc there to time a cold compile)")
 
 
 if __name__ == "__main__":

@@ -44,7 +44,7 @@ from msgs_adapters.convert import OUTPUT_TOPICS, PROBE_TOPICS, air_to_columns, c
 from msgs_adapters.ros import drain, msg_class, quiet_subscription_events, small_codec, \
     subscriber_qos
 from msgs_adapters.topics import topic_spec
-from wind_node.physics import estimator
+from wind_node.physics import estimator, kernel
 from wind_node.physics.installation import Installation
 
 from .common import Diagnostics, RawPublishers, declare_parameters, node_kwargs
@@ -166,6 +166,7 @@ class WindNode(Node):
         super().__init__(node_name, context=context, **node_kwargs())
         self.p = declare_parameters(self, WIND_DEFAULTS, params)
         self.inst = inst
+        kernel.warm_up()  # compile or load the fused estimator now, not on the first sample
         for key, value in inst.to_dict().items():  # visible, read-only copies
             self.declare_parameter(f'installation.{key}', value)
         p = self.p

@@ -3,6 +3,10 @@
 ``estimate(streams, inst)`` = ``align`` (every input at the probe's physical times) followed by
 ``estimate_aligned`` (pressures -> flow angles -> TAS -> wind), which works on blocks of samples
 so that N = 1 (live) and N = 10^7 (batch) run the same code with bounded temporaries.
+``estimate_aligned`` has two paths with the same results: the compiled per-sample loop of
+:mod:`.kernel` (numba; ~3x faster, no temporaries) by default, and the numpy functions of the
+physics modules, which stay the readable reference, are what calibration and diagnosis call piece
+by piece, and take over when numba is missing or for inputs the kernel does not take.
 
 Streams are the physics-frame dicts documented in the README ("Internal data model"): ``probe``
 (t, p_si, q_ci, dp_alpha, dp_beta), ``temperature`` (t, T_total), ``humidity`` (t, rh), ``attitude``
@@ -12,6 +16,8 @@ Every output sample exists (nothing is dropped); a sample that cannot be compute
 and non-zero ``flags`` (bits below).
 """
 from __future__ import annotations
+
+import warnings
 
 import numpy as np
 
@@ -41,6 +47,7 @@ ALIGNED_KEYS = ("t", "p_si", "q_ci", "dp_alpha", "dp_beta", "T_total", "rh", "ro
 OUTPUT_KEYS = ("t", "u", "v", "w", "tas", "alpha", "beta", "p_s", "q_c", "T_s", "mach",
                "ua_x", "ua_y", "ua_z", "alpha_i", "beta_i", "dps")
 BLOCK = 16384
+BACKENDS = ("auto", "numpy", "numba")
 
 
 def align(streams, inst):
@@ -84,14 +91,122 @@ def align(streams, inst):
     return out
 
 
-def estimate_aligned(a, inst, block=BLOCK):
-    """Wind and air data from aligned inputs (see :func:`align`); returns the ``air`` columns."""
+def estimate_aligned(a, inst, block=BLOCK, backend="auto"):
+    """Wind and air data from aligned inputs (see :func:`align`); returns the ``air`` columns.
+
+    block: samples per solver block (the static-error passes stop when the whole block has
+    converged). backend: ``"numba"`` the compiled loop of :mod:`.kernel`, ``"numpy"`` the reference
+    functions of airdata/flow_angles/static_error/wind, ``"auto"`` (default) the kernel when numba
+    works and every input column is a 1-D float64 array of the probe's length, else numpy (with one
+    warning a process when numba is missing or fails). Both give the same results to rounding.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, not {backend!r}")
+    if int(block) != block or block < 1:
+        raise ValueError(f"block must be a positive whole number of samples, not {block!r}")
+    block = int(block)
     n = len(a["t"])
     out = {k: np.empty(n) for k in OUTPUT_KEYS}
     out["t"][:] = a["t"]
     if "t_ns" in a:
         out["t_ns"] = a["t_ns"]
-    flags = np.array(a.get("flags", np.zeros(n, dtype=np.uint32)), dtype=np.uint32, copy=True)
+    flags_in = np.asarray(a.get("flags", np.zeros(n, dtype=np.uint32)), dtype=np.uint32)
+    flags = None
+    if backend != "numpy":
+        flags = _estimate_kernel(a, inst, block, out, flags_in, strict=backend == "numba")
+    if flags is None:
+        flags = np.array(flags_in, copy=True)
+        _estimate_numpy(a, inst, block, out, flags)
+    out["flags"] = flags
+    return out
+
+
+def _kernel_columns(a, n, strict):
+    """The kernel's input columns as C-contiguous float64 (n,), or None when one does not fit.
+
+    A strided float64 view is copied (the same numbers); other dtypes go to the numpy path, whose
+    arithmetic they would change, unless the kernel was asked for (strict): then real numbers are
+    converted and anything else is a ValueError.
+    """
+    from . import kernel
+
+    cols = []
+    for k in kernel.IN_ORDER:
+        x = a[k]
+        if not (isinstance(x, np.ndarray) and x.dtype == np.float64 and x.shape == (n,)):
+            if not strict:
+                return None
+            x = np.asarray(x)
+            if x.dtype.kind not in "biuf" or x.shape != (n,):
+                raise ValueError(f"backend='numba' needs column {k!r} as {n} real numbers, "
+                                 f"got shape {x.shape} dtype {x.dtype}")
+        cols.append(np.ascontiguousarray(x, dtype=np.float64))
+    return cols
+
+
+_PACKED = {}
+_FALLBACK_WARNED = []
+
+
+def _packed(inst):
+    """The kernel's parameter arrays for an Installation, cached (the live node calls at 100 Hz)."""
+    from . import kernel
+
+    bits = (NAN_INPUT, OUT_OF_RANGE, LOW_TAS, NAN_BITS)
+    try:
+        hit = _PACKED.get(inst)
+    except TypeError:  # an Installation built with lists is not hashable
+        return kernel.pack(inst, bits)
+    if hit is None:
+        if len(_PACKED) > 64:
+            _PACKED.clear()
+        hit = _PACKED[inst] = kernel.pack(inst, bits)
+    return hit
+
+
+def _estimate_kernel(a, inst, block, out, flags_in, strict):
+    """Fill ``out`` with the numba kernel and return the flags; None when numpy must do it."""
+    from . import kernel
+
+    if not kernel.available():
+        if strict:
+            raise RuntimeError(f"backend='numba': {kernel.unavailable_reason()}")
+        _warn_fallback(kernel.unavailable_reason())
+        return None
+    n = len(out["t"])
+    if flags_in.shape != (n,):
+        if strict:
+            raise ValueError(f"flags has shape {flags_in.shape}, the probe {n} samples")
+        return None
+    cols = _kernel_columns(a, n, strict)
+    if cols is None:
+        return None
+    F, I = _packed(inst)  # noqa: E741
+    flags = np.empty(n, dtype=np.uint32)
+    try:
+        kernel.run(cols, [out[k] for k in kernel.OUT_ORDER], np.ascontiguousarray(flags_in), flags,
+                   F, I, block)
+    except Exception as exc:  # a compile failure must not stop the estimator: numpy takes over
+        if strict:
+            raise
+        reason = f"{type(exc).__name__}: {exc}".splitlines()[0]
+        kernel.disable(reason)
+        _warn_fallback(reason)
+        return None
+    return flags
+
+
+def _warn_fallback(reason):
+    if not _FALLBACK_WARNED:
+        _FALLBACK_WARNED.append(reason)
+        warnings.warn(f"numba estimator kernel unavailable ({reason}); using the numpy path "
+                      f"(~3x slower)", RuntimeWarning, stacklevel=4)
+
+
+def _estimate_numpy(a, inst, block, out, flags):
+    """The reference path: the physics modules' numpy functions on blocks of samples; fills
+    ``out`` and updates ``flags`` in place."""
+    n = len(out["t"])
     max_ang = inst.max_flow_angle_deg * DEG
     lever = tuple(inst.lever_arm)
     for i0 in range(0, n, block):
@@ -116,9 +231,9 @@ def estimate_aligned(a, inst, block=BLOCK):
             f |= rng.view(np.uint8) * np.uint32(OUT_OF_RANGE)
             f |= (~raw_nan & ~(tas >= inst.min_tas)).view(np.uint8) * np.uint32(LOW_TAS)
             f |= (~finite_out & ((f & NAN_BITS) == 0)).view(np.uint8) * np.uint32(NAN_INPUT)
-        vals = {"u": u, "v": v, "w": w, "tas": tas, "alpha": alpha, "beta": beta, "p_s": ad["p_s"],
-                "q_c": ad["q_c"], "T_s": ad["T_s"], "mach": ad["mach"], "ua_x": ua, "ua_y": ua * tb,
-                "ua_z": ua * ta, "alpha_i": ad["alpha_i"], "beta_i": ad["beta_i"], "dps": ad["dps"]}
+            vals = {"u": u, "v": v, "w": w, "tas": tas, "alpha": alpha, "beta": beta, "p_s": ad["p_s"],
+                    "q_c": ad["q_c"], "T_s": ad["T_s"], "mach": ad["mach"], "ua_x": ua, "ua_y": ua * tb,
+                    "ua_z": ua * ta, "alpha_i": ad["alpha_i"], "beta_i": ad["beta_i"], "dps": ad["dps"]}
         bad = (f & NAN_BITS) != 0
         any_bad = bad.any()
         for k, val in vals.items():
@@ -126,8 +241,6 @@ def estimate_aligned(a, inst, block=BLOCK):
             dst[...] = val
             if any_bad:
                 dst[bad] = np.nan
-    out["flags"] = flags
-    return out
 
 
 def estimate(streams, inst, block=BLOCK):

@@ -1,0 +1,794 @@
+"""The estimator compiled with numba: ``estimate_aligned`` at ~10 M samples/s on one core.
+
+Why two paths compute the same thing: the numpy functions of ``airdata``, ``flow_angles``,
+``static_error``, ``wind`` and ``frames`` are the readable reference of each equation, and
+calibration and diagnosis call them piece by piece. Chained over whole arrays, though, they make
+~300 elementwise passes over block-sized temporaries per sample (~3-4 M samples/s). This module
+computes what ``estimator.estimate_aligned`` computes with them -- the coupled
+static-error/Mach/moist-air solution, the three flow-angle models with gain and offset, the
+recovery factor, the wind equation with the lever arm, the validity flags and the NaN outputs --
+in one compiled call. ``tests/physics/test_kernel.py`` holds the two paths equal: the same flags
+and NaNs, TAS and wind to ~1e-14 relative in practice (contract 1e-9), flow angles to ~1e-16 rad
+(contract 1e-12).
+
+How it is fast: the samples go through in chunks of ``CHUNK`` held in one scratch array (rows of
+``N_ROWS``) that stays in the L1/L2 cache, each step a loop over the chunk that LLVM turns into
+SIMD code, and only the outputs are written to memory. That needs the transcendental functions
+as inlinable arithmetic: numba calls the scalar libm otherwise (exp 9 ns, pow 17 ns, tan 8 ns a
+call; a fused scalar loop of this estimator measured no faster than numpy, whose ufuncs are SIMD)
+and neither SVML (the pip llvmlite is built without it) nor glibc's libmvec is reachable from
+numba. So :func:`_exp`, :func:`_log` and :func:`_sincos` are the textbook fdlibm-style
+reductions (Cody-Waite with split ln 2 and pi/2) with Taylor polynomials: 1-2 ulp on the domain
+used, special values (0, +-inf, NaN, negative) as numpy gives them, and arguments beyond 1e6 rad
+(where the 3-part reduction would lose digits) recomputed with libm. The attitude's sines and
+cosines come from :func:`_sincos` directly where the numpy path goes through the half-angle
+tangent (frames.sincos): equal to rounding. After the first passes the pressures and kappa move
+little, and :func:`_chunk_power_update` advances the Mach relation's power by short series instead
+of a new exp and log. FMA contraction is allowed (``fastmath={"contract"}``: a*b+c rounded once,
+no other fast-math assumption, NaN and inf kept), and on AVX-512 CPUs LLVM may use 512-bit
+vectors (:func:`_prefer_512_bit_vectors`).
+
+Same stop rule: ``static_error.solve_air_data`` runs its fixed-point passes over a block of
+samples and stops when, over the whole block, dps moved by < tol_pa and T_s by < tol_k (at least
+``passes``, at most ``max_passes`` passes). The kernel runs each block with a guessed number of
+passes (the previous block's), counting the block's moves after every pass; when the rule says
+the block should have stopped earlier or later it computes the block again with the right count.
+(A per-sample stop would differ from the numpy path by up to the solver's tolerance, ~1e-7
+relative in TAS.) The operations that can meet special values (every division a NaN, zero or
+infinity can reach) are those of the numpy code, so that a sample's move is NaN in both paths or
+in neither and no hostile sample can change a block's pass count.
+
+Physical constants and flag bits come in through the parameter arrays, not as module globals,
+because numba's on-disk cache would not notice a change in another module. numba is optional:
+:func:`available` says whether the kernel can be used. The first call in a process compiles it
+(~6 s) unless numba's cache (``__pycache__`` next to this file) holds it (~0.4 s to load);
+:func:`warm_up` does that at start-up for a live node.
+"""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+from . import airdata
+
+DEG = math.pi / 180.0
+
+# Installation as plain numbers (numba cannot take the dataclass): indices into the float array F
+F_POLY = 0  # static_error_poly c0..c3 (Pa)
+F_DPOLY = 4  # its derivative's coefficients c1, 2 c2, 3 c3
+F_BPOLY = 7  # static_error_beta_poly b0..b2
+F_APOLY = 10  # static_error_alpha_poly a0..a2
+F_STAG = 13  # stagnation_loss * DEG * DEG
+F_REC = 14  # temperature_recovery
+F_KF = 15  # k_factor k0, k1
+F_AV = 17  # aventech_coefficients (9)
+F_RA = 26  # radome_alpha (3)
+F_RB = 29  # radome_beta (3)
+F_GAIN = 32  # alpha_gain, alpha_offset_deg, beta_gain, beta_offset_deg
+F_LEVER = 36  # lever_arm x, y, z (FRD, m)
+F_MIN_TAS = 39
+F_MAX_ANG = 40  # max_flow_angle_deg in rad
+F_TOL_PA = 41
+F_TOL_K = 42
+F_R_DRY = 43
+F_KAPPA_DRY = 44
+F_MW_MD = 45
+F_T0 = 46
+N_F = 47
+# ... and into the int array I
+I_MODEL = 0  # 0 k_factor, 1 aventech, 2 radome
+I_MOIST = 1
+I_CUBIC = 2  # static_error_poly has a non-zero c2 or c3: Newton step
+I_BPOLY = 3  # beta polynomial present
+I_APOLY = 4  # alpha polynomial present
+I_STAG = 5  # stagnation loss non-zero
+I_LEVER = 6  # lever arm non-zero
+I_PASSES = 7
+I_MAX_PASSES = 8
+I_NAN_INPUT = 9
+I_OUT_OF_RANGE = 10
+I_LOW_TAS = 11
+I_NAN_BITS = 12
+N_I = 13
+MODELS = {"k_factor": 0, "aventech": 1, "radome": 2}
+
+OUT_ORDER = ("u", "v", "w", "tas", "alpha", "beta", "p_s", "q_c", "T_s", "mach", "ua_x", "ua_y",
+             "ua_z", "alpha_i", "beta_i", "dps")
+IN_ORDER = ("p_si", "q_ci", "dp_alpha", "dp_beta", "T_total", "rh", "roll", "pitch", "heading",
+            "p", "q", "r", "v_n", "v_e", "v_d")
+
+_state = {"error": None}  # set by disable()
+
+
+def pack(inst, flag_bits, passes=2, max_passes=6, tol_pa=1e-3, tol_k=1e-3):
+    """(F, I): the Installation and solver settings as float64 and int64 arrays for the kernel.
+
+    flag_bits: (NAN_INPUT, OUT_OF_RANGE, LOW_TAS, NAN_BITS) of the estimator.
+    """
+    model = inst.flow_angle_model
+    if model not in MODELS:
+        raise ValueError(f"unknown flow_angle_model {model!r}")
+    F = np.zeros(N_F)
+    poly = [float(c) for c in inst.static_error_poly]
+    F[F_POLY:F_POLY + 4] = poly
+    F[F_DPOLY:F_DPOLY + 3] = [i * c for i, c in enumerate(poly)][1:]  # as static_error.polyder_val
+    F[F_BPOLY:F_BPOLY + 3] = inst.static_error_beta_poly
+    F[F_APOLY:F_APOLY + 3] = inst.static_error_alpha_poly
+    F[F_STAG] = inst.stagnation_loss * DEG * DEG
+    F[F_REC] = inst.temperature_recovery
+    F[F_KF:F_KF + 2] = inst.k_factor
+    F[F_AV:F_AV + 9] = inst.aventech_coefficients
+    F[F_RA:F_RA + 3] = inst.radome_alpha
+    F[F_RB:F_RB + 3] = inst.radome_beta
+    F[F_GAIN:F_GAIN + 4] = (inst.alpha_gain, inst.alpha_offset_deg, inst.beta_gain, inst.beta_offset_deg)
+    F[F_LEVER:F_LEVER + 3] = [float(c) for c in inst.lever_arm]
+    F[F_MIN_TAS] = inst.min_tas
+    F[F_MAX_ANG] = inst.max_flow_angle_deg * (np.pi / 180.0)
+    F[F_TOL_PA] = tol_pa
+    F[F_TOL_K] = tol_k
+    F[F_R_DRY] = airdata.R_DRY
+    F[F_KAPPA_DRY] = airdata.KAPPA_DRY
+    F[F_MW_MD] = airdata.MW_OVER_MD
+    F[F_T0] = airdata.T0_C
+    I = np.zeros(N_I, dtype=np.int64)  # noqa: E741
+    I[I_MODEL] = MODELS[model]
+    I[I_MOIST] = bool(inst.moist_air)
+    I[I_CUBIC] = any(c != 0.0 for c in poly[2:])
+    I[I_BPOLY] = any(c != 0.0 for c in inst.static_error_beta_poly)
+    I[I_APOLY] = any(c != 0.0 for c in inst.static_error_alpha_poly)
+    I[I_STAG] = inst.stagnation_loss != 0.0
+    I[I_LEVER] = any(float(c) != 0.0 for c in inst.lever_arm)
+    I[I_PASSES] = passes
+    I[I_MAX_PASSES] = max_passes
+    I[I_NAN_INPUT], I[I_OUT_OF_RANGE], I[I_LOW_TAS], I[I_NAN_BITS] = flag_bits
+    return F, I
+
+
+
+def _prefer_512_bit_vectors(numba):
+    """Let LLVM use the 512-bit registers of an AVX-512 CPU (~17% faster here).
+
+    LLVM's tuning for Intel server cores asks for 256-bit vectors (against the clock drop of
+    older Skylake-SP parts). numba takes the CPU features once, when it first compiles anything
+    in the process, so this only acts before that and leaves an explicit NUMBA_CPU_FEATURES
+    alone; it then holds for every numba function of the process (correct code either way).
+    WINDCOMP_NUMBA_512=0 turns it off.
+    """
+    if os.environ.get("WINDCOMP_NUMBA_512", "1") == "0" or numba.config.CPU_FEATURES is not None:
+        return
+    try:
+        from numba.core import registry
+        from llvmlite import binding
+
+        if "_toplevel_target_context" in registry.cpu_target.__dict__:  # already compiling
+            return
+        features = binding.get_host_cpu_features()
+        if features.get("avx512f"):
+            numba.config.CPU_FEATURES = features.flatten() + ",-prefer-256-bit"
+    except Exception:  # a numba without these internals: keep its defaults
+        return
+
+
+try:  # numba is optional; without it ``available()`` is False and the numpy path is used
+    import numba
+
+    _prefer_512_bit_vectors(numba)
+
+    FASTMATH = {"contract"}
+    from llvmlite import ir as _ir
+    from numba import types as _types
+    from numba.extending import intrinsic as _intrinsic
+
+    _IMPORT_ERROR = None
+    jit = numba.njit(cache=True, fastmath=FASTMATH, nogil=True, error_model="numpy")
+    # the math functions inlined in numba's IR: LLVM's inliner gives up on them in the big loops,
+    # and a loop with a call in it is not vectorised
+    inline = numba.njit(cache=True, fastmath=FASTMATH, nogil=True, error_model="numpy",
+                        inline="always")
+except Exception as exc:  # missing, or built for another numpy: the module still imports
+    numba = None
+    _IMPORT_ERROR = f"{type(exc).__name__}: {exc}"
+
+    def jit(func):
+        return func
+
+    inline = jit
+
+if numba is not None:
+    @_intrinsic
+    def _bits_to_float(typingctx, x):
+        """The float64 whose IEEE bits are the int64 x (a register move, vectorisable)."""
+        def codegen(context, builder, signature, args):
+            return builder.bitcast(args[0], _ir.DoubleType())
+        return _types.float64(_types.int64), codegen
+
+    @_intrinsic
+    def _float_to_bits(typingctx, x):
+        """The IEEE bits of the float64 x as an int64."""
+        def codegen(context, builder, signature, args):
+            return builder.bitcast(args[0], _ir.IntType(64))
+        return _types.int64(_types.float64), codegen
+else:
+    def _bits_to_float(x):
+        return float(np.int64(x).view(np.float64))
+
+    def _float_to_bits(x):
+        return int(np.float64(x).view(np.int64))
+
+
+# --- vectorisable exp, log, tan ------------------------------------------------------------
+LN2_HI = 6.93147180369123816490e-01  # ln 2 = LN2_HI + LN2_LO; n * LN2_HI exact for |n| < 2^20
+LN2_LO = 1.90821492927058770002e-10
+INV_LN2 = 1.44269504088896338700e+00
+SQRT2 = 1.4142135623730951
+PIO2_1 = 1.57079632673412561417e+00  # pi/2 in three parts of 33 bits (fdlibm)
+PIO2_2 = 6.07710050630396597660e-11
+PIO2_3 = 2.02226624871116645580e-21
+TWO_OVER_PI = 6.36619772367581382433e-01
+TAN_MAX_ARG = 1e6  # beyond, the 3-part reduction loses digits: libm takes over
+# Taylor coefficients 1/k!
+_F = [1.0 / math.factorial(k) for k in range(20)]
+E2, E3, E4, E5, E6, E7, E8, E9, E10, E11, E12, E13 = _F[2:14]
+S3, S5, S7, S9, S11, S13, S15, S17 = (_F[k] for k in (3, 5, 7, 9, 11, 13, 15, 17))
+C2, C4, C6, C8, C10, C12, C14, C16, C18 = (_F[k] for k in (2, 4, 6, 8, 10, 12, 14, 16, 18))
+# atanh series 1/(2k+1): log m = 2 s (1 + s^2/3 + s^4/5 + ...), s = (m-1)/(m+1), |s| <= 0.1716
+L3, L5, L7, L9, L11, L13, L15, L17, L19, L21, L23 = (1.0 / k for k in range(3, 24, 2))
+
+
+@inline
+def _exp(x):
+    """e^x to 1 ulp: x = n ln2 + r, |r| <= ln2/2, Taylor to r^13, times 2^n in two factors
+    (so results down to the subnormals come out); inf above 709.79, 0 below -745.2, NaN kept."""
+    n = np.floor(x * INV_LN2 + 0.5)
+    n = n if n == n else 0.0  # NaN would make the integer conversion undefined
+    n = min(max(n, -1100.0), 1100.0)
+    r = (x - n * LN2_HI) - n * LN2_LO
+    p = E13 * r + E12
+    p = p * r + E11
+    p = p * r + E10
+    p = p * r + E9
+    p = p * r + E8
+    p = p * r + E7
+    p = p * r + E6
+    p = p * r + E5
+    p = p * r + E4
+    p = p * r + E3
+    p = p * r + E2
+    p = p * r + 1.0
+    p = p * r + 1.0
+    k = np.int64(n)
+    h = k >> 1
+    y = p * _bits_to_float((h + 1023) << 52) * _bits_to_float((k - h + 1023) << 52)
+    y = np.inf if x > 709.782712893384 else y
+    y = 0.0 if x < -745.1332191019412 else y
+    return y
+
+
+@inline
+def _log(x):
+    """Natural log to 1 ulp: x = m 2^e with m in [sqrt(1/2), sqrt(2)), log m by the atanh
+    series to s^23; subnormals scaled first; 0 -> -inf, inf -> inf, negative or NaN -> NaN."""
+    sub = x < 2.2250738585072014e-308
+    xs = x * 18014398509481984.0 if sub else x  # 2^54
+    bits = _float_to_bits(xs)
+    e = ((bits >> 52) & 0x7FF) - 1023
+    e = e - 54 if sub else e
+    m = _bits_to_float((bits & 0x000FFFFFFFFFFFFF) | 0x3FF0000000000000)  # [1, 2)
+    big = m > SQRT2
+    m = m * 0.5 if big else m
+    e = e + 1 if big else e
+    f = m - 1.0  # exact
+    s = f / (2.0 + f)
+    z = s * s
+    p = L23 * z + L21
+    p = p * z + L19
+    p = p * z + L17
+    p = p * z + L15
+    p = p * z + L13
+    p = p * z + L11
+    p = p * z + L9
+    p = p * z + L7
+    p = p * z + L5
+    p = p * z + L3
+    fe = np.float64(e)
+    y = fe * LN2_HI + ((2.0 * s) * (p * z) + fe * LN2_LO + 2.0 * s)
+    y = -np.inf if x == 0.0 else y
+    y = np.inf if x == np.inf else y
+    y = np.nan if not x >= 0.0 else y
+    return y
+
+
+@inline
+def _pow(b, e):
+    """b^e for the Mach relation (b = 1 + q_c/p_s, e = (kappa-1)/kappa ~ 0.29) as exp(e log b);
+    ~1 ulp for |e log b| < 1; b <= 0, +-inf and NaN as numpy.power gives them for 0 < e < 1."""
+    return _exp(e * _log(np.inf if b == -np.inf else b))  # (-inf)^e = inf for e not an odd integer
+
+
+@inline
+def _sincos(x):
+    """(sin x, cos x) to ~1 ulp for |x| < TAN_MAX_ARG: x = n pi/2 + r (3-part Cody-Waite), sin r
+    and cos r by Taylor to r^17 and r^18, the quadrant n mod 4 picks signs and order. Other x
+    give NaN: the caller recomputes them with libm."""
+    ok = abs(x) < TAN_MAX_ARG
+    n = np.floor(x * TWO_OVER_PI + 0.5)
+    n = n if ok else 0.0
+    r = ((x - n * PIO2_1) - n * PIO2_2) - n * PIO2_3
+    z = r * r
+    s = S17 * z - S15
+    s = s * z + S13
+    s = s * z - S11
+    s = s * z + S9
+    s = s * z - S7
+    s = s * z + S5
+    s = s * z - S3
+    s = r + r * (s * z)
+    c = C18 * z - C16
+    c = c * z + C14
+    c = c * z - C12
+    c = c * z + C10
+    c = c * z - C8
+    c = c * z + C6
+    c = c * z - C4
+    c = c * z + C2
+    c = 1.0 - c * z
+    q = n - 4.0 * np.floor(n * 0.25)  # n mod 4 (as a float: integer selects stop LLVM's SIMD)
+    swap = q == 1.0 or q == 3.0
+    sx = c if swap else s
+    cx = s if swap else c
+    sx = -sx if q >= 2.0 else sx
+    cx = -cx if (q == 1.0 or q == 2.0) else cx
+    sx = sx if ok else np.nan
+    cx = cx if ok else np.nan
+    return sx, cx
+
+
+@inline
+def _tan(x):
+    """tan x = sin x / cos x of :func:`_sincos` (NaN for |x| >= TAN_MAX_ARG)."""
+    s, c = _sincos(x)
+    return s / c
+
+
+# --- the estimator ----------------------------------------------------------------------------
+CHUNK = 256  # samples a chunk: the scratch (N_ROWS x CHUNK float64) stays in the L1 cache
+# scratch rows (offset row * CHUNK): inputs, then solver state, then results
+(R_PSI, R_QCI, R_DPA, R_DPB, R_TT, R_RH, R_ROLL, R_PITCH, R_HEAD, R_P, R_Q, R_R, R_VN, R_VE, R_VD,
+ R_RA, R_RB, R_PS, R_QC, R_DPS, R_TS, R_KAP, R_RG, R_AI, R_BI, R_MD,
+ R_U, R_V, R_W, R_TAS, R_AL, R_BE, R_MACH, R_UAX, R_UAY, R_UAZ,
+ R_TA, R_TB, R_SR, R_CR, R_SP, R_CP, R_SH, R_CH, R_BAD,
+ R_B, R_L, R_Z, R_X, R_NB, R_NL, R_NZ, R_NX, N_ROWS) = range(54)
+IN_ROWS = (R_PSI, R_QCI, R_DPA, R_DPB, R_TT, R_RH, R_ROLL, R_PITCH, R_HEAD, R_P, R_Q, R_R, R_VN,
+           R_VE, R_VD)  # IN_ORDER
+
+
+@jit
+def _load(S, row, col, c0, m):
+    dst = S[row * CHUNK:row * CHUNK + m]  # views: the copy is then vectorised
+    src = col[c0:c0 + m]
+    for j in range(m):
+        dst[j] = src[j]
+
+
+SMALL = 1e-2  # |relative change of the base| and |change of e log b| for the update below
+
+
+@inline
+def _log1p_small(d):
+    """log(1 + d) for |d| < SMALL: Taylor to d^8 (error < d^9/9 ~ 1e-19)."""
+    p = d * (1.0 / 8.0) - 1.0 / 7.0
+    p = p * d + 1.0 / 6.0
+    p = p * d - 1.0 / 5.0
+    p = p * d + 1.0 / 4.0
+    p = p * d - 1.0 / 3.0
+    p = p * d + 1.0 / 2.0
+    return d - d * (p * d)
+
+
+@inline
+def _expm1_small(d):
+    """e^d - 1 for |d| < SMALL: Taylor to d^8 (error < d^9/9! ~ 3e-24)."""
+    p = d * E8 + E7
+    p = p * d + E6
+    p = p * d + E5
+    p = p * d + E4
+    p = p * d + E3
+    p = p * d + E2
+    return d + d * (p * d)
+
+
+@jit
+def _chunk_power(S, m, first, KD):
+    """X = (1 + q_c/p_s)^((kappa-1)/kappa) - 1 of the Mach relation from scratch, into the rows
+    NB (base), NL (its log), NZ (exponent times log), NX (X)."""
+    C = CHUNK
+    for j in range(m):
+        if first:  # pass 0: indicated pressures, dry air
+            ps = S[R_PSI * C + j]
+            qc = S[R_QCI * C + j]
+            kap = KD
+        else:
+            ps = S[R_PS * C + j]
+            qc = S[R_QC * C + j]
+            kap = S[R_KAP * C + j]
+        b = 1.0 + qc / ps
+        L = _log(np.inf if b == -np.inf else b)  # as _pow: (-inf)^e = inf
+        z = ((kap - 1.0) / kap) * L
+        S[R_NB * C + j] = b
+        S[R_NL * C + j] = L
+        S[R_NZ * C + j] = z
+        S[R_NX * C + j] = _exp(z) - 1.0
+
+
+@jit
+def _chunk_power_update(S, m):
+    """The same X from the previous power (rows B, L, Z, X) when the pressures and kappa moved
+    little since: log b and e^z updated by short series, no exp or log. Returns the number of
+    samples that moved too much (or are not finite): then the rows are not to be used."""
+    C = CHUNK
+    n_far = 0
+    for j in range(m):
+        kap = S[R_KAP * C + j]
+        b = 1.0 + S[R_QC * C + j] / S[R_PS * C + j]
+        b0 = S[R_B * C + j]
+        d = (b - b0) / b0
+        L = S[R_L * C + j] + _log1p_small(d)
+        z = ((kap - 1.0) / kap) * L
+        dz = z - S[R_Z * C + j]
+        X0 = S[R_X * C + j]
+        n_far += 0 if abs(d) < SMALL and abs(dz) < SMALL else 1
+        S[R_NB * C + j] = b
+        S[R_NL * C + j] = L
+        S[R_NZ * C + j] = z
+        S[R_NX * C + j] = X0 + (1.0 + X0) * _expm1_small(dz)
+    return n_far
+
+
+@jit
+def _chunk_solve(S, m, k, Fp, moist, cubic, model, stag, bpoly, apoly):
+    """Pass k of static_error.solve_air_data over the chunk (the state rows are updated; pass 0
+    starts from p_si, q_ci and dry air). Returns the counts the stop rule needs: moves of dps
+    that are not NaN, moves of dps above tol_pa, moves of T_s above tol_k."""
+    (KD, RD, MW1, T0, rec, tol_pa, tol_k, c0, c1, c2, c3, d1, d2, d3, k0, k1, av0, ava, avb,
+     bv0, bva, bvb, ra0, ra1, ra2, rb0, rb1, rb2, b0p, b1p, b2p, a0p, a1p, a2p, s_st, cv0, cva,
+     cvb) = Fp
+    C = CHUNK
+    inv_1c1 = 1.0 / (1.0 - c1)
+    first = k == 0
+    n_valid = 0
+    n_dps = 0
+    n_ts = 0
+    for j in range(m):
+        qci = S[R_QCI * C + j]
+        if first:
+            ps = S[R_PSI * C + j]
+            kap = KD
+            R = RD
+            d_prev = 0.0
+            T_prev = 0.0
+            r_a = S[R_DPA * C + j] / qci
+            r_b = S[R_DPB * C + j] / qci
+        else:
+            ps = S[R_PS * C + j]
+            kap = S[R_KAP * C + j]
+            R = S[R_RG * C + j]
+            d_prev = S[R_DPS * C + j]
+            T_prev = S[R_TS * C + j]
+            r_a = S[R_RA * C + j]
+            r_b = S[R_RB * C + j]
+        X = S[R_NX * C + j]  # from _chunk_power or _chunk_power_update
+        ma = np.sqrt((2.0 / (kap - 1.0)) * X)
+        Ts = S[R_TT * C + j] / (1.0 + rec * X)
+        if moist:  # airdata.moist_gas with p_s and T_s of this pass
+            h = S[R_RH * C + j]
+            h = 0.0 if h < 0.0 else h  # np.maximum / np.minimum keep a NaN
+            h = 1.5 if h > 1.5 else h
+            esat = 611.2 * _exp(17.67 * (Ts - T0) / (Ts - 29.65))  # saturation_vapour_pressure
+            x = h * esat / ps
+            R = RD / (1.0 + MW1 * x)
+            kap = KD * (1.0 + x * (1.0 / 7.0)) / (1.0 + x * (1.0 / 5.0))
+        if model == 0:  # flow_angles.indicated_angles
+            iK = 1.0 / (k0 + k1 * ma)
+            ai = r_a * iK
+            bi = r_b * iK
+        elif model == 1:
+            ai = av0 + ava * r_a + avb * r_b
+            bi = bv0 + bva * r_a + bvb * r_b
+        else:
+            ai = ra0 + r_a * (ra1 + ra2 * ma)
+            bi = rb0 + r_b * (rb1 + rb2 * ma)
+        q_pitot = qci / (1.0 - s_st * (ai * ai + bi * bi)) if stag else qci
+        extra = c0
+        if bpoly:
+            extra = extra + ((b2p * bi + b1p) * bi + b0p)
+        if apoly:
+            extra = extra + ((a2p * ai + a1p) * ai + a0p)
+        if model == 1:  # + aventech_pressure_coefficient * q_ci
+            extra = extra + (cv0 + cva * r_a + cvb * r_b) * qci
+        d = d_prev if cubic and not first else (extra + c1 * q_pitot) * inv_1c1
+        if cubic:  # one Newton step a pass, warm-started
+            xq = q_pitot + d
+            pv = ((c3 * xq + c2) * xq + c1) * xq + c0
+            pd = (d3 * xq + d2) * xq + d1
+            d = d - (d - pv - (extra - c0)) / (1.0 - pd)
+        md = abs(d - d_prev)
+        n_valid += 1 if md == md else 0
+        n_dps += 1 if md - tol_pa > 0.0 else 0  # as numpy: max(|d dps| - tol_pa) > 0
+        n_ts += 1 if abs(Ts - T_prev) > tol_k else 0
+        S[R_QC * C + j] = q_pitot + d
+        S[R_PS * C + j] = S[R_PSI * C + j] - d
+        S[R_DPS * C + j] = d
+        S[R_TS * C + j] = Ts
+        S[R_KAP * C + j] = kap
+        S[R_RG * C + j] = R
+        S[R_AI * C + j] = ai
+        S[R_BI * C + j] = bi
+        S[R_RA * C + j] = r_a
+        S[R_RB * C + j] = r_b
+        S[R_B * C + j] = S[R_NB * C + j]  # this pass's power, for the next update
+        S[R_L * C + j] = S[R_NL * C + j]
+        S[R_Z * C + j] = S[R_NZ * C + j]
+        S[R_X * C + j] = X
+    return n_valid, n_dps, n_ts
+
+
+@jit
+def _chunk_air(S, m, rec, ag, ao, bg, bo):
+    """Air data after the last pass (X of the updated pressures in row NX), corrected flow angles,
+    tan alpha, tan beta and the sines and cosines of roll, pitch and heading."""
+    C = CHUNK
+    for j in range(m):
+        kap = S[R_KAP * C + j]
+        X = S[R_NX * C + j]  # the power of the pressures after the last pass
+        Ts = S[R_TT * C + j] / (1.0 + rec * X)
+        ikm1 = 1.0 / (kap - 1.0)
+        S[R_TAS * C + j] = np.sqrt((2.0 * kap * ikm1) * S[R_RG * C + j] * Ts * X)
+        S[R_TS * C + j] = Ts
+        S[R_MACH * C + j] = np.sqrt((2.0 * ikm1) * X)
+        al = (ag * S[R_AI * C + j] + ao) * DEG  # flow_angles.corrected_angles
+        be = (bg * S[R_BI * C + j] + bo) * DEG
+        S[R_AL * C + j] = al
+        S[R_BE * C + j] = be
+        ro = S[R_ROLL * C + j]
+        pi_ = S[R_PITCH * C + j]
+        he = S[R_HEAD * C + j]
+        S[R_TA * C + j] = _tan(al)
+        S[R_TB * C + j] = _tan(be)
+        s, c = _sincos(ro)
+        S[R_SR * C + j] = s
+        S[R_CR * C + j] = c
+        s, c = _sincos(pi_)
+        S[R_SP * C + j] = s
+        S[R_CP * C + j] = c
+        s, c = _sincos(he)
+        S[R_SH * C + j] = s
+        S[R_CH * C + j] = c
+        big = not (abs(al) < TAN_MAX_ARG and abs(be) < TAN_MAX_ARG and abs(ro) < TAN_MAX_ARG
+                   and abs(pi_) < TAN_MAX_ARG and abs(he) < TAN_MAX_ARG)
+        S[R_BAD * C + j] = 1.0 if big else 0.0
+    for j in range(m):  # the rare huge or non-finite argument: libm
+        if S[R_BAD * C + j] != 0.0:
+            S[R_TA * C + j] = np.tan(S[R_AL * C + j])
+            S[R_TB * C + j] = np.tan(S[R_BE * C + j])
+            for row, ang in ((R_SR, R_ROLL), (R_SP, R_PITCH), (R_SH, R_HEAD)):
+                x = S[ang * C + j]
+                S[row * C + j] = np.sin(x)
+                S[(row + 1) * C + j] = np.cos(x)
+
+
+@jit
+def _chunk_wind(S, FL, m, lever, lx, ly, lz, min_tas, max_ang, b_nan, b_range, b_low):
+    """wind.wind_met (body air velocity, lever arm, frames.body_to_ned) and the flags that do not
+    depend on others; row MD marks a result that is not finite."""
+    C = CHUNK
+    for j in range(m):
+        ta = S[R_TA * C + j]
+        tb = S[R_TB * C + j]
+        tas = S[R_TAS * C + j]
+        ua = tas / np.sqrt(1.0 + ta * ta + tb * tb)  # wind.air_velocity_body
+        va = ua * tb
+        wa = ua * ta
+        if lever:  # omega x L - air velocity, body FRD
+            p = S[R_P * C + j]
+            q = S[R_Q * C + j]
+            r = S[R_R * C + j]
+            bx = (q * lz - r * ly) - ua
+            by = (r * lx - p * lz) - va
+            bz = (p * ly - q * lx) - wa
+        else:
+            bx = -ua
+            by = -va
+            bz = -wa
+        sp = S[R_SR * C + j]
+        cp = S[R_CR * C + j]
+        st = S[R_SP * C + j]
+        ct = S[R_CP * C + j]
+        ss = S[R_SH * C + j]
+        cs = S[R_CH * C + j]
+        n_ = ct * cs * bx + (sp * st * cs - cp * ss) * by + (cp * st * cs + sp * ss) * bz
+        e_ = ct * ss * bx + (sp * st * ss + cp * cs) * by + (cp * st * ss - sp * cs) * bz
+        d_ = -st * bx + sp * ct * by + cp * ct * bz
+        u = S[R_VE * C + j] + e_
+        v = S[R_VN * C + j] + n_
+        w = -(S[R_VD * C + j] + d_)
+        psi = S[R_PSI * C + j]
+        raw_nan = not np.isfinite(psi + S[R_QCI * C + j] + S[R_DPA * C + j] + S[R_DPB * C + j])
+        al = S[R_AL * C + j]
+        be = S[R_BE * C + j]
+        f = b_nan if raw_nan else 0
+        rng = psi <= 0 or S[R_PS * C + j] <= 0 or abs(al) > max_ang or abs(be) > max_ang
+        f = f | (b_range if rng else 0)
+        f = f | (b_low if not raw_nan and not tas >= min_tas else 0)
+        FL[j] = f
+        S[R_U * C + j] = u
+        S[R_V * C + j] = v
+        S[R_W * C + j] = w
+        S[R_UAX * C + j] = ua
+        S[R_UAY * C + j] = va
+        S[R_UAZ * C + j] = wa
+        S[R_MD * C + j] = 0.0 if np.isfinite(u + v + w + tas) else 1.0
+
+
+@jit
+def _chunk_flags(S, FL, m, b_nan, b_bits, flags_in, flags, c0):
+    """The flags that came in joined, and NAN_INPUT where a result is not finite and no other
+    NaN bit is set (the estimator's last rule)."""
+    C = CHUNK
+    fin = flags_in[c0:c0 + m]
+    fout = flags[c0:c0 + m]
+    for j in range(m):
+        f = FL[j] | np.int64(fin[j])
+        f = f | (b_nan if S[R_MD * C + j] != 0.0 and (f & b_bits) == 0 else 0)
+        FL[j] = f
+        fout[j] = f
+
+
+@jit
+def _store_valid(S, row, col, c0, m, FL, b_bits):
+    """Row to output, NaN where the sample has a NaN bit."""
+    dst = col[c0:c0 + m]
+    src = S[row * CHUNK:row * CHUNK + m]
+    nan = np.nan
+    for j in range(m):
+        dst[j] = nan if (FL[j] & b_bits) != 0 else src[j]
+
+
+@jit
+def kernel(F, I, block, p_si, q_ci, dp_alpha, dp_beta, T_total, rh, roll, pitch, heading, p, q,
+           r, v_n, v_e, v_d, flags_in, flags, u, v, w, tas, alpha, beta, p_s, q_c, T_s, mach, ua_x,
+           ua_y, ua_z, alpha_i, beta_i, dps):
+    """estimator.estimate_aligned: inputs in IN_ORDER, outputs in OUT_ORDER, flags = flags_in |
+    the estimator's bits. Returns the number of blocks computed twice (wrong pass guess)."""
+    n = p_si.shape[0]
+    C = CHUNK
+    S = np.empty(N_ROWS * C)
+    FL = np.zeros(C, dtype=np.int64)
+    model = I[I_MODEL]
+    moist = I[I_MOIST] != 0
+    cubic = I[I_CUBIC] != 0
+    stag = I[I_STAG] != 0
+    bpoly = I[I_BPOLY] != 0
+    apoly = I[I_APOLY] != 0
+    lever = I[I_LEVER] != 0
+    passes = I[I_PASSES]
+    max_passes = I[I_MAX_PASSES]
+    b_nan, b_range, b_low, b_bits = I[I_NAN_INPUT], I[I_OUT_OF_RANGE], I[I_LOW_TAS], I[I_NAN_BITS]
+    KD = F[F_KAPPA_DRY]
+    RD = F[F_R_DRY]
+    Fp = (KD, RD, F[F_MW_MD] - 1.0, F[F_T0], F[F_REC], F[F_TOL_PA], F[F_TOL_K], F[F_POLY],
+          F[F_POLY + 1], F[F_POLY + 2], F[F_POLY + 3], F[F_DPOLY], F[F_DPOLY + 1], F[F_DPOLY + 2], F[F_KF],
+          F[F_KF + 1], F[F_AV], F[F_AV + 1], F[F_AV + 2], F[F_AV + 3], F[F_AV + 4], F[F_AV + 5],
+          F[F_RA], F[F_RA + 1], F[F_RA + 2], F[F_RB], F[F_RB + 1], F[F_RB + 2], F[F_BPOLY],
+          F[F_BPOLY + 1], F[F_BPOLY + 2], F[F_APOLY], F[F_APOLY + 1], F[F_APOLY + 2], F[F_STAG],
+          F[F_AV + 6], F[F_AV + 7], F[F_AV + 8])
+    kmin = max(passes - 1, 1)  # the first pass index at which the stop rule is tried
+    n_valid = np.zeros(max(max_passes, 1), dtype=np.int64)  # per pass, over the block
+    n_dps = np.zeros(max(max_passes, 1), dtype=np.int64)
+    n_ts = np.zeros(max(max_passes, 1), dtype=np.int64)
+    cols = (p_si, q_ci, dp_alpha, dp_beta, T_total, rh, roll, pitch, heading, p, q, r, v_n, v_e,
+            v_d)
+    outs = ((R_U, u), (R_V, v), (R_W, w), (R_TAS, tas), (R_AL, alpha), (R_BE, beta), (R_PS, p_s),
+            (R_QC, q_c), (R_TS, T_s), (R_MACH, mach), (R_UAX, ua_x), (R_UAY, ua_y), (R_UAZ, ua_z),
+            (R_AI, alpha_i), (R_BI, beta_i), (R_DPS, dps))
+    guess = min(kmin + 2, max_passes)
+    redone = 0
+    for b0 in range(0, n, block):
+        b1 = min(n, b0 + block)
+        K = guess
+        while True:
+            n_valid[:] = 0
+            n_dps[:] = 0
+            n_ts[:] = 0
+            for c0 in range(b0, b1, C):
+                m = min(C, b1 - c0)
+                for row, col in zip(IN_ROWS, cols):
+                    _load(S, row, col, c0, m)
+                for k in range(K + 1):  # K passes, then the final power
+                    if k == 0 or _chunk_power_update(S, m) > 0:
+                        _chunk_power(S, m, k == 0, KD)
+                    if k == K:
+                        break
+                    a_, b_, c_ = _chunk_solve(S, m, k, Fp, moist, cubic, model, stag, bpoly, apoly)
+                    n_valid[k] += a_
+                    n_dps[k] += b_
+                    n_ts[k] += c_
+                _chunk_air(S, m, F[F_REC], F[F_GAIN], F[F_GAIN + 1], F[F_GAIN + 2], F[F_GAIN + 3])
+                _chunk_wind(S, FL, m, lever, F[F_LEVER], F[F_LEVER + 1], F[F_LEVER + 2],
+                            F[F_MIN_TAS], F[F_MAX_ANG], b_nan, b_range, b_low)
+                _chunk_flags(S, FL, m, b_nan, b_bits, flags_in, flags, c0)
+                for row, col in outs:
+                    _store_valid(S, row, col, c0, m, FL, b_bits)
+            # the numpy path's stop rule, max(fmax.reduce(d_dps) - tol_pa, fmax.reduce(d_T) -
+            # tol_k) > 0 to go on, from counts: NaN moves are skipped, all-NaN stops
+            K_true = K if K >= max_passes else K + 1
+            for k in range(kmin, K):
+                go_on = n_valid[k] > 0 and (n_dps[k] > 0 or (moist and n_ts[k] > 0))
+                if not go_on:
+                    K_true = k + 1
+                    break
+            if K_true == K:
+                break
+            K = K_true
+            redone += 1
+        guess = K
+    return redone
+
+
+def _unavailable():
+    """Why the kernel cannot run in this process (str), or None when it can."""
+    if _state["error"] is not None:
+        return _state["error"]
+    if numba is None:
+        return _IMPORT_ERROR
+    if numba.config.DISABLE_JIT:  # the loops would run as Python, ~10^4 times slower
+        return "numba JIT is disabled (NUMBA_DISABLE_JIT)"
+    return None
+
+
+def available():
+    """True when the compiled kernel can be used (numba importable, JIT enabled, no failure yet)."""
+    return _unavailable() is None
+
+
+def unavailable_reason():
+    """Why the kernel cannot be used (str), or None."""
+    return _unavailable()
+
+
+def disable(reason):
+    """Stop using the kernel in this process (after a compile or run failure)."""
+    _state["error"] = str(reason)
+
+
+def run(ins, outs, flags_in, flags, F, I, block):  # noqa: E741
+    """estimator.estimate_aligned into ``outs`` and ``flags``.
+
+    ins: the IN_ORDER columns, outs: the OUT_ORDER columns (C-contiguous float64, one length n);
+    flags_in: the flags that came in (uint32, n); flags: uint32 (n,) for flags_in | the
+    estimator's bits; F, I from :func:`pack`; block: samples per solver block. Returns the number
+    of blocks computed twice (their pass count differed from the previous block's). Raises
+    RuntimeError when the kernel is unavailable.
+    """
+    why = _unavailable()
+    if why is not None:
+        raise RuntimeError(f"numba kernel unavailable ({why})")
+    return kernel(F, I, int(block), *ins, flags_in, flags, *outs)
+
+
+def warm_up():
+    """Compile (or load from numba's cache) the loops now; returns the seconds it took, or None
+    when the kernel is unavailable. For a live node at start-up, so the first sample is not late."""
+    import time
+
+    from .installation import Installation
+
+    if not available():
+        return None
+    t0 = time.perf_counter()
+    F, I = pack(Installation(), (32, 16, 8, 59))  # noqa: E741  (any flag bits: the result is discarded)
+    ins = [np.ones(1) for _ in IN_ORDER]
+    outs = [np.empty(1) for _ in OUT_ORDER]
+    run(ins, outs, np.zeros(1, dtype=np.uint32), np.zeros(1, dtype=np.uint32), F, I, 1)
+    return time.perf_counter() - t0
