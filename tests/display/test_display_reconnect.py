@@ -94,7 +94,8 @@ def test_browser_reconnect_does_not_disturb_the_graph(tmp_path):
     for t in TYPES:
         assert counts[t]['received'] >= N_RECORDS - 2, (t, counts[t])
         assert counts[t]['rejected'] == 0
-    # The late joiner (connected after ~`joined_at` records) has the whole trace.
+    # The late joiner (connected after ~`joined_at` records) has the whole trace the display
+    # received (best-effort subscription: a sample or two may be missing, as above).
     assert 0 < joined_at < N_RECORDS
-    assert final['points'] == N_RECORDS
+    assert N_RECORDS - 2 <= final['points'] <= N_RECORDS
     assert abs(float(final['vals']['wind_dir']['text']) - tab['WDC'][-1]) <= 0.5 + 1e-3
