@@ -67,7 +67,7 @@ def pct(x, q):
 
 # ------------------------------------------------------------------------------------------ live
 
-def bench_live(seconds: float, domain_id: int, warmup: float = 4.0) -> dict:
+def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: bool = False) -> dict:
     from rclpy.node import Node
 
     from msgs_adapters.ros import drain, msg_class, raw_stamp_ns, subscriber_qos
@@ -86,9 +86,10 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0) -> dict:
         f'probe_driver:\n  ros__parameters:\n    port: {devs.paths["probe"]}\n    replay: never\n'
         f'ins_driver:\n  ros__parameters:\n    port: {devs.paths["ins"]}\n    replay: never\n')
     total = warmup + seconds + 2.0
+    display_args = ['--web-port', '0', '--foxglove-port', '0', '--no-iwg1'] if display else ['--no-display']
     proc = subprocess.Popen([sys.executable, '-c', RUN, '--config', str(CONFIG), '--graph',
                              str(graph), '--duration', str(total + 5.0), '--domain-id',
-                             str(domain_id), '--quiet'], env=ENV, stdout=subprocess.PIPE,
+                             str(domain_id), '--quiet', *display_args], env=ENV, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     lat: list = []
     diag: dict = {}
@@ -196,7 +197,7 @@ def bench_replay(minutes: float, domain_id: int, record: bool = True) -> dict:
     tmp = tempfile.TemporaryDirectory(prefix='windcomp-bench-')
     out = Path(tmp.name) / 'replayed'
     cmd = [sys.executable, '-c', RUN, '--config', str(CONFIG), '--replay', str(rec), '--rate', '0',
-           '--domain-id', str(domain_id), '--quiet']
+           '--domain-id', str(domain_id), '--quiet', '--no-display']
     if record:
         cmd += ['--record', str(out)]
     t0 = time.monotonic()
@@ -230,16 +231,17 @@ def main(argv=None) -> int:
     ap.add_argument('--minutes', type=float, default=30.0, help='replay: flight length')
     ap.add_argument('--no-record', action='store_true', help='replay: without the recorder')
     ap.add_argument('--domain-id', type=int, default=45)
+    ap.add_argument('--display', action='store_true', help='live: with the display feeds (no browser)')
     a = ap.parse_args(argv)
     if a.what in ('live', 'all'):
-        r = bench_live(a.seconds, a.domain_id)
+        r = bench_live(a.seconds, a.domain_id, display=a.display)
         print(f'live graph at 100 Hz ({r["samples"]} /wind samples in {a.seconds:.0f} s, '
               f'{r["rate_hz"]:.1f} Hz):')
         print(f'  probe stamp -> /wind received: median {r["latency_median_ms"]:.2f} ms, '
               f'p99 {r["latency_p99_ms"]:.2f} ms, max {r["latency_max_ms"]:.2f} ms')
         print(f'  probe stamp -> /wind published (wind node): median '
               f'{r["node_latency_median_ms"]:.2f} ms, p99 {r["node_latency_p99_ms"]:.2f} ms')
-        print(f'  CPU of the graph process (drivers + wind node): '
+        print(f'  CPU of the graph process (drivers + wind node{" + display" if a.display else ""}): '
               f'{100 * r["cpu_share_of_one_core"]:.1f} % of one core')
         busy = [f'{name} {100 * c:.1f} %' for name, c in r['threads'] if c >= 0.005]
         print(f'  by thread: {", ".join(busy)}')

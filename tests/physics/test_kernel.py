@@ -193,7 +193,7 @@ def test_fallback_without_numba_warns_once(monkeypatch):
     inst = Installation()
     a = inputs(50, np.random.default_rng(3))
     ref = est.estimate_aligned(a, inst, backend="numpy")
-    monkeypatch.setattr(kernel, "_state", {"error": "ModuleNotFoundError: No module named 'numba'"})
+    monkeypatch.setattr(kernel, "_state", {"error": "ModuleNotFoundError: No module named 'numba'", "warm": True})
     monkeypatch.setattr(est, "_FALLBACK_WARNED", [])
     with pytest.warns(RuntimeWarning, match="numpy path"):
         got = est.estimate_aligned(a, inst)
@@ -215,7 +215,7 @@ def test_kernel_failure_falls_back(monkeypatch):
         raise TypeError("Failed in nopython mode pipeline (step: nopython frontend)")
 
     monkeypatch.setattr(kernel, "kernel", broken)
-    monkeypatch.setattr(kernel, "_state", {"error": None})
+    monkeypatch.setattr(kernel, "_state", {"error": None, "warm": True})
     monkeypatch.setattr(est, "_FALLBACK_WARNED", [])
     with pytest.warns(RuntimeWarning, match="TypeError"):
         got = est.estimate_aligned(a, inst)

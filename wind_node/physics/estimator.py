@@ -47,6 +47,7 @@ ALIGNED_KEYS = ("t", "p_si", "q_ci", "dp_alpha", "dp_beta", "T_total", "rh", "ro
 OUTPUT_KEYS = ("t", "u", "v", "w", "tas", "alpha", "beta", "p_s", "q_c", "T_s", "mach",
                "ua_x", "ua_y", "ua_z", "alpha_i", "beta_i", "dps")
 BLOCK = 16384
+AUTO_KERNEL_MIN_SAMPLES = 1_000_000  # numpy takes ~0.3 s here, about what loading the kernel costs
 BACKENDS = ("auto", "numpy", "numba")
 
 
@@ -99,6 +100,8 @@ def estimate_aligned(a, inst, block=BLOCK, backend="auto"):
     functions of airdata/flow_angles/static_error/wind, ``"auto"`` (default) the kernel when numba
     works and every input column is a 1-D float64 array of the probe's length, else numpy (with one
     warning a process when numba is missing or fails). Both give the same results to rounding.
+    "auto" also keeps to numpy for fewer than AUTO_KERNEL_MIN_SAMPLES samples until the kernel is
+    warm: importing numba and loading the kernel (~0.6 s) costs more than numpy on a short flight.
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, not {backend!r}")
@@ -112,13 +115,18 @@ def estimate_aligned(a, inst, block=BLOCK, backend="auto"):
         out["t_ns"] = a["t_ns"]
     flags_in = np.asarray(a.get("flags", np.zeros(n, dtype=np.uint32)), dtype=np.uint32)
     flags = None
-    if backend != "numpy":
+    if backend == "numba" or (backend == "auto" and (n >= AUTO_KERNEL_MIN_SAMPLES or _kernel_warm())):
         flags = _estimate_kernel(a, inst, block, out, flags_in, strict=backend == "numba")
     if flags is None:
         flags = np.array(flags_in, copy=True)
         _estimate_numpy(a, inst, block, out, flags)
     out["flags"] = flags
     return out
+
+
+def _kernel_warm():
+    from . import kernel
+    return kernel.is_warm()
 
 
 def _kernel_columns(a, n, strict):

@@ -99,7 +99,7 @@ OUT_ORDER = ("u", "v", "w", "tas", "alpha", "beta", "p_s", "q_c", "T_s", "mach",
 IN_ORDER = ("p_si", "q_ci", "dp_alpha", "dp_beta", "T_total", "rh", "roll", "pitch", "heading",
             "p", "q", "r", "v_n", "v_e", "v_d")
 
-_state = {"error": None}  # set by disable()
+_state = {"error": None, "warm": False}  # error: set by disable(); warm: compiled or loaded here
 
 
 def pack(inst, flag_bits, passes=2, max_passes=6, tol_pa=1e-3, tol_k=1e-3):
@@ -774,7 +774,14 @@ def run(ins, outs, flags_in, flags, F, I, block):  # noqa: E741
     why = _unavailable()
     if why is not None:
         raise RuntimeError(f"numba kernel unavailable ({why})")
-    return kernel(F, I, int(block), *ins, flags_in, flags, *outs)
+    redone = kernel(F, I, int(block), *ins, flags_in, flags, *outs)
+    _state["warm"] = True
+    return redone
+
+
+def is_warm():
+    """True once the kernel has run in this process (compiled or loaded from numba's cache)."""
+    return bool(_state.get("warm"))
 
 
 def warm_up():
