@@ -213,12 +213,19 @@ class RawPublishers:
         self.counts[topic] += 1
 
     def publish_columns(self, topic: str, columns: Mapping[str, Any]) -> int:
-        """Encode N messages from ``columns`` and publish them in order; returns N.
+        """Encode N messages from ``columns`` and publish them in order; returns N (also when
+        no subscriber is matched: then nothing is encoded, as nothing would be delivered).
 
         A few messages of a header-plus-doubles type go through ``HeaderDoublesEncoder``
         (byte-identical to ``cdr.encode``, 3x faster for one message); batches through ``cdr``.
         """
         pub = self.pubs[topic]
+        if pub.get_subscription_count() == 0:
+            # VOLATILE: a message published while no reader is matched reaches nobody, so the
+            # encoding (most of a publication's cost) is skipped; counted as published.
+            n = int(np.size(columns['stamp_ns']))
+            self.counts[topic] += n
+            return n
         fast = header_doubles_encoder(self.types[topic], self.frames[topic])
         if fast is not None and np.size(columns['stamp_ns']) <= 16:
             payloads = fast.encode(columns)

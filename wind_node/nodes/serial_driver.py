@@ -75,6 +75,45 @@ def is_capture(path: str) -> bool:
         return False
 
 
+def _posix_reader(ser, timeout: float):
+    """For a plain POSIX port (device, pty): a read of everything waiting in one select + one
+    os.read (pyserial's ``in_waiting`` + ``read`` take four system calls per wake-up), with
+    pyserial's own semantics: ``cancel_read`` wakes it, a readable port giving no data is a
+    disconnection (SerialException). None for other port types (``socket://``, ``loop://``)."""
+    import errno
+    import select
+
+    import serial
+    import serial.serialposix as sp
+    if type(ser) is not sp.Serial:
+        return None
+    fd = getattr(ser, 'fd', None)
+    abort = getattr(ser, 'pipe_abort_read_r', None)
+    if fd is None or abort is None:
+        return None
+    retry = (errno.EAGAIN, errno.EALREADY, errno.EWOULDBLOCK, errno.EINPROGRESS, errno.EINTR)
+    wait = [fd, abort]
+
+    def read() -> bytes:
+        ready, _, _ = select.select(wait, [], [], timeout)
+        if abort in ready:
+            os.read(abort, 1000)
+            return b''
+        if not ready:
+            return b''
+        try:
+            data = os.read(fd, 65536)
+        except OSError as exc:
+            if exc.errno in retry:
+                return b''
+            raise serial.SerialException(f'read failed: {exc}') from exc
+        if not data:
+            raise serial.SerialException('device reports readiness to read but returned no data '
+                                         '(device disconnected or multiple access on port?)')
+        return data
+    return read
+
+
 def _utc_tag() -> str:
     return _dt.datetime.now(_dt.timezone.utc).strftime('%Y%m%dT%H%M%S')
 
@@ -321,14 +360,18 @@ class SerialDriver(Node):
         import serial
         p = self.p
         opened = time.monotonic()
+        fast = _posix_reader(ser, p['read_timeout_s'])
         while not self._stop.is_set():
             try:
-                n = ser.in_waiting
-                data = ser.read(n or 1)
-                if data and not n:
-                    more = ser.in_waiting
-                    if more:
-                        data += ser.read(more)
+                if fast is not None:
+                    data = fast()
+                else:
+                    n = ser.in_waiting
+                    data = ser.read(n or 1)
+                    if data and not n:
+                        more = ser.in_waiting
+                        if more:
+                            data += ser.read(more)
             except (serial.SerialException, OSError, TypeError, ValueError) as exc:
                 if self._stop.is_set():
                     return 'stop'
