@@ -10,15 +10,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from msgs_adapters import topics
 from wind_node.physics import frames
 
 T0_C = 273.15
 PROBE_TOPICS = {"/probe/static_pressure": "p_si", "/probe/dynamic_pressure": "q_ci",
                 "/probe/alpha_pressure": "dp_alpha", "/probe/beta_pressure": "dp_beta"}
-INPUT_TOPICS = tuple(PROBE_TOPICS) + ("/air/total_temperature", "/air/relative_humidity",
-                                      "/ins/imu", "/ins/velocity", "/ins/fix")
-OUTPUT_TOPICS = ("/wind", "/air_data/flow", "/air_data/velocity", "/air_data/static_pressure",
-                 "/air_data/dynamic_pressure", "/air_data/static_temperature")
+INPUT_TOPICS = topics.INPUT_TOPICS
+# the estimator's outputs: the contract's output topics except the diagnostics
+OUTPUT_TOPICS = tuple(t for t in topics.OUTPUT_TOPICS if t != topics.DIAGNOSTICS_TOPIC)
 
 
 def _t(cols):
