@@ -12,6 +12,8 @@ graph:
     duration_scale: 1.0
     duration_s: 0.0                # 0: the whole flight (simulation) or recording (replay)
     summary_period_s: 5.0
+    in_process_inputs: true        # drivers hand records to the wind node in-process (no DDS hop);
+                                   # false: the wind node subscribes to them over DDS
 probe_driver:
   ros__parameters:
     port: /dev/ttyUSB0             # $PSCAN transducer box, 100 Hz

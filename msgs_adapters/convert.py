@@ -165,8 +165,9 @@ def streams_to_columns(streams, variances=None):
     return out
 
 
-def air_to_columns(air):
-    """Message columns of the output topics from the estimator's ``air`` columns.
+def air_to_columns(air, topics=None):
+    """Message columns of the output topics (all, or those in ``topics``) from the estimator's
+    ``air`` columns.
 
     Stamps are the physical sample times (``t_ns`` when present). The wind covariance fills rows and
     columns 0-2 of /wind (var_u, var_v, var_w and, when present, cov_uv, cov_uw, cov_vw); without an
@@ -175,6 +176,14 @@ def air_to_columns(air):
     ns = _ns(air)
     n = ns.shape[0]
     z = np.zeros(n)
+    return _air_columns(air, ns, n, z, None if topics is None else set(topics))
+
+
+def _air_columns(air, ns, n, z, want):
+    out = {}
+
+    def wanted(topic):
+        return want is None or topic in want
 
     def cov6(prefix_vars):
         cov = np.zeros((n, 36))
@@ -184,33 +193,38 @@ def air_to_columns(air):
         cov[:, 21] = cov[:, 28] = cov[:, 35] = -1.0
         return cov
 
-    wind_cov = cov6({(0, 0): "var_u", (1, 1): "var_v", (2, 2): "var_w", (0, 1): "cov_uv",
-                     (0, 2): "cov_uw", (1, 2): "cov_vw"})
-    # body FRD -> FLU flips y and z: the variances stay, the covariances with one flipped axis change sign
-    ua_cov = np.zeros((n, 36))
-    for (i, j), key, sign in (((0, 0), "var_ua_x", 1), ((1, 1), "var_ua_y", 1), ((2, 2), "var_ua_z", 1),
-                              ((0, 1), "cov_ua_xy", -1), ((0, 2), "cov_ua_xz", -1), ((1, 2), "cov_ua_yz", 1)):
-        if key in air:
-            ua_cov[:, 6 * i + j] = ua_cov[:, 6 * j + i] = sign * np.asarray(air[key])
-    ua_cov[:, 21] = ua_cov[:, 28] = ua_cov[:, 35] = -1.0
-    fx, fy, fz = frames.frd_to_flu(np.asarray(air["ua_x"], float), air["ua_y"], air["ua_z"])
-    out = {
-        "/wind": {"stamp_ns": ns, "twist.twist.linear.x": np.asarray(air["u"], float),
-                  "twist.twist.linear.y": np.asarray(air["v"], float), "twist.twist.linear.z": np.asarray(air["w"], float),
-                  "twist.twist.angular.x": z, "twist.twist.angular.y": z, "twist.twist.angular.z": z,
-                  "twist.covariance": wind_cov},
-        "/air_data/flow": {"stamp_ns": ns, "vector.x": np.asarray(air["tas"], float),
-                           "vector.y": np.asarray(air["alpha"], float), "vector.z": np.asarray(air["beta"], float)},
-        "/air_data/velocity": {"stamp_ns": ns, "twist.twist.linear.x": fx, "twist.twist.linear.y": np.asarray(fy, float),
-                               "twist.twist.linear.z": np.asarray(fz, float), "twist.twist.angular.x": z,
-                               "twist.twist.angular.y": z, "twist.twist.angular.z": z, "twist.covariance": ua_cov},
-        "/air_data/static_pressure": {"stamp_ns": ns, "fluid_pressure": np.asarray(air["p_s"], float),
-                                      "variance": np.asarray(air.get("var_p_s", z), float)},
-        "/air_data/dynamic_pressure": {"stamp_ns": ns, "fluid_pressure": np.asarray(air["q_c"], float),
-                                       "variance": np.asarray(air.get("var_q_c", z), float)},
-        "/air_data/static_temperature": {"stamp_ns": ns, "temperature": np.asarray(air["T_s"], float) - T0_C,
-                                         "variance": np.asarray(air.get("var_T_s", z), float)},
-    }
+    if wanted("/wind"):
+        wind_cov = cov6({(0, 0): "var_u", (1, 1): "var_v", (2, 2): "var_w", (0, 1): "cov_uv",
+                         (0, 2): "cov_uw", (1, 2): "cov_vw"})
+        out["/wind"] = {"stamp_ns": ns, "twist.twist.linear.x": np.asarray(air["u"], float),
+                        "twist.twist.linear.y": np.asarray(air["v"], float), "twist.twist.linear.z": np.asarray(air["w"], float),
+                        "twist.twist.angular.x": z, "twist.twist.angular.y": z, "twist.twist.angular.z": z,
+                        "twist.covariance": wind_cov}
+    if wanted("/air_data/flow"):
+        out["/air_data/flow"] = {"stamp_ns": ns, "vector.x": np.asarray(air["tas"], float),
+                                 "vector.y": np.asarray(air["alpha"], float), "vector.z": np.asarray(air["beta"], float)}
+    if wanted("/air_data/velocity"):
+        # body FRD -> FLU flips y and z: the variances stay, the covariances with one flipped axis change sign
+        ua_cov = np.zeros((n, 36))
+        for (i, j), key, sign in (((0, 0), "var_ua_x", 1), ((1, 1), "var_ua_y", 1), ((2, 2), "var_ua_z", 1),
+                                  ((0, 1), "cov_ua_xy", -1), ((0, 2), "cov_ua_xz", -1), ((1, 2), "cov_ua_yz", 1)):
+            if key in air:
+                ua_cov[:, 6 * i + j] = ua_cov[:, 6 * j + i] = sign * np.asarray(air[key])
+        ua_cov[:, 21] = ua_cov[:, 28] = ua_cov[:, 35] = -1.0
+        fx, fy, fz = frames.frd_to_flu(np.asarray(air["ua_x"], float), air["ua_y"], air["ua_z"])
+        out["/air_data/velocity"] = {
+            "stamp_ns": ns, "twist.twist.linear.x": fx, "twist.twist.linear.y": np.asarray(fy, float),
+            "twist.twist.linear.z": np.asarray(fz, float), "twist.twist.angular.x": z,
+            "twist.twist.angular.y": z, "twist.twist.angular.z": z, "twist.covariance": ua_cov}
+    if wanted("/air_data/static_pressure"):
+        out["/air_data/static_pressure"] = {"stamp_ns": ns, "fluid_pressure": np.asarray(air["p_s"], float),
+                                            "variance": np.asarray(air.get("var_p_s", z), float)}
+    if wanted("/air_data/dynamic_pressure"):
+        out["/air_data/dynamic_pressure"] = {"stamp_ns": ns, "fluid_pressure": np.asarray(air["q_c"], float),
+                                             "variance": np.asarray(air.get("var_q_c", z), float)}
+    if wanted("/air_data/static_temperature"):
+        out["/air_data/static_temperature"] = {"stamp_ns": ns, "temperature": np.asarray(air["T_s"], float) - T0_C,
+                                               "variance": np.asarray(air.get("var_T_s", z), float)}
     return out
 
 

@@ -67,7 +67,8 @@ def pct(x, q):
 
 # ------------------------------------------------------------------------------------------ live
 
-def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: bool = False) -> dict:
+def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: bool = False,
+               dds: bool = False) -> dict:
     from rclpy.node import Node
 
     from msgs_adapters.ros import drain, msg_class, raw_stamp_ns, subscriber_qos
@@ -83,6 +84,7 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
     graph.write_text(
         'graph:\n  ros__parameters:\n    drivers: [probe, ins]\n    simulate_when_no_port: false\n'
         '    summary_period_s: 1000.0\n'
+        f'    in_process_inputs: {"false" if dds else "true"}\n'
         f'probe_driver:\n  ros__parameters:\n    port: {devs.paths["probe"]}\n    replay: never\n'
         f'ins_driver:\n  ros__parameters:\n    port: {devs.paths["ins"]}\n    replay: never\n')
     total = warmup + seconds + 2.0
@@ -92,6 +94,7 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
                              str(domain_id), '--quiet', *display_args], env=ENV, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     lat: list = []
+    pub_lat: list = []
     diag: dict = {}
     lock = threading.Lock()
     measuring = threading.Event()
@@ -100,12 +103,34 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
             node = g.add(Node('bench', context=g.context, start_parameter_services=False))
             subs = {}
 
-            def on_wind(raw):
-                now = time.time_ns()
-                msgs = drain(subs['w'], raw)
-                if measuring.is_set():
-                    with lock:
-                        lat.extend(now - raw_stamp_ns(m) for m in msgs)
+            # /wind is polled (not spun) so that each message comes with its DDS message
+            # info: source_timestamp = when the wind node published it (same host clock)
+            poll = Node('bench_poll', context=g.context, start_parameter_services=False)
+            wtype = msg_class('geometry_msgs/msg/TwistWithCovarianceStamped')
+            wsub = poll.create_subscription(wtype, '/wind', lambda _m: None,
+                                            subscriber_qos(True), raw=True)
+            polling = threading.Event()
+
+            def poll_wind():
+                handle = wsub.handle
+                while not polling.is_set():
+                    got = False
+                    while True:
+                        with handle:
+                            info = handle.take_message(wtype, True)
+                        if info is None:
+                            break
+                        got = True
+                        now = time.time_ns()
+                        raw, mi = info
+                        if measuring.is_set():
+                            st = raw_stamp_ns(raw)
+                            with lock:
+                                lat.append(now - st)
+                                pub_lat.append(mi['source_timestamp'] - st)
+                    if not got:
+                        time.sleep(0.0002)
+            poller = threading.Thread(target=poll_wind, daemon=True)
 
             def on_diag(raw):
                 from msgs_adapters import cdr
@@ -121,15 +146,13 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
                                 if k in vals:
                                     diag.setdefault(k, []).append(float(vals[k]))
 
-            subs['w'] = node.create_subscription(
-                msg_class('geometry_msgs/msg/TwistWithCovarianceStamped'), '/wind', on_wind,
-                subscriber_qos(True), raw=True)
+            poller.start()
             subs['d'] = node.create_subscription(
                 msg_class('diagnostic_msgs/msg/DiagnosticArray'), '/diagnostics', on_diag,
                 subscriber_qos(False, depth=50), raw=True)
             g.start()
             deadline = time.monotonic() + 30
-            while node.count_publishers('/wind') < 1 and time.monotonic() < deadline:
+            while poll.count_publishers('/wind') < 1 and time.monotonic() < deadline:
                 time.sleep(0.05)
             time.sleep(1.0)  # drivers open their ports
             devs.start()
@@ -139,6 +162,9 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
             time.sleep(seconds)
             measuring.clear()
             c1, t1, k1 = proc_cpu(proc.pid), time.monotonic(), task_cpu(proc.pid)
+            polling.set()
+            poller.join(5)
+            poll.destroy_node()
     finally:
         devs.stop()
         try:
@@ -147,7 +173,10 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
             proc.kill()
         tmp.cleanup()
     ms = np.array(lat, float) / 1e6
+    pub_ms = np.array(pub_lat, float) / 1e6
     return {'samples': len(ms), 'rate_hz': len(ms) / (t1 - t0),
+            'pub_latency_median_ms': pct(pub_ms, 50), 'pub_latency_p99_ms': pct(pub_ms, 99),
+            'pub_latency_max_ms': float(pub_ms.max()) if len(pub_ms) else float('nan'),
             'latency_median_ms': pct(ms, 50), 'latency_p99_ms': pct(ms, 99),
             'latency_max_ms': float(ms.max()) if len(ms) else float('nan'),
             'node_latency_median_ms': float(np.median(diag.get('latency_median_ms', [np.nan]))),
@@ -232,17 +261,23 @@ def main(argv=None) -> int:
     ap.add_argument('--no-record', action='store_true', help='replay: without the recorder')
     ap.add_argument('--domain-id', type=int, default=45)
     ap.add_argument('--display', action='store_true', help='live: with the display feeds (no browser)')
+    ap.add_argument('--dds', action='store_true',
+                    help='live: drivers -> wind node over DDS (graph.in_process_inputs false)')
     a = ap.parse_args(argv)
     if a.what in ('live', 'all'):
-        r = bench_live(a.seconds, a.domain_id, display=a.display)
+        r = bench_live(a.seconds, a.domain_id, display=a.display, dds=a.dds)
         print(f'live graph at 100 Hz ({r["samples"]} /wind samples in {a.seconds:.0f} s, '
-              f'{r["rate_hz"]:.1f} Hz):')
-        print(f'  probe stamp -> /wind received: median {r["latency_median_ms"]:.2f} ms, '
-              f'p99 {r["latency_p99_ms"]:.2f} ms, max {r["latency_max_ms"]:.2f} ms')
-        print(f'  probe stamp -> /wind published (wind node): median '
-              f'{r["node_latency_median_ms"]:.2f} ms, p99 {r["node_latency_p99_ms"]:.2f} ms')
+              f'{r["rate_hz"]:.1f} Hz; drivers -> wind node {"over DDS" if a.dds else "in-process"}):')
+        print(f'  probe stamp -> /wind published (DDS source timestamp of every sample): median '
+              f'{r["pub_latency_median_ms"]:.2f} ms, p99 {r["pub_latency_p99_ms"]:.2f} ms, '
+              f'max {r["pub_latency_max_ms"]:.2f} ms (aim: p99 < 5 ms)')
+        print(f'  (the wind node\'s own /diagnostics, median of its 1-s figures: median '
+              f'{r["node_latency_median_ms"]:.2f} ms, p99 {r["node_latency_p99_ms"]:.2f} ms)')
+        print(f'  probe stamp -> /wind received by a subscriber in another process: median '
+              f'{r["latency_median_ms"]:.2f} ms, p99 {r["latency_p99_ms"]:.2f} ms, '
+              f'max {r["latency_max_ms"]:.2f} ms')
         print(f'  CPU of the graph process (drivers + wind node{" + display" if a.display else ""}): '
-              f'{100 * r["cpu_share_of_one_core"]:.1f} % of one core')
+              f'{100 * r["cpu_share_of_one_core"]:.1f} % of one core (aim: < 15 %)')
         busy = [f'{name} {100 * c:.1f} %' for name, c in r['threads'] if c >= 0.005]
         print(f'  by thread: {", ".join(busy)}')
     if a.what in ('replay', 'all'):

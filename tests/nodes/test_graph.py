@@ -19,6 +19,7 @@ from wind_node.drivers.ins_node import InsDriver
 from wind_node.drivers.probe_node import ProbeDriver
 from wind_node.nodes.common import Graph
 from wind_node.nodes.devices import FlightEncoder, SimulatedDevices
+from wind_node.nodes.local_bus import LocalBus
 from wind_node.nodes.recorder import RecorderNode
 from wind_node.nodes.wind import WindNode
 from wind_node.sim import get_scenario, simulate
@@ -27,7 +28,10 @@ NCAR = Path(__file__).resolve().parents[3] / 'shared' / 'data' / 'ncar-gv-rafdat
 CONFIG = Path(__file__).resolve().parents[2] / 'config'
 
 
-def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, domain_id):
+@pytest.mark.parametrize('delivery', ['dds', 'in_process'])
+def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, domain_id, delivery):
+    """``dds``: every hop over DDS; ``in_process``: the drivers hand their records to the wind
+    node on a LocalBus (as ``windcomp run`` wires them) while the recorder takes DDS."""
     res = simulate(get_scenario('level', seed=5, duration_scale=0.02))  # 10 s at 100 Hz
     write_simulation(res, str(tmp_path / 'flight'))
     original = read_bag(tmp_path / 'flight' / 'recording')
@@ -38,12 +42,17 @@ def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, do
     out = tmp_path / 'live'
     inst = res.installation
     try:
+        bus = LocalBus() if delivery == 'in_process' else None
         with Graph(domain_id) as g:
             probe = g.add(ProbeDriver('probe_driver', {'port': devs.paths['probe'],
-                                                       'replay': 'never'}, context=g.context))
+                                                       'replay': 'never'}, context=g.context,
+                                      bus=bus))
             ins = g.add(InsDriver('ins_driver', {'port': devs.paths['ins'], 'replay': 'never'},
-                                  context=g.context))
-            wind = g.add(WindNode(inst, {}, context=g.context))
+                                  context=g.context, bus=bus))
+            wind = g.add(WindNode(inst, {}, context=g.context, bus=bus))
+            if bus is not None:  # the inputs really come in-process: no DDS subscription
+                assert wind.local_scans and not wind.subs
+                assert set(wind.local_topics) == set(PROBE_TOPICS) | set(wind.inputs)
             rec = g.add(RecorderNode('recorder', {'out': str(out)}, context=g.context))
             g.start()
             assert wait_until(lambda: probe.mode == 'live' and ins.mode == 'live', 5)
@@ -52,6 +61,7 @@ def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, do
             assert devs.done.wait(30)
             assert wait_until(lambda: rec.counts.get('/wind', 0) >= n_scans, 10), rec.counts
             stats = dict(wind.stats)
+            assert stats['local_errors'] == 0
     finally:
         devs.stop()
     assert devs.dropped == {'probe': 0, 'ins': 0}

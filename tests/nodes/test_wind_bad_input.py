@@ -203,3 +203,67 @@ def _probe_bad(diag):
             if 'outputs' in st.name:
                 return int({kv.key: kv.value for kv in st.values}['probe_bad_payloads'])
     return 0
+
+
+def test_in_process_inputs_with_nans_duplicates_jumps_and_bad_stamps(flight, domain_id):
+    """The in-process path (LocalBus, as `windcomp run` wires the drivers): the same rules.
+    Reference: the simulation's own streams; each defect's effect is known."""
+    from wind_node.nodes.local_bus import PROBE_SCAN, LocalBus
+    res, _cols = flight
+    s = res.streams
+    inst = res.installation
+    bus = LocalBus()
+    for key in (PROBE_SCAN, *PROBE_TOPICS, '/ins/imu', '/ins/velocity', '/air/total_temperature',
+                '/air/relative_humidity'):
+        bus.advertise(key)
+    pr, att, vel, te, hu = s['probe'], s['attitude'], s['velocity'], s['temperature'], s['humidity']
+    n = len(pr['t'])
+    assert len(att['t']) == n  # the level scenario samples the INS with the probe
+
+    def rec(stream, i, keys, t_ns=None):
+        out = {'t_ns': [int(round(stream['t'][i] * NS)) if t_ns is None else t_ns]}
+        for k in keys:
+            out[k] = [float(stream[k][i])]
+        return out
+
+    att_keys = ('roll', 'pitch', 'heading', 'p', 'q', 'r', 'a_x', 'a_y', 'a_z')
+    with Graph(domain_id) as g:
+        wind = g.add(WindNode(inst, {}, context=g.context, bus=bus))
+        g.start()
+        assert wind.local_scans and set(wind.subs) == {'/ins/fix'}  # no local publisher of it
+        bad_scan = 0
+        for i in range(n):
+            a = rec(att, i, att_keys)
+            if i == 50:
+                a['roll'] = [float('nan')]  # NaN attitude
+            bus.deliver('/ins/imu', a)
+            v = rec(vel, i, ('v_n', 'v_e', 'v_d'))
+            bus.deliver('/ins/velocity', v)
+            if i == 80:
+                bus.deliver('/ins/velocity', v)  # duplicated stamp
+            if i == 120:  # one glitched stamp far ahead: a clock jump, never confirmed
+                bus.deliver('/ins/velocity', rec(vel, i, ('v_n', 'v_e', 'v_d'),
+                                                 t_ns=v['t_ns'][0] + 10_000 * NS))
+            bus.deliver('/air/total_temperature', rec(te, min(i, len(te['t']) - 1), ('T_total',)))
+            bus.deliver('/air/relative_humidity', rec(hu, min(i, len(hu['t']) - 1), ('rh',)))
+            scan = rec(pr, i, ('p_si', 'q_ci', 'dp_alpha', 'dp_beta'))
+            if i == 150:
+                scan['t_ns'] = [-1]  # a stamp that is no time
+                bad_scan += 1
+            bus.deliver(PROBE_SCAN, scan)
+        wind.stop()
+        st = dict(wind.stats)
+        vel_in = wind.inputs['/ins/velocity']
+        flags = dict(wind.flag_counts)
+    assert st['local_errors'] == 0 and st['compute_errors'] == 0
+    assert st['computed'] == n - bad_scan  # every scan with a time stamp left the node
+    assert wind.probe_bad == 4 * bad_scan
+    assert vel_in.dups >= 1 and vel_in.jumps >= 1
+    # the NaN roll spoils exactly the two scans interpolated from it; the others lost are the
+    # first few, before the temperature stream brackets them (no stale value, no invention)
+    assert flags.get('nan_input', 0) == 2, flags
+    assert flags.get('no_ins', 0) == 0, flags
+    assert st['nan'] == 2 + flags.get('no_temperature', 0) and flags.get('no_temperature', 0) <= 5
+    # the last computed sample is the truth's wind (noisy simulation: loose)
+    i = n - 1
+    assert abs(wind.last['u'] - float(res.truth['u'][i])) < 1.0

@@ -86,6 +86,15 @@ class InsDriver(SerialDriver):
             return
         known_rates = streams.get('attitude', {}).pop('known_rates', None)
         known_vd = streams.get('velocity', {}).pop('known_vd', None)
+        records = {IMU: streams.get('attitude'), VEL: streams.get('velocity'),
+                   FIX: streams.get('fix')}
+        # records (t_ns + NED/FRD columns) go to in-process subscribers as they are; message
+        # columns (ENU/FLU) are made only when somebody listens on DDS
+        if not self.pubs.dds_wanted(*(t for t, r in records.items() if r)):
+            for topic, rec in records.items():
+                if rec:
+                    self.pubs.publish_columns(topic, None, record=rec)
+            return
         cols = streams_to_columns(streams)
         if IMU in cols:
             unknown = known_rates == 0
@@ -94,16 +103,16 @@ class InsDriver(SerialDriver):
                     c = np.array(cols[IMU][key], dtype=float)
                     c[unknown, 0] = -1.0
                     cols[IMU][key] = c
-            self.pubs.publish_columns(IMU, cols[IMU])
+            self.pubs.publish_columns(IMU, cols[IMU], record=records[IMU])
         if VEL in cols:
             unknown = known_vd == 0
             if unknown.any():
                 c = np.array(cols[VEL]['twist.covariance'], dtype=float)
                 c[unknown, 14] = -1.0
                 cols[VEL]['twist.covariance'] = c
-            self.pubs.publish_columns(VEL, cols[VEL])
+            self.pubs.publish_columns(VEL, cols[VEL], record=records[VEL])
         if FIX in cols:
-            self.pubs.publish_columns(FIX, cols[FIX])
+            self.pubs.publish_columns(FIX, cols[FIX], record=records[FIX])
 
     def _vectornav(self, r, att, vel, fix) -> None:
         if isinstance(r, VnINS):

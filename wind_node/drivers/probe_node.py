@@ -13,6 +13,7 @@ import math
 
 from msgs_adapters.convert import PROBE_TOPICS, T0_C
 from wind_node.drivers.probe_scan import ProbeScanParser
+from wind_node.nodes.local_bus import PROBE_SCAN
 from wind_node.nodes.serial_driver import SerialDriver
 
 T_TOPIC = '/air/total_temperature'
@@ -36,6 +37,8 @@ class ProbeDriver(SerialDriver):
         if self.p['publish_humidity']:
             self.pubs.add(RH_TOPIC)
         self.clock = ProbeScanParser.make_sample_clock()
+        if self.pubs.bus is not None:
+            self.pubs.bus.advertise(PROBE_SCAN)
 
     def reset(self) -> None:
         self.clock.reset()
@@ -43,21 +46,34 @@ class ProbeDriver(SerialDriver):
     def on_records(self, records) -> None:
         # Columns built directly (one scan per read at 100 Hz: numpy set-up would dominate);
         # the only conversion is the temperature's K -> degC of sensor_msgs/Temperature.
+        # In-process subscribers get records (t_ns + SI values) of the temperature and humidity.
         t_ns = [self.stamp_ns(self.clock, r.t_sample, r.t_rx) for r in records]
         pubs = self.pubs
-        for topic, name in PROBE_TOPICS.items():
-            pubs.publish_columns(topic, {'stamp_ns': t_ns,
-                                         'fluid_pressure': [getattr(r, name) for r in records]})
+        # temperature and humidity first: a scan is computed as soon as its inputs are there
         if self.p['publish_temperature']:
-            ok = [(t, r.T_total - T0_C) for t, r in zip(t_ns, records) if math.isfinite(r.T_total)]
+            ok = [(t, r.T_total) for t, r in zip(t_ns, records) if math.isfinite(r.T_total)]
             if ok:
-                pubs.publish_columns(T_TOPIC, {'stamp_ns': [t for t, _ in ok],
-                                               'temperature': [v for _, v in ok]})
+                stamps, kelvin = [t for t, _ in ok], [v for _, v in ok]
+                cols = ({'stamp_ns': stamps, 'temperature': [v - T0_C for v in kelvin]}
+                        if pubs.dds_wanted(T_TOPIC) else None)
+                pubs.publish_columns(T_TOPIC, cols, record={'t_ns': stamps, 'T_total': kelvin})
         if self.p['publish_humidity']:
             ok = [(t, r.rh) for t, r in zip(t_ns, records) if math.isfinite(r.rh)]
             if ok:
-                pubs.publish_columns(RH_TOPIC, {'stamp_ns': [t for t, _ in ok],
-                                                'relative_humidity': [v for _, v in ok]})
+                stamps, rh = [t for t, _ in ok], [v for _, v in ok]
+                pubs.publish_columns(RH_TOPIC, {'stamp_ns': stamps, 'relative_humidity': rh},
+                                     record={'t_ns': stamps, 'rh': rh})
+        bus = pubs.bus
+        whole = bus is not None and bus.subscribers(PROBE_SCAN) > 0
+        if whole:  # the in-process wind node takes the scan as one record
+            rec = {'t_ns': t_ns}
+            for name in PROBE_TOPICS.values():
+                rec[name] = [getattr(r, name) for r in records]
+            bus.deliver(PROBE_SCAN, rec)
+        for topic, name in PROBE_TOPICS.items():
+            pubs.publish_columns(topic, {'stamp_ns': t_ns,
+                                         'fluid_pressure': [getattr(r, name) for r in records]},
+                                 local=not whole)
 
     def status_values(self) -> dict:
         return dict(self.clock.counters)

@@ -181,15 +181,19 @@ class RawPublishers:
     """Raw CDR publishers of one node, keyed by topic; encodes columns with ``msgs_adapters.cdr``.
 
     Message type and frame come from the contract (``msgs_adapters.topics``) unless given.
+    With a ``bus`` (``wind_node.nodes.local_bus.LocalBus``), every message also goes, as columns,
+    to the in-process subscribers of its topic, before its DDS publication.
     """
 
-    def __init__(self, node, depth: int = 100):
+    def __init__(self, node, depth: int = 100, bus=None):
         self.node = node
         self.depth = depth
+        self.bus = bus
         self.pubs: dict[str, Any] = {}
         self.types: dict[str, str] = {}
         self.frames: dict[str, str] = {}
         self.counts: dict[str, int] = {}
+        self._matched: dict[str, tuple[float, int]] = {}  # topic -> (monotonic s, DDS readers)
 
     def add(self, topic: str, msgtype: str | None = None, frame_id: str | None = None):
         spec = topic_spec(topic)
@@ -206,24 +210,44 @@ class RawPublishers:
             self.types[topic] = msgtype
             self.frames[topic] = frame_id
             self.counts[topic] = 0
+            if self.bus is not None:
+                self.bus.advertise(topic)
         return self.pubs[topic]
 
     def publish_raw(self, topic: str, payload: bytes) -> None:
+        bus = self.bus
+        if bus is not None and bus.subscribers(topic):
+            try:
+                cols = cdr.decode(self.types[topic], [payload])
+            except (cdr.CdrError, ValueError):
+                cols = None  # a damaged payload: DDS subscribers get it as it is
+            if cols is not None:
+                bus.deliver(topic, cols)
         self.pubs[topic].publish(payload)
         self.counts[topic] += 1
 
-    def publish_columns(self, topic: str, columns: Mapping[str, Any]) -> int:
+    def publish_columns(self, topic: str, columns: Mapping[str, Any] | None,
+                        record: Mapping[str, Any] | None = None, local: bool = True) -> int:
         """Encode N messages from ``columns`` and publish them in order; returns N (also when
         no subscriber is matched: then nothing is encoded, as nothing would be delivered).
+
+        ``record``: the same N samples as a physics record of the README's data model (``t_ns``
+        and the stream's columns, physics frames): what the in-process subscribers get instead
+        of the message columns (no frame conversion there and back). ``columns`` may then be
+        None when ``dds_wanted(topic)`` said no DDS subscriber: the messages are only counted.
+        ``local=False``: not for the in-process subscribers (the caller delivered them otherwise).
 
         A few messages of a header-plus-doubles type go through ``HeaderDoublesEncoder``
         (byte-identical to ``cdr.encode``, 3x faster for one message); batches through ``cdr``.
         """
         pub = self.pubs[topic]
-        if pub.get_subscription_count() == 0:
+        bus = self.bus
+        if local and bus is not None and bus.subscribers(topic):
+            bus.deliver(topic, record if record is not None else columns)
+        if columns is None or self._readers(topic) == 0:
             # VOLATILE: a message published while no reader is matched reaches nobody, so the
             # encoding (most of a publication's cost) is skipped; counted as published.
-            n = int(np.size(columns['stamp_ns']))
+            n = int(np.size(columns['stamp_ns'] if columns is not None else record['t_ns']))
             self.counts[topic] += n
             return n
         fast = header_doubles_encoder(self.types[topic], self.frames[topic])
@@ -241,8 +265,40 @@ class RawPublishers:
         self.counts[topic] += len(offs)
         return len(offs)
 
+    # The matched-reader count is asked at most every MATCH_TTL_S per topic on the publishing
+    # path (a graph query per message costs as much as the rest of a small publication): a
+    # reader that has just matched is seen within that time, as if discovery had taken it longer.
+    MATCH_TTL_S = 0.05
+
+    def _readers(self, topic: str) -> int:
+        now = time.monotonic()
+        hit = self._matched.get(topic)
+        if hit is not None and now - hit[0] < self.MATCH_TTL_S:
+            return hit[1]
+        n = self.pubs[topic].get_subscription_count()
+        self._matched[topic] = (now, n)
+        return n
+
     def subscribers(self, topic: str) -> int:
-        return self.pubs[topic].get_subscription_count()
+        """DDS readers matched now (asked afresh; the publishing path sees the same count)."""
+        n = self.pubs[topic].get_subscription_count()
+        self._matched[topic] = (time.monotonic(), n)
+        return n
+
+    def dds_wanted(self, *topics: str) -> bool:
+        """True when one of ``topics`` has a DDS subscriber (message columns are needed)."""
+        return any(self._readers(t) for t in topics if t in self.pubs)
+
+    def wanted(self, topic: str) -> bool:
+        """True when a message of ``topic`` would reach somebody (DDS or in-process)."""
+        bus = self.bus
+        return bool((bus is not None and bus.subscribers(topic))
+                    or self._readers(topic))
+
+    def skip(self, topic: str, n: int) -> None:
+        """Count ``n`` messages of ``topic`` that nobody was there to receive (VOLATILE: a
+        publication would have reached nobody either); nothing is encoded."""
+        self.counts[topic] += int(n)
 
 
 class Diagnostics:

@@ -35,7 +35,7 @@ DEFAULT_GRAPH = Path(__file__).resolve().parents[2] / 'config' / 'graph.yaml'
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'caravan-boom.yaml'
 GRAPH_DEFAULTS = {'drivers': ['probe', 'ins', 'aimms'], 'simulate_when_no_port': True,
                   'scenario': 'demo', 'seed': 0, 'duration_scale': 1.0, 'duration_s': 0.0,
-                  'summary_period_s': 5.0}
+                  'summary_period_s': 5.0, 'in_process_inputs': True}
 DRIVER_NODES = {'probe': 'probe_driver', 'ins': 'ins_driver', 'aimms': 'aimms_driver'}
 URL_SCHEMES = ('socket://', 'rfc2217://', 'loop://', 'spy://', 'alt://', 'hwgrep://', 'cp2110://')
 
@@ -87,14 +87,14 @@ def port_present(port: str) -> bool:
     return os.path.exists(port)
 
 
-def make_driver(kind: str, params: dict, context):
+def make_driver(kind: str, params: dict, context, bus=None):
     if kind == 'probe':
         from wind_node.drivers.probe_node import ProbeDriver as cls
     elif kind == 'ins':
         from wind_node.drivers.ins_node import InsDriver as cls
     else:
         from wind_node.drivers.aimms_node import AimmsDriver as cls
-    return cls(DRIVER_NODES[kind], params, context=context)
+    return cls(DRIVER_NODES[kind], params, context=context, bus=bus)
 
 
 def simulated_flight(graph: dict, inst):
@@ -193,6 +193,12 @@ def main_run(args) -> int:
     player = None
     display = None
     from .wind import WindNode
+    # drivers hand their records to the wind node in-process (wind_node.nodes.local_bus);
+    # DDS still carries them to the recorder, the displays and other processes
+    bus = None
+    if mode != 'replay' and graph['in_process_inputs']:
+        from .local_bus import LocalBus
+        bus = LocalBus()
     with Graph(args.domain_id) as g:
         drivers = {}
         recorder = None
@@ -216,7 +222,7 @@ def main_run(args) -> int:
                 p.update({'port': devices.paths[k], 'replay': 'never', 'replay_file': ''})
                 if args.rate != 1.0:  # device clocks run at rate x host time: stamp on receipt
                     p['stamping'] = 'receive'
-                drivers[k] = g.add(make_driver(k, p, g.context))
+                drivers[k] = g.add(make_driver(k, p, g.context, bus))
             say(f'run: no serial port answering: flying the simulated "{graph["scenario"]}" '
                 f'flight ({enc.duration:.0f} s) through the drivers (pseudo-terminals)')
         elif mode == 'live':
@@ -224,8 +230,9 @@ def main_run(args) -> int:
                 p = dict(params.get(DRIVER_NODES[k], {}))
                 if recorder is not None:  # every byte read is recorded
                     p.setdefault('wait_for_subscribers_s', 3.0)
-                drivers[k] = g.add(make_driver(k, p, g.context))
-        wind = g.add(WindNode(inst, _wind_params(params['wind_node']), context=g.context))
+                drivers[k] = g.add(make_driver(k, p, g.context, bus))
+        wind = g.add(WindNode(inst, _wind_params(params['wind_node']), context=g.context,
+                              bus=bus))
         if mode == 'replay':
             from msgs_adapters.convert import INPUT_TOPICS
 

@@ -127,11 +127,12 @@ class SerialDriver(Node):
     EXTRA_DEFAULTS: dict = {}
     NEEDS_EXECUTOR = False  # publishes only, from its own thread
 
-    def __init__(self, node_name: str, params=None, *, context=None):
+    def __init__(self, node_name: str, params=None, *, context=None, bus=None):
         super().__init__(node_name, context=context, **node_kwargs())
         self.p = declare_parameters(self, {**COMMON_DEFAULTS, **self.EXTRA_DEFAULTS}, params)
         self._check_params()
-        self.pubs = RawPublishers(self, self.p['qos_depth'])
+        # bus: in-process subscribers (the wind node of `windcomp run`) get the records first
+        self.pubs = RawPublishers(self, self.p['qos_depth'], bus=bus)
         self.parser = self.make_parser()
         self.setup()
         self.diag = Diagnostics(self)

@@ -27,12 +27,20 @@ the subscription callbacks plus a housekeeping timer (``check_period_s``) that a
 a callback that sees a scan under way polls the queues for up to ``coalesce_s`` for the rest of
 it, which saves the executor wake-ups of the scan's other messages.
 
+In-process inputs (``bus``, a ``wind_node.nodes.local_bus.LocalBus``, as ``windcomp run`` wires
+it): a topic that a driver of the same process publishes is taken from the bus, as the message
+columns the driver would encode, in the driver's read thread (no DDS subscription for it, no
+executor wake-up, no CDR decoding); everything else (pairing, readiness, the estimator) is the same
+code. The node's state is guarded by one lock, as the drivers' threads and the executor both reach
+it. A DDS publisher of such a topic outside the process is then not heard: /diagnostics says so.
+
 Outputs carry the first-order covariance of ``wind_node.calibration.uncertainty.wind_covariance``
 (refreshed every ``covariance_period_s``; in between the latest one is used, NaN on NaN samples).
 """
 from __future__ import annotations
 
 import struct
+import threading
 import time
 from collections import deque
 
@@ -48,6 +56,7 @@ from wind_node.physics import estimator, kernel
 from wind_node.physics.installation import Installation
 
 from .common import Diagnostics, RawPublishers, declare_parameters, node_kwargs
+from .local_bus import PROBE_SCAN
 
 NS = 1_000_000_000
 FP = 'sensor_msgs/msg/FluidPressure'
@@ -68,6 +77,7 @@ WIND_DEFAULTS = {
     'qos_depth': 5000,  # publisher history: a whole batch of a fast replay stays queued
 }
 
+DEFER_COVARIANCE_MAX = 4  # batches up to this size refresh the covariance after publishing
 PROBE_LIST = tuple(PROBE_TOPICS)  # static, dynamic, alpha, beta
 STREAM_OF = {'/ins/imu': 'attitude', '/ins/velocity': 'velocity', '/ins/fix': 'fix',
              '/air/total_temperature': 'temperature', '/air/relative_humidity': 'humidity'}
@@ -81,7 +91,7 @@ USED = WAITED
 class _Input:
     """Bookkeeping of one non-probe input topic."""
 
-    __slots__ = ('topic', 'stream', 'msgtype', 'codec', 'raw', 'last_stamp', 'ready_stamp',
+    __slots__ = ('topic', 'stream', 'msgtype', 'codec', 'raw', 'cols', 'last_stamp', 'ready_stamp',
                  'jump_stamp', 'last_arrival', 'count', 'count_prev', 'dups', 'backwards', 'jumps',
                  'max_gap', 'bad', 'late')
 
@@ -90,7 +100,8 @@ class _Input:
         self.stream = STREAM_OF[topic]
         self.msgtype = topic_spec(topic).msgtype
         self.codec = small_codec(self.msgtype)
-        self.raw: list[bytes] = []
+        self.raw: list[bytes] = []  # DDS payloads not decoded yet
+        self.cols: list[dict] = []  # in-process message columns not converted yet
         self.last_stamp = None  # stamp (ns) of the most recent message
         self.ready_stamp = None  # newest stamp that counts for readiness (jumps confirmed)
         self.jump_stamp = None  # an unconfirmed forward jump
@@ -162,7 +173,7 @@ class WindNode(Node):
     (``wind_node.config.load_config``); ``params``: the node's own parameters (WIND_DEFAULTS)."""
 
     def __init__(self, inst: Installation, params=None, node_name: str = 'wind_node', *,
-                 context=None):
+                 context=None, bus=None):
         super().__init__(node_name, context=context, **node_kwargs())
         self.p = declare_parameters(self, WIND_DEFAULTS, params)
         self.inst = inst
@@ -188,16 +199,29 @@ class WindNode(Node):
         self.probe_bad = 0
         self.probe_count = 0
         self._fp_codec = small_codec(FP)
-        self.subs = {}
+        self._lock = threading.Lock()
+        self.bus = bus
+        self.local_topics: list[str] = []  # taken in-process from the bus
+        self.external_unheard: dict[str, int] = {}
+        self.subs = {}  # DDS subscriptions
         for topic in PROBE_LIST:
+            if bus is not None and bus.publishers(topic):
+                self.local_topics.append(topic)  # subscribed on the bus at the end of __init__
+                continue
             self.subs[topic] = self.create_subscription(
                 msg_class(FP), topic, self._probe_cb(topic), qos, raw=True,
                 event_callbacks=quiet_subscription_events())
         for topic, inp in self.inputs.items():
+            if bus is not None and bus.publishers(topic):
+                self.local_topics.append(topic)
+                continue
             self.subs[topic] = self.create_subscription(
                 msg_class(inp.msgtype), topic, self._input_cb(inp), qos, raw=True,
                 event_callbacks=quiet_subscription_events())
+        self._dds_probe = [t for t in PROBE_LIST if t in self.subs]
+        self._dds_inputs = [(t, inp) for t, inp in self.inputs.items() if t in self.subs]
         self.scans: list[tuple] = []  # (stamp_ns, [raw|None]*4, arrival)
+        self._fifo_dirty = False
         self.hist: dict[str, dict] = {}
         self.last_stamp = None
         self.last: dict = {}  # the latest valid output sample (summary lines)
@@ -206,7 +230,8 @@ class WindNode(Node):
         self._last_process = 0.0
         self.stats = {'computed': 0, 'valid': 0, 'nan': 0, 'computed_waiting': 0,
                       'incomplete_scans': 0, 'bad_payloads': 0, 'batches': 0,
-                      'duplicate_scans': 0, 'out_of_order_scans': 0, 'compute_errors': 0}
+                      'duplicate_scans': 0, 'out_of_order_scans': 0, 'compute_errors': 0,
+                      'local_errors': 0}
         self.wait_missing = {s: 0 for s in WAITED}
         self.flag_counts: dict[str, int] = {}
         self.latency_ns: deque = deque(maxlen=2000)
@@ -219,11 +244,19 @@ class WindNode(Node):
         self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
         self._cov = None
         self._cov_last = None
+        self._cov_pending = None
         self._cov_time = 0.0
         if p['covariance']:
             from wind_node.calibration.uncertainty import wind_covariance
             self._cov = wind_covariance
         self._warm_up()
+        # last: a driver thread may deliver as soon as this is done
+        self.local_scans = bus is not None and bus.publishers(PROBE_SCAN) > 0
+        if self.local_scans:
+            bus.subscribe(PROBE_SCAN, self._local_scan_cb)
+        for topic in self.local_topics:
+            bus.subscribe(topic, self._local_probe_cb(topic) if topic in self.fifos
+                          else self._local_input_cb(self.inputs[topic]))
 
     # ------------------------------------------------------------------ callbacks
     def _probe_cb(self, topic: str):
@@ -231,30 +264,119 @@ class WindNode(Node):
 
         def cb(raw):
             now = time.monotonic()
-            self._take_probe(fifo, [raw], now)
-            self._drain_all(now)
-            self._maybe_process(now)
+            with self._lock:
+                self._take_probe(fifo, [raw], now)
+                self._drain_all(now)
+                done = self._maybe_process(now)
+            self._coalesce(now, done)
         return cb
 
     def _input_cb(self, inp: _Input):
         def cb(raw):
             now = time.monotonic()
-            self._take(inp, [raw], now)
-            self._drain_all(now)
-            self._maybe_process(now)
+            with self._lock:
+                self._take(inp, [raw], now)
+                self._drain_all(now)
+                done = self._maybe_process(now)
+            self._coalesce(now, done)
         return cb
 
+    def _local_probe_cb(self, topic: str):
+        fifo = self.fifos[topic]
+
+        def cb(cols):
+            # runs in a driver's read thread: never raise into it
+            now = time.monotonic()
+            with self._lock:
+                try:
+                    self._take_probe_columns(fifo, cols, now)
+                    self._maybe_process(now)
+                except Exception as exc:  # noqa: BLE001
+                    self._local_error(topic, exc)
+        return cb
+
+    def _local_input_cb(self, inp: _Input):
+        used = inp.stream in USED
+
+        def cb(cols):
+            now = time.monotonic()
+            with self._lock:
+                try:
+                    self._take_columns(inp, cols, now)
+                    if used:  # (a position sample makes no scan ready)
+                        self._maybe_process(now)
+                except Exception as exc:  # noqa: BLE001
+                    self._local_error(inp.topic, exc)
+        return cb
+
+    def _local_scan_cb(self, rec):
+        """A whole probe scan from an in-process driver (``local_bus.PROBE_SCAN``): complete
+        scans need no pairing; they join the queue of scans in arrival order."""
+        now = time.monotonic()
+        with self._lock:
+            try:
+                if self.first_probe_arrival is None:
+                    self.first_probe_arrival = now
+                names = [PROBE_TOPICS[t] for t in PROBE_LIST]
+                cols = [rec[k] for k in names]
+                for i, t in enumerate(rec['t_ns']):
+                    t = int(t)
+                    if t < 0:
+                        self.probe_bad += 4
+                        continue
+                    self.scans.append((t, [float(c[i]) for c in cols], now))
+                    self.probe_count += 4
+                self._maybe_process(now)
+            except Exception as exc:  # noqa: BLE001
+                self._local_error(PROBE_SCAN, exc)
+
+    def _local_error(self, topic: str, exc: BaseException) -> None:
+        self.stats['local_errors'] += 1
+        self.get_logger().error(f'in-process {topic}: {exc!r}', throttle_duration_sec=5.0)
+
     def _drain_all(self, now: float) -> None:
-        """Take what is waiting on every input: one executor wake-up then serves a whole scan
-        (each wake-up rebuilds the wait set, ~0.1 ms)."""
-        for topic in PROBE_LIST:
+        """Take what is waiting on every DDS input: one executor wake-up then serves a whole
+        scan (each wake-up rebuilds the wait set, ~0.1 ms)."""
+        for topic in self._dds_probe:
             msgs = drain(self.subs[topic])
             if msgs:
                 self._take_probe(self.fifos[topic], msgs, now)
-        for topic, inp in self.inputs.items():
+        for topic, inp in self._dds_inputs:
             msgs = drain(self.subs[topic])
             if msgs:
                 self._take(inp, msgs, now)
+
+    def _take_probe_columns(self, fifo, cols, now: float) -> None:
+        """In-process ``sensor_msgs/FluidPressure`` columns: (stamp, value) into the fifo."""
+        if self.first_probe_arrival is None:
+            self.first_probe_arrival = now
+        for t, v in zip(cols['stamp_ns'], cols['fluid_pressure']):
+            t = int(t)
+            if t < 0:
+                self.probe_bad += 1
+                continue
+            fifo.append((t, float(v), now))
+            self.probe_count += 1
+        self._fifo_dirty = True
+
+    def _take_columns(self, inp: _Input, cols, now: float) -> None:
+        """In-process samples of a non-probe input, as a physics record (``t_ns`` and the
+        stream's columns) or as message columns (``stamp_ns``...): the stamp bookkeeping of
+        ``_take``; they wait for the next computation (``_decode_inputs``)."""
+        key = 't_ns' if 't_ns' in cols else 'stamp_ns'
+        stamps = [int(t) for t in cols[key]]
+        bad = [t < 0 for t in stamps]
+        if any(bad):
+            keep = np.flatnonzero(~np.array(bad))
+            inp.bad += len(stamps) - len(keep)
+            cols = {k: np.asarray(v)[keep] for k, v in cols.items()}
+            stamps = [stamps[i] for i in keep]
+        if not stamps:
+            return
+        for t in stamps:
+            self._note_stamp(inp, t)
+        inp.cols.append(cols)
+        inp.last_arrival = now
 
     def _take_probe(self, fifo, msgs: list, now: float) -> None:
         if self.first_probe_arrival is None:
@@ -267,71 +389,86 @@ class WindNode(Node):
                 continue
             fifo.append((t, m, now))
             self.probe_count += 1
+        self._fifo_dirty = True
 
     def _take(self, inp: _Input, msgs: list, now: float) -> None:
-        jump = self.jump_ns
         check = inp.codec.plausible
         for m in msgs:
             t = _stamp(m)
             if t is None or not check(m):
                 inp.bad += 1
                 continue
-            prev = inp.last_stamp
-            if prev is None:
-                inp.ready_stamp = t
-            else:
-                dt = t - prev
-                if dt == 0:
-                    inp.dups += 1
-                elif dt < 0:
-                    inp.backwards += 1
-                    if dt < -jump:
-                        inp.jumps += 1
-                elif dt > inp.max_gap:
-                    inp.max_gap = dt
-                if dt > jump:
-                    # a stamp far ahead: a glitch, or a clock that jumped; it counts for
-                    # readiness once the next sample confirms the new time line
-                    inp.jumps += 1
-                    inp.jump_stamp = t
-                elif inp.jump_stamp is not None and 0 < t - inp.jump_stamp <= jump:
-                    inp.ready_stamp = t
-                    inp.jump_stamp = None
-                else:
-                    inp.ready_stamp = t
-                    if dt < 0:
-                        inp.jump_stamp = None
-            if self.last_stamp is not None and t < self.last_stamp - self.delay_ns():
-                inp.late += 1  # a sample for a time already computed
+            self._note_stamp(inp, t)
             inp.raw.append(m)
-            inp.last_stamp = t
-            inp.count += 1
         if msgs:
             inp.last_arrival = now
+
+    def _note_stamp(self, inp: _Input, t: int) -> None:
+        """Stamp bookkeeping of one input sample: duplicates, backward steps, clock jumps,
+        gaps, late samples, and the stamp that counts for readiness."""
+        jump = self.jump_ns
+        prev = inp.last_stamp
+        if prev is None:
+            inp.ready_stamp = t
+        else:
+            dt = t - prev
+            if dt == 0:
+                inp.dups += 1
+            elif dt < 0:
+                inp.backwards += 1
+                if dt < -jump:
+                    inp.jumps += 1
+            elif dt > inp.max_gap:
+                inp.max_gap = dt
+            if dt > jump:
+                # a stamp far ahead: a glitch, or a clock that jumped; it counts for
+                # readiness once the next sample confirms the new time line
+                inp.jumps += 1
+                inp.jump_stamp = t
+            elif inp.jump_stamp is not None and 0 < t - inp.jump_stamp <= jump:
+                inp.ready_stamp = t
+                inp.jump_stamp = None
+            else:
+                inp.ready_stamp = t
+                if dt < 0:
+                    inp.jump_stamp = None
+        if self.last_stamp is not None and t < self.last_stamp - self.delay_ns():
+            inp.late += 1  # a sample for a time already computed
+        inp.last_stamp = t
+        inp.count += 1
 
     def delay_ns(self) -> int:
         return int(round(self.delay_s * NS))
 
     def _housekeeping(self) -> None:
-        now = time.monotonic()
-        # take whatever the executor has not handed us yet, so that max_wait only counts
-        # samples that really are late
-        self._drain_all(now)
-        self._process(now, stale_ok=True)
+        with self._lock:
+            now = time.monotonic()
+            # take whatever the executor has not handed us yet, so that max_wait only counts
+            # samples that really are late
+            self._drain_all(now)
+            self._process(now, stale_ok=True)
 
-    def _maybe_process(self, now: float) -> None:
+    def _maybe_process(self, now: float) -> bool:
+        """Compute what is ready unless the last batch was under ``min_batch_interval_s`` ago
+        (held: a later message or the housekeeping timer takes it). Called with the lock held."""
         if now - self._last_process < self.min_interval:
+            return True
+        return self._process(now, stale_ok=False)
+
+    def _coalesce(self, now: float, done: bool) -> None:
+        """The DDS messages of one scan arrive within a fraction of a millisecond from two
+        driver threads; each would cost an executor wake-up (~0.1-0.2 ms of wait-set handling).
+        When a scan is under way, wait for the rest here (polling the queues, lock released
+        while sleeping) instead. Not used for in-process inputs (no wake-ups to save)."""
+        if not self._dds_probe and not self._dds_inputs:
             return
-        done = self._process(now, stale_ok=False)
-        # The messages of one scan arrive within a fraction of a millisecond from two driver
-        # threads; each would cost an executor wake-up (~0.1-0.2 ms of wait-set handling). When
-        # a scan is under way, wait for the rest here (polling the queues) instead.
         end = now + self.coalesce
         while not done and self._scan_under_way() and time.monotonic() < end:
             time.sleep(self.coalesce_poll)
-            t = time.monotonic()
-            self._drain_all(t)
-            done = self._process(t, stale_ok=False)
+            with self._lock:
+                t = time.monotonic()
+                self._drain_all(t)
+                done = self._process(t, stale_ok=False)
 
     def _scan_under_way(self) -> bool:
         """A scan is partly here (some ports) or complete but waiting for a stream that
@@ -342,6 +479,10 @@ class WindNode(Node):
 
     # ------------------------------------------------------------------ pairing + readiness
     def _pair(self, now: float, stale_ok: bool) -> None:
+        # only when a probe sample came since the last pass (or for the max_wait rule)
+        if not (self._fifo_dirty or stale_ok):
+            return
+        self._fifo_dirty = False
         fifos = [self.fifos[t] for t in PROBE_LIST]
         while True:
             heads = [f[0] if f else None for f in fifos]
@@ -426,6 +567,18 @@ class WindNode(Node):
     def _decode_inputs(self) -> None:
         """Decode every queued input message into the stream histories."""
         for inp in self.inputs.values():
+            if inp.cols:
+                pending, inp.cols = inp.cols, []
+                if inp.stream in USED:
+                    for cols in pending:
+                        if 't_ns' in cols:  # a record: physics frames already
+                            st = {k: v for k, v in cols.items() if k != 't_ns'}
+                            # int / float rounds the int to a double first, as numpy does
+                            st['t'] = [int(t) / 1e9 for t in cols['t_ns']]
+                        else:
+                            st = columns_to_streams({inp.topic: cols}).get(inp.stream)
+                        if st:
+                            self._merge(inp.stream, st)
             if not inp.raw:
                 continue
             if inp.stream not in USED:
@@ -453,12 +606,16 @@ class WindNode(Node):
         stamps = np.fromiter((b[0] for b in batch), np.int64, n)
         cols = {}
         flat, where = [], []
+        values = np.full((n, 4), np.nan)
         for i, (_s, raws, _a) in enumerate(batch):
             for k, r in enumerate(raws):
-                if r is not None:
+                if r is None:
+                    continue
+                if isinstance(r, float):  # in-process: the value itself
+                    values[i, k] = r
+                else:
                     flat.append(r)
                     where.append((i, k))
-        values = np.full((n, 4), np.nan)
         dec = _decode(FP, flat, self._fp_codec) if flat else {'fluid_pressure': np.empty(0)}
         if dec is None:
             dec, bad = _decode_each(FP, flat, keep_rows=True)
@@ -481,7 +638,10 @@ class WindNode(Node):
         tm['decode'] += c1 - c0
         t_target = probe['t'] - self.delay_s
         streams = {'probe': probe}
-        lo_t, hi_t = float(np.min(t_target)), float(np.max(t_target))
+        if len(t_target) == 1:
+            lo_t = hi_t = float(t_target[0])
+        else:
+            lo_t, hi_t = float(np.min(t_target)), float(np.max(t_target))
         for name, h in self.hist.items():
             streams[name] = h.window(lo_t, hi_t)
         aligned = estimator.align(streams, self.inst)
@@ -496,30 +656,43 @@ class WindNode(Node):
             elif stamps[0] < self.last_stamp:
                 flags[0] |= estimator.OUT_OF_ORDER
         self.last_stamp = int(stamps[-1])
-        if self._cov is not None:
+        # only the outputs somebody receives are converted and encoded (the others are counted)
+        pubs = self.pubs
+        wanted = [t for t in OUTPUT_TOPICS if pubs.wanted(t)]
+        if self._cov is not None and ('/wind' in wanted or '/air_data/velocity' in wanted):
             self._covariance(aligned, air)
         c3 = time.thread_time()
         tm['covariance'] += c3 - c2
-        for topic, cols in air_to_columns(air).items():
-            self.pubs.publish_columns(topic, cols)
+        cols = air_to_columns(air, topics=wanted) if wanted else {}
+        for topic in OUTPUT_TOPICS:
+            if topic in cols:
+                pubs.publish_columns(topic, cols[topic])
+            else:
+                pubs.skip(topic, len(stamps))
         tm['publish'] += time.thread_time() - c3
         done = time.time_ns()
-        self.latency_ns.extend((done - stamps).tolist())
-        n = len(stamps)
-        bad = (flags & estimator.NAN_BITS) != 0
-        good = np.flatnonzero(~bad)
-        if good.size:
-            i = int(good[-1])
+        if self._cov_pending is not None:
+            self._refresh_covariance()
+        # bookkeeping on Python ints: one scan a batch live, where numpy calls cost most
+        st_ns = stamps.tolist()
+        fl = flags.tolist()
+        self.latency_ns.extend(done - s for s in st_ns)
+        n = len(st_ns)
+        nan_bits = estimator.NAN_BITS
+        good = [i for i, f in enumerate(fl) if not f & nan_bits]
+        if good:
+            i = good[-1]
             self.last = {k: float(air[k][i]) for k in ('u', 'v', 'w', 'tas', 'alpha', 'beta',
                                                        'p_s', 'T_s')}
-            self.last['stamp_ns'] = int(stamps[i])
-        self.stats['computed'] += n
-        self.stats['batches'] += 1
-        self.stats['nan'] += int(bad.sum())
-        self.stats['valid'] += n - int(bad.sum())
-        self.stats['duplicate_scans'] += int(np.count_nonzero(flags & estimator.DUPLICATE_STAMP))
-        self.stats['out_of_order_scans'] += int(np.count_nonzero(flags & estimator.OUT_OF_ORDER))
-        if flags.any():
+            self.last['stamp_ns'] = st_ns[i]
+        st = self.stats
+        st['computed'] += n
+        st['batches'] += 1
+        st['nan'] += n - len(good)
+        st['valid'] += len(good)
+        if any(fl):
+            st['duplicate_scans'] += sum(1 for f in fl if f & estimator.DUPLICATE_STAMP)
+            st['out_of_order_scans'] += sum(1 for f in fl if f & estimator.OUT_OF_ORDER)
             for name, c in estimator.flag_counts(flags).items():
                 self.flag_counts[name] = self.flag_counts.get(name, 0) + c
 
@@ -547,16 +720,22 @@ class WindNode(Node):
         """First-order covariance of the wind and air velocity (``wind_covariance``), computed
         for a whole batch at most every ``covariance_period_s``: at one sample a batch it costs
         more than the estimator itself, and it varies slowly (TAS, attitude, flow angles).
-        In between, a sample carries the latest computed covariance (NaN where invalid)."""
+        In between, a sample carries the latest computed covariance (NaN where invalid).
+        Live (a batch of a few scans) the refresh is computed after the batch is published
+        (``_refresh_covariance``), for the samples that follow: it costs more than the rest of
+        a scan and would otherwise sit in every tenth scan's latency."""
         now = time.monotonic()
         period = self.p['covariance_period_s']
-        if self._cov_last is None or now - self._cov_time >= period:
+        due = self._cov_last is None or now - self._cov_time >= period
+        if due and (self._cov_last is None or len(air['t']) > DEFER_COVARIANCE_MAX):
             cw, ca = self._cov(aligned, air, self.inst)
             self._cov_time = now
             good = np.flatnonzero(np.isfinite(cw[:, 0, 0]))
             if good.size:
                 self._cov_last = (cw[good[-1]].copy(), ca[good[-1]].copy())
         else:
+            if due:
+                self._cov_pending = (aligned, air)
             n = len(air['t'])
             cw = np.repeat(self._cov_last[0][None], n, axis=0)
             ca = np.repeat(self._cov_last[1][None], n, axis=0)
@@ -565,8 +744,26 @@ class WindNode(Node):
             ca[bad] = np.nan
         _add_covariance(air, (cw, ca))
 
+    def _refresh_covariance(self) -> None:
+        """The covariance refresh that ``_covariance`` deferred (called after publishing)."""
+        pending, self._cov_pending = self._cov_pending, None
+        if pending is None:
+            return
+        aligned, air = pending
+        c0 = time.thread_time()
+        cw, ca = self._cov(aligned, air, self.inst)
+        self._cov_time = time.monotonic()
+        good = np.flatnonzero(np.isfinite(cw[:, 0, 0]))
+        if good.size:
+            self._cov_last = (cw[good[-1]].copy(), ca[good[-1]].copy())
+        self.timing['covariance'] += time.thread_time() - c0
+
     # ------------------------------------------------------------------ diagnostics
     def _publish_diagnostics(self) -> None:
+        with self._lock:
+            self._publish_diagnostics_locked()
+
+    def _publish_diagnostics_locked(self) -> None:
         now = time.monotonic()
         dt = max(1e-6, now - self._diag_prev)
         self._diag_prev = now
@@ -580,6 +777,9 @@ class WindNode(Node):
         values['pending_scans'] = len(self.scans)
         values['probe_messages'] = self.probe_count
         values['probe_bad_payloads'] = self.probe_bad
+        values['probe_delivery'] = 'DDS' if self._dds_probe else 'in-process'
+        if not self._dds_probe and self.bus is not None:
+            values['probe_unheard_publishers'] = sum(self._unheard(t) for t in PROBE_LIST)
         if lat.size:
             values['latency_median_ms'] = float(np.median(lat))
             values['latency_p99_ms'] = float(np.percentile(lat, 99))
@@ -606,16 +806,28 @@ class WindNode(Node):
             elif silent:
                 lvl, text = 'error' if inp.stream in WAITED else 'warn', \
                     f'silent for {now - inp.last_arrival:.1f} s'
+            local = inp.topic in self.local_topics
+            unheard = self._unheard(inp.topic) if local else 0
+            if unheard and lvl == 'ok':
+                lvl, text = 'warn', f'{text}; {unheard} publisher(s) outside this process not heard'
             statuses.append((f'{self.get_name()}: input {inp.topic}', lvl, text, inp.topic, {
                 'rate_hz': n / dt, 'messages': inp.count, 'duplicate_stamps': inp.dups,
                 'backward_stamps': inp.backwards, 'clock_jumps': inp.jumps,
                 'max_gap_s': inp.max_gap / NS, 'bad_payloads': inp.bad,
-                'late_samples': inp.late}))
+                'late_samples': inp.late, 'delivery': 'in-process' if local else 'DDS',
+                'unheard_publishers': unheard}))
             inp.max_gap = 0
         try:
             self.diag.publish(statuses)
         except Exception:  # noqa: BLE001 - context going down
             pass
+
+    def _unheard(self, topic: str) -> int:
+        """DDS publishers of an in-process topic beyond this process's own drivers."""
+        try:
+            return max(0, self.count_publishers(topic) - self.bus.publishers(topic))
+        except Exception:  # noqa: BLE001 - context going down
+            return 0
 
     def _nan_prev(self) -> int:
         return getattr(self, '_nan_seen', 0)
@@ -626,8 +838,9 @@ class WindNode(Node):
     def stop(self) -> None:
         """Compute whatever is still pending (the executor is stopped by then)."""
         try:
-            now = time.monotonic() + 10 * max(self.max_wait, self.stream_timeout)
-            self._process(now, stale_ok=True)
+            with self._lock:
+                now = time.monotonic() + 10 * max(self.max_wait, self.stream_timeout)
+                self._process(now, stale_ok=True)
         except Exception:  # noqa: BLE001
             pass
 

@@ -8,6 +8,9 @@ with a stale value. Heading is unwrapped before interpolation (it crosses 360 de
 """
 from __future__ import annotations
 
+import bisect
+import math
+
 import numpy as np
 
 
@@ -65,4 +68,70 @@ def align_stream(t, stream, names, max_gap, unwrap=()):
     out = dict(zip(names, vals))
     for k in unwrap:
         out[k] = np.mod(out[k], 2.0 * np.pi)
+    return out, valid
+
+
+# ---------------------------------------------------------------------------------------------
+# One target time (the live node: one probe scan a call). numpy's per-call overhead (~1-3 us a
+# function) makes the array path above cost ~50 us a stream for one sample; this does the same
+# arithmetic on Python floats (IEEE double, the same operations in the same order as the array
+# path, so the same numbers: tests/physics/test_alignment.py holds the two equal bit for bit).
+# It takes only a clean source window (sorted, unique, finite stamps; finite angle columns) and
+# returns None otherwise, and the caller uses the array path.
+
+_TWO_PI = 2.0 * math.pi
+
+
+def _unwrap_list(p):
+    """``numpy.unwrap`` (period 2 pi, discont pi) of a list of finite floats."""
+    out = [p[0]]
+    acc = None
+    for i in range(1, len(p)):
+        dd = p[i] - p[i - 1]
+        ddmod = (dd + math.pi) % _TWO_PI - math.pi
+        if ddmod == -math.pi and dd > 0:
+            ddmod = math.pi
+        corr = 0.0 if abs(dd) < math.pi else ddmod - dd
+        acc = corr if acc is None else acc + corr
+        out.append(p[i] + acc)
+    return out
+
+
+def align_stream_one(t, stream, names, max_gap, unwrap=()):
+    """:func:`align_stream` for one target time ``t`` (float): (dict of floats, valid), or None
+    when the source window is not clean (unsorted, duplicated or NaN stamps, non-finite angles)."""
+    if not stream or "t" not in stream or len(stream["t"]) == 0:
+        return {k: math.nan for k in names}, False
+    ts = np.asarray(stream["t"], dtype=float).tolist()
+    n = len(ts)
+    for i in range(n):
+        if not math.isfinite(ts[i]) or (i and ts[i] <= ts[i - 1]):
+            return None
+    right = bisect.bisect_right(ts, t)
+    left = right - 1
+    lc = left if left > 0 else 0
+    rc = right if right < n - 1 else n - 1
+    exact = left >= 0 and ts[lc] == t
+    inside = left >= 0 and right < n and (ts[rc] - ts[lc]) <= max_gap
+    valid = exact or inside
+    if exact:
+        w = 0.0
+    elif valid:
+        w = (t - ts[lc]) / (ts[rc] - ts[lc])
+    else:
+        w = math.nan
+    out = {}
+    for k in names:
+        col = np.asarray(stream[k], dtype=float)
+        if k in unwrap:
+            c = col.tolist()
+            for x in c:
+                if not math.isfinite(x):
+                    return None
+            c = _unwrap_list(c)
+            a, b = c[lc], c[rc]
+            out[k] = (a + w * (b - a)) % _TWO_PI
+        else:
+            a, b = float(col[lc]), float(col[rc])
+            out[k] = a + w * (b - a)
     return out, valid

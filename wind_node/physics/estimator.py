@@ -17,12 +17,14 @@ and non-zero ``flags`` (bits below).
 """
 from __future__ import annotations
 
+import math
 import warnings
 
 import numpy as np
 
 from . import flow_angles
-from .alignment import align_stream
+from . import kernel
+from .alignment import align_stream, align_stream_one
 from .static_error import solve_air_data
 from .wind import wind_met
 
@@ -63,6 +65,10 @@ def align(streams, inst):
     stamp = np.asarray(probe["t"], dtype=float)
     t = stamp - inst.pressure_delay_s
     n = t.size
+    if n == 1:  # the live node's case: Python floats, the same numbers (alignment.align_stream_one)
+        out = _align_one(float(t[0]), probe, streams, inst)
+        if out is not None:
+            return out
     flags = np.zeros(n, dtype=np.uint32)
     if n > 1:
         dt = np.diff(stamp)
@@ -89,6 +95,47 @@ def align(streams, inst):
     for d in (att, vel, tem, hum, fix):
         out.update(d)
     out["flags"] = flags
+    return out
+
+
+_ATT = ("roll", "pitch", "heading", "p", "q", "r")
+_STREAMS_ONE = (("attitude", _ATT, "ins", ("heading", "roll")),
+                ("velocity", ("v_n", "v_e", "v_d"), "ins", ()),
+                ("temperature", ("T_total",), "slow", ()),
+                ("humidity", ("rh",), "slow", ()),
+                ("fix", ("alt", "lat", "lon"), "slow", ()))
+
+
+def _align_one(t, probe, streams, inst):
+    """:func:`align` for one probe scan with scalar arithmetic; None if a window is not clean."""
+    vals = {}
+    ok = {}
+    for name, names, gap, unwrap in _STREAMS_ONE:
+        max_gap = inst.ins_max_gap_s if gap == "ins" else inst.slow_max_gap_s
+        res = align_stream_one(t, streams.get(name), names, max_gap, unwrap)
+        if res is None:
+            return None
+        vals.update(res[0])
+        ok[name] = res[1]
+    two_pi = 2.0 * math.pi
+    vals["roll"] = (vals["roll"] + math.pi) % two_pi - math.pi
+    vals["heading"] = (vals["heading"] - inst.heading_offset_deg * DEG) % two_pi
+    flags = 0
+    if not (ok["attitude"] and ok["velocity"]):
+        flags |= NO_INS
+    if not ok["temperature"]:
+        flags |= NO_TEMPERATURE
+    if not ok["humidity"] or not math.isfinite(vals["rh"]):
+        vals["rh"] = 0.5
+        flags |= HUMIDITY_ASSUMED
+    out = {"t": np.array([t])}
+    if "t_ns" in probe:
+        out["t_ns"] = np.asarray(probe["t_ns"], dtype=np.int64) - np.int64(round(inst.pressure_delay_s * 1e9))
+    for k in ("p_si", "q_ci", "dp_alpha", "dp_beta"):
+        out[k] = np.asarray(probe[k], dtype=float)
+    for k, v in vals.items():
+        out[k] = np.array([v])
+    out["flags"] = np.array([flags], dtype=np.uint32)
     return out
 
 
@@ -125,7 +172,6 @@ def estimate_aligned(a, inst, block=BLOCK, backend="auto"):
 
 
 def _kernel_warm():
-    from . import kernel
     return kernel.is_warm()
 
 
@@ -136,8 +182,6 @@ def _kernel_columns(a, n, strict):
     arithmetic they would change, unless the kernel was asked for (strict): then real numbers are
     converted and anything else is a ValueError.
     """
-    from . import kernel
-
     cols = []
     for k in kernel.IN_ORDER:
         x = a[k]
@@ -153,13 +197,16 @@ def _kernel_columns(a, n, strict):
 
 
 _PACKED = {}
+_PACKED_LAST: list = []
 _FALLBACK_WARNED = []
 
 
 def _packed(inst):
-    """The kernel's parameter arrays for an Installation, cached (the live node calls at 100 Hz)."""
-    from . import kernel
-
+    """The kernel's parameter arrays for an Installation, cached (the live node calls at 100 Hz;
+    the last one is found by identity first, as hashing the dataclass costs ~20 us)."""
+    last = _PACKED_LAST
+    if last and last[0] is inst:
+        return last[1]
     bits = (NAN_INPUT, OUT_OF_RANGE, LOW_TAS, NAN_BITS)
     try:
         hit = _PACKED.get(inst)
@@ -169,13 +216,12 @@ def _packed(inst):
         if len(_PACKED) > 64:
             _PACKED.clear()
         hit = _PACKED[inst] = kernel.pack(inst, bits)
+    _PACKED_LAST[:] = [inst, hit]
     return hit
 
 
 def _estimate_kernel(a, inst, block, out, flags_in, strict):
     """Fill ``out`` with the numba kernel and return the flags; None when numpy must do it."""
-    from . import kernel
-
     if not kernel.available():
         if strict:
             raise RuntimeError(f"backend='numba': {kernel.unavailable_reason()}")

@@ -1,0 +1,95 @@
+"""Alignment: analytic interpolation cases, and the one-scan path (Python floats, used by the live
+node) against the array path, bit for bit, on windows that exercise every branch."""
+import math
+
+import numpy as np
+import pytest
+
+from wind_node.physics import estimator as est
+from wind_node.physics.alignment import align_stream, align_stream_one
+from wind_node.physics.installation import Installation
+
+INST = Installation(pressure_delay_s=0.004, heading_offset_deg=0.3, ins_max_gap_s=0.05,
+                    slow_max_gap_s=1.5)
+
+
+def test_linear_interpolation_and_gap_rule_analytic():
+    s = {'t': np.array([0.0, 0.01, 0.2]), 'x': np.array([1.0, 2.0, 3.0])}
+    for t, want, ok in ((0.0025, 1.25, True), (0.01, 2.0, True), (0.1, math.nan, False),
+                        (-0.001, math.nan, False), (0.3, math.nan, False), (0.2, 3.0, True)):
+        one, valid = align_stream_one(t, s, ('x',), 0.05)
+        arr, valid_a = align_stream(np.array([t]), s, ('x',), 0.05)
+        assert valid is ok and bool(valid_a[0]) is ok
+        if ok:
+            assert one['x'] == pytest.approx(want, abs=1e-15)
+        else:
+            assert math.isnan(one['x']) and math.isnan(arr['x'][0])
+
+
+def test_heading_interpolates_across_north():
+    s = {'t': np.array([0.0, 0.01]), 'h': np.array([2 * math.pi - 0.01, 0.01])}
+    one, ok = align_stream_one(0.005, s, ('h',), 0.05, unwrap=('h',))
+    assert ok and min(one['h'], 2 * math.pi - one['h']) < 1e-12  # north, not south
+
+
+def _same(a, b):
+    return (math.isnan(a) and math.isnan(b)) or a == b
+
+
+def _random_streams(rng, t):
+    def win(names, dt, wrap=False):
+        m = int(rng.integers(0, 4))
+        t0 = t - rng.uniform(0, dt)
+        ts = t0 + dt * np.arange(m) + (rng.uniform(0, dt) if rng.random() < 0.2 else 0.0)
+        if m and rng.random() < 0.15:
+            ts[int(rng.integers(0, m))] = t  # an exact hit
+        if m > 1 and rng.random() < 0.15:
+            ts[-1] = ts[-1] + rng.uniform(0.05, 0.2)  # a gap beyond the limit
+        d = {'t': ts}
+        for k in names:
+            v = rng.normal(0, 1, m)
+            if k in ('heading', 'roll'):
+                v = np.mod(v * 3.5, 2 * math.pi) if wrap else v
+            elif m and rng.random() < 0.1:
+                v[int(rng.integers(0, m))] = np.nan
+            d[k] = v
+        return d
+    return {'attitude': win(('roll', 'pitch', 'heading', 'p', 'q', 'r'), 0.01, wrap=True),
+            'velocity': win(('v_n', 'v_e', 'v_d'), 0.01),
+            'temperature': win(('T_total',), 0.01),
+            'humidity': win(('rh',), 1.0),
+            'fix': win(('alt', 'lat', 'lon'), 0.2)}
+
+
+def test_one_scan_path_equals_array_path_bit_for_bit():
+    rng = np.random.default_rng(3)
+    scalar_used = 0
+    for _ in range(3000):
+        stamp = 1000.0 + rng.uniform(0, 1)
+        streams = _random_streams(rng, stamp - INST.pressure_delay_s)
+        one_probe = {'t': np.array([stamp]), 't_ns': np.array([int(stamp * 1e9)]),
+                     'p_si': np.array([8e4]), 'q_ci': np.array([2e3]),
+                     'dp_alpha': np.array([1.0]), 'dp_beta': np.array([-1.0])}
+        # the array path: the same scan followed by a far one (sample 0 is unaffected)
+        two = {k: np.concatenate((v, v + (1e6 if k == 't' else 0))) for k, v in one_probe.items()}
+        a1 = est.align({**streams, 'probe': one_probe}, INST)
+        a2 = est.align({**streams, 'probe': two}, INST)
+        scalar_used += est._align_one(float(stamp - INST.pressure_delay_s), one_probe, streams,
+                                      INST) is not None
+        assert set(a1) == set(a2)
+        for k in a1:
+            assert a1[k].shape == (1,)
+            if k == 'flags':
+                assert int(a1[k][0]) == int(a2[k][0])
+            elif k == 't_ns':
+                assert int(a1[k][0]) == int(a2[k][0])
+            else:
+                assert _same(float(a1[k][0]), float(a2[k][0])), (k, a1[k][0], a2[k][0])
+    assert scalar_used > 1500  # most windows are clean: the scalar path was exercised
+
+
+def test_unclean_window_falls_back_to_the_array_path():
+    s = {'t': np.array([0.0, 0.0, 0.01]), 'x': np.array([1.0, 5.0, 2.0])}  # duplicate stamp
+    assert align_stream_one(0.005, s, ('x',), 0.05) is None
+    s = {'t': np.array([0.0, 0.01]), 'h': np.array([np.nan, 1.0])}
+    assert align_stream_one(0.005, s, ('h',), 0.05, unwrap=('h',)) is None

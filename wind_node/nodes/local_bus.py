@@ -1,0 +1,53 @@
+"""In-process delivery of message columns between the nodes of one process.
+
+rclpy has no intra-process communication (rclcpp's bypasses DDS for nodes in one process); without
+it every driver message costs a CDR encoding, a DDS publication, an executor wake-up in the wind
+node (~0.1-0.2 ms of wait-set handling in Python) and a decoding. ``LocalBus`` is the rclpy
+stand-in used by ``windcomp run``: a driver's ``RawPublishers`` hands the message columns it would
+encode (the ROS message fields, ROS frames: ``msgs_adapters.convert`` still does the frame
+conversion at the message edge) straight to the in-process subscribers, synchronously, in the
+driver's read thread. DDS still carries every message to every other subscriber (recorder,
+display, other processes); with no DDS subscriber the encoding is skipped.
+
+A node that subscribes on the bus for a topic does not subscribe to it over DDS (it would get every
+message twice); ``external_publishers`` lets it tell that a publisher outside the process is not
+heard.
+"""
+from __future__ import annotations
+
+import threading
+from typing import Callable, Mapping
+
+# A whole probe scan as one record (t_ns, p_si, q_ci, dp_alpha, dp_beta): one delivery a scan
+# instead of one for each of the four /probe/* topics (which a bag replay still delivers).
+PROBE_SCAN = 'probe scan'
+
+
+class LocalBus:
+    """Topic -> in-process subscriber callbacks ``cb(columns)``. Thread-safe registration;
+    ``deliver`` runs the callbacks in the caller's thread, in registration order."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._subs: dict[str, tuple[Callable, ...]] = {}
+        self._pubs: dict[str, int] = {}
+
+    def advertise(self, topic: str) -> None:
+        """Note one in-process publisher of ``topic`` (a driver's ``RawPublishers.add``)."""
+        with self._lock:
+            self._pubs[topic] = self._pubs.get(topic, 0) + 1
+
+    def publishers(self, topic: str) -> int:
+        return self._pubs.get(topic, 0)
+
+    def subscribe(self, topic: str, callback: Callable[[Mapping], None]) -> None:
+        with self._lock:
+            self._subs[topic] = self._subs.get(topic, ()) + (callback,)
+
+    def subscribers(self, topic: str) -> int:
+        return len(self._subs.get(topic, ()))
+
+    def deliver(self, topic: str, columns: Mapping) -> None:
+        """Hand ``columns`` (one or more messages of ``topic``) to its in-process subscribers."""
+        for cb in self._subs.get(topic, ()):
+            cb(columns)
