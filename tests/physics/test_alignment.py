@@ -74,8 +74,8 @@ def test_one_scan_path_equals_array_path_bit_for_bit():
         two = {k: np.concatenate((v, v + (1e6 if k == 't' else 0))) for k, v in one_probe.items()}
         a1 = est.align({**streams, 'probe': one_probe}, INST)
         a2 = est.align({**streams, 'probe': two}, INST)
-        scalar_used += est._align_one(float(stamp - INST.pressure_delay_s), one_probe, streams,
-                                      INST) is not None
+        scalar_used += est._align_streams_one(float(stamp - INST.pressure_delay_s), streams,
+                                              INST) is not None
         assert set(a1) == set(a2)
         for k in a1:
             assert a1[k].shape == (1,)

@@ -63,16 +63,13 @@ class ProbeDriver(SerialDriver):
                 stamps, rh = [t for t, _ in ok], [v for _, v in ok]
                 pubs.publish_columns(RH_TOPIC, {'stamp_ns': stamps, 'relative_humidity': rh},
                                      record={'t_ns': stamps, 'rh': rh})
+        channels = {name: [getattr(r, name) for r in records] for name in PROBE_TOPICS.values()}
         bus = pubs.bus
         whole = bus is not None and bus.subscribers(PROBE_SCAN) > 0
         if whole:  # the in-process wind node takes the scan as one record
-            rec = {'t_ns': t_ns}
-            for name in PROBE_TOPICS.values():
-                rec[name] = [getattr(r, name) for r in records]
-            bus.deliver(PROBE_SCAN, rec)
+            bus.deliver(PROBE_SCAN, {'t_ns': t_ns, **channels})
         for topic, name in PROBE_TOPICS.items():
-            pubs.publish_columns(topic, {'stamp_ns': t_ns,
-                                         'fluid_pressure': [getattr(r, name) for r in records]},
+            pubs.publish_columns(topic, {'stamp_ns': t_ns, 'fluid_pressure': channels[name]},
                                  local=not whole)
 
     def status_values(self) -> dict:

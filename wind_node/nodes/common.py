@@ -181,8 +181,9 @@ class RawPublishers:
     """Raw CDR publishers of one node, keyed by topic; encodes columns with ``msgs_adapters.cdr``.
 
     Message type and frame come from the contract (``msgs_adapters.topics``) unless given.
-    With a ``bus`` (``wind_node.nodes.local_bus.LocalBus``), every message also goes, as columns,
-    to the in-process subscribers of its topic, before its DDS publication.
+    With a ``bus`` (``wind_node.nodes.local_bus.LocalBus``), every message also goes to the
+    in-process subscribers of its topic (as a record or as columns, see ``publish_columns``),
+    before its DDS publication.
     """
 
     def __init__(self, node, depth: int = 100, bus=None):

@@ -1,17 +1,18 @@
-"""In-process delivery of message columns between the nodes of one process.
+"""In-process delivery of records between the nodes of one process.
 
 rclpy has no intra-process communication (rclcpp's bypasses DDS for nodes in one process); without
 it every driver message costs a CDR encoding, a DDS publication, an executor wake-up in the wind
 node (~0.1-0.2 ms of wait-set handling in Python) and a decoding. ``LocalBus`` is the rclpy
-stand-in used by ``windcomp run``: a driver's ``RawPublishers`` hands the message columns it would
-encode (the ROS message fields, ROS frames: ``msgs_adapters.convert`` still does the frame
-conversion at the message edge) straight to the in-process subscribers, synchronously, in the
-driver's read thread. DDS still carries every message to every other subscriber (recorder,
+stand-in used by ``windcomp run``: a driver's ``RawPublishers`` hands what it publishes straight
+to the in-process subscribers, synchronously, in the driver's read thread: a physics record
+(``t_ns`` and the stream's columns in the physics frames, the README's data model) where the
+driver has one, else the message columns it would encode (ROS frames; ``msgs_adapters.convert``
+turns them into streams). DDS still carries every message to every other subscriber (recorder,
 display, other processes); with no DDS subscriber the encoding is skipped.
 
 A node that subscribes on the bus for a topic does not subscribe to it over DDS (it would get every
-message twice); ``external_publishers`` lets it tell that a publisher outside the process is not
-heard.
+message twice); ``publishers`` (the in-process ones) lets it tell, against the DDS graph's count,
+that a publisher outside the process is not heard.
 """
 from __future__ import annotations
 

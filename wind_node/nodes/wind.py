@@ -28,10 +28,10 @@ a callback that sees a scan under way polls the queues for up to ``coalesce_s`` 
 it, which saves the executor wake-ups of the scan's other messages.
 
 In-process inputs (``bus``, a ``wind_node.nodes.local_bus.LocalBus``, as ``windcomp run`` wires
-it): a topic that a driver of the same process publishes is taken from the bus, as the message
-columns the driver would encode, in the driver's read thread (no DDS subscription for it, no
-executor wake-up, no CDR decoding); everything else (pairing, readiness, the estimator) is the same
-code. The node's state is guarded by one lock, as the drivers' threads and the executor both reach
+it): a topic that a driver of the same process publishes is taken from the bus, in the driver's
+read thread (no DDS subscription for it, no executor wake-up, no CDR decoding), as a physics
+record (``t_ns`` + the stream's columns; a whole probe scan as one record) or as message columns;
+everything else (readiness, the estimator) is the same code. The node's state is guarded by one lock, as the drivers' threads and the executor both reach
 it. A DDS publisher of such a topic outside the process is then not heard: /diagnostics says so.
 
 Outputs carry the first-order covariance of ``wind_node.calibration.uncertainty.wind_covariance``
@@ -79,6 +79,7 @@ WIND_DEFAULTS = {
 
 DEFER_COVARIANCE_MAX = 4  # batches up to this size refresh the covariance after publishing
 PROBE_LIST = tuple(PROBE_TOPICS)  # static, dynamic, alpha, beta
+PROBE_NAMES = tuple(PROBE_TOPICS[t] for t in PROBE_LIST)  # their probe-stream columns
 STREAM_OF = {'/ins/imu': 'attitude', '/ins/velocity': 'velocity', '/ins/fix': 'fix',
              '/air/total_temperature': 'temperature', '/air/relative_humidity': 'humidity'}
 WAITED = ('attitude', 'velocity', 'temperature', 'humidity')
@@ -202,7 +203,6 @@ class WindNode(Node):
         self._lock = threading.Lock()
         self.bus = bus
         self.local_topics: list[str] = []  # taken in-process from the bus
-        self.external_unheard: dict[str, int] = {}
         self.subs = {}  # DDS subscriptions
         for topic in PROBE_LIST:
             if bus is not None and bus.publishers(topic):
@@ -317,8 +317,7 @@ class WindNode(Node):
             try:
                 if self.first_probe_arrival is None:
                     self.first_probe_arrival = now
-                names = [PROBE_TOPICS[t] for t in PROBE_LIST]
-                cols = [rec[k] for k in names]
+                cols = [rec[k] for k in PROBE_NAMES]
                 for i, t in enumerate(rec['t_ns']):
                     t = int(t)
                     if t < 0:
@@ -728,11 +727,7 @@ class WindNode(Node):
         period = self.p['covariance_period_s']
         due = self._cov_last is None or now - self._cov_time >= period
         if due and (self._cov_last is None or len(air['t']) > DEFER_COVARIANCE_MAX):
-            cw, ca = self._cov(aligned, air, self.inst)
-            self._cov_time = now
-            good = np.flatnonzero(np.isfinite(cw[:, 0, 0]))
-            if good.size:
-                self._cov_last = (cw[good[-1]].copy(), ca[good[-1]].copy())
+            cw, ca = self._new_covariance(aligned, air)
         else:
             if due:
                 self._cov_pending = (aligned, air)
@@ -744,18 +739,22 @@ class WindNode(Node):
             ca[bad] = np.nan
         _add_covariance(air, (cw, ca))
 
-    def _refresh_covariance(self) -> None:
-        """The covariance refresh that ``_covariance`` deferred (called after publishing)."""
-        pending, self._cov_pending = self._cov_pending, None
-        if pending is None:
-            return
-        aligned, air = pending
-        c0 = time.thread_time()
+    def _new_covariance(self, aligned: dict, air: dict):
+        """Compute the batch's covariance; its last valid sample becomes the latest one."""
         cw, ca = self._cov(aligned, air, self.inst)
         self._cov_time = time.monotonic()
         good = np.flatnonzero(np.isfinite(cw[:, 0, 0]))
         if good.size:
             self._cov_last = (cw[good[-1]].copy(), ca[good[-1]].copy())
+        return cw, ca
+
+    def _refresh_covariance(self) -> None:
+        """The covariance refresh that ``_covariance`` deferred (called after publishing)."""
+        pending, self._cov_pending = self._cov_pending, None
+        if pending is None:
+            return
+        c0 = time.thread_time()
+        self._new_covariance(*pending)
         self.timing['covariance'] += time.thread_time() - c0
 
     # ------------------------------------------------------------------ diagnostics

@@ -17,7 +17,6 @@ and non-zero ``flags`` (bits below).
 """
 from __future__ import annotations
 
-import math
 import warnings
 
 import numpy as np
@@ -53,6 +52,15 @@ AUTO_KERNEL_MIN_SAMPLES = 1_000_000  # numpy takes ~0.3 s here, about what loadi
 BACKENDS = ("auto", "numpy", "numba")
 
 
+# The aligned streams: (stream, columns, longest gap bridged, angle columns unwrapped)
+ALIGNED_STREAMS = (("attitude", ("roll", "pitch", "heading", "p", "q", "r"), "ins_max_gap_s",
+                    ("heading", "roll")),
+                   ("velocity", ("v_n", "v_e", "v_d"), "ins_max_gap_s", ()),
+                   ("temperature", ("T_total",), "slow_max_gap_s", ()),
+                   ("humidity", ("rh",), "slow_max_gap_s", ()),
+                   ("fix", ("alt", "lat", "lon"), "slow_max_gap_s", ()))
+
+
 def align(streams, inst):
     """All inputs at the probe's physical times t = stamp - pressure_delay_s (dict of arrays).
 
@@ -65,10 +73,6 @@ def align(streams, inst):
     stamp = np.asarray(probe["t"], dtype=float)
     t = stamp - inst.pressure_delay_s
     n = t.size
-    if n == 1:  # the live node's case: Python floats, the same numbers (alignment.align_stream_one)
-        out = _align_one(float(t[0]), probe, streams, inst)
-        if out is not None:
-            return out
     flags = np.zeros(n, dtype=np.uint32)
     if n > 1:
         dt = np.diff(stamp)
@@ -79,14 +83,13 @@ def align(streams, inst):
         out["t_ns"] = np.asarray(probe["t_ns"], dtype=np.int64) - np.int64(round(inst.pressure_delay_s * 1e9))
     for k in ("p_si", "q_ci", "dp_alpha", "dp_beta"):
         out[k] = np.asarray(probe[k], dtype=float)
-    att, ok_att = align_stream(t, streams.get("attitude"), ("roll", "pitch", "heading", "p", "q", "r"),
-                               inst.ins_max_gap_s, unwrap=("heading", "roll"))
-    vel, ok_vel = align_stream(t, streams.get("velocity"), ("v_n", "v_e", "v_d"), inst.ins_max_gap_s)
+    aligned = _align_streams_one(float(t[0]), streams, inst) if n == 1 else None
+    if aligned is None:
+        aligned = [align_stream(t, streams.get(name), names, getattr(inst, gap), unwrap=unwrap)
+                   for name, names, gap, unwrap in ALIGNED_STREAMS]
+    (att, ok_att), (vel, ok_vel), (tem, ok_tem), (hum, ok_hum), (fix, _) = aligned
     att["roll"] = np.mod(att["roll"] + np.pi, 2.0 * np.pi) - np.pi
     att["heading"] = np.mod(att["heading"] - inst.heading_offset_deg * DEG, 2.0 * np.pi)
-    tem, ok_tem = align_stream(t, streams.get("temperature"), ("T_total",), inst.slow_max_gap_s)
-    hum, ok_hum = align_stream(t, streams.get("humidity"), ("rh",), inst.slow_max_gap_s)
-    fix, _ = align_stream(t, streams.get("fix"), ("alt", "lat", "lon"), inst.slow_max_gap_s)
     flags[~(ok_att & ok_vel)] |= NO_INS
     flags[~ok_tem] |= NO_TEMPERATURE
     bad_rh = ~ok_hum | ~np.isfinite(hum["rh"])
@@ -98,44 +101,17 @@ def align(streams, inst):
     return out
 
 
-_ATT = ("roll", "pitch", "heading", "p", "q", "r")
-_STREAMS_ONE = (("attitude", _ATT, "ins", ("heading", "roll")),
-                ("velocity", ("v_n", "v_e", "v_d"), "ins", ()),
-                ("temperature", ("T_total",), "slow", ()),
-                ("humidity", ("rh",), "slow", ()),
-                ("fix", ("alt", "lat", "lon"), "slow", ()))
-
-
-def _align_one(t, probe, streams, inst):
-    """:func:`align` for one probe scan with scalar arithmetic; None if a window is not clean."""
-    vals = {}
-    ok = {}
-    for name, names, gap, unwrap in _STREAMS_ONE:
-        max_gap = inst.ins_max_gap_s if gap == "ins" else inst.slow_max_gap_s
-        res = align_stream_one(t, streams.get(name), names, max_gap, unwrap)
+def _align_streams_one(t, streams, inst):
+    """:func:`align_stream` of every aligned stream for one target time (the live node's case),
+    on Python floats (``alignment.align_stream_one``, the same numbers), as one-sample arrays;
+    None when a source window is not clean (then the array path does it)."""
+    out = []
+    for name, names, gap, unwrap in ALIGNED_STREAMS:
+        res = align_stream_one(t, streams.get(name), names, getattr(inst, gap), unwrap)
         if res is None:
             return None
-        vals.update(res[0])
-        ok[name] = res[1]
-    two_pi = 2.0 * math.pi
-    vals["roll"] = (vals["roll"] + math.pi) % two_pi - math.pi
-    vals["heading"] = (vals["heading"] - inst.heading_offset_deg * DEG) % two_pi
-    flags = 0
-    if not (ok["attitude"] and ok["velocity"]):
-        flags |= NO_INS
-    if not ok["temperature"]:
-        flags |= NO_TEMPERATURE
-    if not ok["humidity"] or not math.isfinite(vals["rh"]):
-        vals["rh"] = 0.5
-        flags |= HUMIDITY_ASSUMED
-    out = {"t": np.array([t])}
-    if "t_ns" in probe:
-        out["t_ns"] = np.asarray(probe["t_ns"], dtype=np.int64) - np.int64(round(inst.pressure_delay_s * 1e9))
-    for k in ("p_si", "q_ci", "dp_alpha", "dp_beta"):
-        out[k] = np.asarray(probe[k], dtype=float)
-    for k, v in vals.items():
-        out[k] = np.array([v])
-    out["flags"] = np.array([flags], dtype=np.uint32)
+        vals, valid = res
+        out.append(({k: np.array([v]) for k, v in vals.items()}, np.array([valid])))
     return out
 
 
