@@ -346,12 +346,19 @@ class HeaderDoublesEncoder:
         raw = frame_id.encode() + b'\x00'
         pos = 8 + 4 + len(raw)  # body offset after the string
         self.tail = struct.pack('<I', len(raw)) + raw + b'\x00' * (-pos % 8)
+        self._row_le = struct.Struct(f'<{self.width}d')
 
     def encode(self, columns) -> list[bytes]:
         unknown = set(columns) - self.known
         if unknown:
             from .cdr import CdrError
             raise CdrError(f'{self.msgtype}: unknown column(s) {sorted(unknown)}')
+        head = b'\x00\x01\x00\x00'
+        if len(columns['stamp_ns']) == 1:  # the live case: Python floats, no numpy set-up
+            row = self._one_row(columns)
+            if row is not None:
+                sec, nsec = divmod(int(columns['stamp_ns'][0]), NS)
+                return [head + _STAMP_LE.pack(sec, nsec) + self.tail + self._row_le.pack(*row)]
         t = np.atleast_1d(np.asarray(columns['stamp_ns'], np.int64))
         n = len(t)
         mat = np.zeros((n, self.width))
@@ -365,11 +372,31 @@ class HeaderDoublesEncoder:
             else:
                 mat[:, k] = v
         sec, nsec = np.divmod(t, NS)
-        head = b'\x00\x01\x00\x00'
         pack = _STAMP_LE.pack
         tail = self.tail
         return [head + pack(s, ns) + tail + row.tobytes()
                 for s, ns, row in zip(sec.tolist(), nsec.tolist(), mat)]
+
+
+    def _one_row(self, columns) -> list | None:
+        """The float64 fields of one message as a list (None: shapes the array path handles)."""
+        row = [0.0] * self.width
+        for col, k, w, is_array in self.columns:
+            v = columns.get(col)
+            if v is None:
+                continue
+            if isinstance(v, np.ndarray):
+                v = v.tolist()
+            if not isinstance(v, list) or len(v) != 1:
+                return None
+            v = v[0]
+            if is_array:
+                if not isinstance(v, list) or len(v) != w:
+                    return None
+                row[k:k + w] = [float(x) for x in v]
+            else:
+                row[k] = float(v)
+        return row
 
 
 @lru_cache(maxsize=None)

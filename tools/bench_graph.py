@@ -142,8 +142,8 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
                     for st in arr.status:
                         if st.name.endswith('outputs') and measuring.is_set():
                             vals = {kv.key: kv.value for kv in st.values}
-                            for k in ('latency_median_ms', 'latency_p99_ms'):
-                                if k in vals:
+                            for k in vals:
+                                if k.startswith(('latency_', 'cpu_')):
                                     diag.setdefault(k, []).append(float(vals[k]))
 
             poller.start()
@@ -182,6 +182,8 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
             'node_latency_median_ms': float(np.median(diag.get('latency_median_ms', [np.nan]))),
             'node_latency_p99_ms': float(np.median(diag.get('latency_p99_ms', [np.nan]))),
             'cpu_share_of_one_core': (c1 - c0) / (t1 - t0),
+            'node_cpu_us_per_scan': {k[4:-12]: float(np.median(v)) for k, v in diag.items()
+                                     if k.startswith('cpu_')},
             'threads': sorted(((k1[t][0], (k1[t][1] - k0.get(t, ('', 0.0))[1]) / (t1 - t0))
                                for t in k1), key=lambda x: -x[1])}
 
@@ -280,6 +282,8 @@ def main(argv=None) -> int:
               f'{100 * r["cpu_share_of_one_core"]:.1f} % of one core (aim: < 15 %)')
         busy = [f'{name} {100 * c:.1f} %' for name, c in r['threads'] if c >= 0.005]
         print(f'  by thread: {", ".join(busy)}')
+        phases = ', '.join(f'{k} {v:.0f}' for k, v in r['node_cpu_us_per_scan'].items())
+        print(f'  wind node CPU per scan (us, its own thread_time figures): {phases}')
     if a.what in ('replay', 'all'):
         r = bench_replay(a.minutes, a.domain_id + 1, record=not a.no_record)
         print(f'replay of a {r["flight_s"] / 60:.1f}-minute flight ({r["input_messages"]} input '

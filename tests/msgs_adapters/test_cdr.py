@@ -222,3 +222,35 @@ def test_empty_columns_have_the_decoded_dtypes():
     assert empty['status.service'].dtype == np.uint16
     assert empty['position_covariance'].shape == (0, 9)
     assert empty['position_covariance_type'].dtype == np.uint8
+
+
+def _header_doubles_types():
+    from msgs_adapters.ros import header_doubles_encoder
+    return [t for t in CONTRACT_TYPES if header_doubles_encoder(t, 'base_link') is not None]
+
+
+@pytest.mark.parametrize('msgtype', _header_doubles_types())
+@pytest.mark.parametrize('n', [1, 4])
+def test_small_batch_encoder_is_read_by_rosbags_and_rclpy(msgtype, n):
+    """``ros.HeaderDoublesEncoder`` (the live publishers' encoder for a few messages of a
+    header-plus-float64 type; its one-message path builds the payload from Python floats)
+    against both deserialisers."""
+    from msgs_adapters.ros import header_doubles_encoder
+    enc = header_doubles_encoder(msgtype, 'base_link')
+    rng = np.random.default_rng(11 + n)
+    for trial in range(6):
+        columns = random_columns(msgtype, max(n, 4), rng)
+        if n == 1:  # one of the rows: NaN first, -inf and -0.0, plain numbers, inf last
+            columns = {k: v[trial % 4:trial % 4 + 1] for k, v in columns.items()}
+        if trial == 1:  # Python lists, as the drivers hand them over
+            columns = {k: v.tolist() for k, v in columns.items()}
+        raw = enc.encode(columns)
+        assert len(raw) == n
+        cls = rclpy_class(msgtype)
+        for i, payload in enumerate(raw):
+            for msg, who in ((cdr.TYPESTORE.deserialize_cdr(payload, msgtype), 'rosbags'),
+                             (deserialize_message(payload, cls), 'rclpy')):
+                assert msg.header.frame_id == 'base_link'
+                for name, value in columns.items():
+                    assert_same(np.asarray(value)[i], reference(msg, name),
+                                f'{who} {msgtype} {name}[{i}]')

@@ -259,11 +259,12 @@ def test_in_process_inputs_with_nans_duplicates_jumps_and_bad_stamps(flight, dom
     assert st['computed'] == n - bad_scan  # every scan with a time stamp left the node
     assert wind.probe_bad == 4 * bad_scan
     assert vel_in.dups >= 1 and vel_in.jumps >= 1
-    # the NaN roll spoils exactly the two scans interpolated from it; the others lost are the
-    # first few, before the temperature stream brackets them (no stale value, no invention)
-    assert flags.get('nan_input', 0) == 2, flags
+    # scans and INS share one time grid here (every target an exact hit): the NaN roll spoils
+    # exactly its own scan, not the neighbours; the others lost are the first few, before the
+    # temperature stream brackets them (no stale value, no invention)
+    assert flags.get('nan_input', 0) == 1, flags
     assert flags.get('no_ins', 0) == 0, flags
-    assert st['nan'] == 2 + flags.get('no_temperature', 0) and flags.get('no_temperature', 0) <= 5
+    assert st['nan'] == 1 + flags.get('no_temperature', 0) and flags.get('no_temperature', 0) <= 5
     # the last computed sample is the truth's wind (noisy simulation: loose)
     i = n - 1
     assert abs(wind.last['u'] - float(res.truth['u'][i])) < 1.0

@@ -43,13 +43,13 @@ def simulated(tmp_path_factory):
     return res, rec, ref
 
 
-def replay_through_graph(domain_id, recording, inst, out, rate=0.0):
+def replay_through_graph(domain_id, recording, inst, out, rate=0.0, sigmas=None):
     topics = [t for t in INPUT_TOPICS if t in read_bag(recording, None).keys()]
     n_probe = len(read_bag(recording, ['/probe/static_pressure'])['/probe/static_pressure']['stamp_ns'])
     with Graph(domain_id) as g:
         rec = g.add(RecorderNode('recorder', {'out': str(out), 'topics': list(OUTPUT_TOPICS)},
                                  context=g.context))
-        wind = g.add(WindNode(inst, {}, context=g.context))
+        wind = g.add(WindNode(inst, {}, context=g.context, sigmas=sigmas))
         assert wait_until(lambda: all(wind.pubs.subscribers(t) for t in OUTPUT_TOPICS), 10)
         player = g.add(PlayerNode('player', {'bag': str(recording), 'rate': rate, 'topics': topics,
                                              'pace_topic': '/wind' if rate == 0 else '',
@@ -84,3 +84,28 @@ def test_replay_matches_process_sample_for_sample(simulated, tmp_path, domain_id
     assert np.isfinite(u[1:-5]).all()
     # and it is the true wind of the simulation (independent of both code paths)
     assert abs(np.nanmean(u) - np.mean(res.truth['u'])) < 0.3
+
+
+def test_live_covariance_uses_the_given_input_sigmas(simulated, tmp_path, domain_id):
+    """First-order propagation: every input sigma doubled -> every covariance element x4. The
+    live node with doubled sigmas against `windcomp process` with Table 3's: where the node
+    computed a sample's own covariance (a replay batch past the refresh period) the ratio is 4
+    to rounding; in between it holds the latest one (turbulence moves that by a few %)."""
+    from dataclasses import fields
+
+    from wind_node.calibration.uncertainty import InputSigmas
+    res, rec, ref = simulated
+    base = InputSigmas()
+    double = InputSigmas(**{f.name: 2.0 * getattr(base, f.name) for f in fields(InputSigmas)})
+    out = tmp_path / 'live2'
+    replay_through_graph(domain_id, rec, res.installation, out, sigmas=double)
+    live, batch = read_bag(out)['/wind'], read_bag(ref)['/wind']
+    cov_live = np.asarray(live['twist.covariance'], float)
+    cov_ref = np.asarray(batch['twist.covariance'], float)
+    for k in (0, 7, 14, 1, 2, 8):  # var_u, var_v, var_w and the three cross terms (ENU)
+        ok = np.isfinite(cov_live[:, k]) & np.isfinite(cov_ref[:, k]) & (np.abs(cov_ref[:, k]) > 0)
+        assert ok.sum() > 0.9 * len(ok)
+        ratio = cov_live[ok, k] / cov_ref[ok, k]
+        assert np.mean(np.abs(ratio - 4.0) < 1e-9) > 0.1, k
+        if k in (0, 7):  # the horizontal variances vary slowly: held values stay close
+            assert np.all(np.abs(ratio - 4.0) < 0.4), k

@@ -26,6 +26,19 @@ def test_linear_interpolation_and_gap_rule_analytic():
             assert math.isnan(one['x']) and math.isnan(arr['x'][0])
 
 
+def test_exact_hit_is_the_sample_itself_whatever_its_neighbours():
+    """A target on a sample takes that sample's value: a NaN (or inf) neighbour does not spoil
+    it, so the live node (which may not have the next sample yet) and the batch agree."""
+    s = {'t': np.array([0.0, 0.01, 0.02]), 'x': np.array([np.nan, 2.0, np.inf])}
+    one, ok = align_stream_one(0.01, s, ('x',), 0.05)
+    arr, ok_a = align_stream(np.array([0.01, 0.005]), s, ('x',), 0.05)
+    assert ok and ok_a.all()
+    assert one['x'] == 2.0 and arr['x'][0] == 2.0
+    assert math.isnan(arr['x'][1])  # between the NaN and 2.0: NaN, never invented
+    only_left = {'t': np.array([0.0, 0.01]), 'x': np.array([np.nan, 2.0])}
+    assert align_stream_one(0.01, only_left, ('x',), 0.05)[0]['x'] == 2.0
+
+
 def test_heading_interpolates_across_north():
     s = {'t': np.array([0.0, 0.01]), 'h': np.array([2 * math.pi - 0.01, 0.01])}
     one, ok = align_stream_one(0.005, s, ('h',), 0.05, unwrap=('h',))

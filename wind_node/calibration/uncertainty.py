@@ -18,13 +18,14 @@ Units: Pa, K, rad (attitude sigmas are given in degrees), m/s.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from wind_node.physics import airdata, estimator, flow_angles
-from wind_node.physics.frames import body_to_ned
+from wind_node.physics.frames import body_to_ned_matrix, rotate
 from wind_node.physics.static_error import polyder_val
 
 from .common import dot
@@ -91,11 +92,17 @@ OUTPUTS = ("u", "v", "w", "u_f", "v_f", "tas", "alpha", "beta")
 
 
 def _sigma_of(sig: InputSigmas, name):
+    return _sigma_table(sig)[name]
+
+
+@functools.lru_cache(maxsize=64)
+def _sigma_table(sig: InputSigmas) -> dict:
+    """{source: sigma} of a (frozen, hashable) InputSigmas, built once per distinct sigmas."""
     return {"p_si": sig.p_si_independent, "q_ci": sig.q_ci_independent, "static_source": sig.static_source,
             "dp_alpha": sig.dp_alpha, "dp_beta": sig.dp_beta, "T_total": sig.T_total, "rh": sig.rh,
             "roll": sig.roll_deg * DEG, "pitch": sig.pitch_deg * DEG, "heading": sig.heading_deg * DEG,
             "v_n": sig.v_ne, "v_e": sig.v_ne, "v_d": sig.v_d, "alpha_offset": sig.alpha_offset_deg,
-            "alpha_rel": sig.alpha_rel, "beta_offset": sig.beta_offset_deg, "beta_rel": sig.beta_rel}[name]
+            "alpha_rel": sig.alpha_rel, "beta_offset": sig.beta_offset_deg, "beta_rel": sig.beta_rel}
 
 
 def white_noise_sigma(x, lag: int = 2):
@@ -258,15 +265,26 @@ def _cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-def analytic_jacobians(aligned, air, inst):
-    """Per-sample Jacobians of the wind (NED) and body air velocity (FRD) with respect to each source.
+# Sources that act through the body air velocity (TAS, alpha, beta); their wind Jacobian is -R dUa
+UA_SOURCES = ("p_si", "q_ci", "dp_alpha", "dp_beta", "T_total", "rh", "alpha_offset", "alpha_rel",
+              "beta_offset", "beta_rel", "static_source")
+# Sources that move the wind only (attitude through R, the INS velocity directly)
+WIND_SOURCES = ("heading", "pitch", "roll", "v_n", "v_e", "v_d")
+JACOBIAN_SOURCES = UA_SOURCES + WIND_SOURCES
 
-    Returns {source: (dW_ned (3 arrays), dUa_frd (3 arrays))} per unit of the source (Pa, K, rad,
-    m/s; angle-calibration sources per degree of alpha/beta error or per unit relative error).
+
+def stacked_jacobians(aligned, air, inst):
+    """Per-sample Jacobians of every source (``JACOBIAN_SOURCES`` order) as two (3, S, N) arrays:
+    the wind in NED and the body air velocity in FRD, per unit of the source (Pa, K, rad, m/s;
+    angle-calibration sources per degree of alpha/beta error or per unit relative error).
+
+    All sources are handled as rows of one array, so the cost is a fixed number of array
+    operations whatever the number of sources (one live sample: ~0.2 ms, not ~2 ms).
     """
     a = aligned
     q_ci = np.asarray(a["q_ci"], dtype=float)
     q_c = np.asarray(air["q_c"])
+    n = q_c.shape[0]
     p_s = np.asarray(air["p_s"])
     alpha, beta = np.asarray(air["alpha"]), np.asarray(air["beta"])
     roll, pitch, hdg = (np.asarray(a[k], dtype=float) for k in ("roll", "pitch", "heading"))
@@ -276,9 +294,6 @@ def analytic_jacobians(aligned, air, inst):
     dps_dqci = sl * dqc_dqci
     tas, t_q, t_p, t_T, t_rh = _tas_partials(q_c, p_s, np.asarray(a["T_total"], dtype=float),
                                              np.asarray(a["rh"], dtype=float), inst)
-    # TAS w.r.t. the raw pressures: q_ci moves q_c by dqc_dqci and p_s by -dps_dqci; p_si moves p_s
-    tas_qci = t_q * dqc_dqci - t_p * dps_dqci
-    tas_psi = t_p
     # flow angles (rad) w.r.t. dp and q_ci through the indicated angles (deg)
     j11, j12, j21, j22 = _angle_jacobian(a, air, inst)
     ga, gb = inst.alpha_gain * DEG, inst.beta_gain * DEG
@@ -289,67 +304,67 @@ def analytic_jacobians(aligned, air, inst):
                                                 np.asarray(air["mach"]), inst)
         dai_dq = -(ai - ai0) / q_ci
         dbi_dq = -(bi - bi0) / q_ci
-    # body air velocity derivatives (Eq. 3)
+    # (d TAS, d alpha, d beta) per unit of each air-velocity source (rows: UA_SOURCES[:-1])
+    nu = len(UA_SOURCES) - 1
+    d_tas, d_al, d_be = np.zeros((nu, n)), np.zeros((nu, n)), np.zeros((nu, n))
+    d_tas[0] = t_p  # p_si
+    d_tas[1] = t_q * dqc_dqci - t_p * dps_dqci  # q_ci moves q_c by dqc_dqci, p_s by -dps_dqci
+    d_al[1], d_be[1] = ga * dai_dq, gb * dbi_dq
+    d_al[2], d_be[2] = ga * j11, gb * j21  # dp_alpha
+    d_al[3], d_be[3] = ga * j12, gb * j22  # dp_beta
+    d_tas[4], d_tas[5] = t_T, t_rh
+    d_al[6] = DEG  # alpha_offset
+    d_al[7] = alpha  # alpha_rel
+    d_be[8] = DEG  # beta_offset
+    d_be[9] = beta  # beta_rel
+    # body air velocity derivatives (Eq. 3): ua = TAS e(alpha, beta)
     ta, tb = np.tan(alpha), np.tan(beta)
     D = np.sqrt(1.0 + ta * ta + tb * tb)
     sa2, sb2 = 1.0 + ta * ta, 1.0 + tb * tb
     e = (1.0 / D, tb / D, ta / D)  # ua / TAS
     de_da = (-ta * sa2 / D ** 3, -tb * ta * sa2 / D ** 3, sa2 / D - ta * ta * sa2 / D ** 3)
     de_db = (-tb * sb2 / D ** 3, sb2 / D - tb * tb * sb2 / D ** 3, -ta * tb * sb2 / D ** 3)
-
-    def ua_d(d_tas, d_al, d_be):
-        return tuple(d_tas * e[i] + tas * (d_al * de_da[i] + d_be * de_db[i]) for i in range(3))
-
-    def rot(v):
-        return body_to_ned(v[0], v[1], v[2], roll, pitch, hdg)
-
-    def wind_from_ua(dua):
-        n, e_, d = rot(dua)
-        return (-n, -e_, -d)
-
-    z = np.zeros_like(tas)
-    J = {}
-    dal_dp_a, dbe_dp_a = ga * j11, gb * j21
-    dal_dp_b, dbe_dp_b = ga * j12, gb * j22
-    dal_dq, dbe_dq = ga * dai_dq, gb * dbi_dq
-    for name, (dt, dal, dbe) in {
-            "p_si": (tas_psi, z, z),
-            "q_ci": (tas_qci, dal_dq, dbe_dq),
-            "dp_alpha": (z, dal_dp_a, dbe_dp_a),
-            "dp_beta": (z, dal_dp_b, dbe_dp_b),
-            "T_total": (t_T, z, z),
-            "rh": (t_rh, z, z),
-            "alpha_offset": (z, z + DEG, z),
-            "alpha_rel": (z, alpha, z),
-            "beta_offset": (z, z, z + DEG),
-            "beta_rel": (z, z, beta)}.items():
-        dua = ua_d(dt, dal, dbe)
-        J[name] = (wind_from_ua(dua), dua)
+    S = len(JACOBIAN_SOURCES)
+    Jw = np.zeros((3, S, n))
+    Ja = np.zeros((3, S, n))
+    for i in range(3):
+        Ja[i, :nu] = d_tas * e[i] + tas * (d_al * de_da[i] + d_be * de_db[i])
+    m = body_to_ned_matrix(roll, pitch, hdg)
+    Jw[:, :nu] = [-c for c in rotate(m, Ja[0, :nu], Ja[1, :nu], Ja[2, :nu])]
     # static source: p_si - d, q_ci + d
-    J["static_source"] = (tuple(J["q_ci"][0][i] - J["p_si"][0][i] for i in range(3)),
-                          tuple(J["q_ci"][1][i] - J["p_si"][1][i] for i in range(3)))
+    Jw[:, nu] = Jw[:, 1] - Jw[:, 0]
+    Ja[:, nu] = Ja[:, 1] - Ja[:, 0]
     # attitude: derivatives of R_nb b with b = -ua + omega x L (body), as cross products
+    k = nu + 1
     lx, ly, lz = (float(c) for c in inst.lever_arm)
-    pr, qr, rr = (np.asarray(a[k], dtype=float) for k in ("p", "q", "r"))
+    pr, qr, rr = (np.asarray(a[k_], dtype=float) for k_ in ("p", "q", "r"))
     ua = (np.asarray(air["ua_x"]), np.asarray(air["ua_y"]), np.asarray(air["ua_z"]))
     lev = (qr * lz - rr * ly, rr * lx - pr * lz, pr * ly - qr * lx)
     b = tuple(lev[i] - ua[i] for i in range(3))
-    Rb = rot(b)
-    J["heading"] = ((-Rb[1], Rb[0], z), (z, z, z))  # e_z x (R b)
+    Rb = rotate(m, *b)
+    Jw[0, k], Jw[1, k] = -Rb[1], Rb[0]  # heading: e_z x (R b)
     # pitch: Rz (e_y x (Ry Rx b)); roll: R (e_x x b)
     sp, cp = np.sin(roll), np.cos(roll)
     bx, by, bz = b[0], cp * b[1] - sp * b[2], sp * b[1] + cp * b[2]  # Rx b
     st, ct = np.sin(pitch), np.cos(pitch)
-    yx, yy, yz = ct * bx + st * bz, by, -st * bx + ct * bz  # Ry Rx b
-    cx, cy, cz = yz, z, -yx  # e_y x (.)
+    yx, yz = ct * bx + st * bz, -st * bx + ct * bz  # Ry Rx b (y component by)
+    cx, cz = yz, -yx  # e_y x (.), y component 0
     ss, cs = np.sin(hdg), np.cos(hdg)
-    J["pitch"] = ((cs * cx - ss * cy, ss * cx + cs * cy, cz), (z, z, z))
-    J["roll"] = (rot((z, -b[2], b[1])), (z, z, z))
-    one = z + 1.0
-    J["v_n"] = ((one, z, z), (z, z, z))
-    J["v_e"] = ((z, one, z), (z, z, z))
-    J["v_d"] = ((z, z, one), (z, z, z))
-    return J
+    Jw[0, k + 1], Jw[1, k + 1], Jw[2, k + 1] = cs * cx, ss * cx, cz
+    Jw[:, k + 2] = rotate(m, 0.0, -b[2], b[1])
+    Jw[0, k + 3] = Jw[1, k + 4] = Jw[2, k + 5] = 1.0  # v_n, v_e, v_d
+    return Jw, Ja
+
+
+def analytic_jacobians(aligned, air, inst):
+    """Per-sample Jacobians of the wind (NED) and body air velocity (FRD) with respect to each source.
+
+    Returns {source: (dW_ned (3 arrays), dUa_frd (3 arrays))} per unit of the source (Pa, K, rad,
+    m/s; angle-calibration sources per degree of alpha/beta error or per unit relative error):
+    views of :func:`stacked_jacobians`.
+    """
+    Jw, Ja = stacked_jacobians(aligned, air, inst)
+    return {s: (tuple(Jw[:, k]), tuple(Ja[:, k])) for k, s in enumerate(JACOBIAN_SOURCES)}
 
 
 def analytic_covariance(aligned, air, inst, sigmas: InputSigmas = InputSigmas(), sources=SOURCES):
@@ -406,6 +421,9 @@ def analytic_sigmas(aligned, air, inst, sigmas: InputSigmas = InputSigmas(), sou
 _PAIRS = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
 
 
+COV_BLOCK = 16384  # samples a block: the (3, S, block) Jacobian arrays stay ~7 MB each
+
+
 def covariance_elements(aligned, air, inst, sigmas: InputSigmas = InputSigmas(), sources=SOURCES):
     """The six distinct elements of the first-order covariances, per sample, without (N, 3, 3) arrays.
 
@@ -413,24 +431,39 @@ def covariance_elements(aligned, air, inst, sigmas: InputSigmas = InputSigmas(),
     NaN where the sample is invalid. Same propagation as :func:`analytic_covariance`, cheaper: this
     is what the live node and `windcomp process` run for every published wind.
     """
-    J = analytic_jacobians(aligned, air, inst)
     n = len(aligned["t"])
-    cw = {ij: np.zeros(n) for ij in _PAIRS}
-    ca = {ij: np.zeros(n) for ij in _PAIRS}
-    for s in sources:
-        sig = _sigma_of(sigmas, s)
-        jw, ja = J[s]
-        w = (jw[1] * sig, jw[0] * sig, jw[2] * -sig)  # NED -> ENU
-        a = (ja[0] * sig, ja[1] * -sig, ja[2] * -sig)  # FRD -> FLU
-        for i, j in _PAIRS:
-            cw[i, j] += w[i] * w[j]
-            ca[i, j] += a[i] * a[j]
+    cw = {ij: np.empty(n) for ij in _PAIRS}
+    ca = {ij: np.empty(n) for ij in _PAIRS}
+    table = _sigma_table(sigmas)
+    rows = [JACOBIAN_SOURCES.index(s) for s in sources]
+    sig = np.array([table[s] for s in sources])[:, None]
+    for lo in range(0, max(n, 1), COV_BLOCK):
+        hi = min(n, lo + COV_BLOCK)
+        if hi == lo:
+            break
+        if lo == 0 and hi == n:
+            al, ai = aligned, air
+        else:
+            al, ai = _rows(aligned, n, lo, hi), _rows(air, n, lo, hi)
+        Jw, Ja = stacked_jacobians(al, ai, inst)
+        Jw, Ja = Jw[:, rows] * sig, Ja[:, rows] * sig
+        w = (Jw[1], Jw[0], -Jw[2])  # NED -> ENU
+        u = (Ja[0], -Ja[1], -Ja[2])  # FRD -> FLU
+        for i, j in _PAIRS:  # sum over the sources in their order
+            cw[i, j][lo:hi] = (w[i] * w[j]).sum(axis=0)
+            ca[i, j][lo:hi] = (u[i] * u[j]).sum(axis=0)
     bad = (np.asarray(air["flags"]) & estimator.NAN_BITS) != 0
     if bad.any():
         for d in (cw, ca):
             for v in d.values():
                 v[bad] = np.nan
     return cw, ca
+
+
+def _rows(cols: dict, n: int, lo: int, hi: int) -> dict:
+    """Samples lo:hi of every length-n column (other entries as they are)."""
+    return {k: (v[lo:hi] if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == n else v)
+            for k, v in cols.items()}
 
 
 def wind_covariance(aligned, air, inst, sigmas: InputSigmas = InputSigmas()):

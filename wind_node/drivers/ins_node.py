@@ -95,6 +95,9 @@ class InsDriver(SerialDriver):
                 if rec:
                     self.pubs.publish_columns(topic, None, record=rec)
             return
+        streams = {k: _as_arrays(v) for k, v in streams.items()}
+        known_rates = None if known_rates is None else np.asarray(known_rates)
+        known_vd = None if known_vd is None else np.asarray(known_vd)
         cols = streams_to_columns(streams)
         if IMU in cols:
             unknown = known_rates == 0
@@ -167,11 +170,14 @@ class InsDriver(SerialDriver):
 
 
 def _columns(rows, names):
-    arr = list(zip(*rows))
-    out = {}
-    for name, col in zip(names, arr):
-        out[name] = np.array(col, dtype=np.int64 if name == 't_ns' else float)
-    return out
+    """Columns of record rows as lists (one or two samples a read live: numpy set-up would cost
+    more than the values); ``_as_arrays`` where the message conversion needs arrays."""
+    return dict(zip(names, map(list, zip(*rows))))
+
+
+def _as_arrays(stream: dict) -> dict:
+    return {k: np.asarray(v, dtype=np.int64 if k in ('t_ns', 'known_rates', 'known_vd') else float)
+            for k, v in stream.items()}
 
 
 def gps_week_tow(t_unix: float, leap_s: float = 18.0) -> tuple[int, float]:

@@ -248,11 +248,11 @@ class RawPublishers:
         if columns is None or self._readers(topic) == 0:
             # VOLATILE: a message published while no reader is matched reaches nobody, so the
             # encoding (most of a publication's cost) is skipped; counted as published.
-            n = int(np.size(columns['stamp_ns'] if columns is not None else record['t_ns']))
+            n = len(columns['stamp_ns'] if columns is not None else record['t_ns'])
             self.counts[topic] += n
             return n
         fast = header_doubles_encoder(self.types[topic], self.frames[topic])
-        if fast is not None and np.size(columns['stamp_ns']) <= 16:
+        if fast is not None and len(columns['stamp_ns']) <= 16:
             payloads = fast.encode(columns)
             for raw in payloads:
                 pub.publish(raw)

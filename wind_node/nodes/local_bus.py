@@ -17,6 +17,7 @@ that a publisher outside the process is not heard.
 from __future__ import annotations
 
 import threading
+from contextlib import contextmanager
 from typing import Callable, Mapping
 
 # A whole probe scan as one record (t_ns, p_si, q_ci, dp_alpha, dp_beta): one delivery a scan
@@ -32,6 +33,8 @@ class LocalBus:
         self._lock = threading.Lock()
         self._subs: dict[str, tuple[Callable, ...]] = {}
         self._pubs: dict[str, int] = {}
+        self._group_end: tuple[Callable, ...] = ()
+        self._local = threading.local()  # group depth of the delivering thread
 
     def advertise(self, topic: str) -> None:
         """Note one in-process publisher of ``topic`` (a driver's ``RawPublishers.add``)."""
@@ -52,3 +55,27 @@ class LocalBus:
         """Hand ``columns`` (one or more messages of ``topic``) to its in-process subscribers."""
         for cb in self._subs.get(topic, ()):
             cb(columns)
+
+    @contextmanager
+    def group(self):
+        """The deliveries inside (one read of a driver: an INS sample's attitude, velocity and
+        position) are one hand-over: a subscriber that defers its work while ``grouped()``
+        does it once in its ``on_group_end`` callback, called when the outermost group of the
+        delivering thread ends (also when it ends by an exception)."""
+        depth = getattr(self._local, 'depth', 0)
+        self._local.depth = depth + 1
+        try:
+            yield self
+        finally:
+            self._local.depth = depth
+            if depth == 0:
+                for cb in self._group_end:
+                    cb()
+
+    def grouped(self) -> bool:
+        """True inside a ``group()`` of the calling thread."""
+        return getattr(self._local, 'depth', 0) > 0
+
+    def on_group_end(self, callback: Callable[[], None]) -> None:
+        with self._lock:
+            self._group_end = self._group_end + (callback,)

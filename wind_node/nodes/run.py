@@ -27,7 +27,7 @@ import threading
 import time
 from pathlib import Path
 
-from wind_node.config import load_config, read_parameter_file, wind_node_parameters
+from wind_node.config import load_config, load_sigmas, read_parameter_file, wind_node_parameters
 
 from .common import Graph
 
@@ -160,6 +160,7 @@ def main_run(args) -> int:
     # that is ready does not wait for a reader thread's time slice
     sys.setswitchinterval(0.0005)
     inst = load_config(args.config)
+    sigmas = load_sigmas(args.config)  # the covariance's input sigmas, as `windcomp process`
     params = graph_parameters(args.config, args.graph)
     graph = params['graph']
     if args.scenario:
@@ -232,7 +233,7 @@ def main_run(args) -> int:
                     p.setdefault('wait_for_subscribers_s', 3.0)
                 drivers[k] = g.add(make_driver(k, p, g.context, bus))
         wind = g.add(WindNode(inst, _wind_params(params['wind_node']), context=g.context,
-                              bus=bus))
+                              bus=bus, sigmas=sigmas))
         if mode == 'replay':
             from msgs_adapters.convert import INPUT_TOPICS
 

@@ -399,8 +399,13 @@ class SerialDriver(Node):
         records = self.parser.feed(data, t_rx)
         if records:
             self.answered = True
+            bus = self.pubs.bus
             try:
-                self.on_records(records)
+                if bus is None:
+                    self.on_records(records)
+                else:  # in-process subscribers take the read's records as one hand-over
+                    with bus.group():
+                        self.on_records(records)
             except Exception as exc:  # noqa: BLE001 - a bad record must not stop the driver
                 self.counters['handler_errors'] += 1
                 self.last_error = f'handler: {type(exc).__name__}: {exc}'[:160]

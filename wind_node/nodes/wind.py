@@ -31,11 +31,15 @@ In-process inputs (``bus``, a ``wind_node.nodes.local_bus.LocalBus``, as ``windc
 it): a topic that a driver of the same process publishes is taken from the bus, in the driver's
 read thread (no DDS subscription for it, no executor wake-up, no CDR decoding), as a physics
 record (``t_ns`` + the stream's columns; a whole probe scan as one record) or as message columns;
-everything else (readiness, the estimator) is the same code. The node's state is guarded by one lock, as the drivers' threads and the executor both reach
+everything else (readiness, the estimator) is the same code. What is ready is computed at once
+(no ``min_batch_interval_s`` hold), once per driver read (``LocalBus.group``: an INS read's
+attitude, velocity and position are one hand-over); with every input in-process the housekeeping
+timer runs every max(``check_period_s``, ``max_wait_s`` / 5), as only the max_wait rule needs it. The node's state is guarded by one lock, as the drivers' threads and the executor both reach
 it. A DDS publisher of such a topic outside the process is then not heard: /diagnostics says so.
 
-Outputs carry the first-order covariance of ``wind_node.calibration.uncertainty.wind_covariance``
-(refreshed every ``covariance_period_s``; in between the latest one is used, NaN on NaN samples).
+Outputs carry the first-order covariance of ``wind_node.pipeline.add_covariance`` (what
+``windcomp process`` computes, with the installation's ``uncertainty`` sigmas), refreshed every
+``covariance_period_s``; in between the latest one is used, NaN on NaN samples.
 """
 from __future__ import annotations
 
@@ -77,6 +81,8 @@ WIND_DEFAULTS = {
     'qos_depth': 5000,  # publisher history: a whole batch of a fast replay stays queued
 }
 
+COVARIANCE_KEYS = ('var_u', 'var_v', 'var_w', 'cov_uv', 'cov_uw', 'cov_vw', 'var_ua_x', 'var_ua_y',
+                   'var_ua_z', 'cov_ua_xy', 'cov_ua_xz', 'cov_ua_yz')  # of pipeline.add_covariance
 DEFER_COVARIANCE_MAX = 4  # batches up to this size refresh the covariance after publishing
 PROBE_LIST = tuple(PROBE_TOPICS)  # static, dynamic, alpha, beta
 PROBE_NAMES = tuple(PROBE_TOPICS[t] for t in PROBE_LIST)  # their probe-stream columns
@@ -171,10 +177,12 @@ class _History:
 
 class WindNode(Node):
     """Live estimator node (see the module docstring). ``inst``: the installation
-    (``wind_node.config.load_config``); ``params``: the node's own parameters (WIND_DEFAULTS)."""
+    (``wind_node.config.load_config``); ``params``: the node's own parameters (WIND_DEFAULTS);
+    ``sigmas``: the input uncertainties of the covariance (``wind_node.config.load_sigmas``;
+    None: Mallaun Table 3)."""
 
     def __init__(self, inst: Installation, params=None, node_name: str = 'wind_node', *,
-                 context=None, bus=None):
+                 context=None, bus=None, sigmas=None):
         super().__init__(node_name, context=context, **node_kwargs())
         self.p = declare_parameters(self, WIND_DEFAULTS, params)
         self.inst = inst
@@ -224,7 +232,8 @@ class WindNode(Node):
         self._fifo_dirty = False
         self.hist: dict[str, dict] = {}
         self.last_stamp = None
-        self.last: dict = {}  # the latest valid output sample (summary lines)
+        self._last = None  # (air, index, probe stamp) of the latest valid sample: see ``last``
+        self._wanted = ([], 0.0)  # output topics somebody receives, and until when that holds
         self.t_start = time.monotonic()
         self.first_probe_arrival = None
         self._last_process = 0.0
@@ -237,20 +246,29 @@ class WindNode(Node):
         self.latency_ns: deque = deque(maxlen=2000)
         # CPU seconds of the spin thread per phase (diagnostics, benchmarks)
         self.timing = {'decode': 0.0, 'estimate': 0.0, 'covariance': 0.0, 'publish': 0.0}
+        self._timing_prev = dict(self.timing)
         self._computed_prev = 0
         self._diag_prev = time.monotonic()
         self.diag = Diagnostics(self)
-        self.create_timer(p['check_period_s'], self._housekeeping)
+        # every input in-process: no batch is held back, only the max_wait rule needs the timer
+        every_local = bus is not None and not self.subs
+        self.create_timer(max(p['check_period_s'], p['max_wait_s'] / 5.0) if every_local
+                          else p['check_period_s'], self._housekeeping)
         self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
         self._cov = None
-        self._cov_last = None
+        self._cov_last = None  # COVARIANCE_KEYS values of the latest valid sample
         self._cov_pending = None
         self._cov_time = 0.0
         if p['covariance']:
-            from wind_node.calibration.uncertainty import wind_covariance
-            self._cov = wind_covariance
+            from wind_node.calibration.uncertainty import InputSigmas
+            from wind_node.pipeline import add_covariance
+            self._cov = add_covariance
+            self.sigmas = InputSigmas() if sigmas is None else sigmas
         self._warm_up()
         # last: a driver thread may deliver as soon as this is done
+        self._local_pending = False
+        if bus is not None and (self.local_topics or bus.publishers(PROBE_SCAN)):
+            bus.on_group_end(self._local_group_end)
         self.local_scans = bus is not None and bus.publishers(PROBE_SCAN) > 0
         if self.local_scans:
             bus.subscribe(PROBE_SCAN, self._local_scan_cb)
@@ -290,7 +308,7 @@ class WindNode(Node):
             with self._lock:
                 try:
                     self._take_probe_columns(fifo, cols, now)
-                    self._maybe_process(now)
+                    self._local_process(now)
                 except Exception as exc:  # noqa: BLE001
                     self._local_error(topic, exc)
         return cb
@@ -304,7 +322,7 @@ class WindNode(Node):
                 try:
                     self._take_columns(inp, cols, now)
                     if used:  # (a position sample makes no scan ready)
-                        self._maybe_process(now)
+                        self._local_process(now)
                 except Exception as exc:  # noqa: BLE001
                     self._local_error(inp.topic, exc)
         return cb
@@ -323,11 +341,32 @@ class WindNode(Node):
                     if t < 0:
                         self.probe_bad += 4
                         continue
-                    self.scans.append((t, [float(c[i]) for c in cols], now))
+                    # a tuple of floats marks an in-process scan (``_probe_stream``)
+                    self.scans.append((t, tuple(float(c[i]) for c in cols), now))
                     self.probe_count += 4
-                self._maybe_process(now)
+                self._local_process(now)
             except Exception as exc:  # noqa: BLE001
                 self._local_error(PROBE_SCAN, exc)
+
+    def _local_process(self, now: float) -> None:
+        """After an in-process delivery (lock held): compute what is ready now (no batching
+        hold: nothing is gained by waiting), or, inside a driver's ``bus.group()`` (one read's
+        records), once at the group's end (``_local_group_end``)."""
+        if self.bus.grouped():
+            self._local_pending = True
+        else:
+            self._process(now, stale_ok=False)
+
+    def _local_group_end(self) -> None:
+        if not self._local_pending:
+            return
+        now = time.monotonic()
+        with self._lock:
+            try:
+                self._local_pending = False
+                self._process(now, stale_ok=False)
+            except Exception as exc:  # noqa: BLE001 - runs in a driver's read thread
+                self._local_error('group', exc)
 
     def _local_error(self, topic: str, exc: BaseException) -> None:
         self.stats['local_errors'] += 1
@@ -603,6 +642,12 @@ class WindNode(Node):
     def _probe_stream(self, batch) -> dict:
         n = len(batch)
         stamps = np.fromiter((b[0] for b in batch), np.int64, n)
+        if all(type(b[1]) is tuple for b in batch):  # in-process scans: the values themselves
+            values = np.array([b[1] for b in batch], dtype=float).T
+            cols = dict(zip(PROBE_NAMES, values))
+            cols['t_ns'] = stamps
+            cols['t'] = stamps / 1e9
+            return cols
         cols = {}
         flat, where = [], []
         values = np.full((n, 4), np.nan)
@@ -657,7 +702,7 @@ class WindNode(Node):
         self.last_stamp = int(stamps[-1])
         # only the outputs somebody receives are converted and encoded (the others are counted)
         pubs = self.pubs
-        wanted = [t for t in OUTPUT_TOPICS if pubs.wanted(t)]
+        wanted = self._wanted_outputs(time.monotonic())
         if self._cov is not None and ('/wind' in wanted or '/air_data/velocity' in wanted):
             self._covariance(aligned, air)
         c3 = time.thread_time()
@@ -680,10 +725,7 @@ class WindNode(Node):
         nan_bits = estimator.NAN_BITS
         good = [i for i, f in enumerate(fl) if not f & nan_bits]
         if good:
-            i = good[-1]
-            self.last = {k: float(air[k][i]) for k in ('u', 'v', 'w', 'tas', 'alpha', 'beta',
-                                                       'p_s', 'T_s')}
-            self.last['stamp_ns'] = st_ns[i]
+            self._last = (air, good[-1], st_ns[good[-1]])
         st = self.stats
         st['computed'] += n
         st['batches'] += 1
@@ -694,6 +736,28 @@ class WindNode(Node):
             st['out_of_order_scans'] += sum(1 for f in fl if f & estimator.OUT_OF_ORDER)
             for name, c in estimator.flag_counts(flags).items():
                 self.flag_counts[name] = self.flag_counts.get(name, 0) + c
+
+    @property
+    def last(self) -> dict:
+        """The latest valid output sample (summary lines): u, v, w, tas, alpha, beta, p_s, T_s
+        (SI, physics frames) and the scan's stamp_ns; {} before the first. Built when asked."""
+        with self._lock:
+            if self._last is None:
+                return {}
+            air, i, stamp = self._last
+            out = {k: float(air[k][i]) for k in ('u', 'v', 'w', 'tas', 'alpha', 'beta', 'p_s',
+                                                 'T_s')}
+            out['stamp_ns'] = stamp  # the probe scan's stamp
+            return out
+
+    def _wanted_outputs(self, now: float) -> list:
+        """Output topics that reach somebody (DDS or in-process), looked up at most every
+        ``RawPublishers.MATCH_TTL_S`` (the publishing path's own reader-count cache)."""
+        topics, until = self._wanted
+        if now >= until:
+            topics = [t for t in OUTPUT_TOPICS if self.pubs.wanted(t)]
+            self._wanted = (topics, now + self.pubs.MATCH_TTL_S)
+        return topics
 
     def _warm_up(self) -> None:
         """One throw-away sample through the estimator (and covariance), so that compiling or
@@ -711,12 +775,12 @@ class WindNode(Node):
             aligned = estimator.align(streams, self.inst)
             air = estimator.estimate_aligned(aligned, self.inst)
             if self._cov is not None:
-                self._cov(aligned, air, self.inst)
+                self._cov(aligned, air, self.inst, self.sigmas)
         except Exception:  # noqa: BLE001 - a real scan will show the problem on /diagnostics
             pass
 
     def _covariance(self, aligned: dict, air: dict) -> None:
-        """First-order covariance of the wind and air velocity (``wind_covariance``), computed
+        """First-order covariance of the wind and air velocity (``add_covariance``), computed
         for a whole batch at most every ``covariance_period_s``: at one sample a batch it costs
         more than the estimator itself, and it varies slowly (TAS, attitude, flow angles).
         In between, a sample carries the latest computed covariance (NaN where invalid).
@@ -727,26 +791,23 @@ class WindNode(Node):
         period = self.p['covariance_period_s']
         due = self._cov_last is None or now - self._cov_time >= period
         if due and (self._cov_last is None or len(air['t']) > DEFER_COVARIANCE_MAX):
-            cw, ca = self._new_covariance(aligned, air)
-        else:
-            if due:
-                self._cov_pending = (aligned, air)
-            n = len(air['t'])
-            cw = np.repeat(self._cov_last[0][None], n, axis=0)
-            ca = np.repeat(self._cov_last[1][None], n, axis=0)
-            bad = (air['flags'] & estimator.NAN_BITS) != 0
-            cw[bad] = np.nan
-            ca[bad] = np.nan
-        _add_covariance(air, (cw, ca))
+            self._new_covariance(aligned, air)
+            return
+        if due:
+            self._cov_pending = (aligned, dict(air))
+        bad = (air['flags'] & estimator.NAN_BITS) != 0
+        cols = np.repeat(np.array(self._cov_last)[:, None], len(bad), axis=1)
+        cols[:, bad] = np.nan
+        air.update(zip(COVARIANCE_KEYS, cols))
 
-    def _new_covariance(self, aligned: dict, air: dict):
-        """Compute the batch's covariance; its last valid sample becomes the latest one."""
-        cw, ca = self._cov(aligned, air, self.inst)
+    def _new_covariance(self, aligned: dict, air: dict) -> None:
+        """Fill the batch's covariance columns; its last valid sample becomes the latest one."""
+        self._cov(aligned, air, self.inst, self.sigmas)
         self._cov_time = time.monotonic()
-        good = np.flatnonzero(np.isfinite(cw[:, 0, 0]))
+        good = np.flatnonzero(np.isfinite(air['var_u']))
         if good.size:
-            self._cov_last = (cw[good[-1]].copy(), ca[good[-1]].copy())
-        return cw, ca
+            i = int(good[-1])
+            self._cov_last = [float(air[k][i]) for k in COVARIANCE_KEYS]
 
     def _refresh_covariance(self) -> None:
         """The covariance refresh that ``_covariance`` deferred (called after publishing)."""
@@ -767,7 +828,8 @@ class WindNode(Node):
         dt = max(1e-6, now - self._diag_prev)
         self._diag_prev = now
         st = self.stats
-        rate = (st['computed'] - self._computed_prev) / dt
+        n_new = st['computed'] - self._computed_prev
+        rate = n_new / dt
         self._computed_prev = st['computed']
         lat = np.array(self.latency_ns, dtype=float) / 1e6
         self.latency_ns.clear()
@@ -777,6 +839,9 @@ class WindNode(Node):
         values['probe_messages'] = self.probe_count
         values['probe_bad_payloads'] = self.probe_bad
         values['probe_delivery'] = 'DDS' if self._dds_probe else 'in-process'
+        for k, v in self.timing.items():  # CPU of this node's computing, per scan since last
+            values[f'cpu_{k}_us_per_scan'] = 1e6 * (v - self._timing_prev[k]) / max(1, n_new)
+        self._timing_prev = dict(self.timing)
         if not self._dds_probe and self.bus is not None:
             values['probe_unheard_publishers'] = sum(self._unheard(t) for t in PROBE_LIST)
         if lat.size:
@@ -878,14 +943,3 @@ def _decode_each(msgtype: str, raws: list, keep_rows: bool = False):
         mask[bad_idx] = False
         out['fluid_pressure'][mask] = fill['fluid_pressure']
     return out, len(bad_idx)
-
-
-def _add_covariance(air: dict, cov) -> None:
-    """Covariance keys of ``msgs_adapters.convert.air_to_columns`` from
-    ``wind_covariance`` (wind ENU, air velocity FLU; the ua keys are body FRD)."""
-    cw, ca = cov
-    air['var_u'], air['var_v'], air['var_w'] = cw[:, 0, 0], cw[:, 1, 1], cw[:, 2, 2]
-    air['cov_uv'], air['cov_uw'], air['cov_vw'] = cw[:, 0, 1], cw[:, 0, 2], cw[:, 1, 2]
-    air['var_ua_x'], air['var_ua_y'], air['var_ua_z'] = ca[:, 0, 0], ca[:, 1, 1], ca[:, 2, 2]
-    # FLU -> FRD flips y and z: x-y and x-z change sign, y-z keeps it
-    air['cov_ua_xy'], air['cov_ua_xz'], air['cov_ua_yz'] = -ca[:, 0, 1], -ca[:, 0, 2], ca[:, 1, 2]

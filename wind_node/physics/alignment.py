@@ -45,7 +45,12 @@ def interp_with_gaps(t, ts, columns, max_gap):
     with np.errstate(invalid="ignore", divide="ignore"):
         w = np.where(exact, 0.0, (t - ts[lc]) / (ts[rc] - ts[lc]))
     w = np.where(valid, w, np.nan)
-    out = [c[lc] + w * (c[rc] - c[lc]) for c in columns]
+    # an exact hit is the sample itself: a NaN neighbour must not spoil it (0 * NaN), nor may
+    # the result depend on whether the next sample has arrived yet (the live node)
+    if exact.any():
+        out = [np.where(exact, c[lc], c[lc] + w * (c[rc] - c[lc])) for c in columns]
+    else:
+        out = [c[lc] + w * (c[rc] - c[lc]) for c in columns]
     return out, valid
 
 
@@ -130,8 +135,8 @@ def align_stream_one(t, stream, names, max_gap, unwrap=()):
                     return None
             c = _unwrap_list(c)
             a, b = c[lc], c[rc]
-            out[k] = (a + w * (b - a)) % _TWO_PI
+            out[k] = (a if exact else a + w * (b - a)) % _TWO_PI
         else:
             a, b = float(col[lc]), float(col[rc])
-            out[k] = a + w * (b - a)
+            out[k] = a if exact else a + w * (b - a)
     return out, valid

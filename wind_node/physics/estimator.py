@@ -17,6 +17,7 @@ and non-zero ``flags`` (bits below).
 """
 from __future__ import annotations
 
+import math
 import warnings
 
 import numpy as np
@@ -83,10 +84,11 @@ def align(streams, inst):
         out["t_ns"] = np.asarray(probe["t_ns"], dtype=np.int64) - np.int64(round(inst.pressure_delay_s * 1e9))
     for k in ("p_si", "q_ci", "dp_alpha", "dp_beta"):
         out[k] = np.asarray(probe[k], dtype=float)
-    aligned = _align_streams_one(float(t[0]), streams, inst) if n == 1 else None
-    if aligned is None:
-        aligned = [align_stream(t, streams.get(name), names, getattr(inst, gap), unwrap=unwrap)
-                   for name, names, gap, unwrap in ALIGNED_STREAMS]
+    one = _align_streams_one(float(t[0]), streams, inst) if n == 1 else None
+    if one is not None:
+        return _aligned_one(out, one, inst)
+    aligned = [align_stream(t, streams.get(name), names, getattr(inst, gap), unwrap=unwrap)
+               for name, names, gap, unwrap in ALIGNED_STREAMS]
     (att, ok_att), (vel, ok_vel), (tem, ok_tem), (hum, ok_hum), (fix, _) = aligned
     att["roll"] = np.mod(att["roll"] + np.pi, 2.0 * np.pi) - np.pi
     att["heading"] = np.mod(att["heading"] - inst.heading_offset_deg * DEG, 2.0 * np.pi)
@@ -103,16 +105,44 @@ def align(streams, inst):
 
 def _align_streams_one(t, streams, inst):
     """:func:`align_stream` of every aligned stream for one target time (the live node's case),
-    on Python floats (``alignment.align_stream_one``, the same numbers), as one-sample arrays;
-    None when a source window is not clean (then the array path does it)."""
+    on Python floats (``alignment.align_stream_one``, the same numbers): [(values, valid)] in
+    ALIGNED_STREAMS order, or None when a source window is not clean (then the array path
+    does it)."""
     out = []
     for name, names, gap, unwrap in ALIGNED_STREAMS:
         res = align_stream_one(t, streams.get(name), names, getattr(inst, gap), unwrap)
         if res is None:
             return None
-        vals, valid = res
-        out.append(({k: np.array([v]) for k, v in vals.items()}, np.array([valid])))
+        out.append(res)
     return out
+
+
+_TWO_PI = 2.0 * math.pi
+
+
+def _aligned_one(out, one, inst):
+    """The rest of :func:`align` for one sample, on Python floats (Python's float ``%`` is
+    numpy's ``mod``: same remainder, same sign of zero), with every column a row of one array."""
+    (att, ok_att), (vel, ok_vel), (tem, ok_tem), (hum, ok_hum), (fix, _) = one
+    flags = 0
+    att["roll"] = (att["roll"] + math.pi) % _TWO_PI - math.pi
+    att["heading"] = (att["heading"] - inst.heading_offset_deg * DEG) % _TWO_PI
+    if not (ok_att and ok_vel):
+        flags |= NO_INS
+    if not ok_tem:
+        flags |= NO_TEMPERATURE
+    if not ok_hum or not math.isfinite(hum["rh"]):
+        hum["rh"] = 0.5
+        flags |= HUMIDITY_ASSUMED
+    vals = {k: float(out[k][0]) for k in ("t", "p_si", "q_ci", "dp_alpha", "dp_beta")}
+    for d in (att, vel, tem, hum, fix):
+        vals.update(d)
+    rows = np.array(list(vals.values()), dtype=float)[:, None]
+    res = dict(zip(vals, rows))
+    if "t_ns" in out:
+        res["t_ns"] = out["t_ns"]
+    res["flags"] = np.array([flags], dtype=np.uint32)
+    return res
 
 
 def estimate_aligned(a, inst, block=BLOCK, backend="auto"):
@@ -132,7 +162,7 @@ def estimate_aligned(a, inst, block=BLOCK, backend="auto"):
         raise ValueError(f"block must be a positive whole number of samples, not {block!r}")
     block = int(block)
     n = len(a["t"])
-    out = {k: np.empty(n) for k in OUTPUT_KEYS}
+    out = dict(zip(OUTPUT_KEYS, np.empty((len(OUTPUT_KEYS), n))))  # one allocation, rows contiguous
     out["t"][:] = a["t"]
     if "t_ns" in a:
         out["t_ns"] = a["t_ns"]

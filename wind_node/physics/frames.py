@@ -32,13 +32,25 @@ def body_to_ned(x, y, z, roll, pitch, heading):
 
     Returns (north, east, down) with the units of the input.
     """
+    return rotate(body_to_ned_matrix(roll, pitch, heading), x, y, z)
+
+
+def body_to_ned_matrix(roll, pitch, heading):
+    """The nine elements (row by row) of R_nb = Rz(psi) Ry(theta) Rx(phi), each an array like the
+    angles (rad): for rotating many vectors with one attitude (:func:`rotate`)."""
     sp, cp = sincos(roll)
     st, ct = sincos(pitch)
     ss, cs = sincos(heading)
-    n = ct * cs * x + (sp * st * cs - cp * ss) * y + (cp * st * cs + sp * ss) * z
-    e = ct * ss * x + (sp * st * ss + cp * cs) * y + (cp * st * ss - sp * cs) * z
-    d = -st * x + sp * ct * y + cp * ct * z
-    return n, e, d
+    return (ct * cs, sp * st * cs - cp * ss, cp * st * cs + sp * ss,
+            ct * ss, sp * st * ss + cp * cs, cp * st * ss - sp * cs,
+            -st, sp * ct, cp * ct)
+
+
+def rotate(m, x, y, z):
+    """``m`` (nine elements of :func:`body_to_ned_matrix`) times the vector (x, y, z)."""
+    return (m[0] * x + m[1] * y + m[2] * z,
+            m[3] * x + m[4] * y + m[5] * z,
+            m[6] * x + m[7] * y + m[8] * z)
 
 
 def ned_to_body(n, e, d, roll, pitch, heading):
