@@ -186,6 +186,13 @@ def _air_columns(air, ns, n, z, want):
         return want is None or topic in want
 
     def cov6(prefix_vars):
+        if n == 1:  # one live sample: a list, not a dozen one-element array stores
+            row = [0.0] * 36
+            for (i, j), key in prefix_vars.items():
+                if key in air:
+                    row[6 * i + j] = row[6 * j + i] = float(air[key][0])
+            row[21] = row[28] = row[35] = -1.0
+            return np.array([row])
         cov = np.zeros((n, 36))
         for (i, j), key in prefix_vars.items():
             if key in air:

@@ -87,6 +87,11 @@ def test_one_scan_path_equals_array_path_bit_for_bit():
         two = {k: np.concatenate((v, v + (1e6 if k == 't' else 0))) for k, v in one_probe.items()}
         a1 = est.align({**streams, 'probe': one_probe}, INST)
         a2 = est.align({**streams, 'probe': two}, INST)
+        # the live node hands the windows over as lists of floats: the same numbers
+        lists = {name: {k: v.tolist() for k, v in st.items()} for name, st in streams.items()}
+        a1l = est.align({**lists, 'probe': one_probe}, INST)
+        for k in a1:
+            assert _same(float(a1[k][0]), float(a1l[k][0])), (k, a1[k][0], a1l[k][0])
         scalar_used += est._align_streams_one(float(stamp - INST.pressure_delay_s), streams,
                                               INST) is not None
         assert set(a1) == set(a2)

@@ -68,6 +68,10 @@ class ProbeDriver(SerialDriver):
         whole = bus is not None and bus.subscribers(PROBE_SCAN) > 0
         if whole:  # the in-process wind node takes the scan as one record
             bus.deliver(PROBE_SCAN, {'t_ns': t_ns, **channels})
+        if whole and not pubs.dds_wanted(*PROBE_TOPICS):  # nobody else: only counted
+            for topic in PROBE_TOPICS:
+                pubs.skip(topic, len(t_ns))
+            return
         for topic, name in PROBE_TOPICS.items():
             pubs.publish_columns(topic, {'stamp_ns': t_ns, 'fluid_pressure': channels[name]},
                                  local=not whole)

@@ -83,6 +83,7 @@ WIND_DEFAULTS = {
 
 COVARIANCE_KEYS = ('var_u', 'var_v', 'var_w', 'cov_uv', 'cov_uw', 'cov_vw', 'var_ua_x', 'var_ua_y',
                    'var_ua_z', 'cov_ua_xy', 'cov_ua_xz', 'cov_ua_yz')  # of pipeline.add_covariance
+NAN_COVARIANCE = [float('nan')] * len(COVARIANCE_KEYS)
 DEFER_COVARIANCE_MAX = 4  # batches up to this size refresh the covariance after publishing
 PROBE_LIST = tuple(PROBE_TOPICS)  # static, dynamic, alpha, beta
 PROBE_NAMES = tuple(PROBE_TOPICS[t] for t in PROBE_LIST)  # their probe-stream columns
@@ -132,6 +133,15 @@ class _History:
         m = len(new['t'])
         if m == 0:
             return
+        if m == 1 and self.cols is not None and 0 < self.n < len(self.cols['t']):
+            # one live sample (the common case): scalar stores, no numpy set-up
+            t0 = float(new['t'][0])
+            cols, n = self.cols, self.n
+            if t0 > cols['t'][n - 1]:
+                for k, v in cols.items():
+                    v[n] = new[k][0]
+                self.n = n + 1
+                return
         if self.cols is None:
             size = 2 * self.cap + m
             self.cols = {k: np.empty(size, dtype=np.asarray(v).dtype) for k, v in new.items()}
@@ -165,13 +175,16 @@ class _History:
         self.cols = {k: np.concatenate((v[idx], np.empty(self.cap, v.dtype))) for k, v in cat.items()}
         self.n = len(idx)
 
-    def window(self, lo_t: float, hi_t: float) -> dict:
+    def window(self, lo_t: float, hi_t: float, lists: bool = False) -> dict:
         """The samples from the last one at or before ``lo_t`` to the first one at or after
-        ``hi_t``: all that linear interpolation on [lo_t, hi_t] can use."""
+        ``hi_t``: all that linear interpolation on [lo_t, hi_t] can use (``lists``: as Python
+        lists, for the one-scan alignment on floats)."""
         n = self.n
         ts = self.cols['t'][:n]
         lo = max(0, int(ts.searchsorted(lo_t, 'right')) - 1)
         hi = min(n, int(ts.searchsorted(hi_t, 'left')) + 1)
+        if lists:
+            return {k: v[lo:hi].tolist() for k, v in self.cols.items()}
         return {k: v[lo:hi] for k, v in self.cols.items()}
 
 
@@ -191,6 +204,7 @@ class WindNode(Node):
             self.declare_parameter(f'installation.{key}', value)
         p = self.p
         self.delay_s = float(inst.pressure_delay_s)
+        self._delay_ns = int(round(self.delay_s * NS))
         self.jump_ns = int(max(p['jump_threshold_s'], 2.0 * inst.ins_max_gap_s,
                                2.0 * inst.slow_max_gap_s) * NS)
         self.max_wait = p['max_wait_s']
@@ -476,7 +490,7 @@ class WindNode(Node):
         inp.count += 1
 
     def delay_ns(self) -> int:
-        return int(round(self.delay_s * NS))
+        return self._delay_ns
 
     def _housekeeping(self) -> None:
         with self._lock:
@@ -682,12 +696,13 @@ class WindNode(Node):
         tm['decode'] += c1 - c0
         t_target = probe['t'] - self.delay_s
         streams = {'probe': probe}
-        if len(t_target) == 1:
+        one = len(t_target) == 1
+        if one:
             lo_t = hi_t = float(t_target[0])
         else:
             lo_t, hi_t = float(np.min(t_target)), float(np.max(t_target))
         for name, h in self.hist.items():
-            streams[name] = h.window(lo_t, hi_t)
+            streams[name] = h.window(lo_t, hi_t, lists=one)
         aligned = estimator.align(streams, self.inst)
         air = estimator.estimate_aligned(aligned, self.inst)
         c2 = time.thread_time()
@@ -734,8 +749,15 @@ class WindNode(Node):
         if any(fl):
             st['duplicate_scans'] += sum(1 for f in fl if f & estimator.DUPLICATE_STAMP)
             st['out_of_order_scans'] += sum(1 for f in fl if f & estimator.OUT_OF_ORDER)
-            for name, c in estimator.flag_counts(flags).items():
-                self.flag_counts[name] = self.flag_counts.get(name, 0) + c
+            counts = self.flag_counts
+            if n <= 8:  # live: Python ints (flag_counts costs ~16 numpy calls)
+                for f in fl:
+                    for bit, name in estimator.FLAG_NAMES.items():
+                        if f & bit:
+                            counts[name] = counts.get(name, 0) + 1
+            else:
+                for name, c in estimator.flag_counts(flags).items():
+                    counts[name] = counts.get(name, 0) + c
 
     @property
     def last(self) -> dict:
@@ -795,9 +817,14 @@ class WindNode(Node):
             return
         if due:
             self._cov_pending = (aligned, dict(air))
-        bad = (air['flags'] & estimator.NAN_BITS) != 0
-        cols = np.repeat(np.array(self._cov_last)[:, None], len(bad), axis=1)
-        cols[:, bad] = np.nan
+        flags = air['flags']
+        if len(flags) == 1:  # live: one scan
+            vals = NAN_COVARIANCE if int(flags[0]) & estimator.NAN_BITS else self._cov_last
+            cols = np.array(vals)[:, None]
+        else:
+            bad = (flags & estimator.NAN_BITS) != 0
+            cols = np.repeat(np.array(self._cov_last)[:, None], len(bad), axis=1)
+            cols[:, bad] = np.nan
         air.update(zip(COVARIANCE_KEYS, cols))
 
     def _new_covariance(self, aligned: dict, air: dict) -> None:

@@ -107,7 +107,7 @@ def align_stream_one(t, stream, names, max_gap, unwrap=()):
     when the source window is not clean (unsorted, duplicated or NaN stamps, non-finite angles)."""
     if not stream or "t" not in stream or len(stream["t"]) == 0:
         return {k: math.nan for k in names}, False
-    ts = np.asarray(stream["t"], dtype=float).tolist()
+    ts = _floats(stream["t"])
     n = len(ts)
     for i in range(n):
         if not math.isfinite(ts[i]) or (i and ts[i] <= ts[i - 1]):
@@ -127,9 +127,9 @@ def align_stream_one(t, stream, names, max_gap, unwrap=()):
         w = math.nan
     out = {}
     for k in names:
-        col = np.asarray(stream[k], dtype=float)
+        col = _floats(stream[k])
         if k in unwrap:
-            c = col.tolist()
+            c = col
             for x in c:
                 if not math.isfinite(x):
                     return None
@@ -137,6 +137,14 @@ def align_stream_one(t, stream, names, max_gap, unwrap=()):
             a, b = c[lc], c[rc]
             out[k] = (a if exact else a + w * (b - a)) % _TWO_PI
         else:
-            a, b = float(col[lc]), float(col[rc])
+            a, b = col[lc], col[rc]
             out[k] = a if exact else a + w * (b - a)
     return out, valid
+
+
+def _floats(x) -> list:
+    """A column as a list of Python floats (a list of floats, as the live node's windows come,
+    is taken as it is)."""
+    if type(x) is list and (not x or type(x[0]) is float):
+        return x
+    return np.asarray(x, dtype=float).tolist()
