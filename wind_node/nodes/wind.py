@@ -34,8 +34,9 @@ record (``t_ns`` + the stream's columns; a whole probe scan as one record) or as
 everything else (readiness, the estimator) is the same code. What is ready is computed at once
 (no ``min_batch_interval_s`` hold), once per driver read (``LocalBus.group``: an INS read's
 attitude, velocity and position are one hand-over); with every input in-process the housekeeping
-timer runs every max(``check_period_s``, ``max_wait_s`` / 5), as only the max_wait rule needs it. The node's state is guarded by one lock, as the drivers' threads and the executor both reach
-it. A DDS publisher of such a topic outside the process is then not heard: /diagnostics says so.
+timer runs every max(``check_period_s``, ``max_wait_s`` / 5), as only the max_wait rule needs it.
+The node's state is guarded by one lock, as the drivers' threads and the executor both reach it.
+A DDS publisher of such a topic outside the process is then not heard: /diagnostics says so.
 
 Outputs carry the first-order covariance of ``wind_node.pipeline.add_covariance`` (what
 ``windcomp process`` computes, with the installation's ``uncertainty`` sigmas), refreshed every
@@ -258,7 +259,8 @@ class WindNode(Node):
         self.wait_missing = {s: 0 for s in WAITED}
         self.flag_counts: dict[str, int] = {}
         self.latency_ns: deque = deque(maxlen=2000)
-        # CPU seconds of the spin thread per phase (diagnostics, benchmarks)
+        # CPU seconds of the computation per phase, in whichever thread computes (diagnostics:
+        # cpu_*_us_per_scan; benchmarks)
         self.timing = {'decode': 0.0, 'estimate': 0.0, 'covariance': 0.0, 'publish': 0.0}
         self._timing_prev = dict(self.timing)
         self._computed_prev = 0
