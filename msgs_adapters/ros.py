@@ -54,9 +54,15 @@ def msg_class(msgtype: str):
         raise ValueError(f'unknown ROS message type {msgtype!r}') from None
 
 
-def publisher_qos(depth: int = 100):
-    """QoS offered by the graph's publishers: RELIABLE, KEEP_LAST ``depth``, VOLATILE."""
+def publisher_qos(depth: int = 100, keep_all: bool = False):
+    """QoS offered by the graph's publishers: RELIABLE, KEEP_LAST ``depth``, VOLATILE. With
+    ``keep_all`` (the player): KEEP_ALL, so a reader that falls behind holds the publisher back
+    (its ``publish`` blocks) instead of losing what it has not acknowledged."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    if keep_all:
+        return QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(depth),
                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 

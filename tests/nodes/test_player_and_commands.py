@@ -163,3 +163,56 @@ def test_run_rejects_bad_input_with_one_line(tmp_path, case):
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and want in lines[0], lines
+
+
+SLOW_READER = r"""
+import sys, time
+from wind_node.nodes.common import Graph
+from node_helpers import Collector
+domain, n, topic, msgtype = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3], sys.argv[4]
+with Graph(domain) as g:
+    col = g.add(Collector(g.context, {topic: msgtype}))
+    print('ready', flush=True)
+    time.sleep(3.0)  # subscribed (DDS fills this reader's history) but taking nothing
+    g.start()
+    t_end = time.monotonic() + 60
+    while col.count(topic) < n and time.monotonic() < t_end:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    got = col.columns(topic)['stamp_ns']
+    print('got', len(got), int(got.sum()) if len(got) else 0, flush=True)
+"""
+
+
+def test_play_as_fast_as_it_goes_loses_nothing_to_a_reader_that_falls_behind(tmp_path, domain_id):
+    """Rate 0 into a reader in another process that takes nothing for 3 s: once its DDS history
+    (5000 samples) is full, a KEEP_LAST writer (here of depth 100) overwrites what the reader has
+    not acknowledged; the player's RELIABLE KEEP_ALL publishers make DDS hold the player back
+    instead, so every message arrives, whatever qos_depth says."""
+    res = simulate(get_scenario('level', seed=4, duration_scale=0.25))
+    write_simulation(res, str(tmp_path / 'flight'))
+    recording = tmp_path / 'flight' / 'recording'
+    topic = '/probe/static_pressure'
+    ref = read_bag(recording, [topic])[topic]['stamp_ns']
+    n = len(ref)
+    assert n > 6000  # more than the reader's history holds
+    env = dict(ENV, PYTHONPATH=os.pathsep.join([str(Path(__file__).resolve().parent),
+                                                 ENV.get('PYTHONPATH', '')]))
+    child = subprocess.Popen([sys.executable, '-c', SLOW_READER, str(domain_id), str(n), topic,
+                              TOPICS[topic].msgtype], env=env, stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout.readline().strip() == 'ready'
+        with Graph(domain_id) as g:
+            player = g.add(PlayerNode(
+                'player', {'bag': str(recording), 'rate': 0.0, 'topics': [topic], 'clock': False,
+                           'qos_depth': 100, 'wait_for_subscribers_s': 10.0}, context=g.context))
+            g.start()
+            assert wait_until(lambda: player.done.is_set(), 60), 'player did not finish'
+            out, _ = child.communicate(timeout=90)
+    finally:
+        if child.poll() is None:
+            child.kill()
+    words = out.split()
+    assert words[0] == 'got', out
+    assert int(words[1]) == n, f'{words[1]} of {n} arrived'
+    assert int(words[2]) == int(ref.sum())

@@ -5,8 +5,11 @@ The payloads of the bag are published raw (no decoding, no re-serialisation) at 
 ``clock`` the player publishes ``/clock`` (rosgraph_msgs/Clock) with the recorded time, so nodes
 started with ``use_sim_time`` follow the recording.
 
-Flow control for fast replays: publishers are RELIABLE and the graph's readers KEEP_ALL, so no
-message is overwritten; with ``pace_topic`` (e.g. ``/wind``) the player also stays at most
+Flow control for fast replays: publishers are RELIABLE KEEP_ALL and the graph's readers KEEP_ALL,
+so no message is overwritten: a reader that falls behind (a recorder in another process, a slow
+disk) holds the player back, as DDS blocks its ``publish`` (a publication that times out is tried
+again, counted as ``publish_retries``; ``qos_depth`` then plays no part). With ``pace_topic``
+(e.g. ``/wind``) the player also stays at most
 ``pace_window_s`` of recorded time ahead of the newest stamp seen on that topic (it moves on after
 ``pace_timeout_s`` without progress, so a gap in the recording cannot stall it).
 """
@@ -28,6 +31,14 @@ from msgs_adapters.ros import clock_payload, drain, msg_class, publisher_qos, ra
 from msgs_adapters.topics import CLOCK_TOPIC, CLOCK_QOS, rclpy_qos
 
 from .common import Diagnostics, Graph, declare_parameters, node_kwargs
+
+
+def rclpy_ok(context) -> bool:
+    """True while the rclpy context is up (a failed publish is then worth another try)."""
+    try:
+        return bool(context.ok())
+    except Exception:  # noqa: BLE001
+        return False
 
 NS = 1_000_000_000
 
@@ -180,7 +191,8 @@ class PlayerNode(Node):
             except ValueError:
                 self.get_logger().warn(f'{t}: no rclpy class for {self.types[t]}; not played')
                 continue
-            self.pubs[t] = self.create_publisher(cls, t, publisher_qos(p['qos_depth']))
+            self.pubs[t] = self.create_publisher(cls, t, publisher_qos(p['qos_depth'],
+                                                                     keep_all=True))
         self.clock_pub = (self.create_publisher(msg_class('rosgraph_msgs/msg/Clock'), CLOCK_TOPIC,
                                                 rclpy_qos(CLOCK_QOS)) if p['clock'] else None)
         self.pace_t = -1
@@ -192,6 +204,7 @@ class PlayerNode(Node):
                 raw=True)
         self.counts = {t: 0 for t in self.pubs}
         self.published = 0
+        self.publish_retries = 0
         self.loops = 0
         self.done = threading.Event()
         self.error = ''
@@ -264,10 +277,27 @@ class PlayerNode(Node):
                 next_clock = log_ns + period - period // 10  # stamps jitter by a few us
             if p['pace_topic'] and rate == 0:
                 self._pace(log_ns, window)
-            pubs[topic].publish(data)
+            if not self._publish(pubs[topic], data):
+                return
             self.counts[topic] += 1
             self.published += 1
             self.last_ns = log_ns
+
+    def _publish(self, pub, data) -> bool:
+        """Publish, trying again while DDS holds the player back (KEEP_ALL history full beyond
+        its blocking time); False when stopped meanwhile. Safe because the player publishes from
+        its own thread: a blocked publication holds back only the player, never the executor
+        that runs the readers it waits for."""
+        while True:
+            try:
+                pub.publish(data)
+                return True
+            except Exception:  # noqa: BLE001 - rclpy raises RCLError on a write timeout
+                if not rclpy_ok(self.context):
+                    raise
+                self.publish_retries += 1
+                if self._stop.wait(0.005):
+                    return False
 
     def _pace(self, log_ns: int, window: int) -> None:
         """Hold back while the graph's output is more than ``window`` ns behind ``log_ns``."""
@@ -287,7 +317,7 @@ class PlayerNode(Node):
         level = 'error' if self.error else ('ok' if not self.done.is_set() else 'warn')
         msg = self.error or ('playing' if not self.done.is_set() else 'playback finished')
         values = {'bag': self.p['bag'], 'rate': self.p['rate'], 'published': self.published,
-                  'loops': self.loops}
+                  'publish_retries': self.publish_retries, 'loops': self.loops}
         values.update({f'published {t}': n for t, n in self.counts.items()})
         try:
             self.diag.publish([(f'{self.get_name()}: player', level, msg, self.p['bag'], values)])
