@@ -134,3 +134,11 @@ def test_installation_rejects_nonsense():
         Installation.from_dict({"alpha_gain": 0.0})
     with pytest.raises(ValueError, match="must be a number"):
         Installation.from_dict({"pressure_delay_s": "soon"})
+
+
+def test_flag_counts_by_hand():
+    """Bits counted per name, for a live scan's few samples and for a batch alike."""
+    few = [est.NO_INS | est.LOW_TAS, est.LOW_TAS, 0]
+    assert est.flag_counts(few) == {'no_ins': 1, 'low_tas': 2}
+    assert est.flag_counts(few * 10) == {'no_ins': 10, 'low_tas': 20}
+    assert est.flag_counts([0, 0]) == {} and est.flag_counts(np.zeros(50, np.uint32)) == {}

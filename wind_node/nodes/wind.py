@@ -248,7 +248,6 @@ class WindNode(Node):
         self.hist: dict[str, dict] = {}
         self.last_stamp = None
         self._last = None  # (air, index, probe stamp) of the latest valid sample: see ``last``
-        self._wanted = ([], 0.0)  # output topics somebody receives, and until when that holds
         self.t_start = time.monotonic()
         self.first_probe_arrival = None
         self._last_process = 0.0
@@ -719,7 +718,7 @@ class WindNode(Node):
         self.last_stamp = int(stamps[-1])
         # only the outputs somebody receives are converted and encoded (the others are counted)
         pubs = self.pubs
-        wanted = self._wanted_outputs(time.monotonic())
+        wanted = [t for t in OUTPUT_TOPICS if pubs.wanted(t)]
         if self._cov is not None and ('/wind' in wanted or '/air_data/velocity' in wanted):
             self._covariance(aligned, air)
         c3 = time.thread_time()
@@ -751,15 +750,8 @@ class WindNode(Node):
         if any(fl):
             st['duplicate_scans'] += sum(1 for f in fl if f & estimator.DUPLICATE_STAMP)
             st['out_of_order_scans'] += sum(1 for f in fl if f & estimator.OUT_OF_ORDER)
-            counts = self.flag_counts
-            if n <= 8:  # live: Python ints (flag_counts costs ~16 numpy calls)
-                for f in fl:
-                    for bit, name in estimator.FLAG_NAMES.items():
-                        if f & bit:
-                            counts[name] = counts.get(name, 0) + 1
-            else:
-                for name, c in estimator.flag_counts(flags).items():
-                    counts[name] = counts.get(name, 0) + c
+            for name, c in estimator.flag_counts(flags).items():
+                self.flag_counts[name] = self.flag_counts.get(name, 0) + c
 
     @property
     def last(self) -> dict:
@@ -773,15 +765,6 @@ class WindNode(Node):
                                                  'T_s')}
             out['stamp_ns'] = stamp  # the probe scan's stamp
             return out
-
-    def _wanted_outputs(self, now: float) -> list:
-        """Output topics that reach somebody (DDS or in-process), looked up at most every
-        ``RawPublishers.MATCH_TTL_S`` (the publishing path's own reader-count cache)."""
-        topics, until = self._wanted
-        if now >= until:
-            topics = [t for t in OUTPUT_TOPICS if self.pubs.wanted(t)]
-            self._wanted = (topics, now + self.pubs.MATCH_TTL_S)
-        return topics
 
     def _warm_up(self) -> None:
         """One throw-away sample through the estimator (and covariance), so that compiling or

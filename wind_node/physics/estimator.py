@@ -311,5 +311,9 @@ def estimate(streams, inst, block=BLOCK):
 def flag_counts(flags):
     """{flag name: number of samples with that bit} for the bits that occur."""
     flags = np.asarray(flags, dtype=np.uint32)
+    if flags.size <= 8:  # a live scan or two: Python ints (the array form costs ~16 numpy calls)
+        fl = flags.ravel().tolist()
+        counts = ((name, sum(1 for f in fl if f & bit)) for bit, name in FLAG_NAMES.items())
+        return {name: c for name, c in counts if c}
     return {name: int(np.count_nonzero(flags & bit)) for bit, name in FLAG_NAMES.items()
             if np.any(flags & bit)}
