@@ -64,3 +64,45 @@ def test_covariance_for_the_outputs(caravan_leg):
     # heading north: along-wind = v (north), cross-wind = u (east); w variance ~ 0.25^2
     assert 0.15 < math.sqrt(cw[i, 2, 2]) < 0.35
     assert 0.15 < math.sqrt(ca[i, 0, 0]) < 0.4  # TAS along body x
+
+
+@pytest.mark.parametrize("model", ["k_factor", "aventech", "radome"])
+@pytest.mark.parametrize("moist", [False, True])
+def test_one_sample_compiled_covariance_equals_the_array_path(model, moist):
+    """The live node's one-sample refresh (kernel.covariance_one, scalar code) against the numpy
+    array path on a whole flight: every element to rounding, for every flow-angle model, dry and
+    moist air, a lever arm and a cubic static-error polynomial; NaN where the sample is invalid."""
+    from wind_node.physics import kernel
+    if kernel.warm_up() is None:
+        pytest.skip(f"numba kernel unavailable: {kernel.unavailable_reason()}")
+    res = simulate(get_scenario("demo", seed=3))
+    inst = res.installation.replace(flow_angle_model=model, moist_air=moist,
+                                    lever_arm=(3.0, -0.4, 0.5),
+                                    static_error_poly=(1.0, 0.01, 1e-6, 1e-10))
+    sig = U.InputSigmas(p_s=30.0, dp_beta=0.2, heading_deg=0.3, v_d=0.05)
+    al = estimator.align(res.streams, inst)
+    air = estimator.estimate_aligned(al, inst)
+    n = len(al["t"])
+    air["flags"] = air["flags"].copy()
+    air["flags"][n // 3] |= estimator.LOW_TAS  # one invalid sample: NaN in both paths
+    cw_ref, ca_ref = U.covariance_elements(al, air, inst, sig)
+    checked = 0
+    for i in list(np.linspace(0, n - 1, 40).astype(int)) + [n // 3]:
+        a1 = {k: (v[i:i + 1] if isinstance(v, np.ndarray) and v.shape[:1] == (n,) else v)
+              for k, v in al.items()}
+        r1 = {k: (v[i:i + 1] if isinstance(v, np.ndarray) and v.shape[:1] == (n,) else v)
+              for k, v in air.items()}
+        cw, ca = U._covariance_one(a1, r1, inst, sig, U.SOURCES)
+        scale = abs(cw_ref[0, 0][i]) + abs(ca_ref[0, 0][i])
+        for ij in cw:
+            for got, ref in ((cw[ij][0], cw_ref[ij][i]), (ca[ij][0], ca_ref[ij][i])):
+                if i == n // 3 or math.isnan(ref):
+                    assert math.isnan(got) and math.isnan(ref)
+                else:
+                    assert abs(got - ref) <= 1e-13 * scale, (ij, got, ref)
+                    checked += 1
+                    valid = (a1, r1)
+    assert checked > 30 * 12
+    assert kernel.covariance_warm()  # and covariance_elements takes it for one sample
+    one = U.covariance_elements(*valid, inst, sig)
+    assert one[0][0, 0][0] == U._covariance_one(*valid, inst, sig, U.SOURCES)[0][0, 0][0]

@@ -111,3 +111,85 @@ def test_unclean_window_falls_back_to_the_array_path():
     assert align_stream_one(0.005, s, ('x',), 0.05) is None
     s = {'t': np.array([0.0, 0.01]), 'h': np.array([np.nan, 1.0])}
     assert align_stream_one(0.005, s, ('h',), 0.05, unwrap=('h',)) is None
+
+
+# ---------------------------------------------------------------------------------------------
+# The compiled one-scan path (estimator.estimate_scan: kernel.scan on the live node's history
+# rows) against the array path: alignment bit for bit, outputs equal to the kernel's.
+
+def _rows(stream, names):
+    """A stream as the live node's history keeps it: sorted unique stamps, rows t + names."""
+    t = np.asarray(stream['t'], dtype=float)
+    order = np.argsort(t, kind='stable')
+    keep = np.ones(len(t), bool)
+    keep[1:] = t[order][1:] != t[order][:-1]
+    idx = order[keep]
+    cols = [t[idx]] + [np.asarray(stream[k], dtype=float)[idx] for k in names]
+    extra = np.full(len(idx), 7.0)  # a column the alignment does not use, after the lead rows
+    rows = np.ascontiguousarray(np.vstack(cols + [extra])) if len(idx) else np.zeros((len(cols) + 1, 1))
+    return rows, len(idx), {'t': t[idx], **{k: c for k, c in zip(names, cols[1:])}}
+
+
+def _window(stream, t):
+    """wind_node.nodes.wind._History.window(t, t): the last sample at or before t to the first
+    at or after it."""
+    ts = stream['t']
+    lo = max(0, int(ts.searchsorted(t, 'right')) - 1)
+    hi = min(len(ts), int(ts.searchsorted(t, 'left')) + 1)
+    return {k: v[lo:hi] for k, v in stream.items()}
+
+
+def test_compiled_scan_equals_align_and_estimator():
+    from wind_node.physics import kernel
+    if kernel.warm_up() is None:
+        pytest.skip(f'numba kernel unavailable: {kernel.unavailable_reason()}')
+    rng = np.random.default_rng(11)
+    taken = unclean = 0
+    for _ in range(3000):
+        stamp_ns = int(1.7e18) + int(rng.integers(0, 10**9))
+        stamp = stamp_ns / 1e9
+        streams = _random_streams(rng, stamp - INST.pressure_delay_s)
+        att = streams['attitude']
+        if len(att['t']) and rng.random() < 0.1:  # a NaN angle: both one-scan paths refuse it
+            att['heading' if rng.random() < 0.5 else 'roll'][int(rng.integers(0, len(att['t'])))] = np.nan
+        hist, clean = {}, {}
+        for name, names, _gap, _unwrap in est.ALIGNED_STREAMS:
+            rows, n, st = _rows(streams[name], names)
+            if rng.random() < 0.05:
+                continue  # a stream never heard of
+            hist[name] = (rows, n)
+            clean[name] = st
+        probe = (8e4 + rng.normal(0, 100), 2e3 + rng.normal(0, 50), rng.normal(0, 20),
+                 rng.normal(0, 20))
+        got = est.estimate_scan(stamp_ns, probe, hist, INST)
+        one_probe = {'t': np.array([stamp_ns]) / 1e9, 't_ns': np.array([stamp_ns]),
+                     **{k: np.array([v]) for k, v in zip(('p_si', 'q_ci', 'dp_alpha', 'dp_beta'),
+                                                          probe)}}
+        # the reference: what the live node's Python path computes, align on the histories'
+        # windows (unwrapping within the window, as the compiled scan does)
+        t = float(one_probe['t'][0] - INST.pressure_delay_s)
+        windows = {name: _window(st, t) for name, st in clean.items()}
+        two = {k: np.concatenate((v, v + (10**15 if k == 't_ns' else 1e6 if k == 't' else 0)))
+               for k, v in one_probe.items()}
+        ref = est.align({**windows, 'probe': two}, INST)
+        scalar = est._align_streams_one(t, windows, INST)
+        if got is None:  # only where the float path refuses the window too (a NaN angle)
+            assert scalar is None
+            unclean += 1
+            continue
+        taken += 1
+        aligned, air = got
+        assert set(aligned) == set(ref)
+        for k in ref:
+            if k in ('flags', 't_ns'):
+                assert int(aligned[k][0]) == int(ref[k][0]), k
+            else:
+                assert _same(float(aligned[k][0]), float(ref[k][0])), (k, aligned[k][0], ref[k][0])
+        want = est.estimate_aligned({k: v[:1] for k, v in ref.items()}, INST, backend='numba')
+        assert set(air) == set(want)
+        for k in want:
+            if k in ('flags', 't_ns'):
+                assert int(air[k][0]) == int(want[k][0]), k
+            else:
+                assert _same(float(air[k][0]), float(want[k][0])), (k, air[k][0], want[k][0])
+    assert taken > 2500 and unclean > 10

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wind_node.physics import airdata, estimator, flow_angles
+from wind_node.physics import airdata, estimator, flow_angles, kernel
 from wind_node.physics.frames import body_to_ned_matrix, rotate
 from wind_node.physics.static_error import polyder_val
 
@@ -432,6 +432,10 @@ def covariance_elements(aligned, air, inst, sigmas: InputSigmas = InputSigmas(),
     is what the live node and `windcomp process` run for every published wind.
     """
     n = len(aligned["t"])
+    if n == 1 and kernel.covariance_warm():
+        one = _covariance_one(aligned, air, inst, sigmas, sources)
+        if one is not None:
+            return one
     cw = {ij: np.empty(n) for ij in _PAIRS}
     ca = {ij: np.empty(n) for ij in _PAIRS}
     table = _sigma_table(sigmas)
@@ -458,6 +462,34 @@ def covariance_elements(aligned, air, inst, sigmas: InputSigmas = InputSigmas(),
             for v in d.values():
                 v[bad] = np.nan
     return cw, ca
+
+
+def _covariance_one(aligned, air, inst, sigmas, sources):
+    """covariance_elements of one sample with the compiled scalar code (``kernel.covariance_one``,
+    the same formulas): the live node's refresh. None when the kernel fails (numpy takes over)."""
+    X = np.array([float(aligned[k][0]) for k in kernel.COV_ALIGNED])
+    Y = np.array([float(air[k][0]) for k in kernel.COV_AIR])
+    rows, sig = _source_rows(sigmas, tuple(sources))
+    F, I = estimator.kernel_parameters(inst)  # noqa: E741
+    CV = np.empty(12)
+    try:
+        kernel.covariance_one(X, Y, F, I, rows, sig, CV)
+    except Exception as exc:  # noqa: BLE001 - a compile failure: the numpy path takes over
+        kernel.disable(f"{type(exc).__name__}: {exc}".splitlines()[0])
+        return None
+    if int(np.asarray(air["flags"]).ravel()[0]) & estimator.NAN_BITS:
+        CV[:] = np.nan
+    cw = {ij: CV[k:k + 1] for k, ij in enumerate(_PAIRS)}
+    ca = {ij: CV[6 + k:7 + k] for k, ij in enumerate(_PAIRS)}
+    return cw, ca
+
+
+@functools.lru_cache(maxsize=64)
+def _source_rows(sigmas: InputSigmas, sources: tuple):
+    """(Jacobian rows of ``sources``, their sigmas) as the arrays kernel.covariance_one takes."""
+    table = _sigma_table(sigmas)
+    return (np.array([JACOBIAN_SOURCES.index(s) for s in sources], dtype=np.int64),
+            np.array([table[s] for s in sources], dtype=float))
 
 
 def _rows(cols: dict, n: int, lo: int, hi: int) -> dict:

@@ -95,6 +95,8 @@ WAITED = ('attitude', 'velocity', 'temperature', 'humidity')
 # 'alt', 'lat', 'lon', which no output uses: not decoding it saves a fifth of the alignment
 # work per scan. (tests/nodes compare every output with `windcomp process`, which does use it.)
 USED = WAITED
+# the row order of each stream's history that the compiled one-scan path takes (after t)
+SCAN_LEAD = {name: names for name, names, _gap, _unwrap in estimator.ALIGNED_STREAMS}
 
 
 class _Input:
@@ -122,58 +124,65 @@ class _Input:
 
 class _History:
     """The recent samples of one input stream: columns sorted by ``t``, equal stamps dropped (the
-    first received wins, as ``alignment.clean_source``), at most ``cap`` samples kept. Appending in
-    order is O(new samples) (preallocated arrays, compacted when full)."""
+    first received wins, as ``alignment.clean_source``), at most ``cap`` samples kept. The columns
+    are the float64 rows of one 2-D array (``data``, ``names``; samples along axis 1): row 0 is
+    ``t``, then ``lead`` (the stream's ALIGNED_STREAMS columns, the row order the compiled one-scan
+    path takes), then the others. Appending in order is O(new samples) (preallocated, compacted
+    when full)."""
 
-    def __init__(self, cap: int):
+    def __init__(self, cap: int, lead: tuple = ()):
         self.cap = max(4, int(cap))
-        self.cols: dict | None = None
+        self.lead = tuple(lead)
+        self.names: list | None = None
+        self.data: np.ndarray | None = None
         self.n = 0
+        self.scan_rows = False  # rows start with t + lead: kernel.scan can take the history
+
+    def _start(self, new: dict, m: int) -> None:
+        keys = [k for k in new if k != 't']
+        self.names = ['t'] + [k for k in self.lead if k in new] + [k for k in keys
+                                                                 if k not in self.lead]
+        self.scan_rows = all(k in new for k in self.lead)
+        self.data = np.empty((len(self.names), 2 * self.cap + m))
 
     def append(self, new: dict) -> None:
         m = len(new['t'])
         if m == 0:
             return
-        if m == 1 and self.cols is not None and 0 < self.n < len(self.cols['t']):
-            # one live sample (the common case): scalar stores, no numpy set-up
-            t0 = float(new['t'][0])
-            cols, n = self.cols, self.n
-            if t0 > cols['t'][n - 1]:
-                for k, v in cols.items():
-                    v[n] = new[k][0]
+        if self.data is None:
+            self._start(new, m)
+        data, n = self.data, self.n
+        if m == 1 and 0 < n < data.shape[1]:
+            # one live sample (the common case): one column store, no other numpy set-up
+            col = [new[k][0] for k in self.names]
+            if col[0] > data[0, n - 1]:
+                data[:, n] = col
                 self.n = n + 1
                 return
-        if self.cols is None:
-            size = 2 * self.cap + m
-            self.cols = {k: np.empty(size, dtype=np.asarray(v).dtype) for k, v in new.items()}
-        cols, n = self.cols, self.n
-        t_new = np.asarray(new['t'])
-        in_order = (n == 0 or t_new[0] > cols['t'][n - 1]) and (
+        block = np.array([np.asarray(new[k], dtype=float) for k in self.names], dtype=float)
+        t_new = block[0]
+        in_order = (n == 0 or t_new[0] > data[0, n - 1]) and (
             m == 1 or bool(np.all(t_new[1:] > t_new[:-1])))
         if not in_order:
-            self._merge_unordered(new)
+            self._merge_unordered(block)
             return
-        if n + m > len(cols['t']):
+        if n + m > data.shape[1]:
             keep = min(n, self.cap)
-            for v in cols.values():
-                v[:keep] = v[n - keep:n]
+            data[:, :keep] = data[:, n - keep:n]
             n = keep
-            if n + m > len(cols['t']):  # a huge batch: grow
-                self.cols = cols = {k: np.concatenate((v[:n], np.empty(m, v.dtype)))
-                                    for k, v in cols.items()}
-        for k, v in cols.items():
-            v[n:n + m] = new[k]
+            if n + m > data.shape[1]:  # a huge batch: grow
+                self.data = data = np.concatenate((data[:, :n], np.empty((len(data), m))), axis=1)
+        data[:, n:n + m] = block
         self.n = n + m
 
-    def _merge_unordered(self, new: dict) -> None:
-        cols, n = self.cols, self.n
-        cat = {k: np.concatenate((cols[k][:n], np.asarray(new[k]))) for k in cols}
-        order = np.argsort(cat['t'], kind='stable')
-        ts = cat['t'][order]
+    def _merge_unordered(self, block: np.ndarray) -> None:
+        cat = np.concatenate((self.data[:, :self.n], block), axis=1)
+        order = np.argsort(cat[0], kind='stable')
+        ts = cat[0][order]
         keep = np.ones(len(ts), bool)
         keep[1:] = ts[1:] != ts[:-1]
         idx = order[keep][-2 * self.cap:]
-        self.cols = {k: np.concatenate((v[idx], np.empty(self.cap, v.dtype))) for k, v in cat.items()}
+        self.data = np.concatenate((cat[:, idx], np.empty((len(cat), self.cap))), axis=1)
         self.n = len(idx)
 
     def window(self, lo_t: float, hi_t: float, lists: bool = False) -> dict:
@@ -181,12 +190,12 @@ class _History:
         ``hi_t``: all that linear interpolation on [lo_t, hi_t] can use (``lists``: as Python
         lists, for the one-scan alignment on floats)."""
         n = self.n
-        ts = self.cols['t'][:n]
+        ts = self.data[0, :n]
         lo = max(0, int(ts.searchsorted(lo_t, 'right')) - 1)
         hi = min(n, int(ts.searchsorted(hi_t, 'left')) + 1)
         if lists:
-            return {k: v[lo:hi].tolist() for k, v in self.cols.items()}
-        return {k: v[lo:hi] for k, v in self.cols.items()}
+            return dict(zip(self.names, self.data[:, lo:hi].tolist()))
+        return dict(zip(self.names, self.data[:, lo:hi]))
 
 
 class WindNode(Node):
@@ -651,7 +660,7 @@ class WindNode(Node):
     def _merge(self, name: str, new: dict) -> None:
         h = self.hist.get(name)
         if h is None:
-            h = self.hist[name] = _History(self.p['history_samples'])
+            h = self.hist[name] = _History(self.p['history_samples'], SCAN_LEAD.get(name, ()))
         h.append(new)
 
     def _probe_stream(self, batch) -> dict:
@@ -692,24 +701,25 @@ class WindNode(Node):
         tm = self.timing
         c0 = time.thread_time()
         self._decode_inputs()
-        probe = self._probe_stream(batch)
-        c1 = time.thread_time()
-        tm['decode'] += c1 - c0
-        t_target = probe['t'] - self.delay_s
-        streams = {'probe': probe}
-        one = len(t_target) == 1
-        if one:
-            lo_t = hi_t = float(t_target[0])
+        res = None
+        if len(batch) == 1 and type(batch[0][1]) is tuple:
+            # one in-process scan (live): alignment and estimator in one compiled call
+            hist = {name: (h.data, h.n) for name, h in self.hist.items() if h.scan_rows}
+            if len(hist) == len(self.hist):
+                c1 = time.thread_time()
+                res = estimator.estimate_scan(batch[0][0], batch[0][1], hist, self.inst)
+        if res is None:
+            probe = self._probe_stream(batch)
+            stamps = probe['t_ns'].tolist()
+            c1 = time.thread_time()
+            aligned, air = self._align_estimate(probe)
         else:
-            lo_t, hi_t = float(np.min(t_target)), float(np.max(t_target))
-        for name, h in self.hist.items():
-            streams[name] = h.window(lo_t, hi_t, lists=one)
-        aligned = estimator.align(streams, self.inst)
-        air = estimator.estimate_aligned(aligned, self.inst)
+            aligned, air = res
+            stamps = [batch[0][0]]
+        tm['decode'] += c1 - c0
         c2 = time.thread_time()
         tm['estimate'] += c2 - c1
         flags = air['flags']
-        stamps = probe['t_ns']
         if self.last_stamp is not None:
             if stamps[0] == self.last_stamp:
                 flags[0] |= estimator.DUPLICATE_STAMP
@@ -734,7 +744,7 @@ class WindNode(Node):
         if self._cov_pending is not None:
             self._refresh_covariance()
         # bookkeeping on Python ints: one scan a batch live, where numpy calls cost most
-        st_ns = stamps.tolist()
+        st_ns = stamps
         fl = flags.tolist()
         self.latency_ns.extend(done - s for s in st_ns)
         n = len(st_ns)
@@ -752,6 +762,22 @@ class WindNode(Node):
             st['out_of_order_scans'] += sum(1 for f in fl if f & estimator.OUT_OF_ORDER)
             for name, c in estimator.flag_counts(flags).items():
                 self.flag_counts[name] = self.flag_counts.get(name, 0) + c
+
+    def _align_estimate(self, probe: dict):
+        """estimator.align + estimate_aligned of a batch of probe scans over the histories'
+        windows (the Python paths: several scans, DDS payloads, or a window the compiled scan
+        does not take)."""
+        t_target = probe['t'] - self.delay_s
+        streams = {'probe': probe}
+        one = len(t_target) == 1
+        if one:
+            lo_t = hi_t = float(t_target[0])
+        else:
+            lo_t, hi_t = float(np.min(t_target)), float(np.max(t_target))
+        for name, h in self.hist.items():
+            streams[name] = h.window(lo_t, hi_t, lists=one)
+        aligned = estimator.align(streams, self.inst)
+        return aligned, estimator.estimate_aligned(aligned, self.inst)
 
     @property
     def last(self) -> dict:

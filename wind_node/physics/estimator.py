@@ -177,6 +177,65 @@ def estimate_aligned(a, inst, block=BLOCK, backend="auto"):
     return out
 
 
+def estimate_scan(t_ns, probe, histories, inst):
+    """:func:`align` and :func:`estimate_aligned` of one probe scan in one compiled call
+    (``kernel.scan``; the live node's case): the same numbers as the two functions give for it.
+
+    t_ns: the scan's stamp (int, ns); probe: (p_si, q_ci, dp_alpha, dp_beta) (Pa);
+    histories: {stream: (rows, n)} for the streams of ALIGNED_STREAMS that have samples, rows a
+    C-contiguous float64 2-D array whose first rows are t (s, sorted, unique) and the stream's
+    ALIGNED_STREAMS columns (physics frames, SI), n the samples in it. Returns (aligned, air) as
+    :func:`align` and :func:`estimate_aligned` return them (one-sample rows), or None when the
+    kernel is not available and warm or a window is not clean (the caller takes those paths).
+    """
+    if not _scan_ready():
+        return None
+    F, I = _packed(inst)  # noqa: E741
+    G = _scan_params(inst)
+    args = []
+    for name in kernel.SCAN_STREAMS:
+        h = histories.get(name)
+        args.extend(h if h is not None else _NO_HISTORY[name])
+    t = t_ns / 1e9 - inst.pressure_delay_s  # int / float rounds the int first, as numpy does
+    A = np.empty((len(ALIGNED_KEYS), 1))
+    O = np.empty((len(OUTPUT_KEYS), 1))  # noqa: E741
+    FL = np.empty(2, dtype=np.uint32)
+    try:
+        status = kernel.scan(t, probe, *args, G, F, I, A, O, FL)
+    except Exception as exc:  # a compile failure: the Python paths take over
+        kernel.disable(f"{type(exc).__name__}: {exc}".splitlines()[0])
+        return None
+    if status != kernel.SCAN_OK:
+        return None
+    t_out = np.array([t_ns - int(round(inst.pressure_delay_s * 1e9))], dtype=np.int64)
+    aligned = dict(zip(ALIGNED_KEYS, A))
+    aligned["t_ns"] = t_out
+    aligned["flags"] = FL[0:1]
+    air = dict(zip(OUTPUT_KEYS, O))
+    air["t_ns"] = t_out
+    air["flags"] = FL[1:2]
+    return aligned, air
+
+
+_NO_HISTORY = {name: (np.zeros((1 + len(names), 1)), 0) for name, names, _g, _u in ALIGNED_STREAMS}
+_SCAN_PARAMS: list = []
+
+
+def _scan_params(inst):
+    """kernel.scan's G array for an Installation (the last one cached by identity)."""
+    last = _SCAN_PARAMS
+    if last and last[0] is inst:
+        return last[1]
+    G = np.array([inst.ins_max_gap_s, inst.slow_max_gap_s, inst.heading_offset_deg * DEG,
+                  NO_INS, NO_TEMPERATURE, HUMIDITY_ASSUMED], dtype=float)
+    _SCAN_PARAMS[:] = [inst, G]
+    return G
+
+
+def _scan_ready():
+    return kernel.available() and kernel.is_warm() and kernel.scan_warm()
+
+
 def _kernel_warm():
     return kernel.is_warm()
 
@@ -224,6 +283,12 @@ def _packed(inst):
         hit = _PACKED[inst] = kernel.pack(inst, bits)
     _PACKED_LAST[:] = [inst, hit]
     return hit
+
+
+def kernel_parameters(inst):
+    """The compiled kernel's (F, I) parameter arrays of an Installation (``kernel.pack`` with the
+    estimator's flag bits), cached."""
+    return _packed(inst)
 
 
 def _estimate_kernel(a, inst, block, out, flags_in, strict):

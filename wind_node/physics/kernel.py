@@ -41,8 +41,9 @@ in neither and no hostile sample can change a block's pass count.
 Physical constants and flag bits come in through the parameter arrays, not as module globals,
 because numba's on-disk cache would not notice a change in another module. numba is optional:
 :func:`available` says whether the kernel can be used. The first call in a process compiles it
-(~6 s) unless numba's cache (``__pycache__`` next to this file) holds it (~0.4 s to load);
-:func:`warm_up` does that at start-up for a live node.
+unless numba's cache (``__pycache__`` next to this file) holds it (~0.5 s to load);
+:func:`warm_up` does that at start-up for a live node, for the live node's one-scan functions at
+the end of this file too (:func:`scan`, :func:`covariance_one`; ~30 s to compile all of them).
 """
 from __future__ import annotations
 
@@ -99,7 +100,8 @@ OUT_ORDER = ("u", "v", "w", "tas", "alpha", "beta", "p_s", "q_c", "T_s", "mach",
 IN_ORDER = ("p_si", "q_ci", "dp_alpha", "dp_beta", "T_total", "rh", "roll", "pitch", "heading",
             "p", "q", "r", "v_n", "v_e", "v_d")
 
-_state = {"error": None, "warm": False}  # error: set by disable(); warm: compiled or loaded here
+# error: set by disable(); warm, scan_warm, covariance_warm: compiled or loaded in this process
+_state = {"error": None, "warm": False, "scan_warm": False, "covariance_warm": False}
 
 
 def pack(inst, flag_bits, passes=2, max_passes=6, tol_pa=1e-3, tol_k=1e-3):
@@ -798,4 +800,355 @@ def warm_up():
     ins = [np.ones(1) for _ in IN_ORDER]
     outs = [np.empty(1) for _ in OUT_ORDER]
     run(ins, outs, np.zeros(1, dtype=np.uint32), np.zeros(1, dtype=np.uint32), F, I, 1)
+    H = [np.zeros((k, 1)) for k in (7, 4, 2, 2, 4)]
+    scan(0.0, (1.0, 1.0, 0.0, 0.0), H[0], 0, H[1], 0, H[2], 0, H[3], 0, H[4], 0, np.zeros(6), F, I,
+         np.empty((19, 1)), np.empty((17, 1)), np.empty(2, dtype=np.uint32))
+    _state["scan_warm"] = True
+    covariance_one(np.ones(11), np.ones(10), F, I, np.arange(N_SOURCES), np.ones(N_SOURCES),
+                   np.empty(12))
+    _state["covariance_warm"] = True
     return time.perf_counter() - t0
+
+
+def covariance_warm():
+    """True once :func:`covariance_one` is compiled or loaded in this process (:func:`warm_up`)."""
+    return available() and bool(_state.get("covariance_warm"))
+
+
+def scan_warm():
+    """True once :func:`scan` is compiled or loaded in this process (:func:`warm_up`)."""
+    return available() and bool(_state.get("scan_warm"))
+
+
+# --- one live scan: alignment + estimator in one call ----------------------------------------
+# The live node computes one probe scan at a time, where Python's per-call costs (windows,
+# alignment on floats, the kernel's 36-argument dispatch, ~0.3 ms a scan) outweigh the
+# arithmetic. ``scan`` takes the stream histories as they are kept (2-D rows, sorted unique
+# stamps) and does alignment.align_stream_one's arithmetic, estimator._aligned_one's
+# post-processing and the kernel in one compiled call. The alignment must give the very numbers
+# of the array path (tests/physics/test_scan.py holds them equal bit for bit), so it is compiled
+# without FMA contraction. It lives in this file because numba's cache of a caller does not
+# notice a change in a callee defined in another file.
+if numba is not None:
+    exact_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+else:
+    exact_jit = jit
+
+# row order of the histories ``scan`` takes (row 0 the stamp in s): estimator.ALIGNED_STREAMS
+SCAN_STREAMS = ("attitude", "velocity", "temperature", "humidity", "fix")
+# status of ``scan``
+SCAN_OK = 0
+SCAN_UNCLEAN = 1  # a window with unsorted or non-finite stamps, or a non-finite angle: not taken
+TWO_PI = 2.0 * math.pi
+
+
+@exact_jit
+def _align_rows(t, H, n, rows, unwrap, max_gap, A, a0):
+    """align_stream_one of rows 1..rows of history H (n samples) at time t into A[a0:a0+rows, 0];
+    unwrap[i]: row i+1 is an angle. Returns 1 valid, 0 invalid, -1 unclean window."""
+    if n == 0:
+        for i in range(rows):
+            A[a0 + i, 0] = np.nan
+        return 0
+    ts = H[0]
+    right = np.searchsorted(ts[:n], t, side="right")
+    left = right - 1
+    lc = left if left > 0 else 0
+    rc = right if right < n - 1 else n - 1
+    # the window alignment.align_stream_one sees: [lc, rc] (one sample at an exact hit or an end)
+    lo = lc
+    hi = np.searchsorted(ts[:n], t, side="left") + 1
+    if hi > n:
+        hi = n
+    for i in range(lo, hi):
+        if not np.isfinite(ts[i]) or (i > lo and ts[i] <= ts[i - 1]):
+            return -1
+    exact = left >= 0 and ts[lc] == t
+    inside = left >= 0 and right < n and (ts[rc] - ts[lc]) <= max_gap
+    valid = exact or inside
+    if exact:
+        w = 0.0
+    elif valid:
+        w = (t - ts[lc]) / (ts[rc] - ts[lc])
+    else:
+        w = np.nan
+    for i in range(rows):
+        col = H[i + 1]
+        a = col[lc]
+        b = col[rc]
+        if unwrap[i]:
+            for j in range(lo, hi):
+                if not np.isfinite(col[j]):
+                    return -1
+            if hi - lo == 2:  # numpy.unwrap of the two-sample window
+                dd = b - a
+                ddmod = (dd + math.pi) % TWO_PI - math.pi
+                if ddmod == -math.pi and dd > 0:
+                    ddmod = math.pi
+                corr = 0.0 if abs(dd) < math.pi else ddmod - dd
+                b = b + corr
+            A[a0 + i, 0] = (a if exact else a + w * (b - a)) % TWO_PI
+        else:
+            A[a0 + i, 0] = a if exact else a + w * (b - a)
+    return 1 if valid else 0
+
+
+@exact_jit
+def _scan_align(t, probe, att, n_att, vel, n_vel, tem, n_tem, hum, n_hum, fix, n_fix, G, A):
+    """estimator.align for one target time t into A (ALIGNED_KEYS rows, one column); G: ins gap,
+    slow gap, heading offset (rad), and the flag bits NO_INS, NO_TEMPERATURE, HUMIDITY_ASSUMED.
+    Returns (status, flags)."""
+    A[0, 0] = t
+    for i in range(4):
+        A[1 + i, 0] = probe[i]
+    ins_gap, slow_gap, off = G[0], G[1], G[2]
+    b_ins, b_tem, b_hum = np.int64(G[3]), np.int64(G[4]), np.int64(G[5])
+    no = np.zeros(1, dtype=np.bool_)
+    # attitude rows roll, pitch, heading, p, q, r: roll and heading unwrapped
+    ang = np.zeros(6, dtype=np.bool_)
+    ang[0] = True
+    ang[2] = True
+    ok_att = _align_rows(t, att, n_att, 6, ang, ins_gap, A, 7)
+    ok_vel = _align_rows(t, vel, n_vel, 3, no.repeat(3), ins_gap, A, 13)
+    ok_tem = _align_rows(t, tem, n_tem, 1, no, slow_gap, A, 5)
+    ok_hum = _align_rows(t, hum, n_hum, 1, no, slow_gap, A, 6)
+    ok_fix = _align_rows(t, fix, n_fix, 3, no.repeat(3), slow_gap, A, 16)
+    if ok_att < 0 or ok_vel < 0 or ok_tem < 0 or ok_hum < 0 or ok_fix < 0:
+        return SCAN_UNCLEAN, 0
+    A[7, 0] = (A[7, 0] + math.pi) % TWO_PI - math.pi
+    A[9, 0] = (A[9, 0] - off) % TWO_PI
+    flags = 0
+    if not (ok_att == 1 and ok_vel == 1):
+        flags |= b_ins
+    if ok_tem != 1:
+        flags |= b_tem
+    if ok_hum != 1 or not np.isfinite(A[6, 0]):
+        A[6, 0] = 0.5
+        flags |= b_hum
+    return SCAN_OK, flags
+
+
+@exact_jit
+def scan(t, probe, att, n_att, vel, n_vel, tem, n_tem, hum, n_hum, fix, n_fix, G, F, I, A, O,  # noqa: E741
+         FL):
+    """One probe scan: align (into A, estimator.ALIGNED_KEYS rows) and estimate (into O, rows
+    estimator.OUTPUT_KEYS: t then OUT_ORDER). t: target time (s, stamp - pressure delay); probe:
+    p_si, q_ci, dp_alpha, dp_beta; each history: 2-D rows (t, then its ALIGNED_STREAMS columns)
+    with n samples; G: see _scan_align; F, I: :func:`pack`. FL[0] gets the aligned flags, FL[1]
+    the output flags. Returns SCAN_OK, or SCAN_UNCLEAN (nothing computed: the caller takes the
+    array path)."""
+    status, f_in = _scan_align(t, probe, att, n_att, vel, n_vel, tem, n_tem, hum, n_hum, fix,
+                               n_fix, G, A)
+    if status != SCAN_OK:
+        return status
+    FL[0] = f_in
+    O[0, 0] = t
+    kernel(F, I, 1, A[1], A[2], A[3], A[4], A[5], A[6], A[7], A[8], A[9], A[10], A[11], A[12],
+           A[13], A[14], A[15], FL[0:1], FL[1:2], O[1], O[2], O[3], O[4], O[5], O[6], O[7], O[8],
+           O[9], O[10], O[11], O[12], O[13], O[14], O[15], O[16])
+    return SCAN_OK
+
+
+# --- one sample's first-order covariance --------------------------------------------------------
+# calibration.uncertainty.stacked_jacobians + covariance_elements for one sample, as scalar code:
+# the live node refreshes its covariance every 0.1 s from one scan, where the ~150 numpy calls of
+# the array version cost ~1 ms. The same formulas in the same order (held equal to ~1e-13
+# relative by tests/calibration/test_uncertainty_one.py); sin and cos of the rotation come from
+# the half-angle tangent as frames.sincos computes them.
+COV_ALIGNED = ("q_ci", "T_total", "rh", "roll", "pitch", "heading", "p", "q", "r", "dp_alpha",
+               "dp_beta")
+COV_AIR = ("q_c", "p_s", "alpha", "beta", "alpha_i", "beta_i", "mach", "ua_x", "ua_y", "ua_z")
+N_SOURCES = 17  # uncertainty.JACOBIAN_SOURCES
+N_UA = 10  # its first rows that act through the body air velocity (UA_SOURCES without static_source)
+
+
+@exact_jit
+def _indicated(da, db, q, ma, model, F):
+    """flow_angles.indicated_angles (deg)."""
+    r_a = da / q
+    r_b = db / q
+    if model == 0:
+        K = F[F_KF] + F[F_KF + 1] * ma
+        return r_a / K, r_b / K
+    if model == 1:
+        return (F[F_AV] + F[F_AV + 1] * r_a + F[F_AV + 2] * r_b,
+                F[F_AV + 3] + F[F_AV + 4] * r_a + F[F_AV + 5] * r_b)
+    return (F[F_RA] + r_a * (F[F_RA + 1] + F[F_RA + 2] * ma),
+            F[F_RB] + r_b * (F[F_RB + 1] + F[F_RB + 2] * ma))
+
+
+@exact_jit
+def _moist_gas(rh, T, p, F):
+    """airdata.moist_gas."""
+    h = rh
+    h = 0.0 if h < 0.0 else h  # np.maximum / np.minimum keep a NaN
+    h = 1.5 if h > 1.5 else h
+    x = h * (611.2 * np.exp(17.67 * (T - F[F_T0]) / (T - 29.65))) / p
+    R = F[F_R_DRY] / (1.0 + (F[F_MW_MD] - 1.0) * x)
+    kappa = F[F_KAPPA_DRY] * (1.0 + x / 7.0) / (1.0 + x / 5.0)
+    return R, kappa
+
+
+@exact_jit
+def _sincos_half(a):
+    """frames.sincos."""
+    t = np.tan(0.5 * a)
+    t2 = t * t
+    inv = 1.0 / (1.0 + t2)
+    return 2.0 * t * inv, (1.0 - t2) * inv
+
+
+@exact_jit
+def jacobians_one(X, Y, F, I, Jw, Ja):  # noqa: E741
+    """Jacobians of one sample (uncertainty.stacked_jacobians) into Jw, Ja (3, N_SOURCES): X the
+    COV_ALIGNED values, Y the COV_AIR values."""
+    q_ci, T_total, rh, roll, pitch, hdg, pr, qr, rr, da, db = (X[0], X[1], X[2], X[3], X[4], X[5],
+                                                               X[6], X[7], X[8], X[9], X[10])
+    q_c, p_s, alpha, beta, ai, bi, mach_air, uax, uay, uaz = (Y[0], Y[1], Y[2], Y[3], Y[4], Y[5],
+                                                              Y[6], Y[7], Y[8], Y[9])
+    KD = F[F_KAPPA_DRY]
+    rec = F[F_REC]
+    model = I[I_MODEL]
+    # static-source slope: polyder_val of static_error_poly
+    sl = (F[F_DPOLY + 2] * q_c + F[F_DPOLY + 1]) * q_c + F[F_DPOLY]
+    dqc_dqci = 1.0 / (1.0 - sl)
+    dps_dqci = sl * dqc_dqci
+    # _tas_partials
+    ratio0 = 1.0 + q_c / p_s
+    ratio0 = ratio0 if ratio0 > 1.0 or ratio0 != ratio0 else 1.0
+    ma = np.sqrt(2.0 / (KD - 1.0) * (ratio0 ** ((KD - 1.0) / KD) - 1.0))
+    T_s = T_total / (1.0 + rec * 0.5 * (KD - 1.0) * ma * ma)
+    moist = I[I_MOIST] != 0
+    if moist:
+        R, kappa = _moist_gas(rh, T_s, p_s, F)
+    else:
+        R, kappa = F[F_R_DRY], KD
+    m = (kappa - 1.0) / kappa
+    ratio = 1.0 + q_c / p_s
+    Xp = ratio ** m - 1.0
+    c = 2.0 * kappa / (kappa - 1.0) * R
+    tas = np.sqrt(c * T_total * Xp / (1.0 + rec * Xp))
+    dlnt_dX = 0.5 / (Xp * (1.0 + rec * Xp))
+    dX_dq = m * ratio ** (m - 1.0) / p_s
+    dX_dp = -m * ratio ** (m - 1.0) * q_c / p_s ** 2
+    t_q = tas * dlnt_dX * dX_dq
+    t_p = tas * dlnt_dX * dX_dp
+    t_T = 0.5 * tas / T_total
+    if moist:
+        h = 0.01
+        R2, k2 = _moist_gas(rh + h, T_s, p_s, F)
+        m2 = (k2 - 1.0) / k2
+        X2 = ratio ** m2 - 1.0
+        tas_2 = np.sqrt(2.0 * k2 / (k2 - 1.0) * R2 * T_total * X2 / (1.0 + rec * X2))
+        t_rh = (tas_2 - tas) / h
+    else:
+        t_rh = 0.0
+    # _angle_jacobian (deg/Pa)
+    a0, b0 = _indicated(da, db, q_ci, mach_air, model, F)
+    a1, b1 = _indicated(da + 1.0, db, q_ci, mach_air, model, F)
+    a2, b2 = _indicated(da, db + 1.0, q_ci, mach_air, model, F)
+    j11, j12, j21, j22 = (a1 - a0) / 1.0, (a2 - a0) / 1.0, (b1 - b0) / 1.0, (b2 - b0) / 1.0
+    ga = F[F_GAIN] * DEG
+    gb = F[F_GAIN + 2] * DEG
+    ai0, bi0 = _indicated(0.0, 0.0, q_ci, Y[6], model, F)
+    dai_dq = -(ai - ai0) / q_ci
+    dbi_dq = -(bi - bi0) / q_ci
+    d_tas = np.zeros(N_UA)
+    d_al = np.zeros(N_UA)
+    d_be = np.zeros(N_UA)
+    d_tas[0] = t_p
+    d_tas[1] = t_q * dqc_dqci - t_p * dps_dqci
+    d_al[1] = ga * dai_dq
+    d_be[1] = gb * dbi_dq
+    d_al[2] = ga * j11
+    d_be[2] = gb * j21
+    d_al[3] = ga * j12
+    d_be[3] = gb * j22
+    d_tas[4] = t_T
+    d_tas[5] = t_rh
+    d_al[6] = DEG
+    d_al[7] = alpha
+    d_be[8] = DEG
+    d_be[9] = beta
+    ta = np.tan(alpha)
+    tb = np.tan(beta)
+    D = np.sqrt(1.0 + ta * ta + tb * tb)
+    sa2 = 1.0 + ta * ta
+    sb2 = 1.0 + tb * tb
+    D3 = D ** 3
+    e = (1.0 / D, tb / D, ta / D)
+    de_da = (-ta * sa2 / D3, -tb * ta * sa2 / D3, sa2 / D - ta * ta * sa2 / D3)
+    de_db = (-tb * sb2 / D3, sb2 / D - tb * tb * sb2 / D3, -ta * tb * sb2 / D3)
+    Jw[:, :] = 0.0
+    Ja[:, :] = 0.0
+    for i in range(3):
+        for s in range(N_UA):
+            Ja[i, s] = d_tas[s] * e[i] + tas * (d_al[s] * de_da[i] + d_be[s] * de_db[i])
+    sp, cp = _sincos_half(roll)
+    st, ct = _sincos_half(pitch)
+    ss, cs = _sincos_half(hdg)
+    M = (ct * cs, sp * st * cs - cp * ss, cp * st * cs + sp * ss,
+         ct * ss, sp * st * ss + cp * cs, cp * st * ss - sp * cs,
+         -st, sp * ct, cp * ct)
+    for s in range(N_UA):
+        x, y, z = Ja[0, s], Ja[1, s], Ja[2, s]
+        Jw[0, s] = -(M[0] * x + M[1] * y + M[2] * z)
+        Jw[1, s] = -(M[3] * x + M[4] * y + M[5] * z)
+        Jw[2, s] = -(M[6] * x + M[7] * y + M[8] * z)
+    for i in range(3):  # static source: p_si - d, q_ci + d
+        Jw[i, N_UA] = Jw[i, 1] - Jw[i, 0]
+        Ja[i, N_UA] = Ja[i, 1] - Ja[i, 0]
+    k = N_UA + 1
+    lx, ly, lz = F[F_LEVER], F[F_LEVER + 1], F[F_LEVER + 2]
+    bx0 = (qr * lz - rr * ly) - uax
+    by0 = (rr * lx - pr * lz) - uay
+    bz0 = (pr * ly - qr * lx) - uaz
+    Jw[0, k] = -(M[3] * bx0 + M[4] * by0 + M[5] * bz0)  # heading: e_z x (R b)
+    Jw[1, k] = M[0] * bx0 + M[1] * by0 + M[2] * bz0
+    sr, cr = np.sin(roll), np.cos(roll)  # pitch: Rz (e_y x (Ry Rx b))
+    bx, by, bz = bx0, cr * by0 - sr * bz0, sr * by0 + cr * bz0
+    sth, cth = np.sin(pitch), np.cos(pitch)
+    yx, yz = cth * bx + sth * bz, -sth * bx + cth * bz
+    cx, cz = yz, -yx
+    sh, ch = np.sin(hdg), np.cos(hdg)
+    Jw[0, k + 1] = ch * cx
+    Jw[1, k + 1] = sh * cx
+    Jw[2, k + 1] = cz
+    Jw[0, k + 2] = M[0] * 0.0 + M[1] * -bz0 + M[2] * by0  # roll: R (e_x x b)
+    Jw[1, k + 2] = M[3] * 0.0 + M[4] * -bz0 + M[5] * by0
+    Jw[2, k + 2] = M[6] * 0.0 + M[7] * -bz0 + M[8] * by0
+    Jw[0, k + 3] = 1.0  # v_n, v_e, v_d
+    Jw[1, k + 4] = 1.0
+    Jw[2, k + 5] = 1.0
+
+
+@exact_jit
+def covariance_one(X, Y, F, I, rows, sig, CV):  # noqa: E741
+    """uncertainty.covariance_elements of one sample into CV (12): the wind ENU elements
+    (0,0), (1,1), (2,2), (0,1), (0,2), (1,2), then the air velocity FLU ones. rows: the Jacobian
+    rows of the sources in their summation order, sig: their sigmas."""
+    Jw = np.empty((3, N_SOURCES))
+    Ja = np.empty((3, N_SOURCES))
+    jacobians_one(X, Y, F, I, Jw, Ja)
+    S = rows.shape[0]
+    w = np.empty((3, S))
+    u = np.empty((3, S))
+    for k in range(S):
+        s = rows[k]
+        g = sig[k]
+        w[0, k] = Jw[1, s] * g  # NED -> ENU
+        w[1, k] = Jw[0, s] * g
+        w[2, k] = -(Jw[2, s] * g)
+        u[0, k] = Ja[0, s] * g  # FRD -> FLU
+        u[1, k] = -(Ja[1, s] * g)
+        u[2, k] = -(Ja[2, s] * g)
+    pairs = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+    for p in range(6):
+        i, j = pairs[p]
+        aw = 0.0
+        au = 0.0
+        for k in range(S):
+            aw += w[i, k] * w[j, k]
+            au += u[i, k] * u[j, k]
+        CV[p] = aw
+        CV[6 + p] = au
