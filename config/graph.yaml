@@ -12,8 +12,11 @@ graph:
     duration_scale: 1.0
     duration_s: 0.0                # 0: the whole flight (simulation) or recording (replay)
     summary_period_s: 5.0
-    in_process_inputs: true        # drivers hand records to the wind node in-process (no DDS hop);
+    in_process_inputs: true        # drivers hand records to the wind node in-process (no DDS hop),
+                                   # a replay's player its payloads to the wind node and recorder;
                                    # false: the wind node subscribes to them over DDS
+    replay_batch_interval_s: 0.05  # --replay --rate 0 in-process: the wind node's batches (no
+                                   # latency to keep; fewer, larger computations)
 probe_driver:
   ros__parameters:
     port: /dev/ttyUSB0             # $PSCAN transducer box, 100 Hz

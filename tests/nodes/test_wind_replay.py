@@ -109,3 +109,61 @@ def test_live_covariance_uses_the_given_input_sigmas(simulated, tmp_path, domain
         assert np.mean(np.abs(ratio - 4.0) < 1e-9) > 0.1, k
         if k in (0, 7):  # the horizontal variances vary slowly: held values stay close
             assert np.all(np.abs(ratio - 4.0) < 0.4), k
+
+
+@pytest.mark.parametrize('in_process', [True, False])
+def test_windcomp_run_replay_records_what_process_gives(simulated, tmp_path, domain_id,
+                                                        in_process):
+    """``windcomp run --replay REC --rate 0 --record OUT``, the command of the replay benchmark:
+    in-process (the player's payloads handed to the wind node and the recorder on the LocalBus,
+    the default) and over DDS (``graph.in_process_inputs: false``). Every input message is
+    recorded once, every scan's outputs are there, and they are ``windcomp process``'s."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+    res, rec, ref = simulated
+    cfg = Path(__file__).resolve().parents[2] / 'config'
+    from wind_node.config import save_config
+    inst_file = tmp_path / 'inst.yaml'
+    save_config(res.installation, inst_file)  # the installation `process` used
+    graph = tmp_path / 'graph.yaml'
+    graph.write_text((cfg / 'graph.yaml').read_text().replace(
+        'in_process_inputs: true', f'in_process_inputs: {"true" if in_process else "false"}'))
+    out = tmp_path / 'replayed'
+    run = ('import sys, argparse; from wind_node.nodes.run import add_arguments, main; '
+           'p = argparse.ArgumentParser(); add_arguments(p); sys.exit(main(p.parse_args()))')
+    proc = subprocess.run([sys.executable, '-c', run, '--config', str(inst_file), '--graph',
+                           str(graph), '--replay', str(rec), '--rate', '0', '--record', str(out),
+                           '--domain-id', str(domain_id), '--quiet', '--no-display'],
+                          capture_output=True, text=True, timeout=120,
+                          env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST'))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    got = read_bag(out)
+    inputs = read_bag(rec)
+    for topic in INPUT_TOPICS:
+        if topic in inputs:  # each once, in the recording's order of stamps
+            np.testing.assert_array_equal(np.sort(got[topic]['stamp_ns']),
+                                          np.sort(inputs[topic]['stamp_ns']), err_msg=topic)
+    batch = read_bag(ref)
+    n_probe = len(inputs['/probe/static_pressure']['stamp_ns'])
+    for topic, keys in VALUE_KEYS.items():
+        a, b = got[topic], batch[topic]
+        assert len(a['stamp_ns']) == len(b['stamp_ns']) == n_probe, topic
+        order = np.argsort(a['stamp_ns'], kind='stable')
+        np.testing.assert_array_equal(a['stamp_ns'][order], b['stamp_ns'])
+        for k in keys:
+            np.testing.assert_allclose(a[k][order], b[k], rtol=1e-9, atol=1e-8, equal_nan=True,
+                                       err_msg=f'{topic} {k}')
+    assert np.isfinite(got['/wind']['twist.twist.linear.x'][1:-5]).all()
+    from wind_node.bag import BagReader
+    with BagReader(out) as r:  # the player's /clock too, one a 10 ms of recorded time
+        assert r.message_counts()['/clock'] > 0.9 * n_probe
+    # and the path was the one asked for (the wind node says so on /diagnostics)
+    from msgs_adapters import cdr
+    from wind_node.nodes.player import iter_bag_messages
+    said = set()
+    for _t, _type, _ns, raw in iter_bag_messages(out, ['/diagnostics']):
+        for st in cdr.decode('diagnostic_msgs/msg/DiagnosticArray', [raw])['message'][0].status:
+            said.update(kv.value for kv in st.values if kv.key == 'probe_delivery')
+    assert said == {'in-process' if in_process else 'DDS'}

@@ -224,6 +224,8 @@ class RawPublishers:
                 cols = None  # a damaged payload: DDS subscribers get it as it is
             if cols is not None:
                 bus.deliver(topic, cols)
+        if bus is not None and bus.raw_subscribers(topic):
+            bus.deliver_raw(topic, payload)
         self.pubs[topic].publish(payload)
         self.counts[topic] += 1
 
@@ -245,7 +247,9 @@ class RawPublishers:
         bus = self.bus
         if local and bus is not None and bus.subscribers(topic):
             bus.deliver(topic, record if record is not None else columns)
-        if columns is None or self._readers(topic) == 0:
+        raw_local = bus is not None and columns is not None and bus.raw_subscribers(topic)
+        dds = columns is not None and self._readers(topic) > 0
+        if not (dds or raw_local):
             # VOLATILE: a message published while no reader is matched reaches nobody, so the
             # encoding (most of a publication's cost) is skipped; counted as published.
             n = len(columns['stamp_ns'] if columns is not None else record['t_ns'])
@@ -254,17 +258,17 @@ class RawPublishers:
         fast = header_doubles_encoder(self.types[topic], self.frames[topic])
         if fast is not None and len(columns['stamp_ns']) <= 16:
             payloads = fast.encode(columns)
-            for raw in payloads:
+        else:
+            p = cdr.encode(self.types[topic], columns, self.frames[topic])
+            buf = cdr.as_u8(p.buffer).tobytes()
+            payloads = [buf[o:o + n] for o, n in zip(p.offsets.tolist(), p.lengths.tolist())]
+        for raw in payloads:
+            if raw_local:  # the in-process raw subscribers (a replay's recorder) take it here
+                bus.deliver_raw(topic, raw)
+            if dds:
                 pub.publish(raw)
-            self.counts[topic] += len(payloads)
-            return len(payloads)
-        p = cdr.encode(self.types[topic], columns, self.frames[topic])
-        buf = cdr.as_u8(p.buffer).tobytes()
-        offs, lens = p.offsets.tolist(), p.lengths.tolist()
-        for o, n in zip(offs, lens):
-            pub.publish(buf[o:o + n])
-        self.counts[topic] += len(offs)
-        return len(offs)
+        self.counts[topic] += len(payloads)
+        return len(payloads)
 
     # The matched-reader count is asked at most every MATCH_TTL_S per topic on the publishing
     # path (a graph query per message costs as much as the rest of a small publication): a
@@ -287,13 +291,16 @@ class RawPublishers:
         return n
 
     def dds_wanted(self, *topics: str) -> bool:
-        """True when one of ``topics`` has a DDS subscriber (message columns are needed)."""
-        return any(self._readers(t) for t in topics if t in self.pubs)
+        """True when one of ``topics`` has a DDS subscriber or an in-process raw one (message
+        columns are needed)."""
+        bus = self.bus
+        return any(self._readers(t) or (bus is not None and bus.raw_subscribers(t))
+                   for t in topics if t in self.pubs)
 
     def wanted(self, topic: str) -> bool:
         """True when a message of ``topic`` would reach somebody (DDS or in-process)."""
         bus = self.bus
-        return bool((bus is not None and bus.subscribers(topic))
+        return bool((bus is not None and (bus.subscribers(topic) or bus.raw_subscribers(topic)))
                     or self._readers(topic))
 
     def skip(self, topic: str, n: int) -> None:

@@ -13,6 +13,12 @@ display, other processes); with no DDS subscriber the encoding is skipped.
 A node that subscribes on the bus for a topic does not subscribe to it over DDS (it would get every
 message twice); ``publishers`` (the in-process ones) lets it tell, against the DDS graph's count,
 that a publisher outside the process is not heard.
+
+Raw payloads (``*_raw``): a replay (``windcomp run --replay``) hands the recording's CDR payloads
+as they are from the player to the wind node and the recorder, and the wind node's encoded outputs
+to the recorder: what the DDS hop would carry, without the DDS publication and take of each of
+the ~2.5 M messages of a 30-minute flight. The raw subscribers of a topic take it only from the
+bus; the publisher still publishes on DDS for anybody else.
 """
 from __future__ import annotations
 
@@ -35,6 +41,8 @@ class LocalBus:
         self._pubs: dict[str, int] = {}
         self._group_end: tuple[Callable, ...] = ()
         self._local = threading.local()  # group depth of the delivering thread
+        self._raw_subs: dict[str, tuple[Callable, ...]] = {}
+        self._raw_pubs: dict[str, int] = {}
 
     def advertise(self, topic: str) -> None:
         """Note one in-process publisher of ``topic`` (a driver's ``RawPublishers.add``)."""
@@ -79,3 +87,25 @@ class LocalBus:
     def on_group_end(self, callback: Callable[[], None]) -> None:
         with self._lock:
             self._group_end = self._group_end + (callback,)
+
+    # ---------------------------------------------------------------- raw CDR payloads
+    def advertise_raw(self, topic: str) -> None:
+        """Note one in-process publisher of ``topic``'s raw payloads (the replay's player)."""
+        with self._lock:
+            self._raw_pubs[topic] = self._raw_pubs.get(topic, 0) + 1
+
+    def raw_publishers(self, topic: str) -> int:
+        return self._raw_pubs.get(topic, 0)
+
+    def subscribe_raw(self, topic: str, callback: Callable[[bytes], None]) -> None:
+        """``callback(payload)`` for every CDR payload of ``topic`` published on the bus."""
+        with self._lock:
+            self._raw_subs[topic] = self._raw_subs.get(topic, ()) + (callback,)
+
+    def raw_subscribers(self, topic: str) -> int:
+        return len(self._raw_subs.get(topic, ()))
+
+    def deliver_raw(self, topic: str, payload: bytes) -> None:
+        """Hand one CDR payload of ``topic`` to its raw subscribers, in the caller's thread."""
+        for cb in self._raw_subs.get(topic, ()):
+            cb(payload)

@@ -12,6 +12,11 @@ again, counted as ``publish_retries``; ``qos_depth`` then plays no part). With `
 (e.g. ``/wind``) the player also stays at most
 ``pace_window_s`` of recorded time ahead of the newest stamp seen on that topic (it moves on after
 ``pace_timeout_s`` without progress, so a gap in the recording cannot stall it).
+
+With a ``bus`` (``windcomp run --replay``: ``local_bus.LocalBus``) each payload first goes to the
+in-process raw subscribers of its topic (the wind node, the recorder), synchronously in the
+player's thread, so the graph in this process cannot fall behind and needs no pacing; DDS then
+carries it only when a reader is matched there (another process).
 """
 from __future__ import annotations
 
@@ -166,8 +171,10 @@ def _iter_reencoded(path, topics, window_s: float):
 class PlayerNode(Node):
     """Publishes the messages of a bag at their recorded times (see the module docstring)."""
 
-    def __init__(self, node_name: str = 'player', params=None, *, context=None):
+    def __init__(self, node_name: str = 'player', params=None, *, context=None, bus=None,
+                 start=True):
         super().__init__(node_name, context=context, **node_kwargs())
+        self.bus = bus
         self.p = declare_parameters(self, PLAYER_DEFAULTS, params)
         p = self.p
         if not p['bag']:
@@ -202,6 +209,12 @@ class PlayerNode(Node):
             self._pace_sub = self.create_subscription(
                 msg_class(pace_type), p['pace_topic'], self._on_pace, subscriber_qos(True),
                 raw=True)
+        if bus is not None:
+            for t in self.pubs:
+                bus.advertise_raw(t)
+            if self.clock_pub is not None:
+                bus.advertise_raw(CLOCK_TOPIC)
+        self._matched: dict[str, tuple[float, int]] = {}  # topic -> (monotonic s, DDS readers)
         self.counts = {t: 0 for t in self.pubs}
         self.published = 0
         self.publish_retries = 0
@@ -213,7 +226,13 @@ class PlayerNode(Node):
         self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name='player', daemon=True)
-        self._thread.start()
+        if start:
+            self._thread.start()
+
+    def start(self) -> None:
+        """Start playing (a player made with ``start=False``; once)."""
+        if not self._thread.is_alive() and not self.done.is_set():
+            self._thread.start()
 
     def _on_pace(self, raw) -> None:
         for m in drain(self._pace_sub, raw):
@@ -231,7 +250,9 @@ class PlayerNode(Node):
         deadline = time.monotonic() + self.p['wait_for_subscribers_s']
         while time.monotonic() < deadline and not self._stop.is_set():
             need = self.p['min_subscribers']
-            if all(pub.get_subscription_count() >= need for pub in self.pubs.values()):
+            bus = self.bus
+            if all(pub.get_subscription_count() + (bus.raw_subscribers(t) if bus else 0) >= need
+                   for t, pub in self.pubs.items()):
                 break
             time.sleep(0.02)
 
@@ -273,21 +294,35 @@ class PlayerNode(Node):
                 if wait > 0 and self._stop.wait(wait):
                     return
             if self.clock_pub is not None and log_ns >= next_clock:
-                self.clock_pub.publish(clock_payload(log_ns))
+                self._publish(CLOCK_TOPIC, self.clock_pub, clock_payload(log_ns))
                 next_clock = log_ns + period - period // 10  # stamps jitter by a few us
             if p['pace_topic'] and rate == 0:
                 self._pace(log_ns, window)
-            if not self._publish(pubs[topic], data):
+            if not self._publish(topic, pubs[topic], data):
                 return
             self.counts[topic] += 1
             self.published += 1
             self.last_ns = log_ns
 
-    def _publish(self, pub, data) -> bool:
-        """Publish, trying again while DDS holds the player back (KEEP_ALL history full beyond
-        its blocking time); False when stopped meanwhile. Safe because the player publishes from
-        its own thread: a blocked publication holds back only the player, never the executor
-        that runs the readers it waits for."""
+    # with a bus, the DDS reader count is asked at most every MATCH_TTL_S per topic (as
+    # common.RawPublishers): a reader in another process that has just matched is seen within it
+    MATCH_TTL_S = 0.05
+
+    def _publish(self, topic: str, pub, data) -> bool:
+        """Publish (in-process raw subscribers first, see the module docstring), trying again
+        while DDS holds the player back (KEEP_ALL history full beyond its blocking time); False
+        when stopped meanwhile. Safe because the player publishes from its own thread: a blocked
+        publication holds back only the player, never the executor that runs the readers it
+        waits for."""
+        bus = self.bus
+        if bus is not None:
+            bus.deliver_raw(topic, data)
+            now = time.monotonic()
+            hit = self._matched.get(topic)
+            if hit is None or now - hit[0] >= self.MATCH_TTL_S:
+                hit = self._matched[topic] = (now, pub.get_subscription_count())
+            if not hit[1]:
+                return True  # nobody on DDS: a publication would reach nobody (VOLATILE)
         while True:
             try:
                 pub.publish(data)

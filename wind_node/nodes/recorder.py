@@ -7,6 +7,10 @@ a message is its header stamp (INTERFACE.md "Recordings"), the receive time for 
 one. The bag (``wind_node.bag.BagWriter``, rosbag2 + MCAP) is flushed and fsync'ed every
 ``chunk_seconds`` (0.5 s) of wall time, so a power cut or SIGKILL loses less than the last second;
 ``windcomp recover OUT`` makes such a bag readable again.
+
+With a ``bus`` and ``local_topics`` ({topic: message type}; ``windcomp run --replay``), those
+topics are taken raw from the in-process publishers (``local_bus.LocalBus.subscribe_raw``: the
+replay's player and the wind node), never over DDS, so each message is written once.
 """
 from __future__ import annotations
 
@@ -36,6 +40,9 @@ RECORDER_DEFAULTS = {
 }
 
 
+IN_PROCESS = 'in-process'  # self.subs marker of a topic taken from the LocalBus
+
+
 def stamped_first(msgtype: str) -> bool:
     """True when the first field of ``msgtype`` is a time: ``std_msgs/Header`` or a
     ``builtin_interfaces/Time`` (rosgraph_msgs/Clock)."""
@@ -54,7 +61,8 @@ class RecorderNode(Node):
 
     CLOSE_LAST = True  # Graph.close: after every publisher has stopped
 
-    def __init__(self, node_name: str = 'recorder', params=None, *, context=None):
+    def __init__(self, node_name: str = 'recorder', params=None, *, context=None, bus=None,
+                 local_topics=None):
         super().__init__(node_name, context=context, **node_kwargs())
         self.p = declare_parameters(self, RECORDER_DEFAULTS, params)
         if not self.p['out']:
@@ -71,10 +79,16 @@ class RecorderNode(Node):
         self._closed = False
         self.errors = 0
         self.last_error = ''
+        for topic, msgtype in (local_topics or {}).items() if bus is not None else ():
+            if topic in self.p['exclude'] or (self.wanted and topic not in self.wanted):
+                continue
+            self._subscribe(topic, msgtype, None, None, bus=bus)
         if self.p['presubscribe_contract']:
             for topic in TOPICS:
                 if topic in self.p['exclude'] or (self.wanted and topic not in self.wanted):
                     continue
+                if topic in self.subs:
+                    continue  # in-process
                 if TOPICS[topic].qos.reliability == 'best_effort' and topic not in INPUT_TOPICS:
                     continue  # /clock: found by discovery, with its publisher's QoS
                 self._subscribe(topic, TOPICS[topic].msgtype, None, subscriber_qos(
@@ -103,9 +117,9 @@ class RecorderNode(Node):
             qos, offered = adapted_qos(self, topic, lossless=self.p['lossless'])
             self._subscribe(topic, msgtype, [qos_spec_of_profile(q) for q in offered] or None, qos)
 
-    def _subscribe(self, topic: str, msgtype: str, offered, qos) -> None:
+    def _subscribe(self, topic: str, msgtype: str, offered, qos, bus=None) -> None:
         """Add ``topic`` to the bag (with the ``offered`` QoS specs, else the contract's) and
-        subscribe to it raw."""
+        subscribe to it raw (over DDS, or on ``bus``)."""
         spec = topic_spec(topic)
         frame = spec.frame_id if spec is not None and spec.msgtype == msgtype else ''
         with self._lock:
@@ -113,6 +127,10 @@ class RecorderNode(Node):
         self._stamped[topic] = stamped_first(msgtype)
         self.counts[topic] = 0
         self.unstamped[topic] = 0
+        if bus is not None:
+            self.subs[topic] = IN_PROCESS
+            bus.subscribe_raw(topic, lambda raw, topic=topic: self._write(topic, (raw,)))
+            return
         self.subs[topic] = self.create_subscription(
             msg_class(msgtype), topic, self._callback(topic), qos, raw=True)
 
@@ -154,7 +172,7 @@ class RecorderNode(Node):
         and the bag's summary (idempotent)."""
         if not self._closed:
             for topic, sub in list(self.subs.items()):
-                if sub is not None:
+                if sub is not None and sub is not IN_PROCESS:
                     try:
                         self._write(topic, drain(sub))
                     except Exception:  # noqa: BLE001 - subscription already gone

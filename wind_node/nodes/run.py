@@ -35,7 +35,8 @@ DEFAULT_GRAPH = Path(__file__).resolve().parents[2] / 'config' / 'graph.yaml'
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'caravan-boom.yaml'
 GRAPH_DEFAULTS = {'drivers': ['probe', 'ins', 'aimms'], 'simulate_when_no_port': True,
                   'scenario': 'demo', 'seed': 0, 'duration_scale': 1.0, 'duration_s': 0.0,
-                  'summary_period_s': 5.0, 'in_process_inputs': True}
+                  'summary_period_s': 5.0, 'in_process_inputs': True,
+                  'replay_batch_interval_s': 0.05}
 DRIVER_NODES = {'probe': 'probe_driver', 'ins': 'ins_driver', 'aimms': 'aimms_driver'}
 URL_SCHEMES = ('socket://', 'rfc2217://', 'loop://', 'spy://', 'alt://', 'hwgrep://', 'cp2110://')
 
@@ -195,19 +196,49 @@ def main_run(args) -> int:
     display = None
     from .wind import WindNode
     # drivers hand their records to the wind node in-process (wind_node.nodes.local_bus);
-    # DDS still carries them to the recorder, the displays and other processes
+    # DDS still carries them to the recorder, the displays and other processes. A replay hands
+    # the recording's payloads from the player to the wind node and the recorder, and the wind
+    # node's outputs to the recorder, the same way (raw), DDS only for other processes.
     bus = None
-    if mode != 'replay' and graph['in_process_inputs']:
+    if graph['in_process_inputs']:
         from .local_bus import LocalBus
         bus = LocalBus()
+    present = []
+    if mode == 'replay':
+        from msgs_adapters.convert import INPUT_TOPICS
+
+        from .player import bag_topic_types
+        types = bag_topic_types(args.replay)
+        present = [t for t in INPUT_TOPICS if t in types]
+        if not present:
+            raise RunError(f'{args.replay}: no input topic of the contract in the recording')
     with Graph(args.domain_id) as g:
         drivers = {}
         recorder = None
+        player = None
+        if mode == 'replay':  # before the wind node, which takes the player's topics from the bus
+            from .player import PlayerNode
+            pp = dict(params.get('player', {}))
+            pp.update({'bag': args.replay, 'rate': float(args.rate), 'topics': present,
+                       'pace_topic': '/wind' if args.rate == 0 and bus is None else '',
+                       'min_subscribers': 2 if args.record else 1,
+                       'wait_for_subscribers_s': 10.0})
+            player = g.add(PlayerNode('player', pp, context=g.context, bus=bus, start=False))
         if args.record:
+            from msgs_adapters.convert import OUTPUT_TOPICS
+            from msgs_adapters.topics import CLOCK_TOPIC, topic_spec
+
             from .recorder import RecorderNode
             rp = dict(params.get('recorder', {}))
             rp['out'] = args.record
-            recorder = g.add(RecorderNode('recorder', rp, context=g.context))
+            local = None  # a replay's topics come from the bus (each message written once)
+            if player is not None and bus is not None:
+                local = {t: player.types[t] for t in player.pubs}
+                local.update({t: topic_spec(t).msgtype for t in OUTPUT_TOPICS})
+                if player.clock_pub is not None:
+                    local[CLOCK_TOPIC] = 'rosgraph_msgs/msg/Clock'
+            recorder = g.add(RecorderNode('recorder', rp, context=g.context,
+                                          bus=bus if local else None, local_topics=local))
         if mode == 'simulate':
             from .devices import FlightEncoder, SimulatedDevices
             res = simulated_flight(graph, inst)
@@ -232,23 +263,16 @@ def main_run(args) -> int:
                 if recorder is not None:  # every byte read is recorded
                     p.setdefault('wait_for_subscribers_s', 3.0)
                 drivers[k] = g.add(make_driver(k, p, g.context, bus))
-        wind = g.add(WindNode(inst, _wind_params(params['wind_node']), context=g.context,
-                              bus=bus, sigmas=sigmas))
-        if mode == 'replay':
-            from msgs_adapters.convert import INPUT_TOPICS
-
-            from .player import PlayerNode, bag_topic_types
-            present = [t for t in INPUT_TOPICS if t in bag_topic_types(args.replay)]
-            if not present:
-                raise RunError(f'{args.replay}: no input topic of the contract in the recording')
-            pp = dict(params.get('player', {}))
-            pp.update({'bag': args.replay, 'rate': float(args.rate), 'topics': present,
-                       'pace_topic': '/wind' if args.rate == 0 else '',
-                       'min_subscribers': 2 if recorder is not None else 1,
-                       'wait_for_subscribers_s': 10.0})
-            player = g.add(PlayerNode('player', pp, context=g.context))
+        wp = _wind_params(params['wind_node'])
+        if mode == 'replay' and bus is not None and args.rate == 0:
+            # the player waits for each computation (same thread): bigger batches, fewer calls
+            wp['min_batch_interval_s'] = max(wp.get('min_batch_interval_s', 0.0),
+                                             float(graph['replay_batch_interval_s']))
+        wind = g.add(WindNode(inst, wp, context=g.context, bus=bus, sigmas=sigmas))
         if recorder is not None:  # nothing published before the recorder listens
-            _wait(lambda: all(wind.pubs.subscribers(t) for t in wind.pubs.pubs), 5.0)
+            _wait(lambda: all(wind.pubs.subscribers(t) or (bus is not None and
+                                                           bus.raw_subscribers(t))
+                              for t in wind.pubs.pubs), 5.0)
         if args.display:
             from wind_node.display.node import display_params_from_args, start_display
             dparams = {**params.get('display', {}), **display_params_from_args(args)}
@@ -256,6 +280,8 @@ def main_run(args) -> int:
             if display.web_url:
                 say(f'run: cabin display on {display.web_url}')
         g.start()
+        if player is not None:
+            player.start()
         if devices is not None:
             time.sleep(0.3)  # drivers open their ptys
             devices.start()

@@ -222,7 +222,8 @@ class WindNode(Node):
         self.min_interval = p['min_batch_interval_s']
         self.coalesce = p['coalesce_s']
         self.coalesce_poll = max(1e-5, p['coalesce_s'] / 8.0)
-        self.pubs = RawPublishers(self, p['qos_depth'])
+        # outputs go to DDS and to the bus's raw subscribers (a replay's recorder)
+        self.pubs = RawPublishers(self, p['qos_depth'], bus=bus)
         for topic in OUTPUT_TOPICS:
             self.pubs.add(topic)
         qos = subscriber_qos(lossless=p['lossless'], depth=p['qos_depth'],
@@ -236,7 +237,11 @@ class WindNode(Node):
         self.bus = bus
         self.local_topics: list[str] = []  # taken in-process from the bus
         self.subs = {}  # DDS subscriptions
+        self.raw_local_topics: list[str] = []  # raw payloads from the bus (a replay's player)
         for topic in PROBE_LIST:
+            if bus is not None and bus.raw_publishers(topic):
+                self.raw_local_topics.append(topic)
+                continue
             if bus is not None and bus.publishers(topic):
                 self.local_topics.append(topic)  # subscribed on the bus at the end of __init__
                 continue
@@ -244,6 +249,9 @@ class WindNode(Node):
                 msg_class(FP), topic, self._probe_cb(topic), qos, raw=True,
                 event_callbacks=quiet_subscription_events())
         for topic, inp in self.inputs.items():
+            if bus is not None and bus.raw_publishers(topic):
+                self.raw_local_topics.append(topic)
+                continue
             if bus is not None and bus.publishers(topic):
                 self.local_topics.append(topic)
                 continue
@@ -274,8 +282,9 @@ class WindNode(Node):
         self._computed_prev = 0
         self._diag_prev = time.monotonic()
         self.diag = Diagnostics(self)
-        # every input in-process: no batch is held back, only the max_wait rule needs the timer
-        every_local = bus is not None and not self.subs
+        # every input in-process as records: no batch is held back, only the max_wait rule
+        # needs the timer (raw payloads are batched as over DDS)
+        every_local = bus is not None and not self.subs and not self.raw_local_topics
         self.create_timer(max(p['check_period_s'], p['max_wait_s'] / 5.0) if every_local
                           else p['check_period_s'], self._housekeeping)
         self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
@@ -299,6 +308,8 @@ class WindNode(Node):
         for topic in self.local_topics:
             bus.subscribe(topic, self._local_probe_cb(topic) if topic in self.fifos
                           else self._local_input_cb(self.inputs[topic]))
+        for topic in self.raw_local_topics:
+            bus.subscribe_raw(topic, self._local_raw_cb(topic))
 
     # ------------------------------------------------------------------ callbacks
     def _probe_cb(self, topic: str):
@@ -350,6 +361,19 @@ class WindNode(Node):
                 except Exception as exc:  # noqa: BLE001
                     self._local_error(inp.topic, exc)
         return cb
+
+    def _local_raw_cb(self, topic: str):
+        """A CDR payload from the bus (a replay's player, in its thread): taken and batched as a
+        DDS message would be (``_probe_cb`` / ``_input_cb``); never raises into the player."""
+        cb = self._probe_cb(topic) if topic in self.fifos else self._input_cb(self.inputs[topic])
+
+        def raw_cb(raw):
+            try:
+                cb(raw)
+            except Exception as exc:  # noqa: BLE001
+                with self._lock:
+                    self._local_error(topic, exc)
+        return raw_cb
 
     def _local_scan_cb(self, rec):
         """A whole probe scan from an in-process driver (``local_bus.PROBE_SCAN``): complete
@@ -908,7 +932,7 @@ class WindNode(Node):
             elif silent:
                 lvl, text = 'error' if inp.stream in WAITED else 'warn', \
                     f'silent for {now - inp.last_arrival:.1f} s'
-            local = inp.topic in self.local_topics
+            local = inp.topic in self.local_topics or inp.topic in self.raw_local_topics
             unheard = self._unheard(inp.topic) if local else 0
             if unheard and lvl == 'ok':
                 lvl, text = 'warn', f'{text}; {unheard} publisher(s) outside this process not heard'
@@ -927,7 +951,9 @@ class WindNode(Node):
     def _unheard(self, topic: str) -> int:
         """DDS publishers of an in-process topic beyond this process's own drivers."""
         try:
-            return max(0, self.count_publishers(topic) - self.bus.publishers(topic))
+            bus = self.bus
+            return max(0, self.count_publishers(topic) - bus.publishers(topic)
+                       - bus.raw_publishers(topic))
         except Exception:  # noqa: BLE001 - context going down
             return 0
 
