@@ -2,7 +2,7 @@
 """Benchmarks of the live node graph (figures for the README).
 
     python3 tools/bench_graph.py live   [--seconds 20] [--domain-id 45]
-    python3 tools/bench_graph.py replay [--minutes 30] [--domain-id 46] [--no-record]
+    python3 tools/bench_graph.py replay [--minutes 30] [--domain-id 46] [--no-record] [--dds]
     python3 tools/bench_graph.py all
 
 ``live``: ``windcomp run`` (a separate process: the probe and INS drivers, the wind node) reads two
@@ -14,7 +14,7 @@ one core (from /proc, over the measurement window only).
 
 ``replay``: a simulated flight of ``--minutes`` (cached under /tmp/windcomp-bench) is replayed
 with ``windcomp run --replay BAG --rate 0 --record OUT`` (player -> wind node -> recorder, as
-fast as the graph takes it). Prints the wall time, the speed-up over real time and the messages
+fast as the graph takes it; in-process, or over DDS with ``--dds``). Prints the wall time, the speed-up over real time and the messages
 lost (input messages and output samples missing from the recorded bag).
 """
 from __future__ import annotations
@@ -218,7 +218,7 @@ def long_flight(minutes: float) -> Path:
     return rec
 
 
-def bench_replay(minutes: float, domain_id: int, record: bool = True) -> dict:
+def bench_replay(minutes: float, domain_id: int, record: bool = True, dds: bool = False) -> dict:
     from wind_node.bag import BagReader
     rec = long_flight(minutes)
     with BagReader(rec) as r:
@@ -231,6 +231,10 @@ def bench_replay(minutes: float, domain_id: int, record: bool = True) -> dict:
            '--domain-id', str(domain_id), '--quiet', '--no-display']
     if record:
         cmd += ['--record', str(out)]
+    if dds:  # player -> wind node -> recorder over DDS, as before the in-process replay
+        graph = Path(tmp.name) / 'graph.yaml'
+        graph.write_text('graph:\n  ros__parameters:\n    in_process_inputs: false\n')
+        cmd += ['--graph', str(graph)]
     t0 = time.monotonic()
     proc = subprocess.run(cmd, env=ENV, capture_output=True, text=True)
     wall = time.monotonic() - t0
@@ -264,7 +268,8 @@ def main(argv=None) -> int:
     ap.add_argument('--domain-id', type=int, default=45)
     ap.add_argument('--display', action='store_true', help='live: with the display feeds (no browser)')
     ap.add_argument('--dds', action='store_true',
-                    help='live: drivers -> wind node over DDS (graph.in_process_inputs false)')
+                    help='live: drivers -> wind node over DDS; replay: player -> wind node -> '
+                         'recorder over DDS (graph.in_process_inputs false)')
     a = ap.parse_args(argv)
     if a.what in ('live', 'all'):
         r = bench_live(a.seconds, a.domain_id, display=a.display, dds=a.dds)
@@ -285,10 +290,11 @@ def main(argv=None) -> int:
         phases = ', '.join(f'{k} {v:.0f}' for k, v in r['node_cpu_us_per_scan'].items())
         print(f'  wind node CPU per scan (us, its own thread_time figures): {phases}')
     if a.what in ('replay', 'all'):
-        r = bench_replay(a.minutes, a.domain_id + 1, record=not a.no_record)
+        r = bench_replay(a.minutes, a.domain_id + 1, record=not a.no_record, dds=a.dds)
         print(f'replay of a {r["flight_s"] / 60:.1f}-minute flight ({r["input_messages"]} input '
               f'messages, {r["probe_scans"]} scans) as fast as it goes'
-              f'{" with the recorder" if not a.no_record else ""}:')
+              f'{" with the recorder" if not a.no_record else ""}'
+              f'{" over DDS" if a.dds else " in-process"}:')
         print(f'  graph time {r["graph_wall_s"]:.1f} s -> {r["speed_up"]:.1f} x real time '
               f'(process wall time {r["process_wall_s"]:.1f} s)')
         lost = f'output samples lost: {r["output_samples_lost"]}'

@@ -46,3 +46,21 @@ def test_a_stream_without_its_lead_columns_is_not_for_the_compiled_scan():
     h = _History(10, SCAN_LEAD['attitude'])
     h.append({'t': [0.0], 'roll': [0.0], 'pitch': [0.0], 'heading': [1.0]})  # no rates
     assert not h.scan_rows and h.names == ['t', 'roll', 'pitch', 'heading']
+
+
+def test_a_record_goes_in_as_its_columns_would():
+    """append_record (the in-process drivers' physics records: t_ns in ns) against append of the
+    same samples with t in s: the same rows, in order or not, one sample or several."""
+    rng = np.random.default_rng(8)
+    a, b = _History(20, SCAN_LEAD['temperature']), _History(20, SCAN_LEAD['temperature'])
+    t_ns = 1_700_000_000_000_000_000
+    for _ in range(200):
+        m = 1 if rng.random() < 0.8 else int(rng.integers(2, 6))
+        step = rng.integers(-3, 10, m) * 10_000_000
+        ts = (t_ns + np.cumsum(step)).tolist()
+        t_ns = max(ts)
+        vals = rng.normal(280, 5, m).tolist()
+        a.append_record({'t_ns': ts, 'T_total': vals})
+        b.append({'t': np.array(ts, dtype=np.int64) / 1e9, 'T_total': np.array(vals)})
+        assert a.n == b.n
+        np.testing.assert_array_equal(a.data[:, :a.n], b.data[:, :b.n])

@@ -175,6 +175,21 @@ class _History:
         data[:, n:n + m] = block
         self.n = n + m
 
+    def append_record(self, rec: dict) -> None:
+        """A physics record (``t_ns`` int ns and the stream's columns, the README's data model):
+        one sample in order (the live case) as one column store, else through ``append``."""
+        ts = rec['t_ns']
+        data, n = self.data, self.n
+        if len(ts) == 1 and data is not None and 0 < n < data.shape[1]:
+            t = int(ts[0]) / 1e9  # int / float rounds the int to a double first, as numpy does
+            if t > data[0, n - 1] and len(rec) == len(self.names):
+                data[:, n] = [t] + [rec[k][0] for k in self.names[1:]]
+                self.n = n + 1
+                return
+        st = {k: v for k, v in rec.items() if k != 't_ns'}
+        st['t'] = [int(t) / 1e9 for t in ts]
+        self.append(st)
+
     def _merge_unordered(self, block: np.ndarray) -> None:
         cat = np.concatenate((self.data[:, :self.n], block), axis=1)
         order = np.argsort(cat[0], kind='stable')
@@ -447,8 +462,9 @@ class WindNode(Node):
 
     def _take_columns(self, inp: _Input, cols, now: float) -> None:
         """In-process samples of a non-probe input, as a physics record (``t_ns`` and the
-        stream's columns) or as message columns (``stamp_ns``...): the stamp bookkeeping of
-        ``_take``; they wait for the next computation (``_decode_inputs``)."""
+        stream's columns: into its history at once) or as message columns (``stamp_ns``...:
+        converted at the next computation, ``_decode_inputs``), with the stamp bookkeeping of
+        ``_take``."""
         key = 't_ns' if 't_ns' in cols else 'stamp_ns'
         stamps = [int(t) for t in cols[key]]
         bad = [t < 0 for t in stamps]
@@ -461,8 +477,17 @@ class WindNode(Node):
             return
         for t in stamps:
             self._note_stamp(inp, t)
-        inp.cols.append(cols)
         inp.last_arrival = now
+        if inp.stream not in USED:
+            return  # counted and checked, but no output depends on it
+        if key == 't_ns':
+            h = self.hist.get(inp.stream)
+            if h is None:
+                h = self.hist[inp.stream] = _History(self.p['history_samples'],
+                                                     SCAN_LEAD.get(inp.stream, ()))
+            h.append_record(cols)
+        else:
+            inp.cols.append(cols)
 
     def _take_probe(self, fifo, msgs: list, now: float) -> None:
         if self.first_probe_arrival is None:
@@ -653,18 +678,12 @@ class WindNode(Node):
     def _decode_inputs(self) -> None:
         """Decode every queued input message into the stream histories."""
         for inp in self.inputs.values():
-            if inp.cols:
+            if inp.cols:  # in-process message columns (records went to the history at once)
                 pending, inp.cols = inp.cols, []
-                if inp.stream in USED:
-                    for cols in pending:
-                        if 't_ns' in cols:  # a record: physics frames already
-                            st = {k: v for k, v in cols.items() if k != 't_ns'}
-                            # int / float rounds the int to a double first, as numpy does
-                            st['t'] = [int(t) / 1e9 for t in cols['t_ns']]
-                        else:
-                            st = columns_to_streams({inp.topic: cols}).get(inp.stream)
-                        if st:
-                            self._merge(inp.stream, st)
+                for cols in pending:
+                    st = columns_to_streams({inp.topic: cols}).get(inp.stream)
+                    if st:
+                        self._merge(inp.stream, st)
             if not inp.raw:
                 continue
             if inp.stream not in USED:
