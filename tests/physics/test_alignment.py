@@ -179,17 +179,17 @@ def test_compiled_scan_equals_align_and_estimator():
             continue
         taken += 1
         aligned, air = got
-        assert set(aligned) == set(ref)
-        for k in ref:
-            if k in ('flags', 't_ns'):
-                assert int(aligned[k][0]) == int(ref[k][0]), k
-            else:
-                assert _same(float(aligned[k][0]), float(ref[k][0])), (k, aligned[k][0], ref[k][0])
-        want = est.estimate_aligned({k: v[:1] for k, v in ref.items()}, INST, backend='numba')
-        assert set(air) == set(want)
-        for k in want:
-            if k in ('flags', 't_ns'):
-                assert int(air[k][0]) == int(want[k][0]), k
-            else:
-                assert _same(float(air[k][0]), float(want[k][0])), (k, air[k][0], want[k][0])
+        _same_first_sample(aligned, ref)
+        _same_first_sample(air, est.estimate_aligned({k: v[:1] for k, v in ref.items()}, INST,
+                                                     backend='numba'))
     assert taken > 2500 and unclean > 10
+
+
+def _same_first_sample(got, want):
+    """Every column's first sample bit for bit (NaN as NaN), the integer ones as integers."""
+    assert set(got) == set(want)
+    for k in want:
+        if k in ('flags', 't_ns'):
+            assert int(got[k][0]) == int(want[k][0]), k
+        else:
+            assert _same(float(got[k][0]), float(want[k][0])), (k, got[k][0], want[k][0])

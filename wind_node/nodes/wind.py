@@ -481,11 +481,7 @@ class WindNode(Node):
         if inp.stream not in USED:
             return  # counted and checked, but no output depends on it
         if key == 't_ns':
-            h = self.hist.get(inp.stream)
-            if h is None:
-                h = self.hist[inp.stream] = _History(self.p['history_samples'],
-                                                     SCAN_LEAD.get(inp.stream, ()))
-            h.append_record(cols)
+            self._history(inp.stream).append_record(cols)
         else:
             inp.cols.append(cols)
 
@@ -701,10 +697,13 @@ class WindNode(Node):
                 self._merge(inp.stream, st)
 
     def _merge(self, name: str, new: dict) -> None:
+        self._history(name).append(new)
+
+    def _history(self, name: str) -> _History:
         h = self.hist.get(name)
         if h is None:
             h = self.hist[name] = _History(self.p['history_samples'], SCAN_LEAD.get(name, ()))
-        h.append(new)
+        return h
 
     def _probe_stream(self, batch) -> dict:
         n = len(batch)
