@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Benchmarks of the live node graph (figures for the README).
 
-    python3 tools/bench_graph.py live   [--seconds 20] [--domain-id 45]
+    python3 tools/bench_graph.py live   [--seconds 20] [--domain-id 45] [--dds] [--display] [--record]
     python3 tools/bench_graph.py replay [--minutes 30] [--domain-id 46] [--no-record] [--dds]
     python3 tools/bench_graph.py all
 
@@ -68,7 +68,7 @@ def pct(x, q):
 # ------------------------------------------------------------------------------------------ live
 
 def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: bool = False,
-               dds: bool = False) -> dict:
+               dds: bool = False, record: bool = False) -> dict:
     from rclpy.node import Node
 
     from msgs_adapters.ros import drain, msg_class, raw_stamp_ns, subscriber_qos
@@ -89,6 +89,8 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
         f'ins_driver:\n  ros__parameters:\n    port: {devs.paths["ins"]}\n    replay: never\n')
     total = warmup + seconds + 2.0
     display_args = ['--web-port', '0', '--foxglove-port', '0', '--no-iwg1'] if display else ['--no-display']
+    if record:  # the graph's recorder too: every topic into a bag
+        display_args += ['--record', str(Path(tmp.name) / 'live_bag')]
     proc = subprocess.Popen([sys.executable, '-c', RUN, '--config', str(CONFIG), '--graph',
                              str(graph), '--duration', str(total + 5.0), '--domain-id',
                              str(domain_id), '--quiet', *display_args], env=ENV, stdout=subprocess.PIPE,
@@ -267,12 +269,13 @@ def main(argv=None) -> int:
     ap.add_argument('--no-record', action='store_true', help='replay: without the recorder')
     ap.add_argument('--domain-id', type=int, default=45)
     ap.add_argument('--display', action='store_true', help='live: with the display feeds (no browser)')
+    ap.add_argument('--record', action='store_true', help='live: with the recorder (every topic)')
     ap.add_argument('--dds', action='store_true',
                     help='live: drivers -> wind node over DDS; replay: player -> wind node -> '
                          'recorder over DDS (graph.in_process_inputs false)')
     a = ap.parse_args(argv)
     if a.what in ('live', 'all'):
-        r = bench_live(a.seconds, a.domain_id, display=a.display, dds=a.dds)
+        r = bench_live(a.seconds, a.domain_id, display=a.display, dds=a.dds, record=a.record)
         print(f'live graph at 100 Hz ({r["samples"]} /wind samples in {a.seconds:.0f} s, '
               f'{r["rate_hz"]:.1f} Hz; drivers -> wind node {"over DDS" if a.dds else "in-process"}):')
         print(f'  probe stamp -> /wind published (DDS source timestamp of every sample): median '
@@ -283,7 +286,8 @@ def main(argv=None) -> int:
         print(f'  probe stamp -> /wind received by a subscriber in another process: median '
               f'{r["latency_median_ms"]:.2f} ms, p99 {r["latency_p99_ms"]:.2f} ms, '
               f'max {r["latency_max_ms"]:.2f} ms')
-        print(f'  CPU of the graph process (drivers + wind node{" + display" if a.display else ""}): '
+        extra = (" + display" if a.display else "") + (" + recorder" if a.record else "")
+        print(f'  CPU of the graph process (drivers + wind node{extra}): '
               f'{100 * r["cpu_share_of_one_core"]:.1f} % of one core (aim: < 15 %)')
         busy = [f'{name} {100 * c:.1f} %' for name, c in r['threads'] if c >= 0.005]
         print(f'  by thread: {", ".join(busy)}')

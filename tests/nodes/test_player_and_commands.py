@@ -107,7 +107,12 @@ def test_run_without_serial_hardware_flies_the_simulation(tmp_path, domain_id):
     assert counts['/wind'] >= 350 and counts['/probe/static_pressure'] >= counts['/wind']
     for topic in ('/air_data/flow', '/ins/imu', '/ins/velocity', '/aimms/wind', '/diagnostics'):
         assert counts.get(topic, 0) > 0, topic
-    w = read_bag(out, ['/wind'])['/wind']
+    # the recorder takes the graph's own topics from the bus, each message once (the display
+    # subscribes to them over DDS as well)
+    got = read_bag(out, ['/wind', '/probe/static_pressure', '/ins/imu'])
+    for topic, cols in got.items():
+        assert len(np.unique(cols['stamp_ns'])) == len(cols['stamp_ns']), topic
+    w = got['/wind']
     u, v = w['twist.twist.linear.x'], w['twist.twist.linear.y']
     ok = np.isfinite(u)
     assert ok.mean() > 0.99

@@ -238,7 +238,9 @@ class RawPublishers:
         and the stream's columns, physics frames): what the in-process subscribers get instead
         of the message columns (no frame conversion there and back). ``columns`` may then be
         None when ``dds_wanted(topic)`` said no DDS subscriber: the messages are only counted.
-        ``local=False``: not for the in-process subscribers (the caller delivered them otherwise).
+        ``local=False``: not for the in-process subscribers of records or columns (the caller
+        delivered them otherwise). The encoded messages also go to the bus's raw subscribers of
+        the topic (the graph's recorder), after their DDS publication.
 
         A few messages of a header-plus-doubles type go through ``HeaderDoublesEncoder``
         (byte-identical to ``cdr.encode``, 3x faster for one message); batches through ``cdr``.
@@ -263,10 +265,10 @@ class RawPublishers:
             buf = cdr.as_u8(p.buffer).tobytes()
             payloads = [buf[o:o + n] for o, n in zip(p.offsets.tolist(), p.lengths.tolist())]
         for raw in payloads:
-            if raw_local:  # the in-process raw subscribers (a replay's recorder) take it here
-                bus.deliver_raw(topic, raw)
             if dds:
                 pub.publish(raw)
+            if raw_local:  # the in-process raw subscribers (the graph's recorder), after DDS
+                bus.deliver_raw(topic, raw)
         self.counts[topic] += len(payloads)
         return len(payloads)
 
@@ -289,6 +291,11 @@ class RawPublishers:
         n = self.pubs[topic].get_subscription_count()
         self._matched[topic] = (time.monotonic(), n)
         return n
+
+    def heard(self, topic: str) -> bool:
+        """True when ``topic`` has a DDS reader now (asked afresh) or an in-process raw one."""
+        bus = self.bus
+        return bool((bus is not None and bus.raw_subscribers(topic)) or self.subscribers(topic))
 
     def dds_wanted(self, *topics: str) -> bool:
         """True when one of ``topics`` has a DDS subscriber or an in-process raw one (message

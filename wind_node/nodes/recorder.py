@@ -8,9 +8,12 @@ one. The bag (``wind_node.bag.BagWriter``, rosbag2 + MCAP) is flushed and fsync'
 ``chunk_seconds`` (0.5 s) of wall time, so a power cut or SIGKILL loses less than the last second;
 ``windcomp recover OUT`` makes such a bag readable again.
 
-With a ``bus`` and ``local_topics`` ({topic: message type}; ``windcomp run --replay``), those
-topics are taken raw from the in-process publishers (``local_bus.LocalBus.subscribe_raw``: the
-replay's player and the wind node), never over DDS, so each message is written once.
+With a ``bus`` and ``local_topics`` ({topic: message type}; ``windcomp run``), those topics are
+taken raw from the in-process publishers (``local_bus.LocalBus.subscribe_raw``: the drivers, the
+wind node, a replay's player), never over DDS, so each message is written once. The publisher's
+thread only queues the payload; the recorder writes the queue every 0.1 s (``_poll``), so a
+chunk's compression and fsync never hold up a driver or the wind node (a queue grown beyond
+``LOCAL_QUEUE_MAX`` is written by the publisher's thread itself: a fast replay cannot outrun it).
 """
 from __future__ import annotations
 
@@ -18,6 +21,7 @@ import signal
 import sys
 import threading
 import time
+from collections import deque
 
 from rclpy.node import Node
 
@@ -76,6 +80,7 @@ class RecorderNode(Node):
         self.unstamped: dict[str, int] = {}
         self._stamped: dict[str, bool] = {}
         self._lock = threading.Lock()
+        self._local_queue: deque = deque()  # (topic, payload) from in-process publishers
         self._closed = False
         self.errors = 0
         self.last_error = ''
@@ -129,7 +134,7 @@ class RecorderNode(Node):
         self.unstamped[topic] = 0
         if bus is not None:
             self.subs[topic] = IN_PROCESS
-            bus.subscribe_raw(topic, lambda raw, topic=topic: self._write(topic, (raw,)))
+            bus.subscribe_raw(topic, lambda raw, topic=topic: self._queue(topic, raw))
             return
         self.subs[topic] = self.create_subscription(
             msg_class(msgtype), topic, self._callback(topic), qos, raw=True)
@@ -140,25 +145,47 @@ class RecorderNode(Node):
         return cb
 
     def _write(self, topic: str, msgs: list) -> None:
-        stamped = self._stamped[topic]
         now = time.time_ns()
         with self._lock:
             if self._closed:
                 return
-            for m in msgs:
-                t = raw_stamp_ns(m) if stamped else None
-                if not t:
-                    t = now
-                    self.unstamped[topic] += 1
-                try:
-                    self.writer.write_raw(topic, t, m)
-                except Exception as exc:  # noqa: BLE001 - count, never lose the rest
-                    self.errors += 1
-                    self.last_error = str(exc)
-                    continue
-                self.counts[topic] += 1
+            self._write_locked(topic, msgs, now)
+
+    def _write_locked(self, topic: str, msgs, now: int) -> None:
+        stamped = self._stamped[topic]
+        for m in msgs:
+            t = raw_stamp_ns(m) if stamped else None
+            if not t:
+                t = now
+                self.unstamped[topic] += 1
+            try:
+                self.writer.write_raw(topic, t, m)
+            except Exception as exc:  # noqa: BLE001 - count, never lose the rest
+                self.errors += 1
+                self.last_error = str(exc)
+                continue
+            self.counts[topic] += 1
+
+    LOCAL_QUEUE_MAX = 20000  # in-process payloads waiting for _poll before the producer writes
+
+    def _queue(self, topic: str, raw: bytes) -> None:
+        """An in-process payload (any thread): queued for ``_poll`` (deque appends are atomic)."""
+        q = self._local_queue
+        q.append((topic, raw))
+        if len(q) > self.LOCAL_QUEUE_MAX:
+            self._write_queued()
+
+    def _write_queued(self) -> None:
+        q = self._local_queue
+        with self._lock:
+            if self._closed:
+                return
+            for _ in range(len(q)):
+                topic, raw = q.popleft()
+                self._write_locked(topic, (raw,), time.time_ns())
 
     def _poll(self) -> None:
+        self._write_queued()
         with self._lock:
             if not self._closed:
                 self.writer.poll()
@@ -170,6 +197,7 @@ class RecorderNode(Node):
     def close(self) -> None:
         """Take what is still queued (call with the executor stopped), write everything pending
         and the bag's summary (idempotent)."""
+        self._write_queued()
         if not self._closed:
             for topic, sub in list(self.subs.items()):
                 if sub is not None and sub is not IN_PROCESS:

@@ -107,6 +107,29 @@ def simulated_flight(graph: dict, inst):
     return simulate(cfg)
 
 
+def _recorder(out: str, params: dict, context, bus, drivers: dict, wind, player):
+    """The graph's recorder. With the bus it takes every topic that a node of this graph
+    publishes (drivers, wind node, player) raw from the bus, in the publisher's thread, each
+    message once; DDS brings it the others (/diagnostics, publishers in other processes). Made
+    after those nodes: the drivers wait for their topics' subscribers before reading (live), the
+    simulated devices and the player start with the executor."""
+    from msgs_adapters.topics import CLOCK_TOPIC
+
+    from .recorder import RecorderNode
+    rp = dict(params.get('recorder', {}))
+    rp['out'] = out
+    local = None
+    if bus is not None:
+        local = {}
+        for node in (*drivers.values(), wind):
+            local.update(node.pubs.types)
+        if player is not None:
+            local.update({t: player.types[t] for t in player.pubs})
+            if player.clock_pub is not None:
+                local[CLOCK_TOPIC] = 'rosgraph_msgs/msg/Clock'
+    return RecorderNode('recorder', rp, context=context, bus=bus, local_topics=local)
+
+
 def _wind_params(section: dict) -> dict:
     from .wind import WIND_DEFAULTS
     return {k: v for k, v in section.items() if k in WIND_DEFAULTS}
@@ -224,21 +247,6 @@ def main_run(args) -> int:
                        'min_subscribers': 2 if args.record else 1,
                        'wait_for_subscribers_s': 10.0})
             player = g.add(PlayerNode('player', pp, context=g.context, bus=bus, start=False))
-        if args.record:
-            from msgs_adapters.convert import OUTPUT_TOPICS
-            from msgs_adapters.topics import CLOCK_TOPIC, topic_spec
-
-            from .recorder import RecorderNode
-            rp = dict(params.get('recorder', {}))
-            rp['out'] = args.record
-            local = None  # a replay's topics come from the bus (each message written once)
-            if player is not None and bus is not None:
-                local = {t: player.types[t] for t in player.pubs}
-                local.update({t: topic_spec(t).msgtype for t in OUTPUT_TOPICS})
-                if player.clock_pub is not None:
-                    local[CLOCK_TOPIC] = 'rosgraph_msgs/msg/Clock'
-            recorder = g.add(RecorderNode('recorder', rp, context=g.context,
-                                          bus=bus if local else None, local_topics=local))
         if mode == 'simulate':
             from .devices import FlightEncoder, SimulatedDevices
             res = simulated_flight(graph, inst)
@@ -260,7 +268,7 @@ def main_run(args) -> int:
         elif mode == 'live':
             for k in kinds:
                 p = dict(params.get(DRIVER_NODES[k], {}))
-                if recorder is not None:  # every byte read is recorded
+                if args.record:  # every byte read is recorded
                     p.setdefault('wait_for_subscribers_s', 3.0)
                 drivers[k] = g.add(make_driver(k, p, g.context, bus))
         wp = _wind_params(params['wind_node'])
@@ -269,10 +277,11 @@ def main_run(args) -> int:
             wp['min_batch_interval_s'] = max(wp.get('min_batch_interval_s', 0.0),
                                              float(graph['replay_batch_interval_s']))
         wind = g.add(WindNode(inst, wp, context=g.context, bus=bus, sigmas=sigmas))
+        if args.record:
+            recorder = g.add(_recorder(args.record, params, g.context, bus, drivers, wind,
+                                       player))
         if recorder is not None:  # nothing published before the recorder listens
-            _wait(lambda: all(wind.pubs.subscribers(t) or (bus is not None and
-                                                           bus.raw_subscribers(t))
-                              for t in wind.pubs.pubs), 5.0)
+            _wait(lambda: all(wind.pubs.heard(t) for t in wind.pubs.pubs), 5.0)
         if args.display:
             from wind_node.display.node import display_params_from_args, start_display
             dparams = {**params.get('display', {}), **display_params_from_args(args)}

@@ -242,7 +242,7 @@ class SerialDriver(Node):
         try:
             deadline = time.monotonic() + self.p['wait_for_subscribers_s']
             while time.monotonic() < deadline and not all(
-                    self.pubs.subscribers(t) for t in self.pubs.pubs):
+                    self.pubs.heard(t) for t in self.pubs.pubs):
                 self._sleep(0.02)
             self._loop()
         except _Stopped:
