@@ -108,11 +108,10 @@ def test_run_without_serial_hardware_flies_the_simulation(tmp_path, domain_id):
     for topic in ('/air_data/flow', '/ins/imu', '/ins/velocity', '/aimms/wind', '/diagnostics'):
         assert counts.get(topic, 0) > 0, topic
     # the recorder takes the graph's own topics from the bus, each message once (the display
-    # subscribes to them over DDS as well)
-    got = read_bag(out, ['/wind', '/probe/static_pressure', '/ins/imu'])
-    for topic, cols in got.items():
-        assert len(np.unique(cols['stamp_ns'])) == len(cols['stamp_ns']), topic
-    w = got['/wind']
+    # subscribes to them over DDS as well): every sample the wind node computed, no more
+    computed = int(proc.stdout.split('run (simulate): ')[1].split(' samples')[0])
+    assert counts['/wind'] == counts['/air_data/flow'] == computed
+    w = read_bag(out, ['/wind'])['/wind']
     u, v = w['twist.twist.linear.x'], w['twist.twist.linear.y']
     ok = np.isfinite(u)
     assert ok.mean() > 0.99
