@@ -109,10 +109,10 @@ def simulated_flight(graph: dict, inst):
 
 def _recorder(out: str, params: dict, context, bus, drivers: dict, wind, player):
     """The graph's recorder. With the bus it takes every topic that a node of this graph
-    publishes (drivers, wind node, player) raw from the bus, in the publisher's thread, each
-    message once; DDS brings it the others (/diagnostics, publishers in other processes). Made
-    after those nodes: the drivers wait for their topics' subscribers before reading (live), the
-    simulated devices and the player start with the executor."""
+    publishes (drivers, wind node, player) raw from the bus (queued in the publisher's thread,
+    written every 0.1 s), each message once; DDS brings it the others (/diagnostics, publishers
+    in other processes). Made after those nodes: the drivers wait for their topics' subscribers
+    before reading (live), the simulated devices and the player start with the executor."""
     from msgs_adapters.topics import CLOCK_TOPIC
 
     from .recorder import RecorderNode
