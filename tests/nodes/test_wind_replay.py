@@ -157,8 +157,9 @@ def test_windcomp_run_replay_records_what_process_gives(simulated, tmp_path, dom
                                        err_msg=f'{topic} {k}')
     assert np.isfinite(got['/wind']['twist.twist.linear.x'][1:-5]).all()
     from wind_node.bag import BagReader
-    with BagReader(out) as r:  # the player's /clock too, one a 10 ms of recorded time
-        assert r.message_counts()['/clock'] > 0.9 * n_probe
+    with BagReader(out) as r:  # the player's /clock too, one a 10 ms of recorded time (over DDS
+        clock = r.message_counts()['/clock']  # it is BEST_EFFORT, as rosbag2's: some may drop)
+    assert clock > (0.9 * n_probe if in_process else 0)
     # and the path was the one asked for (the wind node says so on /diagnostics)
     from msgs_adapters import cdr
     from wind_node.nodes.player import iter_bag_messages
