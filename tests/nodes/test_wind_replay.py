@@ -157,8 +157,10 @@ def test_windcomp_run_replay_records_what_process_gives(simulated, tmp_path, dom
                                        err_msg=f'{topic} {k}')
     assert np.isfinite(got['/wind']['twist.twist.linear.x'][1:-5]).all()
     from wind_node.bag import BagReader
-    with BagReader(out) as r:  # the player's /clock too, one a 10 ms of recorded time (over DDS
-        clock = r.message_counts()['/clock']  # it is BEST_EFFORT, as rosbag2's: some may drop)
+    # the player's /clock too, one a 10 ms of recorded time; over DDS it is BEST_EFFORT (the
+    # contract's QoS), so some may drop at a fast replay; in-process every one is recorded
+    with BagReader(out) as r:
+        clock = r.message_counts()['/clock']
     assert clock > (0.9 * n_probe if in_process else 0)
     # and the path was the one asked for (the wind node says so on /diagnostics)
     from msgs_adapters import cdr
