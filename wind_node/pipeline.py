@@ -13,6 +13,9 @@ from wind_node.calibration.uncertainty import InputSigmas, covariance_elements
 from wind_node.physics import estimator
 
 _PAIRS = {"var_u": (0, 0), "var_v": (1, 1), "var_w": (2, 2), "cov_uv": (0, 1), "cov_uw": (0, 2), "cov_vw": (1, 2)}
+# the air columns add_covariance fills
+COVARIANCE_KEYS = (*_PAIRS, "var_ua_x", "var_ua_y", "var_ua_z", "cov_ua_xy", "cov_ua_xz",
+                   "cov_ua_yz")
 
 
 def add_covariance(aligned, air, inst, sigmas):

@@ -177,6 +177,30 @@ def _coerce(node, key, value, default):
     return value
 
 
+class MatchedReaders:
+    """The matched DDS reader count of publishers, asked at most every ``ttl_s`` per topic on a
+    publishing path (a graph query per message costs as much as the rest of a small
+    publication): a reader that has just matched is seen within that time, as if discovery had
+    taken it longer."""
+
+    def __init__(self, ttl_s: float = 0.05):
+        self.ttl_s = ttl_s
+        self._hit: dict[str, tuple[float, int]] = {}  # topic -> (monotonic s, readers)
+
+    def count(self, topic: str, pub) -> int:
+        now = time.monotonic()
+        hit = self._hit.get(topic)
+        if hit is not None and now - hit[0] < self.ttl_s:
+            return hit[1]
+        return self.fresh(topic, pub, now)
+
+    def fresh(self, topic: str, pub, now: float | None = None) -> int:
+        """Asked now (and remembered for ``count``)."""
+        n = pub.get_subscription_count()
+        self._hit[topic] = (time.monotonic() if now is None else now, n)
+        return n
+
+
 class RawPublishers:
     """Raw CDR publishers of one node, keyed by topic; encodes columns with ``msgs_adapters.cdr``.
 
@@ -194,7 +218,7 @@ class RawPublishers:
         self.types: dict[str, str] = {}
         self.frames: dict[str, str] = {}
         self.counts: dict[str, int] = {}
-        self._matched: dict[str, tuple[float, int]] = {}  # topic -> (monotonic s, DDS readers)
+        self._matched = MatchedReaders()
 
     def add(self, topic: str, msgtype: str | None = None, frame_id: str | None = None):
         spec = topic_spec(topic)
@@ -272,25 +296,12 @@ class RawPublishers:
         self.counts[topic] += len(payloads)
         return len(payloads)
 
-    # The matched-reader count is asked at most every MATCH_TTL_S per topic on the publishing
-    # path (a graph query per message costs as much as the rest of a small publication): a
-    # reader that has just matched is seen within that time, as if discovery had taken it longer.
-    MATCH_TTL_S = 0.05
-
     def _readers(self, topic: str) -> int:
-        now = time.monotonic()
-        hit = self._matched.get(topic)
-        if hit is not None and now - hit[0] < self.MATCH_TTL_S:
-            return hit[1]
-        n = self.pubs[topic].get_subscription_count()
-        self._matched[topic] = (now, n)
-        return n
+        return self._matched.count(topic, self.pubs[topic])
 
     def subscribers(self, topic: str) -> int:
         """DDS readers matched now (asked afresh; the publishing path sees the same count)."""
-        n = self.pubs[topic].get_subscription_count()
-        self._matched[topic] = (time.monotonic(), n)
-        return n
+        return self._matched.fresh(topic, self.pubs[topic])
 
     def heard(self, topic: str) -> bool:
         """True when ``topic`` has a DDS reader now (asked afresh) or an in-process raw one."""

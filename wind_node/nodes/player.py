@@ -35,7 +35,7 @@ from msgs_adapters.ros import clock_payload, drain, msg_class, publisher_qos, ra
     subscriber_qos
 from msgs_adapters.topics import CLOCK_TOPIC, CLOCK_QOS, rclpy_qos
 
-from .common import Diagnostics, Graph, declare_parameters, node_kwargs
+from .common import Diagnostics, Graph, MatchedReaders, declare_parameters, node_kwargs
 
 
 def rclpy_ok(context) -> bool:
@@ -214,7 +214,7 @@ class PlayerNode(Node):
                 bus.advertise_raw(t)
             if self.clock_pub is not None:
                 bus.advertise_raw(CLOCK_TOPIC)
-        self._matched: dict[str, tuple[float, int]] = {}  # topic -> (monotonic s, DDS readers)
+        self._matched = MatchedReaders()  # with a bus: DDS readers of each topic, cached
         self.counts = {t: 0 for t in self.pubs}
         self.published = 0
         self.publish_retries = 0
@@ -304,10 +304,6 @@ class PlayerNode(Node):
             self.published += 1
             self.last_ns = log_ns
 
-    # with a bus, the DDS reader count is asked at most every MATCH_TTL_S per topic (as
-    # common.RawPublishers): a reader in another process that has just matched is seen within it
-    MATCH_TTL_S = 0.05
-
     def _publish(self, topic: str, pub, data) -> bool:
         """Publish (in-process raw subscribers first, see the module docstring), trying again
         while DDS holds the player back (KEEP_ALL history full beyond its blocking time); False
@@ -317,11 +313,7 @@ class PlayerNode(Node):
         bus = self.bus
         if bus is not None:
             bus.deliver_raw(topic, data)
-            now = time.monotonic()
-            hit = self._matched.get(topic)
-            if hit is None or now - hit[0] >= self.MATCH_TTL_S:
-                hit = self._matched[topic] = (now, pub.get_subscription_count())
-            if not hit[1]:
+            if not self._matched.count(topic, pub):
                 return True  # nobody on DDS: a publication would reach nobody (VOLATILE)
         while True:
             try:

@@ -58,6 +58,7 @@ from msgs_adapters.ros import drain, msg_class, quiet_subscription_events, small
     subscriber_qos
 from msgs_adapters.topics import topic_spec
 from wind_node.physics import estimator, kernel
+from wind_node.pipeline import COVARIANCE_KEYS, add_covariance
 from wind_node.physics.installation import Installation
 
 from .common import Diagnostics, RawPublishers, declare_parameters, node_kwargs
@@ -82,8 +83,6 @@ WIND_DEFAULTS = {
     'qos_depth': 5000,  # publisher history: a whole batch of a fast replay stays queued
 }
 
-COVARIANCE_KEYS = ('var_u', 'var_v', 'var_w', 'cov_uv', 'cov_uw', 'cov_vw', 'var_ua_x', 'var_ua_y',
-                   'var_ua_z', 'cov_ua_xy', 'cov_ua_xz', 'cov_ua_yz')  # of pipeline.add_covariance
 NAN_COVARIANCE = [float('nan')] * len(COVARIANCE_KEYS)
 DEFER_COVARIANCE_MAX = 4  # batches up to this size refresh the covariance after publishing
 PROBE_LIST = tuple(PROBE_TOPICS)  # static, dynamic, alpha, beta
@@ -277,7 +276,7 @@ class WindNode(Node):
         self._dds_inputs = [(t, inp) for t, inp in self.inputs.items() if t in self.subs]
         self.scans: list[tuple] = []  # (stamp_ns, [raw|None]*4, arrival)
         self._fifo_dirty = False
-        self.hist: dict[str, dict] = {}
+        self.hist: dict[str, _History] = {}
         self.last_stamp = None
         self._last = None  # (air, index, probe stamp) of the latest valid sample: see ``last``
         self.t_start = time.monotonic()
@@ -309,7 +308,6 @@ class WindNode(Node):
         self._cov_time = 0.0
         if p['covariance']:
             from wind_node.calibration.uncertainty import InputSigmas
-            from wind_node.pipeline import add_covariance
             self._cov = add_covariance
             self.sigmas = InputSigmas() if sigmas is None else sigmas
         self._warm_up()

@@ -188,7 +188,7 @@ def estimate_scan(t_ns, probe, histories, inst):
     :func:`align` and :func:`estimate_aligned` return them (one-sample rows), or None when the
     kernel is not available and warm or a window is not clean (the caller takes those paths).
     """
-    if not _scan_ready():
+    if not kernel.scan_warm():
         return None
     F, I = _packed(inst)  # noqa: E741
     G = _scan_params(inst)
@@ -230,10 +230,6 @@ def _scan_params(inst):
                   NO_INS, NO_TEMPERATURE, HUMIDITY_ASSUMED], dtype=float)
     _SCAN_PARAMS[:] = [inst, G]
     return G
-
-
-def _scan_ready():
-    return kernel.available() and kernel.is_warm() and kernel.scan_warm()
 
 
 def _kernel_warm():

@@ -826,7 +826,7 @@ def scan_warm():
 # arithmetic. ``scan`` takes the stream histories as they are kept (2-D rows, sorted unique
 # stamps) and does alignment.align_stream_one's arithmetic, estimator._aligned_one's
 # post-processing and the kernel in one compiled call. The alignment must give the very numbers
-# of the array path (tests/physics/test_scan.py holds them equal bit for bit), so it is compiled
+# of the array path (tests/physics/test_alignment.py holds them equal bit for bit), so it is compiled
 # without FMA contraction. It lives in this file because numba's cache of a caller does not
 # notice a change in a callee defined in another file.
 if numba is not None:
@@ -953,7 +953,7 @@ def scan(t, probe, att, n_att, vel, n_vel, tem, n_tem, hum, n_hum, fix, n_fix, G
 # calibration.uncertainty.stacked_jacobians + covariance_elements for one sample, as scalar code:
 # the live node refreshes its covariance every 0.1 s from one scan, where the ~150 numpy calls of
 # the array version cost ~1 ms. The same formulas in the same order (held equal to ~1e-13
-# relative by tests/calibration/test_uncertainty_one.py); sin and cos of the rotation come from
+# relative by tests/calibration/test_uncertainty.py); sin and cos of the rotation come from
 # the half-angle tangent as frames.sincos computes them.
 COV_ALIGNED = ("q_ci", "T_total", "rh", "roll", "pitch", "heading", "p", "q", "r", "dp_alpha",
                "dp_beta")
@@ -1050,7 +1050,7 @@ def jacobians_one(X, Y, F, I, Jw, Ja):  # noqa: E741
     j11, j12, j21, j22 = (a1 - a0) / 1.0, (a2 - a0) / 1.0, (b1 - b0) / 1.0, (b2 - b0) / 1.0
     ga = F[F_GAIN] * DEG
     gb = F[F_GAIN + 2] * DEG
-    ai0, bi0 = _indicated(0.0, 0.0, q_ci, Y[6], model, F)
+    ai0, bi0 = _indicated(0.0, 0.0, q_ci, mach_air, model, F)
     dai_dq = -(ai - ai0) / q_ci
     dbi_dq = -(bi - bi0) / q_ci
     d_tas = np.zeros(N_UA)
