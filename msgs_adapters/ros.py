@@ -221,7 +221,8 @@ class _Layout:
                 fmt.append((f'{pad}x' if pad else '') + (f'{n}{code}' if n > 1 else code))
                 pos += pad + size * n
                 self.plan.append((col, 'value', n if count else 0, _NP_TYPES[code]))
-        self.struct = struct.Struct(''.join(fmt))
+        self.fmt = ''.join(fmt)
+        self.struct = struct.Struct(self.fmt)
         self.size = self.struct.size
 
 
@@ -403,6 +404,43 @@ class HeaderDoublesEncoder:
             else:
                 row[k] = float(v)
         return row
+
+
+class FixedEncoder:
+    """One message of a fixed-layout type (``SmallCodec``'s types: no sequences, one string at
+    most, the header's frame_id) packed with one ``struct`` call from its values as Python numbers:
+    the live path's encoder, byte-identical to ``cdr.encode`` (tests/msgs_adapters/test_one_sample.py).
+    ``encode(stamp_ns, values)``: ``values`` in the order of ``fields`` (the flattened fields after
+    the header; an array field is its elements in order)."""
+
+    def __init__(self, msgtype: str, frame_id: str):
+        from . import cdr
+        items = _flat_items(msgtype)
+        if (not items or items[0][:2] != ('stamp_ns', 'time') or items[1][:2] != ('frame_id', 'string')
+                or any(k != 'value' for _, k, _c, _n in items[2:])):
+            raise ValueError(f'{msgtype} is not a header followed by fixed-size fields')
+        self.msgtype = msgtype
+        self.fields = [(col, max(count, 1)) for col, _k, _c, count in items[2:]]
+        self.width = sum(w for _, w in self.fields)
+        raw = frame_id.encode() + b'\x00'
+        lay = _Layout(items, len(raw))
+        self._struct = struct.Struct('<' + lay.fmt[len('<4x'):])
+        self._frame = (len(raw), raw)
+        zero = cdr.encode(msgtype, {'stamp_ns': np.zeros(1, np.int64)}, frame_id)
+        size = int(zero.lengths[0])
+        self._pad = b'\x00' * (size - 4 - self._struct.size)  # cdr's trailing alignment
+        if self.encode(0, [0] * self.width) != cdr.as_u8(zero.buffer).tobytes()[:size]:
+            raise ValueError(f'{msgtype}: struct layout differs from cdr.encode')
+
+    def encode(self, stamp_ns: int, values) -> bytes:
+        sec, nsec = divmod(int(stamp_ns), NS)
+        return b'\x00\x01\x00\x00' + self._struct.pack(sec, nsec, *self._frame, *values) + self._pad
+
+
+@lru_cache(maxsize=None)
+def fixed_encoder(msgtype: str, frame_id: str) -> FixedEncoder:
+    """:class:`FixedEncoder` of ``msgtype`` with ``frame_id`` (cached)."""
+    return FixedEncoder(msgtype, frame_id)
 
 
 @lru_cache(maxsize=None)

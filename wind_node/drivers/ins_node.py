@@ -24,12 +24,15 @@ import math
 import numpy as np
 
 from msgs_adapters.convert import streams_to_columns
+from msgs_adapters.one_sample import ins_payloads
 from wind_node.drivers.nmea import NmeaGGA, NmeaHDT, NmeaParser, NmeaPASHR, NmeaVTG
 from wind_node.drivers.vectornav import VectorNavParser, VnINS, VnYMR
+from wind_node.nodes.local_bus import INS_READ
 from wind_node.nodes.serial_driver import SerialDriver
 
 IMU, VEL, FIX = '/ins/imu', '/ins/velocity', '/ins/fix'
 GPS_EPOCH_UNIX = 315964800.0
+ONE_SAMPLE_MAX = 4  # reads of up to this many samples are encoded on Python floats
 
 
 class InsDriver(SerialDriver):
@@ -53,6 +56,8 @@ class InsDriver(SerialDriver):
             raise ValueError(f'{self.get_name()}: imu_source must be vnymr or vnins')
         for topic in (IMU, VEL, FIX):
             self.pubs.add(topic)
+        if self.pubs.bus is not None:
+            self.pubs.bus.advertise(INS_READ)
         if self.p['format'] == 'vectornav':
             self.clock = VectorNavParser.make_sample_clock()
         else:
@@ -88,12 +93,28 @@ class InsDriver(SerialDriver):
         known_vd = streams.get('velocity', {}).pop('known_vd', None)
         records = {IMU: streams.get('attitude'), VEL: streams.get('velocity'),
                    FIX: streams.get('fix')}
-        # records (t_ns + NED/FRD columns) go to in-process subscribers as they are; message
-        # columns (ENU/FLU) are made only when somebody listens on DDS
+        # records (t_ns + NED/FRD columns) go to in-process subscribers as they are (the
+        # in-process wind node takes the read as one, local_bus.INS_READ); message columns
+        # (ENU/FLU) are made only when somebody listens on DDS or records raw
+        bus = self.pubs.bus
+        whole = bus is not None and bus.subscribers(INS_READ) > 0
+        if whole:
+            bus.deliver(INS_READ, records)
+        local = not whole
         if not self.pubs.dds_wanted(*(t for t, r in records.items() if r)):
             for topic, rec in records.items():
                 if rec:
-                    self.pubs.publish_columns(topic, None, record=rec)
+                    self.pubs.publish_columns(topic, None, record=rec, local=local)
+            return
+        if max(len(r['t_ns']) for r in records.values() if r) <= ONE_SAMPLE_MAX:
+            # a live read: converted and encoded on Python floats (the same bytes), for the
+            # graph's recorder later, in its thread
+            frames = self.pubs.frames
+            self.pubs.publish_made(
+                {t: len(r['t_ns']) for t, r in records.items() if r},
+                lambda topics: ins_payloads({t: records[t] for t in topics}, known_rates,
+                                            known_vd, frames),
+                records=records if local else None)
             return
         streams = {k: _as_arrays(v) for k, v in streams.items()}
         known_rates = None if known_rates is None else np.asarray(known_rates)
@@ -106,16 +127,16 @@ class InsDriver(SerialDriver):
                     c = np.array(cols[IMU][key], dtype=float)
                     c[unknown, 0] = -1.0
                     cols[IMU][key] = c
-            self.pubs.publish_columns(IMU, cols[IMU], record=records[IMU])
+            self.pubs.publish_columns(IMU, cols[IMU], record=records[IMU], local=local)
         if VEL in cols:
             unknown = known_vd == 0
             if unknown.any():
                 c = np.array(cols[VEL]['twist.covariance'], dtype=float)
                 c[unknown, 14] = -1.0
                 cols[VEL]['twist.covariance'] = c
-            self.pubs.publish_columns(VEL, cols[VEL], record=records[VEL])
+            self.pubs.publish_columns(VEL, cols[VEL], record=records[VEL], local=local)
         if FIX in cols:
-            self.pubs.publish_columns(FIX, cols[FIX], record=records[FIX])
+            self.pubs.publish_columns(FIX, cols[FIX], record=records[FIX], local=local)
 
     def _vectornav(self, r, att, vel, fix) -> None:
         if isinstance(r, VnINS):

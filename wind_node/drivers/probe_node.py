@@ -12,12 +12,14 @@ from __future__ import annotations
 import math
 
 from msgs_adapters.convert import PROBE_TOPICS, T0_C
+from msgs_adapters.one_sample import probe_payloads
 from wind_node.drivers.probe_scan import ProbeScanParser
 from wind_node.nodes.local_bus import PROBE_SCAN
 from wind_node.nodes.serial_driver import SerialDriver
 
 T_TOPIC = '/air/total_temperature'
 RH_TOPIC = '/air/relative_humidity'
+ONE_SAMPLE_MAX = 4  # reads of up to this many scans are encoded on Python floats
 
 
 class ProbeDriver(SerialDriver):
@@ -46,34 +48,51 @@ class ProbeDriver(SerialDriver):
     def on_records(self, records) -> None:
         # Columns built directly (one scan per read at 100 Hz: numpy set-up would dominate);
         # the only conversion is the temperature's K -> degC of sensor_msgs/Temperature.
-        # In-process subscribers get records (t_ns + SI values) of the temperature and humidity.
+        # In-process subscribers get records (t_ns + SI values): the in-process wind node the
+        # whole read as one (local_bus.PROBE_SCAN), the temperature and humidity inside it.
         t_ns = [self.stamp_ns(self.clock, r.t_sample, r.t_rx) for r in records]
         pubs = self.pubs
-        # temperature and humidity first: a scan is computed as soon as its inputs are there
+        bus = pubs.bus
+        whole = bus is not None and bus.subscribers(PROBE_SCAN) > 0
+        scan = {'t_ns': t_ns}
+        extra = []  # (topic, record) of the temperature and humidity
         if self.p['publish_temperature']:
             ok = [(t, r.T_total) for t, r in zip(t_ns, records) if math.isfinite(r.T_total)]
             if ok:
-                stamps, kelvin = [t for t, _ in ok], [v for _, v in ok]
-                cols = ({'stamp_ns': stamps, 'temperature': [v - T0_C for v in kelvin]}
-                        if pubs.dds_wanted(T_TOPIC) else None)
-                pubs.publish_columns(T_TOPIC, cols, record={'t_ns': stamps, 'T_total': kelvin})
+                rec = scan['temperature'] = {'t_ns': [t for t, _ in ok],
+                                             'T_total': [v for _, v in ok]}
+                extra.append((T_TOPIC, rec))
         if self.p['publish_humidity']:
             ok = [(t, r.rh) for t, r in zip(t_ns, records) if math.isfinite(r.rh)]
             if ok:
-                stamps, rh = [t for t, _ in ok], [v for _, v in ok]
-                pubs.publish_columns(RH_TOPIC, {'stamp_ns': stamps, 'relative_humidity': rh},
-                                     record={'t_ns': stamps, 'rh': rh})
-        channels = {name: [getattr(r, name) for r in records] for name in PROBE_TOPICS.values()}
-        bus = pubs.bus
-        whole = bus is not None and bus.subscribers(PROBE_SCAN) > 0
-        if whole:  # the in-process wind node takes the scan as one record
-            bus.deliver(PROBE_SCAN, {'t_ns': t_ns, **channels})
+                rec = scan['humidity'] = {'t_ns': [t for t, _ in ok], 'rh': [v for _, v in ok]}
+                extra.append((RH_TOPIC, rec))
+        for name in PROBE_TOPICS.values():
+            scan[name] = [getattr(r, name) for r in records]
+        if whole:  # the in-process wind node takes the read as one record
+            bus.deliver(PROBE_SCAN, scan)
+        if (whole or bus is None) and len(t_ns) <= ONE_SAMPLE_MAX:
+            # a live read: what DDS readers or the recorder take, encoded on Python floats
+            # (for the graph's recorder later, in its thread)
+            counts = dict.fromkeys(PROBE_TOPICS, len(t_ns))
+            counts.update((t, len(rec['t_ns'])) for t, rec in extra)
+            frames = pubs.frames
+            pubs.publish_made(counts, lambda topics: probe_payloads(scan, topics, frames))
+            return
+        for topic, rec in extra:
+            stamps = rec['t_ns']
+            if topic == T_TOPIC:
+                cols = ({'stamp_ns': stamps, 'temperature': [v - T0_C for v in rec['T_total']]}
+                        if pubs.dds_wanted(T_TOPIC) else None)
+            else:
+                cols = {'stamp_ns': stamps, 'relative_humidity': rec['rh']}
+            pubs.publish_columns(topic, cols, record=rec, local=not whole)
         if whole and not pubs.dds_wanted(*PROBE_TOPICS):  # nobody else: only counted
             for topic in PROBE_TOPICS:
                 pubs.skip(topic, len(t_ns))
             return
         for topic, name in PROBE_TOPICS.items():
-            pubs.publish_columns(topic, {'stamp_ns': t_ns, 'fluid_pressure': channels[name]},
+            pubs.publish_columns(topic, {'stamp_ns': t_ns, 'fluid_pressure': scan[name]},
                                  local=not whole)
 
     def status_values(self) -> dict:

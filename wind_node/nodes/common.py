@@ -22,6 +22,8 @@ import numpy as np
 from msgs_adapters.ros import diagnostic_array, header_doubles_encoder, msg_class, publisher_qos
 from msgs_adapters.topics import DIAGNOSTICS_TOPIC, topic_spec
 
+from .local_bus import Deferred
+
 _log = logging.getLogger(__name__)
 
 
@@ -219,6 +221,7 @@ class RawPublishers:
         self.frames: dict[str, str] = {}
         self.counts: dict[str, int] = {}
         self._matched = MatchedReaders()
+        self._snap = None  # (expiry, bus version, table): see _table
 
     def add(self, topic: str, msgtype: str | None = None, frame_id: str | None = None):
         spec = topic_spec(topic)
@@ -235,6 +238,7 @@ class RawPublishers:
             self.types[topic] = msgtype
             self.frames[topic] = frame_id
             self.counts[topic] = 0
+            self._snap = None
             if self.bus is not None:
                 self.bus.advertise(topic)
         return self.pubs[topic]
@@ -269,12 +273,12 @@ class RawPublishers:
         A few messages of a header-plus-doubles type go through ``HeaderDoublesEncoder``
         (byte-identical to ``cdr.encode``, 3x faster for one message); batches through ``cdr``.
         """
-        pub = self.pubs[topic]
         bus = self.bus
-        if local and bus is not None and bus.subscribers(topic):
+        readers, raw_subs, record_subs, _eager = self._table()[topic]
+        if local and record_subs:
             bus.deliver(topic, record if record is not None else columns)
-        raw_local = bus is not None and columns is not None and bus.raw_subscribers(topic)
-        dds = columns is not None and self._readers(topic) > 0
+        raw_local = columns is not None and raw_subs
+        dds = columns is not None and readers > 0
         if not (dds or raw_local):
             # VOLATILE: a message published while no reader is matched reaches nobody, so the
             # encoding (most of a publication's cost) is skipped; counted as published.
@@ -288,6 +292,49 @@ class RawPublishers:
             p = cdr.encode(self.types[topic], columns, self.frames[topic])
             buf = cdr.as_u8(p.buffer).tobytes()
             payloads = [buf[o:o + n] for o, n in zip(p.offsets.tolist(), p.lengths.tolist())]
+        return self._send(topic, payloads, dds, raw_local)
+
+    def publish_encoded(self, topic: str, payloads: list, record: Mapping[str, Any] | None = None
+                        ) -> int:
+        """Publish payloads encoded by the caller (``msgs_adapters.one_sample``: one live sample
+        on Python floats) as ``publish_columns`` would publish their columns: ``record`` (the same
+        samples as a physics record) to the in-process subscribers of records, the payloads on DDS
+        when a reader is matched and to the bus's raw subscribers. Returns their number."""
+        readers, raw_subs, record_subs, _eager = self._table()[topic]
+        if record is not None and record_subs:
+            self.bus.deliver(topic, record)
+        return self._send(topic, payloads, readers > 0, raw_subs)
+
+    def publish_made(self, counts: Mapping[str, int], make, records=None) -> None:
+        """Publish one read's messages of several topics, whose payloads ``make(topics)``
+        returns ({topic: [payload, ...]}, ``msgs_adapters.one_sample``), made only for the topics
+        somebody takes: at once for DDS readers and eager raw subscribers, later (one
+        ``local_bus.Deferred``) when the only takers are raw subscribers that take one (the
+        graph's recorder: no encoding for it in a driver's read). ``counts``: {topic: messages},
+        in publication order, each counted as published; ``records``: {topic: physics record}
+        for the in-process subscribers of records, delivered first."""
+        table = self._table()
+        bus = self.bus
+        if records:
+            for topic, rec in records.items():
+                if rec is not None and table[topic][2]:
+                    bus.deliver(topic, rec)
+        now = [t for t in counts if table[t][0] or table[t][3]]
+        later = [t for t in counts if table[t][1] and not (table[t][0] or table[t][3])]
+        pays = make(now) if now else {}
+        deferred = Deferred(make, later) if later else None
+        for topic, n in counts.items():
+            got = pays.get(topic)
+            if got is not None:
+                self._send(topic, got, table[topic][0] > 0, table[topic][1])
+                continue
+            if deferred is not None and table[topic][1]:
+                bus.deliver_raw(topic, deferred)
+            self.counts[topic] += n
+
+    def _send(self, topic: str, payloads: list, dds: bool, raw_local) -> int:
+        pub = self.pubs[topic]
+        bus = self.bus
         for raw in payloads:
             if dds:
                 pub.publish(raw)
@@ -297,10 +344,33 @@ class RawPublishers:
         return len(payloads)
 
     def _readers(self, topic: str) -> int:
-        return self._matched.count(topic, self.pubs[topic])
+        return self._table()[topic][0]
+
+    def _table(self) -> dict:
+        """{topic: (matched DDS readers, in-process raw subscribers, in-process record
+        subscribers, raw subscribers that need the payloads at once)} of every topic, rebuilt at
+        most every ``MatchedReaders.ttl_s`` (and at once when the bus's subscriptions change): a
+        publication asks it several times."""
+        snap = self._snap
+        bus = self.bus
+        now = time.monotonic()
+        if snap is not None and now < snap[0] and (bus is None or bus.version == snap[1]):
+            return snap[2]
+        version = bus.version if bus is not None else 0
+        table = {}
+        for topic, pub in self.pubs.items():
+            readers = self._matched.count(topic, pub)
+            if bus is None:
+                table[topic] = (readers, 0, 0, 0)
+            else:
+                table[topic] = (readers, bus.raw_subscribers(topic), bus.subscribers(topic),
+                                bus.eager_raw_subscribers(topic))
+        self._snap = (now + self._matched.ttl_s, version, table)
+        return table
 
     def subscribers(self, topic: str) -> int:
         """DDS readers matched now (asked afresh; the publishing path sees the same count)."""
+        self._snap = None
         return self._matched.fresh(topic, self.pubs[topic])
 
     def heard(self, topic: str) -> bool:
@@ -311,15 +381,21 @@ class RawPublishers:
     def dds_wanted(self, *topics: str) -> bool:
         """True when one of ``topics`` has a DDS subscriber or an in-process raw one (message
         columns are needed)."""
-        bus = self.bus
-        return any(self._readers(t) or (bus is not None and bus.raw_subscribers(t))
-                   for t in topics if t in self.pubs)
+        table = self._table()
+        for t in topics:
+            row = table.get(t)
+            if row is not None and (row[0] or row[1]):
+                return True
+        return False
 
     def wanted(self, topic: str) -> bool:
         """True when a message of ``topic`` would reach somebody (DDS or in-process)."""
-        bus = self.bus
-        return bool((bus is not None and (bus.subscribers(topic) or bus.raw_subscribers(topic)))
-                    or self._readers(topic))
+        return any(self._table()[topic])
+
+    def wanted_topics(self, topics) -> list:
+        """Those of ``topics`` whose messages would reach somebody, in their order."""
+        table = self._table()
+        return [t for t in topics if any(table[t])]
 
     def skip(self, topic: str, n: int) -> None:
         """Count ``n`` messages of ``topic`` that nobody was there to receive (VOLATILE: a

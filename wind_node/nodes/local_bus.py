@@ -14,7 +14,8 @@ A node that subscribes on the bus for a topic does not subscribe to it over DDS 
 message twice); ``publishers`` (the in-process ones) lets it tell, against the DDS graph's count,
 that a publisher outside the process is not heard.
 
-Raw payloads (``*_raw``): a replay (``windcomp run --replay``) hands the recording's CDR payloads
+Raw payloads (``*_raw``), or a ``Deferred`` that makes them when asked (for subscribers that say
+they take one: the graph's recorder): a replay (``windcomp run --replay``) hands the recording's CDR payloads
 as they are from the player to the wind node and the recorder, and the wind node's encoded outputs
 to the recorder: what the DDS hop would carry, without the DDS publication and take of each of
 the ~2.5 M messages of a 30-minute flight. The raw subscribers of a topic take it only from the
@@ -26,9 +27,14 @@ import threading
 from contextlib import contextmanager
 from typing import Callable, Mapping
 
-# A whole probe scan as one record (t_ns, p_si, q_ci, dp_alpha, dp_beta): one delivery a scan
-# instead of one for each of the four /probe/* topics (which a bag replay still delivers).
+# A probe driver's read as one record (t_ns, p_si, q_ci, dp_alpha, dp_beta, and the records of its
+# 'temperature' and 'humidity' when it publishes them): one delivery a scan instead of one for each
+# of its six topics, whose own records it then does not deliver on the bus (DDS and raw
+# subscribers still get every message; a bag replay delivers the topics one by one).
 PROBE_SCAN = 'probe scan'
+# An INS driver's read as one record: {'/ins/imu': record, '/ins/velocity': ..., '/ins/fix': ...}
+# (each a physics record or None), with the same rule for the topics' own records.
+INS_READ = 'ins read'
 
 
 class LocalBus:
@@ -43,6 +49,8 @@ class LocalBus:
         self._local = threading.local()  # group depth of the delivering thread
         self._raw_subs: dict[str, tuple[Callable, ...]] = {}
         self._raw_pubs: dict[str, int] = {}
+        self._raw_eager: dict[str, int] = {}
+        self.version = 0  # changes with every subscription (publishers' cached listener tables)
 
     def advertise(self, topic: str) -> None:
         """Note one in-process publisher of ``topic`` (a driver's ``RawPublishers.add``)."""
@@ -55,6 +63,7 @@ class LocalBus:
     def subscribe(self, topic: str, callback: Callable[[Mapping], None]) -> None:
         with self._lock:
             self._subs[topic] = self._subs.get(topic, ()) + (callback,)
+            self.version += 1
 
     def subscribers(self, topic: str) -> int:
         return len(self._subs.get(topic, ()))
@@ -97,15 +106,46 @@ class LocalBus:
     def raw_publishers(self, topic: str) -> int:
         return self._raw_pubs.get(topic, 0)
 
-    def subscribe_raw(self, topic: str, callback: Callable[[bytes], None]) -> None:
-        """``callback(payload)`` for every CDR payload of ``topic`` published on the bus."""
+    def subscribe_raw(self, topic: str, callback: Callable[[bytes], None],
+                      deferred: bool = False) -> None:
+        """``callback(payload)`` for every CDR payload of ``topic`` published on the bus.
+        ``deferred``: the callback also takes a :class:`Deferred` in place of the payload (a
+        recorder that writes later: the publisher need not encode in its own thread)."""
         with self._lock:
             self._raw_subs[topic] = self._raw_subs.get(topic, ()) + (callback,)
+            if not deferred:
+                self._raw_eager[topic] = self._raw_eager.get(topic, 0) + 1
+            self.version += 1
 
     def raw_subscribers(self, topic: str) -> int:
         return len(self._raw_subs.get(topic, ()))
 
-    def deliver_raw(self, topic: str, payload: bytes) -> None:
-        """Hand one CDR payload of ``topic`` to its raw subscribers, in the caller's thread."""
+    def eager_raw_subscribers(self, topic: str) -> int:
+        """Raw subscribers of ``topic`` that need the payloads themselves, at once."""
+        return self._raw_eager.get(topic, 0)
+
+    def deliver_raw(self, topic: str, payload) -> None:
+        """Hand one CDR payload of ``topic`` (or a :class:`Deferred`, when every raw subscriber
+        of the topic takes one) to its raw subscribers, in the caller's thread."""
         for cb in self._raw_subs.get(topic, ()):
             cb(payload)
+
+
+class Deferred:
+    """The payloads of one publication of several topics, made when first asked for (in the
+    asking thread: the graph's recorder, writing every 0.1 s, makes a read's payloads there, in
+    a batch, instead of the driver in its read). ``make(topics)`` returns {topic: [payload, ...]};
+    the publisher must not change what ``make`` reads afterwards."""
+
+    __slots__ = ('_make', '_topics', '_out')
+
+    def __init__(self, make: Callable, topics: list) -> None:
+        self._make = make
+        self._topics = topics
+        self._out = None
+
+    def payloads(self, topic: str) -> list:
+        out = self._out
+        if out is None:
+            out = self._out = self._make(self._topics)
+        return out.get(topic, [])

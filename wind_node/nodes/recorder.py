@@ -11,8 +11,10 @@ one. The bag (``wind_node.bag.BagWriter``, rosbag2 + MCAP) is flushed and fsync'
 With a ``bus`` and ``local_topics`` ({topic: message type}; ``windcomp run``), those topics are
 taken raw from the in-process publishers (``local_bus.LocalBus.subscribe_raw``: the drivers, the
 wind node, a replay's player), never over DDS, so each message is written once. The publisher's
-thread only queues the payload; the recorder writes the queue every 0.1 s (``_poll``), so a
-chunk's compression and fsync never hold up a driver or the wind node (a queue grown beyond
+thread only queues the payload, or a ``local_bus.Deferred`` that makes it (a live read's messages
+are then encoded here, in a batch, not in the driver's read); the recorder writes the queue every
+0.1 s (``_poll``), so encoding, a chunk's compression and fsync never hold up a driver or the
+wind node (a queue grown beyond
 ``LOCAL_QUEUE_MAX`` is written by the publisher's thread itself: a fast replay cannot outrun it).
 """
 from __future__ import annotations
@@ -31,6 +33,7 @@ from msgs_adapters.ros import adapted_qos, drain, msg_class, qos_spec_of_profile
 from msgs_adapters.topics import INPUT_TOPICS, TOPICS, topic_spec
 
 from .common import Graph, declare_parameters, node_kwargs
+from .local_bus import Deferred
 
 RECORDER_DEFAULTS = {
     'out': '',
@@ -134,7 +137,8 @@ class RecorderNode(Node):
         self.unstamped[topic] = 0
         if bus is not None:
             self.subs[topic] = IN_PROCESS
-            bus.subscribe_raw(topic, lambda raw, topic=topic: self._queue(topic, raw))
+            bus.subscribe_raw(topic, lambda raw, topic=topic: self._queue(topic, raw),
+                              deferred=True)
             return
         self.subs[topic] = self.create_subscription(
             msg_class(msgtype), topic, self._callback(topic), qos, raw=True)
@@ -182,7 +186,16 @@ class RecorderNode(Node):
                 return
             for _ in range(len(q)):
                 topic, raw = q.popleft()
-                self._write_locked(topic, (raw,), time.time_ns())
+                if isinstance(raw, Deferred):  # a publication encoded here, not by its publisher
+                    try:
+                        msgs = raw.payloads(topic)
+                    except Exception as exc:  # noqa: BLE001 - count, never lose the rest
+                        self.errors += 1
+                        self.last_error = f'{topic}: {type(exc).__name__}: {exc}'[:160]
+                        continue
+                else:
+                    msgs = (raw,)
+                self._write_locked(topic, msgs, time.time_ns())
 
     def _poll(self) -> None:
         self._write_queued()

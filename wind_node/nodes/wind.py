@@ -54,6 +54,7 @@ from rclpy.node import Node
 
 from msgs_adapters import cdr
 from msgs_adapters.convert import OUTPUT_TOPICS, PROBE_TOPICS, air_to_columns, columns_to_streams
+from msgs_adapters.one_sample import output_payloads
 from msgs_adapters.ros import drain, msg_class, quiet_subscription_events, small_codec, \
     subscriber_qos
 from msgs_adapters.topics import topic_spec
@@ -62,7 +63,7 @@ from wind_node.pipeline import COVARIANCE_KEYS, add_covariance
 from wind_node.physics.installation import Installation
 
 from .common import Diagnostics, RawPublishers, declare_parameters, node_kwargs
-from .local_bus import PROBE_SCAN
+from .local_bus import INS_READ, PROBE_SCAN
 
 NS = 1_000_000_000
 FP = 'sensor_msgs/msg/FluidPressure'
@@ -84,6 +85,7 @@ WIND_DEFAULTS = {
 }
 
 NAN_COVARIANCE = [float('nan')] * len(COVARIANCE_KEYS)
+ONE_SAMPLE_MAX = 4  # batches up to this size are encoded sample by sample on Python floats
 DEFER_COVARIANCE_MAX = 4  # batches up to this size refresh the covariance after publishing
 PROBE_LIST = tuple(PROBE_TOPICS)  # static, dynamic, alpha, beta
 PROBE_NAMES = tuple(PROBE_TOPICS[t] for t in PROBE_LIST)  # their probe-stream columns
@@ -313,11 +315,16 @@ class WindNode(Node):
         self._warm_up()
         # last: a driver thread may deliver as soon as this is done
         self._local_pending = False
-        if bus is not None and (self.local_topics or bus.publishers(PROBE_SCAN)):
+        if bus is not None and (self.local_topics or bus.publishers(PROBE_SCAN)
+                                or bus.publishers(INS_READ)):
             bus.on_group_end(self._local_group_end)
         self.local_scans = bus is not None and bus.publishers(PROBE_SCAN) > 0
+        self._scan_inputs = [(STREAM_OF[t], self.inputs[t]) for t in
+                             ('/air/total_temperature', '/air/relative_humidity')]
         if self.local_scans:
             bus.subscribe(PROBE_SCAN, self._local_scan_cb)
+        if bus is not None and bus.publishers(INS_READ):
+            bus.subscribe(INS_READ, self._local_ins_cb)
         for topic in self.local_topics:
             bus.subscribe(topic, self._local_probe_cb(topic) if topic in self.fifos
                           else self._local_input_cb(self.inputs[topic]))
@@ -375,6 +382,19 @@ class WindNode(Node):
                     self._local_error(inp.topic, exc)
         return cb
 
+    def _local_ins_cb(self, records):
+        """An INS driver's read from an in-process driver (``local_bus.INS_READ``): each
+        topic's record as ``_take_columns`` takes it, one computation after them."""
+        now = time.monotonic()
+        with self._lock:
+            try:
+                for topic, rec in records.items():
+                    if rec:
+                        self._take_columns(self.inputs[topic], rec, now)
+                self._local_process(now)
+            except Exception as exc:  # noqa: BLE001
+                self._local_error(INS_READ, exc)
+
     def _local_raw_cb(self, topic: str):
         """A CDR payload from the bus (a replay's player, in its thread): taken and batched as a
         DDS message would be (``_probe_cb`` / ``_input_cb``); never raises into the player."""
@@ -389,11 +409,16 @@ class WindNode(Node):
         return raw_cb
 
     def _local_scan_cb(self, rec):
-        """A whole probe scan from an in-process driver (``local_bus.PROBE_SCAN``): complete
-        scans need no pairing; they join the queue of scans in arrival order."""
+        """A probe driver's read from an in-process driver (``local_bus.PROBE_SCAN``): its
+        temperature and humidity records first (as ``_take_columns`` takes them), then the
+        scans, complete, needing no pairing, into the queue of scans in arrival order."""
         now = time.monotonic()
         with self._lock:
             try:
+                for key, inp in self._scan_inputs:
+                    sub = rec.get(key)
+                    if sub is not None:
+                        self._take_columns(inp, sub, now)
                 if self.first_probe_arrival is None:
                     self.first_probe_arrival = now
                 cols = [rec[k] for k in PROBE_NAMES]
@@ -768,17 +793,26 @@ class WindNode(Node):
         self.last_stamp = int(stamps[-1])
         # only the outputs somebody receives are converted and encoded (the others are counted)
         pubs = self.pubs
-        wanted = [t for t in OUTPUT_TOPICS if pubs.wanted(t)]
+        wanted = pubs.wanted_topics(OUTPUT_TOPICS)
         if self._cov is not None and ('/wind' in wanted or '/air_data/velocity' in wanted):
             self._covariance(aligned, air)
         c3 = time.thread_time()
         tm['covariance'] += c3 - c2
-        cols = air_to_columns(air, topics=wanted) if wanted else {}
-        for topic in OUTPUT_TOPICS:
-            if topic in cols:
-                pubs.publish_columns(topic, cols[topic])
-            else:
-                pubs.skip(topic, len(stamps))
+        bus = self.bus
+        if len(stamps) <= ONE_SAMPLE_MAX and not (
+                bus is not None and any(bus.subscribers(t) for t in wanted)):
+            # a live scan: converted and encoded on Python floats (the same bytes), for the
+            # graph's recorder in its own thread
+            frames = pubs.frames
+            pubs.publish_made(dict.fromkeys(OUTPUT_TOPICS, len(stamps)),
+                              lambda topics: output_payloads(air, topics, frames))
+        else:
+            cols = air_to_columns(air, topics=wanted) if wanted else {}
+            for topic in OUTPUT_TOPICS:
+                if topic in cols:
+                    pubs.publish_columns(topic, cols[topic])
+                else:
+                    pubs.skip(topic, len(stamps))
         tm['publish'] += time.thread_time() - c3
         done = time.time_ns()
         if self._cov_pending is not None:
@@ -869,9 +903,9 @@ class WindNode(Node):
         if due:
             self._cov_pending = (aligned, dict(air))
         flags = air['flags']
-        if len(flags) == 1:  # live: one scan
+        if len(flags) == 1:  # live: one scan (one-element tuples: no numpy set-up)
             vals = NAN_COVARIANCE if int(flags[0]) & estimator.NAN_BITS else self._cov_last
-            cols = np.array(vals)[:, None]
+            cols = [(v,) for v in vals]
         else:
             bad = (flags & estimator.NAN_BITS) != 0
             cols = np.repeat(np.array(self._cov_last)[:, None], len(bad), axis=1)

@@ -1,0 +1,162 @@
+"""Message payloads of a few live samples, converted and encoded on Python floats.
+
+``convert`` + ``cdr`` turn physics columns into message columns and encode them as arrays: the
+right shape for a batch, but at one sample a read (the live graph at 100 Hz) numpy's set-up is
+most of the cost. These functions do the same frame conversions (``convert.streams_to_columns``,
+``convert.air_to_columns``: the same operations in the same order) on Python floats and pack each
+message with one ``struct`` call (``ros.FixedEncoder``); the payloads are byte-identical to
+``cdr.encode`` of ``convert``'s columns (tests/msgs_adapters/test_one_sample.py). Frames: the
+inputs are physics records (NED, FRD, Euler angles in rad, kelvin), the payloads ROS (ENU, FLU,
+quaternions, deg C), as everywhere in ``msgs_adapters``.
+"""
+from __future__ import annotations
+
+import math
+
+from .convert import PROBE_TOPICS, T0_C
+from .ros import fixed_encoder
+from .topics import topic_spec
+
+IMU = '/ins/imu'
+VEL = '/ins/velocity'
+FIX = '/ins/fix'
+_HALF_PI = 0.5 * math.pi  # np.pi / 2 as numpy computes it in frames.quat_enu_flu_from_euler
+_ZERO9 = [0.0] * 9
+
+
+def _encoder(topic: str, frames):
+    spec = topic_spec(topic)
+    frame = frames.get(topic, spec.frame_id) if frames is not None else spec.frame_id
+    return fixed_encoder(spec.msgtype, frame)
+
+
+def _quat(roll: float, pitch: float, heading: float):
+    """frames.quat_enu_flu_from_euler on floats (the same operations)."""
+    yaw = 0.5 * (_HALF_PI - heading)
+    pit = 0.5 * -pitch
+    rol = 0.5 * roll
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    cp, sp = math.cos(pit), math.sin(pit)
+    cr, sr = math.cos(rol), math.sin(rol)
+    w = cr * cp * cy + sr * sp * sy
+    x = sr * cp * cy - cr * sp * sy
+    y = cr * sp * cy + sr * cp * sy
+    z = cr * cp * sy - sr * sp * cy
+    return x, y, z, w
+
+
+def ins_payloads(records: dict, known_rates=None, known_vd=None, frames=None) -> dict:
+    """{topic: [payload per sample]} of the INS records ({'/ins/imu': attitude record,
+    '/ins/velocity': velocity record, '/ins/fix': fix record}, each ``t_ns`` + its stream's columns
+    as sequences, or None). ``known_rates`` / ``known_vd``: per sample, 0 where the source gave no
+    body rates / no vertical velocity (the first covariance element of the field is then -1, as
+    the INS driver marks it). ``frames``: {topic: frame_id} (default the contract's)."""
+    out = {}
+    att = records.get(IMU)
+    if att:
+        enc = _encoder(IMU, frames).encode
+        pays = []
+        for i, t in enumerate(att['t_ns']):
+            x, y, z, w = _quat(att['roll'][i], att['pitch'][i], att['heading'][i])
+            rate_cov = [-1.0] + _ZERO9[1:] if known_rates is not None and known_rates[i] == 0 \
+                else _ZERO9
+            pays.append(enc(t, [x, y, z, w, *_ZERO9,
+                                att['p'][i], -att['q'][i], -att['r'][i], *rate_cov,
+                                att['a_x'][i], -att['a_y'][i], -att['a_z'][i], *rate_cov]))
+        out[IMU] = pays
+    vel = records.get(VEL)
+    if vel:
+        enc = _encoder(VEL, frames).encode
+        pays = []
+        for i, t in enumerate(vel['t_ns']):
+            cov = [0.0] * 36
+            cov[21] = cov[28] = cov[35] = -1.0  # angular part unused
+            if known_vd is not None and known_vd[i] == 0:
+                cov[14] = -1.0
+            pays.append(enc(t, [vel['v_e'][i], vel['v_n'][i], -vel['v_d'][i], 0.0, 0.0, 0.0, *cov]))
+        out[VEL] = pays
+    fix = records.get(FIX)
+    if fix:
+        enc = _encoder(FIX, frames).encode
+        out[FIX] = [enc(t, [0, 1, fix['lat'][i], fix['lon'][i], fix['alt'][i], *_ZERO9, 0])
+                    for i, t in enumerate(fix['t_ns'])]
+    return out
+
+
+def probe_payloads(scan: dict, topics, frames=None) -> dict:
+    """{topic: [payload per sample]} of the probe driver's topics in ``topics`` from its read's
+    record (``t_ns``, p_si, q_ci, dp_alpha, dp_beta in Pa; 'temperature' / 'humidity': their
+    records, ``T_total`` in K, ``rh`` 0-1): what ``cdr.encode`` of ``streams_to_columns``' columns
+    gives (variances 0: unknown)."""
+    out = {}
+    for topic in topics:
+        enc = _encoder(topic, frames).encode
+        name = PROBE_TOPICS.get(topic)
+        if name is not None:
+            out[topic] = [enc(t, [v, 0.0]) for t, v in zip(scan['t_ns'], scan[name])]
+        elif topic == '/air/total_temperature':
+            rec = scan['temperature']
+            out[topic] = [enc(t, [v - T0_C, 0.0]) for t, v in zip(rec['t_ns'], rec['T_total'])]
+        elif topic == '/air/relative_humidity':
+            rec = scan['humidity']
+            out[topic] = [enc(t, [v, 0.0]) for t, v in zip(rec['t_ns'], rec['rh'])]
+        else:
+            raise ValueError(f'{topic}: not a topic of the probe driver')
+    return out
+
+
+def _cov6(air, i, elements):
+    """convert._air_columns' 6x6 covariance (rows of 6) of sample i: (index pairs, key, sign)."""
+    row = [0.0] * 36
+    for (a, b), key, sign in elements:
+        col = air.get(key)
+        if col is not None:
+            v = float(col[i])
+            if sign < 0:
+                v = -1.0 * v  # convert multiplies by the sign (a NaN keeps its sign bit)
+            row[6 * a + b] = row[6 * b + a] = v
+    row[21] = row[28] = row[35] = -1.0
+    return row
+
+
+_WIND_COV = (((0, 0), 'var_u', 1), ((1, 1), 'var_v', 1), ((2, 2), 'var_w', 1),
+             ((0, 1), 'cov_uv', 1), ((0, 2), 'cov_uw', 1), ((1, 2), 'cov_vw', 1))
+_UA_COV = (((0, 0), 'var_ua_x', 1), ((1, 1), 'var_ua_y', 1), ((2, 2), 'var_ua_z', 1),
+           ((0, 1), 'cov_ua_xy', -1), ((0, 2), 'cov_ua_xz', -1), ((1, 2), 'cov_ua_yz', 1))
+
+
+def output_payloads(air: dict, topics, frames=None) -> dict:
+    """{topic: [payload per sample]} of the output topics in ``topics`` from the estimator's
+    ``air`` columns (``t_ns`` and OUTPUT_KEYS, the covariance keys when computed; sequences of a
+    few samples): what ``cdr.encode(convert.air_to_columns(air))`` gives, sample by sample."""
+    t_ns = [int(t) for t in air['t_ns']]
+    out = {}
+
+    def f(key, i):
+        return float(air[key][i])
+
+    def var(key, i):
+        col = air.get(key)
+        return 0.0 if col is None else float(col[i])
+
+    for topic in topics:
+        enc = _encoder(topic, frames).encode
+        if topic == '/wind':
+            out[topic] = [enc(t, [f('u', i), f('v', i), f('w', i), 0.0, 0.0, 0.0,
+                                  *_cov6(air, i, _WIND_COV)]) for i, t in enumerate(t_ns)]
+        elif topic == '/air_data/flow':
+            out[topic] = [enc(t, [f('tas', i), f('alpha', i), f('beta', i)])
+                          for i, t in enumerate(t_ns)]
+        elif topic == '/air_data/velocity':
+            out[topic] = [enc(t, [f('ua_x', i), -f('ua_y', i), -f('ua_z', i), 0.0, 0.0, 0.0,
+                                  *_cov6(air, i, _UA_COV)]) for i, t in enumerate(t_ns)]
+        elif topic == '/air_data/static_pressure':
+            out[topic] = [enc(t, [f('p_s', i), var('var_p_s', i)]) for i, t in enumerate(t_ns)]
+        elif topic == '/air_data/dynamic_pressure':
+            out[topic] = [enc(t, [f('q_c', i), var('var_q_c', i)]) for i, t in enumerate(t_ns)]
+        elif topic == '/air_data/static_temperature':
+            out[topic] = [enc(t, [f('T_s', i) - T0_C, var('var_T_s', i)])
+                          for i, t in enumerate(t_ns)]
+        else:
+            raise ValueError(f'{topic}: not an output topic of the estimator')
+    return out
