@@ -11,7 +11,7 @@ quaternions, deg C), as everywhere in ``msgs_adapters``.
 """
 from __future__ import annotations
 
-import math
+from wind_node.physics.frames import quat_enu_flu_from_euler
 
 from .convert import PROBE_TOPICS, T0_C
 from .ros import fixed_encoder
@@ -20,7 +20,6 @@ from .topics import topic_spec
 IMU = '/ins/imu'
 VEL = '/ins/velocity'
 FIX = '/ins/fix'
-_HALF_PI = 0.5 * math.pi  # np.pi / 2 as numpy computes it in frames.quat_enu_flu_from_euler
 _ZERO9 = [0.0] * 9
 
 
@@ -28,21 +27,6 @@ def _encoder(topic: str, frames):
     spec = topic_spec(topic)
     frame = frames.get(topic, spec.frame_id) if frames is not None else spec.frame_id
     return fixed_encoder(spec.msgtype, frame)
-
-
-def _quat(roll: float, pitch: float, heading: float):
-    """frames.quat_enu_flu_from_euler on floats (the same operations)."""
-    yaw = 0.5 * (_HALF_PI - heading)
-    pit = 0.5 * -pitch
-    rol = 0.5 * roll
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    cp, sp = math.cos(pit), math.sin(pit)
-    cr, sr = math.cos(rol), math.sin(rol)
-    w = cr * cp * cy + sr * sp * sy
-    x = sr * cp * cy - cr * sp * sy
-    y = cr * sp * cy + sr * cp * sy
-    z = cr * cp * sy - sr * sp * cy
-    return x, y, z, w
 
 
 def ins_payloads(records: dict, known_rates=None, known_vd=None, frames=None) -> dict:
@@ -57,7 +41,8 @@ def ins_payloads(records: dict, known_rates=None, known_vd=None, frames=None) ->
         enc = _encoder(IMU, frames).encode
         pays = []
         for i, t in enumerate(att['t_ns']):
-            x, y, z, w = _quat(att['roll'][i], att['pitch'][i], att['heading'][i])
+            x, y, z, w = quat_enu_flu_from_euler(att['roll'][i], att['pitch'][i],
+                                                 att['heading'][i], scalar=True)
             rate_cov = [-1.0] + _ZERO9[1:] if known_rates is not None and known_rates[i] == 0 \
                 else _ZERO9
             pays.append(enc(t, [x, y, z, w, *_ZERO9,

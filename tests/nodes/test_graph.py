@@ -28,10 +28,13 @@ NCAR = Path(__file__).resolve().parents[3] / 'shared' / 'data' / 'ncar-gv-rafdat
 CONFIG = Path(__file__).resolve().parents[2] / 'config'
 
 
-@pytest.mark.parametrize('delivery', ['dds', 'in_process'])
+@pytest.mark.parametrize('delivery', ['dds', 'in_process', 'in_process_recorder'])
 def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, domain_id, delivery):
     """``dds``: every hop over DDS; ``in_process``: the drivers hand their records to the wind
-    node on a LocalBus (as ``windcomp run`` wires them) while the recorder takes DDS."""
+    node on a LocalBus (as ``windcomp run`` wires them) while the recorder takes DDS;
+    ``in_process_recorder``: the recorder takes the graph's topics from the bus too (as
+    ``windcomp run --record``), where no DDS reader asks for them: it encodes every live read's
+    messages itself (``local_bus.Deferred``)."""
     res = simulate(get_scenario('level', seed=5, duration_scale=0.02))  # 10 s at 100 Hz
     write_simulation(res, str(tmp_path / 'flight'))
     original = read_bag(tmp_path / 'flight' / 'recording')
@@ -42,7 +45,7 @@ def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, do
     out = tmp_path / 'live'
     inst = res.installation
     try:
-        bus = LocalBus() if delivery == 'in_process' else None
+        bus = LocalBus() if delivery != 'dds' else None
         with Graph(domain_id) as g:
             probe = g.add(ProbeDriver('probe_driver', {'port': devs.paths['probe'],
                                                        'replay': 'never'}, context=g.context,
@@ -53,15 +56,26 @@ def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, do
             if bus is not None:  # the inputs really come in-process: no DDS subscription
                 assert wind.local_scans and not wind.subs
                 assert set(wind.local_topics) == set(PROBE_TOPICS) | set(wind.inputs)
-            rec = g.add(RecorderNode('recorder', {'out': str(out)}, context=g.context))
+            if delivery == 'in_process_recorder':
+                local = {**probe.pubs.types, **ins.pubs.types, **wind.pubs.types}
+                rec = g.add(RecorderNode('recorder', {'out': str(out)}, context=g.context,
+                                         bus=bus, local_topics=local))
+            else:
+                rec = g.add(RecorderNode('recorder', {'out': str(out)}, context=g.context))
             g.start()
             assert wait_until(lambda: probe.mode == 'live' and ins.mode == 'live', 5)
-            assert wait_until(lambda: all(wind.pubs.subscribers(t) for t in OUTPUT_TOPICS), 5)
+            if delivery == 'in_process_recorder':  # nobody on DDS: nothing encoded in the reads
+                assert not any(wind.pubs.subscribers(t) for t in OUTPUT_TOPICS)
+            else:
+                assert wait_until(lambda: all(wind.pubs.subscribers(t) for t in OUTPUT_TOPICS), 5)
             devs.start()
             assert devs.done.wait(30)
             assert wait_until(lambda: rec.counts.get('/wind', 0) >= n_scans, 10), rec.counts
             stats = dict(wind.stats)
             assert stats['local_errors'] == 0
+            if delivery == 'in_process_recorder':  # every message of the graph encoded there
+                assert wait_until(lambda: rec.encoded_here >= n_scans * 13, 5), rec.encoded_here
+                assert rec.errors == 0
     finally:
         devs.stop()
     assert devs.dropped == {'probe': 0, 'ins': 0}

@@ -87,6 +87,7 @@ class RecorderNode(Node):
         self._closed = False
         self.errors = 0
         self.last_error = ''
+        self.encoded_here = 0  # in-process messages whose publisher left the encoding to us
         for topic, msgtype in (local_topics or {}).items() if bus is not None else ():
             if topic in self.p['exclude'] or (self.wanted and topic not in self.wanted):
                 continue
@@ -193,6 +194,7 @@ class RecorderNode(Node):
                         self.errors += 1
                         self.last_error = f'{topic}: {type(exc).__name__}: {exc}'[:160]
                         continue
+                    self.encoded_here += len(msgs)
                 else:
                     msgs = (raw,)
                 self._write_locked(topic, msgs, time.time_ns())

@@ -10,6 +10,8 @@ Rotation matrices are never materialised as (N, 3, 3) arrays: for N = 10^7 that 
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 TWO_PI = 2.0 * np.pi
@@ -93,14 +95,21 @@ def wrap_2pi(angle):
 # R_enu_flu = R_enu_ned . R_nb . R_frd_flu, with R_enu_ned = [[0,1,0],[1,0,0],[0,0,-1]] and
 # R_frd_flu = diag(1,-1,-1). Its ZYX Euler angles are (yaw, pitch, roll) = (pi/2 - psi, -theta, phi).
 
-def quat_enu_flu_from_euler(roll, pitch, heading):
-    """Quaternion (x, y, z, w) of base_link (FLU) in enu from NED/FRD Euler angles (rad)."""
-    yaw = 0.5 * (0.5 * np.pi - np.asarray(heading, dtype=float))
-    pit = 0.5 * -np.asarray(pitch, dtype=float)
-    rol = 0.5 * np.asarray(roll, dtype=float)
-    cy, sy = np.cos(yaw), np.sin(yaw)
-    cp, sp = np.cos(pit), np.sin(pit)
-    cr, sr = np.cos(rol), np.sin(rol)
+def quat_enu_flu_from_euler(roll, pitch, heading, scalar=False):
+    """Quaternion (x, y, z, w) of base_link (FLU) in enu from NED/FRD Euler angles (rad).
+    ``scalar``: the angles are Python floats and so is the result (the same operations: one live
+    sample without numpy's per-call set-up)."""
+    if scalar:
+        cos, sin = math.cos, math.sin
+    else:
+        cos, sin = np.cos, np.sin
+        roll, pitch, heading = (np.asarray(a, dtype=float) for a in (roll, pitch, heading))
+    yaw = 0.5 * (0.5 * np.pi - heading)
+    pit = 0.5 * -pitch
+    rol = 0.5 * roll
+    cy, sy = cos(yaw), sin(yaw)
+    cp, sp = cos(pit), sin(pit)
+    cr, sr = cos(rol), sin(rol)
     w = cr * cp * cy + sr * sp * sy
     x = sr * cp * cy - cr * sp * sy
     y = cr * sp * cy + sr * cp * sy
