@@ -34,7 +34,8 @@ def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, do
     node on a LocalBus (as ``windcomp run`` wires them) while the recorder takes DDS;
     ``in_process_recorder``: the recorder takes the graph's topics from the bus too (as
     ``windcomp run --record``), where no DDS reader asks for them: it encodes every live read's
-    messages itself (``local_bus.Deferred``)."""
+    messages itself (``local_bus.Deferred``); the cabin display takes them from the bus as well
+    and shows the last published sample."""
     res = simulate(get_scenario('level', seed=5, duration_scale=0.02))  # 10 s at 100 Hz
     write_simulation(res, str(tmp_path / 'flight'))
     original = read_bag(tmp_path / 'flight' / 'recording')
@@ -56,10 +57,16 @@ def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, do
             if bus is not None:  # the inputs really come in-process: no DDS subscription
                 assert wind.local_scans and not wind.subs
                 assert set(wind.local_topics) == set(PROBE_TOPICS) | set(wind.inputs)
+            display = None
             if delivery == 'in_process_recorder':
                 local = {**probe.pubs.types, **ins.pubs.types, **wind.pubs.types}
                 rec = g.add(RecorderNode('recorder', {'out': str(out)}, context=g.context,
                                          bus=bus, local_topics=local))
+                # and the cabin display as `windcomp run` feeds it: the same topics off the bus
+                from wind_node.display import start_display
+                display = start_display(g.context, {'web_enable': False, 'iwg1_enable': False,
+                                                    'foxglove_enable': False},
+                                        bus=bus, local_topics=local)
             else:
                 rec = g.add(RecorderNode('recorder', {'out': str(out)}, context=g.context))
             g.start()
@@ -76,6 +83,14 @@ def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, do
             if delivery == 'in_process_recorder':  # every message of the graph encoded there
                 assert wait_until(lambda: rec.encoded_here >= n_scans * 13, 5), rec.encoded_here
                 assert rec.errors == 0
+                assert wait_until(lambda: display.state.counts()['/wind']['received'] >= n_scans,
+                                  5), display.state.counts()['/wind']
+                counts = display.state.counts()
+                for topic in ('/wind', '/air_data/flow', '/ins/imu', '/probe/static_pressure'):
+                    assert counts[topic] == {'received': n_scans if topic != '/ins/imu' else
+                                             len(streams['attitude']['t']), 'rejected': 0}, topic
+                shown = display.state.snapshot()['groups']['wind']
+                display.stop()
     finally:
         devs.stop()
     assert devs.dropped == {'probe': 0, 'ins': 0}
@@ -118,6 +133,9 @@ def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, do
     assert ok.sum() > 0.98 * n_scans
     for k in VALUE_KEYS['/wind']:
         assert np.max(np.abs(w[k][ok] - o[k][ok])) < 0.02, k
+    if delivery == 'in_process_recorder':  # the display shows the last published sample
+        assert shown['u'] == pytest.approx(w['twist.twist.linear.x'][-1], abs=1e-12)
+        assert shown['t'] == pytest.approx(w['stamp_ns'][-1] / 1e9, abs=1e-6)
 
 
 def _write_inputs(columns, out):

@@ -4,7 +4,9 @@ the cabin web page, the IWG1 UDP feed and the Foxglove WebSocket server.
 Use from the graph:  ``h = start_display(ctx, {'web_port': 8080}); ...; h.stop()``.
 Standalone:          ``windcomp display [--config CFG] [--web-port N] ...``.
 
-The ROS callbacks only decode (rosbags) and update `DisplayState` under a short lock;
+The ROS callbacks only decode (rosbags) and update `DisplayState` under a short lock (in
+``windcomp run``, the graph's own topics come from its in-process publishers instead, queued and
+taken every 50 ms: ``DisplayNode._take_local``);
 browsers, sockets and viewers are served from their own threads, so none of them can
 slow the graph.  Subscriptions are BEST_EFFORT (compatible with reliable and best-effort
 publishers): the display may skip a sample under load, the recorder never does.
@@ -18,6 +20,7 @@ import logging
 import signal
 import sys
 import threading
+from collections import deque
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -28,6 +31,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from msgs_adapters.ros import drain, quiet_subscription_events, raw_stamp_ns
+from wind_node.nodes.local_bus import Deferred
 
 from .foxglove_bridge import FoxgloveBridge
 from .iwg1 import IWG1Sender
@@ -50,9 +54,19 @@ class DisplayNode(Node):
     (e.g. ``--params-file``) take precedence over it.
     """
 
+    LOCAL_PERIOD_S = 0.05  # the in-process topics' queue is taken this often
+    LOCAL_QUEUE_MAX = 20000  # beyond: the oldest are skipped (a display may skip under load)
+
     def __init__(self, node_name: str = 'display', params: Mapping[str, Any] | None = None,
-                 *, context=None, **node_kwargs):
+                 *, context=None, bus=None, local_topics=(), **node_kwargs):
         super().__init__(node_name, context=context, **node_kwargs)
+        # bus: the topics of ``local_topics`` come from the in-process publishers of
+        # ``windcomp run`` (raw payloads, or the ``local_bus.Deferred`` that makes them),
+        # queued by the publisher's thread and taken here every LOCAL_PERIOD_S: no DDS
+        # publication and executor wake-up a message
+        self._bus = bus
+        self._local = set(local_topics) if bus is not None else set()
+        self._queue: deque = deque(maxlen=self.LOCAL_QUEUE_MAX)
         self.web: WebDisplay | None = None
         self.iwg1: IWG1Sender | None = None
         self.foxglove: FoxgloveBridge | None = None
@@ -97,11 +111,18 @@ class DisplayNode(Node):
             except (ImportError, AttributeError, ValueError):
                 raise ValueError(f'display: no ROS 2 message type {msgtype!r} for {topic}') \
                     from None
+            if topic in self._local:
+                self._bus.subscribe_raw(topic, lambda raw, t=topic: self._queue.append((t, raw)),
+                                        deferred=True)
+                continue
             holder: list = []
             sub = self.create_subscription(cls, topic, self._make_callback(topic, holder), qos,
                                            raw=True, event_callbacks=quiet_subscription_events())
             holder.append(sub)
             self._subs.append(sub)
+        if self._local:
+            self._sinks = {t: self._sink(t) for t in self.state.topics if t in self._local}
+            self.create_timer(self.LOCAL_PERIOD_S, self._take_local)
 
     def _declare(self, p: DisplayParams) -> DisplayParams:
         values = {}
@@ -113,10 +134,34 @@ class DisplayNode(Node):
             values[key] = _coerce(key, default, val)
         return DisplayParams.from_mapping(values)
 
-    def _make_callback(self, topic: str, holder: list):
+    def _sink(self, topic: str):
+        """(take(topic, raw), Foxglove bridge or None) of a topic."""
         take = (self.state.ingest_raw if topic in DISPLAY_TOPICS
                 else lambda _topic, _raw: self.state.note(_topic))
         fox = self.foxglove if (self.foxglove and topic in self.foxglove.channels) else None
+        return take, fox
+
+    def _take_local(self) -> None:
+        """Everything the in-process publishers queued since the last call."""
+        q = self._queue
+        for _ in range(len(q)):
+            topic, item = q.popleft()
+            if isinstance(item, Deferred):
+                try:
+                    raws = item.payloads(topic)
+                except Exception:  # noqa: BLE001 - a publication that cannot be made is skipped
+                    _log.exception('display: %s', topic)
+                    continue
+            else:
+                raws = (item,)
+            take, fox = self._sinks[topic]
+            for r in raws:
+                take(topic, r)
+                if fox is not None:
+                    fox.log(topic, r, raw_stamp_ns(r))
+
+    def _make_callback(self, topic: str, holder: list):
+        take, fox = self._sink(topic)
 
         def callback(raw: bytes) -> None:
             # Take every waiting message in one wake-up (the executor's per-wake-up cost
@@ -201,15 +246,17 @@ class DisplayHandle:
 
 
 def start_display(context, params: Mapping[str, Any] | None = None, *,
-                  node_name: str = 'display', executor=None) -> DisplayHandle:
+                  node_name: str = 'display', executor=None, bus=None,
+                  local_topics=()) -> DisplayHandle:
     """Create the display node on `context` and serve it.
 
     With `executor=None` the node gets its own SingleThreadedExecutor in a daemon thread
     (so a busy display never delays the wind node's callbacks); otherwise it is added to
     the given executor, which the caller spins.  Raises ValueError on bad parameters or a
-    port that cannot be bound.
+    port that cannot be bound.  `bus`, `local_topics`: those topics from the in-process
+    publishers of a `LocalBus` (``windcomp run``), the others over DDS.
     """
-    node = DisplayNode(node_name, params, context=context)
+    node = DisplayNode(node_name, params, context=context, bus=bus, local_topics=local_topics)
     if executor is not None:
         executor.add_node(node)
         return DisplayHandle(node, executor)

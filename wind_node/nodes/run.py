@@ -113,21 +113,26 @@ def _recorder(out: str, params: dict, context, bus, drivers: dict, wind, player)
     written every 0.1 s), each message once; DDS brings it the others (/diagnostics, publishers
     in other processes). Made after those nodes: the drivers wait for their topics' subscribers
     before reading (live), the simulated devices and the player start with the executor."""
-    from msgs_adapters.topics import CLOCK_TOPIC
-
     from .recorder import RecorderNode
     rp = dict(params.get('recorder', {}))
     rp['out'] = out
-    local = None
-    if bus is not None:
-        local = {}
-        for node in (*drivers.values(), wind):
-            local.update(node.pubs.types)
-        if player is not None:
-            local.update({t: player.types[t] for t in player.pubs})
-            if player.clock_pub is not None:
-                local[CLOCK_TOPIC] = 'rosgraph_msgs/msg/Clock'
+    local = _local_topics(bus, drivers, wind, player)
     return RecorderNode('recorder', rp, context=context, bus=bus, local_topics=local)
+
+
+def _local_topics(bus, drivers: dict, wind, player) -> dict | None:
+    """{topic: message type} that a node of this graph publishes on the bus (None: no bus)."""
+    from msgs_adapters.topics import CLOCK_TOPIC
+    if bus is None:
+        return None
+    local = {}
+    for node in (*drivers.values(), wind):
+        local.update(node.pubs.types)
+    if player is not None:
+        local.update({t: player.types[t] for t in player.pubs})
+        if player.clock_pub is not None:
+            local[CLOCK_TOPIC] = 'rosgraph_msgs/msg/Clock'
+    return local
 
 
 def _wind_params(section: dict) -> dict:
@@ -285,7 +290,9 @@ def main_run(args) -> int:
         if args.display:
             from wind_node.display.node import display_params_from_args, start_display
             dparams = {**params.get('display', {}), **display_params_from_args(args)}
-            display = start_display(g.context, dparams)
+            # the graph's own topics from the bus (as the recorder), the others over DDS
+            display = start_display(g.context, dparams, bus=bus,
+                                    local_topics=_local_topics(bus, drivers, wind, player) or ())
             if display.web_url:
                 say(f'run: cabin display on {display.web_url}')
         g.start()
