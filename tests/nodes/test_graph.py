@@ -134,7 +134,11 @@ def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, do
     for k in VALUE_KEYS['/wind']:
         assert np.max(np.abs(w[k][ok] - o[k][ok])) < 0.02, k
     if delivery == 'in_process_recorder':  # the display shows the last published sample
-        assert shown['u'] == pytest.approx(w['twist.twist.linear.x'][-1], abs=1e-12)
+        last_u = w['twist.twist.linear.x'][-1]
+        if np.isfinite(last_u):
+            assert shown['u'] == pytest.approx(last_u, abs=1e-12)
+        else:  # a NaN sample (the flight's end) is shown as no value
+            assert shown['u'] is None
         assert shown['t'] == pytest.approx(w['stamp_ns'][-1] / 1e9, abs=1e-6)
 
 

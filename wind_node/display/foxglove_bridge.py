@@ -50,6 +50,11 @@ class FoxgloveBridge:
     def port(self) -> int:
         return self.server.port
 
+    def wants(self, topic: str) -> bool:
+        """True when a viewer is subscribed to ``topic`` (its messages are worth making)."""
+        ch = self.channels.get(topic)
+        return ch is not None and ch.has_sinks()
+
     def log(self, topic: str, raw: bytes, log_time_ns: int | None = None) -> None:
         """Forward one message's CDR bytes; cheap when no client is subscribed."""
         ch = self.channels.get(topic)

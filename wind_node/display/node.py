@@ -142,11 +142,25 @@ class DisplayNode(Node):
         return take, fox
 
     def _take_local(self) -> None:
-        """Everything the in-process publishers queued since the last call."""
+        """Everything the in-process publishers queued since the last call: every message
+        counted (rates, ages), the newest of each shown topic decoded (the page shows the
+        latest values and traces at ``history_rate_hz``, 5 Hz, from 20 batches a second), and
+        every message of a topic that a Foxglove viewer subscribes to logged; a queued
+        publication nobody needs as bytes is never made."""
         q = self._queue
-        for _ in range(len(q)):
-            topic, item = q.popleft()
-            if isinstance(item, Deferred):
+        items = [q.popleft() for _ in range(len(q))]
+        newest = {topic: i for i, (topic, _item) in enumerate(items)}
+        state = self.state
+        for i, (topic, item) in enumerate(items):
+            shown = topic in DISPLAY_TOPICS and newest[topic] == i
+            fox = self._sinks[topic][1]
+            if fox is not None and not fox.wants(topic):
+                fox = None
+            deferred = isinstance(item, Deferred)
+            if not (shown or fox is not None):
+                state.note(topic, item.count(topic) if deferred else 1)
+                continue
+            if deferred:
                 try:
                     raws = item.payloads(topic)
                 except Exception:  # noqa: BLE001 - a publication that cannot be made is skipped
@@ -154,9 +168,12 @@ class DisplayNode(Node):
                     continue
             else:
                 raws = (item,)
-            take, fox = self._sinks[topic]
-            for r in raws:
-                take(topic, r)
+            last = len(raws) - 1
+            for j, r in enumerate(raws):
+                if shown and j == last:
+                    state.ingest_raw(topic, r)
+                else:
+                    state.note(topic)
                 if fox is not None:
                     fox.log(topic, r, raw_stamp_ns(r))
 

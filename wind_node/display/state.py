@@ -126,13 +126,14 @@ class DisplayState:
         """Every topic whose receipt rate/age the state tracks."""
         return list(self._stats)
 
-    def note(self, topic: str) -> None:
-        """Count one message of a topic that is not decoded (rate and age only)."""
+    def note(self, topic: str, n: int = 1) -> None:
+        """Count ``n`` messages of a topic that are not decoded (rate and age only)."""
         st = self._stats.get(topic)
         if st is not None:
             now = self._clock()
             with self._lock:
-                st.hit(now, _RATE_WINDOW_S)
+                for _ in range(n):
+                    st.hit(now, _RATE_WINDOW_S)
 
     def ingest_raw(self, topic: str, raw: bytes) -> bool:
         """Decode one CDR message and take it in; False (and counted) if it is garbage."""

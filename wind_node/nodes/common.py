@@ -322,7 +322,7 @@ class RawPublishers:
         now = [t for t in counts if table[t][0] or table[t][3]]
         later = [t for t in counts if table[t][1] and not (table[t][0] or table[t][3])]
         pays = make(now) if now else {}
-        deferred = Deferred(make, later) if later else None
+        deferred = Deferred(make, later, counts) if later else None
         for topic, n in counts.items():
             got = pays.get(topic)
             if got is not None:

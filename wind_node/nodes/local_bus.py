@@ -132,20 +132,31 @@ class LocalBus:
 
 
 class Deferred:
-    """The payloads of one publication of several topics, made when first asked for (in the
-    asking thread: the graph's recorder, writing every 0.1 s, makes a read's payloads there, in
-    a batch, instead of the driver in its read). ``make(topics)`` returns {topic: [payload, ...]};
-    the publisher must not change what ``make`` reads afterwards."""
+    """The payloads of one publication of several topics, each topic's made when first asked
+    for (in the asking thread: the graph's recorder, writing every 0.1 s, makes a read's
+    payloads there, in a batch, instead of the driver in its read; the display only those it
+    shows). ``make(topics)`` returns {topic: [payload, ...]}; the publisher must not change what
+    ``make`` reads afterwards."""
 
-    __slots__ = ('_make', '_topics', '_out')
+    __slots__ = ('_make', '_topics', '_out', '_counts')
 
-    def __init__(self, make: Callable, topics: list) -> None:
+    def __init__(self, make: Callable, topics: list, counts: Mapping[str, int]) -> None:
         self._make = make
         self._topics = topics
         self._out = None
+        self._counts = counts  # {topic: messages}: known before they are made
+
+    def count(self, topic: str) -> int:
+        """How many messages of ``topic`` this publication has (without making them)."""
+        return self._counts.get(topic, 0)
 
     def payloads(self, topic: str) -> list:
+        """The payloads of ``topic`` (made on the first call for it; [] for another topic)."""
         out = self._out
         if out is None:
-            out = self._out = self._make(self._topics)
-        return out.get(topic, [])
+            out = self._out = {}
+        got = out.get(topic)
+        if got is None:
+            got = out[topic] = (self._make([topic]).get(topic, [])
+                                if topic in self._topics else [])
+        return got
