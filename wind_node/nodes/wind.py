@@ -85,6 +85,7 @@ WIND_DEFAULTS = {
 }
 
 NAN_COVARIANCE = [float('nan')] * len(COVARIANCE_KEYS)
+TIMING_EVERY = 8  # live, one scan in this many has its computing phases timed (diagnostics)
 ONE_SAMPLE_MAX = 4  # batches up to this size are encoded sample by sample on Python floats
 DEFER_COVARIANCE_MAX = 4  # batches up to this size refresh the covariance after publishing
 PROBE_LIST = tuple(PROBE_TOPICS)  # static, dynamic, alpha, beta
@@ -295,6 +296,9 @@ class WindNode(Node):
         # cpu_*_us_per_scan; benchmarks)
         self.timing = {'decode': 0.0, 'estimate': 0.0, 'covariance': 0.0, 'publish': 0.0}
         self._timing_prev = dict(self.timing)
+        self._timing_tick = 0
+        self._timed_scans = self._timed_prev = 0  # scans whose phases were timed
+        self._timed_now = False
         self._computed_prev = 0
         self._diag_prev = time.monotonic()
         self.diag = Diagnostics(self)
@@ -764,25 +768,32 @@ class WindNode(Node):
 
     def _compute(self, batch) -> None:
         tm = self.timing
-        c0 = time.thread_time()
+        # the phases' CPU (a system call each) on one live scan in TIMING_EVERY, every batch
+        self._timing_tick += 1
+        timed = len(batch) > 1 or self._timing_tick % TIMING_EVERY == 0
+        clock = time.thread_time if timed else _no_clock
+        if timed:
+            self._timed_scans += len(batch)
+        self._timed_now = timed
+        c0 = clock()
         self._decode_inputs()
         res = None
         if len(batch) == 1 and type(batch[0][1]) is tuple:
             # one in-process scan (live): alignment and estimator in one compiled call
             hist = {name: (h.data, h.n) for name, h in self.hist.items() if h.scan_rows}
             if len(hist) == len(self.hist):
-                c1 = time.thread_time()
+                c1 = clock()
                 res = estimator.estimate_scan(batch[0][0], batch[0][1], hist, self.inst)
         if res is None:
             probe = self._probe_stream(batch)
             stamps = probe['t_ns'].tolist()
-            c1 = time.thread_time()
+            c1 = clock()
             aligned, air = self._align_estimate(probe)
         else:
             aligned, air = res
             stamps = [batch[0][0]]
         tm['decode'] += c1 - c0
-        c2 = time.thread_time()
+        c2 = clock()
         tm['estimate'] += c2 - c1
         flags = air['flags']
         if self.last_stamp is not None:
@@ -796,7 +807,7 @@ class WindNode(Node):
         wanted = pubs.wanted_topics(OUTPUT_TOPICS)
         if self._cov is not None and ('/wind' in wanted or '/air_data/velocity' in wanted):
             self._covariance(aligned, air)
-        c3 = time.thread_time()
+        c3 = clock()
         tm['covariance'] += c3 - c2
         bus = self.bus
         if len(stamps) <= ONE_SAMPLE_MAX and not (
@@ -813,7 +824,7 @@ class WindNode(Node):
                     pubs.publish_columns(topic, cols[topic])
                 else:
                     pubs.skip(topic, len(stamps))
-        tm['publish'] += time.thread_time() - c3
+        tm['publish'] += clock() - c3
         done = time.time_ns()
         if self._cov_pending is not None:
             self._refresh_covariance()
@@ -926,6 +937,9 @@ class WindNode(Node):
         pending, self._cov_pending = self._cov_pending, None
         if pending is None:
             return
+        if not self._timed_now:
+            self._new_covariance(*pending)
+            return
         c0 = time.thread_time()
         self._new_covariance(*pending)
         self.timing['covariance'] += time.thread_time() - c0
@@ -951,9 +965,11 @@ class WindNode(Node):
         values['probe_messages'] = self.probe_count
         values['probe_bad_payloads'] = self.probe_bad
         values['probe_delivery'] = 'DDS' if self._dds_probe else 'in-process'
-        for k, v in self.timing.items():  # CPU of this node's computing, per scan since last
-            values[f'cpu_{k}_us_per_scan'] = 1e6 * (v - self._timing_prev[k]) / max(1, n_new)
+        timed = self._timed_scans - self._timed_prev
+        for k, v in self.timing.items():  # CPU of this node's computing, per (timed) scan
+            values[f'cpu_{k}_us_per_scan'] = 1e6 * (v - self._timing_prev[k]) / max(1, timed)
         self._timing_prev = dict(self.timing)
+        self._timed_prev = self._timed_scans
         if not self._dds_probe and self.bus is not None:
             values['probe_unheard_publishers'] = sum(self._unheard(t) for t in PROBE_LIST)
         if lat.size:
@@ -1021,6 +1037,10 @@ class WindNode(Node):
                 self._process(now, stale_ok=True)
         except Exception:  # noqa: BLE001
             pass
+
+
+def _no_clock() -> float:
+    return 0.0
 
 
 def _stamp(raw) -> int | None:
