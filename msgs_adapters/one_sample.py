@@ -17,6 +17,8 @@ from .convert import PROBE_TOPICS, T0_C
 from .ros import fixed_encoder
 from .topics import topic_spec
 
+# reads (or batches) of up to this many samples take these functions; more take the numpy path
+ONE_SAMPLE_MAX = 4
 IMU = '/ins/imu'
 VEL = '/ins/velocity'
 FIX = '/ins/fix'

@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from msgs_adapters.convert import streams_to_columns
-from msgs_adapters.one_sample import ins_payloads
+from msgs_adapters.one_sample import ONE_SAMPLE_MAX, ins_payloads
 from wind_node.drivers.nmea import NmeaGGA, NmeaHDT, NmeaParser, NmeaPASHR, NmeaVTG
 from wind_node.drivers.vectornav import VectorNavParser, VnINS, VnYMR
 from wind_node.nodes.local_bus import INS_READ
@@ -32,7 +32,6 @@ from wind_node.nodes.serial_driver import SerialDriver
 
 IMU, VEL, FIX = '/ins/imu', '/ins/velocity', '/ins/fix'
 GPS_EPOCH_UNIX = 315964800.0
-ONE_SAMPLE_MAX = 4  # reads of up to this many samples are encoded on Python floats
 
 
 class InsDriver(SerialDriver):

@@ -12,14 +12,13 @@ from __future__ import annotations
 import math
 
 from msgs_adapters.convert import PROBE_TOPICS, T0_C
-from msgs_adapters.one_sample import probe_payloads
+from msgs_adapters.one_sample import ONE_SAMPLE_MAX, probe_payloads
 from wind_node.drivers.probe_scan import ProbeScanParser
 from wind_node.nodes.local_bus import PROBE_SCAN
 from wind_node.nodes.serial_driver import SerialDriver
 
 T_TOPIC = '/air/total_temperature'
 RH_TOPIC = '/air/relative_humidity'
-ONE_SAMPLE_MAX = 4  # reads of up to this many scans are encoded on Python floats
 
 
 class ProbeDriver(SerialDriver):

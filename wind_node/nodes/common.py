@@ -294,17 +294,6 @@ class RawPublishers:
             payloads = [buf[o:o + n] for o, n in zip(p.offsets.tolist(), p.lengths.tolist())]
         return self._send(topic, payloads, dds, raw_local)
 
-    def publish_encoded(self, topic: str, payloads: list, record: Mapping[str, Any] | None = None
-                        ) -> int:
-        """Publish payloads encoded by the caller (``msgs_adapters.one_sample``: one live sample
-        on Python floats) as ``publish_columns`` would publish their columns: ``record`` (the same
-        samples as a physics record) to the in-process subscribers of records, the payloads on DDS
-        when a reader is matched and to the bus's raw subscribers. Returns their number."""
-        readers, raw_subs, record_subs, _eager = self._table()[topic]
-        if record is not None and record_subs:
-            self.bus.deliver(topic, record)
-        return self._send(topic, payloads, readers > 0, raw_subs)
-
     def publish_made(self, counts: Mapping[str, int], make, records=None) -> None:
         """Publish one read's messages of several topics, whose payloads ``make(topics)``
         returns ({topic: [payload, ...]}, ``msgs_adapters.one_sample``), made only for the topics
@@ -342,9 +331,6 @@ class RawPublishers:
                 bus.deliver_raw(topic, raw)
         self.counts[topic] += len(payloads)
         return len(payloads)
-
-    def _readers(self, topic: str) -> int:
-        return self._table()[topic][0]
 
     def _table(self) -> dict:
         """{topic: (matched DDS readers, in-process raw subscribers, in-process record
@@ -387,10 +373,6 @@ class RawPublishers:
             if row is not None and (row[0] or row[1]):
                 return True
         return False
-
-    def wanted(self, topic: str) -> bool:
-        """True when a message of ``topic`` would reach somebody (DDS or in-process)."""
-        return any(self._table()[topic])
 
     def wanted_topics(self, topics) -> list:
         """Those of ``topics`` whose messages would reach somebody, in their order."""

@@ -54,7 +54,7 @@ from rclpy.node import Node
 
 from msgs_adapters import cdr
 from msgs_adapters.convert import OUTPUT_TOPICS, PROBE_TOPICS, air_to_columns, columns_to_streams
-from msgs_adapters.one_sample import output_payloads
+from msgs_adapters.one_sample import ONE_SAMPLE_MAX, output_payloads
 from msgs_adapters.ros import drain, msg_class, quiet_subscription_events, small_codec, \
     subscriber_qos
 from msgs_adapters.topics import topic_spec
@@ -86,7 +86,6 @@ WIND_DEFAULTS = {
 
 NAN_COVARIANCE = [float('nan')] * len(COVARIANCE_KEYS)
 TIMING_EVERY = 8  # live, one scan in this many has its computing phases timed (diagnostics)
-ONE_SAMPLE_MAX = 4  # batches up to this size are encoded sample by sample on Python floats
 DEFER_COVARIANCE_MAX = 4  # batches up to this size refresh the covariance after publishing
 PROBE_LIST = tuple(PROBE_TOPICS)  # static, dynamic, alpha, beta
 PROBE_NAMES = tuple(PROBE_TOPICS[t] for t in PROBE_LIST)  # their probe-stream columns
