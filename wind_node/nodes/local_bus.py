@@ -150,13 +150,20 @@ class Deferred:
         """How many messages of ``topic`` this publication has (without making them)."""
         return self._counts.get(topic, 0)
 
-    def payloads(self, topic: str) -> list:
-        """The payloads of ``topic`` (made on the first call for it; [] for another topic)."""
+    def payloads(self, topic: str, together: bool = False) -> list:
+        """The payloads of ``topic`` (made on the first call for it; [] for another topic).
+        ``together``: make every topic not made yet in the same call (a subscriber that will
+        ask for all of them: one call instead of one a topic)."""
         out = self._out
         if out is None:
             out = self._out = {}
         got = out.get(topic)
         if got is None:
-            got = out[topic] = (self._make([topic]).get(topic, [])
-                                if topic in self._topics else [])
+            if topic not in self._topics:
+                return []
+            todo = [t for t in self._topics if t not in out] if together else [topic]
+            made = self._make(todo)
+            for t in todo:
+                out[t] = made.get(t, [])
+            got = out[topic]
         return got

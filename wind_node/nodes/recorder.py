@@ -189,7 +189,7 @@ class RecorderNode(Node):
                 topic, raw = q.popleft()
                 if isinstance(raw, Deferred):  # a publication encoded here, not by its publisher
                     try:
-                        msgs = raw.payloads(topic)
+                        msgs = raw.payloads(topic, together=True)  # it records them all
                     except Exception as exc:  # noqa: BLE001 - count, never lose the rest
                         self.errors += 1
                         self.last_error = f'{topic}: {type(exc).__name__}: {exc}'[:160]
