@@ -226,7 +226,9 @@ def test_capture_then_replay_fallback_from_capture(tmp_path, domain_id):
         st, vals = diag_values(col, 'probe_driver')
         assert wait_until(lambda: 'replaying' in (diag_values(col, 'probe_driver')[0] or
                                                   st).message, 3)
-        assert drv.parser.counters['checksum_errors'] == 1
+        # the corrupted scan is the capture's last bytes: fed a moment after the 60th good one
+        assert wait_until(lambda: drv.parser.counters['checksum_errors'] == 1, 3), \
+            drv.parser.counters
     np.testing.assert_array_equal(replayed['fluid_pressure'], live['fluid_pressure'])
     # same bytes, same receive times, same sample clock: the same stamps
     np.testing.assert_array_equal(stamps(replayed), stamps(live))

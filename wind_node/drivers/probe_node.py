@@ -73,8 +73,9 @@ class ProbeDriver(SerialDriver):
         if (whole or bus is None) and len(t_ns) <= ONE_SAMPLE_MAX:
             # a live read: what DDS readers or the recorder take, encoded on Python floats
             # (for the graph's recorder later, in its thread)
-            counts = dict.fromkeys(PROBE_TOPICS, len(t_ns))
-            counts.update((t, len(rec['t_ns'])) for t, rec in extra)
+            # temperature and humidity first: a scan is computed as soon as its inputs are there
+            counts = {t: len(rec['t_ns']) for t, rec in extra}
+            counts.update(dict.fromkeys(PROBE_TOPICS, len(t_ns)))
             frames = pubs.frames
             pubs.publish_made(counts, lambda topics: probe_payloads(scan, topics, frames))
             return

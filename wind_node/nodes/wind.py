@@ -30,7 +30,8 @@ it, which saves the executor wake-ups of the scan's other messages.
 In-process inputs (``bus``, a ``wind_node.nodes.local_bus.LocalBus``, as ``windcomp run`` wires
 it): a topic that a driver of the same process publishes is taken from the bus, in the driver's
 read thread (no DDS subscription for it, no executor wake-up, no CDR decoding), as a physics
-record (``t_ns`` + the stream's columns; a whole probe scan as one record) or as message columns;
+record (``t_ns`` + the stream's columns; a probe driver's read, with its temperature and
+humidity, as one record, an INS driver's read as one) or as message columns;
 everything else (readiness, the estimator) is the same code. What is ready is computed at once
 (no ``min_batch_interval_s`` hold), once per driver read (``LocalBus.group``: an INS read's
 attitude, velocity and position are one hand-over); with every input in-process the housekeeping
