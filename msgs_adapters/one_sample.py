@@ -25,10 +25,17 @@ FIX = '/ins/fix'
 _ZERO9 = [0.0] * 9
 
 
+_ENCODERS: dict = {}  # (topic, frame_id or None) -> encode function
+
+
 def _encoder(topic: str, frames):
-    spec = topic_spec(topic)
-    frame = frames.get(topic, spec.frame_id) if frames is not None else spec.frame_id
-    return fixed_encoder(spec.msgtype, frame)
+    frame = frames.get(topic) if frames is not None else None
+    enc = _ENCODERS.get((topic, frame))
+    if enc is None:
+        spec = topic_spec(topic)
+        enc = _ENCODERS[(topic, frame)] = fixed_encoder(
+            spec.msgtype, spec.frame_id if frame is None else frame).encode
+    return enc
 
 
 def ins_payloads(records: dict, known_rates=None, known_vd=None, frames=None) -> dict:
@@ -40,7 +47,7 @@ def ins_payloads(records: dict, known_rates=None, known_vd=None, frames=None) ->
     out = {}
     att = records.get(IMU)
     if att:
-        enc = _encoder(IMU, frames).encode
+        enc = _encoder(IMU, frames)
         pays = []
         for i, t in enumerate(att['t_ns']):
             x, y, z, w = quat_enu_flu_from_euler(att['roll'][i], att['pitch'][i],
@@ -53,7 +60,7 @@ def ins_payloads(records: dict, known_rates=None, known_vd=None, frames=None) ->
         out[IMU] = pays
     vel = records.get(VEL)
     if vel:
-        enc = _encoder(VEL, frames).encode
+        enc = _encoder(VEL, frames)
         pays = []
         for i, t in enumerate(vel['t_ns']):
             cov = [0.0] * 36
@@ -64,7 +71,7 @@ def ins_payloads(records: dict, known_rates=None, known_vd=None, frames=None) ->
         out[VEL] = pays
     fix = records.get(FIX)
     if fix:
-        enc = _encoder(FIX, frames).encode
+        enc = _encoder(FIX, frames)
         out[FIX] = [enc(t, [0, 1, fix['lat'][i], fix['lon'][i], fix['alt'][i], *_ZERO9, 0])
                     for i, t in enumerate(fix['t_ns'])]
     return out
@@ -77,7 +84,7 @@ def probe_payloads(scan: dict, topics, frames=None) -> dict:
     gives (variances 0: unknown)."""
     out = {}
     for topic in topics:
-        enc = _encoder(topic, frames).encode
+        enc = _encoder(topic, frames)
         name = PROBE_TOPICS.get(topic)
         if name is not None:
             out[topic] = [enc(t, [v, 0.0]) for t, v in zip(scan['t_ns'], scan[name])]
@@ -127,7 +134,7 @@ def output_payloads(air: dict, topics, frames=None) -> dict:
         return 0.0 if col is None else float(col[i])
 
     for topic in topics:
-        enc = _encoder(topic, frames).encode
+        enc = _encoder(topic, frames)
         if topic == '/wind':
             out[topic] = [enc(t, [f('u', i), f('v', i), f('w', i), 0.0, 0.0, 0.0,
                                   *_cov6(air, i, _WIND_COV)]) for i, t in enumerate(t_ns)]

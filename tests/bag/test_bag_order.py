@@ -96,3 +96,29 @@ def test_windows_cover_every_message_once(tmp_path):
     np.testing.assert_array_equal(np.concatenate(core), np.arange(1000.0))
     only = list(iter_windows(tmp_path / 'b', window_s=3.0, topics=['/air/relative_humidity']))
     assert sum(len(w.columns['/air/relative_humidity']['stamp_ns']) for w in only) == 100
+
+
+def test_raw_writes_of_several_messages_at_once_are_the_single_writes(tmp_path):
+    import pytest
+
+    from wind_node.bag import BagError
+    msg = FluidPressure()
+    msg.header.frame_id = 'probe'
+    stamps, payloads = [], []
+    for i in (0, 2, 1, 1, 3):  # out of order and duplicated: kept as given, sorted stably
+        msg.header.stamp.sec, msg.fluid_pressure = 1000 + i, 9e4 + len(payloads)
+        stamps.append((1000 + i) * 10**9)
+        payloads.append(serialize_message(msg))
+    with BagWriter(tmp_path / 'one', chunk_seconds=0.5) as w:
+        for t, p in zip(stamps, payloads):
+            w.write_raw('/probe/static_pressure', t, p)
+    with BagWriter(tmp_path / 'many', chunk_seconds=0.5) as w:
+        w.write_raw_many('/probe/static_pressure', stamps[:2], payloads[:2])
+        w.write_raw_many('/probe/static_pressure', stamps[2:], payloads[2:])
+        with pytest.raises(BagError):  # all or none
+            w.write_raw_many('/probe/static_pressure', [stamps[0], -1], payloads[:2])
+    one = read_bag(tmp_path / 'one')['/probe/static_pressure']
+    many = read_bag(tmp_path / 'many')['/probe/static_pressure']
+    for k in ('stamp_ns', 'fluid_pressure'):
+        np.testing.assert_array_equal(many[k], one[k])
+    np.testing.assert_array_equal(one['fluid_pressure'], 9e4 + np.array([0, 2, 3, 1, 4]))

@@ -409,6 +409,22 @@ class BagWriter:
         self._pending_bytes += len(payload) + rec.MESSAGE_HEADER_SIZE
         self._after_write()
 
+    def write_raw_many(self, topic: str | BagTopic, t_ns: list, payloads: list) -> None:
+        """``write_raw`` of several messages of one topic (log times ``t_ns``, ns); all or none
+        (a log time out of range raises BagError and writes nothing)."""
+        self._check_open()
+        entry = self._topic(topic)
+        t_ns = [int(t) for t in t_ns]
+        if len(t_ns) != len(payloads):
+            raise BagError(f'{entry.topic}: {len(t_ns)} log times for {len(payloads)} messages')
+        if t_ns and not (0 <= min(t_ns) and max(t_ns) <= _MAX_TIME):
+            raise BagError(f'{entry.topic}: a log time out of range')
+        times, pays = self._raw.setdefault(entry.channel_id, ([], []))
+        times.extend(t_ns)
+        pays.extend(bytes(p) for p in payloads)
+        self._pending_bytes += sum(len(p) for p in payloads) + len(payloads) * rec.MESSAGE_HEADER_SIZE
+        self._after_write()
+
     def _after_write(self) -> None:
         if (self._pending_bytes >= self._max_pending
                 or time.monotonic() - self._last_flush >= self.chunk_seconds):

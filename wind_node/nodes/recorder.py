@@ -158,6 +158,15 @@ class RecorderNode(Node):
 
     def _write_locked(self, topic: str, msgs, now: int) -> None:
         stamped = self._stamped[topic]
+        if stamped and len(msgs) > 1:
+            stamps = [raw_stamp_ns(m) for m in msgs]
+            if all(stamps):
+                try:  # one writer call for them all
+                    self.writer.write_raw_many(topic, stamps, msgs)
+                    self.counts[topic] += len(msgs)
+                    return
+                except Exception:  # noqa: BLE001 - one by one below: the bad one is counted
+                    pass
         for m in msgs:
             t = raw_stamp_ns(m) if stamped else None
             if not t:
@@ -185,6 +194,7 @@ class RecorderNode(Node):
         with self._lock:
             if self._closed:
                 return
+            by_topic: dict[str, list] = {}  # each topic's messages, in their order
             for _ in range(len(q)):
                 topic, raw = q.popleft()
                 if isinstance(raw, Deferred):  # a publication encoded here, not by its publisher
@@ -197,7 +207,14 @@ class RecorderNode(Node):
                     self.encoded_here += len(msgs)
                 else:
                     msgs = (raw,)
-                self._write_locked(topic, msgs, time.time_ns())
+                got = by_topic.get(topic)
+                if got is None:
+                    by_topic[topic] = list(msgs)
+                else:
+                    got.extend(msgs)
+            now = time.time_ns()
+            for topic, msgs in by_topic.items():
+                self._write_locked(topic, msgs, now)
 
     def _poll(self) -> None:
         self._write_queued()
