@@ -6,7 +6,7 @@ Standalone:          ``windcomp display [--config CFG] [--web-port N] ...``.
 
 The ROS callbacks only decode (rosbags) and update `DisplayState` under a short lock (in
 ``windcomp run``, the graph's own topics come from its in-process publishers instead, queued and
-taken every 50 ms: ``DisplayNode._take_local``);
+taken every 0.1 s: ``DisplayNode._take_local``);
 browsers, sockets and viewers are served from their own threads, so none of them can
 slow the graph.  Subscriptions are BEST_EFFORT (compatible with reliable and best-effort
 publishers): the display may skip a sample under load, the recorder never does.
@@ -54,7 +54,7 @@ class DisplayNode(Node):
     (e.g. ``--params-file``) take precedence over it.
     """
 
-    LOCAL_PERIOD_S = 0.05  # the in-process topics' queue is taken this often
+    LOCAL_PERIOD_S = 0.1  # the in-process topics' queue is taken this often (the page's rate)
     LOCAL_QUEUE_MAX = 20000  # beyond: the oldest are skipped (a display may skip under load)
 
     def __init__(self, node_name: str = 'display', params: Mapping[str, Any] | None = None,
@@ -144,7 +144,7 @@ class DisplayNode(Node):
     def _take_local(self) -> None:
         """Everything the in-process publishers queued since the last call: every message
         counted (rates, ages), the newest of each shown topic decoded (the page shows the
-        latest values and traces at ``history_rate_hz``, 5 Hz, from 20 batches a second), and
+        latest values and traces at ``history_rate_hz``, 5 Hz, from 10 batches a second), and
         every message of a topic that a Foxglove viewer subscribes to logged; a queued
         publication nobody needs as bytes is never made."""
         q = self._queue
