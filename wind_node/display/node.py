@@ -121,7 +121,6 @@ class DisplayNode(Node):
             holder.append(sub)
             self._subs.append(sub)
         if self._local:
-            self._sinks = {t: self._sink(t) for t in self.state.topics if t in self._local}
             self.create_timer(self.LOCAL_PERIOD_S, self._take_local)
 
     def _declare(self, p: DisplayParams) -> DisplayParams:
@@ -133,13 +132,6 @@ class DisplayNode(Node):
             val = self.declare_parameter(key, default, desc).value
             values[key] = _coerce(key, default, val)
         return DisplayParams.from_mapping(values)
-
-    def _sink(self, topic: str):
-        """(take(topic, raw), Foxglove bridge or None) of a topic."""
-        take = (self.state.ingest_raw if topic in DISPLAY_TOPICS
-                else lambda _topic, _raw: self.state.note(_topic))
-        fox = self.foxglove if (self.foxglove and topic in self.foxglove.channels) else None
-        return take, fox
 
     def _take_local(self) -> None:
         """Everything the in-process publishers queued since the last call: every message
@@ -153,9 +145,8 @@ class DisplayNode(Node):
         state = self.state
         for i, (topic, item) in enumerate(items):
             shown = topic in DISPLAY_TOPICS and newest[topic] == i
-            fox = self._sinks[topic][1]
-            if fox is not None and not fox.wants(topic):
-                fox = None
+            fox = self.foxglove if self.foxglove is not None and self.foxglove.wants(topic) \
+                else None
             deferred = isinstance(item, Deferred)
             if not (shown or fox is not None):
                 state.note(topic, item.count(topic) if deferred else 1)
@@ -178,7 +169,9 @@ class DisplayNode(Node):
                     fox.log(topic, r, raw_stamp_ns(r))
 
     def _make_callback(self, topic: str, holder: list):
-        take, fox = self._sink(topic)
+        take = (self.state.ingest_raw if topic in DISPLAY_TOPICS
+                else lambda _topic, _raw: self.state.note(_topic))
+        fox = self.foxglove if (self.foxglove and topic in self.foxglove.channels) else None
 
         def callback(raw: bytes) -> None:
             # Take every waiting message in one wake-up (the executor's per-wake-up cost

@@ -14,7 +14,7 @@ import logging
 import os
 import threading
 import time
-from typing import Any, Mapping
+from typing import Any, Mapping, NamedTuple
 
 from msgs_adapters import cdr
 import numpy as np
@@ -203,6 +203,14 @@ class MatchedReaders:
         return n
 
 
+class Listeners(NamedTuple):
+    """Who takes a topic's messages (``RawPublishers._table``)."""
+    readers: int  # matched DDS readers
+    raw: int  # in-process raw subscribers
+    record: int  # in-process subscribers of records or columns
+    eager: int  # raw subscribers that need the payloads at once (no ``Deferred``)
+
+
 class RawPublishers:
     """Raw CDR publishers of one node, keyed by topic; encodes columns with ``msgs_adapters.cdr``.
 
@@ -274,11 +282,11 @@ class RawPublishers:
         (byte-identical to ``cdr.encode``, 3x faster for one message); batches through ``cdr``.
         """
         bus = self.bus
-        readers, raw_subs, record_subs, _eager = self._table()[topic]
-        if local and record_subs:
+        who = self._table()[topic]
+        if local and who.record:
             bus.deliver(topic, record if record is not None else columns)
-        raw_local = columns is not None and raw_subs
-        dds = columns is not None and readers > 0
+        raw_local = columns is not None and who.raw
+        dds = columns is not None and who.readers > 0
         if not (dds or raw_local):
             # VOLATILE: a message published while no reader is matched reaches nobody, so the
             # encoding (most of a publication's cost) is skipped; counted as published.
@@ -306,18 +314,19 @@ class RawPublishers:
         bus = self.bus
         if records:
             for topic, rec in records.items():
-                if rec is not None and table[topic][2]:
+                if rec is not None and table[topic].record:
                     bus.deliver(topic, rec)
-        now = [t for t in counts if table[t][0] or table[t][3]]
-        later = [t for t in counts if table[t][1] and not (table[t][0] or table[t][3])]
+        now = [t for t in counts if table[t].readers or table[t].eager]
+        later = [t for t in counts if table[t].raw and t not in now]
         pays = make(now) if now else {}
         deferred = Deferred(make, later, counts) if later else None
         for topic, n in counts.items():
+            who = table[topic]
             got = pays.get(topic)
             if got is not None:
-                self._send(topic, got, table[topic][0] > 0, table[topic][1])
+                self._send(topic, got, who.readers > 0, who.raw)
                 continue
-            if deferred is not None and table[topic][1]:
+            if deferred is not None and who.raw:
                 bus.deliver_raw(topic, deferred)
             self.counts[topic] += n
 
@@ -333,10 +342,9 @@ class RawPublishers:
         return len(payloads)
 
     def _table(self) -> dict:
-        """{topic: (matched DDS readers, in-process raw subscribers, in-process record
-        subscribers, raw subscribers that need the payloads at once)} of every topic, rebuilt at
-        most every ``MatchedReaders.ttl_s`` (and at once when the bus's subscriptions change): a
-        publication asks it several times."""
+        """{topic: Listeners} of every topic, rebuilt at most every ``MatchedReaders.ttl_s``
+        (and at once when the bus's subscriptions change): a publication asks it several
+        times."""
         snap = self._snap
         bus = self.bus
         now = time.monotonic()
@@ -347,10 +355,10 @@ class RawPublishers:
         for topic, pub in self.pubs.items():
             readers = self._matched.count(topic, pub)
             if bus is None:
-                table[topic] = (readers, 0, 0, 0)
+                table[topic] = Listeners(readers, 0, 0, 0)
             else:
-                table[topic] = (readers, bus.raw_subscribers(topic), bus.subscribers(topic),
-                                bus.eager_raw_subscribers(topic))
+                table[topic] = Listeners(readers, bus.raw_subscribers(topic),
+                                         bus.subscribers(topic), bus.eager_raw_subscribers(topic))
         self._snap = (now + self._matched.ttl_s, version, table)
         return table
 
@@ -369,8 +377,8 @@ class RawPublishers:
         columns are needed)."""
         table = self._table()
         for t in topics:
-            row = table.get(t)
-            if row is not None and (row[0] or row[1]):
+            who = table.get(t)
+            if who is not None and (who.readers or who.raw):
                 return True
         return False
 

@@ -143,7 +143,7 @@ class Deferred:
     def __init__(self, make: Callable, topics: list, counts: Mapping[str, int]) -> None:
         self._make = make
         self._topics = topics
-        self._out = None
+        self._out: dict = {}  # topic -> its payloads, once made
         self._counts = counts  # {topic: messages}: known before they are made
 
     def count(self, topic: str) -> int:
@@ -155,8 +155,6 @@ class Deferred:
         ``together``: make every topic not made yet in the same call (a subscriber that will
         ask for all of them: one call instead of one a topic)."""
         out = self._out
-        if out is None:
-            out = self._out = {}
         got = out.get(topic)
         if got is None:
             if topic not in self._topics:

@@ -298,7 +298,6 @@ class WindNode(Node):
         self._timing_prev = dict(self.timing)
         self._timing_tick = 0
         self._timed_scans = self._timed_prev = 0  # scans whose phases were timed
-        self._timed_now = False
         self._computed_prev = 0
         self._diag_prev = time.monotonic()
         self.diag = Diagnostics(self)
@@ -774,7 +773,6 @@ class WindNode(Node):
         clock = time.thread_time if timed else _no_clock
         if timed:
             self._timed_scans += len(batch)
-        self._timed_now = timed
         c0 = clock()
         self._decode_inputs()
         res = None
@@ -827,7 +825,9 @@ class WindNode(Node):
         tm['publish'] += clock() - c3
         done = time.time_ns()
         if self._cov_pending is not None:
+            c4 = clock()
             self._refresh_covariance()
+            tm['covariance'] += clock() - c4
         # bookkeeping on Python ints: one scan a batch live, where numpy calls cost most
         st_ns = stamps
         fl = flags.tolist()
@@ -935,14 +935,8 @@ class WindNode(Node):
     def _refresh_covariance(self) -> None:
         """The covariance refresh that ``_covariance`` deferred (called after publishing)."""
         pending, self._cov_pending = self._cov_pending, None
-        if pending is None:
-            return
-        if not self._timed_now:
+        if pending is not None:
             self._new_covariance(*pending)
-            return
-        c0 = time.thread_time()
-        self._new_covariance(*pending)
-        self.timing['covariance'] += time.thread_time() - c0
 
     # ------------------------------------------------------------------ diagnostics
     def _publish_diagnostics(self) -> None:
