@@ -34,7 +34,14 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 CONFIG = ROOT / 'config' / 'caravan-boom.yaml'
 CACHE = Path(tempfile.gettempdir()) / 'windcomp-bench'
-RUN = ('import sys, argparse; from wind_node.nodes.run import add_arguments, main; '
+# the graph process names its OS threads after their Python names (for the by-thread CPU;
+# Python 3.11 does not), then runs `windcomp run`
+RUN = ('import sys, argparse, ctypes, threading; from wind_node.nodes.run import add_arguments, main; '
+       '_libc = ctypes.CDLL(None); _start = threading.Thread._bootstrap_inner\n'
+       'def _named(self):\n'
+       '    _libc.prctl(15, self.name[:15].encode(), 0, 0, 0)\n'
+       '    _start(self)\n'
+       'threading.Thread._bootstrap_inner = _named\n'
        'p = argparse.ArgumentParser(); add_arguments(p); sys.exit(main(p.parse_args()))')
 ENV = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
 
@@ -105,34 +112,19 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
             node = g.add(Node('bench', context=g.context, start_parameter_services=False))
             subs = {}
 
-            # /wind is polled (not spun) so that each message comes with its DDS message
-            # info: source_timestamp = when the wind node published it (same host clock)
-            poll = Node('bench_poll', context=g.context, start_parameter_services=False)
+            # /wind's callback takes the DDS message info too: source_timestamp = when the wind
+            # node published it (same host clock). Spun, not polled: a polling loop here would
+            # wake thousands of times a second and preempt the graph it measures.
             wtype = msg_class('geometry_msgs/msg/TwistWithCovarianceStamped')
-            wsub = poll.create_subscription(wtype, '/wind', lambda _m: None,
-                                            subscriber_qos(True), raw=True)
-            polling = threading.Event()
 
-            def poll_wind():
-                handle = wsub.handle
-                while not polling.is_set():
-                    got = False
-                    while True:
-                        with handle:
-                            info = handle.take_message(wtype, True)
-                        if info is None:
-                            break
-                        got = True
-                        now = time.time_ns()
-                        raw, mi = info
-                        if measuring.is_set():
-                            st = raw_stamp_ns(raw)
-                            with lock:
-                                lat.append(now - st)
-                                pub_lat.append(mi['source_timestamp'] - st)
-                    if not got:
-                        time.sleep(0.0002)
-            poller = threading.Thread(target=poll_wind, daemon=True)
+            def on_wind(raw, info):
+                now = time.time_ns()
+                if measuring.is_set():
+                    st = raw_stamp_ns(raw)
+                    with lock:
+                        lat.append(now - st)
+                        pub_lat.append(info['source_timestamp'] - st)
+            node.create_subscription(wtype, '/wind', on_wind, subscriber_qos(True), raw=True)
 
             def on_diag(raw):
                 from msgs_adapters import cdr
@@ -148,13 +140,12 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
                                 if k.startswith(('latency_', 'cpu_')):
                                     diag.setdefault(k, []).append(float(vals[k]))
 
-            poller.start()
             subs['d'] = node.create_subscription(
                 msg_class('diagnostic_msgs/msg/DiagnosticArray'), '/diagnostics', on_diag,
                 subscriber_qos(False, depth=50), raw=True)
             g.start()
             deadline = time.monotonic() + 30
-            while poll.count_publishers('/wind') < 1 and time.monotonic() < deadline:
+            while node.count_publishers('/wind') < 1 and time.monotonic() < deadline:
                 time.sleep(0.05)
             time.sleep(1.0)  # drivers open their ports
             devs.start()
@@ -164,9 +155,6 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
             time.sleep(seconds)
             measuring.clear()
             c1, t1, k1 = proc_cpu(proc.pid), time.monotonic(), task_cpu(proc.pid)
-            polling.set()
-            poller.join(5)
-            poll.destroy_node()
     finally:
         devs.stop()
         try:

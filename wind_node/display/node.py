@@ -54,6 +54,7 @@ class DisplayNode(Node):
     (e.g. ``--params-file``) take precedence over it.
     """
 
+    TIMERS_ANY_THREAD = True  # _take_local beside the DDS callbacks: the state is locked
     LOCAL_PERIOD_S = 0.1  # the in-process topics' queue is taken this often (the page's rate)
     LOCAL_QUEUE_MAX = 20000  # beyond: the oldest are skipped (a display may skip under load)
 
@@ -67,6 +68,8 @@ class DisplayNode(Node):
         self._bus = bus
         self._local = set(local_topics) if bus is not None else set()
         self._queue: deque = deque(maxlen=self.LOCAL_QUEUE_MAX)
+        self._take_deferred = self._queue.append  # one callable for all topics (the bus's key)
+        self._on_bus: set = set()  # the topics subscribed on the bus
         self.web: WebDisplay | None = None
         self.iwg1: IWG1Sender | None = None
         self.foxglove: FoxgloveBridge | None = None
@@ -113,7 +116,8 @@ class DisplayNode(Node):
                     from None
             if topic in self._local:
                 self._bus.subscribe_raw(topic, lambda raw, t=topic: self._queue.append((t, raw)),
-                                        deferred=True)
+                                        take_deferred=self._take_deferred)
+                self._on_bus.add(topic)
                 continue
             holder: list = []
             sub = self.create_subscription(cls, topic, self._make_callback(topic, holder), qos,
@@ -135,21 +139,32 @@ class DisplayNode(Node):
 
     def _take_local(self) -> None:
         """Everything the in-process publishers queued since the last call: every message
-        counted (rates, ages), the newest of each shown topic decoded (the page shows the
-        latest values and traces at ``history_rate_hz``, 5 Hz, from 10 batches a second), and
-        every message of a topic that a Foxglove viewer subscribes to logged; a queued
-        publication nobody needs as bytes is never made."""
+        counted (rates, ages; one count a topic a batch), the newest of each shown topic
+        decoded (the page shows the latest values and traces at ``history_rate_hz``, 5 Hz, from
+        10 batches a second), and every message of a topic that a Foxglove viewer subscribes to
+        logged; a queued publication nobody needs as bytes is never made."""
         q = self._queue
-        items = [q.popleft() for _ in range(len(q))]
-        newest = {topic: i for i, (topic, _item) in enumerate(items)}
+        on_bus = self._on_bus
+        entries = []  # (topic, payload or Deferred), in publication order
+        for _ in range(len(q)):
+            item = q.popleft()
+            if type(item) is tuple:
+                entries.append(item)
+            else:  # a Deferred: its topics that the display takes
+                entries.extend((t, item) for t in item.topics if t in on_bus)
+        newest = {topic: i for i, (topic, _item) in enumerate(entries)}
         state = self.state
-        for i, (topic, item) in enumerate(items):
+        bridge = self.foxglove
+        fox_wants: dict = {}  # topic -> a Foxglove viewer is subscribed (asked once a batch)
+        counted: dict = {}  # topic -> messages only counted
+        for i, (topic, item) in enumerate(entries):
             shown = topic in DISPLAY_TOPICS and newest[topic] == i
-            fox = self.foxglove if self.foxglove is not None and self.foxglove.wants(topic) \
-                else None
+            fox = fox_wants.get(topic)
+            if fox is None:
+                fox = fox_wants[topic] = bridge is not None and bridge.wants(topic)
             deferred = isinstance(item, Deferred)
-            if not (shown or fox is not None):
-                state.note(topic, item.count(topic) if deferred else 1)
+            if not (shown or fox):
+                counted[topic] = counted.get(topic, 0) + (item.count(topic) if deferred else 1)
                 continue
             if deferred:
                 try:
@@ -164,9 +179,11 @@ class DisplayNode(Node):
                 if shown and j == last:
                     state.ingest_raw(topic, r)
                 else:
-                    state.note(topic)
-                if fox is not None:
-                    fox.log(topic, r, raw_stamp_ns(r))
+                    counted[topic] = counted.get(topic, 0) + 1
+                if fox:
+                    bridge.log(topic, r, raw_stamp_ns(r))
+        for topic, n in counted.items():
+            state.note(topic, n)
 
     def _make_callback(self, topic: str, holder: list):
         take = (self.state.ingest_raw if topic in DISPLAY_TOPICS
@@ -211,12 +228,13 @@ class DisplayHandle:
     """What `start_display` returns: the node, the bound ports, and `stop()`."""
 
     def __init__(self, node: DisplayNode, executor=None, thread: threading.Thread | None = None,
-                 stop_event: threading.Event | None = None):
+                 stop_event: threading.Event | None = None, ticker=None):
         self.node = node
         self.state = node.state
         self._executor = executor
         self._thread = thread
         self._stop_event = stop_event
+        self._ticker = ticker
         self._stopped = False
 
     @property
@@ -243,9 +261,12 @@ class DisplayHandle:
         if self._stopped:
             return
         self._stopped = True
+        if self._ticker is not None:
+            self._ticker.remove(self.node)
         if self._stop_event is not None:
             self._stop_event.set()
         if self._thread is not None:
+            self._executor.wake()  # out of its wait now
             self._thread.join(timeout=10.0)
         self.node.close_sinks()
         if self._executor is not None:
@@ -257,19 +278,23 @@ class DisplayHandle:
 
 def start_display(context, params: Mapping[str, Any] | None = None, *,
                   node_name: str = 'display', executor=None, bus=None,
-                  local_topics=()) -> DisplayHandle:
+                  local_topics=(), ticker=None) -> DisplayHandle:
     """Create the display node on `context` and serve it.
 
     With `executor=None` the node gets its own SingleThreadedExecutor in a daemon thread
     (so a busy display never delays the wind node's callbacks); otherwise it is added to
     the given executor, which the caller spins.  Raises ValueError on bad parameters or a
     port that cannot be bound.  `bus`, `local_topics`: those topics from the in-process
-    publishers of a `LocalBus` (``windcomp run``), the others over DDS.
+    publishers of a `LocalBus` (``windcomp run``), the others over DDS. `ticker` (a running
+    `wind_node.nodes.common.Ticker`, the graph's): the node's timer runs there, so that its
+    executor wakes only for DDS messages.
     """
     node = DisplayNode(node_name, params, context=context, bus=bus, local_topics=local_topics)
+    if ticker is not None and node.TIMERS_ANY_THREAD:
+        ticker.adopt_timers(node)
     if executor is not None:
         executor.add_node(node)
-        return DisplayHandle(node, executor)
+        return DisplayHandle(node, executor, ticker=ticker)
     own = SingleThreadedExecutor(context=context)
     own.add_node(node)
     stop = threading.Event()
@@ -277,7 +302,7 @@ def start_display(context, params: Mapping[str, Any] | None = None, *,
     def spin():
         while not stop.is_set() and context.ok():
             try:
-                own.spin_once(timeout_sec=0.1)
+                own.spin_once(timeout_sec=1.0)  # stop() wakes it
             except Exception:  # noqa: BLE001 — shutdown races; a callback never raises
                 if stop.is_set() or not context.ok():
                     break
@@ -285,7 +310,7 @@ def start_display(context, params: Mapping[str, Any] | None = None, *,
 
     th = threading.Thread(target=spin, name=f'{node_name}-spin', daemon=True)
     th.start()
-    return DisplayHandle(node, own, th, stop)
+    return DisplayHandle(node, own, th, stop, ticker=ticker)
 
 
 # ------------------------------------------------------------------------ CLI

@@ -16,6 +16,7 @@ import re
 import threading
 import time
 from collections import deque
+from itertools import repeat
 from typing import Any, Callable
 
 from rosbags.typesys import Stores, get_typestore
@@ -52,10 +53,14 @@ class _TopicStats:
         self.times: deque[float] = deque()
         self.nominal_hz = 0.0           # last non-zero rate: scales the age thresholds
 
-    def hit(self, now: float, window: float) -> None:
-        self.count += 1
+    def hit(self, now: float, window: float, n: int = 1) -> None:
+        """``n`` messages received at ``now`` (s)."""
+        self.count += n
         self.last_rx = now
-        self.times.append(now)
+        if n == 1:
+            self.times.append(now)
+        else:
+            self.times.extend(repeat(now, n))
         while self.times and now - self.times[0] > window:
             self.times.popleft()
         if len(self.times) >= 2 and self.times[-1] > self.times[0]:
@@ -129,11 +134,10 @@ class DisplayState:
     def note(self, topic: str, n: int = 1) -> None:
         """Count ``n`` messages of a topic that are not decoded (rate and age only)."""
         st = self._stats.get(topic)
-        if st is not None:
+        if st is not None and n > 0:
             now = self._clock()
             with self._lock:
-                for _ in range(n):
-                    st.hit(now, _RATE_WINDOW_S)
+                st.hit(now, _RATE_WINDOW_S, n)
 
     def ingest_raw(self, topic: str, raw: bytes) -> bool:
         """Decode one CDR message and take it in; False (and counted) if it is garbage."""

@@ -7,6 +7,13 @@ thread that spins it; nodes are added to it and destroyed with it, in the order 
 The EventsExecutor of rclpy 7.1.6 did not deliver in-process messages here (it spun at 100 % CPU
 with nothing received), so the graph uses the SingleThreadedExecutor and drains each subscription
 in its callback (``msgs_adapters.ros.drain``) to keep the per-message cost low.
+
+The nodes' periodic work (rclpy timers) runs in one plain thread, ``Ticker`` ('graph-ticks'),
+not in the executor: a wake-up of rclpy's Python executor rebuilds its wait set, ~0.13 ms warm
+and ~1 ms of CPU on the cold caches of a 100 Hz graph, and the timers of the wind node, the
+recorder and the display woke it ~35 times a second (measured: 2.5 % of a core for an idle
+graph with its recorder). The executor then wakes only for DDS messages. A node lets its timers
+go there by ``TIMERS_ANY_THREAD = True`` (they may then run beside its subscription callbacks).
 """
 from __future__ import annotations
 
@@ -32,8 +39,92 @@ def _ensure_env() -> None:
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 
 
+class _Tick:
+    __slots__ = ('period', 'callback', 'owner', 'due')
+
+    def __init__(self, period: float, callback, owner, due: float) -> None:
+        self.period, self.callback, self.owner, self.due = period, callback, owner, due
+
+
+class Ticker:
+    """Periodic callbacks in one thread (``start``, ``stop``), each every ``period`` seconds of
+    wall time (``time.monotonic``), as an rclpy timer on the system clock: late by more than a
+    period, a callback runs once and keeps its phase (no burst of missed calls). A callback that
+    raises is logged and counted (``errors``, ``last_error``) and keeps its schedule: the graph
+    goes on. Callbacks of different owners run one after another, never at the same time."""
+
+    def __init__(self, name: str = 'graph-ticks') -> None:
+        self.name = name
+        self._ticks: list[_Tick] = []
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._stopped = False
+        self._thread: threading.Thread | None = None
+        self.errors = 0
+        self.last_error = ''
+
+    def add(self, period_s: float, callback, owner=None) -> None:
+        period = float(period_s)
+        if not period > 0.0:
+            raise ValueError(f'tick period {period_s!r} s is not positive')
+        with self._lock:
+            self._ticks.append(_Tick(period, callback, owner, time.monotonic() + period))
+        self._wake.set()
+
+    def remove(self, owner) -> None:
+        """Drop the callbacks of ``owner`` (one running now finishes)."""
+        with self._lock:
+            self._ticks = [t for t in self._ticks if t.owner is not owner]
+
+    def adopt_timers(self, node) -> int:
+        """Move the rclpy timers of ``node`` here (same periods and callbacks); returns how many."""
+        n = 0
+        for timer in list(node.timers):
+            period = timer.timer_period_ns / 1e9
+            callback = timer.callback
+            node.destroy_timer(timer)
+            self.add(period, callback, owner=node)
+            n += 1
+        return n
+
+    def start(self) -> 'Ticker':
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 10.0) -> None:
+        self._stopped = True
+        self._wake.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout)
+
+    def _run(self) -> None:
+        while not self._stopped:
+            now = time.monotonic()
+            with self._lock:
+                due = [t for t in self._ticks if t.due <= now]
+                for t in due:  # next call on the period's grid, skipping missed ones
+                    t.due += t.period * (int((now - t.due) / t.period) + 1)
+                nxt = min((t.due for t in self._ticks), default=now + 1.0)
+            for t in due:
+                if self._stopped:
+                    return
+                try:
+                    t.callback()
+                except Exception as exc:  # noqa: BLE001 - a periodic job never stops the graph
+                    self.errors += 1
+                    self.last_error = f'{type(exc).__name__}: {exc}'.splitlines()[0][:160]
+                    _log.exception('periodic callback %r', t.callback)
+            delay = nxt - time.monotonic()
+            if delay > 0:
+                self._wake.wait(delay)
+                self._wake.clear()
+
+
 class Graph:
-    """One rclpy context, one SingleThreadedExecutor and its spin thread.
+    """One rclpy context, one SingleThreadedExecutor and its spin thread, and the ``Ticker``
+    that runs the nodes' timers.
 
     ``with Graph(domain_id=12) as g: g.add(node_factory(g.context)); g.start(); ...``.
     """
@@ -52,6 +143,7 @@ class Graph:
             kwargs['domain_id'] = int(domain_id)
         rclpy.init(**kwargs)
         self.executor = SingleThreadedExecutor(context=self.context)
+        self.ticker = Ticker()
         self.nodes: list = []
         self._thread: threading.Thread | None = None
         self._closed = False
@@ -59,7 +151,11 @@ class Graph:
 
     def add(self, node):
         """Own ``node``; it is spun by the executor unless it says ``NEEDS_EXECUTOR = False``
-        (driver nodes only publish, from their own threads)."""
+        (driver nodes only publish, from their own threads). The timers it made in its
+        constructor run in ``ticker`` if it says ``TIMERS_ANY_THREAD = True`` (its timer
+        callbacks may run at the same time as its subscription callbacks)."""
+        if getattr(node, 'TIMERS_ANY_THREAD', False):
+            self.ticker.adopt_timers(node)
         if getattr(node, 'NEEDS_EXECUTOR', True):
             self.executor.add_node(node)
         self.nodes.append(node)
@@ -69,6 +165,7 @@ class Graph:
         if self._thread is None:
             self._thread = threading.Thread(target=self._spin, name='ros-spin', daemon=True)
             self._thread.start()
+            self.ticker.start()
         return self
 
     def _spin(self) -> None:
@@ -95,6 +192,7 @@ class Graph:
             _log.exception('executor shutdown')
         if self._thread is not None:
             self._thread.join(10.0)
+        self.ticker.stop()
         # Nodes stop after the executor, sources first (order added, CLOSE_LAST ones at the
         # end): a recorder then drains its queues alone, after the last output was published.
         for node in sorted(self.nodes, key=lambda n: bool(getattr(n, 'CLOSE_LAST', False))):
@@ -209,6 +307,7 @@ class Listeners(NamedTuple):
     raw: int  # in-process raw subscribers
     record: int  # in-process subscribers of records or columns
     eager: int  # raw subscribers that need the payloads at once (no ``Deferred``)
+    takers: tuple  # the others' ``take_deferred`` callables
 
 
 class RawPublishers:
@@ -230,6 +329,7 @@ class RawPublishers:
         self.counts: dict[str, int] = {}
         self._matched = MatchedReaders()
         self._snap = None  # (expiry, bus version, table): see _table
+        self._plans: dict = {}  # publish_made's plans, valid with the table they came from
 
     def add(self, topic: str, msgtype: str | None = None, frame_id: str | None = None):
         spec = topic_spec(topic)
@@ -307,27 +407,37 @@ class RawPublishers:
         returns ({topic: [payload, ...]}, ``msgs_adapters.one_sample``), made only for the topics
         somebody takes: at once for DDS readers and eager raw subscribers, later (one
         ``local_bus.Deferred``) when the only takers are raw subscribers that take one (the
-        graph's recorder: no encoding for it in a driver's read). ``counts``: {topic: messages},
-        in publication order, each counted as published; ``records``: {topic: physics record}
-        for the in-process subscribers of records, delivered first."""
+        graph's recorder and display: no encoding for them in a driver's read), handed once to
+        each. ``counts``: {topic: messages}, in publication order, each counted as published;
+        ``records``: {topic: physics record} for the in-process subscribers of records,
+        delivered first."""
         table = self._table()
         bus = self.bus
         if records:
             for topic, rec in records.items():
                 if rec is not None and table[topic].record:
                     bus.deliver(topic, rec)
-        now = [t for t in counts if table[t].readers or table[t].eager]
-        later = [t for t in counts if table[t].raw and t not in now]
+        key = tuple(counts)
+        plan = self._plans.get(key)
+        if plan is None:  # the same for every read of a driver while the table holds
+            now = [t for t in counts if table[t].readers or table[t].eager]
+            later = [t for t in counts if table[t].takers and t not in now]
+            takers: list = []
+            for t in later:
+                takers.extend(tk for tk in table[t].takers if tk not in takers)
+            plan = self._plans[key] = (now, later, takers)
+        now, later, takers = plan
         pays = make(now) if now else {}
-        deferred = Deferred(make, later, counts) if later else None
+        if later:
+            deferred = Deferred(make, later, counts)
+            for tk in takers:
+                tk(deferred)
         for topic, n in counts.items():
-            who = table[topic]
             got = pays.get(topic)
             if got is not None:
+                who = table[topic]
                 self._send(topic, got, who.readers > 0, who.raw)
                 continue
-            if deferred is not None and who.raw:
-                bus.deliver_raw(topic, deferred)
             self.counts[topic] += n
 
     def _send(self, topic: str, payloads: list, dds: bool, raw_local) -> int:
@@ -355,11 +465,13 @@ class RawPublishers:
         for topic, pub in self.pubs.items():
             readers = self._matched.count(topic, pub)
             if bus is None:
-                table[topic] = Listeners(readers, 0, 0, 0)
+                table[topic] = Listeners(readers, 0, 0, 0, ())
             else:
                 table[topic] = Listeners(readers, bus.raw_subscribers(topic),
-                                         bus.subscribers(topic), bus.eager_raw_subscribers(topic))
+                                         bus.subscribers(topic), bus.eager_raw_subscribers(topic),
+                                         bus.deferred_takers(topic))
         self._snap = (now + self._matched.ttl_s, version, table)
+        self._plans = {}
         return table
 
     def subscribers(self, topic: str) -> int:

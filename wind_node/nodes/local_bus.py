@@ -14,8 +14,8 @@ A node that subscribes on the bus for a topic does not subscribe to it over DDS 
 message twice); ``publishers`` (the in-process ones) lets it tell, against the DDS graph's count,
 that a publisher outside the process is not heard.
 
-Raw payloads (``*_raw``), or a ``Deferred`` that makes them when asked (for subscribers that say
-they take one: the graph's recorder): a replay (``windcomp run --replay``) hands the recording's CDR payloads
+Raw payloads (``*_raw``), or a ``Deferred`` that makes them when asked (for subscribers that
+take one, once a publication of several topics: the graph's recorder and display): a replay (``windcomp run --replay``) hands the recording's CDR payloads
 as they are from the player to the wind node and the recorder, and the wind node's encoded outputs
 to the recorder: what the DDS hop would carry, without the DDS publication and take of each of
 the ~2.5 M messages of a 30-minute flight. The raw subscribers of a topic take it only from the
@@ -50,6 +50,7 @@ class LocalBus:
         self._raw_subs: dict[str, tuple[Callable, ...]] = {}
         self._raw_pubs: dict[str, int] = {}
         self._raw_eager: dict[str, int] = {}
+        self._takers: dict[str, tuple[Callable, ...]] = {}
         self.version = 0  # changes with every subscription (publishers' cached listener tables)
 
     def advertise(self, topic: str) -> None:
@@ -107,14 +108,19 @@ class LocalBus:
         return self._raw_pubs.get(topic, 0)
 
     def subscribe_raw(self, topic: str, callback: Callable[[bytes], None],
-                      deferred: bool = False) -> None:
+                      take_deferred: Callable[['Deferred'], None] | None = None) -> None:
         """``callback(payload)`` for every CDR payload of ``topic`` published on the bus.
-        ``deferred``: the callback also takes a :class:`Deferred` in place of the payload (a
-        recorder that writes later: the publisher need not encode in its own thread)."""
+        ``take_deferred(deferred)``: where nobody needs the payloads at once, the publisher
+        makes none and hands this callable a :class:`Deferred` instead, once a publication
+        (the same callable for all the subscriber's topics; the Deferred may carry topics of
+        other subscribers too): a recorder that writes later, so that the publisher need not
+        encode in its own thread."""
         with self._lock:
             self._raw_subs[topic] = self._raw_subs.get(topic, ()) + (callback,)
-            if not deferred:
+            if take_deferred is None:
                 self._raw_eager[topic] = self._raw_eager.get(topic, 0) + 1
+            else:
+                self._takers[topic] = self._takers.get(topic, ()) + (take_deferred,)
             self.version += 1
 
     def raw_subscribers(self, topic: str) -> int:
@@ -124,9 +130,12 @@ class LocalBus:
         """Raw subscribers of ``topic`` that need the payloads themselves, at once."""
         return self._raw_eager.get(topic, 0)
 
-    def deliver_raw(self, topic: str, payload) -> None:
-        """Hand one CDR payload of ``topic`` (or a :class:`Deferred`, when every raw subscriber
-        of the topic takes one) to its raw subscribers, in the caller's thread."""
+    def deferred_takers(self, topic: str) -> tuple:
+        """The ``take_deferred`` callables of ``topic``'s raw subscribers."""
+        return self._takers.get(topic, ())
+
+    def deliver_raw(self, topic: str, payload: bytes) -> None:
+        """Hand one CDR payload of ``topic`` to its raw subscribers, in the caller's thread."""
         for cb in self._raw_subs.get(topic, ()):
             cb(payload)
 
@@ -146,22 +155,29 @@ class Deferred:
         self._out: dict = {}  # topic -> its payloads, once made
         self._counts = counts  # {topic: messages}: known before they are made
 
+    @property
+    def topics(self) -> list:
+        """The topics whose payloads this Deferred makes."""
+        return self._topics
+
     def count(self, topic: str) -> int:
         """How many messages of ``topic`` this publication has (without making them)."""
         return self._counts.get(topic, 0)
 
-    def payloads(self, topic: str, together: bool = False) -> list:
-        """The payloads of ``topic`` (made on the first call for it; [] for another topic).
-        ``together``: make every topic not made yet in the same call (a subscriber that will
-        ask for all of them: one call instead of one a topic)."""
-        out = self._out
-        got = out.get(topic)
+    def payloads(self, topic: str) -> list:
+        """The payloads of ``topic`` (made on the first call for it; [] for another topic)."""
+        got = self._out.get(topic)
         if got is None:
-            if topic not in self._topics:
-                return []
-            todo = [t for t in self._topics if t not in out] if together else [topic]
+            got = self.payloads_of([topic])[topic]
+        return got
+
+    def payloads_of(self, topics: list) -> dict:
+        """{topic: payloads} of ``topics`` (those not made yet made in one call; [] for a topic
+        it does not carry)."""
+        out = self._out
+        todo = [t for t in topics if t not in out and t in self._topics]
+        if todo:
             made = self._make(todo)
             for t in todo:
                 out[t] = made.get(t, [])
-            got = out[topic]
-        return got
+        return {t: out.get(t, []) for t in topics}

@@ -171,6 +171,8 @@ def _iter_reencoded(path, topics, window_s: float):
 class PlayerNode(Node):
     """Publishes the messages of a bag at their recorded times (see the module docstring)."""
 
+    TIMERS_ANY_THREAD = True  # its diagnostics only read counters
+
     def __init__(self, node_name: str = 'player', params=None, *, context=None, bus=None,
                  start=True):
         super().__init__(node_name, context=context, **node_kwargs())

@@ -67,6 +67,7 @@ class RecorderNode(Node):
     """Writes every message of the recorded topics into a bag (see the module docstring)."""
 
     CLOSE_LAST = True  # Graph.close: after every publisher has stopped
+    TIMERS_ANY_THREAD = True  # _poll / _discover beside the DDS callbacks: self._lock
 
     def __init__(self, node_name: str = 'recorder', params=None, *, context=None, bus=None,
                  local_topics=None):
@@ -83,7 +84,10 @@ class RecorderNode(Node):
         self.unstamped: dict[str, int] = {}
         self._stamped: dict[str, bool] = {}
         self._lock = threading.Lock()
-        self._local_queue: deque = deque()  # (topic, payload) from in-process publishers
+        # (topic, payload) or a Deferred (a publication of several topics) from in-process
+        # publishers
+        self._local_queue: deque = deque()
+        self._take_deferred = self._queue_deferred  # one callable for all topics (the bus's key)
         self._closed = False
         self.errors = 0
         self.last_error = ''
@@ -139,7 +143,7 @@ class RecorderNode(Node):
         if bus is not None:
             self.subs[topic] = IN_PROCESS
             bus.subscribe_raw(topic, lambda raw, topic=topic: self._queue(topic, raw),
-                              deferred=True)
+                              take_deferred=self._take_deferred)
             return
         self.subs[topic] = self.create_subscription(
             msg_class(msgtype), topic, self._callback(topic), qos, raw=True)
@@ -189,29 +193,47 @@ class RecorderNode(Node):
         if len(q) > self.LOCAL_QUEUE_MAX:
             self._write_queued()
 
+    def _queue_deferred(self, deferred: Deferred) -> None:
+        """An in-process publication to encode here (any thread): queued for ``_poll``."""
+        q = self._local_queue
+        q.append(deferred)
+        if len(q) > self.LOCAL_QUEUE_MAX:
+            self._write_queued()
+
     def _write_queued(self) -> None:
         q = self._local_queue
+        subs = self.subs
         with self._lock:
             if self._closed:
                 return
             by_topic: dict[str, list] = {}  # each topic's messages, in their order
             for _ in range(len(q)):
-                topic, raw = q.popleft()
-                if isinstance(raw, Deferred):  # a publication encoded here, not by its publisher
-                    try:
-                        msgs = raw.payloads(topic, together=True)  # it records them all
-                    except Exception as exc:  # noqa: BLE001 - count, never lose the rest
-                        self.errors += 1
-                        self.last_error = f'{topic}: {type(exc).__name__}: {exc}'[:160]
-                        continue
+                item = q.popleft()
+                if type(item) is tuple:
+                    topic, raw = item
+                    got = by_topic.get(topic)
+                    if got is None:
+                        by_topic[topic] = [raw]
+                    else:
+                        got.append(raw)
+                    continue
+                # a publication encoded here, not by its publisher: every topic of it that is
+                # recorded, made in one call (it may carry the display's topics too)
+                mine = [t for t in item.topics if subs.get(t) is IN_PROCESS]
+                try:
+                    made = item.payloads_of(mine)
+                except Exception as exc:  # noqa: BLE001 - count, never lose the rest
+                    self.errors += 1
+                    self.last_error = f'{",".join(mine)}: {type(exc).__name__}: {exc}'[:160]
+                    continue
+                for topic in mine:
+                    msgs = made[topic]
                     self.encoded_here += len(msgs)
-                else:
-                    msgs = (raw,)
-                got = by_topic.get(topic)
-                if got is None:
-                    by_topic[topic] = list(msgs)
-                else:
-                    got.extend(msgs)
+                    got = by_topic.get(topic)
+                    if got is None:
+                        by_topic[topic] = list(msgs)
+                    else:
+                        got.extend(msgs)
             now = time.time_ns()
             for topic, msgs in by_topic.items():
                 self._write_locked(topic, msgs, now)

@@ -304,6 +304,9 @@ class WindNode(Node):
         # every input in-process as records: no batch is held back, only the max_wait rule
         # needs the timer (raw payloads are batched as over DDS)
         every_local = bus is not None and not self.subs and not self.raw_local_topics
+        # with DDS inputs, the housekeeping takes from their subscriptions: it must not run
+        # beside the executor's callbacks (out-of-order takes), so its timers stay there
+        self.TIMERS_ANY_THREAD = not self.subs
         self.create_timer(max(p['check_period_s'], p['max_wait_s'] / 5.0) if every_local
                           else p['check_period_s'], self._housekeeping)
         self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
