@@ -1,0 +1,94 @@
+"""common.Ticker (the graph's timers outside the executor) and which nodes' timers Graph moves."""
+import threading
+import time
+
+from rclpy.node import Node
+
+from wind_node.nodes.common import Graph, Ticker
+
+
+def test_periods_are_kept_and_a_failing_callback_keeps_its_schedule():
+    calls = {'a': [], 'b': []}
+    tk = Ticker('test-ticks')
+
+    def bad():
+        calls['b'].append(time.monotonic())
+        raise RuntimeError('boom')
+    tk.add(0.02, lambda: calls['a'].append(time.monotonic()))
+    tk.add(0.05, bad)
+    tk.start()
+    time.sleep(0.52)
+    tk.stop()
+    n_a, n_b = len(calls['a']), len(calls['b'])
+    # 0.52 s: 26 calls of 0.02 s and 10 of 0.05 s on an idle machine; a loaded CI host may
+    # delay some (a late call is not repeated), never add any
+    assert 15 <= n_a <= 26 and 6 <= n_b <= 10, (n_a, n_b)
+    assert tk.errors == n_b and 'RuntimeError: boom' in tk.last_error
+    gaps = [b - a for a, b in zip(calls['a'], calls['a'][1:])]
+    assert min(gaps) > 0.012  # never two calls of one period back to back
+    time.sleep(0.1)
+    assert len(calls['a']) == n_a  # stopped means stopped
+
+
+def test_a_late_callback_runs_once_and_keeps_its_phase():
+    t = []
+    block = threading.Event()
+    tk = Ticker('test-ticks')
+
+    def slow():
+        t.append(time.monotonic())
+        if len(t) == 1:
+            block.wait(0.35)  # holds the ticker for ~7 periods
+    tk.add(0.05, slow)
+    t0 = time.monotonic()
+    tk.start()
+    time.sleep(0.62)
+    tk.stop()
+    assert len(t) >= 3
+    assert t[1] - t[0] > 0.3  # the missed calls were skipped, not made up in a burst
+    assert t[2] - t[1] > 0.03
+    # on the period's grid: every call near t0 + k * 0.05
+    for x in t[1:]:
+        k = round((x - t0) / 0.05)
+        assert abs(x - (t0 + k * 0.05)) < 0.02, (x - t0)
+
+
+def test_remove_drops_only_that_owners_callbacks():
+    a, b = [], []
+    owner_a, owner_b = object(), object()
+    tk = Ticker('test-ticks')
+    tk.add(0.02, lambda: a.append(1), owner=owner_a)
+    tk.add(0.02, lambda: b.append(1), owner=owner_b)
+    tk.start()
+    time.sleep(0.1)
+    tk.remove(owner_a)
+    na = len(a)
+    time.sleep(0.15)
+    tk.stop()
+    assert len(a) <= na + 1 and len(b) >= 8
+
+
+def test_bad_period_is_refused():
+    import pytest
+    with pytest.raises(ValueError, match='not positive'):
+        Ticker().add(0.0, lambda: None)
+
+
+class _Opted(Node):
+    TIMERS_ANY_THREAD = True
+
+
+def test_graph_moves_the_timers_of_nodes_that_opt_in_only(domain_id):
+    with Graph(domain_id) as g:
+        seen = {'opted': set(), 'plain': set()}
+        opted = _Opted('opted', context=g.context)
+        plain = Node('plain', context=g.context)
+        opted.create_timer(0.02, lambda: seen['opted'].add(threading.current_thread().name))
+        plain.create_timer(0.02, lambda: seen['plain'].add(threading.current_thread().name))
+        g.add(opted)
+        g.add(plain)
+        assert len(list(opted.timers)) == 0 and len(list(plain.timers)) == 1
+        g.start()
+        time.sleep(0.3)
+        assert seen['opted'] == {'graph-ticks'}
+        assert seen['plain'] == {'ros-spin'}
