@@ -414,15 +414,16 @@ class BagWriter:
         (a log time out of range raises BagError and writes nothing)."""
         self._check_open()
         entry = self._topic(topic)
-        t_ns = [int(t) for t in t_ns]
+        t_ns = list(map(int, t_ns))  # (map: no Python step a message)
         if len(t_ns) != len(payloads):
             raise BagError(f'{entry.topic}: {len(t_ns)} log times for {len(payloads)} messages')
         if t_ns and not (0 <= min(t_ns) and max(t_ns) <= _MAX_TIME):
             raise BagError(f'{entry.topic}: a log time out of range')
+        payloads = list(map(bytes, payloads))
         times, pays = self._raw.setdefault(entry.channel_id, ([], []))
         times.extend(t_ns)
-        pays.extend(bytes(p) for p in payloads)
-        self._pending_bytes += sum(len(p) for p in payloads) + len(payloads) * rec.MESSAGE_HEADER_SIZE
+        pays.extend(payloads)
+        self._pending_bytes += sum(map(len, payloads)) + len(payloads) * rec.MESSAGE_HEADER_SIZE
         self._after_write()
 
     def _after_write(self) -> None:

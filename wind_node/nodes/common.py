@@ -441,12 +441,14 @@ class RawPublishers:
             self.counts[topic] += n
 
     def _send(self, topic: str, payloads: list, dds: bool, raw_local) -> int:
-        pub = self.pubs[topic]
-        bus = self.bus
-        for raw in payloads:
-            if dds:
-                pub.publish(raw)
-            if raw_local:  # the in-process raw subscribers (the graph's recorder), after DDS
+        if dds:  # rclpy's Publisher.publish(bytes) without its per-message checks
+            handle = self.pubs[topic].handle
+            with handle:
+                for raw in payloads:
+                    handle.publish_raw(raw)
+        if raw_local:  # the in-process raw subscribers (the graph's recorder), after DDS
+            bus = self.bus
+            for raw in payloads:
                 bus.deliver_raw(topic, raw)
         self.counts[topic] += len(payloads)
         return len(payloads)

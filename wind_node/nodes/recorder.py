@@ -163,7 +163,7 @@ class RecorderNode(Node):
     def _write_locked(self, topic: str, msgs, now: int) -> None:
         stamped = self._stamped[topic]
         if stamped and len(msgs) > 1:
-            stamps = [raw_stamp_ns(m) for m in msgs]
+            stamps = list(map(raw_stamp_ns, msgs))
             if all(stamps):
                 try:  # one writer call for them all
                     self.writer.write_raw_many(topic, stamps, msgs)
