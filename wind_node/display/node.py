@@ -144,46 +144,75 @@ class DisplayNode(Node):
         10 batches a second), and every message of a topic that a Foxglove viewer subscribes to
         logged; a queued publication nobody needs as bytes is never made."""
         q = self._queue
+        items = [q.popleft() for _ in range(len(q))]
+        if not items:
+            return
         on_bus = self._on_bus
-        entries = []  # (topic, payload or Deferred), in publication order
-        for _ in range(len(q)):
-            item = q.popleft()
+        counted: dict = {}  # topic -> messages
+        newest: dict = {}  # shown topic -> (queue index, payload or Deferred)
+        groups: dict = {}  # publications of one plan (the same topics list): taken together
+        for i, item in enumerate(items):
             if type(item) is tuple:
-                entries.append(item)
-            else:  # a Deferred: its topics that the display takes
-                entries.extend((t, item) for t in item.topics if t in on_bus)
-        newest = {topic: i for i, (topic, _item) in enumerate(entries)}
-        state = self.state
-        bridge = self.foxglove
-        fox_wants: dict = {}  # topic -> a Foxglove viewer is subscribed (asked once a batch)
-        counted: dict = {}  # topic -> messages only counted
-        for i, (topic, item) in enumerate(entries):
-            shown = topic in DISPLAY_TOPICS and newest[topic] == i
-            fox = fox_wants.get(topic)
-            if fox is None:
-                fox = fox_wants[topic] = bridge is not None and bridge.wants(topic)
-            deferred = isinstance(item, Deferred)
-            if not (shown or fox):
-                counted[topic] = counted.get(topic, 0) + (item.count(topic) if deferred else 1)
+                topic = item[0]
+                counted[topic] = counted.get(topic, 0) + 1
+                newest[topic] = (i, item[1])
                 continue
-            if deferred:
+            g = groups.get(id(item.topics))
+            if g is None:
+                g = groups[id(item.topics)] = ([t for t in item.topics if t in on_bus], [])
+            g[1].append((i, item))
+        for topics, pubs in groups.values():
+            for t in topics:
+                counted[t] = counted.get(t, 0) + sum([d.count(t) for _i, d in pubs])
+                if t in DISPLAY_TOPICS:
+                    for i, d in reversed(pubs):  # the last one that has the topic
+                        if d.count(t):
+                            if i > newest.get(t, (-1,))[0]:
+                                newest[t] = (i, d)
+                            break
+        state = self.state
+        for topic, (_i, item) in newest.items():
+            if topic not in DISPLAY_TOPICS:
+                continue
+            if isinstance(item, Deferred):
                 try:
                     raws = item.payloads(topic)
                 except Exception:  # noqa: BLE001 - a publication that cannot be made is skipped
                     _log.exception('display: %s', topic)
                     continue
+                if not raws:
+                    continue
+                raw = raws[-1]
             else:
-                raws = (item,)
-            last = len(raws) - 1
-            for j, r in enumerate(raws):
-                if shown and j == last:
-                    state.ingest_raw(topic, r)
-                else:
-                    counted[topic] = counted.get(topic, 0) + 1
-                if fox:
-                    bridge.log(topic, r, raw_stamp_ns(r))
+                raw = item
+            state.ingest_raw(topic, raw)  # counts it
+            counted[topic] -= 1
+        bridge = self.foxglove
+        if bridge is not None:
+            self._log_to_foxglove(bridge, items, [t for t in on_bus if bridge.wants(t)])
         for topic, n in counted.items():
             state.note(topic, n)
+
+    @staticmethod
+    def _log_to_foxglove(bridge, items, topics) -> None:
+        """Every message of ``topics`` (subscribed by a Foxglove viewer) in ``items``, in order."""
+        if not topics:
+            return
+        wanted = set(topics)
+        for item in items:
+            if type(item) is tuple:
+                if item[0] in wanted:
+                    bridge.log(item[0], item[1], raw_stamp_ns(item[1]))
+                continue
+            for t in item.topics:
+                if t in wanted:
+                    try:
+                        raws = item.payloads(t)
+                    except Exception:  # noqa: BLE001
+                        _log.exception('display: %s', t)
+                        continue
+                    for r in raws:
+                        bridge.log(t, r, raw_stamp_ns(r))
 
     def _make_callback(self, topic: str, holder: list):
         take = (self.state.ingest_raw if topic in DISPLAY_TOPICS
