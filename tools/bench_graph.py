@@ -36,8 +36,9 @@ CONFIG = ROOT / 'config' / 'caravan-boom.yaml'
 CACHE = Path(tempfile.gettempdir()) / 'windcomp-bench'
 # the graph process names its OS threads after their Python names (for the by-thread CPU;
 # Python 3.11 does not), then runs `windcomp run`
-RUN = ('import sys, argparse, ctypes, threading; from wind_node.nodes.run import add_arguments, main; '
-       '_libc = ctypes.CDLL(None); _start = threading.Thread._bootstrap_inner\n'
+RUN = ('import sys, argparse, ctypes, threading\n'
+       'from wind_node.nodes.run import add_arguments, main\n'
+       '_libc = ctypes.CDLL(None)\n_start = threading.Thread._bootstrap_inner\n'
        'def _named(self):\n'
        '    _libc.prctl(15, self.name[:15].encode(), 0, 0, 0)\n'
        '    _start(self)\n'

@@ -92,3 +92,14 @@ def test_graph_moves_the_timers_of_nodes_that_opt_in_only(domain_id):
         time.sleep(0.3)
         assert seen['opted'] == {'graph-ticks'}
         assert seen['plain'] == {'ros-spin'}
+
+
+def test_a_callback_added_to_an_idle_ticker_runs_on_time():
+    tk = Ticker('test-ticks').start()
+    time.sleep(0.05)  # the ticker waits with nothing to do (up to 1 s)
+    t = []
+    t0 = time.monotonic()
+    tk.add(0.05, lambda: t.append(time.monotonic()))
+    time.sleep(0.3)
+    tk.stop()
+    assert t and t[0] - t0 < 0.15, t[:1]

@@ -101,6 +101,7 @@ class Ticker:
 
     def _run(self) -> None:
         while not self._stopped:
+            self._wake.clear()  # before the look at the ticks: an add() from now on wakes the wait
             now = time.monotonic()
             with self._lock:
                 due = [t for t in self._ticks if t.due <= now]
@@ -119,7 +120,6 @@ class Ticker:
             delay = nxt - time.monotonic()
             if delay > 0:
                 self._wake.wait(delay)
-                self._wake.clear()
 
 
 class Graph:

@@ -14,12 +14,13 @@ A node that subscribes on the bus for a topic does not subscribe to it over DDS 
 message twice); ``publishers`` (the in-process ones) lets it tell, against the DDS graph's count,
 that a publisher outside the process is not heard.
 
-Raw payloads (``*_raw``), or a ``Deferred`` that makes them when asked (for subscribers that
-take one, once a publication of several topics: the graph's recorder and display): a replay (``windcomp run --replay``) hands the recording's CDR payloads
-as they are from the player to the wind node and the recorder, and the wind node's encoded outputs
-to the recorder: what the DDS hop would carry, without the DDS publication and take of each of
-the ~2.5 M messages of a 30-minute flight. The raw subscribers of a topic take it only from the
-bus; the publisher still publishes on DDS for anybody else.
+Raw payloads (``*_raw``), or a ``Deferred`` that makes them when asked (for subscribers that take
+one, once a publication of several topics: the graph's recorder and display): a replay (``windcomp
+run --replay``) hands the recording's CDR payloads as they are from the player to the wind node and
+the recorder, and the wind node's encoded outputs to the recorder: what the DDS hop would carry,
+without the DDS publication and take of each of the ~2.5 M messages of a 30-minute flight. The raw
+subscribers of a topic take it only from the bus; the publisher still publishes on DDS for anybody
+else.
 """
 from __future__ import annotations
 
