@@ -31,6 +31,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from msgs_adapters.ros import drain, quiet_subscription_events, raw_stamp_ns
+from wind_node.nodes.common import Ticker
 from wind_node.nodes.local_bus import Deferred
 
 from .foxglove_bridge import FoxgloveBridge
@@ -257,13 +258,14 @@ class DisplayHandle:
     """What `start_display` returns: the node, the bound ports, and `stop()`."""
 
     def __init__(self, node: DisplayNode, executor=None, thread: threading.Thread | None = None,
-                 stop_event: threading.Event | None = None, ticker=None):
+                 stop_event: threading.Event | None = None, ticker=None, own_ticker=False):
         self.node = node
         self.state = node.state
         self._executor = executor
         self._thread = thread
         self._stop_event = stop_event
         self._ticker = ticker
+        self._own_ticker = own_ticker
         self._stopped = False
 
     @property
@@ -291,7 +293,10 @@ class DisplayHandle:
             return
         self._stopped = True
         if self._ticker is not None:
-            self._ticker.remove(self.node)
+            if self._own_ticker:
+                self._ticker.stop()
+            else:
+                self._ticker.remove(self.node)
         if self._stop_event is not None:
             self._stop_event.set()
         if self._thread is not None:
@@ -314,11 +319,16 @@ def start_display(context, params: Mapping[str, Any] | None = None, *,
     (so a busy display never delays the wind node's callbacks); otherwise it is added to
     the given executor, which the caller spins.  Raises ValueError on bad parameters or a
     port that cannot be bound.  `bus`, `local_topics`: those topics from the in-process
-    publishers of a `LocalBus` (``windcomp run``), the others over DDS. `ticker` (a running
-    `wind_node.nodes.common.Ticker`, the graph's): the node's timer runs there, so that its
-    executor wakes only for DDS messages.
+    publishers of a `LocalBus` (``windcomp run``), the others over DDS. The node's timer (the
+    bus topics' queue) runs in a `wind_node.nodes.common.Ticker`: `ticker`, else, with its own
+    executor, one of its own ('<node_name>-ticks'; not the graph's, so that a recorder held up by
+    its disk never holds up the display), so that the executor wakes only for DDS messages
+    (every wake-up of rclpy's executor costs ~1 ms of CPU on a busy graph's cold caches).
     """
     node = DisplayNode(node_name, params, context=context, bus=bus, local_topics=local_topics)
+    own_ticker = ticker is None and executor is None and len(list(node.timers)) > 0
+    if own_ticker:
+        ticker = Ticker(f'{node_name}-ticks').start()
     if ticker is not None and node.TIMERS_ANY_THREAD:
         ticker.adopt_timers(node)
     if executor is not None:
@@ -339,7 +349,7 @@ def start_display(context, params: Mapping[str, Any] | None = None, *,
 
     th = threading.Thread(target=spin, name=f'{node_name}-spin', daemon=True)
     th.start()
-    return DisplayHandle(node, own, th, stop, ticker=ticker)
+    return DisplayHandle(node, own, th, stop, ticker=ticker, own_ticker=own_ticker)
 
 
 # ------------------------------------------------------------------------ CLI

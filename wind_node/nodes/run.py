@@ -292,8 +292,7 @@ def main_run(args) -> int:
             dparams = {**params.get('display', {}), **display_params_from_args(args)}
             # the graph's own topics from the bus (as the recorder), the others over DDS
             display = start_display(g.context, dparams, bus=bus,
-                                    local_topics=_local_topics(bus, drivers, wind, player) or (),
-                                    ticker=g.ticker)
+                                    local_topics=_local_topics(bus, drivers, wind, player) or ())
             if display.web_url:
                 say(f'run: cabin display on {display.web_url}')
         g.start()
