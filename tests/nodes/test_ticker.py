@@ -7,7 +7,7 @@ from rclpy.node import Node
 from wind_node.nodes.common import Graph, Ticker
 
 
-def test_periods_are_kept_and_a_failing_callback_keeps_its_schedule():
+def test_periods_are_kept_and_a_failing_callback_keeps_its_schedule(caplog):
     calls = {'a': [], 'b': []}
     tk = Ticker('test-ticks')
 
@@ -24,6 +24,9 @@ def test_periods_are_kept_and_a_failing_callback_keeps_its_schedule():
     # delay some (a late call is not repeated), never add any
     assert 15 <= n_a <= 26 and 6 <= n_b <= 10, (n_a, n_b)
     assert tk.errors == n_b and 'RuntimeError: boom' in tk.last_error
+    # logged once (LOG_EVERY_S = 10 s), not at every call
+    logged = [r for r in caplog.records if 'periodic callback' in r.getMessage()]
+    assert len(logged) == 1 and logged[0].exc_info is not None
     gaps = [b - a for a, b in zip(calls['a'], calls['a'][1:])]
     assert min(gaps) > 0.012  # never two calls of one period back to back
     time.sleep(0.1)

@@ -40,18 +40,22 @@ def _ensure_env() -> None:
 
 
 class _Tick:
-    __slots__ = ('period', 'callback', 'owner', 'due')
+    __slots__ = ('period', 'callback', 'owner', 'due', 'logged')
 
     def __init__(self, period: float, callback, owner, due: float) -> None:
         self.period, self.callback, self.owner, self.due = period, callback, owner, due
+        self.logged = -1e9  # when its last exception was logged (monotonic s)
 
 
 class Ticker:
     """Periodic callbacks in one thread (``start``, ``stop``), each every ``period`` seconds of
     wall time (``time.monotonic``), as an rclpy timer on the system clock: late by more than a
     period, a callback runs once and keeps its phase (no burst of missed calls). A callback that
-    raises is logged and counted (``errors``, ``last_error``) and keeps its schedule: the graph
-    goes on. Callbacks of different owners run one after another, never at the same time."""
+    raises is counted (``errors``, ``last_error``) and logged (at most every ``LOG_EVERY_S`` a
+    callback) and keeps its schedule: the graph goes on. Callbacks of different owners run one
+    after another, never at the same time."""
+
+    LOG_EVERY_S = 10.0
 
     def __init__(self, name: str = 'graph-ticks') -> None:
         self.name = name
@@ -116,7 +120,10 @@ class Ticker:
                 except Exception as exc:  # noqa: BLE001 - a periodic job never stops the graph
                     self.errors += 1
                     self.last_error = f'{type(exc).__name__}: {exc}'.splitlines()[0][:160]
-                    _log.exception('periodic callback %r', t.callback)
+                    if now - t.logged >= self.LOG_EVERY_S:
+                        t.logged = now
+                        _log.exception('periodic callback %r (%d errors so far)', t.callback,
+                                       self.errors)
             delay = nxt - time.monotonic()
             if delay > 0:
                 self._wake.wait(delay)

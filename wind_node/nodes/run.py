@@ -335,6 +335,9 @@ def main_run(args) -> int:
             if tmp is not None:
                 tmp.cleanup()
         elapsed = time.monotonic() - t0
+        if g.ticker.errors:
+            print(f'run: {g.ticker.errors} periodic callback errors, the last: '
+                  f'{g.ticker.last_error}', file=sys.stderr)
         st = wind.stats
         print(f'run ({mode}): {st["computed"]} samples in {elapsed:.1f} s, {st["nan"]} NaN, '
               f'{st["computed_waiting"]} computed after max_wait'
