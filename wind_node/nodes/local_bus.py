@@ -50,7 +50,6 @@ class LocalBus:
         self._local = threading.local()  # group depth of the delivering thread
         self._raw_subs: dict[str, tuple[Callable, ...]] = {}
         self._raw_pubs: dict[str, int] = {}
-        self._raw_eager: dict[str, int] = {}
         self._takers: dict[str, tuple[Callable, ...]] = {}
         self.version = 0  # changes with every subscription (publishers' cached listener tables)
 
@@ -118,9 +117,7 @@ class LocalBus:
         encode in its own thread."""
         with self._lock:
             self._raw_subs[topic] = self._raw_subs.get(topic, ()) + (callback,)
-            if take_deferred is None:
-                self._raw_eager[topic] = self._raw_eager.get(topic, 0) + 1
-            else:
+            if take_deferred is not None:
                 self._takers[topic] = self._takers.get(topic, ()) + (take_deferred,)
             self.version += 1
 
@@ -129,7 +126,7 @@ class LocalBus:
 
     def eager_raw_subscribers(self, topic: str) -> int:
         """Raw subscribers of ``topic`` that need the payloads themselves, at once."""
-        return self._raw_eager.get(topic, 0)
+        return len(self._raw_subs.get(topic, ())) - len(self._takers.get(topic, ()))
 
     def deferred_takers(self, topic: str) -> tuple:
         """The ``take_deferred`` callables of ``topic``'s raw subscribers."""
