@@ -1,0 +1,70 @@
+"""Physical ranges of every measured quantity: the one table that parsers and adapters check.
+
+A reading outside its range cannot be physical for a research aircraft (a sensor fault, a corrupt
+frame with a valid checksum, a unit error); it is rejected where it enters (parser or bag adapter),
+counted, and the sample it belongs to becomes NaN with a flag, never a value that is interpolated
+into its neighbours. The bounds are generous on purpose: they catch impossible values, not unusual
+flights. Units are SI, in the physics frames (NED, FRD), as the streams carry them.
+
+This module imports nothing of the project.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+
+class Limit(NamedTuple):
+    lo: float
+    hi: float
+    unit: str
+    why: str
+
+
+# name -> inclusive physical range.  Stream columns use these names (see README "Internal data model").
+LIMITS: dict[str, Limit] = {
+    # probe pressures
+    "p_si": Limit(1.0e3, 1.2e5, "Pa", "static pressure: 1 kPa (31 km) to 120 kPa (below the Dead Sea, with margin)"),
+    "q_ci": Limit(-5.0e3, 1.0e5, "Pa", "dynamic pressure: small negative offsets on the ground, Mach ~1 at sea level"),
+    "dp_alpha": Limit(-5.0e4, 5.0e4, "Pa", "flow-angle differential pressure: below half the largest q_c"),
+    "dp_beta": Limit(-5.0e4, 5.0e4, "Pa", "flow-angle differential pressure: below half the largest q_c"),
+    # air temperature and humidity
+    "T_total": Limit(173.15, 373.15, "K", "total air temperature: -100 C to +100 C"),
+    "rh": Limit(0.0, 1.5, "1", "relative humidity 0..1, with room for supersaturation and sensor overshoot"),
+    # attitude and body rates
+    "roll": Limit(-np.pi, np.pi, "rad", "bank angle"),
+    "pitch": Limit(-np.pi / 2, np.pi / 2, "rad", "pitch angle"),
+    "heading": Limit(-2 * np.pi, 2 * np.pi, "rad", "heading, either 0..360 deg or -180..180 deg"),
+    "p": Limit(-10.0, 10.0, "rad/s", "body roll rate: 570 deg/s, beyond any research aircraft"),
+    "q": Limit(-10.0, 10.0, "rad/s", "body pitch rate"),
+    "r": Limit(-10.0, 10.0, "rad/s", "body yaw rate"),
+    "accel": Limit(-200.0, 200.0, "m/s^2", "body acceleration: 20 g"),
+    # INS/GNSS velocity and position
+    "v_n": Limit(-600.0, 600.0, "m/s", "ground velocity north: above any subsonic ground speed"),
+    "v_e": Limit(-600.0, 600.0, "m/s", "ground velocity east"),
+    "v_d": Limit(-200.0, 200.0, "m/s", "ground velocity down"),
+    "speed": Limit(0.0, 600.0, "m/s", "ground speed"),
+    "course": Limit(-2 * np.pi, 2 * np.pi, "rad", "course over ground"),
+    "lat": Limit(-90.0, 90.0, "deg", "latitude"),
+    "lon": Limit(-180.0, 360.0, "deg", "longitude, either -180..180 or 0..360"),
+    "alt": Limit(-1.0e3, 3.0e4, "m", "altitude: below the Dead Sea with margin, to 30 km"),
+    # clocks
+    "gps_week": Limit(0.0, 1.0e4, "week", "GPS week number (2170 in 2021; 10000 is in 2171)"),
+    "time_of_week": Limit(0.0, 604800.0, "s", "seconds into the GPS week"),
+    "sample_time": Limit(0.0, 4.0e9, "s", "a device's sample clock: non-negative, within int32 seconds"),
+}
+
+
+def in_range(name: str, values) -> np.ndarray:
+    """True where ``values`` are finite and inside the physical range of ``name`` (array-shaped)."""
+    lim = LIMITS[name]
+    v = np.asarray(values, dtype=float)
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(v) & (v >= lim.lo) & (v <= lim.hi)
+
+
+def value_in_range(name: str, value: float) -> bool:
+    """Scalar form of :func:`in_range` for the parsers' one-value-at-a-time path (no numpy call)."""
+    lim = LIMITS[name]
+    return lim.lo <= value <= lim.hi  # False for NaN; +-inf fails one side
