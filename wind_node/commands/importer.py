@@ -22,31 +22,54 @@ def add_arguments(p):
 
 
 def ncar_reference_columns(ref):
-    """NCAR's own solution as output-style columns for the /ncar/* comparison topics."""
+    """NCAR's own solution as output-style columns for the /ncar/* comparison topics: /ncar/wind
+    when the file has NCAR's horizontal wind, /ncar/air_data/flow when it has TASX, ATTACK or SSLIP
+    (what is missing is NaN)."""
     n = len(ref["t"])
     nan = np.full(n, np.nan)
-    air = {"t": ref["t"], "u": ref["u"], "v": ref["v"], "w": nan, "tas": ref["TASX"],
-           "alpha": np.radians(ref["ATTACK"]), "beta": np.radians(ref["SSLIP"]),
-           "ua_x": nan, "ua_y": nan, "ua_z": nan, "p_s": ref["PSXC"] * 100.0, "q_c": ref["QCXC"] * 100.0,
-           "T_s": ref["ATX"] + 273.15}
+    get = lambda k, f=1.0, o=0.0: ref[k] * f + o if k in ref else nan  # noqa: E731
+    air = {"t": ref["t"], "t_ns": ref.get("t_ns"), "u": get("u"), "v": get("v"), "w": get("w"),
+           "tas": get("TASX"), "alpha": np.radians(get("ATTACK")), "beta": np.radians(get("SSLIP")),
+           "ua_x": nan, "ua_y": nan, "ua_z": nan, "p_s": get("PSXC", 100.0), "q_c": get("QCXC", 100.0),
+           "T_s": get("ATX", 1.0, 273.15)}
+    if air["t_ns"] is None:
+        del air["t_ns"]
     cols = air_to_columns(air)
-    return {"/ncar/wind": cols["/wind"], "/ncar/air_data/flow": cols["/air_data/flow"]}
+    out = {}
+    if "u" in ref and "v" in ref:
+        out["/ncar/wind"] = cols["/wind"]
+    if any(k in ref for k in ("TASX", "ATTACK", "SSLIP")):
+        out["/ncar/air_data/flow"] = cols["/air_data/flow"]
+    return out
 
 
 def import_ncar(path, out, compression="zstd"):
     """Write the NCAR file's inputs on the contract topics and NCAR's solution on /ncar/*."""
     from wind_node.bag import BagWriter
-    from wind_node.importers.ncar import read_ncar_netcdf
-    streams, ref, attrs = read_ncar_netcdf(path)
-    cols = streams_to_columns(streams)
+    from wind_node.importers.ncar import read_ncar
+    r = read_ncar(path)
+    cols = streams_to_columns(r.streams)
     n = 0
     with BagWriter(out, compression=compression) as w:
         for topic, c in cols.items():
             n += w.write_columns(topic, c)
-        for topic, c in ncar_reference_columns(ref).items():
+        for topic, c in ncar_reference_columns(r.ref).items():
             w.add_topic(topic, NCAR_REFERENCE_TOPICS[topic], frame_id="enu" if "wind" in topic else "base_link")
             n += w.write_columns(topic, c)
-    return n, attrs
+    return n, r
+
+
+def ncar_summary(r):
+    """What an NCAR import read, for the terminal: records, rates, the variable names used."""
+    a = r.attrs
+    rates = sorted(set(r.rates.values()))
+    rate = f"{rates[0]} Hz" if len(rates) == 1 else ", ".join(f"{s} {hz} Hz" for s, hz in r.rates.items())
+    names = ", ".join(f"{k}={'/'.join(v)}" for k, v in r.names.items())
+    rej = ", ".join(f"{k} {v}" for k, v in r.rejected.items()) or "none"
+    notes = "".join(f"; {x}" for x in r.notes)
+    return (f"{a.get('Platform', '?')} {a.get('ProjectName', '')} {a.get('FlightNumber', '')} "
+            f"({r.file_format}): {r.records} records, {rate}; variables {names}; "
+            f"outside the physical range (NaN): {rej}{notes}")
 
 
 def import_aimms_capture(path, out, compression="zstd", checksum="sum"):
@@ -85,9 +108,8 @@ def import_aimms_capture(path, out, compression="zstd", checksum="sum"):
 
 def main(args):
     if args.format == "ncar-netcdf":
-        n, attrs = import_ncar(args.file, args.out, args.compression)
-        print(f"imported {attrs.get('Platform', '?')} {attrs.get('ProjectName', '')} "
-              f"{attrs.get('FlightNumber', '')}: {n} messages -> {args.out}")
+        n, r = import_ncar(args.file, args.out, args.compression)
+        print(f"imported {ncar_summary(r)}: {n} messages -> {args.out}")
     elif args.format == "aimms-capture":
         n, n_met, n_state, counters, reader = import_aimms_capture(args.file, args.out, args.compression,
                                                                     args.aimms_checksum)
