@@ -201,12 +201,17 @@ class _Scipy3:
 
     def __init__(self, path):
         from scipy.io import netcdf_file
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
+        msg = None
+        with warnings.catch_warnings():
+            # a half-read file is freed with its traceback at the end of the except clause; its
+            # mmap may still be referenced then, which scipy warns about
+            warnings.simplefilter("ignore")
+            try:
                 self.f = netcdf_file(path, "r", mmap=True)
-        except Exception as exc:  # scipy raises TypeError/ValueError/IndexError/struct.error on garbage
-            raise ImportError_(f"{path}: not a readable netCDF-3 file, truncated or corrupt ({exc})") from None
+            except Exception as exc:  # scipy raises TypeError/ValueError/IndexError/struct.error on garbage
+                msg = f"{path}: not a readable netCDF-3 file, truncated or corrupt ({exc})"
+        if msg:
+            raise ImportError_(msg)
         self.dims = {k: (v if v is not None else self.f._recs) for k, v in self.f.dimensions.items()}
         self.attrs = {k: _text(v) for k, v in self.f._attributes.items()}
         self.vars = {}
@@ -509,7 +514,8 @@ def _read(path, rd):
                 and f.has_data(names["dew_point"][0]):
             key = "dew_point"
         t_h, h = _assemble(clock, {"x": load(key), "T": T_amb})
-        # a dew point gives e = e_s(DP) over water (over ice for a frost point: < 0.3 % of q_c in TAS)
+        # a dew point gives e = e_s(DP) over water, as nimbus's EWX from DPXC (the GV file: within 0.6 %
+        # at DP -50 C, Bolton against nimbus's formula; 6e-5 m/s in TAS)
         e = h["x"] if key == "e_vapour" else airdata.saturation_vapour_pressure(h["x"])
         with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
             rh = e / airdata.saturation_vapour_pressure(h["T"])
