@@ -87,7 +87,7 @@ QUANTITIES = (
     Quantity("position", "angle", (("LATC", "LONC"), ("GGLAT", "GGLON"), ("LAT", "LON")), True,
              "latitude, longitude"),
     Quantity("altitude", "length", (("GGALT",), ("GGALT_NVTL",), ("ALT_A",), ("ALT",)), True,
-             "GPS altitude (MSL)"),
+             "altitude, MSL (GPS; IRS ALT last)"),
     Quantity("geoid", "length", (("GGEOIDHT",),), False, "geoid height above WGS-84 (added to GGALT only)"),
     Quantity("T_ambient", "temperature",
              (("ATX",), ("ATH1",), ("ATH2",), ("ATHL1",), ("ATHL2",), ("ATRL",), ("ATF1",)), False,
@@ -264,26 +264,25 @@ def _open(path):
 
 # ---------------------------------------------------------------- time
 def _epoch_seconds(units: str) -> float:
+    """The epoch of "seconds since YYYY-MM-DD HH:MM:SS [+0000|UTC|Z]" (or ISO 8601), UTC, in s."""
     import datetime as dt
     if not units.startswith(EPOCH_ATTR):
         raise ImportError_(f"Time units {units!r} are not 'seconds since ...'")
     stamp = units[len(EPOCH_ATTR):].strip()
     parts = stamp.split()
-    text = " ".join(parts[:2])
     try:
-        t0 = dt.datetime.strptime(text, "%Y-%m-%d %H:%M:%S").replace(tzinfo=dt.timezone.utc)
-        if len(parts) > 2 and parts[2] not in ("+0000", "UTC", "Z", "+00:00", "00:00"):
-            raise ImportError_(f"Time epoch {stamp!r} is not UTC")
+        t0 = dt.datetime.strptime(" ".join(parts[:2]), "%Y-%m-%d %H:%M:%S")
+        zone = parts[2] if len(parts) > 2 else "UTC"
+        utc = zone in ("+0000", "UTC", "Z", "+00:00", "00:00", "GMT")
     except ValueError:
         try:  # ISO 8601 forms: 2013-10-01T00:00:00Z, ...+00:00
             t0 = dt.datetime.fromisoformat(stamp.replace("Z", "+00:00"))
         except ValueError:
             raise ImportError_(f"cannot read the Time epoch {stamp!r}") from None
-        if t0.tzinfo is None:
-            t0 = t0.replace(tzinfo=dt.timezone.utc)
-        elif t0.utcoffset() != dt.timedelta(0):
-            raise ImportError_(f"Time epoch {stamp!r} is not UTC") from None
-    return t0.timestamp()
+        utc = t0.tzinfo is None or t0.utcoffset() == dt.timedelta(0)
+    if not utc:
+        raise ImportError_(f"Time epoch {stamp!r} is not UTC")
+    return t0.replace(tzinfo=dt.timezone.utc).timestamp()
 
 
 # ---------------------------------------------------------------- the reader
