@@ -7,6 +7,7 @@ mean-preserving upsampling, so each record's mean is the 1-Hz value, as in nimbu
 The 1-Hz result they are held to is the estimator on the 1-Hz file, itself held to NCAR's own
 solution by ``test_import_ncar.py``.
 """
+import calendar
 import os
 import subprocess
 import sys
@@ -79,7 +80,7 @@ def test_25hz_file_imported_processed_and_averaged_agrees_with_the_1hz_file(tmp_
     assert "301 records, 25 Hz" in p.stdout
     cols = read_bag(str(rec))
     # the sps dimension expanded to stamps: Time (seconds since the file's epoch) + j/25
-    epoch = 1380585600  # 2013-10-01 00:00:00 UTC, the Time units of the file
+    epoch = calendar.timegm((2013, 10, 1, 0, 0, 0))  # the Time units of the file
     t_rec_ns = (var["Time"][1].astype(np.int64) + epoch) * 1_000_000_000
     want = (t_rec_ns[:, None] + np.arange(25)[None, :] * 40_000_000).ravel()
     for topic in ("/probe/static_pressure", "/ins/imu", "/ins/velocity", "/air/total_temperature", "/ncar/wind"):
@@ -174,6 +175,22 @@ def test_dew_point_instead_of_vapour_pressure(tmp_path, inst, one_hz):
     np.testing.assert_allclose(r.streams["humidity"]["rh"], r1.streams["humidity"]["rh"], rtol=0.015)
     air = estimate(r.streams, inst)
     assert np.max(np.abs(air["tas"] - a1["tas"])) < 1e-3
+
+
+def test_humidity_from_the_first_source_with_data(tmp_path, one_hz):
+    """EWX all fill values but DPXC valid: the dew point is used; only RHUM: RHUM (percent)."""
+    r1, _ = one_hz
+    var, g = L.derive()
+    d, x, a = var["EWX"]
+    var["EWX"] = (d, np.full_like(x, a["_FillValue"]), a)
+    r = read_ncar(L.write(tmp_path / "ewfill.nc", var, g))
+    assert r.names["dew_point"] == ("DPXC",) and "e_vapour" not in r.names
+    np.testing.assert_allclose(r.streams["humidity"]["rh"], r1.streams["humidity"]["rh"], rtol=0.015)
+    var, g = L.derive(drop={"EWX", "DPXC"})
+    var["RHUM"] = (("Time",), (100.0 * r1.streams["humidity"]["rh"]).astype(np.float32), {"units": "%"})
+    r = read_ncar(L.write(tmp_path / "rhum.nc", var, g))
+    assert r.names["rh_percent"] == ("RHUM",)
+    np.testing.assert_allclose(r.streams["humidity"]["rh"], r1.streams["humidity"]["rh"], rtol=1e-6)
 
 
 def test_no_humidity_at_all_is_flagged_not_refused(tmp_path, inst):

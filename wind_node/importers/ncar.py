@@ -333,16 +333,19 @@ class _File:
         if data.dtype.kind not in "fiu":
             self.fail(f"variable {name} is of type {data.dtype}, not numeric")
         x = np.array(data, dtype=float).reshape(self.nrec, rate)
-        for key in ("_FillValue", "missing_value"):
-            fill = v.attrs.get(key)
-            if fill is not None:
-                for f in np.atleast_1d(np.asarray(fill, dtype=float)):
-                    x[x == f] = np.nan
-        scale, offset = v.attrs.get("scale_factor"), v.attrs.get("add_offset")
-        if scale is not None:
-            x *= float(np.asarray(scale).ravel()[0])
-        if offset is not None:
-            x += float(np.asarray(offset).ravel()[0])
+        try:
+            for key in ("_FillValue", "missing_value"):
+                fill = v.attrs.get(key)
+                if fill is not None:
+                    for f in np.atleast_1d(np.asarray(fill, dtype=float)):
+                        x[x == f] = np.nan
+            scale, offset = v.attrs.get("scale_factor"), v.attrs.get("add_offset")
+            if scale is not None:
+                x *= float(np.asarray(scale, dtype=float).ravel()[0])
+            if offset is not None:
+                x += float(np.asarray(offset, dtype=float).ravel()[0])
+        except (TypeError, ValueError, IndexError) as exc:
+            self.fail(f"variable {name}: unusable _FillValue/missing_value/scale_factor/add_offset ({exc})")
         x = x[self.keep]
         if name != "Time":
             self.cache[name] = x
@@ -483,9 +486,6 @@ def _read(path, rd):
     t_rec_ns = np.round((time + epoch) * 1e9).astype(np.int64)
     clock = _Clock(t_rec_ns, fastest)
     out = NcarImport(streams={}, ref={}, attrs=dict(rd.attrs), records=int(time.size), file_format=rd.fmt)
-    empty = [n for n in used if not f.has_data(n)]
-    if empty:
-        out.notes.append(f"no valid value in {', '.join(empty)}")
     if n_dropped:
         out.notes.append(f"{n_dropped} record(s) without a valid Time skipped")
     rej = out.rejected
@@ -500,37 +500,28 @@ def _read(path, rd):
     _reject(tt, rej)
     out.streams["temperature"] = _with_t(t_ns, tt)
 
-    # humidity: vapour pressure, else dew point, else RHUM
+    # humidity: vapour pressure, else dew point (both with the ambient temperature), else RHUM; the
+    # first of them with data
     T_amb = load("T_ambient") if "T_ambient" in names else None
-    hum = None
-    if "rh_percent" in names and not (T_amb is not None and any(k in names for k in ("e_vapour", "dew_point"))):
-        hum = {"rh": load("rh_percent")}
-        names.pop("e_vapour", None)
-        names.pop("dew_point", None)
-    elif T_amb is not None and ("e_vapour" in names or "dew_point" in names):
-        key = "e_vapour" if "e_vapour" in names else "dew_point"
-        if key == "e_vapour" and "dew_point" in names and not f.has_data(names["e_vapour"][0]) \
-                and f.has_data(names["dew_point"][0]):
-            key = "dew_point"
-        t_h, h = _assemble(clock, {"x": load(key), "T": T_amb})
-        # a dew point gives e = e_s(DP) over water, as nimbus's EWX from DPXC (the GV file: within 0.6 %
-        # at DP -50 C, Bolton against nimbus's formula; 6e-5 m/s in TAS)
-        e = h["x"] if key == "e_vapour" else airdata.saturation_vapour_pressure(h["x"])
-        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-            rh = e / airdata.saturation_vapour_pressure(h["T"])
-        other = "dew_point" if key == "e_vapour" else "e_vapour"
-        names.pop(other, None)
-        names.pop("rh_percent", None)
-        hum = (t_h, {"rh": rh})
-    else:
+    sources = [k for k in ("e_vapour", "dew_point") if k in names and T_amb is not None]
+    sources += [k for k in ("rh_percent",) if k in names]
+    key = ([k for k in sources if f.has_data(names[k][0])] or sources or [None])[0]
+    for k in ("e_vapour", "dew_point", "rh_percent"):
+        if k != key:
+            names.pop(k, None)
+    if key is None:
         out.notes.append("no humidity (vapour pressure, dew point with ambient temperature, or RHUM): "
                          "the estimator assumes RH 0.5 and flags humidity_assumed")
-        for k in ("e_vapour", "dew_point", "rh_percent"):
-            names.pop(k, None)
-    if isinstance(hum, dict):
-        hum = _assemble(clock, hum)
-    if hum is not None:
-        t_h, h = hum
+    else:
+        if key == "rh_percent":
+            t_h, h = _assemble(clock, {"rh": load(key)})
+        else:
+            t_h, h = _assemble(clock, {"x": load(key), "T": T_amb})
+            # a dew point gives e = e_s(DP) over water, as nimbus's EWX from DPXC (the GV file: within
+            # 0.6-1.1 % at DP -50 to -60 C, Bolton against nimbus's formula; 6e-5 m/s in TAS)
+            e = h["x"] if key == "e_vapour" else airdata.saturation_vapour_pressure(h["x"])
+            with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+                h = {"rh": e / airdata.saturation_vapour_pressure(h["T"])}
         _reject(h, rej)
         out.streams["humidity"] = _with_t(t_h, h)
 
@@ -575,6 +566,9 @@ def _read(path, rd):
     out.rates = {s: _rate(d["t_ns"], out.records) for s, d in out.streams.items()}
     out.ref = _solution(f, names, clock, T_amb, out)
     out.names = names
+    empty = [n for alt in names.values() for n in alt if not f.has_data(n)]
+    if empty:
+        out.notes.append(f"no valid value in {', '.join(empty)}")
     return out
 
 
