@@ -62,6 +62,13 @@ def test_foxglove_client_decodes_wind():
         assert channels['/air_data/flow']['schemaName'] == 'geometry_msgs/msg/Vector3Stamped'
         assert channels['/ins/imu']['schemaName'] == 'sensor_msgs/msg/Imu'
         assert channels['/diagnostics']['schemaName'] == 'diagnostic_msgs/msg/DiagnosticArray'
+        # ... and the AIMMS-20's own solution, recorded by the graph, too (types typed out here).
+        assert {t: channels[t]['schemaName'] for t in channels if t.startswith('/aimms/')} == {
+            '/aimms/wind': 'geometry_msgs/msg/TwistWithCovarianceStamped',
+            '/aimms/air_temperature': 'sensor_msgs/msg/Temperature',
+            '/aimms/static_pressure': 'sensor_msgs/msg/FluidPressure',
+            '/aimms/relative_humidity': 'sensor_msgs/msg/RelativeHumidity',
+            '/aimms/flow': 'geometry_msgs/msg/Vector3Stamped'}
 
         ws.send(json.dumps({'op': 'subscribe',
                             'subscriptions': [{'id': 7, 'channelId': ch['id']}]}))
@@ -142,7 +149,7 @@ def test_two_displays_in_one_process_do_not_share_channels():
         assert handles[0].foxglove_port != handles[1].foxglove_port
         for h in handles:
             topics = _advertised(h.foxglove_port)
-            assert topics.count('/wind') == 1 and len(topics) == len(set(topics)) == 16
+            assert topics.count('/wind') == 1 and len(topics) == len(set(topics)) == 21
     finally:
         for h in handles:
             h.stop()

@@ -2,7 +2,10 @@
 
 Foxglove and Lichtblick decode `cdr` channels whose schema is a `ros2msg` definition (the
 same pair foxglove_bridge uses).  The schema text is rosbags' generated ROS 2 msgdef of the
-contract type; the payload is the DDS message bytes as received (never re-encoded).
+contract type; the payload is the DDS message bytes as received (never re-encoded).  Viewers
+connect to a `FoxgloveFront` on the public address, which relays to the SDK's server on a loopback
+port and adds what foxglove_bridge sends and the SDK cannot (``ROS_DISTRO`` in ``serverInfo``, an
+answer to a client's close frame).
 """
 
 from __future__ import annotations
@@ -11,9 +14,13 @@ import logging
 
 import foxglove
 
+from .foxglove_front import FoxgloveFront
 from .state import typestore
 
 _log = logging.getLogger(__name__)
+
+# The schemas come from rosbags' Jazzy typestore: the metadata says so, as foxglove_bridge does.
+ROS_DISTRO = 'jazzy'
 
 
 def ros2_schema(msgtype: str) -> foxglove.Schema:
@@ -26,7 +33,7 @@ class FoxgloveBridge:
     """One Foxglove server on its own foxglove.Context (several may run in one process)."""
 
     def __init__(self, topics: dict[str, str], host: str = '127.0.0.1', port: int = 8765,
-                 name: str = 'windcomp'):
+                 name: str = 'windcomp', max_clients: int = 16):
         self.context = foxglove.Context()
         self.channels: dict[str, foxglove.Channel] = {}
         for topic, msgtype in topics.items():
@@ -38,17 +45,23 @@ class FoxgloveBridge:
             self.channels[topic] = foxglove.Channel(topic, message_encoding='cdr',
                                                     schema=schema, context=self.context)
         try:
-            self.server = foxglove.start_server(name=name, host=host, port=port,
+            self.server = foxglove.start_server(name=name, host='127.0.0.1', port=0,
                                                 context=self.context)
         except Exception as exc:  # noqa: BLE001 — the SDK raises RuntimeError on bind errors
-            raise ValueError(f'foxglove: cannot start the server on {host}:{port}: '
-                             f'{exc}') from None
+            raise ValueError(f'foxglove: cannot start the server: {exc}') from None
+        try:
+            self.front = FoxgloveFront(host, port, self.server.port,
+                                       {'ROS_DISTRO': ROS_DISTRO}, max_clients=max_clients).start()
+        except OSError as exc:
+            self.server.stop()
+            raise ValueError(f'foxglove: cannot listen on {host}:{port}: {exc}') from None
         self.logged = 0
         self.errors = 0
 
     @property
     def port(self) -> int:
-        return self.server.port
+        """The viewers' port (the front's)."""
+        return self.front.port
 
     def wants(self, topic: str) -> bool:
         """True when a viewer is subscribed to ``topic`` (its messages are worth making)."""
@@ -70,6 +83,7 @@ class FoxgloveBridge:
 
     def stop(self) -> None:
         try:
+            self.front.stop()
             self.server.stop()
         finally:
             for ch in self.channels.values():

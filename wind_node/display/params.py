@@ -9,26 +9,17 @@ import dataclasses
 from dataclasses import dataclass, field, fields
 from typing import Any, Mapping
 
-# Graph topics and their ROS 2 types (INTERFACE.md).  The display decodes the
-# output topics it shows; Foxglove carries all of them as raw CDR.
-CONTRACT_TOPICS: dict[str, str] = {
-    '/wind': 'geometry_msgs/msg/TwistWithCovarianceStamped',
-    '/air_data/flow': 'geometry_msgs/msg/Vector3Stamped',
-    '/air_data/velocity': 'geometry_msgs/msg/TwistWithCovarianceStamped',
-    '/air_data/static_pressure': 'sensor_msgs/msg/FluidPressure',
-    '/air_data/dynamic_pressure': 'sensor_msgs/msg/FluidPressure',
-    '/air_data/static_temperature': 'sensor_msgs/msg/Temperature',
-    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-    '/probe/static_pressure': 'sensor_msgs/msg/FluidPressure',
-    '/probe/dynamic_pressure': 'sensor_msgs/msg/FluidPressure',
-    '/probe/alpha_pressure': 'sensor_msgs/msg/FluidPressure',
-    '/probe/beta_pressure': 'sensor_msgs/msg/FluidPressure',
-    '/air/total_temperature': 'sensor_msgs/msg/Temperature',
-    '/air/relative_humidity': 'sensor_msgs/msg/RelativeHumidity',
-    '/ins/imu': 'sensor_msgs/msg/Imu',
-    '/ins/velocity': 'geometry_msgs/msg/TwistWithCovarianceStamped',
-    '/ins/fix': 'sensor_msgs/msg/NavSatFix',
-}
+from msgs_adapters.topics import TOPICS
+from wind_node.drivers.aimms_topics import AIMMS_TOPICS
+
+# The contract's topics and their ROS 2 types: msgs_adapters.topics is the one table (the
+# replay-only /clock left out; outputs first, the order of the page's health rows).
+CONTRACT_TOPICS: dict[str, str] = {t: s.msgtype for d in ('output', 'input')
+                                   for t, s in TOPICS.items() if s.direction == d}
+# Every topic of the graph: the contract's and the AIMMS-20's own solution (/aimms/*, README
+# "Deliberate extensions"); Foxglove carries all of them as raw CDR.
+GRAPH_TOPICS: dict[str, str] = {**CONTRACT_TOPICS,
+                                **{t: msgtype for t, (msgtype, _frame) in AIMMS_TOPICS.items()}}
 
 # Topics whose content the web page and IWG1 show (decoded in the node).
 DISPLAY_TOPICS: tuple[str, ...] = (
@@ -72,7 +63,7 @@ class DisplayParams:
     foxglove_enable: bool = True
     foxglove_host: str = '127.0.0.1'
     foxglove_port: int = 8765
-    foxglove_topics: list[str] = field(default_factory=lambda: list(CONTRACT_TOPICS))
+    foxglove_topics: list[str] = field(default_factory=lambda: list(GRAPH_TOPICS))
     # Topics shown red when nothing arrived (others get a row once seen).
     expected_topics: list[str] = field(default_factory=lambda: list(EXPECTED_TOPICS))
     age_warn_s: float = 1.0             # a stream older than this is amber
@@ -108,8 +99,8 @@ class DisplayParams:
             raise ValueError('client_queue and qos_depth must be >= 1')
         for t in self.foxglove_topics:
             topic, _, msgtype = t.partition(':')
-            if not msgtype and topic not in CONTRACT_TOPICS:
-                raise ValueError(f'foxglove topic {topic!r} is not in the contract; '
+            if not msgtype and topic not in GRAPH_TOPICS:
+                raise ValueError(f'foxglove topic {topic!r} is not a topic of the graph; '
                                  f'give it as "topic:pkg/msg/Type"')
 
     def foxglove_topic_types(self) -> dict[str, str]:
@@ -117,7 +108,7 @@ class DisplayParams:
         out = {}
         for t in self.foxglove_topics:
             topic, _, msgtype = t.partition(':')
-            out[topic] = msgtype or CONTRACT_TOPICS[topic]
+            out[topic] = msgtype or GRAPH_TOPICS[topic]
         return out
 
     def as_dict(self) -> dict[str, Any]:
