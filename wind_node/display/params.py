@@ -56,6 +56,8 @@ class DisplayParams:
     history_s: float = 600.0            # length of the trace ring buffer (s of sample time)
     trace_window_s: float = 300.0       # default window of the page's traces
     client_queue: int = 64              # per-browser queue length (oldest dropped)
+    web_max_clients: int = 32           # connections at once (one thread each); beyond: 503
+    web_request_timeout_s: float = 10.0  # a request head (or an idle keep-alive) must end in this
     iwg1_enable: bool = True
     iwg1_host: str = '127.0.0.1'
     iwg1_port: int = 31000
@@ -92,11 +94,12 @@ class DisplayParams:
             if not 0 <= port <= 65535:
                 raise ValueError(f'{name} must be 0..65535, got {port}')
         for name in ('push_rate_hz', 'history_rate_hz', 'iwg1_rate_hz', 'history_s',
-                     'trace_window_s', 'age_warn_s', 'age_error_s', 'stale_s'):
+                     'trace_window_s', 'age_warn_s', 'age_error_s', 'stale_s',
+                     'web_request_timeout_s'):
             if not getattr(self, name) > 0:
                 raise ValueError(f'{name} must be > 0, got {getattr(self, name)}')
-        if self.client_queue < 1 or self.qos_depth < 1:
-            raise ValueError('client_queue and qos_depth must be >= 1')
+        if self.client_queue < 1 or self.qos_depth < 1 or self.web_max_clients < 1:
+            raise ValueError('client_queue, qos_depth and web_max_clients must be >= 1')
         for t in self.foxglove_topics:
             topic, _, msgtype = t.partition(':')
             if not msgtype and topic not in GRAPH_TOPICS:

@@ -11,6 +11,13 @@ One pusher thread encodes each update once and appends it to every browser's bou
 queue (oldest dropped); each browser has its own writer thread with a send timeout.  So a
 slow or stuck browser loses old updates (its page re-syncs from the next ``init``) and
 never slows the pusher, the other browsers or the ROS callbacks.
+
+Under load (`DisplayServer`): at most ``web_max_clients`` connections at once, one thread each; a
+connection beyond gets ``503 Service Unavailable`` at once; a request head (method line and
+headers) must be complete ``web_request_timeout_s`` after the connection is ready for it, so an
+idle keep-alive connection or a slow-loris sending a byte now and then is closed; the listen
+backlog (``LISTEN_BACKLOG``) takes a burst of hundreds of connections; a client that resets or
+times out is counted (`WebDisplay.counters`), never a traceback on stderr.
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ import logging
 import math
 import mimetypes
 import socket
+import sys
 import threading
 import time
 from collections import deque
@@ -35,6 +43,8 @@ from .state import DisplayState
 _log = logging.getLogger(__name__)
 
 _SEND_TIMEOUT_S = 5.0      # a browser that cannot take data for this long is dropped
+LISTEN_BACKLOG = 1024      # the kernel caps it at net.core.somaxconn (4096 here)
+_REAP_PERIOD_S = 0.25      # how often late request heads and refused sockets are looked at
 _KEEPALIVE_S = 10.0
 _SNDBUF = 65536            # bounds kernel memory per browser; a stuck one times out sooner
 
@@ -152,6 +162,131 @@ class Broadcaster:
             return self._dropped_closed + sum(c.dropped for c in self._clients)
 
 
+_REFUSAL = (b'HTTP/1.1 503 Service Unavailable\r\nContent-Type: text/plain; charset=utf-8\r\n'
+            b'Content-Length: 33\r\nRetry-After: 2\r\nConnection: close\r\n\r\n'
+            b'too many clients, retry shortly\r\n')
+
+
+class DisplayServer(ThreadingHTTPServer):
+    """ThreadingHTTPServer with a client limit, request-head deadlines and a quiet error path.
+
+    ``counters``: ``refused`` (503, over the limit), ``timed_out`` (request head late or idle),
+    ``resets`` (client reset or broken pipe), ``errors`` (anything else a handler raised; logged
+    once a minute at most, with its traceback at debug level)."""
+
+    daemon_threads = True
+    block_on_close = False
+    request_queue_size = LISTEN_BACKLOG
+
+    def __init__(self, address, handler, max_clients: int, request_timeout_s: float):
+        self.max_clients = int(max_clients)
+        self.request_timeout_s = float(request_timeout_s)
+        self.counters = {'refused': 0, 'timed_out': 0, 'resets': 0, 'errors': 0}
+        self._lock = threading.Lock()
+        self._active = 0
+        self._waiting: dict[socket.socket, float] = {}   # socket -> deadline of its request head
+        self._closing: list[tuple[float, socket.socket]] = []   # refused: closed after a drain
+        self._last_error_log = -math.inf
+        super().__init__(address, handler)
+
+    @property
+    def active(self) -> int:
+        return self._active
+
+    def process_request(self, request, client_address):
+        with self._lock:
+            full = self._active >= self.max_clients
+            if not full:
+                self._active += 1
+        if full:
+            self.counters['refused'] += 1
+            try:
+                request.settimeout(0.0)
+                request.send(_REFUSAL)          # a fresh socket's buffer takes it whole
+                request.shutdown(socket.SHUT_WR)
+            except OSError:
+                pass
+            # Closed a moment later, so that the request still in flight is not answered by an RST
+            # that could destroy the 503 before the client reads it.
+            with self._lock:
+                self._closing.append((time.monotonic() + 1.0, request))
+            return
+        try:
+            super().process_request(request, client_address)
+        except Exception:  # noqa: BLE001 - no thread: give the slot back
+            with self._lock:
+                self._active -= 1
+            self.shutdown_request(request)
+            raise
+
+    def process_request_thread(self, request, client_address):
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            with self._lock:
+                self._active -= 1
+                self._waiting.pop(request, None)
+
+    def await_head(self, sock: socket.socket) -> None:
+        """The handler waits for a request head on ``sock`` from now on."""
+        with self._lock:
+            self._waiting[sock] = time.monotonic() + self.request_timeout_s
+
+    def head_done(self, sock: socket.socket) -> None:
+        with self._lock:
+            self._waiting.pop(sock, None)
+
+    def reap(self) -> None:
+        """Close the connections whose request head is late; drop refused sockets."""
+        now = time.monotonic()
+        with self._lock:
+            late = [s for s, dl in self._waiting.items() if now > dl]
+            for s in late:
+                del self._waiting[s]
+            done = [s for dl, s in self._closing if now > dl]
+            self._closing = [(dl, s) for dl, s in self._closing if now <= dl]
+        for s in late:
+            self.counters['timed_out'] += 1
+            try:
+                s.shutdown(socket.SHUT_RDWR)   # the handler's read returns: its thread ends
+            except OSError:
+                pass
+        for s in done:
+            try:
+                s.recv(65536)                  # drain what arrived (non-blocking)
+            except OSError:
+                pass
+            try:
+                s.close()
+            except OSError:
+                pass
+
+    def handle_error(self, request, client_address):
+        exc = sys.exc_info()[1]
+        if isinstance(exc, (ConnectionError, TimeoutError)):
+            self.counters['resets' if isinstance(exc, ConnectionError) else 'timed_out'] += 1
+            _log.debug('web display: %s from %s', type(exc).__name__, client_address)
+            return
+        self.counters['errors'] += 1
+        _log.debug('web display: handler error for %s', client_address, exc_info=True)
+        now = time.monotonic()
+        if now - self._last_error_log > 60.0:
+            self._last_error_log = now
+            _log.warning('web display: a request from %s failed: %s: %s (%d so far)',
+                         client_address[0] if client_address else '?', type(exc).__name__,
+                         exc, self.counters['errors'])
+
+    def server_close(self):
+        super().server_close()
+        with self._lock:
+            closing, self._closing = self._closing, []
+        for _dl, s in closing:
+            try:
+                s.close()
+            except OSError:
+                pass
+
+
 def sse_event(event: str, obj: Any) -> bytes:
     return b'event: ' + event.encode() + b'\ndata: ' + _json(obj) + b'\n\n'
 
@@ -169,8 +304,8 @@ class WebDisplay:
         self._pushed_version = -1
         self.pushes = 0
         handler = _make_handler(self)
-        self.httpd = ThreadingHTTPServer((self.p.web_host, self.p.web_port), handler)
-        self.httpd.daemon_threads = True
+        self.httpd = DisplayServer((self.p.web_host, self.p.web_port), handler,
+                                   self.p.web_max_clients, self.p.web_request_timeout_s)
         self._serve_thread = threading.Thread(target=self.httpd.serve_forever,
                                               kwargs={'poll_interval': 0.2},
                                               name='display-http', daemon=True)
@@ -188,6 +323,11 @@ class WebDisplay:
     @property
     def url(self) -> str:
         return f'http://{self.host}:{self.port}/'
+
+    @property
+    def counters(self) -> dict[str, int]:
+        """Refused, timed-out and reset connections, handler errors (since start)."""
+        return dict(self.httpd.counters)
 
     def start(self) -> 'WebDisplay':
         self._serve_thread.start()
@@ -218,7 +358,14 @@ class WebDisplay:
     def _push_loop(self) -> None:
         period = 1.0 / self.p.push_rate_hz
         nxt = time.monotonic()
+        next_reap = nxt
         while not self._stop.is_set():
+            if time.monotonic() >= next_reap:
+                next_reap = time.monotonic() + _REAP_PERIOD_S
+                try:
+                    self.httpd.reap()
+                except Exception:  # noqa: BLE001
+                    _log.exception('display reaper failed')
             nxt += period
             delay = nxt - time.monotonic()
             if delay < 0:
@@ -253,6 +400,22 @@ def _make_handler(display: WebDisplay):
     class Handler(BaseHTTPRequestHandler):
         server_version = 'windcomp-display'
         protocol_version = 'HTTP/1.1'
+        timeout = display.p.web_request_timeout_s   # each read of a request head
+
+        def handle_one_request(self):
+            # The head must be complete by the deadline (reaped otherwise: slow-loris, idle).
+            self.server.await_head(self.connection)
+            super().handle_one_request()
+
+        def parse_request(self):
+            ok = super().parse_request()       # reads the headers too
+            self.server.head_done(self.connection)
+            return ok
+
+        def log_error(self, fmt, *args):
+            if fmt.startswith('Request timed out'):
+                self.server.counters['timed_out'] += 1
+            _log.debug('%s %s', self.address_string(), fmt % args)
 
         def log_message(self, fmt, *args):  # quiet: the cabin log is not an access log
             _log.debug('%s %s', self.address_string(), fmt % args)
@@ -294,7 +457,9 @@ def _make_handler(display: WebDisplay):
                     self._stream()
                 else:
                     self._send(404, b'not found\n', 'text/plain; charset=utf-8')
-            except (BrokenPipeError, ConnectionResetError, socket.timeout, TimeoutError):
+            except (ConnectionError, TimeoutError) as exc:
+                self.server.counters['resets' if isinstance(exc, ConnectionError)
+                                     else 'timed_out'] += 1
                 self.close_connection = True
 
         def _stream(self) -> None:
