@@ -34,7 +34,8 @@ def test_field_positions_follow_the_standard():
     parts = line.rstrip('\r\n').split(',')
     assert len(parts) == 33
     assert parts[0] == 'IWG1'
-    assert parts[1] == '2013-10-01T20:10:00.250'
+    # ISO-8601 basic, whole seconds: what NCAR's senders write and readers match.
+    assert parts[1] == '20131001T201000'
     pos = lambda name: parts[STANDARD_POSITIONS[name] - 1]  # noqa: E731
     assert float(pos('Lat')) == pytest.approx(44.99155)
     assert float(pos('Lon')) == pytest.approx(-101.27375)
@@ -58,7 +59,7 @@ def test_field_positions_follow_the_standard():
 
 def test_round_trip_and_time_tag():
     rec = parse_iwg1(format_iwg1(SAMPLE))
-    assert rec['t'] == pytest.approx(SAMPLE['t'], abs=1e-6)
+    assert rec['t'] == 1380658200.0            # the second the sample falls in
     assert rec['True_Airspeed'] == pytest.approx(SAMPLE['tas'], abs=5e-4)
     assert rec['Wind_Dir'] == pytest.approx(SAMPLE['wind_dir_deg'], abs=5e-3)
     assert rec['Mach_Number'] is None

@@ -1,6 +1,7 @@
 """IWG1 packets from the live display, received on a loopback UDP socket while the NCAR
 recording replays, parse to the published values (NCAR's own numbers)."""
 import math
+import re
 import socket
 import time
 
@@ -52,6 +53,7 @@ def test_iwg1_feed_carries_the_published_values(tmp_path):
         rec = parse_iwg1(data)
         i = int(np.argmin(np.abs(tab['t'] - rec['t'])))
         assert abs(tab['t'][i] - rec['t']) < 5e-4, 'time tag is not a sample stamp'
+        assert re.match(r'^IWG1,\d{8}T\d{6},', data.decode('ascii'))   # basic ISO 8601
         stamps.append(rec['t'])
         expect = {
             'Lat': (tab['LATC'][i], 5e-7), 'Lon': (tab['LONC'][i], 5e-7),
@@ -69,7 +71,15 @@ def test_iwg1_feed_carries_the_published_values(tmp_path):
         p = tab['PSXC'][i] * 100.0
         h_ft = 288.15 / 0.0065 * (1 - (p / 101325.0) ** 0.190263) / 0.3048
         assert rec['Press_Alt'] == pytest.approx(h_ft, abs=1.0)
-        for name in ('GPS_MSL_Alt', 'Mach_Number', 'True_Hdg', 'Dew_Point', 'Solar_Zenith'):
+        # Mach number of the published q_c and p_s (dry air: the recording has no humidity),
+        # the subsonic pitot law written out here.
+        q, p = tab['QCXC'][i], tab['PSXC'][i]
+        kappa = 1004.67 / (1004.67 - 287.05)
+        mach = math.sqrt(2 / (kappa - 1) * ((1 + q / p) ** ((kappa - 1) / kappa) - 1))
+        assert rec['Mach_Number'] == pytest.approx(mach, abs=5e-5)
+        # No INS attitude, velocity or humidity in this recording: those fields stay empty.
+        for name in ('GPS_MSL_Alt', 'True_Hdg', 'Grnd_Spd', 'Track', 'Drift', 'Pitch', 'Roll',
+                     'Vert_Velocity', 'Dew_Point', 'Solar_Zenith'):
             assert rec[name] is None
     assert len(set(stamps)) == len(stamps)                     # never a repeated sample
     assert not any(math.isnan(s) for s in stamps)

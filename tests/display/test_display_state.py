@@ -42,9 +42,11 @@ def test_values_from_ncar_record():
     assert g['static_temperature']['T_s_c'] == pytest.approx(tab['ATX'][i])
     assert g['total_temperature']['T_total_c'] == pytest.approx(tab['RTH1'][i])
     assert g['fix']['alt_m'] == pytest.approx(tab['GGALT'][i])
+    # IWG1 carries whole seconds: the newest complete one (a stamp at or past its end came).
     s = st.iwg1_sample()
-    assert s['t'] == pytest.approx(tab['t'][i])
-    assert s['wind_dir_deg'] == pytest.approx(tab['WDC'][i], abs=1e-4)
+    assert s['t'] == pytest.approx(tab['t'][1], abs=1e-6)
+    assert s['wind_dir_deg'] == pytest.approx(tab['WDC'][1], abs=1e-4)
+    assert st.iwg1_sample() is None              # handed out once
 
 
 def test_diagnostics_rows_keep_levels():

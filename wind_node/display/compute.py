@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import math
 
+from wind_node.physics import airdata
+
 # ISA (ICAO Doc 7488) constants for pressure altitude.
 _P0 = 101325.0          # Pa
 _T0 = 288.15            # K
@@ -78,3 +80,31 @@ def pressure_altitude_m(p_pa: float) -> float:
 def pressure_altitude_ft(p_pa: float) -> float:
     """ISA pressure altitude in feet (IWG1 field 7)."""
     return pressure_altitude_m(p_pa) / _FT
+
+
+_KNOT = 1852.0 / 3600.0  # m/s per knot
+_A0 = math.sqrt(airdata.KAPPA_DRY * airdata.R_DRY * _T0)   # ISA sea-level speed of sound, m/s
+
+
+def indicated_airspeed_kn(q_c_pa: float) -> float:
+    """Indicated airspeed in knots (IWG1 field 11) from the dynamic (impact) pressure, Pa.
+
+    The airspeed indicator's law (subsonic, compressible): the speed at which ISA sea-level air
+    (p0, T0) gives this impact pressure, i.e. ``a0 * Mach(q_c, p0)``. From the corrected q_c
+    this is the calibrated airspeed, the best value of what the indicator should show.
+    NaN for q_c < 0 or NaN.
+    """
+    if not (math.isfinite(q_c_pa) and q_c_pa >= 0.0):
+        return math.nan
+    return float(airdata.mach(q_c_pa, _P0)) * _A0 / _KNOT
+
+
+def dew_point_c(rh: float, T_s_c: float) -> float:
+    """Dew point (°C, over water) from relative humidity (0..1, over water, at the static
+    temperature, as the wind node's moist-air gas uses it) and the static temperature (°C):
+    the inverse of ``airdata.saturation_vapour_pressure`` (Bolton 1980). NaN for rh <= 0."""
+    if not (math.isfinite(rh) and math.isfinite(T_s_c) and rh > 0.0):
+        return math.nan
+    e = rh * float(airdata.saturation_vapour_pressure(T_s_c + airdata.T0_C))
+    ln = math.log(e / 611.2)
+    return 243.5 * ln / (17.67 - ln)

@@ -1,9 +1,13 @@
 """NCAR/EOL IWG1 ASCII packets: format, parse, and a 1 Hz UDP sender.
 
 IWG1 (eol.ucar.edu/raf/Software/IWG1_Def.html) is a fixed-order CSV of 33 fields; a field
-this system does not compute is left empty.  Units of the packet: degrees, m, ft, m/s,
-°C, mbar (= hPa).  The time tag is the sample's acquisition time (the /wind header stamp),
-ISO-8601 UTC with milliseconds, e.g. ``2013-10-01T20:10:00.250``.
+this system does not compute is left empty.  Units are the definition's: degrees, m, feet
+(Press_Alt), m/s, knots (Indicated_Airspeed), °C, mbar (= hPa); signs: pitch nose up, roll right
+wing down, vertical speeds up positive.  A packet is one second: its fields are the 1-s means of
+the samples stamped in that second (`iwg1_mean`), its time tag that second, UTC, in the ISO-8601
+basic form ``20131001T201000`` that NCAR's senders write (nimbus, nc2iwg1) and NCAR's readers
+match (``(........)T(..)(..)(..)``, NCAR/MTP readiwg.py).  The definition says "ISO-8601
+formatted date and time" and shows no fraction; a 1-s record needs none, so none is sent.
 """
 
 from __future__ import annotations
@@ -25,20 +29,20 @@ FIELDS: tuple[tuple[str, str | None, str], ...] = (
     ('WGS_84_Alt', 'wgs84_alt_m', '%.1f'),
     ('Press_Alt', 'press_alt_ft', '%.1f'),
     ('Radar_Alt', None, ''),
-    ('Grnd_Spd', None, ''),
+    ('Grnd_Spd', 'grnd_spd', '%.3f'),
     ('True_Airspeed', 'tas', '%.3f'),
-    ('Indicated_Airspeed', None, ''),
-    ('Mach_Number', None, ''),
-    ('Vert_Velocity', None, ''),
-    ('True_Hdg', None, ''),
-    ('Track', None, ''),
-    ('Drift', None, ''),
-    ('Pitch', None, ''),
-    ('Roll', None, ''),
+    ('Indicated_Airspeed', 'ias_kn', '%.2f'),
+    ('Mach_Number', 'mach', '%.4f'),
+    ('Vert_Velocity', 'vert_velocity', '%.3f'),
+    ('True_Hdg', 'true_hdg_deg', '%.3f'),
+    ('Track', 'track_deg', '%.3f'),
+    ('Drift', 'drift_deg', '%.3f'),
+    ('Pitch', 'pitch_deg', '%.4f'),
+    ('Roll', 'roll_deg', '%.4f'),
     ('Side_slip', 'beta_deg', '%.4f'),
     ('Angle_of_Attack', 'alpha_deg', '%.4f'),
     ('Ambient_Temp', 'T_s_c', '%.3f'),
-    ('Dew_Point', None, ''),
+    ('Dew_Point', 'dew_point_c', '%.3f'),
     ('Total_Temp', 'T_total_c', '%.3f'),
     ('Static_Press', 'p_s_hpa', '%.3f'),
     ('Dynamic_Press', 'q_c_hpa', '%.3f'),
@@ -53,15 +57,16 @@ FIELDS: tuple[tuple[str, str | None, str], ...] = (
 )
 FIELD_NAMES: tuple[str, ...] = tuple(f[0] for f in FIELDS)
 N_FIELDS = 2 + len(FIELDS)   # 'IWG1', time, 31 values = 33
+# Fields whose range is [0, 360): a value that rounds to 360 is sent as 0.
+_DIRECTIONS = ('True_Hdg', 'Track', 'Wind_Dir')
 
 _log = logging.getLogger(__name__)
 
 
 def format_time(t: float) -> str:
-    """Epoch seconds (UTC) → ISO-8601 extended with milliseconds, no zone letter."""
-    ms = int(round(t * 1000.0))
-    d = _dt.datetime(1970, 1, 1, tzinfo=_dt.timezone.utc) + _dt.timedelta(milliseconds=ms)
-    return d.strftime('%Y-%m-%dT%H:%M:%S') + '.%03d' % (ms % 1000)
+    """Epoch seconds (UTC) → the second they fall in, ISO-8601 basic: ``20131001T201000``."""
+    d = _dt.datetime(1970, 1, 1, tzinfo=_dt.timezone.utc) + _dt.timedelta(seconds=math.floor(t))
+    return d.strftime('%Y%m%dT%H%M%S')
 
 
 def _fmt(fmt: str, x: Any) -> str:
@@ -77,10 +82,13 @@ def _fmt(fmt: str, x: Any) -> str:
 def format_iwg1(sample: dict[str, Any]) -> str:
     """One IWG1 line (ends in CR LF) from a sample dict.
 
-    Keys (missing/None/NaN → empty field): ``t`` (epoch s, required), ``lat``, ``lon`` (deg),
-    ``wgs84_alt_m``, ``press_alt_ft``, ``tas`` (m/s), ``beta_deg``, ``alpha_deg``,
-    ``T_s_c``, ``T_total_c`` (°C), ``p_s_hpa``, ``q_c_hpa`` (hPa = mbar), ``wind_speed``
-    (m/s), ``wind_dir_deg`` (FROM, deg true), ``w`` (vertical wind, m/s, up).
+    Keys (missing/None/NaN → empty field): ``t`` (epoch s, required; the packet is tagged with
+    the second it falls in), ``lat``, ``lon`` (deg), ``wgs84_alt_m``, ``press_alt_ft``,
+    ``grnd_spd``, ``tas`` (m/s), ``ias_kn`` (knots), ``mach``, ``vert_velocity`` (m/s, up),
+    ``true_hdg_deg``, ``track_deg`` (deg true), ``drift_deg`` (track minus heading),
+    ``pitch_deg`` (nose up), ``roll_deg`` (right wing down), ``beta_deg``, ``alpha_deg``,
+    ``T_s_c``, ``dew_point_c``, ``T_total_c`` (°C), ``p_s_hpa``, ``q_c_hpa`` (hPa = mbar),
+    ``wind_speed`` (m/s), ``wind_dir_deg`` (FROM, deg true), ``w`` (vertical wind, m/s, up).
     """
     t = sample.get('t')
     if t is None or not math.isfinite(float(t)):
@@ -88,8 +96,8 @@ def format_iwg1(sample: dict[str, Any]) -> str:
     parts = ['IWG1', format_time(float(t))]
     for name, key, fmt in FIELDS:
         val = _fmt(fmt, sample.get(key)) if key else ''
-        if name == 'Wind_Dir' and val and float(val) >= 360.0:
-            val = fmt % 0.0   # 359.999 rounds to 360.00: the standard's range is [0, 360)
+        if name in _DIRECTIONS and val and float(val) >= 360.0:
+            val = fmt % 0.0   # 359.9999 rounds to 360.000: the standard's range is [0, 360)
         parts.append(val)
     return ','.join(parts) + '\r\n'
 
@@ -145,9 +153,10 @@ def parse_iwg1(line: str | bytes) -> dict[str, Any]:
 class IWG1Sender:
     """Sends the latest sample as IWG1 over UDP at `rate_hz` (default 1 Hz).
 
-    `source()` returns a sample dict (see `format_iwg1`) or None; a packet is sent only
-    when the time tag changed since the last one, so a stopped graph goes quiet instead
-    of repeating old values.  Socket errors are counted and logged once, never raised.
+    `source()` returns a sample dict (see `format_iwg1`), a list of them (each sent in order;
+    the display's 1-s means hand over the seconds completed since the last call), or None; a
+    packet is sent only when its time tag is new, so a stopped graph goes quiet instead of
+    repeating old values.  Socket errors are counted and logged once, never raised.
     """
 
     def __init__(self, source: Callable[[], dict[str, Any] | None], host: str = '127.0.0.1',
@@ -176,37 +185,53 @@ class IWG1Sender:
         return self
 
     def send_once(self) -> bool:
-        """Send one packet now if there is a new sample; True if sent."""
+        """Send the new sample(s) now; True if one was sent."""
         try:
-            sample = self._source()
+            got = self._source()
+        except Exception:  # noqa: BLE001 — a bad source must not stop the feed
+            self._format_error()
+            return False
+        sent = False
+        for sample in (got if isinstance(got, list) else [got]):
+            sent = self._send(sample) or sent
+        return sent
+
+    def _format_error(self) -> None:
+        self.errors += 1
+        if self.errors == 1:
+            _log.exception('IWG1: cannot format sample')
+
+    def _send(self, sample) -> bool:
+        try:
             if sample is None or sample.get('t') is None or sample['t'] == self._last_t:
                 return False
             line = format_iwg1(sample)
         except Exception:  # noqa: BLE001 — a bad sample must not stop the feed
-            self.errors += 1
-            if self.errors == 1:
-                _log.exception('IWG1: cannot format sample')
+            self._format_error()
             return False
+        self.sent += 1          # counted before it can be received (readers of the counter)
         try:
             self._sock.sendto(line.encode('ascii'), self._addr)
         except OSError as exc:
+            self.sent -= 1
             self.errors += 1
             if self.errors == 1:
                 _log.warning('IWG1: send to %s:%d failed: %s', self.host, self.port, exc)
             return False
         self._last_t = sample['t']
         self.last_line = line
-        self.sent += 1
         return True
 
     def _run(self) -> None:
+        # Polled ten times a period, so that a second is sent within 0.1 period of completing;
+        # at most one packet a 0.9 period: a replay faster than real time still gets ~rate_hz.
         period = 1.0 / self.rate_hz
-        nxt = time.monotonic() + period
-        while not self._stop.wait(max(0.0, nxt - time.monotonic())):
-            self.send_once()
-            nxt += period
-            if nxt < time.monotonic():      # fell behind (suspend): re-phase, no burst
-                nxt = time.monotonic() + period
+        last_sent = -math.inf
+        while not self._stop.wait(0.1 * period):
+            if time.monotonic() - last_sent < 0.9 * period:
+                continue
+            if self.send_once():
+                last_sent = time.monotonic()
 
     def stop(self) -> None:
         self._stop.set()

@@ -36,6 +36,7 @@ from wind_node.nodes.local_bus import Deferred
 
 from .foxglove_bridge import FoxgloveBridge
 from .iwg1 import IWG1Sender
+from .iwg1_mean import QUANTITIES as MEAN_TOPICS
 from .params import CONTRACT_TOPICS, DISPLAY_TOPICS, DisplayParams, _coerce
 from .state import DisplayState
 from .web import WebDisplay
@@ -149,6 +150,8 @@ class DisplayNode(Node):
         if not items:
             return
         on_bus = self._on_bus
+        if self.iwg1 is not None:
+            self._take_means(items, on_bus)
         counted: dict = {}  # topic -> messages
         newest: dict = {}  # shown topic -> (queue index, payload or Deferred)
         groups: dict = {}  # publications of one plan (the same topics list): taken together
@@ -186,13 +189,30 @@ class DisplayNode(Node):
                 raw = raws[-1]
             else:
                 raw = item
-            state.ingest_raw(topic, raw)  # counts it
+            state.ingest_raw(topic, raw, means=False)  # counts it (the means took every one)
             counted[topic] -= 1
         bridge = self.foxglove
         if bridge is not None:
             self._log_to_foxglove(bridge, items, [t for t in on_bus if bridge.wants(t)])
         for topic, n in counted.items():
             state.note(topic, n)
+
+    def _take_means(self, items, on_bus) -> None:
+        """Every message of the IWG1 topics in ``items`` into the 1-s means, a batch a topic."""
+        per: dict = {}
+        for item in items:
+            if type(item) is tuple:
+                if item[0] in MEAN_TOPICS:
+                    per.setdefault(item[0], []).append(item[1])
+                continue
+            for t in item.topics:
+                if t in MEAN_TOPICS and t in on_bus and item.count(t):
+                    try:
+                        per.setdefault(t, []).extend(item.payloads(t))
+                    except Exception:  # noqa: BLE001 - a publication that cannot be made
+                        _log.exception('display: %s', t)
+        for topic, raws in per.items():
+            self.state.ingest_means(topic, raws)
 
     @staticmethod
     def _log_to_foxglove(bridge, items, topics) -> None:
@@ -216,17 +236,22 @@ class DisplayNode(Node):
                         bridge.log(t, r, raw_stamp_ns(r))
 
     def _make_callback(self, topic: str, holder: list):
-        take = (self.state.ingest_raw if topic in DISPLAY_TOPICS
-                else lambda _topic, _raw: self.state.note(_topic))
+        state = self.state
+        take = ((lambda _topic, _raw: state.ingest_raw(_topic, _raw, means=False))
+                if topic in DISPLAY_TOPICS else (lambda _topic, _raw: state.note(_topic)))
         fox = self.foxglove if (self.foxglove and topic in self.foxglove.channels) else None
+        means = self.params.iwg1_enable and topic in MEAN_TOPICS
 
         def callback(raw: bytes) -> None:
             # Take every waiting message in one wake-up (the executor's per-wake-up cost
             # dominates at 100-200 Hz).
-            for r in drain(holder[0], raw):
+            raws = drain(holder[0], raw)
+            for r in raws:
                 take(topic, r)
                 if fox is not None:
                     fox.log(topic, r, raw_stamp_ns(r))
+            if means:
+                state.ingest_means(topic, raws)   # all of them, decoded at once
         return callback
 
     def describe(self) -> str:

@@ -21,7 +21,9 @@ from typing import Any, Callable
 
 from rosbags.typesys import Stores, get_typestore
 
-from . import compute
+from msgs_adapters import cdr
+
+from . import compute, iwg1_mean
 from .params import CONTRACT_TOPICS, DisplayParams
 
 _TYPESTORE = None
@@ -114,6 +116,10 @@ class DisplayState:
         self._epoch = 0
         self._version = 0                          # bumped on every accepted sample
         self._period = 1.0 / self.p.history_rate_hz
+        # Every sample of the IWG1 topics, as 1-s means (only when IWG1 is sent).
+        self._means = iwg1_mean.SecondMeans(hold_s=self.p.stale_s) if self.p.iwg1_enable else None
+        self.iwg1_rejected = 0     # payloads the means could not decode
+        self.iwg1_skipped = 0      # completed seconds not sent (replay faster than real time)
         self._handlers = {
             '/wind': self._on_wind,
             '/air_data/flow': self._on_flow,
@@ -139,8 +145,30 @@ class DisplayState:
             with self._lock:
                 st.hit(now, _RATE_WINDOW_S, n)
 
-    def ingest_raw(self, topic: str, raw: bytes) -> bool:
-        """Decode one CDR message and take it in; False (and counted) if it is garbage."""
+    def ingest_means(self, topic: str, raws) -> None:
+        """Every payload of ``raws`` (a list of CDR payloads of ``topic``) into the IWG1 1-s means,
+        decoded at once (msgs_adapters.cdr); garbage is counted (``iwg1_rejected``)."""
+        if self._means is None or topic not in iwg1_mean.QUANTITIES or not raws:
+            return
+        try:
+            cols = cdr.decode(CONTRACT_TOPICS[topic], [bytes(r) for r in raws])
+            q = iwg1_mean.quantities(topic, cols)
+        except Exception:  # noqa: BLE001 - one bad payload: decode them one by one
+            if len(raws) > 1:
+                for r in raws:
+                    self.ingest_means(topic, [r])
+                return
+            with self._lock:
+                self.iwg1_rejected += 1
+            return
+        with self._lock:
+            self._means.add(topic, cols['stamp_ns'], q)
+
+    def ingest_raw(self, topic: str, raw: bytes, means: bool = True) -> bool:
+        """Decode one CDR message and take it in; False (and counted) if it is garbage.
+        ``means``: also into the IWG1 1-s means (the node hands those over in batches instead)."""
+        if means:
+            self.ingest_means(topic, [raw])
         stats = self._stats.get(topic)
         if stats is None or topic not in self._handlers:
             return False
@@ -378,39 +406,20 @@ class DisplayState:
         return rows
 
     def iwg1_sample(self) -> dict[str, Any] | None:
-        """Latest values for one IWG1 packet (SI/deg/°C), or None before the first /wind.
-
-        Fields older than `stale_s` (by receipt) are None so the packet leaves them empty.
-        """
+        """The IWG1 sample (``iwg1.format_iwg1`` keys) of the newest second completed since the
+        last call: the 1-s means of its samples (``iwg1_mean``), or None (nothing new; IWG1 off).
+        Called by the IWG1 sender at its rate: seconds completed between two calls but older
+        than the newest are counted in ``iwg1_skipped`` (a replay faster than real time)."""
+        if self._means is None:
+            return None
         now = self._clock()
         with self._lock:
-            wind = self._groups.get('wind')
-            if wind is None:
-                return None
-
-            def fresh(group):
-                g = self._groups.get(group)
-                if g is None or now - self._rx[group] > self.p.stale_s:
-                    return {}
-                return g
-
-            w, f, ps = fresh('wind'), fresh('flow'), fresh('static_pressure')
-            qc, ts, tt, fx = (fresh('dynamic_pressure'), fresh('static_temperature'),
-                              fresh('total_temperature'), fresh('fix'))
-            if not w:
-                return None
-            return {
-                't': wind['t'], 'version': self._version,
-                'lat': fx.get('lat'), 'lon': fx.get('lon'), 'wgs84_alt_m': fx.get('alt_m'),
-                'press_alt_ft': (compute.pressure_altitude_ft(ps['p_s_hpa'] * 100.0)
-                                 if ps else None),
-                'tas': f.get('tas'), 'alpha_deg': f.get('alpha_deg'),
-                'beta_deg': f.get('beta_deg'),
-                'T_s_c': ts.get('T_s_c'), 'T_total_c': tt.get('T_total_c'),
-                'p_s_hpa': ps.get('p_s_hpa'), 'q_c_hpa': qc.get('q_c_hpa'),
-                'wind_speed': w.get('speed'), 'wind_dir_deg': w.get('dir_deg'),
-                'w': w.get('w'),
-            }
+            wind = self._stats.get('/wind')
+            alive = (wind is not None and wind.last_rx is not None
+                     and now - wind.last_rx <= self.p.stale_s)
+            got, skipped = self._means.take(clock_alive=alive, limit=1)
+            self.iwg1_skipped += skipped
+            return got[-1] if got else None
 
     def counts(self) -> dict[str, dict[str, int]]:
         """Received/rejected counts per decoded topic (for tests and benchmarks)."""
