@@ -162,12 +162,22 @@ TOL = {'Lat': 1e-6, 'WGS_84_Alt': 0.05, 'Press_Alt': 1.0, 'Indicated_Airspeed': 
        'Mach_Number': 1e-4, 'Dew_Point': 0.15, 'Wind_Dir': 6e-3}   # Wind_Dir sent as %.2f
 
 
+class Clock:
+    t = 100.0
+
+    def __call__(self):
+        return self.t
+
+
 def _state_fed(batches):
-    st = DisplayState(DisplayParams())
+    clock = Clock()
+    st = DisplayState(DisplayParams(), clock=clock)
     msgs = messages()
     for topic, raws in msgs.items():
         for chunk in np.array_split(np.arange(len(raws)), batches):
             st.ingest_means(topic, [raws[i] for i in chunk])
+    assert st.iwg1_sample() is None       # complete only 0.3 s (wall) after the clock passed
+    clock.t += 0.31
     return st
 
 

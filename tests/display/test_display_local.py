@@ -87,3 +87,50 @@ def test_counts_newest_and_foxglove_of_a_batch():
             node.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)
+
+
+def test_iwg1_means_take_every_message_of_the_bus():
+    # The in-process path hands the IWG1 means every message (a Deferred a scan, as the wind
+    # node's publications come), not only the newest the page decodes: the packet of second S is
+    # the one the means test computes by hand, read back as NCAR's reader does.
+    import socket
+    from test_display_iwg1_means import POS, S, TOL, expected, messages, ncar_read
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(('127.0.0.1', 0))
+    rx.settimeout(5.0)
+    msgs = messages()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=58)  # no DDS traffic: the bus only
+    try:
+        bus = LocalBus()
+        node = DisplayNode('display_local_iwg1', {
+            'web_enable': False, 'foxglove_enable': False, 'iwg1_port': rx.getsockname()[1],
+            'iwg1_rate_hz': 5.0}, context=ctx, bus=bus, local_topics=list(msgs))
+        try:
+            topics = list(msgs)
+            n = len(msgs['/wind'])
+            for i in range(n):      # one publication a sample index, humidity when it has one
+                have = [t for t in topics if i < len(msgs[t])]
+
+                def make(ts, i=i):
+                    return {t: [msgs[t][i]] for t in ts}
+                for tk in bus.deferred_takers('/wind'):
+                    tk(Deferred(make, have, dict.fromkeys(have, 1)))
+                if i % 50 == 49:
+                    node._take_local()
+            node._take_local()
+            lines = []          # S-1 may go out first, as soon as it completes
+            while not lines or not lines[-1].startswith('IWG1,20261220T152306,'):
+                lines.append(rx.recv(4096).decode('ascii'))
+                assert len(lines) <= 3, lines
+            line = lines[-1]
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+        rx.close()
+    date, tsec, rec = ncar_read(line)
+    assert (date, tsec) == ('20261220', (S % 86400))
+    for name, value in expected().items():
+        assert abs(rec[name] - value) <= TOL.get(name, 2e-3), (name, rec[name], value)
+    assert len(POS) == 31

@@ -25,7 +25,8 @@ def feed(state, messages):
 
 def test_values_from_ncar_record():
     tab = ncar_table(3)
-    st = DisplayState(DisplayParams())
+    clock = FakeClock()
+    st = DisplayState(DisplayParams(), clock=clock)
     feed(st, make_messages(tab))
     g = st.snapshot()['groups']
     i = 2
@@ -42,7 +43,9 @@ def test_values_from_ncar_record():
     assert g['static_temperature']['T_s_c'] == pytest.approx(tab['ATX'][i])
     assert g['total_temperature']['T_total_c'] == pytest.approx(tab['RTH1'][i])
     assert g['fix']['alt_m'] == pytest.approx(tab['GGALT'][i])
-    # IWG1 carries whole seconds: the newest complete one (a stamp at or past its end came).
+    # IWG1 carries whole seconds: the newest complete one (a stamp at or past its end came,
+    # 0.3 s of wall time ago).
+    clock.t += 0.5
     s = st.iwg1_sample()
     assert s['t'] == pytest.approx(tab['t'][1], abs=1e-6)
     assert s['wind_dir_deg'] == pytest.approx(tab['WDC'][1], abs=1e-4)

@@ -105,7 +105,7 @@ def test_several_clients_get_the_same_values():
             while True:
                 ev, up = c.next_event()
                 w = up['groups'].get('wind') if ev == 'update' else None
-                if w and w['t'] == pytest.approx(tab['t'][-1]):
+                if w and w['t'] == pytest.approx(tab['t'][-1], abs=1e-6):
                     break
             assert w['dir_deg'] == pytest.approx(tab['WDC'][-1], abs=1e-4)
             c.close()

@@ -54,7 +54,7 @@ class FoxgloveBridge:
                                        {'ROS_DISTRO': ROS_DISTRO}, max_clients=max_clients).start()
         except OSError as exc:
             self.server.stop()
-            raise ValueError(f'foxglove: cannot listen on {host}:{port}: {exc}') from None
+            raise ValueError(f'foxglove: cannot start the server on {host}:{port}: {exc}') from None
         self.logged = 0
         self.errors = 0
 

@@ -8,8 +8,8 @@ and track come from the mean vector (a wind veering through north averages corre
 derived from several inputs (pressure altitude, Mach number, indicated airspeed, dew point, drift)
 are computed from the 1-s means of their inputs.
 
-A second is complete once the clock topic (/wind; any topic when /wind is silent) carries a stamp
-at or past its end; a topic with no sample in that second holds its latest earlier
+A second is complete ``SETTLE_S`` (wall time) after the clock topic (/wind; any topic when /wind
+is silent) first carried a stamp at or past its end; a topic with no sample in that second holds its latest earlier
 second for up to ``hold_s`` seconds of sample time (a slow stream, e.g. 0.5-Hz humidity), then its
 fields are empty.
 """
@@ -17,7 +17,9 @@ fields are empty.
 from __future__ import annotations
 
 import math
-from typing import Any
+import time
+from collections import deque
+from typing import Any, Callable
 
 import numpy as np
 
@@ -27,9 +29,10 @@ from wind_node.physics import airdata
 from . import compute
 
 NS = 1_000_000_000
-# A second is complete at the first clock stamp at or past its end. Samples of it that arrive
-# later (over DDS the wind node's topics of one batch come a moment apart) are counted as late.
-COMPLETE_AFTER_S = 0.0
+# A second is complete SETTLE_S of wall time after the first clock stamp at or past its end came
+# in (over DDS the wind node's topics of one batch arrive a moment apart, and the executor may
+# take /wind of the next second before the flow of this one). Later samples are counted as late.
+SETTLE_S = 0.3
 CLOCK_TOPIC = '/wind'
 # Below this ground speed (m/s) the track (and so the drift) is undefined: empty, as NCAR's TKAT
 # and DRFTA are NaN on the ground (IDEAS-4 rf02, parked).
@@ -127,9 +130,14 @@ class SecondMeans:
     """Per-topic bins of whole seconds; ``take()`` gives the IWG1 samples of the seconds completed
     since the last call (oldest first)."""
 
-    def __init__(self, hold_s: float = 5.0, keep_s: float = 30.0):
+    def __init__(self, hold_s: float = 5.0, keep_s: float = 30.0,
+                 clock: Callable[[], float] = time.monotonic, settle_s: float = SETTLE_S):
         self.hold_s = float(hold_s)
         self.keep_s = float(keep_s)
+        self._clock = clock
+        self.settle_s = float(settle_s)
+        # (clock second reached, wall time it was first reached): /wind's and any topic's
+        self._advances = {True: deque(maxlen=64), False: deque(maxlen=64)}
         self._bins: dict[str, dict[int, _Bin]] = {t: {} for t in TOPICS}
         self._newest_ns: dict[str, int] = {}
         self._sent: int | None = None      # last second handed out
@@ -163,6 +171,12 @@ class SecondMeans:
         newest = int(stamps_ns.max())
         if newest > self._newest_ns.get(topic, -1 << 62):
             self._newest_ns[topic] = newest
+        now = self._clock()
+        for alive in (True, False):
+            c = self.clock_ns(alive)
+            adv = self._advances[alive]
+            if c is not None and (not adv or c // NS > adv[-1][0]):
+                adv.append((c // NS, now))
 
     def _reset(self) -> None:
         self.resets += 1
@@ -170,6 +184,8 @@ class SecondMeans:
             b.clear()
         self._newest_ns.clear()
         self._sent = None
+        for adv in self._advances.values():
+            adv.clear()
 
     def clock_ns(self, clock_alive: bool = True) -> int | None:
         """Newest stamp of the clock topic (of any topic when it is not alive)."""
@@ -180,10 +196,11 @@ class SecondMeans:
     def take(self, clock_alive: bool = True, limit: int = 2) -> tuple[list[dict], int]:
         """(samples of the newest ``limit`` completed seconds not handed out yet, oldest first;
         the number of completed seconds skipped because more than ``limit`` were due)."""
-        clock = self.clock_ns(clock_alive)
-        if clock is None:
+        ready = self._clock() - self.settle_s
+        reached = [sec for sec, t in self._advances[clock_alive] if t <= ready]
+        if not reached:
             return [], 0
-        last_done = (clock - int(COMPLETE_AFTER_S * NS)) // NS - 1
+        last_done = reached[-1] - 1
         first = last_done if self._sent is None else self._sent + 1
         due = [s for s in self._seconds() if first <= s <= last_done]
         skipped = max(0, len(due) - limit)

@@ -211,8 +211,7 @@ class DisplayNode(Node):
                         per.setdefault(t, []).extend(item.payloads(t))
                     except Exception:  # noqa: BLE001 - a publication that cannot be made
                         _log.exception('display: %s', t)
-        for topic, raws in per.items():
-            self.state.ingest_means(topic, raws)
+        self.state.ingest_means_of(per)
 
     @staticmethod
     def _log_to_foxglove(bridge, items, topics) -> None:

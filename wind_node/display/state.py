@@ -117,7 +117,8 @@ class DisplayState:
         self._version = 0                          # bumped on every accepted sample
         self._period = 1.0 / self.p.history_rate_hz
         # Every sample of the IWG1 topics, as 1-s means (only when IWG1 is sent).
-        self._means = iwg1_mean.SecondMeans(hold_s=self.p.stale_s) if self.p.iwg1_enable else None
+        self._means = (iwg1_mean.SecondMeans(hold_s=self.p.stale_s, clock=clock)
+                       if self.p.iwg1_enable else None)
         self.iwg1_rejected = 0     # payloads the means could not decode
         self.iwg1_skipped = 0      # completed seconds not sent (replay faster than real time)
         self._handlers = {
@@ -148,21 +149,32 @@ class DisplayState:
     def ingest_means(self, topic: str, raws) -> None:
         """Every payload of ``raws`` (a list of CDR payloads of ``topic``) into the IWG1 1-s means,
         decoded at once (msgs_adapters.cdr); garbage is counted (``iwg1_rejected``)."""
-        if self._means is None or topic not in iwg1_mean.QUANTITIES or not raws:
+        self.ingest_means_of({topic: raws})
+
+    def ingest_means_of(self, per_topic) -> None:
+        """``{topic: [payload, ...]}`` into the 1-s means as one hand-over: the IWG1 sender sees
+        all of these topics' samples or none (the clock topic, /wind, goes in last)."""
+        if self._means is None:
             return
+        decoded = []
+        for topic, raws in sorted(per_topic.items(), key=lambda kv: kv[0] == iwg1_mean.CLOCK_TOPIC):
+            if topic in iwg1_mean.QUANTITIES and raws:
+                decoded += self._decode_means(topic, raws)
+        if decoded:
+            with self._lock:
+                for topic, stamps, q in decoded:
+                    self._means.add(topic, stamps, q)
+
+    def _decode_means(self, topic: str, raws) -> list:
         try:
             cols = cdr.decode(CONTRACT_TOPICS[topic], [bytes(r) for r in raws])
-            q = iwg1_mean.quantities(topic, cols)
+            return [(topic, cols['stamp_ns'], iwg1_mean.quantities(topic, cols))]
         except Exception:  # noqa: BLE001 - one bad payload: decode them one by one
             if len(raws) > 1:
-                for r in raws:
-                    self.ingest_means(topic, [r])
-                return
+                return [d for r in raws for d in self._decode_means(topic, [r])]
             with self._lock:
                 self.iwg1_rejected += 1
-            return
-        with self._lock:
-            self._means.add(topic, cols['stamp_ns'], q)
+            return []
 
     def ingest_raw(self, topic: str, raw: bytes, means: bool = True) -> bool:
         """Decode one CDR message and take it in; False (and counted) if it is garbage.
