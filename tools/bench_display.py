@@ -3,7 +3,9 @@
 
 Prints:
 - decode+ingest cost per message in the ROS callback (µs), per topic type;
-- IWG1 formatting cost (µs);
+- IWG1 formatting cost (µs), and the IWG1 1-s means: one 0.1-s batch of the ten IWG1 topics at
+  100 Hz decoded and binned (what the display adds a batch), against the page's own decoding of
+  the newest message of each topic (the baseline, same invocation);
 - latency from sample stamp to an SSE client (ms) with N browsers-worth of SSE clients
   connected, one of them stuck (never reads);
 - latency from sample stamp to pixels in headless Chromium (ms), measured in the page at
@@ -70,14 +72,38 @@ def bench_ingest(n: int) -> None:
         k = len(raws)
         t0 = time.perf_counter()
         for i in range(n):
-            st.ingest_raw(topic, raws[i % k])
+            st.ingest_raw(topic, raws[i % k], means=False)
         dt = (time.perf_counter() - t0) / n * 1e6
         print(f'{topic:44s} {dt:8.1f} µs')
-    sample = st.iwg1_sample()
+    from test_display_iwg1_means import messages
+    from wind_node.display.iwg1_mean import derive
+    sample = derive(1797780186, {'lat': 45.5, 'lon': 10.0, 'alt_m': 9000.0, 'p_s': 50000.0,
+                                 'q_c': 20000.0, 'rh': 0.6, 'T_s_c': -20.0, 'u': 10.0, 'v': -5.0,
+                                 'heading_deg': 0.0, 'v_e': 26.0, 'v_n': 147.7})
     t0 = time.perf_counter()
     for _ in range(n):
         format_iwg1(sample)
     print(f'{"IWG1 format_iwg1":44s} {(time.perf_counter() - t0) / n * 1e6:8.1f} µs')
+    msgs = messages()                       # 3 s of the ten IWG1 topics at 100 Hz
+    batches = [{t: raws[i:i + 10] for t, raws in msgs.items()} for i in range(0, 300, 10)]
+    reps = max(1, n // 300)
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        for b in batches:
+            for t, raws in b.items():
+                if raws:
+                    st.ingest_raw(t, raws[-1], means=False)
+    base = (time.perf_counter() - t0) / (reps * len(batches)) * 1e6
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        for k, b in enumerate(batches):
+            st.ingest_means_of(b)
+            if k % 5 == 4:                  # the sender's flush, every 0.5 s
+                st._flush_means()
+    means = (time.perf_counter() - t0) / (reps * len(batches)) * 1e6
+    print(f'{"page: newest of each IWG1 topic, per batch":44s} {base:8.1f} µs  (baseline)')
+    print(f'{"IWG1 1-s means: all 10 msgs x 10 topics/batch":44s} {means:8.1f} µs  '
+          f'= {means / base:.2f}x baseline; {means * 10 / 1e4:.2f} % of a core at 10 batches/s')
     t0 = time.perf_counter()
     for _ in range(n // 10):
         st.snapshot(since_seq=st.point_seq - 2)

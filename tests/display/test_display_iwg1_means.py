@@ -235,3 +235,21 @@ def test_nimbus_ground_record_mach_and_pressure_altitude():
         assert out['press_alt_ft'] == pytest.approx(paltf[i], abs=3.0)
         n += 1
     assert n > 30
+
+
+def test_without_the_wind_node_the_ins_fields_still_go_out():
+    # No /wind (the wind node is down): the seconds are clocked by the other topics; the wind
+    # fields are empty, the INS's are the hand values.
+    clock = Clock()
+    st = DisplayState(DisplayParams(), clock=clock)
+    for topic, raws in messages().items():
+        if topic.startswith('/ins/'):
+            st.ingest_means(topic, raws)
+    clock.t += 0.31
+    _date, tsec, rec = ncar_read(format_iwg1(st.iwg1_sample()))
+    assert tsec == S % 86400
+    want = expected()
+    for name in ('Grnd_Spd', 'Track', 'Drift', 'Pitch', 'Roll', 'Vert_Velocity', 'Lat'):
+        assert rec[name] == pytest.approx(want[name], abs=TOL.get(name, 2e-3)), name
+    for name in ('Wind_Speed', 'Wind_Dir', 'True_Airspeed', 'Mach_Number', 'Static_Press'):
+        assert rec[name] is None, name

@@ -140,13 +140,16 @@ class SecondMeans:
         self._advances = {True: deque(maxlen=64), False: deque(maxlen=64)}
         self._bins: dict[str, dict[int, _Bin]] = {t: {} for t in TOPICS}
         self._newest_ns: dict[str, int] = {}
+        self._clock_rx: float | None = None   # when the clock topic last came in (wall)
         self._sent: int | None = None      # last second handed out
         self.samples = 0                   # finite-or-not samples taken in
         self.late = 0                      # samples of a second already handed out
         self.resets = 0                    # stamps that jumped back (replay restarted)
 
-    def add(self, topic: str, stamps_ns: np.ndarray, q: dict[str, np.ndarray]) -> None:
-        """Samples of ``topic``: header stamps (ns) and their quantities (``quantities``)."""
+    def add(self, topic: str, stamps_ns: np.ndarray, q: dict[str, np.ndarray],
+            rx: np.ndarray | None = None) -> None:
+        """Samples of ``topic``: header stamps (ns), their quantities (``quantities``) and the
+        wall time each was received (``clock()``; now when None)."""
         kinds = QUANTITIES[topic]
         stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
         if not stamps_ns.size:
@@ -171,31 +174,47 @@ class SecondMeans:
         newest = int(stamps_ns.max())
         if newest > self._newest_ns.get(topic, -1 << 62):
             self._newest_ns[topic] = newest
-        now = self._clock()
+        rx = np.full(secs.shape, self._clock()) if rx is None else np.asarray(rx, float)
+        if topic == CLOCK_TOPIC:
+            self._clock_rx = float(rx.max())
         for alive in (True, False):
             c = self.clock_ns(alive)
+            if c is None:
+                continue
             adv = self._advances[alive]
-            if c is not None and (not adv or c // NS > adv[-1][0]):
-                adv.append((c // NS, now))
+            prev = adv[-1][0] if adv else c // NS - 1
+            # each clock second this topic's samples reached, at the time the first came in
+            for sec in range(max(prev + 1, c // NS - 63), c // NS + 1):
+                hit = np.flatnonzero(secs >= sec)
+                adv.append((sec, float(rx[hit[0]]) if hit.size else float(rx.max())))
 
     def _reset(self) -> None:
         self.resets += 1
         for b in self._bins.values():
             b.clear()
         self._newest_ns.clear()
+        self._clock_rx = None
         self._sent = None
         for adv in self._advances.values():
             adv.clear()
 
     def clock_ns(self, clock_alive: bool = True) -> int | None:
-        """Newest stamp of the clock topic (of any topic when it is not alive)."""
-        if clock_alive and CLOCK_TOPIC in self._newest_ns:
-            return self._newest_ns[CLOCK_TOPIC]
+        """Newest stamp of the clock topic (None before it came), or of any topic when the clock
+        topic is not alive."""
+        if clock_alive:
+            return self._newest_ns.get(CLOCK_TOPIC)
         return max(self._newest_ns.values(), default=None)
 
-    def take(self, clock_alive: bool = True, limit: int = 2) -> tuple[list[dict], int]:
+    def clock_alive(self) -> bool:
+        """True while the clock topic (/wind) came in within ``hold_s`` (wall time)."""
+        return self._clock_rx is not None and self._clock() - self._clock_rx <= self.hold_s
+
+    def take(self, clock_alive: bool | None = None, limit: int = 2) -> tuple[list[dict], int]:
         """(samples of the newest ``limit`` completed seconds not handed out yet, oldest first;
-        the number of completed seconds skipped because more than ``limit`` were due)."""
+        the number of completed seconds skipped because more than ``limit`` were due).
+        ``clock_alive`` None: ``self.clock_alive()``."""
+        if clock_alive is None:
+            clock_alive = self.clock_alive()
         ready = self._clock() - self.settle_s
         reached = [sec for sec, t in self._advances[clock_alive] if t <= ready]
         if not reached:

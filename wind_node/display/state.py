@@ -19,6 +19,7 @@ from collections import deque
 from itertools import repeat
 from typing import Any, Callable
 
+import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
 from msgs_adapters import cdr
@@ -93,6 +94,9 @@ _RATE_WINDOW_S = 5.0
 class DisplayState:
     """Thread-safe aggregate of the decoded display topics."""
 
+    MEANS_FLUSH_S = 0.5         # the IWG1 means decode what came in at most this often
+    MEANS_PENDING_MAX = 200_000  # payloads waiting for the means (~20 s of the ten topics)
+
     def __init__(self, params: DisplayParams | None = None,
                  clock: Callable[[], float] = time.monotonic,
                  wall: Callable[[], float] = time.time):
@@ -119,7 +123,11 @@ class DisplayState:
         # Every sample of the IWG1 topics, as 1-s means (only when IWG1 is sent).
         self._means = (iwg1_mean.SecondMeans(hold_s=self.p.stale_s, clock=clock)
                        if self.p.iwg1_enable else None)
+        self._pending_means: dict[str, list] = {}   # topic -> [(receipt time, payloads)]
+        self._pending_n = 0
+        self._last_means_flush = -math.inf
         self.iwg1_rejected = 0     # payloads the means could not decode
+        self.iwg1_dropped = 0      # pending batches dropped (nobody took the means)
         self.iwg1_skipped = 0      # completed seconds not sent (replay faster than real time)
         self._handlers = {
             '/wind': self._on_wind,
@@ -152,18 +160,42 @@ class DisplayState:
         self.ingest_means_of({topic: raws})
 
     def ingest_means_of(self, per_topic) -> None:
-        """``{topic: [payload, ...]}`` into the 1-s means as one hand-over: the IWG1 sender sees
-        all of these topics' samples or none (the clock topic, /wind, goes in last)."""
+        """``{topic: [payload, ...]}`` into the 1-s means. Kept with their receipt time and
+        decoded in batches (``_flush_means``, at most every MEANS_FLUSH_S, when the IWG1 sender
+        asks): one vectorised decode a topic for ~half a second of messages, since the cost of
+        ``cdr.decode`` is mostly per call."""
         if self._means is None:
             return
+        now = self._clock()
+        with self._lock:
+            for topic, raws in per_topic.items():
+                if topic in iwg1_mean.QUANTITIES and raws:
+                    chunks = self._pending_means.setdefault(topic, [])
+                    chunks.append((now, list(raws)))
+                    self._pending_n += len(raws)
+            if self._pending_n > self.MEANS_PENDING_MAX:   # no sender asking: keep it bounded
+                self._pending_means.clear()
+                self._pending_n = 0
+                self.iwg1_dropped += 1
+
+    def _flush_means(self) -> None:
+        with self._lock:
+            pending, self._pending_means = self._pending_means, {}
+            self._pending_n = 0
         decoded = []
-        for topic, raws in sorted(per_topic.items(), key=lambda kv: kv[0] == iwg1_mean.CLOCK_TOPIC):
-            if topic in iwg1_mean.QUANTITIES and raws:
-                decoded += self._decode_means(topic, raws)
+        # all topics into the means in one hold of the lock, the clock topic (/wind) last
+        for topic, chunks in sorted(pending.items(), key=lambda kv: kv[0] == iwg1_mean.CLOCK_TOPIC):
+            raws = [r for _t, rs in chunks for r in rs]
+            rx = np.concatenate([np.full(len(rs), t) for t, rs in chunks])
+            got = self._decode_means(topic, raws)
+            if len(got) == 1 and got[0][1].size == rx.size:
+                decoded.append(got[0] + (rx,))
+            else:        # decoded one by one after a bad payload: receipt times approximate
+                decoded += [d + (None,) for d in got]
         if decoded:
             with self._lock:
-                for topic, stamps, q in decoded:
-                    self._means.add(topic, stamps, q)
+                for topic, stamps, q, rx in decoded:
+                    self._means.add(topic, stamps, q, rx)
 
     def _decode_means(self, topic: str, raws) -> list:
         try:
@@ -425,11 +457,11 @@ class DisplayState:
         if self._means is None:
             return None
         now = self._clock()
+        if now - self._last_means_flush >= self.MEANS_FLUSH_S:
+            self._last_means_flush = now
+            self._flush_means()
         with self._lock:
-            wind = self._stats.get('/wind')
-            alive = (wind is not None and wind.last_rx is not None
-                     and now - wind.last_rx <= self.p.stale_s)
-            got, skipped = self._means.take(clock_alive=alive, limit=1)
+            got, skipped = self._means.take(limit=1)
             self.iwg1_skipped += skipped
             return got[-1] if got else None
 
