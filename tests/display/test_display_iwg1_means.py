@@ -231,10 +231,10 @@ def test_nimbus_ground_record_mach_and_pressure_altitude():
         if not np.isfinite(ps[i] + qc[i] + machx[i] + paltf[i]):
             continue
         out = derive(S, {'p_s': ps[i] * 100.0, 'q_c': qc[i] * 100.0})
-        assert out['mach'] == pytest.approx(machx[i], abs=2e-5)
-        assert out['press_alt_ft'] == pytest.approx(paltf[i], abs=3.0)
+        assert out['mach'] == pytest.approx(machx[i], abs=1e-5)
+        assert out['press_alt_ft'] == pytest.approx(paltf[i], abs=0.1)
         n += 1
-    assert n > 30
+    assert n == 45
 
 
 def test_without_the_wind_node_the_ins_fields_still_go_out():
