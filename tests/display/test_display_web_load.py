@@ -186,7 +186,8 @@ def test_a_client_reset_is_counted_not_printed(capfd):
 
 
 @pytest.mark.parametrize('bad', [{'web_max_clients': 0}, {'web_request_timeout_s': 0},
-                                 {'web_request_timeout_s': float('nan')}])
+                                 {'web_request_timeout_s': float('nan')},
+                                 {'web_request_timeout_s': float('inf')}])
 def test_bad_limits_are_refused(bad):
     with pytest.raises(ValueError):
         DisplayParams.from_mapping(bad)

@@ -98,6 +98,9 @@ class DisplayParams:
                      'web_request_timeout_s'):
             if not getattr(self, name) > 0:
                 raise ValueError(f'{name} must be > 0, got {getattr(self, name)}')
+        if not self.web_request_timeout_s <= 3600.0:   # a socket timeout must be finite
+            raise ValueError(f'web_request_timeout_s must be <= 3600, got '
+                             f'{self.web_request_timeout_s}')
         if self.client_queue < 1 or self.qos_depth < 1 or self.web_max_clients < 1:
             raise ValueError('client_queue, qos_depth and web_max_clients must be >= 1')
         for t in self.foxglove_topics:
