@@ -79,7 +79,7 @@ def test_iwg1_feed_carries_the_published_values(tmp_path):
         assert rec['Mach_Number'] == pytest.approx(mach, abs=5e-5)
         # No INS attitude, velocity or humidity in this recording: those fields stay empty.
         for name in ('GPS_MSL_Alt', 'True_Hdg', 'Grnd_Spd', 'Track', 'Drift', 'Pitch', 'Roll',
-                     'Vert_Velocity', 'Dew_Point', 'Solar_Zenith'):
+                     'Vert_Velocity', 'Dew_Point', 'Sun_Elev_AC', 'Sun_Az_AC'):
             assert rec[name] is None
     assert len(set(stamps)) == len(stamps)                     # never a repeated sample
     assert not any(math.isnan(s) for s in stamps)

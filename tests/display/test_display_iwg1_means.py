@@ -195,8 +195,12 @@ def test_packet_of_one_second_read_as_ncar_reads_it(batches):
     # Circular means: heading 358/2 -> north (0, not 180); longitude +/-179.999 -> -180.
     assert min(rec['True_Hdg'], 360.0 - rec['True_Hdg']) < 1e-3
     assert rec['Lon'] == pytest.approx(-180.0, abs=1e-6)
-    for name in ('GPS_MSL_Alt', 'Radar_Alt', 'Cabin_Pressure', 'Solar_Zenith', 'Sun_Elev_AC',
-                 'Sun_Az_Grd', 'Sun_Az_AC'):
+    # The Sun from the mean position (checked against Meeus in test_sun_position_*).
+    from wind_node.display.compute import solar_zenith_azimuth
+    zen, az = solar_zenith_azimuth(S + 0.5, 45.5, -180.0)
+    assert rec['Solar_Zenith'] == pytest.approx(zen, abs=1e-3)
+    assert rec['Sun_Az_Grd'] == pytest.approx(az, abs=1e-3)
+    for name in ('GPS_MSL_Alt', 'Radar_Alt', 'Cabin_Pressure', 'Sun_Elev_AC', 'Sun_Az_AC'):
         assert rec[name] is None, name
     assert st.iwg1_sample() is None          # each second once
 
@@ -253,3 +257,36 @@ def test_without_the_wind_node_the_ins_fields_still_go_out():
         assert rec[name] == pytest.approx(want[name], abs=TOL.get(name, 2e-3)), name
     for name in ('Wind_Speed', 'Wind_Dir', 'True_Airspeed', 'Mach_Number', 'Static_Press'):
         assert rec[name] is None, name
+
+
+def test_sun_position_against_meeus():
+    import datetime as dt
+    from wind_node.display.compute import sun_position
+    utc = dt.timezone.utc
+    # Meeus, Astronomical Algorithms, Example 25.a: 1992 Oct 13.0, apparent dec -7.78507 deg,
+    # RA 198.38083 deg (low-precision method).
+    dec, ra, _ = sun_position(dt.datetime(1992, 10, 13, tzinfo=utc).timestamp())
+    assert dec == pytest.approx(-7.78507, abs=2e-4) and ra == pytest.approx(198.38083, abs=2e-4)
+    # Example 12.a: GMST at 1987 Apr 10, 0h UT = 13h10m46.3668s.
+    _, _, gmst = sun_position(dt.datetime(1987, 4, 10, tzinfo=utc).timestamp())
+    assert gmst == pytest.approx((13 + 10 / 60 + 46.3668 / 3600) * 15, abs=1e-5)
+
+
+def test_solar_zenith_and_azimuth_signs():
+    from wind_node.display.compute import solar_zenith_azimuth, sun_position
+    t = 1797780186.0
+    dec, ra, gmst = sun_position(t)
+    sub_lon = ((ra - gmst + 180.0) % 360.0) - 180.0     # where the Sun is overhead
+    zen, _ = solar_zenith_azimuth(t, dec, sub_lon)
+    assert zen == pytest.approx(0.0, abs=1e-6)
+    # 60 deg of longitude west of the subsolar point it is morning: the Sun in the east, at
+    # cos z = cos(dec) cos(60 deg) from the equator; 60 deg east, afternoon: west.
+    zen, az = solar_zenith_azimuth(t, 0.0, sub_lon - 60.0)
+    assert 0.0 < az < 180.0
+    assert zen == pytest.approx(math.degrees(math.acos(math.cos(math.radians(dec)) * 0.5)),
+                                abs=1e-6)
+    zen, az = solar_zenith_azimuth(t, 0.0, sub_lon + 60.0)
+    assert 180.0 < az < 360.0
+    # December: from 60 N at local noon the Sun is due south, 60 + 23.4 deg from the zenith.
+    zen, az = solar_zenith_azimuth(t, 60.0, sub_lon)
+    assert az == pytest.approx(180.0, abs=1e-6) and zen == pytest.approx(60.0 - dec, abs=1e-6)

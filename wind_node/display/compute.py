@@ -108,3 +108,42 @@ def dew_point_c(rh: float, T_s_c: float) -> float:
     e = rh * float(airdata.saturation_vapour_pressure(T_s_c + airdata.T0_C))
     ln = math.log(e / 611.2)
     return 243.5 * ln / (17.67 - ln)
+
+
+def sun_position(t: float) -> tuple[float, float, float]:
+    """The Sun's apparent declination and right ascension (deg) and the Greenwich mean sidereal
+    time (deg) at ``t`` (epoch s, UTC): the low-precision solar coordinates of Meeus,
+    Astronomical Algorithms (2nd ed.), ch. 25 (about 0.01 deg), GMST by his Eq. 12.4; UT is used
+    for TD (the ~70 s between them move the Sun by 0.001 deg)."""
+    jd = t / 86400.0 + 2440587.5
+    T = (jd - 2451545.0) / 36525.0
+    L0 = 280.46646 + T * (36000.76983 + 0.0003032 * T)
+    M = math.radians(357.52911 + T * (35999.05029 - 0.0001537 * T))
+    C = (math.sin(M) * (1.914602 - T * (0.004817 + 0.000014 * T))
+         + math.sin(2 * M) * (0.019993 - 0.000101 * T) + math.sin(3 * M) * 0.000289)
+    omega = math.radians(125.04 - 1934.136 * T)
+    lam = math.radians(L0 + C - 0.00569 - 0.00478 * math.sin(omega))
+    eps0 = 23.0 + (26.0 + (21.448 - T * (46.8150 + T * (0.00059 - 0.001813 * T))) / 60.0) / 60.0
+    eps = math.radians(eps0 + 0.00256 * math.cos(omega))
+    dec = math.degrees(math.asin(math.sin(eps) * math.sin(lam)))
+    ra = math.degrees(math.atan2(math.cos(eps) * math.sin(lam), math.cos(lam))) % 360.0
+    gmst = (280.46061837 + 360.98564736629 * (jd - 2451545.0) + 0.000387933 * T * T
+            - T ** 3 / 38710000.0) % 360.0
+    return dec, ra, gmst
+
+
+def solar_zenith_azimuth(t: float, lat: float, lon: float) -> tuple[float, float]:
+    """Solar zenith angle and azimuth (deg; azimuth clockwise from true north, [0, 360)) seen from
+    ``lat``, ``lon`` (deg, east +) at ``t`` (epoch s, UTC); geometric (no refraction). NaN for
+    a missing position."""
+    if not (math.isfinite(t) and math.isfinite(lat) and math.isfinite(lon)):
+        return math.nan, math.nan
+    dec, ra, gmst = sun_position(t)
+    h = math.radians(gmst + lon - ra)          # local hour angle, + west of the meridian
+    phi, d = math.radians(lat), math.radians(dec)
+    cos_z = math.sin(phi) * math.sin(d) + math.cos(phi) * math.cos(d) * math.cos(h)
+    zen = math.degrees(math.acos(max(-1.0, min(1.0, cos_z))))
+    az = math.degrees(math.atan2(-math.cos(d) * math.sin(h),
+                                 math.sin(d) * math.cos(phi) - math.cos(d) * math.cos(h)
+                                 * math.sin(phi))) % 360.0
+    return zen, (0.0 if az >= 360.0 else az)

@@ -50,15 +50,15 @@ FIELDS: tuple[tuple[str, str | None, str], ...] = (
     ('Wind_Speed', 'wind_speed', '%.3f'),
     ('Wind_Dir', 'wind_dir_deg', '%.2f'),
     ('Vert_Wind_Spd', 'w', '%.3f'),
-    ('Solar_Zenith', None, ''),
+    ('Solar_Zenith', 'solar_zenith_deg', '%.3f'),
     ('Sun_Elev_AC', None, ''),
-    ('Sun_Az_Grd', None, ''),
+    ('Sun_Az_Grd', 'sun_az_grd_deg', '%.3f'),
     ('Sun_Az_AC', None, ''),
 )
 FIELD_NAMES: tuple[str, ...] = tuple(f[0] for f in FIELDS)
 N_FIELDS = 2 + len(FIELDS)   # 'IWG1', time, 31 values = 33
 # Fields whose range is [0, 360): a value that rounds to 360 is sent as 0.
-_DIRECTIONS = ('True_Hdg', 'Track', 'Wind_Dir')
+_DIRECTIONS = ('True_Hdg', 'Track', 'Wind_Dir', 'Sun_Az_Grd')
 
 _log = logging.getLogger(__name__)
 
@@ -88,7 +88,8 @@ def format_iwg1(sample: dict[str, Any]) -> str:
     ``true_hdg_deg``, ``track_deg`` (deg true), ``drift_deg`` (track minus heading),
     ``pitch_deg`` (nose up), ``roll_deg`` (right wing down), ``beta_deg``, ``alpha_deg``,
     ``T_s_c``, ``dew_point_c``, ``T_total_c`` (°C), ``p_s_hpa``, ``q_c_hpa`` (hPa = mbar),
-    ``wind_speed`` (m/s), ``wind_dir_deg`` (FROM, deg true), ``w`` (vertical wind, m/s, up).
+    ``wind_speed`` (m/s), ``wind_dir_deg`` (FROM, deg true), ``w`` (vertical wind, m/s, up),
+    ``solar_zenith_deg``, ``sun_az_grd_deg`` (deg true).
     """
     t = sample.get('t')
     if t is None or not math.isfinite(float(t)):

@@ -273,6 +273,9 @@ def derive(sec: int, m: dict[str, float | None]) -> dict[str, Any]:
     out['vert_velocity'] = out.pop('v_u')
     if ok('lon'):
         out['lon'] = ((m['lon'] + 180.0) % 360.0) - 180.0
+    if ok('lat', 'lon'):   # the Sun seen from the mean position at the middle of the second
+        out['solar_zenith_deg'], out['sun_az_grd_deg'] = compute.solar_zenith_azimuth(
+            sec + 0.5, m['lat'], m['lon'])
     if ok('heading_deg'):
         out['true_hdg_deg'] = m['heading_deg'] % 360.0
     if ok('p_s'):
