@@ -9,26 +9,17 @@ import dataclasses
 from dataclasses import dataclass, field, fields
 from typing import Any, Mapping
 
-# Graph topics and their ROS 2 types (INTERFACE.md).  The display decodes the
-# output topics it shows; Foxglove carries all of them as raw CDR.
-CONTRACT_TOPICS: dict[str, str] = {
-    '/wind': 'geometry_msgs/msg/TwistWithCovarianceStamped',
-    '/air_data/flow': 'geometry_msgs/msg/Vector3Stamped',
-    '/air_data/velocity': 'geometry_msgs/msg/TwistWithCovarianceStamped',
-    '/air_data/static_pressure': 'sensor_msgs/msg/FluidPressure',
-    '/air_data/dynamic_pressure': 'sensor_msgs/msg/FluidPressure',
-    '/air_data/static_temperature': 'sensor_msgs/msg/Temperature',
-    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-    '/probe/static_pressure': 'sensor_msgs/msg/FluidPressure',
-    '/probe/dynamic_pressure': 'sensor_msgs/msg/FluidPressure',
-    '/probe/alpha_pressure': 'sensor_msgs/msg/FluidPressure',
-    '/probe/beta_pressure': 'sensor_msgs/msg/FluidPressure',
-    '/air/total_temperature': 'sensor_msgs/msg/Temperature',
-    '/air/relative_humidity': 'sensor_msgs/msg/RelativeHumidity',
-    '/ins/imu': 'sensor_msgs/msg/Imu',
-    '/ins/velocity': 'geometry_msgs/msg/TwistWithCovarianceStamped',
-    '/ins/fix': 'sensor_msgs/msg/NavSatFix',
-}
+from msgs_adapters.topics import TOPICS
+from wind_node.drivers.aimms_topics import AIMMS_TOPICS
+
+# The contract's topics and their ROS 2 types: msgs_adapters.topics is the one table (the
+# replay-only /clock left out; outputs first, the order of the page's health rows).
+CONTRACT_TOPICS: dict[str, str] = {t: s.msgtype for d in ('output', 'input')
+                                   for t, s in TOPICS.items() if s.direction == d}
+# Every topic of the graph: the contract's and the AIMMS-20's own solution (/aimms/*, README
+# "Deliberate extensions"); Foxglove carries all of them as raw CDR.
+GRAPH_TOPICS: dict[str, str] = {**CONTRACT_TOPICS,
+                                **{t: msgtype for t, (msgtype, _frame) in AIMMS_TOPICS.items()}}
 
 # Topics whose content the web page and IWG1 show (decoded in the node).
 DISPLAY_TOPICS: tuple[str, ...] = (
@@ -65,6 +56,8 @@ class DisplayParams:
     history_s: float = 600.0            # length of the trace ring buffer (s of sample time)
     trace_window_s: float = 300.0       # default window of the page's traces
     client_queue: int = 64              # per-browser queue length (oldest dropped)
+    web_max_clients: int = 32           # connections at once (one thread each); beyond: 503
+    web_request_timeout_s: float = 10.0  # a request head (or an idle keep-alive) must end in this
     iwg1_enable: bool = True
     iwg1_host: str = '127.0.0.1'
     iwg1_port: int = 31000
@@ -72,7 +65,7 @@ class DisplayParams:
     foxglove_enable: bool = True
     foxglove_host: str = '127.0.0.1'
     foxglove_port: int = 8765
-    foxglove_topics: list[str] = field(default_factory=lambda: list(CONTRACT_TOPICS))
+    foxglove_topics: list[str] = field(default_factory=lambda: list(GRAPH_TOPICS))
     # Topics shown red when nothing arrived (others get a row once seen).
     expected_topics: list[str] = field(default_factory=lambda: list(EXPECTED_TOPICS))
     age_warn_s: float = 1.0             # a stream older than this is amber
@@ -101,15 +94,19 @@ class DisplayParams:
             if not 0 <= port <= 65535:
                 raise ValueError(f'{name} must be 0..65535, got {port}')
         for name in ('push_rate_hz', 'history_rate_hz', 'iwg1_rate_hz', 'history_s',
-                     'trace_window_s', 'age_warn_s', 'age_error_s', 'stale_s'):
+                     'trace_window_s', 'age_warn_s', 'age_error_s', 'stale_s',
+                     'web_request_timeout_s'):
             if not getattr(self, name) > 0:
                 raise ValueError(f'{name} must be > 0, got {getattr(self, name)}')
-        if self.client_queue < 1 or self.qos_depth < 1:
-            raise ValueError('client_queue and qos_depth must be >= 1')
+        if not self.web_request_timeout_s <= 3600.0:   # a socket timeout must be finite
+            raise ValueError(f'web_request_timeout_s must be <= 3600, got '
+                             f'{self.web_request_timeout_s}')
+        if self.client_queue < 1 or self.qos_depth < 1 or self.web_max_clients < 1:
+            raise ValueError('client_queue, qos_depth and web_max_clients must be >= 1')
         for t in self.foxglove_topics:
             topic, _, msgtype = t.partition(':')
-            if not msgtype and topic not in CONTRACT_TOPICS:
-                raise ValueError(f'foxglove topic {topic!r} is not in the contract; '
+            if not msgtype and topic not in GRAPH_TOPICS:
+                raise ValueError(f'foxglove topic {topic!r} is not a topic of the graph; '
                                  f'give it as "topic:pkg/msg/Type"')
 
     def foxglove_topic_types(self) -> dict[str, str]:
@@ -117,7 +114,7 @@ class DisplayParams:
         out = {}
         for t in self.foxglove_topics:
             topic, _, msgtype = t.partition(':')
-            out[topic] = msgtype or CONTRACT_TOPICS[topic]
+            out[topic] = msgtype or GRAPH_TOPICS[topic]
         return out
 
     def as_dict(self) -> dict[str, Any]:

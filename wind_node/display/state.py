@@ -19,9 +19,12 @@ from collections import deque
 from itertools import repeat
 from typing import Any, Callable
 
+import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
-from . import compute
+from msgs_adapters import cdr
+
+from . import compute, iwg1_mean
 from .params import CONTRACT_TOPICS, DisplayParams
 
 _TYPESTORE = None
@@ -91,6 +94,9 @@ _RATE_WINDOW_S = 5.0
 class DisplayState:
     """Thread-safe aggregate of the decoded display topics."""
 
+    MEANS_FLUSH_S = 0.5         # the IWG1 means decode what came in at most this often
+    MEANS_PENDING_MAX = 200_000  # payloads waiting for the means (~20 s of the ten topics)
+
     def __init__(self, params: DisplayParams | None = None,
                  clock: Callable[[], float] = time.monotonic,
                  wall: Callable[[], float] = time.time):
@@ -114,6 +120,15 @@ class DisplayState:
         self._epoch = 0
         self._version = 0                          # bumped on every accepted sample
         self._period = 1.0 / self.p.history_rate_hz
+        # Every sample of the IWG1 topics, as 1-s means (only when IWG1 is sent).
+        self._means = (iwg1_mean.SecondMeans(hold_s=self.p.stale_s, clock=clock)
+                       if self.p.iwg1_enable else None)
+        self._pending_means: dict[str, list] = {}   # topic -> [(receipt time, payloads)]
+        self._pending_n = 0
+        self._last_means_flush = -math.inf
+        self.iwg1_rejected = 0     # payloads the means could not decode
+        self.iwg1_dropped = 0      # pending batches dropped (nobody took the means)
+        self.iwg1_skipped = 0      # completed seconds not sent (replay faster than real time)
         self._handlers = {
             '/wind': self._on_wind,
             '/air_data/flow': self._on_flow,
@@ -139,8 +154,65 @@ class DisplayState:
             with self._lock:
                 st.hit(now, _RATE_WINDOW_S, n)
 
-    def ingest_raw(self, topic: str, raw: bytes) -> bool:
-        """Decode one CDR message and take it in; False (and counted) if it is garbage."""
+    def ingest_means(self, topic: str, raws) -> None:
+        """Every payload of ``raws`` (a list of CDR payloads of ``topic``) into the IWG1 1-s means,
+        decoded at once (msgs_adapters.cdr); garbage is counted (``iwg1_rejected``)."""
+        self.ingest_means_of({topic: raws})
+
+    def ingest_means_of(self, per_topic) -> None:
+        """``{topic: [payload, ...]}`` into the 1-s means. Kept with their receipt time and
+        decoded in batches (``_flush_means``, at most every MEANS_FLUSH_S, when the IWG1 sender
+        asks): one vectorised decode a topic for ~half a second of messages, since the cost of
+        ``cdr.decode`` is mostly per call."""
+        if self._means is None:
+            return
+        now = self._clock()
+        with self._lock:
+            for topic, raws in per_topic.items():
+                if topic in iwg1_mean.QUANTITIES and raws:
+                    chunks = self._pending_means.setdefault(topic, [])
+                    chunks.append((now, list(raws)))
+                    self._pending_n += len(raws)
+            if self._pending_n > self.MEANS_PENDING_MAX:   # no sender asking: keep it bounded
+                self._pending_means.clear()
+                self._pending_n = 0
+                self.iwg1_dropped += 1
+
+    def _flush_means(self) -> None:
+        with self._lock:
+            pending, self._pending_means = self._pending_means, {}
+            self._pending_n = 0
+        decoded = []
+        # all topics into the means in one hold of the lock, the clock topic (/wind) last
+        for topic, chunks in sorted(pending.items(), key=lambda kv: kv[0] == iwg1_mean.CLOCK_TOPIC):
+            raws = [r for _t, rs in chunks for r in rs]
+            rx = np.concatenate([np.full(len(rs), t) for t, rs in chunks])
+            got = self._decode_means(topic, raws)
+            if len(got) == 1 and got[0][1].size == rx.size:
+                decoded.append(got[0] + (rx,))
+            else:        # decoded one by one after a bad payload: receipt times approximate
+                decoded += [d + (None,) for d in got]
+        if decoded:
+            with self._lock:
+                for topic, stamps, q, rx in decoded:
+                    self._means.add(topic, stamps, q, rx)
+
+    def _decode_means(self, topic: str, raws) -> list:
+        try:
+            cols = cdr.decode(CONTRACT_TOPICS[topic], [bytes(r) for r in raws])
+            return [(topic, cols['stamp_ns'], iwg1_mean.quantities(topic, cols))]
+        except Exception:  # noqa: BLE001 - one bad payload: decode them one by one
+            if len(raws) > 1:
+                return [d for r in raws for d in self._decode_means(topic, [r])]
+            with self._lock:
+                self.iwg1_rejected += 1
+            return []
+
+    def ingest_raw(self, topic: str, raw: bytes, means: bool = True) -> bool:
+        """Decode one CDR message and take it in; False (and counted) if it is garbage.
+        ``means``: also into the IWG1 1-s means (the node hands those over in batches instead)."""
+        if means:
+            self.ingest_means(topic, [raw])
         stats = self._stats.get(topic)
         if stats is None or topic not in self._handlers:
             return False
@@ -378,39 +450,20 @@ class DisplayState:
         return rows
 
     def iwg1_sample(self) -> dict[str, Any] | None:
-        """Latest values for one IWG1 packet (SI/deg/°C), or None before the first /wind.
-
-        Fields older than `stale_s` (by receipt) are None so the packet leaves them empty.
-        """
+        """The IWG1 sample (``iwg1.format_iwg1`` keys) of the newest second completed since the
+        last call: the 1-s means of its samples (``iwg1_mean``), or None (nothing new; IWG1 off).
+        Called by the IWG1 sender at its rate: seconds completed between two calls but older
+        than the newest are counted in ``iwg1_skipped`` (a replay faster than real time)."""
+        if self._means is None:
+            return None
         now = self._clock()
+        if now - self._last_means_flush >= self.MEANS_FLUSH_S:
+            self._last_means_flush = now
+            self._flush_means()
         with self._lock:
-            wind = self._groups.get('wind')
-            if wind is None:
-                return None
-
-            def fresh(group):
-                g = self._groups.get(group)
-                if g is None or now - self._rx[group] > self.p.stale_s:
-                    return {}
-                return g
-
-            w, f, ps = fresh('wind'), fresh('flow'), fresh('static_pressure')
-            qc, ts, tt, fx = (fresh('dynamic_pressure'), fresh('static_temperature'),
-                              fresh('total_temperature'), fresh('fix'))
-            if not w:
-                return None
-            return {
-                't': wind['t'], 'version': self._version,
-                'lat': fx.get('lat'), 'lon': fx.get('lon'), 'wgs84_alt_m': fx.get('alt_m'),
-                'press_alt_ft': (compute.pressure_altitude_ft(ps['p_s_hpa'] * 100.0)
-                                 if ps else None),
-                'tas': f.get('tas'), 'alpha_deg': f.get('alpha_deg'),
-                'beta_deg': f.get('beta_deg'),
-                'T_s_c': ts.get('T_s_c'), 'T_total_c': tt.get('T_total_c'),
-                'p_s_hpa': ps.get('p_s_hpa'), 'q_c_hpa': qc.get('q_c_hpa'),
-                'wind_speed': w.get('speed'), 'wind_dir_deg': w.get('dir_deg'),
-                'w': w.get('w'),
-            }
+            got, skipped = self._means.take(limit=1)
+            self.iwg1_skipped += skipped
+            return got[-1] if got else None
 
     def counts(self) -> dict[str, dict[str, int]]:
         """Received/rejected counts per decoded topic (for tests and benchmarks)."""
