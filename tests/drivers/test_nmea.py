@@ -101,7 +101,7 @@ def test_talker_independent(talker):
 
 
 def test_all_in_one_stream_lf_only_and_unknown():
-    stream = HDT + VTG.replace(b"\r\n", b"\n") + wrap_ref("GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W") + GGA
+    stream = HDT + VTG.replace(b"\r\n", b"\n") + wrap_ref("GPGSA,A,3,04,05,,09,12,,,24,,,,,2.5,1.3,2.1") + GGA
     p = NmeaParser()
     recs = p.feed(stream, 0.0)
     assert [type(r).__name__ for r in recs] == ["NmeaHDT", "NmeaVTG", "NmeaGGA"]

@@ -24,7 +24,8 @@ Packets decoded:
 - other IDs: ``unknown_ids`` (or :class:`AimmsUnknown` records with
   ``emit_unknown=True``).
 
-The UTC is whole seconds (1 s resolution at up to 20 Hz): stamp with
+A value outside its physical range (``wind_node.physics.limits``) is NaN in the record and
+counted ``out_of_range``. The UTC is whole seconds (1 s resolution at up to 20 Hz): stamp with
 ``SampleClock(wrap_s=86400, resolution_s=1)`` (:meth:`AimmsParser.make_sample_clock`).
 """
 
@@ -34,7 +35,7 @@ import math
 import struct
 from typing import NamedTuple, Sequence
 
-from .framing import StreamParser
+from .framing import StreamParser, range_checks
 from .stamping import SampleClock, UTC_DAY_S
 
 __all__ = [
@@ -410,7 +411,14 @@ class AimmsParser(StreamParser):
                 out.append(AimmsUnknown(t_rx, pid, bytes(buf[off : off + ln])))
             return
         c["frames_ok"] += 1
-        out.append(rec)
+        out.append(self._ranged(rec))
+
+
+range_checks(AimmsMet, {"temperature": "T_air", "rh": "rh", "p_static": "p_si", "wind_n": "wind", "wind_e": "wind",
+                        "wind_speed": "wind_speed", "wind_dir": "heading"})
+range_checks(AimmsState, {"lat": "lat", "lon": "lon", "alt": "alt", "v_n": "v_n", "v_e": "v_e", "v_d": "v_d",
+                          "roll": "roll", "pitch": "pitch", "heading": "heading", "tas": "tas", "w_wind": "w_wind",
+                          "sideslip": "flow_angle", "aoa_ratio": "dp_ratio", "sideslip_ratio": "dp_ratio"})
 
 
 def count_checksum_variants(data: bytes) -> dict[str, int]:

@@ -25,9 +25,15 @@ Counters (all parsers; extra parser-specific ones are listed in each module):
 - ``too_long``        frame starts with no end within the maximum length
 - ``non_data``        valid frames that carry no data (e.g. command replies)
 - ``internal_errors`` a bug in a decoder caught by the safety net (should stay 0)
+- ``out_of_range``    valid frames carrying a value outside its physical range
+                      (``wind_node.physics.limits``): that value is rejected (NaN in
+                      the record, the frame's other values kept; the frame also counts
+                      ``frames_ok``), or, for a time field such as the GPS week, the
+                      whole frame is rejected (no record, not ``frames_ok``).
+                      ``parser.rejected_fields`` counts the rejections by field.
 
 Each frame ends in exactly one of frames_ok / checksum_errors / unknown_ids /
-length_errors / parse_errors / too_long / non_data.
+length_errors / parse_errors / too_long / non_data / out_of_range (whole frame).
 """
 
 from __future__ import annotations
@@ -35,7 +41,12 @@ from __future__ import annotations
 import binascii
 import re
 import time
+
+from wind_node.physics.limits import LIMITS
+
 __all__ = [
+    "OutOfRange",
+    "range_checks",
     "COUNTER_NAMES",
     "StreamParser",
     "LineParser",
@@ -56,11 +67,33 @@ COUNTER_NAMES = (
     "too_long",
     "non_data",
     "internal_errors",
+    "out_of_range",
 )
 
 
 class ParseError(ValueError):
     """A frame passed its checksum but a field could not be decoded."""
+
+
+class OutOfRange(ValueError):
+    """A frame passed its checksum but a field that the whole frame depends on (a time field)
+    is outside its physical range: the frame is rejected (``out_of_range``)."""
+
+    def __init__(self, field: str, value) -> None:
+        super().__init__(f"{field} = {value!r} out of range")
+        self.field = field
+
+
+def range_checks(record_cls, fields: dict[str, str]) -> tuple:
+    """Compiled range checks of a record class: ``fields`` maps a record field to the name of
+    its range in ``wind_node.physics.limits.LIMITS`` (the record's unit must be the table's).
+    Stored as ``record_cls._checks``; :meth:`StreamParser._ranged` applies them."""
+    out = []
+    for f, name in fields.items():
+        lim = LIMITS[name]
+        out.append((record_cls._fields.index(f), f, float(lim.lo), float(lim.hi)))
+    record_cls._checks = tuple(out)
+    return record_cls._checks
 
 
 def xor8(data: bytes) -> int:
@@ -107,6 +140,8 @@ class StreamParser:
 
     def __init__(self) -> None:
         self.counters: dict[str, int] = dict.fromkeys(COUNTER_NAMES + self.extra_counters, 0)
+        #: rejections by record field (``out_of_range`` counts frames)
+        self.rejected_fields: dict[str, int] = {}
         self._buf = bytearray()
         self._pos = 0
 
@@ -155,6 +190,32 @@ class StreamParser:
     def reset_counters(self) -> None:
         for k in self.counters:
             self.counters[k] = 0
+        self.rejected_fields.clear()
+
+    def _ranged(self, rec):
+        """``rec`` with every value outside its physical range (the class's ``_checks``) set to
+        NaN, counted; NaN (a missing value) passes. No numpy: one frame at a time."""
+        checks = getattr(rec, "_checks", None)
+        if not checks:
+            return rec
+        bad = None
+        for i, name, lo, hi in checks:
+            v = rec[i]
+            if not lo <= v <= hi and v == v:  # +-inf and huge values fail, NaN passes
+                if bad is None:
+                    bad = {}
+                bad[name] = NAN
+        if bad is None:
+            return rec
+        self.counters["out_of_range"] += 1
+        rf = self.rejected_fields
+        for k in bad:
+            rf[k] = rf.get(k, 0) + 1
+        return rec._replace(**bad)
+
+    def _reject(self, exc: OutOfRange) -> None:
+        self.counters["out_of_range"] += 1
+        self.rejected_fields[exc.field] = self.rejected_fields.get(exc.field, 0) + 1
 
     @property
     def pending(self) -> int:
@@ -194,6 +255,9 @@ class LineParser(StreamParser):
     starts: bytes = b"$"
     max_len = 82
     decoders: dict[str, str] = {}
+    #: a start character can also occur inside a line (NovAtel: '%' inside a header field); an
+    #: inner one starts a new frame only when the line around it fails its checksum
+    starts_inside_lines = False
 
     def __init__(self, max_len: int | None = None) -> None:
         super().__init__()
@@ -258,11 +322,25 @@ class LineParser(StreamParser):
             e = buf.find(b"\n", s + 1, lim)
             d = find(buf, s + 1, e if e >= 0 else lim)
             if d >= 0:  # a new start before this line ended
-                self._pos = d
                 if buf[d - 1] == 13:  # CR-only terminator: a complete line
+                    self._pos = d
                     self._line(bytes(buf[s + 1 : d - 1]), out, t_rx)
-                else:  # fragment of a broken line
-                    c["resync_bytes"] += d - s
+                    continue
+                if self.starts_inside_lines:
+                    # a start character may sit inside a field (NovAtel's '%' in a header): the
+                    # line from s is one frame when it ends within max_len and its checksum holds
+                    if e < 0 and s + max_len > n:
+                        return  # wait for the line end to decide
+                    if e >= 0:
+                        end = e - 1 if buf[e - 1] == 13 else e
+                        line = bytes(buf[s + 1 : end])
+                        star = line.rfind(b"*")
+                        if star >= 0 and self._verify(line[:star], line[star + 1 :].rstrip()):
+                            self._pos = e + 1
+                            self._line(line, out, t_rx)
+                            continue
+                self._pos = d  # fragment of a broken line
+                c["resync_bytes"] += d - s
                 continue
             if e < 0:
                 if s + max_len > n:
@@ -290,10 +368,14 @@ class LineParser(StreamParser):
                 c["unknown_ids"] += 1
                 return
             rec = fn(fields, t_rx)
+        except OutOfRange as exc:
+            self._reject(exc)
+            return
         except (ValueError, IndexError, OverflowError):
             c["parse_errors"] += 1
             return
         if rec is not None:
+            rec = self._ranged(rec)
             if not getattr(rec, "non_data", False):
                 c["frames_ok"] += 1
             out.append(rec)

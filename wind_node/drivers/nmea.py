@@ -6,18 +6,25 @@ Framing ``$<address>,<fields>*hh\\r\\n``; ``hh`` = XOR of the characters between
 characters, but receivers exceed it (the NOAA RHB GGA sample of §6 is 86 with CR LF), so
 the default is 128 (``max_len``).
 
-Decoded, independent of the talker (GP, GN, GL, IN, ...):
+Decoded, independent of the talker (GP, GN, GL, IN, HE, HC, ...):
 
-- GGA -> :class:`NmeaGGA` (position; ellipsoidal height = MSL altitude + undulation)
-- VTG -> :class:`NmeaVTG` (course/speed over ground)
+- GGA -> :class:`NmeaGGA` (position; ellipsoidal height = MSL altitude + geoid separation; a GGA
+  without the separation field (e.g. OxTS RT) takes ``geoid_separation_m`` (default 0: the MSL
+  altitude is carried as the height, ``undulation_assumed`` set, counted ``no_geoid_separation``)
+- RMC -> :class:`NmeaRMC` (time, position, course and speed over ground, date)
+- VTG -> :class:`NmeaVTG` (course/speed over ground; the short form ``$GPVTG,,T,,M,0.00,N`` of a
+  receiver at rest decodes to speed 0 and course NaN)
 - HDT -> :class:`NmeaHDT` (true heading, e.g. dual-antenna moving baseline)
+- HDG -> :class:`NmeaHDG` (magnetic sensor heading, deviation, variation; true heading =
+  sensor heading + deviation + variation (east positive), NaN when the variation is empty)
 - GST -> :class:`NmeaGST` (position error statistics)
 - PASHR (NovAtel/Trimble roll-pitch form) -> :class:`NmeaPASHR`
 - PASHR,ATT (Ashtech/Spectra attitude, ProFlex 800 reference manual p.514)
   -> :class:`NmeaPashrAtt`; other ``$PASHR,<word>`` replies count ``unknown_ids``.
 
-Other sentences (RMC, GSA, ...) count ``unknown_ids``. Empty fields decode to
-NaN (ints to -1). Angles in radians, heights m, speeds m/s, lat/lon deg.
+Other sentences (GSA, GSV, ZDA, ...) count ``unknown_ids``. Empty fields decode to
+NaN (ints to -1). Angles in radians, heights m, speeds m/s, lat/lon deg. A value outside its
+physical range (``wind_node.physics.limits``) is NaN in the record and counted ``out_of_range``.
 ``t_sample`` is UTC seconds of day (PASHR,ATT: GPS seconds of week); stamp
 with :meth:`NmeaParser.make_sample_clock`.
 """
@@ -27,7 +34,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from .framing import NAN, LineParser, fmt_num, fnum, inum, nmea_wrap
+from .framing import NAN, LineParser, fmt_num, fnum, inum, nmea_wrap, range_checks
 from .stamping import GPS_WEEK_S, UTC_DAY_S, SampleClock
 
 __all__ = [
@@ -35,12 +42,15 @@ __all__ = [
     "NmeaGGA",
     "NmeaVTG",
     "NmeaHDT",
+    "NmeaHDG",
+    "NmeaRMC",
     "NmeaGST",
     "NmeaPASHR",
     "NmeaPashrAtt",
     "encode_gga",
     "encode_vtg",
     "encode_hdt",
+    "encode_hdg",
     "encode_gst",
     "encode_pashr",
     "parse_utc",
@@ -67,6 +77,22 @@ class NmeaGGA(NamedTuple):
     hdop: float  #: horizontal dilution of precision
     age: float  #: age of differential corrections, s
     station: str  #: differential reference station ID ("" if none)
+    undulation_assumed: bool = False  #: the sentence had no geoid separation: ``undulation`` is the parser's
+
+
+class NmeaRMC(NamedTuple):
+    """RMC recommended minimum data: time, position, course and speed over ground."""
+
+    t_rx: float
+    t_sample: float  #: UTC seconds of day
+    talker: str
+    valid: bool  #: status "A" (a "V" sentence's values are not a fix)
+    lat: float  #: deg
+    lon: float  #: deg
+    speed: float  #: speed over ground, m/s
+    course: float  #: course over ground, true, rad [0, 2pi)
+    date: str  #: ddmmyy as sent ("" if empty)
+    magvar: float  #: magnetic variation, rad, east positive
 
 
 class NmeaVTG(NamedTuple):
@@ -88,6 +114,18 @@ class NmeaHDT(NamedTuple):
     t_sample: float  #: always NaN
     talker: str
     heading: float  #: rad from true north, clockwise
+
+
+class NmeaHDG(NamedTuple):
+    """HDG magnetic heading with deviation and variation (a magnetic compass or a gyro talker)."""
+
+    t_rx: float
+    t_sample: float  #: always NaN
+    talker: str
+    heading_sensor: float  #: magnetic sensor heading, rad
+    deviation: float  #: rad, east positive (an empty field: 0, the sensor is compensated)
+    variation: float  #: rad, east positive (NaN if empty)
+    heading: float  #: true heading, rad [0, 2pi): sensor + deviation + variation; NaN without variation
 
 
 class NmeaGST(NamedTuple):
@@ -174,11 +212,37 @@ def _rad(s: str) -> float:
     return float(s) * _RAD if s else NAN
 
 
+def _wrap(x: float) -> float:
+    """An angle into [0, 2pi); an impossible one (beyond +-360 deg) is left for the range check."""
+    return x % (2 * math.pi) if abs(x) <= 2 * math.pi else x
+
+
+def _signed(v: str, hemi: str) -> float:
+    """A deviation or variation field (deg) with its E/W letter -> rad, east positive."""
+    x = _rad(v)
+    if hemi == "W":
+        return -x
+    if hemi in ("E", ""):
+        return x
+    raise ValueError(f"bad E/W letter {hemi!r}")
+
+
 class NmeaParser(LineParser):
     """NMEA 0183 parser: ``feed(bytes) -> [NmeaGGA | NmeaVTG | NmeaHDT | NmeaGST | NmeaPASHR | NmeaPashrAtt]``."""
 
     max_len = 128
-    decoders = {"GGA": "_gga", "VTG": "_vtg", "HDT": "_hdt", "GST": "_gst", "PASHR": "_pashr"}
+    decoders = {"GGA": "_gga", "RMC": "_rmc", "VTG": "_vtg", "HDT": "_hdt", "HDG": "_hdg", "GST": "_gst",
+                "PASHR": "_pashr"}
+    extra_counters = ("no_geoid_separation",)
+
+    def __init__(self, max_len: int | None = None, geoid_separation_m: float = 0.0) -> None:
+        """``geoid_separation_m``: the geoid separation (geoid - ellipsoid, m) used for a GGA
+        whose separation field is empty (0: its MSL altitude is carried as the height)."""
+        super().__init__(max_len)
+        g = float(geoid_separation_m)
+        if not abs(g) <= 150.0:
+            raise ValueError(f"geoid_separation_m must be within +-150 m, got {geoid_separation_m}")
+        self.geoid_separation_m = g
 
     @staticmethod
     def make_sample_clock(week_seconds: bool = False, **kw) -> SampleClock:
@@ -193,31 +257,60 @@ class NmeaParser(LineParser):
         f = f + [""] * (15 - len(f))  # age and station are often omitted
         alt_msl = fnum(f[9])
         und = fnum(f[11])
+        assumed = not f[11]
+        if assumed:
+            und = self.geoid_separation_m
+            if f[9]:
+                self.counters["no_geoid_separation"] += 1
         lat = _latlon(f[2], f[3], "S", "N")
         lon = _latlon(f[4], f[5], "W", "E")
-        if not (abs(lat) <= 90.0 or lat != lat) or not (abs(lon) <= 180.0 or lon != lon):
-            raise ValueError("lat/lon out of range")
         return NmeaGGA(
             t_rx, parse_utc(f[1]), f[0][:2], lat, lon, alt_msl + und, alt_msl, und,
-            inum(f[6]), inum(f[7]), fnum(f[8]), fnum(f[13]), f[14],
+            inum(f[6]), inum(f[7]), fnum(f[8]), fnum(f[13]), f[14], assumed,
+        )
+
+    def _rmc(self, f: list[str], t_rx: float):
+        if len(f) < 10:
+            raise ValueError("RMC needs 9 fields")
+        if f[2] not in ("A", "V", ""):
+            raise ValueError(f"bad RMC status {f[2]!r}")
+        var = _rad(f[10]) if len(f) > 10 else NAN
+        if len(f) > 11 and f[11] == "W":
+            var = -var
+        return NmeaRMC(
+            t_rx, parse_utc(f[1]), f[0][:2], f[2] == "A", _latlon(f[3], f[4], "S", "N"),
+            _latlon(f[5], f[6], "W", "E"), fnum(f[7]) * KNOT, _wrap(_rad(f[8])), f[9], var,
         )
 
     def _vtg(self, f: list[str], t_rx: float):
-        if len(f) < 9:
-            raise ValueError("VTG needs 8 fields")
+        # NMEA 2.3 has 9 fields; older receivers end after the knots (7): "$GPVTG,,T,,M,0.00,N"
+        if len(f) < 7:
+            raise ValueError("VTG needs at least 6 fields")
+        f = f + [""] * (10 - len(f))
         if f[5]:
             speed = float(f[5]) * KNOT
         elif f[7]:
             speed = float(f[7]) / 3.6
         else:
             speed = NAN
-        cog = _rad(f[1])
-        return NmeaVTG(t_rx, NAN, f[0][:2], cog % (2 * math.pi), _rad(f[3]), speed, f[9] if len(f) > 9 else "")
+        return NmeaVTG(t_rx, NAN, f[0][:2], _wrap(_rad(f[1])), _rad(f[3]), speed, f[9])
 
     def _hdt(self, f: list[str], t_rx: float):
         if len(f) < 2:
             raise ValueError("HDT needs a heading")
         return NmeaHDT(t_rx, NAN, f[0][:2], _rad(f[1]))
+
+    def _hdg(self, f: list[str], t_rx: float):
+        if len(f) < 6:
+            raise ValueError("HDG needs 5 fields")
+        sensor = _rad(f[1])
+        dev = _signed(f[2], f[3]) if f[2] else 0.0
+        var = _signed(f[4], f[5])
+        true = NAN
+        lim = 2 * math.pi
+        if abs(sensor) <= lim and abs(dev) <= lim and abs(var) <= lim:  # else the checks reject them
+            true = (sensor + dev + var) % lim
+        return NmeaHDG(t_rx, NAN, f[0][:2], sensor, dev, var, true)
 
     def _gst(self, f: list[str], t_rx: float):
         if len(f) < 9:
@@ -243,6 +336,22 @@ class NmeaParser(LineParser):
             t_rx, parse_utc(f[1]), _rad(f[2]), f[3] == "T", _rad(f[4]), _rad(f[5]), fnum(f[6]),
             _rad(f[7]), _rad(f[8]), _rad(f[9]), inum(f[10]), inum(f[11]) if len(f) > 11 else -1,
         )
+
+
+# Physical ranges of the decoded values (wind_node.physics.limits): out of range -> NaN, counted.
+range_checks(NmeaGGA, {"lat": "lat", "lon": "lon", "alt": "alt", "alt_msl": "alt", "undulation": "geoid_separation",
+                       "hdop": "dop"})
+range_checks(NmeaRMC, {"lat": "lat", "lon": "lon", "speed": "speed", "course": "course", "magvar": "heading"})
+range_checks(NmeaVTG, {"course": "course", "course_mag": "course", "speed": "speed"})
+range_checks(NmeaHDT, {"heading": "heading"})
+range_checks(NmeaHDG, {"heading_sensor": "heading", "deviation": "heading", "variation": "heading"})
+range_checks(NmeaGST, {"rms": "sigma_length", "semi_major": "sigma_length", "semi_minor": "sigma_length",
+                       "orientation": "course", "lat_sigma": "sigma_length", "lon_sigma": "sigma_length",
+                       "alt_sigma": "sigma_length"})
+range_checks(NmeaPASHR, {"heading": "heading", "roll": "roll", "pitch": "pitch", "heave": "heave",
+                         "roll_sigma": "sigma_angle", "pitch_sigma": "sigma_angle", "heading_sigma": "sigma_angle"})
+range_checks(NmeaPashrAtt, {"heading": "heading", "pitch": "pitch", "roll": "roll", "mrms": "sigma_length",
+                            "brms": "sigma_length"})
 
 
 # -- encoders ----------------------------------------------------------------------------
@@ -303,6 +412,17 @@ def encode_vtg(course: float, speed: float, course_mag: float = NAN, mode: str =
 def encode_hdt(heading: float, talker: str = "GP") -> bytes:
     """HDT sentence: heading (rad true), 0.01 deg resolution."""
     return nmea_wrap(f"{talker}HDT,{_deg(heading % (2 * math.pi), 2)},T")
+
+
+def encode_hdg(heading_sensor: float, deviation: float = NAN, variation: float = NAN, talker: str = "HC") -> bytes:
+    """HDG sentence: magnetic sensor heading, deviation and variation (rad, east positive; NaN
+    = empty field), 0.1 deg resolution."""
+    def ew(x: float) -> tuple[str, str]:
+        return ("", "") if x != x else (f"{abs(math.degrees(x)):.1f}", "E" if x >= 0 else "W")
+
+    d, dh = ew(deviation)
+    v, vh = ew(variation)
+    return nmea_wrap(f"{talker}HDG,{_deg(heading_sensor % (2 * math.pi), 1)},{d},{dh},{v},{vh}")
 
 
 def encode_gst(

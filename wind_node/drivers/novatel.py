@@ -14,7 +14,10 @@ Decoded:
 - ``RAWIMUSA`` (and ``RAWIMUA``) -> :class:`NovatelRawImu`: raw counts as sent
   (scale factors depend on the IMU model; axis order z, -y, x [UNCONFIRMED]).
 
-The binary form (``AA 44 12``) is not handled here. ``t_sample`` is GPS
+A ``%`` or ``#`` inside a line (e.g. in a header field) starts no new frame when the line around
+it holds its CRC (``starts_inside_lines``). A value outside its physical range
+(``wind_node.physics.limits``) is NaN in the record (``out_of_range``); a GPS week outside it
+rejects the frame. The binary form (``AA 44 12``) is not handled here. ``t_sample`` is GPS
 seconds of week: stamp with :meth:`NovatelParser.make_sample_clock`.
 """
 
@@ -24,7 +27,8 @@ import math
 import zlib
 from typing import NamedTuple
 
-from .framing import LineParser, fnum
+from .framing import LineParser, OutOfRange, fnum, range_checks
+from wind_node.physics.limits import value_in_range
 from .stamping import GPS_WEEK_S, SampleClock
 
 __all__ = ["NovatelParser", "NovatelINSPVA", "NovatelRawImu", "novatel_crc32", "encode_inspvasa"]
@@ -71,6 +75,7 @@ class NovatelParser(LineParser):
     """NovAtel ASCII parser: ``feed(bytes) -> [NovatelINSPVA | NovatelRawImu]``."""
 
     starts = b"#%"
+    starts_inside_lines = True
     max_len = 512
     decoders = {"INSPVAA": "_inspva", "INSPVASA": "_inspva", "RAWIMUA": "_rawimu", "RAWIMUSA": "_rawimu"}
 
@@ -102,8 +107,9 @@ class NovatelParser(LineParser):
         if len(f) != 13:
             self.counters["length_errors"] += 1
             return None
+        week = _week(f[1])
         return NovatelINSPVA(
-            t_rx, fnum(f[2]), int(f[1]), fnum(f[3]), fnum(f[4]), fnum(f[5]), fnum(f[6]), fnum(f[7]), fnum(f[8]),
+            t_rx, fnum(f[2]), week, fnum(f[3]), fnum(f[4]), fnum(f[5]), fnum(f[6]), fnum(f[7]), fnum(f[8]),
             fnum(f[9]) * _RAD, fnum(f[10]) * _RAD, fnum(f[11]) * _RAD, f[12],
         )
 
@@ -112,8 +118,19 @@ class NovatelParser(LineParser):
             self.counters["length_errors"] += 1
             return None
         return NovatelRawImu(
-            t_rx, fnum(f[2]), int(f[1]), int(f[3], 16), tuple(int(x) for x in f[4:7]), tuple(int(x) for x in f[7:10]),
+            t_rx, fnum(f[2]), _week(f[1]), int(f[3], 16), tuple(int(x) for x in f[4:7]), tuple(int(x) for x in f[7:10]),
         )
+
+
+def _week(s: str) -> int:
+    w = int(s)
+    if not value_in_range("gps_week", w):
+        raise OutOfRange("week", w)
+    return w
+
+
+range_checks(NovatelINSPVA, {"lat": "lat", "lon": "lon", "height": "alt", "v_n": "v_n", "v_e": "v_e",
+                             "v_u": "v_d", "roll": "roll", "pitch": "pitch", "azimuth": "heading"})
 
 
 def encode_inspvasa(

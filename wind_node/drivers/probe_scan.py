@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from .framing import LineParser, fmt_num, fnum, nmea_wrap
+from .framing import LineParser, fmt_num, fnum, nmea_wrap, range_checks
 from .stamping import SampleClock
 
 __all__ = ["ProbeScanParser", "PScan", "encode_pscan", "PSCAN_FORMAT_DOC", "SEQ_MODULUS"]
@@ -33,7 +33,8 @@ $PSCAN line format (ASSUMED by windcomp, NOT from a vendor document)
   rh_0_1        relative humidity, 0..1, 4 decimals
   hh            NMEA checksum: XOR of the characters between '$' and '*', two uppercase hex digits
 
-  An empty field is a missing channel (decoded as NaN). All four pressures are
+  An empty field is a missing channel (decoded as NaN); a value outside its physical range
+  (wind_node.physics.limits) is rejected: NaN, counted out_of_range. All four pressures are
   of one scan (one sample instant). Nominal rate 100 Hz. Max line length 128.
   Example: $PSCAN,17,12.340000,70000.00,4500.000,12.500,-3.250,15.000,0.4500*hh
 """
@@ -96,6 +97,10 @@ class ProbeScanParser(LineParser):
             c["dropped_scans"] += gap - 1
         t, p, q, da, db, T, rh = rec_vals
         return PScan(t_rx, t, seq, p, q, da, db, T, rh, gap)
+
+
+range_checks(PScan, {"p_si": "p_si", "q_ci": "q_ci", "dp_alpha": "dp_alpha", "dp_beta": "dp_beta",
+                     "T_total": "T_total", "rh": "rh"})
 
 
 def encode_pscan(

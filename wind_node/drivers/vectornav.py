@@ -17,6 +17,8 @@ between ``$`` and ``*`` (vnproglib ``error_detection.cpp``). A literal ``*XX``
 Frames: attitude is yaw/pitch/roll (aerospace ZYX Euler of the sensor body
 frame, x forward, y right, z down, relative to local NED); velocities NED;
 body vectors in the sensor frame. ``t_sample`` of VNINS is GPS time of week (s).
+A value outside its physical range (``wind_node.physics.limits``) is NaN in the record
+(``out_of_range``); a GPS week outside it rejects the frame.
 """
 
 from __future__ import annotations
@@ -24,7 +26,8 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from .framing import LineParser, crc16_xmodem, fmt_num, fnum, nmea_wrap, xor8
+from .framing import LineParser, OutOfRange, crc16_xmodem, fmt_num, fnum, nmea_wrap, range_checks, xor8
+from wind_node.physics.limits import value_in_range
 from .stamping import GPS_WEEK_S, SampleClock
 
 __all__ = ["VectorNavParser", "VnINS", "VnYMR", "VnReply", "encode_vnins", "encode_vnymr", "GAUSS"]
@@ -125,12 +128,15 @@ class VectorNavParser(LineParser):
             self.counters["length_errors"] += 1
             return None
         raw = f[3]
+        week = int(f[2])
+        if not value_in_range("gps_week", week):
+            raise OutOfRange("week", week)
         try:
             status = int(raw, 16)
         except ValueError:
             status = -1
         return VnINS(
-            t_rx, fnum(f[1]), int(f[2]), raw, status, _rad(f[4]), _rad(f[5]), _rad(f[6]),
+            t_rx, fnum(f[1]), week, raw, status, _rad(f[4]), _rad(f[5]), _rad(f[6]),
             fnum(f[7]), fnum(f[8]), fnum(f[9]), fnum(f[10]), fnum(f[11]), fnum(f[12]),
             _rad(f[13]), fnum(f[14]), fnum(f[15]),
         )
@@ -148,6 +154,13 @@ class VectorNavParser(LineParser):
     def _reply(self, f: list[str], t_rx: float):
         self.counters["non_data"] += 1
         return VnReply(t_rx, f[0][2:], tuple(f[1:])) if self.emit_replies else None
+
+
+range_checks(VnINS, {"yaw": "heading", "pitch": "pitch", "roll": "roll", "lat": "lat", "lon": "lon", "alt": "alt",
+                     "v_n": "v_n", "v_e": "v_e", "v_d": "v_d", "att_unc": "sigma_angle", "pos_unc": "sigma_length",
+                     "vel_unc": "sigma_velocity"})
+range_checks(VnYMR, {"yaw": "heading", "pitch": "pitch", "roll": "roll", "mag_x": "mag", "mag_y": "mag", "mag_z": "mag",
+                     "a_x": "accel", "a_y": "accel", "a_z": "accel", "p": "p", "q": "q", "r": "r"})
 
 
 # -- encoders ----------------------------------------------------------------------------
