@@ -65,6 +65,8 @@ class AimmsDriver(SerialDriver):
     def _met(self, r: AimmsMet) -> None:
         self.extra['met_packets'] += 1
         t_ns = self.stamp_ns(self.met_clock, r.t_sample, r.t_rx)
+        if t_ns is None:  # its sample time was rejected (counted by the clock)
+            return
         if not r.wind_valid:
             self.extra['wind_invalid'] += 1
         w = math.nan
@@ -80,6 +82,8 @@ class AimmsDriver(SerialDriver):
     def _state(self, r: AimmsState) -> None:
         self.extra['state_packets'] += 1
         t_ns = self.stamp_ns(self.state_clock, r.t_sample, r.t_rx)
+        if t_ns is None:
+            return
         self._w = (t_ns, r.w_wind)
         cols = state_columns([t_ns], [r])
         self.pubs.publish_columns('/aimms/flow', cols['/aimms/flow'])
@@ -90,5 +94,6 @@ class AimmsDriver(SerialDriver):
 
     def status_values(self) -> dict:
         out = {f'met {k}': v for k, v in self.met_clock.counters.items()}
+        out.update({f'state {k}': v for k, v in self.state_clock.counters.items()})
         out.update(self.extra)
         return out

@@ -50,6 +50,11 @@ class ProbeDriver(SerialDriver):
         # In-process subscribers get records (t_ns + SI values): the in-process wind node the
         # whole read as one (local_bus.PROBE_SCAN), the temperature and humidity inside it.
         t_ns = [self.stamp_ns(self.clock, r.t_sample, r.t_rx) for r in records]
+        if None in t_ns:  # a scan whose sample time the stamping rejected: that scan only
+            kept = [(t, r) for t, r in zip(t_ns, records) if t is not None]
+            if not kept:
+                return
+            t_ns, records = [t for t, _ in kept], [r for _, r in kept]
         pubs = self.pubs
         bus = pubs.bus
         whole = bus is not None and bus.subscribers(PROBE_SCAN) > 0

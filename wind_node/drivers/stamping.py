@@ -38,6 +38,17 @@ stamp is the host receipt ``t_rx`` clamped into the tick's host interval
 the jitter within the tick), as the AIMMS manual notes (stamp on host receipt).
 
 Records without a sample time (NaN) are stamped with ``t_rx``.
+
+**Bad sample times** (``bad_sample_time``): a sample time outside the physical range of a device
+clock (``sample_time`` of ``wind_node.physics.limits``: 0 .. 4e9 s, and below ``wrap_s`` + 1 s for a
+wrapping clock), infinite, or so large that ``s + offset`` loses the stamp's precision (1e20, 1e300
+in a frame whose checksum holds), is that sample's problem only: :meth:`SampleClock.stamp` returns
+NaN (the caller drops that record), and the clock's state is untouched.
+
+**One-sample outliers** (``clock_outliers``): a sample whose in-range time jumps and the next sample
+back on the clock before the jump (a corrupt time field in one frame) re-anchor nothing: the
+outlier is stamped at its arrival, and the next sample finds the clock as it was (the jump is not
+counted in ``clock_jumps``).
 """
 
 from __future__ import annotations
@@ -45,10 +56,13 @@ from __future__ import annotations
 import math
 from collections import deque
 
+from wind_node.physics.limits import LIMITS
+
 __all__ = ["SampleClock", "stamp_records", "UTC_DAY_S", "GPS_WEEK_S"]
 
 UTC_DAY_S = 86400.0
 GPS_WEEK_S = 604800.0
+_T_LO, _T_HI = LIMITS["sample_time"].lo, LIMITS["sample_time"].hi
 
 
 class SampleClock:
@@ -85,7 +99,9 @@ class SampleClock:
         # Sentences of one device may come slightly out of order (GGA after a
         # later PASHR): only a step back beyond the jump threshold is a jump.
         self.back_tolerance_s = self.jump_threshold_s if back_tolerance_s is None else float(back_tolerance_s)
-        self.counters = {"clock_wraps": 0, "clock_jumps": 0, "stamped": 0, "unstamped": 0}
+        self.counters = {"clock_wraps": 0, "clock_jumps": 0, "stamped": 0, "unstamped": 0,
+                         "bad_sample_time": 0, "clock_outliers": 0}
+        self._t_hi = _T_HI if wrap_s is None else min(_T_HI, self.wrap_s + 1.0)
         self.reset()
 
     def reset(self) -> None:
@@ -96,6 +112,7 @@ class SampleClock:
         self._epoch = 0
         self._lag_since: float | None = None
         self._lag_min = math.inf
+        self._saved = None  # the state before a jump, until the next sample says it was one outlier
 
     @property
     def offset(self) -> float:
@@ -120,11 +137,17 @@ class SampleClock:
     def stamp(self, sample_time: float, t_rx: float) -> float:
         """Host-time stamp (s) of a sample taken at device time ``sample_time``
         (s, NaN if none) whose frame arrived at host time ``t_rx`` (s)."""
-        if not (sample_time == sample_time and math.isfinite(sample_time)):
+        if sample_time != sample_time:
             self.counters["unstamped"] += 1
             return t_rx
-        self.counters["stamped"] += 1
         s = float(sample_time)
+        if not _T_LO <= s <= self._t_hi:  # +-inf fails too
+            self.counters["bad_sample_time"] += 1
+            return math.nan
+        self.counters["stamped"] += 1
+        if self._saved is not None:
+            self._outlier_check(s, t_rx)
+        pre = (self._last_raw, self._epoch, self._last_s, self.counters["clock_wraps"])
         wrap = self.wrap_s
         if wrap is not None:
             if self._last_raw is not None:
@@ -146,6 +169,7 @@ class SampleClock:
         thr = self.jump_threshold_s
         if r < -thr or (last_s is not None and s - last_s < -self.back_tolerance_s):
             self.counters["clock_jumps"] += 1
+            self._saved = (list(self._win),) + pre
             self._anchor(t_rx, diff)
         elif r > thr + self.resolution_s:
             if self._lag_since is None:
@@ -160,6 +184,32 @@ class SampleClock:
             self._lag_min = math.inf
             self._push(t_rx, diff)
         return self._out(s, t_rx)
+
+    def _outlier_check(self, s: float, t_rx: float) -> None:
+        """After a jump: if this sample fits the clock as it was before it, the jump was one
+        sample's corrupt time; restore that clock (the outlier was stamped at its arrival)."""
+        win, last_raw, epoch, last_s, wraps = self._saved
+        self._saved = None
+        wrap = self.wrap_s
+        e = epoch
+        if wrap is not None:
+            if last_raw is not None:
+                step = s - last_raw
+                if step < -0.5 * wrap:
+                    e += 1
+                elif step > 0.5 * wrap:
+                    e -= 1
+            s += e * wrap
+        r = (t_rx - s) - win[0][1]
+        if -self.jump_threshold_s <= r <= self.jump_threshold_s + self.resolution_s and (
+                last_s is None or s - last_s >= -self.back_tolerance_s):
+            self._win = deque(win)
+            self._last_raw, self._epoch, self._last_s = last_raw, epoch, last_s
+            self.counters["clock_wraps"] = wraps
+            self.counters["clock_jumps"] -= 1
+            self.counters["clock_outliers"] += 1
+            self._lag_since = None
+            self._lag_min = math.inf
 
     def _out(self, s: float, t_rx: float) -> float:
         t0 = s + self._win[0][1]

@@ -17,12 +17,14 @@ ends (unless ``replay_loop``) the driver goes back to its port. The mode and the
 Stamps (``stamping``): ``sample_clock`` (default) maps each record's device sample time to host
 time with ``wind_node.drivers.stamping.SampleClock`` (arrival jitter removed); ``receive`` uses the
 host receive time; ``device`` uses the device time plus ``device_epoch_s`` (devices whose clock is
-absolute). Host time is ``time.time()`` (UTC seconds).
+absolute). Host time is ``time.time()`` (UTC seconds). A sample time that the stamping rejects
+(out of the device clock's range: ``SampleClock``'s ``bad_sample_time``; or a stamp outside the
+int32 seconds of a ROS time: ``bad_stamps``) drops that record only; both are on /diagnostics, as
+are the parser's ``out_of_range`` values (``out_of_range FIELD`` by field).
 """
 from __future__ import annotations
 
 import datetime as _dt
-import math
 import os
 import struct
 import threading
@@ -140,7 +142,7 @@ class SerialDriver(Node):
         self.reason = ''
         self.last_error = ''
         self.counters = {'reconnects': 0, 'open_failures': 0, 'read_errors': 0,
-                         'handler_errors': 0, 'replays': 0, 'replayed_messages': 0}
+                         'handler_errors': 0, 'replays': 0, 'replayed_messages': 0, 'bad_stamps': 0}
         self.capture: CaptureWriter | None = None
         self.capture_path = ''
         self.answered = False
@@ -191,15 +193,20 @@ class SerialDriver(Node):
             raise ValueError(f'{name}: baud must be positive')
 
     # ---------------------------------------------------------------- stamping
-    def stamp_ns(self, clock, t_sample: float, t_rx: float) -> int:
-        """Header stamp (ns) of a record: see the module docstring (``stamping``)."""
+    def stamp_ns(self, clock, t_sample: float, t_rx: float) -> int | None:
+        """Header stamp (ns) of a record, None when it is rejected: see the module docstring
+        (``stamping``)."""
         mode = self.p['stamping']
         if mode == 'sample_clock' and clock is not None:
             s = clock.stamp(t_sample, t_rx)
-        elif mode == 'device' and t_sample == t_sample and math.isfinite(t_sample):
+        elif mode == 'device' and t_sample == t_sample:
             s = t_sample + self.p['device_epoch_s']
         else:
             s = t_rx
+        if not 0.0 <= s < 2147483648.0:  # NaN (rejected by the clock) fails too
+            if s == s:
+                self.counters['bad_stamps'] += 1
+            return None
         return int(round(s * 1e9))
 
     # ---------------------------------------------------------------- thread
@@ -499,6 +506,8 @@ class SerialDriver(Node):
                   'replay_file': p['replay_file'], 'capture_file': self.capture_path}
         values.update(self.counters)
         values.update(c)
+        for k, n in getattr(self.parser, 'rejected_fields', {}).items():
+            values[f'out_of_range {k}'] = n
         for topic, n in self.pubs.counts.items():
             values[f'published {topic}'] = n
         values.update(self.status_values())
