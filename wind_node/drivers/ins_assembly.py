@@ -12,7 +12,8 @@ take the ``$VNINS`` stamp (an unpaired ``$VNYMR`` is stamped on receipt and coun
 
 ``format: nmea``: GGA -> fix (ellipsoidal height: MSL altitude + geoid separation; a GGA without
 the separation carries the parser's ``geoid_separation_m``, 0 by default, i.e. its MSL altitude;
-a GGA of fix quality 0 is published as NaN, counted ``fix_invalid``); VTG -> velocity (course and
+a GGA of fix quality 0, or from 0 satellites, is published as NaN, counted ``fix_invalid``, as
+gpsd drops it; an empty satellite count keeps the position); VTG -> velocity (course and
 speed; the vertical unknown; speed 0 gives a zero velocity whatever the course); RMC -> velocity
 only while the receiver has sent no VTG (receivers without VTG), ``rmc_invalid`` for status V;
 PASHR -> attitude (signs ``pashr_roll_sign``/``pashr_pitch_sign``; rates unknown). HDT and HDG
@@ -120,7 +121,7 @@ class InsAssembler:
             if t is None:
                 return
             if isinstance(r, NmeaGGA):
-                if r.quality == 0:  # "fix not valid": its position is no measurement
+                if r.quality == 0 or r.n_sat == 0:  # "fix not valid": its position is no measurement
                     self.extra['fix_invalid'] += 1
                     fix.append((t, math.nan, math.nan, math.nan))
                 else:
