@@ -5,7 +5,7 @@ import numpy as np
 
 from msgs_adapters.convert import air_to_columns, streams_to_columns
 
-FORMATS = ("ncar-netcdf", "aimms-capture")
+FORMATS = ("ncar-netcdf", "aimms-capture", "serial-capture")
 
 NCAR_REFERENCE_TOPICS = {"/ncar/wind": "geometry_msgs/msg/TwistWithCovarianceStamped",
                          "/ncar/air_data/flow": "geometry_msgs/msg/Vector3Stamped"}
@@ -13,12 +13,15 @@ NCAR_REFERENCE_TOPICS = {"/ncar/wind": "geometry_msgs/msg/TwistWithCovarianceSta
 
 def add_arguments(p):
     p.add_argument("format", choices=FORMATS,
-                   help="ncar-netcdf (NCAR RAF nimbus netCDF) or aimms-capture (a raw capture of the AIMMS-20 port)")
+                   help="ncar-netcdf (NCAR RAF nimbus netCDF), aimms-capture (a raw capture of the AIMMS-20 port) "
+                        "or serial-capture (a raw capture of any serial port, with --format)")
     p.add_argument("file", help="the file to import")
     p.add_argument("--out", required=True, help="output bag directory (must not exist)")
     p.add_argument("--compression", default="zstd", choices=("zstd", "lz4", "none"))
     p.add_argument("--aimms-checksum", default="sum", choices=("sum", "twos_complement", "sum_without_soh"),
                    help="AIMMS frame checksum variant (the algorithm is not confirmed by Aventech)")
+    from wind_node.commands import serial_capture
+    serial_capture.add_arguments(p)
 
 
 def ncar_reference_columns(ref):
@@ -84,6 +87,9 @@ def import_aimms_capture(path, out, compression="zstd", checksum="sum"):
 
 
 def main(args):
+    if args.format == "serial-capture":
+        from wind_node.commands.serial_capture import main as serial_main
+        return serial_main(args)
     if args.format == "ncar-netcdf":
         n, attrs = import_ncar(args.file, args.out, args.compression)
         print(f"imported {attrs.get('Platform', '?')} {attrs.get('ProjectName', '')} "

@@ -22,6 +22,12 @@ alone are no attitude: counted (``hdt_not_published``, ``hdg_not_published``;
 HDG) take the stamp of the last timed sentence received within ``pair_window_s``, else their
 receive time.
 
+``format: novatel`` (SPAN ASCII): INSPVA -> attitude (roll, pitch, azimuth as the heading: the
+aerospace angles for an IMU mounted along the vehicle frame [UNCONFIRMED for other mountings];
+rates unknown), velocity (north, east, and down = -up) and fix (ellipsoidal height), one stamp
+(GPS seconds of week through the sample clock). RAWIMU counts need the IMU's scale factors: counted
+``rawimu_not_published``.
+
 A record whose sample time the stamping rejects (``stamp`` returns None) is dropped, with the
 ``$VNYMR`` paired to it (``ymr_of_rejected_ins``); the stamping counts it.
 """
@@ -35,6 +41,7 @@ import numpy as np
 from msgs_adapters.convert import streams_to_columns
 
 from .nmea import NmeaGGA, NmeaHDG, NmeaHDT, NmeaParser, NmeaPASHR, NmeaRMC, NmeaVTG
+from .novatel import NovatelINSPVA, NovatelParser, NovatelRawImu
 from .vectornav import VectorNavParser, VnINS, VnYMR
 
 __all__ = ["InsAssembler", "ATTITUDE_COLUMNS", "VELOCITY_COLUMNS", "FIX_COLUMNS", "ins_message_columns"]
@@ -45,6 +52,7 @@ FIX_COLUMNS = ('t_ns', 'lat', 'lon', 'alt')
 TWO_PI = 2 * math.pi
 
 Stamp = Callable[[object, float, float], Optional[int]]
+FORMATS = {'vectornav': VectorNavParser, 'nmea': NmeaParser, 'novatel': NovatelParser}
 
 
 class InsAssembler:
@@ -55,8 +63,8 @@ class InsAssembler:
 
     def __init__(self, fmt: str, stamp: Stamp, imu_source: str = 'vnymr', pair_window_s: float = 0.004,
                  pashr_roll_sign: float = 1.0, pashr_pitch_sign: float = 1.0) -> None:
-        if fmt not in ('vectornav', 'nmea'):
-            raise ValueError(f'format must be vectornav or nmea, not {fmt!r}')
+        if fmt not in FORMATS:
+            raise ValueError(f'format must be one of {", ".join(FORMATS)}, not {fmt!r}')
         if imu_source not in ('vnymr', 'vnins'):
             raise ValueError('imu_source must be vnymr or vnins')
         self.fmt = fmt
@@ -65,10 +73,10 @@ class InsAssembler:
         self.pair_window_s = float(pair_window_s)
         self.roll_sign = float(pashr_roll_sign)
         self.pitch_sign = float(pashr_pitch_sign)
-        self.clock = (VectorNavParser if fmt == 'vectornav' else NmeaParser).make_sample_clock()
+        self.clock = FORMATS[fmt].make_sample_clock()
         self.extra = {'imu_unpaired': 0, 'ins_without_ymr': 0, 'ymr_of_rejected_ins': 0,
                       'hdt_not_published': 0, 'hdg_not_published': 0, 'hdg_without_variation': 0,
-                      'fix_invalid': 0, 'rmc_invalid': 0, 'rmc_velocity': 0}
+                      'fix_invalid': 0, 'rmc_invalid': 0, 'rmc_velocity': 0, 'rawimu_not_published': 0}
         self.reset()
 
     def reset(self) -> None:
@@ -81,7 +89,7 @@ class InsAssembler:
     def rows(self, records) -> tuple[list, list, list]:
         """(attitude, velocity, fix) rows of ``records`` (columns ``*_COLUMNS``)."""
         att, vel, fix = [], [], []
-        one = self._vectornav if self.fmt == 'vectornav' else self._nmea
+        one = {'vectornav': self._vectornav, 'nmea': self._nmea, 'novatel': self._novatel}[self.fmt]
         for r in records:
             one(r, att, vel, fix)
         return att, vel, fix
@@ -113,6 +121,17 @@ class InsAssembler:
                 if t is None:
                     return
             att.append((t, r.roll, r.pitch, r.yaw % TWO_PI, r.p, r.q, r.r, r.a_x, r.a_y, r.a_z, 1))
+
+    def _novatel(self, r, att, vel, fix) -> None:
+        if isinstance(r, NovatelINSPVA):
+            t = self.stamp(self.clock, r.t_sample, r.t_rx)
+            if t is None:
+                return
+            att.append((t, r.roll, r.pitch, r.azimuth % TWO_PI, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0))
+            vel.append((t, r.v_n, r.v_e, -r.v_u, 1))
+            fix.append((t, r.lat, r.lon, r.height))
+        elif isinstance(r, NovatelRawImu):
+            self.extra['rawimu_not_published'] += 1
 
     def _nmea(self, r, att, vel, fix) -> None:
         if isinstance(r, (NmeaGGA, NmeaPASHR, NmeaRMC)):

@@ -1,5 +1,6 @@
-"""ROS driver node of an INS/GNSS: VectorNav ASCII (``$VNINS``, ``$VNYMR``) or NMEA 0183 (GGA,
-RMC, VTG, HDT, HDG, PASHR), over pyserial, onto ``/ins/imu``, ``/ins/velocity`` and ``/ins/fix``.
+"""ROS driver node of an INS/GNSS: VectorNav ASCII (``$VNINS``, ``$VNYMR``), NMEA 0183 (GGA,
+RMC, VTG, HDT, HDG, PASHR) or NovAtel SPAN ASCII (INSPVA), over pyserial, onto ``/ins/imu``,
+``/ins/velocity`` and ``/ins/fix``.
 
 Which record goes where, and with which stamp: ``wind_node.drivers.ins_assembly`` (shared with
 ``windcomp import serial-capture``). ``geoid_separation_m`` (NMEA): the geoid separation used for a
@@ -16,6 +17,7 @@ from msgs_adapters.one_sample import ONE_SAMPLE_MAX, ins_payloads
 from wind_node.drivers.ins_assembly import (ATTITUDE_COLUMNS, FIX_COLUMNS, VELOCITY_COLUMNS, InsAssembler,
                                             ins_message_columns)
 from wind_node.drivers.nmea import NmeaParser
+from wind_node.drivers.novatel import NovatelParser
 from wind_node.drivers.vectornav import VectorNavParser
 from wind_node.nodes.local_bus import INS_READ
 from wind_node.nodes.serial_driver import SerialDriver
@@ -38,7 +40,9 @@ class InsDriver(SerialDriver):
             return VectorNavParser(accept_unchecked=self.p['accept_unchecked'])
         if fmt == 'nmea':
             return NmeaParser(geoid_separation_m=self.p['geoid_separation_m'])
-        raise ValueError(f'{self.get_name()}: format must be vectornav or nmea, not {fmt!r}')
+        if fmt == 'novatel':
+            return NovatelParser()
+        raise ValueError(f'{self.get_name()}: format must be vectornav, nmea or novatel, not {fmt!r}')
 
     def setup(self) -> None:
         p = self.p

@@ -14,6 +14,7 @@ Decoded, independent of the talker (GP, GN, GL, IN, HE, HC, ...):
 - RMC -> :class:`NmeaRMC` (time, position, course and speed over ground, date)
 - VTG -> :class:`NmeaVTG` (course/speed over ground; the short form ``$GPVTG,,T,,M,0.00,N`` of a
   receiver at rest decodes to speed 0 and course NaN)
+- ZDA -> :class:`NmeaZDA` (UTC time and date)
 - HDT -> :class:`NmeaHDT` (true heading, e.g. dual-antenna moving baseline)
 - HDG -> :class:`NmeaHDG` (magnetic sensor heading, deviation, variation; true heading =
   sensor heading + deviation + variation (east positive), NaN when the variation is empty)
@@ -22,7 +23,7 @@ Decoded, independent of the talker (GP, GN, GL, IN, HE, HC, ...):
 - PASHR,ATT (Ashtech/Spectra attitude, ProFlex 800 reference manual p.514)
   -> :class:`NmeaPashrAtt`; other ``$PASHR,<word>`` replies count ``unknown_ids``.
 
-Other sentences (GSA, GSV, ZDA, ...) count ``unknown_ids``. Empty fields decode to
+Other sentences (GSA, GSV, GLL, ...) count ``unknown_ids``. Empty fields decode to
 NaN (ints to -1). Angles in radians, heights m, speeds m/s, lat/lon deg. A value outside its
 physical range (``wind_node.physics.limits``) is NaN in the record and counted ``out_of_range``.
 ``t_sample`` is UTC seconds of day (PASHR,ATT: GPS seconds of week); stamp
@@ -44,6 +45,7 @@ __all__ = [
     "NmeaHDT",
     "NmeaHDG",
     "NmeaRMC",
+    "NmeaZDA",
     "NmeaGST",
     "NmeaPASHR",
     "NmeaPashrAtt",
@@ -105,6 +107,17 @@ class NmeaVTG(NamedTuple):
     course_mag: float  #: course over ground, magnetic, rad
     speed: float  #: speed over ground, m/s (from knots; from km/h if knots empty)
     mode: str  #: A autonomous, D differential, E estimated, N not valid ("" if absent)
+
+
+class NmeaZDA(NamedTuple):
+    """ZDA UTC time and date."""
+
+    t_rx: float
+    t_sample: float  #: UTC seconds of day
+    talker: str
+    day: int  #: -1 empty
+    month: int
+    year: int
 
 
 class NmeaHDT(NamedTuple):
@@ -231,7 +244,7 @@ class NmeaParser(LineParser):
     """NMEA 0183 parser: ``feed(bytes) -> [NmeaGGA | NmeaVTG | NmeaHDT | NmeaGST | NmeaPASHR | NmeaPashrAtt]``."""
 
     max_len = 128
-    decoders = {"GGA": "_gga", "RMC": "_rmc", "VTG": "_vtg", "HDT": "_hdt", "HDG": "_hdg", "GST": "_gst",
+    decoders = {"GGA": "_gga", "RMC": "_rmc", "ZDA": "_zda", "VTG": "_vtg", "HDT": "_hdt", "HDG": "_hdg", "GST": "_gst",
                 "PASHR": "_pashr"}
     extra_counters = ("no_geoid_separation",)
 
@@ -281,6 +294,14 @@ class NmeaParser(LineParser):
             t_rx, parse_utc(f[1]), f[0][:2], f[2] == "A", _latlon(f[3], f[4], "S", "N"),
             _latlon(f[5], f[6], "W", "E"), fnum(f[7]) * KNOT, _wrap(_rad(f[8])), f[9], var,
         )
+
+    def _zda(self, f: list[str], t_rx: float):
+        if len(f) < 5:
+            raise ValueError("ZDA needs 4 fields")
+        day, month, year = inum(f[2]), inum(f[3]), inum(f[4])
+        if not (day == -1 or 1 <= day <= 31) or not (month == -1 or 1 <= month <= 12):
+            raise ValueError(f"bad ZDA date {f[2:5]!r}")
+        return NmeaZDA(t_rx, parse_utc(f[1]), f[0][:2], day, month, year)
 
     def _vtg(self, f: list[str], t_rx: float):
         # NMEA 2.3 has 9 fields; older receivers end after the knots (7): "$GPVTG,,T,,M,0.00,N"

@@ -9,11 +9,10 @@ published. Port, reconnection, capture, replay and diagnostics: ``wind_node.node
 """
 from __future__ import annotations
 
-import math
 
 from msgs_adapters.convert import PROBE_TOPICS, T0_C
 from msgs_adapters.one_sample import ONE_SAMPLE_MAX, probe_payloads
-from wind_node.drivers.probe_scan import ProbeScanParser
+from wind_node.drivers.probe_scan import ProbeScanParser, scan_record
 from wind_node.nodes.local_bus import PROBE_SCAN
 from wind_node.nodes.serial_driver import SerialDriver
 
@@ -58,21 +57,9 @@ class ProbeDriver(SerialDriver):
         pubs = self.pubs
         bus = pubs.bus
         whole = bus is not None and bus.subscribers(PROBE_SCAN) > 0
-        scan = {'t_ns': t_ns}
-        extra = []  # (topic, record) of the temperature and humidity
-        if self.p['publish_temperature']:
-            ok = [(t, r.T_total) for t, r in zip(t_ns, records) if math.isfinite(r.T_total)]
-            if ok:
-                rec = scan['temperature'] = {'t_ns': [t for t, _ in ok],
-                                             'T_total': [v for _, v in ok]}
-                extra.append((T_TOPIC, rec))
-        if self.p['publish_humidity']:
-            ok = [(t, r.rh) for t, r in zip(t_ns, records) if math.isfinite(r.rh)]
-            if ok:
-                rec = scan['humidity'] = {'t_ns': [t for t, _ in ok], 'rh': [v for _, v in ok]}
-                extra.append((RH_TOPIC, rec))
-        for name in PROBE_TOPICS.values():
-            scan[name] = [getattr(r, name) for r in records]
+        scan = scan_record(t_ns, records, self.p['publish_temperature'], self.p['publish_humidity'])
+        extra = [(topic, scan[k]) for topic, k in ((T_TOPIC, 'temperature'), (RH_TOPIC, 'humidity'))
+                 if k in scan]  # (topic, record) of the temperature and humidity
         if whole:  # the in-process wind node takes the read as one record
             bus.deliver(PROBE_SCAN, scan)
         if (whole or bus is None) and len(t_ns) <= ONE_SAMPLE_MAX:

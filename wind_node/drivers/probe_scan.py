@@ -14,7 +14,7 @@ from typing import NamedTuple
 from .framing import LineParser, fmt_num, fnum, nmea_wrap, range_checks
 from .stamping import SampleClock
 
-__all__ = ["ProbeScanParser", "PScan", "encode_pscan", "PSCAN_FORMAT_DOC", "SEQ_MODULUS"]
+__all__ = ["ProbeScanParser", "PScan", "encode_pscan", "scan_record", "PSCAN_FORMAT_DOC", "SEQ_MODULUS"]
 
 SEQ_MODULUS = 65536
 
@@ -101,6 +101,25 @@ class ProbeScanParser(LineParser):
 
 range_checks(PScan, {"p_si": "p_si", "q_ci": "q_ci", "dp_alpha": "dp_alpha", "dp_beta": "dp_beta",
                      "T_total": "T_total", "rh": "rh"})
+
+
+def scan_record(t_ns: list, records: list, temperature: bool = True, humidity: bool = True) -> dict:
+    """What a read of scans gives the graph (lists; the live driver's ``local_bus.PROBE_SCAN`` and
+    the offline import alike): ``t_ns`` (stamps, ns) and the four pressures of every scan (NaN for
+    a missing or rejected channel), and, where a scan carries them, ``temperature`` {t_ns,
+    T_total (K)} and ``humidity`` {t_ns, rh}."""
+    scan = {"t_ns": t_ns}
+    if temperature:
+        ok = [(t, r.T_total) for t, r in zip(t_ns, records) if r.T_total == r.T_total]
+        if ok:
+            scan["temperature"] = {"t_ns": [t for t, _ in ok], "T_total": [v for _, v in ok]}
+    if humidity:
+        ok = [(t, r.rh) for t, r in zip(t_ns, records) if r.rh == r.rh]
+        if ok:
+            scan["humidity"] = {"t_ns": [t for t, _ in ok], "rh": [v for _, v in ok]}
+    for name in ("p_si", "q_ci", "dp_alpha", "dp_beta"):
+        scan[name] = [getattr(r, name) for r in records]
+    return scan
 
 
 def encode_pscan(

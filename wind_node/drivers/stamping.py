@@ -58,7 +58,7 @@ from collections import deque
 
 from wind_node.physics.limits import LIMITS
 
-__all__ = ["SampleClock", "stamp_records", "UTC_DAY_S", "GPS_WEEK_S"]
+__all__ = ["SampleClock", "stamp_records", "stamp_to_ns", "UTC_DAY_S", "GPS_WEEK_S", "MAX_STAMP_S"]
 
 UTC_DAY_S = 86400.0
 GPS_WEEK_S = 604800.0
@@ -217,6 +217,17 @@ class SampleClock:
             t1 = t0 + self.resolution_s
             return t0 if t_rx < t0 else (t1 if t_rx > t1 else t_rx)
         return t0
+
+
+MAX_STAMP_S = 2147483648.0  #: a ROS time's seconds are int32
+
+
+def stamp_to_ns(s: float) -> int | None:
+    """A host-time stamp (s) as the integer nanoseconds of a header stamp; None for NaN (a
+    rejected sample time) or a time outside 0 .. 2**31 s (no ROS time can carry it)."""
+    if not 0.0 <= s < MAX_STAMP_S:
+        return None
+    return int(round(s * 1e9))
 
 
 def stamp_records(records, clock: SampleClock) -> list[float]:

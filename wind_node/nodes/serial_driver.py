@@ -38,6 +38,7 @@ from msgs_adapters.topics import topic_spec
 from wind_node.drivers.capture import MAGIC as CAPTURE_MAGIC
 from wind_node.drivers.capture import CaptureReader, CaptureWriter
 from wind_node.drivers.capture import replay as replay_capture
+from wind_node.drivers.stamping import stamp_to_ns
 
 from .common import Diagnostics, RawPublishers, declare_parameters, node_kwargs
 
@@ -203,11 +204,10 @@ class SerialDriver(Node):
             s = t_sample + self.p['device_epoch_s']
         else:
             s = t_rx
-        if not 0.0 <= s < 2147483648.0:  # NaN (rejected by the clock) fails too
-            if s == s:
-                self.counters['bad_stamps'] += 1
-            return None
-        return int(round(s * 1e9))
+        t = stamp_to_ns(s)
+        if t is None and s == s:  # NaN: rejected and counted by the clock
+            self.counters['bad_stamps'] += 1
+        return t
 
     # ---------------------------------------------------------------- thread
     def stop(self) -> None:
