@@ -148,3 +148,59 @@ def test_slightly_reordered_samples_are_not_jumps():
             out.append((g, clk.stamp(g, t + OFFSET + LAT0 + 0.001)))
     assert clk.counters["clock_jumps"] == 0
     assert max(abs(st - (s + OFFSET + LAT0)) for s, st in out) < 1e-9
+
+
+@pytest.mark.parametrize("bad", [1e25, 1e300, 1e20, float("inf"), -5.0, 4.1e9])
+def test_bad_sample_time_is_that_samples_problem_only(bad):
+    """The issue's values: a corrupt-but-valid sample time is rejected (NaN, counted), the clock
+    untouched: the samples before and after are stamped exactly as without it."""
+    s = 100.0 + np.arange(200) * 0.01
+    t_rx = s + OFFSET + LAT0
+    ref = SampleClock()
+    want = [ref.stamp(a, b) for a, b in zip(s, t_rx)]
+    clk = SampleClock()
+    got = []
+    for k, (a, b) in enumerate(zip(s, t_rx)):
+        if k == 100:
+            assert math.isnan(clk.stamp(bad, b))
+        got.append(clk.stamp(a, b))
+    assert got == want
+    assert clk.counters["bad_sample_time"] == 1 and clk.counters["clock_jumps"] == 0
+
+
+def test_one_sample_time_outlier_in_range_moves_no_clock():
+    """A sample time that jumps by an in-range amount for one sample (1e6 s ahead, later 50 s
+    back) is stamped at its arrival; its neighbours keep the clock they had."""
+    s = 100.0 + np.arange(300) * 0.01
+    t_rx = s + OFFSET + LAT0 + np.where(np.arange(300) % 7 == 0, 0.0, 0.002)
+    ref = SampleClock()
+    want = [ref.stamp(a, b) for a, b in zip(s, t_rx)]
+    clk = SampleClock()
+    got = []
+    for k, (a, b) in enumerate(zip(s, t_rx)):
+        if k in (100, 200):
+            out = clk.stamp(a + (1e6 if k == 100 else -50.0), b)
+            assert out == pytest.approx(b, abs=1e-6)  # at its arrival
+        got.append(clk.stamp(a, b))
+    assert got == want
+    assert clk.counters["clock_outliers"] == 2 and clk.counters["clock_jumps"] == 0
+
+
+def test_utc_clock_outlier_across_a_wrap_boundary():
+    # a time-of-day clock; the outlier reads 80000 s (in range), then the clock goes on at 3600 s
+    clk = NmeaParser.make_sample_clock()
+    s = 3600.0 + np.arange(100) * 0.1
+    st = []
+    for k, a in enumerate(s):
+        if k == 50:
+            clk.stamp(80000.0, a + OFFSET + LAT0)
+        st.append(clk.stamp(a, a + OFFSET + LAT0))
+    assert np.allclose(np.diff(st), 0.1, atol=1e-6)
+    assert clk.counters["clock_wraps"] == 0 and clk.counters["clock_jumps"] == 0
+    assert clk.counters["clock_outliers"] == 1
+
+
+def test_stamp_to_ns_range():
+    from wind_node.drivers.stamping import stamp_to_ns
+    assert stamp_to_ns(1.5) == 1_500_000_000
+    assert stamp_to_ns(float("nan")) is None and stamp_to_ns(2.2e9) is None and stamp_to_ns(-1.0) is None
