@@ -21,6 +21,12 @@ stream is fed in random chunk sizes (1 byte .. 1 KiB). Checks:
   "with intact content" decode to the unmutated frame's values (e.g. a hex
   checksum digit flipped between upper and lower case).
 
+Out-of-range frames (``fuzz_out_of_range``): frames whose checksum holds but whose one field
+carries a value outside its physical range (``wind_node.physics.limits``: 1e30, -1e30, 1e300,
++-inf, just beyond either bound; for every range-checked field of every sentence and packet, and
+for the time fields: GPS week, sample time). "Passed as valid" = a record came out with that
+value (the field not NaN; for a sample time: the parser's sample clock gave it a stamp). Aim: 0.
+
 Prints frames/s (frames = intact + mutated frames fed, parse time only) and
 the counts. Usage: ``python3 tools/fuzz_parsers.py --frames 1000000``.
 """
@@ -36,7 +42,11 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+import struct  # noqa: E402
+
 from wind_node.drivers import aimms, nmea, novatel, probe_scan, vectornav  # noqa: E402
+from wind_node.drivers.framing import nmea_wrap  # noqa: E402
+from wind_node.physics.limits import LIMITS  # noqa: E402
 
 KINDS = ("aimms", "nmea", "vectornav", "pscan", "novatel")
 POOL = 4096  # tags unique within the pool; alignment window far smaller
@@ -477,6 +487,190 @@ def bench_clean(n: int = 50_000) -> list[tuple[str, str, float]]:
     return out
 
 
+# -- valid-checksum frames carrying out-of-range values ---------------------------------------------
+_DEG = 180.0 / math.pi
+_KNOT = nmea.KNOT
+
+
+def _bad_values(rng: random.Random, limit: str, n: int) -> list[float]:
+    """``n`` record-space values outside the range ``limit`` (both sides, far and near, +-inf)."""
+    lo, hi = LIMITS[limit].lo, LIMITS[limit].hi
+    span = hi - lo
+    pool = [1e30, -1e30, 1e300, math.inf, -math.inf, hi + 0.01 * span + 1e-6, lo - 0.01 * span - 1e-6,
+            hi * 10 + 1, lo * 10 - 1]
+    out = [v for v in pool if not lo <= v <= hi]
+    out += [hi + span * rng.uniform(0.001, 100) for _ in range(n)] + [lo - span * rng.uniform(0.001, 100) for _ in range(n)]
+    return out
+
+
+def _w(x: float) -> str:
+    return "inf" if x == math.inf else "-inf" if x == -math.inf else f"{x:.9g}"
+
+
+def _novatel_frame(body: str) -> bytes:
+    b = body.encode()
+    return b"%" + b + b"*%08x\r\n" % novatel.novatel_crc32(b)
+
+
+_GGA = "GPGGA,120000.00,4500.000,N,00700.000,E,1,08,{hdop},{alt},M,{und},M,,"
+_VNINS = ("VNINS,{tow},{week},0002,{yaw},{pitch},{roll},{lat},{lon},{alt},{v_n},{v_e},{v_d},"
+          "{att_unc},{pos_unc},{vel_unc}")
+_VNINS_OK = dict(tow="1000.0", week="2300", yaw="10.0", pitch="2.0", roll="-3.0", lat="45.0", lon="7.0",
+                 alt="1000.0", v_n="50.0", v_e="-2.0", v_d="0.5", att_unc="0.1", pos_unc="1.0", vel_unc="0.1")
+_YMR = "VNYMR,{yaw},{pitch},{roll},{mag_x},{mag_y},{mag_z},{a_x},{a_y},{a_z},{p},{q},{r}"
+_YMR_OK = dict(yaw="10.0", pitch="2.0", roll="-3.0", mag_x="0.2", mag_y="0.1", mag_z="0.4", a_x="0.1", a_y="0.0",
+               a_z="-9.8", p="0.01", q="0.02", r="0.03")
+_PSCAN = "PSCAN,1,{t_sample},{p_si},{q_ci},{dp_alpha},{dp_beta},{T_total},{rh}"
+_PSCAN_OK = dict(t_sample="0.01", p_si="70000.0", q_ci="4500.0", dp_alpha="12.5", dp_beta="-3.25", T_total="15.0",
+                 rh="0.45")
+_INSPVA = "INSPVASA,2300,1000.000;{week},{t_sample},{lat},{lon},{height},{v_n},{v_e},{v_u},{roll},{pitch},{azimuth},INS_SOLUTION_GOOD"
+_INSPVA_OK = dict(week="2300", t_sample="1000.0", lat="45.0", lon="7.0", height="1000.0", v_n="50.0", v_e="-2.0",
+                  v_u="0.5", roll="1.0", pitch="2.0", azimuth="10.0")
+
+
+def _templates():
+    """kind -> [(record field, limit, wire(value) -> frame bytes)]; a ``limit`` of "sample_time"
+    is checked by the stamping, "gps_week" by the parser's frame rejection."""
+    ident = lambda x: x  # noqa: E731
+    deg = lambda x: x * _DEG  # noqa: E731
+
+    def fmt(template, ok, key, conv, wrap):
+        return lambda x: wrap(template.format(**{**ok, key: _w(conv(x))}))
+
+    def crc16(b):
+        return nmea_wrap(b, crc16=True)
+
+    t = {"nmea": [], "vectornav": [], "pscan": [], "novatel": [], "aimms": []}
+    gga_ok = dict(hdop="1.0", alt="300.0", und="47.0")
+    for key, field, lim in (("alt", "alt_msl", "alt"), ("und", "undulation", "geoid_separation"), ("hdop", "hdop", "dop")):
+        t["nmea"].append((field, lim, fmt(_GGA, gga_ok, key, ident, nmea_wrap)))
+    for field, lim, body in (("lat", "lat", "GPGGA,120000.00,{}00.000,N,00700.000,E,1,08,1.0,300.0,M,47.0,M,,"),
+                             ("lon", "lon", "GPGGA,120000.00,4500.000,N,{}00.000,E,1,08,1.0,300.0,M,47.0,M,,")):
+        t["nmea"].append((field, lim, lambda x, b=body: nmea_wrap(b.format(min(int(abs(x)), 10**12) if math.isfinite(x) else 10**12))))
+    t["nmea"] += [
+        ("course", "course", lambda x: nmea_wrap(f"GPVTG,{_w(deg(x))},T,,M,1.0,N,,K,A")),
+        ("speed", "speed", lambda x: nmea_wrap(f"GPVTG,10.0,T,,M,{_w(x / _KNOT)},N,,K,A")),
+        ("heading", "heading", lambda x: nmea_wrap(f"GPHDT,{_w(deg(x))},T")),
+        ("heading_sensor", "heading", lambda x: nmea_wrap(f"HCHDG,{_w(deg(x))},0.0,E,1.0,E")),
+        ("speed", "speed", lambda x: nmea_wrap(f"GPRMC,120000.00,A,4500.000,N,00700.000,E,{_w(x / _KNOT)},10.0,010125,,")),
+        ("rms", "sigma_length", lambda x: nmea_wrap(f"GPGST,120000.00,{_w(x)},1.0,1.0,10.0,1.0,1.0,1.0")),
+        ("roll", "roll", lambda x: nmea_wrap(f"PASHR,120000.000,10.00,T,{_w(deg(x))},1.00,0.00,0.1,0.1,0.1,1,1")),
+        ("pitch", "pitch", lambda x: nmea_wrap(f"PASHR,120000.000,10.00,T,1.00,{_w(deg(x))},0.00,0.1,0.1,0.1,1,1")),
+        ("heading", "heading", lambda x: nmea_wrap(f"PASHR,ATT,1000.0,{_w(deg(x))},1.0,1.0,0.01,0.01,0")),
+    ]
+    for key, lim, conv in (("yaw", "heading", deg), ("pitch", "pitch", deg), ("roll", "roll", deg), ("lat", "lat", ident),
+                           ("lon", "lon", ident), ("alt", "alt", ident), ("v_n", "v_n", ident), ("v_e", "v_e", ident),
+                           ("v_d", "v_d", ident), ("att_unc", "sigma_angle", deg), ("pos_unc", "sigma_length", ident),
+                           ("vel_unc", "sigma_velocity", ident), ("tow", "sample_time", ident), ("week", "gps_week", ident)):
+        field = {"tow": "t_sample"}.get(key, key)
+        wire = fmt(_VNINS, _VNINS_OK, key, conv, crc16)
+        if key == "week":
+            wire = lambda x: crc16(_VNINS.format(**{**_VNINS_OK, "week": str(int(max(min(x, 1e12), -1e12)))}))  # noqa: E731
+        t["vectornav"].append((field, lim, wire))
+    for key, lim, conv in (("yaw", "heading", deg), ("roll", "roll", deg), ("mag_x", "mag", lambda x: x / vectornav.GAUSS),
+                           ("a_z", "accel", ident), ("q", "q", ident)):
+        t["vectornav"].append((key, lim, fmt(_YMR, _YMR_OK, key, conv, crc16)))
+    for key, lim, conv in (("p_si", "p_si", ident), ("q_ci", "q_ci", ident), ("dp_alpha", "dp_alpha", ident),
+                           ("dp_beta", "dp_beta", ident), ("T_total", "T_total", lambda x: x - 273.15), ("rh", "rh", ident),
+                           ("t_sample", "sample_time", ident)):
+        t["pscan"].append((key, lim, fmt(_PSCAN, _PSCAN_OK, key, conv, nmea_wrap)))
+    for key, lim, conv in (("lat", "lat", ident), ("lon", "lon", ident), ("height", "alt", ident), ("v_n", "v_n", ident),
+                           ("v_u", "v_d", ident), ("roll", "roll", deg), ("pitch", "pitch", deg), ("azimuth", "heading", deg),
+                           ("t_sample", "sample_time", ident)):
+        t["novatel"].append((key, lim, fmt(_INSPVA, _INSPVA_OK, key, conv, _novatel_frame)))
+    t["novatel"].append(("week", "gps_week", lambda x: _novatel_frame(
+        _INSPVA.format(**{**_INSPVA_OK, "week": str(int(max(min(x, 1e12), -1e12)))}))))
+    # AIMMS-20: raw integers/floats packed as the packet holds them (beyond the encoders' checks)
+    met = struct.Struct("<BBBhHHhhhHB")
+
+    def met_frame(i, raw):
+        vals = [12, 0, 0, 1500, 450, 35000, 310, -420, 522, 32360, 5]
+        vals[i] = raw
+        return aimms.encode_frame(aimms.MET_ID, met.pack(*vals))
+
+    def clip(x, lo, hi):
+        return int(max(lo, min(hi, x))) if math.isfinite(x) else (hi if x > 0 else lo)
+
+    t["aimms"] += [
+        ("temperature", "T_air", lambda x: met_frame(3, clip((x - 273.15) * 100, -32768, 32767))),
+        ("rh", "rh", lambda x: met_frame(4, clip(x * 1000, 0, 65535))),
+        ("p_static", "p_si", lambda x: met_frame(5, clip(x / 2, 0, 65535))),
+        ("wind_n", "wind", lambda x: met_frame(6, clip(x * 100, -32768, 32767))),
+        ("wind_dir", "heading", lambda x: met_frame(9, clip(x * _DEG * 100, 0, 65535))),
+    ]
+    lay = aimms._Layout(aimms.AIMMS30_STATE_TABLE)
+
+    def state_frame(name, x):
+        vals = {"utc_hour": 12, "utc_minute": 0, "utc_second": 0}
+        raw = []
+        for nm, code, scale in zip(lay.value_names, lay.value_codes, lay.value_scales):
+            if nm in vals:
+                raw.append(vals[nm])
+            elif nm == name:
+                raw.append(float(x) / scale if code in "fd" else clip(x / scale, -32768, 32767))
+            else:
+                raw.append(0.0 if code in "fd" else 0)
+        try:
+            payload = lay.struct.pack(*raw)
+        except (struct.error, OverflowError):  # float32 overflow: the packet cannot hold it
+            payload = lay.struct.pack(*[r if not (isinstance(r, float) and abs(r) > 3e38) else math.copysign(math.inf, r) for r in raw])
+        return aimms.encode_frame(aimms.STATE_ID, payload)
+
+    for name, lim in (("lat", "lat"), ("lon", "lon"), ("alt", "alt"), ("heading", "heading"), ("roll", "roll"),
+                      ("v_n", "v_n"), ("tas", "tas"), ("w_wind", "w_wind"), ("sideslip", "flow_angle")):
+        t["aimms"].append((name, lim, lambda x, n=name: state_frame(n, x)))
+    return t
+
+
+def fuzz_out_of_range(kind: str, per_field: int = 20, seed: int = 1) -> dict:
+    """Valid-checksum frames of ``kind`` with one out-of-range value each: how many pass as valid."""
+    cls = SPEC[kind][0]
+    rng = random.Random(f"oor-{seed}-{kind}")
+    parser = cls()
+    fed = passed = rejected_parser = rejected_stamp = other = unrepresentable = 0
+    examples = []
+    for field, lim, wire in _templates()[kind]:
+        for x in _bad_values(rng, lim, per_field):
+            frame = wire(x)
+            recs = parser.feed(frame, 1.7e9)
+            fed += 1
+            if lim == "gps_week":
+                ok = bool(recs)
+            elif not recs:
+                other += 1  # e.g. a lat/lon the ddmm field or a packet field cannot hold: not decoded
+                continue
+            elif lim == "sample_time":
+                clock = cls.make_sample_clock()
+                ok = clock.stamp(getattr(recs[0], field), 1.7e9) == clock.stamp(getattr(recs[0], field), 1.7e9)
+                if not ok:
+                    rejected_stamp += 1
+                    continue
+            else:
+                v = getattr(recs[0], field)
+                lo, hi = LIMITS[lim].lo, LIMITS[lim].hi
+                if v == v and lo <= v <= hi:
+                    unrepresentable += 1  # the wire format clipped it into the range (AIMMS integers)
+                    continue
+                ok = v == v
+            if ok:
+                passed += 1
+                if len(examples) < 3:
+                    examples.append(frame)
+            else:
+                rejected_parser += 1
+    c = parser.counters
+    return {"kind": kind, "fed": fed, "passed": passed, "rejected_parser": rejected_parser,
+            "rejected_stamp": rejected_stamp, "not_decoded": other, "clipped_by_format": unrepresentable,
+            "out_of_range": c["out_of_range"], "internal_errors": c["internal_errors"], "examples": examples}
+
+
+def _fmt_oor(r: dict) -> str:
+    return (f"{r['kind']:9s} out-of-range frames {r['fed']:5d}: passed as valid {r['passed']} (aim 0) | rejected at the "
+            f"parser {r['rejected_parser']}, at the stamping {r['rejected_stamp']}, not decoded {r['not_decoded']}, "
+            f"clipped into range by the wire format {r['clipped_by_format']} | internal {r['internal_errors']}"
+            + (f" | e.g. {r['examples'][0]!r}" if r["examples"] else ""))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--frames", type=int, default=1_000_000, help="frame slots in total over all parsers (default 1,000,000)")
@@ -498,7 +692,13 @@ def main(argv=None) -> int:
     if a.bench:
         for name, label, rate in bench_clean():
             print(f"clean {name:12s} {label:13s} {rate:10,.0f} frames/s ({1e6 / rate:5.1f} us/frame)")
-    print("PASS" if ok else "FAIL: an intact frame was lost or the safety net fired")
+    oor = [fuzz_out_of_range(k, seed=a.seed) for k in kinds]
+    for r in oor:
+        print(_fmt_oor(r))
+    n_pass = sum(r["passed"] for r in oor)
+    print(f"out-of-range frames: {sum(r['fed'] for r in oor)} fed, {n_pass} passed as valid (aim 0)")
+    ok = ok and n_pass == 0 and all(r["internal_errors"] == 0 for r in oor)
+    print("PASS" if ok else "FAIL: an intact frame was lost, the safety net fired or an out-of-range value passed")
     return 0 if ok else 1
 
 

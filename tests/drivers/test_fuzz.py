@@ -38,3 +38,27 @@ def test_aligner_detects_a_loss():
     al.end_read()
     al.finish()
     assert al.missed_unexplained == 1 and al.recovered == 9
+
+
+def test_out_of_range_frames_never_pass_as_valid():
+    """Valid-checksum frames carrying out-of-range values (every range-checked field of every
+    format, the time fields too): none passes as valid."""
+    fz = _load()
+    total = 0
+    for kind in fz.KINDS:
+        r = fz.fuzz_out_of_range(kind, per_field=3, seed=7)
+        assert r["passed"] == 0 and r["internal_errors"] == 0, fz._fmt_oor(r)
+        assert r["rejected_parser"] > 0 and r["fed"] > 50
+        if kind in ("vectornav", "pscan", "novatel"):
+            assert r["rejected_stamp"] > 0
+        total += r["fed"]
+    assert total > 500
+
+
+def test_out_of_range_checker_can_fail(monkeypatch):
+    # without the VNINS range checks the same frames pass: the count is real
+    fz = _load()
+    from wind_node.drivers import vectornav
+    monkeypatch.setattr(vectornav.VnINS, "_checks", ())
+    r = fz.fuzz_out_of_range("vectornav", per_field=3, seed=7)
+    assert r["passed"] > 50
