@@ -6,6 +6,11 @@ counted, and the sample it belongs to becomes NaN with a flag, never a value tha
 into its neighbours. The bounds are generous on purpose: they catch impossible values, not unusual
 flights. Units are SI, in the physics frames (NED, FRD), as the streams carry them.
 
+Where it is applied: every serial parser (``wind_node.drivers``: each record class names the range
+of each of its fields, ``framing.range_checks``; a value outside is NaN in the record, counted
+``out_of_range`` and by field, a GPS week outside rejects the frame), the sample-clock stamping
+(``sample_time``: the record is dropped, counted ``bad_sample_time``), and the bag adapters.
+
 This module imports nothing of the project.
 """
 from __future__ import annotations
@@ -56,7 +61,7 @@ LIMITS: dict[str, Limit] = {
     "wind_speed": Limit(0.0, 200.0, "m/s", "horizontal wind speed"),
     "w_wind": Limit(-50.0, 50.0, "m/s", "vertical wind: beyond the strongest convective updraft"),
     "flow_angle": Limit(-np.pi / 2, np.pi / 2, "rad", "angle of attack or sideslip"),
-    "dp_ratio": Limit(-10.0, 10.0, "1", "flow-angle pressure ratio dp/q_c: |angle| below ~60 deg"),
+    "dp_ratio": Limit(-10.0, 10.0, "1", "flow-angle pressure ratio dp/q_c: angles below ~60 deg"),
     "mag": Limit(-1.0e-3, 1.0e-3, "T", "magnetic field component: 15x the Earth's field"),
     "heave": Limit(-100.0, 100.0, "m", "heave of a ship or aircraft INS"),
     "sigma_angle": Limit(0.0, np.pi, "rad", "1-sigma attitude or heading error"),
@@ -67,7 +72,7 @@ LIMITS: dict[str, Limit] = {
     # clocks
     "gps_week": Limit(0.0, 1.0e4, "week", "GPS week number (2170 in 2021; 10000 is in 2171)"),
     "time_of_week": Limit(0.0, 604800.0, "s", "seconds into the GPS week"),
-    "sample_time": Limit(0.0, 4.0e9, "s", "a device's sample clock: non-negative, within int32 seconds"),
+    "sample_time": Limit(0.0, 4.0e9, "s", "a device's sample clock: non-negative, 126 years of seconds (the stamp s + offset keeps 0.5 us)"),
 }
 
 
