@@ -9,11 +9,10 @@ published. Port, reconnection, capture, replay and diagnostics: ``wind_node.node
 """
 from __future__ import annotations
 
-import math
 
 from msgs_adapters.convert import PROBE_TOPICS, T0_C
 from msgs_adapters.one_sample import ONE_SAMPLE_MAX, probe_payloads
-from wind_node.drivers.probe_scan import ProbeScanParser
+from wind_node.drivers.probe_scan import ProbeScanParser, scan_record
 from wind_node.nodes.local_bus import PROBE_SCAN
 from wind_node.nodes.serial_driver import SerialDriver
 
@@ -50,24 +49,17 @@ class ProbeDriver(SerialDriver):
         # In-process subscribers get records (t_ns + SI values): the in-process wind node the
         # whole read as one (local_bus.PROBE_SCAN), the temperature and humidity inside it.
         t_ns = [self.stamp_ns(self.clock, r.t_sample, r.t_rx) for r in records]
+        if None in t_ns:  # a scan whose sample time the stamping rejected: that scan only
+            kept = [(t, r) for t, r in zip(t_ns, records) if t is not None]
+            if not kept:
+                return
+            t_ns, records = [t for t, _ in kept], [r for _, r in kept]
         pubs = self.pubs
         bus = pubs.bus
         whole = bus is not None and bus.subscribers(PROBE_SCAN) > 0
-        scan = {'t_ns': t_ns}
-        extra = []  # (topic, record) of the temperature and humidity
-        if self.p['publish_temperature']:
-            ok = [(t, r.T_total) for t, r in zip(t_ns, records) if math.isfinite(r.T_total)]
-            if ok:
-                rec = scan['temperature'] = {'t_ns': [t for t, _ in ok],
-                                             'T_total': [v for _, v in ok]}
-                extra.append((T_TOPIC, rec))
-        if self.p['publish_humidity']:
-            ok = [(t, r.rh) for t, r in zip(t_ns, records) if math.isfinite(r.rh)]
-            if ok:
-                rec = scan['humidity'] = {'t_ns': [t for t, _ in ok], 'rh': [v for _, v in ok]}
-                extra.append((RH_TOPIC, rec))
-        for name in PROBE_TOPICS.values():
-            scan[name] = [getattr(r, name) for r in records]
+        scan = scan_record(t_ns, records, self.p['publish_temperature'], self.p['publish_humidity'])
+        extra = [(topic, scan[k]) for topic, k in ((T_TOPIC, 'temperature'), (RH_TOPIC, 'humidity'))
+                 if k in scan]  # (topic, record) of the temperature and humidity
         if whole:  # the in-process wind node takes the read as one record
             bus.deliver(PROBE_SCAN, scan)
         if (whole or bus is None) and len(t_ns) <= ONE_SAMPLE_MAX:

@@ -6,6 +6,11 @@ counted, and the sample it belongs to becomes NaN with a flag, never a value tha
 into its neighbours. The bounds are generous on purpose: they catch impossible values, not unusual
 flights. Units are SI, in the physics frames (NED, FRD), as the streams carry them.
 
+Where it is applied: every serial parser (``wind_node.drivers``: each record class names the range
+of each of its fields, ``framing.range_checks``; a value outside is NaN in the record, counted
+``out_of_range`` and by field, a GPS week outside rejects the frame), the sample-clock stamping
+(``sample_time``: the record is dropped, counted ``bad_sample_time``), and the bag adapters.
+
 This module imports nothing of the project.
 """
 from __future__ import annotations
@@ -49,10 +54,25 @@ LIMITS: dict[str, Limit] = {
     "lat": Limit(-90.0, 90.0, "deg", "latitude"),
     "lon": Limit(-180.0, 360.0, "deg", "longitude, either -180..180 or 0..360"),
     "alt": Limit(-1.0e3, 3.0e4, "m", "altitude: below the Dead Sea with margin, to 30 km"),
+    # other quantities that the devices send (their own solutions, magnetometer, error estimates)
+    "T_air": Limit(173.15, 373.15, "K", "static (ambient) air temperature: -100 C to +100 C"),
+    "tas": Limit(0.0, 400.0, "m/s", "true airspeed: beyond any subsonic research aircraft"),
+    "wind": Limit(-200.0, 200.0, "m/s", "horizontal wind component: twice the strongest jet stream"),
+    "wind_speed": Limit(0.0, 200.0, "m/s", "horizontal wind speed"),
+    "w_wind": Limit(-50.0, 50.0, "m/s", "vertical wind: beyond the strongest convective updraft"),
+    "flow_angle": Limit(-np.pi / 2, np.pi / 2, "rad", "angle of attack or sideslip"),
+    "dp_ratio": Limit(-10.0, 10.0, "1", "flow-angle pressure ratio dp/q_c: angles below ~60 deg"),
+    "mag": Limit(-1.0e-3, 1.0e-3, "T", "magnetic field component: 15x the Earth's field"),
+    "heave": Limit(-100.0, 100.0, "m", "heave of a ship or aircraft INS"),
+    "sigma_angle": Limit(0.0, np.pi, "rad", "1-sigma attitude or heading error"),
+    "sigma_length": Limit(0.0, 1.0e5, "m", "1-sigma position error or pseudorange residual"),
+    "sigma_velocity": Limit(0.0, 1.0e3, "m/s", "1-sigma velocity error"),
+    "dop": Limit(0.0, 1.0e3, "1", "dilution of precision (receivers send 99.9 for none)"),
+    "geoid_separation": Limit(-150.0, 150.0, "m", "geoid minus ellipsoid: -106 m to +85 m on Earth (EGM96)"),
     # clocks
     "gps_week": Limit(0.0, 1.0e4, "week", "GPS week number (2170 in 2021; 10000 is in 2171)"),
     "time_of_week": Limit(0.0, 604800.0, "s", "seconds into the GPS week"),
-    "sample_time": Limit(0.0, 4.0e9, "s", "a device's sample clock: non-negative, within int32 seconds"),
+    "sample_time": Limit(0.0, 4.0e9, "s", "a device's sample clock: non-negative, 126 years of seconds (the stamp s + offset keeps 0.5 us)"),
 }
 
 
