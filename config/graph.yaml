@@ -32,7 +32,8 @@ ins_driver:
   ros__parameters:
     port: /dev/ttyUSB1             # VectorNav VN-200/300, $VNINS + $VNYMR at 100 Hz
     baud: 921600
-    format: vectornav              # vectornav | nmea
+    format: vectornav              # vectornav | nmea | novatel
+    geoid_separation_m: 0.0        # nmea: used where a GGA has no geoid separation (0: MSL published)
     imu_source: vnymr              # vnymr (attitude + rates) | vnins (attitude only)
     pair_window_s: 0.004
     answer_timeout_s: 3.0
