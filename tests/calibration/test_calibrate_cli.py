@@ -61,3 +61,98 @@ def test_bad_input_one_line(recording, tmp_path):
     with pytest.raises(Exception) as e:
         cli.main_calibrate(_args(bag=tmp_path / "nope", config=cfg, out=tmp_path / "x.yaml", quiet=True))
     assert "\n" not in str(e.value).strip()
+
+
+def _bag(streams, path, extra=None):
+    """The streams as a recording, with extra topics {topic: (msgtype, columns)}."""
+    from msgs_adapters.convert import streams_to_columns
+    from wind_node.bag import BagWriter
+    with BagWriter(str(path)) as w:
+        for topic, cols in streams_to_columns(streams).items():
+            w.write_columns(topic, cols)
+        for topic, (mt, cols) in (extra or {}).items():
+            w.add_topic(topic, mt)
+            w.write_columns(topic, cols)
+    return path
+
+
+def _cli(argv, capsys):
+    from wind_node.cli import main
+    rc = main(["calibrate"] + [str(a) for a in argv])
+    err = capsys.readouterr().err.strip().splitlines()
+    return rc, err
+
+
+def test_reference_topic_trailing_cone(recording, tmp_path, capsys):
+    """/reference/static_pressure (a cone 20 m below the probe) gives the level: the fitted file's
+    dps over the flown range agrees with the truth; without it the file says the level is not
+    determined and keeps the start's."""
+    import numpy as np
+    from wind_node.physics.static_error import polyval
+    r, d, cfg = recording
+    T = r.truth
+    k = slice(None, None, 5)
+    dz = -20.0
+    p = T["p_s"][k] * np.exp(9.80665 * -dz / (287.05 * T["T_s"][k]))
+    ns = np.round(T["t"][k] * 1e9).astype(np.int64)
+    bag = _bag(r.streams, tmp_path / "cone", {"/reference/static_pressure": (
+        "sensor_msgs/msg/FluidPressure", {"stamp_ns": ns, "fluid_pressure": p, "variance": np.zeros(ns.size)})})
+    out = tmp_path / "fit.yaml"
+    rc, err = _cli([bag, "--config", cfg, "--out", out, "--methods", "dlr", "--no-report", "--quiet",
+                    "--reference-dz", dz], capsys)
+    assert rc == 0, err
+    fit, t = load_config(str(out)), r.installation
+    q = np.linspace(2000.0, 4000.0, 5)
+    e = polyval(fit.static_error_poly, q) + polyval(fit.static_error_beta_poly, 0.0) - polyval(t.static_error_poly, q)
+    assert np.all(np.abs(e) < 6.0), e
+    head = out.read_text().split("wind_node")[0]
+    assert "valid for q_c" in head and "NOT determined" not in head
+    # the same recording without the topic: the level is the start file's (zero), and said so
+    out2 = tmp_path / "fit2.yaml"
+    rc, err = _cli([bag, "--config", cfg, "--out", out2, "--methods", "dlr", "--no-report", "--quiet",
+                    "--ignore-reference-topic"], capsys)
+    assert rc == 0, err
+    assert "NOT determined" in out2.read_text().split("wind_node")[0]
+    # a ground pressure beside the topic is ambiguous: refused in one line
+    rc, err = _cli([bag, "--config", cfg, "--out", out2, "--ground-pressure", 95000, "--ground-altitude", 580,
+                    "--quiet"], capsys)
+    assert rc == 2 and len(err) == 1 and "use one" in err[0] and "cone" in err[0]
+
+
+def test_bad_intervals_and_nan_inputs_one_line(recording, tmp_path, capsys):
+    """issue 18: `--intervals` with [] and NaN inputs: exit 2, one line naming the file, no traceback."""
+    import numpy as np
+    r, d, cfg = recording
+    bag = d / "sim" / "recording"
+    empty = tmp_path / "iv.json"
+    empty.write_text("[]")
+    for iv in (empty, "[]"):
+        rc, err = _cli([bag, "--config", cfg, "--out", tmp_path / "x.yaml", "--intervals", iv, "--quiet"], capsys)
+        assert rc == 2 and len(err) == 1 and "no intervals" in err[0], err
+        assert (str(empty) if iv == empty else "--intervals") in err[0]
+    nan = tmp_path / "nan.json"
+    nan.write_text('[{"label": "straight_level", "t_start": NaN, "t_end": 5}]')
+    rc, err = _cli([bag, "--config", cfg, "--out", tmp_path / "x.yaml", "--intervals", nan, "--quiet"], capsys)
+    assert rc == 2 and len(err) == 1 and "finite" in err[0] and str(nan) in err[0], err
+    # every static pressure NaN
+    s = {k: dict(v) for k, v in r.streams.items()}
+    s["probe"]["p_si"] = np.full_like(s["probe"]["p_si"], np.nan)
+    b = _bag(s, tmp_path / "nan_ps")
+    rc, err = _cli([b, "--config", cfg, "--out", tmp_path / "x.yaml", "--quiet"], capsys)
+    assert rc == 2 and len(err) == 1 and "nan_ps" in err[0] and "/probe/static_pressure" in err[0], err
+    # every third scan NaN on every channel and the attitude NaN for a minute: flagged, calibrated
+    s = {k: dict(v) for k, v in r.streams.items()}
+    for c in ("p_si", "q_ci", "dp_alpha", "dp_beta"):
+        s["probe"][c] = s["probe"][c].copy()
+        s["probe"][c][::3] = np.nan
+    a = s["attitude"]
+    a["roll"] = a["roll"].copy()
+    a["roll"][1000:7000] = np.nan
+    b = _bag(s, tmp_path / "nan_part")
+    rc, err = _cli([b, "--config", cfg, "--out", tmp_path / "y.yaml", "--methods", "dlr", "--no-report",
+                    "--quiet"], capsys)
+    assert rc in (0, 2) and not any("Traceback" in e for e in err), err
+    if rc == 2:
+        assert len(err) == 1 and "nan_part" in err[0]
+    else:
+        load_config(str(tmp_path / "y.yaml"))

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from .common import DEG, Blocks, StepResult, fixed_blocks, index_range, replace_inst
-from .dlr import _absolute_dps, _body_air_slice, _lstsq, _reduced_pressure, _sequence_index, reference_wind
+from .dlr import _absolute_dps, _absolute_here, _body_air_slice, _lstsq, _reduced_pressure, _sequence_index, reference_wind
 from .flight import Flight, dw_d_offsets, valid
 
 LABELS = ("straight_level", "tower_flyby", "speed_change", "pitch_oscillation", "yaw_oscillation",
@@ -24,7 +24,16 @@ LABELS = ("straight_level", "tower_flyby", "speed_change", "pitch_oscillation", 
 
 
 def calibrate(flight: Flight, inst, progress=None, block_s=1.0):
-    """Fit the nine Aventech coefficients; returns (installation in aventech form, [StepResult])."""
+    """Fit the nine Aventech coefficients; returns (installation in aventech form, [StepResult]).
+
+    Two passes of Eq. 3 then Eqs. 1-2: the second pass adds the terms Eq. 3 cannot hold and the
+    installation can (applied on top of C_p): dps ~ q_c^2 (``static_error_poly`` c2) and ~ beta_i^2
+    (``static_error_beta_poly`` b2; a probe under one wing: -150 Pa at +7 deg, -10 Pa at -7 deg),
+    and, with an absolute reference, a constant (c0). Without one the level is not observable:
+    c0 is set so that the level flight keeps the start file's mean dps (as the DLR step does).
+    Then the flow angle offsets of Mallaun Sect. 2.2 on top (the beta reference wind carries the
+    start's sideslip error into b0).
+    """
     say = progress or (lambda m: None)
     res = StepResult("aventech", "aventech", "Aventech form by regression (D&K Eqs. 1-3)")
     res.before = {"aventech_coefficients": list(inst.aventech_coefficients)}
@@ -40,77 +49,107 @@ def calibrate(flight: Flight, inst, progress=None, block_s=1.0):
     dpa, dpb = np.asarray(a["dp_alpha"], dtype=float), np.asarray(a["dp_beta"], dtype=float)
     nb = flight.n(block_s)
     seq_of = _sequence_index(flight)
-    # Eq. 3: pressure
-    say("Aventech 1/2: static pressure coefficient (Eq. 3)")
-    air = flight.run(cur)
-    good = valid(air)
-    y_rel, _ = _reduced_pressure(flight, cur, air)
-    y_abs = _absolute_dps(flight, cur, air)
     blocks = [(iv, sl) for iv in ivs for sl in fixed_blocks(*index_range(flight.t, iv), nb)]
     B = Blocks([sl for _, sl in blocks])
-    ok = B.all_good(good)
-    mq, ma, mb, mrel = (B.plain_mean(x) for x in (q_ci, dpa, dpb, y_rel))
-    mabs = B.plain_mean(y_abs) if y_abs is not None else None
-    rows = []
-    for k, (iv, sl) in enumerate(blocks):
-        if not ok[k]:
-            continue
-        if iv.label == "tower_flyby" and y_abs is not None:
-            rows.append((mq[k], ma[k], mb[k], mabs[k], -1))
-        elif id(iv) in seq_of:
-            rows.append((mq[k], ma[k], mb[k], mrel[k], seq_of[id(iv)]))
-    R = np.array(rows)
-    groups = sorted({int(g) for g in R[:, 4] if g >= 0})
-    X = np.column_stack([R[:, 0], R[:, 1], R[:, 2]] + [(R[:, 4] == g).astype(float) for g in groups])
-    has_abs = bool(np.any(R[:, 4] < 0))
-    if not has_abs:
-        # without an absolute reference c0 q_ci is not separable from the sequence constants
-        # unless q_ci varies within sequences (speed changes): keep the column anyway
-        pass
-    cp, covp, resp, sp = _lstsq(X, R[:, 3])
-    c = (float(cp[0]), float(cp[1]), float(cp[2]))
-    co = list(cur.aventech_coefficients)
-    co[6:9] = c
-    cur = replace_inst(cur, aventech_coefficients=tuple(co))
-    # Eqs. 1-2: flow angles
-    say("Aventech 2/2: flow-angle coefficients (Eqs. 1-2)")
-    air = flight.run(cur)
-    good = valid(air)
-    dwe, _ = dw_d_offsets(air, a)
-    a_ref = (np.asarray(air["alpha"]) - np.asarray(air["w"]) / dwe) / DEG
-    ra, rb = dpa / q_ci, dpb / q_ci
-    b_ref = []  # per block, with the reference wind of its own interval
-    for iv in ivs:
-        i0, i1 = index_range(flight.t, iv)
-        nblk = (i1 - i0) // nb
-        if nblk == 0:
-            continue
-        wn, we, wd, _ = reference_wind(flight, air, 0.5 * (iv.t_start + iv.t_end))
-        ux, uy, _ = _body_air_slice(flight, air, slice(i0, i0 + nblk * nb), (wn, we, wd))
-        b_ref.append(np.degrees(np.arctan2(uy, ux)).reshape(nblk, nb).mean(axis=1))
-    b_ref = np.concatenate(b_ref) if b_ref else np.zeros(0)
-    ok = B.all_good(good)
-    P = np.column_stack([B.plain_mean(x) for x in (ra, rb, a_ref)] + [b_ref])[ok]
-    Xa = np.column_stack([np.ones(len(P)), P[:, 0], P[:, 1]])
-    ca, cova, resa, sa = _lstsq(Xa, P[:, 2])
-    cb, covb, resb, sb = _lstsq(Xa, P[:, 3])
-    co[0:3] = [float(x) for x in ca]
-    co[3:6] = [float(x) for x in cb]
-    cur = replace_inst(cur, aventech_coefficients=tuple(co))
+    start_air = flight.run(inst)
+    dps_start = B.plain_mean(start_air["dps"])
+    level = np.array([iv.label in ("straight_level", "tower_flyby") for iv, _ in blocks])
+    for pas in (1, 2):
+        say(f"Aventech {pas}/2: static pressure coefficient (Eq. 3)")
+        air = flight.run(cur)
+        good = valid(air)
+        y_rel, _ = _reduced_pressure(flight, cur, air)
+        y_abs = _absolute_dps(flight, cur, air)
+        ok = B.all_good(good)
+        mq, ma, mb, mrel, mqc, mbi = (B.plain_mean(x) for x in (q_ci, dpa, dpb, y_rel, air["q_c"], air["beta_i"]))
+        mabs = B.plain_mean(y_abs) if y_abs is not None else None
+        rows, keep = [], []
+        for k, (iv, sl) in enumerate(blocks):
+            if not ok[k]:
+                continue
+            if y_abs is not None and np.isfinite(mabs[k]) and _absolute_here(flight, iv):
+                rows.append((mq[k], ma[k], mb[k], mqc[k], mbi[k], mabs[k], -1))
+            elif id(iv) in seq_of:
+                rows.append((mq[k], ma[k], mb[k], mqc[k], mbi[k], mrel[k], seq_of[id(iv)]))
+            else:
+                continue
+            keep.append(k)
+        R = np.array(rows)
+        keep = np.array(keep, dtype=int)
+        groups = sorted({int(g) for g in R[:, 6] if g >= 0})
+        has_abs = bool(np.any(R[:, 6] < 0))
+        base = [R[:, 0], R[:, 1], R[:, 2]]
+        if pas == 2:
+            base += [(R[:, 3] / 1000.0) ** 2, R[:, 4] ** 2]
+        if has_abs:
+            base.append((R[:, 6] < 0).astype(float))
+        X = np.column_stack(base + [(R[:, 6] == g).astype(float) for g in groups])
+        cp, covp, resp, sp = _lstsq(X, R[:, 5])
+        c = (float(cp[0]), float(cp[1]), float(cp[2]))
+        co = list(cur.aventech_coefficients)
+        co[6:9] = c
+        c2 = float(cp[3]) / 1e6 if pas == 2 else 0.0
+        b2 = float(cp[4]) if pas == 2 else 0.0
+        npoly = len(base)
+        pred = X[:, :npoly] @ cp[:npoly]
+        if has_abs:
+            c0 = float(cp[npoly - 1])
+        else:
+            # the level is the start file's, on average over the level flight
+            lv = level[keep]
+            c0 = float(np.mean((dps_start[keep] - pred)[lv])) if lv.any() else 0.0
+        cur = replace_inst(cur, aventech_coefficients=tuple(co), static_error_poly=(c0, 0.0, c2, 0.0),
+                           static_error_beta_poly=(0.0, 0.0, b2))
+        # Eqs. 1-2: flow angles
+        say(f"Aventech {pas}/2: flow-angle coefficients (Eqs. 1-2)")
+        air = flight.run(cur)
+        good = valid(air)
+        dwe, _ = dw_d_offsets(air, a)
+        a_ref = (np.asarray(air["alpha"]) - np.asarray(air["w"]) / dwe) / DEG
+        ra, rb = dpa / q_ci, dpb / q_ci
+        b_ref = []  # per block, with the reference wind of its own interval
+        for iv in ivs:
+            i0, i1 = index_range(flight.t, iv)
+            nblk = (i1 - i0) // nb
+            if nblk == 0:
+                continue
+            wn, we, wd, _ = reference_wind(flight, air, 0.5 * (iv.t_start + iv.t_end))
+            ux, uy, _ = _body_air_slice(flight, air, slice(i0, i0 + nblk * nb), (wn, we, wd))
+            b_ref.append(np.degrees(np.arctan2(uy, ux)).reshape(nblk, nb).mean(axis=1))
+        b_ref = np.concatenate(b_ref) if b_ref else np.zeros(0)
+        okb = B.all_good(good)
+        P = np.column_stack([B.plain_mean(x) for x in (ra, rb, a_ref)] + [b_ref])[okb]
+        Xa = np.column_stack([np.ones(len(P)), P[:, 0], P[:, 1]])
+        ca, cova, resa, sa = _lstsq(Xa, P[:, 2])
+        cb, covb, resb, sb = _lstsq(Xa, P[:, 3])
+        co[0:3] = [float(x) for x in ca]
+        co[3:6] = [float(x) for x in cb]
+        cur = replace_inst(cur, aventech_coefficients=tuple(co))
     names = ("a0", "a_alpha", "a_beta", "b0", "b_alpha", "b_beta", "c0", "c_alpha", "c_beta")
     sig = list(np.sqrt(np.diag(cova))) + list(np.sqrt(np.diag(covb))) + list(np.sqrt(np.diag(covp)[:3]))
     res.ok = True
     res.applied = True
-    res.found = {"aventech_coefficients": co}
+    res.found = {"aventech_coefficients": co, "static_error_poly": list(cur.static_error_poly),
+                 "static_error_beta_poly": list(cur.static_error_beta_poly), "level_determined": has_abs}
     res.sigma = {n: float(s) for n, s in zip(names, sig)}
     res.sigma.update(alpha_residual_deg=sa, beta_residual_deg=sb, pressure_residual_pa=sp)
     res.n_points = len(P)
     res.intervals = ivs
     if not has_abs:
-        res.notes.append("no absolute pressure reference: c0 rests on speed changes within sequences")
+        res.notes.append("ABSOLUTE LEVEL NOT DETERMINED: no absolute pressure reference; the level "
+                         "flight keeps the start file's mean static source error")
     if np.ptp(P[:, 1]) < 0.05:
         res.notes.append("r_beta hardly varies (no sideslip manoeuvres): a_beta, b_beta poorly determined")
     res.notes.append(f"{len(P)} one-second blocks; residuals alpha {sa:.3f} deg, beta {sb:.3f} deg, "
-                     f"pressure {sp:.1f} Pa")
+                     f"pressure {sp:.1f} Pa; beyond Eq. 3: c2 {c2:.3g} Pa/Pa^2, b2 {b2:.3g} Pa/deg^2")
     res.points = {"alpha_ref": P[:, 2], "alpha_fit": Xa @ ca, "beta_ref": P[:, 3], "beta_fit": Xa @ cb}
-    return cur, [res]
+    # beta_ref rests on a reference wind whose own error (the start's sideslip offset) goes into
+    # b0: the offsets of Mallaun Sect. 2.2 on top of Eqs. 1-2 (alpha/beta_offset_deg) remove it
+    from .dlr import flow_angle_offsets
+    say("Aventech: flow angle offsets (Mallaun Sect. 2.2)")
+    r5, cur5 = flow_angle_offsets(flight, cur)
+    r5.method, r5.name = "aventech", "aventech_flow_angle_offsets"
+    r5.applied = r5.ok
+    if r5.ok:
+        cur = cur5
+    return cur, [res, r5]

@@ -7,9 +7,12 @@ Aventech fits, the quality checks and the error propagation, writes the fitted i
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
+
+import numpy as np
 
 from .common import CalibrationError, Stopwatch
 
@@ -31,6 +34,15 @@ def add_arguments(parser: argparse.ArgumentParser):
                         help="height of the ground pressure reference, m (same datum as /ins/fix altitude)")
     parser.add_argument("--ground-temperature", type=float, default=None,
                         help="air temperature at the ground reference, K (optional)")
+    parser.add_argument("--reference-topic", default=None, metavar="TOPIC",
+                        help="reference static pressure in the recording (sensor_msgs/FluidPressure, Pa, "
+                             "e.g. a trailing cone); default /reference/static_pressure, used when the "
+                             "recording has it")
+    parser.add_argument("--reference-dz", type=float, default=0.0, metavar="M",
+                        help="height of the reference static pressure above the probe's static ports, m "
+                             "(up; a trailing cone below the aircraft: negative; default 0)")
+    parser.add_argument("--ignore-reference-topic", action="store_true",
+                        help="do not use a reference static pressure topic even if the recording has it")
     parser.add_argument("--methods", default="dlr,und,aventech",
                         help="comma-separated methods to run and report (default all)")
     parser.add_argument("--quiet", action="store_true", help="no progress messages")
@@ -52,7 +64,7 @@ def main_calibrate(args) -> int:
     from wind_node.config import ConfigError, load_config, save_config
 
     from . import manoeuvres
-    from .flight import PressureReference
+    from .flight import REFERENCE_TOPIC, PressureReference, StaticPressureSeries
     from .pipeline import METHODS, calibrate_streams
 
     say = _progress(args.quiet)
@@ -65,7 +77,10 @@ def main_calibrate(args) -> int:
         raise CalibrationError("--ground-pressure and --ground-altitude go together")
     if args.ground_pressure is not None:
         ref = PressureReference(args.ground_pressure, args.ground_altitude, args.ground_temperature)
-    intervals = manoeuvres.load_intervals(args.intervals) if args.intervals else None
+    ref_topic = args.reference_topic or REFERENCE_TOPIC
+    if not math.isfinite(args.reference_dz) or abs(args.reference_dz) > 500.0:
+        raise CalibrationError(f"--reference-dz {args.reference_dz} m is not finite or beyond 500 m")
+    intervals = manoeuvres.load_intervals(args.intervals) if args.intervals is not None else None
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
     bad = [m for m in methods if m not in METHODS]
     if bad:
@@ -89,6 +104,10 @@ def main_calibrate(args) -> int:
                 for g in groups:
                     if g:
                         streams.update(columns_to_streams(reader.read(g)))
+                if not args.ignore_reference_topic and ref_topic in reader.topics:
+                    ref = _reference_series(reader, ref_topic, args, ref, StaticPressureSeries)
+                elif args.reference_topic and not args.ignore_reference_topic:
+                    raise CalibrationError(f"{args.bag}: no topic {ref_topic} (--reference-topic)")
         except BagError as exc:
             raise CalibrationError(str(exc)) from None
     missing = [k for k in ("probe", "attitude", "velocity", "temperature") if k not in streams]
@@ -96,8 +115,18 @@ def main_calibrate(args) -> int:
         raise CalibrationError(f"recording lacks the {', '.join(missing)} stream(s) needed for a calibration")
     if "fix" not in streams:
         raise CalibrationError("recording has no /ins/fix altitude: the pressure references need the DGPS height")
-    outcome = calibrate_streams(streams, inst, method=args.method, intervals=intervals, reference=ref,
-                                run_methods=methods, progress=say)
+    _check_finite(streams, args.bag)
+    try:
+        with np.errstate(all="ignore"):  # NaN inputs are flagged samples, not warnings on stderr
+            outcome = calibrate_streams(streams, inst, method=args.method, intervals=intervals,
+                                        reference=ref, run_methods=methods, progress=say)
+    except CalibrationError as exc:
+        raise CalibrationError(f"{args.bag}: {exc}") from None
+    except (ArithmeticError, IndexError, np.linalg.LinAlgError) as exc:
+        if os.environ.get("WINDCOMP_DEBUG"):
+            raise
+        raise CalibrationError(f"{args.bag}: the calibration could not be computed from these inputs "
+                               f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
     # the bag's reading is part of the command's time: first in the report's table
     outcome.timings = {**sw.wall, **outcome.timings}
     outcome.cpu_timings = {**sw.cpu, **outcome.cpu_timings}
@@ -105,6 +134,8 @@ def main_calibrate(args) -> int:
         print(line)
     comment = (f"fitted by windcomp calibrate ({args.method}) from {os.path.basename(str(args.bag))} "
                f"starting from {os.path.basename(args.config)}")
+    for line in outcome.validity_lines():
+        comment += "\n" + line
     save_config(outcome.fitted, args.out, template=args.config, comment=comment)
     say(f"wrote {args.out}")
     if not args.no_report:
@@ -113,6 +144,40 @@ def main_calibrate(args) -> int:
         path = write_report(outcome, rep, args.out)
         say(f"wrote the report {path}")
     return 0
+
+
+# the columns every calibration needs, with the topic they come from
+_NEEDED = {("probe", "p_si"): "/probe/static_pressure", ("probe", "q_ci"): "/probe/dynamic_pressure",
+           ("probe", "dp_alpha"): "/probe/alpha_pressure", ("probe", "dp_beta"): "/probe/beta_pressure",
+           ("temperature", "T_total"): "/air/total_temperature", ("attitude", "roll"): "/ins/imu",
+           ("attitude", "pitch"): "/ins/imu", ("attitude", "heading"): "/ins/imu",
+           ("velocity", "v_n"): "/ins/velocity", ("fix", "alt"): "/ins/fix"}
+
+
+def _check_finite(streams, bag):
+    """A needed input with no finite value at all is refused here, naming it (partly non-finite
+    inputs are the estimator's: those samples are flagged and left out)."""
+    for (st, col), topic in _NEEDED.items():
+        v = streams.get(st, {}).get(col)
+        if v is not None and not np.isfinite(np.asarray(v, dtype=float)).any():
+            raise CalibrationError(f"{bag}: {topic} holds no finite value ({len(v)} messages): "
+                                   "nothing to calibrate with")
+
+
+def _reference_series(reader, topic, args, ground, cls):
+    """The reference static pressure topic as a :class:`StaticPressureSeries`."""
+    mt = reader.topics[topic].msgtype
+    if not mt.endswith("FluidPressure"):
+        raise CalibrationError(f"{args.bag}: {topic} is {mt}, not sensor_msgs/msg/FluidPressure")
+    if ground is not None:
+        raise CalibrationError(f"{args.bag} has the reference static pressure {topic} and "
+                               "--ground-pressure was given: use one (--ignore-reference-topic)")
+    cols = reader.read([topic])[topic]
+    t = np.asarray(cols["stamp_ns"], dtype=np.int64) / 1e9
+    try:
+        return cls(t, cols["fluid_pressure"], args.reference_dz, name=topic)
+    except CalibrationError as exc:
+        raise CalibrationError(f"{args.bag}: {exc}") from None
 
 
 main = main_calibrate

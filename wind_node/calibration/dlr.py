@@ -84,15 +84,14 @@ def _reduced_pressure(flight, inst, air):
 
 
 def _absolute_dps(flight, inst, air):
-    """dps measured against the ground reference (tower fly-by): p_si - p_ref(h) (Pa), or None."""
+    """dps measured against the flight's absolute reference: p_si - p_ref at the probe (Pa), or
+    None without one (the ground pressure of a tower fly-by, Eq. 12, or a reference series)."""
     ref = flight.reference
     if ref is None:
         return None
     h = flight.probe_height(inst)
     Tv = flight.virtual_temperature(air)
-    Tmean = Tv if ref.T0 is None else 0.5 * (Tv + ref.T0)
-    p_ref = ref.p0 * np.exp(-G0 * (h - ref.h0) / (287.05 * Tmean))
-    return np.asarray(flight.aligned["p_si"], dtype=float) - p_ref
+    return np.asarray(flight.aligned["p_si"], dtype=float) - ref.at_probe(flight.t, h, Tv)
 
 
 def _lstsq(X, y, w=None):
@@ -143,13 +142,27 @@ def _cross_validate(X, y, groups, fit_cols=None, k=None, seed=0):
 
 # --- step 1: static source error -----------------------------------------------------------------
 
-def static_source_error(flight: Flight, inst, *, max_degree: int = 3, block_s: float = 2.0):
-    """Fit static_error_poly from the tower fly-by and the hydrostatic references.
+def static_source_error(flight: Flight, inst, *, max_degree: int = 3, block_s: float = 2.0,
+                        level_from=None):
+    """Fit static_error_poly from the pressure references; the degree chosen by cross-validation.
 
     Points: `block_s` means in straight-and-level legs, tower fly-bys and speed changes (beta_i ~ 0).
     Model: y = sum c_i q_c^i + [k_s per relative sequence]; the beta/alpha terms of the current
-    installation are subtracted first. Without an absolute reference c0 stays as it is.
+    installation are subtracted first. Absolute points (tower fly-by against the ground pressure,
+    or a reference static pressure such as a trailing cone, see ``flight.reference``) fix the
+    level; hydrostatic sequences only tell the differences between speeds.
+
+    Without an absolute point the level is not observable: it is kept from the installation file
+    at the anchor ``q_a`` (the median q_c of the points, inside the flown range) and only the
+    shape relative to it is fitted, so no level is ever made by extrapolating the polynomial to
+    q_c = 0. The degree (1..max_degree) is the smallest whose leave-one-leg-out prediction error
+    is within one standard error of the best; the curve holds for the flown q_c range only
+    (``found['valid_q_c_pa']``). Sigmas are clustered by leg (the turbulence and the slow
+    pressure drift make the blocks of one leg correlated) and widened by Student's t for the
+    number of legs. ``level_from``: the installation whose level is kept (default `inst`; a refit
+    passes the start file's, so that the anchor's small move does not carry the first fit's level).
     """
+    level_inst = inst if level_from is None else level_from
     res = StepResult("static_source_error", "dlr", "Static source error dps(q_c) (Mallaun Sect. 4.1)")
     res.before = {"static_error_poly": list(inst.static_error_poly)}
     ivs = flight.of("straight_level", "tower_flyby", "speed_change")
@@ -158,6 +171,7 @@ def static_source_error(flight: Flight, inst, *, max_degree: int = 3, block_s: f
     cur = inst
     blocks = _blocks(flight, ivs, block_s)
     B = Blocks([sl for _, sl in blocks])
+    seq_of = _sequence_index(flight)
     for _pass in range(2):
         air = flight.run(cur)
         good = valid(air)
@@ -166,13 +180,12 @@ def static_source_error(flight: Flight, inst, *, max_degree: int = 3, block_s: f
         extra = (polyval(cur.static_error_beta_poly, np.asarray(air["beta_i"]))
                  + polyval(cur.static_error_alpha_poly, np.asarray(air["alpha_i"])))
         q_pitot = np.asarray(air["q_c"]) - np.asarray(air["dps"])
-        seq_of = _sequence_index(flight)
         rows = []  # (q_c, y, group, is_absolute, interval)
         if y_abs is not None:
             m_abs, m_qp, m_ex = (B.mean(x, good) for x in (y_abs - extra, q_pitot, extra))
         m_rel, m_q = B.mean(y_rel - extra, good), B.mean(air["q_c"], good)
         for k, (iv, sl) in enumerate(blocks):
-            if iv.label == "tower_flyby" and y_abs is not None:
+            if y_abs is not None and np.isfinite(m_abs[k]) and _absolute_here(flight, iv):
                 dps = m_abs[k]
                 rows.append((m_qp[k] + dps + m_ex[k], dps, -1, True, iv))
             elif id(iv) in seq_of:
@@ -180,7 +193,6 @@ def static_source_error(flight: Flight, inst, *, max_degree: int = 3, block_s: f
         rows = [r for r in rows if np.isfinite(r[0]) and np.isfinite(r[1])]
         n_abs = sum(1 for r in rows if r[3])
         rel_groups = sorted({r[2] for r in rows if not r[3]})
-        # a relative sequence only tells the shape if it spans several speeds
         q_all = np.array([r[0] for r in rows]) if rows else np.array([])
         if q_all.size < 3:
             return res.refuse(f"only {q_all.size} usable test points (need >= 3)")
@@ -190,75 +202,224 @@ def static_source_error(flight: Flight, inst, *, max_degree: int = 3, block_s: f
         informative = n_abs + sum(1 for g in rel_groups
                                   if np.ptp([r[0] for r in rows if r[2] == g]) > 0.1 * span)
         if informative == 0 or levels < 2:
-            return res.refuse(f"test points cover {levels} speed level(s), {n_abs} tower fly-by points: "
-                              "need a tower fly-by or level legs at >= 2 speeds in one sequence")
-        degree = int(min(max_degree, levels - 1))
+            return res.refuse(f"test points cover {levels} speed level(s), {n_abs} absolute points: "
+                              "need an absolute reference or level legs at >= 2 speeds in one sequence")
         absolute = n_abs > 0
-        qn = q_all / Q_SCALE
-        cols = [qn ** i for i in range(1, degree + 1)]
-        names = [f"c{i}" for i in range(1, degree + 1)]
         yv = np.array([r[1] for r in rows])
-        if absolute:
-            cols.insert(0, np.array([1.0 if r[3] else 0.0 for r in rows]))
-            names.insert(0, "c0")
-        else:
-            yv = yv - 0.0  # c0 held: the sequence constants absorb it
-        for g in rel_groups:
-            cols.append(np.array([1.0 if (not r[3] and r[2] == g) else 0.0 for r in rows]))
-            names.append(f"k{g}")
-        X = np.column_stack(cols)
+        legs = np.array([flight.leg_id(r[4]) for r in rows])
+        q_a = float(np.round(np.median(q_all), -1))
+        designs = {}
+        for d in range(1, int(min(max_degree, levels - 1)) + 1):
+            designs[d] = _static_design(rows, rel_groups, d, absolute, q_a)
+        cv = _cv_by_group({d: X for d, (X, _) in designs.items()}, yv, legs)
+        degree = _choose_degree(cv) if cv else min(designs)
+        X, names = designs[degree]
         coef, cov, resid, s = _lstsq(X, yv)
-        c = [inst.static_error_poly[0] if not absolute else 0.0, 0.0, 0.0, 0.0]
-        sig = [float("nan")] * 4
-        for j, nm in enumerate(names):
-            if nm.startswith("c"):
-                i = int(nm[1:])
-                c[i] = float(coef[j]) / Q_SCALE ** i
-                sig[i] = float(math.sqrt(max(cov[j, j], 0.0))) / Q_SCALE ** i
+        cov, dof = _clustered_cov(X, resid, legs, cov)
+        if absolute:
+            # the reduction of the reference to the probe's height assumes the aircraft's
+            # temperature: 1 K of error in the layer between them moves the level everywhere
+            cov[0, 0] += _reduction_sigma(flight, cur, air, blocks, B, good, rows) ** 2
+        jpoly = [j for j, nm in enumerate(names) if nm.startswith("c")]
+        c = [0.0] * 4
+        for j in jpoly:
+            i = int(names[j][1:])
+            c[i] = float(coef[j]) / Q_SCALE ** i
         if not absolute:
-            c[0] = float(inst.static_error_poly[0])
+            # the level at q_a stays the installation file's; the fit gives the shape around it
+            level = float(polyval(level_inst.static_error_poly, q_a))
+            c[0] = level - float(polyval([0.0] + c[1:], q_a))
         cur = replace_inst(cur, static_error_poly=tuple(c))
-    # residuals of every point against the fitted curve (relative points shifted by their constant)
-    shift = np.zeros(len(rows))
-    for j, nm in enumerate(names):
-        if nm.startswith("k"):
-            shift += coef[j] * X[:, j]
-    groups = np.array([r[2] if not r[3] else -1 for r in rows]) * 1000 + \
-        np.array([flight.leg_id(r[4]) for r in rows])
-    cv = _cross_validate(X, yv, groups)
-    jpoly = [j for j, nm in enumerate(names) if nm.startswith("c")]
-    # sigma of the fitted curve over the speed range flown (the acceptance quantity)
+    # sigma of the fitted curve over the speed range flown (relative to q_a without a reference)
     qgrid = np.linspace(q_all.min(), q_all.max(), 25)
-    G = np.column_stack([(np.ones_like(qgrid) if nm == "c0" else (qgrid / Q_SCALE) ** int(nm[1:]))
-                         for nm in (names[j] for j in jpoly)])
     cpp = cov[np.ix_(jpoly, jpoly)]
+    G = _poly_rows(qgrid, [names[j] for j in jpoly], None if absolute else q_a)
     curve_sigma = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", G, cpp, G), 0.0))
+    sig = [float("nan")] * 4
+    for k, j in enumerate(jpoly):
+        i = int(names[j][1:])
+        sig[i] = float(math.sqrt(max(cpp[k, k], 0.0))) / Q_SCALE ** i
     res.ok = True
     res.applied = True
-    res.found = {"static_error_poly": c}
+    res.found = {"static_error_poly": c, "degree": degree,
+                 "valid_q_c_pa": [float(q_all.min()), float(q_all.max())],
+                 "level_determined": bool(absolute), "anchor_q_c_pa": q_a,
+                 "dps_at_anchor_pa": float(polyval(c, q_a))}
+    g_a = _poly_rows(np.array([q_a]), [names[j] for j in jpoly], None if absolute else q_a)[0]
     res.sigma = {"static_error_poly": sig, "point_residual_pa": s,
                  "curve_max_pa": float(np.nanmax(curve_sigma)),
-                 "cross_validation_pa": float(np.sqrt(np.mean(cv ** 2))) if cv.size else float("nan")}
+                 # without a reference the level is not known at all: no sigma can be given
+                 "dps_at_anchor_pa": float(math.sqrt(max(float(g_a @ cpp @ g_a), 0.0))) if absolute
+                 else float("nan"),
+                 "cross_validation_pa": {int(d): float(v[0]) for d, v in cv.items()},
+                 "dof": dof}
+    res.points = {"q_c": q_all, "q_grid": qgrid, "curve_sigma": curve_sigma, "absolute": np.array([r[3] for r in rows]),
+                  "cov_poly": cpp, "poly_names": [names[j] for j in jpoly], "c0_held": not absolute}
     res.n_points = len(rows)
     res.intervals = sorted({id(r[4]): r[4] for r in rows}.values(), key=lambda iv: iv.t_start)
     res.n_samples = int(sum(index_range(flight.t, iv)[1] - index_range(flight.t, iv)[0] for iv in res.intervals))
-    res.notes.append(f"polynomial degree {degree} over q_c {q_all.min():.0f}..{q_all.max():.0f} Pa "
-                     f"({levels} speed levels); {n_abs} absolute (tower fly-by) points, "
+    src = flight.reference.describe() if absolute and flight.reference is not None else ""
+    res.notes.append(f"polynomial degree {degree} (leave-one-leg-out cross-validation of degrees "
+                     f"{', '.join(str(d) for d in sorted(designs))}) over q_c {q_all.min():.0f}..{q_all.max():.0f} Pa "
+                     f"({levels} speed levels); {n_abs} absolute points{' (' + src + ')' if src else ''}, "
                      f"{len(rel_groups)} hydrostatic sequences")
+    res.notes.append(f"valid for q_c {q_all.min():.0f}..{q_all.max():.0f} Pa only (the flown range): "
+                     "outside it the polynomial is an extrapolation")
     if not absolute:
-        res.notes.append("no absolute pressure reference (tower fly-by with ground pressure): "
-                         "c0 kept from the installation file")
-    is_abs = np.array([r[3] for r in rows])
-    # relative points carry their sequence constant in place of c0
-    y_plot = yv - shift + np.where(is_abs, 0.0, c[0] if absolute else 0.0)
-    res.points = {"q_c": q_all, "dps": y_plot, "fit": polyval(c, q_all) - (0.0 if absolute else c[0]),
-                  "residual": resid, "absolute": np.array([r[3] for r in rows]),
-                  "q_grid": qgrid, "curve_sigma": curve_sigma, "c0_held": not absolute}
-    if not absolute:
-        # relative points carry no c0: plot them with the held c0
-        res.points["dps"] = res.points["dps"] + 0.0
-        res.points["fit"] = polyval([0.0] + c[1:], q_all)
+        res.notes.append(f"ABSOLUTE LEVEL NOT DETERMINED: no absolute pressure reference (tower fly-by with "
+                         f"ground pressure, or a reference static pressure); the level dps = "
+                         f"{res.found['dps_at_anchor_pa']:.1f} Pa at q_c = {q_a:.0f} Pa is kept from the "
+                         f"installation file and only the shape relative to it is fitted "
+                         f"(+-{res.sigma['curve_max_pa']:.1f} Pa over the range, relative to that level)")
+    # every point on the fitted curve's level: the curve plus the point's residual
+    fitted = polyval(c, q_all)
+    res.points.update(dps=fitted + resid, fit=fitted, residual=resid)
     return res
+
+
+def _reduction_sigma(flight, inst, air, blocks, B, good, rows, sigma_T=1.0):
+    """Level sigma (Pa) from the hydrostatic reduction of the absolute reference to the probe:
+    dp = p g |dz| sigma_T / (R T^2), dz the mean height between reference and probe."""
+    ref = flight.reference
+    abs_blocks = [k for k, (iv, _) in enumerate(blocks) if _absolute_here(flight, iv)]
+    if not abs_blocks:
+        return 0.0
+    h = B.mean(flight.probe_height(inst), good)[abs_blocks]
+    T = B.mean(flight.virtual_temperature(air), good)[abs_blocks]
+    p = B.mean(flight.aligned["p_si"], good)[abs_blocks]
+    dz = np.abs(h - ref.h0) if getattr(ref, "kind", "ground") == "ground" else abs(ref.dz_m) + 0 * h
+    v = p * G0 * dz * sigma_T / (287.05 * T ** 2)
+    return float(np.nanmean(v)) if np.isfinite(v).any() else 0.0
+
+
+def _absolute_here(flight, iv):
+    """Whether a block of this interval gets an absolute point from the flight's reference."""
+    ref = flight.reference
+    if ref is None:
+        return False
+    return iv.label == "tower_flyby" if getattr(ref, "kind", "ground") == "ground" else True
+
+
+def _poly_rows(q, names, q_anchor):
+    """Design rows of the polynomial terms `names` (c0, c1, ...) at q (Pa, scaled by Q_SCALE);
+    with q_anchor: each term minus its value at the anchor (the shape relative to it)."""
+    cols = []
+    for nm in names:
+        i = int(nm[1:])
+        v = np.ones_like(q) if i == 0 else (q / Q_SCALE) ** i
+        if q_anchor is not None:
+            v = v - (1.0 if i == 0 else (q_anchor / Q_SCALE) ** i)
+        cols.append(v)
+    return np.column_stack(cols)
+
+
+def _static_design(rows, rel_groups, degree, absolute, q_a):
+    """(X, names) of the static-error model of one degree: [c0 for absolute points] + c1..cd +
+    one constant per relative sequence. Without absolute points the powers are taken relative to
+    q_a (the same fit, better conditioned, and the constant then is the level at q_a)."""
+    q = np.array([r[0] for r in rows])
+    names = [f"c{i}" for i in range(1, degree + 1)]
+    cols = [_poly_rows(q, names, None if absolute else q_a)[:, k] for k in range(degree)]
+    if absolute:
+        cols.insert(0, np.array([1.0 if r[3] else 0.0 for r in rows]))
+        names.insert(0, "c0")
+    for g in rel_groups:
+        cols.append(np.array([1.0 if (not r[3] and r[2] == g) else 0.0 for r in rows]))
+        names.append(f"k{g}")
+    return np.column_stack(cols), names
+
+
+def _cv_by_group(designs, y, groups):
+    """Leave-one-group-out prediction error of several designs on the same folds.
+
+    Returns {key: (rms, standard error of the rms)} over the folds every design can be fitted
+    without (a fold that leaves a coefficient undetermined in any design is skipped for all).
+    """
+    ug = np.unique(groups)
+    if ug.size < 3:
+        return {}
+    per = {k: {} for k in designs}
+    for k, X in designs.items():
+        scale = np.sqrt(np.einsum("ij,ij->j", X, X))
+        scale[scale == 0] = 1.0
+        Xs = X / scale
+        G = Xs.T @ Xs
+        b = Xs.T @ y
+        for g in ug:
+            test = groups == g
+            Xt = Xs[test]
+            Gt = G - Xt.T @ Xt
+            w, V = np.linalg.eigh(Gt)
+            if w.min() <= w.max() * 1e-10:
+                continue
+            c = V @ ((V.T @ (b - Xt.T @ y[test])) / w)
+            e = y[test] - Xt @ c
+            per[k][int(g)] = (float(np.sum(e ** 2)), int(e.size))
+    common = set.intersection(*(set(v) for v in per.values()))
+    if len(common) < 3:
+        return {}
+    out = {}
+    for k, v in per.items():
+        sse = np.array([v[g][0] for g in sorted(common)])
+        n = np.array([v[g][1] for g in sorted(common)])
+        mse = sse.sum() / n.sum()
+        fold = sse / n
+        se_mse = float(np.std(fold, ddof=1) / math.sqrt(fold.size))
+        rms = math.sqrt(mse)
+        out[k] = (rms, se_mse / (2.0 * rms) if rms > 0 else 0.0)
+    return out
+
+
+def _choose_degree(cv):
+    """The smallest degree whose CV rms is within one standard error of the best (Wilks 2006)."""
+    best = min(cv, key=lambda d: cv[d][0])
+    lim = cv[best][0] + cv[best][1]
+    return min(d for d in cv if cv[d][0] <= lim)
+
+
+def t_widen(dof, level=0.95):
+    """Factor t_level(dof) / z_level: a sigma estimated from `dof` degrees of freedom, widened so
+    that +-2 sigma keeps its coverage with few independent pieces (legs, turns)."""
+    from scipy import stats
+    dof = max(int(dof), 1)
+    return float(stats.t.ppf(0.5 + level / 2, dof)) / float(stats.norm.ppf(0.5 + level / 2))
+
+
+def _clustered_cov(X, resid, groups, cov_ols, level=0.95):
+    """Covariance of least-squares coefficients with the residuals correlated within groups.
+
+    The cluster-robust (sandwich, CR1) covariance, grouped by leg: it carries any correlation of
+    the residuals inside a leg (turbulence over many seconds, pressure drift), which the OLS
+    covariance of independent points does not. Scaled by (t_{level}(G-1) / z_{level})^2 so that
+    +-2 sigma keeps its coverage with few legs, and never below the OLS covariance.
+    Returns (covariance, degrees of freedom G - 1).
+    """
+    groups = np.asarray(groups)
+    ug = np.unique(groups)
+    n, p = X.shape
+    try:
+        A = np.linalg.pinv(X.T @ X)
+    except np.linalg.LinAlgError:
+        return cov_ols, 0
+    meat = np.zeros((p, p))
+    g_eff = 0
+    for g in ug:
+        m = groups == g
+        sgv = X[m].T @ resid[m]
+        if np.any(np.abs(resid[m]) > 1e-9 * (np.abs(resid).max() + 1e-300)):
+            g_eff += 1
+        meat += np.outer(sgv, sgv)
+    G = max(g_eff, 2)
+    c = G / (G - 1.0) * (n - 1.0) / max(n - p, 1.0)
+    cov = c * A @ meat @ A
+    dof = G - 1
+    t = t_widen(dof, level)
+    cov = cov * t * t
+    # never claim more than the independent-points estimate
+    d = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    d0 = np.sqrt(np.maximum(np.diag(cov_ols), 0.0))
+    f = np.where(d > 0, np.maximum(d0 / np.where(d > 0, d, 1.0), 1.0), 1.0)
+    return cov * np.outer(f, f), int(dof)
 
 
 def _leg_id(flight, iv):
@@ -303,12 +464,15 @@ def attack_gain(flight: Flight, inst, *, block_s: float = 10.0):
                           "fly level legs over the speed range)")
     X = np.column_stack([ai, np.ones_like(ai)])
     coef, cov, resid, s = _lstsq(X, ar)
-    cv = _cross_validate(X, ar, np.array([p[2] for p in pts]))
+    legs = np.array([p[2] for p in pts])
+    # the blocks of one leg share its slow vertical wind and turbulence: sigma clustered by leg
+    cov, dof = _clustered_cov(X, resid, legs, cov)
+    cv = _cross_validate(X, ar, legs)
     res.ok = True
     res.applied = True
     res.found = {"alpha_gain": float(coef[0]), "alpha_offset_deg": float(coef[1])}
     res.sigma = {"alpha_gain": float(math.sqrt(cov[0, 0])), "alpha_offset_deg": float(math.sqrt(cov[1, 1])),
-                 "point_residual_deg": s,
+                 "point_residual_deg": s, "dof": dof,
                  "cross_validation_deg": float(np.sqrt(np.mean(cv ** 2))) if cv.size else float("nan")}
     res.n_points = len(pts)
     res.intervals = sorted({id(p[3]): p[3] for p in pts}.values(), key=lambda iv: iv.t_start)
@@ -377,6 +541,8 @@ def pressure_flow_angle_terms(flight: Flight, inst, *, significance: float = 3.0
             ug = sorted(set(g))
             X = np.column_stack([xv, xv ** 2] + [(g == s).astype(float) for s in ug])
             coef, cov, resid, s = _lstsq(X, yv)
+            # points of one sequence share its reference height and constant: clustered by sequence
+            cov, _dof = _clustered_cov(X, resid, g, cov)
             b = (0.0, float(coef[0]), float(coef[1]))
             sig = (0.0, float(math.sqrt(cov[0, 0])), float(math.sqrt(cov[1, 1])))
             r.ok = True
@@ -387,6 +553,7 @@ def pressure_flow_angle_terms(flight: Flight, inst, *, significance: float = 3.0
                                  key=lambda iv: iv.t_start)
             shift = X[:, 2:] @ coef[2:]
             r.points = {"x": xv, "dps": yv - shift, "fit": polyval(b, xv), "residual": resid,
+                        "cov_b12": cov[:2, :2],
                         "is_level": np.array([p[3].label == "straight_level" for p in pts])}
             tstat = max(abs(coef[0]) / max(sig[1], 1e-12), abs(coef[1]) / max(sig[2], 1e-12))
             span = max(abs(xv.min()), abs(xv.max()))
@@ -470,11 +637,15 @@ def sideslip_gain(flight: Flight, inst):
         return res.refuse(f"sideslip steps span only {np.ptp(bi):.1f} deg of beta_i (need >= 4 deg)")
     X = np.column_stack([bi, np.ones_like(bi)])
     coef, cov, resid, s = _lstsq(X, br)
+    # the points of one sequence share the reference wind of its level flight: clustered by it
+    seq_of = _sequence_index(flight)
+    clusters = np.array([seq_of.get(id(p[2]), 10000 + flight.leg_id(p[2])) for p in pts])
+    cov, dof = _clustered_cov(X, resid, clusters, cov)
     res.ok = True
     res.applied = True
     res.found = {"beta_gain": float(coef[0]), "beta_offset_deg": float(coef[1])}
     res.sigma = {"beta_gain": float(math.sqrt(cov[0, 0])), "beta_offset_deg": float(math.sqrt(cov[1, 1])),
-                 "point_residual_deg": s}
+                 "point_residual_deg": s, "dof": dof}
     res.n_points = len(pts)
     res.intervals = steps
     res.notes.append(f"beta_i {bi.min():.1f}..{bi.max():.1f} deg; reference wind: mean of the level "
@@ -555,7 +726,8 @@ def flow_angle_offsets(flight: Flight, inst, *, iterations: int = 4, turn_roll_d
         if g.sum() > flight.n(5.0):
             eps_legs.append(cur.alpha_offset_deg - np.mean(w[sl][g]) / np.mean(dwe[sl][g]) / DEG)
     eps_legs = np.array(eps_legs)
-    sig_eps = float(np.std(eps_legs, ddof=1) / math.sqrt(eps_legs.size)) if eps_legs.size > 2 else float("nan")
+    sig_eps = float(np.std(eps_legs, ddof=1) / math.sqrt(eps_legs.size)) * t_widen(eps_legs.size - 1) \
+        if eps_legs.size > 2 else float("nan")
     sig_eta = float("nan")
     eta_jack = []
     if do_eta:
@@ -572,7 +744,8 @@ def flow_angle_offsets(flight: Flight, inst, *, iterations: int = 4, turn_roll_d
             eta_jack.append(cur.beta_offset_deg - cov2(w[m], sin_s[m]) / cov2(dwh[m], sin_s[m]) / DEG)
         if len(eta_jack) >= 3:
             ej = np.array(eta_jack)
-            sig_eta = float(math.sqrt((ej.size - 1) / ej.size * np.sum((ej - ej.mean()) ** 2)))
+            sig_eta = float(math.sqrt((ej.size - 1) / ej.size * np.sum((ej - ej.mean()) ** 2))) \
+                * t_widen(ej.size - 1)
     res.ok = True
     res.applied = True
     res.found = {"alpha_offset_deg": cur.alpha_offset_deg}
@@ -587,7 +760,13 @@ def flow_angle_offsets(flight: Flight, inst, *, iterations: int = 4, turn_roll_d
                      f"d_eta {history[-1][3]:+.5f} deg; {len(legs)} straight legs, {len(tlist)} turns")
     m = tu_s & good
     step = max(1, int(m.sum() // 4000))
-    res.points = {"eps_legs": eps_legs, "eta_jackknife": np.array(eta_jack),
+    # the indicated angles do not depend on the offsets: their means carry a gain's error into
+    # the offset (alpha = g alpha_i + eps: d eps = -d g <alpha_i>), see calibrate()
+    ind = flight.run_subset(cur, idx, "offsets", cache=False)
+    ms, mt = st_s & good, tu_s & good
+    res.points = {"mean_alpha_i_straight": float(np.mean(np.asarray(ind["alpha_i"])[ms])),
+                  "mean_beta_i_turns": float(np.mean(np.asarray(ind["beta_i"])[mt])) if mt.any() else 0.0,
+                  "eps_legs": eps_legs, "eta_jackknife": np.array(eta_jack),
                   "turn_sin_roll": sin_s[m][::step], "turn_w": w[m][::step],
                   "history": np.array(history)}
     return res, cur
@@ -619,7 +798,7 @@ def calibrate(flight: Flight, inst, progress=None):
     if (rb.ok and rb.applied) or (ra.ok and ra.applied):
         cur = cur3
         # the q_c polynomial absorbed part of the angle terms at level flight: fit it again
-        r1b = static_source_error(flight, cur)
+        r1b = static_source_error(flight, cur, level_from=inst)
         if r1b.ok:
             r1b.name = "static_source_error"
             r1b.notes.append("refitted after the flow-angle terms")
@@ -635,4 +814,22 @@ def calibrate(flight: Flight, inst, progress=None):
     results.append(r5)
     if r5.ok:
         cur = cur5
+        add_gain_sigma(r5, r2 if r2.ok else None, r4 if r4.ok else None)
     return cur, results
+
+
+def add_gain_sigma(r5, r_alpha_gain, r_beta_gain):
+    """Widen the offsets' sigmas by what the gains' errors do to them.
+
+    The offsets are fitted with the gains held: alpha = g alpha_i + eps makes <w> = 0 with
+    eps - eps_true = -(g - g_true) <alpha_i> over the straight legs (likewise eta with <beta_i>
+    in the turns); the scatter of the legs alone does not contain this common error.
+    """
+    p = r5.points
+    for key, r, gk, mk in (("alpha_offset_deg", r_alpha_gain, "alpha_gain", "mean_alpha_i_straight"),
+                           ("beta_offset_deg", r_beta_gain, "beta_gain", "mean_beta_i_turns")):
+        s0 = r5.sigma.get(key)
+        if s0 is None or r is None or not math.isfinite(r.sigma.get(gk, float("nan"))):
+            continue
+        sg = r.sigma[gk] * abs(p.get(mk, 0.0))
+        r5.sigma[key] = float(math.hypot(s0, sg)) if math.isfinite(s0) else float(sg)

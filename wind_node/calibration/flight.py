@@ -9,6 +9,7 @@ them re-aligns.
 """
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -27,17 +28,79 @@ class PressureReference:
 
     p0: pressure at the reference (Pa); h0: its height (m, the datum of the INS altitude);
     T0: air temperature there (K) or None to use the aircraft's static temperature only.
+    Straight-and-level legs within ``DetectionParams.flyby_height_m`` of h0 become absolute points.
     """
 
     p0: float
     h0: float
     T0: float | None = None
+    kind = "ground"
 
     def __post_init__(self):
+        if not all(math.isfinite(float(x)) for x in (self.p0, self.h0)) or \
+                (self.T0 is not None and not math.isfinite(float(self.T0))):
+            raise CalibrationError("ground reference pressure, altitude and temperature must be finite")
         if not (30000.0 < self.p0 < 110000.0):
             raise CalibrationError(f"ground reference pressure {self.p0} Pa outside 300..1100 hPa")
         if self.T0 is not None and not (180.0 < self.T0 < 340.0):
             raise CalibrationError(f"ground reference temperature {self.T0} K outside 180..340 K")
+
+    def describe(self):
+        return f"tower fly-by against the ground pressure {self.p0:.0f} Pa at {self.h0:.0f} m"
+
+    def at_probe(self, t, h, Tv):
+        """Reference static pressure at the probe (Pa): hydrostatic from the ground (Eq. 12)."""
+        Tmean = Tv if self.T0 is None else 0.5 * (Tv + self.T0)
+        return self.p0 * np.exp(-G0 * (h - self.h0) / (287.05 * Tmean))
+
+
+REFERENCE_TOPIC = "/reference/static_pressure"  # sensor_msgs/FluidPressure, Pa (contract extension)
+REFERENCE_MAX_GAP_S = 1.0  # reference samples further apart are not interpolated across
+
+
+class StaticPressureSeries:
+    """A measured reference static pressure (a trailing cone, a second calibrated source) in time.
+
+    t: stamps (s, the probe's clock); p: static pressure at the reference (Pa); dz_m: height of the
+    reference above the probe's static ports (m, up; a trailing cone hangs below: dz < 0), constant.
+    Every level block it covers becomes an absolute point of the static-source-error fit.
+    Samples that cannot be physical (non-finite, outside 300..1100 hPa) are rejected and counted.
+    """
+
+    kind = "series"
+
+    def __init__(self, t, p, dz_m: float = 0.0, name: str = REFERENCE_TOPIC):
+        t = np.asarray(t, dtype=float).ravel()
+        p = np.asarray(p, dtype=float).ravel()
+        if t.shape != p.shape:
+            raise CalibrationError(f"{name}: {t.size} stamps but {p.size} pressures")
+        if not math.isfinite(float(dz_m)) or abs(float(dz_m)) > 500.0:
+            raise CalibrationError(f"reference height offset {dz_m} m is not finite or beyond 500 m")
+        ok = np.isfinite(t) & np.isfinite(p) & (p > 30000.0) & (p < 110000.0)
+        self.rejected = int(np.count_nonzero(~ok))
+        t, p = t[ok], p[ok]
+        if t.size < 2:
+            raise CalibrationError(f"{name}: fewer than 2 usable reference pressures "
+                                   f"({self.rejected} rejected as not finite or outside 300..1100 hPa)")
+        o = np.argsort(t, kind="stable")
+        self.t, self.p = t[o], p[o]
+        self.dz_m = float(dz_m)
+        self.name = name
+
+    def describe(self):
+        extra = f", {self.rejected} samples rejected" if self.rejected else ""
+        return (f"reference static pressure {self.name} ({self.t.size} samples, height offset "
+                f"{self.dz_m:+.1f} m{extra})")
+
+    def at_probe(self, t, h, Tv):
+        """The reference reduced to the probe's height (Pa); NaN where it has a gap."""
+        t = np.asarray(t, dtype=float)
+        p = np.interp(t, self.t, self.p, left=np.nan, right=np.nan)
+        j = np.clip(np.searchsorted(self.t, t), 1, self.t.size - 1)
+        gap = (self.t[j] - self.t[j - 1]) > REFERENCE_MAX_GAP_S
+        p = np.where(gap, np.nan, p)
+        # the reference sits dz above the ports: the ports see more pressure when dz > 0
+        return p * np.exp(G0 * self.dz_m / (287.05 * Tv))
 
 
 class Flight:
@@ -65,8 +128,8 @@ class Flight:
         if not np.isfinite(air["tas"]).any():
             raise CalibrationError("no valid air data in the recording (all samples flagged)")
         if intervals is None:
-            intervals = manoeuvres.detect(aligned, air, ground_altitude=None if reference is None
-                                          else reference.h0, params=detection)
+            intervals = manoeuvres.detect(aligned, air, ground_altitude=getattr(reference, "h0", None),
+                                          params=detection)
             self.detected = True
         else:
             intervals = manoeuvres.annotate(list(intervals), aligned, air)
@@ -211,4 +274,4 @@ def valid(air):
     return (np.asarray(air["flags"]) & estimator.NAN_BITS) == 0
 
 
-__all__ = ["Flight", "PressureReference", "dw_d_offsets", "valid", "Interval", "DEG", "G0"]
+__all__ = ["Flight", "PressureReference", "StaticPressureSeries", "REFERENCE_TOPIC", "dw_d_offsets", "valid", "Interval", "DEG", "G0"]

@@ -234,12 +234,20 @@ def stabilised_sequences(t, intervals, max_gap_s: float = 60.0):
 
 
 def load_intervals(path: str) -> list:
-    """Intervals from a JSON or YAML file: a list of {label, t_start, t_end} (s, probe time)."""
-    try:
-        with open(path, encoding="utf-8") as f:
-            text = f.read()
-    except OSError as e:
-        raise CalibrationError(f"cannot read intervals file {path}: {e.strerror}") from None
+    """Intervals from a JSON or YAML file: a list of {label, t_start, t_end} (s, probe time).
+
+    A value that is not a file and starts with ``[`` or ``{`` is taken as the list itself."""
+    import os
+    if not os.path.exists(path) and path.lstrip().startswith(("[", "{")):
+        text, path = path, "--intervals"
+    else:
+        try:
+            with open(path, encoding="utf-8") as f:
+                text = f.read()
+        except OSError as e:
+            raise CalibrationError(f"cannot read intervals file {path}: {e.strerror}") from None
+        except UnicodeDecodeError:
+            raise CalibrationError(f"intervals file {path} is not UTF-8 text") from None
     try:
         data = json.loads(text)
     except ValueError:
@@ -252,6 +260,9 @@ def load_intervals(path: str) -> list:
         data = data.get("intervals", data.get("segments"))
     if not isinstance(data, list):
         raise CalibrationError(f"intervals file {path} must hold a list of intervals")
+    if not data:
+        raise CalibrationError(f"intervals file {path} holds no intervals (an empty list): give at "
+                               "least one {label, t_start, t_end}, or leave out --intervals to detect them")
     out = []
     for k, d in enumerate(data):
         try:
@@ -265,6 +276,8 @@ def load_intervals(path: str) -> list:
         if label not in LABELS:
             raise CalibrationError(f"interval {k} in {path}: unknown label {label!r} "
                                    f"(one of {', '.join(LABELS)})")
+        if not (math.isfinite(a) and math.isfinite(b)):
+            raise CalibrationError(f"interval {k} in {path}: t_start and t_end must be finite numbers")
         if not b > a:
             raise CalibrationError(f"interval {k} in {path}: t_end must be after t_start")
         out.append(Interval(label, a, b, {}))

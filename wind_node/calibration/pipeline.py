@@ -39,6 +39,21 @@ class Outcome:
     timings: dict = field(default_factory=dict)  # stage -> wall seconds
     cpu_timings: dict = field(default_factory=dict)  # stage -> CPU seconds of this process
 
+    def validity_lines(self):
+        """What the fitted static source error holds for and what it could not determine (for the
+        written file's header and the terminal)."""
+        st = next((s for s in self.steps.get(self.method, []) if s.name == "static_source_error" and s.ok), None)
+        if st is None:
+            return []
+        lo, hi = st.found["valid_q_c_pa"]
+        out = [f"static_error_poly (degree {st.found['degree']}) valid for q_c {lo:.0f}..{hi:.0f} Pa "
+               "(the flown range); outside it an extrapolation"]
+        if not st.found["level_determined"]:
+            out.append(f"its absolute level is NOT determined by this flight (no pressure reference): "
+                       f"dps = {st.found['dps_at_anchor_pa']:.1f} Pa at q_c = {st.found['anchor_q_c_pa']:.0f} Pa "
+                       "kept from the start file, the shape fitted relative to it")
+        return out
+
     def summary_lines(self):
         out = []
         for m, steps in self.steps.items():
@@ -46,6 +61,7 @@ class Outcome:
                 out.append(f"[{m}] {s.summary()}")
         for c in self.checks_after:
             out.append(f"{c.status} {c.detail}")
+        out += self.validity_lines()
         return out
 
 

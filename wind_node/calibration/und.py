@@ -68,7 +68,7 @@ def dynamic_pressure(flight: Flight, inst):
     speeds = sorted(p[0].info["tas"] for p in pairs)
     n_speeds = 1 + sum(1 for a, b in zip(speeds, speeds[1:]) if b - a > 5.0)
     fit_I = n_speeds >= 2
-    base = replace_inst(inst, static_error_beta_poly=(0.0, 0.0, 0.0), static_error_alpha_poly=(0.0, 0.0, 0.0))
+    base = replace_inst(inst, static_error_alpha_poly=(0.0, 0.0, 0.0))
 
     def inst_of(x):
         I, S = (x[0], x[1]) if fit_I else (0.0, x[0])
@@ -228,14 +228,45 @@ def _jack(flight, ivs, grp, refit, x):
 
 
 def calibrate(flight: Flight, inst, progress=None):
-    """UND steps in order; returns (installation in aventech form, [StepResult, ...])."""
+    """UND steps in order; returns (installation in aventech form, [StepResult, ...]).
+
+    After D&K's three steps two more, both needed on the simulator's truth to reach the DLR's
+    wind accuracy on an independent flight: the static pressure defect against sideslip that D&K
+    found with the hydrostatic reference (their Fig. 7; a left-wing probe: -150 Pa at +7 deg, which
+    Eq. 8 cannot hold) fitted as ``static_error_beta_poly`` with the DLR's step, and the flow
+    angle offsets of Mallaun Sect. 2.2 (<w> = 0 on straight legs, Cov(w, sin phi) = 0 in turns) on
+    top of Eqs. 1-2, which Eq. 9 leaves to the steadiness of the wind in a yawing manoeuvre.
+    """
+    from . import dlr
     say = progress or (lambda m: None)
-    say("UND 1/3: dynamic pressure from reverse headings")
+    say("UND 1/5: dynamic pressure from reverse headings")
     r1, cur = dynamic_pressure(flight, inst)
-    say("UND 2/3: attack angle coefficients")
+    say("UND 2/5: attack angle coefficients")
     r2, cur = attack_coefficients(flight, cur)
-    say("UND 3/3: sideslip coefficients")
+    say("UND 3/5: sideslip coefficients")
     r3, cur = sideslip_coefficients(flight, cur)
-    for r in (r1, r2, r3):
+    steps = [r1, r2, r3]
+    for r in steps:
         r.applied = r.ok
-    return cur, [r1, r2, r3]
+    if r3.ok:
+        # Eq. 8 was fitted with the start's sideslip: once more with the fitted one
+        r1b, cur1 = dynamic_pressure(flight, cur)
+        if r1b.ok:
+            r1b.notes.append("fitted again with the sideslip coefficients of step 3")
+            r1b.applied = True
+            steps[0], cur = r1b, cur1
+    say("UND 4/5: static pressure defect against sideslip (D&K Fig. 7)")
+    rb, _ra, cur4 = dlr.pressure_flow_angle_terms(flight, cur)
+    rb.method = "und"
+    rb.name = "und_static_pressure_sideslip"
+    steps.append(rb)
+    if rb.ok and rb.applied:
+        cur = replace_inst(cur, static_error_beta_poly=cur4.static_error_beta_poly)
+    say("UND 5/5: flow angle offsets (Mallaun Sect. 2.2)")
+    r5, cur5 = dlr.flow_angle_offsets(flight, cur)
+    r5.method = "und"
+    r5.name = "und_flow_angle_offsets"
+    steps.append(r5)
+    if r5.ok:
+        cur = cur5
+    return cur, steps
