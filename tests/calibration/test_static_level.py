@@ -26,7 +26,7 @@ def _shifted(truth):
 
 def _error(step, truth):
     """fitted - true dps (Pa) at 9 points over the flown range."""
-    lo, hi = step.found["valid_q_c_pa"]
+    lo, hi = step.info["valid_q_c_pa"]
     q = np.linspace(lo, hi, 9)
     return polyval(step.found["static_error_poly"], q) - polyval(truth.static_error_poly, q)
 
@@ -40,11 +40,11 @@ def _fit(cal_sim, reference):
 def test_level_is_kept_without_reference(cal_sim):
     truth = cal_sim.installation
     st = _fit(cal_sim, None)
-    assert st.ok and not st.found["level_determined"]
+    assert st.ok and not st.info["level_determined"]
     err = _error(st, truth)
     # the level is the start file's at the anchor (inside the flown range) ...
-    lo, hi = st.found["valid_q_c_pa"]
-    qa = st.found["anchor_q_c_pa"]
+    lo, hi = st.info["valid_q_c_pa"]
+    qa = st.info["anchor_q_c_pa"]
     assert lo < qa < hi
     assert abs(polyval(st.found["static_error_poly"], qa) - polyval(_shifted(truth).static_error_poly, qa)) < 1e-6
     # ... and the shape around it is the truth's: the whole curve is off by the start's +40 Pa
@@ -59,11 +59,11 @@ def test_ground_reference_fixes_the_level(cal_sim):
     truth = cal_sim.installation
     atm = cal_sim.config.atmosphere
     st = _fit(cal_sim, PressureReference(atm.p0, atm.ground_alt, atm.T0))
-    assert st.found["level_determined"]
+    assert st.info["level_determined"]
     err = _error(st, truth)
     assert np.all(np.abs(err) < 3.0), err  # the +40 Pa of the start are gone
     # the truth is quadratic (c3 = 0): leave-one-leg-out cross-validation takes degree 2
-    assert st.found["degree"] == 2, st.sigma["cross_validation_pa"]
+    assert st.info["degree"] == 2, st.sigma["cross_validation_pa"]
     cv = st.sigma["cross_validation_pa"]
     assert cv[1] > 1.3 * cv[2]  # a straight line is clearly worse: the choice is not a default
 
@@ -79,7 +79,7 @@ def test_trailing_cone_series_fixes_the_level(cal_sim):
     p_cone = T["p_s"][k] * np.exp(9.80665 * -dz / (287.05 * T["T_s"][k])) + rng.normal(0, 3.0, T["t"][k].size)
     ref = StaticPressureSeries(T["t"][k], p_cone, dz)
     st = _fit(cal_sim, ref)
-    assert st.found["level_determined"]
+    assert st.info["level_determined"]
     err = _error(st, truth)
     assert np.all(np.abs(err) < 3.0), err
     # the wrong height offset shows: 30 m of height is ~330 Pa

@@ -129,8 +129,9 @@ def calibrate(flight: Flight, inst, progress=None, block_s=1.0):
     sig = list(np.sqrt(np.diag(cova))) + list(np.sqrt(np.diag(covb))) + list(np.sqrt(np.diag(covp)[:3]))
     res.ok = True
     res.applied = True
-    res.found = {"aventech_coefficients": co, "static_error_poly": list(cur.static_error_poly),
-                 "static_error_beta_poly": list(cur.static_error_beta_poly), "level_determined": has_abs}
+    res.found = {"aventech_coefficients": co}
+    res.info = {"static_error_poly": list(cur.static_error_poly),
+                "static_error_beta_poly": list(cur.static_error_beta_poly), "level_determined": has_abs}
     res.sigma = {n: float(s) for n, s in zip(names, sig)}
     res.sigma.update(alpha_residual_deg=sa, beta_residual_deg=sb, pressure_residual_pa=sp)
     res.n_points = len(P)

@@ -166,7 +166,8 @@ def _check_finite(streams, bag):
 
 def _reference_series(reader, topic, args, ground, cls):
     """The reference static pressure topic as a :class:`StaticPressureSeries`."""
-    mt = reader.topics[topic].msgtype
+    mt = reader.topics[topic]
+    mt = getattr(mt, "msgtype", mt)
     if not mt.endswith("FluidPressure"):
         raise CalibrationError(f"{args.bag}: {topic} is {mt}, not sensor_msgs/msg/FluidPressure")
     if ground is not None:

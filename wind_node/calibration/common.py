@@ -60,6 +60,7 @@ class StepResult:
     notes: list = field(default_factory=list)
     points: dict = field(default_factory=dict)
     applied: bool = False
+    info: dict = field(default_factory=dict)  # what the fit holds for (ranges, choices), no sigma
 
     def refuse(self, reason: str) -> "StepResult":
         self.ok = False
@@ -82,7 +83,7 @@ class StepResult:
                 "intervals": [iv.to_dict() if isinstance(iv, Interval) else iv for iv in self.intervals],
                 "n_points": int(self.n_points), "n_samples": int(self.n_samples),
                 "found": _plain(self.found), "sigma": _plain(self.sigma),
-                "before": _plain(self.before), "notes": list(self.notes)}
+                "before": _plain(self.before), "info": _plain(self.info), "notes": list(self.notes)}
 
 
 def _fmt(v):

@@ -241,10 +241,9 @@ def static_source_error(flight: Flight, inst, *, max_degree: int = 3, block_s: f
         sig[i] = float(math.sqrt(max(cpp[k, k], 0.0))) / Q_SCALE ** i
     res.ok = True
     res.applied = True
-    res.found = {"static_error_poly": c, "degree": degree,
-                 "valid_q_c_pa": [float(q_all.min()), float(q_all.max())],
-                 "level_determined": bool(absolute), "anchor_q_c_pa": q_a,
-                 "dps_at_anchor_pa": float(polyval(c, q_a))}
+    res.found = {"static_error_poly": c, "dps_at_anchor_pa": float(polyval(c, q_a))}
+    res.info = {"degree": degree, "valid_q_c_pa": [float(q_all.min()), float(q_all.max())],
+                "level_determined": bool(absolute), "anchor_q_c_pa": q_a}
     g_a = _poly_rows(np.array([q_a]), [names[j] for j in jpoly], None if absolute else q_a)[0]
     res.sigma = {"static_error_poly": sig, "point_residual_pa": s,
                  "curve_max_pa": float(np.nanmax(curve_sigma)),
@@ -506,7 +505,10 @@ def pressure_flow_angle_terms(flight: Flight, inst, *, significance: float = 3.0
         if not ivs:
             r.refuse(f"no {'steady sideslip steps' if kind == 'beta' else 'pitch oscillations'} found")
             continue
-        for _pass in range(2):
+        prev = None
+        # q_c carries the term being fitted (q_c = q_pitot + dps): the fixed point converges by
+        # a factor ~c1 (0.1) a pass; 2 passes left ~1 Pa at 7 deg of a start without the term
+        for _pass in range(5):
             air = flight.run(cur)
             good = valid(air)
             y_rel, _ = _reduced_pressure(flight, cur, air)
@@ -564,8 +566,12 @@ def pressure_flow_angle_terms(flight: Flight, inst, *, significance: float = 3.0
                                f"{effect:.1f} Pa): not applied, as in Mallaun Sect. 4.2.2")
                 break
             r.applied = True
-            r.notes.append(f"{col} {xv.min():.1f}..{xv.max():.1f} deg; effect up to {effect:.1f} Pa; t = {tstat:.1f}")
+            r.notes[:] = [f"{col} {xv.min():.1f}..{xv.max():.1f} deg; effect up to {effect:.1f} Pa; t = {tstat:.1f}"]
             cur = replace_inst(cur, **{key: b})
+            ends = np.array([polyval(b, -span), polyval(b, span)])
+            if prev is not None and np.max(np.abs(ends - prev)) < 0.05:
+                break
+            prev = ends
     return rb, ra, cur
 
 

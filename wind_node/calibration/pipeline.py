@@ -45,12 +45,12 @@ class Outcome:
         st = next((s for s in self.steps.get(self.method, []) if s.name == "static_source_error" and s.ok), None)
         if st is None:
             return []
-        lo, hi = st.found["valid_q_c_pa"]
-        out = [f"static_error_poly (degree {st.found['degree']}) valid for q_c {lo:.0f}..{hi:.0f} Pa "
+        lo, hi = st.info["valid_q_c_pa"]
+        out = [f"static_error_poly (degree {st.info['degree']}) valid for q_c {lo:.0f}..{hi:.0f} Pa "
                "(the flown range); outside it an extrapolation"]
-        if not st.found["level_determined"]:
+        if not st.info["level_determined"]:
             out.append(f"its absolute level is NOT determined by this flight (no pressure reference): "
-                       f"dps = {st.found['dps_at_anchor_pa']:.1f} Pa at q_c = {st.found['anchor_q_c_pa']:.0f} Pa "
+                       f"dps = {st.found['dps_at_anchor_pa']:.1f} Pa at q_c = {st.info['anchor_q_c_pa']:.0f} Pa "
                        "kept from the start file, the shape fitted relative to it")
         return out
 

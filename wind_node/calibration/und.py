@@ -110,8 +110,19 @@ def dynamic_pressure(flight: Flight, inst):
     return res, inst_of(sol.x)
 
 
-def attack_coefficients(flight: Flight, inst):
-    """a0, a_alpha, a_beta of Eq. 1 by minimum vertical-wind variance with zero mean."""
+def attack_coefficients(flight: Flight, inst, iterations: int = 3):
+    """a0, a_alpha, a_beta of Eq. 1: w uncorrelated with the aircraft's own motion, zero mean.
+
+    D&K minimise the vertical wind's variance over the porpoises. In turbulence that is biased:
+    a vertical gust changes alpha_i too, and lowering a_alpha removes part of the real gust from
+    w (on the simulator's truth: a_alpha 1.6 % low, 0.1 m/s of vertical wind in the porpoises). So
+    the normal equations of the variance, J^T w = 0, are replaced by instrumental ones, Z^T w = 0,
+    with the instruments Z = [1, theta - gamma_a, r_beta]: the angle of attack the aircraft's
+    motion makes (pitch minus the air-relative flight-path angle, asin(-v_d / TAS)), which moves
+    with the manoeuvre and not with the gusts. Solved by Gauss-Newton (w is nearly linear in the
+    coefficients); sigma by a jackknife over the intervals, t-widened.
+    """
+    from .dlr import t_widen
     res = StepResult("und_attack", "und", "UND attack angle coefficients (D&K Sect. 3c, Eq. 1)")
     cur = to_aventech(inst)
     res.before = {"aventech_coefficients": list(cur.aventech_coefficients[:3])}
@@ -124,36 +135,58 @@ def attack_coefficients(flight: Flight, inst):
     use_ab = float(np.nanstd(rb)) > 0.01
     co0 = list(cur.aventech_coefficients)
 
-    def inst_of(x):
+    def inst_of(x, use_b=True):
         co = list(co0)
         co[0], co[1] = x[0], x[1]
-        if use_ab:
+        if use_b and len(x) > 2:
             co[2] = x[2]
         return replace_inst(cur, aventech_coefficients=tuple(co))
 
-    def resid(x):
-        air = estimator.estimate_aligned(sub, inst_of(x))
-        w = np.asarray(air["w"])
-        return np.where(np.isfinite(w), w, 0.0)  # sum w^2 = n (var + mean^2)
-    x0 = co0[:3] if use_ab else co0[:2]
-    sol = optimize.least_squares(resid, x0, x_scale=[1.0, 1.0, 1.0][:len(x0)], diff_step=1e-5)
-    # jackknife over the intervals, each leave-one-out fit as one Gauss-Newton step from the full
-    # fit with its Jacobian: w is nearly linear in the coefficients (alpha enters through sin/cos of
-    # a few degrees), so the step lands on the refit to second order in the (tiny) shift
-    J, r = sol.jac, sol.fun
-    JJ = np.einsum("ni,nj->nij", J, J)  # per-sample normal-equation terms (no BLAS threads)
-    Jr = J * r[:, None]
-    sig = _jack(flight, ivs, grp, lambda m: sol.x - np.linalg.solve(JJ[m].sum(0), Jr[m].sum(0)), sol.x)
-    fitted = inst_of(sol.x)
+    air0 = estimator.estimate_aligned(sub, inst_of(np.array(co0[:3])))
+    with np.errstate(invalid="ignore"):
+        gam = np.arcsin(np.clip(-np.asarray(sub["v_d"]) / np.asarray(air0["tas"]), -1, 1))
+    motion = np.degrees(np.asarray(sub["pitch"]) - gam)
+
+    def solve(use_b):
+        x = np.array(co0[:3] if use_b else co0[:2], dtype=float)
+
+        def w_of(x):
+            return np.asarray(estimator.estimate_aligned(sub, inst_of(x, use_b))["w"], dtype=float)
+        Z = np.column_stack([np.ones_like(motion), motion] + ([rb] if use_b else []))
+        steps = np.array([1e-3, 1e-2, 1e-2][:x.size])
+        for _ in range(iterations):
+            w = w_of(x)
+            J = np.column_stack([(w_of(x + np.eye(x.size)[j] * steps[j]) - w) / steps[j]
+                                 for j in range(x.size)])
+            g = np.isfinite(w) & np.all(np.isfinite(J), axis=1) & np.all(np.isfinite(Z), axis=1)
+            dx = np.linalg.solve(Z[g].T @ J[g], Z[g].T @ w[g])
+            x = x - dx
+            if np.all(np.abs(dx) < steps * 1e-3):
+                break
+        w = w_of(x)
+        g = np.isfinite(w) & np.all(np.isfinite(J), axis=1) & np.all(np.isfinite(Z), axis=1)
+        ZJ = np.einsum("ni,nj->nij", np.where(g[:, None], Z, 0.0), np.where(g[:, None], J, 0.0))
+        Zr = np.where(g[:, None], Z, 0.0) * np.where(g, w, 0.0)[:, None]
+        sig = _jack(flight, ivs, grp, lambda m: x - np.linalg.solve(ZJ[m].sum(0), Zr[m].sum(0)), x)
+        return x, [s_ * t_widen(len(ivs) - 1) for s_ in sig], w
+
+    x, sig, w = solve(use_ab)
+    if use_ab and not abs(x[2] - co0[2]) > 3.0 * sig[2]:
+        # a_beta not determined by these manoeuvres (beta hardly varies in porpoises): fitted
+        # anyway it would tilt alpha in every sideslip by its error
+        use_ab = False
+        x, sig, w = solve(False)
+    fitted = inst_of(x)
     res.ok = True
     names = ["a0", "a_alpha", "a_beta"]
-    res.found = {names[i]: float(v) for i, v in enumerate(sol.x)}
-    res.sigma = {names[i]: float(s) for i, s in enumerate(sig)}
+    res.found = {names[i]: float(v) for i, v in enumerate(x)}
+    res.sigma = {names[i]: float(s_) for i, s_ in enumerate(sig)}
     if not use_ab:
-        res.notes.append("beta hardly varies in the porpoises: a_beta held")
-    air = estimator.estimate_aligned(sub, fitted)
-    res.notes.append(f"vertical wind over {len(ivs)} intervals: mean {np.nanmean(air['w']):+.3f} m/s, "
-                     f"std {np.nanstd(air['w']):.3f} m/s")
+        res.notes.append("a_beta not determined by the porpoises (beta hardly varies, or its fit "
+                         "within 3 sigma of the start): held")
+    res.notes.append(f"vertical wind over {len(ivs)} intervals: mean {np.nanmean(w):+.3f} m/s, "
+                     f"std {np.nanstd(w):.3f} m/s; w made uncorrelated with the aircraft's motion "
+                     "(instrumental variables), not of minimum variance")
     res.n_points = int(sub["t"].size)
     res.intervals = ivs
     return res, fitted
