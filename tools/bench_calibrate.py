@@ -63,6 +63,9 @@ def main():
     ap.add_argument("--keep", default=None, help="keep the recording and outputs in this directory")
     ap.add_argument("--reuse", action="store_true", help="reuse the recording kept in --keep DIR")
     ap.add_argument("--methods", default="dlr,und,aventech")
+    ap.add_argument("--baseline-root", default=None, metavar="DIR",
+                    help="also run the same command with the code of another checkout (e.g. /work/main) "
+                         "in this invocation and print the ratio (the host's speed moves)")
     a = ap.parse_args()
 
     d = a.keep or tempfile.mkdtemp(prefix="bench_cal_")
@@ -82,24 +85,31 @@ def main():
         print(f"flight: {meta['hours']:.2f} h, {meta['n']} probe samples at 100 Hz (reused from {d})")
 
     out = os.path.join(d, "fitted.yaml")
-    cmd = [sys.executable, "-m", "wind_node", "calibrate", os.path.join(d, "sim", "recording"),
-           "--config", os.path.join(d, "start.yaml"), "--out", out,
-           "--ground-pressure", str(meta["p0"]), "--ground-altitude", str(meta["h0"]),
-           "--ground-temperature", str(meta["T0"]), "--methods", a.methods, "--quiet"]
-    env = dict(os.environ, PYTHONPATH=os.path.abspath(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t1 = time.perf_counter()
-    proc = subprocess.run(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    wall = time.perf_counter() - t1
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    if proc.returncode != 0:
-        print(f"windcomp calibrate failed (exit {proc.returncode}): {proc.stderr.strip()}")
-        return 1
+
+    def command(root, out):
+        cmd = [sys.executable, "-m", "wind_node", "calibrate", os.path.join(d, "sim", "recording"),
+               "--config", os.path.join(d, "start.yaml"), "--out", out,
+               "--ground-pressure", str(meta["p0"]), "--ground-altitude", str(meta["h0"]),
+               "--ground-temperature", str(meta["T0"]), "--methods", a.methods, "--quiet"]
+        env = dict(os.environ, PYTHONPATH=os.path.abspath(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+        b = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t = time.perf_counter()
+        p = subprocess.run(cmd, cwd=root, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        return p, time.perf_counter() - t, b, resource.getrusage(resource.RUSAGE_CHILDREN)
+
+    base = None
+    if a.baseline_root:
+        p, w, b, e = command(a.baseline_root, os.path.join(d, "fitted_baseline.yaml"))
+        base = (w, (e.ru_utime - b.ru_utime) + (e.ru_stime - b.ru_stime)) if p.returncode == 0 else None
+        print(f"baseline {a.baseline_root}: " + (f"wall {base[0]:.1f} s, CPU {base[1]:.1f} s" if base
+                                                 else f"failed: {p.stderr.strip()[:200]}"))
+    proc, wall, before, after = command(ROOT, out)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     with open(os.path.join(d, "fitted_report", "report.json"), encoding="utf-8") as f:
         rep = json.load(f)
     tw, tc = rep["timings_s"], rep.get("cpu_s", {})
-    print(f"windcomp calibrate (subprocess): wall {wall:.1f} s (aim < 30 s), CPU {cpu:.1f} s")
+    print(f"windcomp calibrate (subprocess): wall {wall:.1f} s (aim < 30 s), CPU {cpu:.1f} s"
+          + (f"; against the baseline: wall x{wall / base[0]:.2f}, CPU x{cpu / base[1]:.2f}" if base else ""))
     # ru_maxrss of RUSAGE_CHILDREN is the largest waited-for child so far: the calibrate command,
     # unless a helper process of the simulation step was larger
     print(f"peak memory of the calibrate command (ru_maxrss of the child): {after.ru_maxrss / 1024:.0f} MB"

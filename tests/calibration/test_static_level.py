@@ -34,7 +34,9 @@ def _error(step, truth):
 def _fit(cal_sim, reference):
     start = _shifted(cal_sim.installation)
     fl = Flight.from_streams(cal_sim.streams, start, reference=reference)
-    return dlr.static_source_error(fl, start)
+    st = dlr.static_source_error(fl, start)
+    st.flight, st.start = fl, start
+    return st
 
 
 def test_level_is_kept_without_reference(cal_sim):
@@ -53,6 +55,11 @@ def test_level_is_kept_without_reference(cal_sim):
     assert any("NOT DETERMINED" in n for n in st.notes)
     assert np.isnan(st.sigma["dps_at_anchor_pa"])
     assert any("valid for q_c" in n for n in st.notes)
+    # the reverse-heading ground speeds, a check under a steady-wind assumption, see the +40 Pa
+    dlr.reverse_heading_level(st.flight, st.start, st)
+    corr, sig, n = st.info["reverse_heading_level_pa"]
+    assert n >= 4 and abs(corr + SHIFT) < 2 * sig + 3.0, (corr, sig)
+    assert any("check, not applied" in x for x in st.notes)
 
 
 def test_ground_reference_fixes_the_level(cal_sim):

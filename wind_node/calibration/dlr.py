@@ -387,19 +387,24 @@ def t_widen(dof, level=0.95):
 def _clustered_cov(X, resid, groups, cov_ols, level=0.95):
     """Covariance of least-squares coefficients with the residuals correlated within groups.
 
-    The cluster-robust (sandwich, CR1) covariance, grouped by leg: it carries any correlation of
-    the residuals inside a leg (turbulence over many seconds, pressure drift), which the OLS
-    covariance of independent points does not. Scaled by (t_{level}(G-1) / z_{level})^2 so that
-    +-2 sigma keeps its coverage with few legs, and never below the OLS covariance.
+    The leave-one-group-out jackknife (the CR3 cluster-robust covariance), grouped by leg: it
+    carries any correlation of the residuals inside a leg (turbulence over many seconds, pressure
+    drift), which the OLS covariance of independent points does not, and, unlike the plain
+    sandwich (CR1), does not shrink when a few legs decide a coefficient (the extreme speeds).
+    A fold whose removal leaves a coefficient undetermined is skipped; with fewer than 3 usable
+    folds the CR1 sandwich is used. Scaled by (t_{level}(G-1) / z_{level})^2 so that +-2 sigma
+    keeps its coverage with few legs, and never below the OLS covariance.
     Returns (covariance, degrees of freedom G - 1).
     """
     groups = np.asarray(groups)
     ug = np.unique(groups)
     n, p = X.shape
+    A = X.T @ X
     try:
-        A = np.linalg.pinv(X.T @ X)
+        Ai = np.linalg.pinv(A)
     except np.linalg.LinAlgError:
         return cov_ols, 0
+    full_rank = np.linalg.matrix_rank(A)
     meat = np.zeros((p, p))
     g_eff = 0
     for g in ug:
@@ -410,7 +415,26 @@ def _clustered_cov(X, resid, groups, cov_ols, level=0.95):
         meat += np.outer(sgv, sgv)
     G = max(g_eff, 2)
     c = G / (G - 1.0) * (n - 1.0) / max(n - p, 1.0)
-    cov = c * A @ meat @ A
+    cov = c * Ai @ meat @ Ai
+    # jackknife: the fit without group g is coef - A_g^-1 X_g^T r_g (normal equations, linear);
+    # a column that only group g has (its sequence constant) does not move (pinv) and keeps the
+    # sandwich's variance
+    reps, vanish = [], np.zeros(p, dtype=bool)
+    for g in ug:
+        m = groups == g
+        Xg = X[m]
+        Ag = A - Xg.T @ Xg
+        gone = np.all(X[~m] == 0.0, axis=0)
+        if np.linalg.matrix_rank(Ag) < full_rank - int(gone.sum()):
+            continue
+        vanish |= gone
+        reps.append(-(np.linalg.pinv(Ag) @ (Xg.T @ resid[m])))
+    if len(reps) >= 3:
+        R = np.array(reps)
+        R = R - R.mean(axis=0)
+        cov_j = (len(reps) - 1.0) / len(reps) * (R.T @ R)
+        keep = ~vanish
+        cov = np.where(np.outer(keep, keep), cov_j, cov)
     dof = G - 1
     t = t_widen(dof, level)
     cov = cov * t * t
@@ -483,7 +507,7 @@ def attack_gain(flight: Flight, inst, *, block_s: float = 10.0):
 
 # --- step 3: flow-angle terms of the static pressure --------------------------------------------
 
-def pressure_flow_angle_terms(flight: Flight, inst, *, significance: float = 3.0):
+def pressure_flow_angle_terms(flight: Flight, inst, *, significance: float = 3.0, kinds=("beta", "alpha")):
     """dps_beta from the sideslip steps and dps_alpha from the pitch oscillations (Sect. 4.2.2).
 
     y = p_si reduced to the sequence's reference height - c-polynomial(q_c) = b1 beta_i + b2 beta_i^2
@@ -502,6 +526,9 @@ def pressure_flow_angle_terms(flight: Flight, inst, *, significance: float = 3.0
     seq_of = _sequence_index(flight)
     for kind, ivs, r, col, key in (("beta", steps, rb, "beta_i", "static_error_beta_poly"),
                                    ("alpha", posc, ra, "alpha_i", "static_error_alpha_poly")):
+        if kind not in kinds:
+            r.refuse("not asked for")
+            continue
         if not ivs:
             r.refuse(f"no {'steady sideslip steps' if kind == 'beta' else 'pitch oscillations'} found")
             continue
@@ -543,8 +570,9 @@ def pressure_flow_angle_terms(flight: Flight, inst, *, significance: float = 3.0
             ug = sorted(set(g))
             X = np.column_stack([xv, xv ** 2] + [(g == s).astype(float) for s in ug])
             coef, cov, resid, s = _lstsq(X, yv)
-            # points of one sequence share its reference height and constant: clustered by sequence
-            cov, _dof = _clustered_cov(X, resid, g, cov)
+            # clustered by interval (a sideslip step, a level leg): the sequences' shared constant
+            # is fitted, and with 2-4 sequences a covariance clustered by them would be erratic
+            cov, _dof = _clustered_cov(X, resid, np.array([flight.leg_id(p[3]) for p in pts]), cov)
             b = (0.0, float(coef[0]), float(coef[1]))
             sig = (0.0, float(math.sqrt(cov[0, 0])), float(math.sqrt(cov[1, 1])))
             r.ok = True
@@ -821,7 +849,48 @@ def calibrate(flight: Flight, inst, progress=None):
     if r5.ok:
         cur = cur5
         add_gain_sigma(r5, r2 if r2.ok else None, r4 if r4.ok else None)
+    st = results[0]
+    if st.ok and not st.info.get("level_determined", True):
+        reverse_heading_level(flight, cur, st)
     return cur, results
+
+
+def reverse_heading_level(flight: Flight, inst, step):
+    """What the reverse-heading pairs say about the static level the flight could not determine.
+
+    A TAS too high by dV lowers the wind along the heading on one leg and raises it on the
+    reverse leg: the pair's along-heading difference is 2 dV. A level of the static source error
+    too high by d raises q_c by d, and TAS by dV = V d / (2 q_c). Under a steady wind over each
+    pair (an assumption, not a reference) the level is off by -2 q_c dV / V; given as a check in
+    the step's notes and ``info['reverse_heading_level_pa']`` [correction, sigma, pairs], never
+    applied.
+    """
+    from .checks import reverse_heading_consistency
+    air = flight.run(inst)
+    # TAS per Pa of level, by the estimator itself (q_c, p_s, Mach and T_s all move with it)
+    c = list(inst.static_error_poly)
+    c[0] += 10.0
+    legs = [iv for p in flight.pairs for iv in p]
+    idx = np.concatenate([np.arange(*index_range(flight.t, iv)) for iv in legs]) if legs else np.zeros(0, int)
+    if idx.size == 0:
+        return
+    moved = flight.run_subset(replace_inst(inst, static_error_poly=tuple(c)), idx, "level", cache=False)
+    dtas = np.full(flight.t.size, np.nan)
+    dtas[idx] = (np.asarray(moved["tas"]) - np.asarray(air["tas"])[idx]) / 10.0
+    d = []
+    for (iv, _b), ch in zip(flight.pairs, reverse_heading_consistency(flight, inst, air)):
+        i0, i1 = index_range(flight.t, iv)
+        k = float(np.nanmean(dtas[i0:i1]))  # m/s per Pa
+        if k > 0:
+            d.append(-(ch.values["along"] / 2.0) / k)
+    if len(d) < 2:
+        return
+    d = np.array(d)
+    sig = float(np.std(d, ddof=1) / math.sqrt(d.size)) * t_widen(d.size - 1)
+    step.info["reverse_heading_level_pa"] = [float(d.mean()), sig, int(d.size)]
+    step.notes.append(f"check, not applied: {d.size} reverse-heading pairs say the kept level is "
+                      f"{-d.mean():+.0f} +- {sig:.0f} Pa off (a correction of {d.mean():+.0f} Pa), if "
+                      "the wind was steady over each pair; a pressure reference would determine it")
 
 
 def add_gain_sigma(r5, r_alpha_gain, r_beta_gain):

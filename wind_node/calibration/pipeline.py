@@ -52,6 +52,10 @@ class Outcome:
             out.append(f"its absolute level is NOT determined by this flight (no pressure reference): "
                        f"dps = {st.found['dps_at_anchor_pa']:.1f} Pa at q_c = {st.info['anchor_q_c_pa']:.0f} Pa "
                        "kept from the start file, the shape fitted relative to it")
+            rh = st.info.get("reverse_heading_level_pa")
+            if rh:
+                out.append(f"check, not applied: {rh[2]} reverse-heading pairs say that level is "
+                           f"{-rh[0]:+.0f} +- {rh[1]:.0f} Pa off, if the wind was steady over each pair")
         return out
 
     def summary_lines(self):

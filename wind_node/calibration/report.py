@@ -361,6 +361,16 @@ def _unc_table(out):
             + html.escape(json.dumps(out.sigmas.to_dict())) + "</p>")
 
 
+def _limits_html(out):
+    """What the flight could not determine and where the fit holds (above everything else)."""
+    lines = out.validity_lines()
+    if not lines:
+        return ""
+    return ("<h2>What this flight can and cannot tell</h2><ul>"
+            + "".join(f"<li>{'<b>' if 'NOT' in x else ''}{html.escape(x)}{'</b>' if 'NOT' in x else ''}</li>"
+                      for x in lines) + "</ul>")
+
+
 def write_report(out, directory, config_path=None):
     """Write index.html, the PNG figures and report.json into `directory`; returns the html path."""
     import time
@@ -389,6 +399,7 @@ def write_report(out, directory, config_path=None):
              f"{len(out.flight.intervals)} manoeuvre intervals ({'detected' if out.flight.detected else 'given'}), "
              f"{len(out.flight.pairs)} reverse-heading pairs. Computed in {out.timings.get('total', 0):.1f} s.</p>",
              "<h2>Parameters before and after</h2>", _param_table(out),
+             _limits_html(out),
              "<h2>The flight</h2>", img("overview"),
              "<h2>DLR steps (Mallaun et al. 2015)</h2>", _steps_table(out.steps.get("dlr", []))]
     for k in ("static_source_error", "attack_gain", "static_pressure_sideslip", "static_pressure_attack",
@@ -417,6 +428,7 @@ def report_dict(out):
     u = out.uncertainty
     return _plain({
         "method": out.method,
+        "validity": out.validity_lines(),
         "before": out.initial.to_dict(), "after": out.fitted.to_dict(),
         "steps": {m: [s.to_dict() for s in steps] for m, steps in out.steps.items()},
         "fitted_by": {m: i.to_dict() for m, i in out.fitted_by.items()},

@@ -289,7 +289,7 @@ def calibrate(flight: Flight, inst, progress=None):
             r1b.applied = True
             steps[0], cur = r1b, cur1
     say("UND 4/5: static pressure defect against sideslip (D&K Fig. 7)")
-    rb, _ra, cur4 = dlr.pressure_flow_angle_terms(flight, cur)
+    rb, _ra, cur4 = dlr.pressure_flow_angle_terms(flight, cur, kinds=("beta",))
     rb.method = "und"
     rb.name = "und_static_pressure_sideslip"
     steps.append(rb)
