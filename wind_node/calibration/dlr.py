@@ -445,6 +445,40 @@ def _clustered_cov(X, resid, groups, cov_ols, level=0.95):
     return cov * np.outer(f, f), int(dof)
 
 
+def _iv_lstsq(X, Z, y, groups, level=0.95):
+    """Instrumental-variables fit y = X b (instruments Z, as many as X's columns).
+
+    b = (Z^T X)^-1 Z^T y. Its covariance: the leave-one-group-out jackknife (groups = legs: it
+    carries the correlation inside a leg), t-widened for the number of groups, and never below
+    the classic s^2 (Z^T X)^-1 Z^T Z (X^T Z)^-1. Returns (b, cov, residuals, s, dof).
+    """
+    groups = np.asarray(groups)
+    ZX = Z.T @ X
+    b = np.linalg.solve(ZX, Z.T @ y)
+    r = y - X @ b
+    n, p = X.shape
+    s2 = float(r @ r / max(n - p, 1))
+    ZXi = np.linalg.inv(ZX)
+    cov0 = s2 * ZXi @ (Z.T @ Z) @ ZXi.T
+    ug = np.unique(groups)
+    reps = []
+    for g in ug:
+        m = groups != g
+        A = Z[m].T @ X[m]
+        if np.linalg.matrix_rank(A) < p:
+            continue
+        reps.append(np.linalg.solve(A, Z[m].T @ y[m]))
+    cov = cov0
+    dof = max(len(reps) - 1, 1)
+    if len(reps) >= 3:
+        R = np.array(reps) - np.mean(reps, axis=0)
+        cov = (len(reps) - 1.0) / len(reps) * (R.T @ R) * t_widen(dof, level) ** 2
+        d, d0 = np.sqrt(np.maximum(np.diag(cov), 0.0)), np.sqrt(np.maximum(np.diag(cov0), 0.0))
+        f = np.where(d > 0, np.maximum(d0 / np.where(d > 0, d, 1.0), 1.0), 1.0)
+        cov = cov * np.outer(f, f)
+    return b, cov, r, math.sqrt(s2), int(dof)
+
+
 def _leg_id(flight, iv):
     return flight.leg_id(iv)
 
@@ -474,10 +508,15 @@ def attack_gain(flight: Flight, inst, *, block_s: float = 10.0):
     blocks = _blocks(flight, ivs, block_s)
     B = Blocks([sl for _, sl in blocks])
     m_ai, m_ar = B.mean(air["alpha_i"], good), B.mean(a_ref, good)
+    # the instrument: the angle of attack of the aircraft's motion, pitch minus the air-relative
+    # flight-path angle (INS only, no gust in it)
+    with np.errstate(invalid="ignore"):
+        gam = np.arcsin(np.clip(-np.asarray(flight.aligned["v_d"]) / np.asarray(air["tas"]), -1.0, 1.0))
+    m_z = B.mean((np.asarray(flight.aligned["pitch"]) - gam) / DEG, good)
     for k, (iv, sl) in enumerate(blocks):
-        ai, ar = m_ai[k], m_ar[k]
-        if np.isfinite(ai) and np.isfinite(ar):
-            pts.append((float(ai), float(ar), flight.leg_id(iv), iv))
+        ai, ar, z = m_ai[k], m_ar[k], m_z[k]
+        if np.isfinite(ai) and np.isfinite(ar) and np.isfinite(z):
+            pts.append((float(ai), float(ar), flight.leg_id(iv), iv, float(z)))
     if len(pts) < 4:
         return res.refuse(f"only {len(pts)} level test points (need >= 4)")
     ai = np.array([p[0] for p in pts])
@@ -486,10 +525,12 @@ def attack_gain(flight: Flight, inst, *, block_s: float = 10.0):
         return res.refuse(f"level legs span only {np.ptp(ai):.2f} deg of alpha_i (need >= 1.5 deg: "
                           "fly level legs over the speed range)")
     X = np.column_stack([ai, np.ones_like(ai)])
-    coef, cov, resid, s = _lstsq(X, ar)
     legs = np.array([p[2] for p in pts])
-    # the blocks of one leg share its slow vertical wind and turbulence: sigma clustered by leg
-    cov, dof = _clustered_cov(X, resid, legs, cov)
+    # alpha_ref (w = 0) holds no gust, alpha_i does (a block's mean vertical gust / TAS): least
+    # squares of alpha_ref on alpha_i would be attenuated (errors in the regressor; 5 % low at
+    # sigma_w 0.5 m/s, L 500 m); instrumental variables with the motion's angle are not
+    Z = np.column_stack([np.array([p[4] for p in pts]), np.ones_like(ai)])
+    coef, cov, resid, s, dof = _iv_lstsq(X, Z, ar, legs)
     cv = _cross_validate(X, ar, legs)
     res.ok = True
     res.applied = True
