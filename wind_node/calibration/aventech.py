@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from .common import DEG, Blocks, StepResult, fixed_blocks, index_range, replace_inst
-from .dlr import _absolute_dps, _absolute_here, _body_air_slice, _lstsq, _reduced_pressure, _sequence_index, reference_wind
+from .dlr import _absolute_dps, _absolute_here, _iv_lstsq, _body_air_slice, _lstsq, _reduced_pressure, _sequence_index, reference_wind
 from .flight import Flight, dw_d_offsets, valid
 
 LABELS = ("straight_level", "tower_flyby", "speed_change", "pitch_oscillation", "yaw_oscillation",
@@ -118,10 +118,15 @@ def calibrate(flight: Flight, inst, progress=None, block_s=1.0):
             b_ref.append(np.degrees(np.arctan2(uy, ux)).reshape(nblk, nb).mean(axis=1))
         b_ref = np.concatenate(b_ref) if b_ref else np.zeros(0)
         okb = B.all_good(good)
+        leg = np.array([flight.leg_id(iv) for iv, _ in blocks])
         P = np.column_stack([B.plain_mean(x) for x in (ra, rb, a_ref)] + [b_ref])[okb]
         Xa = np.column_stack([np.ones(len(P)), P[:, 0], P[:, 1]])
-        ca, cova, resa, sa = _lstsq(Xa, P[:, 2])
-        cb, covb, resb, sb = _lstsq(Xa, P[:, 3])
+        # the references hold no gust (w = 0; the mean wind), the ratios r_a, r_b do: least
+        # squares on them is attenuated in turbulence (errors in the regressors); the references
+        # themselves are the instruments
+        Za = np.column_stack([np.ones(len(P)), P[:, 2], P[:, 3]])
+        ca, cova, resa, sa, _ = _iv_lstsq(Xa, Za, P[:, 2], leg[okb])
+        cb, covb, resb, sb, _ = _iv_lstsq(Xa, Za, P[:, 3], leg[okb])
         co[0:3] = [float(x) for x in ca]
         co[3:6] = [float(x) for x in cb]
         cur = replace_inst(cur, aventech_coefficients=tuple(co))
