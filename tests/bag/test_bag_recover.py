@@ -165,8 +165,9 @@ def test_main_recover_cli(tmp_path, capsys):
 
     parser = argparse.ArgumentParser()
     add_recover_arguments(parser)
-    assert main_recover(parser.parse_args([str(tmp_path / 'missing')])) == 1
-    assert 'no such file' in capsys.readouterr().out
+    assert main_recover(parser.parse_args([str(tmp_path / 'missing')])) == 2
+    err = capsys.readouterr()
+    assert 'no such file' in err.err and not err.out and len(err.err.splitlines()) == 1
     bag = tmp_path / 'b'
     _write_reference(bag, 'zstd')
     path = mcap_file(bag)
@@ -179,7 +180,9 @@ def test_main_recover_cli(tmp_path, capsys):
     assert main_info(info_parser.parse_args([str(bag)])) == 0
     out = capsys.readouterr().out
     assert '/air/total_temperature' in out and 'sensor_msgs/msg/Temperature' in out
-    assert main_info(info_parser.parse_args([str(tmp_path / 'missing')])) == 1
+    assert main_info(info_parser.parse_args([str(tmp_path / 'missing')])) == 2
+    err = capsys.readouterr()
+    assert 'missing: no such file' in err.err and not err.out and len(err.err.splitlines()) == 1
 
 
 def test_errors_are_one_line(tmp_path):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 
 from .errors import BagError
@@ -38,11 +39,12 @@ def format_info(info: dict) -> str:
 
 
 def main_info(args: argparse.Namespace) -> int:
-    """Print the summary of ``args.bag``; exit status 0, or 1 with a one-line reason."""
+    """Print the summary of ``args.bag``; exit status 0, or 2 with a one-line reason on
+    stderr."""
     try:
         info = bag_info(args.bag)
-    except BagError as exc:
-        print(f'windcomp info: {exc}')
-        return 1
+    except (BagError, OSError) as exc:
+        print(f'windcomp info: error: {str(exc).splitlines()[0]}', file=sys.stderr)
+        return 2
     print(json.dumps(info, indent=1) if args.json else format_info(info))
     return 0

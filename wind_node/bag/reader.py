@@ -13,7 +13,9 @@ bags), ordered by log time (stable: equal stamps keep their recorded order, none
 
 from __future__ import annotations
 
+import logging
 import os
+import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +32,26 @@ from .metadata import parse_qos_yaml, read_metadata
 BATCH_BYTES = 16 << 20  # uncompressed chunk data decoded at once: speed vs peak memory
 _OP_LENGTH = np.dtype([('op', 'u1'), ('length', '<u8')])  # start of every record
 _MAX_TIME = 2**63 - 1
+_CRC_AT = rec.RECORD_PREFIX + 24  # the chunk record's uncompressed_crc (after 3 u64)
+log = logging.getLogger('wind_node.bag')
+
+
+class DamagedChunk(NamedTuple):
+    """A chunk whose content cannot be trusted (CRC mismatch, broken compression, index that
+    does not match its data): its messages are skipped, the others read as usual."""
+
+    path: str
+    offset: int
+    start_ns: int  # log time of its first and last message (from the chunk index)
+    end_ns: int
+    reason: str
+
+    def line(self) -> str:
+        """The one-line warning: which file, where, why, and the span of log time lost."""
+        t0 = time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime(self.start_ns / 1e9))
+        return (f'{self.path}: damaged chunk at offset {self.offset} ({self.reason}): skipped '
+                f'its messages logged {self.start_ns} to {self.end_ns} ns ({t0} UTC, '
+                f'{(self.end_ns - self.start_ns) / 1e9:.3f} s)')
 
 
 @dataclass
@@ -46,6 +68,7 @@ class ChunkRef:
     data_offset: int  # file offset of the compressed data
     index_offsets: dict[int, int] | None  # channel id -> MessageIndex offset; None: no index
     index_end: int  # end of its message indexes (= offset + length without any)
+    crc: int = -1  # CRC32 of the uncompressed data (0: none written; -1: in the record)
 
 
 @dataclass
@@ -61,6 +84,15 @@ class McapSource:
     complete: bool = True  # False: no valid footer (read with allow_truncated)
     size: int = 0
     fd: int = -1
+    damaged: dict[int, DamagedChunk] = field(default_factory=dict)  # by chunk offset
+    summary_damaged: bool = False  # its summary failed its CRC: read from the data section
+
+    def mark_damaged(self, chunk: ChunkRef, reason: str) -> None:
+        """Note ``chunk`` as damaged and warn once (logging: on stderr without a handler)."""
+        if chunk.offset not in self.damaged:
+            d = DamagedChunk(str(self.path), chunk.offset, chunk.start, chunk.end, reason)
+            self.damaged[chunk.offset] = d
+            log.warning(d.line())
 
     def pread(self, length: int, offset: int) -> bytes:
         data = os.pread(self.fd, length, offset)
@@ -117,7 +149,16 @@ def _parse_layout(src: McapSource, allow_truncated: bool) -> None:
     if summary_start:
         if not data_start <= summary_start <= data_end:
             raise BagError(f'{src.path}: corrupt MCAP footer')
-        _parse_summary(src, src.pread(data_end - summary_start, summary_start))
+        summary = src.pread(data_end - summary_start, summary_start)
+        crc = int.from_bytes(footer[-12:-8], 'little')
+        if crc and rec.crc32(summary + footer[:-12]) != crc:
+            # damaged summary: the data section's own records are the truth
+            log.warning(f'{src.path}: damaged MCAP summary (CRC mismatch): reading the data '
+                        f'section record by record')
+            src.summary_damaged = True
+            scan_file(src, data_start, summary_start)
+            return
+        _parse_summary(src, summary)
     if not src.chunks or not src.channels:
         src.chunks.clear()
         scan_file(src, data_start, summary_start or data_end)
@@ -191,7 +232,7 @@ def scan_file(src: McapSource, start: int, end: int) -> None:
                 last_chunk = ChunkRef(pos, nxt - pos, header.message_start_time,
                                       header.message_end_time, header.compression,
                                       header.compressed_size, header.uncompressed_size,
-                                      data_offset, None, nxt)
+                                      data_offset, None, nxt, header.crc)
                 src.chunks.append(last_chunk)
             elif op == rec.OP_MESSAGE:
                 src.loose.append((pos, nxt - pos))
@@ -205,7 +246,10 @@ def scan_file(src: McapSource, start: int, end: int) -> None:
     # Chunks that hold their own schemas/channels (as rosbags writes them) or lack an index.
     for chunk in src.chunks:
         if chunk.index_offsets is None or not set(chunk.index_offsets) <= set(src.channels):
-            _, _, schemas, channels, _ = rec.scan_messages(chunk_data(src, chunk))
+            data = verified_chunk_data(src, chunk)
+            if data is None:
+                continue
+            _, _, schemas, channels, _ = rec.scan_messages(data)
             for body in schemas:
                 _add_definition(src, rec.OP_SCHEMA, body)
             for body in channels:
@@ -230,20 +274,48 @@ def chunk_data(src: McapSource, chunk: ChunkRef) -> bytes | memoryview:
         raise BagError(f'{src.path}: chunk at offset {chunk.offset}: {exc}') from None
 
 
+def verified_chunk_data(src: McapSource, chunk: ChunkRef) -> bytes | memoryview | None:
+    """The uncompressed records of ``chunk`` checked against its CRC; None (and a warning) when
+    the chunk is damaged."""
+    if chunk.offset in src.damaged:
+        return None
+    try:
+        data = chunk_data(src, chunk)
+        crc = chunk.crc if chunk.crc >= 0 else int.from_bytes(src.pread(4, chunk.offset + _CRC_AT),
+                                                              'little')
+    except BagError as exc:
+        src.mark_damaged(chunk, str(exc).rsplit(': ', 1)[-1])
+        return None
+    if crc and rec.crc32(data) != crc:
+        src.mark_damaged(chunk, 'CRC mismatch')
+        return None
+    return data
+
+
+def _scanned_entries(data: bytes | memoryview, wanted: set[int]) -> dict[int, np.ndarray]:
+    """Index entries of the ``wanted`` channels from the records of a chunk's data."""
+    ids, entries, _, _, _ = rec.scan_messages(data)
+    return {ch: entries[ids == ch] for ch in wanted.intersection(ids.tolist())}
+
+
 def chunk_entries(src: McapSource, chunk: ChunkRef, wanted: set[int], start: int, stop: int,
                   space: memoryview | None = None,
-                  ) -> tuple[dict[int, np.ndarray], bytes | memoryview | None, bool]:
+                  ) -> tuple[dict[int, np.ndarray], bytes | memoryview | None, bool, int]:
     """Index entries ((N, 2) uint64 log time, offset) of the ``wanted`` channels' messages in
-    [start, stop), with the chunk's data and whether those are still compressed (no entries:
-    data None).
+    [start, stop), with the chunk's data, whether those are still compressed (no entries:
+    data None) and the chunk's CRC (0: none). A damaged chunk gives no entries.
 
     ``space``: where to read the chunk record and its indexes (at least ``index_end - offset``
-    bytes); the results then point into it.
+    bytes); the results then point into it. A message index that cannot be parsed is rebuilt
+    from the chunk's (CRC-checked) data.
     """
+    if chunk.offset in src.damaged:
+        return {}, None, False, 0
+    found: dict[int, np.ndarray] | None = None
     if chunk.index_offsets is not None:
         channels = wanted.intersection(chunk.index_offsets)
         if not channels:
-            return {}, None, False
+            return {}, None, False, 0
         size = chunk.index_end - chunk.offset
         if space is None:
             blob: bytes | memoryview = src.pread(size, chunk.offset)
@@ -256,22 +328,38 @@ def chunk_entries(src: McapSource, chunk: ChunkRef, wanted: set[int], start: int
             try:
                 cid, entries = rec.parse_message_index(blob,
                                                        chunk.index_offsets[channel] - chunk.offset)
-            except (IndexError, ValueError) as exc:
-                raise BagError(f'{src.path}: corrupt message index at chunk offset '
-                               f'{chunk.offset} ({exc})') from None
+            except (IndexError, ValueError):
+                found = None
+                break
             if cid != channel:
-                raise BagError(f'{src.path}: corrupt message index at chunk offset {chunk.offset}')
+                found = None
+                break
             found[channel] = entries
+        crc = int.from_bytes(blob[_CRC_AT:_CRC_AT + 4], 'little')
         rel = chunk.data_offset - chunk.offset
         data, compressed = memoryview(blob)[rel:rel + chunk.compressed_size], True
-    else:
-        data, compressed = chunk_data(src, chunk), False
-        ids, entries, _, _, _ = rec.scan_messages(data)
-        found = {ch: entries[ids == ch] for ch in wanted.intersection(ids.tolist())}
+    if found is None:  # no index, or a broken one: from the verified content
+        data, compressed, crc = verified_chunk_data(src, chunk), False, 0
+        if data is None:
+            return {}, None, False, 0
+        found = _scanned_entries(data, wanted)
     if chunk.start < start or chunk.end >= stop:
         found = {ch: _in_range(e, start, stop) for ch, e in found.items()}
         found = {ch: e for ch, e in found.items() if len(e)}
-    return found, (data if found else None), compressed
+    return found, (data if found else None), compressed, crc
+
+
+def _entries_match(buf: np.ndarray, channel: int, entries: np.ndarray) -> bool:
+    """True when every index entry points at a Message record of ``channel`` with its log time
+    inside ``buf`` (a chunk's verified data)."""
+    if not len(entries):
+        return True
+    offsets = entries[:, 1].astype(np.int64)
+    if offsets.min() < 0 or offsets.max() + rec.MESSAGE_HEADER_SIZE > buf.size:
+        return False
+    head = cdr.gather(buf, offsets, rec.MESSAGE_HEADER_SIZE).view(rec.MESSAGE_HEADER)
+    return bool(np.all(head['op'] == rec.OP_MESSAGE) and np.all(head['channel'] == channel)
+                and np.array_equal(head['log_time'], entries[:, 0]))
 
 
 class _Batches:
@@ -285,8 +373,8 @@ class _Batches:
         self.raw = np.empty(0, np.uint8)  # records and indexes as read from the file
         self.raw_pos = 0
         self.data = np.empty(0, np.uint8)  # uncompressed chunk records
-        self.chunks: list[tuple[ChunkRef, bytes | memoryview, bool]] = []
-        self.entries: dict[int, list[tuple[int, np.ndarray]]] = {}
+        # (chunk, data, compressed?, CRC, {channel: entries}, (start, stop)) per chunk
+        self.chunks: list[tuple] = []
         self.size = 0
 
     def add(self, chunk: ChunkRef, start: int, stop: int) -> None:
@@ -296,26 +384,27 @@ class _Batches:
             if need > self.raw.size:
                 self.raw = np.empty(max(need, BATCH_BYTES), np.uint8)
         space = memoryview(self.raw)[self.raw_pos:] if chunk.index_offsets is not None else None
-        found, data, compressed = chunk_entries(self.src, chunk, set(self.chan_topic), start,
-                                                stop, space)
+        found, data, compressed, crc = chunk_entries(self.src, chunk, set(self.chan_topic), start,
+                                                     stop, space)
         if not found:
             return
         if space is not None:
             self.raw_pos += need
-        for channel, entries in found.items():
-            self.entries.setdefault(channel, []).append((self.size, entries))
-        self.chunks.append((chunk, data, compressed))
+        self.chunks.append((chunk, data, compressed, crc, found, (start, stop)))
         self.size += chunk.uncompressed_size
         if self.size >= BATCH_BYTES:
             self.decode()
 
     def decode(self) -> None:
+        """Decompress the batch's chunks, check each one's CRC and index (a damaged chunk is
+        skipped with a warning, a wrong index rebuilt from the data), decode per channel."""
         if not self.chunks:
             return
         if self.data.size < self.size:
             self.data = np.empty(max(self.size, BATCH_BYTES), np.uint8)
         view, pos = memoryview(self.data), 0
-        for chunk, data, compressed in self.chunks:
+        entries: dict[int, list[tuple[int, np.ndarray]]] = {}
+        for chunk, data, compressed, crc, found, (start, stop) in self.chunks:
             out = view[pos:pos + chunk.uncompressed_size]
             try:
                 if compressed:
@@ -323,13 +412,23 @@ class _Batches:
                 else:
                     out[:] = data
             except BagError as exc:
-                raise BagError(f'{self.src.path}: chunk at offset {chunk.offset}: {exc}') \
-                    from None
+                self.src.mark_damaged(chunk, str(exc))
+                continue
+            if crc and rec.crc32(out) != crc:
+                self.src.mark_damaged(chunk, 'CRC mismatch')
+                continue
+            buf = self.data[pos:pos + chunk.uncompressed_size]
+            if not all(_entries_match(buf, ch, e) for ch, e in found.items()):
+                found = _scanned_entries(out, set(found))  # verified data, wrong index
+                found = {ch: _in_range(e, start, stop) for ch, e in found.items()}
+            for channel, e in found.items():
+                if len(e):
+                    entries.setdefault(channel, []).append((pos, e))
             pos += chunk.uncompressed_size
-        buf = self.data[:self.size]
-        for channel, parts in self.entries.items():
+        buf = self.data[:pos]
+        for channel, parts in entries.items():
             _decode_messages(self.src, channel, buf, parts, self.sinks[self.chan_topic[channel]])
-        self.chunks, self.entries, self.size, self.raw_pos = [], {}, 0, 0
+        self.chunks, self.size, self.raw_pos = [], 0, 0
 
 
 def _in_range(entries: np.ndarray, start: int, stop: int) -> np.ndarray:
@@ -566,8 +665,9 @@ def _channel_count(src: McapSource, channel_id: int) -> int:
                 off = chunk.index_offsets[channel_id]
                 count += int.from_bytes(src.pread(4, off + rec.RECORD_PREFIX + 2), 'little') // 16
         else:
-            ids = rec.scan_messages(chunk_data(src, chunk))[0]
-            count += int(np.count_nonzero(ids == channel_id))
+            data = verified_chunk_data(src, chunk)
+            if data is not None:
+                count += int(np.count_nonzero(rec.scan_messages(data)[0] == channel_id))
     for off, _ in src.loose:
         count += int.from_bytes(src.pread(2, off + rec.RECORD_PREFIX), 'little') == channel_id
     return count

@@ -1,9 +1,14 @@
-"""Recovery of a bag whose writer died (SIGKILL, power cut) before writing its summary.
+"""Recovery of a bag whose writer died (SIGKILL, power cut) before writing its summary, or
+whose file was damaged (flipped bytes on a disk or in a copy).
 
 The MCAP data section is walked record by record. Every complete chunk whose data decompress
-to the announced size and CRC is kept as it is, with its message indexes (reused when complete,
-else rebuilt from the chunk); the complete Message records inside a chunk cut off by the end of
-the file, loose Message records and those of a corrupt chunk are salvaged into new chunks.
+to the announced size and CRC is kept as it is, with its message indexes (reused when they
+agree with the chunk's content, else rebuilt from it); the complete Message records inside a
+chunk cut off by the end of the file and loose Message records are salvaged into new chunks.
+A chunk whose data fail their CRC or decompression is dropped whole (nothing in it can be
+trusted) and its log-time span reported; bytes that are no record (a damaged record header) are
+skipped to the next chunk. A complete file is checked the same way (every chunk's CRC and
+indexes) and rebuilt only when damaged.
 A new file is then written (the kept chunks, the salvaged messages, summary, footer), checked by
 reading it back, and put in place of the old one, which is kept as ``*.mcap.orig``;
 ``metadata.yaml`` is rewritten from the recovered content.
@@ -14,6 +19,7 @@ from __future__ import annotations
 import argparse
 import os
 import struct
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,7 +30,7 @@ from msgs_adapters import cdr
 from . import records as rec
 from .errors import BagError
 from .metadata import TopicInfo, bag_information, dump, parse_qos_yaml, write_metadata
-from .reader import open_source
+from .reader import open_source, verified_chunk_data
 from .writer import MAX_CHUNK_BYTES, McapFile, copy_segments, index_groups
 
 
@@ -44,6 +50,8 @@ class RecoveryReport:
     start_ns: int = 0
     end_ns: int = 0
     backups: list[str] = field(default_factory=list)
+    damaged: list[tuple[int, int, str]] = field(default_factory=list)  # dropped: start, end, why
+    skipped_bytes: int = 0
 
     def line(self) -> str:
         """One line for the terminal."""
@@ -53,8 +61,12 @@ class RecoveryReport:
                 f'({(self.end_ns - self.start_ns) / 1e9:.1f} s) in {self.chunks_kept} chunks, '
                 f'{self.salvaged_messages} salvaged from a cut or loose part, '
                 f'{self.indexes_rebuilt} indexes rebuilt, {self.corrupt_chunks} corrupt chunks, '
-                f'{self.dropped_bytes} bytes of incomplete records dropped; original kept as '
-                f'{", ".join(self.backups)}')
+                f'{self.dropped_bytes} bytes of incomplete records dropped'
+                + ''.join(f'; DAMAGED chunk dropped ({why}): log time {a} to {b} ns '
+                          f'({(b - a) / 1e9:.3f} s) lost' for a, b, why in self.damaged)
+                + (f'; {self.skipped_bytes} unreadable bytes skipped' if self.skipped_bytes
+                   else '')
+                + (f'; original kept as {", ".join(self.backups)}' if self.backups else ''))
 
 
 @dataclass
@@ -72,6 +84,76 @@ class _Scan:
     indexes_rebuilt: int = 0
     salvaged: int = 0
     corrupt: int = 0
+    damaged: list[tuple[int, int, str]] = field(default_factory=list)  # (start, end ns, why)
+    skipped_bytes: int = 0  # unreadable bytes jumped over to the next chunk
+    last_time: int = 0  # log time of the last message of the chunks walked so far
+
+
+def _chunk_length(fd: int, pos: int, size: int) -> int | None:
+    """The length a Chunk record at ``pos`` has by its header's sizes (None: unreadable or
+    past the end of the file)."""
+    try:
+        header = rec.parse_chunk_header(os.pread(fd, 4096, pos + rec.RECORD_PREFIX))
+    except Exception:  # noqa: BLE001 - a damaged or cut header
+        return None
+    length = header.data_offset + header.compressed_size
+    return length if pos + rec.RECORD_PREFIX + length <= size else None
+
+
+def _chunk_start_time(fd: int, pos: int) -> int:
+    try:
+        return rec.parse_chunk_header(os.pread(fd, 4096, pos + rec.RECORD_PREFIX)) \
+            .message_start_time
+    except Exception:  # noqa: BLE001
+        return 0
+
+
+def _same_index(index: list[tuple[int, np.ndarray]], ids: np.ndarray, entries: np.ndarray
+                ) -> bool:
+    """True when the MessageIndex records ``index`` list exactly the messages found in the
+    chunk (``ids``, ``entries`` from its content)."""
+    if sum(len(e) for _, e in index) != len(entries):
+        return False
+    for channel, e in index:
+        mine = entries[ids == channel]
+        if len(e) != len(mine) or not np.array_equal(
+                e[np.lexsort((e[:, 1], e[:, 0]))], mine[np.lexsort((mine[:, 1], mine[:, 0]))]):
+            return False
+    return True
+
+
+def _resync(fd: int, pos: int, size: int) -> int:
+    """The offset of the next plausible Chunk record after ``pos`` (a record that parses, fits
+    in the file and is followed by a known record or the end), or ``size`` when none.
+
+    Used when the walk meets bytes that are no record (damaged record header): the chunks after
+    the damage are found again; their CRC decides whether they are kept.
+    """
+    block = 1 << 20
+    start = pos + 1
+    while start < size:
+        buf = os.pread(fd, min(block + 64, size - start), start)
+        for hit in np.flatnonzero(np.frombuffer(buf, np.uint8)[:block] == rec.OP_CHUNK).tolist():
+            cand = start + hit
+            prefix = os.pread(fd, rec.RECORD_PREFIX, cand)
+            length = int.from_bytes(prefix[1:9], 'little')
+            nxt = cand + rec.RECORD_PREFIX + length
+            if len(prefix) < rec.RECORD_PREFIX or nxt > size or length < rec.CHUNK_FIXED.size:
+                continue
+            try:
+                header = rec.parse_chunk_header(os.pread(fd, min(length, 4096),
+                                                         cand + rec.RECORD_PREFIX))
+            except Exception:  # noqa: BLE001 - not a chunk header
+                continue
+            if (header.compression not in ('', 'zstd', 'lz4') or header.message_start_time
+                    > header.message_end_time
+                    or header.data_offset + header.compressed_size != length):
+                continue
+            after = os.pread(fd, 1, nxt)
+            if nxt == size or (after and after[0] in rec.KNOWN_OPCODES):
+                return cand
+        start += block
+    return size
 
 
 def _loose_item(data: bytes | memoryview, ids: np.ndarray, entries: np.ndarray) -> tuple:
@@ -119,11 +201,9 @@ def _scan(fd: int, size: int) -> _Scan:
             return
         offset, length, header, data, index = pending_chunk
         pending_chunk = None
-        if index and trusted_index:
-            ids = np.concatenate([np.full(len(e), ch, np.uint16) for ch, e in index])
-            entries = np.concatenate([e for _, e in index])
-        else:
-            ids, entries = _scan_chunk_content(scan, data)
+        # the chunk's content (CRC-checked) is the truth; its index is kept only if it agrees
+        ids, entries = _scan_chunk_content(scan, data)
+        if not (index and trusted_index and _same_index(index, ids, entries)):
             scan.indexes_rebuilt += 1
         if not set(np.unique(ids).tolist()) <= set(scan.channels):
             _scan_chunk_content(scan, data)
@@ -135,58 +215,84 @@ def _scan(fd: int, size: int) -> _Scan:
         op = prefix[0]
         length = int.from_bytes(prefix[1:9], 'little')
         nxt = pos + rec.RECORD_PREFIX + length
-        if op not in rec.KNOWN_OPCODES or op in (rec.OP_HEADER, rec.OP_FOOTER):
-            break
-        if nxt > size:
-            if op == rec.OP_CHUNK:  # a new chunk began: the previous one's index is whole
-                finish_chunk(trusted_index=True)
-                _salvage_cut_chunk(scan, os.pread(fd, size - pos, pos))
+        if op == rec.OP_CHUNK:
+            true_length = _chunk_length(fd, pos, size)
+            if true_length is not None and true_length != length:
+                length = true_length  # a damaged length field: the header's sizes agree
+                nxt = pos + rec.RECORD_PREFIX + length
+        if op not in rec.KNOWN_OPCODES or op in (rec.OP_HEADER, rec.OP_FOOTER) or (
+                nxt > size and op != rec.OP_CHUNK):
+            # no record here: damage (go on at the next chunk) or the end of what was written
+            finish_chunk(trusted_index=True)
+            again = _resync(fd, pos, size)
+            if again >= size:
+                break
+            scan.skipped_bytes += again - pos
+            nxt_start = _chunk_start_time(fd, again)
+            scan.damaged.append((scan.last_time, nxt_start, 'unreadable record header'))
+            pos = again
+            continue
+        if nxt > size:  # a chunk cut off by the end of the file
+            finish_chunk(trusted_index=True)  # a new chunk began: the previous index is whole
+            _salvage_cut_chunk(scan, os.pread(fd, size - pos, pos))
             break
         if op == rec.OP_DATA_END:
             finish_chunk(trusted_index=True)
-            scan.good_end = nxt
+            scan.good_end = size  # the rest is the summary: rebuilt, nothing of the data lost
             break
         if op == rec.OP_MESSAGE_INDEX and pending_chunk is not None:
             try:
                 pending_chunk[4].append(
                     rec.parse_message_index(os.pread(fd, nxt - pos, pos), 0))
             except (ValueError, struct.error):
-                break
+                pending_chunk[4].append((-1, np.empty((0, 2), np.uint64)))  # rebuilt
         else:
             finish_chunk(trusted_index=True)
             if op == rec.OP_CHUNK:
                 record = os.pread(fd, nxt - pos, pos)
-                header = rec.parse_chunk_header(memoryview(record)[rec.RECORD_PREFIX:])
-                compressed = memoryview(record)[rec.RECORD_PREFIX + header.data_offset:][
-                    :header.compressed_size]
                 try:
+                    header = rec.parse_chunk_header(memoryview(record)[rec.RECORD_PREFIX:])
+                except Exception:  # noqa: BLE001 - a damaged chunk header
+                    header = None
+                try:
+                    if header is None:
+                        raise BagError('unreadable chunk header')
+                    compressed = memoryview(record)[rec.RECORD_PREFIX + header.data_offset:][
+                        :header.compressed_size]
                     data = rec.decompress(compressed, header.compression,
                                           header.uncompressed_size)
                     if header.crc and rec.crc32(data) != header.crc:
                         raise BagError('CRC mismatch')
                     pending_chunk = [pos, nxt - pos, header, data, []]
-                except BagError:
+                    scan.last_time = max(scan.last_time, header.message_end_time)
+                except BagError as exc:
+                    # its content cannot be trusted: dropped whole, its time span reported
                     scan.corrupt += 1
-                    partial = rec.decompress_prefix(compressed, header.compression)
-                    ids, entries = _scan_chunk_content(scan, partial)
-                    if len(entries):
-                        scan.items.append(_loose_item(partial, ids, entries))
-                        scan.salvaged += len(entries)
+                    why = str(exc).split(':')[0]
+                    scan.damaged.append((header.message_start_time if header else 0,
+                                         header.message_end_time if header else 0, why))
             elif op in (rec.OP_SCHEMA, rec.OP_CHANNEL):
                 body = os.pread(fd, length, pos + rec.RECORD_PREFIX)
-                if op == rec.OP_SCHEMA:
-                    schema = rec.parse_schema(body)
-                    scan.schemas[schema.id] = schema
-                else:
-                    channel = rec.parse_channel(body)
-                    scan.channels[channel.id] = channel
+                try:
+                    if op == rec.OP_SCHEMA:
+                        schema = rec.parse_schema(body)
+                        scan.schemas[schema.id] = schema
+                    else:
+                        channel = rec.parse_channel(body)
+                        scan.channels[channel.id] = channel
+                except Exception:  # noqa: BLE001 - damaged: a later copy may be whole
+                    pass
             elif op == rec.OP_MESSAGE:
                 data = os.pread(fd, nxt - pos, pos)
                 ids, entries = _scan_chunk_content(scan, data)
                 scan.items.append(('loose', np.frombuffer(data, np.uint8), ids, entries))
                 scan.salvaged += len(entries)
             elif op == rec.OP_METADATA:
-                name, values = rec.parse_metadata(os.pread(fd, length, pos + rec.RECORD_PREFIX))
+                try:
+                    name, values = rec.parse_metadata(
+                        os.pread(fd, length, pos + rec.RECORD_PREFIX))
+                except Exception:  # noqa: BLE001 - damaged metadata: rewritten below
+                    name, values = 'rosbag2', {}
                 if name != 'rosbag2':  # rewritten from the recovered content
                     scan.metadata[name] = values
         pos = nxt
@@ -271,6 +377,8 @@ def _recover_file(path: Path, report: RecoveryReport, keep_original: bool) -> No
     report.salvaged_messages += scan.salvaged
     report.corrupt_chunks += scan.corrupt
     report.dropped_bytes += size - scan.good_end
+    report.damaged += scan.damaged
+    report.skipped_bytes += scan.skipped_bytes
 
 
 def _rewrite(fd: int, path: Path, scan: _Scan) -> int:
@@ -288,7 +396,9 @@ def _rewrite(fd: int, path: Path, scan: _Scan) -> int:
         for item in _merge_loose(scan.items):
             if item[0] == 'chunk':
                 _, offset, length, header, ids, entries = item
-                out.copy_chunk(os.pread(fd, length, offset), header, index_groups(ids, entries))
+                record = bytearray(os.pread(fd, length, offset))
+                record[1:9] = (length - rec.RECORD_PREFIX).to_bytes(8, 'little')  # if damaged
+                out.copy_chunk(record, header, index_groups(ids, entries))
             else:
                 _, data, ids, entries = item
                 out.write_chunk(data, int(entries[:, 0].min()), int(entries[:, 0].max()),
@@ -332,9 +442,7 @@ def recover(path: str | os.PathLike, keep_original: bool = True) -> RecoveryRepo
     if not p.exists():
         raise BagError(f'{p}: no such file or directory')
     if p.is_dir():
-        files = sorted(f for f in p.glob('*.mcap') if f.is_file())
-        if not files:
-            raise BagError(f'{p}: no .mcap file to recover')
+        files = _bag_files(p)
         bag_dir: Path | None = p
     else:
         files, bag_dir = [p], None
@@ -345,6 +453,9 @@ def recover(path: str | os.PathLike, keep_original: bool = True) -> RecoveryRepo
         report.files.append(str(file))
         try:
             src = open_source(file)
+            if not _intact(src):  # complete, but damaged inside: rebuilt around the damage
+                src.close()
+                raise BagError('damaged')
         except BagError:
             try:
                 _recover_file(file, report, keep_original)
@@ -381,6 +492,59 @@ def recover(path: str | os.PathLike, keep_original: bool = True) -> RecoveryRepo
     return report
 
 
+def _bag_files(p: Path) -> list[Path]:
+    """The MCAP files of the bag directory ``p``: those its metadata.yaml lists, else the
+    ``<name>_<i>.mcap`` files rosbag2 writes. Unrelated MCAP files are never merged."""
+    from .metadata import read_metadata
+
+    files = sorted(f for f in p.glob('*.mcap') if f.is_file())
+    if not files:
+        raise BagError(f'{p}: no .mcap file to recover')
+    if (p / 'metadata.yaml').exists():
+        try:
+            listed = [p / Path(n).name for n in read_metadata(p)['relative_file_paths']]
+            listed = [f for f in listed if f.is_file()]
+            if listed:
+                return listed
+        except BagError:
+            pass  # damaged metadata: rewritten from the files below
+    if len(files) == 1:
+        return files
+    own = [f for f in files if f.stem.rsplit('_', 1)[0] == p.name
+           and f.stem.rsplit('_', 1)[-1].isdigit()]
+    if len(own) != len(files):
+        raise BagError(f'{p}: {len(files)} .mcap files that are not one bag\'s '
+                       f'({p.name}_0.mcap, {p.name}_1.mcap, ...): recover each file on its own '
+                       f'(windcomp recover FILE.mcap)')
+    return sorted(own, key=lambda f: int(f.stem.rsplit('_', 1)[-1]))
+
+
+def _intact(src) -> bool:
+    """True when every chunk of a complete file decompresses, matches its CRC and its message
+    indexes point at its messages."""
+    from .reader import _CRC_AT, _entries_match, chunk_data
+
+    if src.summary_damaged:
+        return False
+    for chunk in src.chunks:
+        try:
+            data = chunk_data(src, chunk)
+            crc = chunk.crc if chunk.crc >= 0 else int.from_bytes(
+                src.pread(4, chunk.offset + _CRC_AT), 'little')
+            if crc and rec.crc32(data) != crc:
+                return False
+            if chunk.index_offsets:
+                blob = src.pread(chunk.index_end - chunk.offset, chunk.offset)
+                buf = np.frombuffer(data, np.uint8)
+                for channel, off in chunk.index_offsets.items():
+                    cid, entries = rec.parse_message_index(blob, off - chunk.offset)
+                    if cid != channel or not _entries_match(buf, channel, entries):
+                        return False
+        except (BagError, ValueError, IndexError, struct.error):
+            return False
+    return True
+
+
 def add_recover_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``windcomp recover``."""
     parser.add_argument('bag', help='bag directory (or .mcap file) left by a killed recorder')
@@ -389,11 +553,12 @@ def add_recover_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main_recover(args: argparse.Namespace) -> int:
-    """``windcomp recover BAG``: prints one line; exit status 0, or 1 with the reason."""
+    """``windcomp recover BAG``: prints one line; exit status 0, or 2 with the reason on
+    stderr."""
     try:
         report = recover(args.bag, keep_original=not args.no_backup)
-    except BagError as exc:
-        print(f'windcomp recover: {exc}')
-        return 1
+    except (BagError, OSError) as exc:
+        print(f'windcomp recover: error: {str(exc).splitlines()[0]}', file=sys.stderr)
+        return 2
     print(report.line())
     return 0
