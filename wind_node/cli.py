@@ -57,7 +57,28 @@ def build_parser(selected=None):
 
 
 def main(argv=None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
+    """Run one subcommand; ``argv`` None: the process's command line (then a graph command ends
+    the process as soon as it is done, see ``_exit_now``)."""
+    rc = _main(sys.argv[1:] if argv is None else list(argv))
+    if argv is None and "rclpy" in sys.modules:
+        _exit_now(rc)
+    return rc
+
+
+def _exit_now(rc: int) -> None:
+    """End the process now: the command has closed its bags and nodes; the DDS teardown of the
+    interpreter's finalisation takes 2-3 s more, which would make SIGINT/SIGTERM take that long."""
+    import logging
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(rc)
+
+
+def _main(argv) -> int:
     selected = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(selected if selected in SUBCOMMANDS else None)
     args = parser.parse_args(argv)

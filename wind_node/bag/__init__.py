@@ -8,16 +8,18 @@
 """
 
 from .cli import add_info_arguments, main_info
-from .errors import BagError
-from .reader import BagReader, Window, bag_info, bag_topics, iter_windows, read_bag
+from .errors import BagError, BagWriteError
+from .reader import BagReader, DamagedChunk, Window, bag_info, bag_topics, iter_windows, read_bag
 from .recover import RecoveryReport, add_recover_arguments, main_recover, recover
 from .writer import BagTopic, BagWriter
 
 __all__ = [
     'BagError',
+    'BagWriteError',
     'BagReader',
     'BagTopic',
     'BagWriter',
+    'DamagedChunk',
     'RecoveryReport',
     'Window',
     'add_info_arguments',

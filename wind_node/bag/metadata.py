@@ -47,10 +47,12 @@ def parse_qos_yaml(text: str) -> list[dict]:
 
 
 def bag_information(files: list[tuple[str, int, int, int]], topics: list[TopicInfo],
-                    compression_format: str = '', compression_mode: str = '') -> dict:
+                    compression_format: str = '', compression_mode: str = '',
+                    custom_data: dict[str, str] | None = None) -> dict:
     """The ``rosbag2_bagfile_information`` mapping.
 
     ``files``: (relative path, starting time ns, duration ns, message count) per storage file.
+    ``custom_data``: rosbag2's free string map (this project: ``log_time_clock``).
     (Chunk compression inside MCAP is no rosbag2 'compression_mode'; both stay empty.)
     """
     counts = sum(f[3] for f in files)
@@ -89,7 +91,7 @@ def bag_information(files: list[tuple[str, int, int, int]], topics: list[TopicIn
             }
             for f in files
         ],
-        'custom_data': None,
+        'custom_data': dict(custom_data) if custom_data else None,
         'ros_distro': ROS_DISTRO,
     }
 

@@ -52,6 +52,7 @@ class RecoveryReport:
     backups: list[str] = field(default_factory=list)
     damaged: list[tuple[int, int, str]] = field(default_factory=list)  # dropped: start, end, why
     skipped_bytes: int = 0
+    custom_data: dict[str, str] = field(default_factory=dict)  # the writer's (log_time_clock)
 
     def line(self) -> str:
         """One line for the terminal."""
@@ -378,6 +379,7 @@ def _recover_file(path: Path, report: RecoveryReport, keep_original: bool) -> No
     report.corrupt_chunks += scan.corrupt
     report.dropped_bytes += size - scan.good_end
     report.damaged += scan.damaged
+    report.custom_data.update(scan.metadata.get('windcomp', {}))
     report.skipped_bytes += scan.skipped_bytes
 
 
@@ -404,7 +406,8 @@ def _rewrite(fd: int, path: Path, scan: _Scan) -> int:
                 out.write_chunk(data, int(entries[:, 0].min()), int(entries[:, 0].max()),
                                 index_groups(ids, entries))
             expected += len(entries)
-        info = _information(path.name, scan.channels, scan.schemas, out.stats)
+        info = _information(path.name, scan.channels, scan.schemas, out.stats,
+                            scan.metadata.get('windcomp'))
         out.close({'rosbag2': {'serialized_metadata': dump(info)}, **scan.metadata})
     except BaseException:
         out.abandon()
@@ -414,7 +417,8 @@ def _rewrite(fd: int, path: Path, scan: _Scan) -> int:
 
 
 def _information(file_name: str, channels: dict[int, rec.Channel],
-                 schemas: dict[int, rec.Schema], stats: rec.Statistics) -> dict:
+                 schemas: dict[int, rec.Schema], stats: rec.Statistics,
+                 custom_data: dict[str, str] | None = None) -> dict:
     topics = []
     for channel in channels.values():
         msgtype = schemas[channel.schema_id].name if channel.schema_id in schemas else ''
@@ -428,7 +432,8 @@ def _information(file_name: str, channels: dict[int, rec.Channel],
     count = stats.message_count
     start = stats.message_start_time if count else 0
     duration = stats.message_end_time - stats.message_start_time if count else 0
-    return bag_information([(file_name, start, duration, count)], topics)
+    return bag_information([(file_name, start, duration, count)], topics,
+                           custom_data=custom_data)
 
 
 def recover(path: str | os.PathLike, keep_original: bool = True) -> RecoveryReport:
@@ -488,7 +493,7 @@ def recover(path: str | os.PathLike, keep_original: bool = True) -> RecoveryRepo
         write_metadata(bag_dir, bag_information(
             [(f['path'], f['starting_time']['nanoseconds_since_epoch'],
               f['duration']['nanoseconds'], f['message_count']) for f in file_infos],
-            list(all_channels.values())))
+            list(all_channels.values()), custom_data=report.custom_data or None))
     return report
 
 

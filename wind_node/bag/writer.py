@@ -33,7 +33,7 @@ from msgs_adapters import cdr
 from msgs_adapters.topics import QosSpec, default_qos, qos_profiles_rosbag2, topic_spec
 
 from . import records as rec
-from .errors import BagError
+from .errors import BagError, BagWriteError
 from .metadata import TopicInfo, bag_information, dump, qos_yaml, write_metadata
 
 MAX_CHUNK_BYTES = 4 << 20  # uncompressed; a chunk also ends every chunk_seconds of log time
@@ -51,13 +51,16 @@ class McapFile:
     def __init__(self, path: Path, compression: str, library: str = 'windcomp') -> None:
         self.path = Path(path)
         self.compressor = rec.Compressor(compression)
-        try:
-            self._f = open(self.path, 'xb')
+        try:  # unbuffered: on a write error the file holds exactly what was written
+            self._f = open(self.path, 'xb', buffering=0)
         except FileExistsError:
             raise BagError(f'{self.path} exists already; not overwriting') from None
         except OSError as exc:
             raise BagError(f'{self.path}: cannot create ({exc.strerror})') from None
-        self._f.write(rec.MAGIC + rec.header_record('ros2', library))
+        self._pos = 0
+        self.good_end = 0  # end of the last complete record group (header, schema, chunk+index)
+        self._write(rec.MAGIC + rec.header_record('ros2', library))
+        self.good_end = self._pos
         self.schemas: dict[int, rec.Schema] = {}
         self.channels: dict[int, rec.Channel] = {}
         self.chunk_indexes: list[rec.ChunkIndex] = []
@@ -65,16 +68,46 @@ class McapFile:
         self.metadata: list[tuple[int, int, str]] = []
         self._last_sync = time.monotonic()
 
+    def _write(self, data: bytes | memoryview) -> None:
+        """Write all of ``data`` (a raw file may take part of it at a time)."""
+        view = memoryview(data).cast('B')
+        while view.nbytes:
+            n = self._f.write(view)
+            self._pos += n
+            view = view[n:]
+
+    def truncate_to_good(self) -> None:
+        """After a write error (full disk): close and cut the file back to its last complete
+        record group, so that it holds only whole chunks (``recover`` completes it); the space
+        of the partial record is freed. Errors are ignored (the disk may be gone)."""
+        try:
+            self._f.close()
+        except OSError:
+            pass
+        try:
+            os.truncate(self.path, self.good_end)
+        except OSError:
+            pass
+
     def add_schema(self, schema: rec.Schema) -> None:
         """Write a Schema record (before any channel that uses it)."""
-        self._f.write(rec.schema_record(schema.id, schema.name, schema.encoding, schema.data))
+        self._write(rec.schema_record(schema.id, schema.name, schema.encoding, schema.data))
+        self.good_end = self._pos
         self.schemas[schema.id] = schema
 
     def add_channel(self, channel: rec.Channel) -> None:
         """Write a Channel record (before any of its messages)."""
-        self._f.write(rec.channel_record(channel.id, channel.schema_id, channel.topic,
-                                         channel.message_encoding, channel.metadata))
+        self._write(rec.channel_record(channel.id, channel.schema_id, channel.topic,
+                                       channel.message_encoding, channel.metadata))
+        self.good_end = self._pos
         self.channels[channel.id] = channel
+
+    def add_metadata(self, name: str, values: dict[str, str]) -> None:
+        """Write a Metadata record now (kept by ``recover`` if the file is cut later)."""
+        offset = self._pos
+        self._write(rec.metadata_record(name, values))
+        self.good_end = self._pos
+        self.metadata.append((offset, self._pos - offset, name))
 
     def write_chunk(self, data: np.ndarray, start: int, end: int,
                     index: list[tuple[int, np.ndarray]]) -> None:
@@ -85,17 +118,17 @@ class McapFile:
         compressed = self.compressor(raw)
         prefix = rec.chunk_record_prefix(start, end, len(raw), rec.crc32(raw),
                                          self.compressor.name, len(compressed))
-        chunk_start = self._f.tell()
-        self._f.write(prefix)
-        self._f.write(compressed)
-        self._write_index(chunk_start, self._f.tell() - chunk_start, start, end, index,
+        chunk_start = self._pos
+        self._write(prefix)
+        self._write(compressed)
+        self._write_index(chunk_start, self._pos - chunk_start, start, end, index,
                           len(compressed), len(raw), self.compressor.name)
 
     def copy_chunk(self, record: bytes | memoryview, header: rec.ChunkHeader,
                    index: list[tuple[int, np.ndarray]]) -> None:
         """Append an existing complete Chunk record as it is, with fresh MessageIndexes."""
-        chunk_start = self._f.tell()
-        self._f.write(record)
+        chunk_start = self._pos
+        self._write(record)
         self._write_index(chunk_start, len(record), header.message_start_time,
                           header.message_end_time, index, header.compressed_size,
                           header.uncompressed_size, header.compression)
@@ -103,7 +136,7 @@ class McapFile:
     def _write_index(self, chunk_start: int, chunk_length: int, start: int, end: int,
                      index: list[tuple[int, np.ndarray]], compressed_size: int,
                      uncompressed_size: int, compression: str) -> None:
-        index_start = self._f.tell()
+        index_start = self._pos
         offsets: dict[int, int] = {}
         parts = []
         pos = index_start
@@ -116,7 +149,8 @@ class McapFile:
             parts.append(part)
             counts[channel] = counts.get(channel, 0) + len(entries)
             n += len(entries)
-        self._f.write(b''.join(parts))
+        self._write(b''.join(parts))
+        self.good_end = self._pos
         self.chunk_indexes.append(rec.ChunkIndex(
             start, end, chunk_start, chunk_length, offsets, pos - index_start, compression,
             compressed_size, uncompressed_size))
@@ -127,7 +161,6 @@ class McapFile:
 
     def sync(self, force: bool = False, interval: float = 1.0) -> None:
         """Hand written data to the OS; fsync when ``interval`` s passed since the last one."""
-        self._f.flush()
         now = time.monotonic()
         if force or now - self._last_sync >= interval:
             os.fsync(self._f.fileno())
@@ -137,11 +170,11 @@ class McapFile:
         """Write Metadata records, DataEnd, the summary section and the footer; close."""
         f = self._f
         for name, values in metadata.items():
-            offset = f.tell()
-            f.write(rec.metadata_record(name, values))
-            self.metadata.append((offset, f.tell() - offset, name))
-        f.write(rec.data_end_record())
-        summary_start = f.tell()
+            offset = self._pos
+            self._write(rec.metadata_record(name, values))
+            self.metadata.append((offset, self._pos - offset, name))
+        self._write(rec.data_end_record())
+        summary_start = self._pos
         stats = self.stats
         stats.schema_count = len(self.schemas)
         stats.channel_count = len(self.channels)
@@ -168,7 +201,7 @@ class McapFile:
         body = b''.join(summary) + b''.join(offsets)
         footer = rec.footer_prefix(summary_start, summary_offset_start)
         crc = rec.crc32(body + footer)
-        f.write(body + footer + crc.to_bytes(4, 'little') + rec.MAGIC)
+        self._write(body + footer + crc.to_bytes(4, 'little') + rec.MAGIC)
         self.sync(force=True)
         f.close()
 
@@ -255,7 +288,9 @@ class BagWriter:
 
     ``path``: the bag directory, which must not exist. ``compression``: 'zstd', 'lz4' or 'none'
     (MCAP chunk compression). ``chunk_seconds``: longest log-time span of a chunk and the
-    wall-time flush interval (s). Compression and file writes run in one background thread,
+    wall-time flush interval (s). ``custom_data``: strings for rosbag2's ``custom_data``.
+    A write error (full disk) sets ``failed``: the file is cut back to its last whole chunk,
+    nothing more is written or held, and every later call raises ``BagWriteError``. Compression and file writes run in one background thread,
     overlapping with the caller's work; errors there surface on the next call. Call the
     methods from one thread (e.g. a node's single-threaded executor).
 
@@ -265,8 +300,10 @@ class BagWriter:
     """
 
     def __init__(self, path: str | os.PathLike, compression: str = 'zstd',
-                 chunk_seconds: float = 1.0, max_pending_bytes: int = MAX_PENDING_BYTES) -> None:
+                 chunk_seconds: float = 1.0, max_pending_bytes: int = MAX_PENDING_BYTES,
+                 custom_data: dict[str, str] | None = None) -> None:
         self.path = Path(path)
+        self.custom_data = {str(k): str(v) for k, v in (custom_data or {}).items()}
         if chunk_seconds <= 0:
             raise BagError(f'chunk_seconds must be positive, not {chunk_seconds}')
         rec.mcap_compression(compression)
@@ -292,12 +329,45 @@ class BagWriter:
         self._raw: dict[int, tuple[list[int], list[bytes]]] = {}
         self._last_flush = time.monotonic()
         self._closed = False
+        #: the write error (full disk, I/O error) that stopped the recording, else None
+        self.failed: OSError | None = None
+        if self.custom_data:  # at the start: a cut file still says it
+            self._submit(self._file.add_metadata, 'windcomp', self.custom_data)
 
     def _submit(self, fn, *args) -> None:
         """Run ``fn(*args)`` on the I/O thread, in order; re-raise its earlier failures."""
-        self._jobs.append(self._io.submit(fn, *args))
+        self._jobs.append(self._io.submit(self._guarded, fn, args))
         while self._jobs and (len(self._jobs) > MAX_QUEUED_JOBS or self._jobs[0].done()):
             self._jobs.popleft().result()
+        if self.failed is not None:
+            raise self.write_error()
+
+    def _guarded(self, fn, args) -> None:
+        """An I/O job; the first OSError stops the file where its last whole chunk ends and
+        every later job is skipped (nothing more is buffered or written)."""
+        if self.failed is not None:
+            return
+        try:
+            fn(*args)
+        except OSError as exc:
+            self.failed = exc
+            self._file.truncate_to_good()
+
+    def write_error(self) -> BagWriteError:
+        """The one-line error of a failed recording: what failed and what is kept."""
+        exc = self.failed
+        why = exc.strerror or str(exc) if exc is not None else 'closed'
+        stats = self._file.stats
+        kept = (f'{stats.message_count} messages up to log time {stats.message_end_time} ns '
+                f'kept' if stats.message_count else 'no message kept')
+        return BagWriteError(f'{self.path}: recording stopped: {why} ({kept}; '
+                             f'`windcomp recover {self.path}` completes the bag once there is '
+                             f'room)')
+
+    @property
+    def kept_messages(self) -> int:
+        """Messages in whole chunks in the file so far."""
+        return self._file.stats.message_count
 
     def _drain(self) -> None:
         while self._jobs:
@@ -505,20 +575,31 @@ class BagWriter:
     def close(self) -> None:
         """Flush, write the MCAP summary and footer, then ``metadata.yaml``.
 
-        After a failure the file stays without summary: ``recover`` restores it.
+        After a write failure (``failed``) the file stays as it was cut, without summary, and
+        ``BagWriteError`` says so: ``recover`` restores it.
         """
         if self._closed:
+            if self.failed is not None:
+                raise self.write_error()
             return
         try:
-            self.flush()
-            self._drain()
-            info = self._information()
-            self._io.submit(self._file.close,
-                            {'rosbag2': {'serialized_metadata': dump(info)}}).result()
+            if self.failed is None:
+                self.flush()
+                self._drain()
+                info = self._information()
+                self._io.submit(self._guarded, self._file.close,
+                                ({'rosbag2': {'serialized_metadata': dump(info)}},)).result()
         finally:
             self._closed = True
+            self._pending, self._raw = [], {}
             self._io.shutdown(wait=True)
-        write_metadata(self.path, info)
+        if self.failed is not None:
+            raise self.write_error()
+        try:
+            write_metadata(self.path, info)
+        except OSError as exc:
+            self.failed = exc
+            raise self.write_error() from None
 
     def _information(self) -> dict:
         """rosbag2 metadata of what was written (call when the I/O thread is idle)."""
@@ -529,16 +610,26 @@ class BagWriter:
         return bag_information(
             [(self.file_name, start, duration, stats.message_count)],
             [TopicInfo(t.topic, t.msgtype, counts.get(t.channel_id, 0), list(t.qos),
-                       cdr.TYPESTORE.hash_rihs01(t.msgtype)) for t in self.topics.values()])
+                       cdr.TYPESTORE.hash_rihs01(t.msgtype)) for t in self.topics.values()],
+            custom_data=self.custom_data)
 
     def _check_open(self) -> None:
+        if self.failed is not None:
+            self._pending, self._raw, self._pending_bytes = [], {}, 0  # nothing held in vain
+            raise self.write_error()
         if self._closed:
             raise BagError(f'{self.path}: bag writer already closed')
 
     def __enter__(self) -> BagWriter:
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, exc_type, *exc: object) -> None:
         # Close even after an error: what was written must stay readable.
         if not self._closed:
-            self.close()
+            if exc_type is None:
+                self.close()
+            else:
+                try:
+                    self.close()
+                except BagError:
+                    pass  # the error in flight says more

@@ -8,6 +8,17 @@ one. The bag (``wind_node.bag.BagWriter``, rosbag2 + MCAP) is flushed and fsync'
 ``chunk_seconds`` (0.5 s) of wall time, so a power cut or SIGKILL loses less than the last second;
 ``windcomp recover OUT`` makes such a bag readable again.
 
+A write error (full disk, I/O error) stops the recording, never the graph: the recorder says so
+at once (stderr and /diagnostics, level ERROR, then every 5 s), the file keeps its whole chunks
+(cut back to the last one: ``windcomp recover OUT`` completes it once there is room), later
+messages are counted as dropped and nothing more is buffered; ``windcomp record`` and
+``windcomp run --record`` then exit with status 1.
+
+One clock a bag: with ``clock`` (a replay: the player's recorded time), messages of topics
+outside ``clock_topics`` (/diagnostics, other DDS publishers, unstamped messages) are
+logged at the replay's current time, not at their wall-clock stamps; the bag's ``custom_data``
+(metadata.yaml and the MCAP ``rosbag2`` metadata) names the clock: ``log_time_clock``.
+
 With a ``bus`` and ``local_topics`` ({topic: message type}; ``windcomp run``), those topics are
 taken raw from the in-process publishers (``local_bus.LocalBus.subscribe_raw``: the drivers, the
 wind node, a replay's player), never over DDS, so each message is written once. The publisher's
@@ -19,6 +30,7 @@ wind node (a queue grown beyond
 """
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import threading
@@ -31,8 +43,9 @@ from msgs_adapters import cdr
 from msgs_adapters.ros import adapted_qos, drain, msg_class, qos_spec_of_profile, raw_stamp_ns, \
     subscriber_qos
 from msgs_adapters.topics import INPUT_TOPICS, TOPICS, topic_spec
+from wind_node.bag import BagWriteError
 
-from .common import Graph, declare_parameters, node_kwargs
+from .common import Diagnostics, Graph, declare_parameters, node_kwargs
 from .local_bus import Deferred
 
 RECORDER_DEFAULTS = {
@@ -70,14 +83,26 @@ class RecorderNode(Node):
     TIMERS_ANY_THREAD = True  # _poll / _discover beside the DDS callbacks: self._lock
 
     def __init__(self, node_name: str = 'recorder', params=None, *, context=None, bus=None,
-                 local_topics=None):
+                 local_topics=None, clock=None, clock_topics=(), clock_name: str = ''):
         super().__init__(node_name, context=context, **node_kwargs())
         self.p = declare_parameters(self, RECORDER_DEFAULTS, params)
         if not self.p['out']:
             raise ValueError(f'{node_name}: parameter out is empty')
         from wind_node.bag import BagWriter
+        # clock(): the replay's current time (ns) or None; clock_topics (the replayed topics and
+        # what the wind node computes from them) keep their stamps, every other message is
+        # logged at clock()
+        self._replay_clock = clock
+        self._own_clock_topics = set(clock_topics)
+        custom = {'log_time_clock': clock_name or (
+            'replay' if clock is not None else 'header stamps (receive time without one)')}
         self.writer = BagWriter(self.p['out'], compression=self.p['compression'],
-                                chunk_seconds=self.p['chunk_seconds'])
+                                chunk_seconds=self.p['chunk_seconds'], custom_data=custom)
+        self.failed = ''  # the error that stopped the recording ('' while recording)
+        self.dropped = 0  # messages received after the recording stopped
+        self.restamped = 0  # messages logged on the replay's clock instead of their stamps
+        self.diag = Diagnostics(self)
+        self._last_diag = 0.0
         self.wanted = [t for t in self.p['topics'] if t]
         self.subs: dict[str, object] = {}
         self.counts: dict[str, int] = {}
@@ -161,6 +186,41 @@ class RecorderNode(Node):
             self._write_locked(topic, msgs, now)
 
     def _write_locked(self, topic: str, msgs, now: int) -> None:
+        if self.failed:
+            self.dropped += len(msgs)
+            return
+        try:
+            self._write_checked(topic, msgs, now)
+        except BagWriteError as exc:
+            self._stop_recording(exc)
+            self.dropped += len(msgs)
+
+    def _stop_recording(self, exc: Exception) -> None:
+        """The recording failed (full disk...): say so at once; the graph goes on."""
+        if self.failed:
+            return
+        self.failed = str(exc).splitlines()[0]
+        print(f'recorder: ERROR: {self.failed}; the graph goes on without recording',
+              file=sys.stderr, flush=True)
+        self._publish_failure()
+
+    def _publish_failure(self) -> None:
+        self._last_diag = time.monotonic()
+        try:
+            self.diag.publish([(f'{self.get_name()}: recorder', 'error',
+                                f'recording STOPPED: {self.failed}', self.p['out'],
+                                {'kept': self.writer.kept_messages, 'dropped': self.dropped})])
+        except Exception:  # noqa: BLE001 - shutting down
+            pass
+
+    def _write_checked(self, topic: str, msgs, now: int) -> None:
+        if topic not in self._own_clock_topics and self._replay_clock is not None:
+            t = self._replay_clock()
+            if t is not None:  # not of the replayed graph: logged on the replay's clock
+                self.writer.write_raw_many(topic, [int(t)] * len(msgs), msgs)
+                self.counts[topic] += len(msgs)
+                self.restamped += len(msgs)
+                return
         stamped = self._stamped[topic]
         if stamped and len(msgs) > 1:
             stamps = list(map(raw_stamp_ns, msgs))
@@ -169,6 +229,8 @@ class RecorderNode(Node):
                     self.writer.write_raw_many(topic, stamps, msgs)
                     self.counts[topic] += len(msgs)
                     return
+                except BagWriteError:
+                    raise
                 except Exception:  # noqa: BLE001 - one by one below: the bad one is counted
                     pass
         for m in msgs:
@@ -178,6 +240,8 @@ class RecorderNode(Node):
                 self.unstamped[topic] += 1
             try:
                 self.writer.write_raw(topic, t, m)
+            except BagWriteError:
+                raise
             except Exception as exc:  # noqa: BLE001 - count, never lose the rest
                 self.errors += 1
                 self.last_error = str(exc)
@@ -241,8 +305,13 @@ class RecorderNode(Node):
     def _poll(self) -> None:
         self._write_queued()
         with self._lock:
-            if not self._closed:
-                self.writer.poll()
+            if not self._closed and not self.failed:
+                try:
+                    self.writer.poll()
+                except BagWriteError as exc:
+                    self._stop_recording(exc)
+        if self.failed and time.monotonic() - self._last_diag >= 5.0:
+            self._publish_failure()
 
     @property
     def total(self) -> int:
@@ -263,7 +332,10 @@ class RecorderNode(Node):
             if self._closed:
                 return
             self._closed = True
-            self.writer.close()
+            try:
+                self.writer.close()
+            except BagWriteError as exc:
+                self._stop_recording(exc)
 
     stop = close
 
@@ -285,16 +357,19 @@ def add_record_arguments(p) -> None:
 
 
 def main_record(args) -> int:
+    """Record until --duration, SIGINT or SIGTERM; exit status 0, or 1 when the recording
+    failed (full disk...: what was written is kept, ``windcomp recover OUT`` completes it)."""
+    import math
+    if not (math.isfinite(args.duration) and args.duration >= 0):
+        raise ValueError(f'--duration must be a finite number of seconds >= 0, not {args.duration}')
+    if not (math.isfinite(args.chunk_seconds) and args.chunk_seconds > 0):
+        raise ValueError(f'--chunk-seconds must be a finite number > 0, not {args.chunk_seconds}')
     params = {'out': args.out, 'compression': args.compression,
               'chunk_seconds': float(args.chunk_seconds), 'exclude': list(args.exclude)}
     if args.topics:
         params['topics'] = list(args.topics)
     stop = threading.Event()
-
-    def handler(signum, frame):
-        stop.set()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, handler)
+    install_stop_handlers(stop)
     with Graph(args.domain_id) as g:
         node = g.add(RecorderNode('recorder', params, context=g.context))
         g.start()
@@ -307,12 +382,30 @@ def main_record(args) -> int:
                 break
             if now - last >= 5.0:
                 last = now
-                print(f'record: {node.total} messages on {len(node.counts)} topics',
+                print(f'record: {node.total} messages on {len(node.counts)} topics'
+                      + (f' (STOPPED: {node.dropped} dropped)' if node.failed else ''),
                       file=sys.stderr)
         g.close()
         per = ', '.join(f'{t} {n}' for t, n in sorted(node.counts.items()))
+        if node.failed:
+            print(f'record: FAILED: {node.failed}; {node.dropped} messages dropped after the '
+                  f'failure', file=sys.stderr)
+            return 1
         print(f'recorded {node.total} messages -> {args.out} ({per or "no topics"})')
     return 0
+
+
+def install_stop_handlers(stop: threading.Event) -> None:
+    """SIGINT/SIGTERM set ``stop`` (the main loop ends within its 0.2-s wait and the graph is
+    closed); a second signal, when closing hangs (a stuck disk), exits at once."""
+    def handler(signum, frame):
+        if stop.is_set():
+            print('windcomp: second signal: exiting now (the bag may need windcomp recover)',
+                  file=sys.stderr, flush=True)
+            os._exit(130 if signum == signal.SIGINT else 143)
+        stop.set()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, handler)
 
 
 # the interface of wind_node.cli: add_arguments(parser), main(args)

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import math
 import os
-import signal
 import sys
 import tempfile
 import threading
@@ -107,7 +106,8 @@ def simulated_flight(graph: dict, inst):
     return simulate(cfg)
 
 
-def _recorder(out: str, params: dict, context, bus, drivers: dict, wind, player):
+def _recorder(out: str, params: dict, context, bus, drivers: dict, wind, player,
+              replay_start_ns: int = 0):
     """The graph's recorder. With the bus it takes every topic that a node of this graph
     publishes (drivers, wind node, player) raw from the bus (queued in the publisher's thread,
     written every 0.1 s), each message once; DDS brings it the others (/diagnostics, publishers
@@ -117,7 +117,19 @@ def _recorder(out: str, params: dict, context, bus, drivers: dict, wind, player)
     rp = dict(params.get('recorder', {}))
     rp['out'] = out
     local = _local_topics(bus, drivers, wind, player)
-    return RecorderNode('recorder', rp, context=context, bus=bus, local_topics=local)
+    if player is None:
+        return RecorderNode('recorder', rp, context=context, bus=bus, local_topics=local)
+    # a replay: one clock in the bag, the replay's (the recorded time being played); the
+    # replayed topics and the wind node's outputs carry it in their stamps, the rest
+    # (/diagnostics...) is logged at the time being played
+    from msgs_adapters.topics import CLOCK_TOPIC
+
+    def clock():
+        return player.last_ns if player.last_ns is not None else replay_start_ns
+    own = set(player.pubs) | set(wind.pubs.types) | {CLOCK_TOPIC}
+    return RecorderNode('recorder', rp, context=context, bus=bus, local_topics=local,
+                        clock=clock, clock_topics=own,
+                        clock_name=f'replay: the recorded time of {player.p["bag"]}')
 
 
 def _local_topics(bus, drivers: dict, wind, player) -> dict | None:
@@ -194,8 +206,11 @@ def main_run(args) -> int:
     graph = params['graph']
     if args.scenario:
         graph['scenario'] = args.scenario
-    if args.rate < 0 or (args.rate == 0 and not args.replay):
-        raise RunError('--rate must be > 0 (0 only with --replay)')
+    if not math.isfinite(args.rate) or args.rate < 0 or (args.rate == 0 and not args.replay):
+        raise RunError(f'--rate must be a finite number > 0 (0 only with --replay), not '
+                       f'{args.rate}')
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise RunError(f'--duration must be a finite number of seconds > 0, not {args.duration}')
     if args.replay and not os.path.exists(args.replay):
         raise RunError(f'{args.replay}: no such recording')
     if args.record and os.path.exists(args.record):
@@ -210,11 +225,8 @@ def main_run(args) -> int:
         mode = 'live'
     duration = args.duration if args.duration is not None else (graph['duration_s'] or None)
     stop = threading.Event()
-
-    def handler(signum, frame):
-        stop.set()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, handler)
+    from .recorder import install_stop_handlers
+    install_stop_handlers(stop)
 
     say = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr,
                                                                   flush=True))
@@ -238,6 +250,9 @@ def main_run(args) -> int:
         from .player import bag_topic_types
         types = bag_topic_types(args.replay)
         present = [t for t in INPUT_TOPICS if t in types]
+        from wind_node.bag import BagReader
+        with BagReader(args.replay, allow_truncated=True) as reader:
+            replay_start_ns = reader.time_range()[0]
         if not present:
             raise RunError(f'{args.replay}: no input topic of the contract in the recording')
     with Graph(args.domain_id) as g:
@@ -284,7 +299,7 @@ def main_run(args) -> int:
         wind = g.add(WindNode(inst, wp, context=g.context, bus=bus, sigmas=sigmas))
         if args.record:
             recorder = g.add(_recorder(args.record, params, g.context, bus, drivers, wind,
-                                       player))
+                                       player, replay_start_ns if player is not None else 0))
         if recorder is not None:  # nothing published before the recorder listens
             _wait(lambda: all(wind.pubs.heard(t) for t in wind.pubs.pubs), 5.0)
         if args.display:
@@ -341,7 +356,12 @@ def main_run(args) -> int:
         st = wind.stats
         print(f'run ({mode}): {st["computed"]} samples in {elapsed:.1f} s, {st["nan"]} NaN, '
               f'{st["computed_waiting"]} computed after max_wait'
-              + (f'; recorded {recorder.total} messages -> {args.record}' if recorder else ''))
+              + (f'; recorded {recorder.writer.kept_messages if recorder.failed else recorder.total}'
+                 f' messages -> {args.record}' if recorder else ''))
+        if recorder is not None and recorder.failed:
+            print(f'run: recording FAILED: {recorder.failed}; {recorder.dropped} messages '
+                  f'dropped after the failure', file=sys.stderr)
+            return 1
     return 0
 
 
