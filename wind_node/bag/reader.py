@@ -478,7 +478,11 @@ class BagReader:
 
     def __init__(self, path: str | os.PathLike, allow_truncated: bool = False) -> None:
         self.path = Path(path)
-        _, files = resolve_files(path)
+        bag_dir, files = resolve_files(path)
+        #: rosbag2's custom_data of metadata.yaml ({} without one)
+        self.custom_data: dict = {}
+        if bag_dir is not None and (bag_dir / 'metadata.yaml').exists():
+            self.custom_data = dict(read_metadata(bag_dir).get('custom_data') or {})
         self.sources: list[McapSource] = []
         self._channels: dict[str, list[tuple[McapSource, rec.Channel]]] = {}
         self._time_range: tuple[int, int] | None = None
@@ -566,6 +570,7 @@ class BagReader:
             'duration_s': (end - start) / 1e9,
             'size_bytes': sum(s.size for s in self.sources),
             'topics': topics,
+            'custom_data': self.custom_data,
         }
 
     # -------------------------------------------------------------- reading
