@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass, field
 
 FLOW_ANGLE_MODELS = ("k_factor", "aventech", "radome")
+K_FACTOR_RANGE = (0.005, 1.0)  # K per degree: near 0 every angle is huge, above 1 all are ~0
 
 
 @dataclass(frozen=True)
@@ -87,8 +88,23 @@ class Installation:
             raise ValueError("lever_arm component over 50 m: check units (metres, body FRD)")
         if self.flow_angle_model == "k_factor":
             k0, k1 = self.k_factor
-            if not (k0 + k1 * 0.0 > 0 and k0 + k1 * 1.0 > 0):
-                raise ValueError("k_factor gives K <= 0 for Mach 0..1")
+            lo, hi = K_FACTOR_RANGE
+            if not all(lo <= k0 + k1 * ma <= hi for ma in (0.0, 1.0)):
+                raise ValueError(f"k_factor {list(self.k_factor)} gives K outside {lo}..{hi} per "
+                                 f"degree for Mach 0..1 (typical 0.06..0.09): flow angles would "
+                                 f"be nonsense")
+        if self.flow_angle_model == "aventech":
+            c = self.aventech_coefficients
+            if (c[1] == 0 and c[2] == 0) or (c[4] == 0 and c[5] == 0):
+                raise ValueError("aventech_coefficients: alpha or beta does not depend on the "
+                                 "pressures (a_alpha = a_beta = 0 or b_alpha = b_beta = 0)")
+        if self.flow_angle_model == "radome":
+            if self.radome_alpha[1:] == (0.0, 0.0) or self.radome_beta[1:] == (0.0, 0.0):
+                raise ValueError("radome_alpha/radome_beta: the angle does not depend on the "
+                                 "pressures (a1 = a2 = 0 or b1 = b2 = 0)")
+        if not (0.0 < self.max_flow_angle_deg <= 90.0):
+            raise ValueError(f"max_flow_angle_deg {self.max_flow_angle_deg} outside (0, 90]: "
+                             f"every sample would be flagged")
         if not (0.1 <= self.alpha_gain <= 10.0):
             raise ValueError(f"alpha_gain {self.alpha_gain} outside 0.1..10")
         if not (0.1 <= self.beta_gain <= 10.0):
@@ -101,8 +117,9 @@ class Installation:
             raise ValueError("heading_offset_deg over 30 degrees")
         if not (0.0 <= self.stagnation_loss < 5.0):
             raise ValueError(f"stagnation_loss {self.stagnation_loss} outside 0..5")
-        if not (0.0 <= self.temperature_recovery <= 1.2):
-            raise ValueError(f"temperature_recovery {self.temperature_recovery} outside 0..1.2")
+        if not (0.5 <= self.temperature_recovery <= 1.2):
+            raise ValueError(f"temperature_recovery {self.temperature_recovery} outside 0.5..1.2 "
+                             f"(a recovery factor; typical 0.75..1)")
         if not (0.0 < self.ins_max_gap_s <= 10.0) or not (0.0 < self.slow_max_gap_s <= 60.0):
             raise ValueError("ins_max_gap_s must be in (0, 10] s and slow_max_gap_s in (0, 60] s")
         if not (0.0 <= self.min_tas < 300.0):
@@ -112,21 +129,33 @@ class Installation:
 def _coerce(key, value, default):
     if isinstance(default, bool):
         if not isinstance(value, bool):
-            raise ValueError(f"{key} must be true or false, got {value!r}")
+            raise ValueError(f"{key} must be true or false, got {_short(value)}")
         return value
     if isinstance(default, str):
         if not isinstance(value, str):
-            raise ValueError(f"{key} must be a string, got {value!r}")
+            raise ValueError(f"{key} must be a string, got {_short(value)}")
         return value
     if isinstance(default, tuple):
         if not isinstance(value, (list, tuple)):
-            raise ValueError(f"{key} must be a list of numbers, got {value!r}")
+            raise ValueError(f"{key} must be a list of numbers, got {_short(value)}")
         out = []
         for x in value:
             if isinstance(x, bool) or not isinstance(x, (int, float)):
-                raise ValueError(f"{key} must be a list of numbers, got {value!r}")
-            out.append(float(x))
+                raise ValueError(f"{key} must be a list of numbers, got {_short(value)}")
+            out.append(_float(key, x))
         return tuple(out)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{key} must be a number, got {value!r}")
-    return float(value)
+        raise ValueError(f"{key} must be a number, got {_short(value)}")
+    return _float(key, value)
+
+
+def _float(key, x):
+    try:
+        return float(x)
+    except OverflowError:  # a 400-digit integer
+        raise ValueError(f"{key}: number too large ({len(str(abs(x)))} digits)") from None
+
+
+def _short(value, n=60):
+    text = repr(value)
+    return text if len(text) <= n else text[:n] + "..."
