@@ -12,6 +12,7 @@ import numpy as np
 
 from msgs_adapters import topics
 from wind_node.physics import frames
+from wind_node.physics.limits import LIMITS
 
 T0_C = 273.15
 PROBE_TOPICS = {"/probe/static_pressure": "p_si", "/probe/dynamic_pressure": "q_ci",
@@ -29,12 +30,25 @@ def _seconds(ns):
     return np.asarray(ns, dtype=np.int64) / 1e9
 
 
+def _occurrence(stamps):
+    """For each stamp, how many equal stamps come before it (0 for the first of its value)."""
+    order = np.argsort(stamps, kind="stable")
+    ss = stamps[order]
+    run_start = np.r_[0, np.flatnonzero(ss[1:] != ss[:-1]) + 1] if len(ss) else np.zeros(0, np.int64)
+    lengths = np.diff(np.r_[run_start, len(ss)])
+    rank = np.empty(len(ss), np.int64)
+    rank[order] = np.arange(len(ss)) - np.repeat(run_start, lengths)
+    return rank
+
+
 def probe_stream(topic_columns):
     """The ``probe`` stream from the four /probe/* topics (one scan = one identical stamp).
 
     When the four topics' stamps are identical (the contract), values pair up in order and
-    duplicates are kept. Otherwise scans are matched by stamp over the union of stamps, and a
-    port missing from a scan is NaN. Returns (stream, number of unmatched port samples).
+    duplicates are kept. Otherwise scans are matched by header stamp (the k-th message of a stamp
+    on one topic with the k-th of that stamp on the others), whatever the order or the log times:
+    a port missing from a scan is NaN there (the estimator flags it ``nan_input``), never a
+    value of another scan. Returns (stream, number of scans missing a port).
     """
     present = {k: topic_columns[k] for k in PROBE_TOPICS if k in topic_columns and len(topic_columns[k]["stamp_ns"])}
     if not present:
@@ -47,26 +61,86 @@ def probe_stream(topic_columns):
         for topic, name in PROBE_TOPICS.items():
             out[name] = np.asarray(present[topic]["fluid_pressure"], dtype=float)
         return out, 0
-    t_ns = np.unique(np.concatenate(stamps))
+    key = np.dtype([("t", "<i8"), ("k", "<i8")])
+    keys = []
+    for s in stamps:
+        k = np.empty(len(s), key)
+        k["t"], k["k"] = s, _occurrence(s)
+        keys.append(k)
+    scans, where = np.unique(np.concatenate(keys), return_inverse=True)
+    where = where.reshape(-1)
+    t_ns = scans["t"].copy()
     out = {"t_ns": t_ns, "t": _seconds(t_ns)}
-    unmatched = 0
+    missing = np.zeros(len(t_ns), bool)
+    bounds = np.cumsum([0] + [len(s) for s in stamps])
+    slot = dict(zip(present, zip(bounds[:-1].tolist(), bounds[1:].tolist())))
     for topic, name in PROBE_TOPICS.items():
         col = np.full(t_ns.shape, np.nan)
+        have = np.zeros(len(t_ns), bool)
         if topic in present:
-            s = _t(present[topic])
-            idx = np.searchsorted(t_ns, s)
-            col[idx] = np.asarray(present[topic]["fluid_pressure"], dtype=float)
+            lo, hi = slot[topic]
+            col[where[lo:hi]] = np.asarray(present[topic]["fluid_pressure"], dtype=float)
+            have[where[lo:hi]] = True
         out[name] = col
-        unmatched += int(np.count_nonzero(np.isnan(col)))
-    return out, unmatched
+        missing |= ~have
+    return out, int(np.count_nonzero(missing))
 
 
-def columns_to_streams(topic_columns):
-    """Physics streams from decoded message columns of the contract's input topics."""
+# stream column -> its name in wind_node.physics.limits.LIMITS (the same name unless listed)
+_LIMIT_OF = {"a_x": "accel", "a_y": "accel", "a_z": "accel"}
+
+
+def reject_unphysical(streams, counts=None, own=None):
+    """Set every value outside its physical range (``wind_node.physics.limits``; NaN and inf
+    included) to NaN, in place, keeping its stamp: the estimator then flags the samples that
+    would have used it (``nan_input``) instead of interpolating a wrong value into them.
+
+    ``counts``: a dict that gets ``{"rejected <column>": n}`` added, counting only samples
+    stamped in ``own`` = (start_ns, stop_ns) when given (windows with margins count once).
+    """
+    for stream in streams.values():
+        mine = None
+        if own is not None and counts is not None:
+            t_ns = _ns(stream)
+            mine = (t_ns >= own[0]) & (t_ns < own[1])
+        for name, values in list(stream.items()):
+            lim = LIMITS.get(_LIMIT_OF.get(name, name))
+            if lim is None or name in ("t", "t_ns"):
+                continue
+            v = np.asarray(values, dtype=float)
+            bad = ~((v >= lim.lo) & (v <= lim.hi))  # NaN compares False: no warning, rejected
+            if not bad.any():
+                continue
+            values = np.array(values, dtype=float)
+            values[bad] = np.nan
+            stream[name] = values
+            if counts is not None:
+                n = int(np.count_nonzero(bad if mine is None else bad & mine))
+                if n:
+                    counts[f"rejected {name}"] = counts.get(f"rejected {name}", 0) + n
+    return streams
+
+
+def columns_to_streams(topic_columns, counts=None, own=None):
+    """Physics streams from decoded message columns of the contract's input topics.
+
+    Values that cannot be physical become NaN (``reject_unphysical``). ``counts``: a dict that
+    gets the rejections and ``probe scans missing a port`` added; ``own``: (start_ns, stop_ns)
+    of the samples to count (a window's own range).
+    """
     streams = {}
     probe, _ = probe_stream(topic_columns)
     if probe:
         streams["probe"] = probe
+        if counts is not None:
+            gap = np.zeros(len(probe["t_ns"]), bool)
+            for name in PROBE_TOPICS.values():
+                gap |= np.isnan(probe[name])
+            if own is not None:
+                gap &= (probe["t_ns"] >= own[0]) & (probe["t_ns"] < own[1])
+            if gap.any():
+                counts["probe scans missing a port"] = (counts.get("probe scans missing a port", 0)
+                                                        + int(np.count_nonzero(gap)))
     c = topic_columns.get("/air/total_temperature")
     if c is not None:
         streams["temperature"] = {"t": _seconds(_t(c)), "T_total": np.asarray(c["temperature"], float) + T0_C}
@@ -94,7 +168,7 @@ def columns_to_streams(topic_columns):
     if c is not None:
         streams["fix"] = {"t": _seconds(_t(c)), "lat": np.asarray(c["latitude"], float),
                           "lon": np.asarray(c["longitude"], float), "alt": np.asarray(c["altitude"], float)}
-    return streams
+    return reject_unphysical(streams, counts, own)
 
 
 def _ns(stream):

@@ -14,6 +14,7 @@ bags), ordered by log time (stable: equal stamps keep their recorded order, none
 from __future__ import annotations
 
 import logging
+import math
 import os
 import time
 from collections.abc import Iterable, Iterator
@@ -431,6 +432,19 @@ class _Batches:
         self.chunks, self.size, self.raw_pos = [], 0, 0
 
 
+def _raw_stamps(buf: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Header stamps (ns) of the Message records at ``offsets`` of ``buf``: the first
+    builtin_interfaces/Time after the 4-byte CDR encapsulation, either byte order."""
+    at = offsets + rec.MESSAGE_HEADER_SIZE
+    little = (cdr.gather(buf, at + 1, 1).view(np.uint8).reshape(-1) & 1).astype(bool)
+    raw = cdr.gather(buf, at + 4, 8).view(np.uint8).reshape(-1, 8)
+    le = raw.view(np.dtype([('sec', '<i4'), ('nsec', '<u4')])).reshape(-1)
+    be = raw.view(np.dtype([('sec', '>i4'), ('nsec', '>u4')])).reshape(-1)
+    sec = np.where(little, le['sec'], be['sec']).astype(np.int64)
+    nsec = np.where(little, le['nsec'], be['nsec']).astype(np.int64)
+    return sec * 1_000_000_000 + nsec
+
+
 def _in_range(entries: np.ndarray, start: int, stop: int) -> np.ndarray:
     t = entries[:, 0]
     keep = (t >= start) & (t < stop)
@@ -572,6 +586,60 @@ class BagReader:
             'topics': topics,
             'custom_data': self.custom_data,
         }
+
+    def stamp_lags(self, topics: Iterable[str] | None = None
+                   ) -> dict[str, tuple[int, int, int, int]]:
+        """{topic: (min, max of header stamp - log time, first, last stamp), ns} over the
+        stamped ``topics`` (default all), from the stamps alone (no decoding); damaged chunks
+        are skipped."""
+        wanted = self._wanted(topics)
+        out: dict[str, tuple[int, int, int, int]] = {}
+        for src in self.sources:
+            chan = {ch.id: topic for topic in wanted for s, ch in self._channels[topic]
+                    if s is src and 'stamp_ns' in {c[0] for c in cdr.column_specs(
+                        self.topics[topic])}}
+            if not chan:
+                continue
+            parts: list[tuple[int, np.ndarray, np.ndarray]] = []  # (channel, log times, stamps)
+            for chunk in src.chunks:
+                found, data, compressed, crc = chunk_entries(src, chunk, set(chan), 0, _MAX_TIME)
+                if not found:
+                    continue
+                if compressed:
+                    try:
+                        data = rec.decompress(data, chunk.compression, chunk.uncompressed_size)
+                    except BagError as exc:
+                        src.mark_damaged(chunk, str(exc))
+                        continue
+                    if crc and rec.crc32(data) != crc:
+                        src.mark_damaged(chunk, 'CRC mismatch')
+                        continue
+                buf = np.frombuffer(data, np.uint8)
+                if not all(_entries_match(buf, c, e) for c, e in found.items()):
+                    found = _scanned_entries(data, set(found))
+                for channel, entries in found.items():
+                    parts.append((channel, entries[:, 0].astype(np.int64),
+                                  _raw_stamps(buf, entries[:, 1].astype(np.int64))))
+            if src.loose:
+                data = b''.join(src.pread(length, off) for off, length in src.loose)
+                ids, entries, _, _, _ = rec.scan_messages(data)
+                buf = np.frombuffer(data, np.uint8)
+                for channel in set(chan).intersection(ids.tolist()):
+                    e = entries[ids == channel]
+                    parts.append((channel, e[:, 0].astype(np.int64),
+                                  _raw_stamps(buf, e[:, 1].astype(np.int64))))
+            for channel, log_time, stamps in parts:
+                if not len(stamps):
+                    continue
+                lag = stamps - log_time
+                topic = chan[channel]
+                got = (int(lag.min()), int(lag.max()), int(stamps.min()), int(stamps.max()))
+                if topic in out:
+                    old = out[topic]
+                    got = (min(got[0], old[0]), max(got[1], old[1]), min(got[2], old[2]),
+                           max(got[3], old[3]))
+                out[topic] = got
+        return out
 
     # -------------------------------------------------------------- reading
 
@@ -820,15 +888,22 @@ def read_bag(path: str | os.PathLike, topics: Iterable[str] | None = None,
 def iter_windows(path: str | os.PathLike, window_s: float = 60.0,
                  topics: Iterable[str] | None = None, margin_s: float = 0.0,
                  start_ns: int | None = None, stop_ns: int | None = None,
-                 allow_truncated: bool = False) -> Iterator[Window]:
+                 allow_truncated: bool = False, by_stamp: bool = False) -> Iterator[Window]:
     """Yield ``Window(start_ns, stop_ns, columns)`` over consecutive windows of ``window_s``
     seconds (aligned on the first message), each with the messages in
     [start_ns - margin_s, stop_ns + margin_s): the margin lets a caller interpolate across
     window edges; a message lies in the core [start_ns, stop_ns) of exactly one window.
     Memory stays at about one window.
+
+    ``by_stamp``: windows of header stamps (``stamp_ns``; the log time of a topic without one),
+    whatever the log times: a recording whose log times are receive times, or differ from the
+    stamps by any offset, still gives each window every message stamped in it. A first pass
+    over the bag (stamps only) finds how far stamps and log times differ, per topic.
     """
-    if window_s <= 0 or margin_s < 0:
-        raise BagError(f'window_s must be > 0 and margin_s >= 0 (got {window_s}, {margin_s})')
+    if not (window_s > 0 and margin_s >= 0) or not (math.isfinite(window_s)
+                                                   and math.isfinite(margin_s)):
+        raise BagError(f'window_s must be a finite number > 0 and margin_s >= 0 (got '
+                       f'{window_s}, {margin_s})')
     window_ns = max(1, int(round(window_s * 1e9)))
     margin_ns = int(round(margin_s * 1e9))
     with BagReader(path, allow_truncated) as reader:
@@ -836,12 +911,49 @@ def iter_windows(path: str | os.PathLike, window_s: float = 60.0,
         first, last = reader.time_range()
         if not sum(reader.message_counts().values()):
             return
+        lo = hi = 0  # range of stamp - log time over the wanted topics, ns
+        lags = reader.stamp_lags(wanted) if by_stamp else {}
+        if lags:
+            lo = min(0, *(v[0] for v in lags.values()))
+            hi = max(0, *(v[1] for v in lags.values()))
+            if lo or hi:  # windows aligned on the first stamp, as on the first log time
+                if len(lags) == len(wanted):
+                    first = min(v[2] for v in lags.values())
+                    last = max(v[3] for v in lags.values())
+                else:
+                    first, last = first + lo, last + hi
         t0 = first if start_ns is None else int(start_ns)
         end = last + 1 if stop_ns is None else int(stop_ns)
         while t0 < end:
             t1 = min(t0 + window_ns, end)
-            yield Window(t0, t1, reader.read(wanted, t0 - margin_ns, t1 + margin_ns))
+            columns = reader.read(wanted, t0 - margin_ns - hi, t1 + margin_ns - lo)
+            if lo or hi:
+                for topic, cols in columns.items():
+                    if topic in lags and lags[topic][:2] != (0, 0):
+                        s = cols['stamp_ns']
+                        cols = _select(cols, (s >= t0 - margin_ns) & (s < t1 + margin_ns))
+                        columns[topic] = _by_stamp(cols)
+                    elif lo or hi:  # log-time topics: the window's own log-time range
+                        t = cols['log_time_ns']
+                        columns[topic] = _select(cols, (t >= t0 - margin_ns)
+                                                 & (t < t1 + margin_ns))
+            yield Window(t0, t1, columns)
             t0 = t1
+
+
+def _by_stamp(columns: cdr.Columns) -> cdr.Columns:
+    """Columns reordered by header stamp (stable) unless already in order."""
+    s = columns['stamp_ns']
+    if len(s) > 1 and np.any(s[1:] < s[:-1]):
+        order = np.argsort(s, kind='stable')
+        columns = {k: (v if isinstance(v, str) else v[order]) for k, v in columns.items()}
+    return columns
+
+
+def _select(columns: cdr.Columns, keep: np.ndarray) -> cdr.Columns:
+    if keep.all():
+        return columns
+    return {k: (v if isinstance(v, str) else v[keep]) for k, v in columns.items()}
 
 
 def bag_topics(path: str | os.PathLike) -> dict[str, str]:

@@ -56,11 +56,13 @@ def process_recording(path, inst, out, window_s=120.0, compression="zstd", progr
     margin = max(inst.slow_max_gap_s, inst.ins_max_gap_s, inst.pressure_delay_s) + 1.0
     n_total = 0
     flags = {}
+    inputs = {}  # rejected values and incomplete scans (msgs_adapters.convert), counted once
     with BagWriter(out, compression=compression) as writer:
         for topic in OUTPUT_TOPICS:
             writer.add_topic(topic)
-        for win in iter_windows(path, window_s=window_s, topics=wanted, margin_s=margin):
-            streams = columns_to_streams(win.columns)
+        for win in iter_windows(path, window_s=window_s, topics=wanted, margin_s=margin,
+                                by_stamp=True):
+            streams = columns_to_streams(win.columns, inputs, (win.start_ns, win.stop_ns))
             probe = streams.get("probe")
             if not probe:
                 continue
@@ -79,7 +81,8 @@ def process_recording(path, inst, out, window_s=120.0, compression="zstd", progr
                 progress(n_total, win)
     if n_total == 0:
         raise ProcessError(f"{path}: no probe samples to process")
-    return {"samples": n_total, "flags": flags, "seconds": time.perf_counter() - t_start}
+    return {"samples": n_total, "flags": flags, "inputs": inputs,
+            "seconds": time.perf_counter() - t_start}
 
 
 def main(args):
@@ -91,5 +94,7 @@ def main(args):
             print(f"  {n} samples processed (to t = {win.stop_ns / 1e9:.1f} s)", file=sys.stderr)
     res = process_recording(args.input, inst, args.out, args.window, args.compression, progress, sigmas)
     bad = ", ".join(f"{k} {v}" for k, v in sorted(res["flags"].items())) or "none"
-    print(f"processed {res['samples']} samples in {res['seconds']:.2f} s -> {args.out}; flagged: {bad}")
+    dropped = ", ".join(f"{k} {v}" for k, v in sorted(res.get("inputs", {}).items())) or "none"
+    print(f"processed {res['samples']} samples in {res['seconds']:.2f} s -> {args.out}; flagged: {bad}; "
+          f"inputs: {dropped}")
     return 0
