@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import os
 import sys
 
@@ -40,6 +41,24 @@ SUBCOMMANDS = {
 
 class CommandError(Exception):
     """A user-facing failure: the message is printed as one line and the exit status is 2."""
+
+
+def positive_seconds(text: str) -> float:
+    """argparse type: a finite number of seconds > 0 (``inf``, ``nan``, 0 and negatives are
+    refused with a one-line usage error, exit 2)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, not {text}")
+    return value
+
+
+# numpy's floating-point warnings (NaN inputs are flagged, not errors): kept off stderr
+_NUMPY_WARNINGS = (r"(invalid value|divide by zero|overflow|underflow) encountered",
+                   r"Mean of empty slice", r"All-NaN (slice|axis) encountered",
+                   r"Degrees of freedom <= 0")
 
 
 def build_parser(selected=None):
@@ -78,10 +97,18 @@ def _exit_now(rc: int) -> None:
     os._exit(rc)
 
 
+def _quiet_numpy() -> None:
+    import warnings
+    for pattern in _NUMPY_WARNINGS:
+        warnings.filterwarnings("ignore", message=pattern, category=RuntimeWarning)
+
+
 def _main(argv) -> int:
     selected = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(selected if selected in SUBCOMMANDS else None)
     args = parser.parse_args(argv)
+    if not os.environ.get("WINDCOMP_DEBUG"):
+        _quiet_numpy()
     try:
         return int(args._main(args) or 0)
     except BrokenPipeError:  # output piped into head & co.

@@ -11,7 +11,7 @@ from .cli import add_info_arguments, main_info
 from .errors import BagError, BagWriteError
 from .reader import BagReader, DamagedChunk, Window, bag_info, bag_topics, iter_windows, read_bag
 from .recover import RecoveryReport, add_recover_arguments, main_recover, recover
-from .writer import BagTopic, BagWriter
+from .writer import BagTopic, BagWriter, remove_failed_output
 
 __all__ = [
     'BagError',
@@ -31,4 +31,5 @@ __all__ = [
     'main_recover',
     'read_bag',
     'recover',
+    'remove_failed_output',
 ]

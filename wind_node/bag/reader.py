@@ -108,8 +108,10 @@ class McapSource:
 
 
 def truncated_error(path: Path) -> BagError:
+    in_bag = (path.parent / 'metadata.yaml').exists() or \
+        path.stem.rsplit('_', 1)[0] == path.parent.name
     return BagError(f'{path}: truncated MCAP file (no valid footer; was the recorder killed?); '
-                    f'run `windcomp recover {path.parent if path.suffix == ".mcap" else path}`')
+                    f'run `windcomp recover {path.parent if in_bag else path}`')
 
 
 def open_source(path: Path, allow_truncated: bool = False) -> McapSource:

@@ -21,8 +21,10 @@ a window, then the next window): each flush then interleaves the topics in time.
 from __future__ import annotations
 
 import os
+import shutil
 import time
 from collections import deque
+from contextlib import contextmanager
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -229,6 +231,21 @@ class _Block:
     log_time: np.ndarray
     sequence: np.ndarray
     payloads: cdr.Payloads
+
+
+@contextmanager
+def remove_failed_output(path: str | os.PathLike):
+    """Around a command that writes the bag ``path``: if the block fails, the bag it created
+    is removed (a half-written output would only block the rerun). A path that existed before
+    the block is never touched."""
+    p = Path(path)
+    existed = p.exists()
+    try:
+        yield
+    except BaseException:
+        if not existed and p.is_dir():
+            shutil.rmtree(p, ignore_errors=True)
+        raise
 
 
 def copy_segments(src: np.ndarray, src_off: np.ndarray, lengths: np.ndarray, dst: np.ndarray,

@@ -27,7 +27,8 @@ def add_arguments(p):
     p.add_argument("input", help="input recording (rosbag2 directory or .mcap)")
     p.add_argument("--config", required=True, help="installation file (ROS 2 parameters YAML)")
     p.add_argument("--out", required=True, help="output bag directory (must not exist)")
-    p.add_argument("--window", type=float, default=120.0, help="seconds of recording per processing window")
+    from wind_node.cli import positive_seconds
+    p.add_argument("--window", type=positive_seconds, default=120.0, help="seconds of recording per processing window")
     p.add_argument("--compression", default="zstd", choices=("zstd", "lz4", "none"))
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
@@ -92,7 +93,9 @@ def main(args):
     if not args.quiet:
         def progress(n, win):
             print(f"  {n} samples processed (to t = {win.stop_ns / 1e9:.1f} s)", file=sys.stderr)
-    res = process_recording(args.input, inst, args.out, args.window, args.compression, progress, sigmas)
+    from wind_node.bag import remove_failed_output
+    with remove_failed_output(args.out):  # a failed run leaves nothing that blocks a rerun
+        res = process_recording(args.input, inst, args.out, args.window, args.compression, progress, sigmas)
     bad = ", ".join(f"{k} {v}" for k, v in sorted(res["flags"].items())) or "none"
     dropped = ", ".join(f"{k} {v}" for k, v in sorted(res.get("inputs", {}).items())) or "none"
     print(f"processed {res['samples']} samples in {res['seconds']:.2f} s -> {args.out}; flagged: {bad}; "

@@ -91,24 +91,11 @@ def bag_files(path: str | os.PathLike) -> list[Path]:
 
 
 def bag_topic_types(path) -> dict[str, str]:
-    """{topic: msgtype} of a bag (from the MCAP channels and schemas)."""
-    from mcap.reader import make_reader
-    out: dict[str, str] = {}
-    for f in bag_files(path):
-        with open(f, 'rb') as fh:
-            reader = make_reader(fh)
-            try:
-                summary = reader.get_summary()
-            except Exception:  # noqa: BLE001 - truncated file: fall back to a scan
-                summary = None
-            if summary is not None:
-                for ch in summary.channels.values():
-                    sc = summary.schemas.get(ch.schema_id)
-                    out[ch.topic] = sc.name if sc else ''
-                continue
-            for schema, channel, _msg in reader.iter_messages(log_time_order=False):
-                out.setdefault(channel.topic, schema.name if schema else '')
-    return out
+    """{topic: msgtype} of a bag (from the MCAP channels and schemas). BagError (one line) for
+    a path that is no bag, an empty, random or truncated file (suggesting ``windcomp recover``)."""
+    from wind_node.bag import BagReader
+    with BagReader(path) as reader:
+        return dict(reader.topics)
 
 
 def iter_bag_messages(path, topics=None, exact=True, window_s: float = 5.0):
@@ -383,7 +370,10 @@ def main_play(args) -> int:
               'exact_bytes': bool(args.exact)}
     if args.topics:
         params['topics'] = list(args.topics)
-    bag_files(args.bag)  # one-line error for a missing bag before ROS starts
+    import math
+    if not (math.isfinite(args.rate) and args.rate >= 0):
+        raise ValueError(f'--rate must be a finite number >= 0, not {args.rate}')
+    bag_topic_types(args.bag)  # one-line error for a missing, empty or broken bag before ROS
     stop = threading.Event()
     with Graph(args.domain_id) as g:
         node = g.add(PlayerNode('player', params, context=g.context))
