@@ -42,17 +42,23 @@ def _occurrence(stamps):
 
 
 def probe_stream(topic_columns):
+    """:func:`probe_scans` with the number of scans missing a port."""
+    out, missing = probe_scans(topic_columns)
+    return out, int(np.count_nonzero(missing))
+
+
+def probe_scans(topic_columns):
     """The ``probe`` stream from the four /probe/* topics (one scan = one identical stamp).
 
     When the four topics' stamps are identical (the contract), values pair up in order and
     duplicates are kept. Otherwise scans are matched by header stamp (the k-th message of a stamp
     on one topic with the k-th of that stamp on the others), whatever the order or the log times:
     a port missing from a scan is NaN there (the estimator flags it ``nan_input``), never a
-    value of another scan. Returns (stream, number of scans missing a port).
+    value of another scan. Returns (stream, bool mask of the scans missing a port).
     """
     present = {k: topic_columns[k] for k in PROBE_TOPICS if k in topic_columns and len(topic_columns[k]["stamp_ns"])}
     if not present:
-        return {}, 0
+        return {}, np.zeros(0, bool)
     stamps = [_t(c) for c in present.values()]
     same = len(present) == 4 and all(s.shape == stamps[0].shape and np.array_equal(s, stamps[0]) for s in stamps)
     if same:
@@ -60,7 +66,7 @@ def probe_stream(topic_columns):
         out = {"t_ns": t_ns, "t": _seconds(t_ns)}
         for topic, name in PROBE_TOPICS.items():
             out[name] = np.asarray(present[topic]["fluid_pressure"], dtype=float)
-        return out, 0
+        return out, np.zeros(len(t_ns), bool)
     key = np.dtype([("t", "<i8"), ("k", "<i8")])
     keys = []
     for s in stamps:
@@ -83,7 +89,7 @@ def probe_stream(topic_columns):
             have[where[lo:hi]] = True
         out[name] = col
         missing |= ~have
-    return out, int(np.count_nonzero(missing))
+    return out, missing
 
 
 # stream column -> its name in wind_node.physics.limits.LIMITS (the same name unless listed)
@@ -129,13 +135,10 @@ def columns_to_streams(topic_columns, counts=None, own=None):
     of the samples to count (a window's own range).
     """
     streams = {}
-    probe, _ = probe_stream(topic_columns)
+    probe, gap = probe_scans(topic_columns)
     if probe:
         streams["probe"] = probe
-        if counts is not None:
-            gap = np.zeros(len(probe["t_ns"]), bool)
-            for name in PROBE_TOPICS.values():
-                gap |= np.isnan(probe[name])
+        if counts is not None and gap.any():
             if own is not None:
                 gap &= (probe["t_ns"] >= own[0]) & (probe["t_ns"] < own[1])
             if gap.any():

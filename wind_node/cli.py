@@ -61,9 +61,17 @@ _NUMPY_WARNINGS = (r"(invalid value|divide by zero|overflow|underflow) encounter
                    r"Degrees of freedom <= 0")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line usage error (``windcomp CMD: error: ...``, exit 2); ``--help``
+    still shows the usage."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser(selected=None):
     """The argument parser; only the selected subcommand's module is imported (fast start-up)."""
-    parser = argparse.ArgumentParser(prog="windcomp", description="Onboard wind computer for research aircraft.")
+    parser = _Parser(prog="windcomp", description="Onboard wind computer for research aircraft.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name, (module, add, run, text) in SUBCOMMANDS.items():

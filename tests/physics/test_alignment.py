@@ -193,3 +193,25 @@ def _same_first_sample(got, want):
             assert int(got[k][0]) == int(want[k][0]), k
         else:
             assert _same(float(got[k][0]), float(want[k][0])), (k, got[k][0], want[k][0])
+
+
+def test_a_rejected_sample_is_never_interpolated_across():
+    """A value rejected where it entered (NaN, as msgs_adapters.convert leaves an impossible
+    T_total or body rate) makes NaN every target whose interpolation would use it, in the array
+    path, the one-scan path and the compiled twin (kernel._align_rows) alike; targets on the
+    good samples keep their values."""
+    from wind_node.physics import kernel
+    ts = np.array([0.0, 0.01, 0.02, 0.03])
+    x = np.array([1.0, 2.0, np.nan, 4.0])
+    s = {'t': ts, 'x': x}
+    targets = np.array([0.005, 0.01, 0.015, 0.02, 0.025, 0.03])
+    want = [1.5, 2.0, np.nan, np.nan, np.nan, 4.0]
+    arr, ok = align_stream(targets, s, ('x',), 0.05)
+    assert ok.all()  # the gap rule holds; the NaN makes the estimator flag nan_input
+    H = np.vstack([ts, x])
+    for t, w, a in zip(targets, want, arr['x']):
+        one, _ = align_stream_one(float(t), s, ('x',), 0.05)
+        A = np.zeros((1, 1))
+        kernel._align_rows(float(t), H, 4, 1, np.zeros(1, np.bool_), 0.05, A, 0)
+        for got in (a, one['x'], A[0, 0]):
+            assert _same(got, w), (t, got, w)
