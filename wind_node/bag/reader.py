@@ -352,17 +352,26 @@ def chunk_entries(src: McapSource, chunk: ChunkRef, wanted: set[int], start: int
     return found, (data if found else None), compressed, crc
 
 
+def _entries_match_rows(buf: np.ndarray, channel: int, log_time: np.ndarray,
+                        offsets: np.ndarray) -> np.ndarray:
+    """Per index entry: True when it points at a Message record of ``channel`` with its log time
+    inside ``buf``."""
+    ok = (offsets >= 0) & (offsets + rec.MESSAGE_HEADER_SIZE <= buf.size)
+    if not ok.any():
+        return ok
+    head = cdr.gather(buf, np.where(ok, offsets, 0), rec.MESSAGE_HEADER_SIZE).view(
+        rec.MESSAGE_HEADER).reshape(-1)
+    return ok & (head['op'] == rec.OP_MESSAGE) & (head['channel'] == channel) & \
+        (head['log_time'] == log_time)
+
+
 def _entries_match(buf: np.ndarray, channel: int, entries: np.ndarray) -> bool:
     """True when every index entry points at a Message record of ``channel`` with its log time
     inside ``buf`` (a chunk's verified data)."""
     if not len(entries):
         return True
-    offsets = entries[:, 1].astype(np.int64)
-    if offsets.min() < 0 or offsets.max() + rec.MESSAGE_HEADER_SIZE > buf.size:
-        return False
-    head = cdr.gather(buf, offsets, rec.MESSAGE_HEADER_SIZE).view(rec.MESSAGE_HEADER)
-    return bool(np.all(head['op'] == rec.OP_MESSAGE) and np.all(head['channel'] == channel)
-                and np.array_equal(head['log_time'], entries[:, 0]))
+    return bool(_entries_match_rows(buf, channel, entries[:, 0],
+                                    entries[:, 1].astype(np.int64)).all())
 
 
 class _Batches:
@@ -406,8 +415,8 @@ class _Batches:
         if self.data.size < self.size:
             self.data = np.empty(max(self.size, BATCH_BYTES), np.uint8)
         view, pos = memoryview(self.data), 0
-        entries: dict[int, list[tuple[int, np.ndarray]]] = {}
-        for chunk, data, compressed, crc, found, (start, stop) in self.chunks:
+        kept = []  # (base offset, chunk, {channel: entries}, (start, stop)) of the good chunks
+        for chunk, data, compressed, crc, found, span in self.chunks:
             out = view[pos:pos + chunk.uncompressed_size]
             try:
                 if compressed:
@@ -420,16 +429,31 @@ class _Batches:
             if crc and rec.crc32(out) != crc:
                 self.src.mark_damaged(chunk, 'CRC mismatch')
                 continue
-            buf = self.data[pos:pos + chunk.uncompressed_size]
-            if not all(_entries_match(buf, ch, e) for ch, e in found.items()):
-                found = _scanned_entries(out, set(found))  # verified data, wrong index
+            kept.append((pos, chunk, found, span))
+            pos += chunk.uncompressed_size
+        buf = self.data[:pos]
+        # One check a channel over the batch that every index entry points at a Message record
+        # of its channel and log time; a chunk that fails has its entries rebuilt from its data.
+        wrong = set()
+        for channel in {ch for _, _, found, _ in kept for ch in found}:
+            parts = [(i, base, found[channel]) for i, (base, _, found, _) in enumerate(kept)
+                     if channel in found]
+            entries = np.concatenate([e for _, _, e in parts])
+            offsets = entries[:, 1].astype(np.int64) + np.repeat(
+                np.array([b for _, b, _ in parts], np.int64), [len(e) for _, _, e in parts])
+            ok = _entries_match_rows(buf, channel, entries[:, 0], offsets)
+            if not ok.all():
+                owner = np.repeat(np.array([i for i, _, _ in parts]), [len(e) for *_, e in parts])
+                wrong.update(np.unique(owner[~ok]).tolist())
+        entries_of: dict[int, list[tuple[int, np.ndarray]]] = {}
+        for i, (base, chunk, found, (start, stop)) in enumerate(kept):
+            if i in wrong:  # verified data, wrong index: the content is the truth
+                found = _scanned_entries(buf[base:base + chunk.uncompressed_size], set(found))
                 found = {ch: _in_range(e, start, stop) for ch, e in found.items()}
             for channel, e in found.items():
                 if len(e):
-                    entries.setdefault(channel, []).append((pos, e))
-            pos += chunk.uncompressed_size
-        buf = self.data[:pos]
-        for channel, parts in entries.items():
+                    entries_of.setdefault(channel, []).append((base, e))
+        for channel, parts in entries_of.items():
             _decode_messages(self.src, channel, buf, parts, self.sinks[self.chan_topic[channel]])
         self.chunks, self.size, self.raw_pos = [], 0, 0
 
