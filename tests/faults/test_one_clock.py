@@ -41,5 +41,11 @@ def test_live_record_says_its_clock(tmp_path):
     with BagWriter(tmp_path / 'b', custom_data={'log_time_clock': 'header stamps'}) as w:
         w.write_columns('/probe/static_pressure', {'stamp_ns': [1], 'fluid_pressure': [1.0]})
     meta = yaml.safe_load((tmp_path / 'b' / 'metadata.yaml').read_text())
-    assert meta['rosbag2_bagfile_information']['custom_data'] == {'log_time_clock':
-                                                                   'header stamps'}
+    # and, written from columns at their stamps, that the log times are the stamps
+    assert meta['rosbag2_bagfile_information']['custom_data'] == {
+        'log_time_clock': 'header stamps', 'log_time_is_stamp': 'true'}
+    with BagWriter(tmp_path / 'c') as w:  # other log times: not said
+        w.write_columns('/probe/static_pressure', {'stamp_ns': [1], 'log_time_ns': [5],
+                                                   'fluid_pressure': [1.0]})
+    meta = yaml.safe_load((tmp_path / 'c' / 'metadata.yaml').read_text())
+    assert meta['rosbag2_bagfile_information']['custom_data'] is None

@@ -380,8 +380,11 @@ class _Batches:
     a page fault per 4 KiB."""
 
     def __init__(self, src: McapSource, chan_topic: dict[int, str],
-                 sinks: dict[str, _Sink]) -> None:
+                 sinks: dict[str, _Sink] | None, consume=None) -> None:
+        """``consume(channel, buf, parts)``: what to do with a batch's messages of a channel
+        (default: decode them into ``sinks``)."""
         self.src, self.chan_topic, self.sinks = src, chan_topic, sinks
+        self.consume = consume or self._decode
         self.raw = np.empty(0, np.uint8)  # records and indexes as read from the file
         self.raw_pos = 0
         self.data = np.empty(0, np.uint8)  # uncompressed chunk records
@@ -454,8 +457,11 @@ class _Batches:
                 if len(e):
                     entries_of.setdefault(channel, []).append((base, e))
         for channel, parts in entries_of.items():
-            _decode_messages(self.src, channel, buf, parts, self.sinks[self.chan_topic[channel]])
+            self.consume(channel, buf, parts)
         self.chunks, self.size, self.raw_pos = [], 0, 0
+
+    def _decode(self, channel: int, buf: np.ndarray, parts: list) -> None:
+        _decode_messages(self.src, channel, buf, parts, self.sinks[self.chan_topic[channel]])
 
 
 def _raw_stamps(buf: np.ndarray, offsets: np.ndarray) -> np.ndarray:
@@ -626,37 +632,9 @@ class BagReader:
                         self.topics[topic])}}
             if not chan:
                 continue
-            parts: list[tuple[int, np.ndarray, np.ndarray]] = []  # (channel, log times, stamps)
-            for chunk in src.chunks:
-                found, data, compressed, crc = chunk_entries(src, chunk, set(chan), 0, _MAX_TIME)
-                if not found:
-                    continue
-                if compressed:
-                    try:
-                        data = rec.decompress(data, chunk.compression, chunk.uncompressed_size)
-                    except BagError as exc:
-                        src.mark_damaged(chunk, str(exc))
-                        continue
-                    if crc and rec.crc32(data) != crc:
-                        src.mark_damaged(chunk, 'CRC mismatch')
-                        continue
-                buf = np.frombuffer(data, np.uint8)
-                if not all(_entries_match(buf, c, e) for c, e in found.items()):
-                    found = _scanned_entries(data, set(found))
-                for channel, entries in found.items():
-                    parts.append((channel, entries[:, 0].astype(np.int64),
-                                  _raw_stamps(buf, entries[:, 1].astype(np.int64))))
-            if src.loose:
-                data = b''.join(src.pread(length, off) for off, length in src.loose)
-                ids, entries, _, _, _ = rec.scan_messages(data)
-                buf = np.frombuffer(data, np.uint8)
-                for channel in set(chan).intersection(ids.tolist()):
-                    e = entries[ids == channel]
-                    parts.append((channel, e[:, 0].astype(np.int64),
-                                  _raw_stamps(buf, e[:, 1].astype(np.int64))))
-            for channel, log_time, stamps in parts:
+            def note(channel, log_time, stamps, chan=chan):
                 if not len(stamps):
-                    continue
+                    return
                 lag = stamps - log_time
                 topic = chan[channel]
                 got = (int(lag.min()), int(lag.max()), int(stamps.min()), int(stamps.max()))
@@ -665,6 +643,24 @@ class BagReader:
                     got = (min(got[0], old[0]), max(got[1], old[1]), min(got[2], old[2]),
                            max(got[3], old[3]))
                 out[topic] = got
+
+            def consume(channel, buf, chunk_parts, note=note):
+                entries = np.concatenate([e for _, e in chunk_parts])
+                offsets = entries[:, 1].astype(np.int64) + np.repeat(
+                    np.array([b for b, _ in chunk_parts], np.int64),
+                    [len(e) for _, e in chunk_parts])
+                note(channel, entries[:, 0].astype(np.int64), _raw_stamps(buf, offsets))
+            batches = _Batches(src, chan, None, consume)
+            for chunk in src.chunks:
+                batches.add(chunk, 0, _MAX_TIME)
+            batches.decode()
+            if src.loose:
+                data = b''.join(src.pread(length, off) for off, length in src.loose)
+                ids, entries, _, _, _ = rec.scan_messages(data)
+                buf = np.frombuffer(data, np.uint8)
+                for channel in set(chan).intersection(ids.tolist()):
+                    e = entries[ids == channel]
+                    note(channel, e[:, 0].astype(np.int64), _raw_stamps(buf, e[:, 1].astype(np.int64)))
         return out
 
     # -------------------------------------------------------------- reading
@@ -938,7 +934,9 @@ def iter_windows(path: str | os.PathLike, window_s: float = 60.0,
         if not sum(reader.message_counts().values()):
             return
         lo = hi = 0  # range of stamp - log time over the wanted topics, ns
-        lags = reader.stamp_lags(wanted) if by_stamp else {}
+        # a bag whose writer logged every message at its stamp says so: nothing to check
+        trusted = reader.custom_data.get('log_time_is_stamp') == 'true'
+        lags = reader.stamp_lags(wanted) if by_stamp and not trusted else {}
         if lags:
             lo = min(0, *(v[0] for v in lags.values()))
             hi = max(0, *(v[1] for v in lags.values()))

@@ -321,6 +321,9 @@ class BagWriter:
                  custom_data: dict[str, str] | None = None) -> None:
         self.path = Path(path)
         self.custom_data = {str(k): str(v) for k, v in (custom_data or {}).items()}
+        # every message so far logged at its header stamp (write_columns without other log
+        # times): said in custom_data ``log_time_is_stamp`` so that readers can skip checking
+        self._stamp_logged = True
         if chunk_seconds <= 0:
             raise BagError(f'chunk_seconds must be positive, not {chunk_seconds}')
         rec.mcap_compression(compression)
@@ -462,6 +465,11 @@ class BagWriter:
             payloads = cdr.encode(entry.msgtype, fields, headroom=rec.MESSAGE_HEADER_SIZE)
         except cdr.CdrError as exc:
             raise BagError(f'{entry.topic}: {exc}') from None
+        if log_time is not None and self._stamp_logged:
+            stamp = fields.get('stamp_ns')
+            if stamp is None or not np.array_equal(np.asarray(log_time, np.int64).reshape(-1),
+                                                   np.asarray(stamp, np.int64).reshape(-1)):
+                self._stamp_logged = False
         if log_time is None:
             log_time = fields.get('stamp_ns', fields.get('clock_ns'))
         if log_time is None and 'message' in fields:
@@ -487,6 +495,7 @@ class BagWriter:
         the epoch; by the contract the message's header stamp)."""
         self._check_open()
         entry = self._topic(topic)
+        self._stamp_logged = False  # raw payloads: their stamps are not looked at here
         t_ns = int(t_ns)
         if not 0 <= t_ns <= _MAX_TIME:
             raise BagError(f'{entry.topic}: log time {t_ns} ns out of range')
@@ -501,6 +510,7 @@ class BagWriter:
         (a log time out of range raises BagError and writes nothing)."""
         self._check_open()
         entry = self._topic(topic)
+        self._stamp_logged = False
         t_ns = list(map(int, t_ns))  # (map: no Python step a message)
         if len(t_ns) != len(payloads):
             raise BagError(f'{entry.topic}: {len(t_ns)} log times for {len(payloads)} messages')
@@ -628,7 +638,8 @@ class BagWriter:
             [(self.file_name, start, duration, stats.message_count)],
             [TopicInfo(t.topic, t.msgtype, counts.get(t.channel_id, 0), list(t.qos),
                        cdr.TYPESTORE.hash_rihs01(t.msgtype)) for t in self.topics.values()],
-            custom_data=self.custom_data)
+            custom_data={**self.custom_data, 'log_time_is_stamp': 'true'}
+            if self._stamp_logged else self.custom_data)
 
     def _check_open(self) -> None:
         if self.failed is not None:
