@@ -161,7 +161,10 @@ class RecorderNode(Node):
         spec = topic_spec(topic)
         frame = spec.frame_id if spec is not None and spec.msgtype == msgtype else ''
         with self._lock:
-            self.writer.add_topic(topic, msgtype, qos=offered, frame_id=frame)
+            try:
+                self.writer.add_topic(topic, msgtype, qos=offered, frame_id=frame)
+            except BagWriteError as exc:  # the disk is full: subscribed all the same (counted)
+                self._stop_recording(exc)
         self._stamped[topic] = stamped_first(msgtype)
         self.counts[topic] = 0
         self.unstamped[topic] = 0
