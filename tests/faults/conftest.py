@@ -2,13 +2,14 @@
 import itertools
 import os
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 _IDS = itertools.cycle(range(60, 80))
-ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # faulttools
 
 
 @pytest.fixture
@@ -39,10 +40,3 @@ def small_flight(tmp_path_factory):
     write_simulation(res, str(d / 'flight'))
     return res, d / 'flight' / 'recording', d / 'flight' / 'installation.yaml'
 
-
-def windcomp(*args, timeout=180, **kw):
-    """``python3 -m wind_node ARGS`` with this worktree first on the path."""
-    import sys
-    env = dict(os.environ, PYTHONPATH=str(ROOT), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    return subprocess.run([sys.executable, '-m', 'wind_node', *map(str, args)],
-                          capture_output=True, text=True, timeout=timeout, env=env, **kw)

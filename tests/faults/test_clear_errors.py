@@ -7,7 +7,7 @@ import shutil
 
 import numpy as np
 import pytest
-from conftest import windcomp
+from faulttools import windcomp
 
 from wind_node.bag import BagWriter
 

@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import ROOT, windcomp
+from faulttools import ROOT, windcomp
 
 from msgs_adapters import cdr
 from wind_node.bag import BagWriteError, BagWriter, read_bag, recover

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import yaml
-from conftest import windcomp
+from faulttools import windcomp
 
 from wind_node.bag import BagReader, read_bag
 
