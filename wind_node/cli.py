@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import os
 import sys
 
@@ -42,9 +43,35 @@ class CommandError(Exception):
     """A user-facing failure: the message is printed as one line and the exit status is 2."""
 
 
+def positive_seconds(text: str) -> float:
+    """argparse type: a finite number of seconds > 0 (``inf``, ``nan``, 0 and negatives are
+    refused with a one-line usage error, exit 2)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, not {text}")
+    return value
+
+
+# numpy's floating-point warnings (NaN inputs are flagged, not errors): kept off stderr
+_NUMPY_WARNINGS = (r"(invalid value|divide by zero|overflow|underflow) encountered",
+                   r"Mean of empty slice", r"All-NaN (slice|axis) encountered",
+                   r"Degrees of freedom <= 0")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line usage error (``windcomp CMD: error: ...``, exit 2); ``--help``
+    still shows the usage."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser(selected=None):
     """The argument parser; only the selected subcommand's module is imported (fast start-up)."""
-    parser = argparse.ArgumentParser(prog="windcomp", description="Onboard wind computer for research aircraft.")
+    parser = _Parser(prog="windcomp", description="Onboard wind computer for research aircraft.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name, (module, add, run, text) in SUBCOMMANDS.items():
@@ -57,10 +84,39 @@ def build_parser(selected=None):
 
 
 def main(argv=None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
+    """Run one subcommand; ``argv`` None: the process's command line (then a graph command ends
+    the process as soon as it is done, see ``_exit_now``)."""
+    rc = _main(sys.argv[1:] if argv is None else list(argv))
+    if argv is None and "rclpy" in sys.modules:
+        _exit_now(rc)
+    return rc
+
+
+def _exit_now(rc: int) -> None:
+    """End the process now: the command has closed its bags and nodes; the DDS teardown of the
+    interpreter's finalisation takes 2-3 s more, which would make SIGINT/SIGTERM take that long."""
+    import logging
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(rc)
+
+
+def _quiet_numpy() -> None:
+    import warnings
+    for pattern in _NUMPY_WARNINGS:
+        warnings.filterwarnings("ignore", message=pattern, category=RuntimeWarning)
+
+
+def _main(argv) -> int:
     selected = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(selected if selected in SUBCOMMANDS else None)
     args = parser.parse_args(argv)
+    if not os.environ.get("WINDCOMP_DEBUG"):
+        _quiet_numpy()
     try:
         return int(args._main(args) or 0)
     except BrokenPipeError:  # output piped into head & co.

@@ -13,7 +13,10 @@ bags), ordered by log time (stable: equal stamps keep their recorded order, none
 
 from __future__ import annotations
 
+import logging
+import math
 import os
+import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +33,26 @@ from .metadata import parse_qos_yaml, read_metadata
 BATCH_BYTES = 16 << 20  # uncompressed chunk data decoded at once: speed vs peak memory
 _OP_LENGTH = np.dtype([('op', 'u1'), ('length', '<u8')])  # start of every record
 _MAX_TIME = 2**63 - 1
+_CRC_AT = rec.RECORD_PREFIX + 24  # the chunk record's uncompressed_crc (after 3 u64)
+log = logging.getLogger('wind_node.bag')
+
+
+class DamagedChunk(NamedTuple):
+    """A chunk whose content cannot be trusted (CRC mismatch, broken compression, index that
+    does not match its data): its messages are skipped, the others read as usual."""
+
+    path: str
+    offset: int
+    start_ns: int  # log time of its first and last message (from the chunk index)
+    end_ns: int
+    reason: str
+
+    def line(self) -> str:
+        """The one-line warning: which file, where, why, and the span of log time lost."""
+        t0 = time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime(self.start_ns / 1e9))
+        return (f'{self.path}: damaged chunk at offset {self.offset} ({self.reason}): skipped '
+                f'its messages logged {self.start_ns} to {self.end_ns} ns ({t0} UTC, '
+                f'{(self.end_ns - self.start_ns) / 1e9:.3f} s)')
 
 
 @dataclass
@@ -46,6 +69,7 @@ class ChunkRef:
     data_offset: int  # file offset of the compressed data
     index_offsets: dict[int, int] | None  # channel id -> MessageIndex offset; None: no index
     index_end: int  # end of its message indexes (= offset + length without any)
+    crc: int = -1  # CRC32 of the uncompressed data (0: none written; -1: in the record)
 
 
 @dataclass
@@ -61,6 +85,15 @@ class McapSource:
     complete: bool = True  # False: no valid footer (read with allow_truncated)
     size: int = 0
     fd: int = -1
+    damaged: dict[int, DamagedChunk] = field(default_factory=dict)  # by chunk offset
+    summary_damaged: bool = False  # its summary failed its CRC: read from the data section
+
+    def mark_damaged(self, chunk: ChunkRef, reason: str) -> None:
+        """Note ``chunk`` as damaged and warn once (logging: on stderr without a handler)."""
+        if chunk.offset not in self.damaged:
+            d = DamagedChunk(str(self.path), chunk.offset, chunk.start, chunk.end, reason)
+            self.damaged[chunk.offset] = d
+            log.warning(d.line())
 
     def pread(self, length: int, offset: int) -> bytes:
         data = os.pread(self.fd, length, offset)
@@ -75,8 +108,10 @@ class McapSource:
 
 
 def truncated_error(path: Path) -> BagError:
+    in_bag = (path.parent / 'metadata.yaml').exists() or \
+        path.stem.rsplit('_', 1)[0] == path.parent.name
     return BagError(f'{path}: truncated MCAP file (no valid footer; was the recorder killed?); '
-                    f'run `windcomp recover {path.parent if path.suffix == ".mcap" else path}`')
+                    f'run `windcomp recover {path.parent if in_bag else path}`')
 
 
 def open_source(path: Path, allow_truncated: bool = False) -> McapSource:
@@ -117,7 +152,16 @@ def _parse_layout(src: McapSource, allow_truncated: bool) -> None:
     if summary_start:
         if not data_start <= summary_start <= data_end:
             raise BagError(f'{src.path}: corrupt MCAP footer')
-        _parse_summary(src, src.pread(data_end - summary_start, summary_start))
+        summary = src.pread(data_end - summary_start, summary_start)
+        crc = int.from_bytes(footer[-12:-8], 'little')
+        if crc and rec.crc32(summary + footer[:-12]) != crc:
+            # damaged summary: the data section's own records are the truth
+            log.warning(f'{src.path}: damaged MCAP summary (CRC mismatch): reading the data '
+                        f'section record by record')
+            src.summary_damaged = True
+            scan_file(src, data_start, summary_start)
+            return
+        _parse_summary(src, summary)
     if not src.chunks or not src.channels:
         src.chunks.clear()
         scan_file(src, data_start, summary_start or data_end)
@@ -191,7 +235,7 @@ def scan_file(src: McapSource, start: int, end: int) -> None:
                 last_chunk = ChunkRef(pos, nxt - pos, header.message_start_time,
                                       header.message_end_time, header.compression,
                                       header.compressed_size, header.uncompressed_size,
-                                      data_offset, None, nxt)
+                                      data_offset, None, nxt, header.crc)
                 src.chunks.append(last_chunk)
             elif op == rec.OP_MESSAGE:
                 src.loose.append((pos, nxt - pos))
@@ -205,7 +249,10 @@ def scan_file(src: McapSource, start: int, end: int) -> None:
     # Chunks that hold their own schemas/channels (as rosbags writes them) or lack an index.
     for chunk in src.chunks:
         if chunk.index_offsets is None or not set(chunk.index_offsets) <= set(src.channels):
-            _, _, schemas, channels, _ = rec.scan_messages(chunk_data(src, chunk))
+            data = verified_chunk_data(src, chunk)
+            if data is None:
+                continue
+            _, _, schemas, channels, _ = rec.scan_messages(data)
             for body in schemas:
                 _add_definition(src, rec.OP_SCHEMA, body)
             for body in channels:
@@ -230,20 +277,48 @@ def chunk_data(src: McapSource, chunk: ChunkRef) -> bytes | memoryview:
         raise BagError(f'{src.path}: chunk at offset {chunk.offset}: {exc}') from None
 
 
+def verified_chunk_data(src: McapSource, chunk: ChunkRef) -> bytes | memoryview | None:
+    """The uncompressed records of ``chunk`` checked against its CRC; None (and a warning) when
+    the chunk is damaged."""
+    if chunk.offset in src.damaged:
+        return None
+    try:
+        data = chunk_data(src, chunk)
+        crc = chunk.crc if chunk.crc >= 0 else int.from_bytes(src.pread(4, chunk.offset + _CRC_AT),
+                                                              'little')
+    except BagError as exc:
+        src.mark_damaged(chunk, str(exc).rsplit(': ', 1)[-1])
+        return None
+    if crc and rec.crc32(data) != crc:
+        src.mark_damaged(chunk, 'CRC mismatch')
+        return None
+    return data
+
+
+def _scanned_entries(data: bytes | memoryview, wanted: set[int]) -> dict[int, np.ndarray]:
+    """Index entries of the ``wanted`` channels from the records of a chunk's data."""
+    ids, entries, _, _, _ = rec.scan_messages(data)
+    return {ch: entries[ids == ch] for ch in wanted.intersection(ids.tolist())}
+
+
 def chunk_entries(src: McapSource, chunk: ChunkRef, wanted: set[int], start: int, stop: int,
                   space: memoryview | None = None,
-                  ) -> tuple[dict[int, np.ndarray], bytes | memoryview | None, bool]:
+                  ) -> tuple[dict[int, np.ndarray], bytes | memoryview | None, bool, int]:
     """Index entries ((N, 2) uint64 log time, offset) of the ``wanted`` channels' messages in
-    [start, stop), with the chunk's data and whether those are still compressed (no entries:
-    data None).
+    [start, stop), with the chunk's data, whether those are still compressed (no entries:
+    data None) and the chunk's CRC (0: none). A damaged chunk gives no entries.
 
     ``space``: where to read the chunk record and its indexes (at least ``index_end - offset``
-    bytes); the results then point into it.
+    bytes); the results then point into it. A message index that cannot be parsed is rebuilt
+    from the chunk's (CRC-checked) data.
     """
+    if chunk.offset in src.damaged:
+        return {}, None, False, 0
+    found: dict[int, np.ndarray] | None = None
     if chunk.index_offsets is not None:
         channels = wanted.intersection(chunk.index_offsets)
         if not channels:
-            return {}, None, False
+            return {}, None, False, 0
         size = chunk.index_end - chunk.offset
         if space is None:
             blob: bytes | memoryview = src.pread(size, chunk.offset)
@@ -256,22 +331,47 @@ def chunk_entries(src: McapSource, chunk: ChunkRef, wanted: set[int], start: int
             try:
                 cid, entries = rec.parse_message_index(blob,
                                                        chunk.index_offsets[channel] - chunk.offset)
-            except (IndexError, ValueError) as exc:
-                raise BagError(f'{src.path}: corrupt message index at chunk offset '
-                               f'{chunk.offset} ({exc})') from None
+            except (IndexError, ValueError):
+                found = None
+                break
             if cid != channel:
-                raise BagError(f'{src.path}: corrupt message index at chunk offset {chunk.offset}')
+                found = None
+                break
             found[channel] = entries
+        crc = int.from_bytes(blob[_CRC_AT:_CRC_AT + 4], 'little')
         rel = chunk.data_offset - chunk.offset
         data, compressed = memoryview(blob)[rel:rel + chunk.compressed_size], True
-    else:
-        data, compressed = chunk_data(src, chunk), False
-        ids, entries, _, _, _ = rec.scan_messages(data)
-        found = {ch: entries[ids == ch] for ch in wanted.intersection(ids.tolist())}
+    if found is None:  # no index, or a broken one: from the verified content
+        data, compressed, crc = verified_chunk_data(src, chunk), False, 0
+        if data is None:
+            return {}, None, False, 0
+        found = _scanned_entries(data, wanted)
     if chunk.start < start or chunk.end >= stop:
         found = {ch: _in_range(e, start, stop) for ch, e in found.items()}
         found = {ch: e for ch, e in found.items() if len(e)}
-    return found, (data if found else None), compressed
+    return found, (data if found else None), compressed, crc
+
+
+def _entries_match_rows(buf: np.ndarray, channel: int, log_time: np.ndarray,
+                        offsets: np.ndarray) -> np.ndarray:
+    """Per index entry: True when it points at a Message record of ``channel`` with its log time
+    inside ``buf``."""
+    ok = (offsets >= 0) & (offsets + rec.MESSAGE_HEADER_SIZE <= buf.size)
+    if not ok.any():
+        return ok
+    head = cdr.gather(buf, np.where(ok, offsets, 0), rec.MESSAGE_HEADER_SIZE).view(
+        rec.MESSAGE_HEADER).reshape(-1)
+    return ok & (head['op'] == rec.OP_MESSAGE) & (head['channel'] == channel) & \
+        (head['log_time'] == log_time)
+
+
+def _entries_match(buf: np.ndarray, channel: int, entries: np.ndarray) -> bool:
+    """True when every index entry points at a Message record of ``channel`` with its log time
+    inside ``buf`` (a chunk's verified data)."""
+    if not len(entries):
+        return True
+    return bool(_entries_match_rows(buf, channel, entries[:, 0],
+                                    entries[:, 1].astype(np.int64)).all())
 
 
 class _Batches:
@@ -280,13 +380,16 @@ class _Batches:
     a page fault per 4 KiB."""
 
     def __init__(self, src: McapSource, chan_topic: dict[int, str],
-                 sinks: dict[str, _Sink]) -> None:
+                 sinks: dict[str, _Sink] | None, consume=None) -> None:
+        """``consume(channel, buf, parts)``: what to do with a batch's messages of a channel
+        (default: decode them into ``sinks``)."""
         self.src, self.chan_topic, self.sinks = src, chan_topic, sinks
+        self.consume = consume or self._decode
         self.raw = np.empty(0, np.uint8)  # records and indexes as read from the file
         self.raw_pos = 0
         self.data = np.empty(0, np.uint8)  # uncompressed chunk records
-        self.chunks: list[tuple[ChunkRef, bytes | memoryview, bool]] = []
-        self.entries: dict[int, list[tuple[int, np.ndarray]]] = {}
+        # (chunk, data, compressed?, CRC, {channel: entries}, (start, stop)) per chunk
+        self.chunks: list[tuple] = []
         self.size = 0
 
     def add(self, chunk: ChunkRef, start: int, stop: int) -> None:
@@ -296,26 +399,27 @@ class _Batches:
             if need > self.raw.size:
                 self.raw = np.empty(max(need, BATCH_BYTES), np.uint8)
         space = memoryview(self.raw)[self.raw_pos:] if chunk.index_offsets is not None else None
-        found, data, compressed = chunk_entries(self.src, chunk, set(self.chan_topic), start,
-                                                stop, space)
+        found, data, compressed, crc = chunk_entries(self.src, chunk, set(self.chan_topic), start,
+                                                     stop, space)
         if not found:
             return
         if space is not None:
             self.raw_pos += need
-        for channel, entries in found.items():
-            self.entries.setdefault(channel, []).append((self.size, entries))
-        self.chunks.append((chunk, data, compressed))
+        self.chunks.append((chunk, data, compressed, crc, found, (start, stop)))
         self.size += chunk.uncompressed_size
         if self.size >= BATCH_BYTES:
             self.decode()
 
     def decode(self) -> None:
+        """Decompress the batch's chunks, check each one's CRC and index (a damaged chunk is
+        skipped with a warning, a wrong index rebuilt from the data), decode per channel."""
         if not self.chunks:
             return
         if self.data.size < self.size:
             self.data = np.empty(max(self.size, BATCH_BYTES), np.uint8)
         view, pos = memoryview(self.data), 0
-        for chunk, data, compressed in self.chunks:
+        kept = []  # (base offset, chunk, {channel: entries}, (start, stop)) of the good chunks
+        for chunk, data, compressed, crc, found, span in self.chunks:
             out = view[pos:pos + chunk.uncompressed_size]
             try:
                 if compressed:
@@ -323,13 +427,54 @@ class _Batches:
                 else:
                     out[:] = data
             except BagError as exc:
-                raise BagError(f'{self.src.path}: chunk at offset {chunk.offset}: {exc}') \
-                    from None
+                self.src.mark_damaged(chunk, str(exc))
+                continue
+            if crc and rec.crc32(out) != crc:
+                self.src.mark_damaged(chunk, 'CRC mismatch')
+                continue
+            kept.append((pos, chunk, found, span))
             pos += chunk.uncompressed_size
-        buf = self.data[:self.size]
-        for channel, parts in self.entries.items():
-            _decode_messages(self.src, channel, buf, parts, self.sinks[self.chan_topic[channel]])
-        self.chunks, self.entries, self.size, self.raw_pos = [], {}, 0, 0
+        buf = self.data[:pos]
+        # One check a channel over the batch that every index entry points at a Message record
+        # of its channel and log time; a chunk that fails has its entries rebuilt from its data.
+        wrong = set()
+        for channel in {ch for _, _, found, _ in kept for ch in found}:
+            parts = [(i, base, found[channel]) for i, (base, _, found, _) in enumerate(kept)
+                     if channel in found]
+            entries = np.concatenate([e for _, _, e in parts])
+            offsets = entries[:, 1].astype(np.int64) + np.repeat(
+                np.array([b for _, b, _ in parts], np.int64), [len(e) for _, _, e in parts])
+            ok = _entries_match_rows(buf, channel, entries[:, 0], offsets)
+            if not ok.all():
+                owner = np.repeat(np.array([i for i, _, _ in parts]), [len(e) for *_, e in parts])
+                wrong.update(np.unique(owner[~ok]).tolist())
+        entries_of: dict[int, list[tuple[int, np.ndarray]]] = {}
+        for i, (base, chunk, found, (start, stop)) in enumerate(kept):
+            if i in wrong:  # verified data, wrong index: the content is the truth
+                found = _scanned_entries(buf[base:base + chunk.uncompressed_size], set(found))
+                found = {ch: _in_range(e, start, stop) for ch, e in found.items()}
+            for channel, e in found.items():
+                if len(e):
+                    entries_of.setdefault(channel, []).append((base, e))
+        for channel, parts in entries_of.items():
+            self.consume(channel, buf, parts)
+        self.chunks, self.size, self.raw_pos = [], 0, 0
+
+    def _decode(self, channel: int, buf: np.ndarray, parts: list) -> None:
+        _decode_messages(self.src, channel, buf, parts, self.sinks[self.chan_topic[channel]])
+
+
+def _raw_stamps(buf: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Header stamps (ns) of the Message records at ``offsets`` of ``buf``: the first
+    builtin_interfaces/Time after the 4-byte CDR encapsulation, either byte order."""
+    at = offsets + rec.MESSAGE_HEADER_SIZE
+    little = (cdr.gather(buf, at + 1, 1).view(np.uint8).reshape(-1) & 1).astype(bool)
+    raw = cdr.gather(buf, at + 4, 8).view(np.uint8).reshape(-1, 8)
+    le = raw.view(np.dtype([('sec', '<i4'), ('nsec', '<u4')])).reshape(-1)
+    be = raw.view(np.dtype([('sec', '>i4'), ('nsec', '>u4')])).reshape(-1)
+    sec = np.where(little, le['sec'], be['sec']).astype(np.int64)
+    nsec = np.where(little, le['nsec'], be['nsec']).astype(np.int64)
+    return sec * 1_000_000_000 + nsec
 
 
 def _in_range(entries: np.ndarray, start: int, stop: int) -> np.ndarray:
@@ -379,7 +524,11 @@ class BagReader:
 
     def __init__(self, path: str | os.PathLike, allow_truncated: bool = False) -> None:
         self.path = Path(path)
-        _, files = resolve_files(path)
+        bag_dir, files = resolve_files(path)
+        #: rosbag2's custom_data of metadata.yaml ({} without one)
+        self.custom_data: dict = {}
+        if bag_dir is not None and (bag_dir / 'metadata.yaml').exists():
+            self.custom_data = dict(read_metadata(bag_dir).get('custom_data') or {})
         self.sources: list[McapSource] = []
         self._channels: dict[str, list[tuple[McapSource, rec.Channel]]] = {}
         self._time_range: tuple[int, int] | None = None
@@ -467,7 +616,52 @@ class BagReader:
             'duration_s': (end - start) / 1e9,
             'size_bytes': sum(s.size for s in self.sources),
             'topics': topics,
+            'custom_data': self.custom_data,
         }
+
+    def stamp_lags(self, topics: Iterable[str] | None = None
+                   ) -> dict[str, tuple[int, int, int, int]]:
+        """{topic: (min, max of header stamp - log time, first, last stamp), ns} over the
+        stamped ``topics`` (default all), from the stamps alone (no decoding); damaged chunks
+        are skipped."""
+        wanted = self._wanted(topics)
+        out: dict[str, tuple[int, int, int, int]] = {}
+        for src in self.sources:
+            chan = {ch.id: topic for topic in wanted for s, ch in self._channels[topic]
+                    if s is src and 'stamp_ns' in {c[0] for c in cdr.column_specs(
+                        self.topics[topic])}}
+            if not chan:
+                continue
+            def note(channel, log_time, stamps, chan=chan):
+                if not len(stamps):
+                    return
+                lag = stamps - log_time
+                topic = chan[channel]
+                got = (int(lag.min()), int(lag.max()), int(stamps.min()), int(stamps.max()))
+                if topic in out:
+                    old = out[topic]
+                    got = (min(got[0], old[0]), max(got[1], old[1]), min(got[2], old[2]),
+                           max(got[3], old[3]))
+                out[topic] = got
+
+            def consume(channel, buf, chunk_parts, note=note):
+                entries = np.concatenate([e for _, e in chunk_parts])
+                offsets = entries[:, 1].astype(np.int64) + np.repeat(
+                    np.array([b for b, _ in chunk_parts], np.int64),
+                    [len(e) for _, e in chunk_parts])
+                note(channel, entries[:, 0].astype(np.int64), _raw_stamps(buf, offsets))
+            batches = _Batches(src, chan, None, consume)
+            for chunk in src.chunks:
+                batches.add(chunk, 0, _MAX_TIME)
+            batches.decode()
+            if src.loose:
+                data = b''.join(src.pread(length, off) for off, length in src.loose)
+                ids, entries, _, _, _ = rec.scan_messages(data)
+                buf = np.frombuffer(data, np.uint8)
+                for channel in set(chan).intersection(ids.tolist()):
+                    e = entries[ids == channel]
+                    note(channel, e[:, 0].astype(np.int64), _raw_stamps(buf, e[:, 1].astype(np.int64)))
+        return out
 
     # -------------------------------------------------------------- reading
 
@@ -566,8 +760,9 @@ def _channel_count(src: McapSource, channel_id: int) -> int:
                 off = chunk.index_offsets[channel_id]
                 count += int.from_bytes(src.pread(4, off + rec.RECORD_PREFIX + 2), 'little') // 16
         else:
-            ids = rec.scan_messages(chunk_data(src, chunk))[0]
-            count += int(np.count_nonzero(ids == channel_id))
+            data = verified_chunk_data(src, chunk)
+            if data is not None:
+                count += int(np.count_nonzero(rec.scan_messages(data)[0] == channel_id))
     for off, _ in src.loose:
         count += int.from_bytes(src.pread(2, off + rec.RECORD_PREFIX), 'little') == channel_id
     return count
@@ -715,15 +910,22 @@ def read_bag(path: str | os.PathLike, topics: Iterable[str] | None = None,
 def iter_windows(path: str | os.PathLike, window_s: float = 60.0,
                  topics: Iterable[str] | None = None, margin_s: float = 0.0,
                  start_ns: int | None = None, stop_ns: int | None = None,
-                 allow_truncated: bool = False) -> Iterator[Window]:
+                 allow_truncated: bool = False, by_stamp: bool = False) -> Iterator[Window]:
     """Yield ``Window(start_ns, stop_ns, columns)`` over consecutive windows of ``window_s``
     seconds (aligned on the first message), each with the messages in
     [start_ns - margin_s, stop_ns + margin_s): the margin lets a caller interpolate across
     window edges; a message lies in the core [start_ns, stop_ns) of exactly one window.
     Memory stays at about one window.
+
+    ``by_stamp``: windows of header stamps (``stamp_ns``; the log time of a topic without one),
+    whatever the log times: a recording whose log times are receive times, or differ from the
+    stamps by any offset, still gives each window every message stamped in it. A first pass
+    over the bag (stamps only) finds how far stamps and log times differ, per topic.
     """
-    if window_s <= 0 or margin_s < 0:
-        raise BagError(f'window_s must be > 0 and margin_s >= 0 (got {window_s}, {margin_s})')
+    if not (window_s > 0 and margin_s >= 0) or not (math.isfinite(window_s)
+                                                   and math.isfinite(margin_s)):
+        raise BagError(f'window_s must be a finite number > 0 and margin_s >= 0 (got '
+                       f'{window_s}, {margin_s})')
     window_ns = max(1, int(round(window_s * 1e9)))
     margin_ns = int(round(margin_s * 1e9))
     with BagReader(path, allow_truncated) as reader:
@@ -731,12 +933,51 @@ def iter_windows(path: str | os.PathLike, window_s: float = 60.0,
         first, last = reader.time_range()
         if not sum(reader.message_counts().values()):
             return
+        lo = hi = 0  # range of stamp - log time over the wanted topics, ns
+        # a bag whose writer logged every message at its stamp says so: nothing to check
+        trusted = reader.custom_data.get('log_time_is_stamp') == 'true'
+        lags = reader.stamp_lags(wanted) if by_stamp and not trusted else {}
+        if lags:
+            lo = min(0, *(v[0] for v in lags.values()))
+            hi = max(0, *(v[1] for v in lags.values()))
+            if lo or hi:  # windows aligned on the first stamp, as on the first log time
+                if len(lags) == len(wanted):
+                    first = min(v[2] for v in lags.values())
+                    last = max(v[3] for v in lags.values())
+                else:
+                    first, last = first + lo, last + hi
         t0 = first if start_ns is None else int(start_ns)
         end = last + 1 if stop_ns is None else int(stop_ns)
         while t0 < end:
             t1 = min(t0 + window_ns, end)
-            yield Window(t0, t1, reader.read(wanted, t0 - margin_ns, t1 + margin_ns))
+            columns = reader.read(wanted, t0 - margin_ns - hi, t1 + margin_ns - lo)
+            if lo or hi:
+                for topic, cols in columns.items():
+                    if topic in lags and lags[topic][:2] != (0, 0):
+                        s = cols['stamp_ns']
+                        cols = _select(cols, (s >= t0 - margin_ns) & (s < t1 + margin_ns))
+                        columns[topic] = _by_stamp(cols)
+                    elif lo or hi:  # log-time topics: the window's own log-time range
+                        t = cols['log_time_ns']
+                        columns[topic] = _select(cols, (t >= t0 - margin_ns)
+                                                 & (t < t1 + margin_ns))
+            yield Window(t0, t1, columns)
             t0 = t1
+
+
+def _by_stamp(columns: cdr.Columns) -> cdr.Columns:
+    """Columns reordered by header stamp (stable) unless already in order."""
+    s = columns['stamp_ns']
+    if len(s) > 1 and np.any(s[1:] < s[:-1]):
+        order = np.argsort(s, kind='stable')
+        columns = {k: (v if isinstance(v, str) else v[order]) for k, v in columns.items()}
+    return columns
+
+
+def _select(columns: cdr.Columns, keep: np.ndarray) -> cdr.Columns:
+    if keep.all():
+        return columns
+    return {k: (v if isinstance(v, str) else v[keep]) for k, v in columns.items()}
 
 
 def bag_topics(path: str | os.PathLike) -> dict[str, str]:

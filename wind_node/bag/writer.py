@@ -21,8 +21,10 @@ a window, then the next window): each flush then interleaves the topics in time.
 from __future__ import annotations
 
 import os
+import shutil
 import time
 from collections import deque
+from contextlib import contextmanager
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,7 +35,7 @@ from msgs_adapters import cdr
 from msgs_adapters.topics import QosSpec, default_qos, qos_profiles_rosbag2, topic_spec
 
 from . import records as rec
-from .errors import BagError
+from .errors import BagError, BagWriteError
 from .metadata import TopicInfo, bag_information, dump, qos_yaml, write_metadata
 
 MAX_CHUNK_BYTES = 4 << 20  # uncompressed; a chunk also ends every chunk_seconds of log time
@@ -51,13 +53,16 @@ class McapFile:
     def __init__(self, path: Path, compression: str, library: str = 'windcomp') -> None:
         self.path = Path(path)
         self.compressor = rec.Compressor(compression)
-        try:
-            self._f = open(self.path, 'xb')
+        try:  # unbuffered: on a write error the file holds exactly what was written
+            self._f = open(self.path, 'xb', buffering=0)
         except FileExistsError:
             raise BagError(f'{self.path} exists already; not overwriting') from None
         except OSError as exc:
             raise BagError(f'{self.path}: cannot create ({exc.strerror})') from None
-        self._f.write(rec.MAGIC + rec.header_record('ros2', library))
+        self._pos = 0
+        self.good_end = 0  # end of the last complete record group (header, schema, chunk+index)
+        self._write(rec.MAGIC + rec.header_record('ros2', library))
+        self.good_end = self._pos
         self.schemas: dict[int, rec.Schema] = {}
         self.channels: dict[int, rec.Channel] = {}
         self.chunk_indexes: list[rec.ChunkIndex] = []
@@ -65,16 +70,46 @@ class McapFile:
         self.metadata: list[tuple[int, int, str]] = []
         self._last_sync = time.monotonic()
 
+    def _write(self, data: bytes | memoryview) -> None:
+        """Write all of ``data`` (a raw file may take part of it at a time)."""
+        view = memoryview(data).cast('B')
+        while view.nbytes:
+            n = self._f.write(view)
+            self._pos += n
+            view = view[n:]
+
+    def truncate_to_good(self) -> None:
+        """After a write error (full disk): close and cut the file back to its last complete
+        record group, so that it holds only whole chunks (``recover`` completes it); the space
+        of the partial record is freed. Errors are ignored (the disk may be gone)."""
+        try:
+            self._f.close()
+        except OSError:
+            pass
+        try:
+            os.truncate(self.path, self.good_end)
+        except OSError:
+            pass
+
     def add_schema(self, schema: rec.Schema) -> None:
         """Write a Schema record (before any channel that uses it)."""
-        self._f.write(rec.schema_record(schema.id, schema.name, schema.encoding, schema.data))
+        self._write(rec.schema_record(schema.id, schema.name, schema.encoding, schema.data))
+        self.good_end = self._pos
         self.schemas[schema.id] = schema
 
     def add_channel(self, channel: rec.Channel) -> None:
         """Write a Channel record (before any of its messages)."""
-        self._f.write(rec.channel_record(channel.id, channel.schema_id, channel.topic,
-                                         channel.message_encoding, channel.metadata))
+        self._write(rec.channel_record(channel.id, channel.schema_id, channel.topic,
+                                       channel.message_encoding, channel.metadata))
+        self.good_end = self._pos
         self.channels[channel.id] = channel
+
+    def add_metadata(self, name: str, values: dict[str, str]) -> None:
+        """Write a Metadata record now (kept by ``recover`` if the file is cut later)."""
+        offset = self._pos
+        self._write(rec.metadata_record(name, values))
+        self.good_end = self._pos
+        self.metadata.append((offset, self._pos - offset, name))
 
     def write_chunk(self, data: np.ndarray, start: int, end: int,
                     index: list[tuple[int, np.ndarray]]) -> None:
@@ -85,17 +120,17 @@ class McapFile:
         compressed = self.compressor(raw)
         prefix = rec.chunk_record_prefix(start, end, len(raw), rec.crc32(raw),
                                          self.compressor.name, len(compressed))
-        chunk_start = self._f.tell()
-        self._f.write(prefix)
-        self._f.write(compressed)
-        self._write_index(chunk_start, self._f.tell() - chunk_start, start, end, index,
+        chunk_start = self._pos
+        self._write(prefix)
+        self._write(compressed)
+        self._write_index(chunk_start, self._pos - chunk_start, start, end, index,
                           len(compressed), len(raw), self.compressor.name)
 
     def copy_chunk(self, record: bytes | memoryview, header: rec.ChunkHeader,
                    index: list[tuple[int, np.ndarray]]) -> None:
         """Append an existing complete Chunk record as it is, with fresh MessageIndexes."""
-        chunk_start = self._f.tell()
-        self._f.write(record)
+        chunk_start = self._pos
+        self._write(record)
         self._write_index(chunk_start, len(record), header.message_start_time,
                           header.message_end_time, index, header.compressed_size,
                           header.uncompressed_size, header.compression)
@@ -103,7 +138,7 @@ class McapFile:
     def _write_index(self, chunk_start: int, chunk_length: int, start: int, end: int,
                      index: list[tuple[int, np.ndarray]], compressed_size: int,
                      uncompressed_size: int, compression: str) -> None:
-        index_start = self._f.tell()
+        index_start = self._pos
         offsets: dict[int, int] = {}
         parts = []
         pos = index_start
@@ -116,7 +151,8 @@ class McapFile:
             parts.append(part)
             counts[channel] = counts.get(channel, 0) + len(entries)
             n += len(entries)
-        self._f.write(b''.join(parts))
+        self._write(b''.join(parts))
+        self.good_end = self._pos
         self.chunk_indexes.append(rec.ChunkIndex(
             start, end, chunk_start, chunk_length, offsets, pos - index_start, compression,
             compressed_size, uncompressed_size))
@@ -127,7 +163,6 @@ class McapFile:
 
     def sync(self, force: bool = False, interval: float = 1.0) -> None:
         """Hand written data to the OS; fsync when ``interval`` s passed since the last one."""
-        self._f.flush()
         now = time.monotonic()
         if force or now - self._last_sync >= interval:
             os.fsync(self._f.fileno())
@@ -137,11 +172,11 @@ class McapFile:
         """Write Metadata records, DataEnd, the summary section and the footer; close."""
         f = self._f
         for name, values in metadata.items():
-            offset = f.tell()
-            f.write(rec.metadata_record(name, values))
-            self.metadata.append((offset, f.tell() - offset, name))
-        f.write(rec.data_end_record())
-        summary_start = f.tell()
+            offset = self._pos
+            self._write(rec.metadata_record(name, values))
+            self.metadata.append((offset, self._pos - offset, name))
+        self._write(rec.data_end_record())
+        summary_start = self._pos
         stats = self.stats
         stats.schema_count = len(self.schemas)
         stats.channel_count = len(self.channels)
@@ -168,7 +203,7 @@ class McapFile:
         body = b''.join(summary) + b''.join(offsets)
         footer = rec.footer_prefix(summary_start, summary_offset_start)
         crc = rec.crc32(body + footer)
-        f.write(body + footer + crc.to_bytes(4, 'little') + rec.MAGIC)
+        self._write(body + footer + crc.to_bytes(4, 'little') + rec.MAGIC)
         self.sync(force=True)
         f.close()
 
@@ -196,6 +231,21 @@ class _Block:
     log_time: np.ndarray
     sequence: np.ndarray
     payloads: cdr.Payloads
+
+
+@contextmanager
+def remove_failed_output(path: str | os.PathLike):
+    """Around a command that writes the bag ``path``: if the block fails, the bag it created
+    is removed (a half-written output would only block the rerun). A path that existed before
+    the block is never touched."""
+    p = Path(path)
+    existed = p.exists()
+    try:
+        yield
+    except BaseException:
+        if not existed and p.is_dir():
+            shutil.rmtree(p, ignore_errors=True)
+        raise
 
 
 def copy_segments(src: np.ndarray, src_off: np.ndarray, lengths: np.ndarray, dst: np.ndarray,
@@ -255,7 +305,9 @@ class BagWriter:
 
     ``path``: the bag directory, which must not exist. ``compression``: 'zstd', 'lz4' or 'none'
     (MCAP chunk compression). ``chunk_seconds``: longest log-time span of a chunk and the
-    wall-time flush interval (s). Compression and file writes run in one background thread,
+    wall-time flush interval (s). ``custom_data``: strings for rosbag2's ``custom_data``.
+    A write error (full disk) sets ``failed``: the file is cut back to its last whole chunk,
+    nothing more is written or held, and every later call raises ``BagWriteError``. Compression and file writes run in one background thread,
     overlapping with the caller's work; errors there surface on the next call. Call the
     methods from one thread (e.g. a node's single-threaded executor).
 
@@ -265,8 +317,13 @@ class BagWriter:
     """
 
     def __init__(self, path: str | os.PathLike, compression: str = 'zstd',
-                 chunk_seconds: float = 1.0, max_pending_bytes: int = MAX_PENDING_BYTES) -> None:
+                 chunk_seconds: float = 1.0, max_pending_bytes: int = MAX_PENDING_BYTES,
+                 custom_data: dict[str, str] | None = None) -> None:
         self.path = Path(path)
+        self.custom_data = {str(k): str(v) for k, v in (custom_data or {}).items()}
+        # every message so far logged at its header stamp (write_columns without other log
+        # times): said in custom_data ``log_time_is_stamp`` so that readers can skip checking
+        self._stamp_logged = True
         if chunk_seconds <= 0:
             raise BagError(f'chunk_seconds must be positive, not {chunk_seconds}')
         rec.mcap_compression(compression)
@@ -292,12 +349,45 @@ class BagWriter:
         self._raw: dict[int, tuple[list[int], list[bytes]]] = {}
         self._last_flush = time.monotonic()
         self._closed = False
+        #: the write error (full disk, I/O error) that stopped the recording, else None
+        self.failed: OSError | None = None
+        if self.custom_data:  # at the start: a cut file still says it
+            self._submit(self._file.add_metadata, 'windcomp', self.custom_data)
 
     def _submit(self, fn, *args) -> None:
         """Run ``fn(*args)`` on the I/O thread, in order; re-raise its earlier failures."""
-        self._jobs.append(self._io.submit(fn, *args))
+        self._jobs.append(self._io.submit(self._guarded, fn, args))
         while self._jobs and (len(self._jobs) > MAX_QUEUED_JOBS or self._jobs[0].done()):
             self._jobs.popleft().result()
+        if self.failed is not None:
+            raise self.write_error()
+
+    def _guarded(self, fn, args) -> None:
+        """An I/O job; the first OSError stops the file where its last whole chunk ends and
+        every later job is skipped (nothing more is buffered or written)."""
+        if self.failed is not None:
+            return
+        try:
+            fn(*args)
+        except OSError as exc:
+            self.failed = exc
+            self._file.truncate_to_good()
+
+    def write_error(self) -> BagWriteError:
+        """The one-line error of a failed recording: what failed and what is kept."""
+        exc = self.failed
+        why = exc.strerror or str(exc) if exc is not None else 'closed'
+        stats = self._file.stats
+        kept = (f'{stats.message_count} messages up to log time {stats.message_end_time} ns '
+                f'kept' if stats.message_count else 'no message kept')
+        return BagWriteError(f'{self.path}: recording stopped: {why} ({kept}; '
+                             f'`windcomp recover {self.path}` completes the bag once there is '
+                             f'room)')
+
+    @property
+    def kept_messages(self) -> int:
+        """Messages in whole chunks in the file so far."""
+        return self._file.stats.message_count
 
     def _drain(self) -> None:
         while self._jobs:
@@ -375,6 +465,11 @@ class BagWriter:
             payloads = cdr.encode(entry.msgtype, fields, headroom=rec.MESSAGE_HEADER_SIZE)
         except cdr.CdrError as exc:
             raise BagError(f'{entry.topic}: {exc}') from None
+        if log_time is not None and self._stamp_logged:
+            stamp = fields.get('stamp_ns')
+            if stamp is None or not np.array_equal(np.asarray(log_time, np.int64).reshape(-1),
+                                                   np.asarray(stamp, np.int64).reshape(-1)):
+                self._stamp_logged = False
         if log_time is None:
             log_time = fields.get('stamp_ns', fields.get('clock_ns'))
         if log_time is None and 'message' in fields:
@@ -400,6 +495,7 @@ class BagWriter:
         the epoch; by the contract the message's header stamp)."""
         self._check_open()
         entry = self._topic(topic)
+        self._stamp_logged = False  # raw payloads: their stamps are not looked at here
         t_ns = int(t_ns)
         if not 0 <= t_ns <= _MAX_TIME:
             raise BagError(f'{entry.topic}: log time {t_ns} ns out of range')
@@ -414,6 +510,7 @@ class BagWriter:
         (a log time out of range raises BagError and writes nothing)."""
         self._check_open()
         entry = self._topic(topic)
+        self._stamp_logged = False
         t_ns = list(map(int, t_ns))  # (map: no Python step a message)
         if len(t_ns) != len(payloads):
             raise BagError(f'{entry.topic}: {len(t_ns)} log times for {len(payloads)} messages')
@@ -505,20 +602,31 @@ class BagWriter:
     def close(self) -> None:
         """Flush, write the MCAP summary and footer, then ``metadata.yaml``.
 
-        After a failure the file stays without summary: ``recover`` restores it.
+        After a write failure (``failed``) the file stays as it was cut, without summary, and
+        ``BagWriteError`` says so: ``recover`` restores it.
         """
         if self._closed:
+            if self.failed is not None:
+                raise self.write_error()
             return
         try:
-            self.flush()
-            self._drain()
-            info = self._information()
-            self._io.submit(self._file.close,
-                            {'rosbag2': {'serialized_metadata': dump(info)}}).result()
+            if self.failed is None:
+                self.flush()
+                self._drain()
+                info = self._information()
+                self._io.submit(self._guarded, self._file.close,
+                                ({'rosbag2': {'serialized_metadata': dump(info)}},)).result()
         finally:
             self._closed = True
+            self._pending, self._raw = [], {}
             self._io.shutdown(wait=True)
-        write_metadata(self.path, info)
+        if self.failed is not None:
+            raise self.write_error()
+        try:
+            write_metadata(self.path, info)
+        except OSError as exc:
+            self.failed = exc
+            raise self.write_error() from None
 
     def _information(self) -> dict:
         """rosbag2 metadata of what was written (call when the I/O thread is idle)."""
@@ -529,16 +637,27 @@ class BagWriter:
         return bag_information(
             [(self.file_name, start, duration, stats.message_count)],
             [TopicInfo(t.topic, t.msgtype, counts.get(t.channel_id, 0), list(t.qos),
-                       cdr.TYPESTORE.hash_rihs01(t.msgtype)) for t in self.topics.values()])
+                       cdr.TYPESTORE.hash_rihs01(t.msgtype)) for t in self.topics.values()],
+            custom_data={**self.custom_data, 'log_time_is_stamp': 'true'}
+            if self._stamp_logged else self.custom_data)
 
     def _check_open(self) -> None:
+        if self.failed is not None:
+            self._pending, self._raw, self._pending_bytes = [], {}, 0  # nothing held in vain
+            raise self.write_error()
         if self._closed:
             raise BagError(f'{self.path}: bag writer already closed')
 
     def __enter__(self) -> BagWriter:
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, exc_type, *exc: object) -> None:
         # Close even after an error: what was written must stay readable.
         if not self._closed:
-            self.close()
+            if exc_type is None:
+                self.close()
+            else:
+                try:
+                    self.close()
+                except BagError:
+                    pass  # the error in flight says more

@@ -27,7 +27,8 @@ def add_arguments(p):
     p.add_argument("input", help="input recording (rosbag2 directory or .mcap)")
     p.add_argument("--config", required=True, help="installation file (ROS 2 parameters YAML)")
     p.add_argument("--out", required=True, help="output bag directory (must not exist)")
-    p.add_argument("--window", type=float, default=120.0, help="seconds of recording per processing window")
+    from wind_node.cli import positive_seconds
+    p.add_argument("--window", type=positive_seconds, default=120.0, help="seconds of recording per processing window")
     p.add_argument("--compression", default="zstd", choices=("zstd", "lz4", "none"))
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
@@ -56,11 +57,13 @@ def process_recording(path, inst, out, window_s=120.0, compression="zstd", progr
     margin = max(inst.slow_max_gap_s, inst.ins_max_gap_s, inst.pressure_delay_s) + 1.0
     n_total = 0
     flags = {}
+    inputs = {}  # rejected values and incomplete scans (msgs_adapters.convert), counted once
     with BagWriter(out, compression=compression) as writer:
         for topic in OUTPUT_TOPICS:
             writer.add_topic(topic)
-        for win in iter_windows(path, window_s=window_s, topics=wanted, margin_s=margin):
-            streams = columns_to_streams(win.columns)
+        for win in iter_windows(path, window_s=window_s, topics=wanted, margin_s=margin,
+                                by_stamp=True):
+            streams = columns_to_streams(win.columns, inputs, (win.start_ns, win.stop_ns))
             probe = streams.get("probe")
             if not probe:
                 continue
@@ -79,7 +82,8 @@ def process_recording(path, inst, out, window_s=120.0, compression="zstd", progr
                 progress(n_total, win)
     if n_total == 0:
         raise ProcessError(f"{path}: no probe samples to process")
-    return {"samples": n_total, "flags": flags, "seconds": time.perf_counter() - t_start}
+    return {"samples": n_total, "flags": flags, "inputs": inputs,
+            "seconds": time.perf_counter() - t_start}
 
 
 def main(args):
@@ -89,7 +93,11 @@ def main(args):
     if not args.quiet:
         def progress(n, win):
             print(f"  {n} samples processed (to t = {win.stop_ns / 1e9:.1f} s)", file=sys.stderr)
-    res = process_recording(args.input, inst, args.out, args.window, args.compression, progress, sigmas)
+    from wind_node.bag import remove_failed_output
+    with remove_failed_output(args.out):  # a failed run leaves nothing that blocks a rerun
+        res = process_recording(args.input, inst, args.out, args.window, args.compression, progress, sigmas)
     bad = ", ".join(f"{k} {v}" for k, v in sorted(res["flags"].items())) or "none"
-    print(f"processed {res['samples']} samples in {res['seconds']:.2f} s -> {args.out}; flagged: {bad}")
+    dropped = ", ".join(f"{k} {v}" for k, v in sorted(res.get("inputs", {}).items())) or "none"
+    print(f"processed {res['samples']} samples in {res['seconds']:.2f} s -> {args.out}; flagged: {bad}; "
+          f"inputs: {dropped}")
     return 0
