@@ -23,7 +23,7 @@ from wind_node.sim import get_scenario, simulate
 from wind_node.commands.simulate import write_simulation
 
 ROOT = Path(__file__).resolve().parents[2]
-GPSD = ROOT.parent.parent / "shared" / "data" / "gpsd"
+GPSD = ROOT.parent / "shared" / "data" / "gpsd"
 LATENCY = 0.002  # the port's minimum delay: part of the sample clock's offset
 
 
