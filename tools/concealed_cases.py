@@ -16,6 +16,15 @@ starting headings, simulate, diagnose and check:
   sample and per 1-s mean (median over seeds).
 
 Usage: python3 tools/concealed_cases.py [--seeds 5] [--scale 1.0] [--cases a,b,...]
+
+``--grid``: the air-condition grid instead (``concealed.AIR_GRID``: calm / moderate / strong
+von Karman turbulence x steady / drifting mean wind x zero / slowly varying mean vertical wind).
+Per condition: clean flights (``--clean-seeds``) and each listed single effect
+(``--effect-seeds`` seeds each), reporting the detection rate, false attributions (an effect
+named that is not hidden), false "unexplained" (true on a clean or single-effect flight),
+ambiguous-or-undetermined and nothing-named counts, and the coverage of the stated intervals
+(how often the truth lies within +-2 sigma of a named hidden effect's fitted parameter).
+``--jobs N`` runs N flights at once (the machine may be shared: default 1).
 """
 from __future__ import annotations
 
@@ -28,7 +37,8 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from wind_node.diagnosis.concealed import CASES, PROGRAMMES, run_case  # noqa: E402
+from wind_node.diagnosis.concealed import (AIR_GRID, CASES, LISTED, PROGRAMMES,  # noqa: E402
+                                           TURBULENCE, run_case)
 
 HEADINGS = (None, 40.0, 160.0, 290.0, 200.0, 330.0, 110.0)
 
@@ -40,7 +50,15 @@ def main(argv=None):
     ap.add_argument("--cases", default="", help="comma-separated case names (default all)")
     ap.add_argument("--turb-factor", type=float, default=1.0,
                     help="multiply every case's turbulence sigma (harder cases: > 1)")
+    ap.add_argument("--grid", action="store_true", help="the air-condition grid (see above)")
+    ap.add_argument("--clean-seeds", type=int, default=3, help="grid: clean flights per condition")
+    ap.add_argument("--effect-seeds", type=int, default=1,
+                    help="grid: seeds per listed effect per condition")
+    ap.add_argument("--air", default="", help="grid: comma-separated condition names (default all)")
+    ap.add_argument("--jobs", type=int, default=1, help="flights run at once (default 1)")
     args = ap.parse_args(argv)
+    if args.grid:
+        return grid(args)
     names = [c for c in args.cases.split(",") if c] or list(CASES)
     rows = []
     t_all = time.perf_counter()
@@ -116,6 +134,89 @@ def main(argv=None):
     print(f"scale {args.scale}, {args.seeds} seeds per case, turbulence x{args.turb_factor:g}, "
           f"total {time.perf_counter() - t_all:.0f} s")
     return 0
+
+
+def _grid_run(job):
+    """One grid flight (in a worker): the outcome reduced to what the table needs."""
+    cname, seed, scale, air_key, heading = job
+    air = next(a for a in AIR_GRID if a.name == air_key)
+    case = CASES[cname]
+    t0 = time.perf_counter()
+    o = run_case(case, seed, scale, heading=heading, air=air)
+    hidden = {e for e in (case.effect, case.second) if e}
+    return {"case": cname, "seed": seed, "air": air_key, "named": o.named,
+            "hidden": sorted(hidden), "first_ok": o.first_ok, "params_ok": o.params_ok,
+            "fitted": o.fitted, "unexplained": o.unexplained, "ambiguous": o.ambiguous,
+            "undetermined": o.undetermined, "coverage": o.coverage,
+            "closer": o.closer_pct, "s": time.perf_counter() - t0}
+
+
+def grid(args):
+    from multiprocessing import Pool
+    conds = [a for a in AIR_GRID if not args.air or a.name in args.air.split(",")]
+    jobs = []
+    for ai, air in enumerate(conds):
+        for k in range(args.clean_seeds):
+            jobs.append(("clean", 5000 + 101 * ai + 7 * k, args.scale, air.name,
+                         HEADINGS[k % len(HEADINGS)]))
+        for ei, name in enumerate(LISTED):
+            for k in range(args.effect_seeds):
+                seed = 7000 + 101 * ai + 13 * ei + 3 * k
+                jobs.append((name, seed, args.scale, air.name, HEADINGS[(ei + k + ai) % len(HEADINGS)]))
+    t_all = time.perf_counter()
+    results = []
+    run = Pool(args.jobs).imap_unordered if args.jobs > 1 else map
+    for r in run(_grid_run, jobs):
+        results.append(r)
+        print(f"  {r['air']:26s} {r['case']:24s} seed {r['seed']:5d} {r['s']:5.1f} s named {r['named']} "
+              f"params {r['fitted']} unexplained {r['unexplained']}"
+              + (f" undetermined {r['undetermined']}" if r["undetermined"] else "")
+              + (f" ambiguous {r['ambiguous']}" if r["ambiguous"] else "")
+              + (f" cover {[(c[0], round(c[1], 4), round(c[2], 4), c[4]) for c in r['coverage']]}"
+                 if r["coverage"] else ""), file=sys.stderr, flush=True)
+    print()
+    print("| air (turbulence / mean wind / mean vertical wind) | clean: named / unexplained | "
+          "single effects: detected | ambiguous or undetermined | nothing named | wrong effect "
+          "named | false unexplained | +-2 sigma covers truth |")
+    print("|---|---|---|---|---|---|---|---|")
+    tot = {}
+    for air in conds:
+        rs = [r for r in results if r["air"] == air.name]
+        row = _grid_row(rs)
+        for k, v in row.items():
+            a = tot.setdefault(air.turbulence, {})
+            a[k] = [x + y for x, y in zip(a.get(k, [0, 0]), v)]
+        print(f"| {air.name} | " + " | ".join(f"{a}/{b}" for a, b in row.values()) + " |")
+    print()
+    print("| turbulence (pooled over wind conditions) | " + " | ".join(
+        ("clean named", "clean unexplained", "detected", "ambiguous/undetermined", "nothing",
+         "wrong", "false unexplained", "coverage")) + " |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for turb, row in tot.items():
+        print(f"| {turb} ({TURBULENCE[turb][0]} m/s, L {TURBULENCE[turb][1]:.0f} m) | "
+              + " | ".join(f"{a}/{b}" + (f" ({100.0 * a / b:.0f} %)" if b and k in ("det", "cover") else "")
+                           for k, (a, b) in row.items()) + " |")
+    print(f"\nscale {args.scale}, {args.clean_seeds} clean flights and {args.effect_seeds} seed(s) per "
+          f"listed effect per condition, total {time.perf_counter() - t_all:.0f} s")
+    return 0
+
+
+def _grid_row(rs):
+    """{key: (count, of)} for one set of grid results."""
+    clean = [r for r in rs if r["case"] == "clean"]
+    single = [r for r in rs if r["case"] != "clean"]
+    det = [r for r in single if r["first_ok"] and r["params_ok"]]
+    wrong = [r for r in rs if any(e not in r["hidden"] for e in r["named"])]
+    amb = [r for r in single if not (r["first_ok"] and r["params_ok"]) and r not in wrong
+           and (set(r["hidden"]) & (set(r["undetermined"]) | set(r["ambiguous"])))]
+    nothing = [r for r in single if not r["named"] and r not in amb]
+    cov = [c for r in single for c in r["coverage"]]
+    return {"clean_named": (sum(1 for r in clean if r["named"]), len(clean)),
+            "clean_unexpl": (sum(1 for r in clean if r["unexplained"]), len(clean)),
+            "det": (len(det), len(single)), "amb": (len(amb), len(single)),
+            "nothing": (len(nothing), len(single)), "wrong": (len(wrong), len(rs)),
+            "false_unexpl": (sum(1 for r in rs if r["unexplained"]), len(rs)),
+            "cover": (sum(1 for c in cov if c[4]), len(cov))}
 
 
 if __name__ == "__main__":

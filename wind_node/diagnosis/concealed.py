@@ -14,6 +14,7 @@ Used by ``tests/diagnosis`` and ``tools/concealed_cases.py``; nothing else depen
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -22,7 +23,7 @@ import numpy as np
 from wind_node.physics import estimator
 from wind_node.sim import programme as P
 from wind_node.sim.atmosphere import Atmosphere, Turbulence
-from wind_node.sim.probe import BoomVibration, TubeResonance
+from wind_node.sim.probe import BoomVibration, StaticRollError, TubeResonance
 from wind_node.sim.scenarios import CARAVAN_INSTALLATION
 from wind_node.sim.simulate import Extras, SimConfig, simulate
 
@@ -113,6 +114,39 @@ def atmosphere(turb_sigma=0.15, humid=False, ground_alt=580.0):
                       turbulence=Turbulence.isotropic(turb_sigma, 300.0))
 
 
+# ------------------------------------------------------------------ air conditions
+# turbulence (von Karman, isotropic): sigma m/s, integral scale m
+TURBULENCE = {"calm": (0.15, 300.0), "moderate": (0.5, 500.0), "strong": (1.0, 800.0)}
+
+
+@dataclass(frozen=True)
+class Air:
+    """An air condition of the grid: ``turbulence`` a key of TURBULENCE; ``drift``: the mean
+    wind drifts (2.5 m/s per hour plus a random 0.3 m/s change over ~7 min) besides its shear
+    with height; ``w``: a slowly varying mean vertical wind (0.15 m/s plus 0.1 m/s random over
+    ~4 min; the aircraft does not follow it)."""
+    turbulence: str = "calm"
+    drift: bool = False
+    w: bool = False
+
+    @property
+    def name(self):
+        return (f"{self.turbulence}/{'drifting' if self.drift else 'steady'}/"
+                f"{'w' if self.w else 'no-w'}")
+
+    def atmosphere(self, base: Atmosphere) -> Atmosphere:
+        sig, L = TURBULENCE[self.turbulence]
+        kw = {"turbulence": Turbulence.isotropic(sig, L, "von_karman")}
+        if self.drift:
+            kw.update(wind_drift_per_h=(2.0, -1.5), wind_slow_sigma=0.3, wind_slow_time_s=400.0)
+        if self.w:
+            kw.update(w_mean=0.15, w_slow_sigma=0.1, w_slow_time_s=240.0)
+        return dataclasses.replace(base, **kw)
+
+
+AIR_GRID = tuple(Air(t, d, w) for t in TURBULENCE for d in (False, True) for w in (False, True))
+
+
 # ------------------------------------------------------------------ cases
 @dataclass(frozen=True)
 class Case:
@@ -154,8 +188,12 @@ CASES = {
                    check={"alpha_gain": (0.78, 0.012)}),
     "sidewash": Case("sidewash", "sidewash", "sideslip", config=_tb(beta_gain=1.0),
                      check={"beta_gain": (1.04, 0.012)}),
-    "alpha_offset": Case("alpha_offset", "alpha_offset", "turns", config=_tb(alpha_offset_deg=2.35),
-                         check={"alpha_offset_deg": (2.5, 0.04)}),
+    # an angle-of-attack offset differs from a slowly varying mean vertical wind (a nuisance
+    # of the fit) only through airspeed changes and the bank of turns: 0.3 deg (0.37 m/s of
+    # vertical wind at 70 m/s), flown with speed changes and turns both ways; 0.15 deg in
+    # turns alone is reported as undetermined against mean_vertical_wind (tests/diagnosis)
+    "alpha_offset": Case("alpha_offset", "alpha_offset", "mixed", config=_tb(alpha_offset_deg=2.2),
+                         check={"alpha_offset_deg": (2.5, 0.05)}),
     "beta_offset": Case("beta_offset", "beta_offset", "turns", config=_tb(beta_offset_deg=0.1),
                         check={"beta_offset_deg": (0.3, 0.05)}),
     # the probe's span-wise position measured 1 m short: seen in turns and rolls (and in the
@@ -184,6 +222,12 @@ CASES = {
                                "pressure_delay_s": (0.04, 0.01)},
                         second="pressure_delay"),
     "clean": Case("clean", None, "mixed", expect_unexplained=False),
+    # a static-pressure error in turns varying with sin(roll), which no installation parameter
+    # expresses: unexplained, nothing attributed (not the lever arm, whose probe height also
+    # moves with the bank but which would move the wind in turns too)
+    "static_roll": Case("static_roll", None, "turns",
+                        extras=Extras(static_roll_error=StaticRollError(pa=25.0)),
+                        expect_unexplained=True),
     "tube_resonance": Case("tube_resonance", None, "oscillations", turb_sigma=1.2,
                            extras=Extras(tube_resonance=TubeResonance(freq_hz=17.0, damping=0.1)),
                            expect_unexplained=True),
@@ -195,11 +239,16 @@ CASES = {
 LISTED = tuple(k for k in CASES if CASES[k].effect is not None and k != "two_effects")
 
 
-def sim_config(case: Case, seed: int, scale: float, heading=None) -> SimConfig:
+def sim_config(case: Case, seed: int, scale: float, heading=None, air: Air | None = None) -> SimConfig:
+    """The simulated flight of a case; ``air``: an air condition of the grid (its turbulence
+    replaces the case's)."""
     prog = PROGRAMMES[case.programme](scale) if heading is None else \
         PROGRAMMES[case.programme](scale, heading)
     truth = TRUTH.replace(**case.truth) if case.truth else TRUTH
-    return SimConfig(programme=prog, atmosphere=atmosphere(case.turb_sigma, case.humid),
+    atm = atmosphere(case.turb_sigma, case.humid)
+    if air is not None:
+        atm = air.atmosphere(atm)
+    return SimConfig(programme=prog, atmosphere=atm,
                      installation=truth, seed=int(seed), extras=case.extras,
                      name=f"concealed-{case.name}")
 
@@ -249,6 +298,9 @@ class Outcome:
     size_ratio: tuple | None  # (per sample, per 1-s mean)
     fitted: dict
     ambiguous: list = field(default_factory=list)  # explanations flagged ambiguous (tie)
+    undetermined: list = field(default_factory=list)  # effects the nuisances explain as well
+    # [(param, estimate, sigma, truth, inside +-2 sigma)] of the hidden effect where it was named
+    coverage: list = field(default_factory=list)
     diagnosis: object = None
     sim: object = None
 
@@ -293,13 +345,13 @@ def size_ratio(diag, inst, true_inst):
 
 
 def run_case(case: Case, seed: int, scale: float, *, keep=False, heading=None, options=None,
-             config_path=None):
+             config_path=None, air: Air | None = None):
     """Simulate, diagnose, check. ``config_path``: write the fitted file there and reprocess
     from it (else the fitted Installation is used directly)."""
     from .core import diagnose
     from .effects import EFFECTS
     from .effects import value as pvalue
-    cfg = sim_config(case, seed, scale, heading)
+    cfg = sim_config(case, seed, scale, heading, air)
     res = simulate(cfg)
     inst = file_installation(case)
     d = diagnose(res.streams, inst, options=options)
@@ -330,8 +382,18 @@ def run_case(case: Case, seed: int, scale: float, *, keep=False, heading=None, o
     for ex in d.explanations:
         if any(s >= ex.score - max(10.0, 0.05 * abs(ex.score)) for _, s in ex.alternatives):
             amb.append(ex.effect)
+    cover = []
+    hidden = {case.effect, case.second} - {None}
+    for ex in d.explanations:
+        if ex.effect not in hidden:
+            continue
+        for p, sg in zip(ex.params, ex.sigma):
+            if p.name in case.check and p.field != "moist_air":
+                est = ex.values_after[p.name]
+                tv = case.check[p.name][0]
+                cover.append((p.name, est, float(sg), tv, abs(est - tv) <= 2.0 * float(sg)))
     out = Outcome(case.name, seed, named, first_ok, params_ok, second_ok, bool(d.unexplained),
-                  closer, ratio, params, amb)
+                  closer, ratio, params, amb, [u.effect for u in d.undetermined], cover)
     if keep:
         out.diagnosis, out.sim = d, res
     return out

@@ -31,6 +31,7 @@ import numpy as np
 
 from . import effects as E
 from . import locate as L
+from . import nuisance as NU
 from .data import Blocks, Evaluator, block_drivers
 from .reference import Projector, Reference
 from .segments import block_labels, segment, windows
@@ -38,6 +39,10 @@ from .selfsim import reading_residuals, recorded, simulate_recording
 from .stats import FoldGram, NoiseModel
 
 DEG = math.pi / 180.0
+# a located mismatch left after the explanations makes the recording "unexplained" beyond this
+# many times its detection threshold (the threshold is ~5 sigma for the noise model, which
+# carries the turbulence's correlation)
+STRONG = 1.5
 HUBER_C = 3.0  # whitened residual beyond which a block's weight falls as 1/|z|
 # smallest innovation sigma per residual channel (units of reference.UNITS)
 SIGMA_FLOOR = {"wind_along": 0.02, "wind_cross": 0.02, "wind_up": 0.02, "tas": 0.02, "alpha": 0.003,
@@ -63,10 +68,12 @@ class Options:
     min_fold_wins: int = 2
     max_fold_share: float = 0.8  # no more of the held-out gain from a single fold
     min_heldout_pct: float = 10.0  # share of the held-out systematic residual it must remove
-    max_scale_ratio: float = 8.0  # a fitted change beyond this many plausible sizes is not physical
+    max_scale_ratio: float = 3.0  # a fitted change beyond this many plausible sizes is not physical
     gn_iterations: int = 2
     spectral: bool = True
     max_explanations: int = 4
+    tau_worse: float = 16.0  # chi^2 by which a fit may make one channel worse (4 sigma) ...
+    worse_share: float = 0.1  # ... plus this share of its total gain
 
 
 @dataclass
@@ -126,6 +133,8 @@ class Diagnosis:
         self.inst0 = inst
         self.name = name
         self.progress = progress or (lambda msg: None)
+        from .data import check_inputs
+        self.input_gaps = check_inputs(streams, name)
         self.progress("estimating with the installation file")
         self.ev = Evaluator(streams, inst)
         a, out = self.ev.aligned, self.ev.out
@@ -306,11 +315,22 @@ class Diagnosis:
         self.progress("simulating the recording and computing every effect's signature")
         self.jev = self._jacobian_source()
         self.J, self.meta = self._jacobian()
+        self.n_eff = self.J.shape[1]
         self.col_of = {}
         for j, (eid, p) in enumerate(self.meta):
             self.col_of.setdefault(eid, []).append(j)
+        # the atmosphere's and the sensors' slow errors: columns with priors, always fitted
+        N, nmeta = NU.columns(self)
+        self.nuis_groups = {}
+        if N is not None:
+            self.J = np.concatenate([self.J, N], axis=1)
+            for k, m in enumerate(nmeta):
+                self.nuis_groups.setdefault(m.group, []).append(self.n_eff + k)
+            self.meta = self.meta + [(m.group, m) for m in nmeta]
+        self.nuis_idx = list(range(self.n_eff, self.J.shape[1]))
         self.scales = np.array([p.scale for _, p in self.meta])
         self.prior = 1.0 / (10.0 * self.scales) ** 2
+        self.prior[self.nuis_idx] = 1.0 / self.scales[self.nuis_idx] ** 2
         valid_rows = np.tile(self.ref.valid, self.nc)
         self.noise = NoiseModel(self.nc, self.nb, self.ref.valid)
         self._fit_noise()
@@ -342,7 +362,8 @@ class Diagnosis:
         return self
 
     def _fit_noise(self):
-        """AR(2) per channel on the residual left after fitting every candidate at once."""
+        """Noise model per channel on the residual left after fitting every candidate and every
+        nuisance at once."""
         r = self.r0
         nm = self.noise
         for c in range(self.nc):  # first pass: plain scale, no correlation
@@ -352,7 +373,9 @@ class Diagnosis:
         for _ in range(2):
             Jw = nm.whiten(self.J)
             rw = nm.whiten(r)
-            G = Jw.T @ Jw + np.diag(1.0 / (3.0 * self.scales) ** 2)
+            prec = 1.0 / (3.0 * self.scales) ** 2
+            prec[self.nuis_idx] = self.prior[self.nuis_idx]
+            G = Jw.T @ Jw + np.diag(prec)
             d = -np.linalg.lstsq(G, Jw.T @ rw, rcond=None)[0]
             nm.fit(r + self.J @ d)
             # agreement better than the channel's resolution cannot be asked for (a stored
@@ -364,7 +387,8 @@ class Diagnosis:
     def _gram(self, r):
         rw = self.noise.whiten(r) * np.sqrt(self.row_weight)
         rw[self.fold_rows < 0] = 0.0
-        return FoldGram(self.Jw, rw, self.fold_rows, self.nfolds, self.prior), rw
+        return FoldGram(self.Jw, rw, self.fold_rows, self.nfolds, self.prior,
+                        channel_of_row=np.repeat(np.arange(self.nc), self.nb)), rw
 
     def _prune(self, fg, base_idx, eids):
         """Columns of the effects that the data determine: the least determined parameter is
@@ -429,6 +453,19 @@ class Diagnosis:
                 cand.admissible = False
                 cand.reason = (f"{p.name} would change by {dv:+.3g} {p.unit}, implausibly large "
                                f"(over {opt.max_scale_ratio:g} x {p.scale:g})")
+        if cand.admissible and fg.Gc is not None and len(self.channels) > 1:
+            # one physical effect explains every channel it moves: a fit that buys its gain in
+            # one channel by making another clearly worse (a static-pressure pattern fitted with
+            # a lever arm that the wind contradicts) is not that effect
+            d_b, _, _ = fg.fit(base_idx)
+            worse = fg.channel_chi2(base_idx + idx, d) - fg.channel_chi2(base_idx, d_b)
+            tol = opt.tau_worse + opt.worse_share * max(cand.dchi2, 0.0)
+            bad = [(self.channels[c], float(w)) for c, w in enumerate(worse) if w > tol]
+            if bad:
+                cand.admissible = False
+                ch, w = max(bad, key=lambda x: x[1])
+                cand.reason = (f"its fit makes the {ch} residual worse (chi2 +{w:.0f}): the pattern "
+                               f"is not this effect")
         if cand.admissible:
             if cand.dchi2 < opt.tau_in + opt.tau_in_per * (k - 1):
                 cand.admissible = False
@@ -481,9 +518,10 @@ class Diagnosis:
         self.fits = []
         self.pair_rounds = []
         self.history = []  # the installation after each chosen effect (sequential fits)
+        self.undetermined = []  # Candidates the nuisances explain as well (see _undetermined)
         while len(chosen) < opt.max_explanations:
             fg, _ = self._gram(r_now)
-            base_idx = [j for _, idx in chosen for j in idx]
+            base_idx = self.nuis_idx + [j for _, idx in chosen for j in idx]
             cvb = fg.cv(base_idx)
             cands = []
             left = [e for e in self.col_of if not any(e == c for c, _ in chosen)]
@@ -491,6 +529,8 @@ class Diagnosis:
                 cands.append(self._evaluate(fg, base_idx, eid, inst_now, cvb))
             self.rounds.append([c for c, _ in cands])
             ok = [(c, i) for c, i in cands if c.admissible]
+            if not ok and self.nuis_idx:
+                self._undetermined(fg, chosen, left, inst_now, cands)
             if ok:
                 best, idx = max(ok, key=lambda ci: ci[0].score)
                 picks = [(best, idx)]
@@ -548,8 +588,8 @@ class Diagnosis:
             live = [j for j in idx if not (self.meta[j][1].field == "moist_air" and inst.moist_air)]
             if not live:
                 break
-            d, _, _ = fg.fit(live)
-            inst = self._apply(inst, live, d)
+            d, _, _ = fg.fit(self.nuis_idx + live)
+            inst = self._apply(inst, live, d[len(self.nuis_idx):])
             r = self.residual(inst)
         return inst, r
 
@@ -565,10 +605,20 @@ class Diagnosis:
         # parameter uncertainty and the cross-validated gains of the final set, effect by effect
         fg, _ = self._gram(r)
         all_idx = [j for _, ix in chosen for j in ix]
-        _, _, cov = fg.fit(all_idx) if all_idx else (None, None, np.zeros((0, 0)))
+        nn = len(self.nuis_idx)
+        d_all, _, cov = fg.fit(self.nuis_idx + all_idx)
+        # the nuisances' estimate with the explanations: the atmosphere's part of the residual
+        self.nuis_fit = d_all[:nn]
+        keep, self.nuis_implausible = self._plausible(self.nuis_fit)
+        self.r_fit_clean = self._clean(r, np.where(keep, self.nuis_fit, 0.0))
+        fg0, _ = self._gram(self.r0)
+        d0, _, _ = fg0.fit(self.nuis_idx)
+        self.nuis_before = d0
+        keep0, _ = self._plausible(d0)
+        self.r0_clean = self._clean(self.r0, np.where(keep0, d0, 0.0))
         self.explanations = []
         inst_prev = self.inst0
-        pos = 0
+        pos = nn
         for k, (eid, idx) in enumerate(chosen):
             params = [self.meta[j][1] for j in idx]
             sig = np.sqrt(np.maximum(np.diag(cov)[pos:pos + len(idx)], 0.0))
@@ -593,8 +643,79 @@ class Diagnosis:
             self.explanations.append(ex)
             inst_prev = inst_k
         named = {ex.effect for ex in self.explanations}
-        for ex in self.explanations:
+        for k, ex in enumerate(self.explanations):
             ex.alternatives = [a for a in ex.alternatives if a[0] not in named]
+            base = [j for _, ix in chosen[:k] for j in ix]
+            ex.identifiability = self._identify(ex.effect, chosen[k][1], base, fg)
+        # what this flight can and cannot tell, per candidate of the first round
+        self.identifiability = {}
+        for c in (self.rounds[0] if self.rounds else []):
+            if c.effect in self.col_of and getattr(c, "idx", None):
+                self.identifiability[c.effect] = self._identify(c.effect, c.idx, [], fg)
+
+    def _plausible(self, d_n):
+        """(mask of nuisance columns whose group is within its prior, {group: RMS / prior} of
+        the groups that are not): a GPS altitude error of 1.3 m where 0.5 m is plausible is a
+        static-pressure pattern, not the GPS."""
+        keep = np.ones(len(self.nuis_idx), dtype=bool)
+        bad = {}
+        for g, cols in self.nuis_groups.items():
+            pos = [self.nuis_idx.index(j) for j in cols]
+            ratio = float(np.sqrt(np.mean((d_n[pos] / self.scales[cols]) ** 2)))
+            if ratio > NU.MAX_PRIOR_RATIO:
+                keep[pos] = False
+                bad[g] = ratio
+        return keep, bad
+
+    def _clean(self, r, d_n):
+        """Residual less the nuisances' estimate (what the atmosphere and sensors did)."""
+        if not self.nuis_idx:
+            return r
+        return r + self.J[:, self.nuis_idx] @ d_n
+
+    def _identify(self, eid, idx, base, fg):
+        """[(alternative, correlation)] best first: each nuisance group and each other effect
+        whose signature on this flight is correlated with this effect's (columns idx), given the
+        effects ranked above it (base)."""
+        G = fg.Gt
+        out = []
+        for g, cols in self.nuis_groups.items():
+            rho = NU.group_correlation(G, idx, cols, base)
+            out.append((g, rho))
+            for a in NU.ALIASES.get(g, ()):
+                out.append((a, rho))
+        for e2, cols in self.col_of.items():
+            if e2 == eid:
+                continue
+            rho = NU.group_correlation(G, idx, cols, base)
+            out.append((e2, rho))
+        best = {}
+        for a, rho in out:
+            best[a] = max(best.get(a, 0.0), rho)
+        return sorted(best.items(), key=lambda kv: -kv[1])
+
+    def _undetermined(self, fg, chosen, left, inst_now, cands):
+        """Effects that would pass every test if the air were as the plain self reference
+        assumes (no nuisance columns), but not once the nuisances are fitted: this flight cannot
+        tell them from the atmosphere. Recorded (never applied) with the nuisance that mimics
+        them and the manoeuvre that would decide."""
+        base_eff = [j for _, idx in chosen for j in idx]
+        cvb = fg.cv(base_eff)
+        for c, _ in cands:
+            if c.effect not in self.col_of:
+                continue
+            naive, idx = self._evaluate(fg, base_eff, c.effect, inst_now, cvb)
+            if not naive.admissible or not idx:
+                continue
+            alts = [(g, NU.group_correlation(fg.Gt, idx, cols, base_eff))
+                    for g, cols in self.nuis_groups.items()]
+            alts.sort(key=lambda a: -a[1])
+            if not alts or alts[0][1] < 0.5:
+                continue
+            naive.nuisance_alternatives = alts
+            naive.with_nuisances = c
+            if not any(u.effect == naive.effect for u in self.undetermined):
+                self.undetermined.append(naive)
 
     # ------------------------------------------------------------------ locate
     def _reading_channels(self, inst):
@@ -617,8 +738,9 @@ class Diagnosis:
 
     def _locate(self):
         ch_units = dict(self.ref.units)
-        res_before = self.residual_dict(self.r0)
-        res_after = self.residual_dict(self.r_fit)
+        # what is located is what neither the explanations nor the atmosphere account for
+        res_before = self.residual_dict(self.r0_clean)
+        res_after = self.residual_dict(self.r_fit_clean)
         self.full_before = self._reading_channels(self.inst0)
         self.full_after = (self._reading_channels(self.inst_fit) if self.explanations
                            else self.full_before)
@@ -636,6 +758,12 @@ class Diagnosis:
         # noise models from the explained residual (the same for before and after)
         self.loc_noise = {}
         for k in res_after:
+            if k in self.channels:
+                # the fit's own model: estimated with every candidate and nuisance fitted out, so
+                # a pattern that nothing explains is not taken for correlated noise
+                c = self.channels.index(k)
+                self.loc_noise[k] = (self.noise.phi[c], float(self.noise.sigma[c]))
+                continue
             phi, s, sm = L.ar2_model(res_after[k], valid)
             self.loc_noise[k] = (phi, max(s, SIGMA_FLOOR.get(k, 0.0)))
         self.res_before_blocks = res_before
@@ -650,9 +778,9 @@ class Diagnosis:
             self.lines = L.spectral_lines(self.full_after, self.ev.valid, self.blocks.dt)
         fit_ch = set(self.channels)
         # what remains must be clearly significant and larger than the channel's resolution
-        strong = [m for m in self.remaining if m["channel"] in fit_ch and m["chi2"] > 2.0 * m["threshold"]
+        strong = [m for m in self.remaining if m["channel"] in fit_ch and m["chi2"] > STRONG * m["threshold"]
                   and m["rms"] > 2.0 * SIGMA_FLOOR.get(m["channel"], 0.0)]
-        self.unexplained = bool(self.lines) or bool(strong)
+        self.unexplained = bool(self.lines) or bool(strong) or bool(self.nuis_implausible)
         self.remaining_strong = strong
 
 

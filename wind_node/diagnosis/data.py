@@ -24,6 +24,48 @@ R_DRY = 287.05
 
 # full-rate columns compared between installations
 COMPARED = ("u", "v", "w", "p_s", "T_s", "tas", "alpha", "beta")
+# stream columns checked against physics.limits before anything is computed (name in LIMITS)
+_CHECKED = {"probe": ("p_si", "q_ci", "dp_alpha", "dp_beta"), "temperature": ("T_total",),
+            "humidity": ("rh",), "attitude": ("roll", "pitch", "heading", "p", "q", "r"),
+            "velocity": ("v_n", "v_e", "v_d"), "fix": ("lat", "lon", "alt")}
+MAX_MISSING_SHARE = 0.5  # more NaN than this in a needed column: nothing can be diagnosed
+
+
+def check_inputs(streams, name="recording"):
+    """Refuse inputs that cannot be physical, before they become 560-kPa "mismatches".
+
+    ±inf or a finite value outside ``physics.limits`` in any checked column, or a probe, INS or
+    temperature column more than half NaN, raise ValueError with one line naming the recording,
+    the column and the count. NaN gaps below that share are the recording's gaps: returned as
+    {"stream.column": count} for the report to state."""
+    from wind_node.physics.limits import LIMITS, in_range
+
+    gaps = {}
+    for st, cols in _CHECKED.items():
+        if st not in streams:
+            continue
+        for c in cols:
+            if c not in streams[st]:
+                continue
+            x = np.asarray(streams[st][c], dtype=float)
+            if x.size == 0:
+                continue
+            nan = np.isnan(x)
+            bad = ~nan & ~in_range(c, x)
+            if np.any(bad):
+                v = x[bad][0]
+                lim = LIMITS[c]
+                raise ValueError(f"{name}: {int(bad.sum())} non-finite or impossible value(s) in "
+                                 f"{st}.{c} (e.g. {v:g}; physical range {lim.lo:g}..{lim.hi:g} "
+                                 f"{lim.unit}): cannot diagnose; mask or remove them")
+            n = int(nan.sum())
+            if n:
+                if st in ("probe", "attitude", "velocity", "temperature") and \
+                        n > MAX_MISSING_SHARE * x.size:
+                    raise ValueError(f"{name}: {st}.{c} is NaN in {n} of {x.size} samples: "
+                                     f"cannot diagnose")
+                gaps[f"{st}.{c}"] = n
+    return gaps
 
 
 class Evaluator:

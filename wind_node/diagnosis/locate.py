@@ -4,8 +4,8 @@ Per channel and manoeuvre segment, the block residual is regressed on a constant
 motion drivers of that kind of manoeuvre (sin(roll) and the heading in turns; pitch, pitch rate and
 angle of attack in pitch oscillations; sideslip, yaw rate and its rate of change in yaw
 oscillations; sideslip and its square in sideslip steps; dynamic pressure and Mach^2 in speed
-changes; altitude in climbs and descents). Both sides are whitened with the channel's AR(2) noise
-model, so the chi^2 of the fit counts evidence against turbulence and noise; a segment is
+changes; altitude in climbs and descents). Both sides are whitened with the channel's noise
+model (autoregression and inflation for long-lag correlation, ``stats.NoiseModel``), so the chi^2 of the fit counts evidence against turbulence and noise; a segment is
 systematic when it exceeds a threshold that grows with the number of regressors. For the wind
 channels this is the test of the wind's independence from the aircraft's motion.
 
@@ -21,13 +21,14 @@ import numpy as np
 from scipy import ndimage, signal
 
 from .segments import WORDS
-from .stats import _ar2
+from .stats import _ar2, ar_filter
 
 DEG = math.pi / 180.0
 
 DRIVERS = {
     "turn_left": ("sin_roll", "heading_cos", "heading_sin"),
     "turn_right": ("sin_roll", "heading_cos", "heading_sin"),
+    "turn": ("sin_roll", "heading_cos", "heading_sin"),  # left and right turns pooled
     "pitch_oscillation": ("pitch", "q", "alpha_i"),
     "yaw_oscillation": ("beta_i", "r", "d_beta_i"),
     "sideslip_step": ("beta_i", "beta_i2"),
@@ -61,9 +62,7 @@ def _driver(drv, name):
 
 
 def _whiten_seg(x, phi):
-    y = np.zeros_like(x)
-    y[2:] = x[2:] - phi[0] * x[1:-1] - phi[1] * x[:-2]
-    return y[2:]
+    return ar_filter(x, phi)[len(phi):]
 
 
 def segment_test(r, pieces, drv, label, phi, sigma, t, pooled=False):
@@ -89,7 +88,7 @@ def segment_test(r, pieces, drv, label, phi, sigma, t, pooled=False):
             continue
         cols.append((x - x.mean()) / sd)
         names.append(d)
-    usable = sum(max(0, len(p) - 2) for p in pieces)
+    usable = sum(max(0, len(p) - len(phi)) for p in pieces)
     m_max = max(2, usable // 4)
     cols, names = cols[:m_max], names[:m_max]
     X = np.stack(cols, axis=1)
@@ -97,7 +96,7 @@ def segment_test(r, pieces, drv, label, phi, sigma, t, pooled=False):
     k = 0
     for p in pieces:
         m = len(p)
-        if m > 2:
+        if m > len(phi) + 2:
             yw.append(_whiten_seg(y[k:k + m], phi))
             Xw.append(np.stack([_whiten_seg(X[k:k + m, j], phi) for j in range(X.shape[1])], axis=1))
         k += m
@@ -162,6 +161,11 @@ def locate(res, noise, segs, drv, valid, t_blocks, units, block_s=1.0, max_items
     for label, members in grp:
         kinds.setdefault(label, []).append(members)
     pooled = [(label, [s for m in ms for s in m], True) for label, ms in kinds.items() if len(ms) > 1]
+    # turns both ways together: what changes sign with the bank (sin(roll)) against what does not
+    if "turn_left" in kinds and "turn_right" in kinds:
+        both = sorted([s for lab in ("turn_left", "turn_right") for m in kinds[lab] for s in m],
+                      key=lambda s: s.b0)
+        pooled.append(("turn", both, True))
     grp = [(label, members, False) for label, members in grp] + pooled
     for ch, r in res.items():
         phi, sigma = noise[ch]
@@ -186,7 +190,8 @@ def locate(res, noise, segs, drv, valid, t_blocks, units, block_s=1.0, max_items
             name = members[0].name if len(members) == 1 else \
                 f"{members[0].name}..{members[-1].name.split('#')[-1]}"
             if is_pool:
-                name = f"all {label} ({len(members)} segments)"
+                name = (f"all turns, both ways ({len(members)} segments)" if label == "turn"
+                        else f"all {label} ({len(members)} segments)")
             out.append({"channel": ch, "t_start": float(t_blocks[rows[0]] - half),
                         "t_end": float(t_blocks[rows[-1]] + half), "segment": name,
                         "rms": float(np.sqrt(np.mean(part ** 2))), "unit": units.get(ch, ""),

@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from . import evidence as EV
+from . import nuisance as NU
 from .locate import describe_mismatches
 from .reference import WORDS
 
@@ -86,14 +87,20 @@ def explanation_details(d, ex):
             "rb": rb, "ra": ra, "driver": EV.driver_for(ex.effect, main), "raw": raw}
 
 
+NUISANCE_CAP = 0.9  # correlation with a nuisance above which confidence is at most moderate
+
+
 def _confidence(ex):
     z = math.sqrt(max(ex.gain_cv, 0.0))
     alt = sorted(ex.alternatives, key=lambda a: -a[1])
     tie = [a for a in alt if a[1] >= ex.score - max(10.0, 0.05 * abs(ex.score))]
     close = [a for a in alt if a[1] > 0.8 * ex.score]
+    nuis = [(a, r) for a, r in getattr(ex, "identifiability", []) if a in NU.NUISANCE_IDS]
     if tie:
         level = "ambiguous"
-    elif close:
+    elif close or (nuis and nuis[0][1] > NUISANCE_CAP):
+        # with a nuisance this close, the finding rests on the nuisance's prior as much as on
+        # the manoeuvres
         level = "moderate"
     elif z >= 15:
         level = "high"
@@ -102,6 +109,73 @@ def _confidence(ex):
     else:
         level = "moderate"
     return level, z, alt[:3]
+
+
+def _alternatives(ex, alt):
+    """The contract's alternatives: effects that tie (by score), then the nuisances and effects
+    whose signature is correlated with this one on this flight, each with the manoeuvre that
+    would separate them."""
+    out = [{"effect": a, "score": round(s, 1), "separated_by": NU.separating(ex.effect, a)}
+           for a, s in alt]
+    seen = {a for a, _ in alt}
+    for a, rho in getattr(ex, "identifiability", []):
+        if a in seen or rho < 0.5:
+            continue
+        out.append({"effect": a, "score": round(float(ex.score) * rho * rho, 1),
+                    "correlation": round(float(rho), 3), "separated_by": NU.separating(ex.effect, a)})
+        seen.add(a)
+    return out
+
+
+def _identifiability(d):
+    """Per candidate effect: the nuisances and effects that could make the same signature on
+    this flight (correlation of the signatures, whitened), and the manoeuvre that separates."""
+    out = {}
+    for eid, alts in getattr(d, "identifiability", {}).items():
+        top = [(a, r) for a, r in alts if r >= 0.3][:4]
+        out[eid] = [{"effect": a, "correlation": round(float(r), 3),
+                     "separated_by": NU.separating(eid, a)} for a, r in top]
+    return out
+
+
+def _undetermined(d):
+    """Effects this flight cannot tell from the atmosphere: they would be named if the air were
+    as steady as the plain reference assumes; not applied to any written file."""
+    out = []
+    for u in getattr(d, "undetermined", []):
+        alt = u.nuisance_alternatives
+        first = alt[0][0]
+        out.append({
+            "effect": u.effect, "confidence": "ambiguous",
+            "parameters_if_it_were": {p.name: round(float(v), 6) for p, v in zip(u.params, u.delta)},
+            "sigma_if_it_were": {p.name: round(float(s), 6) for p, s in zip(u.params, u.sigma)},
+            "alternatives": [{"effect": a, "score": round(float(u.score) * r * r, 1),
+                              "correlation": round(float(r), 3)} for a, r in alt if r >= 0.3]
+                            + [{"effect": x, "score": round(float(u.score) * alt[0][1] ** 2, 1),
+                                "correlation": round(float(alt[0][1]), 3)}
+                               for x in NU.ALIASES.get(first, ())],
+            "separated_by": NU.separating(u.effect, first),
+            "evidence": (f"{u.effect} would remove held-out chi2 {u.gain_cv:.0f} if the air were "
+                         f"steady, but {first} (correlation {alt[0][1]:.2f}) explains the same "
+                         f"residual: {u.with_nuisances.reason or 'not separable'}; to decide, fly "
+                         f"{NU.SHOWS_IN.get(u.effect, 'its manoeuvre')}"),
+        })
+    return out
+
+
+def _nuisances(d):
+    """The nuisances' fitted values (after the explanations), per group: RMS and largest."""
+    out = {}
+    fit = getattr(d, "nuis_fit", None)
+    if fit is None or not d.nuis_idx:
+        return out
+    for g, cols in d.nuis_groups.items():
+        v = np.array([fit[d.nuis_idx.index(j)] for j in cols])
+        p = d.meta[cols[0]][1]
+        out[g] = {"rms": round(float(np.sqrt(np.mean(v ** 2))), 4),
+                  "max_abs": round(float(np.max(np.abs(v))), 4), "unit": p.unit,
+                  "prior_sigma": p.scale, "columns": len(cols)}
+    return out
 
 
 def build(d, plots=None):
@@ -140,7 +214,7 @@ def build(d, plots=None):
             "manoeuvre_share": {k2: round(v, 3) for k2, v in det["shares"].items()},
             "per_manoeuvre": det["per_manoeuvre"],
             "confidence": level,
-            "alternatives": [{"effect": a, "score": round(s, 1)} for a, s in alt],
+            "alternatives": _alternatives(ex, alt),
         }
         if ex.effect in plots:
             entry["plot"] = plots[ex.effect]
@@ -176,6 +250,9 @@ def build(d, plots=None):
         reasons.append(f"{len(d.remaining_strong)} channel/manoeuvre span(s) still systematic after "
                        f"the explanations, e.g. {d.remaining_strong[0]['channel']} in "
                        f"{d.remaining_strong[0]['segment']}")
+    for g, ratio in getattr(d, "nuis_implausible", {}).items():
+        reasons.append(f"the residual would need {g} at {ratio:.1f}x its plausible size: not the "
+                       f"atmosphere; a systematic pattern no listed effect explains")
     last = d.rounds[-1] if d.rounds else []
     cands = [{"effect": c.effect, "named": False, "reason": c.reason or "passes, ranked lower",
               "chi2_gain": round(c.dchi2, 1), "heldout_chi2_gain": round(c.gain_cv, 1),
@@ -197,17 +274,24 @@ def build(d, plots=None):
         "unexplained_reasons": reasons,
         "mode": d.mode,
         "reference": d.ref.note or {"self": "self-simulation: recorded INS trajectory, installation "
-                                    "file, steady wind per window, zero mean vertical wind, "
-                                    "hydrostatic static pressure"}.get(d.mode, d.mode),
+                                    "file, mean wind per window with nuisances fitted beside the "
+                                    "effects (slow mean vertical wind, wind drift and shear, GPS "
+                                    "altitude error; turbulence in the noise model), hydrostatic "
+                                    "static pressure"}.get(d.mode, d.mode),
         "recording": d.name,
         "duration_s": round(float(t1 - t0), 1),
         "block_s": d.blocks.block_s,
         "channels": {c: {"unit": d.ref.units[c], "noise_sigma": float(d.noise.sigma[i]),
-                         "ar2": [round(float(x), 3) for x in d.noise.phi[i]]}
+                         "ar": [round(float(x), 3) for x in d.noise.phi[i]],
+                         "inflation": round(float(d.noise.inflation[i]), 2)}
                      for i, c in enumerate(d.channels)},
         "residuals": res,
         "installation_changes": changed,
         "candidates": [c for c in cands if c["effect"] not in named],
+        "undetermined": _undetermined(d),
+        "identifiability": _identifiability(d),
+        "nuisances": _nuisances(d),
+        "input_gaps": getattr(d, "input_gaps", {}),
         "spectral_lines": d.lines,
         "remaining_mismatches": d.remaining[:50],
         "segments": [{"name": s.name, "manoeuvre": s.label,
@@ -303,6 +387,10 @@ def summary(d, report, config_out=None, report_path=None):
                          + (f"  (plot: {e['plot']})" if e.get("plot") else ""))
     else:
         L.append("explanations: none")
+    for u in report.get("undetermined", []):
+        L.append(f"  cannot tell: {u['effect']} or {u['alternatives'][0]['effect']} "
+                 f"(correlation {u['alternatives'][0]['correlation']:.2f}); to decide, fly "
+                 f"{u['separated_by']}")
     if report["unexplained"]:
         L.append("UNEXPLAINED: " + "; ".join(report["unexplained_reasons"]))
     else:

@@ -152,9 +152,21 @@ class Atmosphere:
     wind_profile: tuple = ((0.0, 0.0, 270.0),)
     w_mean: float = 0.0
     turbulence: Turbulence = field(default_factory=Turbulence)
+    w_slow_sigma: float = 0.0
+    w_slow_time_s: float = 300.0
+    wind_drift_per_h: tuple = (0.0, 0.0)
+    wind_slow_sigma: float = 0.0
+    wind_slow_time_s: float = 600.0
+
+    @property
+    def varies(self) -> bool:
+        """Whether the mean air changes over the flight (slow vertical wind, drift)."""
+        return bool(self.w_slow_sigma > 0 or self.wind_slow_sigma > 0
+                    or any(x != 0 for x in self.wind_drift_per_h))
 
     def validate(self):
-        for k in ("p0", "T0", "lapse_rate", "ground_alt", "rh", "rh_gradient", "w_mean"):
+        for k in ("p0", "T0", "lapse_rate", "ground_alt", "rh", "rh_gradient", "w_mean",
+                  "w_slow_sigma", "w_slow_time_s", "wind_slow_sigma", "wind_slow_time_s"):
             if not _real(getattr(self, k)):
                 raise ValueError(f"atmosphere {k} must be a finite number, "
                                  f"got {getattr(self, k)!r}")
@@ -175,6 +187,13 @@ class Atmosphere:
                 raise ValueError(f"wind_profile row {row!r} must be (alt_m, speed_ms, from_deg)")
             if row[1] < 0:
                 raise ValueError(f"wind speed {row[1]} < 0 in wind_profile")
+        if not (0.0 <= self.w_slow_sigma <= 5.0 and 0.0 <= self.wind_slow_sigma <= 10.0):
+            raise ValueError("w_slow_sigma must be in 0..5 m/s and wind_slow_sigma in 0..10 m/s")
+        if not (10.0 <= self.w_slow_time_s <= 1e5 and 10.0 <= self.wind_slow_time_s <= 1e5):
+            raise ValueError("w_slow_time_s and wind_slow_time_s must be in 10..1e5 s")
+        wd = self.wind_drift_per_h
+        if len(wd) != 2 or not all(_real(x) and abs(x) <= 100.0 for x in wd):
+            raise ValueError(f"wind_drift_per_h {wd!r} must be (north, east) within ±100 m/s per h")
         hs = [r[0] for r in self.wind_profile]
         if any(b <= a for a, b in zip(hs, hs[1:])):
             raise ValueError("wind_profile altitudes must increase")
@@ -238,3 +257,52 @@ class Atmosphere:
             cache = self._profile()
             object.__setattr__(self, "_pcache", cache)
         return cache
+
+
+def slow_process(t, time_s, rng, n):
+    """``n`` independent zero-mean, unit-variance Gaussian processes at times t (s) with a
+    Gaussian correlation exp(-dt²/(2 time_s²)): white noise on a grid of time_s/20, smoothed with
+    a Gaussian kernel of σ time_s/√2 (the autocorrelation of that kernel is the one above)."""
+    t = np.asarray(t, dtype=float)
+    dt = time_s / 20.0
+    pad = 4.0 * time_s
+    t0 = float(t.min()) - pad
+    m = int(math.ceil((float(t.max()) + pad - t0) / dt)) + 1
+    grid = t0 + dt * np.arange(m)
+    sk = time_s / math.sqrt(2.0) / dt
+    half = int(math.ceil(4.0 * sk))
+    k = np.exp(-0.5 * (np.arange(-half, half + 1) / sk) ** 2)
+    k /= math.sqrt(np.sum(k * k))
+    out = np.empty((n, t.size))
+    for i in range(n):
+        x = np.convolve(rng.standard_normal(m + 2 * half), k, mode="valid")
+        out[i] = np.interp(t, grid, x)
+    return out
+
+
+class SlowAir:
+    """The slowly changing part of the mean air (NED wind, m/s) at relative times t (s).
+
+    ``rng``: a generator of its own; the processes are drawn once over [t_lo, t_hi] on their own
+    grids, so any set of sample times sees the same realisation."""
+
+    def __init__(self, atm: Atmosphere, t_lo: float, t_hi: float, rng):
+        self.atm = atm
+        span = np.array([t_lo, t_hi], dtype=float)
+        self._t = np.linspace(t_lo, t_hi, max(2, int(math.ceil((t_hi - t_lo) / 1.0)) + 1))
+        # draws in a fixed order whatever is switched on
+        w = slow_process(self._t, atm.w_slow_time_s, rng, 1)[0]
+        h = slow_process(self._t, atm.wind_slow_time_s, rng, 2)
+        self._w = atm.w_slow_sigma * w
+        self._h = atm.wind_slow_sigma * h
+        self.span = span
+
+    def __call__(self, t):
+        """(3, N) NED wind added to the profile's: north, east (drift + slow), down (−w)."""
+        t = np.asarray(t, dtype=float)
+        a = self.atm
+        out = np.zeros((3,) + t.shape)
+        out[0] = a.wind_drift_per_h[0] * t / 3600.0 + np.interp(t, self._t, self._h[0])
+        out[1] = a.wind_drift_per_h[1] * t / 3600.0 + np.interp(t, self._t, self._h[1])
+        out[2] = -np.interp(t, self._t, self._w)
+        return out

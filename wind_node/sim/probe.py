@@ -155,3 +155,19 @@ class BoomVibration:
         ph = 2.0 * math.pi * self.freq_hz * np.asarray(t) + math.radians(self.phase_deg)
         return (math.radians(self.alpha_amp_deg) * np.sin(ph),
                 math.radians(self.beta_amp_deg) * np.cos(ph))
+
+
+@dataclass(frozen=True)
+class StaticRollError:
+    """A static-pressure error that varies with the bank angle, Δp_si = A·sin(roll) (Pa): e.g. a
+    static port on one side of a fuselage or wing pod that sees the crossflow of a banked turn.
+    No installation parameter expresses it (the static error polynomials are in q_c, α_i, β_i)."""
+    pa: float = 20.0
+
+    def validate(self):
+        if not (isinstance(self.pa, (int, float)) and not isinstance(self.pa, bool)
+                and math.isfinite(self.pa) and abs(self.pa) <= 2000.0):
+            raise ValueError("static_roll_error pa must be a number within ±2000 Pa")
+
+    def delta(self, roll):
+        return self.pa * np.sin(np.asarray(roll, dtype=float))

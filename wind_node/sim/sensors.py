@@ -40,6 +40,12 @@ class Noise:
     rh: float = 0.03  # 0..1
     rates: float = 1e-4  # rad/s (assumed: navigation-grade gyro output)
     accel: float = 0.005  # m/s² (assumed)
+    # slowly varying errors (0: none), Gaussian processes of the given time scale, each from a
+    # generator of its own (``slow_generator``) so that the white noise above stays as it was
+    alt_slow: float = 0.0  # m, GPS altitude error (SBAS/PPP: 0.3-1 m over minutes)
+    alt_slow_time_s: float = 120.0
+    velocity_slow: float = 0.0  # m/s, INS velocity error per NED component (Schuler-like)
+    velocity_slow_time_s: float = 600.0
 
     def validate(self):
         if not isinstance(self.enabled, bool):
@@ -85,6 +91,12 @@ def generators(seed: int) -> dict:
     ss = np.random.SeedSequence(int(seed))
     children = ss.spawn(len(RNG_NAMES))
     return {name: np.random.default_rng(c) for name, c in zip(RNG_NAMES, children)}
+
+
+def slow_generator(seed: int, which: int):
+    """Generator of the slow air (which 0) and the slow sensor errors (1: GPS altitude,
+    2: INS velocity): seeded from (seed, 0x51, which), independent of ``generators(seed)``."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed), 0x51, int(which)]))
 
 
 def add_noise(x, sigma, rng):

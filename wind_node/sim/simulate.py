@@ -22,11 +22,11 @@ import numpy as np
 from wind_node.physics.installation import Installation
 
 from .aircraft import Airframe, FlightModel
-from .atmosphere import Atmosphere, Turbulence, TurbulenceField, moist_air
-from .probe import (BoomVibration, TubeResonance, dynamic_pressure, mach_number, probe_forward,
-                    total_temperature)
+from .atmosphere import Atmosphere, SlowAir, Turbulence, TurbulenceField, moist_air, slow_process
+from .probe import (BoomVibration, StaticRollError, TubeResonance, dynamic_pressure, mach_number,
+                    probe_forward, total_temperature)
 from .programme import Programme, build
-from .sensors import Noise, Rates, add_noise, generators
+from .sensors import Noise, Rates, add_noise, generators, slow_generator
 
 DEFAULT_EPOCH = datetime(2026, 6, 1, 10, 0, 0, tzinfo=timezone.utc).timestamp()
 
@@ -36,11 +36,13 @@ class Extras:
     """Effects outside the contract's installation parameters (for the diagnosis tests)."""
     tube_resonance: TubeResonance | None = None
     boom_vibration: BoomVibration | None = None
+    static_roll_error: StaticRollError | None = None
 
     def merged(self, d: dict) -> "Extras":
         """Apply a mapping {name: None | True | {field: value}} (True = default settings);
         a mapping merges into an effect already set. ValueError on unknown names or fields."""
-        kinds = {"tube_resonance": TubeResonance, "boom_vibration": BoomVibration}
+        kinds = {"tube_resonance": TubeResonance, "boom_vibration": BoomVibration,
+                 "static_roll_error": StaticRollError}
         if not isinstance(d, dict):
             raise ValueError("extras needs a mapping of effect name to settings")
         kw = {}
@@ -146,6 +148,10 @@ def _validate(cfg: SimConfig):
         raise ValueError("extras.tube_resonance must be a TubeResonance")
     if ex.boom_vibration is not None and not isinstance(ex.boom_vibration, BoomVibration):
         raise ValueError("extras.boom_vibration must be a BoomVibration")
+    if ex.static_roll_error is not None:
+        if not isinstance(ex.static_roll_error, StaticRollError):
+            raise ValueError("extras.static_roll_error must be a StaticRollError")
+        ex.static_roll_error.validate()
     cfg.atmosphere.validate()
     cfg.installation.validate()
     cfg.airframe.validate()
@@ -189,6 +195,10 @@ class _World:
             self.field = TurbulenceField(atm.turbulence, s_lo - lev, s_hi + lev, ds, rng_turb)
         else:
             rng_turb.standard_normal(1)  # keep the generator's use independent of the switch
+        self.slow = None
+        if atm.varies:
+            # a generator of its own: switching the slow air on changes nothing else
+            self.slow = SlowAir(atm, self.fm.t_lo, self.fm.t_hi, slow_generator(cfg.seed, 0))
 
     def _programme_speeds(self):
         return [s.params["tas"] for s in self.cfg.programme.segments if s.kind == "speed"]
@@ -201,6 +211,8 @@ class _World:
         h_p = st["h"] - r_ned[2]
         wind, _ = self.atm.mean_wind(h_p)
         wind[2] -= self.atm.w_mean
+        if self.slow is not None:
+            wind += self.slow(t)
         if self.field is not None:
             cg = np.cos(st["gamma"])
             e = np.stack([cg * np.cos(st["chi"]), cg * np.sin(st["chi"]), -np.sin(st["gamma"])])
@@ -257,6 +269,8 @@ def simulate(config: SimConfig) -> SimResult:
     fwd = probe_forward(a_probe, b_probe, air["q_c"], air["mach"], inst)
     clean = {"p_si": air["p_s"] + fwd["dps"], "q_ci": fwd["q_ci"],
              "dp_alpha": fwd["dp_alpha"], "dp_beta": fwd["dp_beta"]}
+    if cfg.extras.static_roll_error is not None:
+        clean["p_si"] = clean["p_si"] + cfg.extras.static_roll_error.delta(air["state"]["roll"])
     tube = cfg.extras.tube_resonance
     if tube is not None:
         for ch in tube.channels:
@@ -291,6 +305,10 @@ def simulate(config: SimConfig) -> SimResult:
     vel = {"t": t_I + ep}
     for i, ch in enumerate(("v_n", "v_e", "v_d")):
         vel[ch] = add_noise(st_I["v_ned"][i], nz.sigma(ch), rng[ch])
+    if nz.enabled and nz.velocity_slow > 0:
+        slow_v = slow_process(t_I, nz.velocity_slow_time_s, slow_generator(cfg.seed, 2), 3)
+        for i, ch in enumerate(("v_n", "v_e", "v_d")):
+            vel[ch] = vel[ch] + nz.velocity_slow * slow_v[i]
 
     t_F = _grid(T, rates.fix)
     st_F = world.fm.state(t_F, rates=False)
@@ -302,6 +320,9 @@ def simulate(config: SimConfig) -> SimResult:
            "lat": add_noise(st_F["lat"], nz.sigma("lat") / m_per_deg_lat, rng["lat"]),
            "lon": add_noise(st_F["lon"], nz.sigma("lon") / m_per_deg_lon, rng["lon"]),
            "alt": add_noise(st_F["h"], nz.sigma("alt"), rng["alt"])}
+    if nz.enabled and nz.alt_slow > 0:
+        fix["alt"] = fix["alt"] + nz.alt_slow * slow_process(
+            t_F, nz.alt_slow_time_s, slow_generator(cfg.seed, 1), 1)[0]
 
     streams = {"probe": probe, "temperature": temperature, "humidity": humidity,
                "attitude": att, "velocity": vel, "fix": fix}
@@ -398,7 +419,8 @@ def config_from_dict(d: dict) -> SimConfig:
         "noise": _dc(Noise, d.get("noise", {})),
         "rates": _dc(Rates, d.get("rates", {})),
         "extras": Extras(tube_resonance=_dc(TubeResonance, ex.get("tube_resonance")),
-                         boom_vibration=_dc(BoomVibration, ex.get("boom_vibration"))),
+                         boom_vibration=_dc(BoomVibration, ex.get("boom_vibration")),
+                         static_roll_error=_dc(StaticRollError, ex.get("static_roll_error"))),
     }
     for k in ("seed", "epoch", "fly_relative_to_wind", "name"):
         if k in d:
