@@ -55,6 +55,9 @@ def main(argv=None):
     ap.add_argument("--effect-seeds", type=int, default=1,
                     help="grid: seeds per listed effect per condition")
     ap.add_argument("--air", default="", help="grid: comma-separated condition names (default all)")
+    ap.add_argument("--effects-air", default="",
+                    help="grid: conditions in which the single effects are flown (default all; "
+                         "clean flights are flown in every condition)")
     ap.add_argument("--jobs", type=int, default=1, help="flights run at once (default 1)")
     args = ap.parse_args(argv)
     if args.grid:
@@ -159,6 +162,8 @@ def grid(args):
         for k in range(args.clean_seeds):
             jobs.append(("clean", 5000 + 101 * ai + 7 * k, args.scale, air.name,
                          HEADINGS[k % len(HEADINGS)]))
+        if args.effects_air and air.name not in args.effects_air.split(","):
+            continue
         for ei, name in enumerate(LISTED):
             for k in range(args.effect_seeds):
                 seed = 7000 + 101 * ai + 13 * ei + 3 * k

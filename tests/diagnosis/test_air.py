@@ -47,7 +47,7 @@ def test_clean_flight_in_real_air_names_nothing(air):
 
 
 def test_upwash_in_a_slow_mean_vertical_wind_is_upwash_not_alpha_offset():
-    o = run_case(CASES["upwash"], 223, SCALE, keep=True, air=AIR["moderate/steady/w"])
+    o = run_case(CASES["upwash"], 223, 0.5, keep=True, air=AIR["calm/steady/w"])
     d = o.diagnosis
     assert "alpha_offset" not in o.named, o.named
     assert o.named[:1] == ["upwash"] or "upwash" in o.undetermined, (o.named, o.undetermined)

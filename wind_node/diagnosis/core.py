@@ -650,8 +650,9 @@ class Diagnosis:
         # what this flight can and cannot tell, per candidate of the first round
         self.identifiability = {}
         for c in (self.rounds[0] if self.rounds else []):
-            if c.effect in self.col_of and getattr(c, "idx", None):
-                self.identifiability[c.effect] = self._identify(c.effect, c.idx, [], fg)
+            if c.effect in self.col_of:
+                self.identifiability[c.effect] = self._identify(
+                    c.effect, getattr(c, "idx", None) or self.col_of[c.effect], [], fg)
 
     def _plausible(self, d_n):
         """(mask of nuisance columns whose group is within its prior, {group: RMS / prior} of
@@ -778,8 +779,12 @@ class Diagnosis:
             self.lines = L.spectral_lines(self.full_after, self.ev.valid, self.blocks.dt)
         fit_ch = set(self.channels)
         # what remains must be clearly significant and larger than the channel's resolution
+        # a wind residual that follows only time (a trend within one leg) is the air changing
+        # between the nuisance's knots, not the installation: listed, not "unexplained"
         strong = [m for m in self.remaining if m["channel"] in fit_ch and m["chi2"] > STRONG * m["threshold"]
-                  and m["rms"] > 2.0 * SIGMA_FLOOR.get(m["channel"], 0.0)]
+                  and m["rms"] > 2.0 * SIGMA_FLOOR.get(m["channel"], 0.0)
+                  and not (m["channel"].startswith("wind_")
+                           and set(m["drivers"]) <= {"time", "mean"})]
         self.unexplained = bool(self.lines) or bool(strong) or bool(self.nuis_implausible)
         self.remaining_strong = strong
 
