@@ -5,7 +5,8 @@ A calibration flight (wind_node.sim scenario ``calibration``) is simulated with 
 installation, cut to 30 minutes and written as a rosbag2/MCAP recording; the installation file
 leaves out part of the sideslip static-pressure error and the pressure delay. Timed: the command
 (read the bag, diagnose, report, plots, fitted file) and, separately, the diagnosis alone with
-its stages. Prints the figures; asserts nothing.
+its stages, and as a baseline in the same invocation the diagnosis without the nuisance columns.
+Prints the figures and the ratio; asserts nothing.
 
 Usage: python3 tools/bench_diagnose.py [--minutes 30] [--keep DIR]
 """
@@ -96,6 +97,16 @@ def main(argv=None):
           f"({n * (d.ev.runs + d.jev.runs) / t_diag / 1e6:.1f} M samples/s overall)")
     for (msg, _), (_, dt) in zip(stages[:-1], stages[1:]):
         print(f"  {dt:6.2f} s  {msg}")
+    # baseline in the same invocation (the host's speed moves): the same diagnosis without the
+    # nuisance columns (the plain steady-air self reference of before)
+    from wind_node.diagnosis.core import Options
+    t0 = time.perf_counter()
+    d0 = diagnose(streams, inst, options=Options(nuisances=False))
+    t_base = time.perf_counter() - t0
+    print(f"baseline, diagnose() without nuisances: {t_base:.1f} s; with them {t_diag:.1f} s "
+          f"(ratio {t_diag / max(t_base, 1e-9):.2f}); {len(d.nuis_idx)} nuisance columns beside "
+          f"{d.n_eff} effect columns")
+    print("baseline found:", ", ".join(ex.effect for ex in d0.explanations) or "nothing")
     print("found:", ", ".join(f"{ex.effect} " + ", ".join(f"{k}={v:.4g}" for k, v in ex.values_after.items())
                               for ex in d.explanations) or "nothing")
     print(f"work directory: {work}")

@@ -181,9 +181,9 @@ def grid(args):
                  if r["coverage"] else ""), file=sys.stderr, flush=True)
     print()
     print("| air (turbulence / mean wind / mean vertical wind) | clean: named / unexplained | "
-          "single effects: detected | ambiguous or undetermined | nothing named | wrong effect "
-          "named | false unexplained | +-2 sigma covers truth |")
-    print("|---|---|---|---|---|---|---|---|")
+          "single effects: detected | ambiguous or undetermined | nothing named | named, parameter "
+          "outside tolerance | wrong effect named | false unexplained | +-2 sigma covers truth |")
+    print("|---|---|---|---|---|---|---|---|---|")
     tot = {}
     for air in conds:
         rs = [r for r in results if r["air"] == air.name]
@@ -195,8 +195,8 @@ def grid(args):
     print()
     print("| turbulence (pooled over wind conditions) | " + " | ".join(
         ("clean named", "clean unexplained", "detected", "ambiguous/undetermined", "nothing",
-         "wrong", "false unexplained", "coverage")) + " |")
-    print("|---|---|---|---|---|---|---|---|---|")
+         "parameter off", "wrong", "false unexplained", "coverage")) + " |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for turb, row in tot.items():
         print(f"| {turb} ({TURBULENCE[turb][0]} m/s, L {TURBULENCE[turb][1]:.0f} m) | "
               + " | ".join(f"{a}/{b}" + (f" ({100.0 * a / b:.0f} %)" if b and k in ("det", "cover") else "")
@@ -215,11 +215,14 @@ def _grid_row(rs):
     amb = [r for r in single if not (r["first_ok"] and r["params_ok"]) and r not in wrong
            and (set(r["hidden"]) & (set(r["undetermined"]) | set(r["ambiguous"])))]
     nothing = [r for r in single if not r["named"] and r not in amb]
+    # the hidden effect named but its parameter outside the case's tolerance
+    off = [r for r in single if r not in det and r not in wrong and r not in amb and r not in nothing]
     cov = [c for r in single for c in r["coverage"]]
     return {"clean_named": (sum(1 for r in clean if r["named"]), len(clean)),
             "clean_unexpl": (sum(1 for r in clean if r["unexplained"]), len(clean)),
             "det": (len(det), len(single)), "amb": (len(amb), len(single)),
-            "nothing": (len(nothing), len(single)), "wrong": (len(wrong), len(rs)),
+            "nothing": (len(nothing), len(single)), "off": (len(off), len(single)),
+            "wrong": (len(wrong), len(rs)),
             "false_unexpl": (sum(1 for r in rs if r["unexplained"]), len(rs)),
             "cover": (sum(1 for c in cov if c[4]), len(cov))}
 

@@ -19,7 +19,10 @@ from wind_node.importers.ncar import read_ncar_netcdf
 from wind_node.physics import estimator
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-NC = os.path.join(HERE, "..", "..", "..", "shared", "data", "ncar-gv-rafdata.nc")
+# ../shared beside the repository (a git worktree sits one level deeper)
+NC = next((p for p in (os.path.join(HERE, *[".."] * k, "shared", "data", "ncar-gv-rafdata.nc")
+                       for k in (3, 4)) if os.path.exists(p)),
+          os.path.join(HERE, "..", "..", "..", "shared", "data", "ncar-gv-rafdata.nc"))
 CFG = os.path.join(HERE, "..", "..", "config", "ncar-gv.yaml")
 
 
@@ -60,15 +63,21 @@ def test_with_ncars_file_the_heading_is_fine_and_the_known_attack_difference_sho
     assert rms_before > 0.05 and rms_after < 0.01
 
 
-def test_against_the_self_simulation_the_mean_vertical_wind_shows_as_an_attack_offset(ncar):
+def test_against_the_self_simulation_an_attack_offset_cannot_be_told_from_a_mean_vertical_wind(ncar):
+    """301 s of descent at one heading, with speed changes but no pitch oscillation and one
+    turn: the mean vertical wind the self reference sees (the known ~0.44 m/s against WIC) is
+    a mean_vertical_wind nuisance, not an alpha offset; the report says which manoeuvre would
+    decide. The heading offset is not identifiable from this excerpt at all."""
     streams, ref, inst = ncar
     d = diagnose(streams, inst)
     assert d.mode == "self"
     named = _named(d)
-    assert "alpha_offset" in named
-    da = d.inst_fit.alpha_offset_deg - inst.alpha_offset_deg
-    tas = float(ref["TASX"].mean())
-    w_shift = -tas * da * 3.141592653589793 / 180.0
-    assert 0.3 < w_shift < 0.6  # the known ~0.44 m/s mean vertical wind against WIC
+    assert "alpha_offset" not in named and "heading_offset" not in named
     rep = R.build(d)
     assert set(rep) >= {"mismatches", "explanations", "unexplained"}
+    ident = {a["effect"]: a["correlation"] for a in rep["identifiability"]["alpha_offset"]}
+    assert ident["mean_vertical_wind"] > 0.9
+    w = rep["nuisances"]["mean_vertical_wind"]
+    assert 0.3 < w["mean"] < 0.6  # our vertical wind's mean, which the air (or alpha) must hold
+    heading = next(c for c in rep["candidates"] if c["effect"] == "heading_offset")
+    assert "not identifiable" in heading["reason"]

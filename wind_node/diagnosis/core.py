@@ -72,6 +72,7 @@ class Options:
     gn_iterations: int = 2
     spectral: bool = True
     max_explanations: int = 4
+    nuisances: bool = True  # fit the atmosphere's and sensors' slow errors beside the effects
     tau_worse: float = 16.0  # chi^2 by which a fit may make one channel worse (4 sigma) ...
     worse_share: float = 0.1  # ... plus this share of its total gain
 
@@ -320,7 +321,7 @@ class Diagnosis:
         for j, (eid, p) in enumerate(self.meta):
             self.col_of.setdefault(eid, []).append(j)
         # the atmosphere's and the sensors' slow errors: columns with priors, always fitted
-        N, nmeta = NU.columns(self)
+        N, nmeta = NU.columns(self) if self.opt.nuisances else (None, [])
         self.nuis_groups = {}
         if N is not None:
             self.J = np.concatenate([self.J, N], axis=1)

@@ -172,7 +172,8 @@ def _nuisances(d):
     for g, cols in d.nuis_groups.items():
         v = np.array([fit[d.nuis_idx.index(j)] for j in cols])
         p = d.meta[cols[0]][1]
-        out[g] = {"rms": round(float(np.sqrt(np.mean(v ** 2))), 4),
+        # the fit moves the residual by +N d: the air (as the recording shows it) is -d
+        out[g] = {"mean": round(float(-np.mean(v)), 4), "rms": round(float(np.sqrt(np.mean(v ** 2))), 4),
                   "max_abs": round(float(np.max(np.abs(v))), 4), "unit": p.unit,
                   "prior_sigma": p.scale, "columns": len(cols)}
     return out
