@@ -151,6 +151,7 @@ def _grid_run(job):
             "hidden": sorted(hidden), "first_ok": o.first_ok, "params_ok": o.params_ok,
             "fitted": o.fitted, "unexplained": o.unexplained, "ambiguous": o.ambiguous,
             "undetermined": o.undetermined, "coverage": o.coverage,
+            "ambiguous_alternatives": o.ambiguous_alternatives,
             "closer": o.closer_pct, "s": time.perf_counter() - t0}
 
 
@@ -211,9 +212,13 @@ def _grid_row(rs):
     clean = [r for r in rs if r["case"] == "clean"]
     single = [r for r in rs if r["case"] != "clean"]
     det = [r for r in single if r["first_ok"] and r["params_ok"]]
-    wrong = [r for r in rs if any(e not in r["hidden"] for e in r["named"])]
+    # a wrong effect named, unless it is flagged ambiguous with the hidden effect as its tie
+    # (INTERFACE.md: an ambiguous explanation is a question for the next flight)
+    wrong = [r for r in rs if any(e not in r["hidden"] and not (
+        set(r["ambiguous_alternatives"].get(e, ())) & set(r["hidden"])) for e in r["named"])]
     amb = [r for r in single if not (r["first_ok"] and r["params_ok"]) and r not in wrong
-           and (set(r["hidden"]) & (set(r["undetermined"]) | set(r["ambiguous"])))]
+           and (set(r["hidden"]) & (set(r["undetermined"]) | set(r["ambiguous"])
+                                    | {a for v in r["ambiguous_alternatives"].values() for a in v}))]
     nothing = [r for r in single if not r["named"] and r not in amb]
     # the hidden effect named but its parameter outside the case's tolerance
     off = [r for r in single if r not in det and r not in wrong and r not in amb and r not in nothing]

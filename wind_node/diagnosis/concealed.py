@@ -301,6 +301,7 @@ class Outcome:
     undetermined: list = field(default_factory=list)  # effects the nuisances explain as well
     # [(param, estimate, sigma, truth, inside +-2 sigma)] of the hidden effect where it was named
     coverage: list = field(default_factory=list)
+    ambiguous_alternatives: dict = field(default_factory=dict)  # {flagged effect: [tied effects]}
     diagnosis: object = None
     sim: object = None
 
@@ -379,9 +380,12 @@ def run_case(case: Case, seed: int, scale: float, *, keep=False, heading=None, o
         closer = 100.0 * (1.0 - s1 / s0) if s0 > 0 else None
         ratio = size_ratio(d, inst, res.installation)
     amb = []
+    amb_alts = {}
     for ex in d.explanations:
-        if any(s >= ex.score - max(10.0, 0.05 * abs(ex.score)) for _, s in ex.alternatives):
+        tie = [a for a, s in ex.alternatives if s >= ex.score - max(10.0, 0.05 * abs(ex.score))]
+        if tie:
             amb.append(ex.effect)
+            amb_alts[ex.effect] = tie
     cover = []
     hidden = {case.effect, case.second} - {None}
     for ex in d.explanations:
@@ -393,7 +397,7 @@ def run_case(case: Case, seed: int, scale: float, *, keep=False, heading=None, o
                 tv = case.check[p.name][0]
                 cover.append((p.name, est, float(sg), tv, abs(est - tv) <= 2.0 * float(sg)))
     out = Outcome(case.name, seed, named, first_ok, params_ok, second_ok, bool(d.unexplained),
-                  closer, ratio, params, amb, [u.effect for u in d.undetermined], cover)
+                  closer, ratio, params, amb, [u.effect for u in d.undetermined], cover, amb_alts)
     if keep:
         out.diagnosis, out.sim = d, res
     return out

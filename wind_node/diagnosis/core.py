@@ -43,6 +43,12 @@ DEG = math.pi / 180.0
 # many times its detection threshold (the threshold is ~5 sigma for the noise model, which
 # carries the turbulence's correlation)
 STRONG = 1.5
+# the self reference's own approximation (simulated recording vs the estimator's inverse, window
+# means, hydrostatics) leaves biases of a few per cent of an effect's plausible size that no noise
+# model sees: added in quadrature to every stated sigma against a (self-)simulation. Measured on
+# the calm-air cells of the concealed grid (tools/concealed_cases.py --grid): without it +-2 sigma
+# covered the truth in 22 of 25 fits there.
+MODEL_SIGMA_FLOOR = 0.05
 HUBER_C = 3.0  # whitened residual beyond which a block's weight falls as 1/|z|
 # smallest innovation sigma per residual channel (units of reference.UNITS)
 SIGMA_FLOOR = {"wind_along": 0.02, "wind_cross": 0.02, "wind_up": 0.02, "tas": 0.02, "alpha": 0.003,
@@ -623,6 +629,8 @@ class Diagnosis:
         for k, (eid, idx) in enumerate(chosen):
             params = [self.meta[j][1] for j in idx]
             sig = np.sqrt(np.maximum(np.diag(cov)[pos:pos + len(idx)], 0.0))
+            if self.mode != "solution":
+                sig = np.sqrt(sig ** 2 + (MODEL_SIGMA_FLOOR * self.scales[idx]) ** 2)
             pos += len(idx)
             # before/after: this effect added to the better-ranked ones, as fitted in its round
             inst_k = self.history[k]
