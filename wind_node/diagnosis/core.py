@@ -656,6 +656,10 @@ class Diagnosis:
             ex.alternatives = [a for a in ex.alternatives if a[0] not in named]
             base = [j for _, ix in chosen[:k] for j in ix]
             ex.identifiability = self._identify(ex.effect, chosen[k][1], base, fg)
+            # named together with an effect of nearly the same signature: only the pair is
+            # determined (an alpha offset and an upwash when alpha hardly changes)
+            ex.pair_correlation = max([NU.group_correlation(fg.Gt, chosen[k][1], ix, [])
+                                       for j, (_, ix) in enumerate(chosen) if j != k] or [0.0])
         # what this flight can and cannot tell, per candidate of the first round
         self.identifiability = {}
         for c in (self.rounds[0] if self.rounds else []):

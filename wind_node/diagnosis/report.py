@@ -98,7 +98,7 @@ def _confidence(ex):
     nuis = [(a, r) for a, r in getattr(ex, "identifiability", []) if a in NU.NUISANCE_IDS]
     if tie:
         level = "ambiguous"
-    elif close or (nuis and nuis[0][1] > NUISANCE_CAP):
+    elif close or (nuis and nuis[0][1] > NUISANCE_CAP) or getattr(ex, "pair_correlation", 0.0) > 0.95:
         # with a nuisance this close, the finding rests on the nuisance's prior as much as on
         # the manoeuvres
         level = "moderate"
