@@ -9,13 +9,20 @@
 2. **Jacobian.** For every parameter of every effect of the contract's list, the estimator runs
    again with the parameter moved both ways (central differences); the same reference map gives
    the parameter's signature on every residual channel. One mechanism for all 13 effects.
-3. **Noise.** Each channel's random part (turbulence + noise) is modelled as AR(2), estimated on
-   the residual left after fitting every candidate at once, and whitened with it.
+3. **Nuisances and noise.** The atmosphere's and the sensors' slow errors (``nuisance``: mean
+   vertical wind, wind drift and shear, GPS altitude) are columns with priors, fitted with every
+   candidate (their uncertainty marginalised into the effects' sigma). Each channel's random part
+   (turbulence + noise) is an AR(p) model with a variance inflation for the correlation left at
+   long lags (``stats.NoiseModel``), estimated on the residual left after fitting every candidate
+   and nuisance at once, and whitened with it.
 4. **Explain.** Greedy forward selection: each candidate effect (with the effects already chosen)
    is fitted on all manoeuvre folds but one and scored on the held-out one; the effect that
    removes the most held-out chi^2 per parameter is kept when it passes the in-sample and
    out-of-sample thresholds, is identifiable (standard error below a third of a plausible size
-   for each kept parameter) and physical (bounds). After each choice the estimator re-runs with
+   for each kept parameter), physical (bounds, at most ``max_scale_ratio`` plausible sizes) and
+   consistent across channels (its fit makes no channel clearly worse). Effects a nuisance
+   explains as well are recorded as ``undetermined``; per candidate, ``identifiability`` gives
+   the correlated nuisances and effects. After each choice the estimator re-runs with
    the fitted file (a Gauss-Newton step), so the next effect is judged on what is really left.
 5. **Locate** (before and after) and the **spectral** check: systematic structure per channel and
    manoeuvre, and narrow spectral lines in the reading residuals, give the mismatch list and,
