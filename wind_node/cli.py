@@ -17,6 +17,8 @@ SUBCOMMANDS = {
                  "simulate a flight: a recording (MCAP bag) plus its truth"),
     "process": ("wind_node.commands.process", "add_arguments", "main",
                 "run the estimator over a recording and write the output topics"),
+    "campaign": ("wind_node.commands.campaign", "add_arguments", "main",
+                 "one command (process, diagnose, calibrate) over many recordings, in parallel"),
     "import": ("wind_node.commands.importer", "add_arguments", "main",
                "turn another recording format into a recording"),
     "calibrate": ("wind_node.calibration.cli", "add_arguments", "main_calibrate",

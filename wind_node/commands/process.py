@@ -24,11 +24,16 @@ class ProcessError(ValueError):
 
 
 def add_arguments(p):
-    p.add_argument("input", help="input recording (rosbag2 directory or .mcap)")
-    p.add_argument("--config", required=True, help="installation file (ROS 2 parameters YAML)")
-    p.add_argument("--out", required=True, help="output bag directory (must not exist)")
+    from wind_node.commands.campaign import add_campaign_options
+    p.add_argument("input", nargs="*", help="input recording (rosbag2 directory or .mcap); several, or a "
+                                            "folder of them, make a campaign (wind_node.commands.campaign)")
+    p.add_argument("--config", help="installation file (ROS 2 parameters YAML); in a campaign the "
+                                    "default is each flight's installation.yaml beside its recording")
+    p.add_argument("--out", required=True, help="output bag directory (must not exist); in a campaign "
+                                                "the directory of the output bags")
     p.add_argument("--window", type=float, default=120.0, help="seconds of recording per processing window")
     p.add_argument("--compression", default="zstd", choices=("zstd", "lz4", "none"))
+    add_campaign_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
 
@@ -83,13 +88,26 @@ def process_recording(path, inst, out, window_s=120.0, compression="zstd", progr
 
 
 def main(args):
+    from wind_node.commands import campaign
+    inputs = args.input
+    if not inputs and not args.list:
+        raise ProcessError("no input recording given")
+    if len(inputs) > 1 or args.list or campaign.is_campaign_input(inputs[0]):
+        if args.jobs is not None and args.jobs < 1:
+            raise ProcessError(f"--jobs must be >= 1, got {args.jobs}")
+        return campaign.campaign_main("process", inputs, args.out, args.config, args.list, args.jobs,
+                                      args.scheduler, options={"window": args.window,
+                                                               "compression": args.compression},
+                                      quiet=args.quiet)
+    if not args.config:
+        raise ProcessError("--config is required (the installation file of the recording)")
     inst = load_config(args.config)
     sigmas = load_sigmas(args.config)
     progress = None
     if not args.quiet:
         def progress(n, win):
             print(f"  {n} samples processed (to t = {win.stop_ns / 1e9:.1f} s)", file=sys.stderr)
-    res = process_recording(args.input, inst, args.out, args.window, args.compression, progress, sigmas)
+    res = process_recording(inputs[0], inst, args.out, args.window, args.compression, progress, sigmas)
     bad = ", ".join(f"{k} {v}" for k, v in sorted(res["flags"].items())) or "none"
     print(f"processed {res['samples']} samples in {res['seconds']:.2f} s -> {args.out}; flagged: {bad}")
     return 0

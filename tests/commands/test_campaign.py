@@ -1,0 +1,147 @@
+"""Campaigns: `windcomp process` / `windcomp campaign` over a folder or a list of recordings, in
+parallel (a local process pool, and Dask's distributed scheduler on a LocalCluster at 127.0.0.1)."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from msgs_adapters.convert import columns_to_air
+from wind_node.bag import read_bag
+from wind_node.commands.campaign import find_recordings, make_jobs, run_campaign
+from wind_node.commands.simulate import write_simulation
+from wind_node.sim import get_scenario, load_truth, simulate
+
+ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
+
+
+def windcomp(*args, **kw):
+    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.run([sys.executable, "-m", "wind_node", *args], capture_output=True, text=True,
+                          env=env, **kw)
+
+
+@pytest.fixture(scope="module")
+def archive(tmp_path_factory):
+    """A folder of two simulated flights (own installation files), one file that is no bag, one
+    recording without INS: the bad ones must be reported while the good ones are processed."""
+    d = tmp_path_factory.mktemp("archive")
+    flights = {}
+    for name, seed in (("flight_a", 1), ("flight_b", 2)):
+        res = simulate(get_scenario("demo", seed=seed, duration_scale=0.15, noise=False,
+                                    rates={"temperature": 100.0, "humidity": 100.0}))
+        write_simulation(res, str(d / "campaign" / name))
+        flights[name] = load_truth(str(d / "campaign" / name))
+    (d / "campaign" / "broken.mcap").write_bytes(b"\x89MCAP0\r\n" + os.urandom(4000))
+    res = simulate(get_scenario("demo", seed=3, duration_scale=0.05, noise=False))
+    res.streams.pop("attitude")
+    write_simulation(res, str(d / "campaign" / "no_ins"))
+    return d, flights
+
+
+def test_folder_discovery_names_every_recording(archive):
+    d, _ = archive
+    found = dict(find_recordings([str(d / "campaign")]))
+    assert sorted(found) == ["broken", "flight_a", "flight_b", "no_ins"]
+    assert found["flight_a"] == str(d / "campaign" / "flight_a" / "recording")
+    jobs = {j["name"]: j for j in make_jobs("process", found.items(), str(d / "o"))}
+    assert jobs["flight_b"]["config"] == str(d / "campaign" / "flight_b" / "installation.yaml")
+    assert jobs["broken"]["config"] is None  # no installation beside it: that flight fails alone
+
+
+def test_process_folder_in_parallel_reports_the_bad_and_processes_the_rest(archive, tmp_path):
+    d, truths = archive
+    out = tmp_path / "out"
+    r = windcomp("process", str(d / "campaign"), "--out", str(out), "--jobs", "2")
+    assert r.returncode == 2, r.stderr  # some flights failed
+    errors = [ln for ln in r.stderr.splitlines() if ln.startswith("windcomp process: error:")]
+    assert len(errors) == 2 and any("broken.mcap" in e for e in errors) and \
+        any("no_ins" in e and "/ins/imu" in e for e in errors), r.stderr
+    assert "Traceback" not in r.stderr
+    summary = json.loads((out / "campaign.json").read_text())
+    status = {f["name"]: f["status"] for f in summary["flights"]}
+    assert status == {"broken": "failed", "flight_a": "ok", "flight_b": "ok", "no_ins": "failed"}
+    assert len({f["worker_pid"] for f in summary["flights"] if "worker_pid" in f}) == 2  # both cores
+    recorded = 0.0
+    for name, truth in truths.items():
+        air = columns_to_air(read_bag(str(out / name)))
+        t = truth.truth["t"]
+        recorded += t[-1] - t[0]
+        assert len(air["t"]) == len(t)  # every probe sample of the simulation, nothing lost
+        ok = np.isfinite(air["u"])
+        assert ok.mean() > 0.95
+        assert np.max(np.abs(air["u"][ok] - truth.truth["u"][ok])) < 1e-3  # the true wind
+        row = next(f for f in summary["flights"] if f["name"] == name)
+        assert row["samples"] == len(t)
+    assert summary["recorded_s"] == pytest.approx(recorded, rel=1e-3)
+    assert summary["real_time_factor"] == pytest.approx(recorded / summary["wall_s"], rel=1e-6)
+    assert "aggregate:" in r.stdout and "x real time" in r.stdout
+
+
+def test_campaign_output_is_the_single_run_bit_for_bit(archive, tmp_path):
+    d, _ = archive
+    rec = str(d / "campaign" / "flight_a" / "recording")
+    cfg = str(d / "campaign" / "flight_a" / "installation.yaml")
+    lst = tmp_path / "flights.txt"
+    lst.write_text(f"# one flight\n{rec}\n")
+    r = windcomp("process", "--list", str(lst), "--config", cfg, "--out", str(tmp_path / "c"),
+                 "--quiet")
+    assert r.returncode == 0, r.stderr
+    r = windcomp("process", rec, "--config", cfg, "--out", str(tmp_path / "single"), "--quiet")
+    assert r.returncode == 0, r.stderr
+    a, b = read_bag(str(tmp_path / "c" / "flight_a")), read_bag(str(tmp_path / "single"))
+    assert sorted(a) == sorted(b)
+    for topic in a:
+        for k in a[topic]:
+            np.testing.assert_array_equal(a[topic][k], b[topic][k], err_msg=f"{topic} {k}")
+
+
+def test_missing_recording_in_a_list_fails_alone(archive, tmp_path):
+    d, _ = archive
+    r = windcomp("process", str(d / "campaign" / "flight_b" / "recording"), str(tmp_path / "nope"),
+                 "--config", str(d / "campaign" / "flight_b" / "installation.yaml"),
+                 "--out", str(tmp_path / "o"), "--jobs", "1", "--quiet")
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [f"windcomp process: error: {tmp_path / 'nope'}: no such recording"]
+    assert (tmp_path / "o" / "flight_b" / "metadata.yaml").exists()
+
+
+def test_campaign_diagnose_on_two_flights(archive, tmp_path):
+    d, _ = archive
+    r = windcomp("campaign", "diagnose", str(d / "campaign" / "flight_a"), str(d / "campaign" / "flight_b"),
+                 "--out", str(tmp_path / "diag"), "--extra", "--no-plots --folds 2", "--quiet")
+    assert r.returncode == 0, r.stderr
+    for name in ("flight_a", "flight_b"):
+        rep = json.loads((tmp_path / "diag" / name / "report.json").read_text())
+        assert rep  # the diagnosis' own report
+
+
+def test_dask_local_cluster(archive, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    d, truths = archive
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None, protocol="tcp") as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        recs = find_recordings([str(d / "campaign")])
+        jobs = make_jobs("process", recs, str(tmp_path / "dask"))
+        seen = []
+        summary = run_campaign(jobs, scheduler=cluster.scheduler_address,
+                               progress=lambda row, k, n: seen.append((row["name"], k, n)))
+    assert sorted(s[0] for s in seen) == sorted(n for n, _ in recs) and seen[-1][1:] == (4, 4)
+    status = {f["name"]: f["status"] for f in summary["flights"]}
+    assert status == {"broken": "failed", "flight_a": "ok", "flight_b": "ok", "no_ins": "failed"}
+    for name, truth in truths.items():
+        air = columns_to_air(read_bag(str(tmp_path / "dask" / name)))
+        assert len(air["t"]) == len(truth.truth["t"])
+
+
+def test_unreachable_scheduler_is_one_line(tmp_path, archive):
+    pytest.importorskip("distributed")
+    d, _ = archive
+    r = windcomp("process", str(d / "campaign"), "--out", str(tmp_path / "o"),
+                 "--scheduler", "tcp://127.0.0.1:9", "--quiet")
+    assert r.returncode == 2
+    assert r.stderr.strip().startswith("windcomp process: error: tcp://127.0.0.1:9: cannot reach")
+    assert len(r.stderr.strip().splitlines()) == 1
