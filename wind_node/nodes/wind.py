@@ -226,7 +226,9 @@ class WindNode(Node):
         super().__init__(node_name, context=context, **node_kwargs())
         self.p = declare_parameters(self, WIND_DEFAULTS, params)
         self.inst = inst
-        kernel.warm_up()  # compile or load the fused estimator now, not on the first sample
+        # compile or load the fused estimator beside the graph: numpy serves until it is ready
+        # (a fresh install's compile takes ~30 s; the first /wind must not wait for it)
+        kernel.warm_up_in_background()
         for key, value in inst.to_dict().items():  # visible, read-only copies
             self.declare_parameter(f'installation.{key}', value)
         p = self.p
@@ -962,6 +964,7 @@ class WindNode(Node):
         values['probe_messages'] = self.probe_count
         values['probe_bad_payloads'] = self.probe_bad
         values['probe_delivery'] = 'DDS' if self._dds_probe else 'in-process'
+        values['estimator_path'] = kernel.serving()  # numpy while the kernel compiles or loads
         timed = self._timed_scans - self._timed_prev
         for k, v in self.timing.items():  # CPU of this node's computing, per (timed) scan
             values[f'cpu_{k}_us_per_scan'] = 1e6 * (v - self._timing_prev[k]) / max(1, timed)

@@ -810,6 +810,43 @@ def warm_up():
     return time.perf_counter() - t0
 
 
+_background: list = []  # the warm-up thread of warm_up_in_background, once a process
+
+
+def warm_up_in_background():
+    """Start :func:`warm_up` in a daemon thread (once a process) and return at once: a live node
+    serves from the numpy path while numba compiles (~30 s on a fresh install) or loads its
+    cache; each compiled path is taken as soon as it is ready (``is_warm``, ``scan_warm``,
+    ``covariance_warm``). Returns the thread, or None when the kernel is unavailable."""
+    import threading
+
+    if not available():
+        return None
+    if not _background:
+        def work():
+            try:
+                _state["warm_up_s"] = warm_up()
+            except Exception as exc:  # noqa: BLE001 - a compile failure: numpy stays
+                disable(f"{type(exc).__name__}: {exc}".splitlines()[0])
+        th = threading.Thread(target=work, name="numba-warm-up", daemon=True)
+        _background.append(th)
+        th.start()
+    return _background[0]
+
+
+def serving():
+    """Which estimator path a live node's scan takes now, for /diagnostics: 'numba kernel',
+    'numpy (kernel compiling or loading)', 'numpy (kernel unavailable: REASON)' or 'numpy'."""
+    why = _unavailable()
+    if why is not None:
+        return f"numpy (kernel unavailable: {why})"
+    if _state.get("scan_warm"):
+        return "numba kernel"
+    if _background and _background[0].is_alive():
+        return "numpy (kernel compiling or loading)"
+    return "numpy"
+
+
 def covariance_warm():
     """True once :func:`covariance_one` is compiled or loaded in this process (:func:`warm_up`)."""
     return available() and bool(_state.get("covariance_warm"))
