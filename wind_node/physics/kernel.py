@@ -814,16 +814,33 @@ _background: list = []  # the warm-up thread of warm_up_in_background, once a pr
 
 
 def warm_up_in_background():
-    """Start :func:`warm_up` in a daemon thread (once a process) and return at once: a live node
-    serves from the numpy path while numba compiles (~30 s on a fresh install) or loads its
-    cache; each compiled path is taken as soon as it is ready (``is_warm``, ``scan_warm``,
-    ``covariance_warm``). Returns the thread, or None when the kernel is unavailable."""
+    """Start :func:`warm_up` beside the caller and return at once: a live node serves from the
+    numpy path meanwhile; each compiled path is taken as soon as it is ready (``is_warm``,
+    ``scan_warm``, ``covariance_warm``). Once a process. A child process builds numba's cache first
+    (~30 s on a fresh install, on the other core: a compile in a thread of this process would
+    hold the GIL and slow the graph as much as waiting for it), then a daemon thread loads it
+    (~0.5 s); when the child fails (no writable cache) the thread compiles. Returns the thread,
+    or None when the kernel is unavailable."""
+    import subprocess
+    import sys
     import threading
 
     if not available():
         return None
     if not _background:
+        root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+            p for p in (root, os.environ.get("PYTHONPATH")) if p))
+
         def work():
+            try:
+                if not is_warm() and not _cached():
+                    subprocess.run([sys.executable, "-c", "from wind_node.physics import kernel; "
+                                    "kernel.warm_up()"], env=env, stdin=subprocess.DEVNULL,
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                   timeout=900, check=False)
+            except (OSError, subprocess.SubprocessError):
+                pass  # the thread compiles instead
             try:
                 _state["warm_up_s"] = warm_up()
             except Exception as exc:  # noqa: BLE001 - a compile failure: numpy stays
@@ -832,6 +849,15 @@ def warm_up_in_background():
         _background.append(th)
         th.start()
     return _background[0]
+
+
+def _cached():
+    """True when numba's cache holds the live node's compiled functions for this source (numba's
+    own index, stale entries dropped); False when unsure (then a child process builds it)."""
+    try:
+        return all(f._cache._cache_file._load_index() for f in (kernel, scan, covariance_one))
+    except Exception:  # noqa: BLE001 - numba internals of another version
+        return False
 
 
 def serving():
