@@ -29,10 +29,11 @@ def add_covariance(aligned, air, inst, sigmas):
     return air
 
 
-def estimate_streams(streams, inst, sigmas: InputSigmas | None = InputSigmas()):
-    """Air data and wind at every probe sample, with covariance unless ``sigmas`` is None."""
+def estimate_streams(streams, inst, sigmas: InputSigmas | None = InputSigmas(), backend="auto"):
+    """Air data and wind at every probe sample, with covariance unless ``sigmas`` is None
+    (``backend``: the estimator's, see ``estimator.estimate_aligned``)."""
     aligned = estimator.align(streams, inst)
-    air = estimator.estimate_aligned(aligned, inst)
+    air = estimator.estimate_aligned(aligned, inst, backend=backend)
     if sigmas is not None and len(air["t"]):
         add_covariance(aligned, air, inst, sigmas)
     return air

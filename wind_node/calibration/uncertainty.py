@@ -24,7 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wind_node.physics import airdata, estimator, flow_angles, kernel
+from wind_node.physics import airdata, estimator, flow_angles
+from wind_node.physics.estimator import kernel  # imported on first use (numba)
 from wind_node.physics.frames import body_to_ned_matrix, rotate
 from wind_node.physics.static_error import polyder_val
 

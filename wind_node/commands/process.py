@@ -46,11 +46,98 @@ def check_topics(path):
     return topics
 
 
+class _Stage:
+    """One pipeline stage in its own thread: ``fn(item)`` for each item put, in order, results
+    into ``out`` (a bounded queue: at most a window or two in flight per stage, so memory stays
+    flat). An exception stops the stage and is raised again by :meth:`check` / :meth:`get`."""
+
+    DONE = object()
+
+    def __init__(self, name, fn, source=None, depth=1):
+        import queue
+        import threading
+        self.fn, self.source = fn, source
+        self.inq = queue.Queue(depth) if source is None else None
+        self.out = queue.Queue(depth)
+        self.error = None
+        self._stop = False
+        self.thread = threading.Thread(target=self._loop, name=name, daemon=True)
+        self.thread.start()
+
+    def _items(self):
+        if self.source is not None:
+            yield from self.source
+            return
+        while (item := self.inq.get()) is not self.DONE:
+            yield item
+
+    def _loop(self):
+        try:
+            for item in self._items():
+                if self._stop:
+                    break
+                res = self.fn(item)
+                if res is not None:
+                    self.out.put(res)
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller's thread
+            self.error = exc
+            if self.inq is not None:  # let a producer blocked on a full queue go on
+                while not self.inq.empty():
+                    self.inq.get_nowait()
+        finally:
+            self.out.put(self.DONE)
+
+    def put(self, item):
+        import queue
+        while True:  # a stage that failed takes nothing more: its error comes back here
+            self.check()
+            try:
+                self.inq.put(item, timeout=0.1)
+                return
+            except queue.Full:
+                pass
+
+    def get(self):
+        item = self.out.get()
+        if item is self.DONE:
+            self.check()
+        return item
+
+    def check(self):
+        if self.error is not None:
+            raise self.error
+
+    def close(self):
+        """Finish (or abandon, after an error elsewhere) and join; re-raise this stage's error."""
+        if self.inq is not None:
+            while self.thread.is_alive():  # a failed stage may leave its queue full
+                try:
+                    self.inq.put(self.DONE, timeout=0.1)
+                    break
+                except Exception:  # noqa: BLE001 - queue.Full
+                    pass
+        else:
+            self._stop = True
+            while self.thread.is_alive():  # unblock a source stage waiting on its full queue
+                try:
+                    self.out.get(timeout=0.05)
+                except Exception:  # noqa: BLE001 - queue.Empty
+                    pass
+        self.thread.join()
+        self.check()
+
+
 def process_recording(path, inst, out, window_s=120.0, compression="zstd", progress=None, sigmas=None):
     """Estimate every probe sample of ``path`` with ``inst`` and write the output topics to ``out``.
 
     ``sigmas``: input uncertainties for the covariance of /wind and /air_data/velocity (None: Table 3).
     Returns {'samples': n, 'flags': {name: count}, 'seconds': wall time}.
+
+    Three threads overlap on the machine's cores: reading and decoding the next window, the
+    estimator and covariance of this one, encoding and writing the previous one (numpy, zstd and
+    file I/O release the GIL). The estimator runs its numpy path: over a recording it costs ~0.4 us
+    a sample, a tenth of what importing and loading the numba kernel costs for a 30-minute flight,
+    and the same path every time keeps the output the same bit for bit, in a campaign too.
     """
     from wind_node.bag import BagWriter, iter_windows
     from wind_node.calibration.uncertainty import InputSigmas
@@ -59,11 +146,8 @@ def process_recording(path, inst, out, window_s=120.0, compression="zstd", progr
     topics = check_topics(path)
     wanted = [t for t in INPUT_TOPICS if t in topics]
     margin = max(inst.slow_max_gap_s, inst.ins_max_gap_s, inst.pressure_delay_s) + 1.0
-    n_total = 0
-    flags = {}
-    with BagWriter(out, compression=compression) as writer:
-        for topic in OUTPUT_TOPICS:
-            writer.add_topic(topic)
+
+    def decoded():
         for win in iter_windows(path, window_s=window_s, topics=wanted, margin_s=margin):
             streams = columns_to_streams(win.columns)
             probe = streams.get("probe")
@@ -74,14 +158,40 @@ def process_recording(path, inst, out, window_s=120.0, compression="zstd", progr
             if not own.any():
                 continue
             streams["probe"] = {k: v[own] for k, v in probe.items()}
-            air = estimate_streams(streams, inst, sigmas)
+            yield win, streams
+
+    n_total = 0
+    flags = {}
+    with BagWriter(out, compression=compression) as writer:
+        for topic in OUTPUT_TOPICS:
+            writer.add_topic(topic)
+
+        def write(air):
             for topic, cols in air_to_columns(air).items():
                 writer.write_columns(topic, cols)
-            n_total += int(own.sum())
-            for name, c in estimator.flag_counts(air["flags"]).items():
-                flags[name] = flags.get(name, 0) + c
-            if progress:
-                progress(n_total, win)
+
+        reader = _Stage("process-read", lambda item: item, source=decoded())
+        out_stage = _Stage("process-write", write)
+        try:
+            while (item := reader.get()) is not _Stage.DONE:
+                win, streams = item
+                air = estimate_streams(streams, inst, sigmas, backend="numpy")
+                out_stage.put(air)
+                n = len(air["t"])
+                n_total += n
+                for name, c in estimator.flag_counts(air["flags"]).items():
+                    flags[name] = flags.get(name, 0) + c
+                if progress:
+                    progress(n_total, win)
+        finally:
+            errors = []
+            for stage in (reader, out_stage):
+                try:
+                    stage.close()
+                except BaseException as exc:  # noqa: BLE001 - the first one is raised
+                    errors.append(exc)
+            if errors and sys.exc_info()[0] is None:
+                raise errors[0]
     if n_total == 0:
         raise ProcessError(f"{path}: no probe samples to process")
     return {"samples": n_total, "flags": flags, "seconds": time.perf_counter() - t_start}

@@ -18,17 +18,30 @@ and non-zero ``flags`` (bits below).
 from __future__ import annotations
 
 import math
+import sys
 import warnings
 
 import numpy as np
 
 from . import flow_angles
-from . import kernel
 from .alignment import align_stream, align_stream_one
 from .static_error import solve_air_data
 from .wind import wind_met
 
 DEG = np.pi / 180.0
+
+
+class _LazyKernel:
+    """The :mod:`.kernel` module, imported on first use: importing numba costs 0.4-2 s, more than
+    the numpy path's whole estimate of a 30-minute recording (``windcomp process`` never asks)."""
+
+    def __getattr__(self, name):
+        from . import kernel as module
+        return getattr(module, name)
+
+
+kernel = _LazyKernel()
+_KERNEL_MODULE = __name__.rsplit(".", 1)[0] + ".kernel"
 
 # Flag bits of the ``flags`` output (0 = valid). NaN_BITS make the sample NaN.
 NO_INS = 1 << 0  # no attitude or velocity within ins_max_gap_s
@@ -233,7 +246,8 @@ def _scan_params(inst):
 
 
 def _kernel_warm():
-    return kernel.is_warm()
+    module = sys.modules.get(_KERNEL_MODULE)  # not imported: not warm (and numba stays unloaded)
+    return module is not None and module.is_warm()
 
 
 def _kernel_columns(a, n, strict):
