@@ -7,7 +7,9 @@ samples per second by process time and by wall time (best of --repeat), the real
 memory-bandwidth limit (measured here with a large numpy copy, against the bytes the estimator
 must at least read and write per sample). Also the kernel's JIT cost: the first call of a fresh
 process (compile, or load from numba's cache) and a call of N = 1 against the numpy path's.
-Each path runs in its own child process so that its peak RSS is its own.
+Each path runs in its own child process so that its peak RSS is its own. And end to end, as a
+command runs it: ``align`` of recorded-like streams (INS between the probe samples, temperature and
+humidity at a tenth of the rate) followed by ``estimate_aligned``.
 Usage: python3 tools/bench_estimator.py [--n 10000000] [--repeat 3] [--backend both|numba|numpy]
 """
 import argparse
@@ -85,8 +87,37 @@ def child(n, repeat, backend):
         best_wall = min(best_wall, time.perf_counter() - w0)
         del out
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    # end to end, what a command runs: the streams as recorded (INS between the probe samples,
+    # temperature and humidity at a tenth of the rate) aligned, then estimated
+    streams = streams_from(a)
+    del a
+    e2e_cpu = e2e_wall = align_cpu = float("inf")
+    for _ in range(repeat):
+        c0, w0 = time.process_time(), time.perf_counter()
+        al = estimator.align(streams, INST)
+        c1 = time.process_time()
+        out = estimator.estimate_aligned(al, INST, backend=backend)
+        e2e_cpu = min(e2e_cpu, time.process_time() - c0)
+        e2e_wall = min(e2e_wall, time.perf_counter() - w0)
+        align_cpu = min(align_cpu, c1 - c0)
+        del out, al
     print(json.dumps({"backend": backend, "first_call_s": first, "one_sample_us": one * 1e6,
-                      "cpu_s": best_cpu, "wall_s": best_wall, "rss_mb": rss, "rss_inputs_mb": rss0}))
+                      "cpu_s": best_cpu, "wall_s": best_wall, "rss_mb": rss, "rss_inputs_mb": rss0,
+                      "e2e_cpu_s": e2e_cpu, "e2e_wall_s": e2e_wall, "align_cpu_s": align_cpu}))
+
+
+def streams_from(a):
+    """Recorded-like streams around the aligned inputs: the probe at its times, attitude and
+    velocity 3 ms later (interpolated at every sample), temperature and humidity every 10th."""
+    t = a["t"]
+    probe = {"t": t, **{k: a[k] for k in ("p_si", "q_ci", "dp_alpha", "dp_beta")}}
+    ti = t + 0.003
+    att = {"t": ti, **{k: a[k] for k in ("roll", "pitch", "heading", "p", "q", "r")}}
+    vel = {"t": ti, **{k: a[k] for k in ("v_n", "v_e", "v_d")}}
+    slow = slice(None, None, 10)
+    tem = {"t": t[slow], "T_total": a["T_total"][slow]}
+    hum = {"t": t[slow], "rh": a["rh"][slow]}
+    return {"probe": probe, "attitude": att, "velocity": vel, "temperature": tem, "humidity": hum}
 
 
 def main():
@@ -127,6 +158,10 @@ def main():
               f"peak RSS {r['rss_mb']:,.0f} MB (inputs {r['rss_inputs_mb']:,.0f} MB); "
               f"N = 1: {r['one_sample_us']:.0f} us a call; "
               f"first call of the process {r['first_call_s']:.2f} s")
+        e2e = args.n / r["e2e_cpu_s"]
+        print(f"{b:5s}  end to end (align + estimate, what a command runs): {e2e / 1e6:6.2f} M samples/s "
+              f"(process time; wall {args.n / r['e2e_wall_s'] / 1e6:.2f} M/s), of which the alignment "
+              f"{r['align_cpu_s'] / r['e2e_cpu_s']:.0%}")
     if "numba" in backends:
         print("(numba first call: JIT compile when numba's cache in wind_node/physics/__pycache__ is "
               "cold or stale, else a cache load; delete kernel.*.nbi/nbc there to time a cold compile)")

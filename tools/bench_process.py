@@ -1,10 +1,18 @@
 #!/usr/bin/env python3
-"""Benchmark: `windcomp process` on a long 100 Hz recording (default one hour).
+"""Benchmark: `windcomp process` on a long 100 Hz recording (default 30 minutes), against a
+message-by-message rosbags + numpy pipeline in the same invocation.
 
 Simulates a flight of the requested length (the calibration programme stretched to fit), writes
-it as a recording, then runs `windcomp process` in a child process and reports its wall time and
-peak memory (RSS). With --hours 2 it shows that memory stays flat as the recording grows.
-Usage: python3 tools/bench_process.py [--hours 1.0] [--keep DIR]
+it as a recording, then runs, each in its own child process (interpreter start included):
+  process   `windcomp process REC --config CFG --out OUT` (--repeat times);
+  baseline  what a user writes with rosbags: its Reader and ``deserialize_cdr`` a message, the
+            fields into Python lists, windcomp's estimator and covariance (numpy path) on the
+            whole flight, every output message built and ``serialize_cdr``'d and written with
+            rosbags' Writer (MCAP storage), one message at a time.
+Prints wall time, CPU time, real-time factor, peak RSS and the ratio process / baseline.
+With --hours 2 it shows that memory stays flat as the recording grows.
+Usage: python3 tools/bench_process.py [--hours 0.5] [--repeat 3] [--no-baseline] [--keep DIR]
+       [--recording DIR (a kept one: DIR/flight)]
 """
 import argparse
 import os
@@ -39,31 +47,171 @@ def make_recording(hours, where):
     return dur, len(res.truth["t"]), n, t_sim, t_write
 
 
+def _field_paths(ts, msgtype, prefix=""):
+    """[(column key, attribute path, kind)] of a message type, in the column names of
+    msgs_adapters.cdr ('stamp_ns', 'frame_id', dotted fields, arrays whole)."""
+    from rosbags.typesys.store import Nodetype
+    out = []
+    for name, (nt, detail) in ts.fielddefs[msgtype][1]:
+        if nt == Nodetype.NAME and detail == "std_msgs/msg/Header":
+            out.append(("stamp_ns", prefix + name, "stamp"))
+            out.append(("frame_id", prefix + name + ".frame_id", "base"))
+        elif nt == Nodetype.NAME:
+            out.extend((("" if not k.startswith(prefix) else "") + k, a, kind)
+                       for k, a, kind in _field_paths(ts, detail, prefix + name + "."))
+        elif nt in (Nodetype.BASE, Nodetype.ARRAY):
+            out.append((prefix + name, prefix + name, "base" if nt == Nodetype.BASE else "array"))
+    return out
+
+
+def _get(msg, path):
+    for part in path.split("."):
+        msg = getattr(msg, part)
+    return msg
+
+
+def _build(ts, msgtype, cols, i, prefix=""):
+    """A rosbags message object from row i of message columns (missing fields: zero)."""
+    import numpy as np
+    from rosbags.typesys.store import Nodetype
+    types = ts.types
+    kw = {}
+    for name, (nt, detail) in ts.fielddefs[msgtype][1]:
+        key = prefix + name
+        if nt == Nodetype.NAME and detail == "std_msgs/msg/Header":
+            ns = int(cols["stamp_ns"][i])
+            fid = cols["frame_id"][i] if "frame_id" in cols else ""
+            kw[name] = types["std_msgs/msg/Header"](
+                stamp=types["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000,
+                                                           nanosec=ns % 1_000_000_000),
+                frame_id=str(fid))
+        elif nt == Nodetype.NAME:
+            kw[name] = _build(ts, detail, cols, i, key + ".")
+        elif nt == Nodetype.BASE:
+            kind = detail[0]
+            v = cols[key][i] if key in cols else (0 if kind != "string" else "")
+            kw[name] = str(v) if kind == "string" else (float(v) if kind.startswith("float") else int(v))
+        elif nt == Nodetype.ARRAY:
+            size = detail[1]
+            kw[name] = (np.asarray(cols[key][i], dtype=np.float64) if key in cols
+                        else np.zeros(size, dtype=np.float64))
+        else:
+            kw[name] = []
+    return types[msgtype](**kw)
+
+
+def baseline(rec, cfg, out):
+    """The message-by-message rosbags + numpy pipeline (see the module docstring)."""
+    import numpy as np
+    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from msgs_adapters.convert import INPUT_TOPICS, OUTPUT_TOPICS, air_to_columns, columns_to_streams
+    from msgs_adapters.topics import topic_spec
+    from wind_node.config import load_config, load_sigmas
+    from wind_node.pipeline import estimate_streams
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    inst, sigmas = load_config(cfg), load_sigmas(cfg)
+    lists, paths = {}, {}
+    with Reader(rec) as reader:
+        conns = [c for c in reader.connections if c.topic in INPUT_TOPICS]
+        for c in conns:
+            paths[c.topic] = _field_paths(ts, c.msgtype)
+            lists[c.topic] = {k: [] for k, _a, _kind in paths[c.topic]}
+        for conn, _t, raw in reader.messages(connections=conns):
+            msg = ts.deserialize_cdr(raw, conn.msgtype)
+            cols = lists[conn.topic]
+            for key, path, kind in paths[conn.topic]:
+                if kind == "stamp":
+                    st = _get(msg, path).stamp
+                    cols[key].append(st.sec * 1_000_000_000 + st.nanosec)
+                else:
+                    cols[key].append(_get(msg, path))
+    columns = {}
+    for topic, cols in lists.items():
+        columns[topic] = {k: (np.array(v, dtype=np.int64) if k == "stamp_ns" else
+                              np.array(v, dtype=object) if k == "frame_id" else np.array(v))
+                          for k, v in cols.items()}
+    air = estimate_streams(columns_to_streams(columns), inst, sigmas, backend="numpy")
+    outcols = air_to_columns(air)
+    with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        for topic in OUTPUT_TOPICS:
+            msgtype = topic_spec(topic).msgtype
+            conn = writer.add_connection(topic, msgtype, typestore=ts)
+            cols = outcols[topic]
+            for i in range(len(cols["stamp_ns"])):
+                writer.write(conn, int(cols["stamp_ns"][i]),
+                             ts.serialize_cdr(_build(ts, msgtype, cols, i), msgtype))
+    return len(air["t"])
+
+
+def _child(cmd):
+    """Run ``cmd`` in a child process: (wall s, CPU s, peak RSS MB, stdout)."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if r.returncode != 0:
+        raise SystemExit(r.stderr.strip()[-2000:])
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    return wall, cpu, r1.ru_maxrss / 1024, r.stdout.strip()
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--hours", type=float, default=1.0)
+    ap.add_argument("--hours", type=float, default=0.5)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--no-baseline", action="store_true")
     ap.add_argument("--keep", help="keep the recording in this directory")
+    ap.add_argument("--recording", help="use the flight kept in DIR (DIR/flight) instead of simulating")
+    ap.add_argument("--baseline-child", nargs=3, metavar=("REC", "CFG", "OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args()
-    tmp = args.keep or tempfile.mkdtemp(prefix="bench_process_")
+    if args.baseline_child:
+        print(f"baseline: {baseline(*args.baseline_child)} samples")
+        return
+    tmp = args.keep or args.recording or tempfile.mkdtemp(prefix="bench_process_")
     flight = os.path.join(tmp, "flight")
     try:
-        dur, scans, msgs, t_sim, t_write = make_recording(args.hours, flight)
-        size = sum(os.path.getsize(os.path.join(dp, f)) for dp, _, fs in os.walk(flight) for f in fs)
-        print(f"recording: {dur / 3600:.2f} h, {scans:,} probe scans, {msgs:,} messages, {size / 1e6:.0f} MB "
-              f"(simulated in {t_sim:.1f} s, written in {t_write:.1f} s)")
-        out = os.path.join(tmp, "processed")
-        t0 = time.perf_counter()
-        r = subprocess.run([sys.executable, "-m", "wind_node", "process", os.path.join(flight, "recording"),
-                            "--config", os.path.join(flight, "installation.yaml"), "--out", out, "--quiet"],
-                           capture_output=True, text=True)
-        wall = time.perf_counter() - t0
-        if r.returncode != 0:
-            raise SystemExit(r.stderr.strip())
-        peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-        print(r.stdout.strip())
-        print(f"windcomp process: {wall:.2f} s wall ({dur / wall:,.0f} x real time), peak RSS {peak:,.0f} MB")
+        if args.recording:
+            from wind_node.bag import bag_info
+            info = bag_info(os.path.join(flight, "recording"))
+            dur, msgs = info["duration_s"], info["message_count"]
+            print(f"recording: {dur / 3600:.2f} h, {msgs:,} messages (kept)")
+        else:
+            dur, scans, msgs, t_sim, t_write = make_recording(args.hours, flight)
+            size = sum(os.path.getsize(os.path.join(dp, f)) for dp, _, fs in os.walk(flight) for f in fs)
+            print(f"recording: {dur / 3600:.2f} h, {scans:,} probe scans, {msgs:,} messages, {size / 1e6:.0f} MB "
+                  f"(simulated in {t_sim:.1f} s, written in {t_write:.1f} s)")
+        rec, cfg = os.path.join(flight, "recording"), os.path.join(flight, "installation.yaml")
+        runs = []
+        base = None
+        for i in range(args.repeat):
+            out = tempfile.mkdtemp(prefix="processed_", dir=tmp)
+            shutil.rmtree(out)
+            wall, cpu, peak, text = _child([sys.executable, "-m", "wind_node", "process", rec, "--config", cfg,
+                                            "--out", out, "--quiet"])
+            shutil.rmtree(out, ignore_errors=True)
+            runs.append(wall)
+            print(f"windcomp process: {wall:.2f} s wall, {cpu:.2f} s CPU ({dur / wall:,.0f} x real time), "
+                  f"peak RSS (largest child so far) {peak:,.0f} MB")
+            if i == 0 and not args.no_baseline:  # between the process runs: the same host state
+                out = os.path.join(tmp, "baseline_out")
+                shutil.rmtree(out, ignore_errors=True)
+                bwall, bcpu, _, _ = _child([sys.executable, os.path.abspath(__file__), "--baseline-child",
+                                            rec, cfg, out])
+                shutil.rmtree(out, ignore_errors=True)
+                base = bwall
+                print(f"baseline (rosbags message by message + numpy): {bwall:.2f} s wall, {bcpu:.2f} s CPU "
+                      f"({dur / bwall:,.0f} x real time)")
+        best = min(runs)
+        line = f"windcomp process best {best:.2f} s = {dur / best:,.0f} x real time"
+        if base:
+            line += f"; {base / best:.1f} x the baseline (median run {base / sorted(runs)[len(runs) // 2]:.1f} x)"
+        print(line)
     finally:
-        if not args.keep:
+        if not args.keep and not args.recording:
             shutil.rmtree(tmp, ignore_errors=True)
 
 
