@@ -1,6 +1,6 @@
 """`windcomp run` publishes /wind within seconds of its start, on a fresh install (numba's cache
-empty: the kernel compiles in the background while the numpy path serves) and on a warm one, and
-says on /diagnostics which estimator path is serving."""
+empty: a child process compiles the kernel while the numpy path serves) and on a warm one (the
+cache loaded before the graph starts), and says on /diagnostics which estimator path is serving."""
 import os
 import subprocess
 import sys
@@ -59,10 +59,12 @@ def test_fresh_install_first_wind_while_the_kernel_compiles(tmp_path, domain_id)
           f'"graph up"; /diagnostics: {paths}')
     assert after_up_s < FIRST_WIND_AFTER_UP_S
     # the graph served while the kernel was still compiling (before, it waited for the compile)
-    assert paths and paths[0] == 'numpy (kernel compiling or loading)'
+    assert paths and paths[0] == 'numpy (kernel compiling in a child process)'
+    assert set(paths) <= {'numpy (kernel compiling in a child process)',
+                          'numpy (kernel compiled: used from the next start)'}
 
 
-def test_warm_install_first_wind_and_the_kernel_takes_over(tmp_path, domain_id):
+def test_warm_install_first_wind_from_the_kernel(tmp_path, domain_id):
     from wind_node.physics import kernel
     if kernel.warm_up() is None:  # the checkout's cache (tests/conftest.py compiled it)
         pytest.skip('numba unavailable')
@@ -70,4 +72,4 @@ def test_warm_install_first_wind_and_the_kernel_takes_over(tmp_path, domain_id):
     print(f'warm install: first /wind {first_s:.2f} s after start, {after_up_s:.2f} s after '
           f'"graph up"; /diagnostics: {paths}')
     assert after_up_s < FIRST_WIND_AFTER_UP_S
-    assert paths and paths[-1] == 'numba kernel'
+    assert paths and set(paths) == {'numba kernel'}  # loaded before the graph started

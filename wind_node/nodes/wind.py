@@ -226,8 +226,8 @@ class WindNode(Node):
         super().__init__(node_name, context=context, **node_kwargs())
         self.p = declare_parameters(self, WIND_DEFAULTS, params)
         self.inst = inst
-        # compile or load the fused estimator beside the graph: numpy serves until it is ready
-        # (a fresh install's compile takes ~30 s; the first /wind must not wait for it)
+        # load the fused estimator from numba's cache now, or (a fresh install: ~30 s to
+        # compile) have a child process build the cache while numpy serves this run
         kernel.warm_up_in_background()
         for key, value in inst.to_dict().items():  # visible, read-only copies
             self.declare_parameter(f'installation.{key}', value)

@@ -810,45 +810,38 @@ def warm_up():
     return time.perf_counter() - t0
 
 
-_background: list = []  # the warm-up thread of warm_up_in_background, once a process
+_background: list = []  # the cache-building child of warm_up_in_background, once a process
 
 
 def warm_up_in_background():
-    """Start :func:`warm_up` beside the caller and return at once: a live node serves from the
-    numpy path meanwhile; each compiled path is taken as soon as it is ready (``is_warm``,
-    ``scan_warm``, ``covariance_warm``). Once a process. A child process builds numba's cache first
-    (~30 s on a fresh install, on the other core: a compile in a thread of this process would
-    hold the GIL and slow the graph as much as waiting for it), then a daemon thread loads it
-    (~0.5 s); when the child fails (no writable cache) the thread compiles. Returns the thread,
-    or None when the kernel is unavailable."""
+    """For a live node at start-up: load the compiled functions now when numba's cache holds them
+    (~0.5 s), else have a child process build the cache and return at once. A compile takes ~30 s
+    on a fresh install; the node serves from the numpy path meanwhile and for the rest of this
+    run (the next start loads the cache): loading it later, beside a running graph, would hold
+    the GIL for long C++ calls and delay scans, and a compile in a thread of this process would
+    slow the graph about as much as waiting for it. Returns the child process (or None)."""
     import subprocess
     import sys
-    import threading
 
-    if not available():
+    if not available() or is_warm() or _background:
         return None
-    if not _background:
-        root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-            p for p in (root, os.environ.get("PYTHONPATH")) if p))
-
-        def work():
-            try:
-                if not is_warm() and not _cached():
-                    subprocess.run([sys.executable, "-c", "from wind_node.physics import kernel; "
-                                    "kernel.warm_up()"], env=env, stdin=subprocess.DEVNULL,
-                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                   timeout=900, check=False)
-            except (OSError, subprocess.SubprocessError):
-                pass  # the thread compiles instead
-            try:
-                _state["warm_up_s"] = warm_up()
-            except Exception as exc:  # noqa: BLE001 - a compile failure: numpy stays
-                disable(f"{type(exc).__name__}: {exc}".splitlines()[0])
-        th = threading.Thread(target=work, name="numba-warm-up", daemon=True)
-        _background.append(th)
-        th.start()
-    return _background[0]
+    if _cached():
+        try:
+            warm_up()
+        except Exception as exc:  # noqa: BLE001 - a load failure: numpy serves
+            disable(f"{type(exc).__name__}: {exc}".splitlines()[0])
+        return None
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        p for p in (root, os.environ.get("PYTHONPATH")) if p))
+    try:
+        child = subprocess.Popen([sys.executable, "-c", "from wind_node.physics import kernel; "
+                                  "kernel.warm_up()"], env=env, stdin=subprocess.DEVNULL,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    except OSError:
+        return None
+    _background.append(child)
+    return child
 
 
 def _cached():
@@ -861,15 +854,20 @@ def _cached():
 
 
 def serving():
-    """Which estimator path a live node's scan takes now, for /diagnostics: 'numba kernel',
-    'numpy (kernel compiling or loading)', 'numpy (kernel unavailable: REASON)' or 'numpy'."""
+    """Which estimator path a live node's scan takes, for /diagnostics: 'numba kernel',
+    'numpy (kernel compiling in a child process)', 'numpy (kernel compiled: used from the next
+    start)', 'numpy (kernel unavailable: REASON)' or 'numpy'."""
     why = _unavailable()
     if why is not None:
         return f"numpy (kernel unavailable: {why})"
     if _state.get("scan_warm"):
         return "numba kernel"
-    if _background and _background[0].is_alive():
-        return "numpy (kernel compiling or loading)"
+    if _background:
+        if _background[0].poll() is None:
+            return "numpy (kernel compiling in a child process)"
+        if _background[0].returncode == 0:
+            return "numpy (kernel compiled: used from the next start)"
+        return f"numpy (kernel compile failed, status {_background[0].returncode})"
     return "numpy"
 
 
