@@ -145,3 +145,17 @@ def test_unreachable_scheduler_is_one_line(tmp_path, archive):
     assert r.returncode == 2
     assert r.stderr.strip().startswith("windcomp process: error: tcp://127.0.0.1:9: cannot reach")
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_process_imports_only_what_it_needs(archive, tmp_path):
+    # the estimator's numpy path serves `process`: numba (0.4-2 s to import) is never loaded
+    d, _ = archive
+    f = d / "campaign" / "flight_a"
+    code = ("import sys; from wind_node.cli import main; "
+            f"rc = main(['process', {str(f / 'recording')!r}, '--config', {str(f / 'installation.yaml')!r}, "
+            f"'--out', {str(tmp_path / 'o')!r}, '--quiet']); "
+            "print(rc, 'numba' in sys.modules, 'scipy' in sys.modules)")
+    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "0 False False"
