@@ -810,6 +810,67 @@ def warm_up():
     return time.perf_counter() - t0
 
 
+_background: list = []  # the cache-building child of warm_up_in_background, once a process
+
+
+def warm_up_in_background():
+    """For a live node at start-up: load the compiled functions now when numba's cache holds them
+    (~0.5 s), else have a child process build the cache and return at once. A compile takes ~30 s
+    on a fresh install; the node serves from the numpy path meanwhile and for the rest of this
+    run (the next start loads the cache): loading it later, beside a running graph, would hold
+    the GIL for long C++ calls and delay scans, and a compile in a thread of this process would
+    slow the graph about as much as waiting for it. Returns the child process (or None)."""
+    import subprocess
+    import sys
+
+    if not available() or is_warm() or _background:
+        return None
+    if _cached():
+        try:
+            warm_up()
+        except Exception as exc:  # noqa: BLE001 - a load failure: numpy serves
+            disable(f"{type(exc).__name__}: {exc}".splitlines()[0])
+        return None
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        p for p in (root, os.environ.get("PYTHONPATH")) if p))
+    try:
+        child = subprocess.Popen([sys.executable, "-c", "from wind_node.physics import kernel; "
+                                  "kernel.warm_up()"], env=env, stdin=subprocess.DEVNULL,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    except OSError:
+        return None
+    _background.append(child)
+    return child
+
+
+def _cached():
+    """True when numba's cache holds the live node's compiled functions for this source (numba's
+    own index, stale entries dropped); False when unsure (then a child process builds it)."""
+    try:
+        return all(f._cache._cache_file._load_index() for f in (kernel, scan, covariance_one))
+    except Exception:  # noqa: BLE001 - numba internals of another version
+        return False
+
+
+def serving():
+    """Which estimator path a live node's scan takes, for /diagnostics: 'numba kernel',
+    'numpy (kernel compiling in a child process)', 'numpy (kernel compiled: used from the next
+    start)', 'numpy (kernel unavailable: REASON)' or 'numpy'."""
+    why = _unavailable()
+    if why is not None:
+        return f"numpy (kernel unavailable: {why})"
+    if _state.get("scan_warm"):
+        return "numba kernel"
+    if _background:
+        if _background[0].poll() is None:
+            return "numpy (kernel compiling in a child process)"
+        if _background[0].returncode == 0:
+            return "numpy (kernel compiled: used from the next start)"
+        return f"numpy (kernel compile failed, status {_background[0].returncode})"
+    return "numpy"
+
+
 def covariance_warm():
     """True once :func:`covariance_one` is compiled or loaded in this process (:func:`warm_up`)."""
     return available() and bool(_state.get("covariance_warm"))
