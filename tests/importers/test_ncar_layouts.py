@@ -377,11 +377,20 @@ def test_malformed_file_in_process(tmp_path, name):
     assert "\n" not in msg and msg.startswith(str(path)) and words in msg, msg
 
 
-def test_malformed_files_one_line_exit_2(tmp_path):
-    """The command: one line on stderr naming the file and the problem, exit 2, no traceback."""
-    for name in MALFORMED:
+def test_malformed_files_one_line_exit_2(tmp_path, capsys):
+    """The command: one line on stderr naming the file and the problem, exit 2, no traceback.
+    The first case runs as a process of its own, the others through the same entry point in this
+    process (an interpreter start each cost ~1 s)."""
+    from wind_node.cli import main
+    for i, name in enumerate(MALFORMED):
         path, words = _case(tmp_path, name)
-        p = windcomp("import", "ncar-netcdf", str(path), "--out", str(tmp_path / f"out_{name}"))
+        argv = ["import", "ncar-netcdf", str(path), "--out", str(tmp_path / f"out_{name}")]
+        if i == 0:
+            p = windcomp(*argv)
+        else:
+            capsys.readouterr()
+            rc = main(argv)
+            p = subprocess.CompletedProcess(argv, rc, *capsys.readouterr())
         lines = p.stderr.strip().splitlines()
         assert p.returncode == 2 and len(lines) == 1, (name, p.returncode, p.stderr)
         assert str(path) in lines[0] and words in lines[0] and "Traceback" not in p.stderr, (name, lines)
