@@ -241,7 +241,7 @@ def scan_file(src: McapSource, start: int, end: int) -> None:
                 src.loose.append((pos, nxt - pos))
             elif op in (rec.OP_SCHEMA, rec.OP_CHANNEL):
                 body = src.pread(length, pos + rec.RECORD_PREFIX)
-                _add_definition(src, op, body)
+                add_definition(src, op, body)
         pos = nxt
     if last_chunk is not None and not clean_end:
         # Nothing complete after its indexes (a killed writer): they may be partial.
@@ -254,12 +254,14 @@ def scan_file(src: McapSource, start: int, end: int) -> None:
                 continue
             _, _, schemas, channels, _ = rec.scan_messages(data)
             for body in schemas:
-                _add_definition(src, rec.OP_SCHEMA, body)
+                add_definition(src, rec.OP_SCHEMA, body)
             for body in channels:
-                _add_definition(src, rec.OP_CHANNEL, body)
+                add_definition(src, rec.OP_CHANNEL, body)
 
 
-def _add_definition(src: McapSource, op: int, body: bytes) -> None:
+def add_definition(src: McapSource, op: int, body: bytes) -> None:
+    """A schema or channel record's body into ``src.schemas`` / ``src.channels`` (the reader's and
+    ``recover``'s scan alike)."""
     if op == rec.OP_SCHEMA:
         schema = rec.parse_schema(body)
         src.schemas[schema.id] = schema

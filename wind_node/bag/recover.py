@@ -30,7 +30,7 @@ from msgs_adapters import cdr
 from . import records as rec
 from .errors import BagError
 from .metadata import TopicInfo, bag_information, dump, parse_qos_yaml, write_metadata
-from .reader import open_source, verified_chunk_data
+from .reader import add_definition, open_source, verified_chunk_data
 from .writer import MAX_CHUNK_BYTES, McapFile, copy_segments, index_groups
 
 
@@ -275,12 +275,7 @@ def _scan(fd: int, size: int) -> _Scan:
             elif op in (rec.OP_SCHEMA, rec.OP_CHANNEL):
                 body = os.pread(fd, length, pos + rec.RECORD_PREFIX)
                 try:
-                    if op == rec.OP_SCHEMA:
-                        schema = rec.parse_schema(body)
-                        scan.schemas[schema.id] = schema
-                    else:
-                        channel = rec.parse_channel(body)
-                        scan.channels[channel.id] = channel
+                    add_definition(scan, op, body)
                 except Exception:  # noqa: BLE001 - damaged: a later copy may be whole
                     pass
             elif op == rec.OP_MESSAGE:
