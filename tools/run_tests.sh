@@ -2,7 +2,7 @@
 # The test command: all set-up on a fresh machine (Python 3.11 + pip), then the whole suite.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-python3 -m pip install -q --disable-pip-version-check -e '.[test]'
+python3 -m pip install -q --disable-pip-version-check -e '.[test,cluster]'
 # Debian's chromium for the cabin-display browser test (headless); the test says so if it is missing
 if ! command -v chromium >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
     (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) \
