@@ -17,6 +17,7 @@ import numpy as np
 
 from wind_node.physics import airdata, estimator
 from wind_node.physics.frames import body_to_ned, ned_to_body
+from wind_node.physics.limits import in_range, value_in_range
 
 from . import manoeuvres
 from .common import CalibrationError, DEG, G0, Interval, interval_mask, sample_period
@@ -40,7 +41,7 @@ class PressureReference:
         if not all(math.isfinite(float(x)) for x in (self.p0, self.h0)) or \
                 (self.T0 is not None and not math.isfinite(float(self.T0))):
             raise CalibrationError("ground reference pressure, altitude and temperature must be finite")
-        if not (30000.0 < self.p0 < 110000.0):
+        if not value_in_range("p_ref", self.p0):
             raise CalibrationError(f"ground reference pressure {self.p0} Pa outside 300..1100 hPa")
         if self.T0 is not None and not (180.0 < self.T0 < 340.0):
             raise CalibrationError(f"ground reference temperature {self.T0} K outside 180..340 K")
@@ -76,7 +77,7 @@ class StaticPressureSeries:
             raise CalibrationError(f"{name}: {t.size} stamps but {p.size} pressures")
         if not math.isfinite(float(dz_m)) or abs(float(dz_m)) > 500.0:
             raise CalibrationError(f"reference height offset {dz_m} m is not finite or beyond 500 m")
-        ok = np.isfinite(t) & np.isfinite(p) & (p > 30000.0) & (p < 110000.0)
+        ok = np.isfinite(t) & in_range("p_ref", p)
         self.rejected = int(np.count_nonzero(~ok))
         t, p = t[ok], p[ok]
         if t.size < 2:

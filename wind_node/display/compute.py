@@ -106,8 +106,7 @@ def dew_point_c(rh: float, T_s_c: float) -> float:
     if not (math.isfinite(rh) and math.isfinite(T_s_c) and rh > 0.0):
         return math.nan
     e = rh * float(airdata.saturation_vapour_pressure(T_s_c + airdata.T0_C))
-    ln = math.log(e / 611.2)
-    return 243.5 * ln / (17.67 - ln)
+    return float(airdata.dew_point(e)) - airdata.T0_C
 
 
 def sun_position(t: float) -> tuple[float, float, float]:

@@ -22,6 +22,13 @@ def saturation_vapour_pressure(T):
     return 611.2 * np.exp(17.67 * (T - T0_C) / (T - 29.65))
 
 
+def dew_point(e):
+    """Dew point over water, K, of the vapour pressure ``e`` (Pa): the inverse of
+    :func:`saturation_vapour_pressure` (Bolton 1980; 29.65 K above is 243.5 degC below T0_C)."""
+    ln = np.log(e / 611.2)
+    return T0_C + 243.5 * ln / (17.67 - ln)
+
+
 def moist_gas(rh, T_s, p_s):
     """Gas constant R (J/(kg K)) and kappa = c_p/c_v of moist air.
 

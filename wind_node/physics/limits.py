@@ -31,6 +31,7 @@ class Limit(NamedTuple):
 LIMITS: dict[str, Limit] = {
     # probe pressures
     "p_si": Limit(1.0e3, 1.2e5, "Pa", "static pressure: 1 kPa (31 km) to 120 kPa (below the Dead Sea, with margin)"),
+    "p_ref": Limit(3.0e4, 1.1e5, "Pa", "a calibration flight's reference static pressure (tower barometer, trailing cone): 300-1100 hPa"),
     "q_ci": Limit(-5.0e3, 1.0e5, "Pa", "dynamic pressure: small negative offsets on the ground, Mach ~1 at sea level"),
     "dp_alpha": Limit(-5.0e4, 5.0e4, "Pa", "flow-angle differential pressure: below half the largest q_c"),
     "dp_beta": Limit(-5.0e4, 5.0e4, "Pa", "flow-angle differential pressure: below half the largest q_c"),
