@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import importlib
 
+import zlib
+
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
@@ -95,7 +97,7 @@ def split(payloads: cdr.Payloads) -> list[bytes]:
 
 @pytest.mark.parametrize('msgtype', CONTRACT_TYPES)
 def test_encode_is_read_by_rosbags_and_rclpy(msgtype):
-    rng = np.random.default_rng(abs(hash(msgtype)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(msgtype.encode()))  # not hash(): salted per process
     n = 40
     columns = random_columns(msgtype, n, rng)
     frames = None
@@ -115,7 +117,7 @@ def test_encode_is_read_by_rosbags_and_rclpy(msgtype):
 
 @pytest.mark.parametrize('msgtype', CONTRACT_TYPES)
 def test_decode_of_rosbags_and_rclpy_bytes(msgtype):
-    rng = np.random.default_rng(7 + abs(hash(msgtype)) % 2**32)
+    rng = np.random.default_rng(7 + zlib.crc32(msgtype.encode()))
     n = 30
     columns = random_columns(msgtype, n, rng)
     cls = rclpy_class(msgtype)

@@ -9,6 +9,8 @@ wind (wind relative to |wind| + TAS), 1e-12 rad on the flow angles, identical fl
 import itertools
 import warnings
 
+import zlib
+
 import numpy as np
 import pytest
 
@@ -93,7 +95,8 @@ def assert_same(ref, got):
 @pytest.mark.parametrize("inst", installations())
 @pytest.mark.parametrize("hostile", [0.0, 0.02, 0.3])
 def test_kernel_equals_numpy_path(inst, hostile):
-    rng = np.random.default_rng(hash((inst.flow_angle_model, inst.moist_air, hostile)) % 2**32)
+    # crc32, not hash(): str hashes are salted per process, the seed must not change between runs
+    rng = np.random.default_rng(zlib.crc32(repr((inst.flow_angle_model, inst.moist_air, hostile)).encode()))
     a = inputs(20000, rng, hostile)
     for block in (est.BLOCK, 1000):
         ref = est.estimate_aligned(a, inst, block=block, backend="numpy")
