@@ -3,10 +3,14 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python3 -m pip install -q --disable-pip-version-check -e '.[test,cluster]'
+# numba's first compile of the kernel (~30 s, once a checkout) runs while chromium installs
+python3 -c 'from wind_node.physics import kernel; kernel.warm_up()' &
+warm=$!
 # Debian's chromium for the cabin-display browser test (headless); the test says so if it is missing
 if ! command -v chromium >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
     (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) \
         || echo "run_tests: chromium could not be installed; the browser test will be skipped" >&2
 fi
+wait "$warm" || echo "run_tests: the kernel's compile failed; the tests will try again" >&2
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 python3 -m pytest -q "$@"
