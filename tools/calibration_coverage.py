@@ -11,7 +11,7 @@ installation is then applied to an independent validation flight (another seed, 
 its 1-s wind compared with the truth (the true installation's own figure beside it).
 
     python3 tools/calibration_coverage.py [--seeds 8] [--first-seed 100] [--scale 1.0]
-        [--turbulence SIGMA,L] [--methods dlr,und,aventech]
+        [--turbulence SIGMA,L] [--methods dlr,und,aventech] [--jobs 2]
 
 Prints one line per seed and the coverage and wind summaries. A few minutes per seed on a busy
 host (simulation ~10 s, calibration ~15-40 s).
@@ -19,6 +19,7 @@ host (simulation ~10 s, calibration ~15-40 s).
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import os
 import sys
@@ -95,6 +96,57 @@ def score(out, truth, noref_step):
     return r
 
 
+def run_seed(seed, scale, over, methods):
+    """Calibrate one seed's flight and validate on another; returns (seed, scores, winds, times)."""
+    from wind_node.calibration import dlr
+    from wind_node.calibration.flight import Flight, PressureReference
+    from wind_node.calibration.pipeline import calibrate_streams
+    from wind_node.physics import estimator
+    from wind_node.sim.scenarios import get_scenario
+    from wind_node.sim.simulate import simulate
+
+    t0 = time.perf_counter()
+    sim = simulate(get_scenario("calibration", seed=seed, duration_scale=scale, **over))
+    val = simulate(get_scenario("calibration", seed=10_000 + seed, duration_scale=0.3, **over))
+    t1 = time.perf_counter()
+    truth = sim.installation
+    atm = sim.config.atmosphere
+    start = wrong_installation(truth)
+    out = calibrate_streams(sim.streams, start, reference=PressureReference(atm.p0, atm.ground_alt, atm.T0),
+                            run_methods=methods, do_checks=False, do_uncertainty=False)
+    # no reference: only the shape is observable, and as a function of a q_c that carries the
+    # level's error (a 200 Pa wrong level moves the shape by ~4 Pa here); scored from a start
+    # with the true level so that the shape alone is compared
+    st_nr = start.replace(static_error_poly=truth.static_error_poly,
+                          static_error_beta_poly=truth.static_error_beta_poly)
+    fl = Flight.from_streams(sim.streams, st_nr)
+    noref = dlr.static_source_error(fl, st_nr)
+    t2 = time.perf_counter()
+    sc = score(out, truth, noref)
+    w = {"truth": wind_rms_1hz(estimator.estimate(val.streams, truth), val.truth)}
+    for m in methods:
+        w[m] = wind_rms_1hz(estimator.estimate(val.streams, out.fitted_by[m]), val.truth)
+    return seed, sc, w, (t1 - t0, t2 - t1)
+
+
+def _collect(r, cover, winds, raw=None):
+    seed, sc, w, (ts, tc) = r
+    if raw is not None:
+        raw.append({"seed": seed, "scores": {p: list(v) for p, v in sc.items()}, "winds": w})
+    parts = []
+    for p in PARAMS:
+        if p in sc:
+            e, s = sc[p]
+            ok = bool(abs(e) <= 2 * s) if math.isfinite(s) else False
+            cover[p].append((ok, e / s if s > 0 else float("inf")))
+            parts.append(f"{p} {e:+.4g}/{s:.2g}{'' if ok else ' MISS'}")
+    for m, v in w.items():
+        winds[m].append(v)
+    print(f"seed {seed} (sim {ts:.0f} s, calibrate {tc:.0f} s): " + "; ".join(parts))
+    print("    validation wind rms h/w (m/s): " + ", ".join(f"{m} {v[0]:.3f}/{v[1]:.3f}" for m, v in w.items()))
+    sys.stdout.flush()
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=8)
@@ -104,14 +156,10 @@ def main():
                     help="isotropic von Karman turbulence sigma (m/s) and length scale (m) instead of the "
                          "scenario's 0.15 m/s, 200 m")
     ap.add_argument("--methods", default="dlr,und,aventech")
+    ap.add_argument("--jobs", type=int, default=1, help="seeds calibrated in parallel (processes)")
+    ap.add_argument("--json", default=None, metavar="FILE", help="also write every seed's errors, sigmas "
+                    "and validation winds to this file")
     a = ap.parse_args()
-
-    from wind_node.calibration import dlr
-    from wind_node.calibration.flight import Flight, PressureReference
-    from wind_node.calibration.pipeline import calibrate_streams
-    from wind_node.physics import estimator
-    from wind_node.sim.scenarios import get_scenario
-    from wind_node.sim.simulate import simulate
 
     over = {}
     if a.turbulence:
@@ -124,41 +172,23 @@ def main():
     print(f"calibration programme x{a.scale}, seeds {a.first_seed}..{a.first_seed + a.seeds - 1}, "
           f"wrong start, ground pressure reference; turbulence "
           f"{a.turbulence or '0.15 m/s, 200 m (scenario)'}")
-    for k in range(a.seeds):
-        seed = a.first_seed + k
-        t0 = time.perf_counter()
-        sim = simulate(get_scenario("calibration", seed=seed, duration_scale=a.scale, **over))
-        val = simulate(get_scenario("calibration", seed=10_000 + seed, duration_scale=0.3, **over))
-        t1 = time.perf_counter()
-        truth = sim.installation
-        atm = sim.config.atmosphere
-        start = wrong_installation(truth)
-        out = calibrate_streams(sim.streams, start, reference=PressureReference(atm.p0, atm.ground_alt, atm.T0),
-                                run_methods=methods, do_checks=False, do_uncertainty=False)
-        # no reference: only the shape is observable, and as a function of a q_c that carries the
-        # level's error (a 200 Pa wrong level moves the shape by ~4 Pa here); scored from a start
-        # with the true level so that the shape alone is compared
-        st_nr = start.replace(static_error_poly=truth.static_error_poly,
-                              static_error_beta_poly=truth.static_error_beta_poly)
-        fl = Flight.from_streams(sim.streams, st_nr)
-        noref = dlr.static_source_error(fl, st_nr)
-        t2 = time.perf_counter()
-        sc = score(out, truth, noref)
-        parts = []
-        for p in PARAMS:
-            if p in sc:
-                e, s = sc[p]
-                ok = bool(abs(e) <= 2 * s) if math.isfinite(s) else False
-                cover[p].append((ok, e / s if s > 0 else float("inf")))
-                parts.append(f"{p} {e:+.4g}/{s:.2g}{'' if ok else ' MISS'}")
-        w = {"truth": wind_rms_1hz(estimator.estimate(val.streams, truth), val.truth)}
-        for m in methods:
-            w[m] = wind_rms_1hz(estimator.estimate(val.streams, out.fitted_by[m]), val.truth)
-        for m, v in w.items():
-            winds[m].append(v)
-        print(f"seed {seed} (sim {t1 - t0:.0f} s, calibrate {t2 - t1:.0f} s): " + "; ".join(parts))
-        print("    validation wind rms h/w (m/s): " + ", ".join(f"{m} {v[0]:.3f}/{v[1]:.3f}" for m, v in w.items()))
-        sys.stdout.flush()
+    sys.stdout.flush()
+    seeds = [a.first_seed + k for k in range(a.seeds)]
+    raw = []
+    job = functools.partial(run_seed, scale=a.scale, over=over, methods=methods)
+    if a.jobs > 1:
+        import multiprocessing
+        with multiprocessing.get_context("fork").Pool(a.jobs) as pool:
+            results = pool.imap(job, seeds)
+            for r in results:
+                _collect(r, cover, winds, raw)
+    else:
+        for seed in seeds:
+            _collect(job(seed), cover, winds, raw)
+    if a.json:
+        import json
+        with open(a.json, "w", encoding="utf-8") as f:
+            json.dump({"args": vars(a), "seeds": raw}, f, indent=1)
     print("\ncoverage of +-2 sigma (error/sigma = z):")
     for p in PARAMS:
         c = cover[p]

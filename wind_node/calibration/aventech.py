@@ -23,6 +23,22 @@ LABELS = ("straight_level", "tower_flyby", "speed_change", "pitch_oscillation", 
           "sideslip_step")
 
 
+def _cross_held(X, Z, y, groups, cross):
+    """IV fit of y on X (columns [1, r_a, r_b], instruments Z); column `cross` is fitted only when
+    it differs from 0 by more than 3 sigma, else held at 0. Returns (coef, cov, resid, s) with
+    3 coefficients (a held one 0, its sigma that of the full fit)."""
+    c, cov, r, s, _ = _iv_lstsq(X, Z, y, groups)
+    if abs(c[cross]) > 3.0 * np.sqrt(max(cov[cross, cross], 0.0)):
+        return c, cov, r, s
+    keep = [j for j in range(X.shape[1]) if j != cross]
+    c2, cov2, r2, s2, _ = _iv_lstsq(X[:, keep], Z[:, keep], y, groups)
+    cf = np.zeros(X.shape[1])
+    cf[keep] = c2
+    cv = np.array(cov)
+    cv[np.ix_(keep, keep)] = cov2
+    return cf, cv, r2, s2
+
+
 def calibrate(flight: Flight, inst, progress=None, block_s=1.0):
     """Fit the nine Aventech coefficients; returns (installation in aventech form, [StepResult]).
 
@@ -125,11 +141,17 @@ def calibrate(flight: Flight, inst, progress=None, block_s=1.0):
         # squares on them is attenuated in turbulence (errors in the regressors); the references
         # themselves are the instruments
         Za = np.column_stack([np.ones(len(P)), P[:, 2], P[:, 3]])
-        ca, cova, resa, sa, _ = _iv_lstsq(Xa, Za, P[:, 2], leg[okb])
-        cb, covb, resb, sb, _ = _iv_lstsq(Xa, Za, P[:, 3], leg[okb])
+        # a cross term (a_beta, b_alpha) only where the manoeuvres determine it (3 sigma, as the
+        # UND steps): fitted anyway its error tilts the angle with every change of the other one
+        # (b_alpha -0.8 +- 0.6, truth 0, cost 0.1-0.3 deg of beta over the speed range)
+        ca, cova, resa, sa = _cross_held(Xa, Za, P[:, 2], leg[okb], 2)
+        cb, covb, resb, sb = _cross_held(Xa, Za, P[:, 3], leg[okb], 1)
         co[0:3] = [float(x) for x in ca]
         co[3:6] = [float(x) for x in cb]
         cur = replace_inst(cur, aventech_coefficients=tuple(co))
+    for k, nm in ((2, "a_beta"), (4, "b_alpha")):
+        if co[k] == 0.0:
+            res.notes.append(f"{nm} not determined by these manoeuvres (within 3 sigma of 0): held at 0")
     names = ("a0", "a_alpha", "a_beta", "b0", "b_alpha", "b_beta", "c0", "c_alpha", "c_beta")
     sig = list(np.sqrt(np.diag(cova))) + list(np.sqrt(np.diag(covb))) + list(np.sqrt(np.diag(covp)[:3]))
     res.ok = True

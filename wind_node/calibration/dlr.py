@@ -377,11 +377,38 @@ def _choose_degree(cv):
 
 
 def t_widen(dof, level=0.95):
-    """Factor t_level(dof) / z_level: a sigma estimated from `dof` degrees of freedom, widened so
-    that +-2 sigma keeps its coverage with few independent pieces (legs, turns)."""
+    """Factor t_level(dof) / z_level: a sigma estimated from `dof` degrees of freedom (may be
+    fractional), widened so that +-2 sigma keeps its coverage with few independent pieces."""
     from scipy import stats
-    dof = max(int(dof), 1)
+    dof = max(float(dof), 1.0)
     return float(stats.t.ppf(0.5 + level / 2, dof)) / float(stats.norm.ppf(0.5 + level / 2))
+
+
+def cluster_dof(Ai, W, groups):
+    """Effective degrees of freedom of each coefficient's cluster-robust variance (Satterthwaite;
+    the design-based form of Bell & McCaffrey 2002, Imbens & Kolesar 2016).
+
+    A linear fit b = Ai W^T y (least squares: W = X, Ai = (X^T X)^-1; instrumental variables:
+    W = Z, Ai = (Z^T X)^-1). Cluster g adds d_g = Ai W_g^T r_g to b; with independent residuals
+    of one variance its part of Var(b_j) is a_gj = (Ai W_g^T W_g Ai^T)_jj, and the variance
+    estimated from the clusters' d_g has (sum_g a_gj)^2 / sum_g a_gj^2 degrees of freedom: G - 1
+    only when every cluster weighs alike. A gain is decided by the few legs at the extreme
+    speeds (the scenario's upwash gain: ~8 of 25 legs), and its jackknife sigma scatters from
+    flight to flight as from ~8 pieces, not 24: t-widened for 24 it covered the truth in 18 of 20
+    flights. Returns an array (one per coefficient), at most G - 1.
+    """
+    groups = np.asarray(groups)
+    ug = np.unique(groups)
+    a = np.zeros((ug.size, Ai.shape[0]))
+    for k, g in enumerate(ug):
+        Wg = W[groups == g]
+        M = Ai @ (Wg.T @ Wg) @ Ai.T
+        a[k] = np.diag(M)
+    tot = a.sum(axis=0)
+    sq = np.sum(a * a, axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        nu = np.where(sq > 0, tot * tot / sq, 1.0)
+    return np.clip(nu, 1.0, max(ug.size - 1, 1))
 
 
 def _clustered_cov(X, resid, groups, cov_ols, level=0.95):
@@ -392,9 +419,10 @@ def _clustered_cov(X, resid, groups, cov_ols, level=0.95):
     drift), which the OLS covariance of independent points does not, and, unlike the plain
     sandwich (CR1), does not shrink when a few legs decide a coefficient (the extreme speeds).
     A fold whose removal leaves a coefficient undetermined is skipped; with fewer than 3 usable
-    folds the CR1 sandwich is used. Scaled by (t_{level}(G-1) / z_{level})^2 so that +-2 sigma
-    keeps its coverage with few legs, and never below the OLS covariance.
-    Returns (covariance, degrees of freedom G - 1).
+    folds the CR1 sandwich is used. Scaled per coefficient by t_{level}(nu) / z_{level}, nu its
+    effective degrees of freedom (:func:`cluster_dof`, <= G - 1), so that +-2 sigma keeps its
+    coverage with few legs, and never below the OLS covariance.
+    Returns (covariance, the smallest nu).
     """
     groups = np.asarray(groups)
     ug = np.unique(groups)
@@ -435,21 +463,27 @@ def _clustered_cov(X, resid, groups, cov_ols, level=0.95):
         cov_j = (len(reps) - 1.0) / len(reps) * (R.T @ R)
         keep = ~vanish
         cov = np.where(np.outer(keep, keep), cov_j, cov)
-    dof = G - 1
-    t = t_widen(dof, level)
-    cov = cov * t * t
+    # widened per coefficient by Student's t of its effective degrees of freedom (<= G - 1)
+    nu = np.minimum(cluster_dof(Ai, X, groups), G - 1)
+    t = np.array([t_widen(v, level) for v in nu])
+    cov = cov * np.outer(t, t)
+    # reported: the smallest of the coefficients that more than one group determines (a
+    # sequence's own constant has nu = 1 and is a nuisance)
+    spread = np.array([np.unique(groups[X[:, j] != 0.0]).size > 1 for j in range(p)])
+    dof = float(np.min(nu[spread])) if spread.any() else float(np.min(nu))
     # never claim more than the independent-points estimate
     d = np.sqrt(np.maximum(np.diag(cov), 0.0))
     d0 = np.sqrt(np.maximum(np.diag(cov_ols), 0.0))
     f = np.where(d > 0, np.maximum(d0 / np.where(d > 0, d, 1.0), 1.0), 1.0)
-    return cov * np.outer(f, f), int(dof)
+    return cov * np.outer(f, f), dof
 
 
 def _iv_lstsq(X, Z, y, groups, level=0.95):
     """Instrumental-variables fit y = X b (instruments Z, as many as X's columns).
 
     b = (Z^T X)^-1 Z^T y. Its covariance: the leave-one-group-out jackknife (groups = legs: it
-    carries the correlation inside a leg), t-widened for the number of groups, and never below
+    carries the correlation inside a leg), t-widened per coefficient for its effective degrees
+    of freedom (:func:`cluster_dof`), and never below
     the classic s^2 (Z^T X)^-1 Z^T Z (X^T Z)^-1. Returns (b, cov, residuals, s, dof).
     """
     groups = np.asarray(groups)
@@ -469,14 +503,18 @@ def _iv_lstsq(X, Z, y, groups, level=0.95):
             continue
         reps.append(np.linalg.solve(A, Z[m].T @ y[m]))
     cov = cov0
-    dof = max(len(reps) - 1, 1)
+    dof = float(max(len(reps) - 1, 1))
     if len(reps) >= 3:
         R = np.array(reps) - np.mean(reps, axis=0)
-        cov = (len(reps) - 1.0) / len(reps) * (R.T @ R) * t_widen(dof, level) ** 2
+        # per coefficient: Student's t of its effective degrees of freedom (cluster_dof)
+        nu = np.minimum(cluster_dof(ZXi, Z, groups), len(reps) - 1)
+        t = np.array([t_widen(v, level) for v in nu])
+        cov = (len(reps) - 1.0) / len(reps) * (R.T @ R) * np.outer(t, t)
+        dof = float(np.min(nu))
         d, d0 = np.sqrt(np.maximum(np.diag(cov), 0.0)), np.sqrt(np.maximum(np.diag(cov0), 0.0))
         f = np.where(d > 0, np.maximum(d0 / np.where(d > 0, d, 1.0), 1.0), 1.0)
         cov = cov * np.outer(f, f)
-    return b, cov, r, math.sqrt(s2), int(dof)
+    return b, cov, r, math.sqrt(s2), dof
 
 
 def _leg_id(flight, iv):

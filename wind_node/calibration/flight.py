@@ -125,6 +125,7 @@ class Flight:
         self._derived: dict = {}
         self._align_key = (inst.pressure_delay_s, inst.heading_offset_deg)
         self.inst0 = inst
+        _warm_kernel(self.t.size)
         air = self.run(inst)
         if not np.isfinite(air["tas"]).any():
             raise CalibrationError("no valid air data in the recording (all samples flagged)")
@@ -257,6 +258,28 @@ class Flight:
         dn, de, dd = n - wind_ref_ned[0], e - wind_ref_ned[1], d - wind_ref_ned[2]
         x, y, z = ned_to_body(dn, de, dd, a["roll"], a["pitch"], a["heading"])
         return air["ua_x"] + x, air["ua_y"] + y, air["ua_z"] + z
+
+
+KERNEL_MIN_SAMPLES = 50_000  # 8 min at 100 Hz: the dozens of estimator runs pay for a compile
+
+
+def _warm_kernel(n):
+    """Load the estimator's compiled kernel for a calibration of n samples.
+
+    The estimator's "auto" keeps to numpy below 10^6 samples until the kernel is warm (for one
+    short run loading numba costs more than it saves), but a calibration runs the estimator
+    40-140 times over the flight or its pieces: on a 2-h flight (700k samples) numpy made
+    ``windcomp calibrate`` ~3x slower in the estimator. Loading from numba's cache takes ~0.6 s.
+    """
+    if n < KERNEL_MIN_SAMPLES:
+        return
+    from wind_node.physics import kernel
+    if not kernel.available() or kernel.is_warm():
+        return
+    try:
+        kernel.warm_up()
+    except Exception as exc:  # noqa: BLE001 - a compile failure: the numpy path serves
+        kernel.disable(f"{type(exc).__name__}: {exc}".splitlines()[0])
 
 
 def dw_d_offsets(air, aligned):

@@ -5,9 +5,9 @@
    dps = q_c - q_ci = I/S + (1 - 1/S) q_c, i.e. static_error_poly = [I/S, 1 - 1/S, 0, 0].
 2. :func:`attack_coefficients` - alpha = a0 + a_alpha r_a + a_beta r_b (Eq. 1, r = dp/q_ci) by
    minimum vertical-wind variance with zero mean over the porpoise (and level) manoeuvres.
-3. :func:`sideslip_coefficients` - beta = b0 + b_alpha r_a + b_beta r_b (Eq. 2) minimising Eq. 9:
-   (mu_u,beta - mu_u)^2 + s_u,beta + (mu_v,beta - mu_v)^2 + s_v,beta over the yawing manoeuvres,
-   mu_u, mu_v the mean wind computed with beta = 0.
+3. :func:`sideslip_coefficients` - beta = b0 + b_alpha r_a + b_beta r_b (Eq. 2): the wind of the
+   yawing manoeuvres steady about mu_u, mu_v, their mean wind computed with beta = 0 (Eq. 9's
+   terms), solved by instrumental variables (the motion's sideslip) instead of minimum variance.
 
 The result is an installation in the ``aventech`` flow-angle form with C_p = 0 (the UND method has
 no flow-angle term in the static pressure) and unit gains, zero offsets.
@@ -57,7 +57,7 @@ def to_aventech(inst):
 
 
 def dynamic_pressure(flight: Flight, inst):
-    """I, S of Eq. 8 from the reverse-heading pairs."""
+    """I, S of Eq. 8 from the reverse-heading pairs (and the pressure reference, if any)."""
     res = StepResult("und_dynamic_pressure", "und", "UND dynamic pressure q_c = I + S q_ci (D&K Eq. 8)")
     res.before = {"static_error_poly": list(inst.static_error_poly)}
     pairs = flight.pairs
@@ -67,8 +67,9 @@ def dynamic_pressure(flight: Flight, inst):
     sub, grp = _subset(flight, legs)
     speeds = sorted(p[0].info["tas"] for p in pairs)
     n_speeds = 1 + sum(1 for a, b in zip(speeds, speeds[1:]) if b - a > 5.0)
-    fit_I = n_speeds >= 2
     base = replace_inst(inst, static_error_alpha_poly=(0.0, 0.0, 0.0))
+    ref = _reference_rows(flight, base)
+    fit_I = n_speeds >= 2 or ref.shape[0] >= 2
 
     def inst_of(x):
         I, S = (x[0], x[1]) if fit_I else (0.0, x[0])
@@ -82,10 +83,23 @@ def dynamic_pressure(flight: Flight, inst):
             ma = (grp == 2 * k) & g
             mb = (grp == 2 * k + 1) & g
             r += [np.mean(air["u"][mb]) - np.mean(air["u"][ma]), np.mean(air["v"][mb]) - np.mean(air["v"][ma])]
+        if ref.shape[0]:
+            # dps = q_c - q_ci = I + (S - 1) q_ci against the reference, in m/s of TAS
+            I, S = (x[0], x[1]) if fit_I else (0.0, x[0])
+            r += list(w_ref[0] * (ref[:, 1] - I - (S - 1.0) * ref[:, 0]) / ref[:, 2])
         return np.array(r)
     x0 = [0.0, 1.0] if fit_I else [1.0]
-    sol = optimize.least_squares(resid, x0, x_scale=[100.0, 0.01] if fit_I else [0.01],
-                                 diff_step=[1e-3, 1e-4] if fit_I else [1e-4])
+    npr = 2 * len(pairs)
+    w_ref = [1.0]
+    for _ in range(3 if ref.shape[0] else 1):
+        sol = optimize.least_squares(resid, x0 if _ == 0 else sol.x, x_scale=[100.0, 0.01] if fit_I else [0.01],
+                                     diff_step=[1e-3, 1e-4] if fit_I else [1e-4])
+        if ref.shape[0]:
+            # weights: each kind of residual by its own scatter (the reference's floored at
+            # 1 Pa): in m/s the legs against the reference are ~10x tighter than the pairs
+            s_pair = math.sqrt(np.mean(sol.fun[:npr] ** 2))
+            s_ref = max(math.sqrt(np.mean((sol.fun[npr:] / w_ref[0]) ** 2)), float(np.mean(1.0 / ref[:, 2])))
+            w_ref[0] = s_pair / s_ref
     J = sol.jac
     dof = max(sol.fun.size - len(x0), 1)
     s2 = float(np.sum(sol.fun ** 2) / dof)
@@ -102,12 +116,45 @@ def dynamic_pressure(flight: Flight, inst):
         res.sigma["I_pa"] = float(math.sqrt(cov[0, 0]))
     else:
         res.notes.append("reverse-heading pairs at one speed only: I held at 0, only S fitted")
-    res.n_points = len(pairs)
+    res.n_points = len(pairs) + ref.shape[0]
     res.intervals = legs
     res.notes.append(f"{len(pairs)} reverse-heading pairs at {n_speeds} speed level(s); "
-                     f"residual mean-wind difference rms {math.sqrt(np.mean(sol.fun ** 2)):.3f} m/s")
-    res.points = {"diff_after": sol.fun, "diff_before": resid(x0)}
+                     f"residual mean-wind difference rms {math.sqrt(np.mean(sol.fun[:npr] ** 2)):.3f} m/s")
+    if ref.shape[0]:
+        res.notes.append(f"with {ref.shape[0]} legs against the pressure reference "
+                         f"({flight.reference.describe()}): residual rms "
+                         f"{math.sqrt(np.mean((sol.fun[npr:] / w_ref[0] * ref[:, 2]) ** 2)):.1f} Pa "
+                         "(weighted by the scatter of each)")
+    res.points = {"diff_after": sol.fun[:npr], "diff_before": resid(x0)[:npr]}
     return res, inst_of(sol.x)
+
+
+def _reference_rows(flight: Flight, inst):
+    """Level legs the flight's absolute pressure reference covers: rows (mean q_ci Pa, mean
+    dps = p_si - p_ref at the probe Pa, rho * TAS kg/m^2/s: Pa of q_c per m/s of TAS).
+
+    D&K's Eq. 8 rests on reverse headings only, i.e. on a steady wind over each pair; in
+    turbulence (sigma 0.5 m/s, L 500 m) the pairs leave TAS ~0.13 m/s off. Where the flight has a
+    reference (a tower fly-by, a trailing cone) its points enter the same fit.
+    """
+    from .dlr import _absolute_dps, _absolute_here
+    if flight.reference is None:
+        return np.zeros((0, 3))
+    air = flight.run(inst)
+    y = _absolute_dps(flight, inst, air)
+    good = _good(air) & np.isfinite(y)
+    q_ci = np.asarray(flight.aligned["q_ci"], dtype=float)
+    rho_v = np.asarray(air["p_s"]) / (287.05 * np.asarray(air["T_s"])) * np.asarray(air["tas"])
+    rows = []
+    for iv in flight.of("straight_level", "tower_flyby"):
+        if not _absolute_here(flight, iv):
+            continue
+        a, b = index_range(flight.t, iv)
+        g = good[a:b]
+        if g.sum() < flight.n(5.0):
+            continue
+        rows.append((float(np.mean(q_ci[a:b][g])), float(np.mean(y[a:b][g])), float(np.mean(rho_v[a:b][g]))))
+    return np.array(rows) if rows else np.zeros((0, 3))
 
 
 def attack_coefficients(flight: Flight, inst, iterations: int = 3):
@@ -165,9 +212,9 @@ def attack_coefficients(flight: Flight, inst, iterations: int = 3):
                 break
         w = w_of(x)
         g = np.isfinite(w) & np.all(np.isfinite(J), axis=1) & np.all(np.isfinite(Z), axis=1)
-        ZJ = np.einsum("ni,nj->nij", np.where(g[:, None], Z, 0.0), np.where(g[:, None], J, 0.0))
-        Zr = np.where(g[:, None], Z, 0.0) * np.where(g, w, 0.0)[:, None]
-        sig = _jack(flight, ivs, grp, lambda m: x - np.linalg.solve(ZJ[m].sum(0), Zr[m].sum(0)), x)
+        ZJ, Zr = _cluster_sums(grp, np.where(g[:, None], Z, 0.0), np.where(g[:, None], J, 0.0),
+                               np.where(g, w, 0.0))
+        sig = _jack_sums(ZJ, Zr, x)
         return x, [s_ * t_widen(len(ivs) - 1) for s_ in sig], w
 
     x, sig, w = solve(use_ab)
@@ -192,8 +239,23 @@ def attack_coefficients(flight: Flight, inst, iterations: int = 3):
     return res, fitted
 
 
-def sideslip_coefficients(flight: Flight, inst):
-    """b0, b_alpha, b_beta of Eq. 2 by minimising the beta variance of Eq. 9 in yawing manoeuvres."""
+def sideslip_coefficients(flight: Flight, inst, iterations: int = 4):
+    """b0, b_beta, b_alpha of Eq. 2: the horizontal wind of the yawing manoeuvres steady (Eq. 9).
+
+    D&K minimise Eq. 9, (mu_u,beta - mu_u)^2 + s_u,beta + (mu_v,beta - mu_v)^2 + s_v,beta, mu the
+    manoeuvre's mean wind computed with beta = 0. In turbulence the variance terms are biased: a
+    lateral gust changes beta_i too, and a larger b_beta removes part of the real gust from the
+    wind (on the simulator's truth b_beta 1.8 % high in sigma 0.15 m/s air, 0.46 m/s of horizontal
+    wind error after it in sigma 0.5 m/s). So, as in the attack step, the normal equations of the
+    least squares of (u - mu_u, v - mu_v), J^T r = 0, are replaced by instrumental ones, Z^T r = 0:
+    Z = dr/db0 * [1, beta_m, r_a], beta_m the sideslip the aircraft's motion makes against the
+    manoeuvre's mean wind mu (INS velocity and attitude only, no gust in it). beta is linear in the
+    coefficients (dr/db_beta = dr/db0 * r_b), so one finite difference gives J; Gauss-Newton; sigma
+    by a jackknife over the manoeuvres (the linearised refit without each), t-widened.
+    """
+    from wind_node.physics.frames import ned_to_body
+
+    from .dlr import t_widen
     res = StepResult("und_sideslip", "und", "UND sideslip coefficients (D&K Sect. 3c, Eq. 9)")
     cur = to_aventech(inst)
     res.before = {"aventech_coefficients": list(cur.aventech_coefficients[3:6])}
@@ -205,59 +267,120 @@ def sideslip_coefficients(flight: Flight, inst):
     nob = list(co0)
     nob[3] = nob[4] = nob[5] = 0.0
     air0 = estimator.estimate_aligned(sub, replace_inst(cur, aventech_coefficients=tuple(nob)))
-    mu = [(np.nanmean(air0["u"][grp == g]), np.nanmean(air0["v"][grp == g])) for g in range(len(ivs))]
+    g0 = _good(air0)
+    ng = len(ivs)
+    mu_u = np.array([np.mean(air0["u"][(grp == g) & g0]) if np.any((grp == g) & g0) else np.nan
+                     for g in range(ng)])
+    mu_v = np.array([np.mean(air0["v"][(grp == g) & g0]) if np.any((grp == g) & g0) else np.nan
+                     for g in range(ng)])
+    mu_d = np.array([np.mean(-air0["w"][(grp == g) & g0]) if np.any((grp == g) & g0) else np.nan
+                     for g in range(ng)])
+    # the motion's sideslip against the mean wind (deg): body-axis air velocity of Eq. 15 with
+    # the wind replaced by mu
+    x_, y_, _z = ned_to_body(np.asarray(air0["v"]) - mu_v[grp], np.asarray(air0["u"]) - mu_u[grp],
+                             -np.asarray(air0["w"]) - mu_d[grp], sub["roll"], sub["pitch"], sub["heading"])
+    beta_m = np.degrees(np.arctan2(np.asarray(air0["ua_y"]) + y_, np.asarray(air0["ua_x"]) + x_))
     ra = np.asarray(sub["dp_alpha"]) / np.asarray(sub["q_ci"])
-    use_ba = float(np.nanstd(ra)) > 0.01
+    rb = np.asarray(sub["dp_beta"]) / np.asarray(sub["q_ci"])
+    # jackknife clusters: 10-s pieces (about one yaw period, longer than the gusts' time scale)
+    # of the manoeuvres: a flight has only a few yawing manoeuvres
+    t_rel = np.asarray(sub["t"]) - np.array([iv.t_start for iv in ivs])[grp]
+    clus = grp * 100_000 + np.floor(t_rel / 10.0).astype(int)
+    g2 = np.concatenate([grp, grp])
+    c2 = np.concatenate([clus, clus])
 
-    def inst_of(x):
+    def inst_of(x, use_ba):
         co = list(co0)
         co[3], co[5] = x[0], x[1]
         if use_ba:
             co[4] = x[2]
         return replace_inst(cur, aventech_coefficients=tuple(co))
 
-    def objective(x, groups=None):
-        air = estimator.estimate_aligned(sub, inst_of(x))
-        tot = 0.0
-        for g in (range(len(ivs)) if groups is None else groups):
-            m = grp == g
-            u, v = air["u"][m], air["v"][m]
-            tot += (np.nanmean(u) - mu[g][0]) ** 2 + np.nanstd(u) + (np.nanmean(v) - mu[g][1]) ** 2 + np.nanstd(v)
-        return tot
-    x0 = [co0[3], co0[5]] + ([co0[4]] if use_ba else [])
-    sol = optimize.minimize(objective, x0, method="Nelder-Mead",
-                            options={"xatol": 1e-4, "fatol": 1e-7, "maxiter": 600})
-    sig = [float("nan")] * len(x0)
-    if len(ivs) >= 3:
-        jk = []
-        for g in range(len(ivs)):
-            keep = [h for h in range(len(ivs)) if h != g]
-            jk.append(optimize.minimize(lambda x: objective(x, keep), sol.x, method="Nelder-Mead",
-                                        options={"xatol": 1e-4, "fatol": 1e-7, "maxiter": 300}).x)
-        jk = np.array(jk)
-        sig = list(np.sqrt((len(jk) - 1) / len(jk) * np.sum((jk - jk.mean(0)) ** 2, axis=0)))
-    fitted = inst_of(sol.x)
+    def solve(use_ba):
+        def wind(x):
+            air = estimator.estimate_aligned(sub, inst_of(x, use_ba))
+            r = np.concatenate([np.asarray(air["u"]) - mu_u[grp], np.asarray(air["v"]) - mu_v[grp]])
+            return r, np.concatenate([_good(air)] * 2)
+        cols = [np.ones_like(rb), rb] + ([ra] if use_ba else [])
+        icols = [np.ones_like(rb), beta_m] + ([ra] if use_ba else [])
+        x = np.array([co0[3], co0[5]] + ([co0[4]] if use_ba else []), dtype=float)
+        h = 1e-2  # deg of b0: the wind is linear in beta to 1e-6 over this step
+        for _ in range(iterations):
+            r, good = wind(x)
+            xb = x.copy()
+            xb[0] += h
+            j0 = (wind(xb)[0] - r) / h
+            J = np.column_stack([j0 * np.concatenate([c, c]) for c in cols])
+            Z = np.column_stack([j0 * np.concatenate([c, c]) for c in icols])
+            g = good & np.isfinite(r) & np.all(np.isfinite(J), axis=1) & np.all(np.isfinite(Z), axis=1)
+            dx = np.linalg.solve(Z[g].T @ J[g], Z[g].T @ r[g])
+            x = x - dx
+            if np.all(np.abs(dx) < 1e-6 * np.maximum(np.abs(x), 1.0)):
+                break
+        r, good = wind(x)
+        g = good & np.isfinite(r) & np.all(np.isfinite(J), axis=1) & np.all(np.isfinite(Z), axis=1)
+        Zg, Jg, rg = (np.where(g[:, None], Z, 0.0), np.where(g[:, None], J, 0.0), np.where(g, r, 0.0))
+        ZJ, Zr = _cluster_sums(c2, Zg, Jg, rg)
+        sig = _jack_sums(ZJ, Zr, x)
+        return x, [s_ * t_widen(ZJ.shape[0] - 1) for s_ in sig], r
+
+    obj0 = _eq9(np.concatenate([np.asarray(air0["u"]) - mu_u[grp], np.asarray(air0["v"]) - mu_v[grp]]), g2, ng)
+    use_ba = float(np.nanstd(ra)) > 0.01
+    x, sig, r = solve(use_ba)
+    if use_ba and not abs(x[2] - co0[4]) > 3.0 * sig[2]:
+        # b_alpha not determined (yawing manoeuvres at one speed: r_a is nearly constant and b_alpha
+        # collinear with b0): fitted anyway it would tilt beta with every change of alpha
+        use_ba = False
+        x, sig, r = solve(False)
+    fitted = inst_of(x, use_ba)
     res.ok = True
     names = ["b0", "b_beta", "b_alpha"]
-    res.found = {names[i]: float(v) for i, v in enumerate(sol.x)}
-    res.sigma = {names[i]: float(s) for i, s in enumerate(sig)}
-    res.notes.append(f"Eq. 9 objective {objective(x0):.3f} -> {sol.fun:.3f} over {len(ivs)} yawing manoeuvres")
+    res.found = {names[i]: float(v) for i, v in enumerate(x)}
+    res.sigma = {names[i]: float(s_) for i, s_ in enumerate(sig)}
+    res.notes.append(f"Eq. 9 objective {obj0:.3f} -> {_eq9(r, g2, ng):.3f} over {ng} yawing manoeuvres; "
+                     "the wind made uncorrelated with the motion's sideslip (instrumental variables), "
+                     "not of minimum variance")
     if not use_ba:
-        res.notes.append("alpha hardly varies in the yawing manoeuvres: b_alpha held")
+        res.notes.append("b_alpha not determined by the yawing manoeuvres (alpha hardly varies, or its "
+                         "fit within 3 sigma of the start): held")
     res.n_points = int(sub["t"].size)
     res.intervals = ivs
     return res, fitted
 
 
-def _jack(flight, ivs, grp, refit, x):
-    if len(ivs) < 3:
+def _cluster_sums(clusters, Z, J, r):
+    """Per cluster: sum of Z^T J (k, p, p) and of Z^T r (k, p); rows of Z, J, r per sample."""
+    _, inv = np.unique(clusters, return_inverse=True)
+    k, p = int(inv.max()) + 1, Z.shape[1]
+    ZJ = np.zeros((k, p, p))
+    np.add.at(ZJ, inv, np.einsum("ni,nj->nij", Z, J))
+    Zr = np.zeros((k, p))
+    np.add.at(Zr, inv, Z * r[:, None])
+    return ZJ, Zr
+
+
+def _jack_sums(ZJ, Zr, x):
+    """Leave-one-cluster-out jackknife sigma of a linearised (instrumental) fit at x from the
+    clusters' sums: the refit without cluster c is x - (sum ZJ - ZJ_c)^-1 (sum Zr - Zr_c)."""
+    k = ZJ.shape[0]
+    if k < 3:
         return [float("nan")] * len(x)
-    out = []
-    for g in range(len(ivs)):
-        m = grp != g
-        out.append(refit(m))
-    out = np.array(out)
-    return list(np.sqrt((len(out) - 1) / len(out) * np.sum((out - out.mean(0)) ** 2, axis=0)))
+    A = ZJ.sum(0)[None] - ZJ
+    b = Zr.sum(0)[None] - Zr
+    out = x[None, :] - np.linalg.solve(A, b[..., None])[..., 0]
+    return list(np.sqrt((k - 1) / k * np.sum((out - out.mean(0)) ** 2, axis=0)))
+
+
+def _eq9(r, g2, ng):
+    """D&K's Eq. 9 over the manoeuvres, from the stacked (u - mu_u, v - mu_v) deviations (m/s)."""
+    n = r.size // 2
+    tot = 0.0
+    for g in range(ng):
+        for part in (r[:n], r[n:]):
+            x = part[(g2[:n] == g) & np.isfinite(part)]
+            if x.size:
+                tot += float(np.mean(x)) ** 2 + float(np.std(x))
+    return tot
 
 
 def calibrate(flight: Flight, inst, progress=None):
