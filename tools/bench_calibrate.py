@@ -124,7 +124,10 @@ def main():
         staged_c += tc.get(k, float("nan"))
         print(f"  {k:<14}{v:8.2f}{tc.get(k, float('nan')):8.2f}")
     print(f"  {'other':<14}{wall - staged_w:8.2f}{cpu - staged_c:8.2f}   (python start-up, imports, "
-          "config files, fitted file)")
+          "config files, fitted file" + ("; the other methods ran in a child process beside the "
+                                         "chosen one: their stages overlap in wall time (their CPU, "
+                                         "the child's, is in the command's total)"
+                                         if staged_w > wall else "") + ")")
     af, tr = rep["after"], meta["truth"]
     print(f"fitted: alpha_gain {af['alpha_gain']:.4f} (truth {tr['alpha_gain']}), beta_gain "
           f"{af['beta_gain']:.4f} ({tr['beta_gain']}), eps_b {af['alpha_offset_deg']:.3f} "

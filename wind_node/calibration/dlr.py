@@ -463,7 +463,10 @@ def _clustered_cov(X, resid, groups, cov_ols, level=0.95):
         cov_j = (len(reps) - 1.0) / len(reps) * (R.T @ R)
         keep = ~vanish
         cov = np.where(np.outer(keep, keep), cov_j, cov)
-    # widened per coefficient by Student's t of its effective degrees of freedom (<= G - 1)
+    # never claim more than the independent-points estimate
+    cov = _floored(cov, cov_ols)
+    # then widened per coefficient by Student's t of its effective degrees of freedom (<= G - 1):
+    # both estimates rest on the same few legs that decide the coefficient
     nu = np.minimum(cluster_dof(Ai, X, groups), G - 1)
     t = np.array([t_widen(v, level) for v in nu])
     cov = cov * np.outer(t, t)
@@ -471,11 +474,15 @@ def _clustered_cov(X, resid, groups, cov_ols, level=0.95):
     # sequence's own constant has nu = 1 and is a nuisance)
     spread = np.array([np.unique(groups[X[:, j] != 0.0]).size > 1 for j in range(p)])
     dof = float(np.min(nu[spread])) if spread.any() else float(np.min(nu))
-    # never claim more than the independent-points estimate
+    return cov, dof
+
+
+def _floored(cov, cov0):
+    """cov scaled per coefficient so that no sigma is below cov0's (correlations kept)."""
     d = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    d0 = np.sqrt(np.maximum(np.diag(cov_ols), 0.0))
+    d0 = np.sqrt(np.maximum(np.diag(cov0), 0.0))
     f = np.where(d > 0, np.maximum(d0 / np.where(d > 0, d, 1.0), 1.0), 1.0)
-    return cov * np.outer(f, f), dof
+    return cov * np.outer(f, f)
 
 
 def _iv_lstsq(X, Z, y, groups, level=0.95):
@@ -506,14 +513,11 @@ def _iv_lstsq(X, Z, y, groups, level=0.95):
     dof = float(max(len(reps) - 1, 1))
     if len(reps) >= 3:
         R = np.array(reps) - np.mean(reps, axis=0)
+        cov = _floored((len(reps) - 1.0) / len(reps) * (R.T @ R), cov0)
         # per coefficient: Student's t of its effective degrees of freedom (cluster_dof)
         nu = np.minimum(cluster_dof(ZXi, Z, groups), len(reps) - 1)
-        t = np.array([t_widen(v, level) for v in nu])
-        cov = (len(reps) - 1.0) / len(reps) * (R.T @ R) * np.outer(t, t)
+        cov = cov * np.outer(*[np.array([t_widen(v, level) for v in nu])] * 2)
         dof = float(np.min(nu))
-        d, d0 = np.sqrt(np.maximum(np.diag(cov), 0.0)), np.sqrt(np.maximum(np.diag(cov0), 0.0))
-        f = np.where(d > 0, np.maximum(d0 / np.where(d > 0, d, 1.0), 1.0), 1.0)
-        cov = cov * np.outer(f, f)
     return b, cov, r, math.sqrt(s2), dof
 
 
@@ -846,6 +850,11 @@ def flow_angle_offsets(flight: Flight, inst, *, iterations: int = 4, turn_roll_d
     if do_eta:
         # jackknife over the turns
         m_all = tu_s & good
+        # a turn's weight in eta: its share of sum (dw/d eta (sin phi - <sin phi>))^2; a flight
+        # with 9 right turns and 2 left ones has eta decided by the left ones, and the jackknife
+        # sigma scatters as from ~3 pieces, not 10 (Satterthwaite, as cluster_dof)
+        xw = np.where(m_all, dwh * (sin_s - np.mean(sin_s[m_all])), 0.0) if m_all.any() else np.zeros(0)
+        weights = []
         for iv in tlist:
             m = m_all.copy()
             m[pos(iv)] = False
@@ -855,10 +864,14 @@ def flow_angle_offsets(flight: Flight, inst, *, iterations: int = 4, turn_roll_d
             if "turn_left" not in lab or "turn_right" not in lab:
                 continue
             eta_jack.append(cur.beta_offset_deg - cov2(w[m], sin_s[m]) / cov2(dwh[m], sin_s[m]) / DEG)
+            weights.append(float(np.sum(xw[pos(iv)] ** 2)))
         if len(eta_jack) >= 3:
             ej = np.array(eta_jack)
+            a = np.array(weights)
+            nu = min(float(a.sum() ** 2 / np.sum(a * a)) if np.sum(a * a) > 0 else 1.0, ej.size - 1.0)
             sig_eta = float(math.sqrt((ej.size - 1) / ej.size * np.sum((ej - ej.mean()) ** 2))) \
-                * t_widen(ej.size - 1)
+                * t_widen(nu)
+            res.info["eta_dof"] = nu
     res.ok = True
     res.applied = True
     res.found = {"alpha_offset_deg": cur.alpha_offset_deg}

@@ -106,23 +106,28 @@ def _calibrate(streams, inst, sw, say, method, intervals, reference, sigmas, run
     say("found " + (", ".join(f"{n} {k}" for k, n in sorted(counts.items())) or "no manoeuvres")
         + f", {len(flight.pairs)} reverse-heading pairs")
     out = Outcome(method=method, initial=inst, fitted=inst, flight=flight)
-    runners = {"dlr": dlr.calibrate, "und": und.calibrate, "aventech": aventech.calibrate}
-    for m in dict.fromkeys([method] + [x for x in run_methods if x != method]):
-        with sw(m):
-            try:
-                fit, steps = runners[m](flight, inst, progress=say)
-            except (ValueError, np.linalg.LinAlgError) as exc:  # a method that cannot run at all
-                from .common import StepResult
-                steps = [StepResult(m, m, f"{m.upper()} calibration").refuse(str(exc).splitlines()[0])]
-                fit = inst
-        out.steps[m] = steps
-        out.fitted_by[m] = fit
+    order = list(dict.fromkeys([method] + [x for x in run_methods if x != method]))
+    # the other methods in a forked child on the second core while this process runs the chosen
+    # one and its checks: every method starts from the same flight and installation, so the
+    # results are the same as one after the other
+    others = _start_in_child(lambda: [_run_method(m, flight, inst, say) for m in order[1:]]) \
+        if len(order) > 1 and _can_fork(flight) else None
+    for m in (order if others is None else order[:1]):
+        _store(out, sw, _run_method(m, flight, inst, say))
     out.fitted = out.fitted_by[method]
     if do_checks:
         with sw("checks"):
             say("quality checks")
             out.checks_before, out.legs_before, _ = checks.run_all(flight, inst)
             out.checks_after, out.legs_after, out.spectra = checks.run_all(flight, out.fitted)
+    if others is not None:
+        got = others()
+        if got is None:  # the child failed: the same steps here
+            got = [_run_method(m, flight, inst, say) for m in order[1:]]
+        for r in got:
+            _store(out, sw, r)
+        out.steps = {m: out.steps[m] for m in order}
+        out.fitted_by = {m: out.fitted_by[m] for m in order}
     out.sigmas = sigmas or sigmas_from_steps(out.steps.get("dlr", []))
     if do_uncertainty:
         win = uncertainty_window(flight)
@@ -131,6 +136,74 @@ def _calibrate(streams, inst, sw, say, method, intervals, reference, sigmas, run
                 say("white-noise error propagation")
                 _propagate(out, streams, inst, win)
     return out
+
+
+RUNNERS = {"dlr": dlr.calibrate, "und": und.calibrate, "aventech": aventech.calibrate}
+PARALLEL_MIN_SAMPLES = 100_000  # below this a fork costs more than the second core saves
+
+
+def _run_method(m, flight, inst, say):
+    """One method's steps: (method, fitted installation, steps, wall s, CPU s)."""
+    import time
+    w, c = time.perf_counter(), time.process_time()
+    try:
+        fit, steps = RUNNERS[m](flight, inst, progress=say)
+    except (ValueError, np.linalg.LinAlgError) as exc:  # a method that cannot run at all
+        from .common import StepResult
+        steps = [StepResult(m, m, f"{m.upper()} calibration").refuse(str(exc).splitlines()[0])]
+        fit = inst
+    return m, fit, steps, time.perf_counter() - w, time.process_time() - c
+
+
+def _store(out, sw, r):
+    m, fit, steps, wall, cpu = r
+    out.steps[m] = steps
+    out.fitted_by[m] = fit
+    sw.wall[m] = sw.wall.get(m, 0.0) + wall
+    sw.cpu[m] = sw.cpu.get(m, 0.0) + cpu
+
+
+def _can_fork(flight):
+    """A child process is worth it (long flight, more than one core) and allowed (fork exists,
+    this process is not a daemon, e.g. a worker of a multiprocessing pool)."""
+    import multiprocessing
+    import os
+    if flight.t.size < PARALLEL_MIN_SAMPLES or (os.cpu_count() or 1) < 2:
+        return False
+    if "fork" not in multiprocessing.get_all_start_methods():
+        return False
+    return not multiprocessing.current_process().daemon
+
+
+def _start_in_child(fn):
+    """Run fn() in a forked child; returns a function that waits for its result (None when the
+    child failed: the caller computes it itself)."""
+    import multiprocessing
+    ctx = multiprocessing.get_context("fork")
+    recv, send = ctx.Pipe(duplex=False)
+
+    def target():
+        try:
+            send.send(fn())
+        except BaseException:  # noqa: BLE001 - the parent computes it again
+            send.send(None)
+        finally:
+            send.close()
+    try:
+        child = ctx.Process(target=target, daemon=True)
+        child.start()
+    except OSError:
+        return None
+    send.close()
+
+    def result():
+        try:
+            got = recv.recv()
+        except (EOFError, OSError):
+            got = None
+        child.join()
+        return got
+    return result
 
 
 def _propagate(out, streams, inst, win):

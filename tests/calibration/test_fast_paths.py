@@ -1,0 +1,57 @@
+"""The calibration's cheaper paths against the exact ones, and the effective degrees of freedom
+of the cluster sigmas against analytic cases."""
+import numpy as np
+
+from wind_node.calibration import dlr, und
+from wind_node.calibration.und import _cluster_sums, _jack_sums
+
+
+def test_cluster_jackknife_from_sums_equals_refits():
+    # the leave-one-cluster-out refit of a linearised instrumental fit, computed from per-cluster
+    # sums at once, against an explicit refit without each cluster
+    rng = np.random.default_rng(3)
+    n, p = 400, 3
+    Z = rng.normal(size=(n, p))
+    J = Z + 0.3 * rng.normal(size=(n, p))
+    r = rng.normal(size=n)
+    clusters = rng.integers(0, 9, size=n) * 7 + 100  # arbitrary labels
+    x = np.array([0.5, -1.0, 2.0])
+    ZJ, Zr = _cluster_sums(clusters, Z, J, r)
+    got = np.array(_jack_sums(ZJ, Zr, x))
+    reps = []
+    for c in np.unique(clusters):
+        m = clusters != c
+        reps.append(x - np.linalg.solve(Z[m].T @ J[m], Z[m].T @ r[m]))
+    reps = np.array(reps)
+    k = reps.shape[0]
+    want = np.sqrt((k - 1) / k * np.sum((reps - reps.mean(0)) ** 2, axis=0))
+    np.testing.assert_allclose(got, want, rtol=1e-10)
+
+
+def test_cluster_dof_analytic_cases():
+    # G clusters that weigh alike: (sum a)^2 / sum a^2 = G, clipped to G - 1
+    G, m = 10, 5
+    x = np.tile(np.linspace(-1.0, 1.0, m), G)
+    X = np.column_stack([x, np.ones_like(x)])
+    groups = np.repeat(np.arange(G), m)
+    Ai = np.linalg.inv(X.T @ X)
+    np.testing.assert_allclose(dlr.cluster_dof(Ai, X, groups), [G - 1, G - 1])
+    # the slope decided by two clusters at the ends (the others all at x = 0): a_g equal for
+    # those two, 0 elsewhere -> nu = 2 for the slope; the mean still from all G
+    x = np.concatenate([np.full(m, -1.0), np.full(m, 1.0), np.zeros((G - 2) * m)])
+    X = np.column_stack([x, np.ones_like(x)])
+    Ai = np.linalg.inv(X.T @ X)
+    nu = dlr.cluster_dof(Ai, X, groups)
+    assert abs(nu[0] - 2.0) < 1e-9
+    assert nu[1] == G - 1
+    # and Student's t of those: the widening a jackknife from two pieces needs
+    assert abs(dlr.t_widen(2.0) - 4.303 / 1.960) < 1e-3
+
+
+def test_methods_in_a_child_equal_one_after_the_other(cal_outcome):
+    # the pipeline ran UND and Aventech in a forked child beside DLR (the flight is long enough):
+    # the same steps here, in this process, give the same installation
+    assert cal_outcome.flight.t.size >= __import__("wind_node.calibration.pipeline",
+                                                   fromlist=["x"]).PARALLEL_MIN_SAMPLES
+    fit, _steps = und.calibrate(cal_outcome.flight, cal_outcome.initial)
+    assert fit == cal_outcome.fitted_by["und"]
