@@ -55,3 +55,19 @@ def test_methods_in_a_child_equal_one_after_the_other(cal_outcome):
                                                    fromlist=["x"]).PARALLEL_MIN_SAMPLES
     fit, _steps = und.calibrate(cal_outcome.flight, cal_outcome.initial)
     assert fit == cal_outcome.fitted_by["und"]
+
+
+def test_start_in_child_sees_this_process_and_says_when_it_failed():
+    # what the report's figures and the other methods rely on: the child works on this
+    # process's data as it was at the fork, its result comes back whole, a failure is None
+    from wind_node.calibration.common import can_fork, start_in_child
+    if not can_fork():
+        import pytest
+        pytest.skip("no fork on this machine (one core, or a daemon process)")
+    big = np.arange(2_000_000, dtype=float)
+    got = start_in_child(lambda: {"sum": float(big.sum()), "tail": big[-5:].copy()})
+    assert got is not None
+    r = got()
+    assert r["sum"] == float(big.sum()) and np.array_equal(r["tail"], big[-5:])
+    bad = start_in_child(lambda: 1 / 0)
+    assert bad is not None and bad() is None

@@ -350,3 +350,49 @@ class _Lap:
         self.sw.wall[self.name] = self.sw.wall.get(self.name, 0.0) + time.perf_counter() - self._w
         self.sw.cpu[self.name] = self.sw.cpu.get(self.name, 0.0) + time.process_time() - self._c
         return False
+
+
+# --- a second core ------------------------------------------------------------------------------
+
+PARALLEL_MIN_SAMPLES = 50_000  # probe samples (8 min at 100 Hz): below, a forked child saves little
+
+def can_fork() -> bool:
+    """Whether work can go to a forked child: more than one core, fork exists, and this process
+    is not a daemon (a worker of a multiprocessing pool may not have children)."""
+    import multiprocessing
+    import os
+    if (os.cpu_count() or 1) < 2 or "fork" not in multiprocessing.get_all_start_methods():
+        return False
+    return not multiprocessing.current_process().daemon
+
+
+def start_in_child(fn):
+    """Run fn() in a forked child (it sees this process's data as it is now); returns a function
+    that waits for fn's result, which is None when the child failed (the caller then computes it
+    itself), or returns None at once when no child could be started."""
+    import multiprocessing
+    ctx = multiprocessing.get_context("fork")
+    recv, send = ctx.Pipe(duplex=False)
+
+    def target():
+        try:
+            send.send(fn())
+        except BaseException:  # noqa: BLE001 - the parent computes it again
+            send.send(None)
+        finally:
+            send.close()
+    try:
+        child = ctx.Process(target=target, daemon=True)
+        child.start()
+    except OSError:
+        return None
+    send.close()
+
+    def result():
+        try:
+            got = recv.recv()
+        except (EOFError, OSError):
+            got = None
+        child.join()
+        return got
+    return result

@@ -14,7 +14,7 @@ import numpy as np
 from wind_node.physics import estimator
 
 from . import aventech, checks, dlr, und, uncertainty
-from .common import CalibrationError, Stopwatch, index_range
+from .common import PARALLEL_MIN_SAMPLES, CalibrationError, Stopwatch, can_fork, index_range, start_in_child
 from .flight import Flight, PressureReference
 
 METHODS = ("dlr", "und", "aventech")
@@ -110,7 +110,7 @@ def _calibrate(streams, inst, sw, say, method, intervals, reference, sigmas, run
     # the other methods in a forked child on the second core while this process runs the chosen
     # one and its checks: every method starts from the same flight and installation, so the
     # results are the same as one after the other
-    others = _start_in_child(lambda: [_run_method(m, flight, inst, say) for m in order[1:]]) \
+    others = start_in_child(lambda: [_run_method(m, flight, inst, say) for m in order[1:]]) \
         if len(order) > 1 and _can_fork(flight) else None
     for m in (order if others is None else order[:1]):
         _store(out, sw, _run_method(m, flight, inst, say))
@@ -139,7 +139,6 @@ def _calibrate(streams, inst, sw, say, method, intervals, reference, sigmas, run
 
 
 RUNNERS = {"dlr": dlr.calibrate, "und": und.calibrate, "aventech": aventech.calibrate}
-PARALLEL_MIN_SAMPLES = 100_000  # below this a fork costs more than the second core saves
 
 
 def _run_method(m, flight, inst, say):
@@ -164,46 +163,8 @@ def _store(out, sw, r):
 
 
 def _can_fork(flight):
-    """A child process is worth it (long flight, more than one core) and allowed (fork exists,
-    this process is not a daemon, e.g. a worker of a multiprocessing pool)."""
-    import multiprocessing
-    import os
-    if flight.t.size < PARALLEL_MIN_SAMPLES or (os.cpu_count() or 1) < 2:
-        return False
-    if "fork" not in multiprocessing.get_all_start_methods():
-        return False
-    return not multiprocessing.current_process().daemon
-
-
-def _start_in_child(fn):
-    """Run fn() in a forked child; returns a function that waits for its result (None when the
-    child failed: the caller computes it itself)."""
-    import multiprocessing
-    ctx = multiprocessing.get_context("fork")
-    recv, send = ctx.Pipe(duplex=False)
-
-    def target():
-        try:
-            send.send(fn())
-        except BaseException:  # noqa: BLE001 - the parent computes it again
-            send.send(None)
-        finally:
-            send.close()
-    try:
-        child = ctx.Process(target=target, daemon=True)
-        child.start()
-    except OSError:
-        return None
-    send.close()
-
-    def result():
-        try:
-            got = recv.recv()
-        except (EOFError, OSError):
-            got = None
-        child.join()
-        return got
-    return result
+    """A child process is worth it: a long flight (and a fork is possible, see common.can_fork)."""
+    return flight.t.size >= PARALLEL_MIN_SAMPLES and can_fork()
 
 
 def _propagate(out, streams, inst, win):

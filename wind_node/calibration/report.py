@@ -19,7 +19,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from .common import _plain  # noqa: E402
+from .common import PARALLEL_MIN_SAMPLES, _plain, can_fork, start_in_child  # noqa: E402
 
 COLORS = {"straight_level": "#9ecae1", "tower_flyby": "#3182bd", "turn_left": "#fdae6b",
           "turn_right": "#e6550d", "pitch_oscillation": "#a1d99b", "yaw_oscillation": "#31a354",
@@ -376,14 +376,23 @@ def write_report(out, directory, config_path=None):
     import time
     w0, c0 = time.perf_counter(), time.process_time()
     os.makedirs(directory, exist_ok=True)
-    figs = {"overview": fig_overview(out, directory)}
-    figs.update(step_figures(out, directory))
-    figs["osc_before"] = fig_oscillations(out, directory, out.checks_before, "oscillations_before.png",
-                                          "before calibration")
-    figs["osc_after"] = fig_oscillations(out, directory, out.checks_after)
-    figs["spectra"] = fig_spectra(out, directory)
-    figs["autocov"] = fig_autocov(out, directory)
-    figs["boxes"] = fig_boxes(out, directory)
+
+    def first():  # about half of the drawing time
+        f = dict(step_figures(out, directory))
+        f["osc_before"] = fig_oscillations(out, directory, out.checks_before, "oscillations_before.png",
+                                           "before calibration")
+        f["osc_after"] = fig_oscillations(out, directory, out.checks_after)
+        return f
+
+    def second():
+        return {"overview": fig_overview(out, directory), "spectra": fig_spectra(out, directory),
+                "autocov": fig_autocov(out, directory), "boxes": fig_boxes(out, directory)}
+    # the figures are independent files: half drawn in a forked child on the second core
+    # (a 2-h flight: 8 s of the command's time), when the flight is long enough to pay for it
+    child = start_in_child(first) if out.flight.t.size >= PARALLEL_MIN_SAMPLES and can_fork() else None
+    figs = second()
+    got = child() if child is not None else None
+    figs.update(got if got is not None else first())
 
     def img(k):
         return f"<img src='{figs[k]}'>" if figs.get(k) else ""

@@ -95,11 +95,12 @@ def dynamic_pressure(flight: Flight, inst):
         sol = optimize.least_squares(resid, x0 if _ == 0 else sol.x, x_scale=[100.0, 0.01] if fit_I else [0.01],
                                      diff_step=[1e-3, 1e-4] if fit_I else [1e-4])
         if ref.shape[0]:
-            # weights: each kind of residual by its own scatter (the reference's floored at
-            # 1 Pa): in m/s the legs against the reference are ~10x tighter than the pairs
+            # weights: the pairs by their own scatter, a leg against the reference by its
+            # uncertainty (REFERENCE_SIGMA_PA in m/s of TAS): 20-40x tighter than a pair in
+            # turbulence. (Each by its own scatter would let the pairs pull the line off the
+            # reference and then trust the reference less for it.)
             s_pair = math.sqrt(np.mean(sol.fun[:npr] ** 2))
-            s_ref = max(math.sqrt(np.mean((sol.fun[npr:] / w_ref[0]) ** 2)), float(np.mean(1.0 / ref[:, 2])))
-            w_ref[0] = s_pair / s_ref
+            w_ref[0] = s_pair / float(np.mean(REFERENCE_SIGMA_PA / ref[:, 2]))
     J = sol.jac
     dof = max(sol.fun.size - len(x0), 1)
     s2 = float(np.sum(sol.fun ** 2) / dof)
@@ -124,9 +125,14 @@ def dynamic_pressure(flight: Flight, inst):
         res.notes.append(f"with {ref.shape[0]} legs against the pressure reference "
                          f"({flight.reference.describe()}): residual rms "
                          f"{math.sqrt(np.mean((sol.fun[npr:] / w_ref[0] * ref[:, 2]) ** 2)):.1f} Pa "
-                         "(weighted by the scatter of each)")
+                         f"(weighted as {REFERENCE_SIGMA_PA:.0f} Pa against the pairs' scatter)")
     res.points = {"diff_after": sol.fun[:npr], "diff_before": resid(x0)[:npr]}
     return res, inst_of(sol.x)
+
+
+# uncertainty of one leg's dps against the reference: p_si noise over the leg, 1 K in the
+# hydrostatic reduction, and what a line in q_ci (Eq. 8) cannot hold of a curved static error
+REFERENCE_SIGMA_PA = 3.0
 
 
 def _reference_rows(flight: Flight, inst):
