@@ -2,6 +2,7 @@
 import argparse
 import os
 
+import numpy as np
 import pytest
 
 from wind_node.config import load_config, save_config
@@ -34,8 +35,11 @@ def recording(tmp_path_factory):
     return r, d, cfg
 
 
-def test_calibrate_writes_config_and_report(recording):
+def test_calibrate_writes_config_and_report(recording, monkeypatch):
     r, d, cfg = recording
+    # this 12-min recording is read by two processes as a long one is (the INS attitude in a
+    # child), and its methods and report figures go to a child too (>= PARALLEL_MIN_SAMPLES)
+    monkeypatch.setattr(cli, "BAG_PARALLEL_BYTES", 0)
     atm = r.config.atmosphere
     out = d / "fitted.yaml"
     rc = cli.main_calibrate(_args(bag=d / "sim" / "recording", config=cfg, out=out, quiet=True,
@@ -51,6 +55,26 @@ def test_calibrate_writes_config_and_report(recording):
     for png in ("overview.png", "static_error.png", "alpha_gain.png", "beta_gain.png", "oscillations.png"):
         assert os.path.getsize(rep / png) > 10000 and png in html
     assert (rep / "report.json").exists()
+
+
+def test_bag_read_in_a_child_equals_read_here(recording):
+    from msgs_adapters.convert import columns_to_streams
+    from wind_node.bag.reader import BagReader
+    from wind_node.calibration.common import can_fork, start_in_child
+    if not can_fork():
+        pytest.skip("no fork on this machine")
+    _r, d, _cfg = recording
+    path = str(d / "sim" / "recording")
+    with BagReader(path) as reader:
+        here = columns_to_streams(reader.read(["/ins/imu"]))
+        child = start_in_child(lambda: cli._read_groups(BagReader, path, [["/ins/imu"]], columns_to_streams))
+        got = child()
+    assert got is not None and sorted(got) == sorted(here) and here
+    for k in here:
+        assert sorted(got[k]) == sorted(here[k])
+        for c in here[k]:
+            a, b = np.asarray(here[k][c]), np.asarray(got[k][c])
+            assert a.shape == b.shape and np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), (k, c)
 
 
 def test_bad_input_one_line(recording, tmp_path):

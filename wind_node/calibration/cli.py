@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from .common import CalibrationError, Stopwatch
+from .common import CalibrationError, Stopwatch, can_fork, start_in_child
 
 
 def add_arguments(parser: argparse.ArgumentParser):
@@ -101,9 +101,22 @@ def main_calibrate(args) -> int:
                 big = ("/ins/imu", "/ins/velocity")
                 groups = [[t for t in have if t in PROBE_TOPICS]] + [[t] for t in big if t in have] \
                     + [[t for t in have if t not in PROBE_TOPICS and t not in big]]
+                groups = [g for g in groups if g]
+                # a long recording: the INS attitude (the largest group after the probe) read by a
+                # forked child with a reader of its own, beside this process (same columns)
+                child = None
+                if len(groups) > 2 and os.path.getsize(_bag_file(args.bag)) > BAG_PARALLEL_BYTES and can_fork():
+                    part = groups.pop(1)
+                    child = start_in_child(lambda: _read_groups(BagReader, args.bag, [part],
+                                                                columns_to_streams))
+                    if child is None:
+                        groups.insert(1, part)
                 for g in groups:
-                    if g:
-                        streams.update(columns_to_streams(reader.read(g)))
+                    streams.update(columns_to_streams(reader.read(g)))
+                if child is not None:
+                    got = child()
+                    # the child failed (it says nothing): read it here, where an error is reported
+                    streams.update(got if got is not None else columns_to_streams(reader.read(part)))
                 if not args.ignore_reference_topic and ref_topic in reader.topics:
                     ref = _reference_series(reader, ref_topic, args, ref, StaticPressureSeries)
                 elif args.reference_topic and not args.ignore_reference_topic:
@@ -152,6 +165,25 @@ _NEEDED = {("probe", "p_si"): "/probe/static_pressure", ("probe", "q_ci"): "/pro
            ("temperature", "T_total"): "/air/total_temperature", ("attitude", "roll"): "/ins/imu",
            ("attitude", "pitch"): "/ins/imu", ("attitude", "heading"): "/ins/imu",
            ("velocity", "v_n"): "/ins/velocity", ("fix", "alt"): "/ins/fix"}
+
+
+BAG_PARALLEL_BYTES = 50_000_000  # a recording this large is read by two processes
+
+
+def _bag_file(path):
+    """The recording's size is that of its files (a rosbag2 directory or one .mcap file)."""
+    if os.path.isdir(path):
+        return max((os.path.join(path, f) for f in os.listdir(path)), key=os.path.getsize, default=path)
+    return path
+
+
+def _read_groups(reader_cls, bag, groups, to_streams):
+    """Streams of the topic groups, read with a reader of this process's own."""
+    out = {}
+    with reader_cls(bag) as r:
+        for g in groups:
+            out.update(to_streams(r.read(g)))
+    return out
 
 
 def _check_finite(streams, bag):
