@@ -1,10 +1,12 @@
 """The UND/ADPAA calibration (Delene & Kruse Sect. 3) as an alternative to the DLR steps.
 
 1. :func:`dynamic_pressure` - q_c = I + S q_ci (Eq. 8), I and S minimising the mean-wind
-   difference between reverse-heading legs. In the installation's terms (total pressure conserved):
+   difference between reverse-heading legs (and, where the flight has a pressure reference, the
+   misfit of the legs against it). In the installation's terms (total pressure conserved):
    dps = q_c - q_ci = I/S + (1 - 1/S) q_c, i.e. static_error_poly = [I/S, 1 - 1/S, 0, 0].
-2. :func:`attack_coefficients` - alpha = a0 + a_alpha r_a + a_beta r_b (Eq. 1, r = dp/q_ci) by
-   minimum vertical-wind variance with zero mean over the porpoise (and level) manoeuvres.
+2. :func:`attack_coefficients` - alpha = a0 + a_alpha r_a + a_beta r_b (Eq. 1, r = dp/q_ci): the
+   vertical wind of the porpoise (and level) manoeuvres of zero mean and uncorrelated with the
+   aircraft's motion (instrumental variables) instead of D&K's minimum variance.
 3. :func:`sideslip_coefficients` - beta = b0 + b_alpha r_a + b_beta r_b (Eq. 2): the wind of the
    yawing manoeuvres steady about mu_u, mu_v, their mean wind computed with beta = 0 (Eq. 9's
    terms), solved by instrumental variables (the motion's sideslip) instead of minimum variance.
