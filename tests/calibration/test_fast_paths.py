@@ -51,8 +51,11 @@ def test_cluster_dof_analytic_cases():
 def test_methods_in_a_child_equal_one_after_the_other(cal_outcome):
     # the pipeline ran UND and Aventech in a forked child beside DLR (the flight is long enough):
     # the same steps here, in this process, give the same installation
-    assert cal_outcome.flight.t.size >= __import__("wind_node.calibration.pipeline",
-                                                   fromlist=["x"]).PARALLEL_MIN_SAMPLES
+    from wind_node.calibration.common import PARALLEL_MIN_SAMPLES, can_fork
+    if not can_fork():
+        import pytest
+        pytest.skip("no fork here: the pipeline ran every method in this process")
+    assert cal_outcome.flight.t.size >= PARALLEL_MIN_SAMPLES
     fit, _steps = und.calibrate(cal_outcome.flight, cal_outcome.initial)
     assert fit == cal_outcome.fitted_by["und"]
 

@@ -357,13 +357,15 @@ class _Lap:
 PARALLEL_MIN_SAMPLES = 50_000  # probe samples (8 min at 100 Hz): below, a forked child saves little
 
 def can_fork() -> bool:
-    """Whether work can go to a forked child: more than one core, fork exists, and this process
-    is not a daemon (a worker of a multiprocessing pool may not have children)."""
+    """Whether work can go to a forked child: more than one core, fork exists, this process is
+    not a daemon (a worker of a multiprocessing pool may not have children) and runs one thread
+    only (a fork beside other threads, e.g. in a Dask worker, can copy a lock some thread holds)."""
     import multiprocessing
     import os
+    import threading
     if (os.cpu_count() or 1) < 2 or "fork" not in multiprocessing.get_all_start_methods():
         return False
-    return not multiprocessing.current_process().daemon
+    return not multiprocessing.current_process().daemon and threading.active_count() == 1
 
 
 def start_in_child(fn):
