@@ -14,7 +14,7 @@ import numpy as np
 from wind_node.physics import estimator
 
 from . import aventech, checks, dlr, und, uncertainty
-from .common import CalibrationError, Stopwatch, index_range
+from .common import PARALLEL_MIN_SAMPLES, CalibrationError, Stopwatch, can_fork, index_range, start_in_child
 from .flight import Flight, PressureReference
 
 METHODS = ("dlr", "und", "aventech")
@@ -106,23 +106,28 @@ def _calibrate(streams, inst, sw, say, method, intervals, reference, sigmas, run
     say("found " + (", ".join(f"{n} {k}" for k, n in sorted(counts.items())) or "no manoeuvres")
         + f", {len(flight.pairs)} reverse-heading pairs")
     out = Outcome(method=method, initial=inst, fitted=inst, flight=flight)
-    runners = {"dlr": dlr.calibrate, "und": und.calibrate, "aventech": aventech.calibrate}
-    for m in dict.fromkeys([method] + [x for x in run_methods if x != method]):
-        with sw(m):
-            try:
-                fit, steps = runners[m](flight, inst, progress=say)
-            except (ValueError, np.linalg.LinAlgError) as exc:  # a method that cannot run at all
-                from .common import StepResult
-                steps = [StepResult(m, m, f"{m.upper()} calibration").refuse(str(exc).splitlines()[0])]
-                fit = inst
-        out.steps[m] = steps
-        out.fitted_by[m] = fit
+    order = list(dict.fromkeys([method] + [x for x in run_methods if x != method]))
+    # the other methods in a forked child on the second core while this process runs the chosen
+    # one and its checks: every method starts from the same flight and installation, so the
+    # results are the same as one after the other
+    others = start_in_child(lambda: [_run_method(m, flight, inst, say) for m in order[1:]]) \
+        if len(order) > 1 and _can_fork(flight) else None
+    for m in (order if others is None else order[:1]):
+        _store(out, sw, _run_method(m, flight, inst, say))
     out.fitted = out.fitted_by[method]
     if do_checks:
         with sw("checks"):
             say("quality checks")
             out.checks_before, out.legs_before, _ = checks.run_all(flight, inst)
             out.checks_after, out.legs_after, out.spectra = checks.run_all(flight, out.fitted)
+    if others is not None:
+        got = others()
+        if got is None:  # the child failed: the same steps here
+            got = [_run_method(m, flight, inst, say) for m in order[1:]]
+        for r in got:
+            _store(out, sw, r)
+        out.steps = {m: out.steps[m] for m in order}
+        out.fitted_by = {m: out.fitted_by[m] for m in order}
     out.sigmas = sigmas or sigmas_from_steps(out.steps.get("dlr", []))
     if do_uncertainty:
         win = uncertainty_window(flight)
@@ -131,6 +136,35 @@ def _calibrate(streams, inst, sw, say, method, intervals, reference, sigmas, run
                 say("white-noise error propagation")
                 _propagate(out, streams, inst, win)
     return out
+
+
+RUNNERS = {"dlr": dlr.calibrate, "und": und.calibrate, "aventech": aventech.calibrate}
+
+
+def _run_method(m, flight, inst, say):
+    """One method's steps: (method, fitted installation, steps, wall s, CPU s)."""
+    import time
+    w, c = time.perf_counter(), time.process_time()
+    try:
+        fit, steps = RUNNERS[m](flight, inst, progress=say)
+    except (ValueError, np.linalg.LinAlgError) as exc:  # a method that cannot run at all
+        from .common import StepResult
+        steps = [StepResult(m, m, f"{m.upper()} calibration").refuse(str(exc).splitlines()[0])]
+        fit = inst
+    return m, fit, steps, time.perf_counter() - w, time.process_time() - c
+
+
+def _store(out, sw, r):
+    m, fit, steps, wall, cpu = r
+    out.steps[m] = steps
+    out.fitted_by[m] = fit
+    sw.wall[m] = sw.wall.get(m, 0.0) + wall
+    sw.cpu[m] = sw.cpu.get(m, 0.0) + cpu
+
+
+def _can_fork(flight):
+    """A child process is worth it: a long flight (and a fork is possible, see common.can_fork)."""
+    return flight.t.size >= PARALLEL_MIN_SAMPLES and can_fork()
 
 
 def _propagate(out, streams, inst, win):
