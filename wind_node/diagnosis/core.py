@@ -39,7 +39,7 @@ import numpy as np
 from . import effects as E
 from . import locate as L
 from . import nuisance as NU
-from .data import Blocks, Evaluator, block_drivers
+from .data import Blocks, Evaluator, block_drivers, thread_map
 from .reference import Projector, Reference
 from .segments import block_labels, segment, windows
 from .selfsim import reading_residuals, recorded, simulate_recording
@@ -296,30 +296,33 @@ class Diagnosis:
         return Evaluator(streams, self.inst0, phi_ref=self.ev.phi_ref)
 
     def _jacobian(self):
-        cols = []
-        meta = []  # (effect id, Param)
+        """Signature of every parameter of every applicable effect: central differences of the
+        block channels (one-sided for the switch), through the reference's linear map. The
+        parameters run in threads (each is two estimator runs on the whole recording)."""
         inst = self.inst0
         jev = self.jev
-        for eid in self.opt.effects:
-            eff = E.EFFECTS[eid]
-            if not E.applicable(eff, inst):
-                continue
-            for p in eff.params:
-                if eff.switch:
-                    lin1 = self.ref.stack(self.ref.residual(
-                        self.block_means(jev.run(E.with_values(inst, [(p, 1.0)]))), linear=True))
-                    lin0 = self.ref.stack(self.ref.residual(self.block_means(jev.base), linear=True))
-                    col = lin1 - lin0
-                else:
-                    h = p.step
-                    rp = self.ref.stack(self.ref.residual(
-                        self.block_means(jev.run(E.shifted(inst, [p], [h]))), linear=True))
-                    rm = self.ref.stack(self.ref.residual(
-                        self.block_means(jev.run(E.shifted(inst, [p], [-h]))), linear=True))
-                    col = (rp - rm) / (2.0 * h)
-                cols.append(col)
-                meta.append((eid, p))
-        return np.stack(cols, axis=1), meta
+        meta = [(eid, p) for eid in self.opt.effects
+                if E.applicable(E.EFFECTS[eid], inst) for p in E.EFFECTS[eid].params]
+
+        def column(item):
+            eid, p = item
+            if E.EFFECTS[eid].switch:
+                diff = jev.difference(E.with_values(inst, [(p, 1.0)]), inst)
+                f = 1.0
+            else:
+                h = p.step
+                diff = jev.difference(E.shifted(inst, [p], [h]), E.shifted(inst, [p], [-h]))
+                f = 1.0 / (2.0 * h)
+            return self.ref.stack(self.ref.residual(self.block_means(diff), linear=True)) * f
+
+        # the parameters that re-align the inputs (delay, heading) cost most: first
+        order = sorted(range(len(meta)), key=lambda j: meta[j][1].field not in (
+            "pressure_delay_s", "heading_offset_deg"))
+        cols = thread_map(column, [meta[j] for j in order])
+        J = np.empty((cols[0].size, len(meta)))
+        for j, c in zip(order, cols):
+            J[:, j] = c
+        return J, meta
 
     # ------------------------------------------------------------------ main
     def run(self):

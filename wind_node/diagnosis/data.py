@@ -9,12 +9,22 @@ sensor noise averages down by the square root of the block's sample count.
 
 Blocks are defined on probe sample indices, not on time, so that runs with a different
 ``pressure_delay_s`` (whose output times shift) compare the same probe scans.
+
+Speed (a diagnosis runs the estimator ~45 times on the whole recording): the estimator's compiled
+kernel (``physics.kernel``, the same numbers as the numpy path to ~1e-14) is used whenever numba's
+cache holds it (loading takes ~0.5 s; compiling it would take 30-60 s, so a cold cache leaves the
+numpy path), and signatures of several parameters run in threads (the kernel releases the GIL).
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
+
+import contextlib
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 
 from wind_node.physics import estimator
 
@@ -75,6 +85,9 @@ class Evaluator:
         self.streams = streams
         self.inst = inst
         self._aligned = {}
+        self._palt = {}
+        self._lock = threading.Lock()
+        kernel_ready()
         self.aligned = self.align(inst)
         self.out = estimator.estimate_aligned(self.aligned, inst)
         self.runs = 1
@@ -104,12 +117,22 @@ class Evaluator:
             self._aligned[key] = a
         return a
 
+    def _probe_altitude(self, a, inst):
+        """probe_altitude, kept per aligned input and lever arm (most runs change neither)."""
+        key = (id(a), tuple(float(c) for c in inst.lever_arm))
+        hit = self._palt.get(key)
+        if hit is None or hit[0] is not a:
+            if len(self._palt) > 8:
+                self._palt.clear()
+            hit = self._palt[key] = (a, probe_altitude(a, inst))
+        return hit[1]
+
     def _columns(self, a, out, inst):
         cols = {k: out[k] for k in COMPARED}
         if self.phi_ref is not None:
             # static pressure reduced along the probe's own altitude (which moves with the lever
             # arm): p_s exp(Phi) is constant in a hydrostatic atmosphere
-            phi = hydrostatic_exponent(probe_altitude(a, inst), out["T_s"])
+            phi = hydrostatic_exponent(self._probe_altitude(a, inst), out["T_s"])
             cols["p_red"] = out["p_s"] * np.exp(phi - self.phi_ref)
         return cols
 
@@ -119,7 +142,8 @@ class Evaluator:
             return self.base
         a = self.align(inst)
         out = estimator.estimate_aligned(a, inst)
-        self.runs += 1
+        with self._lock:
+            self.runs += 1
         cols = self._columns(a, out, inst)
         for k, v in cols.items():
             bad = ~np.isfinite(v)
@@ -133,6 +157,65 @@ class Evaluator:
         """(aligned, estimator output) of an installation (for the forward simulation)."""
         a = self.align(inst)
         return a, estimator.estimate_aligned(a, inst)
+
+    def difference(self, inst_a, inst_b):
+        """run(inst_a) - run(inst_b) per compared column (full rate): a signature's numerator.
+        Block means of it equal the difference of the two runs' block means (both are linear);
+        taking the difference first saves a block mean and loses fewer digits."""
+        xa = self.run(inst_a)
+        xb = self.run(inst_b)
+        return {k: xa[k] - xb[k] for k in xa}
+
+
+def kernel_ready():
+    """True when the estimator's compiled kernel is (now) loaded in this process: loaded from
+    numba's cache when the cache holds it (~0.5 s); never compiled here (30-60 s: the numpy
+    path, the same numbers to ~1e-14, does a diagnosis in less). ``estimate_aligned`` then takes
+    the kernel by itself ("auto" backend)."""
+    k = estimator.kernel
+    if not k.available():
+        return False
+    if k.is_warm():
+        return True
+    try:
+        if not k._cached():
+            return False
+        k.warm_up()
+    except Exception as exc:  # noqa: BLE001 - a load failure: numpy serves
+        k.disable(f"{type(exc).__name__}: {exc}".splitlines()[0])
+        return False
+    return k.is_warm()
+
+
+def workers():
+    """Threads for independent estimator runs: the cores this process may use, at most 4."""
+    try:
+        n = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        n = os.cpu_count() or 1
+    return max(1, min(4, n))
+
+
+def single_blas():
+    """Context in which BLAS (OpenBLAS) runs on one thread. The diagnosis's matrices are small
+    (10^4 x 60): a second BLAS thread gains nothing there and, on a busy machine or beside the
+    estimator's own threads, multiplied their time by 5-25 (measured on this 2-core host)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # optional at run time: the same numbers, only slower on a busy host
+        return contextlib.nullcontext()
+    return threadpool_limits(1, user_api="blas")
+
+
+def thread_map(func, items, threads=None):
+    """[func(x) for x in items], in a thread pool (order kept). Worth it where func spends its
+    time in code that releases the GIL (the estimator kernel, large numpy operations)."""
+    items = list(items)
+    threads = workers() if threads is None else threads
+    if threads <= 1 or len(items) <= 1:
+        return [func(x) for x in items]
+    with ThreadPoolExecutor(max_workers=min(threads, len(items))) as pool:
+        return list(pool.map(func, items))
 
 
 class Blocks:
@@ -149,6 +232,7 @@ class Blocks:
         self.per = per
         self.block_s = per * dt
         self.nb = max(1, int(math.ceil(n / per)))
+        self.n = n
         self.index = np.minimum(np.arange(n) // per, self.nb - 1)
         self.sample_valid = np.asarray(valid, dtype=bool)
         w = self.sample_valid.astype(float)
@@ -159,12 +243,31 @@ class Blocks:
         self._inv = np.where(self.count > 0, 1.0 / np.maximum(self.count, 1.0), 0.0)
         self.t = self.mean(t)
 
+    def _sums(self, x):
+        """Sum of x over each block (x of the samples' length; blocks are consecutive runs of
+        ``per`` samples, the last one shorter): a reshape, not a scatter."""
+        n, per, nb = self.n, self.per, self.nb
+        if n == nb * per:
+            return x.reshape(nb, per).sum(axis=1)
+        s = np.empty(nb)
+        k = (nb - 1) * per
+        s[:-1] = x[:k].reshape(nb - 1, per).sum(axis=1)
+        s[-1] = x[k:].sum()
+        return s
+
     def mean(self, x):
         """Block means over valid samples (NaN samples count as missing); invalid blocks NaN."""
         x = np.asarray(x, dtype=float)
-        good = self.sample_valid & np.isfinite(x)
-        s = np.bincount(self.index, weights=np.where(good, x, 0.0), minlength=self.nb)
-        c = np.bincount(self.index, weights=good.astype(float), minlength=self.nb)
+        if x.shape != (self.n,):
+            raise ValueError(f"block mean of {x.shape} samples, blocks of {self.n}")
+        fin = np.isfinite(x)
+        if fin.all():  # the common case: the valid samples' count is known
+            s = self._sums(np.where(self.sample_valid, x, 0.0))
+            c = self.count
+        else:
+            good = self.sample_valid & fin
+            s = self._sums(np.where(good, x, 0.0))
+            c = self._sums(good.astype(float))
         with np.errstate(invalid="ignore", divide="ignore"):
             m = s / c
         m[~self.valid | (c == 0)] = np.nan

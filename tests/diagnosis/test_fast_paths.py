@@ -1,0 +1,93 @@
+"""The diagnosis's fast paths against the exact computations they replace.
+
+- ``Blocks.mean`` (a reshape-sum) against the scatter-add (``np.bincount``) definition of a block
+  mean over valid, finite samples, with NaNs, invalid samples and a short last block.
+- the signatures (``Diagnosis._jacobian``: compiled estimator when loaded, threads over the
+  parameters, block means of the run-to-run difference) against the reference computation done
+  here step by step: the numpy estimator, each run's block means by ``np.bincount``, the
+  reference's linear map of each run, central differences of those (one-sided for the switch).
+"""
+import numpy as np
+
+from wind_node.diagnosis import effects as E
+from wind_node.diagnosis.concealed import CASES, file_installation, sim_config
+from wind_node.diagnosis.core import Diagnosis
+from wind_node.diagnosis.data import Blocks
+from wind_node.physics import estimator
+from wind_node.sim.simulate import simulate
+
+
+def _bincount_mean(blocks, x):
+    good = blocks.sample_valid & np.isfinite(x)
+    s = np.bincount(blocks.index, weights=np.where(good, x, 0.0), minlength=blocks.nb)
+    c = np.bincount(blocks.index, weights=good.astype(float), minlength=blocks.nb)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        m = s / c
+    m[~blocks.valid | (c == 0)] = np.nan
+    return m
+
+
+def test_block_means_equal_the_scatter_add_definition():
+    rng = np.random.default_rng(4)
+    for n, per_s in ((1001, 0.1), (1000, 0.1), (37, 1.0), (5, 1.0)):
+        t = np.arange(n) * 0.01
+        valid = rng.random(n) > 0.2
+        valid[300:390] = False  # a block below half filled
+        b = Blocks(t, valid, per_s)
+        x = 1e5 + rng.normal(0.0, 50.0, n)
+        m = b.mean(x)
+        ref = _bincount_mean(b, x)
+        assert np.array_equal(np.isnan(m), np.isnan(ref))
+        ok = ~np.isnan(ref)
+        assert np.allclose(m[ok], ref[ok], rtol=1e-14, atol=0.0)
+        x[rng.random(n) < 0.1] = np.nan  # NaN samples count as missing
+        m, ref = b.mean(x), _bincount_mean(b, x)
+        assert np.array_equal(np.isnan(m), np.isnan(ref))
+        ok = ~np.isnan(ref)
+        assert np.allclose(m[ok], ref[ok], rtol=1e-14, atol=0.0)
+
+
+def _reference_jacobian(d):
+    """The signatures as computed before the fast path (numpy estimator, serial)."""
+    jev, inst, blocks = d.jev, d.inst0, d.blocks
+
+    def run(i):
+        a = jev.align(i)
+        out = estimator.estimate_aligned(a, i, backend="numpy")
+        cols = jev._columns(a, out, i)
+        for k, v in cols.items():
+            bad = ~np.isfinite(v)
+            cols[k] = np.where(bad, jev.base[k], v)
+        return cols
+
+    def lin(cols):
+        bm = {k: _bincount_mean(blocks, v) for k, v in cols.items()}
+        return d.ref.stack(d.ref.residual(bm, linear=True))
+
+    cols = []
+    for eid, p in d.meta:
+        if E.EFFECTS[eid].switch:
+            cols.append(lin(run(E.with_values(inst, [(p, 1.0)]))) - lin(run(inst)))
+        else:
+            h = p.step
+            cols.append((lin(run(E.shifted(inst, [p], [h]))) - lin(run(E.shifted(inst, [p], [-h]))))
+                        / (2.0 * h))
+    return np.stack(cols, axis=1)
+
+
+def test_signatures_equal_the_serial_numpy_finite_differences():
+    case = CASES["two_effects"]
+    res = simulate(sim_config(case, 11, 0.12))
+    inst = file_installation(case).replace(moist_air=False)  # the humidity switch too
+    d = Diagnosis(res.streams, inst)
+    d.jev = d._jacobian_source()
+    J, meta = d._jacobian()
+    d.meta = meta
+    assert {eid for eid, _ in meta} == set(E.EFFECT_IDS)
+    ref = _reference_jacobian(d)
+    size = np.max(np.abs(ref), axis=0)
+    assert np.all(size > 0)
+    err = np.max(np.abs(J - ref), axis=0) / size
+    # equal to the estimator paths' rounding (kernel vs numpy ~1e-14 relative of p_s ~ 1e5 Pa,
+    # over steps of 0.005 s or 0.01 in a gain)
+    assert np.max(err) < 1e-6, {m[1].name: f"{e:.1e}" for m, e in zip(meta, err)}
