@@ -91,3 +91,28 @@ def test_signatures_equal_the_serial_numpy_finite_differences():
     # equal to the estimator paths' rounding (kernel vs numpy ~1e-14 relative of p_s ~ 1e5 Pa,
     # over steps of 0.005 s or 0.01 in a gain)
     assert np.max(err) < 1e-6, {m[1].name: f"{e:.1e}" for m, e in zip(meta, err)}
+
+
+def test_welch_with_segments_detrended_at_once_equals_scipy():
+    from scipy import signal
+
+    from wind_node.diagnosis.locate import welch_linear
+    rng = np.random.default_rng(5)
+    for n, nper in ((30001, 512), (4096 + 77, 256), (2048, 2048)):
+        i = np.arange(n)
+        x = rng.normal(0.0, 1.0, n) + 3.0 * np.sin(0.3 * i) + 1e-3 * i + 50.0
+        f0, P0 = signal.welch(x, fs=100.0, nperseg=nper, detrend="linear")
+        f1, P1 = welch_linear(x, 100.0, nper)
+        assert np.array_equal(f0, f1)
+        assert np.allclose(P1, P0, rtol=1e-10, atol=0.0)
+
+
+def test_running_median_equals_scipy_median_filter():
+    from scipy import ndimage
+
+    from wind_node.diagnosis.locate import running_median
+    rng = np.random.default_rng(6)
+    for n, w in ((257, 26), (40, 5), (11, 5), (3, 5)):
+        x = rng.normal(0.0, 1.0, n)
+        x[n // 2] = 40.0  # a line
+        assert np.array_equal(running_median(x, w), ndimage.median_filter(x, size=2 * w + 1, mode="nearest"))

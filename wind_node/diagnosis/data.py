@@ -180,7 +180,12 @@ def kernel_ready():
     try:
         if not k._cached():
             return False
-        k.warm_up()
+        # one sample through the estimator's loop loads just it (k.warm_up would also load the
+        # live node's scan and covariance functions: ~3x the time)
+        from wind_node.physics.installation import Installation
+        F, I = estimator.kernel_parameters(Installation())  # noqa: E741
+        k.run([np.ones(1) for _ in k.IN_ORDER], [np.empty(1) for _ in k.OUT_ORDER],
+              np.zeros(1, dtype=np.uint32), np.zeros(1, dtype=np.uint32), F, I, 1)
     except Exception as exc:  # noqa: BLE001 - a load failure: numpy serves
         k.disable(f"{type(exc).__name__}: {exc}".splitlines()[0])
         return False

@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import ndimage, signal
 
 from .segments import WORDS
 from .stats import _ar2, ar_filter
@@ -98,7 +97,7 @@ def segment_test(r, pieces, drv, label, phi, sigma, t, pooled=False):
         m = len(p)
         if m > len(phi) + 2:
             yw.append(_whiten_seg(y[k:k + m], phi))
-            Xw.append(np.stack([_whiten_seg(X[k:k + m, j], phi) for j in range(X.shape[1])], axis=1))
+            Xw.append(_whiten_seg(X[k:k + m], phi))  # every column at once (rows are time)
         k += m
     if not yw:
         return None
@@ -214,6 +213,31 @@ def describe_mismatches(ms, limit=4):
     return parts
 
 
+def running_median(x, w):
+    """Median over x[i-w..i+w], the ends repeated (``scipy.ndimage.median_filter(x, 2w+1,
+    mode="nearest")``; importing scipy.ndimage costs ~1 s, more than the whole spectrum)."""
+    xp = np.pad(np.asarray(x, dtype=float), w, mode="edge")
+    return np.median(np.lib.stride_tricks.sliding_window_view(xp, 2 * w + 1), axis=1)
+
+
+def welch_linear(x, fs, nperseg):
+    """(f, P): ``scipy.signal.welch(x, fs, nperseg=nperseg, detrend="linear")`` (Hann window,
+    half overlap, one-sided density), with every segment detrended at once: scipy detrends each
+    segment in a Python loop (~1 s for 30 minutes at 100 Hz, against ~0.03 s here)."""
+    x = np.ascontiguousarray(x, dtype=float)
+    step = nperseg - nperseg // 2
+    nseg = (x.size - nperseg) // step + 1
+    seg = np.lib.stride_tricks.as_strided(x, (nseg, nperseg), (x.strides[0] * step, x.strides[0]),
+                                          writeable=False)
+    tc = np.arange(nperseg) - 0.5 * (nperseg - 1)  # the least-squares line through each segment
+    seg = seg - seg.mean(axis=1, keepdims=True) - np.outer(seg @ tc / (tc @ tc), tc)
+    win = 0.5 + 0.5 * np.cos(np.linspace(-np.pi, np.pi, nperseg + 1))[:-1]  # periodic Hann, as scipy
+    F = np.fft.rfft(seg * win, axis=1)
+    P = (F.real ** 2 + F.imag ** 2).mean(axis=0) / (fs * (win @ win))
+    P[1:-1 if nperseg % 2 == 0 else None] *= 2.0  # one-sided: all but DC (and Nyquist)
+    return np.fft.rfftfreq(nperseg, 1.0 / fs), P
+
+
 def spectral_lines(res_full, valid, dt, f_min=2.0, channels=("p_si", "q_ci", "dp_alpha", "dp_beta")):
     """Peaks in the spectra of full-rate residuals: [{channel, freq_hz, ratio, rms, width_hz}].
 
@@ -239,7 +263,7 @@ def spectral_lines(res_full, valid, dt, f_min=2.0, channels=("p_si", "q_ci", "dp
         if ch not in res_full:
             continue
         x = np.nan_to_num(np.asarray(res_full[ch][a:b], dtype=float))
-        f, P = signal.welch(x, fs=fs, nperseg=nper, detrend="linear")
+        f, P = welch_linear(x, fs, nper)
         nseg = max(1, 2 * (x.size // nper) - 1)
         df = f[1] - f[0]
         band = (f >= f_min) & (f <= 0.9 * 0.5 * fs)
@@ -247,7 +271,7 @@ def spectral_lines(res_full, valid, dt, f_min=2.0, channels=("p_si", "q_ci", "dp
             continue
         w = max(5, int(round(5.0 / df)))
         logP = np.log(np.maximum(P, 1e-300))
-        bg = np.exp(ndimage.median_filter(logP, size=2 * w + 1, mode="nearest"))
+        bg = np.exp(running_median(logP, w))
         ratio = P / bg
         se = 1.0 / math.sqrt(0.7 * nseg)
         narrow = ratio > max(1.3, 1.0 + 8.0 * se)

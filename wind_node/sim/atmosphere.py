@@ -11,8 +11,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.fft import irfft, next_fast_len, rfft
-from scipy.interpolate import PchipInterpolator
 
 R_D = 287.05  # J/(kg K), dry air (brief; ISA uses 287.053)
 CP_D = 1004.67  # J/(kg K)
@@ -102,6 +100,8 @@ class TurbulenceField:
     noise (|H|² = π Φ / ds), evaluated by linear interpolation at any path coordinate."""
 
     def __init__(self, turb: Turbulence, s_min: float, s_max: float, ds: float, rng):
+        from scipy.fft import irfft, next_fast_len, rfft  # here: importing scipy costs ~1 s
+
         turb.validate()
         self.turb = turb
         pad = 10.0 * max(turb.length_scale)
@@ -223,6 +223,8 @@ class Atmosphere:
         rows = np.asarray(self.wind_profile, dtype=float)
         if rows.shape[0] == 1:
             return None, rows[0]
+        from scipy.interpolate import PchipInterpolator
+
         h = rows[:, 0]
         frm = np.radians(rows[:, 2])
         # blow-to vector components, interpolated smoothly (C1) in height

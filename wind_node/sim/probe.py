@@ -11,7 +11,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 from wind_node.physics.installation import Installation
 
@@ -126,6 +125,8 @@ class TubeResonance:
     def apply(self, x, fs):
         """Filter a uniformly sampled series (bilinear transform pre-warped at f_n),
         started in steady state so there is no start transient."""
+        from scipy import signal  # here: the forward model without this effect needs no scipy
+
         wn = 2.0 * fs * math.tan(math.pi * self.freq_hz / fs)
         b, a = signal.bilinear([wn * wn], [1.0, 2.0 * self.damping * wn, wn * wn], fs=fs)
         zi = signal.lfilter_zi(b, a) * x[0]
