@@ -39,6 +39,9 @@ _CHECKED = {"probe": ("p_si", "q_ci", "dp_alpha", "dp_beta"), "temperature": ("T
             "humidity": ("rh",), "attitude": ("roll", "pitch", "heading", "p", "q", "r"),
             "velocity": ("v_n", "v_e", "v_d"), "fix": ("lat", "lon", "alt")}
 MAX_MISSING_SHARE = 0.5  # more NaN than this in a needed column: nothing can be diagnosed
+# the fast paths (compiled estimator when cached, threads); False: the numpy estimator on one
+# thread, the reference computation (tools/bench_diagnose.py times both in one invocation)
+FAST_PATHS = True
 
 
 def check_inputs(streams, name="recording"):
@@ -86,10 +89,15 @@ class Evaluator:
         self.inst = inst
         self._aligned = {}
         self._palt = {}
+        self._runs = {}
         self._lock = threading.Lock()
-        kernel_ready()
+        # "auto": the kernel once loaded (and, as before, when a recording of >= 1e6 samples
+        # makes estimate_aligned compile it)
+        if FAST_PATHS:
+            kernel_ready()
+        self.backend = "auto" if FAST_PATHS else "numpy"
         self.aligned = self.align(inst)
-        self.out = estimator.estimate_aligned(self.aligned, inst)
+        self.out = estimator.estimate_aligned(self.aligned, inst, backend=self.backend)
         self.runs = 1
         ok = (self.out["flags"] & estimator.NAN_BITS) == 0
         for k in COMPARED:
@@ -137,11 +145,29 @@ class Evaluator:
         return cols
 
     def run(self, inst):
-        """Full-rate compared columns for an installation; NaN samples take the base values."""
+        """Full-rate compared columns for an installation; NaN samples take the base values.
+        The last few results are kept (the fit re-evaluates the installations it chose; the
+        arrays are shared, not to be changed)."""
         if inst == self.inst:
             return self.base
+        try:
+            hit = self._runs.get(inst)
+        except TypeError:  # an Installation built with lists is not hashable
+            hit = None
+        if hit is not None:
+            return hit
+        cols = self._run(inst)
+        try:
+            if len(self._runs) >= 4:
+                self._runs.pop(next(iter(self._runs)))
+            self._runs[inst] = cols
+        except (TypeError, KeyError, StopIteration, RuntimeError):
+            pass
+        return cols
+
+    def _run(self, inst):
         a = self.align(inst)
-        out = estimator.estimate_aligned(a, inst)
+        out = estimator.estimate_aligned(a, inst, backend=self.backend)
         with self._lock:
             self.runs += 1
         cols = self._columns(a, out, inst)
@@ -155,8 +181,10 @@ class Evaluator:
 
     def run_full(self, inst):
         """(aligned, estimator output) of an installation (for the forward simulation)."""
+        if inst == self.inst:
+            return self.aligned, self.out
         a = self.align(inst)
-        return a, estimator.estimate_aligned(a, inst)
+        return a, estimator.estimate_aligned(a, inst, backend=self.backend)
 
     def difference(self, inst_a, inst_b):
         """run(inst_a) - run(inst_b) per compared column (full rate): a signature's numerator.
@@ -216,7 +244,7 @@ def thread_map(func, items, threads=None):
     """[func(x) for x in items], in a thread pool (order kept). Worth it where func spends its
     time in code that releases the GIL (the estimator kernel, large numpy operations)."""
     items = list(items)
-    threads = workers() if threads is None else threads
+    threads = (workers() if FAST_PATHS else 1) if threads is None else threads
     if threads <= 1 or len(items) <= 1:
         return [func(x) for x in items]
     with ThreadPoolExecutor(max_workers=min(threads, len(items))) as pool:

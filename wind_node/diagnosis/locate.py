@@ -166,17 +166,20 @@ def locate(res, noise, segs, drv, valid, t_blocks, units, block_s=1.0, max_items
                       key=lambda s: s.b0)
         pooled.append(("turn", both, True))
     grp = [(label, members, False) for label, members in grp] + pooled
+    pieces_of = []  # the valid contiguous block ranges of each group (the same for every channel)
+    for label, members, is_pool in grp:
+        pieces = []
+        for s in members:
+            rows = np.arange(s.b0, s.b1)
+            rows = rows[valid[rows]]
+            if rows.size == 0:
+                continue
+            br = np.flatnonzero(np.diff(rows) > 1)
+            pieces.extend(p for p in np.split(rows, br + 1) if p.size)
+        pieces_of.append(pieces)
     for ch, r in res.items():
         phi, sigma = noise[ch]
-        for label, members, is_pool in grp:
-            pieces = []
-            for s in members:
-                rows = np.arange(s.b0, s.b1)
-                rows = rows[valid[rows]]
-                if rows.size == 0:
-                    continue
-                br = np.flatnonzero(np.diff(rows) > 1)
-                pieces.extend(p for p in np.split(rows, br + 1) if p.size)
+        for (label, members, is_pool), pieces in zip(grp, pieces_of):
             if not pieces:
                 continue
             tst = segment_test(np.asarray(r, dtype=float), pieces, drv, label, phi, sigma, t_blocks,
