@@ -19,7 +19,7 @@ the numpy path (a first run after installing, until any windcomp node or test ha
 Prints figures and ratios; asserts nothing.
 
 Usage: python3 tools/bench_diagnose.py [--minutes 30] [--keep DIR | --recording DIR]
-       [--repeat N] [--compare-tree DIR] [--no-baselines]
+       [--repeat N] [--compare-tree DIR] [--cold] [--no-baselines]
 """
 from __future__ import annotations
 
@@ -48,10 +48,10 @@ def cpu_self():
     return r.ru_utime + r.ru_stime
 
 
-def command(tree, bag, cfg, work, tag):
+def command(tree, bag, cfg, work, tag, extra_env=None):
     """(wall s, CPU s) of ``python3 -m wind_node diagnose`` run from source tree ``tree``."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        p for p in (tree, os.environ.get("PYTHONPATH")) if p))
+        p for p in (tree, os.environ.get("PYTHONPATH")) if p), **(extra_env or {}))
     out = os.path.join(work, f"cmd_{tag}")
     os.makedirs(out, exist_ok=True)
     argv = [sys.executable, "-m", "wind_node", "diagnose", bag, "--config", cfg,
@@ -120,6 +120,9 @@ def main(argv=None):
     ap.add_argument("--compare-tree", metavar="DIR",
                     help="also time the command from this source tree, alternately (ratio)")
     ap.add_argument("--no-baselines", action="store_true", help="skip the in-process diagnose() runs")
+    ap.add_argument("--cold", action="store_true",
+                    help="also run the command once with an empty numba cache (NUMBA_CACHE_DIR): "
+                         "the first run after installing, on the numpy estimator")
     args = ap.parse_args(argv)
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -148,6 +151,11 @@ def main(argv=None):
         ca, cb = (min(c for _, c in times[t]) for t in ("this tree", "compare tree"))
         print(f"  best of each: this tree {a:.1f} s wall / {ca:.1f} s CPU, compare tree {b:.1f} s "
               f"wall / {cb:.1f} s CPU: ratio {a / b:.2f} wall, {ca / cb:.2f} CPU", flush=True)
+    if args.cold:
+        with tempfile.TemporaryDirectory(prefix="numba_empty_") as empty:
+            w, c = command(root, bag, cfg_path, work, "cold", {"NUMBA_CACHE_DIR": empty})
+        print(f"windcomp diagnose with an empty numba cache (numpy estimator), this tree: wall "
+              f"{w:.1f} s; CPU {c:.1f} s", flush=True)
     if args.no_baselines:
         print(f"work directory: {work}")
         return 0

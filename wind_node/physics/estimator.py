@@ -279,7 +279,7 @@ _FALLBACK_WARNED = []
 def _packed(inst):
     """The kernel's parameter arrays for an Installation, cached (the live node calls at 100 Hz;
     the last one is found by identity first, as hashing the dataclass costs ~20 us)."""
-    last = _PACKED_LAST
+    last = tuple(_PACKED_LAST)  # one read: another thread may replace the pair meanwhile
     if last and last[0] is inst:
         return last[1]
     bits = (NAN_INPUT, OUT_OF_RANGE, LOW_TAS, NAN_BITS)
