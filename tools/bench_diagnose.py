@@ -173,8 +173,7 @@ def main(argv=None):
 
     def timed(**kw):
         t0, c0 = time.perf_counter(), cpu_self()
-        with D.single_blas():
-            d = diagnose(streams, inst, **kw)
+        d = diagnose(streams, inst, **kw)
         return d, time.perf_counter() - t0, cpu_self() - c0
 
     last[0] = time.perf_counter()

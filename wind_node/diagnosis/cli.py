@@ -14,7 +14,6 @@ import sys
 from wind_node.physics.installation import Installation
 
 from .core import Options, diagnose
-from .data import single_blas
 
 
 def add_arguments(parser):
@@ -75,10 +74,9 @@ def main(args) -> int:
     if args.against_solution and sim_streams is not None:
         raise ValueError("give either --simulation or --against-solution, not both")
     opt = Options(block_s=args.block_s, window_s=args.wind_window_s, folds=args.folds)
-    with single_blas():
-        d = diagnose(streams, inst, simulation=sim_streams,
-                     solution=solution if args.against_solution else None, options=opt,
-                     progress=progress, name=os.path.basename(os.path.normpath(args.recording)))
+    d = diagnose(streams, inst, simulation=sim_streams,
+                 solution=solution if args.against_solution else None, options=opt,
+                 progress=progress, name=os.path.basename(os.path.normpath(args.recording)))
     from . import report as R
     report_dir = os.path.dirname(os.path.abspath(args.report))
     if not os.path.isdir(report_dir):

@@ -39,7 +39,7 @@ import numpy as np
 from . import effects as E
 from . import locate as L
 from . import nuisance as NU
-from .data import Blocks, Evaluator, block_drivers, thread_map
+from .data import Blocks, Evaluator, block_drivers, single_blas, thread_map
 from .reference import Projector, Reference
 from .segments import block_labels, segment, windows
 from .selfsim import reading_residuals, recorded, simulate_recording
@@ -821,5 +821,6 @@ def diagnose(streams, inst, *, simulation=None, solution=None, options=None, pro
     solution: a stored solution of the same recording, dict with t (s) and any of u, v (m/s),
     TASX (m/s), ATTACK, SSLIP (deg), ATX (deg C) (e.g. NCAR's, from the importer).
     """
-    return Diagnosis(streams, inst, simulation=simulation, solution=solution, options=options,
-                     progress=progress, name=name).run()
+    with single_blas():  # small matrices: one BLAS thread (see data.single_blas)
+        return Diagnosis(streams, inst, simulation=simulation, solution=solution,
+                         options=options, progress=progress, name=name).run()
