@@ -44,10 +44,12 @@ def _read_recording(path, progress):
         out = read_ncar_netcdf(path)
         streams, ref = out[0], out[1]
         return streams, ref
-    from msgs_adapters.convert import columns_to_streams
-    from wind_node.bag import read_bag
+    from msgs_adapters.convert import INPUT_TOPICS, columns_to_streams
+    from wind_node.bag import BagReader
     progress(f"reading recording {path}")
-    streams = columns_to_streams(read_bag(path))
+    with BagReader(path) as reader:
+        # only the input topics: a recording of a live graph also holds its outputs
+        streams = columns_to_streams(reader.read([t for t in INPUT_TOPICS if t in reader.topics]))
     if "probe" not in streams:
         raise ValueError(f"{path}: no /probe/* pressures in the recording")
     return streams, None

@@ -10,21 +10,20 @@ sensor noise averages down by the square root of the block's sample count.
 Blocks are defined on probe sample indices, not on time, so that runs with a different
 ``pressure_delay_s`` (whose output times shift) compare the same probe scans.
 
-Speed (a diagnosis runs the estimator ~45 times on the whole recording): the estimator's compiled
+Speed (a diagnosis runs the estimator ~40 times on the whole recording): the estimator's compiled
 kernel (``physics.kernel``, the same numbers as the numpy path to ~1e-14) is used whenever numba's
 cache holds it (loading takes ~0.5 s; compiling it would take 30-60 s, so a cold cache leaves the
 numpy path), and signatures of several parameters run in threads (the kernel releases the GIL).
 """
 from __future__ import annotations
 
-import math
-
-import numpy as np
-
 import contextlib
+import math
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
 
 from wind_node.physics import estimator
 
