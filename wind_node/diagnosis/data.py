@@ -9,10 +9,19 @@ sensor noise averages down by the square root of the block's sample count.
 
 Blocks are defined on probe sample indices, not on time, so that runs with a different
 ``pressure_delay_s`` (whose output times shift) compare the same probe scans.
+
+Speed (a diagnosis runs the estimator ~40 times on the whole recording): the estimator's compiled
+kernel (``physics.kernel``, the same numbers as the numpy path to ~1e-14) is used whenever numba's
+cache holds it (loading takes ~0.5 s; compiling it would take 30-60 s, so a cold cache leaves the
+numpy path), and signatures of several parameters run in threads (the kernel releases the GIL).
 """
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -29,6 +38,9 @@ _CHECKED = {"probe": ("p_si", "q_ci", "dp_alpha", "dp_beta"), "temperature": ("T
             "humidity": ("rh",), "attitude": ("roll", "pitch", "heading", "p", "q", "r"),
             "velocity": ("v_n", "v_e", "v_d"), "fix": ("lat", "lon", "alt")}
 MAX_MISSING_SHARE = 0.5  # more NaN than this in a needed column: nothing can be diagnosed
+# the fast paths (compiled estimator when cached, threads); False: the numpy estimator on one
+# thread, the reference computation (tools/bench_diagnose.py times both in one invocation)
+FAST_PATHS = True
 
 
 def check_inputs(streams, name="recording"):
@@ -75,8 +87,16 @@ class Evaluator:
         self.streams = streams
         self.inst = inst
         self._aligned = {}
+        self._palt = {}
+        self._runs = {}
+        self._lock = threading.Lock()
+        # "auto": the kernel once loaded (and, as before, when a recording of >= 1e6 samples
+        # makes estimate_aligned compile it)
+        if FAST_PATHS:
+            kernel_ready()
+        self.backend = "auto" if FAST_PATHS else "numpy"
         self.aligned = self.align(inst)
-        self.out = estimator.estimate_aligned(self.aligned, inst)
+        self.out = estimator.estimate_aligned(self.aligned, inst, backend=self.backend)
         self.runs = 1
         ok = (self.out["flags"] & estimator.NAN_BITS) == 0
         for k in COMPARED:
@@ -104,22 +124,51 @@ class Evaluator:
             self._aligned[key] = a
         return a
 
+    def _probe_altitude(self, a, inst):
+        """probe_altitude, kept per aligned input and lever arm (most runs change neither)."""
+        key = (id(a), tuple(float(c) for c in inst.lever_arm))
+        hit = self._palt.get(key)
+        if hit is None or hit[0] is not a:
+            if len(self._palt) > 8:
+                self._palt.clear()
+            hit = self._palt[key] = (a, probe_altitude(a, inst))
+        return hit[1]
+
     def _columns(self, a, out, inst):
         cols = {k: out[k] for k in COMPARED}
         if self.phi_ref is not None:
             # static pressure reduced along the probe's own altitude (which moves with the lever
             # arm): p_s exp(Phi) is constant in a hydrostatic atmosphere
-            phi = hydrostatic_exponent(probe_altitude(a, inst), out["T_s"])
+            phi = hydrostatic_exponent(self._probe_altitude(a, inst), out["T_s"])
             cols["p_red"] = out["p_s"] * np.exp(phi - self.phi_ref)
         return cols
 
     def run(self, inst):
-        """Full-rate compared columns for an installation; NaN samples take the base values."""
+        """Full-rate compared columns for an installation; NaN samples take the base values.
+        The last few results are kept (the fit re-evaluates the installations it chose; the
+        arrays are shared, not to be changed)."""
         if inst == self.inst:
             return self.base
+        try:
+            hit = self._runs.get(inst)
+        except TypeError:  # an Installation built with lists is not hashable
+            hit = None
+        if hit is not None:
+            return hit
+        cols = self._run(inst)
+        try:
+            if len(self._runs) >= 4:
+                self._runs.pop(next(iter(self._runs)))
+            self._runs[inst] = cols
+        except (TypeError, KeyError, StopIteration, RuntimeError):
+            pass
+        return cols
+
+    def _run(self, inst):
         a = self.align(inst)
-        out = estimator.estimate_aligned(a, inst)
-        self.runs += 1
+        out = estimator.estimate_aligned(a, inst, backend=self.backend)
+        with self._lock:
+            self.runs += 1
         cols = self._columns(a, out, inst)
         for k, v in cols.items():
             bad = ~np.isfinite(v)
@@ -131,8 +180,74 @@ class Evaluator:
 
     def run_full(self, inst):
         """(aligned, estimator output) of an installation (for the forward simulation)."""
+        if inst == self.inst:
+            return self.aligned, self.out
         a = self.align(inst)
-        return a, estimator.estimate_aligned(a, inst)
+        return a, estimator.estimate_aligned(a, inst, backend=self.backend)
+
+    def difference(self, inst_a, inst_b):
+        """run(inst_a) - run(inst_b) per compared column (full rate): a signature's numerator.
+        Block means of it equal the difference of the two runs' block means (both are linear);
+        taking the difference first saves a block mean and loses fewer digits."""
+        xa = self.run(inst_a)
+        xb = self.run(inst_b)
+        return {k: xa[k] - xb[k] for k in xa}
+
+
+def kernel_ready():
+    """True when the estimator's compiled kernel is (now) loaded in this process: loaded from
+    numba's cache when the cache holds it (~0.5 s); never compiled here (30-60 s: the numpy
+    path, the same numbers to ~1e-14, does a diagnosis in less). ``estimate_aligned`` then takes
+    the kernel by itself ("auto" backend)."""
+    k = estimator.kernel
+    if not k.available():
+        return False
+    if k.is_warm():
+        return True
+    try:
+        if not k._cached():
+            return False
+        # one sample through the estimator's loop loads just it (k.warm_up would also load the
+        # live node's scan and covariance functions: ~3x the time)
+        from wind_node.physics.installation import Installation
+        F, I = estimator.kernel_parameters(Installation())  # noqa: E741
+        k.run([np.ones(1) for _ in k.IN_ORDER], [np.empty(1) for _ in k.OUT_ORDER],
+              np.zeros(1, dtype=np.uint32), np.zeros(1, dtype=np.uint32), F, I, 1)
+    except Exception as exc:  # noqa: BLE001 - a load failure: numpy serves
+        k.disable(f"{type(exc).__name__}: {exc}".splitlines()[0])
+        return False
+    return k.is_warm()
+
+
+def workers():
+    """Threads for independent estimator runs: the cores this process may use, at most 4."""
+    try:
+        n = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        n = os.cpu_count() or 1
+    return max(1, min(4, n))
+
+
+def single_blas():
+    """Context in which BLAS (OpenBLAS) runs on one thread. The diagnosis's matrices are small
+    (10^4 x 60): a second BLAS thread gains nothing there and, on a busy machine or beside the
+    estimator's own threads, multiplied their time by 5-25 (measured on this 2-core host)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # optional at run time: the same numbers, only slower on a busy host
+        return contextlib.nullcontext()
+    return threadpool_limits(1, user_api="blas")
+
+
+def thread_map(func, items, threads=None):
+    """[func(x) for x in items], in a thread pool (order kept). Worth it where func spends its
+    time in code that releases the GIL (the estimator kernel, large numpy operations)."""
+    items = list(items)
+    threads = (workers() if FAST_PATHS else 1) if threads is None else threads
+    if threads <= 1 or len(items) <= 1:
+        return [func(x) for x in items]
+    with ThreadPoolExecutor(max_workers=min(threads, len(items))) as pool:
+        return list(pool.map(func, items))
 
 
 class Blocks:
@@ -149,6 +264,7 @@ class Blocks:
         self.per = per
         self.block_s = per * dt
         self.nb = max(1, int(math.ceil(n / per)))
+        self.n = n
         self.index = np.minimum(np.arange(n) // per, self.nb - 1)
         self.sample_valid = np.asarray(valid, dtype=bool)
         w = self.sample_valid.astype(float)
@@ -159,12 +275,31 @@ class Blocks:
         self._inv = np.where(self.count > 0, 1.0 / np.maximum(self.count, 1.0), 0.0)
         self.t = self.mean(t)
 
+    def _sums(self, x):
+        """Sum of x over each block (x of the samples' length; blocks are consecutive runs of
+        ``per`` samples, the last one shorter): a reshape, not a scatter."""
+        n, per, nb = self.n, self.per, self.nb
+        if n == nb * per:
+            return x.reshape(nb, per).sum(axis=1)
+        s = np.empty(nb)
+        k = (nb - 1) * per
+        s[:-1] = x[:k].reshape(nb - 1, per).sum(axis=1)
+        s[-1] = x[k:].sum()
+        return s
+
     def mean(self, x):
         """Block means over valid samples (NaN samples count as missing); invalid blocks NaN."""
         x = np.asarray(x, dtype=float)
-        good = self.sample_valid & np.isfinite(x)
-        s = np.bincount(self.index, weights=np.where(good, x, 0.0), minlength=self.nb)
-        c = np.bincount(self.index, weights=good.astype(float), minlength=self.nb)
+        if x.shape != (self.n,):
+            raise ValueError(f"block mean of {x.shape} samples, blocks of {self.n}")
+        fin = np.isfinite(x)
+        if fin.all():  # the common case: the valid samples' count is known
+            s = self._sums(np.where(self.sample_valid, x, 0.0))
+            c = self.count
+        else:
+            good = self.sample_valid & fin
+            s = self._sums(np.where(good, x, 0.0))
+            c = self._sums(good.astype(float))
         with np.errstate(invalid="ignore", divide="ignore"):
             m = s / c
         m[~self.valid | (c == 0)] = np.nan
