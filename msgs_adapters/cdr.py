@@ -37,8 +37,8 @@ from functools import lru_cache
 from typing import NamedTuple, Union
 
 import numpy as np
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-from rosbags.typesys.base import Nodetype
+
+from . import jazzy_types
 
 __all__ = [
     'CdrError',
@@ -49,6 +49,7 @@ __all__ = [
     'column_specs',
     'decode',
     'empty_columns',
+    'fielddefs',
     'encode',
     'from_messages',
     'gather',
@@ -57,13 +58,53 @@ __all__ = [
     'join_payloads',
     'is_fixed_layout',
     'known_msgtype',
+    'msgdef',
     'register_msgdef',
     'scatter',
     'string_column',
+    'type_hash',
 ]
 
-#: The message definitions of ROS 2 Jazzy; bags may register further types (``register_msgdef``).
-TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+_STORE: list = []  # rosbags' Jazzy typestore, built on first use
+
+
+def _typestore():
+    """rosbags' Jazzy typestore (``TYPESTORE``), built on first use: the contract's types come
+    from ``jazzy_types`` without it (building it costs ~0.4 s)."""
+    if not _STORE:
+        from rosbags.typesys import Stores, get_typestore
+        _STORE.append(get_typestore(Stores.ROS2_JAZZY))
+    return _STORE[0]
+
+
+def __getattr__(name: str):
+    # ``TYPESTORE``: the message definitions of ROS 2 Jazzy (rosbags), built when first asked for;
+    # bags may register further types (``register_msgdef``)
+    if name == 'TYPESTORE':
+        return _typestore()
+    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+
+
+def fielddefs(msgtype: str):
+    """(constants, fields) of ``msgtype`` as rosbags' ``fielddefs`` holds them (KeyError when
+    unknown)."""
+    entry = jazzy_types.TYPES.get(msgtype)
+    if entry is not None:
+        return entry[0], entry[1]
+    return _typestore().fielddefs[msgtype]
+
+
+def msgdef(msgtype: str) -> str:
+    """The concatenated ROS 2 ``.msg`` text of ``msgtype`` (what an MCAP ``ros2msg`` schema
+    holds)."""
+    entry = jazzy_types.TYPES.get(msgtype)
+    return entry[2] if entry is not None else _typestore().generate_msgdef(msgtype, ros_version=2)[0]
+
+
+def type_hash(msgtype: str) -> str:
+    """The RIHS01 type hash of ``msgtype`` (rosbag2's ``topic_type_hash``)."""
+    entry = jazzy_types.TYPES.get(msgtype)
+    return entry[3] if entry is not None else _typestore().hash_rihs01(msgtype)
 
 _NS = 1_000_000_000
 # Encapsulation identifiers, the first two payload bytes read as a big-endian u16 (XCDR1
@@ -129,13 +170,13 @@ def _column_name(path: str, kind: str) -> str:
 def _flatten(msgtype: str, prefix: str = '') -> list[_Item] | None:
     """Flattened items of ``msgtype``, or None when its size varies beyond one string."""
     try:
-        fields = TYPESTORE.fielddefs[msgtype][1]
+        fields = fielddefs(msgtype)[1]
     except KeyError:
         raise CdrError(f'unknown message type {msgtype!r}') from None
     items: list[_Item] = []
     for name, (nodetype, detail) in fields:
         path = prefix + name
-        if nodetype == Nodetype.NAME:  # a nested message
+        if nodetype == jazzy_types.NAME:  # a nested message
             if detail in _TIME_TYPES:
                 items.append(_Item(_column_name(path, 'time'), 'time', '', 0))
                 continue
@@ -143,7 +184,7 @@ def _flatten(msgtype: str, prefix: str = '') -> list[_Item] | None:
             if sub is None:
                 return None
             items.extend(sub)
-        elif nodetype == Nodetype.BASE:  # a primitive or a string
+        elif nodetype == jazzy_types.BASE:  # a primitive or a string
             base, _bound = detail
             if base == 'string':
                 items.append(_Item(_column_name(path, 'string'), 'string', '', 0))
@@ -151,9 +192,9 @@ def _flatten(msgtype: str, prefix: str = '') -> list[_Item] | None:
                 items.append(_Item(path, 'value', _PRIMITIVES[base], 0))
             else:
                 return None  # wstring and the like
-        elif nodetype == Nodetype.ARRAY:  # fixed length
+        elif nodetype == jazzy_types.ARRAY:  # fixed length
             (elem_kind, elem), count = detail
-            if elem_kind != Nodetype.BASE or elem[0] not in _PRIMITIVES:
+            if elem_kind != jazzy_types.BASE or elem[0] not in _PRIMITIVES:
                 return None
             items.append(_Item(path, 'value', _PRIMITIVES[elem[0]], int(count)))
         else:  # a sequence: variable length
@@ -182,7 +223,7 @@ def string_column(msgtype: str) -> str | None:
 
 def known_msgtype(msgtype: str) -> bool:
     """True when the typestore knows ``msgtype`` (``pkg/msg/Name``)."""
-    return msgtype in TYPESTORE.fielddefs
+    return msgtype in jazzy_types.TYPES or msgtype in _typestore().fielddefs
 
 
 def register_msgdef(msgtype: str, msgdef: str) -> None:
@@ -192,11 +233,12 @@ def register_msgdef(msgtype: str, msgdef: str) -> None:
     """
     if known_msgtype(msgtype):
         return
+    from rosbags.typesys import get_types_from_msg
     try:
         types = get_types_from_msg(msgdef, msgtype)
     except Exception as exc:  # noqa: BLE001 - rosbags raises parser-specific errors
         raise CdrError(f'cannot parse the definition of {msgtype!r}: {exc}') from None
-    TYPESTORE.register({k: v for k, v in types.items() if not known_msgtype(k)})
+    _typestore().register({k: v for k, v in types.items() if not known_msgtype(k)})
 
 
 class _Layout(NamedTuple):
@@ -461,7 +503,7 @@ def _deserialize_all(msgtype: str, buf: np.ndarray, offsets: np.ndarray,
     messages = []
     for i, (off, length) in enumerate(zip(offsets.tolist(), lengths.tolist())):
         try:
-            messages.append(TYPESTORE.deserialize_cdr(buf[off:off + length].tobytes(), msgtype))
+            messages.append(_typestore().deserialize_cdr(buf[off:off + length].tobytes(), msgtype))
         except Exception as exc:  # noqa: BLE001 - rosbags raises several error types
             raise CdrError(f'{msgtype}: message {i} does not deserialise: {exc}') from None
     return messages
@@ -530,7 +572,7 @@ def header_stamps(msgtype: str, messages: Sequence[object]) -> np.ndarray | None
 
 
 def _has_header(msgtype: str) -> bool:
-    fields = TYPESTORE.fielddefs[msgtype][1]
+    fields = fielddefs(msgtype)[1]
     return any(name == 'header' and detail == 'std_msgs/msg/Header'
                for name, (_kind, detail) in fields)
 
@@ -663,7 +705,7 @@ def _encode_fallback(msgtype: str, columns: Mapping[str, object], headroom: int)
     parts = []
     for i, msg in enumerate(columns['message']):
         try:
-            parts.append(bytes(TYPESTORE.serialize_cdr(msg, msgtype)))
+            parts.append(bytes(_typestore().serialize_cdr(msg, msgtype)))
         except Exception as exc:  # noqa: BLE001 - rosbags raises several error types
             raise CdrError(f'{msgtype}: message {i} does not serialise: {exc}') from None
     return join_payloads(parts, headroom)

@@ -161,9 +161,9 @@ SMALL_BATCH = 16
 def _flat_items(msgtype: str, prefix: str = ''):
     """[(column, kind, code, count)] of a fixed-layout type, None if it has sequences or
     non-primitive arrays (kind: 'value', 'time', 'string')."""
-    from .cdr import TYPESTORE
+    from .cdr import fielddefs
     out = []
-    for name, (nodetype, detail) in TYPESTORE.fielddefs[msgtype][1]:
+    for name, (nodetype, detail) in fielddefs(msgtype)[1]:
         path = prefix + name
         kind = int(nodetype)
         if kind == 2:

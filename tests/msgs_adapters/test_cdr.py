@@ -254,3 +254,49 @@ def test_small_batch_encoder_is_read_by_rosbags_and_rclpy(msgtype, n):
                 for name, value in columns.items():
                     assert_same(np.asarray(value)[i], reference(msg, name),
                                 f'{who} {msgtype} {name}[{i}]')
+
+
+def test_contract_type_table_is_rosbags_jazzy_store():
+    """msgs_adapters.jazzy_types (what the codecs and the bag writer use without building rosbags'
+    typestore) holds rosbags' own Jazzy definitions, .msg texts and RIHS01 hashes."""
+    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys.base import Nodetype
+
+    from msgs_adapters import jazzy_types
+    from msgs_adapters.topics import TOPICS
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    assert (jazzy_types.BASE, jazzy_types.NAME, jazzy_types.ARRAY, jazzy_types.SEQUENCE) == (
+        Nodetype.BASE, Nodetype.NAME, Nodetype.ARRAY, Nodetype.SEQUENCE)
+    assert {s.msgtype for s in TOPICS.values()} <= set(jazzy_types.TYPES)
+    for msgtype, (consts, fields, text, rihs) in jazzy_types.TYPES.items():
+        want_consts, want_fields = store.fielddefs[msgtype]
+        assert consts == tuple(tuple(c) for c in want_consts), msgtype
+        assert fields == tuple((n, (int(k), d if int(k) in (1, 2) else ((int(d[0][0]), d[0][1]), d[1])))
+                               for n, (k, d) in want_fields), msgtype
+        assert cdr.fielddefs(msgtype)[1] == fields
+        assert text == store.generate_msgdef(msgtype, ros_version=2)[0] == cdr.msgdef(msgtype)
+        assert rihs == store.hash_rihs01(msgtype) == cdr.type_hash(msgtype)
+    # a Jazzy type outside the contract still comes from rosbags' store
+    assert cdr.known_msgtype('std_msgs/msg/String')
+    assert cdr.type_hash('std_msgs/msg/String') == store.hash_rihs01('std_msgs/msg/String')
+
+
+def test_codecs_and_bag_io_do_not_build_rosbags_typestore(tmp_path):
+    """Writing and reading a bag of the contract's types imports nothing of rosbags (its Jazzy
+    typestore costs ~0.4 s of every command's start)."""
+    import subprocess
+    import sys
+    code = (
+        "import sys, numpy as np\n"
+        "from wind_node.bag.writer import BagWriter\n"
+        "from wind_node.bag.reader import read_bag\n"
+        f"p = {str(tmp_path / 'b')!r}\n"
+        "with BagWriter(p) as w:\n"
+        "    w.write_columns('/probe/static_pressure', {'stamp_ns': np.arange(3) * 10**7,"
+        " 'fluid_pressure': np.ones(3)})\n"
+        "c = read_bag(p)['/probe/static_pressure']\n"
+        "assert list(c['fluid_pressure']) == [1.0] * 3 and c['frame_id'] == 'probe'\n"
+        "print(sorted(m for m in sys.modules if m.startswith('rosbags')))\n")
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == '[]'

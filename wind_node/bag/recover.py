@@ -419,7 +419,7 @@ def _information(file_name: str, channels: dict[int, rec.Channel],
         msgtype = schemas[channel.schema_id].name if channel.schema_id in schemas else ''
         type_hash = channel.metadata.get('topic_type_hash', '')
         if not type_hash and cdr.known_msgtype(msgtype):
-            type_hash = cdr.TYPESTORE.hash_rihs01(msgtype)
+            type_hash = cdr.type_hash(msgtype)
         topics.append(TopicInfo(channel.topic, msgtype,
                                 stats.channel_message_counts.get(channel.id, 0),
                                 parse_qos_yaml(channel.metadata.get('offered_qos_profiles', '')),

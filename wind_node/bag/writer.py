@@ -420,7 +420,7 @@ class BagWriter:
             frame_id = spec.frame_id if spec is not None and spec.msgtype == msgtype else ''
         profiles = qos_profiles_rosbag2(default_qos(topic) if qos is None else qos)
         if msgtype not in self._schema_ids:
-            msgdef, _ = cdr.TYPESTORE.generate_msgdef(msgtype, ros_version=2)
+            msgdef = cdr.msgdef(msgtype)
             self._schema_ids[msgtype] = len(self._schema_ids) + 1
             self._submit(self._file.add_schema, rec.Schema(self._schema_ids[msgtype], msgtype,
                                                            'ros2msg', msgdef.encode()))
@@ -428,7 +428,7 @@ class BagWriter:
         self._submit(self._file.add_channel, rec.Channel(
             channel_id, self._schema_ids[msgtype], topic, 'cdr',
             {'offered_qos_profiles': qos_yaml(profiles),
-             'topic_type_hash': cdr.TYPESTORE.hash_rihs01(msgtype)}))
+             'topic_type_hash': cdr.type_hash(msgtype)}))
         entry = BagTopic(topic, msgtype, frame_id, tuple(profiles), channel_id)
         self.topics[topic] = entry
         self._sequence[channel_id] = 0
@@ -637,7 +637,7 @@ class BagWriter:
         return bag_information(
             [(self.file_name, start, duration, stats.message_count)],
             [TopicInfo(t.topic, t.msgtype, counts.get(t.channel_id, 0), list(t.qos),
-                       cdr.TYPESTORE.hash_rihs01(t.msgtype)) for t in self.topics.values()],
+                       cdr.type_hash(t.msgtype)) for t in self.topics.values()],
             custom_data={**self.custom_data, 'log_time_is_stamp': 'true'}
             if self._stamp_logged else self.custom_data)
 
