@@ -51,6 +51,7 @@ __all__ = [
     'empty_columns',
     'fielddefs',
     'encode',
+    'encode_records',
     'from_messages',
     'gather',
     'gather_int',
@@ -58,6 +59,7 @@ __all__ = [
     'join_payloads',
     'is_fixed_layout',
     'known_msgtype',
+    'record_dtype',
     'msgdef',
     'register_msgdef',
     'scatter',
@@ -663,12 +665,43 @@ def _headroom_dtype(msgtype: str, string_len: int, headroom: int) -> np.dtype:
                      'itemsize': dtype.itemsize + headroom})
 
 
+def record_dtype(msgtype: str, frame_id: str, headroom: int = 0) -> np.dtype:
+    """The structured dtype of one serialised message of the fixed-layout ``msgtype`` whose string
+    is ``frame_id``, after ``headroom`` bytes (what :func:`encode_records` fills)."""
+    if _items(msgtype) is None:
+        raise CdrError(f'{msgtype} has no fixed layout')
+    raw = frame_id.encode()
+    return _headroom_dtype(msgtype, len(raw) + 1 if string_column(msgtype) else -1, headroom)
+
+
+def encode_records(msgtype: str, columns: Mapping[str, object], frame_id: str,
+                   out: np.ndarray) -> None:
+    """:func:`encode` into ``out``: zeroed records of ``record_dtype(msgtype, frame_id, h)``,
+    e.g. a strided view into a larger buffer, one per message (the message count)."""
+    items = _items(msgtype)
+    if items is None:
+        raise CdrError(f'{msgtype} has no fixed layout')
+    unknown = set(columns) - {item.column for item in items}
+    if unknown:
+        raise CdrError(f'{msgtype}: unknown column(s) {sorted(unknown)}')
+    n = _row_count(msgtype, columns, items)
+    if n != len(out):
+        raise CdrError(f'{msgtype}: {n} messages for {len(out)} records')
+    raw = frame_id.encode()
+    if b'\x00' in raw:
+        raise CdrError(f'{msgtype}: frame_id contains a NUL character')
+    string_len = len(raw) + 1 if string_column(msgtype) else -1
+    _encode_group(msgtype, string_len, raw, columns, slice(None), n, 0, recs=out)
+
+
 def _encode_group(msgtype: str, string_len: int, raw: bytes, columns: Mapping[str, object],
-                  rows: slice | np.ndarray, n: int, headroom: int) -> np.ndarray:
+                  rows: slice | np.ndarray, n: int, headroom: int,
+                  recs: np.ndarray | None = None) -> np.ndarray:
     """Structured records (``headroom`` bytes, payload) of the messages ``rows``, all with the
-    string ``raw``."""
+    string ``raw`` (into the zeroed ``recs`` when given)."""
     count = n if isinstance(rows, slice) else len(rows)
-    recs = np.zeros(count, _headroom_dtype(msgtype, string_len, headroom))  # zero padding
+    if recs is None:
+        recs = np.zeros(count, _headroom_dtype(msgtype, string_len, headroom))  # zero padding
     recs['__encap'] = _CDR_LE
     for item in _items(msgtype):
         if item.kind == 'string':

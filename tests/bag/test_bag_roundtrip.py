@@ -152,3 +152,46 @@ def test_other_compressions(tmp_path, compression):
     back = read_bag(tmp_path / 'b')['/ins/imu']
     np.testing.assert_array_equal(back['angular_velocity_covariance'],
                                   columns['angular_velocity_covariance'])
+
+
+def test_rows_of_output_topics_are_read_by_every_reader(tmp_path):
+    """``write_rows`` (the six output messages of a sample side by side, as `windcomp process`
+    writes them) gives the messages rosbags, mcap_ros2 and our reader decode as written, in time
+    order per topic, with per-topic sequence numbers; unsorted stamps take write_columns."""
+    from msgs_adapters.convert import OUTPUT_TOPICS
+    rng = np.random.default_rng(5)
+    stamps = T0 + np.cumsum(rng.integers(0, 3, 700)) * 10_000_000  # repeated stamps included
+    data = {t: random_columns(TOPICS[t].msgtype, stamps, rng) for t in OUTPUT_TOPICS}
+    for cols in data.values():
+        cols.pop('frame_id', None)
+    bag = tmp_path / 'rows'
+    with BagWriter(bag, chunk_seconds=0.5) as writer:
+        assert writer.write_rows({t: {k: v[:400] for k, v in c.items()} for t, c in data.items()}) \
+            == 400 * len(OUTPUT_TOPICS)
+        writer.write_rows({t: {k: v[400:] for k, v in c.items()} for t, c in data.items()})
+        # unsorted stamps: the general path (sorted by log time on flush)
+        back = {t: {k: v[::-1].copy() for k, v in c.items()} for t, c in data.items()}
+        for c in back.values():
+            c['stamp_ns'] = c['stamp_ns'] + 10**10
+        writer.write_rows(back)
+    assert bag_info(bag)['chunk_count'] > 2
+    full = {t: {k: np.concatenate([v, v[::-1]]) for k, v in c.items()} for t, c in data.items()}
+    for t, c in full.items():
+        c['stamp_ns'] = np.concatenate([stamps, stamps[::-1] + 10**10])
+    ours = read_bag(bag)
+    for topic, cols in full.items():
+        order = np.argsort(cols['stamp_ns'], kind='stable')
+        for who, msgs in (('rosbags', rosbags_messages(bag)[topic]),
+                          ('mcap', mcap_messages(mcap_file(bag))[topic])):
+            times = np.array([t for t, _ in msgs])
+            assert (np.diff(times) >= 0).all(), who
+            assert_matches(cols, [m for _, m in msgs], f'{who} {topic}', rows=order)
+        for k, v in cols.items():
+            np.testing.assert_array_equal(ours[topic][k], np.asarray(v)[order], err_msg=topic)
+        assert ours[topic]['frame_id'] == TOPICS[topic].frame_id
+    with open(mcap_file(bag), 'rb') as f:  # sequence numbers count each channel's messages
+        from mcap.reader import make_reader
+        seqs = {}
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            seqs.setdefault(channel.topic, []).append(message.sequence)
+    assert all(sorted(s) == list(range(1400)) for s in seqs.values())

@@ -7,11 +7,33 @@
 - ``main_info``: ``windcomp info BAG``, the ``ros2 bag info`` equivalent.
 """
 
-from .cli import add_info_arguments, main_info
-from .errors import BagError, BagWriteError
-from .reader import BagReader, DamagedChunk, Window, bag_info, bag_topics, iter_windows, read_bag
-from .recover import RecoveryReport, add_recover_arguments, main_recover, recover
-from .writer import BagTopic, BagWriter, remove_failed_output
+import importlib
+
+# Each name is imported from its module on first use (PEP 562): a command that only reads and
+# writes bags does not pay for recover and the info CLI.
+_WHERE = {
+    'add_info_arguments': 'cli', 'main_info': 'cli',
+    'BagError': 'errors', 'BagWriteError': 'errors',
+    'BagReader': 'reader', 'DamagedChunk': 'reader', 'Window': 'reader', 'bag_info': 'reader',
+    'bag_topics': 'reader', 'iter_windows': 'reader', 'read_bag': 'reader',
+    'RecoveryReport': 'recover', 'add_recover_arguments': 'recover', 'main_recover': 'recover',
+    'recover': 'recover',
+    'BagTopic': 'writer', 'BagWriter': 'writer', 'remove_failed_output': 'writer',
+}
+
+
+def __getattr__(name):
+    module = _WHERE.get(name)
+    if module is None:
+        raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+    value = getattr(importlib.import_module(f'.{module}', __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_WHERE))
+
 
 __all__ = [
     'BagError',

@@ -909,7 +909,7 @@ def read_bag(path: str | os.PathLike, topics: Iterable[str] | None = None,
         return reader.read(topics, start_ns, stop_ns)
 
 
-def iter_windows(path: str | os.PathLike, window_s: float = 60.0,
+def iter_windows(path: str | os.PathLike | BagReader, window_s: float = 60.0,
                  topics: Iterable[str] | None = None, margin_s: float = 0.0,
                  start_ns: int | None = None, stop_ns: int | None = None,
                  allow_truncated: bool = False, by_stamp: bool = False) -> Iterator[Window]:
@@ -923,6 +923,8 @@ def iter_windows(path: str | os.PathLike, window_s: float = 60.0,
     whatever the log times: a recording whose log times are receive times, or differ from the
     stamps by any offset, still gives each window every message stamped in it. A first pass
     over the bag (stamps only) finds how far stamps and log times differ, per topic.
+
+    ``path`` may be an open ``BagReader`` (its layout is not parsed again; it stays open).
     """
     if not (window_s > 0 and margin_s >= 0) or not (math.isfinite(window_s)
                                                    and math.isfinite(margin_s)):
@@ -930,41 +932,50 @@ def iter_windows(path: str | os.PathLike, window_s: float = 60.0,
                        f'{window_s}, {margin_s})')
     window_ns = max(1, int(round(window_s * 1e9)))
     margin_ns = int(round(margin_s * 1e9))
+    if isinstance(path, BagReader):
+        yield from _windows(path, window_ns, topics, margin_ns, start_ns, stop_ns, by_stamp)
+        return
     with BagReader(path, allow_truncated) as reader:
-        wanted = reader._wanted(topics)
-        first, last = reader.time_range()
-        if not sum(reader.message_counts().values()):
-            return
-        lo = hi = 0  # range of stamp - log time over the wanted topics, ns
-        # a bag whose writer logged every message at its stamp says so: nothing to check
-        trusted = reader.custom_data.get('log_time_is_stamp') == 'true'
-        lags = reader.stamp_lags(wanted) if by_stamp and not trusted else {}
-        if lags:
-            lo = min(0, *(v[0] for v in lags.values()))
-            hi = max(0, *(v[1] for v in lags.values()))
-            if lo or hi:  # windows aligned on the first stamp, as on the first log time
-                if len(lags) == len(wanted):
-                    first = min(v[2] for v in lags.values())
-                    last = max(v[3] for v in lags.values())
-                else:
-                    first, last = first + lo, last + hi
-        t0 = first if start_ns is None else int(start_ns)
-        end = last + 1 if stop_ns is None else int(stop_ns)
-        while t0 < end:
-            t1 = min(t0 + window_ns, end)
-            columns = reader.read(wanted, t0 - margin_ns - hi, t1 + margin_ns - lo)
-            if lo or hi:
-                for topic, cols in columns.items():
-                    if topic in lags and lags[topic][:2] != (0, 0):
-                        s = cols['stamp_ns']
-                        cols = _select(cols, (s >= t0 - margin_ns) & (s < t1 + margin_ns))
-                        columns[topic] = _by_stamp(cols)
-                    elif lo or hi:  # log-time topics: the window's own log-time range
-                        t = cols['log_time_ns']
-                        columns[topic] = _select(cols, (t >= t0 - margin_ns)
-                                                 & (t < t1 + margin_ns))
-            yield Window(t0, t1, columns)
-            t0 = t1
+        yield from _windows(reader, window_ns, topics, margin_ns, start_ns, stop_ns, by_stamp)
+
+
+def _windows(reader: BagReader, window_ns: int, topics: Iterable[str] | None, margin_ns: int,
+             start_ns: int | None, stop_ns: int | None, by_stamp: bool) -> Iterator[Window]:
+    """The windows of iter_windows from an open reader."""
+    wanted = reader._wanted(topics)
+    first, last = reader.time_range()
+    if not sum(reader.message_counts().values()):
+        return
+    lo = hi = 0  # range of stamp - log time over the wanted topics, ns
+    # a bag whose writer logged every message at its stamp says so: nothing to check
+    trusted = reader.custom_data.get('log_time_is_stamp') == 'true'
+    lags = reader.stamp_lags(wanted) if by_stamp and not trusted else {}
+    if lags:
+        lo = min(0, *(v[0] for v in lags.values()))
+        hi = max(0, *(v[1] for v in lags.values()))
+        if lo or hi:  # windows aligned on the first stamp, as on the first log time
+            if len(lags) == len(wanted):
+                first = min(v[2] for v in lags.values())
+                last = max(v[3] for v in lags.values())
+            else:
+                first, last = first + lo, last + hi
+    t0 = first if start_ns is None else int(start_ns)
+    end = last + 1 if stop_ns is None else int(stop_ns)
+    while t0 < end:
+        t1 = min(t0 + window_ns, end)
+        columns = reader.read(wanted, t0 - margin_ns - hi, t1 + margin_ns - lo)
+        if lo or hi:
+            for topic, cols in columns.items():
+                if topic in lags and lags[topic][:2] != (0, 0):
+                    s = cols['stamp_ns']
+                    cols = _select(cols, (s >= t0 - margin_ns) & (s < t1 + margin_ns))
+                    columns[topic] = _by_stamp(cols)
+                elif lo or hi:  # log-time topics: the window's own log-time range
+                    t = cols['log_time_ns']
+                    columns[topic] = _select(cols, (t >= t0 - margin_ns)
+                                             & (t < t1 + margin_ns))
+        yield Window(t0, t1, columns)
+        t0 = t1
 
 
 def _by_stamp(columns: cdr.Columns) -> cdr.Columns:

@@ -490,6 +490,90 @@ class BagWriter:
         self._after_write()
         return n
 
+    def write_rows(self, columns_by_topic: dict[str, dict]) -> int:
+        """``write_columns`` of several topics whose messages share one log time a row (the
+        ``stamp_ns`` of every topic equal, non-decreasing; no ``log_time_ns``): the estimator's
+        outputs. Row i's messages are serialised side by side in one buffer, already in log-time
+        order, and go to the file as chunks without the sort and copy of a flush (the messages
+        are those ``write_columns`` writes; chunks end at row boundaries). Other inputs take
+        ``write_columns``. Returns the messages written."""
+        self._check_open()
+        items = list(columns_by_topic.items())
+        fast = self._rows_layout(items)
+        if fast is None:
+            return sum(self.write_columns(topic, cols) for topic, cols in items)
+        entries, stamps, row_size = fast
+        n = len(stamps)
+        if self._pending or any(t for t, _ in self._raw.values()):
+            self.flush()  # what came before goes first
+        buf = np.zeros(n * row_size, np.uint8)
+        for entry, cols, dtype, base in entries:
+            fields = {k: v for k, v in cols.items() if k != 'frame_id'}
+            view = np.ndarray((n,), dtype, buf, base, (row_size,))
+            try:
+                cdr.encode_records(entry.msgtype, fields, entry.frame_id if 'frame_id' not in cols
+                                   else cols['frame_id'], view)
+            except cdr.CdrError as exc:
+                raise BagError(f'{entry.topic}: {exc}') from None
+            header = np.ndarray((n,), rec.MESSAGE_HEADER, buf, base, (row_size,))
+            header['op'] = rec.OP_MESSAGE
+            header['length'] = dtype.itemsize - rec.MESSAGE_HEADER_SIZE + rec.MESSAGE_FIXED
+            header['channel'] = entry.channel_id
+            header['sequence'] = self._sequences(entry.channel_id, n)
+            header['log_time'] = stamps
+            header['publish_time'] = stamps
+        # chunks: a new one where the log-time cell or the byte bucket of a row's start changes
+        rows = np.arange(n, dtype=np.int64)
+        cell = (stamps - stamps[0]) // self._chunk_ns
+        bucket = rows * row_size // MAX_CHUNK_BYTES
+        starts = np.r_[0, np.flatnonzero((np.diff(cell) != 0) | (np.diff(bucket) != 0)) + 1]
+        ends = np.r_[starts[1:], n]
+        t_u = stamps.astype(np.uint64)
+        for lo, hi in zip(starts.tolist(), ends.tolist()):
+            within = rows[:hi - lo].astype(np.uint64) * np.uint64(row_size)
+            index = []
+            for entry, _cols, _dtype, base in sorted(entries, key=lambda e: e[0].channel_id):
+                ent = np.empty((hi - lo, 2), np.uint64)
+                ent[:, 0] = t_u[lo:hi]
+                ent[:, 1] = within + np.uint64(base)
+                index.append((entry.channel_id, ent))
+            self._submit(self._file.write_chunk, buf[lo * row_size:hi * row_size],
+                         int(stamps[lo]), int(stamps[hi - 1]), index)
+        self._last_flush = time.monotonic()
+        self._submit(self._file.sync, False, self.chunk_seconds)
+        return n * len(entries)
+
+    def _rows_layout(self, items):
+        """([(topic entry, columns, record dtype, offset in the row)], stamps, row bytes) when
+        ``write_rows`` can serialise ``items`` side by side, else None."""
+        if not items:
+            return None
+        stamps = None
+        entries, base = [], 0
+        for topic, cols in items:
+            entry = self._topic(topic)
+            if not cdr.is_fixed_layout(entry.msgtype) or 'log_time_ns' in cols \
+                    or cdr.string_column(entry.msgtype) not in (None, 'frame_id'):
+                return None
+            frame = cols.get('frame_id', entry.frame_id)
+            s = cols.get('stamp_ns')
+            if not isinstance(frame, str) or s is None:
+                return None
+            s = np.asarray(s, np.int64).reshape(-1)
+            if stamps is None:
+                stamps = s
+                if not len(s) or s[0] < 0 or (len(s) > 1 and (np.diff(s) < 0).any()):
+                    return None
+            elif s is not stamps and not np.array_equal(s, stamps):
+                return None
+            try:
+                dtype = cdr.record_dtype(entry.msgtype, frame, rec.MESSAGE_HEADER_SIZE)
+            except cdr.CdrError:
+                return None
+            entries.append((entry, cols, dtype, base))
+            base += dtype.itemsize
+        return entries, stamps, base
+
     def write_raw(self, topic: str | BagTopic, t_ns: int, payload: bytes) -> None:
         """Append one serialised CDR message (live recording) with log time ``t_ns`` (ns since
         the epoch; by the contract the message's header stamp)."""

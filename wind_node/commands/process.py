@@ -38,9 +38,12 @@ def add_arguments(p):
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
 
-def check_topics(path):
-    from wind_node.bag import bag_topics
-    topics = bag_topics(path)
+def check_topics(path, topics=None):
+    """The recording's {topic: msgtype} (``topics`` when given, read from ``path`` otherwise);
+    ProcessError when a topic the estimator needs is missing."""
+    if topics is None:
+        from wind_node.bag.reader import bag_topics
+        topics = bag_topics(path)
     missing = [t for t in REQUIRED_TOPICS if t not in topics]
     if missing:
         raise ProcessError(f"{path}: recording lacks required topic(s) {', '.join(missing)}")
@@ -140,17 +143,25 @@ def process_recording(path, inst, out, window_s=120.0, compression="zstd", progr
     a sample, a tenth of what importing and loading the numba kernel costs for a 30-minute flight,
     and the same path every time keeps the output the same bit for bit, in a campaign too.
     """
-    from wind_node.bag import BagWriter, iter_windows
+    from wind_node.bag.reader import BagReader, iter_windows
+    from wind_node.bag.writer import BagWriter
     from wind_node.calibration.uncertainty import InputSigmas
     sigmas = InputSigmas() if sigmas is None else sigmas
     t_start = time.perf_counter()
-    topics = check_topics(path)
+    with BagReader(path) as bag:  # one parse of the layout for the check and the windows
+        return _process(bag, path, inst, out, window_s, compression, progress, sigmas, t_start,
+                        BagWriter, iter_windows)
+
+
+def _process(bag, path, inst, out, window_s, compression, progress, sigmas, t_start, BagWriter,
+             iter_windows):
+    topics = check_topics(path, bag.topics)
     wanted = [t for t in INPUT_TOPICS if t in topics]
     margin = max(inst.slow_max_gap_s, inst.ins_max_gap_s, inst.pressure_delay_s) + 1.0
     inputs = {}  # rejected values and incomplete scans (msgs_adapters.convert), counted once
 
     def decoded():
-        for win in iter_windows(path, window_s=window_s, topics=wanted, margin_s=margin, by_stamp=True):
+        for win in iter_windows(bag, window_s=window_s, topics=wanted, margin_s=margin, by_stamp=True):
             streams = columns_to_streams(win.columns, inputs, (win.start_ns, win.stop_ns))
             probe = streams.get("probe")
             if not probe:
@@ -168,9 +179,8 @@ def process_recording(path, inst, out, window_s=120.0, compression="zstd", progr
         for topic in OUTPUT_TOPICS:
             writer.add_topic(topic)
 
-        def write(air):
-            for topic, cols in air_to_columns(air).items():
-                writer.write_columns(topic, cols)
+        def write(air):  # one row of the six output messages a sample, serialised side by side
+            writer.write_rows(air_to_columns(air))
 
         reader = _Stage("process-read", lambda item: item, source=decoded())
         out_stage = _Stage("process-write", write)
@@ -220,7 +230,7 @@ def main(args):
     if not args.quiet:
         def progress(n, win):
             print(f"  {n} samples processed (to t = {win.stop_ns / 1e9:.1f} s)", file=sys.stderr)
-    from wind_node.bag import remove_failed_output
+    from wind_node.bag.writer import remove_failed_output
     with remove_failed_output(args.out):  # a failed run leaves nothing that blocks a rerun
         res = process_recording(inputs[0], inst, args.out, args.window, args.compression, progress, sigmas)
     bad = ", ".join(f"{k} {v}" for k, v in sorted(res["flags"].items())) or "none"
