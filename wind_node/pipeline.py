@@ -31,8 +31,9 @@ def add_covariance(aligned, air, inst, sigmas):
 
 def estimate_streams(streams, inst, sigmas: InputSigmas | None = InputSigmas(), backend="auto"):
     """Air data and wind at every probe sample, with covariance unless ``sigmas`` is None
-    (``backend``: the estimator's, see ``estimator.estimate_aligned``)."""
-    aligned = estimator.align(streams, inst)
+    (``backend``: the estimator's, see ``estimator.estimate_aligned``; ``"numba"`` aligns with
+    the compiled twin too, the same numbers)."""
+    aligned = estimator.align(streams, inst, backend="numba" if backend == "numba" else "numpy")
     air = estimator.estimate_aligned(aligned, inst, backend=backend)
     if sigmas is not None and len(air["t"]):
         add_covariance(aligned, air, inst, sigmas)

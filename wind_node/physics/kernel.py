@@ -1010,6 +1010,102 @@ def scan(t, probe, att, n_att, vel, n_vel, tem, n_tem, hum, n_hum, fix, n_fix, G
     return SCAN_OK
 
 
+# --- a whole stream aligned at once (what a command runs) --------------------------------------
+# alignment.align_stream's arithmetic (np.unwrap of the angle columns over their finite values,
+# the linear interpolation with the gap rule, the re-wrap to [0, 2 pi)) for every target in one
+# compiled pass, without FMA contraction: the same numbers bit for bit
+# (tests/physics/test_kernel.py), ~10 times faster than numpy's chain of temporaries.
+ALIGN_OK = 0
+ALIGN_UNCLEAN = 1  # source stamps not strictly increasing or not finite: clean_source first
+
+
+@exact_jit
+def _unwrapped(c):
+    """numpy.unwrap of the finite values of c (period 2 pi), non-finite values kept."""
+    m = c.shape[0]
+    u = np.empty(m)
+    started = False
+    have_acc = False
+    acc = 0.0
+    prev = 0.0
+    for j in range(m):
+        x = c[j]
+        if not np.isfinite(x):
+            u[j] = x
+            continue
+        if not started:
+            started = True
+            u[j] = x
+        else:
+            dd = x - prev
+            corr = 0.0
+            if not abs(dd) < math.pi:  # else no correction, whatever ddmod is
+                ddmod = (dd + math.pi) % TWO_PI - math.pi
+                if ddmod == -math.pi and dd > 0:
+                    ddmod = math.pi
+                corr = ddmod - dd
+            acc = corr if not have_acc else acc + corr
+            have_acc = True
+            u[j] = x + acc
+        prev = x
+    return u
+
+
+@exact_jit
+def align_columns(t, ts, C, unwrap, max_gap, OUT, VALID):  # noqa: E741
+    """alignment.align_stream of the columns C (k, m) sampled at ts (m,) to the times t (n,):
+    OUT (k, n) gets the values, VALID (n,) the valid mask; unwrap[i]: row i is an angle.
+    Returns ALIGN_OK, or ALIGN_UNCLEAN (nothing written) when ts is not strictly increasing and
+    finite (the caller cleans it: alignment.clean_source)."""
+    m = ts.shape[0]
+    n = t.shape[0]
+    k = C.shape[0]
+    for j in range(m):
+        if not np.isfinite(ts[j]) or (j > 0 and not ts[j] > ts[j - 1]):
+            return ALIGN_UNCLEAN
+    U = np.empty((k, m))
+    for i in range(k):
+        if unwrap[i]:
+            U[i] = _unwrapped(C[i])
+    # searchsorted(ts, t, "right") by a merge walk over sorted targets (a binary search where
+    # they go back or after a NaN, which sorts last)
+    r = 0
+    last = -np.inf
+    for q in range(n):
+        tq = t[q]
+        if tq != tq:
+            r_q = m
+            last = np.inf  # the next target searches afresh
+        else:
+            if tq < last:
+                r = np.searchsorted(ts, tq, side="right")
+            else:
+                while r < m and ts[r] <= tq:
+                    r += 1
+            last = tq
+            r_q = r
+        left = r_q - 1
+        lc = left if left > 0 else 0
+        rc = r_q if r_q < m - 1 else m - 1
+        exact = left >= 0 and ts[lc] == tq
+        inside = left >= 0 and r_q < m and (ts[rc] - ts[lc]) <= max_gap
+        valid = exact or inside
+        VALID[q] = valid
+        w = np.nan
+        if valid and not exact:
+            w = (tq - ts[lc]) / (ts[rc] - ts[lc])
+        for i in range(k):
+            if unwrap[i]:
+                a = U[i, lc]
+                v = a if exact else a + w * (U[i, rc] - a)
+                # numpy.mod: v itself inside (0, 2 pi) (fmod is exact there), else the remainder
+                OUT[i, q] = v if 0.0 < v < TWO_PI else v % TWO_PI
+            else:
+                a = C[i, lc]
+                OUT[i, q] = a if exact else a + w * (C[i, rc] - a)
+    return ALIGN_OK
+
+
 # --- one sample's first-order covariance --------------------------------------------------------
 # calibration.uncertainty.stacked_jacobians + covariance_elements for one sample, as scalar code:
 # the live node refreshes its covariance every 0.1 s from one scan, where the ~150 numpy calls of
