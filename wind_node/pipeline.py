@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from wind_node.calibration.uncertainty import InputSigmas, covariance_elements
+from wind_node.calibration.uncertainty import InputSigmas, covariance_elements, covariance_elements_fast
 from wind_node.physics import estimator
 
 _PAIRS = {"var_u": (0, 0), "var_v": (1, 1), "var_w": (2, 2), "cov_uv": (0, 1), "cov_uw": (0, 2), "cov_vw": (1, 2)}
@@ -19,8 +19,10 @@ COVARIANCE_KEYS = (*_PAIRS, "var_ua_x", "var_ua_y", "var_ua_z", "cov_ua_xy", "co
 
 
 def add_covariance(aligned, air, inst, sigmas):
-    """Fill the covariance columns of ``air`` in place (m^2/s^2) and return it."""
-    cw, ca = covariance_elements(aligned, air, inst, sigmas)
+    """Fill the covariance columns of ``air`` in place (m^2/s^2) and return it (many samples: the
+    closed-form sum ``covariance_elements_fast``, equal to the reference to rounding)."""
+    n = len(air["t"])
+    cw, ca = (covariance_elements if n == 1 else covariance_elements_fast)(aligned, air, inst, sigmas)
     for key, ij in _PAIRS.items():
         air[key] = cw[ij]
     # air velocity comes back in FLU; the air columns are FRD: flip y and z (variances unchanged)

@@ -326,3 +326,33 @@ def test_compiled_alignment_equals_numpy_alignment_bit_for_bit(hostile):
             a, b = est.align(s, inst), est.align(s, inst, backend="numba")
         for k in a:
             np.testing.assert_array_equal(b[k], a[k], err_msg=k)
+
+
+@pytest.mark.parametrize("inst", installations())
+def test_closed_form_covariance_equals_the_jacobian_sum(inst):
+    """uncertainty.covariance_elements_fast (what `windcomp process` runs) against the reference
+    covariance_elements (the per-source Jacobians summed), over the envelope and with hostile
+    inputs: the same NaNs, every element within 1e-12 of sqrt(var_i var_j)."""
+    from wind_node.calibration import uncertainty as unc
+    rng = np.random.default_rng(hash((inst.flow_angle_model, inst.moist_air)) % 2**32)
+    a = inputs(3000, rng, hostile=0.02)
+    a["p"] = rng.normal(0, 0.2, a["t"].size)
+    air = est.estimate_aligned(a, inst, backend="numpy")
+    sig = unc.InputSigmas(alpha_rel=0.07, heading_deg=0.05, v_d=0.02)
+    unc.COV_BLOCK, old = 1024, unc.COV_BLOCK  # several blocks
+    try:
+        with np.errstate(all="ignore"):
+            ref = unc.covariance_elements(a, air, inst, sig)
+            got = unc.covariance_elements_fast(a, air, inst, sig)
+    finally:
+        unc.COV_BLOCK = old
+    good = (air["flags"] & est.NAN_BITS) == 0
+    assert good.sum() > 2000
+    for r, g in zip(ref, got):
+        for (i, j), x in r.items():
+            y = g[i, j]
+            np.testing.assert_array_equal(np.isnan(y), np.isnan(x), err_msg=f"NaNs of {(i, j)}")
+            ok = good & np.isfinite(x)
+            err = np.abs(y - x)[ok] / np.sqrt(np.abs(r[i, i] * r[j, j]))[ok]
+            assert err.max() <= 1e-12, f"{(i, j)}: {err.max():.3g}"
+            assert i != j or (y[ok] > 0).all()

@@ -465,6 +465,124 @@ def covariance_elements(aligned, air, inst, sigmas: InputSigmas = InputSigmas(),
     return cw, ca
 
 
+def _sym_product(A, G):
+    """A G A^T for per-sample 3x3 matrices: A as 9 arrays (row by row), G symmetric as its six
+    elements {(i, j): array, i <= j}; returns the six elements of the result."""
+    def g(i, j):
+        return G[(i, j) if i <= j else (j, i)]
+    AG = [[A[3 * i] * g(0, j) + A[3 * i + 1] * g(1, j) + A[3 * i + 2] * g(2, j) for j in range(3)]
+          for i in range(3)]
+    return {(i, j): AG[i][0] * A[3 * j] + AG[i][1] * A[3 * j + 1] + AG[i][2] * A[3 * j + 2]
+            for i, j in _PAIRS}
+
+
+def covariance_elements_fast(aligned, air, inst, sigmas: InputSigmas = InputSigmas()):
+    """:func:`covariance_elements` over all ``SOURCES`` by the same first-order propagation,
+    summed in closed form: the air-velocity sources act through (TAS, alpha, beta), so their
+    covariance is B G B^T with G the 3x3 covariance of (TAS, alpha, beta) (a few terms each) and
+    B = d ua / d(TAS, alpha, beta); the wind adds R (.) R^T of it and the attitude and velocity
+    sources. A few dozen array operations a sample instead of the (3, 17, N) Jacobians: what
+    `windcomp process` runs. Equal to the reference to rounding (tests/physics/test_kernel.py)."""
+    n = len(aligned["t"])
+    if n == 0:
+        return covariance_elements(aligned, air, inst, sigmas)
+    cw = {ij: np.empty(n) for ij in _PAIRS}
+    ca = {ij: np.empty(n) for ij in _PAIRS}
+    for lo in range(0, n, COV_BLOCK):
+        hi = min(n, lo + COV_BLOCK)
+        al, ai = (aligned, air) if (lo == 0 and hi == n) else (_rows(aligned, n, lo, hi),
+                                                                 _rows(air, n, lo, hi))
+        w, u = _covariance_block(al, ai, inst, _sigma_table(sigmas))
+        for ij in _PAIRS:
+            cw[ij][lo:hi] = w[ij]
+            ca[ij][lo:hi] = u[ij]
+    bad = (np.asarray(air["flags"]) & estimator.NAN_BITS) != 0
+    if bad.any():
+        for d in (cw, ca):
+            for v in d.values():
+                v[bad] = np.nan
+    return cw, ca
+
+
+def _covariance_block(a, air, inst, sg):
+    """(wind ENU, air velocity FLU) covariance elements of one block (see covariance_elements_fast)."""
+    q_ci = np.asarray(a["q_ci"], dtype=float)
+    q_c = np.asarray(air["q_c"])
+    p_s = np.asarray(air["p_s"])
+    alpha, beta = np.asarray(air["alpha"]), np.asarray(air["beta"])
+    roll, pitch, hdg = (np.asarray(a[k], dtype=float) for k in ("roll", "pitch", "heading"))
+    sl = polyder_val(tuple(inst.static_error_poly), q_c)
+    dqc_dqci = 1.0 / (1.0 - sl)
+    dps_dqci = sl * dqc_dqci
+    tas, t_q, t_p, t_T, t_rh = _tas_partials(q_c, p_s, np.asarray(a["T_total"], dtype=float),
+                                             np.asarray(a["rh"], dtype=float), inst)
+    j11, j12, j21, j22 = _angle_jacobian(a, air, inst)
+    ga, gb = inst.alpha_gain * DEG, inst.beta_gain * DEG
+    ai, bi = np.asarray(air["alpha_i"]), np.asarray(air["beta_i"])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ai0, bi0 = flow_angles.indicated_angles(np.zeros_like(q_ci), np.zeros_like(q_ci), q_ci,
+                                                np.asarray(air["mach"]), inst)
+        a_q = ga * (-(ai - ai0) / q_ci)  # d alpha / d q_ci
+        b_q = gb * (-(bi - bi0) / q_ci)
+    t_q1 = t_q * dqc_dqci - t_p * dps_dqci  # d TAS / d q_ci
+    # G: covariance of (TAS, alpha, beta) from the sources acting through them; q_ci and the
+    # static source (p_si - d, q_ci + d) share the angle terms
+    v = lambda k: sg[k] ** 2  # noqa: E731
+    vq, vs = v("q_ci"), v("static_source")
+    t_s = t_q1 - t_p
+    G = {(0, 0): v("p_si") * t_p * t_p + vq * t_q1 * t_q1 + vs * t_s * t_s + v("T_total") * t_T * t_T
+         + v("rh") * t_rh * t_rh,
+         (1, 1): (vq + vs) * a_q * a_q + v("dp_alpha") * (ga * j11) ** 2 + v("dp_beta") * (ga * j12) ** 2
+         + v("alpha_offset") * DEG * DEG + v("alpha_rel") * alpha * alpha,
+         (2, 2): (vq + vs) * b_q * b_q + v("dp_alpha") * (gb * j21) ** 2 + v("dp_beta") * (gb * j22) ** 2
+         + v("beta_offset") * DEG * DEG + v("beta_rel") * beta * beta,
+         (0, 1): (vq * t_q1 + vs * t_s) * a_q,
+         (0, 2): (vq * t_q1 + vs * t_s) * b_q,
+         (1, 2): (vq + vs) * a_q * b_q + v("dp_alpha") * (ga * j11) * (gb * j21)
+         + v("dp_beta") * (ga * j12) * (gb * j22)}
+    # B = d ua_FRD / d(TAS, alpha, beta) (Eq. 3: ua = TAS e(alpha, beta))
+    ta, tb = np.tan(alpha), np.tan(beta)
+    D = np.sqrt(1.0 + ta * ta + tb * tb)
+    sa2, sb2 = 1.0 + ta * ta, 1.0 + tb * tb
+    D3 = D ** 3
+    e = (1.0 / D, tb / D, ta / D)
+    de_da = (-ta * sa2 / D3, -tb * ta * sa2 / D3, sa2 / D - ta * ta * sa2 / D3)
+    de_db = (-tb * sb2 / D3, sb2 / D - tb * tb * sb2 / D3, -ta * tb * sb2 / D3)
+    B = [x for i in range(3) for x in (e[i], tas * de_da[i], tas * de_db[i])]
+    Ca = _sym_product(B, G)  # body FRD
+    m = body_to_ned_matrix(roll, pitch, hdg)
+    Cw = _sym_product(m, Ca)  # NED: the wind moves by -R dua
+    # attitude and INS velocity sources (as in stacked_jacobians)
+    lx, ly, lz = (float(c) for c in inst.lever_arm)
+    pr, qr, rr = (np.asarray(a[k_], dtype=float) for k_ in ("p", "q", "r"))
+    ua = (np.asarray(air["ua_x"]), np.asarray(air["ua_y"]), np.asarray(air["ua_z"]))
+    lev = (qr * lz - rr * ly, rr * lx - pr * lz, pr * ly - qr * lx)
+    b = tuple(lev[i] - ua[i] for i in range(3))
+    Rb = rotate(m, *b)
+    sp, cp = np.sin(roll), np.cos(roll)
+    bx, bz = b[0], sp * b[1] + cp * b[2]
+    st, ct = np.sin(pitch), np.cos(pitch)
+    cx, cz = -st * bx + ct * bz, -(ct * bx + st * bz)
+    ss, cs = np.sin(hdg), np.cos(hdg)
+    vecs = (((-Rb[1], Rb[0], None), v("heading")),
+            ((cs * cx, ss * cx, cz), v("pitch")),
+            (rotate(m, 0.0, -b[2], b[1]), v("roll")))
+    for (x, y, z), var in vecs:
+        comp = (x, y, z)
+        for i, j in _PAIRS:
+            if comp[i] is not None and comp[j] is not None:
+                Cw[i, j] = Cw[i, j] + var * comp[i] * comp[j]
+    Cw[0, 0] = Cw[0, 0] + v("v_n")
+    Cw[1, 1] = Cw[1, 1] + v("v_e")
+    Cw[2, 2] = Cw[2, 2] + v("v_d")
+    # NED -> ENU (east = NED y, north = NED x, up = -NED z); FRD -> FLU (y, z flip)
+    enu = {(0, 0): Cw[1, 1], (1, 1): Cw[0, 0], (2, 2): Cw[2, 2], (0, 1): Cw[0, 1],
+           (0, 2): -Cw[1, 2], (1, 2): -Cw[0, 2]}
+    flu = {(0, 0): Ca[0, 0], (1, 1): Ca[1, 1], (2, 2): Ca[2, 2], (0, 1): -Ca[0, 1],
+           (0, 2): -Ca[0, 2], (1, 2): Ca[1, 2]}
+    return enu, flu
+
+
 def _covariance_one(aligned, air, inst, sigmas, sources):
     """covariance_elements of one sample with the compiled scalar code (``kernel.covariance_one``,
     the same formulas): the live node's refresh. None when the kernel fails (numpy takes over)."""

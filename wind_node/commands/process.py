@@ -175,7 +175,8 @@ def _process(bag, path, inst, out, window_s, compression, progress, sigmas, t_st
 
     n_total = 0
     flags = {}
-    with BagWriter(out, compression=compression) as writer:
+    # ~1 MB chunks (10 s of the six outputs): a tenth of the per-chunk work of the live 1-s chunks
+    with BagWriter(out, compression=compression, chunk_seconds=10.0) as writer:
         for topic in OUTPUT_TOPICS:
             writer.add_topic(topic)
 
