@@ -11,8 +11,10 @@ it as a recording, then runs, each in its own child process (interpreter start i
             rosbags' Writer (MCAP storage), one message at a time.
 Prints wall time, CPU time, real-time factor, peak RSS and the ratio process / baseline.
 With --hours 2 it shows that memory stays flat as the recording grows.
+--compare CHECKOUT also times that checkout's `windcomp process` (another branch's worktree, e.g.
+main), alternating with this one's runs, and prints the ratio.
 Usage: python3 tools/bench_process.py [--hours 0.5] [--repeat 3] [--no-baseline] [--keep DIR]
-       [--recording DIR (a kept one: DIR/flight)]
+       [--recording DIR (a kept one: DIR/flight)] [--compare CHECKOUT]
 """
 import argparse
 import os
@@ -146,11 +148,11 @@ def baseline(rec, cfg, out):
     return len(air["t"])
 
 
-def _child(cmd):
+def _child(cmd, env=None):
     """Run ``cmd`` in a child process: (wall s, CPU s, peak RSS MB, stdout)."""
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    r = subprocess.run(cmd, capture_output=True, text=True)
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t0
     r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if r.returncode != 0:
@@ -166,6 +168,7 @@ def main():
     ap.add_argument("--no-baseline", action="store_true")
     ap.add_argument("--keep", help="keep the recording in this directory")
     ap.add_argument("--recording", help="use the flight kept in DIR (DIR/flight) instead of simulating")
+    ap.add_argument("--compare", help="also time this checkout's windcomp process (alternating)")
     ap.add_argument("--baseline-child", nargs=3, metavar=("REC", "CFG", "OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.baseline_child:
@@ -185,9 +188,19 @@ def main():
             print(f"recording: {dur / 3600:.2f} h, {scans:,} probe scans, {msgs:,} messages, {size / 1e6:.0f} MB "
                   f"(simulated in {t_sim:.1f} s, written in {t_write:.1f} s)")
         rec, cfg = os.path.join(flight, "recording"), os.path.join(flight, "installation.yaml")
-        runs = []
+        runs, other = [], []
         base = None
         for i in range(args.repeat):
+            if args.compare:  # the other checkout first, then this one: the same host state
+                out = tempfile.mkdtemp(prefix="compared_", dir=tmp)
+                shutil.rmtree(out)
+                env = dict(os.environ, PYTHONPATH=os.path.abspath(args.compare))
+                wall, cpu, _, _ = _child([sys.executable, "-m", "wind_node", "process", rec, "--config",
+                                          cfg, "--out", out, "--quiet"], env=env)
+                shutil.rmtree(out, ignore_errors=True)
+                other.append(wall)
+                print(f"{args.compare} process: {wall:.2f} s wall, {cpu:.2f} s CPU "
+                      f"({dur / wall:,.0f} x real time)")
             out = tempfile.mkdtemp(prefix="processed_", dir=tmp)
             shutil.rmtree(out)
             wall, cpu, peak, text = _child([sys.executable, "-m", "wind_node", "process", rec, "--config", cfg,
@@ -210,6 +223,9 @@ def main():
         if base:
             line += f"; {base / best:.1f} x the baseline (median run {base / sorted(runs)[len(runs) // 2]:.1f} x)"
         print(line)
+        if other:
+            print(f"{args.compare}: best {min(other):.2f} s; this checkout {min(other) / best:.2f} x "
+                  f"faster (best against best), {sum(other) / sum(runs):.2f} x (total)")
     finally:
         if not args.keep and not args.recording:
             shutil.rmtree(tmp, ignore_errors=True)

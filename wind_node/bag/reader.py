@@ -926,26 +926,45 @@ def iter_windows(path: str | os.PathLike | BagReader, window_s: float = 60.0,
 
     ``path`` may be an open ``BagReader`` (its layout is not parsed again; it stays open).
     """
+    _window_ns(window_s, margin_s)  # bad arguments raise here, before the bag is opened
+    if isinstance(path, BagReader):
+        yield from _windows(path, window_s, topics, margin_s, start_ns, stop_ns, by_stamp)
+        return
+    with BagReader(path, allow_truncated) as reader:
+        yield from _windows(reader, window_s, topics, margin_s, start_ns, stop_ns, by_stamp)
+
+
+def _window_ns(window_s: float, margin_s: float) -> tuple[int, int]:
     if not (window_s > 0 and margin_s >= 0) or not (math.isfinite(window_s)
                                                    and math.isfinite(margin_s)):
         raise BagError(f'window_s must be a finite number > 0 and margin_s >= 0 (got '
                        f'{window_s}, {margin_s})')
-    window_ns = max(1, int(round(window_s * 1e9)))
-    margin_ns = int(round(margin_s * 1e9))
-    if isinstance(path, BagReader):
-        yield from _windows(path, window_ns, topics, margin_ns, start_ns, stop_ns, by_stamp)
-        return
-    with BagReader(path, allow_truncated) as reader:
-        yield from _windows(reader, window_ns, topics, margin_ns, start_ns, stop_ns, by_stamp)
+    return max(1, int(round(window_s * 1e9))), int(round(margin_s * 1e9))
 
 
-def _windows(reader: BagReader, window_ns: int, topics: Iterable[str] | None, margin_ns: int,
-             start_ns: int | None, stop_ns: int | None, by_stamp: bool) -> Iterator[Window]:
-    """The windows of iter_windows from an open reader."""
+class WindowPlan(NamedTuple):
+    """What ``iter_windows`` reads: its windows' [start, stop) (ns), the topics, the margin and
+    the stamp - log time range (ns) the reads widen by (see :func:`read_window`)."""
+
+    windows: list[tuple[int, int]]
+    wanted: list[str]
+    margin_ns: int
+    lags: dict
+    lo: int
+    hi: int
+
+
+def plan_windows(reader: BagReader, window_s: float = 60.0, topics: Iterable[str] | None = None,
+                 margin_s: float = 0.0, start_ns: int | None = None, stop_ns: int | None = None,
+                 by_stamp: bool = False) -> WindowPlan:
+    """The windows ``iter_windows`` yields (same arguments), without reading them: each can then
+    be read by :func:`read_window`, in any order or thread (one ``BagReader`` may serve several
+    threads: reads share nothing but the open files)."""
+    window_ns, margin_ns = _window_ns(window_s, margin_s)
     wanted = reader._wanted(topics)
     first, last = reader.time_range()
     if not sum(reader.message_counts().values()):
-        return
+        return WindowPlan([], wanted, margin_ns, {}, 0, 0)
     lo = hi = 0  # range of stamp - log time over the wanted topics, ns
     # a bag whose writer logged every message at its stamp says so: nothing to check
     trusted = reader.custom_data.get('log_time_is_stamp') == 'true'
@@ -961,21 +980,36 @@ def _windows(reader: BagReader, window_ns: int, topics: Iterable[str] | None, ma
                 first, last = first + lo, last + hi
     t0 = first if start_ns is None else int(start_ns)
     end = last + 1 if stop_ns is None else int(stop_ns)
+    windows = []
     while t0 < end:
         t1 = min(t0 + window_ns, end)
-        columns = reader.read(wanted, t0 - margin_ns - hi, t1 + margin_ns - lo)
-        if lo or hi:
-            for topic, cols in columns.items():
-                if topic in lags and lags[topic][:2] != (0, 0):
-                    s = cols['stamp_ns']
-                    cols = _select(cols, (s >= t0 - margin_ns) & (s < t1 + margin_ns))
-                    columns[topic] = _by_stamp(cols)
-                elif lo or hi:  # log-time topics: the window's own log-time range
-                    t = cols['log_time_ns']
-                    columns[topic] = _select(cols, (t >= t0 - margin_ns)
-                                             & (t < t1 + margin_ns))
-        yield Window(t0, t1, columns)
+        windows.append((t0, t1))
         t0 = t1
+    return WindowPlan(windows, wanted, margin_ns, lags, lo, hi)
+
+
+def read_window(reader: BagReader, plan: WindowPlan, t0: int, t1: int) -> Window:
+    """The ``Window`` of ``plan`` that covers [t0, t1)."""
+    margin_ns, lags, lo, hi = plan.margin_ns, plan.lags, plan.lo, plan.hi
+    columns = reader.read(plan.wanted, t0 - margin_ns - hi, t1 + margin_ns - lo)
+    if lo or hi:
+        for topic, cols in columns.items():
+            if topic in lags and lags[topic][:2] != (0, 0):
+                s = cols['stamp_ns']
+                cols = _select(cols, (s >= t0 - margin_ns) & (s < t1 + margin_ns))
+                columns[topic] = _by_stamp(cols)
+            else:  # log-time topics: the window's own log-time range
+                t = cols['log_time_ns']
+                columns[topic] = _select(cols, (t >= t0 - margin_ns) & (t < t1 + margin_ns))
+    return Window(t0, t1, columns)
+
+
+def _windows(reader: BagReader, window_s: float, topics: Iterable[str] | None, margin_s: float,
+             start_ns: int | None, stop_ns: int | None, by_stamp: bool) -> Iterator[Window]:
+    """The windows of iter_windows from an open reader."""
+    plan = plan_windows(reader, window_s, topics, margin_s, start_ns, stop_ns, by_stamp)
+    for t0, t1 in plan.windows:
+        yield read_window(reader, plan, t0, t1)
 
 
 def _by_stamp(columns: cdr.Columns) -> cdr.Columns:

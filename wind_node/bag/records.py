@@ -7,6 +7,7 @@ All integers are little-endian. A record is ``opcode u8, length u64, body``; str
 from __future__ import annotations
 
 import struct
+import threading
 import zlib
 from dataclasses import dataclass, field
 
@@ -379,7 +380,15 @@ class Compressor:
         return data
 
 
-_ZSTD_DECOMPRESSOR = zstandard.ZstdDecompressor()
+_LOCAL = threading.local()
+
+
+def _zstd_decompressor() -> zstandard.ZstdDecompressor:
+    """This thread's zstd decompression context (a context must not be shared by threads)."""
+    d = getattr(_LOCAL, 'zstd', None)
+    if d is None:
+        d = _LOCAL.zstd = zstandard.ZstdDecompressor()
+    return d
 
 
 def decompress(data: bytes | memoryview, compression: str, size: int) -> bytes | memoryview:
@@ -388,7 +397,7 @@ def decompress(data: bytes | memoryview, compression: str, size: int) -> bytes |
         if compression == '':
             out = data
         elif compression == 'zstd':
-            out = _ZSTD_DECOMPRESSOR.decompress(data, max_output_size=size)
+            out = _zstd_decompressor().decompress(data, max_output_size=size)
         elif compression == 'lz4':
             out = lz4.frame.decompress(data)
         else:
@@ -404,7 +413,7 @@ def decompress_into(data: bytes | memoryview, compression: str, out: memoryview)
     """Decompress a chunk straight into ``out``, which must be exactly its uncompressed size."""
     if compression == 'zstd':
         try:
-            reader = _ZSTD_DECOMPRESSOR.stream_reader(data)
+            reader = _zstd_decompressor().stream_reader(data)
             got = 0
             while got < len(out):
                 n = reader.readinto(out[got:])

@@ -274,18 +274,13 @@ WIND_SOURCES = ("heading", "pitch", "roll", "v_n", "v_e", "v_d")
 JACOBIAN_SOURCES = UA_SOURCES + WIND_SOURCES
 
 
-def stacked_jacobians(aligned, air, inst):
-    """Per-sample Jacobians of every source (``JACOBIAN_SOURCES`` order) as two (3, S, N) arrays:
-    the wind in NED and the body air velocity in FRD, per unit of the source (Pa, K, rad, m/s;
-    angle-calibration sources per degree of alpha/beta error or per unit relative error).
-
-    All sources are handled as rows of one array, so the cost is a fixed number of array
-    operations whatever the number of sources (one live sample: ~0.2 ms, not ~2 ms).
-    """
-    a = aligned
+def _chain_partials(a, air, inst):
+    """The partial derivatives along the estimator's chain that the covariance needs, per sample:
+    (n, alpha, beta, roll, pitch, heading, dq_c/dq_ci, dp_s/dq_ci, TAS and its partials (q_c, p_s,
+    T_total, rh), the flow-angle Jacobian (deg/Pa), the gains (rad/deg), d alpha_i/d q_ci and
+    d beta_i/d q_ci (deg/Pa))."""
     q_ci = np.asarray(a["q_ci"], dtype=float)
     q_c = np.asarray(air["q_c"])
-    n = q_c.shape[0]
     p_s = np.asarray(air["p_s"])
     alpha, beta = np.asarray(air["alpha"]), np.asarray(air["beta"])
     roll, pitch, hdg = (np.asarray(a[k], dtype=float) for k in ("roll", "pitch", "heading"))
@@ -296,7 +291,7 @@ def stacked_jacobians(aligned, air, inst):
     tas, t_q, t_p, t_T, t_rh = _tas_partials(q_c, p_s, np.asarray(a["T_total"], dtype=float),
                                              np.asarray(a["rh"], dtype=float), inst)
     # flow angles (rad) w.r.t. dp and q_ci through the indicated angles (deg)
-    j11, j12, j21, j22 = _angle_jacobian(a, air, inst)
+    jac = _angle_jacobian(a, air, inst)
     ga, gb = inst.alpha_gain * DEG, inst.beta_gain * DEG
     ai, bi = np.asarray(air["alpha_i"]), np.asarray(air["beta_i"])
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -305,6 +300,51 @@ def stacked_jacobians(aligned, air, inst):
                                                 np.asarray(air["mach"]), inst)
         dai_dq = -(ai - ai0) / q_ci
         dbi_dq = -(bi - bi0) / q_ci
+    return (q_c.shape[0], alpha, beta, roll, pitch, hdg, dqc_dqci, dps_dqci, tas, t_q, t_p, t_T,
+            t_rh, jac, ga, gb, dai_dq, dbi_dq)
+
+
+def _air_direction(alpha, beta):
+    """e = ua / TAS (body FRD, Eq. 3) and its derivatives by alpha and beta: three 3-tuples."""
+    ta, tb = np.tan(alpha), np.tan(beta)
+    D = np.sqrt(1.0 + ta * ta + tb * tb)
+    sa2, sb2 = 1.0 + ta * ta, 1.0 + tb * tb
+    e = (1.0 / D, tb / D, ta / D)  # ua / TAS
+    de_da = (-ta * sa2 / D ** 3, -tb * ta * sa2 / D ** 3, sa2 / D - ta * ta * sa2 / D ** 3)
+    de_db = (-tb * sb2 / D ** 3, sb2 / D - tb * tb * sb2 / D ** 3, -ta * tb * sb2 / D ** 3)
+    return e, de_da, de_db
+
+
+def _attitude_columns(a, air, inst, m, roll, pitch, hdg):
+    """The wind's derivatives (NED) by heading, pitch and roll (rad): derivatives of R_nb b with
+    b = -ua + omega x L (body), as cross products; the heading's has no down component (None)."""
+    lx, ly, lz = (float(c) for c in inst.lever_arm)
+    pr, qr, rr = (np.asarray(a[k_], dtype=float) for k_ in ("p", "q", "r"))
+    ua = (np.asarray(air["ua_x"]), np.asarray(air["ua_y"]), np.asarray(air["ua_z"]))
+    lev = (qr * lz - rr * ly, rr * lx - pr * lz, pr * ly - qr * lx)
+    b = tuple(lev[i] - ua[i] for i in range(3))
+    Rb = rotate(m, *b)
+    # pitch: Rz (e_y x (Ry Rx b)); roll: R (e_x x b)
+    sp, cp = np.sin(roll), np.cos(roll)
+    bx, by, bz = b[0], cp * b[1] - sp * b[2], sp * b[1] + cp * b[2]  # Rx b
+    st, ct = np.sin(pitch), np.cos(pitch)
+    yx, yz = ct * bx + st * bz, -st * bx + ct * bz  # Ry Rx b (y component by)
+    cx, cz = yz, -yx  # e_y x (.), y component 0
+    ss, cs = np.sin(hdg), np.cos(hdg)
+    return (-Rb[1], Rb[0], None), (cs * cx, ss * cx, cz), rotate(m, 0.0, -b[2], b[1])
+
+
+def stacked_jacobians(aligned, air, inst):
+    """Per-sample Jacobians of every source (``JACOBIAN_SOURCES`` order) as two (3, S, N) arrays:
+    the wind in NED and the body air velocity in FRD, per unit of the source (Pa, K, rad, m/s;
+    angle-calibration sources per degree of alpha/beta error or per unit relative error).
+
+    All sources are handled as rows of one array, so the cost is a fixed number of array
+    operations whatever the number of sources (one live sample: ~0.2 ms, not ~2 ms).
+    """
+    a = aligned
+    (n, alpha, beta, roll, pitch, hdg, dqc_dqci, dps_dqci, tas, t_q, t_p, t_T, t_rh,
+     (j11, j12, j21, j22), ga, gb, dai_dq, dbi_dq) = _chain_partials(a, air, inst)
     # (d TAS, d alpha, d beta) per unit of each air-velocity source (rows: UA_SOURCES[:-1])
     nu = len(UA_SOURCES) - 1
     d_tas, d_al, d_be = np.zeros((nu, n)), np.zeros((nu, n)), np.zeros((nu, n))
@@ -319,12 +359,7 @@ def stacked_jacobians(aligned, air, inst):
     d_be[8] = DEG  # beta_offset
     d_be[9] = beta  # beta_rel
     # body air velocity derivatives (Eq. 3): ua = TAS e(alpha, beta)
-    ta, tb = np.tan(alpha), np.tan(beta)
-    D = np.sqrt(1.0 + ta * ta + tb * tb)
-    sa2, sb2 = 1.0 + ta * ta, 1.0 + tb * tb
-    e = (1.0 / D, tb / D, ta / D)  # ua / TAS
-    de_da = (-ta * sa2 / D ** 3, -tb * ta * sa2 / D ** 3, sa2 / D - ta * ta * sa2 / D ** 3)
-    de_db = (-tb * sb2 / D ** 3, sb2 / D - tb * tb * sb2 / D ** 3, -ta * tb * sb2 / D ** 3)
+    e, de_da, de_db = _air_direction(alpha, beta)
     S = len(JACOBIAN_SOURCES)
     Jw = np.zeros((3, S, n))
     Ja = np.zeros((3, S, n))
@@ -335,24 +370,12 @@ def stacked_jacobians(aligned, air, inst):
     # static source: p_si - d, q_ci + d
     Jw[:, nu] = Jw[:, 1] - Jw[:, 0]
     Ja[:, nu] = Ja[:, 1] - Ja[:, 0]
-    # attitude: derivatives of R_nb b with b = -ua + omega x L (body), as cross products
+    # attitude: heading e_z x (R b), pitch, roll (_attitude_columns)
     k = nu + 1
-    lx, ly, lz = (float(c) for c in inst.lever_arm)
-    pr, qr, rr = (np.asarray(a[k_], dtype=float) for k_ in ("p", "q", "r"))
-    ua = (np.asarray(air["ua_x"]), np.asarray(air["ua_y"]), np.asarray(air["ua_z"]))
-    lev = (qr * lz - rr * ly, rr * lx - pr * lz, pr * ly - qr * lx)
-    b = tuple(lev[i] - ua[i] for i in range(3))
-    Rb = rotate(m, *b)
-    Jw[0, k], Jw[1, k] = -Rb[1], Rb[0]  # heading: e_z x (R b)
-    # pitch: Rz (e_y x (Ry Rx b)); roll: R (e_x x b)
-    sp, cp = np.sin(roll), np.cos(roll)
-    bx, by, bz = b[0], cp * b[1] - sp * b[2], sp * b[1] + cp * b[2]  # Rx b
-    st, ct = np.sin(pitch), np.cos(pitch)
-    yx, yz = ct * bx + st * bz, -st * bx + ct * bz  # Ry Rx b (y component by)
-    cx, cz = yz, -yx  # e_y x (.), y component 0
-    ss, cs = np.sin(hdg), np.cos(hdg)
-    Jw[0, k + 1], Jw[1, k + 1], Jw[2, k + 1] = cs * cx, ss * cx, cz
-    Jw[:, k + 2] = rotate(m, 0.0, -b[2], b[1])
+    h, p_, r_ = _attitude_columns(a, air, inst, m, roll, pitch, hdg)
+    Jw[0, k], Jw[1, k] = h[0], h[1]
+    Jw[0, k + 1], Jw[1, k + 1], Jw[2, k + 1] = p_
+    Jw[:, k + 2] = r_
     Jw[0, k + 3] = Jw[1, k + 4] = Jw[2, k + 5] = 1.0  # v_n, v_e, v_d
     return Jw, Ja
 
@@ -457,6 +480,11 @@ def covariance_elements(aligned, air, inst, sigmas: InputSigmas = InputSigmas(),
         for i, j in _PAIRS:  # sum over the sources in their order
             cw[i, j][lo:hi] = (w[i] * w[j]).sum(axis=0)
             ca[i, j][lo:hi] = (u[i] * u[j]).sum(axis=0)
+    return _nan_where_invalid(air, cw, ca)
+
+
+def _nan_where_invalid(air, cw, ca):
+    """The covariance elements (cw, ca) with NaN at the samples flagged invalid."""
     bad = (np.asarray(air["flags"]) & estimator.NAN_BITS) != 0
     if bad.any():
         for d in (cw, ca):
@@ -496,34 +524,14 @@ def covariance_elements_fast(aligned, air, inst, sigmas: InputSigmas = InputSigm
         for ij in _PAIRS:
             cw[ij][lo:hi] = w[ij]
             ca[ij][lo:hi] = u[ij]
-    bad = (np.asarray(air["flags"]) & estimator.NAN_BITS) != 0
-    if bad.any():
-        for d in (cw, ca):
-            for v in d.values():
-                v[bad] = np.nan
-    return cw, ca
+    return _nan_where_invalid(air, cw, ca)
 
 
 def _covariance_block(a, air, inst, sg):
     """(wind ENU, air velocity FLU) covariance elements of one block (see covariance_elements_fast)."""
-    q_ci = np.asarray(a["q_ci"], dtype=float)
-    q_c = np.asarray(air["q_c"])
-    p_s = np.asarray(air["p_s"])
-    alpha, beta = np.asarray(air["alpha"]), np.asarray(air["beta"])
-    roll, pitch, hdg = (np.asarray(a[k], dtype=float) for k in ("roll", "pitch", "heading"))
-    sl = polyder_val(tuple(inst.static_error_poly), q_c)
-    dqc_dqci = 1.0 / (1.0 - sl)
-    dps_dqci = sl * dqc_dqci
-    tas, t_q, t_p, t_T, t_rh = _tas_partials(q_c, p_s, np.asarray(a["T_total"], dtype=float),
-                                             np.asarray(a["rh"], dtype=float), inst)
-    j11, j12, j21, j22 = _angle_jacobian(a, air, inst)
-    ga, gb = inst.alpha_gain * DEG, inst.beta_gain * DEG
-    ai, bi = np.asarray(air["alpha_i"]), np.asarray(air["beta_i"])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ai0, bi0 = flow_angles.indicated_angles(np.zeros_like(q_ci), np.zeros_like(q_ci), q_ci,
-                                                np.asarray(air["mach"]), inst)
-        a_q = ga * (-(ai - ai0) / q_ci)  # d alpha / d q_ci
-        b_q = gb * (-(bi - bi0) / q_ci)
+    (_n, alpha, beta, roll, pitch, hdg, dqc_dqci, dps_dqci, tas, t_q, t_p, t_T, t_rh,
+     (j11, j12, j21, j22), ga, gb, dai_dq, dbi_dq) = _chain_partials(a, air, inst)
+    a_q, b_q = ga * dai_dq, gb * dbi_dq  # d alpha / d q_ci, d beta / d q_ci (rad/Pa)
     t_q1 = t_q * dqc_dqci - t_p * dps_dqci  # d TAS / d q_ci
     # G: covariance of (TAS, alpha, beta) from the sources acting through them; q_ci and the
     # static source (p_si - d, q_ci + d) share the angle terms
@@ -541,34 +549,14 @@ def _covariance_block(a, air, inst, sg):
          (1, 2): (vq + vs) * a_q * b_q + v("dp_alpha") * (ga * j11) * (gb * j21)
          + v("dp_beta") * (ga * j12) * (gb * j22)}
     # B = d ua_FRD / d(TAS, alpha, beta) (Eq. 3: ua = TAS e(alpha, beta))
-    ta, tb = np.tan(alpha), np.tan(beta)
-    D = np.sqrt(1.0 + ta * ta + tb * tb)
-    sa2, sb2 = 1.0 + ta * ta, 1.0 + tb * tb
-    D3 = D ** 3
-    e = (1.0 / D, tb / D, ta / D)
-    de_da = (-ta * sa2 / D3, -tb * ta * sa2 / D3, sa2 / D - ta * ta * sa2 / D3)
-    de_db = (-tb * sb2 / D3, sb2 / D - tb * tb * sb2 / D3, -ta * tb * sb2 / D3)
+    e, de_da, de_db = _air_direction(alpha, beta)
     B = [x for i in range(3) for x in (e[i], tas * de_da[i], tas * de_db[i])]
     Ca = _sym_product(B, G)  # body FRD
     m = body_to_ned_matrix(roll, pitch, hdg)
     Cw = _sym_product(m, Ca)  # NED: the wind moves by -R dua
     # attitude and INS velocity sources (as in stacked_jacobians)
-    lx, ly, lz = (float(c) for c in inst.lever_arm)
-    pr, qr, rr = (np.asarray(a[k_], dtype=float) for k_ in ("p", "q", "r"))
-    ua = (np.asarray(air["ua_x"]), np.asarray(air["ua_y"]), np.asarray(air["ua_z"]))
-    lev = (qr * lz - rr * ly, rr * lx - pr * lz, pr * ly - qr * lx)
-    b = tuple(lev[i] - ua[i] for i in range(3))
-    Rb = rotate(m, *b)
-    sp, cp = np.sin(roll), np.cos(roll)
-    bx, bz = b[0], sp * b[1] + cp * b[2]
-    st, ct = np.sin(pitch), np.cos(pitch)
-    cx, cz = -st * bx + ct * bz, -(ct * bx + st * bz)
-    ss, cs = np.sin(hdg), np.cos(hdg)
-    vecs = (((-Rb[1], Rb[0], None), v("heading")),
-            ((cs * cx, ss * cx, cz), v("pitch")),
-            (rotate(m, 0.0, -b[2], b[1]), v("roll")))
-    for (x, y, z), var in vecs:
-        comp = (x, y, z)
+    h, p_, r_ = _attitude_columns(a, air, inst, m, roll, pitch, hdg)
+    for comp, var in ((h, v("heading")), (p_, v("pitch")), (r_, v("roll"))):
         for i, j in _PAIRS:
             if comp[i] is not None and comp[j] is not None:
                 Cw[i, j] = Cw[i, j] + var * comp[i] * comp[j]

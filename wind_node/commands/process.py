@@ -143,35 +143,58 @@ def process_recording(path, inst, out, window_s=120.0, compression="zstd", progr
     a sample, a tenth of what importing and loading the numba kernel costs for a 30-minute flight,
     and the same path every time keeps the output the same bit for bit, in a campaign too.
     """
-    from wind_node.bag.reader import BagReader, iter_windows
+    from wind_node.bag.reader import BagReader
     from wind_node.bag.writer import BagWriter
     from wind_node.calibration.uncertainty import InputSigmas
     sigmas = InputSigmas() if sigmas is None else sigmas
     t_start = time.perf_counter()
     with BagReader(path) as bag:  # one parse of the layout for the check and the windows
         return _process(bag, path, inst, out, window_s, compression, progress, sigmas, t_start,
-                        BagWriter, iter_windows)
+                        BagWriter)
 
 
-def _process(bag, path, inst, out, window_s, compression, progress, sigmas, t_start, BagWriter,
-             iter_windows):
+def _process(bag, path, inst, out, window_s, compression, progress, sigmas, t_start, BagWriter):
     topics = check_topics(path, bag.topics)
     wanted = [t for t in INPUT_TOPICS if t in topics]
     margin = max(inst.slow_max_gap_s, inst.ins_max_gap_s, inst.pressure_delay_s) + 1.0
     inputs = {}  # rejected values and incomplete scans (msgs_adapters.convert), counted once
 
+    from wind_node.bag.reader import plan_windows, read_window
+    plan = plan_windows(bag, window_s, wanted, margin, by_stamp=True)
+
+    def decode(bounds):
+        win = read_window(bag, plan, *bounds)
+        counts = {}
+        streams = columns_to_streams(win.columns, counts, (win.start_ns, win.stop_ns))
+        probe = streams.get("probe")
+        if not probe:
+            return None
+        # this window owns the scans stamped in [start, stop); the margin only feeds interpolation
+        own = (probe["t_ns"] >= win.start_ns) & (probe["t_ns"] < win.stop_ns)
+        if not own.any():
+            return None
+        streams["probe"] = {k: v[own] for k, v in probe.items()}
+        return win, streams, counts
+
     def decoded():
-        for win in iter_windows(bag, window_s=window_s, topics=wanted, margin_s=margin, by_stamp=True):
-            streams = columns_to_streams(win.columns, inputs, (win.start_ns, win.stop_ns))
-            probe = streams.get("probe")
-            if not probe:
-                continue
-            # this window owns the scans stamped in [start, stop); the margin only feeds interpolation
-            own = (probe["t_ns"] >= win.start_ns) & (probe["t_ns"] < win.stop_ns)
-            if not own.any():
-                continue
-            streams["probe"] = {k: v[own] for k, v in probe.items()}
-            yield win, streams
+        # two windows read and decoded at once (decompression, CRC and numpy copies release the
+        # GIL: the second core), handed on in order
+        from concurrent.futures import ThreadPoolExecutor
+        pool = ThreadPoolExecutor(2, thread_name_prefix="process-read")
+        try:
+            pending = [pool.submit(decode, b) for b in plan.windows[:2]]
+            for bounds in plan.windows[2:] + [None]:
+                item = pending.pop(0).result()
+                if bounds is not None:
+                    pending.append(pool.submit(decode, bounds))
+                if item is not None:
+                    yield item
+            for f in pending:
+                item = f.result()
+                if item is not None:
+                    yield item
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
 
     n_total = 0
     flags = {}
@@ -187,7 +210,9 @@ def _process(bag, path, inst, out, window_s, compression, progress, sigmas, t_st
         out_stage = _Stage("process-write", write)
         try:
             while (item := reader.get()) is not _Stage.DONE:
-                win, streams = item
+                win, streams, counts = item
+                for name, c in counts.items():
+                    inputs[name] = inputs.get(name, 0) + c
                 air = estimate_streams(streams, inst, sigmas, backend="numpy")
                 out_stage.put(air)
                 n = len(air["t"])
