@@ -195,3 +195,32 @@ def test_rows_of_output_topics_are_read_by_every_reader(tmp_path):
         for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
             seqs.setdefault(channel.topic, []).append(message.sequence)
     assert all(sorted(s) == list(range(1400)) for s in seqs.values())
+
+
+def test_windows_read_in_threads_equal_iter_windows(tmp_path):
+    """plan_windows + read_window from several threads on one BagReader (what `windcomp process`
+    does with two) give iter_windows' windows; zstd contexts are per thread (a shared one
+    corrupts chunks or crashes)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from wind_node.bag.reader import BagReader, iter_windows, plan_windows, read_window
+    rng = np.random.default_rng(3)
+    bag = tmp_path / 'many_chunks'
+    stamps = T0 + np.arange(6000) * 10_000_000
+    with BagWriter(bag, chunk_seconds=0.1) as writer:
+        for topic in ('/ins/imu', '/ins/velocity', '/probe/static_pressure'):
+            writer.write_columns(topic, random_columns(TOPICS[topic].msgtype, stamps, rng))
+    assert bag_info(bag)['chunk_count'] >= 600
+    want = list(iter_windows(bag, window_s=1.0, margin_s=0.2))
+    with BagReader(bag) as reader:
+        plan = plan_windows(reader, 1.0, margin_s=0.2)
+        assert plan.windows == [(w.start_ns, w.stop_ns) for w in want]
+        for _ in range(3):
+            with ThreadPoolExecutor(4) as pool:
+                got = list(pool.map(lambda b: read_window(reader, plan, *b), plan.windows))
+            for w, g in zip(want, got):
+                assert w.columns.keys() == g.columns.keys()
+                for topic, cols in w.columns.items():
+                    for k, v in cols.items():
+                        if not isinstance(v, str):
+                            np.testing.assert_array_equal(g.columns[topic][k], v, err_msg=topic)
