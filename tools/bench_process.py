@@ -18,7 +18,6 @@ Usage: python3 tools/bench_process.py [--hours 0.5] [--repeat 3] [--no-baseline]
 """
 import argparse
 import os
-import resource
 import shutil
 import subprocess
 import sys
@@ -148,17 +147,19 @@ def baseline(rec, cfg, out):
     return len(air["t"])
 
 
-def _child(cmd, env=None):
-    """Run ``cmd`` in a child process: (wall s, CPU s, peak RSS MB, stdout)."""
-    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+def _child(cmd, env=None, cwd=None):
+    """Run ``cmd`` in a child process: (wall s, CPU s, peak RSS MB of that child, stdout)."""
     t0 = time.perf_counter()
-    r = subprocess.run(cmd, capture_output=True, text=True, env=env)
-    wall = time.perf_counter() - t0
-    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
-    if r.returncode != 0:
-        raise SystemExit(r.stderr.strip()[-2000:])
-    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
-    return wall, cpu, r1.ru_maxrss / 1024, r.stdout.strip()
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+        p = subprocess.Popen(cmd, stdout=out, stderr=err, text=True, env=env, cwd=cwd)
+        _, status, ru = os.wait4(p.pid, 0)  # this child's own resource usage
+        wall = time.perf_counter() - t0
+        p.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0)
+        err.seek(0)
+        if p.returncode != 0:
+            raise SystemExit(err.read().strip()[-2000:])
+        return wall, ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024, out.read().strip()
 
 
 def main():
@@ -195,12 +196,14 @@ def main():
                 out = tempfile.mkdtemp(prefix="compared_", dir=tmp)
                 shutil.rmtree(out)
                 env = dict(os.environ, PYTHONPATH=os.path.abspath(args.compare))
-                wall, cpu, _, _ = _child([sys.executable, "-m", "wind_node", "process", rec, "--config",
-                                          cfg, "--out", out, "--quiet"], env=env)
+                # run from the checkout: `python -m` puts the current directory first on the path
+                wall, cpu, peak, _ = _child([sys.executable, "-m", "wind_node", "process", rec,
+                                             "--config", cfg, "--out", out, "--quiet"], env=env,
+                                            cwd=os.path.abspath(args.compare))
                 shutil.rmtree(out, ignore_errors=True)
                 other.append(wall)
                 print(f"{args.compare} process: {wall:.2f} s wall, {cpu:.2f} s CPU "
-                      f"({dur / wall:,.0f} x real time)")
+                      f"({dur / wall:,.0f} x real time), peak RSS {peak:,.0f} MB")
             out = tempfile.mkdtemp(prefix="processed_", dir=tmp)
             shutil.rmtree(out)
             wall, cpu, peak, text = _child([sys.executable, "-m", "wind_node", "process", rec, "--config", cfg,
@@ -208,7 +211,7 @@ def main():
             shutil.rmtree(out, ignore_errors=True)
             runs.append(wall)
             print(f"windcomp process: {wall:.2f} s wall, {cpu:.2f} s CPU ({dur / wall:,.0f} x real time), "
-                  f"peak RSS (largest child so far) {peak:,.0f} MB")
+                  f"peak RSS {peak:,.0f} MB")
             if i == 0 and not args.no_baseline:  # between the process runs: the same host state
                 out = os.path.join(tmp, "baseline_out")
                 shutil.rmtree(out, ignore_errors=True)
