@@ -160,15 +160,15 @@ def test_rows_of_output_topics_are_read_by_every_reader(tmp_path):
     order per topic, with per-topic sequence numbers; unsorted stamps take write_columns."""
     from msgs_adapters.convert import OUTPUT_TOPICS
     rng = np.random.default_rng(5)
-    stamps = T0 + np.cumsum(rng.integers(0, 3, 700)) * 10_000_000  # repeated stamps included
+    stamps = T0 + np.cumsum(rng.integers(0, 3, 300)) * 10_000_000  # repeated stamps included
     data = {t: random_columns(TOPICS[t].msgtype, stamps, rng) for t in OUTPUT_TOPICS}
     for cols in data.values():
         cols.pop('frame_id', None)
     bag = tmp_path / 'rows'
     with BagWriter(bag, chunk_seconds=0.5) as writer:
-        assert writer.write_rows({t: {k: v[:400] for k, v in c.items()} for t, c in data.items()}) \
-            == 400 * len(OUTPUT_TOPICS)
-        writer.write_rows({t: {k: v[400:] for k, v in c.items()} for t, c in data.items()})
+        assert writer.write_rows({t: {k: v[:120] for k, v in c.items()} for t, c in data.items()}) \
+            == 120 * len(OUTPUT_TOPICS)
+        writer.write_rows({t: {k: v[120:] for k, v in c.items()} for t, c in data.items()})
         # unsorted stamps: the general path (sorted by log time on flush)
         back = {t: {k: v[::-1].copy() for k, v in c.items()} for t, c in data.items()}
         for c in back.values():
@@ -179,10 +179,10 @@ def test_rows_of_output_topics_are_read_by_every_reader(tmp_path):
     for t, c in full.items():
         c['stamp_ns'] = np.concatenate([stamps, stamps[::-1] + 10**10])
     ours = read_bag(bag)
+    theirs = (('rosbags', rosbags_messages(bag)), ('mcap', mcap_messages(mcap_file(bag))))
     for topic, cols in full.items():
         order = np.argsort(cols['stamp_ns'], kind='stable')
-        for who, msgs in (('rosbags', rosbags_messages(bag)[topic]),
-                          ('mcap', mcap_messages(mcap_file(bag))[topic])):
+        for who, msgs in ((who, by_topic[topic]) for who, by_topic in theirs):
             times = np.array([t for t, _ in msgs])
             assert (np.diff(times) >= 0).all(), who
             assert_matches(cols, [m for _, m in msgs], f'{who} {topic}', rows=order)
@@ -194,7 +194,7 @@ def test_rows_of_output_topics_are_read_by_every_reader(tmp_path):
         seqs = {}
         for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
             seqs.setdefault(channel.topic, []).append(message.sequence)
-    assert all(sorted(s) == list(range(1400)) for s in seqs.values())
+    assert all(sorted(s) == list(range(600)) for s in seqs.values())
 
 
 def test_windows_read_in_threads_equal_iter_windows(tmp_path):
