@@ -11,12 +11,13 @@ it as a recording, then runs, each in its own child process (interpreter start i
             rosbags' Writer (MCAP storage), one message at a time.
 Prints wall time, CPU time, real-time factor, peak RSS and the ratio process / baseline.
 With --hours 2 it shows that memory stays flat as the recording grows.
+--compare CHECKOUT also times that checkout's `windcomp process` (another branch's worktree, e.g.
+main), alternating with this one's runs, and prints the ratio.
 Usage: python3 tools/bench_process.py [--hours 0.5] [--repeat 3] [--no-baseline] [--keep DIR]
-       [--recording DIR (a kept one: DIR/flight)]
+       [--recording DIR (a kept one: DIR/flight)] [--compare CHECKOUT]
 """
 import argparse
 import os
-import resource
 import shutil
 import subprocess
 import sys
@@ -146,17 +147,19 @@ def baseline(rec, cfg, out):
     return len(air["t"])
 
 
-def _child(cmd):
-    """Run ``cmd`` in a child process: (wall s, CPU s, peak RSS MB, stdout)."""
-    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+def _child(cmd, env=None, cwd=None):
+    """Run ``cmd`` in a child process: (wall s, CPU s, peak RSS MB of that child, stdout)."""
     t0 = time.perf_counter()
-    r = subprocess.run(cmd, capture_output=True, text=True)
-    wall = time.perf_counter() - t0
-    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
-    if r.returncode != 0:
-        raise SystemExit(r.stderr.strip()[-2000:])
-    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
-    return wall, cpu, r1.ru_maxrss / 1024, r.stdout.strip()
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+        p = subprocess.Popen(cmd, stdout=out, stderr=err, text=True, env=env, cwd=cwd)
+        _, status, ru = os.wait4(p.pid, 0)  # this child's own resource usage
+        wall = time.perf_counter() - t0
+        p.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0)
+        err.seek(0)
+        if p.returncode != 0:
+            raise SystemExit(err.read().strip()[-2000:])
+        return wall, ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024, out.read().strip()
 
 
 def main():
@@ -166,6 +169,7 @@ def main():
     ap.add_argument("--no-baseline", action="store_true")
     ap.add_argument("--keep", help="keep the recording in this directory")
     ap.add_argument("--recording", help="use the flight kept in DIR (DIR/flight) instead of simulating")
+    ap.add_argument("--compare", help="also time this checkout's windcomp process (alternating)")
     ap.add_argument("--baseline-child", nargs=3, metavar=("REC", "CFG", "OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.baseline_child:
@@ -185,9 +189,21 @@ def main():
             print(f"recording: {dur / 3600:.2f} h, {scans:,} probe scans, {msgs:,} messages, {size / 1e6:.0f} MB "
                   f"(simulated in {t_sim:.1f} s, written in {t_write:.1f} s)")
         rec, cfg = os.path.join(flight, "recording"), os.path.join(flight, "installation.yaml")
-        runs = []
+        runs, other = [], []
         base = None
         for i in range(args.repeat):
+            if args.compare:  # the other checkout first, then this one: the same host state
+                out = tempfile.mkdtemp(prefix="compared_", dir=tmp)
+                shutil.rmtree(out)
+                env = dict(os.environ, PYTHONPATH=os.path.abspath(args.compare))
+                # run from the checkout: `python -m` puts the current directory first on the path
+                wall, cpu, peak, _ = _child([sys.executable, "-m", "wind_node", "process", rec,
+                                             "--config", cfg, "--out", out, "--quiet"], env=env,
+                                            cwd=os.path.abspath(args.compare))
+                shutil.rmtree(out, ignore_errors=True)
+                other.append(wall)
+                print(f"{args.compare} process: {wall:.2f} s wall, {cpu:.2f} s CPU "
+                      f"({dur / wall:,.0f} x real time), peak RSS {peak:,.0f} MB")
             out = tempfile.mkdtemp(prefix="processed_", dir=tmp)
             shutil.rmtree(out)
             wall, cpu, peak, text = _child([sys.executable, "-m", "wind_node", "process", rec, "--config", cfg,
@@ -195,7 +211,7 @@ def main():
             shutil.rmtree(out, ignore_errors=True)
             runs.append(wall)
             print(f"windcomp process: {wall:.2f} s wall, {cpu:.2f} s CPU ({dur / wall:,.0f} x real time), "
-                  f"peak RSS (largest child so far) {peak:,.0f} MB")
+                  f"peak RSS {peak:,.0f} MB")
             if i == 0 and not args.no_baseline:  # between the process runs: the same host state
                 out = os.path.join(tmp, "baseline_out")
                 shutil.rmtree(out, ignore_errors=True)
@@ -210,6 +226,9 @@ def main():
         if base:
             line += f"; {base / best:.1f} x the baseline (median run {base / sorted(runs)[len(runs) // 2]:.1f} x)"
         print(line)
+        if other:
+            print(f"{args.compare}: best {min(other):.2f} s; this checkout {min(other) / best:.2f} x "
+                  f"faster (best against best), {sum(other) / sum(runs):.2f} x (total)")
     finally:
         if not args.keep and not args.recording:
             shutil.rmtree(tmp, ignore_errors=True)

@@ -266,3 +266,96 @@ def test_input_flags_kept_and_inputs_untouched():
     assert got["flags"][4] == est.DUPLICATE_STAMP and np.isfinite(got["u"][4])
     no_flags = {k: v for k, v in a.items() if k != "flags"}
     assert est.estimate_aligned(no_flags, inst, backend="numba")["flags"][3] == 0
+
+
+def _recorded_streams(rng, n, hostile):
+    """Streams as a recording gives them: INS with jitter and gaps around the probe times,
+    heading and roll across their wrap, slow streams at a tenth of the rate; ``hostile``: NaN
+    values, NaN/duplicated/unsorted source stamps."""
+    t = 1.7e9 + np.arange(n) * 0.01
+    probe = {"t": t, "p_si": rng.uniform(6e4, 9e4, n), "q_ci": rng.uniform(2e3, 4e3, n),
+             "dp_alpha": rng.normal(0, 300, n), "dp_beta": rng.normal(0, 300, n)}
+    ti = t + 0.003 + rng.normal(0, 0.001, n)
+    keep = rng.random(n) > 0.01  # gaps
+    ti = np.sort(ti[keep])
+    m = ti.size
+    att = {"t": ti, "roll": np.pi + np.cumsum(rng.normal(0, 0.05, m)),
+           "pitch": rng.normal(0, 0.1, m), "heading": np.mod(np.cumsum(rng.normal(0.01, 0.2, m)), 2 * np.pi),
+           "p": rng.normal(0, .1, m), "q": rng.normal(0, .1, m), "r": rng.normal(0, .1, m)}
+    att["roll"] = np.mod(att["roll"] + np.pi, 2 * np.pi) - np.pi
+    vel = {"t": ti.copy(), "v_n": rng.normal(0, 60, m), "v_e": rng.normal(0, 60, m),
+           "v_d": rng.normal(0, 2, m)}
+    slow = t[::10] + rng.normal(0, 0.02, t[::10].size)
+    tem = {"t": np.sort(slow), "T_total": rng.uniform(260, 300, slow.size)}
+    hum = {"t": np.sort(slow), "rh": rng.uniform(0, 1, slow.size)}
+    fix = {"t": t[::5].copy(), "alt": rng.uniform(0, 3e3, t[::5].size), "lat": rng.uniform(40, 50, t[::5].size),
+           "lon": rng.uniform(0, 10, t[::5].size)}
+    streams = {"probe": probe, "attitude": att, "velocity": vel, "temperature": tem, "humidity": hum,
+               "fix": fix}
+    if hostile:
+        for s in (att, vel, hum):
+            for k in s:
+                if k != "t":
+                    s[k][rng.random(s[k].size) < hostile] = rng.choice((np.nan, np.inf, -np.inf))
+        att["t"][5] = att["t"][4]  # duplicate
+        vel["t"][7] = np.nan
+        tem["t"][[3, 9]] = tem["t"][[9, 3]]  # unsorted
+    return streams
+
+
+@pytest.mark.parametrize("hostile", [0.0, 0.05])
+def test_compiled_alignment_equals_numpy_alignment_bit_for_bit(hostile):
+    """estimator.align's compiled twin (kernel.align_columns): every aligned column, flag and
+    validity identical to the numpy reference (alignment.align_stream), NaN for NaN."""
+    inst = Installation(**EFFECTS, heading_offset_deg=1.5)
+    rng = np.random.default_rng(7 + int(hostile * 100))
+    streams = _recorded_streams(rng, 5000, hostile)
+    # targets outside the sources, and exact hits
+    streams["probe"]["t"][:3] -= 50.0
+    streams["probe"]["t"][-2:] += 50.0
+    streams["probe"]["t"][100] = streams["attitude"]["t"][90] + inst.pressure_delay_s
+    with np.errstate(invalid="ignore"):  # the reference meets the infinities too
+        ref = est.align(streams, inst)
+    got = est.align(streams, inst, backend="numba")
+    assert set(got) == set(ref)
+    for k, v in ref.items():
+        np.testing.assert_array_equal(got[k], v, err_msg=k)  # NaN equals NaN here
+        assert got[k].dtype == v.dtype, k
+    assert (ref["flags"] & est.NO_INS).any()
+    # an empty stream, and one whose stamps are all NaN
+    for case in ({"t": np.zeros(0), "T_total": np.zeros(0)}, {"t": np.full(3, np.nan), "T_total": np.ones(3)}):
+        s = dict(streams, temperature=case)
+        with np.errstate(invalid="ignore"):
+            a, b = est.align(s, inst), est.align(s, inst, backend="numba")
+        for k in a:
+            np.testing.assert_array_equal(b[k], a[k], err_msg=k)
+
+
+@pytest.mark.parametrize("inst", installations())
+def test_closed_form_covariance_equals_the_jacobian_sum(inst):
+    """uncertainty.covariance_elements_fast (what `windcomp process` runs) against the reference
+    covariance_elements (the per-source Jacobians summed), over the envelope and with hostile
+    inputs: the same NaNs, every element within 1e-12 of sqrt(var_i var_j)."""
+    from wind_node.calibration import uncertainty as unc
+    rng = np.random.default_rng(hash((inst.flow_angle_model, inst.moist_air)) % 2**32)
+    a = inputs(3000, rng, hostile=0.02)
+    a["p"] = rng.normal(0, 0.2, a["t"].size)
+    air = est.estimate_aligned(a, inst, backend="numpy")
+    sig = unc.InputSigmas(alpha_rel=0.07, heading_deg=0.05, v_d=0.02)
+    unc.COV_BLOCK, old = 1024, unc.COV_BLOCK  # several blocks
+    try:
+        with np.errstate(all="ignore"):
+            ref = unc.covariance_elements(a, air, inst, sig)
+            got = unc.covariance_elements_fast(a, air, inst, sig)
+    finally:
+        unc.COV_BLOCK = old
+    good = (air["flags"] & est.NAN_BITS) == 0
+    assert good.sum() > 2000
+    for r, g in zip(ref, got):
+        for (i, j), x in r.items():
+            y = g[i, j]
+            np.testing.assert_array_equal(np.isnan(y), np.isnan(x), err_msg=f"NaNs of {(i, j)}")
+            ok = good & np.isfinite(x)
+            err = np.abs(y - x)[ok] / np.sqrt(np.abs(r[i, i] * r[j, j]))[ok]
+            assert err.max() <= 1e-12, f"{(i, j)}: {err.max():.3g}"
+            assert i != j or (y[ok] > 0).all()
