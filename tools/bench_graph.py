@@ -3,6 +3,7 @@
 
     python3 tools/bench_graph.py live   [--seconds 20] [--domain-id 45] [--dds] [--display] [--record]
     python3 tools/bench_graph.py replay [--minutes 30] [--domain-id 46] [--no-record] [--dds]
+    python3 tools/bench_graph.py start  [--repeat 2] [--domain-id 47] [--start-args "--no-display"]
     python3 tools/bench_graph.py all
 
 ``live``: ``windcomp run`` (a separate process: the probe and INS drivers, the wind node) reads two
@@ -16,11 +17,23 @@ one core (from /proc, over the measurement window only).
 with ``windcomp run --replay BAG --rate 0 --record OUT`` (player -> wind node -> recorder, as
 fast as the graph takes it; in-process, or over DDS with ``--dds``). Prints the wall time, the speed-up over real time and the messages
 lost (input messages and output samples missing from the recorded bag).
+
+``start``: the time from process start (just before the spawn) to the first /wind that a
+subscriber in this process receives over loopback DDS, for ``windcomp run`` as a user starts it
+(no port: the built-in simulated flight; ``--start-args`` adds options), ``--repeat`` times for
+each of: a fresh install (an empty numba cache and an empty windcomp cache: ``NUMBA_CACHE_DIR``
+and ``WINDCOMP_CACHE_DIR`` pointed at new empty folders) and a warm one (the checkout's caches,
+after one run that fills them), alternating with the baseline: ``python3 -c "import rclpy"``
+(interpreter start + rclpy import: what any rclpy node pays before its first message), all in
+one invocation. The children a fresh run leaves behind (the kernel's compile) are ended with it
+(its own process group).
 """
 from __future__ import annotations
 
 import argparse
 import os
+import shlex
+import signal
 import subprocess
 import sys
 import tempfile
@@ -250,9 +263,109 @@ def bench_replay(minutes: float, domain_id: int, record: bool = True, dds: bool 
     return result
 
 
+
+# ----------------------------------------------------------------------------------------- start
+
+def _kill_group(proc) -> None:
+    """End ``proc`` and whatever it started (its own session: the kernel's compile child)."""
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+    except (ProcessLookupError, PermissionError):
+        return
+    try:
+        proc.wait(5)
+    except subprocess.TimeoutExpired:
+        pass
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def first_wind_s(domain_id: int, extra_env: dict, args: list, timeout: float = 90.0) -> dict:
+    """Seconds from the spawn of ``windcomp run ARGS`` to the first /wind received here, and to
+    its "graph up" line; the /diagnostics estimator_path of the first seconds."""
+    from rclpy.node import Node
+
+    from msgs_adapters.ros import msg_class, subscriber_qos
+    from wind_node.nodes.common import Graph
+    got = threading.Event()
+    first = {}
+    paths: list = []
+    with Graph(domain_id) as g:
+        node = g.add(Node('bench_start', context=g.context, start_parameter_services=False))
+
+        def on_wind(_raw):
+            if not got.is_set():
+                first['wind'] = time.monotonic()
+                got.set()
+
+        def on_diag(raw):
+            if b'estimator_path' in raw and not paths:
+                from msgs_adapters import cdr
+                arr = cdr.decode('diagnostic_msgs/msg/DiagnosticArray', [raw])['message'][0]
+                for st in arr.status:
+                    paths.extend(kv.value for kv in st.values if kv.key == 'estimator_path')
+        node.create_subscription(msg_class('geometry_msgs/msg/TwistWithCovarianceStamped'),
+                                 '/wind', on_wind, subscriber_qos(True), raw=True)
+        node.create_subscription(msg_class('diagnostic_msgs/msg/DiagnosticArray'),
+                                 '/diagnostics', on_diag, subscriber_qos(False, depth=50), raw=True)
+        g.start()
+        time.sleep(0.5)  # this participant is up before the child's
+        env = dict(ENV, **extra_env)
+        t0 = time.monotonic()
+        proc = subprocess.Popen([sys.executable, '-m', 'wind_node', 'run', '--domain-id',
+                                 str(domain_id), *args], env=env, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, text=True, start_new_session=True)
+        up = []
+
+        def watch():
+            for line in proc.stderr:
+                if 'graph up' in line and not up:
+                    up.append(time.monotonic())
+        th = threading.Thread(target=watch, daemon=True)
+        th.start()
+        try:
+            ok = got.wait(timeout)
+            deadline = time.monotonic() + 3.0
+            while not paths and time.monotonic() < deadline:
+                time.sleep(0.05)
+        finally:
+            _kill_group(proc)
+            th.join(5)
+    if not ok:
+        raise SystemExit(f'start: no /wind within {timeout:.0f} s of `windcomp run {" ".join(args)}`')
+    return {'first_wind_s': first['wind'] - t0, 'graph_up_s': (up[0] - t0) if up else float('nan'),
+            'estimator_path': paths[0] if paths else '?'}
+
+
+def import_rclpy_s() -> float:
+    t0 = time.monotonic()
+    subprocess.run([sys.executable, '-c', 'import rclpy'], env=ENV, check=True)
+    return time.monotonic() - t0
+
+
+def bench_start(domain_id: int, repeat: int, args: list) -> dict:
+    args = ['--simulate', '--duration', '30', *args]
+    out = {'baseline': [], 'fresh': [], 'warm': []}
+    # the checkout's caches filled once (numba's kernel, the simulated flight)
+    first_wind_s(domain_id, {}, args, timeout=900.0)
+    for _ in range(repeat):
+        out['baseline'].append(import_rclpy_s())
+        with tempfile.TemporaryDirectory(prefix='windcomp-fresh-') as tmp:
+            env = {'NUMBA_CACHE_DIR': os.path.join(tmp, 'numba'),
+                   'WINDCOMP_CACHE_DIR': os.path.join(tmp, 'windcomp')}
+            os.makedirs(env['NUMBA_CACHE_DIR'])
+            os.makedirs(env['WINDCOMP_CACHE_DIR'])
+            out['fresh'].append(first_wind_s(domain_id, env, args))
+        out['baseline'].append(import_rclpy_s())
+        out['warm'].append(first_wind_s(domain_id, {}, args))
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('what', choices=('live', 'replay', 'all'))
+    ap.add_argument('what', choices=('live', 'replay', 'start', 'all'))
     ap.add_argument('--seconds', type=float, default=20.0, help='live: measurement window')
     ap.add_argument('--minutes', type=float, default=30.0, help='replay: flight length')
     ap.add_argument('--no-record', action='store_true', help='replay: without the recorder')
@@ -262,6 +375,9 @@ def main(argv=None) -> int:
     ap.add_argument('--dds', action='store_true',
                     help='live: drivers -> wind node over DDS; replay: player -> wind node -> '
                          'recorder over DDS (graph.in_process_inputs false)')
+    ap.add_argument('--repeat', type=int, default=2, help='start: runs of each kind')
+    ap.add_argument('--start-args', default='--no-display',
+                    help='start: options of `windcomp run` (besides --simulate --duration 30)')
     a = ap.parse_args(argv)
     if a.what in ('live', 'all'):
         r = bench_live(a.seconds, a.domain_id, display=a.display, dds=a.dds, record=a.record)
@@ -294,6 +410,21 @@ def main(argv=None) -> int:
         if 'input_messages_lost' in r:
             lost += f', input messages lost: {r["input_messages_lost"]}'
         print(f'  {lost}')
+    if a.what in ('start', 'all'):
+        r = bench_start(a.domain_id + 2, a.repeat, shlex.split(a.start_args))
+        base = r['baseline']
+        print(f'start: `windcomp run --simulate {a.start_args}` -> first /wind received over '
+              f'loopback, from process start ({a.repeat} runs each, alternating):')
+        print(f'  baseline `python3 -c "import rclpy"`: '
+              f'{", ".join(f"{x:.2f}" for x in base)} s (median {np.median(base):.2f} s)')
+        for kind in ('fresh', 'warm'):
+            runs = r[kind]
+            fw = [x['first_wind_s'] for x in runs]
+            print(f'  {kind} install: first /wind {", ".join(f"{x:.2f}" for x in fw)} s '
+                  f'(median {np.median(fw):.2f} s = {np.median(fw) / np.median(base):.1f} x the '
+                  f'baseline; aim <= 3 s); "graph up" '
+                  f'{", ".join("%.2f" % x["graph_up_s"] for x in runs)} s; estimator_path: '
+                  f'{runs[0]["estimator_path"]}')
     return 0
 
 

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
+import sys
 import threading
 import time
 from typing import Any, Mapping, NamedTuple
@@ -538,3 +540,16 @@ def quiet_publisher_events():
 
 def wall_ns() -> int:
     return time.time_ns()
+
+
+def install_stop_handlers(stop: threading.Event) -> None:
+    """SIGINT/SIGTERM set ``stop`` (the main loop ends within its 0.2-s wait and the graph is
+    closed); a second signal, when closing hangs (a stuck disk), exits at once."""
+    def handler(signum, frame):
+        if stop.is_set():
+            print('windcomp: second signal: exiting now (the bag may need windcomp recover)',
+                  file=sys.stderr, flush=True)
+            os._exit(130 if signum == signal.SIGINT else 143)
+        stop.set()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, handler)

@@ -30,8 +30,6 @@ wind node (a queue grown beyond
 """
 from __future__ import annotations
 
-import os
-import signal
 import sys
 import threading
 import time
@@ -45,7 +43,7 @@ from msgs_adapters.ros import adapted_qos, drain, msg_class, qos_spec_of_profile
 from msgs_adapters.topics import INPUT_TOPICS, TOPICS, topic_spec
 from wind_node.bag import BagWriteError
 
-from .common import Diagnostics, Graph, declare_parameters, node_kwargs
+from .common import Diagnostics, Graph, declare_parameters, install_stop_handlers, node_kwargs  # noqa: F401
 from .local_bus import Deferred
 
 RECORDER_DEFAULTS = {
@@ -396,19 +394,6 @@ def main_record(args) -> int:
             return 1
         print(f'recorded {node.total} messages -> {args.out} ({per or "no topics"})')
     return 0
-
-
-def install_stop_handlers(stop: threading.Event) -> None:
-    """SIGINT/SIGTERM set ``stop`` (the main loop ends within its 0.2-s wait and the graph is
-    closed); a second signal, when closing hangs (a stuck disk), exits at once."""
-    def handler(signum, frame):
-        if stop.is_set():
-            print('windcomp: second signal: exiting now (the bag may need windcomp recover)',
-                  file=sys.stderr, flush=True)
-            os._exit(130 if signum == signal.SIGINT else 143)
-        stop.set()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, handler)
 
 
 # the interface of wind_node.cli: add_arguments(parser), main(args)

@@ -27,8 +27,9 @@ import time
 from pathlib import Path
 
 from wind_node.config import load_config, load_sigmas, read_parameter_file, wind_node_parameters
+from wind_node.display.options import display_params_from_args
 
-from .common import Graph
+from .common import Graph, install_stop_handlers
 
 DEFAULT_GRAPH = Path(__file__).resolve().parents[2] / 'config' / 'graph.yaml'
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'caravan-boom.yaml'
@@ -98,12 +99,12 @@ def make_driver(kind: str, params: dict, context, bus=None):
 
 
 def simulated_flight(graph: dict, inst):
-    """The built-in simulated flight, flown with installation ``inst``."""
-    from wind_node.sim import get_scenario, simulate
-    cfg = get_scenario(graph['scenario'], seed=int(graph['seed']),
-                       duration_scale=float(graph['duration_scale']),
-                       installation=inst.to_dict())
-    return simulate(cfg)
+    """The built-in simulated flight, flown with installation ``inst``: a
+    ``flight_cache.FlightSource`` (from the cache, or flown by a child process; ``.flight()``
+    waits for it)."""
+    from .flight_cache import FlightSource
+    return FlightSource(graph['scenario'], int(graph['seed']), float(graph['duration_scale']),
+                        inst.to_dict()).start()
 
 
 def _recorder(out: str, params: dict, context, bus, drivers: dict, wind, player,
@@ -190,7 +191,7 @@ def add_run_arguments(p) -> None:
                    help='also record every topic into this bag')
     p.add_argument('--no-display', dest='display', action='store_false',
                    help='do not serve the cabin display feeds (web page, IWG1, Foxglove)')
-    from wind_node.display.node import add_display_options
+    from wind_node.display.options import add_display_options
     add_display_options(p, with_config=False)
     p.add_argument('--domain-id', type=int, default=None, help='ROS domain id (default: ROS_DOMAIN_ID)')
     p.add_argument('--quiet', action='store_true', help='no summary lines')
@@ -224,8 +225,10 @@ def main_run(args) -> int:
     else:
         mode = 'live'
     duration = args.duration if args.duration is not None else (graph['duration_s'] or None)
+    # the simulated flight first: a child process flies it (a cache miss) while this one builds
+    # the graph
+    flight = simulated_flight(graph, inst) if mode == 'simulate' else None
     stop = threading.Event()
-    from .recorder import install_stop_handlers
     install_stop_handlers(stop)
 
     say = (lambda *a: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr,
@@ -269,7 +272,7 @@ def main_run(args) -> int:
             player = g.add(PlayerNode('player', pp, context=g.context, bus=bus, start=False))
         if mode == 'simulate':
             from .devices import FlightEncoder, SimulatedDevices
-            res = simulated_flight(graph, inst)
+            res = flight.flight()
             enc = FlightEncoder(res.streams, res.truth, devices=kinds)
             tmp = tempfile.TemporaryDirectory(prefix='windcomp-sim-')
             devices = SimulatedDevices(enc, tmp.name, rate=args.rate, duration=duration)
@@ -302,27 +305,39 @@ def main_run(args) -> int:
                                        player, replay_start_ns if player is not None else 0))
         if recorder is not None:  # nothing published before the recorder listens
             _wait(lambda: all(wind.pubs.heard(t) for t in wind.pubs.pubs), 5.0)
-        if args.display:
-            from wind_node.display.node import display_params_from_args, start_display
-            dparams = {**params.get('display', {}), **display_params_from_args(args)}
+        def serve_display():
+            from wind_node.display.node import start_display
             # the graph's own topics from the bus (as the recorder), the others over DDS
-            display = start_display(g.context, dparams, bus=bus,
-                                    local_topics=_local_topics(bus, drivers, wind, player) or ())
-            if display.web_url:
-                say(f'run: cabin display on {display.web_url}')
+            handle = start_display(g.context, dparams, bus=bus,
+                                   local_topics=_local_topics(bus, drivers, wind, player) or ())
+            if handle.web_url:
+                say(f'run: cabin display on {handle.web_url}')
+            return handle
+        if args.display:
+            dparams = {**params.get('display', {}), **display_params_from_args(args)}
+        # live and simulated, the display (its import, its servers: ~1 s of CPU on a busy
+        # host) starts after the drivers and the wind node run, off the way to the first /wind
+        # (it may miss the first samples, as a display may skip); a replay's player waits
+        # for it
+        display_late = args.display and mode in ('live', 'simulate')
+        if args.display and not display_late:
+            display = serve_display()
         g.start()
         if player is not None:
             player.start()
         if devices is not None:
-            time.sleep(0.3)  # drivers open their ptys
+            # the drivers open their ptys (a read thread each) before the devices write
+            _wait(lambda: all(d.mode == 'live' for d in drivers.values()), 0.3)
             devices.start()
-        say(f'run: {mode} graph up ({", ".join(drivers) or "player"} -> wind_node'
-            f'{" -> recorder " + args.record if recorder else ""})')
         t0 = time.monotonic()
         last_summary = t0
         last_count = 0
         period = float(graph['summary_period_s'])
         try:
+            if display_late:
+                display = serve_display()
+            say(f'run: {mode} graph up ({", ".join(drivers) or "player"} -> wind_node'
+                f'{" -> recorder " + args.record if recorder else ""})')
             while not stop.wait(0.1):
                 now = time.monotonic()
                 if g.error is not None:
