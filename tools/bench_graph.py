@@ -298,6 +298,10 @@ def first_wind_s(domain_id: int, extra_env: dict, args: list, timeout: float = 9
         def on_wind(_raw):
             if not got.is_set():
                 first['wind'] = time.monotonic()
+                try:  # CPU of the process by then (load-independent, unlike the wall time)
+                    first['cpu'] = proc_cpu(first['pid'])
+                except (KeyError, OSError):
+                    pass
                 got.set()
 
         def on_diag(raw):
@@ -312,11 +316,14 @@ def first_wind_s(domain_id: int, extra_env: dict, args: list, timeout: float = 9
                                  '/diagnostics', on_diag, subscriber_qos(False, depth=50), raw=True)
         g.start()
         time.sleep(0.5)  # this participant is up before the child's
-        env = dict(ENV, **extra_env)
+        # as installed: with the byte-code cache (pip writes it; this host's environment may
+        # say PYTHONDONTWRITEBYTECODE, which would compile every module from source each start)
+        env = {k: v for k, v in dict(ENV, **extra_env).items() if k != 'PYTHONDONTWRITEBYTECODE'}
         t0 = time.monotonic()
         proc = subprocess.Popen([sys.executable, '-m', 'wind_node', 'run', '--domain-id',
                                  str(domain_id), *args], env=env, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.PIPE, text=True, start_new_session=True)
+        first['pid'] = proc.pid
         up = []
 
         def watch():
@@ -336,13 +343,18 @@ def first_wind_s(domain_id: int, extra_env: dict, args: list, timeout: float = 9
     if not ok:
         raise SystemExit(f'start: no /wind within {timeout:.0f} s of `windcomp run {" ".join(args)}`')
     return {'first_wind_s': first['wind'] - t0, 'graph_up_s': (up[0] - t0) if up else float('nan'),
-            'estimator_path': paths[0] if paths else '?'}
+            'cpu_s': first.get('cpu', float('nan')), 'estimator_path': paths[0] if paths else '?'}
 
 
-def import_rclpy_s() -> float:
+def import_rclpy_s() -> tuple:
+    """(wall, CPU) seconds of ``python3 -c "import rclpy"``."""
+    env = {k: v for k, v in ENV.items() if k != 'PYTHONDONTWRITEBYTECODE'}
     t0 = time.monotonic()
-    subprocess.run([sys.executable, '-c', 'import rclpy'], env=ENV, check=True)
-    return time.monotonic() - t0
+    c0 = os.times()
+    subprocess.run([sys.executable, '-c', 'import rclpy'], env=env, check=True)
+    c1 = os.times()
+    return time.monotonic() - t0, (c1.children_user - c0.children_user
+                                   + c1.children_system - c0.children_system)
 
 
 def bench_start(domain_id: int, repeat: int, args: list) -> dict:
@@ -412,19 +424,22 @@ def main(argv=None) -> int:
         print(f'  {lost}')
     if a.what in ('start', 'all'):
         r = bench_start(a.domain_id + 2, a.repeat, shlex.split(a.start_args))
-        base = r['baseline']
+        base = [w for w, _c in r['baseline']]
+        base_cpu = [c for _w, c in r['baseline']]
         print(f'start: `windcomp run --simulate {a.start_args}` -> first /wind received over '
               f'loopback, from process start ({a.repeat} runs each, alternating):')
         print(f'  baseline `python3 -c "import rclpy"`: '
-              f'{", ".join(f"{x:.2f}" for x in base)} s (median {np.median(base):.2f} s)')
+              f'{", ".join(f"{x:.2f}" for x in base)} s wall (median {np.median(base):.2f} s), '
+              f'CPU {", ".join(f"{x:.2f}" for x in base_cpu)} s')
         for kind in ('fresh', 'warm'):
             runs = r[kind]
             fw = [x['first_wind_s'] for x in runs]
             print(f'  {kind} install: first /wind {", ".join(f"{x:.2f}" for x in fw)} s '
                   f'(median {np.median(fw):.2f} s = {np.median(fw) / np.median(base):.1f} x the '
-                  f'baseline; aim <= 3 s); "graph up" '
-                  f'{", ".join("%.2f" % x["graph_up_s"] for x in runs)} s; estimator_path: '
-                  f'{runs[0]["estimator_path"]}')
+                  f'baseline; aim <= 3 s); process CPU by then '
+                  f'{", ".join("%.2f" % x["cpu_s"] for x in runs)} s (its children not counted); '
+                  f'"graph up" {", ".join("%.2f" % x["graph_up_s"] for x in runs)} s; '
+                  f'estimator_path: {runs[0]["estimator_path"]}')
     return 0
 
 
