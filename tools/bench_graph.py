@@ -113,12 +113,13 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
     if record:  # the graph's recorder too: every topic into a bag
         display_args += ['--record', str(Path(tmp.name) / 'live_bag')]
     proc = subprocess.Popen([sys.executable, '-c', RUN, '--config', str(CONFIG), '--graph',
-                             str(graph), '--duration', str(total + 5.0), '--domain-id',
+                             str(graph), '--duration', str(total + 70.0), '--domain-id',
                              str(domain_id), '--quiet', *display_args], env=ENV, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     lat: list = []
     pub_lat: list = []
     diag: dict = {}
+    serving: list = []  # the wind node's estimator_path, each /diagnostics
     lock = threading.Lock()
     measuring = threading.Event()
     try:
@@ -148,8 +149,10 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
                     except Exception:  # noqa: BLE001
                         continue
                     for st in arr.status:
-                        if st.name.endswith('outputs') and measuring.is_set():
+                        if st.name.endswith('outputs'):
                             vals = {kv.key: kv.value for kv in st.values}
+                            serving.append(vals.get('estimator_path', ''))
+                        if st.name.endswith('outputs') and measuring.is_set():
                             for k in vals:
                                 if k.startswith(('latency_', 'cpu_')):
                                     diag.setdefault(k, []).append(float(vals[k]))
@@ -164,6 +167,11 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
             time.sleep(1.0)  # drivers open their ports
             devs.start()
             time.sleep(warmup)
+            # the steady state: numba's kernel serving (it loads beside the graph at start)
+            deadline = time.monotonic() + 60.0
+            while time.monotonic() < deadline and not (serving and 'loading' not in serving[-1]):
+                time.sleep(0.2)
+            time.sleep(1.0)
             c0, t0, k0 = proc_cpu(proc.pid), time.monotonic(), task_cpu(proc.pid)
             measuring.set()
             time.sleep(seconds)
@@ -171,14 +179,16 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
             c1, t1, k1 = proc_cpu(proc.pid), time.monotonic(), task_cpu(proc.pid)
     finally:
         devs.stop()
+        proc.terminate()  # SIGTERM: `windcomp run` closes its graph and bag cleanly
         try:
-            proc.wait(total + 20)
+            proc.wait(30)
         except subprocess.TimeoutExpired:
             proc.kill()
         tmp.cleanup()
     ms = np.array(lat, float) / 1e6
     pub_ms = np.array(pub_lat, float) / 1e6
     return {'samples': len(ms), 'rate_hz': len(ms) / (t1 - t0),
+            'estimator_path': serving[-1] if serving else '?',
             'pub_latency_median_ms': pct(pub_ms, 50), 'pub_latency_p99_ms': pct(pub_ms, 99),
             'pub_latency_max_ms': float(pub_ms.max()) if len(pub_ms) else float('nan'),
             'latency_median_ms': pct(ms, 50), 'latency_p99_ms': pct(ms, 99),
@@ -409,7 +419,8 @@ def main(argv=None) -> int:
         busy = [f'{name} {100 * c:.1f} %' for name, c in r['threads'] if c >= 0.005]
         print(f'  by thread: {", ".join(busy)}')
         phases = ', '.join(f'{k} {v:.0f}' for k, v in r['node_cpu_us_per_scan'].items())
-        print(f'  wind node CPU per scan (us, its own thread_time figures): {phases}')
+        print(f'  wind node CPU per scan (us, its own thread_time figures): {phases}; '
+              f'estimator_path: {r["estimator_path"]}')
     if a.what in ('replay', 'all'):
         r = bench_replay(a.minutes, a.domain_id + 1, record=not a.no_record, dds=a.dds)
         print(f'replay of a {r["flight_s"] / 60:.1f}-minute flight ({r["input_messages"]} input '

@@ -93,7 +93,8 @@ class AimmsDriver(SerialDriver):
             self.pubs.publish_columns(topic, cols[topic])
 
     def status_values(self) -> dict:
-        out = {f'met {k}': v for k, v in self.met_clock.counters.items()}
-        out.update({f'state {k}': v for k, v in self.state_clock.counters.items()})
-        out.update(self.extra)
+        # copies first: the diagnostics may run in another thread than the reads
+        out = {f'met {k}': v for k, v in dict(self.met_clock.counters).items()}
+        out.update({f'state {k}': v for k, v in dict(self.state_clock.counters).items()})
+        out.update(dict(self.extra))
         return out

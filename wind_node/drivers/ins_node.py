@@ -108,7 +108,7 @@ class InsDriver(SerialDriver):
 
     def status_values(self) -> dict:
         out = dict(self.clock.counters)
-        out.update(self.extra)
+        out.update(dict(self.extra))
         return out
 
 

@@ -162,9 +162,12 @@ class Graph:
         """Own ``node``; it is spun by the executor unless it says ``NEEDS_EXECUTOR = False``
         (driver nodes only publish, from their own threads). The timers it made in its
         constructor run in ``ticker`` if it says ``TIMERS_ANY_THREAD = True`` (its timer
-        callbacks may run at the same time as its subscription callbacks)."""
+        callbacks may run at the same time as its subscription callbacks); a node with a
+        ``use_ticker(ticker)`` method is handed the ticker (a driver's diagnostics)."""
         if getattr(node, 'TIMERS_ANY_THREAD', False):
             self.ticker.adopt_timers(node)
+        if hasattr(node, 'use_ticker'):  # periodic work it would otherwise do in its own thread
+            node.use_ticker(self.ticker)
         if getattr(node, 'NEEDS_EXECUTOR', True):
             self.executor.add_node(node)
         self.nodes.append(node)
@@ -290,9 +293,10 @@ class MatchedReaders:
     """The matched DDS reader count of publishers, asked at most every ``ttl_s`` per topic on a
     publishing path (a graph query per message costs as much as the rest of a small
     publication): a reader that has just matched is seen within that time, as if discovery had
-    taken it longer."""
+    taken it longer. 0.25 s: the live graph's 14 topics asked every 50 ms cost ~0.5 % of a core
+    (~20 us a query on the cold caches of a 100 Hz graph); discovery itself takes longer."""
 
-    def __init__(self, ttl_s: float = 0.05):
+    def __init__(self, ttl_s: float = 0.25):
         self.ttl_s = ttl_s
         self._hit: dict[str, tuple[float, int]] = {}  # topic -> (monotonic s, readers)
 

@@ -25,7 +25,6 @@ else.
 from __future__ import annotations
 
 import threading
-from contextlib import contextmanager
 from typing import Callable, Mapping
 
 # A probe driver's read as one record (t_ns, p_si, q_ci, dp_alpha, dp_beta, and the records of its
@@ -74,21 +73,13 @@ class LocalBus:
         for cb in self._subs.get(topic, ()):
             cb(columns)
 
-    @contextmanager
-    def group(self):
+    def group(self) -> '_Group':
         """The deliveries inside (one read of a driver: an INS sample's attitude, velocity and
         position) are one hand-over: a subscriber that defers its work while ``grouped()``
         does it once in its ``on_group_end`` callback, called when the outermost group of the
-        delivering thread ends (also when it ends by an exception)."""
-        depth = getattr(self._local, 'depth', 0)
-        self._local.depth = depth + 1
-        try:
-            yield self
-        finally:
-            self._local.depth = depth
-            if depth == 0:
-                for cb in self._group_end:
-                    cb()
+        delivering thread ends (also when it ends by an exception). (A plain context manager
+        object, not a generator one: it is entered 200 times a second.)"""
+        return _Group(self)
 
     def grouped(self) -> bool:
         """True inside a ``group()`` of the calling thread."""
@@ -136,6 +127,28 @@ class LocalBus:
         """Hand one CDR payload of ``topic`` to its raw subscribers, in the caller's thread."""
         for cb in self._raw_subs.get(topic, ()):
             cb(payload)
+
+
+class _Group:
+    """``LocalBus.group()``'s context manager."""
+
+    __slots__ = ('bus', 'depth')
+
+    def __init__(self, bus: LocalBus) -> None:
+        self.bus = bus
+
+    def __enter__(self) -> LocalBus:
+        local = self.bus._local
+        self.depth = depth = getattr(local, 'depth', 0)
+        local.depth = depth + 1
+        return self.bus
+
+    def __exit__(self, *exc) -> None:
+        bus = self.bus
+        bus._local.depth = self.depth
+        if self.depth == 0:
+            for cb in bus._group_end:
+                cb()
 
 
 class Deferred:

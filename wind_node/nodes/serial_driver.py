@@ -239,8 +239,16 @@ class SerialDriver(Node):
         if self._stop.is_set():
             raise _Stopped
 
+    def use_ticker(self, ticker) -> None:
+        """Publish the diagnostics from ``ticker`` (the graph's periodic thread) instead of the
+        read thread: building the message (~1-2 ms of CPU on a busy graph) then never delays
+        the read that follows."""
+        self._next_diag = float('inf')
+        ticker.add(self.p['diagnostics_period_s'], self._publish_diagnostics, owner=self)
+
     def _diagnostics_due(self, now: float) -> None:
-        # published from the read thread: a driver node needs no executor (fewer wake-ups)
+        # published from the read thread (unless ``use_ticker``): a driver node needs no
+        # executor (fewer wake-ups)
         if now >= self._next_diag:
             self._next_diag = now + self.p['diagnostics_period_s']
             self._publish_diagnostics()
@@ -504,11 +512,12 @@ class SerialDriver(Node):
         values = {'mode': self.mode, 'port': p['port'], 'baud': p['baud'],
                   'frame_rate_hz': rate, 'reason': self.reason, 'last_error': self.last_error,
                   'replay_file': p['replay_file'], 'capture_file': self.capture_path}
-        values.update(self.counters)
-        values.update(c)
-        for k, n in getattr(self.parser, 'rejected_fields', {}).items():
+        # copies first (one C call each): the read thread may add a key meanwhile
+        values.update(dict(self.counters))
+        values.update(dict(c))
+        for k, n in dict(getattr(self.parser, 'rejected_fields', {})).items():
             values[f'out_of_range {k}'] = n
-        for topic, n in self.pubs.counts.items():
+        for topic, n in dict(self.pubs.counts).items():
             values[f'published {topic}'] = n
         values.update(self.status_values())
         try:

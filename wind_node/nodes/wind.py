@@ -170,6 +170,11 @@ class _KernelLoader:
 LOADING = 'numpy (kernel loading in a background thread)'
 
 
+def _arrays(cols: dict) -> dict:
+    """``estimate_scan(lists=True)``'s one-element lists as arrays (other values as they are)."""
+    return {k: np.array(v) if type(v) is list else v for k, v in cols.items()}
+
+
 def _twice(v):
     """A one-sample column as two samples (the covariance's numpy path for one sample)."""
     if isinstance(v, np.ndarray):
@@ -863,7 +868,8 @@ class WindNode(Node):
             hist = {name: (h.data, h.n) for name, h in self.hist.items() if h.scan_rows}
             if len(hist) == len(self.hist):
                 c1 = clock()
-                res = estimator.estimate_scan(batch[0][0], batch[0][1], hist, self.inst)
+                res = estimator.estimate_scan(batch[0][0], batch[0][1], hist, self.inst,
+                                              lists=True)
         if res is None:
             probe = self._probe_stream(batch)
             stamps = probe['t_ns'].tolist()
@@ -898,7 +904,7 @@ class WindNode(Node):
             pubs.publish_made(dict.fromkeys(OUTPUT_TOPICS, len(stamps)),
                               lambda topics: output_payloads(air, topics, frames))
         else:
-            cols = air_to_columns(air, topics=wanted) if wanted else {}
+            cols = air_to_columns(_arrays(air), topics=wanted) if wanted else {}
             for topic in OUTPUT_TOPICS:
                 if topic in cols:
                     pubs.publish_columns(topic, cols[topic])
@@ -1016,7 +1022,14 @@ class WindNode(Node):
             self._cov({k: _twice(v) for k, v in aligned.items()}, air2, self.inst, self.sigmas)
             air.update({k: air2[k][:1] for k in COVARIANCE_KEYS})
         else:
-            self._cov(aligned, air, self.inst, self.sigmas)
+            from wind_node.physics import kernel  # imported by now (``ready``)
+            if type(aligned['t']) is list and not kernel.covariance_warm():
+                # estimate_scan's one-element lists, for the numpy propagation
+                aligned, arrays = _arrays(aligned), _arrays(air)
+                self._cov(aligned, arrays, self.inst, self.sigmas)
+                air.update({k: arrays[k] for k in COVARIANCE_KEYS})
+            else:
+                self._cov(aligned, air, self.inst, self.sigmas)
         self._cov_time = time.monotonic()
         good = np.flatnonzero(np.isfinite(air['var_u']))
         if good.size:
@@ -1031,10 +1044,32 @@ class WindNode(Node):
 
     # ------------------------------------------------------------------ diagnostics
     def _publish_diagnostics(self) -> None:
+        # the node's counters are read under its lock; the percentiles, the graph queries
+        # (publishers not heard) and the message (~1-2 ms of CPU on a busy graph) outside it,
+        # so that the scan that arrives meanwhile is not held up by them
         with self._lock:
-            self._publish_diagnostics_locked()
+            statuses, lat, local = self._diagnostic_statuses()
+        values = statuses[0][4]
+        if lat.size:
+            values['latency_median_ms'] = float(np.median(lat))
+            values['latency_p99_ms'] = float(np.percentile(lat, 99))
+        if not self._dds_probe and self.bus is not None:
+            values['probe_unheard_publishers'] = sum(self._unheard(t) for t in PROBE_LIST)
+        for st in statuses[1:]:
+            vals = st[4]
+            unheard = self._unheard(st[3]) if st[3] in local else 0
+            vals['unheard_publishers'] = unheard
+            if unheard and st[1] == 'ok':
+                st[1] = 'warn'
+                st[2] = f'{st[2]}; {unheard} publisher(s) outside this process not heard'
+        try:
+            self.diag.publish([tuple(st) for st in statuses])
+        except Exception:  # noqa: BLE001 - context going down
+            pass
 
-    def _publish_diagnostics_locked(self) -> None:
+    def _diagnostic_statuses(self):
+        """([name, level, message, hardware id, values] of the outputs and of each input, the
+        latencies (ms) since the last call, the in-process input topics); lock held."""
         now = time.monotonic()
         dt = max(1e-6, now - self._diag_prev)
         self._diag_prev = now
@@ -1056,11 +1091,6 @@ class WindNode(Node):
             values[f'cpu_{k}_us_per_scan'] = 1e6 * (v - self._timing_prev[k]) / max(1, timed)
         self._timing_prev = dict(self.timing)
         self._timed_prev = self._timed_scans
-        if not self._dds_probe and self.bus is not None:
-            values['probe_unheard_publishers'] = sum(self._unheard(t) for t in PROBE_LIST)
-        if lat.size:
-            values['latency_median_ms'] = float(np.median(lat))
-            values['latency_p99_ms'] = float(np.percentile(lat, 99))
         for name, c in self.flag_counts.items():
             values[f'flag {name}'] = c
         for s, c in self.wait_missing.items():
@@ -1072,7 +1102,8 @@ class WindNode(Node):
         else:
             level, msg = 'ok', f'{rate:.1f} Hz'
         self._nan_seen = st['nan']
-        statuses = [(f'{self.get_name()}: outputs', level, msg, 'wind_node', values)]
+        statuses = [[f'{self.get_name()}: outputs', level, msg, 'wind_node', values]]
+        local = set()
         for inp in self.inputs.values():
             n = inp.count - inp.count_prev
             inp.count_prev = inp.count
@@ -1084,21 +1115,17 @@ class WindNode(Node):
             elif silent:
                 lvl, text = 'error' if inp.stream in WAITED else 'warn', \
                     f'silent for {now - inp.last_arrival:.1f} s'
-            local = inp.topic in self.local_topics or inp.topic in self.raw_local_topics
-            unheard = self._unheard(inp.topic) if local else 0
-            if unheard and lvl == 'ok':
-                lvl, text = 'warn', f'{text}; {unheard} publisher(s) outside this process not heard'
-            statuses.append((f'{self.get_name()}: input {inp.topic}', lvl, text, inp.topic, {
+            is_local = inp.topic in self.local_topics or inp.topic in self.raw_local_topics
+            if is_local:
+                local.add(inp.topic)
+            statuses.append([f'{self.get_name()}: input {inp.topic}', lvl, text, inp.topic, {
                 'rate_hz': n / dt, 'messages': inp.count, 'duplicate_stamps': inp.dups,
                 'backward_stamps': inp.backwards, 'clock_jumps': inp.jumps,
                 'max_gap_s': inp.max_gap / NS, 'bad_payloads': inp.bad,
-                'late_samples': inp.late, 'delivery': 'in-process' if local else 'DDS',
-                'unheard_publishers': unheard}))
+                'late_samples': inp.late, 'delivery': 'in-process' if is_local else 'DDS',
+                'unheard_publishers': 0}))
             inp.max_gap = 0
-        try:
-            self.diag.publish(statuses)
-        except Exception:  # noqa: BLE001 - context going down
-            pass
+        return statuses, lat, local
 
     def _unheard(self, topic: str) -> int:
         """DDS publishers of an in-process topic beyond this process's own drivers."""

@@ -190,7 +190,7 @@ def estimate_aligned(a, inst, block=BLOCK, backend="auto"):
     return out
 
 
-def estimate_scan(t_ns, probe, histories, inst):
+def estimate_scan(t_ns, probe, histories, inst, lists=False):
     """:func:`align` and :func:`estimate_aligned` of one probe scan in one compiled call
     (``kernel.scan``; the live node's case): the same numbers as the two functions give for it.
 
@@ -200,6 +200,8 @@ def estimate_scan(t_ns, probe, histories, inst):
     ALIGNED_STREAMS columns (physics frames, SI), n the samples in it. Returns (aligned, air) as
     :func:`align` and :func:`estimate_aligned` return them (one-sample rows), or None when the
     kernel is not available and warm or a window is not clean (the caller takes those paths).
+    ``lists``: the float columns as one-element lists instead (``t_ns`` and ``flags`` stay
+    arrays): 36 numpy row views cost more than the compiled scan itself.
     """
     if not kernel.scan_warm():
         return None
@@ -221,10 +223,14 @@ def estimate_scan(t_ns, probe, histories, inst):
     if status != kernel.SCAN_OK:
         return None
     t_out = np.array([t_ns - int(round(inst.pressure_delay_s * 1e9))], dtype=np.int64)
-    aligned = dict(zip(ALIGNED_KEYS, A))
+    if lists:
+        aligned = {k: [v] for k, v in zip(ALIGNED_KEYS, A[:, 0].tolist())}
+        air = {k: [v] for k, v in zip(OUTPUT_KEYS, O[:, 0].tolist())}
+    else:
+        aligned = dict(zip(ALIGNED_KEYS, A))
+        air = dict(zip(OUTPUT_KEYS, O))
     aligned["t_ns"] = t_out
     aligned["flags"] = FL[0:1]
-    air = dict(zip(OUTPUT_KEYS, O))
     air["t_ns"] = t_out
     air["flags"] = FL[1:2]
     return aligned, air
