@@ -1,7 +1,6 @@
 """`windcomp run` publishes /wind within seconds of its start, on a fresh install (numba's cache
-empty: a child process compiles the kernel while the numpy path serves) and on a warm one (numba
-and the cache loaded in a background thread while the numpy path serves the first scans), and
-says on /diagnostics which estimator path is serving."""
+empty: a child process compiles the kernel while the numpy path serves) and on a warm one (the
+cache loaded before the graph starts), and says on /diagnostics which estimator path is serving."""
 import os
 import subprocess
 import sys
@@ -20,7 +19,6 @@ ROOT = Path(__file__).resolve().parents[2]
 # s on a fresh install). The interpreter start, imports and the simulated flight before "graph up"
 # are printed, not held to a bound: on a host shared by several sessions they take 3-20 s.
 FIRST_WIND_AFTER_UP_S = 3.0
-LOADING = 'numpy (kernel loading in a background thread)'
 
 
 def _run(tmp_path, domain_id, cache_dir, seconds):
@@ -44,8 +42,6 @@ def _run(tmp_path, domain_id, cache_dir, seconds):
     wind = read_bag(out)['/wind']
     ok = np.isfinite(wind['twist.twist.linear.x'])
     assert ok.sum() > 50  # it computes real winds, not NaN placeholders
-    # loading the kernel beside the graph does not make scans late (computed without INS: NaN)
-    assert (~ok).sum() <= max(3, 0.02 * len(ok)), f'{(~ok).sum()} NaN winds of {len(ok)}'
     first_ns = int(np.min(wind['log_time_ns']))
     first_s, after_up_s = (first_ns - t0) / 1e9, (first_ns - up_ns) / 1e9
     paths = []
@@ -62,12 +58,10 @@ def test_fresh_install_first_wind_while_the_kernel_compiles(tmp_path, domain_id)
     print(f'fresh install: first /wind {first_s:.2f} s after start, {after_up_s:.2f} s after '
           f'"graph up"; /diagnostics: {paths}')
     assert after_up_s < FIRST_WIND_AFTER_UP_S
-    # the graph served while numba was imported and then while the kernel was still compiling
-    # (before, it waited for the compile)
-    assert paths and paths[0] in (LOADING, 'numpy (kernel compiling in a child process)')
-    assert set(paths) <= {LOADING, 'numpy (kernel compiling in a child process)',
+    # the graph served while the kernel was still compiling (before, it waited for the compile)
+    assert paths and paths[0] == 'numpy (kernel compiling in a child process)'
+    assert set(paths) <= {'numpy (kernel compiling in a child process)',
                           'numpy (kernel compiled: used from the next start)'}
-    assert set(paths) - {LOADING}  # the compile was started
 
 
 def test_warm_install_first_wind_from_the_kernel(tmp_path, domain_id):
@@ -78,6 +72,4 @@ def test_warm_install_first_wind_from_the_kernel(tmp_path, domain_id):
     print(f'warm install: first /wind {first_s:.2f} s after start, {after_up_s:.2f} s after '
           f'"graph up"; /diagnostics: {paths}')
     assert after_up_s < FIRST_WIND_AFTER_UP_S
-    # numpy served while numba and the cache were loaded beside the graph, then the kernel
-    assert paths and set(paths) <= {LOADING, 'numba kernel'}
-    assert paths[-1] == 'numba kernel'
+    assert paths and set(paths) == {'numba kernel'}  # loaded before the graph started

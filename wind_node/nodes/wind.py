@@ -59,7 +59,7 @@ from msgs_adapters.one_sample import ONE_SAMPLE_MAX, output_payloads
 from msgs_adapters.ros import drain, msg_class, quiet_subscription_events, small_codec, \
     subscriber_qos
 from msgs_adapters.topics import topic_spec
-from wind_node.physics import estimator
+from wind_node.physics import estimator, kernel
 from wind_node.pipeline import COVARIANCE_KEYS, add_covariance
 from wind_node.physics.installation import Installation
 
@@ -101,85 +101,9 @@ USED = WAITED
 SCAN_LEAD = {name: names for name, names, _gap, _unwrap in estimator.ALIGNED_STREAMS}
 
 
-class _KernelLoader:
-    """The compiled estimator (``wind_node.physics.kernel``), made ready in a thread of its own
-    (one a process) so that the first scans need not wait for it: importing numba (~0.4-1 s of
-    CPU), then the kernel module and ``kernel.warm_up_in_background`` (on a fresh install a child
-    process compiles numba's cache and numpy serves the run; else numba's typing and target
-    registries are built, ~0.5-1 s, its BLAS check importing scipy.linalg, and the cached
-    functions loaded). Until ``ready`` (the kernel module imported) the node does not touch the
-    kernel module, whose import a scan would wait for: ``estimate_scan`` is not tried,
-    ``estimate_aligned`` runs with ``backend='numpy'``, a one-sample covariance refresh is
-    computed on the sample twice (the numpy propagation). After it, the kernel's own
-    ``scan_warm`` / ``covariance_warm`` say when its compiled paths are loaded."""
-
-    _lock = threading.Lock()
-    _one = None
-
-    @classmethod
-    def get(cls) -> '_KernelLoader':
-        with cls._lock:
-            if cls._one is None:
-                cls._one = cls()
-            return cls._one
-
-    START_AFTER_S = 10.0  # when no scan comes (a graph without its sensors), it starts anyway
-
-    def __init__(self):
-        self.ready = False  # the kernel module is imported: scans may ask it
-        self.done = False  # loaded, compiling in a child, or unavailable
-        self.error = ''
-        self._go = threading.Event()
-        self.thread = threading.Thread(target=self._run, name='kernel-load', daemon=True)
-        self.thread.start()
-
-    def go(self) -> None:
-        """The first output is out: the loading may take the CPU now (it starts then, not at
-        once, so that it does not slow the way to the first /wind)."""
-        self._go.set()
-
-    def _run(self) -> None:
-        self._go.wait(self.START_AFTER_S)
-        try:
-            try:
-                import numba  # noqa: F401 - the long part, outside the kernel module's import
-            except Exception:  # noqa: BLE001 - no numba: kernel.available() says why
-                pass
-            from wind_node.physics import kernel
-            self.ready = True
-            kernel.warm_up_in_background()
-        except Exception as exc:  # noqa: BLE001 - numpy serves
-            self.error = f'{type(exc).__name__}: {exc}'.splitlines()[0][:160]
-        finally:
-            self.ready = True
-            self.done = True
-
-    def serving(self) -> str:
-        """/diagnostics estimator_path (``kernel.serving()`` once the kernel is loaded, or is
-        being compiled in a child process)."""
-        if not self.ready:
-            return LOADING
-        if self.error:
-            return f'numpy (kernel unavailable: {self.error})'
-        from wind_node.physics import kernel
-        if not self.done and not kernel.scan_warm():
-            return LOADING
-        return kernel.serving()
-
-
-LOADING = 'numpy (kernel loading in a background thread)'
-
-
 def _arrays(cols: dict) -> dict:
     """``estimate_scan(lists=True)``'s one-element lists as arrays (other values as they are)."""
     return {k: np.array(v) if type(v) is list else v for k, v in cols.items()}
-
-
-def _twice(v):
-    """A one-sample column as two samples (the covariance's numpy path for one sample)."""
-    if isinstance(v, np.ndarray):
-        return np.concatenate((v, v)) if v.ndim == 1 else v
-    return np.array([v[0], v[0]]) if isinstance(v, (list, tuple)) else v
 
 
 class _Input:
@@ -307,10 +231,11 @@ class WindNode(Node):
         super().__init__(node_name, context=context, **node_kwargs())
         self.p = declare_parameters(self, WIND_DEFAULTS, params)
         self.inst = inst
-        # the fused estimator: numba's cache loaded in a background thread (numpy serves the
-        # first scans), or (a fresh install: ~30 s to compile) a child process builds the cache
-        # while numpy serves this run
-        self._kernel = _KernelLoader.get()
+        # load the fused estimator from numba's cache now, or (a fresh install: ~30 s to
+        # compile) have a child process build the cache while numpy serves this run. (Loading
+        # it beside the running graph was tried again: numba's registries hold the GIL for
+        # 80-160 ms at a time, and the first second's scans were late or lost INS samples.)
+        kernel.warm_up_in_background()
         for key, value in inst.to_dict().items():  # visible, read-only copies
             self.declare_parameter(f'installation.{key}', value)
         p = self.p
@@ -863,7 +788,7 @@ class WindNode(Node):
         c0 = clock()
         self._decode_inputs()
         res = None
-        if len(batch) == 1 and type(batch[0][1]) is tuple and self._kernel.ready:
+        if len(batch) == 1 and type(batch[0][1]) is tuple:
             # one in-process scan (live): alignment and estimator in one compiled call
             hist = {name: (h.data, h.n) for name, h in self.hist.items() if h.scan_rows}
             if len(hist) == len(self.hist):
@@ -912,8 +837,6 @@ class WindNode(Node):
                     pubs.skip(topic, len(stamps))
         tm['publish'] += clock() - c3
         done = time.time_ns()
-        if not self._kernel.done:
-            self._kernel.go()
         if self._cov_pending is not None:
             c4 = clock()
             self._refresh_covariance()
@@ -952,8 +875,7 @@ class WindNode(Node):
         for name, h in self.hist.items():
             streams[name] = h.window(lo_t, hi_t, lists=one)
         aligned = estimator.align(streams, self.inst)
-        return aligned, estimator.estimate_aligned(
-            aligned, self.inst, backend='auto' if self._kernel.done else 'numpy')
+        return aligned, estimator.estimate_aligned(aligned, self.inst)
 
     @property
     def last(self) -> dict:
@@ -982,8 +904,7 @@ class WindNode(Node):
                    'humidity': {'t': t, 'rh': one(0.5)}}
         try:
             aligned = estimator.align(streams, self.inst)
-            air = estimator.estimate_aligned(aligned, self.inst,
-                                             backend='auto' if self._kernel.done else 'numpy')
+            air = estimator.estimate_aligned(aligned, self.inst)
             if self._cov is not None:
                 self._cov(aligned, air, self.inst, self.sigmas)
         except Exception:  # noqa: BLE001 - a real scan will show the problem on /diagnostics
@@ -1017,19 +938,13 @@ class WindNode(Node):
 
     def _new_covariance(self, aligned: dict, air: dict) -> None:
         """Fill the batch's covariance columns; its last valid sample becomes the latest one."""
-        if len(air['flags']) == 1 and not self._kernel.ready:  # see _KernelLoader
-            air2 = {k: _twice(v) for k, v in air.items()}
-            self._cov({k: _twice(v) for k, v in aligned.items()}, air2, self.inst, self.sigmas)
-            air.update({k: air2[k][:1] for k in COVARIANCE_KEYS})
+        if type(aligned['t']) is list and not kernel.covariance_warm():
+            # estimate_scan's one-element lists, for the numpy propagation
+            aligned, arrays = _arrays(aligned), _arrays(air)
+            self._cov(aligned, arrays, self.inst, self.sigmas)
+            air.update({k: arrays[k] for k in COVARIANCE_KEYS})
         else:
-            from wind_node.physics import kernel  # imported by now (``ready``)
-            if type(aligned['t']) is list and not kernel.covariance_warm():
-                # estimate_scan's one-element lists, for the numpy propagation
-                aligned, arrays = _arrays(aligned), _arrays(air)
-                self._cov(aligned, arrays, self.inst, self.sigmas)
-                air.update({k: arrays[k] for k in COVARIANCE_KEYS})
-            else:
-                self._cov(aligned, air, self.inst, self.sigmas)
+            self._cov(aligned, air, self.inst, self.sigmas)
         self._cov_time = time.monotonic()
         good = np.flatnonzero(np.isfinite(air['var_u']))
         if good.size:
@@ -1085,7 +1000,7 @@ class WindNode(Node):
         values['probe_messages'] = self.probe_count
         values['probe_bad_payloads'] = self.probe_bad
         values['probe_delivery'] = 'DDS' if self._dds_probe else 'in-process'
-        values['estimator_path'] = self._kernel.serving()  # numpy while it compiles or loads
+        values['estimator_path'] = kernel.serving()  # numpy while the kernel compiles or loads
         timed = self._timed_scans - self._timed_prev
         for k, v in self.timing.items():  # CPU of this node's computing, per (timed) scan
             values[f'cpu_{k}_us_per_scan'] = 1e6 * (v - self._timing_prev[k]) / max(1, timed)
@@ -1123,7 +1038,7 @@ class WindNode(Node):
                 'backward_stamps': inp.backwards, 'clock_jumps': inp.jumps,
                 'max_gap_s': inp.max_gap / NS, 'bad_payloads': inp.bad,
                 'late_samples': inp.late, 'delivery': 'in-process' if is_local else 'DDS',
-                'unheard_publishers': 0}))
+                'unheard_publishers': 0}])
             inp.max_gap = 0
         return statuses, lat, local
 
