@@ -86,6 +86,7 @@ WIND_DEFAULTS = {
 }
 
 NAN_COVARIANCE = [float('nan')] * len(COVARIANCE_KEYS)
+COMPILE_AFTER_S = 10.0  # a fresh install's kernel compile starts by then without an output
 TIMING_EVERY = 8  # live, one scan in this many has its computing phases timed (diagnostics)
 DEFER_COVARIANCE_MAX = 4  # batches up to this size refresh the covariance after publishing
 PROBE_LIST = tuple(PROBE_TOPICS)  # static, dynamic, alpha, beta
@@ -232,10 +233,15 @@ class WindNode(Node):
         self.p = declare_parameters(self, WIND_DEFAULTS, params)
         self.inst = inst
         # load the fused estimator from numba's cache now, or (a fresh install: ~30 s to
-        # compile) have a child process build the cache while numpy serves this run. (Loading
-        # it beside the running graph was tried again: numba's registries hold the GIL for
-        # 80-160 ms at a time, and the first second's scans were late or lost INS samples.)
-        kernel.warm_up_in_background()
+        # compile) have a child process build the cache while numpy serves this run, started
+        # after the first output (or COMPILE_AFTER_S without one) so that its minutes of CPU do
+        # not slow the way there. (Loading the cache beside the running graph was tried again:
+        # numba's registries hold the GIL for 80-160 ms at a time, and the first second's scans
+        # were late or lost INS samples.)
+        self._compile_later = kernel.available() and not kernel.is_warm() and \
+            not kernel._cached()
+        if not self._compile_later:
+            kernel.warm_up_in_background()
         for key, value in inst.to_dict().items():  # visible, read-only copies
             self.declare_parameter(f'installation.{key}', value)
         p = self.p
@@ -585,9 +591,15 @@ class WindNode(Node):
     def delay_ns(self) -> int:
         return self._delay_ns
 
+    def _start_compile(self) -> None:
+        self._compile_later = False
+        kernel.warm_up_in_background()
+
     def _housekeeping(self) -> None:
         with self._lock:
             now = time.monotonic()
+            if self._compile_later and now - self.t_start > COMPILE_AFTER_S:
+                self._start_compile()
             # take whatever the executor has not handed us yet, so that max_wait only counts
             # samples that really are late
             self._drain_all(now)
@@ -837,6 +849,8 @@ class WindNode(Node):
                     pubs.skip(topic, len(stamps))
         tm['publish'] += clock() - c3
         done = time.time_ns()
+        if self._compile_later:
+            self._start_compile()
         if self._cov_pending is not None:
             c4 = clock()
             self._refresh_covariance()
