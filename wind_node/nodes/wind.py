@@ -49,6 +49,7 @@ import struct
 import threading
 import time
 from collections import deque
+from contextlib import contextmanager
 
 import numpy as np
 from rclpy.node import Node
@@ -100,6 +101,24 @@ WAITED = ('attitude', 'velocity', 'temperature', 'humidity')
 USED = WAITED
 # the row order of each stream's history that the compiled one-scan path takes (after t)
 SCAN_LEAD = {name: names for name, names, _gap, _unwrap in estimator.ALIGNED_STREAMS}
+
+
+@contextmanager
+def _numba_without_blas():
+    """numba looks for BLAS once a process, when its registries are first built, by importing
+    scipy.linalg (~0.5 s of CPU, a fifth of a warm start): the kernel uses no BLAS (no np.dot,
+    no linalg), so while it loads, scipy.linalg is made unimportable (numba then registers no
+    BLAS functions in this process: one that needed them would fail to compile and numpy would
+    serve). Nothing is hidden when scipy.linalg or numba's registries are already imported."""
+    import sys
+    hide = 'scipy.linalg' not in sys.modules and 'numba.np.arraymath' not in sys.modules
+    if hide:
+        sys.modules['scipy.linalg'] = None
+    try:
+        yield
+    finally:
+        if hide and sys.modules.get('scipy.linalg', 0) is None:
+            del sys.modules['scipy.linalg']
 
 
 def _arrays(cols: dict) -> dict:
@@ -241,7 +260,8 @@ class WindNode(Node):
         self._compile_later = kernel.available() and not kernel.is_warm() and \
             not kernel._cached()
         if not self._compile_later:
-            kernel.warm_up_in_background()
+            with _numba_without_blas():
+                kernel.warm_up_in_background()
         for key, value in inst.to_dict().items():  # visible, read-only copies
             self.declare_parameter(f'installation.{key}', value)
         p = self.p
