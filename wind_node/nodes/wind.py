@@ -49,6 +49,7 @@ import struct
 import threading
 import time
 from collections import deque
+from contextlib import contextmanager
 
 import numpy as np
 from rclpy.node import Node
@@ -86,6 +87,7 @@ WIND_DEFAULTS = {
 }
 
 NAN_COVARIANCE = [float('nan')] * len(COVARIANCE_KEYS)
+COMPILE_AFTER_S = 10.0  # a fresh install's kernel compile starts by then without an output
 TIMING_EVERY = 8  # live, one scan in this many has its computing phases timed (diagnostics)
 DEFER_COVARIANCE_MAX = 4  # batches up to this size refresh the covariance after publishing
 PROBE_LIST = tuple(PROBE_TOPICS)  # static, dynamic, alpha, beta
@@ -99,6 +101,29 @@ WAITED = ('attitude', 'velocity', 'temperature', 'humidity')
 USED = WAITED
 # the row order of each stream's history that the compiled one-scan path takes (after t)
 SCAN_LEAD = {name: names for name, names, _gap, _unwrap in estimator.ALIGNED_STREAMS}
+
+
+@contextmanager
+def _numba_without_blas():
+    """numba looks for BLAS once a process, when its registries are first built, by importing
+    scipy.linalg (~0.5 s of CPU, a fifth of a warm start): the kernel uses no BLAS (no np.dot,
+    no linalg), so while it loads, scipy.linalg is made unimportable (numba then registers no
+    BLAS functions in this process: one that needed them would fail to compile and numpy would
+    serve). Nothing is hidden when scipy.linalg or numba's registries are already imported."""
+    import sys
+    hide = 'scipy.linalg' not in sys.modules and 'numba.np.arraymath' not in sys.modules
+    if hide:
+        sys.modules['scipy.linalg'] = None
+    try:
+        yield
+    finally:
+        if hide and sys.modules.get('scipy.linalg', 0) is None:
+            del sys.modules['scipy.linalg']
+
+
+def _arrays(cols: dict) -> dict:
+    """``estimate_scan(lists=True)``'s one-element lists as arrays (other values as they are)."""
+    return {k: np.array(v) if type(v) is list else v for k, v in cols.items()}
 
 
 class _Input:
@@ -227,8 +252,16 @@ class WindNode(Node):
         self.p = declare_parameters(self, WIND_DEFAULTS, params)
         self.inst = inst
         # load the fused estimator from numba's cache now, or (a fresh install: ~30 s to
-        # compile) have a child process build the cache while numpy serves this run
-        kernel.warm_up_in_background()
+        # compile) have a child process build the cache while numpy serves this run, started
+        # after the first output (or COMPILE_AFTER_S without one) so that its minutes of CPU do
+        # not slow the way there. (Loading the cache beside the running graph was tried again:
+        # numba's registries hold the GIL for 80-160 ms at a time, and the first second's scans
+        # were late or lost INS samples.)
+        self._compile_later = kernel.available() and not kernel.is_warm() and \
+            not kernel._cached()
+        if not self._compile_later:
+            with _numba_without_blas():
+                kernel.warm_up_in_background()
         for key, value in inst.to_dict().items():  # visible, read-only copies
             self.declare_parameter(f'installation.{key}', value)
         p = self.p
@@ -578,9 +611,15 @@ class WindNode(Node):
     def delay_ns(self) -> int:
         return self._delay_ns
 
+    def _start_compile(self) -> None:
+        self._compile_later = False
+        kernel.warm_up_in_background()
+
     def _housekeeping(self) -> None:
         with self._lock:
             now = time.monotonic()
+            if self._compile_later and now - self.t_start > COMPILE_AFTER_S:
+                self._start_compile()
             # take whatever the executor has not handed us yet, so that max_wait only counts
             # samples that really are late
             self._drain_all(now)
@@ -786,7 +825,8 @@ class WindNode(Node):
             hist = {name: (h.data, h.n) for name, h in self.hist.items() if h.scan_rows}
             if len(hist) == len(self.hist):
                 c1 = clock()
-                res = estimator.estimate_scan(batch[0][0], batch[0][1], hist, self.inst)
+                res = estimator.estimate_scan(batch[0][0], batch[0][1], hist, self.inst,
+                                              lists=True)
         if res is None:
             probe = self._probe_stream(batch)
             stamps = probe['t_ns'].tolist()
@@ -821,7 +861,7 @@ class WindNode(Node):
             pubs.publish_made(dict.fromkeys(OUTPUT_TOPICS, len(stamps)),
                               lambda topics: output_payloads(air, topics, frames))
         else:
-            cols = air_to_columns(air, topics=wanted) if wanted else {}
+            cols = air_to_columns(_arrays(air), topics=wanted) if wanted else {}
             for topic in OUTPUT_TOPICS:
                 if topic in cols:
                     pubs.publish_columns(topic, cols[topic])
@@ -829,6 +869,8 @@ class WindNode(Node):
                     pubs.skip(topic, len(stamps))
         tm['publish'] += clock() - c3
         done = time.time_ns()
+        if self._compile_later:
+            self._start_compile()
         if self._cov_pending is not None:
             c4 = clock()
             self._refresh_covariance()
@@ -930,7 +972,13 @@ class WindNode(Node):
 
     def _new_covariance(self, aligned: dict, air: dict) -> None:
         """Fill the batch's covariance columns; its last valid sample becomes the latest one."""
-        self._cov(aligned, air, self.inst, self.sigmas)
+        if type(aligned['t']) is list and not kernel.covariance_warm():
+            # estimate_scan's one-element lists, for the numpy propagation
+            aligned, arrays = _arrays(aligned), _arrays(air)
+            self._cov(aligned, arrays, self.inst, self.sigmas)
+            air.update({k: arrays[k] for k in COVARIANCE_KEYS})
+        else:
+            self._cov(aligned, air, self.inst, self.sigmas)
         self._cov_time = time.monotonic()
         good = np.flatnonzero(np.isfinite(air['var_u']))
         if good.size:
@@ -945,10 +993,32 @@ class WindNode(Node):
 
     # ------------------------------------------------------------------ diagnostics
     def _publish_diagnostics(self) -> None:
+        # the node's counters are read under its lock; the percentiles, the graph queries
+        # (publishers not heard) and the message (~1-2 ms of CPU on a busy graph) outside it,
+        # so that the scan that arrives meanwhile is not held up by them
         with self._lock:
-            self._publish_diagnostics_locked()
+            statuses, lat, local = self._diagnostic_statuses()
+        values = statuses[0][4]
+        if lat.size:
+            values['latency_median_ms'] = float(np.median(lat))
+            values['latency_p99_ms'] = float(np.percentile(lat, 99))
+        if not self._dds_probe and self.bus is not None:
+            values['probe_unheard_publishers'] = sum(self._unheard(t) for t in PROBE_LIST)
+        for st in statuses[1:]:
+            vals = st[4]
+            unheard = self._unheard(st[3]) if st[3] in local else 0
+            vals['unheard_publishers'] = unheard
+            if unheard and st[1] == 'ok':
+                st[1] = 'warn'
+                st[2] = f'{st[2]}; {unheard} publisher(s) outside this process not heard'
+        try:
+            self.diag.publish([tuple(st) for st in statuses])
+        except Exception:  # noqa: BLE001 - context going down
+            pass
 
-    def _publish_diagnostics_locked(self) -> None:
+    def _diagnostic_statuses(self):
+        """([name, level, message, hardware id, values] of the outputs and of each input, the
+        latencies (ms) since the last call, the in-process input topics); lock held."""
         now = time.monotonic()
         dt = max(1e-6, now - self._diag_prev)
         self._diag_prev = now
@@ -970,11 +1040,6 @@ class WindNode(Node):
             values[f'cpu_{k}_us_per_scan'] = 1e6 * (v - self._timing_prev[k]) / max(1, timed)
         self._timing_prev = dict(self.timing)
         self._timed_prev = self._timed_scans
-        if not self._dds_probe and self.bus is not None:
-            values['probe_unheard_publishers'] = sum(self._unheard(t) for t in PROBE_LIST)
-        if lat.size:
-            values['latency_median_ms'] = float(np.median(lat))
-            values['latency_p99_ms'] = float(np.percentile(lat, 99))
         for name, c in self.flag_counts.items():
             values[f'flag {name}'] = c
         for s, c in self.wait_missing.items():
@@ -986,7 +1051,8 @@ class WindNode(Node):
         else:
             level, msg = 'ok', f'{rate:.1f} Hz'
         self._nan_seen = st['nan']
-        statuses = [(f'{self.get_name()}: outputs', level, msg, 'wind_node', values)]
+        statuses = [[f'{self.get_name()}: outputs', level, msg, 'wind_node', values]]
+        local = set()
         for inp in self.inputs.values():
             n = inp.count - inp.count_prev
             inp.count_prev = inp.count
@@ -998,21 +1064,17 @@ class WindNode(Node):
             elif silent:
                 lvl, text = 'error' if inp.stream in WAITED else 'warn', \
                     f'silent for {now - inp.last_arrival:.1f} s'
-            local = inp.topic in self.local_topics or inp.topic in self.raw_local_topics
-            unheard = self._unheard(inp.topic) if local else 0
-            if unheard and lvl == 'ok':
-                lvl, text = 'warn', f'{text}; {unheard} publisher(s) outside this process not heard'
-            statuses.append((f'{self.get_name()}: input {inp.topic}', lvl, text, inp.topic, {
+            is_local = inp.topic in self.local_topics or inp.topic in self.raw_local_topics
+            if is_local:
+                local.add(inp.topic)
+            statuses.append([f'{self.get_name()}: input {inp.topic}', lvl, text, inp.topic, {
                 'rate_hz': n / dt, 'messages': inp.count, 'duplicate_stamps': inp.dups,
                 'backward_stamps': inp.backwards, 'clock_jumps': inp.jumps,
                 'max_gap_s': inp.max_gap / NS, 'bad_payloads': inp.bad,
-                'late_samples': inp.late, 'delivery': 'in-process' if local else 'DDS',
-                'unheard_publishers': unheard}))
+                'late_samples': inp.late, 'delivery': 'in-process' if is_local else 'DDS',
+                'unheard_publishers': 0}])
             inp.max_gap = 0
-        try:
-            self.diag.publish(statuses)
-        except Exception:  # noqa: BLE001 - context going down
-            pass
+        return statuses, lat, local
 
     def _unheard(self, topic: str) -> int:
         """DDS publishers of an in-process topic beyond this process's own drivers."""
