@@ -52,6 +52,9 @@ def test_projector_removes_window_constant_and_altitude_slope_exactly():
 
 
 def test_noise_model_recovers_an_ar2_process():
+    """The spectral model of an AR(2) series: its prediction-error filter is the AR(2) (the
+    longer lags near zero), its innovation sigma the generator's; the whitened series is white,
+    also right after a gap (the first rows use the lower-order filters, none is dropped)."""
     rng = np.random.default_rng(2)
     n = 20000
     phi = (1.1, -0.3)
@@ -59,13 +62,27 @@ def test_noise_model_recovers_an_ar2_process():
     e = rng.normal(0, 0.5, n)
     for i in range(2, n):
         x[i] = phi[0] * x[i - 1] + phi[1] * x[i - 2] + e[i]
-    nm = NoiseModel(1, n, np.ones(n, bool)).fit(x)
-    assert np.allclose(nm.phi[0], phi, atol=0.03)
+    valid = np.ones(n, bool)
+    valid[:2] = False
+    valid[5000:5010] = False
+    nm = NoiseModel(1, n, valid).fit(x)
+    assert np.allclose(nm.phi[0][:2], phi, atol=0.03)
+    assert np.all(np.abs(nm.phi[0][2:]) < 0.03)
     assert abs(nm.sigma[0] - 0.5) < 0.02
     w = nm.whiten(x)
+    assert np.all(w[~valid] == 0.0)
     # whitened series: unit variance and no lag-1 correlation
-    assert abs(np.std(w[2:]) - 1.0) < 0.03
+    assert abs(np.std(w[valid]) - 1.0) < 0.03
     assert abs(np.corrcoef(w[3:], w[2:-1])[0, 1]) < 0.03
+    # the rows right after the gap are whitened too, with unit variance over many such starts
+    v2 = np.ones(n, bool)  # runs of 9 rows
+    v2[np.arange(n) % 10 == 9] = False
+    nm2 = NoiseModel(1, n, v2)
+    nm2.phi, nm2.tri, nm2.scale = nm.phi, nm.tri, nm.scale
+    w2 = nm2.whiten(x)
+    first = (np.arange(n) % 10 == 0) & (np.arange(n) > 10)
+    assert abs(np.std(w2[first]) - 1.0) < 0.06
+    assert abs(np.std(w2[(np.arange(n) % 10 == 1) & (np.arange(n) > 10)]) - 1.0) < 0.06
 
 
 def test_fold_gram_fit_and_cross_validation_match_plain_least_squares():

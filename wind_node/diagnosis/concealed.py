@@ -302,6 +302,7 @@ class Outcome:
     # [(param, estimate, sigma, truth, inside +-2 sigma)] of the hidden effect where it was named
     coverage: list = field(default_factory=list)
     ambiguous_alternatives: dict = field(default_factory=dict)  # {flagged effect: [tied effects]}
+    evidence: float | None = None  # chi^2 the concealed effect makes at most (see evidence())
     diagnosis: object = None
     sim: object = None
 
@@ -345,6 +346,17 @@ def size_ratio(diag, inst, true_inst):
     return best
 
 
+def evidence(diag, inst, true_inst):
+    """The most any fit can gain from the concealed effect: chi^2 of the whitened difference of
+    the residuals with the file and with the true installation (the diagnosis' own noise model).
+    An effect whose evidence is below the naming threshold cannot be named by any estimator that
+    uses this noise model; it measures the flight and the air, not the selection."""
+    e = diag.residual(inst) - diag.residual(true_inst)
+    ew = diag.noise.whiten(np.nan_to_num(e))
+    ew[~diag.noise.rows_valid] = 0.0
+    return float(np.sum(ew ** 2))
+
+
 def run_case(case: Case, seed: int, scale: float, *, keep=False, heading=None, options=None,
              config_path=None, air: Air | None = None):
     """Simulate, diagnose, check. ``config_path``: write the fitted file there and reprocess
@@ -374,11 +386,13 @@ def run_case(case: Case, seed: int, scale: float, *, keep=False, heading=None, o
     second_ok = case.second is None or case.second in named
     closer = None
     ratio = None
+    evid = None
     if case.effect:
         s0, _, _ = systematic_distance(res.streams, res.truth, inst, res.installation)
         s1, _, _ = systematic_distance(res.streams, res.truth, fitted_inst, res.installation)
         closer = 100.0 * (1.0 - s1 / s0) if s0 > 0 else None
         ratio = size_ratio(d, inst, res.installation)
+        evid = evidence(d, inst, res.installation)
     amb = []
     amb_alts = {}
     for ex in d.explanations:
@@ -397,7 +411,8 @@ def run_case(case: Case, seed: int, scale: float, *, keep=False, heading=None, o
                 tv = case.check[p.name][0]
                 cover.append((p.name, est, float(sg), tv, abs(est - tv) <= 2.0 * float(sg)))
     out = Outcome(case.name, seed, named, first_ok, params_ok, second_ok, bool(d.unexplained),
-                  closer, ratio, params, amb, [u.effect for u in d.undetermined], cover, amb_alts)
+                  closer, ratio, params, amb, [u.effect for u in d.undetermined], cover, amb_alts,
+                  evidence=evid)
     if keep:
         out.diagnosis, out.sim = d, res
     return out

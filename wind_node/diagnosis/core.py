@@ -43,7 +43,7 @@ from .data import Blocks, Evaluator, block_drivers
 from .reference import Projector, Reference
 from .segments import block_labels, segment, windows
 from .selfsim import reading_residuals, recorded, simulate_recording
-from .stats import FoldGram, NoiseModel
+from .stats import ChannelNoise, FoldGram, NoiseModel
 
 DEG = math.pi / 180.0
 # a located mismatch left after the explanations makes the recording "unexplained" beyond this
@@ -346,7 +346,7 @@ class Diagnosis:
         self.prior = 1.0 / (10.0 * self.scales) ** 2
         self.prior[self.nuis_idx] = 1.0 / self.scales[self.nuis_idx] ** 2
         valid_rows = np.tile(self.ref.valid, self.nc)
-        self.noise = NoiseModel(self.nc, self.nb, self.ref.valid)
+        self.noise = NoiseModel(self.nc, self.nb, self.ref.valid, self.blocks.block_s)
         self._fit_noise()
         rows_ok = self.noise.rows_valid & valid_rows
         used = sorted({s.fold for s in self.segs})
@@ -382,8 +382,9 @@ class Diagnosis:
         nm = self.noise
         for c in range(self.nc):  # first pass: plain scale, no correlation
             x = r[c * self.nb:(c + 1) * self.nb][self.ref.valid]
-            s = float(np.std(x)) if x.size else 1.0
-            nm.sigma[c] = max(s, 1e-9)
+            s = max(float(np.std(x)) if x.size else 1.0, 1e-9)
+            nm.sigma[c] = s
+            nm.scale[c] = np.array([s])
         for _ in range(2):
             Jw = nm.whiten(self.J)
             rw = nm.whiten(r)
@@ -395,7 +396,7 @@ class Diagnosis:
             # agreement better than the channel's resolution cannot be asked for (a stored
             # solution of the same data differs from ours in averaging and rounding)
             for c, ch in enumerate(self.channels):
-                nm.sigma[c] = max(nm.sigma[c], SIGMA_FLOOR.get(ch, 0.0))
+                nm.set_floor(c, SIGMA_FLOOR.get(ch, 0.0))
         self.r_saturated = r + self.J @ d
 
     def _gram(self, r):
@@ -783,10 +784,10 @@ class Diagnosis:
                 # the fit's own model: estimated with every candidate and nuisance fitted out, so
                 # a pattern that nothing explains is not taken for correlated noise
                 c = self.channels.index(k)
-                self.loc_noise[k] = (self.noise.phi[c], float(self.noise.sigma[c]))
+                self.loc_noise[k] = self.noise.channel(c)
                 continue
-            phi, s, sm = L.ar2_model(res_after[k], valid)
-            self.loc_noise[k] = (phi, max(s, SIGMA_FLOOR.get(k, 0.0)))
+            self.loc_noise[k] = ChannelNoise.fitted(res_after[k], valid, self.blocks.block_s,
+                                                    SIGMA_FLOOR.get(k, 0.0))
         self.res_before_blocks = res_before
         self.res_after_blocks = res_after
         bs = self.blocks.block_s

@@ -5,7 +5,7 @@ motion drivers of that kind of manoeuvre (sin(roll) and the heading in turns; pi
 angle of attack in pitch oscillations; sideslip, yaw rate and its rate of change in yaw
 oscillations; sideslip and its square in sideslip steps; dynamic pressure and Mach^2 in speed
 changes; altitude in climbs and descents). Both sides are whitened with the channel's noise
-model (autoregression and inflation for long-lag correlation, ``stats.NoiseModel``), so the chi^2 of the fit counts evidence against turbulence and noise; a segment is
+model (the spectral noise model, ``stats.NoiseModel``), so the chi^2 of the fit counts evidence against turbulence and noise; a segment is
 systematic when it exceeds a threshold that grows with the number of regressors. For the wind
 channels this is the test of the wind's independence from the aircraft's motion.
 
@@ -21,7 +21,6 @@ import numpy as np
 from scipy import ndimage, signal
 
 from .segments import WORDS
-from .stats import _ar2, ar_filter
 
 DEG = math.pi / 180.0
 
@@ -44,11 +43,6 @@ DRIVER_WORDS = {"sin_roll": "sin(roll)", "heading_cos": "heading", "heading_sin"
                 "alt": "altitude", "trend": "time", "const": "mean"}
 
 
-def ar2_model(x, valid):
-    phi, s, sm = _ar2(np.nan_to_num(np.asarray(x, dtype=float)), valid)
-    return phi, s, sm
-
-
 def _driver(drv, name):
     if name == "sin_roll":
         return np.sin(drv["roll"])
@@ -61,11 +55,7 @@ def _driver(drv, name):
     return drv[name]
 
 
-def _whiten_seg(x, phi):
-    return ar_filter(x, phi)[len(phi):]
-
-
-def segment_test(r, pieces, drv, label, phi, sigma, t, pooled=False):
+def segment_test(r, pieces, drv, label, noise, t, pooled=False):
     """(chi2, threshold, systematic part, driver names, rows) of one channel in one group of
     segments; ``pieces`` are contiguous block ranges (each whitened on its own)."""
     rows = np.concatenate(pieces)
@@ -88,7 +78,7 @@ def segment_test(r, pieces, drv, label, phi, sigma, t, pooled=False):
             continue
         cols.append((x - x.mean()) / sd)
         names.append(d)
-    usable = sum(max(0, len(p) - len(phi)) for p in pieces)
+    usable = sum(len(p) for p in pieces)
     m_max = max(2, usable // 4)
     cols, names = cols[:m_max], names[:m_max]
     X = np.stack(cols, axis=1)
@@ -96,14 +86,14 @@ def segment_test(r, pieces, drv, label, phi, sigma, t, pooled=False):
     k = 0
     for p in pieces:
         m = len(p)
-        if m > len(phi) + 2:
-            yw.append(_whiten_seg(y[k:k + m], phi))
-            Xw.append(np.stack([_whiten_seg(X[k:k + m, j], phi) for j in range(X.shape[1])], axis=1))
+        if m > 2:
+            yw.append(noise.whiten_piece(y[k:k + m]))
+            Xw.append(noise.whiten_piece(X[k:k + m]))
         k += m
     if not yw:
         return None
-    yw = np.concatenate(yw) / sigma
-    Xw = np.concatenate(Xw) / sigma
+    yw = np.concatenate(yw)
+    Xw = np.concatenate(Xw)
     if yw.size < X.shape[1] + 2:
         return None
     G = Xw.T @ Xw
@@ -168,7 +158,7 @@ def locate(res, noise, segs, drv, valid, t_blocks, units, block_s=1.0, max_items
         pooled.append(("turn", both, True))
     grp = [(label, members, False) for label, members in grp] + pooled
     for ch, r in res.items():
-        phi, sigma = noise[ch]
+        nz = noise[ch]
         for label, members, is_pool in grp:
             pieces = []
             for s in members:
@@ -180,7 +170,7 @@ def locate(res, noise, segs, drv, valid, t_blocks, units, block_s=1.0, max_items
                 pieces.extend(p for p in np.split(rows, br + 1) if p.size)
             if not pieces:
                 continue
-            tst = segment_test(np.asarray(r, dtype=float), pieces, drv, label, phi, sigma, t_blocks,
+            tst = segment_test(np.asarray(r, dtype=float), pieces, drv, label, nz, t_blocks,
                                pooled=is_pool)
             if tst is None:
                 continue

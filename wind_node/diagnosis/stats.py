@@ -1,10 +1,9 @@
 """Noise model and least squares of the diagnosis.
 
 Residual channels are block series whose random part (turbulence plus sensor noise) is coloured:
-each channel gets an autoregressive model (Yule-Walker, order by BIC, on a residual from which
-every candidate effect and nuisance has been fitted out) and a variance inflation for the long-lag
-correlation the autoregression leaves (the effective number of independent samples), and is
-whitened with them, so that a chi^2 on the whitened rows counts independent
+each channel gets a spectral model (the smoothed spectrum of a residual from which every
+candidate effect and nuisance has been fitted out, as exact prediction-error filters) and is
+whitened with it (generalised least squares), so that a chi^2 on the whitened rows counts independent
 evidence and channels in different units can be combined. All fits then run on small Gram
 matrices, per cross-validation fold, so that trying every subset the selection needs is cheap.
 """
@@ -13,47 +12,73 @@ from __future__ import annotations
 import numpy as np
 
 
-MIN_DC_GAIN = 0.2  # smallest 1 - sum(phi): slow errors weigh at least 1/5 of fast ones
-MAX_ORDER = 8  # longest autoregression tried (blocks)
-AGG_SCALES = (8, 24)  # block counts over which the whitened residual must still add up as white
-MAX_INFLATION = 16.0  # largest variance inflation for correlation the autoregression leaves
+AGG_S = (8.0, 24.0)  # seconds over which the whitened residual must still add up as white
+LAG_S = 30.0  # longest lag of the spectral noise model (s): turbulence of L <= 1 km at 70 m/s
+MAX_INFLATION = 16.0  # largest variance inflation for correlation the model leaves
+MIN_ROWS_PER_LAG = 5  # at least this many rows per lag of the noise model
+PREWHITEN = 8  # longest pre-whitening autoregression of the spectral estimate (rows)
 
 
 class NoiseModel:
-    """Autoregressive whitening per channel of a stacked residual (channel-major, ``nb`` blocks
-    each): AR(p), p <= MAX_ORDER chosen by BIC (Yule-Walker), then a variance inflation for the
-    correlation at long lags that the autoregression leaves (turbulence of a long integral scale
-    has a spectrum no low-order AR follows): the whitened residual's sums over AGG_SCALES blocks
-    must have M times its variance; where they have more, every row of that channel counts as
-    fewer independent samples (``inflation``, the ratio, is the effective-sample-size factor)."""
+    """Spectral whitening per channel of a stacked residual (channel-major, ``nb`` blocks each):
+    generalised least squares weighted by the residual's own spectrum, in the time domain.
 
-    def __init__(self, nc, nb, valid):
+    Per channel the spectrum is a Blackman-Tukey estimate (the residual's autocovariance up to
+    ``LAG_S`` seconds, Parzen lag window: a smoothed periodogram that is never negative); the
+    Levinson-Durbin recursion turns it into the exact prediction-error filters of every order
+    0..P. A row with j valid rows before it (in its run of valid rows) is whitened with the
+    order-min(j, P) filter and its own innovation variance: the prediction-error decomposition of
+    a stationary process, so the first rows after a gap are used, not dropped. Turbulence of a
+    long integral scale is red at 1-s blocks and very red at finer ones; each frequency is
+    weighted by 1/S(f), so a fast manoeuvre signature (where turbulence has little power) keeps
+    its evidence and a slow one is weighed against the slow turbulence it competes with. A
+    variance inflation is kept as a safety net for correlation the model misses (the whitened
+    residual's sums over AGG_S seconds must add up as white; ``inflation`` = 1 when they do)."""
+
+    def __init__(self, nc, nb, valid, block_s=1.0):
         self.nc, self.nb = nc, nb
+        self.block_s = float(block_s)
         self.valid = np.asarray(valid, dtype=bool)
+        self.P = max(1, int(round(LAG_S / self.block_s)))
         self.phi = [np.zeros(0) for _ in range(nc)]
         self.sigma = np.ones(nc)  # innovation sigma (inflation included)
         self.sigma_marginal = np.ones(nc)
         self.inflation = np.ones(nc)
-        self._rows(0)
-
-    def _rows(self, p):
-        v = self.valid
-        rv = v.copy()
-        for k in range(1, p + 1):
-            rv[k:] &= v[:-k]
-            rv[:k] = False
-        self.order = p
-        self.row_valid_1 = rv
+        self.tri = [np.ones((1, 1)) for _ in range(nc)]  # transient whitening rows
+        self.scale = [np.ones(1) for _ in range(nc)]  # sqrt(innovation variance) per order
+        self.run = _run_lengths(self.valid)
+        self.row_valid_1 = self.valid.copy()
 
     def fit(self, stacked):
-        p_max = 0
         for c in range(self.nc):
             x = np.asarray(stacked[c * self.nb:(c + 1) * self.nb], dtype=float)
-            self.phi[c], s, self.sigma_marginal[c], self.inflation[c] = _arp(x, self.valid)
-            self.sigma[c] = s * np.sqrt(self.inflation[c])
-            p_max = max(p_max, self.phi[c].size)
-        self._rows(p_max)
+            fl = spectral_filters(x, self.valid, self.P)
+            self.phi[c], self.tri[c], self.scale[c], self.sigma_marginal[c] = fl
+            # robust level of the innovations (a few gusts do not set a channel's weight), then
+            # the correlation the model leaves
+            e = self._whiten1(x, c)
+            ee = e[self.valid]
+            if ee.size >= 5:
+                mad = 1.4826 * np.median(np.abs(ee - np.median(ee)))
+                k = max(mad, 0.5 * float(np.std(ee)), 1e-12)
+            else:
+                k = 1.0
+            self.scale[c] = self.scale[c] * k
+            infl = _inflation(e / k, self.valid, 1.0, self.block_s)
+            self.inflation[c] = infl
+            self.scale[c] = self.scale[c] * np.sqrt(infl)
+            self.sigma[c] = float(self.scale[c][-1])
         return self
+
+    def set_floor(self, c, floor):
+        """Innovation sigma of channel c at least ``floor`` (the channel's resolution)."""
+        if self.sigma[c] < floor:
+            self.scale[c] = self.scale[c] * (floor / max(self.sigma[c], 1e-300))
+            self.sigma[c] = floor
+
+    def _whiten1(self, x, c):
+        """Prediction errors of one channel (1-D or (nb, k)), divided by their sigma."""
+        return whiten_runs(x, self.valid, self.run, self.phi[c], self.tri[c], self.scale[c])
 
     def whiten(self, X):
         """Whitened copy of a stacked vector (m,) or matrix (m, k); unusable rows are zero."""
@@ -64,52 +89,122 @@ class NoiseModel:
         Y = np.zeros_like(X)
         nb = self.nb
         for c in range(self.nc):
-            x = X[c * nb:(c + 1) * nb]
-            y = ar_filter(x, self.phi[c])
-            y[~self.row_valid_1] = 0.0
-            Y[c * nb:(c + 1) * nb] = y / self.sigma[c]
+            Y[c * nb:(c + 1) * nb] = self._whiten1(X[c * nb:(c + 1) * nb], c)
         return Y[:, 0] if one else Y
+
+    def channel(self, c):
+        """The model of channel c for whitening pieces of it (``ChannelNoise``)."""
+        return ChannelNoise(self.phi[c], self.tri[c], self.scale[c])
 
     @property
     def rows_valid(self):
         return np.tile(self.row_valid_1, self.nc)
 
 
-def ar_filter(x, phi):
-    """Innovations e[i] = x[i] - sum_k phi[k] x[i-1-k] (the first len(phi) rows as x)."""
-    y = np.array(x, dtype=float, copy=True)
-    p = len(phi)
-    for k in range(p):
-        y[p:] -= phi[k] * x[p - 1 - k:len(x) - 1 - k]
-    return y
+class ChannelNoise:
+    """One channel's whitening filters; ``whiten_piece`` whitens a gap-free run of rows from its
+    start (the first rows with the lower-order filters)."""
+
+    def __init__(self, phi, tri, scale):
+        self.phi, self.tri, self.scale = phi, tri, scale
+
+    @property
+    def sigma(self):
+        return float(self.scale[-1])
+
+    def whiten_piece(self, x):
+        x = np.asarray(x, dtype=float)
+        n = x.shape[0]
+        ok = np.ones(n, dtype=bool)
+        return whiten_runs(x, ok, np.arange(n), self.phi, self.tri, self.scale)
+
+    @classmethod
+    def fitted(cls, x, valid, block_s=1.0, floor=0.0):
+        """The spectral model of one block series (for channels outside the fit)."""
+        nm = NoiseModel(1, len(x), valid, block_s).fit(np.nan_to_num(np.asarray(x, dtype=float)))
+        nm.set_floor(0, floor)
+        return nm.channel(0)
 
 
-def _acov(xv, valid, n, lag):
-    if lag == 0:
-        return float(np.sum(xv[valid] ** 2) / n)
-    m = valid[lag:] & valid[:-lag]
-    k = np.count_nonzero(m)
-    return float(np.sum(xv[lag:][m] * xv[:-lag][m]) / max(k, 1)) if k else 0.0
+def _run_lengths(valid):
+    """For each row, the number of valid rows right before it in its run (0 at a run start)."""
+    v = np.asarray(valid, dtype=bool)
+    out = np.zeros(v.size, dtype=int)
+    k = 0
+    for i in range(v.size):  # cheap: once per diagnosis
+        out[i] = k
+        k = k + 1 if v[i] else 0
+    return out
 
 
-def _arp(x, valid, max_order=MAX_ORDER):
-    """(phi, innovation sigma, marginal sigma, variance inflation) of one block series."""
-    x = np.asarray(x, dtype=float)
+def spectral_filters(x, valid, P):
+    """(phi of order P, transient rows (P+1, P+1), sqrt innovation variance per order 0..P,
+    marginal sigma) of one block series from its Blackman-Tukey spectrum (see NoiseModel)."""
     valid = np.asarray(valid, dtype=bool) & np.isfinite(x)
-    xv = np.where(valid, x, 0.0)
-    n = np.count_nonzero(valid)
+    n = int(np.count_nonzero(valid))
     if n < 10:
-        s = float(np.sqrt(np.mean(xv[valid] ** 2))) if n else 1.0
-        return np.zeros(0), max(s, 1e-12), max(s, 1e-12), 1.0
-    pm = int(min(max_order, n // 20))
-    g = np.array([_acov(xv, valid, n, k) for k in range(pm + 1)])
+        s = float(np.sqrt(np.mean(np.where(valid, x, 0.0)[valid] ** 2))) if n else 1.0
+        s = max(s, 1e-12)
+        return np.zeros(0), np.ones((1, 1)), np.array([s]), s
+    xv = np.where(valid, x, 0.0)
+    xv = np.where(valid, xv - xv[valid].mean(), 0.0)
+    # gusts: winsorised at 4 robust sigma for the spectrum (their weight is the fit's Huber's)
+    mad = 1.4826 * np.median(np.abs(xv[valid]))
+    lim = 4.0 * max(mad, 0.25 * float(np.std(xv[valid])), 1e-300)
+    xv = np.clip(xv, -lim, lim)
+    P = int(min(P, max(1, n // MIN_ROWS_PER_LAG)))
+    nfft = 1 << int(np.ceil(np.log2(2 * xv.size)))
+    # pre-whitening by a short autoregression (order by BIC) keeps the lag window's leakage
+    # from the strong slow turbulence out of the weak fast part of the spectrum
+    g_raw = np.fft.irfft(np.abs(np.fft.rfft(xv, nfft)) ** 2, nfft)[:PREWHITEN + 1] / n
+    if g_raw[0] <= 0:
+        return np.zeros(0), np.ones((1, 1)), np.array([1e-12]), 1e-12
+    a0 = _levinson_bic(g_raw, n)
+    a0f = np.concatenate([[1.0], -a0])
+    y = np.convolve(xv, a0f)[:xv.size]
+    Y = np.fft.rfft(y, nfft)
+    gy = np.fft.irfft(np.abs(Y) ** 2, nfft)[:P + 1] / n  # biased: a non-negative spectrum
+    u = np.arange(P + 1) / (P + 1.0)
+    w = np.where(u <= 0.5, 1.0 - 6.0 * u ** 2 + 6.0 * u ** 3, 2.0 * (1.0 - u) ** 3)  # Parzen
+    gw = np.zeros(nfft)
+    gw[:P + 1] = gy * w
+    gw[nfft - P:] = (gy * w)[1:][::-1]
+    Sy = np.maximum(np.fft.rfft(gw).real, 0.0)
+    A0 = np.fft.rfft(a0f, nfft)
+    Sx = Sy / np.maximum(np.abs(A0) ** 2, 1e-12)
+    g = np.fft.irfft(Sx, nfft)[:P + 1]
     if g[0] <= 0:
-        return np.zeros(0), 1e-12, 1e-12, 1.0
-    # Levinson-Durbin: every order's coefficients and innovation variance; order by BIC
-    best_phi, best_bic = np.zeros(0), n * np.log(g[0])
+        return np.zeros(0), np.ones((1, 1)), np.array([1e-12]), 1e-12
+    g[0] *= 1.0 + 1e-6  # conditioning
+    # Levinson-Durbin: every order's prediction-error filter and innovation variance
+    tri = np.zeros((P + 1, P + 1))
+    tri[0, 0] = 1.0
+    var = np.zeros(P + 1)
+    var[0] = g[0]
     a = np.zeros(0)
     v = g[0]
-    for p in range(1, pm + 1):
+    for p in range(1, P + 1):
+        k = (g[p] - (a @ g[p - 1:0:-1] if a.size else 0.0)) / v
+        if not np.isfinite(k) or abs(k) >= 1.0:
+            P = p - 1
+            tri, var = tri[:P + 1, :P + 1], var[:P + 1]
+            break
+        a = np.concatenate([a - k * a[::-1], [k]]) if a.size else np.array([k])
+        v = v * (1.0 - k * k)
+        var[p] = v
+        # row p: e_p = x_p - sum_l a_l x_{p-1-l}
+        tri[p, p] = 1.0
+        tri[p, :p] = -a[::-1]
+    phi = -tri[P, :P][::-1].copy() if P > 0 else np.zeros(0)
+    return phi, tri, np.sqrt(np.maximum(var, 1e-300)), float(np.sqrt(g[0]))
+
+
+def _levinson_bic(g, n):
+    """Coefficients of the autoregression of order <= len(g)-1 with the smallest BIC."""
+    best, best_bic = np.zeros(0), n * np.log(g[0])
+    a = np.zeros(0)
+    v = g[0]
+    for p in range(1, g.size):
         k = (g[p] - (a @ g[p - 1:0:-1] if a.size else 0.0)) / v
         if not np.isfinite(k) or abs(k) >= 1.0:
             break
@@ -119,38 +214,46 @@ def _arp(x, valid, max_order=MAX_ORDER):
             break
         bic = n * np.log(v) + p * np.log(n)
         if bic < best_bic:
-            best_bic, best_phi = bic, a.copy()
-    phi = best_phi
-    # cap the persistence: a residual that is nearly a random walk would otherwise be whitened
-    # into its differences, and a slow systematic error (an offset, a drift) would weigh nothing;
-    # the correlation this leaves is counted by the inflation below
-    dc = 1.0 - phi.sum()
-    if phi.size and dc < MIN_DC_GAIN:
-        phi = phi * (1.0 - MIN_DC_GAIN) / max(phi.sum(), 1e-12)
-    p = phi.size
-    e = ar_filter(xv, phi)
-    rv = valid.copy()
-    for k in range(1, p + 1):
-        rv[k:] &= valid[:-k]
-        rv[:k] = False
-    ee = e[rv]
-    if ee.size < 5:
-        return phi, max(float(np.sqrt(g[0])), 1e-12), max(float(np.sqrt(g[0])), 1e-12), 1.0
-    # robust scale: a few outlying blocks (e.g. a gust) do not set the weight of a channel
-    mad = 1.4826 * np.median(np.abs(ee - np.median(ee)))
-    s = max(mad, 0.5 * float(np.std(ee)))
-    return phi, max(float(s), 1e-12), max(float(np.sqrt(g[0])), 1e-12), _inflation(e, rv, s)
+            best_bic, best = bic, a.copy()
+    return best
 
 
-def _inflation(e, rv, s):
-    """Variance ratio of sums of M consecutive whitened rows to M (the largest over AGG_SCALES),
-    where it exceeds 1 by more than 3 standard errors of its estimate; 1 otherwise."""
+def whiten_runs(x, valid, run, phi, tri, scale):
+    """Prediction errors / sigma of a block series (1-D or (n, k)): rows with at least P valid
+    predecessors by the order-P filter, the first rows of every run by the transient rows of
+    ``tri`` (lower orders), invalid rows zero."""
+    from scipy.signal import lfilter
+    x = np.asarray(x, dtype=float)
+    one = x.ndim == 1
+    X = x[:, None] if one else x
+    v = np.asarray(valid, dtype=bool)
+    Xz = np.where(v[:, None], X, 0.0)
+    P = phi.size
+    Y = lfilter(np.concatenate([[1.0], -phi]), [1.0], Xz, axis=0) / scale[P] if P else \
+        Xz / scale[0]
+    if P:
+        # transient rows: j < P valid rows before them in their run
+        starts = np.flatnonzero(v & (run == 0))
+        for s0 in starts:
+            m = 1
+            while m < P and s0 + m < v.size and v[s0 + m]:
+                m += 1
+            T = tri[:m, :m] / scale[:m, None]
+            Y[s0:s0 + m] = T @ Xz[s0:s0 + m]
+    Y[~v] = 0.0
+    return Y[:, 0] if one else Y
+
+
+def _inflation(e, rv, s, block_s=1.0):
+    """Variance ratio of sums of M consecutive whitened rows to M (the largest over AGG_S
+    seconds), where it exceeds 1 by more than 3 standard errors of its estimate; 1 otherwise."""
     z = np.where(rv, e / max(s, 1e-300), 0.0)
     # gusts: the same robust clipping as the fit's Huber weights
     z = np.clip(z, -3.0, 3.0)
     base = float(np.mean(z[rv] ** 2)) if np.any(rv) else 1.0
     out = 1.0
-    for m in AGG_SCALES:
+    for sec in AGG_S:
+        m = max(2, int(round(sec / block_s)))
         nagg = rv.size // m
         if nagg < 12:
             continue
@@ -164,12 +267,6 @@ def _inflation(e, rv, s):
         if ratio > 1.0 + 3.0 * np.sqrt(2.0 / np.count_nonzero(ok)):
             out = max(out, ratio)
     return float(min(out, MAX_INFLATION))
-
-
-def _ar2(x, valid):
-    """Compatibility form for the locate step: (phi, sigma with inflation, marginal sigma)."""
-    phi, s, sm, infl = _arp(x, valid)
-    return phi, s * np.sqrt(infl), sm
 
 
 class FoldGram:
