@@ -47,7 +47,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=5, help="seeds per case (default 5)")
     ap.add_argument("--scale", type=float, default=1.0, help="programme duration scale (default 1)")
-    ap.add_argument("--cases", default="", help="comma-separated case names (default all)")
+    ap.add_argument("--cases", default="", help="comma-separated case names (default all; with "
+                    "--grid: the single effects flown, 'clean' for the clean flights only)")
     ap.add_argument("--turb-factor", type=float, default=1.0,
                     help="multiply every case's turbulence sigma (harder cases: > 1)")
     ap.add_argument("--grid", action="store_true", help="the air-condition grid (see above)")
@@ -152,20 +153,24 @@ def _grid_run(job):
             "fitted": o.fitted, "unexplained": o.unexplained, "ambiguous": o.ambiguous,
             "undetermined": o.undetermined, "coverage": o.coverage,
             "ambiguous_alternatives": o.ambiguous_alternatives,
-            "closer": o.closer_pct, "s": time.perf_counter() - t0}
+            "closer": o.closer_pct, "evidence": o.evidence, "s": time.perf_counter() - t0}
 
 
 def grid(args):
     from multiprocessing import Pool
     conds = [a for a in AIR_GRID if not args.air or a.name in args.air.split(",")]
+    pick = [c for c in args.cases.split(",") if c]
     jobs = []
-    for ai, air in enumerate(conds):
-        for k in range(args.clean_seeds):
+    for air in conds:
+        ai = AIR_GRID.index(air)  # seeds as in the full grid, whichever cells are picked
+        for k in range(args.clean_seeds if not pick or "clean" in pick else 0):
             jobs.append(("clean", 5000 + 101 * ai + 7 * k, args.scale, air.name,
                          HEADINGS[k % len(HEADINGS)]))
         if args.effects_air and air.name not in args.effects_air.split(","):
             continue
         for ei, name in enumerate(LISTED):
+            if pick and name not in pick:
+                continue
             for k in range(args.effect_seeds):
                 seed = 7000 + 101 * ai + 13 * ei + 3 * k
                 jobs.append((name, seed, args.scale, air.name, HEADINGS[(ei + k + ai) % len(HEADINGS)]))
@@ -179,7 +184,9 @@ def grid(args):
               + (f" undetermined {r['undetermined']}" if r["undetermined"] else "")
               + (f" ambiguous {r['ambiguous']}" if r["ambiguous"] else "")
               + (f" cover {[(c[0], round(c[1], 4), round(c[2], 4), c[4]) for c in r['coverage']]}"
-                 if r["coverage"] else ""), file=sys.stderr, flush=True)
+                 if r["coverage"] else "")
+              + (f" evidence {r['evidence']:.0f}" if r["evidence"] is not None else ""),
+              file=sys.stderr, flush=True)
     print()
     print("| air (turbulence / mean wind / mean vertical wind) | clean: named / unexplained | "
           "single effects: detected | ambiguous or undetermined | nothing named | named, parameter "
@@ -202,6 +209,30 @@ def grid(args):
         print(f"| {turb} ({TURBULENCE[turb][0]} m/s, L {TURBULENCE[turb][1]:.0f} m) | "
               + " | ".join(f"{a}/{b}" + (f" ({100.0 * a / b:.0f} %)" if b and k in ("det", "cover") else "")
                            for k, (a, b) in row.items()) + " |")
+    # how much the flight and the air let each effect show: the chi^2 its own signature makes
+    # against the noise model (concealed.evidence); below the naming threshold no fit can name it
+    from wind_node.diagnosis.core import Options
+    tau = Options().tau_in
+    turbs = list(tot)
+    print()
+    print("| evidence: chi2 the hidden effect makes at most (median over its flights) | "
+          + " | ".join(turbs) + " |")
+    print("|---|" + "---|" * len(turbs))
+    for name in LISTED:
+        cells = []
+        for turb in turbs:
+            ev = [r["evidence"] for r in results if r["case"] == name and r["evidence"] is not None
+                  and r["air"].startswith(turb + "/")]
+            cells.append(f"{statistics.median(ev):.0f}" if ev else "-")
+        if any(c != "-" for c in cells):
+            print(f"| {name} | " + " | ".join(cells) + " |")
+    for turb in turbs:
+        sing = [r for r in results if r["case"] != "clean" and r["air"].startswith(turb + "/")
+                and r["evidence"] is not None]
+        able = [r for r in sing if r["evidence"] >= tau]
+        det = [r for r in able if r["first_ok"] and r["params_ok"]]
+        print(f"{turb}: {len(able)}/{len(sing)} single-effect flights with evidence >= {tau:g} "
+              f"(the in-sample naming threshold); detected {len(det)}/{len(able)} of those")
     print(f"\nscale {args.scale}, {args.clean_seeds} clean flights and {args.effect_seeds} seed(s) per "
           f"listed effect per condition, total {time.perf_counter() - t_all:.0f} s")
     return 0

@@ -40,11 +40,13 @@ def test_against_ncar_solution_finds_the_heading_offset(ncar):
     streams, ref, inst = ncar
     d = diagnose(streams, inst.replace(heading_offset_deg=0.0), solution=ref)
     named = _named(d)
-    assert d.explanations[0].effect == "heading_offset"
+    # both known differences are there (the heading and the 0.061 deg of attack, see below);
+    # which is named first depends only on how the channels are weighted against each other
+    assert "heading_offset" in named and set(named) <= {"heading_offset", "alpha_offset", "upwash"}
     assert d.inst_fit.heading_offset_deg == pytest.approx(-0.127, abs=0.01)
     assert not {"beta_offset", "sidewash"} & set(named)  # SSLIP agrees: the sideslip is not it
     rep = R.build(d)
-    e = rep["explanations"][0]
+    e = next(x for x in rep["explanations"] if x["effect"] == "heading_offset")
     assert e["residual_rms_after"] < 0.25 * e["residual_rms_before"]  # 0.5 m/s cross wind -> < 0.1
 
 

@@ -392,9 +392,9 @@ class Diagnosis:
             prec[self.nuis_idx] = self.prior[self.nuis_idx]
             G = Jw.T @ Jw + np.diag(prec)
             d = -np.linalg.lstsq(G, Jw.T @ rw, rcond=None)[0]
-            nm.fit(r + self.J @ d)
             # agreement better than the channel's resolution cannot be asked for (a stored
             # solution of the same data differs from ours in averaging and rounding)
+            nm.fit(r + self.J @ d, floors=[SIGMA_FLOOR.get(ch, 0.0) for ch in self.channels])
             for c, ch in enumerate(self.channels):
                 nm.set_floor(c, SIGMA_FLOOR.get(ch, 0.0))
         self.r_saturated = r + self.J @ d
@@ -534,12 +534,16 @@ class Diagnosis:
         self.pair_rounds = []
         self.history = []  # the installation after each chosen effect (sequential fits)
         self.undetermined = []  # Candidates the nuisances explain as well (see _undetermined)
+        self.round_of = []  # per chosen effect, its round in self.rounds
+        self.rejected = []  # Candidates chosen on the linear fit that re-estimation refuted
+        excluded = set()
         while len(chosen) < opt.max_explanations:
             fg, _ = self._gram(r_now)
             base_idx = self.nuis_idx + [j for _, idx in chosen for j in idx]
             cvb = fg.cv(base_idx)
             cands = []
-            left = [e for e in self.col_of if not any(e == c for c, _ in chosen)]
+            left = [e for e in self.col_of if not any(e == c for c, _ in chosen)
+                    and e not in excluded]
             for eid in left:
                 cands.append(self._evaluate(fg, base_idx, eid, inst_now, cvb))
             self.rounds.append([c for c, _ in cands])
@@ -573,17 +577,67 @@ class Diagnosis:
             for c, idx in picks:
                 chosen.append((c.effect, idx))
                 self.fits.append(c)
+                self.round_of.append(len(self.rounds) - 1)
             # Gauss-Newton: re-estimate with all chosen effects, refit on what is left
-            inst_prev = inst_now
+            inst_prev, r_prev = inst_now, r_now
             inst_now, r_now = self._gauss_newton(chosen, inst_now, r_now, iterations=1)
+            why = self._refuted(picks, fg, r_now, inst_now, best.dchi2)
+            if why:
+                # the linear fit promised what the re-estimated installation does not deliver
+                # (nonlinear, or a combination that only works to first order): not named
+                for c, _ in picks:
+                    chosen.pop()
+                    self.fits.pop()
+                    self.round_of.pop()
+                    excluded.add(c.effect)
+                best.admissible = False
+                best.reason = why
+                self.rejected.append(best)
+                for c in self.rounds[-1]:
+                    if c.effect in {pc.effect for pc, _ in picks}:
+                        c.admissible, c.reason = False, why
+                inst_now, r_now = inst_prev, r_prev
+                continue
             if len(picks) == 2:
                 first = [self.meta[j][1] for j in picks[0][1]]
                 self.history.append(E.with_values(inst_prev, [(p, E.value(inst_now, p)) for p in first]))
             self.history.append(inst_now)
-            if len(picks) == 2:  # both members share the round's alternatives
-                self.rounds.append(self.rounds[-1])
         self.chosen = chosen
         self.inst_selected = inst_now
+
+    def _refuted(self, picks, fg, r_after, inst_after, predicted):
+        """Why the effect(s) just chosen do not hold once the installation is re-estimated with
+        them ('' if they do): a parameter beyond its physical range or plausible size, a realised
+        chi^2 gain (nuisances refitted on both sides) below the naming threshold or below half
+        the linear prediction, or a channel made clearly worse."""
+        opt = self.opt
+        for c, idx in picks:
+            for j in idx:
+                p = self.meta[j][1]
+                if p.field == "moist_air":
+                    continue
+                v, v0 = E.value(inst_after, p), E.value(self.inst0, p)
+                if not (p.lo <= v <= p.hi) or abs(v - v0) > opt.max_scale_ratio * p.scale * (1 + 1e-9):
+                    return (f"re-estimated with the pick, {p.name} would change by {v - v0:+.3g} "
+                            f"{p.unit}, implausibly large (over {opt.max_scale_ratio:g} x {p.scale:g})")
+        fg_a, _ = self._gram(r_after)
+        d_b, chi_b, _ = fg.fit(self.nuis_idx)
+        d_a, chi_a, _ = fg_a.fit(self.nuis_idx)
+        gain = chi_b - chi_a
+        k = sum(len(idx) for _, idx in picks)
+        need = max(opt.tau_in + opt.tau_in_per * (k - 1), 0.5 * predicted)
+        if gain < need:
+            return (f"re-estimated with the pick, the chi2 gain is {gain:.0f} (the linear fit "
+                    f"promised {predicted:.0f}): the pattern is not this effect")
+        if fg.Gc is not None and len(self.channels) > 1:
+            worse = (fg_a.channel_chi2(self.nuis_idx, d_a) - fg.channel_chi2(self.nuis_idx, d_b))
+            tol = opt.tau_worse + opt.worse_share * max(gain, 0.0)
+            bad = [(self.channels[c], float(w)) for c, w in enumerate(worse) if w > tol]
+            if bad:
+                ch, w = max(bad, key=lambda x: x[1])
+                return (f"re-estimated with the pick, the {ch} residual is worse (chi2 +{w:.0f}): "
+                        f"the pattern is not this effect")
+        return ""
 
     def _apply(self, inst, idx, d):
         """Installation moved by d along the columns idx (bounds respected; switch set on)."""
@@ -653,7 +707,7 @@ class Diagnosis:
             ex.inst_after = inst_k
             ex.r_before, ex.bm_before = self.residual(inst_prev, with_blocks=True)
             ex.r_after, ex.bm_after = self.residual(inst_k, with_blocks=True)
-            ex.alternatives = [(c.effect, c.score) for c in self.rounds[k]
+            ex.alternatives = [(c.effect, c.score) for c in self.rounds[self.round_of[k]]
                                if c.admissible and c.effect != eid]
             ex.score = cand.score
             ex.J = self.J[:, idx]

@@ -49,22 +49,30 @@ class NoiseModel:
         self.run = _run_lengths(self.valid)
         self.row_valid_1 = self.valid.copy()
 
-    def fit(self, stacked):
+    def fit(self, stacked, floors=None):
+        """Model every channel from the stacked residual; ``floors``: per channel the sigma of
+        a white noise added to the model (the channel's resolution: agreement better than that
+        cannot be asked for, and a residual far below it does not make its own slow part the
+        only thing that counts)."""
         for c in range(self.nc):
             x = np.asarray(stacked[c * self.nb:(c + 1) * self.nb], dtype=float)
-            fl = spectral_filters(x, self.valid, self.P)
-            self.phi[c], self.tri[c], self.scale[c], self.sigma_marginal[c] = fl
-            # robust level of the innovations (a few gusts do not set a channel's weight), then
-            # the correlation the model leaves
+            g = spectral_acov(x, self.valid, self.P)
+            self.sigma_marginal[c] = float(np.sqrt(g[0]))
+            self.phi[c], self.tri[c], self.scale[c] = levinson_filters(g)
+            # robust level of the innovations (a few gusts do not set a channel's weight)
             e = self._whiten1(x, c)
             ee = e[self.valid]
+            k = 1.0
             if ee.size >= 5:
                 mad = 1.4826 * np.median(np.abs(ee - np.median(ee)))
                 k = max(mad, 0.5 * float(np.std(ee)), 1e-12)
-            else:
-                k = 1.0
-            self.scale[c] = self.scale[c] * k
-            infl = _inflation(e / k, self.valid, 1.0, self.block_s)
+            fl = 0.0 if floors is None else float(floors[c])
+            if k != 1.0 or fl > 0.0:
+                g = g * k * k
+                g[0] += fl * fl
+                self.phi[c], self.tri[c], self.scale[c] = levinson_filters(g)
+            # then the correlation the model leaves
+            infl = _inflation(self._whiten1(x, c), self.valid, 1.0, self.block_s)
             self.inflation[c] = infl
             self.scale[c] = self.scale[c] * np.sqrt(infl)
             self.sigma[c] = float(self.scale[c][-1])
@@ -121,7 +129,8 @@ class ChannelNoise:
     @classmethod
     def fitted(cls, x, valid, block_s=1.0, floor=0.0):
         """The spectral model of one block series (for channels outside the fit)."""
-        nm = NoiseModel(1, len(x), valid, block_s).fit(np.nan_to_num(np.asarray(x, dtype=float)))
+        nm = NoiseModel(1, len(x), valid, block_s).fit(np.nan_to_num(np.asarray(x, dtype=float)),
+                                                       floors=[floor])
         nm.set_floor(0, floor)
         return nm.channel(0)
 
@@ -137,15 +146,13 @@ def _run_lengths(valid):
     return out
 
 
-def spectral_filters(x, valid, P):
-    """(phi of order P, transient rows (P+1, P+1), sqrt innovation variance per order 0..P,
-    marginal sigma) of one block series from its Blackman-Tukey spectrum (see NoiseModel)."""
+def spectral_acov(x, valid, P):
+    """Autocovariance (lags 0..<=P) of one block series' smoothed, pre-whitened spectrum."""
     valid = np.asarray(valid, dtype=bool) & np.isfinite(x)
     n = int(np.count_nonzero(valid))
     if n < 10:
         s = float(np.sqrt(np.mean(np.where(valid, x, 0.0)[valid] ** 2))) if n else 1.0
-        s = max(s, 1e-12)
-        return np.zeros(0), np.ones((1, 1)), np.array([s]), s
+        return np.array([max(s, 1e-12) ** 2])
     xv = np.where(valid, x, 0.0)
     xv = np.where(valid, xv - xv[valid].mean(), 0.0)
     # gusts: winsorised at 4 robust sigma for the spectrum (their weight is the fit's Huber's)
@@ -158,7 +165,7 @@ def spectral_filters(x, valid, P):
     # from the strong slow turbulence out of the weak fast part of the spectrum
     g_raw = np.fft.irfft(np.abs(np.fft.rfft(xv, nfft)) ** 2, nfft)[:PREWHITEN + 1] / n
     if g_raw[0] <= 0:
-        return np.zeros(0), np.ones((1, 1)), np.array([1e-12]), 1e-12
+        return np.array([1e-24])
     a0 = _levinson_bic(g_raw, n)
     a0f = np.concatenate([[1.0], -a0])
     y = np.convolve(xv, a0f)[:xv.size]
@@ -174,9 +181,16 @@ def spectral_filters(x, valid, P):
     Sx = Sy / np.maximum(np.abs(A0) ** 2, 1e-12)
     g = np.fft.irfft(Sx, nfft)[:P + 1]
     if g[0] <= 0:
-        return np.zeros(0), np.ones((1, 1)), np.array([1e-12]), 1e-12
+        return np.array([1e-24])
+    return g
+
+
+def levinson_filters(g):
+    """(phi of order P, transient rows (P+1, P+1), sqrt innovation variance per order 0..P) of
+    the stationary process with autocovariance g[0..P] (Levinson-Durbin)."""
+    g = np.array(g, dtype=float)
+    P = g.size - 1
     g[0] *= 1.0 + 1e-6  # conditioning
-    # Levinson-Durbin: every order's prediction-error filter and innovation variance
     tri = np.zeros((P + 1, P + 1))
     tri[0, 0] = 1.0
     var = np.zeros(P + 1)
@@ -196,7 +210,7 @@ def spectral_filters(x, valid, P):
         tri[p, p] = 1.0
         tri[p, :p] = -a[::-1]
     phi = -tri[P, :P][::-1].copy() if P > 0 else np.zeros(0)
-    return phi, tri, np.sqrt(np.maximum(var, 1e-300)), float(np.sqrt(g[0]))
+    return phi, tri, np.sqrt(np.maximum(var, 1e-300))
 
 
 def _levinson_bic(g, n):
