@@ -236,15 +236,20 @@ def whiten_runs(x, valid, run, phi, tri, scale):
     """Prediction errors / sigma of a block series (1-D or (n, k)): rows with at least P valid
     predecessors by the order-P filter, the first rows of every run by the transient rows of
     ``tri`` (lower orders), invalid rows zero."""
-    from scipy.signal import lfilter
     x = np.asarray(x, dtype=float)
     one = x.ndim == 1
     X = x[:, None] if one else x
     v = np.asarray(valid, dtype=bool)
     Xz = np.where(v[:, None], X, 0.0)
     P = phi.size
-    Y = lfilter(np.concatenate([[1.0], -phi]), [1.0], Xz, axis=0) / scale[P] if P else \
-        Xz / scale[0]
+    if P:
+        # the order-P filter by FFT (all columns at once); the transient rows are redone below
+        n = Xz.shape[0]
+        nfft = 1 << int(np.ceil(np.log2(n + P + 1)))
+        B = np.fft.rfft(np.concatenate([[1.0], -phi]), nfft)
+        Y = np.fft.irfft(np.fft.rfft(Xz, nfft, axis=0) * B[:, None], nfft, axis=0)[:n] / scale[P]
+    else:
+        Y = Xz / scale[0]
     if P:
         # transient rows: j < P valid rows before them in their run
         starts = np.flatnonzero(v & (run == 0))
