@@ -620,9 +620,12 @@ class Diagnosis:
                 if not (p.lo <= v <= p.hi) or abs(v - v0) > opt.max_scale_ratio * p.scale * (1 + 1e-9):
                     return (f"re-estimated with the pick, {p.name} would change by {v - v0:+.3g} "
                             f"{p.unit}, implausibly large (over {opt.max_scale_ratio:g} x {p.scale:g})")
-        fg_a, _ = self._gram(r_after)
+        # the new residual against the same whitened columns (no new Gram matrices)
+        rw = self.noise.whiten(r_after) * np.sqrt(self.row_weight)
+        rw[self.fold_rows < 0] = 0.0
+        ch_row = np.repeat(np.arange(self.nc), self.nb)
+        chi_a, per_a = fg.refit(self.Jw, rw, self.nuis_idx, ch_row)
         d_b, chi_b, _ = fg.fit(self.nuis_idx)
-        d_a, chi_a, _ = fg_a.fit(self.nuis_idx)
         gain = chi_b - chi_a
         k = sum(len(idx) for _, idx in picks)
         need = max(opt.tau_in + opt.tau_in_per * (k - 1), 0.5 * predicted)
@@ -630,7 +633,7 @@ class Diagnosis:
             return (f"re-estimated with the pick, the chi2 gain is {gain:.0f} (the linear fit "
                     f"promised {predicted:.0f}): the pattern is not this effect")
         if fg.Gc is not None and len(self.channels) > 1:
-            worse = (fg_a.channel_chi2(self.nuis_idx, d_a) - fg.channel_chi2(self.nuis_idx, d_b))
+            worse = per_a - fg.channel_chi2(self.nuis_idx, d_b)
             tol = opt.tau_worse + opt.worse_share * max(gain, 0.0)
             bad = [(self.channels[c], float(w)) for c, w in enumerate(worse) if w > tol]
             if bad:

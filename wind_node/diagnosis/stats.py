@@ -242,9 +242,13 @@ def whiten_runs(x, valid, run, phi, tri, scale):
     v = np.asarray(valid, dtype=bool)
     Xz = np.where(v[:, None], X, 0.0)
     P = phi.size
+    n = Xz.shape[0]
+    if P and n <= P and v.all() and run[0] == 0:
+        # a short piece from its start (locate's segments): all rows are transient
+        Y = (tri[:n, :n] / scale[:n, None]) @ Xz
+        return Y[:, 0] if one else Y
     if P:
         # the order-P filter by FFT (all columns at once); the transient rows are redone below
-        n = Xz.shape[0]
         nfft = 1 << int(np.ceil(np.log2(n + P + 1)))
         B = np.fft.rfft(np.concatenate([[1.0], -phi]), nfft)
         Y = np.fft.irfft(np.fft.rfft(Xz, nfft, axis=0) * B[:, None], nfft, axis=0)[:n] / scale[P]
@@ -349,6 +353,24 @@ class FoldGram:
             return self.cc.copy()
         return np.array([self.cc[c] + 2.0 * self.bc[c][idx] @ d
                          + d @ self.Gc[c][np.ix_(idx, idx)] @ d for c in range(self.cc.size)])
+
+    def refit(self, Jw, rw, idx, channel_of_row):
+        """(chi2, chi2 per channel) of another whitened residual rw (rows outside the folds
+        zero) with the columns idx fitted, from this Gram's matrices (same columns and rows)."""
+        idx = list(idx)
+        J = Jw[:, idx]
+        b = J.T @ rw
+        G = self.Gt[np.ix_(idx, idx)]
+        d = -np.linalg.solve(G + np.diag(self.prior[idx]), b)
+        chi2 = float(rw @ rw + 2.0 * b @ d + d @ G @ d)
+        per = None
+        if self.Gc is not None:
+            per = np.zeros(self.cc.size)
+            for c in range(per.size):
+                m = channel_of_row == c
+                bc = J[m].T @ rw[m]
+                per[c] = rw[m] @ rw[m] + 2.0 * bc @ d + d @ self.Gc[c][np.ix_(idx, idx)] @ d
+        return chi2, per
 
     def cv(self, idx):
         """Held-out chi^2 summed over folds and per fold (columns fitted without the fold)."""
