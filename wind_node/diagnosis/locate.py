@@ -87,8 +87,9 @@ def segment_test(r, pieces, drv, label, noise, t, pooled=False):
     for p in pieces:
         m = len(p)
         if m > 2:
-            yw.append(noise.whiten_piece(y[k:k + m]))
-            Xw.append(noise.whiten_piece(X[k:k + m]))
+            w = noise.whiten_piece(np.column_stack([y[k:k + m], X[k:k + m]]))  # one pass
+            yw.append(w[:, 0])
+            Xw.append(w[:, 1:])
         k += m
     if not yw:
         return None
