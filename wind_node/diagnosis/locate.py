@@ -5,7 +5,7 @@ motion drivers of that kind of manoeuvre (sin(roll) and the heading in turns; pi
 angle of attack in pitch oscillations; sideslip, yaw rate and its rate of change in yaw
 oscillations; sideslip and its square in sideslip steps; dynamic pressure and Mach^2 in speed
 changes; altitude in climbs and descents). Both sides are whitened with the channel's noise
-model (autoregression and inflation for long-lag correlation, ``stats.NoiseModel``), so the chi^2 of the fit counts evidence against turbulence and noise; a segment is
+model (the spectral noise model, ``stats.NoiseModel``), so the chi^2 of the fit counts evidence against turbulence and noise; a segment is
 systematic when it exceeds a threshold that grows with the number of regressors. For the wind
 channels this is the test of the wind's independence from the aircraft's motion.
 
@@ -20,7 +20,6 @@ import math
 import numpy as np
 
 from .segments import WORDS
-from .stats import _ar2, ar_filter
 
 DEG = math.pi / 180.0
 
@@ -43,11 +42,6 @@ DRIVER_WORDS = {"sin_roll": "sin(roll)", "heading_cos": "heading", "heading_sin"
                 "alt": "altitude", "trend": "time", "const": "mean"}
 
 
-def ar2_model(x, valid):
-    phi, s, sm = _ar2(np.nan_to_num(np.asarray(x, dtype=float)), valid)
-    return phi, s, sm
-
-
 def _driver(drv, name):
     if name == "sin_roll":
         return np.sin(drv["roll"])
@@ -60,11 +54,7 @@ def _driver(drv, name):
     return drv[name]
 
 
-def _whiten_seg(x, phi):
-    return ar_filter(x, phi)[len(phi):]
-
-
-def segment_test(r, pieces, drv, label, phi, sigma, t, pooled=False):
+def segment_test(r, pieces, drv, label, noise, t, pooled=False):
     """(chi2, threshold, systematic part, driver names, rows) of one channel in one group of
     segments; ``pieces`` are contiguous block ranges (each whitened on its own)."""
     rows = np.concatenate(pieces)
@@ -87,7 +77,7 @@ def segment_test(r, pieces, drv, label, phi, sigma, t, pooled=False):
             continue
         cols.append((x - x.mean()) / sd)
         names.append(d)
-    usable = sum(max(0, len(p) - len(phi)) for p in pieces)
+    usable = sum(len(p) for p in pieces)
     m_max = max(2, usable // 4)
     cols, names = cols[:m_max], names[:m_max]
     X = np.stack(cols, axis=1)
@@ -95,14 +85,15 @@ def segment_test(r, pieces, drv, label, phi, sigma, t, pooled=False):
     k = 0
     for p in pieces:
         m = len(p)
-        if m > len(phi) + 2:
-            yw.append(_whiten_seg(y[k:k + m], phi))
-            Xw.append(_whiten_seg(X[k:k + m], phi))  # every column at once (rows are time)
+        if m > 2:
+            w = noise.whiten_piece(np.column_stack([y[k:k + m], X[k:k + m]]))  # one pass
+            yw.append(w[:, 0])
+            Xw.append(w[:, 1:])
         k += m
     if not yw:
         return None
-    yw = np.concatenate(yw) / sigma
-    Xw = np.concatenate(Xw) / sigma
+    yw = np.concatenate(yw)
+    Xw = np.concatenate(Xw)
     if yw.size < X.shape[1] + 2:
         return None
     G = Xw.T @ Xw
@@ -178,11 +169,11 @@ def locate(res, noise, segs, drv, valid, t_blocks, units, block_s=1.0, max_items
             pieces.extend(p for p in np.split(rows, br + 1) if p.size)
         pieces_of.append(pieces)
     for ch, r in res.items():
-        phi, sigma = noise[ch]
+        nz = noise[ch]
         for (label, members, is_pool), pieces in zip(grp, pieces_of):
             if not pieces:
                 continue
-            tst = segment_test(np.asarray(r, dtype=float), pieces, drv, label, phi, sigma, t_blocks,
+            tst = segment_test(np.asarray(r, dtype=float), pieces, drv, label, nz, t_blocks,
                                pooled=is_pool)
             if tst is None:
                 continue
