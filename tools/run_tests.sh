@@ -13,4 +13,5 @@ if ! command -v chromium >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1 &
 fi
 wait "$warm" || echo "run_tests: the kernel's compile failed; the tests will try again" >&2
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-python3 -m pytest -q "$@"
+# two workers (the machine has two cores); tests/conftest.py keeps the graph tests on one
+python3 -m pytest -q -n 2 --dist loadgroup "$@"
