@@ -9,9 +9,16 @@ SERIAL_DIRS = ("nodes", "display", "faults")
 SERIAL_FILES = ("bag/test_bag_topics.py", "bag/test_bag_order.py", "drivers/test_driver_rejections.py")
 
 
+# Dask's LocalCluster leaves its offload thread in the test process, and calibration forks only
+# from a single-threaded process: the campaign tests run last, after every fork-using test.
+LAST_FILES = ("commands/test_campaign.py",)
+
+
 def pytest_collection_modifyitems(config, items):
+    rel_of = {id(i): i.path.relative_to(config.rootpath / "tests").as_posix() for i in items}
+    items.sort(key=lambda i: rel_of[id(i)] in LAST_FILES)  # stable: the rest keep their order
     for item in items:
-        rel = item.path.relative_to(config.rootpath / "tests").as_posix()
+        rel = rel_of[id(item)]
         serial = rel.split("/")[0] in SERIAL_DIRS or rel in SERIAL_FILES
         item.add_marker(pytest.mark.xdist_group("graph" if serial else rel))
 

@@ -14,4 +14,4 @@ fi
 wait "$warm" || echo "run_tests: the kernel's compile failed; the tests will try again" >&2
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 # two workers (the machine has two cores); tests/conftest.py keeps the graph tests on one
-python3 -m pytest -q -n 2 --dist loadgroup "$@"
+python3 -m pytest -q -n 2 --dist loadgroup -p no:benchmark "$@"
