@@ -9,14 +9,16 @@ SERIAL_DIRS = ("nodes", "display", "faults")
 SERIAL_FILES = ("bag/test_bag_topics.py", "bag/test_bag_order.py", "drivers/test_driver_rejections.py")
 
 
-# Dask's LocalCluster leaves its offload thread in the test process, and calibration forks only
-# from a single-threaded process: the campaign tests run last, after every fork-using test.
+# Calibration forks only from a single-threaded process, and some tests leave threads behind in
+# their process (Dask's LocalCluster its offload thread): the tests of the forked paths are
+# dispatched first, to workers that have run nothing yet, and the campaign tests last.
+FIRST_FILES = ("calibration/test_calibration_fast_paths.py", "calibration/test_calibrate_cli.py")
 LAST_FILES = ("commands/test_campaign.py",)
 
 
 def pytest_collection_modifyitems(config, items):
     rel_of = {id(i): i.path.relative_to(config.rootpath / "tests").as_posix() for i in items}
-    items.sort(key=lambda i: rel_of[id(i)] in LAST_FILES)  # stable: the rest keep their order
+    items.sort(key=lambda i: (rel_of[id(i)] not in FIRST_FILES) + (rel_of[id(i)] in LAST_FILES))  # stable
     for item in items:
         rel = rel_of[id(item)]
         serial = rel.split("/")[0] in SERIAL_DIRS or rel in SERIAL_FILES
