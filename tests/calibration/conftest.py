@@ -58,3 +58,30 @@ def cal_outcome(cal_sim, cal_reference):
     from wind_node.calibration.pipeline import calibrate_streams
     return calibrate_streams(cal_sim.streams, wrong_installation(cal_sim.installation),
                              reference=cal_reference)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def fork_in_a_test_worker():
+    """Under pytest-xdist a worker carries the threads earlier tests left behind (idle pools,
+    Dask's offload thread), so ``common.can_fork`` — which refuses to fork beside other threads —
+    would send every test of the forked paths down the one-process path and they would skip. Here
+    those threads are idle (they hold no lock the child needs), so the forked paths are tested as
+    a user's single-threaded ``windcomp calibrate`` takes them."""
+    import multiprocessing
+    import os
+
+    from wind_node.calibration import cli, common, pipeline, report
+
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        yield
+        return
+
+    def can_fork():
+        return (os.cpu_count() or 1) >= 2 and "fork" in multiprocessing.get_all_start_methods() \
+            and not multiprocessing.current_process().daemon
+
+    mp = pytest.MonkeyPatch()
+    for mod in (common, cli, pipeline, report):
+        mp.setattr(mod, "can_fork", can_fork)
+    yield
+    mp.undo()
