@@ -10,8 +10,9 @@ SERIAL_FILES = ("bag/test_bag_topics.py", "bag/test_bag_order.py", "drivers/test
 
 
 # Calibration forks only from a single-threaded process, and some tests leave threads behind in
-# their process (Dask's LocalCluster its offload thread): the tests of the forked paths are
-# dispatched first, to workers that have run nothing yet, and the campaign tests last.
+# their process (Dask's LocalCluster its offload thread): the tests of the forked paths are put
+# first in the order and the campaign tests last (xdist does not promise which worker runs what
+# when, so tests/calibration/conftest.py also lets the forked paths run beside idle threads).
 FIRST_FILES = ("calibration/test_calibration_fast_paths.py", "calibration/test_calibrate_cli.py")
 LAST_FILES = ("commands/test_campaign.py",)
 
