@@ -9,19 +9,9 @@ SERIAL_DIRS = ("nodes", "display", "faults")
 SERIAL_FILES = ("bag/test_bag_topics.py", "bag/test_bag_order.py", "drivers/test_driver_rejections.py")
 
 
-# Calibration forks only from a single-threaded process, and some tests leave threads behind in
-# their process (Dask's LocalCluster its offload thread): the tests of the forked paths are put
-# first in the order and the campaign tests last (xdist does not promise which worker runs what
-# when, so tests/calibration/conftest.py also lets the forked paths run beside idle threads).
-FIRST_FILES = ("calibration/test_calibration_fast_paths.py", "calibration/test_calibrate_cli.py")
-LAST_FILES = ("commands/test_campaign.py",)
-
-
 def pytest_collection_modifyitems(config, items):
-    rel_of = {id(i): i.path.relative_to(config.rootpath / "tests").as_posix() for i in items}
-    items.sort(key=lambda i: (rel_of[id(i)] not in FIRST_FILES) + (rel_of[id(i)] in LAST_FILES))  # stable
     for item in items:
-        rel = rel_of[id(item)]
+        rel = item.path.relative_to(config.rootpath / "tests").as_posix()
         serial = rel.split("/")[0] in SERIAL_DIRS or rel in SERIAL_FILES
         item.add_marker(pytest.mark.xdist_group("graph" if serial else rel))
 
