@@ -104,8 +104,10 @@ def test_missing_ins_gives_nan_and_a_diagnostic_then_recovers(flight, tmp_path, 
     kept = [m for m in msgs if not (m[2].startswith('/ins/') and gap[0] <= m[0] < gap[1])]
     live, diag, stats, flags, _ = run_live(
         domain_id, kept, res.installation,
-        {'max_wait_s': 0.05, 'stream_timeout_s': 0.1, 'diagnostics_period_s': 0.2},
-        pace_s=0.002)
+        # the INS goes silent (0.25 s) within the gap's 1 s of wall time; a stall of the publishing
+        # thread shorter than that and than max_wait is waited for, as a slow CI host needs
+        {'max_wait_s': 0.4, 'stream_timeout_s': 0.25, 'diagnostics_period_s': 0.2},
+        pace_s=0.005)
     batch = reference(tmp_path, kept, res.installation)
     assert_same(live, batch)  # nothing lost, nothing invented, the same NaN samples
     w = live['/wind']
