@@ -13,17 +13,24 @@ fitted one.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from .common import DEG, Blocks, StepResult, fixed_blocks, index_range, replace_inst
 from .dlr import _absolute_dps, _absolute_here, _iv_lstsq, _body_air_slice, _lstsq, _reduced_pressure, _sequence_index, reference_wind
 from .flight import Flight, dw_d_offsets, valid
 
+if TYPE_CHECKING:
+    from ..physics.installation import Installation
+
 LABELS = ("straight_level", "tower_flyby", "speed_change", "pitch_oscillation", "yaw_oscillation",
           "sideslip_step")
 
 
-def _cross_held(X, Z, y, groups, cross):
+def _cross_held(X: np.ndarray, Z: np.ndarray, y: np.ndarray, groups: np.ndarray,
+                cross: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """IV fit of y on X (columns [1, r_a, r_b], instruments Z); column `cross` is fitted only when
     it differs from 0 by more than 3 sigma, else held at 0. Returns (coef, cov, resid, s) with
     3 coefficients (a held one 0, its sigma that of the full fit)."""
@@ -39,7 +46,8 @@ def _cross_held(X, Z, y, groups, cross):
     return cf, cv, r2, s2
 
 
-def calibrate(flight: Flight, inst, progress=None, block_s=1.0):
+def calibrate(flight: Flight, inst: Installation, progress: Callable[[str], object] | None = None,
+              block_s: float = 1.0) -> tuple[Installation, list[StepResult]]:
     """Fit the nine Aventech coefficients; returns (installation in aventech form, [StepResult]).
 
     Two passes of Eq. 3 then Eqs. 1-2: the second pass adds the terms Eq. 3 cannot hold and the

@@ -17,12 +17,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 from scipy import signal
 
 from .common import cov2, index_range, running_mean, runs
 from .flight import Flight, valid
+
+if TYPE_CHECKING:
+    from wind_node.physics.installation import Installation
 
 COMPONENT_HINT = {
     "cross-wind v_f": "sideslip gain, eta_b or the pressure delay",
@@ -45,7 +50,7 @@ class CheckResult:
     def status(self) -> str:
         return "INCONCLUSIVE" if self.passed is None else ("PASS" if self.passed else "FAIL")
 
-    def to_dict(self):
+    def to_dict(self) -> dict:
         return {"name": self.name, "passed": None if self.passed is None else bool(self.passed),
                 "status": self.status, "detail": self.detail,
                 "values": {k: (bool(v) if isinstance(v, (bool, np.bool_)) else float(v)
@@ -53,12 +58,13 @@ class CheckResult:
                            for k, v in self.values.items()}}
 
 
-def _flight_frame(u, v, heading_mean):
+def _flight_frame(u: np.ndarray | float, v: np.ndarray | float,
+                  heading_mean: float) -> tuple[np.ndarray | float, np.ndarray | float]:
     s, c = math.sin(heading_mean), math.cos(heading_mean)
     return u * s + v * c, u * c - v * s
 
 
-def _dominant_period(x, dt):
+def _dominant_period(x: npt.ArrayLike, dt: float) -> float:
     x = np.asarray(x) - np.mean(x)
     f = np.fft.rfftfreq(x.size, dt)
     P = np.abs(np.fft.rfft(x * np.hanning(x.size))) ** 2
@@ -68,7 +74,7 @@ def _dominant_period(x, dt):
     return 1.0 / f[band][np.argmax(P[band])]
 
 
-def coherent_ratio(resid, induced, dt):
+def coherent_ratio(resid: np.ndarray, induced: np.ndarray, dt: float) -> tuple[float, float, float, float]:
     """Amplitude of the part of `resid` coherent with `induced` (in phase and quadrature) / amplitude
     of `induced`; returns (ratio, in-phase gain, quadrature gain, period s)."""
     per = _dominant_period(induced, dt)
@@ -80,7 +86,8 @@ def coherent_ratio(resid, induced, dt):
     return float(math.hypot(c[0], c[1])), float(c[0]), float(c[1]), float(per)
 
 
-def oscillation_checks(flight: Flight, inst, air=None, limit=0.10, highpass_s=20.0):
+def oscillation_checks(flight: Flight, inst: Installation, air: dict[str, np.ndarray] | None = None,
+                       limit: float = 0.10, highpass_s: float = 20.0) -> list[CheckResult]:
     """The harmonic-oscillation criterion for every yaw and pitch oscillation of the flight."""
     air = flight.run(inst) if air is None else air
     good = valid(air)
@@ -97,7 +104,7 @@ def oscillation_checks(flight: Flight, inst, air=None, limit=0.10, highpass_s=20
         if inner.stop - inner.start < flight.n(10.0) or not good[i0:i1].all():
             continue
 
-        def hp(x):
+        def hp(x: npt.ArrayLike) -> np.ndarray:
             x = np.asarray(x, dtype=float)[sl]
             return (x - running_mean(x, n_hp))[inner]
         tas = np.asarray(air["tas"])
@@ -138,7 +145,9 @@ def oscillation_checks(flight: Flight, inst, air=None, limit=0.10, highpass_s=20
     return out
 
 
-def reverse_heading_consistency(flight: Flight, inst, air=None, limit=0.5):
+def reverse_heading_consistency(flight: Flight, inst: Installation,
+                                air: dict[str, np.ndarray] | None = None,
+                                limit: float = 0.5) -> list[CheckResult]:
     """Mean wind difference of each reverse-heading pair (m/s): along and across the legs."""
     air = flight.run(inst) if air is None else air
     good = valid(air)
@@ -166,7 +175,8 @@ def reverse_heading_consistency(flight: Flight, inst, air=None, limit=0.5):
     return out
 
 
-def correlations(flight: Flight, inst, air=None, limit=0.3, highpass_s=20.0):
+def correlations(flight: Flight, inst: Installation, air: dict[str, np.ndarray] | None = None,
+                 limit: float = 0.3, highpass_s: float = 20.0) -> list[CheckResult]:
     """Correlation coefficients of w with pitch (pitch oscillations) and of u, v with beta (yaw
     oscillations and sideslip steps), after removing a 20-s running mean."""
     air = flight.run(inst) if air is None else air
@@ -174,7 +184,7 @@ def correlations(flight: Flight, inst, air=None, limit=0.3, highpass_s=20.0):
     n_hp = flight.n(highpass_s)
     out = []
 
-    def hp(x):
+    def hp(x: npt.ArrayLike) -> np.ndarray:
         x = np.asarray(x, dtype=float)
         return x - running_mean(x, n_hp)
     sets = {"w-pitch": (("pitch_oscillation",), hp(air["w"]), hp(flight.aligned["pitch"])),
@@ -192,7 +202,7 @@ def correlations(flight: Flight, inst, air=None, limit=0.3, highpass_s=20.0):
     return out
 
 
-def leg_statistics(flight: Flight, inst, air=None):
+def leg_statistics(flight: Flight, inst: Installation, air: dict[str, np.ndarray] | None = None) -> dict:
     """Box-plot statistics of u, v, w at 1 Hz per leg, and the Delene & Kruse Table 3-4 summary.
 
     Returns {"legs": [ {label, t_start, t_end, u: {mean, median, std, p5, p25, p75, p95}, ...} ],
@@ -244,8 +254,9 @@ def leg_statistics(flight: Flight, inst, air=None):
     return {"legs": legs, "summary": summary, "std_difference": diff}
 
 
-def spectra(flight: Flight, inst, air=None, band=(0.1, 5.0), min_leg_s=30.0, tol=0.35,
-            floor_factor=3.0):
+def spectra(flight: Flight, inst: Installation, air: dict[str, np.ndarray] | None = None,
+            band: tuple[float, float] = (0.1, 5.0), min_leg_s: float = 30.0, tol: float = 0.35,
+            floor_factor: float = 3.0) -> tuple[dict | None, list[CheckResult]]:
     """Welch spectra of the wind in flight axes over the straight legs, and the -5/3 test of each
     component where turbulence stands above the white noise (Mallaun Fig. 11).
 
@@ -294,8 +305,10 @@ def spectra(flight: Flight, inst, air=None, band=(0.1, 5.0), min_leg_s=30.0, tol
     return res, checks
 
 
-def slope_test(f, P, n_segments, fs, *, band=(0.1, 5.0), tol=0.35, floor_factor=3.0,
-               floor_band=(0.25, 0.45), bins_per_decade=10, min_ratio=3.0, min_bins=4, name="w"):
+def slope_test(f: npt.ArrayLike, P: npt.ArrayLike, n_segments: int, fs: float, *,
+               band: tuple[float, float] = (0.1, 5.0), tol: float = 0.35, floor_factor: float = 3.0,
+               floor_band: tuple[float, float] = (0.25, 0.45), bins_per_decade: int = 10,
+               min_ratio: float = 3.0, min_bins: int = 4, name: str = "w") -> CheckResult:
     """The -5/3 test of one averaged spectrum P(f) (one-sided PSD, f in Hz).
 
     1. White-noise floor: the mean PSD over ``floor_band`` (fractions of the sampling rate fs),
@@ -371,7 +384,8 @@ def slope_test(f, P, n_segments, fs, *, band=(0.1, 5.0), tol=0.35, floor_factor=
     return CheckResult(label, passed, f"{name}: {band_txt} (-5/3 = -1.67, tolerance {tol})", vals)
 
 
-def run_all(flight: Flight, inst, air=None):
+def run_all(flight: Flight, inst: Installation, air: dict[str, np.ndarray] | None = None
+            ) -> tuple[list[CheckResult], dict, dict | None]:
     """Every check; returns (list of CheckResult, leg statistics dict, spectra dict or None)."""
     air = flight.run(inst) if air is None else air
     checks = []

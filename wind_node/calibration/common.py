@@ -7,9 +7,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable, Collection, Iterable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
+import numpy.typing as npt
+
+if TYPE_CHECKING:
+    from ..physics.installation import Installation
+
+T = TypeVar("T")
 
 DEG = math.pi / 180.0
 G0 = 9.80665  # m/s^2, standard gravity (Mallaun Eq. 12)
@@ -86,7 +94,7 @@ class StepResult:
                 "before": _plain(self.before), "info": _plain(self.info), "notes": list(self.notes)}
 
 
-def _fmt(v):
+def _fmt(v: object) -> str:
     if isinstance(v, (list, tuple, np.ndarray)):
         return "[" + ", ".join(_fmt(x) for x in v) + "]"
     if isinstance(v, float):
@@ -94,7 +102,7 @@ def _fmt(v):
     return str(v)
 
 
-def _plain(v):
+def _plain(v: object) -> object:
     if isinstance(v, dict):
         return {str(k): _plain(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
@@ -112,7 +120,7 @@ def _plain(v):
 
 # --- running statistics (centred windows, O(N) via cumulative sums) ----------------------------
 
-def sample_period(t) -> float:
+def sample_period(t: npt.ArrayLike) -> float:
     """Median sample period of a time column, s."""
     t = np.asarray(t, dtype=float)
     if t.size < 2:
@@ -141,14 +149,14 @@ def running_mean(x, n: int):
         return np.where(cnt > 0, (c[hi] - c[lo]) / np.maximum(cnt, 1), np.nan)
 
 
-def running_std(x, n: int):
+def running_std(x: npt.ArrayLike, n: int) -> np.ndarray:
     """Centred running standard deviation over n samples (NaN-aware)."""
     m = running_mean(x, n)
     m2 = running_mean(np.asarray(x, dtype=float) ** 2, n)
     return np.sqrt(np.maximum(m2 - m * m, 0.0))
 
 
-def runs(mask, min_len: int = 1):
+def runs(mask: npt.ArrayLike, min_len: int = 1) -> list[tuple[int, int]]:
     """(start, stop) index pairs (stop exclusive) of the True runs of a boolean mask."""
     m = np.asarray(mask, dtype=bool)
     if m.size == 0:
@@ -159,7 +167,7 @@ def runs(mask, min_len: int = 1):
     return [(int(a), int(b)) for a, b in zip(starts, stops) if b - a >= min_len]
 
 
-def close_gaps(mask, max_gap: int):
+def close_gaps(mask: npt.ArrayLike, max_gap: int) -> np.ndarray:
     """Fill False gaps shorter than max_gap samples lying between True runs."""
     m = np.asarray(mask, dtype=bool).copy()
     r = runs(~m)
@@ -169,7 +177,8 @@ def close_gaps(mask, max_gap: int):
     return m
 
 
-def interval_mask(t, intervals, labels=None):
+def interval_mask(t: npt.ArrayLike, intervals: Iterable[Interval],
+                  labels: Collection[str] | None = None) -> np.ndarray:
     """Boolean mask of the samples of t inside any of the intervals (optionally of given labels)."""
     t = np.asarray(t, dtype=float)
     m = np.zeros(t.size, dtype=bool)
@@ -181,12 +190,12 @@ def interval_mask(t, intervals, labels=None):
     return m
 
 
-def index_range(t, iv: Interval):
+def index_range(t: npt.ArrayLike, iv: Interval) -> tuple[int, int]:
     a, b = np.searchsorted(np.asarray(t), [iv.t_start, iv.t_end])
     return int(a), int(b)
 
 
-def block_slices(a: int, b: int, n: int):
+def block_slices(a: int, b: int, n: int) -> list[slice]:
     """Consecutive slices of n samples covering [a, b) (the last partial block dropped if short)."""
     out = []
     i = a
@@ -198,11 +207,11 @@ def block_slices(a: int, b: int, n: int):
     return out
 
 
-def unwrap_heading(h):
+def unwrap_heading(h: npt.ArrayLike) -> np.ndarray:
     return np.unwrap(np.asarray(h, dtype=float))
 
 
-def wrap_pi(a):
+def wrap_pi(a: npt.ArrayLike) -> np.ndarray | float:
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
@@ -212,7 +221,7 @@ def nanmean(x):
     return float(x[g].mean()) if g.any() else float("nan")
 
 
-def autocorr_length(x, max_lag: int):
+def autocorr_length(x: npt.ArrayLike, max_lag: int) -> float:
     """Integral time scale (in samples) of x, from its autocorrelation up to the first zero."""
     x = np.asarray(x, dtype=float)
     x = x[np.isfinite(x)]
@@ -231,7 +240,7 @@ def autocorr_length(x, max_lag: int):
     return max(1.0, float(ac[:end].sum()))
 
 
-def effective_sigma_of_mean(x, max_lag: int = 20000):
+def effective_sigma_of_mean(x: npt.ArrayLike, max_lag: int = 20000) -> float:
     """Standard error of the mean of a serially correlated series (integral time-scale method)."""
     x = np.asarray(x, dtype=float)
     x = x[np.isfinite(x)]
@@ -242,9 +251,9 @@ def effective_sigma_of_mean(x, max_lag: int = 20000):
     return float(np.std(x) / math.sqrt(n_eff))
 
 
-def replace_inst(inst, **changes):
+def replace_inst(inst: Installation, **changes: object) -> Installation:
     """Installation with changed fields (tuples kept as tuples)."""
-    def conv(v):
+    def conv(v: object) -> object:
         if isinstance(v, (list, tuple, np.ndarray)):
             return tuple(float(x) for x in v)
         if isinstance(v, (np.floating, np.integer)):
@@ -262,7 +271,7 @@ class Blocks:
     samples are good or a good sample of x is not finite (the rule of a per-block mean loop).
     """
 
-    def __init__(self, slices, min_frac: float = 0.5):
+    def __init__(self, slices: Iterable[slice], min_frac: float = 0.5) -> None:
         self.slices = list(slices)
         starts = np.array([s.start for s in self.slices], dtype=np.intp)
         lens = np.array([s.stop - s.start for s in self.slices], dtype=np.intp)
@@ -278,10 +287,10 @@ class Blocks:
         self.need = np.maximum(min_frac * lens, 2)
         self._good = None
 
-    def _sums(self, v):
+    def _sums(self, v: np.ndarray) -> np.ndarray:
         return np.add.reduceat(v, self.offsets) if self.n else np.zeros(0)
 
-    def mean(self, x, good):
+    def mean(self, x: npt.ArrayLike, good: npt.ArrayLike) -> np.ndarray:
         if not self.n:
             return np.zeros(0)
         x = np.asarray(x, dtype=float)[self.idx]
@@ -294,13 +303,13 @@ class Blocks:
             m = s / cnt
         return np.where((cnt < self.need) | (bad > 0), np.nan, m)
 
-    def plain_mean(self, x):
+    def plain_mean(self, x: npt.ArrayLike) -> np.ndarray:
         """Per block: the plain mean of x (NaN if any sample is NaN)."""
         if not self.n:
             return np.zeros(0)
         return self._sums(np.asarray(x, dtype=float)[self.idx]) / self.lens
 
-    def all_good(self, good):
+    def all_good(self, good: npt.ArrayLike) -> np.ndarray:
         """Per block: every sample good."""
         if not self.n:
             return np.zeros(0, bool)
@@ -308,17 +317,17 @@ class Blocks:
         return self._sums(g.astype(np.intp)) == self.lens
 
 
-def fixed_blocks(a: int, b: int, n: int):
+def fixed_blocks(a: int, b: int, n: int) -> list[slice]:
     """Consecutive [start, start + n) slices inside [a, b) (the incomplete tail dropped)."""
     return [slice(j, j + n) for j in range(a, b - n + 1, n)]
 
 
-def dot(x, y) -> float:
+def dot(x: npt.ArrayLike, y: npt.ArrayLike) -> float:
     """Sum of x*y without BLAS (OpenBLAS threads stall on a shared 2-core machine for 1-D dots)."""
     return float(np.einsum("i,i->", np.asarray(x, dtype=float), np.asarray(y, dtype=float)))
 
 
-def cov2(x, y) -> float:
+def cov2(x: npt.ArrayLike, y: npt.ArrayLike) -> float:
     """Sample covariance (ddof 1) of two 1-D series, as ``np.cov(x, y)[0, 1]`` but without BLAS."""
     x = np.asarray(x, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -328,24 +337,24 @@ def cov2(x, y) -> float:
 class Stopwatch:
     """Wall and CPU seconds per named stage: ``with sw("dlr"): ...``; ``sw.wall``, ``sw.cpu`` dicts."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.wall: dict = {}
         self.cpu: dict = {}
 
-    def __call__(self, name):
+    def __call__(self, name: str) -> _Lap:
         return _Lap(self, name)
 
 
 class _Lap:
-    def __init__(self, sw, name):
+    def __init__(self, sw: Stopwatch, name: str) -> None:
         self.sw, self.name = sw, name
 
-    def __enter__(self):
+    def __enter__(self) -> _Lap:
         import time
         self._w, self._c = time.perf_counter(), time.process_time()
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> bool:
         import time
         self.sw.wall[self.name] = self.sw.wall.get(self.name, 0.0) + time.perf_counter() - self._w
         self.sw.cpu[self.name] = self.sw.cpu.get(self.name, 0.0) + time.process_time() - self._c
@@ -368,7 +377,7 @@ def can_fork() -> bool:
     return not multiprocessing.current_process().daemon and threading.active_count() == 1
 
 
-def start_in_child(fn):
+def start_in_child(fn: Callable[[], T]) -> Callable[[], T | None] | None:
     """Run fn() in a forked child (it sees this process's data as it is now); returns a function
     that waits for fn's result, which is None when the child failed (the caller then computes it
     itself), or returns None at once when no child could be started."""
@@ -376,7 +385,7 @@ def start_in_child(fn):
     ctx = multiprocessing.get_context("fork")
     recv, send = ctx.Pipe(duplex=False)
 
-    def target():
+    def target() -> None:
         try:
             send.send(fn())
         except BaseException:  # noqa: BLE001 - the parent computes it again
@@ -390,7 +399,7 @@ def start_in_child(fn):
         return None
     send.close()
 
-    def result():
+    def result() -> T | None:
         try:
             got = recv.recv()
         except (EOFError, OSError):

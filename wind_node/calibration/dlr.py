@@ -20,8 +20,11 @@ Angles in the installation are degrees (indicated angles alpha_i, beta_i in degr
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 
 from wind_node.physics.estimator import NAN_BITS
 from wind_node.physics.static_error import polyval
@@ -29,12 +32,18 @@ from wind_node.physics.static_error import polyval
 from .common import DEG, G0, Blocks, StepResult, block_slices, cov2, index_range, replace_inst
 from .flight import Flight, dw_d_offsets, valid
 
+if TYPE_CHECKING:
+    from wind_node.physics.installation import Installation
+
+    from .common import Interval
+
 Q_SCALE = 1000.0  # Pa: q_c is scaled for a well-conditioned polynomial fit
 
 
 # --- helpers -------------------------------------------------------------------------------------
 
-def _blocks(flight, intervals, seconds, trim_s=0.0):
+def _blocks(flight: Flight, intervals: Iterable[Interval], seconds: float | None,
+            trim_s: float = 0.0) -> list[tuple[Interval, slice]]:
     """(interval, slice) pairs of `seconds`-long blocks inside the intervals (edges trimmed);
     seconds=None: one block per interval."""
     out = []
@@ -50,7 +59,7 @@ def _blocks(flight, intervals, seconds, trim_s=0.0):
     return out
 
 
-def _sequence_index(flight):
+def _sequence_index(flight: Flight) -> dict[int, int]:
     """Map id(interval) -> sequence number."""
     m = {}
     for k, seq in enumerate(flight.sequences):
@@ -59,7 +68,8 @@ def _sequence_index(flight):
     return m
 
 
-def _reduced_pressure(flight, inst, air):
+def _reduced_pressure(flight: Flight, inst: Installation,
+                      air: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """p_si reduced hydrostatically to a fixed height h_ref per stabilised sequence (Eq. 12).
 
     Returns (y, h): y = p_si * exp(g (h - h_ref) / (R T_v)) = p(h_ref) + dps, so that within one
@@ -83,7 +93,7 @@ def _reduced_pressure(flight, inst, air):
     return y, h
 
 
-def _absolute_dps(flight, inst, air):
+def _absolute_dps(flight: Flight, inst: Installation, air: dict[str, np.ndarray]) -> np.ndarray | None:
     """dps measured against the flight's absolute reference: p_si - p_ref at the probe (Pa), or
     None without one (the ground pressure of a tower fly-by, Eq. 12, or a reference series)."""
     ref = flight.reference
@@ -94,7 +104,8 @@ def _absolute_dps(flight, inst, air):
     return np.asarray(flight.aligned["p_si"], dtype=float) - ref.at_probe(flight.t, h, Tv)
 
 
-def _lstsq(X, y, w=None):
+def _lstsq(X: np.ndarray, y: np.ndarray,
+           w: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Weighted least squares: (coefficients, covariance, residuals, residual sigma)."""
     if w is None:
         w = np.ones_like(y)
@@ -111,7 +122,8 @@ def _lstsq(X, y, w=None):
     return coef, cov, res, math.sqrt(s2)
 
 
-def _cross_validate(X, y, groups, fit_cols=None, k=None, seed=0):
+def _cross_validate(X: np.ndarray, y: np.ndarray, groups: npt.ArrayLike, fit_cols: Sequence[int] | None = None,
+                    k: int | None = None, seed: int = 0) -> np.ndarray:
     """Leave-one-group-out prediction residuals of a linear model (Wilks 2006 cross-validation).
 
     Each fold solves the normal equations of the training rows (the full Gram matrix minus the
@@ -142,8 +154,8 @@ def _cross_validate(X, y, groups, fit_cols=None, k=None, seed=0):
 
 # --- step 1: static source error -----------------------------------------------------------------
 
-def static_source_error(flight: Flight, inst, *, max_degree: int = 3, block_s: float = 2.0,
-                        level_from=None):
+def static_source_error(flight: Flight, inst: Installation, *, max_degree: int = 3, block_s: float = 2.0,
+                        level_from: Installation | None = None) -> StepResult:
     """Fit static_error_poly from the pressure references; the degree chosen by cross-validation.
 
     Points: `block_s` means in straight-and-level legs, tower fly-bys and speed changes (beta_i ~ 0).
@@ -276,7 +288,9 @@ def static_source_error(flight: Flight, inst, *, max_degree: int = 3, block_s: f
     return res
 
 
-def _reduction_sigma(flight, inst, air, blocks, B, good, rows, sigma_T=1.0):
+def _reduction_sigma(flight: Flight, inst: Installation, air: dict[str, np.ndarray],
+                     blocks: list[tuple[Interval, slice]], B: Blocks, good: np.ndarray, rows: list,
+                     sigma_T: float = 1.0) -> float:
     """Level sigma (Pa) from the hydrostatic reduction of the absolute reference to the probe:
     dp = p g |dz| sigma_T / (R T^2), dz the mean height between reference and probe."""
     ref = flight.reference
@@ -291,7 +305,7 @@ def _reduction_sigma(flight, inst, air, blocks, B, good, rows, sigma_T=1.0):
     return float(np.nanmean(v)) if np.isfinite(v).any() else 0.0
 
 
-def _absolute_here(flight, iv):
+def _absolute_here(flight: Flight, iv: Interval) -> bool:
     """Whether a block of this interval gets an absolute point from the flight's reference."""
     ref = flight.reference
     if ref is None:
@@ -299,7 +313,7 @@ def _absolute_here(flight, iv):
     return iv.label == "tower_flyby" if getattr(ref, "kind", "ground") == "ground" else True
 
 
-def _poly_rows(q, names, q_anchor):
+def _poly_rows(q: np.ndarray, names: Sequence[str], q_anchor: float | None) -> np.ndarray:
     """Design rows of the polynomial terms `names` (c0, c1, ...) at q (Pa, scaled by Q_SCALE);
     with q_anchor: each term minus its value at the anchor (the shape relative to it)."""
     cols = []
@@ -312,7 +326,8 @@ def _poly_rows(q, names, q_anchor):
     return np.column_stack(cols)
 
 
-def _static_design(rows, rel_groups, degree, absolute, q_a):
+def _static_design(rows: Sequence[tuple], rel_groups: Iterable[int], degree: int, absolute: bool,
+                   q_a: float) -> tuple[np.ndarray, list[str]]:
     """(X, names) of the static-error model of one degree: [c0 for absolute points] + c1..cd +
     one constant per relative sequence. Without absolute points the powers are taken relative to
     q_a (the same fit, better conditioned, and the constant then is the level at q_a)."""
@@ -328,7 +343,8 @@ def _static_design(rows, rel_groups, degree, absolute, q_a):
     return np.column_stack(cols), names
 
 
-def _cv_by_group(designs, y, groups):
+def _cv_by_group(designs: dict[int, np.ndarray], y: np.ndarray,
+                 groups: np.ndarray) -> dict[int, tuple[float, float]]:
     """Leave-one-group-out prediction error of several designs on the same folds.
 
     Returns {key: (rms, standard error of the rms)} over the folds every design can be fitted
@@ -369,14 +385,14 @@ def _cv_by_group(designs, y, groups):
     return out
 
 
-def _choose_degree(cv):
+def _choose_degree(cv: dict[int, tuple[float, float]]) -> int:
     """The smallest degree whose CV rms is within one standard error of the best (Wilks 2006)."""
     best = min(cv, key=lambda d: cv[d][0])
     lim = cv[best][0] + cv[best][1]
     return min(d for d in cv if cv[d][0] <= lim)
 
 
-def t_widen(dof, level=0.95):
+def t_widen(dof: float, level: float = 0.95) -> float:
     """Factor t_level(dof) / z_level: a sigma estimated from `dof` degrees of freedom (may be
     fractional), widened so that +-2 sigma keeps its coverage with few independent pieces."""
     from scipy import stats
@@ -384,7 +400,7 @@ def t_widen(dof, level=0.95):
     return float(stats.t.ppf(0.5 + level / 2, dof)) / float(stats.norm.ppf(0.5 + level / 2))
 
 
-def cluster_dof(Ai, W, groups):
+def cluster_dof(Ai: np.ndarray, W: np.ndarray, groups: npt.ArrayLike) -> np.ndarray:
     """Effective degrees of freedom of each coefficient's cluster-robust variance (Satterthwaite;
     the design-based form of Bell & McCaffrey 2002, Imbens & Kolesar 2016).
 
@@ -411,7 +427,8 @@ def cluster_dof(Ai, W, groups):
     return np.clip(nu, 1.0, max(ug.size - 1, 1))
 
 
-def _clustered_cov(X, resid, groups, cov_ols, level=0.95):
+def _clustered_cov(X: np.ndarray, resid: np.ndarray, groups: npt.ArrayLike, cov_ols: np.ndarray,
+                   level: float = 0.95) -> tuple[np.ndarray, float]:
     """Covariance of least-squares coefficients with the residuals correlated within groups.
 
     The leave-one-group-out jackknife (the CR3 cluster-robust covariance), grouped by leg: it
@@ -477,7 +494,7 @@ def _clustered_cov(X, resid, groups, cov_ols, level=0.95):
     return cov, dof
 
 
-def _floored(cov, cov0):
+def _floored(cov: np.ndarray, cov0: np.ndarray) -> np.ndarray:
     """cov scaled per coefficient so that no sigma is below cov0's (correlations kept)."""
     d = np.sqrt(np.maximum(np.diag(cov), 0.0))
     d0 = np.sqrt(np.maximum(np.diag(cov0), 0.0))
@@ -485,7 +502,8 @@ def _floored(cov, cov0):
     return cov * np.outer(f, f)
 
 
-def _iv_lstsq(X, Z, y, groups, level=0.95):
+def _iv_lstsq(X: np.ndarray, Z: np.ndarray, y: np.ndarray, groups: npt.ArrayLike,
+              level: float = 0.95) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
     """Instrumental-variables fit y = X b (instruments Z, as many as X's columns).
 
     b = (Z^T X)^-1 Z^T y. Its covariance: the leave-one-group-out jackknife (groups = legs: it
@@ -521,11 +539,11 @@ def _iv_lstsq(X, Z, y, groups, level=0.95):
     return b, cov, r, math.sqrt(s2), dof
 
 
-def _leg_id(flight, iv):
+def _leg_id(flight: Flight, iv: Interval) -> int:
     return flight.leg_id(iv)
 
 
-def _distinct_levels(x, tol):
+def _distinct_levels(x: npt.ArrayLike, tol: float) -> int:
     xs = np.sort(np.asarray(x))
     if xs.size == 0:
         return 0
@@ -534,7 +552,7 @@ def _distinct_levels(x, tol):
 
 # --- step 2: attack angle gain (upwash) ----------------------------------------------------------
 
-def attack_gain(flight: Flight, inst, *, block_s: float = 10.0):
+def attack_gain(flight: Flight, inst: Installation, *, block_s: float = 10.0) -> StepResult:
     """Fit alpha = gain * alpha_i + offset from alpha_ref = Theta (w = 0) in stabilised level flight."""
     res = StepResult("attack_gain", "dlr", "Attack angle: upwash gain (Mallaun Sect. 4.2.1)")
     res.before = {"alpha_gain": inst.alpha_gain, "alpha_offset_deg": inst.alpha_offset_deg}
@@ -590,7 +608,9 @@ def attack_gain(flight: Flight, inst, *, block_s: float = 10.0):
 
 # --- step 3: flow-angle terms of the static pressure --------------------------------------------
 
-def pressure_flow_angle_terms(flight: Flight, inst, *, significance: float = 3.0, kinds=("beta", "alpha")):
+def pressure_flow_angle_terms(flight: Flight, inst: Installation, *, significance: float = 3.0,
+                              kinds: Sequence[str] = ("beta", "alpha")
+                              ) -> tuple[StepResult, StepResult, Installation]:
     """dps_beta from the sideslip steps and dps_alpha from the pitch oscillations (Sect. 4.2.2).
 
     y = p_si reduced to the sequence's reference height - c-polynomial(q_c) = b1 beta_i + b2 beta_i^2
@@ -688,7 +708,8 @@ def pressure_flow_angle_terms(flight: Flight, inst, *, significance: float = 3.0
 
 # --- step 4: sideslip gain (sidewash) ------------------------------------------------------------
 
-def reference_wind(flight: Flight, air, t_centre, half_window_s=150.0, heading=None, tol_deg=30.0):
+def reference_wind(flight: Flight, air: dict[str, np.ndarray], t_centre: float, half_window_s: float = 150.0,
+                   heading: float | None = None, tol_deg: float = 30.0) -> tuple[float, float, float, int]:
     """Mean wind (NED, m/s) of the straight-and-level flight within +-half_window_s (5-min mean),
     on the same heading (within tol_deg) when `heading` (rad) is given, so that a heading-dependent
     error of the not yet calibrated wind cancels. Returns (n, e, d, number of samples)."""
@@ -712,7 +733,7 @@ def reference_wind(flight: Flight, air, t_centre, half_window_s=150.0, heading=N
     return float(np.mean(n)), float(np.mean(e)), float(np.mean(d)), int(m.sum())
 
 
-def sideslip_gain(flight: Flight, inst):
+def sideslip_gain(flight: Flight, inst: Installation) -> StepResult:
     """Fit beta = gain * beta_i + offset from beta_ref (Eq. 17) in steady sideslip steps."""
     res = StepResult("sideslip_gain", "dlr", "Sideslip: sidewash gain (Mallaun Sect. 4.2.3, Eq. 17)")
     res.before = {"beta_gain": inst.beta_gain, "beta_offset_deg": inst.beta_offset_deg}
@@ -723,7 +744,7 @@ def sideslip_gain(flight: Flight, inst):
     good = valid(air)
     hdg = np.asarray(flight.aligned["heading"])
 
-    def head(a, b):
+    def head(a: int, b: int) -> float:
         return float(np.angle(np.mean(np.exp(1j * hdg[a:b]))))
     pts = []
     for iv in steps:
@@ -773,7 +794,8 @@ def sideslip_gain(flight: Flight, inst):
     return res
 
 
-def _body_air_slice(flight, air, sl, wind_ref):
+def _body_air_slice(flight: Flight, air: dict[str, np.ndarray], sl: slice,
+                    wind_ref: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     a = flight.aligned
     from wind_node.physics.frames import ned_to_body
     dn = np.asarray(air["v"])[sl] - wind_ref[0]
@@ -785,8 +807,8 @@ def _body_air_slice(flight, air, sl, wind_ref):
 
 # --- step 5: flow angle offsets eps_b, eta_b ------------------------------------------------------
 
-def flow_angle_offsets(flight: Flight, inst, *, iterations: int = 4, turn_roll_deg: float = 10.0,
-                       tol_deg: float = 1e-4):
+def flow_angle_offsets(flight: Flight, inst: Installation, *, iterations: int = 4, turn_roll_deg: float = 10.0,
+                       tol_deg: float = 1e-4) -> tuple[StepResult, Installation] | StepResult:
     """eps_b from <w> = 0 on straight legs, eta_b from Cov(w, sin phi) = 0 in turns (Eqs. 7-10)."""
     res = StepResult("flow_angle_offsets", "dlr",
                      "Flow angle offsets eps_b, eta_b (Mallaun Sect. 2.2, Eqs. 7-10)")
@@ -809,7 +831,7 @@ def flow_angle_offsets(flight: Flight, inst, *, iterations: int = 4, turn_roll_d
     st_s, tu_s, roll_s = straight[idx], turns[idx], roll[idx]
     sin_s = np.sin(roll_s)
 
-    def run(inst_):
+    def run(inst_: Installation) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         air = flight.run_subset(inst_, idx, "offsets", cache=False)  # every trial is new
         dwe, dwh = dw_d_offsets(air, sub)
         return valid(air), np.asarray(air["w"]), dwe, dwh
@@ -832,7 +854,7 @@ def flow_angle_offsets(flight: Flight, inst, *, iterations: int = 4, turn_roll_d
             break
     good, w, dwe, dwh = run(cur)
 
-    def pos(iv):  # the interval's samples in the subset
+    def pos(iv: Interval) -> slice:  # the interval's samples in the subset
         a, b = index_range(flight.t, iv)
         return slice(*np.searchsorted(idx, [a, b]))
     # sigma of eps_b: scatter of the per-leg estimates over the number of legs
@@ -900,7 +922,8 @@ def flow_angle_offsets(flight: Flight, inst, *, iterations: int = 4, turn_roll_d
 
 # --- the whole DLR sequence -----------------------------------------------------------------------
 
-def calibrate(flight: Flight, inst, progress=None):
+def calibrate(flight: Flight, inst: Installation,
+              progress: Callable[[str], object] | None = None) -> tuple[Installation, list[StepResult]]:
     """Run the DLR steps in order; returns (fitted installation, [StepResult, ...]).
 
     A refused step leaves its parameters as they were; later steps go on with them.
@@ -947,7 +970,7 @@ def calibrate(flight: Flight, inst, progress=None):
     return cur, results
 
 
-def reverse_heading_level(flight: Flight, inst, step):
+def reverse_heading_level(flight: Flight, inst: Installation, step: StepResult) -> None:
     """What the reverse-heading pairs say about the static level the flight could not determine.
 
     A TAS too high by dV lowers the wind along the heading on one leg and raises it on the
@@ -985,7 +1008,7 @@ def reverse_heading_level(flight: Flight, inst, step):
                       "the wind was steady over each pair; a pressure reference would determine it")
 
 
-def add_gain_sigma(r5, r_alpha_gain, r_beta_gain):
+def add_gain_sigma(r5: StepResult, r_alpha_gain: StepResult | None, r_beta_gain: StepResult | None) -> None:
     """Widen the offsets' sigmas by what the gains' errors do to them.
 
     The offsets are fitted with the gains held: alpha = g alpha_i + eps makes <w> = 0 with

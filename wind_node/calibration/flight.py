@@ -11,9 +11,12 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 
 from wind_node.physics import airdata, estimator
 from wind_node.physics.frames import body_to_ned, ned_to_body
@@ -21,6 +24,9 @@ from wind_node.physics.limits import in_range, value_in_range
 
 from . import manoeuvres
 from .common import CalibrationError, DEG, G0, Interval, interval_mask, sample_period
+
+if TYPE_CHECKING:
+    from wind_node.physics.installation import Installation
 
 
 @dataclass(frozen=True)
@@ -37,7 +43,7 @@ class PressureReference:
     T0: float | None = None
     kind = "ground"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if not all(math.isfinite(float(x)) for x in (self.p0, self.h0)) or \
                 (self.T0 is not None and not math.isfinite(float(self.T0))):
             raise CalibrationError("ground reference pressure, altitude and temperature must be finite")
@@ -46,10 +52,10 @@ class PressureReference:
         if self.T0 is not None and not (180.0 < self.T0 < 340.0):
             raise CalibrationError(f"ground reference temperature {self.T0} K outside 180..340 K")
 
-    def describe(self):
+    def describe(self) -> str:
         return f"tower fly-by against the ground pressure {self.p0:.0f} Pa at {self.h0:.0f} m"
 
-    def at_probe(self, t, h, Tv):
+    def at_probe(self, t: npt.ArrayLike, h: np.ndarray, Tv: np.ndarray) -> np.ndarray:
         """Reference static pressure at the probe (Pa): hydrostatic from the ground (Eq. 12)."""
         Tmean = Tv if self.T0 is None else 0.5 * (Tv + self.T0)
         return self.p0 * np.exp(-G0 * (h - self.h0) / (287.05 * Tmean))
@@ -70,7 +76,8 @@ class StaticPressureSeries:
 
     kind = "series"
 
-    def __init__(self, t, p, dz_m: float = 0.0, name: str = REFERENCE_TOPIC):
+    def __init__(self, t: npt.ArrayLike, p: npt.ArrayLike, dz_m: float = 0.0,
+                 name: str = REFERENCE_TOPIC) -> None:
         t = np.asarray(t, dtype=float).ravel()
         p = np.asarray(p, dtype=float).ravel()
         if t.shape != p.shape:
@@ -88,12 +95,12 @@ class StaticPressureSeries:
         self.dz_m = float(dz_m)
         self.name = name
 
-    def describe(self):
+    def describe(self) -> str:
         extra = f", {self.rejected} samples rejected" if self.rejected else ""
         return (f"reference static pressure {self.name} ({self.t.size} samples, height offset "
                 f"{self.dz_m:+.1f} m{extra})")
 
-    def at_probe(self, t, h, Tv):
+    def at_probe(self, t: npt.ArrayLike, h: np.ndarray, Tv: np.ndarray) -> np.ndarray:
         """The reference reduced to the probe's height (Pa); NaN where it has a gap."""
         t = np.asarray(t, dtype=float)
         p = np.interp(t, self.t, self.p, left=np.nan, right=np.nan)
@@ -110,8 +117,11 @@ class Flight:
     CACHE_FULL = 1  # whole-flight estimator outputs kept besides the start installation's
     CACHE_SUBSET = 1
 
-    def __init__(self, aligned: dict, inst, intervals=None, reference: PressureReference | None = None,
-                 detection: manoeuvres.DetectionParams = manoeuvres.DetectionParams(), streams=None):
+    def __init__(self, aligned: dict[str, np.ndarray], inst: Installation,
+                 intervals: Iterable[Interval] | None = None,
+                 reference: PressureReference | StaticPressureSeries | None = None,
+                 detection: manoeuvres.DetectionParams = manoeuvres.DetectionParams(),
+                 streams: dict[str, dict[str, np.ndarray]] | None = None) -> None:
         self.streams = streams
         self.aligned = aligned
         self.t = np.asarray(aligned["t"], dtype=float)
@@ -142,11 +152,12 @@ class Flight:
         self.sequences = manoeuvres.stabilised_sequences(self.t, intervals)
 
     @classmethod
-    def from_streams(cls, streams, inst, **kw):
+    def from_streams(cls, streams: dict[str, dict[str, np.ndarray]], inst: Installation,
+                     **kw: object) -> Flight:
         return cls(estimator.align(streams, inst), inst, streams=streams, **kw)
 
     # -- estimator -----------------------------------------------------------------------------
-    def run(self, inst):
+    def run(self, inst: Installation) -> dict[str, np.ndarray]:
         """The estimator's air columns for a trial installation (cached)."""
         if inst in self._cache:
             self._cache.move_to_end(inst)
@@ -156,7 +167,7 @@ class Flight:
         self._trim()
         return air
 
-    def _aligned_for(self, inst):
+    def _aligned_for(self, inst: Installation) -> dict[str, np.ndarray]:
         key = (inst.pressure_delay_s, inst.heading_offset_deg)
         if key == self._align_key:
             return self.aligned
@@ -164,7 +175,7 @@ class Flight:
             raise CalibrationError("changing the delay or heading offset needs the raw streams")
         return estimator.align(self.streams, inst)
 
-    def _trim(self):
+    def _trim(self) -> None:
         # an entry is ~18 columns of the flight (100 MB for 2 h at 100 Hz): keep the start
         # installation (the checks compare with it at the end) and the last few trials; a step
         # re-uses at most its previous trial
@@ -176,10 +187,10 @@ class Flight:
             del self._cache[sub.pop(0)]
 
     # -- selections ----------------------------------------------------------------------------
-    def of(self, *labels):
+    def of(self, *labels: str) -> list[Interval]:
         return [iv for iv in self.intervals if iv.label in labels]
 
-    def mask(self, *labels):
+    def mask(self, *labels: str) -> np.ndarray:
         """Samples inside intervals of the labels (cached, read-only: combine with ``&``, never in place)."""
         key = tuple(sorted(labels))
         m = self._masks.get(key)
@@ -189,11 +200,12 @@ class Flight:
             self._masks[key] = m
         return m
 
-    def leg_id(self, iv) -> int:
+    def leg_id(self, iv: Interval) -> int:
         """Position of an interval in ``self.intervals`` (-1 if it is not one of them)."""
         return self._leg_ids.get(id(iv), -1)
 
-    def subset(self, idx, aligned=None):
+    def subset(self, idx: np.ndarray,
+               aligned: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
         """The aligned columns at sample indices `idx` (the estimator works sample by sample, so
         ``estimate_aligned(flight.subset(idx), inst)`` equals ``flight.run(inst)`` at idx)."""
         a = self.aligned if aligned is None else aligned
@@ -201,7 +213,8 @@ class Flight:
         return {k: (v[idx] if isinstance(v, np.ndarray) and v.ndim == 1 and v.size == n else v)
                 for k, v in a.items()}
 
-    def run_subset(self, inst, idx, key, cache=True):
+    def run_subset(self, inst: Installation, idx: np.ndarray, key: str,
+                   cache: bool = True) -> dict[str, np.ndarray]:
         """Estimator outputs at the sample indices `idx` only; `key` names the subset for the cache
         (``cache=False``: a trial that will not come again, kept out of memory)."""
         ck = (key, inst)
@@ -220,11 +233,11 @@ class Flight:
             self._trim()
         return air
 
-    def n(self, seconds):
+    def n(self, seconds: float) -> int:
         return max(int(round(seconds / self.dt)), 1)
 
     # -- derived inputs ------------------------------------------------------------------------
-    def probe_height(self, inst):
+    def probe_height(self, inst: Installation) -> np.ndarray:
         """Height of the probe's pressure ports (m): INS altitude minus the rotated lever arm's down part."""
         key = ("height",) + tuple(float(c) for c in inst.lever_arm)
         h = self._derived.get(key)
@@ -238,17 +251,18 @@ class Flight:
             self._derived[key] = h
         return h
 
-    def virtual_temperature(self, air):
+    def virtual_temperature(self, air: dict[str, np.ndarray]) -> np.ndarray:
         """Virtual temperature T_v (K) from the static temperature and humidity."""
         T = np.asarray(air["T_s"], dtype=float)
         e = np.clip(self.aligned["rh"], 0, 1.5) * airdata.saturation_vapour_pressure(T)
         with np.errstate(invalid="ignore", divide="ignore"):
             return T / (1.0 - e / np.asarray(air["p_s"]) * (1.0 - airdata.MW_OVER_MD))
 
-    def wind_ned(self, air):
+    def wind_ned(self, air: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return np.asarray(air["v"]), np.asarray(air["u"]), -np.asarray(air["w"])
 
-    def body_air_from_wind(self, air, wind_ref_ned, inst):
+    def body_air_from_wind(self, air: dict[str, np.ndarray], wind_ref_ned: tuple[float, float, float],
+                           inst: Installation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Aircraft velocity relative to the air (FRD) that a reference wind implies (Mallaun Eq. 15).
 
         ua = R^T (gs - wind) + omega x L, computed from the estimate by replacing its wind.
@@ -263,7 +277,7 @@ class Flight:
 KERNEL_MIN_SAMPLES = 50_000  # 8 min at 100 Hz: the dozens of estimator runs pay for a compile
 
 
-def _warm_kernel(n):
+def _warm_kernel(n: int) -> None:
     """Load the estimator's compiled kernel for a calibration of n samples.
 
     The estimator's "auto" keeps to numpy below 10^6 samples until the kernel is warm (for one
@@ -282,7 +296,8 @@ def _warm_kernel(n):
         kernel.disable(f"{type(exc).__name__}: {exc}".splitlines()[0])
 
 
-def dw_d_offsets(air, aligned):
+def dw_d_offsets(air: dict[str, np.ndarray],
+                 aligned: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """(dw/d eps_b, dw/d eta_b), m/s per rad (Mallaun Eqs. A4, A5)."""
     al, be = np.asarray(air["alpha"]), np.asarray(air["beta"])
     tas = np.asarray(air["tas"])
@@ -294,7 +309,7 @@ def dw_d_offsets(air, aligned):
     return dwe, dwh
 
 
-def valid(air):
+def valid(air: dict[str, np.ndarray]) -> np.ndarray:
     return (np.asarray(air["flags"]) & estimator.NAN_BITS) == 0
 
 

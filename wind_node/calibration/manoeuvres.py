@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,12 +64,13 @@ class DetectionParams:
     reverse_max_gap_s: float = 1200.0
 
 
-def _n(seconds, dt):
+def _n(seconds: float, dt: float) -> int:
     return max(int(round(seconds / dt)), 1)
 
 
-def detect(aligned: dict, air: dict, *, ground_altitude: float | None = None,
-           params: DetectionParams = DetectionParams()) -> list:
+def detect(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray], *,
+           ground_altitude: float | None = None,
+           params: DetectionParams = DetectionParams()) -> list[Interval]:
     """Labelled manoeuvre intervals, sorted by start time.
 
     aligned: the estimator's aligned columns (t, roll, pitch, heading rad; v_d m/s; alt m).
@@ -120,7 +122,7 @@ def detect(aligned: dict, air: dict, *, ground_altitude: float | None = None,
 
     out = []
 
-    def add(mask, label, min_s, gap_s=1.0):
+    def add(mask: np.ndarray, label: str, min_s: float, gap_s: float = 1.0) -> np.ndarray:
         m = close_gaps(mask, _n(gap_s, dt))
         for a, b in runs(m, _n(min_s, dt)):
             out.append(Interval(label, float(t[a]), float(t[b - 1]), {}))
@@ -173,13 +175,14 @@ def detect(aligned: dict, air: dict, *, ground_altitude: float | None = None,
     return out
 
 
-def _dilate(mask, n):
+def _dilate(mask: np.ndarray, n: int) -> np.ndarray:
     if n <= 1:
         return np.asarray(mask, bool)
     return running_mean(np.asarray(mask, float), 2 * n + 1) > 0
 
 
-def reverse_heading_pairs(intervals, params: DetectionParams = DetectionParams()):
+def reverse_heading_pairs(intervals: Iterable[Interval],
+                          params: DetectionParams = DetectionParams()) -> list[tuple[Interval, Interval]]:
     """Pairs (a, b) of straight-and-level legs on opposite headings at like speed and height.
 
     Each leg is used once; pairs are formed greedily with the nearest later leg.
@@ -211,7 +214,8 @@ def reverse_heading_pairs(intervals, params: DetectionParams = DetectionParams()
     return pairs
 
 
-def stabilised_sequences(t, intervals, max_gap_s: float = 60.0):
+def stabilised_sequences(t: np.ndarray, intervals: Iterable[Interval],
+                         max_gap_s: float = 60.0) -> list[list[Interval]]:
     """Stretches between turns: lists of non-turn intervals with gaps below max_gap_s.
 
     Within one sequence the hydrostatic reference (Eq. 12) is taken at the first straight-level
@@ -233,7 +237,7 @@ def stabilised_sequences(t, intervals, max_gap_s: float = 60.0):
     return seqs
 
 
-def load_intervals(path: str) -> list:
+def load_intervals(path: str) -> list[Interval]:
     """Intervals from a JSON or YAML file: a list of {label, t_start, t_end} (s, probe time).
 
     A value that is not a file and starts with ``[`` or ``{`` is taken as the list itself."""
@@ -297,7 +301,8 @@ def normalise_label(label: str) -> str:
     return _ALIASES.get(s, s)
 
 
-def annotate(intervals, aligned, air):
+def annotate(intervals: list[Interval], aligned: dict[str, np.ndarray],
+             air: dict[str, np.ndarray]) -> list[Interval]:
     """Fill heading/tas/alt/beta information of given intervals (for user-supplied ones)."""
     t = np.asarray(aligned["t"])
     for iv in intervals:

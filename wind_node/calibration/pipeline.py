@@ -7,7 +7,9 @@ No ROS, no files: the CLI (``cli.py``) reads the bag and writes the config and t
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -16,6 +18,12 @@ from wind_node.physics import estimator
 from . import aventech, checks, dlr, und, uncertainty
 from .common import PARALLEL_MIN_SAMPLES, CalibrationError, Stopwatch, can_fork, index_range, start_in_child
 from .flight import Flight, PressureReference
+
+if TYPE_CHECKING:
+    from wind_node.physics.installation import Installation
+
+    from .common import Interval, StepResult
+    from .flight import StaticPressureSeries
 
 METHODS = ("dlr", "und", "aventech")
 
@@ -39,7 +47,7 @@ class Outcome:
     timings: dict = field(default_factory=dict)  # stage -> wall seconds
     cpu_timings: dict = field(default_factory=dict)  # stage -> CPU seconds of this process
 
-    def validity_lines(self):
+    def validity_lines(self) -> list[str]:
         """What the fitted static source error holds for and what it could not determine (for the
         written file's header and the terminal)."""
         st = next((s for s in self.steps.get(self.method, []) if s.name == "static_source_error" and s.ok), None)
@@ -58,7 +66,7 @@ class Outcome:
                            f"{-rh[0]:+.0f} +- {rh[1]:.0f} Pa off, if the wind was steady over each pair")
         return out
 
-    def summary_lines(self):
+    def summary_lines(self) -> list[str]:
         out = []
         for m, steps in self.steps.items():
             for s in steps:
@@ -69,7 +77,7 @@ class Outcome:
         return out
 
 
-def uncertainty_window(flight: Flight, max_s=120.0):
+def uncertainty_window(flight: Flight, max_s: float = 120.0) -> tuple[int, int] | None:
     """The longest straight-and-level leg (at most max_s) for the white-noise propagation."""
     legs = sorted(flight.of("straight_level", "tower_flyby"), key=lambda iv: -iv.duration)
     if not legs:
@@ -80,9 +88,12 @@ def uncertainty_window(flight: Flight, max_s=120.0):
     return a, b
 
 
-def calibrate_streams(streams, inst, *, method="dlr", intervals=None, reference=None,
-                      sigmas: uncertainty.InputSigmas | None = None, run_methods=METHODS,
-                      progress=None, do_checks=True, do_uncertainty=True):
+def calibrate_streams(streams: dict[str, dict[str, np.ndarray]], inst: Installation, *,
+                      method: str = "dlr", intervals: Iterable[Interval] | None = None,
+                      reference: PressureReference | StaticPressureSeries | None = None,
+                      sigmas: uncertainty.InputSigmas | None = None, run_methods: Sequence[str] = METHODS,
+                      progress: Callable[[str], object] | None = None, do_checks: bool = True,
+                      do_uncertainty: bool = True) -> Outcome:
     """Calibrate a recording's streams starting from `inst`; returns an :class:`Outcome`."""
     if method not in METHODS:
         raise CalibrationError(f"method must be one of {', '.join(METHODS)}, not {method!r}")
@@ -95,8 +106,11 @@ def calibrate_streams(streams, inst, *, method="dlr", intervals=None, reference=
     return out
 
 
-def _calibrate(streams, inst, sw, say, method, intervals, reference, sigmas, run_methods, do_checks,
-               do_uncertainty):
+def _calibrate(streams: dict[str, dict[str, np.ndarray]], inst: Installation, sw: Stopwatch,
+               say: Callable[[str], object], method: str, intervals: Iterable[Interval] | None,
+               reference: PressureReference | StaticPressureSeries | None,
+               sigmas: uncertainty.InputSigmas | None, run_methods: Sequence[str], do_checks: bool,
+               do_uncertainty: bool) -> Outcome:
     with sw("detect"):
         say("aligning the streams and detecting the manoeuvres")
         flight = Flight.from_streams(streams, inst, intervals=intervals, reference=reference)
@@ -141,7 +155,8 @@ def _calibrate(streams, inst, sw, say, method, intervals, reference, sigmas, run
 RUNNERS = {"dlr": dlr.calibrate, "und": und.calibrate, "aventech": aventech.calibrate}
 
 
-def _run_method(m, flight, inst, say):
+def _run_method(m: str, flight: Flight, inst: Installation, say: Callable[[str], object]
+                ) -> tuple[str, Installation, list[StepResult], float, float]:
     """One method's steps: (method, fitted installation, steps, wall s, CPU s)."""
     import time
     w, c = time.perf_counter(), time.process_time()
@@ -154,7 +169,7 @@ def _run_method(m, flight, inst, say):
     return m, fit, steps, time.perf_counter() - w, time.process_time() - c
 
 
-def _store(out, sw, r):
+def _store(out: Outcome, sw: Stopwatch, r: tuple[str, Installation, list[StepResult], float, float]) -> None:
     m, fit, steps, wall, cpu = r
     out.steps[m] = steps
     out.fitted_by[m] = fit
@@ -162,12 +177,13 @@ def _store(out, sw, r):
     sw.cpu[m] = sw.cpu.get(m, 0.0) + cpu
 
 
-def _can_fork(flight):
+def _can_fork(flight: Flight) -> bool:
     """A child process is worth it: a long flight (and a fork is possible, see common.can_fork)."""
     return flight.t.size >= PARALLEL_MIN_SAMPLES and can_fork()
 
 
-def _propagate(out, streams, inst, win):
+def _propagate(out: Outcome, streams: dict[str, dict[str, np.ndarray]], inst: Installation,
+               win: tuple[int, int]) -> None:
     flight = out.flight
     a, b = win
     aligned = flight.aligned if out.fitted.pressure_delay_s == inst.pressure_delay_s else \
@@ -188,7 +204,8 @@ def _propagate(out, streams, inst, win):
     out.uncertainty_window = (float(flight.t[a]), float(flight.t[b - 1]))
 
 
-def sigmas_from_steps(steps, base: uncertainty.InputSigmas | None = None):
+def sigmas_from_steps(steps: Iterable[StepResult],
+                      base: uncertainty.InputSigmas | None = None) -> uncertainty.InputSigmas:
     """Input sigmas with the calibration terms of this flight where they are larger than Table 3's.
 
     The in-flight calibration uncertainties (eps_b, eta_b, beta gain) come from the fit's own

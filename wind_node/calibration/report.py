@@ -11,8 +11,11 @@ from __future__ import annotations
 import html
 import json
 import os
+from collections.abc import Iterable
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 
 import matplotlib
 
@@ -21,6 +24,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from .common import PARALLEL_MIN_SAMPLES, _plain, can_fork, start_in_child  # noqa: E402
 
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from .checks import CheckResult
+    from .common import StepResult
+    from .flight import Flight
+    from .pipeline import Outcome
+
 COLORS = {"straight_level": "#9ecae1", "tower_flyby": "#3182bd", "turn_left": "#fdae6b",
           "turn_right": "#e6550d", "pitch_oscillation": "#a1d99b", "yaw_oscillation": "#31a354",
           "sideslip_step": "#bcbddc", "speed_change": "#fdd0a2"}
@@ -28,7 +40,7 @@ PARAMS = ("static_error_poly", "static_error_beta_poly", "static_error_alpha_pol
           "alpha_offset_deg", "beta_gain", "beta_offset_deg", "flow_angle_model", "aventech_coefficients")
 
 
-def _save(fig, d, name, **margins):
+def _save(fig: Figure, d: str, name: str, **margins: float) -> str:
     # fixed margins: tight_layout would draw every figure twice (a third of the report's time)
     w, h = fig.get_size_inches()  # margins in inches: room for tick labels, axis labels, title
     m = dict(left=0.85 / w, right=1.0 - 0.2 / w, bottom=0.6 / h, top=1.0 - 0.4 / h, hspace=0.35,
@@ -40,7 +52,7 @@ def _save(fig, d, name, **margins):
     return name
 
 
-def envelope(x, y, n_bins=1500):
+def envelope(x: npt.ArrayLike, y: npt.ArrayLike, n_bins: int = 1500) -> tuple[np.ndarray, np.ndarray]:
     """(x, y) reduced for plotting to the minimum and maximum of y in each of ~n_bins bins, in
     time order, so that a line drawn at a few pixels per bin keeps every peak (NaN bins stay gaps)."""
     x = np.asarray(x, dtype=float)
@@ -59,7 +71,7 @@ def envelope(x, y, n_bins=1500):
     return x[idx], y[idx]
 
 
-def _spans(fl, ax):
+def _spans(fl: Flight, ax: Iterable[Axes]) -> set[str]:
     """Shade the manoeuvre intervals (one collection per label and axes); returns the labels seen."""
     by = {}
     for iv in fl.intervals:
@@ -72,11 +84,11 @@ def _spans(fl, ax):
     return set(by)
 
 
-def _tmin(flight, t):
+def _tmin(flight: Flight, t: npt.ArrayLike) -> np.ndarray:
     return (np.asarray(t) - flight.t[0]) / 60.0
 
 
-def fig_overview(out, d):
+def fig_overview(out: Outcome, d: str) -> str:
     fl = out.flight
     air = fl.run(out.fitted)
     a = fl.aligned
@@ -100,7 +112,9 @@ def fig_overview(out, d):
     return _save(fig, d, "overview.png", hspace=0.1)
 
 
-def _fit_fig(x, y, fitx, fity, resid, xl, yl, title, d, name, oneone=False, marks=None):
+def _fit_fig(x: np.ndarray, y: np.ndarray, fitx: npt.ArrayLike, fity: npt.ArrayLike, resid: np.ndarray,
+             xl: str, yl: str, title: str, d: str, name: str, oneone: bool = False,
+             marks: np.ndarray | None = None) -> str:
     fig, ax = plt.subplots(1, 2, figsize=(11, 4))
     if marks is not None and np.any(marks):
         ax[0].plot(x[~marks], y[~marks], "o", ms=4, color="#3182bd", label="test points")
@@ -127,7 +141,7 @@ def _fit_fig(x, y, fitx, fity, resid, xl, yl, title, d, name, oneone=False, mark
     return _save(fig, d, name)
 
 
-def step_figures(out, d):
+def step_figures(out: Outcome, d: str) -> dict[str, str]:
     figs = {}
     for s in out.steps.get("dlr", []):
         p = s.points
@@ -171,7 +185,8 @@ def step_figures(out, d):
     return figs
 
 
-def fig_oscillations(out, d, checks, name="oscillations.png", title="after calibration"):
+def fig_oscillations(out: Outcome, d: str, checks: Iterable[CheckResult], name: str = "oscillations.png",
+                     title: str = "after calibration") -> str | None:
     osc = [c for c in checks if c.name.endswith("_oscillation")][:4]
     if not osc:
         return None
@@ -194,7 +209,7 @@ def fig_oscillations(out, d, checks, name="oscillations.png", title="after calib
     return _save(fig, d, name, top=1.0 - 0.75 / fig.get_figheight(), hspace=0.45)
 
 
-def fig_spectra(out, d):
+def fig_spectra(out: Outcome, d: str) -> str | None:
     sp = out.spectra
     if not sp:
         return None
@@ -228,7 +243,7 @@ def fig_spectra(out, d):
     return _save(fig, d, "spectra.png")
 
 
-def fig_autocov(out, d):
+def fig_autocov(out: Outcome, d: str) -> str | None:
     u = out.uncertainty
     if not u:
         return None
@@ -250,7 +265,7 @@ def fig_autocov(out, d):
     return _save(fig, d, "autocovariance.png")
 
 
-def fig_boxes(out, d):
+def fig_boxes(out: Outcome, d: str) -> str | None:
     legs = out.legs_after.get("legs", [])
     if not legs:
         return None
@@ -272,7 +287,7 @@ def fig_boxes(out, d):
     return _save(fig, d, "legs_box.png", hspace=0.08, bottom=0.8 / fig.get_figheight())
 
 
-def _fmt(v):
+def _fmt(v: object) -> str:
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_fmt(x) for x in v) + "]"
     if isinstance(v, float):
@@ -282,7 +297,7 @@ def _fmt(v):
     return html.escape(str(v))
 
 
-def _param_table(out):
+def _param_table(out: Outcome) -> str:
     rows = []
     sig = {}
     for s in out.steps.get(out.method, []):
@@ -296,7 +311,7 @@ def _param_table(out):
             + "".join(rows) + "</table>")
 
 
-def _steps_table(steps):
+def _steps_table(steps: Iterable[StepResult]) -> str:
     rows = []
     for s in steps:
         used = f"{len(s.intervals)} intervals, {s.n_points} points"
@@ -313,7 +328,7 @@ def _steps_table(steps):
             + "".join(rows) + "</table>")
 
 
-def _checks_table(before, after):
+def _checks_table(before: list[CheckResult], after: list[CheckResult]) -> str:
     rows = []
     for c in after:
         b = next((x for x in before if x.name == c.name and x.detail.split(":")[0] == c.detail.split(":")[0]), None)
@@ -325,7 +340,7 @@ def _checks_table(before, after):
             + "".join(rows) + "</table>")
 
 
-def _legs_table(legs):
+def _legs_table(legs: dict) -> str:
     summ = legs.get("summary", {})
     rows = []
     for cat, comps in summ.items():
@@ -339,7 +354,7 @@ def _legs_table(legs):
             + f"<p>STDEV difference manoeuvre - level (D&amp;K Tables 3-4): {d or 'n/a'}</p>")
 
 
-def _unc_table(out):
+def _unc_table(out: Outcome) -> str:
     u = out.uncertainty
     if not u:
         return "<p>No straight leg for the error propagation.</p>"
@@ -361,7 +376,7 @@ def _unc_table(out):
             + html.escape(json.dumps(out.sigmas.to_dict())) + "</p>")
 
 
-def _limits_html(out):
+def _limits_html(out: Outcome) -> str:
     """What the flight could not determine and where the fit holds (above everything else)."""
     lines = out.validity_lines()
     if not lines:
@@ -371,20 +386,20 @@ def _limits_html(out):
                       for x in lines) + "</ul>")
 
 
-def write_report(out, directory, config_path=None):
+def write_report(out: Outcome, directory: str, config_path: str | None = None) -> str:
     """Write index.html, the PNG figures and report.json into `directory`; returns the html path."""
     import time
     w0, c0 = time.perf_counter(), time.process_time()
     os.makedirs(directory, exist_ok=True)
 
-    def first():  # about half of the drawing time
+    def first() -> dict[str, str | None]:  # about half of the drawing time
         f = dict(step_figures(out, directory))
         f["osc_before"] = fig_oscillations(out, directory, out.checks_before, "oscillations_before.png",
                                            "before calibration")
         f["osc_after"] = fig_oscillations(out, directory, out.checks_after)
         return f
 
-    def second():
+    def second() -> dict[str, str | None]:
         return {"overview": fig_overview(out, directory), "spectra": fig_spectra(out, directory),
                 "autocov": fig_autocov(out, directory), "boxes": fig_boxes(out, directory)}
     # the figures are independent files: half drawn in a forked child on the second core
@@ -394,7 +409,7 @@ def write_report(out, directory, config_path=None):
     got = child() if child is not None else None
     figs.update(got if got is not None else first())
 
-    def img(k):
+    def img(k: str) -> str:
         return f"<img src='{figs[k]}'>" if figs.get(k) else ""
     parts = ["<!DOCTYPE html><html><head><meta charset='utf-8'><title>windcomp calibration</title><style>"
              "body{font-family:sans-serif;margin:2em;max-width:1200px}table{border-collapse:collapse;margin:1em 0}"
@@ -432,7 +447,7 @@ def write_report(out, directory, config_path=None):
     return path
 
 
-def report_dict(out):
+def report_dict(out: Outcome) -> dict:
     """The report's numbers as plain JSON-able data."""
     u = out.uncertainty
     return _plain({

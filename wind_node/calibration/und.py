@@ -17,6 +17,8 @@ no flow-angle term in the static pressure) and unit gains, zero offsets.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import optimize
@@ -26,8 +28,14 @@ from wind_node.physics import estimator
 from .common import StepResult, index_range, replace_inst
 from .flight import Flight
 
+if TYPE_CHECKING:
+    from wind_node.physics.installation import Installation
 
-def _subset(flight, intervals, step_s=0.1):
+    from .common import Interval
+
+
+def _subset(flight: Flight, intervals: Sequence[Interval],
+            step_s: float = 0.1) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Aligned inputs restricted to the intervals, decimated to `step_s`; plus per-sample group ids."""
     k = max(1, flight.n(step_s))
     idx, grp = [], []
@@ -42,11 +50,11 @@ def _subset(flight, intervals, step_s=0.1):
     return sub, np.concatenate(grp) if grp else np.array([], int)
 
 
-def _good(air):
+def _good(air: dict[str, np.ndarray]) -> np.ndarray:
     return (np.asarray(air["flags"]) & estimator.NAN_BITS) == 0
 
 
-def to_aventech(inst):
+def to_aventech(inst: Installation) -> Installation:
     """Start values of the aventech form from a k_factor installation (mean Mach 0.2)."""
     if inst.flow_angle_model == "aventech":
         return inst
@@ -58,7 +66,7 @@ def to_aventech(inst):
                         alpha_offset_deg=0.0, beta_gain=1.0, beta_offset_deg=0.0)
 
 
-def dynamic_pressure(flight: Flight, inst):
+def dynamic_pressure(flight: Flight, inst: Installation) -> tuple[StepResult, Installation]:
     """I, S of Eq. 8 from the reverse-heading pairs (and the pressure reference, if any)."""
     res = StepResult("und_dynamic_pressure", "und", "UND dynamic pressure q_c = I + S q_ci (D&K Eq. 8)")
     res.before = {"static_error_poly": list(inst.static_error_poly)}
@@ -73,11 +81,11 @@ def dynamic_pressure(flight: Flight, inst):
     ref = _reference_rows(flight, base)
     fit_I = n_speeds >= 2 or ref.shape[0] >= 2
 
-    def inst_of(x):
+    def inst_of(x: np.ndarray) -> Installation:
         I, S = (x[0], x[1]) if fit_I else (0.0, x[0])
         return replace_inst(base, static_error_poly=(I / S, 1.0 - 1.0 / S, 0.0, 0.0))
 
-    def resid(x):
+    def resid(x: np.ndarray) -> np.ndarray:
         air = estimator.estimate_aligned(sub, inst_of(x))
         g = _good(air)
         r = []
@@ -137,7 +145,7 @@ def dynamic_pressure(flight: Flight, inst):
 REFERENCE_SIGMA_PA = 3.0
 
 
-def _reference_rows(flight: Flight, inst):
+def _reference_rows(flight: Flight, inst: Installation) -> np.ndarray:
     """Level legs the flight's absolute pressure reference covers: rows (mean q_ci Pa, mean
     dps = p_si - p_ref at the probe Pa, rho * TAS kg/m^2/s: Pa of q_c per m/s of TAS).
 
@@ -165,7 +173,8 @@ def _reference_rows(flight: Flight, inst):
     return np.array(rows) if rows else np.zeros((0, 3))
 
 
-def attack_coefficients(flight: Flight, inst, iterations: int = 3):
+def attack_coefficients(flight: Flight, inst: Installation,
+                        iterations: int = 3) -> tuple[StepResult, Installation]:
     """a0, a_alpha, a_beta of Eq. 1: w uncorrelated with the aircraft's own motion, zero mean.
 
     D&K minimise the vertical wind's variance over the porpoises. In turbulence that is biased:
@@ -190,7 +199,7 @@ def attack_coefficients(flight: Flight, inst, iterations: int = 3):
     use_ab = float(np.nanstd(rb)) > 0.01
     co0 = list(cur.aventech_coefficients)
 
-    def inst_of(x, use_b=True):
+    def inst_of(x: np.ndarray, use_b: bool = True) -> Installation:
         co = list(co0)
         co[0], co[1] = x[0], x[1]
         if use_b and len(x) > 2:
@@ -202,10 +211,10 @@ def attack_coefficients(flight: Flight, inst, iterations: int = 3):
         gam = np.arcsin(np.clip(-np.asarray(sub["v_d"]) / np.asarray(air0["tas"]), -1, 1))
     motion = np.degrees(np.asarray(sub["pitch"]) - gam)
 
-    def solve(use_b):
+    def solve(use_b: bool) -> tuple[np.ndarray, list[float], np.ndarray]:
         x = np.array(co0[:3] if use_b else co0[:2], dtype=float)
 
-        def w_of(x):
+        def w_of(x: np.ndarray) -> np.ndarray:
             return np.asarray(estimator.estimate_aligned(sub, inst_of(x, use_b))["w"], dtype=float)
         Z = np.column_stack([np.ones_like(motion), motion] + ([rb] if use_b else []))
         steps = np.array([1e-3, 1e-2, 1e-2][:x.size])
@@ -247,7 +256,8 @@ def attack_coefficients(flight: Flight, inst, iterations: int = 3):
     return res, fitted
 
 
-def sideslip_coefficients(flight: Flight, inst, iterations: int = 4):
+def sideslip_coefficients(flight: Flight, inst: Installation,
+                          iterations: int = 4) -> tuple[StepResult, Installation]:
     """b0, b_beta, b_alpha of Eq. 2: the horizontal wind of the yawing manoeuvres steady (Eq. 9).
 
     D&K minimise Eq. 9, (mu_u,beta - mu_u)^2 + s_u,beta + (mu_v,beta - mu_v)^2 + s_v,beta, mu the
@@ -297,15 +307,15 @@ def sideslip_coefficients(flight: Flight, inst, iterations: int = 4):
     g2 = np.concatenate([grp, grp])
     c2 = np.concatenate([clus, clus])
 
-    def inst_of(x, use_ba):
+    def inst_of(x: np.ndarray, use_ba: bool) -> Installation:
         co = list(co0)
         co[3], co[5] = x[0], x[1]
         if use_ba:
             co[4] = x[2]
         return replace_inst(cur, aventech_coefficients=tuple(co))
 
-    def solve(use_ba):
-        def wind(x):
+    def solve(use_ba: bool) -> tuple[np.ndarray, list[float], np.ndarray]:
+        def wind(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             air = estimator.estimate_aligned(sub, inst_of(x, use_ba))
             r = np.concatenate([np.asarray(air["u"]) - mu_u[grp], np.asarray(air["v"]) - mu_v[grp]])
             return r, np.concatenate([_good(air)] * 2)
@@ -356,7 +366,8 @@ def sideslip_coefficients(flight: Flight, inst, iterations: int = 4):
     return res, fitted
 
 
-def _cluster_sums(clusters, Z, J, r):
+def _cluster_sums(clusters: np.ndarray, Z: np.ndarray, J: np.ndarray,
+                  r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per cluster: sum of Z^T J (k, p, p) and of Z^T r (k, p); rows of Z, J, r per sample."""
     _, inv = np.unique(clusters, return_inverse=True)
     k, p = int(inv.max()) + 1, Z.shape[1]
@@ -367,7 +378,7 @@ def _cluster_sums(clusters, Z, J, r):
     return ZJ, Zr
 
 
-def _jack_sums(ZJ, Zr, x):
+def _jack_sums(ZJ: np.ndarray, Zr: np.ndarray, x: np.ndarray) -> list[float]:
     """Leave-one-cluster-out jackknife sigma of a linearised (instrumental) fit at x from the
     clusters' sums: the refit without cluster c is x - (sum ZJ - ZJ_c)^-1 (sum Zr - Zr_c)."""
     k = ZJ.shape[0]
@@ -379,7 +390,7 @@ def _jack_sums(ZJ, Zr, x):
     return list(np.sqrt((k - 1) / k * np.sum((out - out.mean(0)) ** 2, axis=0)))
 
 
-def _eq9(r, g2, ng):
+def _eq9(r: np.ndarray, g2: np.ndarray, ng: int) -> float:
     """D&K's Eq. 9 over the manoeuvres, from the stacked (u - mu_u, v - mu_v) deviations (m/s)."""
     n = r.size // 2
     tot = 0.0
@@ -391,7 +402,8 @@ def _eq9(r, g2, ng):
     return tot
 
 
-def calibrate(flight: Flight, inst, progress=None):
+def calibrate(flight: Flight, inst: Installation,
+              progress: Callable[[str], object] | None = None) -> tuple[Installation, list[StepResult]]:
     """UND steps in order; returns (installation in aventech form, [StepResult, ...]).
 
     After D&K's three steps two more, both needed on the simulator's truth to reach the DLR's
