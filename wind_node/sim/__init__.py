@@ -5,6 +5,8 @@
     res.streams   # readings: probe, temperature, humidity, attitude, velocity, fix
     res.truth     # true wind, TAS, flow angles, ... at the probe's physical sample times
 """
+from __future__ import annotations
+
 import importlib
 import sys
 import types
@@ -25,7 +27,7 @@ _WHERE = {"Atmosphere": "atmosphere", "Turbulence": "atmosphere", "e_sat": "atmo
           "save_streams": "truth_io", "save_truth": "truth_io"}
 
 
-def __getattr__(name):
+def __getattr__(name: str) -> object:
     mod = _WHERE.get(name)
     if mod is None:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
@@ -38,7 +40,7 @@ class _Package(types.ModuleType):
     """``wind_node.sim.simulate`` stays the function once its submodule is imported (the import
     system sets the package's attribute to the submodule; the eager form rebound it)."""
 
-    def __setattr__(self, name, value):
+    def __setattr__(self, name: str, value: object) -> None:
         if name == "simulate" and isinstance(value, types.ModuleType):
             value = value.simulate
         super().__setattr__(name, value)
@@ -47,7 +49,7 @@ class _Package(types.ModuleType):
 sys.modules[__name__].__class__ = _Package
 
 
-def __dir__():
+def __dir__() -> list[str]:
     return sorted(list(globals()) + list(_WHERE))
 
 

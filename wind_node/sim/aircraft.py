@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 from scipy.interpolate import CubicHermiteSpline
 from scipy.spatial.transform import Rotation
 
@@ -44,27 +45,28 @@ class Airframe:
     alpha_zero_lift_deg: float = -2.0
     roll_per_sideslip: float = 0.25  # bank (rad) per commanded sideslip (rad) to hold the track
 
-    def validate(self):
+    def validate(self) -> None:
         for k, v in self.__dict__.items():
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"airframe {k} must be a finite number, got {v!r}")
         if self.mass <= 0 or self.wing_area <= 0 or self.cl_alpha <= 0:
             raise ValueError("airframe mass, wing_area and cl_alpha must be > 0")
 
-    def trim_alpha(self, V, rho, n=1.0):
+    def trim_alpha(self, V: npt.ArrayLike, rho: np.ndarray | float,
+                   n: np.ndarray | float = 1.0) -> np.ndarray:
         """Angle of attack (rad) for load factor n at airspeed V (m/s), density rho (kg/m³)."""
         return (math.radians(self.alpha_zero_lift_deg)
                 + n * 2.0 * self.mass * G0 / (rho * np.asarray(V) ** 2 * self.wing_area
                                               * self.cl_alpha))
 
 
-def _radii(lat_deg):
+def _radii(lat_deg: float) -> tuple[float, float]:
     s2 = math.sin(math.radians(lat_deg)) ** 2
     w = math.sqrt(1.0 - _E2 * s2)
     return _A * (1.0 - _E2) / w ** 3, _A / w  # meridian M, prime vertical N
 
 
-def quat_zyx(z, y, x):
+def quat_zyx(z: np.ndarray, y: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Quaternion (x, y, z, w; scipy's scalar-last order) of the intrinsic ZYX rotation
     Rz(z)·Ry(y)·Rx(x); equals Rotation.from_euler('ZYX', ...) (faster for long arrays)."""
     cz, sz = np.cos(0.5 * z), np.sin(0.5 * z)
@@ -74,7 +76,7 @@ def quat_zyx(z, y, x):
                      sz * cy * cx - cz * sy * sx, cz * cy * cx + sz * sy * sx], axis=-1)
 
 
-def quat_mul(p, q):
+def quat_mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Hamilton product p⊗q (scalar-last): the rotation q followed by p (scipy's p * q)."""
     px, py, pz, pw = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
     qx, qy, qz, qw = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
@@ -89,7 +91,7 @@ class FlightModel:
     RATE_STEP = 1e-3  # s, central-difference half step for body rates
 
     def __init__(self, prog: ProgrammeModel, atm: Atmosphere, airframe: Airframe,
-                 fly_relative_to_wind: bool = True, t_margin: float = 3.0):
+                 fly_relative_to_wind: bool = True, t_margin: float = 3.0) -> None:
         self.prog = prog
         self.atm = atm
         self.af = airframe
@@ -112,7 +114,7 @@ class FlightModel:
         self._M, self._N = _radii(prog.lat0)
 
     # ------------------------------------------------------------------ core state
-    def _state(self, t, attitude=True):
+    def _state(self, t: np.ndarray, attitude: bool = True) -> dict[str, np.ndarray | Rotation]:
         """Velocity, acceleration, attitude pieces at t (no body rates)."""
         p = self.prog
         V = p.V.eval(t, 0)
@@ -161,7 +163,7 @@ class FlightModel:
                 "n": nload, "h": h, "hd": hd, "v_ned": v, "a_ned": a, "f_ned": f,
                 "q_nb": q_nb, "R_nb": Rotation.from_quat(q_nb)}
 
-    def state(self, t, rates=True):
+    def state(self, t: npt.ArrayLike, rates: bool = True) -> dict[str, np.ndarray | Rotation]:
         """Full INS-point state at times t (1-D array, s from start).
 
         Keys: V, chi (air-relative track), gamma, mu, alpha_cmd, beta_cmd, n (load factor),

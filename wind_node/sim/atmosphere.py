@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 
 R_D = 287.05  # J/(kg K), dry air (brief; ISA uses 287.053)
 CP_D = 1004.67  # J/(kg K)
@@ -21,17 +22,18 @@ G0 = 9.80665
 TURBULENCE_MODELS = ("dryden", "von_karman")
 
 
-def _real(v) -> bool:
+def _real(v: object) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
-def e_sat(T):
+def e_sat(T: npt.ArrayLike) -> np.ndarray:
     """Saturation vapour pressure over water (Pa), Bolton (1980): 611.2·exp(17.67·Tc/(Tc+243.5))."""
     T = np.asarray(T, dtype=float)
     return 611.2 * np.exp(17.67 * (T - 273.15) / (T - 29.65))
 
 
-def moist_air(p, T, rh):
+def moist_air(p: npt.ArrayLike, T: npt.ArrayLike,
+              rh: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Gas constant, κ, c_p, c_v of moist air (NCAR nimbus gas_const.c form).
 
     p (Pa), T (K), rh (0..1). x = e/p the vapour mole fraction;
@@ -60,14 +62,14 @@ class Turbulence:
     model: str = "dryden"
 
     @classmethod
-    def isotropic(cls, sigma: float, length_scale: float = 300.0, model: str = "dryden"):
+    def isotropic(cls, sigma: float, length_scale: float = 300.0, model: str = "dryden") -> Turbulence:
         return cls((sigma,) * 3, (length_scale,) * 3, model)
 
     @property
     def active(self) -> bool:
         return any(s > 0 for s in self.sigma)
 
-    def validate(self):
+    def validate(self) -> None:
         if not all(_real(x) for x in tuple(self.sigma) + tuple(self.length_scale)):
             raise ValueError("turbulence sigma and length_scale must be numbers")
         if self.model not in TURBULENCE_MODELS:
@@ -81,7 +83,8 @@ class Turbulence:
             raise ValueError("turbulence length_scale must be > 0")
 
 
-def turbulence_spectrum(omega, sigma, L, model, transverse):
+def turbulence_spectrum(omega: npt.ArrayLike, sigma: float, L: float, model: str,
+                        transverse: bool) -> np.ndarray:
     """One-sided spatial spectrum Φ(Ω) (m³/s² per rad/m), ∫₀^∞ Φ dΩ = σ²."""
     om = np.asarray(omega, dtype=float)
     if model == "dryden":
@@ -99,7 +102,8 @@ class TurbulenceField:
     """Gaussian frozen turbulence on a uniform path grid, synthesised by FFT filtering of white
     noise (|H|² = π Φ / ds), evaluated by linear interpolation at any path coordinate."""
 
-    def __init__(self, turb: Turbulence, s_min: float, s_max: float, ds: float, rng):
+    def __init__(self, turb: Turbulence, s_min: float, s_max: float, ds: float,
+                 rng: np.random.Generator) -> None:
         from scipy.fft import irfft, next_fast_len, rfft  # here: importing scipy costs ~1 s
 
         turb.validate()
@@ -121,7 +125,7 @@ class TurbulenceField:
             self.values[i] = irfft(rfft(white) * np.sqrt(math.pi * phi / ds), n=n)
         self.grid_end = self.s0 + (n - 1) * ds
 
-    def __call__(self, s):
+    def __call__(self, s: npt.ArrayLike) -> np.ndarray:
         """(3, N) along, across (right), up components (m/s) at path coordinates s (m)."""
         s = np.asarray(s, dtype=float)
         x = (s - self.s0) / self.ds
@@ -164,7 +168,7 @@ class Atmosphere:
         return bool(self.w_slow_sigma > 0 or self.wind_slow_sigma > 0
                     or any(x != 0 for x in self.wind_drift_per_h))
 
-    def validate(self):
+    def validate(self) -> None:
         for k in ("p0", "T0", "lapse_rate", "ground_alt", "rh", "rh_gradient", "w_mean",
                   "w_slow_sigma", "w_slow_time_s", "wind_slow_sigma", "wind_slow_time_s"):
             if not _real(getattr(self, k)):
@@ -200,26 +204,26 @@ class Atmosphere:
         self.turbulence.validate()
 
     # --- thermodynamics
-    def temperature(self, h):
+    def temperature(self, h: npt.ArrayLike) -> np.ndarray:
         return self.T0 + self.lapse_rate * (np.asarray(h, dtype=float) - self.ground_alt)
 
-    def pressure(self, h):
+    def pressure(self, h: npt.ArrayLike) -> np.ndarray:
         dh = np.asarray(h, dtype=float) - self.ground_alt
         if abs(self.lapse_rate) < 1e-9:
             return self.p0 * np.exp(-G0 * dh / (R_D * self.T0))
         T = self.T0 + self.lapse_rate * dh
         return self.p0 * (T / self.T0) ** (-G0 / (R_D * self.lapse_rate))
 
-    def humidity(self, h):
+    def humidity(self, h: npt.ArrayLike) -> np.ndarray:
         dh = np.asarray(h, dtype=float) - self.ground_alt
         return np.clip(self.rh + self.rh_gradient * dh, 0.0, 1.0)
 
-    def density(self, h):
+    def density(self, h: npt.ArrayLike) -> np.ndarray:
         """Dry-air density (kg/m³), used only for the aircraft's trim."""
         return self.pressure(h) / (R_D * self.temperature(h))
 
     # --- wind
-    def _profile(self):
+    def _profile(self) -> tuple[tuple | None, np.ndarray | None]:
         rows = np.asarray(self.wind_profile, dtype=float)
         if rows.shape[0] == 1:
             return None, rows[0]
@@ -233,7 +237,7 @@ class Atmosphere:
         return (PchipInterpolator(h, vn, extrapolate=False),
                 PchipInterpolator(h, ve, extrapolate=False), h[0], h[-1]), None
 
-    def mean_wind(self, h):
+    def mean_wind(self, h: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Horizontal mean wind (NED, m/s) and its height derivative (1/s): two (3, N) arrays."""
         h = np.asarray(h, dtype=float)
         interp, const = self._profile_cached()
@@ -253,7 +257,7 @@ class Atmosphere:
         dw[1] = np.where(inside, fe(hc, 1), 0.0)
         return w, dw
 
-    def _profile_cached(self):
+    def _profile_cached(self) -> tuple[tuple | None, np.ndarray | None]:
         cache = self.__dict__.get("_pcache")
         if cache is None:
             cache = self._profile()
@@ -261,7 +265,7 @@ class Atmosphere:
         return cache
 
 
-def slow_process(t, time_s, rng, n):
+def slow_process(t: npt.ArrayLike, time_s: float, rng: np.random.Generator, n: int) -> np.ndarray:
     """``n`` independent zero-mean, unit-variance Gaussian processes at times t (s) with a
     Gaussian correlation exp(-dt²/(2 time_s²)): white noise on a grid of time_s/20, smoothed with
     a Gaussian kernel of σ time_s/√2 (the autocorrelation of that kernel is the one above)."""
@@ -288,7 +292,7 @@ class SlowAir:
     ``rng``: a generator of its own; the processes are drawn once over [t_lo, t_hi] on their own
     grids, so any set of sample times sees the same realisation."""
 
-    def __init__(self, atm: Atmosphere, t_lo: float, t_hi: float, rng):
+    def __init__(self, atm: Atmosphere, t_lo: float, t_hi: float, rng: np.random.Generator) -> None:
         self.atm = atm
         span = np.array([t_lo, t_hi], dtype=float)
         self._t = np.linspace(t_lo, t_hi, max(2, int(math.ceil((t_hi - t_lo) / 1.0)) + 1))
@@ -299,7 +303,7 @@ class SlowAir:
         self._h = atm.wind_slow_sigma * h
         self.span = span
 
-    def __call__(self, t):
+    def __call__(self, t: npt.ArrayLike) -> np.ndarray:
         """(3, N) NED wind added to the profile's: north, east (drift + slow), down (−w)."""
         t = np.asarray(t, dtype=float)
         a = self.atm

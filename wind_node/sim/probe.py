@@ -10,29 +10,34 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from collections.abc import Sequence
+
 import numpy as np
+import numpy.typing as npt
 
 from wind_node.physics.installation import Installation
 
 
-def dynamic_pressure(tas, p_s, T_s, R, kappa):
+def dynamic_pressure(tas: np.ndarray, p_s: np.ndarray, T_s: np.ndarray, R: np.ndarray | float,
+                     kappa: np.ndarray | float) -> np.ndarray:
     """Impact pressure q_c (Pa) from TAS by inverting Mallaun et al. Eq. 2 (compressible
     Bernoulli): q_c = p_s[(1 + TAS²(κ−1)/(2κRT_s))^{κ/(κ−1)} − 1]."""
     return p_s * ((1.0 + tas ** 2 * (kappa - 1.0) / (2.0 * kappa * R * T_s))
                   ** (kappa / (kappa - 1.0)) - 1.0)
 
 
-def mach_number(q_c, p_s, kappa):
+def mach_number(q_c: np.ndarray, p_s: np.ndarray, kappa: np.ndarray | float) -> np.ndarray:
     """Ma from Ma² = 2/(κ−1)[(1 + q_c/p_s)^{(κ−1)/κ} − 1]."""
     return np.sqrt(2.0 / (kappa - 1.0) * ((1.0 + q_c / p_s) ** ((kappa - 1.0) / kappa) - 1.0))
 
 
-def total_temperature(T_s, mach, kappa, recovery):
+def total_temperature(T_s: np.ndarray, mach: np.ndarray, kappa: np.ndarray | float,
+                      recovery: float) -> np.ndarray:
     """T_total = T_s(1 + r(κ−1)/2·Ma²) (K)."""
     return T_s * (1.0 + recovery * (kappa - 1.0) / 2.0 * mach ** 2)
 
 
-def _poly(c, x):
+def _poly(c: Sequence[float], x: np.ndarray) -> np.ndarray:
     out = np.zeros_like(np.asarray(x, dtype=float))
     for i, ci in enumerate(c):
         if ci != 0.0:
@@ -40,14 +45,16 @@ def _poly(c, x):
     return out
 
 
-def indicated_angles(alpha, beta, inst: Installation):
+def indicated_angles(alpha: np.ndarray, beta: np.ndarray,
+                     inst: Installation) -> tuple[np.ndarray, np.ndarray]:
     """α_i, β_i (deg) from the true angles (rad): α = gain·α_i + offset inverted."""
     a_i = (np.degrees(alpha) - inst.alpha_offset_deg) / inst.alpha_gain
     b_i = (np.degrees(beta) - inst.beta_offset_deg) / inst.beta_gain
     return a_i, b_i
 
 
-def probe_forward(alpha, beta, q_c, mach, inst: Installation) -> dict:
+def probe_forward(alpha: np.ndarray, beta: np.ndarray, q_c: np.ndarray, mach: np.ndarray,
+                  inst: Installation) -> dict[str, np.ndarray]:
     """Indicated probe quantities from the true flow at the probe.
 
     alpha, beta (rad), q_c (Pa, true impact pressure), mach (true). Returns dict with
@@ -109,7 +116,7 @@ class TubeResonance:
     damping: float = 0.1
     channels: tuple = ("p_si", "q_ci", "dp_alpha", "dp_beta")
 
-    def validate(self, fs):
+    def validate(self, fs: float) -> None:
         if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
                    for v in (self.freq_hz, self.damping)):
             raise ValueError("tube_resonance freq_hz and damping must be numbers")
@@ -122,7 +129,7 @@ class TubeResonance:
         if bad:
             raise ValueError(f"tube_resonance channels unknown: {sorted(bad)}")
 
-    def apply(self, x, fs):
+    def apply(self, x: np.ndarray, fs: float) -> np.ndarray:
         """Filter a uniformly sampled series (bilinear transform pre-warped at f_n),
         started in steady state so there is no start transient."""
         from scipy import signal  # here: the forward model without this effect needs no scipy
@@ -142,7 +149,7 @@ class BoomVibration:
     beta_amp_deg: float = 0.1
     phase_deg: float = 0.0
 
-    def validate(self):
+    def validate(self) -> None:
         vals = (self.freq_hz, self.alpha_amp_deg, self.beta_amp_deg, self.phase_deg)
         if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
                    for v in vals):
@@ -152,7 +159,7 @@ class BoomVibration:
         if abs(self.alpha_amp_deg) > 5 or abs(self.beta_amp_deg) > 5:
             raise ValueError("boom_vibration amplitude over 5 degrees")
 
-    def angles(self, t):
+    def angles(self, t: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         ph = 2.0 * math.pi * self.freq_hz * np.asarray(t) + math.radians(self.phase_deg)
         return (math.radians(self.alpha_amp_deg) * np.sin(ph),
                 math.radians(self.beta_amp_deg) * np.cos(ph))
@@ -165,10 +172,10 @@ class StaticRollError:
     No installation parameter expresses it (the static error polynomials are in q_c, α_i, β_i)."""
     pa: float = 20.0
 
-    def validate(self):
+    def validate(self) -> None:
         if not (isinstance(self.pa, (int, float)) and not isinstance(self.pa, bool)
                 and math.isfinite(self.pa) and abs(self.pa) <= 2000.0):
             raise ValueError("static_roll_error pa must be a number within ±2000 Pa")
 
-    def delta(self, roll):
+    def delta(self, roll: npt.ArrayLike) -> np.ndarray:
         return self.pa * np.sin(np.asarray(roll, dtype=float))

@@ -17,9 +17,11 @@ derivative at both ends), so segments join with continuous attitude, speed and r
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 
 G0 = 9.80665  # m/s², standard gravity
 
@@ -28,22 +30,22 @@ SEGMENT_KINDS = ("level", "reverse", "pitch_osc", "yaw_osc", "sideslip", "turn",
 
 
 # --------------------------------------------------------------------------- smooth primitives
-def _s(x):
+def _s(x: npt.ArrayLike) -> np.ndarray:
     x = np.clip(x, 0.0, 1.0)
     return x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
 
 
-def _s1(x):
+def _s1(x: npt.ArrayLike) -> np.ndarray:
     x = np.clip(x, 0.0, 1.0)
     return 30.0 * x * x * (1.0 - x) ** 2
 
 
-def _s2(x):
+def _s2(x: npt.ArrayLike) -> np.ndarray:
     x = np.clip(x, 0.0, 1.0)
     return 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x)
 
 
-def _sint(x):
+def _sint(x: np.ndarray) -> np.ndarray:
     """∫₀ˣ S; for x > 1 it grows as (x − 1) + 1/2."""
     xc = np.clip(x, 0.0, 1.0)
     inner = xc ** 4 * (2.5 + xc * (-3.0 + xc))
@@ -58,7 +60,7 @@ class _Step:
     A: float
 
     @property
-    def t_end(self):
+    def t_end(self) -> float:
         return self.t0 + self.T
 
 
@@ -77,11 +79,11 @@ class _Wave:
     deriv: bool = False
 
     @property
-    def t_end(self):
+    def t_end(self) -> float:
         return self.t0 + self.D
 
 
-def _wave_parts(ev: _Wave, t):
+def _wave_parts(ev: _Wave, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Return g, g', g'' on t (t inside the support)."""
     w = 2.0 * math.pi / ev.period
     tau = t - ev.t0
@@ -100,21 +102,22 @@ def _wave_parts(ev: _Wave, t):
 class Channel:
     """Sum of smooth steps and waves, evaluated on sorted or unsorted time arrays."""
 
-    def __init__(self, initial: float = 0.0):
+    def __init__(self, initial: float = 0.0) -> None:
         self.initial = float(initial)
         self.steps: list[_Step] = []
         self.waves: list[_Wave] = []
 
-    def add_step(self, t0, T, A):
+    def add_step(self, t0: float, T: float, A: float) -> None:
         if A != 0.0:
             self.steps.append(_Step(float(t0), float(T), float(A)))
 
-    def add_plateau(self, a, b, ramp, A):
+    def add_plateau(self, a: float, b: float, ramp: float, A: float) -> None:
         """A over [a + ramp, b − ramp], smooth ramps at both ends (integral A·(b − a − ramp))."""
         self.add_step(a, ramp, A)
         self.add_step(b - ramp, ramp, -A)
 
-    def add_wave(self, t0, D, period, A, ramp, deriv=False):
+    def add_wave(self, t0: float, D: float, period: float, A: float, ramp: float,
+                 deriv: bool = False) -> None:
         if A != 0.0:
             self.waves.append(_Wave(float(t0), float(D), float(period), float(A), float(ramp),
                                     bool(deriv)))
@@ -122,7 +125,7 @@ class Channel:
     def final(self) -> float:
         return self.initial + sum(s.A for s in self.steps)
 
-    def eval(self, t, order=0):
+    def eval(self, t: npt.ArrayLike, order: int = 0) -> np.ndarray:
         """order 0: value; 1: first derivative; -1: integral from t = 0 (value at t<0 included)."""
         t = np.asarray(t, dtype=float)
         if order == -1:
@@ -174,11 +177,11 @@ class Segment:
     params: dict = field(default_factory=dict)
     label: str | None = None
 
-    def to_dict(self):
+    def to_dict(self) -> dict:
         return {"kind": self.kind, "params": dict(self.params), "label": self.label}
 
     @classmethod
-    def from_dict(cls, d):
+    def from_dict(cls, d: dict) -> Segment:
         return cls(kind=d["kind"], params=dict(d.get("params", {})), label=d.get("label"))
 
 
@@ -221,7 +224,7 @@ def yaw_osc(cycles: int = 10, period_s: float = 10.0, beta_amp_deg: float = 4.0)
                                "beta_amp_deg": beta_amp_deg})
 
 
-def sideslip(steps_deg=(3.0, -3.0, 5.0, -5.0, 7.0, -7.0), hold_s: float = 10.0,
+def sideslip(steps_deg: Sequence[float] = (3.0, -3.0, 5.0, -5.0, 7.0, -7.0), hold_s: float = 10.0,
              between_s: float = 8.0, ramp_s: float = 2.0) -> Segment:
     """Steady-sideslip steps (Mallaun Sect. 4.2.2): each step ramps in over `ramp_s`, holds
     `hold_s`, ramps out; `between_s` of level flight separate the steps (labelled `level`)."""
@@ -258,16 +261,16 @@ class Programme:
     lat: float = 48.08
     lon: float = 11.28
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         object.__setattr__(self, "segments", tuple(self.segments))
 
-    def to_dict(self):
+    def to_dict(self) -> dict:
         return {"segments": [s.to_dict() for s in self.segments], "tas": self.tas,
                 "heading_deg": self.heading_deg, "alt": self.alt, "lat": self.lat,
                 "lon": self.lon}
 
     @classmethod
-    def from_dict(cls, d):
+    def from_dict(cls, d: dict) -> Programme:
         segs = tuple(Segment.from_dict(s) for s in d.get("segments", []))
         return cls(segments=segs, **{k: d[k] for k in ("tas", "heading_deg", "alt", "lat", "lon")
                                      if k in d})
@@ -283,7 +286,7 @@ class SegmentWindow:
     group: int  # index of the programme Segment that produced it
     info: dict = field(default_factory=dict)
 
-    def to_dict(self, epoch=0.0):
+    def to_dict(self, epoch: float = 0.0) -> dict:
         return {"label": self.label, "t_start": self.t_start + epoch,
                 "t_end": self.t_end + epoch, "kind": self.kind, "group": self.group,
                 "info": self.info}
@@ -302,18 +305,19 @@ class ProgrammeModel:
     duration: float
     windows: list
 
-    def chi(self, t):
+    def chi(self, t: npt.ArrayLike) -> np.ndarray:
         return self.chi0 + self.chi_rate.eval(t, -1)
 
-    def alt(self, t):
+    def alt(self, t: npt.ArrayLike) -> np.ndarray:
         return self.alt0 + self.hdot.eval(t, -1)
 
-    def path_length(self, t):
+    def path_length(self, t: npt.ArrayLike) -> np.ndarray:
         """∫ V dt from 0 (m): distance flown through the reference air."""
         return self.V.eval(t, -1)
 
 
-def _num(params, name, default=None, positive=False, kind=""):
+def _num(params: dict, name: str, default: float | None = None, positive: bool = False,
+         kind: str = "") -> float:
     v = params.get(name, default)
     if v is None:
         raise ValueError(f"{kind} segment needs '{name}'")
@@ -324,7 +328,8 @@ def _num(params, name, default=None, positive=False, kind=""):
     return float(v)
 
 
-def build(prog: Programme, ground_alt: float = 0.0, trim_alpha=None) -> ProgrammeModel:
+def build(prog: Programme, ground_alt: float = 0.0,
+          trim_alpha: Callable[[float, float], float] | None = None) -> ProgrammeModel:
     """Expand a programme into analytic channels and labelled windows.
 
     `trim_alpha(V, alt)` (rad), the lift part α − α_zero_lift of the trim angle of attack, sizes
@@ -348,7 +353,8 @@ def build(prog: Programme, ground_alt: float = 0.0, trim_alpha=None) -> Programm
     alt_now = float(prog.alt)
     pair = 0
 
-    def add_turn(t0, angle_deg, bank_deg, roll_s, label, gi, info=None):
+    def add_turn(t0: float, angle_deg: float, bank_deg: float, roll_s: float, label: str, gi: int,
+                 info: dict | None = None) -> float:
         if not (0.0 < abs(bank_deg) <= 60.0):
             raise ValueError(f"turn bank {bank_deg}° outside 0..60")
         rate = G0 * math.tan(math.radians(abs(bank_deg))) / v_now

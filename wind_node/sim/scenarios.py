@@ -41,7 +41,7 @@ CARAVAN_INSTALLATION = Installation(
 )
 
 
-def _atm_calm(ground_alt=580.0):
+def _atm_calm(ground_alt: float = 580.0) -> Atmosphere:
     """Calm early-morning conditions for calibration (Mallaun Sect. 4.2.1), Oberpfaffenhofen-like
     ground at 580 m: light wind veering with height, weak turbulence."""
     return Atmosphere(p0=95200.0, T0=283.15, lapse_rate=-0.0065, ground_alt=ground_alt, rh=0.45,
@@ -51,15 +51,15 @@ def _atm_calm(ground_alt=580.0):
                       turbulence=Turbulence.isotropic(0.15, 200.0, "von_karman"))
 
 
-def _n(x, scale, lo=1):
+def _n(x: float, scale: float, lo: int = 1) -> int:
     return max(lo, int(round(x * scale)))
 
 
-def _d(x, scale, lo=1.0):
+def _d(x: float, scale: float, lo: float = 1.0) -> float:
     return max(lo, x * scale)
 
 
-def demo(duration_scale=1.0):
+def demo(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
     """About 3 minutes: level, a right turn, pitch and yaw oscillations, in light turbulence."""
     s = duration_scale
     segs = (P.level(_d(40, s, 5)), P.turn(180.0, 25.0), P.level(_d(15, s, 3)),
@@ -71,7 +71,7 @@ def demo(duration_scale=1.0):
     return P.Programme(segments=segs, tas=70.0, heading_deg=90.0, alt=1500.0), atm
 
 
-def calibration(duration_scale=1.0):
+def calibration(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
     """A 40-min calibration flight: reverses, sideslips, oscillations, turns, speeds, tower.
 
     After Mallaun Sect. 4–5 and Delene & Kruse Sect. 2: reverse headings at 60, 70 and 80 m/s,
@@ -108,7 +108,7 @@ def calibration(duration_scale=1.0):
     return P.Programme(segments=tuple(segs), tas=70.0, heading_deg=255.0, alt=g + agl), _atm_calm(g)
 
 
-def level(duration_scale=1.0):
+def level(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
     """A 5-minute straight and level leg at 70 m/s, 3000 m, light turbulence."""
     segs = (P.level(_d(300, duration_scale, 10)),)
     atm = _atm_calm()
@@ -116,7 +116,7 @@ def level(duration_scale=1.0):
     return P.Programme(segments=segs, tas=70.0, heading_deg=0.0, alt=3000.0), atm
 
 
-def turns(duration_scale=1.0):
+def turns(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
     """Coordinated 360° turns right and left at 20, 25 and 30° bank with level legs between."""
     s = duration_scale
     segs = (P.level(_d(30, s, 5)), P.turn(360.0, 20.0), P.level(_d(20, s, 5)),
@@ -125,7 +125,7 @@ def turns(duration_scale=1.0):
     return P.Programme(segments=segs, tas=70.0, heading_deg=0.0, alt=3000.0), _atm_calm()
 
 
-def sideslip(duration_scale=1.0):
+def sideslip(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
     """Steady-sideslip steps ±3, ±5, ±7° on one heading, a 180° turn, and again."""
     s = duration_scale
     hold, betw = _d(10, s, 8), _d(8, s, 5)
@@ -135,7 +135,7 @@ def sideslip(duration_scale=1.0):
     return P.Programme(segments=segs, tas=70.0, heading_deg=250.0, alt=3000.0), _atm_calm()
 
 
-def oscillations(duration_scale=1.0):
+def oscillations(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
     """Harmonic pitch (7 s, 3°) and yaw (10 s, ±4° sideslip) oscillations, Mallaun Sect. 5."""
     s = duration_scale
     segs = (P.level(_d(30, s, 5)), P.pitch_osc(_n(10, s, 3)), P.level(_d(20, s, 5)),
@@ -143,7 +143,7 @@ def oscillations(duration_scale=1.0):
     return P.Programme(segments=segs, tas=70.0, heading_deg=80.0, alt=3000.0), _atm_calm()
 
 
-def tower(duration_scale=1.0):
+def tower(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
     """Tower fly-by: descent to 30 m above ground, low passes at 60, 72 and 84 m/s, climb out."""
     s = duration_scale
     g = 580.0
@@ -155,7 +155,7 @@ def tower(duration_scale=1.0):
     return P.Programme(segments=segs, tas=70.0, heading_deg=255.0, alt=g + 300.0), _atm_calm(g)
 
 
-def turbulence(duration_scale=1.0):
+def turbulence(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
     """A 6-minute leg in boundary-layer turbulence at 1800 m (von Kármán, σ ≈ 1 m/s, L 500 m).
 
     After Mallaun Sect. 5.3, Fig. 11: σ = 1.2/1.0/0.9 m/s along/across/vertical, for spectra."""
@@ -171,12 +171,12 @@ _SCENARIOS = {"demo": demo, "calibration": calibration, "level": level, "turns":
               "turbulence": turbulence}
 
 
-def list_scenarios() -> list:
+def list_scenarios() -> list[tuple[str, str]]:
     """Names of the scenarios with a one-line description each: [(name, description), ...]."""
     return [(k, (f.__doc__ or "").strip().splitlines()[0]) for k, f in _SCENARIOS.items()]
 
 
-def _override(obj, value, where):
+def _override(obj: object, value: object, where: str) -> object:
     """Replace a dataclass field value: a mapping merges into the current dataclass."""
     if isinstance(value, dict) and dataclasses.is_dataclass(obj):
         names = {f.name for f in dataclasses.fields(obj)}
@@ -193,7 +193,7 @@ def _override(obj, value, where):
     return value
 
 
-def get_scenario(name: str, seed: int = 0, duration_scale: float = 1.0, **overrides) -> SimConfig:
+def get_scenario(name: str, seed: int = 0, duration_scale: float = 1.0, **overrides: object) -> SimConfig:
     """SimConfig of a named scenario. ``overrides`` replace SimConfig fields; a dict merges into
     a dataclass field (e.g. ``installation={'pressure_delay_s': 0.05}``,
     ``atmosphere={'turbulence': {'sigma': (0, 0, 0)}}``); ``noise=False`` switches noise off."""

@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 NOISE_CHANNELS = ("p_si", "q_ci", "dp_alpha", "dp_beta", "T_total", "rh", "roll", "pitch",
                   "heading", "p", "q", "r", "a_x", "a_y", "a_z", "v_n", "v_e", "v_d",
@@ -21,7 +22,7 @@ NOISE_CHANNELS = ("p_si", "q_ci", "dp_alpha", "dp_beta", "T_total", "rh", "roll"
 RNG_NAMES = NOISE_CHANNELS + ("turbulence",)
 
 
-def _real(v) -> bool:
+def _real(v: object) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
@@ -47,7 +48,7 @@ class Noise:
     velocity_slow: float = 0.0  # m/s, INS velocity error per NED component (Schuler-like)
     velocity_slow_time_s: float = 600.0
 
-    def validate(self):
+    def validate(self) -> None:
         if not isinstance(self.enabled, bool):
             raise ValueError(f"noise enabled must be true or false, got {self.enabled!r}")
         for k, v in self.__dict__.items():
@@ -80,26 +81,26 @@ class Rates:
     temperature: float = 20.0
     humidity: float = 20.0
 
-    def validate(self):
+    def validate(self) -> None:
         for k, v in self.__dict__.items():
             if not (_real(v) and 0.1 <= v <= 2000.0):
                 raise ValueError(f"rate {k} = {v!r} Hz: needs a number in 0.1..2000")
 
 
-def generators(seed: int) -> dict:
+def generators(seed: int) -> dict[str, np.random.Generator]:
     """One numpy Generator per channel name, spawned from ``default_rng(seed)``'s seed sequence."""
     ss = np.random.SeedSequence(int(seed))
     children = ss.spawn(len(RNG_NAMES))
     return {name: np.random.default_rng(c) for name, c in zip(RNG_NAMES, children)}
 
 
-def slow_generator(seed: int, which: int):
+def slow_generator(seed: int, which: int) -> np.random.Generator:
     """Generator of the slow air (which 0) and the slow sensor errors (1: GPS altitude,
     2: INS velocity): seeded from (seed, 0x51, which), independent of ``generators(seed)``."""
     return np.random.default_rng(np.random.SeedSequence([int(seed), 0x51, int(which)]))
 
 
-def add_noise(x, sigma, rng):
+def add_noise(x: npt.ArrayLike, sigma: float, rng: np.random.Generator) -> np.ndarray:
     """x + N(0, σ²); the draw is made even for σ = 0 so realisations stay aligned."""
     e = rng.standard_normal(np.shape(x))
     return x + sigma * e if sigma > 0 else np.array(x, dtype=float, copy=True)

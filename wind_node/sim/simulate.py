@@ -86,7 +86,7 @@ class SimConfig:
     fly_relative_to_wind: bool = True
     name: str = "custom"
 
-    def replace(self, **changes) -> "SimConfig":
+    def replace(self, **changes: object) -> "SimConfig":
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
@@ -131,7 +131,7 @@ TRUTH_COLUMNS = {
 }
 
 
-def _validate(cfg: SimConfig):
+def _validate(cfg: SimConfig) -> None:
     if not isinstance(cfg.programme, Programme):
         raise ValueError("SimConfig.programme must be a Programme")
     for name, cls in (("atmosphere", Atmosphere), ("installation", Installation),
@@ -169,7 +169,7 @@ def _validate(cfg: SimConfig):
 class _World:
     """Flight model + atmosphere + turbulence: the true air at the probe at any time."""
 
-    def __init__(self, cfg: SimConfig, rng_turb):
+    def __init__(self, cfg: SimConfig, rng_turb: np.random.Generator) -> None:
         atm = cfg.atmosphere
         self.cfg = cfg
         self.atm = atm
@@ -177,7 +177,7 @@ class _World:
         self.L = np.asarray(self.inst.lever_arm, dtype=float)
         af = cfg.airframe
 
-        def trim(V, h):  # lift part of the trim angle of attack (rad), for sizing the porpoise
+        def trim(V: float, h: float) -> float:  # lift part of the trim angle of attack (rad), for sizing the porpoise
             a = float(af.trim_alpha(V, float(atm.density(h))))
             return a - math.radians(af.alpha_zero_lift_deg)
         self.prog = build(cfg.programme, atm.ground_alt, trim)
@@ -200,10 +200,10 @@ class _World:
             # a generator of its own: switching the slow air on changes nothing else
             self.slow = SlowAir(atm, self.fm.t_lo, self.fm.t_hi, slow_generator(cfg.seed, 0))
 
-    def _programme_speeds(self):
+    def _programme_speeds(self) -> list[float]:
         return [s.params["tas"] for s in self.cfg.programme.segments if s.kind == "speed"]
 
-    def air(self, t, rates=True):
+    def air(self, t: np.ndarray, rates: bool = True) -> dict:
         """True state at relative times t: the INS-point state plus the air at the probe."""
         st = self.fm.state(t, rates=rates)
         R = st["R_nb"]
@@ -239,7 +239,7 @@ class _World:
         return out
 
 
-def _grid(duration, rate):
+def _grid(duration: float, rate: float) -> np.ndarray:
     n = int(math.floor(duration * rate + 1e-9))
     if n < 2:
         raise ValueError(f"programme of {duration:.2f} s too short for a {rate} Hz stream")
@@ -364,7 +364,7 @@ def simulate(config: SimConfig) -> SimResult:
 
 
 # ------------------------------------------------------------------ (de)serialisation
-def _plain(x):
+def _plain(x: object) -> object:
     if dataclasses.is_dataclass(x) and not isinstance(x, type):
         if hasattr(x, "to_dict") and not isinstance(x, SimConfig):
             return _plain(x.to_dict())
@@ -383,13 +383,13 @@ def config_to_dict(cfg: SimConfig) -> dict:
     return _plain(cfg)
 
 
-def _tuplify(v):
+def _tuplify(v: object) -> object:
     if isinstance(v, list):
         return tuple(_tuplify(x) for x in v)
     return v
 
 
-def _dc(cls, d):
+def _dc(cls: type, d: object) -> object:
     if d is None:
         return None
     if isinstance(d, cls):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,7 +33,7 @@ class TruthRecord:
     epoch: float
 
 
-def _json_safe(x):
+def _json_safe(x: object) -> object:
     if isinstance(x, float) and not math.isfinite(x):
         return None
     if isinstance(x, dict):
@@ -42,7 +43,7 @@ def _json_safe(x):
     return x
 
 
-def save_truth(result: SimResult, path) -> tuple:
+def save_truth(result: SimResult, path: str | os.PathLike) -> tuple[Path, Path]:
     """Write DIR/truth.npz and DIR/truth.json (DIR created if needed); returns both paths."""
     d = Path(path)
     d.mkdir(parents=True, exist_ok=True)
@@ -60,7 +61,7 @@ def save_truth(result: SimResult, path) -> tuple:
     return npz, js
 
 
-def load_truth(path) -> TruthRecord:
+def load_truth(path: str | os.PathLike) -> TruthRecord:
     """Read a truth written by save_truth (DIR, or the path of truth.json/truth.npz inside it).
     Raises ValueError with a one-line reason when the files are missing or not a truth."""
     p = Path(path)
@@ -84,7 +85,7 @@ def load_truth(path) -> TruthRecord:
                        config=config_from_dict(meta["config"]), epoch=float(meta["epoch"]))
 
 
-def save_streams(streams: dict, path) -> Path:
+def save_streams(streams: dict[str, dict[str, np.ndarray]], path: str | os.PathLike) -> Path:
     """Write the reading streams to one .npz (keys 'stream/column'); a plain-numpy companion to
     the rosbag2 recording, for tools and tests that do not need ROS types."""
     p = Path(path)
@@ -94,7 +95,7 @@ def save_streams(streams: dict, path) -> Path:
     return p
 
 
-def load_streams(path) -> dict:
+def load_streams(path: str | os.PathLike) -> dict[str, dict[str, np.ndarray]]:
     """Inverse of save_streams."""
     p = Path(path)
     if not p.is_file():
