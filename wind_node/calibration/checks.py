@@ -64,7 +64,7 @@ def _flight_frame(u: np.ndarray | float, v: np.ndarray | float,
     return u * s + v * c, u * c - v * s
 
 
-def _dominant_period(x: npt.ArrayLike, dt: float) -> float:
+def _dominant_period(x: np.ndarray, dt: float) -> float:
     x = np.asarray(x) - np.mean(x)
     f = np.fft.rfftfreq(x.size, dt)
     P = np.abs(np.fft.rfft(x * np.hanning(x.size))) ** 2

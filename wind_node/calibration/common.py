@@ -9,7 +9,7 @@ import dataclasses
 import math
 from collections.abc import Callable, Collection, Iterable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, TypeVar
+from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -102,7 +102,7 @@ def _fmt(v: object) -> str:
     return str(v)
 
 
-def _plain(v: object) -> object:
+def _plain(v: object) -> Any:
     if isinstance(v, dict):
         return {str(k): _plain(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
@@ -251,9 +251,9 @@ def effective_sigma_of_mean(x: npt.ArrayLike, max_lag: int = 20000) -> float:
     return float(np.std(x) / math.sqrt(n_eff))
 
 
-def replace_inst(inst: Installation, **changes: object) -> Installation:
+def replace_inst(inst: Installation, **changes: Any) -> Installation:
     """Installation with changed fields (tuples kept as tuples)."""
-    def conv(v: object) -> object:
+    def conv(v: object) -> Any:
         if isinstance(v, (list, tuple, np.ndarray)):
             return tuple(float(x) for x in v)
         if isinstance(v, (np.floating, np.integer)):
@@ -354,7 +354,7 @@ class _Lap:
         self._w, self._c = time.perf_counter(), time.process_time()
         return self
 
-    def __exit__(self, *exc: object) -> bool:
+    def __exit__(self, *exc: object) -> Literal[False]:
         import time
         self.sw.wall[self.name] = self.sw.wall.get(self.name, 0.0) + time.perf_counter() - self._w
         self.sw.cpu[self.name] = self.sw.cpu.get(self.name, 0.0) + time.process_time() - self._c

@@ -13,7 +13,7 @@ import math
 from collections import OrderedDict
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -153,7 +153,7 @@ class Flight:
 
     @classmethod
     def from_streams(cls, streams: dict[str, dict[str, np.ndarray]], inst: Installation,
-                     **kw: object) -> Flight:
+                     **kw: Any) -> Flight:
         return cls(estimator.align(streams, inst), inst, streams=streams, **kw)
 
     # -- estimator -----------------------------------------------------------------------------

@@ -81,11 +81,11 @@ def dynamic_pressure(flight: Flight, inst: Installation) -> tuple[StepResult, In
     ref = _reference_rows(flight, base)
     fit_I = n_speeds >= 2 or ref.shape[0] >= 2
 
-    def inst_of(x: np.ndarray) -> Installation:
+    def inst_of(x: Sequence[float] | np.ndarray) -> Installation:
         I, S = (x[0], x[1]) if fit_I else (0.0, x[0])
         return replace_inst(base, static_error_poly=(I / S, 1.0 - 1.0 / S, 0.0, 0.0))
 
-    def resid(x: np.ndarray) -> np.ndarray:
+    def resid(x: Sequence[float] | np.ndarray) -> np.ndarray:
         air = estimator.estimate_aligned(sub, inst_of(x))
         g = _good(air)
         r = []

@@ -4,6 +4,8 @@
 imported lazily so `format_iwg1`/`parse_iwg1` work without ROS.
 """
 
+from __future__ import annotations
+
 from .iwg1 import format_iwg1, parse_iwg1
 from .params import CONTRACT_TOPICS, DisplayParams
 
@@ -15,7 +17,7 @@ _LAZY = {'DisplayNode', 'DisplayHandle', 'start_display', 'main_display', 'add_a
          'add_display_options', 'display_params_from_args', 'params_from_config'}
 
 
-def __getattr__(name):
+def __getattr__(name: str) -> object:
     if name in _LAZY:
         from . import node
         return getattr(node, name)

@@ -33,7 +33,7 @@ class FoxgloveBridge:
     """One Foxglove server on its own foxglove.Context (several may run in one process)."""
 
     def __init__(self, topics: dict[str, str], host: str = '127.0.0.1', port: int = 8765,
-                 name: str = 'windcomp', max_clients: int = 16):
+                 name: str = 'windcomp', max_clients: int = 16) -> None:
         self.context = foxglove.Context()
         self.channels: dict[str, foxglove.Channel] = {}
         for topic, msgtype in topics.items():

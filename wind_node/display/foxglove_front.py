@@ -44,7 +44,7 @@ def frame(opcode: int, payload: bytes) -> bytes:
     return head + payload
 
 
-def parse_frame(buf: bytes | bytearray, pos: int = 0):
+def parse_frame(buf: bytes | bytearray, pos: int = 0) -> tuple[bool, int, bytes, int] | None:
     """(fin, opcode, payload (unmasked), end) of the frame at ``pos``, or None if incomplete."""
     if len(buf) - pos < 2:
         return None
@@ -101,7 +101,7 @@ class FoxgloveFront:
     """The public listener; ``backend_port``: the SDK server's port on 127.0.0.1."""
 
     def __init__(self, host: str, port: int, backend_port: int, metadata: dict[str, str],
-                 max_clients: int = 16, handshake_timeout_s: float = 5.0, backlog: int = 64):
+                 max_clients: int = 16, handshake_timeout_s: float = 5.0, backlog: int = 64) -> None:
         self.backend_port = int(backend_port)
         self.metadata = dict(metadata)
         self.max_clients = int(max_clients)

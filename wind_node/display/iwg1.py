@@ -161,7 +161,7 @@ class IWG1Sender:
     """
 
     def __init__(self, source: Callable[[], dict[str, Any] | None], host: str = '127.0.0.1',
-                 port: int = 31000, rate_hz: float = 1.0):
+                 port: int = 31000, rate_hz: float = 1.0) -> None:
         if not rate_hz > 0:
             raise ValueError(f'iwg1 rate must be > 0, got {rate_hz}')
         self._source = source
@@ -202,7 +202,7 @@ class IWG1Sender:
         if self.errors == 1:
             _log.exception('IWG1: cannot format sample')
 
-    def _send(self, sample) -> bool:
+    def _send(self, sample: dict[str, Any] | None) -> bool:
         try:
             if sample is None or sample.get('t') is None or sample['t'] == self._last_t:
                 return False

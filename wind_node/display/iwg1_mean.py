@@ -96,7 +96,7 @@ class _Bin:
 
     __slots__ = ('sums', 'counts')
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.sums: dict[str, Any] = {}
         self.counts: dict[str, int] = {}
 
@@ -131,7 +131,7 @@ class SecondMeans:
     since the last call (oldest first)."""
 
     def __init__(self, hold_s: float = 5.0, keep_s: float = 30.0,
-                 clock: Callable[[], float] = time.monotonic, settle_s: float = SETTLE_S):
+                 clock: Callable[[], float] = time.monotonic, settle_s: float = SETTLE_S) -> None:
         self.hold_s = float(hold_s)
         self.keep_s = float(keep_s)
         self._clock = clock
@@ -262,7 +262,7 @@ class SecondMeans:
 
 def derive(sec: int, m: dict[str, float | None]) -> dict[str, Any]:
     """IWG1 fields from the 1-s means ``m`` (None = no data) of second ``sec``."""
-    def ok(*keys):
+    def ok(*keys: str) -> bool:
         return all(m.get(k) is not None and math.isfinite(m[k]) for k in keys)
 
     out: dict[str, Any] = {'t': float(sec)}

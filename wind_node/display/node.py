@@ -21,7 +21,8 @@ import signal
 import sys
 import threading
 from collections import deque
-from typing import Any, Mapping
+from collections.abc import Callable, Iterable
+from typing import TYPE_CHECKING, Any, Mapping
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
@@ -41,10 +42,16 @@ from .params import CONTRACT_TOPICS, DISPLAY_TOPICS, DisplayParams, _coerce
 from .state import DisplayState
 from .web import WebDisplay
 
+if TYPE_CHECKING:
+    from rclpy.context import Context
+    from rclpy.executors import Executor
+
+    from wind_node.nodes.local_bus import LocalBus
+
 _log = logging.getLogger(__name__)
 
 
-def _msg_class(msgtype: str):
+def _msg_class(msgtype: str) -> type:
     pkg, kind, name = msgtype.split('/')
     return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
 
@@ -61,7 +68,8 @@ class DisplayNode(Node):
     LOCAL_QUEUE_MAX = 20000  # beyond: the oldest are skipped (a display may skip under load)
 
     def __init__(self, node_name: str = 'display', params: Mapping[str, Any] | None = None,
-                 *, context=None, bus=None, local_topics=(), **node_kwargs):
+                 *, context: Context | None = None, bus: LocalBus | None = None,
+                 local_topics: Iterable[str] = (), **node_kwargs: Any) -> None:
         super().__init__(node_name, context=context, **node_kwargs)
         # bus: the topics of ``local_topics`` come from the in-process publishers of
         # ``windcomp run`` (raw payloads, or the ``local_bus.Deferred`` that makes them),
@@ -197,7 +205,7 @@ class DisplayNode(Node):
         for topic, n in counted.items():
             state.note(topic, n)
 
-    def _take_means(self, items, on_bus) -> None:
+    def _take_means(self, items: list[tuple[str, bytes] | Deferred], on_bus: set[str]) -> None:
         """Every message of the IWG1 topics in ``items`` into the 1-s means, a batch a topic."""
         per: dict = {}
         for item in items:
@@ -214,7 +222,8 @@ class DisplayNode(Node):
         self.state.ingest_means_of(per)
 
     @staticmethod
-    def _log_to_foxglove(bridge, items, topics) -> None:
+    def _log_to_foxglove(bridge: FoxgloveBridge, items: list[tuple[str, bytes] | Deferred],
+                         topics: list[str]) -> None:
         """Every message of ``topics`` (subscribed by a Foxglove viewer) in ``items``, in order."""
         if not topics:
             return
@@ -234,7 +243,7 @@ class DisplayNode(Node):
                     for r in raws:
                         bridge.log(t, r, raw_stamp_ns(r))
 
-    def _make_callback(self, topic: str, holder: list):
+    def _make_callback(self, topic: str, holder: list) -> Callable[[bytes], None]:
         state = self.state
         take = ((lambda _topic, _raw: state.ingest_raw(_topic, _raw, means=False))
                 if topic in DISPLAY_TOPICS else (lambda _topic, _raw: state.note(_topic)))
@@ -273,7 +282,7 @@ class DisplayNode(Node):
                     _log.exception('display: stopping %r failed', sink)
         self.iwg1 = self.web = self.foxglove = None
 
-    def destroy_node(self):
+    def destroy_node(self) -> None:
         self.close_sinks()
         return super().destroy_node()
 
@@ -281,8 +290,9 @@ class DisplayNode(Node):
 class DisplayHandle:
     """What `start_display` returns: the node, the bound ports, and `stop()`."""
 
-    def __init__(self, node: DisplayNode, executor=None, thread: threading.Thread | None = None,
-                 stop_event: threading.Event | None = None, ticker=None, own_ticker=False):
+    def __init__(self, node: DisplayNode, executor: Executor | None = None,
+                 thread: threading.Thread | None = None, stop_event: threading.Event | None = None,
+                 ticker: Ticker | None = None, own_ticker: bool = False) -> None:
         self.node = node
         self.state = node.state
         self._executor = executor
@@ -334,9 +344,10 @@ class DisplayHandle:
         self.node.destroy_node()
 
 
-def start_display(context, params: Mapping[str, Any] | None = None, *,
-                  node_name: str = 'display', executor=None, bus=None,
-                  local_topics=(), ticker=None) -> DisplayHandle:
+def start_display(context: Context, params: Mapping[str, Any] | None = None, *,
+                  node_name: str = 'display', executor: Executor | None = None,
+                  bus: LocalBus | None = None, local_topics: Iterable[str] = (),
+                  ticker: Ticker | None = None) -> DisplayHandle:
     """Create the display node on `context` and serve it.
 
     With `executor=None` the node gets its own SingleThreadedExecutor in a daemon thread
@@ -362,7 +373,7 @@ def start_display(context, params: Mapping[str, Any] | None = None, *,
     own.add_node(node)
     stop = threading.Event()
 
-    def spin():
+    def spin() -> None:
         while not stop.is_set() and context.ok():
             try:
                 own.spin_once(timeout_sec=1.0)  # stop() wakes it

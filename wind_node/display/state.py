@@ -17,7 +17,8 @@ import threading
 import time
 from collections import deque
 from itertools import repeat
-from typing import Any, Callable
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
@@ -27,11 +28,14 @@ from msgs_adapters import cdr
 from . import compute, iwg1_mean
 from .params import CONTRACT_TOPICS, DisplayParams
 
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
+
 _TYPESTORE = None
 _TS_LOCK = threading.Lock()
 
 
-def typestore():
+def typestore() -> Typestore:
     """The shared rosbags Jazzy typestore (built once)."""
     global _TYPESTORE
     with _TS_LOCK:
@@ -40,7 +44,7 @@ def typestore():
         return _TYPESTORE
 
 
-def stamp_s(header) -> float:
+def stamp_s(header: Any) -> float:
     return float(header.stamp.sec) + float(header.stamp.nanosec) * 1e-9
 
 
@@ -49,7 +53,7 @@ class _TopicStats:
 
     __slots__ = ('count', 'rejected', 'last_rx', 'times', 'nominal_hz')
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.count = 0
         self.rejected = 0
         self.last_rx: float | None = None
@@ -99,7 +103,7 @@ class DisplayState:
 
     def __init__(self, params: DisplayParams | None = None,
                  clock: Callable[[], float] = time.monotonic,
-                 wall: Callable[[], float] = time.time):
+                 wall: Callable[[], float] = time.time) -> None:
         self.p = params or DisplayParams()
         self._clock = clock
         self._wall = wall
@@ -154,12 +158,12 @@ class DisplayState:
             with self._lock:
                 st.hit(now, _RATE_WINDOW_S, n)
 
-    def ingest_means(self, topic: str, raws) -> None:
+    def ingest_means(self, topic: str, raws: Sequence[bytes]) -> None:
         """Every payload of ``raws`` (a list of CDR payloads of ``topic``) into the IWG1 1-s means,
         decoded at once (msgs_adapters.cdr); garbage is counted (``iwg1_rejected``)."""
         self.ingest_means_of({topic: raws})
 
-    def ingest_means_of(self, per_topic) -> None:
+    def ingest_means_of(self, per_topic: Mapping[str, Sequence[bytes]]) -> None:
         """``{topic: [payload, ...]}`` into the 1-s means. Kept with their receipt time and
         decoded in batches (``_flush_means``, at most every MEANS_FLUSH_S, when the IWG1 sender
         asks): one vectorised decode a topic for ~half a second of messages, since the cost of
@@ -197,7 +201,7 @@ class DisplayState:
                 for topic, stamps, q, rx in decoded:
                     self._means.add(topic, stamps, q, rx)
 
-    def _decode_means(self, topic: str, raws) -> list:
+    def _decode_means(self, topic: str, raws: Sequence[bytes]) -> list:
         try:
             cols = cdr.decode(CONTRACT_TOPICS[topic], [bytes(r) for r in raws])
             return [(topic, cols['stamp_ns'], iwg1_mean.quantities(topic, cols))]
@@ -224,7 +228,7 @@ class DisplayState:
             return False
         return self.ingest(topic, msg)
 
-    def ingest(self, topic: str, msg) -> bool:
+    def ingest(self, topic: str, msg: Any) -> bool:
         """Take in one decoded message (rosbags or rclpy object of the contract type)."""
         handler = self._handlers.get(topic)
         if handler is None:
@@ -241,11 +245,11 @@ class DisplayState:
             return False
         return True
 
-    def _set(self, group: str, now: float, **vals) -> None:
+    def _set(self, group: str, now: float, **vals: object) -> None:
         self._groups[group] = vals
         self._rx[group] = now
 
-    def _on_wind(self, msg, now):
+    def _on_wind(self, msg: Any, now: float) -> None:
         t = stamp_s(msg.header)
         lin = msg.twist.twist.linear
         u, v, w = float(lin.x), float(lin.y), float(lin.z)
@@ -257,35 +261,35 @@ class DisplayState:
                   dir_deg=compute.wind_direction_from_deg(u, v), **unc)
         self._trace('wind', t, now, u=u, v=v, w=w)
 
-    def _on_flow(self, msg, now):
+    def _on_flow(self, msg: Any, now: float) -> None:
         vec = msg.vector
         t = stamp_s(msg.header)
         self._set('flow', now, t=t, tas=float(vec.x),
                   alpha_deg=math.degrees(float(vec.y)), beta_deg=math.degrees(float(vec.z)))
         self._trace('flow', t, now, tas=float(vec.x))
 
-    def _on_static_pressure(self, msg, now):
+    def _on_static_pressure(self, msg: Any, now: float) -> None:
         p = float(msg.fluid_pressure)
         self._set('static_pressure', now, t=stamp_s(msg.header), p_s_hpa=p / 100.0,
                   press_alt_m=compute.pressure_altitude_m(p))
 
-    def _on_dynamic_pressure(self, msg, now):
+    def _on_dynamic_pressure(self, msg: Any, now: float) -> None:
         self._set('dynamic_pressure', now, t=stamp_s(msg.header),
                   q_c_hpa=float(msg.fluid_pressure) / 100.0)
 
-    def _on_static_temperature(self, msg, now):
+    def _on_static_temperature(self, msg: Any, now: float) -> None:
         self._set('static_temperature', now, t=stamp_s(msg.header),
                   T_s_c=float(msg.temperature))
 
-    def _on_total_temperature(self, msg, now):
+    def _on_total_temperature(self, msg: Any, now: float) -> None:
         self._set('total_temperature', now, t=stamp_s(msg.header),
                   T_total_c=float(msg.temperature))
 
-    def _on_fix(self, msg, now):
+    def _on_fix(self, msg: Any, now: float) -> None:
         self._set('fix', now, t=stamp_s(msg.header), lat=float(msg.latitude),
                   lon=float(msg.longitude), alt_m=float(msg.altitude))
 
-    def _on_diagnostics(self, msg, now):
+    def _on_diagnostics(self, msg: Any, now: float) -> None:
         # Several nodes publish /diagnostics, each its own statuses: merge by name.
         for st in msg.status:
             rate = age = rejected = None
@@ -311,7 +315,7 @@ class DisplayState:
     # either order and in batches (the wind node publishes a batch per topic), so partial
     # points wait by stamp; a point is emitted when both halves are in, every older partial
     # point first (so the trace stays in stamp order), or unpaired after _PAIR_WAIT_S.
-    def _trace(self, topic: str, t: float, now: float, **vals) -> None:
+    def _trace(self, topic: str, t: float, now: float, **vals: float) -> None:
         if not math.isfinite(t):
             return
         last = self._last_seen.get(topic)
@@ -472,7 +476,7 @@ class DisplayState:
                     for t, s in self._stats.items()}
 
 
-def _level(level) -> int:
+def _level(level: int | bytes | bytearray) -> int:
     # rosbags gives the `byte` level as int; rclpy as a 1-byte bytes object.
     if isinstance(level, (bytes, bytearray)):
         return level[0] if level else 2

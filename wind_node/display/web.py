@@ -86,7 +86,7 @@ def load_static() -> dict[str, tuple[bytes, str]]:
 class _Client:
     """One SSE browser: a bounded queue of encoded events."""
 
-    def __init__(self, maxlen: int, peer: str):
+    def __init__(self, maxlen: int, peer: str) -> None:
         self.q: deque[bytes] = deque(maxlen=maxlen)
         self.cond = threading.Condition()
         self.peer = peer
@@ -117,7 +117,7 @@ class _Client:
 class Broadcaster:
     """Fan-out of encoded SSE events to all connected browsers (never blocks)."""
 
-    def __init__(self, maxlen: int):
+    def __init__(self, maxlen: int) -> None:
         self._maxlen = maxlen
         self._clients: set[_Client] = set()
         self._lock = threading.Lock()
@@ -178,7 +178,8 @@ class DisplayServer(ThreadingHTTPServer):
     block_on_close = False
     request_queue_size = LISTEN_BACKLOG
 
-    def __init__(self, address, handler, max_clients: int, request_timeout_s: float):
+    def __init__(self, address: tuple[str, int], handler: type[BaseHTTPRequestHandler], max_clients: int,
+                 request_timeout_s: float) -> None:
         self.max_clients = int(max_clients)
         self.request_timeout_s = float(request_timeout_s)
         self.counters = {'refused': 0, 'timed_out': 0, 'resets': 0, 'errors': 0}
@@ -193,7 +194,7 @@ class DisplayServer(ThreadingHTTPServer):
     def active(self) -> int:
         return self._active
 
-    def process_request(self, request, client_address):
+    def process_request(self, request: socket.socket, client_address: tuple) -> None:
         with self._lock:
             full = self._active >= self.max_clients
             if not full:
@@ -219,7 +220,7 @@ class DisplayServer(ThreadingHTTPServer):
             self.shutdown_request(request)
             raise
 
-    def process_request_thread(self, request, client_address):
+    def process_request_thread(self, request: socket.socket, client_address: tuple) -> None:
         try:
             super().process_request_thread(request, client_address)
         finally:
@@ -261,7 +262,7 @@ class DisplayServer(ThreadingHTTPServer):
             except OSError:
                 pass
 
-    def handle_error(self, request, client_address):
+    def handle_error(self, request: socket.socket, client_address: tuple) -> None:
         exc = sys.exc_info()[1]
         if isinstance(exc, (ConnectionError, TimeoutError)):
             self.counters['resets' if isinstance(exc, ConnectionError) else 'timed_out'] += 1
@@ -276,7 +277,7 @@ class DisplayServer(ThreadingHTTPServer):
                          client_address[0] if client_address else '?', type(exc).__name__,
                          exc, self.counters['errors'])
 
-    def server_close(self):
+    def server_close(self) -> None:
         super().server_close()
         with self._lock:
             closing, self._closing = self._closing, []
@@ -294,7 +295,7 @@ def sse_event(event: str, obj: Any) -> bytes:
 class WebDisplay:
     """HTTP server + SSE pusher for one `DisplayState`. `start()`, then `stop()`."""
 
-    def __init__(self, state: DisplayState, params: DisplayParams | None = None):
+    def __init__(self, state: DisplayState, params: DisplayParams | None = None) -> None:
         self.state = state
         self.p = params or state.p
         self.static = load_static()
@@ -396,28 +397,28 @@ class WebDisplay:
         self.pushes += 1
 
 
-def _make_handler(display: WebDisplay):
+def _make_handler(display: WebDisplay) -> type[BaseHTTPRequestHandler]:
     class Handler(BaseHTTPRequestHandler):
         server_version = 'windcomp-display'
         protocol_version = 'HTTP/1.1'
         timeout = display.p.web_request_timeout_s   # each read of a request head
 
-        def handle_one_request(self):
+        def handle_one_request(self) -> None:
             # The head must be complete by the deadline (reaped otherwise: slow-loris, idle).
             self.server.await_head(self.connection)
             super().handle_one_request()
 
-        def parse_request(self):
+        def parse_request(self) -> bool:
             ok = super().parse_request()       # reads the headers too
             self.server.head_done(self.connection)
             return ok
 
-        def log_error(self, fmt, *args):
+        def log_error(self, fmt: str, *args: object) -> None:
             if fmt.startswith('Request timed out'):
                 self.server.counters['timed_out'] += 1
             _log.debug('%s %s', self.address_string(), fmt % args)
 
-        def log_message(self, fmt, *args):  # quiet: the cabin log is not an access log
+        def log_message(self, fmt: str, *args: object) -> None:  # quiet: the cabin log is not an access log
             _log.debug('%s %s', self.address_string(), fmt % args)
 
         def _send(self, code: int, body: bytes, ctype: str, cache: bool = False) -> None:
@@ -429,13 +430,13 @@ def _make_handler(display: WebDisplay):
             if self.command != 'HEAD':
                 self.wfile.write(body)
 
-        def do_HEAD(self):
+        def do_HEAD(self) -> None:
             if urlsplit(self.path).path == '/api/stream':
                 self._send(405, b'', 'text/plain; charset=utf-8')
             else:
                 self.do_GET()
 
-        def do_GET(self):
+        def do_GET(self) -> None:
             path = urlsplit(self.path).path
             try:
                 if path in ('/', '/index.html'):

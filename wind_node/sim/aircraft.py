@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -114,7 +115,7 @@ class FlightModel:
         self._M, self._N = _radii(prog.lat0)
 
     # ------------------------------------------------------------------ core state
-    def _state(self, t: np.ndarray, attitude: bool = True) -> dict[str, np.ndarray | Rotation]:
+    def _state(self, t: np.ndarray, attitude: bool = True) -> dict[str, Any]:
         """Velocity, acceleration, attitude pieces at t (no body rates)."""
         p = self.prog
         V = p.V.eval(t, 0)
@@ -163,7 +164,7 @@ class FlightModel:
                 "n": nload, "h": h, "hd": hd, "v_ned": v, "a_ned": a, "f_ned": f,
                 "q_nb": q_nb, "R_nb": Rotation.from_quat(q_nb)}
 
-    def state(self, t: npt.ArrayLike, rates: bool = True) -> dict[str, np.ndarray | Rotation]:
+    def state(self, t: npt.ArrayLike, rates: bool = True) -> dict[str, Any]:
         """Full INS-point state at times t (1-D array, s from start).
 
         Keys: V, chi (air-relative track), gamma, mu, alpha_cmd, beta_cmd, n (load factor),

@@ -8,6 +8,7 @@ manoeuvre shapes (bank, amplitudes, periods) stay as flown.
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 from wind_node.physics.installation import Installation
 
@@ -176,7 +177,7 @@ def list_scenarios() -> list[tuple[str, str]]:
     return [(k, (f.__doc__ or "").strip().splitlines()[0]) for k, f in _SCENARIOS.items()]
 
 
-def _override(obj: object, value: object, where: str) -> object:
+def _override(obj: Any, value: object, where: str) -> Any:
     """Replace a dataclass field value: a mapping merges into the current dataclass."""
     if isinstance(value, dict) and dataclasses.is_dataclass(obj):
         names = {f.name for f in dataclasses.fields(obj)}
@@ -193,7 +194,7 @@ def _override(obj: object, value: object, where: str) -> object:
     return value
 
 
-def get_scenario(name: str, seed: int = 0, duration_scale: float = 1.0, **overrides: object) -> SimConfig:
+def get_scenario(name: str, seed: int = 0, duration_scale: float = 1.0, **overrides: Any) -> SimConfig:
     """SimConfig of a named scenario. ``overrides`` replace SimConfig fields; a dict merges into
     a dataclass field (e.g. ``installation={'pressure_delay_s': 0.05}``,
     ``atmosphere={'turbulence': {'sigma': (0, 0, 0)}}``); ``noise=False`` switches noise off."""

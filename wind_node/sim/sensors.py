@@ -13,7 +13,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import numpy.typing as npt
 
 NOISE_CHANNELS = ("p_si", "q_ci", "dp_alpha", "dp_beta", "T_total", "rh", "roll", "pitch",
                   "heading", "p", "q", "r", "a_x", "a_y", "a_z", "v_n", "v_e", "v_d",
@@ -100,7 +99,7 @@ def slow_generator(seed: int, which: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([int(seed), 0x51, int(which)]))
 
 
-def add_noise(x: npt.ArrayLike, sigma: float, rng: np.random.Generator) -> np.ndarray:
+def add_noise(x: np.ndarray, sigma: float, rng: np.random.Generator) -> np.ndarray:
     """x + N(0, σ²); the draw is made even for σ = 0 so realisations stay aligned."""
     e = rng.standard_normal(np.shape(x))
     return x + sigma * e if sigma > 0 else np.array(x, dtype=float, copy=True)

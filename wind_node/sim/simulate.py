@@ -16,6 +16,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
+from typing import Any
 
 import numpy as np
 
@@ -86,7 +87,7 @@ class SimConfig:
     fly_relative_to_wind: bool = True
     name: str = "custom"
 
-    def replace(self, **changes: object) -> "SimConfig":
+    def replace(self, **changes: Any) -> "SimConfig":
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
@@ -364,7 +365,7 @@ def simulate(config: SimConfig) -> SimResult:
 
 
 # ------------------------------------------------------------------ (de)serialisation
-def _plain(x: object) -> object:
+def _plain(x: object) -> Any:
     if dataclasses.is_dataclass(x) and not isinstance(x, type):
         if hasattr(x, "to_dict") and not isinstance(x, SimConfig):
             return _plain(x.to_dict())
@@ -389,7 +390,7 @@ def _tuplify(v: object) -> object:
     return v
 
 
-def _dc(cls: type, d: object) -> object:
+def _dc(cls: type, d: object) -> Any:
     if d is None:
         return None
     if isinstance(d, cls):
