@@ -378,6 +378,14 @@ def block_drivers(blocks: Blocks, a, out, inst):
     vn, ve, vd = (blocks.mean(a[k]) for k in ("v_n", "v_e", "v_d"))
     bx, by, bz = frames.ned_to_body(vn - wv, ve - wu, vd + ww, d["roll"], d["pitch"], d["heading"])
     d["beta_kin"] = np.degrees(np.arctan2(by, bx))
+    # the same in radians, and the angle of attack: regressors of the locate test that a gust
+    # does not move (the measured alpha_i, beta_i carry the turbulence the wind residual holds)
+    d["beta_kin_rad"] = np.arctan2(by, bx)
+    d["alpha_kin"] = np.arctan2(bz, bx)
+    g = np.full_like(bx, np.nan)
+    if bx.size > 2:
+        g[1:-1] = (d["beta_kin_rad"][2:] - d["beta_kin_rad"][:-2]) / (2.0 * bt)
+    d["d_beta_kin"] = g
     d["tas_kin"] = np.sqrt(bx * bx + by * by + bz * bz)
     d["mach2"] = d["mach"] ** 2
     d["flow2"] = d["alpha_i"] ** 2 + d["beta_i"] ** 2

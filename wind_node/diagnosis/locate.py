@@ -27,9 +27,9 @@ DRIVERS = {
     "turn_left": ("sin_roll", "heading_cos", "heading_sin"),
     "turn_right": ("sin_roll", "heading_cos", "heading_sin"),
     "turn": ("sin_roll", "heading_cos", "heading_sin"),  # left and right turns pooled
-    "pitch_oscillation": ("pitch", "q", "alpha_i"),
-    "yaw_oscillation": ("beta_i", "r", "d_beta_i"),
-    "sideslip_step": ("beta_i", "beta_i2"),
+    "pitch_oscillation": ("pitch", "q", "alpha_kin"),
+    "yaw_oscillation": ("beta_kin_rad", "r", "d_beta_kin"),
+    "sideslip_step": ("beta_kin_rad", "beta_kin2"),
     "speed_change": ("q_c", "mach2"),
     "climb": ("alt",),
     "descent": ("alt",),
@@ -38,7 +38,9 @@ DRIVERS = {
 DRIVER_WORDS = {"sin_roll": "sin(roll)", "heading_cos": "heading", "heading_sin": "heading",
                 "pitch": "pitch", "q": "pitch rate", "alpha_i": "angle of attack",
                 "beta_i": "sideslip", "r": "yaw rate", "d_beta_i": "sideslip rate",
-                "beta_i2": "sideslip squared", "q_c": "dynamic pressure", "mach2": "Mach squared",
+                "beta_i2": "sideslip squared", "alpha_kin": "angle of attack",
+                "beta_kin_rad": "sideslip", "d_beta_kin": "sideslip rate",
+                "beta_kin2": "sideslip squared", "q_c": "dynamic pressure", "mach2": "Mach squared",
                 "alt": "altitude", "trend": "time", "const": "mean"}
 
 
@@ -51,6 +53,8 @@ def _driver(drv, name):
         return np.sin(drv["heading"])
     if name == "beta_i2":
         return drv["beta_i"] ** 2
+    if name == "beta_kin2":
+        return drv["beta_kin_rad"] ** 2
     return drv[name]
 
 
