@@ -43,7 +43,7 @@ from wind_node.diagnosis.concealed import (AIR_GRID, CASES, LISTED, PROGRAMMES, 
 HEADINGS = (None, 40.0, 160.0, 290.0, 200.0, 330.0, 110.0)
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=5, help="seeds per case (default 5)")
     ap.add_argument("--scale", type=float, default=1.0, help="programme duration scale (default 1)")
@@ -156,7 +156,7 @@ def _grid_run(job):
             "closer": o.closer_pct, "evidence": o.evidence, "s": time.perf_counter() - t0}
 
 
-def grid(args):
+def grid(args: argparse.Namespace) -> int:
     from multiprocessing import Pool
     conds = [a for a in AIR_GRID if not args.air or a.name in args.air.split(",")]
     pick = [c for c in args.cases.split(",") if c]

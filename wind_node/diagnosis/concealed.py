@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -26,6 +27,11 @@ from wind_node.sim.atmosphere import Atmosphere, Turbulence
 from wind_node.sim.probe import BoomVibration, StaticRollError, TubeResonance
 from wind_node.sim.scenarios import CARAVAN_INSTALLATION
 from wind_node.sim.simulate import Extras, SimConfig, simulate
+
+if TYPE_CHECKING:
+    from wind_node.physics.installation import Installation
+
+    from .core import Diagnosis, Options
 
 TRUTH = CARAVAN_INSTALLATION
 
@@ -39,7 +45,7 @@ def _n(x, s, lo=3):
 
 
 # ------------------------------------------------------------------ flight programmes
-def prog_speeds(s, heading=250.0):
+def prog_speeds(s: float, heading: float = 250.0) -> P.Programme:
     """Reverse-heading legs at 60 and 80 m/s, speed changes, a 360 deg turn."""
     segs = (P.level(_d(30, s, 10)), P.speed(60.0, _d(30, s, 12)), P.reverse(_d(60, s, 20), 25.0),
             P.speed(80.0, _d(40, s, 15)), P.reverse(_d(60, s, 20), 25.0),
@@ -49,7 +55,7 @@ def prog_speeds(s, heading=250.0):
     return P.Programme(segments=segs, tas=70.0, heading_deg=heading, alt=2500.0)
 
 
-def prog_sideslip(s, heading=250.0):
+def prog_sideslip(s: float, heading: float = 250.0) -> P.Programme:
     """Sideslip steps +-3, +-5, +-7 deg on two headings, a level leg."""
     hold, betw = _d(10, s, 8), _d(8, s, 5)
     segs = (P.level(_d(30, s, 10)), P.sideslip(hold_s=hold, between_s=betw), P.turn(180.0, 25.0),
@@ -58,7 +64,7 @@ def prog_sideslip(s, heading=250.0):
     return P.Programme(segments=segs, tas=70.0, heading_deg=heading, alt=2500.0)
 
 
-def prog_oscillations(s, heading=80.0):
+def prog_oscillations(s: float, heading: float = 80.0) -> P.Programme:
     """Pitch and yaw oscillations on two headings, turns between."""
     segs = (P.level(_d(30, s, 10)), P.pitch_osc(_n(10, s, 4)), P.level(_d(20, s, 8)),
             P.yaw_osc(_n(10, s, 4)), P.turn(180.0, 25.0), P.level(_d(20, s, 8)),
@@ -67,7 +73,7 @@ def prog_oscillations(s, heading=80.0):
     return P.Programme(segments=segs, tas=70.0, heading_deg=heading, alt=2500.0)
 
 
-def prog_turns(s, heading=0.0):
+def prog_turns(s: float, heading: float = 0.0) -> P.Programme:
     """360 deg turns both ways at 20-30 deg of bank, a reverse-heading pair."""
     segs = (P.level(_d(30, s, 10)), P.turn(360.0, 25.0), P.level(_d(20, s, 8)),
             P.turn(-360.0, 30.0), P.level(_d(20, s, 8)), P.reverse(_d(60, s, 20), 20.0),
@@ -75,7 +81,7 @@ def prog_turns(s, heading=0.0):
     return P.Programme(segments=segs, tas=70.0, heading_deg=heading, alt=2500.0)
 
 
-def prog_attack(s, heading=120.0):
+def prog_attack(s: float, heading: float = 120.0) -> P.Programme:
     """Pitch oscillations at three speeds (the angle of attack changes with speed and in the
     oscillation), with a turn so that the wind is seen from two sides."""
     segs = (P.level(_d(30, s, 10)), P.speed(60.0, _d(30, s, 12)), P.pitch_osc(_n(10, s, 4)),
@@ -84,7 +90,7 @@ def prog_attack(s, heading=120.0):
     return P.Programme(segments=segs, tas=70.0, heading_deg=heading, alt=2500.0)
 
 
-def prog_mixed(s, heading=255.0):
+def prog_mixed(s: float, heading: float = 255.0) -> P.Programme:
     """A shortened calibration flight: reverse legs, speed changes, sideslip steps, pitch and yaw
     oscillations and turns."""
     hold, betw = _d(10, s, 8), _d(8, s, 5)
@@ -101,7 +107,7 @@ PROGRAMMES = {"speeds": prog_speeds, "sideslip": prog_sideslip, "oscillations": 
               "turns": prog_turns, "attack": prog_attack, "mixed": prog_mixed}
 
 
-def atmosphere(turb_sigma=0.15, humid=False, ground_alt=580.0):
+def atmosphere(turb_sigma: float = 0.15, humid: bool = False, ground_alt: float = 580.0) -> Atmosphere:
     """Turbulence of sigma m/s (L = 300 m; 0.15 m/s: the calm air calibration flights are flown
     in, Mallaun et al. Sect. 4.2.1); ``humid``: a warm, moist boundary layer."""
     if humid:
@@ -130,7 +136,7 @@ class Air:
     w: bool = False
 
     @property
-    def name(self):
+    def name(self) -> str:
         return (f"{self.turbulence}/{'drifting' if self.drift else 'steady'}/"
                 f"{'w' if self.w else 'no-w'}")
 
@@ -239,7 +245,7 @@ CASES = {
 LISTED = tuple(k for k in CASES if CASES[k].effect is not None and k != "two_effects")
 
 
-def sim_config(case: Case, seed: int, scale: float, heading=None, air: Air | None = None) -> SimConfig:
+def sim_config(case: Case, seed: int, scale: float, heading: float | None = None, air: Air | None = None) -> SimConfig:
     """The simulated flight of a case; ``air``: an air condition of the grid (its turbulence
     replaces the case's)."""
     prog = PROGRAMMES[case.programme](scale) if heading is None else \
@@ -253,13 +259,13 @@ def sim_config(case: Case, seed: int, scale: float, heading=None, air: Air | Non
                      name=f"concealed-{case.name}")
 
 
-def file_installation(case: Case):
+def file_installation(case: Case) -> Installation:
     """The installation file of the case: the truth with the concealed effect left out."""
     truth = TRUTH.replace(**case.truth) if case.truth else TRUTH
     return truth.replace(**case.config) if case.config else truth
 
 
-def wind_distance(streams, truth, inst, block_s=1.0):
+def wind_distance(streams: dict[str, dict[str, np.ndarray]], truth: dict[str, np.ndarray], inst: Installation, block_s: float = 1.0) -> float:
     """RMS (1-s blocks) of |estimated wind - true wind| (m/s, 3-D) for an installation."""
     out = estimator.estimate(streams, inst)
     t = out["t"]
@@ -277,7 +283,7 @@ def wind_distance(streams, truth, inst, block_s=1.0):
     return float(np.sqrt(np.mean(acc[good])))
 
 
-def systematic_distance(streams, truth, inst, true_inst):
+def systematic_distance(streams: dict[str, dict[str, np.ndarray]], truth: dict[str, np.ndarray], inst: Installation, true_inst: Installation) -> tuple[float, float, float]:
     """Distance of the wind to the truth beyond what the true installation leaves (noise and
     interpolation, the same realisation): sqrt(d(inst)^2 - d(true)^2), m/s."""
     d = wind_distance(streams, truth, inst)
@@ -307,7 +313,7 @@ class Outcome:
     sim: object = None
 
 
-def size_ratio(diag, inst, true_inst):
+def size_ratio(diag: Diagnosis, inst: Installation, true_inst: Installation) -> tuple[float, float]:
     """How large the concealed effect is against turbulence and noise, on the residual channel
     where it shows most: (ratio per sample, ratio of 1-s means).
 
@@ -346,7 +352,7 @@ def size_ratio(diag, inst, true_inst):
     return best
 
 
-def evidence(diag, inst, true_inst):
+def evidence(diag: Diagnosis, inst: Installation, true_inst: Installation) -> float:
     """The most any fit can gain from the concealed effect: chi^2 of the whitened difference of
     the residuals with the file and with the true installation (the diagnosis' own noise model).
     An effect whose evidence is below the naming threshold cannot be named by any estimator that
@@ -357,8 +363,8 @@ def evidence(diag, inst, true_inst):
     return float(np.sum(ew ** 2))
 
 
-def run_case(case: Case, seed: int, scale: float, *, keep=False, heading=None, options=None,
-             config_path=None, air: Air | None = None):
+def run_case(case: Case, seed: int, scale: float, *, keep: bool = False, heading: float | None = None, options: Options | None = None,
+             config_path: str | None = None, air: Air | None = None) -> Outcome:
     """Simulate, diagnose, check. ``config_path``: write the fitted file there and reprocess
     from it (else the fitted Installation is used directly)."""
     from .core import diagnose

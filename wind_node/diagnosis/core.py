@@ -45,6 +45,12 @@ from .segments import block_labels, segment, windows
 from .selfsim import reading_residuals, recorded, simulate_recording
 from .stats import ChannelNoise, FoldGram, NoiseModel
 
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from wind_node.physics.installation import Installation
+
 DEG = math.pi / 180.0
 # a located mismatch left after the explanations makes the recording "unexplained" beyond this
 # many times its detection threshold (the threshold is ~5 sigma for the noise model, which
@@ -108,7 +114,7 @@ class Candidate:
     fold_share: float = 0.0
 
     @property
-    def cv_pct(self):
+    def cv_pct(self) -> float:
         """Held-out gain as a share of the held-out chi^2 above the noise level (%)."""
         excess = max(self.cv_base - self.n_rows, self.gain_cv, 1e-9)
         return 100.0 * self.gain_cv / excess
@@ -135,7 +141,7 @@ class Diagnosis:
     ``mismatches`` / ``remaining`` (before / after), ``lines`` (spectral), ``unexplained``.
     """
 
-    def report(self, plots=None):
+    def report(self, plots: dict[str, str] | None = None) -> dict:
         """The JSON report (dict); ``plots``: {effect: PNG path} to record in it."""
         from .report import build
         return build(self, plots)
@@ -257,16 +263,16 @@ class Diagnosis:
         return tgt, ok, shift, sim_read
 
     # ------------------------------------------------------------------ residuals
-    def block_means(self, cols):
+    def block_means(self, cols: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         return {k: self.blocks.mean(cols[k]) for k in cols}
 
-    def residual(self, inst, with_blocks=False):
+    def residual(self, inst: Installation, with_blocks: bool = False) -> np.ndarray | tuple[np.ndarray, dict[str, np.ndarray]]:
         """Stacked residual (channel-major) for an installation (and the block means)."""
         bm = self.block_means(self.ev.run(inst))
         r = self.ref.stack(self.ref.residual(bm))
         return (r, bm) if with_blocks else r
 
-    def residual_dict(self, r):
+    def residual_dict(self, r: np.ndarray) -> dict[str, np.ndarray]:
         return {c: r[i * self.nb:(i + 1) * self.nb] for i, c in enumerate(self.channels)}
 
     def _jacobian_source(self):
@@ -325,7 +331,7 @@ class Diagnosis:
         return J, meta
 
     # ------------------------------------------------------------------ main
-    def run(self):
+    def run(self) -> Diagnosis:
         self.progress(f"{self.blocks.nb} blocks of {self.blocks.block_s:.3g} s, {len(self.segs)} "
                       f"manoeuvre segments, {len(self.wins)} wind windows")
         self.r0 = self.residual(self.inst0)
@@ -870,8 +876,8 @@ class Diagnosis:
         self.remaining_strong = strong
 
 
-def diagnose(streams, inst, *, simulation=None, solution=None, options=None, progress=None,
-             name="recording") -> Diagnosis:
+def diagnose(streams: dict[str, dict[str, np.ndarray]], inst: Installation, *, simulation: dict[str, dict[str, np.ndarray]] | None = None, solution: dict[str, np.ndarray] | None = None, options: Options | None = None, progress: Callable[[str], None] | None = None,
+             name: str = "recording") -> Diagnosis:
     """Run the whole diagnosis; ``.report()`` of the result gives the JSON report.
 
     streams: the recording (internal data model); inst: the installation file's Installation;

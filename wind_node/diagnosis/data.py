@@ -21,11 +21,16 @@ import contextlib
 import math
 import os
 import threading
+from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from wind_node.physics import estimator
+
+if TYPE_CHECKING:
+    from wind_node.physics.installation import Installation
 
 DEG = math.pi / 180.0
 G0 = 9.80665
@@ -43,7 +48,7 @@ MAX_MISSING_SHARE = 0.5  # more NaN than this in a needed column: nothing can be
 FAST_PATHS = True
 
 
-def check_inputs(streams, name="recording"):
+def check_inputs(streams: dict[str, dict[str, np.ndarray]], name: str = "recording") -> dict[str, int]:
     """Refuse inputs that cannot be physical, before they become 560-kPa "mismatches".
 
     ±inf or a finite value outside ``physics.limits`` in any checked column, or a probe, INS or
@@ -114,7 +119,7 @@ class Evaluator:
             self.p_scale = np.exp(phi - self.phi_ref)
         self.base = self._columns(self.aligned, self.out, inst)
 
-    def align(self, inst):
+    def align(self, inst: Installation) -> dict[str, np.ndarray]:
         key = (inst.pressure_delay_s, inst.heading_offset_deg, inst.ins_max_gap_s, inst.slow_max_gap_s)
         a = self._aligned.get(key)
         if a is None:
@@ -143,7 +148,7 @@ class Evaluator:
             cols["p_red"] = out["p_s"] * np.exp(phi - self.phi_ref)
         return cols
 
-    def run(self, inst):
+    def run(self, inst: Installation) -> dict[str, np.ndarray]:
         """Full-rate compared columns for an installation; NaN samples take the base values.
         The last few results are kept (the fit re-evaluates the installations it chose; the
         arrays are shared, not to be changed)."""
@@ -178,14 +183,14 @@ class Evaluator:
                 cols[k] = v
         return cols
 
-    def run_full(self, inst):
+    def run_full(self, inst: Installation) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
         """(aligned, estimator output) of an installation (for the forward simulation)."""
         if inst == self.inst:
             return self.aligned, self.out
         a = self.align(inst)
         return a, estimator.estimate_aligned(a, inst, backend=self.backend)
 
-    def difference(self, inst_a, inst_b):
+    def difference(self, inst_a: Installation, inst_b: Installation) -> dict[str, np.ndarray]:
         """run(inst_a) - run(inst_b) per compared column (full rate): a signature's numerator.
         Block means of it equal the difference of the two runs' block means (both are linear);
         taking the difference first saves a block mean and loses fewer digits."""
@@ -194,7 +199,7 @@ class Evaluator:
         return {k: xa[k] - xb[k] for k in xa}
 
 
-def kernel_ready():
+def kernel_ready() -> bool:
     """True when the estimator's compiled kernel is (now) loaded in this process: loaded from
     numba's cache when the cache holds it (~0.5 s); never compiled here (30-60 s: the numpy
     path, the same numbers to ~1e-14, does a diagnosis in less). ``estimate_aligned`` then takes
@@ -219,7 +224,7 @@ def kernel_ready():
     return k.is_warm()
 
 
-def workers():
+def workers() -> int:
     """Threads for independent estimator runs: the cores this process may use, at most 4."""
     try:
         n = len(os.sched_getaffinity(0))
@@ -228,7 +233,7 @@ def workers():
     return max(1, min(4, n))
 
 
-def single_blas():
+def single_blas() -> contextlib.AbstractContextManager:
     """Context in which BLAS (OpenBLAS) runs on one thread. The diagnosis's matrices are small
     (10^4 x 60): a second BLAS thread gains nothing there and, on a busy machine or beside the
     estimator's own threads, multiplied their time by 5-25 (measured on this 2-core host)."""
@@ -239,7 +244,7 @@ def single_blas():
     return threadpool_limits(1, user_api="blas")
 
 
-def thread_map(func, items, threads=None):
+def thread_map(func: Callable, items: Iterable, threads: int | None = None) -> list:
     """[func(x) for x in items], in a thread pool (order kept). Worth it where func spends its
     time in code that releases the GIL (the estimator kernel, large numpy operations)."""
     items = list(items)
@@ -287,7 +292,7 @@ class Blocks:
         s[-1] = x[k:].sum()
         return s
 
-    def mean(self, x):
+    def mean(self, x: np.ndarray) -> np.ndarray:
         """Block means over valid samples (NaN samples count as missing); invalid blocks NaN."""
         x = np.asarray(x, dtype=float)
         if x.shape != (self.n,):
@@ -305,17 +310,17 @@ class Blocks:
         m[~self.valid | (c == 0)] = np.nan
         return m
 
-    def circular_mean(self, angle):
+    def circular_mean(self, angle: np.ndarray) -> np.ndarray:
         s = self.mean(np.sin(angle))
         c = self.mean(np.cos(angle))
         return np.mod(np.arctan2(s, c), 2.0 * math.pi)
 
-    def expand(self, xb):
+    def expand(self, xb: np.ndarray) -> np.ndarray:
         """Block values back to samples."""
         return np.asarray(xb)[self.index]
 
 
-def probe_altitude(a, inst):
+def probe_altitude(a: dict[str, np.ndarray], inst: Installation) -> np.ndarray:
     """Altitude of the probe (m): INS altitude minus the down component of R_nb * lever arm."""
     lx, ly, lz = (float(c) for c in inst.lever_arm)
     sr, cr = np.sin(a["roll"]), np.cos(a["roll"])
@@ -324,7 +329,7 @@ def probe_altitude(a, inst):
     return a["alt"] - down
 
 
-def hydrostatic_exponent(h, T):
+def hydrostatic_exponent(h: np.ndarray, T: np.ndarray) -> np.ndarray:
     """Phi(t) = integral of g dh / (R_d T) along the flight (dimensionless), Phi(0) = 0.
 
     p_s exp(Phi) is constant in a hydrostatic atmosphere (Mallaun et al. 2015, Eq. 12 in
@@ -342,7 +347,7 @@ def hydrostatic_exponent(h, T):
     return np.cumsum(dphi)
 
 
-def block_drivers(blocks: Blocks, a, out, inst):
+def block_drivers(blocks: Blocks, a: dict[str, np.ndarray], out: dict[str, np.ndarray], inst: Installation) -> dict[str, np.ndarray]:
     """Block means of the motion and flow quantities the diagnosis regresses on and plots."""
     d = {"t": blocks.t}
     d["heading"] = blocks.circular_mean(a["heading"])

@@ -12,6 +12,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from collections.abc import Iterable, Sequence
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from wind_node.physics.installation import Installation
+
 EFFECT_IDS = ("static_source_error", "static_pressure_sideslip", "static_pressure_attack", "upwash",
               "sidewash", "alpha_offset", "beta_offset", "lever_arm", "pressure_delay",
               "heading_offset", "stagnation_loss", "temperature_recovery", "humidity")
@@ -92,14 +98,14 @@ EFFECTS = {
 }
 
 
-def value(inst, p: Param) -> float:
+def value(inst: Installation, p: Param) -> float:
     v = getattr(inst, p.field)
     if p.field == "moist_air":
         return 1.0 if v else 0.0
     return float(v[p.index]) if p.index is not None else float(v)
 
 
-def with_values(inst, changes):
+def with_values(inst: Installation, changes: Iterable[tuple[Param, float]]) -> Installation:
     """Installation with parameters set: ``changes`` = [(Param, new value), ...].
 
     The switch ``moist_air`` is set true for a value >= 0.5. Not validated (finite differences
@@ -118,12 +124,12 @@ def with_values(inst, changes):
     return inst.replace(**plain)
 
 
-def shifted(inst, params, deltas):
+def shifted(inst: Installation, params: Sequence[Param], deltas: Sequence[float]) -> Installation:
     """Installation with each parameter moved by its delta from the current value."""
     return with_values(inst, [(p, value(inst, p) + d) for p, d in zip(params, deltas)])
 
 
-def applicable(effect: Effect, inst) -> bool:
+def applicable(effect: Effect, inst: Installation) -> bool:
     """Whether the effect can be missing from this installation (moist air already on: no)."""
     if effect.id == "humidity":
         return not inst.moist_air

@@ -14,6 +14,12 @@ import numpy as np
 from .reference import UNITS, WORDS
 from .segments import WORDS as MWORDS
 
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from wind_node.physics.installation import Installation
+
 DEG = math.pi / 180.0
 
 # (driver key in the block drivers, words, unit, factor to the unit)
@@ -35,7 +41,7 @@ DRIVER = {
 }
 
 
-def driver_for(effect, channel):
+def driver_for(effect: str, channel: str) -> str:
     if effect == "static_source_error":
         return "q_c"
     if effect in ("static_pressure_sideslip", "sidewash"):
@@ -58,7 +64,7 @@ def driver_for(effect, channel):
     return "time"
 
 
-def driver_values(drv, key):
+def driver_values(drv: dict[str, np.ndarray], key: str) -> np.ndarray:
     k = DRIVER[key][0]
     if k == "sin_roll":
         return np.sin(drv["roll"])
@@ -70,7 +76,7 @@ def driver_values(drv, key):
     return np.asarray(drv[k], dtype=float) * DRIVER[key][3]
 
 
-def raw_effect(bm_before, bm_after, heading):
+def raw_effect(bm_before: dict[str, np.ndarray], bm_after: dict[str, np.ndarray], heading: np.ndarray) -> dict[str, np.ndarray]:
     """The residual the effect accounts for, per raw channel: (before - after) estimates."""
     d = {k: np.asarray(bm_before[k]) - np.asarray(bm_after[k]) for k in bm_before}
     sh, ch = np.sin(heading), np.cos(heading)
@@ -106,7 +112,7 @@ def _f(v, unit, digits=None):
     return f"{v:+.{digits}f} {unit}".replace("+-", "-")
 
 
-def where_text(shares, time_shares=None):
+def where_text(shares: dict[str, float], time_shares: dict[str, float] | None = None) -> str:
     """'only in the sideslip steps' / 'mostly in ... and ...' / 'evenly over the flight'."""
     items = sorted(shares.items(), key=lambda kv: -kv[1])
     if not items:
@@ -129,7 +135,7 @@ def where_text(shares, time_shares=None):
     return "mostly in the " + " and ".join(names) + f" ({100 * acc:.0f} %)"
 
 
-def shape_text(effect, eff_raw, drv, valid, params, inst_before, inst_after, channels=None):
+def shape_text(effect: str, eff_raw: dict[str, np.ndarray], drv: dict[str, np.ndarray], valid: np.ndarray, params: Sequence, inst_before: Installation, inst_after: Installation, channels: Sequence[str] | None = None) -> str:
     """The effect-specific part of the sentence (``channels``: the residual channels compared;
     against a stored solution there is no vertical wind or static pressure, but flow angles)."""
     beta, alpha = drv["beta_i"], drv["alpha_i"]
@@ -254,8 +260,8 @@ def shape_text(effect, eff_raw, drv, valid, params, inst_before, inst_after, cha
     return "systematic residual"
 
 
-def sentence(effect, shape, where, params, sigma, before, after, units, cv_pct, wins, nfolds,
-             alone=None):
+def sentence(effect: str, shape: str, where: str, params: Sequence, sigma: Sequence[float], before: dict[str, float], after: dict[str, float], units: dict[str, str], cv_pct: float, wins: int, nfolds: int,
+             alone: dict[str, float] | None = None) -> str:
     ps = []
     for p, s in zip(params, sigma):
         if p.field == "moist_air":
@@ -272,5 +278,5 @@ def sentence(effect, shape, where, params, sigma, before, after, units, cv_pct, 
     return txt
 
 
-def units_of(channel):
+def units_of(channel: str) -> str:
     return UNITS.get(channel, "")

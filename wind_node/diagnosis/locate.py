@@ -21,6 +21,13 @@ import numpy as np
 
 from .segments import WORDS
 
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .stats import ChannelNoise
+    from .segments import Segment
+
 DEG = math.pi / 180.0
 
 DRIVERS = {
@@ -58,7 +65,7 @@ def _driver(drv, name):
     return drv[name]
 
 
-def segment_test(r, pieces, drv, label, noise, t, pooled=False):
+def segment_test(r: np.ndarray, pieces: list[np.ndarray], drv: dict[str, np.ndarray], label: str, noise: ChannelNoise, t: np.ndarray, pooled: bool = False) -> tuple | None:
     """(chi2, threshold, systematic part, driver names, rows) of one channel in one group of
     segments; ``pieces`` are contiguous block ranges (each whitened on its own)."""
     rows = np.concatenate(pieces)
@@ -126,7 +133,7 @@ def segment_test(r, pieces, drv, label, noise, t, pooled=False):
     return chi2, thr, part, named, rows
 
 
-def groups(segs, block_s, join_s=20.0):
+def groups(segs: list[Segment], block_s: float, join_s: float = 20.0) -> list[tuple[str, list[Segment]]]:
     """Consecutive segments of one kind (a sequence of sideslip steps, the pieces of a long
     oscillation) joined when they are less than ``join_s`` apart: [(label, [segments])]."""
     out = []
@@ -143,7 +150,7 @@ def groups(segs, block_s, join_s=20.0):
     return out
 
 
-def locate(res, noise, segs, drv, valid, t_blocks, units, block_s=1.0, max_items=300):
+def locate(res: dict[str, np.ndarray], noise: dict[str, ChannelNoise], segs: list[Segment], drv: dict[str, np.ndarray], valid: np.ndarray, t_blocks: np.ndarray, units: dict[str, str], block_s: float = 1.0, max_items: int = 300) -> list[dict]:
     """Mismatch entries (dicts) for every channel and group of segments whose residual is
     systematic."""
     out = []
@@ -198,7 +205,7 @@ def locate(res, noise, segs, drv, valid, t_blocks, units, block_s=1.0, max_items
     return out[:max_items]
 
 
-def describe_mismatches(ms, limit=4):
+def describe_mismatches(ms: list[dict], limit: int = 4) -> str:
     """Short text: channel -> manoeuvre kinds (for the summary)."""
     by = {}
     for m in ms:
@@ -211,14 +218,14 @@ def describe_mismatches(ms, limit=4):
     return parts
 
 
-def running_median(x, w):
+def running_median(x: np.ndarray, w: int) -> np.ndarray:
     """Median over x[i-w..i+w], the ends repeated (``scipy.ndimage.median_filter(x, 2w+1,
     mode="nearest")``; importing scipy.ndimage costs ~1 s, more than the whole spectrum)."""
     xp = np.pad(np.asarray(x, dtype=float), w, mode="edge")
     return np.median(np.lib.stride_tricks.sliding_window_view(xp, 2 * w + 1), axis=1)
 
 
-def welch_linear(x, fs, nperseg):
+def welch_linear(x: np.ndarray, fs: float, nperseg: int) -> tuple[np.ndarray, np.ndarray]:
     """(f, P): ``scipy.signal.welch(x, fs, nperseg=nperseg, detrend="linear")`` (Hann window,
     half overlap, one-sided density), with every segment detrended at once: scipy detrends each
     segment in a Python loop (~1 s for 30 minutes at 100 Hz, against ~0.03 s here)."""
@@ -236,7 +243,7 @@ def welch_linear(x, fs, nperseg):
     return np.fft.rfftfreq(nperseg, 1.0 / fs), P
 
 
-def spectral_lines(res_full, valid, dt, f_min=2.0, channels=("p_si", "q_ci", "dp_alpha", "dp_beta")):
+def spectral_lines(res_full: dict[str, np.ndarray], valid: np.ndarray, dt: float, f_min: float = 2.0, channels: Sequence[str] | None = ("p_si", "q_ci", "dp_alpha", "dp_beta")) -> list[dict]:
     """Peaks in the spectra of full-rate residuals: [{channel, freq_hz, ratio, rms, width_hz}].
 
     Welch spectra (5-s Hann segments) of the longest valid stretch, against their running median

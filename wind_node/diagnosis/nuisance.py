@@ -31,6 +31,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .core import Diagnosis
+
 NUISANCE_IDS = ("mean_vertical_wind", "wind_drift", "wind_shear", "turbulence",
                 "gps_altitude_noise", "ins_velocity_noise")
 
@@ -65,7 +71,7 @@ def _hats(t, knot_s):
     return knots, [np.maximum(0.0, 1.0 - np.abs(t - c) / dk) for c in knots]
 
 
-def columns(diag):
+def columns(diag: Diagnosis) -> tuple[np.ndarray | None, list[NParam]]:
     """(matrix of nuisance columns in the residual space, [NParam]) for a self/simulation
     reference; (None, []) against a stored solution (same air on both sides)."""
     ref = diag.ref
@@ -142,7 +148,7 @@ NUISANCE_SLOW = {
 }
 
 
-def separating(effect, alt):
+def separating(effect: str, alt: str) -> str:
     """Words: the manoeuvre that would tell ``effect`` from ``alt`` (an EFFECT_ID or NUISANCE_ID)."""
     if alt in NUISANCE_SLOW:
         return f"{SHOWS_IN.get(effect, 'its manoeuvre')}, repeated: {NUISANCE_SLOW[alt]}"
@@ -150,7 +156,7 @@ def separating(effect, alt):
     return f"{a}; against {alt}: {b}"
 
 
-def group_correlation(G, e_idx, g_idx, other_idx):
+def group_correlation(G: np.ndarray, e_idx: Sequence[int], g_idx: Sequence[int], other_idx: Sequence[int]) -> float:
     """Largest canonical correlation of the columns e_idx with the columns g_idx (both after
     removing other_idx), from a whitened Gram matrix G (no priors: the shapes alone)."""
     e_idx, g_idx, other_idx = list(e_idx), list(g_idx), list(other_idx)

@@ -56,7 +56,7 @@ class Projector:
             Q, Rm = np.linalg.qr(X)
             self.parts.append((b0, b1, rows, Q, X, Rm, hc))
 
-    def resid(self, x):
+    def resid(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=float)
         y = np.zeros_like(x)
         for _b0, _b1, rows, Q, _X, _R, _hc in self.parts:
@@ -64,7 +64,7 @@ class Projector:
             y[rows] = xr - Q @ (Q.T @ xr)
         return y
 
-    def model_full(self, xb, block_index, h_sample):
+    def model_full(self, xb: np.ndarray, block_index: np.ndarray, h_sample: np.ndarray | None) -> np.ndarray:
         """The fitted window model of block vector ``xb`` evaluated at samples."""
         out = np.full(block_index.size, np.nan)
         for b0, b1, rows, Q, X, Rm, hc in self.parts:
@@ -100,7 +100,7 @@ class Reference:
             x = x - np.nan_to_num(self.target[k])
         return x
 
-    def residual(self, bm, linear=False):
+    def residual(self, bm: dict[str, np.ndarray], linear: bool = False) -> dict[str, np.ndarray]:
         """{channel: residual per block} (0 on invalid blocks). ``linear``: the map without the
         target (for differences of block means, i.e. Jacobians)."""
         out = {}
@@ -127,5 +127,5 @@ class Reference:
             out[c] = v
         return out
 
-    def stack(self, res):
+    def stack(self, res: dict[str, np.ndarray]) -> np.ndarray:
         return np.concatenate([res[c] for c in self.channels])

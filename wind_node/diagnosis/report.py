@@ -17,6 +17,11 @@ from . import nuisance as NU
 from .locate import describe_mismatches
 from .reference import WORDS
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .core import Diagnosis, Explanation
+
 
 def _plain(x):
     if isinstance(x, dict):
@@ -43,7 +48,7 @@ def _field_value(inst, field):
     return list(v) if isinstance(v, tuple) else v
 
 
-def explanation_details(d, ex):
+def explanation_details(d: Diagnosis, ex: Explanation) -> dict:
     """Main channel, active blocks, driver, shares per manoeuvre kind, sentence, RMS before/after."""
     nb = d.nb
     c = ex.J @ ex.delta if ex.delta.size else np.zeros(d.nc * nb)
@@ -179,7 +184,7 @@ def _nuisances(d):
     return out
 
 
-def build(d, plots=None):
+def build(d: Diagnosis, plots: dict[str, str] | None = None) -> dict:
     """The JSON report of a finished :class:`Diagnosis` (plots: {effect: path} to record)."""
     plots = plots or {}
     explanations = []
@@ -306,13 +311,13 @@ def build(d, plots=None):
     return _plain(out)
 
 
-def write_json(report, path):
+def write_json(report: dict, path: str) -> None:
     with open(path, "w", encoding="utf-8") as fh:
         json.dump(report, fh, indent=1)
         fh.write("\n")
 
 
-def make_plots(d, stem):
+def make_plots(d: Diagnosis, stem: str) -> dict[str, str]:
     """Residual against the effect's driver, before and after, one PNG per explanation."""
     import matplotlib
     matplotlib.use("Agg")
@@ -357,7 +362,7 @@ def make_plots(d, stem):
     return paths
 
 
-def summary(d, report, config_out=None, report_path=None):
+def summary(d: Diagnosis, report: dict, config_out: str | None = None, report_path: str | None = None) -> str:
     """Readable terminal summary of a report."""
     L = []
     L.append(f"windcomp diagnose: {report['recording']} ({report['duration_s']:.0f} s, "

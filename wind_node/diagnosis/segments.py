@@ -42,7 +42,7 @@ class Segment:
     fold: int = 0
 
     @property
-    def n(self):
+    def n(self) -> int:
         return self.b1 - self.b0
 
 
@@ -59,7 +59,7 @@ def _running_mean(x, n):
         return s / c
 
 
-def classify(drv, block_s):
+def classify(drv: dict[str, np.ndarray], block_s: float) -> np.ndarray:
     """One label per block (array of label strings)."""
     def nb(seconds):
         return max(1, int(round(seconds / block_s)))
@@ -131,7 +131,7 @@ def _runs(lab, valid):
     return out
 
 
-def segment(drv, valid, block_s, max_segment_s=60.0, min_blocks=3, folds=5):
+def segment(drv: dict[str, np.ndarray], valid: np.ndarray, block_s: float, max_segment_s: float = 60.0, min_blocks: int = 3, folds: int = 5) -> list[Segment]:
     """Partition the valid blocks into labelled segments; assigns cross-validation folds."""
     lab = classify(drv, block_s)
     runs = _runs(lab, valid)
@@ -181,7 +181,7 @@ def segment(drv, valid, block_s, max_segment_s=60.0, min_blocks=3, folds=5):
     return segs
 
 
-def assign_folds(segs, folds):
+def assign_folds(segs: list[Segment], folds: int) -> None:
     """Round-robin within each label, so every fold holds some of each kind of manoeuvre."""
     nxt = {}
     offset = 0
@@ -193,7 +193,7 @@ def assign_folds(segs, folds):
         nxt[s.label] = (nxt[s.label] + 1) % max(folds, 1)
 
 
-def block_labels(segs, nb):
+def block_labels(segs: list[Segment], nb: int) -> tuple[np.ndarray, np.ndarray]:
     lab = np.full(nb, "", dtype=object)
     seg_of = np.full(nb, -1, dtype=int)
     for i, s in enumerate(segs):
@@ -202,7 +202,7 @@ def block_labels(segs, nb):
     return lab, seg_of
 
 
-def windows(segs, valid, alt, block_s, window_s=180.0, max_dalt=300.0, max_gap_s=10.0):
+def windows(segs: list[Segment], valid: np.ndarray, alt: np.ndarray, block_s: float, window_s: float = 180.0, max_dalt: float = 300.0, max_gap_s: float = 10.0) -> list:
     """Wind windows as (b0, b1) block ranges: cut at segment boundaries near ``window_s``, at
     gaps longer than ``max_gap_s`` and where the altitude has moved more than ``max_dalt``."""
     target = max(5, int(round(window_s / block_s)))

@@ -23,12 +23,20 @@ from wind_node.sim import probe as sim_probe
 from wind_node.sim.atmosphere import CP_D, CV_D
 from wind_node.sim.atmosphere import moist_air as sim_moist_air
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from wind_node.physics.installation import Installation
+
+    from .data import Blocks
+    from .reference import Reference
+
 READINGS = ("p_si", "q_ci", "dp_alpha", "dp_beta", "T_total")
 UNITS = {"p_si": "Pa", "q_ci": "Pa", "dp_alpha": "Pa", "dp_beta": "Pa", "T_total": "K",
          "tas": "m/s", "alpha": "deg", "beta": "deg"}
 
 
-def simulate_recording(a, out, inst, ref, blocks, bm, p_scale):
+def simulate_recording(a: dict[str, np.ndarray], out: dict[str, np.ndarray], inst: Installation, ref: Reference, blocks: Blocks, bm: dict[str, np.ndarray], p_scale: np.ndarray) -> dict[str, np.ndarray]:
     """Full-rate simulated readings and flow for the self reference.
 
     a, out: aligned inputs and estimator output of the recording for ``inst``; ref: the self
@@ -70,13 +78,13 @@ def simulate_recording(a, out, inst, ref, blocks, bm, p_scale):
             "dp_beta": fwd["dp_beta"], "T_total": T_tot, "tas": tas, "alpha": alpha, "beta": beta}
 
 
-def recorded(a, out):
+def recorded(a: dict[str, np.ndarray], out: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """The recorded readings and the estimated flow, same keys as :func:`simulate_recording`."""
     return {"p_si": a["p_si"], "q_ci": a["q_ci"], "dp_alpha": a["dp_alpha"], "dp_beta": a["dp_beta"],
             "T_total": a["T_total"], "tas": out["tas"], "alpha": out["alpha"], "beta": out["beta"]}
 
 
-def reading_residuals(rec, sim):
+def reading_residuals(rec: dict[str, np.ndarray], sim: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """recorded - simulated per channel; angles in degrees."""
     res = {}
     for k in rec:

@@ -10,6 +10,7 @@ matrices, per cross-validation fold, so that trying every subset the selection n
 from __future__ import annotations
 
 import numpy as np
+from collections.abc import Sequence
 
 
 AGG_S = (8.0, 24.0)  # seconds over which the whitened residual must still add up as white
@@ -49,7 +50,7 @@ class NoiseModel:
         self.run = _run_lengths(self.valid)
         self.row_valid_1 = self.valid.copy()
 
-    def fit(self, stacked, floors=None):
+    def fit(self, stacked: np.ndarray, floors: Sequence[float] | None = None) -> NoiseModel:
         """Model every channel from the stacked residual; ``floors``: per channel the sigma of
         a white noise added to the model (the channel's resolution: agreement better than that
         cannot be asked for, and a residual far below it does not make its own slow part the
@@ -78,7 +79,7 @@ class NoiseModel:
             self.sigma[c] = float(self.scale[c][-1])
         return self
 
-    def set_floor(self, c, floor):
+    def set_floor(self, c: int, floor: float) -> None:
         """Innovation sigma of channel c at least ``floor`` (the channel's resolution)."""
         if self.sigma[c] < floor:
             self.scale[c] = self.scale[c] * (floor / max(self.sigma[c], 1e-300))
@@ -88,7 +89,7 @@ class NoiseModel:
         """Prediction errors of one channel (1-D or (nb, k)), divided by their sigma."""
         return whiten_runs(x, self.valid, self.run, self.phi[c], self.tri[c], self.scale[c])
 
-    def whiten(self, X):
+    def whiten(self, X: np.ndarray) -> np.ndarray:
         """Whitened copy of a stacked vector (m,) or matrix (m, k); unusable rows are zero."""
         X = np.asarray(X, dtype=float)
         one = X.ndim == 1
@@ -100,12 +101,12 @@ class NoiseModel:
             Y[c * nb:(c + 1) * nb] = self._whiten1(X[c * nb:(c + 1) * nb], c)
         return Y[:, 0] if one else Y
 
-    def channel(self, c):
+    def channel(self, c: int) -> ChannelNoise:
         """The model of channel c for whitening pieces of it (``ChannelNoise``)."""
         return ChannelNoise(self.phi[c], self.tri[c], self.scale[c])
 
     @property
-    def rows_valid(self):
+    def rows_valid(self) -> np.ndarray:
         return np.tile(self.row_valid_1, self.nc)
 
 
@@ -117,17 +118,17 @@ class ChannelNoise:
         self.phi, self.tri, self.scale = phi, tri, scale
 
     @property
-    def sigma(self):
+    def sigma(self) -> float:
         return float(self.scale[-1])
 
-    def whiten_piece(self, x):
+    def whiten_piece(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=float)
         n = x.shape[0]
         ok = np.ones(n, dtype=bool)
         return whiten_runs(x, ok, np.arange(n), self.phi, self.tri, self.scale)
 
     @classmethod
-    def fitted(cls, x, valid, block_s=1.0, floor=0.0):
+    def fitted(cls, x: np.ndarray, valid: np.ndarray, block_s: float = 1.0, floor: float = 0.0) -> ChannelNoise:
         """The spectral model of one block series (for channels outside the fit)."""
         nm = NoiseModel(1, len(x), valid, block_s).fit(np.nan_to_num(np.asarray(x, dtype=float)),
                                                        floors=[floor])
@@ -146,7 +147,7 @@ def _run_lengths(valid):
     return out
 
 
-def spectral_acov(x, valid, P):
+def spectral_acov(x: np.ndarray, valid: np.ndarray, P: int) -> np.ndarray:
     """Autocovariance (lags 0..<=P) of one block series' smoothed, pre-whitened spectrum."""
     valid = np.asarray(valid, dtype=bool) & np.isfinite(x)
     n = int(np.count_nonzero(valid))
@@ -185,7 +186,7 @@ def spectral_acov(x, valid, P):
     return g
 
 
-def levinson_filters(g):
+def levinson_filters(g: np.ndarray) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
     """(phi of order P, transient rows (P+1, P+1), sqrt innovation variance per order 0..P) of
     the stationary process with autocovariance g[0..P] (Levinson-Durbin)."""
     g = np.array(g, dtype=float)
@@ -232,7 +233,7 @@ def _levinson_bic(g, n):
     return best
 
 
-def whiten_runs(x, valid, run, phi, tri, scale):
+def whiten_runs(x: np.ndarray, valid: np.ndarray, run: np.ndarray, phi: list[np.ndarray], tri: np.ndarray, scale: np.ndarray) -> np.ndarray:
     """Prediction errors / sigma of a block series (1-D or (n, k)): rows with at least P valid
     predecessors by the order-P filter, the first rows of every run by the transient rows of
     ``tri`` (lower orders), invalid rows zero."""
@@ -327,7 +328,7 @@ class FoldGram:
         self.ct = float(self.c.sum())
         self.prior = np.asarray(prior_precision, dtype=float)
 
-    def fit(self, idx, exclude=None):
+    def fit(self, idx: Sequence[int], exclude: int | None = None) -> tuple[np.ndarray, float, np.ndarray]:
         """(delta, chi2 after, covariance) of the columns idx, on all folds or all but one."""
         idx = list(idx)
         if not idx:
@@ -346,7 +347,7 @@ class FoldGram:
         chi2 = c + 2.0 * bs @ d + d @ G[np.ix_(idx, idx)] @ d
         return d, float(chi2), cov
 
-    def channel_chi2(self, idx, d):
+    def channel_chi2(self, idx: Sequence[int], d: np.ndarray) -> np.ndarray:
         """chi^2 per residual channel after moving the columns idx by d (all folds)."""
         idx = list(idx)
         if not idx:
@@ -354,7 +355,7 @@ class FoldGram:
         return np.array([self.cc[c] + 2.0 * self.bc[c][idx] @ d
                          + d @ self.Gc[c][np.ix_(idx, idx)] @ d for c in range(self.cc.size)])
 
-    def refit(self, Jw, rw, idx, channel_of_row):
+    def refit(self, Jw: np.ndarray, rw: np.ndarray, idx: Sequence[int], channel_of_row: np.ndarray) -> tuple[float, np.ndarray]:
         """(chi2, chi2 per channel) of another whitened residual rw (rows outside the folds
         zero) with the columns idx fitted, from this Gram's matrices (same columns and rows)."""
         idx = list(idx)
@@ -372,7 +373,7 @@ class FoldGram:
                 per[c] = rw[m] @ rw[m] + 2.0 * bc @ d + d @ self.Gc[c][np.ix_(idx, idx)] @ d
         return chi2, per
 
-    def cv(self, idx):
+    def cv(self, idx: Sequence[int]) -> tuple[float, np.ndarray]:
         """Held-out chi^2 summed over folds and per fold (columns fitted without the fold)."""
         idx = list(idx)
         per = np.zeros(self.nf)
