@@ -332,6 +332,20 @@ class Diagnosis:
 
     # ------------------------------------------------------------------ main
     def run(self) -> Diagnosis:
+        """Signatures, nuisances, noise model, selection, re-estimation and locate (all steps)."""
+        self.prepare()
+        self.progress("selecting explanations (cross-validated by manoeuvre)")
+        self._select()
+        self.progress("modelling: re-estimating with the fitted effects")
+        self._finalise()
+        self.progress("locating mismatches")
+        self._locate()
+        self.elapsed = time.perf_counter() - self.t_start
+        return self
+
+    def prepare(self) -> Diagnosis:
+        """The steps before the selection: the file's residual, every effect's signature, the
+        nuisance columns with their priors, the noise model and the robust row weights."""
         self.progress(f"{self.blocks.nb} blocks of {self.blocks.block_s:.3g} s, {len(self.segs)} "
                       f"manoeuvre segments, {len(self.wins)} wind windows")
         self.r0 = self.residual(self.inst0)
@@ -375,14 +389,17 @@ class Diagnosis:
         self.row_weight = np.where(az > HUBER_C, HUBER_C / np.maximum(az, 1e-300), 1.0)
         self.row_weight[~rows_ok] = 0.0
         self.Jw = self.noise.whiten(self.J) * np.sqrt(self.row_weight)[:, None]
-        self.progress("selecting explanations (cross-validated by manoeuvre)")
-        self._select()
-        self.progress("modelling: re-estimating with the fitted effects")
-        self._finalise()
-        self.progress("locating mismatches")
-        self._locate()
-        self.elapsed = time.perf_counter() - self.t_start
         return self
+
+    def linear_fit(self, effect: str, r: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(change of each parameter of ``effect`` that best explains the residual ``r``, its
+        sigma): one effect with every nuisance, the fit the first round of the selection makes
+        (``r`` defaults to the file's residual; after :meth:`prepare`). Units of effects.Param."""
+        fg, _ = self._gram(self.r0 if r is None else r)
+        idx = self.col_of[effect]
+        d, _, cov = fg.fit(self.nuis_idx + idx)
+        n = len(self.nuis_idx)
+        return d[n:], np.sqrt(np.maximum(np.diag(cov)[n:], 0.0))
 
     def _fit_noise(self):
         """Noise model per channel on the residual left after fitting every candidate and every
