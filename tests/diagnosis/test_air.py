@@ -18,6 +18,8 @@ slowly varying mean vertical wind; concealed.AIR_GRID) and against sampling stat
 - non-finite or impossible inputs: one line naming the column, not kPa-sized mismatches.
 Flights are short (scale 0.3) to keep the suite fast.
 """
+from __future__ import annotations
+
 import dataclasses
 import math
 
@@ -35,7 +37,7 @@ AIR = {a.name: a for a in AIR_GRID}
 
 
 @pytest.mark.parametrize("air", ["calm/steady/w", "moderate/drifting/w", "strong/drifting/no-w"])
-def test_clean_flight_in_real_air_names_nothing(air):
+def test_clean_flight_in_real_air_names_nothing(air: str) -> None:
     o = run_case(CASES["clean"], 211, SCALE, keep=True, air=AIR[air])
     assert o.named == [], f"{air}: named {o.named}"
     assert o.unexplained is False, o.diagnosis.remaining_strong[:2]
@@ -46,7 +48,7 @@ def test_clean_flight_in_real_air_names_nothing(air):
         assert rep["nuisances"]["mean_vertical_wind"]["rms"] > 0.05
 
 
-def test_upwash_in_a_slow_mean_vertical_wind_is_upwash_not_alpha_offset():
+def test_upwash_in_a_slow_mean_vertical_wind_is_upwash_not_alpha_offset() -> None:
     o = run_case(CASES["upwash"], 223, 0.5, keep=True, air=AIR["calm/steady/w"])
     d = o.diagnosis
     assert "alpha_offset" not in o.named, o.named
@@ -57,7 +59,7 @@ def test_upwash_in_a_slow_mean_vertical_wind_is_upwash_not_alpha_offset():
         assert abs(ex.values_after["alpha_gain"] - 0.78) <= 2.0 * ex.sigma[0] + 0.003
 
 
-def test_alpha_offset_that_the_flight_cannot_separate_is_undetermined_not_named():
+def test_alpha_offset_that_the_flight_cannot_separate_is_undetermined_not_named() -> None:
     case = dataclasses.replace(CASES["alpha_offset"], programme="turns",
                                config={"alpha_offset_deg": 2.35})
     o = run_case(case, 227, SCALE, keep=True)
@@ -75,7 +77,7 @@ def test_alpha_offset_that_the_flight_cannot_separate_is_undetermined_not_named(
     assert rep["installation_changes"] == {}  # nothing applied to the written file
 
 
-def test_static_pressure_in_turns_with_sin_roll_is_unexplained_not_a_lever_arm():
+def test_static_pressure_in_turns_with_sin_roll_is_unexplained_not_a_lever_arm() -> None:
     o = run_case(CASES["static_roll"], 229, SCALE, keep=True)
     d = o.diagnosis
     assert o.named == [], o.named
@@ -87,7 +89,7 @@ def test_static_pressure_in_turns_with_sin_roll_is_unexplained_not_a_lever_arm()
     assert not lever.admissible
 
 
-def test_stated_sigma_of_a_fit_to_von_karman_turbulence_covers_zero():
+def test_stated_sigma_of_a_fit_to_von_karman_turbulence_covers_zero() -> None:
     """A constant and a 7-s oscillation fitted to pure turbulence (L = 800 m at 70 m/s, 1-s
     blocks): the stated +-2 sigma must contain the true 0 in >= 90 % of 200 realisations."""
     turb = Turbulence.isotropic(1.0, 800.0, "von_karman")
@@ -108,7 +110,7 @@ def test_stated_sigma_of_a_fit_to_von_karman_turbulence_covers_zero():
     assert np.all(inside / n >= 0.9), inside / n
 
 
-def test_non_finite_inputs_are_refused_in_one_line():
+def test_non_finite_inputs_are_refused_in_one_line() -> None:
     res = simulate(sim_config(CASES["clean"], 5, 0.1))
     st = {k: dict(v) for k, v in res.streams.items()}
     p = st["probe"]["p_si"].copy()

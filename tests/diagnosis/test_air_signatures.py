@@ -35,7 +35,7 @@ def _pitch_flight(seed):
     return res, d
 
 
-def test_locate_drivers_follow_the_manoeuvre_not_the_gusts():
+def test_locate_drivers_follow_the_manoeuvre_not_the_gusts() -> None:
     res, d = _pitch_flight(8049)
     drv = d.drv
     # the true vertical gust at the probe, block means on the recording's blocks
@@ -88,7 +88,7 @@ def test_locate_drivers_follow_the_manoeuvre_not_the_gusts():
     assert measured > kin, (measured, kin)
 
 
-def test_stagnation_loss_fit_does_not_take_the_drifting_wind_or_the_mean_vertical_wind():
+def test_stagnation_loss_fit_does_not_take_the_drifting_wind_or_the_mean_vertical_wind() -> None:
     case = CASES["stagnation_loss"]
     true_s = 0.6
     fits = {}

@@ -1,5 +1,7 @@
 """The diagnosis's pieces against independent references: analytic cases, numpy/scipy, the
 simulator's truth."""
+from __future__ import annotations
+
 import math
 
 import numpy as np
@@ -13,7 +15,7 @@ from wind_node.diagnosis.stats import FoldGram, NoiseModel
 from wind_node.physics.installation import Installation
 
 
-def test_effect_parameters_move_the_installation_fields_they_name():
+def test_effect_parameters_move_the_installation_fields_they_name() -> None:
     inst = Installation(static_error_beta_poly=(0.0, -10.0, -1.6), lever_arm=(3.0, -2.0, 0.5))
     sp = E.EFFECTS["static_pressure_sideslip"].params
     moved = E.shifted(inst, sp, [1.0, 0.25])
@@ -27,7 +29,7 @@ def test_effect_parameters_move_the_installation_fields_they_name():
     assert set(E.EFFECTS) == set(E.EFFECT_IDS) and len(E.EFFECT_IDS) == 13
 
 
-def test_projector_removes_window_constant_and_altitude_slope_exactly():
+def test_projector_removes_window_constant_and_altitude_slope_exactly() -> None:
     rng = np.random.default_rng(1)
     nb = 300
     alt = np.concatenate([np.full(100, 2000.0), np.linspace(2000, 1500, 100), np.full(100, 1500.0)])
@@ -51,7 +53,7 @@ def test_projector_removes_window_constant_and_altitude_slope_exactly():
         assert np.corrcoef(rz[a:b][sel], zz)[0, 1] > 0.99
 
 
-def test_noise_model_recovers_an_ar2_process():
+def test_noise_model_recovers_an_ar2_process() -> None:
     """The spectral model of an AR(2) series: its prediction-error filter is the AR(2) (the
     longer lags near zero), its innovation sigma the generator's; the whitened series is white,
     also right after a gap (the first rows use the lower-order filters, none is dropped)."""
@@ -85,7 +87,7 @@ def test_noise_model_recovers_an_ar2_process():
     assert abs(np.std(w2[(np.arange(n) % 10 == 1) & (np.arange(n) > 10)]) - 1.0) < 0.06
 
 
-def test_fold_gram_fit_and_cross_validation_match_plain_least_squares():
+def test_fold_gram_fit_and_cross_validation_match_plain_least_squares() -> None:
     rng = np.random.default_rng(3)
     m, k = 600, 3
     J = rng.normal(size=(m, k))
@@ -106,7 +108,7 @@ def test_fold_gram_fit_and_cross_validation_match_plain_least_squares():
     assert cv == pytest.approx(manual, rel=1e-9)
 
 
-def test_hydrostatic_exponent_matches_the_barometric_formula():
+def test_hydrostatic_exponent_matches_the_barometric_formula() -> None:
     # isothermal layer: p(h) = p0 exp(-g (h - h0) / (R T))
     T = 270.0
     h = np.linspace(3000.0, 1000.0, 5001)
@@ -115,7 +117,7 @@ def test_hydrostatic_exponent_matches_the_barometric_formula():
     assert np.allclose(p * np.exp(phi), 70000.0, rtol=1e-9)
 
 
-def test_spectral_lines_find_a_line_and_nothing_in_white_noise():
+def test_spectral_lines_find_a_line_and_nothing_in_white_noise() -> None:
     rng = np.random.default_rng(4)
     fs, n = 100.0, 40000
     t = np.arange(n) / fs
@@ -129,7 +131,7 @@ def test_spectral_lines_find_a_line_and_nothing_in_white_noise():
     assert lines[0]["rms"] == pytest.approx(3.0 / math.sqrt(2.0), rel=0.35)
 
 
-def test_manoeuvre_segments_agree_with_the_simulated_programme():
+def test_manoeuvre_segments_agree_with_the_simulated_programme() -> None:
     from wind_node.diagnosis.core import Diagnosis
     from wind_node.sim.scenarios import get_scenario
     from wind_node.sim.simulate import simulate
@@ -155,7 +157,7 @@ def test_manoeuvre_segments_agree_with_the_simulated_programme():
     assert all(len(k) >= 3 for k in kinds)
 
 
-def test_self_simulation_reproduces_a_recording_that_follows_its_assumptions():
+def test_self_simulation_reproduces_a_recording_that_follows_its_assumptions() -> None:
     """No turbulence, no noise, a steady wind at one height: simulating the recording from its
     own trajectory must give back its probe readings (the simulator's forward model inverts
     the estimator's)."""

@@ -18,6 +18,10 @@ Plus: two effects at once are both found; a clean recording yields no explanatio
 ``unexplained`` false; effects outside the list (tube resonance, boom vibration) yield
 ``unexplained`` true and no explanation. Flights are shortened (scale 0.5: 4-11 minutes).
 """
+from __future__ import annotations
+
+from pathlib import Path
+
 import pytest
 
 from wind_node.diagnosis.concealed import CASES, LISTED, run_case
@@ -27,7 +31,7 @@ SEED = {name: 101 + 7 * i for i, name in enumerate(CASES)}
 
 
 @pytest.mark.parametrize("name", LISTED)
-def test_concealed_effect_named_first_recovered_and_wind_closer(name, tmp_path):
+def test_concealed_effect_named_first_recovered_and_wind_closer(name: str, tmp_path: Path) -> None:
     case = CASES[name]
     o = run_case(case, SEED[name], SCALE, config_path=str(tmp_path / "fitted.yaml"))
     assert o.named[:1] == [case.effect], f"{name}: named {o.named}"
@@ -36,7 +40,7 @@ def test_concealed_effect_named_first_recovered_and_wind_closer(name, tmp_path):
     assert o.closer_pct is not None and o.closer_pct >= 50.0, f"{name}: only {o.closer_pct:.0f} % closer"
 
 
-def test_two_effects_at_once_are_both_found(tmp_path):
+def test_two_effects_at_once_are_both_found(tmp_path: Path) -> None:
     case = CASES["two_effects"]
     o = run_case(case, SEED["two_effects"], SCALE, config_path=str(tmp_path / "fitted.yaml"))
     assert set(o.named[:2]) == {"static_pressure_sideslip", "pressure_delay"}, o.named
@@ -44,7 +48,7 @@ def test_two_effects_at_once_are_both_found(tmp_path):
     assert o.closer_pct >= 50.0
 
 
-def test_clean_recording_yields_no_explanation():
+def test_clean_recording_yields_no_explanation() -> None:
     o = run_case(CASES["clean"], SEED["clean"], SCALE, keep=True)
     assert o.named == []
     assert o.unexplained is False
@@ -52,7 +56,7 @@ def test_clean_recording_yields_no_explanation():
 
 
 @pytest.mark.parametrize("name", ["tube_resonance", "boom_vibration"])
-def test_effect_outside_the_list_is_unexplained_not_attributed(name):
+def test_effect_outside_the_list_is_unexplained_not_attributed(name: str) -> None:
     o = run_case(CASES[name], SEED[name], SCALE, keep=True)
     assert o.named == [], f"{name} attributed to {o.named}"
     assert o.unexplained is True
@@ -60,7 +64,7 @@ def test_effect_outside_the_list_is_unexplained_not_attributed(name):
     assert lines and all(15.0 <= ln["freq_hz"] <= 19.5 for ln in lines), lines
 
 
-def test_an_effect_the_manoeuvres_cannot_reveal_is_not_named():
+def test_an_effect_the_manoeuvres_cannot_reveal_is_not_named() -> None:
     """A stagnation loss acts only off axis: in a flight without sideslip (speed changes,
     reverse legs, a turn) it cannot be identified, so it must not be named (nor anything else)."""
     import dataclasses
@@ -71,7 +75,7 @@ def test_an_effect_the_manoeuvres_cannot_reveal_is_not_named():
     assert "not identifiable" in stag.reason
 
 
-def test_gaps_and_missing_streams_do_not_stop_the_diagnosis():
+def test_gaps_and_missing_streams_do_not_stop_the_diagnosis() -> None:
     import numpy as np
     from wind_node.diagnosis.concealed import file_installation, sim_config
     from wind_node.diagnosis.core import diagnose

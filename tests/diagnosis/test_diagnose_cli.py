@@ -1,5 +1,9 @@
 """``windcomp diagnose`` end to end: a recording on disk, the report, the fitted file, plots,
 the summary, a given simulation as the reference, bad input."""
+from __future__ import annotations
+
+from pathlib import Path
+
 import argparse
 import json
 
@@ -24,7 +28,7 @@ def _parser():
 
 
 @pytest.fixture(scope="module")
-def recorded(tmp_path_factory):
+def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple:
     from wind_node.commands.simulate import write_recording
     d = tmp_path_factory.mktemp("diag")
     case = CASES["static_pressure_sideslip"]
@@ -36,7 +40,7 @@ def recorded(tmp_path_factory):
     return d, bag, cfg, res
 
 
-def test_cli_writes_report_fitted_file_and_plots(recorded, capsys):
+def test_cli_writes_report_fitted_file_and_plots(recorded: tuple, capsys: pytest.CaptureFixture) -> None:
     d, bag, cfg, res = recorded
     rep_path = d / "report.json"
     fitted = d / "fitted.yaml"
@@ -67,7 +71,7 @@ def test_cli_writes_report_fitted_file_and_plots(recorded, capsys):
     assert "fitted installation" in out
 
 
-def test_a_given_simulation_as_the_reference(recorded):
+def test_a_given_simulation_as_the_reference(recorded: tuple) -> None:
     """The simulation is flown with the installation file (which lacks the effect), the
     recording with the truth; the diagnosis must find what the file left out."""
     d, bag, cfg, res = recorded
@@ -81,7 +85,7 @@ def test_a_given_simulation_as_the_reference(recorded):
     assert b2 == pytest.approx(-1.63, abs=0.2)
 
 
-def test_bad_input_gives_one_line_errors(recorded, tmp_path):
+def test_bad_input_gives_one_line_errors(recorded: tuple, tmp_path: Path) -> None:
     d, bag, cfg, res = recorded
     p = _parser()
     with pytest.raises(ValueError, match="no such recording"):
@@ -98,7 +102,7 @@ def test_bad_input_gives_one_line_errors(recorded, tmp_path):
                                str(tmp_path / "no" / "dir" / "r.json")]))
 
 
-def test_report_is_plain_json_with_per_manoeuvre_tables(recorded):
+def test_report_is_plain_json_with_per_manoeuvre_tables(recorded: tuple) -> None:
     from wind_node.diagnosis import report as R
     d, bag, cfg, res = recorded
     dg = diagnose(res.streams, file_installation(CASES["static_pressure_sideslip"]))

@@ -7,6 +7,8 @@
   here step by step: the numpy estimator, each run's block means by ``np.bincount``, the
   reference's linear map of each run, central differences of those (one-sided for the switch).
 """
+from __future__ import annotations
+
 import numpy as np
 
 from wind_node.diagnosis import effects as E
@@ -27,7 +29,7 @@ def _bincount_mean(blocks, x):
     return m
 
 
-def test_block_means_equal_the_scatter_add_definition():
+def test_block_means_equal_the_scatter_add_definition() -> None:
     rng = np.random.default_rng(4)
     for n, per_s in ((1001, 0.1), (1000, 0.1), (37, 1.0), (5, 1.0)):
         t = np.arange(n) * 0.01
@@ -75,7 +77,7 @@ def _reference_jacobian(d):
     return np.stack(cols, axis=1)
 
 
-def test_signatures_equal_the_serial_numpy_finite_differences():
+def test_signatures_equal_the_serial_numpy_finite_differences() -> None:
     case = CASES["two_effects"]
     res = simulate(sim_config(case, 11, 0.12))
     inst = file_installation(case).replace(moist_air=False)  # the humidity switch too
@@ -93,7 +95,7 @@ def test_signatures_equal_the_serial_numpy_finite_differences():
     assert np.max(err) < 1e-6, {m[1].name: f"{e:.1e}" for m, e in zip(meta, err)}
 
 
-def test_welch_with_segments_detrended_at_once_equals_scipy():
+def test_welch_with_segments_detrended_at_once_equals_scipy() -> None:
     from scipy import signal
 
     from wind_node.diagnosis.locate import welch_linear
@@ -107,7 +109,7 @@ def test_welch_with_segments_detrended_at_once_equals_scipy():
         assert np.allclose(P1, P0, rtol=1e-10, atol=0.0)
 
 
-def test_running_median_equals_scipy_median_filter():
+def test_running_median_equals_scipy_median_filter() -> None:
     from scipy import ndimage
 
     from wind_node.diagnosis.locate import running_median

@@ -7,6 +7,8 @@ known about it (../shared/reference/peer-equations.md section 5):
   the raw QCF, which the file lacks): in the contract's terms our alpha is 0.06 deg too high;
 - the vertical wind from these inputs has a mean of about +0.44 m/s against NCAR's WIC.
 """
+from __future__ import annotations
+
 import os
 
 import numpy as np
@@ -27,7 +29,7 @@ CFG = os.path.join(HERE, "..", "..", "config", "ncar-gv.yaml")
 
 
 @pytest.fixture(scope="module")
-def ncar():
+def ncar() -> tuple:
     streams, ref, _ = read_ncar_netcdf(NC)
     return streams, ref, load_config(CFG)
 
@@ -36,7 +38,7 @@ def _named(d):
     return {ex.effect: ex for ex in d.explanations}
 
 
-def test_against_ncar_solution_finds_the_heading_offset(ncar):
+def test_against_ncar_solution_finds_the_heading_offset(ncar: tuple) -> None:
     streams, ref, inst = ncar
     d = diagnose(streams, inst.replace(heading_offset_deg=0.0), solution=ref)
     named = _named(d)
@@ -50,7 +52,7 @@ def test_against_ncar_solution_finds_the_heading_offset(ncar):
     assert e["residual_rms_after"] < 0.25 * e["residual_rms_before"]  # 0.5 m/s cross wind -> < 0.1
 
 
-def test_with_ncars_file_the_heading_is_fine_and_the_known_attack_difference_shows(ncar):
+def test_with_ncars_file_the_heading_is_fine_and_the_known_attack_difference_shows(ncar: tuple) -> None:
     streams, ref, inst = ncar
     d = diagnose(streams, inst, solution=ref)
     named = _named(d)
@@ -65,7 +67,7 @@ def test_with_ncars_file_the_heading_is_fine_and_the_known_attack_difference_sho
     assert rms_before > 0.05 and rms_after < 0.01
 
 
-def test_against_the_self_simulation_an_attack_offset_cannot_be_told_from_a_mean_vertical_wind(ncar):
+def test_against_the_self_simulation_an_attack_offset_cannot_be_told_from_a_mean_vertical_wind(ncar: tuple) -> None:
     """301 s of descent at one heading, with speed changes but no pitch oscillation and one
     turn: the mean vertical wind the self reference sees (the known ~0.44 m/s against WIC) is
     a mean_vertical_wind nuisance, not an alpha offset; the report says which manoeuvre would
