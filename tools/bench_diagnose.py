@@ -70,7 +70,7 @@ def command(tree, bag, cfg, work, tag, extra_env=None):
 
 def make_recording(args):
     """(work dir, bag, installation file, streams, Installation, how it was made)."""
-    from wind_node.commands.simulate import write_recording
+    from wind_node.sim.recording import write_recording
     from wind_node.config import load_config, save_config
 
     if args.recording:

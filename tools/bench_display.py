@@ -228,7 +228,7 @@ def bench_graph(seconds: float, domain: int, browser: bool) -> None:
     the display, replaying a simulated flight at real time; plus the display spin thread."""
     import tempfile
     from display_helpers import Chromium, Graph, chromium_path, wait_until
-    from wind_node.commands.simulate import write_recording
+    from wind_node.sim.recording import write_recording
     from wind_node.display import start_display
     from wind_node.nodes.player import PlayerNode
     from wind_node.nodes.wind import WindNode

@@ -50,7 +50,7 @@ CACHE = Path(tempfile.gettempdir()) / 'windcomp-bench'
 # the graph process names its OS threads after their Python names (for the by-thread CPU;
 # Python 3.11 does not), then runs `windcomp run`
 RUN = ('import sys, argparse, ctypes, threading\n'
-       'from wind_node.nodes.run import add_arguments, main\n'
+       'from wind_node.commands.run import add_arguments, main\n'
        '_libc = ctypes.CDLL(None)\n_start = threading.Thread._bootstrap_inner\n'
        'def _named(self):\n'
        '    _libc.prctl(15, self.name[:15].encode(), 0, 0, 0)\n'
@@ -206,7 +206,7 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
 
 def long_flight(minutes: float) -> Path:
     """A simulated flight of ``minutes`` as a recording (cached)."""
-    from wind_node.commands.simulate import write_simulation
+    from wind_node.sim.recording import write_simulation
     from wind_node.sim import get_scenario, simulate
     from wind_node.sim import programme as P
     out = CACHE / f'flight{minutes:g}min'

@@ -27,7 +27,7 @@ import time
 
 def make_recording(hours, where):
     """Simulate the calibration programme stretched to about ``hours`` and write it to ``where``."""
-    from wind_node.commands.simulate import write_simulation
+    from wind_node.sim.recording import write_simulation
     from wind_node.sim import get_scenario, simulate
 
     # the programme's turns do not stretch: find the scale by proportional steps on the result

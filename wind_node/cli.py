@@ -1,60 +1,39 @@
 """The ``windcomp`` command: one console command with the contract's subcommands.
 
-Each subcommand lives in the module that does the work and gives this file two functions:
-``add_arguments(parser)`` and ``main(args) -> int``. Bad input ends with a one-line reason on
-stderr and a non-zero exit, never a traceback.
+Each subcommand is one module of wind_node.commands with two functions, ``add_arguments(parser)``
+and ``main(args) -> int``; this file builds the parser from the table below and dispatches. Only
+the chosen subcommand's module is imported (start-up time). Bad input ends with a one-line reason
+on stderr and a non-zero exit, never a traceback.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
-import math
+import io
 import os
 import sys
+from collections.abc import Sequence
 
-# subcommand -> (module, its add-arguments function, its main function, one-line help)
+from wind_node.commands import CommandError, positive_seconds  # noqa: F401 - their old home
+
+# subcommand -> (module in wind_node.commands, one-line help)
 SUBCOMMANDS = {
-    "simulate": ("wind_node.commands.simulate", "add_arguments", "main",
-                 "simulate a flight: a recording (MCAP bag) plus its truth"),
-    "process": ("wind_node.commands.process", "add_arguments", "main",
-                "run the estimator over a recording and write the output topics"),
-    "campaign": ("wind_node.commands.campaign", "add_arguments", "main",
-                 "one command (process, diagnose, calibrate) over many recordings, in parallel"),
-    "import": ("wind_node.commands.importer", "add_arguments", "main",
-               "turn another recording format into a recording"),
-    "calibrate": ("wind_node.calibration.cli", "add_arguments", "main_calibrate",
-                  "in-flight calibration: fitted installation file and HTML report"),
-    "diagnose": ("wind_node.diagnosis.cli", "add_arguments", "main",
-                 "mismatch diagnosis: where a recording and a simulation disagree, and which installation effect explains it"),
-    "run": ("wind_node.nodes.run", "add_run_arguments", "main_run",
-            "the live node graph: serial drivers (or a replay, or the built-in simulated flight), wind node, display"),
-    "record": ("wind_node.nodes.recorder", "add_record_arguments", "main_record",
-               "record topics into a rosbag2 (MCAP) bag, raw, crash-safe to the last second"),
-    "play": ("wind_node.nodes.player", "add_play_arguments", "main_play",
-             "play a recording with its recorded timing and /clock"),
-    "display": ("wind_node.display.node", "add_display_options", "main_display",
-                "serve the cabin web display, IWG1 feed and Foxglove server"),
-    "info": ("wind_node.bag.cli", "add_info_arguments", "main_info",
-             "topics, counts, duration of a recording (ros2 bag info)"),
-    "recover": ("wind_node.bag.recover", "add_recover_arguments", "main_recover",
-                "make a recording cut off mid-write (power cut, kill) readable again"),
+    "simulate": ("simulate", "simulate a flight: a recording (MCAP bag) plus its truth"),
+    "process": ("process", "run the estimator over a recording and write the output topics"),
+    "campaign": ("campaign", "one command (process, diagnose, calibrate) over many recordings, in parallel"),
+    "import": ("importer", "turn another recording format into a recording"),
+    "calibrate": ("calibrate", "in-flight calibration: fitted installation file and HTML report"),
+    "diagnose": ("diagnose", "mismatch diagnosis: where a recording and a simulation disagree, and which "
+                             "installation effect explains it"),
+    "run": ("run", "the live node graph: serial drivers (or a replay, or the built-in simulated flight), "
+                   "wind node, display"),
+    "record": ("record", "record topics into a rosbag2 (MCAP) bag, raw, crash-safe to the last second"),
+    "play": ("play", "play a recording with its recorded timing and /clock"),
+    "display": ("display", "serve the cabin web display, IWG1 feed and Foxglove server"),
+    "info": ("info", "topics, counts, duration of a recording (ros2 bag info)"),
+    "recover": ("recover", "make a recording cut off mid-write (power cut, kill) readable again"),
 }
-
-
-class CommandError(Exception):
-    """A user-facing failure: the message is printed as one line and the exit status is 2."""
-
-
-def positive_seconds(text: str) -> float:
-    """argparse type: a finite number of seconds > 0 (``inf``, ``nan``, 0 and negatives are
-    refused with a one-line usage error, exit 2)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, not {text}")
-    return value
 
 
 # numpy's floating-point warnings (NaN inputs are flagged, not errors): kept off stderr
@@ -67,25 +46,38 @@ class _Parser(argparse.ArgumentParser):
     """argparse with a one-line usage error (``windcomp CMD: error: ...``, exit 2); ``--help``
     still shows the usage."""
 
-    def error(self, message):
+    def error(self, message: str):  # -> NoReturn
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def build_parser(selected=None):
+def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
     """The argument parser; only the selected subcommand's module is imported (fast start-up)."""
     parser = _Parser(prog="windcomp", description="Onboard wind computer for research aircraft.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name, (module, add, run, text) in SUBCOMMANDS.items():
+    for name, (module, text) in SUBCOMMANDS.items():
         p = sub.add_parser(name, help=text, description=text)
         if name == selected:
-            mod = importlib.import_module(module)
-            getattr(mod, add)(p)
-            p.set_defaults(_main=getattr(mod, run))
+            mod = importlib.import_module(f"wind_node.commands.{module}")
+            mod.add_arguments(p)
+            p.set_defaults(_main=mod.main)
     return parser
 
 
-def main(argv=None) -> int:
+def run_captured(argv: Sequence[str]) -> tuple[int, str]:
+    """Run one subcommand in this process with its stdout and stderr captured: (exit status,
+    what it printed); a usage error raises SystemExit (campaign workers run diagnose and calibrate
+    so)."""
+    argv = list(argv)
+    parser = build_parser(argv[0])
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
+        args = parser.parse_args(argv)
+        status = int(args._main(args) or 0)
+    return status, buf.getvalue()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
     """Run one subcommand; ``argv`` None: the process's command line (then a graph command ends
     the process as soon as it is done, see ``_exit_now``)."""
     rc = _main(sys.argv[1:] if argv is None else list(argv))
@@ -113,7 +105,7 @@ def _quiet_numpy() -> None:
         warnings.filterwarnings("ignore", message=pattern, category=RuntimeWarning)
 
 
-def _main(argv) -> int:
+def _main(argv: list[str]) -> int:
     selected = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(selected if selected in SUBCOMMANDS else None)
     args = parser.parse_args(argv)

@@ -15,9 +15,9 @@ import pytest
 from bagtools import T0, mcap_file, rosbags_messages
 from mcap.reader import make_reader
 
-from wind_node.bag import (BagError, BagWriter, add_info_arguments, main_info, main_recover,
-                           read_bag, recover)
-from wind_node.bag.recover import add_recover_arguments
+from wind_node.bag import BagError, BagWriter, read_bag, recover
+from wind_node.commands.info import add_arguments as add_info_arguments, main as main_info
+from wind_node.commands.recover import add_arguments as add_recover_arguments, main as main_recover
 
 CHILD = r'''
 import sys, time

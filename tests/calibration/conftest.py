@@ -70,7 +70,7 @@ def fork_in_a_test_worker():
     import multiprocessing
     import os
 
-    from wind_node.calibration import cli, common, pipeline, report
+    from wind_node.calibration import common, pipeline, recording, report
 
     if not os.environ.get("PYTEST_XDIST_WORKER"):
         yield
@@ -81,7 +81,7 @@ def fork_in_a_test_worker():
             and not multiprocessing.current_process().daemon
 
     mp = pytest.MonkeyPatch()
-    for mod in (common, cli, pipeline, report):
+    for mod in (common, recording, pipeline, report):
         mp.setattr(mod, "can_fork", can_fork)
     yield
     mp.undo()

@@ -9,7 +9,8 @@ from wind_node.config import load_config, save_config
 from wind_node.sim.scenarios import get_scenario
 from wind_node.sim.simulate import simulate
 
-from wind_node.calibration import cli
+from wind_node.calibration import recording as cal_recording
+from wind_node.commands import calibrate as cli
 from wind_node.calibration.common import CalibrationError
 
 from conftest import wrong_installation
@@ -26,7 +27,7 @@ def _args(**kw):
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
-    from wind_node.commands.simulate import write_simulation
+    from wind_node.sim.recording import write_simulation
     d = tmp_path_factory.mktemp("calrec")
     r = simulate(get_scenario("calibration", seed=9, duration_scale=0.3))
     write_simulation(r, str(d / "sim"))
@@ -39,10 +40,10 @@ def test_calibrate_writes_config_and_report(recording, monkeypatch):
     r, d, cfg = recording
     # this 12-min recording is read by two processes as a long one is (the INS attitude in a
     # child), and its methods and report figures go to a child too (>= PARALLEL_MIN_SAMPLES)
-    monkeypatch.setattr(cli, "BAG_PARALLEL_BYTES", 0)
+    monkeypatch.setattr(cal_recording, "BAG_PARALLEL_BYTES", 0)
     atm = r.config.atmosphere
     out = d / "fitted.yaml"
-    rc = cli.main_calibrate(_args(bag=d / "sim" / "recording", config=cfg, out=out, quiet=True,
+    rc = cli.main(_args(bag=d / "sim" / "recording", config=cfg, out=out, quiet=True,
                                   ground_pressure=atm.p0, ground_altitude=atm.ground_alt,
                                   ground_temperature=atm.T0))
     assert rc == 0
@@ -67,7 +68,7 @@ def test_bag_read_in_a_child_equals_read_here(recording):
     path = str(d / "sim" / "recording")
     with BagReader(path) as reader:
         here = columns_to_streams(reader.read(["/ins/imu"]))
-        child = start_in_child(lambda: cli._read_groups(BagReader, path, [["/ins/imu"]], columns_to_streams))
+        child = start_in_child(lambda: cal_recording._read_groups(BagReader, path, [["/ins/imu"]], columns_to_streams))
         got = child()
     assert got is not None and sorted(got) == sorted(here) and here
     for k in here:
@@ -80,10 +81,10 @@ def test_bag_read_in_a_child_equals_read_here(recording):
 def test_bad_input_one_line(recording, tmp_path):
     r, d, cfg = recording
     with pytest.raises(CalibrationError, match="go together"):
-        cli.main_calibrate(_args(bag=d / "sim" / "recording", config=cfg, out=tmp_path / "x.yaml",
+        cli.main(_args(bag=d / "sim" / "recording", config=cfg, out=tmp_path / "x.yaml",
                                  ground_pressure=95000, quiet=True))
     with pytest.raises(Exception) as e:
-        cli.main_calibrate(_args(bag=tmp_path / "nope", config=cfg, out=tmp_path / "x.yaml", quiet=True))
+        cli.main(_args(bag=tmp_path / "nope", config=cfg, out=tmp_path / "x.yaml", quiet=True))
     assert "\n" not in str(e.value).strip()
 
 

@@ -20,7 +20,7 @@ from wind_node.drivers.capture import CaptureWriter
 from wind_node.drivers.framing import nmea_wrap
 from wind_node.nodes.devices import FlightEncoder
 from wind_node.sim import get_scenario, simulate
-from wind_node.commands.simulate import write_simulation
+from wind_node.sim.recording import write_simulation
 
 ROOT = Path(__file__).resolve().parents[2]
 GPSD = ROOT.parent / "shared" / "data" / "gpsd"

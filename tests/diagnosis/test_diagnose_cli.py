@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from wind_node.config import load_config, save_config
-from wind_node.diagnosis import cli
+from wind_node.commands import diagnose as cli
 from wind_node.diagnosis.concealed import CASES, file_installation, sim_config
 from wind_node.diagnosis.core import diagnose
 from wind_node.sim.simulate import simulate
@@ -25,7 +25,7 @@ def _parser():
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
-    from wind_node.commands.simulate import write_recording
+    from wind_node.sim.recording import write_recording
     d = tmp_path_factory.mktemp("diag")
     case = CASES["static_pressure_sideslip"]
     res = simulate(sim_config(case, 7, 0.4))

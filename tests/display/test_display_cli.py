@@ -12,13 +12,15 @@ import urllib.request
 import pytest
 
 from display_helpers import REPO, Graph, wait_until
-from wind_node.display import (add_arguments, display_params_from_args, main_display,
-                               params_from_config, start_display)
+from wind_node.commands.display import add_arguments, main as main_display
+from wind_node.display import display_params_from_args, params_from_config, start_display
 
 
 def _parser():
     ap = argparse.ArgumentParser(prog='windcomp')
-    add_arguments(ap.add_subparsers(dest='cmd'))
+    p = ap.add_subparsers(dest='cmd').add_parser('display')
+    add_arguments(p)
+    p.set_defaults(func=main_display)
     return ap
 
 
@@ -107,9 +109,11 @@ def test_standalone_command_serves_and_stops_on_sigint():
     env = dict(os.environ, ROS_DOMAIN_ID='58', ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONPATH=str(REPO) + os.pathsep + os.environ.get('PYTHONPATH', ''))
     code = ('import argparse, sys\n'
-            'from wind_node.display import add_arguments\n'
+            'from wind_node.commands.display import add_arguments, main\n'
             'ap = argparse.ArgumentParser(prog="windcomp")\n'
-            'add_arguments(ap.add_subparsers())\n'
+            'p = ap.add_subparsers().add_parser("display")\n'
+            'add_arguments(p)\n'
+            'p.set_defaults(func=main)\n'
             'a = ap.parse_args(sys.argv[1:])\n'
             'sys.exit(a.func(a))\n')
     proc = subprocess.Popen([sys.executable, '-c', code, 'display', '--web-port', str(port),

@@ -28,7 +28,7 @@ def _decode(raws, msgtype):
 
 
 def test_page_shows_the_wind_node_outputs(tmp_path):
-    from wind_node.commands.simulate import write_recording
+    from wind_node.sim.recording import write_recording
     from wind_node.nodes.player import PlayerNode
     from wind_node.nodes.wind import WindNode
     from wind_node.sim import get_scenario, simulate

@@ -236,7 +236,7 @@ def test_capture_then_replay_fallback_from_capture(tmp_path, domain_id):
 
 def test_replay_fallback_from_a_recording(tmp_path, domain_id):
     from wind_node.bag import read_bag
-    from wind_node.commands.simulate import write_simulation
+    from wind_node.sim.recording import write_simulation
     from wind_node.sim import get_scenario, simulate
     res = simulate(get_scenario('level', seed=1, duration_scale=0.02))
     write_simulation(res, str(tmp_path / 'flight'))

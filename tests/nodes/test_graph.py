@@ -13,7 +13,7 @@ from node_helpers import wait_until
 from test_wind_replay import VALUE_KEYS, replay_through_graph
 from wind_node.bag import read_bag
 from wind_node.commands.process import process_recording
-from wind_node.commands.simulate import write_simulation
+from wind_node.sim.recording import write_simulation
 from wind_node.config import load_config
 from wind_node.drivers.ins_node import InsDriver
 from wind_node.drivers.probe_node import ProbeDriver

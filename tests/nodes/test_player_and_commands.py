@@ -15,7 +15,7 @@ from rclpy.parameter import Parameter
 from msgs_adapters.topics import TOPICS
 from node_helpers import Collector, wait_until
 from wind_node.bag import BagReader, read_bag
-from wind_node.commands.simulate import write_simulation
+from wind_node.sim.recording import write_simulation
 from wind_node.nodes.common import Graph
 from wind_node.nodes.player import PlayerNode
 from wind_node.sim import get_scenario, simulate
@@ -77,7 +77,7 @@ def test_play_loop(recording, domain_id):
         assert player.loops >= 2
 
 
-RUN = ('import sys, argparse; from wind_node.nodes.run import add_arguments, main; '
+RUN = ('import sys, argparse; from wind_node.commands.run import add_arguments, main; '
        'p = argparse.ArgumentParser(); add_arguments(p); sys.exit(main(p.parse_args()))')
 
 

@@ -15,7 +15,7 @@ from msgs_adapters.convert import INPUT_TOPICS, OUTPUT_TOPICS
 from node_helpers import wait_until
 from wind_node.bag import read_bag
 from wind_node.commands.process import process_recording
-from wind_node.commands.simulate import write_simulation
+from wind_node.sim.recording import write_simulation
 from wind_node.nodes.common import Graph
 from wind_node.nodes.player import PlayerNode
 from wind_node.nodes.recorder import RecorderNode
@@ -131,7 +131,7 @@ def test_windcomp_run_replay_records_what_process_gives(simulated, tmp_path, dom
     graph.write_text((cfg / 'graph.yaml').read_text().replace(
         'in_process_inputs: true', f'in_process_inputs: {"true" if in_process else "false"}'))
     out = tmp_path / 'replayed'
-    run = ('import sys, argparse; from wind_node.nodes.run import add_arguments, main; '
+    run = ('import sys, argparse; from wind_node.commands.run import add_arguments, main; '
            'p = argparse.ArgumentParser(); add_arguments(p); sys.exit(main(p.parse_args()))')
     proc = subprocess.run([sys.executable, '-c', run, '--config', str(inst_file), '--graph',
                            str(graph), '--replay', str(rec), '--rate', '0', '--record', str(out),

@@ -8,7 +8,8 @@ import pytest
 from wind_node.sim import (CARAVAN_INSTALLATION, get_scenario, list_scenarios, load_streams,
                            load_truth, save_truth, simulate)
 from wind_node.sim.atmosphere import Atmosphere
-from wind_node.sim.cli import add_simulate_arguments, main_simulate, parse_overrides
+from wind_node.commands import simulate as simulate_command
+from wind_node.sim.overrides import parse_overrides
 from wind_node.sim.programme import build
 
 NAMES = ["demo", "calibration", "level", "turns", "sideslip", "oscillations", "tower",
@@ -131,7 +132,18 @@ def test_truth_round_trip(tmp_path):
 
 
 def _args(argv):
-    return add_simulate_arguments(argparse.ArgumentParser()).parse_args(argv)
+    p = argparse.ArgumentParser()
+    simulate_command.add_arguments(p)
+    return p.parse_args(argv)
+
+
+def main_simulate(args, write_recording=None):
+    """``windcomp simulate`` with the recording written by ``write_recording(streams, path)``."""
+    if write_recording is None:
+        return simulate_command.main(args)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(simulate_command, "write_recording", lambda streams, path, compression: write_recording(streams, path))
+        return simulate_command.main(args)
 
 
 def test_main_simulate_writes_truth_and_calls_writer(tmp_path, capsys):

@@ -4,20 +4,19 @@
 - ``read_bag``, ``iter_windows``, ``bag_topics``, ``bag_info``, ``BagReader``: read topics as
   numpy columns (``msgs_adapters.cdr`` keys plus ``log_time_ns``).
 - ``recover``: make the bag of a killed recorder readable again (``windcomp recover BAG``).
-- ``main_info``: ``windcomp info BAG``, the ``ros2 bag info`` equivalent.
+- ``format_info``: ``bag_info``'s summary as ``windcomp info BAG`` prints it.
 """
 
 import importlib
 
 # Each name is imported from its module on first use (PEP 562): a command that only reads and
-# writes bags does not pay for recover and the info CLI.
+# writes bags does not pay for recover and the info summary.
 _WHERE = {
-    'add_info_arguments': 'cli', 'main_info': 'cli',
+    'format_info': 'info',
     'BagError': 'errors', 'BagWriteError': 'errors',
     'BagReader': 'reader', 'DamagedChunk': 'reader', 'Window': 'reader', 'bag_info': 'reader',
     'bag_topics': 'reader', 'iter_windows': 'reader', 'read_bag': 'reader',
-    'RecoveryReport': 'recover', 'add_recover_arguments': 'recover', 'main_recover': 'recover',
-    'recover': 'recover',
+    'RecoveryReport': 'recover', 'recover': 'recover',
     'BagTopic': 'writer', 'BagWriter': 'writer', 'remove_failed_output': 'writer',
 }
 
@@ -44,13 +43,10 @@ __all__ = [
     'DamagedChunk',
     'RecoveryReport',
     'Window',
-    'add_info_arguments',
-    'add_recover_arguments',
     'bag_info',
     'bag_topics',
+    'format_info',
     'iter_windows',
-    'main_info',
-    'main_recover',
     'read_bag',
     'recover',
     'remove_failed_output',

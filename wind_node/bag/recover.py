@@ -16,10 +16,8 @@ reading it back, and put in place of the old one, which is kept as ``*.mcap.orig
 
 from __future__ import annotations
 
-import argparse
 import os
 import struct
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,7 +28,7 @@ from msgs_adapters import cdr
 from . import records as rec
 from .errors import BagError
 from .metadata import TopicInfo, bag_information, dump, parse_qos_yaml, write_metadata
-from .reader import add_definition, open_source, verified_chunk_data
+from .reader import add_definition, open_source
 from .writer import MAX_CHUNK_BYTES, McapFile, copy_segments, index_groups
 
 
@@ -543,22 +541,3 @@ def _intact(src) -> bool:
         except (BagError, ValueError, IndexError, struct.error):
             return False
     return True
-
-
-def add_recover_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``windcomp recover``."""
-    parser.add_argument('bag', help='bag directory (or .mcap file) left by a killed recorder')
-    parser.add_argument('--no-backup', action='store_true',
-                        help='do not keep the damaged file as <name>.mcap.orig')
-
-
-def main_recover(args: argparse.Namespace) -> int:
-    """``windcomp recover BAG``: prints one line; exit status 0, or 2 with the reason on
-    stderr."""
-    try:
-        report = recover(args.bag, keep_original=not args.no_backup)
-    except (BagError, OSError) as exc:
-        print(f'windcomp recover: error: {str(exc).splitlines()[0]}', file=sys.stderr)
-        return 2
-    print(report.line())
-    return 0

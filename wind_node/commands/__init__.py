@@ -1,0 +1,24 @@
+"""The ``windcomp`` subcommands: one module each, with ``add_arguments(parser)`` and
+``main(args) -> int`` (wind_node/cli.py builds the parser from them and dispatches). A command
+module holds the options and the exit status; the work is done below it (no command module
+imports another). What several take is here."""
+from __future__ import annotations
+
+import argparse
+import math
+
+
+class CommandError(Exception):
+    """A user-facing failure: the message is printed as one line and the exit status is 2."""
+
+
+def positive_seconds(text: str) -> float:
+    """argparse type: a finite number of seconds > 0 (``inf``, ``nan``, 0 and negatives are
+    refused with a one-line usage error, exit 2)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, not {text}")
+    return value

@@ -9,7 +9,6 @@ from __future__ import annotations
 import sys
 import time
 
-import numpy as np
 
 from msgs_adapters.convert import INPUT_TOPICS, OUTPUT_TOPICS, PROBE_TOPICS, air_to_columns, columns_to_streams
 from wind_node.config import load_config, load_sigmas

@@ -8,10 +8,10 @@ from .iwg1 import format_iwg1, parse_iwg1
 from .params import CONTRACT_TOPICS, DisplayParams
 
 __all__ = ['CONTRACT_TOPICS', 'DisplayParams', 'format_iwg1', 'parse_iwg1',
-           'DisplayNode', 'DisplayHandle', 'start_display', 'main_display', 'add_arguments',
+           'DisplayNode', 'DisplayHandle', 'start_display',
            'add_display_options', 'display_params_from_args', 'params_from_config']
 
-_LAZY = {'DisplayNode', 'DisplayHandle', 'start_display', 'main_display', 'add_arguments',
+_LAZY = {'DisplayNode', 'DisplayHandle', 'start_display',
          'add_display_options', 'display_params_from_args', 'params_from_config'}
 
 

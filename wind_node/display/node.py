@@ -14,16 +14,12 @@ publishers): the display may skip a sample under load, the recorder never does.
 
 from __future__ import annotations
 
-import argparse
 import importlib
 import logging
-import signal
-import sys
 import threading
 from collections import deque
 from typing import Any, Mapping
 
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -374,50 +370,3 @@ def start_display(context, params: Mapping[str, Any] | None = None, *,
     th = threading.Thread(target=spin, name=f'{node_name}-spin', daemon=True)
     th.start()
     return DisplayHandle(node, own, th, stop, ticker=ticker, own_ticker=own_ticker)
-
-
-# ------------------------------------------------------------------------ CLI
-def add_arguments(subparsers) -> argparse.ArgumentParser:
-    """Add the `display` subcommand to a `windcomp` subparsers object; returns its parser."""
-    ap = subparsers.add_parser(
-        'display', help='serve the cabin web display, IWG1 feed and Foxglove server',
-        description='Subscribe to the running graph and serve the cabin web display, the '
-                    'IWG1 UDP feed and a Foxglove WebSocket server (all on 127.0.0.1 '
-                    'unless configured otherwise).')
-    add_display_options(ap)
-    ap.set_defaults(func=main_display)
-    return ap
-
-
-def main_display(args: argparse.Namespace) -> int:
-    """`windcomp display`: run until SIGINT/SIGTERM. Returns the exit code."""
-    try:
-        params = display_params_from_args(args)
-    except ValueError as exc:
-        print(f'windcomp display: {exc}', file=sys.stderr)
-        return 2
-    done = threading.Event()
-
-    def _quit(*_):
-        done.set()
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    # Our handlers (after rclpy's): a signal during start-up still ends cleanly.
-    old = {s: signal.signal(s, _quit) for s in (signal.SIGINT, signal.SIGTERM)}
-    handle = None
-    try:
-        try:
-            handle = start_display(ctx, params)
-        except ValueError as exc:
-            print(f'windcomp display: {exc}', file=sys.stderr)
-            return 1
-        print(handle.node.describe(), flush=True)
-        while not done.wait(0.5):
-            pass
-        return 0
-    finally:
-        if handle is not None:
-            handle.stop()
-        for s, h in old.items():
-            signal.signal(s, h)
-        rclpy.shutdown(context=ctx)

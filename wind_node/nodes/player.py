@@ -22,8 +22,6 @@ from __future__ import annotations
 
 import heapq
 import os
-import signal
-import sys
 import threading
 import time
 from pathlib import Path
@@ -35,7 +33,7 @@ from msgs_adapters.ros import clock_payload, drain, msg_class, publisher_qos, ra
     subscriber_qos
 from msgs_adapters.topics import CLOCK_TOPIC, CLOCK_QOS, rclpy_qos
 
-from .common import Diagnostics, Graph, MatchedReaders, declare_parameters, node_kwargs
+from .common import Diagnostics, MatchedReaders, declare_parameters, node_kwargs
 
 
 def rclpy_ok(context) -> bool:
@@ -339,73 +337,3 @@ class PlayerNode(Node):
             self.diag.publish([(f'{self.get_name()}: player', level, msg, self.p['bag'], values)])
         except Exception:  # noqa: BLE001
             pass
-
-
-# ------------------------------------------------------------------------------ command line
-
-def add_play_arguments(p) -> None:
-    p.add_argument('bag', help='recording to play (rosbag2 directory or .mcap)')
-    p.add_argument('--rate', type=float, default=1.0,
-                   help='speed factor over recorded time (0 = as fast as possible; default 1)')
-    p.add_argument('--loop', action='store_true', help='start again at the end')
-    p.add_argument('--topics', nargs='+', default=None, metavar='TOPIC',
-                   help='topics to play (default: all but /clock)')
-    p.add_argument('--no-clock', action='store_true', help='do not publish /clock')
-    p.add_argument('--exact', action='store_true',
-                   help='publish the stored payload bytes (default: the decoded values re-encoded, '
-                        'several times faster)')
-    p.add_argument('--pace-topic', default='', metavar='TOPIC',
-                   help='with --rate 0: stay within --pace-window seconds of this topic\'s stamps')
-    p.add_argument('--pace-window', type=float, default=1.0)
-    p.add_argument('--wait-subscribers', type=float, default=2.0, metavar='S',
-                   help='wait up to S seconds for subscribers before playing (default 2)')
-    p.add_argument('--domain-id', type=int, default=None, help='ROS domain id (default: ROS_DOMAIN_ID)')
-
-
-def main_play(args) -> int:
-    params = {'bag': args.bag, 'rate': float(args.rate), 'loop': bool(args.loop),
-              'clock': not args.no_clock, 'pace_topic': args.pace_topic,
-              'pace_window_s': float(args.pace_window),
-              'wait_for_subscribers_s': float(args.wait_subscribers),
-              'exact_bytes': bool(args.exact)}
-    if args.topics:
-        params['topics'] = list(args.topics)
-    import math
-    if not (math.isfinite(args.rate) and args.rate >= 0):
-        raise ValueError(f'--rate must be a finite number >= 0, not {args.rate}')
-    bag_topic_types(args.bag)  # one-line error for a missing, empty or broken bag before ROS
-    stop = threading.Event()
-    with Graph(args.domain_id) as g:
-        node = g.add(PlayerNode('player', params, context=g.context))
-        g.start()
-        _install_stop(stop)
-        t0 = time.monotonic()
-        last = t0
-        while not node.done.wait(0.2):
-            if stop.is_set():
-                break
-            if time.monotonic() - last >= 5.0:
-                last = time.monotonic()
-                print(f'play: {node.published} messages in {last - t0:.0f} s', file=sys.stderr)
-        node.stop()
-        span = ((node.last_ns or 0) - (node.first_ns or 0)) / NS
-        print(f'played {node.published} messages ({span:.1f} s of recording, {node.loops} '
-              f'loop(s)) in {time.monotonic() - t0:.1f} s')
-        if node.error:
-            raise ValueError(node.error)
-    return 0
-
-
-def _install_stop(event: threading.Event) -> None:
-    def handler(signum, frame):
-        event.set()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        try:
-            signal.signal(sig, handler)
-        except ValueError:  # not the main thread
-            pass
-
-
-# the interface of wind_node.cli: add_arguments(parser), main(args)
-add_arguments = add_play_arguments
-main = main_play

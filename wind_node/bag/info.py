@@ -1,20 +1,9 @@
-"""``windcomp info BAG``: what a recording holds (the ``ros2 bag info`` equivalent)."""
+"""What a recording holds, for the terminal (``windcomp info BAG``, the ``ros2 bag info``
+equivalent: wind_node.commands.info)."""
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
 import time
-
-from .errors import BagError
-from .reader import bag_info
-
-
-def add_info_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``windcomp info``."""
-    parser.add_argument('bag', help='bag directory or .mcap file')
-    parser.add_argument('--json', action='store_true', help='print the summary as JSON')
 
 
 def format_info(info: dict) -> str:
@@ -38,15 +27,3 @@ def format_info(info: dict) -> str:
         qos = t['offered_qos_profiles'][0]['reliability'] if t['offered_qos_profiles'] else '-'
         lines.append(f'  {topic:<{width}}  {t["type"]:<45} {t["message_count"]:>9} msgs  {qos}')
     return '\n'.join(lines)
-
-
-def main_info(args: argparse.Namespace) -> int:
-    """Print the summary of ``args.bag``; exit status 0, or 2 with a one-line reason on
-    stderr."""
-    try:
-        info = bag_info(args.bag)
-    except (BagError, OSError) as exc:
-        print(f'windcomp info: error: {str(exc).splitlines()[0]}', file=sys.stderr)
-        return 2
-    print(json.dumps(info, indent=1) if args.json else format_info(info))
-    return 0

@@ -8,15 +8,17 @@ report as ``<report stem>_<rank>_<effect>.png`` unless ``--no-plots``.
 """
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 
+from wind_node.diagnosis.core import Options, diagnose
+from wind_node.diagnosis.recording import read_recording
 from wind_node.physics.installation import Installation
 
-from .core import Options, diagnose
 
-
-def add_arguments(parser):
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``windcomp diagnose``."""
     parser.add_argument("recording", help="recording: rosbag2 directory / .mcap file, or NCAR RAF .nc")
     parser.add_argument("--config", required=True, help="installation file (ROS 2 parameters YAML)")
     parser.add_argument("--simulation", metavar="SIM_BAG",
@@ -35,27 +37,9 @@ def add_arguments(parser):
     parser.add_argument("--quiet", action="store_true", help="no progress or summary on the terminal")
 
 
-def _read_recording(path, progress):
-    if not os.path.exists(path):
-        raise ValueError(f"{path}: no such recording")
-    if path.lower().endswith((".nc", ".cdf", ".netcdf")):
-        from wind_node.importers.ncar import read_ncar_netcdf
-        progress(f"reading NCAR netCDF {path}")
-        out = read_ncar_netcdf(path)
-        streams, ref = out[0], out[1]
-        return streams, ref
-    from msgs_adapters.convert import INPUT_TOPICS, columns_to_streams
-    from wind_node.bag import BagReader
-    progress(f"reading recording {path}")
-    with BagReader(path) as reader:
-        # only the input topics: a recording of a live graph also holds its outputs
-        streams = columns_to_streams(reader.read([t for t in INPUT_TOPICS if t in reader.topics]))
-    if "probe" not in streams:
-        raise ValueError(f"{path}: no /probe/* pressures in the recording")
-    return streams, None
-
-
-def main(args) -> int:
+def main(args: argparse.Namespace) -> int:
+    """Diagnose, write the report (and plots, and the fitted file); exit status 0 (bad input: a
+    ValueError, one line, exit 2)."""
     from wind_node.config import load_config, save_config
 
     quiet = bool(getattr(args, "quiet", False))
@@ -67,19 +51,19 @@ def main(args) -> int:
     if args.block_s <= 0 or args.wind_window_s <= 0 or args.folds < 2:
         raise ValueError("--block-s and --wind-window-s must be > 0 and --folds >= 2")
     inst: Installation = load_config(args.config)
-    streams, solution = _read_recording(args.recording, progress)
+    streams, solution = read_recording(args.recording, progress)
     if args.against_solution and solution is None:
         raise ValueError("--against-solution needs a recording that stores a solution (NCAR netCDF)")
     sim_streams = None
     if args.simulation:
-        sim_streams, _ = _read_recording(args.simulation, progress)
+        sim_streams, _ = read_recording(args.simulation, progress)
     if args.against_solution and sim_streams is not None:
         raise ValueError("give either --simulation or --against-solution, not both")
     opt = Options(block_s=args.block_s, window_s=args.wind_window_s, folds=args.folds)
     d = diagnose(streams, inst, simulation=sim_streams,
                  solution=solution if args.against_solution else None, options=opt,
                  progress=progress, name=os.path.basename(os.path.normpath(args.recording)))
-    from . import report as R
+    from wind_node.diagnosis import report as R
     report_dir = os.path.dirname(os.path.abspath(args.report))
     if not os.path.isdir(report_dir):
         raise ValueError(f"{args.report}: directory {report_dir} does not exist")
@@ -101,6 +85,3 @@ def main(args) -> int:
     if not quiet:
         print(R.summary(d, rep, args.write_config, args.report))
     return 0
-
-
-main_diagnose = main
