@@ -4,7 +4,8 @@ import pytest
 
 from wind_node.calibration.uncertainty import InputSigmas
 from wind_node.config import ConfigError, load_sigmas
-from wind_node.pipeline import estimate_streams, sigmas_from_params
+from wind_node.config import sigmas_from_params
+from wind_node.pipeline import estimate_streams
 from wind_node.sim import get_scenario, simulate
 
 

@@ -8,14 +8,37 @@ from __future__ import annotations
 import copy
 import dataclasses
 import difflib
+import math
 import os
 import re
 
 import yaml
 
+from typing import TYPE_CHECKING
+
 from wind_node.physics.installation import Installation
 
+if TYPE_CHECKING:
+    from wind_node.calibration.uncertainty import InputSigmas
+
 INSTALLATION_KEYS = tuple(f.name for f in dataclasses.fields(Installation))
+# The wind node's own run-time parameters (wind_node.nodes.wind) beside the installation's in
+# ``wind_node: ros__parameters:``: defaults, and the keys a file may set.
+WIND_DEFAULTS = {
+    'max_wait_s': 0.5,
+    'stream_timeout_s': 1.0,
+    'check_period_s': 0.05,
+    'min_batch_interval_s': 0.002,
+    'coalesce_s': 0.002,  # wait this long in a callback for the rest of a scan (0: off)
+    'covariance': True,
+    'covariance_period_s': 0.1,
+    'lossless': True,
+    'best_effort_inputs': False,
+    'history_samples': 2000,
+    'jump_threshold_s': 2.0,  # a stamp this far ahead of its stream's last needs confirming
+    'diagnostics_period_s': 1.0,
+    'qos_depth': 5000,  # publisher history: a whole batch of a fast replay stays queued
+}
 
 
 class ConfigError(ValueError):
@@ -73,7 +96,7 @@ class _LimitedLoader(yaml.SafeLoader):
 _LimitedLoader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT, list("-+0123456789."))
 
 
-def load_yaml(path):
+def load_yaml(path: str | os.PathLike) -> object:
     """The YAML document of ``path`` with the limits of :class:`_LimitedLoader`; ConfigError
     (one line naming the file) for anything else."""
     try:
@@ -99,7 +122,7 @@ def load_yaml(path):
         raise ConfigError(f"{path}: YAML too deeply nested or too large") from None
 
 
-def read_parameter_file(path):
+def read_parameter_file(path: str | os.PathLike) -> dict:
     """The whole parameter file as a dict; ConfigError with a one-line reason on failure."""
     if not os.path.exists(path):
         raise ConfigError(f"{path}: no such installation file")
@@ -109,7 +132,7 @@ def read_parameter_file(path):
     return doc
 
 
-def wind_node_parameters(doc, path="config"):
+def wind_node_parameters(doc: dict, path: str | os.PathLike = "config") -> dict:
     """The ``wind_node`` -> ``ros__parameters`` mapping of a parameter file."""
     section = doc.get("wind_node")
     if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):
@@ -117,14 +140,13 @@ def wind_node_parameters(doc, path="config"):
     return section["ros__parameters"]
 
 
-def check_known_keys(params, path):
+def check_known_keys(params: dict, path: str | os.PathLike) -> None:
     """ConfigError for a key of ``wind_node.ros__parameters`` that nothing reads, with a
     did-you-mean (a misspelt key would otherwise silently leave its default in place)."""
     known = set(INSTALLATION_KEYS) | {"uncertainty"}
     unknown = [k for k in params if k not in known and not str(k).startswith("uncertainty.")]
     if not unknown:
         return
-    from wind_node.nodes.wind import WIND_DEFAULTS  # the wind node's own run-time parameters
     known |= set(WIND_DEFAULTS)
     for key in unknown:
         if key not in known:
@@ -133,10 +155,27 @@ def check_known_keys(params, path):
             raise ConfigError(f"{path}: unknown parameter wind_node.{key}{hint}")
 
 
+def sigmas_from_params(params: dict) -> InputSigmas:
+    """InputSigmas from the wind node's ``uncertainty`` parameters (Table 3 defaults for the rest)."""
+    from wind_node.calibration.uncertainty import InputSigmas
+    block = params.get("uncertainty") or {}
+    flat = {k.split(".", 1)[1]: v for k, v in params.items() if k.startswith("uncertainty.")}
+    block = {**block, **flat}
+    fields = InputSigmas.__dataclass_fields__
+    kw = {}
+    for k, v in block.items():
+        if k not in fields:
+            raise ValueError(f"unknown uncertainty parameter {k!r} (one of {', '.join(fields)})")
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise ValueError(f"uncertainty.{k} must be a number >= 0, got {v!r}")
+        kw[k] = float(v)
+    return InputSigmas(**kw)
+
+
 REQUIRED = ("lever_arm", "flow_angle_model")
 
 
-def load_config(path) -> Installation:
+def load_config(path: str | os.PathLike) -> Installation:
     """Read an installation file; ConfigError (one line) for a missing or nonsensical parameter."""
     params = wind_node_parameters(read_parameter_file(path), path)
     check_known_keys(params, path)
@@ -153,9 +192,8 @@ def load_config(path) -> Installation:
         raise ConfigError(f"{path}: {exc}"[:300]) from None
 
 
-def load_sigmas(path):
+def load_sigmas(path: str | os.PathLike) -> InputSigmas:
     """The input uncertainties of the installation file (``wind_node.uncertainty``; Table 3 defaults)."""
-    from wind_node.pipeline import sigmas_from_params
     params = wind_node_parameters(read_parameter_file(path), path)
     block = params.get("uncertainty")
     if block is not None and not isinstance(block, dict):
@@ -167,14 +205,15 @@ def load_sigmas(path):
         raise ConfigError(f"{path}: {exc}"[:300]) from None
 
 
-def node_parameters(path, node):
+def node_parameters(path: str | os.PathLike, node: str) -> dict:
     """``ros__parameters`` of another node in the same file ({} when the file has no such section)."""
     doc = read_parameter_file(path)
     section = doc.get(node) or {}
     return dict(section.get("ros__parameters") or {})
 
 
-def save_config(inst: Installation, path, template=None, comment=None):
+def save_config(inst: Installation, path: str | os.PathLike, template: str | os.PathLike | None = None,
+                comment: str | None = None) -> None:
     """Write ``inst`` as a parameter file; other sections and keys of ``template`` are kept."""
     doc = copy.deepcopy(read_parameter_file(template)) if template else {}
     section = doc.setdefault("wind_node", {}).setdefault("ros__parameters", {})

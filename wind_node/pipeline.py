@@ -7,10 +7,16 @@ published wind always carries its uncertainty. One code path for one sample and 
 """
 from __future__ import annotations
 
-import numpy as np
+from typing import TYPE_CHECKING
+
 
 from wind_node.calibration.uncertainty import InputSigmas, covariance_elements, covariance_elements_fast
 from wind_node.physics import estimator
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from wind_node.physics.installation import Installation
 
 _PAIRS = {"var_u": (0, 0), "var_v": (1, 1), "var_w": (2, 2), "cov_uv": (0, 1), "cov_uw": (0, 2), "cov_vw": (1, 2)}
 # the air columns add_covariance fills
@@ -18,7 +24,8 @@ COVARIANCE_KEYS = (*_PAIRS, "var_ua_x", "var_ua_y", "var_ua_z", "cov_ua_xy", "co
                    "cov_ua_yz")
 
 
-def add_covariance(aligned, air, inst, sigmas):
+def add_covariance(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray], inst: Installation,
+                   sigmas: InputSigmas) -> dict[str, np.ndarray]:
     """Fill the covariance columns of ``air`` in place (m^2/s^2) and return it (many samples: the
     closed-form sum ``covariance_elements_fast``, equal to the reference to rounding)."""
     n = len(air["t"])
@@ -31,7 +38,8 @@ def add_covariance(aligned, air, inst, sigmas):
     return air
 
 
-def estimate_streams(streams, inst, sigmas: InputSigmas | None = InputSigmas(), backend="auto"):
+def estimate_streams(streams: dict[str, dict[str, np.ndarray]], inst: Installation,
+                     sigmas: InputSigmas | None = InputSigmas(), backend: str = "auto") -> dict[str, np.ndarray]:
     """Air data and wind at every probe sample, with covariance unless ``sigmas`` is None
     (``backend``: the estimator's, see ``estimator.estimate_aligned``; ``"numba"`` aligns with
     the compiled twin too, the same numbers)."""
@@ -40,19 +48,3 @@ def estimate_streams(streams, inst, sigmas: InputSigmas | None = InputSigmas(), 
     if sigmas is not None and len(air["t"]):
         add_covariance(aligned, air, inst, sigmas)
     return air
-
-
-def sigmas_from_params(params: dict) -> InputSigmas:
-    """InputSigmas from the wind node's ``uncertainty`` parameters (Table 3 defaults for the rest)."""
-    block = params.get("uncertainty") or {}
-    flat = {k.split(".", 1)[1]: v for k, v in params.items() if k.startswith("uncertainty.")}
-    block = {**block, **flat}
-    fields = InputSigmas.__dataclass_fields__
-    kw = {}
-    for k, v in block.items():
-        if k not in fields:
-            raise ValueError(f"unknown uncertainty parameter {k!r} (one of {', '.join(fields)})")
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
-            raise ValueError(f"uncertainty.{k} must be a number >= 0, got {v!r}")
-        kw[k] = float(v)
-    return InputSigmas(**kw)

@@ -10,7 +10,7 @@ import pytest
 
 from msgs_adapters.convert import columns_to_air
 from wind_node.bag import read_bag
-from wind_node.commands.campaign import find_recordings, make_jobs, run_campaign
+from wind_node.campaign import find_recordings, make_jobs, run_campaign
 from wind_node.sim.recording import write_simulation
 from wind_node.sim import get_scenario, load_truth, simulate
 

@@ -15,7 +15,7 @@ import pytest
 
 from msgs_adapters.convert import columns_to_streams
 from wind_node.bag import read_bag
-from wind_node.commands.serial_capture import import_serial_capture
+from wind_node.importers.serial_capture import import_serial_capture
 from wind_node.drivers.capture import CaptureWriter
 from wind_node.drivers.framing import nmea_wrap
 from wind_node.nodes.devices import FlightEncoder

@@ -8,7 +8,7 @@ import pytest
 
 from msgs_adapters.convert import columns_to_air
 from wind_node.bag import BagWriter, read_bag
-from wind_node.commands.process import process_recording
+from wind_node.processing import process_recording
 from wind_node.sim.recording import write_simulation
 from wind_node.config import load_config
 from wind_node.sim import get_scenario, load_truth, simulate

@@ -8,7 +8,7 @@ import pytest
 
 from msgs_adapters.convert import PROBE_TOPICS, columns_to_streams
 from wind_node.bag import BagWriter, read_bag
-from wind_node.commands.process import process_recording
+from wind_node.processing import process_recording
 from wind_node.config import load_config
 from wind_node.physics import estimator as est
 from wind_node.pipeline import estimate_streams

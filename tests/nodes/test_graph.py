@@ -12,7 +12,7 @@ from msgs_adapters.convert import OUTPUT_TOPICS, PROBE_TOPICS, columns_to_stream
 from node_helpers import wait_until
 from test_wind_replay import VALUE_KEYS, replay_through_graph
 from wind_node.bag import read_bag
-from wind_node.commands.process import process_recording
+from wind_node.processing import process_recording
 from wind_node.sim.recording import write_simulation
 from wind_node.config import load_config
 from wind_node.drivers.ins_node import InsDriver
@@ -154,7 +154,7 @@ def _write_inputs(columns, out):
 
 @pytest.mark.skipif(not NCAR.exists(), reason='shared NCAR recording not present')
 def test_ncar_recording_replays_through_the_nodes(tmp_path, domain_id):
-    from wind_node.commands.importer import import_ncar
+    from wind_node.importers.recordings import import_ncar
     bag = tmp_path / 'ncar'
     import_ncar(str(NCAR), str(bag))
     inst = load_config(CONFIG / 'ncar-gv.yaml')

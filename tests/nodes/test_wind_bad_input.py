@@ -16,7 +16,7 @@ from msgs_adapters.topics import TOPICS
 from node_helpers import Collector, wait_until
 from test_wind_replay import VALUE_KEYS
 from wind_node.bag import BagWriter, read_bag
-from wind_node.commands.process import process_recording
+from wind_node.processing import process_recording
 from wind_node.nodes.common import Graph
 from wind_node.nodes.wind import WindNode
 from wind_node.sim import get_scenario, simulate

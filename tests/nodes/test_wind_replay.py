@@ -14,7 +14,7 @@ import pytest
 from msgs_adapters.convert import INPUT_TOPICS, OUTPUT_TOPICS
 from node_helpers import wait_until
 from wind_node.bag import read_bag
-from wind_node.commands.process import process_recording
+from wind_node.processing import process_recording
 from wind_node.sim.recording import write_simulation
 from wind_node.nodes.common import Graph
 from wind_node.nodes.player import PlayerNode

@@ -24,6 +24,7 @@ import os
 import shutil
 import time
 from collections import deque
+from collections.abc import Iterator
 from contextlib import contextmanager
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
@@ -234,7 +235,7 @@ class _Block:
 
 
 @contextmanager
-def remove_failed_output(path: str | os.PathLike):
+def remove_failed_output(path: str | os.PathLike) -> Iterator[None]:
     """Around a command that writes the bag ``path``: if the block fails, the bag it created
     is removed (a half-written output would only block the rerun). A path that existed before
     the block is never touched."""

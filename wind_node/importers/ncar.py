@@ -424,7 +424,7 @@ def _with_t(t_ns, cols):
     return {"t": t_ns * 1e-9, "t_ns": t_ns, **cols}
 
 
-def read_ncar(path) -> NcarImport:
+def read_ncar(path: str | os.PathLike) -> NcarImport:
     """Read an NCAR RAF netCDF file (any year's or project's names, 1 Hz or high rate) into the
     contract streams (``README`` "Internal data model", SI, physics frames) and NCAR's solution.
 
@@ -612,7 +612,7 @@ def _solution(f, names, clock, T_amb, out):
     return ref
 
 
-def read_ncar_netcdf(path):
+def read_ncar_netcdf(path: str | os.PathLike) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, np.ndarray], dict]:
     """(streams, reference, global attributes) of :func:`read_ncar`; ImportError_ with a one-line
     reason."""
     r = read_ncar(path)

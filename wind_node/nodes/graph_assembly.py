@@ -32,8 +32,16 @@ from wind_node.config import read_parameter_file, wind_node_parameters
 from .common import Graph, install_stop_handlers
 
 if TYPE_CHECKING:
+    import rclpy
+    from rclpy.node import Node
+
     from wind_node.calibration.uncertainty import InputSigmas
     from wind_node.physics.installation import Installation
+
+    from .flight_cache import FlightSource
+    from .local_bus import LocalBus
+    from .player import PlayerNode
+    from .wind import WindNode
 
 DEFAULT_GRAPH = Path(__file__).resolve().parents[2] / 'config' / 'graph.yaml'
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'caravan-boom.yaml'
@@ -56,7 +64,8 @@ def _section(doc: dict, node: str) -> dict:
     return dict(sec.get('ros__parameters') or {})
 
 
-def graph_parameters(config_path, graph_path=None) -> dict:
+def graph_parameters(config_path: str | os.PathLike, graph_path: str | os.PathLike | None = None
+                     ) -> dict[str, dict]:
     """{node name: parameters} for the graph: ``graph_path`` (default config/graph.yaml when it
     exists) overridden key by key by the node sections of the installation file."""
     doc_cfg = read_parameter_file(config_path)
@@ -92,7 +101,8 @@ def port_present(port: str) -> bool:
     return os.path.exists(port)
 
 
-def make_driver(kind: str, params: dict, context, bus=None):
+def make_driver(kind: str, params: dict, context: rclpy.Context, bus: LocalBus | None = None) -> Node:
+    """The driver node of ``kind`` (probe, ins, aimms) with ``params``."""
     if kind == 'probe':
         from wind_node.drivers.probe_node import ProbeDriver as cls
     elif kind == 'ins':
@@ -102,7 +112,7 @@ def make_driver(kind: str, params: dict, context, bus=None):
     return cls(DRIVER_NODES[kind], params, context=context, bus=bus)
 
 
-def simulated_flight(graph: dict, inst):
+def simulated_flight(graph: dict, inst: Installation) -> FlightSource:
     """The built-in simulated flight, flown with installation ``inst``: a
     ``flight_cache.FlightSource`` (from the cache, or flown by a child process; ``.flight()``
     waits for it)."""
@@ -153,11 +163,12 @@ def _local_topics(bus, drivers: dict, wind, player) -> dict | None:
 
 
 def _wind_params(section: dict) -> dict:
-    from .wind import WIND_DEFAULTS
+    from wind_node.config import WIND_DEFAULTS
     return {k: v for k, v in section.items() if k in WIND_DEFAULTS}
 
 
-def summary_line(elapsed: float, wind, drivers: dict, player=None) -> str:
+def summary_line(elapsed: float, wind: WindNode, drivers: dict, player: PlayerNode | None = None) -> str:
+    """The periodic summary: rate, samples, NaN count, last wind, the drivers' modes."""
     st = wind.stats
     rate = getattr(wind, '_summary_rate', 0.0)
     last = wind.last

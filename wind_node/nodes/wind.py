@@ -60,6 +60,7 @@ from msgs_adapters.one_sample import ONE_SAMPLE_MAX, output_payloads
 from msgs_adapters.ros import drain, msg_class, quiet_subscription_events, small_codec, \
     subscriber_qos
 from msgs_adapters.topics import topic_spec
+from wind_node.config import WIND_DEFAULTS  # noqa: F401 - its parameters (the installation file's schema)
 from wind_node.physics import estimator, kernel
 from wind_node.pipeline import COVARIANCE_KEYS, add_covariance
 from wind_node.physics.installation import Installation
@@ -69,22 +70,6 @@ from .local_bus import INS_READ, PROBE_SCAN
 
 NS = 1_000_000_000
 FP = 'sensor_msgs/msg/FluidPressure'
-
-WIND_DEFAULTS = {
-    'max_wait_s': 0.5,
-    'stream_timeout_s': 1.0,
-    'check_period_s': 0.05,
-    'min_batch_interval_s': 0.002,
-    'coalesce_s': 0.002,  # wait this long in a callback for the rest of a scan (0: off)
-    'covariance': True,
-    'covariance_period_s': 0.1,
-    'lossless': True,
-    'best_effort_inputs': False,
-    'history_samples': 2000,
-    'jump_threshold_s': 2.0,  # a stamp this far ahead of its stream's last needs confirming
-    'diagnostics_period_s': 1.0,
-    'qos_depth': 5000,  # publisher history: a whole batch of a fast replay stays queued
-}
 
 NAN_COVARIANCE = [float('nan')] * len(COVARIANCE_KEYS)
 COMPILE_AFTER_S = 10.0  # a fresh install's kernel compile starts by then without an output

@@ -11,9 +11,11 @@ import resource
 import sys
 import time
 import tracemalloc
+from collections.abc import Sequence
 
 
-def main(argv=None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the benchmark; prints its figures, returns the exit status."""
     ap = argparse.ArgumentParser(prog="sim-bench", description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=30.0)
     ap.add_argument("--rate", type=float, default=100.0, help="probe and INS rate, Hz")

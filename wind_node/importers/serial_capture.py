@@ -1,6 +1,7 @@
-"""``windcomp import serial-capture --format nmea|vectornav|novatel|pscan|aimms FILE --out BAG``.
+"""Any raw serial capture -> a recording (``windcomp import serial-capture --format
+nmea|vectornav|novatel|pscan|aimms FILE --out BAG``: wind_node.commands.importer).
 
-Any raw serial capture -> a recording, through the live drivers' parsers, sample-clock stamping
+Through the live drivers' parsers, sample-clock stamping
 and record assembly (``wind_node.drivers``: the same records, stamps and messages as the driver
 nodes would publish from the same bytes):
 
@@ -29,7 +30,7 @@ import numpy as np
 
 from msgs_adapters.convert import streams_to_columns
 from wind_node.drivers import PARSERS
-from wind_node.drivers.capture import MAGIC, CaptureWriter, parse_capture
+from wind_node.drivers.capture import MAGIC, CaptureReader, CaptureWriter, parse_capture
 from wind_node.drivers.ins_assembly import (ATTITUDE_COLUMNS, FIX_COLUMNS, VELOCITY_COLUMNS, InsAssembler,
                                             ins_message_columns)
 from wind_node.drivers.nmea import NmeaRMC, NmeaZDA
@@ -40,17 +41,6 @@ FORMATS = ("nmea", "vectornav", "novatel", "pscan", "aimms")
 GPS_EPOCH_UNIX = 315964800.0
 GPS_LEAP_S = 18.0  # GPS - UTC since 2017
 PLAIN_CHUNK = 64  # bytes a read when a plain file is fed
-
-
-def add_arguments(p):
-    """Options of ``import serial-capture`` (added to the import command's parser)."""
-    p.add_argument("--format", dest="serial_format", choices=FORMATS,
-                   help="serial-capture: the capture's format")
-    p.add_argument("--epoch", type=float, default=None,
-                   help="serial-capture of a plain file: UTC seconds added to the device's time of day "
-                        "(NMEA, AIMMS-20) or power-up clock (pscan)")
-    p.add_argument("--geoid-separation", type=float, default=0.0,
-                   help="serial-capture, NMEA: geoid separation (m) for a GGA without one (0: its MSL altitude)")
 
 
 def is_capture(path: str) -> bool:
@@ -128,7 +118,8 @@ def _arrays(rows, names) -> dict:
             for k, v in cols.items()}
 
 
-def capture_columns(path: str, fmt: str, geoid_separation_m: float = 0.0):
+def capture_columns(path: str, fmt: str, geoid_separation_m: float = 0.0
+                    ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, int], dict[str, int], CaptureReader]:
     """(message columns by topic, parser counters, stamping and assembly counters, reader) of a
     ``.wcap`` capture of an INS/GNSS or probe-scan port."""
     parser = PARSERS[fmt](geoid_separation_m=geoid_separation_m) if fmt == "nmea" else PARSERS[fmt]()
@@ -178,7 +169,7 @@ def import_serial_capture(path: str, out: str, fmt: str, compression: str = "zst
             used = plain_to_capture(path, fmt, src, epoch)
             note = f"; a plain file: stamped by the device clock (epoch {used:.0f} s)"
         if fmt == "aimms":
-            from wind_node.commands.importer import import_aimms_capture
+            from .recordings import import_aimms_capture
             try:
                 n, n_met, n_state, counters, reader = import_aimms_capture(src, out, compression, aimms_checksum)
             except ValueError as exc:
@@ -203,12 +194,3 @@ def import_serial_capture(path: str, out: str, fmt: str, compression: str = "zst
 def _bad(counters: dict) -> str:
     bad = ", ".join(f"{k} {v}" for k, v in counters.items() if v and k not in ("bytes_rx", "frames_ok"))
     return bad or "none"
-
-
-def main(args) -> int:
-    fmt = getattr(args, "serial_format", None)
-    if fmt is None:
-        raise ValueError("import serial-capture needs --format " + "|".join(FORMATS))
-    print(import_serial_capture(args.file, args.out, fmt, args.compression, args.epoch, args.geoid_separation,
-                                args.aimms_checksum))
-    return 0
