@@ -76,7 +76,7 @@ def test_recorded_bag_reads_back_with_every_message(tmp_path, domain_id):
     assert (out / 'metadata.yaml').exists()
 
 
-RECORD = ('import sys, argparse; from wind_node.nodes.recorder import add_arguments, main; '
+RECORD = ('import sys, argparse; from wind_node.commands.record import add_arguments, main; '
           'p = argparse.ArgumentParser(); add_arguments(p); sys.exit(main(p.parse_args()))')
 
 
