@@ -13,8 +13,8 @@ import numpy as np
 from msgs_adapters import topics
 from wind_node.physics import frames
 from wind_node.physics.limits import LIMITS
+from wind_node.physics.constants import T0_C
 
-T0_C = 273.15
 PROBE_TOPICS = {"/probe/static_pressure": "p_si", "/probe/dynamic_pressure": "q_ci",
                 "/probe/alpha_pressure": "dp_alpha", "/probe/beta_pressure": "dp_beta"}
 INPUT_TOPICS = topics.INPUT_TOPICS

@@ -1,31 +1,9 @@
-"""The calibration's cheaper paths against the exact ones, and the effective degrees of freedom
-of the cluster sigmas against analytic cases."""
+"""The effective degrees of freedom of the cluster sigmas against analytic cases, and the methods
+run in a forked child against the same steps in this process. (The jackknife from per-cluster sums
+against explicit refits is in tests/test_twins.py, with every other reference/fast pair.)"""
 import numpy as np
 
 from wind_node.calibration import dlr, und
-from wind_node.calibration.und import _cluster_sums, _jack_sums
-
-
-def test_cluster_jackknife_from_sums_equals_refits():
-    # the leave-one-cluster-out refit of a linearised instrumental fit, computed from per-cluster
-    # sums at once, against an explicit refit without each cluster
-    rng = np.random.default_rng(3)
-    n, p = 400, 3
-    Z = rng.normal(size=(n, p))
-    J = Z + 0.3 * rng.normal(size=(n, p))
-    r = rng.normal(size=n)
-    clusters = rng.integers(0, 9, size=n) * 7 + 100  # arbitrary labels
-    x = np.array([0.5, -1.0, 2.0])
-    ZJ, Zr = _cluster_sums(clusters, Z, J, r)
-    got = np.array(_jack_sums(ZJ, Zr, x))
-    reps = []
-    for c in np.unique(clusters):
-        m = clusters != c
-        reps.append(x - np.linalg.solve(Z[m].T @ J[m], Z[m].T @ r[m]))
-    reps = np.array(reps)
-    k = reps.shape[0]
-    want = np.sqrt((k - 1) / k * np.sum((reps - reps.mean(0)) ** 2, axis=0))
-    np.testing.assert_allclose(got, want, rtol=1e-10)
 
 
 def test_cluster_dof_analytic_cases():

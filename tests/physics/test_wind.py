@@ -184,3 +184,14 @@ def test_matches_faam_p_winds_with_its_beta_sign():
         faam = V + A3 @ A2 @ A1 @ T
         ours = run(U, al, be, phi, th, psi, vg=(V[1], V[0], -V[2]))
         np.testing.assert_allclose(ours, faam, atol=1e-9)
+
+
+def test_wind_direction_known_cases_and_calm():
+    # the contract's FROM direction: a wind toward the south-west blows from the north-east (45),
+    # toward the east from the west (270); a calm has no direction (NaN), as a NaN input
+    got = wind.wind_direction_from_deg(np.array([-1.0, 1.0, 0.0, 0.0, np.nan, -1e-300]),
+                                       np.array([-1.0, 0.0, 0.0, -0.0, 1.0, 5.0]))
+    np.testing.assert_allclose(got[:2], [45.0, 270.0], atol=1e-12)
+    assert np.isnan(got[2:5]).all()
+    assert 0.0 <= got[5] < 360.0  # a tiny negative u: 180, never 360
+    assert float(wind.wind_direction_from_deg(0.0, -10.0)) == 0.0  # from the north, not 360

@@ -11,8 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-DEG = math.pi / 180.0
-G0 = 9.80665  # m/s^2, standard gravity (Mallaun Eq. 12)
+from wind_node.physics.constants import DEG, G0  # noqa: F401 - the package's; G0: Mallaun Eq. 12
 
 
 class CalibrationError(ValueError):

@@ -23,6 +23,7 @@ import math
 
 import numpy as np
 
+from wind_node.physics.constants import R_DRY
 from wind_node.physics.estimator import NAN_BITS
 from wind_node.physics.static_error import polyval
 
@@ -79,7 +80,7 @@ def _reduced_pressure(flight, inst, air):
         i1 = min(i1, i0 + flight.n(5.0))
         h_ref = np.nanmean(h[i0:i1])
         tv = np.nanmean(Tv[sl])
-        y[sl] = p_si[sl] * np.exp(G0 * (h[sl] - h_ref) / (287.05 * tv))
+        y[sl] = p_si[sl] * np.exp(G0 * (h[sl] - h_ref) / (R_DRY * tv))
     return y, h
 
 
@@ -287,7 +288,7 @@ def _reduction_sigma(flight, inst, air, blocks, B, good, rows, sigma_T=1.0):
     T = B.mean(flight.virtual_temperature(air), good)[abs_blocks]
     p = B.mean(flight.aligned["p_si"], good)[abs_blocks]
     dz = np.abs(h - ref.h0) if getattr(ref, "kind", "ground") == "ground" else abs(ref.dz_m) + 0 * h
-    v = p * G0 * dz * sigma_T / (287.05 * T ** 2)
+    v = p * G0 * dz * sigma_T / (R_DRY * T ** 2)
     return float(np.nanmean(v)) if np.isfinite(v).any() else 0.0
 
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from wind_node.physics import airdata, estimator
+from wind_node.physics.constants import R_DRY
 from wind_node.physics.frames import body_to_ned, ned_to_body
 from wind_node.physics.limits import in_range, value_in_range
 
@@ -52,7 +53,7 @@ class PressureReference:
     def at_probe(self, t, h, Tv):
         """Reference static pressure at the probe (Pa): hydrostatic from the ground (Eq. 12)."""
         Tmean = Tv if self.T0 is None else 0.5 * (Tv + self.T0)
-        return self.p0 * np.exp(-G0 * (h - self.h0) / (287.05 * Tmean))
+        return self.p0 * np.exp(-G0 * (h - self.h0) / (R_DRY * Tmean))
 
 
 REFERENCE_TOPIC = "/reference/static_pressure"  # sensor_msgs/FluidPressure, Pa (contract extension)
@@ -101,7 +102,7 @@ class StaticPressureSeries:
         gap = (self.t[j] - self.t[j - 1]) > REFERENCE_MAX_GAP_S
         p = np.where(gap, np.nan, p)
         # the reference sits dz above the ports: the ports see more pressure when dz > 0
-        return p * np.exp(G0 * self.dz_m / (287.05 * Tv))
+        return p * np.exp(G0 * self.dz_m / (R_DRY * Tv))
 
 
 class Flight:

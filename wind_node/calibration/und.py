@@ -22,6 +22,7 @@ import numpy as np
 from scipy import optimize
 
 from wind_node.physics import estimator
+from wind_node.physics.constants import R_DRY
 
 from .common import StepResult, index_range, replace_inst
 from .flight import Flight
@@ -152,7 +153,7 @@ def _reference_rows(flight: Flight, inst):
     y = _absolute_dps(flight, inst, air)
     good = _good(air) & np.isfinite(y)
     q_ci = np.asarray(flight.aligned["q_ci"], dtype=float)
-    rho_v = np.asarray(air["p_s"]) / (287.05 * np.asarray(air["T_s"])) * np.asarray(air["tas"])
+    rho_v = np.asarray(air["p_s"]) / (R_DRY * np.asarray(air["T_s"])) * np.asarray(air["tas"])
     rows = []
     for iv in flight.of("straight_level", "tower_flyby"):
         if not _absolute_here(flight, iv):

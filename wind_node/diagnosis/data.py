@@ -26,10 +26,8 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from wind_node.physics import estimator
+from wind_node.physics.constants import DEG, G0, R_DRY
 
-DEG = math.pi / 180.0
-G0 = 9.80665
-R_DRY = 287.05
 
 # full-rate columns compared between installations
 COMPARED = ("u", "v", "w", "p_s", "T_s", "tas", "alpha", "beta")

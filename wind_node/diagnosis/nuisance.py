@@ -30,6 +30,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from wind_node.physics.constants import G0, R_DRY
 
 NUISANCE_IDS = ("mean_vertical_wind", "wind_drift", "wind_shear", "turbulence",
                 "gps_altitude_noise", "ins_velocity_noise")
@@ -38,7 +39,6 @@ W_KNOT_S, W_PRIOR = 120.0, 0.3
 DRIFT_KNOT_S, DRIFT_PRIOR = 240.0, 0.5
 SHEAR_PRIOR = 3.0  # m/s per km
 ALT_KNOT_S, ALT_PRIOR = 240.0, 0.5
-G0, R_DRY = 9.80665, 287.05
 # a nuisance fitted beyond this many prior sigmas (RMS over its columns) is not the atmosphere:
 # what it absorbs is left in the residual and reported
 MAX_PRIOR_RATIO = 2.5

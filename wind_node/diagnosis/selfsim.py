@@ -19,6 +19,7 @@ import math
 import numpy as np
 
 from wind_node.physics import frames
+from wind_node.physics.constants import R_DRY
 from wind_node.sim import probe as sim_probe
 from wind_node.sim.atmosphere import CP_D, CV_D
 from wind_node.sim.atmosphere import moist_air as sim_moist_air
@@ -59,7 +60,7 @@ def simulate_recording(a, out, inst, ref, blocks, bm, p_scale):
     if inst.moist_air:
         R, kappa, _, _ = sim_moist_air(p_mod, T_mod, a["rh"])
     else:
-        R = np.full_like(tas, 287.05)
+        R = np.full_like(tas, R_DRY)
         kappa = np.full_like(tas, CP_D / CV_D)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         q_c = sim_probe.dynamic_pressure(tas, p_mod, T_mod, R, kappa)

@@ -7,16 +7,15 @@ from __future__ import annotations
 
 import math
 
-from wind_node.physics import airdata
+from wind_node.physics import airdata, wind
+from wind_node.physics.constants import G0 as _G
+from wind_node.physics.constants import ISA_LAPSE_K_PER_M as _LAPSE
+from wind_node.physics.constants import ISA_P0_PA as _P0
+from wind_node.physics.constants import ISA_P11_PA as _P11
+from wind_node.physics.constants import ISA_T0_K as _T0
+from wind_node.physics.constants import ISA_T11_K as _T11
+from wind_node.physics.constants import R_DRY as _R  # ICAO's 287.05287: < 0.1 m below 20 km
 
-# ISA (ICAO Doc 7488) constants for pressure altitude.
-_P0 = 101325.0          # Pa
-_T0 = 288.15            # K
-_LAPSE = 0.0065         # K/m
-_R = 287.05287          # J/(kg K), ISA dry air
-_G = 9.80665            # m/s^2
-_P11 = 22632.06         # Pa at 11 km
-_T11 = 216.65           # K
 _FT = 0.3048            # m per ft
 
 
@@ -37,11 +36,9 @@ def wind_speed(u: float, v: float) -> float:
 
 
 def wind_direction_from_deg(u: float, v: float) -> float:
-    """Direction the wind blows FROM, degrees true in [0, 360); NaN for calm or NaN input."""
-    if not (math.isfinite(u) and math.isfinite(v)) or (u == 0.0 and v == 0.0):
-        return math.nan
-    d = math.degrees(math.atan2(-u, -v)) % 360.0
-    return 0.0 if d >= 360.0 else d
+    """Direction the wind blows FROM, degrees true in [0, 360); NaN for calm or NaN input
+    (``physics.wind.wind_direction_from_deg`` of one sample)."""
+    return float(wind.wind_direction_from_deg(u, v))
 
 
 def wind_uncertainty(u: float, v: float, cov_uu: float, cov_vv: float, cov_ww: float,

@@ -9,24 +9,24 @@ from __future__ import annotations
 
 import numpy as np
 
-R_DRY = 287.05  # J/(kg K)
-CP_DRY = 1004.67  # J/(kg K)
-CV_DRY = CP_DRY - R_DRY
-KAPPA_DRY = CP_DRY / CV_DRY
-MW_OVER_MD = 18.01528 / 28.9645
-T0_C = 273.15
+from .constants import (BOLTON_A_PA, BOLTON_B, BOLTON_C_DEGC, BOLTON_C_K, CP_DRY, CV_DRY, G0,
+                        KAPPA_DRY, MW_OVER_MD, R_DRY, T0_C)
+
+__all__ = ["CP_DRY", "CV_DRY", "KAPPA_DRY", "MW_OVER_MD", "R_DRY", "T0_C", "dew_point",
+           "dynamic_pressure_from_tas", "hydrostatic_pressure", "mach", "moist_gas",
+           "saturation_vapour_pressure", "static_temperature", "true_airspeed"]
 
 
 def saturation_vapour_pressure(T):
     """Saturation vapour pressure over water, Pa (Bolton 1980), T in K."""
-    return 611.2 * np.exp(17.67 * (T - T0_C) / (T - 29.65))
+    return BOLTON_A_PA * np.exp(BOLTON_B * (T - T0_C) / (T - BOLTON_C_K))
 
 
 def dew_point(e):
     """Dew point over water, K, of the vapour pressure ``e`` (Pa): the inverse of
     :func:`saturation_vapour_pressure` (Bolton 1980; 29.65 K above is 243.5 degC below T0_C)."""
-    ln = np.log(e / 611.2)
-    return T0_C + 243.5 * ln / (17.67 - ln)
+    ln = np.log(e / BOLTON_A_PA)
+    return T0_C + BOLTON_C_DEGC * ln / (BOLTON_B - ln)
 
 
 def moist_gas(rh, T_s, p_s):
@@ -65,6 +65,6 @@ def dynamic_pressure_from_tas(tas, p_s, T_s, R=R_DRY, kappa=KAPPA_DRY):
     return p_s * ((1.0 + tas * tas * (kappa - 1.0) / (2.0 * kappa * R * T_s)) ** (kappa / (kappa - 1.0)) - 1.0)
 
 
-def hydrostatic_pressure(p0, dh, T_v, g=9.80665):
+def hydrostatic_pressure(p0, dh, T_v, g=G0):
     """Reference pressure at a height dh (m) above a point of pressure p0 (Mallaun Eq. 12)."""
     return p0 * np.exp(-g * dh / (R_DRY * T_v))

@@ -28,7 +28,7 @@ from .alignment import align_stream, align_stream_compiled, align_stream_one
 from .static_error import solve_air_data
 from .wind import wind_met
 
-DEG = np.pi / 180.0
+from .constants import DEG
 
 
 class _LazyKernel:

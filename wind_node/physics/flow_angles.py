@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-DEG = np.pi / 180.0
+from .constants import DEG
 
 
 def indicated_angles(dp_alpha, dp_beta, q_ci, mach_number, inst):

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 FLOW_ANGLE_MODELS = ("k_factor", "aventech", "radome")
 K_FACTOR_RANGE = (0.005, 1.0)  # K per degree: near 0 every angle is huge, above 1 all are ~0

@@ -7,7 +7,7 @@ calibration and diagnosis call them piece by piece. Chained over whole arrays, t
 computes what ``estimator.estimate_aligned`` computes with them -- the coupled
 static-error/Mach/moist-air solution, the three flow-angle models with gain and offset, the
 recovery factor, the wind equation with the lever arm, the validity flags and the NaN outputs --
-in one compiled call. ``tests/physics/test_kernel.py`` holds the two paths equal: the same flags
+in one compiled call. ``tests/test_twins.py`` holds the two paths equal: the same flags
 and NaNs, TAS and wind to ~1e-14 relative in practice (contract 1e-9), flow angles to ~1e-16 rad
 (contract 1e-12).
 
@@ -52,9 +52,9 @@ import os
 
 import numpy as np
 
-from . import airdata
-
-DEG = math.pi / 180.0
+from . import constants
+from .constants import DEG
+from .covariance import JACOBIAN_SOURCES, UA_SOURCES
 
 # Installation as plain numbers (numba cannot take the dataclass): indices into the float array F
 F_POLY = 0  # static_error_poly c0..c3 (Pa)
@@ -77,7 +77,8 @@ F_R_DRY = 43
 F_KAPPA_DRY = 44
 F_MW_MD = 45
 F_T0 = 46
-N_F = 47
+F_BOLTON = 47  # Bolton's A (Pa), B, C (K) of airdata.saturation_vapour_pressure
+N_F = 50
 # ... and into the int array I
 I_MODEL = 0  # 0 k_factor, 1 aventech, 2 radome
 I_MOIST = 1
@@ -92,7 +93,13 @@ I_NAN_INPUT = 9
 I_OUT_OF_RANGE = 10
 I_LOW_TAS = 11
 I_NAN_BITS = 12
-N_I = 13
+I_N_SOURCES = 13  # len(covariance.JACOBIAN_SOURCES): columns of jacobians_one's Jw, Ja
+I_N_UA = 14  # its first rows that act through the body air velocity (UA_SOURCES but static_source)
+N_I = 15
+# numba would freeze module globals into its cache of this file, which does not notice a change of
+# covariance.py: the compiled code reads these two from I (pack), not from here
+N_SOURCES = len(JACOBIAN_SOURCES)
+N_UA = len(UA_SOURCES) - 1  # the first rows, acting through the body air velocity (not static_source)
 MODELS = {"k_factor": 0, "aventech": 1, "radome": 2}
 
 OUT_ORDER = ("u", "v", "w", "tas", "alpha", "beta", "p_s", "q_c", "T_s", "mach", "ua_x", "ua_y",
@@ -127,13 +134,14 @@ def pack(inst, flag_bits, passes=2, max_passes=6, tol_pa=1e-3, tol_k=1e-3):
     F[F_GAIN:F_GAIN + 4] = (inst.alpha_gain, inst.alpha_offset_deg, inst.beta_gain, inst.beta_offset_deg)
     F[F_LEVER:F_LEVER + 3] = [float(c) for c in inst.lever_arm]
     F[F_MIN_TAS] = inst.min_tas
-    F[F_MAX_ANG] = inst.max_flow_angle_deg * (np.pi / 180.0)
+    F[F_MAX_ANG] = inst.max_flow_angle_deg * DEG
     F[F_TOL_PA] = tol_pa
     F[F_TOL_K] = tol_k
-    F[F_R_DRY] = airdata.R_DRY
-    F[F_KAPPA_DRY] = airdata.KAPPA_DRY
-    F[F_MW_MD] = airdata.MW_OVER_MD
-    F[F_T0] = airdata.T0_C
+    F[F_R_DRY] = constants.R_DRY
+    F[F_KAPPA_DRY] = constants.KAPPA_DRY
+    F[F_MW_MD] = constants.MW_OVER_MD
+    F[F_T0] = constants.T0_C
+    F[F_BOLTON:F_BOLTON + 3] = constants.BOLTON_A_PA, constants.BOLTON_B, constants.BOLTON_C_K
     I = np.zeros(N_I, dtype=np.int64)  # noqa: E741
     I[I_MODEL] = MODELS[model]
     I[I_MOIST] = bool(inst.moist_air)
@@ -145,6 +153,7 @@ def pack(inst, flag_bits, passes=2, max_passes=6, tol_pa=1e-3, tol_k=1e-3):
     I[I_PASSES] = passes
     I[I_MAX_PASSES] = max_passes
     I[I_NAN_INPUT], I[I_OUT_OF_RANGE], I[I_LOW_TAS], I[I_NAN_BITS] = flag_bits
+    I[I_N_SOURCES], I[I_N_UA] = N_SOURCES, N_UA
     return F, I
 
 
@@ -455,7 +464,7 @@ def _chunk_solve(S, m, k, Fp, moist, cubic, model, stag, bpoly, apoly):
     that are not NaN, moves of dps above tol_pa, moves of T_s above tol_k."""
     (KD, RD, MW1, T0, rec, tol_pa, tol_k, c0, c1, c2, c3, d1, d2, d3, k0, k1, av0, ava, avb,
      bv0, bva, bvb, ra0, ra1, ra2, rb0, rb1, rb2, b0p, b1p, b2p, a0p, a1p, a2p, s_st, cv0, cva,
-     cvb) = Fp
+     cvb, e_a, e_b, e_c) = Fp
     C = CHUNK
     inv_1c1 = 1.0 / (1.0 - c1)
     first = k == 0
@@ -487,7 +496,7 @@ def _chunk_solve(S, m, k, Fp, moist, cubic, model, stag, bpoly, apoly):
             h = S[R_RH * C + j]
             h = 0.0 if h < 0.0 else h  # np.maximum / np.minimum keep a NaN
             h = 1.5 if h > 1.5 else h
-            esat = 611.2 * _exp(17.67 * (Ts - T0) / (Ts - 29.65))  # saturation_vapour_pressure
+            esat = e_a * _exp(e_b * (Ts - T0) / (Ts - e_c))  # saturation_vapour_pressure
             x = h * esat / ps
             R = RD / (1.0 + MW1 * x)
             kap = KD * (1.0 + x * (1.0 / 7.0)) / (1.0 + x * (1.0 / 5.0))
@@ -658,7 +667,7 @@ def _store_valid(S, row, col, c0, m, FL, b_bits):
 
 
 @jit
-def kernel(F, I, block, p_si, q_ci, dp_alpha, dp_beta, T_total, rh, roll, pitch, heading, p, q,
+def kernel(F, I, block, p_si, q_ci, dp_alpha, dp_beta, T_total, rh, roll, pitch, heading, p, q,  # noqa: E741
            r, v_n, v_e, v_d, flags_in, flags, u, v, w, tas, alpha, beta, p_s, q_c, T_s, mach, ua_x,
            ua_y, ua_z, alpha_i, beta_i, dps):
     """estimator.estimate_aligned: inputs in IN_ORDER, outputs in OUT_ORDER, flags = flags_in |
@@ -684,7 +693,7 @@ def kernel(F, I, block, p_si, q_ci, dp_alpha, dp_beta, T_total, rh, roll, pitch,
           F[F_KF + 1], F[F_AV], F[F_AV + 1], F[F_AV + 2], F[F_AV + 3], F[F_AV + 4], F[F_AV + 5],
           F[F_RA], F[F_RA + 1], F[F_RA + 2], F[F_RB], F[F_RB + 1], F[F_RB + 2], F[F_BPOLY],
           F[F_BPOLY + 1], F[F_BPOLY + 2], F[F_APOLY], F[F_APOLY + 1], F[F_APOLY + 2], F[F_STAG],
-          F[F_AV + 6], F[F_AV + 7], F[F_AV + 8])
+          F[F_AV + 6], F[F_AV + 7], F[F_AV + 8], F[F_BOLTON], F[F_BOLTON + 1], F[F_BOLTON + 2])
     kmin = max(passes - 1, 1)  # the first pass index at which the stop rule is tried
     n_valid = np.zeros(max(max_passes, 1), dtype=np.int64)  # per pass, over the block
     n_dps = np.zeros(max(max_passes, 1), dtype=np.int64)
@@ -1014,7 +1023,7 @@ def scan(t, probe, att, n_att, vel, n_vel, tem, n_tem, hum, n_hum, fix, n_fix, G
 # alignment.align_stream's arithmetic (np.unwrap of the angle columns over their finite values,
 # the linear interpolation with the gap rule, the re-wrap to [0, 2 pi)) for every target in one
 # compiled pass, without FMA contraction: the same numbers bit for bit
-# (tests/physics/test_kernel.py), ~10 times faster than numpy's chain of temporaries.
+# (tests/test_twins.py), ~10 times faster than numpy's chain of temporaries.
 ALIGN_OK = 0
 ALIGN_UNCLEAN = 1  # source stamps not strictly increasing or not finite: clean_source first
 
@@ -1107,16 +1116,14 @@ def align_columns(t, ts, C, unwrap, max_gap, OUT, VALID):  # noqa: E741
 
 
 # --- one sample's first-order covariance --------------------------------------------------------
-# calibration.uncertainty.stacked_jacobians + covariance_elements for one sample, as scalar code:
+# covariance.stacked_jacobians + covariance_elements for one sample, as scalar code:
 # the live node refreshes its covariance every 0.1 s from one scan, where the ~150 numpy calls of
 # the array version cost ~1 ms. The same formulas in the same order (held equal to ~1e-13
-# relative by tests/calibration/test_uncertainty.py); sin and cos of the rotation come from
+# relative by tests/test_twins.py); sin and cos of the rotation come from
 # the half-angle tangent as frames.sincos computes them.
 COV_ALIGNED = ("q_ci", "T_total", "rh", "roll", "pitch", "heading", "p", "q", "r", "dp_alpha",
                "dp_beta")
 COV_AIR = ("q_c", "p_s", "alpha", "beta", "alpha_i", "beta_i", "mach", "ua_x", "ua_y", "ua_z")
-N_SOURCES = 17  # uncertainty.JACOBIAN_SOURCES
-N_UA = 10  # its first rows that act through the body air velocity (UA_SOURCES without static_source)
 
 
 @exact_jit
@@ -1140,7 +1147,7 @@ def _moist_gas(rh, T, p, F):
     h = rh
     h = 0.0 if h < 0.0 else h  # np.maximum / np.minimum keep a NaN
     h = 1.5 if h > 1.5 else h
-    x = h * (611.2 * np.exp(17.67 * (T - F[F_T0]) / (T - 29.65))) / p
+    x = h * (F[F_BOLTON] * np.exp(F[F_BOLTON + 1] * (T - F[F_T0]) / (T - F[F_BOLTON + 2]))) / p
     R = F[F_R_DRY] / (1.0 + (F[F_MW_MD] - 1.0) * x)
     kappa = F[F_KAPPA_DRY] * (1.0 + x / 7.0) / (1.0 + x / 5.0)
     return R, kappa
@@ -1157,7 +1164,7 @@ def _sincos_half(a):
 
 @exact_jit
 def jacobians_one(X, Y, F, I, Jw, Ja):  # noqa: E741
-    """Jacobians of one sample (uncertainty.stacked_jacobians) into Jw, Ja (3, N_SOURCES): X the
+    """Jacobians of one sample (covariance.stacked_jacobians) into Jw, Ja (3, N_SOURCES): X the
     COV_ALIGNED values, Y the COV_AIR values."""
     q_ci, T_total, rh, roll, pitch, hdg, pr, qr, rr, da, db = (X[0], X[1], X[2], X[3], X[4], X[5],
                                                                X[6], X[7], X[8], X[9], X[10])
@@ -1165,6 +1172,7 @@ def jacobians_one(X, Y, F, I, Jw, Ja):  # noqa: E741
                                                               Y[6], Y[7], Y[8], Y[9])
     KD = F[F_KAPPA_DRY]
     rec = F[F_REC]
+    nua = I[I_N_UA]
     model = I[I_MODEL]
     # static-source slope: polyder_val of static_error_poly
     sl = (F[F_DPOLY + 2] * q_c + F[F_DPOLY + 1]) * q_c + F[F_DPOLY]
@@ -1210,9 +1218,9 @@ def jacobians_one(X, Y, F, I, Jw, Ja):  # noqa: E741
     ai0, bi0 = _indicated(0.0, 0.0, q_ci, mach_air, model, F)
     dai_dq = -(ai - ai0) / q_ci
     dbi_dq = -(bi - bi0) / q_ci
-    d_tas = np.zeros(N_UA)
-    d_al = np.zeros(N_UA)
-    d_be = np.zeros(N_UA)
+    d_tas = np.zeros(nua)
+    d_al = np.zeros(nua)
+    d_be = np.zeros(nua)
     d_tas[0] = t_p
     d_tas[1] = t_q * dqc_dqci - t_p * dps_dqci
     d_al[1] = ga * dai_dq
@@ -1239,7 +1247,7 @@ def jacobians_one(X, Y, F, I, Jw, Ja):  # noqa: E741
     Jw[:, :] = 0.0
     Ja[:, :] = 0.0
     for i in range(3):
-        for s in range(N_UA):
+        for s in range(nua):
             Ja[i, s] = d_tas[s] * e[i] + tas * (d_al[s] * de_da[i] + d_be[s] * de_db[i])
     sp, cp = _sincos_half(roll)
     st, ct = _sincos_half(pitch)
@@ -1247,15 +1255,15 @@ def jacobians_one(X, Y, F, I, Jw, Ja):  # noqa: E741
     M = (ct * cs, sp * st * cs - cp * ss, cp * st * cs + sp * ss,
          ct * ss, sp * st * ss + cp * cs, cp * st * ss - sp * cs,
          -st, sp * ct, cp * ct)
-    for s in range(N_UA):
+    for s in range(nua):
         x, y, z = Ja[0, s], Ja[1, s], Ja[2, s]
         Jw[0, s] = -(M[0] * x + M[1] * y + M[2] * z)
         Jw[1, s] = -(M[3] * x + M[4] * y + M[5] * z)
         Jw[2, s] = -(M[6] * x + M[7] * y + M[8] * z)
     for i in range(3):  # static source: p_si - d, q_ci + d
-        Jw[i, N_UA] = Jw[i, 1] - Jw[i, 0]
-        Ja[i, N_UA] = Ja[i, 1] - Ja[i, 0]
-    k = N_UA + 1
+        Jw[i, nua] = Jw[i, 1] - Jw[i, 0]
+        Ja[i, nua] = Ja[i, 1] - Ja[i, 0]
+    k = nua + 1
     lx, ly, lz = F[F_LEVER], F[F_LEVER + 1], F[F_LEVER + 2]
     bx0 = (qr * lz - rr * ly) - uax
     by0 = (rr * lx - pr * lz) - uay
@@ -1263,7 +1271,7 @@ def jacobians_one(X, Y, F, I, Jw, Ja):  # noqa: E741
     Jw[0, k] = -(M[3] * bx0 + M[4] * by0 + M[5] * bz0)  # heading: e_z x (R b)
     Jw[1, k] = M[0] * bx0 + M[1] * by0 + M[2] * bz0
     sr, cr = np.sin(roll), np.cos(roll)  # pitch: Rz (e_y x (Ry Rx b))
-    bx, by, bz = bx0, cr * by0 - sr * bz0, sr * by0 + cr * bz0
+    bx, bz = bx0, sr * by0 + cr * bz0
     sth, cth = np.sin(pitch), np.cos(pitch)
     yx, yz = cth * bx + sth * bz, -sth * bx + cth * bz
     cx, cz = yz, -yx
@@ -1281,11 +1289,11 @@ def jacobians_one(X, Y, F, I, Jw, Ja):  # noqa: E741
 
 @exact_jit
 def covariance_one(X, Y, F, I, rows, sig, CV):  # noqa: E741
-    """uncertainty.covariance_elements of one sample into CV (12): the wind ENU elements
+    """covariance.covariance_elements of one sample into CV (12): the wind ENU elements
     (0,0), (1,1), (2,2), (0,1), (0,2), (1,2), then the air velocity FLU ones. rows: the Jacobian
     rows of the sources in their summation order, sig: their sigmas."""
-    Jw = np.empty((3, N_SOURCES))
-    Ja = np.empty((3, N_SOURCES))
+    Jw = np.empty((3, I[I_N_SOURCES]))
+    Ja = np.empty((3, I[I_N_SOURCES]))
     jacobians_one(X, Y, F, I, Jw, Ja)
     S = rows.shape[0]
     w = np.empty((3, S))

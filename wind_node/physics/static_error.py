@@ -19,7 +19,7 @@ import numpy as np
 
 from . import airdata, flow_angles
 
-DEG = np.pi / 180.0
+from .constants import DEG
 
 
 def polyval(coeffs, x):

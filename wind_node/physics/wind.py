@@ -74,6 +74,13 @@ def wind_met_euler_rates(tas, alpha, beta, roll, pitch, heading, v_n, v_e, v_d,
     return v_e + ae + ce, v_n + an + cn, -(v_d + ad + cd)
 
 
-def wind_direction_from_deg(u, v):
-    """Meteorological wind direction (where the wind blows FROM), degrees true in [0, 360)."""
-    return np.mod(np.degrees(np.arctan2(-u, -v)), 360.0)
+def wind_direction_from_deg(u: np.ndarray | float, v: np.ndarray | float) -> np.ndarray:
+    """Meteorological wind direction (where the wind blows FROM, INTERFACE.md), degrees true in
+    [0, 360), from u (east) and v (north), m/s. NaN where the wind is calm (u = v = 0: no
+    direction) or an input is not finite."""
+    u = np.asarray(u, dtype=float)
+    v = np.asarray(v, dtype=float)
+    with np.errstate(invalid="ignore"):
+        d = np.mod(np.degrees(np.arctan2(-u, -v)), 360.0)
+    d = np.where(d >= 360.0, 0.0, d)  # mod of a tiny negative rounds up to 360
+    return np.where(np.isfinite(u) & np.isfinite(v) & ((u != 0.0) | (v != 0.0)), d, np.nan)

@@ -12,11 +12,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-R_D = 287.05  # J/(kg K), dry air (brief; ISA uses 287.053)
-CP_D = 1004.67  # J/(kg K)
-CV_D = CP_D - R_D
-EPS_W = 18.01528 / 28.9645  # M_w / M_d
-G0 = 9.80665
+# the constants are shared facts (physics.constants), the equations here are written anew
+from wind_node.physics.constants import BOLTON_A_PA, BOLTON_B, BOLTON_C_K, G0, T0_C
+from wind_node.physics.constants import CP_DRY as CP_D
+from wind_node.physics.constants import CV_DRY as CV_D
+from wind_node.physics.constants import MW_OVER_MD as EPS_W  # M_w / M_d
+from wind_node.physics.constants import R_DRY as R_D  # J/(kg K), dry air (brief; ISA uses 287.053)
 
 TURBULENCE_MODELS = ("dryden", "von_karman")
 
@@ -28,7 +29,7 @@ def _real(v) -> bool:
 def e_sat(T):
     """Saturation vapour pressure over water (Pa), Bolton (1980): 611.2·exp(17.67·Tc/(Tc+243.5))."""
     T = np.asarray(T, dtype=float)
-    return 611.2 * np.exp(17.67 * (T - 273.15) / (T - 29.65))
+    return BOLTON_A_PA * np.exp(BOLTON_B * (T - T0_C) / (T - BOLTON_C_K))
 
 
 def moist_air(p, T, rh):

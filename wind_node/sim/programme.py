@@ -21,7 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-G0 = 9.80665  # m/s², standard gravity
+from wind_node.physics.constants import G0  # m/s², standard gravity
+
 
 SEGMENT_KINDS = ("level", "reverse", "pitch_osc", "yaw_osc", "sideslip", "turn", "speed",
                  "tower", "climb", "descent")
