@@ -131,18 +131,6 @@ def _estimator_inputs(streams):
     return [(al,)]
 
 
-def _stream_inputs(streams):
-    t = streams["probe"]["t"] - INST.pressure_delay_s
-    return [(t, streams[name], names, getattr(INST, gap), unwrap)
-            for name, names, gap, unwrap in est.ALIGNED_STREAMS]
-
-
-def _align_equal(ref, got):
-    (rv, rok), (gv, gok) = ref, got
-    np.testing.assert_array_equal(gok, rok)
-    _equal_columns(rv, gv)
-
-
 def _one_time_inputs(streams):
     t = streams["probe"]["t"] - INST.pressure_delay_s
     return [(float(ti), streams[name], names, getattr(INST, gap), unwrap)
@@ -449,9 +437,6 @@ TWINS: list[Twin] = [
     Twin("estimator: kernel.run vs the numpy functions", _estimate("numpy"), _estimate("numba"),
          _estimator_inputs, lambda r, g: assert_same(r, g),
          "estimate_aligned (auto: >= 1e6 samples or kernel warm): process, live node, diagnose", True),
-    Twin("alignment: kernel.align_columns vs alignment.align_stream",
-         alignment.align_stream, alignment.align_stream_compiled, _stream_inputs, _align_equal,
-         "estimator.align(backend='numba'): diagnose's evaluations", True),
     Twin("alignment: align_stream_one (Python floats) vs align_stream",
          _align_stream_at, alignment.align_stream_one, _one_time_inputs, _one_equal,
          "estimator.align of one scan: the live node without the kernel"),
@@ -480,7 +465,8 @@ TWINS: list[Twin] = [
          cal_common.running_mean, segments._running_mean, _running_mean_inputs, _running_mean_equal,
          "diagnose's manoeuvre classes (odd windows)"),
 ]
-# Elsewhere in this module: kernel._exp/_log/_pow/_sincos/_tan vs numpy, und._jack_sums vs refits,
+# Dropped (issue 14): kernel.align_columns, the compiled twin of alignment.align_stream, which
+# no command ran. Elsewhere in this module: kernel._exp/_log/_pow/_sincos/_tan vs numpy, und._jack_sums vs refits,
 # diagnosis Blocks.mean vs np.bincount, Diagnosis._jacobian vs serial numpy differences,
 # locate.welch_linear vs scipy.signal.welch, locate.running_median vs scipy.ndimage.
 
@@ -763,70 +749,6 @@ def test_input_flags_kept_and_inputs_untouched():
     assert got["flags"][4] == est.DUPLICATE_STAMP and np.isfinite(got["u"][4])
     no_flags = {k: v for k, v in a.items() if k != "flags"}
     assert est.estimate_aligned(no_flags, inst, backend="numba")["flags"][3] == 0
-
-
-def _recorded_streams(rng, n, hostile):
-    """Streams as a recording gives them: INS with jitter and gaps around the probe times,
-    heading and roll across their wrap, slow streams at a tenth of the rate; ``hostile``: NaN
-    values, NaN/duplicated/unsorted source stamps."""
-    t = 1.7e9 + np.arange(n) * 0.01
-    probe = {"t": t, "p_si": rng.uniform(6e4, 9e4, n), "q_ci": rng.uniform(2e3, 4e3, n),
-             "dp_alpha": rng.normal(0, 300, n), "dp_beta": rng.normal(0, 300, n)}
-    ti = t + 0.003 + rng.normal(0, 0.001, n)
-    keep = rng.random(n) > 0.01  # gaps
-    ti = np.sort(ti[keep])
-    m = ti.size
-    att = {"t": ti, "roll": np.pi + np.cumsum(rng.normal(0, 0.05, m)),
-           "pitch": rng.normal(0, 0.1, m), "heading": np.mod(np.cumsum(rng.normal(0.01, 0.2, m)), 2 * np.pi),
-           "p": rng.normal(0, .1, m), "q": rng.normal(0, .1, m), "r": rng.normal(0, .1, m)}
-    att["roll"] = np.mod(att["roll"] + np.pi, 2 * np.pi) - np.pi
-    vel = {"t": ti.copy(), "v_n": rng.normal(0, 60, m), "v_e": rng.normal(0, 60, m),
-           "v_d": rng.normal(0, 2, m)}
-    slow = t[::10] + rng.normal(0, 0.02, t[::10].size)
-    tem = {"t": np.sort(slow), "T_total": rng.uniform(260, 300, slow.size)}
-    hum = {"t": np.sort(slow), "rh": rng.uniform(0, 1, slow.size)}
-    fix = {"t": t[::5].copy(), "alt": rng.uniform(0, 3e3, t[::5].size), "lat": rng.uniform(40, 50, t[::5].size),
-           "lon": rng.uniform(0, 10, t[::5].size)}
-    streams = {"probe": probe, "attitude": att, "velocity": vel, "temperature": tem, "humidity": hum,
-               "fix": fix}
-    if hostile:
-        for s in (att, vel, hum):
-            for k in s:
-                if k != "t":
-                    s[k][rng.random(s[k].size) < hostile] = rng.choice((np.nan, np.inf, -np.inf))
-        att["t"][5] = att["t"][4]  # duplicate
-        vel["t"][7] = np.nan
-        tem["t"][[3, 9]] = tem["t"][[9, 3]]  # unsorted
-    return streams
-
-
-@needs_kernel
-@pytest.mark.parametrize("hostile", [0.0, 0.05])
-def test_compiled_alignment_equals_numpy_alignment_bit_for_bit(hostile):
-    """estimator.align's compiled twin (kernel.align_columns): every aligned column, flag and
-    validity identical to the numpy reference (alignment.align_stream), NaN for NaN."""
-    inst = Installation(**EFFECTS, heading_offset_deg=1.5)
-    rng = np.random.default_rng(7 + int(hostile * 100))
-    streams = _recorded_streams(rng, 5000, hostile)
-    # targets outside the sources, and exact hits
-    streams["probe"]["t"][:3] -= 50.0
-    streams["probe"]["t"][-2:] += 50.0
-    streams["probe"]["t"][100] = streams["attitude"]["t"][90] + inst.pressure_delay_s
-    with np.errstate(invalid="ignore"):  # the reference meets the infinities too
-        ref = est.align(streams, inst)
-    got = est.align(streams, inst, backend="numba")
-    assert set(got) == set(ref)
-    for k, v in ref.items():
-        np.testing.assert_array_equal(got[k], v, err_msg=k)  # NaN equals NaN here
-        assert got[k].dtype == v.dtype, k
-    assert (ref["flags"] & est.NO_INS).any()
-    # an empty stream, and one whose stamps are all NaN
-    for case in ({"t": np.zeros(0), "T_total": np.zeros(0)}, {"t": np.full(3, np.nan), "T_total": np.ones(3)}):
-        s = dict(streams, temperature=case)
-        with np.errstate(invalid="ignore"):
-            a, b = est.align(s, inst), est.align(s, inst, backend="numba")
-        for k in a:
-            np.testing.assert_array_equal(b[k], a[k], err_msg=k)
 
 
 @pytest.mark.parametrize("inst", installations())

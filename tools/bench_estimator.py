@@ -9,8 +9,8 @@ must at least read and write per sample). Also the kernel's JIT cost: the first 
 process (compile, or load from numba's cache) and a call of N = 1 against the numpy path's.
 Each path runs in its own child process so that its peak RSS is its own. And end to end, as a
 command runs it: ``align`` of recorded-like streams (INS between the probe samples, temperature and
-humidity at a tenth of the rate) followed by ``estimate_aligned``, each path with its own alignment
-(numba: the compiled ``kernel.align_columns``; numpy: ``alignment.align_stream``).
+humidity at a tenth of the rate) followed by ``estimate_aligned``, both with the one alignment
+(``alignment.align_stream``).
 Usage: python3 tools/bench_estimator.py [--n 10000000] [--repeat 3] [--backend both|numba|numpy]
 """
 import argparse
@@ -95,7 +95,7 @@ def child(n, repeat, backend):
     e2e_cpu = e2e_wall = align_cpu = float("inf")
     for _ in range(repeat):
         c0, w0 = time.process_time(), time.perf_counter()
-        al = estimator.align(streams, INST, backend=backend)
+        al = estimator.align(streams, INST)
         c1 = time.process_time()
         out = estimator.estimate_aligned(al, INST, backend=backend)
         e2e_cpu = min(e2e_cpu, time.process_time() - c0)

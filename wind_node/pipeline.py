@@ -2,14 +2,14 @@
 
 ``estimate_streams(streams, inst, sigmas)`` aligns, estimates and fills the covariance columns of
 the ``air`` dict (var_u, var_v, var_w, cov_uv, cov_uw, cov_vw in ENU; var_ua_x.. in body FRD) by the
-first-order propagation of the input uncertainties (wind_node.calibration.uncertainty), so a
+first-order propagation of the input uncertainties (wind_node.physics.covariance), so a
 published wind always carries its uncertainty. One code path for one sample and for a flight.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from wind_node.calibration.uncertainty import InputSigmas, covariance_elements, covariance_elements_fast
+from wind_node.physics.covariance import InputSigmas, covariance_elements, covariance_elements_fast
 from wind_node.physics import estimator
 
 _PAIRS = {"var_u": (0, 0), "var_v": (1, 1), "var_w": (2, 2), "cov_uv": (0, 1), "cov_uw": (0, 2), "cov_vw": (1, 2)}
@@ -33,9 +33,8 @@ def add_covariance(aligned, air, inst, sigmas):
 
 def estimate_streams(streams, inst, sigmas: InputSigmas | None = InputSigmas(), backend="auto"):
     """Air data and wind at every probe sample, with covariance unless ``sigmas`` is None
-    (``backend``: the estimator's, see ``estimator.estimate_aligned``; ``"numba"`` aligns with
-    the compiled twin too, the same numbers)."""
-    aligned = estimator.align(streams, inst, backend="numba" if backend == "numba" else "numpy")
+    (``backend``: the estimator's, see ``estimator.estimate_aligned``)."""
+    aligned = estimator.align(streams, inst)
     air = estimator.estimate_aligned(aligned, inst, backend=backend)
     if sigmas is not None and len(air["t"]):
         add_covariance(aligned, air, inst, sigmas)

@@ -76,40 +76,6 @@ def align_stream(t, stream, names, max_gap, unwrap=()):
     return out, valid
 
 
-def align_stream_compiled(t, stream, names, max_gap, unwrap=()):
-    """:func:`align_stream` by the compiled ``kernel.align_columns`` (the same numbers bit for
-    bit, ~10x faster); the numpy path when the kernel is not available. Loads numba."""
-    from . import kernel
-
-    if not kernel.available():
-        return align_stream(t, stream, names, max_gap, unwrap)
-    if not stream or "t" not in stream or len(stream["t"]) == 0:
-        return align_stream(t, stream, names, max_gap, unwrap)
-    t = np.ascontiguousarray(t, dtype=float)
-    ts = np.ascontiguousarray(stream["t"], dtype=float)
-    cols = np.empty((len(names), ts.size))
-    for i, k in enumerate(names):
-        cols[i] = np.asarray(stream[k], dtype=float)
-    mask = np.array([k in unwrap for k in names], dtype=bool)
-    out = np.empty((len(names), t.size))
-    valid = np.empty(t.size, dtype=bool)
-    try:
-        status = kernel.align_columns(t, ts, cols, mask, float(max_gap), out, valid)
-        if status == kernel.ALIGN_UNCLEAN:  # unsorted, duplicated or NaN stamps: cleaned first
-            idx = clean_source(ts)
-            if idx.size == 0:
-                return align_stream(t, stream, names, max_gap, unwrap)
-            status = kernel.align_columns(t, np.ascontiguousarray(ts[idx]),
-                                          np.ascontiguousarray(cols[:, idx]), mask,
-                                          float(max_gap), out, valid)
-    except Exception as exc:  # noqa: BLE001 - a compile failure: the numpy path takes over
-        kernel.disable(f"{type(exc).__name__}: {exc}".splitlines()[0])
-        return align_stream(t, stream, names, max_gap, unwrap)
-    if status != kernel.ALIGN_OK:
-        return align_stream(t, stream, names, max_gap, unwrap)
-    return dict(zip(names, out)), valid
-
-
 # ---------------------------------------------------------------------------------------------
 # One target time (the live node: one probe scan a call). numpy's per-call overhead (~1-3 us a
 # function) makes the array path above cost ~50 us a stream for one sample; this does the same

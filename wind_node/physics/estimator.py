@@ -24,7 +24,7 @@ import warnings
 import numpy as np
 
 from . import flow_angles
-from .alignment import align_stream, align_stream_compiled, align_stream_one
+from .alignment import align_stream, align_stream_one
 from .static_error import solve_air_data
 from .wind import wind_met
 
@@ -75,12 +75,11 @@ ALIGNED_STREAMS = (("attitude", ("roll", "pitch", "heading", "p", "q", "r"), "in
                    ("fix", ("alt", "lat", "lon"), "slow_max_gap_s", ()))
 
 
-def align(streams, inst, backend="numpy"):
+def align(streams, inst):
     """All inputs at the probe's physical times t = stamp - pressure_delay_s (dict of arrays).
 
     Heading is corrected for ``heading_offset_deg`` (true = INS - offset). Includes ``flags`` with
-    the alignment bits set. ``backend="numba"``: the streams interpolated by the compiled
-    ``kernel.align_columns`` (the same numbers bit for bit; loads numba), else numpy.
+    the alignment bits set.
     """
     probe = streams.get("probe") or {}
     if "t" not in probe:
@@ -101,8 +100,7 @@ def align(streams, inst, backend="numpy"):
     one = _align_streams_one(float(t[0]), streams, inst) if n == 1 else None
     if one is not None:
         return _aligned_one(out, one, inst)
-    fn = align_stream_compiled if backend == "numba" else align_stream
-    aligned = [fn(t, streams.get(name), names, getattr(inst, gap), unwrap=unwrap)
+    aligned = [align_stream(t, streams.get(name), names, getattr(inst, gap), unwrap=unwrap)
                for name, names, gap, unwrap in ALIGNED_STREAMS]
     (att, ok_att), (vel, ok_vel), (tem, ok_tem), (hum, ok_hum), (fix, _) = aligned
     att["roll"] = np.mod(att["roll"] + np.pi, 2.0 * np.pi) - np.pi
