@@ -44,7 +44,7 @@ __all__ = [
     'CdrError',
     'Columns',
     'Payloads',
-    'TYPESTORE',
+    'TYPESTORE',  # noqa: F822 - built on first use (module __getattr__)
     'as_u8',
     'column_specs',
     'decode',
@@ -87,7 +87,7 @@ def __getattr__(name: str):
     raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
 
 
-def fielddefs(msgtype: str):
+def fielddefs(msgtype: str) -> tuple[list, list]:
     """(constants, fields) of ``msgtype`` as rosbags' ``fielddefs`` holds them (KeyError when
     unknown)."""
     entry = jazzy_types.TYPES.get(msgtype)

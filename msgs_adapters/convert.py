@@ -8,7 +8,10 @@ kelvin. Batched: one call converts a whole recording or one live sample alike.
 """
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from msgs_adapters import topics
 from wind_node.physics import frames
@@ -41,13 +44,13 @@ def _occurrence(stamps):
     return rank
 
 
-def probe_stream(topic_columns):
+def probe_stream(topic_columns: Mapping[str, Mapping[str, np.ndarray | str]]) -> tuple[dict[str, np.ndarray], int]:
     """:func:`probe_scans` with the number of scans missing a port."""
     out, missing = probe_scans(topic_columns)
     return out, int(np.count_nonzero(missing))
 
 
-def probe_scans(topic_columns):
+def probe_scans(topic_columns: Mapping[str, Mapping[str, np.ndarray | str]]) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """The ``probe`` stream from the four /probe/* topics (one scan = one identical stamp).
 
     When the four topics' stamps are identical (the contract), values pair up in order and
@@ -96,7 +99,8 @@ def probe_scans(topic_columns):
 _LIMIT_OF = {"a_x": "accel", "a_y": "accel", "a_z": "accel"}
 
 
-def reject_unphysical(streams, counts=None, own=None):
+def reject_unphysical(streams: dict[str, dict[str, np.ndarray]],
+                      counts: dict[str, int] | None = None, own: object | None = None) -> dict[str, dict[str, np.ndarray]]:
     """Set every value outside its physical range (``wind_node.physics.limits``; NaN and inf
     included) to NaN, in place, keeping its stamp: the estimator then flags the samples that
     would have used it (``nan_input``) instead of interpolating a wrong value into them.
@@ -127,7 +131,8 @@ def reject_unphysical(streams, counts=None, own=None):
     return streams
 
 
-def columns_to_streams(topic_columns, counts=None, own=None):
+def columns_to_streams(topic_columns: Mapping[str, Mapping[str, np.ndarray | str]],
+                       counts: dict[str, int] | None = None, own: object | None = None) -> dict[str, dict[str, np.ndarray]]:
     """Physics streams from decoded message columns of the contract's input topics.
 
     Values that cannot be physical become NaN (``reject_unphysical``). ``counts``: a dict that
@@ -180,7 +185,8 @@ def _ns(stream):
     return np.round(np.asarray(stream["t"], dtype=float) * 1e9).astype(np.int64)
 
 
-def streams_to_columns(streams, variances=None):
+def streams_to_columns(streams: Mapping[str, Mapping[str, ArrayLike]],
+                       variances: Mapping[str, float] | None = None) -> dict[str, dict[str, np.ndarray]]:
     """Message columns of the input topics from physics streams (simulator, importers, replay).
 
     variances: optional {topic: variance} to fill the messages' variance fields (0 = unknown).
@@ -242,7 +248,7 @@ def streams_to_columns(streams, variances=None):
     return out
 
 
-def air_to_columns(air, topics=None):
+def air_to_columns(air: Mapping[str, ArrayLike], topics: Iterable[str] | None = None) -> dict[str, dict[str, np.ndarray]]:
     """Message columns of the output topics (all, or those in ``topics``) from the estimator's
     ``air`` columns.
 
@@ -312,7 +318,7 @@ def _air_columns(air, ns, n, z, want):
     return out
 
 
-def columns_to_air(topic_columns):
+def columns_to_air(topic_columns: Mapping[str, Mapping[str, np.ndarray | str]]) -> dict[str, np.ndarray]:
     """The estimator's ``air`` columns back from output-topic message columns (tests, display)."""
     w = topic_columns["/wind"]
     f = topic_columns["/air_data/flow"]

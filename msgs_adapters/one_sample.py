@@ -11,6 +11,8 @@ quaternions, deg C), as everywhere in ``msgs_adapters``.
 """
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping, Sequence
+
 from wind_node.physics.frames import quat_enu_flu_from_euler
 
 from .convert import PROBE_TOPICS, T0_C
@@ -38,7 +40,8 @@ def _encoder(topic: str, frames):
     return enc
 
 
-def ins_payloads(records: dict, known_rates=None, known_vd=None, frames=None) -> dict:
+def ins_payloads(records: dict, known_rates: Sequence[int] | None = None,
+                 known_vd: Sequence[int] | None = None, frames: Mapping[str, str] | None = None) -> dict:
     """{topic: [payload per sample]} of the INS records ({'/ins/imu': attitude record,
     '/ins/velocity': velocity record, '/ins/fix': fix record}, each ``t_ns`` + its stream's columns
     as sequences, or None). ``known_rates`` / ``known_vd``: per sample, 0 where the source gave no
@@ -77,7 +80,7 @@ def ins_payloads(records: dict, known_rates=None, known_vd=None, frames=None) ->
     return out
 
 
-def probe_payloads(scan: dict, topics, frames=None) -> dict:
+def probe_payloads(scan: dict, topics: Iterable[str], frames: Mapping[str, str] | None = None) -> dict:
     """{topic: [payload per sample]} of the probe driver's topics in ``topics`` from its read's
     record (``t_ns``, p_si, q_ci, dp_alpha, dp_beta in Pa; 'temperature' / 'humidity': their
     records, ``T_total`` in K, ``rh`` 0-1): what ``cdr.encode`` of ``streams_to_columns``' columns
@@ -119,7 +122,7 @@ _UA_COV = (((0, 0), 'var_ua_x', 1), ((1, 1), 'var_ua_y', 1), ((2, 2), 'var_ua_z'
            ((0, 1), 'cov_ua_xy', -1), ((0, 2), 'cov_ua_xz', -1), ((1, 2), 'cov_ua_yz', 1))
 
 
-def output_payloads(air: dict, topics, frames=None) -> dict:
+def output_payloads(air: dict, topics: Iterable[str], frames: Mapping[str, str] | None = None) -> dict:
     """{topic: [payload per sample]} of the output topics in ``topics`` from the estimator's
     ``air`` columns (``t_ns`` and OUTPUT_KEYS, the covariance keys when computed; sequences of a
     few samples): what ``cdr.encode(convert.air_to_columns(air))`` gives, sample by sample."""

@@ -16,9 +16,20 @@ from __future__ import annotations
 
 import importlib
 import struct
+from collections.abc import Iterable, Mapping, Sequence
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:
+    from rclpy.event_handler import SubscriptionEventCallbacks
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile
+    from rclpy.subscription import Subscription
+
+    from .topics import QosSpec
 
 __all__ = [
     'NS',
@@ -45,7 +56,7 @@ _STAMP_BE = struct.Struct('>iI')
 
 
 @lru_cache(maxsize=None)
-def msg_class(msgtype: str):
+def msg_class(msgtype: str) -> type:
     """The rclpy message class of ``pkg/msg/Name`` (ValueError for an unknown type)."""
     try:
         pkg, kind, name = msgtype.split('/')
@@ -54,7 +65,7 @@ def msg_class(msgtype: str):
         raise ValueError(f'unknown ROS message type {msgtype!r}') from None
 
 
-def publisher_qos(depth: int = 100, keep_all: bool = False):
+def publisher_qos(depth: int = 100, keep_all: bool = False) -> QoSProfile:
     """QoS offered by the graph's publishers: RELIABLE, KEEP_LAST ``depth``, VOLATILE. With
     ``keep_all`` (the player): KEEP_ALL, so a reader that falls behind holds the publisher back
     (its ``publish`` blocks) instead of losing what it has not acknowledged."""
@@ -67,7 +78,7 @@ def publisher_qos(depth: int = 100, keep_all: bool = False):
                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 
-def subscriber_qos(lossless: bool = True, depth: int = 100, best_effort: bool = False):
+def subscriber_qos(lossless: bool = True, depth: int = 100, best_effort: bool = False) -> QoSProfile:
     """QoS of the graph's subscribers: RELIABLE KEEP_ALL when ``lossless`` (nothing overwritten
     while the reader is busy), else KEEP_LAST ``depth``; BEST_EFFORT when asked."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -79,7 +90,7 @@ def subscriber_qos(lossless: bool = True, depth: int = 100, best_effort: bool = 
                       durability=DurabilityPolicy.VOLATILE)
 
 
-def adapted_qos(node, topic: str, lossless: bool = True, depth: int = 100):
+def adapted_qos(node: Node, topic: str, lossless: bool = True, depth: int = 100) -> tuple[QoSProfile, list]:
     """Subscriber QoS matching the publishers now on ``topic``: BEST_EFFORT if every publisher
     offers only BEST_EFFORT, else :func:`subscriber_qos`. Returns (profile, offered profiles)."""
     from rclpy.qos import ReliabilityPolicy
@@ -89,7 +100,7 @@ def adapted_qos(node, topic: str, lossless: bool = True, depth: int = 100):
     return subscriber_qos(lossless=lossless, depth=depth, best_effort=all_be), offered
 
 
-def qos_spec_of_profile(profile):
+def qos_spec_of_profile(profile: QoSProfile) -> QosSpec:
     """``msgs_adapters.topics.QosSpec`` of an rclpy QoSProfile (what a bag stores)."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
@@ -115,7 +126,7 @@ def raw_stamp_ns(raw: bytes) -> int | None:
     return sec * NS + nsec
 
 
-def drain(sub, first=None, limit: int = 1_000_000) -> list:
+def drain(sub: Subscription, first: object | None = None, limit: int = 1_000_000) -> list:
     """Every message waiting on subscription ``sub`` (``first`` = the one the executor took).
 
     Called from ``sub``'s own callback under a SingleThreadedExecutor: the executor takes one
@@ -134,7 +145,7 @@ def drain(sub, first=None, limit: int = 1_000_000) -> list:
     return out
 
 
-def quiet_subscription_events():
+def quiet_subscription_events() -> SubscriptionEventCallbacks:
     """Subscription event callbacks without rclpy's defaults (each is one more waitable that the
     SingleThreadedExecutor adds to its wait set on every wake-up). Incompatible QoS shows as a
     silent, unmatched topic on /diagnostics instead of a log line."""
@@ -260,7 +271,7 @@ class SmallCodec:
             lay = self._layouts[string_len] = _Layout(self.items, string_len)
         return lay
 
-    def plausible(self, raw) -> bool:
+    def plausible(self, raw: bytes) -> bool:
         """Cheap check before queueing: a CDR encapsulation header and, for little-endian
         payloads of a fixed-layout type, the length its string length implies."""
         if len(raw) < 4 or raw[0] != 0 or raw[1] not in (0, 1) or raw[2] != 0:
@@ -278,7 +289,7 @@ class SmallCodec:
         size = self._layout(slen).size
         return size <= len(raw) <= size + 3
 
-    def decode(self, raws):
+    def decode(self, raws: Sequence[bytes]) -> dict[str, np.ndarray | str]:
         """Columns of ``raws`` (list of bytes); raises ``cdr.CdrError`` for a bad payload."""
         from . import cdr
         if self.items is None or len(raws) > SMALL_BATCH:
@@ -355,7 +366,7 @@ class HeaderDoublesEncoder:
         self.tail = struct.pack('<I', len(raw)) + raw + b'\x00' * (-pos % 8)
         self._row_le = struct.Struct(f'<{self.width}d')
 
-    def encode(self, columns) -> list[bytes]:
+    def encode(self, columns: Mapping[str, ArrayLike]) -> list[bytes]:
         unknown = set(columns) - self.known
         if unknown:
             from .cdr import CdrError
@@ -432,7 +443,7 @@ class FixedEncoder:
         if self.encode(0, [0] * self.width) != cdr.as_u8(zero.buffer).tobytes()[:size]:
             raise ValueError(f'{msgtype}: struct layout differs from cdr.encode')
 
-    def encode(self, stamp_ns: int, values) -> bytes:
+    def encode(self, stamp_ns: int, values: Sequence[float]) -> bytes:
         sec, nsec = divmod(int(stamp_ns), NS)
         return b'\x00\x01\x00\x00' + self._struct.pack(sec, nsec, *self._frame, *values) + self._pad
 
@@ -452,7 +463,7 @@ def header_doubles_encoder(msgtype: str, frame_id: str) -> HeaderDoublesEncoder 
         return None
 
 
-def serialize(msg) -> bytes:
+def serialize(msg: object) -> bytes:
     from rclpy.serialization import serialize_message
     return serialize_message(msg)
 
@@ -466,7 +477,8 @@ def clock_payload(t_ns: int) -> bytes:
 _LEVELS = {'ok': 0, 'warn': 1, 'error': 2, 'stale': 3}
 
 
-def diagnostic_array(stamp_ns: int, statuses) -> object:
+def diagnostic_array(stamp_ns: int,
+                     statuses: Iterable[tuple[str, str, str, str, Mapping[str, object]]]) -> object:
     """A diagnostic_msgs/DiagnosticArray message object.
 
     ``statuses``: iterable of (name, level 'ok'|'warn'|'error'|'stale', message, hardware_id,

@@ -20,6 +20,10 @@ origin of ``base_link`` (the lever arm is measured from it).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from rclpy.qos import QoSProfile
 
 __all__ = [
     'CLOCK_TOPIC',
@@ -147,7 +151,7 @@ def qos_profiles_rosbag2(qos: QosSpec | list[QosSpec] | list[dict]) -> list[dict
     return [q.rosbag2() if isinstance(q, QosSpec) else dict(q) for q in qos]
 
 
-def rclpy_qos(topic_or_qos: str | QosSpec):
+def rclpy_qos(topic_or_qos: str | QosSpec) -> QoSProfile:
     """``rclpy.qos.QoSProfile`` for a contract topic or a ``QosSpec`` (imports rclpy)."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 

@@ -10,6 +10,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from wind_node.physics.constants import DEG, G0  # noqa: F401 - the package's; G0: Mallaun Eq. 12
 
@@ -122,7 +123,7 @@ def sample_period(t) -> float:
     return dt
 
 
-def running_mean(x, n: int):
+def running_mean(x: ArrayLike, n: int) -> np.ndarray:
     """Centred running mean over n samples; NaNs are ignored, edges use the samples available."""
     x = np.asarray(x, dtype=float)
     n = max(int(n), 1)
@@ -205,7 +206,8 @@ def wrap_pi(a):
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
-def nanmean(x):
+def nanmean(x: ArrayLike) -> float:
+    """Mean of the finite values of x (NaN when there are none)."""
     x = np.asarray(x, dtype=float)
     g = np.isfinite(x)
     return float(x[g].mean()) if g.any() else float("nan")

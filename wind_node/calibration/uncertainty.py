@@ -17,8 +17,11 @@ Units: Pa, K, rad (attitude sigmas are given in degrees), m/s.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from wind_node.physics import estimator
 from wind_node.physics.constants import DEG
@@ -28,13 +31,16 @@ from wind_node.physics.covariance import (SOURCES, InputSigmas, _angle_jacobian,
 
 from .common import dot
 
+if TYPE_CHECKING:
+    from wind_node.physics.installation import Installation
+
 __all__ = ["OUTPUTS", "SOURCES", "InputSigmas", "analytic_sigmas", "autocovariance",
            "covariance_elements", "covariance_elements_fast", "perturb", "white_noise_propagation",
            "white_noise_sigma", "wind_covariance", "_covariance_one"]
 
 OUTPUTS = ("u", "v", "w", "u_f", "v_f", "tas", "alpha", "beta")
 
-def white_noise_sigma(x, lag: int = 2):
+def white_noise_sigma(x: ArrayLike, lag: int = 2) -> float:
     """White-noise amplitude of a series from its autocovariance: sqrt(Psi(0) - Psi(lag)) (Eq. 18)."""
     x = np.asarray(x, dtype=float)
     x = x[np.isfinite(x)]
@@ -47,7 +53,7 @@ def white_noise_sigma(x, lag: int = 2):
     return math.sqrt(max(psi0 - psil, 0.0))
 
 
-def autocovariance(x, max_lag: int):
+def autocovariance(x: ArrayLike, max_lag: int) -> np.ndarray:
     """Autocovariance Psi(tau) for tau = 0..max_lag samples (for Fig. 12)."""
     x = np.asarray(x, dtype=float)
     x = x[np.isfinite(x)]
@@ -72,7 +78,8 @@ def _outputs(air, aligned):
 
 
 
-def perturb(aligned, air, inst, sig: InputSigmas, sources, rng):
+def perturb(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray], inst: Installation,
+            sig: InputSigmas, sources: Sequence[str], rng: np.random.Generator) -> dict[str, np.ndarray]:
     """A copy of the aligned inputs with white noise of the given sources added (Sect. 6.1 ii)."""
     a = dict(aligned)
     n = len(aligned["t"])
@@ -112,8 +119,10 @@ def perturb(aligned, air, inst, sig: InputSigmas, sources, rng):
     return a
 
 
-def white_noise_propagation(aligned, inst, sigmas: InputSigmas = InputSigmas(), *, sources=SOURCES,
-                            per_input=True, seed=2015, lag=2):
+def white_noise_propagation(aligned: dict[str, np.ndarray], inst: Installation,
+                            sigmas: InputSigmas = InputSigmas(), *,
+                            sources: Sequence[str] = SOURCES, per_input: bool = True,
+                            seed: int = 2015, lag: int = 2) -> dict[str, dict]:
     """Propagate the input sigmas through the estimator (Mallaun Sect. 6.1).
 
     aligned: estimator-aligned inputs of one stabilised stretch (a straight leg of a few minutes).

@@ -19,7 +19,7 @@ from wind_node.physics.constants import R_DRY as _R  # ICAO's 287.05287: < 0.1 m
 _FT = 0.3048            # m per ft
 
 
-def finite(x) -> float | None:
+def finite(x: object) -> float | None:
     """x as float, or None when missing/NaN/inf (JSON-safe)."""
     if x is None:
         return None

@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import bisect
 import math
+from collections.abc import Mapping, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
-def clean_source(t):
+def clean_source(t: ArrayLike) -> np.ndarray:
     """Indices that sort a source stream by time, dropping NaN stamps and exact duplicates."""
     t = np.asarray(t, dtype=float)
     order = np.argsort(t, kind="stable")
@@ -24,7 +26,7 @@ def clean_source(t):
     return order[keep]
 
 
-def interp_with_gaps(t, ts, columns, max_gap):
+def interp_with_gaps(t: ArrayLike, ts: np.ndarray, columns: Sequence[np.ndarray], max_gap: float) -> tuple[list[np.ndarray], np.ndarray]:
     """Interpolate source columns (sampled at sorted, unique ts) to times t.
 
     Returns (list of interpolated arrays, valid mask). A target is valid when it coincides with a
@@ -54,7 +56,8 @@ def interp_with_gaps(t, ts, columns, max_gap):
     return out, valid
 
 
-def align_stream(t, stream, names, max_gap, unwrap=()):
+def align_stream(t: ArrayLike, stream: Mapping[str, ArrayLike] | None, names: Sequence[str],
+                 max_gap: float, unwrap: Sequence[str] = ()) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Columns ``names`` of a stream at times t (unwrapped angle columns re-wrapped to [0, 2 pi))."""
     if not stream or "t" not in stream or len(stream["t"]) == 0:
         nan = np.full(np.shape(t), np.nan)
@@ -102,7 +105,8 @@ def _unwrap_list(p):
     return out
 
 
-def align_stream_one(t, stream, names, max_gap, unwrap=()):
+def align_stream_one(t: float, stream: Mapping[str, ArrayLike] | None, names: Sequence[str],
+                     max_gap: float, unwrap: Sequence[str] = ()) -> tuple[dict[str, float], bool] | None:
     """:func:`align_stream` for one target time ``t`` (float): (dict of floats, valid), or None
     when the source window is not clean (unsorted, duplicated or NaN stamps, non-finite angles)."""
     if not stream or "t" not in stream or len(stream["t"]) == 0:

@@ -17,6 +17,8 @@ import dataclasses
 import functools
 import math
 from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -25,6 +27,12 @@ from .constants import DEG
 from .estimator import kernel  # imported on first use (numba)
 from .frames import body_to_ned_matrix, rotate
 from .static_error import polyder_val
+
+if TYPE_CHECKING:
+    from .installation import Installation
+
+Elements = dict[tuple[int, int], np.ndarray]  # {(i, j): element per sample} for i <= j
+
 
 @dataclass(frozen=True)
 class InputSigmas:
@@ -55,21 +63,21 @@ class InputSigmas:
     beta_rel: float = 0.01  # relative error of beta (gain)
 
     @property
-    def p_si_independent(self):
+    def p_si_independent(self) -> float:
         return math.sqrt(max(self.p_s ** 2 - self.static_source ** 2, 0.0))
 
     @property
-    def q_ci_independent(self):
+    def q_ci_independent(self) -> float:
         return math.sqrt(max(self.q_c ** 2 - self.static_source ** 2, 0.0))
 
-    def replace(self, **kw):
+    def replace(self, **kw: float) -> InputSigmas:
         return dataclasses.replace(self, **kw)
 
-    def to_dict(self):
+    def to_dict(self) -> dict[str, float]:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, d):
+    def from_dict(cls, d: Mapping[str, float]) -> InputSigmas:
         known = {f.name for f in dataclasses.fields(cls)}
         bad = [k for k in d if k not in known]
         if bad:
@@ -212,7 +220,8 @@ def _attitude_columns(a, air, inst, m, roll, pitch, hdg):
     return (-Rb[1], Rb[0], None), (cs * cx, ss * cx, cz), rotate(m, 0.0, -b[2], b[1])
 
 
-def stacked_jacobians(aligned, air, inst):
+def stacked_jacobians(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray],
+                      inst: Installation) -> tuple[np.ndarray, np.ndarray]:
     """Per-sample Jacobians of every source (``JACOBIAN_SOURCES`` order) as two (3, S, N) arrays:
     the wind in NED and the body air velocity in FRD, per unit of the source (Pa, K, rad, m/s;
     angle-calibration sources per degree of alpha/beta error or per unit relative error).
@@ -258,7 +267,8 @@ def stacked_jacobians(aligned, air, inst):
     return Jw, Ja
 
 
-def analytic_jacobians(aligned, air, inst):
+def analytic_jacobians(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray],
+                       inst: Installation) -> dict[str, tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]]:
     """Per-sample Jacobians of the wind (NED) and body air velocity (FRD) with respect to each source.
 
     Returns {source: (dW_ned (3 arrays), dUa_frd (3 arrays))} per unit of the source (Pa, K, rad,
@@ -269,7 +279,9 @@ def analytic_jacobians(aligned, air, inst):
     return {s: (tuple(Jw[:, k]), tuple(Ja[:, k])) for k, s in enumerate(JACOBIAN_SOURCES)}
 
 
-def analytic_covariance(aligned, air, inst, sigmas: InputSigmas = InputSigmas(), sources=SOURCES):
+def analytic_covariance(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray],
+                        inst: Installation, sigmas: InputSigmas = InputSigmas(),
+                        sources: Sequence[str] = SOURCES) -> dict[str, np.ndarray | dict[str, np.ndarray]]:
     """First-order covariance, per sample, of the wind (ENU, m^2/s^2) and air velocity (FLU).
 
     Returns {"wind": (N, 3, 3) array in ENU (east, north, up), "air_velocity": (N, 3, 3) in FLU,
@@ -298,7 +310,8 @@ def analytic_covariance(aligned, air, inst, sigmas: InputSigmas = InputSigmas(),
     return {"wind": Cw, "air_velocity": Ca, "per_input": per}
 
 
-def analytic_sigmas(aligned, air, inst, sigmas: InputSigmas = InputSigmas(), sources=SOURCES):
+def analytic_sigmas(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray], inst: Installation,
+                    sigmas: InputSigmas = InputSigmas(), sources: Sequence[str] = SOURCES) -> dict[str, dict]:
     """RMS over the samples of the analytic sigmas of the outputs (same keys as the white-noise run)."""
     J = analytic_jacobians(aligned, air, inst)
     good = (np.asarray(air["flags"]) & estimator.NAN_BITS) == 0
@@ -326,7 +339,9 @@ _PAIRS = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
 COV_BLOCK = 16384  # samples a block: the (3, S, block) Jacobian arrays stay ~7 MB each
 
 
-def covariance_elements(aligned, air, inst, sigmas: InputSigmas = InputSigmas(), sources=SOURCES):
+def covariance_elements(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray],
+                        inst: Installation, sigmas: InputSigmas = InputSigmas(),
+                        sources: Sequence[str] = SOURCES) -> tuple[Elements, Elements]:
     """The six distinct elements of the first-order covariances, per sample, without (N, 3, 3) arrays.
 
     Returns ({(i, j): wind ENU element}, {(i, j): air velocity FLU element}) for i <= j, m^2/s^2,
@@ -388,7 +403,8 @@ def _sym_product(A, G):
             for i, j in _PAIRS}
 
 
-def covariance_elements_fast(aligned, air, inst, sigmas: InputSigmas = InputSigmas()):
+def covariance_elements_fast(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray],
+                             inst: Installation, sigmas: InputSigmas = InputSigmas()) -> tuple[Elements, Elements]:
     """:func:`covariance_elements` over all ``SOURCES`` by the same first-order propagation,
     summed in closed form: the air-velocity sources act through (TAS, alpha, beta), so their
     covariance is B G B^T with G the 3x3 covariance of (TAS, alpha, beta) (a few terms each) and
@@ -489,7 +505,8 @@ def _rows(cols: dict, n: int, lo: int, hi: int) -> dict:
             for k, v in cols.items()}
 
 
-def wind_covariance(aligned, air, inst, sigmas: InputSigmas = InputSigmas()):
+def wind_covariance(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray], inst: Installation,
+                    sigmas: InputSigmas = InputSigmas()) -> tuple[np.ndarray, np.ndarray]:
     """Covariances for the output messages: (wind ENU (N,3,3), air velocity FLU (N,3,3)), m^2/s^2.
 
     NaN where the sample is invalid. This is what fills /wind and /air_data/velocity covariance.

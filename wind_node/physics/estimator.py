@@ -20,8 +20,11 @@ from __future__ import annotations
 import math
 import sys
 import warnings
+from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import flow_angles
 from .alignment import align_stream, align_stream_one
@@ -29,6 +32,9 @@ from .static_error import solve_air_data
 from .wind import wind_met
 
 from .constants import DEG
+
+if TYPE_CHECKING:
+    from .installation import Installation
 
 
 class _LazyKernel:
@@ -75,7 +81,7 @@ ALIGNED_STREAMS = (("attitude", ("roll", "pitch", "heading", "p", "q", "r"), "in
                    ("fix", ("alt", "lat", "lon"), "slow_max_gap_s", ()))
 
 
-def align(streams, inst):
+def align(streams: Mapping[str, Mapping[str, ArrayLike]], inst: Installation) -> dict[str, np.ndarray]:
     """All inputs at the probe's physical times t = stamp - pressure_delay_s (dict of arrays).
 
     Heading is corrected for ``heading_offset_deg`` (true = INS - offset). Includes ``flags`` with
@@ -158,7 +164,8 @@ def _aligned_one(out, one, inst):
     return res
 
 
-def estimate_aligned(a, inst, block=BLOCK, backend="auto"):
+def estimate_aligned(a: Mapping[str, ArrayLike], inst: Installation, block: int = BLOCK,
+                     backend: str = "auto") -> dict[str, np.ndarray]:
     """Wind and air data from aligned inputs (see :func:`align`); returns the ``air`` columns.
 
     block: samples per solver block (the static-error passes stop when the whole block has
@@ -190,7 +197,9 @@ def estimate_aligned(a, inst, block=BLOCK, backend="auto"):
     return out
 
 
-def estimate_scan(t_ns, probe, histories, inst, lists=False):
+def estimate_scan(t_ns: int, probe: tuple[float, float, float, float],
+                  histories: Mapping[str, tuple[np.ndarray, int]], inst: Installation,
+                  lists: bool = False) -> tuple[dict, dict] | None:
     """:func:`align` and :func:`estimate_aligned` of one probe scan in one compiled call
     (``kernel.scan``; the live node's case): the same numbers as the two functions give for it.
 
@@ -301,7 +310,7 @@ def _packed(inst):
     return hit
 
 
-def kernel_parameters(inst):
+def kernel_parameters(inst: Installation) -> tuple[np.ndarray, np.ndarray]:
     """The compiled kernel's (F, I) parameter arrays of an Installation (``kernel.pack`` with the
     estimator's flag bits), cached."""
     return _packed(inst)
@@ -384,12 +393,12 @@ def _estimate_numpy(a, inst, block, out, flags):
                 dst[bad] = np.nan
 
 
-def estimate(streams, inst, block=BLOCK):
+def estimate(streams: Mapping[str, Mapping[str, ArrayLike]], inst: Installation, block: int = BLOCK) -> dict[str, np.ndarray]:
     """Align the streams and estimate wind and air data at every probe sample."""
     return estimate_aligned(align(streams, inst), inst, block=block)
 
 
-def flag_counts(flags):
+def flag_counts(flags: ArrayLike) -> dict[str, int]:
     """{flag name: number of samples with that bit} for the bits that occur."""
     flags = np.asarray(flags, dtype=np.uint32)
     if flags.size <= 8:  # a live scan or two: Python ints (the array form costs ~16 numpy calls)

@@ -11,13 +11,15 @@ Rotation matrices are never materialised as (N, 3, 3) arrays: for N = 10^7 that 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 TWO_PI = 2.0 * np.pi
 
 
-def sincos(angle):
+def sincos(angle: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """(sin, cos) of an array via the half-angle tangent.
 
     numpy's float64 sin and cos cost ~10 ns an element here against ~2 ns for tan, and the
@@ -29,7 +31,8 @@ def sincos(angle):
     return 2.0 * t * inv, (1.0 - t2) * inv
 
 
-def body_to_ned(x, y, z, roll, pitch, heading):
+def body_to_ned(x: ArrayLike, y: ArrayLike, z: ArrayLike, roll: ArrayLike, pitch: ArrayLike,
+                heading: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rotate a body-FRD vector (x, y, z) into NED with R_nb = Rz(psi) Ry(theta) Rx(phi).
 
     Returns (north, east, down) with the units of the input.
@@ -37,7 +40,7 @@ def body_to_ned(x, y, z, roll, pitch, heading):
     return rotate(body_to_ned_matrix(roll, pitch, heading), x, y, z)
 
 
-def body_to_ned_matrix(roll, pitch, heading):
+def body_to_ned_matrix(roll: ArrayLike, pitch: ArrayLike, heading: ArrayLike) -> tuple[np.ndarray, ...]:
     """The nine elements (row by row) of R_nb = Rz(psi) Ry(theta) Rx(phi), each an array like the
     angles (rad): for rotating many vectors with one attitude (:func:`rotate`)."""
     sp, cp = sincos(roll)
@@ -48,14 +51,15 @@ def body_to_ned_matrix(roll, pitch, heading):
             -st, sp * ct, cp * ct)
 
 
-def rotate(m, x, y, z):
+def rotate(m: Sequence[np.ndarray], x: ArrayLike, y: ArrayLike, z: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``m`` (nine elements of :func:`body_to_ned_matrix`) times the vector (x, y, z)."""
     return (m[0] * x + m[1] * y + m[2] * z,
             m[3] * x + m[4] * y + m[5] * z,
             m[6] * x + m[7] * y + m[8] * z)
 
 
-def ned_to_body(n, e, d, roll, pitch, heading):
+def ned_to_body(n: ArrayLike, e: ArrayLike, d: ArrayLike, roll: ArrayLike, pitch: ArrayLike,
+                heading: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rotate an NED vector into body FRD (the transpose of :func:`body_to_ned`)."""
     sp, cp = sincos(roll)
     st, ct = sincos(pitch)
@@ -66,7 +70,8 @@ def ned_to_body(n, e, d, roll, pitch, heading):
     return x, y, z
 
 
-def euler_rates_to_body(roll, pitch, roll_rate, pitch_rate, heading_rate):
+def euler_rates_to_body(roll: ArrayLike, pitch: ArrayLike, roll_rate: ArrayLike,
+                        pitch_rate: ArrayLike, heading_rate: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Body rates (p, q, r), FRD rad/s, from Euler-angle rates (phi', theta', psi') rad/s."""
     sp, cp = np.sin(roll), np.cos(roll)
     st, ct = np.sin(pitch), np.cos(pitch)
@@ -76,7 +81,7 @@ def euler_rates_to_body(roll, pitch, roll_rate, pitch_rate, heading_rate):
     return p, q, r
 
 
-def body_to_euler_rates(roll, pitch, p, q, r):
+def body_to_euler_rates(roll: ArrayLike, pitch: ArrayLike, p: ArrayLike, q: ArrayLike, r: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Euler-angle rates (phi', theta', psi') from body rates (p, q, r); singular at pitch +-90 deg."""
     sp, cp = np.sin(roll), np.cos(roll)
     ct, tt = np.cos(pitch), np.tan(pitch)
@@ -86,7 +91,7 @@ def body_to_euler_rates(roll, pitch, p, q, r):
     return roll_rate, pitch_rate, heading_rate
 
 
-def wrap_2pi(angle):
+def wrap_2pi(angle: ArrayLike) -> np.ndarray:
     """Angle wrapped into [0, 2 pi)."""
     return np.mod(angle, TWO_PI)
 
@@ -95,7 +100,8 @@ def wrap_2pi(angle):
 # R_enu_flu = R_enu_ned . R_nb . R_frd_flu, with R_enu_ned = [[0,1,0],[1,0,0],[0,0,-1]] and
 # R_frd_flu = diag(1,-1,-1). Its ZYX Euler angles are (yaw, pitch, roll) = (pi/2 - psi, -theta, phi).
 
-def quat_enu_flu_from_euler(roll, pitch, heading, scalar=False):
+def quat_enu_flu_from_euler(roll: ArrayLike, pitch: ArrayLike, heading: ArrayLike,
+                            scalar: bool = False) -> tuple:
     """Quaternion (x, y, z, w) of base_link (FLU) in enu from NED/FRD Euler angles (rad).
     ``scalar``: the angles are Python floats and so is the result (the same operations: one live
     sample without numpy's per-call set-up)."""
@@ -117,7 +123,7 @@ def quat_enu_flu_from_euler(roll, pitch, heading, scalar=False):
     return x, y, z, w
 
 
-def euler_from_quat_enu_flu(x, y, z, w):
+def euler_from_quat_enu_flu(x: ArrayLike, y: ArrayLike, z: ArrayLike, w: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """NED/FRD Euler angles (roll, pitch, heading in [0, 2 pi)) from a base_link-in-enu quaternion.
 
     The quaternion need not be normalised; a zero quaternion gives NaN.
@@ -137,16 +143,16 @@ def euler_from_quat_enu_flu(x, y, z, w):
     return roll, pitch, heading
 
 
-def frd_to_flu(x, y, z):
+def frd_to_flu(x: ArrayLike, y: ArrayLike, z: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Body FRD vector to FLU (x, -y, -z); the same map converts FLU back to FRD."""
     return x, -np.asarray(y), -np.asarray(z)
 
 
-def ned_to_enu(n, e, d):
+def ned_to_enu(n: ArrayLike, e: ArrayLike, d: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """NED vector to ENU (east, north, up)."""
     return e, n, -np.asarray(d)
 
 
-def enu_to_ned(e, n, u):
+def enu_to_ned(e: ArrayLike, n: ArrayLike, u: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """ENU vector to NED (north, east, down)."""
     return n, e, -np.asarray(u)

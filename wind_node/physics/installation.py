@@ -46,7 +46,7 @@ class Installation:
     ins_max_gap_s: float = 0.1  # INS samples further apart than this are not interpolated across
     slow_max_gap_s: float = 2.0  # the same for temperature, humidity and position
 
-    def replace(self, **changes) -> "Installation":
+    def replace(self, **changes: object) -> 'Installation':
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:

@@ -49,12 +49,18 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from . import constants
 from .constants import DEG
 from .covariance import JACOBIAN_SOURCES, UA_SOURCES
+
+if TYPE_CHECKING:
+    from .installation import Installation
+    from subprocess import Popen
 
 # Installation as plain numbers (numba cannot take the dataclass): indices into the float array F
 F_POLY = 0  # static_error_poly c0..c3 (Pa)
@@ -111,7 +117,8 @@ IN_ORDER = ("p_si", "q_ci", "dp_alpha", "dp_beta", "T_total", "rh", "roll", "pit
 _state = {"error": None, "warm": False, "scan_warm": False, "covariance_warm": False}
 
 
-def pack(inst, flag_bits, passes=2, max_passes=6, tol_pa=1e-3, tol_k=1e-3):
+def pack(inst: Installation, flag_bits: Sequence[int], passes: int = 2, max_passes: int = 6,
+         tol_pa: float = 1e-3, tol_k: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
     """(F, I): the Installation and solver settings as float64 and int64 arrays for the kernel.
 
     flag_bits: (NAN_INPUT, OUT_OF_RANGE, LOW_TAS, NAN_BITS) of the estimator.
@@ -667,9 +674,14 @@ def _store_valid(S, row, col, c0, m, FL, b_bits):
 
 
 @jit
-def kernel(F, I, block, p_si, q_ci, dp_alpha, dp_beta, T_total, rh, roll, pitch, heading, p, q,  # noqa: E741
-           r, v_n, v_e, v_d, flags_in, flags, u, v, w, tas, alpha, beta, p_s, q_c, T_s, mach, ua_x,
-           ua_y, ua_z, alpha_i, beta_i, dps):
+def kernel(F: np.ndarray, I: np.ndarray, block: int, p_si: np.ndarray, q_ci: np.ndarray,  # noqa: E741
+           dp_alpha: np.ndarray, dp_beta: np.ndarray, T_total: np.ndarray, rh: np.ndarray,
+           roll: np.ndarray, pitch: np.ndarray, heading: np.ndarray, p: np.ndarray, q: np.ndarray,
+           r: np.ndarray, v_n: np.ndarray, v_e: np.ndarray, v_d: np.ndarray, flags_in: np.ndarray,
+           flags: np.ndarray, u: np.ndarray, v: np.ndarray, w: np.ndarray, tas: np.ndarray,
+           alpha: np.ndarray, beta: np.ndarray, p_s: np.ndarray, q_c: np.ndarray, T_s: np.ndarray,
+           mach: np.ndarray, ua_x: np.ndarray, ua_y: np.ndarray, ua_z: np.ndarray,
+           alpha_i: np.ndarray, beta_i: np.ndarray, dps: np.ndarray) -> int:
     """estimator.estimate_aligned: inputs in IN_ORDER, outputs in OUT_ORDER, flags = flags_in |
     the estimator's bits. Returns the number of blocks computed twice (wrong pass guess)."""
     n = p_si.shape[0]
@@ -758,22 +770,23 @@ def _unavailable():
     return None
 
 
-def available():
+def available() -> bool:
     """True when the compiled kernel can be used (numba importable, JIT enabled, no failure yet)."""
     return _unavailable() is None
 
 
-def unavailable_reason():
+def unavailable_reason() -> str | None:
     """Why the kernel cannot be used (str), or None."""
     return _unavailable()
 
 
-def disable(reason):
+def disable(reason: str) -> None:
     """Stop using the kernel in this process (after a compile or run failure)."""
     _state["error"] = str(reason)
 
 
-def run(ins, outs, flags_in, flags, F, I, block):  # noqa: E741
+def run(ins: Sequence[np.ndarray], outs: Sequence[np.ndarray], flags_in: np.ndarray,
+        flags: np.ndarray, F: np.ndarray, I: np.ndarray, block: int) -> int:  # noqa: E741
     """estimator.estimate_aligned into ``outs`` and ``flags``.
 
     ins: the IN_ORDER columns, outs: the OUT_ORDER columns (C-contiguous float64, one length n);
@@ -790,12 +803,12 @@ def run(ins, outs, flags_in, flags, F, I, block):  # noqa: E741
     return redone
 
 
-def is_warm():
+def is_warm() -> bool:
     """True once the kernel has run in this process (compiled or loaded from numba's cache)."""
     return bool(_state.get("warm"))
 
 
-def warm_up():
+def warm_up() -> float | None:
     """Compile (or load from numba's cache) the loops now; returns the seconds it took, or None
     when the kernel is unavailable. For a live node at start-up, so the first sample is not late."""
     import time
@@ -822,7 +835,7 @@ def warm_up():
 _background: list = []  # the cache-building child of warm_up_in_background, once a process
 
 
-def warm_up_in_background():
+def warm_up_in_background() -> Popen | None:
     """For a live node at start-up: load the compiled functions now when numba's cache holds them
     (~0.5 s), else have a child process build the cache and return at once. A compile takes ~30 s
     on a fresh install; the node serves from the numpy path meanwhile and for the rest of this
@@ -862,7 +875,7 @@ def _cached():
         return False
 
 
-def serving():
+def serving() -> str:
     """Which estimator path a live node's scan takes, for /diagnostics: 'numba kernel',
     'numpy (kernel compiling in a child process)', 'numpy (kernel compiled: used from the next
     start)', 'numpy (kernel unavailable: REASON)' or 'numpy'."""
@@ -880,12 +893,12 @@ def serving():
     return "numpy"
 
 
-def covariance_warm():
+def covariance_warm() -> bool:
     """True once :func:`covariance_one` is compiled or loaded in this process (:func:`warm_up`)."""
     return available() and bool(_state.get("covariance_warm"))
 
 
-def scan_warm():
+def scan_warm() -> bool:
     """True once :func:`scan` is compiled or loaded in this process (:func:`warm_up`)."""
     return available() and bool(_state.get("scan_warm"))
 
@@ -999,8 +1012,10 @@ def _scan_align(t, probe, att, n_att, vel, n_vel, tem, n_tem, hum, n_hum, fix, n
 
 
 @exact_jit
-def scan(t, probe, att, n_att, vel, n_vel, tem, n_tem, hum, n_hum, fix, n_fix, G, F, I, A, O,  # noqa: E741
-         FL):
+def scan(t: float, probe: tuple[float, float, float, float], att: np.ndarray, n_att: int,
+         vel: np.ndarray, n_vel: int, tem: np.ndarray, n_tem: int, hum: np.ndarray, n_hum: int,
+         fix: np.ndarray, n_fix: int, G: np.ndarray, F: np.ndarray, I: np.ndarray, A: np.ndarray,  # noqa: E741
+         O: np.ndarray, FL: np.ndarray) -> int:  # noqa: E741
     """One probe scan: align (into A, estimator.ALIGNED_KEYS rows) and estimate (into O, rows
     estimator.OUTPUT_KEYS: t then OUT_ORDER). t: target time (s, stamp - pressure delay); probe:
     p_si, q_ci, dp_alpha, dp_beta; each history: 2-D rows (t, then its ALIGNED_STREAMS columns)
@@ -1067,7 +1082,8 @@ def _sincos_half(a):
 
 
 @exact_jit
-def jacobians_one(X, Y, F, I, Jw, Ja):  # noqa: E741
+def jacobians_one(X: np.ndarray, Y: np.ndarray, F: np.ndarray, I: np.ndarray, Jw: np.ndarray,  # noqa: E741
+                  Ja: np.ndarray) -> None:
     """Jacobians of one sample (covariance.stacked_jacobians) into Jw, Ja (3, N_SOURCES): X the
     COV_ALIGNED values, Y the COV_AIR values."""
     q_ci, T_total, rh, roll, pitch, hdg, pr, qr, rr, da, db = (X[0], X[1], X[2], X[3], X[4], X[5],
@@ -1192,7 +1208,8 @@ def jacobians_one(X, Y, F, I, Jw, Ja):  # noqa: E741
 
 
 @exact_jit
-def covariance_one(X, Y, F, I, rows, sig, CV):  # noqa: E741
+def covariance_one(X: np.ndarray, Y: np.ndarray, F: np.ndarray, I: np.ndarray, rows: np.ndarray,  # noqa: E741
+                   sig: np.ndarray, CV: np.ndarray) -> None:
     """covariance.covariance_elements of one sample into CV (12): the wind ENU elements
     (0,0), (1,1), (2,2), (0,1), (0,2), (1,2), then the air velocity FLU ones. rows: the Jacobian
     rows of the sources in their summation order, sig: their sigmas."""

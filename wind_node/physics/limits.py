@@ -18,6 +18,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 class Limit(NamedTuple):
@@ -77,7 +78,7 @@ LIMITS: dict[str, Limit] = {
 }
 
 
-def in_range(name: str, values) -> np.ndarray:
+def in_range(name: str, values: ArrayLike) -> np.ndarray:
     """True where ``values`` are finite and inside the physical range of ``name`` (array-shaped)."""
     lim = LIMITS[name]
     v = np.asarray(values, dtype=float)

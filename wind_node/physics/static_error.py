@@ -14,15 +14,21 @@ slopes d(dps)/dq_c, dK/dMa and dkappa/dT_s, and the passes stop once one moved d
 and T_s by < 1e-3 K everywhere, which leaves TAS within 1e-4 m/s of the exact solution).
 """
 from __future__ import annotations
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import airdata, flow_angles
 
 from .constants import DEG
 
+if TYPE_CHECKING:
+    from .installation import Installation
 
-def polyval(coeffs, x):
+
+def polyval(coeffs: Sequence[float], x: ArrayLike) -> np.ndarray:
     """sum c_i x^i (coefficients in increasing power)."""
     out = np.zeros_like(x) + coeffs[-1]
     for c in coeffs[-2::-1]:
@@ -30,13 +36,14 @@ def polyval(coeffs, x):
     return out
 
 
-def polyder_val(coeffs, x):
+def polyder_val(coeffs: Sequence[float], x: ArrayLike) -> np.ndarray:
     """Derivative of :func:`polyval` with respect to x."""
     der = [i * c for i, c in enumerate(coeffs)][1:]
     return polyval(der, x) if der else np.zeros_like(x)
 
 
-def static_source_error(q_c, alpha_i_deg, beta_i_deg, inst):
+def static_source_error(q_c: ArrayLike, alpha_i_deg: ArrayLike, beta_i_deg: ArrayLike,
+                        inst: Installation) -> np.ndarray:
     """dps (Pa) of the polynomial model for corrected q_c (Pa) and indicated angles (deg)."""
     return (polyval(inst.static_error_poly, q_c) + polyval(inst.static_error_beta_poly, beta_i_deg)
             + polyval(inst.static_error_alpha_poly, alpha_i_deg))
@@ -47,8 +54,9 @@ def _poly_or_none(coeffs):
     return tuple(coeffs) if any(c != 0.0 for c in coeffs) else None
 
 
-def solve_air_data(p_si, q_ci, dp_alpha, dp_beta, T_total, rh, inst, passes=2, max_passes=6, tol_pa=1e-3,
-                   tol_k=1e-3):
+def solve_air_data(p_si: ArrayLike, q_ci: ArrayLike, dp_alpha: ArrayLike, dp_beta: ArrayLike,
+                   T_total: ArrayLike, rh: ArrayLike, inst: Installation, passes: int = 2,
+                   max_passes: int = 6, tol_pa: float = 1e-3, tol_k: float = 1e-3) -> dict[str, np.ndarray]:
     """Corrected pressures, indicated angles, Mach, static temperature and TAS from probe readings.
 
     Inputs: Pa, Pa, Pa, Pa, K, 0..1 (arrays of one shape). Returns a dict of arrays: p_s, q_c, dps
