@@ -2,7 +2,7 @@
 
 ``estimate_streams(streams, inst, sigmas)`` aligns, estimates and fills the covariance columns of
 the ``air`` dict (var_u, var_v, var_w, cov_uv, cov_uw, cov_vw in ENU; var_ua_x.. in body FRD) by the
-first-order propagation of the input uncertainties (wind_node.calibration.uncertainty), so a
+first-order propagation of the input uncertainties (wind_node.physics.covariance), so a
 published wind always carries its uncertainty. One code path for one sample and for a flight.
 """
 from __future__ import annotations
@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 
-from wind_node.calibration.uncertainty import InputSigmas, covariance_elements, covariance_elements_fast
+from wind_node.physics.covariance import InputSigmas, covariance_elements, covariance_elements_fast
 from wind_node.physics import estimator
 
 if TYPE_CHECKING:
@@ -41,9 +41,8 @@ def add_covariance(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray], i
 def estimate_streams(streams: dict[str, dict[str, np.ndarray]], inst: Installation,
                      sigmas: InputSigmas | None = InputSigmas(), backend: str = "auto") -> dict[str, np.ndarray]:
     """Air data and wind at every probe sample, with covariance unless ``sigmas`` is None
-    (``backend``: the estimator's, see ``estimator.estimate_aligned``; ``"numba"`` aligns with
-    the compiled twin too, the same numbers)."""
-    aligned = estimator.align(streams, inst, backend="numba" if backend == "numba" else "numpy")
+    (``backend``: the estimator's, see ``estimator.estimate_aligned``)."""
+    aligned = estimator.align(streams, inst)
     air = estimator.estimate_aligned(aligned, inst, backend=backend)
     if sigmas is not None and len(air["t"]):
         add_covariance(aligned, air, inst, sigmas)

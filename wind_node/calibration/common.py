@@ -13,14 +13,14 @@ from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
 import numpy as np
 import numpy.typing as npt
+from numpy.typing import ArrayLike
 
 if TYPE_CHECKING:
     from ..physics.installation import Installation
 
 T = TypeVar("T")
 
-DEG = math.pi / 180.0
-G0 = 9.80665  # m/s^2, standard gravity (Mallaun Eq. 12)
+from wind_node.physics.constants import DEG, G0  # noqa: F401 - the package's; G0: Mallaun Eq. 12
 
 
 class CalibrationError(ValueError):
@@ -131,7 +131,7 @@ def sample_period(t: npt.ArrayLike) -> float:
     return dt
 
 
-def running_mean(x, n: int):
+def running_mean(x: ArrayLike, n: int) -> np.ndarray:
     """Centred running mean over n samples; NaNs are ignored, edges use the samples available."""
     x = np.asarray(x, dtype=float)
     n = max(int(n), 1)
@@ -215,7 +215,8 @@ def wrap_pi(a: npt.ArrayLike) -> np.ndarray | float:
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
-def nanmean(x):
+def nanmean(x: ArrayLike) -> float:
+    """Mean of the finite values of x (NaN when there are none)."""
     x = np.asarray(x, dtype=float)
     g = np.isfinite(x)
     return float(x[g].mean()) if g.any() else float("nan")

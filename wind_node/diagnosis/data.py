@@ -28,13 +28,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from wind_node.physics import estimator
+from wind_node.physics.constants import DEG, G0, R_DRY
 
 if TYPE_CHECKING:
     from wind_node.physics.installation import Installation
-
-DEG = math.pi / 180.0
-G0 = 9.80665
-R_DRY = 287.05
 
 # full-rate columns compared between installations
 COMPARED = ("u", "v", "w", "p_s", "T_s", "tas", "alpha", "beta")

@@ -20,15 +20,21 @@ from __future__ import annotations
 import math
 import sys
 import warnings
+from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import flow_angles
-from .alignment import align_stream, align_stream_compiled, align_stream_one
+from .alignment import align_stream, align_stream_one
 from .static_error import solve_air_data
 from .wind import wind_met
 
-DEG = np.pi / 180.0
+from .constants import DEG
+
+if TYPE_CHECKING:
+    from .installation import Installation
 
 
 class _LazyKernel:
@@ -75,12 +81,11 @@ ALIGNED_STREAMS = (("attitude", ("roll", "pitch", "heading", "p", "q", "r"), "in
                    ("fix", ("alt", "lat", "lon"), "slow_max_gap_s", ()))
 
 
-def align(streams, inst, backend="numpy"):
+def align(streams: Mapping[str, Mapping[str, ArrayLike]], inst: Installation) -> dict[str, np.ndarray]:
     """All inputs at the probe's physical times t = stamp - pressure_delay_s (dict of arrays).
 
     Heading is corrected for ``heading_offset_deg`` (true = INS - offset). Includes ``flags`` with
-    the alignment bits set. ``backend="numba"``: the streams interpolated by the compiled
-    ``kernel.align_columns`` (the same numbers bit for bit; loads numba), else numpy.
+    the alignment bits set.
     """
     probe = streams.get("probe") or {}
     if "t" not in probe:
@@ -101,8 +106,7 @@ def align(streams, inst, backend="numpy"):
     one = _align_streams_one(float(t[0]), streams, inst) if n == 1 else None
     if one is not None:
         return _aligned_one(out, one, inst)
-    fn = align_stream_compiled if backend == "numba" else align_stream
-    aligned = [fn(t, streams.get(name), names, getattr(inst, gap), unwrap=unwrap)
+    aligned = [align_stream(t, streams.get(name), names, getattr(inst, gap), unwrap=unwrap)
                for name, names, gap, unwrap in ALIGNED_STREAMS]
     (att, ok_att), (vel, ok_vel), (tem, ok_tem), (hum, ok_hum), (fix, _) = aligned
     att["roll"] = np.mod(att["roll"] + np.pi, 2.0 * np.pi) - np.pi
@@ -160,7 +164,8 @@ def _aligned_one(out, one, inst):
     return res
 
 
-def estimate_aligned(a, inst, block=BLOCK, backend="auto"):
+def estimate_aligned(a: Mapping[str, ArrayLike], inst: Installation, block: int = BLOCK,
+                     backend: str = "auto") -> dict[str, np.ndarray]:
     """Wind and air data from aligned inputs (see :func:`align`); returns the ``air`` columns.
 
     block: samples per solver block (the static-error passes stop when the whole block has
@@ -192,7 +197,9 @@ def estimate_aligned(a, inst, block=BLOCK, backend="auto"):
     return out
 
 
-def estimate_scan(t_ns, probe, histories, inst, lists=False):
+def estimate_scan(t_ns: int, probe: tuple[float, float, float, float],
+                  histories: Mapping[str, tuple[np.ndarray, int]], inst: Installation,
+                  lists: bool = False) -> tuple[dict, dict] | None:
     """:func:`align` and :func:`estimate_aligned` of one probe scan in one compiled call
     (``kernel.scan``; the live node's case): the same numbers as the two functions give for it.
 
@@ -303,7 +310,7 @@ def _packed(inst):
     return hit
 
 
-def kernel_parameters(inst):
+def kernel_parameters(inst: Installation) -> tuple[np.ndarray, np.ndarray]:
     """The compiled kernel's (F, I) parameter arrays of an Installation (``kernel.pack`` with the
     estimator's flag bits), cached."""
     return _packed(inst)
@@ -386,12 +393,12 @@ def _estimate_numpy(a, inst, block, out, flags):
                 dst[bad] = np.nan
 
 
-def estimate(streams, inst, block=BLOCK):
+def estimate(streams: Mapping[str, Mapping[str, ArrayLike]], inst: Installation, block: int = BLOCK) -> dict[str, np.ndarray]:
     """Align the streams and estimate wind and air data at every probe sample."""
     return estimate_aligned(align(streams, inst), inst, block=block)
 
 
-def flag_counts(flags):
+def flag_counts(flags: ArrayLike) -> dict[str, int]:
     """{flag name: number of samples with that bit} for the bits that occur."""
     flags = np.asarray(flags, dtype=np.uint32)
     if flags.size <= 8:  # a live scan or two: Python ints (the array form costs ~16 numpy calls)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 FLOW_ANGLE_MODELS = ("k_factor", "aventech", "radome")
 K_FACTOR_RANGE = (0.005, 1.0)  # K per degree: near 0 every angle is huge, above 1 all are ~0
@@ -46,7 +46,7 @@ class Installation:
     ins_max_gap_s: float = 0.1  # INS samples further apart than this are not interpolated across
     slow_max_gap_s: float = 2.0  # the same for temperature, humidity and position
 
-    def replace(self, **changes) -> "Installation":
+    def replace(self, **changes: object) -> 'Installation':
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:

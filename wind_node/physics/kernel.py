@@ -7,7 +7,7 @@ calibration and diagnosis call them piece by piece. Chained over whole arrays, t
 computes what ``estimator.estimate_aligned`` computes with them -- the coupled
 static-error/Mach/moist-air solution, the three flow-angle models with gain and offset, the
 recovery factor, the wind equation with the lever arm, the validity flags and the NaN outputs --
-in one compiled call. ``tests/physics/test_kernel.py`` holds the two paths equal: the same flags
+in one compiled call. ``tests/test_twins.py`` holds the two paths equal: the same flags
 and NaNs, TAS and wind to ~1e-14 relative in practice (contract 1e-9), flow angles to ~1e-16 rad
 (contract 1e-12).
 
@@ -49,12 +49,18 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import airdata
+from . import constants
+from .constants import DEG
+from .covariance import JACOBIAN_SOURCES, UA_SOURCES
 
-DEG = math.pi / 180.0
+if TYPE_CHECKING:
+    from .installation import Installation
+    from subprocess import Popen
 
 # Installation as plain numbers (numba cannot take the dataclass): indices into the float array F
 F_POLY = 0  # static_error_poly c0..c3 (Pa)
@@ -77,7 +83,8 @@ F_R_DRY = 43
 F_KAPPA_DRY = 44
 F_MW_MD = 45
 F_T0 = 46
-N_F = 47
+F_BOLTON = 47  # Bolton's A (Pa), B, C (K) of airdata.saturation_vapour_pressure
+N_F = 50
 # ... and into the int array I
 I_MODEL = 0  # 0 k_factor, 1 aventech, 2 radome
 I_MOIST = 1
@@ -92,7 +99,13 @@ I_NAN_INPUT = 9
 I_OUT_OF_RANGE = 10
 I_LOW_TAS = 11
 I_NAN_BITS = 12
-N_I = 13
+I_N_SOURCES = 13  # len(covariance.JACOBIAN_SOURCES): columns of jacobians_one's Jw, Ja
+I_N_UA = 14  # its first rows that act through the body air velocity (UA_SOURCES but static_source)
+N_I = 15
+# numba would freeze module globals into its cache of this file, which does not notice a change of
+# covariance.py: the compiled code reads these two from I (pack), not from here
+N_SOURCES = len(JACOBIAN_SOURCES)
+N_UA = len(UA_SOURCES) - 1  # the first rows, acting through the body air velocity (not static_source)
 MODELS = {"k_factor": 0, "aventech": 1, "radome": 2}
 
 OUT_ORDER = ("u", "v", "w", "tas", "alpha", "beta", "p_s", "q_c", "T_s", "mach", "ua_x", "ua_y",
@@ -104,7 +117,8 @@ IN_ORDER = ("p_si", "q_ci", "dp_alpha", "dp_beta", "T_total", "rh", "roll", "pit
 _state = {"error": None, "warm": False, "scan_warm": False, "covariance_warm": False}
 
 
-def pack(inst, flag_bits, passes=2, max_passes=6, tol_pa=1e-3, tol_k=1e-3):
+def pack(inst: Installation, flag_bits: Sequence[int], passes: int = 2, max_passes: int = 6,
+         tol_pa: float = 1e-3, tol_k: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
     """(F, I): the Installation and solver settings as float64 and int64 arrays for the kernel.
 
     flag_bits: (NAN_INPUT, OUT_OF_RANGE, LOW_TAS, NAN_BITS) of the estimator.
@@ -127,13 +141,14 @@ def pack(inst, flag_bits, passes=2, max_passes=6, tol_pa=1e-3, tol_k=1e-3):
     F[F_GAIN:F_GAIN + 4] = (inst.alpha_gain, inst.alpha_offset_deg, inst.beta_gain, inst.beta_offset_deg)
     F[F_LEVER:F_LEVER + 3] = [float(c) for c in inst.lever_arm]
     F[F_MIN_TAS] = inst.min_tas
-    F[F_MAX_ANG] = inst.max_flow_angle_deg * (np.pi / 180.0)
+    F[F_MAX_ANG] = inst.max_flow_angle_deg * DEG
     F[F_TOL_PA] = tol_pa
     F[F_TOL_K] = tol_k
-    F[F_R_DRY] = airdata.R_DRY
-    F[F_KAPPA_DRY] = airdata.KAPPA_DRY
-    F[F_MW_MD] = airdata.MW_OVER_MD
-    F[F_T0] = airdata.T0_C
+    F[F_R_DRY] = constants.R_DRY
+    F[F_KAPPA_DRY] = constants.KAPPA_DRY
+    F[F_MW_MD] = constants.MW_OVER_MD
+    F[F_T0] = constants.T0_C
+    F[F_BOLTON:F_BOLTON + 3] = constants.BOLTON_A_PA, constants.BOLTON_B, constants.BOLTON_C_K
     I = np.zeros(N_I, dtype=np.int64)  # noqa: E741
     I[I_MODEL] = MODELS[model]
     I[I_MOIST] = bool(inst.moist_air)
@@ -145,6 +160,7 @@ def pack(inst, flag_bits, passes=2, max_passes=6, tol_pa=1e-3, tol_k=1e-3):
     I[I_PASSES] = passes
     I[I_MAX_PASSES] = max_passes
     I[I_NAN_INPUT], I[I_OUT_OF_RANGE], I[I_LOW_TAS], I[I_NAN_BITS] = flag_bits
+    I[I_N_SOURCES], I[I_N_UA] = N_SOURCES, N_UA
     return F, I
 
 
@@ -455,7 +471,7 @@ def _chunk_solve(S, m, k, Fp, moist, cubic, model, stag, bpoly, apoly):
     that are not NaN, moves of dps above tol_pa, moves of T_s above tol_k."""
     (KD, RD, MW1, T0, rec, tol_pa, tol_k, c0, c1, c2, c3, d1, d2, d3, k0, k1, av0, ava, avb,
      bv0, bva, bvb, ra0, ra1, ra2, rb0, rb1, rb2, b0p, b1p, b2p, a0p, a1p, a2p, s_st, cv0, cva,
-     cvb) = Fp
+     cvb, e_a, e_b, e_c) = Fp
     C = CHUNK
     inv_1c1 = 1.0 / (1.0 - c1)
     first = k == 0
@@ -487,7 +503,7 @@ def _chunk_solve(S, m, k, Fp, moist, cubic, model, stag, bpoly, apoly):
             h = S[R_RH * C + j]
             h = 0.0 if h < 0.0 else h  # np.maximum / np.minimum keep a NaN
             h = 1.5 if h > 1.5 else h
-            esat = 611.2 * _exp(17.67 * (Ts - T0) / (Ts - 29.65))  # saturation_vapour_pressure
+            esat = e_a * _exp(e_b * (Ts - T0) / (Ts - e_c))  # saturation_vapour_pressure
             x = h * esat / ps
             R = RD / (1.0 + MW1 * x)
             kap = KD * (1.0 + x * (1.0 / 7.0)) / (1.0 + x * (1.0 / 5.0))
@@ -658,9 +674,14 @@ def _store_valid(S, row, col, c0, m, FL, b_bits):
 
 
 @jit
-def kernel(F, I, block, p_si, q_ci, dp_alpha, dp_beta, T_total, rh, roll, pitch, heading, p, q,
-           r, v_n, v_e, v_d, flags_in, flags, u, v, w, tas, alpha, beta, p_s, q_c, T_s, mach, ua_x,
-           ua_y, ua_z, alpha_i, beta_i, dps):
+def kernel(F: np.ndarray, I: np.ndarray, block: int, p_si: np.ndarray, q_ci: np.ndarray,  # noqa: E741
+           dp_alpha: np.ndarray, dp_beta: np.ndarray, T_total: np.ndarray, rh: np.ndarray,
+           roll: np.ndarray, pitch: np.ndarray, heading: np.ndarray, p: np.ndarray, q: np.ndarray,
+           r: np.ndarray, v_n: np.ndarray, v_e: np.ndarray, v_d: np.ndarray, flags_in: np.ndarray,
+           flags: np.ndarray, u: np.ndarray, v: np.ndarray, w: np.ndarray, tas: np.ndarray,
+           alpha: np.ndarray, beta: np.ndarray, p_s: np.ndarray, q_c: np.ndarray, T_s: np.ndarray,
+           mach: np.ndarray, ua_x: np.ndarray, ua_y: np.ndarray, ua_z: np.ndarray,
+           alpha_i: np.ndarray, beta_i: np.ndarray, dps: np.ndarray) -> int:
     """estimator.estimate_aligned: inputs in IN_ORDER, outputs in OUT_ORDER, flags = flags_in |
     the estimator's bits. Returns the number of blocks computed twice (wrong pass guess)."""
     n = p_si.shape[0]
@@ -684,7 +705,7 @@ def kernel(F, I, block, p_si, q_ci, dp_alpha, dp_beta, T_total, rh, roll, pitch,
           F[F_KF + 1], F[F_AV], F[F_AV + 1], F[F_AV + 2], F[F_AV + 3], F[F_AV + 4], F[F_AV + 5],
           F[F_RA], F[F_RA + 1], F[F_RA + 2], F[F_RB], F[F_RB + 1], F[F_RB + 2], F[F_BPOLY],
           F[F_BPOLY + 1], F[F_BPOLY + 2], F[F_APOLY], F[F_APOLY + 1], F[F_APOLY + 2], F[F_STAG],
-          F[F_AV + 6], F[F_AV + 7], F[F_AV + 8])
+          F[F_AV + 6], F[F_AV + 7], F[F_AV + 8], F[F_BOLTON], F[F_BOLTON + 1], F[F_BOLTON + 2])
     kmin = max(passes - 1, 1)  # the first pass index at which the stop rule is tried
     n_valid = np.zeros(max(max_passes, 1), dtype=np.int64)  # per pass, over the block
     n_dps = np.zeros(max(max_passes, 1), dtype=np.int64)
@@ -749,22 +770,23 @@ def _unavailable():
     return None
 
 
-def available():
+def available() -> bool:
     """True when the compiled kernel can be used (numba importable, JIT enabled, no failure yet)."""
     return _unavailable() is None
 
 
-def unavailable_reason():
+def unavailable_reason() -> str | None:
     """Why the kernel cannot be used (str), or None."""
     return _unavailable()
 
 
-def disable(reason):
+def disable(reason: str) -> None:
     """Stop using the kernel in this process (after a compile or run failure)."""
     _state["error"] = str(reason)
 
 
-def run(ins, outs, flags_in, flags, F, I, block):  # noqa: E741
+def run(ins: Sequence[np.ndarray], outs: Sequence[np.ndarray], flags_in: np.ndarray,
+        flags: np.ndarray, F: np.ndarray, I: np.ndarray, block: int) -> int:  # noqa: E741
     """estimator.estimate_aligned into ``outs`` and ``flags``.
 
     ins: the IN_ORDER columns, outs: the OUT_ORDER columns (C-contiguous float64, one length n);
@@ -781,12 +803,12 @@ def run(ins, outs, flags_in, flags, F, I, block):  # noqa: E741
     return redone
 
 
-def is_warm():
+def is_warm() -> bool:
     """True once the kernel has run in this process (compiled or loaded from numba's cache)."""
     return bool(_state.get("warm"))
 
 
-def warm_up():
+def warm_up() -> float | None:
     """Compile (or load from numba's cache) the loops now; returns the seconds it took, or None
     when the kernel is unavailable. For a live node at start-up, so the first sample is not late."""
     import time
@@ -813,7 +835,7 @@ def warm_up():
 _background: list = []  # the cache-building child of warm_up_in_background, once a process
 
 
-def warm_up_in_background():
+def warm_up_in_background() -> Popen | None:
     """For a live node at start-up: load the compiled functions now when numba's cache holds them
     (~0.5 s), else have a child process build the cache and return at once. A compile takes ~30 s
     on a fresh install; the node serves from the numpy path meanwhile and for the rest of this
@@ -853,7 +875,7 @@ def _cached():
         return False
 
 
-def serving():
+def serving() -> str:
     """Which estimator path a live node's scan takes, for /diagnostics: 'numba kernel',
     'numpy (kernel compiling in a child process)', 'numpy (kernel compiled: used from the next
     start)', 'numpy (kernel unavailable: REASON)' or 'numpy'."""
@@ -871,12 +893,12 @@ def serving():
     return "numpy"
 
 
-def covariance_warm():
+def covariance_warm() -> bool:
     """True once :func:`covariance_one` is compiled or loaded in this process (:func:`warm_up`)."""
     return available() and bool(_state.get("covariance_warm"))
 
 
-def scan_warm():
+def scan_warm() -> bool:
     """True once :func:`scan` is compiled or loaded in this process (:func:`warm_up`)."""
     return available() and bool(_state.get("scan_warm"))
 
@@ -990,8 +1012,10 @@ def _scan_align(t, probe, att, n_att, vel, n_vel, tem, n_tem, hum, n_hum, fix, n
 
 
 @exact_jit
-def scan(t, probe, att, n_att, vel, n_vel, tem, n_tem, hum, n_hum, fix, n_fix, G, F, I, A, O,  # noqa: E741
-         FL):
+def scan(t: float, probe: tuple[float, float, float, float], att: np.ndarray, n_att: int,
+         vel: np.ndarray, n_vel: int, tem: np.ndarray, n_tem: int, hum: np.ndarray, n_hum: int,
+         fix: np.ndarray, n_fix: int, G: np.ndarray, F: np.ndarray, I: np.ndarray, A: np.ndarray,  # noqa: E741
+         O: np.ndarray, FL: np.ndarray) -> int:  # noqa: E741
     """One probe scan: align (into A, estimator.ALIGNED_KEYS rows) and estimate (into O, rows
     estimator.OUTPUT_KEYS: t then OUT_ORDER). t: target time (s, stamp - pressure delay); probe:
     p_si, q_ci, dp_alpha, dp_beta; each history: 2-D rows (t, then its ALIGNED_STREAMS columns)
@@ -1010,113 +1034,15 @@ def scan(t, probe, att, n_att, vel, n_vel, tem, n_tem, hum, n_hum, fix, n_fix, G
     return SCAN_OK
 
 
-# --- a whole stream aligned at once (what a command runs) --------------------------------------
-# alignment.align_stream's arithmetic (np.unwrap of the angle columns over their finite values,
-# the linear interpolation with the gap rule, the re-wrap to [0, 2 pi)) for every target in one
-# compiled pass, without FMA contraction: the same numbers bit for bit
-# (tests/physics/test_kernel.py), ~10 times faster than numpy's chain of temporaries.
-ALIGN_OK = 0
-ALIGN_UNCLEAN = 1  # source stamps not strictly increasing or not finite: clean_source first
-
-
-@exact_jit
-def _unwrapped(c):
-    """numpy.unwrap of the finite values of c (period 2 pi), non-finite values kept."""
-    m = c.shape[0]
-    u = np.empty(m)
-    started = False
-    have_acc = False
-    acc = 0.0
-    prev = 0.0
-    for j in range(m):
-        x = c[j]
-        if not np.isfinite(x):
-            u[j] = x
-            continue
-        if not started:
-            started = True
-            u[j] = x
-        else:
-            dd = x - prev
-            corr = 0.0
-            if not abs(dd) < math.pi:  # else no correction, whatever ddmod is
-                ddmod = (dd + math.pi) % TWO_PI - math.pi
-                if ddmod == -math.pi and dd > 0:
-                    ddmod = math.pi
-                corr = ddmod - dd
-            acc = corr if not have_acc else acc + corr
-            have_acc = True
-            u[j] = x + acc
-        prev = x
-    return u
-
-
-@exact_jit
-def align_columns(t, ts, C, unwrap, max_gap, OUT, VALID):  # noqa: E741
-    """alignment.align_stream of the columns C (k, m) sampled at ts (m,) to the times t (n,):
-    OUT (k, n) gets the values, VALID (n,) the valid mask; unwrap[i]: row i is an angle.
-    Returns ALIGN_OK, or ALIGN_UNCLEAN (nothing written) when ts is not strictly increasing and
-    finite (the caller cleans it: alignment.clean_source)."""
-    m = ts.shape[0]
-    n = t.shape[0]
-    k = C.shape[0]
-    for j in range(m):
-        if not np.isfinite(ts[j]) or (j > 0 and not ts[j] > ts[j - 1]):
-            return ALIGN_UNCLEAN
-    U = np.empty((k, m))
-    for i in range(k):
-        if unwrap[i]:
-            U[i] = _unwrapped(C[i])
-    # searchsorted(ts, t, "right") by a merge walk over sorted targets (a binary search where
-    # they go back or after a NaN, which sorts last)
-    r = 0
-    last = -np.inf
-    for q in range(n):
-        tq = t[q]
-        if tq != tq:
-            r_q = m
-            last = np.inf  # the next target searches afresh
-        else:
-            if tq < last:
-                r = np.searchsorted(ts, tq, side="right")
-            else:
-                while r < m and ts[r] <= tq:
-                    r += 1
-            last = tq
-            r_q = r
-        left = r_q - 1
-        lc = left if left > 0 else 0
-        rc = r_q if r_q < m - 1 else m - 1
-        exact = left >= 0 and ts[lc] == tq
-        inside = left >= 0 and r_q < m and (ts[rc] - ts[lc]) <= max_gap
-        valid = exact or inside
-        VALID[q] = valid
-        w = np.nan
-        if valid and not exact:
-            w = (tq - ts[lc]) / (ts[rc] - ts[lc])
-        for i in range(k):
-            if unwrap[i]:
-                a = U[i, lc]
-                v = a if exact else a + w * (U[i, rc] - a)
-                # numpy.mod: v itself inside (0, 2 pi) (fmod is exact there), else the remainder
-                OUT[i, q] = v if 0.0 < v < TWO_PI else v % TWO_PI
-            else:
-                a = C[i, lc]
-                OUT[i, q] = a if exact else a + w * (C[i, rc] - a)
-    return ALIGN_OK
-
-
 # --- one sample's first-order covariance --------------------------------------------------------
-# calibration.uncertainty.stacked_jacobians + covariance_elements for one sample, as scalar code:
+# covariance.stacked_jacobians + covariance_elements for one sample, as scalar code:
 # the live node refreshes its covariance every 0.1 s from one scan, where the ~150 numpy calls of
 # the array version cost ~1 ms. The same formulas in the same order (held equal to ~1e-13
-# relative by tests/calibration/test_uncertainty.py); sin and cos of the rotation come from
+# relative by tests/test_twins.py); sin and cos of the rotation come from
 # the half-angle tangent as frames.sincos computes them.
 COV_ALIGNED = ("q_ci", "T_total", "rh", "roll", "pitch", "heading", "p", "q", "r", "dp_alpha",
                "dp_beta")
 COV_AIR = ("q_c", "p_s", "alpha", "beta", "alpha_i", "beta_i", "mach", "ua_x", "ua_y", "ua_z")
-N_SOURCES = 17  # uncertainty.JACOBIAN_SOURCES
-N_UA = 10  # its first rows that act through the body air velocity (UA_SOURCES without static_source)
 
 
 @exact_jit
@@ -1140,7 +1066,7 @@ def _moist_gas(rh, T, p, F):
     h = rh
     h = 0.0 if h < 0.0 else h  # np.maximum / np.minimum keep a NaN
     h = 1.5 if h > 1.5 else h
-    x = h * (611.2 * np.exp(17.67 * (T - F[F_T0]) / (T - 29.65))) / p
+    x = h * (F[F_BOLTON] * np.exp(F[F_BOLTON + 1] * (T - F[F_T0]) / (T - F[F_BOLTON + 2]))) / p
     R = F[F_R_DRY] / (1.0 + (F[F_MW_MD] - 1.0) * x)
     kappa = F[F_KAPPA_DRY] * (1.0 + x / 7.0) / (1.0 + x / 5.0)
     return R, kappa
@@ -1156,8 +1082,9 @@ def _sincos_half(a):
 
 
 @exact_jit
-def jacobians_one(X, Y, F, I, Jw, Ja):  # noqa: E741
-    """Jacobians of one sample (uncertainty.stacked_jacobians) into Jw, Ja (3, N_SOURCES): X the
+def jacobians_one(X: np.ndarray, Y: np.ndarray, F: np.ndarray, I: np.ndarray, Jw: np.ndarray,  # noqa: E741
+                  Ja: np.ndarray) -> None:
+    """Jacobians of one sample (covariance.stacked_jacobians) into Jw, Ja (3, N_SOURCES): X the
     COV_ALIGNED values, Y the COV_AIR values."""
     q_ci, T_total, rh, roll, pitch, hdg, pr, qr, rr, da, db = (X[0], X[1], X[2], X[3], X[4], X[5],
                                                                X[6], X[7], X[8], X[9], X[10])
@@ -1165,6 +1092,7 @@ def jacobians_one(X, Y, F, I, Jw, Ja):  # noqa: E741
                                                               Y[6], Y[7], Y[8], Y[9])
     KD = F[F_KAPPA_DRY]
     rec = F[F_REC]
+    nua = I[I_N_UA]
     model = I[I_MODEL]
     # static-source slope: polyder_val of static_error_poly
     sl = (F[F_DPOLY + 2] * q_c + F[F_DPOLY + 1]) * q_c + F[F_DPOLY]
@@ -1210,9 +1138,9 @@ def jacobians_one(X, Y, F, I, Jw, Ja):  # noqa: E741
     ai0, bi0 = _indicated(0.0, 0.0, q_ci, mach_air, model, F)
     dai_dq = -(ai - ai0) / q_ci
     dbi_dq = -(bi - bi0) / q_ci
-    d_tas = np.zeros(N_UA)
-    d_al = np.zeros(N_UA)
-    d_be = np.zeros(N_UA)
+    d_tas = np.zeros(nua)
+    d_al = np.zeros(nua)
+    d_be = np.zeros(nua)
     d_tas[0] = t_p
     d_tas[1] = t_q * dqc_dqci - t_p * dps_dqci
     d_al[1] = ga * dai_dq
@@ -1239,7 +1167,7 @@ def jacobians_one(X, Y, F, I, Jw, Ja):  # noqa: E741
     Jw[:, :] = 0.0
     Ja[:, :] = 0.0
     for i in range(3):
-        for s in range(N_UA):
+        for s in range(nua):
             Ja[i, s] = d_tas[s] * e[i] + tas * (d_al[s] * de_da[i] + d_be[s] * de_db[i])
     sp, cp = _sincos_half(roll)
     st, ct = _sincos_half(pitch)
@@ -1247,15 +1175,15 @@ def jacobians_one(X, Y, F, I, Jw, Ja):  # noqa: E741
     M = (ct * cs, sp * st * cs - cp * ss, cp * st * cs + sp * ss,
          ct * ss, sp * st * ss + cp * cs, cp * st * ss - sp * cs,
          -st, sp * ct, cp * ct)
-    for s in range(N_UA):
+    for s in range(nua):
         x, y, z = Ja[0, s], Ja[1, s], Ja[2, s]
         Jw[0, s] = -(M[0] * x + M[1] * y + M[2] * z)
         Jw[1, s] = -(M[3] * x + M[4] * y + M[5] * z)
         Jw[2, s] = -(M[6] * x + M[7] * y + M[8] * z)
     for i in range(3):  # static source: p_si - d, q_ci + d
-        Jw[i, N_UA] = Jw[i, 1] - Jw[i, 0]
-        Ja[i, N_UA] = Ja[i, 1] - Ja[i, 0]
-    k = N_UA + 1
+        Jw[i, nua] = Jw[i, 1] - Jw[i, 0]
+        Ja[i, nua] = Ja[i, 1] - Ja[i, 0]
+    k = nua + 1
     lx, ly, lz = F[F_LEVER], F[F_LEVER + 1], F[F_LEVER + 2]
     bx0 = (qr * lz - rr * ly) - uax
     by0 = (rr * lx - pr * lz) - uay
@@ -1263,7 +1191,7 @@ def jacobians_one(X, Y, F, I, Jw, Ja):  # noqa: E741
     Jw[0, k] = -(M[3] * bx0 + M[4] * by0 + M[5] * bz0)  # heading: e_z x (R b)
     Jw[1, k] = M[0] * bx0 + M[1] * by0 + M[2] * bz0
     sr, cr = np.sin(roll), np.cos(roll)  # pitch: Rz (e_y x (Ry Rx b))
-    bx, by, bz = bx0, cr * by0 - sr * bz0, sr * by0 + cr * bz0
+    bx, bz = bx0, sr * by0 + cr * bz0
     sth, cth = np.sin(pitch), np.cos(pitch)
     yx, yz = cth * bx + sth * bz, -sth * bx + cth * bz
     cx, cz = yz, -yx
@@ -1280,12 +1208,13 @@ def jacobians_one(X, Y, F, I, Jw, Ja):  # noqa: E741
 
 
 @exact_jit
-def covariance_one(X, Y, F, I, rows, sig, CV):  # noqa: E741
-    """uncertainty.covariance_elements of one sample into CV (12): the wind ENU elements
+def covariance_one(X: np.ndarray, Y: np.ndarray, F: np.ndarray, I: np.ndarray, rows: np.ndarray,  # noqa: E741
+                   sig: np.ndarray, CV: np.ndarray) -> None:
+    """covariance.covariance_elements of one sample into CV (12): the wind ENU elements
     (0,0), (1,1), (2,2), (0,1), (0,2), (1,2), then the air velocity FLU ones. rows: the Jacobian
     rows of the sources in their summation order, sig: their sigmas."""
-    Jw = np.empty((3, N_SOURCES))
-    Ja = np.empty((3, N_SOURCES))
+    Jw = np.empty((3, I[I_N_SOURCES]))
+    Ja = np.empty((3, I[I_N_SOURCES]))
     jacobians_one(X, Y, F, I, Jw, Ja)
     S = rows.shape[0]
     w = np.empty((3, S))
