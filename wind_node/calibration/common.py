@@ -15,12 +15,12 @@ import numpy as np
 import numpy.typing as npt
 from numpy.typing import ArrayLike
 
+from wind_node.physics.constants import DEG, G0  # noqa: F401 - the package's; G0: Mallaun Eq. 12
+
 if TYPE_CHECKING:
     from ..physics.installation import Installation
 
 T = TypeVar("T")
-
-from wind_node.physics.constants import DEG, G0  # noqa: F401 - the package's; G0: Mallaun Eq. 12
 
 
 class CalibrationError(ValueError):
