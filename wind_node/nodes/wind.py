@@ -50,12 +50,13 @@ import threading
 import time
 from collections import deque
 from contextlib import contextmanager
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 from rclpy.node import Node
 
 from msgs_adapters import cdr
-from msgs_adapters.convert import OUTPUT_TOPICS, PROBE_TOPICS, air_to_columns, columns_to_streams
+from msgs_adapters.convert import OUTPUT_TOPICS, PROBE_TOPICS, air_to_columns
 from msgs_adapters.one_sample import ONE_SAMPLE_MAX, output_payloads
 from msgs_adapters.ros import drain, msg_class, quiet_subscription_events, small_codec, \
     subscriber_qos
@@ -65,7 +66,14 @@ from wind_node.pipeline import COVARIANCE_KEYS, add_covariance
 from wind_node.physics.installation import Installation
 
 from .common import Diagnostics, RawPublishers, declare_parameters, node_kwargs
-from .local_bus import INS_READ, PROBE_SCAN
+from .local_bus import INS_READ, PROBE_SCAN, LocalBus
+from .scheduler import PROBE_LIST, PROBE_NAMES, STREAM_OF, USED, WAITED, Scan, Scheduler, \
+    StreamInput
+
+if TYPE_CHECKING:
+    from rclpy.context import Context
+
+    from wind_node.calibration.uncertainty import InputSigmas
 
 NS = 1_000_000_000
 FP = 'sensor_msgs/msg/FluidPressure'
@@ -86,21 +94,13 @@ WIND_DEFAULTS = {
     'qos_depth': 5000,  # publisher history: a whole batch of a fast replay stays queued
 }
 
+# the order of ``WindNode.stats`` (and of its /diagnostics values)
+STATS_KEYS = ('computed', 'valid', 'nan', 'computed_waiting', 'incomplete_scans', 'bad_payloads',
+              'batches', 'duplicate_scans', 'out_of_order_scans', 'compute_errors', 'local_errors')
 NAN_COVARIANCE = [float('nan')] * len(COVARIANCE_KEYS)
 COMPILE_AFTER_S = 10.0  # a fresh install's kernel compile starts by then without an output
 TIMING_EVERY = 8  # live, one scan in this many has its computing phases timed (diagnostics)
 DEFER_COVARIANCE_MAX = 4  # batches up to this size refresh the covariance after publishing
-PROBE_LIST = tuple(PROBE_TOPICS)  # static, dynamic, alpha, beta
-PROBE_NAMES = tuple(PROBE_TOPICS[t] for t in PROBE_LIST)  # their probe-stream columns
-STREAM_OF = {'/ins/imu': 'attitude', '/ins/velocity': 'velocity', '/ins/fix': 'fix',
-             '/air/total_temperature': 'temperature', '/air/relative_humidity': 'humidity'}
-WAITED = ('attitude', 'velocity', 'temperature', 'humidity')
-# Streams the outputs depend on. The position (/ins/fix) only gives the estimator's aligned
-# 'alt', 'lat', 'lon', which no output uses: not decoding it saves a fifth of the alignment
-# work per scan. (tests/nodes compare every output with `windcomp process`, which does use it.)
-USED = WAITED
-# the row order of each stream's history that the compiled one-scan path takes (after t)
-SCAN_LEAD = {name: names for name, names, _gap, _unwrap in estimator.ALIGNED_STREAMS}
 
 
 @contextmanager
@@ -126,128 +126,16 @@ def _arrays(cols: dict) -> dict:
     return {k: np.array(v) if type(v) is list else v for k, v in cols.items()}
 
 
-class _Input:
-    """Bookkeeping of one non-probe input topic."""
-
-    __slots__ = ('topic', 'stream', 'msgtype', 'codec', 'raw', 'cols', 'last_stamp', 'ready_stamp',
-                 'jump_stamp', 'last_arrival', 'count', 'count_prev', 'dups', 'backwards', 'jumps',
-                 'max_gap', 'bad', 'late')
-
-    def __init__(self, topic: str):
-        self.topic = topic
-        self.stream = STREAM_OF[topic]
-        self.msgtype = topic_spec(topic).msgtype
-        self.codec = small_codec(self.msgtype)
-        self.raw: list[bytes] = []  # DDS payloads not decoded yet
-        self.cols: list[dict] = []  # in-process message columns not converted yet
-        self.last_stamp = None  # stamp (ns) of the most recent message
-        self.ready_stamp = None  # newest stamp that counts for readiness (jumps confirmed)
-        self.jump_stamp = None  # an unconfirmed forward jump
-        self.last_arrival = None  # monotonic s
-        self.count = self.count_prev = 0
-        self.dups = self.backwards = self.jumps = self.bad = self.late = 0
-        self.max_gap = 0
-
-
-class _History:
-    """The recent samples of one input stream: columns sorted by ``t``, equal stamps dropped (the
-    first received wins, as ``alignment.clean_source``), at most ``cap`` samples kept. The columns
-    are the float64 rows of one 2-D array (``data``, ``names``; samples along axis 1): row 0 is
-    ``t``, then ``lead`` (the stream's ALIGNED_STREAMS columns, the row order the compiled one-scan
-    path takes), then the others. Appending in order is O(new samples) (preallocated, compacted
-    when full)."""
-
-    def __init__(self, cap: int, lead: tuple = ()):
-        self.cap = max(4, int(cap))
-        self.lead = tuple(lead)
-        self.names: list | None = None
-        self.data: np.ndarray | None = None
-        self.n = 0
-        self.scan_rows = False  # rows start with t + lead: kernel.scan can take the history
-
-    def _start(self, new: dict, m: int) -> None:
-        keys = [k for k in new if k != 't']
-        self.names = ['t'] + [k for k in self.lead if k in new] + [k for k in keys
-                                                                 if k not in self.lead]
-        self.scan_rows = all(k in new for k in self.lead)
-        self.data = np.empty((len(self.names), 2 * self.cap + m))
-
-    def append(self, new: dict) -> None:
-        m = len(new['t'])
-        if m == 0:
-            return
-        if self.data is None:
-            self._start(new, m)
-        data, n = self.data, self.n
-        if m == 1 and 0 < n < data.shape[1]:
-            # one live sample (the common case): one column store, no other numpy set-up
-            col = [new[k][0] for k in self.names]
-            if col[0] > data[0, n - 1]:
-                data[:, n] = col
-                self.n = n + 1
-                return
-        block = np.array([np.asarray(new[k], dtype=float) for k in self.names], dtype=float)
-        t_new = block[0]
-        in_order = (n == 0 or t_new[0] > data[0, n - 1]) and (
-            m == 1 or bool(np.all(t_new[1:] > t_new[:-1])))
-        if not in_order:
-            self._merge_unordered(block)
-            return
-        if n + m > data.shape[1]:
-            keep = min(n, self.cap)
-            data[:, :keep] = data[:, n - keep:n]
-            n = keep
-            if n + m > data.shape[1]:  # a huge batch: grow
-                self.data = data = np.concatenate((data[:, :n], np.empty((len(data), m))), axis=1)
-        data[:, n:n + m] = block
-        self.n = n + m
-
-    def append_record(self, rec: dict) -> None:
-        """A physics record (``t_ns`` int ns and the stream's columns, the README's data model):
-        one sample in order (the live case) as one column store, else through ``append``."""
-        ts = rec['t_ns']
-        data, n = self.data, self.n
-        if len(ts) == 1 and data is not None and 0 < n < data.shape[1]:
-            t = int(ts[0]) / 1e9  # int / float rounds the int to a double first, as numpy does
-            if t > data[0, n - 1] and len(rec) == len(self.names):
-                data[:, n] = [t] + [rec[k][0] for k in self.names[1:]]
-                self.n = n + 1
-                return
-        st = {k: v for k, v in rec.items() if k != 't_ns'}
-        st['t'] = [int(t) / 1e9 for t in ts]
-        self.append(st)
-
-    def _merge_unordered(self, block: np.ndarray) -> None:
-        cat = np.concatenate((self.data[:, :self.n], block), axis=1)
-        order = np.argsort(cat[0], kind='stable')
-        ts = cat[0][order]
-        keep = np.ones(len(ts), bool)
-        keep[1:] = ts[1:] != ts[:-1]
-        idx = order[keep][-2 * self.cap:]
-        self.data = np.concatenate((cat[:, idx], np.empty((len(cat), self.cap))), axis=1)
-        self.n = len(idx)
-
-    def window(self, lo_t: float, hi_t: float, lists: bool = False) -> dict:
-        """The samples from the last one at or before ``lo_t`` to the first one at or after
-        ``hi_t``: all that linear interpolation on [lo_t, hi_t] can use (``lists``: as Python
-        lists, for the one-scan alignment on floats)."""
-        n = self.n
-        ts = self.data[0, :n]
-        lo = max(0, int(ts.searchsorted(lo_t, 'right')) - 1)
-        hi = min(n, int(ts.searchsorted(hi_t, 'left')) + 1)
-        if lists:
-            return dict(zip(self.names, self.data[:, lo:hi].tolist()))
-        return dict(zip(self.names, self.data[:, lo:hi]))
-
-
 class WindNode(Node):
-    """Live estimator node (see the module docstring). ``inst``: the installation
-    (``wind_node.config.load_config``); ``params``: the node's own parameters (WIND_DEFAULTS);
-    ``sigmas``: the input uncertainties of the covariance (``wind_node.config.load_sigmas``;
-    None: Mallaun Table 3)."""
+    """Live estimator node (see the module docstring): the rclpy and bus wiring around a
+    ``Scheduler`` (pairing, readiness, counts, histories), the estimator and the publishers.
+    ``inst``: the installation (``wind_node.config.load_config``); ``params``: the node's own
+    parameters (WIND_DEFAULTS); ``sigmas``: the input uncertainties of the covariance
+    (``wind_node.config.load_sigmas``; None: Mallaun Table 3)."""
 
-    def __init__(self, inst: Installation, params=None, node_name: str = 'wind_node', *,
-                 context=None, bus=None, sigmas=None):
+    def __init__(self, inst: Installation, params: dict | None = None,
+                 node_name: str = 'wind_node', *, context: Context | None = None,
+                 bus: LocalBus | None = None, sigmas: InputSigmas | None = None):
         super().__init__(node_name, context=context, **node_kwargs())
         self.p = declare_parameters(self, WIND_DEFAULTS, params)
         self.inst = inst
@@ -266,11 +154,16 @@ class WindNode(Node):
             self.declare_parameter(f'installation.{key}', value)
         p = self.p
         self.delay_s = float(inst.pressure_delay_s)
-        self._delay_ns = int(round(self.delay_s * NS))
-        self.jump_ns = int(max(p['jump_threshold_s'], 2.0 * inst.ins_max_gap_s,
-                               2.0 * inst.slow_max_gap_s) * NS)
-        self.max_wait = p['max_wait_s']
-        self.stream_timeout = p['stream_timeout_s']
+        jump_ns = int(max(p['jump_threshold_s'], 2.0 * inst.ins_max_gap_s,
+                          2.0 * inst.slow_max_gap_s) * NS)
+        self._msgtypes = {t: topic_spec(t).msgtype for t in STREAM_OF}
+        self._codecs = {t: small_codec(m) for t, m in self._msgtypes.items()}
+        self._fp_codec = small_codec(FP)
+        # the plausibility check of a raw payload (before it is queued)
+        self._plausible = {t: self._fp_codec.plausible for t in PROBE_LIST}
+        self._plausible.update((t, c.plausible) for t, c in self._codecs.items())
+        self.sched = Scheduler(int(round(self.delay_s * NS)), jump_ns, p['max_wait_s'],
+                               p['stream_timeout_s'], p['history_samples'], self._decode_raw)
         self.min_interval = p['min_batch_interval_s']
         self.coalesce = p['coalesce_s']
         self.coalesce_poll = max(1e-5, p['coalesce_s'] / 8.0)
@@ -280,51 +173,30 @@ class WindNode(Node):
             self.pubs.add(topic)
         qos = subscriber_qos(lossless=p['lossless'], depth=p['qos_depth'],
                              best_effort=p['best_effort_inputs'])
-        self.inputs = {t: _Input(t) for t in STREAM_OF}
-        self.fifos = {t: deque() for t in PROBE_LIST}  # (stamp_ns, raw, arrival)
-        self.probe_bad = 0
-        self.probe_count = 0
-        self._fp_codec = small_codec(FP)
         self._lock = threading.Lock()
         self.bus = bus
         self.local_topics: list[str] = []  # taken in-process from the bus
         self.subs = {}  # DDS subscriptions
         self.raw_local_topics: list[str] = []  # raw payloads from the bus (a replay's player)
-        for topic in PROBE_LIST:
+        for topic in (*PROBE_LIST, *STREAM_OF):
             if bus is not None and bus.raw_publishers(topic):
                 self.raw_local_topics.append(topic)
                 continue
             if bus is not None and bus.publishers(topic):
                 self.local_topics.append(topic)  # subscribed on the bus at the end of __init__
                 continue
+            msgtype = FP if topic in PROBE_TOPICS else self._msgtypes[topic]
             self.subs[topic] = self.create_subscription(
-                msg_class(FP), topic, self._probe_cb(topic), qos, raw=True,
+                msg_class(msgtype), topic, self._dds_cb(topic), qos, raw=True,
                 event_callbacks=quiet_subscription_events())
-        for topic, inp in self.inputs.items():
-            if bus is not None and bus.raw_publishers(topic):
-                self.raw_local_topics.append(topic)
-                continue
-            if bus is not None and bus.publishers(topic):
-                self.local_topics.append(topic)
-                continue
-            self.subs[topic] = self.create_subscription(
-                msg_class(inp.msgtype), topic, self._input_cb(inp), qos, raw=True,
-                event_callbacks=quiet_subscription_events())
-        self._dds_probe = [t for t in PROBE_LIST if t in self.subs]
-        self._dds_inputs = [(t, inp) for t, inp in self.inputs.items() if t in self.subs]
-        self.scans: list[tuple] = []  # (stamp_ns, [raw|None]*4, arrival)
-        self._fifo_dirty = False
-        self.hist: dict[str, _History] = {}
-        self.last_stamp = None
+        self._dds_topics = list(self.subs)  # probe ports first
+        self._dds_probe = any(t in self.subs for t in PROBE_LIST)
         self._last = None  # (air, index, probe stamp) of the latest valid sample: see ``last``
         self.t_start = time.monotonic()
-        self.first_probe_arrival = None
         self._last_process = 0.0
-        self.stats = {'computed': 0, 'valid': 0, 'nan': 0, 'computed_waiting': 0,
-                      'incomplete_scans': 0, 'bad_payloads': 0, 'batches': 0,
-                      'duplicate_scans': 0, 'out_of_order_scans': 0, 'compute_errors': 0,
-                      'local_errors': 0}
-        self.wait_missing = {s: 0 for s in WAITED}
+        self._stats = {'computed': 0, 'valid': 0, 'nan': 0, 'bad_payloads': 0, 'batches': 0,
+                       'duplicate_scans': 0, 'out_of_order_scans': 0, 'compute_errors': 0,
+                       'local_errors': 0}
         self.flag_counts: dict[str, int] = {}
         self.latency_ns: deque = deque(maxlen=2000)
         # CPU seconds of the computation per phase, in whichever thread computes (diagnostics:
@@ -360,86 +232,104 @@ class WindNode(Node):
                                 or bus.publishers(INS_READ)):
             bus.on_group_end(self._local_group_end)
         self.local_scans = bus is not None and bus.publishers(PROBE_SCAN) > 0
-        self._scan_inputs = [(STREAM_OF[t], self.inputs[t]) for t in
-                             ('/air/total_temperature', '/air/relative_humidity')]
         if self.local_scans:
-            bus.subscribe(PROBE_SCAN, self._local_scan_cb)
+            bus.subscribe(PROBE_SCAN, self._local_cb(PROBE_SCAN))
         if bus is not None and bus.publishers(INS_READ):
             bus.subscribe(INS_READ, self._local_ins_cb)
         for topic in self.local_topics:
-            bus.subscribe(topic, self._local_probe_cb(topic) if topic in self.fifos
-                          else self._local_input_cb(self.inputs[topic]))
+            bus.subscribe(topic, self._local_cb(topic))
         for topic in self.raw_local_topics:
             bus.subscribe_raw(topic, self._local_raw_cb(topic))
 
+    # ------------------------------------------------------------------ the scheduler's state
+    @property
+    def stats(self) -> dict[str, int]:
+        """The output counts (a copy): computed, valid, nan, bad_payloads, batches, ... and the
+        scheduler's computed_waiting and incomplete_scans."""
+        counts = self.sched.counts
+        return {k: counts[k] if k in counts else self._stats[k] for k in STATS_KEYS}
+
+    @property
+    def inputs(self) -> dict[str, StreamInput]:
+        """The scheduler's bookkeeping of each non-probe input topic (counts of bad payloads,
+        duplicates, jumps...)."""
+        return self.sched.inputs
+
+    @property
+    def fifos(self) -> dict[str, deque]:
+        """The probe ports' samples not yet paired into scans."""
+        return self.sched.fifos
+
+    @property
+    def scans(self) -> list[Scan]:
+        """The scans waiting to be computed."""
+        return self.sched.scans
+
+    @property
+    def probe_bad(self) -> int:
+        """Probe port samples without a time or a plausible payload."""
+        return self.sched.probe_bad
+
+    def delay_ns(self) -> int:
+        """The probe's pressure delay (ns): a scan stamped t is computed at t - delay."""
+        return self.sched.delay_ns
+
     # ------------------------------------------------------------------ callbacks
-    def _probe_cb(self, topic: str):
-        fifo = self.fifos[topic]
+    def _offer_raw(self, topic: str, msgs: list, now: float) -> None:
+        """CDR payloads of ``topic`` to the scheduler, with their header stamps (None: not a
+        plausible message)."""
+        check = self._plausible[topic]
+        stamps = []
+        for m in msgs:
+            t = _stamp(m)
+            stamps.append(t if t is not None and check(m) else None)
+        self.sched.offer(topic, msgs, now, stamps)
 
+    def _dds_cb(self, topic: str) -> Callable[[bytes], None]:
+        """A raw subscription's callback (also a replay's payloads from the bus)."""
         def cb(raw):
             now = time.monotonic()
             with self._lock:
-                self._take_probe(fifo, [raw], now)
+                self._offer_raw(topic, [raw], now)
                 self._drain_all(now)
                 done = self._maybe_process(now)
             self._coalesce(now, done)
         return cb
 
-    def _input_cb(self, inp: _Input):
-        def cb(raw):
-            now = time.monotonic()
-            with self._lock:
-                self._take(inp, [raw], now)
-                self._drain_all(now)
-                done = self._maybe_process(now)
-            self._coalesce(now, done)
-        return cb
-
-    def _local_probe_cb(self, topic: str):
-        fifo = self.fifos[topic]
+    def _local_cb(self, topic: str) -> Callable[[dict], None]:
+        """An in-process driver's columns or records of ``topic`` (or a ``PROBE_SCAN`` read),
+        in the driver's read thread: never raises into it."""
+        # (a position sample makes no scan ready)
+        process = topic == PROBE_SCAN or topic in PROBE_TOPICS or STREAM_OF[topic] in USED
 
         def cb(cols):
-            # runs in a driver's read thread: never raise into it
             now = time.monotonic()
             with self._lock:
                 try:
-                    self._take_probe_columns(fifo, cols, now)
-                    self._local_process(now)
+                    self.sched.offer(topic, cols, now)
+                    if process:
+                        self._local_process(now)
                 except Exception as exc:  # noqa: BLE001
                     self._local_error(topic, exc)
         return cb
 
-    def _local_input_cb(self, inp: _Input):
-        used = inp.stream in USED
-
-        def cb(cols):
-            now = time.monotonic()
-            with self._lock:
-                try:
-                    self._take_columns(inp, cols, now)
-                    if used:  # (a position sample makes no scan ready)
-                        self._local_process(now)
-                except Exception as exc:  # noqa: BLE001
-                    self._local_error(inp.topic, exc)
-        return cb
-
-    def _local_ins_cb(self, records):
+    def _local_ins_cb(self, records: dict) -> None:
         """An INS driver's read from an in-process driver (``local_bus.INS_READ``): each
-        topic's record as ``_take_columns`` takes it, one computation after them."""
+        topic's record to the scheduler, one computation after them."""
         now = time.monotonic()
         with self._lock:
             try:
                 for topic, rec in records.items():
                     if rec:
-                        self._take_columns(self.inputs[topic], rec, now)
+                        self.sched.offer(topic, rec, now)
                 self._local_process(now)
             except Exception as exc:  # noqa: BLE001
                 self._local_error(INS_READ, exc)
 
-    def _local_raw_cb(self, topic: str):
+    def _local_raw_cb(self, topic: str) -> Callable[[bytes], None]:
         """A CDR payload from the bus (a replay's player, in its thread): taken and batched as a
-        DDS message would be (``_probe_cb`` / ``_input_cb``); never raises into the player."""
-        cb = self._probe_cb(topic) if topic in self.fifos else self._input_cb(self.inputs[topic])
+        DDS message would be (``_dds_cb``); never raises into the player."""
+        cb = self._dds_cb(topic)
 
         def raw_cb(raw):
             try:
@@ -448,32 +338,6 @@ class WindNode(Node):
                 with self._lock:
                     self._local_error(topic, exc)
         return raw_cb
-
-    def _local_scan_cb(self, rec):
-        """A probe driver's read from an in-process driver (``local_bus.PROBE_SCAN``): its
-        temperature and humidity records first (as ``_take_columns`` takes them), then the
-        scans, complete, needing no pairing, into the queue of scans in arrival order."""
-        now = time.monotonic()
-        with self._lock:
-            try:
-                for key, inp in self._scan_inputs:
-                    sub = rec.get(key)
-                    if sub is not None:
-                        self._take_columns(inp, sub, now)
-                if self.first_probe_arrival is None:
-                    self.first_probe_arrival = now
-                cols = [rec[k] for k in PROBE_NAMES]
-                for i, t in enumerate(rec['t_ns']):
-                    t = int(t)
-                    if t < 0:
-                        self.probe_bad += 4
-                        continue
-                    # a tuple of floats marks an in-process scan (``_probe_stream``)
-                    self.scans.append((t, tuple(float(c[i]) for c in cols), now))
-                    self.probe_count += 4
-                self._local_process(now)
-            except Exception as exc:  # noqa: BLE001
-                self._local_error(PROBE_SCAN, exc)
 
     def _local_process(self, now: float) -> None:
         """After an in-process delivery (lock held): compute what is ready now (no batching
@@ -496,120 +360,24 @@ class WindNode(Node):
                 self._local_error('group', exc)
 
     def _local_error(self, topic: str, exc: BaseException) -> None:
-        self.stats['local_errors'] += 1
+        self._stats['local_errors'] += 1
         self.get_logger().error(f'in-process {topic}: {exc!r}', throttle_duration_sec=5.0)
 
     def _drain_all(self, now: float) -> None:
         """Take what is waiting on every DDS input: one executor wake-up then serves a whole
         scan (each wake-up rebuilds the wait set, ~0.1 ms)."""
-        for topic in self._dds_probe:
+        for topic in self._dds_topics:
             msgs = drain(self.subs[topic])
             if msgs:
-                self._take_probe(self.fifos[topic], msgs, now)
-        for topic, inp in self._dds_inputs:
-            msgs = drain(self.subs[topic])
-            if msgs:
-                self._take(inp, msgs, now)
+                self._offer_raw(topic, msgs, now)
 
-    def _take_probe_columns(self, fifo, cols, now: float) -> None:
-        """In-process ``sensor_msgs/FluidPressure`` columns: (stamp, value) into the fifo."""
-        if self.first_probe_arrival is None:
-            self.first_probe_arrival = now
-        for t, v in zip(cols['stamp_ns'], cols['fluid_pressure']):
-            t = int(t)
-            if t < 0:
-                self.probe_bad += 1
-                continue
-            fifo.append((t, float(v), now))
-            self.probe_count += 1
-        self._fifo_dirty = True
-
-    def _take_columns(self, inp: _Input, cols, now: float) -> None:
-        """In-process samples of a non-probe input, as a physics record (``t_ns`` and the
-        stream's columns: into its history at once) or as message columns (``stamp_ns``...:
-        converted at the next computation, ``_decode_inputs``), with the stamp bookkeeping of
-        ``_take``."""
-        key = 't_ns' if 't_ns' in cols else 'stamp_ns'
-        stamps = [int(t) for t in cols[key]]
-        bad = [t < 0 for t in stamps]
-        if any(bad):
-            keep = np.flatnonzero(~np.array(bad))
-            inp.bad += len(stamps) - len(keep)
-            cols = {k: np.asarray(v)[keep] for k, v in cols.items()}
-            stamps = [stamps[i] for i in keep]
-        if not stamps:
-            return
-        for t in stamps:
-            self._note_stamp(inp, t)
-        inp.last_arrival = now
-        if inp.stream not in USED:
-            return  # counted and checked, but no output depends on it
-        if key == 't_ns':
-            self._history(inp.stream).append_record(cols)
-        else:
-            inp.cols.append(cols)
-
-    def _take_probe(self, fifo, msgs: list, now: float) -> None:
-        if self.first_probe_arrival is None:
-            self.first_probe_arrival = now
-        check = self._fp_codec.plausible
-        for m in msgs:
-            t = _stamp(m)
-            if t is None or not check(m):
-                self.probe_bad += 1
-                continue
-            fifo.append((t, m, now))
-            self.probe_count += 1
-        self._fifo_dirty = True
-
-    def _take(self, inp: _Input, msgs: list, now: float) -> None:
-        check = inp.codec.plausible
-        for m in msgs:
-            t = _stamp(m)
-            if t is None or not check(m):
-                inp.bad += 1
-                continue
-            self._note_stamp(inp, t)
-            inp.raw.append(m)
-        if msgs:
-            inp.last_arrival = now
-
-    def _note_stamp(self, inp: _Input, t: int) -> None:
-        """Stamp bookkeeping of one input sample: duplicates, backward steps, clock jumps,
-        gaps, late samples, and the stamp that counts for readiness."""
-        jump = self.jump_ns
-        prev = inp.last_stamp
-        if prev is None:
-            inp.ready_stamp = t
-        else:
-            dt = t - prev
-            if dt == 0:
-                inp.dups += 1
-            elif dt < 0:
-                inp.backwards += 1
-                if dt < -jump:
-                    inp.jumps += 1
-            elif dt > inp.max_gap:
-                inp.max_gap = dt
-            if dt > jump:
-                # a stamp far ahead: a glitch, or a clock that jumped; it counts for
-                # readiness once the next sample confirms the new time line
-                inp.jumps += 1
-                inp.jump_stamp = t
-            elif inp.jump_stamp is not None and 0 < t - inp.jump_stamp <= jump:
-                inp.ready_stamp = t
-                inp.jump_stamp = None
-            else:
-                inp.ready_stamp = t
-                if dt < 0:
-                    inp.jump_stamp = None
-        if self.last_stamp is not None and t < self.last_stamp - self.delay_ns():
-            inp.late += 1  # a sample for a time already computed
-        inp.last_stamp = t
-        inp.count += 1
-
-    def delay_ns(self) -> int:
-        return self._delay_ns
+    def _decode_raw(self, topic: str, raws: list) -> tuple[dict | None, int]:
+        """The scheduler's ``decode``: one call for the batch, else one by one (bad dropped)."""
+        msgtype = self._msgtypes[topic]
+        cols = _decode(msgtype, raws, self._codecs[topic])
+        if cols is None:
+            return _decode_each(msgtype, raws)
+        return cols, 0
 
     def _start_compile(self) -> None:
         self._compile_later = False
@@ -637,90 +405,27 @@ class WindNode(Node):
         driver threads; each would cost an executor wake-up (~0.1-0.2 ms of wait-set handling).
         When a scan is under way, wait for the rest here (polling the queues, lock released
         while sleeping) instead. Not used for in-process inputs (no wake-ups to save)."""
-        if not self._dds_probe and not self._dds_inputs:
+        if not self._dds_topics:
             return
         end = now + self.coalesce
-        while not done and self._scan_under_way() and time.monotonic() < end:
+        sched = self.sched
+        while not done and sched.under_way() and time.monotonic() < end:
             time.sleep(self.coalesce_poll)
             with self._lock:
                 t = time.monotonic()
                 self._drain_all(t)
                 done = self._process(t, stale_ok=False)
 
-    def _scan_under_way(self) -> bool:
-        """A scan is partly here (some ports) or complete but waiting for a stream that
-        delivers (its next sample is due within milliseconds)."""
-        if any(self.fifos.values()):
-            return True
-        return bool(self.scans)
-
-    # ------------------------------------------------------------------ pairing + readiness
-    def _pair(self, now: float, stale_ok: bool) -> None:
-        # only when a probe sample came since the last pass (or for the max_wait rule)
-        if not (self._fifo_dirty or stale_ok):
-            return
-        self._fifo_dirty = False
-        fifos = [self.fifos[t] for t in PROBE_LIST]
-        while True:
-            heads = [f[0] if f else None for f in fifos]
-            present = [h for h in heads if h is not None]
-            if not present:
-                return
-            s = min(h[0] for h in present)
-            if len(present) == 4 and all(h[0] == s for h in heads):
-                raws = [f.popleft()[1] for f in fifos]
-                self.scans.append((s, raws, max(h[2] for h in heads)))
-                continue
-            if len(present) < 4:
-                arrival = min(h[2] for h in present if h[0] == s)
-                if not (stale_ok and now - arrival > self.max_wait):
-                    return  # the other ports of this scan may still come
-            raws = [f.popleft()[1] if (f and f[0][0] == s) else None for f in fifos]
-            self.stats['incomplete_scans'] += 1
-            self.scans.append((s, raws, min(h[2] for h in present if h[0] == s)))
-
-    def _waiting_for(self, t_ns: int, now: float) -> list:
-        out = []
-        for inp in self.inputs.values():
-            if inp.stream not in WAITED:
-                continue
-            if inp.ready_stamp is not None and inp.ready_stamp >= t_ns:
-                continue
-            seen = inp.last_arrival if inp.last_arrival is not None else (
-                self.first_probe_arrival if self.first_probe_arrival is not None else now)
-            if now - seen > self.stream_timeout:
-                continue  # silent stream: not waited for (the estimator flags it)
-            out.append(inp.stream)
-        return out
-
     def _process(self, now: float, stale_ok: bool) -> bool:
         """Compute every ready scan; True when something was computed."""
-        self._pair(now, stale_ok)
-        if not self.scans:
+        batch = self.sched.ready(now, stale_ok)
+        if not batch:
             return False
-        delay = self.delay_ns()
-        ready = 0
-        waited = 0
-        for stamp, _raws, arrival in self.scans:
-            missing = self._waiting_for(stamp - delay, now)
-            if missing:
-                if stale_ok and now - arrival > self.max_wait:
-                    waited += 1
-                    for s in missing:
-                        self.wait_missing[s] += 1
-                else:
-                    break
-            ready += 1
-        if not ready:
-            return False
-        batch = self.scans[:ready]
-        del self.scans[:ready]
         self._last_process = now
-        self.stats['computed_waiting'] += waited
         try:
             self._compute(batch)
         except Exception as exc:  # noqa: BLE001 - never die: the samples go out as NaN
-            self.stats['compute_errors'] += 1
+            self._stats['compute_errors'] += 1
             self.get_logger().error(f'batch of {len(batch)} scans failed: {exc!r}')
             try:
                 self._publish_nan(batch)
@@ -728,58 +433,26 @@ class WindNode(Node):
                 pass
         return True
 
-    def _publish_nan(self, batch) -> None:
+    def _publish_nan(self, batch: list[Scan]) -> None:
         """NaN outputs (counted) for scans whose computation failed: never silently dropped."""
-        t_ns = np.fromiter((b[0] for b in batch), np.int64, len(batch)) - self.delay_ns()
+        t_ns = np.fromiter((b.stamp_ns for b in batch), np.int64, len(batch)) - self.delay_ns()
         nan = np.full(len(batch), np.nan)
         air = {'t_ns': t_ns, 't': t_ns / 1e9}
         for k in estimator.OUTPUT_KEYS[1:]:
             air[k] = nan
         for topic, cols in air_to_columns(air).items():
             self.pubs.publish_columns(topic, cols)
-        self.stats['computed'] += len(batch)
-        self.stats['nan'] += len(batch)
+        self._stats['computed'] += len(batch)
+        self._stats['nan'] += len(batch)
 
     # ------------------------------------------------------------------ computing
-    def _decode_inputs(self) -> None:
-        """Decode every queued input message into the stream histories."""
-        for inp in self.inputs.values():
-            if inp.cols:  # in-process message columns (records went to the history at once)
-                pending, inp.cols = inp.cols, []
-                for cols in pending:
-                    st = columns_to_streams({inp.topic: cols}).get(inp.stream)
-                    if st:
-                        self._merge(inp.stream, st)
-            if not inp.raw:
-                continue
-            if inp.stream not in USED:
-                inp.raw.clear()  # counted and checked, but no output depends on it
-                continue
-            raws, inp.raw = inp.raw, []
-            cols = _decode(inp.msgtype, raws, inp.codec)
-            if cols is None:
-                cols, bad = _decode_each(inp.msgtype, raws)
-                inp.bad += bad
-                if cols is None:
-                    continue
-            st = columns_to_streams({inp.topic: cols}).get(inp.stream)
-            if st:
-                self._merge(inp.stream, st)
-
-    def _merge(self, name: str, new: dict) -> None:
-        self._history(name).append(new)
-
-    def _history(self, name: str) -> _History:
-        h = self.hist.get(name)
-        if h is None:
-            h = self.hist[name] = _History(self.p['history_samples'], SCAN_LEAD.get(name, ()))
-        return h
-
-    def _probe_stream(self, batch) -> dict:
+    def _probe_stream(self, batch: list[Scan]) -> dict:
+        """The probe stream (``t_ns``, ``t`` s and the four pressures, Pa) of a batch: the
+        payloads decoded in one call, NaN for a port that never came or would not decode."""
         n = len(batch)
-        stamps = np.fromiter((b[0] for b in batch), np.int64, n)
-        if all(type(b[1]) is tuple for b in batch):  # in-process scans: the values themselves
-            values = np.array([b[1] for b in batch], dtype=float).T
+        stamps = np.fromiter((b.stamp_ns for b in batch), np.int64, n)
+        if all(b.whole for b in batch):  # in-process scans: the values themselves
+            values = np.array([b.values for b in batch], dtype=float).T
             cols = dict(zip(PROBE_NAMES, values))
             cols['t_ns'] = stamps
             cols['t'] = stamps / 1e9
@@ -787,8 +460,8 @@ class WindNode(Node):
         cols = {}
         flat, where = [], []
         values = np.full((n, 4), np.nan)
-        for i, (_s, raws, _a) in enumerate(batch):
-            for k, r in enumerate(raws):
+        for i, scan in enumerate(batch):
+            for k, r in enumerate(scan.values):
                 if r is None:
                     continue
                 if isinstance(r, float):  # in-process: the value itself
@@ -799,7 +472,7 @@ class WindNode(Node):
         dec = _decode(FP, flat, self._fp_codec) if flat else {'fluid_pressure': np.empty(0)}
         if dec is None:
             dec, bad = _decode_each(FP, flat, keep_rows=True)
-            self.stats['bad_payloads'] += bad
+            self._stats['bad_payloads'] += bad
         if where:
             rows = np.array(where, dtype=np.int64)
             values[rows[:, 0], rows[:, 1]] = dec['fluid_pressure']
@@ -809,7 +482,7 @@ class WindNode(Node):
         cols['t'] = stamps / 1e9
         return cols
 
-    def _compute(self, batch) -> None:
+    def _compute(self, batch: list[Scan]) -> None:
         tm = self.timing
         # the phases' CPU (a system call each) on one live scan in TIMING_EVERY, every batch
         self._timing_tick += 1
@@ -818,15 +491,17 @@ class WindNode(Node):
         if timed:
             self._timed_scans += len(batch)
         c0 = clock()
-        self._decode_inputs()
+        sched = self.sched
+        sched.decode_pending()
         res = None
-        if len(batch) == 1 and type(batch[0][1]) is tuple:
+        if len(batch) == 1 and batch[0].whole:
             # one in-process scan (live): alignment and estimator in one compiled call
-            hist = {name: (h.data, h.n) for name, h in self.hist.items() if h.scan_rows}
-            if len(hist) == len(self.hist):
+            hists = sched.hist
+            hist = {name: (h.data, h.n) for name, h in hists.items() if h.scan_rows}
+            if len(hist) == len(hists):
                 c1 = clock()
-                res = estimator.estimate_scan(batch[0][0], batch[0][1], hist, self.inst,
-                                              lists=True)
+                res = estimator.estimate_scan(batch[0].stamp_ns, batch[0].values, hist,
+                                              self.inst, lists=True)
         if res is None:
             probe = self._probe_stream(batch)
             stamps = probe['t_ns'].tolist()
@@ -834,17 +509,14 @@ class WindNode(Node):
             aligned, air = self._align_estimate(probe)
         else:
             aligned, air = res
-            stamps = [batch[0][0]]
+            stamps = [batch[0].stamp_ns]
         tm['decode'] += c1 - c0
         c2 = clock()
         tm['estimate'] += c2 - c1
         flags = air['flags']
-        if self.last_stamp is not None:
-            if stamps[0] == self.last_stamp:
-                flags[0] |= estimator.DUPLICATE_STAMP
-            elif stamps[0] < self.last_stamp:
-                flags[0] |= estimator.OUT_OF_ORDER
-        self.last_stamp = int(stamps[-1])
+        order = sched.computed(stamps[0], stamps[-1])  # duplicate or out-of-order scan
+        if order:
+            flags[0] |= order
         # only the outputs somebody receives are converted and encoded (the others are counted)
         pubs = self.pubs
         wanted = pubs.wanted_topics(OUTPUT_TOPICS)
@@ -884,7 +556,7 @@ class WindNode(Node):
         good = [i for i, f in enumerate(fl) if not f & nan_bits]
         if good:
             self._last = (air, good[-1], st_ns[good[-1]])
-        st = self.stats
+        st = self._stats
         st['computed'] += n
         st['batches'] += 1
         st['nan'] += n - len(good)
@@ -906,7 +578,7 @@ class WindNode(Node):
             lo_t = hi_t = float(t_target[0])
         else:
             lo_t, hi_t = float(np.min(t_target)), float(np.max(t_target))
-        for name, h in self.hist.items():
+        for name, h in self.sched.hist.items():
             streams[name] = h.window(lo_t, hi_t, lists=one)
         aligned = estimator.align(streams, self.inst)
         return aligned, estimator.estimate_aligned(aligned, self.inst)
@@ -1023,6 +695,7 @@ class WindNode(Node):
         dt = max(1e-6, now - self._diag_prev)
         self._diag_prev = now
         st = self.stats
+        sched = self.sched
         n_new = st['computed'] - self._computed_prev
         rate = n_new / dt
         self._computed_prev = st['computed']
@@ -1030,9 +703,9 @@ class WindNode(Node):
         self.latency_ns.clear()
         values = dict(st)
         values['rate_hz'] = rate
-        values['pending_scans'] = len(self.scans)
-        values['probe_messages'] = self.probe_count
-        values['probe_bad_payloads'] = self.probe_bad
+        values['pending_scans'] = len(sched.scans)
+        values['probe_messages'] = sched.probe_count
+        values['probe_bad_payloads'] = sched.probe_bad
         values['probe_delivery'] = 'DDS' if self._dds_probe else 'in-process'
         values['estimator_path'] = kernel.serving()  # numpy while the kernel compiles or loads
         timed = self._timed_scans - self._timed_prev
@@ -1042,7 +715,7 @@ class WindNode(Node):
         self._timed_prev = self._timed_scans
         for name, c in self.flag_counts.items():
             values[f'flag {name}'] = c
-        for s, c in self.wait_missing.items():
+        for s, c in sched.wait_missing.items():
             values[f'computed without {s}'] = c
         if rate <= 0:
             level, msg = 'warn', 'no probe scans computed'
@@ -1053,27 +726,21 @@ class WindNode(Node):
         self._nan_seen = st['nan']
         statuses = [[f'{self.get_name()}: outputs', level, msg, 'wind_node', values]]
         local = set()
-        for inp in self.inputs.values():
-            n = inp.count - inp.count_prev
-            inp.count_prev = inp.count
-            silent = inp.last_arrival is None or now - inp.last_arrival > self.stream_timeout
+        for c in sched.input_counts(now):
+            topic, n, silent_s = c.pop('topic'), c.pop('new'), c.pop('silent_s')
+            waited = c.pop('stream') in WAITED
             lvl = 'ok'
             text = f'{n / dt:.1f} Hz'
-            if inp.last_arrival is None:
-                lvl, text = ('error' if inp.stream in WAITED else 'warn'), 'no message yet'
-            elif silent:
-                lvl, text = 'error' if inp.stream in WAITED else 'warn', \
-                    f'silent for {now - inp.last_arrival:.1f} s'
-            is_local = inp.topic in self.local_topics or inp.topic in self.raw_local_topics
+            if silent_s is None:
+                lvl, text = ('error' if waited else 'warn'), 'no message yet'
+            elif silent_s > sched.stream_timeout:
+                lvl, text = 'error' if waited else 'warn', f'silent for {silent_s:.1f} s'
+            is_local = topic in self.local_topics or topic in self.raw_local_topics
             if is_local:
-                local.add(inp.topic)
-            statuses.append([f'{self.get_name()}: input {inp.topic}', lvl, text, inp.topic, {
-                'rate_hz': n / dt, 'messages': inp.count, 'duplicate_stamps': inp.dups,
-                'backward_stamps': inp.backwards, 'clock_jumps': inp.jumps,
-                'max_gap_s': inp.max_gap / NS, 'bad_payloads': inp.bad,
-                'late_samples': inp.late, 'delivery': 'in-process' if is_local else 'DDS',
+                local.add(topic)
+            statuses.append([f'{self.get_name()}: input {topic}', lvl, text, topic, {
+                'rate_hz': n / dt, **c, 'delivery': 'in-process' if is_local else 'DDS',
                 'unheard_publishers': 0}])
-            inp.max_gap = 0
         return statuses, lat, local
 
     def _unheard(self, topic: str) -> int:
@@ -1095,7 +762,7 @@ class WindNode(Node):
         """Compute whatever is still pending (the executor is stopped by then)."""
         try:
             with self._lock:
-                now = time.monotonic() + 10 * max(self.max_wait, self.stream_timeout)
+                now = time.monotonic() + 10 * max(self.sched.max_wait, self.sched.stream_timeout)
                 self._process(now, stale_ok=True)
         except Exception:  # noqa: BLE001
             pass
