@@ -9,9 +9,9 @@ One input protocol: every delivery, whatever carried it (a DDS raw subscription,
 bus's columns or records, a replay's raw payloads), is one call of ``Scheduler.offer(topic,
 payload, now, stamps)``:
 
-- ``payload`` a list of CDR payloads of ``topic``, with ``stamps`` their header stamps (ns; None
-  for a payload that is not a plausible message: counted bad) - decoded later, in a batch, by the
-  ``decode`` callable the node gives (``msgs_adapters.ros`` codecs);
+- ``payload`` a ``list`` of CDR payloads of ``topic``, with ``stamps`` their header stamps (ns;
+  None for a payload that is not a plausible message: counted bad) - decoded later, in a batch,
+  by the ``decode`` callable the node gives (``msgs_adapters.ros`` codecs);
 - ``payload`` a mapping of columns: a physics record (``t_ns`` and the stream's columns, into the
   stream's history at once) or message columns (``stamp_ns`` and the message fields, converted at
   the next computation); for ``local_bus.PROBE_SCAN`` a probe driver's read (``t_ns`` and the
@@ -209,6 +209,7 @@ class Scheduler:
         self._decode = decode
         self.inputs = {t: StreamInput(t) for t in STREAM_OF}
         self.fifos: dict[str, deque] = {t: deque() for t in PROBE_LIST}  # (stamp, value, arrival)
+        self._fifo_list = [self.fifos[t] for t in PROBE_LIST]
         self.scans: list[Scan] = []  # paired (or whole) scans in arrival order
         self.hist: dict[str, History] = {}
         self.last_stamp: int | None = None  # stamp of the latest computed scan
@@ -230,18 +231,18 @@ class Scheduler:
             self._offer_scans(payload, now)
         elif topic in self.fifos:
             self._offer_probe(topic, payload, now, stamps)
-        elif isinstance(payload, Mapping):
-            self._offer_columns(self.inputs[topic], payload, now)
-        else:
+        elif type(payload) is list:  # (not isinstance(Mapping): an ABC check costs ~1 us)
             self._offer_raw(self.inputs[topic], payload, now, stamps)
+        else:
+            self._offer_columns(self.inputs[topic], payload, now)
 
     def _offer_probe(self, topic: str, payload, now: float, stamps) -> None:
         if self.first_probe_arrival is None:
             self.first_probe_arrival = now
-        if isinstance(payload, Mapping):  # FluidPressure columns: the values themselves
+        if type(payload) is list:
+            values = payload  # CDR payloads
+        else:  # FluidPressure columns: the values themselves
             stamps, values = payload['stamp_ns'], [float(v) for v in payload['fluid_pressure']]
-        else:
-            values = payload
         fifo = self.fifos[topic]
         for t, v in zip(stamps, values):
             if t is None or t < 0:
@@ -342,10 +343,8 @@ class Scheduler:
 
     def _pair(self, now: float, stale_ok: bool) -> None:
         # only when a probe sample came since the last pass (or for the max_wait rule)
-        if not (self._fifo_dirty or stale_ok):
-            return
         self._fifo_dirty = False
-        fifos = [self.fifos[t] for t in PROBE_LIST]
+        fifos = self._fifo_list
         while True:
             heads = [f[0] if f else None for f in fifos]
             present = [h for h in heads if h is not None]
@@ -383,7 +382,8 @@ class Scheduler:
         """Pair what came, then take the scans ready at ``now`` (arrival order; [] if none).
         ``stale_ok``: apply the max_wait rule (the housekeeping pass), else only scans whose
         streams are all there leave."""
-        self._pair(now, stale_ok)
+        if self._fifo_dirty or stale_ok:  # (else nothing new to pair: no call)
+            self._pair(now, stale_ok)
         scans = self.scans
         if not scans:
             return []

@@ -287,10 +287,14 @@ class WindNode(Node):
 
     def _dds_cb(self, topic: str) -> Callable[[bytes], None]:
         """A raw subscription's callback (also a replay's payloads from the bus)."""
+        check = self._plausible[topic]
+        offer = self.sched.offer
+
         def cb(raw):
             now = time.monotonic()
+            t = _stamp(raw)
             with self._lock:
-                self._offer_raw(topic, [raw], now)
+                offer(topic, [raw], now, [t if t is not None and check(raw) else None])
                 self._drain_all(now)
                 done = self._maybe_process(now)
             self._coalesce(now, done)
