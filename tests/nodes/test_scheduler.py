@@ -4,13 +4,15 @@ rules in ``wind_node.nodes.scheduler``'s docstring (no earlier output of the cod
 
 Set-up of every case unless it says otherwise: pressure delay 10 ms (a scan stamped t is computed
 at t - 10 ms), max_wait 0.5 s, stream timeout 1 s, clock-jump threshold 2 s."""
+from __future__ import annotations
+
 import subprocess
 import sys
 
 import pytest
 
 from wind_node.nodes.local_bus import PROBE_SCAN
-from wind_node.nodes.scheduler import PROBE_LIST, Scheduler
+from wind_node.nodes.scheduler import PROBE_LIST, Decoder, Scheduler
 from wind_node.physics import estimator
 
 NS = 1_000_000_000
@@ -18,15 +20,17 @@ MS = NS // 1000
 STATIC, DYNAMIC, ALPHA, BETA = PROBE_LIST
 
 
-def no_decode(topic, raws):
+def no_decode(topic: str, raws: list) -> tuple[dict | None, int]:
     raise AssertionError(f'nothing here should need decoding ({topic})')
 
 
-def make(max_wait_s=0.5, stream_timeout_s=1.0, decode=no_decode):
+def make(max_wait_s: float = 0.5, stream_timeout_s: float = 1.0,
+         decode: Decoder = no_decode) -> Scheduler:
     return Scheduler(10 * MS, 2 * NS, max_wait_s, stream_timeout_s, 100, decode)
 
 
-def ins(s, t_ns, now, topics=('/ins/imu', '/ins/velocity')):
+def ins(s: Scheduler, t_ns: int, now: float,
+        topics: tuple[str, ...] = ('/ins/imu', '/ins/velocity')) -> None:
     """One INS sample (physics records) stamped t_ns."""
     if '/ins/imu' in topics:
         s.offer('/ins/imu', {'t_ns': [t_ns], 'roll': [0.0], 'pitch': [0.0], 'heading': [0.0],
@@ -35,29 +39,32 @@ def ins(s, t_ns, now, topics=('/ins/imu', '/ins/velocity')):
         s.offer('/ins/velocity', {'t_ns': [t_ns], 'v_n': [60.0], 'v_e': [0.0], 'v_d': [0.0]}, now)
 
 
-def slow(s, t_ns, now, temperature=288.0, topics=('temperature', 'humidity')):
+def slow(s: Scheduler, t_ns: int, now: float, temperature: float = 288.0,
+         topics: tuple[str, ...] = ('temperature', 'humidity')) -> None:
+    """One temperature (K) and humidity sample (physics records) stamped t_ns."""
     if 'temperature' in topics:
         s.offer('/air/total_temperature', {'t_ns': [t_ns], 'T_total': [temperature]}, now)
     if 'humidity' in topics:
         s.offer('/air/relative_humidity', {'t_ns': [t_ns], 'rh': [0.5]}, now)
 
 
-def streams(s, t_ns, now):
+def streams(s: Scheduler, t_ns: int, now: float) -> None:
     ins(s, t_ns, now)
     slow(s, t_ns, now)
 
 
-def port(s, topic, t_ns, value, now):
+def port(s: Scheduler, topic: str, t_ns: int, value: float, now: float) -> None:
     """One probe port's sample as in-process FluidPressure columns."""
     s.offer(topic, {'stamp_ns': [t_ns], 'fluid_pressure': [value]}, now)
 
 
-def whole_scan(s, t_ns, now, p_si=80000.0):
+def whole_scan(s: Scheduler, t_ns: int, now: float, p_si: float = 80000.0) -> None:
+    """An in-process probe driver's scan (PROBE_SCAN record; Pa)."""
     s.offer(PROBE_SCAN, {'t_ns': [t_ns], 'p_si': [p_si], 'q_ci': [2000.0], 'dp_alpha': [10.0],
                          'dp_beta': [-5.0]}, now)
 
 
-def test_the_scheduler_runs_without_ros():
+def test_the_scheduler_runs_without_ros() -> None:
     """Imported alone (a fresh interpreter), it loads nothing of rclpy nor msgs_adapters.ros."""
     code = ('import sys, wind_node.nodes.scheduler; '
             'sys.exit(any(m.split(".")[0] == "rclpy" or m == "msgs_adapters.ros" '
@@ -65,7 +72,7 @@ def test_the_scheduler_runs_without_ros():
     assert subprocess.run([sys.executable, '-c', code], timeout=60).returncode == 0
 
 
-def test_the_four_ports_of_a_scan_pair_by_stamp():
+def test_the_four_ports_of_a_scan_pair_by_stamp() -> None:
     s = make()
     streams(s, 995 * MS, now=0.0)  # every stream past 0.990 s, the target of the scan at 1.000
     t_a, t_b = 1000 * MS, 1010 * MS
@@ -96,7 +103,7 @@ def test_the_four_ports_of_a_scan_pair_by_stamp():
     assert s.counts['incomplete_scans'] == 0 and s.probe_count == 8 and not s.under_way()
 
 
-def test_a_port_that_skipped_a_scan_makes_it_incomplete_at_once():
+def test_a_port_that_skipped_a_scan_makes_it_incomplete_at_once() -> None:
     """Each port delivers in stamp order: once every port has a sample and the beta port's is
     the next scan's, this scan's beta will not come (no need to wait max_wait)."""
     s = make()
@@ -111,7 +118,7 @@ def test_a_port_that_skipped_a_scan_makes_it_incomplete_at_once():
     assert len(s.fifos[BETA]) == 1  # scan D's beta, waiting for D's other ports
 
 
-def test_an_incomplete_scan_leaves_after_max_wait():
+def test_an_incomplete_scan_leaves_after_max_wait() -> None:
     s = make()
     streams(s, 2000 * MS, now=10.0)
     t = 1000 * MS
@@ -130,7 +137,7 @@ def test_an_incomplete_scan_leaves_after_max_wait():
     assert s.counts == {'incomplete_scans': 1, 'computed_waiting': 0}
 
 
-def test_a_silent_ins_is_waited_for_until_its_stream_timeout():
+def test_a_silent_ins_is_waited_for_until_its_stream_timeout() -> None:
     s = make(max_wait_s=5.0)  # long: only the stream timeout can release the scan
     ins(s, 500 * MS, now=100.0)  # the INS's last sample, for 0.5 s
     slow(s, 1500 * MS, now=100.0)
@@ -147,7 +154,7 @@ def test_a_silent_ins_is_waited_for_until_its_stream_timeout():
     assert s.counts['computed_waiting'] == 0 and s.wait_missing['attitude'] == 0
 
 
-def test_a_scan_waiting_max_wait_leaves_and_counts_what_it_lacked():
+def test_a_scan_waiting_max_wait_leaves_and_counts_what_it_lacked() -> None:
     s = make(max_wait_s=0.5, stream_timeout_s=10.0)
     ins(s, 500 * MS, now=20.0)
     slow(s, 1500 * MS, now=20.0)
@@ -160,7 +167,7 @@ def test_a_scan_waiting_max_wait_leaves_and_counts_what_it_lacked():
     assert s.wait_missing == {'attitude': 1, 'velocity': 1, 'temperature': 0, 'humidity': 0}
 
 
-def test_a_stream_that_never_sent_times_out_from_the_first_probe_sample():
+def test_a_stream_that_never_sent_times_out_from_the_first_probe_sample() -> None:
     s = make(max_wait_s=5.0)
     ins(s, 2000 * MS, now=50.0)
     slow(s, 2000 * MS, now=50.0, topics=('temperature',))  # no humidity, ever
@@ -172,7 +179,7 @@ def test_a_stream_that_never_sent_times_out_from_the_first_probe_sample():
     assert len(s.ready(51.01, stale_ok=False)) == 1  # 1.01 s since the first probe sample
 
 
-def test_a_clock_glitch_is_not_believed_but_a_confirmed_jump_is():
+def test_a_clock_glitch_is_not_believed_but_a_confirmed_jump_is() -> None:
     s = make(stream_timeout_s=1000.0)
     slow(s, 9000 * NS, now=0.0)
     ins(s, 980 * MS, now=0.0)
@@ -195,7 +202,7 @@ def test_a_clock_glitch_is_not_believed_but_a_confirmed_jump_is():
     assert len(s.ready(0.05, stale_ok=False)) == 1
 
 
-def test_a_duplicate_sample_and_a_duplicate_scan():
+def test_a_duplicate_sample_and_a_duplicate_scan() -> None:
     s = make()
     slow(s, 1000 * MS, now=0.0, temperature=280.0)
     slow(s, 1000 * MS, now=0.001, temperature=999.0)  # the same stamp again
@@ -215,7 +222,7 @@ def test_a_duplicate_sample_and_a_duplicate_scan():
     assert s.computed(1020 * MS, 1030 * MS) == 0 and s.last_stamp == 1030 * MS
 
 
-def test_a_late_sample_is_counted():
+def test_a_late_sample_is_counted() -> None:
     s = make()
     slow(s, 990 * MS, now=0.0)
     slow(s, 1000 * MS, now=0.01)
@@ -227,7 +234,7 @@ def test_a_late_sample_is_counted():
     assert s.inputs['/ins/imu'].late == 0
 
 
-def test_a_gap_is_measured_and_a_scan_in_it_waits_for_the_far_side():
+def test_a_gap_is_measured_and_a_scan_in_it_waits_for_the_far_side() -> None:
     s = make(stream_timeout_s=1000.0)
     slow(s, 2000 * MS, now=0.0)
     for k, (t_ms, now) in enumerate(((1000, 0.0), (1010, 0.01), (1310, 0.31), (1320, 0.32))):
@@ -245,10 +252,10 @@ def test_a_gap_is_measured_and_a_scan_in_it_waits_for_the_far_side():
     assert c['/ins/imu']['silent_s'] == pytest.approx(0.18)
 
 
-def test_bad_stamps_and_payloads_are_counted_and_dropped():
+def test_bad_stamps_and_payloads_are_counted_and_dropped() -> None:
     decoded = []
 
-    def decode(topic, raws):  # stands in for the node's CDR decoder
+    def decode(topic: str, raws: list) -> tuple[dict | None, int]:  # stands in for the node's CDR decoder
         decoded.append((topic, list(raws)))
         return {'stamp_ns': [1000 * MS], 'temperature': [15.0]}, 0
 

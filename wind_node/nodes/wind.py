@@ -6,6 +6,11 @@ messages, ``msgs_adapters.cdr.decode`` for batches), the frame
 conversion (``msgs_adapters.convert``), the estimator (``wind_node.physics.estimator``) and the
 encoding of the outputs happen once per batch of ready probe scans.
 
+The scheduling below (pairing, readiness, max_wait, stream timeouts, clock jumps, the input counts
+and the stream histories) is ``wind_node.nodes.scheduler.Scheduler``, without ROS; every input
+reaches it through ``Scheduler.offer``. This node wires it to rclpy and the bus and computes,
+encodes and publishes the batches it releases.
+
 Alignment rule (the same result as ``windcomp process`` on the same messages): the four
 ``/probe/*`` pressures pair into a scan by identical stamp; a scan stamped t is computed at
 t - pressure_delay_s once every waited stream (attitude ``/ins/imu``, velocity ``/ins/velocity``,
@@ -290,7 +295,7 @@ class WindNode(Node):
         check = self._plausible[topic]
         offer = self.sched.offer
 
-        def cb(raw):
+        def cb(raw: bytes) -> None:
             now = time.monotonic()
             t = _stamp(raw)
             with self._lock:
@@ -306,7 +311,7 @@ class WindNode(Node):
         # (a position sample makes no scan ready)
         process = topic == PROBE_SCAN or topic in PROBE_TOPICS or STREAM_OF[topic] in USED
 
-        def cb(cols):
+        def cb(cols: dict) -> None:
             now = time.monotonic()
             with self._lock:
                 try:
@@ -335,7 +340,7 @@ class WindNode(Node):
         DDS message would be (``_dds_cb``); never raises into the player."""
         cb = self._dds_cb(topic)
 
-        def raw_cb(raw):
+        def raw_cb(raw: bytes) -> None:
             try:
                 cb(raw)
             except Exception as exc:  # noqa: BLE001
