@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from wind_node.calibration.uncertainty import InputSigmas
+from wind_node.physics.covariance import InputSigmas
 from wind_node.config import ConfigError, load_sigmas
 from wind_node.config import sigmas_from_params
 from wind_node.pipeline import estimate_streams

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 from wind_node.physics.installation import Installation
 
 if TYPE_CHECKING:
-    from wind_node.calibration.uncertainty import InputSigmas
+    from wind_node.physics.covariance import InputSigmas
 
 INSTALLATION_KEYS = tuple(f.name for f in dataclasses.fields(Installation))
 # The wind node's own run-time parameters (wind_node.nodes.wind) beside the installation's in
@@ -157,7 +157,7 @@ def check_known_keys(params: dict, path: str | os.PathLike) -> None:
 
 def sigmas_from_params(params: dict) -> InputSigmas:
     """InputSigmas from the wind node's ``uncertainty`` parameters (Table 3 defaults for the rest)."""
-    from wind_node.calibration.uncertainty import InputSigmas
+    from wind_node.physics.covariance import InputSigmas
     block = params.get("uncertainty") or {}
     flat = {k.split(".", 1)[1]: v for k, v in params.items() if k.startswith("uncertainty.")}
     block = {**block, **flat}

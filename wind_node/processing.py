@@ -19,7 +19,7 @@ from wind_node.pipeline import estimate_streams
 
 if TYPE_CHECKING:
     from wind_node.bag.reader import Window
-    from wind_node.calibration.uncertainty import InputSigmas
+    from wind_node.physics.covariance import InputSigmas
     from wind_node.physics.installation import Installation
 
 REQUIRED_TOPICS = tuple(PROBE_TOPICS) + ("/ins/imu", "/ins/velocity", "/air/total_temperature")
@@ -137,7 +137,7 @@ def process_recording(path: str, inst: Installation, out: str, window_s: float =
     """
     from wind_node.bag.reader import BagReader
     from wind_node.bag.writer import BagWriter
-    from wind_node.calibration.uncertainty import InputSigmas
+    from wind_node.physics.covariance import InputSigmas
     sigmas = InputSigmas() if sigmas is None else sigmas
     t_start = time.perf_counter()
     with BagReader(path) as bag:  # one parse of the layout for the check and the windows

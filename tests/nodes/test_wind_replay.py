@@ -93,7 +93,7 @@ def test_live_covariance_uses_the_given_input_sigmas(simulated, tmp_path, domain
     to rounding; in between it holds the latest one (turbulence moves that by a few %)."""
     from dataclasses import fields
 
-    from wind_node.calibration.uncertainty import InputSigmas
+    from wind_node.physics.covariance import InputSigmas
     res, rec, ref = simulated
     base = InputSigmas()
     double = InputSigmas(**{f.name: 2.0 * getattr(base, f.name) for f in fields(InputSigmas)})

@@ -25,7 +25,7 @@ from numpy.typing import ArrayLike
 
 from wind_node.physics import estimator
 from wind_node.physics.constants import DEG
-from wind_node.physics.covariance import (SOURCES, InputSigmas, _angle_jacobian, _covariance_one,
+from wind_node.physics.covariance import (OUTPUTS, SOURCES, InputSigmas, _angle_jacobian, _covariance_one,
                                           _sigma_of, analytic_sigmas, covariance_elements,
                                           covariance_elements_fast, wind_covariance)
 
@@ -38,7 +38,6 @@ __all__ = ["OUTPUTS", "SOURCES", "InputSigmas", "analytic_sigmas", "autocovarian
            "covariance_elements", "covariance_elements_fast", "perturb", "white_noise_propagation",
            "white_noise_sigma", "wind_covariance", "_covariance_one"]
 
-OUTPUTS = ("u", "v", "w", "u_f", "v_f", "tas", "alpha", "beta")
 
 def white_noise_sigma(x: ArrayLike, lag: int = 2) -> float:
     """White-noise amplitude of a series from its autocovariance: sqrt(Psi(0) - Psi(lag)) (Eq. 18)."""

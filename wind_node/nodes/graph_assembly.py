@@ -35,7 +35,7 @@ if TYPE_CHECKING:
     import rclpy
     from rclpy.node import Node
 
-    from wind_node.calibration.uncertainty import InputSigmas
+    from wind_node.physics.covariance import InputSigmas
     from wind_node.physics.installation import Installation
 
     from .flight_cache import FlightSource

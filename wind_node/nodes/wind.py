@@ -79,7 +79,7 @@ from .scheduler import PROBE_LIST, PROBE_NAMES, STREAM_OF, USED, WAITED, Scan, S
 if TYPE_CHECKING:
     from rclpy.context import Context
 
-    from wind_node.calibration.uncertainty import InputSigmas
+    from wind_node.physics.covariance import InputSigmas
 
 NS = 1_000_000_000
 FP = 'sensor_msgs/msg/FluidPressure'
@@ -212,7 +212,7 @@ class WindNode(Node):
         self._cov_pending = None
         self._cov_time = 0.0
         if p['covariance']:
-            from wind_node.calibration.uncertainty import InputSigmas
+            from wind_node.physics.covariance import InputSigmas
             self._cov = add_covariance
             self.sigmas = InputSigmas() if sigmas is None else sigmas
         self._warm_up()
