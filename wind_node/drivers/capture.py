@@ -28,6 +28,8 @@ import struct
 import time
 from typing import Any, Callable, Iterator
 
+from .pacing import Pacer
+
 __all__ = ["MAGIC", "CaptureWriter", "CaptureReader", "read_capture", "replay", "parse_capture", "CaptureError"]
 
 MAGIC = b"WCCAP\x00\x01\n"
@@ -165,22 +167,16 @@ def replay(
     """Call ``callback(t_rx, data)`` for every chunk of a capture, in order.
 
     ``realtime``: reproduce the recorded intervals divided by ``rate`` (2.0 =
-    twice as fast), else as fast as possible. ``t_rx`` passed on is the recorded
+    twice as fast; ``pacing.Pacer``), else as fast as possible. ``t_rx`` passed on is the recorded
     receive time. Returns the reader (``records``, ``truncated``).
     """
     if not rate > 0:
         raise ValueError(f"replay rate must be > 0, got {rate}")
     reader = source if isinstance(source, CaptureReader) else CaptureReader(source)
-    t0_rec = None
-    t0_wall = 0.0
+    pacer = Pacer(rate, unit=1.0, clock=clock, sleep=sleep) if realtime else None
     for t, data in reader:
-        if realtime:
-            if t0_rec is None:
-                t0_rec, t0_wall = t, clock()
-            else:
-                wait = t0_wall + (t - t0_rec) / rate - clock()
-                if wait > 0:
-                    sleep(wait)
+        if pacer is not None:
+            pacer.wait(t)
         callback(t, data)
     return reader
 

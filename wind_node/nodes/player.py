@@ -20,13 +20,11 @@ carries it only when a reader is matched there (another process).
 """
 from __future__ import annotations
 
-import heapq
-import os
 import signal
 import sys
 import threading
 import time
-from pathlib import Path
+from typing import Iterator
 
 from rclpy.node import Node
 
@@ -35,17 +33,22 @@ from msgs_adapters.ros import clock_payload, drain, msg_class, publisher_qos, ra
     subscriber_qos
 from msgs_adapters.topics import CLOCK_TOPIC, CLOCK_QOS, rclpy_qos
 
-from .common import Diagnostics, Graph, MatchedReaders, declare_parameters, node_kwargs
+from .diagnostics import Diagnostics
+from .graph import Graph
+from .params import declare_parameters, node_kwargs
+from .publishers import MatchedReaders
+# bag_files, iter_bag_messages: imported from here by tests, run.py and tools
+from .replay import NS, BagItem, bag_files, bag_replay, bag_topic_types, \
+    iter_bag_messages  # noqa: F401
 
 
-def rclpy_ok(context) -> bool:
+def rclpy_ok(context: object) -> bool:
     """True while the rclpy context is up (a failed publish is then worth another try)."""
     try:
         return bool(context.ok())
     except Exception:  # noqa: BLE001
         return False
 
-NS = 1_000_000_000
 
 PLAYER_DEFAULTS = {
     'bag': '',
@@ -65,94 +68,6 @@ PLAYER_DEFAULTS = {
     'diagnostics_period_s': 1.0,
     'exact_bytes': False,  # True: the stored payload bytes (slower); False: re-encoded values
 }
-
-
-def bag_files(path: str | os.PathLike) -> list[Path]:
-    """The MCAP files of a bag directory (metadata order, else sorted) or a bare ``.mcap``."""
-    p = Path(path)
-    if p.is_file():
-        return [p]
-    if not p.is_dir():
-        raise ValueError(f'{p}: no such bag')
-    meta = p / 'metadata.yaml'
-    files: list[Path] = []
-    if meta.exists():
-        import yaml
-        try:
-            info = (yaml.safe_load(meta.read_text()) or {}).get('rosbag2_bagfile_information', {})
-            files = [p / f for f in info.get('relative_file_paths', []) if (p / f).exists()]
-        except yaml.YAMLError:
-            files = []
-    if not files:
-        files = sorted(p.glob('*.mcap'))
-    if not files:
-        raise ValueError(f'{p}: no .mcap file in the bag')
-    return files
-
-
-def bag_topic_types(path) -> dict[str, str]:
-    """{topic: msgtype} of a bag (from the MCAP channels and schemas). BagError (one line) for
-    a path that is no bag, an empty, random or truncated file (suggesting ``windcomp recover``)."""
-    from wind_node.bag import BagReader
-    with BagReader(path) as reader:
-        return dict(reader.topics)
-
-
-def iter_bag_messages(path, topics=None, exact=True, window_s: float = 5.0):
-    """Yield ``(topic, msgtype, log_time_ns, payload bytes)`` of a bag in log-time order.
-
-    ``exact``: the stored bytes (mcap's reader, ~13 us a message). Otherwise the bag is read in
-    ``window_s`` windows by the vectorised reader and re-encoded by ``msgs_adapters.cdr`` (~2 us a
-    message): the same decoded values, alignment padding zeroed.
-    """
-    if not exact:
-        yield from _iter_reencoded(path, topics, window_s)
-        return
-    from mcap.reader import make_reader
-    files = bag_files(path)
-    wanted = None if topics is None else list(topics)
-
-    def one(f):
-        with open(f, 'rb') as fh:
-            reader = make_reader(fh)
-            for schema, channel, msg in reader.iter_messages(topics=wanted, log_time_order=True):
-                yield msg.log_time, channel.topic, schema.name if schema else '', bytes(msg.data)
-
-    streams = [one(f) for f in files]
-    it = streams[0] if len(streams) == 1 else heapq.merge(*streams, key=lambda m: m[0])
-    for log_time, topic, msgtype, data in it:
-        yield topic, msgtype, log_time, data
-
-
-def _iter_reencoded(path, topics, window_s: float):
-    import numpy as np
-
-    from wind_node.bag import BagReader, iter_windows
-    with BagReader(path, allow_truncated=True) as reader:
-        types = dict(reader.topics)
-    wanted = [t for t in (topics if topics is not None else types) if t in types]
-    for win in iter_windows(path, window_s=window_s, topics=wanted):
-        names, times, index, bufs = [], [], [], []
-        for k, topic in enumerate(wanted):
-            cols = win.columns.get(topic)
-            if cols is None or not len(cols['log_time_ns']):
-                continue
-            enc = {c: v for c, v in cols.items() if c != 'log_time_ns'}
-            p = cdr.encode(types[topic], enc)
-            buf = cdr.as_u8(p.buffer).tobytes()
-            offs, lens = p.offsets.tolist(), p.lengths.tolist()
-            bufs.append([buf[o:o + n] for o, n in zip(offs, lens)])
-            names.append(topic)
-            times.append(np.asarray(cols['log_time_ns'], np.int64))
-            index.append(np.full(len(offs), len(names) - 1, np.int32))
-        if not times:
-            continue
-        t = np.concatenate(times)
-        src = np.concatenate(index)
-        pos = np.concatenate([np.arange(len(x)) for x in times])
-        order = np.argsort(t, kind='stable')
-        for tt, s_, p_ in zip(t[order].tolist(), src[order].tolist(), pos[order].tolist()):
-            yield names[s_], types[names[s_]], tt, bufs[s_][p_]
 
 
 class PlayerNode(Node):
@@ -246,42 +161,34 @@ class PlayerNode(Node):
             time.sleep(0.02)
 
     def _run(self) -> None:
+        p = self.p
         try:
             self._wait_subscribers()
-            if self.p['start_delay_s'] > 0:
-                self._stop.wait(self.p['start_delay_s'])
-            while not self._stop.is_set():
-                self._play_once()
+            replay = bag_replay(p['bag'], list(self.pubs), p['rate'], exact=p['exact_bytes'],
+                                loop=p['loop'], start_delay_s=p['start_delay_s'],
+                                sleep=self._stop.wait, stopped=self._stop.is_set)
+            for one in replay.passes():
+                self._play_pass(one)
                 self.loops += 1
-                if not self.p['loop']:
-                    break
         except Exception as exc:  # noqa: BLE001 - reported on /diagnostics and by main_play
             self.error = f'{type(exc).__name__}: {exc}'.splitlines()[0]
             self.get_logger().error(f'playback failed: {self.error}')
         finally:
             self.done.set()
 
-    def _play_once(self) -> None:
+    def _play_pass(self, items: Iterator[BagItem]) -> None:
+        """Publish one pass's messages as ``Replay`` releases them (paced on their log times)."""
         p = self.p
         rate = p['rate']
         period = int(p['clock_period_s'] * NS)
         window = int(p['pace_window_s'] * NS)
-        t0_rec = t0_wall = None
         next_clock = None
         pubs = self.pubs
-        for topic, _type, log_ns, data in iter_bag_messages(p['bag'], list(pubs),
-                                                            exact=p['exact_bytes']):
-            if self._stop.is_set():
-                return
-            if t0_rec is None:
-                t0_rec, t0_wall = log_ns, time.monotonic()
+        for topic, _type, log_ns, data in items:
+            if next_clock is None:
                 next_clock = log_ns
                 if self.first_ns is None:
                     self.first_ns = log_ns
-            elif rate > 0:
-                wait = t0_wall + (log_ns - t0_rec) / NS / rate - time.monotonic()
-                if wait > 0 and self._stop.wait(wait):
-                    return
             if self.clock_pub is not None and log_ns >= next_clock:
                 self._publish(CLOCK_TOPIC, self.clock_pub, clock_payload(log_ns))
                 next_clock = log_ns + period - period // 10  # stamps jitter by a few us

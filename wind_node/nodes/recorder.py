@@ -43,7 +43,9 @@ from msgs_adapters.ros import adapted_qos, drain, msg_class, qos_spec_of_profile
 from msgs_adapters.topics import INPUT_TOPICS, TOPICS, topic_spec
 from wind_node.bag import BagWriteError
 
-from .common import Diagnostics, Graph, declare_parameters, install_stop_handlers, node_kwargs  # noqa: F401
+from .diagnostics import Diagnostics
+from .graph import Graph, install_stop_handlers
+from .params import declare_parameters, node_kwargs
 from .local_bus import Deferred
 
 RECORDER_DEFAULTS = {

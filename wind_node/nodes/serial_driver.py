@@ -35,14 +35,13 @@ from rclpy.node import Node
 
 from msgs_adapters.ros import raw_stamp_ns
 from msgs_adapters.topics import topic_spec
-from wind_node.drivers.capture import MAGIC as CAPTURE_MAGIC
-from wind_node.drivers.capture import CaptureReader, CaptureWriter
-from wind_node.drivers.capture import replay as replay_capture
+from wind_node.drivers.capture import CaptureWriter
 from wind_node.drivers.stamping import stamp_to_ns
 
-from .common import Diagnostics, RawPublishers, declare_parameters, node_kwargs
-
-NS = 1_000_000_000
+from .diagnostics import Diagnostics
+from .params import declare_parameters, node_kwargs
+from .publishers import RawPublishers
+from .replay import NS, bag_replay, capture_replay, is_capture
 
 COMMON_DEFAULTS = {
     'port': '',  # device path or pyserial URL; '' = no port
@@ -67,15 +66,6 @@ COMMON_DEFAULTS = {
 
 class _Stopped(Exception):
     pass
-
-
-def is_capture(path: str) -> bool:
-    """True when ``path`` is a raw capture file (by its magic)."""
-    try:
-        with open(path, 'rb') as fh:
-            return fh.read(len(CAPTURE_MAGIC)) == CAPTURE_MAGIC
-    except (OSError, IsADirectoryError):
-        return False
 
 
 def _posix_reader(ser, timeout: float):
@@ -452,41 +442,39 @@ class SerialDriver(Node):
         self.reset()
 
     def _replay_capture(self, path: str) -> None:
-        rate = self.p['replay_rate']
-        shift = [None]
-
-        def feed(t_rx, data):
-            if self.p['replay_time'] == 'now':
-                if shift[0] is None:
-                    shift[0] = time.time() - t_rx
-                t_rx += shift[0]
+        """One pass of a raw capture through the parser, with its receive times (shifted to
+        now with ``replay_time`` now). Looping is ``_loop``'s: each pass re-decides."""
+        now_mode = self.p['replay_time'] == 'now'
+        shift = None
+        for t_rx, data in capture_replay(path, self.p['replay_rate'], sleep=self._sleep,
+                                         stopped=self._stop.is_set):
+            if now_mode:
+                if shift is None:
+                    shift = time.time() - t_rx
+                t_rx += shift
             self.ingest(data, t_rx)
             self.counters['replayed_messages'] += 1
             self._diagnostics_due(time.monotonic())
-
-        replay_capture(CaptureReader(path), feed, realtime=rate > 0, rate=rate or 1.0,
-                       sleep=self._sleep)
+        if self._stop.is_set():
+            raise _Stopped
 
     def _replay_bag(self, path: str) -> None:
-        from .player import iter_bag_messages
-        topics = [t for t in self.own_topics()]
-        rate = self.p['replay_rate']
+        """One pass of the driver's own topics of a recording, republished as recorded (their
+        stamps shifted to now with ``replay_time`` now)."""
         now_mode = self.p['replay_time'] == 'now'
-        t0_rec = t0_wall = None
-        shift = 0
-        for topic, _msgtype, log_ns, data in iter_bag_messages(path, topics):
-            if self._stop.is_set():
-                raise _Stopped
-            if t0_rec is None:
-                t0_rec, t0_wall = log_ns, time.monotonic()
+        shift = None
+        for topic, _msgtype, log_ns, data in bag_replay(path, self.own_topics(),
+                                                       self.p['replay_rate'], sleep=self._sleep,
+                                                       stopped=self._stop.is_set):
+            if shift is None:
                 shift = time.time_ns() - log_ns if now_mode else 0
-            elif rate > 0:
-                self._sleep(t0_wall + (log_ns - t0_rec) / NS / rate - time.monotonic())
             if shift:
                 data = shift_stamp(data, shift)
             self.pubs.publish_raw(topic, data)
             self.counters['replayed_messages'] += 1
             self._diagnostics_due(time.monotonic())
+        if self._stop.is_set():
+            raise _Stopped
 
     # ---------------------------------------------------------------- diagnostics
     def status_values(self) -> dict:

@@ -1,0 +1,244 @@
+"""The graph: one context + one executor + a spin thread (``Graph``), the timers' thread
+(``Ticker``) and the stop signals.
+
+``Graph`` owns an ``rclpy.Context`` (its own domain id), a ``SingleThreadedExecutor`` and the
+thread that spins it; nodes are added to it and destroyed with it, in the order the ROS 2 notes
+(section 7) require: executor shutdown, join the spin thread, destroy the nodes, shut the context.
+The EventsExecutor of rclpy 7.1.6 did not deliver in-process messages here (it spun at 100 % CPU
+with nothing received), so the graph uses the SingleThreadedExecutor and drains each subscription
+in its callback (``msgs_adapters.ros.drain``) to keep the per-message cost low.
+
+The nodes' periodic work (rclpy timers) runs in one plain thread, ``Ticker`` ('graph-ticks'),
+not in the executor: a wake-up of rclpy's Python executor rebuilds its wait set, ~0.13 ms warm
+and ~1 ms of CPU on the cold caches of a 100 Hz graph, and the timers of the wind node, the
+recorder and the display woke it ~35 times a second (measured: 2.5 % of a core for an idle
+graph with its recorder). The executor then wakes only for DDS messages. A node lets its timers
+go there by ``TIMERS_ANY_THREAD = True`` (they may then run beside its subscription callbacks).
+"""
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+from typing import TYPE_CHECKING, Callable
+
+if TYPE_CHECKING:
+    from rclpy.node import Node
+
+_log = logging.getLogger(__name__)
+
+
+def _ensure_env() -> None:
+    # DDS discovery stays on this machine (the project's loopback-only rule).
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+
+
+class _Tick:
+    __slots__ = ('period', 'callback', 'owner', 'due', 'logged')
+
+    def __init__(self, period: float, callback: Callable[[], object], owner: object,
+                 due: float) -> None:
+        self.period, self.callback, self.owner, self.due = period, callback, owner, due
+        self.logged = -1e9  # when its last exception was logged (monotonic s)
+
+
+class Ticker:
+    """Periodic callbacks in one thread (``start``, ``stop``), each every ``period`` seconds of
+    wall time (``time.monotonic``), as an rclpy timer on the system clock: late by more than a
+    period, a callback runs once and keeps its phase (no burst of missed calls). A callback that
+    raises is counted (``errors``, ``last_error``) and logged (at most every ``LOG_EVERY_S`` a
+    callback) and keeps its schedule: the graph goes on. Callbacks of different owners run one
+    after another, never at the same time."""
+
+    LOG_EVERY_S = 10.0
+
+    def __init__(self, name: str = 'graph-ticks') -> None:
+        self.name = name
+        self._ticks: list[_Tick] = []
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._stopped = False
+        self._thread: threading.Thread | None = None
+        self.errors = 0
+        self.last_error = ''
+
+    def add(self, period_s: float, callback: Callable[[], object], owner: object = None) -> None:
+        """Call ``callback()`` every ``period_s`` s of wall time, the first one period from now."""
+        period = float(period_s)
+        if not period > 0.0:
+            raise ValueError(f'tick period {period_s!r} s is not positive')
+        with self._lock:
+            self._ticks.append(_Tick(period, callback, owner, time.monotonic() + period))
+        self._wake.set()
+
+    def remove(self, owner: object) -> None:
+        """Drop the callbacks of ``owner`` (one running now finishes)."""
+        with self._lock:
+            self._ticks = [t for t in self._ticks if t.owner is not owner]
+
+    def adopt_timers(self, node: Node) -> int:
+        """Move the rclpy timers of ``node`` here (same periods and callbacks); returns how many."""
+        n = 0
+        for timer in list(node.timers):
+            period = timer.timer_period_ns / 1e9
+            callback = timer.callback
+            node.destroy_timer(timer)
+            self.add(period, callback, owner=node)
+            n += 1
+        return n
+
+    def start(self) -> 'Ticker':
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 10.0) -> None:
+        """Stop the thread (a callback running now finishes; waits up to ``timeout`` s)."""
+        self._stopped = True
+        self._wake.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout)
+
+    def _run(self) -> None:
+        while not self._stopped:
+            self._wake.clear()  # before the look at the ticks: an add() from now on wakes the wait
+            now = time.monotonic()
+            with self._lock:
+                due = [t for t in self._ticks if t.due <= now]
+                for t in due:  # next call on the period's grid, skipping missed ones
+                    t.due += t.period * (int((now - t.due) / t.period) + 1)
+                nxt = min((t.due for t in self._ticks), default=now + 1.0)
+            for t in due:
+                if self._stopped:
+                    return
+                try:
+                    t.callback()
+                except Exception as exc:  # noqa: BLE001 - a periodic job never stops the graph
+                    self.errors += 1
+                    self.last_error = f'{type(exc).__name__}: {exc}'.splitlines()[0][:160]
+                    if now - t.logged >= self.LOG_EVERY_S:
+                        t.logged = now
+                        _log.exception('periodic callback %r (%d errors so far)', t.callback,
+                                       self.errors)
+            delay = nxt - time.monotonic()
+            if delay > 0:
+                self._wake.wait(delay)
+
+
+class Graph:
+    """One rclpy context, one SingleThreadedExecutor and its spin thread, and the ``Ticker``
+    that runs the nodes' timers.
+
+    ``with Graph(domain_id=12) as g: g.add(node_factory(g.context)); g.start(); ...``.
+    """
+
+    def __init__(self, domain_id: int | None = None) -> None:
+        _ensure_env()
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+        self.context = Context()
+        kwargs = {'context': self.context, 'signal_handler_options': SignalHandlerOptions.NO}
+        if domain_id is not None:
+            if not 0 <= int(domain_id) <= 232:
+                raise ValueError(f'ROS domain id {domain_id} outside 0..232')
+            kwargs['domain_id'] = int(domain_id)
+        rclpy.init(**kwargs)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.ticker = Ticker()
+        self.nodes: list = []
+        self._thread: threading.Thread | None = None
+        self._closed = False
+        self.error: BaseException | None = None
+
+    def add(self, node: Node) -> Node:
+        """Own ``node``; it is spun by the executor unless it says ``NEEDS_EXECUTOR = False``
+        (driver nodes only publish, from their own threads). The timers it made in its
+        constructor run in ``ticker`` if it says ``TIMERS_ANY_THREAD = True`` (its timer
+        callbacks may run at the same time as its subscription callbacks); a node with a
+        ``use_ticker(ticker)`` method is handed the ticker (a driver's diagnostics)."""
+        if getattr(node, 'TIMERS_ANY_THREAD', False):
+            self.ticker.adopt_timers(node)
+        if hasattr(node, 'use_ticker'):  # periodic work it would otherwise do in its own thread
+            node.use_ticker(self.ticker)
+        if getattr(node, 'NEEDS_EXECUTOR', True):
+            self.executor.add_node(node)
+        self.nodes.append(node)
+        return node
+
+    def start(self) -> 'Graph':
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._spin, name='ros-spin', daemon=True)
+            self._thread.start()
+            self.ticker.start()
+        return self
+
+    def _spin(self) -> None:
+        from rclpy.executors import ExternalShutdownException
+        try:
+            self.executor.spin()
+        except ExternalShutdownException:
+            pass
+        except BaseException as exc:  # noqa: BLE001 - reported by close()/alive()
+            self.error = exc
+            _log.exception('executor stopped')
+
+    def alive(self) -> bool:
+        """True while the spin thread runs."""
+        return self._thread is not None and self._thread.is_alive()
+
+    def close(self) -> None:
+        """Stop the executor, the ticker and the nodes, then shut the context (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        import rclpy
+        try:
+            self.executor.shutdown(timeout_sec=5.0)
+        except Exception:  # noqa: BLE001
+            _log.exception('executor shutdown')
+        if self._thread is not None:
+            self._thread.join(10.0)
+        self.ticker.stop()
+        # Nodes stop after the executor, sources first (order added, CLOSE_LAST ones at the
+        # end): a recorder then drains its queues alone, after the last output was published.
+        for node in sorted(self.nodes, key=lambda n: bool(getattr(n, 'CLOSE_LAST', False))):
+            for meth in ('stop', 'close'):
+                fn = getattr(node, meth, None)
+                if fn is not None:
+                    try:
+                        fn()
+                    except Exception:  # noqa: BLE001 - shutting down anyway
+                        _log.exception('%s of %s', meth, node.get_name())
+            try:
+                node.destroy_node()
+            except Exception:  # noqa: BLE001
+                pass
+        try:
+            rclpy.shutdown(context=self.context)
+        except Exception:  # noqa: BLE001 - already shut down
+            pass
+
+    def __enter__(self) -> 'Graph':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def install_stop_handlers(stop: threading.Event) -> None:
+    """SIGINT/SIGTERM set ``stop`` (the main loop ends within its 0.2-s wait and the graph is
+    closed); a second signal, when closing hangs (a stuck disk), exits at once."""
+    def handler(signum: int, frame: object) -> None:
+        if stop.is_set():
+            print('windcomp: second signal: exiting now (the bag may need windcomp recover)',
+                  file=sys.stderr, flush=True)
+            os._exit(130 if signum == signal.SIGINT else 143)
+        stop.set()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, handler)
