@@ -30,7 +30,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from msgs_adapters.ros import drain, quiet_subscription_events, raw_stamp_ns
-from wind_node.nodes.common import Ticker
+from wind_node.nodes.graph import Ticker
 from wind_node.nodes.local_bus import Deferred
 
 from .foxglove_bridge import FoxgloveBridge
@@ -344,7 +344,7 @@ def start_display(context, params: Mapping[str, Any] | None = None, *,
     the given executor, which the caller spins.  Raises ValueError on bad parameters or a
     port that cannot be bound.  `bus`, `local_topics`: those topics from the in-process
     publishers of a `LocalBus` (``windcomp run``), the others over DDS. The node's timer (the
-    bus topics' queue) runs in a `wind_node.nodes.common.Ticker`: `ticker`, else, with its own
+    bus topics' queue) runs in a `wind_node.nodes.graph.Ticker`: `ticker`, else, with its own
     executor, one of its own ('<node_name>-ticks'; not the graph's, so that a recorder held up by
     its disk never holds up the display), so that the executor wakes only for DDS messages
     (every wake-up of rclpy's executor costs ~1 ms of CPU on a busy graph's cold caches).

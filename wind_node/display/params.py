@@ -121,6 +121,8 @@ class DisplayParams:
         return dataclasses.asdict(self)
 
 
+# Not nodes.params.coerce_parameter: display parameters are dynamically typed (a YAML value may
+# be 'on' or a comma list), so this one parses text, which the node parameters' rule refuses.
 def _coerce(key: str, default: Any, val: Any) -> Any:
     try:
         if isinstance(default, bool):

@@ -327,7 +327,7 @@ class AimmsParser(StreamParser):
         self._cs_neg = checksum == "twos_complement"
 
     @staticmethod
-    def make_sample_clock(**kw) -> SampleClock:
+    def make_sample_clock(**kw: float | None) -> SampleClock:
         """SampleClock for the AIMMS whole-second UTC."""
         kw.setdefault("wrap_s", UTC_DAY_S)
         kw.setdefault("resolution_s", 1.0)

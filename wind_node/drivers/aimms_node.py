@@ -25,6 +25,7 @@ import math
 
 from wind_node.drivers.aimms import AimmsMet, AimmsParser, AimmsState
 from wind_node.drivers.aimms_topics import AIMMS_TOPICS, VERTICAL_WIND_MAX_AGE_NS, met_columns, state_columns
+from wind_node.drivers.framing import StreamParser
 from wind_node.nodes.serial_driver import SerialDriver
 
 
@@ -34,7 +35,7 @@ class AimmsDriver(SerialDriver):
     DRIVER = 'aimms-20'
     EXTRA_DEFAULTS = {'checksum': 'sum', 'publish_humidity': False, 'publish_ins': False}
 
-    def make_parser(self):
+    def make_parser(self) -> StreamParser:
         return AimmsParser(checksum=self.p['checksum'])
 
     def setup(self) -> None:
@@ -55,7 +56,7 @@ class AimmsDriver(SerialDriver):
         self.state_clock.reset()
         self._w = None  # (stamp_ns, vertical wind) of the last state packet
 
-    def on_records(self, records) -> None:
+    def on_records(self, records: list) -> None:
         for r in records:
             if isinstance(r, AimmsMet):
                 self._met(r)
@@ -92,7 +93,7 @@ class AimmsDriver(SerialDriver):
         for topic in ('/ins/imu', '/ins/velocity', '/ins/fix'):
             self.pubs.publish_columns(topic, cols[topic])
 
-    def status_values(self) -> dict:
+    def status_values(self) -> dict[str, object]:
         # copies first: the diagnostics may run in another thread than the reads
         out = {f'met {k}': v for k, v in dict(self.met_clock.counters).items()}
         out.update({f'state {k}': v for k, v in dict(self.state_clock.counters).items()})

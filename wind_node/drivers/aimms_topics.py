@@ -15,9 +15,14 @@ cannot be fed from this port.
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Sequence
+
 import numpy as np
 
 from msgs_adapters.convert import T0_C, streams_to_columns
+
+if TYPE_CHECKING:
+    from .aimms import AimmsMet, AimmsState
 
 TWIST = "geometry_msgs/msg/TwistWithCovarianceStamped"
 AIMMS_TOPICS = {
@@ -30,7 +35,8 @@ AIMMS_TOPICS = {
 VERTICAL_WIND_MAX_AGE_NS = 1_000_000_000
 
 
-def met_columns(t_ns, mets, w_up):
+def met_columns(t_ns: np.ndarray | Sequence[int], mets: Sequence[AimmsMet],
+                w_up: np.ndarray | Sequence[float]) -> dict[str, dict[str, np.ndarray]]:
     """Columns of the met-packet topics. t_ns: stamps (ns); mets: AimmsMet records; w_up: the
     vertical wind to attach to each (NaN when no state packet within 1 s)."""
     t = np.asarray(t_ns, dtype=np.int64)
@@ -56,7 +62,8 @@ def met_columns(t_ns, mets, w_up):
     }
 
 
-def state_columns(t_ns, states):
+def state_columns(t_ns: np.ndarray | Sequence[int],
+                  states: Sequence[AimmsState]) -> dict[str, dict[str, np.ndarray]]:
     """Columns of /aimms/flow and of the contract's /ins/imu, /ins/velocity, /ins/fix."""
     t = np.asarray(t_ns, dtype=np.int64)
     col = lambda name: np.array([getattr(s, name) for s in states], dtype=float)  # noqa: E731
@@ -78,7 +85,8 @@ def state_columns(t_ns, states):
     return out
 
 
-def vertical_wind_for(met_t_ns, state_t_ns, state_w):
+def vertical_wind_for(met_t_ns: np.ndarray | Sequence[int], state_t_ns: np.ndarray | Sequence[int],
+                      state_w: np.ndarray | Sequence[float]) -> np.ndarray:
     """For each met stamp, the vertical wind of the latest state packet at most 1 s before it."""
     met_t = np.asarray(met_t_ns, dtype=np.int64)
     st = np.asarray(state_t_ns, dtype=np.int64)

@@ -26,9 +26,12 @@ import json
 import os
 import struct
 import time
-from typing import Any, Callable, Iterator
+from typing import TYPE_CHECKING, Any, Callable, Iterator
 
 from .pacing import Pacer
+
+if TYPE_CHECKING:
+    from .framing import StreamParser
 
 __all__ = ["MAGIC", "CaptureWriter", "CaptureReader", "read_capture", "replay", "parse_capture", "CaptureError"]
 
@@ -181,7 +184,8 @@ def replay(
     return reader
 
 
-def parse_capture(source: str | os.PathLike | CaptureReader, parser) -> tuple[list, CaptureReader]:
+def parse_capture(source: str | os.PathLike | CaptureReader,
+                  parser: StreamParser) -> tuple[list, CaptureReader]:
     """Run a capture through ``parser`` (a StreamParser) as fast as possible;
     returns (records, reader). The parser's counters hold the statistics."""
     out: list = []

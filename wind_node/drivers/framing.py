@@ -84,7 +84,7 @@ class OutOfRange(ValueError):
         self.field = field
 
 
-def range_checks(record_cls, fields: dict[str, str]) -> tuple:
+def range_checks(record_cls: type, fields: dict[str, str]) -> tuple:
     """Compiled range checks of a record class: ``fields`` maps a record field to the name of
     its range in ``wind_node.physics.limits.LIMITS`` (the record's unit must be the table's).
     Stored as ``record_cls._checks``; :meth:`StreamParser._ranged` applies them."""

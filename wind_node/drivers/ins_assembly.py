@@ -34,7 +34,7 @@ A record whose sample time the stamping rejects (``stamp`` returns None) is drop
 from __future__ import annotations
 
 import math
-from typing import Callable, Optional
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 
@@ -86,7 +86,7 @@ class InsAssembler:
         self._last_used = True
         self._vtg_seen = False
 
-    def rows(self, records) -> tuple[list, list, list]:
+    def rows(self, records: Sequence[tuple]) -> tuple[list, list, list]:
         """(attitude, velocity, fix) rows of ``records`` (columns ``*_COLUMNS``)."""
         att, vel, fix = [], [], []
         one = {'vectornav': self._vectornav, 'nmea': self._nmea, 'novatel': self._novatel}[self.fmt]
@@ -184,7 +184,9 @@ def _ground_velocity(speed: float, course: float) -> tuple[float, float]:
     return speed * math.cos(course), speed * math.sin(course)
 
 
-def ins_message_columns(streams: dict, known_rates=None, known_vd=None) -> dict:
+def ins_message_columns(streams: dict[str, dict[str, np.ndarray]],
+                        known_rates: np.ndarray | None = None,
+                        known_vd: np.ndarray | None = None) -> dict[str, dict[str, np.ndarray]]:
     """Message columns of /ins/imu, /ins/velocity, /ins/fix from INS streams (arrays): an unknown
     rate or vertical velocity gets covariance -1 (REP-145)."""
     cols = streams_to_columns(streams)

@@ -20,6 +20,7 @@ from wind_node.drivers.nmea import NmeaParser
 from wind_node.drivers.novatel import NovatelParser
 from wind_node.drivers.vectornav import VectorNavParser
 from wind_node.nodes.local_bus import INS_READ
+from wind_node.drivers.framing import StreamParser
 from wind_node.nodes.serial_driver import SerialDriver
 
 IMU, VEL, FIX = '/ins/imu', '/ins/velocity', '/ins/fix'
@@ -34,7 +35,7 @@ class InsDriver(SerialDriver):
                       'pashr_roll_sign': 1.0, 'pashr_pitch_sign': 1.0,
                       'accept_unchecked': False, 'geoid_separation_m': 0.0}
 
-    def make_parser(self):
+    def make_parser(self) -> StreamParser:
         fmt = self.p['format']
         if fmt == 'vectornav':
             return VectorNavParser(accept_unchecked=self.p['accept_unchecked'])
@@ -62,7 +63,7 @@ class InsDriver(SerialDriver):
         self.asm.reset()
 
     # ------------------------------------------------------------------ records
-    def on_records(self, records) -> None:
+    def on_records(self, records: list) -> None:
         att, vel, fix = self.asm.rows(records)
         streams = {}
         if att:
@@ -106,7 +107,7 @@ class InsDriver(SerialDriver):
             if topic in cols:
                 self.pubs.publish_columns(topic, cols[topic], record=records[topic], local=local)
 
-    def status_values(self) -> dict:
+    def status_values(self) -> dict[str, object]:
         out = dict(self.clock.counters)
         out.update(dict(self.extra))
         return out

@@ -258,7 +258,7 @@ class NmeaParser(LineParser):
         self.geoid_separation_m = g
 
     @staticmethod
-    def make_sample_clock(week_seconds: bool = False, **kw) -> SampleClock:
+    def make_sample_clock(week_seconds: bool = False, **kw: float | None) -> SampleClock:
         """SampleClock for UTC seconds of day (wraps at midnight), or with
         ``week_seconds`` for GPS seconds of week (NmeaPashrAtt: use its own clock)."""
         kw.setdefault("wrap_s", GPS_WEEK_S if week_seconds else UTC_DAY_S)

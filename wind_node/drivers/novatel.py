@@ -80,7 +80,7 @@ class NovatelParser(LineParser):
     decoders = {"INSPVAA": "_inspva", "INSPVASA": "_inspva", "RAWIMUA": "_rawimu", "RAWIMUSA": "_rawimu"}
 
     @staticmethod
-    def make_sample_clock(**kw) -> SampleClock:
+    def make_sample_clock(**kw: float | None) -> SampleClock:
         """SampleClock for GPS seconds of week."""
         kw.setdefault("wrap_s", GPS_WEEK_S)
         return SampleClock(**kw)

@@ -14,6 +14,7 @@ from msgs_adapters.convert import PROBE_TOPICS, T0_C
 from msgs_adapters.one_sample import ONE_SAMPLE_MAX, probe_payloads
 from wind_node.drivers.probe_scan import ProbeScanParser, scan_record
 from wind_node.nodes.local_bus import PROBE_SCAN
+from wind_node.drivers.framing import StreamParser
 from wind_node.nodes.serial_driver import SerialDriver
 
 T_TOPIC = '/air/total_temperature'
@@ -26,7 +27,7 @@ class ProbeDriver(SerialDriver):
     DRIVER = 'probe scan'
     EXTRA_DEFAULTS = {'publish_temperature': True, 'publish_humidity': True, 'max_line': 128}
 
-    def make_parser(self):
+    def make_parser(self) -> StreamParser:
         return ProbeScanParser(max_len=self.p['max_line'])
 
     def setup(self) -> None:
@@ -43,7 +44,7 @@ class ProbeDriver(SerialDriver):
     def reset(self) -> None:
         self.clock.reset()
 
-    def on_records(self, records) -> None:
+    def on_records(self, records: list) -> None:
         # Columns built directly (one scan per read at 100 Hz: numpy set-up would dominate);
         # the only conversion is the temperature's K -> degC of sensor_msgs/Temperature.
         # In-process subscribers get records (t_ns + SI values): the in-process wind node the
@@ -87,5 +88,5 @@ class ProbeDriver(SerialDriver):
             pubs.publish_columns(topic, {'stamp_ns': t_ns, 'fluid_pressure': scan[name]},
                                  local=not whole)
 
-    def status_values(self) -> dict:
+    def status_values(self) -> dict[str, object]:
         return dict(self.clock.counters)

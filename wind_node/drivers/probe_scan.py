@@ -71,7 +71,7 @@ class ProbeScanParser(LineParser):
         self._last_seq: int | None = None
 
     @staticmethod
-    def make_sample_clock(**kw) -> SampleClock:
+    def make_sample_clock(**kw: float | None) -> SampleClock:
         """SampleClock for the scan clock (no wrap; a reset is a clock jump)."""
         return SampleClock(**kw)
 

@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from typing import Iterable
 
 from wind_node.physics.limits import LIMITS
 
@@ -230,6 +231,6 @@ def stamp_to_ns(s: float) -> int | None:
     return int(round(s * 1e9))
 
 
-def stamp_records(records, clock: SampleClock) -> list[float]:
+def stamp_records(records: Iterable[tuple], clock: SampleClock) -> list[float]:
     """Stamps (host time, s) for records with ``t_sample``/``t_rx`` fields."""
     return [clock.stamp(getattr(r, "t_sample", math.nan), r.t_rx) for r in records]

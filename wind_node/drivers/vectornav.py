@@ -103,7 +103,7 @@ class VectorNavParser(LineParser):
         self.emit_replies = bool(emit_replies)
 
     @staticmethod
-    def make_sample_clock(**kw) -> SampleClock:
+    def make_sample_clock(**kw: float | None) -> SampleClock:
         """SampleClock for GPS time of week."""
         kw.setdefault("wrap_s", GPS_WEEK_S)
         return SampleClock(**kw)

@@ -22,6 +22,7 @@ import threading
 import time
 import tty
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
@@ -118,7 +119,7 @@ class FlightEncoder:
                               status=STATUS_WIND_VALID | STATUS_GPS_GOOD)
         raise ValueError(f'unknown device {device!r}')
 
-    def events(self, shift: float = 0.0):
+    def events(self, shift: float = 0.0) -> Iterator[tuple[float, str, int]]:
         """Yield ``(t, device, index)`` in time order (ties: probe, ins, aimms)."""
         order = []
         for d in self.devices:

@@ -17,14 +17,18 @@ With a ``bus`` (``windcomp run --replay``: ``local_bus.LocalBus``) each payload 
 in-process raw subscribers of its topic (the wind node, the recorder), synchronously in the
 player's thread, so the graph in this process cannot fall behind and needs no pacing; DDS then
 carries it only when a reader is matched there (another process).
+
+Reading and pacing (rate, loop, start delay) are ``replay.Replay``'s, shared with the drivers'
+fallback; this node adds the publishers, /clock, the pacing on ``pace_topic`` and diagnostics.
 """
 from __future__ import annotations
 
+import argparse
 import signal
 import sys
 import threading
 import time
-from typing import Iterator
+from typing import TYPE_CHECKING, Any, Iterator, Mapping
 
 from rclpy.node import Node
 
@@ -40,6 +44,11 @@ from .publishers import MatchedReaders
 # bag_files, iter_bag_messages: imported from here by tests, run.py and tools
 from .replay import NS, BagItem, bag_files, bag_replay, bag_topic_types, \
     iter_bag_messages  # noqa: F401
+
+if TYPE_CHECKING:
+    from rclpy.context import Context
+
+    from .local_bus import LocalBus
 
 
 def rclpy_ok(context: object) -> bool:
@@ -75,8 +84,9 @@ class PlayerNode(Node):
 
     TIMERS_ANY_THREAD = True  # its diagnostics only read counters
 
-    def __init__(self, node_name: str = 'player', params=None, *, context=None, bus=None,
-                 start=True):
+    def __init__(self, node_name: str = 'player', params: Mapping[str, Any] | None = None, *,
+                 context: Context | None = None, bus: LocalBus | None = None,
+                 start: bool = True) -> None:
         super().__init__(node_name, context=context, **node_kwargs())
         self.bus = bus
         self.p = declare_parameters(self, PLAYER_DEFAULTS, params)
@@ -250,7 +260,7 @@ class PlayerNode(Node):
 
 # ------------------------------------------------------------------------------ command line
 
-def add_play_arguments(p) -> None:
+def add_play_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('bag', help='recording to play (rosbag2 directory or .mcap)')
     p.add_argument('--rate', type=float, default=1.0,
                    help='speed factor over recorded time (0 = as fast as possible; default 1)')
@@ -269,7 +279,7 @@ def add_play_arguments(p) -> None:
     p.add_argument('--domain-id', type=int, default=None, help='ROS domain id (default: ROS_DOMAIN_ID)')
 
 
-def main_play(args) -> int:
+def main_play(args: argparse.Namespace) -> int:
     params = {'bag': args.bag, 'rate': float(args.rate), 'loop': bool(args.loop),
               'clock': not args.no_clock, 'pace_topic': args.pace_topic,
               'pace_window_s': float(args.pace_window),
@@ -304,7 +314,7 @@ def main_play(args) -> int:
 
 
 def _install_stop(event: threading.Event) -> None:
-    def handler(signum, frame):
+    def handler(signum: int, frame: object) -> None:
         event.set()
     for sig in (signal.SIGINT, signal.SIGTERM):
         try:

@@ -30,10 +30,12 @@ wind node (a queue grown beyond
 """
 from __future__ import annotations
 
+import argparse
 import sys
 import threading
 import time
 from collections import deque
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Mapping
 
 from rclpy.node import Node
 
@@ -47,6 +49,11 @@ from .diagnostics import Diagnostics
 from .graph import Graph, install_stop_handlers
 from .params import declare_parameters, node_kwargs
 from .local_bus import Deferred
+
+if TYPE_CHECKING:
+    from rclpy.context import Context
+
+    from .local_bus import LocalBus
 
 RECORDER_DEFAULTS = {
     'out': '',
@@ -82,8 +89,11 @@ class RecorderNode(Node):
     CLOSE_LAST = True  # Graph.close: after every publisher has stopped
     TIMERS_ANY_THREAD = True  # _poll / _discover beside the DDS callbacks: self._lock
 
-    def __init__(self, node_name: str = 'recorder', params=None, *, context=None, bus=None,
-                 local_topics=None, clock=None, clock_topics=(), clock_name: str = ''):
+    def __init__(self, node_name: str = 'recorder', params: Mapping[str, Any] | None = None, *,
+                 context: Context | None = None, bus: LocalBus | None = None,
+                 local_topics: Mapping[str, str] | None = None,
+                 clock: Callable[[], int | None] | None = None, clock_topics: Iterable[str] = (),
+                 clock_name: str = '') -> None:
         super().__init__(node_name, context=context, **node_kwargs())
         self.p = declare_parameters(self, RECORDER_DEFAULTS, params)
         if not self.p['out']:
@@ -345,7 +355,7 @@ class RecorderNode(Node):
 
 # ------------------------------------------------------------------------------ command line
 
-def add_record_arguments(p) -> None:
+def add_record_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('out', help='bag directory to write (must not exist)')
     p.add_argument('--topics', nargs='+', default=None, metavar='TOPIC',
                    help='topics to record (default: every topic)')
@@ -359,7 +369,7 @@ def add_record_arguments(p) -> None:
     p.add_argument('--domain-id', type=int, default=None, help='ROS domain id (default: ROS_DOMAIN_ID)')
 
 
-def main_record(args) -> int:
+def main_record(args: argparse.Namespace) -> int:
     """Record until --duration, SIGINT or SIGTERM; exit status 0, or 1 when the recording
     failed (full disk...: what was written is kept, ``windcomp recover OUT`` completes it)."""
     import math

@@ -19,7 +19,7 @@ import heapq
 import os
 import time
 from pathlib import Path
-from typing import Callable, Generic, Iterable, Iterator, TypeVar
+from typing import Any, Callable, Generic, Iterable, Iterator, TypeVar
 
 from msgs_adapters import cdr
 from wind_node.drivers.capture import MAGIC as CAPTURE_MAGIC
@@ -85,13 +85,14 @@ class Replay(Generic[T]):
 
 
 def bag_replay(path: str | os.PathLike, topics: list[str] | None, rate: float, *,
-               exact: bool = True, **kwargs) -> Replay[BagItem]:
+               exact: bool = True, **kwargs: Any) -> Replay[BagItem]:
     """A ``Replay`` of a bag's messages (``iter_bag_messages``), paced on their log times."""
     return Replay(lambda: iter_bag_messages(path, topics, exact=exact), _log_time, rate,
                   unit=NS, **kwargs)
 
 
-def capture_replay(path: str | os.PathLike, rate: float, **kwargs) -> Replay[CaptureItem]:
+def capture_replay(path: str | os.PathLike, rate: float,
+                   **kwargs: Any) -> Replay[CaptureItem]:
     """A ``Replay`` of a raw capture's chunks, paced on their receive times (s)."""
     return Replay(lambda: CaptureReader(path), _receive_time, rate, unit=1.0, **kwargs)
 

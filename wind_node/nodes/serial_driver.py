@@ -30,6 +30,7 @@ import struct
 import threading
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, Mapping
 
 from rclpy.node import Node
 
@@ -42,6 +43,15 @@ from .diagnostics import Diagnostics
 from .params import declare_parameters, node_kwargs
 from .publishers import RawPublishers
 from .replay import NS, bag_replay, capture_replay, is_capture
+
+if TYPE_CHECKING:
+    from rclpy.context import Context
+
+    from wind_node.drivers.framing import StreamParser
+    from wind_node.drivers.stamping import SampleClock
+
+    from .graph import Ticker
+    from .local_bus import LocalBus
 
 COMMON_DEFAULTS = {
     'port': '',  # device path or pyserial URL; '' = no port
@@ -120,7 +130,8 @@ class SerialDriver(Node):
     EXTRA_DEFAULTS: dict = {}
     NEEDS_EXECUTOR = False  # publishes only, from its own thread
 
-    def __init__(self, node_name: str, params=None, *, context=None, bus=None):
+    def __init__(self, node_name: str, params: Mapping[str, Any] | None = None, *,
+                 context: Context | None = None, bus: LocalBus | None = None) -> None:
         super().__init__(node_name, context=context, **node_kwargs())
         self.p = declare_parameters(self, {**COMMON_DEFAULTS, **self.EXTRA_DEFAULTS}, params)
         self._check_params()
@@ -147,13 +158,13 @@ class SerialDriver(Node):
         self._thread.start()
 
     # ---------------------------------------------------------------- subclass hooks
-    def make_parser(self):  # pragma: no cover - abstract
+    def make_parser(self) -> StreamParser:  # pragma: no cover - abstract
         raise NotImplementedError
 
     def setup(self) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def on_records(self, records) -> None:  # pragma: no cover - abstract
+    def on_records(self, records: list) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
 
     def reset(self) -> None:
@@ -184,7 +195,7 @@ class SerialDriver(Node):
             raise ValueError(f'{name}: baud must be positive')
 
     # ---------------------------------------------------------------- stamping
-    def stamp_ns(self, clock, t_sample: float, t_rx: float) -> int | None:
+    def stamp_ns(self, clock: SampleClock | None, t_sample: float, t_rx: float) -> int | None:
         """Header stamp (ns) of a record, None when it is rejected: see the module docstring
         (``stamping``)."""
         mode = self.p['stamping']
@@ -229,7 +240,7 @@ class SerialDriver(Node):
         if self._stop.is_set():
             raise _Stopped
 
-    def use_ticker(self, ticker) -> None:
+    def use_ticker(self, ticker: Ticker) -> None:
         """Publish the diagnostics from ``ticker`` (the graph's periodic thread) instead of the
         read thread: building the message (~1-2 ms of CPU on a busy graph) then never delays
         the read that follows."""
@@ -477,7 +488,7 @@ class SerialDriver(Node):
             raise _Stopped
 
     # ---------------------------------------------------------------- diagnostics
-    def status_values(self) -> dict:
+    def status_values(self) -> dict[str, object]:
         """Extra diagnostic key/values of the subclass."""
         return {}
 

@@ -126,6 +126,8 @@ class Installation:
             raise ValueError(f"min_tas {self.min_tas} outside 0..300 m/s")
 
 
+# Not nodes.params.coerce_parameter: an installation file's numbers are all floats (an int is
+# taken, a 400-digit one refused), lists are tuples, and physics imports nothing of the project.
 def _coerce(key, value, default):
     if isinstance(default, bool):
         if not isinstance(value, bool):
