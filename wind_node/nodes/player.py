@@ -93,7 +93,7 @@ class PlayerNode(Node):
         p = self.p
         if not p['bag']:
             raise ValueError(f'{node_name}: parameter bag is empty')
-        if p['rate'] < 0:
+        if not p['rate'] >= 0:  # NaN too
             raise ValueError(f'{node_name}: rate must be >= 0 (0 = as fast as possible)')
         types = bag_topic_types(p['bag'])
         wanted = [t for t in p['topics'] if t]

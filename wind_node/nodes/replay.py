@@ -2,9 +2,9 @@
 a recording read in stamp order and paced against a clock, pass after pass. No ROS: the nodes
 keep only their rclpy wiring (publishers, /clock, pacing on the graph's output, diagnostics).
 
-Sources: a bag (rosbag2 directory or ``.mcap``: ``iter_bag_messages``, items ``(topic,
+Sources: a bag (rosbag2 directory or ``.mcap``: ``bag_replay``, items ``(topic,
 msgtype, log_time_ns, payload)`` in log-time order across the bag's files) or a raw capture
-(``.wcap``: ``capture_source``, items ``(t_rx s, bytes)`` in the order received, which is the
+(``.wcap``: ``capture_replay``, items ``(t_rx s, bytes)`` in the order received, which is the
 order a parser must see them even across a clock step). Pacing: ``wind_node.drivers.pacing.
 Pacer`` (the rule is there, below this layer, because ``capture.replay`` uses it too).
 

@@ -189,7 +189,7 @@ class SerialDriver(Node):
             raise ValueError(f'{name}: replay_time must be recorded or now')
         if not p['reconnect_min_s'] > 0 or p['reconnect_max_s'] < p['reconnect_min_s']:
             raise ValueError(f'{name}: need 0 < reconnect_min_s <= reconnect_max_s')
-        if p['replay_rate'] < 0:
+        if not p['replay_rate'] >= 0:  # NaN too
             raise ValueError(f'{name}: replay_rate must be >= 0 (0 = as fast as possible)')
         if not p['baud'] > 0:
             raise ValueError(f'{name}: baud must be positive')
