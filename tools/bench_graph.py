@@ -93,7 +93,7 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
     from rclpy.node import Node
 
     from msgs_adapters.ros import drain, msg_class, raw_stamp_ns, subscriber_qos
-    from wind_node.nodes.common import Graph
+    from wind_node.nodes.graph import Graph
     from wind_node.nodes.devices import FlightEncoder, SimulatedDevices
     from wind_node.sim import get_scenario, simulate
 
@@ -298,7 +298,7 @@ def first_wind_s(domain_id: int, extra_env: dict, args: list, timeout: float = 9
     from rclpy.node import Node
 
     from msgs_adapters.ros import msg_class, subscriber_qos
-    from wind_node.nodes.common import Graph
+    from wind_node.nodes.graph import Graph
     got = threading.Event()
     first = {}
     paths: list = []

@@ -90,3 +90,18 @@ def test_refuses_without_manoeuvres(level_only):
     assert fit.static_error_poly == inst.static_error_poly
     off = by["flow_angle_offsets"]
     assert off.ok and "beta_offset_deg" not in off.found and "no turns" in off.notes[0]
+
+
+def test_too_little_straight_flight_is_refused_not_a_crash(level_only):
+    """Under 30 s of straight flight the <w> = 0 offset step refuses (it used to return a bare
+    result that the calibration's unpacking turned into a TypeError)."""
+    t0 = level_only.streams["probe"]["t"][0]
+    short = {name: {k: (np.asarray(v)[np.asarray(s["t"]) < t0 + 20.0]
+                        if np.ndim(v) and len(v) == len(s["t"]) else v) for k, v in s.items()}
+             for name, s in level_only.streams.items()}
+    inst = wrong_installation(level_only.installation)
+    fl = Flight.from_streams(short, inst)
+    fit, steps = dlr.calibrate(fl, inst)
+    off = {s.name: s for s in steps}["flow_angle_offsets"]
+    assert not off.ok and "30 s" in off.reason
+    assert fit.alpha_offset_deg == inst.alpha_offset_deg  # a refused step leaves its parameter

@@ -9,7 +9,6 @@ method is held to the same thresholds, per air: the calm air's (1-s rms < 0.15 m
 flight in moderate air, nor on most in strong air, so the thresholds are per air (THRESHOLDS),
 and UND and Aventech must also be within a third of the DLR's own error on the same flight.
 """
-import numpy as np
 import pytest
 
 from wind_node.calibration.pipeline import calibrate_streams

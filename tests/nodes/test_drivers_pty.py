@@ -19,7 +19,7 @@ from wind_node.drivers.probe_scan import ProbeScanParser, encode_pscan
 from wind_node.drivers.vectornav import encode_vnins, encode_vnymr
 from wind_node.drivers.aimms_node import AimmsDriver
 from wind_node.drivers.ins_node import InsDriver
-from wind_node.nodes.common import Graph
+from wind_node.nodes.graph import Graph
 
 FP = 'sensor_msgs/msg/FluidPressure'
 DIAG = 'diagnostic_msgs/msg/DiagnosticArray'

@@ -17,7 +17,7 @@ from wind_node.sim.recording import write_simulation
 from wind_node.config import load_config
 from wind_node.drivers.ins_node import InsDriver
 from wind_node.drivers.probe_node import ProbeDriver
-from wind_node.nodes.common import Graph
+from wind_node.nodes.graph import Graph
 from wind_node.nodes.devices import FlightEncoder, SimulatedDevices
 from wind_node.nodes.local_bus import LocalBus
 from wind_node.nodes.recorder import RecorderNode

@@ -12,7 +12,7 @@ import pytest
 
 from msgs_adapters import cdr
 from wind_node.bag import read_bag
-from wind_node.nodes.player import iter_bag_messages
+from wind_node.nodes.replay import iter_bag_messages
 
 ROOT = Path(__file__).resolve().parents[2]
 # From "graph up" to the first /wind (the kernel's compile used to sit before "graph up": ~30-60

@@ -16,7 +16,7 @@ from node_helpers import wait_until
 from wind_node.bag import read_bag
 from wind_node.processing import process_recording
 from wind_node.sim.recording import write_simulation
-from wind_node.nodes.common import Graph
+from wind_node.nodes.graph import Graph
 from wind_node.nodes.player import PlayerNode
 from wind_node.nodes.recorder import RecorderNode
 from wind_node.nodes.wind import WindNode
@@ -164,7 +164,7 @@ def test_windcomp_run_replay_records_what_process_gives(simulated, tmp_path, dom
     assert clock > (0.9 * n_probe if in_process else 0)
     # and the path was the one asked for (the wind node says so on /diagnostics)
     from msgs_adapters import cdr
-    from wind_node.nodes.player import iter_bag_messages
+    from wind_node.nodes.replay import iter_bag_messages
     said = set()
     for _t, _type, _ns, raw in iter_bag_messages(out, ['/diagnostics']):
         for st in cdr.decode('diagnostic_msgs/msg/DiagnosticArray', [raw])['message'][0].status:

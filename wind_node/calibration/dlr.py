@@ -809,7 +809,7 @@ def _body_air_slice(flight: Flight, air: dict[str, np.ndarray], sl: slice,
 # --- step 5: flow angle offsets eps_b, eta_b ------------------------------------------------------
 
 def flow_angle_offsets(flight: Flight, inst: Installation, *, iterations: int = 4, turn_roll_deg: float = 10.0,
-                       tol_deg: float = 1e-4) -> tuple[StepResult, Installation] | StepResult:
+                       tol_deg: float = 1e-4) -> tuple[StepResult, Installation]:
     """eps_b from <w> = 0 on straight legs, eta_b from Cov(w, sin phi) = 0 in turns (Eqs. 7-10)."""
     res = StepResult("flow_angle_offsets", "dlr",
                      "Flow angle offsets eps_b, eta_b (Mallaun Sect. 2.2, Eqs. 7-10)")
@@ -820,7 +820,7 @@ def flow_angle_offsets(flight: Flight, inst: Installation, *, iterations: int = 
     legs = flight.of("straight_level", "tower_flyby", "speed_change")
     tlist = flight.of("turn_left", "turn_right")
     if straight.sum() < flight.n(30.0):
-        return res.refuse("less than 30 s of straight flight for <w> = 0")
+        return res.refuse("less than 30 s of straight flight for <w> = 0"), inst
     have_l = any(iv.label == "turn_left" for iv in tlist)
     have_r = any(iv.label == "turn_right" for iv in tlist)
     do_eta = turns.sum() >= flight.n(10.0) and have_l and have_r

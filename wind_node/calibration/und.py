@@ -102,8 +102,9 @@ def dynamic_pressure(flight: Flight, inst: Installation) -> tuple[StepResult, In
     x0 = [0.0, 1.0] if fit_I else [1.0]
     npr = 2 * len(pairs)
     w_ref = [1.0]
+    x_start = x0
     for _ in range(3 if ref.shape[0] else 1):
-        sol = optimize.least_squares(resid, x0 if _ == 0 else sol.x, x_scale=[100.0, 0.01] if fit_I else [0.01],
+        sol = optimize.least_squares(resid, x_start, x_scale=[100.0, 0.01] if fit_I else [0.01],
                                      diff_step=[1e-3, 1e-4] if fit_I else [1e-4])
         if ref.shape[0]:
             # weights: the pairs by their own scatter, a leg against the reference by its
@@ -112,6 +113,7 @@ def dynamic_pressure(flight: Flight, inst: Installation) -> tuple[StepResult, In
             # reference and then trust the reference less for it.)
             s_pair = math.sqrt(np.mean(sol.fun[:npr] ** 2))
             w_ref[0] = s_pair / float(np.mean(REFERENCE_SIGMA_PA / ref[:, 2]))
+        x_start = sol.x
     J = sol.jac
     dof = max(sol.fun.size - len(x0), 1)
     s2 = float(np.sum(sol.fun ** 2) / dof)

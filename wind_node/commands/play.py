@@ -9,8 +9,9 @@ import sys
 import threading
 import time
 
-from wind_node.nodes.common import Graph
-from wind_node.nodes.player import NS, PlayerNode, bag_topic_types
+from wind_node.nodes.graph import Graph
+from wind_node.nodes.player import PlayerNode
+from wind_node.nodes.replay import NS, bag_topic_types
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

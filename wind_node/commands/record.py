@@ -8,7 +8,7 @@ import sys
 import threading
 import time
 
-from wind_node.nodes.common import Graph, install_stop_handlers
+from wind_node.nodes.graph import Graph, install_stop_handlers
 from wind_node.nodes.recorder import RecorderNode
 
 

@@ -26,7 +26,12 @@ import json
 import os
 import struct
 import time
-from typing import Any, Callable, Iterator
+from typing import TYPE_CHECKING, Any, Callable, Iterator
+
+from .pacing import Pacer
+
+if TYPE_CHECKING:
+    from .framing import StreamParser
 
 __all__ = ["MAGIC", "CaptureWriter", "CaptureReader", "read_capture", "replay", "parse_capture", "CaptureError"]
 
@@ -165,27 +170,22 @@ def replay(
     """Call ``callback(t_rx, data)`` for every chunk of a capture, in order.
 
     ``realtime``: reproduce the recorded intervals divided by ``rate`` (2.0 =
-    twice as fast), else as fast as possible. ``t_rx`` passed on is the recorded
+    twice as fast; ``pacing.Pacer``), else as fast as possible. ``t_rx`` passed on is the recorded
     receive time. Returns the reader (``records``, ``truncated``).
     """
     if not rate > 0:
         raise ValueError(f"replay rate must be > 0, got {rate}")
     reader = source if isinstance(source, CaptureReader) else CaptureReader(source)
-    t0_rec = None
-    t0_wall = 0.0
+    pacer = Pacer(rate, unit=1.0, clock=clock, sleep=sleep) if realtime else None
     for t, data in reader:
-        if realtime:
-            if t0_rec is None:
-                t0_rec, t0_wall = t, clock()
-            else:
-                wait = t0_wall + (t - t0_rec) / rate - clock()
-                if wait > 0:
-                    sleep(wait)
+        if pacer is not None:
+            pacer.wait(t)
         callback(t, data)
     return reader
 
 
-def parse_capture(source: str | os.PathLike | CaptureReader, parser) -> tuple[list, CaptureReader]:
+def parse_capture(source: str | os.PathLike | CaptureReader,
+                  parser: StreamParser) -> tuple[list, CaptureReader]:
     """Run a capture through ``parser`` (a StreamParser) as fast as possible;
     returns (records, reader). The parser's counters hold the statistics."""
     out: list = []

@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING
 
 from wind_node.config import read_parameter_file, wind_node_parameters
 
-from .common import Graph, install_stop_handlers
+from .graph import Graph, install_stop_handlers
 
 if TYPE_CHECKING:
     import rclpy
@@ -280,7 +280,7 @@ def run_replay(plan: RunPlan, bag: str) -> int:
     bus = _bus(plan)
     from msgs_adapters.convert import INPUT_TOPICS
 
-    from .player import bag_topic_types
+    from .replay import bag_topic_types
     types = bag_topic_types(bag)
     present = [t for t in INPUT_TOPICS if t in types]
     from wind_node.bag import BagReader

@@ -34,6 +34,7 @@ import sys
 import threading
 import time
 from collections import deque
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Mapping
 
 from rclpy.node import Node
 
@@ -43,8 +44,14 @@ from msgs_adapters.ros import adapted_qos, drain, msg_class, qos_spec_of_profile
 from msgs_adapters.topics import INPUT_TOPICS, TOPICS, topic_spec
 from wind_node.bag import BagWriteError
 
-from .common import Diagnostics, Graph, declare_parameters, install_stop_handlers, node_kwargs  # noqa: F401
+from .diagnostics import Diagnostics
+from .params import declare_parameters, node_kwargs
 from .local_bus import Deferred
+
+if TYPE_CHECKING:
+    from rclpy.context import Context
+
+    from .local_bus import LocalBus
 
 RECORDER_DEFAULTS = {
     'out': '',
@@ -80,8 +87,11 @@ class RecorderNode(Node):
     CLOSE_LAST = True  # Graph.close: after every publisher has stopped
     TIMERS_ANY_THREAD = True  # _poll / _discover beside the DDS callbacks: self._lock
 
-    def __init__(self, node_name: str = 'recorder', params=None, *, context=None, bus=None,
-                 local_topics=None, clock=None, clock_topics=(), clock_name: str = ''):
+    def __init__(self, node_name: str = 'recorder', params: Mapping[str, Any] | None = None, *,
+                 context: Context | None = None, bus: LocalBus | None = None,
+                 local_topics: Mapping[str, str] | None = None,
+                 clock: Callable[[], int | None] | None = None, clock_topics: Iterable[str] = (),
+                 clock_name: str = '') -> None:
         super().__init__(node_name, context=context, **node_kwargs())
         self.p = declare_parameters(self, RECORDER_DEFAULTS, params)
         if not self.p['out']:

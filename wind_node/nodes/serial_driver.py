@@ -30,19 +30,28 @@ import struct
 import threading
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, Mapping
 
 from rclpy.node import Node
 
 from msgs_adapters.ros import raw_stamp_ns
 from msgs_adapters.topics import topic_spec
-from wind_node.drivers.capture import MAGIC as CAPTURE_MAGIC
-from wind_node.drivers.capture import CaptureReader, CaptureWriter
-from wind_node.drivers.capture import replay as replay_capture
+from wind_node.drivers.capture import CaptureWriter
 from wind_node.drivers.stamping import stamp_to_ns
 
-from .common import Diagnostics, RawPublishers, declare_parameters, node_kwargs
+from .diagnostics import Diagnostics
+from .params import declare_parameters, node_kwargs
+from .publishers import RawPublishers
+from .replay import NS, bag_replay, capture_replay, is_capture
 
-NS = 1_000_000_000
+if TYPE_CHECKING:
+    from rclpy.context import Context
+
+    from wind_node.drivers.framing import StreamParser
+    from wind_node.drivers.stamping import SampleClock
+
+    from .graph import Ticker
+    from .local_bus import LocalBus
 
 COMMON_DEFAULTS = {
     'port': '',  # device path or pyserial URL; '' = no port
@@ -67,15 +76,6 @@ COMMON_DEFAULTS = {
 
 class _Stopped(Exception):
     pass
-
-
-def is_capture(path: str) -> bool:
-    """True when ``path`` is a raw capture file (by its magic)."""
-    try:
-        with open(path, 'rb') as fh:
-            return fh.read(len(CAPTURE_MAGIC)) == CAPTURE_MAGIC
-    except (OSError, IsADirectoryError):
-        return False
 
 
 def _posix_reader(ser, timeout: float):
@@ -130,7 +130,8 @@ class SerialDriver(Node):
     EXTRA_DEFAULTS: dict = {}
     NEEDS_EXECUTOR = False  # publishes only, from its own thread
 
-    def __init__(self, node_name: str, params=None, *, context=None, bus=None):
+    def __init__(self, node_name: str, params: Mapping[str, Any] | None = None, *,
+                 context: Context | None = None, bus: LocalBus | None = None) -> None:
         super().__init__(node_name, context=context, **node_kwargs())
         self.p = declare_parameters(self, {**COMMON_DEFAULTS, **self.EXTRA_DEFAULTS}, params)
         self._check_params()
@@ -157,13 +158,13 @@ class SerialDriver(Node):
         self._thread.start()
 
     # ---------------------------------------------------------------- subclass hooks
-    def make_parser(self):  # pragma: no cover - abstract
+    def make_parser(self) -> StreamParser:  # pragma: no cover - abstract
         raise NotImplementedError
 
     def setup(self) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def on_records(self, records) -> None:  # pragma: no cover - abstract
+    def on_records(self, records: list) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
 
     def reset(self) -> None:
@@ -188,13 +189,13 @@ class SerialDriver(Node):
             raise ValueError(f'{name}: replay_time must be recorded or now')
         if not p['reconnect_min_s'] > 0 or p['reconnect_max_s'] < p['reconnect_min_s']:
             raise ValueError(f'{name}: need 0 < reconnect_min_s <= reconnect_max_s')
-        if p['replay_rate'] < 0:
+        if not p['replay_rate'] >= 0:  # NaN too
             raise ValueError(f'{name}: replay_rate must be >= 0 (0 = as fast as possible)')
         if not p['baud'] > 0:
             raise ValueError(f'{name}: baud must be positive')
 
     # ---------------------------------------------------------------- stamping
-    def stamp_ns(self, clock, t_sample: float, t_rx: float) -> int | None:
+    def stamp_ns(self, clock: SampleClock | None, t_sample: float, t_rx: float) -> int | None:
         """Header stamp (ns) of a record, None when it is rejected: see the module docstring
         (``stamping``)."""
         mode = self.p['stamping']
@@ -239,7 +240,7 @@ class SerialDriver(Node):
         if self._stop.is_set():
             raise _Stopped
 
-    def use_ticker(self, ticker) -> None:
+    def use_ticker(self, ticker: Ticker) -> None:
         """Publish the diagnostics from ``ticker`` (the graph's periodic thread) instead of the
         read thread: building the message (~1-2 ms of CPU on a busy graph) then never delays
         the read that follows."""
@@ -452,44 +453,42 @@ class SerialDriver(Node):
         self.reset()
 
     def _replay_capture(self, path: str) -> None:
-        rate = self.p['replay_rate']
-        shift = [None]
-
-        def feed(t_rx, data):
-            if self.p['replay_time'] == 'now':
-                if shift[0] is None:
-                    shift[0] = time.time() - t_rx
-                t_rx += shift[0]
+        """One pass of a raw capture through the parser, with its receive times (shifted to
+        now with ``replay_time`` now). Looping is ``_loop``'s: each pass re-decides."""
+        now_mode = self.p['replay_time'] == 'now'
+        shift = None
+        for t_rx, data in capture_replay(path, self.p['replay_rate'], sleep=self._sleep,
+                                         stopped=self._stop.is_set):
+            if now_mode:
+                if shift is None:
+                    shift = time.time() - t_rx
+                t_rx += shift
             self.ingest(data, t_rx)
             self.counters['replayed_messages'] += 1
             self._diagnostics_due(time.monotonic())
-
-        replay_capture(CaptureReader(path), feed, realtime=rate > 0, rate=rate or 1.0,
-                       sleep=self._sleep)
+        if self._stop.is_set():
+            raise _Stopped
 
     def _replay_bag(self, path: str) -> None:
-        from .player import iter_bag_messages
-        topics = [t for t in self.own_topics()]
-        rate = self.p['replay_rate']
+        """One pass of the driver's own topics of a recording, republished as recorded (their
+        stamps shifted to now with ``replay_time`` now)."""
         now_mode = self.p['replay_time'] == 'now'
-        t0_rec = t0_wall = None
-        shift = 0
-        for topic, _msgtype, log_ns, data in iter_bag_messages(path, topics):
-            if self._stop.is_set():
-                raise _Stopped
-            if t0_rec is None:
-                t0_rec, t0_wall = log_ns, time.monotonic()
+        shift = None
+        for topic, _msgtype, log_ns, data in bag_replay(path, self.own_topics(),
+                                                       self.p['replay_rate'], sleep=self._sleep,
+                                                       stopped=self._stop.is_set):
+            if shift is None:
                 shift = time.time_ns() - log_ns if now_mode else 0
-            elif rate > 0:
-                self._sleep(t0_wall + (log_ns - t0_rec) / NS / rate - time.monotonic())
             if shift:
                 data = shift_stamp(data, shift)
             self.pubs.publish_raw(topic, data)
             self.counters['replayed_messages'] += 1
             self._diagnostics_due(time.monotonic())
+        if self._stop.is_set():
+            raise _Stopped
 
     # ---------------------------------------------------------------- diagnostics
-    def status_values(self) -> dict:
+    def status_values(self) -> dict[str, object]:
         """Extra diagnostic key/values of the subclass."""
         return {}
 

@@ -71,7 +71,11 @@ from wind_node.physics import estimator, kernel
 from wind_node.pipeline import COVARIANCE_KEYS, add_covariance
 from wind_node.physics.installation import Installation
 
-from .common import Diagnostics, RawPublishers, declare_parameters, node_kwargs
+from .diagnostics import Diagnostics
+
+from .params import declare_parameters, node_kwargs
+
+from .publishers import RawPublishers
 from .local_bus import INS_READ, PROBE_SCAN, LocalBus
 from .scheduler import PROBE_LIST, PROBE_NAMES, STREAM_OF, USED, WAITED, Scan, Scheduler, \
     StreamInput
