@@ -38,7 +38,7 @@ from typing import NamedTuple, Union
 
 import numpy as np
 
-from . import jazzy_types
+from msgs_adapters import jazzy_types
 
 __all__ = [
     'CdrError',

@@ -15,9 +15,9 @@ from collections.abc import Iterable, Mapping, Sequence
 
 from wind_node.physics.frames import quat_enu_flu_from_euler
 
-from .convert import PROBE_TOPICS, T0_C
-from .ros import fixed_encoder
-from .topics import topic_spec
+from msgs_adapters.convert import PROBE_TOPICS, T0_C
+from msgs_adapters.ros import fixed_encoder
+from msgs_adapters.topics import topic_spec
 
 # reads (or batches) of up to this many samples take these functions; more take the numpy path
 ONE_SAMPLE_MAX = 4

@@ -29,7 +29,7 @@ if TYPE_CHECKING:
     from rclpy.qos import QoSProfile
     from rclpy.subscription import Subscription
 
-    from .topics import QosSpec
+    from msgs_adapters.topics import QosSpec
 
 __all__ = [
     'NS',
@@ -104,7 +104,7 @@ def qos_spec_of_profile(profile: QoSProfile) -> QosSpec:
     """``msgs_adapters.topics.QosSpec`` of an rclpy QoSProfile (what a bag stores)."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
-    from .topics import QosSpec
+    from msgs_adapters.topics import QosSpec
     return QosSpec(
         reliability='best_effort' if profile.reliability == ReliabilityPolicy.BEST_EFFORT
         else 'reliable',
@@ -172,7 +172,7 @@ SMALL_BATCH = 16
 def _flat_items(msgtype: str, prefix: str = ''):
     """[(column, kind, code, count)] of a fixed-layout type, None if it has sequences or
     non-primitive arrays (kind: 'value', 'time', 'string')."""
-    from .cdr import fielddefs
+    from msgs_adapters.cdr import fielddefs
     out = []
     for name, (nodetype, detail) in fielddefs(msgtype)[1]:
         path = prefix + name
@@ -291,7 +291,7 @@ class SmallCodec:
 
     def decode(self, raws: Sequence[bytes]) -> dict[str, np.ndarray | str]:
         """Columns of ``raws`` (list of bytes); raises ``cdr.CdrError`` for a bad payload."""
-        from . import cdr
+        from msgs_adapters import cdr
         if self.items is None or len(raws) > SMALL_BATCH:
             return cdr.decode(self.msgtype, raws)
         rows = []
@@ -369,7 +369,7 @@ class HeaderDoublesEncoder:
     def encode(self, columns: Mapping[str, ArrayLike]) -> list[bytes]:
         unknown = set(columns) - self.known
         if unknown:
-            from .cdr import CdrError
+            from msgs_adapters.cdr import CdrError
             raise CdrError(f'{self.msgtype}: unknown column(s) {sorted(unknown)}')
         head = b'\x00\x01\x00\x00'
         if len(columns['stamp_ns']) == 1:  # the live case: Python floats, no numpy set-up
@@ -425,7 +425,7 @@ class FixedEncoder:
     the header; an array field is its elements in order)."""
 
     def __init__(self, msgtype: str, frame_id: str):
-        from . import cdr
+        from msgs_adapters import cdr
         items = _flat_items(msgtype)
         if (not items or items[0][:2] != ('stamp_ns', 'time') or items[1][:2] != ('frame_id', 'string')
                 or any(k != 'value' for _, k, _c, _n in items[2:])):

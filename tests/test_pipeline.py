@@ -3,10 +3,10 @@ import numpy as np
 import pytest
 
 from wind_node.physics.covariance import InputSigmas
-from wind_node.config import ConfigError, load_sigmas
-from wind_node.config import sigmas_from_params
-from wind_node.pipeline import estimate_streams
-from wind_node.sim import get_scenario, simulate
+from wind_node.io.config import ConfigError, load_sigmas
+from wind_node.io.config import sigmas_from_params
+from wind_node.physics.pipeline import estimate_streams
+from wind_node.analysis.sim import get_scenario, simulate
 
 
 @pytest.fixture(scope="module")

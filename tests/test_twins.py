@@ -32,8 +32,8 @@ from msgs_adapters import cdr, one_sample
 from msgs_adapters.convert import OUTPUT_TOPICS, PROBE_TOPICS, air_to_columns, streams_to_columns
 from msgs_adapters.ros import SMALL_BATCH, fixed_encoder, header_doubles_encoder, small_codec
 from msgs_adapters.topics import TOPICS, topic_spec
-from wind_node.calibration import common as cal_common
-from wind_node.diagnosis import segments
+from wind_node.analysis.calibration import common as cal_common
+from wind_node.analysis.diagnosis import segments
 from wind_node.physics import alignment, covariance
 from wind_node.physics import estimator as est
 from wind_node.physics import kernel
@@ -787,7 +787,7 @@ def test_closed_form_covariance_equals_the_jacobian_sum(inst):
 def test_cluster_jackknife_from_sums_equals_refits():
     # the leave-one-cluster-out refit of a linearised instrumental fit, computed from per-cluster
     # sums at once, against an explicit refit without each cluster
-    from wind_node.calibration.und import _cluster_sums, _jack_sums
+    from wind_node.analysis.calibration.und import _cluster_sums, _jack_sums
     rng = np.random.default_rng(3)
     n, p = 400, 3
     Z = rng.normal(size=(n, p))
@@ -825,7 +825,7 @@ def _bincount_mean(blocks, x):
 
 
 def test_block_means_equal_the_scatter_add_definition():
-    from wind_node.diagnosis.data import Blocks
+    from wind_node.analysis.diagnosis.data import Blocks
     rng = np.random.default_rng(4)
     for n, per_s in ((1001, 0.1), (1000, 0.1), (37, 1.0), (5, 1.0)):
         t = np.arange(n) * 0.01
@@ -847,7 +847,7 @@ def test_block_means_equal_the_scatter_add_definition():
 
 def _reference_jacobian(d):
     """The signatures as computed before the fast path (numpy estimator, serial)."""
-    from wind_node.diagnosis import effects as E
+    from wind_node.analysis.diagnosis import effects as E
     jev, inst, blocks = d.jev, d.inst0, d.blocks
 
     def run(i):
@@ -875,11 +875,11 @@ def _reference_jacobian(d):
 
 
 def test_signatures_equal_the_serial_numpy_finite_differences():
-    from wind_node.diagnosis import effects as E
-    from wind_node.diagnosis.concealed import CASES as DIAGNOSIS_CASES
-    from wind_node.diagnosis.concealed import file_installation, sim_config
-    from wind_node.diagnosis.core import Diagnosis
-    from wind_node.sim.simulate import simulate
+    from wind_node.analysis.diagnosis import effects as E
+    from wind_node.analysis.diagnosis.concealed import CASES as DIAGNOSIS_CASES
+    from wind_node.analysis.diagnosis.concealed import file_installation, sim_config
+    from wind_node.analysis.diagnosis.core import Diagnosis
+    from wind_node.analysis.sim.simulate import simulate
     case = DIAGNOSIS_CASES["two_effects"]
     res = simulate(sim_config(case, 11, 0.12))
     inst = file_installation(case).replace(moist_air=False)  # the humidity switch too
@@ -900,7 +900,7 @@ def test_signatures_equal_the_serial_numpy_finite_differences():
 def test_welch_with_segments_detrended_at_once_equals_scipy():
     from scipy import signal
 
-    from wind_node.diagnosis.locate import welch_linear
+    from wind_node.analysis.diagnosis.locate import welch_linear
     rng = np.random.default_rng(5)
     for n, nper in ((30001, 512), (4096 + 77, 256), (2048, 2048)):
         i = np.arange(n)
@@ -914,7 +914,7 @@ def test_welch_with_segments_detrended_at_once_equals_scipy():
 def test_running_median_equals_scipy_median_filter():
     from scipy import ndimage
 
-    from wind_node.diagnosis.locate import running_median
+    from wind_node.analysis.diagnosis.locate import running_median
     rng = np.random.default_rng(6)
     for n, w in ((257, 26), (40, 5), (11, 5), (3, 5)):
         x = rng.normal(0.0, 1.0, n)

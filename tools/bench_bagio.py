@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Benchmark of the vectorised bag I/O (wind_node.bag): prints wall time, messages/s, peak RSS.
+"""Benchmark of the vectorised bag I/O (wind_node.io.bag): prints wall time, messages/s, peak RSS.
 
 Writes a recording of the 9 input topics at 100 Hz with random values (default one hour,
 ~3.2 M messages), written window by window as ``windcomp process`` does, then reads it back
@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from msgs_adapters import cdr  # noqa: E402
 from msgs_adapters.topics import INPUT_TOPICS, TOPICS  # noqa: E402
-from wind_node.bag import BagWriter, iter_windows, read_bag  # noqa: E402
+from wind_node.io.bag import BagWriter, iter_windows, read_bag  # noqa: E402
 
 RATE_HZ = 100
 T0_NS = 1_700_000_000_000_000_000

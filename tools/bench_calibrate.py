@@ -31,10 +31,10 @@ sys.path.insert(0, ROOT)
 def _prepare(d, scale):
     """Simulate and write the flight, the wrong start file and the ground reference; returns the
     truth installation's fitted fields (dict) for the comparison."""
-    from wind_node.sim.recording import write_simulation
-    from wind_node.config import save_config
-    from wind_node.sim.scenarios import get_scenario
-    from wind_node.sim.simulate import simulate
+    from wind_node.analysis.sim.recording import write_simulation
+    from wind_node.io.config import save_config
+    from wind_node.analysis.sim.scenarios import get_scenario
+    from wind_node.analysis.sim.simulate import simulate
 
     t0 = time.perf_counter()
     r = simulate(get_scenario("calibration", seed=1, duration_scale=scale))

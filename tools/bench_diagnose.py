@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Benchmark of ``windcomp diagnose``: a 30-minute, 100 Hz recording, diagnosed end to end.
 
-A calibration flight (wind_node.sim scenario ``calibration``) is simulated with the Caravan truth
+A calibration flight (wind_node.analysis.sim scenario ``calibration``) is simulated with the Caravan truth
 installation, cut to 30 minutes and written as a rosbag2/MCAP recording; the installation file
 leaves out part of the sideslip static-pressure error and the pressure delay. Timed, wall and CPU
 (user + system, all threads):
@@ -70,19 +70,19 @@ def command(tree, bag, cfg, work, tag, extra_env=None):
 
 def make_recording(args):
     """(work dir, bag, installation file, streams, Installation, how it was made)."""
-    from wind_node.sim.recording import write_recording
-    from wind_node.config import load_config, save_config
+    from wind_node.analysis.sim.recording import write_recording
+    from wind_node.io.config import load_config, save_config
 
     if args.recording:
         from msgs_adapters.convert import columns_to_streams
-        from wind_node.bag import read_bag
+        from wind_node.io.bag import read_bag
         work = args.recording
         bag = os.path.join(work, "recording")
         cfg_path = os.path.join(work, "installation.yaml")
         return work, bag, cfg_path, columns_to_streams(read_bag(bag)), load_config(cfg_path), \
             "reused"
-    from wind_node.sim.scenarios import get_scenario
-    from wind_node.sim.simulate import simulate
+    from wind_node.analysis.sim.scenarios import get_scenario
+    from wind_node.analysis.sim.simulate import simulate
 
     t0 = time.perf_counter()
     scale = 0.25
@@ -160,8 +160,8 @@ def main(argv=None):
         print(f"work directory: {work}")
         return 0
 
-    from wind_node.diagnosis import data as D
-    from wind_node.diagnosis.core import Options, diagnose
+    from wind_node.analysis.diagnosis import data as D
+    from wind_node.analysis.diagnosis.core import Options, diagnose
 
     stages = []
     last = [time.perf_counter()]

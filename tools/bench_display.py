@@ -58,9 +58,9 @@ def line(name, xs, unit):
 
 def bench_ingest(n: int) -> None:
     from display_helpers import make_messages, ncar_table
-    from wind_node.display.iwg1 import format_iwg1
-    from wind_node.display.params import DisplayParams
-    from wind_node.display.state import DisplayState
+    from wind_node.live.display.iwg1 import format_iwg1
+    from wind_node.live.display.params import DisplayParams
+    from wind_node.live.display.state import DisplayState
     tab = ncar_table()
     msgs = make_messages(tab)
     st = DisplayState(DisplayParams())
@@ -76,7 +76,7 @@ def bench_ingest(n: int) -> None:
         dt = (time.perf_counter() - t0) / n * 1e6
         print(f'{topic:44s} {dt:8.1f} µs')
     from test_display_iwg1_means import messages
-    from wind_node.display.iwg1_mean import derive
+    from wind_node.live.display.iwg1_mean import derive
     sample = derive(1797780186, {'lat': 45.5, 'lon': 10.0, 'alt_m': 9000.0, 'p_s': 50000.0,
                                  'q_c': 20000.0, 'rh': 0.6, 'T_s_c': -20.0, 'u': 10.0, 'v': -5.0,
                                  'heading_deg': 0.0, 'v_e': 26.0, 'v_n': 147.7})
@@ -114,7 +114,7 @@ def bench_ingest(n: int) -> None:
 def bench_live(seconds: float, rate: float, clients: int, browser: bool, domain: int) -> None:
     from geometry_msgs.msg import TwistWithCovarianceStamped, Vector3Stamped
     from display_helpers import (Chromium, Graph, SSEClient, chromium_path, wait_until)
-    from wind_node.display import start_display
+    from wind_node.live.display import start_display
 
     graph = Graph(domain_id=domain)
     handle = b = None
@@ -228,11 +228,11 @@ def bench_graph(seconds: float, domain: int, browser: bool) -> None:
     the display, replaying a simulated flight at real time; plus the display spin thread."""
     import tempfile
     from display_helpers import Chromium, Graph, chromium_path, wait_until
-    from wind_node.sim.recording import write_recording
-    from wind_node.display import start_display
-    from wind_node.nodes.player import PlayerNode
-    from wind_node.nodes.wind import WindNode
-    from wind_node.sim import get_scenario, simulate
+    from wind_node.analysis.sim.recording import write_recording
+    from wind_node.live.display import start_display
+    from wind_node.live.player import PlayerNode
+    from wind_node.live.wind import WindNode
+    from wind_node.analysis.sim import get_scenario, simulate
 
     sim = simulate(get_scenario('level', seed=1, duration_scale=seconds / 300.0))
     bag = os.path.join(tempfile.mkdtemp(prefix='bench-display-'), 'recording')

@@ -93,9 +93,9 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
     from rclpy.node import Node
 
     from msgs_adapters.ros import drain, msg_class, raw_stamp_ns, subscriber_qos
-    from wind_node.nodes.graph import Graph
-    from wind_node.nodes.devices import FlightEncoder, SimulatedDevices
-    from wind_node.sim import get_scenario, simulate
+    from wind_node.live.graph import Graph
+    from wind_node.live.devices import FlightEncoder, SimulatedDevices
+    from wind_node.analysis.sim import get_scenario, simulate
 
     res = simulate(get_scenario('demo', seed=1))
     enc = FlightEncoder(res.streams, res.truth, devices=('probe', 'ins'))
@@ -206,9 +206,9 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
 
 def long_flight(minutes: float) -> Path:
     """A simulated flight of ``minutes`` as a recording (cached)."""
-    from wind_node.sim.recording import write_simulation
-    from wind_node.sim import get_scenario, simulate
-    from wind_node.sim import programme as P
+    from wind_node.analysis.sim.recording import write_simulation
+    from wind_node.analysis.sim import get_scenario, simulate
+    from wind_node.analysis.sim import programme as P
     out = CACHE / f'flight{minutes:g}min'
     rec = out / 'recording'
     if (rec / 'metadata.yaml').exists():
@@ -233,7 +233,7 @@ def long_flight(minutes: float) -> Path:
 
 
 def bench_replay(minutes: float, domain_id: int, record: bool = True, dds: bool = False) -> dict:
-    from wind_node.bag import BagReader
+    from wind_node.io.bag import BagReader
     rec = long_flight(minutes)
     with BagReader(rec) as r:
         info = r.info()
@@ -298,7 +298,7 @@ def first_wind_s(domain_id: int, extra_env: dict, args: list, timeout: float = 9
     from rclpy.node import Node
 
     from msgs_adapters.ros import msg_class, subscriber_qos
-    from wind_node.nodes.graph import Graph
+    from wind_node.live.graph import Graph
     got = threading.Event()
     first = {}
     paths: list = []

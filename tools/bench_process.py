@@ -27,8 +27,8 @@ import time
 
 def make_recording(hours, where):
     """Simulate the calibration programme stretched to about ``hours`` and write it to ``where``."""
-    from wind_node.sim.recording import write_simulation
-    from wind_node.sim import get_scenario, simulate
+    from wind_node.analysis.sim.recording import write_simulation
+    from wind_node.analysis.sim import get_scenario, simulate
 
     # the programme's turns do not stretch: find the scale by proportional steps on the result
     scale, res = 1.0, None
@@ -109,8 +109,8 @@ def baseline(rec, cfg, out):
 
     from msgs_adapters.convert import INPUT_TOPICS, OUTPUT_TOPICS, air_to_columns, columns_to_streams
     from msgs_adapters.topics import topic_spec
-    from wind_node.config import load_config, load_sigmas
-    from wind_node.pipeline import estimate_streams
+    from wind_node.io.config import load_config, load_sigmas
+    from wind_node.physics.pipeline import estimate_streams
 
     ts = get_typestore(Stores.ROS2_JAZZY)
     inst, sigmas = load_config(cfg), load_sigmas(cfg)
@@ -179,7 +179,7 @@ def main():
     flight = os.path.join(tmp, "flight")
     try:
         if args.recording:
-            from wind_node.bag import bag_info
+            from wind_node.io.bag import bag_info
             info = bag_info(os.path.join(flight, "recording"))
             dur, msgs = info["duration_s"], info["message_count"]
             print(f"recording: {dur / 3600:.2f} h, {msgs:,} messages (kept)")

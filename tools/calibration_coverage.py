@@ -52,7 +52,7 @@ def wind_rms_1hz(air, truth):
 
 def _poly_sigma(step, q_rows):
     """sigma of a linear combination of the fitted polynomial terms (rows over the terms)."""
-    from wind_node.calibration.dlr import Q_SCALE
+    from wind_node.analysis.calibration.dlr import Q_SCALE
     names = step.points["poly_names"]
     cov = step.points["cov_poly"]
     g = np.array([[1.0 if int(nm[1:]) == 0 else (q / Q_SCALE) ** int(nm[1:]) for nm in names] for q in q_rows])
@@ -98,12 +98,12 @@ def score(out, truth, noref_step):
 
 def run_seed(seed, scale, over, methods):
     """Calibrate one seed's flight and validate on another; returns (seed, scores, winds, times)."""
-    from wind_node.calibration import dlr
-    from wind_node.calibration.flight import Flight, PressureReference
-    from wind_node.calibration.pipeline import calibrate_streams
+    from wind_node.analysis.calibration import dlr
+    from wind_node.analysis.calibration.flight import Flight, PressureReference
+    from wind_node.analysis.calibration.pipeline import calibrate_streams
     from wind_node.physics import estimator
-    from wind_node.sim.scenarios import get_scenario
-    from wind_node.sim.simulate import simulate
+    from wind_node.analysis.sim.scenarios import get_scenario
+    from wind_node.analysis.sim.simulate import simulate
 
     t0 = time.perf_counter()
     sim = simulate(get_scenario("calibration", seed=seed, duration_scale=scale, **over))

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Run the concealed-case suite of the mismatch diagnosis at full size; print the README table.
 
-For every case of ``wind_node.diagnosis.concealed.CASES`` (each effect of the contract's list
+For every case of ``wind_node.analysis.diagnosis.concealed.CASES`` (each effect of the contract's list
 hidden in a simulated recording beside correctly modelled ones, two effects at once, a clean
 recording, a tube resonance and a boom vibration) and several seeds (turbulence and noise) and
 starting headings, simulate, diagnose and check:
@@ -37,7 +37,7 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from wind_node.diagnosis.concealed import (AIR_GRID, CASES, LISTED, PROGRAMMES,  # noqa: E402
+from wind_node.analysis.diagnosis.concealed import (AIR_GRID, CASES, LISTED, PROGRAMMES,  # noqa: E402
                                            TURBULENCE, run_case)
 
 HEADINGS = (None, 40.0, 160.0, 290.0, 200.0, 330.0, 110.0)
@@ -211,7 +211,7 @@ def grid(args: argparse.Namespace) -> int:
                            for k, (a, b) in row.items()) + " |")
     # how much the flight and the air let each effect show: the chi^2 its own signature makes
     # against the noise model (concealed.evidence); below the naming threshold no fit can name it
-    from wind_node.diagnosis.core import Options
+    from wind_node.analysis.diagnosis.core import Options
     tau = Options().tau_in
     turbs = list(tot)
     print()

@@ -44,8 +44,8 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import struct  # noqa: E402
 
-from wind_node.drivers import aimms, nmea, novatel, probe_scan, vectornav  # noqa: E402
-from wind_node.drivers.framing import nmea_wrap  # noqa: E402
+from wind_node.io.parsers import aimms, nmea, novatel, probe_scan, vectornav  # noqa: E402
+from wind_node.io.parsers.framing import nmea_wrap  # noqa: E402
 from wind_node.physics.limits import LIMITS  # noqa: E402
 
 KINDS = ("aimms", "nmea", "vectornav", "pscan", "novatel")
@@ -143,7 +143,7 @@ def _pool_vn(rng: random.Random) -> list:
             )
             pool.append((f, ("YMR", tag)))
         else:
-            from wind_node.drivers.framing import nmea_wrap
+            from wind_node.io.parsers.framing import nmea_wrap
 
             pool.append((nmea_wrap(f"VNRRG,{rng.randrange(100):02d},{rng.randrange(1000)}", crc16=crc), None))
     return pool

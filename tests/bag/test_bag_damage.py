@@ -16,7 +16,7 @@ import pytest
 from bagtools import T0, mcap_file
 from mcap.reader import make_reader
 
-from wind_node.bag import BagWriter, read_bag, recover
+from wind_node.io.bag import BagWriter, read_bag, recover
 
 TOPICS = ('/probe/static_pressure', '/air/total_temperature')
 
@@ -78,7 +78,7 @@ def test_flipped_bytes_in_two_chunks(tmp_path, compression, caplog):
     bag = _damaged_copy(tmp_path, ref_bag, 'bad', offsets + [o + 5 for o in offsets])
     lost = [(c.message_start_time, c.message_end_time) for c in hit]
 
-    with caplog.at_level(logging.WARNING, logger='wind_node.bag'):
+    with caplog.at_level(logging.WARNING, logger='wind_node.io.bag'):
         back = read_bag(bag)
     _check_identical(back, ref, lost)
     warnings = [r.getMessage() for r in caplog.records if 'damaged chunk' in r.getMessage()]
@@ -91,7 +91,7 @@ def test_flipped_bytes_in_two_chunks(tmp_path, compression, caplog):
     assert [(a, b) for a, b, _ in report.damaged] == lost
     assert 'DAMAGED' in report.line()
     caplog.clear()
-    with caplog.at_level(logging.WARNING, logger='wind_node.bag'):
+    with caplog.at_level(logging.WARNING, logger='wind_node.io.bag'):
         again = read_bag(bag)
     assert not caplog.records  # the rebuilt bag is clean
     _check_identical(again, ref, lost)

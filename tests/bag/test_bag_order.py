@@ -11,7 +11,7 @@ from mcap.reader import make_reader
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import FluidPressure
 
-from wind_node.bag import BagWriter, iter_windows, read_bag, recover
+from wind_node.io.bag import BagWriter, iter_windows, read_bag, recover
 
 
 def test_out_of_order_and_duplicate_stamps_are_kept(tmp_path):
@@ -101,7 +101,7 @@ def test_windows_cover_every_message_once(tmp_path):
 def test_raw_writes_of_several_messages_at_once_are_the_single_writes(tmp_path):
     import pytest
 
-    from wind_node.bag import BagError
+    from wind_node.io.bag import BagError
     msg = FluidPressure()
     msg.header.frame_id = 'probe'
     stamps, payloads = [], []

@@ -15,7 +15,7 @@ import pytest
 from bagtools import T0, mcap_file, rosbags_messages
 from mcap.reader import make_reader
 
-from wind_node.bag import BagError, BagWriter, read_bag, recover
+from wind_node.io.bag import BagError, BagWriter, read_bag, recover
 from wind_node.commands.info import add_arguments as add_info_arguments, main as main_info
 from wind_node.commands.recover import add_arguments as add_recover_arguments, main as main_recover
 
@@ -23,7 +23,7 @@ CHILD = r'''
 import sys, time
 import numpy as np
 from msgs_adapters import cdr
-from wind_node.bag import BagWriter
+from wind_node.io.bag import BagWriter
 
 T0 = 1_700_000_000_000_000_000
 writer = BagWriter(sys.argv[1], chunk_seconds=1.0)
@@ -209,8 +209,8 @@ def test_errors_are_one_line(tmp_path):
 
 
 def test_unknown_type_without_definition(tmp_path):
-    from wind_node.bag import records as rec
-    from wind_node.bag.writer import McapFile
+    from wind_node.io.bag import records as rec
+    from wind_node.io.bag.writer import McapFile
 
     path = tmp_path / 'strange.mcap'
     out = McapFile(path, 'none')

@@ -11,7 +11,7 @@ from rosbags.rosbag2 import Reader
 
 from msgs_adapters import cdr
 from msgs_adapters.topics import TOPICS
-from wind_node.bag import BagWriter, bag_info, bag_topics, read_bag
+from wind_node.io.bag import BagWriter, bag_info, bag_topics, read_bag
 
 
 @pytest.fixture(scope='module')
@@ -203,7 +203,7 @@ def test_windows_read_in_threads_equal_iter_windows(tmp_path):
     corrupts chunks or crashes)."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from wind_node.bag.reader import BagReader, iter_windows, plan_windows, read_window
+    from wind_node.io.bag.reader import BagReader, iter_windows, plan_windows, read_window
     rng = np.random.default_rng(3)
     bag = tmp_path / 'many_chunks'
     stamps = T0 + np.arange(6000) * 10_000_000

@@ -12,11 +12,11 @@ import dataclasses
 
 import pytest
 
-from wind_node.sim import programme as P
-from wind_node.sim.scenarios import get_scenario
-from wind_node.sim.simulate import simulate
+from wind_node.analysis.sim import programme as P
+from wind_node.analysis.sim.scenarios import get_scenario
+from wind_node.analysis.sim.simulate import simulate
 
-from wind_node.calibration.flight import PressureReference
+from wind_node.analysis.calibration.flight import PressureReference
 
 
 def wrong_installation(truth):
@@ -55,7 +55,7 @@ def cal_reference(cal_sim):
 
 @pytest.fixture(scope="session")
 def cal_outcome(cal_sim, cal_reference):
-    from wind_node.calibration.pipeline import calibrate_streams
+    from wind_node.analysis.calibration.pipeline import calibrate_streams
     return calibrate_streams(cal_sim.streams, wrong_installation(cal_sim.installation),
                              reference=cal_reference)
 
@@ -70,7 +70,7 @@ def fork_in_a_test_worker():
     import multiprocessing
     import os
 
-    from wind_node.calibration import common, pipeline, recording, report
+    from wind_node.analysis.calibration import common, pipeline, recording, report
 
     if not os.environ.get("PYTEST_XDIST_WORKER"):
         yield

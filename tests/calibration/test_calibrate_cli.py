@@ -5,13 +5,13 @@ import os
 import numpy as np
 import pytest
 
-from wind_node.config import load_config, save_config
-from wind_node.sim.scenarios import get_scenario
-from wind_node.sim.simulate import simulate
+from wind_node.io.config import load_config, save_config
+from wind_node.analysis.sim.scenarios import get_scenario
+from wind_node.analysis.sim.simulate import simulate
 
-from wind_node.calibration import recording as cal_recording
+from wind_node.analysis.calibration import recording as cal_recording
 from wind_node.commands import calibrate as cli
-from wind_node.calibration.common import CalibrationError
+from wind_node.analysis.calibration.common import CalibrationError
 
 from conftest import wrong_installation
 
@@ -27,7 +27,7 @@ def _args(**kw):
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
-    from wind_node.sim.recording import write_simulation
+    from wind_node.analysis.sim.recording import write_simulation
     d = tmp_path_factory.mktemp("calrec")
     r = simulate(get_scenario("calibration", seed=9, duration_scale=0.3))
     write_simulation(r, str(d / "sim"))
@@ -60,8 +60,8 @@ def test_calibrate_writes_config_and_report(recording, monkeypatch):
 
 def test_bag_read_in_a_child_equals_read_here(recording):
     from msgs_adapters.convert import columns_to_streams
-    from wind_node.bag.reader import BagReader
-    from wind_node.calibration.common import can_fork, start_in_child
+    from wind_node.io.bag.reader import BagReader
+    from wind_node.analysis.calibration.common import can_fork, start_in_child
     if not can_fork():
         pytest.skip("no fork on this machine")
     _r, d, _cfg = recording
@@ -91,7 +91,7 @@ def test_bad_input_one_line(recording, tmp_path):
 def _bag(streams, path, extra=None):
     """The streams as a recording, with extra topics {topic: (msgtype, columns)}."""
     from msgs_adapters.convert import streams_to_columns
-    from wind_node.bag import BagWriter
+    from wind_node.io.bag import BagWriter
     with BagWriter(str(path)) as w:
         for topic, cols in streams_to_columns(streams).items():
             w.write_columns(topic, cols)

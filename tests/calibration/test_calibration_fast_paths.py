@@ -3,7 +3,7 @@ run in a forked child against the same steps in this process. (The jackknife fro
 against explicit refits is in tests/test_twins.py, with every other reference/fast pair.)"""
 import numpy as np
 
-from wind_node.calibration import dlr, und
+from wind_node.analysis.calibration import dlr, und
 
 
 def test_cluster_dof_analytic_cases():
@@ -29,7 +29,7 @@ def test_cluster_dof_analytic_cases():
 def test_methods_in_a_child_equal_one_after_the_other(cal_outcome):
     # the pipeline ran UND and Aventech in a forked child beside DLR (the flight is long enough):
     # the same steps here, in this process, give the same installation
-    from wind_node.calibration.common import PARALLEL_MIN_SAMPLES, can_fork
+    from wind_node.analysis.calibration.common import PARALLEL_MIN_SAMPLES, can_fork
     if not can_fork():
         import pytest
         pytest.skip("no fork here: the pipeline ran every method in this process")
@@ -41,7 +41,7 @@ def test_methods_in_a_child_equal_one_after_the_other(cal_outcome):
 def test_start_in_child_sees_this_process_and_says_when_it_failed():
     # what the report's figures and the other methods rely on: the child works on this
     # process's data as it was at the fork, its result comes back whole, a failure is None
-    from wind_node.calibration.common import can_fork, start_in_child
+    from wind_node.analysis.calibration.common import can_fork, start_in_child
     if not can_fork():
         import pytest
         pytest.skip("no fork on this machine (one core, or a daemon process)")

@@ -2,11 +2,11 @@
 the pressure delay is wrong (simulated pitch and yaw oscillations, Mallaun Sect. 5)."""
 import pytest
 
-from wind_node.sim.scenarios import get_scenario
-from wind_node.sim.simulate import simulate
+from wind_node.analysis.sim.scenarios import get_scenario
+from wind_node.analysis.sim.simulate import simulate
 
-from wind_node.calibration import checks
-from wind_node.calibration.flight import Flight
+from wind_node.analysis.calibration import checks
+from wind_node.analysis.calibration.flight import Flight
 
 
 @pytest.fixture(scope="module")

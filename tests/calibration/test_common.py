@@ -2,9 +2,9 @@
 least squares, np.cov), and the plotting envelope keeps every extreme."""
 import numpy as np
 
-from wind_node.calibration import dlr
-from wind_node.calibration.common import Blocks, cov2, fixed_blocks
-from wind_node.calibration.report import envelope
+from wind_node.analysis.calibration import dlr
+from wind_node.analysis.calibration.common import Blocks, cov2, fixed_blocks
+from wind_node.analysis.calibration.report import envelope
 
 
 def test_block_means_follow_the_per_block_rule():

@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 
 from wind_node.physics.static_error import polyval
-from wind_node.sim.scenarios import get_scenario
-from wind_node.sim.simulate import simulate
+from wind_node.analysis.sim.scenarios import get_scenario
+from wind_node.analysis.sim.simulate import simulate
 
-from wind_node.calibration import dlr
-from wind_node.calibration.flight import Flight
+from wind_node.analysis.calibration import dlr
+from wind_node.analysis.calibration.flight import Flight
 
 from conftest import wrong_installation
 

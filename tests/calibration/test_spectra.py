@@ -9,11 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from wind_node.sim.scenarios import get_scenario
-from wind_node.sim.simulate import simulate
+from wind_node.analysis.sim.scenarios import get_scenario
+from wind_node.analysis.sim.simulate import simulate
 
-from wind_node.calibration import checks, uncertainty
-from wind_node.calibration.flight import Flight
+from wind_node.analysis.calibration import checks, uncertainty
+from wind_node.analysis.calibration.flight import Flight
 
 COMPS = ("spectrum u_f", "spectrum v_f", "spectrum w")
 

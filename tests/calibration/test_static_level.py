@@ -11,9 +11,9 @@ import pytest
 
 from wind_node.physics.static_error import polyval
 
-from wind_node.calibration import dlr
-from wind_node.calibration.common import CalibrationError
-from wind_node.calibration.flight import Flight, PressureReference, StaticPressureSeries
+from wind_node.analysis.calibration import dlr
+from wind_node.analysis.calibration.common import CalibrationError
+from wind_node.analysis.calibration.flight import Flight, PressureReference, StaticPressureSeries
 
 SHIFT = 40.0  # Pa
 

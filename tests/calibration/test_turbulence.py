@@ -1,7 +1,7 @@
 """DLR, UND and Aventech calibrations in moderate and strong turbulence, each applied to an
 independent flight in the same air: the truth is the simulator's wind.
 
-Air as the diagnosis grid's (wind_node.diagnosis.concealed.TURBULENCE, von Karman, isotropic):
+Air as the diagnosis grid's (wind_node.analysis.diagnosis.concealed.TURBULENCE, von Karman, isotropic):
 moderate sigma 0.5 m/s, L 500 m; strong sigma 1.0 m/s, L 800 m. The calibration flight is the
 ``calibration`` programme (40 min), from the deliberately wrong start, tower reference. Every
 method is held to the same thresholds, per air: the calm air's (1-s rms < 0.15 m/s horizontal,
@@ -11,14 +11,14 @@ and UND and Aventech must also be within a third of the DLR's own error on the s
 """
 import pytest
 
-from wind_node.calibration.pipeline import calibrate_streams
+from wind_node.analysis.calibration.pipeline import calibrate_streams
 from wind_node.physics import estimator
-from wind_node.sim.scenarios import get_scenario
-from wind_node.sim.simulate import simulate
+from wind_node.analysis.sim.scenarios import get_scenario
+from wind_node.analysis.sim.simulate import simulate
 
 from conftest import wrong_installation
 from test_wind_after import _rms_1hz
-from wind_node.calibration.flight import PressureReference
+from wind_node.analysis.calibration.flight import PressureReference
 
 AIR = {"moderate": (0.5, 500.0, 41), "strong": (1.0, 800.0, 42)}
 

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from wind_node.physics import estimator
-from wind_node.sim.scenarios import get_scenario
-from wind_node.sim.simulate import simulate
+from wind_node.analysis.sim.scenarios import get_scenario
+from wind_node.analysis.sim.simulate import simulate
 
-from wind_node.calibration import uncertainty as U
+from wind_node.analysis.calibration import uncertainty as U
 
 
 def test_eq18_recovers_white_noise_on_red_signal():

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from wind_node.physics import estimator
-from wind_node.sim.scenarios import get_scenario
-from wind_node.sim.simulate import simulate
+from wind_node.analysis.sim.scenarios import get_scenario
+from wind_node.analysis.sim.simulate import simulate
 
 
 def _rms_1hz(air, truth):

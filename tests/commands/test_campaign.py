@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from msgs_adapters.convert import columns_to_air
-from wind_node.bag import read_bag
-from wind_node.campaign import find_recordings, make_jobs, run_campaign
-from wind_node.sim.recording import write_simulation
-from wind_node.sim import get_scenario, load_truth, simulate
+from wind_node.io.bag import read_bag
+from wind_node.analysis.campaign import find_recordings, make_jobs, run_campaign
+from wind_node.analysis.sim.recording import write_simulation
+from wind_node.analysis.sim import get_scenario, load_truth, simulate
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 

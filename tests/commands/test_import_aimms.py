@@ -6,9 +6,9 @@ import sys
 
 import numpy as np
 
-from wind_node.bag import read_bag
-from wind_node.drivers.aimms import encode_met, encode_state
-from wind_node.drivers.capture import CaptureWriter
+from wind_node.io.bag import read_bag
+from wind_node.io.parsers.aimms import encode_met, encode_state
+from wind_node.io.parsers.capture import CaptureWriter
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 

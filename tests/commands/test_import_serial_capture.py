@@ -14,13 +14,13 @@ import numpy as np
 import pytest
 
 from msgs_adapters.convert import columns_to_streams
-from wind_node.bag import read_bag
-from wind_node.importers.serial_capture import import_serial_capture
-from wind_node.drivers.capture import CaptureWriter
-from wind_node.drivers.framing import nmea_wrap
-from wind_node.nodes.devices import FlightEncoder
-from wind_node.sim import get_scenario, simulate
-from wind_node.sim.recording import write_simulation
+from wind_node.io.bag import read_bag
+from wind_node.io.importers.serial_capture import import_serial_capture
+from wind_node.io.parsers.capture import CaptureWriter
+from wind_node.io.parsers.framing import nmea_wrap
+from wind_node.live.devices import FlightEncoder
+from wind_node.analysis.sim import get_scenario, simulate
+from wind_node.analysis.sim.recording import write_simulation
 
 ROOT = Path(__file__).resolve().parents[2]
 GPSD = ROOT.parent / "shared" / "data" / "gpsd"

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from msgs_adapters.convert import columns_to_air
-from wind_node.bag import BagWriter, read_bag
-from wind_node.processing import process_recording
-from wind_node.sim.recording import write_simulation
-from wind_node.config import load_config
-from wind_node.sim import get_scenario, load_truth, simulate
+from wind_node.io.bag import BagWriter, read_bag
+from wind_node.analysis.processing import process_recording
+from wind_node.analysis.sim.recording import write_simulation
+from wind_node.io.config import load_config
+from wind_node.analysis.sim import get_scenario, load_truth, simulate
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 

@@ -26,11 +26,11 @@ import math
 import numpy as np
 import pytest
 
-from wind_node.diagnosis.concealed import AIR_GRID, CASES, file_installation, run_case, sim_config
-from wind_node.diagnosis.core import diagnose
-from wind_node.diagnosis.stats import NoiseModel
-from wind_node.sim.atmosphere import Turbulence, TurbulenceField
-from wind_node.sim.simulate import simulate
+from wind_node.analysis.diagnosis.concealed import AIR_GRID, CASES, file_installation, run_case, sim_config
+from wind_node.analysis.diagnosis.core import diagnose
+from wind_node.analysis.diagnosis.stats import NoiseModel
+from wind_node.analysis.sim.atmosphere import Turbulence, TurbulenceField
+from wind_node.analysis.sim.simulate import simulate
 
 SCALE = 0.3
 AIR = {a.name: a for a in AIR_GRID}

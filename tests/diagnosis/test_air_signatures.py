@@ -18,11 +18,11 @@ import dataclasses
 
 import numpy as np
 
-from wind_node.diagnosis import locate as L
-from wind_node.diagnosis.concealed import CASES, TRUTH, Air, file_installation, sim_config
-from wind_node.diagnosis.core import STRONG, SIGMA_FLOOR, Diagnosis
-from wind_node.diagnosis.stats import ChannelNoise
-from wind_node.sim.simulate import simulate
+from wind_node.analysis.diagnosis import locate as L
+from wind_node.analysis.diagnosis.concealed import CASES, TRUTH, Air, file_installation, sim_config
+from wind_node.analysis.diagnosis.core import STRONG, SIGMA_FLOOR, Diagnosis
+from wind_node.analysis.diagnosis.stats import ChannelNoise
+from wind_node.analysis.sim.simulate import simulate
 
 SCALE = 0.3
 

@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from wind_node.diagnosis import effects as E
-from wind_node.diagnosis.data import hydrostatic_exponent
-from wind_node.diagnosis.locate import spectral_lines
-from wind_node.diagnosis.reference import Projector
-from wind_node.diagnosis.stats import FoldGram, NoiseModel
+from wind_node.analysis.diagnosis import effects as E
+from wind_node.analysis.diagnosis.data import hydrostatic_exponent
+from wind_node.analysis.diagnosis.locate import spectral_lines
+from wind_node.analysis.diagnosis.reference import Projector
+from wind_node.analysis.diagnosis.stats import FoldGram, NoiseModel
 from wind_node.physics.installation import Installation
 
 
@@ -132,9 +132,9 @@ def test_spectral_lines_find_a_line_and_nothing_in_white_noise() -> None:
 
 
 def test_manoeuvre_segments_agree_with_the_simulated_programme() -> None:
-    from wind_node.diagnosis.core import Diagnosis
-    from wind_node.sim.scenarios import get_scenario
-    from wind_node.sim.simulate import simulate
+    from wind_node.analysis.diagnosis.core import Diagnosis
+    from wind_node.analysis.sim.scenarios import get_scenario
+    from wind_node.analysis.sim.simulate import simulate
     res = simulate(get_scenario("calibration", seed=5, duration_scale=0.25))
     d = Diagnosis(res.streams, res.installation)
     t = d.blocks.t
@@ -161,16 +161,16 @@ def test_self_simulation_reproduces_a_recording_that_follows_its_assumptions() -
     """No turbulence, no noise, a steady wind at one height: simulating the recording from its
     own trajectory must give back its probe readings (the simulator's forward model inverts
     the estimator's)."""
-    from wind_node.diagnosis.core import Diagnosis
-    from wind_node.sim.scenarios import get_scenario
-    from wind_node.sim.simulate import simulate
+    from wind_node.analysis.diagnosis.core import Diagnosis
+    from wind_node.analysis.sim.scenarios import get_scenario
+    from wind_node.analysis.sim.simulate import simulate
     cfg = get_scenario("oscillations", seed=1, duration_scale=0.5, noise=False,
                        atmosphere={"turbulence": {"sigma": (0.0, 0.0, 0.0)},
                                    "wind_profile": ((0.0, 8.0, 250.0),)})
     res = simulate(cfg)
     d = Diagnosis(res.streams, res.installation)
     bm = d.block_means(d.ev.base)
-    from wind_node.diagnosis.selfsim import recorded, simulate_recording
+    from wind_node.analysis.diagnosis.selfsim import recorded, simulate_recording
     sim = simulate_recording(d.ev.aligned, d.ev.out, res.installation, d.ref, d.blocks, bm,
                              d.p_scale_full)
     rec = recorded(d.ev.aligned, d.ev.out)

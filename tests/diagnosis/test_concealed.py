@@ -1,6 +1,6 @@
 """Proof on concealed data: every effect of the contract's list hidden in a simulated recording.
 
-Each case (wind_node.diagnosis.concealed.CASES) simulates a flight with the Caravan-like truth
+Each case (wind_node.analysis.diagnosis.concealed.CASES) simulates a flight with the Caravan-like truth
 installation (lever arm, upwash, sidewash, offsets, static source error, asymmetric sideslip
 error, recovery factor all non-zero) and hands the diagnosis an installation file that equals
 the truth except for one effect, sized comparably to the turbulence and noise and visible only
@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pytest
 
-from wind_node.diagnosis.concealed import CASES, LISTED, run_case
+from wind_node.analysis.diagnosis.concealed import CASES, LISTED, run_case
 
 SCALE = 0.5
 SEED = {name: 101 + 7 * i for i, name in enumerate(CASES)}
@@ -77,9 +77,9 @@ def test_an_effect_the_manoeuvres_cannot_reveal_is_not_named() -> None:
 
 def test_gaps_and_missing_streams_do_not_stop_the_diagnosis() -> None:
     import numpy as np
-    from wind_node.diagnosis.concealed import file_installation, sim_config
-    from wind_node.diagnosis.core import diagnose
-    from wind_node.sim.simulate import simulate
+    from wind_node.analysis.diagnosis.concealed import file_installation, sim_config
+    from wind_node.analysis.diagnosis.core import diagnose
+    from wind_node.analysis.sim.simulate import simulate
     case = CASES["static_pressure_sideslip"]
     res = simulate(sim_config(case, 3, SCALE))
     st = {k: dict(v) for k, v in res.streams.items()}

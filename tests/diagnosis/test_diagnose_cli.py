@@ -10,11 +10,11 @@ import json
 import numpy as np
 import pytest
 
-from wind_node.config import load_config, save_config
+from wind_node.io.config import load_config, save_config
 from wind_node.commands import diagnose as cli
-from wind_node.diagnosis.concealed import CASES, file_installation, sim_config
-from wind_node.diagnosis.core import diagnose
-from wind_node.sim.simulate import simulate
+from wind_node.analysis.diagnosis.concealed import CASES, file_installation, sim_config
+from wind_node.analysis.diagnosis.core import diagnose
+from wind_node.analysis.sim.simulate import simulate
 
 CONTRACT_KEYS = {"mismatches", "explanations", "unexplained"}
 MISMATCH_KEYS = {"channel", "t_start", "t_end", "segment", "rms"}
@@ -29,7 +29,7 @@ def _parser():
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple:
-    from wind_node.sim.recording import write_recording
+    from wind_node.analysis.sim.recording import write_recording
     d = tmp_path_factory.mktemp("diag")
     case = CASES["static_pressure_sideslip"]
     res = simulate(sim_config(case, 7, 0.4))
@@ -103,7 +103,7 @@ def test_bad_input_gives_one_line_errors(recorded: tuple, tmp_path: Path) -> Non
 
 
 def test_report_is_plain_json_with_per_manoeuvre_tables(recorded: tuple) -> None:
-    from wind_node.diagnosis import report as R
+    from wind_node.analysis.diagnosis import report as R
     d, bag, cfg, res = recorded
     dg = diagnose(res.streams, file_installation(CASES["static_pressure_sideslip"]))
     rep = R.build(dg)

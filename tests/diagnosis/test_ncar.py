@@ -14,10 +14,10 @@ import os
 import numpy as np
 import pytest
 
-from wind_node.config import load_config
-from wind_node.diagnosis import report as R
-from wind_node.diagnosis.core import diagnose
-from wind_node.importers.ncar import read_ncar_netcdf
+from wind_node.io.config import load_config
+from wind_node.analysis.diagnosis import report as R
+from wind_node.analysis.diagnosis.core import diagnose
+from wind_node.io.importers.ncar import read_ncar_netcdf
 from wind_node.physics import estimator
 
 HERE = os.path.dirname(os.path.abspath(__file__))

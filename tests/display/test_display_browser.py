@@ -13,8 +13,8 @@ import pytest
 from display_helpers import (ARTIFACTS, CHROMIUM_INSTALL, COV_UU, COV_VV, COV_WW, READ_PAGE_JS,
                              Chromium, Graph, Replayer, chromium_path, ncar_table,
                              read_recording, shown_stamp, wait_until, write_recording)
-from wind_node.display import start_display
-from wind_node.display.state import typestore
+from wind_node.live.display import start_display
+from wind_node.live.display.state import typestore
 
 pytestmark = pytest.mark.skipif(
     chromium_path() is None,

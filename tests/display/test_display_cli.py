@@ -13,7 +13,7 @@ import pytest
 
 from display_helpers import REPO, Graph, wait_until
 from wind_node.commands.display import add_arguments, main as main_display
-from wind_node.display import display_params_from_args, params_from_config, start_display
+from wind_node.live.display import display_params_from_args, params_from_config, start_display
 
 
 def _parser():

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from display_helpers import ncar_table
-from wind_node.display import compute
+from wind_node.live.display import compute
 
 
 def test_direction_matches_ncar_wdc():

@@ -12,7 +12,7 @@ import time
 import pytest
 
 from display_helpers import Graph, msg_class, wait_until
-from wind_node.display import start_display
+from wind_node.live.display import start_display
 
 SUBPROTOCOL = 'foxglove.sdk.v1'
 

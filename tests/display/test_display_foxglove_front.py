@@ -8,8 +8,8 @@ import time
 
 import pytest
 
-from wind_node.display.foxglove_bridge import FoxgloveBridge
-from wind_node.display.params import GRAPH_TOPICS
+from wind_node.live.display.foxglove_bridge import FoxgloveBridge
+from wind_node.live.display.params import GRAPH_TOPICS
 
 websocket = pytest.importorskip('websocket')
 SUBPROTOCOL = 'foxglove.sdk.v1'

@@ -10,8 +10,8 @@ import pytest
 
 from display_helpers import (ARTIFACTS, CHROMIUM_INSTALL, READ_PAGE_JS, Chromium, Graph,
                              Recorder, chromium_path, wait_until)
-from wind_node.display import start_display
-from wind_node.display.state import typestore
+from wind_node.live.display import start_display
+from wind_node.live.display.state import typestore
 
 pytestmark = pytest.mark.skipif(
     chromium_path() is None,
@@ -28,10 +28,10 @@ def _decode(raws, msgtype):
 
 
 def test_page_shows_the_wind_node_outputs(tmp_path):
-    from wind_node.sim.recording import write_recording
-    from wind_node.nodes.player import PlayerNode
-    from wind_node.nodes.wind import WindNode
-    from wind_node.sim import get_scenario, simulate
+    from wind_node.analysis.sim.recording import write_recording
+    from wind_node.live.player import PlayerNode
+    from wind_node.live.wind import WindNode
+    from wind_node.analysis.sim import get_scenario, simulate
 
     sim = simulate(get_scenario('level', seed=3, duration_scale=0.01))     # 10 s level leg
     bag = os.path.join(tmp_path, 'recording')

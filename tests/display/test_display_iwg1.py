@@ -6,7 +6,7 @@ import time
 import pytest
 
 from display_helpers import free_udp_socket
-from wind_node.display.iwg1 import IWG1Sender, format_iwg1, parse_iwg1, parse_time
+from wind_node.live.display.iwg1 import IWG1Sender, format_iwg1, parse_iwg1, parse_time
 
 # 1-based field numbers of the NCAR/EOL IWG1 definition (ros2-notes §10), typed out here.
 STANDARD_POSITIONS = {

@@ -10,7 +10,7 @@ import pytest
 
 from display_helpers import (Graph, Replayer, free_udp_socket, ncar_table, read_recording,
                              write_recording)
-from wind_node.display import parse_iwg1, start_display
+from wind_node.live.display import parse_iwg1, start_display
 
 
 def test_iwg1_feed_carries_the_published_values(tmp_path):

@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from wind_node.display.iwg1 import format_iwg1
-from wind_node.display.params import DisplayParams
-from wind_node.display.state import DisplayState
+from wind_node.live.display.iwg1 import format_iwg1
+from wind_node.live.display.params import DisplayParams
+from wind_node.live.display.state import DisplayState
 
 S = 1797780186          # 2026-12-20T15:23:06Z
 # 1-based field positions of the EOL IWG1 definition (IWG1_Def.html), typed out here.
@@ -196,7 +196,7 @@ def test_packet_of_one_second_read_as_ncar_reads_it(batches):
     assert min(rec['True_Hdg'], 360.0 - rec['True_Hdg']) < 1e-3
     assert rec['Lon'] == pytest.approx(-180.0, abs=1e-6)
     # The Sun from the mean position (checked against Meeus in test_sun_position_*).
-    from wind_node.display.compute import solar_zenith_azimuth
+    from wind_node.live.display.compute import solar_zenith_azimuth
     zen, az = solar_zenith_azimuth(S + 0.5, 45.5, -180.0)
     assert rec['Solar_Zenith'] == pytest.approx(zen, abs=1e-3)
     assert rec['Sun_Az_Grd'] == pytest.approx(az, abs=1e-3)
@@ -207,7 +207,7 @@ def test_packet_of_one_second_read_as_ncar_reads_it(batches):
 
 def test_signs_of_drift_and_of_the_definition():
     # Heading 90 (east), track 80 (wind from the south pushes the track left): drift -10.
-    from wind_node.display.iwg1_mean import derive
+    from wind_node.live.display.iwg1_mean import derive
     out = derive(S, {'heading_deg': 90.0, 'v_e': 100 * math.sin(math.radians(80)),
                      'v_n': 100 * math.cos(math.radians(80))})
     assert out['drift_deg'] == pytest.approx(-10.0)
@@ -226,7 +226,7 @@ def test_nimbus_ground_record_mach_and_pressure_altitude():
         'IDEAS-4rf02-expected.nc'
     if not path.exists():
         pytest.skip(f'{path} not found')
-    from wind_node.display.iwg1_mean import derive
+    from wind_node.live.display.iwg1_mean import derive
     with netCDF4.Dataset(str(path)) as d:
         get = lambda k: np.ma.filled(d.variables[k][:].astype(float), np.nan)  # noqa: E731
         ps, qc, machx, paltf = get('PSXC'), get('QCXC'), get('MACHX'), get('PALTF')
@@ -261,7 +261,7 @@ def test_without_the_wind_node_the_ins_fields_still_go_out():
 
 def test_sun_position_against_meeus():
     import datetime as dt
-    from wind_node.display.compute import sun_position
+    from wind_node.live.display.compute import sun_position
     utc = dt.timezone.utc
     # Meeus, Astronomical Algorithms, Example 25.a: 1992 Oct 13.0, apparent dec -7.78507 deg,
     # RA 198.38083 deg (low-precision method).
@@ -273,7 +273,7 @@ def test_sun_position_against_meeus():
 
 
 def test_solar_zenith_and_azimuth_signs():
-    from wind_node.display.compute import solar_zenith_azimuth, sun_position
+    from wind_node.live.display.compute import solar_zenith_azimuth, sun_position
     t = 1797780186.0
     dec, ra, gmst = sun_position(t)
     sub_lon = ((ra - gmst + 180.0) % 360.0) - 180.0     # where the Sun is overhead

@@ -4,8 +4,8 @@ Foxglove viewer subscribes to logged in order, and no payload made that nobody n
 import rclpy
 
 from display_helpers import make_messages, ncar_table
-from wind_node.display.node import DisplayNode
-from wind_node.nodes.local_bus import Deferred, LocalBus
+from wind_node.live.display.node import DisplayNode
+from wind_node.live.local_bus import Deferred, LocalBus
 from msgs_adapters.ros import raw_stamp_ns
 
 OUTPUTS = ['/wind', '/air_data/flow', '/air_data/static_pressure', '/air_data/dynamic_pressure']

@@ -1,5 +1,5 @@
 """Browsers coming and going (tab closed, browser killed, SSE sockets dropped mid-stream)
-while a recording replays: the graph's recorder (wind_node.nodes.recorder) writes every
+while a recording replays: the graph's recorder (wind_node.live.recorder) writes every
 message into its bag, and a browser that connects late catches up with the whole trace."""
 import socket
 import struct
@@ -10,8 +10,8 @@ import pytest
 from display_helpers import (CHROMIUM_INSTALL, READ_PAGE_JS, TYPES, Chromium, Graph,
                              Replayer, chromium_path, shown_stamp, ncar_table, read_recording,
                              wait_until, write_recording)
-from wind_node.display import start_display
-from wind_node.nodes.recorder import RecorderNode
+from wind_node.live.display import start_display
+from wind_node.live.recorder import RecorderNode
 
 pytestmark = pytest.mark.skipif(
     chromium_path() is None,

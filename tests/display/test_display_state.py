@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from display_helpers import COV_UU, COV_VV, DIAG_STREAMS, make_messages, ncar_table
-from wind_node.display.params import DisplayParams
-from wind_node.display.state import DisplayState
+from wind_node.live.display.params import DisplayParams
+from wind_node.live.display.state import DisplayState
 
 
 class FakeClock:
@@ -159,7 +159,7 @@ def test_unknown_parameter_is_a_clear_error():
 
 def _diag_array(statuses):
     """statuses: (name, level, message, hardware_id, {key: value-string})."""
-    from wind_node.display.state import typestore
+    from wind_node.live.display.state import typestore
     T = typestore().types
     return T['diagnostic_msgs/msg/DiagnosticArray'](
         header=T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](sec=1, nanosec=0),
@@ -229,7 +229,7 @@ def test_age_thresholds_scale_with_a_slow_stream():
 
 
 def test_rclpy_style_byte_level():
-    from wind_node.display.state import _level
+    from wind_node.live.display.state import _level
     assert _level(b'\x01') == 1 and _level(2) == 2
 
 

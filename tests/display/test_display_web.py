@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from display_helpers import SSEClient, get_json, make_messages, ncar_table, wait_until
-from wind_node.display import web as web_mod
-from wind_node.display.params import DisplayParams
-from wind_node.display.state import DisplayState
-from wind_node.display.web import Broadcaster, WebDisplay
+from wind_node.live.display import web as web_mod
+from wind_node.live.display.params import DisplayParams
+from wind_node.live.display.state import DisplayState
+from wind_node.live.display.web import Broadcaster, WebDisplay
 
-WEB_DIR = Path(web_mod.__file__).resolve().parents[1] / 'web'
+WEB_DIR = Path(web_mod.__file__).resolve().parents[2] / 'web'
 
 
 def _display(**kw):
@@ -169,7 +169,7 @@ def test_stuck_client_is_dropped_and_never_slows_the_others(monkeypatch):
 
 
 def test_json_never_carries_nan():
-    from wind_node.display.web import _json
+    from wind_node.live.display.web import _json
     import json
     out = json.loads(_json({'a': float('nan'), 'b': [1.0, float('inf')], 'c': 'x'}))
     assert out == {'a': None, 'b': [1.0, None], 'c': 'x'}

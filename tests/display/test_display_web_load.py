@@ -9,9 +9,9 @@ import time
 
 import pytest
 
-from wind_node.display.params import DisplayParams
-from wind_node.display.state import DisplayState
-from wind_node.display.web import WebDisplay
+from wind_node.live.display.params import DisplayParams
+from wind_node.live.display.state import DisplayState
+from wind_node.live.display.web import WebDisplay
 
 
 def _display(**kw):

@@ -5,8 +5,8 @@ import struct
 
 import pytest
 
-from wind_node.drivers import aimms
-from wind_node.drivers.aimms import AimmsMet, AimmsParser, AimmsState, AimmsUnknown
+from wind_node.io.parsers import aimms
+from wind_node.io.parsers.aimms import AimmsMet, AimmsParser, AimmsState, AimmsUnknown
 
 # Synthetic test vector of serial-formats.md §1.3 (12:34:56, -5.25 degC, RH 0.456,
 # 85000 Pa, N 3.10, E -4.20, 5.22 m/s, 323.60 deg, status 0b101; checksum 0x0763).

@@ -5,8 +5,8 @@ import struct
 
 import pytest
 
-from wind_node.drivers import aimms, capture
-from wind_node.drivers.capture import CaptureError, CaptureReader, CaptureWriter
+from wind_node.io.parsers import aimms, capture
+from wind_node.io.parsers.capture import CaptureError, CaptureReader, CaptureWriter
 
 
 def _write(path, chunks, meta=None):

@@ -4,12 +4,12 @@ import math
 
 import numpy as np
 
-from wind_node.drivers.framing import nmea_wrap
-from wind_node.drivers.ins_node import InsDriver
-from wind_node.drivers.probe_node import ProbeDriver
-from wind_node.drivers.probe_scan import encode_pscan
-from wind_node.drivers.vectornav import encode_vnins, encode_vnymr
-from wind_node.nodes.graph import Graph
+from wind_node.io.parsers.framing import nmea_wrap
+from wind_node.live.drivers.ins_node import InsDriver
+from wind_node.live.drivers.probe_node import ProbeDriver
+from wind_node.io.parsers.probe_scan import encode_pscan
+from wind_node.io.parsers.vectornav import encode_vnins, encode_vnymr
+from wind_node.live.graph import Graph
 
 DOMAIN = 61  # a context of its own; nothing is spun or discovered
 T0 = 1.7e9

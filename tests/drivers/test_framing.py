@@ -7,8 +7,8 @@ import random
 
 import pytest
 
-from wind_node.drivers import aimms, framing, nmea, novatel, probe_scan, vectornav
-from wind_node.drivers.framing import COUNTER_NAMES
+from wind_node.io.parsers import aimms, framing, nmea, novatel, probe_scan, vectornav
+from wind_node.io.parsers.framing import COUNTER_NAMES
 
 R = math.radians
 

@@ -8,8 +8,8 @@ import pathlib
 
 import pytest
 
-from wind_node.drivers.ins_assembly import InsAssembler
-from wind_node.drivers.nmea import NmeaGGA, NmeaGST, NmeaHDT, NmeaParser, NmeaRMC, NmeaVTG
+from wind_node.io.parsers.ins_assembly import InsAssembler
+from wind_node.io.parsers.nmea import NmeaGGA, NmeaGST, NmeaHDT, NmeaParser, NmeaRMC, NmeaVTG
 
 DATA = pathlib.Path(__file__).resolve().parents[3] / "shared" / "data" / "gpsd"
 LOGS = ["hemi", "saab-r4", "rst39", "polarx2", "gp-320fw-2019-04-07-coldboot", "ac12_binary"]

@@ -5,8 +5,8 @@ import math
 
 import pytest
 
-from wind_node.drivers import aimms, nmea, novatel, probe_scan, vectornav
-from wind_node.drivers.framing import nmea_wrap
+from wind_node.io.parsers import aimms, nmea, novatel, probe_scan, vectornav
+from wind_node.io.parsers.framing import nmea_wrap
 from wind_node.physics.limits import LIMITS, in_range, value_in_range
 
 R = math.radians

@@ -6,8 +6,8 @@ import operator
 
 import pytest
 
-from wind_node.drivers import nmea
-from wind_node.drivers.nmea import NmeaParser
+from wind_node.io.parsers import nmea
+from wind_node.io.parsers.nmea import NmeaParser
 
 R = math.radians
 HDT = b"$GPHDT,74.20,T*34\r\n"

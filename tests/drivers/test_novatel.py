@@ -5,8 +5,8 @@ import zlib
 
 import pytest
 
-from wind_node.drivers import novatel
-from wind_node.drivers.novatel import NovatelParser
+from wind_node.io.parsers import novatel
+from wind_node.io.parsers.novatel import NovatelParser
 
 R = math.radians
 INSPVAA = (b"#INSPVAA,USB1,0,67.5,FINESTEERING,2209,490558.000,02000020,18bc,16809;2209,490558.000000000,"

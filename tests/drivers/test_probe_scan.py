@@ -6,8 +6,8 @@ import operator
 
 import pytest
 
-from wind_node.drivers import probe_scan as ps
-from wind_node.drivers.probe_scan import ProbeScanParser
+from wind_node.io.parsers import probe_scan as ps
+from wind_node.io.parsers.probe_scan import ProbeScanParser
 
 
 def line(body: str) -> bytes:

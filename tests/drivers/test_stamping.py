@@ -6,9 +6,9 @@ import random
 import numpy as np
 import pytest
 
-from wind_node.drivers import nmea
-from wind_node.drivers.nmea import NmeaParser
-from wind_node.drivers.stamping import SampleClock, stamp_records
+from wind_node.io.parsers import nmea
+from wind_node.io.parsers.nmea import NmeaParser
+from wind_node.io.parsers.stamping import SampleClock, stamp_records
 
 OFFSET = 1.7e9  # host epoch minus device clock
 LAT0 = 0.004  # minimum transport latency, s
@@ -201,6 +201,6 @@ def test_utc_clock_outlier_across_a_wrap_boundary():
 
 
 def test_stamp_to_ns_range():
-    from wind_node.drivers.stamping import stamp_to_ns
+    from wind_node.io.parsers.stamping import stamp_to_ns
     assert stamp_to_ns(1.5) == 1_500_000_000
     assert stamp_to_ns(float("nan")) is None and stamp_to_ns(2.2e9) is None and stamp_to_ns(-1.0) is None

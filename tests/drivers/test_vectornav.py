@@ -5,9 +5,9 @@ import math
 
 import pytest
 
-from wind_node.drivers import vectornav as vn
-from wind_node.drivers.framing import crc16_xmodem
-from wind_node.drivers.vectornav import VectorNavParser
+from wind_node.io.parsers import vectornav as vn
+from wind_node.io.parsers.framing import crc16_xmodem
+from wind_node.io.parsers.vectornav import VectorNavParser
 
 R = math.radians
 YMR = (b"$VNYMR,+100.949,-007.330,+000.715,-00.0049,-00.2449,+00.5397,-01.258,-00.100,-09.701,"

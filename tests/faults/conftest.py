@@ -33,8 +33,8 @@ def small_disk(tmp_path):
 @pytest.fixture(scope='session')
 def small_flight(tmp_path_factory):
     """A 15-s simulated level flight: (simulation result, recording path, installation file)."""
-    from wind_node.sim.recording import write_simulation
-    from wind_node.sim import get_scenario, simulate
+    from wind_node.analysis.sim.recording import write_simulation
+    from wind_node.analysis.sim import get_scenario, simulate
     d = tmp_path_factory.mktemp('flight')
     res = simulate(get_scenario('level', seed=3, duration_scale=0.05))
     write_simulation(res, str(d / 'flight'))

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from wind_node import cli
-from wind_node.config import ConfigError, load_config, load_sigmas
+from wind_node.io.config import ConfigError, load_config, load_sigmas
 
 ROOT = Path(__file__).resolve().parents[2]
 BASE = (ROOT / 'config' / 'caravan-boom.yaml').read_text()

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from faulttools import windcomp
 
-from wind_node.bag import BagWriter
+from wind_node.io.bag import BagWriter
 
 
 @pytest.fixture(scope='module')
@@ -92,7 +92,7 @@ def test_failed_process_leaves_no_bag(small_flight, tmp_path):
     to block the rerun (which gives the same error, not 'exists already')."""
     res, rec, inst = small_flight
     empty = tmp_path / 'empty_probe'
-    from wind_node.bag import read_bag
+    from wind_node.io.bag import read_bag
     data = read_bag(rec)
     with BagWriter(empty) as w:
         for topic, cols in data.items():
@@ -111,7 +111,7 @@ def test_garbage_values_give_no_numpy_warnings(small_flight, tmp_path):
     """NaN, inf and impossible values in every input: flagged and counted, exit 0, and not one
     RuntimeWarning on stderr."""
     res, rec, inst = small_flight
-    from wind_node.bag import read_bag
+    from wind_node.io.bag import read_bag
     data = read_bag(rec)
     rng = np.random.default_rng(2)
     bad = tmp_path / 'bad'

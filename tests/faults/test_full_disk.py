@@ -19,8 +19,8 @@ import pytest
 from faulttools import ROOT, windcomp
 
 from msgs_adapters import cdr
-from wind_node.bag import BagWriteError, BagWriter, read_bag, recover
-from wind_node.bag.writer import McapFile
+from wind_node.io.bag import BagWriteError, BagWriter, read_bag, recover
+from wind_node.io.bag.writer import McapFile
 
 T0 = 1_700_000_000_000_000_000
 

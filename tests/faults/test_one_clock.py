@@ -6,7 +6,7 @@ import numpy as np
 import yaml
 from faulttools import windcomp
 
-from wind_node.bag import BagReader, read_bag
+from wind_node.io.bag import BagReader, read_bag
 
 
 def test_replay_record_is_on_the_replay_clock(small_flight, tmp_path, domain_id):
@@ -37,7 +37,7 @@ def test_replay_record_is_on_the_replay_clock(small_flight, tmp_path, domain_id)
 
 def test_live_record_says_its_clock(tmp_path):
     """A bag written without a replay says its log times are the header stamps."""
-    from wind_node.bag import BagWriter
+    from wind_node.io.bag import BagWriter
     with BagWriter(tmp_path / 'b', custom_data={'log_time_clock': 'header stamps'}) as w:
         w.write_columns('/probe/static_pressure', {'stamp_ns': [1], 'fluid_pressure': [1.0]})
     meta = yaml.safe_load((tmp_path / 'b' / 'metadata.yaml').read_text())

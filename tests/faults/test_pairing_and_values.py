@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from msgs_adapters.convert import PROBE_TOPICS, columns_to_streams
-from wind_node.bag import BagWriter, read_bag
-from wind_node.processing import process_recording
-from wind_node.config import load_config
+from wind_node.io.bag import BagWriter, read_bag
+from wind_node.analysis.processing import process_recording
+from wind_node.io.config import load_config
 from wind_node.physics import estimator as est
-from wind_node.pipeline import estimate_streams
+from wind_node.physics.pipeline import estimate_streams
 
 KEYS = ('twist.twist.linear.x', 'twist.twist.linear.y', 'twist.twist.linear.z')
 

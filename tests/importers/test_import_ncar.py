@@ -4,8 +4,8 @@ import os
 import numpy as np
 import pytest
 
-from wind_node.config import load_config
-from wind_node.importers.ncar import ImportError_, read_ncar_netcdf
+from wind_node.io.config import load_config
+from wind_node.io.importers.ncar import ImportError_, read_ncar_netcdf
 from wind_node.physics.estimator import estimate
 
 HERE = os.path.dirname(__file__)

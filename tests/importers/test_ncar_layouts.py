@@ -17,9 +17,9 @@ import pytest
 
 import ncar_layouts as L
 from msgs_adapters.convert import columns_to_air
-from wind_node.bag import read_bag
-from wind_node.config import load_config
-from wind_node.importers.ncar import QUANTITIES, ImportError_, read_ncar
+from wind_node.io.bag import read_bag
+from wind_node.io.config import load_config
+from wind_node.io.importers.ncar import QUANTITIES, ImportError_, read_ncar
 from wind_node.physics import estimator
 from wind_node.physics.estimator import estimate
 

@@ -291,8 +291,8 @@ def test_codecs_and_bag_io_do_not_build_rosbags_typestore(tmp_path):
     import sys
     code = (
         "import sys, numpy as np\n"
-        "from wind_node.bag.writer import BagWriter\n"
-        "from wind_node.bag.reader import read_bag\n"
+        "from wind_node.io.bag.writer import BagWriter\n"
+        "from wind_node.io.bag.reader import read_bag\n"
         f"p = {str(tmp_path / 'b')!r}\n"
         "with BagWriter(p) as w:\n"
         "    w.write_columns('/probe/static_pressure', {'stamp_ns': np.arange(3) * 10**7,"

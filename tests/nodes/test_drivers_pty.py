@@ -11,15 +11,15 @@ import numpy as np
 
 from msgs_adapters.convert import columns_to_streams
 from node_helpers import Collector, PtyDevice, stamps, wait_until
-from wind_node.drivers.aimms import encode_met, encode_state
-from wind_node.drivers.capture import parse_capture
-from wind_node.drivers.nmea import encode_gga, encode_pashr, encode_vtg
-from wind_node.drivers.probe_node import ProbeDriver
-from wind_node.drivers.probe_scan import ProbeScanParser, encode_pscan
-from wind_node.drivers.vectornav import encode_vnins, encode_vnymr
-from wind_node.drivers.aimms_node import AimmsDriver
-from wind_node.drivers.ins_node import InsDriver
-from wind_node.nodes.graph import Graph
+from wind_node.io.parsers.aimms import encode_met, encode_state
+from wind_node.io.parsers.capture import parse_capture
+from wind_node.io.parsers.nmea import encode_gga, encode_pashr, encode_vtg
+from wind_node.live.drivers.probe_node import ProbeDriver
+from wind_node.io.parsers.probe_scan import ProbeScanParser, encode_pscan
+from wind_node.io.parsers.vectornav import encode_vnins, encode_vnymr
+from wind_node.live.drivers.aimms_node import AimmsDriver
+from wind_node.live.drivers.ins_node import InsDriver
+from wind_node.live.graph import Graph
 
 FP = 'sensor_msgs/msg/FluidPressure'
 DIAG = 'diagnostic_msgs/msg/DiagnosticArray'
@@ -235,9 +235,9 @@ def test_capture_then_replay_fallback_from_capture(tmp_path, domain_id):
 
 
 def test_replay_fallback_from_a_recording(tmp_path, domain_id):
-    from wind_node.bag import read_bag
-    from wind_node.sim.recording import write_simulation
-    from wind_node.sim import get_scenario, simulate
+    from wind_node.io.bag import read_bag
+    from wind_node.analysis.sim.recording import write_simulation
+    from wind_node.analysis.sim import get_scenario, simulate
     res = simulate(get_scenario('level', seed=1, duration_scale=0.02))
     write_simulation(res, str(tmp_path / 'flight'))
     bag = tmp_path / 'flight' / 'recording'
@@ -413,7 +413,7 @@ def test_driver_survives_garbage_floods(tmp_path, domain_id):
                 dev.write(noise + b'\r\n' + scan(k))
                 time.sleep(0.003)
             nan_scan = b'$' + b'PSCAN,30,100.3,nan,inf,-inf,1e308,,,'
-            from wind_node.drivers.framing import nmea_wrap
+            from wind_node.io.parsers.framing import nmea_wrap
             dev.write(nmea_wrap(nan_scan[1:]) + scan(31))
             assert wait_until(lambda: col.count('/probe/static_pressure') >= 31, 10)
             assert drv._thread.is_alive() and drv.mode == 'live'
@@ -430,7 +430,7 @@ def test_silent_port_falls_back_to_replay(tmp_path, domain_id):
     answer_timeout_s the driver replays its replay_file and says so."""
     rng = random.Random(1)
     cap = tmp_path / 'cap.wcap'
-    from wind_node.drivers.capture import CaptureWriter
+    from wind_node.io.parsers.capture import CaptureWriter
     with CaptureWriter(cap, meta={'source': 'test'}) as w:
         for k in range(30):
             w.write(scan(k), 1000.0 + 0.01 * k)

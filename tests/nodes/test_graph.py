@@ -11,18 +11,18 @@ import pytest
 from msgs_adapters.convert import OUTPUT_TOPICS, PROBE_TOPICS, columns_to_streams
 from node_helpers import wait_until
 from test_wind_replay import VALUE_KEYS, replay_through_graph
-from wind_node.bag import read_bag
-from wind_node.processing import process_recording
-from wind_node.sim.recording import write_simulation
-from wind_node.config import load_config
-from wind_node.drivers.ins_node import InsDriver
-from wind_node.drivers.probe_node import ProbeDriver
-from wind_node.nodes.graph import Graph
-from wind_node.nodes.devices import FlightEncoder, SimulatedDevices
-from wind_node.nodes.local_bus import LocalBus
-from wind_node.nodes.recorder import RecorderNode
-from wind_node.nodes.wind import WindNode
-from wind_node.sim import get_scenario, simulate
+from wind_node.io.bag import read_bag
+from wind_node.analysis.processing import process_recording
+from wind_node.analysis.sim.recording import write_simulation
+from wind_node.io.config import load_config
+from wind_node.live.drivers.ins_node import InsDriver
+from wind_node.live.drivers.probe_node import ProbeDriver
+from wind_node.live.graph import Graph
+from wind_node.live.devices import FlightEncoder, SimulatedDevices
+from wind_node.live.local_bus import LocalBus
+from wind_node.live.recorder import RecorderNode
+from wind_node.live.wind import WindNode
+from wind_node.analysis.sim import get_scenario, simulate
 
 NCAR = Path(__file__).resolve().parents[3] / 'shared' / 'data' / 'ncar-gv-rafdata.nc'
 CONFIG = Path(__file__).resolve().parents[2] / 'config'
@@ -63,7 +63,7 @@ def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, do
                 rec = g.add(RecorderNode('recorder', {'out': str(out)}, context=g.context,
                                          bus=bus, local_topics=local))
                 # and the cabin display as `windcomp run` feeds it: the same topics off the bus
-                from wind_node.display import start_display
+                from wind_node.live.display import start_display
                 display = start_display(g.context, {'web_enable': False, 'iwg1_enable': False,
                                                     'foxglove_enable': False},
                                         bus=bus, local_topics=local)
@@ -144,7 +144,7 @@ def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, do
 
 def _write_inputs(columns, out):
     from msgs_adapters.convert import INPUT_TOPICS
-    from wind_node.bag import BagWriter
+    from wind_node.io.bag import BagWriter
     with BagWriter(out) as w:
         for topic in INPUT_TOPICS:
             if topic in columns:
@@ -154,7 +154,7 @@ def _write_inputs(columns, out):
 
 @pytest.mark.skipif(not NCAR.exists(), reason='shared NCAR recording not present')
 def test_ncar_recording_replays_through_the_nodes(tmp_path, domain_id):
-    from wind_node.importers.recordings import import_ncar
+    from wind_node.io.importers.recordings import import_ncar
     bag = tmp_path / 'ncar'
     import_ncar(str(NCAR), str(bag))
     inst = load_config(CONFIG / 'ncar-gv.yaml')

@@ -3,7 +3,7 @@ import threading
 
 import pytest
 
-from wind_node.nodes.local_bus import LocalBus
+from wind_node.live.local_bus import LocalBus
 
 
 def test_deliveries_reach_subscribers_in_order_and_groups_end_once():

@@ -14,11 +14,11 @@ from rclpy.parameter import Parameter
 
 from msgs_adapters.topics import TOPICS
 from node_helpers import Collector, wait_until
-from wind_node.bag import BagReader, read_bag
-from wind_node.sim.recording import write_simulation
-from wind_node.nodes.graph import Graph
-from wind_node.nodes.player import PlayerNode
-from wind_node.sim import get_scenario, simulate
+from wind_node.io.bag import BagReader, read_bag
+from wind_node.analysis.sim.recording import write_simulation
+from wind_node.live.graph import Graph
+from wind_node.live.player import PlayerNode
+from wind_node.analysis.sim import get_scenario, simulate
 
 CONFIG = Path(__file__).resolve().parents[2] / 'config'
 ENV = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -171,7 +171,7 @@ def test_run_rejects_bad_input_with_one_line(tmp_path, case):
 
 SLOW_READER = r"""
 import sys, time
-from wind_node.nodes.graph import Graph
+from wind_node.live.graph import Graph
 from node_helpers import Collector
 domain, n, topic, msgtype = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3], sys.argv[4]
 with Graph(domain) as g:

@@ -12,9 +12,9 @@ from rclpy.node import Node
 from msgs_adapters import cdr
 from msgs_adapters.ros import msg_class, publisher_qos
 from node_helpers import wait_until
-from wind_node.bag import read_bag, recover
-from wind_node.nodes.graph import Graph
-from wind_node.nodes.recorder import RecorderNode
+from wind_node.io.bag import read_bag, recover
+from wind_node.live.graph import Graph
+from wind_node.live.recorder import RecorderNode
 
 FP = 'sensor_msgs/msg/FluidPressure'
 STR = 'std_msgs/msg/String'

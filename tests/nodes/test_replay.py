@@ -1,4 +1,4 @@
-"""The one replay (wind_node.nodes.replay, its pacing rule wind_node.drivers.pacing) without ROS:
+"""The one replay (wind_node.live.replay, its pacing rule wind_node.io.parsers.pacing) without ROS:
 a hand-made recording with known stamps, a fake clock, and the order and wall-time schedule
 worked out by hand."""
 from __future__ import annotations
@@ -7,9 +7,9 @@ import pytest
 
 from mcap.writer import Writer
 
-from wind_node.drivers.capture import CaptureWriter
-from wind_node.drivers.pacing import NS, Pacer
-from wind_node.nodes.replay import Replay, bag_replay, capture_replay, is_capture
+from wind_node.io.parsers.capture import CaptureWriter
+from wind_node.io.parsers.pacing import NS, Pacer
+from wind_node.live.replay import Replay, bag_replay, capture_replay, is_capture
 
 
 class FakeClock:

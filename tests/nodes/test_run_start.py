@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from msgs_adapters import cdr
-from wind_node.bag import read_bag
-from wind_node.nodes.replay import iter_bag_messages
+from wind_node.io.bag import read_bag
+from wind_node.live.replay import iter_bag_messages
 
 ROOT = Path(__file__).resolve().parents[2]
 # From "graph up" to the first /wind (the kernel's compile used to sit before "graph up": ~30-60

@@ -1,6 +1,6 @@
 """The wind node's scheduler without ROS: pairing, max-wait, stream timeouts, clock jumps,
 duplicates, late samples and gaps, each on times chosen here and worked out by hand from the
-rules in ``wind_node.nodes.scheduler``'s docstring (no earlier output of the code).
+rules in ``wind_node.live.scheduler``'s docstring (no earlier output of the code).
 
 Set-up of every case unless it says otherwise: pressure delay 10 ms (a scan stamped t is computed
 at t - 10 ms), max_wait 0.5 s, stream timeout 1 s, clock-jump threshold 2 s."""
@@ -11,8 +11,8 @@ import sys
 
 import pytest
 
-from wind_node.nodes.local_bus import PROBE_SCAN
-from wind_node.nodes.scheduler import PROBE_LIST, Decoder, Scheduler
+from wind_node.live.local_bus import PROBE_SCAN
+from wind_node.live.scheduler import PROBE_LIST, Decoder, Scheduler
 from wind_node.physics import estimator
 
 NS = 1_000_000_000
@@ -66,7 +66,7 @@ def whole_scan(s: Scheduler, t_ns: int, now: float, p_si: float = 80000.0) -> No
 
 def test_the_scheduler_runs_without_ros() -> None:
     """Imported alone (a fresh interpreter), it loads nothing of rclpy nor msgs_adapters.ros."""
-    code = ('import sys, wind_node.nodes.scheduler; '
+    code = ('import sys, wind_node.live.scheduler; '
             'sys.exit(any(m.split(".")[0] == "rclpy" or m == "msgs_adapters.ros" '
             'for m in sys.modules))')
     assert subprocess.run([sys.executable, '-c', code], timeout=60).returncode == 0

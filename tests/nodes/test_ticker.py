@@ -4,7 +4,7 @@ import time
 
 from rclpy.node import Node
 
-from wind_node.nodes.graph import Graph, Ticker
+from wind_node.live.graph import Graph, Ticker
 
 
 def test_periods_are_kept_and_a_failing_callback_keeps_its_schedule(caplog):

@@ -15,11 +15,11 @@ from msgs_adapters.ros import msg_class, publisher_qos
 from msgs_adapters.topics import TOPICS
 from node_helpers import Collector, wait_until
 from test_wind_replay import VALUE_KEYS
-from wind_node.bag import BagWriter, read_bag
-from wind_node.processing import process_recording
-from wind_node.nodes.graph import Graph
-from wind_node.nodes.wind import WindNode
-from wind_node.sim import get_scenario, simulate
+from wind_node.io.bag import BagWriter, read_bag
+from wind_node.analysis.processing import process_recording
+from wind_node.live.graph import Graph
+from wind_node.live.wind import WindNode
+from wind_node.analysis.sim import get_scenario, simulate
 
 NS = 1_000_000_000
 DIAG = 'diagnostic_msgs/msg/DiagnosticArray'
@@ -210,7 +210,7 @@ def _probe_bad(diag):
 def test_in_process_inputs_with_nans_duplicates_jumps_and_bad_stamps(flight, domain_id):
     """The in-process path (LocalBus, as `windcomp run` wires the drivers): the same rules.
     Reference: the simulation's own streams; each defect's effect is known."""
-    from wind_node.nodes.local_bus import PROBE_SCAN, LocalBus
+    from wind_node.live.local_bus import PROBE_SCAN, LocalBus
     res, _cols = flight
     s = res.streams
     inst = res.installation

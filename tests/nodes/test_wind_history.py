@@ -2,8 +2,8 @@
 growth against a sorted reference, and the row order the compiled one-scan path takes."""
 import numpy as np
 
-from wind_node.nodes.scheduler import SCAN_LEAD
-from wind_node.nodes.scheduler import History as _History
+from wind_node.live.scheduler import SCAN_LEAD
+from wind_node.live.scheduler import History as _History
 
 
 def test_history_keeps_sorted_unique_recent_samples():

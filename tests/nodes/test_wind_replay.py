@@ -13,14 +13,14 @@ import pytest
 
 from msgs_adapters.convert import INPUT_TOPICS, OUTPUT_TOPICS
 from node_helpers import wait_until
-from wind_node.bag import read_bag
-from wind_node.processing import process_recording
-from wind_node.sim.recording import write_simulation
-from wind_node.nodes.graph import Graph
-from wind_node.nodes.player import PlayerNode
-from wind_node.nodes.recorder import RecorderNode
-from wind_node.nodes.wind import WindNode
-from wind_node.sim import get_scenario, simulate
+from wind_node.io.bag import read_bag
+from wind_node.analysis.processing import process_recording
+from wind_node.analysis.sim.recording import write_simulation
+from wind_node.live.graph import Graph
+from wind_node.live.player import PlayerNode
+from wind_node.live.recorder import RecorderNode
+from wind_node.live.wind import WindNode
+from wind_node.analysis.sim import get_scenario, simulate
 
 VALUE_KEYS = {
     '/wind': ('twist.twist.linear.x', 'twist.twist.linear.y', 'twist.twist.linear.z'),
@@ -124,7 +124,7 @@ def test_windcomp_run_replay_records_what_process_gives(simulated, tmp_path, dom
     from pathlib import Path
     res, rec, ref = simulated
     cfg = Path(__file__).resolve().parents[2] / 'config'
-    from wind_node.config import save_config
+    from wind_node.io.config import save_config
     inst_file = tmp_path / 'inst.yaml'
     save_config(res.installation, inst_file)  # the installation `process` used
     graph = tmp_path / 'graph.yaml'
@@ -156,7 +156,7 @@ def test_windcomp_run_replay_records_what_process_gives(simulated, tmp_path, dom
             np.testing.assert_allclose(a[k][order], b[k], rtol=1e-9, atol=1e-8, equal_nan=True,
                                        err_msg=f'{topic} {k}')
     assert np.isfinite(got['/wind']['twist.twist.linear.x'][1:-5]).all()
-    from wind_node.bag import BagReader
+    from wind_node.io.bag import BagReader
     # the player's /clock too, one a 10 ms of recorded time; over DDS it is BEST_EFFORT (the
     # contract's QoS), so some may drop at a fast replay; in-process every one is recorded
     with BagReader(out) as r:
@@ -164,7 +164,7 @@ def test_windcomp_run_replay_records_what_process_gives(simulated, tmp_path, dom
     assert clock > (0.9 * n_probe if in_process else 0)
     # and the path was the one asked for (the wind node says so on /diagnostics)
     from msgs_adapters import cdr
-    from wind_node.nodes.replay import iter_bag_messages
+    from wind_node.live.replay import iter_bag_messages
     said = set()
     for _t, _type, _ns, raw in iter_bag_messages(out, ['/diagnostics']):
         for st in cdr.decode('diagnostic_msgs/msg/DiagnosticArray', [raw])['message'][0].status:

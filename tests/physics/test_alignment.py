@@ -131,7 +131,7 @@ def _rows(stream, names):
 
 
 def _window(stream, t):
-    """wind_node.nodes.scheduler.History.window(t, t): the last sample at or before t to the first
+    """wind_node.live.scheduler.History.window(t, t): the last sample at or before t to the first
     at or after it."""
     ts = stream['t']
     lo = max(0, int(ts.searchsorted(t, 'right')) - 1)

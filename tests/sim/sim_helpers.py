@@ -1,6 +1,6 @@
 """Shared builders for the simulator tests: short flights, exact readings unless asked."""
 from wind_node.physics.installation import Installation
-from wind_node.sim import (Atmosphere, Noise, Programme, Rates, SimConfig, climb, descent, level,
+from wind_node.analysis.sim import (Atmosphere, Noise, Programme, Rates, SimConfig, climb, descent, level,
                            pitch_osc, sideslip, simulate, speed, turn, yaw_osc)
 
 

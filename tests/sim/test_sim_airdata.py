@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from wind_node.physics.installation import Installation
-from wind_node.sim import Atmosphere, Rates, e_sat, level, moist_air, turn
+from wind_node.analysis.sim import Atmosphere, Rates, e_sat, level, moist_air, turn
 
 from sim_helpers import in_window, make_config, run
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from wind_node.sim import CARAVAN_INSTALLATION, Rates, get_scenario, simulate
+from wind_node.analysis.sim import CARAVAN_INSTALLATION, Rates, get_scenario, simulate
 
 R_D, CP_D, EPS = 287.05, 1004.67, 18.01528 / 28.9645
 

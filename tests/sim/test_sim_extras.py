@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from wind_node.sim import (Atmosphere, BoomVibration, Extras, TubeResonance, Turbulence, level)
+from wind_node.analysis.sim import (Atmosphere, BoomVibration, Extras, TubeResonance, Turbulence, level)
 
 from sim_helpers import make_config, run
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from wind_node.physics.installation import Installation
-from wind_node.sim import Atmosphere, Turbulence, level, pitch_osc, sideslip, turn, yaw_osc
+from wind_node.analysis.sim import Atmosphere, Turbulence, level, pitch_osc, sideslip, turn, yaw_osc
 
 from sim_helpers import make_config, run
 

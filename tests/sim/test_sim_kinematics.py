@@ -8,7 +8,7 @@ import pytest
 from scipy.integrate import cumulative_simpson
 
 from wind_node.physics.installation import Installation
-from wind_node.sim import level, pitch_osc, sideslip, turn, yaw_osc
+from wind_node.analysis.sim import level, pitch_osc, sideslip, turn, yaw_osc
 
 from sim_helpers import in_window, make_config, mixed_segments, run, sheared_atm
 
@@ -130,7 +130,7 @@ def test_alpha_equals_pitch_in_unaccelerated_level_flight():
 
 def test_trim_alpha_follows_lift_balance():
     """α − α₀ ∝ 1/(ρV²): 60 → 80 m/s divides it by (80/60)²."""
-    from wind_node.sim import speed
+    from wind_node.analysis.sim import speed
     res = run(make_config([level(10), speed(80.0, 30), level(10)], tas=60.0, alt=3000.0))
     tr = res.truth
     a0 = math.radians(-2.0)  # the default airframe's zero-lift angle

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from wind_node.sim import Noise, Rates, get_scenario, level, simulate, turn
+from wind_node.analysis.sim import Noise, Rates, get_scenario, level, simulate, turn
 
 from sim_helpers import make_config, run
 

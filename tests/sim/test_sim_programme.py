@@ -4,9 +4,9 @@ programmes rejected with a clear reason."""
 import numpy as np
 import pytest
 
-from wind_node.sim import (Atmosphere, Programme, Segment, climb, descent, level, pitch_osc,
+from wind_node.analysis.sim import (Atmosphere, Programme, Segment, climb, descent, level, pitch_osc,
                            reverse, sideslip, speed, tower, turn, yaw_osc)
-from wind_node.sim.programme import Channel, build
+from wind_node.analysis.sim.programme import Channel, build
 
 from sim_helpers import in_window, make_config, run
 

@@ -5,12 +5,12 @@ import json
 import numpy as np
 import pytest
 
-from wind_node.sim import (CARAVAN_INSTALLATION, get_scenario, list_scenarios, load_streams,
+from wind_node.analysis.sim import (CARAVAN_INSTALLATION, get_scenario, list_scenarios, load_streams,
                            load_truth, save_truth, simulate)
-from wind_node.sim.atmosphere import Atmosphere
+from wind_node.analysis.sim.atmosphere import Atmosphere
 from wind_node.commands import simulate as simulate_command
-from wind_node.sim.overrides import parse_overrides
-from wind_node.sim.programme import build
+from wind_node.analysis.sim.overrides import parse_overrides
+from wind_node.analysis.sim.programme import build
 
 NAMES = ["demo", "calibration", "level", "turns", "sideslip", "oscillations", "tower",
          "turbulence"]

@@ -11,10 +11,10 @@ import math
 import numpy as np
 import pytest
 
-from wind_node.sim import Atmosphere, Noise, level, simulate, turn
-from wind_node.sim.atmosphere import Turbulence, slow_process
-from wind_node.sim.probe import StaticRollError
-from wind_node.sim.simulate import Extras
+from wind_node.analysis.sim import Atmosphere, Noise, level, simulate, turn
+from wind_node.analysis.sim.atmosphere import Turbulence, slow_process
+from wind_node.analysis.sim.probe import StaticRollError
+from wind_node.analysis.sim.simulate import Extras
 
 from sim_helpers import make_config
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.special import gamma, kv
 
-from wind_node.sim import Atmosphere, Turbulence, level
-from wind_node.sim.atmosphere import TurbulenceField
+from wind_node.analysis.sim import Atmosphere, Turbulence, level
+from wind_node.analysis.sim.atmosphere import TurbulenceField
 
 from sim_helpers import make_config, run
 

@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from wind_node.calibration.common import CalibrationError, Stopwatch
+from wind_node.analysis.calibration.common import CalibrationError, Stopwatch
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -61,11 +61,11 @@ def _progress(quiet):
 def main(args: argparse.Namespace) -> int:
     """Calibrate, write the fitted file (and the report); exit status 0 (bad input: a
     CalibrationError, one line, exit 2)."""
-    from wind_node.calibration import manoeuvres
-    from wind_node.calibration.flight import REFERENCE_TOPIC, PressureReference
-    from wind_node.calibration.pipeline import METHODS, calibrate_streams
-    from wind_node.calibration.recording import read_calibration_streams
-    from wind_node.config import ConfigError, load_config, save_config
+    from wind_node.analysis.calibration import manoeuvres
+    from wind_node.analysis.calibration.flight import REFERENCE_TOPIC, PressureReference
+    from wind_node.analysis.calibration.pipeline import METHODS, calibrate_streams
+    from wind_node.analysis.calibration.recording import read_calibration_streams
+    from wind_node.io.config import ConfigError, load_config, save_config
 
     say = _progress(args.quiet)
     try:
@@ -117,7 +117,7 @@ def main(args: argparse.Namespace) -> int:
     save_config(outcome.fitted, args.out, template=args.config, comment=comment)
     say(f"wrote {args.out}")
     if not args.no_report:
-        from wind_node.calibration.report import write_report
+        from wind_node.analysis.calibration.report import write_report
         rep = args.report or (os.path.splitext(args.out)[0] + "_report")
         path = write_report(outcome, rep, args.out)
         say(f"wrote the report {path}")

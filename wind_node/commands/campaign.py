@@ -1,11 +1,11 @@
 """``windcomp campaign COMMAND INPUT... --out DIR``: one command (process, diagnose, calibrate) over
-many recordings, in parallel (wind_node.campaign)."""
+many recordings, in parallel (wind_node.analysis.campaign)."""
 from __future__ import annotations
 
 import argparse
 import shlex
 
-from wind_node.campaign import COMMANDS, CONFIG_NAME, CampaignError, add_campaign_options, campaign_main
+from wind_node.analysis.campaign import COMMANDS, CONFIG_NAME, CampaignError, add_campaign_options, campaign_main
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -12,8 +12,8 @@ import argparse
 import os
 import sys
 
-from wind_node.diagnosis.core import Options, diagnose
-from wind_node.diagnosis.recording import read_recording
+from wind_node.analysis.diagnosis.core import Options, diagnose
+from wind_node.analysis.diagnosis.recording import read_recording
 from wind_node.physics.installation import Installation
 
 
@@ -40,7 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     """Diagnose, write the report (and plots, and the fitted file); exit status 0 (bad input: a
     ValueError, one line, exit 2)."""
-    from wind_node.config import load_config, save_config
+    from wind_node.io.config import load_config, save_config
 
     quiet = bool(getattr(args, "quiet", False))
 
@@ -63,7 +63,7 @@ def main(args: argparse.Namespace) -> int:
     d = diagnose(streams, inst, simulation=sim_streams,
                  solution=solution if args.against_solution else None, options=opt,
                  progress=progress, name=os.path.basename(os.path.normpath(args.recording)))
-    from wind_node.diagnosis import report as R
+    from wind_node.analysis.diagnosis import report as R
     report_dir = os.path.dirname(os.path.abspath(args.report))
     if not os.path.isdir(report_dir):
         raise ValueError(f"{args.report}: directory {report_dir} does not exist")

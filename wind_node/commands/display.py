@@ -1,6 +1,6 @@
 """``windcomp display [--config CFG]``: subscribe to the running graph and serve the cabin web
 display, the IWG1 UDP feed and a Foxglove WebSocket server (all on 127.0.0.1 unless configured
-otherwise; the display node: wind_node.display.node)."""
+otherwise; the display node: wind_node.live.display.node)."""
 from __future__ import annotations
 
 import argparse
@@ -8,7 +8,7 @@ import signal
 import sys
 import threading
 
-from wind_node.display.options import add_display_options, display_params_from_args
+from wind_node.live.display.options import add_display_options, display_params_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -26,7 +26,7 @@ def main(args: argparse.Namespace) -> int:
         return 2
     import rclpy
 
-    from wind_node.display.node import start_display
+    from wind_node.live.display.node import start_display
     done = threading.Event()
 
     def _quit(*_):

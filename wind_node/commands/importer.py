@@ -1,6 +1,6 @@
 """``windcomp import FORMAT FILE --out BAG``: other recordings -> a contract recording
-(wind_node.importers.recordings: NCAR RAF netCDF, AIMMS-20 captures;
-wind_node.importers.serial_capture: any raw serial capture, ``--format``)."""
+(wind_node.io.importers.recordings: NCAR RAF netCDF, AIMMS-20 captures;
+wind_node.io.importers.serial_capture: any raw serial capture, ``--format``)."""
 from __future__ import annotations
 
 import argparse
@@ -10,7 +10,7 @@ FORMATS = ("ncar-netcdf", "aimms-capture", "serial-capture")
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``windcomp import``."""
-    from wind_node.importers.serial_capture import FORMATS as SERIAL_FORMATS
+    from wind_node.io.importers.serial_capture import FORMATS as SERIAL_FORMATS
     p = parser
     p.add_argument("format", choices=FORMATS,
                    help="ncar-netcdf (NCAR RAF nimbus netCDF), aimms-capture (a raw capture of the AIMMS-20 port) "
@@ -33,14 +33,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     """Import the file into the bag ``--out``; exit status 0 (bad input: one line, exit 2)."""
     if args.format == "serial-capture":
-        from wind_node.importers.serial_capture import FORMATS as SERIAL_FORMATS, import_serial_capture
+        from wind_node.io.importers.serial_capture import FORMATS as SERIAL_FORMATS, import_serial_capture
         fmt = getattr(args, "serial_format", None)
         if fmt is None:
             raise ValueError("import serial-capture needs --format " + "|".join(SERIAL_FORMATS))
         print(import_serial_capture(args.file, args.out, fmt, args.compression, args.epoch, args.geoid_separation,
                                     args.aimms_checksum))
         return 0
-    from wind_node.importers.recordings import import_aimms_capture, import_ncar, ncar_summary
+    from wind_node.io.importers.recordings import import_aimms_capture, import_ncar, ncar_summary
     if args.format == "ncar-netcdf":
         n, r = import_ncar(args.file, args.out, args.compression)
         print(f"imported {ncar_summary(r)}: {n} messages -> {args.out}")

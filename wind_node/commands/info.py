@@ -5,9 +5,9 @@ import argparse
 import json
 import sys
 
-from wind_node.bag.errors import BagError
-from wind_node.bag.info import format_info
-from wind_node.bag.reader import bag_info
+from wind_node.io.bag.errors import BagError
+from wind_node.io.bag.info import format_info
+from wind_node.io.bag.reader import bag_info
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -1,5 +1,5 @@
 """``windcomp play BAG [--rate R] [--loop]``: republish a recording with its recorded timing
-(the player node: wind_node.nodes.player)."""
+(the player node: wind_node.live.player)."""
 from __future__ import annotations
 
 import argparse
@@ -9,9 +9,9 @@ import sys
 import threading
 import time
 
-from wind_node.nodes.graph import Graph
-from wind_node.nodes.player import PlayerNode
-from wind_node.nodes.replay import NS, bag_topic_types
+from wind_node.live.graph import Graph
+from wind_node.live.player import PlayerNode
+from wind_node.live.replay import NS, bag_topic_types
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -1,22 +1,22 @@
 """``windcomp process IN_BAG --config CFG --out OUT_BAG``: the estimator over a recording
-(wind_node.processing); several recordings, or a folder of them, make a campaign
-(wind_node.campaign)."""
+(wind_node.analysis.processing); several recordings, or a folder of them, make a campaign
+(wind_node.analysis.campaign)."""
 from __future__ import annotations
 
 import argparse
 import sys
 
-from wind_node.campaign import add_campaign_options
+from wind_node.analysis.campaign import add_campaign_options
 from wind_node.commands import positive_seconds
-from wind_node.config import load_config, load_sigmas
-from wind_node.processing import ProcessError, process_recording
+from wind_node.io.config import load_config, load_sigmas
+from wind_node.analysis.processing import ProcessError, process_recording
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``windcomp process``."""
     p = parser
     p.add_argument("input", nargs="*", help="input recording (rosbag2 directory or .mcap); several, or a "
-                                            "folder of them, make a campaign (wind_node.campaign)")
+                                            "folder of them, make a campaign (wind_node.analysis.campaign)")
     p.add_argument("--config", help="installation file (ROS 2 parameters YAML); in a campaign the "
                                     "default is each flight's installation.yaml beside its recording")
     p.add_argument("--out", required=True, help="output bag directory (must not exist); in a campaign "
@@ -48,7 +48,7 @@ def main(args: argparse.Namespace) -> int:
     if not args.quiet:
         def progress(n, win):
             print(f"  {n} samples processed (to t = {win.stop_ns / 1e9:.1f} s)", file=sys.stderr)
-    from wind_node.bag.writer import remove_failed_output
+    from wind_node.io.bag.writer import remove_failed_output
     with remove_failed_output(args.out):  # a failed run leaves nothing that blocks a rerun
         res = process_recording(inputs[0], inst, args.out, args.window, args.compression, progress, sigmas)
     bad = ", ".join(f"{k} {v}" for k, v in sorted(res["flags"].items())) or "none"

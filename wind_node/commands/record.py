@@ -1,5 +1,5 @@
 """``windcomp record OUT [--topics ...]``: record topics into a rosbag2 (MCAP) bag, raw, crash-safe
-to the last second (the recorder node: wind_node.nodes.recorder)."""
+to the last second (the recorder node: wind_node.live.recorder)."""
 from __future__ import annotations
 
 import argparse
@@ -8,8 +8,8 @@ import sys
 import threading
 import time
 
-from wind_node.nodes.graph import Graph, install_stop_handlers
-from wind_node.nodes.recorder import RecorderNode
+from wind_node.live.graph import Graph, install_stop_handlers
+from wind_node.live.recorder import RecorderNode
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -1,12 +1,12 @@
 """``windcomp recover BAG``: make a recording cut off mid-write (power cut, kill) readable again
-(wind_node.bag.recover)."""
+(wind_node.io.bag.recover)."""
 from __future__ import annotations
 
 import argparse
 import sys
 
-from wind_node.bag.errors import BagError
-from wind_node.bag.recover import recover
+from wind_node.io.bag.errors import BagError
+from wind_node.io.bag.recover import recover
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -6,7 +6,7 @@
   without the serial hardware): the built-in simulated flight through the very same drivers;
 - **replay** (``--replay BAG``): the recording's input topics played into the wind node.
 
-The graphs are assembled by wind_node.nodes.graph_assembly; ``--no-display`` leaves the cabin
+The graphs are assembled by wind_node.live.graph_assembly; ``--no-display`` leaves the cabin
 display feeds out, ``--record OUT`` adds the recorder.
 """
 from __future__ import annotations
@@ -16,9 +16,9 @@ import math
 import os
 import sys
 
-from wind_node.config import load_config, load_sigmas
-from wind_node.display.options import add_display_options, display_params_from_args
-from wind_node.nodes.graph_assembly import (DEFAULT_CONFIG, DEFAULT_GRAPH, DRIVER_NODES, RunError, RunPlan,
+from wind_node.io.config import load_config, load_sigmas
+from wind_node.live.display.options import add_display_options, display_params_from_args
+from wind_node.live.graph_assembly import (DEFAULT_CONFIG, DEFAULT_GRAPH, DRIVER_NODES, RunError, RunPlan,
                                             graph_parameters, port_present, run_live, run_replay,
                                             run_simulated)
 

@@ -5,7 +5,7 @@
 
 writes DIR/truth.npz + DIR/truth.json (+ DIR/streams.npz with --save-streams), DIR/recording/
 (rosbag2, MCAP, the contract's input topics) and DIR/installation.yaml (the truth installation as
-an installation file: wind_node.sim.recording), so that
+an installation file: wind_node.analysis.sim.recording), so that
 ``windcomp process DIR/recording --config DIR/installation.yaml`` returns the true wind.
 """
 from __future__ import annotations
@@ -15,11 +15,11 @@ import sys
 import time
 from pathlib import Path
 
-from wind_node.sim.overrides import build_config
-from wind_node.sim.recording import RECORDING_NAME, save_installation, write_recording
-from wind_node.sim.scenarios import list_scenarios
-from wind_node.sim.simulate import simulate
-from wind_node.sim.truth_io import save_streams, save_truth
+from wind_node.analysis.sim.overrides import build_config
+from wind_node.analysis.sim.recording import RECORDING_NAME, save_installation, write_recording
+from wind_node.analysis.sim.scenarios import list_scenarios
+from wind_node.analysis.sim.simulate import simulate
+from wind_node.analysis.sim.truth_io import save_streams, save_truth
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

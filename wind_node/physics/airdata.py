@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .constants import (BOLTON_A_PA, BOLTON_B, BOLTON_C_DEGC, BOLTON_C_K, CP_DRY, CV_DRY, G0,
+from wind_node.physics.constants import (BOLTON_A_PA, BOLTON_B, BOLTON_C_DEGC, BOLTON_C_K, CP_DRY, CV_DRY, G0,
                         KAPPA_DRY, MW_OVER_MD, R_DRY, T0_C)
 
 __all__ = ["CP_DRY", "CV_DRY", "KAPPA_DRY", "MW_OVER_MD", "R_DRY", "T0_C", "dew_point",

@@ -22,14 +22,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import airdata, estimator, flow_angles
-from .constants import DEG
-from .estimator import kernel  # imported on first use (numba)
-from .frames import body_to_ned_matrix, rotate
-from .static_error import polyder_val
+from wind_node.physics import airdata, estimator, flow_angles
+from wind_node.physics.constants import DEG
+from wind_node.physics.estimator import kernel  # imported on first use (numba)
+from wind_node.physics.frames import body_to_ned_matrix, rotate
+from wind_node.physics.static_error import polyder_val
 
 if TYPE_CHECKING:
-    from .installation import Installation
+    from wind_node.physics.installation import Installation
 
 Elements = dict[tuple[int, int], np.ndarray]  # {(i, j): element per sample} for i <= j
 

@@ -26,15 +26,15 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from . import flow_angles
-from .alignment import align_stream, align_stream_one
-from .static_error import solve_air_data
-from .wind import wind_met
+from wind_node.physics import flow_angles
+from wind_node.physics.alignment import align_stream, align_stream_one
+from wind_node.physics.static_error import solve_air_data
+from wind_node.physics.wind import wind_met
 
-from .constants import DEG
+from wind_node.physics.constants import DEG
 
 if TYPE_CHECKING:
-    from .installation import Installation
+    from wind_node.physics.installation import Installation
 
 
 class _LazyKernel:
@@ -42,7 +42,7 @@ class _LazyKernel:
     the numpy path's whole estimate of a 30-minute recording (``windcomp process`` never asks)."""
 
     def __getattr__(self, name):
-        from . import kernel as module
+        from wind_node.physics import kernel as module
         return getattr(module, name)
 
 

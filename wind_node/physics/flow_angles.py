@@ -15,10 +15,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .constants import DEG
+from wind_node.physics.constants import DEG
 
 if TYPE_CHECKING:
-    from .installation import Installation
+    from wind_node.physics.installation import Installation
 
 
 def indicated_angles(dp_alpha: ArrayLike, dp_beta: ArrayLike, q_ci: ArrayLike,

@@ -5,7 +5,7 @@ the simulator applies them forward, the estimator inverts them. Angles in degree
 says ``_deg``; the flow-angle polynomials take indicated angles in degrees; the lever arm is in body
 FRD axes (x forward, y right, z down), metres, probe relative to the INS reference point.
 
-This module imports nothing of the project; ``wind_node.config`` reads and writes the YAML form.
+This module imports nothing of the project; ``wind_node.io.config`` reads and writes the YAML form.
 """
 from __future__ import annotations
 

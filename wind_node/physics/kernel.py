@@ -54,12 +54,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import constants
-from .constants import DEG
-from .covariance import JACOBIAN_SOURCES, UA_SOURCES
+from wind_node.physics import constants
+from wind_node.physics.constants import DEG
+from wind_node.physics.covariance import JACOBIAN_SOURCES, UA_SOURCES
 
 if TYPE_CHECKING:
-    from .installation import Installation
+    from wind_node.physics.installation import Installation
     from subprocess import Popen
 
 # Installation as plain numbers (numba cannot take the dataclass): indices into the float array F
@@ -813,7 +813,7 @@ def warm_up() -> float | None:
     when the kernel is unavailable. For a live node at start-up, so the first sample is not late."""
     import time
 
-    from .installation import Installation
+    from wind_node.physics.installation import Installation
 
     if not available():
         return None

@@ -6,7 +6,7 @@ counted, and the sample it belongs to becomes NaN with a flag, never a value tha
 into its neighbours. The bounds are generous on purpose: they catch impossible values, not unusual
 flights. Units are SI, in the physics frames (NED, FRD), as the streams carry them.
 
-Where it is applied: every serial parser (``wind_node.drivers``: each record class names the range
+Where it is applied: every serial parser (``wind_node.io.parsers``: each record class names the range
 of each of its fields, ``framing.range_checks``; a value outside is NaN in the record, counted
 ``out_of_range`` and by field, a GPS week outside rejects the frame), the sample-clock stamping
 (``sample_time``: the record is dropped, counted ``bad_sample_time``), and the bag adapters.

@@ -20,12 +20,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from . import airdata, flow_angles
+from wind_node.physics import airdata, flow_angles
 
-from .constants import DEG
+from wind_node.physics.constants import DEG
 
 if TYPE_CHECKING:
-    from .installation import Installation
+    from wind_node.physics.installation import Installation
 
 
 def polyval(coeffs: Sequence[float], x: ArrayLike) -> np.ndarray:

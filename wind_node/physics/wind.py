@@ -16,7 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .frames import body_to_ned
+from wind_node.physics.frames import body_to_ned
 
 
 def air_velocity_body(tas: ArrayLike, alpha: ArrayLike, beta: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -1,0 +1,228 @@
+"""The estimator over a recording, into an output bag (``windcomp process IN_BAG --config CFG
+--out OUT_BAG``: wind_node.commands.process).
+
+The recording is read in time windows with a margin either side (so interpolation across a window
+edge sees the neighbouring samples), each window's probe samples are estimated once, and the output
+topics are written as they come: memory stays flat however long the flight.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+
+from msgs_adapters.convert import INPUT_TOPICS, OUTPUT_TOPICS, PROBE_TOPICS, air_to_columns, columns_to_streams
+from wind_node.physics import estimator
+from wind_node.physics.pipeline import estimate_streams
+
+if TYPE_CHECKING:
+    from wind_node.io.bag.reader import Window
+    from wind_node.physics.covariance import InputSigmas
+    from wind_node.physics.installation import Installation
+
+REQUIRED_TOPICS = tuple(PROBE_TOPICS) + ("/ins/imu", "/ins/velocity", "/air/total_temperature")
+
+
+class ProcessError(ValueError):
+    """A recording that cannot be processed (one-line message)."""
+
+
+def check_topics(path: str, topics: dict[str, str] | None = None) -> dict[str, str]:
+    """The recording's {topic: msgtype} (``topics`` when given, read from ``path`` otherwise);
+    ProcessError when a topic the estimator needs is missing."""
+    if topics is None:
+        from wind_node.io.bag.reader import bag_topics
+        topics = bag_topics(path)
+    missing = [t for t in REQUIRED_TOPICS if t not in topics]
+    if missing:
+        raise ProcessError(f"{path}: recording lacks required topic(s) {', '.join(missing)}")
+    return topics
+
+
+class _Stage:
+    """One pipeline stage in its own thread: ``fn(item)`` for each item put, in order, results
+    into ``out`` (a bounded queue: at most a window or two in flight per stage, so memory stays
+    flat). An exception stops the stage and is raised again by :meth:`check` / :meth:`get`."""
+
+    DONE = object()
+
+    def __init__(self, name, fn, source=None, depth=1):
+        import queue
+        import threading
+        self.fn, self.source = fn, source
+        self.inq = queue.Queue(depth) if source is None else None
+        self.out = queue.Queue(depth)
+        self.error = None
+        self._stop = False
+        self.thread = threading.Thread(target=self._loop, name=name, daemon=True)
+        self.thread.start()
+
+    def _items(self):
+        if self.source is not None:
+            yield from self.source
+            return
+        while (item := self.inq.get()) is not self.DONE:
+            yield item
+
+    def _loop(self):
+        try:
+            for item in self._items():
+                if self._stop:
+                    break
+                res = self.fn(item)
+                if res is not None:
+                    self.out.put(res)
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller's thread
+            self.error = exc
+            if self.inq is not None:  # let a producer blocked on a full queue go on
+                while not self.inq.empty():
+                    self.inq.get_nowait()
+        finally:
+            self.out.put(self.DONE)
+
+    def put(self, item):
+        import queue
+        while True:  # a stage that failed takes nothing more: its error comes back here
+            self.check()
+            try:
+                self.inq.put(item, timeout=0.1)
+                return
+            except queue.Full:
+                pass
+
+    def get(self):
+        item = self.out.get()
+        if item is self.DONE:
+            self.check()
+        return item
+
+    def check(self):
+        if self.error is not None:
+            raise self.error
+
+    def close(self):
+        """Finish (or abandon, after an error elsewhere) and join; re-raise this stage's error."""
+        if self.inq is not None:
+            while self.thread.is_alive():  # a failed stage may leave its queue full
+                try:
+                    self.inq.put(self.DONE, timeout=0.1)
+                    break
+                except Exception:  # noqa: BLE001 - queue.Full
+                    pass
+        else:
+            self._stop = True
+            while self.thread.is_alive():  # unblock a source stage waiting on its full queue
+                try:
+                    self.out.get(timeout=0.05)
+                except Exception:  # noqa: BLE001 - queue.Empty
+                    pass
+        self.thread.join()
+        self.check()
+
+
+def process_recording(path: str, inst: Installation, out: str, window_s: float = 120.0, compression: str = "zstd",
+                      progress: Callable[[int, Window], None] | None = None, sigmas: InputSigmas | None = None) -> dict:
+    """Estimate every probe sample of ``path`` with ``inst`` and write the output topics to ``out``.
+
+    ``sigmas``: input uncertainties for the covariance of /wind and /air_data/velocity (None: Table 3).
+    Returns {'samples': n, 'flags': {name: count}, 'seconds': wall time}.
+
+    Three threads overlap on the machine's cores: reading and decoding the next window, the
+    estimator and covariance of this one, encoding and writing the previous one (numpy, zstd and
+    file I/O release the GIL). The estimator runs its numpy path: over a recording it costs ~0.4 us
+    a sample, a tenth of what importing and loading the numba kernel costs for a 30-minute flight,
+    and the same path every time keeps the output the same bit for bit, in a campaign too.
+    """
+    from wind_node.io.bag.reader import BagReader
+    from wind_node.io.bag.writer import BagWriter
+    from wind_node.physics.covariance import InputSigmas
+    sigmas = InputSigmas() if sigmas is None else sigmas
+    t_start = time.perf_counter()
+    with BagReader(path) as bag:  # one parse of the layout for the check and the windows
+        return _process(bag, path, inst, out, window_s, compression, progress, sigmas, t_start,
+                        BagWriter)
+
+
+def _process(bag, path, inst, out, window_s, compression, progress, sigmas, t_start, BagWriter):
+    topics = check_topics(path, bag.topics)
+    wanted = [t for t in INPUT_TOPICS if t in topics]
+    margin = max(inst.slow_max_gap_s, inst.ins_max_gap_s, inst.pressure_delay_s) + 1.0
+    inputs = {}  # rejected values and incomplete scans (msgs_adapters.convert), counted once
+
+    from wind_node.io.bag.reader import plan_windows, read_window
+    plan = plan_windows(bag, window_s, wanted, margin, by_stamp=True)
+
+    def decode(bounds):
+        win = read_window(bag, plan, *bounds)
+        counts = {}
+        streams = columns_to_streams(win.columns, counts, (win.start_ns, win.stop_ns))
+        probe = streams.get("probe")
+        if not probe:
+            return None
+        # this window owns the scans stamped in [start, stop); the margin only feeds interpolation
+        own = (probe["t_ns"] >= win.start_ns) & (probe["t_ns"] < win.stop_ns)
+        if not own.any():
+            return None
+        streams["probe"] = {k: v[own] for k, v in probe.items()}
+        return win, streams, counts
+
+    def decoded():
+        # two windows read and decoded at once (decompression, CRC and numpy copies release the
+        # GIL: the second core), handed on in order
+        from concurrent.futures import ThreadPoolExecutor
+        pool = ThreadPoolExecutor(2, thread_name_prefix="process-read")
+        try:
+            pending = [pool.submit(decode, b) for b in plan.windows[:2]]
+            for bounds in plan.windows[2:] + [None]:
+                item = pending.pop(0).result()
+                if bounds is not None:
+                    pending.append(pool.submit(decode, bounds))
+                if item is not None:
+                    yield item
+            for f in pending:
+                item = f.result()
+                if item is not None:
+                    yield item
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+    n_total = 0
+    flags = {}
+    # ~1 MB chunks (10 s of the six outputs): a tenth of the per-chunk work of the live 1-s chunks
+    with BagWriter(out, compression=compression, chunk_seconds=10.0) as writer:
+        for topic in OUTPUT_TOPICS:
+            writer.add_topic(topic)
+
+        def write(air):  # one row of the six output messages a sample, serialised side by side
+            writer.write_rows(air_to_columns(air))
+
+        reader = _Stage("process-read", lambda item: item, source=decoded())
+        out_stage = _Stage("process-write", write)
+        try:
+            while (item := reader.get()) is not _Stage.DONE:
+                win, streams, counts = item
+                for name, c in counts.items():
+                    inputs[name] = inputs.get(name, 0) + c
+                air = estimate_streams(streams, inst, sigmas, backend="numpy")
+                out_stage.put(air)
+                n = len(air["t"])
+                n_total += n
+                for name, c in estimator.flag_counts(air["flags"]).items():
+                    flags[name] = flags.get(name, 0) + c
+                if progress:
+                    progress(n_total, win)
+        finally:
+            errors = []
+            for stage in (reader, out_stage):
+                try:
+                    stage.close()
+                except BaseException as exc:  # noqa: BLE001 - the first one is raised
+                    errors.append(exc)
+            if errors and sys.exc_info()[0] is None:
+                raise errors[0]
+    if n_total == 0:
+        raise ProcessError(f"{path}: no probe samples to process")
+    return {"samples": n_total, "flags": flags, "inputs": inputs,
+            "seconds": time.perf_counter() - t_start}

@@ -1,0 +1,206 @@
+"""INS/GNSS records -> rows of the attitude, velocity and fix streams (no ROS).
+
+One implementation for the live INS driver node (``wind_node.live.drivers.ins_node``) and the offline
+``windcomp import serial-capture`` (``wind_node.commands.serial_capture``), so a capture gives the
+same messages either way.
+
+``format: vectornav``: ``$VNINS`` gives the stamp (GPS time of week through the sample clock),
+the NED velocity and the position. The ``$VNYMR`` that follows a ``$VNINS`` within
+``pair_window_s`` of receive time is the same sample: its attitude, body rates and specific force
+take the ``$VNINS`` stamp (an unpaired ``$VNYMR`` is stamped on receipt and counted). With
+``imu_source: vnins`` the attitude comes from the ``$VNINS`` alone (rates unknown).
+
+``format: nmea``: GGA -> fix (ellipsoidal height: MSL altitude + geoid separation; a GGA without
+the separation carries the parser's ``geoid_separation_m``, 0 by default, i.e. its MSL altitude;
+a GGA of fix quality 0, or from 0 satellites, is published as NaN, counted ``fix_invalid``, as
+gpsd drops it; an empty satellite count keeps the position); VTG -> velocity (course and
+speed; the vertical unknown; speed 0 gives a zero velocity whatever the course); RMC -> velocity
+only while the receiver has sent no VTG (receivers without VTG), ``rmc_invalid`` for status V;
+PASHR -> attitude (signs ``pashr_roll_sign``/``pashr_pitch_sign``; rates unknown). HDT and HDG
+alone are no attitude: counted (``hdt_not_published``, ``hdg_not_published``;
+``hdg_without_variation`` when an HDG gives no true heading). Sentences without a time (VTG, HDT,
+HDG) take the stamp of the last timed sentence received within ``pair_window_s``, else their
+receive time.
+
+``format: novatel`` (SPAN ASCII): INSPVA -> attitude (roll, pitch, azimuth as the heading: the
+aerospace angles for an IMU mounted along the vehicle frame [UNCONFIRMED for other mountings];
+rates unknown), velocity (north, east, and down = -up) and fix (ellipsoidal height), one stamp
+(GPS seconds of week through the sample clock). RAWIMU counts need the IMU's scale factors: counted
+``rawimu_not_published``.
+
+A record whose sample time the stamping rejects (``stamp`` returns None) is dropped, with the
+``$VNYMR`` paired to it (``ymr_of_rejected_ins``); the stamping counts it.
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+
+from msgs_adapters.convert import streams_to_columns
+
+from wind_node.io.parsers.nmea import NmeaGGA, NmeaHDG, NmeaHDT, NmeaParser, NmeaPASHR, NmeaRMC, NmeaVTG
+from wind_node.io.parsers.novatel import NovatelINSPVA, NovatelParser, NovatelRawImu
+from wind_node.io.parsers.vectornav import VectorNavParser, VnINS, VnYMR
+
+__all__ = ["InsAssembler", "ATTITUDE_COLUMNS", "VELOCITY_COLUMNS", "FIX_COLUMNS", "ins_message_columns"]
+
+ATTITUDE_COLUMNS = ('t_ns', 'roll', 'pitch', 'heading', 'p', 'q', 'r', 'a_x', 'a_y', 'a_z', 'known_rates')
+VELOCITY_COLUMNS = ('t_ns', 'v_n', 'v_e', 'v_d', 'known_vd')
+FIX_COLUMNS = ('t_ns', 'lat', 'lon', 'alt')
+TWO_PI = 2 * math.pi
+
+Stamp = Callable[[object, float, float], Optional[int]]
+FORMATS = {'vectornav': VectorNavParser, 'nmea': NmeaParser, 'novatel': NovatelParser}
+
+
+class InsAssembler:
+    """Rows of the INS streams from parser records (see the module docstring).
+
+    ``stamp(clock, t_sample, t_rx)`` -> header stamp (ns) or None (rejected); ``clock`` is
+    :attr:`clock` for timed sentences, None for a receive-time stamp."""
+
+    def __init__(self, fmt: str, stamp: Stamp, imu_source: str = 'vnymr', pair_window_s: float = 0.004,
+                 pashr_roll_sign: float = 1.0, pashr_pitch_sign: float = 1.0) -> None:
+        if fmt not in FORMATS:
+            raise ValueError(f'format must be one of {", ".join(FORMATS)}, not {fmt!r}')
+        if imu_source not in ('vnymr', 'vnins'):
+            raise ValueError('imu_source must be vnymr or vnins')
+        self.fmt = fmt
+        self.stamp = stamp
+        self.imu_source = imu_source
+        self.pair_window_s = float(pair_window_s)
+        self.roll_sign = float(pashr_roll_sign)
+        self.pitch_sign = float(pashr_pitch_sign)
+        self.clock = FORMATS[fmt].make_sample_clock()
+        self.extra = {'imu_unpaired': 0, 'ins_without_ymr': 0, 'ymr_of_rejected_ins': 0,
+                      'hdt_not_published': 0, 'hdg_not_published': 0, 'hdg_without_variation': 0,
+                      'fix_invalid': 0, 'rmc_invalid': 0, 'rmc_velocity': 0, 'rawimu_not_published': 0}
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget stream state (after a reconnect or a replay)."""
+        self.clock.reset()
+        self._last = None  # (stamp_ns or None, t_rx, record) of the last timed sentence
+        self._last_used = True
+        self._vtg_seen = False
+
+    def rows(self, records: Sequence[tuple]) -> tuple[list, list, list]:
+        """(attitude, velocity, fix) rows of ``records`` (columns ``*_COLUMNS``)."""
+        att, vel, fix = [], [], []
+        one = {'vectornav': self._vectornav, 'nmea': self._nmea, 'novatel': self._novatel}[self.fmt]
+        for r in records:
+            one(r, att, vel, fix)
+        return att, vel, fix
+
+    def _vectornav(self, r, att, vel, fix) -> None:
+        if isinstance(r, VnINS):
+            if not self._last_used:
+                self.extra['ins_without_ymr'] += 1  # its attitude had no rates: not published
+            t = self.stamp(self.clock, r.t_sample, r.t_rx)
+            self._last, self._last_used = (t, r.t_rx, r), False
+            if t is None:
+                return
+            vel.append((t, r.v_n, r.v_e, r.v_d, 1))
+            fix.append((t, r.lat, r.lon, r.alt))
+            if self.imu_source == 'vnins':
+                att.append((t, r.roll, r.pitch, r.yaw % TWO_PI, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0))
+                self._last_used = True
+        elif isinstance(r, VnYMR) and self.imu_source == 'vnymr':
+            last = self._last
+            if last is not None and not self._last_used and 0.0 <= r.t_rx - last[1] <= self.pair_window_s:
+                t = last[0]
+                self._last_used = True
+                if t is None:
+                    self.extra['ymr_of_rejected_ins'] += 1
+                    return
+            else:
+                t = self.stamp(None, math.nan, r.t_rx)
+                self.extra['imu_unpaired'] += 1
+                if t is None:
+                    return
+            att.append((t, r.roll, r.pitch, r.yaw % TWO_PI, r.p, r.q, r.r, r.a_x, r.a_y, r.a_z, 1))
+
+    def _novatel(self, r, att, vel, fix) -> None:
+        if isinstance(r, NovatelINSPVA):
+            t = self.stamp(self.clock, r.t_sample, r.t_rx)
+            if t is None:
+                return
+            att.append((t, r.roll, r.pitch, r.azimuth % TWO_PI, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0))
+            vel.append((t, r.v_n, r.v_e, -r.v_u, 1))
+            fix.append((t, r.lat, r.lon, r.height))
+        elif isinstance(r, NovatelRawImu):
+            self.extra['rawimu_not_published'] += 1
+
+    def _nmea(self, r, att, vel, fix) -> None:
+        if isinstance(r, (NmeaGGA, NmeaPASHR, NmeaRMC)):
+            t = self.stamp(self.clock, r.t_sample, r.t_rx)
+            self._last = None if t is None else (t, r.t_rx, r)
+            if t is None:
+                return
+            if isinstance(r, NmeaGGA):
+                if r.quality == 0 or r.n_sat == 0:  # "fix not valid": its position is no measurement
+                    self.extra['fix_invalid'] += 1
+                    fix.append((t, math.nan, math.nan, math.nan))
+                else:
+                    fix.append((t, r.lat, r.lon, r.alt))
+            elif isinstance(r, NmeaRMC):
+                if not self._vtg_seen:
+                    if r.valid:
+                        self.extra['rmc_velocity'] += 1
+                        vel.append((t,) + _ground_velocity(r.speed, r.course) + (0.0, 0))
+                    else:
+                        self.extra['rmc_invalid'] += 1
+            else:
+                att.append((t, self.roll_sign * r.roll, self.pitch_sign * r.pitch, r.heading % TWO_PI,
+                            0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0))
+            return
+        if not isinstance(r, (NmeaVTG, NmeaHDT, NmeaHDG)):
+            return
+        last = self._last
+        if last is not None and 0.0 <= r.t_rx - last[1] <= self.pair_window_s:
+            t = last[0]
+        else:
+            t = self.stamp(None, math.nan, r.t_rx)
+        if isinstance(r, NmeaVTG):
+            self._vtg_seen = True
+            if t is not None:
+                vel.append((t,) + _ground_velocity(r.speed, r.course) + (0.0, 0))
+        elif isinstance(r, NmeaHDT):
+            # a heading alone is no attitude: roll and pitch would be invented
+            self.extra['hdt_not_published'] += 1
+        else:
+            self.extra['hdg_not_published'] += 1
+            if r.heading != r.heading:
+                self.extra['hdg_without_variation'] += 1
+
+
+def _ground_velocity(speed: float, course: float) -> tuple[float, float]:
+    """(v_n, v_e) of a speed and course over ground; at rest the course is undefined (often an
+    empty field) and the velocity is zero."""
+    if speed == 0.0:
+        return 0.0, 0.0
+    return speed * math.cos(course), speed * math.sin(course)
+
+
+def ins_message_columns(streams: dict[str, dict[str, np.ndarray]],
+                        known_rates: np.ndarray | None = None,
+                        known_vd: np.ndarray | None = None) -> dict[str, dict[str, np.ndarray]]:
+    """Message columns of /ins/imu, /ins/velocity, /ins/fix from INS streams (arrays): an unknown
+    rate or vertical velocity gets covariance -1 (REP-145)."""
+    cols = streams_to_columns(streams)
+    if '/ins/imu' in cols and known_rates is not None:
+        unknown = np.asarray(known_rates) == 0
+        if unknown.any():
+            for key in ('angular_velocity_covariance', 'linear_acceleration_covariance'):
+                c = np.array(cols['/ins/imu'][key], dtype=float)
+                c[unknown, 0] = -1.0
+                cols['/ins/imu'][key] = c
+    if '/ins/velocity' in cols and known_vd is not None:
+        unknown = np.asarray(known_vd) == 0
+        if unknown.any():
+            c = np.array(cols['/ins/velocity']['twist.covariance'], dtype=float)
+            c[unknown, 14] = -1.0
+            cols['/ins/velocity']['twist.covariance'] = c
+    return cols

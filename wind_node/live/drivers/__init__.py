@@ -1,0 +1,1 @@
+"""The serial drivers' rclpy nodes (parsers in wind_node.io.parsers)."""
