@@ -33,8 +33,8 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from functools import lru_cache
-from typing import NamedTuple, Union
+from functools import cache
+from typing import NamedTuple
 
 import numpy as np
 
@@ -75,6 +75,7 @@ def _typestore():
     from ``jazzy_types`` without it (building it costs ~0.4 s)."""
     if not _STORE:
         from rosbags.typesys import Stores, get_typestore
+
         _STORE.append(get_typestore(Stores.ROS2_JAZZY))
     return _STORE[0]
 
@@ -108,12 +109,13 @@ def type_hash(msgtype: str) -> str:
     entry = jazzy_types.TYPES.get(msgtype)
     return entry[3] if entry is not None else _typestore().hash_rihs01(msgtype)
 
+
 _NS = 1_000_000_000
 # Encapsulation identifiers, the first two payload bytes read as a big-endian u16 (XCDR1
 # CDR_LE / CDR_BE); the two option bytes after them are 0 when we write.
 _CDR_LE, _CDR_BE = 0x0001, 0x0000
 
-Columns = dict[str, Union[np.ndarray, str]]
+Columns = dict[str, np.ndarray | str]
 
 
 class CdrError(ValueError):
@@ -144,9 +146,20 @@ class Payloads(NamedTuple):
 # Layout of a message type, derived from the typestore's field definitions.
 
 _PRIMITIVES = {
-    'bool': '?', 'byte': 'u1', 'char': 'u1', 'octet': 'u1', 'uint8': 'u1', 'int8': 'i1',
-    'uint16': '<u2', 'int16': '<i2', 'uint32': '<u4', 'int32': '<i4', 'uint64': '<u8',
-    'int64': '<i8', 'float32': '<f4', 'float64': '<f8',
+    'bool': '?',
+    'byte': 'u1',
+    'char': 'u1',
+    'octet': 'u1',
+    'uint8': 'u1',
+    'int8': 'i1',
+    'uint16': '<u2',
+    'int16': '<i2',
+    'uint32': '<u4',
+    'int32': '<i4',
+    'uint64': '<u8',
+    'int64': '<i8',
+    'float32': '<f4',
+    'float64': '<f8',
 }
 _TIME_TYPES = ('builtin_interfaces/msg/Time', 'builtin_interfaces/msg/Duration')
 
@@ -204,7 +217,7 @@ def _flatten(msgtype: str, prefix: str = '') -> list[_Item] | None:
     return items
 
 
-@lru_cache(maxsize=None)
+@cache
 def _items(msgtype: str) -> tuple[_Item, ...] | None:
     items = _flatten(msgtype)
     if items is None or sum(item.kind == 'string' for item in items) > 1:
@@ -236,6 +249,7 @@ def register_msgdef(msgtype: str, msgdef: str) -> None:
     if known_msgtype(msgtype):
         return
     from rosbags.typesys import get_types_from_msg
+
     try:
         types = get_types_from_msg(msgdef, msgtype)
     except Exception as exc:  # noqa: BLE001 - rosbags raises parser-specific errors
@@ -254,7 +268,7 @@ def _align(pos: int, alignment: int) -> int:
     return (pos + alignment - 1) // alignment * alignment
 
 
-@lru_cache(maxsize=None)
+@cache
 def _layout(msgtype: str, string_len: int) -> _Layout:
     """Layout of ``msgtype`` whose string occupies ``string_len`` bytes (NUL included)."""
     items = _items(msgtype)
@@ -289,7 +303,7 @@ def _layout(msgtype: str, string_len: int) -> _Layout:
     return _Layout(dtype, size)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _strlen_offset(msgtype: str) -> int:
     """Payload offset of the string's u32 length (fixed: nothing variable precedes it)."""
     return _layout(msgtype, 0).dtype.fields['__strlen'][1]
@@ -297,6 +311,7 @@ def _strlen_offset(msgtype: str) -> int:
 
 # --------------------------------------------------------------------------------------------
 # Gathering fixed-size records out of a byte buffer.
+
 
 def as_u8(buffer: object) -> np.ndarray:
     """A flat uint8 view of a bytes-like object or array (no copy)."""
@@ -336,14 +351,19 @@ def scatter(buf: np.ndarray, offsets: np.ndarray, records: np.ndarray) -> None:
 # --------------------------------------------------------------------------------------------
 # Decoding.
 
-def _as_payloads(payloads: Payloads | tuple | Sequence[bytes]) -> tuple[np.ndarray, np.ndarray,
-                                                                          np.ndarray]:
+
+def _as_payloads(payloads: Payloads | tuple | Sequence[bytes]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if isinstance(payloads, Payloads) or (
-            isinstance(payloads, tuple) and len(payloads) == 3
-            and not isinstance(payloads[1], (bytes, bytearray, memoryview))):
+        isinstance(payloads, tuple)
+        and len(payloads) == 3
+        and not isinstance(payloads[1], (bytes, bytearray, memoryview))
+    ):
         buffer, offsets, lengths = payloads
-        return (as_u8(buffer), np.asarray(offsets, np.int64).reshape(-1),
-                np.asarray(lengths, np.int64).reshape(-1))
+        return (
+            as_u8(buffer),
+            np.asarray(offsets, np.int64).reshape(-1),
+            np.asarray(lengths, np.int64).reshape(-1),
+        )
     joined = join_payloads(payloads)
     return joined.buffer, joined.offsets, joined.lengths
 
@@ -359,8 +379,9 @@ def _column_specs(items: tuple[_Item, ...]) -> list[tuple[str, np.dtype, tuple[i
         if item.kind == 'time':
             specs.append((item.column, np.dtype(np.int64), ()))
         elif item.kind == 'value':
-            specs.append((item.column, np.dtype(item.dtype).newbyteorder('='),
-                          (item.count,) if item.count else ()))
+            specs.append(
+                (item.column, np.dtype(item.dtype).newbyteorder('='), (item.count,) if item.count else ())
+            )
     return specs
 
 
@@ -371,8 +392,9 @@ def column_specs(msgtype: str) -> list[tuple[str, np.dtype, tuple[int, ...]]]:
     return _column_specs(items) if items is not None else []
 
 
-def decode(msgtype: str, payloads: Payloads | tuple | Sequence[bytes],
-           out: dict[str, np.ndarray] | None = None) -> Columns:
+def decode(
+    msgtype: str, payloads: Payloads | tuple | Sequence[bytes], out: dict[str, np.ndarray] | None = None
+) -> Columns:
     """Decode N CDR payloads of ``msgtype`` into columns (see the module docstring).
 
     ``payloads``: a list of bytes, or ``(buffer, offsets, lengths)``. ``out``: optional arrays of
@@ -405,8 +427,14 @@ def decode(msgtype: str, payloads: Payloads | tuple | Sequence[bytes],
         return columns
 
 
-def _decode_fixed(msgtype: str, buf: np.ndarray, offsets: np.ndarray, lengths: np.ndarray,
-                  columns: Columns, string_col: str | None) -> Columns:
+def _decode_fixed(
+    msgtype: str,
+    buf: np.ndarray,
+    offsets: np.ndarray,
+    lengths: np.ndarray,
+    columns: Columns,
+    string_col: str | None,
+) -> Columns:
     n = len(offsets)
     if string_col is None:
         _decode_group(msgtype, -1, buf, offsets, lengths, None, columns, None)
@@ -422,8 +450,9 @@ def _decode_fixed(msgtype: str, buf: np.ndarray, offsets: np.ndarray, lengths: n
     # Common case: one frame_id length for all; the layout of the first message is tried.
     first_len = int(gather_int(buf, offsets[:1] + soff, '<u4')[0])
     try:
-        strings = _decode_group(msgtype, first_len, buf, offsets, lengths, None, columns,
-                                string_col, tentative=True)
+        strings = _decode_group(
+            msgtype, first_len, buf, offsets, lengths, None, columns, string_col, tentative=True
+        )
         columns[string_col] = _merge_strings([(None, strings)], n)
         return columns
     except _Regroup:
@@ -435,15 +464,27 @@ def _decode_fixed(msgtype: str, buf: np.ndarray, offsets: np.ndarray, lengths: n
     groups: list[tuple[np.ndarray | None, np.ndarray]] = []
     for k, string_len in enumerate(uniq.tolist()):
         idx = np.flatnonzero(inverse == k)
-        groups.append((idx, _decode_group(msgtype, string_len, buf, offsets[idx], lengths[idx],
-                                          idx, columns, string_col)))
+        groups.append(
+            (
+                idx,
+                _decode_group(msgtype, string_len, buf, offsets[idx], lengths[idx], idx, columns, string_col),
+            )
+        )
     columns[string_col] = _merge_strings(groups, n)
     return columns
 
 
-def _decode_group(msgtype: str, string_len: int, buf: np.ndarray, offsets: np.ndarray,
-                  lengths: np.ndarray, idx: np.ndarray | None, columns: Columns,
-                  string_col: str | None, tentative: bool = False) -> np.ndarray:
+def _decode_group(
+    msgtype: str,
+    string_len: int,
+    buf: np.ndarray,
+    offsets: np.ndarray,
+    lengths: np.ndarray,
+    idx: np.ndarray | None,
+    columns: Columns,
+    string_col: str | None,
+    tentative: bool = False,
+) -> np.ndarray:
     """Decode messages of one layout into ``columns`` (at rows ``idx``); return their strings.
 
     ``tentative``: raise ``_Regroup`` (before writing anything) when some message has another
@@ -455,14 +496,17 @@ def _decode_group(msgtype: str, string_len: int, buf: np.ndarray, offsets: np.nd
     if bad.any():
         if tentative:
             raise _Regroup
-        raise CdrError(f'{msgtype}: payload of {int(lengths[bad][0])} bytes, expected '
-                       f'{lay.size} for a {max(string_len - 1, 0)}-character string')
+        raise CdrError(
+            f'{msgtype}: payload of {int(lengths[bad][0])} bytes, expected '
+            f'{lay.size} for a {max(string_len - 1, 0)}-character string'
+        )
     recs = gather(buf, offsets, lay.size).view(lay.dtype)
     encap = recs['__encap']
     if (encap != _CDR_LE).any():
         if ((encap != _CDR_LE) & (encap != _CDR_BE)).any():
-            raise CdrError(f'{msgtype}: unknown CDR encapsulation '
-                           f'{int(encap[(encap != _CDR_LE)][0]):#06x}')
+            raise CdrError(
+                f'{msgtype}: unknown CDR encapsulation ' f'{int(encap[(encap != _CDR_LE)][0]):#06x}'
+            )
         raise _BigEndian
     if tentative and string_col is not None and (recs['__strlen'] != string_len).any():
         raise _Regroup
@@ -500,12 +544,11 @@ def _merge_strings(groups: list[tuple[np.ndarray | None, np.ndarray]], n: int) -
     return out
 
 
-def _deserialize_all(msgtype: str, buf: np.ndarray, offsets: np.ndarray,
-                     lengths: np.ndarray) -> list[object]:
+def _deserialize_all(msgtype: str, buf: np.ndarray, offsets: np.ndarray, lengths: np.ndarray) -> list[object]:
     messages = []
     for i, (off, length) in enumerate(zip(offsets.tolist(), lengths.tolist())):
         try:
-            messages.append(_typestore().deserialize_cdr(buf[off:off + length].tobytes(), msgtype))
+            messages.append(_typestore().deserialize_cdr(buf[off : off + length].tobytes(), msgtype))
         except Exception as exc:  # noqa: BLE001 - rosbags raises several error types
             raise CdrError(f'{msgtype}: message {i} does not deserialise: {exc}') from None
     return messages
@@ -534,24 +577,24 @@ def from_messages(msgtype: str, messages: Sequence[object]) -> Columns:
             path = 'header.frame_id' if item.column == 'frame_id' else item.column
             values = np.empty(n, object)
             values[:] = [_get_path(m, path) for m in messages]
-            columns[item.column] = (values[0] if n and (values == values[0]).all()
-                                    else ('' if not n else values))
+            columns[item.column] = (
+                values[0] if n and (values == values[0]).all() else ('' if not n else values)
+            )
         else:
             dtype = np.dtype(item.dtype).newbyteorder('=')
             shape = (n, item.count) if item.count else (n,)
-            columns[item.column] = np.array([_get_path(m, item.column) for m in messages],
-                                            dtype).reshape(shape)
+            columns[item.column] = np.array([_get_path(m, item.column) for m in messages], dtype).reshape(
+                shape
+            )
     return columns
 
 
-def _decode_via_rosbags(msgtype: str, buf: np.ndarray, offsets: np.ndarray,
-                        lengths: np.ndarray) -> Columns:
+def _decode_via_rosbags(msgtype: str, buf: np.ndarray, offsets: np.ndarray, lengths: np.ndarray) -> Columns:
     """Flat columns of a fixed-layout type, deserialised by rosbags (big-endian payloads)."""
     return from_messages(msgtype, _deserialize_all(msgtype, buf, offsets, lengths))
 
 
-def _decode_fallback(msgtype: str, buf: np.ndarray, offsets: np.ndarray,
-                     lengths: np.ndarray) -> Columns:
+def _decode_fallback(msgtype: str, buf: np.ndarray, offsets: np.ndarray, lengths: np.ndarray) -> Columns:
     """Variable-size types: rosbags objects in ``message``, plus header stamp and frame."""
     messages = _deserialize_all(msgtype, buf, offsets, lengths)
     column = np.empty(len(messages), object)
@@ -560,8 +603,9 @@ def _decode_fallback(msgtype: str, buf: np.ndarray, offsets: np.ndarray,
     if _has_header(msgtype):
         columns['stamp_ns'] = header_stamps(msgtype, messages)
         frames = np.array([m.header.frame_id for m in messages], object)
-        columns['frame_id'] = (frames[0] if len(frames) and (frames == frames[0]).all()
-                               else ('' if not len(frames) else frames))
+        columns['frame_id'] = (
+            frames[0] if len(frames) and (frames == frames[0]).all() else ('' if not len(frames) else frames)
+        )
     return columns
 
 
@@ -569,21 +613,21 @@ def header_stamps(msgtype: str, messages: Sequence[object]) -> np.ndarray | None
     """``header.stamp`` (int64 ns) of rosbags message objects, or None for a type without one."""
     if not _has_header(msgtype):
         return None
-    return np.array([m.header.stamp.sec * _NS + m.header.stamp.nanosec for m in messages],
-                    np.int64)
+    return np.array([m.header.stamp.sec * _NS + m.header.stamp.nanosec for m in messages], np.int64)
 
 
 def _has_header(msgtype: str) -> bool:
     fields = fielddefs(msgtype)[1]
-    return any(name == 'header' and detail == 'std_msgs/msg/Header'
-               for name, (_kind, detail) in fields)
+    return any(name == 'header' and detail == 'std_msgs/msg/Header' for name, (_kind, detail) in fields)
 
 
 # --------------------------------------------------------------------------------------------
 # Encoding.
 
-def encode(msgtype: str, columns: Mapping[str, object], frame_id: str | None = None,
-           headroom: int = 0) -> Payloads:
+
+def encode(
+    msgtype: str, columns: Mapping[str, object], frame_id: str | None = None, headroom: int = 0
+) -> Payloads:
     """Serialise N messages of ``msgtype`` from ``columns`` (the keys ``decode`` returns).
 
     ``frame_id`` (str) overrides ``columns['frame_id']``, which may be a str or a per-message
@@ -601,8 +645,9 @@ def encode(msgtype: str, columns: Mapping[str, object], frame_id: str | None = N
     known = {item.column for item in items}
     unknown = set(columns) - known
     if unknown:
-        raise CdrError(f'{msgtype}: unknown column(s) {sorted(unknown)}; '
-                       f'expected some of {sorted(known)}')
+        raise CdrError(
+            f'{msgtype}: unknown column(s) {sorted(unknown)}; ' f'expected some of {sorted(known)}'
+        )
     n = _row_count(msgtype, columns, items)
     if string_col is None:
         strings: object = ''
@@ -615,8 +660,11 @@ def encode(msgtype: str, columns: Mapping[str, object], frame_id: str | None = N
         string_len = len(raw) + 1 if string_col else -1
         recs = _encode_group(msgtype, string_len, raw, columns, slice(None), n, headroom)
         size = recs.dtype.itemsize
-        return Payloads(recs.view(np.uint8), np.arange(n, dtype=np.int64) * size + headroom,
-                        np.full(n, size - headroom, np.int64))
+        return Payloads(
+            recs.view(np.uint8),
+            np.arange(n, dtype=np.int64) * size + headroom,
+            np.full(n, size - headroom, np.int64),
+        )
     values = np.asarray(strings, object)
     if values.shape != (n,):
         raise CdrError(f'{msgtype}: {string_col} has {values.size} entries for {n} messages')
@@ -653,16 +701,21 @@ def _row_count(msgtype: str, columns: Mapping[str, object], items: tuple[_Item, 
     return counts.pop()
 
 
-@lru_cache(maxsize=None)
+@cache
 def _headroom_dtype(msgtype: str, string_len: int, headroom: int) -> np.dtype:
     """The payload layout moved ``headroom`` bytes into a larger record."""
     dtype = _layout(msgtype, string_len).dtype
     if not headroom:
         return dtype
     names = list(dtype.names)
-    return np.dtype({'names': names, 'formats': [dtype.fields[k][0] for k in names],
-                     'offsets': [dtype.fields[k][1] + headroom for k in names],
-                     'itemsize': dtype.itemsize + headroom})
+    return np.dtype(
+        {
+            'names': names,
+            'formats': [dtype.fields[k][0] for k in names],
+            'offsets': [dtype.fields[k][1] + headroom for k in names],
+            'itemsize': dtype.itemsize + headroom,
+        }
+    )
 
 
 def record_dtype(msgtype: str, frame_id: str, headroom: int = 0) -> np.dtype:
@@ -674,8 +727,7 @@ def record_dtype(msgtype: str, frame_id: str, headroom: int = 0) -> np.dtype:
     return _headroom_dtype(msgtype, len(raw) + 1 if string_column(msgtype) else -1, headroom)
 
 
-def encode_records(msgtype: str, columns: Mapping[str, object], frame_id: str,
-                   out: np.ndarray) -> None:
+def encode_records(msgtype: str, columns: Mapping[str, object], frame_id: str, out: np.ndarray) -> None:
     """:func:`encode` into ``out``: zeroed records of ``record_dtype(msgtype, frame_id, h)``,
     e.g. a strided view into a larger buffer, one per message (the message count)."""
     items = _items(msgtype)
@@ -694,9 +746,16 @@ def encode_records(msgtype: str, columns: Mapping[str, object], frame_id: str,
     _encode_group(msgtype, string_len, raw, columns, slice(None), n, 0, recs=out)
 
 
-def _encode_group(msgtype: str, string_len: int, raw: bytes, columns: Mapping[str, object],
-                  rows: slice | np.ndarray, n: int, headroom: int,
-                  recs: np.ndarray | None = None) -> np.ndarray:
+def _encode_group(
+    msgtype: str,
+    string_len: int,
+    raw: bytes,
+    columns: Mapping[str, object],
+    rows: slice | np.ndarray,
+    n: int,
+    headroom: int,
+    recs: np.ndarray | None = None,
+) -> np.ndarray:
     """Structured records (``headroom`` bytes, payload) of the messages ``rows``, all with the
     string ``raw`` (into the zeroed ``recs`` when given)."""
     count = n if isinstance(rows, slice) else len(rows)
@@ -718,7 +777,7 @@ def _encode_group(msgtype: str, string_len: int, raw: bytes, columns: Mapping[st
         if item.kind == 'time':
             ns = arr.astype(np.int64)
             sec = np.floor_divide(ns, _NS)
-            if sec.size and (sec.min() < -2**31 or sec.max() >= 2**31):
+            if sec.size and (sec.min() < -(2**31) or sec.max() >= 2**31):
                 raise CdrError(f'{msgtype}: {item.column} outside the int32 seconds range')
             recs[item.column + '.sec'] = sec
             recs[item.column + '.nanosec'] = ns - sec * _NS
@@ -733,8 +792,9 @@ def _encode_group(msgtype: str, string_len: int, raw: bytes, columns: Mapping[st
 def _encode_fallback(msgtype: str, columns: Mapping[str, object], headroom: int) -> Payloads:
     """Variable-size types: ``columns['message']`` holds rosbags message objects."""
     if set(columns) - {'message', 'stamp_ns', 'frame_id'} or 'message' not in columns:
-        raise CdrError(f'{msgtype} has no fixed layout: give its rosbags message objects in '
-                       f'the column "message"')
+        raise CdrError(
+            f'{msgtype} has no fixed layout: give its rosbags message objects in ' f'the column "message"'
+        )
     parts = []
     for i, msg in enumerate(columns['message']):
         try:

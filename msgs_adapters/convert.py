@@ -6,6 +6,7 @@ numpy arrays keyed by the flattened message field path (``stamp_ns``, ``fluid_pr
 Streams are the physics-frame dicts of the README ("Internal data model"): NED, FRD, Euler angles,
 kelvin. Batched: one call converts a whole recording or one live sample alike.
 """
+
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
@@ -15,11 +16,15 @@ from numpy.typing import ArrayLike
 
 from msgs_adapters import topics
 from wind_node.physics import frames
-from wind_node.physics.limits import LIMITS
 from wind_node.physics.constants import T0_C
+from wind_node.physics.limits import LIMITS
 
-PROBE_TOPICS = {"/probe/static_pressure": "p_si", "/probe/dynamic_pressure": "q_ci",
-                "/probe/alpha_pressure": "dp_alpha", "/probe/beta_pressure": "dp_beta"}
+PROBE_TOPICS = {
+    "/probe/static_pressure": "p_si",
+    "/probe/dynamic_pressure": "q_ci",
+    "/probe/alpha_pressure": "dp_alpha",
+    "/probe/beta_pressure": "dp_beta",
+}
 INPUT_TOPICS = topics.INPUT_TOPICS
 # the estimator's outputs: the contract's output topics except the diagnostics
 OUTPUT_TOPICS = tuple(t for t in topics.OUTPUT_TOPICS if t != topics.DIAGNOSTICS_TOPIC)
@@ -44,13 +49,17 @@ def _occurrence(stamps):
     return rank
 
 
-def probe_stream(topic_columns: Mapping[str, Mapping[str, np.ndarray | str]]) -> tuple[dict[str, np.ndarray], int]:
+def probe_stream(
+    topic_columns: Mapping[str, Mapping[str, np.ndarray | str]],
+) -> tuple[dict[str, np.ndarray], int]:
     """:func:`probe_scans` with the number of scans missing a port."""
     out, missing = probe_scans(topic_columns)
     return out, int(np.count_nonzero(missing))
 
 
-def probe_scans(topic_columns: Mapping[str, Mapping[str, np.ndarray | str]]) -> tuple[dict[str, np.ndarray], np.ndarray]:
+def probe_scans(
+    topic_columns: Mapping[str, Mapping[str, np.ndarray | str]],
+) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """The ``probe`` stream from the four /probe/* topics (one scan = one identical stamp).
 
     When the four topics' stamps are identical (the contract), values pair up in order and
@@ -59,11 +68,15 @@ def probe_scans(topic_columns: Mapping[str, Mapping[str, np.ndarray | str]]) -> 
     a port missing from a scan is NaN there (the estimator flags it ``nan_input``), never a
     value of another scan. Returns (stream, bool mask of the scans missing a port).
     """
-    present = {k: topic_columns[k] for k in PROBE_TOPICS if k in topic_columns and len(topic_columns[k]["stamp_ns"])}
+    present = {
+        k: topic_columns[k] for k in PROBE_TOPICS if k in topic_columns and len(topic_columns[k]["stamp_ns"])
+    }
     if not present:
         return {}, np.zeros(0, bool)
     stamps = [_t(c) for c in present.values()]
-    same = len(present) == 4 and all(s.shape == stamps[0].shape and np.array_equal(s, stamps[0]) for s in stamps)
+    same = len(present) == 4 and all(
+        s.shape == stamps[0].shape and np.array_equal(s, stamps[0]) for s in stamps
+    )
     if same:
         t_ns = stamps[0]
         out = {"t_ns": t_ns, "t": _seconds(t_ns)}
@@ -99,8 +112,9 @@ def probe_scans(topic_columns: Mapping[str, Mapping[str, np.ndarray | str]]) -> 
 _LIMIT_OF = {"a_x": "accel", "a_y": "accel", "a_z": "accel"}
 
 
-def reject_unphysical(streams: dict[str, dict[str, np.ndarray]],
-                      counts: dict[str, int] | None = None, own: object | None = None) -> dict[str, dict[str, np.ndarray]]:
+def reject_unphysical(
+    streams: dict[str, dict[str, np.ndarray]], counts: dict[str, int] | None = None, own: object | None = None
+) -> dict[str, dict[str, np.ndarray]]:
     """Set every value outside its physical range (``wind_node.physics.limits``; NaN and inf
     included) to NaN, in place, keeping its stamp: the estimator then flags the samples that
     would have used it (``nan_input``) instead of interpolating a wrong value into them.
@@ -131,8 +145,11 @@ def reject_unphysical(streams: dict[str, dict[str, np.ndarray]],
     return streams
 
 
-def columns_to_streams(topic_columns: Mapping[str, Mapping[str, np.ndarray | str]],
-                       counts: dict[str, int] | None = None, own: object | None = None) -> dict[str, dict[str, np.ndarray]]:
+def columns_to_streams(
+    topic_columns: Mapping[str, Mapping[str, np.ndarray | str]],
+    counts: dict[str, int] | None = None,
+    own: object | None = None,
+) -> dict[str, dict[str, np.ndarray]]:
     """Physics streams from decoded message columns of the contract's input topics.
 
     Values that cannot be physical become NaN (``reject_unphysical``). ``counts``: a dict that
@@ -147,8 +164,9 @@ def columns_to_streams(topic_columns: Mapping[str, Mapping[str, np.ndarray | str
             if own is not None:
                 gap &= (probe["t_ns"] >= own[0]) & (probe["t_ns"] < own[1])
             if gap.any():
-                counts["probe scans missing a port"] = (counts.get("probe scans missing a port", 0)
-                                                        + int(np.count_nonzero(gap)))
+                counts["probe scans missing a port"] = counts.get("probe scans missing a port", 0) + int(
+                    np.count_nonzero(gap)
+                )
     c = topic_columns.get("/air/total_temperature")
     if c is not None:
         streams["temperature"] = {"t": _seconds(_t(c)), "T_total": np.asarray(c["temperature"], float) + T0_C}
@@ -157,25 +175,45 @@ def columns_to_streams(topic_columns: Mapping[str, Mapping[str, np.ndarray | str
         streams["humidity"] = {"t": _seconds(_t(c)), "rh": np.asarray(c["relative_humidity"], float)}
     c = topic_columns.get("/ins/imu")
     if c is not None:
-        roll, pitch, heading = frames.euler_from_quat_enu_flu(c["orientation.x"], c["orientation.y"],
-                                                              c["orientation.z"], c["orientation.w"])
-        p, q, r = frames.frd_to_flu(np.asarray(c["angular_velocity.x"], float), c["angular_velocity.y"],
-                                    c["angular_velocity.z"])
-        ax, ay, az = frames.frd_to_flu(np.asarray(c["linear_acceleration.x"], float),
-                                       c["linear_acceleration.y"], c["linear_acceleration.z"])
-        streams["attitude"] = {"t": _seconds(_t(c)), "roll": roll, "pitch": pitch, "heading": heading,
-                               "p": p, "q": np.asarray(q, float), "r": np.asarray(r, float),
-                               "a_x": ax, "a_y": np.asarray(ay, float), "a_z": np.asarray(az, float)}
+        roll, pitch, heading = frames.euler_from_quat_enu_flu(
+            c["orientation.x"], c["orientation.y"], c["orientation.z"], c["orientation.w"]
+        )
+        p, q, r = frames.frd_to_flu(
+            np.asarray(c["angular_velocity.x"], float), c["angular_velocity.y"], c["angular_velocity.z"]
+        )
+        ax, ay, az = frames.frd_to_flu(
+            np.asarray(c["linear_acceleration.x"], float),
+            c["linear_acceleration.y"],
+            c["linear_acceleration.z"],
+        )
+        streams["attitude"] = {
+            "t": _seconds(_t(c)),
+            "roll": roll,
+            "pitch": pitch,
+            "heading": heading,
+            "p": p,
+            "q": np.asarray(q, float),
+            "r": np.asarray(r, float),
+            "a_x": ax,
+            "a_y": np.asarray(ay, float),
+            "a_z": np.asarray(az, float),
+        }
     c = topic_columns.get("/ins/velocity")
     if c is not None:
-        n, e, d = frames.enu_to_ned(np.asarray(c["twist.twist.linear.x"], float),
-                                    np.asarray(c["twist.twist.linear.y"], float),
-                                    np.asarray(c["twist.twist.linear.z"], float))
+        n, e, d = frames.enu_to_ned(
+            np.asarray(c["twist.twist.linear.x"], float),
+            np.asarray(c["twist.twist.linear.y"], float),
+            np.asarray(c["twist.twist.linear.z"], float),
+        )
         streams["velocity"] = {"t": _seconds(_t(c)), "v_n": n, "v_e": e, "v_d": np.asarray(d, float)}
     c = topic_columns.get("/ins/fix")
     if c is not None:
-        streams["fix"] = {"t": _seconds(_t(c)), "lat": np.asarray(c["latitude"], float),
-                          "lon": np.asarray(c["longitude"], float), "alt": np.asarray(c["altitude"], float)}
+        streams["fix"] = {
+            "t": _seconds(_t(c)),
+            "lat": np.asarray(c["latitude"], float),
+            "lon": np.asarray(c["longitude"], float),
+            "alt": np.asarray(c["altitude"], float),
+        }
     return reject_unphysical(streams, counts, own)
 
 
@@ -185,8 +223,9 @@ def _ns(stream):
     return np.round(np.asarray(stream["t"], dtype=float) * 1e9).astype(np.int64)
 
 
-def streams_to_columns(streams: Mapping[str, Mapping[str, ArrayLike]],
-                       variances: Mapping[str, float] | None = None) -> dict[str, dict[str, np.ndarray]]:
+def streams_to_columns(
+    streams: Mapping[str, Mapping[str, ArrayLike]], variances: Mapping[str, float] | None = None
+) -> dict[str, dict[str, np.ndarray]]:
     """Message columns of the input topics from physics streams (simulator, importers, replay).
 
     variances: optional {topic: variance} to fill the messages' variance fields (0 = unknown).
@@ -197,18 +236,27 @@ def streams_to_columns(streams: Mapping[str, Mapping[str, ArrayLike]],
     if pr:
         ns = _ns(pr)
         for topic, name in PROBE_TOPICS.items():
-            out[topic] = {"stamp_ns": ns, "fluid_pressure": np.asarray(pr[name], float),
-                          "variance": np.full(ns.shape, float(variances.get(topic, 0.0)))}
+            out[topic] = {
+                "stamp_ns": ns,
+                "fluid_pressure": np.asarray(pr[name], float),
+                "variance": np.full(ns.shape, float(variances.get(topic, 0.0))),
+            }
     s = streams.get("temperature")
     if s:
         ns = _ns(s)
-        out["/air/total_temperature"] = {"stamp_ns": ns, "temperature": np.asarray(s["T_total"], float) - T0_C,
-                                         "variance": np.full(ns.shape, float(variances.get("/air/total_temperature", 0.0)))}
+        out["/air/total_temperature"] = {
+            "stamp_ns": ns,
+            "temperature": np.asarray(s["T_total"], float) - T0_C,
+            "variance": np.full(ns.shape, float(variances.get("/air/total_temperature", 0.0))),
+        }
     s = streams.get("humidity")
     if s:
         ns = _ns(s)
-        out["/air/relative_humidity"] = {"stamp_ns": ns, "relative_humidity": np.asarray(s["rh"], float),
-                                         "variance": np.full(ns.shape, float(variances.get("/air/relative_humidity", 0.0)))}
+        out["/air/relative_humidity"] = {
+            "stamp_ns": ns,
+            "relative_humidity": np.asarray(s["rh"], float),
+            "variance": np.full(ns.shape, float(variances.get("/air/relative_humidity", 0.0))),
+        }
     s = streams.get("attitude")
     if s:
         ns = _ns(s)
@@ -216,39 +264,65 @@ def streams_to_columns(streams: Mapping[str, Mapping[str, ArrayLike]],
         qx, qy, qz, qw = frames.quat_enu_flu_from_euler(s["roll"], s["pitch"], s["heading"])
         wx, wy, wz = frames.frd_to_flu(np.asarray(s["p"], float), s["q"], s["r"])
         zeros = np.zeros(n)
-        ax, ay, az = frames.frd_to_flu(np.asarray(s.get("a_x", zeros), float), s.get("a_y", zeros), s.get("a_z", zeros))
+        ax, ay, az = frames.frd_to_flu(
+            np.asarray(s.get("a_x", zeros), float), s.get("a_y", zeros), s.get("a_z", zeros)
+        )
         cov = np.zeros((n, 9))
-        out["/ins/imu"] = {"stamp_ns": ns, "orientation.x": qx, "orientation.y": qy, "orientation.z": qz,
-                           "orientation.w": qw, "orientation_covariance": cov,
-                           "angular_velocity.x": wx, "angular_velocity.y": np.asarray(wy, float),
-                           "angular_velocity.z": np.asarray(wz, float), "angular_velocity_covariance": cov,
-                           "linear_acceleration.x": np.asarray(ax, float), "linear_acceleration.y": np.asarray(ay, float),
-                           "linear_acceleration.z": np.asarray(az, float), "linear_acceleration_covariance": cov}
+        out["/ins/imu"] = {
+            "stamp_ns": ns,
+            "orientation.x": qx,
+            "orientation.y": qy,
+            "orientation.z": qz,
+            "orientation.w": qw,
+            "orientation_covariance": cov,
+            "angular_velocity.x": wx,
+            "angular_velocity.y": np.asarray(wy, float),
+            "angular_velocity.z": np.asarray(wz, float),
+            "angular_velocity_covariance": cov,
+            "linear_acceleration.x": np.asarray(ax, float),
+            "linear_acceleration.y": np.asarray(ay, float),
+            "linear_acceleration.z": np.asarray(az, float),
+            "linear_acceleration_covariance": cov,
+        }
     s = streams.get("velocity")
     if s:
         ns = _ns(s)
-        e, nn, u = frames.ned_to_enu(np.asarray(s["v_n"], float), np.asarray(s["v_e"], float),
-                                     np.asarray(s["v_d"], float))
+        e, nn, u = frames.ned_to_enu(
+            np.asarray(s["v_n"], float), np.asarray(s["v_e"], float), np.asarray(s["v_d"], float)
+        )
         z = np.zeros(ns.shape)
         cov = np.zeros((ns.shape[0], 36))
         cov[:, 21] = cov[:, 28] = cov[:, 35] = -1.0  # angular part unused
-        out["/ins/velocity"] = {"stamp_ns": ns, "twist.twist.linear.x": np.asarray(e, float),
-                                "twist.twist.linear.y": np.asarray(nn, float), "twist.twist.linear.z": np.asarray(u, float),
-                                "twist.twist.angular.x": z, "twist.twist.angular.y": z, "twist.twist.angular.z": z,
-                                "twist.covariance": cov}
+        out["/ins/velocity"] = {
+            "stamp_ns": ns,
+            "twist.twist.linear.x": np.asarray(e, float),
+            "twist.twist.linear.y": np.asarray(nn, float),
+            "twist.twist.linear.z": np.asarray(u, float),
+            "twist.twist.angular.x": z,
+            "twist.twist.angular.y": z,
+            "twist.twist.angular.z": z,
+            "twist.covariance": cov,
+        }
     s = streams.get("fix")
     if s:
         ns = _ns(s)
         n = ns.shape[0]
-        out["/ins/fix"] = {"stamp_ns": ns, "status.status": np.zeros(n, dtype=np.int8),
-                           "status.service": np.ones(n, dtype=np.uint16), "latitude": np.asarray(s["lat"], float),
-                           "longitude": np.asarray(s["lon"], float), "altitude": np.asarray(s["alt"], float),
-                           "position_covariance": np.zeros((n, 9)),
-                           "position_covariance_type": np.zeros(n, dtype=np.uint8)}
+        out["/ins/fix"] = {
+            "stamp_ns": ns,
+            "status.status": np.zeros(n, dtype=np.int8),
+            "status.service": np.ones(n, dtype=np.uint16),
+            "latitude": np.asarray(s["lat"], float),
+            "longitude": np.asarray(s["lon"], float),
+            "altitude": np.asarray(s["alt"], float),
+            "position_covariance": np.zeros((n, 9)),
+            "position_covariance_type": np.zeros(n, dtype=np.uint8),
+        }
     return out
 
 
-def air_to_columns(air: Mapping[str, ArrayLike], topics: Iterable[str] | None = None) -> dict[str, dict[str, np.ndarray]]:
+def air_to_columns(
+    air: Mapping[str, ArrayLike], topics: Iterable[str] | None = None
+) -> dict[str, dict[str, np.ndarray]]:
     """Message columns of the output topics (all, or those in ``topics``) from the estimator's
     ``air`` columns.
 
@@ -284,37 +358,76 @@ def _air_columns(air, ns, n, z, want):
         return cov
 
     if wanted("/wind"):
-        wind_cov = cov6({(0, 0): "var_u", (1, 1): "var_v", (2, 2): "var_w", (0, 1): "cov_uv",
-                         (0, 2): "cov_uw", (1, 2): "cov_vw"})
-        out["/wind"] = {"stamp_ns": ns, "twist.twist.linear.x": np.asarray(air["u"], float),
-                        "twist.twist.linear.y": np.asarray(air["v"], float), "twist.twist.linear.z": np.asarray(air["w"], float),
-                        "twist.twist.angular.x": z, "twist.twist.angular.y": z, "twist.twist.angular.z": z,
-                        "twist.covariance": wind_cov}
+        wind_cov = cov6(
+            {
+                (0, 0): "var_u",
+                (1, 1): "var_v",
+                (2, 2): "var_w",
+                (0, 1): "cov_uv",
+                (0, 2): "cov_uw",
+                (1, 2): "cov_vw",
+            }
+        )
+        out["/wind"] = {
+            "stamp_ns": ns,
+            "twist.twist.linear.x": np.asarray(air["u"], float),
+            "twist.twist.linear.y": np.asarray(air["v"], float),
+            "twist.twist.linear.z": np.asarray(air["w"], float),
+            "twist.twist.angular.x": z,
+            "twist.twist.angular.y": z,
+            "twist.twist.angular.z": z,
+            "twist.covariance": wind_cov,
+        }
     if wanted("/air_data/flow"):
-        out["/air_data/flow"] = {"stamp_ns": ns, "vector.x": np.asarray(air["tas"], float),
-                                 "vector.y": np.asarray(air["alpha"], float), "vector.z": np.asarray(air["beta"], float)}
+        out["/air_data/flow"] = {
+            "stamp_ns": ns,
+            "vector.x": np.asarray(air["tas"], float),
+            "vector.y": np.asarray(air["alpha"], float),
+            "vector.z": np.asarray(air["beta"], float),
+        }
     if wanted("/air_data/velocity"):
         # body FRD -> FLU flips y and z: the variances stay, the covariances with one flipped axis change sign
         ua_cov = np.zeros((n, 36))
-        for (i, j), key, sign in (((0, 0), "var_ua_x", 1), ((1, 1), "var_ua_y", 1), ((2, 2), "var_ua_z", 1),
-                                  ((0, 1), "cov_ua_xy", -1), ((0, 2), "cov_ua_xz", -1), ((1, 2), "cov_ua_yz", 1)):
+        for (i, j), key, sign in (
+            ((0, 0), "var_ua_x", 1),
+            ((1, 1), "var_ua_y", 1),
+            ((2, 2), "var_ua_z", 1),
+            ((0, 1), "cov_ua_xy", -1),
+            ((0, 2), "cov_ua_xz", -1),
+            ((1, 2), "cov_ua_yz", 1),
+        ):
             if key in air:
                 ua_cov[:, 6 * i + j] = ua_cov[:, 6 * j + i] = sign * np.asarray(air[key])
         ua_cov[:, 21] = ua_cov[:, 28] = ua_cov[:, 35] = -1.0
         fx, fy, fz = frames.frd_to_flu(np.asarray(air["ua_x"], float), air["ua_y"], air["ua_z"])
         out["/air_data/velocity"] = {
-            "stamp_ns": ns, "twist.twist.linear.x": fx, "twist.twist.linear.y": np.asarray(fy, float),
-            "twist.twist.linear.z": np.asarray(fz, float), "twist.twist.angular.x": z,
-            "twist.twist.angular.y": z, "twist.twist.angular.z": z, "twist.covariance": ua_cov}
+            "stamp_ns": ns,
+            "twist.twist.linear.x": fx,
+            "twist.twist.linear.y": np.asarray(fy, float),
+            "twist.twist.linear.z": np.asarray(fz, float),
+            "twist.twist.angular.x": z,
+            "twist.twist.angular.y": z,
+            "twist.twist.angular.z": z,
+            "twist.covariance": ua_cov,
+        }
     if wanted("/air_data/static_pressure"):
-        out["/air_data/static_pressure"] = {"stamp_ns": ns, "fluid_pressure": np.asarray(air["p_s"], float),
-                                            "variance": np.asarray(air.get("var_p_s", z), float)}
+        out["/air_data/static_pressure"] = {
+            "stamp_ns": ns,
+            "fluid_pressure": np.asarray(air["p_s"], float),
+            "variance": np.asarray(air.get("var_p_s", z), float),
+        }
     if wanted("/air_data/dynamic_pressure"):
-        out["/air_data/dynamic_pressure"] = {"stamp_ns": ns, "fluid_pressure": np.asarray(air["q_c"], float),
-                                             "variance": np.asarray(air.get("var_q_c", z), float)}
+        out["/air_data/dynamic_pressure"] = {
+            "stamp_ns": ns,
+            "fluid_pressure": np.asarray(air["q_c"], float),
+            "variance": np.asarray(air.get("var_q_c", z), float),
+        }
     if wanted("/air_data/static_temperature"):
-        out["/air_data/static_temperature"] = {"stamp_ns": ns, "temperature": np.asarray(air["T_s"], float) - T0_C,
-                                               "variance": np.asarray(air.get("var_T_s", z), float)}
+        out["/air_data/static_temperature"] = {
+            "stamp_ns": ns,
+            "temperature": np.asarray(air["T_s"], float) - T0_C,
+            "variance": np.asarray(air.get("var_T_s", z), float),
+        }
     return out
 
 
@@ -322,18 +435,28 @@ def columns_to_air(topic_columns: Mapping[str, Mapping[str, np.ndarray | str]]) 
     """The estimator's ``air`` columns back from output-topic message columns (tests, display)."""
     w = topic_columns["/wind"]
     f = topic_columns["/air_data/flow"]
-    air = {"t_ns": _t(w), "t": _seconds(_t(w)), "u": np.asarray(w["twist.twist.linear.x"], float),
-           "v": np.asarray(w["twist.twist.linear.y"], float), "w": np.asarray(w["twist.twist.linear.z"], float),
-           "tas": np.asarray(f["vector.x"], float), "alpha": np.asarray(f["vector.y"], float),
-           "beta": np.asarray(f["vector.z"], float)}
+    air = {
+        "t_ns": _t(w),
+        "t": _seconds(_t(w)),
+        "u": np.asarray(w["twist.twist.linear.x"], float),
+        "v": np.asarray(w["twist.twist.linear.y"], float),
+        "w": np.asarray(w["twist.twist.linear.z"], float),
+        "tas": np.asarray(f["vector.x"], float),
+        "alpha": np.asarray(f["vector.y"], float),
+        "beta": np.asarray(f["vector.z"], float),
+    }
     cov = np.asarray(w["twist.covariance"], float)
     air["var_u"], air["var_v"], air["var_w"] = cov[:, 0], cov[:, 7], cov[:, 14]
     if "/air_data/velocity" in topic_columns:
         c = topic_columns["/air_data/velocity"]
-        x, y, z = frames.frd_to_flu(np.asarray(c["twist.twist.linear.x"], float), c["twist.twist.linear.y"],
-                                    c["twist.twist.linear.z"])
+        x, y, z = frames.frd_to_flu(
+            np.asarray(c["twist.twist.linear.x"], float), c["twist.twist.linear.y"], c["twist.twist.linear.z"]
+        )
         air["ua_x"], air["ua_y"], air["ua_z"] = x, np.asarray(y, float), np.asarray(z, float)
-    for topic, key, off in (("/air_data/static_pressure", "p_s", 0.0), ("/air_data/dynamic_pressure", "q_c", 0.0)):
+    for topic, key, off in (
+        ("/air_data/static_pressure", "p_s", 0.0),
+        ("/air_data/dynamic_pressure", "q_c", 0.0),
+    ):
         if topic in topic_columns:
             air[key] = np.asarray(topic_columns[topic]["fluid_pressure"], float) + off
     if "/air_data/static_temperature" in topic_columns:

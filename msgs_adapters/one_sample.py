@@ -9,15 +9,15 @@ message with one ``struct`` call (``ros.FixedEncoder``); the payloads are byte-i
 inputs are physics records (NED, FRD, Euler angles in rad, kelvin), the payloads ROS (ENU, FLU,
 quaternions, deg C), as everywhere in ``msgs_adapters``.
 """
+
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
 
-from wind_node.physics.frames import quat_enu_flu_from_euler
-
 from msgs_adapters.convert import PROBE_TOPICS, T0_C
 from msgs_adapters.ros import fixed_encoder
 from msgs_adapters.topics import topic_spec
+from wind_node.physics.frames import quat_enu_flu_from_euler
 
 # reads (or batches) of up to this many samples take these functions; more take the numpy path
 ONE_SAMPLE_MAX = 4
@@ -36,12 +36,17 @@ def _encoder(topic: str, frames):
     if enc is None:
         spec = topic_spec(topic)
         enc = _ENCODERS[(topic, frame)] = fixed_encoder(
-            spec.msgtype, spec.frame_id if frame is None else frame).encode
+            spec.msgtype, spec.frame_id if frame is None else frame
+        ).encode
     return enc
 
 
-def ins_payloads(records: dict, known_rates: Sequence[int] | None = None,
-                 known_vd: Sequence[int] | None = None, frames: Mapping[str, str] | None = None) -> dict:
+def ins_payloads(
+    records: dict,
+    known_rates: Sequence[int] | None = None,
+    known_vd: Sequence[int] | None = None,
+    frames: Mapping[str, str] | None = None,
+) -> dict:
     """{topic: [payload per sample]} of the INS records ({'/ins/imu': attitude record,
     '/ins/velocity': velocity record, '/ins/fix': fix record}, each ``t_ns`` + its stream's columns
     as sequences, or None). ``known_rates`` / ``known_vd``: per sample, 0 where the source gave no
@@ -53,13 +58,30 @@ def ins_payloads(records: dict, known_rates: Sequence[int] | None = None,
         enc = _encoder(IMU, frames)
         pays = []
         for i, t in enumerate(att['t_ns']):
-            x, y, z, w = quat_enu_flu_from_euler(att['roll'][i], att['pitch'][i],
-                                                 att['heading'][i], scalar=True)
-            rate_cov = [-1.0] + _ZERO9[1:] if known_rates is not None and known_rates[i] == 0 \
-                else _ZERO9
-            pays.append(enc(t, [x, y, z, w, *_ZERO9,
-                                att['p'][i], -att['q'][i], -att['r'][i], *rate_cov,
-                                att['a_x'][i], -att['a_y'][i], -att['a_z'][i], *rate_cov]))
+            x, y, z, w = quat_enu_flu_from_euler(
+                att['roll'][i], att['pitch'][i], att['heading'][i], scalar=True
+            )
+            rate_cov = [-1.0] + _ZERO9[1:] if known_rates is not None and known_rates[i] == 0 else _ZERO9
+            pays.append(
+                enc(
+                    t,
+                    [
+                        x,
+                        y,
+                        z,
+                        w,
+                        *_ZERO9,
+                        att['p'][i],
+                        -att['q'][i],
+                        -att['r'][i],
+                        *rate_cov,
+                        att['a_x'][i],
+                        -att['a_y'][i],
+                        -att['a_z'][i],
+                        *rate_cov,
+                    ],
+                )
+            )
         out[IMU] = pays
     vel = records.get(VEL)
     if vel:
@@ -75,8 +97,10 @@ def ins_payloads(records: dict, known_rates: Sequence[int] | None = None,
     fix = records.get(FIX)
     if fix:
         enc = _encoder(FIX, frames)
-        out[FIX] = [enc(t, [0, 1, fix['lat'][i], fix['lon'][i], fix['alt'][i], *_ZERO9, 0])
-                    for i, t in enumerate(fix['t_ns'])]
+        out[FIX] = [
+            enc(t, [0, 1, fix['lat'][i], fix['lon'][i], fix['alt'][i], *_ZERO9, 0])
+            for i, t in enumerate(fix['t_ns'])
+        ]
     return out
 
 
@@ -116,10 +140,22 @@ def _cov6(air, i, elements):
     return row
 
 
-_WIND_COV = (((0, 0), 'var_u', 1), ((1, 1), 'var_v', 1), ((2, 2), 'var_w', 1),
-             ((0, 1), 'cov_uv', 1), ((0, 2), 'cov_uw', 1), ((1, 2), 'cov_vw', 1))
-_UA_COV = (((0, 0), 'var_ua_x', 1), ((1, 1), 'var_ua_y', 1), ((2, 2), 'var_ua_z', 1),
-           ((0, 1), 'cov_ua_xy', -1), ((0, 2), 'cov_ua_xz', -1), ((1, 2), 'cov_ua_yz', 1))
+_WIND_COV = (
+    ((0, 0), 'var_u', 1),
+    ((1, 1), 'var_v', 1),
+    ((2, 2), 'var_w', 1),
+    ((0, 1), 'cov_uv', 1),
+    ((0, 2), 'cov_uw', 1),
+    ((1, 2), 'cov_vw', 1),
+)
+_UA_COV = (
+    ((0, 0), 'var_ua_x', 1),
+    ((1, 1), 'var_ua_y', 1),
+    ((2, 2), 'var_ua_z', 1),
+    ((0, 1), 'cov_ua_xy', -1),
+    ((0, 2), 'cov_ua_xz', -1),
+    ((1, 2), 'cov_ua_yz', 1),
+)
 
 
 def output_payloads(air: dict, topics: Iterable[str], frames: Mapping[str, str] | None = None) -> dict:
@@ -139,21 +175,23 @@ def output_payloads(air: dict, topics: Iterable[str], frames: Mapping[str, str] 
     for topic in topics:
         enc = _encoder(topic, frames)
         if topic == '/wind':
-            out[topic] = [enc(t, [f('u', i), f('v', i), f('w', i), 0.0, 0.0, 0.0,
-                                  *_cov6(air, i, _WIND_COV)]) for i, t in enumerate(t_ns)]
+            out[topic] = [
+                enc(t, [f('u', i), f('v', i), f('w', i), 0.0, 0.0, 0.0, *_cov6(air, i, _WIND_COV)])
+                for i, t in enumerate(t_ns)
+            ]
         elif topic == '/air_data/flow':
-            out[topic] = [enc(t, [f('tas', i), f('alpha', i), f('beta', i)])
-                          for i, t in enumerate(t_ns)]
+            out[topic] = [enc(t, [f('tas', i), f('alpha', i), f('beta', i)]) for i, t in enumerate(t_ns)]
         elif topic == '/air_data/velocity':
-            out[topic] = [enc(t, [f('ua_x', i), -f('ua_y', i), -f('ua_z', i), 0.0, 0.0, 0.0,
-                                  *_cov6(air, i, _UA_COV)]) for i, t in enumerate(t_ns)]
+            out[topic] = [
+                enc(t, [f('ua_x', i), -f('ua_y', i), -f('ua_z', i), 0.0, 0.0, 0.0, *_cov6(air, i, _UA_COV)])
+                for i, t in enumerate(t_ns)
+            ]
         elif topic == '/air_data/static_pressure':
             out[topic] = [enc(t, [f('p_s', i), var('var_p_s', i)]) for i, t in enumerate(t_ns)]
         elif topic == '/air_data/dynamic_pressure':
             out[topic] = [enc(t, [f('q_c', i), var('var_q_c', i)]) for i, t in enumerate(t_ns)]
         elif topic == '/air_data/static_temperature':
-            out[topic] = [enc(t, [f('T_s', i) - T0_C, var('var_T_s', i)])
-                          for i, t in enumerate(t_ns)]
+            out[topic] = [enc(t, [f('T_s', i) - T0_C, var('var_T_s', i)]) for i, t in enumerate(t_ns)]
         else:
             raise ValueError(f'{topic}: not an output topic of the estimator')
     return out

@@ -12,12 +12,13 @@ QoS used by the graph (see ``shared/reference/ros2-notes.md`` section 6 and the 
 - subscribers to publishers that only offer BEST_EFFORT fall back to BEST_EFFORT (rosbag2's
   rule), since a RELIABLE reader would not match them.
 """
+
 from __future__ import annotations
 
 import importlib
 import struct
 from collections.abc import Iterable, Mapping, Sequence
-from functools import lru_cache
+from functools import cache
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -55,7 +56,7 @@ _STAMP_LE = struct.Struct('<iI')
 _STAMP_BE = struct.Struct('>iI')
 
 
-@lru_cache(maxsize=None)
+@cache
 def msg_class(msgtype: str) -> type:
     """The rclpy message class of ``pkg/msg/Name`` (ValueError for an unknown type)."""
     try:
@@ -70,30 +71,45 @@ def publisher_qos(depth: int = 100, keep_all: bool = False) -> QoSProfile:
     ``keep_all`` (the player): KEEP_ALL, so a reader that falls behind holds the publisher back
     (its ``publish`` blocks) instead of losing what it has not acknowledged."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
     if keep_all:
-        return QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1,
-                          reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.VOLATILE)
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(depth),
-                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_ALL,
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.VOLATILE,
+        )
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=int(depth),
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )
 
 
 def subscriber_qos(lossless: bool = True, depth: int = 100, best_effort: bool = False) -> QoSProfile:
     """QoS of the graph's subscribers: RELIABLE KEEP_ALL when ``lossless`` (nothing overwritten
     while the reader is busy), else KEEP_LAST ``depth``; BEST_EFFORT when asked."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
     rel = ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE
     if lossless and not best_effort:
-        return QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1, reliability=rel,
-                          durability=DurabilityPolicy.VOLATILE)
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(depth), reliability=rel,
-                      durability=DurabilityPolicy.VOLATILE)
+        return QoSProfile(
+            history=HistoryPolicy.KEEP_ALL, depth=1, reliability=rel, durability=DurabilityPolicy.VOLATILE
+        )
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=int(depth),
+        reliability=rel,
+        durability=DurabilityPolicy.VOLATILE,
+    )
 
 
 def adapted_qos(node: Node, topic: str, lossless: bool = True, depth: int = 100) -> tuple[QoSProfile, list]:
     """Subscriber QoS matching the publishers now on ``topic``: BEST_EFFORT if every publisher
     offers only BEST_EFFORT, else :func:`subscriber_qos`. Returns (profile, offered profiles)."""
     from rclpy.qos import ReliabilityPolicy
+
     infos = node.get_publishers_info_by_topic(topic)
     offered = [i.qos_profile for i in infos]
     all_be = bool(offered) and all(q.reliability == ReliabilityPolicy.BEST_EFFORT for q in offered)
@@ -105,13 +121,15 @@ def qos_spec_of_profile(profile: QoSProfile) -> QosSpec:
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
     from msgs_adapters.topics import QosSpec
+
     return QosSpec(
-        reliability='best_effort' if profile.reliability == ReliabilityPolicy.BEST_EFFORT
-        else 'reliable',
+        reliability='best_effort' if profile.reliability == ReliabilityPolicy.BEST_EFFORT else 'reliable',
         depth=int(profile.depth),
         history='keep_all' if profile.history == HistoryPolicy.KEEP_ALL else 'keep_last',
-        durability='transient_local' if profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
-        else 'volatile')
+        durability='transient_local'
+        if profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+        else 'volatile',
+    )
 
 
 def raw_stamp_ns(raw: bytes) -> int | None:
@@ -150,6 +168,7 @@ def quiet_subscription_events() -> SubscriptionEventCallbacks:
     SingleThreadedExecutor adds to its wait set on every wake-up). Incompatible QoS shows as a
     silent, unmatched topic on /diagnostics instead of a log line."""
     from rclpy.event_handler import SubscriptionEventCallbacks
+
     return SubscriptionEventCallbacks(use_default_callbacks=False)
 
 
@@ -159,12 +178,35 @@ def quiet_subscription_events() -> SubscriptionEventCallbacks:
 # does one message in 5-15 us. Same columns, same layout rules (XCDR1 little-endian, every
 # primitive aligned to its size counted from the body start); larger batches go to ``cdr``.
 
-_STRUCT_CODES = {'bool': '?', 'byte': 'B', 'char': 'B', 'octet': 'B', 'uint8': 'B',
-                 'int8': 'b', 'uint16': 'H', 'int16': 'h', 'uint32': 'I', 'int32': 'i',
-                 'uint64': 'Q', 'int64': 'q', 'float32': 'f', 'float64': 'd'}
-_NP_TYPES = {'?': 'bool', 'B': 'uint8', 'b': 'int8', 'H': 'uint16', 'h': 'int16',
-             'I': 'uint32', 'i': 'int32', 'Q': 'uint64', 'q': 'int64', 'f': 'float32',
-             'd': 'float64'}
+_STRUCT_CODES = {
+    'bool': '?',
+    'byte': 'B',
+    'char': 'B',
+    'octet': 'B',
+    'uint8': 'B',
+    'int8': 'b',
+    'uint16': 'H',
+    'int16': 'h',
+    'uint32': 'I',
+    'int32': 'i',
+    'uint64': 'Q',
+    'int64': 'q',
+    'float32': 'f',
+    'float64': 'd',
+}
+_NP_TYPES = {
+    '?': 'bool',
+    'B': 'uint8',
+    'b': 'int8',
+    'H': 'uint16',
+    'h': 'int16',
+    'I': 'uint32',
+    'i': 'int32',
+    'Q': 'uint64',
+    'q': 'int64',
+    'f': 'float32',
+    'd': 'float64',
+}
 _TIME = ('builtin_interfaces/msg/Time', 'builtin_interfaces/msg/Duration')
 SMALL_BATCH = 16
 
@@ -173,6 +215,7 @@ def _flat_items(msgtype: str, prefix: str = ''):
     """[(column, kind, code, count)] of a fixed-layout type, None if it has sequences or
     non-primitive arrays (kind: 'value', 'time', 'string')."""
     from msgs_adapters.cdr import fielddefs
+
     out = []
     for name, (nodetype, detail) in fielddefs(msgtype)[1]:
         path = prefix + name
@@ -254,7 +297,7 @@ class SmallCodec:
             # offset of the string length: everything before it is fixed
             if self.has_string:
                 off, pos = 4, 0
-                for col, kind, code, count in self.items:
+                for _col, kind, code, count in self.items:
                     if kind == 'string':
                         off = 4 + pos + (-pos % 4)
                         break
@@ -283,7 +326,7 @@ class SmallCodec:
             off = self._strlen_off
             if len(raw) < off + 4:
                 return False
-            slen = int.from_bytes(raw[off:off + 4], 'little')
+            slen = int.from_bytes(raw[off : off + 4], 'little')
             if slen > len(raw):
                 return False
         size = self._layout(slen).size
@@ -292,6 +335,7 @@ class SmallCodec:
     def decode(self, raws: Sequence[bytes]) -> dict[str, np.ndarray | str]:
         """Columns of ``raws`` (list of bytes); raises ``cdr.CdrError`` for a bad payload."""
         from msgs_adapters import cdr
+
         if self.items is None or len(raws) > SMALL_BATCH:
             return cdr.decode(self.msgtype, raws)
         rows = []
@@ -303,11 +347,10 @@ class SmallCodec:
             if self.has_string:
                 if len(raw) < self._strlen_off + 4:
                     raise cdr.CdrError(f'{self.msgtype}: payload shorter than its fixed prefix')
-                slen = int.from_bytes(raw[self._strlen_off:self._strlen_off + 4], 'little')
+                slen = int.from_bytes(raw[self._strlen_off : self._strlen_off + 4], 'little')
             lay = self._layout(slen)
             if not lay.size <= len(raw) <= lay.size + 3:
-                raise cdr.CdrError(f'{self.msgtype}: payload of {len(raw)} bytes, expected '
-                                   f'{lay.size}')
+                raise cdr.CdrError(f'{self.msgtype}: payload of {len(raw)} bytes, expected ' f'{lay.size}')
             rows.append(lay.struct.unpack_from(raw))
             strings.append(lay)
         n = len(rows)
@@ -322,11 +365,14 @@ class SmallCodec:
                 k += 1
             elif kind == 'string':
                 vals = [r[k].rstrip(b'\x00').decode('utf-8', 'replace') for r in rows]
-                cols[col] = vals[0] if n and all(v == vals[0] for v in vals) else (
-                    '' if not n else np.array(vals, dtype=object))
+                cols[col] = (
+                    vals[0]
+                    if n and all(v == vals[0] for v in vals)
+                    else ('' if not n else np.array(vals, dtype=object))
+                )
                 k += 1
             elif count:
-                cols[col] = np.array([r[k:k + count] for r in rows], dtype=dtype).reshape(n, count)
+                cols[col] = np.array([r[k : k + count] for r in rows], dtype=dtype).reshape(n, count)
                 k += count
             else:
                 cols[col] = np.array([r[k] for r in rows], dtype=dtype)
@@ -335,7 +381,8 @@ class SmallCodec:
             return cdr.decode(self.msgtype, raws)  # several string lengths: rare
         return cols
 
-@lru_cache(maxsize=None)
+
+@cache
 def small_codec(msgtype: str) -> SmallCodec:
     return SmallCodec(msgtype)
 
@@ -348,9 +395,13 @@ class HeaderDoublesEncoder:
 
     def __init__(self, msgtype: str, frame_id: str):
         items = _flat_items(msgtype)
-        if (not items or len(items) < 3 or items[0][:2] != ('stamp_ns', 'time')
-                or items[1][:2] != ('frame_id', 'string')
-                or any(k != 'value' or c != 'd' for _, k, c, _ in items[2:])):
+        if (
+            not items
+            or len(items) < 3
+            or items[0][:2] != ('stamp_ns', 'time')
+            or items[1][:2] != ('frame_id', 'string')
+            or any(k != 'value' or c != 'd' for _, k, c, _ in items[2:])
+        ):
             raise ValueError(f'{msgtype} is not a header followed by float64 fields')
         self.msgtype = msgtype
         self.columns = []  # (column, first index, width, is_array)
@@ -370,6 +421,7 @@ class HeaderDoublesEncoder:
         unknown = set(columns) - self.known
         if unknown:
             from msgs_adapters.cdr import CdrError
+
             raise CdrError(f'{self.msgtype}: unknown column(s) {sorted(unknown)}')
         head = b'\x00\x01\x00\x00'
         if len(columns['stamp_ns']) == 1:  # the live case: Python floats, no numpy set-up
@@ -386,15 +438,15 @@ class HeaderDoublesEncoder:
                 continue
             v = np.asarray(v, float)
             if is_array:
-                mat[:, k:k + w] = v.reshape(-1, w) if v.ndim else v
+                mat[:, k : k + w] = v.reshape(-1, w) if v.ndim else v
             else:
                 mat[:, k] = v
         sec, nsec = np.divmod(t, NS)
         pack = _STAMP_LE.pack
         tail = self.tail
-        return [head + pack(s, ns) + tail + row.tobytes()
-                for s, ns, row in zip(sec.tolist(), nsec.tolist(), mat)]
-
+        return [
+            head + pack(s, ns) + tail + row.tobytes() for s, ns, row in zip(sec.tolist(), nsec.tolist(), mat)
+        ]
 
     def _one_row(self, columns) -> list | None:
         """The float64 fields of one message as a list (None: shapes the array path handles)."""
@@ -411,7 +463,7 @@ class HeaderDoublesEncoder:
             if is_array:
                 if not isinstance(v, list) or len(v) != w:
                     return None
-                row[k:k + w] = [float(x) for x in v]
+                row[k : k + w] = [float(x) for x in v]
             else:
                 row[k] = float(v)
         return row
@@ -426,16 +478,21 @@ class FixedEncoder:
 
     def __init__(self, msgtype: str, frame_id: str):
         from msgs_adapters import cdr
+
         items = _flat_items(msgtype)
-        if (not items or items[0][:2] != ('stamp_ns', 'time') or items[1][:2] != ('frame_id', 'string')
-                or any(k != 'value' for _, k, _c, _n in items[2:])):
+        if (
+            not items
+            or items[0][:2] != ('stamp_ns', 'time')
+            or items[1][:2] != ('frame_id', 'string')
+            or any(k != 'value' for _, k, _c, _n in items[2:])
+        ):
             raise ValueError(f'{msgtype} is not a header followed by fixed-size fields')
         self.msgtype = msgtype
         self.fields = [(col, max(count, 1)) for col, _k, _c, count in items[2:]]
         self.width = sum(w for _, w in self.fields)
         raw = frame_id.encode() + b'\x00'
         lay = _Layout(items, len(raw))
-        self._struct = struct.Struct('<' + lay.fmt[len('<4x'):])
+        self._struct = struct.Struct('<' + lay.fmt[len('<4x') :])
         self._frame = (len(raw), raw)
         zero = cdr.encode(msgtype, {'stamp_ns': np.zeros(1, np.int64)}, frame_id)
         size = int(zero.lengths[0])
@@ -448,13 +505,13 @@ class FixedEncoder:
         return b'\x00\x01\x00\x00' + self._struct.pack(sec, nsec, *self._frame, *values) + self._pad
 
 
-@lru_cache(maxsize=None)
+@cache
 def fixed_encoder(msgtype: str, frame_id: str) -> FixedEncoder:
     """:class:`FixedEncoder` of ``msgtype`` with ``frame_id`` (cached)."""
     return FixedEncoder(msgtype, frame_id)
 
 
-@lru_cache(maxsize=None)
+@cache
 def header_doubles_encoder(msgtype: str, frame_id: str) -> HeaderDoublesEncoder | None:
     """:class:`HeaderDoublesEncoder` for ``msgtype``, or None when the type has other fields."""
     try:
@@ -465,6 +522,7 @@ def header_doubles_encoder(msgtype: str, frame_id: str) -> HeaderDoublesEncoder 
 
 def serialize(msg: object) -> bytes:
     from rclpy.serialization import serialize_message
+
     return serialize_message(msg)
 
 
@@ -477,14 +535,16 @@ def clock_payload(t_ns: int) -> bytes:
 _LEVELS = {'ok': 0, 'warn': 1, 'error': 2, 'stale': 3}
 
 
-def diagnostic_array(stamp_ns: int,
-                     statuses: Iterable[tuple[str, str, str, str, Mapping[str, object]]]) -> object:
+def diagnostic_array(
+    stamp_ns: int, statuses: Iterable[tuple[str, str, str, str, Mapping[str, object]]]
+) -> object:
     """A diagnostic_msgs/DiagnosticArray message object.
 
     ``statuses``: iterable of (name, level 'ok'|'warn'|'error'|'stale', message, hardware_id,
     {key: value}) tuples; values are formatted with ``str`` (floats with 6 significant digits).
     """
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
     arr = DiagnosticArray()
     sec, nsec = divmod(int(stamp_ns), NS)
     arr.header.stamp.sec, arr.header.stamp.nanosec = sec, nsec
@@ -495,7 +555,6 @@ def diagnostic_array(stamp_ns: int,
         st.message = str(message)[:200]
         st.hardware_id = str(hw)
         for k, v in values.items():
-            st.values.append(KeyValue(key=str(k), value=f'{v:.6g}' if isinstance(v, float)
-                                      else str(v)))
+            st.values.append(KeyValue(key=str(k), value=f'{v:.6g}' if isinstance(v, float) else str(v)))
         arr.status.append(st)
     return arr

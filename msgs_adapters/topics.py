@@ -90,42 +90,135 @@ class TopicSpec:
 _FP = 'sensor_msgs/msg/FluidPressure'
 _TWIST = 'geometry_msgs/msg/TwistWithCovarianceStamped'
 
-TOPICS: dict[str, TopicSpec] = {spec.topic: spec for spec in (
-    TopicSpec('/probe/static_pressure', _FP, 'probe', SENSOR_QOS, 'input',
-              'indicated static pressure p_si, Pa'),
-    TopicSpec('/probe/dynamic_pressure', _FP, 'probe', SENSOR_QOS, 'input',
-              'indicated dynamic pressure q_ci, Pa (differential)'),
-    TopicSpec('/probe/alpha_pressure', _FP, 'probe', SENSOR_QOS, 'input',
-              'vertical differential pressure dp_alpha, Pa, positive for positive alpha'),
-    TopicSpec('/probe/beta_pressure', _FP, 'probe', SENSOR_QOS, 'input',
-              'horizontal differential pressure dp_beta, Pa, positive for positive beta'),
-    TopicSpec('/air/total_temperature', 'sensor_msgs/msg/Temperature', 'probe', SENSOR_QOS,
-              'input', 'total air temperature in the probe housing, degC'),
-    TopicSpec('/air/relative_humidity', 'sensor_msgs/msg/RelativeHumidity', 'probe', SENSOR_QOS,
-              'input', 'relative humidity, 0..1'),
-    TopicSpec('/ins/imu', 'sensor_msgs/msg/Imu', 'base_link', SENSOR_QOS, 'input',
-              'orientation of base_link in enu, body rates and acceleration (FLU)'),
-    TopicSpec('/ins/velocity', _TWIST, 'enu', SENSOR_QOS, 'input',
-              'ground velocity of the INS reference point in enu, m/s'),
-    TopicSpec('/ins/fix', 'sensor_msgs/msg/NavSatFix', 'base_link', SENSOR_QOS, 'input',
-              'WGS-84 latitude, longitude (deg), ellipsoidal altitude (m)'),
-    TopicSpec('/wind', _TWIST, 'enu', OUTPUT_QOS, 'output',
-              'wind (u east, v north, w up) m/s with its covariance'),
-    TopicSpec('/air_data/flow', 'geometry_msgs/msg/Vector3Stamped', 'base_link', OUTPUT_QOS,
-              'output', 'x = TAS (m/s), y = alpha (rad), z = beta (rad)'),
-    TopicSpec('/air_data/velocity', _TWIST, 'base_link', OUTPUT_QOS, 'output',
-              'aircraft velocity relative to the air, FLU, m/s'),
-    TopicSpec('/air_data/static_pressure', _FP, 'probe', OUTPUT_QOS, 'output',
-              'corrected static pressure p_s, Pa'),
-    TopicSpec('/air_data/dynamic_pressure', _FP, 'probe', OUTPUT_QOS, 'output',
-              'corrected dynamic pressure q_c, Pa'),
-    TopicSpec('/air_data/static_temperature', 'sensor_msgs/msg/Temperature', 'probe', OUTPUT_QOS,
-              'output', 'static air temperature, degC'),
-    TopicSpec('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', '', DEFAULT_QOS, 'output',
-              'per-stream health'),
-    TopicSpec('/clock', 'rosgraph_msgs/msg/Clock', '', CLOCK_QOS, 'system',
-              'simulated time for replays'),
-)}
+TOPICS: dict[str, TopicSpec] = {
+    spec.topic: spec
+    for spec in (
+        TopicSpec(
+            '/probe/static_pressure', _FP, 'probe', SENSOR_QOS, 'input', 'indicated static pressure p_si, Pa'
+        ),
+        TopicSpec(
+            '/probe/dynamic_pressure',
+            _FP,
+            'probe',
+            SENSOR_QOS,
+            'input',
+            'indicated dynamic pressure q_ci, Pa (differential)',
+        ),
+        TopicSpec(
+            '/probe/alpha_pressure',
+            _FP,
+            'probe',
+            SENSOR_QOS,
+            'input',
+            'vertical differential pressure dp_alpha, Pa, positive for positive alpha',
+        ),
+        TopicSpec(
+            '/probe/beta_pressure',
+            _FP,
+            'probe',
+            SENSOR_QOS,
+            'input',
+            'horizontal differential pressure dp_beta, Pa, positive for positive beta',
+        ),
+        TopicSpec(
+            '/air/total_temperature',
+            'sensor_msgs/msg/Temperature',
+            'probe',
+            SENSOR_QOS,
+            'input',
+            'total air temperature in the probe housing, degC',
+        ),
+        TopicSpec(
+            '/air/relative_humidity',
+            'sensor_msgs/msg/RelativeHumidity',
+            'probe',
+            SENSOR_QOS,
+            'input',
+            'relative humidity, 0..1',
+        ),
+        TopicSpec(
+            '/ins/imu',
+            'sensor_msgs/msg/Imu',
+            'base_link',
+            SENSOR_QOS,
+            'input',
+            'orientation of base_link in enu, body rates and acceleration (FLU)',
+        ),
+        TopicSpec(
+            '/ins/velocity',
+            _TWIST,
+            'enu',
+            SENSOR_QOS,
+            'input',
+            'ground velocity of the INS reference point in enu, m/s',
+        ),
+        TopicSpec(
+            '/ins/fix',
+            'sensor_msgs/msg/NavSatFix',
+            'base_link',
+            SENSOR_QOS,
+            'input',
+            'WGS-84 latitude, longitude (deg), ellipsoidal altitude (m)',
+        ),
+        TopicSpec(
+            '/wind',
+            _TWIST,
+            'enu',
+            OUTPUT_QOS,
+            'output',
+            'wind (u east, v north, w up) m/s with its covariance',
+        ),
+        TopicSpec(
+            '/air_data/flow',
+            'geometry_msgs/msg/Vector3Stamped',
+            'base_link',
+            OUTPUT_QOS,
+            'output',
+            'x = TAS (m/s), y = alpha (rad), z = beta (rad)',
+        ),
+        TopicSpec(
+            '/air_data/velocity',
+            _TWIST,
+            'base_link',
+            OUTPUT_QOS,
+            'output',
+            'aircraft velocity relative to the air, FLU, m/s',
+        ),
+        TopicSpec(
+            '/air_data/static_pressure',
+            _FP,
+            'probe',
+            OUTPUT_QOS,
+            'output',
+            'corrected static pressure p_s, Pa',
+        ),
+        TopicSpec(
+            '/air_data/dynamic_pressure',
+            _FP,
+            'probe',
+            OUTPUT_QOS,
+            'output',
+            'corrected dynamic pressure q_c, Pa',
+        ),
+        TopicSpec(
+            '/air_data/static_temperature',
+            'sensor_msgs/msg/Temperature',
+            'probe',
+            OUTPUT_QOS,
+            'output',
+            'static air temperature, degC',
+        ),
+        TopicSpec(
+            '/diagnostics',
+            'diagnostic_msgs/msg/DiagnosticArray',
+            '',
+            DEFAULT_QOS,
+            'output',
+            'per-stream health',
+        ),
+        TopicSpec('/clock', 'rosgraph_msgs/msg/Clock', '', CLOCK_QOS, 'system', 'simulated time for replays'),
+    )
+}
 
 INPUT_TOPICS: tuple[str, ...] = tuple(t for t, s in TOPICS.items() if s.direction == 'input')
 OUTPUT_TOPICS: tuple[str, ...] = tuple(t for t, s in TOPICS.items() if s.direction == 'output')
@@ -159,8 +252,12 @@ def rclpy_qos(topic_or_qos: str | QosSpec) -> QoSProfile:
     return QoSProfile(
         history=HistoryPolicy.KEEP_ALL if qos.history == 'keep_all' else HistoryPolicy.KEEP_LAST,
         depth=qos.depth,
-        reliability=(ReliabilityPolicy.BEST_EFFORT if qos.reliability == 'best_effort'
-                     else ReliabilityPolicy.RELIABLE),
-        durability=(DurabilityPolicy.TRANSIENT_LOCAL if qos.durability == 'transient_local'
-                    else DurabilityPolicy.VOLATILE),
+        reliability=(
+            ReliabilityPolicy.BEST_EFFORT if qos.reliability == 'best_effort' else ReliabilityPolicy.RELIABLE
+        ),
+        durability=(
+            DurabilityPolicy.TRANSIENT_LOCAL
+            if qos.durability == 'transient_local'
+            else DurabilityPolicy.VOLATILE
+        ),
     )

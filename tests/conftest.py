@@ -1,4 +1,5 @@
 """Session set-up shared by every test directory."""
+
 import pytest
 
 # With pytest-xdist (`-n 2 --dist loadgroup`, as tools/run_tests.sh runs the suite): the tests
@@ -23,4 +24,5 @@ def compiled_kernel():
     process or in `windcomp` subprocesses) then load in ~0.5 s instead of each compiling it
     against their start-up timeouts."""
     from wind_node.physics import kernel
+
     kernel.warm_up()

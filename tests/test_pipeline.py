@@ -1,12 +1,12 @@
 """The estimator with covariance, and the installation file's `uncertainty` parameters."""
+
 import numpy as np
 import pytest
 
-from wind_node.physics.covariance import InputSigmas
-from wind_node.io.config import ConfigError, load_sigmas
-from wind_node.io.config import sigmas_from_params
-from wind_node.physics.pipeline import estimate_streams
 from wind_node.analysis.sim import get_scenario, simulate
+from wind_node.io.config import ConfigError, load_sigmas, sigmas_from_params
+from wind_node.physics.covariance import InputSigmas
+from wind_node.physics.pipeline import estimate_streams
 
 
 @pytest.fixture(scope="module")
@@ -28,9 +28,13 @@ def test_first_order_covariance_scales_with_the_input_sigmas(flight):
         np.testing.assert_allclose(b[k][ok], 4 * a[k][ok], rtol=1e-9, atol=1e-15)
     # a valid covariance: the 3x3 wind matrix is positive semi-definite
     i = np.flatnonzero(ok)[len(np.flatnonzero(ok)) // 2]
-    m = np.array([[a["var_u"][i], a["cov_uv"][i], a["cov_uw"][i]],
-                  [a["cov_uv"][i], a["var_v"][i], a["cov_vw"][i]],
-                  [a["cov_uw"][i], a["cov_vw"][i], a["var_w"][i]]])
+    m = np.array(
+        [
+            [a["var_u"][i], a["cov_uv"][i], a["cov_uw"][i]],
+            [a["cov_uv"][i], a["var_v"][i], a["cov_vw"][i]],
+            [a["cov_uw"][i], a["cov_vw"][i], a["var_w"][i]],
+        ]
+    )
     assert np.all(np.linalg.eigvalsh(m) >= -1e-12)
     none = estimate_streams(streams, inst, None)
     assert "var_u" not in none and np.array_equal(none["u"], a["u"], equal_nan=True)
@@ -41,8 +45,10 @@ def test_uncertainty_parameters(tmp_path):
     s = sigmas_from_params({"uncertainty": {"p_s": 40.0}, "uncertainty.heading_deg": 0.05})
     assert s.p_s == 40.0 and s.heading_deg == 0.05 and s.q_c == InputSigmas().q_c
     cfg = tmp_path / "c.yaml"
-    cfg.write_text("wind_node:\n  ros__parameters:\n    lever_arm: [0.0, 0.0, 0.0]\n"
-                   "    uncertainty:\n      pressure: 3.0\n")
+    cfg.write_text(
+        "wind_node:\n  ros__parameters:\n    lever_arm: [0.0, 0.0, 0.0]\n"
+        "    uncertainty:\n      pressure: 3.0\n"
+    )
     with pytest.raises(ConfigError, match="unknown uncertainty parameter 'pressure'"):
         load_sigmas(str(cfg))
     cfg.write_text("wind_node:\n  ros__parameters:\n    uncertainty:\n      p_s: -1.0\n")

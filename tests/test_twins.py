@@ -16,14 +16,15 @@ estimate_scan on 3000 random live windows), tests/msgs_adapters/test_one_sample.
 the INS driver's marks), tests/calibration/test_uncertainty.py (covariance_one over a flight),
 tests/calibration/test_calibration_fast_paths.py (the methods forked into a child).
 """
+
 from __future__ import annotations
 
 import itertools
 import math
 import warnings
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 import pytest
@@ -34,36 +35,51 @@ from msgs_adapters.ros import SMALL_BATCH, fixed_encoder, header_doubles_encoder
 from msgs_adapters.topics import TOPICS, topic_spec
 from wind_node.analysis.calibration import common as cal_common
 from wind_node.analysis.diagnosis import segments
-from wind_node.physics import alignment, covariance
+from wind_node.physics import alignment, covariance, kernel
 from wind_node.physics import estimator as est
-from wind_node.physics import kernel
 from wind_node.physics.installation import Installation
 
-needs_kernel = pytest.mark.skipif(not kernel.available(), reason=f"numba kernel: {kernel.unavailable_reason()}")
+needs_kernel = pytest.mark.skipif(
+    not kernel.available(), reason=f"numba kernel: {kernel.unavailable_reason()}"
+)
 
 T0_NS = 1_700_000_000 * 10**9
-INST = Installation(lever_arm=(3.2, -2.5, 0.6), alpha_gain=0.78, alpha_offset_deg=2.5, beta_gain=1.04,
-                    beta_offset_deg=-0.3, static_error_poly=(30.0, 0.09, -4e-6, 1e-12),
-                    heading_offset_deg=1.5, pressure_delay_s=0.004)
+INST = Installation(
+    lever_arm=(3.2, -2.5, 0.6),
+    alpha_gain=0.78,
+    alpha_offset_deg=2.5,
+    beta_gain=1.04,
+    beta_offset_deg=-0.3,
+    static_error_poly=(30.0, 0.09, -4e-6, 1e-12),
+    heading_offset_deg=1.5,
+    pressure_delay_s=0.004,
+)
 SIGMAS = covariance.InputSigmas(alpha_rel=0.07, heading_deg=0.05, v_d=0.02)
 
 
 # --- the shared cases ------------------------------------------------------------------------
 
-def _streams(seed: int, n: int, nan: float = 0.0, heading_across_north: bool = False,
-             gap: bool = False) -> dict[str, dict[str, np.ndarray]]:
+
+def _streams(
+    seed: int, n: int, nan: float = 0.0, heading_across_north: bool = False, gap: bool = False
+) -> dict[str, dict[str, np.ndarray]]:
     """Physics streams of a recording (probe at 100 Hz, INS jittered around it, temperature and
     humidity at 10 Hz, fix at 20 Hz), ``t`` (s) and ``t_ns``; ``nan``: that fraction of the INS,
     humidity and probe values NaN; ``heading_across_north``: heading and roll sweep across
     their wrap; ``gap``: 0.3 s without INS in the middle."""
     rng = np.random.default_rng(seed)
     t_ns = T0_NS + np.arange(n, dtype=np.int64) * 10_000_000
-    probe = {"t_ns": t_ns, "t": t_ns / 1e9, "p_si": rng.uniform(6e4, 9e4, n),
-             "q_ci": rng.uniform(2e3, 4e3, n), "dp_alpha": rng.normal(0, 300, n),
-             "dp_beta": rng.normal(0, 300, n)}
+    probe = {
+        "t_ns": t_ns,
+        "t": t_ns / 1e9,
+        "p_si": rng.uniform(6e4, 9e4, n),
+        "q_ci": rng.uniform(2e3, 4e3, n),
+        "dp_alpha": rng.normal(0, 300, n),
+        "dp_beta": rng.normal(0, 300, n),
+    }
     ti_ns = np.sort(t_ns + 3_000_000 + rng.integers(-1_000_000, 1_000_000, n))
     if gap and n > 100:
-        ti_ns = np.concatenate((ti_ns[:n // 2 - 15], ti_ns[n // 2 + 15:]))
+        ti_ns = np.concatenate((ti_ns[: n // 2 - 15], ti_ns[n // 2 + 15 :]))
     m = ti_ns.size
     if heading_across_north:
         heading = np.mod(2 * np.pi - 0.2 + np.linspace(0, 0.4, m), 2 * np.pi)
@@ -71,19 +87,41 @@ def _streams(seed: int, n: int, nan: float = 0.0, heading_across_north: bool = F
     else:
         heading = np.mod(np.cumsum(rng.normal(0.01, 0.2, m)), 2 * np.pi)
         roll = rng.normal(0, 0.3, m)
-    att = {"t_ns": ti_ns, "t": ti_ns / 1e9, "roll": roll, "pitch": rng.normal(0, 0.1, m),
-           "heading": heading, **{k: rng.normal(0, 0.1, m) for k in ("p", "q", "r")},
-           **{k: rng.normal(0, 1.0, m) for k in ("a_x", "a_y", "a_z")}}
-    vel = {"t_ns": ti_ns.copy(), "t": ti_ns / 1e9, "v_n": rng.normal(0, 60, m),
-           "v_e": rng.normal(0, 60, m), "v_d": rng.normal(0, 2, m)}
+    att = {
+        "t_ns": ti_ns,
+        "t": ti_ns / 1e9,
+        "roll": roll,
+        "pitch": rng.normal(0, 0.1, m),
+        "heading": heading,
+        **{k: rng.normal(0, 0.1, m) for k in ("p", "q", "r")},
+        **{k: rng.normal(0, 1.0, m) for k in ("a_x", "a_y", "a_z")},
+    }
+    vel = {
+        "t_ns": ti_ns.copy(),
+        "t": ti_ns / 1e9,
+        "v_n": rng.normal(0, 60, m),
+        "v_e": rng.normal(0, 60, m),
+        "v_d": rng.normal(0, 2, m),
+    }
     slow_ns = t_ns[::10] + 1_000_000
     tem = {"t_ns": slow_ns, "t": slow_ns / 1e9, "T_total": rng.uniform(260, 300, slow_ns.size)}
     hum = {"t_ns": slow_ns.copy(), "t": slow_ns / 1e9, "rh": rng.uniform(0, 1, slow_ns.size)}
     fix_ns = t_ns[::5].copy()
-    fix = {"t_ns": fix_ns, "t": fix_ns / 1e9, "alt": rng.uniform(0, 3e3, fix_ns.size),
-           "lat": rng.uniform(40, 50, fix_ns.size), "lon": rng.uniform(0, 10, fix_ns.size)}
-    streams = {"probe": probe, "attitude": att, "velocity": vel, "temperature": tem,
-               "humidity": hum, "fix": fix}
+    fix = {
+        "t_ns": fix_ns,
+        "t": fix_ns / 1e9,
+        "alt": rng.uniform(0, 3e3, fix_ns.size),
+        "lat": rng.uniform(40, 50, fix_ns.size),
+        "lon": rng.uniform(0, 10, fix_ns.size),
+    }
+    streams = {
+        "probe": probe,
+        "attitude": att,
+        "velocity": vel,
+        "temperature": tem,
+        "humidity": hum,
+        "fix": fix,
+    }
     if nan:
         for s in (probe, att, vel, hum):
             for k, v in s.items():
@@ -126,6 +164,7 @@ def _equal_columns(ref: dict, got: dict) -> None:
 
 # --- input makers and comparisons of each pair -----------------------------------------------
 
+
 def _estimator_inputs(streams):
     al, _ = _aligned_air(streams)
     return [(al,)]
@@ -133,8 +172,11 @@ def _estimator_inputs(streams):
 
 def _one_time_inputs(streams):
     t = streams["probe"]["t"] - INST.pressure_delay_s
-    return [(float(ti), streams[name], names, getattr(INST, gap), unwrap)
-            for ti in t[::37] for name, names, gap, unwrap in est.ALIGNED_STREAMS]
+    return [
+        (float(ti), streams[name], names, getattr(INST, gap), unwrap)
+        for ti in t[::37]
+        for name, names, gap, unwrap in est.ALIGNED_STREAMS
+    ]
 
 
 def _align_stream_at(t, stream, names, gap, unwrap):
@@ -187,10 +229,15 @@ def _scan_reference(t_ns, probe, hist, streams):
     windows = {name: _window(streams[name], t) for name in hist}
     if est._align_streams_one(t, windows, INST) is None:
         return None
-    one = {"t": np.array([t_ns / 1e9]), "t_ns": np.array([t_ns]),
-           **{k: np.array([v]) for k, v in zip(("p_si", "q_ci", "dp_alpha", "dp_beta"), probe)}}
-    two = {k: np.concatenate((v, v + (10**15 if k == "t_ns" else 1e6 if k == "t" else 0)))
-           for k, v in one.items()}
+    one = {
+        "t": np.array([t_ns / 1e9]),
+        "t_ns": np.array([t_ns]),
+        **{k: np.array([v]) for k, v in zip(("p_si", "q_ci", "dp_alpha", "dp_beta"), probe)},
+    }
+    two = {
+        k: np.concatenate((v, v + (10**15 if k == "t_ns" else 1e6 if k == "t" else 0)))
+        for k, v in one.items()
+    }
     with np.errstate(all="ignore"):
         al = est.align({**windows, "probe": two}, INST)
     return al, est.estimate_aligned({k: v[:1] for k, v in al.items()}, INST, backend="numba")
@@ -217,8 +264,13 @@ def _scan_equal(ref, got):
 def _sample_inputs(streams):
     al, air = _aligned_air(streams)
     n = al["t"].size
-    return [({k: v[i:i + 1] for k, v in al.items() if isinstance(v, np.ndarray) and v.shape[:1] == (n,)},
-             {k: v[i:i + 1] for k, v in air.items()}) for i in range(0, n, 23)]
+    return [
+        (
+            {k: v[i : i + 1] for k, v in al.items() if isinstance(v, np.ndarray) and v.shape[:1] == (n,)},
+            {k: v[i : i + 1] for k, v in air.items()},
+        )
+        for i in range(0, n, 23)
+    ]
 
 
 def _jacobians_reference(al, air):
@@ -286,7 +338,7 @@ def _covariance_one_equal(ref, got):
 def _payloads(msgtype, cols, frame):
     p = cdr.encode(msgtype, cols, frame)
     buf = cdr.as_u8(p.buffer).tobytes()
-    return [buf[o:o + n] for o, n in zip(p.offsets.tolist(), p.lengths.tolist())]
+    return [buf[o : o + n] for o, n in zip(p.offsets.tolist(), p.lengths.tolist())]
 
 
 def _records(s):
@@ -297,12 +349,24 @@ def _payload_inputs(streams):
     """The driver's and the wind node's records of the case, a few samples a read."""
     al, air = _aligned_air(streams)
     cw, ca = _covariance_fast(al, air) if air["t"].size else ({}, {})
-    for key, ij in (("var_u", (0, 0)), ("var_v", (1, 1)), ("var_w", (2, 2)), ("cov_uv", (0, 1)),
-                    ("cov_uw", (0, 2)), ("cov_vw", (1, 2))):
+    for key, ij in (
+        ("var_u", (0, 0)),
+        ("var_v", (1, 1)),
+        ("var_w", (2, 2)),
+        ("cov_uv", (0, 1)),
+        ("cov_uw", (0, 2)),
+        ("cov_vw", (1, 2)),
+    ):
         if cw:
             air[key] = cw[ij]
-    for key, ij in (("var_ua_x", (0, 0)), ("var_ua_y", (1, 1)), ("var_ua_z", (2, 2)),
-                    ("cov_ua_xy", (0, 1)), ("cov_ua_xz", (0, 2)), ("cov_ua_yz", (1, 2))):
+    for key, ij in (
+        ("var_ua_x", (0, 0)),
+        ("var_ua_y", (1, 1)),
+        ("var_ua_z", (2, 2)),
+        ("cov_ua_xy", (0, 1)),
+        ("cov_ua_xz", (0, 2)),
+        ("cov_ua_yz", (1, 2)),
+    ):
         if ca:
             air[key] = ca[ij]
     out = []
@@ -320,14 +384,29 @@ def _payloads_reference(part, air):
 
 
 def _payloads_fast(part, air):
-    out = one_sample.ins_payloads({one_sample.IMU: _records(part["attitude"]),
-                                   one_sample.VEL: _records(part["velocity"]),
-                                   one_sample.FIX: _records(part["fix"])})
-    scan = {**_records(part["probe"]), "temperature": _records(part["temperature"]),
-            "humidity": _records(part["humidity"])}
-    topics = [t for t in (*PROBE_TOPICS, "/air/total_temperature", "/air/relative_humidity")
-              if (scan.get("temperature") if t == "/air/total_temperature" else
-                  scan.get("humidity") if t == "/air/relative_humidity" else scan)["t_ns"]]
+    out = one_sample.ins_payloads(
+        {
+            one_sample.IMU: _records(part["attitude"]),
+            one_sample.VEL: _records(part["velocity"]),
+            one_sample.FIX: _records(part["fix"]),
+        }
+    )
+    scan = {
+        **_records(part["probe"]),
+        "temperature": _records(part["temperature"]),
+        "humidity": _records(part["humidity"]),
+    }
+    topics = [
+        t
+        for t in (*PROBE_TOPICS, "/air/total_temperature", "/air/relative_humidity")
+        if (
+            scan.get("temperature")
+            if t == "/air/total_temperature"
+            else scan.get("humidity")
+            if t == "/air/relative_humidity"
+            else scan
+        )["t_ns"]
+    ]
     out.update(one_sample.probe_payloads(scan, topics))
     if air["t"].size:
         out.update(one_sample.output_payloads(air, OUTPUT_TOPICS))
@@ -351,9 +430,9 @@ def _encoded_inputs(streams):
         spec = TOPICS[topic]
         n = len(c["stamp_ns"])
         for lo in range(0, n, 41):  # a few messages a read, and one
-            sub = {k: v[lo:lo + 3] for k, v in c.items()}
+            sub = {k: v[lo : lo + 3] for k, v in c.items()}
             out.append((spec.msgtype, spec.frame_id, sub, _payloads(spec.msgtype, sub, spec.frame_id)))
-            one = {k: v[lo:lo + 1] for k, v in c.items()}
+            one = {k: v[lo : lo + 1] for k, v in c.items()}
             out.append((spec.msgtype, spec.frame_id, one, _payloads(spec.msgtype, one, spec.frame_id)))
     return out
 
@@ -430,40 +509,103 @@ def _estimate(backend):
     def run(a):
         with np.errstate(all="ignore"):
             return est.estimate_aligned(a, INST, backend=backend)
+
     return run
 
 
 TWINS: list[Twin] = [
-    Twin("estimator: kernel.run vs the numpy functions", _estimate("numpy"), _estimate("numba"),
-         _estimator_inputs, lambda r, g: assert_same(r, g),
-         "estimate_aligned (auto: >= 1e6 samples or kernel warm): process, live node, diagnose", True),
-    Twin("alignment: align_stream_one (Python floats) vs align_stream",
-         _align_stream_at, alignment.align_stream_one, _one_time_inputs, _one_equal,
-         "estimator.align of one scan: the live node without the kernel"),
-    Twin("live scan: kernel.scan (_align_rows + kernel) vs align + estimate_aligned",
-         _scan_reference, _scan_fast, _scan_inputs, _scan_equal,
-         "estimator.estimate_scan: the live node, every probe scan", True),
-    Twin("Jacobians: kernel.jacobians_one vs covariance.stacked_jacobians",
-         _jacobians_reference, _jacobians_fast, _sample_inputs, _jacobians_equal,
-         "kernel.covariance_one: the live node's covariance refresh", True),
-    Twin("covariance: covariance._covariance_one (kernel) vs the Jacobian sum",
-         _covariance_reference, _covariance_one_fast, _sample_inputs, _covariance_one_equal,
-         "covariance_elements of one sample: the live node's covariance refresh", True),
-    Twin("covariance: covariance_elements_fast (closed form) vs the Jacobian sum",
-         _covariance_reference, _covariance_fast, _covariance_inputs, _covariance_equal,
-         "pipeline.add_covariance: windcomp process, campaign"),
-    Twin("payloads: msgs_adapters.one_sample (ros.FixedEncoder) vs convert + cdr.encode",
-         _payloads_reference, _payloads_fast, _payload_inputs, _payloads_equal,
-         "drivers and wind node publishing a few samples a read"),
-    Twin("decode: ros.SmallCodec vs cdr.decode", _decode_reference, _decode_fast, _encoded_inputs,
-         _equal_columns, "live subscribers (nodes.publishers readers, display)"),
-    Twin("encode: ros.HeaderDoublesEncoder vs cdr.encode", _encoded_reference, _header_doubles_fast,
-         _encoded_inputs, _bytes_equal, "nodes.publishers of header + float64 types"),
-    Twin("encode: ros.FixedEncoder vs cdr.encode", _encoded_reference, _fixed_fast, _encoded_inputs,
-         _bytes_equal, "one_sample payloads"),
-    Twin("running mean: diagnosis.segments._running_mean vs calibration.common.running_mean",
-         cal_common.running_mean, segments._running_mean, _running_mean_inputs, _running_mean_equal,
-         "diagnose's manoeuvre classes (odd windows)"),
+    Twin(
+        "estimator: kernel.run vs the numpy functions",
+        _estimate("numpy"),
+        _estimate("numba"),
+        _estimator_inputs,
+        lambda r, g: assert_same(r, g),
+        "estimate_aligned (auto: >= 1e6 samples or kernel warm): process, live node, diagnose",
+        True,
+    ),
+    Twin(
+        "alignment: align_stream_one (Python floats) vs align_stream",
+        _align_stream_at,
+        alignment.align_stream_one,
+        _one_time_inputs,
+        _one_equal,
+        "estimator.align of one scan: the live node without the kernel",
+    ),
+    Twin(
+        "live scan: kernel.scan (_align_rows + kernel) vs align + estimate_aligned",
+        _scan_reference,
+        _scan_fast,
+        _scan_inputs,
+        _scan_equal,
+        "estimator.estimate_scan: the live node, every probe scan",
+        True,
+    ),
+    Twin(
+        "Jacobians: kernel.jacobians_one vs covariance.stacked_jacobians",
+        _jacobians_reference,
+        _jacobians_fast,
+        _sample_inputs,
+        _jacobians_equal,
+        "kernel.covariance_one: the live node's covariance refresh",
+        True,
+    ),
+    Twin(
+        "covariance: covariance._covariance_one (kernel) vs the Jacobian sum",
+        _covariance_reference,
+        _covariance_one_fast,
+        _sample_inputs,
+        _covariance_one_equal,
+        "covariance_elements of one sample: the live node's covariance refresh",
+        True,
+    ),
+    Twin(
+        "covariance: covariance_elements_fast (closed form) vs the Jacobian sum",
+        _covariance_reference,
+        _covariance_fast,
+        _covariance_inputs,
+        _covariance_equal,
+        "pipeline.add_covariance: windcomp process, campaign",
+    ),
+    Twin(
+        "payloads: msgs_adapters.one_sample (ros.FixedEncoder) vs convert + cdr.encode",
+        _payloads_reference,
+        _payloads_fast,
+        _payload_inputs,
+        _payloads_equal,
+        "drivers and wind node publishing a few samples a read",
+    ),
+    Twin(
+        "decode: ros.SmallCodec vs cdr.decode",
+        _decode_reference,
+        _decode_fast,
+        _encoded_inputs,
+        _equal_columns,
+        "live subscribers (nodes.publishers readers, display)",
+    ),
+    Twin(
+        "encode: ros.HeaderDoublesEncoder vs cdr.encode",
+        _encoded_reference,
+        _header_doubles_fast,
+        _encoded_inputs,
+        _bytes_equal,
+        "nodes.publishers of header + float64 types",
+    ),
+    Twin(
+        "encode: ros.FixedEncoder vs cdr.encode",
+        _encoded_reference,
+        _fixed_fast,
+        _encoded_inputs,
+        _bytes_equal,
+        "one_sample payloads",
+    ),
+    Twin(
+        "running mean: diagnosis.segments._running_mean vs calibration.common.running_mean",
+        cal_common.running_mean,
+        segments._running_mean,
+        _running_mean_inputs,
+        _running_mean_equal,
+        "diagnose's manoeuvre classes (odd windows)",
+    ),
 ]
 # Dropped (issue 14): kernel.align_columns, the compiled twin of alignment.align_stream, which
 # no command ran. Elsewhere in this module: kernel._exp/_log/_pow/_sincos/_tan vs numpy, und._jack_sums vs refits,
@@ -472,7 +614,9 @@ TWINS: list[Twin] = [
 
 
 @pytest.mark.parametrize("case", list(CASES))
-@pytest.mark.parametrize("twin", TWINS, ids=[f"{i:02d}-{tw.name.split(':')[0]}" for i, tw in enumerate(TWINS)])
+@pytest.mark.parametrize(
+    "twin", TWINS, ids=[f"{i:02d}-{tw.name.split(':')[0]}" for i, tw in enumerate(TWINS)]
+)
 def test_twin_equals_reference_on_the_shared_cases(twin, case):
     if twin.compiled and kernel.warm_up() is None:
         pytest.skip(f"numba kernel unavailable: {kernel.unavailable_reason()}")
@@ -494,12 +638,23 @@ def test_every_twin_meets_data_on_the_cases():
 # pass scheduling), so the two agreeing on random and hostile inputs is a real check of both.
 
 AVENTECH = (0.525, 7.569, -1.347, 1.447, 2.085, 11.571, 0.132, -0.0436, 0.0463)  # Delene & Kruse Table 1
-EFFECTS = dict(lever_arm=(3.2, -2.5, 0.6), alpha_gain=0.78, alpha_offset_deg=2.5, beta_gain=1.04,
-               beta_offset_deg=-0.3, static_error_poly=(30.0, 0.09, -4e-6, 1e-12),
-               static_error_beta_poly=(0.5, -10.0, -1.63), static_error_alpha_poly=(1.0, 2.0, 0.3),
-               stagnation_loss=0.4, temperature_recovery=0.97)
-MODELS = {"k_factor": {}, "aventech": {"aventech_coefficients": AVENTECH},
-          "radome": {"radome_alpha": (4.6049, 18.4376, 6.7646), "radome_beta": (-0.05288, 21.155, 0.5)}}
+EFFECTS = dict(
+    lever_arm=(3.2, -2.5, 0.6),
+    alpha_gain=0.78,
+    alpha_offset_deg=2.5,
+    beta_gain=1.04,
+    beta_offset_deg=-0.3,
+    static_error_poly=(30.0, 0.09, -4e-6, 1e-12),
+    static_error_beta_poly=(0.5, -10.0, -1.63),
+    static_error_alpha_poly=(1.0, 2.0, 0.3),
+    stagnation_loss=0.4,
+    temperature_recovery=0.97,
+)
+MODELS = {
+    "k_factor": {},
+    "aventech": {"aventech_coefficients": AVENTECH},
+    "radome": {"radome_alpha": (4.6049, 18.4376, 6.7646), "radome_beta": (-0.05288, 21.155, 0.5)},
+}
 HOSTILE = (np.nan, 0.0, -0.0, -1.0, -5e4, np.inf, -np.inf, 1e300, 1e-310, 5e-324, 1e7, -1e7)
 
 
@@ -539,8 +694,10 @@ def installations():
         kw = dict(kw, flow_angle_model=model, moist_air=moist)
         if effects:
             kw.update(EFFECTS)
-        yield pytest.param(Installation(**kw), id=f"{model}-{'effects' if effects else 'plain'}-"
-                                                  f"{'moist' if moist else 'dry'}")
+        yield pytest.param(
+            Installation(**kw),
+            id=f"{model}-{'effects' if effects else 'plain'}-" f"{'moist' if moist else 'dry'}",
+        )
 
 
 def assert_same(ref, got):
@@ -601,9 +758,10 @@ def test_hand_cases():
     assert np.isnan(got["u"][:5]).all() and np.isnan(got["dps"][:5]).all()
     # N = 1 (live) and N = 0
     for i in (7, 13):
-        one = {k: v[i:i + 1] for k, v in a.items()}
-        assert_same(est.estimate_aligned(one, inst, backend="numpy"),
-                    est.estimate_aligned(one, inst, backend="numba"))
+        one = {k: v[i : i + 1] for k, v in a.items()}
+        assert_same(
+            est.estimate_aligned(one, inst, backend="numpy"), est.estimate_aligned(one, inst, backend="numba")
+        )
     empty = est.estimate_aligned({k: v[:0] for k, v in a.items()}, inst, backend="numba")
     assert all(len(v) == 0 for v in empty.values())
 
@@ -649,7 +807,7 @@ def test_log_and_pow():
         np.testing.assert_array_equal([kernel._log(v) for v in special], np.log(special))
         b = np.array([1.0, 1.02, 1.5, 1.9, 0.0, -0.0, -1.0, np.inf, -np.inf, np.nan, 5e-324])
         e = 0.2857
-        ref = b ** e
+        ref = b**e
     got = np.array([kernel._pow(v, e) for v in b])
     ok = np.isfinite(ref) & (ref != 0)
     np.testing.assert_array_equal(got[~ok], ref[~ok])  # 0, inf, NaN exactly as numpy.power
@@ -660,8 +818,9 @@ def test_log_and_pow():
 
 @needs_kernel
 def test_sincos_and_tan():
-    x = np.concatenate([np.linspace(-8, 8, 20001), np.linspace(-9.9e5, 9.9e5, 2001),
-                        np.arange(-40, 41) * np.pi / 2])
+    x = np.concatenate(
+        [np.linspace(-8, 8, 20001), np.linspace(-9.9e5, 9.9e5, 2001), np.arange(-40, 41) * np.pi / 2]
+    )
     sc = np.array([kernel._sincos(v) for v in x])
     for got, ref in ((sc[:, 0], np.sin(x)), (sc[:, 1], np.cos(x))):
         assert np.all(np.abs(got - ref) <= 2 * np.spacing(1.0) * np.maximum(np.abs(ref), 1e-3))
@@ -676,7 +835,9 @@ def test_fallback_without_numba_warns_once(monkeypatch):
     inst = Installation()
     a = inputs(50, np.random.default_rng(3))
     ref = est.estimate_aligned(a, inst, backend="numpy")
-    monkeypatch.setattr(kernel, "_state", {"error": "ModuleNotFoundError: No module named 'numba'", "warm": True})
+    monkeypatch.setattr(
+        kernel, "_state", {"error": "ModuleNotFoundError: No module named 'numba'", "warm": True}
+    )
     monkeypatch.setattr(est, "_FALLBACK_WARNED", [])
     with pytest.warns(RuntimeWarning, match="numpy path"):
         got = est.estimate_aligned(a, inst)
@@ -724,8 +885,9 @@ def test_odd_dtypes_and_arguments():
     conv = est.estimate_aligned(dict(a, p_si=a32["p_si"].astype(float)), inst, backend="numba")
     np.testing.assert_array_equal(est.estimate_aligned(a32, inst, backend="numba")["u"], conv["u"])
     strided = {k: np.repeat(v, 2)[::2] for k, v in a.items()}  # views, not contiguous
-    assert_same(est.estimate_aligned(a, inst, backend="numpy"),
-                est.estimate_aligned(strided, inst, backend="numba"))
+    assert_same(
+        est.estimate_aligned(a, inst, backend="numpy"), est.estimate_aligned(strided, inst, backend="numba")
+    )
     with pytest.raises(ValueError, match="backend"):
         est.estimate_aligned(a, inst, backend="fortran")
     with pytest.raises(ValueError, match="block"):
@@ -784,10 +946,12 @@ def test_closed_form_covariance_equals_the_jacobian_sum(inst):
 
 # --- calibration (was tests/calibration/test_calibration_fast_paths.py) ----------------------
 
+
 def test_cluster_jackknife_from_sums_equals_refits():
     # the leave-one-cluster-out refit of a linearised instrumental fit, computed from per-cluster
     # sums at once, against an explicit refit without each cluster
     from wind_node.analysis.calibration.und import _cluster_sums, _jack_sums
+
     rng = np.random.default_rng(3)
     n, p = 400, 3
     Z = rng.normal(size=(n, p))
@@ -814,6 +978,7 @@ def test_cluster_jackknife_from_sums_equals_refits():
 # computation done here step by step: the numpy estimator, each run's block means by np.bincount,
 # the reference's linear map of each run, central differences of those (one-sided for the switch).
 
+
 def _bincount_mean(blocks, x):
     good = blocks.sample_valid & np.isfinite(x)
     s = np.bincount(blocks.index, weights=np.where(good, x, 0.0), minlength=blocks.nb)
@@ -826,6 +991,7 @@ def _bincount_mean(blocks, x):
 
 def test_block_means_equal_the_scatter_add_definition():
     from wind_node.analysis.diagnosis.data import Blocks
+
     rng = np.random.default_rng(4)
     for n, per_s in ((1001, 0.1), (1000, 0.1), (37, 1.0), (5, 1.0)):
         t = np.arange(n) * 0.01
@@ -848,6 +1014,7 @@ def test_block_means_equal_the_scatter_add_definition():
 def _reference_jacobian(d):
     """The signatures as computed before the fast path (numpy estimator, serial)."""
     from wind_node.analysis.diagnosis import effects as E
+
     jev, inst, blocks = d.jev, d.inst0, d.blocks
 
     def run(i):
@@ -869,8 +1036,9 @@ def _reference_jacobian(d):
             cols.append(lin(run(E.with_values(inst, [(p, 1.0)]))) - lin(run(inst)))
         else:
             h = p.step
-            cols.append((lin(run(E.shifted(inst, [p], [h]))) - lin(run(E.shifted(inst, [p], [-h]))))
-                        / (2.0 * h))
+            cols.append(
+                (lin(run(E.shifted(inst, [p], [h]))) - lin(run(E.shifted(inst, [p], [-h])))) / (2.0 * h)
+            )
     return np.stack(cols, axis=1)
 
 
@@ -880,6 +1048,7 @@ def test_signatures_equal_the_serial_numpy_finite_differences():
     from wind_node.analysis.diagnosis.concealed import file_installation, sim_config
     from wind_node.analysis.diagnosis.core import Diagnosis
     from wind_node.analysis.sim.simulate import simulate
+
     case = DIAGNOSIS_CASES["two_effects"]
     res = simulate(sim_config(case, 11, 0.12))
     inst = file_installation(case).replace(moist_air=False)  # the humidity switch too
@@ -901,6 +1070,7 @@ def test_welch_with_segments_detrended_at_once_equals_scipy():
     from scipy import signal
 
     from wind_node.analysis.diagnosis.locate import welch_linear
+
     rng = np.random.default_rng(5)
     for n, nper in ((30001, 512), (4096 + 77, 256), (2048, 2048)):
         i = np.arange(n)
@@ -915,6 +1085,7 @@ def test_running_median_equals_scipy_median_filter():
     from scipy import ndimage
 
     from wind_node.analysis.diagnosis.locate import running_median
+
     rng = np.random.default_rng(6)
     for n, w in ((257, 26), (40, 5), (11, 5), (3, 5)):
         x = rng.normal(0.0, 1.0, n)

@@ -16,13 +16,13 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
-from queue import Empty
 import resource
 import shutil
 import sys
 import tempfile
 import time
 from pathlib import Path
+from queue import Empty
 
 import numpy as np
 
@@ -75,8 +75,9 @@ def _write(path: str, minutes: float, compression: str, queue: mp.Queue) -> None
         batch = {}
         for i, topic in enumerate(INPUT_TOPICS):
             columns = {name: value[:n] for name, value in windows[topic].items()}
-            columns['stamp_ns'] = (T0_NS + (w0 * WINDOW_S * RATE_HZ + k[:n])
-                                   * (1_000_000_000 // RATE_HZ) + i * 1000)
+            columns['stamp_ns'] = (
+                T0_NS + (w0 * WINDOW_S * RATE_HZ + k[:n]) * (1_000_000_000 // RATE_HZ) + i * 1000
+            )
             batch[topic] = columns
         t = time.perf_counter()
         for topic, columns in batch.items():
@@ -85,27 +86,45 @@ def _write(path: str, minutes: float, compression: str, queue: mp.Queue) -> None
     t = time.perf_counter()
     writer.close()
     seconds += time.perf_counter() - t
-    queue.put({'seconds': seconds, 'cpu_seconds': _cpu_s() - cpu, 'messages': n_total,
-               'peak_rss_mb': _peak_rss_mb()})
+    queue.put(
+        {
+            'seconds': seconds,
+            'cpu_seconds': _cpu_s() - cpu,
+            'messages': n_total,
+            'peak_rss_mb': _peak_rss_mb(),
+        }
+    )
 
 
 def _read(path: str, queue: mp.Queue) -> None:
     cpu, t = _cpu_s(), time.perf_counter()
     data = read_bag(path)
-    queue.put({'seconds': time.perf_counter() - t, 'cpu_seconds': _cpu_s() - cpu,
-               'messages': sum(len(c['log_time_ns']) for c in data.values()),
-               'peak_rss_mb': _peak_rss_mb()})
+    queue.put(
+        {
+            'seconds': time.perf_counter() - t,
+            'cpu_seconds': _cpu_s() - cpu,
+            'messages': sum(len(c['log_time_ns']) for c in data.values()),
+            'peak_rss_mb': _peak_rss_mb(),
+        }
+    )
 
 
 def _read_windows(path: str, queue: mp.Queue) -> None:
     cpu, t = _cpu_s(), time.perf_counter()
     n = 0
     for window in iter_windows(path, window_s=WINDOW_S, margin_s=1.0):
-        n += sum(int(np.count_nonzero((c['log_time_ns'] >= window.start_ns)
-                                      & (c['log_time_ns'] < window.stop_ns)))
-                 for c in window.columns.values())
-    queue.put({'seconds': time.perf_counter() - t, 'cpu_seconds': _cpu_s() - cpu,
-               'messages': n, 'peak_rss_mb': _peak_rss_mb()})
+        n += sum(
+            int(np.count_nonzero((c['log_time_ns'] >= window.start_ns) & (c['log_time_ns'] < window.stop_ns)))
+            for c in window.columns.values()
+        )
+    queue.put(
+        {
+            'seconds': time.perf_counter() - t,
+            'cpu_seconds': _cpu_s() - cpu,
+            'messages': n,
+            'peak_rss_mb': _peak_rss_mb(),
+        }
+    )
 
 
 def _rosbags_subset(path: str, queue: mp.Queue) -> None:
@@ -122,8 +141,14 @@ def _rosbags_subset(path: str, queue: mp.Queue) -> None:
     t = time.perf_counter()
     data = read_bag(path, start_ns=start, stop_ns=stop)
     ours_s = time.perf_counter() - t
-    queue.put({'rosbags_seconds': rosbags_s, 'ours_seconds': ours_s, 'messages': n,
-               'ours_messages': sum(len(c['log_time_ns']) for c in data.values())})
+    queue.put(
+        {
+            'rosbags_seconds': rosbags_s,
+            'ours_seconds': ours_s,
+            'messages': n,
+            'ours_messages': sum(len(c['log_time_ns']) for c in data.values()),
+        }
+    )
 
 
 def _run(target, *args) -> dict:
@@ -137,15 +162,17 @@ def _run(target, *args) -> dict:
             break
         except Empty:
             if not proc.is_alive():
-                raise SystemExit(f'{target.__name__} failed (exit code {proc.exitcode})')
+                raise SystemExit(f'{target.__name__} failed (exit code {proc.exitcode})') from None
     proc.join()
     return result
 
 
 def _figures(r: dict) -> str:
-    return (f'{r["messages"]} messages in {r["seconds"]:.2f} s wall '
-            f'({r["cpu_seconds"]:.2f} s CPU) = {r["messages"] / r["seconds"] / 1e6:.2f} M msg/s, '
-            f'peak RSS {r["peak_rss_mb"]:.0f} MB')
+    return (
+        f'{r["messages"]} messages in {r["seconds"]:.2f} s wall '
+        f'({r["cpu_seconds"]:.2f} s CPU) = {r["messages"] / r["seconds"] / 1e6:.2f} M msg/s, '
+        f'peak RSS {r["peak_rss_mb"]:.0f} MB'
+    )
 
 
 def main() -> None:
@@ -166,13 +193,17 @@ def main() -> None:
         iw = _run(_read_windows, bag)
         print(f'window: {_figures(iw)} (iter_windows {WINDOW_S} s, margin 1 s)')
         c = _run(_rosbags_subset, bag)
-        print(f'1-min subset: rosbags Reader+deserialize_cdr {c["messages"]} messages in '
-              f'{c["rosbags_seconds"]:.2f} s, read_bag {c["ours_messages"]} in '
-              f'{c["ours_seconds"]:.3f} s: ratio {c["rosbags_seconds"] / c["ours_seconds"]:.0f}x')
+        print(
+            f'1-min subset: rosbags Reader+deserialize_cdr {c["messages"]} messages in '
+            f'{c["rosbags_seconds"]:.2f} s, read_bag {c["ours_messages"]} in '
+            f'{c["ours_seconds"]:.3f} s: ratio {c["rosbags_seconds"] / c["ours_seconds"]:.0f}x'
+        )
         per_msg = c['rosbags_seconds'] / c['messages'] / (r['seconds'] / r['messages'])
-        print(f'per message: rosbags {c["rosbags_seconds"] / c["messages"] * 1e6:.2f} us, '
-              f'read_bag (whole recording) {r["seconds"] / r["messages"] * 1e6:.2f} us: '
-              f'ratio {per_msg:.0f}x')
+        print(
+            f'per message: rosbags {c["rosbags_seconds"] / c["messages"] * 1e6:.2f} us, '
+            f'read_bag (whole recording) {r["seconds"] / r["messages"] * 1e6:.2f} us: '
+            f'ratio {per_msg:.0f}x'
+        )
         print(json.dumps({'write': w, 'read': r, 'windows': iw, 'rosbags_subset': c}))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

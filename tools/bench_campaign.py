@@ -10,6 +10,7 @@ Prints each one's wall time, aggregate real-time factor (recorded hours / wall) 
 and its ratio to the baseline.
 Usage: python3 tools/bench_campaign.py [--flights 6] [--minutes 10] [--jobs N] [--dask]
 """
+
 import argparse
 import json
 import os
@@ -47,34 +48,58 @@ def main():
         for i in range(args.flights):
             shutil.copytree(one, os.path.join(folder, f"flight{i:02d}"))
         hours = args.flights * dur / 3600
-        print(f"{args.flights} flights of {dur / 60:.1f} min ({scans:,} probe scans, {msgs:,} messages "
-              f"each): {hours:.2f} h recorded, {args.flights * scans / 1e6:.2f} M samples")
+        print(
+            f"{args.flights} flights of {dur / 60:.1f} min ({scans:,} probe scans, {msgs:,} messages "
+            f"each): {hours:.2f} h recorded, {args.flights * scans / 1e6:.2f} M samples"
+        )
         results = {}
         t0 = time.perf_counter()
         for i in range(args.flights):
             f = os.path.join(folder, f"flight{i:02d}")
-            windcomp("process", os.path.join(f, "recording"), "--config", os.path.join(f, "installation.yaml"),
-                     "--out", os.path.join(tmp, "loop", f"flight{i:02d}"), "--quiet")
+            windcomp(
+                "process",
+                os.path.join(f, "recording"),
+                "--config",
+                os.path.join(f, "installation.yaml"),
+                "--out",
+                os.path.join(tmp, "loop", f"flight{i:02d}"),
+                "--quiet",
+            )
         results["baseline: one windcomp process a flight, in turn"] = time.perf_counter() - t0
         for jobs in sorted({1, args.jobs}):
             out = os.path.join(tmp, f"campaign{jobs}")
-            results[f"campaign --jobs {jobs}"] = windcomp("process", folder, "--out", out, "--jobs", str(jobs),
-                                                          "--quiet")
+            results[f"campaign --jobs {jobs}"] = windcomp(
+                "process", folder, "--out", out, "--jobs", str(jobs), "--quiet"
+            )
             with open(os.path.join(out, "campaign.json")) as fh:
                 s = json.load(fh)
             assert s["ok"] == args.flights, s
         if args.dask:
             from distributed import LocalCluster
-            with LocalCluster(n_workers=args.jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
-                              dashboard_address=None) as cluster:
+
+            with LocalCluster(
+                n_workers=args.jobs,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address=None,
+            ) as cluster:
                 results[f"dask LocalCluster, {args.jobs} workers (scheduler up)"] = windcomp(
-                    "process", folder, "--out", os.path.join(tmp, "dask"), "--scheduler",
-                    cluster.scheduler_address, "--quiet")
+                    "process",
+                    folder,
+                    "--out",
+                    os.path.join(tmp, "dask"),
+                    "--scheduler",
+                    cluster.scheduler_address,
+                    "--quiet",
+                )
         base = next(iter(results.values()))
         samples = args.flights * scans
         for what, wall in results.items():
-            print(f"{what:55s} {wall:7.2f} s wall  {hours * 3600 / wall:7,.0f}x real time  "
-                  f"{samples / wall / 1e6:5.2f} M samples/s  {base / wall:4.2f}x the baseline")
+            print(
+                f"{what:55s} {wall:7.2f} s wall  {hours * 3600 / wall:7,.0f}x real time  "
+                f"{samples / wall / 1e6:5.2f} M samples/s  {base / wall:4.2f}x the baseline"
+            )
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

@@ -21,6 +21,7 @@ Prints figures and ratios; asserts nothing.
 Usage: python3 tools/bench_diagnose.py [--minutes 30] [--keep DIR | --recording DIR]
        [--repeat N] [--compare-tree DIR] [--cold] [--no-baselines]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -50,17 +51,32 @@ def cpu_self():
 
 def command(tree, bag, cfg, work, tag, extra_env=None):
     """(wall s, CPU s) of ``python3 -m wind_node diagnose`` run from source tree ``tree``."""
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        p for p in (tree, os.environ.get("PYTHONPATH")) if p), **(extra_env or {}))
+    env = dict(
+        os.environ,
+        PYTHONPATH=os.pathsep.join(p for p in (tree, os.environ.get("PYTHONPATH")) if p),
+        **(extra_env or {}),
+    )
     out = os.path.join(work, f"cmd_{tag}")
     os.makedirs(out, exist_ok=True)
-    argv = [sys.executable, "-m", "wind_node", "diagnose", bag, "--config", cfg,
-            "--report", os.path.join(out, "report.json"),
-            "--write-config", os.path.join(out, "fitted.yaml"), "--quiet"]
+    argv = [
+        sys.executable,
+        "-m",
+        "wind_node",
+        "diagnose",
+        bag,
+        "--config",
+        cfg,
+        "--report",
+        os.path.join(out, "report.json"),
+        "--write-config",
+        os.path.join(out, "fitted.yaml"),
+        "--quiet",
+    ]
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    proc = subprocess.run(argv, env=env, cwd=tree, stdout=subprocess.DEVNULL,
-                          stderr=subprocess.PIPE, text=True)
+    proc = subprocess.run(
+        argv, env=env, cwd=tree, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
     wall = time.perf_counter() - t0
     r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
@@ -76,19 +92,20 @@ def make_recording(args):
     if args.recording:
         from msgs_adapters.convert import columns_to_streams
         from wind_node.io.bag import read_bag
+
         work = args.recording
         bag = os.path.join(work, "recording")
         cfg_path = os.path.join(work, "installation.yaml")
-        return work, bag, cfg_path, columns_to_streams(read_bag(bag)), load_config(cfg_path), \
-            "reused"
+        return work, bag, cfg_path, columns_to_streams(read_bag(bag)), load_config(cfg_path), "reused"
     from wind_node.analysis.sim.scenarios import get_scenario
     from wind_node.analysis.sim.simulate import simulate
 
     t0 = time.perf_counter()
     scale = 0.25
     while True:
-        cfg = get_scenario("calibration", seed=3, duration_scale=scale,
-                           installation={"pressure_delay_s": 0.04})
+        cfg = get_scenario(
+            "calibration", seed=3, duration_scale=scale, installation={"pressure_delay_s": 0.04}
+        )
         res = simulate(cfg)
         dur = res.streams["probe"]["t"][-1] - res.streams["probe"]["t"][0]
         if dur >= 60.0 * args.minutes:
@@ -114,48 +131,70 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=30.0)
     ap.add_argument("--keep", help="keep the recording, report and plots in this directory")
-    ap.add_argument("--recording", metavar="DIR",
-                    help="use the recording and installation.yaml an earlier --keep left in DIR")
+    ap.add_argument(
+        "--recording",
+        metavar="DIR",
+        help="use the recording and installation.yaml an earlier --keep left in DIR",
+    )
     ap.add_argument("--repeat", type=int, default=2, help="runs of the command (default 2)")
-    ap.add_argument("--compare-tree", metavar="DIR",
-                    help="also time the command from this source tree, alternately (ratio)")
+    ap.add_argument(
+        "--compare-tree",
+        metavar="DIR",
+        help="also time the command from this source tree, alternately (ratio)",
+    )
     ap.add_argument("--no-baselines", action="store_true", help="skip the in-process diagnose() runs")
-    ap.add_argument("--cold", action="store_true",
-                    help="also run the command once with an empty numba cache (NUMBA_CACHE_DIR): "
-                         "the first run after installing, on the numpy estimator")
+    ap.add_argument(
+        "--cold",
+        action="store_true",
+        help="also run the command once with an empty numba cache (NUMBA_CACHE_DIR): "
+        "the first run after installing, on the numpy estimator",
+    )
     args = ap.parse_args(argv)
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
     work, bag, cfg_path, streams, inst, made = make_recording(args)
     n = streams["probe"]["t"].size
     from wind_node.physics import kernel
+
     cached = kernel.available() and kernel._cached()
-    print(f"recording: {n / 100.0 / 60.0:.0f} min, probe {n} scans ({made}); compiled estimator in "
-          f"numba's cache: {'yes' if cached else 'no (the numpy path)'}; host load "
-          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs", flush=True)
+    print(
+        f"recording: {n / 100.0 / 60.0:.0f} min, probe {n} scans ({made}); compiled estimator in "
+        f"numba's cache: {'yes' if cached else 'no (the numpy path)'}; host load "
+        f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs",
+        flush=True,
+    )
 
     trees = [("this tree", root)]
     if args.compare_tree:
         trees.append(("compare tree", os.path.abspath(args.compare_tree)))
     times = {tag: [] for tag, _ in trees}
     for i in range(max(1, args.repeat)):
-        for tag, tree in (trees if i % 2 == 0 else trees[::-1]):
+        for tag, tree in trees if i % 2 == 0 else trees[::-1]:
             times[tag].append(command(tree, bag, cfg_path, work, tag.replace(" ", "_")))
     for tag, tree in trees:
         walls = ", ".join(f"{w:.1f}" for w, _ in times[tag])
         cpus = ", ".join(f"{c:.1f}" for _, c in times[tag])
-        print(f"windcomp diagnose (new process: start, read bag, diagnose, report, plots, fitted "
-              f"file), {tag} ({tree}): wall {walls} s; CPU {cpus} s", flush=True)
+        print(
+            f"windcomp diagnose (new process: start, read bag, diagnose, report, plots, fitted "
+            f"file), {tag} ({tree}): wall {walls} s; CPU {cpus} s",
+            flush=True,
+        )
     if args.compare_tree:
         a, b = (min(w for w, _ in times[t]) for t in ("this tree", "compare tree"))
         ca, cb = (min(c for _, c in times[t]) for t in ("this tree", "compare tree"))
-        print(f"  best of each: this tree {a:.1f} s wall / {ca:.1f} s CPU, compare tree {b:.1f} s "
-              f"wall / {cb:.1f} s CPU: ratio {a / b:.2f} wall, {ca / cb:.2f} CPU", flush=True)
+        print(
+            f"  best of each: this tree {a:.1f} s wall / {ca:.1f} s CPU, compare tree {b:.1f} s "
+            f"wall / {cb:.1f} s CPU: ratio {a / b:.2f} wall, {ca / cb:.2f} CPU",
+            flush=True,
+        )
     if args.cold:
         with tempfile.TemporaryDirectory(prefix="numba_empty_") as empty:
             w, c = command(root, bag, cfg_path, work, "cold", {"NUMBA_CACHE_DIR": empty})
-        print(f"windcomp diagnose with an empty numba cache (numpy estimator), this tree: wall "
-              f"{w:.1f} s; CPU {c:.1f} s", flush=True)
+        print(
+            f"windcomp diagnose with an empty numba cache (numpy estimator), this tree: wall "
+            f"{w:.1f} s; CPU {c:.1f} s",
+            flush=True,
+        )
     if args.no_baselines:
         print(f"work directory: {work}")
         return 0
@@ -179,9 +218,11 @@ def main(argv=None):
     last[0] = time.perf_counter()
     d, t_diag, c_diag = timed(progress=progress)
     progress("end")
-    print(f"diagnose() alone: {t_diag:.1f} s wall, {c_diag:.1f} s CPU, {d.ev.runs + d.jev.runs} "
-          f"estimator runs (estimator {'kernel' if kernel.is_warm() else 'numpy'}, "
-          f"{D.workers()} threads for the signatures)")
+    print(
+        f"diagnose() alone: {t_diag:.1f} s wall, {c_diag:.1f} s CPU, {d.ev.runs + d.jev.runs} "
+        f"estimator runs (estimator {'kernel' if kernel.is_warm() else 'numpy'}, "
+        f"{D.workers()} threads for the signatures)"
+    )
     for (msg, _), (_, dt) in zip(stages[:-1], stages[1:]):
         print(f"  {dt:6.2f} s  {msg}")
     # baselines in the same invocation (the host's speed moves)
@@ -190,19 +231,29 @@ def main(argv=None):
         dr, t_ref, c_ref = timed()
     finally:
         D.FAST_PATHS = True
-    print(f"baseline, the reference path (numpy estimator, one thread): {t_ref:.1f} s wall, "
-          f"{c_ref:.1f} s CPU; fast / reference: {t_diag / max(t_ref, 1e-9):.2f} wall, "
-          f"{c_diag / max(c_ref, 1e-9):.2f} CPU")
+    print(
+        f"baseline, the reference path (numpy estimator, one thread): {t_ref:.1f} s wall, "
+        f"{c_ref:.1f} s CPU; fast / reference: {t_diag / max(t_ref, 1e-9):.2f} wall, "
+        f"{c_diag / max(c_ref, 1e-9):.2f} CPU"
+    )
     d0, t_base, _ = timed(options=Options(nuisances=False))
-    print(f"baseline, diagnose() without nuisances: {t_base:.1f} s; with them {t_diag:.1f} s "
-          f"(ratio {t_diag / max(t_base, 1e-9):.2f}); {len(d.nuis_idx)} nuisance columns beside "
-          f"{d.n_eff} effect columns")
+    print(
+        f"baseline, diagnose() without nuisances: {t_base:.1f} s; with them {t_diag:.1f} s "
+        f"(ratio {t_diag / max(t_base, 1e-9):.2f}); {len(d.nuis_idx)} nuisance columns beside "
+        f"{d.n_eff} effect columns"
+    )
     print("baseline found:", ", ".join(ex.effect for ex in d0.explanations) or "nothing")
 
     def found(dd):
-        return "; ".join(f"{ex.effect} " + ", ".join(
-            f"{k}={v:.6g} +- {s:.2g}" for (k, v), s in zip(ex.values_after.items(), ex.sigma))
-            for ex in dd.explanations) or "nothing"
+        return (
+            "; ".join(
+                f"{ex.effect} "
+                + ", ".join(f"{k}={v:.6g} +- {s:.2g}" for (k, v), s in zip(ex.values_after.items(), ex.sigma))
+                for ex in dd.explanations
+            )
+            or "nothing"
+        )
+
     print("found:", found(d))
     print("found by the reference path:", found(dr))
     print(f"work directory: {work}")

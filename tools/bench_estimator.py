@@ -13,6 +13,7 @@ humidity at a tenth of the rate) followed by ``estimate_aligned``, both with the
 (``alignment.align_stream``).
 Usage: python3 tools/bench_estimator.py [--n 10000000] [--repeat 3] [--backend both|numba|numpy]
 """
+
 import argparse
 import json
 import os
@@ -29,9 +30,16 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 from wind_node.physics import estimator  # noqa: E402
 from wind_node.physics.installation import Installation  # noqa: E402
 
-INST = Installation(lever_arm=(3.2, -2.5, 0.6), alpha_gain=0.78, alpha_offset_deg=2.5, beta_gain=1.04,
-                    beta_offset_deg=0.3, static_error_poly=(30.0, 0.09, -4e-6, 0.0),
-                    static_error_beta_poly=(0.0, -10.0, -1.63), temperature_recovery=0.97)
+INST = Installation(
+    lever_arm=(3.2, -2.5, 0.6),
+    alpha_gain=0.78,
+    alpha_offset_deg=2.5,
+    beta_gain=1.04,
+    beta_offset_deg=0.3,
+    static_error_poly=(30.0, 0.09, -4e-6, 0.0),
+    static_error_beta_poly=(0.0, -10.0, -1.63),
+    temperature_recovery=0.97,
+)
 
 
 def aligned_inputs(n, rng):
@@ -102,9 +110,22 @@ def child(n, repeat, backend):
         e2e_wall = min(e2e_wall, time.perf_counter() - w0)
         align_cpu = min(align_cpu, c1 - c0)
         del out, al
-    print(json.dumps({"backend": backend, "first_call_s": first, "one_sample_us": one * 1e6,
-                      "cpu_s": best_cpu, "wall_s": best_wall, "rss_mb": rss, "rss_inputs_mb": rss0,
-                      "e2e_cpu_s": e2e_cpu, "e2e_wall_s": e2e_wall, "align_cpu_s": align_cpu}))
+    print(
+        json.dumps(
+            {
+                "backend": backend,
+                "first_call_s": first,
+                "one_sample_us": one * 1e6,
+                "cpu_s": best_cpu,
+                "wall_s": best_wall,
+                "rss_mb": rss,
+                "rss_inputs_mb": rss0,
+                "e2e_cpu_s": e2e_cpu,
+                "e2e_wall_s": e2e_wall,
+                "align_cpu_s": align_cpu,
+            }
+        )
+    )
 
 
 def streams_from(a):
@@ -132,40 +153,63 @@ def main():
         child(args.n, args.repeat, args.backend)
         return
     from wind_node.physics import kernel
+
     if args.backend in ("both", "numba") and not kernel.available():
         print(f"numba kernel unavailable: {kernel.unavailable_reason()}")
         if args.backend == "numba":
             sys.exit(1)
-    backends = [b for b in ("numba", "numpy") if args.backend in ("both", b)
-                and (b == "numpy" or kernel.available())]
+    backends = [
+        b for b in ("numba", "numpy") if args.backend in ("both", b) and (b == "numpy" or kernel.available())
+    ]
     n_in = len(kernel.IN_ORDER)
     bytes_per_sample = 8 * (n_in + len(estimator.OUTPUT_KEYS)) + 4 + 4  # float64 in/out + flags in/out
     bw = copy_bandwidth()
     limit = bw / bytes_per_sample
-    print(f"estimator on {args.n:,} samples in one call, one core, best of {args.repeat}; "
-          f"{bytes_per_sample} B/sample must move; memory bandwidth (numpy copy) {bw / 1e9:.1f} GB/s "
-          f"-> bound {limit / 1e6:.1f} M samples/s")
+    print(
+        f"estimator on {args.n:,} samples in one call, one core, best of {args.repeat}; "
+        f"{bytes_per_sample} B/sample must move; memory bandwidth (numpy copy) {bw / 1e9:.1f} GB/s "
+        f"-> bound {limit / 1e6:.1f} M samples/s"
+    )
     for b in backends:
-        res = subprocess.run([sys.executable, os.path.abspath(__file__), "--child", "--n", str(args.n),
-                              "--repeat", str(args.repeat), "--backend", b],
-                             capture_output=True, text=True, check=False)
+        res = subprocess.run(
+            [
+                sys.executable,
+                os.path.abspath(__file__),
+                "--child",
+                "--n",
+                str(args.n),
+                "--repeat",
+                str(args.repeat),
+                "--backend",
+                b,
+            ],
+            capture_output=True,
+            text=True,
+            check=False,
+        )
         if res.returncode != 0:
             print(f"{b}: failed\n{res.stderr.strip()}")
             continue
         r = json.loads(res.stdout.strip().splitlines()[-1])
         cpu, wall = args.n / r["cpu_s"], args.n / r["wall_s"]
-        print(f"{b:5s}: {cpu / 1e6:6.2f} M samples/s (process time), {wall / 1e6:6.2f} M samples/s (wall) "
-              f"= {cpu / 100:,.0f} x real time at 100 Hz; {cpu / limit:.0%} of the bandwidth bound; "
-              f"peak RSS {r['rss_mb']:,.0f} MB (inputs {r['rss_inputs_mb']:,.0f} MB); "
-              f"N = 1: {r['one_sample_us']:.0f} us a call; "
-              f"first call of the process {r['first_call_s']:.2f} s")
+        print(
+            f"{b:5s}: {cpu / 1e6:6.2f} M samples/s (process time), {wall / 1e6:6.2f} M samples/s (wall) "
+            f"= {cpu / 100:,.0f} x real time at 100 Hz; {cpu / limit:.0%} of the bandwidth bound; "
+            f"peak RSS {r['rss_mb']:,.0f} MB (inputs {r['rss_inputs_mb']:,.0f} MB); "
+            f"N = 1: {r['one_sample_us']:.0f} us a call; "
+            f"first call of the process {r['first_call_s']:.2f} s"
+        )
         e2e = args.n / r["e2e_cpu_s"]
-        print(f"{b:5s}  end to end (align + estimate, what a command runs): {e2e / 1e6:6.2f} M samples/s "
-              f"(process time; wall {args.n / r['e2e_wall_s'] / 1e6:.2f} M/s), of which the alignment "
-              f"{r['align_cpu_s'] / r['e2e_cpu_s']:.0%}")
+        print(
+            f"{b:5s}  end to end (align + estimate, what a command runs): {e2e / 1e6:6.2f} M samples/s "
+            f"(process time; wall {args.n / r['e2e_wall_s'] / 1e6:.2f} M/s), of which the alignment "
+            f"{r['align_cpu_s'] / r['e2e_cpu_s']:.0%}"
+        )
     if "numba" in backends:
-        print("(numba first call: JIT compile when numba's cache in wind_node/physics/__pycache__ is "
-              "cold or stale, else a cache load; delete kernel.*.nbi/nbc there to time a cold compile)")
+        print(
+            "(numba first call: JIT compile when numba's cache in wind_node/physics/__pycache__ is "
+            "cold or stale, else a cache load; delete kernel.*.nbi/nbc there to time a cold compile)"
+        )
 
 
 if __name__ == "__main__":

@@ -28,6 +28,7 @@ after one run that fills them), alternating with the baseline: ``python3 -c "imp
 one invocation. The children a fresh run leaves behind (the kernel's compile) are ended with it
 (its own process group).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -49,14 +50,16 @@ CONFIG = ROOT / 'config' / 'caravan-boom.yaml'
 CACHE = Path(tempfile.gettempdir()) / 'windcomp-bench'
 # the graph process names its OS threads after their Python names (for the by-thread CPU;
 # Python 3.11 does not), then runs `windcomp run`
-RUN = ('import sys, argparse, ctypes, threading\n'
-       'from wind_node.commands.run import add_arguments, main\n'
-       '_libc = ctypes.CDLL(None)\n_start = threading.Thread._bootstrap_inner\n'
-       'def _named(self):\n'
-       '    _libc.prctl(15, self.name[:15].encode(), 0, 0, 0)\n'
-       '    _start(self)\n'
-       'threading.Thread._bootstrap_inner = _named\n'
-       'p = argparse.ArgumentParser(); add_arguments(p); sys.exit(main(p.parse_args()))')
+RUN = (
+    'import sys, argparse, ctypes, threading\n'
+    'from wind_node.commands.run import add_arguments, main\n'
+    '_libc = ctypes.CDLL(None)\n_start = threading.Thread._bootstrap_inner\n'
+    'def _named(self):\n'
+    '    _libc.prctl(15, self.name[:15].encode(), 0, 0, 0)\n'
+    '    _start(self)\n'
+    'threading.Thread._bootstrap_inner = _named\n'
+    'p = argparse.ArgumentParser(); add_arguments(p); sys.exit(main(p.parse_args()))'
+)
 ENV = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
 
 
@@ -88,14 +91,21 @@ def pct(x, q):
 
 # ------------------------------------------------------------------------------------------ live
 
-def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: bool = False,
-               dds: bool = False, record: bool = False) -> dict:
+
+def bench_live(
+    seconds: float,
+    domain_id: int,
+    warmup: float = 4.0,
+    display: bool = False,
+    dds: bool = False,
+    record: bool = False,
+) -> dict:
     from rclpy.node import Node
 
     from msgs_adapters.ros import drain, msg_class, raw_stamp_ns, subscriber_qos
-    from wind_node.live.graph import Graph
-    from wind_node.live.devices import FlightEncoder, SimulatedDevices
     from wind_node.analysis.sim import get_scenario, simulate
+    from wind_node.live.devices import FlightEncoder, SimulatedDevices
+    from wind_node.live.graph import Graph
 
     res = simulate(get_scenario('demo', seed=1))
     enc = FlightEncoder(res.streams, res.truth, devices=('probe', 'ins'))
@@ -107,15 +117,33 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
         '    summary_period_s: 1000.0\n'
         f'    in_process_inputs: {"false" if dds else "true"}\n'
         f'probe_driver:\n  ros__parameters:\n    port: {devs.paths["probe"]}\n    replay: never\n'
-        f'ins_driver:\n  ros__parameters:\n    port: {devs.paths["ins"]}\n    replay: never\n')
+        f'ins_driver:\n  ros__parameters:\n    port: {devs.paths["ins"]}\n    replay: never\n'
+    )
     total = warmup + seconds + 2.0
     display_args = ['--web-port', '0', '--foxglove-port', '0', '--no-iwg1'] if display else ['--no-display']
     if record:  # the graph's recorder too: every topic into a bag
         display_args += ['--record', str(Path(tmp.name) / 'live_bag')]
-    proc = subprocess.Popen([sys.executable, '-c', RUN, '--config', str(CONFIG), '--graph',
-                             str(graph), '--duration', str(total + 70.0), '--domain-id',
-                             str(domain_id), '--quiet', *display_args], env=ENV, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            '-c',
+            RUN,
+            '--config',
+            str(CONFIG),
+            '--graph',
+            str(graph),
+            '--duration',
+            str(total + 70.0),
+            '--domain-id',
+            str(domain_id),
+            '--quiet',
+            *display_args,
+        ],
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     lat: list = []
     pub_lat: list = []
     diag: dict = {}
@@ -139,10 +167,12 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
                     with lock:
                         lat.append(now - st)
                         pub_lat.append(info['source_timestamp'] - st)
+
             node.create_subscription(wtype, '/wind', on_wind, subscriber_qos(True), raw=True)
 
             def on_diag(raw):
                 from msgs_adapters import cdr
+
                 for m in drain(subs['d'], raw):
                     try:
                         arr = cdr.decode('diagnostic_msgs/msg/DiagnosticArray', [m])['message'][0]
@@ -158,8 +188,12 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
                                     diag.setdefault(k, []).append(float(vals[k]))
 
             subs['d'] = node.create_subscription(
-                msg_class('diagnostic_msgs/msg/DiagnosticArray'), '/diagnostics', on_diag,
-                subscriber_qos(False, depth=50), raw=True)
+                msg_class('diagnostic_msgs/msg/DiagnosticArray'),
+                '/diagnostics',
+                on_diag,
+                subscriber_qos(False, depth=50),
+                raw=True,
+            )
             g.start()
             deadline = time.monotonic() + 30
             while node.count_publishers('/wind') < 1 and time.monotonic() < deadline:
@@ -187,46 +221,64 @@ def bench_live(seconds: float, domain_id: int, warmup: float = 4.0, display: boo
         tmp.cleanup()
     ms = np.array(lat, float) / 1e6
     pub_ms = np.array(pub_lat, float) / 1e6
-    return {'samples': len(ms), 'rate_hz': len(ms) / (t1 - t0),
-            'estimator_path': serving[-1] if serving else '?',
-            'pub_latency_median_ms': pct(pub_ms, 50), 'pub_latency_p99_ms': pct(pub_ms, 99),
-            'pub_latency_max_ms': float(pub_ms.max()) if len(pub_ms) else float('nan'),
-            'latency_median_ms': pct(ms, 50), 'latency_p99_ms': pct(ms, 99),
-            'latency_max_ms': float(ms.max()) if len(ms) else float('nan'),
-            'node_latency_median_ms': float(np.median(diag.get('latency_median_ms', [np.nan]))),
-            'node_latency_p99_ms': float(np.median(diag.get('latency_p99_ms', [np.nan]))),
-            'cpu_share_of_one_core': (c1 - c0) / (t1 - t0),
-            'node_cpu_us_per_scan': {k[4:-12]: float(np.median(v)) for k, v in diag.items()
-                                     if k.startswith('cpu_')},
-            'threads': sorted(((k1[t][0], (k1[t][1] - k0.get(t, ('', 0.0))[1]) / (t1 - t0))
-                               for t in k1), key=lambda x: -x[1])}
+    return {
+        'samples': len(ms),
+        'rate_hz': len(ms) / (t1 - t0),
+        'estimator_path': serving[-1] if serving else '?',
+        'pub_latency_median_ms': pct(pub_ms, 50),
+        'pub_latency_p99_ms': pct(pub_ms, 99),
+        'pub_latency_max_ms': float(pub_ms.max()) if len(pub_ms) else float('nan'),
+        'latency_median_ms': pct(ms, 50),
+        'latency_p99_ms': pct(ms, 99),
+        'latency_max_ms': float(ms.max()) if len(ms) else float('nan'),
+        'node_latency_median_ms': float(np.median(diag.get('latency_median_ms', [np.nan]))),
+        'node_latency_p99_ms': float(np.median(diag.get('latency_p99_ms', [np.nan]))),
+        'cpu_share_of_one_core': (c1 - c0) / (t1 - t0),
+        'node_cpu_us_per_scan': {
+            k[4:-12]: float(np.median(v)) for k, v in diag.items() if k.startswith('cpu_')
+        },
+        'threads': sorted(
+            ((k1[t][0], (k1[t][1] - k0.get(t, ('', 0.0))[1]) / (t1 - t0)) for t in k1), key=lambda x: -x[1]
+        ),
+    }
 
 
 # ---------------------------------------------------------------------------------------- replay
 
+
 def long_flight(minutes: float) -> Path:
     """A simulated flight of ``minutes`` as a recording (cached)."""
-    from wind_node.analysis.sim.recording import write_simulation
     from wind_node.analysis.sim import get_scenario, simulate
     from wind_node.analysis.sim import programme as P
+    from wind_node.analysis.sim.recording import write_simulation
+
     out = CACHE / f'flight{minutes:g}min'
     rec = out / 'recording'
     if (rec / 'metadata.yaml').exists():
         return rec
     total = minutes * 60.0
     base = get_scenario('demo', seed=7)
-    unit = (P.level(120.0), P.turn(180.0, 25.0), P.level(60.0), P.pitch_osc(6),
-            P.level(60.0), P.yaw_osc(6), P.turn(-180.0, 20.0))
+    unit = (
+        P.level(120.0),
+        P.turn(180.0, 25.0),
+        P.level(60.0),
+        P.pitch_osc(6),
+        P.level(60.0),
+        P.yaw_osc(6),
+        P.turn(-180.0, 20.0),
+    )
     segs = []
     while True:
         segs.extend(unit)
-        cfg = base.replace(programme=P.Programme(segments=tuple(segs), tas=70.0, heading_deg=90.0,
-                                                 alt=1500.0))
+        cfg = base.replace(
+            programme=P.Programme(segments=tuple(segs), tas=70.0, heading_deg=90.0, alt=1500.0)
+        )
         if P.build(cfg.programme).duration >= total:
             break
     res = simulate(cfg)
     if out.exists():
         import shutil
+
         shutil.rmtree(out)
     write_simulation(res, str(out))
     return rec
@@ -234,6 +286,7 @@ def long_flight(minutes: float) -> Path:
 
 def bench_replay(minutes: float, domain_id: int, record: bool = True, dds: bool = False) -> dict:
     from wind_node.io.bag import BagReader
+
     rec = long_flight(minutes)
     with BagReader(rec) as r:
         info = r.info()
@@ -241,8 +294,21 @@ def bench_replay(minutes: float, domain_id: int, record: bool = True, dds: bool 
     n_probe = counts_in['/probe/static_pressure']
     tmp = tempfile.TemporaryDirectory(prefix='windcomp-bench-')
     out = Path(tmp.name) / 'replayed'
-    cmd = [sys.executable, '-c', RUN, '--config', str(CONFIG), '--replay', str(rec), '--rate', '0',
-           '--domain-id', str(domain_id), '--quiet', '--no-display']
+    cmd = [
+        sys.executable,
+        '-c',
+        RUN,
+        '--config',
+        str(CONFIG),
+        '--replay',
+        str(rec),
+        '--rate',
+        '0',
+        '--domain-id',
+        str(domain_id),
+        '--quiet',
+        '--no-display',
+    ]
     if record:
         cmd += ['--record', str(out)]
     if dds:  # player -> wind node -> recorder over DDS, as before the in-process replay
@@ -258,23 +324,28 @@ def bench_replay(minutes: float, domain_id: int, record: bool = True, dds: bool 
     # "run (replay): N samples in X s, ..."
     computed = int(line.split(':')[1].split('samples')[0])
     graph_s = float(line.split(' in ')[1].split(' s')[0])
-    result = {'flight_s': info['duration_s'], 'input_messages': sum(counts_in.values()),
-              'probe_scans': n_probe, 'computed': computed, 'graph_wall_s': graph_s,
-              'process_wall_s': wall, 'speed_up': info['duration_s'] / graph_s,
-              'output_samples_lost': n_probe - computed}
+    result = {
+        'flight_s': info['duration_s'],
+        'input_messages': sum(counts_in.values()),
+        'probe_scans': n_probe,
+        'computed': computed,
+        'graph_wall_s': graph_s,
+        'process_wall_s': wall,
+        'speed_up': info['duration_s'] / graph_s,
+        'output_samples_lost': n_probe - computed,
+    }
     if record:
         with BagReader(out) as r:
             got = r.message_counts()
         result['recorded_wind'] = got.get('/wind', 0)
         result['output_samples_lost'] = n_probe - got.get('/wind', 0)
-        result['input_messages_lost'] = sum(max(0, n - got.get(t, 0))
-                                            for t, n in counts_in.items())
+        result['input_messages_lost'] = sum(max(0, n - got.get(t, 0)) for t, n in counts_in.items())
     tmp.cleanup()
     return result
 
 
-
 # ----------------------------------------------------------------------------------------- start
+
 
 def _kill_group(proc) -> None:
     """End ``proc`` and whatever it started (its own session: the kernel's compile child)."""
@@ -299,6 +370,7 @@ def first_wind_s(domain_id: int, extra_env: dict, args: list, timeout: float = 9
 
     from msgs_adapters.ros import msg_class, subscriber_qos
     from wind_node.live.graph import Graph
+
     got = threading.Event()
     first = {}
     paths: list = []
@@ -317,22 +389,39 @@ def first_wind_s(domain_id: int, extra_env: dict, args: list, timeout: float = 9
         def on_diag(raw):
             if b'estimator_path' in raw and not paths:
                 from msgs_adapters import cdr
+
                 arr = cdr.decode('diagnostic_msgs/msg/DiagnosticArray', [raw])['message'][0]
                 for st in arr.status:
                     paths.extend(kv.value for kv in st.values if kv.key == 'estimator_path')
-        node.create_subscription(msg_class('geometry_msgs/msg/TwistWithCovarianceStamped'),
-                                 '/wind', on_wind, subscriber_qos(True), raw=True)
-        node.create_subscription(msg_class('diagnostic_msgs/msg/DiagnosticArray'),
-                                 '/diagnostics', on_diag, subscriber_qos(False, depth=50), raw=True)
+
+        node.create_subscription(
+            msg_class('geometry_msgs/msg/TwistWithCovarianceStamped'),
+            '/wind',
+            on_wind,
+            subscriber_qos(True),
+            raw=True,
+        )
+        node.create_subscription(
+            msg_class('diagnostic_msgs/msg/DiagnosticArray'),
+            '/diagnostics',
+            on_diag,
+            subscriber_qos(False, depth=50),
+            raw=True,
+        )
         g.start()
         time.sleep(0.5)  # this participant is up before the child's
         # as installed: with the byte-code cache (pip writes it; this host's environment may
         # say PYTHONDONTWRITEBYTECODE, which would compile every module from source each start)
         env = {k: v for k, v in dict(ENV, **extra_env).items() if k != 'PYTHONDONTWRITEBYTECODE'}
         t0 = time.monotonic()
-        proc = subprocess.Popen([sys.executable, '-m', 'wind_node', 'run', '--domain-id',
-                                 str(domain_id), *args], env=env, stdout=subprocess.DEVNULL,
-                                stderr=subprocess.PIPE, text=True, start_new_session=True)
+        proc = subprocess.Popen(
+            [sys.executable, '-m', 'wind_node', 'run', '--domain-id', str(domain_id), *args],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+        )
         first['pid'] = proc.pid
         up = []
 
@@ -340,6 +429,7 @@ def first_wind_s(domain_id: int, extra_env: dict, args: list, timeout: float = 9
             for line in proc.stderr:
                 if 'graph up' in line and not up:
                     up.append(time.monotonic())
+
         th = threading.Thread(target=watch, daemon=True)
         th.start()
         try:
@@ -352,8 +442,12 @@ def first_wind_s(domain_id: int, extra_env: dict, args: list, timeout: float = 9
             th.join(5)
     if not ok:
         raise SystemExit(f'start: no /wind within {timeout:.0f} s of `windcomp run {" ".join(args)}`')
-    return {'first_wind_s': first['wind'] - t0, 'graph_up_s': (up[0] - t0) if up else float('nan'),
-            'cpu_s': first.get('cpu', float('nan')), 'estimator_path': paths[0] if paths else '?'}
+    return {
+        'first_wind_s': first['wind'] - t0,
+        'graph_up_s': (up[0] - t0) if up else float('nan'),
+        'cpu_s': first.get('cpu', float('nan')),
+        'estimator_path': paths[0] if paths else '?',
+    }
 
 
 def import_rclpy_s() -> tuple:
@@ -363,8 +457,9 @@ def import_rclpy_s() -> tuple:
     c0 = os.times()
     subprocess.run([sys.executable, '-c', 'import rclpy'], env=env, check=True)
     c1 = os.times()
-    return time.monotonic() - t0, (c1.children_user - c0.children_user
-                                   + c1.children_system - c0.children_system)
+    return time.monotonic() - t0, (
+        c1.children_user - c0.children_user + c1.children_system - c0.children_system
+    )
 
 
 def bench_start(domain_id: int, repeat: int, args: list) -> dict:
@@ -375,8 +470,10 @@ def bench_start(domain_id: int, repeat: int, args: list) -> dict:
     for _ in range(repeat):
         out['baseline'].append(import_rclpy_s())
         with tempfile.TemporaryDirectory(prefix='windcomp-fresh-') as tmp:
-            env = {'NUMBA_CACHE_DIR': os.path.join(tmp, 'numba'),
-                   'WINDCOMP_CACHE_DIR': os.path.join(tmp, 'windcomp')}
+            env = {
+                'NUMBA_CACHE_DIR': os.path.join(tmp, 'numba'),
+                'WINDCOMP_CACHE_DIR': os.path.join(tmp, 'windcomp'),
+            }
             os.makedirs(env['NUMBA_CACHE_DIR'])
             os.makedirs(env['WINDCOMP_CACHE_DIR'])
             out['fresh'].append(first_wind_s(domain_id, env, args))
@@ -394,41 +491,63 @@ def main(argv=None) -> int:
     ap.add_argument('--domain-id', type=int, default=45)
     ap.add_argument('--display', action='store_true', help='live: with the display feeds (no browser)')
     ap.add_argument('--record', action='store_true', help='live: with the recorder (every topic)')
-    ap.add_argument('--dds', action='store_true',
-                    help='live: drivers -> wind node over DDS; replay: player -> wind node -> '
-                         'recorder over DDS (graph.in_process_inputs false)')
+    ap.add_argument(
+        '--dds',
+        action='store_true',
+        help='live: drivers -> wind node over DDS; replay: player -> wind node -> '
+        'recorder over DDS (graph.in_process_inputs false)',
+    )
     ap.add_argument('--repeat', type=int, default=2, help='start: runs of each kind')
-    ap.add_argument('--start-args', default='--no-display',
-                    help='start: options of `windcomp run` (besides --simulate --duration 30)')
+    ap.add_argument(
+        '--start-args',
+        default='--no-display',
+        help='start: options of `windcomp run` (besides --simulate --duration 30)',
+    )
     a = ap.parse_args(argv)
     if a.what in ('live', 'all'):
         r = bench_live(a.seconds, a.domain_id, display=a.display, dds=a.dds, record=a.record)
-        print(f'live graph at 100 Hz ({r["samples"]} /wind samples in {a.seconds:.0f} s, '
-              f'{r["rate_hz"]:.1f} Hz; drivers -> wind node {"over DDS" if a.dds else "in-process"}):')
-        print(f'  probe stamp -> /wind published (DDS source timestamp of every sample): median '
-              f'{r["pub_latency_median_ms"]:.2f} ms, p99 {r["pub_latency_p99_ms"]:.2f} ms, '
-              f'max {r["pub_latency_max_ms"]:.2f} ms (aim: p99 < 5 ms)')
-        print(f'  (the wind node\'s own /diagnostics, median of its 1-s figures: median '
-              f'{r["node_latency_median_ms"]:.2f} ms, p99 {r["node_latency_p99_ms"]:.2f} ms)')
-        print(f'  probe stamp -> /wind received by a subscriber in another process: median '
-              f'{r["latency_median_ms"]:.2f} ms, p99 {r["latency_p99_ms"]:.2f} ms, '
-              f'max {r["latency_max_ms"]:.2f} ms')
+        print(
+            f'live graph at 100 Hz ({r["samples"]} /wind samples in {a.seconds:.0f} s, '
+            f'{r["rate_hz"]:.1f} Hz; drivers -> wind node {"over DDS" if a.dds else "in-process"}):'
+        )
+        print(
+            f'  probe stamp -> /wind published (DDS source timestamp of every sample): median '
+            f'{r["pub_latency_median_ms"]:.2f} ms, p99 {r["pub_latency_p99_ms"]:.2f} ms, '
+            f'max {r["pub_latency_max_ms"]:.2f} ms (aim: p99 < 5 ms)'
+        )
+        print(
+            f'  (the wind node\'s own /diagnostics, median of its 1-s figures: median '
+            f'{r["node_latency_median_ms"]:.2f} ms, p99 {r["node_latency_p99_ms"]:.2f} ms)'
+        )
+        print(
+            f'  probe stamp -> /wind received by a subscriber in another process: median '
+            f'{r["latency_median_ms"]:.2f} ms, p99 {r["latency_p99_ms"]:.2f} ms, '
+            f'max {r["latency_max_ms"]:.2f} ms'
+        )
         extra = (" + display" if a.display else "") + (" + recorder" if a.record else "")
-        print(f'  CPU of the graph process (drivers + wind node{extra}): '
-              f'{100 * r["cpu_share_of_one_core"]:.1f} % of one core (aim: < 15 %)')
+        print(
+            f'  CPU of the graph process (drivers + wind node{extra}): '
+            f'{100 * r["cpu_share_of_one_core"]:.1f} % of one core (aim: < 15 %)'
+        )
         busy = [f'{name} {100 * c:.1f} %' for name, c in r['threads'] if c >= 0.005]
         print(f'  by thread: {", ".join(busy)}')
         phases = ', '.join(f'{k} {v:.0f}' for k, v in r['node_cpu_us_per_scan'].items())
-        print(f'  wind node CPU per scan (us, its own thread_time figures): {phases}; '
-              f'estimator_path: {r["estimator_path"]}')
+        print(
+            f'  wind node CPU per scan (us, its own thread_time figures): {phases}; '
+            f'estimator_path: {r["estimator_path"]}'
+        )
     if a.what in ('replay', 'all'):
         r = bench_replay(a.minutes, a.domain_id + 1, record=not a.no_record, dds=a.dds)
-        print(f'replay of a {r["flight_s"] / 60:.1f}-minute flight ({r["input_messages"]} input '
-              f'messages, {r["probe_scans"]} scans) as fast as it goes'
-              f'{" with the recorder" if not a.no_record else ""}'
-              f'{" over DDS" if a.dds else " in-process"}:')
-        print(f'  graph time {r["graph_wall_s"]:.1f} s -> {r["speed_up"]:.1f} x real time '
-              f'(process wall time {r["process_wall_s"]:.1f} s)')
+        print(
+            f'replay of a {r["flight_s"] / 60:.1f}-minute flight ({r["input_messages"]} input '
+            f'messages, {r["probe_scans"]} scans) as fast as it goes'
+            f'{" with the recorder" if not a.no_record else ""}'
+            f'{" over DDS" if a.dds else " in-process"}:'
+        )
+        print(
+            f'  graph time {r["graph_wall_s"]:.1f} s -> {r["speed_up"]:.1f} x real time '
+            f'(process wall time {r["process_wall_s"]:.1f} s)'
+        )
         lost = f'output samples lost: {r["output_samples_lost"]}'
         if 'input_messages_lost' in r:
             lost += f', input messages lost: {r["input_messages_lost"]}'
@@ -437,20 +556,26 @@ def main(argv=None) -> int:
         r = bench_start(a.domain_id + 2, a.repeat, shlex.split(a.start_args))
         base = [w for w, _c in r['baseline']]
         base_cpu = [c for _w, c in r['baseline']]
-        print(f'start: `windcomp run --simulate {a.start_args}` -> first /wind received over '
-              f'loopback, from process start ({a.repeat} runs each, alternating):')
-        print(f'  baseline `python3 -c "import rclpy"`: '
-              f'{", ".join(f"{x:.2f}" for x in base)} s wall (median {np.median(base):.2f} s), '
-              f'CPU {", ".join(f"{x:.2f}" for x in base_cpu)} s')
+        print(
+            f'start: `windcomp run --simulate {a.start_args}` -> first /wind received over '
+            f'loopback, from process start ({a.repeat} runs each, alternating):'
+        )
+        print(
+            f'  baseline `python3 -c "import rclpy"`: '
+            f'{", ".join(f"{x:.2f}" for x in base)} s wall (median {np.median(base):.2f} s), '
+            f'CPU {", ".join(f"{x:.2f}" for x in base_cpu)} s'
+        )
         for kind in ('fresh', 'warm'):
             runs = r[kind]
             fw = [x['first_wind_s'] for x in runs]
-            print(f'  {kind} install: first /wind {", ".join(f"{x:.2f}" for x in fw)} s '
-                  f'(median {np.median(fw):.2f} s = {np.median(fw) / np.median(base):.1f} x the '
-                  f'baseline; aim <= 3 s); process CPU by then '
-                  f'{", ".join("%.2f" % x["cpu_s"] for x in runs)} s (its children not counted); '
-                  f'"graph up" {", ".join("%.2f" % x["graph_up_s"] for x in runs)} s; '
-                  f'estimator_path: {runs[0]["estimator_path"]}')
+            print(
+                f'  {kind} install: first /wind {", ".join(f"{x:.2f}" for x in fw)} s '
+                f'(median {np.median(fw):.2f} s = {np.median(fw) / np.median(base):.1f} x the '
+                f'baseline; aim <= 3 s); process CPU by then '
+                f'{", ".join(format(x["cpu_s"], ".2f") for x in runs)} s (its children not counted); '
+                f'"graph up" {", ".join(format(x["graph_up_s"], ".2f") for x in runs)} s; '
+                f'estimator_path: {runs[0]["estimator_path"]}'
+            )
     return 0
 
 

@@ -16,6 +16,7 @@ main), alternating with this one's runs, and prints the ratio.
 Usage: python3 tools/bench_process.py [--hours 0.5] [--repeat 3] [--no-baseline] [--keep DIR]
        [--recording DIR (a kept one: DIR/flight)] [--compare CHECKOUT]
 """
+
 import argparse
 import os
 import shutil
@@ -27,8 +28,8 @@ import time
 
 def make_recording(hours, where):
     """Simulate the calibration programme stretched to about ``hours`` and write it to ``where``."""
-    from wind_node.analysis.sim.recording import write_simulation
     from wind_node.analysis.sim import get_scenario, simulate
+    from wind_node.analysis.sim.recording import write_simulation
 
     # the programme's turns do not stretch: find the scale by proportional steps on the result
     scale, res = 1.0, None
@@ -52,14 +53,17 @@ def _field_paths(ts, msgtype, prefix=""):
     """[(column key, attribute path, kind)] of a message type, in the column names of
     msgs_adapters.cdr ('stamp_ns', 'frame_id', dotted fields, arrays whole)."""
     from rosbags.typesys.store import Nodetype
+
     out = []
     for name, (nt, detail) in ts.fielddefs[msgtype][1]:
         if nt == Nodetype.NAME and detail == "std_msgs/msg/Header":
             out.append(("stamp_ns", prefix + name, "stamp"))
             out.append(("frame_id", prefix + name + ".frame_id", "base"))
         elif nt == Nodetype.NAME:
-            out.extend((("" if not k.startswith(prefix) else "") + k, a, kind)
-                       for k, a, kind in _field_paths(ts, detail, prefix + name + "."))
+            out.extend(
+                (("" if not k.startswith(prefix) else "") + k, a, kind)
+                for k, a, kind in _field_paths(ts, detail, prefix + name + ".")
+            )
         elif nt in (Nodetype.BASE, Nodetype.ARRAY):
             out.append((prefix + name, prefix + name, "base" if nt == Nodetype.BASE else "array"))
     return out
@@ -75,6 +79,7 @@ def _build(ts, msgtype, cols, i, prefix=""):
     """A rosbags message object from row i of message columns (missing fields: zero)."""
     import numpy as np
     from rosbags.typesys.store import Nodetype
+
     types = ts.types
     kw = {}
     for name, (nt, detail) in ts.fielddefs[msgtype][1]:
@@ -83,9 +88,11 @@ def _build(ts, msgtype, cols, i, prefix=""):
             ns = int(cols["stamp_ns"][i])
             fid = cols["frame_id"][i] if "frame_id" in cols else ""
             kw[name] = types["std_msgs/msg/Header"](
-                stamp=types["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000,
-                                                           nanosec=ns % 1_000_000_000),
-                frame_id=str(fid))
+                stamp=types["builtin_interfaces/msg/Time"](
+                    sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000
+                ),
+                frame_id=str(fid),
+            )
         elif nt == Nodetype.NAME:
             kw[name] = _build(ts, detail, cols, i, key + ".")
         elif nt == Nodetype.BASE:
@@ -94,8 +101,11 @@ def _build(ts, msgtype, cols, i, prefix=""):
             kw[name] = str(v) if kind == "string" else (float(v) if kind.startswith("float") else int(v))
         elif nt == Nodetype.ARRAY:
             size = detail[1]
-            kw[name] = (np.asarray(cols[key][i], dtype=np.float64) if key in cols
-                        else np.zeros(size, dtype=np.float64))
+            kw[name] = (
+                np.asarray(cols[key][i], dtype=np.float64)
+                if key in cols
+                else np.zeros(size, dtype=np.float64)
+            )
         else:
             kw[name] = []
     return types[msgtype](**kw)
@@ -131,9 +141,16 @@ def baseline(rec, cfg, out):
                     cols[key].append(_get(msg, path))
     columns = {}
     for topic, cols in lists.items():
-        columns[topic] = {k: (np.array(v, dtype=np.int64) if k == "stamp_ns" else
-                              np.array(v, dtype=object) if k == "frame_id" else np.array(v))
-                          for k, v in cols.items()}
+        columns[topic] = {
+            k: (
+                np.array(v, dtype=np.int64)
+                if k == "stamp_ns"
+                else np.array(v, dtype=object)
+                if k == "frame_id"
+                else np.array(v)
+            )
+            for k, v in cols.items()
+        }
     air = estimate_streams(columns_to_streams(columns), inst, sigmas, backend="numpy")
     outcols = air_to_columns(air)
     with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
@@ -142,8 +159,9 @@ def baseline(rec, cfg, out):
             conn = writer.add_connection(topic, msgtype, typestore=ts)
             cols = outcols[topic]
             for i in range(len(cols["stamp_ns"])):
-                writer.write(conn, int(cols["stamp_ns"][i]),
-                             ts.serialize_cdr(_build(ts, msgtype, cols, i), msgtype))
+                writer.write(
+                    conn, int(cols["stamp_ns"][i]), ts.serialize_cdr(_build(ts, msgtype, cols, i), msgtype)
+                )
     return len(air["t"])
 
 
@@ -180,14 +198,17 @@ def main():
     try:
         if args.recording:
             from wind_node.io.bag import bag_info
+
             info = bag_info(os.path.join(flight, "recording"))
             dur, msgs = info["duration_s"], info["message_count"]
             print(f"recording: {dur / 3600:.2f} h, {msgs:,} messages (kept)")
         else:
             dur, scans, msgs, t_sim, t_write = make_recording(args.hours, flight)
             size = sum(os.path.getsize(os.path.join(dp, f)) for dp, _, fs in os.walk(flight) for f in fs)
-            print(f"recording: {dur / 3600:.2f} h, {scans:,} probe scans, {msgs:,} messages, {size / 1e6:.0f} MB "
-                  f"(simulated in {t_sim:.1f} s, written in {t_write:.1f} s)")
+            print(
+                f"recording: {dur / 3600:.2f} h, {scans:,} probe scans, {msgs:,} messages, {size / 1e6:.0f} MB "
+                f"(simulated in {t_sim:.1f} s, written in {t_write:.1f} s)"
+            )
         rec, cfg = os.path.join(flight, "recording"), os.path.join(flight, "installation.yaml")
         runs, other = [], []
         base = None
@@ -197,38 +218,63 @@ def main():
                 shutil.rmtree(out)
                 env = dict(os.environ, PYTHONPATH=os.path.abspath(args.compare))
                 # run from the checkout: `python -m` puts the current directory first on the path
-                wall, cpu, peak, _ = _child([sys.executable, "-m", "wind_node", "process", rec,
-                                             "--config", cfg, "--out", out, "--quiet"], env=env,
-                                            cwd=os.path.abspath(args.compare))
+                wall, cpu, peak, _ = _child(
+                    [
+                        sys.executable,
+                        "-m",
+                        "wind_node",
+                        "process",
+                        rec,
+                        "--config",
+                        cfg,
+                        "--out",
+                        out,
+                        "--quiet",
+                    ],
+                    env=env,
+                    cwd=os.path.abspath(args.compare),
+                )
                 shutil.rmtree(out, ignore_errors=True)
                 other.append(wall)
-                print(f"{args.compare} process: {wall:.2f} s wall, {cpu:.2f} s CPU "
-                      f"({dur / wall:,.0f} x real time), peak RSS {peak:,.0f} MB")
+                print(
+                    f"{args.compare} process: {wall:.2f} s wall, {cpu:.2f} s CPU "
+                    f"({dur / wall:,.0f} x real time), peak RSS {peak:,.0f} MB"
+                )
             out = tempfile.mkdtemp(prefix="processed_", dir=tmp)
             shutil.rmtree(out)
-            wall, cpu, peak, text = _child([sys.executable, "-m", "wind_node", "process", rec, "--config", cfg,
-                                            "--out", out, "--quiet"])
+            wall, cpu, peak, text = _child(
+                [sys.executable, "-m", "wind_node", "process", rec, "--config", cfg, "--out", out, "--quiet"]
+            )
             shutil.rmtree(out, ignore_errors=True)
             runs.append(wall)
-            print(f"windcomp process: {wall:.2f} s wall, {cpu:.2f} s CPU ({dur / wall:,.0f} x real time), "
-                  f"peak RSS {peak:,.0f} MB")
+            print(
+                f"windcomp process: {wall:.2f} s wall, {cpu:.2f} s CPU ({dur / wall:,.0f} x real time), "
+                f"peak RSS {peak:,.0f} MB"
+            )
             if i == 0 and not args.no_baseline:  # between the process runs: the same host state
                 out = os.path.join(tmp, "baseline_out")
                 shutil.rmtree(out, ignore_errors=True)
-                bwall, bcpu, _, _ = _child([sys.executable, os.path.abspath(__file__), "--baseline-child",
-                                            rec, cfg, out])
+                bwall, bcpu, _, _ = _child(
+                    [sys.executable, os.path.abspath(__file__), "--baseline-child", rec, cfg, out]
+                )
                 shutil.rmtree(out, ignore_errors=True)
                 base = bwall
-                print(f"baseline (rosbags message by message + numpy): {bwall:.2f} s wall, {bcpu:.2f} s CPU "
-                      f"({dur / bwall:,.0f} x real time)")
+                print(
+                    f"baseline (rosbags message by message + numpy): {bwall:.2f} s wall, {bcpu:.2f} s CPU "
+                    f"({dur / bwall:,.0f} x real time)"
+                )
         best = min(runs)
         line = f"windcomp process best {best:.2f} s = {dur / best:,.0f} x real time"
         if base:
-            line += f"; {base / best:.1f} x the baseline (median run {base / sorted(runs)[len(runs) // 2]:.1f} x)"
+            line += (
+                f"; {base / best:.1f} x the baseline (median run {base / sorted(runs)[len(runs) // 2]:.1f} x)"
+            )
         print(line)
         if other:
-            print(f"{args.compare}: best {min(other):.2f} s; this checkout {min(other) / best:.2f} x "
-                  f"faster (best against best), {sum(other) / sum(runs):.2f} x (total)")
+            print(
+                f"{args.compare}: best {min(other):.2f} s; this checkout {min(other) / best:.2f} x "
+                f"faster (best against best), {sum(other) / sum(runs):.2f} x (total)"
+            )
     finally:
         if not args.keep and not args.recording:
             shutil.rmtree(tmp, ignore_errors=True)

@@ -16,6 +16,7 @@ its 1-s wind compared with the truth (the true installation's own figure beside 
 Prints one line per seed and the coverage and wind summaries. A few minutes per seed on a busy
 host (simulation ~10 s, calibration ~15-40 s).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -30,15 +31,29 @@ import numpy as np
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 sys.path.insert(0, ROOT)
 
-PARAMS = ("alpha_gain", "alpha_offset_deg", "beta_gain", "beta_offset_deg", "dps_level", "dps_shape",
-          "dps_shape_noref", "dps_beta_7deg")
+PARAMS = (
+    "alpha_gain",
+    "alpha_offset_deg",
+    "beta_gain",
+    "beta_offset_deg",
+    "dps_level",
+    "dps_shape",
+    "dps_shape_noref",
+    "dps_beta_7deg",
+)
 
 
 def wrong_installation(truth):
     """The tests' wrong start: every fitted parameter off, no static error model."""
-    return truth.replace(alpha_gain=0.9, alpha_offset_deg=1.0, beta_gain=0.9, beta_offset_deg=-1.2,
-                         static_error_poly=(0.0, 0.0, 0.0, 0.0), static_error_beta_poly=(0.0, 0.0, 0.0),
-                         static_error_alpha_poly=(0.0, 0.0, 0.0))
+    return truth.replace(
+        alpha_gain=0.9,
+        alpha_offset_deg=1.0,
+        beta_gain=0.9,
+        beta_offset_deg=-1.2,
+        static_error_poly=(0.0, 0.0, 0.0, 0.0),
+        static_error_beta_poly=(0.0, 0.0, 0.0),
+        static_error_alpha_poly=(0.0, 0.0, 0.0),
+    )
 
 
 def wind_rms_1hz(air, truth):
@@ -53,9 +68,12 @@ def wind_rms_1hz(air, truth):
 def _poly_sigma(step, q_rows):
     """sigma of a linear combination of the fitted polynomial terms (rows over the terms)."""
     from wind_node.analysis.calibration.dlr import Q_SCALE
+
     names = step.points["poly_names"]
     cov = step.points["cov_poly"]
-    g = np.array([[1.0 if int(nm[1:]) == 0 else (q / Q_SCALE) ** int(nm[1:]) for nm in names] for q in q_rows])
+    g = np.array(
+        [[1.0 if int(nm[1:]) == 0 else (q / Q_SCALE) ** int(nm[1:]) for nm in names] for q in q_rows]
+    )
     g = g[0] - g[1] if len(q_rows) == 2 else g[0]
     return float(math.sqrt(max(g @ cov @ g, 0.0)))
 
@@ -63,11 +81,16 @@ def _poly_sigma(step, q_rows):
 def score(out, truth, noref_step):
     """{param: (error, sigma)} of one calibration (DLR steps) against the truth installation."""
     from wind_node.physics.static_error import polyval
+
     f = out.fitted
     by = {s.name: s for s in out.steps["dlr"]}
     r = {}
-    for key, step in (("alpha_gain", "attack_gain"), ("alpha_offset_deg", "flow_angle_offsets"),
-                      ("beta_gain", "sideslip_gain"), ("beta_offset_deg", "flow_angle_offsets")):
+    for key, step in (
+        ("alpha_gain", "attack_gain"),
+        ("alpha_offset_deg", "flow_angle_offsets"),
+        ("beta_gain", "sideslip_gain"),
+        ("beta_offset_deg", "flow_angle_offsets"),
+    ):
         st = by.get(step)
         if st is not None and st.ok and key in st.sigma:
             r[key] = (getattr(f, key) - getattr(truth, key), st.sigma[key])
@@ -77,16 +100,29 @@ def score(out, truth, noref_step):
         lo, hi = st.info["valid_q_c_pa"]
         if st.info["level_determined"]:
             # the level-flight error: the q_c polynomial plus the sideslip term at beta_i = 0
-            e = (polyval(f.static_error_poly, qa) + polyval(f.static_error_beta_poly, 0.0)
-                 - polyval(truth.static_error_poly, qa) - polyval(truth.static_error_beta_poly, 0.0))
+            e = (
+                polyval(f.static_error_poly, qa)
+                + polyval(f.static_error_beta_poly, 0.0)
+                - polyval(truth.static_error_poly, qa)
+                - polyval(truth.static_error_beta_poly, 0.0)
+            )
             r["dps_level"] = (e, st.sigma["dps_at_anchor_pa"])
-        e = (polyval(f.static_error_poly, hi) - polyval(f.static_error_poly, lo)
-             - polyval(truth.static_error_poly, hi) + polyval(truth.static_error_poly, lo))
+        e = (
+            polyval(f.static_error_poly, hi)
+            - polyval(f.static_error_poly, lo)
+            - polyval(truth.static_error_poly, hi)
+            + polyval(truth.static_error_poly, lo)
+        )
         r["dps_shape"] = (e, _poly_sigma(st, [hi, lo]))
     if noref_step is not None and noref_step.ok:
         lo, hi = noref_step.info["valid_q_c_pa"]
         c = noref_step.found["static_error_poly"]
-        e = polyval(c, hi) - polyval(c, lo) - polyval(truth.static_error_poly, hi) + polyval(truth.static_error_poly, lo)
+        e = (
+            polyval(c, hi)
+            - polyval(c, lo)
+            - polyval(truth.static_error_poly, hi)
+            + polyval(truth.static_error_poly, lo)
+        )
         r["dps_shape_noref"] = (e, _poly_sigma(noref_step, [hi, lo]))
     sb = by.get("static_pressure_sideslip")
     if sb is not None and sb.ok and sb.applied:
@@ -101,9 +137,9 @@ def run_seed(seed, scale, over, methods):
     from wind_node.analysis.calibration import dlr
     from wind_node.analysis.calibration.flight import Flight, PressureReference
     from wind_node.analysis.calibration.pipeline import calibrate_streams
-    from wind_node.physics import estimator
     from wind_node.analysis.sim.scenarios import get_scenario
     from wind_node.analysis.sim.simulate import simulate
+    from wind_node.physics import estimator
 
     t0 = time.perf_counter()
     sim = simulate(get_scenario("calibration", seed=seed, duration_scale=scale, **over))
@@ -112,13 +148,20 @@ def run_seed(seed, scale, over, methods):
     truth = sim.installation
     atm = sim.config.atmosphere
     start = wrong_installation(truth)
-    out = calibrate_streams(sim.streams, start, reference=PressureReference(atm.p0, atm.ground_alt, atm.T0),
-                            run_methods=methods, do_checks=False, do_uncertainty=False)
+    out = calibrate_streams(
+        sim.streams,
+        start,
+        reference=PressureReference(atm.p0, atm.ground_alt, atm.T0),
+        run_methods=methods,
+        do_checks=False,
+        do_uncertainty=False,
+    )
     # no reference: only the shape is observable, and as a function of a q_c that carries the
     # level's error (a 200 Pa wrong level moves the shape by ~4 Pa here); scored from a start
     # with the true level so that the shape alone is compared
-    st_nr = start.replace(static_error_poly=truth.static_error_poly,
-                          static_error_beta_poly=truth.static_error_beta_poly)
+    st_nr = start.replace(
+        static_error_poly=truth.static_error_poly, static_error_beta_poly=truth.static_error_beta_poly
+    )
     fl = Flight.from_streams(sim.streams, st_nr)
     noref = dlr.static_source_error(fl, st_nr)
     t2 = time.perf_counter()
@@ -143,7 +186,9 @@ def _collect(r, cover, winds, raw=None):
     for m, v in w.items():
         winds[m].append(v)
     print(f"seed {seed} (sim {ts:.0f} s, calibrate {tc:.0f} s): " + "; ".join(parts))
-    print("    validation wind rms h/w (m/s): " + ", ".join(f"{m} {v[0]:.3f}/{v[1]:.3f}" for m, v in w.items()))
+    print(
+        "    validation wind rms h/w (m/s): " + ", ".join(f"{m} {v[0]:.3f}/{v[1]:.3f}" for m, v in w.items())
+    )
     sys.stdout.flush()
 
 
@@ -152,32 +197,44 @@ def main():
     ap.add_argument("--seeds", type=int, default=8)
     ap.add_argument("--first-seed", type=int, default=100)
     ap.add_argument("--scale", type=float, default=1.0, help="duration_scale of the calibration flight")
-    ap.add_argument("--turbulence", default=None, metavar="SIGMA,L",
-                    help="isotropic von Karman turbulence sigma (m/s) and length scale (m) instead of the "
-                         "scenario's 0.15 m/s, 200 m")
+    ap.add_argument(
+        "--turbulence",
+        default=None,
+        metavar="SIGMA,L",
+        help="isotropic von Karman turbulence sigma (m/s) and length scale (m) instead of the "
+        "scenario's 0.15 m/s, 200 m",
+    )
     ap.add_argument("--methods", default="dlr,und,aventech")
     ap.add_argument("--jobs", type=int, default=1, help="seeds calibrated in parallel (processes)")
-    ap.add_argument("--json", default=None, metavar="FILE", help="also write every seed's errors, sigmas "
-                    "and validation winds to this file")
+    ap.add_argument(
+        "--json",
+        default=None,
+        metavar="FILE",
+        help="also write every seed's errors, sigmas " "and validation winds to this file",
+    )
     a = ap.parse_args()
 
     over = {}
     if a.turbulence:
         s, L = (float(x) for x in a.turbulence.split(","))
-        over["atmosphere"] = {"turbulence": {"sigma": (s, s, s), "length_scale": (L, L, L),
-                                             "model": "von_karman"}}
+        over["atmosphere"] = {
+            "turbulence": {"sigma": (s, s, s), "length_scale": (L, L, L), "model": "von_karman"}
+        }
     methods = tuple(m for m in a.methods.split(",") if m)
     cover = {p: [] for p in PARAMS}
     winds = {m: [] for m in methods + ("truth",)}
-    print(f"calibration programme x{a.scale}, seeds {a.first_seed}..{a.first_seed + a.seeds - 1}, "
-          f"wrong start, ground pressure reference; turbulence "
-          f"{a.turbulence or '0.15 m/s, 200 m (scenario)'}")
+    print(
+        f"calibration programme x{a.scale}, seeds {a.first_seed}..{a.first_seed + a.seeds - 1}, "
+        f"wrong start, ground pressure reference; turbulence "
+        f"{a.turbulence or '0.15 m/s, 200 m (scenario)'}"
+    )
     sys.stdout.flush()
     seeds = [a.first_seed + k for k in range(a.seeds)]
     raw = []
     job = functools.partial(run_seed, scale=a.scale, over=over, methods=methods)
     if a.jobs > 1:
         import multiprocessing
+
         with multiprocessing.get_context("fork").Pool(a.jobs) as pool:
             results = pool.imap(job, seeds)
             for r in results:
@@ -187,6 +244,7 @@ def main():
             _collect(job(seed), cover, winds, raw)
     if a.json:
         import json
+
         with open(a.json, "w", encoding="utf-8") as f:
             json.dump({"args": vars(a), "seeds": raw}, f, indent=1)
     print("\ncoverage of +-2 sigma (error/sigma = z):")
@@ -194,15 +252,19 @@ def main():
         c = cover[p]
         if c:
             z = np.array([x[1] for x in c])
-            print(f"  {p:18s} {sum(x[0] for x in c)}/{len(c)}  |z| median {np.median(np.abs(z)):.2f}, "
-                  f"max {np.max(np.abs(z)):.2f}")
+            print(
+                f"  {p:18s} {sum(x[0] for x in c)}/{len(c)}  |z| median {np.median(np.abs(z)):.2f}, "
+                f"max {np.max(np.abs(z)):.2f}"
+            )
     allc = [x[0] for c in cover.values() for x in c]
     print(f"  all parameters     {sum(allc)}/{len(allc)} ({100.0 * sum(allc) / max(len(allc), 1):.0f} %)")
     print("\nvalidation flights, 1-s wind error rms (m/s), median [max] over seeds:")
     for m, v in winds.items():
         v = np.array(v)
-        print(f"  {m:9s} horizontal {np.median(v[:, 0]):.3f} [{v[:, 0].max():.3f}], "
-              f"vertical {np.median(v[:, 1]):.3f} [{v[:, 1].max():.3f}]")
+        print(
+            f"  {m:9s} horizontal {np.median(v[:, 0]):.3f} [{v[:, 0].max():.3f}], "
+            f"vertical {np.median(v[:, 1]):.3f} [{v[:, 1].max():.3f}]"
+        )
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ ambiguous-or-undetermined and nothing-named counts, and the coverage of the stat
 (how often the truth lies within +-2 sigma of a named hidden effect's fitted parameter).
 ``--jobs N`` runs N flights at once (the machine may be shared: default 1).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -37,8 +38,14 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
-from wind_node.analysis.diagnosis.concealed import (AIR_GRID, CASES, LISTED, PROGRAMMES,  # noqa: E402
-                                           TURBULENCE, run_case)
+from wind_node.analysis.diagnosis.concealed import (  # noqa: E402
+    AIR_GRID,
+    CASES,
+    LISTED,
+    PROGRAMMES,
+    TURBULENCE,
+    run_case,
+)
 
 HEADINGS = (None, 40.0, 160.0, 290.0, 200.0, 330.0, 110.0)
 
@@ -47,18 +54,28 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=5, help="seeds per case (default 5)")
     ap.add_argument("--scale", type=float, default=1.0, help="programme duration scale (default 1)")
-    ap.add_argument("--cases", default="", help="comma-separated case names (default all; with "
-                    "--grid: the single effects flown, 'clean' for the clean flights only)")
-    ap.add_argument("--turb-factor", type=float, default=1.0,
-                    help="multiply every case's turbulence sigma (harder cases: > 1)")
+    ap.add_argument(
+        "--cases",
+        default="",
+        help="comma-separated case names (default all; with "
+        "--grid: the single effects flown, 'clean' for the clean flights only)",
+    )
+    ap.add_argument(
+        "--turb-factor",
+        type=float,
+        default=1.0,
+        help="multiply every case's turbulence sigma (harder cases: > 1)",
+    )
     ap.add_argument("--grid", action="store_true", help="the air-condition grid (see above)")
     ap.add_argument("--clean-seeds", type=int, default=3, help="grid: clean flights per condition")
-    ap.add_argument("--effect-seeds", type=int, default=1,
-                    help="grid: seeds per listed effect per condition")
+    ap.add_argument("--effect-seeds", type=int, default=1, help="grid: seeds per listed effect per condition")
     ap.add_argument("--air", default="", help="grid: comma-separated condition names (default all)")
-    ap.add_argument("--effects-air", default="",
-                    help="grid: conditions in which the single effects are flown (default all; "
-                         "clean flights are flown in every condition)")
+    ap.add_argument(
+        "--effects-air",
+        default="",
+        help="grid: conditions in which the single effects are flown (default all; "
+        "clean flights are flown in every condition)",
+    )
     ap.add_argument("--jobs", type=int, default=1, help="flights run at once (default 1)")
     args = ap.parse_args(argv)
     if args.grid:
@@ -87,11 +104,14 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 detected = None
             res.append((o, detected, false, dt))
-            print(f"  {name:25s} seed {seed:5d} heading {heading if heading is not None else 'default':>7} "
-                  f"{dt:5.1f} s  named {o.named}  params {o.fitted}  closer "
-                  f"{'-' if o.closer_pct is None else f'{o.closer_pct:.0f} %'}  "
-                  f"unexplained {o.unexplained}" + (f"  ambiguous {o.ambiguous}" if o.ambiguous else ""),
-                  file=sys.stderr, flush=True)
+            print(
+                f"  {name:25s} seed {seed:5d} heading {heading if heading is not None else 'default':>7} "
+                f"{dt:5.1f} s  named {o.named}  params {o.fitted}  closer "
+                f"{'-' if o.closer_pct is None else f'{o.closer_pct:.0f} %'}  "
+                f"unexplained {o.unexplained}" + (f"  ambiguous {o.ambiguous}" if o.ambiguous else ""),
+                file=sys.stderr,
+                flush=True,
+            )
         n = len(res)
         det = [d for _, d, _, _ in res if d is not None]
         closer = [o.closer_pct for o, _, _, _ in res if o.closer_pct is not None]
@@ -106,37 +126,61 @@ def main(argv: list[str] | None = None) -> int:
             tot["det_n"] += len(det)
             tot["listed_runs"] += n
             tot["listed_false"] += nfalse
-        rows.append({
-            "case": name, "programme": case.programme, "runs": n,
-            "detected": f"{sum(det)}/{len(det)}" if det else "-",
-            "closer": (f"{sum(1 for c in closer if c >= 50)}/{len(closer)} (median {statistics.median(closer):.0f} %)"
-                       if closer else "-"),
-            "false": f"{nfalse}/{n}" + (f" ({namb} flagged ambiguous)" if namb else ""),
-            "unexplained": f"{unexpl}/{n}",
-            "size": (f"{statistics.median(s[0] for s in sizes):.2f} / {statistics.median(s[1] for s in sizes):.2f}"
-                     if sizes else "-"),
-            "time": f"{statistics.mean(r[3] for r in res):.1f}",
-        })
+        rows.append(
+            {
+                "case": name,
+                "programme": case.programme,
+                "runs": n,
+                "detected": f"{sum(det)}/{len(det)}" if det else "-",
+                "closer": (
+                    f"{sum(1 for c in closer if c >= 50)}/{len(closer)} (median {statistics.median(closer):.0f} %)"
+                    if closer
+                    else "-"
+                ),
+                "false": f"{nfalse}/{n}" + (f" ({namb} flagged ambiguous)" if namb else ""),
+                "unexplained": f"{unexpl}/{n}",
+                "size": (
+                    f"{statistics.median(s[0] for s in sizes):.2f} / {statistics.median(s[1] for s in sizes):.2f}"
+                    if sizes
+                    else "-"
+                ),
+                "time": f"{statistics.mean(r[3] for r in res):.1f}",
+            }
+        )
     print()
-    print("| case | programme | detected (named first, parameter in tolerance) | wind >= 50 % closer | "
-          "false attribution | unexplained | size / (turbulence+noise), per sample / 1-s | s per run |")
+    print(
+        "| case | programme | detected (named first, parameter in tolerance) | wind >= 50 % closer | "
+        "false attribution | unexplained | size / (turbulence+noise), per sample / 1-s | s per run |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['case']} | {r['programme']} | {r['detected']} | {r['closer']} | {r['false']} | "
-              f"{r['unexplained']} | {r['size']} | {r['time']} |")
+        print(
+            f"| {r['case']} | {r['programme']} | {r['detected']} | {r['closer']} | {r['false']} | "
+            f"{r['unexplained']} | {r['size']} | {r['time']} |"
+        )
     print()
     if tot["det_n"]:
-        print(f"detection rate over the concealed listed effects: {tot['det']}/{tot['det_n']} = "
-              f"{100.0 * tot['det'] / tot['det_n']:.1f} %")
-    print(f"false-attribution rate over the concealed cases (runs naming an effect not hidden in "
-          f"them): {tot['listed_false']}/{tot['listed_runs']} = "
-          f"{100.0 * tot['listed_false'] / max(tot['listed_runs'], 1):.1f} %")
-    print(f"false-attribution rate over all runs (incl. clean and outside-the-list): "
-          f"{tot['false']}/{tot['runs']} = {100.0 * tot['false'] / max(tot['runs'], 1):.1f} %")
-    print("programmes: " + "; ".join(f"{k}: {(v.__doc__ or k).strip().splitlines()[0]}"
-                                     for k, v in PROGRAMMES.items()))
-    print(f"scale {args.scale}, {args.seeds} seeds per case, turbulence x{args.turb_factor:g}, "
-          f"total {time.perf_counter() - t_all:.0f} s")
+        print(
+            f"detection rate over the concealed listed effects: {tot['det']}/{tot['det_n']} = "
+            f"{100.0 * tot['det'] / tot['det_n']:.1f} %"
+        )
+    print(
+        f"false-attribution rate over the concealed cases (runs naming an effect not hidden in "
+        f"them): {tot['listed_false']}/{tot['listed_runs']} = "
+        f"{100.0 * tot['listed_false'] / max(tot['listed_runs'], 1):.1f} %"
+    )
+    print(
+        f"false-attribution rate over all runs (incl. clean and outside-the-list): "
+        f"{tot['false']}/{tot['runs']} = {100.0 * tot['false'] / max(tot['runs'], 1):.1f} %"
+    )
+    print(
+        "programmes: "
+        + "; ".join(f"{k}: {(v.__doc__ or k).strip().splitlines()[0]}" for k, v in PROGRAMMES.items())
+    )
+    print(
+        f"scale {args.scale}, {args.seeds} seeds per case, turbulence x{args.turb_factor:g}, "
+        f"total {time.perf_counter() - t_all:.0f} s"
+    )
     return 0
 
 
@@ -148,24 +192,36 @@ def _grid_run(job):
     t0 = time.perf_counter()
     o = run_case(case, seed, scale, heading=heading, air=air)
     hidden = {e for e in (case.effect, case.second) if e}
-    return {"case": cname, "seed": seed, "air": air_key, "named": o.named,
-            "hidden": sorted(hidden), "first_ok": o.first_ok, "params_ok": o.params_ok,
-            "fitted": o.fitted, "unexplained": o.unexplained, "ambiguous": o.ambiguous,
-            "undetermined": o.undetermined, "coverage": o.coverage,
-            "ambiguous_alternatives": o.ambiguous_alternatives,
-            "closer": o.closer_pct, "evidence": o.evidence, "s": time.perf_counter() - t0}
+    return {
+        "case": cname,
+        "seed": seed,
+        "air": air_key,
+        "named": o.named,
+        "hidden": sorted(hidden),
+        "first_ok": o.first_ok,
+        "params_ok": o.params_ok,
+        "fitted": o.fitted,
+        "unexplained": o.unexplained,
+        "ambiguous": o.ambiguous,
+        "undetermined": o.undetermined,
+        "coverage": o.coverage,
+        "ambiguous_alternatives": o.ambiguous_alternatives,
+        "closer": o.closer_pct,
+        "evidence": o.evidence,
+        "s": time.perf_counter() - t0,
+    }
 
 
 def grid(args: argparse.Namespace) -> int:
     from multiprocessing import Pool
+
     conds = [a for a in AIR_GRID if not args.air or a.name in args.air.split(",")]
     pick = [c for c in args.cases.split(",") if c]
     jobs = []
     for air in conds:
         ai = AIR_GRID.index(air)  # seeds as in the full grid, whichever cells are picked
         for k in range(args.clean_seeds if not pick or "clean" in pick else 0):
-            jobs.append(("clean", 5000 + 101 * ai + 7 * k, args.scale, air.name,
-                         HEADINGS[k % len(HEADINGS)]))
+            jobs.append(("clean", 5000 + 101 * ai + 7 * k, args.scale, air.name, HEADINGS[k % len(HEADINGS)]))
         if args.effects_air and air.name not in args.effects_air.split(","):
             continue
         for ei, name in enumerate(LISTED):
@@ -179,18 +235,26 @@ def grid(args: argparse.Namespace) -> int:
     run = Pool(args.jobs).imap_unordered if args.jobs > 1 else map
     for r in run(_grid_run, jobs):
         results.append(r)
-        print(f"  {r['air']:26s} {r['case']:24s} seed {r['seed']:5d} {r['s']:5.1f} s named {r['named']} "
-              f"params {r['fitted']} unexplained {r['unexplained']}"
-              + (f" undetermined {r['undetermined']}" if r["undetermined"] else "")
-              + (f" ambiguous {r['ambiguous']}" if r["ambiguous"] else "")
-              + (f" cover {[(c[0], round(c[1], 4), round(c[2], 4), c[4]) for c in r['coverage']]}"
-                 if r["coverage"] else "")
-              + (f" evidence {r['evidence']:.0f}" if r["evidence"] is not None else ""),
-              file=sys.stderr, flush=True)
+        print(
+            f"  {r['air']:26s} {r['case']:24s} seed {r['seed']:5d} {r['s']:5.1f} s named {r['named']} "
+            f"params {r['fitted']} unexplained {r['unexplained']}"
+            + (f" undetermined {r['undetermined']}" if r["undetermined"] else "")
+            + (f" ambiguous {r['ambiguous']}" if r["ambiguous"] else "")
+            + (
+                f" cover {[(c[0], round(c[1], 4), round(c[2], 4), c[4]) for c in r['coverage']]}"
+                if r["coverage"]
+                else ""
+            )
+            + (f" evidence {r['evidence']:.0f}" if r["evidence"] is not None else ""),
+            file=sys.stderr,
+            flush=True,
+        )
     print()
-    print("| air (turbulence / mean wind / mean vertical wind) | clean: named / unexplained | "
-          "single effects: detected | ambiguous or undetermined | nothing named | named, parameter "
-          "outside tolerance | wrong effect named | false unexplained | +-2 sigma covers truth |")
+    print(
+        "| air (turbulence / mean wind / mean vertical wind) | clean: named / unexplained | "
+        "single effects: detected | ambiguous or undetermined | nothing named | named, parameter "
+        "outside tolerance | wrong effect named | false unexplained | +-2 sigma covers truth |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     tot = {}
     for air in conds:
@@ -201,40 +265,73 @@ def grid(args: argparse.Namespace) -> int:
             a[k] = [x + y for x, y in zip(a.get(k, [0, 0]), v)]
         print(f"| {air.name} | " + " | ".join(f"{a}/{b}" for a, b in row.values()) + " |")
     print()
-    print("| turbulence (pooled over wind conditions) | " + " | ".join(
-        ("clean named", "clean unexplained", "detected", "ambiguous/undetermined", "nothing",
-         "parameter off", "wrong", "false unexplained", "coverage")) + " |")
+    print(
+        "| turbulence (pooled over wind conditions) | "
+        + " | ".join(
+            (
+                "clean named",
+                "clean unexplained",
+                "detected",
+                "ambiguous/undetermined",
+                "nothing",
+                "parameter off",
+                "wrong",
+                "false unexplained",
+                "coverage",
+            )
+        )
+        + " |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|")
     for turb, row in tot.items():
-        print(f"| {turb} ({TURBULENCE[turb][0]} m/s, L {TURBULENCE[turb][1]:.0f} m) | "
-              + " | ".join(f"{a}/{b}" + (f" ({100.0 * a / b:.0f} %)" if b and k in ("det", "cover") else "")
-                           for k, (a, b) in row.items()) + " |")
+        print(
+            f"| {turb} ({TURBULENCE[turb][0]} m/s, L {TURBULENCE[turb][1]:.0f} m) | "
+            + " | ".join(
+                f"{a}/{b}" + (f" ({100.0 * a / b:.0f} %)" if b and k in ("det", "cover") else "")
+                for k, (a, b) in row.items()
+            )
+            + " |"
+        )
     # how much the flight and the air let each effect show: the chi^2 its own signature makes
     # against the noise model (concealed.evidence); below the naming threshold no fit can name it
     from wind_node.analysis.diagnosis.core import Options
+
     tau = Options().tau_in
     turbs = list(tot)
     print()
-    print("| evidence: chi2 the hidden effect makes at most (median over its flights) | "
-          + " | ".join(turbs) + " |")
+    print(
+        "| evidence: chi2 the hidden effect makes at most (median over its flights) | "
+        + " | ".join(turbs)
+        + " |"
+    )
     print("|---|" + "---|" * len(turbs))
     for name in LISTED:
         cells = []
         for turb in turbs:
-            ev = [r["evidence"] for r in results if r["case"] == name and r["evidence"] is not None
-                  and r["air"].startswith(turb + "/")]
+            ev = [
+                r["evidence"]
+                for r in results
+                if r["case"] == name and r["evidence"] is not None and r["air"].startswith(turb + "/")
+            ]
             cells.append(f"{statistics.median(ev):.0f}" if ev else "-")
         if any(c != "-" for c in cells):
             print(f"| {name} | " + " | ".join(cells) + " |")
     for turb in turbs:
-        sing = [r for r in results if r["case"] != "clean" and r["air"].startswith(turb + "/")
-                and r["evidence"] is not None]
+        sing = [
+            r
+            for r in results
+            if r["case"] != "clean" and r["air"].startswith(turb + "/") and r["evidence"] is not None
+        ]
         able = [r for r in sing if r["evidence"] >= tau]
         det = [r for r in able if r["first_ok"] and r["params_ok"]]
-        print(f"{turb}: {len(able)}/{len(sing)} single-effect flights with evidence >= {tau:g} "
-              f"(the in-sample naming threshold); detected {len(det)}/{len(able)} of those")
-    print(f"\nscale {args.scale}, {args.clean_seeds} clean flights and {args.effect_seeds} seed(s) per "
-          f"listed effect per condition, total {time.perf_counter() - t_all:.0f} s")
+        print(
+            f"{turb}: {len(able)}/{len(sing)} single-effect flights with evidence >= {tau:g} "
+            f"(the in-sample naming threshold); detected {len(det)}/{len(able)} of those"
+        )
+    print(
+        f"\nscale {args.scale}, {args.clean_seeds} clean flights and {args.effect_seeds} seed(s) per "
+        f"listed effect per condition, total {time.perf_counter() - t_all:.0f} s"
+    )
     return 0
 
 
@@ -245,22 +342,43 @@ def _grid_row(rs):
     det = [r for r in single if r["first_ok"] and r["params_ok"]]
     # a wrong effect named, unless it is flagged ambiguous with the hidden effect as its tie
     # (INTERFACE.md: an ambiguous explanation is a question for the next flight)
-    wrong = [r for r in rs if any(e not in r["hidden"] and not (
-        set(r["ambiguous_alternatives"].get(e, ())) & set(r["hidden"])) for e in r["named"])]
-    amb = [r for r in single if not (r["first_ok"] and r["params_ok"]) and r not in wrong
-           and (set(r["hidden"]) & (set(r["undetermined"]) | set(r["ambiguous"])
-                                    | {a for v in r["ambiguous_alternatives"].values() for a in v}))]
+    wrong = [
+        r
+        for r in rs
+        if any(
+            e not in r["hidden"] and not (set(r["ambiguous_alternatives"].get(e, ())) & set(r["hidden"]))
+            for e in r["named"]
+        )
+    ]
+    amb = [
+        r
+        for r in single
+        if not (r["first_ok"] and r["params_ok"])
+        and r not in wrong
+        and (
+            set(r["hidden"])
+            & (
+                set(r["undetermined"])
+                | set(r["ambiguous"])
+                | {a for v in r["ambiguous_alternatives"].values() for a in v}
+            )
+        )
+    ]
     nothing = [r for r in single if not r["named"] and r not in amb]
     # the hidden effect named but its parameter outside the case's tolerance
     off = [r for r in single if r not in det and r not in wrong and r not in amb and r not in nothing]
     cov = [c for r in single for c in r["coverage"]]
-    return {"clean_named": (sum(1 for r in clean if r["named"]), len(clean)),
-            "clean_unexpl": (sum(1 for r in clean if r["unexplained"]), len(clean)),
-            "det": (len(det), len(single)), "amb": (len(amb), len(single)),
-            "nothing": (len(nothing), len(single)), "off": (len(off), len(single)),
-            "wrong": (len(wrong), len(rs)),
-            "false_unexpl": (sum(1 for r in rs if r["unexplained"]), len(rs)),
-            "cover": (sum(1 for c in cov if c[4]), len(cov))}
+    return {
+        "clean_named": (sum(1 for r in clean if r["named"]), len(clean)),
+        "clean_unexpl": (sum(1 for r in clean if r["unexplained"]), len(clean)),
+        "det": (len(det), len(single)),
+        "amb": (len(amb), len(single)),
+        "nothing": (len(nothing), len(single)),
+        "off": (len(off), len(single)),
+        "wrong": (len(wrong), len(rs)),
+        "false_unexpl": (sum(1 for r in rs if r["unexplained"]), len(rs)),
+        "cover": (sum(1 for c in cov if c[4]), len(cov)),
+    }
 
 
 if __name__ == "__main__":

@@ -61,18 +61,33 @@ def _pool_aimms(rng: random.Random) -> list:
         if rng.random() < 0.6:
             praw = rng.randrange(20000, 52000)
             f = aimms.encode_met(
-                utc_s=tag, temperature=rng.uniform(220, 310), rh=rng.uniform(0, 1), p_static=2.0 * praw,
-                wind_n=rng.uniform(-60, 60), wind_e=rng.uniform(-60, 60), status=rng.randrange(8),
+                utc_s=tag,
+                temperature=rng.uniform(220, 310),
+                rh=rng.uniform(0, 1),
+                p_static=2.0 * praw,
+                wind_n=rng.uniform(-60, 60),
+                wind_e=rng.uniform(-60, 60),
+                status=rng.randrange(8),
             )
             pool.append((f, ("M", tag, praw)))
         else:
             alt = rng.randrange(-300, 15000)
             f = aimms.encode_state(
-                tag, lat=rng.uniform(-90, 90), lon=rng.uniform(-180, 180), alt=alt,
-                v_n=rng.uniform(-200, 200), v_e=rng.uniform(-200, 200), v_d=rng.uniform(-20, 20),
-                roll=rng.uniform(-1, 1), pitch=rng.uniform(-0.5, 0.5), heading=rng.uniform(0, 6.28),
-                tas=rng.uniform(30, 250), w_wind=rng.uniform(-10, 10), sideslip=rng.uniform(-0.2, 0.2),
-                aoa_ratio=rng.uniform(-1, 1), sideslip_ratio=rng.uniform(-1, 1),
+                tag,
+                lat=rng.uniform(-90, 90),
+                lon=rng.uniform(-180, 180),
+                alt=alt,
+                v_n=rng.uniform(-200, 200),
+                v_e=rng.uniform(-200, 200),
+                v_d=rng.uniform(-20, 20),
+                roll=rng.uniform(-1, 1),
+                pitch=rng.uniform(-0.5, 0.5),
+                heading=rng.uniform(0, 6.28),
+                tas=rng.uniform(30, 250),
+                w_wind=rng.uniform(-10, 10),
+                sideslip=rng.uniform(-0.2, 0.2),
+                aoa_ratio=rng.uniform(-1, 1),
+                sideslip_ratio=rng.uniform(-1, 1),
             )
             pool.append((f, ("S", tag, alt)))
     return pool
@@ -93,8 +108,14 @@ def _pool_nmea(rng: random.Random) -> list:
         t = 3600.0 + tag * 0.01
         if k == 0:
             f = nmea.encode_gga(
-                t, rng.uniform(-89, 89), rng.uniform(-179, 179), rng.uniform(-100, 12000), rng.uniform(-100, 80),
-                quality=rng.choice((1, 2, 4, 5)), n_sat=rng.randrange(4, 30), hdop=rng.uniform(0.5, 5),
+                t,
+                rng.uniform(-89, 89),
+                rng.uniform(-179, 179),
+                rng.uniform(-100, 12000),
+                rng.uniform(-100, 80),
+                quality=rng.choice((1, 2, 4, 5)),
+                n_sat=rng.randrange(4, 30),
+                hdop=rng.uniform(0.5, 5),
                 talker=rng.choice(("GP", "GN", "IN")),
             )
             pool.append((f, ("GGA", tag)))
@@ -104,12 +125,23 @@ def _pool_nmea(rng: random.Random) -> list:
         elif k == 2:
             pool.append((nmea.encode_hdt(tag * 0.01 * _D, talker="GN"), ("HDT", tag)))
         elif k == 3:
-            f = nmea.encode_gst(t, *(rng.uniform(0, 5) for _ in range(3)), rng.uniform(0, 3), *(rng.uniform(0, 5) for _ in range(3)))
+            f = nmea.encode_gst(
+                t,
+                *(rng.uniform(0, 5) for _ in range(3)),
+                rng.uniform(0, 3),
+                *(rng.uniform(0, 5) for _ in range(3)),
+            )
             pool.append((f, ("GST", tag)))
         else:
             f = nmea.encode_pashr(
-                t, rng.uniform(0, 6.28), rng.uniform(-1, 1), rng.uniform(-0.5, 0.5), rng.uniform(-1, 1),
-                rng.uniform(0, 0.01), rng.uniform(0, 0.01), rng.uniform(0, 0.01),
+                t,
+                rng.uniform(0, 6.28),
+                rng.uniform(-1, 1),
+                rng.uniform(-0.5, 0.5),
+                rng.uniform(-1, 1),
+                rng.uniform(0, 0.01),
+                rng.uniform(0, 0.01),
+                rng.uniform(0, 0.01),
             )
             pool.append((f, ("PASHR", tag)))
     return pool
@@ -131,15 +163,33 @@ def _pool_vn(rng: random.Random) -> list:
         crc = rng.random() < 0.5
         if k < 0.45:
             f = vectornav.encode_vnins(
-                1000.0 + tag * 0.005, 2300, rng.randrange(1 << 16), rng.uniform(-3.1, 3.1), rng.uniform(-1, 1),
-                rng.uniform(-1.5, 1.5), rng.uniform(-89, 89), rng.uniform(-179, 179), rng.uniform(-100, 12000),
-                rng.uniform(-200, 200), rng.uniform(-200, 200), rng.uniform(-20, 20), 0.01, 2.5, 0.1, crc16=crc,
+                1000.0 + tag * 0.005,
+                2300,
+                rng.randrange(1 << 16),
+                rng.uniform(-3.1, 3.1),
+                rng.uniform(-1, 1),
+                rng.uniform(-1.5, 1.5),
+                rng.uniform(-89, 89),
+                rng.uniform(-179, 179),
+                rng.uniform(-100, 12000),
+                rng.uniform(-200, 200),
+                rng.uniform(-200, 200),
+                rng.uniform(-20, 20),
+                0.01,
+                2.5,
+                0.1,
+                crc16=crc,
             )
             pool.append((f, ("INS", tag)))
         elif k < 0.95:
             f = vectornav.encode_vnymr(
-                (-180 + tag * 0.05) * _D, rng.uniform(-1, 1), rng.uniform(-1, 1), *(rng.uniform(-6e-5, 6e-5) for _ in range(3)),
-                *(rng.uniform(-30, 30) for _ in range(3)), *(rng.uniform(-3, 3) for _ in range(3)), crc16=crc,
+                (-180 + tag * 0.05) * _D,
+                rng.uniform(-1, 1),
+                rng.uniform(-1, 1),
+                *(rng.uniform(-6e-5, 6e-5) for _ in range(3)),
+                *(rng.uniform(-30, 30) for _ in range(3)),
+                *(rng.uniform(-3, 3) for _ in range(3)),
+                crc16=crc,
             )
             pool.append((f, ("YMR", tag)))
         else:
@@ -161,8 +211,14 @@ def _pool_pscan(rng: random.Random) -> list:
     return [
         (
             probe_scan.encode_pscan(
-                tag, tag * 0.01, rng.uniform(15000, 105000), rng.uniform(0, 20000), rng.uniform(-2000, 2000),
-                rng.uniform(-2000, 2000), rng.uniform(220, 320), rng.uniform(0, 1),
+                tag,
+                tag * 0.01,
+                rng.uniform(15000, 105000),
+                rng.uniform(0, 20000),
+                rng.uniform(-2000, 2000),
+                rng.uniform(-2000, 2000),
+                rng.uniform(220, 320),
+                rng.uniform(0, 1),
             ),
             ("P", tag),
         )
@@ -179,13 +235,23 @@ def _pool_novatel(rng: random.Random) -> list:
     for tag in range(POOL):
         if rng.random() < 0.8:
             f = novatel.encode_inspvasa(
-                2300, 1000.0 + tag * 0.005, rng.uniform(-89, 89), rng.uniform(-179, 179), rng.uniform(-100, 12000),
-                rng.uniform(-200, 200), rng.uniform(-200, 200), rng.uniform(-20, 20), rng.uniform(-1, 1),
-                rng.uniform(-0.5, 0.5), rng.uniform(0, 6.28),
+                2300,
+                1000.0 + tag * 0.005,
+                rng.uniform(-89, 89),
+                rng.uniform(-179, 179),
+                rng.uniform(-100, 12000),
+                rng.uniform(-200, 200),
+                rng.uniform(-200, 200),
+                rng.uniform(-20, 20),
+                rng.uniform(-1, 1),
+                rng.uniform(-0.5, 0.5),
+                rng.uniform(0, 6.28),
             )
         else:
-            body = (f"RAWIMUSA,2300,{1000.0 + tag * 0.005:.3f};2300,{1000.0 + tag * 0.005:.6f},{rng.randrange(1 << 32):08x},"
-                    + ",".join(str(rng.randint(-(1 << 31), (1 << 31) - 1)) for _ in range(6))).encode()
+            body = (
+                f"RAWIMUSA,2300,{1000.0 + tag * 0.005:.3f};2300,{1000.0 + tag * 0.005:.6f},{rng.randrange(1 << 32):08x},"
+                + ",".join(str(rng.randint(-(1 << 31), (1 << 31) - 1)) for _ in range(6))
+            ).encode()
             f = b"%" + body + b"*%08x\r\n" % novatel.novatel_crc32(body)
         pool.append((f, ("N", tag)))
     return pool
@@ -253,7 +319,9 @@ def _garbage(rng: random.Random, rich: bytes) -> bytes:
     if u < 0.5:
         return rng.randbytes(rng.randint(1, 48))
     if u < 0.95:  # sync-rich: fake headers, stray '$' and line ends
-        return bytes(rng.choice(rich) if rng.random() < 0.6 else rng.randrange(256) for _ in range(rng.randint(1, 48)))
+        return bytes(
+            rng.choice(rich) if rng.random() < 0.6 else rng.randrange(256) for _ in range(rng.randint(1, 48))
+        )
     return rng.randbytes(rng.randint(256, 4096))
 
 
@@ -431,7 +499,9 @@ def fuzz_one(kind: str, frames: int, seed: int = 1, block: int = 2000) -> dict:
         "mb_per_s": n_bytes / t_parse / 1e6 if t_parse > 0 else float("inf"),
         "counters": c,
         # Line framing restarts at every '$': nothing can swallow an intact line.
-        "ok": al.missed_unexplained == 0 and c["internal_errors"] == 0 and (kind == "aimms" or al.missed_explained == 0),
+        "ok": al.missed_unexplained == 0
+        and c["internal_errors"] == 0
+        and (kind == "aimms" or al.missed_explained == 0),
     }
 
 
@@ -469,14 +539,25 @@ def bench_clean(n: int = 50_000) -> list[tuple[str, str, float]]:
         "aimms state": (aimms.AimmsParser, aimms.encode_state(101, lat=50.0, lon=8.0, alt=1000, tas=80.0)),
         "nmea GGA": (nmea.NmeaParser, nmea.encode_gga(100.0, 50.1, 8.2, 300.0, 47.0)),
         "nmea PASHR": (nmea.NmeaParser, nmea.encode_pashr(100.0, R(90), R(1), R(-1))),
-        "VNINS": (vectornav.VectorNavParser, vectornav.encode_vnins(1.0, 2000, 0x0101, 0.1, 0.2, 0.3, 50.0, 8.0, 100.0, 1, 2, 3)),
-        "VNYMR crc16": (vectornav.VectorNavParser, vectornav.encode_vnymr(0.1, 0.2, 0.3, 1e-5, 2e-5, 3e-5, 0, 0, -9.81, 0.01, 0.02, 0.03, crc16=True)),
+        "VNINS": (
+            vectornav.VectorNavParser,
+            vectornav.encode_vnins(1.0, 2000, 0x0101, 0.1, 0.2, 0.3, 50.0, 8.0, 100.0, 1, 2, 3),
+        ),
+        "VNYMR crc16": (
+            vectornav.VectorNavParser,
+            vectornav.encode_vnymr(
+                0.1, 0.2, 0.3, 1e-5, 2e-5, 3e-5, 0, 0, -9.81, 0.01, 0.02, 0.03, crc16=True
+            ),
+        ),
         "PSCAN": (probe_scan.ProbeScanParser, probe_scan.encode_pscan(1, 0.01, 7e4, 4e3, 10, -5, 280, 0.4)),
     }
     out = []
     for name, (cls, f) in cases.items():
         data = f * n
-        for label, chunks in (("4 KiB reads", [data[i : i + 4096] for i in range(0, len(data), 4096)]), ("1 frame/read", [f] * n)):
+        for label, chunks in (
+            ("4 KiB reads", [data[i : i + 4096] for i in range(0, len(data), 4096)]),
+            ("1 frame/read", [f] * n),
+        ):
             p = cls()
             t0 = time.perf_counter()
             k = sum(len(p.feed(c, 0.0)) for c in chunks)
@@ -496,10 +577,21 @@ def _bad_values(rng: random.Random, limit: str, n: int) -> list[float]:
     """``n`` record-space values outside the range ``limit`` (both sides, far and near, +-inf)."""
     lo, hi = LIMITS[limit].lo, LIMITS[limit].hi
     span = hi - lo
-    pool = [1e30, -1e30, 1e300, math.inf, -math.inf, hi + 0.01 * span + 1e-6, lo - 0.01 * span - 1e-6,
-            hi * 10 + 1, lo * 10 - 1]
+    pool = [
+        1e30,
+        -1e30,
+        1e300,
+        math.inf,
+        -math.inf,
+        hi + 0.01 * span + 1e-6,
+        lo - 0.01 * span - 1e-6,
+        hi * 10 + 1,
+        lo * 10 - 1,
+    ]
     out = [v for v in pool if not lo <= v <= hi]
-    out += [hi + span * rng.uniform(0.001, 100) for _ in range(n)] + [lo - span * rng.uniform(0.001, 100) for _ in range(n)]
+    out += [hi + span * rng.uniform(0.001, 100) for _ in range(n)] + [
+        lo - span * rng.uniform(0.001, 100) for _ in range(n)
+    ]
     return out
 
 
@@ -513,19 +605,65 @@ def _novatel_frame(body: str) -> bytes:
 
 
 _GGA = "GPGGA,120000.00,4500.000,N,00700.000,E,1,08,{hdop},{alt},M,{und},M,,"
-_VNINS = ("VNINS,{tow},{week},0002,{yaw},{pitch},{roll},{lat},{lon},{alt},{v_n},{v_e},{v_d},"
-          "{att_unc},{pos_unc},{vel_unc}")
-_VNINS_OK = dict(tow="1000.0", week="2300", yaw="10.0", pitch="2.0", roll="-3.0", lat="45.0", lon="7.0",
-                 alt="1000.0", v_n="50.0", v_e="-2.0", v_d="0.5", att_unc="0.1", pos_unc="1.0", vel_unc="0.1")
+_VNINS = (
+    "VNINS,{tow},{week},0002,{yaw},{pitch},{roll},{lat},{lon},{alt},{v_n},{v_e},{v_d},"
+    "{att_unc},{pos_unc},{vel_unc}"
+)
+_VNINS_OK = dict(
+    tow="1000.0",
+    week="2300",
+    yaw="10.0",
+    pitch="2.0",
+    roll="-3.0",
+    lat="45.0",
+    lon="7.0",
+    alt="1000.0",
+    v_n="50.0",
+    v_e="-2.0",
+    v_d="0.5",
+    att_unc="0.1",
+    pos_unc="1.0",
+    vel_unc="0.1",
+)
 _YMR = "VNYMR,{yaw},{pitch},{roll},{mag_x},{mag_y},{mag_z},{a_x},{a_y},{a_z},{p},{q},{r}"
-_YMR_OK = dict(yaw="10.0", pitch="2.0", roll="-3.0", mag_x="0.2", mag_y="0.1", mag_z="0.4", a_x="0.1", a_y="0.0",
-               a_z="-9.8", p="0.01", q="0.02", r="0.03")
+_YMR_OK = dict(
+    yaw="10.0",
+    pitch="2.0",
+    roll="-3.0",
+    mag_x="0.2",
+    mag_y="0.1",
+    mag_z="0.4",
+    a_x="0.1",
+    a_y="0.0",
+    a_z="-9.8",
+    p="0.01",
+    q="0.02",
+    r="0.03",
+)
 _PSCAN = "PSCAN,1,{t_sample},{p_si},{q_ci},{dp_alpha},{dp_beta},{T_total},{rh}"
-_PSCAN_OK = dict(t_sample="0.01", p_si="70000.0", q_ci="4500.0", dp_alpha="12.5", dp_beta="-3.25", T_total="15.0",
-                 rh="0.45")
+_PSCAN_OK = dict(
+    t_sample="0.01",
+    p_si="70000.0",
+    q_ci="4500.0",
+    dp_alpha="12.5",
+    dp_beta="-3.25",
+    T_total="15.0",
+    rh="0.45",
+)
 _INSPVA = "INSPVASA,2300,1000.000;{week},{t_sample},{lat},{lon},{height},{v_n},{v_e},{v_u},{roll},{pitch},{azimuth},INS_SOLUTION_GOOD"
-_INSPVA_OK = dict(week="2300", t_sample="1000.0", lat="45.0", lon="7.0", height="1000.0", v_n="50.0", v_e="-2.0",
-                  v_u="0.5", roll="1.0", pitch="2.0", azimuth="10.0")
+_INSPVA_OK = dict(
+    week="2300",
+    t_sample="1000.0",
+    lat="45.0",
+    lon="7.0",
+    height="1000.0",
+    v_n="50.0",
+    v_e="-2.0",
+    v_u="0.5",
+    roll="1.0",
+    pitch="2.0",
+    azimuth="10.0",
+)
 
 
 def _templates():
@@ -542,44 +680,108 @@ def _templates():
 
     t = {"nmea": [], "vectornav": [], "pscan": [], "novatel": [], "aimms": []}
     gga_ok = dict(hdop="1.0", alt="300.0", und="47.0")
-    for key, field, lim in (("alt", "alt_msl", "alt"), ("und", "undulation", "geoid_separation"), ("hdop", "hdop", "dop")):
+    for key, field, lim in (
+        ("alt", "alt_msl", "alt"),
+        ("und", "undulation", "geoid_separation"),
+        ("hdop", "hdop", "dop"),
+    ):
         t["nmea"].append((field, lim, fmt(_GGA, gga_ok, key, ident, nmea_wrap)))
-    for field, lim, body in (("lat", "lat", "GPGGA,120000.00,{}00.000,N,00700.000,E,1,08,1.0,300.0,M,47.0,M,,"),
-                             ("lon", "lon", "GPGGA,120000.00,4500.000,N,{}00.000,E,1,08,1.0,300.0,M,47.0,M,,")):
-        t["nmea"].append((field, lim, lambda x, b=body: nmea_wrap(b.format(min(int(abs(x)), 10**12) if math.isfinite(x) else 10**12))))
+    for field, lim, body in (
+        ("lat", "lat", "GPGGA,120000.00,{}00.000,N,00700.000,E,1,08,1.0,300.0,M,47.0,M,,"),
+        ("lon", "lon", "GPGGA,120000.00,4500.000,N,{}00.000,E,1,08,1.0,300.0,M,47.0,M,,"),
+    ):
+        t["nmea"].append(
+            (
+                field,
+                lim,
+                lambda x, b=body: nmea_wrap(
+                    b.format(min(int(abs(x)), 10**12) if math.isfinite(x) else 10**12)
+                ),
+            )
+        )
     t["nmea"] += [
         ("course", "course", lambda x: nmea_wrap(f"GPVTG,{_w(deg(x))},T,,M,1.0,N,,K,A")),
         ("speed", "speed", lambda x: nmea_wrap(f"GPVTG,10.0,T,,M,{_w(x / _KNOT)},N,,K,A")),
         ("heading", "heading", lambda x: nmea_wrap(f"GPHDT,{_w(deg(x))},T")),
         ("heading_sensor", "heading", lambda x: nmea_wrap(f"HCHDG,{_w(deg(x))},0.0,E,1.0,E")),
-        ("speed", "speed", lambda x: nmea_wrap(f"GPRMC,120000.00,A,4500.000,N,00700.000,E,{_w(x / _KNOT)},10.0,010125,,")),
+        (
+            "speed",
+            "speed",
+            lambda x: nmea_wrap(f"GPRMC,120000.00,A,4500.000,N,00700.000,E,{_w(x / _KNOT)},10.0,010125,,"),
+        ),
         ("rms", "sigma_length", lambda x: nmea_wrap(f"GPGST,120000.00,{_w(x)},1.0,1.0,10.0,1.0,1.0,1.0")),
-        ("roll", "roll", lambda x: nmea_wrap(f"PASHR,120000.000,10.00,T,{_w(deg(x))},1.00,0.00,0.1,0.1,0.1,1,1")),
-        ("pitch", "pitch", lambda x: nmea_wrap(f"PASHR,120000.000,10.00,T,1.00,{_w(deg(x))},0.00,0.1,0.1,0.1,1,1")),
+        (
+            "roll",
+            "roll",
+            lambda x: nmea_wrap(f"PASHR,120000.000,10.00,T,{_w(deg(x))},1.00,0.00,0.1,0.1,0.1,1,1"),
+        ),
+        (
+            "pitch",
+            "pitch",
+            lambda x: nmea_wrap(f"PASHR,120000.000,10.00,T,1.00,{_w(deg(x))},0.00,0.1,0.1,0.1,1,1"),
+        ),
         ("heading", "heading", lambda x: nmea_wrap(f"PASHR,ATT,1000.0,{_w(deg(x))},1.0,1.0,0.01,0.01,0")),
     ]
-    for key, lim, conv in (("yaw", "heading", deg), ("pitch", "pitch", deg), ("roll", "roll", deg), ("lat", "lat", ident),
-                           ("lon", "lon", ident), ("alt", "alt", ident), ("v_n", "v_n", ident), ("v_e", "v_e", ident),
-                           ("v_d", "v_d", ident), ("att_unc", "sigma_angle", deg), ("pos_unc", "sigma_length", ident),
-                           ("vel_unc", "sigma_velocity", ident), ("tow", "sample_time", ident), ("week", "gps_week", ident)):
+    for key, lim, conv in (
+        ("yaw", "heading", deg),
+        ("pitch", "pitch", deg),
+        ("roll", "roll", deg),
+        ("lat", "lat", ident),
+        ("lon", "lon", ident),
+        ("alt", "alt", ident),
+        ("v_n", "v_n", ident),
+        ("v_e", "v_e", ident),
+        ("v_d", "v_d", ident),
+        ("att_unc", "sigma_angle", deg),
+        ("pos_unc", "sigma_length", ident),
+        ("vel_unc", "sigma_velocity", ident),
+        ("tow", "sample_time", ident),
+        ("week", "gps_week", ident),
+    ):
         field = {"tow": "t_sample"}.get(key, key)
         wire = fmt(_VNINS, _VNINS_OK, key, conv, crc16)
         if key == "week":
             wire = lambda x: crc16(_VNINS.format(**{**_VNINS_OK, "week": str(int(max(min(x, 1e12), -1e12)))}))  # noqa: E731
         t["vectornav"].append((field, lim, wire))
-    for key, lim, conv in (("yaw", "heading", deg), ("roll", "roll", deg), ("mag_x", "mag", lambda x: x / vectornav.GAUSS),
-                           ("a_z", "accel", ident), ("q", "q", ident)):
+    for key, lim, conv in (
+        ("yaw", "heading", deg),
+        ("roll", "roll", deg),
+        ("mag_x", "mag", lambda x: x / vectornav.GAUSS),
+        ("a_z", "accel", ident),
+        ("q", "q", ident),
+    ):
         t["vectornav"].append((key, lim, fmt(_YMR, _YMR_OK, key, conv, crc16)))
-    for key, lim, conv in (("p_si", "p_si", ident), ("q_ci", "q_ci", ident), ("dp_alpha", "dp_alpha", ident),
-                           ("dp_beta", "dp_beta", ident), ("T_total", "T_total", lambda x: x - 273.15), ("rh", "rh", ident),
-                           ("t_sample", "sample_time", ident)):
+    for key, lim, conv in (
+        ("p_si", "p_si", ident),
+        ("q_ci", "q_ci", ident),
+        ("dp_alpha", "dp_alpha", ident),
+        ("dp_beta", "dp_beta", ident),
+        ("T_total", "T_total", lambda x: x - 273.15),
+        ("rh", "rh", ident),
+        ("t_sample", "sample_time", ident),
+    ):
         t["pscan"].append((key, lim, fmt(_PSCAN, _PSCAN_OK, key, conv, nmea_wrap)))
-    for key, lim, conv in (("lat", "lat", ident), ("lon", "lon", ident), ("height", "alt", ident), ("v_n", "v_n", ident),
-                           ("v_u", "v_d", ident), ("roll", "roll", deg), ("pitch", "pitch", deg), ("azimuth", "heading", deg),
-                           ("t_sample", "sample_time", ident)):
+    for key, lim, conv in (
+        ("lat", "lat", ident),
+        ("lon", "lon", ident),
+        ("height", "alt", ident),
+        ("v_n", "v_n", ident),
+        ("v_u", "v_d", ident),
+        ("roll", "roll", deg),
+        ("pitch", "pitch", deg),
+        ("azimuth", "heading", deg),
+        ("t_sample", "sample_time", ident),
+    ):
         t["novatel"].append((key, lim, fmt(_INSPVA, _INSPVA_OK, key, conv, _novatel_frame)))
-    t["novatel"].append(("week", "gps_week", lambda x: _novatel_frame(
-        _INSPVA.format(**{**_INSPVA_OK, "week": str(int(max(min(x, 1e12), -1e12)))}))))
+    t["novatel"].append(
+        (
+            "week",
+            "gps_week",
+            lambda x: _novatel_frame(
+                _INSPVA.format(**{**_INSPVA_OK, "week": str(int(max(min(x, 1e12), -1e12)))})
+            ),
+        )
+    )
     # AIMMS-20: raw integers/floats packed as the packet holds them (beyond the encoders' checks)
     met = struct.Struct("<BBBhHHhhhHB")
 
@@ -613,11 +815,25 @@ def _templates():
         try:
             payload = lay.struct.pack(*raw)
         except (struct.error, OverflowError):  # float32 overflow: the packet cannot hold it
-            payload = lay.struct.pack(*[r if not (isinstance(r, float) and abs(r) > 3e38) else math.copysign(math.inf, r) for r in raw])
+            payload = lay.struct.pack(
+                *[
+                    r if not (isinstance(r, float) and abs(r) > 3e38) else math.copysign(math.inf, r)
+                    for r in raw
+                ]
+            )
         return aimms.encode_frame(aimms.STATE_ID, payload)
 
-    for name, lim in (("lat", "lat"), ("lon", "lon"), ("alt", "alt"), ("heading", "heading"), ("roll", "roll"),
-                      ("v_n", "v_n"), ("tas", "tas"), ("w_wind", "w_wind"), ("sideslip", "flow_angle")):
+    for name, lim in (
+        ("lat", "lat"),
+        ("lon", "lon"),
+        ("alt", "alt"),
+        ("heading", "heading"),
+        ("roll", "roll"),
+        ("v_n", "v_n"),
+        ("tas", "tas"),
+        ("w_wind", "w_wind"),
+        ("sideslip", "flow_angle"),
+    ):
         t["aimms"].append((name, lim, lambda x, n=name: state_frame(n, x)))
     return t
 
@@ -641,7 +857,9 @@ def fuzz_out_of_range(kind: str, per_field: int = 20, seed: int = 1) -> dict:
                 continue
             elif lim == "sample_time":
                 clock = cls.make_sample_clock()
-                ok = clock.stamp(getattr(recs[0], field), 1.7e9) == clock.stamp(getattr(recs[0], field), 1.7e9)
+                ok = clock.stamp(getattr(recs[0], field), 1.7e9) == clock.stamp(
+                    getattr(recs[0], field), 1.7e9
+                )
                 if not ok:
                     rejected_stamp += 1
                     continue
@@ -659,24 +877,42 @@ def fuzz_out_of_range(kind: str, per_field: int = 20, seed: int = 1) -> dict:
             else:
                 rejected_parser += 1
     c = parser.counters
-    return {"kind": kind, "fed": fed, "passed": passed, "rejected_parser": rejected_parser,
-            "rejected_stamp": rejected_stamp, "not_decoded": other, "clipped_by_format": unrepresentable,
-            "out_of_range": c["out_of_range"], "internal_errors": c["internal_errors"], "examples": examples}
+    return {
+        "kind": kind,
+        "fed": fed,
+        "passed": passed,
+        "rejected_parser": rejected_parser,
+        "rejected_stamp": rejected_stamp,
+        "not_decoded": other,
+        "clipped_by_format": unrepresentable,
+        "out_of_range": c["out_of_range"],
+        "internal_errors": c["internal_errors"],
+        "examples": examples,
+    }
 
 
 def _fmt_oor(r: dict) -> str:
-    return (f"{r['kind']:9s} out-of-range frames {r['fed']:5d}: passed as valid {r['passed']} (aim 0) | rejected at the "
-            f"parser {r['rejected_parser']}, at the stamping {r['rejected_stamp']}, not decoded {r['not_decoded']}, "
-            f"clipped into range by the wire format {r['clipped_by_format']} | internal {r['internal_errors']}"
-            + (f" | e.g. {r['examples'][0]!r}" if r["examples"] else ""))
+    return (
+        f"{r['kind']:9s} out-of-range frames {r['fed']:5d}: passed as valid {r['passed']} (aim 0) | rejected at the "
+        f"parser {r['rejected_parser']}, at the stamping {r['rejected_stamp']}, not decoded {r['not_decoded']}, "
+        f"clipped into range by the wire format {r['clipped_by_format']} | internal {r['internal_errors']}"
+        + (f" | e.g. {r['examples'][0]!r}" if r["examples"] else "")
+    )
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--frames", type=int, default=1_000_000, help="frame slots in total over all parsers (default 1,000,000)")
+    ap.add_argument(
+        "--frames",
+        type=int,
+        default=1_000_000,
+        help="frame slots in total over all parsers (default 1,000,000)",
+    )
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--parsers", default=",".join(KINDS), help=f"comma-separated subset of {','.join(KINDS)}")
-    ap.add_argument("--bench", action="store_true", help="also print clean-stream parse rates per sentence type")
+    ap.add_argument(
+        "--bench", action="store_true", help="also print clean-stream parse rates per sentence type"
+    )
     a = ap.parse_args(argv)
     kinds = tuple(k.strip() for k in a.parsers.split(",") if k.strip())
     bad = [k for k in kinds if k not in SPEC]
@@ -687,7 +923,9 @@ def main(argv=None) -> int:
     res = run(a.frames, a.seed, kinds, verbose=True)
     tot = sum(r["frames"] for r in res)
     tp = sum(r["parse_s"] for r in res)
-    print(f"total: {tot} frames, parse {tp:.2f} s ({tot / tp:,.0f} frames/s), wall {time.perf_counter() - t0:.1f} s")
+    print(
+        f"total: {tot} frames, parse {tp:.2f} s ({tot / tp:,.0f} frames/s), wall {time.perf_counter() - t0:.1f} s"
+    )
     ok = all(r["ok"] for r in res)
     if a.bench:
         for name, label, rate in bench_clean():
@@ -698,7 +936,11 @@ def main(argv=None) -> int:
     n_pass = sum(r["passed"] for r in oor)
     print(f"out-of-range frames: {sum(r['fed'] for r in oor)} fed, {n_pass} passed as valid (aim 0)")
     ok = ok and n_pass == 0 and all(r["internal_errors"] == 0 for r in oor)
-    print("PASS" if ok else "FAIL: an intact frame was lost, the safety net fired or an out-of-range value passed")
+    print(
+        "PASS"
+        if ok
+        else "FAIL: an intact frame was lost, the safety net fired or an out-of-range value passed"
+    )
     return 0 if ok else 1
 
 

@@ -5,6 +5,7 @@ and ``main(args) -> int``; this file builds the parser from the table below and 
 the chosen subcommand's module is imported (start-up time). Bad input ends with a one-line reason
 on stderr and a non-zero exit, never a traceback.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -24,10 +25,16 @@ SUBCOMMANDS = {
     "campaign": ("campaign", "one command (process, diagnose, calibrate) over many recordings, in parallel"),
     "import": ("importer", "turn another recording format into a recording"),
     "calibrate": ("calibrate", "in-flight calibration: fitted installation file and HTML report"),
-    "diagnose": ("diagnose", "mismatch diagnosis: where a recording and a simulation disagree, and which "
-                             "installation effect explains it"),
-    "run": ("run", "the live node graph: serial drivers (or a replay, or the built-in simulated flight), "
-                   "wind node, display"),
+    "diagnose": (
+        "diagnose",
+        "mismatch diagnosis: where a recording and a simulation disagree, and which "
+        "installation effect explains it",
+    ),
+    "run": (
+        "run",
+        "the live node graph: serial drivers (or a replay, or the built-in simulated flight), "
+        "wind node, display",
+    ),
     "record": ("record", "record topics into a rosbag2 (MCAP) bag, raw, crash-safe to the last second"),
     "play": ("play", "play a recording with its recorded timing and /clock"),
     "display": ("display", "serve the cabin web display, IWG1 feed and Foxglove server"),
@@ -37,9 +44,12 @@ SUBCOMMANDS = {
 
 
 # numpy's floating-point warnings (NaN inputs are flagged, not errors): kept off stderr
-_NUMPY_WARNINGS = (r"(invalid value|divide by zero|overflow|underflow) encountered",
-                   r"Mean of empty slice", r"All-NaN (slice|axis) encountered",
-                   r"Degrees of freedom <= 0")
+_NUMPY_WARNINGS = (
+    r"(invalid value|divide by zero|overflow|underflow) encountered",
+    r"Mean of empty slice",
+    r"All-NaN (slice|axis) encountered",
+    r"Degrees of freedom <= 0",
+)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -90,6 +100,7 @@ def _exit_now(rc: int) -> None:
     """End the process now: the command has closed its bags and nodes; the DDS teardown of the
     interpreter's finalisation takes 2-3 s more, which would make SIGINT/SIGTERM take that long."""
     import logging
+
     logging.shutdown()
     for stream in (sys.stdout, sys.stderr):
         try:
@@ -101,6 +112,7 @@ def _exit_now(rc: int) -> None:
 
 def _quiet_numpy() -> None:
     import warnings
+
     for pattern in _NUMPY_WARNINGS:
         warnings.filterwarnings("ignore", message=pattern, category=RuntimeWarning)
 

@@ -18,8 +18,7 @@ T0 = 1_700_000_000_000_000_000  # ns
 FIXED_TOPICS = [t for t, s in TOPICS.items() if cdr.is_fixed_layout(s.msgtype)]
 
 
-def random_columns(msgtype: str, stamps: np.ndarray, rng: np.random.Generator,
-                   frames: object = None) -> dict:
+def random_columns(msgtype: str, stamps: np.ndarray, rng: np.random.Generator, frames: object = None) -> dict:
     """Random values for every column of ``msgtype`` (NaN and infinities included)."""
     n = len(stamps)
     columns: dict = {}
@@ -50,8 +49,7 @@ def reference(msg: object, column: str) -> object:
     return msg
 
 
-def assert_matches(columns: dict, messages: list, what: str, rows: np.ndarray | None = None
-                   ) -> None:
+def assert_matches(columns: dict, messages: list, what: str, rows: np.ndarray | None = None) -> None:
     """Every column value equals the message field (NaN equal to NaN); ``rows`` selects and
     orders the column rows that ``messages`` correspond to."""
     rows = np.arange(len(messages)) if rows is None else rows
@@ -64,8 +62,9 @@ def assert_matches(columns: dict, messages: list, what: str, rows: np.ndarray | 
             want = [value] * len(rows) if isinstance(value, str) else list(np.asarray(value)[rows])
             assert got == want, f'{what}: {name}'
             continue
-        np.testing.assert_array_equal(np.asarray(got, dtype=np.asarray(value).dtype),
-                                      np.asarray(value)[rows], err_msg=f'{what}: {name}')
+        np.testing.assert_array_equal(
+            np.asarray(got, dtype=np.asarray(value).dtype), np.asarray(value)[rows], err_msg=f'{what}: {name}'
+        )
 
 
 def rosbags_messages(path: Path) -> dict[str, list[tuple[int, object]]]:
@@ -73,8 +72,7 @@ def rosbags_messages(path: Path) -> dict[str, list[tuple[int, object]]]:
     out: dict[str, list] = {}
     with Reader(path) as reader:
         for conn, t, raw in reader.messages():
-            out.setdefault(conn.topic, []).append(
-                (t, cdr.TYPESTORE.deserialize_cdr(raw, conn.msgtype)))
+            out.setdefault(conn.topic, []).append((t, cdr.TYPESTORE.deserialize_cdr(raw, conn.msgtype)))
     return out
 
 

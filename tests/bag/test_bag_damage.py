@@ -26,13 +26,13 @@ def _write(bag: Path, compression: str) -> None:
     stamps = T0 + np.arange(300) * 10_000_000
     with BagWriter(bag, compression=compression, chunk_seconds=0.5) as writer:
         writer.write_columns(TOPICS[0], {'stamp_ns': stamps, 'fluid_pressure': np.arange(300.0)})
-        writer.write_columns(TOPICS[1], {'stamp_ns': stamps + 1,
-                                         'temperature': -np.arange(300.0)})
+        writer.write_columns(TOPICS[1], {'stamp_ns': stamps + 1, 'temperature': -np.arange(300.0)})
 
 
 def _reference(path: Path) -> tuple[dict[str, dict[int, float]], list]:
     """{topic: {log time: value}} decoded by mcap + mcap_ros2, and the chunk layout."""
     from mcap_ros2.decoder import DecoderFactory
+
     with open(path, 'rb') as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         out: dict = {t: {} for t in TOPICS}
@@ -109,8 +109,11 @@ def test_damaged_index_summary_and_record_header(tmp_path, caplog):
     c = chunks[2]
     index_at = min(c.message_index_offsets.values())
     size = mcap_file(ref_bag).stat().st_size
-    for name, where in (('index', [index_at + 20]), ('summary', [size - 200]),
-                        ('both', [index_at + 20, size - 200])):
+    for name, where in (
+        ('index', [index_at + 20]),
+        ('summary', [size - 200]),
+        ('both', [index_at + 20, size - 200]),
+    ):
         bag = _damaged_copy(tmp_path, ref_bag, name, where)
         _check_identical(read_bag(bag), ref, [])
         report = recover(bag)
@@ -133,7 +136,7 @@ def test_damaged_index_summary_and_record_header(tmp_path, caplog):
             assert report.skipped_bytes == 0 and not report.damaged
             continue
         assert report.skipped_bytes > 0
-        (a, b, why), = report.damaged
+        ((a, b, why),) = report.damaged
         assert why == 'unreadable record header' and a == chunks[1].message_end_time
         assert b == chunks[3].message_start_time  # the next chunk found again
         _check_identical(back, ref, [(c.message_start_time, c.message_end_time)])

@@ -19,8 +19,7 @@ def test_out_of_order_and_duplicate_stamps_are_kept(tmp_path):
     stamps = T0 + np.array([0, 10, 20, 20, 20, 5, 30, 15, 40, 40], np.int64) * 10**6
     values = np.arange(len(stamps), dtype=float)
     with BagWriter(tmp_path / 'b', chunk_seconds=0.015) as writer:
-        writer.write_columns('/probe/static_pressure', {'stamp_ns': stamps,
-                                                        'fluid_pressure': values})
+        writer.write_columns('/probe/static_pressure', {'stamp_ns': stamps, 'fluid_pressure': values})
     back = read_bag(tmp_path / 'b')['/probe/static_pressure']
     order = np.argsort(stamps, kind='stable')  # log-time order, ties in recorded order
     np.testing.assert_array_equal(back['stamp_ns'], stamps[order])
@@ -79,8 +78,9 @@ def test_windows_cover_every_message_once(tmp_path):
     stamps = T0 + np.arange(1000) * 10_000_000  # 10 s
     with BagWriter(tmp_path / 'b', chunk_seconds=0.3) as writer:
         writer.write_columns('/ins/imu', {'stamp_ns': stamps, 'orientation.w': np.arange(1000.0)})
-        writer.write_columns('/air/relative_humidity', {'stamp_ns': stamps[::10],
-                                                        'relative_humidity': np.full(100, 0.5)})
+        writer.write_columns(
+            '/air/relative_humidity', {'stamp_ns': stamps[::10], 'relative_humidity': np.full(100, 0.5)}
+        )
     windows = list(iter_windows(tmp_path / 'b', window_s=3.0, margin_s=0.25))
     assert len(windows) == 4
     core = []
@@ -102,6 +102,7 @@ def test_raw_writes_of_several_messages_at_once_are_the_single_writes(tmp_path):
     import pytest
 
     from wind_node.io.bag import BagError
+
     msg = FluidPressure()
     msg.header.frame_id = 'probe'
     stamps, payloads = [], []

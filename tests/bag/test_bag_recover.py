@@ -15,9 +15,11 @@ import pytest
 from bagtools import T0, mcap_file, rosbags_messages
 from mcap.reader import make_reader
 
+from wind_node.commands.info import add_arguments as add_info_arguments
+from wind_node.commands.info import main as main_info
+from wind_node.commands.recover import add_arguments as add_recover_arguments
+from wind_node.commands.recover import main as main_recover
 from wind_node.io.bag import BagError, BagWriter, read_bag, recover
-from wind_node.commands.info import add_arguments as add_info_arguments, main as main_info
-from wind_node.commands.recover import add_arguments as add_recover_arguments, main as main_recover
 
 CHILD = r'''
 import sys, time
@@ -48,8 +50,9 @@ while True:
 def test_sigkilled_recorder_loses_at_most_the_last_second(tmp_path):
     bag = tmp_path / 'killed'
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2]))
-    child = subprocess.Popen([sys.executable, '-c', CHILD, str(bag)], stdout=subprocess.PIPE,
-                             text=True, env=env)
+    child = subprocess.Popen(
+        [sys.executable, '-c', CHILD, str(bag)], stdout=subprocess.PIPE, text=True, env=env
+    )
     assert child.stdout.readline().strip() == 'ready'
     seen: list[tuple[float, int]] = []
 
@@ -75,8 +78,7 @@ def test_sigkilled_recorder_loses_at_most_the_last_second(tmp_path):
     # for a loaded machine; nothing else appears and nothing is reordered.
     must_have = max((i for t, i in seen if t < killed_at - 1.0 - 0.3), default=-1) + 1
     assert must_have >= 50, seen[-1:]
-    for topic, column in (('/probe/static_pressure', 'fluid_pressure'),
-                          ('/ins/imu', 'orientation.w')):
+    for topic, column in (('/probe/static_pressure', 'fluid_pressure'), ('/ins/imu', 'orientation.w')):
         got = back[topic][column]
         assert len(got) >= must_have, (topic, len(got), must_have)
         np.testing.assert_array_equal(got, np.arange(len(got)))
@@ -90,10 +92,12 @@ def _write_reference(bag: Path, compression: str) -> dict[str, np.ndarray]:
     """3 s of two topics at 100 Hz in 0.5 s chunks; returns the stamps written per topic."""
     stamps = T0 + np.arange(300) * 10_000_000
     with BagWriter(bag, compression=compression, chunk_seconds=0.5) as writer:
-        writer.write_columns('/probe/static_pressure',
-                             {'stamp_ns': stamps, 'fluid_pressure': np.arange(300.0)})
-        writer.write_columns('/air/total_temperature',
-                             {'stamp_ns': stamps + 1, 'temperature': -np.arange(300.0)})
+        writer.write_columns(
+            '/probe/static_pressure', {'stamp_ns': stamps, 'fluid_pressure': np.arange(300.0)}
+        )
+        writer.write_columns(
+            '/air/total_temperature', {'stamp_ns': stamps + 1, 'temperature': -np.arange(300.0)}
+        )
     return {'/probe/static_pressure': stamps, '/air/total_temperature': stamps + 1}
 
 
@@ -101,8 +105,10 @@ def _chunk_layout(path: Path) -> list[tuple[int, int, int]]:
     """(record start, record end, last log time) of each chunk, from the mcap library."""
     with open(path, 'rb') as f:
         summary = make_reader(f).get_summary()
-    return sorted((ci.chunk_start_offset, ci.chunk_start_offset + ci.chunk_length,
-                   ci.message_end_time) for ci in summary.chunk_indexes)
+    return sorted(
+        (ci.chunk_start_offset, ci.chunk_start_offset + ci.chunk_length, ci.message_end_time)
+        for ci in summary.chunk_indexes
+    )
 
 
 @pytest.mark.parametrize('compression', ['zstd', 'none'])
@@ -114,7 +120,7 @@ def test_recover_truncated_file(tmp_path, compression, where):
     chunks = _chunk_layout(source)
     data = source.read_bytes()
     third = chunks[3]
-    summary_start = int.from_bytes(data[-37 + 9:-37 + 17], 'little')
+    summary_start = int.from_bytes(data[-37 + 9 : -37 + 17], 'little')
     # (cut offset, log time of the last message certainly recovered)
     cut, complete_until = {
         'mid_chunk': (third[0] + (third[1] - third[0]) * 2 // 3, chunks[2][2]),
@@ -133,7 +139,7 @@ def test_recover_truncated_file(tmp_path, compression, where):
     for topic, stamps in written.items():
         got = back[topic]['stamp_ns']
         # A prefix of what was written: nothing invented, nothing reordered.
-        np.testing.assert_array_equal(got, stamps[:len(got)])
+        np.testing.assert_array_equal(got, stamps[: len(got)])
     last = max(int(back[t]['stamp_ns'][-1]) for t in back)
     if where == 'mid_chunk' and compression == 'none':
         # The complete records of the cut, uncompressed chunk are salvaged too.
@@ -216,10 +222,15 @@ def test_unknown_type_without_definition(tmp_path):
     out = McapFile(path, 'none')
     out.add_schema(rec.Schema(1, 'nope_msgs/msg/Thing', 'ros2msg', b''))
     out.add_channel(rec.Channel(1, 1, '/thing', 'cdr', {}))
-    record = bytes([rec.OP_MESSAGE]) + (22 + 4).to_bytes(8, 'little') + b'\x01\x00' + \
-        bytes(4) + T0.to_bytes(8, 'little') * 2 + b'\x00\x01\x00\x00'
-    out.write_chunk(np.frombuffer(record, np.uint8), T0, T0,
-                    [(1, np.array([[T0, 0]], np.uint64))])
+    record = (
+        bytes([rec.OP_MESSAGE])
+        + (22 + 4).to_bytes(8, 'little')
+        + b'\x01\x00'
+        + bytes(4)
+        + T0.to_bytes(8, 'little') * 2
+        + b'\x00\x01\x00\x00'
+    )
+    out.write_chunk(np.frombuffer(record, np.uint8), T0, T0, [(1, np.array([[T0, 0]], np.uint64))])
     out.close({})
     with pytest.raises(BagError, match="unknown message type 'nope_msgs/msg/Thing'"):
         read_bag(path)
@@ -232,11 +243,10 @@ def test_allow_truncated_reads_what_is_complete(tmp_path):
     chunks = _chunk_layout(source)
     # Cut after the 4th chunk and the first of its two message indexes.
     data = source.read_bytes()
-    first_index_len = 9 + int.from_bytes(data[chunks[3][1] + 1:chunks[3][1] + 9], 'little')
+    first_index_len = 9 + int.from_bytes(data[chunks[3][1] + 1 : chunks[3][1] + 9], 'little')
     bag = tmp_path / 'cut'
     bag.mkdir()
-    (bag / source.name).write_bytes(data[:chunks[3][1] + first_index_len])
+    (bag / source.name).write_bytes(data[: chunks[3][1] + first_index_len])
     back = read_bag(bag, allow_truncated=True)
     for topic, stamps in written.items():  # both topics of the 4th chunk, from its content
-        np.testing.assert_array_equal(back[topic]['stamp_ns'],
-                                      stamps[stamps <= chunks[3][2]])
+        np.testing.assert_array_equal(back[topic]['stamp_ns'], stamps[stamps <= chunks[3][2]])

@@ -5,8 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import yaml
-from bagtools import (FIXED_TOPICS, T0, anyreader_messages, assert_matches, mcap_file,
-                      mcap_messages, random_columns, rosbags_messages)
+from bagtools import (
+    FIXED_TOPICS,
+    T0,
+    anyreader_messages,
+    assert_matches,
+    mcap_file,
+    mcap_messages,
+    random_columns,
+    rosbags_messages,
+)
 from rosbags.rosbag2 import Reader
 
 from msgs_adapters import cdr
@@ -27,24 +35,27 @@ def written(tmp_path_factory):
         stamps = T0 + np.arange(0, 2_500_000_000, step) + i * 1000
         frames = None
         if topic == '/ins/fix':
-            frames = np.array(['gps', 'gnss_antenna_2', 'abcd'] * 9, object)[:len(stamps)]
+            frames = np.array(['gps', 'gnss_antenna_2', 'abcd'] * 9, object)[: len(stamps)]
         data[topic] = random_columns(msgtype, stamps, rng, frames)
     with BagWriter(bag, chunk_seconds=0.5) as writer:
         for lo, hi in ((0, T0 + 1_200_000_000), (T0 + 1_200_000_000, T0 + 10**10)):
             for topic, columns in data.items():
                 key = 'clock_ns' if topic == '/clock' else 'stamp_ns'
                 sel = (columns[key] >= lo) & (columns[key] < hi)
-                writer.write_columns(topic, {k: v if isinstance(v, str) else v[sel]
-                                             for k, v in columns.items()})
+                writer.write_columns(
+                    topic, {k: v if isinstance(v, str) else v[sel] for k, v in columns.items()}
+                )
         diag_type = cdr.TYPESTORE.types['diagnostic_msgs/msg/DiagnosticArray']
         status_type = cdr.TYPESTORE.types['diagnostic_msgs/msg/DiagnosticStatus']
         header_type = cdr.TYPESTORE.types['std_msgs/msg/Header']
         time_type = cdr.TYPESTORE.types['builtin_interfaces/msg/Time']
-        diags = [diag_type(header=header_type(stamp=time_type(sec=T0 // 10**9 + k, nanosec=0),
-                                              frame_id=''),
-                           status=[status_type(level=k % 3, name=f'stream{k}', message='ok',
-                                               hardware_id='', values=[])])
-                 for k in range(2)]
+        diags = [
+            diag_type(
+                header=header_type(stamp=time_type(sec=T0 // 10**9 + k, nanosec=0), frame_id=''),
+                status=[status_type(level=k % 3, name=f'stream{k}', message='ok', hardware_id='', values=[])],
+            )
+            for k in range(2)
+        ]
         writer.write_columns('/diagnostics', {'message': diags})
     # Written keys and defaults as the reader is expected to return them.
     for topic, columns in data.items():
@@ -91,22 +102,26 @@ def test_metadata_is_rosbag2_version_9(written):
     assert info['version'] == 9
     assert info['storage_identifier'] == 'mcap'
     assert info['relative_file_paths'] == [mcap_file(bag).name]
-    counts = {t['topic_metadata']['name']: t['message_count']
-              for t in info['topics_with_message_count']}
-    assert counts == {**{t: len(c['clock_ns' if t == '/clock' else 'stamp_ns'])
-                         for t, c in data.items()}, '/diagnostics': 2}
+    counts = {t['topic_metadata']['name']: t['message_count'] for t in info['topics_with_message_count']}
+    assert counts == {
+        **{t: len(c['clock_ns' if t == '/clock' else 'stamp_ns']) for t, c in data.items()},
+        '/diagnostics': 2,
+    }
     assert info['message_count'] == sum(counts.values())
-    wind = next(t['topic_metadata'] for t in info['topics_with_message_count']
-                if t['topic_metadata']['name'] == '/wind')
+    wind = next(
+        t['topic_metadata']
+        for t in info['topics_with_message_count']
+        if t['topic_metadata']['name'] == '/wind'
+    )
     assert wind['offered_qos_profiles'][0]['reliability'] == 'reliable'
     assert wind['type_description_hash'] == cdr.TYPESTORE.hash_rihs01(
-        'geometry_msgs/msg/TwistWithCovarianceStamped')
+        'geometry_msgs/msg/TwistWithCovarianceStamped'
+    )
     with Reader(bag) as reader:  # rosbags matches metadata.yaml topics to MCAP channels
         assert reader.message_count == info['message_count']
         imu = next(c for c in reader.connections if c.topic == '/ins/imu')
         assert imu.ext.offered_qos_profiles[0].reliability.name == 'BEST_EFFORT'
-        assert imu.msgdef.data == cdr.TYPESTORE.generate_msgdef('sensor_msgs/msg/Imu',
-                                                                ros_version=2)[0]
+        assert imu.msgdef.data == cdr.TYPESTORE.generate_msgdef('sensor_msgs/msg/Imu', ros_version=2)[0]
 
 
 def test_info_and_topics(written):
@@ -126,18 +141,19 @@ def test_time_range_and_topic_selection(written):
     for topic in back:
         sel = (data[topic]['stamp_ns'] >= lo) & (data[topic]['stamp_ns'] < hi)
         np.testing.assert_array_equal(back[topic]['stamp_ns'], data[topic]['stamp_ns'][sel])
-        np.testing.assert_array_equal(back[topic]['latitude' if topic == '/ins/fix'
-                                                  else 'orientation.w'],
-                                      data[topic]['latitude' if topic == '/ins/fix'
-                                                  else 'orientation.w'][sel])
+        np.testing.assert_array_equal(
+            back[topic]['latitude' if topic == '/ins/fix' else 'orientation.w'],
+            data[topic]['latitude' if topic == '/ins/fix' else 'orientation.w'][sel],
+        )
     assert list(back['/ins/fix']['frame_id']) == list(data['/ins/fix']['frame_id'][sel])
 
 
 def test_bare_mcap_file_is_read(written):
     bag, data = written
     back = read_bag(mcap_file(bag), topics=['/probe/static_pressure'])
-    np.testing.assert_array_equal(back['/probe/static_pressure']['fluid_pressure'],
-                                  data['/probe/static_pressure']['fluid_pressure'])
+    np.testing.assert_array_equal(
+        back['/probe/static_pressure']['fluid_pressure'], data['/probe/static_pressure']['fluid_pressure']
+    )
 
 
 @pytest.mark.parametrize('compression', ['lz4', 'none'])
@@ -150,8 +166,7 @@ def test_other_compressions(tmp_path, compression):
     messages = rosbags_messages(tmp_path / 'b')['/ins/imu']
     assert_matches({**columns, 'frame_id': 'base_link'}, [m for _, m in messages], compression)
     back = read_bag(tmp_path / 'b')['/ins/imu']
-    np.testing.assert_array_equal(back['angular_velocity_covariance'],
-                                  columns['angular_velocity_covariance'])
+    np.testing.assert_array_equal(back['angular_velocity_covariance'], columns['angular_velocity_covariance'])
 
 
 def test_rows_of_output_topics_are_read_by_every_reader(tmp_path):
@@ -159,6 +174,7 @@ def test_rows_of_output_topics_are_read_by_every_reader(tmp_path):
     writes them) gives the messages rosbags, mcap_ros2 and our reader decode as written, in time
     order per topic, with per-topic sequence numbers; unsorted stamps take write_columns."""
     from msgs_adapters.convert import OUTPUT_TOPICS
+
     rng = np.random.default_rng(5)
     stamps = T0 + np.cumsum(rng.integers(0, 3, 300)) * 10_000_000  # repeated stamps included
     data = {t: random_columns(TOPICS[t].msgtype, stamps, rng) for t in OUTPUT_TOPICS}
@@ -166,8 +182,9 @@ def test_rows_of_output_topics_are_read_by_every_reader(tmp_path):
         cols.pop('frame_id', None)
     bag = tmp_path / 'rows'
     with BagWriter(bag, chunk_seconds=0.5) as writer:
-        assert writer.write_rows({t: {k: v[:120] for k, v in c.items()} for t, c in data.items()}) \
-            == 120 * len(OUTPUT_TOPICS)
+        assert writer.write_rows(
+            {t: {k: v[:120] for k, v in c.items()} for t, c in data.items()}
+        ) == 120 * len(OUTPUT_TOPICS)
         writer.write_rows({t: {k: v[120:] for k, v in c.items()} for t, c in data.items()})
         # unsorted stamps: the general path (sorted by log time on flush)
         back = {t: {k: v[::-1].copy() for k, v in c.items()} for t, c in data.items()}
@@ -176,7 +193,7 @@ def test_rows_of_output_topics_are_read_by_every_reader(tmp_path):
         writer.write_rows(back)
     assert bag_info(bag)['chunk_count'] > 2
     full = {t: {k: np.concatenate([v, v[::-1]]) for k, v in c.items()} for t, c in data.items()}
-    for t, c in full.items():
+    for _t, c in full.items():
         c['stamp_ns'] = np.concatenate([stamps, stamps[::-1] + 10**10])
     ours = read_bag(bag)
     theirs = (('rosbags', rosbags_messages(bag)), ('mcap', mcap_messages(mcap_file(bag))))
@@ -191,6 +208,7 @@ def test_rows_of_output_topics_are_read_by_every_reader(tmp_path):
         assert ours[topic]['frame_id'] == TOPICS[topic].frame_id
     with open(mcap_file(bag), 'rb') as f:  # sequence numbers count each channel's messages
         from mcap.reader import make_reader
+
         seqs = {}
         for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
             seqs.setdefault(channel.topic, []).append(message.sequence)
@@ -204,6 +222,7 @@ def test_windows_read_in_threads_equal_iter_windows(tmp_path):
     from concurrent.futures import ThreadPoolExecutor
 
     from wind_node.io.bag.reader import BagReader, iter_windows, plan_windows, read_window
+
     rng = np.random.default_rng(3)
     bag = tmp_path / 'many_chunks'
     stamps = T0 + np.arange(6000) * 10_000_000

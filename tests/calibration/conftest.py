@@ -6,24 +6,30 @@ more sideslip sequences: the sidewash gain is fitted from steady sideslip points
 and 12 points of 8 s leave its turbulence scatter near 1 %. The truth is the simulator's own
 installation; the fits start from a deliberately wrong one.
 """
+
 from __future__ import annotations
 
 import dataclasses
 
 import pytest
 
+from wind_node.analysis.calibration.flight import PressureReference
 from wind_node.analysis.sim import programme as P
 from wind_node.analysis.sim.scenarios import get_scenario
 from wind_node.analysis.sim.simulate import simulate
 
-from wind_node.analysis.calibration.flight import PressureReference
-
 
 def wrong_installation(truth):
     """Every fitted parameter off: gains 10-15 %, offsets 1-1.5 deg, no static error model."""
-    return truth.replace(alpha_gain=0.9, alpha_offset_deg=1.0, beta_gain=0.9, beta_offset_deg=-1.2,
-                         static_error_poly=(0.0, 0.0, 0.0, 0.0), static_error_beta_poly=(0.0, 0.0, 0.0),
-                         static_error_alpha_poly=(0.0, 0.0, 0.0))
+    return truth.replace(
+        alpha_gain=0.9,
+        alpha_offset_deg=1.0,
+        beta_gain=0.9,
+        beta_offset_deg=-1.2,
+        static_error_poly=(0.0, 0.0, 0.0, 0.0),
+        static_error_beta_poly=(0.0, 0.0, 0.0),
+        static_error_alpha_poly=(0.0, 0.0, 0.0),
+    )
 
 
 def calibration_config(seed=2026):
@@ -34,9 +40,17 @@ def calibration_config(seed=2026):
             s = dataclasses.replace(s, params=dict(s.params, hold_s=20.0))
         segs.append(s)
         if s.kind == "sideslip" and len([x for x in segs if x.kind == "sideslip"]) == 2:
-            segs += [P.level(15.0), P.turn(90.0, 25.0), P.level(15.0),
-                     P.sideslip(hold_s=20.0, between_s=8.0), P.turn(180.0, 25.0), P.level(15.0),
-                     P.sideslip(hold_s=20.0, between_s=8.0), P.turn(-270.0, 25.0), P.level(15.0)]
+            segs += [
+                P.level(15.0),
+                P.turn(90.0, 25.0),
+                P.level(15.0),
+                P.sideslip(hold_s=20.0, between_s=8.0),
+                P.turn(180.0, 25.0),
+                P.level(15.0),
+                P.sideslip(hold_s=20.0, between_s=8.0),
+                P.turn(-270.0, 25.0),
+                P.level(15.0),
+            ]
     prog = dataclasses.replace(cfg.programme, segments=tuple(segs))
     return cfg.replace(programme=prog)
 
@@ -56,8 +70,10 @@ def cal_reference(cal_sim):
 @pytest.fixture(scope="session")
 def cal_outcome(cal_sim, cal_reference):
     from wind_node.analysis.calibration.pipeline import calibrate_streams
-    return calibrate_streams(cal_sim.streams, wrong_installation(cal_sim.installation),
-                             reference=cal_reference)
+
+    return calibrate_streams(
+        cal_sim.streams, wrong_installation(cal_sim.installation), reference=cal_reference
+    )
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -77,8 +93,11 @@ def fork_in_a_test_worker():
         return
 
     def can_fork():
-        return (os.cpu_count() or 1) >= 2 and "fork" in multiprocessing.get_all_start_methods() \
+        return (
+            (os.cpu_count() or 1) >= 2
+            and "fork" in multiprocessing.get_all_start_methods()
             and not multiprocessing.current_process().daemon
+        )
 
     mp = pytest.MonkeyPatch()
     for mod in (common, recording, pipeline, report):

@@ -1,6 +1,7 @@
 """The effective degrees of freedom of the cluster sigmas against analytic cases, and the methods
 run in a forked child against the same steps in this process. (The jackknife from per-cluster sums
 against explicit refits is in tests/test_twins.py, with every other reference/fast pair.)"""
+
 import numpy as np
 
 from wind_node.analysis.calibration import dlr, und
@@ -30,8 +31,10 @@ def test_methods_in_a_child_equal_one_after_the_other(cal_outcome):
     # the pipeline ran UND and Aventech in a forked child beside DLR (the flight is long enough):
     # the same steps here, in this process, give the same installation
     from wind_node.analysis.calibration.common import PARALLEL_MIN_SAMPLES, can_fork
+
     if not can_fork():
         import pytest
+
         pytest.skip("no fork here: the pipeline ran every method in this process")
     assert cal_outcome.flight.t.size >= PARALLEL_MIN_SAMPLES
     fit, _steps = und.calibrate(cal_outcome.flight, cal_outcome.initial)
@@ -42,8 +45,10 @@ def test_start_in_child_sees_this_process_and_says_when_it_failed():
     # what the report's figures and the other methods rely on: the child works on this
     # process's data as it was at the fork, its result comes back whole, a failure is None
     from wind_node.analysis.calibration.common import can_fork, start_in_child
+
     if not can_fork():
         import pytest
+
         pytest.skip("no fork on this machine (one core, or a daemon process)")
     big = np.arange(2_000_000, dtype=float)
     got = start_in_child(lambda: {"sum": float(big.sum()), "tail": big[-5:].copy()})

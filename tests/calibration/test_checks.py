@@ -1,12 +1,12 @@
 """Harmonic-oscillation checks: pass when calibrated, fail naming the component when a gain or
 the pressure delay is wrong (simulated pitch and yaw oscillations, Mallaun Sect. 5)."""
-import pytest
 
-from wind_node.analysis.sim.scenarios import get_scenario
-from wind_node.analysis.sim.simulate import simulate
+import pytest
 
 from wind_node.analysis.calibration import checks
 from wind_node.analysis.calibration.flight import Flight
+from wind_node.analysis.sim.scenarios import get_scenario
+from wind_node.analysis.sim.simulate import simulate
 
 
 @pytest.fixture(scope="module")

@@ -1,5 +1,6 @@
 """The vectorised helpers against their definitions (per-block numpy means, leave-one-group-out
 least squares, np.cov), and the plotting envelope keeps every extreme."""
+
 import numpy as np
 
 from wind_node.analysis.calibration import dlr
@@ -35,7 +36,7 @@ def test_cross_validation_is_leave_one_group_out():
     n = 300
     q = rng.uniform(1.5, 4.0, n)
     groups = rng.integers(0, 8, n)
-    X = np.column_stack([q, q ** 2, q ** 3] + [(groups == g).astype(float) for g in range(3)])
+    X = np.column_stack([q, q**2, q**3] + [(groups == g).astype(float) for g in range(3)])
     y = X @ rng.normal(size=X.shape[1]) + rng.normal(scale=0.1, size=n)
     got = dlr._cross_validate(X, y, groups)
     want = []

@@ -1,16 +1,15 @@
 """DLR calibration steps on a simulated calibration flight (turbulence + Table-3 noise), started
 from a deliberately wrong installation; truth = the simulator's installation."""
+
 import numpy as np
 import pytest
-
-from wind_node.physics.static_error import polyval
-from wind_node.analysis.sim.scenarios import get_scenario
-from wind_node.analysis.sim.simulate import simulate
+from conftest import wrong_installation
 
 from wind_node.analysis.calibration import dlr
 from wind_node.analysis.calibration.flight import Flight
-
-from conftest import wrong_installation
+from wind_node.analysis.sim.scenarios import get_scenario
+from wind_node.analysis.sim.simulate import simulate
+from wind_node.physics.static_error import polyval
 
 
 def test_offsets_eps_eta(cal_outcome, cal_sim):
@@ -19,7 +18,10 @@ def test_offsets_eps_eta(cal_outcome, cal_sim):
     assert abs(f.beta_offset_deg - t.beta_offset_deg) < 0.1
     # the start was off by more than the tolerance: the steps did the work
     s = cal_outcome.initial
-    assert abs(s.alpha_offset_deg - t.alpha_offset_deg) > 1.0 and abs(s.beta_offset_deg - t.beta_offset_deg) > 1.0
+    assert (
+        abs(s.alpha_offset_deg - t.alpha_offset_deg) > 1.0
+        and abs(s.beta_offset_deg - t.beta_offset_deg) > 1.0
+    )
 
 
 def test_upwash_and_sidewash_gains(cal_outcome, cal_sim):
@@ -35,8 +37,12 @@ def test_static_source_error_over_speed_range(cal_outcome, cal_sim):
     assert q.max() - q.min() > 2000.0  # 55..85 m/s flown
     qq = np.linspace(q.min(), q.max(), 50)
     # b0 and c0 both act at level flight; compare the level-flight error (beta_i = 0)
-    err = (polyval(f.static_error_poly, qq) + polyval(f.static_error_beta_poly, 0.0)
-           - polyval(t.static_error_poly, qq) - polyval(t.static_error_beta_poly, 0.0))
+    err = (
+        polyval(f.static_error_poly, qq)
+        + polyval(f.static_error_beta_poly, 0.0)
+        - polyval(t.static_error_poly, qq)
+        - polyval(t.static_error_beta_poly, 0.0)
+    )
     assert np.max(np.abs(err)) < 10.0
     assert step.notes and "absolute" in step.notes[0]
 
@@ -57,7 +63,7 @@ def test_every_step_reports_what_it_used(cal_outcome):
             continue  # may be "not significant"
         assert s.ok, s.reason
         assert s.n_points > 0 and s.intervals and s.found and s.sigma
-        for k, v in s.found.items():
+        for k, _v in s.found.items():
             assert k in s.sigma
 
 
@@ -96,9 +102,13 @@ def test_too_little_straight_flight_is_refused_not_a_crash(level_only):
     """Under 30 s of straight flight the <w> = 0 offset step refuses (it used to return a bare
     result that the calibration's unpacking turned into a TypeError)."""
     t0 = level_only.streams["probe"]["t"][0]
-    short = {name: {k: (np.asarray(v)[np.asarray(s["t"]) < t0 + 20.0]
-                        if np.ndim(v) and len(v) == len(s["t"]) else v) for k, v in s.items()}
-             for name, s in level_only.streams.items()}
+    short = {
+        name: {
+            k: (np.asarray(v)[np.asarray(s["t"]) < t0 + 20.0] if np.ndim(v) and len(v) == len(s["t"]) else v)
+            for k, v in s.items()
+        }
+        for name, s in level_only.streams.items()
+    }
     inst = wrong_installation(level_only.installation)
     fl = Flight.from_streams(short, inst)
     fit, steps = dlr.calibrate(fl, inst)

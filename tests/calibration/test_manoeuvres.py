@@ -1,22 +1,32 @@
 """Manoeuvre detection against the simulator's truth segment labels."""
+
 import numpy as np
 
-
 # truth segment kind -> detected label(s)
-EXPECT = {"level": ("straight_level", "tower_flyby"), "tower": ("tower_flyby",),
-          "pitch_osc": ("pitch_oscillation",), "yaw_osc": ("yaw_oscillation",),
-          "sideslip": ("sideslip_step",), "turn": ("turn_left", "turn_right"), "speed": ("speed_change",)}
+EXPECT = {
+    "level": ("straight_level", "tower_flyby"),
+    "tower": ("tower_flyby",),
+    "pitch_osc": ("pitch_oscillation",),
+    "yaw_osc": ("yaw_oscillation",),
+    "sideslip": ("sideslip_step",),
+    "turn": ("turn_left", "turn_right"),
+    "speed": ("speed_change",),
+}
 
 
 def test_detection_matches_truth_segments(cal_sim, cal_reference, cal_outcome):
     fl = cal_outcome.flight
     t = fl.t
     found = {}
-    for (label, t0, t1), info in zip(cal_sim.segments, cal_sim.segment_info):
+    for (_label, t0, t1), info in zip(cal_sim.segments, cal_sim.segment_info):
         kind = info["kind"]
         if kind not in EXPECT:
             continue
-        a, b = info.get("t_steady", [t0 - cal_sim.epoch, t1 - cal_sim.epoch]) if isinstance(info.get("t_steady"), list) else (t0, t1)
+        a, b = (
+            info.get("t_steady", [t0 - cal_sim.epoch, t1 - cal_sim.epoch])
+            if isinstance(info.get("t_steady"), list)
+            else (t0, t1)
+        )
         a, b = (a + cal_sim.epoch, b + cal_sim.epoch) if a < 1e8 else (a, b)
         # the 8-s pauses between sideslip steps are too short for a stabilised level test point
         if b - a < (12.0 if kind == "level" else 8.0):

@@ -4,16 +4,16 @@ Independent references: the simulator's von Karman turbulence (inertial range -5
 flight (sensor noise only: nothing to test), synthetic power-law series of known slope and white
 noise of known sigma (one-sided PSD floor 2 sigma^2 / fs), and Eq. 18's white-noise sigma.
 """
+
 import math
 
 import numpy as np
 import pytest
 
-from wind_node.analysis.sim.scenarios import get_scenario
-from wind_node.analysis.sim.simulate import simulate
-
 from wind_node.analysis.calibration import checks, uncertainty
 from wind_node.analysis.calibration.flight import Flight
+from wind_node.analysis.sim.scenarios import get_scenario
+from wind_node.analysis.sim.simulate import simulate
 
 COMPS = ("spectrum u_f", "spectrum v_f", "spectrum w")
 
@@ -26,8 +26,11 @@ def turbulent():
 
 @pytest.fixture(scope="module")
 def laminar():
-    r = simulate(get_scenario("level", seed=2, duration_scale=0.5,
-                              atmosphere={"turbulence": {"sigma": (0.0, 0.0, 0.0)}}))
+    r = simulate(
+        get_scenario(
+            "level", seed=2, duration_scale=0.5, atmosphere={"turbulence": {"sigma": (0.0, 0.0, 0.0)}}
+        )
+    )
     return r, Flight.from_streams(r.streams, r.installation)
 
 
@@ -66,7 +69,7 @@ def test_laminar_leg_is_inconclusive(laminar):
 def _power_law(n, fs, slope, sigma, rng, f0=0.02):
     """Gaussian series whose PSD goes as f^slope above f0 (flat below), std `sigma`."""
     f = np.fft.rfftfreq(n, 1.0 / fs)
-    amp = (f ** 2 + f0 ** 2) ** (slope / 4.0)
+    amp = (f**2 + f0**2) ** (slope / 4.0)
     x = np.fft.irfft(np.fft.rfft(rng.standard_normal(n)) * amp, n)
     return x * sigma / x.std()
 
@@ -81,7 +84,9 @@ def _synthetic_air(fl, inst, slope, sigma=1.0, noise=0.2, seed=0):
     return air
 
 
-@pytest.mark.parametrize("slope, noise, expect", [(-5 / 3, 0.2, True), (-1.0, 0.2, False), (-2.5, 0.05, False)])
+@pytest.mark.parametrize(
+    "slope, noise, expect", [(-5 / 3, 0.2, True), (-1.0, 0.2, False), (-2.5, 0.05, False)]
+)
 def test_synthetic_power_laws(turbulent, slope, noise, expect):
     r, fl = turbulent
     air = _synthetic_air(fl, r.installation, slope, noise=noise)
@@ -92,7 +97,7 @@ def test_synthetic_power_laws(turbulent, slope, noise, expect):
         # white noise at 100 Hz: one-sided floor 2 sigma^2 / fs (8e-4 m^2/s^2/Hz at 0.2 m/s). The
         # plateau holds whatever turbulence reaches 25-45 Hz too: an upper bound, exact when the
         # spectrum falls steeply, and no plateau at all under the -1 law
-        ratio = c.values["noise_floor"] / (2 * noise ** 2 / 100.0)
+        ratio = c.values["noise_floor"] / (2 * noise**2 / 100.0)
         assert ratio > 0.95, c.values
         if slope < -2:
             assert ratio < 1.1 and c.values["floor_is_plateau"], c.values

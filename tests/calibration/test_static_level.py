@@ -6,14 +6,14 @@ extrapolating the polynomial to q_c = 0. A ground pressure (tower fly-by) or a r
 pressure series (trailing cone) fixes the level. The start file here is the truth with its level
 shifted by +40 Pa (and the sideslip term true, so that nothing else moves the level).
 """
+
 import numpy as np
 import pytest
-
-from wind_node.physics.static_error import polyval
 
 from wind_node.analysis.calibration import dlr
 from wind_node.analysis.calibration.common import CalibrationError
 from wind_node.analysis.calibration.flight import Flight, PressureReference, StaticPressureSeries
+from wind_node.physics.static_error import polyval
 
 SHIFT = 40.0  # Pa
 
@@ -48,7 +48,10 @@ def test_level_is_kept_without_reference(cal_sim):
     lo, hi = st.info["valid_q_c_pa"]
     qa = st.info["anchor_q_c_pa"]
     assert lo < qa < hi
-    assert abs(polyval(st.found["static_error_poly"], qa) - polyval(_shifted(truth).static_error_poly, qa)) < 1e-6
+    assert (
+        abs(polyval(st.found["static_error_poly"], qa) - polyval(_shifted(truth).static_error_poly, qa))
+        < 1e-6
+    )
     # ... and the shape around it is the truth's: the whole curve is off by the start's +40 Pa
     assert np.all(np.abs(err - SHIFT) < 3.0), err
     # said so, with no sigma for the level

@@ -9,23 +9,24 @@ method is held to the same thresholds, per air: the calm air's (1-s rms < 0.15 m
 flight in moderate air, nor on most in strong air, so the thresholds are per air (THRESHOLDS),
 and UND and Aventech must also be within a third of the DLR's own error on the same flight.
 """
+
 import pytest
-
-from wind_node.analysis.calibration.pipeline import calibrate_streams
-from wind_node.physics import estimator
-from wind_node.analysis.sim.scenarios import get_scenario
-from wind_node.analysis.sim.simulate import simulate
-
 from conftest import wrong_installation
 from test_wind_after import _rms_1hz
+
 from wind_node.analysis.calibration.flight import PressureReference
+from wind_node.analysis.calibration.pipeline import calibrate_streams
+from wind_node.analysis.sim.scenarios import get_scenario
+from wind_node.analysis.sim.simulate import simulate
+from wind_node.physics import estimator
 
 AIR = {"moderate": (0.5, 500.0, 41), "strong": (1.0, 800.0, 42)}
 
 
 def _air(sigma, L):
-    return {"atmosphere": {"turbulence": {"sigma": (sigma,) * 3, "length_scale": (L,) * 3,
-                                          "model": "von_karman"}}}
+    return {
+        "atmosphere": {"turbulence": {"sigma": (sigma,) * 3, "length_scale": (L,) * 3, "model": "von_karman"}}
+    }
 
 
 @pytest.fixture(scope="module", params=sorted(AIR))
@@ -34,9 +35,13 @@ def turbulent(request):
     cal = simulate(get_scenario("calibration", seed=seed, **_air(sigma, L)))
     val = simulate(get_scenario("calibration", seed=10_000 + seed, duration_scale=0.3, **_air(sigma, L)))
     atm = cal.config.atmosphere
-    out = calibrate_streams(cal.streams, wrong_installation(cal.installation),
-                            reference=PressureReference(atm.p0, atm.ground_alt, atm.T0),
-                            do_checks=False, do_uncertainty=False)
+    out = calibrate_streams(
+        cal.streams,
+        wrong_installation(cal.installation),
+        reference=PressureReference(atm.p0, atm.ground_alt, atm.T0),
+        do_checks=False,
+        do_uncertainty=False,
+    )
     err = {m: _rms_1hz(estimator.estimate(val.streams, out.fitted_by[m]), val.truth) for m in out.fitted_by}
     err["truth"] = _rms_1hz(estimator.estimate(val.streams, cal.installation), val.truth)
     err["start"] = _rms_1hz(estimator.estimate(val.streams, out.initial), val.truth)

@@ -1,14 +1,14 @@
 """Error propagation: white noise (Mallaun Sect. 6) and the analytic first-order form."""
+
 import math
 
 import numpy as np
 import pytest
 
-from wind_node.physics import estimator
+from wind_node.analysis.calibration import uncertainty as U
 from wind_node.analysis.sim.scenarios import get_scenario
 from wind_node.analysis.sim.simulate import simulate
-
-from wind_node.analysis.calibration import uncertainty as U
+from wind_node.physics import estimator
 
 
 def test_eq18_recovers_white_noise_on_red_signal():
@@ -73,12 +73,16 @@ def test_one_sample_compiled_covariance_equals_the_array_path(model, moist):
     array path on a whole flight: every element to rounding, for every flow-angle model, dry and
     moist air, a lever arm and a cubic static-error polynomial; NaN where the sample is invalid."""
     from wind_node.physics import kernel
+
     if kernel.warm_up() is None:
         pytest.skip(f"numba kernel unavailable: {kernel.unavailable_reason()}")
     res = simulate(get_scenario("demo", seed=3))
-    inst = res.installation.replace(flow_angle_model=model, moist_air=moist,
-                                    lever_arm=(3.0, -0.4, 0.5),
-                                    static_error_poly=(1.0, 0.01, 1e-6, 1e-10))
+    inst = res.installation.replace(
+        flow_angle_model=model,
+        moist_air=moist,
+        lever_arm=(3.0, -0.4, 0.5),
+        static_error_poly=(1.0, 0.01, 1e-6, 1e-10),
+    )
     sig = U.InputSigmas(p_s=30.0, dp_beta=0.2, heading_deg=0.3, v_d=0.05)
     al = estimator.align(res.streams, inst)
     air = estimator.estimate_aligned(al, inst)
@@ -88,10 +92,14 @@ def test_one_sample_compiled_covariance_equals_the_array_path(model, moist):
     cw_ref, ca_ref = U.covariance_elements(al, air, inst, sig)
     checked = 0
     for i in list(np.linspace(0, n - 1, 40).astype(int)) + [n // 3]:
-        a1 = {k: (v[i:i + 1] if isinstance(v, np.ndarray) and v.shape[:1] == (n,) else v)
-              for k, v in al.items()}
-        r1 = {k: (v[i:i + 1] if isinstance(v, np.ndarray) and v.shape[:1] == (n,) else v)
-              for k, v in air.items()}
+        a1 = {
+            k: (v[i : i + 1] if isinstance(v, np.ndarray) and v.shape[:1] == (n,) else v)
+            for k, v in al.items()
+        }
+        r1 = {
+            k: (v[i : i + 1] if isinstance(v, np.ndarray) and v.shape[:1] == (n,) else v)
+            for k, v in air.items()
+        }
         cw, ca = U._covariance_one(a1, r1, inst, sig, U.SOURCES)
         scale = abs(cw_ref[0, 0][i]) + abs(ca_ref[0, 0][i])
         for ij in cw:

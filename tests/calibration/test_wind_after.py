@@ -1,11 +1,12 @@
 """The fitted installation applied to a separate simulated flight, for each method (DLR, UND,
 Aventech) with the same thresholds: the truth is the simulator's wind."""
+
 import numpy as np
 import pytest
 
-from wind_node.physics import estimator
 from wind_node.analysis.sim.scenarios import get_scenario
 from wind_node.analysis.sim.simulate import simulate
+from wind_node.physics import estimator
 
 
 def _rms_1hz(air, truth):

@@ -1,5 +1,6 @@
 """Campaigns: `windcomp process` / `windcomp campaign` over a folder or a list of recordings, in
 parallel (a local process pool, and Dask's distributed scheduler on a LocalCluster at 127.0.0.1)."""
+
 import json
 import os
 import subprocess
@@ -9,18 +10,19 @@ import numpy as np
 import pytest
 
 from msgs_adapters.convert import columns_to_air
-from wind_node.io.bag import read_bag
 from wind_node.analysis.campaign import find_recordings, make_jobs, run_campaign
-from wind_node.analysis.sim.recording import write_simulation
 from wind_node.analysis.sim import get_scenario, load_truth, simulate
+from wind_node.analysis.sim.recording import write_simulation
+from wind_node.io.bag import read_bag
 
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 
 
 def windcomp(*args, **kw):
     env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    return subprocess.run([sys.executable, "-m", "wind_node", *args], capture_output=True, text=True,
-                          env=env, **kw)
+    return subprocess.run(
+        [sys.executable, "-m", "wind_node", *args], capture_output=True, text=True, env=env, **kw
+    )
 
 
 @pytest.fixture(scope="module")
@@ -30,8 +32,15 @@ def archive(tmp_path_factory):
     d = tmp_path_factory.mktemp("archive")
     flights = {}
     for name, seed in (("flight_a", 1), ("flight_b", 2)):
-        res = simulate(get_scenario("demo", seed=seed, duration_scale=0.15, noise=False,
-                                    rates={"temperature": 100.0, "humidity": 100.0}))
+        res = simulate(
+            get_scenario(
+                "demo",
+                seed=seed,
+                duration_scale=0.15,
+                noise=False,
+                rates={"temperature": 100.0, "humidity": 100.0},
+            )
+        )
         write_simulation(res, str(d / "campaign" / name))
         flights[name] = load_truth(str(d / "campaign" / name))
     (d / "campaign" / "broken.mcap").write_bytes(b"\x89MCAP0\r\n" + os.urandom(4000))
@@ -57,8 +66,11 @@ def test_process_folder_in_parallel_reports_the_bad_and_processes_the_rest(archi
     r = windcomp("process", str(d / "campaign"), "--out", str(out), "--jobs", "2")
     assert r.returncode == 2, r.stderr  # some flights failed
     errors = [ln for ln in r.stderr.splitlines() if ln.startswith("windcomp process: error:")]
-    assert len(errors) == 2 and any("broken.mcap" in e for e in errors) and \
-        any("no_ins" in e and "/ins/imu" in e for e in errors), r.stderr
+    assert (
+        len(errors) == 2
+        and any("broken.mcap" in e for e in errors)
+        and any("no_ins" in e and "/ins/imu" in e for e in errors)
+    ), r.stderr
     assert "Traceback" not in r.stderr
     summary = json.loads((out / "campaign.json").read_text())
     status = {f["name"]: f["status"] for f in summary["flights"]}
@@ -86,8 +98,7 @@ def test_campaign_output_is_the_single_run_bit_for_bit(archive, tmp_path):
     cfg = str(d / "campaign" / "flight_a" / "installation.yaml")
     lst = tmp_path / "flights.txt"
     lst.write_text(f"# one flight\n{rec}\n")
-    r = windcomp("process", "--list", str(lst), "--config", cfg, "--out", str(tmp_path / "c"),
-                 "--quiet")
+    r = windcomp("process", "--list", str(lst), "--config", cfg, "--out", str(tmp_path / "c"), "--quiet")
     assert r.returncode == 0, r.stderr
     r = windcomp("process", rec, "--config", cfg, "--out", str(tmp_path / "single"), "--quiet")
     assert r.returncode == 0, r.stderr
@@ -100,18 +111,38 @@ def test_campaign_output_is_the_single_run_bit_for_bit(archive, tmp_path):
 
 def test_missing_recording_in_a_list_fails_alone(archive, tmp_path):
     d, _ = archive
-    r = windcomp("process", str(d / "campaign" / "flight_b" / "recording"), str(tmp_path / "nope"),
-                 "--config", str(d / "campaign" / "flight_b" / "installation.yaml"),
-                 "--out", str(tmp_path / "o"), "--jobs", "1", "--quiet")
+    r = windcomp(
+        "process",
+        str(d / "campaign" / "flight_b" / "recording"),
+        str(tmp_path / "nope"),
+        "--config",
+        str(d / "campaign" / "flight_b" / "installation.yaml"),
+        "--out",
+        str(tmp_path / "o"),
+        "--jobs",
+        "1",
+        "--quiet",
+    )
     assert r.returncode == 2
-    assert r.stderr.strip().splitlines() == [f"windcomp process: error: {tmp_path / 'nope'}: no such recording"]
+    assert r.stderr.strip().splitlines() == [
+        f"windcomp process: error: {tmp_path / 'nope'}: no such recording"
+    ]
     assert (tmp_path / "o" / "flight_b" / "metadata.yaml").exists()
 
 
 def test_campaign_diagnose_on_two_flights(archive, tmp_path):
     d, _ = archive
-    r = windcomp("campaign", "diagnose", str(d / "campaign" / "flight_a"), str(d / "campaign" / "flight_b"),
-                 "--out", str(tmp_path / "diag"), "--extra", "--no-plots --folds 2", "--quiet")
+    r = windcomp(
+        "campaign",
+        "diagnose",
+        str(d / "campaign" / "flight_a"),
+        str(d / "campaign" / "flight_b"),
+        "--out",
+        str(tmp_path / "diag"),
+        "--extra",
+        "--no-plots --folds 2",
+        "--quiet",
+    )
     assert r.returncode == 0, r.stderr
     for name in ("flight_a", "flight_b"):
         rep = json.loads((tmp_path / "diag" / name / "report.json").read_text())
@@ -121,14 +152,23 @@ def test_campaign_diagnose_on_two_flights(archive, tmp_path):
 def test_dask_local_cluster(archive, tmp_path):
     distributed = pytest.importorskip("distributed")
     d, truths = archive
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                  dashboard_address=None, protocol="tcp") as cluster:
+    with distributed.LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+        protocol="tcp",
+    ) as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
         recs = find_recordings([str(d / "campaign")])
         jobs = make_jobs("process", recs, str(tmp_path / "dask"))
         seen = []
-        summary = run_campaign(jobs, scheduler=cluster.scheduler_address,
-                               progress=lambda row, k, n: seen.append((row["name"], k, n)))
+        summary = run_campaign(
+            jobs,
+            scheduler=cluster.scheduler_address,
+            progress=lambda row, k, n: seen.append((row["name"], k, n)),
+        )
     assert sorted(s[0] for s in seen) == sorted(n for n, _ in recs) and seen[-1][1:] == (4, 4)
     status = {f["name"]: f["status"] for f in summary["flights"]}
     assert status == {"broken": "failed", "flight_a": "ok", "flight_b": "ok", "no_ins": "failed"}
@@ -140,8 +180,15 @@ def test_dask_local_cluster(archive, tmp_path):
 def test_unreachable_scheduler_is_one_line(tmp_path, archive):
     pytest.importorskip("distributed")
     d, _ = archive
-    r = windcomp("process", str(d / "campaign"), "--out", str(tmp_path / "o"),
-                 "--scheduler", "tcp://127.0.0.1:9", "--quiet")
+    r = windcomp(
+        "process",
+        str(d / "campaign"),
+        "--out",
+        str(tmp_path / "o"),
+        "--scheduler",
+        "tcp://127.0.0.1:9",
+        "--quiet",
+    )
     assert r.returncode == 2
     assert r.stderr.strip().startswith("windcomp process: error: tcp://127.0.0.1:9: cannot reach")
     assert len(r.stderr.strip().splitlines()) == 1
@@ -151,10 +198,12 @@ def test_process_imports_only_what_it_needs(archive, tmp_path):
     # the estimator's numpy path serves `process`: numba (0.4-2 s to import) is never loaded
     d, _ = archive
     f = d / "campaign" / "flight_a"
-    code = ("import sys; from wind_node.cli import main; "
-            f"rc = main(['process', {str(f / 'recording')!r}, '--config', {str(f / 'installation.yaml')!r}, "
-            f"'--out', {str(tmp_path / 'o')!r}, '--quiet']); "
-            "print(rc, 'numba' in sys.modules, 'scipy' in sys.modules)")
+    code = (
+        "import sys; from wind_node.cli import main; "
+        f"rc = main(['process', {str(f / 'recording')!r}, '--config', {str(f / 'installation.yaml')!r}, "
+        f"'--out', {str(tmp_path / 'o')!r}, '--quiet']); "
+        "print(rc, 'numba' in sys.modules, 'scipy' in sys.modules)"
+    )
     env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr

@@ -1,6 +1,7 @@
 """Every `windcomp` subcommand is one module of wind_node.commands with exactly two public
 functions, `add_arguments(parser)` and `main(args) -> int`, and no command module imports another
 (what several share is in wind_node.commands itself or below)."""
+
 import argparse
 import ast
 import importlib
@@ -21,8 +22,11 @@ def _tree(module):
 def test_two_public_functions(name):
     module = cli.SUBCOMMANDS[name][0]
     tree = _tree(module)
-    public = sorted(n.name for n in tree.body
-                    if isinstance(n, (ast.FunctionDef, ast.ClassDef)) and not n.name.startswith('_'))
+    public = sorted(
+        n.name
+        for n in tree.body
+        if isinstance(n, (ast.FunctionDef, ast.ClassDef)) and not n.name.startswith('_')
+    )
     assert public == ['add_arguments', 'main'], (module, public)
     mod = importlib.import_module(f'wind_node.commands.{module}')
     p = argparse.ArgumentParser(prog=f'windcomp {name}')
@@ -41,7 +45,9 @@ def test_every_module_is_a_subcommand_and_none_imports_another():
                 names = [node.module] + [f'{node.module}.{a.name}' for a in node.names]
             elif isinstance(node, ast.Import):
                 names = [a.name for a in node.names]
-            hits = [n for n in names if n.rsplit('.', 1)[-1] in modules and n.startswith('wind_node.commands')]
+            hits = [
+                n for n in names if n.rsplit('.', 1)[-1] in modules and n.startswith('wind_node.commands')
+            ]
             assert not hits, (module, hits)
 
 

@@ -2,6 +2,7 @@
 simulator's devices, as they reach the drivers' ports) round-trip to the flight's values; a bad
 sample time with a valid checksum drops only its own scan; gpsd's real receiver logs import with
 gpsd's values; bad input is one line and exit 2."""
+
 import json
 import math
 import os
@@ -14,13 +15,13 @@ import numpy as np
 import pytest
 
 from msgs_adapters.convert import columns_to_streams
+from wind_node.analysis.sim import get_scenario, simulate
+from wind_node.analysis.sim.recording import write_simulation
 from wind_node.io.bag import read_bag
 from wind_node.io.importers.serial_capture import import_serial_capture
 from wind_node.io.parsers.capture import CaptureWriter
 from wind_node.io.parsers.framing import nmea_wrap
 from wind_node.live.devices import FlightEncoder
-from wind_node.analysis.sim import get_scenario, simulate
-from wind_node.analysis.sim.recording import write_simulation
 
 ROOT = Path(__file__).resolve().parents[2]
 GPSD = ROOT.parent / "shared" / "data" / "gpsd"
@@ -46,8 +47,11 @@ def _capture(path, enc, device, rng, bad=None):
         t = enc.t[device]
         while i < n:
             if bad and i in bad:
-                data = b"".join(enc.frames(device, k) for k in range(i, i + 27)) + bad[i] + \
-                    b"".join(enc.frames(device, k) for k in range(i + 27, i + 54))
+                data = (
+                    b"".join(enc.frames(device, k) for k in range(i, i + 27))
+                    + bad[i]
+                    + b"".join(enc.frames(device, k) for k in range(i + 27, i + 54))
+                )
                 w.write(data, float(t[i + 53]) + LATENCY + 0.001)
                 i += 54
                 continue
@@ -61,8 +65,10 @@ def test_simulated_probe_stream_round_trips_and_bad_stamps_drop_only_their_scan(
     pr = streams["probe"]
     n = len(pr["t"])
     # the issue's three sample times, each with a valid checksum, inside a read of 54 good scans
-    bad = {200 + 100 * j: nmea_wrap(f"PSCAN,{9000 + j},{t},70000.00,4500.000,1.000,1.000,15.000,0.4500")
-           for j, t in enumerate(("1e25", "1e300", "1e20"))}
+    bad = {
+        200 + 100 * j: nmea_wrap(f"PSCAN,{9000 + j},{t},70000.00,4500.000,1.000,1.000,15.000,0.4500")
+        for j, t in enumerate(("1e25", "1e300", "1e20"))
+    }
     cap = tmp_path / "probe.wcap"
     _capture(cap, enc, "probe", random.Random(1), bad)
     out = tmp_path / "probe-bag"
@@ -129,8 +135,23 @@ def _gpsd_fix_reports(name):
 @pytest.mark.parametrize("name", ["rst39", "hemi"])
 def test_gpsd_logs_import_with_gpsds_values(tmp_path, name):
     out = tmp_path / "bag"
-    r = subprocess.run([sys.executable, "-m", "wind_node", "import", "serial-capture", "--format", "nmea",
-                        str(GPSD / f"{name}.log"), "--out", str(out)], capture_output=True, text=True, cwd=ROOT)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "wind_node",
+            "import",
+            "serial-capture",
+            "--format",
+            "nmea",
+            str(GPSD / f"{name}.log"),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert r.returncode == 0, r.stderr
     fix = read_bag(str(out))["/ins/fix"]
     want = _gpsd_fix_reports(name)
@@ -150,15 +171,21 @@ def test_gpsd_logs_import_with_gpsds_values(tmp_path, name):
 
 def test_bad_input_one_line_exit_2(tmp_path):
     def run(*args):
-        return subprocess.run([sys.executable, "-m", "wind_node", "import", "serial-capture", *args],
-                              capture_output=True, text=True, cwd=ROOT)
+        return subprocess.run(
+            [sys.executable, "-m", "wind_node", "import", "serial-capture", *args],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+        )
 
     noise = tmp_path / "noise.bin"
     noise.write_bytes(bytes(random.Random(3).randbytes(5000)).replace(b"$", b"x"))
-    for args, text in ((["--format", "nmea", str(tmp_path / "missing"), "--out", str(tmp_path / "a")], "no such file"),
-                       (["--format", "nmea", str(noise), "--out", str(tmp_path / "b")], "no valid nmea frame"),
-                       ([str(noise), "--out", str(tmp_path / "c")], "needs --format"),
-                       (["--format", "pscan", str(noise), "--out", str(tmp_path / "d")], "no valid pscan frame")):
+    for args, text in (
+        (["--format", "nmea", str(tmp_path / "missing"), "--out", str(tmp_path / "a")], "no such file"),
+        (["--format", "nmea", str(noise), "--out", str(tmp_path / "b")], "no valid nmea frame"),
+        ([str(noise), "--out", str(tmp_path / "c")], "needs --format"),
+        (["--format", "pscan", str(noise), "--out", str(tmp_path / "d")], "no valid pscan frame"),
+    ):
         r = run(*args)
         assert r.returncode == 2 and text in r.stderr and r.stderr.count("\n") == 1, (args, r.stderr)
         assert not os.path.exists(args[-1])  # nothing half-written

@@ -18,6 +18,7 @@ slowly varying mean vertical wind; concealed.AIR_GRID) and against sampling stat
 - non-finite or impossible inputs: one line naming the column, not kPa-sized mismatches.
 Flights are short (scale 0.3) to keep the suite fast.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -60,8 +61,7 @@ def test_upwash_in_a_slow_mean_vertical_wind_is_upwash_not_alpha_offset() -> Non
 
 
 def test_alpha_offset_that_the_flight_cannot_separate_is_undetermined_not_named() -> None:
-    case = dataclasses.replace(CASES["alpha_offset"], programme="turns",
-                               config={"alpha_offset_deg": 2.35})
+    case = dataclasses.replace(CASES["alpha_offset"], programme="turns", config={"alpha_offset_deg": 2.35})
     o = run_case(case, 227, SCALE, keep=True)
     assert o.named == [], o.named
     rep = o.diagnosis.report()
@@ -100,7 +100,7 @@ def test_stated_sigma_of_a_fit_to_von_karman_turbulence_covers_zero() -> None:
     n = 200
     for k in range(n):
         f = TurbulenceField(turb, 0.0, 70.0 * (nb + 2), 7.0, np.random.default_rng(100 + k))
-        x = f.values[2, :10 * nb].reshape(nb, 10).mean(1)  # 1-s means
+        x = f.values[2, : 10 * nb].reshape(nb, 10).mean(1)  # 1-s means
         nm = NoiseModel(1, nb, np.ones(nb, bool)).fit(x)
         Xw, yw = nm.whiten(X), nm.whiten(x)
         G = Xw.T @ Xw

@@ -12,6 +12,7 @@ simulator's truth on short flights (scale 0.3, seconds each).
   has its own random generator in the simulator, so turbulence and noise are the same): the
   nuisances absorb the slow air and nothing of it aliases into the stagnation-loss signature.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -20,7 +21,7 @@ import numpy as np
 
 from wind_node.analysis.diagnosis import locate as L
 from wind_node.analysis.diagnosis.concealed import CASES, TRUTH, Air, file_installation, sim_config
-from wind_node.analysis.diagnosis.core import STRONG, SIGMA_FLOOR, Diagnosis
+from wind_node.analysis.diagnosis.core import SIGMA_FLOOR, STRONG, Diagnosis
 from wind_node.analysis.diagnosis.stats import ChannelNoise
 from wind_node.analysis.sim.simulate import simulate
 
@@ -50,8 +51,7 @@ def test_locate_drivers_follow_the_manoeuvre_not_the_gusts() -> None:
 
     # the measured angle of attack follows the gusts, the kinematic one does not
     assert corr(drv["alpha_i"]) > 0.3, corr(drv["alpha_i"])
-    assert corr(drv["alpha_kin"]) < 0.5 * corr(drv["alpha_i"]), (corr(drv["alpha_kin"]),
-                                                                  corr(drv["alpha_i"]))
+    assert corr(drv["alpha_kin"]) < 0.5 * corr(drv["alpha_i"]), (corr(drv["alpha_kin"]), corr(drv["alpha_i"]))
     assert "alpha_kin" in L.DRIVERS["pitch_oscillation"]
     # the true installation's wind_up residual (turbulence only) is not systematic in the pitch
     # oscillations with the kinematic drivers; with the measured ones it scores more
@@ -72,8 +72,7 @@ def test_locate_drivers_follow_the_manoeuvre_not_the_gusts() -> None:
                 for sg in members:
                     rr = np.arange(sg.b0, sg.b1)
                     rr = rr[valid[rr]]
-                    pieces.extend(q for q in np.split(rr, np.flatnonzero(np.diff(rr) > 1) + 1)
-                                  if q.size)
+                    pieces.extend(q for q in np.split(rr, np.flatnonzero(np.diff(rr) > 1) + 1) if q.size)
                 tst = L.segment_test(r["wind_up"], pieces, drv, label, noise, d.blocks.t)
                 if tst is not None:
                     out.append(tst[0] / tst[1])

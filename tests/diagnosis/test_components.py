@@ -1,5 +1,6 @@
 """The diagnosis's pieces against independent references: analytic cases, numpy/scipy, the
 simulator's truth."""
+
 from __future__ import annotations
 
 import math
@@ -125,8 +126,9 @@ def test_spectral_lines_find_a_line_and_nothing_in_white_noise() -> None:
     assert spectral_lines({"dp_beta": noise}, np.ones(n, bool), 1.0 / fs) == []
     red = np.cumsum(rng.normal(0, 1.0, n)) * 0.2  # a red (turbulence-like) spectrum is no line
     assert spectral_lines({"dp_beta": noise + red}, np.ones(n, bool), 1.0 / fs) == []
-    lines = spectral_lines({"dp_beta": noise + 3.0 * np.sin(2 * np.pi * 17.3 * t)},
-                           np.ones(n, bool), 1.0 / fs)
+    lines = spectral_lines(
+        {"dp_beta": noise + 3.0 * np.sin(2 * np.pi * 17.3 * t)}, np.ones(n, bool), 1.0 / fs
+    )
     assert len(lines) == 1 and abs(lines[0]["freq_hz"] - 17.3) < 0.25
     assert lines[0]["rms"] == pytest.approx(3.0 / math.sqrt(2.0), rel=0.35)
 
@@ -135,11 +137,12 @@ def test_manoeuvre_segments_agree_with_the_simulated_programme() -> None:
     from wind_node.analysis.diagnosis.core import Diagnosis
     from wind_node.analysis.sim.scenarios import get_scenario
     from wind_node.analysis.sim.simulate import simulate
+
     res = simulate(get_scenario("calibration", seed=5, duration_scale=0.25))
     d = Diagnosis(res.streams, res.installation)
     t = d.blocks.t
     want = {"sideslip": "sideslip_step", "pitch_osc": "pitch_oscillation", "yaw_osc": "yaw_oscillation"}
-    for lab, t0, t1 in res.segments:
+    for lab, t0, _t1 in res.segments:
         if lab not in want:
             continue
         info = next(i for i in res.segment_info if i["label"] == lab and abs(i["t_start"] - t0) < 1e-6)
@@ -164,15 +167,20 @@ def test_self_simulation_reproduces_a_recording_that_follows_its_assumptions() -
     from wind_node.analysis.diagnosis.core import Diagnosis
     from wind_node.analysis.sim.scenarios import get_scenario
     from wind_node.analysis.sim.simulate import simulate
-    cfg = get_scenario("oscillations", seed=1, duration_scale=0.5, noise=False,
-                       atmosphere={"turbulence": {"sigma": (0.0, 0.0, 0.0)},
-                                   "wind_profile": ((0.0, 8.0, 250.0),)})
+
+    cfg = get_scenario(
+        "oscillations",
+        seed=1,
+        duration_scale=0.5,
+        noise=False,
+        atmosphere={"turbulence": {"sigma": (0.0, 0.0, 0.0)}, "wind_profile": ((0.0, 8.0, 250.0),)},
+    )
     res = simulate(cfg)
     d = Diagnosis(res.streams, res.installation)
     bm = d.block_means(d.ev.base)
     from wind_node.analysis.diagnosis.selfsim import recorded, simulate_recording
-    sim = simulate_recording(d.ev.aligned, d.ev.out, res.installation, d.ref, d.blocks, bm,
-                             d.p_scale_full)
+
+    sim = simulate_recording(d.ev.aligned, d.ev.out, res.installation, d.ref, d.blocks, bm, d.p_scale_full)
     rec = recorded(d.ev.aligned, d.ev.out)
     ok = d.ev.valid
     assert np.nanmax(np.abs(sim["dp_alpha"] - rec["dp_alpha"])[ok]) < 0.5  # Pa

@@ -18,6 +18,7 @@ Plus: two effects at once are both found; a clean recording yields no explanatio
 ``unexplained`` false; effects outside the list (tube resonance, boom vibration) yield
 ``unexplained`` true and no explanation. Flights are shortened (scale 0.5: 4-11 minutes).
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -68,6 +69,7 @@ def test_an_effect_the_manoeuvres_cannot_reveal_is_not_named() -> None:
     """A stagnation loss acts only off axis: in a flight without sideslip (speed changes,
     reverse legs, a turn) it cannot be identified, so it must not be named (nor anything else)."""
     import dataclasses
+
     case = dataclasses.replace(CASES["stagnation_loss"], programme="speeds")
     o = run_case(case, 77, SCALE, keep=True)
     assert o.named == []
@@ -77,9 +79,11 @@ def test_an_effect_the_manoeuvres_cannot_reveal_is_not_named() -> None:
 
 def test_gaps_and_missing_streams_do_not_stop_the_diagnosis() -> None:
     import numpy as np
+
     from wind_node.analysis.diagnosis.concealed import file_installation, sim_config
     from wind_node.analysis.diagnosis.core import diagnose
     from wind_node.analysis.sim.simulate import simulate
+
     case = CASES["static_pressure_sideslip"]
     res = simulate(sim_config(case, 3, SCALE))
     st = {k: dict(v) for k, v in res.streams.items()}

@@ -1,20 +1,20 @@
 """``windcomp diagnose`` end to end: a recording on disk, the report, the fitted file, plots,
 the summary, a given simulation as the reference, bad input."""
-from __future__ import annotations
 
-from pathlib import Path
+from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from wind_node.io.config import load_config, save_config
-from wind_node.commands import diagnose as cli
 from wind_node.analysis.diagnosis.concealed import CASES, file_installation, sim_config
 from wind_node.analysis.diagnosis.core import diagnose
 from wind_node.analysis.sim.simulate import simulate
+from wind_node.commands import diagnose as cli
+from wind_node.io.config import load_config, save_config
 
 CONTRACT_KEYS = {"mismatches", "explanations", "unexplained"}
 MISMATCH_KEYS = {"channel", "t_start", "t_end", "segment", "rms"}
@@ -30,6 +30,7 @@ def _parser():
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple:
     from wind_node.analysis.sim.recording import write_recording
+
     d = tmp_path_factory.mktemp("diag")
     case = CASES["static_pressure_sideslip"]
     res = simulate(sim_config(case, 7, 0.4))
@@ -44,15 +45,15 @@ def test_cli_writes_report_fitted_file_and_plots(recorded: tuple, capsys: pytest
     d, bag, cfg, res = recorded
     rep_path = d / "report.json"
     fitted = d / "fitted.yaml"
-    args = _parser().parse_args([str(bag), "--config", str(cfg), "--report", str(rep_path),
-                                 "--write-config", str(fitted)])
+    args = _parser().parse_args(
+        [str(bag), "--config", str(cfg), "--report", str(rep_path), "--write-config", str(fitted)]
+    )
     assert cli.main(args) == 0
     rep = json.loads(rep_path.read_text())
     assert CONTRACT_KEYS <= set(rep)
     assert rep["unexplained"] is False
     assert rep["mismatches"] and all(MISMATCH_KEYS <= set(m) for m in rep["mismatches"])
-    assert any(m["channel"] in ("p_s", "p_si") and "sideslip_step" in m["segment"]
-               for m in rep["mismatches"])
+    assert any(m["channel"] in ("p_s", "p_si") and "sideslip_step" in m["segment"] for m in rep["mismatches"])
     ex = rep["explanations"]
     assert ex and all(EXPLANATION_KEYS <= set(e) for e in ex)
     first = ex[0]
@@ -89,21 +90,39 @@ def test_bad_input_gives_one_line_errors(recorded: tuple, tmp_path: Path) -> Non
     d, bag, cfg, res = recorded
     p = _parser()
     with pytest.raises(ValueError, match="no such recording"):
-        cli.main(p.parse_args([str(tmp_path / "nope"), "--config", str(cfg), "--report",
-                               str(tmp_path / "r.json")]))
+        cli.main(
+            p.parse_args([str(tmp_path / "nope"), "--config", str(cfg), "--report", str(tmp_path / "r.json")])
+        )
     with pytest.raises(ValueError, match="no such installation file"):
-        cli.main(p.parse_args([str(bag), "--config", str(tmp_path / "none.yaml"), "--report",
-                               str(tmp_path / "r.json")]))
+        cli.main(
+            p.parse_args(
+                [str(bag), "--config", str(tmp_path / "none.yaml"), "--report", str(tmp_path / "r.json")]
+            )
+        )
     with pytest.raises(ValueError, match="stores a solution"):
-        cli.main(p.parse_args([str(bag), "--config", str(cfg), "--report", str(tmp_path / "r.json"),
-                               "--against-solution"]))
+        cli.main(
+            p.parse_args(
+                [str(bag), "--config", str(cfg), "--report", str(tmp_path / "r.json"), "--against-solution"]
+            )
+        )
     with pytest.raises(ValueError, match="directory"):
-        cli.main(p.parse_args([str(bag), "--config", str(cfg), "--quiet", "--report",
-                               str(tmp_path / "no" / "dir" / "r.json")]))
+        cli.main(
+            p.parse_args(
+                [
+                    str(bag),
+                    "--config",
+                    str(cfg),
+                    "--quiet",
+                    "--report",
+                    str(tmp_path / "no" / "dir" / "r.json"),
+                ]
+            )
+        )
 
 
 def test_report_is_plain_json_with_per_manoeuvre_tables(recorded: tuple) -> None:
     from wind_node.analysis.diagnosis import report as R
+
     d, bag, cfg, res = recorded
     dg = diagnose(res.streams, file_installation(CASES["static_pressure_sideslip"]))
     rep = R.build(dg)

@@ -7,6 +7,7 @@ known about it (../shared/reference/peer-equations.md section 5):
   the raw QCF, which the file lacks): in the contract's terms our alpha is 0.06 deg too high;
 - the vertical wind from these inputs has a mean of about +0.44 m/s against NCAR's WIC.
 """
+
 from __future__ import annotations
 
 import os
@@ -14,17 +15,22 @@ import os
 import numpy as np
 import pytest
 
-from wind_node.io.config import load_config
 from wind_node.analysis.diagnosis import report as R
 from wind_node.analysis.diagnosis.core import diagnose
+from wind_node.io.config import load_config
 from wind_node.io.importers.ncar import read_ncar_netcdf
 from wind_node.physics import estimator
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 # ../shared beside the repository (a git worktree sits one level deeper)
-NC = next((p for p in (os.path.join(HERE, *[".."] * k, "shared", "data", "ncar-gv-rafdata.nc")
-                       for k in (3, 4)) if os.path.exists(p)),
-          os.path.join(HERE, "..", "..", "..", "shared", "data", "ncar-gv-rafdata.nc"))
+NC = next(
+    (
+        p
+        for p in (os.path.join(HERE, *[".."] * k, "shared", "data", "ncar-gv-rafdata.nc") for k in (3, 4))
+        if os.path.exists(p)
+    ),
+    os.path.join(HERE, "..", "..", "..", "shared", "data", "ncar-gv-rafdata.nc"),
+)
 CFG = os.path.join(HERE, "..", "..", "config", "ncar-gv.yaml")
 
 
@@ -67,7 +73,9 @@ def test_with_ncars_file_the_heading_is_fine_and_the_known_attack_difference_sho
     assert rms_before > 0.05 and rms_after < 0.01
 
 
-def test_against_the_self_simulation_an_attack_offset_cannot_be_told_from_a_mean_vertical_wind(ncar: tuple) -> None:
+def test_against_the_self_simulation_an_attack_offset_cannot_be_told_from_a_mean_vertical_wind(
+    ncar: tuple,
+) -> None:
     """301 s of descent at one heading, with speed changes but no pitch oscillation and one
     turn: the mean vertical wind the self reference sees (the known ~0.44 m/s against WIC) is
     a mean_vertical_wind nuisance, not an alpha offset; the report says which manoeuvre would

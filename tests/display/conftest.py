@@ -1,4 +1,5 @@
 """Display tests: make the helpers importable and keep ROS discovery on this machine."""
+
 import os
 import sys
 from pathlib import Path

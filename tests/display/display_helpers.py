@@ -29,7 +29,7 @@ os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 REPO = Path(__file__).resolve().parents[2]
 NCAR_FILE = REPO.parent / 'shared' / 'data' / 'ncar-gv-rafdata.nc'
 ARTIFACTS = Path(__file__).resolve().parent / 'artifacts'
-EPOCH_2013_10_01 = 1380585600          # 2013-10-01T00:00:00Z
+EPOCH_2013_10_01 = 1380585600  # 2013-10-01T00:00:00Z
 
 TYPES = {
     '/wind': 'geometry_msgs/msg/TwistWithCovarianceStamped',
@@ -51,18 +51,34 @@ def ncar_table(n: int | None = None) -> dict[str, np.ndarray]:
     """The NCAR excerpt as float64 columns; `t` = epoch seconds. Skips if the file is absent."""
     import pytest
     from scipy.io import netcdf_file
+
     if not NCAR_FILE.exists():
         pytest.skip(f'NCAR recording not found at {NCAR_FILE}')
     with netcdf_file(str(NCAR_FILE), 'r', mmap=False) as f:
-        cols = {k: np.asarray(f.variables[k].data, dtype=np.float64).copy()
-                for k in ('Time', 'WDC', 'WSC', 'TASX', 'ATTACK', 'SSLIP', 'PSXC', 'QCXC',
-                          'ATX', 'RTH1', 'GGALT', 'LATC', 'LONC')}
+        cols = {
+            k: np.asarray(f.variables[k].data, dtype=np.float64).copy()
+            for k in (
+                'Time',
+                'WDC',
+                'WSC',
+                'TASX',
+                'ATTACK',
+                'SSLIP',
+                'PSXC',
+                'QCXC',
+                'ATX',
+                'RTH1',
+                'GGALT',
+                'LATC',
+                'LONC',
+            )
+        }
     cols['t'] = EPOCH_2013_10_01 + cols.pop('Time')
     # Components from NCAR's speed and FROM-direction (meteorological convention).
     d = np.radians(cols['WDC'])
     cols['u'] = -cols['WSC'] * np.sin(d)
     cols['v'] = -cols['WSC'] * np.cos(d)
-    cols['w'] = 0.8 * np.sin(2 * np.pi * (cols['t'] - cols['t'][0]) / 23.0)   # no WIC in file
+    cols['w'] = 0.8 * np.sin(2 * np.pi * (cols['t'] - cols['t'][0]) / 23.0)  # no WIC in file
     if n is not None:
         cols = {k: v[:n] for k, v in cols.items()}
     return cols
@@ -75,6 +91,7 @@ def _typestore():
     global _TS
     if _TS is None:
         from rosbags.typesys import Stores, get_typestore
+
         _TS = get_typestore(Stores.ROS2_JAZZY)
     return _TS
 
@@ -92,7 +109,8 @@ def make_messages(table: dict[str, np.ndarray]) -> list[tuple[int, str, bytes]]:
 
         def hdr(frame):
             return T['std_msgs/msg/Header'](
-                stamp=T['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec), frame_id=frame)
+                stamp=T['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec), frame_id=frame
+            )
 
         V3 = T['geometry_msgs/msg/Vector3']
         cov = np.zeros(36)
@@ -103,43 +121,58 @@ def make_messages(table: dict[str, np.ndarray]) -> list[tuple[int, str, bytes]]:
             twist=T['geometry_msgs/msg/TwistWithCovariance'](
                 twist=T['geometry_msgs/msg/Twist'](
                     linear=V3(x=table['u'][i], y=table['v'][i], z=table['w'][i]),
-                    angular=V3(x=0.0, y=0.0, z=0.0)),
-                covariance=cov))
+                    angular=V3(x=0.0, y=0.0, z=0.0),
+                ),
+                covariance=cov,
+            ),
+        )
         flow = T['geometry_msgs/msg/Vector3Stamped'](
             header=hdr('base_link'),
-            vector=V3(x=table['TASX'][i], y=math.radians(table['ATTACK'][i]),
-                      z=math.radians(table['SSLIP'][i])))
+            vector=V3(
+                x=table['TASX'][i], y=math.radians(table['ATTACK'][i]), z=math.radians(table['SSLIP'][i])
+            ),
+        )
         FP = T['sensor_msgs/msg/FluidPressure']
         TT = T['sensor_msgs/msg/Temperature']
         msgs = {
             '/wind': wind,
             '/air_data/flow': flow,
-            '/air_data/static_pressure': FP(header=hdr('probe'),
-                                            fluid_pressure=table['PSXC'][i] * 100.0,
-                                            variance=0.0),
-            '/air_data/dynamic_pressure': FP(header=hdr('probe'),
-                                             fluid_pressure=table['QCXC'][i] * 100.0,
-                                             variance=0.0),
-            '/air_data/static_temperature': TT(header=hdr('probe'),
-                                               temperature=table['ATX'][i], variance=0.0),
-            '/air/total_temperature': TT(header=hdr('probe'), temperature=table['RTH1'][i],
-                                         variance=0.0),
+            '/air_data/static_pressure': FP(
+                header=hdr('probe'), fluid_pressure=table['PSXC'][i] * 100.0, variance=0.0
+            ),
+            '/air_data/dynamic_pressure': FP(
+                header=hdr('probe'), fluid_pressure=table['QCXC'][i] * 100.0, variance=0.0
+            ),
+            '/air_data/static_temperature': TT(
+                header=hdr('probe'), temperature=table['ATX'][i], variance=0.0
+            ),
+            '/air/total_temperature': TT(header=hdr('probe'), temperature=table['RTH1'][i], variance=0.0),
             '/ins/fix': T['sensor_msgs/msg/NavSatFix'](
                 header=hdr('gps'),
                 status=T['sensor_msgs/msg/NavSatStatus'](status=0, service=1),
-                latitude=table['LATC'][i], longitude=table['LONC'][i],
-                altitude=table['GGALT'][i], position_covariance=np.zeros(9),
-                position_covariance_type=0),
+                latitude=table['LATC'][i],
+                longitude=table['LONC'][i],
+                altitude=table['GGALT'][i],
+                position_covariance=np.zeros(9),
+                position_covariance_type=0,
+            ),
             '/diagnostics': T['diagnostic_msgs/msg/DiagnosticArray'](
                 header=hdr(''),
-                status=[T['diagnostic_msgs/msg/DiagnosticStatus'](
-                    level=lvl, name=name, message='' if lvl == 0 else 'test level',
-                    hardware_id='',
-                    values=[T['diagnostic_msgs/msg/KeyValue'](key='rate_hz', value='100.0'),
+                status=[
+                    T['diagnostic_msgs/msg/DiagnosticStatus'](
+                        level=lvl,
+                        name=name,
+                        message='' if lvl == 0 else 'test level',
+                        hardware_id='',
+                        values=[
+                            T['diagnostic_msgs/msg/KeyValue'](key='rate_hz', value='100.0'),
                             T['diagnostic_msgs/msg/KeyValue'](key='age_s', value='0.01'),
-                            T['diagnostic_msgs/msg/KeyValue'](key='rejected',
-                                                              value=str(7 * lvl))])
-                        for name, lvl, _ in DIAG_STREAMS]),
+                            T['diagnostic_msgs/msg/KeyValue'](key='rejected', value=str(7 * lvl)),
+                        ],
+                    )
+                    for name, lvl, _ in DIAG_STREAMS
+                ],
+            ),
         }
         for topic, msg in msgs.items():
             out.append((stamp_ns, topic, bytes(ts.serialize_cdr(msg, TYPES[topic]))))
@@ -149,6 +182,7 @@ def make_messages(table: dict[str, np.ndarray]) -> list[tuple[int, str, bytes]]:
 def write_recording(path: Path, table: dict[str, np.ndarray]) -> Path:
     """A rosbags MCAP recording (rosbag2 v9) of the display topics."""
     from rosbags.rosbag2 import StoragePlugin, Writer
+
     ts = _typestore()
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         conns = {t: w.add_connection(t, TYPES[t], typestore=ts) for t in TYPES}
@@ -159,6 +193,7 @@ def write_recording(path: Path, table: dict[str, np.ndarray]) -> Path:
 
 def read_recording(path: Path) -> list[tuple[int, str, bytes]]:
     from rosbags.rosbag2 import Reader
+
     with Reader(path) as r:
         return [(t, c.topic, bytes(raw)) for c, t, raw in r.messages()]
 
@@ -169,6 +204,7 @@ class Graph:
 
     def __init__(self, domain_id: int):
         import rclpy
+
         self.rclpy = rclpy
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx, domain_id=domain_id)
@@ -176,10 +212,12 @@ class Graph:
 
     def node(self, name: str):
         from rclpy.node import Node
+
         return Node(name, context=self.ctx)
 
     def spin(self, node) -> None:
         from rclpy.executors import SingleThreadedExecutor
+
         ex = SingleThreadedExecutor(context=self.ctx)
         ex.add_node(node)
         stop = threading.Event()
@@ -189,7 +227,7 @@ class Graph:
 
     def stop(self, node) -> None:
         """Stop spinning one node (its executor and thread); it is destroyed in close()."""
-        for n, ex, th, stop in self._spins:
+        for n, _ex, th, stop in self._spins:
             if n is node:
                 stop.set()
                 th.join(timeout=5.0)
@@ -216,13 +254,18 @@ class Graph:
 
 def _reliable(depth: int):
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+    )
 
 
 def msg_class(msgtype: str):
     import importlib
+
     pkg, kind, name = msgtype.split('/')
     return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
 
@@ -233,8 +276,10 @@ class Replayer:
     def __init__(self, graph: Graph, messages: list[tuple[int, str, bytes]]):
         self.node = graph.node('test_replayer')
         self.messages = messages
-        self.pubs = {t: self.node.create_publisher(msg_class(TYPES[t]), t, _reliable(200))
-                     for t in {m[1] for m in messages}}
+        self.pubs = {
+            t: self.node.create_publisher(msg_class(TYPES[t]), t, _reliable(200))
+            for t in {m[1] for m in messages}
+        }
         self.published: list[tuple[int, str, bytes]] = []
         self.done = threading.Event()
         self._thread: threading.Thread | None = None
@@ -249,6 +294,7 @@ class Replayer:
 
     def start(self, rate: float = 10.0, on_record=None) -> None:
         """Replay `rate` times faster than recorded; `on_record(i)` after each stamp group."""
+
         def run():
             t_rec0 = self.messages[0][0]
             t_wall0 = time.monotonic()
@@ -268,6 +314,7 @@ class Replayer:
             if on_record is not None:
                 on_record(group)
             self.done.set()
+
         self._thread = threading.Thread(target=run, daemon=True)
         self._thread.start()
 
@@ -282,9 +329,10 @@ class Recorder:
     def __init__(self, graph: Graph, topics):
         self.node = graph.node('test_recorder')
         self.received: dict[str, list[bytes]] = {t: [] for t in topics}
-        self._subs = [self.node.create_subscription(msg_class(TYPES[t]), t,
-                                                    self._cb(t), _reliable(1000), raw=True)
-                      for t in topics]
+        self._subs = [
+            self.node.create_subscription(msg_class(TYPES[t]), t, self._cb(t), _reliable(1000), raw=True)
+            for t in topics
+        ]
 
     def _cb(self, topic):
         lst = self.received[topic]
@@ -335,18 +383,38 @@ class Chromium:
             raise RuntimeError('chromium not installed')
         self.profile = tempfile.mkdtemp(prefix='windcomp-chromium-')
         self.proc = subprocess.Popen(
-            [exe, '--headless', '--no-sandbox', '--disable-gpu', '--disable-quic',
-             '--no-first-run', '--disable-background-networking', '--disable-component-update',
-             '--disable-sync', '--disable-extensions', '--no-default-browser-check',
-             '--disable-default-apps', '--metrics-recording-only', '--mute-audio',
-             '--hide-scrollbars', f'--window-size={width},{height}',
-             f'--user-data-dir={self.profile}', '--remote-debugging-address=127.0.0.1',
-             '--remote-debugging-port=0', 'about:blank'],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            [
+                exe,
+                '--headless',
+                '--no-sandbox',
+                '--disable-gpu',
+                '--disable-quic',
+                '--no-first-run',
+                '--disable-background-networking',
+                '--disable-component-update',
+                '--disable-sync',
+                '--disable-extensions',
+                '--no-default-browser-check',
+                '--disable-default-apps',
+                '--metrics-recording-only',
+                '--mute-audio',
+                '--hide-scrollbars',
+                f'--window-size={width},{height}',
+                f'--user-data-dir={self.profile}',
+                '--remote-debugging-address=127.0.0.1',
+                '--remote-debugging-port=0',
+                'about:blank',
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         port_file = Path(self.profile) / 'DevToolsActivePort'
         try:
-            wait_until(lambda: port_file.exists() and port_file.read_text().strip(), 30,
-                       what='chromium DevTools port')
+            wait_until(
+                lambda: port_file.exists() and port_file.read_text().strip(),
+                30,
+                what='chromium DevTools port',
+            )
         except AssertionError:
             self.close()
             raise
@@ -361,8 +429,9 @@ class Chromium:
         except ValueError:
             return body
 
-    def open(self, url: str) -> 'Page':
+    def open(self, url: str) -> Page:
         from urllib.parse import quote
+
         target = self._http('/json/new?' + quote(url, safe=':/?=&'), method='PUT')
         return Page(self, target)
 
@@ -380,10 +449,12 @@ class Chromium:
 class Page:
     def __init__(self, browser: Chromium, target: dict):
         import websocket
+
         self.browser = browser
         self.id = target['id']
-        self.ws = websocket.create_connection(target['webSocketDebuggerUrl'], timeout=20,
-                                              suppress_origin=True)
+        self.ws = websocket.create_connection(
+            target['webSocketDebuggerUrl'], timeout=20, suppress_origin=True
+        )
         self._next = 0
 
     def call(self, method: str, **params):
@@ -398,8 +469,7 @@ class Page:
                 return msg.get('result', {})
 
     def eval(self, expr: str):
-        r = self.call('Runtime.evaluate', expression=expr, returnByValue=True,
-                      awaitPromise=True)
+        r = self.call('Runtime.evaluate', expression=expr, returnByValue=True, awaitPromise=True)
         if 'exceptionDetails' in r:
             raise RuntimeError(f'JS error in {expr[:60]!r}: {r["exceptionDetails"]}')
         return r['result'].get('value')
@@ -458,6 +528,7 @@ class SSEClient:
     def __init__(self, base_url: str, path: str = '/api/stream', timeout: float = 5.0):
         import http.client
         from urllib.parse import urlsplit
+
         u = urlsplit(base_url)
         self.conn = http.client.HTTPConnection(u.hostname, u.port, timeout=timeout)
         self.conn.request('GET', path, headers={'Accept': 'text/event-stream'})

@@ -1,11 +1,12 @@
 """Derived display quantities against independent references: NCAR's own wind direction,
 the compass by hand, a Monte-Carlo propagation, the ISA table."""
+
 import math
 
 import numpy as np
 import pytest
-
 from display_helpers import ncar_table
+
 from wind_node.live.display import compute
 
 
@@ -19,13 +20,16 @@ def test_direction_matches_ncar_wdc():
     np.testing.assert_allclose(speeds, tab['WSC'], rtol=1e-9)
 
 
-@pytest.mark.parametrize('u, v, expect', [
-    (0.0, -10.0, 0.0),     # blowing toward south: from north
-    (-10.0, 0.0, 90.0),    # toward west: from east
-    (0.0, 10.0, 180.0),    # toward north: from south
-    (10.0, 0.0, 270.0),    # toward east: from west
-    (-5.0, -5.0, 45.0),    # toward south-west: from north-east
-])
+@pytest.mark.parametrize(
+    'u, v, expect',
+    [
+        (0.0, -10.0, 0.0),  # blowing toward south: from north
+        (-10.0, 0.0, 90.0),  # toward west: from east
+        (0.0, 10.0, 180.0),  # toward north: from south
+        (10.0, 0.0, 270.0),  # toward east: from west
+        (-5.0, -5.0, 45.0),  # toward south-west: from north-east
+    ],
+)
 def test_direction_compass_points(u, v, expect):
     assert compute.wind_direction_from_deg(u, v) == pytest.approx(expect, abs=1e-9)
 
@@ -56,8 +60,16 @@ def test_uncertainty_unknown_covariance():
 
 
 # ICAO/US-1976 standard atmosphere: pressure (Pa) at geopotential altitude (m).
-ISA_TABLE = [(101325.0, 0.0), (89874.6, 1000.0), (79495.2, 2000.0), (54019.9, 5000.0),
-             (26436.3, 10000.0), (22632.1, 11000.0), (12044.6, 15000.0), (5474.89, 20000.0)]
+ISA_TABLE = [
+    (101325.0, 0.0),
+    (89874.6, 1000.0),
+    (79495.2, 2000.0),
+    (54019.9, 5000.0),
+    (26436.3, 10000.0),
+    (22632.1, 11000.0),
+    (12044.6, 15000.0),
+    (5474.89, 20000.0),
+]
 
 
 @pytest.mark.parametrize('p, h', ISA_TABLE)

@@ -4,14 +4,15 @@ schema the server advertises (parsed by rosbags as a ROS 2 .msg definition).
 Client: websocket-client speaking the Foxglove WebSocket protocol (`foxglove.sdk.v1`, the
 subprotocol of foxglove-sdk 0.30; same messages as `foxglove.websocket.v1`).
 """
+
 import json
 import re
 import struct
 import time
 
 import pytest
-
 from display_helpers import Graph, msg_class, wait_until
+
 from wind_node.live.display import start_display
 
 SUBPROTOCOL = 'foxglove.sdk.v1'
@@ -20,6 +21,7 @@ SUBPROTOCOL = 'foxglove.sdk.v1'
 def typestore_from_advertised(schema_name: str, schema_text: str):
     """A fresh rosbags typestore holding only what the server's schema text defines."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
     ts = get_typestore(Stores.EMPTY)
     sections = re.split(r'^=+\s*$', schema_text, flags=re.M)
     types = {}
@@ -35,19 +37,22 @@ def typestore_from_advertised(schema_name: str, schema_text: str):
 
 def test_foxglove_client_decodes_wind():
     import websocket
+
     graph = Graph(domain_id=52)
     handle = ws = None
     try:
-        handle = start_display(graph.ctx, {'web_enable': False, 'iwg1_enable': False,
-                                           'foxglove_port': 0})
+        handle = start_display(graph.ctx, {'web_enable': False, 'iwg1_enable': False, 'foxglove_port': 0})
         pub_node = graph.node('test_wind_pub')
         Wind = msg_class('geometry_msgs/msg/TwistWithCovarianceStamped')
         pub = pub_node.create_publisher(Wind, '/wind', 10)
         graph.spin(pub_node)
 
-        ws = websocket.create_connection(f'ws://127.0.0.1:{handle.foxglove_port}/',
-                                         subprotocols=[SUBPROTOCOL], timeout=10,
-                                         suppress_origin=True)
+        ws = websocket.create_connection(
+            f'ws://127.0.0.1:{handle.foxglove_port}/',
+            subprotocols=[SUBPROTOCOL],
+            timeout=10,
+            suppress_origin=True,
+        )
         channels = {}
         deadline = time.monotonic() + 10
         while '/wind' not in channels and time.monotonic() < deadline:
@@ -68,17 +73,16 @@ def test_foxglove_client_decodes_wind():
             '/aimms/air_temperature': 'sensor_msgs/msg/Temperature',
             '/aimms/static_pressure': 'sensor_msgs/msg/FluidPressure',
             '/aimms/relative_humidity': 'sensor_msgs/msg/RelativeHumidity',
-            '/aimms/flow': 'geometry_msgs/msg/Vector3Stamped'}
+            '/aimms/flow': 'geometry_msgs/msg/Vector3Stamped',
+        }
 
-        ws.send(json.dumps({'op': 'subscribe',
-                            'subscriptions': [{'id': 7, 'channelId': ch['id']}]}))
+        ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [{'id': 7, 'channelId': ch['id']}]}))
         wait_until(lambda: pub.get_subscription_count() > 0, 10, what='display subscribed')
 
         msg = Wind()
         msg.header.stamp.sec, msg.header.stamp.nanosec = 1380658201, 250_000_000
         msg.header.frame_id = 'enu'
-        msg.twist.twist.linear.x, msg.twist.twist.linear.y, msg.twist.twist.linear.z = \
-            -42.6, -5.3, 0.42
+        msg.twist.twist.linear.x, msg.twist.twist.linear.y, msg.twist.twist.linear.z = -42.6, -5.3, 0.42
         cov = [0.0] * 36
         cov[0], cov[7], cov[14] = 0.09, 0.16, 0.0225
         cov[21] = cov[28] = cov[35] = -1.0
@@ -87,7 +91,7 @@ def test_foxglove_client_decodes_wind():
         got = None
         deadline = time.monotonic() + 15
         while got is None and time.monotonic() < deadline:
-            pub.publish(msg)     # until the subscription is live on the server
+            pub.publish(msg)  # until the subscription is live on the server
             ws.settimeout(0.5)
             try:
                 frame = ws.recv()
@@ -98,7 +102,7 @@ def test_foxglove_client_decodes_wind():
         assert got is not None, 'no /wind message from the Foxglove server'
         sub_id, log_time = struct.unpack_from('<IQ', got, 1)
         assert sub_id == 7
-        assert log_time == 1380658201_250_000_000        # log time = header stamp
+        assert log_time == 1380658201_250_000_000  # log time = header stamp
         ts = typestore_from_advertised(ch['schemaName'], ch['schema'])
         dec = ts.deserialize_cdr(got[13:], ch['schemaName'])
         assert dec.header.frame_id == 'enu'
@@ -117,8 +121,10 @@ def test_foxglove_client_decodes_wind():
 
 def _advertised(port):
     import websocket
-    ws = websocket.create_connection(f'ws://127.0.0.1:{port}/', subprotocols=[SUBPROTOCOL],
-                                     timeout=10, suppress_origin=True)
+
+    ws = websocket.create_connection(
+        f'ws://127.0.0.1:{port}/', subprotocols=[SUBPROTOCOL], timeout=10, suppress_origin=True
+    )
     try:
         topics = []
         ws.settimeout(1.0)
@@ -142,10 +148,13 @@ def test_two_displays_in_one_process_do_not_share_channels():
     handles = []
     try:
         for k in range(2):
-            handles.append(start_display(graph.ctx, {'web_enable': False,
-                                                     'iwg1_enable': False,
-                                                     'foxglove_port': 0},
-                                         node_name=f'display_{k}'))
+            handles.append(
+                start_display(
+                    graph.ctx,
+                    {'web_enable': False, 'iwg1_enable': False, 'foxglove_port': 0},
+                    node_name=f'display_{k}',
+                )
+            )
         assert handles[0].foxglove_port != handles[1].foxglove_port
         for h in handles:
             topics = _advertised(h.foxglove_port)

@@ -1,6 +1,7 @@
 """What a viewer sees of the Foxglove server beyond the channels: serverInfo metadata as
 foxglove_bridge sends it, a close answered with a close frame, the subprotocol the SDK accepts,
 and a bounded number of viewers. Loopback only; the client is websocket-client (RFC 6455)."""
+
 import json
 import socket
 import struct
@@ -25,8 +26,9 @@ def bridge():
 
 
 def connect(port, protocols=(SUBPROTOCOL,)):
-    return websocket.create_connection(f'ws://127.0.0.1:{port}/', subprotocols=list(protocols),
-                                       timeout=5, suppress_origin=True)
+    return websocket.create_connection(
+        f'ws://127.0.0.1:{port}/', subprotocols=list(protocols), timeout=5, suppress_origin=True
+    )
 
 
 def test_server_info_carries_ros_distro(bridge):
@@ -51,10 +53,10 @@ def test_a_client_close_is_answered_with_a_close_frame(bridge):
     ws.send_close(4001, b'done')
     t0 = time.monotonic()
     op, frame = None, None
-    while op != websocket.ABNF.OPCODE_CLOSE:     # advertise may come first
+    while op != websocket.ABNF.OPCODE_CLOSE:  # advertise may come first
         op, frame = ws.recv_data_frame(True)
     assert time.monotonic() - t0 < 2.0
-    assert struct.unpack('!H', frame.data[:2])[0] == 4001   # RFC 6455 5.5.1: the code echoed
+    assert struct.unpack('!H', frame.data[:2])[0] == 4001  # RFC 6455 5.5.1: the code echoed
     ws.shutdown()
     assert bridge.front.closes_answered == 1
 
@@ -91,7 +93,7 @@ def test_viewers_beyond_the_limit_get_503(bridge):
         assert bridge.front.refused == 1
         held.pop().close()
         deadline = time.monotonic() + 5
-        while True:                      # the freed slot is usable again
+        while True:  # the freed slot is usable again
             try:
                 connect(bridge.port).close()
                 break
@@ -107,9 +109,9 @@ def test_a_silent_connection_is_dropped(bridge):
     bridge.front.handshake_timeout_s = 0.5
     s = socket.create_connection(('127.0.0.1', bridge.port), timeout=5)
     try:
-        s.sendall(b'GET / HTTP/1.1\r\nHost: x\r\n')      # never finished
+        s.sendall(b'GET / HTTP/1.1\r\nHost: x\r\n')  # never finished
         t0 = time.monotonic()
-        assert s.recv(100) == b''                        # closed by the server
+        assert s.recv(100) == b''  # closed by the server
         assert time.monotonic() - t0 < 3.0
         assert bridge.front.dropped == 1
     finally:

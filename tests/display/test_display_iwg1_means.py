@@ -9,6 +9,7 @@ oscillations about round values, its neighbours other values (a sample leaking a
 boundary would move the means), the heading swings through north (358°/2°), the longitude across
 the antimeridian.
 """
+
 import math
 import re
 
@@ -20,15 +21,41 @@ from wind_node.live.display.iwg1 import format_iwg1
 from wind_node.live.display.params import DisplayParams
 from wind_node.live.display.state import DisplayState
 
-S = 1797780186          # 2026-12-20T15:23:06Z
+S = 1797780186  # 2026-12-20T15:23:06Z
 # 1-based field positions of the EOL IWG1 definition (IWG1_Def.html), typed out here.
-POS = {'Lat': 3, 'Lon': 4, 'GPS_MSL_Alt': 5, 'WGS_84_Alt': 6, 'Press_Alt': 7, 'Radar_Alt': 8,
-       'Grnd_Spd': 9, 'True_Airspeed': 10, 'Indicated_Airspeed': 11, 'Mach_Number': 12,
-       'Vert_Velocity': 13, 'True_Hdg': 14, 'Track': 15, 'Drift': 16, 'Pitch': 17, 'Roll': 18,
-       'Side_slip': 19, 'Angle_of_Attack': 20, 'Ambient_Temp': 21, 'Dew_Point': 22,
-       'Total_Temp': 23, 'Static_Press': 24, 'Dynamic_Press': 25, 'Cabin_Pressure': 26,
-       'Wind_Speed': 27, 'Wind_Dir': 28, 'Vert_Wind_Spd': 29, 'Solar_Zenith': 30,
-       'Sun_Elev_AC': 31, 'Sun_Az_Grd': 32, 'Sun_Az_AC': 33}
+POS = {
+    'Lat': 3,
+    'Lon': 4,
+    'GPS_MSL_Alt': 5,
+    'WGS_84_Alt': 6,
+    'Press_Alt': 7,
+    'Radar_Alt': 8,
+    'Grnd_Spd': 9,
+    'True_Airspeed': 10,
+    'Indicated_Airspeed': 11,
+    'Mach_Number': 12,
+    'Vert_Velocity': 13,
+    'True_Hdg': 14,
+    'Track': 15,
+    'Drift': 16,
+    'Pitch': 17,
+    'Roll': 18,
+    'Side_slip': 19,
+    'Angle_of_Attack': 20,
+    'Ambient_Temp': 21,
+    'Dew_Point': 22,
+    'Total_Temp': 23,
+    'Static_Press': 24,
+    'Dynamic_Press': 25,
+    'Cabin_Pressure': 26,
+    'Wind_Speed': 27,
+    'Wind_Dir': 28,
+    'Vert_Wind_Spd': 29,
+    'Solar_Zenith': 30,
+    'Sun_Elev_AC': 31,
+    'Sun_Az_Grd': 32,
+    'Sun_Az_AC': 33,
+}
 
 
 def ncar_read(line):
@@ -39,12 +66,12 @@ def ncar_read(line):
     assert m, f'NCAR reader does not match the time tag {values[1]!r}'
     date, tsec = m.group(1), int(m.group(2)) * 3600 + int(m.group(3)) * 60 + int(m.group(4))
     assert len(values[:33]) == 33
-    return date, tsec, {k: (float(values[i - 1]) if values[i - 1] else None)
-                        for k, i in POS.items()}
+    return date, tsec, {k: (float(values[i - 1]) if values[i - 1] else None) for k, i in POS.items()}
 
 
 def _ts():
     from rosbags.typesys import Stores, get_typestore
+
     return get_typestore(Stores.ROS2_JAZZY)
 
 
@@ -70,63 +97,117 @@ def messages():
         centre = sec == S
         for k in range(100):
             hdr = T['std_msgs/msg/Header'](
-                stamp=T['builtin_interfaces/msg/Time'](sec=sec, nanosec=k * 10_000_000),
-                frame_id='x')
-            alt = 1.0 if k % 2 == 0 else -1.0         # +/- pairs: exact means
-            ph = 2 * math.pi * k / 100.0               # full periods: exact means
+                stamp=T['builtin_interfaces/msg/Time'](sec=sec, nanosec=k * 10_000_000), frame_id='x'
+            )
+            alt = 1.0 if k % 2 == 0 else -1.0  # +/- pairs: exact means
+            ph = 2 * math.pi * k / 100.0  # full periods: exact means
             u = 10.0 + 2.0 * math.sin(ph) if centre else 50.0
             v = -5.0 if centre else 50.0
             w = 0.3 + 0.1 * alt if centre else 5.0
-            add('/wind', 'geometry_msgs/msg/TwistWithCovarianceStamped',
+            add(
+                '/wind',
+                'geometry_msgs/msg/TwistWithCovarianceStamped',
                 T['geometry_msgs/msg/TwistWithCovarianceStamped'](
-                    header=hdr, twist=T['geometry_msgs/msg/TwistWithCovariance'](
-                        twist=T['geometry_msgs/msg/Twist'](linear=V3(x=u, y=v, z=w),
-                                                           angular=V3(x=0.0, y=0.0, z=0.0)),
-                        covariance=np.zeros(36))))
-            add('/air_data/flow', 'geometry_msgs/msg/Vector3Stamped',
-                T['geometry_msgs/msg/Vector3Stamped'](header=hdr, vector=V3(
-                    x=(200.0 + 3.0 * math.cos(ph)) if centre else 100.0,
-                    y=0.05 if centre else 0.2, z=-0.01 if centre else 0.2)))
+                    header=hdr,
+                    twist=T['geometry_msgs/msg/TwistWithCovariance'](
+                        twist=T['geometry_msgs/msg/Twist'](
+                            linear=V3(x=u, y=v, z=w), angular=V3(x=0.0, y=0.0, z=0.0)
+                        ),
+                        covariance=np.zeros(36),
+                    ),
+                ),
+            )
+            add(
+                '/air_data/flow',
+                'geometry_msgs/msg/Vector3Stamped',
+                T['geometry_msgs/msg/Vector3Stamped'](
+                    header=hdr,
+                    vector=V3(
+                        x=(200.0 + 3.0 * math.cos(ph)) if centre else 100.0,
+                        y=0.05 if centre else 0.2,
+                        z=-0.01 if centre else 0.2,
+                    ),
+                ),
+            )
             FP, TT = T['sensor_msgs/msg/FluidPressure'], T['sensor_msgs/msg/Temperature']
-            add('/air_data/static_pressure', 'sensor_msgs/msg/FluidPressure', FP(
-                header=hdr, fluid_pressure=(50000.0 + 10.0 * alt) if centre else 90000.0,
-                variance=0.0))
-            add('/air_data/dynamic_pressure', 'sensor_msgs/msg/FluidPressure', FP(
-                header=hdr, fluid_pressure=(20000.0 - 5.0 * alt) if centre else 1000.0,
-                variance=0.0))
-            add('/air_data/static_temperature', 'sensor_msgs/msg/Temperature', TT(
-                header=hdr, temperature=-20.0 if centre else 10.0, variance=0.0))
-            add('/air/total_temperature', 'sensor_msgs/msg/Temperature', TT(
-                header=hdr, temperature=-5.0 + 0.5 * alt if centre else 30.0, variance=0.0))
+            add(
+                '/air_data/static_pressure',
+                'sensor_msgs/msg/FluidPressure',
+                FP(header=hdr, fluid_pressure=(50000.0 + 10.0 * alt) if centre else 90000.0, variance=0.0),
+            )
+            add(
+                '/air_data/dynamic_pressure',
+                'sensor_msgs/msg/FluidPressure',
+                FP(header=hdr, fluid_pressure=(20000.0 - 5.0 * alt) if centre else 1000.0, variance=0.0),
+            )
+            add(
+                '/air_data/static_temperature',
+                'sensor_msgs/msg/Temperature',
+                TT(header=hdr, temperature=-20.0 if centre else 10.0, variance=0.0),
+            )
+            add(
+                '/air/total_temperature',
+                'sensor_msgs/msg/Temperature',
+                TT(header=hdr, temperature=-5.0 + 0.5 * alt if centre else 30.0, variance=0.0),
+            )
             if k % 10 == 0:
-                add('/air/relative_humidity', 'sensor_msgs/msg/RelativeHumidity',
+                add(
+                    '/air/relative_humidity',
+                    'sensor_msgs/msg/RelativeHumidity',
                     T['sensor_msgs/msg/RelativeHumidity'](
-                        header=hdr, relative_humidity=0.6 if centre else 0.1, variance=0.0))
+                        header=hdr, relative_humidity=0.6 if centre else 0.1, variance=0.0
+                    ),
+                )
             hdg = math.radians(358.0 if alt > 0 else 2.0) if centre else math.radians(180.0)
-            qx, qy, qz, qw = quat_enu_flu(math.radians(10.0 if centre else -30.0),
-                                          math.radians(3.0 if centre else -10.0), hdg)
-            add('/ins/imu', 'sensor_msgs/msg/Imu', T['sensor_msgs/msg/Imu'](
-                header=hdr, orientation=T['geometry_msgs/msg/Quaternion'](x=qx, y=qy, z=qz, w=qw),
-                orientation_covariance=np.zeros(9), angular_velocity=V3(x=0.0, y=0.0, z=0.0),
-                angular_velocity_covariance=np.zeros(9),
-                linear_acceleration=V3(x=0.0, y=0.0, z=9.8),
-                linear_acceleration_covariance=np.zeros(9)))
+            qx, qy, qz, qw = quat_enu_flu(
+                math.radians(10.0 if centre else -30.0), math.radians(3.0 if centre else -10.0), hdg
+            )
+            add(
+                '/ins/imu',
+                'sensor_msgs/msg/Imu',
+                T['sensor_msgs/msg/Imu'](
+                    header=hdr,
+                    orientation=T['geometry_msgs/msg/Quaternion'](x=qx, y=qy, z=qz, w=qw),
+                    orientation_covariance=np.zeros(9),
+                    angular_velocity=V3(x=0.0, y=0.0, z=0.0),
+                    angular_velocity_covariance=np.zeros(9),
+                    linear_acceleration=V3(x=0.0, y=0.0, z=9.8),
+                    linear_acceleration_covariance=np.zeros(9),
+                ),
+            )
             trk = math.radians(10.0) if centre else math.radians(250.0)
             gs = 150.0 if centre else 20.0
-            add('/ins/velocity', 'geometry_msgs/msg/TwistWithCovarianceStamped',
+            add(
+                '/ins/velocity',
+                'geometry_msgs/msg/TwistWithCovarianceStamped',
                 T['geometry_msgs/msg/TwistWithCovarianceStamped'](
-                    header=hdr, twist=T['geometry_msgs/msg/TwistWithCovariance'](
+                    header=hdr,
+                    twist=T['geometry_msgs/msg/TwistWithCovariance'](
                         twist=T['geometry_msgs/msg/Twist'](
-                            linear=V3(x=gs * math.sin(trk), y=gs * math.cos(trk),
-                                      z=2.5 + 0.5 * alt if centre else -9.0),
-                            angular=V3(x=0.0, y=0.0, z=0.0)),
-                        covariance=np.zeros(36))))
-            add('/ins/fix', 'sensor_msgs/msg/NavSatFix', T['sensor_msgs/msg/NavSatFix'](
-                header=hdr, status=T['sensor_msgs/msg/NavSatStatus'](status=0, service=1),
-                latitude=45.5 + 0.001 * alt if centre else 10.0,
-                longitude=(179.999 if alt > 0 else -179.999) if centre else 0.0,
-                altitude=9000.0 + alt if centre else 100.0, position_covariance=np.zeros(9),
-                position_covariance_type=0))
+                            linear=V3(
+                                x=gs * math.sin(trk),
+                                y=gs * math.cos(trk),
+                                z=2.5 + 0.5 * alt if centre else -9.0,
+                            ),
+                            angular=V3(x=0.0, y=0.0, z=0.0),
+                        ),
+                        covariance=np.zeros(36),
+                    ),
+                ),
+            )
+            add(
+                '/ins/fix',
+                'sensor_msgs/msg/NavSatFix',
+                T['sensor_msgs/msg/NavSatFix'](
+                    header=hdr,
+                    status=T['sensor_msgs/msg/NavSatStatus'](status=0, service=1),
+                    latitude=45.5 + 0.001 * alt if centre else 10.0,
+                    longitude=(179.999 if alt > 0 else -179.999) if centre else 0.0,
+                    altitude=9000.0 + alt if centre else 100.0,
+                    position_covariance=np.zeros(9),
+                    position_covariance_type=0,
+                ),
+            )
     return out
 
 
@@ -147,19 +228,41 @@ def expected():
     g = math.log(rh) + 17.625 * T_c / (243.04 + T_c)
     dew = 243.04 * g / (17.625 - g)
     return {
-        'Lat': 45.5, 'WGS_84_Alt': 9000.0, 'Press_Alt': h_ft, 'Grnd_Spd': 150.0,
-        'True_Airspeed': 200.0, 'Indicated_Airspeed': ias_kn, 'Mach_Number': mach,
-        'Vert_Velocity': 2.5, 'Track': 10.0, 'Drift': 10.0, 'Pitch': 3.0, 'Roll': 10.0,
-        'Side_slip': math.degrees(-0.01), 'Angle_of_Attack': math.degrees(0.05),
-        'Ambient_Temp': -20.0, 'Dew_Point': dew, 'Total_Temp': -5.0, 'Static_Press': 500.0,
-        'Dynamic_Press': 200.0, 'Wind_Speed': math.hypot(10.0, -5.0),
+        'Lat': 45.5,
+        'WGS_84_Alt': 9000.0,
+        'Press_Alt': h_ft,
+        'Grnd_Spd': 150.0,
+        'True_Airspeed': 200.0,
+        'Indicated_Airspeed': ias_kn,
+        'Mach_Number': mach,
+        'Vert_Velocity': 2.5,
+        'Track': 10.0,
+        'Drift': 10.0,
+        'Pitch': 3.0,
+        'Roll': 10.0,
+        'Side_slip': math.degrees(-0.01),
+        'Angle_of_Attack': math.degrees(0.05),
+        'Ambient_Temp': -20.0,
+        'Dew_Point': dew,
+        'Total_Temp': -5.0,
+        'Static_Press': 500.0,
+        'Dynamic_Press': 200.0,
+        'Wind_Speed': math.hypot(10.0, -5.0),
         # wind toward east and south: FROM the north-west, 360 - atan(10/5)
-        'Wind_Dir': 360.0 - math.degrees(math.atan2(10.0, 5.0)), 'Vert_Wind_Spd': 0.3,
+        'Wind_Dir': 360.0 - math.degrees(math.atan2(10.0, 5.0)),
+        'Vert_Wind_Spd': 0.3,
     }
 
 
-TOL = {'Lat': 1e-6, 'WGS_84_Alt': 0.05, 'Press_Alt': 1.0, 'Indicated_Airspeed': 0.02,
-       'Mach_Number': 1e-4, 'Dew_Point': 0.15, 'Wind_Dir': 6e-3}   # Wind_Dir sent as %.2f
+TOL = {
+    'Lat': 1e-6,
+    'WGS_84_Alt': 0.05,
+    'Press_Alt': 1.0,
+    'Indicated_Airspeed': 0.02,
+    'Mach_Number': 1e-4,
+    'Dew_Point': 0.15,
+    'Wind_Dir': 6e-3,
+}  # Wind_Dir sent as %.2f
 
 
 class Clock:
@@ -176,7 +279,7 @@ def _state_fed(batches):
     for topic, raws in msgs.items():
         for chunk in np.array_split(np.arange(len(raws)), batches):
             st.ingest_means(topic, [raws[i] for i in chunk])
-    assert st.iwg1_sample() is None       # complete only 0.3 s (wall) after the clock passed
+    assert st.iwg1_sample() is None  # complete only 0.3 s (wall) after the clock passed
     clock.t += 0.31
     return st
 
@@ -197,19 +300,27 @@ def test_packet_of_one_second_read_as_ncar_reads_it(batches):
     assert rec['Lon'] == pytest.approx(-180.0, abs=1e-6)
     # The Sun from the mean position (checked against Meeus in test_sun_position_*).
     from wind_node.live.display.compute import solar_zenith_azimuth
+
     zen, az = solar_zenith_azimuth(S + 0.5, 45.5, -180.0)
     assert rec['Solar_Zenith'] == pytest.approx(zen, abs=1e-3)
     assert rec['Sun_Az_Grd'] == pytest.approx(az, abs=1e-3)
     for name in ('GPS_MSL_Alt', 'Radar_Alt', 'Cabin_Pressure', 'Sun_Elev_AC', 'Sun_Az_AC'):
         assert rec[name] is None, name
-    assert st.iwg1_sample() is None          # each second once
+    assert st.iwg1_sample() is None  # each second once
 
 
 def test_signs_of_drift_and_of_the_definition():
     # Heading 90 (east), track 80 (wind from the south pushes the track left): drift -10.
     from wind_node.live.display.iwg1_mean import derive
-    out = derive(S, {'heading_deg': 90.0, 'v_e': 100 * math.sin(math.radians(80)),
-                     'v_n': 100 * math.cos(math.radians(80))})
+
+    out = derive(
+        S,
+        {
+            'heading_deg': 90.0,
+            'v_e': 100 * math.sin(math.radians(80)),
+            'v_n': 100 * math.cos(math.radians(80)),
+        },
+    )
     assert out['drift_deg'] == pytest.approx(-10.0)
     # Parked: no track and no drift (NCAR's TKAT/DRFTA are NaN on the ground).
     out = derive(S, {'heading_deg': 218.5, 'v_e': 0.0, 'v_n': -0.008})
@@ -221,12 +332,19 @@ def test_nimbus_ground_record_mach_and_pressure_altitude():
     # The nimbus file of IDEAS-4 rf02 on the ground: NCAR's MACHX from its PSXC/QCXC (1-Hz
     # means), its PALTF from PSXC (NACA pressure altitude), against ours from the same inputs.
     from pathlib import Path
+
     netCDF4 = pytest.importorskip('netCDF4')
-    path = Path(__file__).resolve().parents[2].parent / 'shared' / 'data' / 'ncar-nimbus' / \
-        'IDEAS-4rf02-expected.nc'
+    path = (
+        Path(__file__).resolve().parents[2].parent
+        / 'shared'
+        / 'data'
+        / 'ncar-nimbus'
+        / 'IDEAS-4rf02-expected.nc'
+    )
     if not path.exists():
         pytest.skip(f'{path} not found')
     from wind_node.live.display.iwg1_mean import derive
+
     with netCDF4.Dataset(str(path)) as d:
         get = lambda k: np.ma.filled(d.variables[k][:].astype(float), np.nan)  # noqa: E731
         ps, qc, machx, paltf = get('PSXC'), get('QCXC'), get('MACHX'), get('PALTF')
@@ -261,8 +379,10 @@ def test_without_the_wind_node_the_ins_fields_still_go_out():
 
 def test_sun_position_against_meeus():
     import datetime as dt
+
     from wind_node.live.display.compute import sun_position
-    utc = dt.timezone.utc
+
+    utc = dt.UTC
     # Meeus, Astronomical Algorithms, Example 25.a: 1992 Oct 13.0, apparent dec -7.78507 deg,
     # RA 198.38083 deg (low-precision method).
     dec, ra, _ = sun_position(dt.datetime(1992, 10, 13, tzinfo=utc).timestamp())
@@ -274,17 +394,17 @@ def test_sun_position_against_meeus():
 
 def test_solar_zenith_and_azimuth_signs():
     from wind_node.live.display.compute import solar_zenith_azimuth, sun_position
+
     t = 1797780186.0
     dec, ra, gmst = sun_position(t)
-    sub_lon = ((ra - gmst + 180.0) % 360.0) - 180.0     # where the Sun is overhead
+    sub_lon = ((ra - gmst + 180.0) % 360.0) - 180.0  # where the Sun is overhead
     zen, _ = solar_zenith_azimuth(t, dec, sub_lon)
     assert zen == pytest.approx(0.0, abs=1e-6)
     # 60 deg of longitude west of the subsolar point it is morning: the Sun in the east, at
     # cos z = cos(dec) cos(60 deg) from the equator; 60 deg east, afternoon: west.
     zen, az = solar_zenith_azimuth(t, 0.0, sub_lon - 60.0)
     assert 0.0 < az < 180.0
-    assert zen == pytest.approx(math.degrees(math.acos(math.cos(math.radians(dec)) * 0.5)),
-                                abs=1e-6)
+    assert zen == pytest.approx(math.degrees(math.acos(math.cos(math.radians(dec)) * 0.5)), abs=1e-6)
     zen, az = solar_zenith_azimuth(t, 0.0, sub_lon + 60.0)
     assert 180.0 < az < 360.0
     # December: from 60 N at local noon the Sun is due south, 60 + 23.4 deg from the zenith.

@@ -1,12 +1,13 @@
 """The display's in-process path (``DisplayNode._take_local``): raw payloads and Deferred
 publications from the bus, counted exactly, the newest shown, every message of a topic that a
 Foxglove viewer subscribes to logged in order, and no payload made that nobody needs."""
-import rclpy
 
+import rclpy
 from display_helpers import make_messages, ncar_table
+
+from msgs_adapters.ros import raw_stamp_ns
 from wind_node.live.display.node import DisplayNode
 from wind_node.live.local_bus import Deferred, LocalBus
-from msgs_adapters.ros import raw_stamp_ns
 
 OUTPUTS = ['/wind', '/air_data/flow', '/air_data/static_pressure', '/air_data/dynamic_pressure']
 
@@ -40,9 +41,13 @@ def test_counts_newest_and_foxglove_of_a_batch():
     try:
         bus = LocalBus()
         local = OUTPUTS + ['/ins/fix']
-        node = DisplayNode('display_local', {'web_enable': False, 'iwg1_enable': False,
-                                             'foxglove_enable': False},
-                           context=ctx, bus=bus, local_topics=local)
+        node = DisplayNode(
+            'display_local',
+            {'web_enable': False, 'iwg1_enable': False, 'foxglove_enable': False},
+            context=ctx,
+            bus=bus,
+            local_topics=local,
+        )
         try:
             node.foxglove = FakeBridge(['/air_data/flow'])
             made = []
@@ -51,7 +56,9 @@ def test_counts_newest_and_foxglove_of_a_batch():
                 def make(topics):
                     made.append((i, tuple(topics)))
                     return {t: [by_topic[t][i][1]] for t in topics}
+
                 return make
+
             # the wind node's outputs as one Deferred a scan (the same plan's topics list, with a
             # topic the display does not take), the fix as raw payloads, as the bus hands them
             plan_topics = OUTPUTS + ['/air_data/velocity']
@@ -94,7 +101,9 @@ def test_iwg1_means_take_every_message_of_the_bus():
     # node's publications come), not only the newest the page decodes: the packet of second S is
     # the one the means test computes by hand, read back as NCAR's reader does.
     import socket
-    from test_display_iwg1_means import POS, S, TOL, expected, messages, ncar_read
+
+    from test_display_iwg1_means import POS, TOL, S, expected, messages, ncar_read
+
     rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     rx.bind(('127.0.0.1', 0))
     rx.settimeout(5.0)
@@ -103,23 +112,33 @@ def test_iwg1_means_take_every_message_of_the_bus():
     rclpy.init(context=ctx, domain_id=58)  # no DDS traffic: the bus only
     try:
         bus = LocalBus()
-        node = DisplayNode('display_local_iwg1', {
-            'web_enable': False, 'foxglove_enable': False, 'iwg1_port': rx.getsockname()[1],
-            'iwg1_rate_hz': 5.0}, context=ctx, bus=bus, local_topics=list(msgs))
+        node = DisplayNode(
+            'display_local_iwg1',
+            {
+                'web_enable': False,
+                'foxglove_enable': False,
+                'iwg1_port': rx.getsockname()[1],
+                'iwg1_rate_hz': 5.0,
+            },
+            context=ctx,
+            bus=bus,
+            local_topics=list(msgs),
+        )
         try:
             topics = list(msgs)
             n = len(msgs['/wind'])
-            for i in range(n):      # one publication a sample index, humidity when it has one
+            for i in range(n):  # one publication a sample index, humidity when it has one
                 have = [t for t in topics if i < len(msgs[t])]
 
                 def make(ts, i=i):
                     return {t: [msgs[t][i]] for t in ts}
+
                 for tk in bus.deferred_takers('/wind'):
                     tk(Deferred(make, have, dict.fromkeys(have, 1)))
                 if i % 50 == 49:
                     node._take_local()
             node._take_local()
-            lines = []          # S-1 may go out first, as soon as it completes
+            lines = []  # S-1 may go out first, as soon as it completes
             while not lines or not lines[-1].startswith('IWG1,20261220T152306,'):
                 lines.append(rx.recv(4096).decode('ascii'))
                 assert len(lines) <= 3, lines

@@ -1,24 +1,36 @@
 """Browsers coming and going (tab closed, browser killed, SSE sockets dropped mid-stream)
 while a recording replays: the graph's recorder (wind_node.live.recorder) writes every
 message into its bag, and a browser that connects late catches up with the whole trace."""
+
 import socket
 import struct
 import time
 
 import pytest
+from display_helpers import (
+    CHROMIUM_INSTALL,
+    READ_PAGE_JS,
+    TYPES,
+    Chromium,
+    Graph,
+    Replayer,
+    chromium_path,
+    ncar_table,
+    read_recording,
+    shown_stamp,
+    wait_until,
+    write_recording,
+)
 
-from display_helpers import (CHROMIUM_INSTALL, READ_PAGE_JS, TYPES, Chromium, Graph,
-                             Replayer, chromium_path, shown_stamp, ncar_table, read_recording,
-                             wait_until, write_recording)
 from wind_node.live.display import start_display
 from wind_node.live.recorder import RecorderNode
 
 pytestmark = pytest.mark.skipif(
-    chromium_path() is None,
-    reason=f'Debian chromium is not installed on this machine ({CHROMIUM_INSTALL})')
+    chromium_path() is None, reason=f'Debian chromium is not installed on this machine ({CHROMIUM_INSTALL})'
+)
 
 N_RECORDS = 100
-RATE = 20.0      # 100 records in 5 s: 160 messages/s on 8 topics
+RATE = 20.0  # 100 records in 5 s: 160 messages/s on 8 topics
 
 
 def test_browser_reconnect_does_not_disturb_the_graph(tmp_path):
@@ -27,26 +39,26 @@ def test_browser_reconnect_does_not_disturb_the_graph(tmp_path):
     graph = Graph(domain_id=55)
     handle = b1 = b2 = None
     try:
-        handle = start_display(graph.ctx, {'web_port': 0, 'iwg1_enable': False,
-                                           'foxglove_enable': False})
-        rec = RecorderNode(params={'out': str(tmp_path / 'recorded'), 'topics': list(TYPES)},
-                           context=graph.ctx)
+        handle = start_display(graph.ctx, {'web_port': 0, 'iwg1_enable': False, 'foxglove_enable': False})
+        rec = RecorderNode(
+            params={'out': str(tmp_path / 'recorded'), 'topics': list(TYPES)}, context=graph.ctx
+        )
         graph.spin(rec)
         rep = Replayer(graph, messages)
         graph.spin(rep.node)
-        rep.wait_for_subscribers(count=2)            # the display and the recorder
+        rep.wait_for_subscribers(count=2)  # the display and the recorder
         url = handle.web_url
         events = {}
 
         def on_record(i):
             events.setdefault('progress', []).append(i)
+
         b1 = Chromium(1280, 800)
         p1 = b1.open(url)
-        wait_until(lambda: p1.eval('window.windcomp ? window.windcomp.inits : 0'), 30,
-                   what='first page')
+        wait_until(lambda: p1.eval('window.windcomp ? window.windcomp.inits : 0'), 30, what='first page')
         rep.start(rate=RATE, on_record=on_record)
         time.sleep(0.8)
-        p1.close()                                   # tab closed mid-stream
+        p1.close()  # tab closed mid-stream
         # Raw SSE clients that vanish without a goodbye.
         port = handle.web_port
         for _ in range(3):
@@ -54,26 +66,29 @@ def test_browser_reconnect_does_not_disturb_the_graph(tmp_path):
             s.sendall(b'GET /api/stream HTTP/1.1\r\nHost: x\r\n\r\n')
             assert b'event: init' in s.recv(65536) + s.recv(65536)
             s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack('ii', 1, 0))
-            s.close()                                # RST, no goodbye
+            s.close()  # RST, no goodbye
         p1b = b1.open(url)
-        wait_until(lambda: p1b.eval('window.windcomp ? window.windcomp.updates : 0'), 15,
-                   what='reopened page updating')
-        b1.proc.kill()                               # whole browser dies
+        wait_until(
+            lambda: p1b.eval('window.windcomp ? window.windcomp.updates : 0'),
+            15,
+            what='reopened page updating',
+        )
+        b1.proc.kill()  # whole browser dies
         b1.proc.wait(timeout=10)
         time.sleep(0.5)
-        b2 = Chromium(1280, 800)                     # a late joiner
+        b2 = Chromium(1280, 800)  # a late joiner
         p2 = b2.open(url)
-        wait_until(lambda: p2.eval('window.windcomp ? window.windcomp.inits : 0'), 30,
-                   what='late page')
+        wait_until(lambda: p2.eval('window.windcomp ? window.windcomp.inits : 0'), 30, what='late page')
         joined_at = len(events.get('progress', []))
         rep.join()
-        wait_until(lambda: all(rec.counts.get(t, 0) ==
-                               sum(1 for m in rep.published if m[1] == t) for t in TYPES),
-                   10, what='recorder to receive everything')
+        wait_until(
+            lambda: all(rec.counts.get(t, 0) == sum(1 for m in rep.published if m[1] == t) for t in TYPES),
+            10,
+            what='recorder to receive everything',
+        )
         graph.stop(rec)
         rec.close()
-        wait_until(lambda: shown_stamp(p2) == tab['t'][-1], 5,
-                   what='late page shows the last sample')
+        wait_until(lambda: shown_stamp(p2) == tab['t'][-1], 5, what='late page shows the last sample')
         final = p2.eval(READ_PAGE_JS)
         counts = handle.state.counts()
     finally:

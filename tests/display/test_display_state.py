@@ -1,11 +1,12 @@
 """DisplayState: decoding, NaN handling, garbage frames, decimation, time jumps, health."""
+
 import json
 import math
 
 import numpy as np
 import pytest
-
 from display_helpers import COV_UU, COV_VV, DIAG_STREAMS, make_messages, ncar_table
+
 from wind_node.live.display.params import DisplayParams
 from wind_node.live.display.state import DisplayState
 
@@ -49,7 +50,7 @@ def test_values_from_ncar_record():
     s = st.iwg1_sample()
     assert s['t'] == pytest.approx(tab['t'][1], abs=1e-6)
     assert s['wind_dir_deg'] == pytest.approx(tab['WDC'][1], abs=1e-4)
-    assert st.iwg1_sample() is None              # handed out once
+    assert st.iwg1_sample() is None  # handed out once
 
 
 def test_diagnostics_rows_keep_levels():
@@ -80,7 +81,7 @@ def test_nan_sample_is_json_null():
     st = DisplayState(DisplayParams())
     feed(st, make_messages(tab))
     snap = st.snapshot(since_seq=0)
-    text = json.dumps(snap, allow_nan=False)        # must not raise
+    text = json.dumps(snap, allow_nan=False)  # must not raise
     g = json.loads(text)['groups']
     assert g['wind']['u'] is None and g['wind']['speed'] is None and g['wind']['dir_deg'] is None
     assert g['wind']['v'] is not None
@@ -96,7 +97,7 @@ def _wind_msgs(times):
 
 def test_history_decimated_to_rate():
     st = DisplayState(DisplayParams(history_rate_hz=5.0, history_s=600.0))
-    times = 1.5e9 + np.arange(0, 300) * 0.01              # 3 s at 100 Hz
+    times = 1.5e9 + np.arange(0, 300) * 0.01  # 3 s at 100 Hz
     tab = ncar_table(1)
     msgs = []
     for t in times:
@@ -106,7 +107,7 @@ def test_history_decimated_to_rate():
     feed(st, msgs)
     h = st.history()
     ts = np.array([p[1] for p in h['points']])
-    assert len(ts) == 15                                    # 5 Hz over 3 s
+    assert len(ts) == 15  # 5 Hz over 3 s
     np.testing.assert_allclose(np.diff(ts), 0.2, atol=0.011)
     assert [p[0] for p in h['points']] == list(range(1, 16))
 
@@ -115,7 +116,7 @@ def test_time_jump_backwards_resets_trace():
     st = DisplayState(DisplayParams(history_rate_hz=1.0))
     feed(st, _wind_msgs([100.0, 101.0, 102.0]))
     e0 = st.history()['epoch']
-    feed(st, _wind_msgs([50.0, 51.0]))                      # replay restarted
+    feed(st, _wind_msgs([50.0, 51.0]))  # replay restarted
     h = st.history()
     assert h['epoch'] == e0 + 1
     assert [p[1] for p in h['points']] == [50.0, 51.0]
@@ -135,16 +136,17 @@ def test_health_goes_amber_then_red():
 
     def level(name):
         return {r['name']: r for r in st.snapshot()['streams']}[name]['level']
+
     assert level('/wind') == 'ok' and level('probe') == 'ok'
     clock.t += 2.0
     assert level('/wind') == 'warn'
     clock.t += 2.0
     assert level('/wind') == 'error'
-    assert level('probe') == 'ok'                # diagnostics still within stale_s
+    assert level('probe') == 'ok'  # diagnostics still within stale_s
     clock.t += 2.0
-    assert level('probe') == 'error'             # no diagnostics for 6 s
+    assert level('probe') == 'error'  # no diagnostics for 6 s
     assert st.snapshot()['groups']['wind']['stale'] is True
-    assert st.iwg1_sample() is None              # stale wind: IWG1 goes quiet
+    assert st.iwg1_sample() is None  # stale wind: IWG1 goes quiet
 
 
 def test_unknown_parameter_is_a_clear_error():
@@ -160,14 +162,23 @@ def test_unknown_parameter_is_a_clear_error():
 def _diag_array(statuses):
     """statuses: (name, level, message, hardware_id, {key: value-string})."""
     from wind_node.live.display.state import typestore
+
     T = typestore().types
     return T['diagnostic_msgs/msg/DiagnosticArray'](
-        header=T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](sec=1, nanosec=0),
-                                        frame_id=''),
-        status=[T['diagnostic_msgs/msg/DiagnosticStatus'](
-            level=lvl, name=name, message=msg, hardware_id=hw,
-            values=[T['diagnostic_msgs/msg/KeyValue'](key=k, value=v) for k, v in vals.items()])
-            for name, lvl, msg, hw, vals in statuses])
+        header=T['std_msgs/msg/Header'](
+            stamp=T['builtin_interfaces/msg/Time'](sec=1, nanosec=0), frame_id=''
+        ),
+        status=[
+            T['diagnostic_msgs/msg/DiagnosticStatus'](
+                level=lvl,
+                name=name,
+                message=msg,
+                hardware_id=hw,
+                values=[T['diagnostic_msgs/msg/KeyValue'](key=k, value=v) for k, v in vals.items()],
+            )
+            for name, lvl, msg, hw, vals in statuses
+        ],
+    )
 
 
 def _rows(st):
@@ -181,28 +192,59 @@ def test_diagnostics_about_a_topic_merge_into_its_row():
         st.note('/probe/static_pressure')
         clock.t += 0.01
     # As the wind node reports an input: name and hardware_id carry the topic.
-    st.ingest('/diagnostics', _diag_array([
-        ('wind_node: input /probe/static_pressure', 1, '3 bad payloads', '/probe/static_pressure',
-         {'rate_hz': '100', 'messages': '20', 'bad_payloads': '3', 'max_gap_s': '0.01'}),
-        ('wind_node: outputs', 0, '100.0 Hz', 'wind_node',
-         {'rate_hz': '100', 'messages': '5000', 'probe_bad_payloads': '2'}),
-    ]))
+    st.ingest(
+        '/diagnostics',
+        _diag_array(
+            [
+                (
+                    'wind_node: input /probe/static_pressure',
+                    1,
+                    '3 bad payloads',
+                    '/probe/static_pressure',
+                    {'rate_hz': '100', 'messages': '20', 'bad_payloads': '3', 'max_gap_s': '0.01'},
+                ),
+                (
+                    'wind_node: outputs',
+                    0,
+                    '100.0 Hz',
+                    'wind_node',
+                    {'rate_hz': '100', 'messages': '5000', 'probe_bad_payloads': '2'},
+                ),
+            ]
+        ),
+    )
     rows = _rows(st)
     r = rows['/probe/static_pressure']
     assert r['level'] == 'warn' and r['message'] == '3 bad payloads'
     assert r['rejected'] == 3.0
-    assert r['rate_hz'] == pytest.approx(100.0, rel=0.1)     # measured here, not reported
+    assert r['rate_hz'] == pytest.approx(100.0, rel=0.1)  # measured here, not reported
     assert 'wind_node: input /probe/static_pressure' not in rows
     out = rows['wind_node: outputs']
     assert out['level'] == 'ok' and out['rate_hz'] == 100.0 and out['rejected'] == 2.0
-    assert out['age_s'] is None                               # 'messages' is not an age
+    assert out['age_s'] is None  # 'messages' is not an age
 
 
 def test_diagnostics_of_several_publishers_do_not_replace_each_other():
     st = DisplayState(DisplayParams())
-    st.ingest('/diagnostics', _diag_array([('probe_driver: probe', 0, '', '/dev/ttyS0',
-                                            {'frame_rate_hz': '100', 'checksum_errors': '4',
-                                             'length_errors': '1', 'last_error': 'crc'})]))
+    st.ingest(
+        '/diagnostics',
+        _diag_array(
+            [
+                (
+                    'probe_driver: probe',
+                    0,
+                    '',
+                    '/dev/ttyS0',
+                    {
+                        'frame_rate_hz': '100',
+                        'checksum_errors': '4',
+                        'length_errors': '1',
+                        'last_error': 'crc',
+                    },
+                )
+            ]
+        ),
+    )
     st.ingest('/diagnostics', _diag_array([('ins_driver: ins', 2, 'absent', '', {})]))
     rows = _rows(st)
     assert rows['probe_driver: probe']['rejected'] == 5.0
@@ -212,24 +254,27 @@ def test_diagnostics_of_several_publishers_do_not_replace_each_other():
 
 def test_age_thresholds_scale_with_a_slow_stream():
     clock = FakeClock()
-    st = DisplayState(DisplayParams(age_warn_s=1.0, age_error_s=3.0,
-                                    expected_topics=['/air/total_temperature']), clock=clock)
-    assert _rows(st)['/air/total_temperature']['level'] == 'error'     # expected, none yet
-    assert '/air/relative_humidity' not in _rows(st)                    # not expected
-    for _ in range(5):                                                  # a 1 Hz sensor
+    st = DisplayState(
+        DisplayParams(age_warn_s=1.0, age_error_s=3.0, expected_topics=['/air/total_temperature']),
+        clock=clock,
+    )
+    assert _rows(st)['/air/total_temperature']['level'] == 'error'  # expected, none yet
+    assert '/air/relative_humidity' not in _rows(st)  # not expected
+    for _ in range(5):  # a 1 Hz sensor
         st.note('/air/total_temperature')
         _rows(st)
         clock.t += 1.0
-    clock.t += 1.0            # 2 s since the last one: normal for 1 Hz
+    clock.t += 1.0  # 2 s since the last one: normal for 1 Hz
     assert _rows(st)['/air/total_temperature']['level'] == 'ok'
-    clock.t += 1.0            # 3 s
+    clock.t += 1.0  # 3 s
     assert _rows(st)['/air/total_temperature']['level'] == 'warn'
-    clock.t += 3.0            # 6 s
+    clock.t += 3.0  # 6 s
     assert _rows(st)['/air/total_temperature']['level'] == 'error'
 
 
 def test_rclpy_style_byte_level():
     from wind_node.live.display.state import _level
+
     assert _level(b'\x01') == 1 and _level(2) == 2
 
 
@@ -237,7 +282,7 @@ def test_trace_pairs_batches_by_stamp():
     # The wind node publishes a batch of /wind, then the same stamps on /air_data/flow.
     st = DisplayState(DisplayParams(history_rate_hz=5.0))
     tab = ncar_table(1)
-    times = 1.5e9 + np.arange(300) * 0.01            # a 3 s batch at 100 Hz
+    times = 1.5e9 + np.arange(300) * 0.01  # a 3 s batch at 100 Hz
     winds, flows = [], []
     for t in times:
         one = {k: v.copy() for k, v in tab.items()}
@@ -246,11 +291,11 @@ def test_trace_pairs_batches_by_stamp():
         winds.append(msgs[0])
         flows.append(msgs[1])
     feed(st, winds)
-    feed(st, [f for i, f in enumerate(flows) if i != 20])     # one flow lost
+    feed(st, [f for i, f in enumerate(flows) if i != 20])  # one flow lost
     pts = st.history()['points']
     ts = [p[1] for p in pts]
-    assert ts == sorted(ts) and len(ts) == 15                 # in order, 5 Hz, no reset
+    assert ts == sorted(ts) and len(ts) == 15  # in order, 5 Hz, no reset
     assert st.history()['epoch'] == 0
     tas = [p[5] for p in pts]
-    assert tas[1] is None                                      # the lost one (t0 + 0.2 s)
+    assert tas[1] is None  # the lost one (t0 + 0.2 s)
     assert all(x == pytest.approx(tab['TASX'][0]) for i, x in enumerate(tas) if i != 1)

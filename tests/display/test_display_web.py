@@ -1,5 +1,6 @@
 """The web server without a browser: offline page, JSON API, SSE push, late joiners,
 several clients, and a stuck client that must not slow anything else."""
+
 import re
 import socket
 import threading
@@ -8,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from display_helpers import SSEClient, get_json, make_messages, ncar_table, wait_until
+
 from wind_node.live.display import web as web_mod
 from wind_node.live.display.params import DisplayParams
 from wind_node.live.display.state import DisplayState
@@ -26,7 +27,7 @@ def _display(**kw):
 
 def _feed_ncar(st, n, start=0, t_step=None):
     tab = ncar_table()
-    tab = {k: v[start:start + n] for k, v in tab.items()}
+    tab = {k: v[start : start + n] for k, v in tab.items()}
     if t_step is not None:
         tab['t'] = tab['t'][0] + np.arange(n) * t_step
     for _, topic, raw in make_messages(tab):
@@ -42,7 +43,7 @@ def test_page_is_fully_offline():
         text = f.read_text()
         assert not re.search(r'https?://|//[a-z0-9.-]+\.[a-z]{2,}/|@import', text), f.name
     for r in refs:
-        assert (WEB_DIR / r[len('/static/'):]).is_file()
+        assert (WEB_DIR / r[len('/static/') :]).is_file()
 
 
 def test_serves_page_static_and_api():
@@ -50,6 +51,7 @@ def test_serves_page_static_and_api():
     try:
         tab = _feed_ncar(st, 3)
         import urllib.request
+
         with urllib.request.urlopen(wd.url) as r:
             assert r.headers['Content-Type'].startswith('text/html')
             assert b'id="wind_speed"' in r.read()
@@ -136,7 +138,7 @@ def test_stuck_client_is_dropped_and_never_slows_the_others(monkeypatch):
         stuck = socket.socket()
         stuck.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 2048)
         stuck.connect((wd.host, wd.port))
-        stuck.sendall(b'GET /api/stream HTTP/1.1\r\nHost: x\r\n\r\n')   # and never read
+        stuck.sendall(b'GET /api/stream HTTP/1.1\r\nHost: x\r\n\r\n')  # and never read
         good = SSEClient(wd.url)
         assert good.next_event()[0] == 'init'
         # Meanwhile the graph keeps feeding: every new trace point reaches the good client.
@@ -146,11 +148,12 @@ def test_stuck_client_is_dropped_and_never_slows_the_others(monkeypatch):
 
         def feeder():
             for i in range(30):
-                one = {k: v[i:i + 1] for k, v in fresh.items()}
+                one = {k: v[i : i + 1] for k, v in fresh.items()}
                 for _, topic, raw in make_messages(one):
                     st.ingest_raw(topic, raw)
                 time.sleep(0.05)
             feeder_done.set()
+
         th = threading.Thread(target=feeder)
         th.start()
         got = []
@@ -169,7 +172,9 @@ def test_stuck_client_is_dropped_and_never_slows_the_others(monkeypatch):
 
 
 def test_json_never_carries_nan():
-    from wind_node.live.display.web import _json
     import json
+
+    from wind_node.live.display.web import _json
+
     out = json.loads(_json({'a': float('nan'), 'b': [1.0, float('inf')], 'c': 'x'}))
     assert out == {'a': None, 'b': [1.0, None], 'c': 'x'}

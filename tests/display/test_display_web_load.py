@@ -1,6 +1,7 @@
 """The web display under load (issue 18): slow-loris and idle connections time out, the number
 of clients is bounded with a clear 503, a burst of 200 connections is not refused by the listen
 backlog, and a client reset is counted, not printed. Loopback only, bounded in time and count."""
+
 import http.client
 import socket
 import struct
@@ -40,7 +41,7 @@ def _closed_by_server(sock, within):
                 return True
     except (ConnectionResetError, BrokenPipeError):
         return True
-    except socket.timeout:
+    except TimeoutError:
         return False
 
 
@@ -61,6 +62,7 @@ def test_slow_loris_and_idle_connections_time_out():
                     loris.send(bytes([ch]))
                 except OSError:
                     return
+
         th = threading.Thread(target=dribble, daemon=True)
         t0 = time.monotonic()
         th.start()
@@ -80,7 +82,7 @@ def test_slow_loris_and_idle_connections_time_out():
         c.close()
         assert _status(wd.port) == 200
         deadline = time.monotonic() + 3
-        while wd.httpd.active and time.monotonic() < deadline:   # their threads ended
+        while wd.httpd.active and time.monotonic() < deadline:  # their threads ended
             time.sleep(0.05)
         assert wd.httpd.active == 0
     finally:
@@ -91,7 +93,7 @@ def test_clients_beyond_the_limit_get_503_and_the_rest_are_served():
     wd = _display(web_max_clients=4, web_request_timeout_s=5.0)
     held = []
     try:
-        for _ in range(4):     # four connections that hold their slot (head not sent)
+        for _ in range(4):  # four connections that hold their slot (head not sent)
             held.append(socket.create_connection(('127.0.0.1', wd.port), timeout=5))
         deadline = time.monotonic() + 3
         while wd.httpd.active < 4 and time.monotonic() < deadline:
@@ -104,7 +106,7 @@ def test_clients_beyond_the_limit_get_503_and_the_rest_are_served():
         assert b'too many clients' in r.read()
         c.close()
         assert wd.counters['refused'] == 1
-        held.pop().close()               # a slot frees: served again
+        held.pop().close()  # a slot frees: served again
         deadline = time.monotonic() + 3
         while _status(wd.port) != 200:
             assert time.monotonic() < deadline
@@ -134,12 +136,13 @@ def test_a_burst_of_200_connections_is_not_refused_by_the_backlog():
                 return
             with lock:
                 socks.append(s)
+
         ths = [threading.Thread(target=connect, daemon=True) for _ in range(n)]
         for t in ths:
             t.start()
         for t in ths:
             t.join(20)
-        assert refused == 0 and len(socks) == n        # backlog 5 refused 27 of 200
+        assert refused == 0 and len(socks) == n  # backlog 5 refused 27 of 200
         # Every one gets an answer: served (200) or told to come back (503), none reset.
         statuses = []
         for s in socks:
@@ -169,7 +172,7 @@ def test_a_client_reset_is_counted_not_printed(capfd):
     try:
         for _ in range(5):
             s = socket.create_connection(('127.0.0.1', wd.port), timeout=5)
-            s.sendall(b'GET /api/stream HTTP/1.1\r\nHost: x\r\n')   # half a head
+            s.sendall(b'GET /api/stream HTTP/1.1\r\nHost: x\r\n')  # half a head
             time.sleep(0.05)
             # SO_LINGER 0: close sends an RST, the server's read raises ConnectionResetError.
             s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack('ii', 1, 0))
@@ -185,9 +188,15 @@ def test_a_client_reset_is_counted_not_printed(capfd):
     assert 'Traceback' not in err and 'ConnectionResetError' not in err, err
 
 
-@pytest.mark.parametrize('bad', [{'web_max_clients': 0}, {'web_request_timeout_s': 0},
-                                 {'web_request_timeout_s': float('nan')},
-                                 {'web_request_timeout_s': float('inf')}])
+@pytest.mark.parametrize(
+    'bad',
+    [
+        {'web_max_clients': 0},
+        {'web_request_timeout_s': 0},
+        {'web_request_timeout_s': float('nan')},
+        {'web_request_timeout_s': float('inf')},
+    ],
+)
 def test_bad_limits_are_refused(bad):
     with pytest.raises(ValueError):
         DisplayParams.from_mapping(bad)

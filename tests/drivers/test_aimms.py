@@ -59,8 +59,24 @@ def test_met_round_trip_resolution():
 def test_state_layout_by_hand():
     # AIMMS-30 _PositionData offsets of §1.4, packed by hand (not via the table).
     raw = struct.pack(
-        "<BBBffhhhhhhhhhhhh", 23, 59, 58, 51.25, -1.5, 1234, 5012, -321, 150, -1234, 456, 17950,
-        8888, -123, 210, 5000, -2500,
+        "<BBBffhhhhhhhhhhhh",
+        23,
+        59,
+        58,
+        51.25,
+        -1.5,
+        1234,
+        5012,
+        -321,
+        150,
+        -1234,
+        456,
+        17950,
+        8888,
+        -123,
+        210,
+        5000,
+        -2500,
     )
     assert len(raw) == 35
     head = bytes((1, 1, 0xFE, 35)) + raw
@@ -79,9 +95,22 @@ def test_state_layout_by_hand():
 
 
 def test_state_round_trip():
-    vals = dict(lat=-33.8675, lon=151.2070, alt=3048, v_n=-80.5, v_e=33.3, v_d=-2.2, roll=0.3, pitch=-0.05,
-                heading=math.radians(271.3), tas=95.5, w_wind=1.25, sideslip=-0.02, aoa_ratio=0.1234,
-                sideslip_ratio=-0.0321)
+    vals = dict(
+        lat=-33.8675,
+        lon=151.2070,
+        alt=3048,
+        v_n=-80.5,
+        v_e=33.3,
+        v_d=-2.2,
+        roll=0.3,
+        pitch=-0.05,
+        heading=math.radians(271.3),
+        tas=95.5,
+        w_wind=1.25,
+        sideslip=-0.02,
+        aoa_ratio=0.1234,
+        sideslip_ratio=-0.0321,
+    )
     f = aimms.encode_state(40000.7, **vals)
     assert len(f) == 41
     (r,) = AimmsParser().feed(f, 0.0)
@@ -96,8 +125,14 @@ def test_state_round_trip():
 
 
 def test_custom_state_table_and_length_mismatch():
-    table = [("utc_hour", "B", 1), ("utc_minute", "B", 1), ("utc_second", "B", 1), ("", "2x", 1),
-             ("heading", "H", math.radians(0.01)), ("alt", "i", 0.1)]
+    table = [
+        ("utc_hour", "B", 1),
+        ("utc_minute", "B", 1),
+        ("utc_second", "B", 1),
+        ("", "2x", 1),
+        ("heading", "H", math.radians(0.01)),
+        ("alt", "i", 0.1),
+    ]
     p = AimmsParser(state_table=table)
     f = aimms.encode_state(3661, table=table, heading=math.radians(359.99), alt=12345.6)
     assert len(f) == 6 + 3 + 2 + 2 + 4
@@ -123,7 +158,12 @@ def test_bad_table_rejected():
 
 def test_unknown_ids_counted_not_fatal():
     p = AimmsParser()
-    stream = aimms.encode_frame(4, b"\x10\x00") + VECTOR + aimms.encode_frame(5, b"\x01\x02\x03\x04\x05\x06") + VECTOR
+    stream = (
+        aimms.encode_frame(4, b"\x10\x00")
+        + VECTOR
+        + aimms.encode_frame(5, b"\x01\x02\x03\x04\x05\x06")
+        + VECTOR
+    )
     recs = p.feed(stream, 0.0)
     assert len(recs) == 2 and all(isinstance(r, AimmsMet) for r in recs)
     assert p.counters["unknown_ids"] == 2

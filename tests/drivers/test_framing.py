@@ -29,14 +29,19 @@ def _frames(kind):
     if kind == "vectornav":
         return vectornav.VectorNavParser, [
             vectornav.encode_vnins(1.0, 2000, 0x0101, 0.1, 0.2, 0.3, 50.0, 8.0, 100.0, 1, 2, 3),
-            vectornav.encode_vnymr(0.1, 0.2, 0.3, 1e-5, 2e-5, 3e-5, 0.0, 0.0, -9.81, 0.01, 0.02, 0.03, crc16=True),
+            vectornav.encode_vnymr(
+                0.1, 0.2, 0.3, 1e-5, 2e-5, 3e-5, 0.0, 0.0, -9.81, 0.01, 0.02, 0.03, crc16=True
+            ),
             vectornav.encode_vnins(1.1, 2000, 0x0101, 0.1, 0.2, 0.3, 50.0, 8.0, 100.0, 1, 2, 3, crc16=True),
         ]
     if kind == "novatel":
         return novatel.NovatelParser, [
-            novatel.encode_inspvasa(2200, 100.0 + i, 50.0, 8.0, 300.0, 1.0, 2.0, -0.5, 0.01, 0.02, 1.5) for i in range(3)
+            novatel.encode_inspvasa(2200, 100.0 + i, 50.0, 8.0, 300.0, 1.0, 2.0, -0.5, 0.01, 0.02, 1.5)
+            for i in range(3)
         ]
-    return probe_scan.ProbeScanParser, [probe_scan.encode_pscan(i, i * 0.01, 7e4, 4e3, 10, -5, 280, 0.4) for i in range(3)]
+    return probe_scan.ProbeScanParser, [
+        probe_scan.encode_pscan(i, i * 0.01, 7e4, 4e3, 10, -5, 280, 0.4) for i in range(3)
+    ]
 
 
 KINDS = ["aimms", "nmea", "vectornav", "pscan", "novatel"]

@@ -59,6 +59,7 @@ def test_out_of_range_checker_can_fail(monkeypatch):
     # without the VNINS range checks the same frames pass: the count is real
     fz = _load()
     from wind_node.io.parsers import vectornav
+
     monkeypatch.setattr(vectornav.VnINS, "_checks", ())
     r = fz.fuzz_out_of_range("vectornav", per_field=3, seed=7)
     assert r["passed"] > 50

@@ -2,6 +2,7 @@
 own values: every sentence of ours that gpsd echoes with a report right after it (its .chk file)
 must decode to the values of that report (TPV after GGA and RMC, ATT after HDT, GST after GST;
 VTG against the next report when it is the cycle's last course/speed sentence)."""
+
 import json
 import math
 import pathlib
@@ -100,14 +101,26 @@ def check_hdt(r, rep, sentence):
 
 def check_gst(r, rep, sentence):
     assert isinstance(r, NmeaGST), sentence
-    got = (r.rms, r.semi_major, r.semi_minor, math.degrees(r.orientation), r.lat_sigma, r.lon_sigma, r.alt_sigma)
+    got = (
+        r.rms,
+        r.semi_major,
+        r.semi_minor,
+        math.degrees(r.orientation),
+        r.lat_sigma,
+        r.lon_sigma,
+        r.alt_sigma,
+    )
     want = tuple(rep[k] for k in ("rms", "major", "minor", "orient", "lat", "lon", "alt"))
     assert all(close(a, b, 5.1e-4) for a, b in zip(got, want)), (sentence, rep)
     return 1
 
 
-CHECKS = {("GGA", "TPV"): check_gga, ("RMC", "TPV"): check_rmc, ("HDT", "ATT"): check_hdt,
-          ("GST", "GST"): check_gst}
+CHECKS = {
+    ("GGA", "TPV"): check_gga,
+    ("RMC", "TPV"): check_rmc,
+    ("HDT", "ATT"): check_hdt,
+    ("GST", "GST"): check_gst,
+}
 
 
 @pytest.mark.parametrize("name", LOGS)
@@ -164,7 +177,10 @@ def test_every_log_decodes_without_loss_and_through_the_ins_assembly():
     for name in LOGS:
         by_text, p = decode_log(name)
         recs = list(by_text.values())
-        asm = InsAssembler("nmea", lambda clock, ts, t_rx: int(round((t_rx if clock is None else clock.stamp(ts, t_rx)) * 1e9)))
+        asm = InsAssembler(
+            "nmea",
+            lambda clock, ts, t_rx: int(round((t_rx if clock is None else clock.stamp(ts, t_rx)) * 1e9)),
+        )
         att, vel, fix = asm.rows(sorted(recs, key=lambda r: r.t_rx))
         seen[name] = (p.counters, asm.extra, len(fix), len(vel), len(att))
         assert p.counters["internal_errors"] == 0 and p.counters["out_of_range"] == 0, (name, p.counters)

@@ -1,6 +1,7 @@
 """Values that cannot be physical, in frames whose checksum holds, are rejected and counted at
 every parser (the issue's values: latitude 999, yaw 1e30 deg, roll 1e6 deg, velocities +-inf,
 p -1e30, T -999 C, week -7); in-range values next to them are kept."""
+
 import math
 
 import pytest
@@ -18,21 +19,38 @@ def feed_one(parser, frame):
 
 
 def vnins(**over):
-    f = dict(tow="1000.000000", week="2300", status="0002", yaw="+010.000", pitch="+002.000", roll="-003.000",
-             lat="+45.00000000", lon="+007.00000000", alt="+01000.000", vn="+050.000", ve="-002.000",
-             vd="+000.500", au="00.1", pu="01.0", vu="0.10")
+    f = dict(
+        tow="1000.000000",
+        week="2300",
+        status="0002",
+        yaw="+010.000",
+        pitch="+002.000",
+        roll="-003.000",
+        lat="+45.00000000",
+        lon="+007.00000000",
+        alt="+01000.000",
+        vn="+050.000",
+        ve="-002.000",
+        vd="+000.500",
+        au="00.1",
+        pu="01.0",
+        vu="0.10",
+    )
     f.update(over)
     return nmea_wrap("VNINS," + ",".join(f.values()), crc16=True)
 
 
-@pytest.mark.parametrize("field,value,name", [
-    ("lat", "+999.00000000", "lat"),
-    ("yaw", "1e30", "yaw"),
-    ("roll", "1e6", "roll"),
-    ("vn", "inf", "v_n"),
-    ("ve", "-inf", "v_e"),
-    ("alt", "-1e30", "alt"),
-])
+@pytest.mark.parametrize(
+    "field,value,name",
+    [
+        ("lat", "+999.00000000", "lat"),
+        ("yaw", "1e30", "yaw"),
+        ("roll", "1e6", "roll"),
+        ("vn", "inf", "v_n"),
+        ("ve", "-inf", "v_e"),
+        ("alt", "-1e30", "alt"),
+    ],
+)
 def test_vectornav_out_of_range_value_rejected(field, value, name):
     p = vectornav.VectorNavParser()
     (r,), c = feed_one(p, vnins(**{field: value}))
@@ -50,7 +68,9 @@ def test_vectornav_week_out_of_range_rejects_the_frame():
 
 def test_vectornav_ymr_rates_and_accelerations():
     p = vectornav.VectorNavParser()
-    f = vectornav.encode_vnymr(0.1, 0.2, 0.3, 1e-5, 2e-5, 3e-5, 0.0, 0.0, -9.8, 0.01, 100.0, 0.03)  # q 100 rad/s
+    f = vectornav.encode_vnymr(
+        0.1, 0.2, 0.3, 1e-5, 2e-5, 3e-5, 0.0, 0.0, -9.8, 0.01, 100.0, 0.03
+    )  # q 100 rad/s
     (r,), c = feed_one(p, f)
     assert math.isnan(r.q) and r.p == 0.01 and c["out_of_range"] == 1
 
@@ -104,7 +124,13 @@ def test_limits_table_is_consistent():
         assert lim.lo < lim.hi and lim.unit and lim.why, name
         assert value_in_range(name, lim.lo) and value_in_range(name, lim.hi)
         assert not value_in_range(name, float("nan")) and not value_in_range(name, float("inf"))
-    assert list(in_range("lat", [0.0, 90.0, 90.0001, float("nan"), -float("inf")])) == [True, True, False, False, False]
+    assert list(in_range("lat", [0.0, 90.0, 90.0001, float("nan"), -float("inf")])) == [
+        True,
+        True,
+        False,
+        False,
+        False,
+    ]
 
 
 def test_hdg_true_heading_from_deviation_and_variation():
@@ -125,7 +151,9 @@ def test_gga_without_geoid_separation_keeps_its_altitude():
     line = b"$GPGGA,204132.10,4205.733715,N,08802.040978,W,2,08,1.0,221.921,M,,,3,0138*15\r\n"  # OxTS, rst39
     p = nmea.NmeaParser()
     (g,), c = feed_one(p, line)
-    assert g.alt == 221.921 and g.alt_msl == 221.921 and g.undulation_assumed and c["no_geoid_separation"] == 1
+    assert (
+        g.alt == 221.921 and g.alt_msl == 221.921 and g.undulation_assumed and c["no_geoid_separation"] == 1
+    )
     (g,), _ = feed_one(nmea.NmeaParser(geoid_separation_m=-33.83), line)  # the local value, if known
     assert g.alt == pytest.approx(221.921 - 33.83, abs=1e-9) and g.undulation == -33.83
     with pytest.raises(ValueError):
@@ -134,9 +162,11 @@ def test_gga_without_geoid_separation_keeps_its_altitude():
 
 def _inspva_with_percent_in_header():
     # a long-header INSPVAA whose port field carries a '%' (a NovAtel-format receiver's port name)
-    body = (b"INSPVAA,COM%1,0,67.5,FINESTEERING,2209,490558.000,02000020,18bc,16809;2209,490558.000000000,"
-            b"51.15043714042,-114.03067871718,1080.3548,0.0051,-0.0014,-0.0012,-0.296402993,0.311887972,"
-            b"157.992156267,INS_SOLUTION_GOOD")
+    body = (
+        b"INSPVAA,COM%1,0,67.5,FINESTEERING,2209,490558.000,02000020,18bc,16809;2209,490558.000000000,"
+        b"51.15043714042,-114.03067871718,1080.3548,0.0051,-0.0014,-0.0012,-0.296402993,0.311887972,"
+        b"157.992156267,INS_SOLUTION_GOOD"
+    )
     return b"#" + body + b"*%08x\r\n" % novatel.novatel_crc32(body)
 
 

@@ -95,7 +95,7 @@ def test_other_pashr_replies_unknown():
 
 @pytest.mark.parametrize("talker", ["GN", "IN", "GL", "GA"])
 def test_talker_independent(talker):
-    body = GGA[3:GGA.index(b"*")].decode()
+    body = GGA[3 : GGA.index(b"*")].decode()
     r = one(wrap_ref(talker + body))
     assert r.talker == talker and r == one(GGA)._replace(talker=talker)
 
@@ -137,13 +137,21 @@ def test_too_long():
 
 def test_encoders_reproduce_vendor_sentences():
     assert nmea.encode_hdt(R(74.20)) == HDT
-    assert nmea.encode_pashr(59429.0, R(158.09), R(-0.30), R(0.31), 0.01, R(0.029), R(0.029), R(0.059), 1, 1) == PASHR
+    assert (
+        nmea.encode_pashr(59429.0, R(158.09), R(-0.30), R(0.31), 0.01, R(0.029), R(0.029), R(0.059), 1, 1)
+        == PASHR
+    )
 
 
 def test_encoder_round_trips():
     p = NmeaParser()
     lat, lon = -33.123456789, 151.987654321
-    (g,) = p.feed(nmea.encode_gga(86399.99, lat, lon, 1234.5678, undulation=22.25, quality=4, n_sat=17, hdop=0.7, talker="GN"), 0.0)
+    (g,) = p.feed(
+        nmea.encode_gga(
+            86399.99, lat, lon, 1234.5678, undulation=22.25, quality=4, n_sat=17, hdop=0.7, talker="GN"
+        ),
+        0.0,
+    )
     assert g.t_sample == pytest.approx(86399.99, abs=1e-9) and g.talker == "GN"
     assert abs(g.lat - lat) <= 0.5e-8 / 60 + 1e-12 and abs(g.lon - lon) <= 0.5e-8 / 60 + 1e-12
     assert abs(g.alt - 1234.5678) <= 1e-3 and g.undulation == 22.25 and (g.quality, g.n_sat) == (4, 17)

@@ -9,17 +9,23 @@ from wind_node.io.parsers import novatel
 from wind_node.io.parsers.novatel import NovatelParser
 
 R = math.radians
-INSPVAA = (b"#INSPVAA,USB1,0,67.5,FINESTEERING,2209,490558.000,02000020,18bc,16809;2209,490558.000000000,"
-           b"51.15043714042,-114.03067871718,1080.3548,0.0051,-0.0014,-0.0012,-0.296402993,0.311887972,"
-           b"157.992156267,INS_SOLUTION_GOOD*cc698020\r\n")
-INSPVASA = (b"%INSPVASA,2209,490712.000;2209,490712.000000000,51.15043713712,-114.03067872932,1080.3580,"
-            b"0.0014,-0.0007,0.0015,-0.293782412,0.302470613,157.989827209,INS_SOLUTION_GOOD*a87ab88b\r\n")
-RAWIMUSA = (b"%RAWIMUSA,2209,491612.254;2209,491612.253588,ea5afe00,329303960,-2512321,4410363,309705,"
-            b"607017,-1009773*1fb76c28\r\n")
+INSPVAA = (
+    b"#INSPVAA,USB1,0,67.5,FINESTEERING,2209,490558.000,02000020,18bc,16809;2209,490558.000000000,"
+    b"51.15043714042,-114.03067871718,1080.3548,0.0051,-0.0014,-0.0012,-0.296402993,0.311887972,"
+    b"157.992156267,INS_SOLUTION_GOOD*cc698020\r\n"
+)
+INSPVASA = (
+    b"%INSPVASA,2209,490712.000;2209,490712.000000000,51.15043713712,-114.03067872932,1080.3580,"
+    b"0.0014,-0.0007,0.0015,-0.293782412,0.302470613,157.989827209,INS_SOLUTION_GOOD*a87ab88b\r\n"
+)
+RAWIMUSA = (
+    b"%RAWIMUSA,2209,491612.254;2209,491612.253588,ea5afe00,329303960,-2512321,4410363,309705,"
+    b"607017,-1009773*1fb76c28\r\n"
+)
 
 
 def test_crc_is_not_zlib():
-    body = INSPVAA[1:INSPVAA.index(b"*")]
+    body = INSPVAA[1 : INSPVAA.index(b"*")]
     assert novatel.novatel_crc32(body) == 0xCC698020
     assert zlib.crc32(body) == 0x3A9A62E3  # the reference's warning: zlib differs
 
@@ -35,10 +41,30 @@ def test_inspvaa_long_header():
 
 def test_inspvasa_short_header_and_encoder():
     (r,) = NovatelParser().feed(INSPVASA, 1.0)
-    assert (r.week, r.t_sample, r.lat, r.lon, r.height) == (2209, 490712.0, 51.15043713712, -114.03067872932, 1080.358)
+    assert (r.week, r.t_sample, r.lat, r.lon, r.height) == (
+        2209,
+        490712.0,
+        51.15043713712,
+        -114.03067872932,
+        1080.358,
+    )
     assert (r.v_n, r.v_e, r.v_u, r.azimuth) == (0.0014, -0.0007, 0.0015, R(157.989827209))
-    assert novatel.encode_inspvasa(2209, 490712.0, 51.15043713712, -114.03067872932, 1080.358, 0.0014, -0.0007,
-                                   0.0015, R(-0.293782412), R(0.302470613), R(157.989827209)) == INSPVASA
+    assert (
+        novatel.encode_inspvasa(
+            2209,
+            490712.0,
+            51.15043713712,
+            -114.03067872932,
+            1080.358,
+            0.0014,
+            -0.0007,
+            0.0015,
+            R(-0.293782412),
+            R(0.302470613),
+            R(157.989827209),
+        )
+        == INSPVASA
+    )
 
 
 def test_rawimusa():
@@ -48,7 +74,14 @@ def test_rawimusa():
 
 
 def test_stream_garbage_split_and_bad_crc():
-    stream = b"junk%%#" + INSPVAA + b"\x00\xff" + RAWIMUSA[:30] + INSPVASA + RAWIMUSA.replace(b"*1fb76c28", b"*1fb76c29")
+    stream = (
+        b"junk%%#"
+        + INSPVAA
+        + b"\x00\xff"
+        + RAWIMUSA[:30]
+        + INSPVASA
+        + RAWIMUSA.replace(b"*1fb76c28", b"*1fb76c29")
+    )
     ref = NovatelParser().feed(INSPVAA + INSPVASA, 0.0)
     for i in range(0, len(stream), 7):
         p = NovatelParser()

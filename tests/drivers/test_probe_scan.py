@@ -20,7 +20,9 @@ def test_marked_assumed():
 
 
 def test_decode_hand_written_line():
-    (r,) = ProbeScanParser().feed(line("PSCAN,17,12.340000,70000.00,4500.000,12.500,-3.250,15.000,0.4500"), 2.0)
+    (r,) = ProbeScanParser().feed(
+        line("PSCAN,17,12.340000,70000.00,4500.000,12.500,-3.250,15.000,0.4500"), 2.0
+    )
     assert (r.seq, r.t_sample, r.t_rx) == (17, 12.34, 2.0)
     assert (r.p_si, r.q_ci, r.dp_alpha, r.dp_beta) == (70000.0, 4500.0, 12.5, -3.25)
     assert r.T_total == pytest.approx(288.15, abs=1e-12) and r.rh == 0.45 and r.gap == 1
@@ -41,8 +43,16 @@ def test_sequence_counter():
 
 
 def test_round_trip_resolution():
-    v = dict(seq=70000, t_sample=123456.7890123, p_si=101325.456, q_ci=12345.6789, dp_alpha=-1234.5678,
-             dp_beta=0.0004, T_total=250.1234, rh=0.98765)
+    v = dict(
+        seq=70000,
+        t_sample=123456.7890123,
+        p_si=101325.456,
+        q_ci=12345.6789,
+        dp_alpha=-1234.5678,
+        dp_beta=0.0004,
+        T_total=250.1234,
+        rh=0.98765,
+    )
     (r,) = ProbeScanParser().feed(ps.encode_pscan(**v), 0.0)
     assert r.seq == 70000 % 65536
     assert abs(r.t_sample - v["t_sample"]) <= 5e-7

@@ -202,5 +202,6 @@ def test_utc_clock_outlier_across_a_wrap_boundary():
 
 def test_stamp_to_ns_range():
     from wind_node.io.parsers.stamping import stamp_to_ns
+
     assert stamp_to_ns(1.5) == 1_500_000_000
     assert stamp_to_ns(float("nan")) is None and stamp_to_ns(2.2e9) is None and stamp_to_ns(-1.0) is None

@@ -1,4 +1,5 @@
 """Fault-injection tests (issue 18): full disk, damaged bags, bad values, bad files."""
+
 import itertools
 import os
 import subprocess
@@ -22,8 +23,9 @@ def small_disk(tmp_path):
     """A 512-KiB tmpfs (a disk that fills): needs root; skipped where mount is not allowed."""
     mnt = tmp_path / 'disk'
     mnt.mkdir()
-    got = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=512k', 'tmpfs', str(mnt)],
-                         capture_output=True, text=True)
+    got = subprocess.run(
+        ['mount', '-t', 'tmpfs', '-o', 'size=512k', 'tmpfs', str(mnt)], capture_output=True, text=True
+    )
     if got.returncode:
         pytest.skip(f'cannot mount a tmpfs: {got.stderr.strip()}')
     yield mnt
@@ -33,10 +35,10 @@ def small_disk(tmp_path):
 @pytest.fixture(scope='session')
 def small_flight(tmp_path_factory):
     """A 15-s simulated level flight: (simulation result, recording path, installation file)."""
-    from wind_node.analysis.sim.recording import write_simulation
     from wind_node.analysis.sim import get_scenario, simulate
+    from wind_node.analysis.sim.recording import write_simulation
+
     d = tmp_path_factory.mktemp('flight')
     res = simulate(get_scenario('level', seed=3, duration_scale=0.05))
     write_simulation(res, str(d / 'flight'))
     return res, d / 'flight' / 'recording', d / 'flight' / 'installation.yaml'
-

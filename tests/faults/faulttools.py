@@ -1,4 +1,5 @@
 """Helpers of the fault tests (a module name of its own: test directories share one sys.path)."""
+
 import os
 import subprocess
 import sys
@@ -10,5 +11,11 @@ ROOT = Path(__file__).resolve().parents[2]
 def windcomp(*args, timeout=180, **kw):
     """``python3 -m wind_node ARGS`` with this worktree first on the path."""
     env = dict(os.environ, PYTHONPATH=str(ROOT), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    return subprocess.run([sys.executable, '-m', 'wind_node', *map(str, args)],
-                          capture_output=True, text=True, timeout=timeout, env=env, **kw)
+    return subprocess.run(
+        [sys.executable, '-m', 'wind_node', *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+        **kw,
+    )

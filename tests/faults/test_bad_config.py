@@ -1,5 +1,6 @@
 """Installation files that are wrong (issue 18): every one refused with exit 2 and one line on
 stderr naming the file and the problem, never a traceback and never a silently wrong default."""
+
 from __future__ import annotations
 
 import time
@@ -30,7 +31,7 @@ def _set(key, value):
     lines = []
     for ln in BASE.splitlines():
         if ln.strip().startswith(f'{key}:'):
-            ln = ln[:ln.index(key)] + f'{key}: {value}'
+            ln = ln[: ln.index(key)] + f'{key}: {value}'
         lines.append(ln)
     out = '\n'.join(lines) + '\n'
     assert f'{key}: {value}' in out
@@ -39,8 +40,16 @@ def _set(key, value):
 
 def _refused(capsys, path, *needles):
     """`windcomp process` with the file: exit 2, one stderr line naming the file and ``needles``."""
-    rc = cli.main(['process', str(path.parent / 'no-recording'), '--config', str(path), '--out',
-                   str(path.parent / 'out')])
+    rc = cli.main(
+        [
+            'process',
+            str(path.parent / 'no-recording'),
+            '--config',
+            str(path),
+            '--out',
+            str(path.parent / 'out'),
+        ]
+    )
     err = capsys.readouterr().err
     assert rc == 2, err
     lines = err.strip().splitlines()
@@ -53,8 +62,12 @@ def _refused(capsys, path, *needles):
 
 def test_misspelt_key_is_refused_with_a_did_you_mean(tmp_path, capsys):
     text = BASE.replace('heading_offset_deg:', 'heading_offset:')
-    line = _refused(capsys, _with(tmp_path, text), 'unknown parameter wind_node.heading_offset',
-                    'did you mean heading_offset_deg?')
+    line = _refused(
+        capsys,
+        _with(tmp_path, text),
+        'unknown parameter wind_node.heading_offset',
+        'did you mean heading_offset_deg?',
+    )
     assert line
 
 
@@ -73,15 +86,18 @@ def test_duplicated_key(tmp_path, capsys):
     _refused(capsys, _with(tmp_path, text), "duplicated key 'lever_arm'", 'first at line')
 
 
-@pytest.mark.parametrize('key, value, needle', [
-    ('max_flow_angle_deg', '0', 'max_flow_angle_deg'),
-    ('max_flow_angle_deg', '-5', 'max_flow_angle_deg'),
-    ('k_factor', '[1.0e-6, 0.0]', 'k_factor'),
-    ('temperature_recovery', '0', 'temperature_recovery'),
-    ('lever_arm', '[[1, 2], 3, 4]', 'lever_arm must be a list of numbers'),
-    ('pressure_delay_s', '1' + '0' * 400, 'number too large'),
-    ('lever_arm', '[1e400, 0, 0]', 'lever_arm'),
-])
+@pytest.mark.parametrize(
+    'key, value, needle',
+    [
+        ('max_flow_angle_deg', '0', 'max_flow_angle_deg'),
+        ('max_flow_angle_deg', '-5', 'max_flow_angle_deg'),
+        ('k_factor', '[1.0e-6, 0.0]', 'k_factor'),
+        ('temperature_recovery', '0', 'temperature_recovery'),
+        ('lever_arm', '[[1, 2], 3, 4]', 'lever_arm must be a list of numbers'),
+        ('pressure_delay_s', '1' + '0' * 400, 'number too large'),
+        ('lever_arm', '[1e400, 0, 0]', 'lever_arm'),
+    ],
+)
 def test_nonsense_values(tmp_path, capsys, key, value, needle):
     _refused(capsys, _with(tmp_path, _set(key, value)), needle)
 
@@ -89,8 +105,8 @@ def test_nonsense_values(tmp_path, capsys, key, value, needle):
 def test_flow_angle_models_with_zero_coefficients(tmp_path, capsys):
     aventech = (ROOT / 'config' / 'aimms20-wingpod.yaml').read_text()
     import re
-    zero = re.sub(r'aventech_coefficients:.*', 'aventech_coefficients: [0, 0, 0, 0, 0, 0, 0, 0, 0]',
-                  aventech)
+
+    zero = re.sub(r'aventech_coefficients:.*', 'aventech_coefficients: [0, 0, 0, 0, 0, 0, 0, 0, 0]', aventech)
     _refused(capsys, _with(tmp_path, zero), 'aventech_coefficients')
     ncar = (ROOT / 'config' / 'ncar-gv.yaml').read_text()
     zero = re.sub(r'radome_alpha:.*', 'radome_alpha: [0.0, 0.0, 0.0]', ncar)
@@ -126,8 +142,7 @@ def test_alias_bomb_and_deep_nesting_are_refused_quickly(tmp_path, capsys):
 
 
 def test_scalar_alias_still_allowed(tmp_path):
-    text = _set('alpha_offset_deg', '&off 0.5').replace('beta_offset_deg: 0.0',
-                                                         'beta_offset_deg: *off')
+    text = _set('alpha_offset_deg', '&off 0.5').replace('beta_offset_deg: 0.0', 'beta_offset_deg: *off')
     if 'beta_offset_deg: *off' not in text:
         pytest.skip('the base file writes beta_offset_deg differently')
     inst = load_config(_with(tmp_path, text))

@@ -1,6 +1,7 @@
 """Bad input gives exit status 2 and one line on stderr naming the file and the problem, never a
 traceback (issue 18): broken bags for play/run --replay/info/recover, impossible numbers on the
 command line, a failed process, numpy's warnings."""
+
 from __future__ import annotations
 
 import shutil
@@ -20,9 +21,9 @@ def broken(tmp_path_factory, small_flight):
     (d / 'empty.mcap').write_bytes(b'')
     (d / 'random.mcap').write_bytes(np.random.default_rng(1).bytes(5000))
     data = next(rec.glob('*.mcap')).read_bytes()
-    (d / 'cut.mcap').write_bytes(data[:len(data) // 3])
+    (d / 'cut.mcap').write_bytes(data[: len(data) // 3])
     (d / 'cutbag').mkdir()
-    (d / 'cutbag' / 'cutbag_0.mcap').write_bytes(data[:len(data) // 3])
+    (d / 'cutbag' / 'cutbag_0.mcap').write_bytes(data[: len(data) // 3])
     return d
 
 
@@ -36,11 +37,16 @@ def _one_line(proc, *needles):
     return lines[0]
 
 
-@pytest.mark.parametrize('name, problem', [('emptydir', 'not a rosbag2 bag'),
-                                           ('empty.mcap', 'not an MCAP file'),
-                                           ('random.mcap', 'not an MCAP file'),
-                                           ('cut.mcap', 'truncated'),
-                                           ('cutbag', 'truncated')])
+@pytest.mark.parametrize(
+    'name, problem',
+    [
+        ('emptydir', 'not a rosbag2 bag'),
+        ('empty.mcap', 'not an MCAP file'),
+        ('random.mcap', 'not an MCAP file'),
+        ('cut.mcap', 'truncated'),
+        ('cutbag', 'truncated'),
+    ],
+)
 @pytest.mark.parametrize('command', ['play', 'run --replay', 'info'])
 def test_broken_bags(broken, small_flight, command, name, problem):
     path = broken / name
@@ -63,23 +69,25 @@ def test_recover_errors(broken, tmp_path):
     folder.mkdir()
     for name in ('a', 'b'):
         with BagWriter(tmp_path / name) as w:
-            w.write_columns('/probe/static_pressure', {'stamp_ns': [1, 2],
-                                                       'fluid_pressure': [1.0, 2.0]})
+            w.write_columns('/probe/static_pressure', {'stamp_ns': [1, 2], 'fluid_pressure': [1.0, 2.0]})
         shutil.copy(tmp_path / name / f'{name}_0.mcap', folder / f'{name}.mcap')
     _one_line(windcomp('recover', folder), str(folder), 'not one bag')
 
 
-@pytest.mark.parametrize('args, needle', [
-    (['process', 'REC', '--config', 'CFG', '--out', 'OUT', '--window', 'inf'], '--window'),
-    (['process', 'REC', '--config', 'CFG', '--out', 'OUT', '--window', '0'], '--window'),
-    (['process', 'REC', '--config', 'CFG', '--out', 'OUT', '--window', 'nan'], '--window'),
-    (['run', '--config', 'CFG', '--duration', '-1', '--no-display'], '--duration'),
-    (['run', '--config', 'CFG', '--duration', 'nan', '--no-display'], '--duration'),
-    (['run', '--config', 'CFG', '--rate', 'nan', '--no-display'], '--rate'),
-    (['run', '--config', 'CFG', '--replay', 'REC', '--rate', '-2', '--no-display'], '--rate'),
-    (['play', 'REC', '--rate', 'nan'], '--rate'),
-    (['record', 'OUT', '--duration', 'nan'], '--duration'),
-])
+@pytest.mark.parametrize(
+    'args, needle',
+    [
+        (['process', 'REC', '--config', 'CFG', '--out', 'OUT', '--window', 'inf'], '--window'),
+        (['process', 'REC', '--config', 'CFG', '--out', 'OUT', '--window', '0'], '--window'),
+        (['process', 'REC', '--config', 'CFG', '--out', 'OUT', '--window', 'nan'], '--window'),
+        (['run', '--config', 'CFG', '--duration', '-1', '--no-display'], '--duration'),
+        (['run', '--config', 'CFG', '--duration', 'nan', '--no-display'], '--duration'),
+        (['run', '--config', 'CFG', '--rate', 'nan', '--no-display'], '--rate'),
+        (['run', '--config', 'CFG', '--replay', 'REC', '--rate', '-2', '--no-display'], '--rate'),
+        (['play', 'REC', '--rate', 'nan'], '--rate'),
+        (['record', 'OUT', '--duration', 'nan'], '--duration'),
+    ],
+)
 def test_impossible_numbers(small_flight, tmp_path, args, needle):
     res, rec, inst = small_flight
     subst = {'REC': rec, 'CFG': inst, 'OUT': tmp_path / 'out'}
@@ -93,6 +101,7 @@ def test_failed_process_leaves_no_bag(small_flight, tmp_path):
     res, rec, inst = small_flight
     empty = tmp_path / 'empty_probe'
     from wind_node.io.bag import read_bag
+
     data = read_bag(rec)
     with BagWriter(empty) as w:
         for topic, cols in data.items():
@@ -102,8 +111,7 @@ def test_failed_process_leaves_no_bag(small_flight, tmp_path):
                 w.write_columns(topic, cols)
     out = tmp_path / 'out'
     for _ in range(2):
-        _one_line(windcomp('process', empty, '--config', inst, '--out', out, '--quiet'),
-                  'no probe samples')
+        _one_line(windcomp('process', empty, '--config', inst, '--out', out, '--quiet'), 'no probe samples')
         assert not out.exists()
 
 
@@ -112,6 +120,7 @@ def test_garbage_values_give_no_numpy_warnings(small_flight, tmp_path):
     RuntimeWarning on stderr."""
     res, rec, inst = small_flight
     from wind_node.io.bag import read_bag
+
     data = read_bag(rec)
     rng = np.random.default_rng(2)
     bad = tmp_path / 'bad'
@@ -119,8 +128,7 @@ def test_garbage_values_give_no_numpy_warnings(small_flight, tmp_path):
         for topic, cols in data.items():
             cols = dict(cols)
             for k, v in cols.items():
-                if k not in ('stamp_ns', 'log_time_ns') and isinstance(v, np.ndarray) and \
-                        v.dtype.kind == 'f':
+                if k not in ('stamp_ns', 'log_time_ns') and isinstance(v, np.ndarray) and v.dtype.kind == 'f':
                     v = v.copy()
                     hit = rng.random(v.shape) < 0.05
                     v[hit] = rng.choice([np.nan, np.inf, -np.inf, 1e30, -999.0], hit.sum())

@@ -4,6 +4,7 @@ it wrote recoverable, exits non-zero, honours SIGTERM within a second; the graph
 Faults are injected twice: a writer whose disk refuses bytes past a budget (ENOSPC, as write(2)
 does: the part that fits, then the error), and a real 512-KiB tmpfs under the commands.
 """
+
 from __future__ import annotations
 
 import errno
@@ -26,8 +27,11 @@ T0 = 1_700_000_000_000_000_000
 
 
 def _fp(i: int) -> bytes:
-    p = cdr.encode('sensor_msgs/msg/FluidPressure', {'stamp_ns': [T0 + i * 10_000_000],
-                                                     'fluid_pressure': [float(i)]}, 'probe')
+    p = cdr.encode(
+        'sensor_msgs/msg/FluidPressure',
+        {'stamp_ns': [T0 + i * 10_000_000], 'fluid_pressure': [float(i)]},
+        'probe',
+    )
     return cdr.as_u8(p.buffer).tobytes()
 
 
@@ -84,8 +88,21 @@ def test_writer_on_a_full_disk_keeps_its_whole_chunks(tmp_path, monkeypatch):
 
 def _replay_cmd(flight, out, rate, domain_id):
     res, rec, inst = flight
-    return ['run', '--config', inst, '--replay', rec, '--rate', rate, '--record', out,
-            '--domain-id', domain_id, '--no-display', '--quiet']
+    return [
+        'run',
+        '--config',
+        inst,
+        '--replay',
+        rec,
+        '--rate',
+        rate,
+        '--record',
+        out,
+        '--domain-id',
+        domain_id,
+        '--no-display',
+        '--quiet',
+    ]
 
 
 def test_run_replay_record_on_a_full_disk(small_flight, small_disk, tmp_path, domain_id):
@@ -115,23 +132,40 @@ def test_run_replay_record_on_a_full_disk(small_flight, small_disk, tmp_path, do
             np.testing.assert_array_equal(cols['stamp_ns'], inputs[topic]['stamp_ns'][:n])
 
 
-def test_record_on_a_full_disk_stops_at_sigterm_within_a_second(small_flight, small_disk,
-                                                                 domain_id):
+def test_record_on_a_full_disk_stops_at_sigterm_within_a_second(small_flight, small_disk, domain_id):
     """`windcomp record OUT` (another process plays the flight) on a full tmpfs: the ERROR line
     comes at once, the recorder goes on running (no spinning, no growth), SIGTERM ends it
     within a second with status 1."""
     res, rec, inst = small_flight
     out = small_disk / 'rec'
     env = dict(os.environ, PYTHONPATH=str(ROOT), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    recorder = subprocess.Popen([sys.executable, '-m', 'wind_node', 'record', str(out),
-                                 '--domain-id', str(domain_id)], stderr=subprocess.PIPE,
-                                stdout=subprocess.PIPE, text=True, env=env)
+    recorder = subprocess.Popen(
+        [sys.executable, '-m', 'wind_node', 'record', str(out), '--domain-id', str(domain_id)],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     player = None
     try:
         time.sleep(3.0)
-        player = subprocess.Popen([sys.executable, '-m', 'wind_node', 'play', str(rec), '--rate',
-                                   '4', '--loop', '--domain-id', str(domain_id)],
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+        player = subprocess.Popen(
+            [
+                sys.executable,
+                '-m',
+                'wind_node',
+                'play',
+                str(rec),
+                '--rate',
+                '4',
+                '--loop',
+                '--domain-id',
+                str(domain_id),
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            env=env,
+        )
         lines = []
         deadline = time.monotonic() + 90
         while time.monotonic() < deadline:

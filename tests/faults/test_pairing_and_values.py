@@ -1,14 +1,15 @@
 """`process` pairs inputs by header stamp and never turns an impossible value into a valid
 wind (issue 18). The reference is the same flight processed from its clean recording: every
 sample a fault does not touch is bit-identical to it; those it touches are NaN and flagged."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
 from msgs_adapters.convert import PROBE_TOPICS, columns_to_streams
-from wind_node.io.bag import BagWriter, read_bag
 from wind_node.analysis.processing import process_recording
+from wind_node.io.bag import BagWriter, read_bag
 from wind_node.io.config import load_config
 from wind_node.physics import estimator as est
 from wind_node.physics.pipeline import estimate_streams
@@ -54,6 +55,7 @@ def test_pairing_by_stamp_whatever_the_log_time(small_flight, reference, tmp_pat
         else:  # each message logged 0..300 ms after its stamp, in a topic's own way
             cols['log_time_ns'] = cols['stamp_ns'] + rng.integers(0, 300_000_000, n)
         return cols
+
     shifted = tmp_path / 'shifted'
     _rewrite(rec, shifted, edit)
     out = tmp_path / 'out'
@@ -77,6 +79,7 @@ def test_a_scan_missing_a_port_is_nan_and_counted(small_flight, reference, tmp_p
             keep = cols['stamp_ns'] != gone
             cols = {k: (v if isinstance(v, str) else v[keep]) for k, v in cols.items()}
         return cols
+
     holed = tmp_path / 'holed'
     _rewrite(rec, holed, edit)
     out = tmp_path / 'out'
@@ -94,9 +97,12 @@ def test_duplicate_stamps_with_a_missing_port_pair_by_occurrence():
     """Two scans share a stamp and the second lacks dp_beta: the first keeps all four of its
     values, the second is NaN on dp_beta only (not the first's values moved)."""
     from msgs_adapters.convert import probe_stream
+
     t = np.array([10, 20, 20, 30], np.int64)
-    cols = {topic: {'stamp_ns': t, 'fluid_pressure': np.arange(4.0) + 10 * i}
-            for i, topic in enumerate(PROBE_TOPICS)}
+    cols = {
+        topic: {'stamp_ns': t, 'fluid_pressure': np.arange(4.0) + 10 * i}
+        for i, topic in enumerate(PROBE_TOPICS)
+    }
     beta = '/probe/beta_pressure'
     cols[beta] = {'stamp_ns': t[[0, 1, 3]], 'fluid_pressure': np.array([30.0, 31.0, 33.0])}
     probe, missing = probe_stream(cols)
@@ -129,8 +135,7 @@ def test_impossible_values_are_rejected_not_interpolated(small_flight, reference
     bad[topic][col] = bad[topic][col].copy()
     bad[topic][col][k] = value
     air, counts = _estimate(bad, inst)
-    assert counts == {**counts_ref, f'rejected {limit_name}':
-                      counts_ref.get(f'rejected {limit_name}', 0) + 1}
+    assert counts == {**counts_ref, f'rejected {limit_name}': counts_ref.get(f'rejected {limit_name}', 0) + 1}
     ts = bad[topic]['stamp_ns'] / 1e9
     # the outputs whose interpolation would have used sample k: between its neighbours
     touched = (air['t'] > ts[k - 1]) & (air['t'] < ts[k + 1])
@@ -144,7 +149,9 @@ def test_impossible_values_are_rejected_not_interpolated(small_flight, reference
     assert np.all(air['flags'][touched] & est.NAN_BITS)
     for key in ('u', 'v', 'w', 'tas'):  # every other sample is the clean run's (to rounding: a
         # block holding a NaN may take the estimator's other backend)
-        np.testing.assert_allclose(air[key][~touched], air_ref[key][~touched], rtol=1e-12,
-                                   atol=1e-12, err_msg=key)
+        np.testing.assert_allclose(
+            air[key][~touched], air_ref[key][~touched], rtol=1e-12, atol=1e-12, err_msg=key
+        )
         assert not np.isnan(air[key][~touched]).any() or np.array_equal(
-            np.isnan(air[key][~touched]), np.isnan(air_ref[key][~touched]))
+            np.isnan(air[key][~touched]), np.isnan(air_ref[key][~touched])
+        )

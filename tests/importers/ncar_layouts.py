@@ -8,6 +8,7 @@ second (angles unwrapped first). Their mean over the record is exactly x_i, whic
 1 s must give the 1-Hz result up to what the estimator's nonlinearity and the finer rates make of
 the within-second slopes.
 """
+
 from __future__ import annotations
 
 import os
@@ -28,8 +29,10 @@ def read_file(path=GV):
     """{name: (dims, values, attrs)} and the global attributes of a netCDF file (netCDF4, no masking)."""
     with netCDF4.Dataset(path) as f:
         f.set_auto_maskandscale(False)
-        var = {k: (v.dimensions, np.array(v[:]), {a: v.getncattr(a) for a in v.ncattrs()})
-               for k, v in f.variables.items()}
+        var = {
+            k: (v.dimensions, np.array(v[:]), {a: v.getncattr(a) for a in v.ncattrs()})
+            for k, v in f.variables.items()
+        }
         gattrs = {a: f.getncattr(a) for a in f.ncattrs()}
     return var, gattrs
 

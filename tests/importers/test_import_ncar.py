@@ -1,4 +1,5 @@
 """The real NCAR GV recording: our estimator against NCAR nimbus's own solution in the file."""
+
 import os
 
 import numpy as np

@@ -7,15 +7,16 @@ mean-preserving upsampling, so each record's mean is the 1-Hz value, as in nimbu
 The 1-Hz result they are held to is the estimator on the 1-Hz file, itself held to NCAR's own
 solution by ``test_import_ncar.py``.
 """
+
 import calendar
 import os
 import subprocess
 import sys
 
+import ncar_layouts as L
 import numpy as np
 import pytest
 
-import ncar_layouts as L
 from msgs_adapters.convert import columns_to_air
 from wind_node.io.bag import read_bag
 from wind_node.io.config import load_config
@@ -26,13 +27,23 @@ from wind_node.physics.estimator import estimate
 CFG = os.path.join(L.ROOT, "config", "ncar-gv.yaml")
 WIND_KEYS = ("u", "v", "w", "tas", "alpha", "beta", "T_s")
 # probe, attitude at their sensors' rates or near them, GPS at 5 Hz, slow ones at 1 Hz
-MIXED = ({n: 25 for n in ("PSXC", "QCXC", "ADIFR", "BDIFR", "RTH1", "THDG")} | {"ROLL": 50, "PITCH": 50}
-         | {n: 5 for n in ("GGVEW", "GGVNS", "GGVSPD", "GGALT")} | {"LATC": -1, "LONC": -1})
+MIXED = (
+    {n: 25 for n in ("PSXC", "QCXC", "ADIFR", "BDIFR", "RTH1", "THDG")}
+    | {"ROLL": 50, "PITCH": 50}
+    | {n: 5 for n in ("GGVEW", "GGVNS", "GGVSPD", "GGALT")}
+    | {"LATC": -1, "LONC": -1}
+)
 
 
 def windcomp(*args, env=None):
-    return subprocess.run([sys.executable, "-m", "wind_node", *args], capture_output=True, text=True,
-                          cwd=L.ROOT, env=env, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "wind_node", *args],
+        capture_output=True,
+        text=True,
+        cwd=L.ROOT,
+        env=env,
+        timeout=300,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -83,10 +94,17 @@ def test_25hz_file_imported_processed_and_averaged_agrees_with_the_1hz_file(tmp_
     epoch = calendar.timegm((2013, 10, 1, 0, 0, 0))  # the Time units of the file
     t_rec_ns = (var["Time"][1].astype(np.int64) + epoch) * 1_000_000_000
     want = (t_rec_ns[:, None] + np.arange(25)[None, :] * 40_000_000).ravel()
-    for topic in ("/probe/static_pressure", "/ins/imu", "/ins/velocity", "/air/total_temperature", "/ncar/wind"):
+    for topic in (
+        "/probe/static_pressure",
+        "/ins/imu",
+        "/ins/velocity",
+        "/air/total_temperature",
+        "/ncar/wind",
+    ):
         np.testing.assert_array_equal(cols[topic]["stamp_ns"], want, err_msg=topic)
-    np.testing.assert_allclose(cols["/probe/alpha_pressure"]["fluid_pressure"],
-                               var["ADIFR"][1].astype(float).ravel() * 100.0)
+    np.testing.assert_allclose(
+        cols["/probe/alpha_pressure"]["fluid_pressure"], var["ADIFR"][1].astype(float).ravel() * 100.0
+    )
     p = windcomp("process", str(rec), "--config", CFG, "--out", str(out))
     assert p.returncode == 0, p.stderr
     air = columns_to_air(read_bag(str(out)))
@@ -119,8 +137,11 @@ def test_mixed_rates_each_variable_at_its_own_rate(tmp_path, inst, one_hz):
     rec = np.searchsorted(r1.streams["probe"]["t_ns"], air["t_ns"], side="right") - 1
     flagged = air["flags"] != 0
     assert set(np.unique(rec[flagged])) == {0, 300}
-    assert set(np.unique(air["flags"][flagged])) <= {estimator.NO_INS | estimator.HUMIDITY_ASSUMED,
-                                                      estimator.HUMIDITY_ASSUMED, estimator.NO_INS}
+    assert set(np.unique(air["flags"][flagged])) <= {
+        estimator.NO_INS | estimator.HUMIDITY_ASSUMED,
+        estimator.HUMIDITY_ASSUMED,
+        estimator.NO_INS,
+    }
     assert_agrees(averaged(air, r1.streams["probe"]["t_ns"]), a1, slice(1, -1))
 
 
@@ -137,11 +158,31 @@ def test_netcdf4_file_reads_as_its_netcdf3_twin(tmp_path, inst):
 
 
 # ---------------------------------------------------------------- other names and units
-RENAMED = {"PSXC": "PSFDC", "QCXC": "QCFC", "RTH1": "RTHL1", "ATX": "ATRL", "EWX": "EW_DPL", "ROLL": "ROLL_IRS2",
-           "PITCH": "PITCH_IRS2", "THDG": "THDG_IRS2", "GGVEW": "VEWC", "GGVNS": "VNSC", "GGVSPD": "VSPD",
-           "LATC": "GGLAT", "LONC": "GGLON", "GGALT": "GGALT_NVTL", "TASX": "TASF", "ATTACK": "AKRD", "SSLIP": "SSRD"}
-UNITS = {"PSXC": ("Pa", 100.0, 0.0), "RTH1": ("K", 1.0, 273.15), "GGALT": ("ft", 1 / 0.3048, 0.0),
-         "GGVSPD": ("knots", 3600 / 1852.0, 0.0)}
+RENAMED = {
+    "PSXC": "PSFDC",
+    "QCXC": "QCFC",
+    "RTH1": "RTHL1",
+    "ATX": "ATRL",
+    "EWX": "EW_DPL",
+    "ROLL": "ROLL_IRS2",
+    "PITCH": "PITCH_IRS2",
+    "THDG": "THDG_IRS2",
+    "GGVEW": "VEWC",
+    "GGVNS": "VNSC",
+    "GGVSPD": "VSPD",
+    "LATC": "GGLAT",
+    "LONC": "GGLON",
+    "GGALT": "GGALT_NVTL",
+    "TASX": "TASF",
+    "ATTACK": "AKRD",
+    "SSLIP": "SSRD",
+}
+UNITS = {
+    "PSXC": ("Pa", 100.0, 0.0),
+    "RTH1": ("K", 1.0, 273.15),
+    "GGALT": ("ft", 1 / 0.3048, 0.0),
+    "GGVSPD": ("knots", 3600 / 1852.0, 0.0),
+}
 
 
 def test_renamed_layout_with_other_units_gives_the_same_result(tmp_path, inst, one_hz):
@@ -273,8 +314,9 @@ def test_nimbus_full_layout_parked_on_the_ground(tmp_path, inst):
     np.testing.assert_allclose(r.streams["probe"]["p_si"], var["PSXC"][1] * 100.0)
     np.testing.assert_allclose(r.streams["temperature"]["T_total"], var["RTX"][1] + 273.15)
     # ellipsoidal altitude: GGALT (MSL) plus the geoid height above WGS-84 the file carries
-    np.testing.assert_allclose(r.streams["fix"]["alt"], var["GGALT"][1].astype(float) + var["GGEOIDHT"][1],
-                               rtol=1e-6)
+    np.testing.assert_allclose(
+        r.streams["fix"]["alt"], var["GGALT"][1].astype(float) + var["GGEOIDHT"][1], rtol=1e-6
+    )
     assert np.all(r.ref["TASX"] < 2.0)
 
 
@@ -363,9 +405,24 @@ def _sps_mismatch(p, var, g):
     return L.write(p, var, g)
 
 
-MALFORMED = ("random_bytes", "empty", "truncated", "truncated_header", "random_after_signature",
-             "truncated_netcdf4", "no_records", "one_record", "missing_adifr", "wrong_shape", "sps_length",
-             "time_backwards", "bad_units", "no_time", "time_units", "directory")
+MALFORMED = (
+    "random_bytes",
+    "empty",
+    "truncated",
+    "truncated_header",
+    "random_after_signature",
+    "truncated_netcdf4",
+    "no_records",
+    "one_record",
+    "missing_adifr",
+    "wrong_shape",
+    "sps_length",
+    "time_backwards",
+    "bad_units",
+    "no_time",
+    "time_units",
+    "directory",
+)
 
 
 @pytest.mark.parametrize("name", MALFORMED)
@@ -382,6 +439,7 @@ def test_malformed_files_one_line_exit_2(tmp_path, capsys):
     The first case runs as a process of its own, the others through the same entry point in this
     process (an interpreter start each cost ~1 s)."""
     from wind_node.cli import main
+
     for i, name in enumerate(MALFORMED):
         path, words = _case(tmp_path, name)
         argv = ["import", "ncar-netcdf", str(path), "--out", str(tmp_path / f"out_{name}")]

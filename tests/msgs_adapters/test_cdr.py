@@ -7,7 +7,6 @@ our decode. Decoded field values are compared, never bytes (Fast-CDR leaves padd
 from __future__ import annotations
 
 import importlib
-
 import zlib
 
 import numpy as np
@@ -66,7 +65,7 @@ def random_columns(msgtype: str, n: int, rng: np.random.Generator) -> dict:
         size = (n, *shape)
         if name.endswith('_ns'):
             # Negative times too: sec is floor-divided, nanosec stays in [0, 1e9).
-            values = rng.integers(-2**31 * 10**9, (2**31 - 1) * 10**9, size=size)
+            values = rng.integers(-(2**31) * 10**9, (2**31 - 1) * 10**9, size=size)
             values[:2] = [0, 1_700_000_000_999_999_999][:n]
         elif dtype.kind == 'f':
             values = rng.normal(0, 1e5, size=size)
@@ -92,7 +91,7 @@ def assert_same(expected: object, actual: object, what: str) -> None:
 
 def split(payloads: cdr.Payloads) -> list[bytes]:
     buf = cdr.as_u8(payloads.buffer)
-    return [buf[o:o + n].tobytes() for o, n in zip(payloads.offsets, payloads.lengths)]
+    return [buf[o : o + n].tobytes() for o, n in zip(payloads.offsets, payloads.lengths)]
 
 
 @pytest.mark.parametrize('msgtype', CONTRACT_TYPES)
@@ -109,8 +108,10 @@ def test_encode_is_read_by_rosbags_and_rclpy(msgtype):
     cls = rclpy_class(msgtype)
     for i, payload in enumerate(raw):
         ours = {name: value[i] for name, value in columns.items()}
-        for msg, who in ((cdr.TYPESTORE.deserialize_cdr(payload, msgtype), 'rosbags'),
-                         (deserialize_message(payload, cls), 'rclpy')):
+        for msg, who in (
+            (cdr.TYPESTORE.deserialize_cdr(payload, msgtype), 'rosbags'),
+            (deserialize_message(payload, cls), 'rclpy'),
+        ):
             for name, value in ours.items():
                 assert_same(value, reference(msg, name), f'{who} {msgtype} {name}[{i}]')
 
@@ -135,11 +136,11 @@ def test_decode_of_rosbags_and_rclpy_bytes(msgtype):
         rclpy_msgs.append(msg)
         rosbags_msgs.append(cdr.TYPESTORE.deserialize_cdr(serialize_message(msg), msgtype))
     for who, payloads in (
-            ('rclpy', [serialize_message(m) for m in rclpy_msgs]),
-            ('rosbags', [bytes(cdr.TYPESTORE.serialize_cdr(m, msgtype)) for m in rosbags_msgs])):
+        ('rclpy', [serialize_message(m) for m in rclpy_msgs]),
+        ('rosbags', [bytes(cdr.TYPESTORE.serialize_cdr(m, msgtype)) for m in rosbags_msgs]),
+    ):
         decoded = cdr.decode(msgtype, payloads)
-        assert set(decoded) == set(columns) | ({'frame_id'} if cdr.string_column(msgtype)
-                                               else set())
+        assert set(decoded) == set(columns) | ({'frame_id'} if cdr.string_column(msgtype) else set())
         for name, value in decoded.items():
             if name == 'frame_id':
                 assert list(value) == [m.header.frame_id for m in rclpy_msgs], who
@@ -159,9 +160,8 @@ def test_constant_frame_is_a_string_and_buffer_form_is_accepted():
     parts = split(payloads)
     offsets = np.array([int(order[i]) * 100 + 3 for i in range(n)], np.int64)
     for off, part in zip(offsets, parts):
-        buf[off:off + len(part)] = np.frombuffer(part, np.uint8)
-    decoded = cdr.decode('sensor_msgs/msg/FluidPressure',
-                         (buf, offsets, np.array([len(p) for p in parts])))
+        buf[off : off + len(part)] = np.frombuffer(part, np.uint8)
+    decoded = cdr.decode('sensor_msgs/msg/FluidPressure', (buf, offsets, np.array([len(p) for p in parts])))
     assert decoded['frame_id'] == 'probe'
     np.testing.assert_array_equal(decoded['fluid_pressure'], columns['fluid_pressure'])
     np.testing.assert_array_equal(decoded['stamp_ns'], columns['stamp_ns'])
@@ -172,8 +172,10 @@ def test_big_endian_payloads_are_decoded():
     stamp = cdr.TYPESTORE.types['builtin_interfaces/msg/Time'](sec=5, nanosec=7)
     header = cdr.TYPESTORE.types['std_msgs/msg/Header'](stamp=stamp, frame_id='probe')
     values = [msg(header=header, temperature=t, variance=0.25) for t in (-40.0, 15.5)]
-    raw = [bytes(cdr.TYPESTORE.serialize_cdr(m, 'sensor_msgs/msg/Temperature',
-                                             little_endian=False)) for m in values]
+    raw = [
+        bytes(cdr.TYPESTORE.serialize_cdr(m, 'sensor_msgs/msg/Temperature', little_endian=False))
+        for m in values
+    ]
     assert raw[0][:2] == b'\x00\x00'
     decoded = cdr.decode('sensor_msgs/msg/Temperature', raw)
     np.testing.assert_array_equal(decoded['temperature'], [-40.0, 15.5])
@@ -188,15 +190,20 @@ def test_diagnostic_array_falls_back_to_rosbags_objects():
     for i in range(3):
         arr = DiagnosticArray()
         arr.header.stamp.sec, arr.header.frame_id = 100 + i, ''
-        arr.status = [DiagnosticStatus(level=bytes([i % 3]), name=f'probe{i}', message='ok',
-                                       values=[KeyValue(key='rate', value=str(99.5 + i))])]
+        arr.status = [
+            DiagnosticStatus(
+                level=bytes([i % 3]),
+                name=f'probe{i}',
+                message='ok',
+                values=[KeyValue(key='rate', value=str(99.5 + i))],
+            )
+        ]
         msgs.append(arr)
     mt = 'diagnostic_msgs/msg/DiagnosticArray'
     assert not cdr.is_fixed_layout(mt)
     decoded = cdr.decode(mt, [serialize_message(m) for m in msgs])
     np.testing.assert_array_equal(decoded['stamp_ns'], [100e9, 101e9, 102e9])
-    assert [m.status[0].values[0].value for m in decoded['message']] == ['99.5', '100.5',
-                                                                        '101.5']
+    assert [m.status[0].values[0].value for m in decoded['message']] == ['99.5', '100.5', '101.5']
     again = split(cdr.encode(mt, {'message': decoded['message']}))
     back = [deserialize_message(p, DiagnosticArray) for p in again]
     assert [b.status[0].name for b in back] == ['probe0', 'probe1', 'probe2']
@@ -228,6 +235,7 @@ def test_empty_columns_have_the_decoded_dtypes():
 
 def _header_doubles_types():
     from msgs_adapters.ros import header_doubles_encoder
+
     return [t for t in CONTRACT_TYPES if header_doubles_encoder(t, 'base_link') is not None]
 
 
@@ -238,24 +246,26 @@ def test_small_batch_encoder_is_read_by_rosbags_and_rclpy(msgtype, n):
     header-plus-float64 type; its one-message path builds the payload from Python floats)
     against both deserialisers."""
     from msgs_adapters.ros import header_doubles_encoder
+
     enc = header_doubles_encoder(msgtype, 'base_link')
     rng = np.random.default_rng(11 + n)
     for trial in range(6):
         columns = random_columns(msgtype, max(n, 4), rng)
         if n == 1:  # one of the rows: NaN first, -inf and -0.0, plain numbers, inf last
-            columns = {k: v[trial % 4:trial % 4 + 1] for k, v in columns.items()}
+            columns = {k: v[trial % 4 : trial % 4 + 1] for k, v in columns.items()}
         if trial == 1:  # Python lists, as the drivers hand them over
             columns = {k: v.tolist() for k, v in columns.items()}
         raw = enc.encode(columns)
         assert len(raw) == n
         cls = rclpy_class(msgtype)
         for i, payload in enumerate(raw):
-            for msg, who in ((cdr.TYPESTORE.deserialize_cdr(payload, msgtype), 'rosbags'),
-                             (deserialize_message(payload, cls), 'rclpy')):
+            for msg, who in (
+                (cdr.TYPESTORE.deserialize_cdr(payload, msgtype), 'rosbags'),
+                (deserialize_message(payload, cls), 'rclpy'),
+            ):
                 assert msg.header.frame_id == 'base_link'
                 for name, value in columns.items():
-                    assert_same(np.asarray(value)[i], reference(msg, name),
-                                f'{who} {msgtype} {name}[{i}]')
+                    assert_same(np.asarray(value)[i], reference(msg, name), f'{who} {msgtype} {name}[{i}]')
 
 
 def test_contract_type_table_is_rosbags_jazzy_store():
@@ -269,13 +279,19 @@ def test_contract_type_table_is_rosbags_jazzy_store():
 
     store = get_typestore(Stores.ROS2_JAZZY)
     assert (jazzy_types.BASE, jazzy_types.NAME, jazzy_types.ARRAY, jazzy_types.SEQUENCE) == (
-        Nodetype.BASE, Nodetype.NAME, Nodetype.ARRAY, Nodetype.SEQUENCE)
+        Nodetype.BASE,
+        Nodetype.NAME,
+        Nodetype.ARRAY,
+        Nodetype.SEQUENCE,
+    )
     assert {s.msgtype for s in TOPICS.values()} <= set(jazzy_types.TYPES)
     for msgtype, (consts, fields, text, rihs) in jazzy_types.TYPES.items():
         want_consts, want_fields = store.fielddefs[msgtype]
         assert consts == tuple(tuple(c) for c in want_consts), msgtype
-        assert fields == tuple((n, (int(k), d if int(k) in (1, 2) else ((int(d[0][0]), d[0][1]), d[1])))
-                               for n, (k, d) in want_fields), msgtype
+        assert fields == tuple(
+            (n, (int(k), d if int(k) in (1, 2) else ((int(d[0][0]), d[0][1]), d[1])))
+            for n, (k, d) in want_fields
+        ), msgtype
         assert cdr.fielddefs(msgtype)[1] == fields
         assert text == store.generate_msgdef(msgtype, ros_version=2)[0] == cdr.msgdef(msgtype)
         assert rihs == store.hash_rihs01(msgtype) == cdr.type_hash(msgtype)
@@ -289,6 +305,7 @@ def test_codecs_and_bag_io_do_not_build_rosbags_typestore(tmp_path):
     typestore costs ~0.4 s of every command's start)."""
     import subprocess
     import sys
+
     code = (
         "import sys, numpy as np\n"
         "from wind_node.io.bag.writer import BagWriter\n"
@@ -299,6 +316,7 @@ def test_codecs_and_bag_io_do_not_build_rosbags_typestore(tmp_path):
         " 'fluid_pressure': np.ones(3)})\n"
         "c = read_bag(p)['/probe/static_pressure']\n"
         "assert list(c['fluid_pressure']) == [1.0] * 3 and c['frame_id'] == 'probe'\n"
-        "print(sorted(m for m in sys.modules if m.startswith('rosbags')))\n")
+        "print(sorted(m for m in sys.modules if m.startswith('rosbags')))\n"
+    )
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == '[]'

@@ -1,6 +1,7 @@
 """msgs_adapters.one_sample and ros.FixedEncoder: the live path's payloads, byte for byte those of
 the batch path (convert's columns through cdr.encode), with NaN, signed zeros and the INS
 driver's unknown-rate marks; and decoded back by cdr to the values the contract defines."""
+
 import math
 
 import numpy as np
@@ -18,7 +19,7 @@ T0 = 1_700_000_000 * 10**9
 def _payloads(msgtype, cols, frame):
     p = cdr.encode(msgtype, cols, frame)
     buf = cdr.as_u8(p.buffer).tobytes()
-    return [buf[o:o + n] for o, n in zip(p.offsets.tolist(), p.lengths.tolist())]
+    return [buf[o : o + n] for o, n in zip(p.offsets.tolist(), p.lengths.tolist())]
 
 
 def _specials(rng, n):
@@ -32,15 +33,22 @@ def _specials(rng, n):
 def _ins_records(n, seed):
     rng = np.random.default_rng(seed)
     t = T0 + np.arange(n, dtype=np.int64) * 10_000_000
-    att = {'t_ns': t.tolist(), 'roll': rng.uniform(-1, 1, n).tolist(),
-           'pitch': rng.uniform(-0.5, 0.5, n).tolist(),
-           'heading': rng.uniform(0, 2 * math.pi, n).tolist()}
+    att = {
+        't_ns': t.tolist(),
+        'roll': rng.uniform(-1, 1, n).tolist(),
+        'pitch': rng.uniform(-0.5, 0.5, n).tolist(),
+        'heading': rng.uniform(0, 2 * math.pi, n).tolist(),
+    }
     for k in ('p', 'q', 'r', 'a_x', 'a_y', 'a_z'):
         att[k] = _specials(rng, n).tolist()
     att['roll'][-1] = math.nan if n > 1 else att['roll'][-1]
     vel = {'t_ns': t.tolist(), **{k: _specials(rng, n).tolist() for k in ('v_n', 'v_e', 'v_d')}}
-    fix = {'t_ns': t.tolist(), 'lat': rng.uniform(-90, 90, n).tolist(),
-           'lon': rng.uniform(-180, 180, n).tolist(), 'alt': _specials(rng, n).tolist()}
+    fix = {
+        't_ns': t.tolist(),
+        'lat': rng.uniform(-90, 90, n).tolist(),
+        'lon': rng.uniform(-180, 180, n).tolist(),
+        'alt': _specials(rng, n).tolist(),
+    }
     known = (rng.uniform(size=n) > 0.3).astype(int).tolist()
     return att, vel, fix, known
 
@@ -49,10 +57,13 @@ def _ins_records(n, seed):
 def test_ins_payloads_are_those_of_the_batch_path(n):
     att, vel, fix, known = _ins_records(n, n)
     got = ins_payloads({IMU: att, VEL: vel, FIX: fix}, known_rates=known, known_vd=known)
-    cols = streams_to_columns({
-        'attitude': {k: np.asarray(v) for k, v in att.items()},
-        'velocity': {k: np.asarray(v) for k, v in vel.items()},
-        'fix': {k: np.asarray(v) for k, v in fix.items()}})
+    cols = streams_to_columns(
+        {
+            'attitude': {k: np.asarray(v) for k, v in att.items()},
+            'velocity': {k: np.asarray(v) for k, v in vel.items()},
+            'fix': {k: np.asarray(v) for k, v in fix.items()},
+        }
+    )
     unknown = np.asarray(known) == 0
     # the INS driver's mark of a source without body rates / vertical velocity (ins_node)
     for key in ('angular_velocity_covariance', 'linear_acceleration_covariance'):
@@ -80,8 +91,20 @@ def _air(n, seed, covariance=True):
     rng = np.random.default_rng(seed)
     keys = ['u', 'v', 'w', 'tas', 'alpha', 'beta', 'p_s', 'q_c', 'T_s', 'ua_x', 'ua_y', 'ua_z']
     if covariance:
-        keys += ['var_u', 'var_v', 'var_w', 'cov_uv', 'cov_uw', 'cov_vw', 'var_ua_x', 'var_ua_y',
-                 'var_ua_z', 'cov_ua_xy', 'cov_ua_xz', 'cov_ua_yz']
+        keys += [
+            'var_u',
+            'var_v',
+            'var_w',
+            'cov_uv',
+            'cov_uw',
+            'cov_vw',
+            'var_ua_x',
+            'var_ua_y',
+            'var_ua_z',
+            'cov_ua_xy',
+            'cov_ua_xz',
+            'cov_ua_yz',
+        ]
     air = {k: _specials(rng, n) for k in keys}
     air['t_ns'] = T0 + np.arange(n, dtype=np.int64) * 10_000_000
     return air
@@ -99,8 +122,9 @@ def test_output_payloads_are_those_of_the_batch_path(n, covariance):
     # a subset and another frame_id
     sub = output_payloads(air, ['/air_data/flow'], frames={'/air_data/flow': 'x'})
     assert list(sub) == ['/air_data/flow']
-    assert sub['/air_data/flow'] == _payloads(topic_spec('/air_data/flow').msgtype,
-                                              cols['/air_data/flow'], 'x')
+    assert sub['/air_data/flow'] == _payloads(
+        topic_spec('/air_data/flow').msgtype, cols['/air_data/flow'], 'x'
+    )
 
 
 def test_fixed_encoder_refuses_variable_types_and_matches_cdr():
@@ -108,28 +132,38 @@ def test_fixed_encoder_refuses_variable_types_and_matches_cdr():
         FixedEncoder('diagnostic_msgs/msg/DiagnosticArray', '')
     enc = fixed_encoder('sensor_msgs/msg/NavSatFix', 'a_longer_frame')
     vals = [-3, 65535, 1.5, -2.5, 3.25, *range(9), 2]
-    cols = {'stamp_ns': np.array([T0 + 123]), 'status.status': np.array([-3], np.int8),
-            'status.service': np.array([65535], np.uint16), 'latitude': np.array([1.5]),
-            'longitude': np.array([-2.5]), 'altitude': np.array([3.25]),
-            'position_covariance': np.arange(9.0)[None, :],
-            'position_covariance_type': np.array([2], np.uint8)}
-    assert enc.encode(T0 + 123, vals) == _payloads('sensor_msgs/msg/NavSatFix', cols,
-                                                    'a_longer_frame')[0]
+    cols = {
+        'stamp_ns': np.array([T0 + 123]),
+        'status.status': np.array([-3], np.int8),
+        'status.service': np.array([65535], np.uint16),
+        'latitude': np.array([1.5]),
+        'longitude': np.array([-2.5]),
+        'altitude': np.array([3.25]),
+        'position_covariance': np.arange(9.0)[None, :],
+        'position_covariance_type': np.array([2], np.uint8),
+    }
+    assert enc.encode(T0 + 123, vals) == _payloads('sensor_msgs/msg/NavSatFix', cols, 'a_longer_frame')[0]
 
 
 @pytest.mark.parametrize('n', [1, 6])
 def test_probe_payloads_are_those_of_the_batch_path(n):
     rng = np.random.default_rng(100 + n)
     t = (T0 + np.arange(n, dtype=np.int64) * 10_000_000).tolist()
-    scan = {'t_ns': t, **{k: _specials(rng, n).tolist() for k in PROBE_TOPICS.values()},
-            'temperature': {'t_ns': t, 'T_total': (250 + _specials(rng, n)).tolist()},
-            'humidity': {'t_ns': t, 'rh': rng.uniform(0, 1, n).tolist()}}
+    scan = {
+        't_ns': t,
+        **{k: _specials(rng, n).tolist() for k in PROBE_TOPICS.values()},
+        'temperature': {'t_ns': t, 'T_total': (250 + _specials(rng, n)).tolist()},
+        'humidity': {'t_ns': t, 'rh': rng.uniform(0, 1, n).tolist()},
+    }
     topics = [*PROBE_TOPICS, '/air/total_temperature', '/air/relative_humidity']
     got = probe_payloads(scan, topics)
-    cols = streams_to_columns({
-        'probe': {'t_ns': np.asarray(t), **{k: np.asarray(scan[k]) for k in PROBE_TOPICS.values()}},
-        'temperature': {k: np.asarray(v) for k, v in scan['temperature'].items()},
-        'humidity': {k: np.asarray(v) for k, v in scan['humidity'].items()}})
+    cols = streams_to_columns(
+        {
+            'probe': {'t_ns': np.asarray(t), **{k: np.asarray(scan[k]) for k in PROBE_TOPICS.values()}},
+            'temperature': {k: np.asarray(v) for k, v in scan['temperature'].items()},
+            'humidity': {k: np.asarray(v) for k, v in scan['humidity'].items()},
+        }
+    )
     for topic in topics:
         spec = topic_spec(topic)
         assert got[topic] == _payloads(spec.msgtype, cols[topic], spec.frame_id), topic

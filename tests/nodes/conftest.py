@@ -1,4 +1,5 @@
 """Node-graph tests: helpers importable, ROS discovery on this machine, one domain id per test."""
+
 import itertools
 import os
 import sys

@@ -1,4 +1,5 @@
 """Helpers of the node-graph tests: pseudo-terminal devices, a collecting subscriber, waits."""
+
 from __future__ import annotations
 
 import os
@@ -8,10 +9,10 @@ import tty
 from pathlib import Path
 
 import numpy as np
+from rclpy.node import Node
 
 from msgs_adapters import cdr
 from msgs_adapters.ros import drain, msg_class, subscriber_qos
-from rclpy.node import Node
 
 
 class PtyDevice:
@@ -69,6 +70,7 @@ class Collector(Node):
             got = drain(self.subs[topic], raw)
             with self.lock:
                 self.msgs[topic].extend(got)
+
         return cb
 
     def count(self, topic):

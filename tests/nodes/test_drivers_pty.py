@@ -3,37 +3,43 @@ vanishes and returns, sample-clock stamping, raw capture and replay fallback, /d
 
 The reference is always what the fake device wrote (encoded here with the format's encoder, an
 independent path from the node's decode -> ROS message -> decode chain)."""
+
 import math
 import random
 import time
 
 import numpy as np
+from node_helpers import Collector, PtyDevice, stamps, wait_until
 
 from msgs_adapters.convert import columns_to_streams
-from node_helpers import Collector, PtyDevice, stamps, wait_until
 from wind_node.io.parsers.aimms import encode_met, encode_state
 from wind_node.io.parsers.capture import parse_capture
 from wind_node.io.parsers.nmea import encode_gga, encode_pashr, encode_vtg
-from wind_node.live.drivers.probe_node import ProbeDriver
 from wind_node.io.parsers.probe_scan import ProbeScanParser, encode_pscan
 from wind_node.io.parsers.vectornav import encode_vnins, encode_vnymr
 from wind_node.live.drivers.aimms_node import AimmsDriver
 from wind_node.live.drivers.ins_node import InsDriver
+from wind_node.live.drivers.probe_node import ProbeDriver
 from wind_node.live.graph import Graph
 
 FP = 'sensor_msgs/msg/FluidPressure'
 DIAG = 'diagnostic_msgs/msg/DiagnosticArray'
-PROBE_TOPICS = {'/probe/static_pressure': FP, '/probe/dynamic_pressure': FP,
-                '/probe/alpha_pressure': FP, '/probe/beta_pressure': FP,
-                '/air/total_temperature': 'sensor_msgs/msg/Temperature', '/diagnostics': DIAG}
-FAST = {'read_timeout_s': 0.05, 'reconnect_min_s': 0.05, 'reconnect_max_s': 0.2,
-        'diagnostics_period_s': 0.2}
+PROBE_TOPICS = {
+    '/probe/static_pressure': FP,
+    '/probe/dynamic_pressure': FP,
+    '/probe/alpha_pressure': FP,
+    '/probe/beta_pressure': FP,
+    '/air/total_temperature': 'sensor_msgs/msg/Temperature',
+    '/diagnostics': DIAG,
+}
+FAST = {'read_timeout_s': 0.05, 'reconnect_min_s': 0.05, 'reconnect_max_s': 0.2, 'diagnostics_period_s': 0.2}
 
 
 def scan(k, t0=100.0):
     """Scan k of a synthetic stream: values that identify k."""
-    return encode_pscan(k, t0 + 0.01 * k, 80000.0 + k, 2000.0 + 0.5 * k, 10.0 + k, -5.0 - k,
-                        290.0 + 0.01 * k, 0.5)
+    return encode_pscan(
+        k, t0 + 0.01 * k, 80000.0 + k, 2000.0 + 0.5 * k, 10.0 + k, -5.0 - k, 290.0 + 0.01 * k, 0.5
+    )
 
 
 def garbage(rng, n):
@@ -52,7 +58,7 @@ def write_chunked(dev, data, rng, max_chunk=25):
     i = 0
     while i < len(data):
         n = rng.randint(1, max_chunk)
-        dev.write(data[i:i + n])
+        dev.write(data[i : i + n])
         i += n
         if rng.random() < 0.3:
             time.sleep(0.001)
@@ -84,8 +90,9 @@ def test_probe_clean_garbage_checksums_and_split_frames(tmp_path, domain_id):
     stream += b'\r\n' + tail  # the fragment's line ends: a checksum error, then one more scan
     try:
         with Graph(domain_id) as g:
-            drv = g.add(ProbeDriver('probe_driver', dict(FAST, port=str(dev.link), replay='never'),
-                                    context=g.context))
+            drv = g.add(
+                ProbeDriver('probe_driver', dict(FAST, port=str(dev.link), replay='never'), context=g.context)
+            )
             col = g.add(Collector(g.context, PROBE_TOPICS))
             g.start()
             assert wait_until(lambda: drv.mode == 'live', 5)
@@ -107,8 +114,9 @@ def test_probe_clean_garbage_checksums_and_split_frames(tmp_path, domain_id):
                 np.testing.assert_array_equal(stamps(col.columns(t)), stamps(static))
             temp = col.columns('/air/total_temperature')['temperature']
             np.testing.assert_allclose(temp, [290.0 + 0.01 * k - 273.15 for k in good], atol=6e-4)
-            assert wait_until(lambda: diag_values(col, 'probe_driver')[1].get('checksum_errors')
-                              == str(len(bad) + 1), 3)
+            assert wait_until(
+                lambda: diag_values(col, 'probe_driver')[1].get('checksum_errors') == str(len(bad) + 1), 3
+            )
             st, vals = diag_values(col, 'probe_driver')
             assert vals['frames_ok'] == str(want) and vals['mode'] == 'live'
     finally:
@@ -119,8 +127,9 @@ def test_port_vanishes_and_returns(tmp_path, domain_id):
     dev = PtyDevice(tmp_path, 'probe')
     try:
         with Graph(domain_id) as g:
-            drv = g.add(ProbeDriver('probe_driver', dict(FAST, port=str(dev.link), replay='never'),
-                                    context=g.context))
+            drv = g.add(
+                ProbeDriver('probe_driver', dict(FAST, port=str(dev.link), replay='never'), context=g.context)
+            )
             col = g.add(Collector(g.context, PROBE_TOPICS))
             g.start()
             assert wait_until(lambda: drv.mode == 'live', 5)
@@ -129,8 +138,9 @@ def test_port_vanishes_and_returns(tmp_path, domain_id):
                 time.sleep(0.005)
             assert wait_until(lambda: col.count('/probe/static_pressure') == 20, 5)
             dev.vanish()  # unplugged: reads fail, then the path is gone
-            assert wait_until(lambda: drv.counters['reconnects'] >= 1
-                              and drv.counters['open_failures'] >= 1, 5), drv.counters
+            assert wait_until(
+                lambda: drv.counters['reconnects'] >= 1 and drv.counters['open_failures'] >= 1, 5
+            ), drv.counters
             assert drv.mode in ('port absent', 'reconnecting')
             time.sleep(0.3)
             dev.appear()  # plugged back: a new pty behind the same path
@@ -142,8 +152,7 @@ def test_port_vanishes_and_returns(tmp_path, domain_id):
             assert wait_until(lambda: col.count('/probe/static_pressure') == 40, 5)
             p = col.columns('/probe/static_pressure')['fluid_pressure']
             np.testing.assert_allclose(p, 80000.0 + np.arange(40))
-            assert wait_until(lambda: int(diag_values(col, 'probe_driver')[1].get(
-                'reconnects', 0)) >= 1, 3)
+            assert wait_until(lambda: int(diag_values(col, 'probe_driver')[1].get('reconnects', 0)) >= 1, 3)
     finally:
         dev.close()
 
@@ -153,8 +162,9 @@ def test_stamps_follow_the_sample_clock_not_the_arrival(tmp_path, domain_id):
     dev = PtyDevice(tmp_path, 'probe')
     try:
         with Graph(domain_id) as g:
-            drv = g.add(ProbeDriver('probe_driver', dict(FAST, port=str(dev.link), replay='never'),
-                                    context=g.context))
+            drv = g.add(
+                ProbeDriver('probe_driver', dict(FAST, port=str(dev.link), replay='never'), context=g.context)
+            )
             col = g.add(Collector(g.context, PROBE_TOPICS))
             g.start()
             assert wait_until(lambda: drv.mode == 'live', 5)
@@ -193,14 +203,18 @@ def test_capture_then_replay_fallback_from_capture(tmp_path, domain_id):
     data += corrupt(scan(60))
     try:
         with Graph(domain_id) as g:
-            drv = g.add(ProbeDriver('probe_driver', dict(FAST, port=str(dev.link), replay='never',
-                                                         capture_dir=str(cap_dir)),
-                                    context=g.context))
+            drv = g.add(
+                ProbeDriver(
+                    'probe_driver',
+                    dict(FAST, port=str(dev.link), replay='never', capture_dir=str(cap_dir)),
+                    context=g.context,
+                )
+            )
             col = g.add(Collector(g.context, PROBE_TOPICS))
             g.start()
             assert wait_until(lambda: drv.mode == 'live', 5)
             for k in range(0, len(data), 90):
-                dev.write(bytes(data[k:k + 90]))
+                dev.write(bytes(data[k : k + 90]))
                 time.sleep(0.01)
             assert wait_until(lambda: col.count('/probe/static_pressure') == 60, 5)
             live = col.columns('/probe/static_pressure')
@@ -214,48 +228,61 @@ def test_capture_then_replay_fallback_from_capture(tmp_path, domain_id):
     assert sum(len(d) for _, d in reader) == len(data)  # every byte received
     # the port is absent: after answer_timeout_s the driver replays the capture instead
     with Graph(domain_id) as g:
-        drv = g.add(ProbeDriver('probe_driver', dict(FAST, port=str(tmp_path / 'nothing'),
-                                                     replay='auto', replay_file=str(files[0]),
-                                                     answer_timeout_s=0.3, replay_rate=5.0),
-                                context=g.context))
+        drv = g.add(
+            ProbeDriver(
+                'probe_driver',
+                dict(
+                    FAST,
+                    port=str(tmp_path / 'nothing'),
+                    replay='auto',
+                    replay_file=str(files[0]),
+                    answer_timeout_s=0.3,
+                    replay_rate=5.0,
+                ),
+                context=g.context,
+            )
+        )
         col = g.add(Collector(g.context, PROBE_TOPICS))
         g.start()
         assert wait_until(lambda: col.count('/probe/static_pressure') == 60, 10)
         replayed = col.columns('/probe/static_pressure')
         assert drv.counters['replays'] == 1 and drv.counters['open_failures'] >= 1
         st, vals = diag_values(col, 'probe_driver')
-        assert wait_until(lambda: 'replaying' in (diag_values(col, 'probe_driver')[0] or
-                                                  st).message, 3)
+        assert wait_until(lambda: 'replaying' in (diag_values(col, 'probe_driver')[0] or st).message, 3)
         # the corrupted scan is the capture's last bytes: fed a moment after the 60th good one
-        assert wait_until(lambda: drv.parser.counters['checksum_errors'] == 1, 3), \
-            drv.parser.counters
+        assert wait_until(lambda: drv.parser.counters['checksum_errors'] == 1, 3), drv.parser.counters
     np.testing.assert_array_equal(replayed['fluid_pressure'], live['fluid_pressure'])
     # same bytes, same receive times, same sample clock: the same stamps
     np.testing.assert_array_equal(stamps(replayed), stamps(live))
 
 
 def test_replay_fallback_from_a_recording(tmp_path, domain_id):
-    from wind_node.io.bag import read_bag
-    from wind_node.analysis.sim.recording import write_simulation
     from wind_node.analysis.sim import get_scenario, simulate
+    from wind_node.analysis.sim.recording import write_simulation
+    from wind_node.io.bag import read_bag
+
     res = simulate(get_scenario('level', seed=1, duration_scale=0.02))
     write_simulation(res, str(tmp_path / 'flight'))
     bag = tmp_path / 'flight' / 'recording'
     ref = read_bag(bag, ['/probe/static_pressure', '/air/total_temperature'])
     with Graph(domain_id) as g:
-        drv = g.add(ProbeDriver('probe_driver', dict(FAST, port='', replay='always',
-                                                     replay_file=str(bag), replay_rate=0.0),
-                                context=g.context))
+        drv = g.add(
+            ProbeDriver(
+                'probe_driver',
+                dict(FAST, port='', replay='always', replay_file=str(bag), replay_rate=0.0),
+                context=g.context,
+            )
+        )
         col = g.add(Collector(g.context, PROBE_TOPICS))
         g.start()
         n = len(ref['/probe/static_pressure']['stamp_ns'])
         assert wait_until(lambda: col.count('/probe/static_pressure') == n, 20)
-        assert wait_until(lambda: col.count('/air/total_temperature') ==
-                          len(ref['/air/total_temperature']['stamp_ns']), 5)
+        assert wait_until(
+            lambda: col.count('/air/total_temperature') == len(ref['/air/total_temperature']['stamp_ns']), 5
+        )
         got = col.columns('/probe/static_pressure')
         np.testing.assert_array_equal(stamps(got), ref['/probe/static_pressure']['stamp_ns'])
-        np.testing.assert_array_equal(got['fluid_pressure'],
-                                      ref['/probe/static_pressure']['fluid_pressure'])
+        np.testing.assert_array_equal(got['fluid_pressure'], ref['/probe/static_pressure']['fluid_pressure'])
         assert wait_until(lambda: drv.mode == 'replay finished', 5)
         assert wait_until(lambda: 'replay' in diag_values(col, 'probe_driver')[1].get('mode', ''), 3)
 
@@ -263,9 +290,12 @@ def test_replay_fallback_from_a_recording(tmp_path, domain_id):
 def test_aimms_driver(tmp_path, domain_id):
     rng = random.Random(5)
     dev = PtyDevice(tmp_path, 'aimms')
-    topics = {'/aimms/wind': 'geometry_msgs/msg/TwistWithCovarianceStamped',
-              '/aimms/air_temperature': 'sensor_msgs/msg/Temperature',
-              '/aimms/flow': 'geometry_msgs/msg/Vector3Stamped', '/diagnostics': DIAG}
+    topics = {
+        '/aimms/wind': 'geometry_msgs/msg/TwistWithCovarianceStamped',
+        '/aimms/air_temperature': 'sensor_msgs/msg/Temperature',
+        '/aimms/flow': 'geometry_msgs/msg/Vector3Stamped',
+        '/diagnostics': DIAG,
+    }
     frames, want = [], []
     for k in range(40):
         wn, we = 3.0 + 0.01 * k, -4.0 - 0.02 * k
@@ -280,8 +310,13 @@ def test_aimms_driver(tmp_path, domain_id):
             frames.append(encode_state(43200.0, tas=70.0, sideslip=math.radians(1.5), w_wind=0.4))
     try:
         with Graph(domain_id) as g:
-            drv = g.add(AimmsDriver('aimms_driver', dict(FAST, port=str(dev.link), replay='never',
-                                                         baud=19200), context=g.context))
+            drv = g.add(
+                AimmsDriver(
+                    'aimms_driver',
+                    dict(FAST, port=str(dev.link), replay='never', baud=19200),
+                    context=g.context,
+                )
+            )
             col = g.add(Collector(g.context, topics))
             g.start()
             assert wait_until(lambda: drv.mode == 'live', 5)
@@ -309,9 +344,11 @@ def test_aimms_driver(tmp_path, domain_id):
 
 def test_ins_driver_vectornav(tmp_path, domain_id):
     dev = PtyDevice(tmp_path, 'ins')
-    topics = {'/ins/imu': 'sensor_msgs/msg/Imu',
-              '/ins/velocity': 'geometry_msgs/msg/TwistWithCovarianceStamped',
-              '/ins/fix': 'sensor_msgs/msg/NavSatFix'}
+    topics = {
+        '/ins/imu': 'sensor_msgs/msg/Imu',
+        '/ins/velocity': 'geometry_msgs/msg/TwistWithCovarianceStamped',
+        '/ins/fix': 'sensor_msgs/msg/NavSatFix',
+    }
     n = 50
     roll = np.radians(np.linspace(-20, 25, n))
     pitch = np.radians(np.linspace(-5, 8, n))
@@ -319,17 +356,31 @@ def test_ins_driver_vectornav(tmp_path, domain_id):
     rates = (0.01, -0.02, 0.05)
     try:
         with Graph(domain_id) as g:
-            drv = g.add(InsDriver('ins_driver', dict(FAST, port=str(dev.link), replay='never'),
-                                  context=g.context))
+            drv = g.add(
+                InsDriver('ins_driver', dict(FAST, port=str(dev.link), replay='never'), context=g.context)
+            )
             col = g.add(Collector(g.context, topics))
             g.start()
             assert wait_until(lambda: drv.mode == 'live', 5)
             for k in range(n):
                 tow = 200000.0 + 0.01 * k
-                dev.write(encode_vnins(tow, 2400, 2, yaw[k], pitch[k], roll[k], 48.1, 11.3,
-                                       600.0 + k, 60.0, -3.0 + 0.01 * k, 0.5)
-                          + encode_vnymr(yaw[k], pitch[k], roll[k], 0, 0, 0, 0.1, -0.2, -9.8,
-                                         *rates))
+                dev.write(
+                    encode_vnins(
+                        tow,
+                        2400,
+                        2,
+                        yaw[k],
+                        pitch[k],
+                        roll[k],
+                        48.1,
+                        11.3,
+                        600.0 + k,
+                        60.0,
+                        -3.0 + 0.01 * k,
+                        0.5,
+                    )
+                    + encode_vnymr(yaw[k], pitch[k], roll[k], 0, 0, 0, 0.1, -0.2, -9.8, *rates)
+                )
                 time.sleep(0.01)
             assert wait_until(lambda: col.count('/ins/imu') == n and col.count('/ins/fix') == n, 5)
             imu, vel = col.columns('/ins/imu'), col.columns('/ins/velocity')
@@ -358,34 +409,44 @@ def test_ins_driver_vectornav(tmp_path, domain_id):
 
 def test_ins_driver_nmea(tmp_path, domain_id):
     dev = PtyDevice(tmp_path, 'gnss')
-    topics = {'/ins/imu': 'sensor_msgs/msg/Imu',
-              '/ins/velocity': 'geometry_msgs/msg/TwistWithCovarianceStamped',
-              '/ins/fix': 'sensor_msgs/msg/NavSatFix'}
+    topics = {
+        '/ins/imu': 'sensor_msgs/msg/Imu',
+        '/ins/velocity': 'geometry_msgs/msg/TwistWithCovarianceStamped',
+        '/ins/fix': 'sensor_msgs/msg/NavSatFix',
+    }
     try:
         with Graph(domain_id) as g:
-            drv = g.add(InsDriver('ins_driver', dict(FAST, port=str(dev.link), replay='never',
-                                                     format='nmea'), context=g.context))
+            drv = g.add(
+                InsDriver(
+                    'ins_driver',
+                    dict(FAST, port=str(dev.link), replay='never', format='nmea'),
+                    context=g.context,
+                )
+            )
             col = g.add(Collector(g.context, topics))
             g.start()
             assert wait_until(lambda: drv.mode == 'live', 5)
             for k in range(20):
                 t = 3600.0 + 0.1 * k
-                dev.write(encode_gga(t, 48.0 + 1e-5 * k, -11.5, 1000.0, undulation=47.0)
-                          + encode_vtg(math.radians(30.0), 50.0)
-                          + encode_pashr(t, math.radians(90.0), math.radians(5.0),
-                                         math.radians(-2.0)))
+                dev.write(
+                    encode_gga(t, 48.0 + 1e-5 * k, -11.5, 1000.0, undulation=47.0)
+                    + encode_vtg(math.radians(30.0), 50.0)
+                    + encode_pashr(t, math.radians(90.0), math.radians(5.0), math.radians(-2.0))
+                )
                 time.sleep(0.02)
-            assert wait_until(lambda: col.count('/ins/fix') == 20 and col.count('/ins/imu') == 20
-                              and col.count('/ins/velocity') == 20, 5)
+            assert wait_until(
+                lambda: col.count('/ins/fix') == 20
+                and col.count('/ins/imu') == 20
+                and col.count('/ins/velocity') == 20,
+                5,
+            )
             fix = col.columns('/ins/fix')
             np.testing.assert_allclose(fix['altitude'], 1000.0, atol=1e-3)  # ellipsoidal
             np.testing.assert_allclose(fix['latitude'], 48.0 + 1e-5 * np.arange(20), atol=1e-8)
             vel = col.columns('/ins/velocity')
             st = columns_to_streams({'/ins/velocity': vel, '/ins/imu': col.columns('/ins/imu')})
-            np.testing.assert_allclose(st['velocity']['v_n'], 50 * math.cos(math.radians(30)),
-                                       atol=1e-3)
-            np.testing.assert_allclose(st['velocity']['v_e'], 50 * math.sin(math.radians(30)),
-                                       atol=1e-3)
+            np.testing.assert_allclose(st['velocity']['v_n'], 50 * math.cos(math.radians(30)), atol=1e-3)
+            np.testing.assert_allclose(st['velocity']['v_e'], 50 * math.sin(math.radians(30)), atol=1e-3)
             assert (vel['twist.covariance'][:, 14] == -1).all()  # vertical unknown
             np.testing.assert_allclose(st['attitude']['heading'], math.radians(90.0), atol=1e-6)
             np.testing.assert_allclose(st['attitude']['roll'], math.radians(5.0), atol=1e-6)
@@ -402,8 +463,9 @@ def test_driver_survives_garbage_floods(tmp_path, domain_id):
     dev = PtyDevice(tmp_path, 'probe')
     try:
         with Graph(domain_id) as g:
-            drv = g.add(ProbeDriver('probe_driver', dict(FAST, port=str(dev.link), replay='never'),
-                                    context=g.context))
+            drv = g.add(
+                ProbeDriver('probe_driver', dict(FAST, port=str(dev.link), replay='never'), context=g.context)
+            )
             col = g.add(Collector(g.context, PROBE_TOPICS))
             g.start()
             assert wait_until(lambda: drv.mode == 'live', 5)
@@ -414,6 +476,7 @@ def test_driver_survives_garbage_floods(tmp_path, domain_id):
                 time.sleep(0.003)
             nan_scan = b'$' + b'PSCAN,30,100.3,nan,inf,-inf,1e308,,,'
             from wind_node.io.parsers.framing import nmea_wrap
+
             dev.write(nmea_wrap(nan_scan[1:]) + scan(31))
             assert wait_until(lambda: col.count('/probe/static_pressure') >= 31, 10)
             assert drv._thread.is_alive() and drv.mode == 'live'
@@ -431,16 +494,27 @@ def test_silent_port_falls_back_to_replay(tmp_path, domain_id):
     rng = random.Random(1)
     cap = tmp_path / 'cap.wcap'
     from wind_node.io.parsers.capture import CaptureWriter
+
     with CaptureWriter(cap, meta={'source': 'test'}) as w:
         for k in range(30):
             w.write(scan(k), 1000.0 + 0.01 * k)
     dev = PtyDevice(tmp_path, 'probe')
     try:
         with Graph(domain_id) as g:
-            drv = g.add(ProbeDriver('probe_driver', dict(FAST, port=str(dev.link), replay='auto',
-                                                         replay_file=str(cap), replay_rate=0.0,
-                                                         answer_timeout_s=0.5),
-                                    context=g.context))
+            drv = g.add(
+                ProbeDriver(
+                    'probe_driver',
+                    dict(
+                        FAST,
+                        port=str(dev.link),
+                        replay='auto',
+                        replay_file=str(cap),
+                        replay_rate=0.0,
+                        answer_timeout_s=0.5,
+                    ),
+                    context=g.context,
+                )
+            )
             col = g.add(Collector(g.context, PROBE_TOPICS))
             g.start()
             assert wait_until(lambda: drv.mode == 'live', 5)
@@ -452,7 +526,6 @@ def test_silent_port_falls_back_to_replay(tmp_path, domain_id):
             assert drv.counters['replays'] == 1 and drv.parser.counters['resync_bytes'] > 0
             assert wait_until(lambda: 'silent' in drv.reason or 'replay' in drv.reason, 2)
             st, vals = diag_values(col, 'probe_driver')
-            assert wait_until(lambda: 'silent' in (diag_values(col, 'probe_driver')[0]
-                                                   or st).message, 3)
+            assert wait_until(lambda: 'silent' in (diag_values(col, 'probe_driver')[0] or st).message, 3)
     finally:
         dev.close()

@@ -2,6 +2,7 @@
 kept flight is the simulator's own, value for value; a second start reads it without importing
 the simulator (scipy); a damaged file is flown again. (One test: the child process that flies a
 miss imports scipy, seconds on a busy host.)"""
+
 import os
 import subprocess
 import sys
@@ -30,21 +31,28 @@ def _same(a, b):
 def test_cached_flight_is_the_simulators_and_needs_no_scipy(tmp_path, monkeypatch):
     monkeypatch.setenv('WINDCOMP_CACHE_DIR', str(tmp_path))
     from wind_node.analysis.sim import get_scenario, simulate
-    res = simulate(get_scenario('level', seed=3, duration_scale=0.02,
-                                installation=Installation().to_dict()))
+
+    res = simulate(get_scenario('level', seed=3, duration_scale=0.02, installation=Installation().to_dict()))
     truth = flight_cache.Flight(res.streams, res.truth)
     src = flight_cache.FlightSource(*ARGS).start()
     assert not src.cached and src.child is not None  # a miss: flown by a child process
     _same(src.flight(), truth)
     assert len(list(tmp_path.glob('flight-*.npz'))) == 1
     # the next start reads the file, and imports neither the simulator nor scipy for it
-    code = ('import sys; from wind_node.live.flight_cache import FlightSource; '
-            f'import wind_node.physics.installation as I; s = FlightSource({ARGS[0]!r}, '
-            f'{ARGS[1]}, {ARGS[2]}, I.Installation().to_dict()).start(); '
-            'f = s.flight(); print(s.cached, len(f.streams["probe"]["t"]), '
-            '"wind_node.analysis.sim" in sys.modules, "scipy.signal" in sys.modules)')
-    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True,
-                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    code = (
+        'import sys; from wind_node.live.flight_cache import FlightSource; '
+        f'import wind_node.physics.installation as I; s = FlightSource({ARGS[0]!r}, '
+        f'{ARGS[1]}, {ARGS[2]}, I.Installation().to_dict()).start(); '
+        'f = s.flight(); print(s.cached, len(f.streams["probe"]["t"]), '
+        '"wind_node.analysis.sim" in sys.modules, "scipy.signal" in sys.modules)'
+    )
+    out = subprocess.run(
+        [sys.executable, '-c', code],
+        capture_output=True,
+        text=True,
+        check=True,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+    )
     assert out.stdout.split() == ['True', str(len(res.streams['probe']['t'])), 'False', 'False']
     # another installation is another flight
     other = dict(ARGS[3], pressure_delay_s=0.05)

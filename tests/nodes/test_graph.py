@@ -3,26 +3,27 @@ node and the recorder; the NCAR recording through the nodes.
 
 References: ``windcomp process`` (the batch estimator) on the same messages, the original
 recording (what the fake devices were fed with), and the simulation's truth."""
+
 from pathlib import Path
 
 import numpy as np
 import pytest
-
-from msgs_adapters.convert import OUTPUT_TOPICS, PROBE_TOPICS, columns_to_streams
 from node_helpers import wait_until
 from test_wind_replay import VALUE_KEYS, replay_through_graph
-from wind_node.io.bag import read_bag
+
+from msgs_adapters.convert import OUTPUT_TOPICS, PROBE_TOPICS, columns_to_streams
 from wind_node.analysis.processing import process_recording
+from wind_node.analysis.sim import get_scenario, simulate
 from wind_node.analysis.sim.recording import write_simulation
+from wind_node.io.bag import read_bag
 from wind_node.io.config import load_config
+from wind_node.live.devices import FlightEncoder, SimulatedDevices
 from wind_node.live.drivers.ins_node import InsDriver
 from wind_node.live.drivers.probe_node import ProbeDriver
 from wind_node.live.graph import Graph
-from wind_node.live.devices import FlightEncoder, SimulatedDevices
 from wind_node.live.local_bus import LocalBus
 from wind_node.live.recorder import RecorderNode
 from wind_node.live.wind import WindNode
-from wind_node.analysis.sim import get_scenario, simulate
 
 NCAR = Path(__file__).resolve().parents[3] / 'shared' / 'data' / 'ncar-gv-rafdata.nc'
 CONFIG = Path(__file__).resolve().parents[2] / 'config'
@@ -48,11 +49,19 @@ def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, do
     try:
         bus = LocalBus() if delivery != 'dds' else None
         with Graph(domain_id) as g:
-            probe = g.add(ProbeDriver('probe_driver', {'port': devs.paths['probe'],
-                                                       'replay': 'never'}, context=g.context,
-                                      bus=bus))
-            ins = g.add(InsDriver('ins_driver', {'port': devs.paths['ins'], 'replay': 'never'},
-                                  context=g.context, bus=bus))
+            probe = g.add(
+                ProbeDriver(
+                    'probe_driver',
+                    {'port': devs.paths['probe'], 'replay': 'never'},
+                    context=g.context,
+                    bus=bus,
+                )
+            )
+            ins = g.add(
+                InsDriver(
+                    'ins_driver', {'port': devs.paths['ins'], 'replay': 'never'}, context=g.context, bus=bus
+                )
+            )
             wind = g.add(WindNode(inst, {}, context=g.context, bus=bus))
             if bus is not None:  # the inputs really come in-process: no DDS subscription
                 assert wind.local_scans and not wind.subs
@@ -60,13 +69,20 @@ def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, do
             display = None
             if delivery == 'in_process_recorder':
                 local = {**probe.pubs.types, **ins.pubs.types, **wind.pubs.types}
-                rec = g.add(RecorderNode('recorder', {'out': str(out)}, context=g.context,
-                                         bus=bus, local_topics=local))
+                rec = g.add(
+                    RecorderNode(
+                        'recorder', {'out': str(out)}, context=g.context, bus=bus, local_topics=local
+                    )
+                )
                 # and the cabin display as `windcomp run` feeds it: the same topics off the bus
                 from wind_node.live.display import start_display
-                display = start_display(g.context, {'web_enable': False, 'iwg1_enable': False,
-                                                    'foxglove_enable': False},
-                                        bus=bus, local_topics=local)
+
+                display = start_display(
+                    g.context,
+                    {'web_enable': False, 'iwg1_enable': False, 'foxglove_enable': False},
+                    bus=bus,
+                    local_topics=local,
+                )
             else:
                 rec = g.add(RecorderNode('recorder', {'out': str(out)}, context=g.context))
             g.start()
@@ -83,12 +99,15 @@ def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, do
             if delivery == 'in_process_recorder':  # every message of the graph encoded there
                 assert wait_until(lambda: rec.encoded_here >= n_scans * 13, 5), rec.encoded_here
                 assert rec.errors == 0
-                assert wait_until(lambda: display.state.counts()['/wind']['received'] >= n_scans,
-                                  5), display.state.counts()['/wind']
+                assert wait_until(
+                    lambda: display.state.counts()['/wind']['received'] >= n_scans, 5
+                ), display.state.counts()['/wind']
                 counts = display.state.counts()
                 for topic in ('/wind', '/air_data/flow', '/ins/imu', '/probe/static_pressure'):
-                    assert counts[topic] == {'received': n_scans if topic != '/ins/imu' else
-                                             len(streams['attitude']['t']), 'rejected': 0}, topic
+                    assert counts[topic] == {
+                        'received': n_scans if topic != '/ins/imu' else len(streams['attitude']['t']),
+                        'rejected': 0,
+                    }, topic
                 shown = display.state.snapshot()['groups']['wind']
                 display.stop()
     finally:
@@ -122,8 +141,9 @@ def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, do
         a, b = live[topic], batch[topic]
         np.testing.assert_array_equal(a['stamp_ns'], b['stamp_ns'])
         for k in keys:
-            np.testing.assert_allclose(a[k], b[k], rtol=1e-9, atol=1e-8, equal_nan=True,
-                                       err_msg=f'{topic} {k}')
+            np.testing.assert_allclose(
+                a[k], b[k], rtol=1e-9, atol=1e-8, equal_nan=True, err_msg=f'{topic} {k}'
+            )
     # and close to processing the original recording (format resolution, independent clocks)
     orig = tmp_path / 'orig_processed'
     process_recording(str(tmp_path / 'flight' / 'recording'), inst, str(orig))
@@ -145,6 +165,7 @@ def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, do
 def _write_inputs(columns, out):
     from msgs_adapters.convert import INPUT_TOPICS
     from wind_node.io.bag import BagWriter
+
     with BagWriter(out) as w:
         for topic in INPUT_TOPICS:
             if topic in columns:
@@ -155,6 +176,7 @@ def _write_inputs(columns, out):
 @pytest.mark.skipif(not NCAR.exists(), reason='shared NCAR recording not present')
 def test_ncar_recording_replays_through_the_nodes(tmp_path, domain_id):
     from wind_node.io.importers.recordings import import_ncar
+
     bag = tmp_path / 'ncar'
     import_ncar(str(NCAR), str(bag))
     inst = load_config(CONFIG / 'ncar-gv.yaml')
@@ -167,8 +189,9 @@ def test_ncar_recording_replays_through_the_nodes(tmp_path, domain_id):
     for topic, keys in VALUE_KEYS.items():
         np.testing.assert_array_equal(live[topic]['stamp_ns'], batch[topic]['stamp_ns'])
         for k in keys:
-            np.testing.assert_allclose(live[topic][k], batch[topic][k], rtol=1e-9, atol=1e-8,
-                                       equal_nan=True, err_msg=f'{topic} {k}')
+            np.testing.assert_allclose(
+                live[topic][k], batch[topic][k], rtol=1e-9, atol=1e-8, equal_nan=True, err_msg=f'{topic} {k}'
+            )
     # NCAR's own solution for the same seconds (nimbus; independent of this code)
     ncar = read_bag(bag, ['/ncar/wind'])['/ncar/wind']
     u = live['/wind']['twist.twist.linear.x']
@@ -176,4 +199,4 @@ def test_ncar_recording_replays_through_the_nodes(tmp_path, domain_id):
     assert ok.sum() > 290
     du = u[ok] - ncar['twist.twist.linear.x'][ok]
     dv = live['/wind']['twist.twist.linear.y'][ok] - ncar['twist.twist.linear.y'][ok]
-    assert np.sqrt(np.mean(du ** 2 + dv ** 2)) < 0.5
+    assert np.sqrt(np.mean(du**2 + dv**2)) < 0.5

@@ -1,4 +1,5 @@
 """LocalBus: in-process delivery and the grouping of one driver read."""
+
 import threading
 
 import pytest

@@ -1,5 +1,6 @@
 """``windcomp play`` (recorded timing, rate, loop, /clock) and ``windcomp run`` on a machine
 without serial hardware (the simulated flight through the drivers), as the user runs them."""
+
 import os
 import signal
 import subprocess
@@ -9,16 +10,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from node_helpers import Collector, wait_until
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from msgs_adapters.topics import TOPICS
-from node_helpers import Collector, wait_until
-from wind_node.io.bag import BagReader, read_bag
+from wind_node.analysis.sim import get_scenario, simulate
 from wind_node.analysis.sim.recording import write_simulation
+from wind_node.io.bag import BagReader, read_bag
 from wind_node.live.graph import Graph
 from wind_node.live.player import PlayerNode
-from wind_node.analysis.sim import get_scenario, simulate
 
 CONFIG = Path(__file__).resolve().parents[2] / 'config'
 ENV = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -35,19 +36,33 @@ def recording(tmp_path_factory):
 def test_play_keeps_recorded_timing_and_publishes_clock(recording, domain_id):
     ref = read_bag(recording, ['/probe/static_pressure', '/ins/imu'])
     n = len(ref['/probe/static_pressure']['stamp_ns'])
-    span = (ref['/probe/static_pressure']['stamp_ns'][-1]
-            - ref['/probe/static_pressure']['stamp_ns'][0]) / 1e9
-    topics = {'/probe/static_pressure': TOPICS['/probe/static_pressure'].msgtype,
-              '/ins/imu': 'sensor_msgs/msg/Imu', '/clock': 'rosgraph_msgs/msg/Clock'}
+    span = (
+        ref['/probe/static_pressure']['stamp_ns'][-1] - ref['/probe/static_pressure']['stamp_ns'][0]
+    ) / 1e9
+    topics = {
+        '/probe/static_pressure': TOPICS['/probe/static_pressure'].msgtype,
+        '/ins/imu': 'sensor_msgs/msg/Imu',
+        '/clock': 'rosgraph_msgs/msg/Clock',
+    }
     rate = 4.0
     with Graph(domain_id) as g:
         col = g.add(Collector(g.context, topics, best_effort={'/clock'}))
-        follower = g.add(Node('follower', context=g.context, parameter_overrides=[
-            Parameter('use_sim_time', value=True)]))
+        follower = g.add(
+            Node('follower', context=g.context, parameter_overrides=[Parameter('use_sim_time', value=True)])
+        )
         t0 = time.monotonic()
-        player = g.add(PlayerNode('player', {'bag': str(recording), 'rate': rate,
-                                             'topics': ['/probe/static_pressure', '/ins/imu'],
-                                             'wait_for_subscribers_s': 5.0}, context=g.context))
+        player = g.add(
+            PlayerNode(
+                'player',
+                {
+                    'bag': str(recording),
+                    'rate': rate,
+                    'topics': ['/probe/static_pressure', '/ins/imu'],
+                    'wait_for_subscribers_s': 5.0,
+                },
+                context=g.context,
+            )
+        )
         g.start()
         assert wait_until(lambda: player.done.is_set(), 20)
         elapsed = time.monotonic() - t0
@@ -67,35 +82,62 @@ def test_play_keeps_recorded_timing_and_publishes_clock(recording, domain_id):
 def test_play_loop(recording, domain_id):
     n = len(read_bag(recording, ['/probe/static_pressure'])['/probe/static_pressure']['stamp_ns'])
     with Graph(domain_id) as g:
-        col = g.add(Collector(g.context, {'/probe/static_pressure':
-                                          TOPICS['/probe/static_pressure'].msgtype}))
-        player = g.add(PlayerNode('player', {'bag': str(recording), 'rate': 0.0, 'loop': True,
-                                             'topics': ['/probe/static_pressure']},
-                                  context=g.context))
+        col = g.add(
+            Collector(g.context, {'/probe/static_pressure': TOPICS['/probe/static_pressure'].msgtype})
+        )
+        player = g.add(
+            PlayerNode(
+                'player',
+                {'bag': str(recording), 'rate': 0.0, 'loop': True, 'topics': ['/probe/static_pressure']},
+                context=g.context,
+            )
+        )
         g.start()
         assert wait_until(lambda: col.count('/probe/static_pressure') >= 2 * n + 10, 20)
         assert player.loops >= 2
 
 
-RUN = ('import sys, argparse; from wind_node.commands.run import add_arguments, main; '
-       'p = argparse.ArgumentParser(); add_arguments(p); sys.exit(main(p.parse_args()))')
+RUN = (
+    'import sys, argparse; from wind_node.commands.run import add_arguments, main; '
+    'p = argparse.ArgumentParser(); add_arguments(p); sys.exit(main(p.parse_args()))'
+)
 
 
 def _graph_file(tmp_path):
     g = tmp_path / 'graph.yaml'
-    text = (CONFIG / 'graph.yaml').read_text().replace('summary_period_s: 5.0',
-                                                       'summary_period_s: 1.0')
+    text = (CONFIG / 'graph.yaml').read_text().replace('summary_period_s: 5.0', 'summary_period_s: 1.0')
     g.write_text(text)
     return g
 
 
 def test_run_without_serial_hardware_flies_the_simulation(tmp_path, domain_id):
     out = tmp_path / 'run_bag'
-    proc = subprocess.run([sys.executable, '-c', RUN, '--config', str(CONFIG / 'caravan-boom.yaml'),
-                           '--graph', str(_graph_file(tmp_path)), '--duration', '5',
-                           '--record', str(out), '--domain-id', str(domain_id),
-                           '--web-port', '0', '--foxglove-port', '0', '--no-iwg1'],
-                          capture_output=True, text=True, timeout=60, env=ENV)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            '-c',
+            RUN,
+            '--config',
+            str(CONFIG / 'caravan-boom.yaml'),
+            '--graph',
+            str(_graph_file(tmp_path)),
+            '--duration',
+            '5',
+            '--record',
+            str(out),
+            '--domain-id',
+            str(domain_id),
+            '--web-port',
+            '0',
+            '--foxglove-port',
+            '0',
+            '--no-iwg1',
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=ENV,
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert 'simulated "demo" flight' in proc.stderr and 'through the drivers' in proc.stderr
     assert 'cabin display on http://127.0.0.1:' in proc.stderr  # the graph serves the display itself
@@ -122,10 +164,26 @@ def test_run_without_serial_hardware_flies_the_simulation(tmp_path, domain_id):
 
 def test_run_stops_cleanly_on_sigterm(tmp_path, domain_id):
     out = tmp_path / 'term_bag'
-    proc = subprocess.Popen([sys.executable, '-c', RUN, '--config', str(CONFIG / 'caravan-boom.yaml'),
-                             '--graph', str(_graph_file(tmp_path)), '--record', str(out),
-                             '--domain-id', str(domain_id), '--no-display'],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            '-c',
+            RUN,
+            '--config',
+            str(CONFIG / 'caravan-boom.yaml'),
+            '--graph',
+            str(_graph_file(tmp_path)),
+            '--record',
+            str(out),
+            '--domain-id',
+            str(domain_id),
+            '--no-display',
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+    )
     try:
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and not (out / 'metadata.yaml').exists():
@@ -161,9 +219,26 @@ def test_run_rejects_bad_input_with_one_line(tmp_path, case):
         cfg.write_text(base)
         extra = ['--replay', str(tmp_path / 'nothing')]
         want = 'no such recording'
-    proc = subprocess.run([sys.executable, '-c', WINDCOMP, 'run', '--config', str(cfg),
-                           '--duration', '1', '--domain-id', '48', '--no-display'] + extra,
-                          capture_output=True, text=True, timeout=30, env=ENV)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            '-c',
+            WINDCOMP,
+            'run',
+            '--config',
+            str(cfg),
+            '--duration',
+            '1',
+            '--domain-id',
+            '48',
+            '--no-display',
+        ]
+        + extra,
+        capture_output=True,
+        text=True,
+        timeout=30,
+        env=ENV,
+    )
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and want in lines[0], lines
@@ -200,16 +275,32 @@ def test_play_as_fast_as_it_goes_loses_nothing_to_a_reader_that_falls_behind(tmp
     ref = read_bag(recording, [topic])[topic]['stamp_ns']
     n = len(ref)
     assert n > 6000  # more than the reader's history holds
-    env = dict(ENV, PYTHONPATH=os.pathsep.join([str(Path(__file__).resolve().parent),
-                                                 ENV.get('PYTHONPATH', '')]))
-    child = subprocess.Popen([sys.executable, '-c', SLOW_READER, str(domain_id), str(n), topic,
-                              TOPICS[topic].msgtype], env=env, stdout=subprocess.PIPE, text=True)
+    env = dict(
+        ENV, PYTHONPATH=os.pathsep.join([str(Path(__file__).resolve().parent), ENV.get('PYTHONPATH', '')])
+    )
+    child = subprocess.Popen(
+        [sys.executable, '-c', SLOW_READER, str(domain_id), str(n), topic, TOPICS[topic].msgtype],
+        env=env,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert child.stdout.readline().strip() == 'ready'
         with Graph(domain_id) as g:
-            player = g.add(PlayerNode(
-                'player', {'bag': str(recording), 'rate': 0.0, 'topics': [topic], 'clock': False,
-                           'qos_depth': 100, 'wait_for_subscribers_s': 10.0}, context=g.context))
+            player = g.add(
+                PlayerNode(
+                    'player',
+                    {
+                        'bag': str(recording),
+                        'rate': 0.0,
+                        'topics': [topic],
+                        'clock': False,
+                        'qos_depth': 100,
+                        'wait_for_subscribers_s': 10.0,
+                    },
+                    context=g.context,
+                )
+            )
             g.start()
             assert wait_until(lambda: player.done.is_set(), 60), 'player did not finish'
             out, _ = child.communicate(timeout=90)

@@ -1,10 +1,10 @@
 """The one replay (wind_node.live.replay, its pacing rule wind_node.io.parsers.pacing) without ROS:
 a hand-made recording with known stamps, a fake clock, and the order and wall-time schedule
 worked out by hand."""
+
 from __future__ import annotations
 
 import pytest
-
 from mcap.writer import Writer
 
 from wind_node.io.parsers.capture import CaptureWriter
@@ -37,8 +37,16 @@ def _play(rate: float, loop: bool = False, passes: int = 1, **kw):
     stopped once ``passes`` passes are taken."""
     clk = FakeClock()
     got: list[tuple[str, float]] = []
-    rp = Replay(lambda: list(REC), lambda it: it[1], rate, loop=loop, clock=clk, sleep=clk.sleep,
-                stopped=lambda: len(got) >= passes * len(REC), **kw)
+    rp = Replay(
+        lambda: list(REC),
+        lambda it: it[1],
+        rate,
+        loop=loop,
+        clock=clk,
+        sleep=clk.sleep,
+        stopped=lambda: len(got) >= passes * len(REC),
+        **kw,
+    )
     for name, _t in rp:
         got.append((name, clk.t))
     return got, clk, rp
@@ -68,7 +76,8 @@ def test_loop_restarts_the_schedule_at_each_pass():
     assert [g[0] for g in got] == ['a', 'b', 'c', 'd', 'e'] * 2
     # pass 2 starts where pass 1 ended (102.25 s), its first item at once
     assert [g[1] for g in got] == pytest.approx(
-        [100.0, 100.5, 100.5, 102.0, 102.25, 102.25, 102.75, 102.75, 104.25, 104.5])
+        [100.0, 100.5, 100.5, 102.0, 102.25, 102.25, 102.75, 102.75, 104.25, 104.5]
+    )
     assert rp.passes_started == 2
 
 
@@ -150,13 +159,21 @@ def _bag(path, files):
 
 def test_bag_replay_merges_files_in_log_time_order_and_paces_on_it(tmp_path):
     # two files whose times interleave (a split bag), written out of order within the first
-    bag = _bag(tmp_path / 'bag', [[('/x', 2 * NS, b'x2'), ('/x', 0, b'x0')],
-                                  [('/y', NS, b'y1'), ('/x', 3 * NS, b'x3')]])
+    bag = _bag(
+        tmp_path / 'bag',
+        [[('/x', 2 * NS, b'x2'), ('/x', 0, b'x0')], [('/y', NS, b'y1'), ('/x', 3 * NS, b'x3')]],
+    )
     clk = FakeClock()
-    got = [(topic, t, data, clk.t) for topic, _type, t, data in
-           bag_replay(bag, None, 1.0, clock=clk, sleep=clk.sleep)]
+    got = [
+        (topic, t, data, clk.t)
+        for topic, _type, t, data in bag_replay(bag, None, 1.0, clock=clk, sleep=clk.sleep)
+    ]
     assert [(tp, t, d) for tp, t, d, _ in got] == [
-        ('/x', 0, b'x0'), ('/y', NS, b'y1'), ('/x', 2 * NS, b'x2'), ('/x', 3 * NS, b'x3')]
+        ('/x', 0, b'x0'),
+        ('/y', NS, b'y1'),
+        ('/x', 2 * NS, b'x2'),
+        ('/x', 3 * NS, b'x3'),
+    ]
     assert [w for *_, w in got] == pytest.approx([100.0, 101.0, 102.0, 103.0])
     only_y = [d for _tp, _ty, _t, d in bag_replay(bag, ['/y'], 0.0)]
     assert only_y == [b'y1']

@@ -1,6 +1,7 @@
 """`windcomp run` publishes /wind within seconds of its start, on a fresh install (numba's cache
 empty: a child process compiles the kernel while the numpy path serves) and on a warm one (the
 cache loaded before the graph starts), and says on /diagnostics which estimator path is serving."""
+
 import os
 import subprocess
 import sys
@@ -23,15 +24,34 @@ FIRST_WIND_AFTER_UP_S = 3.0
 
 def _run(tmp_path, domain_id, cache_dir, seconds):
     out = tmp_path / f'rec-{domain_id}'
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get('PYTHONPATH', ''))
+    env = dict(
+        os.environ,
+        ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+        PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get('PYTHONPATH', ''),
+    )
     if cache_dir is not None:
         env['NUMBA_CACHE_DIR'] = str(cache_dir)
     t0 = time.time_ns()
-    proc = subprocess.Popen([sys.executable, '-m', 'wind_node', 'run', '--simulate', '--duration',
-                             str(seconds), '--record', str(out), '--no-display',
-                             '--domain-id', str(domain_id)], stderr=subprocess.PIPE,
-                            stdout=subprocess.DEVNULL, text=True, env=env)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            '-m',
+            'wind_node',
+            'run',
+            '--simulate',
+            '--duration',
+            str(seconds),
+            '--record',
+            str(out),
+            '--no-display',
+            '--domain-id',
+            str(domain_id),
+        ],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        text=True,
+        env=env,
+    )
     up_ns, err = None, []
     for line in proc.stderr:  # the time each line arrives
         err.append(line)
@@ -55,21 +75,28 @@ def test_fresh_install_first_wind_while_the_kernel_compiles(tmp_path, domain_id)
     cache = tmp_path / 'numba-cache'  # nothing compiled: numba's cache is empty
     cache.mkdir()
     first_s, after_up_s, paths = _run(tmp_path, domain_id, cache, 6.0)
-    print(f'fresh install: first /wind {first_s:.2f} s after start, {after_up_s:.2f} s after '
-          f'"graph up"; /diagnostics: {paths}')
+    print(
+        f'fresh install: first /wind {first_s:.2f} s after start, {after_up_s:.2f} s after '
+        f'"graph up"; /diagnostics: {paths}'
+    )
     assert after_up_s < FIRST_WIND_AFTER_UP_S
     # the graph served while the kernel was still compiling (before, it waited for the compile)
     assert paths and paths[0] == 'numpy (kernel compiling in a child process)'
-    assert set(paths) <= {'numpy (kernel compiling in a child process)',
-                          'numpy (kernel compiled: used from the next start)'}
+    assert set(paths) <= {
+        'numpy (kernel compiling in a child process)',
+        'numpy (kernel compiled: used from the next start)',
+    }
 
 
 def test_warm_install_first_wind_from_the_kernel(tmp_path, domain_id):
     from wind_node.physics import kernel
+
     if kernel.warm_up() is None:  # the checkout's cache (tests/conftest.py compiled it)
         pytest.skip('numba unavailable')
     first_s, after_up_s, paths = _run(tmp_path, domain_id, None, 6.0)
-    print(f'warm install: first /wind {first_s:.2f} s after start, {after_up_s:.2f} s after '
-          f'"graph up"; /diagnostics: {paths}')
+    print(
+        f'warm install: first /wind {first_s:.2f} s after start, {after_up_s:.2f} s after '
+        f'"graph up"; /diagnostics: {paths}'
+    )
     assert after_up_s < FIRST_WIND_AFTER_UP_S
     assert paths and set(paths) == {'numba kernel'}  # loaded before the graph started

@@ -4,6 +4,7 @@ rules in ``wind_node.live.scheduler``'s docstring (no earlier output of the code
 
 Set-up of every case unless it says otherwise: pressure delay 10 ms (a scan stamped t is computed
 at t - 10 ms), max_wait 0.5 s, stream timeout 1 s, clock-jump threshold 2 s."""
+
 from __future__ import annotations
 
 import subprocess
@@ -24,23 +25,37 @@ def no_decode(topic: str, raws: list) -> tuple[dict | None, int]:
     raise AssertionError(f'nothing here should need decoding ({topic})')
 
 
-def make(max_wait_s: float = 0.5, stream_timeout_s: float = 1.0,
-         decode: Decoder = no_decode) -> Scheduler:
+def make(max_wait_s: float = 0.5, stream_timeout_s: float = 1.0, decode: Decoder = no_decode) -> Scheduler:
     return Scheduler(10 * MS, 2 * NS, max_wait_s, stream_timeout_s, 100, decode)
 
 
-def ins(s: Scheduler, t_ns: int, now: float,
-        topics: tuple[str, ...] = ('/ins/imu', '/ins/velocity')) -> None:
+def ins(s: Scheduler, t_ns: int, now: float, topics: tuple[str, ...] = ('/ins/imu', '/ins/velocity')) -> None:
     """One INS sample (physics records) stamped t_ns."""
     if '/ins/imu' in topics:
-        s.offer('/ins/imu', {'t_ns': [t_ns], 'roll': [0.0], 'pitch': [0.0], 'heading': [0.0],
-                             'p': [0.0], 'q': [0.0], 'r': [0.0]}, now)
+        s.offer(
+            '/ins/imu',
+            {
+                't_ns': [t_ns],
+                'roll': [0.0],
+                'pitch': [0.0],
+                'heading': [0.0],
+                'p': [0.0],
+                'q': [0.0],
+                'r': [0.0],
+            },
+            now,
+        )
     if '/ins/velocity' in topics:
         s.offer('/ins/velocity', {'t_ns': [t_ns], 'v_n': [60.0], 'v_e': [0.0], 'v_d': [0.0]}, now)
 
 
-def slow(s: Scheduler, t_ns: int, now: float, temperature: float = 288.0,
-         topics: tuple[str, ...] = ('temperature', 'humidity')) -> None:
+def slow(
+    s: Scheduler,
+    t_ns: int,
+    now: float,
+    temperature: float = 288.0,
+    topics: tuple[str, ...] = ('temperature', 'humidity'),
+) -> None:
     """One temperature (K) and humidity sample (physics records) stamped t_ns."""
     if 'temperature' in topics:
         s.offer('/air/total_temperature', {'t_ns': [t_ns], 'T_total': [temperature]}, now)
@@ -60,15 +75,20 @@ def port(s: Scheduler, topic: str, t_ns: int, value: float, now: float) -> None:
 
 def whole_scan(s: Scheduler, t_ns: int, now: float, p_si: float = 80000.0) -> None:
     """An in-process probe driver's scan (PROBE_SCAN record; Pa)."""
-    s.offer(PROBE_SCAN, {'t_ns': [t_ns], 'p_si': [p_si], 'q_ci': [2000.0], 'dp_alpha': [10.0],
-                         'dp_beta': [-5.0]}, now)
+    s.offer(
+        PROBE_SCAN,
+        {'t_ns': [t_ns], 'p_si': [p_si], 'q_ci': [2000.0], 'dp_alpha': [10.0], 'dp_beta': [-5.0]},
+        now,
+    )
 
 
 def test_the_scheduler_runs_without_ros() -> None:
     """Imported alone (a fresh interpreter), it loads nothing of rclpy nor msgs_adapters.ros."""
-    code = ('import sys, wind_node.live.scheduler; '
-            'sys.exit(any(m.split(".")[0] == "rclpy" or m == "msgs_adapters.ros" '
-            'for m in sys.modules))')
+    code = (
+        'import sys, wind_node.live.scheduler; '
+        'sys.exit(any(m.split(".")[0] == "rclpy" or m == "msgs_adapters.ros" '
+        'for m in sys.modules))'
+    )
     assert subprocess.run([sys.executable, '-c', code], timeout=60).returncode == 0
 
 
@@ -262,10 +282,14 @@ def test_bad_stamps_and_payloads_are_counted_and_dropped() -> None:
     s = make(decode=decode)
     # raw payloads: the node gives None for one that is not a plausible message
     s.offer('/air/total_temperature', [b'good', b'junk'], 0.0, [1000 * MS, None])
-    s.offer('/ins/velocity', {'t_ns': [-1, 1000 * MS], 'v_n': [1.0, 2.0], 'v_e': [0.0, 0.0],
-                              'v_d': [0.0, 0.0]}, 0.0)
-    s.offer(PROBE_SCAN, {'t_ns': [-1], 'p_si': [8e4], 'q_ci': [2e3], 'dp_alpha': [0.0],
-                         'dp_beta': [0.0]}, 0.0)
+    s.offer(
+        '/ins/velocity',
+        {'t_ns': [-1, 1000 * MS], 'v_n': [1.0, 2.0], 'v_e': [0.0, 0.0], 'v_d': [0.0, 0.0]},
+        0.0,
+    )
+    s.offer(
+        PROBE_SCAN, {'t_ns': [-1], 'p_si': [8e4], 'q_ci': [2e3], 'dp_alpha': [0.0], 'dp_beta': [0.0]}, 0.0
+    )
     port(s, STATIC, -5, 8e4, 0.0)
     s.offer(DYNAMIC, [b'x'], 0.0, [None])
     assert s.inputs['/air/total_temperature'].bad == 1

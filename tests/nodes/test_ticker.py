@@ -1,4 +1,5 @@
 """common.Ticker (the graph's timers outside the executor) and which nodes' timers Graph moves."""
+
 import threading
 import time
 
@@ -14,6 +15,7 @@ def test_periods_are_kept_and_a_failing_callback_keeps_its_schedule(caplog):
     def bad():
         calls['b'].append(time.monotonic())
         raise RuntimeError('boom')
+
     tk.add(0.02, lambda: calls['a'].append(time.monotonic()))
     tk.add(0.05, bad)
     tk.start()
@@ -42,6 +44,7 @@ def test_a_late_callback_runs_once_and_keeps_its_phase():
         t.append(time.monotonic())
         if len(t) == 1:
             block.wait(0.35)  # holds the ticker for ~7 periods
+
     tk.add(0.05, slow)
     t0 = time.monotonic()
     tk.start()
@@ -53,7 +56,7 @@ def test_a_late_callback_runs_once_and_keeps_its_phase():
     # on the period's grid: every call near t0 + k * 0.05
     for x in t[1:]:
         k = round((x - t0) / 0.05)
-        assert abs(x - (t0 + k * 0.05)) < 0.02, (x - t0)
+        assert abs(x - (t0 + k * 0.05)) < 0.02, x - t0
 
 
 def test_remove_drops_only_that_owners_callbacks():
@@ -73,6 +76,7 @@ def test_remove_drops_only_that_owners_callbacks():
 
 def test_bad_period_is_refused():
     import pytest
+
     with pytest.raises(ValueError, match='not positive'):
         Ticker().add(0.0, lambda: None)
 

@@ -3,23 +3,24 @@
 
 Reference: ``windcomp process`` on a recording of the valid messages (the garbage payloads cannot
 be in a bag); with the same alignment rule the live node must give the same samples."""
+
 import time
 
 import numpy as np
 import pytest
+from node_helpers import Collector, wait_until
 from rclpy.node import Node
+from test_wind_replay import VALUE_KEYS
 
 from msgs_adapters import cdr
 from msgs_adapters.convert import OUTPUT_TOPICS, PROBE_TOPICS, streams_to_columns
 from msgs_adapters.ros import msg_class, publisher_qos
 from msgs_adapters.topics import TOPICS
-from node_helpers import Collector, wait_until
-from test_wind_replay import VALUE_KEYS
-from wind_node.io.bag import BagWriter, read_bag
 from wind_node.analysis.processing import process_recording
+from wind_node.analysis.sim import get_scenario, simulate
+from wind_node.io.bag import BagWriter, read_bag
 from wind_node.live.graph import Graph
 from wind_node.live.wind import WindNode
-from wind_node.analysis.sim import get_scenario, simulate
 
 NS = 1_000_000_000
 DIAG = 'diagnostic_msgs/msg/DiagnosticArray'
@@ -40,7 +41,7 @@ def messages(cols):
         p = cdr.encode(spec.msgtype, c, spec.frame_id)
         buf = cdr.as_u8(p.buffer).tobytes()
         for o, n, s in zip(p.offsets.tolist(), p.lengths.tolist(), c['stamp_ns'].tolist()):
-            out.append((s, order[topic], topic, buf[o:o + n]))
+            out.append((s, order[topic], topic, buf[o : o + n]))
     out.sort(key=lambda m: (m[0], m[1]))
     return out
 
@@ -51,8 +52,10 @@ def run_live(domain_id, msgs, inst, params, pace_s=0.0005, expect=None):
     outs['/diagnostics'] = DIAG
     with Graph(domain_id) as g:
         src = g.add(Node('source', context=g.context))
-        pubs = {t: src.create_publisher(msg_class(TOPICS[t].msgtype), t, publisher_qos(5000))
-                for t in {m[2] for m in msgs}}
+        pubs = {
+            t: src.create_publisher(msg_class(TOPICS[t].msgtype), t, publisher_qos(5000))
+            for t in {m[2] for m in msgs}
+        }
         wind = g.add(WindNode(inst, params, context=g.context))
         col = g.add(Collector(g.context, outs))
         g.start()
@@ -88,8 +91,9 @@ def assert_same(live, batch):
         ia, ib = np.argsort(a['stamp_ns'], kind='stable'), np.argsort(b['stamp_ns'], kind='stable')
         np.testing.assert_array_equal(a['stamp_ns'][ia], b['stamp_ns'][ib])
         for k in keys:
-            np.testing.assert_allclose(a[k][ia], b[k][ib], rtol=1e-9, atol=1e-8, equal_nan=True,
-                                       err_msg=f'{topic} {k}')
+            np.testing.assert_allclose(
+                a[k][ia], b[k][ib], rtol=1e-9, atol=1e-8, equal_nan=True, err_msg=f'{topic} {k}'
+            )
 
 
 def statuses(diag, part):
@@ -103,11 +107,14 @@ def test_missing_ins_gives_nan_and_a_diagnostic_then_recovers(flight, tmp_path, 
     gap = (t0 + 3 * NS, t0 + 5 * NS)  # the INS is silent for 2 s of the flight
     kept = [m for m in msgs if not (m[2].startswith('/ins/') and gap[0] <= m[0] < gap[1])]
     live, diag, stats, flags, _ = run_live(
-        domain_id, kept, res.installation,
+        domain_id,
+        kept,
+        res.installation,
         # the INS goes silent (0.25 s) within the gap's 1 s of wall time; a stall of the publishing
         # thread shorter than that and than max_wait is waited for, as a slow CI host needs
         {'max_wait_s': 0.4, 'stream_timeout_s': 0.25, 'diagnostics_period_s': 0.2},
-        pace_s=0.005)
+        pace_s=0.005,
+    )
     batch = reference(tmp_path, kept, res.installation)
     assert_same(live, batch)  # nothing lost, nothing invented, the same NaN samples
     w = live['/wind']
@@ -121,8 +128,9 @@ def test_missing_ins_gives_nan_and_a_diagnostic_then_recovers(flight, tmp_path, 
     assert stats['computed'] == len(t)
     # /diagnostics said so while it happened
     ins = statuses(diag, 'input /ins/imu')
-    assert any(st.level in (2, b'\x02') and 'silent' in st.message for st in ins), \
-        [(st.level, st.message) for st in ins]
+    assert any(st.level in (2, b'\x02') and 'silent' in st.message for st in ins), [
+        (st.level, st.message) for st in ins
+    ]
     out = statuses(diag, 'outputs')
     assert any('no_ins' in st.message for st in out)
 
@@ -150,8 +158,7 @@ def test_garbage_nans_duplicates_and_clock_jumps(flight, tmp_path, domain_id):
     extra = []
     for k, topic in enumerate(PROBE_TOPICS):
         for t, value in ((scans[300], np.nan), (scans[400], 1e12 if k == 0 else 10.0)):
-            p = cdr.encode(TOPICS[topic].msgtype, {'stamp_ns': [t], 'fluid_pressure': [value]},
-                           'probe')
+            p = cdr.encode(TOPICS[topic].msgtype, {'stamp_ns': [t], 'fluid_pressure': [value]}, 'probe')
             extra.append((t, 0, topic, cdr.as_u8(p.buffer).tobytes()))
     dup = [m for m in msgs if m[0] == scans[500] and m[2] in PROBE_TOPICS]
     imu = [m for m in msgs if m[2] == '/ins/imu' and m[0] == scans[600]][0]
@@ -179,8 +186,7 @@ def test_garbage_nans_duplicates_and_clock_jumps(flight, tmp_path, domain_id):
     bad = inject([m for m in bad if not (m[2] in PROBE_TOPICS and m[0] in drop)])
     valid = inject([m for m in valid if not (m[2] in PROBE_TOPICS and m[0] in drop)])
     n_scans = len(scans) + 1  # the duplicate
-    live, diag, stats, flags, inputs = run_live(domain_id, bad, res.installation, {},
-                                                expect=n_scans)
+    live, diag, stats, flags, inputs = run_live(domain_id, bad, res.installation, {}, expect=n_scans)
     batch = reference(tmp_path, valid, res.installation)
     assert_same(live, batch)  # every valid sample as in the batch, the bad ones NaN there too
     assert stats['computed'] == n_scans
@@ -211,12 +217,19 @@ def test_in_process_inputs_with_nans_duplicates_jumps_and_bad_stamps(flight, dom
     """The in-process path (LocalBus, as `windcomp run` wires the drivers): the same rules.
     Reference: the simulation's own streams; each defect's effect is known."""
     from wind_node.live.local_bus import PROBE_SCAN, LocalBus
+
     res, _cols = flight
     s = res.streams
     inst = res.installation
     bus = LocalBus()
-    for key in (PROBE_SCAN, *PROBE_TOPICS, '/ins/imu', '/ins/velocity', '/air/total_temperature',
-                '/air/relative_humidity'):
+    for key in (
+        PROBE_SCAN,
+        *PROBE_TOPICS,
+        '/ins/imu',
+        '/ins/velocity',
+        '/air/total_temperature',
+        '/air/relative_humidity',
+    ):
         bus.advertise(key)
     pr, att, vel, te, hu = s['probe'], s['attitude'], s['velocity'], s['temperature'], s['humidity']
     n = len(pr['t'])
@@ -244,8 +257,9 @@ def test_in_process_inputs_with_nans_duplicates_jumps_and_bad_stamps(flight, dom
             if i == 80:
                 bus.deliver('/ins/velocity', v)  # duplicated stamp
             if i == 120:  # one glitched stamp far ahead: a clock jump, never confirmed
-                bus.deliver('/ins/velocity', rec(vel, i, ('v_n', 'v_e', 'v_d'),
-                                                 t_ns=v['t_ns'][0] + 10_000 * NS))
+                bus.deliver(
+                    '/ins/velocity', rec(vel, i, ('v_n', 'v_e', 'v_d'), t_ns=v['t_ns'][0] + 10_000 * NS)
+                )
             bus.deliver('/air/total_temperature', rec(te, min(i, len(te['t']) - 1), ('T_total',)))
             bus.deliver('/air/relative_humidity', rec(hu, min(i, len(hu['t']) - 1), ('rh',)))
             scan = rec(pr, i, ('p_si', 'q_ci', 'dp_alpha', 'dp_beta'))

@@ -1,5 +1,6 @@
 """The wind node's stream history (rows of one 2-D array): order, duplicates, compaction and
 growth against a sorted reference, and the row order the compiled one-scan path takes."""
+
 import numpy as np
 
 from wind_node.live.scheduler import SCAN_LEAD
@@ -22,8 +23,13 @@ def test_history_keeps_sorted_unique_recent_samples():
         else:  # late and duplicated samples
             ts = t_next - 0.01 * rng.integers(0, 20, int(rng.integers(1, 5)))
         # the record's own column order is not the history's
-        new = {'v_d': ts * 3, 't': ts.tolist() if len(ts) == 1 else ts, 'v_e': ts * 2,
-               'known': ts * 0 + 1, 'v_n': ts * 1}
+        new = {
+            'v_d': ts * 3,
+            't': ts.tolist() if len(ts) == 1 else ts,
+            'v_e': ts * 2,
+            'known': ts * 0 + 1,
+            'v_n': ts * 1,
+        }
         h.append(new)
         for t in ts:
             kept.setdefault(float(t), float(t))  # the first received wins
@@ -40,7 +46,8 @@ def test_history_keeps_sorted_unique_recent_samples():
     w = h.window(float(h.data[0, 10]) + 0.001, float(h.data[0, 12]))
     np.testing.assert_array_equal(w['t'], h.data[0, 10:13])
     assert list(h.window(float(h.data[0, 10]), float(h.data[0, 10]), lists=True)['v_e']) == [
-        2 * float(h.data[0, 10])]
+        2 * float(h.data[0, 10])
+    ]
 
 
 def test_a_stream_without_its_lead_columns_is_not_for_the_compiled_scan():
@@ -64,4 +71,4 @@ def test_a_record_goes_in_as_its_columns_would():
         a.append_record({'t_ns': ts, 'T_total': vals})
         b.append({'t': np.array(ts, dtype=np.int64) / 1e9, 'T_total': np.array(vals)})
         assert a.n == b.n
-        np.testing.assert_array_equal(a.data[:, :a.n], b.data[:, :b.n])
+        np.testing.assert_array_equal(a.data[:, : a.n], b.data[:, : b.n])

@@ -8,19 +8,20 @@ vertical wind (a small difference of ~100 m/s terms) by ~1e-9 m/s: atol 1e-8 m/s
 Independent reference: ``windcomp process`` (batch estimator over the whole recording, windowed
 reader) versus the live path (player -> raw DDS -> wind node's streaming alignment -> recorder).
 """
+
 import numpy as np
 import pytest
+from node_helpers import wait_until
 
 from msgs_adapters.convert import INPUT_TOPICS, OUTPUT_TOPICS
-from node_helpers import wait_until
-from wind_node.io.bag import read_bag
 from wind_node.analysis.processing import process_recording
+from wind_node.analysis.sim import get_scenario, simulate
 from wind_node.analysis.sim.recording import write_simulation
+from wind_node.io.bag import read_bag
 from wind_node.live.graph import Graph
 from wind_node.live.player import PlayerNode
 from wind_node.live.recorder import RecorderNode
 from wind_node.live.wind import WindNode
-from wind_node.analysis.sim import get_scenario, simulate
 
 VALUE_KEYS = {
     '/wind': ('twist.twist.linear.x', 'twist.twist.linear.y', 'twist.twist.linear.z'),
@@ -47,17 +48,29 @@ def replay_through_graph(domain_id, recording, inst, out, rate=0.0, sigmas=None)
     topics = [t for t in INPUT_TOPICS if t in read_bag(recording, None).keys()]
     n_probe = len(read_bag(recording, ['/probe/static_pressure'])['/probe/static_pressure']['stamp_ns'])
     with Graph(domain_id) as g:
-        rec = g.add(RecorderNode('recorder', {'out': str(out), 'topics': list(OUTPUT_TOPICS)},
-                                 context=g.context))
+        rec = g.add(
+            RecorderNode('recorder', {'out': str(out), 'topics': list(OUTPUT_TOPICS)}, context=g.context)
+        )
         wind = g.add(WindNode(inst, {}, context=g.context, sigmas=sigmas))
         assert wait_until(lambda: all(wind.pubs.subscribers(t) for t in OUTPUT_TOPICS), 10)
-        player = g.add(PlayerNode('player', {'bag': str(recording), 'rate': rate, 'topics': topics,
-                                             'pace_topic': '/wind' if rate == 0 else '',
-                                             'wait_for_subscribers_s': 5.0}, context=g.context))
+        player = g.add(
+            PlayerNode(
+                'player',
+                {
+                    'bag': str(recording),
+                    'rate': rate,
+                    'topics': topics,
+                    'pace_topic': '/wind' if rate == 0 else '',
+                    'wait_for_subscribers_s': 5.0,
+                },
+                context=g.context,
+            )
+        )
         g.start()
         assert wait_until(lambda: player.done.is_set(), 60), 'player did not finish'
-        assert wait_until(lambda: all(rec.counts.get(t, 0) >= n_probe for t in OUTPUT_TOPICS), 20), \
-            f'recorded {rec.counts}, expected {n_probe} each'
+        assert wait_until(
+            lambda: all(rec.counts.get(t, 0) >= n_probe for t in OUTPUT_TOPICS), 20
+        ), f'recorded {rec.counts}, expected {n_probe} each'
         stats = dict(wind.stats)
     return n_probe, stats
 
@@ -76,8 +89,9 @@ def test_replay_matches_process_sample_for_sample(simulated, tmp_path, domain_id
         assert len(a['stamp_ns']) == len(b['stamp_ns']) == n_probe, topic
         np.testing.assert_array_equal(a['stamp_ns'], b['stamp_ns'])
         for k in keys:
-            np.testing.assert_allclose(a[k], b[k], rtol=1e-9, atol=1e-8, equal_nan=True,
-                                       err_msg=f'{topic} {k}')
+            np.testing.assert_allclose(
+                a[k], b[k], rtol=1e-9, atol=1e-8, equal_nan=True, err_msg=f'{topic} {k}'
+            )
     # the comparison is not NaN against NaN: all valid but the ends (no INS before the first
     # scan, no temperature after the last 20 Hz sample)
     u = live['/wind']['twist.twist.linear.x']
@@ -94,6 +108,7 @@ def test_live_covariance_uses_the_given_input_sigmas(simulated, tmp_path, domain
     from dataclasses import fields
 
     from wind_node.physics.covariance import InputSigmas
+
     res, rec, ref = simulated
     base = InputSigmas()
     double = InputSigmas(**{f.name: 2.0 * getattr(base, f.name) for f in fields(InputSigmas)})
@@ -112,8 +127,7 @@ def test_live_covariance_uses_the_given_input_sigmas(simulated, tmp_path, domain
 
 
 @pytest.mark.parametrize('in_process', [True, False])
-def test_windcomp_run_replay_records_what_process_gives(simulated, tmp_path, domain_id,
-                                                        in_process):
+def test_windcomp_run_replay_records_what_process_gives(simulated, tmp_path, domain_id, in_process):
     """``windcomp run --replay REC --rate 0 --record OUT``, the command of the replay benchmark:
     in-process (the player's payloads handed to the wind node and the recorder on the LocalBus,
     the default) and over DDS (``graph.in_process_inputs: false``). Every input message is
@@ -122,29 +136,57 @@ def test_windcomp_run_replay_records_what_process_gives(simulated, tmp_path, dom
     import subprocess
     import sys
     from pathlib import Path
+
     res, rec, ref = simulated
     cfg = Path(__file__).resolve().parents[2] / 'config'
     from wind_node.io.config import save_config
+
     inst_file = tmp_path / 'inst.yaml'
     save_config(res.installation, inst_file)  # the installation `process` used
     graph = tmp_path / 'graph.yaml'
-    graph.write_text((cfg / 'graph.yaml').read_text().replace(
-        'in_process_inputs: true', f'in_process_inputs: {"true" if in_process else "false"}'))
+    graph.write_text(
+        (cfg / 'graph.yaml')
+        .read_text()
+        .replace('in_process_inputs: true', f'in_process_inputs: {"true" if in_process else "false"}')
+    )
     out = tmp_path / 'replayed'
-    run = ('import sys, argparse; from wind_node.commands.run import add_arguments, main; '
-           'p = argparse.ArgumentParser(); add_arguments(p); sys.exit(main(p.parse_args()))')
-    proc = subprocess.run([sys.executable, '-c', run, '--config', str(inst_file), '--graph',
-                           str(graph), '--replay', str(rec), '--rate', '0', '--record', str(out),
-                           '--domain-id', str(domain_id), '--quiet', '--no-display'],
-                          capture_output=True, text=True, timeout=120,
-                          env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST'))
+    run = (
+        'import sys, argparse; from wind_node.commands.run import add_arguments, main; '
+        'p = argparse.ArgumentParser(); add_arguments(p); sys.exit(main(p.parse_args()))'
+    )
+    proc = subprocess.run(
+        [
+            sys.executable,
+            '-c',
+            run,
+            '--config',
+            str(inst_file),
+            '--graph',
+            str(graph),
+            '--replay',
+            str(rec),
+            '--rate',
+            '0',
+            '--record',
+            str(out),
+            '--domain-id',
+            str(domain_id),
+            '--quiet',
+            '--no-display',
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST'),
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     got = read_bag(out)
     inputs = read_bag(rec)
     for topic in INPUT_TOPICS:
         if topic in inputs:  # each once, in the recording's order of stamps
-            np.testing.assert_array_equal(np.sort(got[topic]['stamp_ns']),
-                                          np.sort(inputs[topic]['stamp_ns']), err_msg=topic)
+            np.testing.assert_array_equal(
+                np.sort(got[topic]['stamp_ns']), np.sort(inputs[topic]['stamp_ns']), err_msg=topic
+            )
     batch = read_bag(ref)
     n_probe = len(inputs['/probe/static_pressure']['stamp_ns'])
     for topic, keys in VALUE_KEYS.items():
@@ -153,10 +195,12 @@ def test_windcomp_run_replay_records_what_process_gives(simulated, tmp_path, dom
         order = np.argsort(a['stamp_ns'], kind='stable')
         np.testing.assert_array_equal(a['stamp_ns'][order], b['stamp_ns'])
         for k in keys:
-            np.testing.assert_allclose(a[k][order], b[k], rtol=1e-9, atol=1e-8, equal_nan=True,
-                                       err_msg=f'{topic} {k}')
+            np.testing.assert_allclose(
+                a[k][order], b[k], rtol=1e-9, atol=1e-8, equal_nan=True, err_msg=f'{topic} {k}'
+            )
     assert np.isfinite(got['/wind']['twist.twist.linear.x'][1:-5]).all()
     from wind_node.io.bag import BagReader
+
     # the player's /clock too, one a 10 ms of recorded time; over DDS it is BEST_EFFORT (the
     # contract's QoS), so some may drop at a fast replay; in-process every one is recorded
     with BagReader(out) as r:
@@ -165,6 +209,7 @@ def test_windcomp_run_replay_records_what_process_gives(simulated, tmp_path, dom
     # and the path was the one asked for (the wind node says so on /diagnostics)
     from msgs_adapters import cdr
     from wind_node.live.replay import iter_bag_messages
+
     said = set()
     for _t, _type, _ns, raw in iter_bag_messages(out, ['/diagnostics']):
         for st in cdr.decode('diagnostic_msgs/msg/DiagnosticArray', [raw])['message'][0].status:

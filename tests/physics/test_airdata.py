@@ -1,4 +1,5 @@
 """Air data against textbook formulas and the NCAR nimbus peer equations."""
+
 import numpy as np
 import pytest
 
@@ -9,7 +10,7 @@ def test_dry_tas_matches_isentropic_mach_formula():
     # ISA sea level, 100 m/s: q_c from the textbook isentropic relation with gamma = 1.4
     gamma, R, T, p = 1.4, 287.05, 288.15, 101325.0
     M = 100.0 / np.sqrt(gamma * R * T)
-    q_c = p * ((1 + 0.5 * (gamma - 1) * M ** 2) ** (gamma / (gamma - 1)) - 1)
+    q_c = p * ((1 + 0.5 * (gamma - 1) * M**2) ** (gamma / (gamma - 1)) - 1)
     tas = airdata.true_airspeed(q_c, p, T, R, gamma)
     assert tas == pytest.approx(100.0, abs=1e-9)
     assert airdata.mach(q_c, p, gamma) == pytest.approx(M, rel=1e-12)
@@ -20,8 +21,8 @@ def test_incompressible_limit():
     # at low speed the impact pressure is rho V^2 / 2 (1 + M^2 / 4 + ...)
     p, T = 100000.0, 290.0
     rho = p / (airdata.R_DRY * T)
-    M2 = 10.0 ** 2 / (airdata.KAPPA_DRY * airdata.R_DRY * T)
-    q = 0.5 * rho * 10.0 ** 2 * (1 + M2 / 4)
+    M2 = 10.0**2 / (airdata.KAPPA_DRY * airdata.R_DRY * T)
+    q = 0.5 * rho * 10.0**2 * (1 + M2 / 4)
     assert airdata.true_airspeed(q, p, T) == pytest.approx(10.0, rel=1e-8)
 
 
@@ -34,7 +35,7 @@ def test_moist_tas_matches_nimbus_form():
     cv = (1004.67 - 287.05) * Fr * (1 + eop / 5)
     cp = 1004.67 * Fr * (1 + eop / 7)
     M = np.sqrt((2 * cv / R) * (((p + q) / p) ** (R / cp) - 1))
-    T = T_total / (1 + 1.0 * M ** 2 * R / (2 * cv))
+    T = T_total / (1 + 1.0 * M**2 * R / (2 * cv))
     tas_ncar = M * np.sqrt(cp / cv * R * T)
     rh = e / airdata.saturation_vapour_pressure(T)
     Rm, kappa = airdata.moist_gas(rh, T, p)

@@ -1,5 +1,6 @@
 """Alignment: analytic interpolation cases, and the one-scan path (Python floats, used by the live
 node) against the array path, bit for bit, on windows that exercise every branch."""
+
 import math
 
 import numpy as np
@@ -9,14 +10,19 @@ from wind_node.physics import estimator as est
 from wind_node.physics.alignment import align_stream, align_stream_one
 from wind_node.physics.installation import Installation
 
-INST = Installation(pressure_delay_s=0.004, heading_offset_deg=0.3, ins_max_gap_s=0.05,
-                    slow_max_gap_s=1.5)
+INST = Installation(pressure_delay_s=0.004, heading_offset_deg=0.3, ins_max_gap_s=0.05, slow_max_gap_s=1.5)
 
 
 def test_linear_interpolation_and_gap_rule_analytic():
     s = {'t': np.array([0.0, 0.01, 0.2]), 'x': np.array([1.0, 2.0, 3.0])}
-    for t, want, ok in ((0.0025, 1.25, True), (0.01, 2.0, True), (0.1, math.nan, False),
-                        (-0.001, math.nan, False), (0.3, math.nan, False), (0.2, 3.0, True)):
+    for t, want, ok in (
+        (0.0025, 1.25, True),
+        (0.01, 2.0, True),
+        (0.1, math.nan, False),
+        (-0.001, math.nan, False),
+        (0.3, math.nan, False),
+        (0.2, 3.0, True),
+    ):
         one, valid = align_stream_one(t, s, ('x',), 0.05)
         arr, valid_a = align_stream(np.array([t]), s, ('x',), 0.05)
         assert valid is ok and bool(valid_a[0]) is ok
@@ -67,11 +73,14 @@ def _random_streams(rng, t):
                 v[int(rng.integers(0, m))] = np.nan
             d[k] = v
         return d
-    return {'attitude': win(('roll', 'pitch', 'heading', 'p', 'q', 'r'), 0.01, wrap=True),
-            'velocity': win(('v_n', 'v_e', 'v_d'), 0.01),
-            'temperature': win(('T_total',), 0.01),
-            'humidity': win(('rh',), 1.0),
-            'fix': win(('alt', 'lat', 'lon'), 0.2)}
+
+    return {
+        'attitude': win(('roll', 'pitch', 'heading', 'p', 'q', 'r'), 0.01, wrap=True),
+        'velocity': win(('v_n', 'v_e', 'v_d'), 0.01),
+        'temperature': win(('T_total',), 0.01),
+        'humidity': win(('rh',), 1.0),
+        'fix': win(('alt', 'lat', 'lon'), 0.2),
+    }
 
 
 def test_one_scan_path_equals_array_path_bit_for_bit():
@@ -80,9 +89,14 @@ def test_one_scan_path_equals_array_path_bit_for_bit():
     for _ in range(3000):
         stamp = 1000.0 + rng.uniform(0, 1)
         streams = _random_streams(rng, stamp - INST.pressure_delay_s)
-        one_probe = {'t': np.array([stamp]), 't_ns': np.array([int(stamp * 1e9)]),
-                     'p_si': np.array([8e4]), 'q_ci': np.array([2e3]),
-                     'dp_alpha': np.array([1.0]), 'dp_beta': np.array([-1.0])}
+        one_probe = {
+            't': np.array([stamp]),
+            't_ns': np.array([int(stamp * 1e9)]),
+            'p_si': np.array([8e4]),
+            'q_ci': np.array([2e3]),
+            'dp_alpha': np.array([1.0]),
+            'dp_beta': np.array([-1.0]),
+        }
         # the array path: the same scan followed by a far one (sample 0 is unaffected)
         two = {k: np.concatenate((v, v + (1e6 if k == 't' else 0))) for k, v in one_probe.items()}
         a1 = est.align({**streams, 'probe': one_probe}, INST)
@@ -92,8 +106,7 @@ def test_one_scan_path_equals_array_path_bit_for_bit():
         a1l = est.align({**lists, 'probe': one_probe}, INST)
         for k in a1:
             assert _same(float(a1[k][0]), float(a1l[k][0])), (k, a1[k][0], a1l[k][0])
-        scalar_used += est._align_streams_one(float(stamp - INST.pressure_delay_s), streams,
-                                              INST) is not None
+        scalar_used += est._align_streams_one(float(stamp - INST.pressure_delay_s), streams, INST) is not None
         assert set(a1) == set(a2)
         for k in a1:
             assert a1[k].shape == (1,)
@@ -116,6 +129,7 @@ def test_unclean_window_falls_back_to_the_array_path():
 # ---------------------------------------------------------------------------------------------
 # The compiled one-scan path (estimator.estimate_scan: kernel.scan on the live node's history
 # rows) against the array path: alignment bit for bit, outputs equal to the kernel's.
+
 
 def _rows(stream, names):
     """A stream as the live node's history keeps it: sorted unique stamps, rows t + names."""
@@ -141,6 +155,7 @@ def _window(stream, t):
 
 def test_compiled_scan_equals_align_and_estimator():
     from wind_node.physics import kernel
+
     if kernel.warm_up() is None:
         pytest.skip(f'numba kernel unavailable: {kernel.unavailable_reason()}')
     rng = np.random.default_rng(11)
@@ -159,18 +174,21 @@ def test_compiled_scan_equals_align_and_estimator():
                 continue  # a stream never heard of
             hist[name] = (rows, n)
             clean[name] = st
-        probe = (8e4 + rng.normal(0, 100), 2e3 + rng.normal(0, 50), rng.normal(0, 20),
-                 rng.normal(0, 20))
+        probe = (8e4 + rng.normal(0, 100), 2e3 + rng.normal(0, 50), rng.normal(0, 20), rng.normal(0, 20))
         got = est.estimate_scan(stamp_ns, probe, hist, INST)
-        one_probe = {'t': np.array([stamp_ns]) / 1e9, 't_ns': np.array([stamp_ns]),
-                     **{k: np.array([v]) for k, v in zip(('p_si', 'q_ci', 'dp_alpha', 'dp_beta'),
-                                                          probe)}}
+        one_probe = {
+            't': np.array([stamp_ns]) / 1e9,
+            't_ns': np.array([stamp_ns]),
+            **{k: np.array([v]) for k, v in zip(('p_si', 'q_ci', 'dp_alpha', 'dp_beta'), probe)},
+        }
         # the reference: what the live node's Python path computes, align on the histories'
         # windows (unwrapping within the window, as the compiled scan does)
         t = float(one_probe['t'][0] - INST.pressure_delay_s)
         windows = {name: _window(st, t) for name, st in clean.items()}
-        two = {k: np.concatenate((v, v + (10**15 if k == 't_ns' else 1e6 if k == 't' else 0)))
-               for k, v in one_probe.items()}
+        two = {
+            k: np.concatenate((v, v + (10**15 if k == 't_ns' else 1e6 if k == 't' else 0)))
+            for k, v in one_probe.items()
+        }
         ref = est.align({**windows, 'probe': two}, INST)
         scalar = est._align_streams_one(t, windows, INST)
         if got is None:  # only where the float path refuses the window too (a NaN angle)
@@ -180,8 +198,9 @@ def test_compiled_scan_equals_align_and_estimator():
         taken += 1
         aligned, air = got
         _same_first_sample(aligned, ref)
-        _same_first_sample(air, est.estimate_aligned({k: v[:1] for k, v in ref.items()}, INST,
-                                                     backend='numba'))
+        _same_first_sample(
+            air, est.estimate_aligned({k: v[:1] for k, v in ref.items()}, INST, backend='numba')
+        )
     assert taken > 2500 and unclean > 10
 
 
@@ -201,6 +220,7 @@ def test_a_rejected_sample_is_never_interpolated_across():
     path, the one-scan path and the compiled twin (kernel._align_rows) alike; targets on the
     good samples keep their values."""
     from wind_node.physics import kernel
+
     ts = np.array([0.0, 0.01, 0.02, 0.03])
     x = np.array([1.0, 2.0, np.nan, 4.0])
     s = {'t': ts, 'x': x}

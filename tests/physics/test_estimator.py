@@ -1,9 +1,10 @@
 """The estimator end to end on hand-made streams: alignment, delay, heading offset, bad input."""
+
 import numpy as np
 import pytest
 
-from wind_node.physics import estimator as est
 from wind_node.physics import airdata
+from wind_node.physics import estimator as est
 from wind_node.physics.installation import Installation
 
 
@@ -14,7 +15,7 @@ def level_flight(n=200, dt=0.01, tas=80.0, heading=0.0, wind_en=(0.0, 0.0), t0=1
     R, kappa = airdata.moist_gas(rh, T_s, p_s)
     q_c = airdata.dynamic_pressure_from_tas(tas, p_s, T_s, R, kappa)
     ma = airdata.mach(q_c, p_s, kappa)
-    T_total = T_s * (1 + 0.5 * (kappa - 1) * ma ** 2)
+    T_total = T_s * (1 + 0.5 * (kappa - 1) * ma**2)
     ve = tas * np.sin(heading) + wind_en[0]
     vn = tas * np.cos(heading) + wind_en[1]
     one = np.ones(n)
@@ -22,8 +23,15 @@ def level_flight(n=200, dt=0.01, tas=80.0, heading=0.0, wind_en=(0.0, 0.0), t0=1
         "probe": {"t": t, "p_si": p_s * one, "q_ci": q_c * one, "dp_alpha": 0 * one, "dp_beta": 0 * one},
         "temperature": {"t": t, "T_total": T_total * one},
         "humidity": {"t": t, "rh": rh * one},
-        "attitude": {"t": t, "roll": 0 * one, "pitch": 0 * one, "heading": heading * one, "p": 0 * one,
-                     "q": 0 * one, "r": 0 * one},
+        "attitude": {
+            "t": t,
+            "roll": 0 * one,
+            "pitch": 0 * one,
+            "heading": heading * one,
+            "p": 0 * one,
+            "q": 0 * one,
+            "r": 0 * one,
+        },
         "velocity": {"t": t, "v_n": vn * one, "v_e": ve * one, "v_d": 0 * one},
     }
 
@@ -120,7 +128,7 @@ def test_one_sample_equals_batch():
     batch = est.estimate(s, Installation())
     a = est.align(s, Installation())
     for i in (0, 17, 63):
-        one = est.estimate_aligned({k: v[i:i + 1] for k, v in a.items()}, Installation())
+        one = est.estimate_aligned({k: v[i : i + 1] for k, v in a.items()}, Installation())
         for k in ("u", "v", "w", "tas", "alpha", "beta"):
             assert one[k][0] == batch[k][i]
 

@@ -1,4 +1,5 @@
 """ENU/FLU quaternions against scipy's rotations and REP-103 hand cases."""
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation

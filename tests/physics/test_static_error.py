@@ -1,4 +1,5 @@
 """Static source error, flow angles and their coupled solution: hand cases and Eq. 11."""
+
 import numpy as np
 import pytest
 
@@ -35,8 +36,9 @@ def test_aventech_model_table1():
 
 def test_radome_model_ncar_akrd_form():
     # NCAR akrd.c GV radome: alpha = 4.6049 + (ADIFR/QC)(18.4376 + 6.7646 M)
-    inst = Installation(flow_angle_model="radome", radome_alpha=(4.6049, 18.4376, 6.7646),
-                        radome_beta=(-0.05288, 21.155, 0.0))
+    inst = Installation(
+        flow_angle_model="radome", radome_alpha=(4.6049, 18.4376, 6.7646), radome_beta=(-0.05288, 21.155, 0.0)
+    )
     a, b = flow_angles.indicated_angles(-20.0, 3.0, 100.0, 0.75, inst)
     assert a == pytest.approx(4.6049 - 0.2 * (18.4376 + 6.7646 * 0.75))
     assert b == pytest.approx(-0.05288 + 0.03 * 21.155)
@@ -46,25 +48,44 @@ def forward(inst, p_s, q_c, alpha_i, beta_i, T_s, rh):
     """Readings of the contract's forward relations, written out independently of the solver."""
     R, kappa = airdata.moist_gas(rh, T_s, p_s)
     ma = np.sqrt(2 / (kappa - 1) * ((1 + q_c / p_s) ** ((kappa - 1) / kappa) - 1))
-    dps = (sum(c * q_c ** i for i, c in enumerate(inst.static_error_poly))
-           + sum(c * beta_i ** i for i, c in enumerate(inst.static_error_beta_poly))
-           + sum(c * alpha_i ** i for i, c in enumerate(inst.static_error_alpha_poly)))
+    dps = (
+        sum(c * q_c**i for i, c in enumerate(inst.static_error_poly))
+        + sum(c * beta_i**i for i, c in enumerate(inst.static_error_beta_poly))
+        + sum(c * alpha_i**i for i, c in enumerate(inst.static_error_alpha_poly))
+    )
     s = inst.stagnation_loss
     q_ci = (q_c - dps) * (1 - s * (np.radians(alpha_i) ** 2 + np.radians(beta_i) ** 2))
     K = inst.k_factor[0] + inst.k_factor[1] * ma
-    T_total = T_s * (1 + inst.temperature_recovery * (kappa - 1) / 2 * ma ** 2)
-    return dict(p_si=p_s + dps, q_ci=q_ci, dp_alpha=alpha_i * K * q_ci, dp_beta=beta_i * K * q_ci,
-                T_total=T_total, tas=np.sqrt(2 * kappa / (kappa - 1) * R * T_s * ((1 + q_c / p_s) ** ((kappa - 1) / kappa) - 1)))
+    T_total = T_s * (1 + inst.temperature_recovery * (kappa - 1) / 2 * ma**2)
+    return dict(
+        p_si=p_s + dps,
+        q_ci=q_ci,
+        dp_alpha=alpha_i * K * q_ci,
+        dp_beta=beta_i * K * q_ci,
+        T_total=T_total,
+        tas=np.sqrt(2 * kappa / (kappa - 1) * R * T_s * ((1 + q_c / p_s) ** ((kappa - 1) / kappa) - 1)),
+    )
 
 
-@pytest.mark.parametrize("inst", [
-    Installation(),
-    Installation(static_error_poly=(40.0, 0.06, 0.0, 0.0), static_error_beta_poly=(11.25, -9.29, -1.96),
-                 temperature_recovery=0.98),
-    Installation(static_error_poly=(-30.0, 0.08, 2e-6, -1e-10), static_error_alpha_poly=(5.0, -3.0, 0.5),
-                 static_error_beta_poly=(0.0, 2.0, -3.0), stagnation_loss=0.8, temperature_recovery=0.95,
-                 k_factor=(0.08, -0.002)),
-])
+@pytest.mark.parametrize(
+    "inst",
+    [
+        Installation(),
+        Installation(
+            static_error_poly=(40.0, 0.06, 0.0, 0.0),
+            static_error_beta_poly=(11.25, -9.29, -1.96),
+            temperature_recovery=0.98,
+        ),
+        Installation(
+            static_error_poly=(-30.0, 0.08, 2e-6, -1e-10),
+            static_error_alpha_poly=(5.0, -3.0, 0.5),
+            static_error_beta_poly=(0.0, 2.0, -3.0),
+            stagnation_loss=0.8,
+            temperature_recovery=0.95,
+            k_factor=(0.08, -0.002),
+        ),
+    ],
+)
 def test_coupled_solution_inverts_the_forward_relations(inst):
     rng = np.random.default_rng(11)
     n = 1000
@@ -73,7 +94,9 @@ def test_coupled_solution_inverts_the_forward_relations(inst):
     alpha_i, beta_i = rng.uniform(-8, 10, n), rng.uniform(-9, 9, n)
     T_s, rh = rng.uniform(240, 305, n), rng.uniform(0, 1, n)
     r = forward(inst, p_s, q_c, alpha_i, beta_i, T_s, rh)
-    out = static_error.solve_air_data(r["p_si"], r["q_ci"], r["dp_alpha"], r["dp_beta"], r["T_total"], rh, inst)
+    out = static_error.solve_air_data(
+        r["p_si"], r["q_ci"], r["dp_alpha"], r["dp_beta"], r["T_total"], rh, inst
+    )
     np.testing.assert_allclose(out["p_s"], p_s, atol=1e-4)
     np.testing.assert_allclose(out["q_c"], q_c, atol=1e-4)
     np.testing.assert_allclose(out["alpha_i"], alpha_i, atol=1e-7)
@@ -83,9 +106,18 @@ def test_coupled_solution_inverts_the_forward_relations(inst):
 
 
 def test_total_pressure_conserved_eq11():
-    inst = Installation(static_error_poly=(40.0, 0.06, 0.0, 0.0), static_error_beta_poly=(11.25, -9.29, -1.96))
-    out = static_error.solve_air_data(np.array([70000.0]), np.array([3000.0]), np.array([300.0]),
-                                      np.array([-150.0]), np.array([285.0]), np.array([0.4]), inst)
+    inst = Installation(
+        static_error_poly=(40.0, 0.06, 0.0, 0.0), static_error_beta_poly=(11.25, -9.29, -1.96)
+    )
+    out = static_error.solve_air_data(
+        np.array([70000.0]),
+        np.array([3000.0]),
+        np.array([300.0]),
+        np.array([-150.0]),
+        np.array([285.0]),
+        np.array([0.4]),
+        inst,
+    )
     assert out["p_s"][0] + out["q_c"][0] == pytest.approx(73000.0, abs=1e-9)
     assert out["dps"][0] == pytest.approx(70000.0 - out["p_s"][0])
 

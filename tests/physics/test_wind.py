@@ -1,4 +1,5 @@
 """The wind equation: signs by hand, an independent rotation, peers' published equations."""
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -9,8 +10,9 @@ DEG = np.pi / 180
 
 
 def run(tas, alpha, beta, roll=0.0, pitch=0.0, heading=0.0, vg=(0, 0, 0), pqr=(0, 0, 0), L=(0, 0, 0)):
-    return np.array(wind.wind_met(tas, alpha, beta, roll, pitch, heading, vg[0], vg[1], vg[2],
-                                  pqr[0], pqr[1], pqr[2], L))
+    return np.array(
+        wind.wind_met(tas, alpha, beta, roll, pitch, heading, vg[0], vg[1], vg[2], pqr[0], pqr[1], pqr[2], L)
+    )
 
 
 def test_headwind():
@@ -62,29 +64,59 @@ def scipy_truth(rng):
     tas = np.linalg.norm(tas_b)
     alpha = np.arctan2(tas_b[2], tas_b[0])
     beta = np.arctan2(tas_b[1], tas_b[0])
-    return dict(tas=tas, alpha=alpha, beta=beta, roll=roll, pitch=pitch, heading=heading, vg=vg,
-                omega=omega, L=L, wind=(wind_ned[1], wind_ned[0], -wind_ned[2]))
+    return dict(
+        tas=tas,
+        alpha=alpha,
+        beta=beta,
+        roll=roll,
+        pitch=pitch,
+        heading=heading,
+        vg=vg,
+        omega=omega,
+        L=L,
+        wind=(wind_ned[1], wind_ned[0], -wind_ned[2]),
+    )
 
 
 def test_climbing_turn_with_lever_arm_against_scipy_rotation():
     rng = np.random.default_rng(3)
     for _ in range(50):
         c = scipy_truth(rng)
-        got = run(c["tas"], c["alpha"], c["beta"], c["roll"], c["pitch"], c["heading"], c["vg"], c["omega"], c["L"])
+        got = run(
+            c["tas"], c["alpha"], c["beta"], c["roll"], c["pitch"], c["heading"], c["vg"], c["omega"], c["L"]
+        )
         np.testing.assert_allclose(got, c["wind"], atol=1e-9)
 
 
 def test_vectorised_matches_scalar():
     rng = np.random.default_rng(4)
     cs = [scipy_truth(rng) for _ in range(20)]
-    arr = lambda k: np.array([c[k] for c in cs])
+
+    def arr(k):
+        return np.array([c[k] for c in cs])
+
     vg, om = arr("vg"), arr("omega")
     L = cs[0]["L"]
     # one lever arm for the batch: rebuild vg for it
-    u, v, w = wind.wind_met(arr("tas"), arr("alpha"), arr("beta"), arr("roll"), arr("pitch"), arr("heading"),
-                            vg[:, 0], vg[:, 1], vg[:, 2], om[:, 0], om[:, 1], om[:, 2], L)
+    u, v, w = wind.wind_met(
+        arr("tas"),
+        arr("alpha"),
+        arr("beta"),
+        arr("roll"),
+        arr("pitch"),
+        arr("heading"),
+        vg[:, 0],
+        vg[:, 1],
+        vg[:, 2],
+        om[:, 0],
+        om[:, 1],
+        om[:, 2],
+        L,
+    )
     for i, c in enumerate(cs):
-        one = run(c["tas"], c["alpha"], c["beta"], c["roll"], c["pitch"], c["heading"], c["vg"], c["omega"], L)
+        one = run(
+            c["tas"], c["alpha"], c["beta"], c["roll"], c["pitch"], c["heading"], c["vg"], c["omega"], L
+        )
         assert (u[i], v[i], w[i]) == pytest.approx(tuple(one), abs=1e-12)
 
 
@@ -117,12 +149,17 @@ def test_delene_kruse_printed_lever_arm_term_at_level_attitude():
         th = 0.0
         dphi, dthe, dpsi = rng.normal(0, 0.3, 3)
         s, c = np.sin, np.cos
-        printed = L * np.array([
-            dthe * (c(psi) * c(th) * s(phi) + c(psi) * s(th) * c(phi) + s(psi) * s(th) ** 2 * s(phi))
-            + dphi * s(psi) * c(th) ** 2 * s(phi) - dpsi * (c(psi) * c(phi) + s(psi) * s(th) * s(phi)),
-            dthe * (s(psi) * c(th) * s(phi) + s(psi) * s(th) * c(phi) - c(psi) * s(th) ** 2 * s(phi))
-            - dphi * c(psi) * c(th) ** 2 * s(phi) + dpsi * (c(psi) * s(th) * s(phi) - s(psi) * c(phi)),
-            dphi * c(th) * c(phi) - dthe * s(th) * s(phi)])  # NED (north, east, down)
+        printed = L * np.array(
+            [
+                dthe * (c(psi) * c(th) * s(phi) + c(psi) * s(th) * c(phi) + s(psi) * s(th) ** 2 * s(phi))
+                + dphi * s(psi) * c(th) ** 2 * s(phi)
+                - dpsi * (c(psi) * c(phi) + s(psi) * s(th) * s(phi)),
+                dthe * (s(psi) * c(th) * s(phi) + s(psi) * s(th) * c(phi) - c(psi) * s(th) ** 2 * s(phi))
+                - dphi * c(psi) * c(th) ** 2 * s(phi)
+                + dpsi * (c(psi) * s(th) * s(phi) - s(psi) * c(phi)),
+                dphi * c(th) * c(phi) - dthe * s(th) * s(phi),
+            ]
+        )  # NED (north, east, down)
         # our lever-arm velocity: R (omega_b x L) with body rates consistent with the Euler rates
         p = dphi - dpsi * s(th)
         q = dthe * c(phi) + dpsi * c(th) * s(phi)
@@ -161,8 +198,9 @@ def test_matches_ncar_nimbus_swi_for_a_nose_probe():
     L = 4.42
     p, q, r = frames.euler_rates_to_body(phi, th, 0.0, dth, dpsi)
     ours = wind.wind_met(U, al, be, phi, th, psi, vns, vew, -vspd, p, q, r, (L, 0, 0))
-    np.testing.assert_allclose(np.array(ours), np.array(nimbus_swi(U, al, be, phi, th, psi, vew, vns, vspd, dth, dpsi, L)),
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        np.array(ours), np.array(nimbus_swi(U, al, be, phi, th, psi, vew, vns, vspd, dth, dpsi, L)), atol=1e-9
+    )
 
 
 def test_matches_faam_p_winds_with_its_beta_sign():
@@ -189,8 +227,9 @@ def test_matches_faam_p_winds_with_its_beta_sign():
 def test_wind_direction_known_cases_and_calm():
     # the contract's FROM direction: a wind toward the south-west blows from the north-east (45),
     # toward the east from the west (270); a calm has no direction (NaN), as a NaN input
-    got = wind.wind_direction_from_deg(np.array([-1.0, 1.0, 0.0, 0.0, np.nan, -1e-300]),
-                                       np.array([-1.0, 0.0, 0.0, -0.0, 1.0, 5.0]))
+    got = wind.wind_direction_from_deg(
+        np.array([-1.0, 1.0, 0.0, 0.0, np.nan, -1e-300]), np.array([-1.0, 0.0, 0.0, -0.0, 1.0, 5.0])
+    )
     np.testing.assert_allclose(got[:2], [45.0, 270.0], atol=1e-12)
     assert np.isnan(got[2:5]).all()
     assert 0.0 <= got[5] < 360.0  # a tiny negative u: 180, never 360

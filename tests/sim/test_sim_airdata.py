@@ -1,13 +1,13 @@
 """Air data of the simulator against analytic cases and published tables."""
+
 import math
 
 import numpy as np
 import pytest
-
-from wind_node.physics.installation import Installation
-from wind_node.analysis.sim import Atmosphere, Rates, e_sat, level, moist_air, turn
-
 from sim_helpers import in_window, make_config, run
+
+from wind_node.analysis.sim import Atmosphere, Rates, e_sat, level, moist_air, turn
+from wind_node.physics.installation import Installation
 
 R_D, CP_D = 287.05, 1004.67
 
@@ -36,7 +36,7 @@ def test_isa_table_values():
     assert atm.temperature(3000.0) == pytest.approx(268.65, abs=1e-9)
     # hydrostatic: dp/dh = -rho g
     h = 2000.0
-    dpdh = (atm.pressure(h + 0.5) - atm.pressure(h - 0.5))
+    dpdh = atm.pressure(h + 0.5) - atm.pressure(h - 0.5)
     assert dpdh == pytest.approx(-atm.density(h) * 9.80665, rel=1e-6)
 
 
@@ -61,8 +61,7 @@ def test_qc_round_trip_mallaun_eq2():
     res = run(make_config([level(5), turn(90, 25), level(5)], atm=atm, alt=800.0))
     tr = res.truth
     R, k = independent_moist(tr["p_s"], tr["T_s"], tr["rh"])
-    assert np.allclose(mallaun_eq2(tr["q_c"], tr["p_s"], tr["T_s"], R, k), tr["tas"],
-                       rtol=1e-12, atol=0)
+    assert np.allclose(mallaun_eq2(tr["q_c"], tr["p_s"], tr["T_s"], R, k), tr["tas"], rtol=1e-12, atol=0)
     # Mach from the same gas: Ma = TAS / sqrt(κ R T)
     assert np.allclose(tr["mach"], tr["tas"] / np.sqrt(k * R * tr["T_s"]), rtol=1e-12)
     # with a neutral installation the probe reads exactly p_s and q_c
@@ -76,8 +75,11 @@ def test_qc_round_trip_mallaun_eq2():
 
 def test_pure_headwind_adds_to_ground_speed():
     atm = Atmosphere(wind_profile=((0.0, 12.0, 0.0),))  # 12 m/s from the north
-    res = run(make_config([level(10)], atm=atm, heading_deg=0.0, follow=False,
-                          inst=Installation(lever_arm=(3.2, -2.5, 0.6))))
+    res = run(
+        make_config(
+            [level(10)], atm=atm, heading_deg=0.0, follow=False, inst=Installation(lever_arm=(3.2, -2.5, 0.6))
+        )
+    )
     tr = res.truth
     gs = np.hypot(tr["v_n"], tr["v_e"])
     assert np.allclose(tr["tas"], gs + 12.0, atol=1e-9)
@@ -117,14 +119,15 @@ def test_updraft_increases_alpha():
 def test_total_and_static_temperature():
     inst = Installation(temperature_recovery=0.97, lever_arm=(0.0, 0.0, 1.0))
     atm = Atmosphere(T0=290.0, lapse_rate=-0.0065, ground_alt=200.0, rh=0.4)
-    res = run(make_config([level(4), turn(60, 25)], inst=inst, atm=atm, alt=1200.0,
-                          rates=Rates(temperature=20.0)))
+    res = run(
+        make_config([level(4), turn(60, 25)], inst=inst, atm=atm, alt=1200.0, rates=Rates(temperature=20.0))
+    )
     tr, temp = res.truth, res.streams["temperature"]
     # the temperature grid is every 5th probe sample
     idx = np.searchsorted(tr["t"], temp["t"])
     assert np.allclose(tr["t"][idx], temp["t"], atol=1e-6)
     Ts, M, k = tr["T_s"][idx], tr["mach"][idx], tr["kappa"][idx]
-    assert np.allclose(temp["T_total"], Ts * (1 + 0.97 * (k - 1) / 2 * M ** 2), rtol=1e-12)
+    assert np.allclose(temp["T_total"], Ts * (1 + 0.97 * (k - 1) / 2 * M**2), rtol=1e-12)
     assert np.allclose(tr["T_s"], 290.0 - 0.0065 * (tr["alt_probe"] - 200.0), rtol=1e-12)
     # the probe 1 m below the INS point sees the air 1 m lower in level flight
     lv = in_window(res, "level")

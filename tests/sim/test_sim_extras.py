@@ -3,18 +3,18 @@
 import numpy as np
 import pytest
 from scipy import signal
-
-from wind_node.analysis.sim import (Atmosphere, BoomVibration, Extras, TubeResonance, Turbulence, level)
-
 from sim_helpers import make_config, run
+
+from wind_node.analysis.sim import Atmosphere, BoomVibration, Extras, TubeResonance, Turbulence, level
 
 ATM = Atmosphere(turbulence=Turbulence.isotropic(1.5, 100.0))
 
 
 def test_tube_resonance_transfer_function():
     base = run(make_config([level(120)], atm=ATM, seed=3))
-    res = run(make_config([level(120)], atm=ATM, seed=3,
-                          extras=Extras(tube_resonance=TubeResonance(17.0, 0.1))))
+    res = run(
+        make_config([level(120)], atm=ATM, seed=3, extras=Extras(tube_resonance=TubeResonance(17.0, 0.1)))
+    )
     x = base.streams["probe"]["dp_alpha"]
     y = res.streams["probe"]["dp_alpha"]
     f, pxy = signal.csd(x, y, fs=100.0, nperseg=1024)

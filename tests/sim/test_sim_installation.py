@@ -1,19 +1,24 @@
 """Each installation parameter, switched on alone, changes exactly the readings it should and
 nothing else; the changed readings obey the contract's definition of the parameter."""
+
 import math
 
 import numpy as np
 import pytest
-
-from wind_node.physics.installation import Installation
-from wind_node.analysis.sim import Atmosphere, Turbulence, level, pitch_osc, sideslip, turn, yaw_osc
-
 from sim_helpers import make_config, run
 
-SEGS = [level(5), turn(90, 25), pitch_osc(3), yaw_osc(3), sideslip((6.0, -6.0), hold_s=8,
-                                                                      between_s=4), level(3)]
-ATM = Atmosphere(rh=0.6, wind_profile=((0.0, 7.0, 230.0),),
-                 turbulence=Turbulence.isotropic(0.8, 200.0))
+from wind_node.analysis.sim import Atmosphere, Turbulence, level, pitch_osc, sideslip, turn, yaw_osc
+from wind_node.physics.installation import Installation
+
+SEGS = [
+    level(5),
+    turn(90, 25),
+    pitch_osc(3),
+    yaw_osc(3),
+    sideslip((6.0, -6.0), hold_s=8, between_s=4),
+    level(3),
+]
+ATM = Atmosphere(rh=0.6, wind_profile=((0.0, 7.0, 230.0),), turbulence=Turbulence.isotropic(0.8, 200.0))
 STREAM_COLS = {s: None for s in ("probe", "temperature", "humidity", "attitude", "velocity", "fix")}
 
 
@@ -52,8 +57,7 @@ def test_k_factor(base):
     r = sim(k_factor=(0.09, 0.002))
     assert changed(base, r) == {"probe.dp_alpha", "probe.dp_beta"}
     ratio = (0.09 + 0.002 * base.truth["mach"]) / K(base)
-    assert np.allclose(r.streams["probe"]["dp_alpha"], base.streams["probe"]["dp_alpha"] * ratio,
-                       rtol=1e-12)
+    assert np.allclose(r.streams["probe"]["dp_alpha"], base.streams["probe"]["dp_alpha"] * ratio, rtol=1e-12)
 
 
 def test_alpha_gain_and_offset(base):
@@ -78,7 +82,7 @@ def test_static_error_poly_conserves_total_pressure(base):
     assert changed(base, r) == {"probe.p_si", "probe.q_ci", "probe.dp_alpha", "probe.dp_beta"}
     pr, tr = r.streams["probe"], r.truth
     q = tr["q_c"]
-    dps = c[0] + c[1] * q + c[2] * q ** 2 + c[3] * q ** 3
+    dps = c[0] + c[1] * q + c[2] * q**2 + c[3] * q**3
     assert np.allclose(pr["p_si"] - tr["p_s"], dps, atol=1e-9)
     assert 150.0 < dps.mean() < 400.0
     # p_t = p_si + q_ci is conserved; the flow-angle ratios dp/q_ci do not change
@@ -93,7 +97,7 @@ def test_static_error_beta_poly(base):
     assert changed(base, r) == {"probe.p_si", "probe.q_ci", "probe.dp_alpha", "probe.dp_beta"}
     pr, tr = r.streams["probe"], r.truth
     bi = np.degrees(tr["beta"])  # unit gain, zero offset: beta_i = beta
-    assert np.allclose(pr["p_si"] - tr["p_s"], b[1] * bi + b[2] * bi ** 2, atol=1e-9)
+    assert np.allclose(pr["p_si"] - tr["p_s"], b[1] * bi + b[2] * bi**2, atol=1e-9)
     # asymmetric, Mallaun Fig. 6b: large negative for +7°, small for -7°
     assert (pr["p_si"] - tr["p_s"]).min() < -80.0
 
@@ -112,8 +116,11 @@ def test_stagnation_loss(base):
     pr, tr = r.streams["probe"], r.truth
     f = 1.0 - 2.0 * (tr["alpha"] ** 2 + tr["beta"] ** 2)  # angles in radians
     assert np.allclose(pr["q_ci"], tr["q_c"] * f, rtol=1e-12)
-    assert np.allclose(pr["dp_beta"] / pr["q_ci"],
-                       base.streams["probe"]["dp_beta"] / base.streams["probe"]["q_ci"], rtol=1e-12)
+    assert np.allclose(
+        pr["dp_beta"] / pr["q_ci"],
+        base.streams["probe"]["dp_beta"] / base.streams["probe"]["q_ci"],
+        rtol=1e-12,
+    )
 
 
 def test_temperature_recovery(base):
@@ -129,11 +136,12 @@ def test_temperature_recovery(base):
 def test_heading_offset(base):
     r = sim(heading_offset_deg=1.5)
     assert changed(base, r) == {"attitude.heading"}
-    d = np.mod(r.streams["attitude"]["heading"] - base.streams["attitude"]["heading"] + math.pi,
-               2 * math.pi) - math.pi
+    d = (
+        np.mod(r.streams["attitude"]["heading"] - base.streams["attitude"]["heading"] + math.pi, 2 * math.pi)
+        - math.pi
+    )
     assert np.allclose(d, math.radians(1.5), atol=1e-12)
-    assert np.all((r.streams["attitude"]["heading"] >= 0) &
-                  (r.streams["attitude"]["heading"] < 2 * math.pi))
+    assert np.all((r.streams["attitude"]["heading"] >= 0) & (r.streams["attitude"]["heading"] < 2 * math.pi))
 
 
 def test_pressure_delay_shifts_probe_only(base):
@@ -141,8 +149,7 @@ def test_pressure_delay_shifts_probe_only(base):
     r = sim(pressure_delay_s=d)
     assert changed(base, r) == {"probe.p_si", "probe.q_ci", "probe.dp_alpha", "probe.dp_beta"}
     for c in ("p_si", "q_ci", "dp_alpha", "dp_beta"):
-        assert np.allclose(r.streams["probe"][c][5:], base.streams["probe"][c][:-5],
-                           rtol=1e-12, atol=1e-9), c
+        assert np.allclose(r.streams["probe"][c][5:], base.streams["probe"][c][:-5], rtol=1e-12, atol=1e-9), c
     assert np.array_equal(r.streams["probe"]["t"], base.streams["probe"]["t"])
     assert np.allclose(r.truth["t"], base.truth["t"] - d, atol=1e-6)
 
@@ -152,8 +159,7 @@ def test_lever_arm(base):
     r = sim(lever_arm=L)
     ch = changed(base, r)
     # (RH is uniform with height here, so the humidity reading does not change)
-    assert ch == {"probe.p_si", "probe.q_ci", "probe.dp_alpha", "probe.dp_beta",
-                  "temperature.T_total"}
+    assert ch == {"probe.p_si", "probe.q_ci", "probe.dp_alpha", "probe.dp_beta", "temperature.T_total"}
     # INS streams are those of the reference point and do not change
     assert not any(c.startswith(("attitude", "velocity", "fix")) for c in ch)
     tr = r.truth

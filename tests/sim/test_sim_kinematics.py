@@ -1,16 +1,16 @@
 """Kinematic consistency of the simulated aircraft, checked with formulas written here
 (Lenschow's direction-cosine matrix as printed by Delene & Kruse, the Euler-rate relations),
 not with the simulator's quaternion code."""
+
 import math
 
 import numpy as np
 import pytest
 from scipy.integrate import cumulative_simpson
-
-from wind_node.physics.installation import Installation
-from wind_node.analysis.sim import level, pitch_osc, sideslip, turn, yaw_osc
-
 from sim_helpers import in_window, make_config, mixed_segments, run, sheared_atm
+
+from wind_node.analysis.sim import level, pitch_osc, sideslip, turn, yaw_osc
+from wind_node.physics.installation import Installation
 
 G = 9.80665
 
@@ -131,6 +131,7 @@ def test_alpha_equals_pitch_in_unaccelerated_level_flight():
 def test_trim_alpha_follows_lift_balance():
     """α − α₀ ∝ 1/(ρV²): 60 → 80 m/s divides it by (80/60)²."""
     from wind_node.analysis.sim import speed
+
     res = run(make_config([level(10), speed(80.0, 30), level(10)], tas=60.0, alt=3000.0))
     tr = res.truth
     a0 = math.radians(-2.0)  # the default airframe's zero-lift angle
@@ -158,8 +159,9 @@ def test_coordinated_turn_roll_rate_and_load_factor():
     az = res.streams["attitude"]["a_z"][tu]
     assert np.allclose(-az, G / math.cos(math.radians(25.0)), rtol=5e-3)
     # a full circle comes back to the start heading
-    assert math.degrees(tr["heading"][-1]) == pytest.approx(0.0, abs=1e-6) or \
-        math.degrees(tr["heading"][-1]) == pytest.approx(360.0, abs=1e-6)
+    assert math.degrees(tr["heading"][-1]) == pytest.approx(0.0, abs=1e-6) or math.degrees(
+        tr["heading"][-1]
+    ) == pytest.approx(360.0, abs=1e-6)
 
 
 def test_porpoise_amplitudes_and_altitude():
@@ -209,8 +211,14 @@ def test_steady_sideslip_step():
 def test_segments_join_smoothly(mixed):
     """Attitude, speed and rates have no jumps: sample-to-sample changes stay small."""
     tr = mixed.truth
-    for name, lim in (("roll", math.radians(0.15)), ("pitch", math.radians(0.05)),
-                      ("tas", 0.01), ("p", 0.003), ("q", 0.003), ("r", 0.003)):
+    for name, lim in (
+        ("roll", math.radians(0.15)),
+        ("pitch", math.radians(0.05)),
+        ("tas", 0.01),
+        ("p", 0.003),
+        ("q", 0.003),
+        ("r", 0.003),
+    ):
         assert np.max(np.abs(np.diff(tr[name]))) < lim, name
     hd = np.diff(np.unwrap(tr["heading"]))
     assert np.max(np.abs(hd)) < math.radians(0.1)

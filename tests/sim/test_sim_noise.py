@@ -1,12 +1,12 @@
 """Sensor noise: σ as configured (Mallaun Table 3 by default), switchable per channel; seeds."""
+
 import math
 
 import numpy as np
 import pytest
+from sim_helpers import make_config, run
 
 from wind_node.analysis.sim import Noise, Rates, get_scenario, level, simulate, turn
-
-from sim_helpers import make_config, run
 
 SEGS = [level(60), turn(90, 25), level(20)]
 
@@ -19,11 +19,19 @@ def pair():
 
 
 EXPECT = {  # stream, column, σ in the column's unit (Mallaun et al. 2015, Table 3)
-    ("probe", "p_si"): 25.0, ("probe", "q_ci"): 15.0, ("probe", "dp_alpha"): 10.0,
-    ("probe", "dp_beta"): 10.0, ("temperature", "T_total"): 0.15, ("humidity", "rh"): 0.03,
-    ("attitude", "roll"): math.radians(0.004), ("attitude", "pitch"): math.radians(0.004),
-    ("attitude", "heading"): math.radians(0.01), ("velocity", "v_n"): 0.005,
-    ("velocity", "v_e"): 0.005, ("velocity", "v_d"): 0.005, ("fix", "alt"): 0.05,
+    ("probe", "p_si"): 25.0,
+    ("probe", "q_ci"): 15.0,
+    ("probe", "dp_alpha"): 10.0,
+    ("probe", "dp_beta"): 10.0,
+    ("temperature", "T_total"): 0.15,
+    ("humidity", "rh"): 0.03,
+    ("attitude", "roll"): math.radians(0.004),
+    ("attitude", "pitch"): math.radians(0.004),
+    ("attitude", "heading"): math.radians(0.01),
+    ("velocity", "v_n"): 0.005,
+    ("velocity", "v_e"): 0.005,
+    ("velocity", "v_d"): 0.005,
+    ("fix", "alt"): 0.05,
 }
 
 
@@ -43,8 +51,11 @@ def test_position_noise_in_metres(pair):
     clean, noisy = pair
     R = 6371000.0
     dn = np.radians(noisy.streams["fix"]["lat"] - clean.streams["fix"]["lat"]) * R
-    de = (np.radians(noisy.streams["fix"]["lon"] - clean.streams["fix"]["lon"]) * R
-          * math.cos(math.radians(clean.streams["fix"]["lat"][0])))
+    de = (
+        np.radians(noisy.streams["fix"]["lon"] - clean.streams["fix"]["lon"])
+        * R
+        * math.cos(math.radians(clean.streams["fix"]["lat"][0]))
+    )
     assert dn.std() == pytest.approx(0.05, rel=0.08)
     assert de.std() == pytest.approx(0.05, rel=0.08)
 
@@ -76,11 +87,16 @@ def test_seeds_reproducible():
 
 
 def test_rates_and_stamps():
-    r = run(make_config([level(10)], rates=Rates(probe=100, ins=200, fix=5, temperature=20,
-                                                 humidity=10)))
+    r = run(make_config([level(10)], rates=Rates(probe=100, ins=200, fix=5, temperature=20, humidity=10)))
     st = r.streams
-    for name, rate in (("probe", 100), ("attitude", 200), ("velocity", 200), ("fix", 5),
-                       ("temperature", 20), ("humidity", 10)):
+    for name, rate in (
+        ("probe", 100),
+        ("attitude", 200),
+        ("velocity", 200),
+        ("fix", 5),
+        ("temperature", 20),
+        ("humidity", 10),
+    ):
         t = st[name]["t"]
         assert t.size == int(10 * rate)
         assert np.allclose(np.diff(t), 1.0 / rate, atol=1e-6)

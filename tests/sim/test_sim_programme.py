@@ -3,12 +3,24 @@ programmes rejected with a clear reason."""
 
 import numpy as np
 import pytest
-
-from wind_node.analysis.sim import (Atmosphere, Programme, Segment, climb, descent, level, pitch_osc,
-                           reverse, sideslip, speed, tower, turn, yaw_osc)
-from wind_node.analysis.sim.programme import Channel, build
-
 from sim_helpers import in_window, make_config, run
+
+from wind_node.analysis.sim import (
+    Atmosphere,
+    Programme,
+    Segment,
+    climb,
+    descent,
+    level,
+    pitch_osc,
+    reverse,
+    sideslip,
+    speed,
+    tower,
+    turn,
+    yaw_osc,
+)
+from wind_node.analysis.sim.programme import Channel, build
 
 
 def test_smooth_primitives_derivatives_and_integrals():
@@ -33,8 +45,7 @@ def test_smooth_primitives_derivatives_and_integrals():
 
 
 def test_reverse_expands_to_labelled_pair():
-    res = run(make_config([level(5), reverse(20.0, 25.0), reverse(15.0, 30.0, "left")],
-                          heading_deg=100.0))
+    res = run(make_config([level(5), reverse(20.0, 25.0), reverse(15.0, 30.0, "left")], heading_deg=100.0))
     labels = res.segment_labels
     assert labels == ["level", "reverse_a", "turn", "reverse_b", "reverse_a", "turn", "reverse_b"]
     info = res.segment_info
@@ -51,19 +62,40 @@ def test_reverse_expands_to_labelled_pair():
 
 
 def test_truth_segment_index_and_windows():
-    segs = [level(5), turn(90, 25), pitch_osc(3), yaw_osc(3), sideslip((3.0, -7.0)),
-            speed(80, 15), climb(dh_m=50), descent(dh_m=50), level(3)]
+    segs = [
+        level(5),
+        turn(90, 25),
+        pitch_osc(3),
+        yaw_osc(3),
+        sideslip((3.0, -7.0)),
+        speed(80, 15),
+        climb(dh_m=50),
+        descent(dh_m=50),
+        level(3),
+    ]
     res = run(make_config(segs))
     tr = res.truth
     ends = [s[2] for s in res.segments]
     starts = [s[1] for s in res.segments]
     assert np.allclose(starts[1:], ends[:-1])  # contiguous
     assert starts[0] == res.epoch
-    assert res.segment_labels == ["level", "turn", "pitch_osc", "yaw_osc", "sideslip", "level",
-                                  "sideslip", "level", "speed", "climb", "descent", "level"]
+    assert res.segment_labels == [
+        "level",
+        "turn",
+        "pitch_osc",
+        "yaw_osc",
+        "sideslip",
+        "level",
+        "sideslip",
+        "level",
+        "speed",
+        "climb",
+        "descent",
+        "level",
+    ]
     lab = np.array(res.segment_labels)[tr["segment"]]
     t = tr["t"]
-    for i, (name, a, b) in enumerate(res.segments):
+    for _i, (name, a, b) in enumerate(res.segments):
         inside = (t >= a) & (t < b)
         assert np.all(lab[inside] == name)
     # the labels are where the manoeuvres are
@@ -83,8 +115,13 @@ def test_truth_segment_index_and_windows():
 
 def test_tower_needs_low_altitude_and_descent_to_agl():
     atm = Atmosphere(ground_alt=500.0, p0=95500.0)
-    res = run(make_config([level(3), descent(to_agl_m=30.0, rate_ms=6.0), tower(10.0),
-                           climb(dh_m=100.0)], alt=800.0, atm=atm))
+    res = run(
+        make_config(
+            [level(3), descent(to_agl_m=30.0, rate_ms=6.0), tower(10.0), climb(dh_m=100.0)],
+            alt=800.0,
+            atm=atm,
+        )
+    )
     m = in_window(res, "tower")
     assert np.allclose(res.truth["alt"][m], 530.0, atol=1e-6)
     assert res.segment_info[2]["info"]["agl"] == pytest.approx(30.0)
@@ -92,17 +129,20 @@ def test_tower_needs_low_altitude_and_descent_to_agl():
         run(make_config([level(3), tower(10.0)], alt=800.0, atm=atm))
 
 
-@pytest.mark.parametrize("segs, msg", [
-    ([Segment("loop", {})], "unknown segment kind"),
-    ([pitch_osc(2)], "at least 3 cycles"),
-    ([descent(dh_m=2000.0)], "above the ground"),
-    ([climb(to_alt_m=100.0)], "wrong way"),
-    ([speed(500.0)], "outside 20..300"),
-    ([level(-1.0)], "must be > 0"),
-    ([sideslip((45.0,))], "within"),
-    ([turn(90, 75)], "bank"),
-    ([], "no segments"),
-])
+@pytest.mark.parametrize(
+    "segs, msg",
+    [
+        ([Segment("loop", {})], "unknown segment kind"),
+        ([pitch_osc(2)], "at least 3 cycles"),
+        ([descent(dh_m=2000.0)], "above the ground"),
+        ([climb(to_alt_m=100.0)], "wrong way"),
+        ([speed(500.0)], "outside 20..300"),
+        ([level(-1.0)], "must be > 0"),
+        ([sideslip((45.0,))], "within"),
+        ([turn(90, 75)], "bank"),
+        ([], "no segments"),
+    ],
+)
 def test_bad_programmes_rejected(segs, msg):
     with pytest.raises(ValueError, match=msg):
         build(Programme(segments=tuple(segs), alt=1500.0))

@@ -1,19 +1,26 @@
 """Scenarios, the default truth installation, truth files and the simulate command."""
+
 import argparse
 import json
 
 import numpy as np
 import pytest
 
-from wind_node.analysis.sim import (CARAVAN_INSTALLATION, get_scenario, list_scenarios, load_streams,
-                           load_truth, save_truth, simulate)
+from wind_node.analysis.sim import (
+    CARAVAN_INSTALLATION,
+    get_scenario,
+    list_scenarios,
+    load_streams,
+    load_truth,
+    save_truth,
+    simulate,
+)
 from wind_node.analysis.sim.atmosphere import Atmosphere
-from wind_node.commands import simulate as simulate_command
 from wind_node.analysis.sim.overrides import parse_overrides
 from wind_node.analysis.sim.programme import build
+from wind_node.commands import simulate as simulate_command
 
-NAMES = ["demo", "calibration", "level", "turns", "sideslip", "oscillations", "tower",
-         "turbulence"]
+NAMES = ["demo", "calibration", "level", "turns", "sideslip", "oscillations", "tower", "turbulence"]
 
 
 def test_list_scenarios():
@@ -24,9 +31,11 @@ def test_list_scenarios():
 
 def test_full_length_durations():
     """Built, not simulated: demo about 3 min, calibration 30–45 min."""
+
     def dur(name):
         cfg = get_scenario(name)
         return build(cfg.programme, cfg.atmosphere.ground_alt).duration
+
     assert 150 <= dur("demo") <= 220
     assert 30 * 60 <= dur("calibration") <= 45 * 60
 
@@ -34,8 +43,19 @@ def test_full_length_durations():
 def test_calibration_flight_contents():
     res = simulate(get_scenario("calibration", seed=1, duration_scale=0.05, noise=False))
     labels = set(res.segment_labels)
-    assert labels == {"level", "reverse_a", "reverse_b", "turn", "sideslip", "pitch_osc",
-                      "yaw_osc", "speed", "tower", "climb", "descent"}
+    assert labels == {
+        "level",
+        "reverse_a",
+        "reverse_b",
+        "turn",
+        "sideslip",
+        "pitch_osc",
+        "yaw_osc",
+        "speed",
+        "tower",
+        "climb",
+        "descent",
+    }
     info = res.segment_info
     # reverse pairs at three speeds
     speeds = sorted({round(w["info"]["tas"]) for w in info if w["label"] == "reverse_a"})
@@ -75,13 +95,13 @@ def test_caravan_installation_magnitudes():
     inst = CARAVAN_INSTALLATION
     assert inst.lever_arm[1] < 0 and inst.lever_arm[2] > 0  # under the left wing, below the INS
     atm = Atmosphere(p0=95200.0, T0=283.15, ground_alt=580.0)
-    for V, lo, hi in ((40.0, 80.0, 130.0), (80.0, 250.0, 330.0)):
+    for V, _lo, _hi in ((40.0, 80.0, 130.0), (80.0, 250.0, 330.0)):
         for h in (610.0, 2580.0):
             rho = atm.density(h)
             p = atm.pressure(h)
             q = p * ((1 + V * V / (7 * 287.05 * atm.temperature(h))) ** 3.5 - 1)
             c = inst.static_error_poly
-            dps = sum(ci * q ** i for i, ci in enumerate(c))
+            dps = sum(ci * q**i for i, ci in enumerate(c))
             assert 80.0 < dps < 340.0, (V, h, dps, rho)
     b = inst.static_error_beta_poly
     dps_b = lambda x: b[0] + b[1] * x + b[2] * x * x  # noqa: E731
@@ -90,15 +110,21 @@ def test_caravan_installation_magnitudes():
 
 
 def test_get_scenario_overrides_and_errors():
-    cfg = get_scenario("level", seed=4, installation={"pressure_delay_s": 0.05},
-                       noise=False, atmosphere={"turbulence": {"sigma": (0.0, 0.0, 0.0)}},
-                       rates={"ins": 200.0})
+    cfg = get_scenario(
+        "level",
+        seed=4,
+        installation={"pressure_delay_s": 0.05},
+        noise=False,
+        atmosphere={"turbulence": {"sigma": (0.0, 0.0, 0.0)}},
+        rates={"ins": 200.0},
+    )
     assert cfg.installation.pressure_delay_s == 0.05
     assert cfg.installation.alpha_gain == CARAVAN_INSTALLATION.alpha_gain
     assert not cfg.noise.enabled and not cfg.atmosphere.turbulence.active
     assert cfg.rates.ins == 200.0 and cfg.seed == 4
-    ex = get_scenario("level", extras={"boom_vibration": {"alpha_amp_deg": 0.3},
-                                       "tube_resonance": True}).extras
+    ex = get_scenario(
+        "level", extras={"boom_vibration": {"alpha_amp_deg": 0.3}, "tube_resonance": True}
+    ).extras
     assert ex.boom_vibration.alpha_amp_deg == 0.3 and ex.boom_vibration.freq_hz == 17.3
     assert ex.tube_resonance.freq_hz == 17.0
     with pytest.raises(ValueError, match="unknown extra"):
@@ -142,7 +168,11 @@ def main_simulate(args, write_recording=None):
     if write_recording is None:
         return simulate_command.main(args)
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(simulate_command, "write_recording", lambda streams, path, compression: write_recording(streams, path))
+        mp.setattr(
+            simulate_command,
+            "write_recording",
+            lambda streams, path, compression: write_recording(streams, path),
+        )
         return simulate_command.main(args)
 
 
@@ -153,13 +183,29 @@ def test_main_simulate_writes_truth_and_calls_writer(tmp_path, capsys):
         calls.append((set(streams), path))
 
     out = tmp_path / "sim"
-    rc = main_simulate(_args(["--scenario", "demo", "--seed", "3", "--out", str(out),
-                              "--duration-scale", "0.1", "--save-streams", "--no-noise",
-                              "--set", "installation.pressure_delay_s=0.02",
-                              "--set", "extras.boom_vibration={freq_hz: 17.3}"]), writer)
+    rc = main_simulate(
+        _args(
+            [
+                "--scenario",
+                "demo",
+                "--seed",
+                "3",
+                "--out",
+                str(out),
+                "--duration-scale",
+                "0.1",
+                "--save-streams",
+                "--no-noise",
+                "--set",
+                "installation.pressure_delay_s=0.02",
+                "--set",
+                "extras.boom_vibration={freq_hz: 17.3}",
+            ]
+        ),
+        writer,
+    )
     assert rc == 0
-    assert calls == [({"probe", "temperature", "humidity", "attitude", "velocity", "fix"},
-                      out / "recording")]
+    assert calls == [({"probe", "temperature", "humidity", "attitude", "velocity", "fix"}, out / "recording")]
     rec = load_truth(out)
     assert rec.config.installation.pressure_delay_s == 0.02 and not rec.config.noise.enabled
     assert rec.config.extras.boom_vibration.freq_hz == 17.3
@@ -168,13 +214,16 @@ def test_main_simulate_writes_truth_and_calls_writer(tmp_path, capsys):
     assert "simulating demo" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("argv, msg", [
-    (["--scenario", "demo"], "required"),
-    (["--scenario", "demo", "--out", "X", "--set", "installation.alpha_gain=50"], "alpha_gain"),
-    (["--scenario", "demo", "--out", "X", "--set", "rates.probe=nope"], "rate"),
-    (["--scenario", "demo", "--out", "X", "--set", "extras.wobble={}"], "unknown extra"),
-    (["--scenario", "demo", "--out", "X", "--set", "bad"], "SECTION.FIELD=VALUE"),
-])
+@pytest.mark.parametrize(
+    "argv, msg",
+    [
+        (["--scenario", "demo"], "required"),
+        (["--scenario", "demo", "--out", "X", "--set", "installation.alpha_gain=50"], "alpha_gain"),
+        (["--scenario", "demo", "--out", "X", "--set", "rates.probe=nope"], "rate"),
+        (["--scenario", "demo", "--out", "X", "--set", "extras.wobble={}"], "unknown extra"),
+        (["--scenario", "demo", "--out", "X", "--set", "bad"], "SECTION.FIELD=VALUE"),
+    ],
+)
 def test_main_simulate_bad_input(tmp_path, capsys, argv, msg):
     argv = [a.replace("X", str(tmp_path / "o")) for a in argv]
     assert main_simulate(_args(argv)) == 2
@@ -183,5 +232,7 @@ def test_main_simulate_bad_input(tmp_path, capsys, argv, msg):
 
 
 def test_parse_overrides():
-    assert parse_overrides(["a.b=1", "a.c.d=[1, 2]", "e=true"]) == \
-        {"a": {"b": 1, "c": {"d": [1, 2]}}, "e": True}
+    assert parse_overrides(["a.b=1", "a.c.d=[1, 2]", "e=true"]) == {
+        "a": {"b": 1, "c": {"d": [1, 2]}},
+        "e": True,
+    }

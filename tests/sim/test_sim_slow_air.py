@@ -5,18 +5,18 @@ Independent references: the process's defined variance and Gaussian correlation
 exp(-dt^2/(2 T^2)) (sample estimates over many time scales), a linear drift's slope, the sin(roll)
 law, and bit-identical outputs of the untouched channels when a feature is switched on.
 """
+
 import dataclasses
 import math
 
 import numpy as np
 import pytest
+from sim_helpers import make_config
 
 from wind_node.analysis.sim import Atmosphere, Noise, level, simulate, turn
 from wind_node.analysis.sim.atmosphere import Turbulence, slow_process
 from wind_node.analysis.sim.probe import StaticRollError
 from wind_node.analysis.sim.simulate import Extras
-
-from sim_helpers import make_config
 
 
 def test_slow_process_variance_and_gaussian_correlation():
@@ -84,7 +84,11 @@ def test_static_roll_error_follows_sin_roll():
 
 
 def test_bad_slow_air_settings_are_refused():
-    for bad in ({"w_slow_sigma": -1.0}, {"wind_slow_time_s": 0.0}, {"wind_drift_per_h": (1.0,)},
-                {"w_slow_sigma": float("nan")}):
+    for bad in (
+        {"w_slow_sigma": -1.0},
+        {"wind_slow_time_s": 0.0},
+        {"wind_drift_per_h": (1.0,)},
+        {"w_slow_sigma": float("nan")},
+    ):
         with pytest.raises(ValueError):
             simulate(make_config([level(20)], atm=dataclasses.replace(Atmosphere(), **bad)))

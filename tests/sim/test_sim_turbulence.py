@@ -1,15 +1,15 @@
 """Turbulence statistics: σ and integral scale as configured (MIL-F-8785C Dryden forms and the
 von Kármán correlation written here with scipy.special), within sampling error."""
+
 import math
 
 import numpy as np
 import pytest
 from scipy.special import gamma, kv
+from sim_helpers import make_config, run
 
 from wind_node.analysis.sim import Atmosphere, Turbulence, level
 from wind_node.analysis.sim.atmosphere import TurbulenceField
-
-from sim_helpers import make_config, run
 
 
 def acf(x, max_lag):
@@ -27,14 +27,14 @@ def dryden_field():
 
 
 def test_dryden_sigma(dryden_field):
-    v = dryden_field.values[:, : 1_000_000]
+    v = dryden_field.values[:, :1_000_000]
     for i, sig in enumerate((1.0, 0.7, 0.5)):
         assert v[i].std() == pytest.approx(sig, rel=0.04)
         assert abs(v[i].mean()) < 0.1 * sig
 
 
 def test_dryden_longitudinal_scale(dryden_field):
-    r, _ = acf(dryden_field.values[0, : 1_000_000], 800)
+    r, _ = acf(dryden_field.values[0, :1_000_000], 800)
     L = 200.0
     # R(ξ)/σ² = exp(−ξ/L): integral scale L
     for lag in (50, 200, 400):
@@ -43,7 +43,7 @@ def test_dryden_longitudinal_scale(dryden_field):
 
 
 def test_dryden_transverse_correlation(dryden_field):
-    r, _ = acf(dryden_field.values[2, : 1_000_000], 600)
+    r, _ = acf(dryden_field.values[2, :1_000_000], 600)
     L = 100.0
     # R(ξ)/σ² = exp(−ξ/L)(1 − ξ/(2L)): zero at 2L, integral scale L/2
     for lag in (25, 100, 200, 300):
@@ -74,8 +74,15 @@ def test_sim_sigma_and_laminar():
     for comp, s in ((along, sig[0]), (across, sig[1]), (up, sig[2])):
         assert comp.std() == pytest.approx(s, rel=0.15)
     # turbulence shows in α, β, TAS; the aircraft does not follow it
-    lam = run(make_config([level(600)], atm=Atmosphere(wind_profile=((0.0, 5.0, 300.0),)),
-                          heading_deg=0.0, alt=1500.0, seed=3))
+    lam = run(
+        make_config(
+            [level(600)],
+            atm=Atmosphere(wind_profile=((0.0, 5.0, 300.0),)),
+            heading_deg=0.0,
+            alt=1500.0,
+            seed=3,
+        )
+    )
     assert np.array_equal(lam.streams["attitude"]["pitch"], res.streams["attitude"]["pitch"])
     assert np.array_equal(lam.streams["velocity"]["v_n"], res.streams["velocity"]["v_n"])
     assert np.allclose(lam.truth["u"], mean_u) and np.allclose(lam.truth["w"], 0.0)

@@ -19,6 +19,7 @@ calibrate: ``DIR/NAME/fitted.yaml`` and its report) and ``DIR/campaign.json`` (t
 NAME is the recording's path relative to the folder it was found in (``/`` -> ``-``, a trailing
 ``recording`` component, as ``windcomp simulate`` names it, and ``.mcap`` dropped).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -47,8 +48,9 @@ def _is_bag_dir(path):
         return True
     # a bag cut off before its metadata: MCAP files and no folders (a folder of flights has them)
     entries = os.listdir(path)
-    return (any(f.endswith(RECORDING_SUFFIXES) for f in entries)
-            and not any(os.path.isdir(os.path.join(path, f)) for f in entries))
+    return any(f.endswith(RECORDING_SUFFIXES) for f in entries) and not any(
+        os.path.isdir(os.path.join(path, f)) for f in entries
+    )
 
 
 def _is_recording_file(path, command):
@@ -61,8 +63,9 @@ def is_campaign_input(path: str) -> bool:
     return os.path.isdir(path) and not _is_bag_dir(path)
 
 
-def find_recordings(inputs: Sequence[str], command: str = "process", list_file: str | None = None
-                    ) -> list[tuple[str, str]]:
+def find_recordings(
+    inputs: Sequence[str], command: str = "process", list_file: str | None = None
+) -> list[tuple[str, str]]:
     """[(name, path)] of the recordings named by ``inputs`` (recordings or folders searched for
     them) and ``list_file`` (one path a line, # comments); names unique, in the order given."""
     paths = list(inputs)
@@ -86,8 +89,11 @@ def find_recordings(inputs: Sequence[str], command: str = "process", list_file: 
                     if _is_bag_dir(os.path.join(root, d)):
                         hits.append(os.path.join(root, d))
                         dirs.remove(d)  # a bag's own files are not recordings of their own
-                hits.extend(os.path.join(root, f) for f in sorted(files)
-                            if _is_recording_file(os.path.join(root, f), command))
+                hits.extend(
+                    os.path.join(root, f)
+                    for f in sorted(files)
+                    if _is_recording_file(os.path.join(root, f), command)
+                )
             top = os.path.basename(os.path.normpath(os.path.abspath(p)))
             for h in sorted(hits):
                 rel = os.path.relpath(h, p)
@@ -95,8 +101,9 @@ def find_recordings(inputs: Sequence[str], command: str = "process", list_file: 
         else:
             # a named recording that does not exist is that flight's failure, not the campaign's
             parts = os.path.normpath(os.path.abspath(p)).split(os.sep)
-            found.append((_name(os.path.join(*parts[-2:])) if parts[-1] == "recording"
-                          else _name(parts[-1]), p))
+            found.append(
+                (_name(os.path.join(*parts[-2:])) if parts[-1] == "recording" else _name(parts[-1]), p)
+            )
     if not found:
         raise CampaignError(f"{', '.join(paths) or 'no input'}: no recordings found")
     seen, out = {}, []
@@ -114,7 +121,7 @@ def _name(rel):
     name = "-".join(parts) or "recording"
     for suf in RECORDING_SUFFIXES + NCAR_SUFFIXES:
         if name.lower().endswith(suf):
-            name = name[:-len(suf)]
+            name = name[: -len(suf)]
     return name
 
 
@@ -131,18 +138,34 @@ def flight_config(path: str, config: str | None) -> str | None:
     return None
 
 
-def make_jobs(command: str, recordings: Iterable[tuple[str, str]], out_dir: str, config: str | None = None,
-              extra: Sequence[str] = (), options: dict | None = None) -> list[dict]:
+def make_jobs(
+    command: str,
+    recordings: Iterable[tuple[str, str]],
+    out_dir: str,
+    config: str | None = None,
+    extra: Sequence[str] = (),
+    options: dict | None = None,
+) -> list[dict]:
     """One job dict a recording (what :func:`run_flight` takes)."""
-    return [{"command": command, "name": name, "input": path, "config": flight_config(path, config),
-             "out": os.path.join(os.path.abspath(out_dir), name), "extra": list(extra),
-             "options": dict(options or {})} for name, path in recordings]
+    return [
+        {
+            "command": command,
+            "name": name,
+            "input": path,
+            "config": flight_config(path, config),
+            "out": os.path.join(os.path.abspath(out_dir), name),
+            "extra": list(extra),
+            "options": dict(options or {}),
+        }
+        for name, path in recordings
+    ]
 
 
 # ------------------------------------------------------------------ one flight (in a worker)
 def _duration_s(path):
     try:
         from wind_node.io.bag import bag_info
+
         return float(bag_info(path)["duration_s"])
     except Exception:  # noqa: BLE001 - an NCAR file or an unreadable bag: no duration
         return None
@@ -151,12 +174,21 @@ def _duration_s(path):
 def _run_process(job):
     from wind_node.analysis.processing import process_recording
     from wind_node.io.config import load_config, load_sigmas
+
     o = job["options"]
     from wind_node.io.bag import remove_failed_output
+
     inst = load_config(job["config"])
     with remove_failed_output(job["out"]):  # a failed flight leaves nothing that blocks a rerun
-        res = process_recording(job["input"], inst, job["out"], o.get("window", 120.0),
-                                o.get("compression", "zstd"), None, load_sigmas(job["config"]))
+        res = process_recording(
+            job["input"],
+            inst,
+            job["out"],
+            o.get("window", 120.0),
+            o.get("compression", "zstd"),
+            None,
+            load_sigmas(job["config"]),
+        )
     return {"samples": res["samples"], "flags": res["flags"], "inputs": res["inputs"], "output": job["out"]}
 
 
@@ -177,8 +209,9 @@ def _run_cli(job, run_command):
     except SystemExit as exc:
         raise ValueError(f"bad options for {job['command']}: {' '.join(job['extra'])}") from exc
     if status != 0:
-        raise ValueError(text.strip().splitlines()[-1] if text.strip()
-                         else f"{job['command']} exited with status {status}")
+        raise ValueError(
+            text.strip().splitlines()[-1] if text.strip() else f"{job['command']} exited with status {status}"
+        )
     return {"output": output}
 
 
@@ -186,8 +219,14 @@ def run_flight(job: dict, run_command: Callable[[list[str]], tuple[int, str]] | 
     """Run one job; never raises: returns its summary row (status 'ok' or 'failed' + message).
     ``run_command`` runs a diagnose or calibrate job's command line (wind_node.cli.run_captured)."""
     t0 = time.perf_counter()
-    row = {"name": job["name"], "input": job["input"], "command": job["command"], "status": "ok",
-           "message": "", "worker_pid": os.getpid()}
+    row = {
+        "name": job["name"],
+        "input": job["input"],
+        "command": job["command"],
+        "status": "ok",
+        "message": "",
+        "worker_pid": os.getpid(),
+    }
     try:
         if not os.path.exists(job["input"]):
             raise ValueError("no such recording")
@@ -206,9 +245,9 @@ def run_flight(job: dict, run_command: Callable[[list[str]], tuple[int, str]] | 
 
 # ------------------------------------------------------------------ running a campaign
 def _run_local(jobs, n_jobs, on_done, run_command):
+    import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
-    import multiprocessing as mp
 
     if n_jobs <= 1 or len(jobs) == 1:
         for job in jobs:
@@ -235,15 +274,20 @@ def _run_dask(jobs, address, on_done, run_command):
     try:
         from distributed import Client, as_completed
     except ImportError as exc:
-        raise CampaignError("--scheduler needs Dask's distributed scheduler: "
-                            "pip install -e '.[cluster]'") from exc
+        raise CampaignError(
+            "--scheduler needs Dask's distributed scheduler: " "pip install -e '.[cluster]'"
+        ) from exc
     try:
         client = Client(address, timeout=10)
     except (OSError, TimeoutError) as exc:
         raise CampaignError(f"{address}: cannot reach the Dask scheduler ({exc})") from exc
     with client:
-        futures = [client.submit(run_flight, job, run_command, key=f"windcomp-{job['command']}-{job['name']}-{i}",
-                                 pure=False) for i, job in enumerate(jobs)]
+        futures = [
+            client.submit(
+                run_flight, job, run_command, key=f"windcomp-{job['command']}-{job['name']}-{i}", pure=False
+            )
+            for i, job in enumerate(jobs)
+        ]
         by_key = {f.key: job for f, job in zip(futures, jobs)}
         for fut in as_completed(futures):
             try:
@@ -253,13 +297,24 @@ def _run_dask(jobs, address, on_done, run_command):
 
 
 def _failed(job, message):
-    return {"name": job["name"], "input": job["input"], "command": job["command"],
-            "status": "failed", "message": message, "seconds": None, "duration_s": None}
+    return {
+        "name": job["name"],
+        "input": job["input"],
+        "command": job["command"],
+        "status": "failed",
+        "message": message,
+        "seconds": None,
+        "duration_s": None,
+    }
 
 
-def run_campaign(jobs: list[dict], n_jobs: int | None = None, scheduler: str | None = None,
-                 progress: Callable[[dict, int, int], None] | None = None,
-                 run_command: Callable[[list[str]], tuple[int, str]] | None = None) -> dict:
+def run_campaign(
+    jobs: list[dict],
+    n_jobs: int | None = None,
+    scheduler: str | None = None,
+    progress: Callable[[dict, int, int], None] | None = None,
+    run_command: Callable[[list[str]], tuple[int, str]] | None = None,
+) -> dict:
     """Run ``jobs`` (from :func:`make_jobs`) locally on ``n_jobs`` worker processes (default one a
     core) or on the Dask scheduler at ``scheduler``; ``progress(row, done, total)`` after each;
     ``run_command`` runs the diagnose and calibrate jobs (see :func:`run_flight`).
@@ -282,12 +337,18 @@ def run_campaign(jobs: list[dict], n_jobs: int | None = None, scheduler: str | N
     ok = [r for r in ordered if r["status"] == "ok"]
     recorded = sum(r["duration_s"] or 0.0 for r in ok)
     samples = sum(r.get("samples", 0) for r in ok)
-    return {"command": jobs[0]["command"] if jobs else None, "flights": ordered,
-            "ok": len(ok), "failed": len(ordered) - len(ok), "wall_s": wall,
-            "recorded_s": recorded, "samples": samples,
-            "real_time_factor": recorded / wall if wall > 0 else None,
-            "samples_per_s": samples / wall if wall > 0 else None,
-            "workers": "dask " + scheduler if scheduler else n_jobs}
+    return {
+        "command": jobs[0]["command"] if jobs else None,
+        "flights": ordered,
+        "ok": len(ok),
+        "failed": len(ordered) - len(ok),
+        "wall_s": wall,
+        "recorded_s": recorded,
+        "samples": samples,
+        "real_time_factor": recorded / wall if wall > 0 else None,
+        "samples_per_s": samples / wall if wall > 0 else None,
+        "workers": "dask " + scheduler if scheduler else n_jobs,
+    }
 
 
 def format_row(row: dict) -> str:
@@ -304,22 +365,36 @@ def format_row(row: dict) -> str:
 
 def print_summary(summary: dict, out: TextIO = sys.stdout) -> None:
     """The campaign's summary (:func:`run_campaign`) on ``out``."""
-    print(f"campaign {summary['command']}: {summary['ok']} ok, {summary['failed']} failed, "
-          f"{summary['wall_s']:.2f} s wall on {summary['workers']} worker(s)", file=out)
+    print(
+        f"campaign {summary['command']}: {summary['ok']} ok, {summary['failed']} failed, "
+        f"{summary['wall_s']:.2f} s wall on {summary['workers']} worker(s)",
+        file=out,
+    )
     for row in summary["flights"]:
         print("  " + format_row(row), file=out)
     if summary["real_time_factor"]:
-        line = (f"  aggregate: {summary['recorded_s'] / 3600:.2f} h recorded in {summary['wall_s']:.2f} s"
-                f" = {summary['real_time_factor']:,.0f}x real time")
+        line = (
+            f"  aggregate: {summary['recorded_s'] / 3600:.2f} h recorded in {summary['wall_s']:.2f} s"
+            f" = {summary['real_time_factor']:,.0f}x real time"
+        )
         if summary["samples"]:
             line += f", {summary['samples_per_s'] / 1e6:.2f} M samples/s"
         print(line, file=out)
 
 
-def campaign_main(command: str, inputs: list[str], out_dir: str, config: str | None = None,
-                  list_file: str | None = None, jobs: int | None = None, scheduler: str | None = None,
-                  extra: Sequence[str] = (), options: dict | None = None, quiet: bool = False,
-                  run_command: Callable[[list[str]], tuple[int, str]] | None = None) -> int:
+def campaign_main(
+    command: str,
+    inputs: list[str],
+    out_dir: str,
+    config: str | None = None,
+    list_file: str | None = None,
+    jobs: int | None = None,
+    scheduler: str | None = None,
+    extra: Sequence[str] = (),
+    options: dict | None = None,
+    quiet: bool = False,
+    run_command: Callable[[list[str]], tuple[int, str]] | None = None,
+) -> int:
     """The campaign commands' body; returns the exit status (0 all ok, 2 any failed)."""
     recordings = find_recordings(inputs, command, list_file)
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
@@ -346,7 +421,11 @@ def campaign_main(command: str, inputs: list[str], out_dir: str, config: str | N
 def add_campaign_options(p: argparse.ArgumentParser) -> None:
     """The options every campaign takes (also `windcomp process`'s)."""
     p.add_argument("--list", metavar="FILE", help="a file naming recordings, one a line")
-    p.add_argument("--jobs", type=int, default=None,
-                   help="worker processes for several recordings (default: one a core)")
-    p.add_argument("--scheduler", metavar="ADDRESS",
-                   help="run the recordings on this Dask distributed scheduler (tcp://HOST:PORT)")
+    p.add_argument(
+        "--jobs", type=int, default=None, help="worker processes for several recordings (default: one a core)"
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run the recordings on this Dask distributed scheduler (tcp://HOST:PORT)",
+    )

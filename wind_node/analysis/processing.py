@@ -5,6 +5,7 @@ The recording is read in time windows with a margin either side (so interpolatio
 edge sees the neighbouring samples), each window's probe samples are estimated once, and the output
 topics are written as they come: memory stays flat however long the flight.
 """
+
 from __future__ import annotations
 
 import sys
@@ -12,8 +13,13 @@ import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
-
-from msgs_adapters.convert import INPUT_TOPICS, OUTPUT_TOPICS, PROBE_TOPICS, air_to_columns, columns_to_streams
+from msgs_adapters.convert import (
+    INPUT_TOPICS,
+    OUTPUT_TOPICS,
+    PROBE_TOPICS,
+    air_to_columns,
+    columns_to_streams,
+)
 from wind_node.physics import estimator
 from wind_node.physics.pipeline import estimate_streams
 
@@ -34,6 +40,7 @@ def check_topics(path: str, topics: dict[str, str] | None = None) -> dict[str, s
     ProcessError when a topic the estimator needs is missing."""
     if topics is None:
         from wind_node.io.bag.reader import bag_topics
+
         topics = bag_topics(path)
     missing = [t for t in REQUIRED_TOPICS if t not in topics]
     if missing:
@@ -51,6 +58,7 @@ class _Stage:
     def __init__(self, name, fn, source=None, depth=1):
         import queue
         import threading
+
         self.fn, self.source = fn, source
         self.inq = queue.Queue(depth) if source is None else None
         self.out = queue.Queue(depth)
@@ -84,6 +92,7 @@ class _Stage:
 
     def put(self, item):
         import queue
+
         while True:  # a stage that failed takes nothing more: its error comes back here
             self.check()
             try:
@@ -122,8 +131,15 @@ class _Stage:
         self.check()
 
 
-def process_recording(path: str, inst: Installation, out: str, window_s: float = 120.0, compression: str = "zstd",
-                      progress: Callable[[int, Window], None] | None = None, sigmas: InputSigmas | None = None) -> dict:
+def process_recording(
+    path: str,
+    inst: Installation,
+    out: str,
+    window_s: float = 120.0,
+    compression: str = "zstd",
+    progress: Callable[[int, Window], None] | None = None,
+    sigmas: InputSigmas | None = None,
+) -> dict:
     """Estimate every probe sample of ``path`` with ``inst`` and write the output topics to ``out``.
 
     ``sigmas``: input uncertainties for the covariance of /wind and /air_data/velocity (None: Table 3).
@@ -138,11 +154,11 @@ def process_recording(path: str, inst: Installation, out: str, window_s: float =
     from wind_node.io.bag.reader import BagReader
     from wind_node.io.bag.writer import BagWriter
     from wind_node.physics.covariance import InputSigmas
+
     sigmas = InputSigmas() if sigmas is None else sigmas
     t_start = time.perf_counter()
     with BagReader(path) as bag:  # one parse of the layout for the check and the windows
-        return _process(bag, path, inst, out, window_s, compression, progress, sigmas, t_start,
-                        BagWriter)
+        return _process(bag, path, inst, out, window_s, compression, progress, sigmas, t_start, BagWriter)
 
 
 def _process(bag, path, inst, out, window_s, compression, progress, sigmas, t_start, BagWriter):
@@ -152,6 +168,7 @@ def _process(bag, path, inst, out, window_s, compression, progress, sigmas, t_st
     inputs = {}  # rejected values and incomplete scans (msgs_adapters.convert), counted once
 
     from wind_node.io.bag.reader import plan_windows, read_window
+
     plan = plan_windows(bag, window_s, wanted, margin, by_stamp=True)
 
     def decode(bounds):
@@ -172,6 +189,7 @@ def _process(bag, path, inst, out, window_s, compression, progress, sigmas, t_st
         # two windows read and decoded at once (decompression, CRC and numpy copies release the
         # GIL: the second core), handed on in order
         from concurrent.futures import ThreadPoolExecutor
+
         pool = ThreadPoolExecutor(2, thread_name_prefix="process-read")
         try:
             pending = [pool.submit(decode, b) for b in plan.windows[:2]]
@@ -224,5 +242,4 @@ def _process(bag, path, inst, out, window_s, compression, progress, sigmas, t_st
                 raise errors[0]
     if n_total == 0:
         raise ProcessError(f"{path}: no probe samples to process")
-    return {"samples": n_total, "flags": flags, "inputs": inputs,
-            "seconds": time.perf_counter() - t_start}
+    return {"samples": n_total, "flags": flags, "inputs": inputs, "seconds": time.perf_counter() - t_start}

@@ -2,6 +2,7 @@
 ``main(args) -> int`` (wind_node/cli.py builds the parser from them and dispatches). A command
 module holds the options and the exit status; the work is done below it (no command module
 imports another). What several take is here."""
+
 from __future__ import annotations
 
 import argparse

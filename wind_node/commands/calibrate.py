@@ -4,6 +4,7 @@ Reads the recording, detects the manoeuvres (or takes ``--intervals``), runs the
 Aventech fits, the quality checks and the error propagation, writes the fitted installation file
 (the method of ``--method``; other sections of CFG are kept) and an HTML report with figures.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -20,32 +21,68 @@ from wind_node.analysis.calibration.common import CalibrationError, Stopwatch
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``windcomp calibrate``."""
     parser.add_argument("bag", metavar="IN_BAG", help="recording (rosbag2 MCAP directory or .mcap file)")
-    parser.add_argument("--config", required=True, help="installation file to start from (ROS 2 parameters YAML)")
+    parser.add_argument(
+        "--config", required=True, help="installation file to start from (ROS 2 parameters YAML)"
+    )
     parser.add_argument("--out", required=True, help="fitted installation file to write")
-    parser.add_argument("--method", choices=("dlr", "und", "aventech"), default="dlr",
-                        help="which calibration goes into --out (default dlr; all three are reported)")
-    parser.add_argument("--report", default=None,
-                        help="report directory (index.html + PNGs; default: OUT without extension + _report)")
+    parser.add_argument(
+        "--method",
+        choices=("dlr", "und", "aventech"),
+        default="dlr",
+        help="which calibration goes into --out (default dlr; all three are reported)",
+    )
+    parser.add_argument(
+        "--report",
+        default=None,
+        help="report directory (index.html + PNGs; default: OUT without extension + _report)",
+    )
     parser.add_argument("--no-report", action="store_true", help="write no report")
-    parser.add_argument("--intervals", default=None,
-                        help="JSON/YAML list of {label, t_start, t_end} (s, probe time) instead of detection")
-    parser.add_argument("--ground-pressure", type=float, default=None,
-                        help="tower fly-by reference: ground pressure, Pa")
-    parser.add_argument("--ground-altitude", type=float, default=None,
-                        help="height of the ground pressure reference, m (same datum as /ins/fix altitude)")
-    parser.add_argument("--ground-temperature", type=float, default=None,
-                        help="air temperature at the ground reference, K (optional)")
-    parser.add_argument("--reference-topic", default=None, metavar="TOPIC",
-                        help="reference static pressure in the recording (sensor_msgs/FluidPressure, Pa, "
-                             "e.g. a trailing cone); default /reference/static_pressure, used when the "
-                             "recording has it")
-    parser.add_argument("--reference-dz", type=float, default=0.0, metavar="M",
-                        help="height of the reference static pressure above the probe's static ports, m "
-                             "(up; a trailing cone below the aircraft: negative; default 0)")
-    parser.add_argument("--ignore-reference-topic", action="store_true",
-                        help="do not use a reference static pressure topic even if the recording has it")
-    parser.add_argument("--methods", default="dlr,und,aventech",
-                        help="comma-separated methods to run and report (default all)")
+    parser.add_argument(
+        "--intervals",
+        default=None,
+        help="JSON/YAML list of {label, t_start, t_end} (s, probe time) instead of detection",
+    )
+    parser.add_argument(
+        "--ground-pressure", type=float, default=None, help="tower fly-by reference: ground pressure, Pa"
+    )
+    parser.add_argument(
+        "--ground-altitude",
+        type=float,
+        default=None,
+        help="height of the ground pressure reference, m (same datum as /ins/fix altitude)",
+    )
+    parser.add_argument(
+        "--ground-temperature",
+        type=float,
+        default=None,
+        help="air temperature at the ground reference, K (optional)",
+    )
+    parser.add_argument(
+        "--reference-topic",
+        default=None,
+        metavar="TOPIC",
+        help="reference static pressure in the recording (sensor_msgs/FluidPressure, Pa, "
+        "e.g. a trailing cone); default /reference/static_pressure, used when the "
+        "recording has it",
+    )
+    parser.add_argument(
+        "--reference-dz",
+        type=float,
+        default=0.0,
+        metavar="M",
+        help="height of the reference static pressure above the probe's static ports, m "
+        "(up; a trailing cone below the aircraft: negative; default 0)",
+    )
+    parser.add_argument(
+        "--ignore-reference-topic",
+        action="store_true",
+        help="do not use a reference static pressure topic even if the recording has it",
+    )
+    parser.add_argument(
+        "--methods",
+        default="dlr,und,aventech",
+        help="comma-separated methods to run and report (default all)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress messages")
 
 
@@ -55,6 +92,7 @@ def _progress(quiet):
     def say(msg):
         if not quiet:
             print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
+
     return say
 
 
@@ -91,33 +129,50 @@ def main(args: argparse.Namespace) -> int:
     say(f"reading {args.bag}")
     sw = Stopwatch()
     with sw("read_bag"):
-        streams, ref = read_calibration_streams(args.bag, ref, ref_topic, args.reference_dz,
-                                                use_topic=not args.ignore_reference_topic,
-                                                topic_given=bool(args.reference_topic))
+        streams, ref = read_calibration_streams(
+            args.bag,
+            ref,
+            ref_topic,
+            args.reference_dz,
+            use_topic=not args.ignore_reference_topic,
+            topic_given=bool(args.reference_topic),
+        )
     try:
         with np.errstate(all="ignore"):  # NaN inputs are flagged samples, not warnings on stderr
-            outcome = calibrate_streams(streams, inst, method=args.method, intervals=intervals,
-                                        reference=ref, run_methods=methods, progress=say)
+            outcome = calibrate_streams(
+                streams,
+                inst,
+                method=args.method,
+                intervals=intervals,
+                reference=ref,
+                run_methods=methods,
+                progress=say,
+            )
     except CalibrationError as exc:
         raise CalibrationError(f"{args.bag}: {exc}") from None
     except (ArithmeticError, IndexError, np.linalg.LinAlgError) as exc:
         if os.environ.get("WINDCOMP_DEBUG"):
             raise
-        raise CalibrationError(f"{args.bag}: the calibration could not be computed from these inputs "
-                               f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+        raise CalibrationError(
+            f"{args.bag}: the calibration could not be computed from these inputs "
+            f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
+        ) from None
     # the bag's reading is part of the command's time: first in the report's table
     outcome.timings = {**sw.wall, **outcome.timings}
     outcome.cpu_timings = {**sw.cpu, **outcome.cpu_timings}
     for line in outcome.summary_lines():
         print(line)
-    comment = (f"fitted by windcomp calibrate ({args.method}) from {os.path.basename(str(args.bag))} "
-               f"starting from {os.path.basename(args.config)}")
+    comment = (
+        f"fitted by windcomp calibrate ({args.method}) from {os.path.basename(str(args.bag))} "
+        f"starting from {os.path.basename(args.config)}"
+    )
     for line in outcome.validity_lines():
         comment += "\n" + line
     save_config(outcome.fitted, args.out, template=args.config, comment=comment)
     say(f"wrote {args.out}")
     if not args.no_report:
         from wind_node.analysis.calibration.report import write_report
+
         rep = args.report or (os.path.splitext(args.out)[0] + "_report")
         path = write_report(outcome, rep, args.out)
         say(f"wrote the report {path}")

@@ -1,6 +1,7 @@
 """``windcomp display [--config CFG]``: subscribe to the running graph and serve the cabin web
 display, the IWG1 UDP feed and a Foxglove WebSocket server (all on 127.0.0.1 unless configured
 otherwise; the display node: wind_node.live.display.node)."""
+
 from __future__ import annotations
 
 import argparse
@@ -27,10 +28,12 @@ def main(args: argparse.Namespace) -> int:
     import rclpy
 
     from wind_node.live.display.node import start_display
+
     done = threading.Event()
 
     def _quit(*_):
         done.set()
+
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     # Our handlers (after rclpy's): a signal during start-up still ends cleanly.

@@ -1,6 +1,7 @@
 """``windcomp import FORMAT FILE --out BAG``: other recordings -> a contract recording
 (wind_node.io.importers.recordings: NCAR RAF netCDF, AIMMS-20 captures;
 wind_node.io.importers.serial_capture: any raw serial capture, ``--format``)."""
+
 from __future__ import annotations
 
 import argparse
@@ -11,44 +12,76 @@ FORMATS = ("ncar-netcdf", "aimms-capture", "serial-capture")
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``windcomp import``."""
     from wind_node.io.importers.serial_capture import FORMATS as SERIAL_FORMATS
+
     p = parser
-    p.add_argument("format", choices=FORMATS,
-                   help="ncar-netcdf (NCAR RAF nimbus netCDF), aimms-capture (a raw capture of the AIMMS-20 port) "
-                        "or serial-capture (a raw capture of any serial port, with --format)")
+    p.add_argument(
+        "format",
+        choices=FORMATS,
+        help="ncar-netcdf (NCAR RAF nimbus netCDF), aimms-capture (a raw capture of the AIMMS-20 port) "
+        "or serial-capture (a raw capture of any serial port, with --format)",
+    )
     p.add_argument("file", help="the file to import")
     p.add_argument("--out", required=True, help="output bag directory (must not exist)")
     p.add_argument("--compression", default="zstd", choices=("zstd", "lz4", "none"))
-    p.add_argument("--aimms-checksum", default="sum", choices=("sum", "twos_complement", "sum_without_soh"),
-                   help="AIMMS frame checksum variant (the algorithm is not confirmed by Aventech)")
+    p.add_argument(
+        "--aimms-checksum",
+        default="sum",
+        choices=("sum", "twos_complement", "sum_without_soh"),
+        help="AIMMS frame checksum variant (the algorithm is not confirmed by Aventech)",
+    )
     # serial-capture's own options
-    p.add_argument("--format", dest="serial_format", choices=SERIAL_FORMATS,
-                   help="serial-capture: the capture's format")
-    p.add_argument("--epoch", type=float, default=None,
-                   help="serial-capture of a plain file: UTC seconds added to the device's time of day "
-                        "(NMEA, AIMMS-20) or power-up clock (pscan)")
-    p.add_argument("--geoid-separation", type=float, default=0.0,
-                   help="serial-capture, NMEA: geoid separation (m) for a GGA without one (0: its MSL altitude)")
+    p.add_argument(
+        "--format", dest="serial_format", choices=SERIAL_FORMATS, help="serial-capture: the capture's format"
+    )
+    p.add_argument(
+        "--epoch",
+        type=float,
+        default=None,
+        help="serial-capture of a plain file: UTC seconds added to the device's time of day "
+        "(NMEA, AIMMS-20) or power-up clock (pscan)",
+    )
+    p.add_argument(
+        "--geoid-separation",
+        type=float,
+        default=0.0,
+        help="serial-capture, NMEA: geoid separation (m) for a GGA without one (0: its MSL altitude)",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
     """Import the file into the bag ``--out``; exit status 0 (bad input: one line, exit 2)."""
     if args.format == "serial-capture":
-        from wind_node.io.importers.serial_capture import FORMATS as SERIAL_FORMATS, import_serial_capture
+        from wind_node.io.importers.serial_capture import FORMATS as SERIAL_FORMATS
+        from wind_node.io.importers.serial_capture import import_serial_capture
+
         fmt = getattr(args, "serial_format", None)
         if fmt is None:
             raise ValueError("import serial-capture needs --format " + "|".join(SERIAL_FORMATS))
-        print(import_serial_capture(args.file, args.out, fmt, args.compression, args.epoch, args.geoid_separation,
-                                    args.aimms_checksum))
+        print(
+            import_serial_capture(
+                args.file,
+                args.out,
+                fmt,
+                args.compression,
+                args.epoch,
+                args.geoid_separation,
+                args.aimms_checksum,
+            )
+        )
         return 0
     from wind_node.io.importers.recordings import import_aimms_capture, import_ncar, ncar_summary
+
     if args.format == "ncar-netcdf":
         n, r = import_ncar(args.file, args.out, args.compression)
         print(f"imported {ncar_summary(r)}: {n} messages -> {args.out}")
     elif args.format == "aimms-capture":
-        n, n_met, n_state, counters, reader = import_aimms_capture(args.file, args.out, args.compression,
-                                                                    args.aimms_checksum)
+        n, n_met, n_state, counters, reader = import_aimms_capture(
+            args.file, args.out, args.compression, args.aimms_checksum
+        )
         bad = ", ".join(f"{k} {v}" for k, v in counters.items() if v and k not in ("bytes_rx", "frames_ok"))
         cut = "; the capture ends in a truncated record" if reader.truncated else ""
-        print(f"imported AIMMS-20 capture: {n_met} met and {n_state} state packets, {n} messages -> "
-              f"{args.out} (rejected: {bad or 'none'}){cut}")
+        print(
+            f"imported AIMMS-20 capture: {n_met} met and {n_state} state packets, {n} messages -> "
+            f"{args.out} (rejected: {bad or 'none'}){cut}"
+        )
     return 0

@@ -1,4 +1,5 @@
 """``windcomp info BAG``: what a recording holds (the ``ros2 bag info`` equivalent)."""
+
 from __future__ import annotations
 
 import argparse

@@ -1,5 +1,6 @@
 """``windcomp recover BAG``: make a recording cut off mid-write (power cut, kill) readable again
 (wind_node.io.bag.recover)."""
+
 from __future__ import annotations
 
 import argparse
@@ -12,8 +13,9 @@ from wind_node.io.bag.recover import recover
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``windcomp recover``."""
     parser.add_argument('bag', help='bag directory (or .mcap file) left by a killed recorder')
-    parser.add_argument('--no-backup', action='store_true',
-                        help='do not keep the damaged file as <name>.mcap.orig')
+    parser.add_argument(
+        '--no-backup', action='store_true', help='do not keep the damaged file as <name>.mcap.orig'
+    )
 
 
 def main(args: argparse.Namespace) -> int:

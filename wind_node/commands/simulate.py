@@ -8,6 +8,7 @@ writes DIR/truth.npz + DIR/truth.json (+ DIR/streams.npz with --save-streams), D
 an installation file: wind_node.analysis.sim.recording), so that
 ``windcomp process DIR/recording --config DIR/installation.yaml`` returns the true wind.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -28,16 +29,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", choices=names, help="named flight: " + ", ".join(names))
     parser.add_argument("--seed", type=int, default=0, help="random seed (turbulence, noise)")
     parser.add_argument("--out", type=Path, help="output directory (recording + truth)")
-    parser.add_argument("--duration-scale", type=float, default=1.0,
-                        help="scale legs, holds and oscillation counts (0.01..10; default 1)")
-    parser.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
-                        help="override a config field, value in YAML, e.g. "
-                             "installation.pressure_delay_s=0.05, rates.ins=200, "
-                             "atmosphere.turbulence.sigma=[1,1,0.8], "
-                             "extras.boom_vibration={freq_hz: 17.3, alpha_amp_deg: 0.2}")
+    parser.add_argument(
+        "--duration-scale",
+        type=float,
+        default=1.0,
+        help="scale legs, holds and oscillation counts (0.01..10; default 1)",
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.FIELD=VALUE",
+        help="override a config field, value in YAML, e.g. "
+        "installation.pressure_delay_s=0.05, rates.ins=200, "
+        "atmosphere.turbulence.sigma=[1,1,0.8], "
+        "extras.boom_vibration={freq_hz: 17.3, alpha_amp_deg: 0.2}",
+    )
     parser.add_argument("--no-noise", action="store_true", help="exact readings (no sensor noise)")
-    parser.add_argument("--save-streams", action="store_true",
-                        help="also write DIR/streams.npz (the readings as numpy arrays)")
+    parser.add_argument(
+        "--save-streams",
+        action="store_true",
+        help="also write DIR/streams.npz (the readings as numpy arrays)",
+    )
     parser.add_argument("--list", action="store_true", help="list the scenarios and exit")
     parser.add_argument("--compression", default="zstd", choices=("zstd", "lz4", "none"))
 
@@ -58,8 +71,12 @@ def main(args: argparse.Namespace) -> int:
         res = simulate(cfg)
         dur = res.segments[-1][2] - res.segments[0][1]
         n = res.truth["t"].size
-        print(f"  {dur:.0f} s of flight, {n} probe samples, {len(res.segments)} segments, "
-              f"in {time.monotonic() - t0:.1f} s", file=err, flush=True)
+        print(
+            f"  {dur:.0f} s of flight, {n} probe samples, {len(res.segments)} segments, "
+            f"in {time.monotonic() - t0:.1f} s",
+            file=err,
+            flush=True,
+        )
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         save_truth(res, out)

@@ -3,6 +3,7 @@
 The wind node's parameters sit under ``wind_node: ros__parameters:``; other nodes' sections in the
 same file are kept untouched when a fitted file is written.
 """
+
 from __future__ import annotations
 
 import copy
@@ -11,10 +12,9 @@ import difflib
 import math
 import os
 import re
+from typing import TYPE_CHECKING
 
 import yaml
-
-from typing import TYPE_CHECKING
 
 from wind_node.physics.installation import Installation
 
@@ -65,14 +65,15 @@ class _LimitedLoader(yaml.SafeLoader):
             event = self.peek_event()
             anchored = self.anchors.get(event.anchor)
             if isinstance(anchored, (yaml.MappingNode, yaml.SequenceNode)):
-                raise yaml.YAMLError(f"alias *{event.anchor} of a mapping or list at line "
-                                     f"{event.start_mark.line + 1} (not allowed here)")
+                raise yaml.YAMLError(
+                    f"alias *{event.anchor} of a mapping or list at line "
+                    f"{event.start_mark.line + 1} (not allowed here)"
+                )
         self._depth += 1
         try:
             if self._depth > MAX_DEPTH:
                 mark = self.peek_event().start_mark
-                raise yaml.YAMLError(f"nested deeper than {MAX_DEPTH} levels at line "
-                                     f"{mark.line + 1}")
+                raise yaml.YAMLError(f"nested deeper than {MAX_DEPTH} levels at line " f"{mark.line + 1}")
             return super().compose_node(parent, index)
         finally:
             self._depth -= 1
@@ -84,11 +85,12 @@ class _LimitedLoader(yaml.SafeLoader):
             try:
                 first = seen.get(key)
             except TypeError:
-                raise yaml.YAMLError(f"unhashable key at line {key_node.start_mark.line + 1}") \
-                    from None
+                raise yaml.YAMLError(f"unhashable key at line {key_node.start_mark.line + 1}") from None
             if first is not None:
-                raise yaml.YAMLError(f"duplicated key {key!r} at line "
-                                     f"{key_node.start_mark.line + 1} (first at line {first})")
+                raise yaml.YAMLError(
+                    f"duplicated key {key!r} at line "
+                    f"{key_node.start_mark.line + 1} (first at line {first})"
+                )
             seen[key] = key_node.start_mark.line + 1
         return super().construct_mapping(node, deep=deep)
 
@@ -158,6 +160,7 @@ def check_known_keys(params: dict, path: str | os.PathLike) -> None:
 def sigmas_from_params(params: dict) -> InputSigmas:
     """InputSigmas from the wind node's ``uncertainty`` parameters (Table 3 defaults for the rest)."""
     from wind_node.physics.covariance import InputSigmas
+
     block = params.get("uncertainty") or {}
     flat = {k.split(".", 1)[1]: v for k, v in params.items() if k.startswith("uncertainty.")}
     block = {**block, **flat}
@@ -197,8 +200,10 @@ def load_sigmas(path: str | os.PathLike) -> InputSigmas:
     params = wind_node_parameters(read_parameter_file(path), path)
     block = params.get("uncertainty")
     if block is not None and not isinstance(block, dict):
-        raise ConfigError(f"{path}: wind_node.uncertainty must be a mapping of input sigmas "
-                          f"(e.g. uncertainty: {{q_c: 1.0}}), got {block!r}"[:200])
+        raise ConfigError(
+            f"{path}: wind_node.uncertainty must be a mapping of input sigmas "
+            f"(e.g. uncertainty: {{q_c: 1.0}}), got {block!r}"[:200]
+        )
     try:
         return sigmas_from_params(params)
     except (ValueError, TypeError, OverflowError) as exc:
@@ -212,8 +217,12 @@ def node_parameters(path: str | os.PathLike, node: str) -> dict:
     return dict(section.get("ros__parameters") or {})
 
 
-def save_config(inst: Installation, path: str | os.PathLike, template: str | os.PathLike | None = None,
-                comment: str | None = None) -> None:
+def save_config(
+    inst: Installation,
+    path: str | os.PathLike,
+    template: str | os.PathLike | None = None,
+    comment: str | None = None,
+) -> None:
     """Write ``inst`` as a parameter file; other sections and keys of ``template`` are kept."""
     doc = copy.deepcopy(read_parameter_file(template)) if template else {}
     section = doc.setdefault("wind_node", {}).setdefault("ros__parameters", {})

@@ -15,14 +15,15 @@ streams of the README's data model) into time-ordered ``(t, device, bytes)`` eve
 ``SimulatedDevices`` owns one pty per device behind a stable symlink and a thread that writes the
 events at ``rate`` x real time (``loop`` repeats the flight with the device clocks running on).
 """
+
 from __future__ import annotations
 
 import os
 import threading
 import time
 import tty
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
@@ -48,8 +49,7 @@ def gps_week_tow(t_unix: float) -> tuple[int, float]:
 class FlightEncoder:
     """Byte frames of one flight, per device, on demand (``frames(device, i, t_shift)``)."""
 
-    def __init__(self, streams: dict, truth: dict | None = None, devices=DEVICES,
-                 aimms_rate: float = 20.0):
+    def __init__(self, streams: dict, truth: dict | None = None, devices=DEVICES, aimms_rate: float = 20.0):
         self.devices = [d for d in devices if d in DEVICES]
         self.s = streams
         pr = streams['probe']
@@ -93,30 +93,55 @@ class FlightEncoder:
         s = self.s
         if device == 'probe':
             pr = s['probe']
-            return encode_pscan(i, float(pr['t'][i]) - self.t0 + shift, float(pr['p_si'][i]),
-                                float(pr['q_ci'][i]), float(pr['dp_alpha'][i]),
-                                float(pr['dp_beta'][i]), float(self.T[i]), float(self.rh[i]))
+            return encode_pscan(
+                i,
+                float(pr['t'][i]) - self.t0 + shift,
+                float(pr['p_si'][i]),
+                float(pr['q_ci'][i]),
+                float(pr['dp_alpha'][i]),
+                float(pr['dp_beta'][i]),
+                float(self.T[i]),
+                float(self.rh[i]),
+            )
         if device == 'ins':
             a, v = s['attitude'], s['velocity']
             t = float(a['t'][i]) + shift
             week, tow = gps_week_tow(t)
             yaw = float(a['heading'][i])
             pitch, roll = float(a['pitch'][i]), float(a['roll'][i])
-            ins = encode_vnins(tow, week, 0x0002, yaw, pitch, roll, float(self.lat[i]),
-                               float(self.lon[i]), float(self.alt[i]), float(v['v_n'][i]),
-                               float(v['v_e'][i]), float(v['v_d'][i]))
+            ins = encode_vnins(
+                tow,
+                week,
+                0x0002,
+                yaw,
+                pitch,
+                roll,
+                float(self.lat[i]),
+                float(self.lon[i]),
+                float(self.alt[i]),
+                float(v['v_n'][i]),
+                float(v['v_e'][i]),
+                float(v['v_d'][i]),
+            )
             acc = [float(a[k][i]) if k in a else 0.0 for k in ('a_x', 'a_y', 'a_z')]
-            ymr = encode_vnymr(yaw, pitch, roll, 0.0, 0.0, 0.0, *acc,
-                               float(a['p'][i]), float(a['q'][i]), float(a['r'][i]))
+            ymr = encode_vnymr(
+                yaw, pitch, roll, 0.0, 0.0, 0.0, *acc, float(a['p'][i]), float(a['q'][i]), float(a['r'][i])
+            )
             return ins + ymr
         if device == 'aimms':
             k = int(self.aidx[i])
             tr = self.truth
             t = float(tr['t'][k]) + shift
             utc = t % 86400.0
-            return encode_met(utc, float(tr['T_s'][k]), float(np.clip(tr['rh'][k], 0, 1)),
-                              float(tr['p_s'][k]), float(tr['v'][k]), float(tr['u'][k]),
-                              status=STATUS_WIND_VALID | STATUS_GPS_GOOD)
+            return encode_met(
+                utc,
+                float(tr['T_s'][k]),
+                float(np.clip(tr['rh'][k], 0, 1)),
+                float(tr['p_s'][k]),
+                float(tr['v'][k]),
+                float(tr['u'][k]),
+                status=STATUS_WIND_VALID | STATUS_GPS_GOOD,
+            )
         raise ValueError(f'unknown device {device!r}')
 
     def events(self, shift: float = 0.0) -> Iterator[tuple[float, str, int]]:
@@ -168,8 +193,14 @@ class SimulatedDevices:
     """Pseudo-terminals fed with a flight (see the module docstring). ``paths[device]`` is the
     port to give the driver. ``start()``, ``stop()``; ``done`` is set when the flight ended."""
 
-    def __init__(self, encoder: FlightEncoder, directory, rate: float = 1.0, loop: bool = False,
-                 duration: float | None = None):
+    def __init__(
+        self,
+        encoder: FlightEncoder,
+        directory,
+        rate: float = 1.0,
+        loop: bool = False,
+        duration: float | None = None,
+    ):
         if not rate > 0:
             raise ValueError('simulated devices need a rate > 0')
         self.enc = encoder
@@ -186,7 +217,7 @@ class SimulatedDevices:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name='sim-devices', daemon=True)
 
-    def start(self) -> 'SimulatedDevices':
+    def start(self) -> SimulatedDevices:
         self._thread.start()
         return self
 

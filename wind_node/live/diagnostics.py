@@ -1,11 +1,12 @@
 """/diagnostics publisher of one node."""
+
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Iterable, Mapping
+from collections.abc import Iterable, Mapping
+from typing import TYPE_CHECKING, Any
 
 from msgs_adapters.ros import diagnostic_array, msg_class, publisher_qos
 from msgs_adapters.topics import DIAGNOSTICS_TOPIC
-
 from wind_node.live.publishers import quiet_publisher_events
 
 if TYPE_CHECKING:
@@ -20,9 +21,12 @@ class Diagnostics:
 
     def __init__(self, node: Node) -> None:
         self.node = node
-        self.pub = node.create_publisher(msg_class('diagnostic_msgs/msg/DiagnosticArray'),
-                                         DIAGNOSTICS_TOPIC, publisher_qos(10),
-                                         event_callbacks=quiet_publisher_events())
+        self.pub = node.create_publisher(
+            msg_class('diagnostic_msgs/msg/DiagnosticArray'),
+            DIAGNOSTICS_TOPIC,
+            publisher_qos(10),
+            event_callbacks=quiet_publisher_events(),
+        )
 
     def publish(self, statuses: Iterable[Status]) -> None:
         stamp = self.node.get_clock().now().nanoseconds

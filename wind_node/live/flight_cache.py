@@ -10,6 +10,7 @@ are kept in one ``.npz`` named by a hash of those (and of numpy's and scipy's ve
 is built (it overlaps the graph's imports and set-up on the other core) that writes the file;
 if the child fails the flight is flown in this process (its error is then the one reported).
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -24,8 +25,7 @@ import numpy as np
 
 KEEP = 8  # flights kept in the cache folder (newest by modification time)
 _SIM_DIR = Path(__file__).resolve().parents[1] / 'analysis' / 'sim'
-_CODE = (*sorted(_SIM_DIR.glob('*.py')),
-         Path(__file__).resolve().parents[1] / 'physics' / 'installation.py')
+_CODE = (*sorted(_SIM_DIR.glob('*.py')), Path(__file__).resolve().parents[1] / 'physics' / 'installation.py')
 
 
 class Flight:
@@ -47,6 +47,7 @@ def cache_dir() -> Path:
 
 def _versions() -> str:
     from importlib import metadata
+
     out = [np.__version__]
     try:
         out.append(metadata.version('scipy'))
@@ -58,8 +59,13 @@ def _versions() -> str:
 def flight_key(scenario: str, seed: int, duration_scale: float, installation: dict) -> str:
     """Hash of everything the flight depends on."""
     h = hashlib.sha256()
-    h.update(json.dumps([scenario, int(seed), float(duration_scale), installation, _versions()],
-                        sort_keys=True, default=str).encode())
+    h.update(
+        json.dumps(
+            [scenario, int(seed), float(duration_scale), installation, _versions()],
+            sort_keys=True,
+            default=str,
+        ).encode()
+    )
     for path in _CODE:
         h.update(path.name.encode())
         h.update(path.read_bytes())
@@ -69,16 +75,17 @@ def flight_key(scenario: str, seed: int, duration_scale: float, installation: di
 def fly(scenario: str, seed: int, duration_scale: float, installation: dict) -> Flight:
     """The flight, simulated here (imports the simulator)."""
     from wind_node.analysis.sim import get_scenario, simulate
-    cfg = get_scenario(scenario, seed=int(seed), duration_scale=float(duration_scale),
-                       installation=installation)
+
+    cfg = get_scenario(
+        scenario, seed=int(seed), duration_scale=float(duration_scale), installation=installation
+    )
     res = simulate(cfg)
     return Flight(res.streams, res.truth)
 
 
 def save(flight: Flight, path: Path) -> None:
     """Write ``flight`` to ``path`` (via a temporary file beside it: a reader never sees half)."""
-    arrays = {f's/{s}/{k}': np.asarray(v) for s, cols in flight.streams.items()
-              for k, v in cols.items()}
+    arrays = {f's/{s}/{k}': np.asarray(v) for s, cols in flight.streams.items() for k, v in cols.items()}
     arrays.update({f't/{k}': np.asarray(v) for k, v in flight.truth.items()})
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix='.flight-', suffix='.npz', dir=path.parent)
@@ -134,7 +141,7 @@ class FlightSource:
         self.cached = False
         self._tmp = None
 
-    def start(self) -> 'FlightSource':
+    def start(self) -> FlightSource:
         if self.path.exists():
             self.cached = True
             return self
@@ -147,13 +154,22 @@ class FlightSource:
             self._tmp = tempfile.TemporaryDirectory(prefix='windcomp-flight-')
             out = self.path = Path(self._tmp.name) / self.path.name
         root = str(Path(__file__).resolve().parents[2])
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-            p for p in (root, os.environ.get('PYTHONPATH')) if p))
+        env = dict(
+            os.environ, PYTHONPATH=os.pathsep.join(p for p in (root, os.environ.get('PYTHONPATH')) if p)
+        )
         try:
             self.child = subprocess.Popen(
-                [sys.executable, '-c', 'import sys; from wind_node.live.flight_cache import '
-                 '_child_main; sys.exit(_child_main())'], stdin=subprocess.PIPE,
-                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+                [
+                    sys.executable,
+                    '-c',
+                    'import sys; from wind_node.live.flight_cache import '
+                    '_child_main; sys.exit(_child_main())',
+                ],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                env=env,
+            )
             self.child.stdin.write(json.dumps([*self.args, str(out)]).encode())
             self.child.stdin.close()
         except OSError:

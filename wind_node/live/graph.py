@@ -15,6 +15,7 @@ recorder and the display woke it ~35 times a second (measured: 2.5 % of a core f
 graph with its recorder). The executor then wakes only for DDS messages. A node lets its timers
 go there by ``TIMERS_ANY_THREAD = True`` (they may then run beside its subscription callbacks).
 """
+
 from __future__ import annotations
 
 import logging
@@ -23,7 +24,8 @@ import signal
 import sys
 import threading
 import time
-from typing import TYPE_CHECKING, Callable
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from rclpy.node import Node
@@ -39,8 +41,7 @@ def _ensure_env() -> None:
 class _Tick:
     __slots__ = ('period', 'callback', 'owner', 'due', 'logged')
 
-    def __init__(self, period: float, callback: Callable[[], object], owner: object,
-                 due: float) -> None:
+    def __init__(self, period: float, callback: Callable[[], object], owner: object, due: float) -> None:
         self.period, self.callback, self.owner, self.due = period, callback, owner, due
         self.logged = -1e9  # when its last exception was logged (monotonic s)
 
@@ -90,7 +91,7 @@ class Ticker:
             n += 1
         return n
 
-    def start(self) -> 'Ticker':
+    def start(self) -> Ticker:
         if self._thread is None:
             self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
             self._thread.start()
@@ -122,8 +123,7 @@ class Ticker:
                     self.last_error = f'{type(exc).__name__}: {exc}'.splitlines()[0][:160]
                     if now - t.logged >= self.LOG_EVERY_S:
                         t.logged = now
-                        _log.exception('periodic callback %r (%d errors so far)', t.callback,
-                                       self.errors)
+                        _log.exception('periodic callback %r (%d errors so far)', t.callback, self.errors)
             delay = nxt - time.monotonic()
             if delay > 0:
                 self._wake.wait(delay)
@@ -142,6 +142,7 @@ class Graph:
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
+
         self.context = Context()
         kwargs = {'context': self.context, 'signal_handler_options': SignalHandlerOptions.NO}
         if domain_id is not None:
@@ -171,7 +172,7 @@ class Graph:
         self.nodes.append(node)
         return node
 
-    def start(self) -> 'Graph':
+    def start(self) -> Graph:
         if self._thread is None:
             self._thread = threading.Thread(target=self._spin, name='ros-spin', daemon=True)
             self._thread.start()
@@ -180,6 +181,7 @@ class Graph:
 
     def _spin(self) -> None:
         from rclpy.executors import ExternalShutdownException
+
         try:
             self.executor.spin()
         except ExternalShutdownException:
@@ -198,6 +200,7 @@ class Graph:
             return
         self._closed = True
         import rclpy
+
         try:
             self.executor.shutdown(timeout_sec=5.0)
         except Exception:  # noqa: BLE001
@@ -224,7 +227,7 @@ class Graph:
         except Exception:  # noqa: BLE001 - already shut down
             pass
 
-    def __enter__(self) -> 'Graph':
+    def __enter__(self) -> Graph:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -234,11 +237,16 @@ class Graph:
 def install_stop_handlers(stop: threading.Event) -> None:
     """SIGINT/SIGTERM set ``stop`` (the main loop ends within its 0.2-s wait and the graph is
     closed); a second signal, when closing hangs (a stuck disk), exits at once."""
+
     def handler(signum: int, frame: object) -> None:
         if stop.is_set():
-            print('windcomp: second signal: exiting now (the bag may need windcomp recover)',
-                  file=sys.stderr, flush=True)
+            print(
+                'windcomp: second signal: exiting now (the bag may need windcomp recover)',
+                file=sys.stderr,
+                flush=True,
+            )
             os._exit(130 if signum == signal.SIGINT else 143)
         stop.set()
+
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, handler)

@@ -14,6 +14,7 @@ node, the cabin display feeds (web page, IWG1, Foxglove) and optionally the reco
 A summary line every ``graph.summary_period_s`` (rates, wind, NaN count, driver modes); Ctrl-C or
 SIGTERM stop the graph cleanly.
 """
+
 from __future__ import annotations
 
 import math
@@ -28,27 +29,32 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from wind_node.io.config import read_parameter_file, wind_node_parameters
-
 from wind_node.live.graph import Graph, install_stop_handlers
 
 if TYPE_CHECKING:
     import rclpy
     from rclpy.node import Node
 
-    from wind_node.physics.covariance import InputSigmas
-    from wind_node.physics.installation import Installation
-
     from wind_node.live.flight_cache import FlightSource
     from wind_node.live.local_bus import LocalBus
     from wind_node.live.player import PlayerNode
     from wind_node.live.wind import WindNode
+    from wind_node.physics.covariance import InputSigmas
+    from wind_node.physics.installation import Installation
 
 DEFAULT_GRAPH = Path(__file__).resolve().parents[2] / 'config' / 'graph.yaml'
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / 'config' / 'caravan-boom.yaml'
-GRAPH_DEFAULTS = {'drivers': ['probe', 'ins', 'aimms'], 'simulate_when_no_port': True,
-                  'scenario': 'demo', 'seed': 0, 'duration_scale': 1.0, 'duration_s': 0.0,
-                  'summary_period_s': 5.0, 'in_process_inputs': True,
-                  'replay_batch_interval_s': 0.05}
+GRAPH_DEFAULTS = {
+    'drivers': ['probe', 'ins', 'aimms'],
+    'simulate_when_no_port': True,
+    'scenario': 'demo',
+    'seed': 0,
+    'duration_scale': 1.0,
+    'duration_s': 0.0,
+    'summary_period_s': 5.0,
+    'in_process_inputs': True,
+    'replay_batch_interval_s': 0.05,
+}
 DRIVER_NODES = {'probe': 'probe_driver', 'ins': 'ins_driver', 'aimms': 'aimms_driver'}
 URL_SCHEMES = ('socket://', 'rfc2217://', 'loop://', 'spy://', 'alt://', 'hwgrep://', 'cp2110://')
 
@@ -64,13 +70,13 @@ def _section(doc: dict, node: str) -> dict:
     return dict(sec.get('ros__parameters') or {})
 
 
-def graph_parameters(config_path: str | os.PathLike, graph_path: str | os.PathLike | None = None
-                     ) -> dict[str, dict]:
+def graph_parameters(
+    config_path: str | os.PathLike, graph_path: str | os.PathLike | None = None
+) -> dict[str, dict]:
     """{node name: parameters} for the graph: ``graph_path`` (default config/graph.yaml when it
     exists) overridden key by key by the node sections of the installation file."""
     doc_cfg = read_parameter_file(config_path)
-    gp = graph_path if graph_path is not None else (DEFAULT_GRAPH if DEFAULT_GRAPH.exists()
-                                                    else None)
+    gp = graph_path if graph_path is not None else (DEFAULT_GRAPH if DEFAULT_GRAPH.exists() else None)
     doc_graph = read_parameter_file(gp) if gp is not None else {}
     names = set(doc_graph) | set(doc_cfg)
     out = {}
@@ -85,8 +91,9 @@ def graph_parameters(config_path: str | os.PathLike, graph_path: str | os.PathLi
         raise RunError(f'graph: unknown parameter(s) {", ".join(sorted(unknown))}')
     bad = [d for d in g['drivers'] if d not in DRIVER_NODES]
     if bad:
-        raise RunError(f'graph.drivers: unknown driver(s) {", ".join(bad)} '
-                       f'(known: {", ".join(DRIVER_NODES)})')
+        raise RunError(
+            f'graph.drivers: unknown driver(s) {", ".join(bad)} ' f'(known: {", ".join(DRIVER_NODES)})'
+        )
     out['graph'] = g
     out['wind_node'] = wind_node_parameters(doc_cfg, str(config_path))
     return out
@@ -117,18 +124,20 @@ def simulated_flight(graph: dict, inst: Installation) -> FlightSource:
     ``flight_cache.FlightSource`` (from the cache, or flown by a child process; ``.flight()``
     waits for it)."""
     from wind_node.live.flight_cache import FlightSource
-    return FlightSource(graph['scenario'], int(graph['seed']), float(graph['duration_scale']),
-                        inst.to_dict()).start()
+
+    return FlightSource(
+        graph['scenario'], int(graph['seed']), float(graph['duration_scale']), inst.to_dict()
+    ).start()
 
 
-def _recorder(out: str, params: dict, context, bus, drivers: dict, wind, player,
-              replay_start_ns: int = 0):
+def _recorder(out: str, params: dict, context, bus, drivers: dict, wind, player, replay_start_ns: int = 0):
     """The graph's recorder. With the bus it takes every topic that a node of this graph
     publishes (drivers, wind node, player) raw from the bus (queued in the publisher's thread,
     written every 0.1 s), each message once; DDS brings it the others (/diagnostics, publishers
     in other processes). Made after those nodes: the drivers wait for their topics' subscribers
     before reading (live), the simulated devices and the player start with the executor."""
     from wind_node.live.recorder import RecorderNode
+
     rp = dict(params.get('recorder', {}))
     rp['out'] = out
     local = _local_topics(bus, drivers, wind, player)
@@ -141,15 +150,24 @@ def _recorder(out: str, params: dict, context, bus, drivers: dict, wind, player,
 
     def clock():
         return player.last_ns if player.last_ns is not None else replay_start_ns
+
     own = set(player.pubs) | set(wind.pubs.types) | {CLOCK_TOPIC}
-    return RecorderNode('recorder', rp, context=context, bus=bus, local_topics=local,
-                        clock=clock, clock_topics=own,
-                        clock_name=f'replay: the recorded time of {player.p["bag"]}')
+    return RecorderNode(
+        'recorder',
+        rp,
+        context=context,
+        bus=bus,
+        local_topics=local,
+        clock=clock,
+        clock_topics=own,
+        clock_name=f'replay: the recorded time of {player.p["bag"]}',
+    )
 
 
 def _local_topics(bus, drivers: dict, wind, player) -> dict | None:
     """{topic: message type} that a node of this graph publishes on the bus (None: no bus)."""
     from msgs_adapters.topics import CLOCK_TOPIC
+
     if bus is None:
         return None
     local = {}
@@ -164,6 +182,7 @@ def _local_topics(bus, drivers: dict, wind, player) -> dict | None:
 
 def _wind_params(section: dict) -> dict:
     from wind_node.io.config import WIND_DEFAULTS
+
     return {k: v for k, v in section.items() if k in WIND_DEFAULTS}
 
 
@@ -176,16 +195,20 @@ def summary_line(elapsed: float, wind: WindNode, drivers: dict, player: PlayerNo
         u, v, w = last['u'], last['v'], last['w']
         speed = math.hypot(u, v)
         frm = math.degrees(math.atan2(-u, -v)) % 360.0
-        txt = (f'wind {u:+6.2f} {v:+6.2f} {w:+5.2f} m/s ({speed:4.1f} m/s from {frm:3.0f} deg) '
-               f'TAS {last["tas"]:5.1f} m/s')
+        txt = (
+            f'wind {u:+6.2f} {v:+6.2f} {w:+5.2f} m/s ({speed:4.1f} m/s from {frm:3.0f} deg) '
+            f'TAS {last["tas"]:5.1f} m/s'
+        )
     else:
         txt = 'no valid wind yet'
     modes = ' '.join(f'{k}:{d.mode}' for k, d in drivers.items())
     if player is not None:
         modes = (modes + ' ' if modes else '') + (
-            f'replay:{"done" if player.done.is_set() else "playing"} ({player.published} msgs)')
-    return (f'[{elapsed:6.1f} s] {rate:5.1f} Hz, {st["computed"]} samples ({st["nan"]} NaN) | '
-            f'{txt} | {modes}')
+            f'replay:{"done" if player.done.is_set() else "playing"} ({player.published} msgs)'
+        )
+    return (
+        f'[{elapsed:6.1f} s] {rate:5.1f} Hz, {st["computed"]} samples ({st["nan"]} NaN) | ' f'{txt} | {modes}'
+    )
 
 
 @dataclass
@@ -194,6 +217,7 @@ class RunPlan:
     the covariance's input sigmas, the merged node parameters (:func:`graph_parameters`), the
     speed over real time, the stop time (s of wall time; None: the flight, the recording, or
     forever live), the bag to record into, the display's parameters (None: no display)."""
+
     inst: Installation
     sigmas: InputSigmas
     params: dict[str, dict]
@@ -229,8 +253,7 @@ def run_live(plan: RunPlan) -> int:
         wind = _add_wind(g, plan, bus)
         recorder = _add_recorder(g, plan, bus, drivers, wind)
         g.start()
-        return _serve(g, plan, 'live', stop, plan.duration, bus, wind, drivers, recorder,
-                      display_late=True)
+        return _serve(g, plan, 'live', stop, plan.duration, bus, wind, drivers, recorder, display_late=True)
 
 
 def run_simulated(plan: RunPlan) -> int:
@@ -246,6 +269,7 @@ def run_simulated(plan: RunPlan) -> int:
     duration = plan.duration
     with Graph(plan.domain_id) as g:
         from wind_node.live.devices import FlightEncoder, SimulatedDevices
+
         res = flight.flight()
         enc = FlightEncoder(res.streams, res.truth, devices=kinds)
         tmp = tempfile.TemporaryDirectory(prefix='windcomp-sim-')
@@ -261,16 +285,30 @@ def run_simulated(plan: RunPlan) -> int:
             if plan.rate != 1.0:  # device clocks run at rate x host time: stamp on receipt
                 p['stamping'] = 'receive'
             drivers[k] = g.add(make_driver(k, p, g.context, bus))
-        plan.say(f'run: no serial port answering: flying the simulated "{plan.graph["scenario"]}" '
-                 f'flight ({enc.duration:.0f} s) through the drivers (pseudo-terminals)')
+        plan.say(
+            f'run: no serial port answering: flying the simulated "{plan.graph["scenario"]}" '
+            f'flight ({enc.duration:.0f} s) through the drivers (pseudo-terminals)'
+        )
         wind = _add_wind(g, plan, bus)
         recorder = _add_recorder(g, plan, bus, drivers, wind)
         g.start()
         # the drivers open their ptys (a read thread each) before the devices write
         wait_for(lambda: all(d.mode == 'live' for d in drivers.values()), 0.3)
         devices.start()
-        return _serve(g, plan, 'simulate', stop, duration, bus, wind, drivers, recorder,
-                      devices=devices, display_late=True, cleanup=tmp.cleanup)
+        return _serve(
+            g,
+            plan,
+            'simulate',
+            stop,
+            duration,
+            bus,
+            wind,
+            drivers,
+            recorder,
+            devices=devices,
+            display_late=True,
+            cleanup=tmp.cleanup,
+        )
 
 
 def run_replay(plan: RunPlan, bag: str) -> int:
@@ -279,11 +317,12 @@ def run_replay(plan: RunPlan, bag: str) -> int:
     stop = _stop_event()
     bus = _bus(plan)
     from msgs_adapters.convert import INPUT_TOPICS
-
     from wind_node.live.replay import bag_topic_types
+
     types = bag_topic_types(bag)
     present = [t for t in INPUT_TOPICS if t in types]
     from wind_node.io.bag import BagReader
+
     with BagReader(bag, allow_truncated=True) as reader:
         replay_start_ns = reader.time_range()[0]
     if not present:
@@ -291,23 +330,30 @@ def run_replay(plan: RunPlan, bag: str) -> int:
     with Graph(plan.domain_id) as g:
         # before the wind node, which takes the player's topics from the bus
         from wind_node.live.player import PlayerNode
+
         pp = dict(plan.params.get('player', {}))
-        pp.update({'bag': bag, 'rate': float(plan.rate), 'topics': present,
-                   'pace_topic': '/wind' if plan.rate == 0 and bus is None else '',
-                   'min_subscribers': 2 if plan.record else 1,
-                   'wait_for_subscribers_s': 10.0})
+        pp.update(
+            {
+                'bag': bag,
+                'rate': float(plan.rate),
+                'topics': present,
+                'pace_topic': '/wind' if plan.rate == 0 and bus is None else '',
+                'min_subscribers': 2 if plan.record else 1,
+                'wait_for_subscribers_s': 10.0,
+            }
+        )
         player = g.add(PlayerNode('player', pp, context=g.context, bus=bus, start=False))
         # the player waits for each computation (same thread): bigger batches, fewer calls
         batched = bus is not None and plan.rate == 0
         wind = _add_wind(g, plan, bus, batched=batched)
         recorder = _add_recorder(g, plan, bus, {}, wind, player, replay_start_ns)
         # the player waits for the display
-        display = _start_display(g, plan, bus, {}, wind, player) if plan.display is not None \
-            else None
+        display = _start_display(g, plan, bus, {}, wind, player) if plan.display is not None else None
         g.start()
         player.start()
-        return _serve(g, plan, 'replay', stop, plan.duration, bus, wind, {}, recorder,
-                      player=player, display=display)
+        return _serve(
+            g, plan, 'replay', stop, plan.duration, bus, wind, {}, recorder, player=player, display=display
+        )
 
 
 def _stop_event() -> threading.Event:
@@ -326,24 +372,27 @@ def _bus(plan: RunPlan):
     if not plan.graph['in_process_inputs']:
         return None
     from wind_node.live.local_bus import LocalBus
+
     return LocalBus()
 
 
 def _add_wind(g, plan: RunPlan, bus, batched: bool = False):
     from wind_node.live.wind import WindNode
+
     wp = _wind_params(plan.params['wind_node'])
     if batched:
-        wp['min_batch_interval_s'] = max(wp.get('min_batch_interval_s', 0.0),
-                                         float(plan.graph['replay_batch_interval_s']))
+        wp['min_batch_interval_s'] = max(
+            wp.get('min_batch_interval_s', 0.0), float(plan.graph['replay_batch_interval_s'])
+        )
     return g.add(WindNode(plan.inst, wp, context=g.context, bus=bus, sigmas=plan.sigmas))
 
 
-def _add_recorder(g, plan: RunPlan, bus, drivers: dict, wind, player=None,
-                  replay_start_ns: int = 0):
+def _add_recorder(g, plan: RunPlan, bus, drivers: dict, wind, player=None, replay_start_ns: int = 0):
     if not plan.record:
         return None
-    recorder = g.add(_recorder(plan.record, plan.params, g.context, bus, drivers, wind, player,
-                               replay_start_ns))
+    recorder = g.add(
+        _recorder(plan.record, plan.params, g.context, bus, drivers, wind, player, replay_start_ns)
+    )
     # nothing published before the recorder listens
     wait_for(lambda: all(wind.pubs.heard(t) for t in wind.pubs.pubs), 5.0)
     return recorder
@@ -351,17 +400,33 @@ def _add_recorder(g, plan: RunPlan, bus, drivers: dict, wind, player=None,
 
 def _start_display(g, plan: RunPlan, bus, drivers: dict, wind, player):
     from wind_node.live.display.node import start_display
+
     # the graph's own topics from the bus (as the recorder), the others over DDS
-    handle = start_display(g.context, plan.display, bus=bus,
-                           local_topics=_local_topics(bus, drivers, wind, player) or ())
+    handle = start_display(
+        g.context, plan.display, bus=bus, local_topics=_local_topics(bus, drivers, wind, player) or ()
+    )
     if handle.web_url:
         plan.say(f'run: cabin display on {handle.web_url}')
     return handle
 
 
-def _serve(g, plan: RunPlan, mode: str, stop: threading.Event, duration, bus, wind,
-           drivers: dict, recorder, *, player=None, devices=None, display=None,
-           display_late: bool = False, cleanup=None) -> int:
+def _serve(
+    g,
+    plan: RunPlan,
+    mode: str,
+    stop: threading.Event,
+    duration,
+    bus,
+    wind,
+    drivers: dict,
+    recorder,
+    *,
+    player=None,
+    devices=None,
+    display=None,
+    display_late: bool = False,
+    cleanup=None,
+) -> int:
     """Run the started graph until the stop time, the end of the flight or recording, or a
     signal; the summary lines, the closing, the last report. Returns the exit status."""
     t0 = time.monotonic()
@@ -374,16 +439,17 @@ def _serve(g, plan: RunPlan, mode: str, stop: threading.Event, duration, bus, wi
         # (it may miss the first samples, as a display may skip)
         if display_late and plan.display is not None:
             display = _start_display(g, plan, bus, drivers, wind, player)
-        plan.say(f'run: {mode} graph up ({", ".join(drivers) or "player"} -> wind_node'
-                 f'{" -> recorder " + plan.record if recorder else ""})')
+        plan.say(
+            f'run: {mode} graph up ({", ".join(drivers) or "player"} -> wind_node'
+            f'{" -> recorder " + plan.record if recorder else ""})'
+        )
         while not stop.wait(0.1):
             now = time.monotonic()
             if g.error is not None:
                 raise RunError(f'executor failed: {g.error}')
             if duration is not None and now - t0 >= duration:
                 break
-            if devices is not None and devices.done.is_set() and now - t0 > 1.0 and \
-                    _idle(wind, 1.0):
+            if devices is not None and devices.done.is_set() and now - t0 > 1.0 and _idle(wind, 1.0):
                 break
             if player is not None and player.done.is_set() and _idle(wind, 1.0):
                 if player.error:
@@ -404,18 +470,30 @@ def _serve(g, plan: RunPlan, mode: str, stop: threading.Event, duration, bus, wi
             cleanup()
     elapsed = time.monotonic() - t0
     if g.ticker.errors:
-        print(f'run: {g.ticker.errors} periodic callback errors, the last: '
-              f'{g.ticker.last_error}', file=sys.stderr)
+        print(
+            f'run: {g.ticker.errors} periodic callback errors, the last: ' f'{g.ticker.last_error}',
+            file=sys.stderr,
+        )
     st = wind.stats
-    print(f'run ({mode}): {st["computed"]} samples in {elapsed:.1f} s, {st["nan"]} NaN, '
-          f'{st["computed_waiting"]} computed after max_wait'
-          + (f'; recorded {recorder.writer.kept_messages if recorder.failed else recorder.total}'
-             f' messages -> {plan.record}' if recorder else ''))
+    print(
+        f'run ({mode}): {st["computed"]} samples in {elapsed:.1f} s, {st["nan"]} NaN, '
+        f'{st["computed_waiting"]} computed after max_wait'
+        + (
+            f'; recorded {recorder.writer.kept_messages if recorder.failed else recorder.total}'
+            f' messages -> {plan.record}'
+            if recorder
+            else ''
+        )
+    )
     if recorder is not None and recorder.failed:
-        print(f'run: recording FAILED: {recorder.failed}; {recorder.dropped} messages '
-              f'dropped after the failure', file=sys.stderr)
+        print(
+            f'run: recording FAILED: {recorder.failed}; {recorder.dropped} messages '
+            f'dropped after the failure',
+            file=sys.stderr,
+        )
         return 1
     return 0
+
 
 def wait_for(pred: Callable[[], bool], timeout: float) -> bool:
     """Poll ``pred`` every 20 ms for up to ``timeout`` s; its last value."""

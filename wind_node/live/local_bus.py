@@ -22,10 +22,11 @@ without the DDS publication and take of each of the ~2.5 M messages of a 30-minu
 subscribers of a topic take it only from the bus; the publisher still publishes on DDS for anybody
 else.
 """
+
 from __future__ import annotations
 
 import threading
-from typing import Callable, Mapping
+from collections.abc import Callable, Mapping
 
 # A probe driver's read as one record (t_ns, p_si, q_ci, dp_alpha, dp_beta, and the records of its
 # 'temperature' and 'humidity' when it publishes them): one delivery a scan instead of one for each
@@ -73,7 +74,7 @@ class LocalBus:
         for cb in self._subs.get(topic, ()):
             cb(columns)
 
-    def group(self) -> '_Group':
+    def group(self) -> _Group:
         """The deliveries inside (one read of a driver: an INS sample's attitude, velocity and
         position) are one hand-over: a subscriber that defers its work while ``grouped()``
         does it once in its ``on_group_end`` callback, called when the outermost group of the
@@ -98,8 +99,12 @@ class LocalBus:
     def raw_publishers(self, topic: str) -> int:
         return self._raw_pubs.get(topic, 0)
 
-    def subscribe_raw(self, topic: str, callback: Callable[[bytes], None],
-                      take_deferred: Callable[['Deferred'], None] | None = None) -> None:
+    def subscribe_raw(
+        self,
+        topic: str,
+        callback: Callable[[bytes], None],
+        take_deferred: Callable[[Deferred], None] | None = None,
+    ) -> None:
         """``callback(payload)`` for every CDR payload of ``topic`` published on the bus.
         ``take_deferred(deferred)``: where nobody needs the payloads at once, the publisher
         makes none and hands this callable a :class:`Deferred` instead, once a publication

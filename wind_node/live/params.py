@@ -4,9 +4,11 @@ The rule (``coerce_parameter``) is strict: a value must already be of its defaul
 is taken for a float, nothing is parsed from text): the values come from code and YAML
 configurations, already typed.
 """
+
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Mapping
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from rclpy.node import Node
@@ -18,8 +20,9 @@ def node_kwargs() -> dict[str, bool]:
     return {'start_parameter_services': False}
 
 
-def declare_parameters(node: Node, defaults: Mapping[str, Any],
-                       overrides: Mapping[str, Any] | None) -> dict[str, Any]:
+def declare_parameters(
+    node: Node, defaults: Mapping[str, Any], overrides: Mapping[str, Any] | None
+) -> dict[str, Any]:
     """Declare ``defaults`` on ``node`` with values from ``overrides``; return the final dict.
 
     ValueError (one line) for an unknown parameter or a value of the wrong kind.
@@ -28,8 +31,9 @@ def declare_parameters(node: Node, defaults: Mapping[str, Any],
     name = node.get_name()
     unknown = sorted(set(overrides) - set(defaults))
     if unknown:
-        raise ValueError(f'{name}: unknown parameter(s) {", ".join(unknown)} '
-                         f'(known: {", ".join(sorted(defaults))})')
+        raise ValueError(
+            f'{name}: unknown parameter(s) {", ".join(unknown)} ' f'(known: {", ".join(sorted(defaults))})'
+        )
     out = {}
     for key, default in defaults.items():
         value = overrides.get(key, default)
@@ -62,8 +66,11 @@ def coerce_parameter(node: str, key: str, value: Any, default: Any) -> Any:
     if isinstance(default, (list, tuple)):
         if not isinstance(value, (list, tuple)):
             raise bad
-        if default and all(isinstance(x, str) for x in default) or (not default and all(
-                isinstance(x, str) for x in value)):
+        if (
+            default
+            and all(isinstance(x, str) for x in default)
+            or (not default and all(isinstance(x, str) for x in value))
+        ):
             if not all(isinstance(x, str) for x in value):
                 raise bad
             return list(value)

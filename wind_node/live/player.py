@@ -21,23 +21,23 @@ carries it only when a reader is matched there (another process).
 Reading and pacing (rate, loop, start delay) are ``replay.Replay``'s, shared with the drivers'
 fallback; this node adds the publishers, /clock, the pacing on ``pace_topic`` and diagnostics.
 """
+
 from __future__ import annotations
 
 import threading
 import time
-from typing import TYPE_CHECKING, Any, Iterator, Mapping
+from collections.abc import Iterator, Mapping
+from typing import TYPE_CHECKING, Any
 
 from rclpy.node import Node
 
 from msgs_adapters import cdr
-from msgs_adapters.ros import clock_payload, drain, msg_class, publisher_qos, raw_stamp_ns, \
-    subscriber_qos
-from msgs_adapters.topics import CLOCK_TOPIC, CLOCK_QOS, rclpy_qos
-
+from msgs_adapters.ros import clock_payload, drain, msg_class, publisher_qos, raw_stamp_ns, subscriber_qos
+from msgs_adapters.topics import CLOCK_QOS, CLOCK_TOPIC, rclpy_qos
 from wind_node.live.diagnostics import Diagnostics
 from wind_node.live.params import declare_parameters, node_kwargs
 from wind_node.live.publishers import MatchedReaders
-from wind_node.live.replay import NS, BagItem, bag_files, bag_replay, bag_topic_types, iter_bag_messages
+from wind_node.live.replay import NS, BagItem, bag_replay, bag_topic_types
 
 if TYPE_CHECKING:
     from rclpy.context import Context
@@ -78,9 +78,15 @@ class PlayerNode(Node):
 
     TIMERS_ANY_THREAD = True  # its diagnostics only read counters
 
-    def __init__(self, node_name: str = 'player', params: Mapping[str, Any] | None = None, *,
-                 context: Context | None = None, bus: LocalBus | None = None,
-                 start: bool = True) -> None:
+    def __init__(
+        self,
+        node_name: str = 'player',
+        params: Mapping[str, Any] | None = None,
+        *,
+        context: Context | None = None,
+        bus: LocalBus | None = None,
+        start: bool = True,
+    ) -> None:
         super().__init__(node_name, context=context, **node_kwargs())
         self.bus = bus
         self.p = declare_parameters(self, PLAYER_DEFAULTS, params)
@@ -106,17 +112,19 @@ class PlayerNode(Node):
             except ValueError:
                 self.get_logger().warn(f'{t}: no rclpy class for {self.types[t]}; not played')
                 continue
-            self.pubs[t] = self.create_publisher(cls, t, publisher_qos(p['qos_depth'],
-                                                                     keep_all=True))
-        self.clock_pub = (self.create_publisher(msg_class('rosgraph_msgs/msg/Clock'), CLOCK_TOPIC,
-                                                rclpy_qos(CLOCK_QOS)) if p['clock'] else None)
+            self.pubs[t] = self.create_publisher(cls, t, publisher_qos(p['qos_depth'], keep_all=True))
+        self.clock_pub = (
+            self.create_publisher(msg_class('rosgraph_msgs/msg/Clock'), CLOCK_TOPIC, rclpy_qos(CLOCK_QOS))
+            if p['clock']
+            else None
+        )
         self.pace_t = -1
         self.pace_wall = time.monotonic()
         if p['pace_topic']:
             pace_type = types.get(p['pace_topic'], 'geometry_msgs/msg/TwistWithCovarianceStamped')
             self._pace_sub = self.create_subscription(
-                msg_class(pace_type), p['pace_topic'], self._on_pace, subscriber_qos(True),
-                raw=True)
+                msg_class(pace_type), p['pace_topic'], self._on_pace, subscriber_qos(True), raw=True
+            )
         if bus is not None:
             for t in self.pubs:
                 bus.advertise_raw(t)
@@ -159,8 +167,10 @@ class PlayerNode(Node):
         while time.monotonic() < deadline and not self._stop.is_set():
             need = self.p['min_subscribers']
             bus = self.bus
-            if all(pub.get_subscription_count() + (bus.raw_subscribers(t) if bus else 0) >= need
-                   for t, pub in self.pubs.items()):
+            if all(
+                pub.get_subscription_count() + (bus.raw_subscribers(t) if bus else 0) >= need
+                for t, pub in self.pubs.items()
+            ):
                 break
             time.sleep(0.02)
 
@@ -168,9 +178,16 @@ class PlayerNode(Node):
         p = self.p
         try:
             self._wait_subscribers()
-            replay = bag_replay(p['bag'], list(self.pubs), p['rate'], exact=p['exact_bytes'],
-                                loop=p['loop'], start_delay_s=p['start_delay_s'],
-                                sleep=self._stop.wait, stopped=self._stop.is_set)
+            replay = bag_replay(
+                p['bag'],
+                list(self.pubs),
+                p['rate'],
+                exact=p['exact_bytes'],
+                loop=p['loop'],
+                start_delay_s=p['start_delay_s'],
+                sleep=self._stop.wait,
+                stopped=self._stop.is_set,
+            )
             for one in replay.passes():
                 self._play_pass(one)
                 self.loops += 1
@@ -243,8 +260,13 @@ class PlayerNode(Node):
     def _publish_diagnostics(self) -> None:
         level = 'error' if self.error else ('ok' if not self.done.is_set() else 'warn')
         msg = self.error or ('playing' if not self.done.is_set() else 'playback finished')
-        values = {'bag': self.p['bag'], 'rate': self.p['rate'], 'published': self.published,
-                  'publish_retries': self.publish_retries, 'loops': self.loops}
+        values = {
+            'bag': self.p['bag'],
+            'rate': self.p['rate'],
+            'published': self.published,
+            'publish_retries': self.publish_retries,
+            'loops': self.loops,
+        }
         values.update({f'published {t}': n for t, n in self.counts.items()})
         try:
             self.diag.publish([(f'{self.get_name()}: player', level, msg, self.p['bag'], values)])

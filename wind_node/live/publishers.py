@@ -1,13 +1,14 @@
 """Raw CDR publishers of a node (``RawPublishers``) and their matched-reader counts."""
+
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING, Any, Callable, Iterable, Mapping, NamedTuple
+from collections.abc import Callable, Iterable, Mapping
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 from msgs_adapters import cdr
 from msgs_adapters.ros import header_doubles_encoder, msg_class, publisher_qos
 from msgs_adapters.topics import topic_spec
-
 from wind_node.live.local_bus import Deferred, LocalBus
 
 if TYPE_CHECKING:
@@ -44,6 +45,7 @@ class MatchedReaders:
 
 class Listeners(NamedTuple):
     """Who takes a topic's messages (``RawPublishers._table``)."""
+
     readers: int  # matched DDS readers
     raw: int  # in-process raw subscribers
     record: int  # in-process subscribers of records or columns
@@ -72,8 +74,7 @@ class RawPublishers:
         self._snap = None  # (expiry, bus version, table): see _table
         self._plans: dict = {}  # publish_made's plans, valid with the table they came from
 
-    def add(self, topic: str, msgtype: str | None = None,
-            frame_id: str | None = None) -> Publisher:
+    def add(self, topic: str, msgtype: str | None = None, frame_id: str | None = None) -> Publisher:
         """The publisher of ``topic`` (made once; type and frame from the contract unless given)."""
         spec = topic_spec(topic)
         if msgtype is None:
@@ -84,8 +85,8 @@ class RawPublishers:
             frame_id = spec.frame_id if spec is not None else ''
         if topic not in self.pubs:
             self.pubs[topic] = self.node.create_publisher(
-                msg_class(msgtype), topic, publisher_qos(self.depth),
-                event_callbacks=quiet_publisher_events())
+                msg_class(msgtype), topic, publisher_qos(self.depth), event_callbacks=quiet_publisher_events()
+            )
             self.types[topic] = msgtype
             self.frames[topic] = frame_id
             self.counts[topic] = 0
@@ -109,8 +110,13 @@ class RawPublishers:
         self.pubs[topic].publish(payload)
         self.counts[topic] += 1
 
-    def publish_columns(self, topic: str, columns: Mapping[str, Any] | None,
-                        record: Mapping[str, Any] | None = None, local: bool = True) -> int:
+    def publish_columns(
+        self,
+        topic: str,
+        columns: Mapping[str, Any] | None,
+        record: Mapping[str, Any] | None = None,
+        local: bool = True,
+    ) -> int:
         """Encode N messages from ``columns`` and publish them in order; returns N (also when
         no subscriber is matched: then nothing is encoded, as nothing would be delivered).
 
@@ -143,12 +149,15 @@ class RawPublishers:
         else:
             p = cdr.encode(self.types[topic], columns, self.frames[topic])
             buf = cdr.as_u8(p.buffer).tobytes()
-            payloads = [buf[o:o + n] for o, n in zip(p.offsets.tolist(), p.lengths.tolist())]
+            payloads = [buf[o : o + n] for o, n in zip(p.offsets.tolist(), p.lengths.tolist())]
         return self._send(topic, payloads, dds, raw_local)
 
-    def publish_made(self, counts: Mapping[str, int],
-                     make: Callable[[list[str]], dict[str, list[bytes]]],
-                     records: Mapping[str, Mapping[str, Any] | None] | None = None) -> None:
+    def publish_made(
+        self,
+        counts: Mapping[str, int],
+        make: Callable[[list[str]], dict[str, list[bytes]]],
+        records: Mapping[str, Mapping[str, Any] | None] | None = None,
+    ) -> None:
         """Publish one read's messages of several topics, whose payloads ``make(topics)``
         returns ({topic: [payload, ...]}, ``msgs_adapters.one_sample``), made only for the topics
         somebody takes: at once for DDS readers and eager raw subscribers, later (one
@@ -215,9 +224,13 @@ class RawPublishers:
             if bus is None:
                 table[topic] = Listeners(readers, 0, 0, 0, ())
             else:
-                table[topic] = Listeners(readers, bus.raw_subscribers(topic),
-                                         bus.subscribers(topic), bus.eager_raw_subscribers(topic),
-                                         bus.deferred_takers(topic))
+                table[topic] = Listeners(
+                    readers,
+                    bus.raw_subscribers(topic),
+                    bus.subscribers(topic),
+                    bus.eager_raw_subscribers(topic),
+                    bus.deferred_takers(topic),
+                )
         self._snap = (now + self._matched.ttl_s, version, table)
         self._plans = {}
         return table
@@ -258,4 +271,5 @@ def quiet_publisher_events() -> PublisherEventCallbacks:
     waitable in the executor's wait set, rebuilt on every wake-up. (Subscriptions keep theirs:
     the incompatible-QoS warning belongs to the reader.)"""
     from rclpy.event_handler import PublisherEventCallbacks
+
     return PublisherEventCallbacks(use_default_callbacks=False)

@@ -28,25 +28,25 @@ are then encoded here, in a batch, not in the driver's read); the recorder write
 wind node (a queue grown beyond
 ``LOCAL_QUEUE_MAX`` is written by the publisher's thread itself: a fast replay cannot outrun it).
 """
+
 from __future__ import annotations
 
 import sys
 import threading
 import time
 from collections import deque
-from typing import TYPE_CHECKING, Any, Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
+from typing import TYPE_CHECKING, Any
 
 from rclpy.node import Node
 
 from msgs_adapters import cdr
-from msgs_adapters.ros import adapted_qos, drain, msg_class, qos_spec_of_profile, raw_stamp_ns, \
-    subscriber_qos
+from msgs_adapters.ros import adapted_qos, drain, msg_class, qos_spec_of_profile, raw_stamp_ns, subscriber_qos
 from msgs_adapters.topics import INPUT_TOPICS, TOPICS, topic_spec
 from wind_node.io.bag import BagWriteError
-
 from wind_node.live.diagnostics import Diagnostics
-from wind_node.live.params import declare_parameters, node_kwargs
 from wind_node.live.local_bus import Deferred
+from wind_node.live.params import declare_parameters, node_kwargs
 
 if TYPE_CHECKING:
     from rclpy.context import Context
@@ -87,25 +87,39 @@ class RecorderNode(Node):
     CLOSE_LAST = True  # Graph.close: after every publisher has stopped
     TIMERS_ANY_THREAD = True  # _poll / _discover beside the DDS callbacks: self._lock
 
-    def __init__(self, node_name: str = 'recorder', params: Mapping[str, Any] | None = None, *,
-                 context: Context | None = None, bus: LocalBus | None = None,
-                 local_topics: Mapping[str, str] | None = None,
-                 clock: Callable[[], int | None] | None = None, clock_topics: Iterable[str] = (),
-                 clock_name: str = '') -> None:
+    def __init__(
+        self,
+        node_name: str = 'recorder',
+        params: Mapping[str, Any] | None = None,
+        *,
+        context: Context | None = None,
+        bus: LocalBus | None = None,
+        local_topics: Mapping[str, str] | None = None,
+        clock: Callable[[], int | None] | None = None,
+        clock_topics: Iterable[str] = (),
+        clock_name: str = '',
+    ) -> None:
         super().__init__(node_name, context=context, **node_kwargs())
         self.p = declare_parameters(self, RECORDER_DEFAULTS, params)
         if not self.p['out']:
             raise ValueError(f'{node_name}: parameter out is empty')
         from wind_node.io.bag import BagWriter
+
         # clock(): the replay's current time (ns) or None; clock_topics (the replayed topics and
         # what the wind node computes from them) keep their stamps, every other message is
         # logged at clock()
         self._replay_clock = clock
         self._own_clock_topics = set(clock_topics)
-        custom = {'log_time_clock': clock_name or (
-            'replay' if clock is not None else 'header stamps (receive time without one)')}
-        self.writer = BagWriter(self.p['out'], compression=self.p['compression'],
-                                chunk_seconds=self.p['chunk_seconds'], custom_data=custom)
+        custom = {
+            'log_time_clock': clock_name
+            or ('replay' if clock is not None else 'header stamps (receive time without one)')
+        }
+        self.writer = BagWriter(
+            self.p['out'],
+            compression=self.p['compression'],
+            chunk_seconds=self.p['chunk_seconds'],
+            custom_data=custom,
+        )
         self.failed = ''  # the error that stopped the recording ('' while recording)
         self.dropped = 0  # messages received after the recording stopped
         self.restamped = 0  # messages logged on the replay's clock instead of their stamps
@@ -137,8 +151,9 @@ class RecorderNode(Node):
                     continue  # in-process
                 if TOPICS[topic].qos.reliability == 'best_effort' and topic not in INPUT_TOPICS:
                     continue  # /clock: found by discovery, with its publisher's QoS
-                self._subscribe(topic, TOPICS[topic].msgtype, None, subscriber_qos(
-                    lossless=self.p['lossless']))
+                self._subscribe(
+                    topic, TOPICS[topic].msgtype, None, subscriber_qos(lossless=self.p['lossless'])
+                )
         self._discover()
         self.create_timer(self.p['discovery_period_s'], self._discover)
         self.create_timer(0.1, self._poll)
@@ -178,15 +193,18 @@ class RecorderNode(Node):
         self.unstamped[topic] = 0
         if bus is not None:
             self.subs[topic] = IN_PROCESS
-            bus.subscribe_raw(topic, lambda raw, topic=topic: self._queue(topic, raw),
-                              take_deferred=self._take_deferred)
+            bus.subscribe_raw(
+                topic, lambda raw, topic=topic: self._queue(topic, raw), take_deferred=self._take_deferred
+            )
             return
         self.subs[topic] = self.create_subscription(
-            msg_class(msgtype), topic, self._callback(topic), qos, raw=True)
+            msg_class(msgtype), topic, self._callback(topic), qos, raw=True
+        )
 
     def _callback(self, topic: str):
         def cb(raw):
             self._write(topic, drain(self.subs[topic], raw))
+
         return cb
 
     def _write(self, topic: str, msgs: list) -> None:
@@ -211,16 +229,27 @@ class RecorderNode(Node):
         if self.failed:
             return
         self.failed = str(exc).splitlines()[0]
-        print(f'recorder: ERROR: {self.failed}; the graph goes on without recording',
-              file=sys.stderr, flush=True)
+        print(
+            f'recorder: ERROR: {self.failed}; the graph goes on without recording',
+            file=sys.stderr,
+            flush=True,
+        )
         self._publish_failure()
 
     def _publish_failure(self) -> None:
         self._last_diag = time.monotonic()
         try:
-            self.diag.publish([(f'{self.get_name()}: recorder', 'error',
-                                f'recording STOPPED: {self.failed}', self.p['out'],
-                                {'kept': self.writer.kept_messages, 'dropped': self.dropped})])
+            self.diag.publish(
+                [
+                    (
+                        f'{self.get_name()}: recorder',
+                        'error',
+                        f'recording STOPPED: {self.failed}',
+                        self.p['out'],
+                        {'kept': self.writer.kept_messages, 'dropped': self.dropped},
+                    )
+                ]
+            )
         except Exception:  # noqa: BLE001 - shutting down
             pass
 

@@ -13,13 +13,15 @@ again and again until stopped), each item released when due; ``start_delay_s`` i
 before the first pass. ``sleep(dt)`` returns true (or raises) to stop; ``stopped()`` is asked
 before each item and each pass.
 """
+
 from __future__ import annotations
 
 import heapq
 import os
 import time
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
-from typing import Any, Callable, Generic, Iterable, Iterator, TypeVar
+from typing import Any, Generic, TypeVar
 
 from msgs_adapters import cdr
 from wind_node.io.parsers.capture import MAGIC as CAPTURE_MAGIC
@@ -43,11 +45,19 @@ class Replay(Generic[T]):
     their time in ``unit`` a second (ns: ``NS``; s: 1.0); ``rate`` as ``Pacer``'s.
     """
 
-    def __init__(self, open_pass: Callable[[], Iterable[T]], stamp: Callable[[T], float],
-                 rate: float, *, unit: float = NS, loop: bool = False, start_delay_s: float = 0.0,
-                 clock: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], object] = time.sleep,
-                 stopped: Callable[[], bool] = _never) -> None:
+    def __init__(
+        self,
+        open_pass: Callable[[], Iterable[T]],
+        stamp: Callable[[T], float],
+        rate: float,
+        *,
+        unit: float = NS,
+        loop: bool = False,
+        start_delay_s: float = 0.0,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], object] = time.sleep,
+        stopped: Callable[[], bool] = _never,
+    ) -> None:
         self.open_pass = open_pass
         self.stamp = stamp
         self.pacer = Pacer(rate, unit=unit, clock=clock, sleep=sleep)
@@ -84,15 +94,14 @@ class Replay(Generic[T]):
             yield item
 
 
-def bag_replay(path: str | os.PathLike, topics: list[str] | None, rate: float, *,
-               exact: bool = True, **kwargs: Any) -> Replay[BagItem]:
+def bag_replay(
+    path: str | os.PathLike, topics: list[str] | None, rate: float, *, exact: bool = True, **kwargs: Any
+) -> Replay[BagItem]:
     """A ``Replay`` of a bag's messages (``iter_bag_messages``), paced on their log times."""
-    return Replay(lambda: iter_bag_messages(path, topics, exact=exact), _log_time, rate,
-                  unit=NS, **kwargs)
+    return Replay(lambda: iter_bag_messages(path, topics, exact=exact), _log_time, rate, unit=NS, **kwargs)
 
 
-def capture_replay(path: str | os.PathLike, rate: float,
-                   **kwargs: Any) -> Replay[CaptureItem]:
+def capture_replay(path: str | os.PathLike, rate: float, **kwargs: Any) -> Replay[CaptureItem]:
     """A ``Replay`` of a raw capture's chunks, paced on their receive times (s)."""
     return Replay(lambda: CaptureReader(path), _receive_time, rate, unit=1.0, **kwargs)
 
@@ -125,6 +134,7 @@ def bag_files(path: str | os.PathLike) -> list[Path]:
     files: list[Path] = []
     if meta.exists():
         import yaml
+
         try:
             info = (yaml.safe_load(meta.read_text()) or {}).get('rosbag2_bagfile_information', {})
             files = [p / f for f in info.get('relative_file_paths', []) if (p / f).exists()]
@@ -141,12 +151,14 @@ def bag_topic_types(path: str | os.PathLike) -> dict[str, str]:
     """{topic: msgtype} of a bag (from the MCAP channels and schemas). BagError (one line) for
     a path that is no bag, an empty, random or truncated file (suggesting ``windcomp recover``)."""
     from wind_node.io.bag import BagReader
+
     with BagReader(path) as reader:
         return dict(reader.topics)
 
 
-def iter_bag_messages(path: str | os.PathLike, topics: Iterable[str] | None = None,
-                      exact: bool = True, window_s: float = 5.0) -> Iterator[BagItem]:
+def iter_bag_messages(
+    path: str | os.PathLike, topics: Iterable[str] | None = None, exact: bool = True, window_s: float = 5.0
+) -> Iterator[BagItem]:
     """Yield ``(topic, msgtype, log_time_ns, payload bytes)`` of a bag in log-time order.
 
     ``exact``: the stored bytes (mcap's reader, ~13 us a message). Otherwise the bag is read in
@@ -157,6 +169,7 @@ def iter_bag_messages(path: str | os.PathLike, topics: Iterable[str] | None = No
         yield from _iter_reencoded(path, topics, window_s)
         return
     from mcap.reader import make_reader
+
     files = bag_files(path)
     wanted = None if topics is None else list(topics)
 
@@ -172,17 +185,19 @@ def iter_bag_messages(path: str | os.PathLike, topics: Iterable[str] | None = No
         yield topic, msgtype, log_time, data
 
 
-def _iter_reencoded(path: str | os.PathLike, topics: Iterable[str] | None,
-                    window_s: float) -> Iterator[BagItem]:
+def _iter_reencoded(
+    path: str | os.PathLike, topics: Iterable[str] | None, window_s: float
+) -> Iterator[BagItem]:
     import numpy as np
 
     from wind_node.io.bag import BagReader, iter_windows
+
     with BagReader(path, allow_truncated=True) as reader:
         types = dict(reader.topics)
     wanted = [t for t in (topics if topics is not None else types) if t in types]
     for win in iter_windows(path, window_s=window_s, topics=wanted):
         names, times, index, bufs = [], [], [], []
-        for k, topic in enumerate(wanted):
+        for _k, topic in enumerate(wanted):
             cols = win.columns.get(topic)
             if cols is None or not len(cols['log_time_ns']):
                 continue
@@ -190,7 +205,7 @@ def _iter_reencoded(path: str | os.PathLike, topics: Iterable[str] | None,
             p = cdr.encode(types[topic], enc)
             buf = cdr.as_u8(p.buffer).tobytes()
             offs, lens = p.offsets.tolist(), p.lengths.tolist()
-            bufs.append([buf[o:o + n] for o, n in zip(offs, lens)])
+            bufs.append([buf[o : o + n] for o, n in zip(offs, lens)])
             names.append(topic)
             times.append(np.asarray(cols['log_time_ns'], np.int64))
             index.append(np.full(len(offs), len(names) - 1, np.int32))

@@ -31,23 +31,28 @@ Rules (the module docstring of ``wind_node.live.wind`` says why):
 - counts per input stream: duplicate and backward stamps, clock jumps, the largest gap, bad
   payloads or stamps, late samples (for a time already computed).
 """
+
 from __future__ import annotations
 
 from collections import deque
-from typing import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
 from msgs_adapters.convert import PROBE_TOPICS, columns_to_streams
-from wind_node.physics import estimator
-
 from wind_node.live.local_bus import PROBE_SCAN
+from wind_node.physics import estimator
 
 NS = 1_000_000_000
 PROBE_LIST = tuple(PROBE_TOPICS)  # static, dynamic, alpha, beta
 PROBE_NAMES = tuple(PROBE_TOPICS[t] for t in PROBE_LIST)  # their probe-stream columns
-STREAM_OF = {'/ins/imu': 'attitude', '/ins/velocity': 'velocity', '/ins/fix': 'fix',
-             '/air/total_temperature': 'temperature', '/air/relative_humidity': 'humidity'}
+STREAM_OF = {
+    '/ins/imu': 'attitude',
+    '/ins/velocity': 'velocity',
+    '/ins/fix': 'fix',
+    '/air/total_temperature': 'temperature',
+    '/air/relative_humidity': 'humidity',
+}
 WAITED = ('attitude', 'velocity', 'temperature', 'humidity')
 # Streams the outputs depend on. The position (/ins/fix) only gives the estimator's aligned
 # 'alt', 'lat', 'lon', which no output uses: not decoding it saves a fifth of the alignment
@@ -81,9 +86,24 @@ class StreamInput:
     """Bookkeeping of one non-probe input topic (counts are totals; ``count_prev`` and
     ``max_gap`` (ns) belong to the diagnostics' current interval)."""
 
-    __slots__ = ('topic', 'stream', 'raw', 'cols', 'last_stamp', 'ready_stamp', 'jump_stamp',
-                 'last_arrival', 'count', 'count_prev', 'dups', 'backwards', 'jumps', 'max_gap',
-                 'bad', 'late')
+    __slots__ = (
+        'topic',
+        'stream',
+        'raw',
+        'cols',
+        'last_stamp',
+        'ready_stamp',
+        'jump_stamp',
+        'last_arrival',
+        'count',
+        'count_prev',
+        'dups',
+        'backwards',
+        'jumps',
+        'max_gap',
+        'bad',
+        'late',
+    )
 
     def __init__(self, topic: str):
         self.topic = topic
@@ -117,8 +137,7 @@ class History:
 
     def _start(self, new: Mapping, m: int) -> None:
         keys = [k for k in new if k != 't']
-        self.names = ['t'] + [k for k in self.lead if k in new] + [k for k in keys
-                                                                 if k not in self.lead]
+        self.names = ['t'] + [k for k in self.lead if k in new] + [k for k in keys if k not in self.lead]
         self.scan_rows = all(k in new for k in self.lead)
         self.data = np.empty((len(self.names), 2 * self.cap + m))
 
@@ -139,18 +158,17 @@ class History:
                 return
         block = np.array([np.asarray(new[k], dtype=float) for k in self.names], dtype=float)
         t_new = block[0]
-        in_order = (n == 0 or t_new[0] > data[0, n - 1]) and (
-            m == 1 or bool(np.all(t_new[1:] > t_new[:-1])))
+        in_order = (n == 0 or t_new[0] > data[0, n - 1]) and (m == 1 or bool(np.all(t_new[1:] > t_new[:-1])))
         if not in_order:
             self._merge_unordered(block)
             return
         if n + m > data.shape[1]:
             keep = min(n, self.cap)
-            data[:, :keep] = data[:, n - keep:n]
+            data[:, :keep] = data[:, n - keep : n]
             n = keep
             if n + m > data.shape[1]:  # a huge batch: grow
                 self.data = data = np.concatenate((data[:, :n], np.empty((len(data), m))), axis=1)
-        data[:, n:n + m] = block
+        data[:, n : n + m] = block
         self.n = n + m
 
     def append_record(self, rec: Mapping[str, Sequence]) -> None:
@@ -169,12 +187,12 @@ class History:
         self.append(st)
 
     def _merge_unordered(self, block: np.ndarray) -> None:
-        cat = np.concatenate((self.data[:, :self.n], block), axis=1)
+        cat = np.concatenate((self.data[:, : self.n], block), axis=1)
         order = np.argsort(cat[0], kind='stable')
         ts = cat[0][order]
         keep = np.ones(len(ts), bool)
         keep[1:] = ts[1:] != ts[:-1]
-        idx = order[keep][-2 * self.cap:]
+        idx = order[keep][-2 * self.cap :]
         self.data = np.concatenate((cat[:, idx], np.empty((len(cat), self.cap))), axis=1)
         self.n = len(idx)
 
@@ -199,8 +217,15 @@ class Scheduler:
     ``decode``: CDR payloads -> message columns (``Decoder``). Not thread-safe: the caller
     serialises (the node's lock)."""
 
-    def __init__(self, delay_ns: int, jump_ns: int, max_wait_s: float, stream_timeout_s: float,
-                 history_samples: int, decode: Decoder):
+    def __init__(
+        self,
+        delay_ns: int,
+        jump_ns: int,
+        max_wait_s: float,
+        stream_timeout_s: float,
+        history_samples: int,
+        decode: Decoder,
+    ):
         self.delay_ns = int(delay_ns)
         self.jump_ns = int(jump_ns)
         self.max_wait = float(max_wait_s)
@@ -221,8 +246,9 @@ class Scheduler:
         self._fifo_dirty = False
 
     # ------------------------------------------------------------------ the input protocol
-    def offer(self, topic: str, payload: list | Mapping, now: float,
-              stamps: Sequence[int | None] | None = None) -> None:
+    def offer(
+        self, topic: str, payload: list | Mapping, now: float, stamps: Sequence[int | None] | None = None
+    ) -> None:
         """Take one delivery of ``topic`` (module docstring): CDR payloads with their ``stamps``
         (ns, None: not a plausible message), or a mapping of columns (record, message columns,
         or a PROBE_SCAN read) whose own ``t_ns`` / ``stamp_ns`` column gives the stamps. A
@@ -371,8 +397,11 @@ class Scheduler:
                 continue
             if inp.ready_stamp is not None and inp.ready_stamp >= t_ns:
                 continue
-            seen = inp.last_arrival if inp.last_arrival is not None else (
-                self.first_probe_arrival if self.first_probe_arrival is not None else now)
+            seen = (
+                inp.last_arrival
+                if inp.last_arrival is not None
+                else (self.first_probe_arrival if self.first_probe_arrival is not None else now)
+            )
             if now - seen > self.stream_timeout:
                 continue  # silent stream: not waited for (the estimator flags it)
             out.append(inp.stream)
@@ -459,12 +488,21 @@ class Scheduler:
         (None before the first message). Starts the next interval."""
         out = []
         for inp in self.inputs.values():
-            out.append({'topic': inp.topic, 'stream': inp.stream,
-                        'new': inp.count - inp.count_prev, 'messages': inp.count,
-                        'duplicate_stamps': inp.dups, 'backward_stamps': inp.backwards,
-                        'clock_jumps': inp.jumps, 'max_gap_s': inp.max_gap / NS,
-                        'bad_payloads': inp.bad, 'late_samples': inp.late,
-                        'silent_s': None if inp.last_arrival is None else now - inp.last_arrival})
+            out.append(
+                {
+                    'topic': inp.topic,
+                    'stream': inp.stream,
+                    'new': inp.count - inp.count_prev,
+                    'messages': inp.count,
+                    'duplicate_stamps': inp.dups,
+                    'backward_stamps': inp.backwards,
+                    'clock_jumps': inp.jumps,
+                    'max_gap_s': inp.max_gap / NS,
+                    'bad_payloads': inp.bad,
+                    'late_samples': inp.late,
+                    'silent_s': None if inp.last_arrival is None else now - inp.last_arrival,
+                }
+            )
             inp.count_prev = inp.count
             inp.max_gap = 0
         return out

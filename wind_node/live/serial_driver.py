@@ -22,6 +22,7 @@ absolute). Host time is ``time.time()`` (UTC seconds). A sample time that the st
 int32 seconds of a ROS time: ``bad_stamps``) drops that record only; both are on /diagnostics, as
 are the parser's ``out_of_range`` values (``out_of_range FIELD`` by field).
 """
+
 from __future__ import annotations
 
 import datetime as _dt
@@ -29,8 +30,9 @@ import os
 import struct
 import threading
 import time
+from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Mapping
+from typing import TYPE_CHECKING, Any
 
 from rclpy.node import Node
 
@@ -38,7 +40,6 @@ from msgs_adapters.ros import raw_stamp_ns
 from msgs_adapters.topics import topic_spec
 from wind_node.io.parsers.capture import CaptureWriter
 from wind_node.io.parsers.stamping import stamp_to_ns
-
 from wind_node.live.diagnostics import Diagnostics
 from wind_node.live.params import declare_parameters, node_kwargs
 from wind_node.live.publishers import RawPublishers
@@ -49,7 +50,6 @@ if TYPE_CHECKING:
 
     from wind_node.io.parsers.framing import StreamParser
     from wind_node.io.parsers.stamping import SampleClock
-
     from wind_node.live.graph import Ticker
     from wind_node.live.local_bus import LocalBus
 
@@ -88,6 +88,7 @@ def _posix_reader(ser, timeout: float):
 
     import serial
     import serial.serialposix as sp
+
     if type(ser) is not sp.Serial:
         return None
     fd = getattr(ser, 'fd', None)
@@ -111,14 +112,17 @@ def _posix_reader(ser, timeout: float):
                 return b''
             raise serial.SerialException(f'read failed: {exc}') from exc
         if not data:
-            raise serial.SerialException('device reports readiness to read but returned no data '
-                                         '(device disconnected or multiple access on port?)')
+            raise serial.SerialException(
+                'device reports readiness to read but returned no data '
+                '(device disconnected or multiple access on port?)'
+            )
         return data
+
     return read
 
 
 def _utc_tag() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).strftime('%Y%m%dT%H%M%S')
+    return _dt.datetime.now(_dt.UTC).strftime('%Y%m%dT%H%M%S')
 
 
 class SerialDriver(Node):
@@ -130,8 +134,14 @@ class SerialDriver(Node):
     EXTRA_DEFAULTS: dict = {}
     NEEDS_EXECUTOR = False  # publishes only, from its own thread
 
-    def __init__(self, node_name: str, params: Mapping[str, Any] | None = None, *,
-                 context: Context | None = None, bus: LocalBus | None = None) -> None:
+    def __init__(
+        self,
+        node_name: str,
+        params: Mapping[str, Any] | None = None,
+        *,
+        context: Context | None = None,
+        bus: LocalBus | None = None,
+    ) -> None:
         super().__init__(node_name, context=context, **node_kwargs())
         self.p = declare_parameters(self, {**COMMON_DEFAULTS, **self.EXTRA_DEFAULTS}, params)
         self._check_params()
@@ -143,8 +153,15 @@ class SerialDriver(Node):
         self.mode = 'starting'
         self.reason = ''
         self.last_error = ''
-        self.counters = {'reconnects': 0, 'open_failures': 0, 'read_errors': 0,
-                         'handler_errors': 0, 'replays': 0, 'replayed_messages': 0, 'bad_stamps': 0}
+        self.counters = {
+            'reconnects': 0,
+            'open_failures': 0,
+            'read_errors': 0,
+            'handler_errors': 0,
+            'replays': 0,
+            'replayed_messages': 0,
+            'bad_stamps': 0,
+        }
         self.capture: CaptureWriter | None = None
         self.capture_path = ''
         self.answered = False
@@ -257,8 +274,7 @@ class SerialDriver(Node):
     def _run(self) -> None:
         try:
             deadline = time.monotonic() + self.p['wait_for_subscribers_s']
-            while time.monotonic() < deadline and not all(
-                    self.pubs.heard(t) for t in self.pubs.pubs):
+            while time.monotonic() < deadline and not all(self.pubs.heard(t) for t in self.pubs.pubs):
                 self._sleep(0.02)
             self._loop()
         except _Stopped:
@@ -277,9 +293,12 @@ class SerialDriver(Node):
         fallback_done = False
         while not self._stop.is_set():
             if p['replay'] == 'always' or (
-                    p['replay'] == 'auto' and p['replay_file'] and not fallback_done
-                    and not self.answered
-                    and time.monotonic() - self._t_start >= p['answer_timeout_s']):
+                p['replay'] == 'auto'
+                and p['replay_file']
+                and not fallback_done
+                and not self.answered
+                and time.monotonic() - self._t_start >= p['answer_timeout_s']
+            ):
                 if p['replay'] == 'always':
                     self.reason = 'replay requested'
                 self._replay()
@@ -335,9 +354,11 @@ class SerialDriver(Node):
 
     def _open(self):
         import serial
+
         p = self.p
-        ser = serial.serial_for_url(p['port'], baudrate=p['baud'], timeout=p['read_timeout_s'],
-                                    do_not_open=True)
+        ser = serial.serial_for_url(
+            p['port'], baudrate=p['baud'], timeout=p['read_timeout_s'], do_not_open=True
+        )
         ser.open()
         self._serial = ser
         if p['capture_dir']:
@@ -360,8 +381,9 @@ class SerialDriver(Node):
         while path.exists():
             path = path.with_name(f'{self.get_name()}_{_utc_tag()}_{k}.wcap')
             k += 1
-        self.capture = CaptureWriter(path, meta={'source': self.DRIVER, 'node': self.get_name(),
-                                                 'port': p['port'], 'baud': p['baud']})
+        self.capture = CaptureWriter(
+            path, meta={'source': self.DRIVER, 'node': self.get_name(), 'port': p['port'], 'baud': p['baud']}
+        )
         self.capture_path = str(path)
 
     def _close_capture(self) -> None:
@@ -375,6 +397,7 @@ class SerialDriver(Node):
     def _read_loop(self, ser) -> str:
         """Read until stop ('stop'), a port error ('error') or no answer in time ('silent')."""
         import serial
+
         p = self.p
         opened = time.monotonic()
         fast = _posix_reader(ser, p['read_timeout_s'])
@@ -397,8 +420,12 @@ class SerialDriver(Node):
                 return 'error'
             if data:
                 self.ingest(data, time.time())
-            elif (p['replay'] == 'auto' and p['replay_file'] and not self.answered
-                  and time.monotonic() - opened >= p['answer_timeout_s']):
+            elif (
+                p['replay'] == 'auto'
+                and p['replay_file']
+                and not self.answered
+                and time.monotonic() - opened >= p['answer_timeout_s']
+            ):
                 return 'silent'
             self._diagnostics_due(time.monotonic())
         return 'stop'
@@ -433,8 +460,9 @@ class SerialDriver(Node):
         self.counters['replays'] += 1
         self.mode = 'replay'
         if not self.reason or self.reason.startswith(('cannot open', 'reading')):
-            self.reason = (f'port {p["port"] or "(none)"} '
-                           f'{"absent" if self.counters["open_failures"] else "silent"}')
+            self.reason = (
+                f'port {p["port"] or "(none)"} ' f'{"absent" if self.counters["open_failures"] else "silent"}'
+            )
         self.reason = f'replaying {path} ({self.reason})'
         self.get_logger().info(self.reason)
         self.parser.flush()
@@ -457,8 +485,9 @@ class SerialDriver(Node):
         now with ``replay_time`` now). Looping is ``_loop``'s: each pass re-decides."""
         now_mode = self.p['replay_time'] == 'now'
         shift = None
-        for t_rx, data in capture_replay(path, self.p['replay_rate'], sleep=self._sleep,
-                                         stopped=self._stop.is_set):
+        for t_rx, data in capture_replay(
+            path, self.p['replay_rate'], sleep=self._sleep, stopped=self._stop.is_set
+        ):
             if now_mode:
                 if shift is None:
                     shift = time.time() - t_rx
@@ -474,9 +503,9 @@ class SerialDriver(Node):
         stamps shifted to now with ``replay_time`` now)."""
         now_mode = self.p['replay_time'] == 'now'
         shift = None
-        for topic, _msgtype, log_ns, data in bag_replay(path, self.own_topics(),
-                                                       self.p['replay_rate'], sleep=self._sleep,
-                                                       stopped=self._stop.is_set):
+        for topic, _msgtype, log_ns, data in bag_replay(
+            path, self.own_topics(), self.p['replay_rate'], sleep=self._sleep, stopped=self._stop.is_set
+        ):
             if shift is None:
                 shift = time.time_ns() - log_ns if now_mode else 0
             if shift:
@@ -508,9 +537,16 @@ class SerialDriver(Node):
             level, msg = 'warn', f'{p["port"]} open but no valid frame for {dt:.1f} s'
         else:
             level, msg = 'error', f'{self.mode}: {self.reason}'
-        values = {'mode': self.mode, 'port': p['port'], 'baud': p['baud'],
-                  'frame_rate_hz': rate, 'reason': self.reason, 'last_error': self.last_error,
-                  'replay_file': p['replay_file'], 'capture_file': self.capture_path}
+        values = {
+            'mode': self.mode,
+            'port': p['port'],
+            'baud': p['baud'],
+            'frame_rate_hz': rate,
+            'reason': self.reason,
+            'last_error': self.last_error,
+            'replay_file': p['replay_file'],
+            'capture_file': self.capture_path,
+        }
         # copies first (one C call each): the read thread may add a key meanwhile
         values.update(dict(self.counters))
         values.update(dict(c))
@@ -520,8 +556,9 @@ class SerialDriver(Node):
             values[f'published {topic}'] = n
         values.update(self.status_values())
         try:
-            self.diag.publish([(f'{self.get_name()}: {self.DRIVER}', level, msg,
-                                p['port'] or p['replay_file'], values)])
+            self.diag.publish(
+                [(f'{self.get_name()}: {self.DRIVER}', level, msg, p['port'] or p['replay_file'], values)]
+            )
         except Exception:  # noqa: BLE001 - context going down
             pass
 

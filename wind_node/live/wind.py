@@ -48,14 +48,16 @@ Outputs carry the first-order covariance of ``wind_node.physics.pipeline.add_cov
 ``windcomp process`` computes, with the installation's ``uncertainty`` sigmas), refreshed every
 ``covariance_period_s``; in between the latest one is used, NaN on NaN samples.
 """
+
 from __future__ import annotations
 
 import struct
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from contextlib import contextmanager
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 from rclpy.node import Node
@@ -63,22 +65,26 @@ from rclpy.node import Node
 from msgs_adapters import cdr
 from msgs_adapters.convert import OUTPUT_TOPICS, PROBE_TOPICS, air_to_columns
 from msgs_adapters.one_sample import ONE_SAMPLE_MAX, output_payloads
-from msgs_adapters.ros import drain, msg_class, quiet_subscription_events, small_codec, \
-    subscriber_qos
+from msgs_adapters.ros import drain, msg_class, quiet_subscription_events, small_codec, subscriber_qos
 from msgs_adapters.topics import topic_spec
 from wind_node.io.config import WIND_DEFAULTS  # noqa: F401 - its parameters (the installation file's schema)
-from wind_node.physics import estimator, kernel
-from wind_node.physics.pipeline import COVARIANCE_KEYS, add_covariance
-from wind_node.physics.installation import Installation
-
 from wind_node.live.diagnostics import Diagnostics
-
-from wind_node.live.params import declare_parameters, node_kwargs
-
-from wind_node.live.publishers import RawPublishers
 from wind_node.live.local_bus import INS_READ, PROBE_SCAN, LocalBus
-from wind_node.live.scheduler import PROBE_LIST, PROBE_NAMES, STREAM_OF, USED, WAITED, Scan, Scheduler, \
-    StreamInput
+from wind_node.live.params import declare_parameters, node_kwargs
+from wind_node.live.publishers import RawPublishers
+from wind_node.live.scheduler import (
+    PROBE_LIST,
+    PROBE_NAMES,
+    STREAM_OF,
+    USED,
+    WAITED,
+    Scan,
+    Scheduler,
+    StreamInput,
+)
+from wind_node.physics import estimator, kernel
+from wind_node.physics.installation import Installation
+from wind_node.physics.pipeline import COVARIANCE_KEYS, add_covariance
 
 if TYPE_CHECKING:
     from rclpy.context import Context
@@ -89,8 +95,19 @@ NS = 1_000_000_000
 FP = 'sensor_msgs/msg/FluidPressure'
 
 # the order of ``WindNode.stats`` (and of its /diagnostics values)
-STATS_KEYS = ('computed', 'valid', 'nan', 'computed_waiting', 'incomplete_scans', 'bad_payloads',
-              'batches', 'duplicate_scans', 'out_of_order_scans', 'compute_errors', 'local_errors')
+STATS_KEYS = (
+    'computed',
+    'valid',
+    'nan',
+    'computed_waiting',
+    'incomplete_scans',
+    'bad_payloads',
+    'batches',
+    'duplicate_scans',
+    'out_of_order_scans',
+    'compute_errors',
+    'local_errors',
+)
 NAN_COVARIANCE = [float('nan')] * len(COVARIANCE_KEYS)
 COMPILE_AFTER_S = 10.0  # a fresh install's kernel compile starts by then without an output
 TIMING_EVERY = 8  # live, one scan in this many has its computing phases timed (diagnostics)
@@ -105,6 +122,7 @@ def _numba_without_blas():
     BLAS functions in this process: one that needed them would fail to compile and numpy would
     serve). Nothing is hidden when scipy.linalg or numba's registries are already imported."""
     import sys
+
     hide = 'scipy.linalg' not in sys.modules and 'numba.np.arraymath' not in sys.modules
     if hide:
         sys.modules['scipy.linalg'] = None
@@ -127,9 +145,16 @@ class WindNode(Node):
     parameters (WIND_DEFAULTS); ``sigmas``: the input uncertainties of the covariance
     (``wind_node.io.config.load_sigmas``; None: Mallaun Table 3)."""
 
-    def __init__(self, inst: Installation, params: dict | None = None,
-                 node_name: str = 'wind_node', *, context: Context | None = None,
-                 bus: LocalBus | None = None, sigmas: InputSigmas | None = None):
+    def __init__(
+        self,
+        inst: Installation,
+        params: dict | None = None,
+        node_name: str = 'wind_node',
+        *,
+        context: Context | None = None,
+        bus: LocalBus | None = None,
+        sigmas: InputSigmas | None = None,
+    ):
         super().__init__(node_name, context=context, **node_kwargs())
         self.p = declare_parameters(self, WIND_DEFAULTS, params)
         self.inst = inst
@@ -139,8 +164,7 @@ class WindNode(Node):
         # not slow the way there. (Loading the cache beside the running graph was tried again:
         # numba's registries hold the GIL for 80-160 ms at a time, and the first second's scans
         # were late or lost INS samples.)
-        self._compile_later = kernel.available() and not kernel.is_warm() and \
-            not kernel._cached()
+        self._compile_later = kernel.available() and not kernel.is_warm() and not kernel._cached()
         if not self._compile_later:
             with _numba_without_blas():
                 kernel.warm_up_in_background()
@@ -148,16 +172,21 @@ class WindNode(Node):
             self.declare_parameter(f'installation.{key}', value)
         p = self.p
         self.delay_s = float(inst.pressure_delay_s)
-        jump_ns = int(max(p['jump_threshold_s'], 2.0 * inst.ins_max_gap_s,
-                          2.0 * inst.slow_max_gap_s) * NS)
+        jump_ns = int(max(p['jump_threshold_s'], 2.0 * inst.ins_max_gap_s, 2.0 * inst.slow_max_gap_s) * NS)
         self._msgtypes = {t: topic_spec(t).msgtype for t in STREAM_OF}
         self._codecs = {t: small_codec(m) for t, m in self._msgtypes.items()}
         self._fp_codec = small_codec(FP)
         # the plausibility check of a raw payload (before it is queued)
         self._plausible = {t: self._fp_codec.plausible for t in PROBE_LIST}
         self._plausible.update((t, c.plausible) for t, c in self._codecs.items())
-        self.sched = Scheduler(int(round(self.delay_s * NS)), jump_ns, p['max_wait_s'],
-                               p['stream_timeout_s'], p['history_samples'], self._decode_raw)
+        self.sched = Scheduler(
+            int(round(self.delay_s * NS)),
+            jump_ns,
+            p['max_wait_s'],
+            p['stream_timeout_s'],
+            p['history_samples'],
+            self._decode_raw,
+        )
         self.min_interval = p['min_batch_interval_s']
         self.coalesce = p['coalesce_s']
         self.coalesce_poll = max(1e-5, p['coalesce_s'] / 8.0)
@@ -165,8 +194,9 @@ class WindNode(Node):
         self.pubs = RawPublishers(self, p['qos_depth'], bus=bus)
         for topic in OUTPUT_TOPICS:
             self.pubs.add(topic)
-        qos = subscriber_qos(lossless=p['lossless'], depth=p['qos_depth'],
-                             best_effort=p['best_effort_inputs'])
+        qos = subscriber_qos(
+            lossless=p['lossless'], depth=p['qos_depth'], best_effort=p['best_effort_inputs']
+        )
         self._lock = threading.Lock()
         self.bus = bus
         self.local_topics: list[str] = []  # taken in-process from the bus
@@ -181,16 +211,29 @@ class WindNode(Node):
                 continue
             msgtype = FP if topic in PROBE_TOPICS else self._msgtypes[topic]
             self.subs[topic] = self.create_subscription(
-                msg_class(msgtype), topic, self._dds_cb(topic), qos, raw=True,
-                event_callbacks=quiet_subscription_events())
+                msg_class(msgtype),
+                topic,
+                self._dds_cb(topic),
+                qos,
+                raw=True,
+                event_callbacks=quiet_subscription_events(),
+            )
         self._dds_topics = list(self.subs)  # probe ports first
         self._dds_probe = any(t in self.subs for t in PROBE_LIST)
         self._last = None  # (air, index, probe stamp) of the latest valid sample: see ``last``
         self.t_start = time.monotonic()
         self._last_process = 0.0
-        self._stats = {'computed': 0, 'valid': 0, 'nan': 0, 'bad_payloads': 0, 'batches': 0,
-                       'duplicate_scans': 0, 'out_of_order_scans': 0, 'compute_errors': 0,
-                       'local_errors': 0}
+        self._stats = {
+            'computed': 0,
+            'valid': 0,
+            'nan': 0,
+            'bad_payloads': 0,
+            'batches': 0,
+            'duplicate_scans': 0,
+            'out_of_order_scans': 0,
+            'compute_errors': 0,
+            'local_errors': 0,
+        }
         self.flag_counts: dict[str, int] = {}
         self.latency_ns: deque = deque(maxlen=2000)
         # CPU seconds of the computation per phase, in whichever thread computes (diagnostics:
@@ -208,8 +251,10 @@ class WindNode(Node):
         # with DDS inputs, the housekeeping takes from their subscriptions: it must not run
         # beside the executor's callbacks (out-of-order takes), so its timers stay there
         self.TIMERS_ANY_THREAD = not self.subs
-        self.create_timer(max(p['check_period_s'], p['max_wait_s'] / 5.0) if every_local
-                          else p['check_period_s'], self._housekeeping)
+        self.create_timer(
+            max(p['check_period_s'], p['max_wait_s'] / 5.0) if every_local else p['check_period_s'],
+            self._housekeeping,
+        )
         self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
         self._cov = None
         self._cov_last = None  # COVARIANCE_KEYS values of the latest valid sample
@@ -217,13 +262,13 @@ class WindNode(Node):
         self._cov_time = 0.0
         if p['covariance']:
             from wind_node.physics.covariance import InputSigmas
+
             self._cov = add_covariance
             self.sigmas = InputSigmas() if sigmas is None else sigmas
         self._warm_up()
         # last: a driver thread may deliver as soon as this is done
         self._local_pending = False
-        if bus is not None and (self.local_topics or bus.publishers(PROBE_SCAN)
-                                or bus.publishers(INS_READ)):
+        if bus is not None and (self.local_topics or bus.publishers(PROBE_SCAN) or bus.publishers(INS_READ)):
             bus.on_group_end(self._local_group_end)
         self.local_scans = bus is not None and bus.publishers(PROBE_SCAN) > 0
         if self.local_scans:
@@ -292,6 +337,7 @@ class WindNode(Node):
                 self._drain_all(now)
                 done = self._maybe_process(now)
             self._coalesce(now, done)
+
         return cb
 
     def _local_cb(self, topic: str) -> Callable[[dict], None]:
@@ -309,6 +355,7 @@ class WindNode(Node):
                         self._local_process(now)
                 except Exception as exc:  # noqa: BLE001
                     self._local_error(topic, exc)
+
         return cb
 
     def _local_ins_cb(self, records: dict) -> None:
@@ -335,6 +382,7 @@ class WindNode(Node):
             except Exception as exc:  # noqa: BLE001
                 with self._lock:
                     self._local_error(topic, exc)
+
         return raw_cb
 
     def _local_process(self, now: float) -> None:
@@ -498,8 +546,7 @@ class WindNode(Node):
             hist = {name: (h.data, h.n) for name, h in hists.items() if h.scan_rows}
             if len(hist) == len(hists):
                 c1 = clock()
-                res = estimator.estimate_scan(batch[0].stamp_ns, batch[0].values, hist,
-                                              self.inst, lists=True)
+                res = estimator.estimate_scan(batch[0].stamp_ns, batch[0].values, hist, self.inst, lists=True)
         if res is None:
             probe = self._probe_stream(batch)
             stamps = probe['t_ns'].tolist()
@@ -524,12 +571,14 @@ class WindNode(Node):
         tm['covariance'] += c3 - c2
         bus = self.bus
         if len(stamps) <= ONE_SAMPLE_MAX and not (
-                bus is not None and any(bus.subscribers(t) for t in wanted)):
+            bus is not None and any(bus.subscribers(t) for t in wanted)
+        ):
             # a live scan: converted and encoded on Python floats (the same bytes), for the
             # graph's recorder in its own thread
             frames = pubs.frames
-            pubs.publish_made(dict.fromkeys(OUTPUT_TOPICS, len(stamps)),
-                              lambda topics: output_payloads(air, topics, frames))
+            pubs.publish_made(
+                dict.fromkeys(OUTPUT_TOPICS, len(stamps)), lambda topics: output_payloads(air, topics, frames)
+            )
         else:
             cols = air_to_columns(_arrays(air), topics=wanted) if wanted else {}
             for topic in OUTPUT_TOPICS:
@@ -589,8 +638,7 @@ class WindNode(Node):
             if self._last is None:
                 return {}
             air, i, stamp = self._last
-            out = {k: float(air[k][i]) for k in ('u', 'v', 'w', 'tas', 'alpha', 'beta', 'p_s',
-                                                 'T_s')}
+            out = {k: float(air[k][i]) for k in ('u', 'v', 'w', 'tas', 'alpha', 'beta', 'p_s', 'T_s')}
             out['stamp_ns'] = stamp  # the probe scan's stamp
             return out
 
@@ -599,13 +647,21 @@ class WindNode(Node):
         loading its kernel does not delay the first live scan."""
         t = np.array([0.0, 1.0])
         one = lambda v: np.full(2, float(v))  # noqa: E731
-        streams = {'probe': {'t': t, 'p_si': one(8e4), 'q_ci': one(2e3), 'dp_alpha': one(0.0),
-                             'dp_beta': one(0.0)},
-                   'attitude': {'t': t, 'roll': one(0), 'pitch': one(0), 'heading': one(0),
-                                'p': one(0), 'q': one(0), 'r': one(0)},
-                   'velocity': {'t': t, 'v_n': one(60), 'v_e': one(0), 'v_d': one(0)},
-                   'temperature': {'t': t, 'T_total': one(290)},
-                   'humidity': {'t': t, 'rh': one(0.5)}}
+        streams = {
+            'probe': {'t': t, 'p_si': one(8e4), 'q_ci': one(2e3), 'dp_alpha': one(0.0), 'dp_beta': one(0.0)},
+            'attitude': {
+                't': t,
+                'roll': one(0),
+                'pitch': one(0),
+                'heading': one(0),
+                'p': one(0),
+                'q': one(0),
+                'r': one(0),
+            },
+            'velocity': {'t': t, 'v_n': one(60), 'v_e': one(0), 'v_d': one(0)},
+            'temperature': {'t': t, 'T_total': one(290)},
+            'humidity': {'t': t, 'rh': one(0.5)},
+        }
         try:
             aligned = estimator.align(streams, self.inst)
             air = estimator.estimate_aligned(aligned, self.inst)
@@ -736,17 +792,27 @@ class WindNode(Node):
             is_local = topic in self.local_topics or topic in self.raw_local_topics
             if is_local:
                 local.add(topic)
-            statuses.append([f'{self.get_name()}: input {topic}', lvl, text, topic, {
-                'rate_hz': n / dt, **c, 'delivery': 'in-process' if is_local else 'DDS',
-                'unheard_publishers': 0}])
+            statuses.append(
+                [
+                    f'{self.get_name()}: input {topic}',
+                    lvl,
+                    text,
+                    topic,
+                    {
+                        'rate_hz': n / dt,
+                        **c,
+                        'delivery': 'in-process' if is_local else 'DDS',
+                        'unheard_publishers': 0,
+                    },
+                ]
+            )
         return statuses, lat, local
 
     def _unheard(self, topic: str) -> int:
         """DDS publishers of an in-process topic beyond this process's own drivers."""
         try:
             bus = self.bus
-            return max(0, self.count_publishers(topic) - bus.publishers(topic)
-                       - bus.raw_publishers(topic))
+            return max(0, self.count_publishers(topic) - bus.publishers(topic) - bus.raw_publishers(topic))
         except Exception:  # noqa: BLE001 - context going down
             return 0
 

@@ -6,6 +6,7 @@ humidity and position interpolated linearly to those times. Interpolation never 
 than the stream's ``max_gap`` and never extrapolates; such samples are marked invalid, never filled
 with a stale value. Heading is unwrapped before interpolation (it crosses 360 deg).
 """
+
 from __future__ import annotations
 
 import bisect
@@ -26,7 +27,9 @@ def clean_source(t: ArrayLike) -> np.ndarray:
     return order[keep]
 
 
-def interp_with_gaps(t: ArrayLike, ts: np.ndarray, columns: Sequence[np.ndarray], max_gap: float) -> tuple[list[np.ndarray], np.ndarray]:
+def interp_with_gaps(
+    t: ArrayLike, ts: np.ndarray, columns: Sequence[np.ndarray], max_gap: float
+) -> tuple[list[np.ndarray], np.ndarray]:
     """Interpolate source columns (sampled at sorted, unique ts) to times t.
 
     Returns (list of interpolated arrays, valid mask). A target is valid when it coincides with a
@@ -56,8 +59,13 @@ def interp_with_gaps(t: ArrayLike, ts: np.ndarray, columns: Sequence[np.ndarray]
     return out, valid
 
 
-def align_stream(t: ArrayLike, stream: Mapping[str, ArrayLike] | None, names: Sequence[str],
-                 max_gap: float, unwrap: Sequence[str] = ()) -> tuple[dict[str, np.ndarray], np.ndarray]:
+def align_stream(
+    t: ArrayLike,
+    stream: Mapping[str, ArrayLike] | None,
+    names: Sequence[str],
+    max_gap: float,
+    unwrap: Sequence[str] = (),
+) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Columns ``names`` of a stream at times t (unwrapped angle columns re-wrapped to [0, 2 pi))."""
     if not stream or "t" not in stream or len(stream["t"]) == 0:
         nan = np.full(np.shape(t), np.nan)
@@ -105,8 +113,13 @@ def _unwrap_list(p):
     return out
 
 
-def align_stream_one(t: float, stream: Mapping[str, ArrayLike] | None, names: Sequence[str],
-                     max_gap: float, unwrap: Sequence[str] = ()) -> tuple[dict[str, float], bool] | None:
+def align_stream_one(
+    t: float,
+    stream: Mapping[str, ArrayLike] | None,
+    names: Sequence[str],
+    max_gap: float,
+    unwrap: Sequence[str] = (),
+) -> tuple[dict[str, float], bool] | None:
     """:func:`align_stream` for one target time ``t`` (float): (dict of floats, valid), or None
     when the source window is not clean (unsorted, duplicated or NaN stamps, non-finite angles)."""
     if not stream or "t" not in stream or len(stream["t"]) == 0:

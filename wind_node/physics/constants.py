@@ -3,6 +3,7 @@
 Every module that needs one imports it from here; the compiled kernel gets them through its
 parameter array (``kernel.pack``), so that numba's on-disk cache never holds a stale copy.
 """
+
 from __future__ import annotations
 
 import math

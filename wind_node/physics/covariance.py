@@ -11,13 +11,14 @@ Sect. 6.1) is calibration.uncertainty.
 
 Units: Pa, K, rad (attitude sigmas are given in degrees), m/s.
 """
+
 from __future__ import annotations
 
 import dataclasses
 import functools
 import math
-from dataclasses import dataclass
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -64,11 +65,11 @@ class InputSigmas:
 
     @property
     def p_si_independent(self) -> float:
-        return math.sqrt(max(self.p_s ** 2 - self.static_source ** 2, 0.0))
+        return math.sqrt(max(self.p_s**2 - self.static_source**2, 0.0))
 
     @property
     def q_ci_independent(self) -> float:
-        return math.sqrt(max(self.q_c ** 2 - self.static_source ** 2, 0.0))
+        return math.sqrt(max(self.q_c**2 - self.static_source**2, 0.0))
 
     def replace(self, **kw: float) -> InputSigmas:
         return dataclasses.replace(self, **kw)
@@ -86,8 +87,25 @@ class InputSigmas:
 
 
 # Sources of the white-noise propagation: name -> function(sigmas) giving the noise description.
-SOURCES = ("p_si", "q_ci", "static_source", "dp_alpha", "dp_beta", "T_total", "rh", "roll", "pitch",
-           "heading", "v_n", "v_e", "v_d", "alpha_offset", "alpha_rel", "beta_offset", "beta_rel")
+SOURCES = (
+    "p_si",
+    "q_ci",
+    "static_source",
+    "dp_alpha",
+    "dp_beta",
+    "T_total",
+    "rh",
+    "roll",
+    "pitch",
+    "heading",
+    "v_n",
+    "v_e",
+    "v_d",
+    "alpha_offset",
+    "alpha_rel",
+    "beta_offset",
+    "beta_rel",
+)
 
 OUTPUTS = ("u", "v", "w", "u_f", "v_f", "tas", "alpha", "beta")
 
@@ -99,12 +117,25 @@ def _sigma_of(sig: InputSigmas, name):
 @functools.lru_cache(maxsize=64)
 def _sigma_table(sig: InputSigmas) -> dict:
     """{source: sigma} of a (frozen, hashable) InputSigmas, built once per distinct sigmas."""
-    return {"p_si": sig.p_si_independent, "q_ci": sig.q_ci_independent, "static_source": sig.static_source,
-            "dp_alpha": sig.dp_alpha, "dp_beta": sig.dp_beta, "T_total": sig.T_total, "rh": sig.rh,
-            "roll": sig.roll_deg * DEG, "pitch": sig.pitch_deg * DEG, "heading": sig.heading_deg * DEG,
-            "v_n": sig.v_ne, "v_e": sig.v_ne, "v_d": sig.v_d, "alpha_offset": sig.alpha_offset_deg,
-            "alpha_rel": sig.alpha_rel, "beta_offset": sig.beta_offset_deg, "beta_rel": sig.beta_rel}
-
+    return {
+        "p_si": sig.p_si_independent,
+        "q_ci": sig.q_ci_independent,
+        "static_source": sig.static_source,
+        "dp_alpha": sig.dp_alpha,
+        "dp_beta": sig.dp_beta,
+        "T_total": sig.T_total,
+        "rh": sig.rh,
+        "roll": sig.roll_deg * DEG,
+        "pitch": sig.pitch_deg * DEG,
+        "heading": sig.heading_deg * DEG,
+        "v_n": sig.v_ne,
+        "v_e": sig.v_ne,
+        "v_d": sig.v_d,
+        "alpha_offset": sig.alpha_offset_deg,
+        "alpha_rel": sig.alpha_rel,
+        "beta_offset": sig.beta_offset_deg,
+        "beta_rel": sig.beta_rel,
+    }
 
 
 def _angle_jacobian(aligned, air, inst):
@@ -130,13 +161,13 @@ def _tas_partials(q_c, p_s, T_total, rh, inst):
     m = (kappa - 1.0) / kappa
     r = inst.temperature_recovery
     ratio = 1.0 + q_c / p_s
-    X = ratio ** m - 1.0
+    X = ratio**m - 1.0
     c = 2.0 * kappa / (kappa - 1.0) * R
     tas2 = c * T_total * X / (1.0 + r * X)  # T_s = T_t / (1 + r X): Eq. 2 with the recovery
     tas = np.sqrt(tas2)
     dlnt_dX = 0.5 / (X * (1.0 + r * X))
     dX_dq = m * ratio ** (m - 1.0) / p_s
-    dX_dp = -m * ratio ** (m - 1.0) * q_c / p_s ** 2
+    dX_dp = -m * ratio ** (m - 1.0) * q_c / p_s**2
     d_q = tas * dlnt_dX * dX_dq
     d_p = tas * dlnt_dX * dX_dp
     d_T = 0.5 * tas / T_total
@@ -144,7 +175,7 @@ def _tas_partials(q_c, p_s, T_total, rh, inst):
         h = 0.01
         R2, k2 = airdata.moist_gas(rh + h, T_s, p_s)
         m2 = (k2 - 1.0) / k2
-        X2 = ratio ** m2 - 1.0
+        X2 = ratio**m2 - 1.0
         tas_2 = np.sqrt(2.0 * k2 / (k2 - 1.0) * R2 * T_total * X2 / (1.0 + r * X2))
         d_rh = (tas_2 - tas) / h
     else:
@@ -153,8 +184,19 @@ def _tas_partials(q_c, p_s, T_total, rh, inst):
 
 
 # Sources that act through the body air velocity (TAS, alpha, beta); their wind Jacobian is -R dUa
-UA_SOURCES = ("p_si", "q_ci", "dp_alpha", "dp_beta", "T_total", "rh", "alpha_offset", "alpha_rel",
-              "beta_offset", "beta_rel", "static_source")
+UA_SOURCES = (
+    "p_si",
+    "q_ci",
+    "dp_alpha",
+    "dp_beta",
+    "T_total",
+    "rh",
+    "alpha_offset",
+    "alpha_rel",
+    "beta_offset",
+    "beta_rel",
+    "static_source",
+)
 # Sources that move the wind only (attitude through R, the INS velocity directly)
 WIND_SOURCES = ("heading", "pitch", "roll", "v_n", "v_e", "v_d")
 JACOBIAN_SOURCES = UA_SOURCES + WIND_SOURCES
@@ -174,20 +216,40 @@ def _chain_partials(a, air, inst):
     sl = polyder_val(tuple(inst.static_error_poly), q_c)
     dqc_dqci = 1.0 / (1.0 - sl)
     dps_dqci = sl * dqc_dqci
-    tas, t_q, t_p, t_T, t_rh = _tas_partials(q_c, p_s, np.asarray(a["T_total"], dtype=float),
-                                             np.asarray(a["rh"], dtype=float), inst)
+    tas, t_q, t_p, t_T, t_rh = _tas_partials(
+        q_c, p_s, np.asarray(a["T_total"], dtype=float), np.asarray(a["rh"], dtype=float), inst
+    )
     # flow angles (rad) w.r.t. dp and q_ci through the indicated angles (deg)
     jac = _angle_jacobian(a, air, inst)
     ga, gb = inst.alpha_gain * DEG, inst.beta_gain * DEG
     ai, bi = np.asarray(air["alpha_i"]), np.asarray(air["beta_i"])
     with np.errstate(invalid="ignore", divide="ignore"):
         # indicated angles scale with 1/q_ci at fixed dp (all three models are linear in dp/q_ci)
-        ai0, bi0 = flow_angles.indicated_angles(np.zeros_like(q_ci), np.zeros_like(q_ci), q_ci,
-                                                np.asarray(air["mach"]), inst)
+        ai0, bi0 = flow_angles.indicated_angles(
+            np.zeros_like(q_ci), np.zeros_like(q_ci), q_ci, np.asarray(air["mach"]), inst
+        )
         dai_dq = -(ai - ai0) / q_ci
         dbi_dq = -(bi - bi0) / q_ci
-    return (q_c.shape[0], alpha, beta, roll, pitch, hdg, dqc_dqci, dps_dqci, tas, t_q, t_p, t_T,
-            t_rh, jac, ga, gb, dai_dq, dbi_dq)
+    return (
+        q_c.shape[0],
+        alpha,
+        beta,
+        roll,
+        pitch,
+        hdg,
+        dqc_dqci,
+        dps_dqci,
+        tas,
+        t_q,
+        t_p,
+        t_T,
+        t_rh,
+        jac,
+        ga,
+        gb,
+        dai_dq,
+        dbi_dq,
+    )
 
 
 def _air_direction(alpha, beta):
@@ -196,8 +258,8 @@ def _air_direction(alpha, beta):
     D = np.sqrt(1.0 + ta * ta + tb * tb)
     sa2, sb2 = 1.0 + ta * ta, 1.0 + tb * tb
     e = (1.0 / D, tb / D, ta / D)  # ua / TAS
-    de_da = (-ta * sa2 / D ** 3, -tb * ta * sa2 / D ** 3, sa2 / D - ta * ta * sa2 / D ** 3)
-    de_db = (-tb * sb2 / D ** 3, sb2 / D - tb * tb * sb2 / D ** 3, -ta * tb * sb2 / D ** 3)
+    de_da = (-ta * sa2 / D**3, -tb * ta * sa2 / D**3, sa2 / D - ta * ta * sa2 / D**3)
+    de_db = (-tb * sb2 / D**3, sb2 / D - tb * tb * sb2 / D**3, -ta * tb * sb2 / D**3)
     return e, de_da, de_db
 
 
@@ -220,8 +282,9 @@ def _attitude_columns(a, air, inst, m, roll, pitch, hdg):
     return (-Rb[1], Rb[0], None), (cs * cx, ss * cx, cz), rotate(m, 0.0, -b[2], b[1])
 
 
-def stacked_jacobians(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray],
-                      inst: Installation) -> tuple[np.ndarray, np.ndarray]:
+def stacked_jacobians(
+    aligned: dict[str, np.ndarray], air: dict[str, np.ndarray], inst: Installation
+) -> tuple[np.ndarray, np.ndarray]:
     """Per-sample Jacobians of every source (``JACOBIAN_SOURCES`` order) as two (3, S, N) arrays:
     the wind in NED and the body air velocity in FRD, per unit of the source (Pa, K, rad, m/s;
     angle-calibration sources per degree of alpha/beta error or per unit relative error).
@@ -230,8 +293,26 @@ def stacked_jacobians(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray]
     operations whatever the number of sources (one live sample: ~0.2 ms, not ~2 ms).
     """
     a = aligned
-    (n, alpha, beta, roll, pitch, hdg, dqc_dqci, dps_dqci, tas, t_q, t_p, t_T, t_rh,
-     (j11, j12, j21, j22), ga, gb, dai_dq, dbi_dq) = _chain_partials(a, air, inst)
+    (
+        n,
+        alpha,
+        beta,
+        roll,
+        pitch,
+        hdg,
+        dqc_dqci,
+        dps_dqci,
+        tas,
+        t_q,
+        t_p,
+        t_T,
+        t_rh,
+        (j11, j12, j21, j22),
+        ga,
+        gb,
+        dai_dq,
+        dbi_dq,
+    ) = _chain_partials(a, air, inst)
     # (d TAS, d alpha, d beta) per unit of each air-velocity source (rows: UA_SOURCES[:-1])
     nu = len(UA_SOURCES) - 1
     d_tas, d_al, d_be = np.zeros((nu, n)), np.zeros((nu, n)), np.zeros((nu, n))
@@ -267,8 +348,9 @@ def stacked_jacobians(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray]
     return Jw, Ja
 
 
-def analytic_jacobians(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray],
-                       inst: Installation) -> dict[str, tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]]:
+def analytic_jacobians(
+    aligned: dict[str, np.ndarray], air: dict[str, np.ndarray], inst: Installation
+) -> dict[str, tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]]:
     """Per-sample Jacobians of the wind (NED) and body air velocity (FRD) with respect to each source.
 
     Returns {source: (dW_ned (3 arrays), dUa_frd (3 arrays))} per unit of the source (Pa, K, rad,
@@ -279,9 +361,13 @@ def analytic_jacobians(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray
     return {s: (tuple(Jw[:, k]), tuple(Ja[:, k])) for k, s in enumerate(JACOBIAN_SOURCES)}
 
 
-def analytic_covariance(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray],
-                        inst: Installation, sigmas: InputSigmas = InputSigmas(),
-                        sources: Sequence[str] = SOURCES) -> dict[str, np.ndarray | dict[str, np.ndarray]]:
+def analytic_covariance(
+    aligned: dict[str, np.ndarray],
+    air: dict[str, np.ndarray],
+    inst: Installation,
+    sigmas: InputSigmas = InputSigmas(),
+    sources: Sequence[str] = SOURCES,
+) -> dict[str, np.ndarray | dict[str, np.ndarray]]:
     """First-order covariance, per sample, of the wind (ENU, m^2/s^2) and air velocity (FLU).
 
     Returns {"wind": (N, 3, 3) array in ENU (east, north, up), "air_velocity": (N, 3, 3) in FLU,
@@ -306,12 +392,17 @@ def analytic_covariance(aligned: dict[str, np.ndarray], air: dict[str, np.ndarra
             pass  # per degree
         Cw += vw[:, :, None] * vw[:, None, :]
         Ca += va[:, :, None] * va[:, None, :]
-        per[s] = vw ** 2
+        per[s] = vw**2
     return {"wind": Cw, "air_velocity": Ca, "per_input": per}
 
 
-def analytic_sigmas(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray], inst: Installation,
-                    sigmas: InputSigmas = InputSigmas(), sources: Sequence[str] = SOURCES) -> dict[str, dict]:
+def analytic_sigmas(
+    aligned: dict[str, np.ndarray],
+    air: dict[str, np.ndarray],
+    inst: Installation,
+    sigmas: InputSigmas = InputSigmas(),
+    sources: Sequence[str] = SOURCES,
+) -> dict[str, dict]:
     """RMS over the samples of the analytic sigmas of the outputs (same keys as the white-noise run)."""
     J = analytic_jacobians(aligned, air, inst)
     good = (np.asarray(air["flags"]) & estimator.NAN_BITS) == 0
@@ -339,9 +430,13 @@ _PAIRS = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
 COV_BLOCK = 16384  # samples a block: the (3, S, block) Jacobian arrays stay ~7 MB each
 
 
-def covariance_elements(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray],
-                        inst: Installation, sigmas: InputSigmas = InputSigmas(),
-                        sources: Sequence[str] = SOURCES) -> tuple[Elements, Elements]:
+def covariance_elements(
+    aligned: dict[str, np.ndarray],
+    air: dict[str, np.ndarray],
+    inst: Installation,
+    sigmas: InputSigmas = InputSigmas(),
+    sources: Sequence[str] = SOURCES,
+) -> tuple[Elements, Elements]:
     """The six distinct elements of the first-order covariances, per sample, without (N, 3, 3) arrays.
 
     Returns ({(i, j): wind ENU element}, {(i, j): air velocity FLU element}) for i <= j, m^2/s^2,
@@ -395,16 +490,25 @@ def _nan_where_invalid(air, cw, ca):
 def _sym_product(A, G):
     """A G A^T for per-sample 3x3 matrices: A as 9 arrays (row by row), G symmetric as its six
     elements {(i, j): array, i <= j}; returns the six elements of the result."""
+
     def g(i, j):
         return G[(i, j) if i <= j else (j, i)]
-    AG = [[A[3 * i] * g(0, j) + A[3 * i + 1] * g(1, j) + A[3 * i + 2] * g(2, j) for j in range(3)]
-          for i in range(3)]
-    return {(i, j): AG[i][0] * A[3 * j] + AG[i][1] * A[3 * j + 1] + AG[i][2] * A[3 * j + 2]
-            for i, j in _PAIRS}
+
+    AG = [
+        [A[3 * i] * g(0, j) + A[3 * i + 1] * g(1, j) + A[3 * i + 2] * g(2, j) for j in range(3)]
+        for i in range(3)
+    ]
+    return {
+        (i, j): AG[i][0] * A[3 * j] + AG[i][1] * A[3 * j + 1] + AG[i][2] * A[3 * j + 2] for i, j in _PAIRS
+    }
 
 
-def covariance_elements_fast(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray],
-                             inst: Installation, sigmas: InputSigmas = InputSigmas()) -> tuple[Elements, Elements]:
+def covariance_elements_fast(
+    aligned: dict[str, np.ndarray],
+    air: dict[str, np.ndarray],
+    inst: Installation,
+    sigmas: InputSigmas = InputSigmas(),
+) -> tuple[Elements, Elements]:
     """:func:`covariance_elements` over all ``SOURCES`` by the same first-order propagation,
     summed in closed form: the air-velocity sources act through (TAS, alpha, beta), so their
     covariance is B G B^T with G the 3x3 covariance of (TAS, alpha, beta) (a few terms each) and
@@ -418,8 +522,9 @@ def covariance_elements_fast(aligned: dict[str, np.ndarray], air: dict[str, np.n
     ca = {ij: np.empty(n) for ij in _PAIRS}
     for lo in range(0, n, COV_BLOCK):
         hi = min(n, lo + COV_BLOCK)
-        al, ai = (aligned, air) if (lo == 0 and hi == n) else (_rows(aligned, n, lo, hi),
-                                                                 _rows(air, n, lo, hi))
+        al, ai = (
+            (aligned, air) if (lo == 0 and hi == n) else (_rows(aligned, n, lo, hi), _rows(air, n, lo, hi))
+        )
         w, u = _covariance_block(al, ai, inst, _sigma_table(sigmas))
         for ij in _PAIRS:
             cw[ij][lo:hi] = w[ij]
@@ -429,8 +534,26 @@ def covariance_elements_fast(aligned: dict[str, np.ndarray], air: dict[str, np.n
 
 def _covariance_block(a, air, inst, sg):
     """(wind ENU, air velocity FLU) covariance elements of one block (see covariance_elements_fast)."""
-    (_n, alpha, beta, roll, pitch, hdg, dqc_dqci, dps_dqci, tas, t_q, t_p, t_T, t_rh,
-     (j11, j12, j21, j22), ga, gb, dai_dq, dbi_dq) = _chain_partials(a, air, inst)
+    (
+        _n,
+        alpha,
+        beta,
+        roll,
+        pitch,
+        hdg,
+        dqc_dqci,
+        dps_dqci,
+        tas,
+        t_q,
+        t_p,
+        t_T,
+        t_rh,
+        (j11, j12, j21, j22),
+        ga,
+        gb,
+        dai_dq,
+        dbi_dq,
+    ) = _chain_partials(a, air, inst)
     a_q, b_q = ga * dai_dq, gb * dbi_dq  # d alpha / d q_ci, d beta / d q_ci (rad/Pa)
     t_q1 = t_q * dqc_dqci - t_p * dps_dqci  # d TAS / d q_ci
     # G: covariance of (TAS, alpha, beta) from the sources acting through them; q_ci and the
@@ -438,16 +561,28 @@ def _covariance_block(a, air, inst, sg):
     v = lambda k: sg[k] ** 2  # noqa: E731
     vq, vs = v("q_ci"), v("static_source")
     t_s = t_q1 - t_p
-    G = {(0, 0): v("p_si") * t_p * t_p + vq * t_q1 * t_q1 + vs * t_s * t_s + v("T_total") * t_T * t_T
-         + v("rh") * t_rh * t_rh,
-         (1, 1): (vq + vs) * a_q * a_q + v("dp_alpha") * (ga * j11) ** 2 + v("dp_beta") * (ga * j12) ** 2
-         + v("alpha_offset") * DEG * DEG + v("alpha_rel") * alpha * alpha,
-         (2, 2): (vq + vs) * b_q * b_q + v("dp_alpha") * (gb * j21) ** 2 + v("dp_beta") * (gb * j22) ** 2
-         + v("beta_offset") * DEG * DEG + v("beta_rel") * beta * beta,
-         (0, 1): (vq * t_q1 + vs * t_s) * a_q,
-         (0, 2): (vq * t_q1 + vs * t_s) * b_q,
-         (1, 2): (vq + vs) * a_q * b_q + v("dp_alpha") * (ga * j11) * (gb * j21)
-         + v("dp_beta") * (ga * j12) * (gb * j22)}
+    G = {
+        (0, 0): v("p_si") * t_p * t_p
+        + vq * t_q1 * t_q1
+        + vs * t_s * t_s
+        + v("T_total") * t_T * t_T
+        + v("rh") * t_rh * t_rh,
+        (1, 1): (vq + vs) * a_q * a_q
+        + v("dp_alpha") * (ga * j11) ** 2
+        + v("dp_beta") * (ga * j12) ** 2
+        + v("alpha_offset") * DEG * DEG
+        + v("alpha_rel") * alpha * alpha,
+        (2, 2): (vq + vs) * b_q * b_q
+        + v("dp_alpha") * (gb * j21) ** 2
+        + v("dp_beta") * (gb * j22) ** 2
+        + v("beta_offset") * DEG * DEG
+        + v("beta_rel") * beta * beta,
+        (0, 1): (vq * t_q1 + vs * t_s) * a_q,
+        (0, 2): (vq * t_q1 + vs * t_s) * b_q,
+        (1, 2): (vq + vs) * a_q * b_q
+        + v("dp_alpha") * (ga * j11) * (gb * j21)
+        + v("dp_beta") * (ga * j12) * (gb * j22),
+    }
     # B = d ua_FRD / d(TAS, alpha, beta) (Eq. 3: ua = TAS e(alpha, beta))
     e, de_da, de_db = _air_direction(alpha, beta)
     B = [x for i in range(3) for x in (e[i], tas * de_da[i], tas * de_db[i])]
@@ -464,10 +599,22 @@ def _covariance_block(a, air, inst, sg):
     Cw[1, 1] = Cw[1, 1] + v("v_e")
     Cw[2, 2] = Cw[2, 2] + v("v_d")
     # NED -> ENU (east = NED y, north = NED x, up = -NED z); FRD -> FLU (y, z flip)
-    enu = {(0, 0): Cw[1, 1], (1, 1): Cw[0, 0], (2, 2): Cw[2, 2], (0, 1): Cw[0, 1],
-           (0, 2): -Cw[1, 2], (1, 2): -Cw[0, 2]}
-    flu = {(0, 0): Ca[0, 0], (1, 1): Ca[1, 1], (2, 2): Ca[2, 2], (0, 1): -Ca[0, 1],
-           (0, 2): -Ca[0, 2], (1, 2): Ca[1, 2]}
+    enu = {
+        (0, 0): Cw[1, 1],
+        (1, 1): Cw[0, 0],
+        (2, 2): Cw[2, 2],
+        (0, 1): Cw[0, 1],
+        (0, 2): -Cw[1, 2],
+        (1, 2): -Cw[0, 2],
+    }
+    flu = {
+        (0, 0): Ca[0, 0],
+        (1, 1): Ca[1, 1],
+        (2, 2): Ca[2, 2],
+        (0, 1): -Ca[0, 1],
+        (0, 2): -Ca[0, 2],
+        (1, 2): Ca[1, 2],
+    }
     return enu, flu
 
 
@@ -486,8 +633,8 @@ def _covariance_one(aligned, air, inst, sigmas, sources):
         return None
     if int(np.asarray(air["flags"]).ravel()[0]) & estimator.NAN_BITS:
         CV[:] = np.nan
-    cw = {ij: CV[k:k + 1] for k, ij in enumerate(_PAIRS)}
-    ca = {ij: CV[6 + k:7 + k] for k, ij in enumerate(_PAIRS)}
+    cw = {ij: CV[k : k + 1] for k, ij in enumerate(_PAIRS)}
+    ca = {ij: CV[6 + k : 7 + k] for k, ij in enumerate(_PAIRS)}
     return cw, ca
 
 
@@ -495,18 +642,26 @@ def _covariance_one(aligned, air, inst, sigmas, sources):
 def _source_rows(sigmas: InputSigmas, sources: tuple):
     """(Jacobian rows of ``sources``, their sigmas) as the arrays kernel.covariance_one takes."""
     table = _sigma_table(sigmas)
-    return (np.array([JACOBIAN_SOURCES.index(s) for s in sources], dtype=np.int64),
-            np.array([table[s] for s in sources], dtype=float))
+    return (
+        np.array([JACOBIAN_SOURCES.index(s) for s in sources], dtype=np.int64),
+        np.array([table[s] for s in sources], dtype=float),
+    )
 
 
 def _rows(cols: dict, n: int, lo: int, hi: int) -> dict:
     """Samples lo:hi of every length-n column (other entries as they are)."""
-    return {k: (v[lo:hi] if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == n else v)
-            for k, v in cols.items()}
+    return {
+        k: (v[lo:hi] if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == n else v)
+        for k, v in cols.items()
+    }
 
 
-def wind_covariance(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray], inst: Installation,
-                    sigmas: InputSigmas = InputSigmas()) -> tuple[np.ndarray, np.ndarray]:
+def wind_covariance(
+    aligned: dict[str, np.ndarray],
+    air: dict[str, np.ndarray],
+    inst: Installation,
+    sigmas: InputSigmas = InputSigmas(),
+) -> tuple[np.ndarray, np.ndarray]:
     """Covariances for the output messages: (wind ENU (N,3,3), air velocity FLU (N,3,3)), m^2/s^2.
 
     NaN where the sample is invalid. This is what fills /wind and /air_data/velocity covariance.

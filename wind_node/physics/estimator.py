@@ -15,6 +15,7 @@ Streams are the physics-frame dicts documented in the README ("Internal data mod
 Every output sample exists (nothing is dropped); a sample that cannot be computed has NaN values
 and non-zero ``flags`` (bits below).
 """
+
 from __future__ import annotations
 
 import math
@@ -28,10 +29,9 @@ from numpy.typing import ArrayLike
 
 from wind_node.physics import flow_angles
 from wind_node.physics.alignment import align_stream, align_stream_one
+from wind_node.physics.constants import DEG
 from wind_node.physics.static_error import solve_air_data
 from wind_node.physics.wind import wind_met
-
-from wind_node.physics.constants import DEG
 
 if TYPE_CHECKING:
     from wind_node.physics.installation import Installation
@@ -43,6 +43,7 @@ class _LazyKernel:
 
     def __getattr__(self, name):
         from wind_node.physics import kernel as module
+
         return getattr(module, name)
 
 
@@ -59,26 +60,70 @@ NAN_INPUT = 1 << 5
 DUPLICATE_STAMP = 1 << 6  # same probe stamp as the previous scan (computed, but flagged)
 OUT_OF_ORDER = 1 << 7  # probe stamp earlier than the previous scan (computed, but flagged)
 NAN_BITS = NO_INS | NO_TEMPERATURE | LOW_TAS | OUT_OF_RANGE | NAN_INPUT
-FLAG_NAMES = {NO_INS: "no_ins", NO_TEMPERATURE: "no_temperature", HUMIDITY_ASSUMED: "humidity_assumed",
-              LOW_TAS: "low_tas", OUT_OF_RANGE: "out_of_range", NAN_INPUT: "nan_input",
-              DUPLICATE_STAMP: "duplicate_stamp", OUT_OF_ORDER: "out_of_order"}
+FLAG_NAMES = {
+    NO_INS: "no_ins",
+    NO_TEMPERATURE: "no_temperature",
+    HUMIDITY_ASSUMED: "humidity_assumed",
+    LOW_TAS: "low_tas",
+    OUT_OF_RANGE: "out_of_range",
+    NAN_INPUT: "nan_input",
+    DUPLICATE_STAMP: "duplicate_stamp",
+    OUT_OF_ORDER: "out_of_order",
+}
 
-ALIGNED_KEYS = ("t", "p_si", "q_ci", "dp_alpha", "dp_beta", "T_total", "rh", "roll", "pitch",
-                "heading", "p", "q", "r", "v_n", "v_e", "v_d", "alt", "lat", "lon")
-OUTPUT_KEYS = ("t", "u", "v", "w", "tas", "alpha", "beta", "p_s", "q_c", "T_s", "mach",
-               "ua_x", "ua_y", "ua_z", "alpha_i", "beta_i", "dps")
+ALIGNED_KEYS = (
+    "t",
+    "p_si",
+    "q_ci",
+    "dp_alpha",
+    "dp_beta",
+    "T_total",
+    "rh",
+    "roll",
+    "pitch",
+    "heading",
+    "p",
+    "q",
+    "r",
+    "v_n",
+    "v_e",
+    "v_d",
+    "alt",
+    "lat",
+    "lon",
+)
+OUTPUT_KEYS = (
+    "t",
+    "u",
+    "v",
+    "w",
+    "tas",
+    "alpha",
+    "beta",
+    "p_s",
+    "q_c",
+    "T_s",
+    "mach",
+    "ua_x",
+    "ua_y",
+    "ua_z",
+    "alpha_i",
+    "beta_i",
+    "dps",
+)
 BLOCK = 16384
 AUTO_KERNEL_MIN_SAMPLES = 1_000_000  # numpy takes ~0.3 s here, about what loading the kernel costs
 BACKENDS = ("auto", "numpy", "numba")
 
 
 # The aligned streams: (stream, columns, longest gap bridged, angle columns unwrapped)
-ALIGNED_STREAMS = (("attitude", ("roll", "pitch", "heading", "p", "q", "r"), "ins_max_gap_s",
-                    ("heading", "roll")),
-                   ("velocity", ("v_n", "v_e", "v_d"), "ins_max_gap_s", ()),
-                   ("temperature", ("T_total",), "slow_max_gap_s", ()),
-                   ("humidity", ("rh",), "slow_max_gap_s", ()),
-                   ("fix", ("alt", "lat", "lon"), "slow_max_gap_s", ()))
+ALIGNED_STREAMS = (
+    ("attitude", ("roll", "pitch", "heading", "p", "q", "r"), "ins_max_gap_s", ("heading", "roll")),
+    ("velocity", ("v_n", "v_e", "v_d"), "ins_max_gap_s", ()),
+    ("temperature", ("T_total",), "slow_max_gap_s", ()),
+    ("humidity", ("rh",), "slow_max_gap_s", ()),
+    ("fix", ("alt", "lat", "lon"), "slow_max_gap_s", ()),
+)
 
 
 def align(streams: Mapping[str, Mapping[str, ArrayLike]], inst: Installation) -> dict[str, np.ndarray]:
@@ -106,8 +151,10 @@ def align(streams: Mapping[str, Mapping[str, ArrayLike]], inst: Installation) ->
     one = _align_streams_one(float(t[0]), streams, inst) if n == 1 else None
     if one is not None:
         return _aligned_one(out, one, inst)
-    aligned = [align_stream(t, streams.get(name), names, getattr(inst, gap), unwrap=unwrap)
-               for name, names, gap, unwrap in ALIGNED_STREAMS]
+    aligned = [
+        align_stream(t, streams.get(name), names, getattr(inst, gap), unwrap=unwrap)
+        for name, names, gap, unwrap in ALIGNED_STREAMS
+    ]
     (att, ok_att), (vel, ok_vel), (tem, ok_tem), (hum, ok_hum), (fix, _) = aligned
     att["roll"] = np.mod(att["roll"] + np.pi, 2.0 * np.pi) - np.pi
     att["heading"] = np.mod(att["heading"] - inst.heading_offset_deg * DEG, 2.0 * np.pi)
@@ -164,8 +211,9 @@ def _aligned_one(out, one, inst):
     return res
 
 
-def estimate_aligned(a: Mapping[str, ArrayLike], inst: Installation, block: int = BLOCK,
-                     backend: str = "auto") -> dict[str, np.ndarray]:
+def estimate_aligned(
+    a: Mapping[str, ArrayLike], inst: Installation, block: int = BLOCK, backend: str = "auto"
+) -> dict[str, np.ndarray]:
     """Wind and air data from aligned inputs (see :func:`align`); returns the ``air`` columns.
 
     block: samples per solver block (the static-error passes stop when the whole block has
@@ -197,9 +245,13 @@ def estimate_aligned(a: Mapping[str, ArrayLike], inst: Installation, block: int 
     return out
 
 
-def estimate_scan(t_ns: int, probe: tuple[float, float, float, float],
-                  histories: Mapping[str, tuple[np.ndarray, int]], inst: Installation,
-                  lists: bool = False) -> tuple[dict, dict] | None:
+def estimate_scan(
+    t_ns: int,
+    probe: tuple[float, float, float, float],
+    histories: Mapping[str, tuple[np.ndarray, int]],
+    inst: Installation,
+    lists: bool = False,
+) -> tuple[dict, dict] | None:
     """:func:`align` and :func:`estimate_aligned` of one probe scan in one compiled call
     (``kernel.scan``; the live node's case): the same numbers as the two functions give for it.
 
@@ -254,8 +306,17 @@ def _scan_params(inst):
     last = _SCAN_PARAMS
     if last and last[0] is inst:
         return last[1]
-    G = np.array([inst.ins_max_gap_s, inst.slow_max_gap_s, inst.heading_offset_deg * DEG,
-                  NO_INS, NO_TEMPERATURE, HUMIDITY_ASSUMED], dtype=float)
+    G = np.array(
+        [
+            inst.ins_max_gap_s,
+            inst.slow_max_gap_s,
+            inst.heading_offset_deg * DEG,
+            NO_INS,
+            NO_TEMPERATURE,
+            HUMIDITY_ASSUMED,
+        ],
+        dtype=float,
+    )
     _SCAN_PARAMS[:] = [inst, G]
     return G
 
@@ -280,8 +341,10 @@ def _kernel_columns(a, n, strict):
                 return None
             x = np.asarray(x)
             if x.dtype.kind not in "biuf" or x.shape != (n,):
-                raise ValueError(f"backend='numba' needs column {k!r} as {n} real numbers, "
-                                 f"got shape {x.shape} dtype {x.dtype}")
+                raise ValueError(
+                    f"backend='numba' needs column {k!r} as {n} real numbers, "
+                    f"got shape {x.shape} dtype {x.dtype}"
+                )
         cols.append(np.ascontiguousarray(x, dtype=np.float64))
     return cols
 
@@ -334,8 +397,9 @@ def _estimate_kernel(a, inst, block, out, flags_in, strict):
     F, I = _packed(inst)  # noqa: E741
     flags = np.empty(n, dtype=np.uint32)
     try:
-        kernel.run(cols, [out[k] for k in kernel.OUT_ORDER], np.ascontiguousarray(flags_in), flags,
-                   F, I, block)
+        kernel.run(
+            cols, [out[k] for k in kernel.OUT_ORDER], np.ascontiguousarray(flags_in), flags, F, I, block
+        )
     except Exception as exc:  # a compile failure must not stop the estimator: numpy takes over
         if strict:
             raise
@@ -349,8 +413,11 @@ def _estimate_kernel(a, inst, block, out, flags_in, strict):
 def _warn_fallback(reason):
     if not _FALLBACK_WARNED:
         _FALLBACK_WARNED.append(reason)
-        warnings.warn(f"numba estimator kernel unavailable ({reason}); using the numpy path "
-                      f"(~3x slower)", RuntimeWarning, stacklevel=4)
+        warnings.warn(
+            f"numba estimator kernel unavailable ({reason}); using the numpy path " f"(~3x slower)",
+            RuntimeWarning,
+            stacklevel=4,
+        )
 
 
 def _estimate_numpy(a, inst, block, out, flags):
@@ -363,15 +430,29 @@ def _estimate_numpy(a, inst, block, out, flags):
         s = slice(i0, min(n, i0 + block))
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             p_si, q_ci = a["p_si"][s], a["q_ci"][s]
-            ad = solve_air_data(p_si, q_ci, a["dp_alpha"][s], a["dp_beta"][s],
-                                a["T_total"][s], a["rh"][s], inst)
+            ad = solve_air_data(
+                p_si, q_ci, a["dp_alpha"][s], a["dp_beta"][s], a["T_total"][s], a["rh"][s], inst
+            )
             alpha, beta = flow_angles.corrected_angles(ad["alpha_i"], ad["beta_i"], inst)
             tas = ad["tas"]
             ta, tb = np.tan(alpha), np.tan(beta)
             ua = tas / np.sqrt(1.0 + ta * ta + tb * tb)
-            u, v, w = wind_met(tas, alpha, beta, a["roll"][s], a["pitch"][s], a["heading"][s],
-                               a["v_n"][s], a["v_e"][s], a["v_d"][s], a["p"][s], a["q"][s], a["r"][s],
-                               lever, body_air=(ua, ua * tb, ua * ta))
+            u, v, w = wind_met(
+                tas,
+                alpha,
+                beta,
+                a["roll"][s],
+                a["pitch"][s],
+                a["heading"][s],
+                a["v_n"][s],
+                a["v_e"][s],
+                a["v_d"][s],
+                a["p"][s],
+                a["q"][s],
+                a["r"][s],
+                lever,
+                body_air=(ua, ua * tb, ua * ta),
+            )
             f = flags[s]
             # NaN anywhere in the inputs or results shows in the sum; the causes are told apart below
             finite_out = np.isfinite(u + v + w + tas)
@@ -381,9 +462,24 @@ def _estimate_numpy(a, inst, block, out, flags):
             f |= rng.view(np.uint8) * np.uint32(OUT_OF_RANGE)
             f |= (~raw_nan & ~(tas >= inst.min_tas)).view(np.uint8) * np.uint32(LOW_TAS)
             f |= (~finite_out & ((f & NAN_BITS) == 0)).view(np.uint8) * np.uint32(NAN_INPUT)
-            vals = {"u": u, "v": v, "w": w, "tas": tas, "alpha": alpha, "beta": beta, "p_s": ad["p_s"],
-                    "q_c": ad["q_c"], "T_s": ad["T_s"], "mach": ad["mach"], "ua_x": ua, "ua_y": ua * tb,
-                    "ua_z": ua * ta, "alpha_i": ad["alpha_i"], "beta_i": ad["beta_i"], "dps": ad["dps"]}
+            vals = {
+                "u": u,
+                "v": v,
+                "w": w,
+                "tas": tas,
+                "alpha": alpha,
+                "beta": beta,
+                "p_s": ad["p_s"],
+                "q_c": ad["q_c"],
+                "T_s": ad["T_s"],
+                "mach": ad["mach"],
+                "ua_x": ua,
+                "ua_y": ua * tb,
+                "ua_z": ua * ta,
+                "alpha_i": ad["alpha_i"],
+                "beta_i": ad["beta_i"],
+                "dps": ad["dps"],
+            }
         bad = (f & NAN_BITS) != 0
         any_bad = bad.any()
         for k, val in vals.items():
@@ -393,7 +489,9 @@ def _estimate_numpy(a, inst, block, out, flags):
                 dst[bad] = np.nan
 
 
-def estimate(streams: Mapping[str, Mapping[str, ArrayLike]], inst: Installation, block: int = BLOCK) -> dict[str, np.ndarray]:
+def estimate(
+    streams: Mapping[str, Mapping[str, ArrayLike]], inst: Installation, block: int = BLOCK
+) -> dict[str, np.ndarray]:
     """Align the streams and estimate wind and air data at every probe sample."""
     return estimate_aligned(align(streams, inst), inst, block=block)
 
@@ -405,5 +503,6 @@ def flag_counts(flags: ArrayLike) -> dict[str, int]:
         fl = flags.ravel().tolist()
         counts = ((name, sum(1 for f in fl if f & bit)) for bit, name in FLAG_NAMES.items())
         return {name: c for name, c in counts if c}
-    return {name: int(np.count_nonzero(flags & bit)) for bit, name in FLAG_NAMES.items()
-            if np.any(flags & bit)}
+    return {
+        name: int(np.count_nonzero(flags & bit)) for bit, name in FLAG_NAMES.items() if np.any(flags & bit)
+    }

@@ -9,7 +9,9 @@ Then the installation correction (Mallaun Eq. 5 with the upwash/sidewash gains):
 alpha = alpha_gain alpha_i + alpha_offset_deg, beta = beta_gain beta_i + beta_offset_deg.
 Signs: alpha > 0 flow from below, beta > 0 flow from the right (starboard).
 """
+
 from __future__ import annotations
+
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -21,8 +23,9 @@ if TYPE_CHECKING:
     from wind_node.physics.installation import Installation
 
 
-def indicated_angles(dp_alpha: ArrayLike, dp_beta: ArrayLike, q_ci: ArrayLike,
-                     mach_number: ArrayLike, inst: Installation) -> tuple[np.ndarray, np.ndarray]:
+def indicated_angles(
+    dp_alpha: ArrayLike, dp_beta: ArrayLike, q_ci: ArrayLike, mach_number: ArrayLike, inst: Installation
+) -> tuple[np.ndarray, np.ndarray]:
     """Indicated (alpha_i, beta_i) in degrees for the installation's flow-angle model."""
     with np.errstate(divide="ignore", invalid="ignore"):
         r_a = dp_alpha / q_ci
@@ -42,15 +45,18 @@ def indicated_angles(dp_alpha: ArrayLike, dp_beta: ArrayLike, q_ci: ArrayLike,
     raise ValueError(f"unknown flow_angle_model {model!r}")
 
 
-def aventech_pressure_coefficient(dp_alpha: ArrayLike, dp_beta: ArrayLike, q_ci: ArrayLike,
-                                  inst: Installation) -> np.ndarray:
+def aventech_pressure_coefficient(
+    dp_alpha: ArrayLike, dp_beta: ArrayLike, q_ci: ArrayLike, inst: Installation
+) -> np.ndarray:
     """Static pressure error coefficient C_p of Delene & Kruse Eq. 3 (dimensionless)."""
     c0, ca, cb = inst.aventech_coefficients[6:9]
     with np.errstate(divide="ignore", invalid="ignore"):
         return c0 + ca * dp_alpha / q_ci + cb * dp_beta / q_ci
 
 
-def corrected_angles(alpha_i_deg: ArrayLike, beta_i_deg: ArrayLike, inst: Installation) -> tuple[np.ndarray, np.ndarray]:
+def corrected_angles(
+    alpha_i_deg: ArrayLike, beta_i_deg: ArrayLike, inst: Installation
+) -> tuple[np.ndarray, np.ndarray]:
     """True (alpha, beta) in radians from the indicated angles in degrees (upwash, sidewash, offsets)."""
     alpha = (inst.alpha_gain * alpha_i_deg + inst.alpha_offset_deg) * DEG
     beta = (inst.beta_gain * beta_i_deg + inst.beta_offset_deg) * DEG

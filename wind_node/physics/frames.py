@@ -8,6 +8,7 @@ message adapters call; nothing else in the project converts frames.
 
 Rotation matrices are never materialised as (N, 3, 3) arrays: for N = 10^7 that would cost 720 MB.
 """
+
 from __future__ import annotations
 
 import math
@@ -31,8 +32,9 @@ def sincos(angle: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     return 2.0 * t * inv, (1.0 - t2) * inv
 
 
-def body_to_ned(x: ArrayLike, y: ArrayLike, z: ArrayLike, roll: ArrayLike, pitch: ArrayLike,
-                heading: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def body_to_ned(
+    x: ArrayLike, y: ArrayLike, z: ArrayLike, roll: ArrayLike, pitch: ArrayLike, heading: ArrayLike
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rotate a body-FRD vector (x, y, z) into NED with R_nb = Rz(psi) Ry(theta) Rx(phi).
 
     Returns (north, east, down) with the units of the input.
@@ -46,20 +48,29 @@ def body_to_ned_matrix(roll: ArrayLike, pitch: ArrayLike, heading: ArrayLike) ->
     sp, cp = sincos(roll)
     st, ct = sincos(pitch)
     ss, cs = sincos(heading)
-    return (ct * cs, sp * st * cs - cp * ss, cp * st * cs + sp * ss,
-            ct * ss, sp * st * ss + cp * cs, cp * st * ss - sp * cs,
-            -st, sp * ct, cp * ct)
+    return (
+        ct * cs,
+        sp * st * cs - cp * ss,
+        cp * st * cs + sp * ss,
+        ct * ss,
+        sp * st * ss + cp * cs,
+        cp * st * ss - sp * cs,
+        -st,
+        sp * ct,
+        cp * ct,
+    )
 
 
-def rotate(m: Sequence[np.ndarray], x: ArrayLike, y: ArrayLike, z: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def rotate(
+    m: Sequence[np.ndarray], x: ArrayLike, y: ArrayLike, z: ArrayLike
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``m`` (nine elements of :func:`body_to_ned_matrix`) times the vector (x, y, z)."""
-    return (m[0] * x + m[1] * y + m[2] * z,
-            m[3] * x + m[4] * y + m[5] * z,
-            m[6] * x + m[7] * y + m[8] * z)
+    return (m[0] * x + m[1] * y + m[2] * z, m[3] * x + m[4] * y + m[5] * z, m[6] * x + m[7] * y + m[8] * z)
 
 
-def ned_to_body(n: ArrayLike, e: ArrayLike, d: ArrayLike, roll: ArrayLike, pitch: ArrayLike,
-                heading: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def ned_to_body(
+    n: ArrayLike, e: ArrayLike, d: ArrayLike, roll: ArrayLike, pitch: ArrayLike, heading: ArrayLike
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rotate an NED vector into body FRD (the transpose of :func:`body_to_ned`)."""
     sp, cp = sincos(roll)
     st, ct = sincos(pitch)
@@ -70,8 +81,9 @@ def ned_to_body(n: ArrayLike, e: ArrayLike, d: ArrayLike, roll: ArrayLike, pitch
     return x, y, z
 
 
-def euler_rates_to_body(roll: ArrayLike, pitch: ArrayLike, roll_rate: ArrayLike,
-                        pitch_rate: ArrayLike, heading_rate: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def euler_rates_to_body(
+    roll: ArrayLike, pitch: ArrayLike, roll_rate: ArrayLike, pitch_rate: ArrayLike, heading_rate: ArrayLike
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Body rates (p, q, r), FRD rad/s, from Euler-angle rates (phi', theta', psi') rad/s."""
     sp, cp = np.sin(roll), np.cos(roll)
     st, ct = np.sin(pitch), np.cos(pitch)
@@ -81,7 +93,9 @@ def euler_rates_to_body(roll: ArrayLike, pitch: ArrayLike, roll_rate: ArrayLike,
     return p, q, r
 
 
-def body_to_euler_rates(roll: ArrayLike, pitch: ArrayLike, p: ArrayLike, q: ArrayLike, r: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def body_to_euler_rates(
+    roll: ArrayLike, pitch: ArrayLike, p: ArrayLike, q: ArrayLike, r: ArrayLike
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Euler-angle rates (phi', theta', psi') from body rates (p, q, r); singular at pitch +-90 deg."""
     sp, cp = np.sin(roll), np.cos(roll)
     ct, tt = np.cos(pitch), np.tan(pitch)
@@ -100,8 +114,10 @@ def wrap_2pi(angle: ArrayLike) -> np.ndarray:
 # R_enu_flu = R_enu_ned . R_nb . R_frd_flu, with R_enu_ned = [[0,1,0],[1,0,0],[0,0,-1]] and
 # R_frd_flu = diag(1,-1,-1). Its ZYX Euler angles are (yaw, pitch, roll) = (pi/2 - psi, -theta, phi).
 
-def quat_enu_flu_from_euler(roll: ArrayLike, pitch: ArrayLike, heading: ArrayLike,
-                            scalar: bool = False) -> tuple:
+
+def quat_enu_flu_from_euler(
+    roll: ArrayLike, pitch: ArrayLike, heading: ArrayLike, scalar: bool = False
+) -> tuple:
     """Quaternion (x, y, z, w) of base_link (FLU) in enu from NED/FRD Euler angles (rad).
     ``scalar``: the angles are Python floats and so is the result (the same operations: one live
     sample without numpy's per-call set-up)."""
@@ -123,7 +139,9 @@ def quat_enu_flu_from_euler(roll: ArrayLike, pitch: ArrayLike, heading: ArrayLik
     return x, y, z, w
 
 
-def euler_from_quat_enu_flu(x: ArrayLike, y: ArrayLike, z: ArrayLike, w: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def euler_from_quat_enu_flu(
+    x: ArrayLike, y: ArrayLike, z: ArrayLike, w: ArrayLike
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """NED/FRD Euler angles (roll, pitch, heading in [0, 2 pi)) from a base_link-in-enu quaternion.
 
     The quaternion need not be normalised; a zero quaternion gives NaN.

@@ -7,6 +7,7 @@ FRD axes (x forward, y right, z down), metres, probe relative to the INS referen
 
 This module imports nothing of the project; ``wind_node.io.config`` reads and writes the YAML form.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -46,7 +47,7 @@ class Installation:
     ins_max_gap_s: float = 0.1  # INS samples further apart than this are not interpolated across
     slow_max_gap_s: float = 2.0  # the same for temperature, humidity and position
 
-    def replace(self, **changes: object) -> 'Installation':
+    def replace(self, **changes: object) -> Installation:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
@@ -54,7 +55,7 @@ class Installation:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Installation":
+    def from_dict(cls, d: dict) -> Installation:
         """Build from a parameter mapping; raises ValueError naming the first bad parameter."""
         known = {f.name: f for f in dataclasses.fields(cls)}
         kwargs = {}
@@ -70,11 +71,20 @@ class Installation:
     def validate(self) -> None:
         """Raise ValueError with a one-line reason for a missing or nonsensical parameter."""
         if self.flow_angle_model not in FLOW_ANGLE_MODELS:
-            raise ValueError(f"flow_angle_model must be one of {', '.join(FLOW_ANGLE_MODELS)}, "
-                             f"not {self.flow_angle_model!r}")
-        for name, n in (("lever_arm", 3), ("k_factor", 2), ("static_error_poly", 4),
-                        ("static_error_beta_poly", 3), ("static_error_alpha_poly", 3),
-                        ("aventech_coefficients", 9), ("radome_alpha", 3), ("radome_beta", 3)):
+            raise ValueError(
+                f"flow_angle_model must be one of {', '.join(FLOW_ANGLE_MODELS)}, "
+                f"not {self.flow_angle_model!r}"
+            )
+        for name, n in (
+            ("lever_arm", 3),
+            ("k_factor", 2),
+            ("static_error_poly", 4),
+            ("static_error_beta_poly", 3),
+            ("static_error_alpha_poly", 3),
+            ("aventech_coefficients", 9),
+            ("radome_alpha", 3),
+            ("radome_beta", 3),
+        ):
             v = getattr(self, name)
             if len(v) != n:
                 raise ValueError(f"{name} needs {n} numbers, got {len(v)}")
@@ -90,21 +100,29 @@ class Installation:
             k0, k1 = self.k_factor
             lo, hi = K_FACTOR_RANGE
             if not all(lo <= k0 + k1 * ma <= hi for ma in (0.0, 1.0)):
-                raise ValueError(f"k_factor {list(self.k_factor)} gives K outside {lo}..{hi} per "
-                                 f"degree for Mach 0..1 (typical 0.06..0.09): flow angles would "
-                                 f"be nonsense")
+                raise ValueError(
+                    f"k_factor {list(self.k_factor)} gives K outside {lo}..{hi} per "
+                    f"degree for Mach 0..1 (typical 0.06..0.09): flow angles would "
+                    f"be nonsense"
+                )
         if self.flow_angle_model == "aventech":
             c = self.aventech_coefficients
             if (c[1] == 0 and c[2] == 0) or (c[4] == 0 and c[5] == 0):
-                raise ValueError("aventech_coefficients: alpha or beta does not depend on the "
-                                 "pressures (a_alpha = a_beta = 0 or b_alpha = b_beta = 0)")
+                raise ValueError(
+                    "aventech_coefficients: alpha or beta does not depend on the "
+                    "pressures (a_alpha = a_beta = 0 or b_alpha = b_beta = 0)"
+                )
         if self.flow_angle_model == "radome":
             if self.radome_alpha[1:] == (0.0, 0.0) or self.radome_beta[1:] == (0.0, 0.0):
-                raise ValueError("radome_alpha/radome_beta: the angle does not depend on the "
-                                 "pressures (a1 = a2 = 0 or b1 = b2 = 0)")
+                raise ValueError(
+                    "radome_alpha/radome_beta: the angle does not depend on the "
+                    "pressures (a1 = a2 = 0 or b1 = b2 = 0)"
+                )
         if not (0.0 < self.max_flow_angle_deg <= 90.0):
-            raise ValueError(f"max_flow_angle_deg {self.max_flow_angle_deg} outside (0, 90]: "
-                             f"every sample would be flagged")
+            raise ValueError(
+                f"max_flow_angle_deg {self.max_flow_angle_deg} outside (0, 90]: "
+                f"every sample would be flagged"
+            )
         if not (0.1 <= self.alpha_gain <= 10.0):
             raise ValueError(f"alpha_gain {self.alpha_gain} outside 0.1..10")
         if not (0.1 <= self.beta_gain <= 10.0):
@@ -118,8 +136,10 @@ class Installation:
         if not (0.0 <= self.stagnation_loss < 5.0):
             raise ValueError(f"stagnation_loss {self.stagnation_loss} outside 0..5")
         if not (0.5 <= self.temperature_recovery <= 1.2):
-            raise ValueError(f"temperature_recovery {self.temperature_recovery} outside 0.5..1.2 "
-                             f"(a recovery factor; typical 0.75..1)")
+            raise ValueError(
+                f"temperature_recovery {self.temperature_recovery} outside 0.5..1.2 "
+                f"(a recovery factor; typical 0.75..1)"
+            )
         if not (0.0 < self.ins_max_gap_s <= 10.0) or not (0.0 < self.slow_max_gap_s <= 60.0):
             raise ValueError("ins_max_gap_s must be in (0, 10] s and slow_max_gap_s in (0, 60] s")
         if not (0.0 <= self.min_tas < 300.0):

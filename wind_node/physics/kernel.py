@@ -45,6 +45,7 @@ unless numba's cache (``__pycache__`` next to this file) holds it (~0.5 s to loa
 :func:`warm_up` does that at start-up for a live node, for the live node's one-scan functions at
 the end of this file too (:func:`scan`, :func:`covariance_one`; ~30 s to compile all of them).
 """
+
 from __future__ import annotations
 
 import math
@@ -59,8 +60,9 @@ from wind_node.physics.constants import DEG
 from wind_node.physics.covariance import JACOBIAN_SOURCES, UA_SOURCES
 
 if TYPE_CHECKING:
-    from wind_node.physics.installation import Installation
     from subprocess import Popen
+
+    from wind_node.physics.installation import Installation
 
 # Installation as plain numbers (numba cannot take the dataclass): indices into the float array F
 F_POLY = 0  # static_error_poly c0..c3 (Pa)
@@ -108,17 +110,54 @@ N_SOURCES = len(JACOBIAN_SOURCES)
 N_UA = len(UA_SOURCES) - 1  # the first rows, acting through the body air velocity (not static_source)
 MODELS = {"k_factor": 0, "aventech": 1, "radome": 2}
 
-OUT_ORDER = ("u", "v", "w", "tas", "alpha", "beta", "p_s", "q_c", "T_s", "mach", "ua_x", "ua_y",
-             "ua_z", "alpha_i", "beta_i", "dps")
-IN_ORDER = ("p_si", "q_ci", "dp_alpha", "dp_beta", "T_total", "rh", "roll", "pitch", "heading",
-            "p", "q", "r", "v_n", "v_e", "v_d")
+OUT_ORDER = (
+    "u",
+    "v",
+    "w",
+    "tas",
+    "alpha",
+    "beta",
+    "p_s",
+    "q_c",
+    "T_s",
+    "mach",
+    "ua_x",
+    "ua_y",
+    "ua_z",
+    "alpha_i",
+    "beta_i",
+    "dps",
+)
+IN_ORDER = (
+    "p_si",
+    "q_ci",
+    "dp_alpha",
+    "dp_beta",
+    "T_total",
+    "rh",
+    "roll",
+    "pitch",
+    "heading",
+    "p",
+    "q",
+    "r",
+    "v_n",
+    "v_e",
+    "v_d",
+)
 
 # error: set by disable(); warm, scan_warm, covariance_warm: compiled or loaded in this process
 _state = {"error": None, "warm": False, "scan_warm": False, "covariance_warm": False}
 
 
-def pack(inst: Installation, flag_bits: Sequence[int], passes: int = 2, max_passes: int = 6,
-         tol_pa: float = 1e-3, tol_k: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+def pack(
+    inst: Installation,
+    flag_bits: Sequence[int],
+    passes: int = 2,
+    max_passes: int = 6,
+    tol_pa: float = 1e-3,
+    tol_k: float = 1e-3,
+) -> tuple[np.ndarray, np.ndarray]:
     """(F, I): the Installation and solver settings as float64 and int64 arrays for the kernel.
 
     flag_bits: (NAN_INPUT, OUT_OF_RANGE, LOW_TAS, NAN_BITS) of the estimator.
@@ -128,18 +167,18 @@ def pack(inst: Installation, flag_bits: Sequence[int], passes: int = 2, max_pass
         raise ValueError(f"unknown flow_angle_model {model!r}")
     F = np.zeros(N_F)
     poly = [float(c) for c in inst.static_error_poly]
-    F[F_POLY:F_POLY + 4] = poly
-    F[F_DPOLY:F_DPOLY + 3] = [i * c for i, c in enumerate(poly)][1:]  # as static_error.polyder_val
-    F[F_BPOLY:F_BPOLY + 3] = inst.static_error_beta_poly
-    F[F_APOLY:F_APOLY + 3] = inst.static_error_alpha_poly
+    F[F_POLY : F_POLY + 4] = poly
+    F[F_DPOLY : F_DPOLY + 3] = [i * c for i, c in enumerate(poly)][1:]  # as static_error.polyder_val
+    F[F_BPOLY : F_BPOLY + 3] = inst.static_error_beta_poly
+    F[F_APOLY : F_APOLY + 3] = inst.static_error_alpha_poly
     F[F_STAG] = inst.stagnation_loss * DEG * DEG
     F[F_REC] = inst.temperature_recovery
-    F[F_KF:F_KF + 2] = inst.k_factor
-    F[F_AV:F_AV + 9] = inst.aventech_coefficients
-    F[F_RA:F_RA + 3] = inst.radome_alpha
-    F[F_RB:F_RB + 3] = inst.radome_beta
-    F[F_GAIN:F_GAIN + 4] = (inst.alpha_gain, inst.alpha_offset_deg, inst.beta_gain, inst.beta_offset_deg)
-    F[F_LEVER:F_LEVER + 3] = [float(c) for c in inst.lever_arm]
+    F[F_KF : F_KF + 2] = inst.k_factor
+    F[F_AV : F_AV + 9] = inst.aventech_coefficients
+    F[F_RA : F_RA + 3] = inst.radome_alpha
+    F[F_RB : F_RB + 3] = inst.radome_beta
+    F[F_GAIN : F_GAIN + 4] = (inst.alpha_gain, inst.alpha_offset_deg, inst.beta_gain, inst.beta_offset_deg)
+    F[F_LEVER : F_LEVER + 3] = [float(c) for c in inst.lever_arm]
     F[F_MIN_TAS] = inst.min_tas
     F[F_MAX_ANG] = inst.max_flow_angle_deg * DEG
     F[F_TOL_PA] = tol_pa
@@ -148,7 +187,7 @@ def pack(inst: Installation, flag_bits: Sequence[int], passes: int = 2, max_pass
     F[F_KAPPA_DRY] = constants.KAPPA_DRY
     F[F_MW_MD] = constants.MW_OVER_MD
     F[F_T0] = constants.T0_C
-    F[F_BOLTON:F_BOLTON + 3] = constants.BOLTON_A_PA, constants.BOLTON_B, constants.BOLTON_C_K
+    F[F_BOLTON : F_BOLTON + 3] = constants.BOLTON_A_PA, constants.BOLTON_B, constants.BOLTON_C_K
     I = np.zeros(N_I, dtype=np.int64)  # noqa: E741
     I[I_MODEL] = MODELS[model]
     I[I_MOIST] = bool(inst.moist_air)
@@ -164,7 +203,6 @@ def pack(inst: Installation, flag_bits: Sequence[int], passes: int = 2, max_pass
     return F, I
 
 
-
 def _prefer_512_bit_vectors(numba):
     """Let LLVM use the 512-bit registers of an AVX-512 CPU (~17% faster here).
 
@@ -177,8 +215,8 @@ def _prefer_512_bit_vectors(numba):
     if os.environ.get("WINDCOMP_NUMBA_512", "1") == "0" or numba.config.CPU_FEATURES is not None:
         return
     try:
-        from numba.core import registry
         from llvmlite import binding
+        from numba.core import registry
 
         if "_toplevel_target_context" in registry.cpu_target.__dict__:  # already compiling
             return
@@ -203,8 +241,7 @@ try:  # numba is optional; without it ``available()`` is False and the numpy pat
     jit = numba.njit(cache=True, fastmath=FASTMATH, nogil=True, error_model="numpy")
     # the math functions inlined in numba's IR: LLVM's inliner gives up on them in the big loops,
     # and a loop with a call in it is not vectorised
-    inline = numba.njit(cache=True, fastmath=FASTMATH, nogil=True, error_model="numpy",
-                        inline="always")
+    inline = numba.njit(cache=True, fastmath=FASTMATH, nogil=True, error_model="numpy", inline="always")
 except Exception as exc:  # missing, or built for another numpy: the module still imports
     numba = None
     _IMPORT_ERROR = f"{type(exc).__name__}: {exc}"
@@ -215,20 +252,26 @@ except Exception as exc:  # missing, or built for another numpy: the module stil
     inline = jit
 
 if numba is not None:
+
     @_intrinsic
     def _bits_to_float(typingctx, x):
         """The float64 whose IEEE bits are the int64 x (a register move, vectorisable)."""
+
         def codegen(context, builder, signature, args):
             return builder.bitcast(args[0], _ir.DoubleType())
+
         return _types.float64(_types.int64), codegen
 
     @_intrinsic
     def _float_to_bits(typingctx, x):
         """The IEEE bits of the float64 x as an int64."""
+
         def codegen(context, builder, signature, args):
             return builder.bitcast(args[0], _ir.IntType(64))
+
         return _types.int64(_types.float64), codegen
 else:
+
     def _bits_to_float(x):
         return float(np.int64(x).view(np.float64))
 
@@ -239,9 +282,9 @@ else:
 # --- vectorisable exp, log, tan ------------------------------------------------------------
 LN2_HI = 6.93147180369123816490e-01  # ln 2 = LN2_HI + LN2_LO; n * LN2_HI exact for |n| < 2^20
 LN2_LO = 1.90821492927058770002e-10
-INV_LN2 = 1.44269504088896338700e+00
+INV_LN2 = 1.44269504088896338700e00
 SQRT2 = 1.4142135623730951
-PIO2_1 = 1.57079632673412561417e+00  # pi/2 in three parts of 33 bits (fdlibm)
+PIO2_1 = 1.57079632673412561417e00  # pi/2 in three parts of 33 bits (fdlibm)
 PIO2_2 = 6.07710050630396597660e-11
 PIO2_3 = 2.02226624871116645580e-21
 TWO_OVER_PI = 6.36619772367581382433e-01
@@ -373,19 +416,85 @@ def _tan(x):
 # --- the estimator ----------------------------------------------------------------------------
 CHUNK = 256  # samples a chunk: the scratch (N_ROWS x CHUNK float64) stays in the L1 cache
 # scratch rows (offset row * CHUNK): inputs, then solver state, then results
-(R_PSI, R_QCI, R_DPA, R_DPB, R_TT, R_RH, R_ROLL, R_PITCH, R_HEAD, R_P, R_Q, R_R, R_VN, R_VE, R_VD,
- R_RA, R_RB, R_PS, R_QC, R_DPS, R_TS, R_KAP, R_RG, R_AI, R_BI, R_MD,
- R_U, R_V, R_W, R_TAS, R_AL, R_BE, R_MACH, R_UAX, R_UAY, R_UAZ,
- R_TA, R_TB, R_SR, R_CR, R_SP, R_CP, R_SH, R_CH, R_BAD,
- R_B, R_L, R_Z, R_X, R_NB, R_NL, R_NZ, R_NX, N_ROWS) = range(54)
-IN_ROWS = (R_PSI, R_QCI, R_DPA, R_DPB, R_TT, R_RH, R_ROLL, R_PITCH, R_HEAD, R_P, R_Q, R_R, R_VN,
-           R_VE, R_VD)  # IN_ORDER
+(
+    R_PSI,
+    R_QCI,
+    R_DPA,
+    R_DPB,
+    R_TT,
+    R_RH,
+    R_ROLL,
+    R_PITCH,
+    R_HEAD,
+    R_P,
+    R_Q,
+    R_R,
+    R_VN,
+    R_VE,
+    R_VD,
+    R_RA,
+    R_RB,
+    R_PS,
+    R_QC,
+    R_DPS,
+    R_TS,
+    R_KAP,
+    R_RG,
+    R_AI,
+    R_BI,
+    R_MD,
+    R_U,
+    R_V,
+    R_W,
+    R_TAS,
+    R_AL,
+    R_BE,
+    R_MACH,
+    R_UAX,
+    R_UAY,
+    R_UAZ,
+    R_TA,
+    R_TB,
+    R_SR,
+    R_CR,
+    R_SP,
+    R_CP,
+    R_SH,
+    R_CH,
+    R_BAD,
+    R_B,
+    R_L,
+    R_Z,
+    R_X,
+    R_NB,
+    R_NL,
+    R_NZ,
+    R_NX,
+    N_ROWS,
+) = range(54)
+IN_ROWS = (
+    R_PSI,
+    R_QCI,
+    R_DPA,
+    R_DPB,
+    R_TT,
+    R_RH,
+    R_ROLL,
+    R_PITCH,
+    R_HEAD,
+    R_P,
+    R_Q,
+    R_R,
+    R_VN,
+    R_VE,
+    R_VD,
+)  # IN_ORDER
 
 
 @jit
 def _load(S, row, col, c0, m):
-    dst = S[row * CHUNK:row * CHUNK + m]  # views: the copy is then vectorised
-    src = col[c0:c0 + m]
+    dst = S[row * CHUNK : row * CHUNK + m]  # views: the copy is then vectorised
+    src = col[c0 : c0 + m]
     for j in range(m):
         dst[j] = src[j]
 
@@ -469,9 +578,49 @@ def _chunk_solve(S, m, k, Fp, moist, cubic, model, stag, bpoly, apoly):
     """Pass k of static_error.solve_air_data over the chunk (the state rows are updated; pass 0
     starts from p_si, q_ci and dry air). Returns the counts the stop rule needs: moves of dps
     that are not NaN, moves of dps above tol_pa, moves of T_s above tol_k."""
-    (KD, RD, MW1, T0, rec, tol_pa, tol_k, c0, c1, c2, c3, d1, d2, d3, k0, k1, av0, ava, avb,
-     bv0, bva, bvb, ra0, ra1, ra2, rb0, rb1, rb2, b0p, b1p, b2p, a0p, a1p, a2p, s_st, cv0, cva,
-     cvb, e_a, e_b, e_c) = Fp
+    (
+        KD,
+        RD,
+        MW1,
+        T0,
+        rec,
+        tol_pa,
+        tol_k,
+        c0,
+        c1,
+        c2,
+        c3,
+        d1,
+        d2,
+        d3,
+        k0,
+        k1,
+        av0,
+        ava,
+        avb,
+        bv0,
+        bva,
+        bvb,
+        ra0,
+        ra1,
+        ra2,
+        rb0,
+        rb1,
+        rb2,
+        b0p,
+        b1p,
+        b2p,
+        a0p,
+        a1p,
+        a2p,
+        s_st,
+        cv0,
+        cva,
+        cvb,
+        e_a,
+        e_b,
+        e_c,
+    ) = Fp
     C = CHUNK
     inv_1c1 = 1.0 / (1.0 - c1)
     first = k == 0
@@ -583,8 +732,13 @@ def _chunk_air(S, m, rec, ag, ao, bg, bo):
         s, c = _sincos(he)
         S[R_SH * C + j] = s
         S[R_CH * C + j] = c
-        big = not (abs(al) < TAN_MAX_ARG and abs(be) < TAN_MAX_ARG and abs(ro) < TAN_MAX_ARG
-                   and abs(pi_) < TAN_MAX_ARG and abs(he) < TAN_MAX_ARG)
+        big = not (
+            abs(al) < TAN_MAX_ARG
+            and abs(be) < TAN_MAX_ARG
+            and abs(ro) < TAN_MAX_ARG
+            and abs(pi_) < TAN_MAX_ARG
+            and abs(he) < TAN_MAX_ARG
+        )
         S[R_BAD * C + j] = 1.0 if big else 0.0
     for j in range(m):  # the rare huge or non-finite argument: libm
         if S[R_BAD * C + j] != 0.0:
@@ -654,8 +808,8 @@ def _chunk_flags(S, FL, m, b_nan, b_bits, flags_in, flags, c0):
     """The flags that came in joined, and NAN_INPUT where a result is not finite and no other
     NaN bit is set (the estimator's last rule)."""
     C = CHUNK
-    fin = flags_in[c0:c0 + m]
-    fout = flags[c0:c0 + m]
+    fin = flags_in[c0 : c0 + m]
+    fout = flags[c0 : c0 + m]
     for j in range(m):
         f = FL[j] | np.int64(fin[j])
         f = f | (b_nan if S[R_MD * C + j] != 0.0 and (f & b_bits) == 0 else 0)
@@ -666,22 +820,52 @@ def _chunk_flags(S, FL, m, b_nan, b_bits, flags_in, flags, c0):
 @jit
 def _store_valid(S, row, col, c0, m, FL, b_bits):
     """Row to output, NaN where the sample has a NaN bit."""
-    dst = col[c0:c0 + m]
-    src = S[row * CHUNK:row * CHUNK + m]
+    dst = col[c0 : c0 + m]
+    src = S[row * CHUNK : row * CHUNK + m]
     nan = np.nan
     for j in range(m):
         dst[j] = nan if (FL[j] & b_bits) != 0 else src[j]
 
 
 @jit
-def kernel(F: np.ndarray, I: np.ndarray, block: int, p_si: np.ndarray, q_ci: np.ndarray,  # noqa: E741
-           dp_alpha: np.ndarray, dp_beta: np.ndarray, T_total: np.ndarray, rh: np.ndarray,
-           roll: np.ndarray, pitch: np.ndarray, heading: np.ndarray, p: np.ndarray, q: np.ndarray,
-           r: np.ndarray, v_n: np.ndarray, v_e: np.ndarray, v_d: np.ndarray, flags_in: np.ndarray,
-           flags: np.ndarray, u: np.ndarray, v: np.ndarray, w: np.ndarray, tas: np.ndarray,
-           alpha: np.ndarray, beta: np.ndarray, p_s: np.ndarray, q_c: np.ndarray, T_s: np.ndarray,
-           mach: np.ndarray, ua_x: np.ndarray, ua_y: np.ndarray, ua_z: np.ndarray,
-           alpha_i: np.ndarray, beta_i: np.ndarray, dps: np.ndarray) -> int:
+def kernel(
+    F: np.ndarray,
+    I: np.ndarray,
+    block: int,
+    p_si: np.ndarray,
+    q_ci: np.ndarray,  # noqa: E741
+    dp_alpha: np.ndarray,
+    dp_beta: np.ndarray,
+    T_total: np.ndarray,
+    rh: np.ndarray,
+    roll: np.ndarray,
+    pitch: np.ndarray,
+    heading: np.ndarray,
+    p: np.ndarray,
+    q: np.ndarray,
+    r: np.ndarray,
+    v_n: np.ndarray,
+    v_e: np.ndarray,
+    v_d: np.ndarray,
+    flags_in: np.ndarray,
+    flags: np.ndarray,
+    u: np.ndarray,
+    v: np.ndarray,
+    w: np.ndarray,
+    tas: np.ndarray,
+    alpha: np.ndarray,
+    beta: np.ndarray,
+    p_s: np.ndarray,
+    q_c: np.ndarray,
+    T_s: np.ndarray,
+    mach: np.ndarray,
+    ua_x: np.ndarray,
+    ua_y: np.ndarray,
+    ua_z: np.ndarray,
+    alpha_i: np.ndarray,
+    beta_i: np.ndarray,
+    dps: np.ndarray,
+) -> int:
     """estimator.estimate_aligned: inputs in IN_ORDER, outputs in OUT_ORDER, flags = flags_in |
     the estimator's bits. Returns the number of blocks computed twice (wrong pass guess)."""
     n = p_si.shape[0]
@@ -700,21 +884,72 @@ def kernel(F: np.ndarray, I: np.ndarray, block: int, p_si: np.ndarray, q_ci: np.
     b_nan, b_range, b_low, b_bits = I[I_NAN_INPUT], I[I_OUT_OF_RANGE], I[I_LOW_TAS], I[I_NAN_BITS]
     KD = F[F_KAPPA_DRY]
     RD = F[F_R_DRY]
-    Fp = (KD, RD, F[F_MW_MD] - 1.0, F[F_T0], F[F_REC], F[F_TOL_PA], F[F_TOL_K], F[F_POLY],
-          F[F_POLY + 1], F[F_POLY + 2], F[F_POLY + 3], F[F_DPOLY], F[F_DPOLY + 1], F[F_DPOLY + 2], F[F_KF],
-          F[F_KF + 1], F[F_AV], F[F_AV + 1], F[F_AV + 2], F[F_AV + 3], F[F_AV + 4], F[F_AV + 5],
-          F[F_RA], F[F_RA + 1], F[F_RA + 2], F[F_RB], F[F_RB + 1], F[F_RB + 2], F[F_BPOLY],
-          F[F_BPOLY + 1], F[F_BPOLY + 2], F[F_APOLY], F[F_APOLY + 1], F[F_APOLY + 2], F[F_STAG],
-          F[F_AV + 6], F[F_AV + 7], F[F_AV + 8], F[F_BOLTON], F[F_BOLTON + 1], F[F_BOLTON + 2])
+    Fp = (
+        KD,
+        RD,
+        F[F_MW_MD] - 1.0,
+        F[F_T0],
+        F[F_REC],
+        F[F_TOL_PA],
+        F[F_TOL_K],
+        F[F_POLY],
+        F[F_POLY + 1],
+        F[F_POLY + 2],
+        F[F_POLY + 3],
+        F[F_DPOLY],
+        F[F_DPOLY + 1],
+        F[F_DPOLY + 2],
+        F[F_KF],
+        F[F_KF + 1],
+        F[F_AV],
+        F[F_AV + 1],
+        F[F_AV + 2],
+        F[F_AV + 3],
+        F[F_AV + 4],
+        F[F_AV + 5],
+        F[F_RA],
+        F[F_RA + 1],
+        F[F_RA + 2],
+        F[F_RB],
+        F[F_RB + 1],
+        F[F_RB + 2],
+        F[F_BPOLY],
+        F[F_BPOLY + 1],
+        F[F_BPOLY + 2],
+        F[F_APOLY],
+        F[F_APOLY + 1],
+        F[F_APOLY + 2],
+        F[F_STAG],
+        F[F_AV + 6],
+        F[F_AV + 7],
+        F[F_AV + 8],
+        F[F_BOLTON],
+        F[F_BOLTON + 1],
+        F[F_BOLTON + 2],
+    )
     kmin = max(passes - 1, 1)  # the first pass index at which the stop rule is tried
     n_valid = np.zeros(max(max_passes, 1), dtype=np.int64)  # per pass, over the block
     n_dps = np.zeros(max(max_passes, 1), dtype=np.int64)
     n_ts = np.zeros(max(max_passes, 1), dtype=np.int64)
-    cols = (p_si, q_ci, dp_alpha, dp_beta, T_total, rh, roll, pitch, heading, p, q, r, v_n, v_e,
-            v_d)
-    outs = ((R_U, u), (R_V, v), (R_W, w), (R_TAS, tas), (R_AL, alpha), (R_BE, beta), (R_PS, p_s),
-            (R_QC, q_c), (R_TS, T_s), (R_MACH, mach), (R_UAX, ua_x), (R_UAY, ua_y), (R_UAZ, ua_z),
-            (R_AI, alpha_i), (R_BI, beta_i), (R_DPS, dps))
+    cols = (p_si, q_ci, dp_alpha, dp_beta, T_total, rh, roll, pitch, heading, p, q, r, v_n, v_e, v_d)
+    outs = (
+        (R_U, u),
+        (R_V, v),
+        (R_W, w),
+        (R_TAS, tas),
+        (R_AL, alpha),
+        (R_BE, beta),
+        (R_PS, p_s),
+        (R_QC, q_c),
+        (R_TS, T_s),
+        (R_MACH, mach),
+        (R_UAX, ua_x),
+        (R_UAY, ua_y),
+        (R_UAZ, ua_z),
+        (R_AI, alpha_i),
+        (R_BI, beta_i),
+        (R_DPS, dps),
+    )
     guess = min(kmin + 2, max_passes)
     redone = 0
     for b0 in range(0, n, block):
@@ -738,8 +973,20 @@ def kernel(F: np.ndarray, I: np.ndarray, block: int, p_si: np.ndarray, q_ci: np.
                     n_dps[k] += b_
                     n_ts[k] += c_
                 _chunk_air(S, m, F[F_REC], F[F_GAIN], F[F_GAIN + 1], F[F_GAIN + 2], F[F_GAIN + 3])
-                _chunk_wind(S, FL, m, lever, F[F_LEVER], F[F_LEVER + 1], F[F_LEVER + 2],
-                            F[F_MIN_TAS], F[F_MAX_ANG], b_nan, b_range, b_low)
+                _chunk_wind(
+                    S,
+                    FL,
+                    m,
+                    lever,
+                    F[F_LEVER],
+                    F[F_LEVER + 1],
+                    F[F_LEVER + 2],
+                    F[F_MIN_TAS],
+                    F[F_MAX_ANG],
+                    b_nan,
+                    b_range,
+                    b_low,
+                )
                 _chunk_flags(S, FL, m, b_nan, b_bits, flags_in, flags, c0)
                 for row, col in outs:
                     _store_valid(S, row, col, c0, m, FL, b_bits)
@@ -785,8 +1032,15 @@ def disable(reason: str) -> None:
     _state["error"] = str(reason)
 
 
-def run(ins: Sequence[np.ndarray], outs: Sequence[np.ndarray], flags_in: np.ndarray,
-        flags: np.ndarray, F: np.ndarray, I: np.ndarray, block: int) -> int:  # noqa: E741
+def run(
+    ins: Sequence[np.ndarray],
+    outs: Sequence[np.ndarray],
+    flags_in: np.ndarray,
+    flags: np.ndarray,
+    F: np.ndarray,
+    I: np.ndarray,
+    block: int,
+) -> int:  # noqa: E741
     """estimator.estimate_aligned into ``outs`` and ``flags``.
 
     ins: the IN_ORDER columns, outs: the OUT_ORDER columns (C-contiguous float64, one length n);
@@ -823,11 +1077,28 @@ def warm_up() -> float | None:
     outs = [np.empty(1) for _ in OUT_ORDER]
     run(ins, outs, np.zeros(1, dtype=np.uint32), np.zeros(1, dtype=np.uint32), F, I, 1)
     H = [np.zeros((k, 1)) for k in (7, 4, 2, 2, 4)]
-    scan(0.0, (1.0, 1.0, 0.0, 0.0), H[0], 0, H[1], 0, H[2], 0, H[3], 0, H[4], 0, np.zeros(6), F, I,
-         np.empty((19, 1)), np.empty((17, 1)), np.empty(2, dtype=np.uint32))
+    scan(
+        0.0,
+        (1.0, 1.0, 0.0, 0.0),
+        H[0],
+        0,
+        H[1],
+        0,
+        H[2],
+        0,
+        H[3],
+        0,
+        H[4],
+        0,
+        np.zeros(6),
+        F,
+        I,
+        np.empty((19, 1)),
+        np.empty((17, 1)),
+        np.empty(2, dtype=np.uint32),
+    )
     _state["scan_warm"] = True
-    covariance_one(np.ones(11), np.ones(10), F, I, np.arange(N_SOURCES), np.ones(N_SOURCES),
-                   np.empty(12))
+    covariance_one(np.ones(11), np.ones(10), F, I, np.arange(N_SOURCES), np.ones(N_SOURCES), np.empty(12))
     _state["covariance_warm"] = True
     return time.perf_counter() - t0
 
@@ -854,12 +1125,15 @@ def warm_up_in_background() -> Popen | None:
             disable(f"{type(exc).__name__}: {exc}".splitlines()[0])
         return None
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        p for p in (root, os.environ.get("PYTHONPATH")) if p))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p))
     try:
-        child = subprocess.Popen([sys.executable, "-c", "from wind_node.physics import kernel; "
-                                  "kernel.warm_up()"], env=env, stdin=subprocess.DEVNULL,
-                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        child = subprocess.Popen(
+            [sys.executable, "-c", "from wind_node.physics import kernel; " "kernel.warm_up()"],
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
     except OSError:
         return None
     _background.append(child)
@@ -1012,25 +1286,75 @@ def _scan_align(t, probe, att, n_att, vel, n_vel, tem, n_tem, hum, n_hum, fix, n
 
 
 @exact_jit
-def scan(t: float, probe: tuple[float, float, float, float], att: np.ndarray, n_att: int,
-         vel: np.ndarray, n_vel: int, tem: np.ndarray, n_tem: int, hum: np.ndarray, n_hum: int,
-         fix: np.ndarray, n_fix: int, G: np.ndarray, F: np.ndarray, I: np.ndarray, A: np.ndarray,  # noqa: E741
-         O: np.ndarray, FL: np.ndarray) -> int:  # noqa: E741
+def scan(
+    t: float,
+    probe: tuple[float, float, float, float],
+    att: np.ndarray,
+    n_att: int,
+    vel: np.ndarray,
+    n_vel: int,
+    tem: np.ndarray,
+    n_tem: int,
+    hum: np.ndarray,
+    n_hum: int,
+    fix: np.ndarray,
+    n_fix: int,
+    G: np.ndarray,
+    F: np.ndarray,
+    I: np.ndarray,
+    A: np.ndarray,  # noqa: E741
+    O: np.ndarray,
+    FL: np.ndarray,
+) -> int:  # noqa: E741
     """One probe scan: align (into A, estimator.ALIGNED_KEYS rows) and estimate (into O, rows
     estimator.OUTPUT_KEYS: t then OUT_ORDER). t: target time (s, stamp - pressure delay); probe:
     p_si, q_ci, dp_alpha, dp_beta; each history: 2-D rows (t, then its ALIGNED_STREAMS columns)
     with n samples; G: see _scan_align; F, I: :func:`pack`. FL[0] gets the aligned flags, FL[1]
     the output flags. Returns SCAN_OK, or SCAN_UNCLEAN (nothing computed: the caller takes the
     array path)."""
-    status, f_in = _scan_align(t, probe, att, n_att, vel, n_vel, tem, n_tem, hum, n_hum, fix,
-                               n_fix, G, A)
+    status, f_in = _scan_align(t, probe, att, n_att, vel, n_vel, tem, n_tem, hum, n_hum, fix, n_fix, G, A)
     if status != SCAN_OK:
         return status
     FL[0] = f_in
     O[0, 0] = t
-    kernel(F, I, 1, A[1], A[2], A[3], A[4], A[5], A[6], A[7], A[8], A[9], A[10], A[11], A[12],
-           A[13], A[14], A[15], FL[0:1], FL[1:2], O[1], O[2], O[3], O[4], O[5], O[6], O[7], O[8],
-           O[9], O[10], O[11], O[12], O[13], O[14], O[15], O[16])
+    kernel(
+        F,
+        I,
+        1,
+        A[1],
+        A[2],
+        A[3],
+        A[4],
+        A[5],
+        A[6],
+        A[7],
+        A[8],
+        A[9],
+        A[10],
+        A[11],
+        A[12],
+        A[13],
+        A[14],
+        A[15],
+        FL[0:1],
+        FL[1:2],
+        O[1],
+        O[2],
+        O[3],
+        O[4],
+        O[5],
+        O[6],
+        O[7],
+        O[8],
+        O[9],
+        O[10],
+        O[11],
+        O[12],
+        O[13],
+        O[14],
+        O[15],
+        O[16],
+    )
     return SCAN_OK
 
 
@@ -1040,8 +1364,7 @@ def scan(t: float, probe: tuple[float, float, float, float], att: np.ndarray, n_
 # the array version cost ~1 ms. The same formulas in the same order (held equal to ~1e-13
 # relative by tests/test_twins.py); sin and cos of the rotation come from
 # the half-angle tangent as frames.sincos computes them.
-COV_ALIGNED = ("q_ci", "T_total", "rh", "roll", "pitch", "heading", "p", "q", "r", "dp_alpha",
-               "dp_beta")
+COV_ALIGNED = ("q_ci", "T_total", "rh", "roll", "pitch", "heading", "p", "q", "r", "dp_alpha", "dp_beta")
 COV_AIR = ("q_c", "p_s", "alpha", "beta", "alpha_i", "beta_i", "mach", "ua_x", "ua_y", "ua_z")
 
 
@@ -1054,10 +1377,14 @@ def _indicated(da, db, q, ma, model, F):
         K = F[F_KF] + F[F_KF + 1] * ma
         return r_a / K, r_b / K
     if model == 1:
-        return (F[F_AV] + F[F_AV + 1] * r_a + F[F_AV + 2] * r_b,
-                F[F_AV + 3] + F[F_AV + 4] * r_a + F[F_AV + 5] * r_b)
-    return (F[F_RA] + r_a * (F[F_RA + 1] + F[F_RA + 2] * ma),
-            F[F_RB] + r_b * (F[F_RB + 1] + F[F_RB + 2] * ma))
+        return (
+            F[F_AV] + F[F_AV + 1] * r_a + F[F_AV + 2] * r_b,
+            F[F_AV + 3] + F[F_AV + 4] * r_a + F[F_AV + 5] * r_b,
+        )
+    return (
+        F[F_RA] + r_a * (F[F_RA + 1] + F[F_RA + 2] * ma),
+        F[F_RB] + r_b * (F[F_RB + 1] + F[F_RB + 2] * ma),
+    )
 
 
 @exact_jit
@@ -1082,14 +1409,41 @@ def _sincos_half(a):
 
 
 @exact_jit
-def jacobians_one(X: np.ndarray, Y: np.ndarray, F: np.ndarray, I: np.ndarray, Jw: np.ndarray,  # noqa: E741
-                  Ja: np.ndarray) -> None:
+def jacobians_one(
+    X: np.ndarray,
+    Y: np.ndarray,
+    F: np.ndarray,
+    I: np.ndarray,
+    Jw: np.ndarray,  # noqa: E741
+    Ja: np.ndarray,
+) -> None:
     """Jacobians of one sample (covariance.stacked_jacobians) into Jw, Ja (3, N_SOURCES): X the
     COV_ALIGNED values, Y the COV_AIR values."""
-    q_ci, T_total, rh, roll, pitch, hdg, pr, qr, rr, da, db = (X[0], X[1], X[2], X[3], X[4], X[5],
-                                                               X[6], X[7], X[8], X[9], X[10])
-    q_c, p_s, alpha, beta, ai, bi, mach_air, uax, uay, uaz = (Y[0], Y[1], Y[2], Y[3], Y[4], Y[5],
-                                                              Y[6], Y[7], Y[8], Y[9])
+    q_ci, T_total, rh, roll, pitch, hdg, pr, qr, rr, da, db = (
+        X[0],
+        X[1],
+        X[2],
+        X[3],
+        X[4],
+        X[5],
+        X[6],
+        X[7],
+        X[8],
+        X[9],
+        X[10],
+    )
+    q_c, p_s, alpha, beta, ai, bi, mach_air, uax, uay, uaz = (
+        Y[0],
+        Y[1],
+        Y[2],
+        Y[3],
+        Y[4],
+        Y[5],
+        Y[6],
+        Y[7],
+        Y[8],
+        Y[9],
+    )
     KD = F[F_KAPPA_DRY]
     rec = F[F_REC]
     nua = I[I_N_UA]
@@ -1110,12 +1464,12 @@ def jacobians_one(X: np.ndarray, Y: np.ndarray, F: np.ndarray, I: np.ndarray, Jw
         R, kappa = F[F_R_DRY], KD
     m = (kappa - 1.0) / kappa
     ratio = 1.0 + q_c / p_s
-    Xp = ratio ** m - 1.0
+    Xp = ratio**m - 1.0
     c = 2.0 * kappa / (kappa - 1.0) * R
     tas = np.sqrt(c * T_total * Xp / (1.0 + rec * Xp))
     dlnt_dX = 0.5 / (Xp * (1.0 + rec * Xp))
     dX_dq = m * ratio ** (m - 1.0) / p_s
-    dX_dp = -m * ratio ** (m - 1.0) * q_c / p_s ** 2
+    dX_dp = -m * ratio ** (m - 1.0) * q_c / p_s**2
     t_q = tas * dlnt_dX * dX_dq
     t_p = tas * dlnt_dX * dX_dp
     t_T = 0.5 * tas / T_total
@@ -1123,7 +1477,7 @@ def jacobians_one(X: np.ndarray, Y: np.ndarray, F: np.ndarray, I: np.ndarray, Jw
         h = 0.01
         R2, k2 = _moist_gas(rh + h, T_s, p_s, F)
         m2 = (k2 - 1.0) / k2
-        X2 = ratio ** m2 - 1.0
+        X2 = ratio**m2 - 1.0
         tas_2 = np.sqrt(2.0 * k2 / (k2 - 1.0) * R2 * T_total * X2 / (1.0 + rec * X2))
         t_rh = (tas_2 - tas) / h
     else:
@@ -1160,7 +1514,7 @@ def jacobians_one(X: np.ndarray, Y: np.ndarray, F: np.ndarray, I: np.ndarray, Jw
     D = np.sqrt(1.0 + ta * ta + tb * tb)
     sa2 = 1.0 + ta * ta
     sb2 = 1.0 + tb * tb
-    D3 = D ** 3
+    D3 = D**3
     e = (1.0 / D, tb / D, ta / D)
     de_da = (-ta * sa2 / D3, -tb * ta * sa2 / D3, sa2 / D - ta * ta * sa2 / D3)
     de_db = (-tb * sb2 / D3, sb2 / D - tb * tb * sb2 / D3, -ta * tb * sb2 / D3)
@@ -1172,9 +1526,17 @@ def jacobians_one(X: np.ndarray, Y: np.ndarray, F: np.ndarray, I: np.ndarray, Jw
     sp, cp = _sincos_half(roll)
     st, ct = _sincos_half(pitch)
     ss, cs = _sincos_half(hdg)
-    M = (ct * cs, sp * st * cs - cp * ss, cp * st * cs + sp * ss,
-         ct * ss, sp * st * ss + cp * cs, cp * st * ss - sp * cs,
-         -st, sp * ct, cp * ct)
+    M = (
+        ct * cs,
+        sp * st * cs - cp * ss,
+        cp * st * cs + sp * ss,
+        ct * ss,
+        sp * st * ss + cp * cs,
+        cp * st * ss - sp * cs,
+        -st,
+        sp * ct,
+        cp * ct,
+    )
     for s in range(nua):
         x, y, z = Ja[0, s], Ja[1, s], Ja[2, s]
         Jw[0, s] = -(M[0] * x + M[1] * y + M[2] * z)
@@ -1208,8 +1570,15 @@ def jacobians_one(X: np.ndarray, Y: np.ndarray, F: np.ndarray, I: np.ndarray, Jw
 
 
 @exact_jit
-def covariance_one(X: np.ndarray, Y: np.ndarray, F: np.ndarray, I: np.ndarray, rows: np.ndarray,  # noqa: E741
-                   sig: np.ndarray, CV: np.ndarray) -> None:
+def covariance_one(
+    X: np.ndarray,
+    Y: np.ndarray,
+    F: np.ndarray,
+    I: np.ndarray,
+    rows: np.ndarray,  # noqa: E741
+    sig: np.ndarray,
+    CV: np.ndarray,
+) -> None:
     """covariance.covariance_elements of one sample into CV (12): the wind ENU elements
     (0,0), (1,1), (2,2), (0,1), (0,2), (1,2), then the air velocity FLU ones. rows: the Jacobian
     rows of the sources in their summation order, sig: their sigmas."""

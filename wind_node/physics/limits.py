@@ -13,6 +13,7 @@ of each of its fields, ``framing.range_checks``; a value outside is NaN in the r
 
 This module imports nothing of the project.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -31,9 +32,18 @@ class Limit(NamedTuple):
 # name -> inclusive physical range.  Stream columns use these names (see README "Internal data model").
 LIMITS: dict[str, Limit] = {
     # probe pressures
-    "p_si": Limit(1.0e3, 1.2e5, "Pa", "static pressure: 1 kPa (31 km) to 120 kPa (below the Dead Sea, with margin)"),
-    "p_ref": Limit(3.0e4, 1.1e5, "Pa", "a calibration flight's reference static pressure (tower barometer, trailing cone): 300-1100 hPa"),
-    "q_ci": Limit(-5.0e3, 1.0e5, "Pa", "dynamic pressure: small negative offsets on the ground, Mach ~1 at sea level"),
+    "p_si": Limit(
+        1.0e3, 1.2e5, "Pa", "static pressure: 1 kPa (31 km) to 120 kPa (below the Dead Sea, with margin)"
+    ),
+    "p_ref": Limit(
+        3.0e4,
+        1.1e5,
+        "Pa",
+        "a calibration flight's reference static pressure (tower barometer, trailing cone): 300-1100 hPa",
+    ),
+    "q_ci": Limit(
+        -5.0e3, 1.0e5, "Pa", "dynamic pressure: small negative offsets on the ground, Mach ~1 at sea level"
+    ),
     "dp_alpha": Limit(-5.0e4, 5.0e4, "Pa", "flow-angle differential pressure: below half the largest q_c"),
     "dp_beta": Limit(-5.0e4, 5.0e4, "Pa", "flow-angle differential pressure: below half the largest q_c"),
     # air temperature and humidity
@@ -74,7 +84,12 @@ LIMITS: dict[str, Limit] = {
     # clocks
     "gps_week": Limit(0.0, 1.0e4, "week", "GPS week number (2170 in 2021; 10000 is in 2171)"),
     "time_of_week": Limit(0.0, 604800.0, "s", "seconds into the GPS week"),
-    "sample_time": Limit(0.0, 4.0e9, "s", "a device's sample clock: non-negative, 126 years of seconds (the stamp s + offset keeps 0.5 us)"),
+    "sample_time": Limit(
+        0.0,
+        4.0e9,
+        "s",
+        "a device's sample clock: non-negative, 126 years of seconds (the stamp s + offset keeps 0.5 us)",
+    ),
 }
 
 

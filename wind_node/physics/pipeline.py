@@ -5,27 +5,34 @@ the ``air`` dict (var_u, var_v, var_w, cov_uv, cov_uw, cov_vw in ENU; var_ua_x..
 first-order propagation of the input uncertainties (wind_node.physics.covariance), so a
 published wind always carries its uncertainty. One code path for one sample and for a flight.
 """
+
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-
-from wind_node.physics.covariance import InputSigmas, covariance_elements, covariance_elements_fast
 from wind_node.physics import estimator
+from wind_node.physics.covariance import InputSigmas, covariance_elements, covariance_elements_fast
 
 if TYPE_CHECKING:
     import numpy as np
 
     from wind_node.physics.installation import Installation
 
-_PAIRS = {"var_u": (0, 0), "var_v": (1, 1), "var_w": (2, 2), "cov_uv": (0, 1), "cov_uw": (0, 2), "cov_vw": (1, 2)}
+_PAIRS = {
+    "var_u": (0, 0),
+    "var_v": (1, 1),
+    "var_w": (2, 2),
+    "cov_uv": (0, 1),
+    "cov_uw": (0, 2),
+    "cov_vw": (1, 2),
+}
 # the air columns add_covariance fills
-COVARIANCE_KEYS = (*_PAIRS, "var_ua_x", "var_ua_y", "var_ua_z", "cov_ua_xy", "cov_ua_xz",
-                   "cov_ua_yz")
+COVARIANCE_KEYS = (*_PAIRS, "var_ua_x", "var_ua_y", "var_ua_z", "cov_ua_xy", "cov_ua_xz", "cov_ua_yz")
 
 
-def add_covariance(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray], inst: Installation,
-                   sigmas: InputSigmas) -> dict[str, np.ndarray]:
+def add_covariance(
+    aligned: dict[str, np.ndarray], air: dict[str, np.ndarray], inst: Installation, sigmas: InputSigmas
+) -> dict[str, np.ndarray]:
     """Fill the covariance columns of ``air`` in place (m^2/s^2) and return it (many samples: the
     closed-form sum ``covariance_elements_fast``, equal to the reference to rounding)."""
     n = len(air["t"])
@@ -38,8 +45,12 @@ def add_covariance(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray], i
     return air
 
 
-def estimate_streams(streams: dict[str, dict[str, np.ndarray]], inst: Installation,
-                     sigmas: InputSigmas | None = InputSigmas(), backend: str = "auto") -> dict[str, np.ndarray]:
+def estimate_streams(
+    streams: dict[str, dict[str, np.ndarray]],
+    inst: Installation,
+    sigmas: InputSigmas | None = InputSigmas(),
+    backend: str = "auto",
+) -> dict[str, np.ndarray]:
     """Air data and wind at every probe sample, with covariance unless ``sigmas`` is None
     (``backend``: the estimator's, see ``estimator.estimate_aligned``)."""
     aligned = estimator.align(streams, inst)

@@ -13,7 +13,9 @@ kappa and the static temperature depend on each other: :func:`solve_air_data` so
 slopes d(dps)/dq_c, dK/dMa and dkappa/dT_s, and the passes stop once one moved dps by < 1e-3 Pa
 and T_s by < 1e-3 K everywhere, which leaves TAS within 1e-4 m/s of the exact solution).
 """
+
 from __future__ import annotations
+
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
@@ -21,7 +23,6 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from wind_node.physics import airdata, flow_angles
-
 from wind_node.physics.constants import DEG
 
 if TYPE_CHECKING:
@@ -42,11 +43,15 @@ def polyder_val(coeffs: Sequence[float], x: ArrayLike) -> np.ndarray:
     return polyval(der, x) if der else np.zeros_like(x)
 
 
-def static_source_error(q_c: ArrayLike, alpha_i_deg: ArrayLike, beta_i_deg: ArrayLike,
-                        inst: Installation) -> np.ndarray:
+def static_source_error(
+    q_c: ArrayLike, alpha_i_deg: ArrayLike, beta_i_deg: ArrayLike, inst: Installation
+) -> np.ndarray:
     """dps (Pa) of the polynomial model for corrected q_c (Pa) and indicated angles (deg)."""
-    return (polyval(inst.static_error_poly, q_c) + polyval(inst.static_error_beta_poly, beta_i_deg)
-            + polyval(inst.static_error_alpha_poly, alpha_i_deg))
+    return (
+        polyval(inst.static_error_poly, q_c)
+        + polyval(inst.static_error_beta_poly, beta_i_deg)
+        + polyval(inst.static_error_alpha_poly, alpha_i_deg)
+    )
 
 
 def _poly_or_none(coeffs):
@@ -54,19 +59,29 @@ def _poly_or_none(coeffs):
     return tuple(coeffs) if any(c != 0.0 for c in coeffs) else None
 
 
-def solve_air_data(p_si: ArrayLike, q_ci: ArrayLike, dp_alpha: ArrayLike, dp_beta: ArrayLike,
-                   T_total: ArrayLike, rh: ArrayLike, inst: Installation, passes: int = 2,
-                   max_passes: int = 6, tol_pa: float = 1e-3, tol_k: float = 1e-3) -> dict[str, np.ndarray]:
+def solve_air_data(
+    p_si: ArrayLike,
+    q_ci: ArrayLike,
+    dp_alpha: ArrayLike,
+    dp_beta: ArrayLike,
+    T_total: ArrayLike,
+    rh: ArrayLike,
+    inst: Installation,
+    passes: int = 2,
+    max_passes: int = 6,
+    tol_pa: float = 1e-3,
+    tol_k: float = 1e-3,
+) -> dict[str, np.ndarray]:
     """Corrected pressures, indicated angles, Mach, static temperature and TAS from probe readings.
 
-    Inputs: Pa, Pa, Pa, Pa, K, 0..1 (arrays of one shape). Returns a dict of arrays: p_s, q_c, dps
-    (Pa), alpha_i, beta_i (deg), mach, T_s (K), R (J/(kg K)), kappa, tas (m/s).
+        Inputs: Pa, Pa, Pa, Pa, K, 0..1 (arrays of one shape). Returns a dict of arrays: p_s, q_c, dps
+        (Pa), alpha_i, beta_i (deg), mach, T_s (K), R (J/(kg K)), kappa, tas (m/s).
 
-    With X = (1 + q_c/p_s)^((kappa-1)/kappa) - 1 the Mach relation is (kappa-1)/2 Ma^2 = X, so the
-    recovery relation is T_s = T_total / (1 + r X) and Eq. 2 is TAS^2 = 2 kappa/(kappa-1) R T_s X:
-    one power per pass serves Mach, temperature and TAS. At least ``passes`` passes are made, more
-    (up to ``max_passes``) while dps still moves by more than ``tol_pa`` or the static temperature
-behind the moist-air kappa by more than ``tol_k`` somewhere in the block.
+        With X = (1 + q_c/p_s)^((kappa-1)/kappa) - 1 the Mach relation is (kappa-1)/2 Ma^2 = X, so the
+        recovery relation is T_s = T_total / (1 + r X) and Eq. 2 is TAS^2 = 2 kappa/(kappa-1) R T_s X:
+        one power per pass serves Mach, temperature and TAS. At least ``passes`` passes are made, more
+        (up to ``max_passes``) while dps still moves by more than ``tol_pa`` or the static temperature
+    behind the moist-air kappa by more than ``tol_k`` somewhere in the block.
     """
     poly = tuple(inst.static_error_poly)
     cubic = any(c != 0.0 for c in poly[2:])
@@ -110,7 +125,11 @@ behind the moist-air kappa by more than ``tol_k`` somewhere in the block.
         p_s = p_si - dps
         if k + 1 >= passes and dps_prev is not None:
             with np.errstate(invalid="ignore"):
-                moved = np.fmax.reduce(np.abs(dps - dps_prev) - tol_pa) if np.ndim(dps) else abs(dps - dps_prev) - tol_pa
+                moved = (
+                    np.fmax.reduce(np.abs(dps - dps_prev) - tol_pa)
+                    if np.ndim(dps)
+                    else abs(dps - dps_prev) - tol_pa
+                )
                 if inst.moist_air and T_prev is not None:  # kappa follows T_s one pass late
                     moved = max(moved, np.fmax.reduce(np.abs(T_s - T_prev)) - tol_k)
             if not moved > 0:  # NaN-safe: all-NaN blocks stop too
@@ -122,5 +141,15 @@ behind the moist-air kappa by more than ``tol_k`` somewhere in the block.
     ma = np.sqrt((2.0 / (kappa - 1.0)) * X)
     if np.ndim(dps) == 0:
         dps = np.full_like(p_si, dps)
-    return {"p_s": p_s, "q_c": q_c, "dps": dps, "alpha_i": alpha_i, "beta_i": beta_i,
-            "mach": ma, "T_s": T_s, "R": R, "kappa": kappa, "tas": tas}
+    return {
+        "p_s": p_s,
+        "q_c": q_c,
+        "dps": dps,
+        "alpha_i": alpha_i,
+        "beta_i": beta_i,
+        "mach": ma,
+        "T_s": T_s,
+        "R": R,
+        "kappa": kappa,
+        "tas": tas,
+    }

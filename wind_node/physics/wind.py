@@ -10,7 +10,9 @@ rotation, in any direction of L (not only along x as in nimbus/Ranadu).
 
 Results are meteorological: u toward east, v toward north, w upward (m/s).
 """
+
 from __future__ import annotations
+
 from collections.abc import Sequence
 
 import numpy as np
@@ -19,7 +21,9 @@ from numpy.typing import ArrayLike
 from wind_node.physics.frames import body_to_ned
 
 
-def air_velocity_body(tas: ArrayLike, alpha: ArrayLike, beta: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def air_velocity_body(
+    tas: ArrayLike, alpha: ArrayLike, beta: ArrayLike
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Aircraft velocity relative to the air in body FRD (m/s), Mallaun Eq. 3; angles in rad."""
     ta = np.tan(alpha)
     tb = np.tan(beta)
@@ -27,15 +31,30 @@ def air_velocity_body(tas: ArrayLike, alpha: ArrayLike, beta: ArrayLike) -> tupl
     return u, u * tb, u * ta
 
 
-def lever_arm_velocity_body(p: ArrayLike, q: ArrayLike, r: ArrayLike, lever_arm: Sequence[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def lever_arm_velocity_body(
+    p: ArrayLike, q: ArrayLike, r: ArrayLike, lever_arm: Sequence[float]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """omega_b x L_b: the probe's velocity relative to the INS point from rotation, body FRD m/s."""
     lx, ly, lz = (float(c) for c in lever_arm)
     return q * lz - r * ly, r * lx - p * lz, p * ly - q * lx
 
 
-def wind_met(tas: ArrayLike, alpha: ArrayLike, beta: ArrayLike, roll: ArrayLike, pitch: ArrayLike,
-             heading: ArrayLike, v_n: ArrayLike, v_e: ArrayLike, v_d: ArrayLike, p: ArrayLike,
-             q: ArrayLike, r: ArrayLike, lever_arm: Sequence[float], body_air: bool = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def wind_met(
+    tas: ArrayLike,
+    alpha: ArrayLike,
+    beta: ArrayLike,
+    roll: ArrayLike,
+    pitch: ArrayLike,
+    heading: ArrayLike,
+    v_n: ArrayLike,
+    v_e: ArrayLike,
+    v_d: ArrayLike,
+    p: ArrayLike,
+    q: ArrayLike,
+    r: ArrayLike,
+    lever_arm: Sequence[float],
+    body_air: bool = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Wind (u east, v north, w up; m/s) from air data, attitude, INS velocity and body rates.
 
     tas m/s; alpha, beta, roll, pitch, heading rad (heading true, clockwise from north);
@@ -52,10 +71,21 @@ def wind_met(tas: ArrayLike, alpha: ArrayLike, beta: ArrayLike, roll: ArrayLike,
     return v_e + e, v_n + n, -(v_d + d)
 
 
-def wind_met_euler_rates(tas: ArrayLike, alpha: ArrayLike, beta: ArrayLike, roll: ArrayLike,
-                         pitch: ArrayLike, heading: ArrayLike, v_n: ArrayLike, v_e: ArrayLike,
-                         v_d: ArrayLike, roll_rate: ArrayLike, pitch_rate: ArrayLike,
-                         heading_rate: ArrayLike, lever_arm: Sequence[float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def wind_met_euler_rates(
+    tas: ArrayLike,
+    alpha: ArrayLike,
+    beta: ArrayLike,
+    roll: ArrayLike,
+    pitch: ArrayLike,
+    heading: ArrayLike,
+    v_n: ArrayLike,
+    v_e: ArrayLike,
+    v_d: ArrayLike,
+    roll_rate: ArrayLike,
+    pitch_rate: ArrayLike,
+    heading_rate: ArrayLike,
+    lever_arm: Sequence[float],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The same wind with the lever-arm term built from Euler-angle rates (Lenschow 1972 form).
 
     This is the stepwise form used for wing probes (Delene & Kruse Eqs. 4-7): the earth-frame

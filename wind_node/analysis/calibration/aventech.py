@@ -11,6 +11,7 @@ References, per 1-s block of the non-turning flight:
 Angles in degrees. The regression runs after the pressure fit, so TAS in the references is the
 fitted one.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -18,19 +19,42 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from wind_node.analysis.calibration.common import DEG, Blocks, StepResult, fixed_blocks, index_range, replace_inst
-from wind_node.analysis.calibration.dlr import _absolute_dps, _absolute_here, _iv_lstsq, _body_air_slice, _lstsq, _reduced_pressure, _sequence_index, reference_wind
+from wind_node.analysis.calibration.common import (
+    DEG,
+    Blocks,
+    StepResult,
+    fixed_blocks,
+    index_range,
+    replace_inst,
+)
+from wind_node.analysis.calibration.dlr import (
+    _absolute_dps,
+    _absolute_here,
+    _body_air_slice,
+    _iv_lstsq,
+    _lstsq,
+    _reduced_pressure,
+    _sequence_index,
+    reference_wind,
+)
 from wind_node.analysis.calibration.flight import Flight, dw_d_offsets, valid
 
 if TYPE_CHECKING:
     from wind_node.physics.installation import Installation
 
-LABELS = ("straight_level", "tower_flyby", "speed_change", "pitch_oscillation", "yaw_oscillation",
-          "sideslip_step")
+LABELS = (
+    "straight_level",
+    "tower_flyby",
+    "speed_change",
+    "pitch_oscillation",
+    "yaw_oscillation",
+    "sideslip_step",
+)
 
 
-def _cross_held(X: np.ndarray, Z: np.ndarray, y: np.ndarray, groups: np.ndarray,
-                cross: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+def _cross_held(
+    X: np.ndarray, Z: np.ndarray, y: np.ndarray, groups: np.ndarray, cross: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """IV fit of y on X (columns [1, r_a, r_b], instruments Z); column `cross` is fitted only when
     it differs from 0 by more than 3 sigma, else held at 0. Returns (coef, cov, resid, s) with
     3 coefficients (a held one 0, its sigma that of the full fit)."""
@@ -46,8 +70,9 @@ def _cross_held(X: np.ndarray, Z: np.ndarray, y: np.ndarray, groups: np.ndarray,
     return cf, cv, r2, s2
 
 
-def calibrate(flight: Flight, inst: Installation, progress: Callable[[str], object] | None = None,
-              block_s: float = 1.0) -> tuple[Installation, list[StepResult]]:
+def calibrate(
+    flight: Flight, inst: Installation, progress: Callable[[str], object] | None = None, block_s: float = 1.0
+) -> tuple[Installation, list[StepResult]]:
     """Fit the nine Aventech coefficients; returns (installation in aventech form, [StepResult]).
 
     Two passes of Eq. 3 then Eqs. 1-2: the second pass adds the terms Eq. 3 cannot hold and the
@@ -66,8 +91,13 @@ def calibrate(flight: Flight, inst: Installation, progress: Callable[[str], obje
         res.refuse("no straight (non-turning) flight found")
         return inst, [res]
     from wind_node.analysis.calibration.und import to_aventech
-    cur = replace_inst(to_aventech(inst), static_error_poly=(0.0, 0.0, 0.0, 0.0),
-                       static_error_beta_poly=(0.0, 0.0, 0.0), static_error_alpha_poly=(0.0, 0.0, 0.0))
+
+    cur = replace_inst(
+        to_aventech(inst),
+        static_error_poly=(0.0, 0.0, 0.0, 0.0),
+        static_error_beta_poly=(0.0, 0.0, 0.0),
+        static_error_alpha_poly=(0.0, 0.0, 0.0),
+    )
     a = flight.aligned
     q_ci = np.asarray(a["q_ci"], dtype=float)
     dpa, dpb = np.asarray(a["dp_alpha"], dtype=float), np.asarray(a["dp_beta"], dtype=float)
@@ -85,10 +115,12 @@ def calibrate(flight: Flight, inst: Installation, progress: Callable[[str], obje
         y_rel, _ = _reduced_pressure(flight, cur, air)
         y_abs = _absolute_dps(flight, cur, air)
         ok = B.all_good(good)
-        mq, ma, mb, mrel, mqc, mbi = (B.plain_mean(x) for x in (q_ci, dpa, dpb, y_rel, air["q_c"], air["beta_i"]))
+        mq, ma, mb, mrel, mqc, mbi = (
+            B.plain_mean(x) for x in (q_ci, dpa, dpb, y_rel, air["q_c"], air["beta_i"])
+        )
         mabs = B.plain_mean(y_abs) if y_abs is not None else None
         rows, keep = [], []
-        for k, (iv, sl) in enumerate(blocks):
+        for k, (iv, _sl) in enumerate(blocks):
             if not ok[k]:
                 continue
             if y_abs is not None and np.isfinite(mabs[k]) and _absolute_here(flight, iv):
@@ -122,8 +154,12 @@ def calibrate(flight: Flight, inst: Installation, progress: Callable[[str], obje
             # the level is the start file's, on average over the level flight
             lv = level[keep]
             c0 = float(np.mean((dps_start[keep] - pred)[lv])) if lv.any() else 0.0
-        cur = replace_inst(cur, aventech_coefficients=tuple(co), static_error_poly=(c0, 0.0, c2, 0.0),
-                           static_error_beta_poly=(0.0, 0.0, b2))
+        cur = replace_inst(
+            cur,
+            aventech_coefficients=tuple(co),
+            static_error_poly=(c0, 0.0, c2, 0.0),
+            static_error_beta_poly=(0.0, 0.0, b2),
+        )
         # Eqs. 1-2: flow angles
         say(f"Aventech {pas}/2: flow-angle coefficients (Eqs. 1-2)")
         air = flight.run(cur)
@@ -165,23 +201,31 @@ def calibrate(flight: Flight, inst: Installation, progress: Callable[[str], obje
     res.ok = True
     res.applied = True
     res.found = {"aventech_coefficients": co}
-    res.info = {"static_error_poly": list(cur.static_error_poly),
-                "static_error_beta_poly": list(cur.static_error_beta_poly), "level_determined": has_abs}
+    res.info = {
+        "static_error_poly": list(cur.static_error_poly),
+        "static_error_beta_poly": list(cur.static_error_beta_poly),
+        "level_determined": has_abs,
+    }
     res.sigma = {n: float(s) for n, s in zip(names, sig)}
     res.sigma.update(alpha_residual_deg=sa, beta_residual_deg=sb, pressure_residual_pa=sp)
     res.n_points = len(P)
     res.intervals = ivs
     if not has_abs:
-        res.notes.append("ABSOLUTE LEVEL NOT DETERMINED: no absolute pressure reference; the level "
-                         "flight keeps the start file's mean static source error")
+        res.notes.append(
+            "ABSOLUTE LEVEL NOT DETERMINED: no absolute pressure reference; the level "
+            "flight keeps the start file's mean static source error"
+        )
     if np.ptp(P[:, 1]) < 0.05:
         res.notes.append("r_beta hardly varies (no sideslip manoeuvres): a_beta, b_beta poorly determined")
-    res.notes.append(f"{len(P)} one-second blocks; residuals alpha {sa:.3f} deg, beta {sb:.3f} deg, "
-                     f"pressure {sp:.1f} Pa; beyond Eq. 3: c2 {c2:.3g} Pa/Pa^2, b2 {b2:.3g} Pa/deg^2")
+    res.notes.append(
+        f"{len(P)} one-second blocks; residuals alpha {sa:.3f} deg, beta {sb:.3f} deg, "
+        f"pressure {sp:.1f} Pa; beyond Eq. 3: c2 {c2:.3g} Pa/Pa^2, b2 {b2:.3g} Pa/deg^2"
+    )
     res.points = {"alpha_ref": P[:, 2], "alpha_fit": Xa @ ca, "beta_ref": P[:, 3], "beta_fit": Xa @ cb}
     # beta_ref rests on a reference wind whose own error (the start's sideslip offset) goes into
     # b0: the offsets of Mallaun Sect. 2.2 on top of Eqs. 1-2 (alpha/beta_offset_deg) remove it
     from wind_node.analysis.calibration.dlr import flow_angle_offsets
+
     say("Aventech: flow angle offsets (Mallaun Sect. 2.2)")
     r5, cur5 = flow_angle_offsets(flight, cur)
     r5.method, r5.name = "aventech", "aventech_flow_angle_offsets"

@@ -13,6 +13,7 @@
 
 A check passes (``passed`` True), fails (False) or cannot be made (None, ``status`` INCONCLUSIVE).
 """
+
 from __future__ import annotations
 
 import math
@@ -51,15 +52,27 @@ class CheckResult:
         return "INCONCLUSIVE" if self.passed is None else ("PASS" if self.passed else "FAIL")
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "passed": None if self.passed is None else bool(self.passed),
-                "status": self.status, "detail": self.detail,
-                "values": {k: (bool(v) if isinstance(v, (bool, np.bool_)) else float(v)
-                               if isinstance(v, (int, float, np.floating, np.integer)) else v)
-                           for k, v in self.values.items()}}
+        return {
+            "name": self.name,
+            "passed": None if self.passed is None else bool(self.passed),
+            "status": self.status,
+            "detail": self.detail,
+            "values": {
+                k: (
+                    bool(v)
+                    if isinstance(v, (bool, np.bool_))
+                    else float(v)
+                    if isinstance(v, (int, float, np.floating, np.integer))
+                    else v
+                )
+                for k, v in self.values.items()
+            },
+        }
 
 
-def _flight_frame(u: np.ndarray | float, v: np.ndarray | float,
-                  heading_mean: float) -> tuple[np.ndarray | float, np.ndarray | float]:
+def _flight_frame(
+    u: np.ndarray | float, v: np.ndarray | float, heading_mean: float
+) -> tuple[np.ndarray | float, np.ndarray | float]:
     s, c = math.sin(heading_mean), math.cos(heading_mean)
     return u * s + v * c, u * c - v * s
 
@@ -86,8 +99,13 @@ def coherent_ratio(resid: np.ndarray, induced: np.ndarray, dt: float) -> tuple[f
     return float(math.hypot(c[0], c[1])), float(c[0]), float(c[1]), float(per)
 
 
-def oscillation_checks(flight: Flight, inst: Installation, air: dict[str, np.ndarray] | None = None,
-                       limit: float = 0.10, highpass_s: float = 20.0) -> list[CheckResult]:
+def oscillation_checks(
+    flight: Flight,
+    inst: Installation,
+    air: dict[str, np.ndarray] | None = None,
+    limit: float = 0.10,
+    highpass_s: float = 20.0,
+) -> list[CheckResult]:
     """The harmonic-oscillation criterion for every yaw and pitch oscillation of the flight."""
     air = flight.run(inst) if air is None else air
     good = valid(air)
@@ -107,6 +125,7 @@ def oscillation_checks(flight: Flight, inst: Installation, air: dict[str, np.nda
         def hp(x: npt.ArrayLike) -> np.ndarray:
             x = np.asarray(x, dtype=float)[sl]
             return (x - running_mean(x, n_hp))[inner]
+
         tas = np.asarray(air["tas"])
         if iv.label == "yaw_oscillation":
             hm = float(np.angle(np.mean(np.exp(1j * np.asarray(a["heading"])[i0:i1]))))
@@ -134,20 +153,29 @@ def oscillation_checks(flight: Flight, inst: Installation, air: dict[str, np.nda
         cname, ratio, g_in, g_q = worst
         kind = "yaw" if iv.label == "yaw_oscillation" else "pitch"
         t0 = flight.t[0]
-        detail = (f"{kind} oscillation {iv.t_start - t0:.0f}-{iv.t_end - t0:.0f} s: {cname} follows {amp_name} "
-                  f"(amplitude {amp:.2f} m/s) by {100 * ratio:.1f} % (limit {100 * limit:.0f} %)")
+        detail = (
+            f"{kind} oscillation {iv.t_start - t0:.0f}-{iv.t_end - t0:.0f} s: {cname} follows {amp_name} "
+            f"(amplitude {amp:.2f} m/s) by {100 * ratio:.1f} % (limit {100 * limit:.0f} %)"
+        )
         if not passed:
             what = "a gain" if abs(g_in) >= abs(g_q) else "a delay"
             detail += f" - FAILED in {cname}: looks like {what} error ({COMPONENT_HINT[cname]})"
         t_loc = flight.t[sl][inner]
-        out.append(CheckResult(f"{kind}_oscillation", passed, detail, dict(vals, component=cname),
-                               {"t": t_loc, "induced": induced, **comps}))
+        out.append(
+            CheckResult(
+                f"{kind}_oscillation",
+                passed,
+                detail,
+                dict(vals, component=cname),
+                {"t": t_loc, "induced": induced, **comps},
+            )
+        )
     return out
 
 
-def reverse_heading_consistency(flight: Flight, inst: Installation,
-                                air: dict[str, np.ndarray] | None = None,
-                                limit: float = 0.5) -> list[CheckResult]:
+def reverse_heading_consistency(
+    flight: Flight, inst: Installation, air: dict[str, np.ndarray] | None = None, limit: float = 0.5
+) -> list[CheckResult]:
     """Mean wind difference of each reverse-heading pair (m/s): along and across the legs."""
     air = flight.run(inst) if air is None else air
     good = valid(air)
@@ -157,26 +185,48 @@ def reverse_heading_consistency(flight: Flight, inst: Installation,
         for iv in (a_iv, b_iv):
             i0, i1 = index_range(flight.t, iv)
             g = good[i0:i1]
-            means.append((float(np.mean(np.asarray(air["u"])[i0:i1][g])),
-                          float(np.mean(np.asarray(air["v"])[i0:i1][g]))))
+            means.append(
+                (
+                    float(np.mean(np.asarray(air["u"])[i0:i1][g])),
+                    float(np.mean(np.asarray(air["v"])[i0:i1][g])),
+                )
+            )
         du = means[1][0] - means[0][0]
         dv = means[1][1] - means[0][1]
         hm = math.radians(a_iv.info["heading_deg"])
         d_along, d_cross = _flight_frame(du, dv, hm)
         mag = math.hypot(du, dv)
         passed = mag < limit
-        out.append(CheckResult("reverse_heading", passed,
-                               f"legs at {a_iv.t_start - flight.t[0]:.0f} s and {b_iv.t_start - flight.t[0]:.0f} s "
-                               f"(TAS {a_iv.info['tas']:.0f} m/s): mean wind differs by {mag:.2f} m/s "
-                               f"(along {d_along:+.2f}, across {d_cross:+.2f}; limit {limit})",
-                               {"du": du, "dv": dv, "along": d_along, "across": d_cross,
-                                "tas": a_iv.info["tas"], "u_a": means[0][0], "v_a": means[0][1],
-                                "u_b": means[1][0], "v_b": means[1][1]}))
+        out.append(
+            CheckResult(
+                "reverse_heading",
+                passed,
+                f"legs at {a_iv.t_start - flight.t[0]:.0f} s and {b_iv.t_start - flight.t[0]:.0f} s "
+                f"(TAS {a_iv.info['tas']:.0f} m/s): mean wind differs by {mag:.2f} m/s "
+                f"(along {d_along:+.2f}, across {d_cross:+.2f}; limit {limit})",
+                {
+                    "du": du,
+                    "dv": dv,
+                    "along": d_along,
+                    "across": d_cross,
+                    "tas": a_iv.info["tas"],
+                    "u_a": means[0][0],
+                    "v_a": means[0][1],
+                    "u_b": means[1][0],
+                    "v_b": means[1][1],
+                },
+            )
+        )
     return out
 
 
-def correlations(flight: Flight, inst: Installation, air: dict[str, np.ndarray] | None = None,
-                 limit: float = 0.3, highpass_s: float = 20.0) -> list[CheckResult]:
+def correlations(
+    flight: Flight,
+    inst: Installation,
+    air: dict[str, np.ndarray] | None = None,
+    limit: float = 0.3,
+    highpass_s: float = 20.0,
+) -> list[CheckResult]:
     """Correlation coefficients of w with pitch (pitch oscillations) and of u, v with beta (yaw
     oscillations and sideslip steps), after removing a 20-s running mean."""
     air = flight.run(inst) if air is None else air
@@ -187,18 +237,27 @@ def correlations(flight: Flight, inst: Installation, air: dict[str, np.ndarray] 
     def hp(x: npt.ArrayLike) -> np.ndarray:
         x = np.asarray(x, dtype=float)
         return x - running_mean(x, n_hp)
-    sets = {"w-pitch": (("pitch_oscillation",), hp(air["w"]), hp(flight.aligned["pitch"])),
-            "u-beta": (("yaw_oscillation", "sideslip_step"), hp(air["u"]), hp(air["beta"])),
-            "v-beta": (("yaw_oscillation", "sideslip_step"), hp(air["v"]), hp(air["beta"]))}
+
+    sets = {
+        "w-pitch": (("pitch_oscillation",), hp(air["w"]), hp(flight.aligned["pitch"])),
+        "u-beta": (("yaw_oscillation", "sideslip_step"), hp(air["u"]), hp(air["beta"])),
+        "v-beta": (("yaw_oscillation", "sideslip_step"), hp(air["v"]), hp(air["beta"])),
+    }
     for name, (labels, x, y) in sets.items():
         m = flight.mask(*labels) & good
         if m.sum() < flight.n(20.0):
             continue
         xm, ym = x[m], y[m]
         r = cov2(xm, ym) / math.sqrt(cov2(xm, xm) * cov2(ym, ym))
-        out.append(CheckResult(f"correlation {name}", abs(r) < limit,
-                               f"{name}: r = {r:+.2f} over {m.sum() * flight.dt:.0f} s of "
-                               f"{'/'.join(labels)} (limit |r| < {limit})", {"r": r}))
+        out.append(
+            CheckResult(
+                f"correlation {name}",
+                abs(r) < limit,
+                f"{name}: r = {r:+.2f} over {m.sum() * flight.dt:.0f} s of "
+                f"{'/'.join(labels)} (limit |r| < {limit})",
+                {"r": r},
+            )
+        )
     return out
 
 
@@ -213,8 +272,11 @@ def leg_statistics(flight: Flight, inst: Installation, air: dict[str, np.ndarray
     good = valid(air)
     n1 = flight.n(1.0)
     legs = []
-    cats = {"level": ("straight_level",), "porpoise": ("pitch_oscillation",),
-            "sideslip": ("yaw_oscillation", "sideslip_step")}
+    cats = {
+        "level": ("straight_level",),
+        "porpoise": ("pitch_oscillation",),
+        "sideslip": ("yaw_oscillation", "sideslip_step"),
+    }
     for iv in flight.of("straight_level", "pitch_oscillation", "yaw_oscillation", "sideslip_step"):
         i0, i1 = index_range(flight.t, iv)
         nb = (i1 - i0) // n1
@@ -222,14 +284,21 @@ def leg_statistics(flight: Flight, inst: Installation, air: dict[str, np.ndarray
             continue
         row = {"label": iv.label, "t_start": iv.t_start, "t_end": iv.t_end}
         for c in ("u", "v", "w"):
-            x = np.asarray(air[c])[i0:i0 + nb * n1]
-            g = good[i0:i0 + nb * n1]
+            x = np.asarray(air[c])[i0 : i0 + nb * n1]
+            g = good[i0 : i0 + nb * n1]
             x1 = np.where(g, x, np.nan).reshape(nb, n1)
             x1 = np.nanmean(x1, axis=1)
             x1 = x1[np.isfinite(x1)]
             p = np.percentile(x1, [5, 25, 50, 75, 95])
-            row[c] = {"mean": float(x1.mean()), "median": float(p[2]), "std": float(x1.std(ddof=1)),
-                      "p5": float(p[0]), "p25": float(p[1]), "p75": float(p[3]), "p95": float(p[4])}
+            row[c] = {
+                "mean": float(x1.mean()),
+                "median": float(p[2]),
+                "std": float(x1.std(ddof=1)),
+                "p5": float(p[0]),
+                "p25": float(p[1]),
+                "p75": float(p[3]),
+                "p95": float(p[4]),
+            }
         legs.append(row)
     summary = {}
     for cat, labs in cats.items():
@@ -240,10 +309,13 @@ def leg_statistics(flight: Flight, inst: Installation, air: dict[str, np.ndarray
         for c in ("u", "v", "w"):
             means = np.array([r[c]["mean"] for r in rows])
             stds = np.array([r[c]["std"] for r in rows])
-            summary[cat][c] = {"mean_of_means": float(means.mean()),
-                               "std_of_means": float(means.std(ddof=1)) if means.size > 1 else 0.0,
-                               "mean_std": float(stds.mean()),
-                               "std_std": float(stds.std(ddof=1)) if stds.size > 1 else 0.0, "n_legs": len(rows)}
+            summary[cat][c] = {
+                "mean_of_means": float(means.mean()),
+                "std_of_means": float(means.std(ddof=1)) if means.size > 1 else 0.0,
+                "mean_std": float(stds.mean()),
+                "std_std": float(stds.std(ddof=1)) if stds.size > 1 else 0.0,
+                "n_legs": len(rows),
+            }
     diff = {}
     if "level" in summary:
         if "porpoise" in summary:
@@ -254,9 +326,15 @@ def leg_statistics(flight: Flight, inst: Installation, air: dict[str, np.ndarray
     return {"legs": legs, "summary": summary, "std_difference": diff}
 
 
-def spectra(flight: Flight, inst: Installation, air: dict[str, np.ndarray] | None = None,
-            band: tuple[float, float] = (0.1, 5.0), min_leg_s: float = 30.0, tol: float = 0.35,
-            floor_factor: float = 3.0) -> tuple[dict | None, list[CheckResult]]:
+def spectra(
+    flight: Flight,
+    inst: Installation,
+    air: dict[str, np.ndarray] | None = None,
+    band: tuple[float, float] = (0.1, 5.0),
+    min_leg_s: float = 30.0,
+    tol: float = 0.35,
+    floor_factor: float = 3.0,
+) -> tuple[dict | None, list[CheckResult]]:
     """Welch spectra of the wind in flight axes over the straight legs, and the -5/3 test of each
     component where turbulence stands above the white noise (Mallaun Fig. 11).
 
@@ -271,8 +349,11 @@ def spectra(flight: Flight, inst: Installation, air: dict[str, np.ndarray] | Non
     good = valid(air)
     legs = [iv for iv in flight.of("straight_level", "tower_flyby") if iv.duration >= min_leg_s]
     if not legs:
-        return None, [CheckResult("spectra", None, f"no straight leg of >= {min_leg_s:.0f} s for spectra: "
-                                  "not tested")]
+        return None, [
+            CheckResult(
+                "spectra", None, f"no straight leg of >= {min_leg_s:.0f} s for spectra: " "not tested"
+            )
+        ]
     fs = 1.0 / flight.dt
     nper = int(2 ** math.floor(math.log2(min(flight.n(min_leg_s), flight.n(120.0)))))
     acc = {}
@@ -291,8 +372,13 @@ def spectra(flight: Flight, inst: Installation, air: dict[str, np.ndarray] | Non
         n_seg += (i1 - i0 - nper) // (nper // 2) + 1
         count += 1
     if count == 0:
-        return None, [CheckResult("spectra", None, f"no straight leg with {min_leg_s:.0f} s of valid "
-                                  "samples for spectra: not tested")]
+        return None, [
+            CheckResult(
+                "spectra",
+                None,
+                f"no straight leg with {min_leg_s:.0f} s of valid " "samples for spectra: not tested",
+            )
+        ]
     res = {"f": f, "n_legs": count, "n_segments": n_seg}
     checks = []
     for name in ("u_f", "v_f", "w"):
@@ -305,10 +391,21 @@ def spectra(flight: Flight, inst: Installation, air: dict[str, np.ndarray] | Non
     return res, checks
 
 
-def slope_test(f: npt.ArrayLike, P: npt.ArrayLike, n_segments: int, fs: float, *,
-               band: tuple[float, float] = (0.1, 5.0), tol: float = 0.35, floor_factor: float = 3.0,
-               floor_band: tuple[float, float] = (0.25, 0.45), bins_per_decade: int = 10,
-               min_ratio: float = 3.0, min_bins: int = 4, name: str = "w") -> CheckResult:
+def slope_test(
+    f: npt.ArrayLike,
+    P: npt.ArrayLike,
+    n_segments: int,
+    fs: float,
+    *,
+    band: tuple[float, float] = (0.1, 5.0),
+    tol: float = 0.35,
+    floor_factor: float = 3.0,
+    floor_band: tuple[float, float] = (0.25, 0.45),
+    bins_per_decade: int = 10,
+    min_ratio: float = 3.0,
+    min_bins: int = 4,
+    name: str = "w",
+) -> CheckResult:
     """The -5/3 test of one averaged spectrum P(f) (one-sided PSD, f in Hz).
 
     1. White-noise floor: the mean PSD over ``floor_band`` (fractions of the sampling rate fs),
@@ -325,8 +422,15 @@ def slope_test(f: npt.ArrayLike, P: npt.ArrayLike, n_segments: int, fs: float, *
     """
     f = np.asarray(f, dtype=float)
     P = np.asarray(P, dtype=float)
-    vals = {"slope": float("nan"), "slope_sigma": float("nan"), "f_lo": float("nan"),
-            "f_hi": float("nan"), "noise_floor": float("nan"), "floor_is_plateau": False, "n_bins": 0}
+    vals = {
+        "slope": float("nan"),
+        "slope_sigma": float("nan"),
+        "f_lo": float("nan"),
+        "f_hi": float("nan"),
+        "noise_floor": float("nan"),
+        "floor_is_plateau": False,
+        "n_bins": 0,
+    }
     label = f"spectrum {name}"
     fb = (f >= floor_band[0] * fs) & (f <= floor_band[1] * fs) & (P > 0)
     if fb.sum() < 3:
@@ -335,10 +439,16 @@ def slope_test(f: npt.ArrayLike, P: npt.ArrayLike, n_segments: int, fs: float, *
     floor_slope = float(np.polyfit(np.log(f[fb]), np.log(P[fb]), 1)[0])
     plateau = floor_slope > -0.5
     # the white noise (m/s) that gives this one-sided floor: sigma^2 = floor * fs / 2
-    vals.update(noise_floor=floor, floor_is_plateau=bool(plateau), floor_slope=floor_slope,
-                noise_sigma=math.sqrt(floor * fs / 2.0))
+    vals.update(
+        noise_floor=floor,
+        floor_is_plateau=bool(plateau),
+        floor_slope=floor_slope,
+        noise_sigma=math.sqrt(floor * fs / 2.0),
+    )
     lo, hi = band[0], min(band[1], 0.4 * fs)
-    k = np.arange(math.floor(math.log10(lo) * bins_per_decade), math.ceil(math.log10(hi) * bins_per_decade) + 1)
+    k = np.arange(
+        math.floor(math.log10(lo) * bins_per_decade), math.ceil(math.log10(hi) * bins_per_decade) + 1
+    )
     edges = np.unique(np.clip(10.0 ** (k / bins_per_decade), lo, hi))
     fc, pc, nc = [], [], []
     for a, b in zip(edges[:-1], edges[1:]):
@@ -351,14 +461,20 @@ def slope_test(f: npt.ArrayLike, P: npt.ArrayLike, n_segments: int, fs: float, *
         fc.append(float(np.exp(np.mean(np.log(f[m])))))
         pc.append(pm)
         nc.append(int(m.sum()))
-    fl_txt = f"{floor:.2g} m^2/s^2/Hz" + ("" if plateau else " (spectrum still falling there: an upper bound)")
+    fl_txt = f"{floor:.2g} m^2/s^2/Hz" + (
+        "" if plateau else " (spectrum still falling there: an upper bound)"
+    )
     if len(fc) < min_bins or fc[-1] / fc[0] < min_ratio:
         where = f"{fc[0]:.2f}-{fc[-1]:.2f} Hz" if fc else "nowhere"
         vals.update(n_bins=len(fc), f_lo=fc[0] if fc else float("nan"), f_hi=fc[-1] if fc else float("nan"))
-        return CheckResult(label, None,
-                           f"{name}: not enough turbulence above the noise floor to test the -5/3 law "
-                           f"(spectrum > {floor_factor:g}x the white-noise floor {fl_txt} {where} "
-                           f"within {lo:g}-{hi:g} Hz; need a factor {min_ratio:g} in frequency)", vals)
+        return CheckResult(
+            label,
+            None,
+            f"{name}: not enough turbulence above the noise floor to test the -5/3 law "
+            f"(spectrum > {floor_factor:g}x the white-noise floor {fl_txt} {where} "
+            f"within {lo:g}-{hi:g} Hz; need a factor {min_ratio:g} in frequency)",
+            vals,
+        )
     fc, pc, nc = np.array(fc), np.array(pc), np.array(nc)
     sub = floor if plateau else 0.0
     y = np.log(pc - sub)
@@ -370,22 +486,36 @@ def slope_test(f: npt.ArrayLike, P: npt.ArrayLike, n_segments: int, fs: float, *
     cov = np.linalg.inv(A)
     coef = cov @ (X.T @ (w * y))
     resid = y - X @ coef
-    chi2 = float(np.sum(w * resid ** 2) / max(len(x) - 2, 1))
+    chi2 = float(np.sum(w * resid**2) / max(len(x) - 2, 1))
     slope = float(coef[0])
     sig = float(math.sqrt(cov[0, 0] * max(chi2, 1.0)))
-    vals.update(slope=slope, slope_sigma=sig, f_lo=float(fc[0]), f_hi=float(fc[-1]), n_bins=int(len(fc)),
-                intercept=float(coef[1]))
-    band_txt = (f"log-log slope {slope:.2f} +- {sig:.2f} over {fc[0]:.2f}-{fc[-1]:.2f} Hz, where the "
-                f"spectrum is > {floor_factor:g}x the white-noise floor {fl_txt}")
+    vals.update(
+        slope=slope,
+        slope_sigma=sig,
+        f_lo=float(fc[0]),
+        f_hi=float(fc[-1]),
+        n_bins=int(len(fc)),
+        intercept=float(coef[1]),
+    )
+    band_txt = (
+        f"log-log slope {slope:.2f} +- {sig:.2f} over {fc[0]:.2f}-{fc[-1]:.2f} Hz, where the "
+        f"spectrum is > {floor_factor:g}x the white-noise floor {fl_txt}"
+    )
     if 2.0 * sig > tol:
-        return CheckResult(label, None, f"{name}: not enough turbulence above the noise floor to test "
-                           f"the -5/3 law: {band_txt}, too uncertain (2 sigma > tolerance {tol})", vals)
+        return CheckResult(
+            label,
+            None,
+            f"{name}: not enough turbulence above the noise floor to test "
+            f"the -5/3 law: {band_txt}, too uncertain (2 sigma > tolerance {tol})",
+            vals,
+        )
     passed = abs(slope + 5.0 / 3.0) < tol
     return CheckResult(label, passed, f"{name}: {band_txt} (-5/3 = -1.67, tolerance {tol})", vals)
 
 
-def run_all(flight: Flight, inst: Installation, air: dict[str, np.ndarray] | None = None
-            ) -> tuple[list[CheckResult], dict, dict | None]:
+def run_all(
+    flight: Flight, inst: Installation, air: dict[str, np.ndarray] | None = None
+) -> tuple[list[CheckResult], dict, dict | None]:
     """Every check; returns (list of CheckResult, leg statistics dict, spectra dict or None)."""
     air = flight.run(inst) if air is None else air
     checks = []

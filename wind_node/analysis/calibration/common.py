@@ -3,6 +3,7 @@
 Everything here is plain numpy on 1-D float64 arrays (the "aligned" and "air" column dicts of the
 estimator). Times in seconds, angles in radians unless a name ends in ``_deg``.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -41,8 +42,12 @@ class Interval:
         return self.t_end - self.t_start
 
     def to_dict(self) -> dict:
-        return {"label": self.label, "t_start": float(self.t_start), "t_end": float(self.t_end),
-                **{k: _plain(v) for k, v in self.info.items()}}
+        return {
+            "label": self.label,
+            "t_start": float(self.t_start),
+            "t_end": float(self.t_end),
+            **{k: _plain(v) for k, v in self.info.items()},
+        }
 
 
 @dataclass
@@ -70,7 +75,7 @@ class StepResult:
     applied: bool = False
     info: dict = field(default_factory=dict)  # what the fit holds for (ranges, choices), no sigma
 
-    def refuse(self, reason: str) -> "StepResult":
+    def refuse(self, reason: str) -> StepResult:
         self.ok = False
         self.reason = reason
         return self
@@ -82,16 +87,28 @@ class StepResult:
         for k, v in self.found.items():
             s = self.sigma.get(k)
             parts.append(f"{k}={_fmt(v)}" + (f" +- {_fmt(s)}" if s is not None else ""))
-        return (f"{self.title}: {', '.join(parts)} ({self.n_points} points from "
-                f"{len(self.intervals)} intervals)")
+        return (
+            f"{self.title}: {', '.join(parts)} ({self.n_points} points from "
+            f"{len(self.intervals)} intervals)"
+        )
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "method": self.method, "title": self.title, "ok": self.ok,
-                "reason": self.reason, "applied": self.applied,
-                "intervals": [iv.to_dict() if isinstance(iv, Interval) else iv for iv in self.intervals],
-                "n_points": int(self.n_points), "n_samples": int(self.n_samples),
-                "found": _plain(self.found), "sigma": _plain(self.sigma),
-                "before": _plain(self.before), "info": _plain(self.info), "notes": list(self.notes)}
+        return {
+            "name": self.name,
+            "method": self.method,
+            "title": self.title,
+            "ok": self.ok,
+            "reason": self.reason,
+            "applied": self.applied,
+            "intervals": [iv.to_dict() if isinstance(iv, Interval) else iv for iv in self.intervals],
+            "n_points": int(self.n_points),
+            "n_samples": int(self.n_samples),
+            "found": _plain(self.found),
+            "sigma": _plain(self.sigma),
+            "before": _plain(self.before),
+            "info": _plain(self.info),
+            "notes": list(self.notes),
+        }
 
 
 def _fmt(v: object) -> str:
@@ -119,6 +136,7 @@ def _plain(v: object) -> Any:
 
 
 # --- running statistics (centred windows, O(N) via cumulative sums) ----------------------------
+
 
 def sample_period(t: npt.ArrayLike) -> float:
     """Median sample period of a time column, s."""
@@ -177,8 +195,9 @@ def close_gaps(mask: npt.ArrayLike, max_gap: int) -> np.ndarray:
     return m
 
 
-def interval_mask(t: npt.ArrayLike, intervals: Iterable[Interval],
-                  labels: Collection[str] | None = None) -> np.ndarray:
+def interval_mask(
+    t: npt.ArrayLike, intervals: Iterable[Interval], labels: Collection[str] | None = None
+) -> np.ndarray:
     """Boolean mask of the samples of t inside any of the intervals (optionally of given labels)."""
     t = np.asarray(t, dtype=float)
     m = np.zeros(t.size, dtype=bool)
@@ -254,12 +273,14 @@ def effective_sigma_of_mean(x: npt.ArrayLike, max_lag: int = 20000) -> float:
 
 def replace_inst(inst: Installation, **changes: Any) -> Installation:
     """Installation with changed fields (tuples kept as tuples)."""
+
     def conv(v: object) -> Any:
         if isinstance(v, (list, tuple, np.ndarray)):
             return tuple(float(x) for x in v)
         if isinstance(v, (np.floating, np.integer)):
             return float(v)
         return v
+
     ch = {k: conv(v) for k, v in changes.items()}
     return dataclasses.replace(inst, **ch)
 
@@ -352,11 +373,13 @@ class _Lap:
 
     def __enter__(self) -> _Lap:
         import time
+
         self._w, self._c = time.perf_counter(), time.process_time()
         return self
 
     def __exit__(self, *exc: object) -> Literal[False]:
         import time
+
         self.sw.wall[self.name] = self.sw.wall.get(self.name, 0.0) + time.perf_counter() - self._w
         self.sw.cpu[self.name] = self.sw.cpu.get(self.name, 0.0) + time.process_time() - self._c
         return False
@@ -366,6 +389,7 @@ class _Lap:
 
 PARALLEL_MIN_SAMPLES = 50_000  # probe samples (8 min at 100 Hz): below, a forked child saves little
 
+
 def can_fork() -> bool:
     """Whether work can go to a forked child: more than one core, fork exists, this process is
     not a daemon (a worker of a multiprocessing pool may not have children) and runs one thread
@@ -373,6 +397,7 @@ def can_fork() -> bool:
     import multiprocessing
     import os
     import threading
+
     if (os.cpu_count() or 1) < 2 or "fork" not in multiprocessing.get_all_start_methods():
         return False
     return not multiprocessing.current_process().daemon and threading.active_count() == 1
@@ -383,6 +408,7 @@ def start_in_child(fn: Callable[[], T]) -> Callable[[], T | None] | None:
     that waits for fn's result, which is None when the child failed (the caller then computes it
     itself), or returns None at once when no child could be started."""
     import multiprocessing
+
     ctx = multiprocessing.get_context("fork")
     recv, send = ctx.Pipe(duplex=False)
 
@@ -393,6 +419,7 @@ def start_in_child(fn: Callable[[], T]) -> Callable[[], T | None] | None:
             send.send(None)
         finally:
             send.close()
+
     try:
         child = ctx.Process(target=target, daemon=True)
         child.start()
@@ -407,4 +434,5 @@ def start_in_child(fn: Callable[[], T]) -> Callable[[], T | None] | None:
             got = None
         child.join()
         return got
+
     return result

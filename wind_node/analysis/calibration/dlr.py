@@ -17,6 +17,7 @@ In the paper's order, each step starting from the installation the previous step
 Every step returns a :class:`StepResult` (what it used, what it found, sigma, or why it refused).
 Angles in the installation are degrees (indicated angles alpha_i, beta_i in degrees); pressures Pa.
 """
+
 from __future__ import annotations
 
 import math
@@ -26,25 +27,34 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
+from wind_node.analysis.calibration.common import (
+    DEG,
+    G0,
+    Blocks,
+    StepResult,
+    block_slices,
+    cov2,
+    index_range,
+    replace_inst,
+)
+from wind_node.analysis.calibration.flight import Flight, dw_d_offsets, valid
 from wind_node.physics.constants import R_DRY
 from wind_node.physics.estimator import NAN_BITS
 from wind_node.physics.static_error import polyval
 
-from wind_node.analysis.calibration.common import DEG, G0, Blocks, StepResult, block_slices, cov2, index_range, replace_inst
-from wind_node.analysis.calibration.flight import Flight, dw_d_offsets, valid
-
 if TYPE_CHECKING:
-    from wind_node.physics.installation import Installation
-
     from wind_node.analysis.calibration.common import Interval
+    from wind_node.physics.installation import Installation
 
 Q_SCALE = 1000.0  # Pa: q_c is scaled for a well-conditioned polynomial fit
 
 
 # --- helpers -------------------------------------------------------------------------------------
 
-def _blocks(flight: Flight, intervals: Iterable[Interval], seconds: float | None,
-            trim_s: float = 0.0) -> list[tuple[Interval, slice]]:
+
+def _blocks(
+    flight: Flight, intervals: Iterable[Interval], seconds: float | None, trim_s: float = 0.0
+) -> list[tuple[Interval, slice]]:
     """(interval, slice) pairs of `seconds`-long blocks inside the intervals (edges trimmed);
     seconds=None: one block per interval."""
     out = []
@@ -69,8 +79,9 @@ def _sequence_index(flight: Flight) -> dict[int, int]:
     return m
 
 
-def _reduced_pressure(flight: Flight, inst: Installation,
-                      air: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+def _reduced_pressure(
+    flight: Flight, inst: Installation, air: dict[str, np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
     """p_si reduced hydrostatically to a fixed height h_ref per stabilised sequence (Eq. 12).
 
     Returns (y, h): y = p_si * exp(g (h - h_ref) / (R T_v)) = p(h_ref) + dps, so that within one
@@ -105,8 +116,9 @@ def _absolute_dps(flight: Flight, inst: Installation, air: dict[str, np.ndarray]
     return np.asarray(flight.aligned["p_si"], dtype=float) - ref.at_probe(flight.t, h, Tv)
 
 
-def _lstsq(X: np.ndarray, y: np.ndarray,
-           w: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+def _lstsq(
+    X: np.ndarray, y: np.ndarray, w: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Weighted least squares: (coefficients, covariance, residuals, residual sigma)."""
     if w is None:
         w = np.ones_like(y)
@@ -115,7 +127,7 @@ def _lstsq(X: np.ndarray, y: np.ndarray,
     coef, *_ = np.linalg.lstsq(A, y * sw, rcond=None)
     res = y - X @ coef
     dof = max(len(y) - X.shape[1], 1)
-    s2 = float(np.sum(w * res ** 2) / dof)
+    s2 = float(np.sum(w * res**2) / dof)
     try:
         cov = np.linalg.inv(A.T @ A) * s2
     except np.linalg.LinAlgError:
@@ -123,8 +135,14 @@ def _lstsq(X: np.ndarray, y: np.ndarray,
     return coef, cov, res, math.sqrt(s2)
 
 
-def _cross_validate(X: np.ndarray, y: np.ndarray, groups: npt.ArrayLike, fit_cols: Sequence[int] | None = None,
-                    k: int | None = None, seed: int = 0) -> np.ndarray:
+def _cross_validate(
+    X: np.ndarray,
+    y: np.ndarray,
+    groups: npt.ArrayLike,
+    fit_cols: Sequence[int] | None = None,
+    k: int | None = None,
+    seed: int = 0,
+) -> np.ndarray:
     """Leave-one-group-out prediction residuals of a linear model (Wilks 2006 cross-validation).
 
     Each fold solves the normal equations of the training rows (the full Gram matrix minus the
@@ -155,8 +173,15 @@ def _cross_validate(X: np.ndarray, y: np.ndarray, groups: npt.ArrayLike, fit_col
 
 # --- step 1: static source error -----------------------------------------------------------------
 
-def static_source_error(flight: Flight, inst: Installation, *, max_degree: int = 3, block_s: float = 2.0,
-                        level_from: Installation | None = None) -> StepResult:
+
+def static_source_error(
+    flight: Flight,
+    inst: Installation,
+    *,
+    max_degree: int = 3,
+    block_s: float = 2.0,
+    level_from: Installation | None = None,
+) -> StepResult:
     """Fit static_error_poly from the pressure references; the degree chosen by cross-validation.
 
     Points: `block_s` means in straight-and-level legs, tower fly-bys and speed changes (beta_i ~ 0).
@@ -190,14 +215,15 @@ def static_source_error(flight: Flight, inst: Installation, *, max_degree: int =
         good = valid(air)
         y_rel, _ = _reduced_pressure(flight, cur, air)
         y_abs = _absolute_dps(flight, cur, air)
-        extra = (polyval(cur.static_error_beta_poly, np.asarray(air["beta_i"]))
-                 + polyval(cur.static_error_alpha_poly, np.asarray(air["alpha_i"])))
+        extra = polyval(cur.static_error_beta_poly, np.asarray(air["beta_i"])) + polyval(
+            cur.static_error_alpha_poly, np.asarray(air["alpha_i"])
+        )
         q_pitot = np.asarray(air["q_c"]) - np.asarray(air["dps"])
         rows = []  # (q_c, y, group, is_absolute, interval)
         if y_abs is not None:
             m_abs, m_qp, m_ex = (B.mean(x, good) for x in (y_abs - extra, q_pitot, extra))
         m_rel, m_q = B.mean(y_rel - extra, good), B.mean(air["q_c"], good)
-        for k, (iv, sl) in enumerate(blocks):
+        for k, (iv, _sl) in enumerate(blocks):
             if y_abs is not None and np.isfinite(m_abs[k]) and _absolute_here(flight, iv):
                 dps = m_abs[k]
                 rows.append((m_qp[k] + dps + m_ex[k], dps, -1, True, iv))
@@ -212,11 +238,14 @@ def static_source_error(flight: Flight, inst: Installation, *, max_degree: int =
         span = q_all.max() - q_all.min()
         levels = _distinct_levels(q_all, max(0.04 * q_all.mean(), 20.0))
         # polynomial terms c1..cd are identifiable from absolute points or multi-speed sequences
-        informative = n_abs + sum(1 for g in rel_groups
-                                  if np.ptp([r[0] for r in rows if r[2] == g]) > 0.1 * span)
+        informative = n_abs + sum(
+            1 for g in rel_groups if np.ptp([r[0] for r in rows if r[2] == g]) > 0.1 * span
+        )
         if informative == 0 or levels < 2:
-            return res.refuse(f"test points cover {levels} speed level(s), {n_abs} absolute points: "
-                              "need an absolute reference or level legs at >= 2 speeds in one sequence")
+            return res.refuse(
+                f"test points cover {levels} speed level(s), {n_abs} absolute points: "
+                "need an absolute reference or level legs at >= 2 speeds in one sequence"
+            )
         absolute = n_abs > 0
         yv = np.array([r[1] for r in rows])
         legs = np.array([flight.leg_id(r[4]) for r in rows])
@@ -237,7 +266,7 @@ def static_source_error(flight: Flight, inst: Installation, *, max_degree: int =
         c = [0.0] * 4
         for j in jpoly:
             i = int(names[j][1:])
-            c[i] = float(coef[j]) / Q_SCALE ** i
+            c[i] = float(coef[j]) / Q_SCALE**i
         if not absolute:
             # the level at q_a stays the installation file's; the fit gives the shape around it
             level = float(polyval(level_inst.static_error_poly, q_a))
@@ -251,47 +280,75 @@ def static_source_error(flight: Flight, inst: Installation, *, max_degree: int =
     sig = [float("nan")] * 4
     for k, j in enumerate(jpoly):
         i = int(names[j][1:])
-        sig[i] = float(math.sqrt(max(cpp[k, k], 0.0))) / Q_SCALE ** i
+        sig[i] = float(math.sqrt(max(cpp[k, k], 0.0))) / Q_SCALE**i
     res.ok = True
     res.applied = True
     res.found = {"static_error_poly": c, "dps_at_anchor_pa": float(polyval(c, q_a))}
-    res.info = {"degree": degree, "valid_q_c_pa": [float(q_all.min()), float(q_all.max())],
-                "level_determined": bool(absolute), "anchor_q_c_pa": q_a}
+    res.info = {
+        "degree": degree,
+        "valid_q_c_pa": [float(q_all.min()), float(q_all.max())],
+        "level_determined": bool(absolute),
+        "anchor_q_c_pa": q_a,
+    }
     g_a = _poly_rows(np.array([q_a]), [names[j] for j in jpoly], None if absolute else q_a)[0]
-    res.sigma = {"static_error_poly": sig, "point_residual_pa": s,
-                 "curve_max_pa": float(np.nanmax(curve_sigma)),
-                 # without a reference the level is not known at all: no sigma can be given
-                 "dps_at_anchor_pa": float(math.sqrt(max(float(g_a @ cpp @ g_a), 0.0))) if absolute
-                 else float("nan"),
-                 "cross_validation_pa": {int(d): float(v[0]) for d, v in cv.items()},
-                 "dof": dof}
-    res.points = {"q_c": q_all, "q_grid": qgrid, "curve_sigma": curve_sigma, "absolute": np.array([r[3] for r in rows]),
-                  "cov_poly": cpp, "poly_names": [names[j] for j in jpoly], "c0_held": not absolute}
+    res.sigma = {
+        "static_error_poly": sig,
+        "point_residual_pa": s,
+        "curve_max_pa": float(np.nanmax(curve_sigma)),
+        # without a reference the level is not known at all: no sigma can be given
+        "dps_at_anchor_pa": float(math.sqrt(max(float(g_a @ cpp @ g_a), 0.0))) if absolute else float("nan"),
+        "cross_validation_pa": {int(d): float(v[0]) for d, v in cv.items()},
+        "dof": dof,
+    }
+    res.points = {
+        "q_c": q_all,
+        "q_grid": qgrid,
+        "curve_sigma": curve_sigma,
+        "absolute": np.array([r[3] for r in rows]),
+        "cov_poly": cpp,
+        "poly_names": [names[j] for j in jpoly],
+        "c0_held": not absolute,
+    }
     res.n_points = len(rows)
     res.intervals = sorted({id(r[4]): r[4] for r in rows}.values(), key=lambda iv: iv.t_start)
-    res.n_samples = int(sum(index_range(flight.t, iv)[1] - index_range(flight.t, iv)[0] for iv in res.intervals))
+    res.n_samples = int(
+        sum(index_range(flight.t, iv)[1] - index_range(flight.t, iv)[0] for iv in res.intervals)
+    )
     src = flight.reference.describe() if absolute and flight.reference is not None else ""
-    res.notes.append(f"polynomial degree {degree} (leave-one-leg-out cross-validation of degrees "
-                     f"{', '.join(str(d) for d in sorted(designs))}) over q_c {q_all.min():.0f}..{q_all.max():.0f} Pa "
-                     f"({levels} speed levels); {n_abs} absolute points{' (' + src + ')' if src else ''}, "
-                     f"{len(rel_groups)} hydrostatic sequences")
-    res.notes.append(f"valid for q_c {q_all.min():.0f}..{q_all.max():.0f} Pa only (the flown range): "
-                     "outside it the polynomial is an extrapolation")
+    res.notes.append(
+        f"polynomial degree {degree} (leave-one-leg-out cross-validation of degrees "
+        f"{', '.join(str(d) for d in sorted(designs))}) over q_c {q_all.min():.0f}..{q_all.max():.0f} Pa "
+        f"({levels} speed levels); {n_abs} absolute points{' (' + src + ')' if src else ''}, "
+        f"{len(rel_groups)} hydrostatic sequences"
+    )
+    res.notes.append(
+        f"valid for q_c {q_all.min():.0f}..{q_all.max():.0f} Pa only (the flown range): "
+        "outside it the polynomial is an extrapolation"
+    )
     if not absolute:
-        res.notes.append(f"ABSOLUTE LEVEL NOT DETERMINED: no absolute pressure reference (tower fly-by with "
-                         f"ground pressure, or a reference static pressure); the level dps = "
-                         f"{res.found['dps_at_anchor_pa']:.1f} Pa at q_c = {q_a:.0f} Pa is kept from the "
-                         f"installation file and only the shape relative to it is fitted "
-                         f"(+-{res.sigma['curve_max_pa']:.1f} Pa over the range, relative to that level)")
+        res.notes.append(
+            f"ABSOLUTE LEVEL NOT DETERMINED: no absolute pressure reference (tower fly-by with "
+            f"ground pressure, or a reference static pressure); the level dps = "
+            f"{res.found['dps_at_anchor_pa']:.1f} Pa at q_c = {q_a:.0f} Pa is kept from the "
+            f"installation file and only the shape relative to it is fitted "
+            f"(+-{res.sigma['curve_max_pa']:.1f} Pa over the range, relative to that level)"
+        )
     # every point on the fitted curve's level: the curve plus the point's residual
     fitted = polyval(c, q_all)
     res.points.update(dps=fitted + resid, fit=fitted, residual=resid)
     return res
 
 
-def _reduction_sigma(flight: Flight, inst: Installation, air: dict[str, np.ndarray],
-                     blocks: list[tuple[Interval, slice]], B: Blocks, good: np.ndarray, rows: list,
-                     sigma_T: float = 1.0) -> float:
+def _reduction_sigma(
+    flight: Flight,
+    inst: Installation,
+    air: dict[str, np.ndarray],
+    blocks: list[tuple[Interval, slice]],
+    B: Blocks,
+    good: np.ndarray,
+    rows: list,
+    sigma_T: float = 1.0,
+) -> float:
     """Level sigma (Pa) from the hydrostatic reduction of the absolute reference to the probe:
     dp = p g |dz| sigma_T / (R T^2), dz the mean height between reference and probe."""
     ref = flight.reference
@@ -302,7 +359,7 @@ def _reduction_sigma(flight: Flight, inst: Installation, air: dict[str, np.ndarr
     T = B.mean(flight.virtual_temperature(air), good)[abs_blocks]
     p = B.mean(flight.aligned["p_si"], good)[abs_blocks]
     dz = np.abs(h - ref.h0) if getattr(ref, "kind", "ground") == "ground" else abs(ref.dz_m) + 0 * h
-    v = p * G0 * dz * sigma_T / (R_DRY * T ** 2)
+    v = p * G0 * dz * sigma_T / (R_DRY * T**2)
     return float(np.nanmean(v)) if np.isfinite(v).any() else 0.0
 
 
@@ -327,8 +384,9 @@ def _poly_rows(q: np.ndarray, names: Sequence[str], q_anchor: float | None) -> n
     return np.column_stack(cols)
 
 
-def _static_design(rows: Sequence[tuple], rel_groups: Iterable[int], degree: int, absolute: bool,
-                   q_a: float) -> tuple[np.ndarray, list[str]]:
+def _static_design(
+    rows: Sequence[tuple], rel_groups: Iterable[int], degree: int, absolute: bool, q_a: float
+) -> tuple[np.ndarray, list[str]]:
     """(X, names) of the static-error model of one degree: [c0 for absolute points] + c1..cd +
     one constant per relative sequence. Without absolute points the powers are taken relative to
     q_a (the same fit, better conditioned, and the constant then is the level at q_a)."""
@@ -344,8 +402,9 @@ def _static_design(rows: Sequence[tuple], rel_groups: Iterable[int], degree: int
     return np.column_stack(cols), names
 
 
-def _cv_by_group(designs: dict[int, np.ndarray], y: np.ndarray,
-                 groups: np.ndarray) -> dict[int, tuple[float, float]]:
+def _cv_by_group(
+    designs: dict[int, np.ndarray], y: np.ndarray, groups: np.ndarray
+) -> dict[int, tuple[float, float]]:
     """Leave-one-group-out prediction error of several designs on the same folds.
 
     Returns {key: (rms, standard error of the rms)} over the folds every design can be fitted
@@ -370,7 +429,7 @@ def _cv_by_group(designs: dict[int, np.ndarray], y: np.ndarray,
                 continue
             c = V @ ((V.T @ (b - Xt.T @ y[test])) / w)
             e = y[test] - Xt @ c
-            per[k][int(g)] = (float(np.sum(e ** 2)), int(e.size))
+            per[k][int(g)] = (float(np.sum(e**2)), int(e.size))
     common = set.intersection(*(set(v) for v in per.values()))
     if len(common) < 3:
         return {}
@@ -397,6 +456,7 @@ def t_widen(dof: float, level: float = 0.95) -> float:
     """Factor t_level(dof) / z_level: a sigma estimated from `dof` degrees of freedom (may be
     fractional), widened so that +-2 sigma keeps its coverage with few independent pieces."""
     from scipy import stats
+
     dof = max(float(dof), 1.0)
     return float(stats.t.ppf(0.5 + level / 2, dof)) / float(stats.norm.ppf(0.5 + level / 2))
 
@@ -428,8 +488,9 @@ def cluster_dof(Ai: np.ndarray, W: np.ndarray, groups: npt.ArrayLike) -> np.ndar
     return np.clip(nu, 1.0, max(ug.size - 1, 1))
 
 
-def _clustered_cov(X: np.ndarray, resid: np.ndarray, groups: npt.ArrayLike, cov_ols: np.ndarray,
-                   level: float = 0.95) -> tuple[np.ndarray, float]:
+def _clustered_cov(
+    X: np.ndarray, resid: np.ndarray, groups: npt.ArrayLike, cov_ols: np.ndarray, level: float = 0.95
+) -> tuple[np.ndarray, float]:
     """Covariance of least-squares coefficients with the residuals correlated within groups.
 
     The leave-one-group-out jackknife (the CR3 cluster-robust covariance), grouped by leg: it
@@ -503,8 +564,9 @@ def _floored(cov: np.ndarray, cov0: np.ndarray) -> np.ndarray:
     return cov * np.outer(f, f)
 
 
-def _iv_lstsq(X: np.ndarray, Z: np.ndarray, y: np.ndarray, groups: npt.ArrayLike,
-              level: float = 0.95) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
+def _iv_lstsq(
+    X: np.ndarray, Z: np.ndarray, y: np.ndarray, groups: npt.ArrayLike, level: float = 0.95
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
     """Instrumental-variables fit y = X b (instruments Z, as many as X's columns).
 
     b = (Z^T X)^-1 Z^T y. Its covariance: the leave-one-group-out jackknife (groups = legs: it
@@ -553,6 +615,7 @@ def _distinct_levels(x: npt.ArrayLike, tol: float) -> int:
 
 # --- step 2: attack angle gain (upwash) ----------------------------------------------------------
 
+
 def attack_gain(flight: Flight, inst: Installation, *, block_s: float = 10.0) -> StepResult:
     """Fit alpha = gain * alpha_i + offset from alpha_ref = Theta (w = 0) in stabilised level flight."""
     res = StepResult("attack_gain", "dlr", "Attack angle: upwash gain (Mallaun Sect. 4.2.1)")
@@ -574,7 +637,7 @@ def attack_gain(flight: Flight, inst: Installation, *, block_s: float = 10.0) ->
     with np.errstate(invalid="ignore"):
         gam = np.arcsin(np.clip(-np.asarray(flight.aligned["v_d"]) / np.asarray(air["tas"]), -1.0, 1.0))
     m_z = B.mean((np.asarray(flight.aligned["pitch"]) - gam) / DEG, good)
-    for k, (iv, sl) in enumerate(blocks):
+    for k, (iv, _sl) in enumerate(blocks):
         ai, ar, z = m_ai[k], m_ar[k], m_z[k]
         if np.isfinite(ai) and np.isfinite(ar) and np.isfinite(z):
             pts.append((float(ai), float(ar), flight.leg_id(iv), iv, float(z)))
@@ -583,8 +646,10 @@ def attack_gain(flight: Flight, inst: Installation, *, block_s: float = 10.0) ->
     ai = np.array([p[0] for p in pts])
     ar = np.array([p[1] for p in pts])
     if np.ptp(ai) < 1.5:
-        return res.refuse(f"level legs span only {np.ptp(ai):.2f} deg of alpha_i (need >= 1.5 deg: "
-                          "fly level legs over the speed range)")
+        return res.refuse(
+            f"level legs span only {np.ptp(ai):.2f} deg of alpha_i (need >= 1.5 deg: "
+            "fly level legs over the speed range)"
+        )
     X = np.column_stack([ai, np.ones_like(ai)])
     legs = np.array([p[2] for p in pts])
     # alpha_ref (w = 0) holds no gust, alpha_i does (a block's mean vertical gust / TAS): least
@@ -596,40 +661,52 @@ def attack_gain(flight: Flight, inst: Installation, *, block_s: float = 10.0) ->
     res.ok = True
     res.applied = True
     res.found = {"alpha_gain": float(coef[0]), "alpha_offset_deg": float(coef[1])}
-    res.sigma = {"alpha_gain": float(math.sqrt(cov[0, 0])), "alpha_offset_deg": float(math.sqrt(cov[1, 1])),
-                 "point_residual_deg": s, "dof": dof,
-                 "cross_validation_deg": float(np.sqrt(np.mean(cv ** 2))) if cv.size else float("nan")}
+    res.sigma = {
+        "alpha_gain": float(math.sqrt(cov[0, 0])),
+        "alpha_offset_deg": float(math.sqrt(cov[1, 1])),
+        "point_residual_deg": s,
+        "dof": dof,
+        "cross_validation_deg": float(np.sqrt(np.mean(cv**2))) if cv.size else float("nan"),
+    }
     res.n_points = len(pts)
     res.intervals = sorted({id(p[3]): p[3] for p in pts}.values(), key=lambda iv: iv.t_start)
-    res.notes.append(f"alpha_i {ai.min():.2f}..{ai.max():.2f} deg; the offset is refined by the "
-                     "eps_b step (Sect. 2.2)")
+    res.notes.append(
+        f"alpha_i {ai.min():.2f}..{ai.max():.2f} deg; the offset is refined by the " "eps_b step (Sect. 2.2)"
+    )
     res.points = {"alpha_i": ai, "alpha_ref": ar, "residual": resid}
     return res
 
 
 # --- step 3: flow-angle terms of the static pressure --------------------------------------------
 
-def pressure_flow_angle_terms(flight: Flight, inst: Installation, *, significance: float = 3.0,
-                              kinds: Sequence[str] = ("beta", "alpha")
-                              ) -> tuple[StepResult, StepResult, Installation]:
+
+def pressure_flow_angle_terms(
+    flight: Flight, inst: Installation, *, significance: float = 3.0, kinds: Sequence[str] = ("beta", "alpha")
+) -> tuple[StepResult, StepResult, Installation]:
     """dps_beta from the sideslip steps and dps_alpha from the pitch oscillations (Sect. 4.2.2).
 
     y = p_si reduced to the sequence's reference height - c-polynomial(q_c) = b1 beta_i + b2 beta_i^2
     (+ a1 alpha_i + a2 alpha_i^2) + k_s; b0 = a0 = 0 (they are not separable from c0). The alpha
     terms are applied only when significant (t > `significance`); Mallaun found them negligible.
     """
-    rb = StepResult("static_pressure_sideslip", "dlr",
-                    "Static pressure vs sideslip dps_beta (Mallaun Sect. 4.2.2, Fig. 6)")
-    ra = StepResult("static_pressure_attack", "dlr",
-                    "Static pressure vs attack angle dps_alpha (Mallaun Sect. 4.2.2)")
+    rb = StepResult(
+        "static_pressure_sideslip",
+        "dlr",
+        "Static pressure vs sideslip dps_beta (Mallaun Sect. 4.2.2, Fig. 6)",
+    )
+    ra = StepResult(
+        "static_pressure_attack", "dlr", "Static pressure vs attack angle dps_alpha (Mallaun Sect. 4.2.2)"
+    )
     rb.before = {"static_error_beta_poly": list(inst.static_error_beta_poly)}
     ra.before = {"static_error_alpha_poly": list(inst.static_error_alpha_poly)}
     steps = flight.of("sideslip_step")
     posc = flight.of("pitch_oscillation")
     cur = inst
     seq_of = _sequence_index(flight)
-    for kind, ivs, r, col, key in (("beta", steps, rb, "beta_i", "static_error_beta_poly"),
-                                   ("alpha", posc, ra, "alpha_i", "static_error_alpha_poly")):
+    for kind, ivs, r, col, key in (
+        ("beta", steps, rb, "beta_i", "static_error_beta_poly"),
+        ("alpha", posc, ra, "alpha_i", "static_error_alpha_poly"),
+    ):
         if kind not in kinds:
             r.refuse("not asked for")
             continue
@@ -645,17 +722,28 @@ def pressure_flow_angle_terms(flight: Flight, inst: Installation, *, significanc
             y_rel, _ = _reduced_pressure(flight, cur, air)
             other = "static_error_alpha_poly" if kind == "beta" else "static_error_beta_poly"
             ocol = "alpha_i" if kind == "beta" else "beta_i"
-            y = y_rel - polyval(cur.static_error_poly, np.asarray(air["q_c"])) \
+            y = (
+                y_rel
+                - polyval(cur.static_error_poly, np.asarray(air["q_c"]))
                 - polyval(getattr(cur, other), np.asarray(air[ocol]))
+            )
             x = np.asarray(air[col])
             pts = []
             # steps: one point per step (>= 4 s means); pitch oscillation: 0.5-s means
-            blocks = [(iv, sl) for iv, sl in (_blocks(flight, ivs, None, trim_s=0.5) if kind == "beta"
-                                              else _blocks(flight, ivs, 0.5)) if id(iv) in seq_of]
+            blocks = [
+                (iv, sl)
+                for iv, sl in (
+                    _blocks(flight, ivs, None, trim_s=0.5) if kind == "beta" else _blocks(flight, ivs, 0.5)
+                )
+                if id(iv) in seq_of
+            ]
             seqs = {seq_of[id(iv)] for iv, _ in blocks}
             # level flight of the same sequences anchors x ~ 0
-            blocks += [(iv, sl) for iv, sl in _blocks(flight, flight.of("straight_level"), 5.0)
-                       if seq_of.get(id(iv)) in seqs]
+            blocks += [
+                (iv, sl)
+                for iv, sl in _blocks(flight, flight.of("straight_level"), 5.0)
+                if seq_of.get(id(iv)) in seqs
+            ]
             B = Blocks([sl for _, sl in blocks])
             mx, my = B.mean(x, good), B.mean(y, good)
             pts = [(float(mx[k]), float(my[k]), seq_of[id(iv)], iv) for k, (iv, _) in enumerate(blocks)]
@@ -667,12 +755,14 @@ def pressure_flow_angle_terms(flight: Flight, inst: Installation, *, significanc
             yv = np.array([p[1] for p in pts])
             g = np.array([p[2] for p in pts])
             if kind == "beta" and (xv.max() < 2.0 or xv.min() > -2.0):
-                r.refuse(f"sideslip steps cover beta_i {xv.min():.1f}..{xv.max():.1f} deg: need steps to "
-                         "both sides (|beta_i| >= 2 deg)")
+                r.refuse(
+                    f"sideslip steps cover beta_i {xv.min():.1f}..{xv.max():.1f} deg: need steps to "
+                    "both sides (|beta_i| >= 2 deg)"
+                )
                 break
             # for alpha: the mean alpha_i of each sequence is absorbed by k_s, so centre the regressor
             ug = sorted(set(g))
-            X = np.column_stack([xv, xv ** 2] + [(g == s).astype(float) for s in ug])
+            X = np.column_stack([xv, xv**2] + [(g == s).astype(float) for s in ug])
             coef, cov, resid, s = _lstsq(X, yv)
             # clustered by interval (a sideslip step, a level leg): the sequences' shared constant
             # is fitted, and with 2-4 sequences a covariance clustered by them would be erratic
@@ -683,22 +773,33 @@ def pressure_flow_angle_terms(flight: Flight, inst: Installation, *, significanc
             r.found = {key: list(b)}
             r.sigma = {key: list(sig), "point_residual_pa": s}
             r.n_points = len(pts)
-            r.intervals = sorted({id(p[3]): p[3] for p in pts if p[3].label != "straight_level"}.values(),
-                                 key=lambda iv: iv.t_start)
+            r.intervals = sorted(
+                {id(p[3]): p[3] for p in pts if p[3].label != "straight_level"}.values(),
+                key=lambda iv: iv.t_start,
+            )
             shift = X[:, 2:] @ coef[2:]
-            r.points = {"x": xv, "dps": yv - shift, "fit": polyval(b, xv), "residual": resid,
-                        "cov_b12": cov[:2, :2],
-                        "is_level": np.array([p[3].label == "straight_level" for p in pts])}
+            r.points = {
+                "x": xv,
+                "dps": yv - shift,
+                "fit": polyval(b, xv),
+                "residual": resid,
+                "cov_b12": cov[:2, :2],
+                "is_level": np.array([p[3].label == "straight_level" for p in pts]),
+            }
             tstat = max(abs(coef[0]) / max(sig[1], 1e-12), abs(coef[1]) / max(sig[2], 1e-12))
             span = max(abs(xv.min()), abs(xv.max()))
             effect = max(abs(polyval(b, span)), abs(polyval(b, -span)))
             if kind == "alpha" and tstat < significance:
                 r.applied = False
-                r.notes.append(f"not significant (t = {tstat:.1f} < {significance}; largest effect "
-                               f"{effect:.1f} Pa): not applied, as in Mallaun Sect. 4.2.2")
+                r.notes.append(
+                    f"not significant (t = {tstat:.1f} < {significance}; largest effect "
+                    f"{effect:.1f} Pa): not applied, as in Mallaun Sect. 4.2.2"
+                )
                 break
             r.applied = True
-            r.notes[:] = [f"{col} {xv.min():.1f}..{xv.max():.1f} deg; effect up to {effect:.1f} Pa; t = {tstat:.1f}"]
+            r.notes[:] = [
+                f"{col} {xv.min():.1f}..{xv.max():.1f} deg; effect up to {effect:.1f} Pa; t = {tstat:.1f}"
+            ]
             cur = replace_inst(cur, **{key: b})
             ends = np.array([polyval(b, -span), polyval(b, span)])
             if prev is not None and np.max(np.abs(ends - prev)) < 0.05:
@@ -709,8 +810,15 @@ def pressure_flow_angle_terms(flight: Flight, inst: Installation, *, significanc
 
 # --- step 4: sideslip gain (sidewash) ------------------------------------------------------------
 
-def reference_wind(flight: Flight, air: dict[str, np.ndarray], t_centre: float, half_window_s: float = 150.0,
-                   heading: float | None = None, tol_deg: float = 30.0) -> tuple[float, float, float, int]:
+
+def reference_wind(
+    flight: Flight,
+    air: dict[str, np.ndarray],
+    t_centre: float,
+    half_window_s: float = 150.0,
+    heading: float | None = None,
+    tol_deg: float = 30.0,
+) -> tuple[float, float, float, int]:
     """Mean wind (NED, m/s) of the straight-and-level flight within +-half_window_s (5-min mean),
     on the same heading (within tol_deg) when `heading` (rad) is given, so that a heading-dependent
     error of the not yet calibrated wind cancels. Returns (n, e, d, number of samples)."""
@@ -747,6 +855,7 @@ def sideslip_gain(flight: Flight, inst: Installation) -> StepResult:
 
     def head(a: int, b: int) -> float:
         return float(np.angle(np.mean(np.exp(1j * hdg[a:b]))))
+
     pts = []
     for iv in steps:
         a, b = index_range(flight.t, iv)
@@ -768,8 +877,13 @@ def sideslip_gain(flight: Flight, inst: Installation) -> StepResult:
         wn, we, wd, _ = reference_wind(flight, air, 0.5 * (iv.t_start + iv.t_end), heading=head(a, b))
         ux, uy, _ = _body_air_slice(flight, air, sl, (wn, we, wd))
         g = good[sl]
-        pts.append((float(np.mean(np.asarray(air["beta_i"])[sl][g])),
-                    math.degrees(math.atan2(float(np.mean(uy[g])), float(np.mean(ux[g])))), iv))
+        pts.append(
+            (
+                float(np.mean(np.asarray(air["beta_i"])[sl][g])),
+                math.degrees(math.atan2(float(np.mean(uy[g])), float(np.mean(ux[g])))),
+                iv,
+            )
+        )
     bi = np.array([p[0] for p in pts])
     br = np.array([p[1] for p in pts])
     if np.ptp(bi) < 4.0:
@@ -783,22 +897,34 @@ def sideslip_gain(flight: Flight, inst: Installation) -> StepResult:
     res.ok = True
     res.applied = True
     res.found = {"beta_gain": float(coef[0]), "beta_offset_deg": float(coef[1])}
-    res.sigma = {"beta_gain": float(math.sqrt(cov[0, 0])), "beta_offset_deg": float(math.sqrt(cov[1, 1])),
-                 "point_residual_deg": s, "dof": dof}
+    res.sigma = {
+        "beta_gain": float(math.sqrt(cov[0, 0])),
+        "beta_offset_deg": float(math.sqrt(cov[1, 1])),
+        "point_residual_deg": s,
+        "dof": dof,
+    }
     res.n_points = len(pts)
     res.intervals = steps
-    res.notes.append(f"beta_i {bi.min():.1f}..{bi.max():.1f} deg; reference wind: mean of the level "
-                     "flight within +-150 s on the same heading; the offset is refined by the eta_b "
-                     "step (Sect. 2.2)")
-    res.points = {"beta_i": bi, "beta_ref": br, "residual": resid,
-                  "is_level": np.array([p[2].label == "straight_level" for p in pts])}
+    res.notes.append(
+        f"beta_i {bi.min():.1f}..{bi.max():.1f} deg; reference wind: mean of the level "
+        "flight within +-150 s on the same heading; the offset is refined by the eta_b "
+        "step (Sect. 2.2)"
+    )
+    res.points = {
+        "beta_i": bi,
+        "beta_ref": br,
+        "residual": resid,
+        "is_level": np.array([p[2].label == "straight_level" for p in pts]),
+    }
     return res
 
 
-def _body_air_slice(flight: Flight, air: dict[str, np.ndarray], sl: slice,
-                    wind_ref: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _body_air_slice(
+    flight: Flight, air: dict[str, np.ndarray], sl: slice, wind_ref: tuple[float, float, float]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     a = flight.aligned
     from wind_node.physics.frames import ned_to_body
+
     dn = np.asarray(air["v"])[sl] - wind_ref[0]
     de = np.asarray(air["u"])[sl] - wind_ref[1]
     dd = -np.asarray(air["w"])[sl] - wind_ref[2]
@@ -808,11 +934,19 @@ def _body_air_slice(flight: Flight, air: dict[str, np.ndarray], sl: slice,
 
 # --- step 5: flow angle offsets eps_b, eta_b ------------------------------------------------------
 
-def flow_angle_offsets(flight: Flight, inst: Installation, *, iterations: int = 4, turn_roll_deg: float = 10.0,
-                       tol_deg: float = 1e-4) -> tuple[StepResult, Installation]:
+
+def flow_angle_offsets(
+    flight: Flight,
+    inst: Installation,
+    *,
+    iterations: int = 4,
+    turn_roll_deg: float = 10.0,
+    tol_deg: float = 1e-4,
+) -> tuple[StepResult, Installation]:
     """eps_b from <w> = 0 on straight legs, eta_b from Cov(w, sin phi) = 0 in turns (Eqs. 7-10)."""
-    res = StepResult("flow_angle_offsets", "dlr",
-                     "Flow angle offsets eps_b, eta_b (Mallaun Sect. 2.2, Eqs. 7-10)")
+    res = StepResult(
+        "flow_angle_offsets", "dlr", "Flow angle offsets eps_b, eta_b (Mallaun Sect. 2.2, Eqs. 7-10)"
+    )
     res.before = {"alpha_offset_deg": inst.alpha_offset_deg, "beta_offset_deg": inst.beta_offset_deg}
     straight = flight.mask("straight_level", "tower_flyby", "speed_change")
     roll = np.asarray(flight.aligned["roll"])
@@ -839,7 +973,7 @@ def flow_angle_offsets(flight: Flight, inst: Installation, *, iterations: int = 
 
     cur = inst
     history = []
-    for it in range(iterations):
+    for _it in range(iterations):
         good, w, dwe, dwh = run(cur)
         d_eta = 0.0
         if do_eta:
@@ -858,6 +992,7 @@ def flow_angle_offsets(flight: Flight, inst: Installation, *, iterations: int = 
     def pos(iv: Interval) -> slice:  # the interval's samples in the subset
         a, b = index_range(flight.t, iv)
         return slice(*np.searchsorted(idx, [a, b]))
+
     # sigma of eps_b: scatter of the per-leg estimates over the number of legs
     eps_legs = []
     for iv in legs:
@@ -866,8 +1001,11 @@ def flow_angle_offsets(flight: Flight, inst: Installation, *, iterations: int = 
         if g.sum() > flight.n(5.0):
             eps_legs.append(cur.alpha_offset_deg - np.mean(w[sl][g]) / np.mean(dwe[sl][g]) / DEG)
     eps_legs = np.array(eps_legs)
-    sig_eps = float(np.std(eps_legs, ddof=1) / math.sqrt(eps_legs.size)) * t_widen(eps_legs.size - 1) \
-        if eps_legs.size > 2 else float("nan")
+    sig_eps = (
+        float(np.std(eps_legs, ddof=1) / math.sqrt(eps_legs.size)) * t_widen(eps_legs.size - 1)
+        if eps_legs.size > 2
+        else float("nan")
+    )
     sig_eta = float("nan")
     eta_jack = []
     if do_eta:
@@ -892,8 +1030,7 @@ def flow_angle_offsets(flight: Flight, inst: Installation, *, iterations: int = 
             ej = np.array(eta_jack)
             a = np.array(weights)
             nu = min(float(a.sum() ** 2 / np.sum(a * a)) if np.sum(a * a) > 0 else 1.0, ej.size - 1.0)
-            sig_eta = float(math.sqrt((ej.size - 1) / ej.size * np.sum((ej - ej.mean()) ** 2))) \
-                * t_widen(nu)
+            sig_eta = float(math.sqrt((ej.size - 1) / ej.size * np.sum((ej - ej.mean()) ** 2))) * t_widen(nu)
             res.info["eta_dof"] = nu
     res.ok = True
     res.applied = True
@@ -905,26 +1042,34 @@ def flow_angle_offsets(flight: Flight, inst: Installation, *, iterations: int = 
     res.n_points = int((st_s & good).sum() + (tu_s & good).sum())
     res.n_samples = res.n_points
     res.intervals = legs + tlist
-    res.notes.append(f"{len(history)} iterations; last changes d_eps {history[-1][2]:+.5f} deg, "
-                     f"d_eta {history[-1][3]:+.5f} deg; {len(legs)} straight legs, {len(tlist)} turns")
+    res.notes.append(
+        f"{len(history)} iterations; last changes d_eps {history[-1][2]:+.5f} deg, "
+        f"d_eta {history[-1][3]:+.5f} deg; {len(legs)} straight legs, {len(tlist)} turns"
+    )
     m = tu_s & good
     step = max(1, int(m.sum() // 4000))
     # the indicated angles do not depend on the offsets: their means carry a gain's error into
     # the offset (alpha = g alpha_i + eps: d eps = -d g <alpha_i>), see calibrate()
     ind = flight.run_subset(cur, idx, "offsets", cache=False)
     ms, mt = st_s & good, tu_s & good
-    res.points = {"mean_alpha_i_straight": float(np.mean(np.asarray(ind["alpha_i"])[ms])),
-                  "mean_beta_i_turns": float(np.mean(np.asarray(ind["beta_i"])[mt])) if mt.any() else 0.0,
-                  "eps_legs": eps_legs, "eta_jackknife": np.array(eta_jack),
-                  "turn_sin_roll": sin_s[m][::step], "turn_w": w[m][::step],
-                  "history": np.array(history)}
+    res.points = {
+        "mean_alpha_i_straight": float(np.mean(np.asarray(ind["alpha_i"])[ms])),
+        "mean_beta_i_turns": float(np.mean(np.asarray(ind["beta_i"])[mt])) if mt.any() else 0.0,
+        "eps_legs": eps_legs,
+        "eta_jackknife": np.array(eta_jack),
+        "turn_sin_roll": sin_s[m][::step],
+        "turn_w": w[m][::step],
+        "history": np.array(history),
+    }
     return res, cur
 
 
 # --- the whole DLR sequence -----------------------------------------------------------------------
 
-def calibrate(flight: Flight, inst: Installation,
-              progress: Callable[[str], object] | None = None) -> tuple[Installation, list[StepResult]]:
+
+def calibrate(
+    flight: Flight, inst: Installation, progress: Callable[[str], object] | None = None
+) -> tuple[Installation, list[StepResult]]:
     """Run the DLR steps in order; returns (fitted installation, [StepResult, ...]).
 
     A refused step leaves its parameters as they were; later steps go on with them.
@@ -941,7 +1086,9 @@ def calibrate(flight: Flight, inst: Installation,
     r2 = attack_gain(flight, cur)
     results.append(r2)
     if r2.ok:
-        cur = replace_inst(cur, alpha_gain=r2.found["alpha_gain"], alpha_offset_deg=r2.found["alpha_offset_deg"])
+        cur = replace_inst(
+            cur, alpha_gain=r2.found["alpha_gain"], alpha_offset_deg=r2.found["alpha_offset_deg"]
+        )
     say("DLR 3/5: flow-angle dependence of the static pressure")
     rb, ra, cur3 = pressure_flow_angle_terms(flight, cur)
     results += [rb, ra]
@@ -982,6 +1129,7 @@ def reverse_heading_level(flight: Flight, inst: Installation, step: StepResult) 
     applied.
     """
     from wind_node.analysis.calibration.checks import reverse_heading_consistency
+
     air = flight.run(inst)
     # TAS per Pa of level, by the estimator itself (q_c, p_s, Mach and T_s all move with it)
     c = list(inst.static_error_poly)
@@ -1004,9 +1152,11 @@ def reverse_heading_level(flight: Flight, inst: Installation, step: StepResult) 
     d = np.array(d)
     sig = float(np.std(d, ddof=1) / math.sqrt(d.size)) * t_widen(d.size - 1)
     step.info["reverse_heading_level_pa"] = [float(d.mean()), sig, int(d.size)]
-    step.notes.append(f"check, not applied: {d.size} reverse-heading pairs say the kept level is "
-                      f"{-d.mean():+.0f} +- {sig:.0f} Pa off (a correction of {d.mean():+.0f} Pa), if "
-                      "the wind was steady over each pair; a pressure reference would determine it")
+    step.notes.append(
+        f"check, not applied: {d.size} reverse-heading pairs say the kept level is "
+        f"{-d.mean():+.0f} +- {sig:.0f} Pa off (a correction of {d.mean():+.0f} Pa), if "
+        "the wind was steady over each pair; a pressure reference would determine it"
+    )
 
 
 def add_gain_sigma(r5: StepResult, r_alpha_gain: StepResult | None, r_beta_gain: StepResult | None) -> None:
@@ -1017,8 +1167,10 @@ def add_gain_sigma(r5: StepResult, r_alpha_gain: StepResult | None, r_beta_gain:
     in the turns); the scatter of the legs alone does not contain this common error.
     """
     p = r5.points
-    for key, r, gk, mk in (("alpha_offset_deg", r_alpha_gain, "alpha_gain", "mean_alpha_i_straight"),
-                           ("beta_offset_deg", r_beta_gain, "beta_gain", "mean_beta_i_turns")):
+    for key, r, gk, mk in (
+        ("alpha_offset_deg", r_alpha_gain, "alpha_gain", "mean_alpha_i_straight"),
+        ("beta_offset_deg", r_beta_gain, "beta_gain", "mean_beta_i_turns"),
+    ):
         s0 = r5.sigma.get(key)
         if s0 is None or r is None or not math.isfinite(r.sigma.get(gk, float("nan"))):
             continue

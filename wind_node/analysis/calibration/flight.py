@@ -7,6 +7,7 @@ only some samples runs the estimator on those, which gives the same values, samp
 Only ``pressure_delay_s`` and ``heading_offset_deg`` change the alignment, so a trial that changes
 them re-aligns.
 """
+
 from __future__ import annotations
 
 import math
@@ -18,13 +19,19 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
+from wind_node.analysis.calibration import manoeuvres
+from wind_node.analysis.calibration.common import (
+    DEG,
+    G0,
+    CalibrationError,
+    Interval,
+    interval_mask,
+    sample_period,
+)
 from wind_node.physics import airdata, estimator
 from wind_node.physics.constants import R_DRY
 from wind_node.physics.frames import body_to_ned, ned_to_body
 from wind_node.physics.limits import in_range, value_in_range
-
-from wind_node.analysis.calibration import manoeuvres
-from wind_node.analysis.calibration.common import CalibrationError, DEG, G0, Interval, interval_mask, sample_period
 
 if TYPE_CHECKING:
     from wind_node.physics.installation import Installation
@@ -45,8 +52,9 @@ class PressureReference:
     kind = "ground"
 
     def __post_init__(self) -> None:
-        if not all(math.isfinite(float(x)) for x in (self.p0, self.h0)) or \
-                (self.T0 is not None and not math.isfinite(float(self.T0))):
+        if not all(math.isfinite(float(x)) for x in (self.p0, self.h0)) or (
+            self.T0 is not None and not math.isfinite(float(self.T0))
+        ):
             raise CalibrationError("ground reference pressure, altitude and temperature must be finite")
         if not value_in_range("p_ref", self.p0):
             raise CalibrationError(f"ground reference pressure {self.p0} Pa outside 300..1100 hPa")
@@ -77,8 +85,9 @@ class StaticPressureSeries:
 
     kind = "series"
 
-    def __init__(self, t: npt.ArrayLike, p: npt.ArrayLike, dz_m: float = 0.0,
-                 name: str = REFERENCE_TOPIC) -> None:
+    def __init__(
+        self, t: npt.ArrayLike, p: npt.ArrayLike, dz_m: float = 0.0, name: str = REFERENCE_TOPIC
+    ) -> None:
         t = np.asarray(t, dtype=float).ravel()
         p = np.asarray(p, dtype=float).ravel()
         if t.shape != p.shape:
@@ -89,8 +98,10 @@ class StaticPressureSeries:
         self.rejected = int(np.count_nonzero(~ok))
         t, p = t[ok], p[ok]
         if t.size < 2:
-            raise CalibrationError(f"{name}: fewer than 2 usable reference pressures "
-                                   f"({self.rejected} rejected as not finite or outside 300..1100 hPa)")
+            raise CalibrationError(
+                f"{name}: fewer than 2 usable reference pressures "
+                f"({self.rejected} rejected as not finite or outside 300..1100 hPa)"
+            )
         o = np.argsort(t, kind="stable")
         self.t, self.p = t[o], p[o]
         self.dz_m = float(dz_m)
@@ -98,8 +109,10 @@ class StaticPressureSeries:
 
     def describe(self) -> str:
         extra = f", {self.rejected} samples rejected" if self.rejected else ""
-        return (f"reference static pressure {self.name} ({self.t.size} samples, height offset "
-                f"{self.dz_m:+.1f} m{extra})")
+        return (
+            f"reference static pressure {self.name} ({self.t.size} samples, height offset "
+            f"{self.dz_m:+.1f} m{extra})"
+        )
 
     def at_probe(self, t: npt.ArrayLike, h: np.ndarray, Tv: np.ndarray) -> np.ndarray:
         """The reference reduced to the probe's height (Pa); NaN where it has a gap."""
@@ -118,11 +131,15 @@ class Flight:
     CACHE_FULL = 1  # whole-flight estimator outputs kept besides the start installation's
     CACHE_SUBSET = 1
 
-    def __init__(self, aligned: dict[str, np.ndarray], inst: Installation,
-                 intervals: Iterable[Interval] | None = None,
-                 reference: PressureReference | StaticPressureSeries | None = None,
-                 detection: manoeuvres.DetectionParams = manoeuvres.DetectionParams(),
-                 streams: dict[str, dict[str, np.ndarray]] | None = None) -> None:
+    def __init__(
+        self,
+        aligned: dict[str, np.ndarray],
+        inst: Installation,
+        intervals: Iterable[Interval] | None = None,
+        reference: PressureReference | StaticPressureSeries | None = None,
+        detection: manoeuvres.DetectionParams = manoeuvres.DetectionParams(),
+        streams: dict[str, dict[str, np.ndarray]] | None = None,
+    ) -> None:
         self.streams = streams
         self.aligned = aligned
         self.t = np.asarray(aligned["t"], dtype=float)
@@ -141,8 +158,9 @@ class Flight:
         if not np.isfinite(air["tas"]).any():
             raise CalibrationError("no valid air data in the recording (all samples flagged)")
         if intervals is None:
-            intervals = manoeuvres.detect(aligned, air, ground_altitude=getattr(reference, "h0", None),
-                                          params=detection)
+            intervals = manoeuvres.detect(
+                aligned, air, ground_altitude=getattr(reference, "h0", None), params=detection
+            )
             self.detected = True
         else:
             intervals = manoeuvres.annotate(list(intervals), aligned, air)
@@ -153,8 +171,7 @@ class Flight:
         self.sequences = manoeuvres.stabilised_sequences(self.t, intervals)
 
     @classmethod
-    def from_streams(cls, streams: dict[str, dict[str, np.ndarray]], inst: Installation,
-                     **kw: Any) -> Flight:
+    def from_streams(cls, streams: dict[str, dict[str, np.ndarray]], inst: Installation, **kw: Any) -> Flight:
         return cls(estimator.align(streams, inst), inst, streams=streams, **kw)
 
     # -- estimator -----------------------------------------------------------------------------
@@ -205,17 +222,19 @@ class Flight:
         """Position of an interval in ``self.intervals`` (-1 if it is not one of them)."""
         return self._leg_ids.get(id(iv), -1)
 
-    def subset(self, idx: np.ndarray,
-               aligned: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+    def subset(self, idx: np.ndarray, aligned: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
         """The aligned columns at sample indices `idx` (the estimator works sample by sample, so
         ``estimate_aligned(flight.subset(idx), inst)`` equals ``flight.run(inst)`` at idx)."""
         a = self.aligned if aligned is None else aligned
         n = self.t.size
-        return {k: (v[idx] if isinstance(v, np.ndarray) and v.ndim == 1 and v.size == n else v)
-                for k, v in a.items()}
+        return {
+            k: (v[idx] if isinstance(v, np.ndarray) and v.ndim == 1 and v.size == n else v)
+            for k, v in a.items()
+        }
 
-    def run_subset(self, inst: Installation, idx: np.ndarray, key: str,
-                   cache: bool = True) -> dict[str, np.ndarray]:
+    def run_subset(
+        self, inst: Installation, idx: np.ndarray, key: str, cache: bool = True
+    ) -> dict[str, np.ndarray]:
         """Estimator outputs at the sample indices `idx` only; `key` names the subset for the cache
         (``cache=False``: a trial that will not come again, kept out of memory)."""
         ck = (key, inst)
@@ -224,8 +243,10 @@ class Flight:
             return self._cache[ck]
         if inst in self._cache:  # the whole flight is there already
             full = self._cache[inst]
-            air = {k: (v[idx] if isinstance(v, np.ndarray) and v.ndim == 1 and v.size == self.t.size
-                       else v) for k, v in full.items()}
+            air = {
+                k: (v[idx] if isinstance(v, np.ndarray) and v.ndim == 1 and v.size == self.t.size else v)
+                for k, v in full.items()
+            }
         else:
             aligned = self._aligned_for(inst)
             air = estimator.estimate_aligned(self.subset(idx, aligned), inst)
@@ -262,8 +283,9 @@ class Flight:
     def wind_ned(self, air: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return np.asarray(air["v"]), np.asarray(air["u"]), -np.asarray(air["w"])
 
-    def body_air_from_wind(self, air: dict[str, np.ndarray], wind_ref_ned: tuple[float, float, float],
-                           inst: Installation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def body_air_from_wind(
+        self, air: dict[str, np.ndarray], wind_ref_ned: tuple[float, float, float], inst: Installation
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Aircraft velocity relative to the air (FRD) that a reference wind implies (Mallaun Eq. 15).
 
         ua = R^T (gs - wind) + omega x L, computed from the estimate by replacing its wind.
@@ -289,6 +311,7 @@ def _warm_kernel(n: int) -> None:
     if n < KERNEL_MIN_SAMPLES:
         return
     from wind_node.physics import kernel
+
     if not kernel.available() or kernel.is_warm():
         return
     try:
@@ -297,8 +320,7 @@ def _warm_kernel(n: int) -> None:
         kernel.disable(f"{type(exc).__name__}: {exc}".splitlines()[0])
 
 
-def dw_d_offsets(air: dict[str, np.ndarray],
-                 aligned: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+def dw_d_offsets(air: dict[str, np.ndarray], aligned: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """(dw/d eps_b, dw/d eta_b), m/s per rad (Mallaun Eqs. A4, A5)."""
     al, be = np.asarray(air["alpha"]), np.asarray(air["beta"])
     tas = np.asarray(air["tas"])
@@ -314,4 +336,14 @@ def valid(air: dict[str, np.ndarray]) -> np.ndarray:
     return (np.asarray(air["flags"]) & estimator.NAN_BITS) == 0
 
 
-__all__ = ["Flight", "PressureReference", "StaticPressureSeries", "REFERENCE_TOPIC", "dw_d_offsets", "valid", "Interval", "DEG", "G0"]
+__all__ = [
+    "Flight",
+    "PressureReference",
+    "StaticPressureSeries",
+    "REFERENCE_TOPIC",
+    "dw_d_offsets",
+    "valid",
+    "Interval",
+    "DEG",
+    "G0",
+]

@@ -17,6 +17,7 @@ hydrostatic pressure reference (Mallaun Eq. 12) taken at the start stays valid.
 
 Intervals may also be given by the user (:func:`load_intervals`); they replace detection.
 """
+
 from __future__ import annotations
 
 import json
@@ -26,11 +27,29 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wind_node.analysis.calibration.common import (DEG, CalibrationError, Interval, close_gaps, runs, running_mean, running_std,
-                     sample_period, unwrap_heading, wrap_pi)
+from wind_node.analysis.calibration.common import (
+    DEG,
+    CalibrationError,
+    Interval,
+    close_gaps,
+    running_mean,
+    running_std,
+    runs,
+    sample_period,
+    unwrap_heading,
+    wrap_pi,
+)
 
-LABELS = ("straight_level", "turn_left", "turn_right", "pitch_oscillation", "yaw_oscillation",
-          "sideslip_step", "speed_change", "tower_flyby")
+LABELS = (
+    "straight_level",
+    "turn_left",
+    "turn_right",
+    "pitch_oscillation",
+    "yaw_oscillation",
+    "sideslip_step",
+    "speed_change",
+    "tower_flyby",
+)
 
 
 @dataclass(frozen=True)
@@ -68,9 +87,13 @@ def _n(seconds: float, dt: float) -> int:
     return max(int(round(seconds / dt)), 1)
 
 
-def detect(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray], *,
-           ground_altitude: float | None = None,
-           params: DetectionParams = DetectionParams()) -> list[Interval]:
+def detect(
+    aligned: dict[str, np.ndarray],
+    air: dict[str, np.ndarray],
+    *,
+    ground_altitude: float | None = None,
+    params: DetectionParams = DetectionParams(),
+) -> list[Interval]:
     """Labelled manoeuvre intervals, sorted by start time.
 
     aligned: the estimator's aligned columns (t, roll, pitch, heading rad; v_d m/s; alt m).
@@ -100,9 +123,9 @@ def detect(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray], *,
     nh = _n(P.osc_highpass_s, dt)
     nw = _n(P.osc_window_s, dt)
     pitch_hp = (pitch - running_mean(pitch, nh)) / DEG
-    pitch_rms = np.sqrt(running_mean(pitch_hp ** 2, nw))
+    pitch_rms = np.sqrt(running_mean(pitch_hp**2, nw))
     beta_hp = beta_i - running_mean(beta_i, nh)
-    beta_rms = np.sqrt(running_mean(beta_hp ** 2, nw))
+    beta_rms = np.sqrt(running_mean(beta_hp**2, nw))
     ns = _n(P.step_window_s, dt)
     beta_m = running_mean(beta_i, ns)
     beta_sd = running_std(beta_i, ns)
@@ -114,8 +137,12 @@ def detect(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray], *,
     acc_turb = float(np.nanmedian(np.abs(acc[wings]))) if wings.any() else 0.0
     level_acc = max(P.level_accel, 3.0 * acc_turb)
     speed_acc = max(P.speed_accel, 5.0 * acc_turb)
-    calm = wings & (np.abs(vz_s) < P.level_vz) & (pitch_rms < 0.5 * P.pitch_osc_rms_deg) \
+    calm = (
+        wings
+        & (np.abs(vz_s) < P.level_vz)
+        & (pitch_rms < 0.5 * P.pitch_osc_rms_deg)
         & (beta_rms < max(0.5 * P.yaw_osc_rms_deg, 1.5 * turb))
+    )
     base = np.nanmedian(beta_m[calm]) if calm.any() else np.nanmedian(beta_m)
     if not np.isfinite(base):
         base = 0.0
@@ -139,8 +166,12 @@ def detect(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray], *,
     posc = add(posc, "pitch_oscillation", P.osc_min_s, 3.0)
     # steps: plateaus of constant beta_i away from the level baseline (before the yaw oscillation,
     # whose high-passed rms the steps would also raise)
-    step = (np.abs(beta_m - base) > max(P.step_beta_deg, 3.0 * turb)) & (beta_sd < max(P.step_std_deg, 1.5 * turb)) & not_turn \
+    step = (
+        (np.abs(beta_m - base) > max(P.step_beta_deg, 3.0 * turb))
+        & (beta_sd < max(P.step_std_deg, 1.5 * turb))
+        & not_turn
         & ~_dilate(posc, _n(2.0, dt))
+    )
     step = close_gaps(step, _n(0.3, dt))
     step_runs = runs(step, _n(P.step_min_s, dt))
     step = np.zeros(N, bool)
@@ -154,21 +185,28 @@ def detect(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray], *,
     add(step, "sideslip_step", P.step_min_s, 0.3)
     for iv in out[step_iv_start:]:
         a, b = np.searchsorted(t, [iv.t_start, iv.t_end])
-        iv.info["beta_i_deg"] = float(np.nanmean(beta_i[a:b + 1]))
+        iv.info["beta_i_deg"] = float(np.nanmean(beta_i[a : b + 1]))
     stepm = _dilate(step, _n(3.0, dt))
     speed = (np.abs(acc) > speed_acc) & not_turn & ~posc & ~yosc & (np.abs(vz_s) < 3 * P.level_vz)
     add(speed, "speed_change", P.speed_min_s, 1.0)
 
-    level = calm & (np.abs(acc) < level_acc) & (np.abs(beta_m - base) < max(0.5 * P.step_beta_deg, 2.0 * turb)) \
+    level = (
+        calm
+        & (np.abs(acc) < level_acc)
+        & (np.abs(beta_m - base) < max(0.5 * P.step_beta_deg, 2.0 * turb))
         & ~_dilate(posc | yosc | stepm | turn, _n(3.0, dt))
+    )
     lev_start = len(out)
     add(level, "straight_level", P.level_min_s, 3.0)
     for iv in out[lev_start:]:
         a, b = np.searchsorted(t, [iv.t_start, iv.t_end])
         sl = slice(a, b + 1)
         h = np.angle(np.mean(np.exp(1j * np.asarray(aligned["heading"])[sl])))
-        iv.info.update(heading_deg=float(np.degrees(h) % 360.0), tas=float(np.nanmean(tas[sl])),
-                       alt=float(np.nanmean(alt[sl])))
+        iv.info.update(
+            heading_deg=float(np.degrees(h) % 360.0),
+            tas=float(np.nanmean(tas[sl])),
+            alt=float(np.nanmean(alt[sl])),
+        )
         if ground_altitude is not None and iv.info["alt"] - ground_altitude < P.flyby_height_m:
             iv.label = "tower_flyby"
     out.sort(key=lambda iv: iv.t_start)
@@ -181,15 +219,17 @@ def _dilate(mask: np.ndarray, n: int) -> np.ndarray:
     return running_mean(np.asarray(mask, float), 2 * n + 1) > 0
 
 
-def reverse_heading_pairs(intervals: Iterable[Interval],
-                          params: DetectionParams = DetectionParams()) -> list[tuple[Interval, Interval]]:
+def reverse_heading_pairs(
+    intervals: Iterable[Interval], params: DetectionParams = DetectionParams()
+) -> list[tuple[Interval, Interval]]:
     """Pairs (a, b) of straight-and-level legs on opposite headings at like speed and height.
 
     Each leg is used once; pairs are formed greedily with the nearest later leg.
     """
     P = params
-    legs = [iv for iv in intervals if iv.label in ("straight_level", "tower_flyby")
-            and "heading_deg" in iv.info]
+    legs = [
+        iv for iv in intervals if iv.label in ("straight_level", "tower_flyby") and "heading_deg" in iv.info
+    ]
     legs = [iv for iv in legs if iv.duration >= P.pair_min_s]
     cand = []
     for i, a in enumerate(legs):
@@ -199,8 +239,11 @@ def reverse_heading_pairs(intervals: Iterable[Interval],
             if gap > P.reverse_max_gap_s:
                 continue
             dh = abs(float(wrap_pi(math.radians(b.info["heading_deg"] - a.info["heading_deg"] - 180.0))))
-            if dh < math.radians(P.reverse_tol_deg) and abs(b.info["tas"] - a.info["tas"]) < P.reverse_dtas \
-                    and abs(b.info["alt"] - a.info["alt"]) < P.reverse_dalt:
+            if (
+                dh < math.radians(P.reverse_tol_deg)
+                and abs(b.info["tas"] - a.info["tas"]) < P.reverse_dtas
+                and abs(b.info["alt"] - a.info["alt"]) < P.reverse_dalt
+            ):
                 cand.append((gap, i, j))
     # the closest pairs first; each leg once
     used = set()
@@ -214,8 +257,9 @@ def reverse_heading_pairs(intervals: Iterable[Interval],
     return pairs
 
 
-def stabilised_sequences(t: np.ndarray, intervals: Iterable[Interval],
-                         max_gap_s: float = 60.0) -> list[list[Interval]]:
+def stabilised_sequences(
+    t: np.ndarray, intervals: Iterable[Interval], max_gap_s: float = 60.0
+) -> list[list[Interval]]:
     """Stretches between turns: lists of non-turn intervals with gaps below max_gap_s.
 
     Within one sequence the hydrostatic reference (Eq. 12) is taken at the first straight-level
@@ -242,6 +286,7 @@ def load_intervals(path: str) -> list[Interval]:
 
     A value that is not a file and starts with ``[`` or ``{`` is taken as the list itself."""
     import os
+
     if not os.path.exists(path) and path.lstrip().startswith(("[", "{")):
         text, path = path, "--intervals"
     else:
@@ -256,6 +301,7 @@ def load_intervals(path: str) -> list[Interval]:
         data = json.loads(text)
     except ValueError:
         import yaml
+
         try:
             data = yaml.safe_load(text)
         except yaml.YAMLError as e:
@@ -265,8 +311,10 @@ def load_intervals(path: str) -> list[Interval]:
     if not isinstance(data, list):
         raise CalibrationError(f"intervals file {path} must hold a list of intervals")
     if not data:
-        raise CalibrationError(f"intervals file {path} holds no intervals (an empty list): give at "
-                               "least one {label, t_start, t_end}, or leave out --intervals to detect them")
+        raise CalibrationError(
+            f"intervals file {path} holds no intervals (an empty list): give at "
+            "least one {label, t_start, t_end}, or leave out --intervals to detect them"
+        )
     out = []
     for k, d in enumerate(data):
         try:
@@ -278,8 +326,9 @@ def load_intervals(path: str) -> list[Interval]:
             raise CalibrationError(f"interval {k} in {path}: needs label, t_start, t_end") from None
         label = normalise_label(str(label))
         if label not in LABELS:
-            raise CalibrationError(f"interval {k} in {path}: unknown label {label!r} "
-                                   f"(one of {', '.join(LABELS)})")
+            raise CalibrationError(
+                f"interval {k} in {path}: unknown label {label!r} " f"(one of {', '.join(LABELS)})"
+            )
         if not (math.isfinite(a) and math.isfinite(b)):
             raise CalibrationError(f"interval {k} in {path}: t_start and t_end must be finite numbers")
         if not b > a:
@@ -288,12 +337,24 @@ def load_intervals(path: str) -> list[Interval]:
     return sorted(out, key=lambda iv: iv.t_start)
 
 
-_ALIASES = {"level": "straight_level", "straight": "straight_level", "straight_and_level": "straight_level",
-            "reverse_heading": "straight_level", "porpoise": "pitch_oscillation",
-            "pitch_osc": "pitch_oscillation", "yaw_osc": "yaw_oscillation", "yawing": "yaw_oscillation",
-            "sideslip": "sideslip_step", "steady_sideslip": "sideslip_step", "tower": "tower_flyby",
-            "tower_fly_by": "tower_flyby", "flyby": "tower_flyby", "acceleration": "speed_change",
-            "deceleration": "speed_change", "speed": "speed_change"}
+_ALIASES = {
+    "level": "straight_level",
+    "straight": "straight_level",
+    "straight_and_level": "straight_level",
+    "reverse_heading": "straight_level",
+    "porpoise": "pitch_oscillation",
+    "pitch_osc": "pitch_oscillation",
+    "yaw_osc": "yaw_oscillation",
+    "yawing": "yaw_oscillation",
+    "sideslip": "sideslip_step",
+    "steady_sideslip": "sideslip_step",
+    "tower": "tower_flyby",
+    "tower_fly_by": "tower_flyby",
+    "flyby": "tower_flyby",
+    "acceleration": "speed_change",
+    "deceleration": "speed_change",
+    "speed": "speed_change",
+}
 
 
 def normalise_label(label: str) -> str:
@@ -301,8 +362,9 @@ def normalise_label(label: str) -> str:
     return _ALIASES.get(s, s)
 
 
-def annotate(intervals: list[Interval], aligned: dict[str, np.ndarray],
-             air: dict[str, np.ndarray]) -> list[Interval]:
+def annotate(
+    intervals: list[Interval], aligned: dict[str, np.ndarray], air: dict[str, np.ndarray]
+) -> list[Interval]:
     """Fill heading/tas/alt/beta information of given intervals (for user-supplied ones)."""
     t = np.asarray(aligned["t"])
     for iv in intervals:

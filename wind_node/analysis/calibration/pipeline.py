@@ -4,6 +4,7 @@
 chosen method, every step's result, the quality checks before and after, and the uncertainty.
 No ROS, no files: the CLI (``cli.py``) reads the bag and writes the config and the report.
 """
+
 from __future__ import annotations
 
 import math
@@ -13,17 +14,22 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from wind_node.analysis.calibration import aventech, checks, dlr, uncertainty, und
+from wind_node.analysis.calibration.common import (
+    PARALLEL_MIN_SAMPLES,
+    CalibrationError,
+    Stopwatch,
+    can_fork,
+    index_range,
+    start_in_child,
+)
+from wind_node.analysis.calibration.flight import Flight, PressureReference
 from wind_node.physics import estimator
 
-from wind_node.analysis.calibration import aventech, checks, dlr, und, uncertainty
-from wind_node.analysis.calibration.common import PARALLEL_MIN_SAMPLES, CalibrationError, Stopwatch, can_fork, index_range, start_in_child
-from wind_node.analysis.calibration.flight import Flight, PressureReference
-
 if TYPE_CHECKING:
-    from wind_node.physics.installation import Installation
-
     from wind_node.analysis.calibration.common import Interval, StepResult
     from wind_node.analysis.calibration.flight import StaticPressureSeries
+    from wind_node.physics.installation import Installation
 
 METHODS = ("dlr", "und", "aventech")
 
@@ -50,20 +56,28 @@ class Outcome:
     def validity_lines(self) -> list[str]:
         """What the fitted static source error holds for and what it could not determine (for the
         written file's header and the terminal)."""
-        st = next((s for s in self.steps.get(self.method, []) if s.name == "static_source_error" and s.ok), None)
+        st = next(
+            (s for s in self.steps.get(self.method, []) if s.name == "static_source_error" and s.ok), None
+        )
         if st is None:
             return []
         lo, hi = st.info["valid_q_c_pa"]
-        out = [f"static_error_poly (degree {st.info['degree']}) valid for q_c {lo:.0f}..{hi:.0f} Pa "
-               "(the flown range); outside it an extrapolation"]
+        out = [
+            f"static_error_poly (degree {st.info['degree']}) valid for q_c {lo:.0f}..{hi:.0f} Pa "
+            "(the flown range); outside it an extrapolation"
+        ]
         if not st.info["level_determined"]:
-            out.append(f"its absolute level is NOT determined by this flight (no pressure reference): "
-                       f"dps = {st.found['dps_at_anchor_pa']:.1f} Pa at q_c = {st.info['anchor_q_c_pa']:.0f} Pa "
-                       "kept from the start file, the shape fitted relative to it")
+            out.append(
+                f"its absolute level is NOT determined by this flight (no pressure reference): "
+                f"dps = {st.found['dps_at_anchor_pa']:.1f} Pa at q_c = {st.info['anchor_q_c_pa']:.0f} Pa "
+                "kept from the start file, the shape fitted relative to it"
+            )
             rh = st.info.get("reverse_heading_level_pa")
             if rh:
-                out.append(f"check, not applied: {rh[2]} reverse-heading pairs say that level is "
-                           f"{-rh[0]:+.0f} +- {rh[1]:.0f} Pa off, if the wind was steady over each pair")
+                out.append(
+                    f"check, not applied: {rh[2]} reverse-heading pairs say that level is "
+                    f"{-rh[0]:+.0f} +- {rh[1]:.0f} Pa off, if the wind was steady over each pair"
+                )
         return out
 
     def summary_lines(self) -> list[str]:
@@ -88,45 +102,77 @@ def uncertainty_window(flight: Flight, max_s: float = 120.0) -> tuple[int, int] 
     return a, b
 
 
-def calibrate_streams(streams: dict[str, dict[str, np.ndarray]], inst: Installation, *,
-                      method: str = "dlr", intervals: Iterable[Interval] | None = None,
-                      reference: PressureReference | StaticPressureSeries | None = None,
-                      sigmas: uncertainty.InputSigmas | None = None, run_methods: Sequence[str] = METHODS,
-                      progress: Callable[[str], object] | None = None, do_checks: bool = True,
-                      do_uncertainty: bool = True) -> Outcome:
+def calibrate_streams(
+    streams: dict[str, dict[str, np.ndarray]],
+    inst: Installation,
+    *,
+    method: str = "dlr",
+    intervals: Iterable[Interval] | None = None,
+    reference: PressureReference | StaticPressureSeries | None = None,
+    sigmas: uncertainty.InputSigmas | None = None,
+    run_methods: Sequence[str] = METHODS,
+    progress: Callable[[str], object] | None = None,
+    do_checks: bool = True,
+    do_uncertainty: bool = True,
+) -> Outcome:
     """Calibrate a recording's streams starting from `inst`; returns an :class:`Outcome`."""
     if method not in METHODS:
         raise CalibrationError(f"method must be one of {', '.join(METHODS)}, not {method!r}")
     say = progress or (lambda m: None)
     sw = Stopwatch()
     with sw("total"):
-        out = _calibrate(streams, inst, sw, say, method, intervals, reference, sigmas, run_methods,
-                         do_checks, do_uncertainty)
+        out = _calibrate(
+            streams,
+            inst,
+            sw,
+            say,
+            method,
+            intervals,
+            reference,
+            sigmas,
+            run_methods,
+            do_checks,
+            do_uncertainty,
+        )
     out.timings, out.cpu_timings = sw.wall, sw.cpu
     return out
 
 
-def _calibrate(streams: dict[str, dict[str, np.ndarray]], inst: Installation, sw: Stopwatch,
-               say: Callable[[str], object], method: str, intervals: Iterable[Interval] | None,
-               reference: PressureReference | StaticPressureSeries | None,
-               sigmas: uncertainty.InputSigmas | None, run_methods: Sequence[str], do_checks: bool,
-               do_uncertainty: bool) -> Outcome:
+def _calibrate(
+    streams: dict[str, dict[str, np.ndarray]],
+    inst: Installation,
+    sw: Stopwatch,
+    say: Callable[[str], object],
+    method: str,
+    intervals: Iterable[Interval] | None,
+    reference: PressureReference | StaticPressureSeries | None,
+    sigmas: uncertainty.InputSigmas | None,
+    run_methods: Sequence[str],
+    do_checks: bool,
+    do_uncertainty: bool,
+) -> Outcome:
     with sw("detect"):
         say("aligning the streams and detecting the manoeuvres")
         flight = Flight.from_streams(streams, inst, intervals=intervals, reference=reference)
     counts = {}
     for iv in flight.intervals:
         counts[iv.label] = counts.get(iv.label, 0) + 1
-    say("found " + (", ".join(f"{n} {k}" for k, n in sorted(counts.items())) or "no manoeuvres")
-        + f", {len(flight.pairs)} reverse-heading pairs")
+    say(
+        "found "
+        + (", ".join(f"{n} {k}" for k, n in sorted(counts.items())) or "no manoeuvres")
+        + f", {len(flight.pairs)} reverse-heading pairs"
+    )
     out = Outcome(method=method, initial=inst, fitted=inst, flight=flight)
     order = list(dict.fromkeys([method] + [x for x in run_methods if x != method]))
     # the other methods in a forked child on the second core while this process runs the chosen
     # one and its checks: every method starts from the same flight and installation, so the
     # results are the same as one after the other
-    others = start_in_child(lambda: [_run_method(m, flight, inst, say) for m in order[1:]]) \
-        if len(order) > 1 and _can_fork(flight) else None
-    for m in (order if others is None else order[:1]):
+    others = (
+        start_in_child(lambda: [_run_method(m, flight, inst, say) for m in order[1:]])
+        if len(order) > 1 and _can_fork(flight)
+        else None
+    )
+    for m in order if others is None else order[:1]:
         _store(out, sw, _run_method(m, flight, inst, say))
     out.fitted = out.fitted_by[method]
     if do_checks:
@@ -155,15 +201,18 @@ def _calibrate(streams: dict[str, dict[str, np.ndarray]], inst: Installation, sw
 RUNNERS = {"dlr": dlr.calibrate, "und": und.calibrate, "aventech": aventech.calibrate}
 
 
-def _run_method(m: str, flight: Flight, inst: Installation, say: Callable[[str], object]
-                ) -> tuple[str, Installation, list[StepResult], float, float]:
+def _run_method(
+    m: str, flight: Flight, inst: Installation, say: Callable[[str], object]
+) -> tuple[str, Installation, list[StepResult], float, float]:
     """One method's steps: (method, fitted installation, steps, wall s, CPU s)."""
     import time
+
     w, c = time.perf_counter(), time.process_time()
     try:
         fit, steps = RUNNERS[m](flight, inst, progress=say)
     except (ValueError, np.linalg.LinAlgError) as exc:  # a method that cannot run at all
         from wind_node.analysis.calibration.common import StepResult
+
         steps = [StepResult(m, m, f"{m.upper()} calibration").refuse(str(exc).splitlines()[0])]
         fit = inst
     return m, fit, steps, time.perf_counter() - w, time.process_time() - c
@@ -182,30 +231,42 @@ def _can_fork(flight: Flight) -> bool:
     return flight.t.size >= PARALLEL_MIN_SAMPLES and can_fork()
 
 
-def _propagate(out: Outcome, streams: dict[str, dict[str, np.ndarray]], inst: Installation,
-               win: tuple[int, int]) -> None:
+def _propagate(
+    out: Outcome, streams: dict[str, dict[str, np.ndarray]], inst: Installation, win: tuple[int, int]
+) -> None:
     flight = out.flight
     a, b = win
-    aligned = flight.aligned if out.fitted.pressure_delay_s == inst.pressure_delay_s else \
-        estimator.align(streams, out.fitted)
-    sub = {k: (v[a:b] if isinstance(v, np.ndarray) and v.shape[:1] == flight.t.shape else v)
-           for k, v in aligned.items()}
+    aligned = (
+        flight.aligned
+        if out.fitted.pressure_delay_s == inst.pressure_delay_s
+        else estimator.align(streams, out.fitted)
+    )
+    sub = {
+        k: (v[a:b] if isinstance(v, np.ndarray) and v.shape[:1] == flight.t.shape else v)
+        for k, v in aligned.items()
+    }
     wn = uncertainty.white_noise_propagation(sub, out.fitted, out.sigmas)
     air = estimator.estimate_aligned(sub, out.fitted)
     an = uncertainty.analytic_sigmas(sub, air, out.fitted, out.sigmas)
-    out.uncertainty = {"white_noise": wn, "analytic": an, "t_start": float(flight.t[a]),
-                       "t_end": float(flight.t[b - 1]),
-                       "autocov_w": uncertainty.autocovariance(air["w"], 30)}
+    out.uncertainty = {
+        "white_noise": wn,
+        "analytic": an,
+        "t_start": float(flight.t[a]),
+        "t_end": float(flight.t[b - 1]),
+        "autocov_w": uncertainty.autocovariance(air["w"], 30),
+    }
     rng = np.random.default_rng(7)
-    pert = estimator.estimate_aligned(uncertainty.perturb(sub, air, out.fitted, out.sigmas,
-                                                           uncertainty.SOURCES, rng), out.fitted)
+    pert = estimator.estimate_aligned(
+        uncertainty.perturb(sub, air, out.fitted, out.sigmas, uncertainty.SOURCES, rng), out.fitted
+    )
     out.uncertainty["autocov_w_noisy"] = uncertainty.autocovariance(pert["w"], 30)
     out.uncertainty["series"] = {"t": sub["t"], "w": air["w"], "w_noisy": pert["w"]}
     out.uncertainty_window = (float(flight.t[a]), float(flight.t[b - 1]))
 
 
-def sigmas_from_steps(steps: Iterable[StepResult],
-                      base: uncertainty.InputSigmas | None = None) -> uncertainty.InputSigmas:
+def sigmas_from_steps(
+    steps: Iterable[StepResult], base: uncertainty.InputSigmas | None = None
+) -> uncertainty.InputSigmas:
     """Input sigmas with the calibration terms of this flight where they are larger than Table 3's.
 
     The in-flight calibration uncertainties (eps_b, eta_b, beta gain) come from the fit's own

@@ -1,5 +1,6 @@
 """The recording a calibration reads: its input topics as streams, and the reference static
 pressure topic (a trailing cone) when it has one."""
+
 from __future__ import annotations
 
 import os
@@ -10,10 +11,14 @@ from wind_node.analysis.calibration.common import CalibrationError, can_fork, st
 from wind_node.analysis.calibration.flight import PressureReference, StaticPressureSeries
 
 
-def read_calibration_streams(bag: str, ref: PressureReference | None, ref_topic: str,
-                             reference_dz: float, use_topic: bool = True, topic_given: bool = False
-                             ) -> tuple[dict[str, dict[str, np.ndarray]],
-                                        PressureReference | StaticPressureSeries | None]:
+def read_calibration_streams(
+    bag: str,
+    ref: PressureReference | None,
+    ref_topic: str,
+    reference_dz: float,
+    use_topic: bool = True,
+    topic_given: bool = False,
+) -> tuple[dict[str, dict[str, np.ndarray]], PressureReference | StaticPressureSeries | None]:
     """(streams, pressure reference) of the recording ``bag``: the input topics' streams (checked:
     the ones a calibration needs, each with a finite value) and ``ref``, or the ``ref_topic``
     series (``reference_dz`` m above the static ports) when ``use_topic`` and the recording has
@@ -22,6 +27,7 @@ def read_calibration_streams(bag: str, ref: PressureReference | None, ref_topic:
     from msgs_adapters.convert import INPUT_TOPICS, PROBE_TOPICS, columns_to_streams
     from wind_node.io.bag import BagError
     from wind_node.io.bag.reader import BagReader
+
     streams = {}
     try:
         with BagReader(bag) as reader:
@@ -30,8 +36,11 @@ def read_calibration_streams(bag: str, ref: PressureReference | None, ref_topic:
             # group is read (a 2-h flight: 450 MB peak instead of 680 MB, and faster)
             have = [t for t in INPUT_TOPICS if t in reader.topics]
             big = ("/ins/imu", "/ins/velocity")
-            groups = [[t for t in have if t in PROBE_TOPICS]] + [[t] for t in big if t in have] \
+            groups = (
+                [[t for t in have if t in PROBE_TOPICS]]
+                + [[t] for t in big if t in have]
                 + [[t for t in have if t not in PROBE_TOPICS and t not in big]]
+            )
             groups = [g for g in groups if g]
             # a long recording: the INS attitude (the largest group after the probe) read by a
             # forked child with a reader of its own, beside this process (same columns)
@@ -57,17 +66,26 @@ def read_calibration_streams(bag: str, ref: PressureReference | None, ref_topic:
     if missing:
         raise CalibrationError(f"recording lacks the {', '.join(missing)} stream(s) needed for a calibration")
     if "fix" not in streams:
-        raise CalibrationError("recording has no /ins/fix altitude: the pressure references need the DGPS height")
+        raise CalibrationError(
+            "recording has no /ins/fix altitude: the pressure references need the DGPS height"
+        )
     _check_finite(streams, bag)
     return streams, ref
 
 
 # the columns every calibration needs, with the topic they come from
-_NEEDED = {("probe", "p_si"): "/probe/static_pressure", ("probe", "q_ci"): "/probe/dynamic_pressure",
-           ("probe", "dp_alpha"): "/probe/alpha_pressure", ("probe", "dp_beta"): "/probe/beta_pressure",
-           ("temperature", "T_total"): "/air/total_temperature", ("attitude", "roll"): "/ins/imu",
-           ("attitude", "pitch"): "/ins/imu", ("attitude", "heading"): "/ins/imu",
-           ("velocity", "v_n"): "/ins/velocity", ("fix", "alt"): "/ins/fix"}
+_NEEDED = {
+    ("probe", "p_si"): "/probe/static_pressure",
+    ("probe", "q_ci"): "/probe/dynamic_pressure",
+    ("probe", "dp_alpha"): "/probe/alpha_pressure",
+    ("probe", "dp_beta"): "/probe/beta_pressure",
+    ("temperature", "T_total"): "/air/total_temperature",
+    ("attitude", "roll"): "/ins/imu",
+    ("attitude", "pitch"): "/ins/imu",
+    ("attitude", "heading"): "/ins/imu",
+    ("velocity", "v_n"): "/ins/velocity",
+    ("fix", "alt"): "/ins/fix",
+}
 
 
 BAG_PARALLEL_BYTES = 50_000_000  # a recording this large is read by two processes
@@ -95,8 +113,9 @@ def _check_finite(streams, bag):
     for (st, col), topic in _NEEDED.items():
         v = streams.get(st, {}).get(col)
         if v is not None and not np.isfinite(np.asarray(v, dtype=float)).any():
-            raise CalibrationError(f"{bag}: {topic} holds no finite value ({len(v)} messages): "
-                                   "nothing to calibrate with")
+            raise CalibrationError(
+                f"{bag}: {topic} holds no finite value ({len(v)} messages): " "nothing to calibrate with"
+            )
 
 
 def _reference_series(reader, topic: str, bag: str, reference_dz: float, ground) -> StaticPressureSeries:
@@ -106,8 +125,10 @@ def _reference_series(reader, topic: str, bag: str, reference_dz: float, ground)
     if not mt.endswith("FluidPressure"):
         raise CalibrationError(f"{bag}: {topic} is {mt}, not sensor_msgs/msg/FluidPressure")
     if ground is not None:
-        raise CalibrationError(f"{bag} has the reference static pressure {topic} and "
-                               "--ground-pressure was given: use one (--ignore-reference-topic)")
+        raise CalibrationError(
+            f"{bag} has the reference static pressure {topic} and "
+            "--ground-pressure was given: use one (--ignore-reference-topic)"
+        )
     cols = reader.read([topic])[topic]
     t = np.asarray(cols["stamp_ns"], dtype=np.int64) / 1e9
     try:

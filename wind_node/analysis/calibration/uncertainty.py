@@ -14,6 +14,7 @@ and tests that import them from this module.
 
 Units: Pa, K, rad (attitude sigmas are given in degrees), m/s.
 """
+
 from __future__ import annotations
 
 import math
@@ -23,20 +24,39 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
+from wind_node.analysis.calibration.common import dot
 from wind_node.physics import estimator
 from wind_node.physics.constants import DEG
-from wind_node.physics.covariance import (OUTPUTS, SOURCES, InputSigmas, _angle_jacobian, _covariance_one,
-                                          _sigma_of, analytic_sigmas, covariance_elements,
-                                          covariance_elements_fast, wind_covariance)
-
-from wind_node.analysis.calibration.common import dot
+from wind_node.physics.covariance import (
+    OUTPUTS,
+    SOURCES,
+    InputSigmas,
+    _angle_jacobian,
+    _covariance_one,
+    _sigma_of,
+    analytic_sigmas,
+    covariance_elements,
+    covariance_elements_fast,
+    wind_covariance,
+)
 
 if TYPE_CHECKING:
     from wind_node.physics.installation import Installation
 
-__all__ = ["OUTPUTS", "SOURCES", "InputSigmas", "analytic_sigmas", "autocovariance",
-           "covariance_elements", "covariance_elements_fast", "perturb", "white_noise_propagation",
-           "white_noise_sigma", "wind_covariance", "_covariance_one"]
+__all__ = [
+    "OUTPUTS",
+    "SOURCES",
+    "InputSigmas",
+    "analytic_sigmas",
+    "autocovariance",
+    "covariance_elements",
+    "covariance_elements_fast",
+    "perturb",
+    "white_noise_propagation",
+    "white_noise_sigma",
+    "wind_covariance",
+    "_covariance_one",
+]
 
 
 def white_noise_sigma(x: ArrayLike, lag: int = 2) -> float:
@@ -72,13 +92,26 @@ def _flight_frame(air, aligned):
 
 def _outputs(air, aligned):
     uf, vf = _flight_frame(air, aligned)
-    return {"u": air["u"], "v": air["v"], "w": air["w"], "u_f": uf, "v_f": vf, "tas": air["tas"],
-            "alpha": np.asarray(air["alpha"]) / DEG, "beta": np.asarray(air["beta"]) / DEG}
+    return {
+        "u": air["u"],
+        "v": air["v"],
+        "w": air["w"],
+        "u_f": uf,
+        "v_f": vf,
+        "tas": air["tas"],
+        "alpha": np.asarray(air["alpha"]) / DEG,
+        "beta": np.asarray(air["beta"]) / DEG,
+    }
 
 
-
-def perturb(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray], inst: Installation,
-            sig: InputSigmas, sources: Sequence[str], rng: np.random.Generator) -> dict[str, np.ndarray]:
+def perturb(
+    aligned: dict[str, np.ndarray],
+    air: dict[str, np.ndarray],
+    inst: Installation,
+    sig: InputSigmas,
+    sources: Sequence[str],
+    rng: np.random.Generator,
+) -> dict[str, np.ndarray]:
     """A copy of the aligned inputs with white noise of the given sources added (Sect. 6.1 ii)."""
     a = dict(aligned)
     n = len(aligned["t"])
@@ -86,9 +119,20 @@ def perturb(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray], inst: In
     def noise(name):
         return rng.standard_normal(n) * _sigma_of(sig, name)
 
-    direct = {"p_si": "p_si", "q_ci": "q_ci", "dp_alpha": "dp_alpha", "dp_beta": "dp_beta",
-              "T_total": "T_total", "rh": "rh", "roll": "roll", "pitch": "pitch", "heading": "heading",
-              "v_n": "v_n", "v_e": "v_e", "v_d": "v_d"}
+    direct = {
+        "p_si": "p_si",
+        "q_ci": "q_ci",
+        "dp_alpha": "dp_alpha",
+        "dp_beta": "dp_beta",
+        "T_total": "T_total",
+        "rh": "rh",
+        "roll": "roll",
+        "pitch": "pitch",
+        "heading": "heading",
+        "v_n": "v_n",
+        "v_e": "v_e",
+        "v_d": "v_d",
+    }
     for s in sources:
         if s in direct:
             a[direct[s]] = np.asarray(a[direct[s]], dtype=float) + noise(s)
@@ -118,10 +162,16 @@ def perturb(aligned: dict[str, np.ndarray], air: dict[str, np.ndarray], inst: In
     return a
 
 
-def white_noise_propagation(aligned: dict[str, np.ndarray], inst: Installation,
-                            sigmas: InputSigmas = InputSigmas(), *,
-                            sources: Sequence[str] = SOURCES, per_input: bool = True,
-                            seed: int = 2015, lag: int = 2) -> dict[str, dict]:
+def white_noise_propagation(
+    aligned: dict[str, np.ndarray],
+    inst: Installation,
+    sigmas: InputSigmas = InputSigmas(),
+    *,
+    sources: Sequence[str] = SOURCES,
+    per_input: bool = True,
+    seed: int = 2015,
+    lag: int = 2,
+) -> dict[str, dict]:
     """Propagate the input sigmas through the estimator (Mallaun Sect. 6.1).
 
     aligned: estimator-aligned inputs of one stabilised stretch (a straight leg of a few minutes).
@@ -142,7 +192,7 @@ def white_noise_propagation(aligned: dict[str, np.ndarray], inst: Installation,
         res = {}
         for k, v in out.items():
             tot = white_noise_sigma(np.where(good, v, np.nan), lag)
-            res[k] = math.sqrt(max(tot ** 2 - natural[k] ** 2, 0.0))
+            res[k] = math.sqrt(max(tot**2 - natural[k] ** 2, 0.0))
         return res
 
     result = {"combined": run(tuple(sources), seed), "natural": natural, "per_input": {}}

@@ -14,6 +14,7 @@
 The result is an installation in the ``aventech`` flow-angle form with C_p = 0 (the UND method has
 no flow-angle term in the static pressure) and unit gains, zero offsets.
 """
+
 from __future__ import annotations
 
 import math
@@ -23,20 +24,19 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy import optimize
 
+from wind_node.analysis.calibration.common import StepResult, index_range, replace_inst
+from wind_node.analysis.calibration.flight import Flight
 from wind_node.physics import estimator
 from wind_node.physics.constants import R_DRY
 
-from wind_node.analysis.calibration.common import StepResult, index_range, replace_inst
-from wind_node.analysis.calibration.flight import Flight
-
 if TYPE_CHECKING:
+    from wind_node.analysis.calibration.common import Interval
     from wind_node.physics.installation import Installation
 
-    from wind_node.analysis.calibration.common import Interval
 
-
-def _subset(flight: Flight, intervals: Sequence[Interval],
-            step_s: float = 0.1) -> tuple[dict[str, np.ndarray], np.ndarray]:
+def _subset(
+    flight: Flight, intervals: Sequence[Interval], step_s: float = 0.1
+) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """Aligned inputs restricted to the intervals, decimated to `step_s`; plus per-sample group ids."""
     k = max(1, flight.n(step_s))
     idx, grp = [], []
@@ -46,8 +46,14 @@ def _subset(flight: Flight, intervals: Sequence[Interval],
         idx.append(ii)
         grp.append(np.full(ii.size, g))
     idx = np.concatenate(idx) if idx else np.array([], int)
-    sub = {key: (np.asarray(v)[idx] if isinstance(v, np.ndarray) and np.ndim(v) == 1
-                 and len(v) == flight.t.size else v) for key, v in flight.aligned.items()}
+    sub = {
+        key: (
+            np.asarray(v)[idx]
+            if isinstance(v, np.ndarray) and np.ndim(v) == 1 and len(v) == flight.t.size
+            else v
+        )
+        for key, v in flight.aligned.items()
+    }
     return sub, np.concatenate(grp) if grp else np.array([], int)
 
 
@@ -61,10 +67,26 @@ def to_aventech(inst: Installation) -> Installation:
         return inst
     k0, k1 = inst.k_factor
     K = k0 + k1 * 0.2
-    co = (inst.alpha_offset_deg, inst.alpha_gain / K, 0.0, inst.beta_offset_deg, 0.0, inst.beta_gain / K,
-          0.0, 0.0, 0.0)
-    return replace_inst(inst, flow_angle_model="aventech", aventech_coefficients=co, alpha_gain=1.0,
-                        alpha_offset_deg=0.0, beta_gain=1.0, beta_offset_deg=0.0)
+    co = (
+        inst.alpha_offset_deg,
+        inst.alpha_gain / K,
+        0.0,
+        inst.beta_offset_deg,
+        0.0,
+        inst.beta_gain / K,
+        0.0,
+        0.0,
+        0.0,
+    )
+    return replace_inst(
+        inst,
+        flow_angle_model="aventech",
+        aventech_coefficients=co,
+        alpha_gain=1.0,
+        alpha_offset_deg=0.0,
+        beta_gain=1.0,
+        beta_offset_deg=0.0,
+    )
 
 
 def dynamic_pressure(flight: Flight, inst: Installation) -> tuple[StepResult, Installation]:
@@ -93,19 +115,27 @@ def dynamic_pressure(flight: Flight, inst: Installation) -> tuple[StepResult, In
         for k in range(len(pairs)):
             ma = (grp == 2 * k) & g
             mb = (grp == 2 * k + 1) & g
-            r += [np.mean(air["u"][mb]) - np.mean(air["u"][ma]), np.mean(air["v"][mb]) - np.mean(air["v"][ma])]
+            r += [
+                np.mean(air["u"][mb]) - np.mean(air["u"][ma]),
+                np.mean(air["v"][mb]) - np.mean(air["v"][ma]),
+            ]
         if ref.shape[0]:
             # dps = q_c - q_ci = I + (S - 1) q_ci against the reference, in m/s of TAS
             I, S = (x[0], x[1]) if fit_I else (0.0, x[0])
             r += list(w_ref[0] * (ref[:, 1] - I - (S - 1.0) * ref[:, 0]) / ref[:, 2])
         return np.array(r)
+
     x0 = [0.0, 1.0] if fit_I else [1.0]
     npr = 2 * len(pairs)
     w_ref = [1.0]
     x_start = x0
     for _ in range(3 if ref.shape[0] else 1):
-        sol = optimize.least_squares(resid, x_start, x_scale=[100.0, 0.01] if fit_I else [0.01],
-                                     diff_step=[1e-3, 1e-4] if fit_I else [1e-4])
+        sol = optimize.least_squares(
+            resid,
+            x_start,
+            x_scale=[100.0, 0.01] if fit_I else [0.01],
+            diff_step=[1e-3, 1e-4] if fit_I else [1e-4],
+        )
         if ref.shape[0]:
             # weights: the pairs by their own scatter, a leg against the reference by its
             # uncertainty (REFERENCE_SIGMA_PA in m/s of TAS): 20-40x tighter than a pair in
@@ -116,15 +146,14 @@ def dynamic_pressure(flight: Flight, inst: Installation) -> tuple[StepResult, In
         x_start = sol.x
     J = sol.jac
     dof = max(sol.fun.size - len(x0), 1)
-    s2 = float(np.sum(sol.fun ** 2) / dof)
+    s2 = float(np.sum(sol.fun**2) / dof)
     try:
         cov = np.linalg.inv(J.T @ J) * s2
     except np.linalg.LinAlgError:
         cov = np.full((len(x0), len(x0)), np.nan)
     I, S = (sol.x[0], sol.x[1]) if fit_I else (0.0, sol.x[0])
     res.ok = True
-    res.found = {"I_pa": float(I), "S": float(S),
-                 "static_error_poly": [I / S, 1.0 - 1.0 / S, 0.0, 0.0]}
+    res.found = {"I_pa": float(I), "S": float(S), "static_error_poly": [I / S, 1.0 - 1.0 / S, 0.0, 0.0]}
     res.sigma = {"S": float(math.sqrt(cov[-1, -1]))}
     if fit_I:
         res.sigma["I_pa"] = float(math.sqrt(cov[0, 0]))
@@ -132,13 +161,17 @@ def dynamic_pressure(flight: Flight, inst: Installation) -> tuple[StepResult, In
         res.notes.append("reverse-heading pairs at one speed only: I held at 0, only S fitted")
     res.n_points = len(pairs) + ref.shape[0]
     res.intervals = legs
-    res.notes.append(f"{len(pairs)} reverse-heading pairs at {n_speeds} speed level(s); "
-                     f"residual mean-wind difference rms {math.sqrt(np.mean(sol.fun[:npr] ** 2)):.3f} m/s")
+    res.notes.append(
+        f"{len(pairs)} reverse-heading pairs at {n_speeds} speed level(s); "
+        f"residual mean-wind difference rms {math.sqrt(np.mean(sol.fun[:npr] ** 2)):.3f} m/s"
+    )
     if ref.shape[0]:
-        res.notes.append(f"with {ref.shape[0]} legs against the pressure reference "
-                         f"({flight.reference.describe()}): residual rms "
-                         f"{math.sqrt(np.mean((sol.fun[npr:] / w_ref[0] * ref[:, 2]) ** 2)):.1f} Pa "
-                         f"(weighted as {REFERENCE_SIGMA_PA:.0f} Pa against the pairs' scatter)")
+        res.notes.append(
+            f"with {ref.shape[0]} legs against the pressure reference "
+            f"({flight.reference.describe()}): residual rms "
+            f"{math.sqrt(np.mean((sol.fun[npr:] / w_ref[0] * ref[:, 2]) ** 2)):.1f} Pa "
+            f"(weighted as {REFERENCE_SIGMA_PA:.0f} Pa against the pairs' scatter)"
+        )
     res.points = {"diff_after": sol.fun[:npr], "diff_before": resid(x0)[:npr]}
     return res, inst_of(sol.x)
 
@@ -157,6 +190,7 @@ def _reference_rows(flight: Flight, inst: Installation) -> np.ndarray:
     reference (a tower fly-by, a trailing cone) its points enter the same fit.
     """
     from wind_node.analysis.calibration.dlr import _absolute_dps, _absolute_here
+
     if flight.reference is None:
         return np.zeros((0, 3))
     air = flight.run(inst)
@@ -176,8 +210,9 @@ def _reference_rows(flight: Flight, inst: Installation) -> np.ndarray:
     return np.array(rows) if rows else np.zeros((0, 3))
 
 
-def attack_coefficients(flight: Flight, inst: Installation,
-                        iterations: int = 3) -> tuple[StepResult, Installation]:
+def attack_coefficients(
+    flight: Flight, inst: Installation, iterations: int = 3
+) -> tuple[StepResult, Installation]:
     """a0, a_alpha, a_beta of Eq. 1: w uncorrelated with the aircraft's own motion, zero mean.
 
     D&K minimise the vertical wind's variance over the porpoises. In turbulence that is biased:
@@ -190,6 +225,7 @@ def attack_coefficients(flight: Flight, inst: Installation,
     coefficients); sigma by a jackknife over the intervals, t-widened.
     """
     from wind_node.analysis.calibration.dlr import t_widen
+
     res = StepResult("und_attack", "und", "UND attack angle coefficients (D&K Sect. 3c, Eq. 1)")
     cur = to_aventech(inst)
     res.before = {"aventech_coefficients": list(cur.aventech_coefficients[:3])}
@@ -219,12 +255,14 @@ def attack_coefficients(flight: Flight, inst: Installation,
 
         def w_of(x: np.ndarray) -> np.ndarray:
             return np.asarray(estimator.estimate_aligned(sub, inst_of(x, use_b))["w"], dtype=float)
+
         Z = np.column_stack([np.ones_like(motion), motion] + ([rb] if use_b else []))
-        steps = np.array([1e-3, 1e-2, 1e-2][:x.size])
+        steps = np.array([1e-3, 1e-2, 1e-2][: x.size])
         for _ in range(iterations):
             w = w_of(x)
-            J = np.column_stack([(w_of(x + np.eye(x.size)[j] * steps[j]) - w) / steps[j]
-                                 for j in range(x.size)])
+            J = np.column_stack(
+                [(w_of(x + np.eye(x.size)[j] * steps[j]) - w) / steps[j] for j in range(x.size)]
+            )
             g = np.isfinite(w) & np.all(np.isfinite(J), axis=1) & np.all(np.isfinite(Z), axis=1)
             dx = np.linalg.solve(Z[g].T @ J[g], Z[g].T @ w[g])
             x = x - dx
@@ -232,8 +270,9 @@ def attack_coefficients(flight: Flight, inst: Installation,
                 break
         w = w_of(x)
         g = np.isfinite(w) & np.all(np.isfinite(J), axis=1) & np.all(np.isfinite(Z), axis=1)
-        ZJ, Zr = _cluster_sums(grp, np.where(g[:, None], Z, 0.0), np.where(g[:, None], J, 0.0),
-                               np.where(g, w, 0.0))
+        ZJ, Zr = _cluster_sums(
+            grp, np.where(g[:, None], Z, 0.0), np.where(g[:, None], J, 0.0), np.where(g, w, 0.0)
+        )
         sig = _jack_sums(ZJ, Zr, x)
         return x, [s_ * t_widen(len(ivs) - 1) for s_ in sig], w
 
@@ -249,18 +288,23 @@ def attack_coefficients(flight: Flight, inst: Installation,
     res.found = {names[i]: float(v) for i, v in enumerate(x)}
     res.sigma = {names[i]: float(s_) for i, s_ in enumerate(sig)}
     if not use_ab:
-        res.notes.append("a_beta not determined by the porpoises (beta hardly varies, or its fit "
-                         "within 3 sigma of the start): held")
-    res.notes.append(f"vertical wind over {len(ivs)} intervals: mean {np.nanmean(w):+.3f} m/s, "
-                     f"std {np.nanstd(w):.3f} m/s; w made uncorrelated with the aircraft's motion "
-                     "(instrumental variables), not of minimum variance")
+        res.notes.append(
+            "a_beta not determined by the porpoises (beta hardly varies, or its fit "
+            "within 3 sigma of the start): held"
+        )
+    res.notes.append(
+        f"vertical wind over {len(ivs)} intervals: mean {np.nanmean(w):+.3f} m/s, "
+        f"std {np.nanstd(w):.3f} m/s; w made uncorrelated with the aircraft's motion "
+        "(instrumental variables), not of minimum variance"
+    )
     res.n_points = int(sub["t"].size)
     res.intervals = ivs
     return res, fitted
 
 
-def sideslip_coefficients(flight: Flight, inst: Installation,
-                          iterations: int = 4) -> tuple[StepResult, Installation]:
+def sideslip_coefficients(
+    flight: Flight, inst: Installation, iterations: int = 4
+) -> tuple[StepResult, Installation]:
     """b0, b_beta, b_alpha of Eq. 2: the horizontal wind of the yawing manoeuvres steady (Eq. 9).
 
     D&K minimise Eq. 9, (mu_u,beta - mu_u)^2 + s_u,beta + (mu_v,beta - mu_v)^2 + s_v,beta, mu the
@@ -274,9 +318,9 @@ def sideslip_coefficients(flight: Flight, inst: Installation,
     coefficients (dr/db_beta = dr/db0 * r_b), so one finite difference gives J; Gauss-Newton; sigma
     by a jackknife over the manoeuvres (the linearised refit without each), t-widened.
     """
+    from wind_node.analysis.calibration.dlr import t_widen
     from wind_node.physics.frames import ned_to_body
 
-    from wind_node.analysis.calibration.dlr import t_widen
     res = StepResult("und_sideslip", "und", "UND sideslip coefficients (D&K Sect. 3c, Eq. 9)")
     cur = to_aventech(inst)
     res.before = {"aventech_coefficients": list(cur.aventech_coefficients[3:6])}
@@ -290,16 +334,25 @@ def sideslip_coefficients(flight: Flight, inst: Installation,
     air0 = estimator.estimate_aligned(sub, replace_inst(cur, aventech_coefficients=tuple(nob)))
     g0 = _good(air0)
     ng = len(ivs)
-    mu_u = np.array([np.mean(air0["u"][(grp == g) & g0]) if np.any((grp == g) & g0) else np.nan
-                     for g in range(ng)])
-    mu_v = np.array([np.mean(air0["v"][(grp == g) & g0]) if np.any((grp == g) & g0) else np.nan
-                     for g in range(ng)])
-    mu_d = np.array([np.mean(-air0["w"][(grp == g) & g0]) if np.any((grp == g) & g0) else np.nan
-                     for g in range(ng)])
+    mu_u = np.array(
+        [np.mean(air0["u"][(grp == g) & g0]) if np.any((grp == g) & g0) else np.nan for g in range(ng)]
+    )
+    mu_v = np.array(
+        [np.mean(air0["v"][(grp == g) & g0]) if np.any((grp == g) & g0) else np.nan for g in range(ng)]
+    )
+    mu_d = np.array(
+        [np.mean(-air0["w"][(grp == g) & g0]) if np.any((grp == g) & g0) else np.nan for g in range(ng)]
+    )
     # the motion's sideslip against the mean wind (deg): body-axis air velocity of Eq. 15 with
     # the wind replaced by mu
-    x_, y_, _z = ned_to_body(np.asarray(air0["v"]) - mu_v[grp], np.asarray(air0["u"]) - mu_u[grp],
-                             -np.asarray(air0["w"]) - mu_d[grp], sub["roll"], sub["pitch"], sub["heading"])
+    x_, y_, _z = ned_to_body(
+        np.asarray(air0["v"]) - mu_v[grp],
+        np.asarray(air0["u"]) - mu_u[grp],
+        -np.asarray(air0["w"]) - mu_d[grp],
+        sub["roll"],
+        sub["pitch"],
+        sub["heading"],
+    )
     beta_m = np.degrees(np.arctan2(np.asarray(air0["ua_y"]) + y_, np.asarray(air0["ua_x"]) + x_))
     ra = np.asarray(sub["dp_alpha"]) / np.asarray(sub["q_ci"])
     rb = np.asarray(sub["dp_beta"]) / np.asarray(sub["q_ci"])
@@ -322,6 +375,7 @@ def sideslip_coefficients(flight: Flight, inst: Installation,
             air = estimator.estimate_aligned(sub, inst_of(x, use_ba))
             r = np.concatenate([np.asarray(air["u"]) - mu_u[grp], np.asarray(air["v"]) - mu_v[grp]])
             return r, np.concatenate([_good(air)] * 2)
+
         cols = [np.ones_like(rb), rb] + ([ra] if use_ba else [])
         icols = [np.ones_like(rb), beta_m] + ([ra] if use_ba else [])
         x = np.array([co0[3], co0[5]] + ([co0[4]] if use_ba else []), dtype=float)
@@ -345,7 +399,9 @@ def sideslip_coefficients(flight: Flight, inst: Installation,
         sig = _jack_sums(ZJ, Zr, x)
         return x, [s_ * t_widen(ZJ.shape[0] - 1) for s_ in sig], r
 
-    obj0 = _eq9(np.concatenate([np.asarray(air0["u"]) - mu_u[grp], np.asarray(air0["v"]) - mu_v[grp]]), g2, ng)
+    obj0 = _eq9(
+        np.concatenate([np.asarray(air0["u"]) - mu_u[grp], np.asarray(air0["v"]) - mu_v[grp]]), g2, ng
+    )
     use_ba = float(np.nanstd(ra)) > 0.01
     x, sig, r = solve(use_ba)
     if use_ba and not abs(x[2] - co0[4]) > 3.0 * sig[2]:
@@ -358,19 +414,24 @@ def sideslip_coefficients(flight: Flight, inst: Installation,
     names = ["b0", "b_beta", "b_alpha"]
     res.found = {names[i]: float(v) for i, v in enumerate(x)}
     res.sigma = {names[i]: float(s_) for i, s_ in enumerate(sig)}
-    res.notes.append(f"Eq. 9 objective {obj0:.3f} -> {_eq9(r, g2, ng):.3f} over {ng} yawing manoeuvres; "
-                     "the wind made uncorrelated with the motion's sideslip (instrumental variables), "
-                     "not of minimum variance")
+    res.notes.append(
+        f"Eq. 9 objective {obj0:.3f} -> {_eq9(r, g2, ng):.3f} over {ng} yawing manoeuvres; "
+        "the wind made uncorrelated with the motion's sideslip (instrumental variables), "
+        "not of minimum variance"
+    )
     if not use_ba:
-        res.notes.append("b_alpha not determined by the yawing manoeuvres (alpha hardly varies, or its "
-                         "fit within 3 sigma of the start): held")
+        res.notes.append(
+            "b_alpha not determined by the yawing manoeuvres (alpha hardly varies, or its "
+            "fit within 3 sigma of the start): held"
+        )
     res.n_points = int(sub["t"].size)
     res.intervals = ivs
     return res, fitted
 
 
-def _cluster_sums(clusters: np.ndarray, Z: np.ndarray, J: np.ndarray,
-                  r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _cluster_sums(
+    clusters: np.ndarray, Z: np.ndarray, J: np.ndarray, r: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Per cluster: sum of Z^T J (k, p, p) and of Z^T r (k, p); rows of Z, J, r per sample."""
     _, inv = np.unique(clusters, return_inverse=True)
     k, p = int(inv.max()) + 1, Z.shape[1]
@@ -405,8 +466,9 @@ def _eq9(r: np.ndarray, g2: np.ndarray, ng: int) -> float:
     return tot
 
 
-def calibrate(flight: Flight, inst: Installation,
-              progress: Callable[[str], object] | None = None) -> tuple[Installation, list[StepResult]]:
+def calibrate(
+    flight: Flight, inst: Installation, progress: Callable[[str], object] | None = None
+) -> tuple[Installation, list[StepResult]]:
     """UND steps in order; returns (installation in aventech form, [StepResult, ...]).
 
     After D&K's three steps two more, both needed on the simulator's truth to reach the DLR's
@@ -417,6 +479,7 @@ def calibrate(flight: Flight, inst: Installation,
     top of Eqs. 1-2, which Eq. 9 leaves to the steadiness of the wind in a yawing manoeuvre.
     """
     from wind_node.analysis.calibration import dlr
+
     say = progress or (lambda m: None)
     say("UND 1/5: dynamic pressure from reverse headings")
     r1, cur = dynamic_pressure(flight, inst)

@@ -12,6 +12,7 @@ table from ``tools/concealed_cases.py``); the seed changes turbulence and noise.
 
 Used by ``tests/diagnosis`` and ``tools/concealed_cases.py``; nothing else depends on it.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -21,17 +22,16 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from wind_node.physics import estimator
 from wind_node.analysis.sim import programme as P
 from wind_node.analysis.sim.atmosphere import Atmosphere, Turbulence
 from wind_node.analysis.sim.probe import BoomVibration, StaticRollError, TubeResonance
 from wind_node.analysis.sim.scenarios import CARAVAN_INSTALLATION
 from wind_node.analysis.sim.simulate import Extras, SimConfig, simulate
+from wind_node.physics import estimator
 
 if TYPE_CHECKING:
-    from wind_node.physics.installation import Installation
-
     from wind_node.analysis.diagnosis.core import Diagnosis, Options
+    from wind_node.physics.installation import Installation
 
 TRUTH = CARAVAN_INSTALLATION
 
@@ -47,46 +47,85 @@ def _n(x, s, lo=3):
 # ------------------------------------------------------------------ flight programmes
 def prog_speeds(s: float, heading: float = 250.0) -> P.Programme:
     """Reverse-heading legs at 60 and 80 m/s, speed changes, a 360 deg turn."""
-    segs = (P.level(_d(30, s, 10)), P.speed(60.0, _d(30, s, 12)), P.reverse(_d(60, s, 20), 25.0),
-            P.speed(80.0, _d(40, s, 15)), P.reverse(_d(60, s, 20), 25.0),
-            P.speed(70.0, _d(30, s, 12)), P.turn(360.0, 25.0), P.level(_d(30, s, 10)),
-            P.speed(85.0, _d(40, s, 15)), P.level(_d(20, s, 8)), P.speed(60.0, _d(40, s, 15)),
-            P.level(_d(20, s, 8)))
+    segs = (
+        P.level(_d(30, s, 10)),
+        P.speed(60.0, _d(30, s, 12)),
+        P.reverse(_d(60, s, 20), 25.0),
+        P.speed(80.0, _d(40, s, 15)),
+        P.reverse(_d(60, s, 20), 25.0),
+        P.speed(70.0, _d(30, s, 12)),
+        P.turn(360.0, 25.0),
+        P.level(_d(30, s, 10)),
+        P.speed(85.0, _d(40, s, 15)),
+        P.level(_d(20, s, 8)),
+        P.speed(60.0, _d(40, s, 15)),
+        P.level(_d(20, s, 8)),
+    )
     return P.Programme(segments=segs, tas=70.0, heading_deg=heading, alt=2500.0)
 
 
 def prog_sideslip(s: float, heading: float = 250.0) -> P.Programme:
     """Sideslip steps +-3, +-5, +-7 deg on two headings, a level leg."""
     hold, betw = _d(10, s, 8), _d(8, s, 5)
-    segs = (P.level(_d(30, s, 10)), P.sideslip(hold_s=hold, between_s=betw), P.turn(180.0, 25.0),
-            P.level(_d(20, s, 8)), P.sideslip(hold_s=hold, between_s=betw),
-            P.level(_d(40, s, 15)))
+    segs = (
+        P.level(_d(30, s, 10)),
+        P.sideslip(hold_s=hold, between_s=betw),
+        P.turn(180.0, 25.0),
+        P.level(_d(20, s, 8)),
+        P.sideslip(hold_s=hold, between_s=betw),
+        P.level(_d(40, s, 15)),
+    )
     return P.Programme(segments=segs, tas=70.0, heading_deg=heading, alt=2500.0)
 
 
 def prog_oscillations(s: float, heading: float = 80.0) -> P.Programme:
     """Pitch and yaw oscillations on two headings, turns between."""
-    segs = (P.level(_d(30, s, 10)), P.pitch_osc(_n(10, s, 4)), P.level(_d(20, s, 8)),
-            P.yaw_osc(_n(10, s, 4)), P.turn(180.0, 25.0), P.level(_d(20, s, 8)),
-            P.pitch_osc(_n(10, s, 4)), P.level(_d(20, s, 8)), P.yaw_osc(_n(10, s, 4)),
-            P.turn(-180.0, 25.0), P.level(_d(30, s, 10)))
+    segs = (
+        P.level(_d(30, s, 10)),
+        P.pitch_osc(_n(10, s, 4)),
+        P.level(_d(20, s, 8)),
+        P.yaw_osc(_n(10, s, 4)),
+        P.turn(180.0, 25.0),
+        P.level(_d(20, s, 8)),
+        P.pitch_osc(_n(10, s, 4)),
+        P.level(_d(20, s, 8)),
+        P.yaw_osc(_n(10, s, 4)),
+        P.turn(-180.0, 25.0),
+        P.level(_d(30, s, 10)),
+    )
     return P.Programme(segments=segs, tas=70.0, heading_deg=heading, alt=2500.0)
 
 
 def prog_turns(s: float, heading: float = 0.0) -> P.Programme:
     """360 deg turns both ways at 20-30 deg of bank, a reverse-heading pair."""
-    segs = (P.level(_d(30, s, 10)), P.turn(360.0, 25.0), P.level(_d(20, s, 8)),
-            P.turn(-360.0, 30.0), P.level(_d(20, s, 8)), P.reverse(_d(60, s, 20), 20.0),
-            P.level(_d(20, s, 8)), P.turn(360.0, 20.0), P.level(_d(30, s, 10)))
+    segs = (
+        P.level(_d(30, s, 10)),
+        P.turn(360.0, 25.0),
+        P.level(_d(20, s, 8)),
+        P.turn(-360.0, 30.0),
+        P.level(_d(20, s, 8)),
+        P.reverse(_d(60, s, 20), 20.0),
+        P.level(_d(20, s, 8)),
+        P.turn(360.0, 20.0),
+        P.level(_d(30, s, 10)),
+    )
     return P.Programme(segments=segs, tas=70.0, heading_deg=heading, alt=2500.0)
 
 
 def prog_attack(s: float, heading: float = 120.0) -> P.Programme:
     """Pitch oscillations at three speeds (the angle of attack changes with speed and in the
     oscillation), with a turn so that the wind is seen from two sides."""
-    segs = (P.level(_d(30, s, 10)), P.speed(60.0, _d(30, s, 12)), P.pitch_osc(_n(10, s, 4)),
-            P.speed(85.0, _d(40, s, 15)), P.pitch_osc(_n(10, s, 4)), P.turn(180.0, 25.0),
-            P.speed(70.0, _d(30, s, 12)), P.pitch_osc(_n(10, s, 4)), P.level(_d(30, s, 10)))
+    segs = (
+        P.level(_d(30, s, 10)),
+        P.speed(60.0, _d(30, s, 12)),
+        P.pitch_osc(_n(10, s, 4)),
+        P.speed(85.0, _d(40, s, 15)),
+        P.pitch_osc(_n(10, s, 4)),
+        P.turn(180.0, 25.0),
+        P.speed(70.0, _d(30, s, 12)),
+        P.pitch_osc(_n(10, s, 4)),
+        P.level(_d(30, s, 10)),
+    )
     return P.Programme(segments=segs, tas=70.0, heading_deg=heading, alt=2500.0)
 
 
@@ -94,30 +133,61 @@ def prog_mixed(s: float, heading: float = 255.0) -> P.Programme:
     """A shortened calibration flight: reverse legs, speed changes, sideslip steps, pitch and yaw
     oscillations and turns."""
     hold, betw = _d(10, s, 8), _d(8, s, 5)
-    segs = (P.level(_d(30, s, 10)), P.speed(60.0, _d(30, s, 12)), P.reverse(_d(60, s, 20), 25.0),
-            P.speed(80.0, _d(40, s, 15)), P.reverse(_d(60, s, 20), 25.0),
-            P.speed(70.0, _d(30, s, 12)), P.sideslip(hold_s=hold, between_s=betw),
-            P.turn(180.0, 25.0), P.level(_d(20, s, 8)), P.pitch_osc(_n(10, s, 4)),
-            P.level(_d(20, s, 8)), P.yaw_osc(_n(10, s, 4)), P.turn(-360.0, 25.0),
-            P.level(_d(30, s, 10)))
+    segs = (
+        P.level(_d(30, s, 10)),
+        P.speed(60.0, _d(30, s, 12)),
+        P.reverse(_d(60, s, 20), 25.0),
+        P.speed(80.0, _d(40, s, 15)),
+        P.reverse(_d(60, s, 20), 25.0),
+        P.speed(70.0, _d(30, s, 12)),
+        P.sideslip(hold_s=hold, between_s=betw),
+        P.turn(180.0, 25.0),
+        P.level(_d(20, s, 8)),
+        P.pitch_osc(_n(10, s, 4)),
+        P.level(_d(20, s, 8)),
+        P.yaw_osc(_n(10, s, 4)),
+        P.turn(-360.0, 25.0),
+        P.level(_d(30, s, 10)),
+    )
     return P.Programme(segments=segs, tas=70.0, heading_deg=heading, alt=2500.0)
 
 
-PROGRAMMES = {"speeds": prog_speeds, "sideslip": prog_sideslip, "oscillations": prog_oscillations,
-              "turns": prog_turns, "attack": prog_attack, "mixed": prog_mixed}
+PROGRAMMES = {
+    "speeds": prog_speeds,
+    "sideslip": prog_sideslip,
+    "oscillations": prog_oscillations,
+    "turns": prog_turns,
+    "attack": prog_attack,
+    "mixed": prog_mixed,
+}
 
 
 def atmosphere(turb_sigma: float = 0.15, humid: bool = False, ground_alt: float = 580.0) -> Atmosphere:
     """Turbulence of sigma m/s (L = 300 m; 0.15 m/s: the calm air calibration flights are flown
     in, Mallaun et al. Sect. 4.2.1); ``humid``: a warm, moist boundary layer."""
     if humid:
-        return Atmosphere(p0=100800.0, T0=305.0, lapse_rate=-0.0065, ground_alt=0.0, rh=0.85,
-                          wind_profile=((0.0, 5.0, 230.0), (3000.0, 10.0, 250.0)),
-                          turbulence=Turbulence.isotropic(turb_sigma, 300.0))
-    return Atmosphere(p0=95200.0, T0=288.15, lapse_rate=-0.0065, ground_alt=ground_alt, rh=0.5,
-                      wind_profile=((ground_alt, 3.0, 240.0), (ground_alt + 500.0, 6.0, 250.0),
-                                    (ground_alt + 3000.0, 9.0, 265.0)),
-                      turbulence=Turbulence.isotropic(turb_sigma, 300.0))
+        return Atmosphere(
+            p0=100800.0,
+            T0=305.0,
+            lapse_rate=-0.0065,
+            ground_alt=0.0,
+            rh=0.85,
+            wind_profile=((0.0, 5.0, 230.0), (3000.0, 10.0, 250.0)),
+            turbulence=Turbulence.isotropic(turb_sigma, 300.0),
+        )
+    return Atmosphere(
+        p0=95200.0,
+        T0=288.15,
+        lapse_rate=-0.0065,
+        ground_alt=ground_alt,
+        rh=0.5,
+        wind_profile=(
+            (ground_alt, 3.0, 240.0),
+            (ground_alt + 500.0, 6.0, 250.0),
+            (ground_alt + 3000.0, 9.0, 265.0),
+        ),
+        turbulence=Turbulence.isotropic(turb_sigma, 300.0),
+    )
 
 
 # ------------------------------------------------------------------ air conditions
@@ -131,14 +201,14 @@ class Air:
     wind drifts (2.5 m/s per hour plus a random 0.3 m/s change over ~7 min) besides its shear
     with height; ``w``: a slowly varying mean vertical wind (0.15 m/s plus 0.1 m/s random over
     ~4 min; the aircraft does not follow it)."""
+
     turbulence: str = "calm"
     drift: bool = False
     w: bool = False
 
     @property
     def name(self) -> str:
-        return (f"{self.turbulence}/{'drifting' if self.drift else 'steady'}/"
-                f"{'w' if self.w else 'no-w'}")
+        return f"{self.turbulence}/{'drifting' if self.drift else 'steady'}/" f"{'w' if self.w else 'no-w'}"
 
     def atmosphere(self, base: Atmosphere) -> Atmosphere:
         sig, L = TURBULENCE[self.turbulence]
@@ -159,6 +229,7 @@ class Case:
     """One concealed effect. ``truth``/``config``: changes from the Caravan truth installation
     for the simulator and for the installation file; ``check``: {param name: (true value,
     tolerance)} of the fitted installation (names as effects.Param.name)."""
+
     name: str
     effect: str | None  # expected first explanation (None: no explanation expected)
     programme: str
@@ -178,85 +249,159 @@ def _tb(**kw):
 
 CASES = {
     "static_source_error": Case(
-        "static_source_error", "static_source_error", "speeds",
+        "static_source_error",
+        "static_source_error",
+        "speeds",
         config=_tb(static_error_poly=(30.0, 0.083, -4.0e-6, 0.0)),
-        check={"static_error_poly[1]": (0.09, 0.002)}),
+        check={"static_error_poly[1]": (0.09, 0.002)},
+    ),
     "static_pressure_sideslip": Case(
-        "static_pressure_sideslip", "static_pressure_sideslip", "sideslip",
+        "static_pressure_sideslip",
+        "static_pressure_sideslip",
+        "sideslip",
         config=_tb(static_error_beta_poly=(0.0, -10.0, -1.2)),
-        check={"static_error_beta_poly[2]": (-1.63, 0.12), "static_error_beta_poly[1]": (-10.0, 1.5)}),
+        check={"static_error_beta_poly[2]": (-1.63, 0.12), "static_error_beta_poly[1]": (-10.0, 1.5)},
+    ),
     "static_pressure_attack": Case(
-        "static_pressure_attack", "static_pressure_attack", "attack",
+        "static_pressure_attack",
+        "static_pressure_attack",
+        "attack",
         truth=_tb(static_error_alpha_poly=(0.0, 6.0, 0.0)),
         config=_tb(static_error_alpha_poly=(0.0, 0.0, 0.0)),
-        check={"static_error_alpha_poly[1]": (6.0, 1.5)}),
-    "upwash": Case("upwash", "upwash", "attack", config=_tb(alpha_gain=0.73),
-                   check={"alpha_gain": (0.78, 0.012)}),
-    "sidewash": Case("sidewash", "sidewash", "sideslip", config=_tb(beta_gain=1.0),
-                     check={"beta_gain": (1.04, 0.012)}),
+        check={"static_error_alpha_poly[1]": (6.0, 1.5)},
+    ),
+    "upwash": Case(
+        "upwash", "upwash", "attack", config=_tb(alpha_gain=0.73), check={"alpha_gain": (0.78, 0.012)}
+    ),
+    "sidewash": Case(
+        "sidewash", "sidewash", "sideslip", config=_tb(beta_gain=1.0), check={"beta_gain": (1.04, 0.012)}
+    ),
     # an angle-of-attack offset differs from a slowly varying mean vertical wind (a nuisance
     # of the fit) only through airspeed changes and the bank of turns: 0.3 deg (0.37 m/s of
     # vertical wind at 70 m/s), flown with speed changes and turns both ways; 0.15 deg in
     # turns alone is reported as undetermined against mean_vertical_wind (tests/diagnosis)
-    "alpha_offset": Case("alpha_offset", "alpha_offset", "mixed", config=_tb(alpha_offset_deg=2.2),
-                         check={"alpha_offset_deg": (2.5, 0.05)}),
-    "beta_offset": Case("beta_offset", "beta_offset", "turns", config=_tb(beta_offset_deg=0.1),
-                        check={"beta_offset_deg": (0.3, 0.05)}),
+    "alpha_offset": Case(
+        "alpha_offset",
+        "alpha_offset",
+        "mixed",
+        config=_tb(alpha_offset_deg=2.2),
+        check={"alpha_offset_deg": (2.5, 0.05)},
+    ),
+    "beta_offset": Case(
+        "beta_offset",
+        "beta_offset",
+        "turns",
+        config=_tb(beta_offset_deg=0.1),
+        check={"beta_offset_deg": (0.3, 0.05)},
+    ),
     # the probe's span-wise position measured 1 m short: seen in turns and rolls (and in the
     # probe's height, hence its static pressure, when banked)
-    "lever_arm": Case("lever_arm", "lever_arm", "turns", config=_tb(lever_arm=(3.2, -1.5, 0.6)),
-                      check={"lever_arm[1]": (-2.5, 0.3)}),
-    "pressure_delay": Case("pressure_delay", "pressure_delay", "mixed",
-                           truth=_tb(pressure_delay_s=0.05), config=_tb(pressure_delay_s=0.0),
-                           check={"pressure_delay_s": (0.05, 0.012)}),
-    "heading_offset": Case("heading_offset", "heading_offset", "turns",
-                           truth=_tb(heading_offset_deg=0.2), config=_tb(heading_offset_deg=0.0),
-                           check={"heading_offset_deg": (0.2, 0.05)}),
-    "stagnation_loss": Case("stagnation_loss", "stagnation_loss", "sideslip",
-                            truth=_tb(stagnation_loss=0.6), config=_tb(stagnation_loss=0.0),
-                            check={"stagnation_loss": (0.6, 0.2)}),
-    "temperature_recovery": Case("temperature_recovery", "temperature_recovery", "speeds",
-                                 config=_tb(temperature_recovery=0.93),
-                                 check={"temperature_recovery": (0.97, 0.012)}),
-    "humidity": Case("humidity", "humidity", "speeds", config=_tb(moist_air=False),
-                     check={"moist_air": (1.0, 0.0)}, humid=True),
+    "lever_arm": Case(
+        "lever_arm",
+        "lever_arm",
+        "turns",
+        config=_tb(lever_arm=(3.2, -1.5, 0.6)),
+        check={"lever_arm[1]": (-2.5, 0.3)},
+    ),
+    "pressure_delay": Case(
+        "pressure_delay",
+        "pressure_delay",
+        "mixed",
+        truth=_tb(pressure_delay_s=0.05),
+        config=_tb(pressure_delay_s=0.0),
+        check={"pressure_delay_s": (0.05, 0.012)},
+    ),
+    "heading_offset": Case(
+        "heading_offset",
+        "heading_offset",
+        "turns",
+        truth=_tb(heading_offset_deg=0.2),
+        config=_tb(heading_offset_deg=0.0),
+        check={"heading_offset_deg": (0.2, 0.05)},
+    ),
+    "stagnation_loss": Case(
+        "stagnation_loss",
+        "stagnation_loss",
+        "sideslip",
+        truth=_tb(stagnation_loss=0.6),
+        config=_tb(stagnation_loss=0.0),
+        check={"stagnation_loss": (0.6, 0.2)},
+    ),
+    "temperature_recovery": Case(
+        "temperature_recovery",
+        "temperature_recovery",
+        "speeds",
+        config=_tb(temperature_recovery=0.93),
+        check={"temperature_recovery": (0.97, 0.012)},
+    ),
+    "humidity": Case(
+        "humidity",
+        "humidity",
+        "speeds",
+        config=_tb(moist_air=False),
+        check={"moist_air": (1.0, 0.0)},
+        humid=True,
+    ),
     # two at once, a clean recording, effects outside the list
-    "two_effects": Case("two_effects", "static_pressure_sideslip", "mixed",
-                        truth=_tb(pressure_delay_s=0.04),
-                        config=_tb(static_error_beta_poly=(0.0, -10.0, -1.2), pressure_delay_s=0.0),
-                        check={"static_error_beta_poly[2]": (-1.63, 0.15),
-                               "pressure_delay_s": (0.04, 0.01)},
-                        second="pressure_delay"),
+    "two_effects": Case(
+        "two_effects",
+        "static_pressure_sideslip",
+        "mixed",
+        truth=_tb(pressure_delay_s=0.04),
+        config=_tb(static_error_beta_poly=(0.0, -10.0, -1.2), pressure_delay_s=0.0),
+        check={"static_error_beta_poly[2]": (-1.63, 0.15), "pressure_delay_s": (0.04, 0.01)},
+        second="pressure_delay",
+    ),
     "clean": Case("clean", None, "mixed", expect_unexplained=False),
     # a static-pressure error in turns varying with sin(roll), which no installation parameter
     # expresses: unexplained, nothing attributed (not the lever arm, whose probe height also
     # moves with the bank but which would move the wind in turns too)
-    "static_roll": Case("static_roll", None, "turns",
-                        extras=Extras(static_roll_error=StaticRollError(pa=25.0)),
-                        expect_unexplained=True),
-    "tube_resonance": Case("tube_resonance", None, "oscillations", turb_sigma=1.2,
-                           extras=Extras(tube_resonance=TubeResonance(freq_hz=17.0, damping=0.1)),
-                           expect_unexplained=True),
-    "boom_vibration": Case("boom_vibration", None, "sideslip",
-                           extras=Extras(boom_vibration=BoomVibration(freq_hz=17.3, alpha_amp_deg=0.1,
-                                                                      beta_amp_deg=0.1)),
-                           expect_unexplained=True),
+    "static_roll": Case(
+        "static_roll",
+        None,
+        "turns",
+        extras=Extras(static_roll_error=StaticRollError(pa=25.0)),
+        expect_unexplained=True,
+    ),
+    "tube_resonance": Case(
+        "tube_resonance",
+        None,
+        "oscillations",
+        turb_sigma=1.2,
+        extras=Extras(tube_resonance=TubeResonance(freq_hz=17.0, damping=0.1)),
+        expect_unexplained=True,
+    ),
+    "boom_vibration": Case(
+        "boom_vibration",
+        None,
+        "sideslip",
+        extras=Extras(boom_vibration=BoomVibration(freq_hz=17.3, alpha_amp_deg=0.1, beta_amp_deg=0.1)),
+        expect_unexplained=True,
+    ),
 }
 LISTED = tuple(k for k in CASES if CASES[k].effect is not None and k != "two_effects")
 
 
-def sim_config(case: Case, seed: int, scale: float, heading: float | None = None, air: Air | None = None) -> SimConfig:
+def sim_config(
+    case: Case, seed: int, scale: float, heading: float | None = None, air: Air | None = None
+) -> SimConfig:
     """The simulated flight of a case; ``air``: an air condition of the grid (its turbulence
     replaces the case's)."""
-    prog = PROGRAMMES[case.programme](scale) if heading is None else \
-        PROGRAMMES[case.programme](scale, heading)
+    prog = (
+        PROGRAMMES[case.programme](scale) if heading is None else PROGRAMMES[case.programme](scale, heading)
+    )
     truth = TRUTH.replace(**case.truth) if case.truth else TRUTH
     atm = atmosphere(case.turb_sigma, case.humid)
     if air is not None:
         atm = air.atmosphere(atm)
-    return SimConfig(programme=prog, atmosphere=atm,
-                     installation=truth, seed=int(seed), extras=case.extras,
-                     name=f"concealed-{case.name}")
+    return SimConfig(
+        programme=prog,
+        atmosphere=atm,
+        installation=truth,
+        seed=int(seed),
+        extras=case.extras,
+        name=f"concealed-{case.name}",
+    )
 
 
 def file_installation(case: Case) -> Installation:
@@ -265,7 +410,12 @@ def file_installation(case: Case) -> Installation:
     return truth.replace(**case.config) if case.config else truth
 
 
-def wind_distance(streams: dict[str, dict[str, np.ndarray]], truth: dict[str, np.ndarray], inst: Installation, block_s: float = 1.0) -> float:
+def wind_distance(
+    streams: dict[str, dict[str, np.ndarray]],
+    truth: dict[str, np.ndarray],
+    inst: Installation,
+    block_s: float = 1.0,
+) -> float:
     """RMS (1-s blocks) of |estimated wind - true wind| (m/s, 3-D) for an installation."""
     out = estimator.estimate(streams, inst)
     t = out["t"]
@@ -283,7 +433,12 @@ def wind_distance(streams: dict[str, dict[str, np.ndarray]], truth: dict[str, np
     return float(np.sqrt(np.mean(acc[good])))
 
 
-def systematic_distance(streams: dict[str, dict[str, np.ndarray]], truth: dict[str, np.ndarray], inst: Installation, true_inst: Installation) -> tuple[float, float, float]:
+def systematic_distance(
+    streams: dict[str, dict[str, np.ndarray]],
+    truth: dict[str, np.ndarray],
+    inst: Installation,
+    true_inst: Installation,
+) -> tuple[float, float, float]:
     """Distance of the wind to the truth beyond what the true installation leaves (noise and
     interpolation, the same realisation): sqrt(d(inst)^2 - d(true)^2), m/s."""
     d = wind_distance(streams, truth, inst)
@@ -339,8 +494,8 @@ def size_ratio(diag: Diagnosis, inst: Installation, true_inst: Installation) -> 
     best = (0.0, 0.0)
     v = diag.ref.valid
     for i, c in enumerate(diag.channels):
-        e = (r1 - r0)[i * nb:(i + 1) * nb]
-        n = r0[i * nb:(i + 1) * nb]
+        e = (r1 - r0)[i * nb : (i + 1) * nb]
+        n = r0[i * nb : (i + 1) * nb]
         if not np.any(np.abs(e[v]) > 0):
             continue
         act = v & (np.abs(e) >= 0.25 * np.max(np.abs(e[v])))
@@ -360,16 +515,26 @@ def evidence(diag: Diagnosis, inst: Installation, true_inst: Installation) -> fl
     e = diag.residual(inst) - diag.residual(true_inst)
     ew = diag.noise.whiten(np.nan_to_num(e))
     ew[~diag.noise.rows_valid] = 0.0
-    return float(np.sum(ew ** 2))
+    return float(np.sum(ew**2))
 
 
-def run_case(case: Case, seed: int, scale: float, *, keep: bool = False, heading: float | None = None, options: Options | None = None,
-             config_path: str | None = None, air: Air | None = None) -> Outcome:
+def run_case(
+    case: Case,
+    seed: int,
+    scale: float,
+    *,
+    keep: bool = False,
+    heading: float | None = None,
+    options: Options | None = None,
+    config_path: str | None = None,
+    air: Air | None = None,
+) -> Outcome:
     """Simulate, diagnose, check. ``config_path``: write the fitted file there and reprocess
     from it (else the fitted Installation is used directly)."""
     from wind_node.analysis.diagnosis.core import diagnose
     from wind_node.analysis.diagnosis.effects import EFFECTS
     from wind_node.analysis.diagnosis.effects import value as pvalue
+
     cfg = sim_config(case, seed, scale, heading, air)
     res = simulate(cfg)
     inst = file_installation(case)
@@ -379,6 +544,7 @@ def run_case(case: Case, seed: int, scale: float, *, keep: bool = False, heading
     fitted_inst = d.inst_fit
     if config_path is not None:
         from wind_node.io.config import load_config, save_config
+
         save_config(fitted_inst, config_path)
         fitted_inst = load_config(config_path)
     params = {}
@@ -416,9 +582,23 @@ def run_case(case: Case, seed: int, scale: float, *, keep: bool = False, heading
                 est = ex.values_after[p.name]
                 tv = case.check[p.name][0]
                 cover.append((p.name, est, float(sg), tv, abs(est - tv) <= 2.0 * float(sg)))
-    out = Outcome(case.name, seed, named, first_ok, params_ok, second_ok, bool(d.unexplained),
-                  closer, ratio, params, amb, [u.effect for u in d.undetermined], cover, amb_alts,
-                  evidence=evid)
+    out = Outcome(
+        case.name,
+        seed,
+        named,
+        first_ok,
+        params_ok,
+        second_ok,
+        bool(d.unexplained),
+        closer,
+        ratio,
+        params,
+        amb,
+        [u.effect for u in d.undetermined],
+        cover,
+        amb_alts,
+        evidence=evid,
+    )
     if keep:
         out.diagnosis, out.sim = d, res
     return out

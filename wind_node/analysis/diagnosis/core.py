@@ -28,11 +28,14 @@
    manoeuvre, and narrow spectral lines in the reading residuals, give the mismatch list and,
    when something systematic remains after the explanations, ``unexplained``.
 """
+
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -44,9 +47,6 @@ from wind_node.analysis.diagnosis.reference import Projector, Reference
 from wind_node.analysis.diagnosis.segments import block_labels, segment, windows
 from wind_node.analysis.diagnosis.selfsim import reading_residuals, recorded, simulate_recording
 from wind_node.analysis.diagnosis.stats import ChannelNoise, FoldGram, NoiseModel
-
-from collections.abc import Callable
-from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from wind_node.physics.installation import Installation
@@ -64,9 +64,21 @@ STRONG = 1.5
 MODEL_SIGMA_FLOOR = 0.05
 HUBER_C = 3.0  # whitened residual beyond which a block's weight falls as 1/|z|
 # smallest innovation sigma per residual channel (units of reference.UNITS)
-SIGMA_FLOOR = {"wind_along": 0.02, "wind_cross": 0.02, "wind_up": 0.02, "tas": 0.02, "alpha": 0.003,
-               "beta": 0.003, "p_s": 0.3, "T_s": 0.01, "p_si": 0.3, "q_ci": 0.3, "dp_alpha": 0.3,
-               "dp_beta": 0.3, "T_total": 0.01}
+SIGMA_FLOOR = {
+    "wind_along": 0.02,
+    "wind_cross": 0.02,
+    "wind_up": 0.02,
+    "tas": 0.02,
+    "alpha": 0.003,
+    "beta": 0.003,
+    "p_s": 0.3,
+    "T_s": 0.01,
+    "p_si": 0.3,
+    "q_ci": 0.3,
+    "dp_alpha": 0.3,
+    "dp_beta": 0.3,
+    "T_total": 0.01,
+}
 
 
 @dataclass
@@ -144,16 +156,19 @@ class Diagnosis:
     def report(self, plots: dict[str, str] | None = None) -> dict:
         """The JSON report (dict); ``plots``: {effect: PNG path} to record in it."""
         from wind_node.analysis.diagnosis.report import build
+
         return build(self, plots)
 
-    def __init__(self, streams, inst, *, simulation=None, solution=None, options=None,
-                 progress=None, name="recording"):
+    def __init__(
+        self, streams, inst, *, simulation=None, solution=None, options=None, progress=None, name="recording"
+    ):
         self.t_start = time.perf_counter()
         self.opt = options or Options()
         self.inst0 = inst
         self.name = name
         self.progress = progress or (lambda msg: None)
         from wind_node.analysis.diagnosis.data import check_inputs
+
         self.input_gaps = check_inputs(streams, name)
         self.progress("estimating with the installation file")
         self.ev = Evaluator(streams, inst)
@@ -161,12 +176,12 @@ class Diagnosis:
         self.blocks = Blocks(out["t"], self.ev.valid, self.opt.block_s)
         self.drv = block_drivers(self.blocks, a, out, inst)
         bv = self.blocks.valid & np.isfinite(self.drv["heading"])
-        self.segs = segment(self.drv, bv, self.blocks.block_s, self.opt.max_segment_s,
-                            folds=self.opt.folds)
+        self.segs = segment(self.drv, bv, self.blocks.block_s, self.opt.max_segment_s, folds=self.opt.folds)
         self.labels, self.seg_of = block_labels(self.segs, self.blocks.nb)
         self.wins = windows(self.segs, bv, self.drv["alt"], self.blocks.block_s, self.opt.window_s)
-        self.mode = "solution" if solution is not None else ("simulation" if simulation is not None
-                                                             else "self")
+        self.mode = (
+            "solution" if solution is not None else ("simulation" if simulation is not None else "self")
+        )
         self.sim_readings = None
         self._build_reference(bv, simulation, solution)
         self.nb = self.blocks.nb
@@ -180,8 +195,14 @@ class Diagnosis:
         if self.mode == "solution":
             tgt, chans, ok = self._solution_target(solution)
             valid = bv & ok
-            self.ref = Reference("solution", chans, self.drv["heading"], valid, target=tgt,
-                                 note="compared with the recording's stored solution")
+            self.ref = Reference(
+                "solution",
+                chans,
+                self.drv["heading"],
+                valid,
+                target=tgt,
+                note="compared with the recording's stored solution",
+            )
             self.p_scale_full = None
             return
         has_alt = self.ev.has_alt
@@ -206,9 +227,20 @@ class Diagnosis:
             valid = bv & ok
             self.sim_readings = sim_read
             note = "compared with the given simulation" + (
-                f" (its clock shifted by {shift:.1f} s to the recording's start)" if shift else "")
-        self.ref = Reference(self.mode, chans, self.drv["heading"], valid, wind_proj=wp, p_proj=pp,
-                             t_proj=tp, p_scale=p_scale, target=tgt, note=note)
+                f" (its clock shifted by {shift:.1f} s to the recording's start)" if shift else ""
+            )
+        self.ref = Reference(
+            self.mode,
+            chans,
+            self.drv["heading"],
+            valid,
+            wind_proj=wp,
+            p_proj=pp,
+            t_proj=tp,
+            p_scale=p_scale,
+            target=tgt,
+            note=note,
+        )
 
     def _solution_target(self, sol):
         t = self.ev.out["t"]
@@ -266,14 +298,16 @@ class Diagnosis:
     def block_means(self, cols: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         return {k: self.blocks.mean(cols[k]) for k in cols}
 
-    def residual(self, inst: Installation, with_blocks: bool = False) -> np.ndarray | tuple[np.ndarray, dict[str, np.ndarray]]:
+    def residual(
+        self, inst: Installation, with_blocks: bool = False
+    ) -> np.ndarray | tuple[np.ndarray, dict[str, np.ndarray]]:
         """Stacked residual (channel-major) for an installation (and the block means)."""
         bm = self.block_means(self.ev.run(inst))
         r = self.ref.stack(self.ref.residual(bm))
         return (r, bm) if with_blocks else r
 
     def residual_dict(self, r: np.ndarray) -> dict[str, np.ndarray]:
-        return {c: r[i * self.nb:(i + 1) * self.nb] for i, c in enumerate(self.channels)}
+        return {c: r[i * self.nb : (i + 1) * self.nb] for i, c in enumerate(self.channels)}
 
     def _jacobian_source(self):
         """Evaluator the signatures are computed on.
@@ -295,9 +329,10 @@ class Diagnosis:
         for k in ("p_si", "q_ci", "dp_alpha", "dp_beta"):
             probe[k] = np.where(self.ev.valid, sim[k], np.nan)
         streams["probe"] = probe
-        streams["temperature"] = {"t": np.asarray(out["t"], dtype=float),
-                                  "T_total": np.where(np.isfinite(sim["T_total"]), sim["T_total"],
-                                                      a["T_total"])}
+        streams["temperature"] = {
+            "t": np.asarray(out["t"], dtype=float),
+            "T_total": np.where(np.isfinite(sim["T_total"]), sim["T_total"], a["T_total"]),
+        }
         self.selfsim = sim
         return Evaluator(streams, self.inst0, phi_ref=self.ev.phi_ref)
 
@@ -307,8 +342,12 @@ class Diagnosis:
         parameters run in threads (each is two estimator runs on the whole recording)."""
         inst = self.inst0
         jev = self.jev
-        meta = [(eid, p) for eid in self.opt.effects
-                if E.applicable(E.EFFECTS[eid], inst) for p in E.EFFECTS[eid].params]
+        meta = [
+            (eid, p)
+            for eid in self.opt.effects
+            if E.applicable(E.EFFECTS[eid], inst)
+            for p in E.EFFECTS[eid].params
+        ]
 
         def column(item):
             eid, p = item
@@ -322,8 +361,9 @@ class Diagnosis:
             return self.ref.stack(self.ref.residual(self.block_means(diff), linear=True)) * f
 
         # the parameters that re-align the inputs (delay, heading) cost most: first
-        order = sorted(range(len(meta)), key=lambda j: meta[j][1].field not in (
-            "pressure_delay_s", "heading_offset_deg"))
+        order = sorted(
+            range(len(meta)), key=lambda j: meta[j][1].field not in ("pressure_delay_s", "heading_offset_deg")
+        )
         cols = thread_map(column, [meta[j] for j in order])
         J = np.empty((cols[0].size, len(meta)))
         for j, c in zip(order, cols):
@@ -346,15 +386,17 @@ class Diagnosis:
     def prepare(self) -> Diagnosis:
         """The steps before the selection: the file's residual, every effect's signature, the
         nuisance columns with their priors, the noise model and the robust row weights."""
-        self.progress(f"{self.blocks.nb} blocks of {self.blocks.block_s:.3g} s, {len(self.segs)} "
-                      f"manoeuvre segments, {len(self.wins)} wind windows")
+        self.progress(
+            f"{self.blocks.nb} blocks of {self.blocks.block_s:.3g} s, {len(self.segs)} "
+            f"manoeuvre segments, {len(self.wins)} wind windows"
+        )
         self.r0 = self.residual(self.inst0)
         self.progress("simulating the recording and computing every effect's signature")
         self.jev = self._jacobian_source()
         self.J, self.meta = self._jacobian()
         self.n_eff = self.J.shape[1]
         self.col_of = {}
-        for j, (eid, p) in enumerate(self.meta):
+        for j, (eid, _p) in enumerate(self.meta):
             self.col_of.setdefault(eid, []).append(j)
         # the atmosphere's and the sensors' slow errors: columns with priors, always fitted
         N, nmeta = NU.columns(self) if self.opt.nuisances else (None, [])
@@ -378,7 +420,7 @@ class Diagnosis:
             s.fold = remap[s.fold]
         fold_b = np.full(self.nb, -1)
         for s in self.segs:
-            fold_b[s.b0:s.b1] = s.fold
+            fold_b[s.b0 : s.b1] = s.fold
         self.nfolds = max(1, len(used))
         self.fold_rows = np.where(rows_ok, np.tile(fold_b, self.nc), -1)
         # Huber weights from the residual left by all candidates together: a block far outside
@@ -407,7 +449,7 @@ class Diagnosis:
         r = self.r0
         nm = self.noise
         for c in range(self.nc):  # first pass: plain scale, no correlation
-            x = r[c * self.nb:(c + 1) * self.nb][self.ref.valid]
+            x = r[c * self.nb : (c + 1) * self.nb][self.ref.valid]
             s = max(float(np.std(x)) if x.size else 1.0, 1e-9)
             nm.sigma[c] = s
             nm.scale[c] = np.array([s])
@@ -428,8 +470,14 @@ class Diagnosis:
     def _gram(self, r):
         rw = self.noise.whiten(r) * np.sqrt(self.row_weight)
         rw[self.fold_rows < 0] = 0.0
-        return FoldGram(self.Jw, rw, self.fold_rows, self.nfolds, self.prior,
-                        channel_of_row=np.repeat(np.arange(self.nc), self.nb)), rw
+        return FoldGram(
+            self.Jw,
+            rw,
+            self.fold_rows,
+            self.nfolds,
+            self.prior,
+            channel_of_row=np.repeat(np.arange(self.nc), self.nb),
+        ), rw
 
     def _prune(self, fg, base_idx, eids):
         """Columns of the effects that the data determine: the least determined parameter is
@@ -438,7 +486,7 @@ class Diagnosis:
         dropped = []
         while idx:
             _, _, cov = fg.fit(base_idx + idx)
-            se = np.sqrt(np.maximum(np.diag(cov)[len(base_idx):], 0.0))
+            se = np.sqrt(np.maximum(np.diag(cov)[len(base_idx) :], 0.0))
             ratio = se / self.scales[idx]
             w = int(np.argmax(ratio))
             if ratio[w] <= 1.0 / 3.0:
@@ -465,9 +513,9 @@ class Diagnosis:
         cv_b, per_b = cv_base if cv_base is not None else fg.cv(base_idx)
         cv_m, per_m = fg.cv(base_idx + idx)
         k = len(idx)
-        de = d[len(base_idx):]
+        de = d[len(base_idx) :]
         cand.delta = de
-        cand.sigma = np.sqrt(np.maximum(np.diag(cov)[len(base_idx):], 0.0))
+        cand.sigma = np.sqrt(np.maximum(np.diag(cov)[len(base_idx) :], 0.0))
         cand.dchi2 = chi_b - chi
         cand.gain_cv = cv_b - cv_m
         gains = per_b - per_m
@@ -480,7 +528,7 @@ class Diagnosis:
         # plausible size (a Gaussian prior): it decides between explanations the data cannot
         # tell apart (an angle-of-attack offset or gain when alpha_i hardly changes)
         cand.score = cand.gain_cv - 10.0 * k - float(np.sum((de / self.scales[idx]) ** 2))
-        for j, p, dv in zip(idx, cand.params, de):
+        for _j, p, dv in zip(idx, cand.params, de):
             if p.field == "moist_air":
                 if not (0.5 <= dv <= 1.6):
                     cand.admissible = False
@@ -492,8 +540,10 @@ class Diagnosis:
                 cand.reason = f"{p.name} would be {total:.4g}, outside {p.lo:g}..{p.hi:g}"
             elif abs(total - E.value(self.inst0, p)) > opt.max_scale_ratio * p.scale:
                 cand.admissible = False
-                cand.reason = (f"{p.name} would change by {dv:+.3g} {p.unit}, implausibly large "
-                               f"(over {opt.max_scale_ratio:g} x {p.scale:g})")
+                cand.reason = (
+                    f"{p.name} would change by {dv:+.3g} {p.unit}, implausibly large "
+                    f"(over {opt.max_scale_ratio:g} x {p.scale:g})"
+                )
         if cand.admissible and fg.Gc is not None and len(self.channels) > 1:
             # one physical effect explains every channel it moves: a fit that buys its gain in
             # one channel by making another clearly worse (a static-pressure pattern fitted with
@@ -505,8 +555,10 @@ class Diagnosis:
             if bad:
                 cand.admissible = False
                 ch, w = max(bad, key=lambda x: x[1])
-                cand.reason = (f"its fit makes the {ch} residual worse (chi2 +{w:.0f}): the pattern "
-                               f"is not this effect")
+                cand.reason = (
+                    f"its fit makes the {ch} residual worse (chi2 +{w:.0f}): the pattern "
+                    f"is not this effect"
+                )
         if cand.admissible:
             if cand.dchi2 < opt.tau_in + opt.tau_in_per * (k - 1):
                 cand.admissible = False
@@ -519,12 +571,13 @@ class Diagnosis:
                 cand.reason = f"improves only {cand.fold_wins} held-out fold(s)"
             elif self.nfolds >= 3 and cand.fold_share > opt.max_fold_share:
                 cand.admissible = False
-                cand.reason = (f"{100 * cand.fold_share:.0f} % of its held-out gain comes from one "
-                               f"fold: it explains one manoeuvre, not a systematic pattern")
+                cand.reason = (
+                    f"{100 * cand.fold_share:.0f} % of its held-out gain comes from one "
+                    f"fold: it explains one manoeuvre, not a systematic pattern"
+                )
             elif cand.cv_pct < opt.min_heldout_pct:
                 cand.admissible = False
-                cand.reason = (f"removes only {cand.cv_pct:.0f} % of the held-out systematic "
-                               f"residual")
+                cand.reason = f"removes only {cand.cv_pct:.0f} % of the held-out systematic " f"residual"
         return cand, idx
 
     def _split(self, cand, base_idx, fg):
@@ -568,8 +621,7 @@ class Diagnosis:
             base_idx = self.nuis_idx + [j for _, idx in chosen for j in idx]
             cvb = fg.cv(base_idx)
             cands = []
-            left = [e for e in self.col_of if not any(e == c for c, _ in chosen)
-                    and e not in excluded]
+            left = [e for e in self.col_of if not any(e == c for c, _ in chosen) and e not in excluded]
             for eid in left:
                 cands.append(self._evaluate(fg, base_idx, eid, inst_now, cvb))
             self.rounds.append([c for c, _ in cands])
@@ -585,12 +637,14 @@ class Diagnosis:
                 single_cv = {c.effect: c.gain_cv for c, _ in cands}
                 pairs = []
                 for i, e1 in enumerate(left):
-                    for e2 in left[i + 1:]:
+                    for e2 in left[i + 1 :]:
                         c, idx = self._evaluate(fg, base_idx, (e1, e2), inst_now, cvb)
                         if not c.admissible:
                             continue
-                        if min(c.gain_cv - single_cv.get(e1, 0.0),
-                               c.gain_cv - single_cv.get(e2, 0.0)) < opt.tau_cv:
+                        if (
+                            min(c.gain_cv - single_cv.get(e1, 0.0), c.gain_cv - single_cv.get(e2, 0.0))
+                            < opt.tau_cv
+                        ):
                             continue
                         pairs.append((c, idx))
                 self.pair_rounds.append([c for c, _ in pairs])
@@ -637,15 +691,17 @@ class Diagnosis:
         chi^2 gain (nuisances refitted on both sides) below the naming threshold or below half
         the linear prediction, or a channel made clearly worse."""
         opt = self.opt
-        for c, idx in picks:
+        for _c, idx in picks:
             for j in idx:
                 p = self.meta[j][1]
                 if p.field == "moist_air":
                     continue
                 v, v0 = E.value(inst_after, p), E.value(self.inst0, p)
                 if not (p.lo <= v <= p.hi) or abs(v - v0) > opt.max_scale_ratio * p.scale * (1 + 1e-9):
-                    return (f"re-estimated with the pick, {p.name} would change by {v - v0:+.3g} "
-                            f"{p.unit}, implausibly large (over {opt.max_scale_ratio:g} x {p.scale:g})")
+                    return (
+                        f"re-estimated with the pick, {p.name} would change by {v - v0:+.3g} "
+                        f"{p.unit}, implausibly large (over {opt.max_scale_ratio:g} x {p.scale:g})"
+                    )
         # the new residual against the same whitened columns (no new Gram matrices)
         rw = self.noise.whiten(r_after) * np.sqrt(self.row_weight)
         rw[self.fold_rows < 0] = 0.0
@@ -656,16 +712,20 @@ class Diagnosis:
         k = sum(len(idx) for _, idx in picks)
         need = max(opt.tau_in + opt.tau_in_per * (k - 1), 0.5 * predicted)
         if gain < need:
-            return (f"re-estimated with the pick, the chi2 gain is {gain:.0f} (the linear fit "
-                    f"promised {predicted:.0f}): the pattern is not this effect")
+            return (
+                f"re-estimated with the pick, the chi2 gain is {gain:.0f} (the linear fit "
+                f"promised {predicted:.0f}): the pattern is not this effect"
+            )
         if fg.Gc is not None and len(self.channels) > 1:
             worse = per_a - fg.channel_chi2(self.nuis_idx, d_b)
             tol = opt.tau_worse + opt.worse_share * max(gain, 0.0)
             bad = [(self.channels[c], float(w)) for c, w in enumerate(worse) if w > tol]
             if bad:
                 ch, w = max(bad, key=lambda x: x[1])
-                return (f"re-estimated with the pick, the {ch} residual is worse (chi2 +{w:.0f}): "
-                        f"the pattern is not this effect")
+                return (
+                    f"re-estimated with the pick, the {ch} residual is worse (chi2 +{w:.0f}): "
+                    f"the pattern is not this effect"
+                )
         return ""
 
     def _apply(self, inst, idx, d):
@@ -687,7 +747,7 @@ class Diagnosis:
             if not live:
                 break
             d, _, _ = fg.fit(self.nuis_idx + live)
-            inst = self._apply(inst, live, d[len(self.nuis_idx):])
+            inst = self._apply(inst, live, d[len(self.nuis_idx) :])
             r = self.residual(inst)
         return inst, r
 
@@ -719,16 +779,23 @@ class Diagnosis:
         pos = nn
         for k, (eid, idx) in enumerate(chosen):
             params = [self.meta[j][1] for j in idx]
-            sig = np.sqrt(np.maximum(np.diag(cov)[pos:pos + len(idx)], 0.0))
+            sig = np.sqrt(np.maximum(np.diag(cov)[pos : pos + len(idx)], 0.0))
             if self.mode != "solution":
-                sig = np.sqrt(sig ** 2 + (MODEL_SIGMA_FLOOR * self.scales[idx]) ** 2)
+                sig = np.sqrt(sig**2 + (MODEL_SIGMA_FLOOR * self.scales[idx]) ** 2)
             pos += len(idx)
             # before/after: this effect added to the better-ranked ones, as fitted in its round
             inst_k = self.history[k]
             cand = self.fits[k]
-            ex = Explanation(eid, params, np.array([E.value(inst_k, p) - E.value(inst_prev, p)
-                                                    for p in params]), sig, cand.dchi2,
-                             cand.gain_cv, cand.cv_pct, cand.fold_wins)
+            ex = Explanation(
+                eid,
+                params,
+                np.array([E.value(inst_k, p) - E.value(inst_prev, p) for p in params]),
+                sig,
+                cand.dchi2,
+                cand.gain_cv,
+                cand.cv_pct,
+                cand.fold_wins,
+            )
             ex.values_before = {p.name: E.value(self.inst0, p) for p in params}
             ex.values_after = {p.name: E.value(inst, p) for p in params}
             ex.values_alone = {p.name: E.value(inst_k, p) for p in params}
@@ -736,8 +803,9 @@ class Diagnosis:
             ex.inst_after = inst_k
             ex.r_before, ex.bm_before = self.residual(inst_prev, with_blocks=True)
             ex.r_after, ex.bm_after = self.residual(inst_k, with_blocks=True)
-            ex.alternatives = [(c.effect, c.score) for c in self.rounds[self.round_of[k]]
-                               if c.admissible and c.effect != eid]
+            ex.alternatives = [
+                (c.effect, c.score) for c in self.rounds[self.round_of[k]] if c.admissible and c.effect != eid
+            ]
             ex.score = cand.score
             ex.J = self.J[:, idx]
             self.explanations.append(ex)
@@ -749,14 +817,21 @@ class Diagnosis:
             ex.identifiability = self._identify(ex.effect, chosen[k][1], base, fg)
             # named together with an effect of nearly the same signature: only the pair is
             # determined (an alpha offset and an upwash when alpha hardly changes)
-            ex.pair_correlation = max([NU.group_correlation(fg.Gt, chosen[k][1], ix, [])
-                                       for j, (_, ix) in enumerate(chosen) if j != k] or [0.0])
+            ex.pair_correlation = max(
+                [
+                    NU.group_correlation(fg.Gt, chosen[k][1], ix, [])
+                    for j, (_, ix) in enumerate(chosen)
+                    if j != k
+                ]
+                or [0.0]
+            )
         # what this flight can and cannot tell, per candidate of the first round
         self.identifiability = {}
-        for c in (self.rounds[0] if self.rounds else []):
+        for c in self.rounds[0] if self.rounds else []:
             if c.effect in self.col_of:
                 self.identifiability[c.effect] = self._identify(
-                    c.effect, getattr(c, "idx", None) or self.col_of[c.effect], [], fg)
+                    c.effect, getattr(c, "idx", None) or self.col_of[c.effect], [], fg
+                )
 
     def _plausible(self, d_n):
         """(mask of nuisance columns whose group is within its prior, {group: RMS / prior} of
@@ -812,8 +887,9 @@ class Diagnosis:
             naive, idx = self._evaluate(fg, base_eff, c.effect, inst_now, cvb)
             if not naive.admissible or not idx:
                 continue
-            alts = [(g, NU.group_correlation(fg.Gt, idx, cols, base_eff))
-                    for g, cols in self.nuis_groups.items()]
+            alts = [
+                (g, NU.group_correlation(fg.Gt, idx, cols, base_eff)) for g, cols in self.nuis_groups.items()
+            ]
             alts.sort(key=lambda a: -a[1])
             if not alts or alts[0][1] < 0.5:
                 continue
@@ -829,9 +905,15 @@ class Diagnosis:
         rec = recorded(a, out)
         if self.mode == "self":
             bm = self.block_means(self.ev._columns(a, out, inst))
-            sim = simulate_recording(a, out, inst, self.ref, self.blocks, bm,
-                                     self.p_scale_full if self.p_scale_full is not None
-                                     else np.ones_like(out["t"]))
+            sim = simulate_recording(
+                a,
+                out,
+                inst,
+                self.ref,
+                self.blocks,
+                bm,
+                self.p_scale_full if self.p_scale_full is not None else np.ones_like(out["t"]),
+            )
         elif self.mode == "simulation":
             sim = self.sim_readings
         else:
@@ -847,11 +929,11 @@ class Diagnosis:
         res_before = self.residual_dict(self.r0_clean)
         res_after = self.residual_dict(self.r_fit_clean)
         self.full_before = self._reading_channels(self.inst0)
-        self.full_after = (self._reading_channels(self.inst_fit) if self.explanations
-                           else self.full_before)
+        self.full_after = self._reading_channels(self.inst_fit) if self.explanations else self.full_before
         extra_b = {k: np.nan_to_num(self.blocks.mean(v)) for k, v in self.full_before.items()}
         extra_a = {k: np.nan_to_num(self.blocks.mean(v)) for k, v in self.full_after.items()}
         from wind_node.analysis.diagnosis.selfsim import UNITS as RU
+
         for k in extra_b:
             if k in ch_units:
                 continue
@@ -869,15 +951,18 @@ class Diagnosis:
                 c = self.channels.index(k)
                 self.loc_noise[k] = self.noise.channel(c)
                 continue
-            self.loc_noise[k] = ChannelNoise.fitted(res_after[k], valid, self.blocks.block_s,
-                                                    SIGMA_FLOOR.get(k, 0.0))
+            self.loc_noise[k] = ChannelNoise.fitted(
+                res_after[k], valid, self.blocks.block_s, SIGMA_FLOOR.get(k, 0.0)
+            )
         self.res_before_blocks = res_before
         self.res_after_blocks = res_after
         bs = self.blocks.block_s
-        self.mismatches = L.locate(res_before, self.loc_noise, self.segs, self.drv, valid,
-                                   self.blocks.t, ch_units, bs)
-        self.remaining = L.locate(res_after, self.loc_noise, self.segs, self.drv, valid,
-                                  self.blocks.t, ch_units, bs)
+        self.mismatches = L.locate(
+            res_before, self.loc_noise, self.segs, self.drv, valid, self.blocks.t, ch_units, bs
+        )
+        self.remaining = L.locate(
+            res_after, self.loc_noise, self.segs, self.drv, valid, self.blocks.t, ch_units, bs
+        )
         self.lines = []
         if self.opt.spectral and self.full_after:
             self.lines = L.spectral_lines(self.full_after, self.ev.valid, self.blocks.dt)
@@ -885,16 +970,28 @@ class Diagnosis:
         # what remains must be clearly significant and larger than the channel's resolution
         # a wind residual that follows only time (a trend within one leg) is the air changing
         # between the nuisance's knots, not the installation: listed, not "unexplained"
-        strong = [m for m in self.remaining if m["channel"] in fit_ch and m["chi2"] > STRONG * m["threshold"]
-                  and m["rms"] > 2.0 * SIGMA_FLOOR.get(m["channel"], 0.0)
-                  and not (m["channel"].startswith("wind_")
-                           and set(m["drivers"]) <= {"time", "mean"})]
+        strong = [
+            m
+            for m in self.remaining
+            if m["channel"] in fit_ch
+            and m["chi2"] > STRONG * m["threshold"]
+            and m["rms"] > 2.0 * SIGMA_FLOOR.get(m["channel"], 0.0)
+            and not (m["channel"].startswith("wind_") and set(m["drivers"]) <= {"time", "mean"})
+        ]
         self.unexplained = bool(self.lines) or bool(strong) or bool(self.nuis_implausible)
         self.remaining_strong = strong
 
 
-def diagnose(streams: dict[str, dict[str, np.ndarray]], inst: Installation, *, simulation: dict[str, dict[str, np.ndarray]] | None = None, solution: dict[str, np.ndarray] | None = None, options: Options | None = None, progress: Callable[[str], None] | None = None,
-             name: str = "recording") -> Diagnosis:
+def diagnose(
+    streams: dict[str, dict[str, np.ndarray]],
+    inst: Installation,
+    *,
+    simulation: dict[str, dict[str, np.ndarray]] | None = None,
+    solution: dict[str, np.ndarray] | None = None,
+    options: Options | None = None,
+    progress: Callable[[str], None] | None = None,
+    name: str = "recording",
+) -> Diagnosis:
     """Run the whole diagnosis; ``.report()`` of the result gives the JSON report.
 
     streams: the recording (internal data model); inst: the installation file's Installation;
@@ -903,5 +1000,12 @@ def diagnose(streams: dict[str, dict[str, np.ndarray]], inst: Installation, *, s
     TASX (m/s), ATTACK, SSLIP (deg), ATX (deg C) (e.g. NCAR's, from the importer).
     """
     with single_blas():  # small matrices: one BLAS thread (see data.single_blas)
-        return Diagnosis(streams, inst, simulation=simulation, solution=solution,
-                         options=options, progress=progress, name=name).run()
+        return Diagnosis(
+            streams,
+            inst,
+            simulation=simulation,
+            solution=solution,
+            options=options,
+            progress=progress,
+            name=name,
+        ).run()

@@ -15,6 +15,7 @@ kernel (``physics.kernel``, the same numbers as the numpy path to ~1e-14) is use
 cache holds it (loading takes ~0.5 s; compiling it would take 30-60 s, so a cold cache leaves the
 numpy path), and signatures of several parameters run in threads (the kernel releases the GIL).
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -36,9 +37,14 @@ if TYPE_CHECKING:
 # full-rate columns compared between installations
 COMPARED = ("u", "v", "w", "p_s", "T_s", "tas", "alpha", "beta")
 # stream columns checked against physics.limits before anything is computed (name in LIMITS)
-_CHECKED = {"probe": ("p_si", "q_ci", "dp_alpha", "dp_beta"), "temperature": ("T_total",),
-            "humidity": ("rh",), "attitude": ("roll", "pitch", "heading", "p", "q", "r"),
-            "velocity": ("v_n", "v_e", "v_d"), "fix": ("lat", "lon", "alt")}
+_CHECKED = {
+    "probe": ("p_si", "q_ci", "dp_alpha", "dp_beta"),
+    "temperature": ("T_total",),
+    "humidity": ("rh",),
+    "attitude": ("roll", "pitch", "heading", "p", "q", "r"),
+    "velocity": ("v_n", "v_e", "v_d"),
+    "fix": ("lat", "lon", "alt"),
+}
 MAX_MISSING_SHARE = 0.5  # more NaN than this in a needed column: nothing can be diagnosed
 # the fast paths (compiled estimator when cached, threads); False: the numpy estimator on one
 # thread, the reference computation (tools/bench_diagnose.py times both in one invocation)
@@ -69,15 +75,17 @@ def check_inputs(streams: dict[str, dict[str, np.ndarray]], name: str = "recordi
             if np.any(bad):
                 v = x[bad][0]
                 lim = LIMITS[c]
-                raise ValueError(f"{name}: {int(bad.sum())} non-finite or impossible value(s) in "
-                                 f"{st}.{c} (e.g. {v:g}; physical range {lim.lo:g}..{lim.hi:g} "
-                                 f"{lim.unit}): cannot diagnose; mask or remove them")
+                raise ValueError(
+                    f"{name}: {int(bad.sum())} non-finite or impossible value(s) in "
+                    f"{st}.{c} (e.g. {v:g}; physical range {lim.lo:g}..{lim.hi:g} "
+                    f"{lim.unit}): cannot diagnose; mask or remove them"
+                )
             n = int(nan.sum())
             if n:
-                if st in ("probe", "attitude", "velocity", "temperature") and \
-                        n > MAX_MISSING_SHARE * x.size:
-                    raise ValueError(f"{name}: {st}.{c} is NaN in {n} of {x.size} samples: "
-                                     f"cannot diagnose")
+                if st in ("probe", "attitude", "velocity", "temperature") and n > MAX_MISSING_SHARE * x.size:
+                    raise ValueError(
+                        f"{name}: {st}.{c} is NaN in {n} of {x.size} samples: " f"cannot diagnose"
+                    )
                 gaps[f"{st}.{c}"] = n
     return gaps
 
@@ -105,8 +113,10 @@ class Evaluator:
             ok &= np.isfinite(self.out[k])
         self.valid = ok
         if np.count_nonzero(ok) < 10:
-            raise ValueError("fewer than 10 valid samples: the recording cannot be diagnosed "
-                             "(check the probe, INS and temperature streams)")
+            raise ValueError(
+                "fewer than 10 valid samples: the recording cannot be diagnosed "
+                "(check the probe, INS and temperature streams)"
+            )
         alt = self.aligned["alt"]
         self.has_alt = bool(np.count_nonzero(np.isfinite(alt[ok])) > 0.5 * np.count_nonzero(ok))
         self.phi_ref = None
@@ -212,9 +222,17 @@ def kernel_ready() -> bool:
         # one sample through the estimator's loop loads just it (k.warm_up would also load the
         # live node's scan and covariance functions: ~3x the time)
         from wind_node.physics.installation import Installation
+
         F, I = estimator.kernel_parameters(Installation())  # noqa: E741
-        k.run([np.ones(1) for _ in k.IN_ORDER], [np.empty(1) for _ in k.OUT_ORDER],
-              np.zeros(1, dtype=np.uint32), np.zeros(1, dtype=np.uint32), F, I, 1)
+        k.run(
+            [np.ones(1) for _ in k.IN_ORDER],
+            [np.empty(1) for _ in k.OUT_ORDER],
+            np.zeros(1, dtype=np.uint32),
+            np.zeros(1, dtype=np.uint32),
+            F,
+            I,
+            1,
+        )
     except Exception as exc:  # noqa: BLE001 - a load failure: numpy serves
         k.disable(f"{type(exc).__name__}: {exc}".splitlines()[0])
         return False
@@ -344,7 +362,9 @@ def hydrostatic_exponent(h: np.ndarray, T: np.ndarray) -> np.ndarray:
     return np.cumsum(dphi)
 
 
-def block_drivers(blocks: Blocks, a: dict[str, np.ndarray], out: dict[str, np.ndarray], inst: Installation) -> dict[str, np.ndarray]:
+def block_drivers(
+    blocks: Blocks, a: dict[str, np.ndarray], out: dict[str, np.ndarray], inst: Installation
+) -> dict[str, np.ndarray]:
     """Block means of the motion and flow quantities the diagnosis regresses on and plots."""
     d = {"t": blocks.t}
     d["heading"] = blocks.circular_mean(a["heading"])

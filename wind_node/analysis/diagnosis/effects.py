@@ -7,20 +7,32 @@ whose standard error from the data exceeds a third of it cannot be named) and it
 ``humidity`` is a switch (``moist_air`` false -> true): its single "parameter" is the fraction of
 the switch, fitted continuously and applied as the switch.
 """
+
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from wind_node.physics.installation import Installation
 
-EFFECT_IDS = ("static_source_error", "static_pressure_sideslip", "static_pressure_attack", "upwash",
-              "sidewash", "alpha_offset", "beta_offset", "lever_arm", "pressure_delay",
-              "heading_offset", "stagnation_loss", "temperature_recovery", "humidity")
+EFFECT_IDS = (
+    "static_source_error",
+    "static_pressure_sideslip",
+    "static_pressure_attack",
+    "upwash",
+    "sidewash",
+    "alpha_offset",
+    "beta_offset",
+    "lever_arm",
+    "pressure_delay",
+    "heading_offset",
+    "stagnation_loss",
+    "temperature_recovery",
+    "humidity",
+)
 
 
 @dataclass(frozen=True)
@@ -54,47 +66,84 @@ def _p(name, field, index, step, scale, unit, lo=-math.inf, hi=math.inf):
 
 EFFECTS = {
     # c0 (constant) and c1 (slope in q_c): the two a flight without a tower fly-by can tell apart
-    "static_source_error": Effect("static_source_error", (
-        _p("static_error_poly[0]", "static_error_poly", 0, 10.0, 60.0, "Pa"),
-        _p("static_error_poly[1]", "static_error_poly", 1, 0.005, 0.04, "-")),
-        "static source error (in dynamic pressure)"),
-    "static_pressure_sideslip": Effect("static_pressure_sideslip", (
-        _p("static_error_beta_poly[1]", "static_error_beta_poly", 1, 2.0, 10.0, "Pa/deg"),
-        _p("static_error_beta_poly[2]", "static_error_beta_poly", 2, 0.5, 2.0, "Pa/deg^2")),
-        "static pressure error in sideslip"),
-    "static_pressure_attack": Effect("static_pressure_attack", (
-        _p("static_error_alpha_poly[1]", "static_error_alpha_poly", 1, 2.0, 20.0, "Pa/deg"),
-        _p("static_error_alpha_poly[2]", "static_error_alpha_poly", 2, 0.5, 5.0, "Pa/deg^2")),
-        "static pressure error with angle of attack"),
-    "upwash": Effect("upwash", (_p("alpha_gain", "alpha_gain", None, 0.01, 0.08, "-", 0.1, 10.0),),
-                     "upwash (angle-of-attack gain)"),
-    "sidewash": Effect("sidewash", (_p("beta_gain", "beta_gain", None, 0.01, 0.08, "-", 0.1, 10.0),),
-                       "sidewash (sideslip gain)"),
-    "alpha_offset": Effect("alpha_offset", (
-        _p("alpha_offset_deg", "alpha_offset_deg", None, 0.05, 0.3, "deg", -20.0, 20.0),),
-        "angle-of-attack offset"),
-    "beta_offset": Effect("beta_offset", (
-        _p("beta_offset_deg", "beta_offset_deg", None, 0.05, 0.3, "deg", -20.0, 20.0),),
-        "sideslip offset"),
-    "lever_arm": Effect("lever_arm", (
-        _p("lever_arm[0]", "lever_arm", 0, 0.1, 1.0, "m", -50.0, 50.0),
-        _p("lever_arm[1]", "lever_arm", 1, 0.1, 1.0, "m", -50.0, 50.0),
-        _p("lever_arm[2]", "lever_arm", 2, 0.1, 1.0, "m", -50.0, 50.0)),
-        "probe lever arm"),
-    "pressure_delay": Effect("pressure_delay", (
-        _p("pressure_delay_s", "pressure_delay_s", None, 0.005, 0.05, "s", 0.0, 2.0),),
-        "pressure delay behind the INS"),
-    "heading_offset": Effect("heading_offset", (
-        _p("heading_offset_deg", "heading_offset_deg", None, 0.05, 0.3, "deg", -30.0, 30.0),),
-        "INS heading offset"),
-    "stagnation_loss": Effect("stagnation_loss", (
-        _p("stagnation_loss", "stagnation_loss", None, 0.1, 0.5, "-", 0.0, 5.0),),
-        "stagnation (centre-port) loss off axis"),
-    "temperature_recovery": Effect("temperature_recovery", (
-        _p("temperature_recovery", "temperature_recovery", None, 0.01, 0.04, "-", 0.0, 1.2),),
-        "temperature recovery factor"),
-    "humidity": Effect("humidity", (_p("moist_air", "moist_air", None, 1.0, 1.0, "switch", 0.0, 1.0),),
-                       "moist air left out of TAS"),
+    "static_source_error": Effect(
+        "static_source_error",
+        (
+            _p("static_error_poly[0]", "static_error_poly", 0, 10.0, 60.0, "Pa"),
+            _p("static_error_poly[1]", "static_error_poly", 1, 0.005, 0.04, "-"),
+        ),
+        "static source error (in dynamic pressure)",
+    ),
+    "static_pressure_sideslip": Effect(
+        "static_pressure_sideslip",
+        (
+            _p("static_error_beta_poly[1]", "static_error_beta_poly", 1, 2.0, 10.0, "Pa/deg"),
+            _p("static_error_beta_poly[2]", "static_error_beta_poly", 2, 0.5, 2.0, "Pa/deg^2"),
+        ),
+        "static pressure error in sideslip",
+    ),
+    "static_pressure_attack": Effect(
+        "static_pressure_attack",
+        (
+            _p("static_error_alpha_poly[1]", "static_error_alpha_poly", 1, 2.0, 20.0, "Pa/deg"),
+            _p("static_error_alpha_poly[2]", "static_error_alpha_poly", 2, 0.5, 5.0, "Pa/deg^2"),
+        ),
+        "static pressure error with angle of attack",
+    ),
+    "upwash": Effect(
+        "upwash",
+        (_p("alpha_gain", "alpha_gain", None, 0.01, 0.08, "-", 0.1, 10.0),),
+        "upwash (angle-of-attack gain)",
+    ),
+    "sidewash": Effect(
+        "sidewash",
+        (_p("beta_gain", "beta_gain", None, 0.01, 0.08, "-", 0.1, 10.0),),
+        "sidewash (sideslip gain)",
+    ),
+    "alpha_offset": Effect(
+        "alpha_offset",
+        (_p("alpha_offset_deg", "alpha_offset_deg", None, 0.05, 0.3, "deg", -20.0, 20.0),),
+        "angle-of-attack offset",
+    ),
+    "beta_offset": Effect(
+        "beta_offset",
+        (_p("beta_offset_deg", "beta_offset_deg", None, 0.05, 0.3, "deg", -20.0, 20.0),),
+        "sideslip offset",
+    ),
+    "lever_arm": Effect(
+        "lever_arm",
+        (
+            _p("lever_arm[0]", "lever_arm", 0, 0.1, 1.0, "m", -50.0, 50.0),
+            _p("lever_arm[1]", "lever_arm", 1, 0.1, 1.0, "m", -50.0, 50.0),
+            _p("lever_arm[2]", "lever_arm", 2, 0.1, 1.0, "m", -50.0, 50.0),
+        ),
+        "probe lever arm",
+    ),
+    "pressure_delay": Effect(
+        "pressure_delay",
+        (_p("pressure_delay_s", "pressure_delay_s", None, 0.005, 0.05, "s", 0.0, 2.0),),
+        "pressure delay behind the INS",
+    ),
+    "heading_offset": Effect(
+        "heading_offset",
+        (_p("heading_offset_deg", "heading_offset_deg", None, 0.05, 0.3, "deg", -30.0, 30.0),),
+        "INS heading offset",
+    ),
+    "stagnation_loss": Effect(
+        "stagnation_loss",
+        (_p("stagnation_loss", "stagnation_loss", None, 0.1, 0.5, "-", 0.0, 5.0),),
+        "stagnation (centre-port) loss off axis",
+    ),
+    "temperature_recovery": Effect(
+        "temperature_recovery",
+        (_p("temperature_recovery", "temperature_recovery", None, 0.01, 0.04, "-", 0.0, 1.2),),
+        "temperature recovery factor",
+    ),
+    "humidity": Effect(
+        "humidity",
+        (_p("moist_air", "moist_air", None, 1.0, 1.0, "switch", 0.0, 1.0),),
+        "moist air left out of TAS",
+    ),
 }
 
 

@@ -13,20 +13,20 @@ channels this is the test of the wind's independence from the aircraft's motion.
 (above 2 Hz, where no manoeuvre has power): a resonance or vibration no installation parameter
 produces.
 """
+
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from wind_node.analysis.diagnosis.segments import WORDS
 
-from collections.abc import Sequence
-from typing import TYPE_CHECKING
-
 if TYPE_CHECKING:
-    from wind_node.analysis.diagnosis.stats import ChannelNoise
     from wind_node.analysis.diagnosis.segments import Segment
+    from wind_node.analysis.diagnosis.stats import ChannelNoise
 
 DEG = math.pi / 180.0
 
@@ -42,13 +42,27 @@ DRIVERS = {
     "descent": ("alt",),
     "straight_level": (),
 }
-DRIVER_WORDS = {"sin_roll": "sin(roll)", "heading_cos": "heading", "heading_sin": "heading",
-                "pitch": "pitch", "q": "pitch rate", "alpha_i": "angle of attack",
-                "beta_i": "sideslip", "r": "yaw rate", "d_beta_i": "sideslip rate",
-                "beta_i2": "sideslip squared", "alpha_kin": "angle of attack",
-                "beta_kin_rad": "sideslip", "d_beta_kin": "sideslip rate",
-                "beta_kin2": "sideslip squared", "q_c": "dynamic pressure", "mach2": "Mach squared",
-                "alt": "altitude", "trend": "time", "const": "mean"}
+DRIVER_WORDS = {
+    "sin_roll": "sin(roll)",
+    "heading_cos": "heading",
+    "heading_sin": "heading",
+    "pitch": "pitch",
+    "q": "pitch rate",
+    "alpha_i": "angle of attack",
+    "beta_i": "sideslip",
+    "r": "yaw rate",
+    "d_beta_i": "sideslip rate",
+    "beta_i2": "sideslip squared",
+    "alpha_kin": "angle of attack",
+    "beta_kin_rad": "sideslip",
+    "d_beta_kin": "sideslip rate",
+    "beta_kin2": "sideslip squared",
+    "q_c": "dynamic pressure",
+    "mach2": "Mach squared",
+    "alt": "altitude",
+    "trend": "time",
+    "const": "mean",
+}
 
 
 def _driver(drv, name):
@@ -65,7 +79,15 @@ def _driver(drv, name):
     return drv[name]
 
 
-def segment_test(r: np.ndarray, pieces: list[np.ndarray], drv: dict[str, np.ndarray], label: str, noise: ChannelNoise, t: np.ndarray, pooled: bool = False) -> tuple | None:
+def segment_test(
+    r: np.ndarray,
+    pieces: list[np.ndarray],
+    drv: dict[str, np.ndarray],
+    label: str,
+    noise: ChannelNoise,
+    t: np.ndarray,
+    pooled: bool = False,
+) -> tuple | None:
     """(chi2, threshold, systematic part, driver names, rows) of one channel in one group of
     segments; ``pieces`` are contiguous block ranges (each whitened on its own)."""
     rows = np.concatenate(pieces)
@@ -97,7 +119,7 @@ def segment_test(r: np.ndarray, pieces: list[np.ndarray], drv: dict[str, np.ndar
     for p in pieces:
         m = len(p)
         if m > 2:
-            w = noise.whiten_piece(np.column_stack([y[k:k + m], X[k:k + m]]))  # one pass
+            w = noise.whiten_piece(np.column_stack([y[k : k + m], X[k : k + m]]))  # one pass
             yw.append(w[:, 0])
             Xw.append(w[:, 1:])
         k += m
@@ -150,7 +172,17 @@ def groups(segs: list[Segment], block_s: float, join_s: float = 20.0) -> list[tu
     return out
 
 
-def locate(res: dict[str, np.ndarray], noise: dict[str, ChannelNoise], segs: list[Segment], drv: dict[str, np.ndarray], valid: np.ndarray, t_blocks: np.ndarray, units: dict[str, str], block_s: float = 1.0, max_items: int = 300) -> list[dict]:
+def locate(
+    res: dict[str, np.ndarray],
+    noise: dict[str, ChannelNoise],
+    segs: list[Segment],
+    drv: dict[str, np.ndarray],
+    valid: np.ndarray,
+    t_blocks: np.ndarray,
+    units: dict[str, str],
+    block_s: float = 1.0,
+    max_items: int = 300,
+) -> list[dict]:
     """Mismatch entries (dicts) for every channel and group of segments whose residual is
     systematic."""
     out = []
@@ -164,8 +196,9 @@ def locate(res: dict[str, np.ndarray], noise: dict[str, ChannelNoise], segs: lis
     pooled = [(label, [s for m in ms for s in m], True) for label, ms in kinds.items() if len(ms) > 1]
     # turns both ways together: what changes sign with the bank (sin(roll)) against what does not
     if "turn_left" in kinds and "turn_right" in kinds:
-        both = sorted([s for lab in ("turn_left", "turn_right") for m in kinds[lab] for s in m],
-                      key=lambda s: s.b0)
+        both = sorted(
+            [s for lab in ("turn_left", "turn_right") for m in kinds[lab] for s in m], key=lambda s: s.b0
+        )
         pooled.append(("turn", both, True))
     grp = [(label, members, False) for label, members in grp] + pooled
     pieces_of = []  # the valid contiguous block ranges of each group (the same for every channel)
@@ -184,23 +217,37 @@ def locate(res: dict[str, np.ndarray], noise: dict[str, ChannelNoise], segs: lis
         for (label, members, is_pool), pieces in zip(grp, pieces_of):
             if not pieces:
                 continue
-            tst = segment_test(np.asarray(r, dtype=float), pieces, drv, label, nz, t_blocks,
-                               pooled=is_pool)
+            tst = segment_test(np.asarray(r, dtype=float), pieces, drv, label, nz, t_blocks, pooled=is_pool)
             if tst is None:
                 continue
             chi2, thr, part, named, rows = tst
             if chi2 <= thr:
                 continue
-            name = members[0].name if len(members) == 1 else \
-                f"{members[0].name}..{members[-1].name.split('#')[-1]}"
+            name = (
+                members[0].name
+                if len(members) == 1
+                else f"{members[0].name}..{members[-1].name.split('#')[-1]}"
+            )
             if is_pool:
-                name = (f"all turns, both ways ({len(members)} segments)" if label == "turn"
-                        else f"all {label} ({len(members)} segments)")
-            out.append({"channel": ch, "t_start": float(t_blocks[rows[0]] - half),
-                        "t_end": float(t_blocks[rows[-1]] + half), "segment": name,
-                        "rms": float(np.sqrt(np.mean(part ** 2))), "unit": units.get(ch, ""),
-                        "manoeuvre": label, "chi2": round(chi2, 1), "threshold": thr,
-                        "drivers": named})
+                name = (
+                    f"all turns, both ways ({len(members)} segments)"
+                    if label == "turn"
+                    else f"all {label} ({len(members)} segments)"
+                )
+            out.append(
+                {
+                    "channel": ch,
+                    "t_start": float(t_blocks[rows[0]] - half),
+                    "t_end": float(t_blocks[rows[-1]] + half),
+                    "segment": name,
+                    "rms": float(np.sqrt(np.mean(part**2))),
+                    "unit": units.get(ch, ""),
+                    "manoeuvre": label,
+                    "chi2": round(chi2, 1),
+                    "threshold": thr,
+                    "drivers": named,
+                }
+            )
     out.sort(key=lambda m: -m["chi2"] / m["threshold"])
     return out[:max_items]
 
@@ -232,18 +279,25 @@ def welch_linear(x: np.ndarray, fs: float, nperseg: int) -> tuple[np.ndarray, np
     x = np.ascontiguousarray(x, dtype=float)
     step = nperseg - nperseg // 2
     nseg = (x.size - nperseg) // step + 1
-    seg = np.lib.stride_tricks.as_strided(x, (nseg, nperseg), (x.strides[0] * step, x.strides[0]),
-                                          writeable=False)
+    seg = np.lib.stride_tricks.as_strided(
+        x, (nseg, nperseg), (x.strides[0] * step, x.strides[0]), writeable=False
+    )
     tc = np.arange(nperseg) - 0.5 * (nperseg - 1)  # the least-squares line through each segment
     seg = seg - seg.mean(axis=1, keepdims=True) - np.outer(seg @ tc / (tc @ tc), tc)
     win = 0.5 + 0.5 * np.cos(np.linspace(-np.pi, np.pi, nperseg + 1))[:-1]  # periodic Hann, as scipy
     F = np.fft.rfft(seg * win, axis=1)
-    P = (F.real ** 2 + F.imag ** 2).mean(axis=0) / (fs * (win @ win))
-    P[1:-1 if nperseg % 2 == 0 else None] *= 2.0  # one-sided: all but DC (and Nyquist)
+    P = (F.real**2 + F.imag**2).mean(axis=0) / (fs * (win @ win))
+    P[1 : -1 if nperseg % 2 == 0 else None] *= 2.0  # one-sided: all but DC (and Nyquist)
     return np.fft.rfftfreq(nperseg, 1.0 / fs), P
 
 
-def spectral_lines(res_full: dict[str, np.ndarray], valid: np.ndarray, dt: float, f_min: float = 2.0, channels: Sequence[str] | None = ("p_si", "q_ci", "dp_alpha", "dp_beta")) -> list[dict]:
+def spectral_lines(
+    res_full: dict[str, np.ndarray],
+    valid: np.ndarray,
+    dt: float,
+    f_min: float = 2.0,
+    channels: Sequence[str] | None = ("p_si", "q_ci", "dp_alpha", "dp_beta"),
+) -> list[dict]:
     """Peaks in the spectra of full-rate residuals: [{channel, freq_hz, ratio, rms, width_hz}].
 
     Welch spectra (5-s Hann segments) of the longest valid stretch, against their running median
@@ -292,7 +346,13 @@ def spectral_lines(res_full: dict[str, np.ndarray], valid: np.ndarray, dt: float
             g = np.arange(g[0], g[-1] + 1)
             k = g[np.argmax(ratio[g])]
             excess = float(np.sum(np.maximum(P[g] - bg[g], 0.0)) * df)
-            out.append({"channel": ch, "freq_hz": round(float(f[k]), 2),
-                        "ratio": round(float(ratio[k]), 2), "rms": math.sqrt(excess),
-                        "width_hz": round(float(len(g) * df), 2)})
+            out.append(
+                {
+                    "channel": ch,
+                    "freq_hz": round(float(f[k]), 2),
+                    "ratio": round(float(ratio[k]), 2),
+                    "rms": math.sqrt(excess),
+                    "width_hz": round(float(len(g) * df), 2),
+                }
+            )
     return out

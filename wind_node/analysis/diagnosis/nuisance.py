@@ -24,22 +24,29 @@ than any nuisance knot, which is what lets the flight separate an installation e
 air. Where it cannot (an angle-of-attack offset in level flight at one speed is a mean vertical
 wind), ``identifiability`` says so and names the manoeuvre that would decide.
 """
+
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from wind_node.physics.constants import G0, R_DRY
 
-from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from wind_node.physics.constants import G0, R_DRY
 
 if TYPE_CHECKING:
     from wind_node.analysis.diagnosis.core import Diagnosis
 
-NUISANCE_IDS = ("mean_vertical_wind", "wind_drift", "wind_shear", "turbulence",
-                "gps_altitude_noise", "ins_velocity_noise")
+NUISANCE_IDS = (
+    "mean_vertical_wind",
+    "wind_drift",
+    "wind_shear",
+    "turbulence",
+    "gps_altitude_noise",
+    "ins_velocity_noise",
+)
 
 W_KNOT_S, W_PRIOR = 120.0, 0.3
 DRIFT_KNOT_S, DRIFT_PRIOR = 240.0, 0.5
@@ -56,6 +63,7 @@ ALIASES = {"mean_vertical_wind": ("ins_velocity_noise",), "wind_drift": ("ins_ve
 @dataclass(frozen=True)
 class NParam:
     """One nuisance column: ``group`` a NUISANCE_ID, ``scale`` its prior sigma."""
+
     name: str
     group: str
     scale: float
@@ -122,14 +130,14 @@ def columns(diag: Diagnosis) -> tuple[np.ndarray | None, list[NParam]]:
 # the manoeuvre in which an effect shows and a slow nuisance cannot follow
 SHOWS_IN = {
     "static_source_error": "speed changes at constant altitude (dynamic pressure changes in tens "
-                           "of seconds; a tower fly-by or a reference static pressure fixes the level)",
+    "of seconds; a tower fly-by or a reference static pressure fixes the level)",
     "static_pressure_sideslip": "sideslip steps both ways",
     "static_pressure_attack": "pitch oscillations and speed changes",
     "upwash": "pitch oscillations (the angle of attack changes within seconds)",
     "sidewash": "yaw oscillations or sideslip steps",
     "alpha_offset": "speed changes at constant altitude (an angle-of-attack offset scales with "
-                    "TAS, a mean vertical wind does not) and turns both ways (the offset tilts "
-                    "into the horizontal wind with the bank)",
+    "TAS, a mean vertical wind does not) and turns both ways (the offset tilts "
+    "into the horizontal wind with the bank)",
     "beta_offset": "reverse-heading legs close in time, at two speeds",
     "lever_arm": "rolls, turn entries and pitch/yaw oscillations (rotation rates)",
     "pressure_delay": "pitch and yaw oscillations (fast angle changes)",
@@ -156,7 +164,9 @@ def separating(effect: str, alt: str) -> str:
     return f"{a}; against {alt}: {b}"
 
 
-def group_correlation(G: np.ndarray, e_idx: Sequence[int], g_idx: Sequence[int], other_idx: Sequence[int]) -> float:
+def group_correlation(
+    G: np.ndarray, e_idx: Sequence[int], g_idx: Sequence[int], other_idx: Sequence[int]
+) -> float:
     """Largest canonical correlation of the columns e_idx with the columns g_idx (both after
     removing other_idx), from a whitened Gram matrix G (no priors: the shapes alone)."""
     e_idx, g_idx, other_idx = list(e_idx), list(g_idx), list(other_idx)
@@ -174,8 +184,7 @@ def group_correlation(G: np.ndarray, e_idx: Sequence[int], g_idx: Sequence[int],
     Gee, Ggg, Geg = cond(e_idx, e_idx), cond(g_idx, g_idx), cond(e_idx, g_idx)
     try:
         Le = np.linalg.cholesky(Gee + 1e-12 * np.trace(Gee) * np.eye(len(e_idx)))
-        Lg = np.linalg.cholesky(Ggg + 1e-9 * max(np.trace(Ggg), 1e-30) / len(g_idx)
-                                * np.eye(len(g_idx)))
+        Lg = np.linalg.cholesky(Ggg + 1e-9 * max(np.trace(Ggg), 1e-30) / len(g_idx) * np.eye(len(g_idx)))
     except np.linalg.LinAlgError:
         return 0.0
     M = np.linalg.solve(Le, np.linalg.solve(Lg, Geg.T).T)

@@ -20,6 +20,7 @@ installation parameter is the residual map applied to the Jacobian of the estima
 means absorb exactly the same part of an effect as they absorb of the data (no bias from the
 constraints, only a loss of the part of an effect that a steady wind could mimic).
 """
+
 from __future__ import annotations
 
 import math
@@ -28,11 +29,26 @@ import numpy as np
 
 DEG = math.pi / 180.0
 
-UNITS = {"wind_along": "m/s", "wind_cross": "m/s", "wind_up": "m/s", "p_s": "Pa", "T_s": "K",
-         "tas": "m/s", "alpha": "deg", "beta": "deg"}
-WORDS = {"wind_along": "along-heading wind", "wind_cross": "cross-heading wind",
-         "wind_up": "vertical wind", "p_s": "static pressure", "T_s": "static temperature",
-         "tas": "TAS", "alpha": "angle of attack", "beta": "sideslip"}
+UNITS = {
+    "wind_along": "m/s",
+    "wind_cross": "m/s",
+    "wind_up": "m/s",
+    "p_s": "Pa",
+    "T_s": "K",
+    "tas": "m/s",
+    "alpha": "deg",
+    "beta": "deg",
+}
+WORDS = {
+    "wind_along": "along-heading wind",
+    "wind_cross": "cross-heading wind",
+    "wind_up": "vertical wind",
+    "p_s": "static pressure",
+    "T_s": "static temperature",
+    "tas": "TAS",
+    "alpha": "angle of attack",
+    "beta": "sideslip",
+}
 
 
 class Projector:
@@ -67,7 +83,7 @@ class Projector:
     def model_full(self, xb: np.ndarray, block_index: np.ndarray, h_sample: np.ndarray | None) -> np.ndarray:
         """The fitted window model of block vector ``xb`` evaluated at samples."""
         out = np.full(block_index.size, np.nan)
-        for b0, b1, rows, Q, X, Rm, hc in self.parts:
+        for b0, b1, rows, Q, _X, Rm, hc in self.parts:
             coef = np.linalg.solve(Rm, Q.T @ np.nan_to_num(xb[rows]))
             sel = (block_index >= b0) & (block_index < b1)
             v = np.full(np.count_nonzero(sel), coef[0])
@@ -80,8 +96,20 @@ class Projector:
 class Reference:
     """Residual channels from block means of the estimator's columns."""
 
-    def __init__(self, kind, channels, heading, valid, *, wind_proj=None, p_proj=None, t_proj=None,
-                 p_scale=None, target=None, note=""):
+    def __init__(
+        self,
+        kind,
+        channels,
+        heading,
+        valid,
+        *,
+        wind_proj=None,
+        p_proj=None,
+        t_proj=None,
+        p_scale=None,
+        target=None,
+        note="",
+    ):
         self.kind = kind
         self.channels = tuple(channels)
         self.heading = np.nan_to_num(heading)
@@ -107,16 +135,22 @@ class Reference:
         sh, ch = np.sin(self.heading), np.cos(self.heading)
         if self.kind == "solution":
             du, dv = self._d(bm, "u", linear), self._d(bm, "v", linear)
-            res = {"wind_along": du * sh + dv * ch, "wind_cross": du * ch - dv * sh,
-                   "tas": self._d(bm, "tas", linear),
-                   "alpha": self._d(bm, "alpha", linear) / DEG,
-                   "beta": self._d(bm, "beta", linear) / DEG,
-                   "T_s": self._d(bm, "T_s", linear)}
+            res = {
+                "wind_along": du * sh + dv * ch,
+                "wind_cross": du * ch - dv * sh,
+                "tas": self._d(bm, "tas", linear),
+                "alpha": self._d(bm, "alpha", linear) / DEG,
+                "beta": self._d(bm, "beta", linear) / DEG,
+                "T_s": self._d(bm, "T_s", linear),
+            }
         else:
             ur = self.wind_proj.resid(self._d(bm, "u", linear))
             vr = self.wind_proj.resid(self._d(bm, "v", linear))
-            res = {"wind_along": ur * sh + vr * ch, "wind_cross": ur * ch - vr * sh,
-                   "wind_up": self._d(bm, "w", linear)}
+            res = {
+                "wind_along": ur * sh + vr * ch,
+                "wind_cross": ur * ch - vr * sh,
+                "wind_up": self._d(bm, "w", linear),
+            }
             if "p_red" in bm:
                 ps = self._d(bm, "p_red", linear)
                 res["p_s"] = self.p_proj.resid(ps) / self.p_scale

@@ -5,10 +5,12 @@ first), ``unexplained``, plus tables that back them: residual RMS per channel an
 before and after, the candidates and why each was or was not named, the spectral lines, the
 manoeuvre segments and wind windows used.
 """
+
 from __future__ import annotations
 
 import json
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -16,8 +18,6 @@ from wind_node.analysis.diagnosis import evidence as EV
 from wind_node.analysis.diagnosis import nuisance as NU
 from wind_node.analysis.diagnosis.locate import describe_mismatches
 from wind_node.analysis.diagnosis.reference import WORDS
-
-from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from wind_node.analysis.diagnosis.core import Diagnosis, Explanation
@@ -53,10 +53,10 @@ def explanation_details(d: Diagnosis, ex: Explanation) -> dict:
     nb = d.nb
     c = ex.J @ ex.delta if ex.delta.size else np.zeros(d.nc * nb)
     cw = d.noise.whiten(c)
-    energy = [float(np.sum(cw[i * nb:(i + 1) * nb] ** 2)) for i in range(d.nc)]
+    energy = [float(np.sum(cw[i * nb : (i + 1) * nb] ** 2)) for i in range(d.nc)]
     main_i = int(np.argmax(energy))
     main = d.channels[main_i]
-    cm = c[main_i * nb:(main_i + 1) * nb]
+    cm = c[main_i * nb : (main_i + 1) * nb]
     valid = d.ref.valid
     amax = float(np.max(np.abs(cm[valid]))) if np.any(valid) else 0.0
     active = valid & (np.abs(cm) >= 0.25 * amax) if amax > 0 else valid.copy()
@@ -71,25 +71,47 @@ def explanation_details(d: Diagnosis, ex: Explanation) -> dict:
         if lab:
             shares[lab] = float(e_b[d.labels == lab].sum()) / tot
     shares = {k: v for k, v in sorted(shares.items(), key=lambda kv: -kv[1]) if v >= 0.01}
-    rb = ex.r_before[main_i * nb:(main_i + 1) * nb]
-    ra = ex.r_after[main_i * nb:(main_i + 1) * nb]
-    shape = EV.shape_text(ex.effect, raw, d.drv, valid, ex.params, ex.inst_before, ex.inst_after,
-                          d.channels)
+    rb = ex.r_before[main_i * nb : (main_i + 1) * nb]
+    ra = ex.r_after[main_i * nb : (main_i + 1) * nb]
+    shape = EV.shape_text(ex.effect, raw, d.drv, valid, ex.params, ex.inst_before, ex.inst_after, d.channels)
     nval = max(int(np.count_nonzero(valid)), 1)
-    tshares = {lab: float(np.count_nonzero(valid & (d.labels == lab))) / nval
-               for lab in set(d.labels[valid]) if lab}
-    sentence = EV.sentence(ex.effect, shape, EV.where_text(shares, tshares), ex.params, ex.sigma,
-                           ex.values_before, ex.values_after, d.ref.units, ex.cv_fraction,
-                           ex.fold_wins, d.nfolds, getattr(ex, "values_alone", None))
+    tshares = {
+        lab: float(np.count_nonzero(valid & (d.labels == lab))) / nval for lab in set(d.labels[valid]) if lab
+    }
+    sentence = EV.sentence(
+        ex.effect,
+        shape,
+        EV.where_text(shares, tshares),
+        ex.params,
+        ex.sigma,
+        ex.values_before,
+        ex.values_after,
+        d.ref.units,
+        ex.cv_fraction,
+        ex.fold_wins,
+        d.nfolds,
+        getattr(ex, "values_alone", None),
+    )
     per_m = {}
     for lab in sorted(set(d.labels[valid])):
         if not lab:
             continue
         m = valid & (d.labels == lab)
         per_m[lab] = {"before": _rms(rb, m), "after": _rms(ra, m), "blocks": int(np.count_nonzero(m))}
-    return {"main": main, "main_i": main_i, "active": active, "shares": shares, "sentence": sentence,
-            "rms_before": _rms(rb, active), "rms_after": _rms(ra, active), "per_manoeuvre": per_m,
-            "rb": rb, "ra": ra, "driver": EV.driver_for(ex.effect, main), "raw": raw}
+    return {
+        "main": main,
+        "main_i": main_i,
+        "active": active,
+        "shares": shares,
+        "sentence": sentence,
+        "rms_before": _rms(rb, active),
+        "rms_after": _rms(ra, active),
+        "per_manoeuvre": per_m,
+        "rb": rb,
+        "ra": ra,
+        "driver": EV.driver_for(ex.effect, main),
+        "raw": raw,
+    }
 
 
 NUISANCE_CAP = 0.9  # correlation with a nuisance above which confidence is at most moderate
@@ -120,14 +142,19 @@ def _alternatives(ex, alt):
     """The contract's alternatives: effects that tie (by score), then the nuisances and effects
     whose signature is correlated with this one on this flight, each with the manoeuvre that
     would separate them."""
-    out = [{"effect": a, "score": round(s, 1), "separated_by": NU.separating(ex.effect, a)}
-           for a, s in alt]
+    out = [{"effect": a, "score": round(s, 1), "separated_by": NU.separating(ex.effect, a)} for a, s in alt]
     seen = {a for a, _ in alt}
     for a, rho in getattr(ex, "identifiability", []):
         if a in seen or rho < 0.5:
             continue
-        out.append({"effect": a, "score": round(float(ex.score) * rho * rho, 1),
-                    "correlation": round(float(rho), 3), "separated_by": NU.separating(ex.effect, a)})
+        out.append(
+            {
+                "effect": a,
+                "score": round(float(ex.score) * rho * rho, 1),
+                "correlation": round(float(rho), 3),
+                "separated_by": NU.separating(ex.effect, a),
+            }
+        )
         seen.add(a)
     return out
 
@@ -138,8 +165,10 @@ def _identifiability(d):
     out = {}
     for eid, alts in getattr(d, "identifiability", {}).items():
         top = [(a, r) for a, r in alts if r >= 0.3][:4]
-        out[eid] = [{"effect": a, "correlation": round(float(r), 3),
-                     "separated_by": NU.separating(eid, a)} for a, r in top]
+        out[eid] = [
+            {"effect": a, "correlation": round(float(r), 3), "separated_by": NU.separating(eid, a)}
+            for a, r in top
+        ]
     return out
 
 
@@ -150,21 +179,38 @@ def _undetermined(d):
     for u in getattr(d, "undetermined", []):
         alt = u.nuisance_alternatives
         first = alt[0][0]
-        out.append({
-            "effect": u.effect, "confidence": "ambiguous",
-            "parameters_if_it_were": {p.name: round(float(v), 6) for p, v in zip(u.params, u.delta)},
-            "sigma_if_it_were": {p.name: round(float(s), 6) for p, s in zip(u.params, u.sigma)},
-            "alternatives": [{"effect": a, "score": round(float(u.score) * r * r, 1),
-                              "correlation": round(float(r), 3)} for a, r in alt if r >= 0.3]
-                            + [{"effect": x, "score": round(float(u.score) * alt[0][1] ** 2, 1),
-                                "correlation": round(float(alt[0][1]), 3)}
-                               for x in NU.ALIASES.get(first, ())],
-            "separated_by": NU.separating(u.effect, first),
-            "evidence": (f"{u.effect} would remove held-out chi2 {u.gain_cv:.0f} if the air were "
-                         f"steady, but {first} (correlation {alt[0][1]:.2f}) explains the same "
-                         f"residual: {u.with_nuisances.reason or 'not separable'}; to decide, fly "
-                         f"{NU.SHOWS_IN.get(u.effect, 'its manoeuvre')}"),
-        })
+        out.append(
+            {
+                "effect": u.effect,
+                "confidence": "ambiguous",
+                "parameters_if_it_were": {p.name: round(float(v), 6) for p, v in zip(u.params, u.delta)},
+                "sigma_if_it_were": {p.name: round(float(s), 6) for p, s in zip(u.params, u.sigma)},
+                "alternatives": [
+                    {
+                        "effect": a,
+                        "score": round(float(u.score) * r * r, 1),
+                        "correlation": round(float(r), 3),
+                    }
+                    for a, r in alt
+                    if r >= 0.3
+                ]
+                + [
+                    {
+                        "effect": x,
+                        "score": round(float(u.score) * alt[0][1] ** 2, 1),
+                        "correlation": round(float(alt[0][1]), 3),
+                    }
+                    for x in NU.ALIASES.get(first, ())
+                ],
+                "separated_by": NU.separating(u.effect, first),
+                "evidence": (
+                    f"{u.effect} would remove held-out chi2 {u.gain_cv:.0f} if the air were "
+                    f"steady, but {first} (correlation {alt[0][1]:.2f}) explains the same "
+                    f"residual: {u.with_nuisances.reason or 'not separable'}; to decide, fly "
+                    f"{NU.SHOWS_IN.get(u.effect, 'its manoeuvre')}"
+                ),
+            }
+        )
     return out
 
 
@@ -178,9 +224,14 @@ def _nuisances(d):
         v = np.array([fit[d.nuis_idx.index(j)] for j in cols])
         p = d.meta[cols[0]][1]
         # the fit moves the residual by +N d: the air (as the recording shows it) is -d
-        out[g] = {"mean": round(float(-np.mean(v)), 4), "rms": round(float(np.sqrt(np.mean(v ** 2))), 4),
-                  "max_abs": round(float(np.max(np.abs(v))), 4), "unit": p.unit,
-                  "prior_sigma": p.scale, "columns": len(cols)}
+        out[g] = {
+            "mean": round(float(-np.mean(v)), 4),
+            "rms": round(float(np.sqrt(np.mean(v**2))), 4),
+            "max_abs": round(float(np.max(np.abs(v))), 4),
+            "unit": p.unit,
+            "prior_sigma": p.scale,
+            "columns": len(cols),
+        }
     return out
 
 
@@ -189,7 +240,7 @@ def build(d: Diagnosis, plots: dict[str, str] | None = None) -> dict:
     plots = plots or {}
     explanations = []
     d.details = []
-    for k, ex in enumerate(d.explanations):
+    for _k, ex in enumerate(d.explanations):
         det = explanation_details(d, ex)
         d.details.append(det)
         level, z, alt = _confidence(ex)
@@ -200,8 +251,10 @@ def build(d: Diagnosis, plots: dict[str, str] | None = None) -> dict:
         params = {f: _field_value(d.inst_fit, f) for f in fields}
         sentence = det["sentence"]
         if level == "ambiguous":
-            sentence += (f"; {alt[0][0]} explains these data almost as well (this flight cannot "
-                         f"tell them apart; {ex.effect} needs the smaller change)")
+            sentence += (
+                f"; {alt[0][0]} explains these data almost as well (this flight cannot "
+                f"tell them apart; {ex.effect} needs the smaller change)"
+            )
         entry = {
             "effect": ex.effect,
             "parameters": params,
@@ -210,9 +263,15 @@ def build(d: Diagnosis, plots: dict[str, str] | None = None) -> dict:
             "residual_rms_after": det["rms_after"],
             "channel": det["main"],
             "unit": d.ref.units[det["main"]],
-            "changes": {p.name: {"from": ex.values_before[p.name], "to": ex.values_after[p.name],
-                                 "sigma": float(s), "unit": p.unit}
-                        for p, s in zip(ex.params, ex.sigma)},
+            "changes": {
+                p.name: {
+                    "from": ex.values_before[p.name],
+                    "to": ex.values_after[p.name],
+                    "sigma": float(s),
+                    "unit": p.unit,
+                }
+                for p, s in zip(ex.params, ex.sigma)
+            },
             "chi2_gain": round(ex.dchi2, 1),
             "heldout_chi2_gain": round(ex.gain_cv, 1),
             "heldout_reduction_pct": round(ex.cv_fraction, 1),
@@ -234,11 +293,21 @@ def build(d: Diagnosis, plots: dict[str, str] | None = None) -> dict:
     t0 = float(d.blocks.t[np.isfinite(d.blocks.t)][0]) - 0.5 * d.blocks.block_s
     t1 = float(d.blocks.t[np.isfinite(d.blocks.t)][-1]) + 0.5 * d.blocks.block_s
     for ln in d.lines:
-        mismatches.append({"channel": ln["channel"], "t_start": t0, "t_end": t1,
-                           "segment": f"whole recording: spectral line at {ln['freq_hz']:.2f} Hz",
-                           "rms": ln["rms"], "unit": "Pa", "manoeuvre": "all",
-                           "kind": "spectral_line", "freq_hz": ln["freq_hz"],
-                           "power_ratio": ln["ratio"], "explained": False})
+        mismatches.append(
+            {
+                "channel": ln["channel"],
+                "t_start": t0,
+                "t_end": t1,
+                "segment": f"whole recording: spectral line at {ln['freq_hz']:.2f} Hz",
+                "rms": ln["rms"],
+                "unit": "Pa",
+                "manoeuvre": "all",
+                "kind": "spectral_line",
+                "freq_hz": ln["freq_hz"],
+                "power_ratio": ln["ratio"],
+                "explained": False,
+            }
+        )
     valid = d.ref.valid
     res = {"before": {}, "after": {}}
     for key, blocks in (("before", d.res_before_blocks), ("after", d.res_after_blocks)):
@@ -250,26 +319,53 @@ def build(d: Diagnosis, plots: dict[str, str] | None = None) -> dict:
             res[key][ch] = row
     reasons = []
     if d.lines:
-        reasons.append("spectral line(s) no listed effect makes: " + ", ".join(
-            f"{ln['channel']} {ln['freq_hz']:.1f} Hz ({ln['ratio']:.1f}x the background)" for ln in d.lines))
+        reasons.append(
+            "spectral line(s) no listed effect makes: "
+            + ", ".join(
+                f"{ln['channel']} {ln['freq_hz']:.1f} Hz ({ln['ratio']:.1f}x the background)"
+                for ln in d.lines
+            )
+        )
     if d.remaining_strong:
-        reasons.append(f"{len(d.remaining_strong)} channel/manoeuvre span(s) still systematic after "
-                       f"the explanations, e.g. {d.remaining_strong[0]['channel']} in "
-                       f"{d.remaining_strong[0]['segment']}")
+        reasons.append(
+            f"{len(d.remaining_strong)} channel/manoeuvre span(s) still systematic after "
+            f"the explanations, e.g. {d.remaining_strong[0]['channel']} in "
+            f"{d.remaining_strong[0]['segment']}"
+        )
     for g, ratio in getattr(d, "nuis_implausible", {}).items():
-        reasons.append(f"the residual would need {g} at {ratio:.1f}x its plausible size: not the "
-                       f"atmosphere; a systematic pattern no listed effect explains")
+        reasons.append(
+            f"the residual would need {g} at {ratio:.1f}x its plausible size: not the "
+            f"atmosphere; a systematic pattern no listed effect explains"
+        )
     last = d.rounds[-1] if d.rounds else []
-    cands = [{"effect": c.effect, "named": False, "reason": c.reason or "passes, ranked lower",
-              "chi2_gain": round(c.dchi2, 1), "heldout_chi2_gain": round(c.gain_cv, 1),
-              "not_identifiable": c.dropped}
-             for c in sorted(last, key=lambda c: -c.score)]
+    cands = [
+        {
+            "effect": c.effect,
+            "named": False,
+            "reason": c.reason or "passes, ranked lower",
+            "chi2_gain": round(c.dchi2, 1),
+            "heldout_chi2_gain": round(c.gain_cv, 1),
+            "not_identifiable": c.dropped,
+        }
+        for c in sorted(last, key=lambda c: -c.score)
+    ]
     named = {ex.effect for ex in d.explanations}
     changed = {}
-    for f in ("lever_arm", "alpha_gain", "alpha_offset_deg", "beta_gain", "beta_offset_deg",
-              "static_error_poly", "static_error_beta_poly", "static_error_alpha_poly",
-              "pressure_delay_s", "heading_offset_deg", "stagnation_loss", "temperature_recovery",
-              "moist_air"):
+    for f in (
+        "lever_arm",
+        "alpha_gain",
+        "alpha_offset_deg",
+        "beta_gain",
+        "beta_offset_deg",
+        "static_error_poly",
+        "static_error_beta_poly",
+        "static_error_alpha_poly",
+        "pressure_delay_s",
+        "heading_offset_deg",
+        "stagnation_loss",
+        "temperature_recovery",
+        "moist_air",
+    ):
         a, b = _field_value(d.inst0, f), _field_value(d.inst_fit, f)
         if a != b:
             changed[f] = {"from": a, "to": b}
@@ -279,18 +375,26 @@ def build(d: Diagnosis, plots: dict[str, str] | None = None) -> dict:
         "unexplained": bool(d.unexplained),
         "unexplained_reasons": reasons,
         "mode": d.mode,
-        "reference": d.ref.note or {"self": "self-simulation: recorded INS trajectory, installation "
-                                    "file, mean wind per window with nuisances fitted beside the "
-                                    "effects (slow mean vertical wind, wind drift and shear, GPS "
-                                    "altitude error; turbulence in the noise model), hydrostatic "
-                                    "static pressure"}.get(d.mode, d.mode),
+        "reference": d.ref.note
+        or {
+            "self": "self-simulation: recorded INS trajectory, installation "
+            "file, mean wind per window with nuisances fitted beside the "
+            "effects (slow mean vertical wind, wind drift and shear, GPS "
+            "altitude error; turbulence in the noise model), hydrostatic "
+            "static pressure"
+        }.get(d.mode, d.mode),
         "recording": d.name,
         "duration_s": round(float(t1 - t0), 1),
         "block_s": d.blocks.block_s,
-        "channels": {c: {"unit": d.ref.units[c], "noise_sigma": float(d.noise.sigma[i]),
-                         "ar": [round(float(x), 3) for x in d.noise.phi[i]],
-                         "inflation": round(float(d.noise.inflation[i]), 2)}
-                     for i, c in enumerate(d.channels)},
+        "channels": {
+            c: {
+                "unit": d.ref.units[c],
+                "noise_sigma": float(d.noise.sigma[i]),
+                "ar": [round(float(x), 3) for x in d.noise.phi[i]],
+                "inflation": round(float(d.noise.inflation[i]), 2),
+            }
+            for i, c in enumerate(d.channels)
+        },
         "residuals": res,
         "installation_changes": changed,
         "candidates": [c for c in cands if c["effect"] not in named],
@@ -300,12 +404,20 @@ def build(d: Diagnosis, plots: dict[str, str] | None = None) -> dict:
         "input_gaps": getattr(d, "input_gaps", {}),
         "spectral_lines": d.lines,
         "remaining_mismatches": d.remaining[:50],
-        "segments": [{"name": s.name, "manoeuvre": s.label,
-                      "t_start": float(d.blocks.t[s.b0] - 0.5 * d.blocks.block_s),
-                      "t_end": float(d.blocks.t[s.b1 - 1] + 0.5 * d.blocks.block_s), "fold": s.fold}
-                     for s in d.segs],
-        "wind_windows": [[float(d.blocks.t[a] - 0.5 * d.blocks.block_s),
-                          float(d.blocks.t[b - 1] + 0.5 * d.blocks.block_s)] for a, b in d.wins],
+        "segments": [
+            {
+                "name": s.name,
+                "manoeuvre": s.label,
+                "t_start": float(d.blocks.t[s.b0] - 0.5 * d.blocks.block_s),
+                "t_end": float(d.blocks.t[s.b1 - 1] + 0.5 * d.blocks.block_s),
+                "fold": s.fold,
+            }
+            for s in d.segs
+        ],
+        "wind_windows": [
+            [float(d.blocks.t[a] - 0.5 * d.blocks.block_s), float(d.blocks.t[b - 1] + 0.5 * d.blocks.block_s)]
+            for a, b in d.wins
+        ],
         "elapsed_s": round(float(getattr(d, "elapsed", 0.0)), 2),
     }
     return _plain(out)
@@ -320,6 +432,7 @@ def write_json(report: dict, path: str) -> None:
 def make_plots(d: Diagnosis, stem: str) -> dict[str, str]:
     """Residual against the effect's driver, before and after, one PNG per explanation."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -365,38 +478,51 @@ def make_plots(d: Diagnosis, stem: str) -> dict[str, str]:
 def summary(d: Diagnosis, report: dict, config_out: str | None = None, report_path: str | None = None) -> str:
     """Readable terminal summary of a report."""
     L = []
-    L.append(f"windcomp diagnose: {report['recording']} ({report['duration_s']:.0f} s, "
-             f"{len(report['segments'])} manoeuvre segments, {len(report['wind_windows'])} wind windows)")
+    L.append(
+        f"windcomp diagnose: {report['recording']} ({report['duration_s']:.0f} s, "
+        f"{len(report['segments'])} manoeuvre segments, {len(report['wind_windows'])} wind windows)"
+    )
     L.append(f"reference: {report['reference']}")
     ms = [m for m in report["mismatches"] if m.get("kind") != "spectral_line"]
     if ms or d.lines:
-        L.append(f"mismatches: {len(ms)} systematic channel/manoeuvre spans"
-                 + (f", {len(d.lines)} spectral line(s)" if d.lines else ""))
+        L.append(
+            f"mismatches: {len(ms)} systematic channel/manoeuvre spans"
+            + (f", {len(d.lines)} spectral line(s)" if d.lines else "")
+        )
         for part in describe_mismatches(ms):
             L.append(f"  {part}")
         for m in ms[:3]:
-            L.append(f"  strongest: {m['channel']} in {m['segment']} "
-                     f"({m['rms']:.3g} {m['unit']} rms, driven by {', '.join(m['drivers']) or 'a mean offset'})")
+            L.append(
+                f"  strongest: {m['channel']} in {m['segment']} "
+                f"({m['rms']:.3g} {m['unit']} rms, driven by {', '.join(m['drivers']) or 'a mean offset'})"
+            )
     else:
         L.append("mismatches: none beyond turbulence and noise")
     if report["explanations"]:
         L.append("explanations (best first):")
         for k, e in enumerate(report["explanations"]):
-            ch = ", ".join(f"{n} {v['from']:.4g} -> {v['to']:.4g} +- {v['sigma']:.2g}"
-                           if not isinstance(v["to"], bool) else f"{n} -> {v['to']}"
-                           for n, v in e["changes"].items())
+            ch = ", ".join(
+                f"{n} {v['from']:.4g} -> {v['to']:.4g} +- {v['sigma']:.2g}"
+                if not isinstance(v["to"], bool)
+                else f"{n} -> {v['to']}"
+                for n, v in e["changes"].items()
+            )
             L.append(f"  {k + 1}. {e['effect']} [{e['confidence']}]: {ch}")
             L.append(f"     {e['evidence']}")
             rb, ra = e["residual_rms_before"], e["residual_rms_after"]
             if rb is not None and ra is not None:
-                L.append(f"     {WORDS[e['channel']]} residual rms {rb:.3g} -> {ra:.3g} {e['unit']}"
-                         + (f"  (plot: {e['plot']})" if e.get("plot") else ""))
+                L.append(
+                    f"     {WORDS[e['channel']]} residual rms {rb:.3g} -> {ra:.3g} {e['unit']}"
+                    + (f"  (plot: {e['plot']})" if e.get("plot") else "")
+                )
     else:
         L.append("explanations: none")
     for u in report.get("undetermined", []):
-        L.append(f"  cannot tell: {u['effect']} or {u['alternatives'][0]['effect']} "
-                 f"(correlation {u['alternatives'][0]['correlation']:.2f}); to decide, fly "
-                 f"{u['separated_by']}")
+        L.append(
+            f"  cannot tell: {u['effect']} or {u['alternatives'][0]['effect']} "
+            f"(correlation {u['alternatives'][0]['correlation']:.2f}); to decide, fly "
+            f"{u['separated_by']}"
+        )
     if report["unexplained"]:
         L.append("UNEXPLAINED: " + "; ".join(report["unexplained_reasons"]))
     else:

@@ -16,6 +16,7 @@ the window spans a height range) follow the segment boundaries and are about ``w
 The calibration helper's detector (``wind_node.analysis.calibration.manoeuvres``) labels only the textbook
 intervals and leaves gaps; here every block needs a label, hence this simpler partition.
 """
+
 from __future__ import annotations
 
 import math
@@ -25,12 +26,28 @@ import numpy as np
 
 DEG = math.pi / 180.0
 
-LABELS = ("straight_level", "turn_left", "turn_right", "pitch_oscillation", "yaw_oscillation",
-          "sideslip_step", "speed_change", "climb", "descent")
-WORDS = {"straight_level": "straight-and-level legs", "turn_left": "left turns",
-         "turn_right": "right turns", "pitch_oscillation": "pitch oscillations",
-         "yaw_oscillation": "yaw oscillations", "sideslip_step": "sideslip steps",
-         "speed_change": "speed changes", "climb": "climbs", "descent": "descents"}
+LABELS = (
+    "straight_level",
+    "turn_left",
+    "turn_right",
+    "pitch_oscillation",
+    "yaw_oscillation",
+    "sideslip_step",
+    "speed_change",
+    "climb",
+    "descent",
+)
+WORDS = {
+    "straight_level": "straight-and-level legs",
+    "turn_left": "left turns",
+    "turn_right": "right turns",
+    "pitch_oscillation": "pitch oscillations",
+    "yaw_oscillation": "yaw oscillations",
+    "sideslip_step": "sideslip steps",
+    "speed_change": "speed changes",
+    "climb": "climbs",
+    "descent": "descents",
+}
 
 
 @dataclass
@@ -61,6 +78,7 @@ def _running_mean(x, n):
 
 def classify(drv: dict[str, np.ndarray], block_s: float) -> np.ndarray:
     """One label per block (array of label strings)."""
+
     def nb(seconds):
         return max(1, int(round(seconds / block_s)))
 
@@ -73,11 +91,11 @@ def classify(drv: dict[str, np.ndarray], block_s: float) -> np.ndarray:
         beta, tas = drv["beta_kin"], drv["tas_kin"]
     vz = _running_mean(drv["v_z"], nb(5))
     p_hp = pitch - _running_mean(pitch, nb(21))
-    p_rms = np.sqrt(_running_mean(p_hp ** 2, nb(9)))
+    p_rms = np.sqrt(_running_mean(p_hp**2, nb(9)))
     b_hp = beta - _running_mean(beta, nb(21))
-    b_rms = np.sqrt(_running_mean(b_hp ** 2, nb(11)))
+    b_rms = np.sqrt(_running_mean(b_hp**2, nb(11)))
     beta_s = _running_mean(beta, nb(5))
-    b_sd = np.sqrt(np.maximum(_running_mean(beta ** 2, nb(5)) - beta_s ** 2, 0.0))
+    b_sd = np.sqrt(np.maximum(_running_mean(beta**2, nb(5)) - beta_s**2, 0.0))
     acc = np.full_like(tas, np.nan)
     ts = _running_mean(tas, nb(5))
     if tas.size > 2:
@@ -94,7 +112,7 @@ def classify(drv: dict[str, np.ndarray], block_s: float) -> np.ndarray:
     # an oscillation keeps the angle moving (a step sequence or a speed change holds it still
     # most of the time): the 5-s standard deviation stays high over the 11-s window
     p_m5 = _running_mean(pitch, nb(5))
-    p_sd = np.sqrt(np.maximum(_running_mean(pitch ** 2, nb(5)) - p_m5 ** 2, 0.0))
+    p_sd = np.sqrt(np.maximum(_running_mean(pitch**2, nb(5)) - p_m5**2, 0.0))
     b_moving = _running_mean((b_sd > 0.6).astype(float), nb(11)) > 0.75
     p_moving = _running_mean((p_sd > 0.6).astype(float), nb(11)) > 0.75
     lab[(b_rms > 1.2) & b_moving] = "yaw_oscillation"
@@ -131,7 +149,14 @@ def _runs(lab, valid):
     return out
 
 
-def segment(drv: dict[str, np.ndarray], valid: np.ndarray, block_s: float, max_segment_s: float = 60.0, min_blocks: int = 3, folds: int = 5) -> list[Segment]:
+def segment(
+    drv: dict[str, np.ndarray],
+    valid: np.ndarray,
+    block_s: float,
+    max_segment_s: float = 60.0,
+    min_blocks: int = 3,
+    folds: int = 5,
+) -> list[Segment]:
     """Partition the valid blocks into labelled segments; assigns cross-validation folds."""
     lab = classify(drv, block_s)
     runs = _runs(lab, valid)
@@ -197,12 +222,20 @@ def block_labels(segs: list[Segment], nb: int) -> tuple[np.ndarray, np.ndarray]:
     lab = np.full(nb, "", dtype=object)
     seg_of = np.full(nb, -1, dtype=int)
     for i, s in enumerate(segs):
-        lab[s.b0:s.b1] = s.label
-        seg_of[s.b0:s.b1] = i
+        lab[s.b0 : s.b1] = s.label
+        seg_of[s.b0 : s.b1] = i
     return lab, seg_of
 
 
-def windows(segs: list[Segment], valid: np.ndarray, alt: np.ndarray, block_s: float, window_s: float = 180.0, max_dalt: float = 300.0, max_gap_s: float = 10.0) -> list:
+def windows(
+    segs: list[Segment],
+    valid: np.ndarray,
+    alt: np.ndarray,
+    block_s: float,
+    window_s: float = 180.0,
+    max_dalt: float = 300.0,
+    max_gap_s: float = 10.0,
+) -> list:
     """Wind windows as (b0, b1) block ranges: cut at segment boundaries near ``window_s``, at
     gaps longer than ``max_gap_s`` and where the altitude has moved more than ``max_dalt``."""
     target = max(5, int(round(window_s / block_s)))

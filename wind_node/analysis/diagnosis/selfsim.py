@@ -12,32 +12,47 @@ compared with the recorded ones channel by channel.
 Adapter note: ``wind_node.analysis.sim`` has no callable taking an external trajectory, so this module
 feeds the sim's forward functions directly (they take flow arrays and an Installation).
 """
+
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from wind_node.physics import frames
-from wind_node.physics.constants import R_DRY
 from wind_node.analysis.sim import probe as sim_probe
 from wind_node.analysis.sim.atmosphere import CP_D, CV_D
 from wind_node.analysis.sim.atmosphere import moist_air as sim_moist_air
-
-from typing import TYPE_CHECKING
+from wind_node.physics import frames
+from wind_node.physics.constants import R_DRY
 
 if TYPE_CHECKING:
-    from wind_node.physics.installation import Installation
-
     from wind_node.analysis.diagnosis.data import Blocks
     from wind_node.analysis.diagnosis.reference import Reference
+    from wind_node.physics.installation import Installation
 
 READINGS = ("p_si", "q_ci", "dp_alpha", "dp_beta", "T_total")
-UNITS = {"p_si": "Pa", "q_ci": "Pa", "dp_alpha": "Pa", "dp_beta": "Pa", "T_total": "K",
-         "tas": "m/s", "alpha": "deg", "beta": "deg"}
+UNITS = {
+    "p_si": "Pa",
+    "q_ci": "Pa",
+    "dp_alpha": "Pa",
+    "dp_beta": "Pa",
+    "T_total": "K",
+    "tas": "m/s",
+    "alpha": "deg",
+    "beta": "deg",
+}
 
 
-def simulate_recording(a: dict[str, np.ndarray], out: dict[str, np.ndarray], inst: Installation, ref: Reference, blocks: Blocks, bm: dict[str, np.ndarray], p_scale: np.ndarray) -> dict[str, np.ndarray]:
+def simulate_recording(
+    a: dict[str, np.ndarray],
+    out: dict[str, np.ndarray],
+    inst: Installation,
+    ref: Reference,
+    blocks: Blocks,
+    bm: dict[str, np.ndarray],
+    p_scale: np.ndarray,
+) -> dict[str, np.ndarray]:
     """Full-rate simulated readings and flow for the self reference.
 
     a, out: aligned inputs and estimator output of the recording for ``inst``; ref: the self
@@ -75,14 +90,30 @@ def simulate_recording(a: dict[str, np.ndarray], out: dict[str, np.ndarray], ins
         mach = sim_probe.mach_number(q_c, p_mod, kappa)
         fwd = sim_probe.probe_forward(alpha, beta, q_c, mach, inst)
         T_tot = sim_probe.total_temperature(T_mod, mach, kappa, inst.temperature_recovery)
-    return {"p_si": p_mod + fwd["dps"], "q_ci": fwd["q_ci"], "dp_alpha": fwd["dp_alpha"],
-            "dp_beta": fwd["dp_beta"], "T_total": T_tot, "tas": tas, "alpha": alpha, "beta": beta}
+    return {
+        "p_si": p_mod + fwd["dps"],
+        "q_ci": fwd["q_ci"],
+        "dp_alpha": fwd["dp_alpha"],
+        "dp_beta": fwd["dp_beta"],
+        "T_total": T_tot,
+        "tas": tas,
+        "alpha": alpha,
+        "beta": beta,
+    }
 
 
 def recorded(a: dict[str, np.ndarray], out: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """The recorded readings and the estimated flow, same keys as :func:`simulate_recording`."""
-    return {"p_si": a["p_si"], "q_ci": a["q_ci"], "dp_alpha": a["dp_alpha"], "dp_beta": a["dp_beta"],
-            "T_total": a["T_total"], "tas": out["tas"], "alpha": out["alpha"], "beta": out["beta"]}
+    return {
+        "p_si": a["p_si"],
+        "q_ci": a["q_ci"],
+        "dp_alpha": a["dp_alpha"],
+        "dp_beta": a["dp_beta"],
+        "T_total": a["T_total"],
+        "tas": out["tas"],
+        "alpha": out["alpha"],
+        "beta": out["beta"],
+    }
 
 
 def reading_residuals(rec: dict[str, np.ndarray], sim: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

@@ -7,11 +7,12 @@ whitened with it (generalised least squares), so that a chi^2 on the whitened ro
 evidence and channels in different units can be combined. All fits then run on small Gram
 matrices, per cross-validation fold, so that trying every subset the selection needs is cheap.
 """
+
 from __future__ import annotations
 
-import numpy as np
 from collections.abc import Sequence
 
+import numpy as np
 
 AGG_S = (8.0, 24.0)  # seconds over which the whitened residual must still add up as white
 LAG_S = 30.0  # longest lag of the spectral noise model (s): turbulence of L <= 1 km at 70 m/s
@@ -56,7 +57,7 @@ class NoiseModel:
         cannot be asked for, and a residual far below it does not make its own slow part the
         only thing that counts)."""
         for c in range(self.nc):
-            x = np.asarray(stacked[c * self.nb:(c + 1) * self.nb], dtype=float)
+            x = np.asarray(stacked[c * self.nb : (c + 1) * self.nb], dtype=float)
             g = spectral_acov(x, self.valid, self.P)
             self.sigma_marginal[c] = float(np.sqrt(g[0]))
             self.phi[c], self.tri[c], self.scale[c] = levinson_filters(g)
@@ -98,7 +99,7 @@ class NoiseModel:
         Y = np.zeros_like(X)
         nb = self.nb
         for c in range(self.nc):
-            Y[c * nb:(c + 1) * nb] = self._whiten1(X[c * nb:(c + 1) * nb], c)
+            Y[c * nb : (c + 1) * nb] = self._whiten1(X[c * nb : (c + 1) * nb], c)
         return Y[:, 0] if one else Y
 
     def channel(self, c: int) -> ChannelNoise:
@@ -128,10 +129,13 @@ class ChannelNoise:
         return whiten_runs(x, ok, np.arange(n), self.phi, self.tri, self.scale)
 
     @classmethod
-    def fitted(cls, x: np.ndarray, valid: np.ndarray, block_s: float = 1.0, floor: float = 0.0) -> ChannelNoise:
+    def fitted(
+        cls, x: np.ndarray, valid: np.ndarray, block_s: float = 1.0, floor: float = 0.0
+    ) -> ChannelNoise:
         """The spectral model of one block series (for channels outside the fit)."""
-        nm = NoiseModel(1, len(x), valid, block_s).fit(np.nan_to_num(np.asarray(x, dtype=float)),
-                                                       floors=[floor])
+        nm = NoiseModel(1, len(x), valid, block_s).fit(
+            np.nan_to_num(np.asarray(x, dtype=float)), floors=[floor]
+        )
         nm.set_floor(0, floor)
         return nm.channel(0)
 
@@ -164,23 +168,23 @@ def spectral_acov(x: np.ndarray, valid: np.ndarray, P: int) -> np.ndarray:
     nfft = 1 << int(np.ceil(np.log2(2 * xv.size)))
     # pre-whitening by a short autoregression (order by BIC) keeps the lag window's leakage
     # from the strong slow turbulence out of the weak fast part of the spectrum
-    g_raw = np.fft.irfft(np.abs(np.fft.rfft(xv, nfft)) ** 2, nfft)[:PREWHITEN + 1] / n
+    g_raw = np.fft.irfft(np.abs(np.fft.rfft(xv, nfft)) ** 2, nfft)[: PREWHITEN + 1] / n
     if g_raw[0] <= 0:
         return np.array([1e-24])
     a0 = _levinson_bic(g_raw, n)
     a0f = np.concatenate([[1.0], -a0])
-    y = np.convolve(xv, a0f)[:xv.size]
+    y = np.convolve(xv, a0f)[: xv.size]
     Y = np.fft.rfft(y, nfft)
-    gy = np.fft.irfft(np.abs(Y) ** 2, nfft)[:P + 1] / n  # biased: a non-negative spectrum
+    gy = np.fft.irfft(np.abs(Y) ** 2, nfft)[: P + 1] / n  # biased: a non-negative spectrum
     u = np.arange(P + 1) / (P + 1.0)
-    w = np.where(u <= 0.5, 1.0 - 6.0 * u ** 2 + 6.0 * u ** 3, 2.0 * (1.0 - u) ** 3)  # Parzen
+    w = np.where(u <= 0.5, 1.0 - 6.0 * u**2 + 6.0 * u**3, 2.0 * (1.0 - u) ** 3)  # Parzen
     gw = np.zeros(nfft)
-    gw[:P + 1] = gy * w
-    gw[nfft - P:] = (gy * w)[1:][::-1]
+    gw[: P + 1] = gy * w
+    gw[nfft - P :] = (gy * w)[1:][::-1]
     Sy = np.maximum(np.fft.rfft(gw).real, 0.0)
     A0 = np.fft.rfft(a0f, nfft)
     Sx = Sy / np.maximum(np.abs(A0) ** 2, 1e-12)
-    g = np.fft.irfft(Sx, nfft)[:P + 1]
+    g = np.fft.irfft(Sx, nfft)[: P + 1]
     if g[0] <= 0:
         return np.array([1e-24])
     return g
@@ -199,10 +203,10 @@ def levinson_filters(g: np.ndarray) -> tuple[list[np.ndarray], np.ndarray, np.nd
     a = np.zeros(0)
     v = g[0]
     for p in range(1, P + 1):
-        k = (g[p] - (a @ g[p - 1:0:-1] if a.size else 0.0)) / v
+        k = (g[p] - (a @ g[p - 1 : 0 : -1] if a.size else 0.0)) / v
         if not np.isfinite(k) or abs(k) >= 1.0:
             P = p - 1
-            tri, var = tri[:P + 1, :P + 1], var[:P + 1]
+            tri, var = tri[: P + 1, : P + 1], var[: P + 1]
             break
         a = np.concatenate([a - k * a[::-1], [k]]) if a.size else np.array([k])
         v = v * (1.0 - k * k)
@@ -220,7 +224,7 @@ def _levinson_bic(g, n):
     a = np.zeros(0)
     v = g[0]
     for p in range(1, g.size):
-        k = (g[p] - (a @ g[p - 1:0:-1] if a.size else 0.0)) / v
+        k = (g[p] - (a @ g[p - 1 : 0 : -1] if a.size else 0.0)) / v
         if not np.isfinite(k) or abs(k) >= 1.0:
             break
         a = np.concatenate([a - k * a[::-1], [k]]) if a.size else np.array([k])
@@ -233,7 +237,14 @@ def _levinson_bic(g, n):
     return best
 
 
-def whiten_runs(x: np.ndarray, valid: np.ndarray, run: np.ndarray, phi: list[np.ndarray], tri: np.ndarray, scale: np.ndarray) -> np.ndarray:
+def whiten_runs(
+    x: np.ndarray,
+    valid: np.ndarray,
+    run: np.ndarray,
+    phi: list[np.ndarray],
+    tri: np.ndarray,
+    scale: np.ndarray,
+) -> np.ndarray:
     """Prediction errors / sigma of a block series (1-D or (n, k)): rows with at least P valid
     predecessors by the order-P filter, the first rows of every run by the transient rows of
     ``tri`` (lower orders), invalid rows zero."""
@@ -263,7 +274,7 @@ def whiten_runs(x: np.ndarray, valid: np.ndarray, run: np.ndarray, phi: list[np.
             while m < P and s0 + m < v.size and v[s0 + m]:
                 m += 1
             T = tri[:m, :m] / scale[:m, None]
-            Y[s0:s0 + m] = T @ Xz[s0:s0 + m]
+            Y[s0 : s0 + m] = T @ Xz[s0 : s0 + m]
     Y[~v] = 0.0
     return Y[:, 0] if one else Y
 
@@ -281,13 +292,13 @@ def _inflation(e, rv, s, block_s=1.0):
         nagg = rv.size // m
         if nagg < 12:
             continue
-        zz = z[:nagg * m].reshape(nagg, m)
-        cnt = rv[:nagg * m].reshape(nagg, m).sum(1)
+        zz = z[: nagg * m].reshape(nagg, m)
+        cnt = rv[: nagg * m].reshape(nagg, m).sum(1)
         ok = cnt >= 0.75 * m
         if np.count_nonzero(ok) < 12:
             continue
         sums = zz.sum(1)[ok]
-        ratio = float(np.mean(sums ** 2) / np.mean(cnt[ok])) / max(base, 1e-12)
+        ratio = float(np.mean(sums**2) / np.mean(cnt[ok])) / max(base, 1e-12)
         if ratio > 1.0 + 3.0 * np.sqrt(2.0 / np.count_nonzero(ok)):
             out = max(out, ratio)
     return float(min(out, MAX_INFLATION))
@@ -352,10 +363,16 @@ class FoldGram:
         idx = list(idx)
         if not idx:
             return self.cc.copy()
-        return np.array([self.cc[c] + 2.0 * self.bc[c][idx] @ d
-                         + d @ self.Gc[c][np.ix_(idx, idx)] @ d for c in range(self.cc.size)])
+        return np.array(
+            [
+                self.cc[c] + 2.0 * self.bc[c][idx] @ d + d @ self.Gc[c][np.ix_(idx, idx)] @ d
+                for c in range(self.cc.size)
+            ]
+        )
 
-    def refit(self, Jw: np.ndarray, rw: np.ndarray, idx: Sequence[int], channel_of_row: np.ndarray) -> tuple[float, np.ndarray]:
+    def refit(
+        self, Jw: np.ndarray, rw: np.ndarray, idx: Sequence[int], channel_of_row: np.ndarray
+    ) -> tuple[float, np.ndarray]:
         """(chi2, chi2 per channel) of another whitened residual rw (rows outside the folds
         zero) with the columns idx fitted, from this Gram's matrices (same columns and rows)."""
         idx = list(idx)

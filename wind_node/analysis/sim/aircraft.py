@@ -13,6 +13,7 @@ Body rates come from the rotation itself: ω_b = log(R(t−h)ᵀR(t+h))/(2h), no
 angles, so that tests can check them against the Euler-rate formula.
 Attitude uses scipy.spatial.transform.Rotation; nothing here imports wind_node.physics.
 """
+
 from __future__ import annotations
 
 import math
@@ -40,6 +41,7 @@ class Airframe:
     and maximum take-off mass, Mallaun Table 1: 3970 kg MTOW), lift slope 5.7 /rad, zero-lift
     angle −2° relative to the INS axes, giving α ≈ 2–4° at 65–80 m/s at 3000 m
     (5–6° at 60 m/s)."""
+
     mass: float = 3300.0
     wing_area: float = 25.96
     cl_alpha: float = 5.7
@@ -53,18 +55,19 @@ class Airframe:
         if self.mass <= 0 or self.wing_area <= 0 or self.cl_alpha <= 0:
             raise ValueError("airframe mass, wing_area and cl_alpha must be > 0")
 
-    def trim_alpha(self, V: npt.ArrayLike, rho: np.ndarray | float,
-                   n: np.ndarray | float = 1.0) -> np.ndarray:
+    def trim_alpha(
+        self, V: npt.ArrayLike, rho: np.ndarray | float, n: np.ndarray | float = 1.0
+    ) -> np.ndarray:
         """Angle of attack (rad) for load factor n at airspeed V (m/s), density rho (kg/m³)."""
-        return (math.radians(self.alpha_zero_lift_deg)
-                + n * 2.0 * self.mass * G0 / (rho * np.asarray(V) ** 2 * self.wing_area
-                                              * self.cl_alpha))
+        return math.radians(self.alpha_zero_lift_deg) + n * 2.0 * self.mass * G0 / (
+            rho * np.asarray(V) ** 2 * self.wing_area * self.cl_alpha
+        )
 
 
 def _radii(lat_deg: float) -> tuple[float, float]:
     s2 = math.sin(math.radians(lat_deg)) ** 2
     w = math.sqrt(1.0 - _E2 * s2)
-    return _A * (1.0 - _E2) / w ** 3, _A / w  # meridian M, prime vertical N
+    return _A * (1.0 - _E2) / w**3, _A / w  # meridian M, prime vertical N
 
 
 def quat_zyx(z: np.ndarray, y: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -73,17 +76,30 @@ def quat_zyx(z: np.ndarray, y: np.ndarray, x: np.ndarray) -> np.ndarray:
     cz, sz = np.cos(0.5 * z), np.sin(0.5 * z)
     cy, sy = np.cos(0.5 * y), np.sin(0.5 * y)
     cx, sx = np.cos(0.5 * x), np.sin(0.5 * x)
-    return np.stack([cz * cy * sx - sz * sy * cx, cz * sy * cx + sz * cy * sx,
-                     sz * cy * cx - cz * sy * sx, cz * cy * cx + sz * sy * sx], axis=-1)
+    return np.stack(
+        [
+            cz * cy * sx - sz * sy * cx,
+            cz * sy * cx + sz * cy * sx,
+            sz * cy * cx - cz * sy * sx,
+            cz * cy * cx + sz * sy * sx,
+        ],
+        axis=-1,
+    )
 
 
 def quat_mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Hamilton product p⊗q (scalar-last): the rotation q followed by p (scipy's p * q)."""
     px, py, pz, pw = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
     qx, qy, qz, qw = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack([pw * qx + px * qw + py * qz - pz * qy, pw * qy - px * qz + py * qw + pz * qx,
-                     pw * qz + px * qy - py * qx + pz * qw, pw * qw - px * qx - py * qy - pz * qz],
-                    axis=-1)
+    return np.stack(
+        [
+            pw * qx + px * qw + py * qz - pz * qy,
+            pw * qy - px * qz + py * qw + pz * qx,
+            pw * qz + px * qy - py * qx + pz * qw,
+            pw * qw - px * qx - py * qy - pz * qz,
+        ],
+        axis=-1,
+    )
 
 
 class FlightModel:
@@ -91,8 +107,14 @@ class FlightModel:
 
     RATE_STEP = 1e-3  # s, central-difference half step for body rates
 
-    def __init__(self, prog: ProgrammeModel, atm: Atmosphere, airframe: Airframe,
-                 fly_relative_to_wind: bool = True, t_margin: float = 3.0) -> None:
+    def __init__(
+        self,
+        prog: ProgrammeModel,
+        atm: Atmosphere,
+        airframe: Airframe,
+        fly_relative_to_wind: bool = True,
+        t_margin: float = 3.0,
+    ) -> None:
         self.prog = prog
         self.atm = atm
         self.af = airframe
@@ -153,16 +175,29 @@ class FlightModel:
         nload = np.hypot(fy0, fz0) / G0
         alpha = self.af.trim_alpha(V, self.atm.density(h), nload)
         tb = np.tan(bc)
-        D = np.sqrt(1.0 + np.tan(alpha) ** 2 + tb ** 2)
+        D = np.sqrt(1.0 + np.tan(alpha) ** 2 + tb**2)
         beta_s = np.arcsin(tb / D)
         # R_nb = R_nw(χ, γ, μ)·[Ry(−α)·Rz(β_s)]ᵀ = R_nw·Rz(−β_s)·Ry(α)
         zero = np.zeros_like(chi)
         q_nw = quat_zyx(chi, gam, mu)
         q_wb = quat_zyx(-beta_s, alpha, zero)
         q_nb = quat_mul(q_nw, q_wb)
-        return {"V": V, "chi": chi, "gamma": gam, "mu": mu, "alpha_cmd": alpha, "beta_cmd": bc,
-                "n": nload, "h": h, "hd": hd, "v_ned": v, "a_ned": a, "f_ned": f,
-                "q_nb": q_nb, "R_nb": Rotation.from_quat(q_nb)}
+        return {
+            "V": V,
+            "chi": chi,
+            "gamma": gam,
+            "mu": mu,
+            "alpha_cmd": alpha,
+            "beta_cmd": bc,
+            "n": nload,
+            "h": h,
+            "hd": hd,
+            "v_ned": v,
+            "a_ned": a,
+            "f_ned": f,
+            "q_nb": q_nb,
+            "R_nb": Rotation.from_quat(q_nb),
+        }
 
     def state(self, t: npt.ArrayLike, rates: bool = True) -> dict[str, Any]:
         """Full INS-point state at times t (1-D array, s from start).
@@ -193,6 +228,7 @@ class FlightModel:
         # local tangent plane: constant radii of curvature at the start point (< 100 km legs)
         st["lat"] = self.prog.lat0 + np.degrees(st["north"] / (self._M + self.prog.alt0))
         st["lon"] = self.prog.lon0 + np.degrees(
-            st["east"] / ((self._N + self.prog.alt0) * math.cos(math.radians(self.prog.lat0))))
+            st["east"] / ((self._N + self.prog.alt0) * math.cos(math.radians(self.prog.lat0)))
+        )
         st["s"] = self.prog.path_length(t)
         return st

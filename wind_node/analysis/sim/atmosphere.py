@@ -5,6 +5,7 @@ Heights are ellipsoidal altitudes in metres; ``ground_alt`` is the surface where
 Winds here are NED vectors (m/s, the direction the air moves TO); profiles are given with the
 meteorological direction the wind blows FROM (degrees true).
 """
+
 from __future__ import annotations
 
 import math
@@ -33,8 +34,9 @@ def e_sat(T: npt.ArrayLike) -> np.ndarray:
     return BOLTON_A_PA * np.exp(BOLTON_B * (T - T0_C) / (T - BOLTON_C_K))
 
 
-def moist_air(p: npt.ArrayLike, T: npt.ArrayLike,
-              rh: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def moist_air(
+    p: npt.ArrayLike, T: npt.ArrayLike, rh: npt.ArrayLike
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Gas constant, κ, c_p, c_v of moist air (NCAR nimbus gas_const.c form).
 
     p (Pa), T (K), rh (0..1). x = e/p the vapour mole fraction;
@@ -58,6 +60,7 @@ class Turbulence:
     along-path component is L, that of the transverse components L/2 (the standard's definition).
     ``model``: 'dryden' (rational spectra) or 'von_karman'. All sigma zero = laminar.
     """
+
     sigma: tuple = (0.0, 0.0, 0.0)
     length_scale: tuple = (300.0, 300.0, 300.0)
     model: str = "dryden"
@@ -74,8 +77,7 @@ class Turbulence:
         if not all(_real(x) for x in tuple(self.sigma) + tuple(self.length_scale)):
             raise ValueError("turbulence sigma and length_scale must be numbers")
         if self.model not in TURBULENCE_MODELS:
-            raise ValueError(f"turbulence model must be one of {TURBULENCE_MODELS}, "
-                             f"not {self.model!r}")
+            raise ValueError(f"turbulence model must be one of {TURBULENCE_MODELS}, " f"not {self.model!r}")
         if len(self.sigma) != 3 or len(self.length_scale) != 3:
             raise ValueError("turbulence sigma and length_scale need 3 numbers each")
         if any((not math.isfinite(s)) or s < 0 for s in self.sigma):
@@ -84,27 +86,29 @@ class Turbulence:
             raise ValueError("turbulence length_scale must be > 0")
 
 
-def turbulence_spectrum(omega: npt.ArrayLike, sigma: float, L: float, model: str,
-                        transverse: bool) -> np.ndarray:
+def turbulence_spectrum(
+    omega: npt.ArrayLike, sigma: float, L: float, model: str, transverse: bool
+) -> np.ndarray:
     """One-sided spatial spectrum Φ(Ω) (m³/s² per rad/m), ∫₀^∞ Φ dΩ = σ²."""
     om = np.asarray(omega, dtype=float)
     if model == "dryden":
         x2 = (L * om) ** 2
         if transverse:
-            return sigma ** 2 * (L / math.pi) * (1.0 + 3.0 * x2) / (1.0 + x2) ** 2
-        return sigma ** 2 * (2.0 * L / math.pi) / (1.0 + x2)
+            return sigma**2 * (L / math.pi) * (1.0 + 3.0 * x2) / (1.0 + x2) ** 2
+        return sigma**2 * (2.0 * L / math.pi) / (1.0 + x2)
     a2 = (1.339 * L * om) ** 2
     if transverse:
-        return sigma ** 2 * (L / math.pi) * (1.0 + 8.0 / 3.0 * a2) / (1.0 + a2) ** (11.0 / 6.0)
-    return sigma ** 2 * (2.0 * L / math.pi) / (1.0 + a2) ** (5.0 / 6.0)
+        return sigma**2 * (L / math.pi) * (1.0 + 8.0 / 3.0 * a2) / (1.0 + a2) ** (11.0 / 6.0)
+    return sigma**2 * (2.0 * L / math.pi) / (1.0 + a2) ** (5.0 / 6.0)
 
 
 class TurbulenceField:
     """Gaussian frozen turbulence on a uniform path grid, synthesised by FFT filtering of white
     noise (|H|² = π Φ / ds), evaluated by linear interpolation at any path coordinate."""
 
-    def __init__(self, turb: Turbulence, s_min: float, s_max: float, ds: float,
-                 rng: np.random.Generator) -> None:
+    def __init__(
+        self, turb: Turbulence, s_min: float, s_max: float, ds: float, rng: np.random.Generator
+    ) -> None:
         from scipy.fft import irfft, next_fast_len, rfft  # here: importing scipy costs ~1 s
 
         turb.validate()
@@ -148,6 +152,7 @@ class Atmosphere:
     constant outside the table. ``w_mean``: mean vertical wind (m/s, up; the aircraft does not
     follow it). ``rh`` relative humidity over water (0..1) at the ground, ``rh_gradient`` per m.
     """
+
     p0: float = 101325.0
     T0: float = 288.15
     lapse_rate: float = -0.0065
@@ -166,15 +171,26 @@ class Atmosphere:
     @property
     def varies(self) -> bool:
         """Whether the mean air changes over the flight (slow vertical wind, drift)."""
-        return bool(self.w_slow_sigma > 0 or self.wind_slow_sigma > 0
-                    or any(x != 0 for x in self.wind_drift_per_h))
+        return bool(
+            self.w_slow_sigma > 0 or self.wind_slow_sigma > 0 or any(x != 0 for x in self.wind_drift_per_h)
+        )
 
     def validate(self) -> None:
-        for k in ("p0", "T0", "lapse_rate", "ground_alt", "rh", "rh_gradient", "w_mean",
-                  "w_slow_sigma", "w_slow_time_s", "wind_slow_sigma", "wind_slow_time_s"):
+        for k in (
+            "p0",
+            "T0",
+            "lapse_rate",
+            "ground_alt",
+            "rh",
+            "rh_gradient",
+            "w_mean",
+            "w_slow_sigma",
+            "w_slow_time_s",
+            "wind_slow_sigma",
+            "wind_slow_time_s",
+        ):
             if not _real(getattr(self, k)):
-                raise ValueError(f"atmosphere {k} must be a finite number, "
-                                 f"got {getattr(self, k)!r}")
+                raise ValueError(f"atmosphere {k} must be a finite number, " f"got {getattr(self, k)!r}")
         if not isinstance(self.turbulence, Turbulence):
             raise ValueError("atmosphere turbulence must be a Turbulence")
         if not (20000.0 <= self.p0 <= 120000.0):
@@ -235,8 +251,12 @@ class Atmosphere:
         # blow-to vector components, interpolated smoothly (C1) in height
         vn = -rows[:, 1] * np.cos(frm)
         ve = -rows[:, 1] * np.sin(frm)
-        return (PchipInterpolator(h, vn, extrapolate=False),
-                PchipInterpolator(h, ve, extrapolate=False), h[0], h[-1]), None
+        return (
+            PchipInterpolator(h, vn, extrapolate=False),
+            PchipInterpolator(h, ve, extrapolate=False),
+            h[0],
+            h[-1],
+        ), None
 
     def mean_wind(self, h: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Horizontal mean wind (NED, m/s) and its height derivative (1/s): two (3, N) arrays."""

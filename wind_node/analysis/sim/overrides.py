@@ -1,5 +1,6 @@
 """The simulated flight that ``windcomp simulate``'s options name: a scenario with ``--set``
 overrides (wind_node.commands.simulate)."""
+
 from __future__ import annotations
 
 import argparse
@@ -43,7 +44,6 @@ def build_config(args: argparse.Namespace) -> SimConfig:
     if "seed" in ov:
         raise ValueError("--set seed=...: use --seed")
     try:
-        return get_scenario(args.scenario, seed=args.seed, duration_scale=args.duration_scale,
-                            **ov)
+        return get_scenario(args.scenario, seed=args.seed, duration_scale=args.duration_scale, **ov)
     except TypeError as e:  # a field of the wrong kind
         raise ValueError(str(e)) from None

@@ -14,6 +14,7 @@ model evaluates at any instant, with analytic derivatives and integrals:
 Every waveform is built from quintic smooth steps S(x) = 10x³ − 15x⁴ + 6x⁵ (zero first and second
 derivative at both ends), so segments join with continuous attitude, speed and rates.
 """
+
 from __future__ import annotations
 
 import math
@@ -25,9 +26,18 @@ import numpy.typing as npt
 
 from wind_node.physics.constants import G0  # m/s², standard gravity
 
-
-SEGMENT_KINDS = ("level", "reverse", "pitch_osc", "yaw_osc", "sideslip", "turn", "speed",
-                 "tower", "climb", "descent")
+SEGMENT_KINDS = (
+    "level",
+    "reverse",
+    "pitch_osc",
+    "yaw_osc",
+    "sideslip",
+    "turn",
+    "speed",
+    "tower",
+    "climb",
+    "descent",
+)
 
 
 # --------------------------------------------------------------------------- smooth primitives
@@ -49,13 +59,14 @@ def _s2(x: npt.ArrayLike) -> np.ndarray:
 def _sint(x: np.ndarray) -> np.ndarray:
     """∫₀ˣ S; for x > 1 it grows as (x − 1) + 1/2."""
     xc = np.clip(x, 0.0, 1.0)
-    inner = xc ** 4 * (2.5 + xc * (-3.0 + xc))
+    inner = xc**4 * (2.5 + xc * (-3.0 + xc))
     return inner + np.maximum(x - 1.0, 0.0)
 
 
 @dataclass(frozen=True)
 class _Step:
     """A·S((t − t0)/T): a smooth change by A over [t0, t0 + T]."""
+
     t0: float
     T: float
     A: float
@@ -72,6 +83,7 @@ class _Wave:
     ``deriv=False``: the channel value is g. ``deriv=True``: the channel value is g′ (so its
     integral, g, is analytic) — used for the porpoise, whose altitude is g.
     """
+
     t0: float
     D: float
     period: float
@@ -92,7 +104,7 @@ def _wave_parts(ev: _Wave, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
     x2 = (tau - (ev.D - ev.ramp)) / ev.ramp
     E = _s(x1) - _s(x2)
     E1 = (_s1(x1) - _s1(x2)) / ev.ramp
-    E2 = (_s2(x1) - _s2(x2)) / ev.ramp ** 2
+    E2 = (_s2(x1) - _s2(x2)) / ev.ramp**2
     sn, cs = np.sin(w * tau), np.cos(w * tau)
     g = ev.A * sn * E
     g1 = ev.A * (w * cs * E + sn * E1)
@@ -117,11 +129,11 @@ class Channel:
         self.add_step(a, ramp, A)
         self.add_step(b - ramp, ramp, -A)
 
-    def add_wave(self, t0: float, D: float, period: float, A: float, ramp: float,
-                 deriv: bool = False) -> None:
+    def add_wave(
+        self, t0: float, D: float, period: float, A: float, ramp: float, deriv: bool = False
+    ) -> None:
         if A != 0.0:
-            self.waves.append(_Wave(float(t0), float(D), float(period), float(A), float(ramp),
-                                    bool(deriv)))
+            self.waves.append(_Wave(float(t0), float(D), float(period), float(A), float(ramp), bool(deriv)))
 
     def final(self) -> float:
         return self.initial + sum(s.A for s in self.steps)
@@ -174,6 +186,7 @@ class Channel:
 class Segment:
     """One programme element. ``kind`` is one of SEGMENT_KINDS; ``params`` its settings
     (see the constructor functions below for names, units and defaults)."""
+
     kind: str
     params: dict = field(default_factory=dict)
     label: str | None = None
@@ -197,12 +210,12 @@ def tower(duration_s: float, max_agl_m: float = 100.0) -> Segment:
     return Segment("tower", {"duration_s": duration_s, "max_agl_m": max_agl_m})
 
 
-def reverse(leg_s: float, bank_deg: float = 25.0, direction: str = "right",
-            roll_s: float = 4.0) -> Segment:
+def reverse(leg_s: float, bank_deg: float = 25.0, direction: str = "right", roll_s: float = 4.0) -> Segment:
     """Reverse-heading pair: level leg `reverse_a`, a 180° coordinated turn, level leg
     `reverse_b` on the opposite heading."""
-    return Segment("reverse", {"leg_s": leg_s, "bank_deg": bank_deg, "direction": direction,
-                               "roll_s": roll_s})
+    return Segment(
+        "reverse", {"leg_s": leg_s, "bank_deg": bank_deg, "direction": direction, "roll_s": roll_s}
+    )
 
 
 def turn(angle_deg: float, bank_deg: float = 25.0, roll_s: float = 4.0) -> Segment:
@@ -214,23 +227,26 @@ def turn(angle_deg: float, bank_deg: float = 25.0, roll_s: float = 4.0) -> Segme
 def pitch_osc(cycles: int = 10, period_s: float = 7.0, pitch_amp_deg: float = 3.0) -> Segment:
     """Harmonic pitch oscillation (porpoise), Mallaun et al. Sect. 5.2: period 7 s, pitch
     amplitude 3° (vertical speed about ±3 m/s); the altitude oscillates about the entry height."""
-    return Segment("pitch_osc", {"cycles": cycles, "period_s": period_s,
-                                 "pitch_amp_deg": pitch_amp_deg})
+    return Segment("pitch_osc", {"cycles": cycles, "period_s": period_s, "pitch_amp_deg": pitch_amp_deg})
 
 
 def yaw_osc(cycles: int = 10, period_s: float = 10.0, beta_amp_deg: float = 4.0) -> Segment:
     """Harmonic yaw oscillation, Mallaun et al. Sect. 5.1: sideslip ±4°, period 10 s, track held,
     wings about level."""
-    return Segment("yaw_osc", {"cycles": cycles, "period_s": period_s,
-                               "beta_amp_deg": beta_amp_deg})
+    return Segment("yaw_osc", {"cycles": cycles, "period_s": period_s, "beta_amp_deg": beta_amp_deg})
 
 
-def sideslip(steps_deg: Sequence[float] = (3.0, -3.0, 5.0, -5.0, 7.0, -7.0), hold_s: float = 10.0,
-             between_s: float = 8.0, ramp_s: float = 2.0) -> Segment:
+def sideslip(
+    steps_deg: Sequence[float] = (3.0, -3.0, 5.0, -5.0, 7.0, -7.0),
+    hold_s: float = 10.0,
+    between_s: float = 8.0,
+    ramp_s: float = 2.0,
+) -> Segment:
     """Steady-sideslip steps (Mallaun Sect. 4.2.2): each step ramps in over `ramp_s`, holds
     `hold_s`, ramps out; `between_s` of level flight separate the steps (labelled `level`)."""
-    return Segment("sideslip", {"steps_deg": list(steps_deg), "hold_s": hold_s,
-                                "between_s": between_s, "ramp_s": ramp_s})
+    return Segment(
+        "sideslip", {"steps_deg": list(steps_deg), "hold_s": hold_s, "between_s": between_s, "ramp_s": ramp_s}
+    )
 
 
 def speed(tas: float, duration_s: float = 30.0) -> Segment:
@@ -238,23 +254,31 @@ def speed(tas: float, duration_s: float = 30.0) -> Segment:
     return Segment("speed", {"tas": tas, "duration_s": duration_s})
 
 
-def climb(dh_m: float | None = None, to_alt_m: float | None = None, rate_ms: float = 4.0,
-          ramp_s: float = 5.0) -> Segment:
+def climb(
+    dh_m: float | None = None, to_alt_m: float | None = None, rate_ms: float = 4.0, ramp_s: float = 5.0
+) -> Segment:
     """Climb by `dh_m` or to `to_alt_m` (m) at `rate_ms` (m/s) with smooth entry and exit."""
-    return Segment("climb", {"dh_m": dh_m, "to_alt_m": to_alt_m, "rate_ms": rate_ms,
-                             "ramp_s": ramp_s})
+    return Segment("climb", {"dh_m": dh_m, "to_alt_m": to_alt_m, "rate_ms": rate_ms, "ramp_s": ramp_s})
 
 
-def descent(dh_m: float | None = None, to_alt_m: float | None = None,
-            to_agl_m: float | None = None, rate_ms: float = 5.0, ramp_s: float = 5.0) -> Segment:
+def descent(
+    dh_m: float | None = None,
+    to_alt_m: float | None = None,
+    to_agl_m: float | None = None,
+    rate_ms: float = 5.0,
+    ramp_s: float = 5.0,
+) -> Segment:
     """Descent by `dh_m`, to `to_alt_m` or to `to_agl_m` above the ground, at `rate_ms` m/s."""
-    return Segment("descent", {"dh_m": dh_m, "to_alt_m": to_alt_m, "to_agl_m": to_agl_m,
-                               "rate_ms": rate_ms, "ramp_s": ramp_s})
+    return Segment(
+        "descent",
+        {"dh_m": dh_m, "to_alt_m": to_alt_m, "to_agl_m": to_agl_m, "rate_ms": rate_ms, "ramp_s": ramp_s},
+    )
 
 
 @dataclass(frozen=True)
 class Programme:
     """Start state and segments: heading in degrees true, altitude ellipsoidal (m), lat/lon deg."""
+
     segments: tuple = ()
     tas: float = 70.0
     heading_deg: float = 0.0
@@ -266,20 +290,25 @@ class Programme:
         object.__setattr__(self, "segments", tuple(self.segments))
 
     def to_dict(self) -> dict:
-        return {"segments": [s.to_dict() for s in self.segments], "tas": self.tas,
-                "heading_deg": self.heading_deg, "alt": self.alt, "lat": self.lat,
-                "lon": self.lon}
+        return {
+            "segments": [s.to_dict() for s in self.segments],
+            "tas": self.tas,
+            "heading_deg": self.heading_deg,
+            "alt": self.alt,
+            "lat": self.lat,
+            "lon": self.lon,
+        }
 
     @classmethod
     def from_dict(cls, d: dict) -> Programme:
         segs = tuple(Segment.from_dict(s) for s in d.get("segments", []))
-        return cls(segments=segs, **{k: d[k] for k in ("tas", "heading_deg", "alt", "lat", "lon")
-                                     if k in d})
+        return cls(segments=segs, **{k: d[k] for k in ("tas", "heading_deg", "alt", "lat", "lon") if k in d})
 
 
 @dataclass
 class SegmentWindow:
     """An expanded, labelled time window (s from the programme start)."""
+
     label: str
     t_start: float
     t_end: float
@@ -288,9 +317,14 @@ class SegmentWindow:
     info: dict = field(default_factory=dict)
 
     def to_dict(self, epoch: float = 0.0) -> dict:
-        return {"label": self.label, "t_start": self.t_start + epoch,
-                "t_end": self.t_end + epoch, "kind": self.kind, "group": self.group,
-                "info": self.info}
+        return {
+            "label": self.label,
+            "t_start": self.t_start + epoch,
+            "t_end": self.t_end + epoch,
+            "kind": self.kind,
+            "group": self.group,
+            "info": self.info,
+        }
 
 
 @dataclass
@@ -317,8 +351,9 @@ class ProgrammeModel:
         return self.V.eval(t, -1)
 
 
-def _num(params: dict, name: str, default: float | None = None, positive: bool = False,
-         kind: str = "") -> float:
+def _num(
+    params: dict, name: str, default: float | None = None, positive: bool = False, kind: str = ""
+) -> float:
     v = params.get(name, default)
     if v is None:
         raise ValueError(f"{kind} segment needs '{name}'")
@@ -329,8 +364,9 @@ def _num(params: dict, name: str, default: float | None = None, positive: bool =
     return float(v)
 
 
-def build(prog: Programme, ground_alt: float = 0.0,
-          trim_alpha: Callable[[float, float], float] | None = None) -> ProgrammeModel:
+def build(
+    prog: Programme, ground_alt: float = 0.0, trim_alpha: Callable[[float, float], float] | None = None
+) -> ProgrammeModel:
     """Expand a programme into analytic channels and labelled windows.
 
     `trim_alpha(V, alt)` (rad), the lift part α − α_zero_lift of the trim angle of attack, sizes
@@ -354,8 +390,15 @@ def build(prog: Programme, ground_alt: float = 0.0,
     alt_now = float(prog.alt)
     pair = 0
 
-    def add_turn(t0: float, angle_deg: float, bank_deg: float, roll_s: float, label: str, gi: int,
-                 info: dict | None = None) -> float:
+    def add_turn(
+        t0: float,
+        angle_deg: float,
+        bank_deg: float,
+        roll_s: float,
+        label: str,
+        gi: int,
+        info: dict | None = None,
+    ) -> float:
         if not (0.0 < abs(bank_deg) <= 60.0):
             raise ValueError(f"turn bank {bank_deg}° outside 0..60")
         rate = G0 * math.tan(math.radians(abs(bank_deg))) / v_now
@@ -365,8 +408,13 @@ def build(prog: Programme, ground_alt: float = 0.0,
             dur = 2.0 * roll_s
             rate = abs(ang) / roll_s
         chi_rate.add_plateau(t0, t0 + dur, roll_s, math.copysign(rate, ang))
-        d = {"angle_deg": angle_deg, "bank_deg": bank_deg, "tas": v_now, "alt": alt_now,
-             "t_steady": [t0 + roll_s, t0 + dur - roll_s]}
+        d = {
+            "angle_deg": angle_deg,
+            "bank_deg": bank_deg,
+            "tas": v_now,
+            "alt": alt_now,
+            "t_steady": [t0 + roll_s, t0 + dur - roll_s],
+        }
         d.update(info or {})
         windows.append(SegmentWindow(label, t0, t0 + dur, "turn", gi, d))
         return t0 + dur
@@ -386,8 +434,7 @@ def build(prog: Programme, ground_alt: float = 0.0,
                 if agl > _num(p, "max_agl_m", 100.0, kind=k):
                     raise ValueError(f"tower segment at {agl:.0f} m above ground: descend first")
                 base_info["agl"] = agl
-            windows.append(SegmentWindow(lab, t, t + d, k, gi,
-                                         dict(base_info, t_steady=[t, t + d])))
+            windows.append(SegmentWindow(lab, t, t + d, k, gi, dict(base_info, t_steady=[t, t + d])))
             t += d
         elif k == "reverse":
             leg = _num(p, "leg_s", positive=True, kind=k)
@@ -397,18 +444,26 @@ def build(prog: Programme, ground_alt: float = 0.0,
             if direction not in ("right", "left"):
                 raise ValueError(f"reverse direction must be 'right' or 'left', not {direction!r}")
             info = dict(base_info, pair=pair)
-            windows.append(SegmentWindow(f"{lab}_a", t, t + leg, "level", gi,
-                                         dict(info, t_steady=[t, t + leg])))
+            windows.append(
+                SegmentWindow(f"{lab}_a", t, t + leg, "level", gi, dict(info, t_steady=[t, t + leg]))
+            )
             t += leg
             ang = 180.0 if direction == "right" else -180.0
             t = add_turn(t, ang, bank, roll_s, "turn", gi, {"pair": pair})
-            windows.append(SegmentWindow(f"{lab}_b", t, t + leg, "level", gi,
-                                         dict(info, t_steady=[t, t + leg])))
+            windows.append(
+                SegmentWindow(f"{lab}_b", t, t + leg, "level", gi, dict(info, t_steady=[t, t + leg]))
+            )
             t += leg
             pair += 1
         elif k == "turn":
-            t = add_turn(t, _num(p, "angle_deg", kind=k), _num(p, "bank_deg", 25.0, kind=k),
-                         _num(p, "roll_s", 4.0, positive=True, kind=k), lab, gi)
+            t = add_turn(
+                t,
+                _num(p, "angle_deg", kind=k),
+                _num(p, "bank_deg", 25.0, kind=k),
+                _num(p, "roll_s", 4.0, positive=True, kind=k),
+                lab,
+                gi,
+            )
         elif k == "pitch_osc":
             n = int(_num(p, "cycles", 10, positive=True, kind=k))
             per = _num(p, "period_s", 7.0, positive=True, kind=k)
@@ -423,9 +478,22 @@ def build(prog: Programme, ground_alt: float = 0.0,
             g_amp = amp / math.sqrt(1.0 + (a_tr * v_now * w / G0) ** 2)
             h_amp = v_now * math.sin(g_amp) / w  # altitude amplitude, m
             hdot.add_wave(t, n * per, per, h_amp, per, deriv=True)
-            windows.append(SegmentWindow(lab, t, t + n * per, k, gi, dict(
-                base_info, period_s=per, pitch_amp_deg=math.degrees(amp),
-                vz_amp=h_amp * w, t_steady=[t + per, t + (n - 1) * per])))
+            windows.append(
+                SegmentWindow(
+                    lab,
+                    t,
+                    t + n * per,
+                    k,
+                    gi,
+                    dict(
+                        base_info,
+                        period_s=per,
+                        pitch_amp_deg=math.degrees(amp),
+                        vz_amp=h_amp * w,
+                        t_steady=[t + per, t + (n - 1) * per],
+                    ),
+                )
+            )
             t += n * per
         elif k == "yaw_osc":
             n = int(_num(p, "cycles", 10, positive=True, kind=k))
@@ -434,9 +502,21 @@ def build(prog: Programme, ground_alt: float = 0.0,
             if n < 3:
                 raise ValueError("yaw_osc needs at least 3 cycles (one each to fade in and out)")
             beta.add_wave(t, n * per, per, amp, per)
-            windows.append(SegmentWindow(lab, t, t + n * per, k, gi, dict(
-                base_info, period_s=per, beta_amp_deg=math.degrees(amp),
-                t_steady=[t + per, t + (n - 1) * per])))
+            windows.append(
+                SegmentWindow(
+                    lab,
+                    t,
+                    t + n * per,
+                    k,
+                    gi,
+                    dict(
+                        base_info,
+                        period_s=per,
+                        beta_amp_deg=math.degrees(amp),
+                        t_steady=[t + per, t + (n - 1) * per],
+                    ),
+                )
+            )
             t += n * per
         elif k == "sideslip":
             steps = p.get("steps_deg", [3.0, -3.0, 5.0, -5.0, 7.0, -7.0])
@@ -450,11 +530,22 @@ def build(prog: Programme, ground_alt: float = 0.0,
                     raise ValueError(f"sideslip step {b!r} must be a number of degrees within ±20")
                 d = hold + 2 * ramp
                 beta.add_plateau(t, t + d, ramp, math.radians(b))
-                windows.append(SegmentWindow(lab, t, t + d, k, gi, dict(
-                    base_info, beta_deg=float(b), step=j, t_steady=[t + ramp, t + ramp + hold])))
+                windows.append(
+                    SegmentWindow(
+                        lab,
+                        t,
+                        t + d,
+                        k,
+                        gi,
+                        dict(base_info, beta_deg=float(b), step=j, t_steady=[t + ramp, t + ramp + hold]),
+                    )
+                )
                 t += d
-                windows.append(SegmentWindow("level", t, t + between, "level", gi,
-                                             dict(base_info, t_steady=[t, t + between])))
+                windows.append(
+                    SegmentWindow(
+                        "level", t, t + between, "level", gi, dict(base_info, t_steady=[t, t + between])
+                    )
+                )
                 t += between
         elif k == "speed":
             v_new = _num(p, "tas", positive=True, kind=k)
@@ -462,8 +553,11 @@ def build(prog: Programme, ground_alt: float = 0.0,
             if not (20.0 <= v_new <= 300.0):
                 raise ValueError(f"speed target {v_new} m/s outside 20..300")
             V.add_step(t, d, v_new - v_now)
-            windows.append(SegmentWindow(lab, t, t + d, k, gi, dict(
-                base_info, tas_from=v_now, tas_to=v_new, t_steady=[t, t + d])))
+            windows.append(
+                SegmentWindow(
+                    lab, t, t + d, k, gi, dict(base_info, tas_from=v_now, tas_to=v_new, t_steady=[t, t + d])
+                )
+            )
             v_now = v_new
             t += d
         elif k in ("climb", "descent"):
@@ -476,12 +570,12 @@ def build(prog: Programme, ground_alt: float = 0.0,
             elif k == "descent" and p.get("to_agl_m") is not None:
                 dh = abs(alt_now - ground_alt - _num(p, "to_agl_m", kind=k))
             else:
-                raise ValueError(f"{k} segment needs dh_m or to_alt_m"
-                                 + (" or to_agl_m" if k == "descent" else ""))
+                raise ValueError(
+                    f"{k} segment needs dh_m or to_alt_m" + (" or to_agl_m" if k == "descent" else "")
+                )
             sign = 1.0 if k == "climb" else -1.0
             if p.get("to_alt_m") is not None and (p["to_alt_m"] - alt_now) * sign < 0:
-                raise ValueError(f"{k} to {p['to_alt_m']} m from {alt_now:.0f} m "
-                                 "goes the wrong way")
+                raise ValueError(f"{k} to {p['to_alt_m']} m from {alt_now:.0f} m " "goes the wrong way")
             if rate >= 0.5 * v_now:
                 raise ValueError(f"{k} rate {rate} m/s too steep for {v_now} m/s airspeed")
             if dh <= 0:
@@ -494,10 +588,27 @@ def build(prog: Programme, ground_alt: float = 0.0,
             alt_new = alt_now + sign * dh
             if alt_new < ground_alt + 5.0:
                 raise ValueError(f"{k} ends {alt_new - ground_alt:.0f} m above the ground")
-            windows.append(SegmentWindow(lab, t, t + d, k, gi, dict(
-                base_info, alt_from=alt_now, alt_to=alt_new, t_steady=[t + ramp, t + d - ramp])))
+            windows.append(
+                SegmentWindow(
+                    lab,
+                    t,
+                    t + d,
+                    k,
+                    gi,
+                    dict(base_info, alt_from=alt_now, alt_to=alt_new, t_steady=[t + ramp, t + d - ramp]),
+                )
+            )
             alt_now = alt_new
             t += d
-    return ProgrammeModel(V=V, chi_rate=chi_rate, hdot=hdot, beta=beta,
-                          chi0=math.radians(prog.heading_deg), alt0=float(prog.alt),
-                          lat0=float(prog.lat), lon0=float(prog.lon), duration=t, windows=windows)
+    return ProgrammeModel(
+        V=V,
+        chi_rate=chi_rate,
+        hdot=hdot,
+        beta=beta,
+        chi0=math.radians(prog.heading_deg),
+        alt0=float(prog.alt),
+        lat0=float(prog.lat),
+        lon0=float(prog.lon),
+        duration=t,
+        windows=windows,
+    )

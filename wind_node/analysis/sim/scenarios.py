@@ -5,17 +5,17 @@ The default truth installation is a Caravan-like boom probe under the left wing 
 ``duration_scale`` shortens (or lengthens) every leg, hold and oscillation count for quick tests;
 manoeuvre shapes (bank, amplitudes, periods) stay as flown.
 """
+
 from __future__ import annotations
 
 import dataclasses
 from typing import Any
 
-from wind_node.physics.installation import Installation
-
 from wind_node.analysis.sim import programme as P
 from wind_node.analysis.sim.atmosphere import Atmosphere, Turbulence
 from wind_node.analysis.sim.sensors import Noise
 from wind_node.analysis.sim.simulate import SimConfig
+from wind_node.physics.installation import Installation
 
 # Caravan-like boom probe (values and sources):
 CARAVAN_INSTALLATION = Installation(
@@ -45,11 +45,20 @@ CARAVAN_INSTALLATION = Installation(
 def _atm_calm(ground_alt: float = 580.0) -> Atmosphere:
     """Calm early-morning conditions for calibration (Mallaun Sect. 4.2.1), Oberpfaffenhofen-like
     ground at 580 m: light wind veering with height, weak turbulence."""
-    return Atmosphere(p0=95200.0, T0=283.15, lapse_rate=-0.0065, ground_alt=ground_alt, rh=0.45,
-                      rh_gradient=-5e-5,
-                      wind_profile=((ground_alt, 3.0, 240.0), (ground_alt + 500.0, 6.0, 250.0),
-                                    (ground_alt + 3000.0, 9.0, 265.0)),
-                      turbulence=Turbulence.isotropic(0.15, 200.0, "von_karman"))
+    return Atmosphere(
+        p0=95200.0,
+        T0=283.15,
+        lapse_rate=-0.0065,
+        ground_alt=ground_alt,
+        rh=0.45,
+        rh_gradient=-5e-5,
+        wind_profile=(
+            (ground_alt, 3.0, 240.0),
+            (ground_alt + 500.0, 6.0, 250.0),
+            (ground_alt + 3000.0, 9.0, 265.0),
+        ),
+        turbulence=Turbulence.isotropic(0.15, 200.0, "von_karman"),
+    )
 
 
 def _n(x: float, scale: float, lo: int = 1) -> int:
@@ -63,12 +72,23 @@ def _d(x: float, scale: float, lo: float = 1.0) -> float:
 def demo(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
     """About 3 minutes: level, a right turn, pitch and yaw oscillations, in light turbulence."""
     s = duration_scale
-    segs = (P.level(_d(40, s, 5)), P.turn(180.0, 25.0), P.level(_d(15, s, 3)),
-            P.pitch_osc(_n(4, s, 3)), P.level(_d(10, s, 3)), P.yaw_osc(_n(3, s, 3)),
-            P.level(_d(10, s, 3)))
-    atm = Atmosphere(p0=101325.0, T0=290.15, ground_alt=0.0, rh=0.6,
-                     wind_profile=((0.0, 6.0, 250.0), (3000.0, 12.0, 260.0)),
-                     turbulence=Turbulence((0.6, 0.6, 0.4), (300.0, 300.0, 300.0)))
+    segs = (
+        P.level(_d(40, s, 5)),
+        P.turn(180.0, 25.0),
+        P.level(_d(15, s, 3)),
+        P.pitch_osc(_n(4, s, 3)),
+        P.level(_d(10, s, 3)),
+        P.yaw_osc(_n(3, s, 3)),
+        P.level(_d(10, s, 3)),
+    )
+    atm = Atmosphere(
+        p0=101325.0,
+        T0=290.15,
+        ground_alt=0.0,
+        rh=0.6,
+        wind_profile=((0.0, 6.0, 250.0), (3000.0, 12.0, 260.0)),
+        turbulence=Turbulence((0.6, 0.6, 0.4), (300.0, 300.0, 300.0)),
+    )
     return P.Programme(segments=segs, tas=70.0, heading_deg=90.0, alt=1500.0), atm
 
 
@@ -89,23 +109,51 @@ def calibration(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
     segs = [P.level(_d(30, s, 8))]
     for v in (60.0, 70.0, 80.0):
         segs += [P.speed(v, _d(25, s, 8)), P.reverse(leg, 25.0)]
-    segs += [P.speed(70.0, _d(30, s, 8)), P.level(_d(15, s, 5)),
-             P.sideslip(hold_s=_d(10, s, 8), between_s=_d(8, s, 5)), P.turn(180.0, 25.0),
-             P.level(_d(15, s, 5)), P.sideslip(hold_s=_d(10, s, 8), between_s=_d(8, s, 5)),
-             P.level(_d(15, s, 5)),
-             P.pitch_osc(_n(10, s, 3)), P.level(_d(15, s, 5)), P.turn(-180.0, 25.0),
-             P.level(_d(15, s, 5)), P.pitch_osc(_n(10, s, 3)), P.level(_d(15, s, 5)),
-             P.yaw_osc(_n(8, s, 3)), P.level(_d(15, s, 5)), P.turn(180.0, 25.0),
-             P.level(_d(15, s, 5)), P.yaw_osc(_n(8, s, 3)), P.level(_d(15, s, 5)),
-             P.turn(full, 25.0), P.level(_d(15, s, 5)), P.turn(-full, 25.0),
-             P.level(_d(15, s, 5)), P.turn(full, 30.0), P.level(_d(15, s, 5)),
-             P.speed(85.0, _d(40, s, 10)), P.level(_d(15, s, 5)), P.speed(55.0, _d(40, s, 10)),
-             P.level(_d(15, s, 5)), P.speed(70.0, _d(30, s, 8)), P.level(_d(10, s, 3)),
-             P.descent(to_agl_m=30.0, rate_ms=10.0), P.speed(60.0, _d(20, s, 8)),
-             P.tower(_d(40, s, 10)), P.turn(180.0, 30.0), P.speed(72.0, _d(20, s, 8)),
-             P.tower(_d(40, s, 10)), P.turn(180.0, 30.0), P.speed(84.0, _d(20, s, 8)),
-             P.tower(_d(40, s, 10)), P.speed(70.0, _d(20, s, 8)),
-             P.climb(dh_m=300.0, rate_ms=5.0), P.level(_d(15, s, 5))]
+    segs += [
+        P.speed(70.0, _d(30, s, 8)),
+        P.level(_d(15, s, 5)),
+        P.sideslip(hold_s=_d(10, s, 8), between_s=_d(8, s, 5)),
+        P.turn(180.0, 25.0),
+        P.level(_d(15, s, 5)),
+        P.sideslip(hold_s=_d(10, s, 8), between_s=_d(8, s, 5)),
+        P.level(_d(15, s, 5)),
+        P.pitch_osc(_n(10, s, 3)),
+        P.level(_d(15, s, 5)),
+        P.turn(-180.0, 25.0),
+        P.level(_d(15, s, 5)),
+        P.pitch_osc(_n(10, s, 3)),
+        P.level(_d(15, s, 5)),
+        P.yaw_osc(_n(8, s, 3)),
+        P.level(_d(15, s, 5)),
+        P.turn(180.0, 25.0),
+        P.level(_d(15, s, 5)),
+        P.yaw_osc(_n(8, s, 3)),
+        P.level(_d(15, s, 5)),
+        P.turn(full, 25.0),
+        P.level(_d(15, s, 5)),
+        P.turn(-full, 25.0),
+        P.level(_d(15, s, 5)),
+        P.turn(full, 30.0),
+        P.level(_d(15, s, 5)),
+        P.speed(85.0, _d(40, s, 10)),
+        P.level(_d(15, s, 5)),
+        P.speed(55.0, _d(40, s, 10)),
+        P.level(_d(15, s, 5)),
+        P.speed(70.0, _d(30, s, 8)),
+        P.level(_d(10, s, 3)),
+        P.descent(to_agl_m=30.0, rate_ms=10.0),
+        P.speed(60.0, _d(20, s, 8)),
+        P.tower(_d(40, s, 10)),
+        P.turn(180.0, 30.0),
+        P.speed(72.0, _d(20, s, 8)),
+        P.tower(_d(40, s, 10)),
+        P.turn(180.0, 30.0),
+        P.speed(84.0, _d(20, s, 8)),
+        P.tower(_d(40, s, 10)),
+        P.speed(70.0, _d(20, s, 8)),
+        P.climb(dh_m=300.0, rate_ms=5.0),
+        P.level(_d(15, s, 5)),
+    ]
     return P.Programme(segments=tuple(segs), tas=70.0, heading_deg=255.0, alt=g + agl), _atm_calm(g)
 
 
@@ -120,9 +168,17 @@ def level(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
 def turns(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
     """Coordinated 360° turns right and left at 20, 25 and 30° bank with level legs between."""
     s = duration_scale
-    segs = (P.level(_d(30, s, 5)), P.turn(360.0, 20.0), P.level(_d(20, s, 5)),
-            P.turn(-360.0, 25.0), P.level(_d(20, s, 5)), P.turn(360.0, 30.0),
-            P.level(_d(20, s, 5)), P.turn(-360.0, 30.0), P.level(_d(30, s, 5)))
+    segs = (
+        P.level(_d(30, s, 5)),
+        P.turn(360.0, 20.0),
+        P.level(_d(20, s, 5)),
+        P.turn(-360.0, 25.0),
+        P.level(_d(20, s, 5)),
+        P.turn(360.0, 30.0),
+        P.level(_d(20, s, 5)),
+        P.turn(-360.0, 30.0),
+        P.level(_d(30, s, 5)),
+    )
     return P.Programme(segments=segs, tas=70.0, heading_deg=0.0, alt=3000.0), _atm_calm()
 
 
@@ -130,17 +186,27 @@ def sideslip(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
     """Steady-sideslip steps ±3, ±5, ±7° on one heading, a 180° turn, and again."""
     s = duration_scale
     hold, betw = _d(10, s, 8), _d(8, s, 5)
-    segs = (P.level(_d(30, s, 5)), P.sideslip(hold_s=hold, between_s=betw), P.turn(180.0, 25.0),
-            P.level(_d(20, s, 5)), P.sideslip(hold_s=hold, between_s=betw),
-            P.level(_d(20, s, 5)))
+    segs = (
+        P.level(_d(30, s, 5)),
+        P.sideslip(hold_s=hold, between_s=betw),
+        P.turn(180.0, 25.0),
+        P.level(_d(20, s, 5)),
+        P.sideslip(hold_s=hold, between_s=betw),
+        P.level(_d(20, s, 5)),
+    )
     return P.Programme(segments=segs, tas=70.0, heading_deg=250.0, alt=3000.0), _atm_calm()
 
 
 def oscillations(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
     """Harmonic pitch (7 s, 3°) and yaw (10 s, ±4° sideslip) oscillations, Mallaun Sect. 5."""
     s = duration_scale
-    segs = (P.level(_d(30, s, 5)), P.pitch_osc(_n(10, s, 3)), P.level(_d(20, s, 5)),
-            P.yaw_osc(_n(10, s, 3)), P.level(_d(20, s, 5)))
+    segs = (
+        P.level(_d(30, s, 5)),
+        P.pitch_osc(_n(10, s, 3)),
+        P.level(_d(20, s, 5)),
+        P.yaw_osc(_n(10, s, 3)),
+        P.level(_d(20, s, 5)),
+    )
     return P.Programme(segments=segs, tas=70.0, heading_deg=80.0, alt=3000.0), _atm_calm()
 
 
@@ -148,11 +214,21 @@ def tower(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
     """Tower fly-by: descent to 30 m above ground, low passes at 60, 72 and 84 m/s, climb out."""
     s = duration_scale
     g = 580.0
-    segs = (P.level(_d(20, s, 5)), P.descent(to_agl_m=30.0, rate_ms=5.0),
-            P.speed(60.0, _d(20, s, 8)), P.tower(_d(40, s, 10)), P.turn(180.0, 20.0),
-            P.speed(72.0, _d(20, s, 8)), P.tower(_d(40, s, 10)), P.turn(180.0, 20.0),
-            P.speed(84.0, _d(20, s, 8)), P.tower(_d(40, s, 10)), P.speed(70.0, _d(20, s, 8)),
-            P.climb(dh_m=200.0, rate_ms=5.0), P.level(_d(10, s, 5)))
+    segs = (
+        P.level(_d(20, s, 5)),
+        P.descent(to_agl_m=30.0, rate_ms=5.0),
+        P.speed(60.0, _d(20, s, 8)),
+        P.tower(_d(40, s, 10)),
+        P.turn(180.0, 20.0),
+        P.speed(72.0, _d(20, s, 8)),
+        P.tower(_d(40, s, 10)),
+        P.turn(180.0, 20.0),
+        P.speed(84.0, _d(20, s, 8)),
+        P.tower(_d(40, s, 10)),
+        P.speed(70.0, _d(20, s, 8)),
+        P.climb(dh_m=200.0, rate_ms=5.0),
+        P.level(_d(10, s, 5)),
+    )
     return P.Programme(segments=segs, tas=70.0, heading_deg=255.0, alt=g + 300.0), _atm_calm(g)
 
 
@@ -161,15 +237,27 @@ def turbulence(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
 
     After Mallaun Sect. 5.3, Fig. 11: σ = 1.2/1.0/0.9 m/s along/across/vertical, for spectra."""
     segs = (P.level(_d(360, duration_scale, 20)),)
-    atm = Atmosphere(p0=101325.0, T0=295.15, ground_alt=0.0, rh=0.55,
-                     wind_profile=((0.0, 6.0, 270.0),),
-                     turbulence=Turbulence((1.2, 1.0, 0.9), (500.0, 500.0, 500.0), "von_karman"))
+    atm = Atmosphere(
+        p0=101325.0,
+        T0=295.15,
+        ground_alt=0.0,
+        rh=0.55,
+        wind_profile=((0.0, 6.0, 270.0),),
+        turbulence=Turbulence((1.2, 1.0, 0.9), (500.0, 500.0, 500.0), "von_karman"),
+    )
     return P.Programme(segments=segs, tas=65.0, heading_deg=270.0, alt=1800.0), atm
 
 
-_SCENARIOS = {"demo": demo, "calibration": calibration, "level": level, "turns": turns,
-              "sideslip": sideslip, "oscillations": oscillations, "tower": tower,
-              "turbulence": turbulence}
+_SCENARIOS = {
+    "demo": demo,
+    "calibration": calibration,
+    "level": level,
+    "turns": turns,
+    "sideslip": sideslip,
+    "oscillations": oscillations,
+    "tower": tower,
+    "turbulence": turbulence,
+}
 
 
 def list_scenarios() -> list[tuple[str, str]]:
@@ -205,8 +293,7 @@ def get_scenario(name: str, seed: int = 0, duration_scale: float = 1.0, **overri
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     prog, atm = _SCENARIOS[name](duration_scale)
-    cfg = SimConfig(programme=prog, atmosphere=atm, installation=CARAVAN_INSTALLATION,
-                    seed=seed, name=name)
+    cfg = SimConfig(programme=prog, atmosphere=atm, installation=CARAVAN_INSTALLATION, seed=seed, name=name)
     names = {f.name for f in dataclasses.fields(SimConfig)}
     for k, v in overrides.items():
         if k not in names:
@@ -220,8 +307,9 @@ def get_scenario(name: str, seed: int = 0, duration_scale: float = 1.0, **overri
             bad = set(v) - known
             if bad:
                 raise ValueError(f"installation: unknown parameter(s) {sorted(bad)}")
-            v = cfg.installation.replace(**{kk: (tuple(vv) if isinstance(vv, list) else vv)
-                                            for kk, vv in v.items()})
+            v = cfg.installation.replace(
+                **{kk: (tuple(vv) if isinstance(vv, list) else vv) for kk, vv in v.items()}
+            )
         else:
             v = _override(getattr(cfg, k), v, k)
         cfg = dataclasses.replace(cfg, **{k: v})

@@ -7,6 +7,7 @@ Body rates and specific force are not in Table 3: their σ are assumed small (se
 Each channel draws from its own generator spawned from the simulation seed, so switching one
 channel or effect does not change the others' noise.
 """
+
 from __future__ import annotations
 
 import math
@@ -14,9 +15,29 @@ from dataclasses import dataclass
 
 import numpy as np
 
-NOISE_CHANNELS = ("p_si", "q_ci", "dp_alpha", "dp_beta", "T_total", "rh", "roll", "pitch",
-                  "heading", "p", "q", "r", "a_x", "a_y", "a_z", "v_n", "v_e", "v_d",
-                  "lat", "lon", "alt")
+NOISE_CHANNELS = (
+    "p_si",
+    "q_ci",
+    "dp_alpha",
+    "dp_beta",
+    "T_total",
+    "rh",
+    "roll",
+    "pitch",
+    "heading",
+    "p",
+    "q",
+    "r",
+    "a_x",
+    "a_y",
+    "a_z",
+    "v_n",
+    "v_e",
+    "v_d",
+    "lat",
+    "lon",
+    "alt",
+)
 # the turbulence field takes generator index len(NOISE_CHANNELS)
 RNG_NAMES = NOISE_CHANNELS + ("turbulence",)
 
@@ -28,6 +49,7 @@ def _real(v: object) -> bool:
 @dataclass(frozen=True)
 class Noise:
     """White-noise σ per reading; ``enabled=False`` gives exact readings."""
+
     enabled: bool = True
     p_si: float = 25.0  # Pa
     q_ci: float = 15.0  # Pa
@@ -59,21 +81,36 @@ class Noise:
         are handled by the caller: 'lat'/'lon' here return metres)."""
         if not self.enabled:
             return 0.0
-        table = {"p_si": self.p_si, "q_ci": self.q_ci, "dp_alpha": self.dp, "dp_beta": self.dp,
-                 "T_total": self.T_total, "rh": self.rh,
-                 "roll": math.radians(self.roll_pitch_deg),
-                 "pitch": math.radians(self.roll_pitch_deg),
-                 "heading": math.radians(self.heading_deg),
-                 "p": self.rates, "q": self.rates, "r": self.rates,
-                 "a_x": self.accel, "a_y": self.accel, "a_z": self.accel,
-                 "v_n": self.velocity, "v_e": self.velocity, "v_d": self.velocity,
-                 "lat": self.position, "lon": self.position, "alt": self.position}
+        table = {
+            "p_si": self.p_si,
+            "q_ci": self.q_ci,
+            "dp_alpha": self.dp,
+            "dp_beta": self.dp,
+            "T_total": self.T_total,
+            "rh": self.rh,
+            "roll": math.radians(self.roll_pitch_deg),
+            "pitch": math.radians(self.roll_pitch_deg),
+            "heading": math.radians(self.heading_deg),
+            "p": self.rates,
+            "q": self.rates,
+            "r": self.rates,
+            "a_x": self.accel,
+            "a_y": self.accel,
+            "a_z": self.accel,
+            "v_n": self.velocity,
+            "v_e": self.velocity,
+            "v_d": self.velocity,
+            "lat": self.position,
+            "lon": self.position,
+            "alt": self.position,
+        }
         return table[channel]
 
 
 @dataclass(frozen=True)
 class Rates:
     """Sample rates (Hz) of the streams (INTERFACE.md: probe 100 Hz, INS 50–200 Hz)."""
+
     probe: float = 100.0
     ins: float = 100.0
     fix: float = 10.0

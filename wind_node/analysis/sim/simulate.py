@@ -10,40 +10,58 @@ stamp in seconds (``epoch`` + time from the programme start). The probe pressure
 t carry the stamp t + pressure_delay_s; the truth is given at the probe's physical sample times
 (stamp − pressure_delay_s), which are the estimator's output times.
 """
+
 from __future__ import annotations
 
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
 
-from wind_node.physics.installation import Installation
-
 from wind_node.analysis.sim.aircraft import Airframe, FlightModel
-from wind_node.analysis.sim.atmosphere import Atmosphere, SlowAir, Turbulence, TurbulenceField, moist_air, slow_process
-from wind_node.analysis.sim.probe import (BoomVibration, StaticRollError, TubeResonance, dynamic_pressure, mach_number,
-                    probe_forward, total_temperature)
+from wind_node.analysis.sim.atmosphere import (
+    Atmosphere,
+    SlowAir,
+    Turbulence,
+    TurbulenceField,
+    moist_air,
+    slow_process,
+)
+from wind_node.analysis.sim.probe import (
+    BoomVibration,
+    StaticRollError,
+    TubeResonance,
+    dynamic_pressure,
+    mach_number,
+    probe_forward,
+    total_temperature,
+)
 from wind_node.analysis.sim.programme import Programme, build
 from wind_node.analysis.sim.sensors import Noise, Rates, add_noise, generators, slow_generator
+from wind_node.physics.installation import Installation
 
-DEFAULT_EPOCH = datetime(2026, 6, 1, 10, 0, 0, tzinfo=timezone.utc).timestamp()
+DEFAULT_EPOCH = datetime(2026, 6, 1, 10, 0, 0, tzinfo=UTC).timestamp()
 
 
 @dataclass(frozen=True)
 class Extras:
     """Effects outside the contract's installation parameters (for the diagnosis tests)."""
+
     tube_resonance: TubeResonance | None = None
     boom_vibration: BoomVibration | None = None
     static_roll_error: StaticRollError | None = None
 
-    def merged(self, d: dict) -> "Extras":
+    def merged(self, d: dict) -> Extras:
         """Apply a mapping {name: None | True | {field: value}} (True = default settings);
         a mapping merges into an effect already set. ValueError on unknown names or fields."""
-        kinds = {"tube_resonance": TubeResonance, "boom_vibration": BoomVibration,
-                 "static_roll_error": StaticRollError}
+        kinds = {
+            "tube_resonance": TubeResonance,
+            "boom_vibration": BoomVibration,
+            "static_roll_error": StaticRollError,
+        }
         if not isinstance(d, dict):
             raise ValueError("extras needs a mapping of effect name to settings")
         kw = {}
@@ -65,8 +83,9 @@ class Extras:
             bad = set(v) - names
             if bad:
                 raise ValueError(f"extras.{k}: unknown field(s) {sorted(bad)}")
-            kw[k] = dataclasses.replace(cur, **{kk: (tuple(vv) if isinstance(vv, list) else vv)
-                                                for kk, vv in v.items()})
+            kw[k] = dataclasses.replace(
+                cur, **{kk: (tuple(vv) if isinstance(vv, list) else vv) for kk, vv in v.items()}
+            )
         return dataclasses.replace(self, **kw)
 
 
@@ -75,6 +94,7 @@ class SimConfig:
     """Everything a simulated flight depends on. ``installation`` is the truth installation the
     probe model applies forward; ``fly_relative_to_wind`` False makes the programme's speed and
     heading relative to the ground (the wind then shows fully in α, β and TAS)."""
+
     programme: Programme
     atmosphere: Atmosphere = field(default_factory=Atmosphere)
     installation: Installation = field(default_factory=Installation)
@@ -87,14 +107,14 @@ class SimConfig:
     fly_relative_to_wind: bool = True
     name: str = "custom"
 
-    def replace(self, **changes: Any) -> "SimConfig":
+    def replace(self, **changes: Any) -> SimConfig:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
         return config_to_dict(self)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "SimConfig":
+    def from_dict(cls, d: dict) -> SimConfig:
         return config_from_dict(d)
 
 
@@ -104,6 +124,7 @@ class SimResult:
     physical times; ``segments``: (label, t_start, t_end) in absolute seconds, one per window;
     ``segment_labels[i]`` the label of window i (``truth['segment']`` indexes these);
     ``segment_info``: per window dict (kind, group, t_steady window, manoeuvre values)."""
+
     streams: dict
     truth: dict
     segments: list
@@ -116,17 +137,39 @@ class SimResult:
 
 TRUTH_COLUMNS = {
     "t": "s, absolute: the probe's physical sample time (stamp - pressure_delay_s)",
-    "u": "m/s, true wind at the probe toward east", "v": "m/s, toward north",
-    "w": "m/s, upward", "tas": "m/s", "alpha": "rad", "beta": "rad",
-    "p_s": "Pa, static pressure at the probe", "q_c": "Pa, true impact pressure",
-    "T_s": "K, static temperature", "mach": "-", "rh": "0..1", "r_gas": "J/(kg K), moist",
-    "kappa": "-, moist", "roll": "rad", "pitch": "rad", "heading": "rad, true, [0, 2pi)",
-    "p": "rad/s body FRD", "q": "rad/s", "r": "rad/s",
-    "v_n": "m/s INS ground velocity NED", "v_e": "m/s", "v_d": "m/s",
-    "ua_x": "m/s air velocity at the probe, body FRD", "ua_y": "m/s", "ua_z": "m/s",
-    "alt": "m, INS reference point", "alt_probe": "m", "lat": "deg", "lon": "deg",
-    "north": "m from start", "east": "m from start",
-    "alpha_i": "deg, indicated (incl. boom vibration)", "beta_i": "deg",
+    "u": "m/s, true wind at the probe toward east",
+    "v": "m/s, toward north",
+    "w": "m/s, upward",
+    "tas": "m/s",
+    "alpha": "rad",
+    "beta": "rad",
+    "p_s": "Pa, static pressure at the probe",
+    "q_c": "Pa, true impact pressure",
+    "T_s": "K, static temperature",
+    "mach": "-",
+    "rh": "0..1",
+    "r_gas": "J/(kg K), moist",
+    "kappa": "-, moist",
+    "roll": "rad",
+    "pitch": "rad",
+    "heading": "rad, true, [0, 2pi)",
+    "p": "rad/s body FRD",
+    "q": "rad/s",
+    "r": "rad/s",
+    "v_n": "m/s INS ground velocity NED",
+    "v_e": "m/s",
+    "v_d": "m/s",
+    "ua_x": "m/s air velocity at the probe, body FRD",
+    "ua_y": "m/s",
+    "ua_z": "m/s",
+    "alt": "m, INS reference point",
+    "alt_probe": "m",
+    "lat": "deg",
+    "lon": "deg",
+    "north": "m from start",
+    "east": "m from start",
+    "alpha_i": "deg, indicated (incl. boom vibration)",
+    "beta_i": "deg",
     "dps": "Pa, static source error p_si - p_s",
     "segment": "index into segments / segment_labels",
 }
@@ -135,9 +178,14 @@ TRUTH_COLUMNS = {
 def _validate(cfg: SimConfig) -> None:
     if not isinstance(cfg.programme, Programme):
         raise ValueError("SimConfig.programme must be a Programme")
-    for name, cls in (("atmosphere", Atmosphere), ("installation", Installation),
-                      ("airframe", Airframe), ("noise", Noise), ("rates", Rates),
-                      ("extras", Extras)):
+    for name, cls in (
+        ("atmosphere", Atmosphere),
+        ("installation", Installation),
+        ("airframe", Airframe),
+        ("noise", Noise),
+        ("rates", Rates),
+        ("extras", Extras),
+    ):
         if not isinstance(getattr(cfg, name), cls):
             raise ValueError(f"SimConfig.{name} must be a {cls.__name__}")
     if isinstance(cfg.seed, bool) or not isinstance(cfg.seed, int) or cfg.seed < 0:
@@ -162,8 +210,7 @@ def _validate(cfg: SimConfig) -> None:
         cfg.extras.tube_resonance.validate(cfg.rates.probe)
     if cfg.extras.boom_vibration is not None:
         cfg.extras.boom_vibration.validate()
-    if isinstance(cfg.epoch, bool) or not isinstance(cfg.epoch, (int, float)) \
-            or not math.isfinite(cfg.epoch):
+    if isinstance(cfg.epoch, bool) or not isinstance(cfg.epoch, (int, float)) or not math.isfinite(cfg.epoch):
         raise ValueError("epoch must be a finite number of seconds")
 
 
@@ -178,9 +225,12 @@ class _World:
         self.L = np.asarray(self.inst.lever_arm, dtype=float)
         af = cfg.airframe
 
-        def trim(V: float, h: float) -> float:  # lift part of the trim angle of attack (rad), for sizing the porpoise
+        def trim(
+            V: float, h: float
+        ) -> float:  # lift part of the trim angle of attack (rad), for sizing the porpoise
             a = float(af.trim_alpha(V, float(atm.density(h))))
             return a - math.radians(af.alpha_zero_lift_deg)
+
         self.prog = build(cfg.programme, atm.ground_alt, trim)
         # margins independent of the installation (delay <= 2 s, lever arm <= 50 m per axis) so
         # that the turbulence realisation of a seed does not change with them
@@ -223,9 +273,14 @@ class _World:
             wind[0] += along * cx - right * sx
             wind[1] += along * sx + right * cx
             wind[2] -= up
-        out = {"state": st, "h_p": h_p, "wind": wind,
-               "p_s": self.atm.pressure(h_p), "T_s": self.atm.temperature(h_p),
-               "rh": self.atm.humidity(h_p)}
+        out = {
+            "state": st,
+            "h_p": h_p,
+            "wind": wind,
+            "p_s": self.atm.pressure(h_p),
+            "T_s": self.atm.temperature(h_p),
+            "rh": self.atm.humidity(h_p),
+        }
         if rates:
             v_p = st["v_ned"] + R.apply(np.cross(st["omega_b"].T, self.L)).T
             ua = R.inv().apply((v_p - wind).T).T
@@ -268,8 +323,12 @@ def simulate(config: SimConfig) -> SimResult:
         da, db = cfg.extras.boom_vibration.angles(t_phys)
         a_probe, b_probe = a_probe + da, b_probe + db
     fwd = probe_forward(a_probe, b_probe, air["q_c"], air["mach"], inst)
-    clean = {"p_si": air["p_s"] + fwd["dps"], "q_ci": fwd["q_ci"],
-             "dp_alpha": fwd["dp_alpha"], "dp_beta": fwd["dp_beta"]}
+    clean = {
+        "p_si": air["p_s"] + fwd["dps"],
+        "q_ci": fwd["q_ci"],
+        "dp_alpha": fwd["dp_alpha"],
+        "dp_beta": fwd["dp_beta"],
+    }
     if cfg.extras.static_roll_error is not None:
         clean["p_si"] = clean["p_si"] + cfg.extras.static_roll_error.delta(air["state"]["roll"])
     tube = cfg.extras.tube_resonance
@@ -283,8 +342,7 @@ def simulate(config: SimConfig) -> SimResult:
     # ---- temperature and humidity (sensors in the probe housing, no pneumatic delay)
     t_T = _grid(T, rates.temperature)
     air_T = world.air(t_T)
-    T_tot = total_temperature(air_T["T_s"], air_T["mach"], air_T["kappa"],
-                              inst.temperature_recovery)
+    T_tot = total_temperature(air_T["T_s"], air_T["mach"], air_T["kappa"], inst.temperature_recovery)
     temperature = {"t": t_T + ep, "T_total": add_noise(T_tot, nz.sigma("T_total"), rng["T_total"])}
     t_H = _grid(T, rates.humidity)
     air_H = world.air(t_H, rates=False)
@@ -315,18 +373,27 @@ def simulate(config: SimConfig) -> SimResult:
     st_F = world.fm.state(t_F, rates=False)
     fm = world.fm
     m_per_deg_lat = math.radians(1.0) * (fm._M + world.prog.alt0)
-    m_per_deg_lon = math.radians(1.0) * (fm._N + world.prog.alt0) * math.cos(
-        math.radians(world.prog.lat0))
-    fix = {"t": t_F + ep,
-           "lat": add_noise(st_F["lat"], nz.sigma("lat") / m_per_deg_lat, rng["lat"]),
-           "lon": add_noise(st_F["lon"], nz.sigma("lon") / m_per_deg_lon, rng["lon"]),
-           "alt": add_noise(st_F["h"], nz.sigma("alt"), rng["alt"])}
+    m_per_deg_lon = math.radians(1.0) * (fm._N + world.prog.alt0) * math.cos(math.radians(world.prog.lat0))
+    fix = {
+        "t": t_F + ep,
+        "lat": add_noise(st_F["lat"], nz.sigma("lat") / m_per_deg_lat, rng["lat"]),
+        "lon": add_noise(st_F["lon"], nz.sigma("lon") / m_per_deg_lon, rng["lon"]),
+        "alt": add_noise(st_F["h"], nz.sigma("alt"), rng["alt"]),
+    }
     if nz.enabled and nz.alt_slow > 0:
-        fix["alt"] = fix["alt"] + nz.alt_slow * slow_process(
-            t_F, nz.alt_slow_time_s, slow_generator(cfg.seed, 1), 1)[0]
+        fix["alt"] = (
+            fix["alt"]
+            + nz.alt_slow * slow_process(t_F, nz.alt_slow_time_s, slow_generator(cfg.seed, 1), 1)[0]
+        )
 
-    streams = {"probe": probe, "temperature": temperature, "humidity": humidity,
-               "attitude": att, "velocity": vel, "fix": fix}
+    streams = {
+        "probe": probe,
+        "temperature": temperature,
+        "humidity": humidity,
+        "attitude": att,
+        "velocity": vel,
+        "fix": fix,
+    }
 
     # ---- truth at the probe's physical times
     st = air["state"]
@@ -334,20 +401,52 @@ def simulate(config: SimConfig) -> SimResult:
     windows = world.prog.windows
     starts = np.array([w.t_start for w in windows])
     seg = np.clip(np.searchsorted(starts, t_phys, "right") - 1, 0, len(windows) - 1)
-    truth = {"t": t_phys + ep, "u": wind[1].copy(), "v": wind[0].copy(), "w": -wind[2],
-             "tas": air["tas"], "alpha": air["alpha"], "beta": air["beta"],
-             "p_s": air["p_s"], "q_c": air["q_c"], "T_s": air["T_s"], "mach": air["mach"],
-             "rh": air["rh"], "r_gas": air["r_gas"], "kappa": air["kappa"],
-             "roll": st["roll"], "pitch": st["pitch"], "heading": st["heading"],
-             "p": st["omega_b"][0], "q": st["omega_b"][1], "r": st["omega_b"][2],
-             "v_n": st["v_ned"][0], "v_e": st["v_ned"][1], "v_d": st["v_ned"][2],
-             "ua_x": air["ua"][0], "ua_y": air["ua"][1], "ua_z": air["ua"][2],
-             "alt": st["h"], "alt_probe": air["h_p"], "lat": st["lat"], "lon": st["lon"],
-             "north": st["north"], "east": st["east"],
-             "alpha_i": fwd["alpha_i"], "beta_i": fwd["beta_i"], "dps": fwd["dps"],
-             "segment": seg.astype(np.int32)}
-    truth = {k: (np.ascontiguousarray(v, dtype=np.int32) if k == "segment"
-                 else np.ascontiguousarray(v, dtype=np.float64)) for k, v in truth.items()}
+    truth = {
+        "t": t_phys + ep,
+        "u": wind[1].copy(),
+        "v": wind[0].copy(),
+        "w": -wind[2],
+        "tas": air["tas"],
+        "alpha": air["alpha"],
+        "beta": air["beta"],
+        "p_s": air["p_s"],
+        "q_c": air["q_c"],
+        "T_s": air["T_s"],
+        "mach": air["mach"],
+        "rh": air["rh"],
+        "r_gas": air["r_gas"],
+        "kappa": air["kappa"],
+        "roll": st["roll"],
+        "pitch": st["pitch"],
+        "heading": st["heading"],
+        "p": st["omega_b"][0],
+        "q": st["omega_b"][1],
+        "r": st["omega_b"][2],
+        "v_n": st["v_ned"][0],
+        "v_e": st["v_ned"][1],
+        "v_d": st["v_ned"][2],
+        "ua_x": air["ua"][0],
+        "ua_y": air["ua"][1],
+        "ua_z": air["ua"][2],
+        "alt": st["h"],
+        "alt_probe": air["h_p"],
+        "lat": st["lat"],
+        "lon": st["lon"],
+        "north": st["north"],
+        "east": st["east"],
+        "alpha_i": fwd["alpha_i"],
+        "beta_i": fwd["beta_i"],
+        "dps": fwd["dps"],
+        "segment": seg.astype(np.int32),
+    }
+    truth = {
+        k: (
+            np.ascontiguousarray(v, dtype=np.int32)
+            if k == "segment"
+            else np.ascontiguousarray(v, dtype=np.float64)
+        )
+        for k, v in truth.items()
+    }
     for s in streams.values():
         for k in s:
             s[k] = np.ascontiguousarray(s[k], dtype=np.float64)
@@ -359,9 +458,16 @@ def simulate(config: SimConfig) -> SimResult:
         if "t_steady" in d["info"]:
             d["info"]["t_steady"] = [x + ep for x in d["info"]["t_steady"]]
         info.append(d)
-    return SimResult(streams=streams, truth=truth, segments=segments,
-                     segment_labels=[w.label for w in windows], segment_info=info,
-                     installation=inst, config=cfg, epoch=ep)
+    return SimResult(
+        streams=streams,
+        truth=truth,
+        segments=segments,
+        segment_labels=[w.label for w in windows],
+        segment_info=info,
+        installation=inst,
+        config=cfg,
+        epoch=ep,
+    )
 
 
 # ------------------------------------------------------------------ (de)serialisation
@@ -419,9 +525,11 @@ def config_from_dict(d: dict) -> SimConfig:
         "airframe": _dc(Airframe, d.get("airframe", {})),
         "noise": _dc(Noise, d.get("noise", {})),
         "rates": _dc(Rates, d.get("rates", {})),
-        "extras": Extras(tube_resonance=_dc(TubeResonance, ex.get("tube_resonance")),
-                         boom_vibration=_dc(BoomVibration, ex.get("boom_vibration")),
-                         static_roll_error=_dc(StaticRollError, ex.get("static_roll_error"))),
+        "extras": Extras(
+            tube_resonance=_dc(TubeResonance, ex.get("tube_resonance")),
+            boom_vibration=_dc(BoomVibration, ex.get("boom_vibration")),
+            static_roll_error=_dc(StaticRollError, ex.get("static_roll_error")),
+        ),
     }
     for k in ("seed", "epoch", "fly_relative_to_wind", "name"):
         if k in d:

@@ -1,6 +1,7 @@
 """Saving and loading a simulation's truth: ``truth.npz`` (columns) + ``truth.json`` (config,
 installation, segments), so that a recording written from ``SimResult.streams`` can be compared
 with what really happened."""
+
 from __future__ import annotations
 
 import json
@@ -11,9 +12,14 @@ from pathlib import Path
 
 import numpy as np
 
+from wind_node.analysis.sim.simulate import (
+    TRUTH_COLUMNS,
+    SimConfig,
+    SimResult,
+    config_from_dict,
+    config_to_dict,
+)
 from wind_node.physics.installation import Installation
-
-from wind_node.analysis.sim.simulate import TRUTH_COLUMNS, SimConfig, SimResult, config_from_dict, config_to_dict
 
 FORMAT = "windcomp-sim-truth"
 VERSION = 1
@@ -24,6 +30,7 @@ class TruthRecord:
     """A loaded truth: ``truth`` columns (as in SimResult.truth), ``segments`` [(label, t0, t1)],
     ``segment_labels``, ``segment_info``, ``installation`` (Installation), ``config`` (SimConfig),
     ``epoch`` (s)."""
+
     truth: dict
     segments: list
     segment_labels: list
@@ -50,13 +57,17 @@ def save_truth(result: SimResult, path: str | os.PathLike) -> tuple[Path, Path]:
     npz = d / "truth.npz"
     js = d / "truth.json"
     np.savez_compressed(npz, **result.truth)
-    meta = {"format": FORMAT, "version": VERSION, "epoch": result.epoch,
-            "columns": {k: TRUTH_COLUMNS.get(k, "") for k in result.truth},
-            "segments": [list(s) for s in result.segments],
-            "segment_labels": list(result.segment_labels),
-            "segment_info": result.segment_info,
-            "installation": result.installation.to_dict(),
-            "config": config_to_dict(result.config)}
+    meta = {
+        "format": FORMAT,
+        "version": VERSION,
+        "epoch": result.epoch,
+        "columns": {k: TRUTH_COLUMNS.get(k, "") for k in result.truth},
+        "segments": [list(s) for s in result.segments],
+        "segment_labels": list(result.segment_labels),
+        "segment_info": result.segment_info,
+        "installation": result.installation.to_dict(),
+        "config": config_to_dict(result.config),
+    }
     js.write_text(json.dumps(_json_safe(meta), indent=1))
     return npz, js
 
@@ -77,12 +88,15 @@ def load_truth(path: str | os.PathLike) -> TruthRecord:
         raise ValueError(f"{js}: not a windcomp simulation truth")
     with np.load(npz) as z:
         truth = {k: z[k] for k in z.files}
-    return TruthRecord(truth=truth,
-                       segments=[(s[0], float(s[1]), float(s[2])) for s in meta["segments"]],
-                       segment_labels=list(meta["segment_labels"]),
-                       segment_info=meta.get("segment_info", []),
-                       installation=Installation.from_dict(meta["installation"]),
-                       config=config_from_dict(meta["config"]), epoch=float(meta["epoch"]))
+    return TruthRecord(
+        truth=truth,
+        segments=[(s[0], float(s[1]), float(s[2])) for s in meta["segments"]],
+        segment_labels=list(meta["segment_labels"]),
+        segment_info=meta.get("segment_info", []),
+        installation=Installation.from_dict(meta["installation"]),
+        config=config_from_dict(meta["config"]),
+        epoch=float(meta["epoch"]),
+    )
 
 
 def save_streams(streams: dict[str, dict[str, np.ndarray]], path: str | os.PathLike) -> Path:

@@ -13,11 +13,20 @@ import importlib
 # writes bags does not pay for recover and the info summary.
 _WHERE = {
     'format_info': 'info',
-    'BagError': 'errors', 'BagWriteError': 'errors',
-    'BagReader': 'reader', 'DamagedChunk': 'reader', 'Window': 'reader', 'bag_info': 'reader',
-    'bag_topics': 'reader', 'iter_windows': 'reader', 'read_bag': 'reader',
-    'RecoveryReport': 'recover', 'recover': 'recover',
-    'BagTopic': 'writer', 'BagWriter': 'writer', 'remove_failed_output': 'writer',
+    'BagError': 'errors',
+    'BagWriteError': 'errors',
+    'BagReader': 'reader',
+    'DamagedChunk': 'reader',
+    'Window': 'reader',
+    'bag_info': 'reader',
+    'bag_topics': 'reader',
+    'iter_windows': 'reader',
+    'read_bag': 'reader',
+    'RecoveryReport': 'recover',
+    'recover': 'recover',
+    'BagTopic': 'writer',
+    'BagWriter': 'writer',
+    'remove_failed_output': 'writer',
 }
 
 

@@ -18,8 +18,11 @@ def format_info(info: dict) -> str:
         f'Duration:      {info["duration_s"]:.3f} s',
         f'Start:         {start} UTC ({info["start_ns"]} ns)',
         f'Messages:      {info["message_count"]}',
-        *([f'Clock:         {info["custom_data"]["log_time_clock"]}']
-          if (info.get('custom_data') or {}).get('log_time_clock') else []),
+        *(
+            [f'Clock:         {info["custom_data"]["log_time_clock"]}']
+            if (info.get('custom_data') or {}).get('log_time_clock')
+            else []
+        ),
         'Topics:',
     ]
     width = max((len(t) for t in info['topics']), default=0)

@@ -46,9 +46,13 @@ def parse_qos_yaml(text: str) -> list[dict]:
     return list(value) if isinstance(value, list) else []
 
 
-def bag_information(files: list[tuple[str, int, int, int]], topics: list[TopicInfo],
-                    compression_format: str = '', compression_mode: str = '',
-                    custom_data: dict[str, str] | None = None) -> dict:
+def bag_information(
+    files: list[tuple[str, int, int, int]],
+    topics: list[TopicInfo],
+    compression_format: str = '',
+    compression_mode: str = '',
+    custom_data: dict[str, str] | None = None,
+) -> dict:
     """The ``rosbag2_bagfile_information`` mapping.
 
     ``files``: (relative path, starting time ns, duration ns, message count) per storage file.
@@ -106,8 +110,9 @@ def write_metadata(bag_dir: Path, info: dict) -> None:
     path = Path(bag_dir) / 'metadata.yaml'
     tmp = path.with_suffix('.yaml.tmp')
     with open(tmp, 'w', encoding='utf-8') as f:
-        f.write(yaml.safe_dump({'rosbag2_bagfile_information': info}, sort_keys=False,
-                               default_flow_style=False))
+        f.write(
+            yaml.safe_dump({'rosbag2_bagfile_information': info}, sort_keys=False, default_flow_style=False)
+        )
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
@@ -123,9 +128,12 @@ def read_metadata(bag_dir: Path) -> dict:
     except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:
         raise BagError(f'{path}: not a rosbag2 metadata file ({type(exc).__name__})') from None
     if info.get('storage_identifier') != 'mcap':
-        raise BagError(f'{bag_dir}: storage {info.get("storage_identifier")!r} is not supported '
-                       f'(only mcap)')
+        raise BagError(
+            f'{bag_dir}: storage {info.get("storage_identifier")!r} is not supported ' f'(only mcap)'
+        )
     if info.get('compression_mode'):
-        raise BagError(f'{bag_dir}: rosbag2 {info["compression_mode"]} compression is not '
-                       f'supported (only MCAP chunk compression)')
+        raise BagError(
+            f'{bag_dir}: rosbag2 {info["compression_mode"]} compression is not '
+            f'supported (only MCAP chunk compression)'
+        )
     return info

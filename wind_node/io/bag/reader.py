@@ -25,7 +25,6 @@ from typing import NamedTuple
 import numpy as np
 
 from msgs_adapters import cdr
-
 from wind_node.io.bag import records as rec
 from wind_node.io.bag.errors import BagError
 from wind_node.io.bag.metadata import parse_qos_yaml, read_metadata
@@ -50,9 +49,11 @@ class DamagedChunk(NamedTuple):
     def line(self) -> str:
         """The one-line warning: which file, where, why, and the span of log time lost."""
         t0 = time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime(self.start_ns / 1e9))
-        return (f'{self.path}: damaged chunk at offset {self.offset} ({self.reason}): skipped '
-                f'its messages logged {self.start_ns} to {self.end_ns} ns ({t0} UTC, '
-                f'{(self.end_ns - self.start_ns) / 1e9:.3f} s)')
+        return (
+            f'{self.path}: damaged chunk at offset {self.offset} ({self.reason}): skipped '
+            f'its messages logged {self.start_ns} to {self.end_ns} ns ({t0} UTC, '
+            f'{(self.end_ns - self.start_ns) / 1e9:.3f} s)'
+        )
 
 
 @dataclass
@@ -108,10 +109,11 @@ class McapSource:
 
 
 def truncated_error(path: Path) -> BagError:
-    in_bag = (path.parent / 'metadata.yaml').exists() or \
-        path.stem.rsplit('_', 1)[0] == path.parent.name
-    return BagError(f'{path}: truncated MCAP file (no valid footer; was the recorder killed?); '
-                    f'run `windcomp recover {path.parent if in_bag else path}`')
+    in_bag = (path.parent / 'metadata.yaml').exists() or path.stem.rsplit('_', 1)[0] == path.parent.name
+    return BagError(
+        f'{path}: truncated MCAP file (no valid footer; was the recorder killed?); '
+        f'run `windcomp recover {path.parent if in_bag else path}`'
+    )
 
 
 def open_source(path: Path, allow_truncated: bool = False) -> McapSource:
@@ -140,8 +142,12 @@ def _parse_layout(src: McapSource, allow_truncated: bool) -> None:
     footer = b''
     if src.size >= data_start + tail_size:
         footer = os.pread(src.fd, tail_size, src.size - tail_size)
-    if (len(footer) != tail_size or footer[-8:] != rec.MAGIC or footer[0] != rec.OP_FOOTER
-            or int.from_bytes(footer[1:9], 'little') != 20):
+    if (
+        len(footer) != tail_size
+        or footer[-8:] != rec.MAGIC
+        or footer[0] != rec.OP_FOOTER
+        or int.from_bytes(footer[1:9], 'little') != 20
+    ):
         if not allow_truncated:
             raise truncated_error(src.path)
         src.complete = False
@@ -156,8 +162,10 @@ def _parse_layout(src: McapSource, allow_truncated: bool) -> None:
         crc = int.from_bytes(footer[-12:-8], 'little')
         if crc and rec.crc32(summary + footer[:-12]) != crc:
             # damaged summary: the data section's own records are the truth
-            log.warning(f'{src.path}: damaged MCAP summary (CRC mismatch): reading the data '
-                        f'section record by record')
+            log.warning(
+                f'{src.path}: damaged MCAP summary (CRC mismatch): reading the data '
+                f'section record by record'
+            )
             src.summary_damaged = True
             scan_file(src, data_start, summary_start)
             return
@@ -172,7 +180,7 @@ def _parse_summary(src: McapSource, data: bytes) -> None:
     indexes = []
     while pos + rec.RECORD_PREFIX <= len(data):
         op, length = rec.record_at(data, pos)
-        body = memoryview(data)[pos + rec.RECORD_PREFIX:pos + rec.RECORD_PREFIX + length]
+        body = memoryview(data)[pos + rec.RECORD_PREFIX : pos + rec.RECORD_PREFIX + length]
         if len(body) != length:
             raise BagError(f'{src.path}: corrupt MCAP summary')
         if op == rec.OP_SCHEMA:
@@ -193,10 +201,20 @@ def _parse_summary(src: McapSource, data: bytes) -> None:
             index = ci.message_index_offsets
             index_end = ci.chunk_start_offset + ci.chunk_length + ci.message_index_length
         prefix = rec.RECORD_PREFIX + rec.CHUNK_FIXED.size + 4 + len(ci.compression) + 8
-        src.chunks.append(ChunkRef(
-            ci.chunk_start_offset, ci.chunk_length, ci.message_start_time, ci.message_end_time,
-            ci.compression, ci.compressed_size, ci.uncompressed_size,
-            ci.chunk_start_offset + prefix, index, index_end))
+        src.chunks.append(
+            ChunkRef(
+                ci.chunk_start_offset,
+                ci.chunk_length,
+                ci.message_start_time,
+                ci.message_end_time,
+                ci.compression,
+                ci.compressed_size,
+                ci.uncompressed_size,
+                ci.chunk_start_offset + prefix,
+                index,
+                index_end,
+            )
+        )
 
 
 def scan_file(src: McapSource, start: int, end: int) -> None:
@@ -227,15 +245,23 @@ def scan_file(src: McapSource, start: int, end: int) -> None:
         else:
             last_chunk = None
             if op == rec.OP_CHUNK:
-                header = rec.parse_chunk_header(src.pread(min(length, 4096),
-                                                          pos + rec.RECORD_PREFIX))
+                header = rec.parse_chunk_header(src.pread(min(length, 4096), pos + rec.RECORD_PREFIX))
                 data_offset = pos + rec.RECORD_PREFIX + header.data_offset
                 if data_offset + header.compressed_size > nxt:
                     break
-                last_chunk = ChunkRef(pos, nxt - pos, header.message_start_time,
-                                      header.message_end_time, header.compression,
-                                      header.compressed_size, header.uncompressed_size,
-                                      data_offset, None, nxt, header.crc)
+                last_chunk = ChunkRef(
+                    pos,
+                    nxt - pos,
+                    header.message_start_time,
+                    header.message_end_time,
+                    header.compression,
+                    header.compressed_size,
+                    header.uncompressed_size,
+                    data_offset,
+                    None,
+                    nxt,
+                    header.crc,
+                )
                 src.chunks.append(last_chunk)
             elif op == rec.OP_MESSAGE:
                 src.loose.append((pos, nxt - pos))
@@ -273,8 +299,9 @@ def add_definition(src: McapSource, op: int, body: bytes) -> None:
 def chunk_data(src: McapSource, chunk: ChunkRef) -> bytes | memoryview:
     """The uncompressed records of ``chunk``."""
     try:
-        return rec.decompress(src.pread(chunk.compressed_size, chunk.data_offset),
-                              chunk.compression, chunk.uncompressed_size)
+        return rec.decompress(
+            src.pread(chunk.compressed_size, chunk.data_offset), chunk.compression, chunk.uncompressed_size
+        )
     except BagError as exc:
         raise BagError(f'{src.path}: chunk at offset {chunk.offset}: {exc}') from None
 
@@ -286,8 +313,7 @@ def verified_chunk_data(src: McapSource, chunk: ChunkRef) -> bytes | memoryview 
         return None
     try:
         data = chunk_data(src, chunk)
-        crc = chunk.crc if chunk.crc >= 0 else int.from_bytes(src.pread(4, chunk.offset + _CRC_AT),
-                                                              'little')
+        crc = chunk.crc if chunk.crc >= 0 else int.from_bytes(src.pread(4, chunk.offset + _CRC_AT), 'little')
     except BagError as exc:
         src.mark_damaged(chunk, str(exc).rsplit(': ', 1)[-1])
         return None
@@ -303,9 +329,14 @@ def _scanned_entries(data: bytes | memoryview, wanted: set[int]) -> dict[int, np
     return {ch: entries[ids == ch] for ch in wanted.intersection(ids.tolist())}
 
 
-def chunk_entries(src: McapSource, chunk: ChunkRef, wanted: set[int], start: int, stop: int,
-                  space: memoryview | None = None,
-                  ) -> tuple[dict[int, np.ndarray], bytes | memoryview | None, bool, int]:
+def chunk_entries(
+    src: McapSource,
+    chunk: ChunkRef,
+    wanted: set[int],
+    start: int,
+    stop: int,
+    space: memoryview | None = None,
+) -> tuple[dict[int, np.ndarray], bytes | memoryview | None, bool, int]:
     """Index entries ((N, 2) uint64 log time, offset) of the ``wanted`` channels' messages in
     [start, stop), with the chunk's data, whether those are still compressed (no entries:
     data None) and the chunk's CRC (0: none). A damaged chunk gives no entries.
@@ -331,8 +362,7 @@ def chunk_entries(src: McapSource, chunk: ChunkRef, wanted: set[int], start: int
         found = {}
         for channel in channels:
             try:
-                cid, entries = rec.parse_message_index(blob,
-                                                       chunk.index_offsets[channel] - chunk.offset)
+                cid, entries = rec.parse_message_index(blob, chunk.index_offsets[channel] - chunk.offset)
             except (IndexError, ValueError):
                 found = None
                 break
@@ -340,9 +370,9 @@ def chunk_entries(src: McapSource, chunk: ChunkRef, wanted: set[int], start: int
                 found = None
                 break
             found[channel] = entries
-        crc = int.from_bytes(blob[_CRC_AT:_CRC_AT + 4], 'little')
+        crc = int.from_bytes(blob[_CRC_AT : _CRC_AT + 4], 'little')
         rel = chunk.data_offset - chunk.offset
-        data, compressed = memoryview(blob)[rel:rel + chunk.compressed_size], True
+        data, compressed = memoryview(blob)[rel : rel + chunk.compressed_size], True
     if found is None:  # no index, or a broken one: from the verified content
         data, compressed, crc = verified_chunk_data(src, chunk), False, 0
         if data is None:
@@ -354,17 +384,20 @@ def chunk_entries(src: McapSource, chunk: ChunkRef, wanted: set[int], start: int
     return found, (data if found else None), compressed, crc
 
 
-def _entries_match_rows(buf: np.ndarray, channel: int, log_time: np.ndarray,
-                        offsets: np.ndarray) -> np.ndarray:
+def _entries_match_rows(
+    buf: np.ndarray, channel: int, log_time: np.ndarray, offsets: np.ndarray
+) -> np.ndarray:
     """Per index entry: True when it points at a Message record of ``channel`` with its log time
     inside ``buf``."""
     ok = (offsets >= 0) & (offsets + rec.MESSAGE_HEADER_SIZE <= buf.size)
     if not ok.any():
         return ok
-    head = cdr.gather(buf, np.where(ok, offsets, 0), rec.MESSAGE_HEADER_SIZE).view(
-        rec.MESSAGE_HEADER).reshape(-1)
-    return ok & (head['op'] == rec.OP_MESSAGE) & (head['channel'] == channel) & \
-        (head['log_time'] == log_time)
+    head = (
+        cdr.gather(buf, np.where(ok, offsets, 0), rec.MESSAGE_HEADER_SIZE)
+        .view(rec.MESSAGE_HEADER)
+        .reshape(-1)
+    )
+    return ok & (head['op'] == rec.OP_MESSAGE) & (head['channel'] == channel) & (head['log_time'] == log_time)
 
 
 def _entries_match(buf: np.ndarray, channel: int, entries: np.ndarray) -> bool:
@@ -372,8 +405,7 @@ def _entries_match(buf: np.ndarray, channel: int, entries: np.ndarray) -> bool:
     inside ``buf`` (a chunk's verified data)."""
     if not len(entries):
         return True
-    return bool(_entries_match_rows(buf, channel, entries[:, 0],
-                                    entries[:, 1].astype(np.int64)).all())
+    return bool(_entries_match_rows(buf, channel, entries[:, 0], entries[:, 1].astype(np.int64)).all())
 
 
 class _Batches:
@@ -381,8 +413,9 @@ class _Batches:
     decoded channel by channel. Both buffers are reused: fresh large allocations would cost
     a page fault per 4 KiB."""
 
-    def __init__(self, src: McapSource, chan_topic: dict[int, str],
-                 sinks: dict[str, _Sink] | None, consume=None) -> None:
+    def __init__(
+        self, src: McapSource, chan_topic: dict[int, str], sinks: dict[str, _Sink] | None, consume=None
+    ) -> None:
         """``consume(channel, buf, parts)``: what to do with a batch's messages of a channel
         (default: decode them into ``sinks``)."""
         self.src, self.chan_topic, self.sinks = src, chan_topic, sinks
@@ -400,9 +433,10 @@ class _Batches:
             self.decode()
             if need > self.raw.size:
                 self.raw = np.empty(max(need, BATCH_BYTES), np.uint8)
-        space = memoryview(self.raw)[self.raw_pos:] if chunk.index_offsets is not None else None
-        found, data, compressed, crc = chunk_entries(self.src, chunk, set(self.chan_topic), start,
-                                                     stop, space)
+        space = memoryview(self.raw)[self.raw_pos :] if chunk.index_offsets is not None else None
+        found, data, compressed, crc = chunk_entries(
+            self.src, chunk, set(self.chan_topic), start, stop, space
+        )
         if not found:
             return
         if space is not None:
@@ -422,7 +456,7 @@ class _Batches:
         view, pos = memoryview(self.data), 0
         kept = []  # (base offset, chunk, {channel: entries}, (start, stop)) of the good chunks
         for chunk, data, compressed, crc, found, span in self.chunks:
-            out = view[pos:pos + chunk.uncompressed_size]
+            out = view[pos : pos + chunk.uncompressed_size]
             try:
                 if compressed:
                     rec.decompress_into(data, chunk.compression, out)
@@ -441,11 +475,13 @@ class _Batches:
         # of its channel and log time; a chunk that fails has its entries rebuilt from its data.
         wrong = set()
         for channel in {ch for _, _, found, _ in kept for ch in found}:
-            parts = [(i, base, found[channel]) for i, (base, _, found, _) in enumerate(kept)
-                     if channel in found]
+            parts = [
+                (i, base, found[channel]) for i, (base, _, found, _) in enumerate(kept) if channel in found
+            ]
             entries = np.concatenate([e for _, _, e in parts])
             offsets = entries[:, 1].astype(np.int64) + np.repeat(
-                np.array([b for _, b, _ in parts], np.int64), [len(e) for _, _, e in parts])
+                np.array([b for _, b, _ in parts], np.int64), [len(e) for _, _, e in parts]
+            )
             ok = _entries_match_rows(buf, channel, entries[:, 0], offsets)
             if not ok.all():
                 owner = np.repeat(np.array([i for i, _, _ in parts]), [len(e) for *_, e in parts])
@@ -453,7 +489,7 @@ class _Batches:
         entries_of: dict[int, list[tuple[int, np.ndarray]]] = {}
         for i, (base, chunk, found, (start, stop)) in enumerate(kept):
             if i in wrong:  # verified data, wrong index: the content is the truth
-                found = _scanned_entries(buf[base:base + chunk.uncompressed_size], set(found))
+                found = _scanned_entries(buf[base : base + chunk.uncompressed_size], set(found))
                 found = {ch: _in_range(e, start, stop) for ch, e in found.items()}
             for channel, e in found.items():
                 if len(e):
@@ -486,6 +522,7 @@ def _in_range(entries: np.ndarray, start: int, stop: int) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------- the bag
+
 
 def resolve_files(path: str | os.PathLike) -> tuple[Path | None, list[Path]]:
     """(bag directory or None for a bare file, its MCAP files)."""
@@ -545,8 +582,7 @@ class BagReader:
             for topic, chans in self._channels.items():
                 types = {_msgtype(src, ch) for src, ch in chans}
                 if len(types) > 1:
-                    raise BagError(f'{self.path}: topic {topic} has several types '
-                                   f'{sorted(types)}')
+                    raise BagError(f'{self.path}: topic {topic} has several types ' f'{sorted(types)}')
                 self.topics[topic] = types.pop()
         except BaseException:
             self.close()
@@ -589,8 +625,7 @@ class BagReader:
                     starts.append(chunk.start)
                     ends.append(chunk.end)
                 if src.loose:
-                    times = [int.from_bytes(src.pread(8, off + 15), 'little')
-                             for off, _ in src.loose]
+                    times = [int.from_bytes(src.pread(8, off + 15), 'little') for off, _ in src.loose]
                     starts.append(min(times))
                     ends.append(max(times))
         return (min(starts), max(ends)) if starts else (0, 0)
@@ -602,8 +637,11 @@ class BagReader:
         topics = {}
         for topic, chans in self._channels.items():
             qos = parse_qos_yaml(chans[0][1].metadata.get('offered_qos_profiles', ''))
-            topics[topic] = {'type': self.topics[topic], 'message_count': counts[topic],
-                             'offered_qos_profiles': qos}
+            topics[topic] = {
+                'type': self.topics[topic],
+                'message_count': counts[topic],
+                'offered_qos_profiles': qos,
+            }
         compressions = sorted({c.compression or 'none' for s in self.sources for c in s.chunks})
         return {
             'path': str(self.path),
@@ -621,19 +659,22 @@ class BagReader:
             'custom_data': self.custom_data,
         }
 
-    def stamp_lags(self, topics: Iterable[str] | None = None
-                   ) -> dict[str, tuple[int, int, int, int]]:
+    def stamp_lags(self, topics: Iterable[str] | None = None) -> dict[str, tuple[int, int, int, int]]:
         """{topic: (min, max of header stamp - log time, first, last stamp), ns} over the
         stamped ``topics`` (default all), from the stamps alone (no decoding); damaged chunks
         are skipped."""
         wanted = self._wanted(topics)
         out: dict[str, tuple[int, int, int, int]] = {}
         for src in self.sources:
-            chan = {ch.id: topic for topic in wanted for s, ch in self._channels[topic]
-                    if s is src and 'stamp_ns' in {c[0] for c in cdr.column_specs(
-                        self.topics[topic])}}
+            chan = {
+                ch.id: topic
+                for topic in wanted
+                for s, ch in self._channels[topic]
+                if s is src and 'stamp_ns' in {c[0] for c in cdr.column_specs(self.topics[topic])}
+            }
             if not chan:
                 continue
+
             def note(channel, log_time, stamps, chan=chan):
                 if not len(stamps):
                     return
@@ -642,16 +683,16 @@ class BagReader:
                 got = (int(lag.min()), int(lag.max()), int(stamps.min()), int(stamps.max()))
                 if topic in out:
                     old = out[topic]
-                    got = (min(got[0], old[0]), max(got[1], old[1]), min(got[2], old[2]),
-                           max(got[3], old[3]))
+                    got = (min(got[0], old[0]), max(got[1], old[1]), min(got[2], old[2]), max(got[3], old[3]))
                 out[topic] = got
 
             def consume(channel, buf, chunk_parts, note=note):
                 entries = np.concatenate([e for _, e in chunk_parts])
                 offsets = entries[:, 1].astype(np.int64) + np.repeat(
-                    np.array([b for b, _ in chunk_parts], np.int64),
-                    [len(e) for _, e in chunk_parts])
+                    np.array([b for b, _ in chunk_parts], np.int64), [len(e) for _, e in chunk_parts]
+                )
                 note(channel, entries[:, 0].astype(np.int64), _raw_stamps(buf, offsets))
+
             batches = _Batches(src, chan, None, consume)
             for chunk in src.chunks:
                 batches.add(chunk, 0, _MAX_TIME)
@@ -667,8 +708,9 @@ class BagReader:
 
     # -------------------------------------------------------------- reading
 
-    def read(self, topics: Iterable[str] | None = None, start_ns: int | None = None,
-             stop_ns: int | None = None) -> dict[str, cdr.Columns]:
+    def read(
+        self, topics: Iterable[str] | None = None, start_ns: int | None = None, stop_ns: int | None = None
+    ) -> dict[str, cdr.Columns]:
         """Columns of every message of ``topics`` (default all) with log time in
         [start_ns, stop_ns) (ns; None: unbounded)."""
         wanted = self._wanted(topics)
@@ -676,11 +718,9 @@ class BagReader:
         stop = _MAX_TIME if stop_ns is None else int(stop_ns)
         first, last = self.time_range()
         whole = start <= first and stop > last  # else the statistics overestimate the count
-        sinks = {topic: _Sink(self.topics[topic], self._capacity(topic) if whole else 0)
-                 for topic in wanted}
+        sinks = {topic: _Sink(self.topics[topic], self._capacity(topic) if whole else 0) for topic in wanted}
         for src in self.sources:
-            chan_topic = {ch.id: ch.topic for topic in wanted
-                          for s, ch in self._channels[topic] if s is src}
+            chan_topic = {ch.id: ch.topic for topic in wanted for s, ch in self._channels[topic] if s is src}
             if chan_topic:
                 self._read_source(src, chan_topic, start, stop, sinks)
         return {topic: sinks.pop(topic).result() for topic in wanted}
@@ -701,15 +741,18 @@ class BagReader:
             wanted = [topics] if isinstance(topics, str) else list(topics)
             missing = [t for t in wanted if t not in self.topics]
             if missing:
-                raise BagError(f'{self.path}: no topic {", ".join(missing)} in the bag '
-                               f'(has {", ".join(sorted(self.topics)) or "none"})')
+                raise BagError(
+                    f'{self.path}: no topic {", ".join(missing)} in the bag '
+                    f'(has {", ".join(sorted(self.topics)) or "none"})'
+                )
         for topic in wanted:
             for src, channel in self._channels[topic]:
                 _check_decodable(src, channel)
         return wanted
 
-    def _read_source(self, src: McapSource, chan_topic: dict[int, str], start: int, stop: int,
-                     sinks: dict[str, _Sink]) -> None:
+    def _read_source(
+        self, src: McapSource, chan_topic: dict[int, str], start: int, stop: int, sinks: dict[str, _Sink]
+    ) -> None:
         wanted = set(chan_topic)
         batches = _Batches(src, chan_topic, sinks)
         for chunk in src.chunks:
@@ -736,8 +779,7 @@ def _msgtype(src: McapSource, channel: rec.Channel) -> str:
 def _check_decodable(src: McapSource, channel: rec.Channel) -> None:
     """Raise BagError unless the channel's messages are CDR of a type we can learn."""
     if channel.message_encoding != 'cdr':
-        raise BagError(f'{channel.topic}: message encoding {channel.message_encoding!r} is not '
-                       f'CDR')
+        raise BagError(f'{channel.topic}: message encoding {channel.message_encoding!r} is not ' f'CDR')
     schema = src.schemas[channel.schema_id]
     if cdr.known_msgtype(schema.name):
         return
@@ -748,8 +790,9 @@ def _check_decodable(src: McapSource, channel: rec.Channel) -> None:
             raise BagError(f'{channel.topic}: {exc}') from None
         if cdr.known_msgtype(schema.name):
             return
-    raise BagError(f'{channel.topic}: unknown message type {schema.name!r} (no usable definition '
-                   f'in the bag)')
+    raise BagError(
+        f'{channel.topic}: unknown message type {schema.name!r} (no usable definition ' f'in the bag)'
+    )
 
 
 def _channel_count(src: McapSource, channel_id: int) -> int:
@@ -770,15 +813,15 @@ def _channel_count(src: McapSource, channel_id: int) -> int:
     return count
 
 
-def _decode_messages(src: McapSource, channel: int, buf: np.ndarray,
-                     parts: list[tuple[int, np.ndarray]], sink: _Sink) -> None:
+def _decode_messages(
+    src: McapSource, channel: int, buf: np.ndarray, parts: list[tuple[int, np.ndarray]], sink: _Sink
+) -> None:
     """Decode the Message records at ``parts`` = [(batch base offset, entries), ...] into
     ``sink``."""
     entries = np.concatenate([e for _, e in parts]) if len(parts) > 1 else parts[0][1]
     offsets = entries[:, 1].astype(np.int64)
     if len(parts) > 1:
-        offsets += np.repeat(np.array([base for base, _ in parts], np.int64),
-                             [len(e) for _, e in parts])
+        offsets += np.repeat(np.array([base for base, _ in parts], np.int64), [len(e) for _, e in parts])
     else:
         offsets += parts[0][0]
     if offsets.size and (offsets.min() < 0 or offsets.max() + rec.MESSAGE_HEADER_SIZE > buf.size):
@@ -786,8 +829,9 @@ def _decode_messages(src: McapSource, channel: int, buf: np.ndarray,
     head = cdr.gather(buf, offsets, 9).view(_OP_LENGTH)
     if np.any(head['op'] != rec.OP_MESSAGE):
         raise BagError(f'{src.path}: message index does not match the chunk data (corrupt file)')
-    payloads = cdr.Payloads(buf, offsets + rec.MESSAGE_HEADER_SIZE,
-                            head['length'].astype(np.int64) - rec.MESSAGE_FIXED)
+    payloads = cdr.Payloads(
+        buf, offsets + rec.MESSAGE_HEADER_SIZE, head['length'].astype(np.int64) - rec.MESSAGE_FIXED
+    )
     out = sink.slots(len(offsets))
     try:
         columns = cdr.decode(sink.msgtype, payloads, out=out)
@@ -813,11 +857,10 @@ class _Sink:
 
     def _allocate(self, capacity: int) -> None:
         old = self.arrays
-        self.arrays = {name: np.empty((capacity, *shape), dtype)
-                       for name, dtype, shape in self.specs}
+        self.arrays = {name: np.empty((capacity, *shape), dtype) for name, dtype, shape in self.specs}
         self.arrays['log_time_ns'] = np.empty(capacity, np.int64)
         for name, arr in old.items():
-            self.arrays[name][:self.n] = arr[:self.n]
+            self.arrays[name][: self.n] = arr[: self.n]
 
     def slots(self, k: int) -> dict[str, np.ndarray] | None:
         """Views of the next ``k`` rows of the numeric columns (None: no fixed layout)."""
@@ -826,7 +869,7 @@ class _Sink:
         capacity = len(self.arrays['log_time_ns'])
         if self.n + k > capacity:
             self._allocate(max(self.n + k, capacity * 3 // 2))
-        return {name: arr[self.n:self.n + k] for name, arr in self.arrays.items()}
+        return {name: arr[self.n : self.n + k] for name, arr in self.arrays.items()}
 
     def commit(self, columns: cdr.Columns, log_time: np.ndarray) -> None:
         k = len(log_time)
@@ -834,7 +877,7 @@ class _Sink:
             columns['log_time_ns'] = log_time.astype(np.int64)
             self.pieces.append(columns)
             return
-        self.arrays['log_time_ns'][self.n:self.n + k] = log_time
+        self.arrays['log_time_ns'][self.n : self.n + k] = log_time
         if self.string_col is not None:
             self.strings.append((k, columns[self.string_col]))
         self.n += k
@@ -851,8 +894,9 @@ class _Sink:
                 columns[name] = arr[:n].copy() if shrink else arr[:n]
         if self.string_col is not None:
             columns[self.string_col] = _merge_strings(self.strings)
-        columns['log_time_ns'] = self.arrays['log_time_ns'][:n].copy() if shrink else \
-            self.arrays['log_time_ns'][:n]
+        columns['log_time_ns'] = (
+            self.arrays['log_time_ns'][:n].copy() if shrink else self.arrays['log_time_ns'][:n]
+        )
         self.arrays = {}
         return _sort(columns)
 
@@ -896,9 +940,14 @@ def _merge(msgtype: str, pieces: list[cdr.Columns]) -> cdr.Columns:
 
 # ---------------------------------------------------------------------------- functions
 
-def read_bag(path: str | os.PathLike, topics: Iterable[str] | None = None,
-             start_ns: int | None = None, stop_ns: int | None = None,
-             allow_truncated: bool = False) -> dict[str, cdr.Columns]:
+
+def read_bag(
+    path: str | os.PathLike,
+    topics: Iterable[str] | None = None,
+    start_ns: int | None = None,
+    stop_ns: int | None = None,
+    allow_truncated: bool = False,
+) -> dict[str, cdr.Columns]:
     """``{topic: columns}`` of a bag directory or ``.mcap`` file (see the module docstring).
 
     ``topics``: names to read (default all); ``start_ns``/``stop_ns``: log-time range
@@ -909,10 +958,16 @@ def read_bag(path: str | os.PathLike, topics: Iterable[str] | None = None,
         return reader.read(topics, start_ns, stop_ns)
 
 
-def iter_windows(path: str | os.PathLike | BagReader, window_s: float = 60.0,
-                 topics: Iterable[str] | None = None, margin_s: float = 0.0,
-                 start_ns: int | None = None, stop_ns: int | None = None,
-                 allow_truncated: bool = False, by_stamp: bool = False) -> Iterator[Window]:
+def iter_windows(
+    path: str | os.PathLike | BagReader,
+    window_s: float = 60.0,
+    topics: Iterable[str] | None = None,
+    margin_s: float = 0.0,
+    start_ns: int | None = None,
+    stop_ns: int | None = None,
+    allow_truncated: bool = False,
+    by_stamp: bool = False,
+) -> Iterator[Window]:
     """Yield ``Window(start_ns, stop_ns, columns)`` over consecutive windows of ``window_s``
     seconds (aligned on the first message), each with the messages in
     [start_ns - margin_s, stop_ns + margin_s): the margin lets a caller interpolate across
@@ -935,10 +990,10 @@ def iter_windows(path: str | os.PathLike | BagReader, window_s: float = 60.0,
 
 
 def _window_ns(window_s: float, margin_s: float) -> tuple[int, int]:
-    if not (window_s > 0 and margin_s >= 0) or not (math.isfinite(window_s)
-                                                   and math.isfinite(margin_s)):
-        raise BagError(f'window_s must be a finite number > 0 and margin_s >= 0 (got '
-                       f'{window_s}, {margin_s})')
+    if not (window_s > 0 and margin_s >= 0) or not (math.isfinite(window_s) and math.isfinite(margin_s)):
+        raise BagError(
+            f'window_s must be a finite number > 0 and margin_s >= 0 (got ' f'{window_s}, {margin_s})'
+        )
     return max(1, int(round(window_s * 1e9))), int(round(margin_s * 1e9))
 
 
@@ -954,9 +1009,15 @@ class WindowPlan(NamedTuple):
     hi: int
 
 
-def plan_windows(reader: BagReader, window_s: float = 60.0, topics: Iterable[str] | None = None,
-                 margin_s: float = 0.0, start_ns: int | None = None, stop_ns: int | None = None,
-                 by_stamp: bool = False) -> WindowPlan:
+def plan_windows(
+    reader: BagReader,
+    window_s: float = 60.0,
+    topics: Iterable[str] | None = None,
+    margin_s: float = 0.0,
+    start_ns: int | None = None,
+    stop_ns: int | None = None,
+    by_stamp: bool = False,
+) -> WindowPlan:
     """The windows ``iter_windows`` yields (same arguments), without reading them: each can then
     be read by :func:`read_window`, in any order or thread (one ``BagReader`` may serve several
     threads: reads share nothing but the open files)."""
@@ -1004,8 +1065,15 @@ def read_window(reader: BagReader, plan: WindowPlan, t0: int, t1: int) -> Window
     return Window(t0, t1, columns)
 
 
-def _windows(reader: BagReader, window_s: float, topics: Iterable[str] | None, margin_s: float,
-             start_ns: int | None, stop_ns: int | None, by_stamp: bool) -> Iterator[Window]:
+def _windows(
+    reader: BagReader,
+    window_s: float,
+    topics: Iterable[str] | None,
+    margin_s: float,
+    start_ns: int | None,
+    stop_ns: int | None,
+    by_stamp: bool,
+) -> Iterator[Window]:
     """The windows of iter_windows from an open reader."""
     plan = plan_windows(reader, window_s, topics, margin_s, start_ns, stop_ns, by_stamp)
     for t0, t1 in plan.windows:

@@ -39,8 +39,16 @@ KNOWN_OPCODES = frozenset(range(0x01, 0x10))
 RECORD_PREFIX = 9  # opcode + u64 length
 FOOTER_SIZE = RECORD_PREFIX + 20
 #: Packed header of a Message record; the CDR payload follows it.
-MESSAGE_HEADER = np.dtype([('op', 'u1'), ('length', '<u8'), ('channel', '<u2'),
-                           ('sequence', '<u4'), ('log_time', '<u8'), ('publish_time', '<u8')])
+MESSAGE_HEADER = np.dtype(
+    [
+        ('op', 'u1'),
+        ('length', '<u8'),
+        ('channel', '<u2'),
+        ('sequence', '<u4'),
+        ('log_time', '<u8'),
+        ('publish_time', '<u8'),
+    ]
+)
 MESSAGE_HEADER_SIZE = MESSAGE_HEADER.itemsize  # 31
 MESSAGE_FIXED = MESSAGE_HEADER_SIZE - RECORD_PREFIX  # 22 body bytes before the payload
 # Message index entries are (N, 2) uint64 arrays of (log_time ns, offset of the Message record
@@ -57,6 +65,7 @@ _U64 = struct.Struct('<Q')
 
 
 # ----------------------------------------------------------------------------- building
+
 
 def string(text: str | bytes) -> bytes:
     raw = text.encode() if isinstance(text, str) else text
@@ -80,17 +89,28 @@ def schema_record(schema_id: int, name: str, encoding: str, data: bytes) -> byte
     return record(OP_SCHEMA, _U16.pack(schema_id) + string(name) + string(encoding) + string(data))
 
 
-def channel_record(channel_id: int, schema_id: int, topic: str, message_encoding: str,
-                   metadata: dict[str, str]) -> bytes:
-    return record(OP_CHANNEL, _U16.pack(channel_id) + _U16.pack(schema_id) + string(topic)
-                  + string(message_encoding) + string_map(metadata))
+def channel_record(
+    channel_id: int, schema_id: int, topic: str, message_encoding: str, metadata: dict[str, str]
+) -> bytes:
+    return record(
+        OP_CHANNEL,
+        _U16.pack(channel_id)
+        + _U16.pack(schema_id)
+        + string(topic)
+        + string(message_encoding)
+        + string_map(metadata),
+    )
 
 
-def chunk_record_prefix(start: int, end: int, uncompressed_size: int, crc: int,
-                        compression: str, compressed_size: int) -> bytes:
+def chunk_record_prefix(
+    start: int, end: int, uncompressed_size: int, crc: int, compression: str, compressed_size: int
+) -> bytes:
     """Everything of a Chunk record up to its compressed data, which follows."""
-    body = (CHUNK_FIXED.pack(start, end, uncompressed_size, crc) + string(compression)
-            + _U64.pack(compressed_size))
+    body = (
+        CHUNK_FIXED.pack(start, end, uncompressed_size, crc)
+        + string(compression)
+        + _U64.pack(compressed_size)
+    )
     return bytes((OP_CHUNK,)) + _U64.pack(len(body) + compressed_size) + body
 
 
@@ -115,13 +135,21 @@ class ChunkIndex:
     uncompressed_size: int
 
     def record(self) -> bytes:
-        offsets = b''.join(_U16.pack(k) + _U64.pack(v)
-                           for k, v in sorted(self.message_index_offsets.items()))
-        body = (struct.pack('<QQQQ', self.message_start_time, self.message_end_time,
-                            self.chunk_start_offset, self.chunk_length)
-                + _U32.pack(len(offsets)) + offsets + _U64.pack(self.message_index_length)
-                + string(self.compression)
-                + struct.pack('<QQ', self.compressed_size, self.uncompressed_size))
+        offsets = b''.join(_U16.pack(k) + _U64.pack(v) for k, v in sorted(self.message_index_offsets.items()))
+        body = (
+            struct.pack(
+                '<QQQQ',
+                self.message_start_time,
+                self.message_end_time,
+                self.chunk_start_offset,
+                self.chunk_length,
+            )
+            + _U32.pack(len(offsets))
+            + offsets
+            + _U64.pack(self.message_index_length)
+            + string(self.compression)
+            + struct.pack('<QQ', self.compressed_size, self.uncompressed_size)
+        )
         return record(OP_CHUNK_INDEX, body)
 
 
@@ -140,12 +168,22 @@ class Statistics:
     channel_message_counts: dict[int, int] = field(default_factory=dict)
 
     def record(self) -> bytes:
-        counts = b''.join(_U16.pack(k) + _U64.pack(v)
-                          for k, v in sorted(self.channel_message_counts.items()))
-        body = (struct.pack('<QHIIIIQQ', self.message_count, self.schema_count,
-                            self.channel_count, self.attachment_count, self.metadata_count,
-                            self.chunk_count, self.message_start_time, self.message_end_time)
-                + _U32.pack(len(counts)) + counts)
+        counts = b''.join(_U16.pack(k) + _U64.pack(v) for k, v in sorted(self.channel_message_counts.items()))
+        body = (
+            struct.pack(
+                '<QHIIIIQQ',
+                self.message_count,
+                self.schema_count,
+                self.channel_count,
+                self.attachment_count,
+                self.metadata_count,
+                self.chunk_count,
+                self.message_start_time,
+                self.message_end_time,
+            )
+            + _U32.pack(len(counts))
+            + counts
+        )
         return record(OP_STATISTICS, body)
 
 
@@ -167,11 +205,11 @@ def data_end_record() -> bytes:
 
 def footer_prefix(summary_start: int, summary_offset_start: int) -> bytes:
     """The Footer record without its trailing CRC (the CRC covers these bytes too)."""
-    return bytes((OP_FOOTER,)) + _U64.pack(20) + _U64.pack(summary_start) + \
-        _U64.pack(summary_offset_start)
+    return bytes((OP_FOOTER,)) + _U64.pack(20) + _U64.pack(summary_start) + _U64.pack(summary_offset_start)
 
 
 # ----------------------------------------------------------------------------- parsing
+
 
 class _Cursor:
     """Sequential little-endian reads out of one record body."""
@@ -198,7 +236,7 @@ class _Cursor:
         size = self.u32()
         if self.pos + size > len(self.data):
             raise struct.error('string runs past its record')
-        value = bytes(self.data[self.pos:self.pos + size])
+        value = bytes(self.data[self.pos : self.pos + size])
         self.pos += size
         return value
 
@@ -283,11 +321,11 @@ def parse_chunk_index(body: bytes | memoryview) -> ChunkIndex:
     # A few wide unpacks: an hour-long bag has thousands of these records.
     start, end, offset, length, map_len = _CHUNK_INDEX_HEAD.unpack_from(body, 0)
     pos = _CHUNK_INDEX_HEAD.size
-    offsets = dict(struct.iter_unpack('<HQ', body[pos:pos + map_len]))
+    offsets = dict(struct.iter_unpack('<HQ', body[pos : pos + map_len]))
     pos += map_len
     index_length, name_len = _U64_U32.unpack_from(body, pos)
     pos += _U64_U32.size
-    compression = bytes(body[pos:pos + name_len]).decode()
+    compression = bytes(body[pos : pos + name_len]).decode()
     csize, usize = _U64_U64.unpack_from(body, pos + name_len)
     return ChunkIndex(start, end, offset, length, offsets, index_length, compression, csize, usize)
 
@@ -319,8 +357,7 @@ def record_at(data: bytes | memoryview, pos: int) -> tuple[int, int]:
     return op, length
 
 
-def scan_messages(data: bytes | memoryview) -> tuple[np.ndarray, np.ndarray, list[bytes],
-                                                      list[bytes], int]:
+def scan_messages(data: bytes | memoryview) -> tuple[np.ndarray, np.ndarray, list[bytes], list[bytes], int]:
     """Walk the records of an uncompressed chunk (or a run of data-section records).
 
     Returns (channel ids u16, (N, 2) uint64 entries) of every complete Message record,
@@ -348,15 +385,15 @@ def scan_messages(data: bytes | memoryview) -> tuple[np.ndarray, np.ndarray, lis
             channels.append(channel)
             entries.append((log_time, pos))
         elif op == OP_SCHEMA:
-            schemas.append(bytes(data[pos + RECORD_PREFIX:nxt]))
+            schemas.append(bytes(data[pos + RECORD_PREFIX : nxt]))
         elif op == OP_CHANNEL:
-            chans.append(bytes(data[pos + RECORD_PREFIX:nxt]))
+            chans.append(bytes(data[pos + RECORD_PREFIX : nxt]))
         pos = nxt
-    return (np.array(channels, np.uint16), np.array(entries, np.uint64).reshape(-1, 2), schemas,
-            chans, pos)
+    return (np.array(channels, np.uint16), np.array(entries, np.uint64).reshape(-1, 2), schemas, chans, pos)
 
 
 # ----------------------------------------------------------------------------- compression
+
 
 def mcap_compression(name: str) -> str:
     """The MCAP chunk compression string for 'zstd', 'lz4' or 'none'."""

@@ -24,7 +24,6 @@ from pathlib import Path
 import numpy as np
 
 from msgs_adapters import cdr
-
 from wind_node.io.bag import records as rec
 from wind_node.io.bag.errors import BagError
 from wind_node.io.bag.metadata import TopicInfo, bag_information, dump, parse_qos_yaml, write_metadata
@@ -56,16 +55,19 @@ class RecoveryReport:
         """One line for the terminal."""
         if self.already_complete:
             return f'{self.path}: already complete, {self.messages} messages (metadata checked)'
-        return (f'{self.path}: recovered {self.messages} messages '
-                f'({(self.end_ns - self.start_ns) / 1e9:.1f} s) in {self.chunks_kept} chunks, '
-                f'{self.salvaged_messages} salvaged from a cut or loose part, '
-                f'{self.indexes_rebuilt} indexes rebuilt, {self.corrupt_chunks} corrupt chunks, '
-                f'{self.dropped_bytes} bytes of incomplete records dropped'
-                + ''.join(f'; DAMAGED chunk dropped ({why}): log time {a} to {b} ns '
-                          f'({(b - a) / 1e9:.3f} s) lost' for a, b, why in self.damaged)
-                + (f'; {self.skipped_bytes} unreadable bytes skipped' if self.skipped_bytes
-                   else '')
-                + (f'; original kept as {", ".join(self.backups)}' if self.backups else ''))
+        return (
+            f'{self.path}: recovered {self.messages} messages '
+            f'({(self.end_ns - self.start_ns) / 1e9:.1f} s) in {self.chunks_kept} chunks, '
+            f'{self.salvaged_messages} salvaged from a cut or loose part, '
+            f'{self.indexes_rebuilt} indexes rebuilt, {self.corrupt_chunks} corrupt chunks, '
+            f'{self.dropped_bytes} bytes of incomplete records dropped'
+            + ''.join(
+                f'; DAMAGED chunk dropped ({why}): log time {a} to {b} ns ' f'({(b - a) / 1e9:.3f} s) lost'
+                for a, b, why in self.damaged
+            )
+            + (f'; {self.skipped_bytes} unreadable bytes skipped' if self.skipped_bytes else '')
+            + (f'; original kept as {", ".join(self.backups)}' if self.backups else '')
+        )
 
 
 @dataclass
@@ -101,14 +103,12 @@ def _chunk_length(fd: int, pos: int, size: int) -> int | None:
 
 def _chunk_start_time(fd: int, pos: int) -> int:
     try:
-        return rec.parse_chunk_header(os.pread(fd, 4096, pos + rec.RECORD_PREFIX)) \
-            .message_start_time
+        return rec.parse_chunk_header(os.pread(fd, 4096, pos + rec.RECORD_PREFIX)).message_start_time
     except Exception:  # noqa: BLE001
         return 0
 
 
-def _same_index(index: list[tuple[int, np.ndarray]], ids: np.ndarray, entries: np.ndarray
-                ) -> bool:
+def _same_index(index: list[tuple[int, np.ndarray]], ids: np.ndarray, entries: np.ndarray) -> bool:
     """True when the MessageIndex records ``index`` list exactly the messages found in the
     chunk (``ids``, ``entries`` from its content)."""
     if sum(len(e) for _, e in index) != len(entries):
@@ -116,7 +116,8 @@ def _same_index(index: list[tuple[int, np.ndarray]], ids: np.ndarray, entries: n
     for channel, e in index:
         mine = entries[ids == channel]
         if len(e) != len(mine) or not np.array_equal(
-                e[np.lexsort((e[:, 1], e[:, 0]))], mine[np.lexsort((mine[:, 1], mine[:, 0]))]):
+            e[np.lexsort((e[:, 1], e[:, 0]))], mine[np.lexsort((mine[:, 1], mine[:, 0]))]
+        ):
             return False
     return True
 
@@ -140,13 +141,14 @@ def _resync(fd: int, pos: int, size: int) -> int:
             if len(prefix) < rec.RECORD_PREFIX or nxt > size or length < rec.CHUNK_FIXED.size:
                 continue
             try:
-                header = rec.parse_chunk_header(os.pread(fd, min(length, 4096),
-                                                         cand + rec.RECORD_PREFIX))
+                header = rec.parse_chunk_header(os.pread(fd, min(length, 4096), cand + rec.RECORD_PREFIX))
             except Exception:  # noqa: BLE001 - not a chunk header
                 continue
-            if (header.compression not in ('', 'zstd', 'lz4') or header.message_start_time
-                    > header.message_end_time
-                    or header.data_offset + header.compressed_size != length):
+            if (
+                header.compression not in ('', 'zstd', 'lz4')
+                or header.message_start_time > header.message_end_time
+                or header.data_offset + header.compressed_size != length
+            ):
                 continue
             after = os.pread(fd, 1, nxt)
             if nxt == size or (after and after[0] in rec.KNOWN_OPCODES):
@@ -189,8 +191,7 @@ def _scan(fd: int, size: int) -> _Scan:
     pos = 8 + rec.RECORD_PREFIX + header_len
     if pos > size:
         raise BagError('file cut inside its header: nothing to recover')
-    scan.library = rec.parse_header(os.pread(fd, header_len, 8 + rec.RECORD_PREFIX))[1] \
-        or 'windcomp'
+    scan.library = rec.parse_header(os.pread(fd, header_len, 8 + rec.RECORD_PREFIX))[1] or 'windcomp'
     scan.good_end = pos
     pending_chunk: list | None = None  # [offset, length, header, data, index records]
 
@@ -219,8 +220,11 @@ def _scan(fd: int, size: int) -> _Scan:
             if true_length is not None and true_length != length:
                 length = true_length  # a damaged length field: the header's sizes agree
                 nxt = pos + rec.RECORD_PREFIX + length
-        if op not in rec.KNOWN_OPCODES or op in (rec.OP_HEADER, rec.OP_FOOTER) or (
-                nxt > size and op != rec.OP_CHUNK):
+        if (
+            op not in rec.KNOWN_OPCODES
+            or op in (rec.OP_HEADER, rec.OP_FOOTER)
+            or (nxt > size and op != rec.OP_CHUNK)
+        ):
             # no record here: damage (go on at the next chunk) or the end of what was written
             finish_chunk(trusted_index=True)
             again = _resync(fd, pos, size)
@@ -241,8 +245,7 @@ def _scan(fd: int, size: int) -> _Scan:
             break
         if op == rec.OP_MESSAGE_INDEX and pending_chunk is not None:
             try:
-                pending_chunk[4].append(
-                    rec.parse_message_index(os.pread(fd, nxt - pos, pos), 0))
+                pending_chunk[4].append(rec.parse_message_index(os.pread(fd, nxt - pos, pos), 0))
             except (ValueError, struct.error):
                 pending_chunk[4].append((-1, np.empty((0, 2), np.uint64)))  # rebuilt
         else:
@@ -250,16 +253,16 @@ def _scan(fd: int, size: int) -> _Scan:
             if op == rec.OP_CHUNK:
                 record = os.pread(fd, nxt - pos, pos)
                 try:
-                    header = rec.parse_chunk_header(memoryview(record)[rec.RECORD_PREFIX:])
+                    header = rec.parse_chunk_header(memoryview(record)[rec.RECORD_PREFIX :])
                 except Exception:  # noqa: BLE001 - a damaged chunk header
                     header = None
                 try:
                     if header is None:
                         raise BagError('unreadable chunk header')
-                    compressed = memoryview(record)[rec.RECORD_PREFIX + header.data_offset:][
-                        :header.compressed_size]
-                    data = rec.decompress(compressed, header.compression,
-                                          header.uncompressed_size)
+                    compressed = memoryview(record)[rec.RECORD_PREFIX + header.data_offset :][
+                        : header.compressed_size
+                    ]
+                    data = rec.decompress(compressed, header.compression, header.uncompressed_size)
                     if header.crc and rec.crc32(data) != header.crc:
                         raise BagError('CRC mismatch')
                     pending_chunk = [pos, nxt - pos, header, data, []]
@@ -268,8 +271,13 @@ def _scan(fd: int, size: int) -> _Scan:
                     # its content cannot be trusted: dropped whole, its time span reported
                     scan.corrupt += 1
                     why = str(exc).split(':')[0]
-                    scan.damaged.append((header.message_start_time if header else 0,
-                                         header.message_end_time if header else 0, why))
+                    scan.damaged.append(
+                        (
+                            header.message_start_time if header else 0,
+                            header.message_end_time if header else 0,
+                            why,
+                        )
+                    )
             elif op in (rec.OP_SCHEMA, rec.OP_CHANNEL):
                 body = os.pread(fd, length, pos + rec.RECORD_PREFIX)
                 try:
@@ -283,8 +291,7 @@ def _scan(fd: int, size: int) -> _Scan:
                 scan.salvaged += len(entries)
             elif op == rec.OP_METADATA:
                 try:
-                    name, values = rec.parse_metadata(
-                        os.pread(fd, length, pos + rec.RECORD_PREFIX))
+                    name, values = rec.parse_metadata(os.pread(fd, length, pos + rec.RECORD_PREFIX))
                 except Exception:  # noqa: BLE001 - damaged metadata: rewritten below
                     name, values = 'rosbag2', {}
                 if name != 'rosbag2':  # rewritten from the recovered content
@@ -298,13 +305,12 @@ def _scan(fd: int, size: int) -> _Scan:
 
 def _salvage_cut_chunk(scan: _Scan, partial: bytes) -> None:
     """Complete Message records of a Chunk record cut off by the end of the file."""
-    body = memoryview(partial)[rec.RECORD_PREFIX:]
+    body = memoryview(partial)[rec.RECORD_PREFIX :]
     try:
         header = rec.parse_chunk_header(body)
     except Exception:  # noqa: BLE001 - the header itself is cut: nothing inside is readable
         return
-    data = rec.decompress_prefix(body[header.data_offset:][:header.compressed_size],
-                                 header.compression)
+    data = rec.decompress_prefix(body[header.data_offset :][: header.compressed_size], header.compression)
     ids, entries = _scan_chunk_content(scan, data)
     if len(entries):
         scan.items.append(_loose_item(data, ids, entries))
@@ -396,11 +402,11 @@ def _rewrite(fd: int, path: Path, scan: _Scan) -> int:
                 out.copy_chunk(record, header, index_groups(ids, entries))
             else:
                 _, data, ids, entries = item
-                out.write_chunk(data, int(entries[:, 0].min()), int(entries[:, 0].max()),
-                                index_groups(ids, entries))
+                out.write_chunk(
+                    data, int(entries[:, 0].min()), int(entries[:, 0].max()), index_groups(ids, entries)
+                )
             expected += len(entries)
-        info = _information(path.name, scan.channels, scan.schemas, out.stats,
-                            scan.metadata.get('windcomp'))
+        info = _information(path.name, scan.channels, scan.schemas, out.stats, scan.metadata.get('windcomp'))
         out.close({'rosbag2': {'serialized_metadata': dump(info)}, **scan.metadata})
     except BaseException:
         out.abandon()
@@ -409,24 +415,33 @@ def _rewrite(fd: int, path: Path, scan: _Scan) -> int:
     return expected
 
 
-def _information(file_name: str, channels: dict[int, rec.Channel],
-                 schemas: dict[int, rec.Schema], stats: rec.Statistics,
-                 custom_data: dict[str, str] | None = None) -> dict:
+def _information(
+    file_name: str,
+    channels: dict[int, rec.Channel],
+    schemas: dict[int, rec.Schema],
+    stats: rec.Statistics,
+    custom_data: dict[str, str] | None = None,
+) -> dict:
     topics = []
     for channel in channels.values():
         msgtype = schemas[channel.schema_id].name if channel.schema_id in schemas else ''
         type_hash = channel.metadata.get('topic_type_hash', '')
         if not type_hash and cdr.known_msgtype(msgtype):
             type_hash = cdr.type_hash(msgtype)
-        topics.append(TopicInfo(channel.topic, msgtype,
-                                stats.channel_message_counts.get(channel.id, 0),
-                                parse_qos_yaml(channel.metadata.get('offered_qos_profiles', '')),
-                                type_hash, channel.message_encoding))
+        topics.append(
+            TopicInfo(
+                channel.topic,
+                msgtype,
+                stats.channel_message_counts.get(channel.id, 0),
+                parse_qos_yaml(channel.metadata.get('offered_qos_profiles', '')),
+                type_hash,
+                channel.message_encoding,
+            )
+        )
     count = stats.message_count
     start = stats.message_start_time if count else 0
     duration = stats.message_end_time - stats.message_start_time if count else 0
-    return bag_information([(file_name, start, duration, count)], topics,
-                           custom_data=custom_data)
+    return bag_information([(file_name, start, duration, count)], topics, custom_data=custom_data)
 
 
 def recover(path: str | os.PathLike, keep_original: bool = True) -> RecoveryReport:
@@ -467,8 +482,11 @@ def recover(path: str | os.PathLike, keep_original: bool = True) -> RecoveryRepo
             src.close()
         report.messages += stats.message_count
         if stats.message_count:
-            report.start_ns = (stats.message_start_time if not report.start_ns
-                               else min(report.start_ns, stats.message_start_time))
+            report.start_ns = (
+                stats.message_start_time
+                if not report.start_ns
+                else min(report.start_ns, stats.message_start_time)
+            )
             report.end_ns = max(report.end_ns, stats.message_end_time)
         file_infos.append(info['files'][0])
         for topic in info['topics_with_message_count']:
@@ -478,15 +496,30 @@ def recover(path: str | os.PathLike, keep_original: bool = True) -> RecoveryRepo
                 all_channels[key].message_count += topic['message_count']
             else:
                 all_channels[key] = TopicInfo(
-                    meta['name'], meta['type'], topic['message_count'],
-                    meta['offered_qos_profiles'], meta['type_description_hash'],
-                    meta['serialization_format'])
-    if bag_dir is not None and (not report.already_complete
-                                or not (bag_dir / 'metadata.yaml').exists()):
-        write_metadata(bag_dir, bag_information(
-            [(f['path'], f['starting_time']['nanoseconds_since_epoch'],
-              f['duration']['nanoseconds'], f['message_count']) for f in file_infos],
-            list(all_channels.values()), custom_data=report.custom_data or None))
+                    meta['name'],
+                    meta['type'],
+                    topic['message_count'],
+                    meta['offered_qos_profiles'],
+                    meta['type_description_hash'],
+                    meta['serialization_format'],
+                )
+    if bag_dir is not None and (not report.already_complete or not (bag_dir / 'metadata.yaml').exists()):
+        write_metadata(
+            bag_dir,
+            bag_information(
+                [
+                    (
+                        f['path'],
+                        f['starting_time']['nanoseconds_since_epoch'],
+                        f['duration']['nanoseconds'],
+                        f['message_count'],
+                    )
+                    for f in file_infos
+                ],
+                list(all_channels.values()),
+                custom_data=report.custom_data or None,
+            ),
+        )
     return report
 
 
@@ -508,12 +541,13 @@ def _bag_files(p: Path) -> list[Path]:
             pass  # damaged metadata: rewritten from the files below
     if len(files) == 1:
         return files
-    own = [f for f in files if f.stem.rsplit('_', 1)[0] == p.name
-           and f.stem.rsplit('_', 1)[-1].isdigit()]
+    own = [f for f in files if f.stem.rsplit('_', 1)[0] == p.name and f.stem.rsplit('_', 1)[-1].isdigit()]
     if len(own) != len(files):
-        raise BagError(f'{p}: {len(files)} .mcap files that are not one bag\'s '
-                       f'({p.name}_0.mcap, {p.name}_1.mcap, ...): recover each file on its own '
-                       f'(windcomp recover FILE.mcap)')
+        raise BagError(
+            f'{p}: {len(files)} .mcap files that are not one bag\'s '
+            f'({p.name}_0.mcap, {p.name}_1.mcap, ...): recover each file on its own '
+            f'(windcomp recover FILE.mcap)'
+        )
     return sorted(own, key=lambda f: int(f.stem.rsplit('_', 1)[-1]))
 
 
@@ -527,8 +561,11 @@ def _intact(src) -> bool:
     for chunk in src.chunks:
         try:
             data = chunk_data(src, chunk)
-            crc = chunk.crc if chunk.crc >= 0 else int.from_bytes(
-                src.pread(4, chunk.offset + _CRC_AT), 'little')
+            crc = (
+                chunk.crc
+                if chunk.crc >= 0
+                else int.from_bytes(src.pread(4, chunk.offset + _CRC_AT), 'little')
+            )
             if crc and rec.crc32(data) != crc:
                 return False
             if chunk.index_offsets:

@@ -25,8 +25,8 @@ import shutil
 import time
 from collections import deque
 from collections.abc import Iterator
-from contextlib import contextmanager
 from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,7 +34,6 @@ import numpy as np
 
 from msgs_adapters import cdr
 from msgs_adapters.topics import QosSpec, default_qos, qos_profiles_rosbag2, topic_spec
-
 from wind_node.io.bag import records as rec
 from wind_node.io.bag.errors import BagError, BagWriteError
 from wind_node.io.bag.metadata import TopicInfo, bag_information, dump, qos_yaml, write_metadata
@@ -100,8 +99,11 @@ class McapFile:
 
     def add_channel(self, channel: rec.Channel) -> None:
         """Write a Channel record (before any of its messages)."""
-        self._write(rec.channel_record(channel.id, channel.schema_id, channel.topic,
-                                       channel.message_encoding, channel.metadata))
+        self._write(
+            rec.channel_record(
+                channel.id, channel.schema_id, channel.topic, channel.message_encoding, channel.metadata
+            )
+        )
         self.good_end = self._pos
         self.channels[channel.id] = channel
 
@@ -112,33 +114,59 @@ class McapFile:
         self.good_end = self._pos
         self.metadata.append((offset, self._pos - offset, name))
 
-    def write_chunk(self, data: np.ndarray, start: int, end: int,
-                    index: list[tuple[int, np.ndarray]]) -> None:
+    def write_chunk(
+        self, data: np.ndarray, start: int, end: int, index: list[tuple[int, np.ndarray]]
+    ) -> None:
         """Compress ``data`` (complete uint8 records) into a Chunk followed by its
         MessageIndexes; ``index``: (channel id, (N, 2) uint64 log time, offset) per channel,
         ``start``/``end``: first and last log time (ns)."""
         raw = data.data
         compressed = self.compressor(raw)
-        prefix = rec.chunk_record_prefix(start, end, len(raw), rec.crc32(raw),
-                                         self.compressor.name, len(compressed))
+        prefix = rec.chunk_record_prefix(
+            start, end, len(raw), rec.crc32(raw), self.compressor.name, len(compressed)
+        )
         chunk_start = self._pos
         self._write(prefix)
         self._write(compressed)
-        self._write_index(chunk_start, self._pos - chunk_start, start, end, index,
-                          len(compressed), len(raw), self.compressor.name)
+        self._write_index(
+            chunk_start,
+            self._pos - chunk_start,
+            start,
+            end,
+            index,
+            len(compressed),
+            len(raw),
+            self.compressor.name,
+        )
 
-    def copy_chunk(self, record: bytes | memoryview, header: rec.ChunkHeader,
-                   index: list[tuple[int, np.ndarray]]) -> None:
+    def copy_chunk(
+        self, record: bytes | memoryview, header: rec.ChunkHeader, index: list[tuple[int, np.ndarray]]
+    ) -> None:
         """Append an existing complete Chunk record as it is, with fresh MessageIndexes."""
         chunk_start = self._pos
         self._write(record)
-        self._write_index(chunk_start, len(record), header.message_start_time,
-                          header.message_end_time, index, header.compressed_size,
-                          header.uncompressed_size, header.compression)
+        self._write_index(
+            chunk_start,
+            len(record),
+            header.message_start_time,
+            header.message_end_time,
+            index,
+            header.compressed_size,
+            header.uncompressed_size,
+            header.compression,
+        )
 
-    def _write_index(self, chunk_start: int, chunk_length: int, start: int, end: int,
-                     index: list[tuple[int, np.ndarray]], compressed_size: int,
-                     uncompressed_size: int, compression: str) -> None:
+    def _write_index(
+        self,
+        chunk_start: int,
+        chunk_length: int,
+        start: int,
+        end: int,
+        index: list[tuple[int, np.ndarray]],
+        compressed_size: int,
+        uncompressed_size: int,
+        compression: str,
+    ) -> None:
         index_start = self._pos
         offsets: dict[int, int] = {}
         parts = []
@@ -154,9 +182,19 @@ class McapFile:
             n += len(entries)
         self._write(b''.join(parts))
         self.good_end = self._pos
-        self.chunk_indexes.append(rec.ChunkIndex(
-            start, end, chunk_start, chunk_length, offsets, pos - index_start, compression,
-            compressed_size, uncompressed_size))
+        self.chunk_indexes.append(
+            rec.ChunkIndex(
+                start,
+                end,
+                chunk_start,
+                chunk_length,
+                offsets,
+                pos - index_start,
+                compression,
+                compressed_size,
+                uncompressed_size,
+            )
+        )
         self.stats.message_count += n
         self.stats.chunk_count += 1
         self.stats.message_start_time = min(self.stats.message_start_time, start)
@@ -185,10 +223,17 @@ class McapFile:
         if not stats.message_count:
             stats.message_start_time = stats.message_end_time = 0
         groups = [
-            (rec.OP_SCHEMA, [rec.schema_record(s.id, s.name, s.encoding, s.data)
-                             for s in self.schemas.values()]),
-            (rec.OP_CHANNEL, [rec.channel_record(c.id, c.schema_id, c.topic, c.message_encoding,
-                                                 c.metadata) for c in self.channels.values()]),
+            (
+                rec.OP_SCHEMA,
+                [rec.schema_record(s.id, s.name, s.encoding, s.data) for s in self.schemas.values()],
+            ),
+            (
+                rec.OP_CHANNEL,
+                [
+                    rec.channel_record(c.id, c.schema_id, c.topic, c.message_encoding, c.metadata)
+                    for c in self.channels.values()
+                ],
+            ),
             (rec.OP_CHUNK_INDEX, [ci.record() for ci in self.chunk_indexes]),
             (rec.OP_METADATA_INDEX, [rec.metadata_index_record(*m) for m in self.metadata]),
             (rec.OP_STATISTICS, [stats.record()]),
@@ -249,8 +294,9 @@ def remove_failed_output(path: str | os.PathLike) -> Iterator[None]:
         raise
 
 
-def copy_segments(src: np.ndarray, src_off: np.ndarray, lengths: np.ndarray, dst: np.ndarray,
-                  dst_off: np.ndarray) -> None:
+def copy_segments(
+    src: np.ndarray, src_off: np.ndarray, lengths: np.ndarray, dst: np.ndarray, dst_off: np.ndarray
+) -> None:
     """``dst[dst_off[i]:+lengths[i]] = src[src_off[i]:+lengths[i]]`` for every i, vectorised.
 
     Records of equal length move together as fixed-size items (one memcpy each).
@@ -261,7 +307,7 @@ def copy_segments(src: np.ndarray, src_off: np.ndarray, lengths: np.ndarray, dst
         size = int(lengths[0])
         n = len(lengths)
         if src_off[0] == 0 and src.size >= n * size and (np.diff(src_off) == size).all():
-            records = src[:n * size].view(np.dtype((np.void, size)))  # contiguous: no gather
+            records = src[: n * size].view(np.dtype((np.void, size)))  # contiguous: no gather
         else:
             records = cdr.gather(src, src_off, size)
         cdr.scatter(dst, dst_off, records)
@@ -317,9 +363,14 @@ class BagWriter:
     stop.
     """
 
-    def __init__(self, path: str | os.PathLike, compression: str = 'zstd',
-                 chunk_seconds: float = 1.0, max_pending_bytes: int = MAX_PENDING_BYTES,
-                 custom_data: dict[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        compression: str = 'zstd',
+        chunk_seconds: float = 1.0,
+        max_pending_bytes: int = MAX_PENDING_BYTES,
+        custom_data: dict[str, str] | None = None,
+    ) -> None:
         self.path = Path(path)
         self.custom_data = {str(k): str(v) for k, v in (custom_data or {}).items()}
         # every message so far logged at its header stamp (write_columns without other log
@@ -333,8 +384,7 @@ class BagWriter:
         try:
             self.path.mkdir(parents=True)
         except OSError as exc:
-            raise BagError(f'{self.path}: cannot create the bag directory ({exc.strerror})') \
-                from None
+            raise BagError(f'{self.path}: cannot create the bag directory ({exc.strerror})') from None
         self.file_name = f'{self.path.name}_0.mcap'
         self._file = McapFile(self.path / self.file_name, compression)
         self._io = ThreadPoolExecutor(max_workers=1, thread_name_prefix='bag-writer')
@@ -379,11 +429,16 @@ class BagWriter:
         exc = self.failed
         why = exc.strerror or str(exc) if exc is not None else 'closed'
         stats = self._file.stats
-        kept = (f'{stats.message_count} messages up to log time {stats.message_end_time} ns '
-                f'kept' if stats.message_count else 'no message kept')
-        return BagWriteError(f'{self.path}: recording stopped: {why} ({kept}; '
-                             f'`windcomp recover {self.path}` completes the bag once there is '
-                             f'room)')
+        kept = (
+            f'{stats.message_count} messages up to log time {stats.message_end_time} ns ' f'kept'
+            if stats.message_count
+            else 'no message kept'
+        )
+        return BagWriteError(
+            f'{self.path}: recording stopped: {why} ({kept}; '
+            f'`windcomp recover {self.path}` completes the bag once there is '
+            f'room)'
+        )
 
     @property
     def kept_messages(self) -> int:
@@ -396,9 +451,13 @@ class BagWriter:
 
     # ------------------------------------------------------------------ topics
 
-    def add_topic(self, topic: str, msgtype: str | None = None,
-                  qos: QosSpec | list[QosSpec] | list[dict] | None = None,
-                  frame_id: str | None = None) -> BagTopic:
+    def add_topic(
+        self,
+        topic: str,
+        msgtype: str | None = None,
+        qos: QosSpec | list[QosSpec] | list[dict] | None = None,
+        frame_id: str | None = None,
+    ) -> BagTopic:
         """Register ``topic``; ``msgtype``, ``qos`` and ``frame_id`` default to the contract's.
 
         ``qos``: offered QoS profile(s) to store (``QosSpec`` or rosbag2 dicts). Adding a topic
@@ -423,13 +482,21 @@ class BagWriter:
         if msgtype not in self._schema_ids:
             msgdef = cdr.msgdef(msgtype)
             self._schema_ids[msgtype] = len(self._schema_ids) + 1
-            self._submit(self._file.add_schema, rec.Schema(self._schema_ids[msgtype], msgtype,
-                                                           'ros2msg', msgdef.encode()))
+            self._submit(
+                self._file.add_schema,
+                rec.Schema(self._schema_ids[msgtype], msgtype, 'ros2msg', msgdef.encode()),
+            )
         channel_id = len(self.topics) + 1
-        self._submit(self._file.add_channel, rec.Channel(
-            channel_id, self._schema_ids[msgtype], topic, 'cdr',
-            {'offered_qos_profiles': qos_yaml(profiles),
-             'topic_type_hash': cdr.type_hash(msgtype)}))
+        self._submit(
+            self._file.add_channel,
+            rec.Channel(
+                channel_id,
+                self._schema_ids[msgtype],
+                topic,
+                'cdr',
+                {'offered_qos_profiles': qos_yaml(profiles), 'topic_type_hash': cdr.type_hash(msgtype)},
+            ),
+        )
         entry = BagTopic(topic, msgtype, frame_id, tuple(profiles), channel_id)
         self.topics[topic] = entry
         self._sequence[channel_id] = 0
@@ -468,8 +535,9 @@ class BagWriter:
             raise BagError(f'{entry.topic}: {exc}') from None
         if log_time is not None and self._stamp_logged:
             stamp = fields.get('stamp_ns')
-            if stamp is None or not np.array_equal(np.asarray(log_time, np.int64).reshape(-1),
-                                                   np.asarray(stamp, np.int64).reshape(-1)):
+            if stamp is None or not np.array_equal(
+                np.asarray(log_time, np.int64).reshape(-1), np.asarray(stamp, np.int64).reshape(-1)
+            ):
                 self._stamp_logged = False
         if log_time is None:
             log_time = fields.get('stamp_ns', fields.get('clock_ns'))
@@ -485,8 +553,9 @@ class BagWriter:
             return 0
         if log_time.min() < 0:
             raise BagError(f'{entry.topic}: negative log time {int(log_time.min())} ns')
-        self._pending.append(_Block(entry.channel_id, log_time,
-                                    self._sequences(entry.channel_id, n), payloads))
+        self._pending.append(
+            _Block(entry.channel_id, log_time, self._sequences(entry.channel_id, n), payloads)
+        )
         self._pending_bytes += int(payloads.lengths.sum()) + n * rec.MESSAGE_HEADER_SIZE
         self._after_write()
         return n
@@ -512,8 +581,12 @@ class BagWriter:
             fields = {k: v for k, v in cols.items() if k != 'frame_id'}
             view = np.ndarray((n,), dtype, buf, base, (row_size,))
             try:
-                cdr.encode_records(entry.msgtype, fields, entry.frame_id if 'frame_id' not in cols
-                                   else cols['frame_id'], view)
+                cdr.encode_records(
+                    entry.msgtype,
+                    fields,
+                    entry.frame_id if 'frame_id' not in cols else cols['frame_id'],
+                    view,
+                )
             except cdr.CdrError as exc:
                 raise BagError(f'{entry.topic}: {exc}') from None
             header = np.ndarray((n,), rec.MESSAGE_HEADER, buf, base, (row_size,))
@@ -531,15 +604,20 @@ class BagWriter:
         ends = np.r_[starts[1:], n]
         t_u = stamps.astype(np.uint64)
         for lo, hi in zip(starts.tolist(), ends.tolist()):
-            within = rows[:hi - lo].astype(np.uint64) * np.uint64(row_size)
+            within = rows[: hi - lo].astype(np.uint64) * np.uint64(row_size)
             index = []
             for entry, _cols, _dtype, base in sorted(entries, key=lambda e: e[0].channel_id):
                 ent = np.empty((hi - lo, 2), np.uint64)
                 ent[:, 0] = t_u[lo:hi]
                 ent[:, 1] = within + np.uint64(base)
                 index.append((entry.channel_id, ent))
-            self._submit(self._file.write_chunk, buf[lo * row_size:hi * row_size],
-                         int(stamps[lo]), int(stamps[hi - 1]), index)
+            self._submit(
+                self._file.write_chunk,
+                buf[lo * row_size : hi * row_size],
+                int(stamps[lo]),
+                int(stamps[hi - 1]),
+                index,
+            )
         self._last_flush = time.monotonic()
         self._submit(self._file.sync, False, self.chunk_seconds)
         return n * len(entries)
@@ -553,8 +631,11 @@ class BagWriter:
         entries, base = [], 0
         for topic, cols in items:
             entry = self._topic(topic)
-            if not cdr.is_fixed_layout(entry.msgtype) or 'log_time_ns' in cols \
-                    or cdr.string_column(entry.msgtype) not in (None, 'frame_id'):
+            if (
+                not cdr.is_fixed_layout(entry.msgtype)
+                or 'log_time_ns' in cols
+                or cdr.string_column(entry.msgtype) not in (None, 'frame_id')
+            ):
                 return None
             frame = cols.get('frame_id', entry.frame_id)
             s = cols.get('stamp_ns')
@@ -609,8 +690,10 @@ class BagWriter:
         self._after_write()
 
     def _after_write(self) -> None:
-        if (self._pending_bytes >= self._max_pending
-                or time.monotonic() - self._last_flush >= self.chunk_seconds):
+        if (
+            self._pending_bytes >= self._max_pending
+            or time.monotonic() - self._last_flush >= self.chunk_seconds
+        ):
             self.flush()
 
     def poll(self) -> None:
@@ -623,10 +706,14 @@ class BagWriter:
         self._check_open()
         for channel_id, (times, payloads) in self._raw.items():
             if times:
-                self._pending.append(_Block(channel_id, np.array(times, np.int64),
-                                            self._sequences(channel_id, len(times)),
-                                            cdr.join_payloads(payloads,
-                                                              rec.MESSAGE_HEADER_SIZE)))
+                self._pending.append(
+                    _Block(
+                        channel_id,
+                        np.array(times, np.int64),
+                        self._sequences(channel_id, len(times)),
+                        cdr.join_payloads(payloads, rec.MESSAGE_HEADER_SIZE),
+                    )
+                )
         self._raw.clear()
         if self._pending:
             self._write_blocks(self._pending)
@@ -642,8 +729,7 @@ class BagWriter:
             _put_headers(block)
         log_time = np.concatenate([b.log_time for b in blocks])
         rlen = np.concatenate([b.payloads.lengths for b in blocks]) + rec.MESSAGE_HEADER_SIZE
-        channel = np.concatenate([np.full(n, b.channel_id, np.uint16)
-                                  for b, n in zip(blocks, sizes)])
+        channel = np.concatenate([np.full(n, b.channel_id, np.uint16) for b, n in zip(blocks, sizes)])
         order = np.argsort(log_time, kind='stable')
         t_sorted = log_time[order]
         channel_sorted = channel[order]
@@ -658,8 +744,13 @@ class BagWriter:
         first = 0
         for block, n in zip(blocks, sizes):
             p = block.payloads
-            copy_segments(cdr.as_u8(p.buffer), p.offsets - rec.MESSAGE_HEADER_SIZE,
-                          p.lengths + rec.MESSAGE_HEADER_SIZE, out, dst_by_input[first:first + n])
+            copy_segments(
+                cdr.as_u8(p.buffer),
+                p.offsets - rec.MESSAGE_HEADER_SIZE,
+                p.lengths + rec.MESSAGE_HEADER_SIZE,
+                out,
+                dst_by_input[first : first + n],
+            )
             first += n
 
         # Chunks: a new one where the log-time cell or the byte bucket changes.
@@ -678,9 +769,14 @@ class BagWriter:
             bounds = np.searchsorted(chunk_of[pos], np.arange(len(starts) + 1)).tolist()
             per_channel.append((channel_id, entries[pos], bounds))
         for c, (lo, hi) in enumerate(zip(starts.tolist(), ends.tolist())):
-            index = [(ch, ent[b[c]:b[c + 1]]) for ch, ent, b in per_channel if b[c + 1] > b[c]]
-            self._submit(self._file.write_chunk, out[int(dst[lo]):int(dst[hi - 1] + rlen[hi - 1])],
-                         int(t_sorted[lo]), int(t_sorted[hi - 1]), index)
+            index = [(ch, ent[b[c] : b[c + 1]]) for ch, ent, b in per_channel if b[c + 1] > b[c]]
+            self._submit(
+                self._file.write_chunk,
+                out[int(dst[lo]) : int(dst[hi - 1] + rlen[hi - 1])],
+                int(t_sorted[lo]),
+                int(t_sorted[hi - 1]),
+                index,
+            )
 
     # ------------------------------------------------------------------ closing
 
@@ -699,8 +795,9 @@ class BagWriter:
                 self.flush()
                 self._drain()
                 info = self._information()
-                self._io.submit(self._guarded, self._file.close,
-                                ({'rosbag2': {'serialized_metadata': dump(info)}},)).result()
+                self._io.submit(
+                    self._guarded, self._file.close, ({'rosbag2': {'serialized_metadata': dump(info)}},)
+                ).result()
         finally:
             self._closed = True
             self._pending, self._raw = [], {}
@@ -721,10 +818,16 @@ class BagWriter:
         duration = stats.message_end_time - start if stats.message_count else 0
         return bag_information(
             [(self.file_name, start, duration, stats.message_count)],
-            [TopicInfo(t.topic, t.msgtype, counts.get(t.channel_id, 0), list(t.qos),
-                       cdr.type_hash(t.msgtype)) for t in self.topics.values()],
+            [
+                TopicInfo(
+                    t.topic, t.msgtype, counts.get(t.channel_id, 0), list(t.qos), cdr.type_hash(t.msgtype)
+                )
+                for t in self.topics.values()
+            ],
             custom_data={**self.custom_data, 'log_time_is_stamp': 'true'}
-            if self._stamp_logged else self.custom_data)
+            if self._stamp_logged
+            else self.custom_data,
+        )
 
     def _check_open(self) -> None:
         if self.failed is not None:

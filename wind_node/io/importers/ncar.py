@@ -39,6 +39,7 @@ v = -WSC cos WDC (or UIC, VIC), WIC -> w.
 Readers: netCDF-3 (classic, 64-bit offset) through scipy (it detects truncated files); netCDF-4
 (HDF5) and CDF-5 through the netCDF4 package.
 """
+
 from __future__ import annotations
 
 import os
@@ -60,7 +61,7 @@ class ImportError_(ValueError):
 
 class Quantity(NamedTuple):
     key: str
-    kind: str            # unit kind (UNITS)
+    kind: str  # unit kind (UNITS)
     alternatives: tuple  # tuples of variable names used together, in order of preference
     required: bool
     what: str
@@ -68,35 +69,82 @@ class Quantity(NamedTuple):
 
 # The alias table (README "Importing NCAR RAF files"). Order = preference.
 QUANTITIES = (
-    Quantity("p_si", "pressure", (("PSXC",), ("PSFDC",), ("PSFC",)), True,
-             "static pressure, corrected for the static source error"),
-    Quantity("q_ci", "pressure", (("QCXC",), ("QCFC",), ("QCRC",), ("QCFRC",)), True,
-             "dynamic pressure, corrected"),
+    Quantity(
+        "p_si",
+        "pressure",
+        (("PSXC",), ("PSFDC",), ("PSFC",)),
+        True,
+        "static pressure, corrected for the static source error",
+    ),
+    Quantity(
+        "q_ci", "pressure", (("QCXC",), ("QCFC",), ("QCRC",), ("QCFRC",)), True, "dynamic pressure, corrected"
+    ),
     Quantity("dp_alpha", "pressure", (("ADIFR",),), True, "radome vertical differential pressure"),
     Quantity("dp_beta", "pressure", (("BDIFR",),), True, "radome horizontal differential pressure"),
-    Quantity("T_total", "temperature",
-             (("RTX",), ("RTH1",), ("RTH2",), ("RTHL1",), ("RTHL2",), ("RTRL",), ("RTF1",)), True,
-             "recovery (total) air temperature"),
-    Quantity("attitude", "angle", (("ROLL", "PITCH", "THDG"), ("ROLL_IRS2", "PITCH_IRS2", "THDG_IRS2"),
-                                   ("ROLL_IRS3", "PITCH_IRS3", "THDG_IRS3")), True,
-             "roll, pitch, true heading"),
-    Quantity("v_horizontal", "speed", (("GGVEW", "GGVNS"), ("GGVEW_NVTL", "GGVNS_NVTL"), ("VEWC", "VNSC"),
-                                       ("VEW", "VNS")), True, "ground velocity east, north"),
-    Quantity("v_up", "speed", (("GGVSPD",), ("GGVSPD_NVTL",), ("VSPD_A",), ("VSPD",)), True,
-             "vertical speed, up"),
-    Quantity("position", "angle", (("LATC", "LONC"), ("GGLAT", "GGLON"), ("LAT", "LON")), True,
-             "latitude, longitude"),
-    Quantity("altitude", "length", (("GGALT",), ("GGALT_NVTL",), ("ALT_A",), ("ALT",)), True,
-             "altitude, MSL (GPS; IRS ALT last)"),
+    Quantity(
+        "T_total",
+        "temperature",
+        (("RTX",), ("RTH1",), ("RTH2",), ("RTHL1",), ("RTHL2",), ("RTRL",), ("RTF1",)),
+        True,
+        "recovery (total) air temperature",
+    ),
+    Quantity(
+        "attitude",
+        "angle",
+        (
+            ("ROLL", "PITCH", "THDG"),
+            ("ROLL_IRS2", "PITCH_IRS2", "THDG_IRS2"),
+            ("ROLL_IRS3", "PITCH_IRS3", "THDG_IRS3"),
+        ),
+        True,
+        "roll, pitch, true heading",
+    ),
+    Quantity(
+        "v_horizontal",
+        "speed",
+        (("GGVEW", "GGVNS"), ("GGVEW_NVTL", "GGVNS_NVTL"), ("VEWC", "VNSC"), ("VEW", "VNS")),
+        True,
+        "ground velocity east, north",
+    ),
+    Quantity(
+        "v_up", "speed", (("GGVSPD",), ("GGVSPD_NVTL",), ("VSPD_A",), ("VSPD",)), True, "vertical speed, up"
+    ),
+    Quantity(
+        "position",
+        "angle",
+        (("LATC", "LONC"), ("GGLAT", "GGLON"), ("LAT", "LON")),
+        True,
+        "latitude, longitude",
+    ),
+    Quantity(
+        "altitude",
+        "length",
+        (("GGALT",), ("GGALT_NVTL",), ("ALT_A",), ("ALT",)),
+        True,
+        "altitude, MSL (GPS; IRS ALT last)",
+    ),
     Quantity("geoid", "length", (("GGEOIDHT",),), False, "geoid height above WGS-84 (added to GGALT only)"),
-    Quantity("T_ambient", "temperature",
-             (("ATX",), ("ATH1",), ("ATH2",), ("ATHL1",), ("ATHL2",), ("ATRL",), ("ATF1",)), False,
-             "ambient (static) temperature, for the relative humidity"),
-    Quantity("e_vapour", "pressure", (("EWX",), ("EW_DPR",), ("EW_DPL",), ("EW_DPB",), ("EW_DPT",),
-                                      ("EW_VXL",), ("EW_UVH",)), False, "water vapour pressure"),
-    Quantity("dew_point", "temperature", (("DPXC",), ("DP_DPR",), ("DP_DPL",), ("DP_DPB",), ("DP_DPT",),
-                                          ("DP_VXL",), ("DP_UVH",)), False,
-             "dew/frost point (used when no vapour pressure)"),
+    Quantity(
+        "T_ambient",
+        "temperature",
+        (("ATX",), ("ATH1",), ("ATH2",), ("ATHL1",), ("ATHL2",), ("ATRL",), ("ATF1",)),
+        False,
+        "ambient (static) temperature, for the relative humidity",
+    ),
+    Quantity(
+        "e_vapour",
+        "pressure",
+        (("EWX",), ("EW_DPR",), ("EW_DPL",), ("EW_DPB",), ("EW_DPT",), ("EW_VXL",), ("EW_UVH",)),
+        False,
+        "water vapour pressure",
+    ),
+    Quantity(
+        "dew_point",
+        "temperature",
+        (("DPXC",), ("DP_DPR",), ("DP_DPL",), ("DP_DPB",), ("DP_DPT",), ("DP_VXL",), ("DP_UVH",)),
+        False,
+        "dew/frost point (used when no vapour pressure)",
+    ),
     Quantity("rh_percent", "percent", (("RHUM",),), False, "relative humidity (used when neither above)"),
     # NCAR's own solution (optional)
     Quantity("TASX", "speed", (("TASX",), ("TASF",), ("TASR",)), False, "NCAR true airspeed"),
@@ -111,25 +159,71 @@ QUANTITY = {q.key: q for q in QUANTITIES}
 _C = ("C", 1.0, airdata.T0_C)
 # unit kind -> {units attribute: (canonical, factor, offset)}: value_SI = factor * value + offset
 UNITS = {
-    "pressure": {"hPa": ("hPa", 100.0, 0.0), "mbar": ("hPa", 100.0, 0.0), "mb": ("hPa", 100.0, 0.0),
-                 "millibar": ("hPa", 100.0, 0.0), "Pa": ("Pa", 1.0, 0.0), "kPa": ("kPa", 1000.0, 0.0)},
-    "temperature": {"deg_C": _C, "degC": _C, "C": _C, "Celsius": _C, "degree_C": _C, "degrees_C": _C,
-                    "K": ("K", 1.0, 0.0), "degK": ("K", 1.0, 0.0), "Kelvin": ("K", 1.0, 0.0)},
+    "pressure": {
+        "hPa": ("hPa", 100.0, 0.0),
+        "mbar": ("hPa", 100.0, 0.0),
+        "mb": ("hPa", 100.0, 0.0),
+        "millibar": ("hPa", 100.0, 0.0),
+        "Pa": ("Pa", 1.0, 0.0),
+        "kPa": ("kPa", 1000.0, 0.0),
+    },
+    "temperature": {
+        "deg_C": _C,
+        "degC": _C,
+        "C": _C,
+        "Celsius": _C,
+        "degree_C": _C,
+        "degrees_C": _C,
+        "K": ("K", 1.0, 0.0),
+        "degK": ("K", 1.0, 0.0),
+        "Kelvin": ("K", 1.0, 0.0),
+    },
     # angles stay in degrees here (latitude and longitude are published in degrees)
-    "angle": {u: ("degree", 1.0, 0.0) for u in ("degree", "degrees", "deg", "degree_T", "degrees_T",
-                                                 "degree_N", "degree_E", "degrees_north", "degrees_east",
-                                                 "degree_north", "degree_east")}
-             | {u: ("rad", 180.0 / np.pi, 0.0) for u in ("rad", "radian", "radians")},
-    "speed": {"m/s": ("m/s", 1.0, 0.0), "m s-1": ("m/s", 1.0, 0.0), "m s^-1": ("m/s", 1.0, 0.0),
-              "meter/second": ("m/s", 1.0, 0.0), "m/sec": ("m/s", 1.0, 0.0),
-              "knot": ("knot", 1852.0 / 3600.0, 0.0), "knots": ("knot", 1852.0 / 3600.0, 0.0)},
-    "length": {"m": ("m", 1.0, 0.0), "meter": ("m", 1.0, 0.0), "meters": ("m", 1.0, 0.0),
-               "metre": ("m", 1.0, 0.0), "ft": ("ft", 0.3048, 0.0), "feet": ("ft", 0.3048, 0.0)},
+    "angle": {
+        u: ("degree", 1.0, 0.0)
+        for u in (
+            "degree",
+            "degrees",
+            "deg",
+            "degree_T",
+            "degrees_T",
+            "degree_N",
+            "degree_E",
+            "degrees_north",
+            "degrees_east",
+            "degree_north",
+            "degree_east",
+        )
+    }
+    | {u: ("rad", 180.0 / np.pi, 0.0) for u in ("rad", "radian", "radians")},
+    "speed": {
+        "m/s": ("m/s", 1.0, 0.0),
+        "m s-1": ("m/s", 1.0, 0.0),
+        "m s^-1": ("m/s", 1.0, 0.0),
+        "meter/second": ("m/s", 1.0, 0.0),
+        "m/sec": ("m/s", 1.0, 0.0),
+        "knot": ("knot", 1852.0 / 3600.0, 0.0),
+        "knots": ("knot", 1852.0 / 3600.0, 0.0),
+    },
+    "length": {
+        "m": ("m", 1.0, 0.0),
+        "meter": ("m", 1.0, 0.0),
+        "meters": ("m", 1.0, 0.0),
+        "metre": ("m", 1.0, 0.0),
+        "ft": ("ft", 0.3048, 0.0),
+        "feet": ("ft", 0.3048, 0.0),
+    },
     "percent": {"%": ("%", 0.01, 0.0), "percent": ("%", 0.01, 0.0)},
 }
 # NCAR's unit, assumed when a variable has no units attribute
-DEFAULT_UNIT = {"pressure": "hPa", "temperature": "deg_C", "angle": "degree", "speed": "m/s", "length": "m",
-                "percent": "%"}
+DEFAULT_UNIT = {
+    "pressure": "hPa",
+    "temperature": "deg_C",
+    "angle": "degree",
+    "speed": "m/s",
+    "length": "m",
+    "percent": "%",
+}
 
 _SPS = re.compile(r"^sps(\d+)$")
 _HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
@@ -138,16 +232,17 @@ _HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
 @dataclass
 class NcarImport:
     """What :func:`read_ncar` read: the streams, NCAR's solution and how they were found."""
+
     streams: dict
     ref: dict
     attrs: dict
     records: int
     file_format: str
-    names: dict = field(default_factory=dict)      # quantity -> variable names used
-    rates: dict = field(default_factory=dict)      # stream -> samples per second
-    rejected: dict = field(default_factory=dict)   # stream column -> values outside the physical range
+    names: dict = field(default_factory=dict)  # quantity -> variable names used
+    rates: dict = field(default_factory=dict)  # stream -> samples per second
+    rejected: dict = field(default_factory=dict)  # stream column -> values outside the physical range
     notes: list = field(default_factory=list)
-    has_solution: bool = False                     # any of NCAR's wind, TAS, flow angles present
+    has_solution: bool = False  # any of NCAR's wind, TAS, flow angles present
 
 
 # ---------------------------------------------------------------- readers: one small interface
@@ -197,10 +292,12 @@ def _sniff(path):
 
 class _Scipy3:
     """netCDF-3 through scipy (memory-mapped: only what is used is read; truncation is detected)."""
+
     fmt = "netCDF-3"
 
     def __init__(self, path):
         from scipy.io import netcdf_file
+
         msg = None
         with warnings.catch_warnings():
             # a half-read file is freed with its traceback at the end of the except clause; its
@@ -216,9 +313,12 @@ class _Scipy3:
         self.attrs = {k: _text(v) for k, v in self.f._attributes.items()}
         self.vars = {}
         for name, v in self.f.variables.items():
-            self.vars[name] = _Var(tuple(v.dimensions), tuple(v.shape),
-                                   {k: _text(a) for k, a in v._attributes.items()},
-                                   (lambda v=v: np.array(v.data)))
+            self.vars[name] = _Var(
+                tuple(v.dimensions),
+                tuple(v.shape),
+                {k: _text(a) for k, a in v._attributes.items()},
+                (lambda v=v: np.array(v.data)),
+            )
 
     def close(self):
         self.vars = {}
@@ -229,6 +329,7 @@ class _Scipy3:
 
 class _NetCDF4:
     """netCDF-4 (HDF5) and CDF-5 through the netCDF4 package (root group)."""
+
     fmt = "netCDF-4"
 
     def __init__(self, path, kind):
@@ -236,22 +337,30 @@ class _NetCDF4:
             import netCDF4
         except ImportError:
             what = "netCDF-4 (HDF5)" if kind == "hdf5" else "CDF-5 (64-bit data)"
-            raise ImportError_(f"{path}: a {what} file needs the netCDF4 package, which is not installed "
-                               f"(pip install netCDF4)") from None
+            raise ImportError_(
+                f"{path}: a {what} file needs the netCDF4 package, which is not installed "
+                f"(pip install netCDF4)"
+            ) from None
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 self.f = netCDF4.Dataset(path, "r")
         except Exception as exc:
-            raise ImportError_(f"{path}: not a readable netCDF-4 file, truncated or corrupt ({exc})") from None
+            raise ImportError_(
+                f"{path}: not a readable netCDF-4 file, truncated or corrupt ({exc})"
+            ) from None
         self.fmt = self.f.data_model
         self.f.set_auto_maskandscale(False)
         self.dims = {k: len(d) for k, d in self.f.dimensions.items()}
         self.attrs = {k: _text(self.f.getncattr(k)) for k in self.f.ncattrs()}
         self.vars = {}
         for name, v in self.f.variables.items():
-            self.vars[name] = _Var(tuple(v.dimensions), tuple(v.shape),
-                                   {k: _text(v.getncattr(k)) for k in v.ncattrs()}, (lambda v=v: np.asarray(v[:])))
+            self.vars[name] = _Var(
+                tuple(v.dimensions),
+                tuple(v.shape),
+                {k: _text(v.getncattr(k)) for k in v.ncattrs()},
+                (lambda v=v: np.asarray(v[:])),
+            )
 
     def close(self):
         self.f.close()
@@ -266,9 +375,10 @@ def _open(path):
 def _epoch_seconds(units: str) -> float:
     """The epoch of "seconds since YYYY-MM-DD HH:MM:SS [+0000|UTC|Z]" (or ISO 8601), UTC, in s."""
     import datetime as dt
+
     if not units.startswith(EPOCH_ATTR):
         raise ImportError_(f"Time units {units!r} are not 'seconds since ...'")
-    stamp = units[len(EPOCH_ATTR):].strip()
+    stamp = units[len(EPOCH_ATTR) :].strip()
     parts = stamp.split()
     try:
         t0 = dt.datetime.strptime(" ".join(parts[:2]), "%Y-%m-%d %H:%M:%S")
@@ -282,7 +392,7 @@ def _epoch_seconds(units: str) -> float:
         utc = t0.tzinfo is None or t0.utcoffset() == dt.timedelta(0)
     if not utc:
         raise ImportError_(f"Time epoch {stamp!r} is not UTC")
-    return t0.replace(tzinfo=dt.timezone.utc).timestamp()
+    return t0.replace(tzinfo=dt.UTC).timestamp()
 
 
 # ---------------------------------------------------------------- the reader
@@ -301,12 +411,16 @@ class _File:
     def rate(self, name):
         v = self.rd.vars[name]
         if not v.dims or v.dims[0] != "Time":
-            self.fail(f"variable {name} has dimensions ({', '.join(v.dims)}), expected (Time) or (Time, spsN)")
+            self.fail(
+                f"variable {name} has dimensions ({', '.join(v.dims)}), expected (Time) or (Time, spsN)"
+            )
         if len(v.dims) == 1:
             return 1
         m = _SPS.match(v.dims[1])
         if len(v.dims) != 2 or m is None:
-            self.fail(f"variable {name} has dimensions ({', '.join(v.dims)}), expected (Time) or (Time, spsN)")
+            self.fail(
+                f"variable {name} has dimensions ({', '.join(v.dims)}), expected (Time) or (Time, spsN)"
+            )
         n = int(m.group(1))
         if n < 1 or v.shape[1] != n:
             self.fail(f"variable {name}: dimension {v.dims[1]} has length {v.shape[1]}, not {n}")
@@ -510,8 +624,10 @@ def _read(path, rd):
         if k != key:
             names.pop(k, None)
     if key is None:
-        out.notes.append("no humidity (vapour pressure, dew point with ambient temperature, or RHUM): "
-                         "the estimator assumes RH 0.5 and flags humidity_assumed")
+        out.notes.append(
+            "no humidity (vapour pressure, dew point with ambient temperature, or RHUM): "
+            "the estimator assumes RH 0.5 and flags humidity_assumed"
+        )
     else:
         if key == "rh_percent":
             t_h, h = _assemble(clock, {"rh": load(key)})
@@ -541,8 +657,9 @@ def _read(path, rd):
     out.streams["attitude"] = _with_t(t_ns, a)
 
     # velocity
-    t_ns, v = _assemble(clock, {"v_e": load("v_horizontal", 0), "v_n": load("v_horizontal", 1),
-                                "v_up": load("v_up")})
+    t_ns, v = _assemble(
+        clock, {"v_e": load("v_horizontal", 0), "v_n": load("v_horizontal", 1), "v_up": load("v_up")}
+    )
     vel = {"v_n": v["v_n"], "v_e": v["v_e"], "v_d": -v["v_up"]}
     _reject(vel, rej)
     out.streams["velocity"] = _with_t(t_ns, vel)
@@ -612,7 +729,9 @@ def _solution(f, names, clock, T_amb, out):
     return ref
 
 
-def read_ncar_netcdf(path: str | os.PathLike) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, np.ndarray], dict]:
+def read_ncar_netcdf(
+    path: str | os.PathLike,
+) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, np.ndarray], dict]:
     """(streams, reference, global attributes) of :func:`read_ncar`; ImportError_ with a one-line
     reason."""
     r = read_ncar(path)

@@ -19,6 +19,7 @@ AIMMS-20, where ``--epoch`` defaults to the midnight of the first valid RMC's or
 seconds since power-up plus ``--epoch`` for the probe scan), so the stamps are the device's own
 sample times.
 """
+
 from __future__ import annotations
 
 import calendar
@@ -31,8 +32,13 @@ import numpy as np
 from msgs_adapters.convert import streams_to_columns
 from wind_node.io.parsers import PARSERS
 from wind_node.io.parsers.capture import MAGIC, CaptureReader, CaptureWriter, parse_capture
-from wind_node.io.parsers.ins_assembly import (ATTITUDE_COLUMNS, FIX_COLUMNS, VELOCITY_COLUMNS, InsAssembler,
-                                            ins_message_columns)
+from wind_node.io.parsers.ins_assembly import (
+    ATTITUDE_COLUMNS,
+    FIX_COLUMNS,
+    VELOCITY_COLUMNS,
+    InsAssembler,
+    ins_message_columns,
+)
 from wind_node.io.parsers.nmea import NmeaRMC, NmeaZDA
 from wind_node.io.parsers.probe_scan import scan_record
 from wind_node.io.parsers.stamping import GPS_WEEK_S, UTC_DAY_S, stamp_to_ns
@@ -91,7 +97,7 @@ def plain_to_capture(path: str, fmt: str, out: str, epoch: float | None) -> floa
     t_rx, days, last = epoch, 0, None
     with CaptureWriter(out, meta={"source": fmt, "from_plain_file": os.path.basename(path)}) as w:
         for i in range(0, len(data), PLAIN_CHUNK):
-            chunk = data[i:i + PLAIN_CHUNK]
+            chunk = data[i : i + PLAIN_CHUNK]
             for r in parser.feed(chunk, 0.0):
                 t = _device_time(fmt, r, epoch)
                 if t == t and 0.0 <= t < 4e9:
@@ -114,12 +120,15 @@ def _stamp(clock, t_sample: float, t_rx: float):
 
 def _arrays(rows, names) -> dict:
     cols = dict(zip(names, map(list, zip(*rows))))
-    return {k: np.asarray(v, dtype=np.int64 if k in ("t_ns", "known_rates", "known_vd") else float)
-            for k, v in cols.items()}
+    return {
+        k: np.asarray(v, dtype=np.int64 if k in ("t_ns", "known_rates", "known_vd") else float)
+        for k, v in cols.items()
+    }
 
 
-def capture_columns(path: str, fmt: str, geoid_separation_m: float = 0.0
-                    ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, int], dict[str, int], CaptureReader]:
+def capture_columns(
+    path: str, fmt: str, geoid_separation_m: float = 0.0
+) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, int], dict[str, int], CaptureReader]:
     """(message columns by topic, parser counters, stamping and assembly counters, reader) of a
     ``.wcap`` capture of an INS/GNSS or probe-scan port."""
     parser = PARSERS[fmt](geoid_separation_m=geoid_separation_m) if fmt == "nmea" else PARSERS[fmt]()
@@ -129,12 +138,17 @@ def capture_columns(path: str, fmt: str, geoid_separation_m: float = 0.0
         t_ns = [_stamp(clock, r.t_sample, r.t_rx) for r in records]
         kept = [(t, r) for t, r in zip(t_ns, records) if t is not None]
         scan = scan_record([t for t, _ in kept], [r for _, r in kept])
-        streams = {"probe": {k: np.asarray(scan[k], dtype=np.int64 if k == "t_ns" else float)
-                             for k in ("t_ns", "p_si", "q_ci", "dp_alpha", "dp_beta")}}
+        streams = {
+            "probe": {
+                k: np.asarray(scan[k], dtype=np.int64 if k == "t_ns" else float)
+                for k in ("t_ns", "p_si", "q_ci", "dp_alpha", "dp_beta")
+            }
+        }
         for name in ("temperature", "humidity"):
             if name in scan:
-                streams[name] = {k: np.asarray(v, dtype=np.int64 if k == "t_ns" else float)
-                                 for k, v in scan[name].items()}
+                streams[name] = {
+                    k: np.asarray(v, dtype=np.int64 if k == "t_ns" else float) for k, v in scan[name].items()
+                }
         cols = streams_to_columns(streams) if kept else {}
         return cols, dict(parser.counters), dict(clock.counters), reader
     asm = InsAssembler(fmt, _stamp)
@@ -154,8 +168,15 @@ def capture_columns(path: str, fmt: str, geoid_separation_m: float = 0.0
     return cols, dict(parser.counters), extra, reader
 
 
-def import_serial_capture(path: str, out: str, fmt: str, compression: str = "zstd", epoch: float | None = None,
-                          geoid_separation_m: float = 0.0, aimms_checksum: str = "sum") -> str:
+def import_serial_capture(
+    path: str,
+    out: str,
+    fmt: str,
+    compression: str = "zstd",
+    epoch: float | None = None,
+    geoid_separation_m: float = 0.0,
+    aimms_checksum: str = "sum",
+) -> str:
     """Import ``path`` (a ``.wcap`` capture or a plain byte file) into the bag ``out``; returns
     the summary line."""
     if fmt not in FORMATS:
@@ -170,16 +191,22 @@ def import_serial_capture(path: str, out: str, fmt: str, compression: str = "zst
             note = f"; a plain file: stamped by the device clock (epoch {used:.0f} s)"
         if fmt == "aimms":
             from wind_node.io.importers.recordings import import_aimms_capture
+
             try:
-                n, n_met, n_state, counters, reader = import_aimms_capture(src, out, compression, aimms_checksum)
+                n, n_met, n_state, counters, reader = import_aimms_capture(
+                    src, out, compression, aimms_checksum
+                )
             except ValueError as exc:
                 raise ValueError(str(exc).replace(src, path)) from None
-            return (f"imported aimms capture {path}: {n_met} met and {n_state} state packets, {n} messages -> {out} "
-                    f"(rejected: {_bad(counters)}){note}")
+            return (
+                f"imported aimms capture {path}: {n_met} met and {n_state} state packets, {n} messages -> {out} "
+                f"(rejected: {_bad(counters)}){note}"
+            )
         cols, counters, extra, reader = capture_columns(src, fmt, geoid_separation_m)
         if not cols:
             raise ValueError(f"{path}: no valid {fmt} frame in the capture ({_bad(counters)})")
         from wind_node.io.bag import BagWriter
+
         n = 0
         with BagWriter(out, compression=compression) as w:
             for topic, c in cols.items():
@@ -187,8 +214,10 @@ def import_serial_capture(path: str, out: str, fmt: str, compression: str = "zst
     per = ", ".join(f"{t} {len(c['stamp_ns'])}" for t, c in cols.items())
     cut = "; the capture ends in a truncated record" if reader.truncated else ""
     more = ", ".join(f"{k} {v}" for k, v in extra.items() if v and k != "stamped")
-    return (f"imported {fmt} capture {path}: {counters['frames_ok']} frames, {n} messages ({per}) -> {out} "
-            f"(rejected: {_bad(counters)}; stamping and assembly: {more or 'nothing to report'}){note}{cut}")
+    return (
+        f"imported {fmt} capture {path}: {counters['frames_ok']} frames, {n} messages ({per}) -> {out} "
+        f"(rejected: {_bad(counters)}; stamping and assembly: {more or 'nothing to report'}){note}{cut}"
+    )
 
 
 def _bad(counters: dict) -> str:

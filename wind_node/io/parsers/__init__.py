@@ -23,4 +23,13 @@ PARSERS = {
     "novatel": NovatelParser,
 }
 
-__all__ = ["AimmsParser", "NmeaParser", "NovatelParser", "VectorNavParser", "ProbeScanParser", "StreamParser", "COUNTER_NAMES", "PARSERS"]
+__all__ = [
+    "AimmsParser",
+    "NmeaParser",
+    "NovatelParser",
+    "VectorNavParser",
+    "ProbeScanParser",
+    "StreamParser",
+    "COUNTER_NAMES",
+    "PARSERS",
+]

@@ -33,10 +33,11 @@ from __future__ import annotations
 
 import math
 import struct
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 from wind_node.io.parsers.framing import StreamParser, range_checks
-from wind_node.io.parsers.stamping import SampleClock, UTC_DAY_S
+from wind_node.io.parsers.stamping import UTC_DAY_S, SampleClock
 
 __all__ = [
     "AimmsParser",
@@ -171,16 +172,20 @@ class _Layout:
             try:
                 name, code, scale = entry
             except (TypeError, ValueError):
-                raise ValueError(f"state table entry must be (name, struct code, scale), got {entry!r}")
+                raise ValueError(
+                    f"state table entry must be (name, struct code, scale), got {entry!r}"
+                ) from None
             if name and name not in allowed and name not in _UTC_NAMES:
-                raise ValueError(f"unknown state field {name!r}; allowed: {sorted(allowed) + list(_UTC_NAMES)}")
+                raise ValueError(
+                    f"unknown state field {name!r}; allowed: {sorted(allowed) + list(_UTC_NAMES)}"
+                )
             if name and name in seen:
                 raise ValueError(f"state field {name!r} appears twice")
             seen.add(name)
             try:
                 struct.calcsize("<" + code)
             except struct.error:
-                raise ValueError(f"bad struct code {code!r} for state field {name!r}")
+                raise ValueError(f"bad struct code {code!r} for state field {name!r}") from None
             if name and code not in _VALUE_CODES:
                 raise ValueError(f"struct code {code!r} of {name!r} must be one of {_VALUE_CODES!r}")
             names.append(name)
@@ -397,7 +402,12 @@ class AimmsParser(StreamParser):
             if ln != lay.size:
                 c["length_errors"] += 1
                 return
-            vals = dict(zip(lay.value_names, (r * k for r, k in zip(lay.struct.unpack_from(buf, off), lay.value_scales))))
+            vals = dict(
+                zip(
+                    lay.value_names,
+                    (r * k for r, k in zip(lay.struct.unpack_from(buf, off), lay.value_scales)),
+                )
+            )
             h = vals.pop("utc_hour", 0)
             m = vals.pop("utc_minute", 0)
             s = vals.pop("utc_second", 0)
@@ -414,11 +424,37 @@ class AimmsParser(StreamParser):
         out.append(self._ranged(rec))
 
 
-range_checks(AimmsMet, {"temperature": "T_air", "rh": "rh", "p_static": "p_si", "wind_n": "wind", "wind_e": "wind",
-                        "wind_speed": "wind_speed", "wind_dir": "heading"})
-range_checks(AimmsState, {"lat": "lat", "lon": "lon", "alt": "alt", "v_n": "v_n", "v_e": "v_e", "v_d": "v_d",
-                          "roll": "roll", "pitch": "pitch", "heading": "heading", "tas": "tas", "w_wind": "w_wind",
-                          "sideslip": "flow_angle", "aoa_ratio": "dp_ratio", "sideslip_ratio": "dp_ratio"})
+range_checks(
+    AimmsMet,
+    {
+        "temperature": "T_air",
+        "rh": "rh",
+        "p_static": "p_si",
+        "wind_n": "wind",
+        "wind_e": "wind",
+        "wind_speed": "wind_speed",
+        "wind_dir": "heading",
+    },
+)
+range_checks(
+    AimmsState,
+    {
+        "lat": "lat",
+        "lon": "lon",
+        "alt": "alt",
+        "v_n": "v_n",
+        "v_e": "v_e",
+        "v_d": "v_d",
+        "roll": "roll",
+        "pitch": "pitch",
+        "heading": "heading",
+        "tas": "tas",
+        "w_wind": "w_wind",
+        "sideslip": "flow_angle",
+        "aoa_ratio": "dp_ratio",
+        "sideslip_ratio": "dp_ratio",
+    },
+)
 
 
 def count_checksum_variants(data: bytes) -> dict[str, int]:

@@ -13,9 +13,11 @@ capture replayed either way gives the same messages. What the packets carry:
 The raw probe pressures never leave the AIMMS's internal CAN bus, so the contract's /probe/* topics
 cannot be fed from this port.
 """
+
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Sequence
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -35,8 +37,9 @@ AIMMS_TOPICS = {
 VERTICAL_WIND_MAX_AGE_NS = 1_000_000_000
 
 
-def met_columns(t_ns: np.ndarray | Sequence[int], mets: Sequence[AimmsMet],
-                w_up: np.ndarray | Sequence[float]) -> dict[str, dict[str, np.ndarray]]:
+def met_columns(
+    t_ns: np.ndarray | Sequence[int], mets: Sequence[AimmsMet], w_up: np.ndarray | Sequence[float]
+) -> dict[str, dict[str, np.ndarray]]:
     """Columns of the met-packet topics. t_ns: stamps (ns); mets: AimmsMet records; w_up: the
     vertical wind to attach to each (NaN when no state packet within 1 s)."""
     t = np.asarray(t_ns, dtype=np.int64)
@@ -50,27 +53,51 @@ def met_columns(t_ns: np.ndarray | Sequence[int], mets: Sequence[AimmsMet],
     cov[:, 21] = cov[:, 28] = cov[:, 35] = -1.0
     z = np.zeros(n)
     return {
-        "/aimms/wind": {"stamp_ns": t, "twist.twist.linear.x": east, "twist.twist.linear.y": north,
-                        "twist.twist.linear.z": up, "twist.twist.angular.x": z, "twist.twist.angular.y": z,
-                        "twist.twist.angular.z": z, "twist.covariance": cov},
-        "/aimms/air_temperature": {"stamp_ns": t, "temperature": np.array([m.temperature for m in mets], float) - T0_C,
-                                   "variance": z},
-        "/aimms/static_pressure": {"stamp_ns": t, "fluid_pressure": np.array([m.p_static for m in mets], float),
-                                   "variance": z},
-        "/aimms/relative_humidity": {"stamp_ns": t, "relative_humidity": np.array([m.rh for m in mets], float),
-                                     "variance": z},
+        "/aimms/wind": {
+            "stamp_ns": t,
+            "twist.twist.linear.x": east,
+            "twist.twist.linear.y": north,
+            "twist.twist.linear.z": up,
+            "twist.twist.angular.x": z,
+            "twist.twist.angular.y": z,
+            "twist.twist.angular.z": z,
+            "twist.covariance": cov,
+        },
+        "/aimms/air_temperature": {
+            "stamp_ns": t,
+            "temperature": np.array([m.temperature for m in mets], float) - T0_C,
+            "variance": z,
+        },
+        "/aimms/static_pressure": {
+            "stamp_ns": t,
+            "fluid_pressure": np.array([m.p_static for m in mets], float),
+            "variance": z,
+        },
+        "/aimms/relative_humidity": {
+            "stamp_ns": t,
+            "relative_humidity": np.array([m.rh for m in mets], float),
+            "variance": z,
+        },
     }
 
 
-def state_columns(t_ns: np.ndarray | Sequence[int],
-                  states: Sequence[AimmsState]) -> dict[str, dict[str, np.ndarray]]:
+def state_columns(
+    t_ns: np.ndarray | Sequence[int], states: Sequence[AimmsState]
+) -> dict[str, dict[str, np.ndarray]]:
     """Columns of /aimms/flow and of the contract's /ins/imu, /ins/velocity, /ins/fix."""
     t = np.asarray(t_ns, dtype=np.int64)
     col = lambda name: np.array([getattr(s, name) for s in states], dtype=float)  # noqa: E731
     zero = np.zeros(t.size)
     streams = {
-        "attitude": {"t_ns": t, "roll": col("roll"), "pitch": col("pitch"),
-                     "heading": np.mod(col("heading"), 2 * np.pi), "p": zero, "q": zero, "r": zero},
+        "attitude": {
+            "t_ns": t,
+            "roll": col("roll"),
+            "pitch": col("pitch"),
+            "heading": np.mod(col("heading"), 2 * np.pi),
+            "p": zero,
+            "q": zero,
+            "r": zero,
+        },
         "velocity": {"t_ns": t, "v_n": col("v_n"), "v_e": col("v_e"), "v_d": col("v_d")},
         "fix": {"t_ns": t, "lat": col("lat"), "lon": col("lon"), "alt": col("alt")},
     }
@@ -80,13 +107,20 @@ def state_columns(t_ns: np.ndarray | Sequence[int],
         c[:, 0] = -1.0  # the packet has no rates or accelerations
         cols["/ins/imu"][key] = c
     out = {k: cols[k] for k in ("/ins/imu", "/ins/velocity", "/ins/fix")}
-    out["/aimms/flow"] = {"stamp_ns": t, "vector.x": col("tas"), "vector.y": np.full(t.size, np.nan),
-                          "vector.z": col("sideslip")}
+    out["/aimms/flow"] = {
+        "stamp_ns": t,
+        "vector.x": col("tas"),
+        "vector.y": np.full(t.size, np.nan),
+        "vector.z": col("sideslip"),
+    }
     return out
 
 
-def vertical_wind_for(met_t_ns: np.ndarray | Sequence[int], state_t_ns: np.ndarray | Sequence[int],
-                      state_w: np.ndarray | Sequence[float]) -> np.ndarray:
+def vertical_wind_for(
+    met_t_ns: np.ndarray | Sequence[int],
+    state_t_ns: np.ndarray | Sequence[int],
+    state_w: np.ndarray | Sequence[float],
+) -> np.ndarray:
     """For each met stamp, the vertical wind of the latest state packet at most 1 s before it."""
     met_t = np.asarray(met_t_ns, dtype=np.int64)
     st = np.asarray(state_t_ns, dtype=np.int64)

@@ -26,14 +26,23 @@ import json
 import os
 import struct
 import time
-from typing import TYPE_CHECKING, Any, Callable, Iterator
+from collections.abc import Callable, Iterator
+from typing import TYPE_CHECKING, Any
 
 from wind_node.io.parsers.pacing import Pacer
 
 if TYPE_CHECKING:
     from wind_node.io.parsers.framing import StreamParser
 
-__all__ = ["MAGIC", "CaptureWriter", "CaptureReader", "read_capture", "replay", "parse_capture", "CaptureError"]
+__all__ = [
+    "MAGIC",
+    "CaptureWriter",
+    "CaptureReader",
+    "read_capture",
+    "replay",
+    "parse_capture",
+    "CaptureError",
+]
 
 MAGIC = b"WCCAP\x00\x01\n"
 _REC = struct.Struct("<dI")
@@ -51,7 +60,9 @@ class CaptureWriter:
     ``write(data, t_rx=None)`` stores one chunk (``t_rx`` defaults to ``time.time()``).
     """
 
-    def __init__(self, path: str | os.PathLike, meta: dict[str, Any] | None = None, fsync_interval_s: float = 1.0) -> None:
+    def __init__(
+        self, path: str | os.PathLike, meta: dict[str, Any] | None = None, fsync_interval_s: float = 1.0
+    ) -> None:
         self.path = os.fspath(path)
         self.fsync_interval_s = float(fsync_interval_s)
         hdr = json.dumps(meta or {}, sort_keys=True).encode("utf-8")
@@ -90,7 +101,7 @@ class CaptureWriter:
             self._f.close()
             self._f = None
 
-    def __enter__(self) -> "CaptureWriter":
+    def __enter__(self) -> CaptureWriter:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -184,8 +195,9 @@ def replay(
     return reader
 
 
-def parse_capture(source: str | os.PathLike | CaptureReader,
-                  parser: StreamParser) -> tuple[list, CaptureReader]:
+def parse_capture(
+    source: str | os.PathLike | CaptureReader, parser: StreamParser
+) -> tuple[list, CaptureReader]:
     """Run a capture through ``parser`` (a StreamParser) as fast as possible;
     returns (records, reader). The parser's counters hold the statistics."""
     out: list = []

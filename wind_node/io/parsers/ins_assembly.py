@@ -31,15 +31,15 @@ rates unknown), velocity (north, east, and down = -up) and fix (ellipsoidal heig
 A record whose sample time the stamping rejects (``stamp`` returns None) is dropped, with the
 ``$VNYMR`` paired to it (``ymr_of_rejected_ins``); the stamping counts it.
 """
+
 from __future__ import annotations
 
 import math
-from typing import Callable, Optional, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from msgs_adapters.convert import streams_to_columns
-
 from wind_node.io.parsers.nmea import NmeaGGA, NmeaHDG, NmeaHDT, NmeaParser, NmeaPASHR, NmeaRMC, NmeaVTG
 from wind_node.io.parsers.novatel import NovatelINSPVA, NovatelParser, NovatelRawImu
 from wind_node.io.parsers.vectornav import VectorNavParser, VnINS, VnYMR
@@ -51,7 +51,7 @@ VELOCITY_COLUMNS = ('t_ns', 'v_n', 'v_e', 'v_d', 'known_vd')
 FIX_COLUMNS = ('t_ns', 'lat', 'lon', 'alt')
 TWO_PI = 2 * math.pi
 
-Stamp = Callable[[object, float, float], Optional[int]]
+Stamp = Callable[[object, float, float], int | None]
 FORMATS = {'vectornav': VectorNavParser, 'nmea': NmeaParser, 'novatel': NovatelParser}
 
 
@@ -61,8 +61,15 @@ class InsAssembler:
     ``stamp(clock, t_sample, t_rx)`` -> header stamp (ns) or None (rejected); ``clock`` is
     :attr:`clock` for timed sentences, None for a receive-time stamp."""
 
-    def __init__(self, fmt: str, stamp: Stamp, imu_source: str = 'vnymr', pair_window_s: float = 0.004,
-                 pashr_roll_sign: float = 1.0, pashr_pitch_sign: float = 1.0) -> None:
+    def __init__(
+        self,
+        fmt: str,
+        stamp: Stamp,
+        imu_source: str = 'vnymr',
+        pair_window_s: float = 0.004,
+        pashr_roll_sign: float = 1.0,
+        pashr_pitch_sign: float = 1.0,
+    ) -> None:
         if fmt not in FORMATS:
             raise ValueError(f'format must be one of {", ".join(FORMATS)}, not {fmt!r}')
         if imu_source not in ('vnymr', 'vnins'):
@@ -74,9 +81,18 @@ class InsAssembler:
         self.roll_sign = float(pashr_roll_sign)
         self.pitch_sign = float(pashr_pitch_sign)
         self.clock = FORMATS[fmt].make_sample_clock()
-        self.extra = {'imu_unpaired': 0, 'ins_without_ymr': 0, 'ymr_of_rejected_ins': 0,
-                      'hdt_not_published': 0, 'hdg_not_published': 0, 'hdg_without_variation': 0,
-                      'fix_invalid': 0, 'rmc_invalid': 0, 'rmc_velocity': 0, 'rawimu_not_published': 0}
+        self.extra = {
+            'imu_unpaired': 0,
+            'ins_without_ymr': 0,
+            'ymr_of_rejected_ins': 0,
+            'hdt_not_published': 0,
+            'hdg_not_published': 0,
+            'hdg_without_variation': 0,
+            'fix_invalid': 0,
+            'rmc_invalid': 0,
+            'rmc_velocity': 0,
+            'rawimu_not_published': 0,
+        }
         self.reset()
 
     def reset(self) -> None:
@@ -153,8 +169,21 @@ class InsAssembler:
                     else:
                         self.extra['rmc_invalid'] += 1
             else:
-                att.append((t, self.roll_sign * r.roll, self.pitch_sign * r.pitch, r.heading % TWO_PI,
-                            0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0))
+                att.append(
+                    (
+                        t,
+                        self.roll_sign * r.roll,
+                        self.pitch_sign * r.pitch,
+                        r.heading % TWO_PI,
+                        0.0,
+                        0.0,
+                        0.0,
+                        0.0,
+                        0.0,
+                        0.0,
+                        0,
+                    )
+                )
             return
         if not isinstance(r, (NmeaVTG, NmeaHDT, NmeaHDG)):
             return
@@ -184,9 +213,11 @@ def _ground_velocity(speed: float, course: float) -> tuple[float, float]:
     return speed * math.cos(course), speed * math.sin(course)
 
 
-def ins_message_columns(streams: dict[str, dict[str, np.ndarray]],
-                        known_rates: np.ndarray | None = None,
-                        known_vd: np.ndarray | None = None) -> dict[str, dict[str, np.ndarray]]:
+def ins_message_columns(
+    streams: dict[str, dict[str, np.ndarray]],
+    known_rates: np.ndarray | None = None,
+    known_vd: np.ndarray | None = None,
+) -> dict[str, dict[str, np.ndarray]]:
     """Message columns of /ins/imu, /ins/velocity, /ins/fix from INS streams (arrays): an unknown
     rate or vertical velocity gets covariance -1 (REP-145)."""
     cols = streams_to_columns(streams)

@@ -244,8 +244,16 @@ class NmeaParser(LineParser):
     """NMEA 0183 parser: ``feed(bytes) -> [NmeaGGA | NmeaVTG | NmeaHDT | NmeaGST | NmeaPASHR | NmeaPashrAtt]``."""
 
     max_len = 128
-    decoders = {"GGA": "_gga", "RMC": "_rmc", "ZDA": "_zda", "VTG": "_vtg", "HDT": "_hdt", "HDG": "_hdg", "GST": "_gst",
-                "PASHR": "_pashr"}
+    decoders = {
+        "GGA": "_gga",
+        "RMC": "_rmc",
+        "ZDA": "_zda",
+        "VTG": "_vtg",
+        "HDT": "_hdt",
+        "HDG": "_hdg",
+        "GST": "_gst",
+        "PASHR": "_pashr",
+    }
     extra_counters = ("no_geoid_separation",)
 
     def __init__(self, max_len: int | None = None, geoid_separation_m: float = 0.0) -> None:
@@ -278,8 +286,20 @@ class NmeaParser(LineParser):
         lat = _latlon(f[2], f[3], "S", "N")
         lon = _latlon(f[4], f[5], "W", "E")
         return NmeaGGA(
-            t_rx, parse_utc(f[1]), f[0][:2], lat, lon, alt_msl + und, alt_msl, und,
-            inum(f[6]), inum(f[7]), fnum(f[8]), fnum(f[13]), f[14], assumed,
+            t_rx,
+            parse_utc(f[1]),
+            f[0][:2],
+            lat,
+            lon,
+            alt_msl + und,
+            alt_msl,
+            und,
+            inum(f[6]),
+            inum(f[7]),
+            fnum(f[8]),
+            fnum(f[13]),
+            f[14],
+            assumed,
         )
 
     def _rmc(self, f: list[str], t_rx: float):
@@ -291,8 +311,16 @@ class NmeaParser(LineParser):
         if len(f) > 11 and f[11] == "W":
             var = -var
         return NmeaRMC(
-            t_rx, parse_utc(f[1]), f[0][:2], f[2] == "A", _latlon(f[3], f[4], "S", "N"),
-            _latlon(f[5], f[6], "W", "E"), fnum(f[7]) * KNOT, _wrap(_rad(f[8])), f[9], var,
+            t_rx,
+            parse_utc(f[1]),
+            f[0][:2],
+            f[2] == "A",
+            _latlon(f[3], f[4], "S", "N"),
+            _latlon(f[5], f[6], "W", "E"),
+            fnum(f[7]) * KNOT,
+            _wrap(_rad(f[8])),
+            f[9],
+            var,
         )
 
     def _zda(self, f: list[str], t_rx: float):
@@ -337,8 +365,16 @@ class NmeaParser(LineParser):
         if len(f) < 9:
             raise ValueError("GST needs 8 fields")
         return NmeaGST(
-            t_rx, parse_utc(f[1]), f[0][:2], fnum(f[2]), fnum(f[3]), fnum(f[4]),
-            _rad(f[5]), fnum(f[6]), fnum(f[7]), fnum(f[8]),
+            t_rx,
+            parse_utc(f[1]),
+            f[0][:2],
+            fnum(f[2]),
+            fnum(f[3]),
+            fnum(f[4]),
+            _rad(f[5]),
+            fnum(f[6]),
+            fnum(f[7]),
+            fnum(f[8]),
         )
 
     def _pashr(self, f: list[str], t_rx: float):
@@ -347,32 +383,79 @@ class NmeaParser(LineParser):
                 if len(f) < 8:
                     raise ValueError("PASHR,ATT needs 7 fields")
                 return NmeaPashrAtt(
-                    t_rx, fnum(f[2]), _rad(f[3]), _rad(f[4]), _rad(f[5]), fnum(f[6]), fnum(f[7]), inum(f[8]) if len(f) > 8 else -1,
+                    t_rx,
+                    fnum(f[2]),
+                    _rad(f[3]),
+                    _rad(f[4]),
+                    _rad(f[5]),
+                    fnum(f[6]),
+                    fnum(f[7]),
+                    inum(f[8]) if len(f) > 8 else -1,
                 )
             self.counters["unknown_ids"] += 1
             return None
         if len(f) < 11:
             raise ValueError("PASHR needs 10 fields")
         return NmeaPASHR(
-            t_rx, parse_utc(f[1]), _rad(f[2]), f[3] == "T", _rad(f[4]), _rad(f[5]), fnum(f[6]),
-            _rad(f[7]), _rad(f[8]), _rad(f[9]), inum(f[10]), inum(f[11]) if len(f) > 11 else -1,
+            t_rx,
+            parse_utc(f[1]),
+            _rad(f[2]),
+            f[3] == "T",
+            _rad(f[4]),
+            _rad(f[5]),
+            fnum(f[6]),
+            _rad(f[7]),
+            _rad(f[8]),
+            _rad(f[9]),
+            inum(f[10]),
+            inum(f[11]) if len(f) > 11 else -1,
         )
 
 
 # Physical ranges of the decoded values (wind_node.physics.limits): out of range -> NaN, counted.
-range_checks(NmeaGGA, {"lat": "lat", "lon": "lon", "alt": "alt", "alt_msl": "alt", "undulation": "geoid_separation",
-                       "hdop": "dop"})
+range_checks(
+    NmeaGGA,
+    {
+        "lat": "lat",
+        "lon": "lon",
+        "alt": "alt",
+        "alt_msl": "alt",
+        "undulation": "geoid_separation",
+        "hdop": "dop",
+    },
+)
 range_checks(NmeaRMC, {"lat": "lat", "lon": "lon", "speed": "speed", "course": "course", "magvar": "heading"})
 range_checks(NmeaVTG, {"course": "course", "course_mag": "course", "speed": "speed"})
 range_checks(NmeaHDT, {"heading": "heading"})
 range_checks(NmeaHDG, {"heading_sensor": "heading", "deviation": "heading", "variation": "heading"})
-range_checks(NmeaGST, {"rms": "sigma_length", "semi_major": "sigma_length", "semi_minor": "sigma_length",
-                       "orientation": "course", "lat_sigma": "sigma_length", "lon_sigma": "sigma_length",
-                       "alt_sigma": "sigma_length"})
-range_checks(NmeaPASHR, {"heading": "heading", "roll": "roll", "pitch": "pitch", "heave": "heave",
-                         "roll_sigma": "sigma_angle", "pitch_sigma": "sigma_angle", "heading_sigma": "sigma_angle"})
-range_checks(NmeaPashrAtt, {"heading": "heading", "pitch": "pitch", "roll": "roll", "mrms": "sigma_length",
-                            "brms": "sigma_length"})
+range_checks(
+    NmeaGST,
+    {
+        "rms": "sigma_length",
+        "semi_major": "sigma_length",
+        "semi_minor": "sigma_length",
+        "orientation": "course",
+        "lat_sigma": "sigma_length",
+        "lon_sigma": "sigma_length",
+        "alt_sigma": "sigma_length",
+    },
+)
+range_checks(
+    NmeaPASHR,
+    {
+        "heading": "heading",
+        "roll": "roll",
+        "pitch": "pitch",
+        "heave": "heave",
+        "roll_sigma": "sigma_angle",
+        "pitch_sigma": "sigma_angle",
+        "heading_sigma": "sigma_angle",
+    },
+)
+range_checks(
+    NmeaPashrAtt,
+    {"heading": "heading", "pitch": "pitch", "roll": "roll", "mrms": "sigma_length", "brms": "sigma_length"},
+)
 
 
 # -- encoders ----------------------------------------------------------------------------
@@ -406,27 +489,62 @@ def _deg(x: float, decimals: int) -> str:
 
 
 def encode_gga(
-    t_sample: float, lat: float, lon: float, alt: float, undulation: float = 0.0, quality: int = 1,
-    n_sat: int = 10, hdop: float = 1.0, age: float = NAN, station: str = "", talker: str = "GP",
+    t_sample: float,
+    lat: float,
+    lon: float,
+    alt: float,
+    undulation: float = 0.0,
+    quality: int = 1,
+    n_sat: int = 10,
+    hdop: float = 1.0,
+    age: float = NAN,
+    station: str = "",
+    talker: str = "GP",
     latlon_decimals: int = 8,
 ) -> bytes:
     """GGA sentence; ``alt`` ellipsoidal (m), written as MSL = alt - undulation."""
     la, ns = _fmt_latlon(lat, 2, "NS", latlon_decimals)
     lo, ew = _fmt_latlon(lon, 3, "EW", latlon_decimals)
-    body = ",".join([
-        f"{talker}GGA", fmt_utc(t_sample), la, ns, lo, ew, str(int(quality)), f"{int(n_sat):02d}",
-        fmt_num(hdop, 1), fmt_num(alt - undulation, 3), "M", fmt_num(undulation, 3), "M",
-        fmt_num(age, 1), station,
-    ])
+    body = ",".join(
+        [
+            f"{talker}GGA",
+            fmt_utc(t_sample),
+            la,
+            ns,
+            lo,
+            ew,
+            str(int(quality)),
+            f"{int(n_sat):02d}",
+            fmt_num(hdop, 1),
+            fmt_num(alt - undulation, 3),
+            "M",
+            fmt_num(undulation, 3),
+            "M",
+            fmt_num(age, 1),
+            station,
+        ]
+    )
     return nmea_wrap(body)
 
 
-def encode_vtg(course: float, speed: float, course_mag: float = NAN, mode: str = "A", talker: str = "GP") -> bytes:
+def encode_vtg(
+    course: float, speed: float, course_mag: float = NAN, mode: str = "A", talker: str = "GP"
+) -> bytes:
     """VTG sentence: course (rad true), speed (m/s)."""
-    body = ",".join([
-        f"{talker}VTG", _deg(course % (2 * math.pi), 2), "T", _deg(course_mag, 2), "M",
-        fmt_num(speed / KNOT, 3), "N", fmt_num(speed * 3.6, 3), "K", mode,
-    ])
+    body = ",".join(
+        [
+            f"{talker}VTG",
+            _deg(course % (2 * math.pi), 2),
+            "T",
+            _deg(course_mag, 2),
+            "M",
+            fmt_num(speed / KNOT, 3),
+            "N",
+            fmt_num(speed * 3.6, 3),
+            "K",
+            mode,
+        ]
+    )
     return nmea_wrap(body)
 
 
@@ -435,9 +553,12 @@ def encode_hdt(heading: float, talker: str = "GP") -> bytes:
     return nmea_wrap(f"{talker}HDT,{_deg(heading % (2 * math.pi), 2)},T")
 
 
-def encode_hdg(heading_sensor: float, deviation: float = NAN, variation: float = NAN, talker: str = "HC") -> bytes:
+def encode_hdg(
+    heading_sensor: float, deviation: float = NAN, variation: float = NAN, talker: str = "HC"
+) -> bytes:
     """HDG sentence: magnetic sensor heading, deviation and variation (rad, east positive; NaN
     = empty field), 0.1 deg resolution."""
+
     def ew(x: float) -> tuple[str, str]:
         return ("", "") if x != x else (f"{abs(math.degrees(x)):.1f}", "E" if x >= 0 else "W")
 
@@ -447,29 +568,61 @@ def encode_hdg(heading_sensor: float, deviation: float = NAN, variation: float =
 
 
 def encode_gst(
-    t_sample: float, rms: float, semi_major: float, semi_minor: float, orientation: float,
-    lat_sigma: float, lon_sigma: float, alt_sigma: float, talker: str = "GP",
+    t_sample: float,
+    rms: float,
+    semi_major: float,
+    semi_minor: float,
+    orientation: float,
+    lat_sigma: float,
+    lon_sigma: float,
+    alt_sigma: float,
+    talker: str = "GP",
 ) -> bytes:
     """GST sentence (sigmas m, orientation rad)."""
-    body = ",".join([
-        f"{talker}GST", fmt_utc(t_sample), fmt_num(rms, 3), fmt_num(semi_major, 3), fmt_num(semi_minor, 3),
-        _deg(orientation, 2), fmt_num(lat_sigma, 3), fmt_num(lon_sigma, 3), fmt_num(alt_sigma, 3),
-    ])
+    body = ",".join(
+        [
+            f"{talker}GST",
+            fmt_utc(t_sample),
+            fmt_num(rms, 3),
+            fmt_num(semi_major, 3),
+            fmt_num(semi_minor, 3),
+            _deg(orientation, 2),
+            fmt_num(lat_sigma, 3),
+            fmt_num(lon_sigma, 3),
+            fmt_num(alt_sigma, 3),
+        ]
+    )
     return nmea_wrap(body)
 
 
 def encode_pashr(
-    t_sample: float, heading: float, roll: float, pitch: float, heave: float = 0.0,
-    roll_sigma: float = NAN, pitch_sigma: float = NAN, heading_sigma: float = NAN,
-    gnss_quality: int = 1, ins_status: int | None = 1,
+    t_sample: float,
+    heading: float,
+    roll: float,
+    pitch: float,
+    heave: float = 0.0,
+    roll_sigma: float = NAN,
+    pitch_sigma: float = NAN,
+    heading_sigma: float = NAN,
+    gnss_quality: int = 1,
+    ins_status: int | None = 1,
 ) -> bytes:
     """PASHR (NovAtel form): angles rad (0.01 deg), sigmas rad (0.001 deg), heave m."""
+
     def sgn(x: float, d: int) -> str:
         return "" if x != x else f"{math.degrees(x):+.{d}f}"
 
     fields = [
-        "PASHR", fmt_utc(t_sample, 3), _deg(heading % (2 * math.pi), 2), "T", sgn(roll, 2), sgn(pitch, 2),
-        "" if heave != heave else f"{heave:+.2f}", _deg(roll_sigma, 3), _deg(pitch_sigma, 3), _deg(heading_sigma, 3),
+        "PASHR",
+        fmt_utc(t_sample, 3),
+        _deg(heading % (2 * math.pi), 2),
+        "T",
+        sgn(roll, 2),
+        sgn(pitch, 2),
+        "" if heave != heave else f"{heave:+.2f}",
+        _deg(roll_sigma, 3),
+        _deg(pitch_sigma, 3),
+        _deg(heading_sigma, 3),
         str(int(gnss_quality)),
     ]
     if ins_status is not None:

@@ -28,8 +28,8 @@ import zlib
 from typing import NamedTuple
 
 from wind_node.io.parsers.framing import LineParser, OutOfRange, fnum, range_checks
-from wind_node.physics.limits import value_in_range
 from wind_node.io.parsers.stamping import GPS_WEEK_S, SampleClock
+from wind_node.physics.limits import value_in_range
 
 __all__ = ["NovatelParser", "NovatelINSPVA", "NovatelRawImu", "novatel_crc32", "encode_inspvasa"]
 
@@ -109,8 +109,19 @@ class NovatelParser(LineParser):
             return None
         week = _week(f[1])
         return NovatelINSPVA(
-            t_rx, fnum(f[2]), week, fnum(f[3]), fnum(f[4]), fnum(f[5]), fnum(f[6]), fnum(f[7]), fnum(f[8]),
-            fnum(f[9]) * _RAD, fnum(f[10]) * _RAD, fnum(f[11]) * _RAD, f[12],
+            t_rx,
+            fnum(f[2]),
+            week,
+            fnum(f[3]),
+            fnum(f[4]),
+            fnum(f[5]),
+            fnum(f[6]),
+            fnum(f[7]),
+            fnum(f[8]),
+            fnum(f[9]) * _RAD,
+            fnum(f[10]) * _RAD,
+            fnum(f[11]) * _RAD,
+            f[12],
         )
 
     def _rawimu(self, f: list, t_rx: float):
@@ -118,7 +129,12 @@ class NovatelParser(LineParser):
             self.counters["length_errors"] += 1
             return None
         return NovatelRawImu(
-            t_rx, fnum(f[2]), _week(f[1]), int(f[3], 16), tuple(int(x) for x in f[4:7]), tuple(int(x) for x in f[7:10]),
+            t_rx,
+            fnum(f[2]),
+            _week(f[1]),
+            int(f[3], 16),
+            tuple(int(x) for x in f[4:7]),
+            tuple(int(x) for x in f[7:10]),
         )
 
 
@@ -129,13 +145,35 @@ def _week(s: str) -> int:
     return w
 
 
-range_checks(NovatelINSPVA, {"lat": "lat", "lon": "lon", "height": "alt", "v_n": "v_n", "v_e": "v_e",
-                             "v_u": "v_d", "roll": "roll", "pitch": "pitch", "azimuth": "heading"})
+range_checks(
+    NovatelINSPVA,
+    {
+        "lat": "lat",
+        "lon": "lon",
+        "height": "alt",
+        "v_n": "v_n",
+        "v_e": "v_e",
+        "v_u": "v_d",
+        "roll": "roll",
+        "pitch": "pitch",
+        "azimuth": "heading",
+    },
+)
 
 
 def encode_inspvasa(
-    week: int, t_sample: float, lat: float, lon: float, height: float, v_n: float, v_e: float, v_u: float,
-    roll: float, pitch: float, azimuth: float, status: str = "INS_SOLUTION_GOOD",
+    week: int,
+    t_sample: float,
+    lat: float,
+    lon: float,
+    height: float,
+    v_n: float,
+    v_e: float,
+    v_u: float,
+    roll: float,
+    pitch: float,
+    azimuth: float,
+    status: str = "INS_SOLUTION_GOOD",
 ) -> bytes:
     """``%INSPVASA`` short-header log from SI values (units of :class:`NovatelINSPVA`).
     Resolution: 1 ms header time, 1e-9 s body time, 1e-11 deg, 0.1 mm, 1e-9 deg."""

@@ -9,10 +9,11 @@ consumer fell behind) goes at once: the schedule stays anchored at the pass's st
 replay catches up instead of drifting. An item stamped before its predecessor (a clock step in
 a capture) is due at once too.
 """
+
 from __future__ import annotations
 
 import time
-from typing import Callable
+from collections.abc import Callable
 
 NS = 1_000_000_000
 
@@ -24,8 +25,13 @@ class Pacer:
     ``threading.Event.wait``); it may also raise. ``clock()`` is monotonic seconds.
     """
 
-    def __init__(self, rate: float, unit: float = NS, clock: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], object] = time.sleep) -> None:
+    def __init__(
+        self,
+        rate: float,
+        unit: float = NS,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], object] = time.sleep,
+    ) -> None:
         if not rate >= 0:  # also NaN
             raise ValueError(f'replay rate must be >= 0 (0 = as fast as possible), got {rate}')
         self.rate = float(rate)

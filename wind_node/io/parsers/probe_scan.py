@@ -83,7 +83,13 @@ class ProbeScanParser(LineParser):
         if not 0 <= seq < SEQ_MODULUS:
             raise ValueError(f"seq {seq} out of range")
         rec_vals = (
-            fnum(f[2]), fnum(f[3]), fnum(f[4]), fnum(f[5]), fnum(f[6]), fnum(f[7]) + 273.15, fnum(f[8]),
+            fnum(f[2]),
+            fnum(f[3]),
+            fnum(f[4]),
+            fnum(f[5]),
+            fnum(f[6]),
+            fnum(f[7]) + 273.15,
+            fnum(f[8]),
         )
         last = self._last_seq
         self._last_seq = seq
@@ -99,8 +105,17 @@ class ProbeScanParser(LineParser):
         return PScan(t_rx, t, seq, p, q, da, db, T, rh, gap)
 
 
-range_checks(PScan, {"p_si": "p_si", "q_ci": "q_ci", "dp_alpha": "dp_alpha", "dp_beta": "dp_beta",
-                     "T_total": "T_total", "rh": "rh"})
+range_checks(
+    PScan,
+    {
+        "p_si": "p_si",
+        "q_ci": "q_ci",
+        "dp_alpha": "dp_alpha",
+        "dp_beta": "dp_beta",
+        "T_total": "T_total",
+        "rh": "rh",
+    },
+)
 
 
 def scan_record(t_ns: list, records: list, temperature: bool = True, humidity: bool = True) -> dict:
@@ -123,13 +138,28 @@ def scan_record(t_ns: list, records: list, temperature: bool = True, humidity: b
 
 
 def encode_pscan(
-    seq: int, t_sample: float, p_si: float, q_ci: float, dp_alpha: float, dp_beta: float,
-    T_total: float, rh: float,
+    seq: int,
+    t_sample: float,
+    p_si: float,
+    q_ci: float,
+    dp_alpha: float,
+    dp_beta: float,
+    T_total: float,
+    rh: float,
 ) -> bytes:
     """``$PSCAN`` line from SI values (T_total in K; written in degC). ``seq`` is
     taken modulo 65536. Resolution: 1 µs, 0.01 Pa (p_si), 0.001 Pa, 0.001 K, 1e-4."""
-    body = ",".join([
-        "PSCAN", str(int(seq) % SEQ_MODULUS), fmt_num(t_sample, 6), fmt_num(p_si, 2), fmt_num(q_ci, 3),
-        fmt_num(dp_alpha, 3), fmt_num(dp_beta, 3), fmt_num(T_total - 273.15, 3), fmt_num(rh, 4),
-    ])
+    body = ",".join(
+        [
+            "PSCAN",
+            str(int(seq) % SEQ_MODULUS),
+            fmt_num(t_sample, 6),
+            fmt_num(p_si, 2),
+            fmt_num(q_ci, 3),
+            fmt_num(dp_alpha, 3),
+            fmt_num(dp_beta, 3),
+            fmt_num(T_total - 273.15, 3),
+            fmt_num(rh, 4),
+        ]
+    )
     return nmea_wrap(body)

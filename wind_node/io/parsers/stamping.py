@@ -55,7 +55,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from typing import Iterable
+from collections.abc import Iterable
 
 from wind_node.physics.limits import LIMITS
 
@@ -100,8 +100,14 @@ class SampleClock:
         # Sentences of one device may come slightly out of order (GGA after a
         # later PASHR): only a step back beyond the jump threshold is a jump.
         self.back_tolerance_s = self.jump_threshold_s if back_tolerance_s is None else float(back_tolerance_s)
-        self.counters = {"clock_wraps": 0, "clock_jumps": 0, "stamped": 0, "unstamped": 0,
-                         "bad_sample_time": 0, "clock_outliers": 0}
+        self.counters = {
+            "clock_wraps": 0,
+            "clock_jumps": 0,
+            "stamped": 0,
+            "unstamped": 0,
+            "bad_sample_time": 0,
+            "clock_outliers": 0,
+        }
         self._t_hi = _T_HI if wrap_s is None else min(_T_HI, self.wrap_s + 1.0)
         self.reset()
 
@@ -203,7 +209,8 @@ class SampleClock:
             s += e * wrap
         r = (t_rx - s) - win[0][1]
         if -self.jump_threshold_s <= r <= self.jump_threshold_s + self.resolution_s and (
-                last_s is None or s - last_s >= -self.back_tolerance_s):
+            last_s is None or s - last_s >= -self.back_tolerance_s
+        ):
             self._win = deque(win)
             self._last_raw, self._epoch, self._last_s = last_raw, epoch, last_s
             self.counters["clock_wraps"] = wraps

@@ -26,9 +26,18 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from wind_node.io.parsers.framing import LineParser, OutOfRange, crc16_xmodem, fmt_num, fnum, nmea_wrap, range_checks, xor8
-from wind_node.physics.limits import value_in_range
+from wind_node.io.parsers.framing import (
+    LineParser,
+    OutOfRange,
+    crc16_xmodem,
+    fmt_num,
+    fnum,
+    nmea_wrap,
+    range_checks,
+    xor8,
+)
 from wind_node.io.parsers.stamping import GPS_WEEK_S, SampleClock
+from wind_node.physics.limits import value_in_range
 
 __all__ = ["VectorNavParser", "VnINS", "VnYMR", "VnReply", "encode_vnins", "encode_vnymr", "GAUSS"]
 
@@ -97,7 +106,9 @@ class VectorNavParser(LineParser):
     max_len = 256
     decoders = {"VNINS": "_ins", "VNYMR": "_ymr", "VNRRG": "_reply", "VNWRG": "_reply", "VNERR": "_reply"}
 
-    def __init__(self, max_len: int | None = None, accept_unchecked: bool = False, emit_replies: bool = False) -> None:
+    def __init__(
+        self, max_len: int | None = None, accept_unchecked: bool = False, emit_replies: bool = False
+    ) -> None:
         super().__init__(max_len)
         self.accept_unchecked = bool(accept_unchecked)
         self.emit_replies = bool(emit_replies)
@@ -136,9 +147,23 @@ class VectorNavParser(LineParser):
         except ValueError:
             status = -1
         return VnINS(
-            t_rx, fnum(f[1]), week, raw, status, _rad(f[4]), _rad(f[5]), _rad(f[6]),
-            fnum(f[7]), fnum(f[8]), fnum(f[9]), fnum(f[10]), fnum(f[11]), fnum(f[12]),
-            _rad(f[13]), fnum(f[14]), fnum(f[15]),
+            t_rx,
+            fnum(f[1]),
+            week,
+            raw,
+            status,
+            _rad(f[4]),
+            _rad(f[5]),
+            _rad(f[6]),
+            fnum(f[7]),
+            fnum(f[8]),
+            fnum(f[9]),
+            fnum(f[10]),
+            fnum(f[11]),
+            fnum(f[12]),
+            _rad(f[13]),
+            fnum(f[14]),
+            fnum(f[15]),
         )
 
     def _ymr(self, f: list[str], t_rx: float):
@@ -146,9 +171,20 @@ class VectorNavParser(LineParser):
             self.counters["length_errors"] += 1
             return None
         return VnYMR(
-            t_rx, math.nan, _rad(f[1]), _rad(f[2]), _rad(f[3]),
-            fnum(f[4]) * GAUSS, fnum(f[5]) * GAUSS, fnum(f[6]) * GAUSS,
-            fnum(f[7]), fnum(f[8]), fnum(f[9]), fnum(f[10]), fnum(f[11]), fnum(f[12]),
+            t_rx,
+            math.nan,
+            _rad(f[1]),
+            _rad(f[2]),
+            _rad(f[3]),
+            fnum(f[4]) * GAUSS,
+            fnum(f[5]) * GAUSS,
+            fnum(f[6]) * GAUSS,
+            fnum(f[7]),
+            fnum(f[8]),
+            fnum(f[9]),
+            fnum(f[10]),
+            fnum(f[11]),
+            fnum(f[12]),
         )
 
     def _reply(self, f: list[str], t_rx: float):
@@ -156,11 +192,40 @@ class VectorNavParser(LineParser):
         return VnReply(t_rx, f[0][2:], tuple(f[1:])) if self.emit_replies else None
 
 
-range_checks(VnINS, {"yaw": "heading", "pitch": "pitch", "roll": "roll", "lat": "lat", "lon": "lon", "alt": "alt",
-                     "v_n": "v_n", "v_e": "v_e", "v_d": "v_d", "att_unc": "sigma_angle", "pos_unc": "sigma_length",
-                     "vel_unc": "sigma_velocity"})
-range_checks(VnYMR, {"yaw": "heading", "pitch": "pitch", "roll": "roll", "mag_x": "mag", "mag_y": "mag", "mag_z": "mag",
-                     "a_x": "accel", "a_y": "accel", "a_z": "accel", "p": "p", "q": "q", "r": "r"})
+range_checks(
+    VnINS,
+    {
+        "yaw": "heading",
+        "pitch": "pitch",
+        "roll": "roll",
+        "lat": "lat",
+        "lon": "lon",
+        "alt": "alt",
+        "v_n": "v_n",
+        "v_e": "v_e",
+        "v_d": "v_d",
+        "att_unc": "sigma_angle",
+        "pos_unc": "sigma_length",
+        "vel_unc": "sigma_velocity",
+    },
+)
+range_checks(
+    VnYMR,
+    {
+        "yaw": "heading",
+        "pitch": "pitch",
+        "roll": "roll",
+        "mag_x": "mag",
+        "mag_y": "mag",
+        "mag_z": "mag",
+        "a_x": "accel",
+        "a_y": "accel",
+        "a_z": "accel",
+        "p": "p",
+        "q": "q",
+        "r": "r",
+    },
+)
 
 
 # -- encoders ----------------------------------------------------------------------------
@@ -181,32 +246,80 @@ def _sd(x: float, width: int, decimals: int) -> str:
 
 
 def encode_vnins(
-    t_sample: float, week: int, status: int, yaw: float, pitch: float, roll: float,
-    lat: float, lon: float, alt: float, v_n: float, v_e: float, v_d: float,
-    att_unc: float = 0.0, pos_unc: float = 0.0, vel_unc: float = 0.0, crc16: bool = False,
+    t_sample: float,
+    week: int,
+    status: int,
+    yaw: float,
+    pitch: float,
+    roll: float,
+    lat: float,
+    lon: float,
+    alt: float,
+    v_n: float,
+    v_e: float,
+    v_d: float,
+    att_unc: float = 0.0,
+    pos_unc: float = 0.0,
+    vel_unc: float = 0.0,
+    crc16: bool = False,
 ) -> bytes:
     """$VNINS sentence from SI values (units as :class:`VnINS`); status as 4 hex digits.
     Resolution: tow 1 µs, angles 0.001 deg, lat/lon 1e-8 deg, alt/vel 1 mm(/s)."""
-    body = ",".join([
-        "VNINS", fmt_num(t_sample, 6), str(int(week)), f"{int(status) & 0xFFFF:04X}",
-        _sd(yaw, 7, 3), _sd(pitch, 7, 3), _sd(roll, 7, 3),
-        _s(lat, 11, 8), _s(lon, 12, 8), _s(alt, 9, 3),
-        _s(v_n, 7, 3), _s(v_e, 7, 3), _s(v_d, 7, 3),
-        _u(math.degrees(att_unc), 1), _u(pos_unc, 1), _u(vel_unc, 2),
-    ])
+    body = ",".join(
+        [
+            "VNINS",
+            fmt_num(t_sample, 6),
+            str(int(week)),
+            f"{int(status) & 0xFFFF:04X}",
+            _sd(yaw, 7, 3),
+            _sd(pitch, 7, 3),
+            _sd(roll, 7, 3),
+            _s(lat, 11, 8),
+            _s(lon, 12, 8),
+            _s(alt, 9, 3),
+            _s(v_n, 7, 3),
+            _s(v_e, 7, 3),
+            _s(v_d, 7, 3),
+            _u(math.degrees(att_unc), 1),
+            _u(pos_unc, 1),
+            _u(vel_unc, 2),
+        ]
+    )
     return nmea_wrap(body, crc16=crc16)
 
 
 def encode_vnymr(
-    yaw: float, pitch: float, roll: float, mag_x: float, mag_y: float, mag_z: float,
-    a_x: float, a_y: float, a_z: float, p: float, q: float, r: float, crc16: bool = False,
+    yaw: float,
+    pitch: float,
+    roll: float,
+    mag_x: float,
+    mag_y: float,
+    mag_z: float,
+    a_x: float,
+    a_y: float,
+    a_z: float,
+    p: float,
+    q: float,
+    r: float,
+    crc16: bool = False,
 ) -> bytes:
     """$VNYMR sentence from SI values (units as :class:`VnYMR`). Resolution: angles
     0.001 deg, mag 1e-4 G, acc 1e-3 m/s², rates 1e-6 rad/s."""
-    body = ",".join([
-        "VNYMR", _sd(yaw, 7, 3), _sd(pitch, 7, 3), _sd(roll, 7, 3),
-        _s(mag_x / GAUSS, 7, 4), _s(mag_y / GAUSS, 7, 4), _s(mag_z / GAUSS, 7, 4),
-        _s(a_x, 6, 3), _s(a_y, 6, 3), _s(a_z, 6, 3),
-        _s(p, 9, 6), _s(q, 9, 6), _s(r, 9, 6),
-    ])
+    body = ",".join(
+        [
+            "VNYMR",
+            _sd(yaw, 7, 3),
+            _sd(pitch, 7, 3),
+            _sd(roll, 7, 3),
+            _s(mag_x / GAUSS, 7, 4),
+            _s(mag_y / GAUSS, 7, 4),
+            _s(mag_z / GAUSS, 7, 4),
+            _s(a_x, 6, 3),
+            _s(a_y, 6, 3),
+            _s(a_z, 6, 3),
+            _s(p, 9, 6),
+            _s(q, 9, 6),
+            _s(r, 9, 6),
+        ]
+    )
     return nmea_wrap(body, crc16=crc16)

@@ -16,7 +16,7 @@ from wind_node.physics.constants import ISA_T0_K as _T0
 from wind_node.physics.constants import ISA_T11_K as _T11
 from wind_node.physics.constants import R_DRY as _R  # ICAO's 287.05287: < 0.1 m below 20 km
 
-_FT = 0.3048            # m per ft
+_FT = 0.3048  # m per ft
 
 
 def finite(x: object) -> float | None:
@@ -41,17 +41,24 @@ def wind_direction_from_deg(u: float, v: float) -> float:
     return float(wind.wind_direction_from_deg(u, v))
 
 
-def wind_uncertainty(u: float, v: float, cov_uu: float, cov_vv: float, cov_ww: float,
-                     cov_uv: float) -> dict[str, float]:
+def wind_uncertainty(
+    u: float, v: float, cov_uu: float, cov_vv: float, cov_ww: float, cov_uv: float
+) -> dict[str, float]:
     """1-sigma of u, v, w (m/s), of the speed (m/s) and direction (deg), first-order.
 
     Covariances in m²/s² (rows 0–2 of /wind); a negative or NaN variance means unknown → NaN.
     """
+
     def sd(var):
         return math.sqrt(var) if math.isfinite(var) and var >= 0.0 else math.nan
 
-    out = {'sigma_u': sd(cov_uu), 'sigma_v': sd(cov_vv), 'sigma_w': sd(cov_ww),
-           'sigma_speed': math.nan, 'sigma_dir_deg': math.nan}
+    out = {
+        'sigma_u': sd(cov_uu),
+        'sigma_v': sd(cov_vv),
+        'sigma_w': sd(cov_ww),
+        'sigma_speed': math.nan,
+        'sigma_dir_deg': math.nan,
+    }
     s2 = u * u + v * v
     if not (math.isfinite(s2) and s2 > 0.0) or math.isnan(out['sigma_u'] + out['sigma_v']):
         return out
@@ -80,7 +87,7 @@ def pressure_altitude_ft(p_pa: float) -> float:
 
 
 _KNOT = 1852.0 / 3600.0  # m/s per knot
-_A0 = math.sqrt(airdata.KAPPA_DRY * airdata.R_DRY * _T0)   # ISA sea-level speed of sound, m/s
+_A0 = math.sqrt(airdata.KAPPA_DRY * airdata.R_DRY * _T0)  # ISA sea-level speed of sound, m/s
 
 
 def indicated_airspeed_kn(q_c_pa: float) -> float:
@@ -115,16 +122,20 @@ def sun_position(t: float) -> tuple[float, float, float]:
     T = (jd - 2451545.0) / 36525.0
     L0 = 280.46646 + T * (36000.76983 + 0.0003032 * T)
     M = math.radians(357.52911 + T * (35999.05029 - 0.0001537 * T))
-    C = (math.sin(M) * (1.914602 - T * (0.004817 + 0.000014 * T))
-         + math.sin(2 * M) * (0.019993 - 0.000101 * T) + math.sin(3 * M) * 0.000289)
+    C = (
+        math.sin(M) * (1.914602 - T * (0.004817 + 0.000014 * T))
+        + math.sin(2 * M) * (0.019993 - 0.000101 * T)
+        + math.sin(3 * M) * 0.000289
+    )
     omega = math.radians(125.04 - 1934.136 * T)
     lam = math.radians(L0 + C - 0.00569 - 0.00478 * math.sin(omega))
     eps0 = 23.0 + (26.0 + (21.448 - T * (46.8150 + T * (0.00059 - 0.001813 * T))) / 60.0) / 60.0
     eps = math.radians(eps0 + 0.00256 * math.cos(omega))
     dec = math.degrees(math.asin(math.sin(eps) * math.sin(lam)))
     ra = math.degrees(math.atan2(math.cos(eps) * math.sin(lam), math.cos(lam))) % 360.0
-    gmst = (280.46061837 + 360.98564736629 * (jd - 2451545.0) + 0.000387933 * T * T
-            - T ** 3 / 38710000.0) % 360.0
+    gmst = (
+        280.46061837 + 360.98564736629 * (jd - 2451545.0) + 0.000387933 * T * T - T**3 / 38710000.0
+    ) % 360.0
     return dec, ra, gmst
 
 
@@ -135,11 +146,17 @@ def solar_zenith_azimuth(t: float, lat: float, lon: float) -> tuple[float, float
     if not (math.isfinite(t) and math.isfinite(lat) and math.isfinite(lon)):
         return math.nan, math.nan
     dec, ra, gmst = sun_position(t)
-    h = math.radians(gmst + lon - ra)          # local hour angle, + west of the meridian
+    h = math.radians(gmst + lon - ra)  # local hour angle, + west of the meridian
     phi, d = math.radians(lat), math.radians(dec)
     cos_z = math.sin(phi) * math.sin(d) + math.cos(phi) * math.cos(d) * math.cos(h)
     zen = math.degrees(math.acos(max(-1.0, min(1.0, cos_z))))
-    az = math.degrees(math.atan2(-math.cos(d) * math.sin(h),
-                                 math.sin(d) * math.cos(phi) - math.cos(d) * math.cos(h)
-                                 * math.sin(phi))) % 360.0
+    az = (
+        math.degrees(
+            math.atan2(
+                -math.cos(d) * math.sin(h),
+                math.sin(d) * math.cos(phi) - math.cos(d) * math.cos(h) * math.sin(phi),
+            )
+        )
+        % 360.0
+    )
     return zen, (0.0 if az >= 360.0 else az)

@@ -32,26 +32,32 @@ def ros2_schema(msgtype: str) -> foxglove.Schema:
 class FoxgloveBridge:
     """One Foxglove server on its own foxglove.Context (several may run in one process)."""
 
-    def __init__(self, topics: dict[str, str], host: str = '127.0.0.1', port: int = 8765,
-                 name: str = 'windcomp', max_clients: int = 16) -> None:
+    def __init__(
+        self,
+        topics: dict[str, str],
+        host: str = '127.0.0.1',
+        port: int = 8765,
+        name: str = 'windcomp',
+        max_clients: int = 16,
+    ) -> None:
         self.context = foxglove.Context()
         self.channels: dict[str, foxglove.Channel] = {}
         for topic, msgtype in topics.items():
             try:
                 schema = ros2_schema(msgtype)
             except Exception as exc:  # noqa: BLE001
-                raise ValueError(f'foxglove: unknown ROS 2 type {msgtype!r} for {topic}: '
-                                 f'{exc}') from None
-            self.channels[topic] = foxglove.Channel(topic, message_encoding='cdr',
-                                                    schema=schema, context=self.context)
+                raise ValueError(f'foxglove: unknown ROS 2 type {msgtype!r} for {topic}: ' f'{exc}') from None
+            self.channels[topic] = foxglove.Channel(
+                topic, message_encoding='cdr', schema=schema, context=self.context
+            )
         try:
-            self.server = foxglove.start_server(name=name, host='127.0.0.1', port=0,
-                                                context=self.context)
+            self.server = foxglove.start_server(name=name, host='127.0.0.1', port=0, context=self.context)
         except Exception as exc:  # noqa: BLE001 — the SDK raises RuntimeError on bind errors
             raise ValueError(f'foxglove: cannot start the server: {exc}') from None
         try:
-            self.front = FoxgloveFront(host, port, self.server.port,
-                                       {'ROS_DISTRO': ROS_DISTRO}, max_clients=max_clients).start()
+            self.front = FoxgloveFront(
+                host, port, self.server.port, {'ROS_DISTRO': ROS_DISTRO}, max_clients=max_clients
+            ).start()
         except OSError as exc:
             self.server.stop()
             raise ValueError(f'foxglove: cannot start the server on {host}:{port}: {exc}') from None

@@ -27,8 +27,8 @@ import threading
 
 _log = logging.getLogger(__name__)
 
-_HEAD_MAX = 16384          # bytes of an HTTP handshake head
-_SEND_TIMEOUT_S = 10.0     # a viewer that takes nothing for this long is dropped
+_HEAD_MAX = 16384  # bytes of an HTTP handshake head
+_SEND_TIMEOUT_S = 10.0  # a viewer that takes nothing for this long is dropped
 _OP_TEXT, _OP_CLOSE = 0x1, 0x8
 
 
@@ -65,19 +65,21 @@ def parse_frame(buf: bytes | bytearray, pos: int = 0) -> tuple[bool, int, bytes,
     if b1 & 0x80:
         if len(buf) - i < 4:
             return None
-        mask = bytes(buf[i:i + 4])
+        mask = bytes(buf[i : i + 4])
         i += 4
     if len(buf) - i < n:
         return None
-    payload = bytes(buf[i:i + n])
+    payload = bytes(buf[i : i + n])
     if mask is not None and n:
-        payload = bytes(b ^ mask[k & 3] for k, b in enumerate(payload)) if n <= 125 else \
-            _unmask(payload, mask)
+        payload = (
+            bytes(b ^ mask[k & 3] for k, b in enumerate(payload)) if n <= 125 else _unmask(payload, mask)
+        )
     return bool(b0 & 0x80), b0 & 0x0F, payload, i + n
 
 
 def _unmask(payload: bytes, mask: bytes) -> bytes:
     import numpy as np
+
     data = np.frombuffer(payload, np.uint8)
     key = np.resize(np.frombuffer(mask, np.uint8), data.size)
     return (data ^ key).tobytes()
@@ -100,8 +102,16 @@ def _read_head(sock: socket.socket) -> tuple[bytes, bytes]:
 class FoxgloveFront:
     """The public listener; ``backend_port``: the SDK server's port on 127.0.0.1."""
 
-    def __init__(self, host: str, port: int, backend_port: int, metadata: dict[str, str],
-                 max_clients: int = 16, handshake_timeout_s: float = 5.0, backlog: int = 64) -> None:
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        backend_port: int,
+        metadata: dict[str, str],
+        max_clients: int = 16,
+        handshake_timeout_s: float = 5.0,
+        backlog: int = 64,
+    ) -> None:
         self.backend_port = int(backend_port)
         self.metadata = dict(metadata)
         self.max_clients = int(max_clients)
@@ -119,18 +129,17 @@ class FoxgloveFront:
         self._lock = threading.Lock()
         self._clients: set[socket.socket] = set()
         self._stop = threading.Event()
-        self.connections = 0       # handshakes relayed
-        self.refused = 0           # beyond max_clients (HTTP 503)
-        self.dropped = 0           # handshake timeouts, resets, bad heads
-        self.closes_answered = 0   # client close frames answered
-        self._thread = threading.Thread(target=self._accept_loop, name='foxglove-front',
-                                        daemon=True)
+        self.connections = 0  # handshakes relayed
+        self.refused = 0  # beyond max_clients (HTTP 503)
+        self.dropped = 0  # handshake timeouts, resets, bad heads
+        self.closes_answered = 0  # client close frames answered
+        self._thread = threading.Thread(target=self._accept_loop, name='foxglove-front', daemon=True)
 
     @property
     def port(self) -> int:
         return self._lsock.getsockname()[1]
 
-    def start(self) -> 'FoxgloveFront':
+    def start(self) -> FoxgloveFront:
         self._thread.start()
         return self
 
@@ -174,8 +183,9 @@ class FoxgloveFront:
                 self.refused += 1
                 threading.Thread(target=_refuse, args=(conn,), daemon=True).start()
                 continue
-            threading.Thread(target=self._serve, args=(conn,), name='foxglove-front-client',
-                             daemon=True).start()
+            threading.Thread(
+                target=self._serve, args=(conn,), name='foxglove-front-client', daemon=True
+            ).start()
 
     def _serve(self, client: socket.socket) -> None:
         backend = None
@@ -189,7 +199,7 @@ class FoxgloveFront:
             if b' 101 ' not in reply.split(b'\r\n', 1)[0]:
                 if after:
                     client.sendall(after)
-                return                      # the SDK refused it (e.g. subprotocol): relayed
+                return  # the SDK refused it (e.g. subprotocol): relayed
             self.connections += 1
             for s in (client, backend):
                 s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
@@ -213,7 +223,7 @@ class FoxgloveFront:
     def _relay(self, client: socket.socket, backend: socket.socket, down: bytearray) -> bool:
         """Relay until one side closes; True when the close was passed on to the SDK."""
         injected = False
-        up = bytearray()           # client bytes not yet parsed (close detection only)
+        up = bytearray()  # client bytes not yet parsed (close detection only)
         while not self._stop.is_set():
             if not injected and down:
                 got = parse_frame(down)
@@ -231,7 +241,7 @@ class FoxgloveFront:
             r, _, _ = select.select([client, backend], [], [], 0.5)
             if backend in r:
                 data = backend.recv(65536)
-                if not data:                # the SDK closed it: tell the viewer properly
+                if not data:  # the SDK closed it: tell the viewer properly
                     client.sendall(frame(_OP_CLOSE, struct.pack('!H', 1001)))
                     return True
                 if injected:
@@ -273,9 +283,10 @@ def _refuse(conn: socket.socket) -> None:
     body = b'too many Foxglove clients\n'
     try:
         conn.settimeout(2.0)
-        conn.sendall(b'HTTP/1.1 503 Service Unavailable\r\nContent-Type: text/plain\r\n'
-                     b'Content-Length: %d\r\nRetry-After: 5\r\nConnection: close\r\n\r\n%s'
-                     % (len(body), body))
+        conn.sendall(
+            b'HTTP/1.1 503 Service Unavailable\r\nContent-Type: text/plain\r\n'
+            b'Content-Length: %d\r\nRetry-After: 5\r\nConnection: close\r\n\r\n%s' % (len(body), body)
+        )
     except OSError:
         pass
     finally:

@@ -19,7 +19,8 @@ import re
 import socket
 import threading
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 # (IWG1 short name, key of the sample dict or None, printf format). Order is the standard's.
 FIELDS: tuple[tuple[str, str | None, str], ...] = (
@@ -56,7 +57,7 @@ FIELDS: tuple[tuple[str, str | None, str], ...] = (
     ('Sun_Az_AC', None, ''),
 )
 FIELD_NAMES: tuple[str, ...] = tuple(f[0] for f in FIELDS)
-N_FIELDS = 2 + len(FIELDS)   # 'IWG1', time, 31 values = 33
+N_FIELDS = 2 + len(FIELDS)  # 'IWG1', time, 31 values = 33
 # Fields whose range is [0, 360): a value that rounds to 360 is sent as 0.
 _DIRECTIONS = ('True_Hdg', 'Track', 'Wind_Dir', 'Sun_Az_Grd')
 
@@ -65,7 +66,7 @@ _log = logging.getLogger(__name__)
 
 def format_time(t: float) -> str:
     """Epoch seconds (UTC) → the second they fall in, ISO-8601 basic: ``20131001T201000``."""
-    d = _dt.datetime(1970, 1, 1, tzinfo=_dt.timezone.utc) + _dt.timedelta(seconds=math.floor(t))
+    d = _dt.datetime(1970, 1, 1, tzinfo=_dt.UTC) + _dt.timedelta(seconds=math.floor(t))
     return d.strftime('%Y%m%dT%H%M%S')
 
 
@@ -98,13 +99,12 @@ def format_iwg1(sample: dict[str, Any]) -> str:
     for name, key, fmt in FIELDS:
         val = _fmt(fmt, sample.get(key)) if key else ''
         if name in _DIRECTIONS and val and float(val) >= 360.0:
-            val = fmt % 0.0   # 359.9999 rounds to 360.000: the standard's range is [0, 360)
+            val = fmt % 0.0  # 359.9999 rounds to 360.000: the standard's range is [0, 360)
         parts.append(val)
     return ','.join(parts) + '\r\n'
 
 
-_TIME_RE = re.compile(
-    r'^(\d{4})-?(\d{2})-?(\d{2})T(\d{2}):?(\d{2}):?(\d{2})(\.\d+)?(Z|[+-]00:?00)?$')
+_TIME_RE = re.compile(r'^(\d{4})-?(\d{2})-?(\d{2})T(\d{2}):?(\d{2}):?(\d{2})(\.\d+)?(Z|[+-]00:?00)?$')
 
 
 def parse_time(text: str) -> float:
@@ -115,7 +115,7 @@ def parse_time(text: str) -> float:
     y, mo, d, h, mi, s = (int(g) for g in m.groups()[:6])
     frac = float(m.group(7)) if m.group(7) else 0.0
     try:
-        base = _dt.datetime(y, mo, d, h, mi, s, tzinfo=_dt.timezone.utc)
+        base = _dt.datetime(y, mo, d, h, mi, s, tzinfo=_dt.UTC)
     except ValueError as exc:
         raise ValueError(f'IWG1: bad time tag {text!r}: {exc}') from None
     return base.timestamp() + frac
@@ -160,8 +160,13 @@ class IWG1Sender:
     repeating old values.  Socket errors are counted and logged once, never raised.
     """
 
-    def __init__(self, source: Callable[[], dict[str, Any] | None], host: str = '127.0.0.1',
-                 port: int = 31000, rate_hz: float = 1.0) -> None:
+    def __init__(
+        self,
+        source: Callable[[], dict[str, Any] | None],
+        host: str = '127.0.0.1',
+        port: int = 31000,
+        rate_hz: float = 1.0,
+    ) -> None:
         if not rate_hz > 0:
             raise ValueError(f'iwg1 rate must be > 0, got {rate_hz}')
         self._source = source
@@ -181,7 +186,7 @@ class IWG1Sender:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name='iwg1-sender', daemon=True)
 
-    def start(self) -> 'IWG1Sender':
+    def start(self) -> IWG1Sender:
         self._thread.start()
         return self
 
@@ -193,7 +198,7 @@ class IWG1Sender:
             self._format_error()
             return False
         sent = False
-        for sample in (got if isinstance(got, list) else [got]):
+        for sample in got if isinstance(got, list) else [got]:
             sent = self._send(sample) or sent
         return sent
 
@@ -210,7 +215,7 @@ class IWG1Sender:
         except Exception:  # noqa: BLE001 — a bad sample must not stop the feed
             self._format_error()
             return False
-        self.sent += 1          # counted before it can be received (readers of the counter)
+        self.sent += 1  # counted before it can be received (readers of the counter)
         try:
             self._sock.sendto(line.encode('ascii'), self._addr)
         except OSError as exc:

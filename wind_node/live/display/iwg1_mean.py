@@ -19,14 +19,14 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from msgs_adapters.convert import columns_to_streams
-from wind_node.physics import airdata
-
 from wind_node.live.display import compute
+from wind_node.physics import airdata
 
 NS = 1_000_000_000
 # A second is complete SETTLE_S of wall time after the first clock stamp at or past its end came
@@ -60,11 +60,17 @@ def quantities(topic: str, cols: dict) -> dict[str, np.ndarray]:
     from true north; ENU velocities, w and v_u up)."""
     f = lambda k: np.asarray(cols[k], dtype=float)  # noqa: E731
     if topic == '/wind':
-        return {'u': f('twist.twist.linear.x'), 'v': f('twist.twist.linear.y'),
-                'w': f('twist.twist.linear.z')}
+        return {
+            'u': f('twist.twist.linear.x'),
+            'v': f('twist.twist.linear.y'),
+            'w': f('twist.twist.linear.z'),
+        }
     if topic == '/air_data/flow':
-        return {'tas': f('vector.x'), 'alpha_deg': np.degrees(f('vector.y')),
-                'beta_deg': np.degrees(f('vector.z'))}
+        return {
+            'tas': f('vector.x'),
+            'alpha_deg': np.degrees(f('vector.y')),
+            'beta_deg': np.degrees(f('vector.z')),
+        }
     if topic == '/air_data/static_pressure':
         return {'p_s': f('fluid_pressure')}
     if topic == '/air_data/dynamic_pressure':
@@ -79,12 +85,18 @@ def quantities(topic: str, cols: dict) -> dict[str, np.ndarray]:
         return {'rh': s['humidity']['rh']}
     if topic == '/ins/imu':
         a = s['attitude']
-        return {'roll_deg': np.degrees(a['roll']), 'pitch_deg': np.degrees(a['pitch']),
-                'heading_deg': np.degrees(a['heading'])}
+        return {
+            'roll_deg': np.degrees(a['roll']),
+            'pitch_deg': np.degrees(a['pitch']),
+            'heading_deg': np.degrees(a['heading']),
+        }
     if topic == '/ins/velocity':
         v = s['velocity']
-        return {'v_e': np.asarray(v['v_e'], float), 'v_n': np.asarray(v['v_n'], float),
-                'v_u': -np.asarray(v['v_d'], float)}
+        return {
+            'v_e': np.asarray(v['v_e'], float),
+            'v_n': np.asarray(v['v_n'], float),
+            'v_u': -np.asarray(v['v_d'], float),
+        }
     if topic == '/ins/fix':
         x = s['fix']
         return {'lat': x['lat'], 'lon': x['lon'], 'alt_m': x['alt']}
@@ -120,7 +132,7 @@ class _Bin:
             return None
         s = self.sums[name]
         if kind == 'ang':
-            if math.hypot(s[0], s[1]) < 1e-9 * n:   # opposite directions cancel: undefined
+            if math.hypot(s[0], s[1]) < 1e-9 * n:  # opposite directions cancel: undefined
                 return None
             return math.degrees(math.atan2(s[0], s[1]))
         return s / n
@@ -130,8 +142,13 @@ class SecondMeans:
     """Per-topic bins of whole seconds; ``take()`` gives the IWG1 samples of the seconds completed
     since the last call (oldest first)."""
 
-    def __init__(self, hold_s: float = 5.0, keep_s: float = 30.0,
-                 clock: Callable[[], float] = time.monotonic, settle_s: float = SETTLE_S) -> None:
+    def __init__(
+        self,
+        hold_s: float = 5.0,
+        keep_s: float = 30.0,
+        clock: Callable[[], float] = time.monotonic,
+        settle_s: float = SETTLE_S,
+    ) -> None:
         self.hold_s = float(hold_s)
         self.keep_s = float(keep_s)
         self._clock = clock
@@ -140,14 +157,15 @@ class SecondMeans:
         self._advances = {True: deque(maxlen=64), False: deque(maxlen=64)}
         self._bins: dict[str, dict[int, _Bin]] = {t: {} for t in TOPICS}
         self._newest_ns: dict[str, int] = {}
-        self._clock_rx: float | None = None   # when the clock topic last came in (wall)
-        self._sent: int | None = None      # last second handed out
-        self.samples = 0                   # finite-or-not samples taken in
-        self.late = 0                      # samples of a second already handed out
-        self.resets = 0                    # stamps that jumped back (replay restarted)
+        self._clock_rx: float | None = None  # when the clock topic last came in (wall)
+        self._sent: int | None = None  # last second handed out
+        self.samples = 0  # finite-or-not samples taken in
+        self.late = 0  # samples of a second already handed out
+        self.resets = 0  # stamps that jumped back (replay restarted)
 
-    def add(self, topic: str, stamps_ns: np.ndarray, q: dict[str, np.ndarray],
-            rx: np.ndarray | None = None) -> None:
+    def add(
+        self, topic: str, stamps_ns: np.ndarray, q: dict[str, np.ndarray], rx: np.ndarray | None = None
+    ) -> None:
         """Samples of ``topic``: header stamps (ns), their quantities (``quantities``) and the
         wall time each was received (``clock()``; now when None)."""
         kinds = QUANTITIES[topic]
@@ -262,20 +280,33 @@ class SecondMeans:
 
 def derive(sec: int, m: dict[str, float | None]) -> dict[str, Any]:
     """IWG1 fields from the 1-s means ``m`` (None = no data) of second ``sec``."""
+
     def ok(*keys: str) -> bool:
         return all(m.get(k) is not None and math.isfinite(m[k]) for k in keys)
 
     out: dict[str, Any] = {'t': float(sec)}
-    for key in ('lat', 'alt_m', 'tas', 'alpha_deg', 'beta_deg', 'T_s_c', 'T_total_c', 'w',
-                'pitch_deg', 'roll_deg', 'v_u'):
+    for key in (
+        'lat',
+        'alt_m',
+        'tas',
+        'alpha_deg',
+        'beta_deg',
+        'T_s_c',
+        'T_total_c',
+        'w',
+        'pitch_deg',
+        'roll_deg',
+        'v_u',
+    ):
         out[key] = m.get(key)
     out['wgs84_alt_m'] = out.pop('alt_m')
     out['vert_velocity'] = out.pop('v_u')
     if ok('lon'):
         out['lon'] = ((m['lon'] + 180.0) % 360.0) - 180.0
-    if ok('lat', 'lon'):   # the Sun seen from the mean position at the middle of the second
+    if ok('lat', 'lon'):  # the Sun seen from the mean position at the middle of the second
         out['solar_zenith_deg'], out['sun_az_grd_deg'] = compute.solar_zenith_azimuth(
-            sec + 0.5, m['lat'], m['lon'])
+            sec + 0.5, m['lat'], m['lon']
+        )
     if ok('heading_deg'):
         out['true_hdg_deg'] = m['heading_deg'] % 360.0
     if ok('p_s'):
@@ -286,7 +317,7 @@ def derive(sec: int, m: dict[str, float | None]) -> dict[str, Any]:
         out['ias_kn'] = compute.indicated_airspeed_kn(m['q_c'])
     if ok('q_c', 'p_s'):
         kappa = airdata.KAPPA_DRY
-        if ok('rh', 'T_s_c'):   # the moist-air kappa the wind node uses (airdata.moist_gas)
+        if ok('rh', 'T_s_c'):  # the moist-air kappa the wind node uses (airdata.moist_gas)
             kappa = float(airdata.moist_gas(m['rh'], m['T_s_c'] + airdata.T0_C, m['p_s'])[1])
         out['mach'] = float(airdata.mach(m['q_c'], m['p_s'], kappa))
     if ok('rh', 'T_s_c'):
@@ -301,6 +332,5 @@ def derive(sec: int, m: dict[str, float | None]) -> dict[str, Any]:
             out['track_deg'] = math.degrees(math.atan2(m['v_e'], m['v_n'])) % 360.0
             if 'true_hdg_deg' in out:
                 # Drift angle: track minus true heading, (-180, 180], positive: track to the right.
-                out['drift_deg'] = -((out['true_hdg_deg'] - out['track_deg'] + 180.0) % 360.0
-                                     - 180.0)
+                out['drift_deg'] = -((out['true_hdg_deg'] - out['track_deg'] + 180.0) % 360.0 - 180.0)
     return out

@@ -18,8 +18,8 @@ import importlib
 import logging
 import threading
 from collections import deque
-from collections.abc import Callable, Iterable
-from typing import TYPE_CHECKING, Any, Mapping
+from collections.abc import Callable, Iterable, Mapping
+from typing import TYPE_CHECKING, Any
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.executors import SingleThreadedExecutor
@@ -27,16 +27,19 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from msgs_adapters.ros import drain, quiet_subscription_events, raw_stamp_ns
-from wind_node.live.graph import Ticker
-from wind_node.live.local_bus import Deferred
-
 from wind_node.live.display.foxglove_bridge import FoxgloveBridge
 from wind_node.live.display.iwg1 import IWG1Sender
 from wind_node.live.display.iwg1_mean import QUANTITIES as MEAN_TOPICS
-from wind_node.live.display.options import add_display_options, display_params_from_args, params_from_config  # noqa: F401
+from wind_node.live.display.options import (  # noqa: F401
+    add_display_options,
+    display_params_from_args,
+    params_from_config,
+)
 from wind_node.live.display.params import CONTRACT_TOPICS, DISPLAY_TOPICS, DisplayParams, _coerce
 from wind_node.live.display.state import DisplayState
 from wind_node.live.display.web import WebDisplay
+from wind_node.live.graph import Ticker
+from wind_node.live.local_bus import Deferred
 
 if TYPE_CHECKING:
     from rclpy.context import Context
@@ -63,9 +66,16 @@ class DisplayNode(Node):
     LOCAL_PERIOD_S = 0.1  # the in-process topics' queue is taken this often (the page's rate)
     LOCAL_QUEUE_MAX = 20000  # beyond: the oldest are skipped (a display may skip under load)
 
-    def __init__(self, node_name: str = 'display', params: Mapping[str, Any] | None = None,
-                 *, context: Context | None = None, bus: LocalBus | None = None,
-                 local_topics: Iterable[str] = (), **node_kwargs: Any) -> None:
+    def __init__(
+        self,
+        node_name: str = 'display',
+        params: Mapping[str, Any] | None = None,
+        *,
+        context: Context | None = None,
+        bus: LocalBus | None = None,
+        local_topics: Iterable[str] = (),
+        **node_kwargs: Any,
+    ) -> None:
         super().__init__(node_name, context=context, **node_kwargs)
         # bus: the topics of ``local_topics`` come from the in-process publishers of
         # ``windcomp run`` (raw payloads, or the ``local_bus.Deferred`` that makes them),
@@ -83,15 +93,15 @@ class DisplayNode(Node):
             self.params = p = self._declare(DisplayParams.from_mapping(params))
             self.state = DisplayState(p)
             if p.foxglove_enable:
-                self.foxglove = FoxgloveBridge(p.foxglove_topic_types(), p.foxglove_host,
-                                               p.foxglove_port)
+                self.foxglove = FoxgloveBridge(p.foxglove_topic_types(), p.foxglove_host, p.foxglove_port)
             self._subscribe()
             # The servers start last: once a browser can connect, the node is complete.
             if p.web_enable:
                 self.web = WebDisplay(self.state, p).start()
             if p.iwg1_enable:
-                self.iwg1 = IWG1Sender(self.state.iwg1_sample, p.iwg1_host, p.iwg1_port,
-                                       p.iwg1_rate_hz).start()
+                self.iwg1 = IWG1Sender(
+                    self.state.iwg1_sample, p.iwg1_host, p.iwg1_port, p.iwg1_rate_hz
+                ).start()
         except OSError as exc:
             self._abort()
             raise ValueError(f'display: cannot open a server socket: {exc}') from None
@@ -107,9 +117,12 @@ class DisplayNode(Node):
 
     def _subscribe(self) -> None:
         p = self.params
-        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=p.qos_depth,
-                         reliability=ReliabilityPolicy.BEST_EFFORT,
-                         durability=DurabilityPolicy.VOLATILE)
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=p.qos_depth,
+            reliability=ReliabilityPolicy.BEST_EFFORT,
+            durability=DurabilityPolicy.VOLATILE,
+        )
         # Every contract topic (health rows) plus any extra Foxglove topic.
         fox_types = p.foxglove_topic_types()
         self._subs = []
@@ -118,16 +131,24 @@ class DisplayNode(Node):
             try:
                 cls = _msg_class(msgtype)
             except (ImportError, AttributeError, ValueError):
-                raise ValueError(f'display: no ROS 2 message type {msgtype!r} for {topic}') \
-                    from None
+                raise ValueError(f'display: no ROS 2 message type {msgtype!r} for {topic}') from None
             if topic in self._local:
-                self._bus.subscribe_raw(topic, lambda raw, t=topic: self._queue.append((t, raw)),
-                                        take_deferred=self._take_deferred)
+                self._bus.subscribe_raw(
+                    topic,
+                    lambda raw, t=topic: self._queue.append((t, raw)),
+                    take_deferred=self._take_deferred,
+                )
                 self._on_bus.add(topic)
                 continue
             holder: list = []
-            sub = self.create_subscription(cls, topic, self._make_callback(topic, holder), qos,
-                                           raw=True, event_callbacks=quiet_subscription_events())
+            sub = self.create_subscription(
+                cls,
+                topic,
+                self._make_callback(topic, holder),
+                qos,
+                raw=True,
+                event_callbacks=quiet_subscription_events(),
+            )
             holder.append(sub)
             self._subs.append(sub)
         if self._local:
@@ -218,8 +239,9 @@ class DisplayNode(Node):
         self.state.ingest_means_of(per)
 
     @staticmethod
-    def _log_to_foxglove(bridge: FoxgloveBridge, items: list[tuple[str, bytes] | Deferred],
-                         topics: list[str]) -> None:
+    def _log_to_foxglove(
+        bridge: FoxgloveBridge, items: list[tuple[str, bytes] | Deferred], topics: list[str]
+    ) -> None:
         """Every message of ``topics`` (subscribed by a Foxglove viewer) in ``items``, in order."""
         if not topics:
             return
@@ -241,8 +263,11 @@ class DisplayNode(Node):
 
     def _make_callback(self, topic: str, holder: list) -> Callable[[bytes], None]:
         state = self.state
-        take = ((lambda _topic, _raw: state.ingest_raw(_topic, _raw, means=False))
-                if topic in DISPLAY_TOPICS else (lambda _topic, _raw: state.note(_topic)))
+        take = (
+            (lambda _topic, _raw: state.ingest_raw(_topic, _raw, means=False))
+            if topic in DISPLAY_TOPICS
+            else (lambda _topic, _raw: state.note(_topic))
+        )
         fox = self.foxglove if (self.foxglove and topic in self.foxglove.channels) else None
         means = self.params.iwg1_enable and topic in MEAN_TOPICS
 
@@ -255,7 +280,8 @@ class DisplayNode(Node):
                 if fox is not None:
                     fox.log(topic, r, raw_stamp_ns(r))
             if means:
-                state.ingest_means(topic, raws)   # all of them, decoded at once
+                state.ingest_means(topic, raws)  # all of them, decoded at once
+
         return callback
 
     def describe(self) -> str:
@@ -263,8 +289,7 @@ class DisplayNode(Node):
         if self.web:
             parts.append(f'web {self.web.url}')
         if self.iwg1:
-            parts.append(f'IWG1 udp://{self.iwg1.host}:{self.iwg1.port} '
-                         f'at {self.iwg1.rate_hz:g} Hz')
+            parts.append(f'IWG1 udp://{self.iwg1.host}:{self.iwg1.port} ' f'at {self.iwg1.rate_hz:g} Hz')
         if self.foxglove:
             parts.append(f'foxglove ws://{self.params.foxglove_host}:{self.foxglove.port}')
         return 'display: ' + (', '.join(parts) if parts else 'all sinks disabled')
@@ -286,9 +311,15 @@ class DisplayNode(Node):
 class DisplayHandle:
     """What `start_display` returns: the node, the bound ports, and `stop()`."""
 
-    def __init__(self, node: DisplayNode, executor: Executor | None = None,
-                 thread: threading.Thread | None = None, stop_event: threading.Event | None = None,
-                 ticker: Ticker | None = None, own_ticker: bool = False) -> None:
+    def __init__(
+        self,
+        node: DisplayNode,
+        executor: Executor | None = None,
+        thread: threading.Thread | None = None,
+        stop_event: threading.Event | None = None,
+        ticker: Ticker | None = None,
+        own_ticker: bool = False,
+    ) -> None:
         self.node = node
         self.state = node.state
         self._executor = executor
@@ -340,10 +371,16 @@ class DisplayHandle:
         self.node.destroy_node()
 
 
-def start_display(context: Context, params: Mapping[str, Any] | None = None, *,
-                  node_name: str = 'display', executor: Executor | None = None,
-                  bus: LocalBus | None = None, local_topics: Iterable[str] = (),
-                  ticker: Ticker | None = None) -> DisplayHandle:
+def start_display(
+    context: Context,
+    params: Mapping[str, Any] | None = None,
+    *,
+    node_name: str = 'display',
+    executor: Executor | None = None,
+    bus: LocalBus | None = None,
+    local_topics: Iterable[str] = (),
+    ticker: Ticker | None = None,
+) -> DisplayHandle:
     """Create the display node on `context` and serve it.
 
     With `executor=None` the node gets its own SingleThreadedExecutor in a daemon thread

@@ -14,6 +14,7 @@ from wind_node.live.display.params import DisplayParams
 def params_from_config(path: str | Path, node_name: str = 'display') -> dict[str, Any]:
     """The `node_name:` → `ros__parameters:` section of a ROS 2 parameters file ({} if absent)."""
     import yaml
+
     try:
         doc = yaml.safe_load(Path(path).read_text())
     except OSError as exc:
@@ -55,16 +56,24 @@ def add_display_options(ap: argparse.ArgumentParser, with_config: bool = True) -
 def display_params_from_args(args: argparse.Namespace) -> dict[str, Any]:
     """Config file section overlaid with the command-line options."""
     params = params_from_config(args.config) if getattr(args, 'config', None) else {}
-    for opt, key in (('web_host', 'web_host'), ('web_port', 'web_port'),
-                     ('iwg1_host', 'iwg1_host'), ('iwg1_port', 'iwg1_port'),
-                     ('iwg1_rate', 'iwg1_rate_hz'), ('foxglove_host', 'foxglove_host'),
-                     ('foxglove_port', 'foxglove_port')):
+    for opt, key in (
+        ('web_host', 'web_host'),
+        ('web_port', 'web_port'),
+        ('iwg1_host', 'iwg1_host'),
+        ('iwg1_port', 'iwg1_port'),
+        ('iwg1_rate', 'iwg1_rate_hz'),
+        ('foxglove_host', 'foxglove_host'),
+        ('foxglove_port', 'foxglove_port'),
+    ):
         val = getattr(args, opt, None)
         if val is not None:
             params[key] = val
-    for opt, key in (('no_web', 'web_enable'), ('no_iwg1', 'iwg1_enable'),
-                     ('no_foxglove', 'foxglove_enable')):
+    for opt, key in (
+        ('no_web', 'web_enable'),
+        ('no_iwg1', 'iwg1_enable'),
+        ('no_foxglove', 'foxglove_enable'),
+    ):
         if getattr(args, opt, False):
             params[key] = False
-    DisplayParams.from_mapping(params)   # fail early with a one-line reason
+    DisplayParams.from_mapping(params)  # fail early with a one-line reason
     return params

@@ -16,15 +16,14 @@ import re
 import threading
 import time
 from collections import deque
+from collections.abc import Callable, Mapping, Sequence
 from itertools import repeat
-from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
 from msgs_adapters import cdr
-
 from wind_node.live.display import compute, iwg1_mean
 from wind_node.live.display.params import CONTRACT_TOPICS, DisplayParams
 
@@ -58,7 +57,7 @@ class _TopicStats:
         self.rejected = 0
         self.last_rx: float | None = None
         self.times: deque[float] = deque()
-        self.nominal_hz = 0.0           # last non-zero rate: scales the age thresholds
+        self.nominal_hz = 0.0  # last non-zero rate: scales the age thresholds
 
     def hit(self, now: float, window: float, n: int = 1) -> None:
         """``n`` messages received at ``now`` (s)."""
@@ -98,41 +97,46 @@ _RATE_WINDOW_S = 5.0
 class DisplayState:
     """Thread-safe aggregate of the decoded display topics."""
 
-    MEANS_FLUSH_S = 0.5         # the IWG1 means decode what came in at most this often
+    MEANS_FLUSH_S = 0.5  # the IWG1 means decode what came in at most this often
     MEANS_PENDING_MAX = 200_000  # payloads waiting for the means (~20 s of the ten topics)
 
-    def __init__(self, params: DisplayParams | None = None,
-                 clock: Callable[[], float] = time.monotonic,
-                 wall: Callable[[], float] = time.time) -> None:
+    def __init__(
+        self,
+        params: DisplayParams | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        wall: Callable[[], float] = time.time,
+    ) -> None:
         self.p = params or DisplayParams()
         self._clock = clock
         self._wall = wall
         self._lock = threading.Lock()
         self._ts = typestore()
-        topics = list(CONTRACT_TOPICS) + [t for t in self.p.foxglove_topic_types()
-                                          if t not in CONTRACT_TOPICS]
+        topics = list(CONTRACT_TOPICS) + [
+            t for t in self.p.foxglove_topic_types() if t not in CONTRACT_TOPICS
+        ]
         self._stats = {t: _TopicStats() for t in topics}
         self._groups: dict[str, dict[str, Any]] = {}
-        self._rx: dict[str, float] = {}           # group → receipt time (monotonic)
-        self._diag: dict[str, dict[str, Any]] = {}   # status name → row (+ 'rx', 'hw')
+        self._rx: dict[str, float] = {}  # group → receipt time (monotonic)
+        self._diag: dict[str, dict[str, Any]] = {}  # status name → row (+ 'rx', 'hw')
         maxlen = max(1, int(math.ceil(self.p.history_s * self.p.history_rate_hz)))
         self._points: deque[list] = deque(maxlen=maxlen)
         self._point_seq = 0
         self._last_point_t: float | None = None
-        self._pend: dict[float, dict] = {}        # stamp → partial trace point
-        self._last_seen: dict[str, float] = {}     # topic → last stamp (jump detection)
+        self._pend: dict[float, dict] = {}  # stamp → partial trace point
+        self._last_seen: dict[str, float] = {}  # topic → last stamp (jump detection)
         self._epoch = 0
-        self._version = 0                          # bumped on every accepted sample
+        self._version = 0  # bumped on every accepted sample
         self._period = 1.0 / self.p.history_rate_hz
         # Every sample of the IWG1 topics, as 1-s means (only when IWG1 is sent).
-        self._means = (iwg1_mean.SecondMeans(hold_s=self.p.stale_s, clock=clock)
-                       if self.p.iwg1_enable else None)
-        self._pending_means: dict[str, list] = {}   # topic -> [(receipt time, payloads)]
+        self._means = (
+            iwg1_mean.SecondMeans(hold_s=self.p.stale_s, clock=clock) if self.p.iwg1_enable else None
+        )
+        self._pending_means: dict[str, list] = {}  # topic -> [(receipt time, payloads)]
         self._pending_n = 0
         self._last_means_flush = -math.inf
-        self.iwg1_rejected = 0     # payloads the means could not decode
-        self.iwg1_dropped = 0      # pending batches dropped (nobody took the means)
-        self.iwg1_skipped = 0      # completed seconds not sent (replay faster than real time)
+        self.iwg1_rejected = 0  # payloads the means could not decode
+        self.iwg1_dropped = 0  # pending batches dropped (nobody took the means)
+        self.iwg1_skipped = 0  # completed seconds not sent (replay faster than real time)
         self._handlers = {
             '/wind': self._on_wind,
             '/air_data/flow': self._on_flow,
@@ -177,7 +181,7 @@ class DisplayState:
                     chunks = self._pending_means.setdefault(topic, [])
                     chunks.append((now, list(raws)))
                     self._pending_n += len(raws)
-            if self._pending_n > self.MEANS_PENDING_MAX:   # no sender asking: keep it bounded
+            if self._pending_n > self.MEANS_PENDING_MAX:  # no sender asking: keep it bounded
                 self._pending_means.clear()
                 self._pending_n = 0
                 self.iwg1_dropped += 1
@@ -194,7 +198,7 @@ class DisplayState:
             got = self._decode_means(topic, raws)
             if len(got) == 1 and got[0][1].size == rx.size:
                 decoded.append(got[0] + (rx,))
-            else:        # decoded one by one after a bad payload: receipt times approximate
+            else:  # decoded one by one after a bad payload: receipt times approximate
                 decoded += [d + (None,) for d in got]
         if decoded:
             with self._lock:
@@ -254,40 +258,54 @@ class DisplayState:
         lin = msg.twist.twist.linear
         u, v, w = float(lin.x), float(lin.y), float(lin.z)
         cov = msg.twist.covariance
-        unc = compute.wind_uncertainty(u, v, float(cov[0]), float(cov[7]), float(cov[14]),
-                                       float(cov[1]))
+        unc = compute.wind_uncertainty(u, v, float(cov[0]), float(cov[7]), float(cov[14]), float(cov[1]))
         speed = compute.wind_speed(u, v)
-        self._set('wind', now, t=t, u=u, v=v, w=w, speed=speed,
-                  dir_deg=compute.wind_direction_from_deg(u, v), **unc)
+        self._set(
+            'wind', now, t=t, u=u, v=v, w=w, speed=speed, dir_deg=compute.wind_direction_from_deg(u, v), **unc
+        )
         self._trace('wind', t, now, u=u, v=v, w=w)
 
     def _on_flow(self, msg: Any, now: float) -> None:
         vec = msg.vector
         t = stamp_s(msg.header)
-        self._set('flow', now, t=t, tas=float(vec.x),
-                  alpha_deg=math.degrees(float(vec.y)), beta_deg=math.degrees(float(vec.z)))
+        self._set(
+            'flow',
+            now,
+            t=t,
+            tas=float(vec.x),
+            alpha_deg=math.degrees(float(vec.y)),
+            beta_deg=math.degrees(float(vec.z)),
+        )
         self._trace('flow', t, now, tas=float(vec.x))
 
     def _on_static_pressure(self, msg: Any, now: float) -> None:
         p = float(msg.fluid_pressure)
-        self._set('static_pressure', now, t=stamp_s(msg.header), p_s_hpa=p / 100.0,
-                  press_alt_m=compute.pressure_altitude_m(p))
+        self._set(
+            'static_pressure',
+            now,
+            t=stamp_s(msg.header),
+            p_s_hpa=p / 100.0,
+            press_alt_m=compute.pressure_altitude_m(p),
+        )
 
     def _on_dynamic_pressure(self, msg: Any, now: float) -> None:
-        self._set('dynamic_pressure', now, t=stamp_s(msg.header),
-                  q_c_hpa=float(msg.fluid_pressure) / 100.0)
+        self._set('dynamic_pressure', now, t=stamp_s(msg.header), q_c_hpa=float(msg.fluid_pressure) / 100.0)
 
     def _on_static_temperature(self, msg: Any, now: float) -> None:
-        self._set('static_temperature', now, t=stamp_s(msg.header),
-                  T_s_c=float(msg.temperature))
+        self._set('static_temperature', now, t=stamp_s(msg.header), T_s_c=float(msg.temperature))
 
     def _on_total_temperature(self, msg: Any, now: float) -> None:
-        self._set('total_temperature', now, t=stamp_s(msg.header),
-                  T_total_c=float(msg.temperature))
+        self._set('total_temperature', now, t=stamp_s(msg.header), T_total_c=float(msg.temperature))
 
     def _on_fix(self, msg: Any, now: float) -> None:
-        self._set('fix', now, t=stamp_s(msg.header), lat=float(msg.latitude),
-                  lon=float(msg.longitude), alt_m=float(msg.altitude))
+        self._set(
+            'fix',
+            now,
+            t=stamp_s(msg.header),
+            lat=float(msg.latitude),
+            lon=float(msg.longitude),
+            alt_m=float(msg.altitude),
+        )
 
     def _on_diagnostics(self, msg: Any, now: float) -> None:
         # Several nodes publish /diagnostics, each its own statuses: merge by name.
@@ -306,10 +324,16 @@ class DisplayState:
                 elif any(w in key for w in _REJECT_WORDS):
                     rejected = (rejected or 0.0) + x
             self._diag[str(st.name)] = {
-                'name': str(st.name), 'source': 'diagnostics',
-                'level': _LEVELS.get(_level(st.level), 'error'), 'message': str(st.message),
-                'rate_hz': rate, 'age_s': age, 'rejected': rejected,
-                'hw': str(st.hardware_id), 'rx': now}
+                'name': str(st.name),
+                'source': 'diagnostics',
+                'level': _LEVELS.get(_level(st.level), 'error'),
+                'message': str(st.message),
+                'rate_hz': rate,
+                'age_s': age,
+                'rejected': rejected,
+                'hw': str(st.hardware_id),
+                'rx': now,
+            }
 
     # Trace points pair /wind and /air_data/flow of one stamp.  They arrive separately, in
     # either order and in batches (the wind node publishes a batch per topic), so partial
@@ -350,8 +374,7 @@ class DisplayState:
 
     def _emit(self, p: dict) -> None:
         self._point_seq += 1
-        self._points.append([self._point_seq, p['t']] +
-                            [p.get(k, math.nan) for k in _POINT_KEYS])
+        self._points.append([self._point_seq, p['t']] + [p.get(k, math.nan) for k in _POINT_KEYS])
 
     def _flush_pending(self, now: float) -> None:
         if not self._pend:
@@ -391,18 +414,28 @@ class DisplayState:
                         break
                     pts.append([pt[0]] + [compute.finite(x) for x in pt[1:]])
                 pts.reverse()
-            return {'epoch': self._epoch, 'seq': self._point_seq,
-                    'server_time': self._wall(), 'groups': groups,
-                    'streams': self._streams(now), 'points': pts}
+            return {
+                'epoch': self._epoch,
+                'seq': self._point_seq,
+                'server_time': self._wall(),
+                'groups': groups,
+                'streams': self._streams(now),
+                'points': pts,
+            }
 
     def history(self) -> dict[str, Any]:
         """All trace points in the ring: [[seq, t, u, v, w, tas], ...] (None for NaN)."""
         with self._lock:
             self._flush_pending(self._clock())
             pts = [[p[0]] + [compute.finite(x) for x in p[1:]] for p in self._points]
-            return {'epoch': self._epoch, 'seq': self._point_seq,
-                    'window_s': self.p.trace_window_s, 'history_s': self.p.history_s,
-                    'rate_hz': self.p.history_rate_hz, 'points': pts}
+            return {
+                'epoch': self._epoch,
+                'seq': self._point_seq,
+                'window_s': self.p.trace_window_s,
+                'history_s': self.p.history_s,
+                'rate_hz': self.p.history_rate_hz,
+                'points': pts,
+            }
 
     def _streams(self, now: float) -> list[dict[str, Any]]:
         """Health rows: one per topic (receipt rate/age here, merged with the diagnostics
@@ -411,8 +444,11 @@ class DisplayState:
         by_topic: dict[str, list[dict]] = {}
         others = []
         for d in self._diag.values():
-            topic = d['hw'] if d['hw'] in self._stats else next(
-                (w for w in d['name'].split() if w in self._stats), None)
+            topic = (
+                d['hw']
+                if d['hw'] in self._stats
+                else next((w for w in d['name'].split() if w in self._stats), None)
+            )
             if topic is not None and topic != '/diagnostics':
                 by_topic.setdefault(topic, []).append(d)
             else:
@@ -440,12 +476,19 @@ class DisplayState:
             cands = [(level, msg)] + [(d['level'], d['message']) for d in diags]
             level = max(cands, key=lambda c: _RANK[c[0]])[0]
             msg = next((m for lv, m in cands if lv == level and m), '')
-            rows.append({'name': topic, 'source': 'topic', 'level': level,
-                         'rate_hz': rate, 'age_s': age, 'rejected': rejected,
-                         'message': msg})
+            rows.append(
+                {
+                    'name': topic,
+                    'source': 'topic',
+                    'level': level,
+                    'rate_hz': rate,
+                    'age_s': age,
+                    'rejected': rejected,
+                    'message': msg,
+                }
+            )
         for d in others:
-            r = {k: d[k] for k in ('name', 'source', 'level', 'message', 'rate_hz', 'age_s',
-                                   'rejected')}
+            r = {k: d[k] for k in ('name', 'source', 'level', 'message', 'rate_hz', 'age_s', 'rejected')}
             silent = now - d['rx']
             if silent > p.stale_s:
                 r['level'] = 'error'
@@ -472,8 +515,7 @@ class DisplayState:
     def counts(self) -> dict[str, dict[str, int]]:
         """Received/rejected counts per decoded topic (for tests and benchmarks)."""
         with self._lock:
-            return {t: {'received': s.count, 'rejected': s.rejected}
-                    for t, s in self._stats.items()}
+            return {t: {'received': s.count, 'rejected': s.rejected} for t, s in self._stats.items()}
 
 
 def _level(level: int | bytes | bytearray) -> int:

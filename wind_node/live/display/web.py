@@ -42,11 +42,11 @@ from wind_node.live.display.state import DisplayState
 
 _log = logging.getLogger(__name__)
 
-_SEND_TIMEOUT_S = 5.0      # a browser that cannot take data for this long is dropped
-LISTEN_BACKLOG = 1024      # the kernel caps it at net.core.somaxconn (4096 here)
-_REAP_PERIOD_S = 0.25      # how often late request heads and refused sockets are looked at
+_SEND_TIMEOUT_S = 5.0  # a browser that cannot take data for this long is dropped
+LISTEN_BACKLOG = 1024  # the kernel caps it at net.core.somaxconn (4096 here)
+_REAP_PERIOD_S = 0.25  # how often late request heads and refused sockets are looked at
 _KEEPALIVE_S = 10.0
-_SNDBUF = 65536            # bounds kernel memory per browser; a stuck one times out sooner
+_SNDBUF = 65536  # bounds kernel memory per browser; a stuck one times out sooner
 
 
 def _json(obj: Any) -> bytes:
@@ -162,9 +162,11 @@ class Broadcaster:
             return self._dropped_closed + sum(c.dropped for c in self._clients)
 
 
-_REFUSAL = (b'HTTP/1.1 503 Service Unavailable\r\nContent-Type: text/plain; charset=utf-8\r\n'
-            b'Content-Length: 33\r\nRetry-After: 2\r\nConnection: close\r\n\r\n'
-            b'too many clients, retry shortly\r\n')
+_REFUSAL = (
+    b'HTTP/1.1 503 Service Unavailable\r\nContent-Type: text/plain; charset=utf-8\r\n'
+    b'Content-Length: 33\r\nRetry-After: 2\r\nConnection: close\r\n\r\n'
+    b'too many clients, retry shortly\r\n'
+)
 
 
 class DisplayServer(ThreadingHTTPServer):
@@ -178,15 +180,20 @@ class DisplayServer(ThreadingHTTPServer):
     block_on_close = False
     request_queue_size = LISTEN_BACKLOG
 
-    def __init__(self, address: tuple[str, int], handler: type[BaseHTTPRequestHandler], max_clients: int,
-                 request_timeout_s: float) -> None:
+    def __init__(
+        self,
+        address: tuple[str, int],
+        handler: type[BaseHTTPRequestHandler],
+        max_clients: int,
+        request_timeout_s: float,
+    ) -> None:
         self.max_clients = int(max_clients)
         self.request_timeout_s = float(request_timeout_s)
         self.counters = {'refused': 0, 'timed_out': 0, 'resets': 0, 'errors': 0}
         self._lock = threading.Lock()
         self._active = 0
-        self._waiting: dict[socket.socket, float] = {}   # socket -> deadline of its request head
-        self._closing: list[tuple[float, socket.socket]] = []   # refused: closed after a drain
+        self._waiting: dict[socket.socket, float] = {}  # socket -> deadline of its request head
+        self._closing: list[tuple[float, socket.socket]] = []  # refused: closed after a drain
         self._last_error_log = -math.inf
         super().__init__(address, handler)
 
@@ -203,7 +210,7 @@ class DisplayServer(ThreadingHTTPServer):
             self.counters['refused'] += 1
             try:
                 request.settimeout(0.0)
-                request.send(_REFUSAL)          # a fresh socket's buffer takes it whole
+                request.send(_REFUSAL)  # a fresh socket's buffer takes it whole
                 request.shutdown(socket.SHUT_WR)
             except OSError:
                 pass
@@ -249,12 +256,12 @@ class DisplayServer(ThreadingHTTPServer):
         for s in late:
             self.counters['timed_out'] += 1
             try:
-                s.shutdown(socket.SHUT_RDWR)   # the handler's read returns: its thread ends
+                s.shutdown(socket.SHUT_RDWR)  # the handler's read returns: its thread ends
             except OSError:
                 pass
         for s in done:
             try:
-                s.recv(65536)                  # drain what arrived (non-blocking)
+                s.recv(65536)  # drain what arrived (non-blocking)
             except OSError:
                 pass
             try:
@@ -273,9 +280,13 @@ class DisplayServer(ThreadingHTTPServer):
         now = time.monotonic()
         if now - self._last_error_log > 60.0:
             self._last_error_log = now
-            _log.warning('web display: a request from %s failed: %s: %s (%d so far)',
-                         client_address[0] if client_address else '?', type(exc).__name__,
-                         exc, self.counters['errors'])
+            _log.warning(
+                'web display: a request from %s failed: %s: %s (%d so far)',
+                client_address[0] if client_address else '?',
+                type(exc).__name__,
+                exc,
+                self.counters['errors'],
+            )
 
     def server_close(self) -> None:
         super().server_close()
@@ -305,13 +316,13 @@ class WebDisplay:
         self._pushed_version = -1
         self.pushes = 0
         handler = _make_handler(self)
-        self.httpd = DisplayServer((self.p.web_host, self.p.web_port), handler,
-                                   self.p.web_max_clients, self.p.web_request_timeout_s)
-        self._serve_thread = threading.Thread(target=self.httpd.serve_forever,
-                                              kwargs={'poll_interval': 0.2},
-                                              name='display-http', daemon=True)
-        self._push_thread = threading.Thread(target=self._push_loop, name='display-push',
-                                             daemon=True)
+        self.httpd = DisplayServer(
+            (self.p.web_host, self.p.web_port), handler, self.p.web_max_clients, self.p.web_request_timeout_s
+        )
+        self._serve_thread = threading.Thread(
+            target=self.httpd.serve_forever, kwargs={'poll_interval': 0.2}, name='display-http', daemon=True
+        )
+        self._push_thread = threading.Thread(target=self._push_loop, name='display-push', daemon=True)
 
     @property
     def host(self) -> str:
@@ -330,7 +341,7 @@ class WebDisplay:
         """Refused, timed-out and reset connections, handler errors (since start)."""
         return dict(self.httpd.counters)
 
-    def start(self) -> 'WebDisplay':
+    def start(self) -> WebDisplay:
         self._serve_thread.start()
         self._push_thread.start()
         return self
@@ -346,10 +357,15 @@ class WebDisplay:
 
     def config(self) -> dict[str, Any]:
         p = self.p
-        return {'push_rate_hz': p.push_rate_hz, 'history_rate_hz': p.history_rate_hz,
-                'history_s': p.history_s, 'trace_window_s': p.trace_window_s,
-                'stale_s': p.stale_s, 'age_warn_s': p.age_warn_s,
-                'age_error_s': p.age_error_s}
+        return {
+            'push_rate_hz': p.push_rate_hz,
+            'history_rate_hz': p.history_rate_hz,
+            'history_s': p.history_s,
+            'trace_window_s': p.trace_window_s,
+            'stale_s': p.stale_s,
+            'age_warn_s': p.age_warn_s,
+            'age_error_s': p.age_error_s,
+        }
 
     def init_event(self) -> bytes:
         hist = self.state.history()
@@ -388,7 +404,7 @@ class WebDisplay:
         snap = self.state.snapshot(since_seq=self._pushed_seq)
         if snap['points']:
             self._pushed_seq = snap['points'][-1][0]
-        elif snap['seq'] < self._pushed_seq:        # trace was reset (time jump)
+        elif snap['seq'] < self._pushed_seq:  # trace was reset (time jump)
             self._pushed_seq = 0
             snap = self.state.snapshot(since_seq=0)
             if snap['points']:
@@ -401,7 +417,7 @@ def _make_handler(display: WebDisplay) -> type[BaseHTTPRequestHandler]:
     class Handler(BaseHTTPRequestHandler):
         server_version = 'windcomp-display'
         protocol_version = 'HTTP/1.1'
-        timeout = display.p.web_request_timeout_s   # each read of a request head
+        timeout = display.p.web_request_timeout_s  # each read of a request head
 
         def handle_one_request(self) -> None:
             # The head must be complete by the deadline (reaped otherwise: slow-loris, idle).
@@ -409,7 +425,7 @@ def _make_handler(display: WebDisplay) -> type[BaseHTTPRequestHandler]:
             super().handle_one_request()
 
         def parse_request(self) -> bool:
-            ok = super().parse_request()       # reads the headers too
+            ok = super().parse_request()  # reads the headers too
             self.server.head_done(self.connection)
             return ok
 
@@ -443,7 +459,7 @@ def _make_handler(display: WebDisplay) -> type[BaseHTTPRequestHandler]:
                     body, ctype = display.static['index.html']
                     self._send(200, body, ctype)
                 elif path.startswith('/static/'):
-                    item = display.static.get(path[len('/static/'):])
+                    item = display.static.get(path[len('/static/') :])
                     if item is None:
                         self._send(404, b'not found\n', 'text/plain; charset=utf-8')
                     else:
@@ -459,8 +475,7 @@ def _make_handler(display: WebDisplay) -> type[BaseHTTPRequestHandler]:
                 else:
                     self._send(404, b'not found\n', 'text/plain; charset=utf-8')
             except (ConnectionError, TimeoutError) as exc:
-                self.server.counters['resets' if isinstance(exc, ConnectionError)
-                                     else 'timed_out'] += 1
+                self.server.counters['resets' if isinstance(exc, ConnectionError) else 'timed_out'] += 1
                 self.close_connection = True
 
         def _stream(self) -> None:

@@ -18,13 +18,18 @@ The UTC of both packets is whole seconds: stamps follow the sample clock with a 
 (``AimmsParser.make_sample_clock``). ``checksum`` selects the checksum variant (serial-formats.md
 section 1.2: the algorithm is not confirmed).
 """
+
 from __future__ import annotations
 
 import math
 
-
 from wind_node.io.parsers.aimms import AimmsMet, AimmsParser, AimmsState
-from wind_node.io.parsers.aimms_topics import AIMMS_TOPICS, VERTICAL_WIND_MAX_AGE_NS, met_columns, state_columns
+from wind_node.io.parsers.aimms_topics import (
+    AIMMS_TOPICS,
+    VERTICAL_WIND_MAX_AGE_NS,
+    met_columns,
+    state_columns,
+)
 from wind_node.io.parsers.framing import StreamParser
 from wind_node.live.serial_driver import SerialDriver
 

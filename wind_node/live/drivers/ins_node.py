@@ -9,18 +9,24 @@ GGA without one (0: its MSL altitude is carried as the ellipsoidal height; see t
 The attitude is published as the INS gives it (heading misalignment is the wind node's
 ``heading_offset_deg``). Frames: NED/FRD in, ENU/FLU out (``msgs_adapters.convert``).
 """
+
 from __future__ import annotations
 
 import numpy as np
 
 from msgs_adapters.one_sample import ONE_SAMPLE_MAX, ins_payloads
-from wind_node.io.parsers.ins_assembly import (ATTITUDE_COLUMNS, FIX_COLUMNS, VELOCITY_COLUMNS, InsAssembler,
-                                            ins_message_columns)
+from wind_node.io.parsers.framing import StreamParser
+from wind_node.io.parsers.ins_assembly import (
+    ATTITUDE_COLUMNS,
+    FIX_COLUMNS,
+    VELOCITY_COLUMNS,
+    InsAssembler,
+    ins_message_columns,
+)
 from wind_node.io.parsers.nmea import NmeaParser
 from wind_node.io.parsers.novatel import NovatelParser
 from wind_node.io.parsers.vectornav import VectorNavParser
 from wind_node.live.local_bus import INS_READ
-from wind_node.io.parsers.framing import StreamParser
 from wind_node.live.serial_driver import SerialDriver
 
 IMU, VEL, FIX = '/ins/imu', '/ins/velocity', '/ins/fix'
@@ -31,9 +37,15 @@ class InsDriver(SerialDriver):
     """INS/GNSS driver (see the module docstring)."""
 
     DRIVER = 'ins'
-    EXTRA_DEFAULTS = {'format': 'vectornav', 'imu_source': 'vnymr', 'pair_window_s': 0.004,
-                      'pashr_roll_sign': 1.0, 'pashr_pitch_sign': 1.0,
-                      'accept_unchecked': False, 'geoid_separation_m': 0.0}
+    EXTRA_DEFAULTS = {
+        'format': 'vectornav',
+        'imu_source': 'vnymr',
+        'pair_window_s': 0.004,
+        'pashr_roll_sign': 1.0,
+        'pashr_pitch_sign': 1.0,
+        'accept_unchecked': False,
+        'geoid_separation_m': 0.0,
+    }
 
     def make_parser(self) -> StreamParser:
         fmt = self.p['format']
@@ -48,8 +60,14 @@ class InsDriver(SerialDriver):
     def setup(self) -> None:
         p = self.p
         try:
-            self.asm = InsAssembler(p['format'], self.stamp_ns, p['imu_source'], p['pair_window_s'],
-                                    p['pashr_roll_sign'], p['pashr_pitch_sign'])
+            self.asm = InsAssembler(
+                p['format'],
+                self.stamp_ns,
+                p['imu_source'],
+                p['pair_window_s'],
+                p['pashr_roll_sign'],
+                p['pashr_pitch_sign'],
+            )
         except ValueError as exc:
             raise ValueError(f'{self.get_name()}: {exc}') from None
         self.clock = self.asm.clock
@@ -76,8 +94,7 @@ class InsDriver(SerialDriver):
             return
         known_rates = streams.get('attitude', {}).pop('known_rates', None)
         known_vd = streams.get('velocity', {}).pop('known_vd', None)
-        records = {IMU: streams.get('attitude'), VEL: streams.get('velocity'),
-                   FIX: streams.get('fix')}
+        records = {IMU: streams.get('attitude'), VEL: streams.get('velocity'), FIX: streams.get('fix')}
         # records (t_ns + NED/FRD columns) go to in-process subscribers as they are (the
         # in-process wind node takes the read as one, local_bus.INS_READ); message columns
         # (ENU/FLU) are made only when somebody listens on DDS or records raw
@@ -97,9 +114,9 @@ class InsDriver(SerialDriver):
             frames = self.pubs.frames
             self.pubs.publish_made(
                 {t: len(r['t_ns']) for t, r in records.items() if r},
-                lambda topics: ins_payloads({t: records[t] for t in topics}, known_rates,
-                                            known_vd, frames),
-                records=records if local else None)
+                lambda topics: ins_payloads({t: records[t] for t in topics}, known_rates, known_vd, frames),
+                records=records if local else None,
+            )
             return
         streams = {k: _as_arrays(v) for k, v in streams.items()}
         cols = ins_message_columns(streams, known_rates, known_vd)
@@ -120,8 +137,10 @@ def _columns(rows, names):
 
 
 def _as_arrays(stream: dict) -> dict:
-    return {k: np.asarray(v, dtype=np.int64 if k in ('t_ns', 'known_rates', 'known_vd') else float)
-            for k, v in stream.items()}
+    return {
+        k: np.asarray(v, dtype=np.int64 if k in ('t_ns', 'known_rates', 'known_vd') else float)
+        for k, v in stream.items()
+    }
 
 
 def gps_week_tow(t_unix: float, leap_s: float = 18.0) -> tuple[int, float]:

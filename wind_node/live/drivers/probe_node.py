@@ -7,14 +7,14 @@ clock mapped to host time), and the scan's housing temperature and humidity on
 (the scan stays paired; the wind node flags it); missing temperature or humidity is not
 published. Port, reconnection, capture, replay and diagnostics: ``wind_node.live.serial_driver``.
 """
-from __future__ import annotations
 
+from __future__ import annotations
 
 from msgs_adapters.convert import PROBE_TOPICS, T0_C
 from msgs_adapters.one_sample import ONE_SAMPLE_MAX, probe_payloads
+from wind_node.io.parsers.framing import StreamParser
 from wind_node.io.parsers.probe_scan import ProbeScanParser, scan_record
 from wind_node.live.local_bus import PROBE_SCAN
-from wind_node.io.parsers.framing import StreamParser
 from wind_node.live.serial_driver import SerialDriver
 
 T_TOPIC = '/air/total_temperature'
@@ -59,8 +59,9 @@ class ProbeDriver(SerialDriver):
         bus = pubs.bus
         whole = bus is not None and bus.subscribers(PROBE_SCAN) > 0
         scan = scan_record(t_ns, records, self.p['publish_temperature'], self.p['publish_humidity'])
-        extra = [(topic, scan[k]) for topic, k in ((T_TOPIC, 'temperature'), (RH_TOPIC, 'humidity'))
-                 if k in scan]  # (topic, record) of the temperature and humidity
+        extra = [
+            (topic, scan[k]) for topic, k in ((T_TOPIC, 'temperature'), (RH_TOPIC, 'humidity')) if k in scan
+        ]  # (topic, record) of the temperature and humidity
         if whole:  # the in-process wind node takes the read as one record
             bus.deliver(PROBE_SCAN, scan)
         if (whole or bus is None) and len(t_ns) <= ONE_SAMPLE_MAX:
@@ -75,8 +76,11 @@ class ProbeDriver(SerialDriver):
         for topic, rec in extra:
             stamps = rec['t_ns']
             if topic == T_TOPIC:
-                cols = ({'stamp_ns': stamps, 'temperature': [v - T0_C for v in rec['T_total']]}
-                        if pubs.dds_wanted(T_TOPIC) else None)
+                cols = (
+                    {'stamp_ns': stamps, 'temperature': [v - T0_C for v in rec['T_total']]}
+                    if pubs.dds_wanted(T_TOPIC)
+                    else None
+                )
             else:
                 cols = {'stamp_ns': stamps, 'relative_humidity': rec['rh']}
             pubs.publish_columns(topic, cols, record=rec, local=not whole)
@@ -85,8 +89,7 @@ class ProbeDriver(SerialDriver):
                 pubs.skip(topic, len(t_ns))
             return
         for topic, name in PROBE_TOPICS.items():
-            pubs.publish_columns(topic, {'stamp_ns': t_ns, 'fluid_pressure': scan[name]},
-                                 local=not whole)
+            pubs.publish_columns(topic, {'stamp_ns': t_ns, 'fluid_pressure': scan[name]}, local=not whole)
 
     def status_values(self) -> dict[str, object]:
         return dict(self.clock.counters)
