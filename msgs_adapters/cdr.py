@@ -80,7 +80,7 @@ def _typestore():
     return _STORE[0]
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> object:
     # ``TYPESTORE``: the message definitions of ROS 2 Jazzy (rosbags), built when first asked for;
     # bags may register further types (``register_msgdef``)
     if name == 'TYPESTORE':

@@ -285,7 +285,7 @@ class SmallCodec:
     ``msgs_adapters.cdr.decode``); batches above ``SMALL_BATCH`` go to ``cdr``. (Encoding stays
     with ``cdr.encode``, which is as fast for one message.)"""
 
-    def __init__(self, msgtype: str):
+    def __init__(self, msgtype: str) -> None:
         self.msgtype = msgtype
         self.items = _flat_items(msgtype)
         if self.items is not None and sum(i[1] == 'string' for i in self.items) > 1:
@@ -393,7 +393,7 @@ class HeaderDoublesEncoder:
     bytes of one frame_id are built once, the doubles copied from one (N, k) array. Columns as
     ``msgs_adapters.cdr.encode`` takes them (missing ones 0, scalars broadcast)."""
 
-    def __init__(self, msgtype: str, frame_id: str):
+    def __init__(self, msgtype: str, frame_id: str) -> None:
         items = _flat_items(msgtype)
         if (
             not items
@@ -476,7 +476,7 @@ class FixedEncoder:
     ``encode(stamp_ns, values)``: ``values`` in the order of ``fields`` (the flattened fields after
     the header; an array field is its elements in order)."""
 
-    def __init__(self, msgtype: str, frame_id: str):
+    def __init__(self, msgtype: str, frame_id: str) -> None:
         from msgs_adapters import cdr
 
         items = _flat_items(msgtype)

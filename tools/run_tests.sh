@@ -12,6 +12,10 @@ if ! command -v chromium >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1 &
         || echo "run_tests: chromium could not be installed; the browser test will be skipped" >&2
 fi
 wait "$warm" || echo "run_tests: the kernel's compile failed; the tests will try again" >&2
+# the habits: lint, format, and the layers' one direction of imports (pyproject.toml)
+ruff check .
+ruff format --check .
+lint-imports
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 # two workers (the machine has two cores); tests/conftest.py keeps the graph tests on one
 python3 -m pytest -q -n 2 --dist loadgroup -p no:benchmark "$@"

@@ -49,7 +49,9 @@ def gps_week_tow(t_unix: float) -> tuple[int, float]:
 class FlightEncoder:
     """Byte frames of one flight, per device, on demand (``frames(device, i, t_shift)``)."""
 
-    def __init__(self, streams: dict, truth: dict | None = None, devices=DEVICES, aimms_rate: float = 20.0):
+    def __init__(
+        self, streams: dict, truth: dict | None = None, devices: tuple = DEVICES, aimms_rate: float = 20.0
+    ) -> None:
         self.devices = [d for d in devices if d in DEVICES]
         self.s = streams
         pr = streams['probe']
@@ -196,11 +198,11 @@ class SimulatedDevices:
     def __init__(
         self,
         encoder: FlightEncoder,
-        directory,
+        directory: str | os.PathLike,
         rate: float = 1.0,
         loop: bool = False,
         duration: float | None = None,
-    ):
+    ) -> None:
         if not rate > 0:
             raise ValueError('simulated devices need a rate > 0')
         self.enc = encoder

@@ -32,7 +32,7 @@ class Flight:
     """What the simulated devices take of a flight: ``streams`` {stream: {column: array}} and
     ``truth`` {column: array} (``wind_node.analysis.sim.SimResult``'s)."""
 
-    def __init__(self, streams: dict, truth: dict):
+    def __init__(self, streams: dict, truth: dict) -> None:
         self.streams = streams
         self.truth = truth
 
@@ -134,7 +134,7 @@ class FlightSource:
     """The flight of ``(scenario, seed, duration_scale, installation)``: from the cache, or being
     flown by a child process (``start``); ``flight()`` waits for it."""
 
-    def __init__(self, scenario: str, seed: int, duration_scale: float, installation: dict):
+    def __init__(self, scenario: str, seed: int, duration_scale: float, installation: dict) -> None:
         self.args = (scenario, int(seed), float(duration_scale), dict(installation))
         self.path = cache_dir() / f'flight-{flight_key(*self.args)}.npz'
         self.child: subprocess.Popen | None = None

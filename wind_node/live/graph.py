@@ -230,7 +230,7 @@ class Graph:
     def __enter__(self) -> Graph:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
 

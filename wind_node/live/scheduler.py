@@ -75,7 +75,7 @@ class Scan:
 
     __slots__ = ('stamp_ns', 'values', 'arrival', 'whole')
 
-    def __init__(self, stamp_ns: int, values: Sequence, arrival: float, whole: bool = False):
+    def __init__(self, stamp_ns: int, values: Sequence, arrival: float, whole: bool = False) -> None:
         self.stamp_ns = stamp_ns
         self.values = values
         self.arrival = arrival
@@ -105,7 +105,7 @@ class StreamInput:
         'late',
     )
 
-    def __init__(self, topic: str):
+    def __init__(self, topic: str) -> None:
         self.topic = topic
         self.stream = STREAM_OF[topic]
         self.raw: list[bytes] = []  # CDR payloads not decoded yet
@@ -127,7 +127,7 @@ class History:
     one-scan path takes), then the others. Appending in order is O(new samples) (preallocated,
     compacted when full)."""
 
-    def __init__(self, cap: int, lead: tuple = ()):
+    def __init__(self, cap: int, lead: tuple = ()) -> None:
         self.cap = max(4, int(cap))
         self.lead = tuple(lead)
         self.names: list | None = None
@@ -225,7 +225,7 @@ class Scheduler:
         stream_timeout_s: float,
         history_samples: int,
         decode: Decoder,
-    ):
+    ) -> None:
         self.delay_ns = int(delay_ns)
         self.jump_ns = int(jump_ns)
         self.max_wait = float(max_wait_s)

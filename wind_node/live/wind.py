@@ -154,7 +154,7 @@ class WindNode(Node):
         context: Context | None = None,
         bus: LocalBus | None = None,
         sigmas: InputSigmas | None = None,
-    ):
+    ) -> None:
         super().__init__(node_name, context=context, **node_kwargs())
         self.p = declare_parameters(self, WIND_DEFAULTS, params)
         self.inst = inst

@@ -160,8 +160,16 @@ class Diagnosis:
         return build(self, plots)
 
     def __init__(
-        self, streams, inst, *, simulation=None, solution=None, options=None, progress=None, name="recording"
-    ):
+        self,
+        streams: dict[str, dict[str, np.ndarray]],
+        inst: Installation,
+        *,
+        simulation: dict[str, dict[str, np.ndarray]] | None = None,
+        solution: dict[str, np.ndarray] | None = None,
+        options: Options | None = None,
+        progress: Callable[[str], object] | None = None,
+        name: str = "recording",
+    ) -> None:
         self.t_start = time.perf_counter()
         self.opt = options or Options()
         self.inst0 = inst

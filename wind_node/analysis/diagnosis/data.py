@@ -93,7 +93,9 @@ def check_inputs(streams: dict[str, dict[str, np.ndarray]], name: str = "recordi
 class Evaluator:
     """Estimator runs on one recording (streams as in the internal data model)."""
 
-    def __init__(self, streams, inst, phi_ref=None):
+    def __init__(
+        self, streams: dict[str, dict[str, np.ndarray]], inst: Installation, phi_ref: np.ndarray | None = None
+    ) -> None:
         self.streams = streams
         self.inst = inst
         self._aligned = {}
@@ -273,7 +275,7 @@ def thread_map(func: Callable, items: Iterable, threads: int | None = None) -> l
 class Blocks:
     """Averaging of full-rate columns over blocks of ``block_s`` seconds of probe samples."""
 
-    def __init__(self, t, valid, block_s=1.0, min_fill=0.5):
+    def __init__(self, t: np.ndarray, valid: np.ndarray, block_s: float = 1.0, min_fill: float = 0.5) -> None:
         t = np.asarray(t, dtype=float)
         n = t.size
         dt = np.nanmedian(np.diff(t)) if n > 1 else 1.0

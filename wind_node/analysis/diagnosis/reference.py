@@ -24,6 +24,7 @@ constraints, only a loss of the part of an effect that a steady wind could mimic
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -55,7 +56,7 @@ class Projector:
     """Per-window least-squares removal of a constant (and a linear altitude term where the
     window's altitude span exceeds ``span_m``) from block vectors."""
 
-    def __init__(self, wins, valid, alt, span_m):
+    def __init__(self, wins: list, valid: np.ndarray, alt: np.ndarray, span_m: float) -> None:
         self.parts = []
         self.nb = valid.size
         for b0, b1 in wins:
@@ -98,18 +99,18 @@ class Reference:
 
     def __init__(
         self,
-        kind,
-        channels,
-        heading,
-        valid,
+        kind: str,
+        channels: Sequence[str],
+        heading: np.ndarray,
+        valid: np.ndarray,
         *,
-        wind_proj=None,
-        p_proj=None,
-        t_proj=None,
-        p_scale=None,
-        target=None,
-        note="",
-    ):
+        wind_proj: Projector | None = None,
+        p_proj: Projector | None = None,
+        t_proj: Projector | None = None,
+        p_scale: float | None = None,
+        target: dict[str, np.ndarray] | None = None,
+        note: str = "",
+    ) -> None:
         self.kind = kind
         self.channels = tuple(channels)
         self.heading = np.nan_to_num(heading)

@@ -37,7 +37,7 @@ class NoiseModel:
     variance inflation is kept as a safety net for correlation the model misses (the whitened
     residual's sums over AGG_S seconds must add up as white; ``inflation`` = 1 when they do)."""
 
-    def __init__(self, nc, nb, valid, block_s=1.0):
+    def __init__(self, nc: int, nb: int, valid: np.ndarray, block_s: float = 1.0) -> None:
         self.nc, self.nb = nc, nb
         self.block_s = float(block_s)
         self.valid = np.asarray(valid, dtype=bool)
@@ -115,7 +115,7 @@ class ChannelNoise:
     """One channel's whitening filters; ``whiten_piece`` whitens a gap-free run of rows from its
     start (the first rows with the lower-order filters)."""
 
-    def __init__(self, phi, tri, scale):
+    def __init__(self, phi: np.ndarray, tri: np.ndarray, scale: np.ndarray) -> None:
         self.phi, self.tri, self.scale = phi, tri, scale
 
     @property
@@ -308,7 +308,15 @@ class FoldGram:
     """Gram matrices of whitened columns and residual per fold: G_f = J_f'J_f, b_f = J_f'r_f,
     c_f = r_f'r_f. Any column subset is fitted on all folds but f and scored on f from these."""
 
-    def __init__(self, Jw, rw, fold_of_row, nfolds, prior_precision, channel_of_row=None):
+    def __init__(
+        self,
+        Jw: np.ndarray,
+        rw: np.ndarray,
+        fold_of_row: np.ndarray,
+        nfolds: int,
+        prior_precision: np.ndarray,
+        channel_of_row: np.ndarray | None = None,
+    ) -> None:
         self.nf = nfolds
         # per residual channel (for the consistency of a fit across channels)
         self.Gc = self.bc = self.cc = None

@@ -839,7 +839,7 @@ class BagWriter:
     def __enter__(self) -> BagWriter:
         return self
 
-    def __exit__(self, exc_type, *exc: object) -> None:
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
         # Close even after an error: what was written must stay readable.
         if not self._closed:
             if exc_type is None:

@@ -79,7 +79,7 @@ class OutOfRange(ValueError):
     """A frame passed its checksum but a field that the whole frame depends on (a time field)
     is outside its physical range: the frame is rejected (``out_of_range``)."""
 
-    def __init__(self, field: str, value) -> None:
+    def __init__(self, field: str, value: object) -> None:
         super().__init__(f"{field} = {value!r} out of range")
         self.field = field
 
