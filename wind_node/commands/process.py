@@ -42,7 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Process one recording (or run the campaign); exit status 0 (bad input: one line, exit 2)."""
-    from wind_node import campaign
+    from wind_node.analysis import campaign
 
     inputs = args.input
     if not inputs and not args.list:
