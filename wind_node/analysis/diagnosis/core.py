@@ -47,6 +47,7 @@ from wind_node.analysis.diagnosis.reference import Projector, Reference
 from wind_node.analysis.diagnosis.segments import block_labels, segment, windows
 from wind_node.analysis.diagnosis.selfsim import reading_residuals, recorded, simulate_recording
 from wind_node.analysis.diagnosis.stats import ChannelNoise, FoldGram, NoiseModel
+from wind_node.physics.constants import T0_C
 
 if TYPE_CHECKING:
     from wind_node.physics.installation import Installation
@@ -270,7 +271,7 @@ class Diagnosis:
                 tgt_full[name] = at(sol[key]) * f
                 chans.append(name)
         if "ATX" in sol:
-            tgt_full["T_s"] = at(sol["ATX"]) + 273.15
+            tgt_full["T_s"] = at(sol["ATX"]) + T0_C
             chans.append("T_s")
         if not chans:
             raise ValueError("the stored solution has none of u/v, TASX, ATTACK, SSLIP, ATX")

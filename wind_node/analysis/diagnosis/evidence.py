@@ -16,6 +16,7 @@ import numpy as np
 
 from wind_node.analysis.diagnosis.reference import UNITS, WORDS
 from wind_node.analysis.diagnosis.segments import WORDS as MWORDS
+from wind_node.physics.constants import T0_C
 
 if TYPE_CHECKING:
     from wind_node.physics.installation import Installation
@@ -304,7 +305,7 @@ def shape_text(
         rh = float(np.nanmean(drv["rh"][valid])) * 100.0
         return (
             f"TAS residual {_f(float(np.nanmean(t[valid])), 'm/s')} ({rel:+.2f} %) at "
-            f"{rh:.0f} % relative humidity and {float(np.nanmean(drv['T_s'][valid])) - 273.15:.0f} degC: "
+            f"{rh:.0f} % relative humidity and {float(np.nanmean(drv['T_s'][valid])) - T0_C:.0f} degC: "
             f"dry-air gas constant and kappa in a moist atmosphere, seen as an along-heading "
             f"wind that turns with the heading"
         )

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from msgs_adapters.convert import air_to_columns, streams_to_columns
+from wind_node.physics.constants import T0_C
 
 if TYPE_CHECKING:
     from wind_node.io.importers.ncar import NcarImport
@@ -40,7 +41,7 @@ def ncar_reference_columns(ref: dict[str, np.ndarray]) -> dict[str, dict[str, np
         "ua_z": nan,
         "p_s": get("PSXC", 100.0),
         "q_c": get("QCXC", 100.0),
-        "T_s": get("ATX", 1.0, 273.15),
+        "T_s": get("ATX", 1.0, T0_C),
     }
     if air["t_ns"] is None:
         del air["t_ns"]

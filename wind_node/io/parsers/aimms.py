@@ -38,6 +38,7 @@ from typing import NamedTuple
 
 from wind_node.io.parsers.framing import StreamParser, range_checks
 from wind_node.io.parsers.stamping import UTC_DAY_S, SampleClock
+from wind_node.physics.constants import T0_C
 
 __all__ = [
     "AimmsParser",
@@ -270,7 +271,7 @@ def encode_met(
         h,
         m,
         s,
-        _q(temperature - 273.15, 0.01, "h", "temperature"),
+        _q(temperature - T0_C, 0.01, "h", "temperature"),
         _q(rh, 0.001, "H", "rh"),
         _q(p_static, 2.0, "H", "p_static"),
         _q(wind_n, 0.01, "h", "wind_n"),
@@ -388,7 +389,7 @@ class AimmsParser(StreamParser):
             rec = AimmsMet(
                 t_rx,
                 float(h * 3600 + m * 60 + s),
-                t / 100.0 + 273.15,
+                t / 100.0 + T0_C,
                 rh / 1000.0,
                 p * 2.0,
                 wn / 100.0,

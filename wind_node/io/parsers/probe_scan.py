@@ -13,6 +13,7 @@ from typing import NamedTuple
 
 from wind_node.io.parsers.framing import LineParser, fmt_num, fnum, nmea_wrap, range_checks
 from wind_node.io.parsers.stamping import SampleClock
+from wind_node.physics.constants import T0_C
 
 __all__ = ["ProbeScanParser", "PScan", "encode_pscan", "scan_record", "PSCAN_FORMAT_DOC", "SEQ_MODULUS"]
 
@@ -88,7 +89,7 @@ class ProbeScanParser(LineParser):
             fnum(f[4]),
             fnum(f[5]),
             fnum(f[6]),
-            fnum(f[7]) + 273.15,
+            fnum(f[7]) + T0_C,
             fnum(f[8]),
         )
         last = self._last_seq
@@ -158,7 +159,7 @@ def encode_pscan(
             fmt_num(q_ci, 3),
             fmt_num(dp_alpha, 3),
             fmt_num(dp_beta, 3),
-            fmt_num(T_total - 273.15, 3),
+            fmt_num(T_total - T0_C, 3),
             fmt_num(rh, 4),
         ]
     )
