@@ -31,7 +31,6 @@
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -47,12 +46,11 @@ from wind_node.analysis.diagnosis.reference import Projector, Reference
 from wind_node.analysis.diagnosis.segments import block_labels, segment, windows
 from wind_node.analysis.diagnosis.selfsim import reading_residuals, recorded, simulate_recording
 from wind_node.analysis.diagnosis.stats import ChannelNoise, FoldGram, NoiseModel
-from wind_node.physics.constants import T0_C
+from wind_node.physics.constants import DEG, T0_C
 
 if TYPE_CHECKING:
     from wind_node.physics.installation import Installation
 
-DEG = math.pi / 180.0
 # a located mismatch left after the explanations makes the recording "unexplained" beyond this
 # many times its detection threshold (the threshold is ~5 sigma for the noise model, which
 # carries the turbulence's correlation)

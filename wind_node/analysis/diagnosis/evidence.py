@@ -16,12 +16,11 @@ import numpy as np
 
 from wind_node.analysis.diagnosis.reference import UNITS, WORDS
 from wind_node.analysis.diagnosis.segments import WORDS as MWORDS
-from wind_node.physics.constants import T0_C
+from wind_node.physics.constants import DEG, T0_C
 
 if TYPE_CHECKING:
     from wind_node.physics.installation import Installation
 
-DEG = math.pi / 180.0
 
 # (driver key in the block drivers, words, unit, factor to the unit)
 DRIVER = {

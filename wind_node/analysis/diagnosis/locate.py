@@ -28,7 +28,6 @@ if TYPE_CHECKING:
     from wind_node.analysis.diagnosis.segments import Segment
     from wind_node.analysis.diagnosis.stats import ChannelNoise
 
-DEG = math.pi / 180.0
 
 DRIVERS = {
     "turn_left": ("sin_roll", "heading_cos", "heading_sin"),

@@ -23,12 +23,11 @@ constraints, only a loss of the part of an effect that a steady wind could mimic
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
 
-DEG = math.pi / 180.0
+from wind_node.physics.constants import DEG
 
 UNITS = {
     "wind_along": "m/s",

@@ -19,12 +19,11 @@ intervals and leaves gaps; here every block needs a label, hence this simpler pa
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-DEG = math.pi / 180.0
+from wind_node.physics.constants import DEG
 
 LABELS = (
     "straight_level",

@@ -15,7 +15,6 @@ feeds the sim's forward functions directly (they take flow arrays and an Install
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -24,7 +23,7 @@ from wind_node.analysis.sim import probe as sim_probe
 from wind_node.analysis.sim.atmosphere import CP_D, CV_D
 from wind_node.analysis.sim.atmosphere import moist_air as sim_moist_air
 from wind_node.physics import frames
-from wind_node.physics.constants import R_DRY
+from wind_node.physics.constants import DEG, R_DRY
 
 if TYPE_CHECKING:
     from wind_node.analysis.diagnosis.data import Blocks
@@ -122,6 +121,6 @@ def reading_residuals(rec: dict[str, np.ndarray], sim: dict[str, np.ndarray]) ->
     for k in rec:
         d = np.asarray(rec[k], dtype=float) - np.asarray(sim[k], dtype=float)
         if k in ("alpha", "beta"):
-            d = d / (math.pi / 180.0)
+            d = d / DEG
         res[k] = d
     return res

@@ -38,6 +38,7 @@ from typing import NamedTuple
 
 from wind_node.io.parsers.framing import StreamParser, range_checks
 from wind_node.io.parsers.stamping import UTC_DAY_S, SampleClock
+from wind_node.physics.constants import DEG as _DEG
 from wind_node.physics.constants import T0_C
 
 __all__ = [
@@ -69,7 +70,6 @@ STATUS_WIND_VALID = 0x01
 STATUS_PURGE_ON = 0x02
 STATUS_GPS_GOOD = 0x04
 
-_DEG = math.pi / 180.0
 _MET = struct.Struct("<BBBhHHhhhHB")
 assert _MET.size == MET_LEN
 

@@ -37,6 +37,7 @@ from typing import NamedTuple
 
 from wind_node.io.parsers.framing import NAN, LineParser, fmt_num, fnum, inum, nmea_wrap, range_checks
 from wind_node.io.parsers.stamping import GPS_WEEK_S, UTC_DAY_S, SampleClock
+from wind_node.physics.constants import DEG as _RAD
 
 __all__ = [
     "NmeaParser",
@@ -60,7 +61,6 @@ __all__ = [
 ]
 
 KNOT = 1852.0 / 3600.0  #: m/s per knot
-_RAD = math.pi / 180.0
 
 
 class NmeaGGA(NamedTuple):

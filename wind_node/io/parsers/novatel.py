@@ -29,11 +29,10 @@ from typing import NamedTuple
 
 from wind_node.io.parsers.framing import LineParser, OutOfRange, fnum, range_checks
 from wind_node.io.parsers.stamping import GPS_WEEK_S, SampleClock
+from wind_node.physics.constants import DEG as _RAD
 from wind_node.physics.limits import value_in_range
 
 __all__ = ["NovatelParser", "NovatelINSPVA", "NovatelRawImu", "novatel_crc32", "encode_inspvasa"]
-
-_RAD = math.pi / 180.0
 
 
 def novatel_crc32(data: bytes) -> int:

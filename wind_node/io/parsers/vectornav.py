@@ -37,12 +37,12 @@ from wind_node.io.parsers.framing import (
     xor8,
 )
 from wind_node.io.parsers.stamping import GPS_WEEK_S, SampleClock
+from wind_node.physics.constants import DEG as _RAD
 from wind_node.physics.limits import value_in_range
 
 __all__ = ["VectorNavParser", "VnINS", "VnYMR", "VnReply", "encode_vnins", "encode_vnymr", "GAUSS"]
 
 GAUSS = 1e-4  #: tesla per gauss
-_RAD = math.pi / 180.0
 
 
 class VnINS(NamedTuple):
