@@ -16,7 +16,7 @@ import os
 import sys
 from collections.abc import Sequence
 
-from wind_node.commands import CommandError, positive_seconds  # noqa: F401 - their old home
+from wind_node.commands import CommandError
 
 # subcommand -> (module in wind_node.commands, one-line help)
 SUBCOMMANDS = {

@@ -67,7 +67,7 @@ from msgs_adapters.convert import OUTPUT_TOPICS, PROBE_TOPICS, air_to_columns
 from msgs_adapters.one_sample import ONE_SAMPLE_MAX, output_payloads
 from msgs_adapters.ros import drain, msg_class, quiet_subscription_events, small_codec, subscriber_qos
 from msgs_adapters.topics import topic_spec
-from wind_node.io.config import WIND_DEFAULTS  # noqa: F401 - its parameters (the installation file's schema)
+from wind_node.io.config import WIND_DEFAULTS
 from wind_node.live.diagnostics import Diagnostics
 from wind_node.live.local_bus import INS_READ, PROBE_SCAN, LocalBus
 from wind_node.live.params import declare_parameters, node_kwargs

@@ -20,7 +20,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from wind_node.analysis.calibration.common import (
-    DEG,
     Blocks,
     StepResult,
     fixed_blocks,
@@ -38,6 +37,7 @@ from wind_node.analysis.calibration.dlr import (
     reference_wind,
 )
 from wind_node.analysis.calibration.flight import Flight, dw_d_offsets, valid
+from wind_node.physics.constants import DEG
 
 if TYPE_CHECKING:
     from wind_node.physics.installation import Installation

@@ -16,8 +16,6 @@ import numpy as np
 import numpy.typing as npt
 from numpy.typing import ArrayLike
 
-from wind_node.physics.constants import DEG, G0  # noqa: F401 - the package's; G0: Mallaun Eq. 12
-
 if TYPE_CHECKING:
     from wind_node.physics.installation import Installation
 

@@ -28,8 +28,6 @@ import numpy as np
 import numpy.typing as npt
 
 from wind_node.analysis.calibration.common import (
-    DEG,
-    G0,
     Blocks,
     StepResult,
     block_slices,
@@ -38,7 +36,7 @@ from wind_node.analysis.calibration.common import (
     replace_inst,
 )
 from wind_node.analysis.calibration.flight import Flight, dw_d_offsets, valid
-from wind_node.physics.constants import R_DRY
+from wind_node.physics.constants import DEG, G0, R_DRY
 from wind_node.physics.estimator import NAN_BITS
 from wind_node.physics.static_error import polyval
 

@@ -21,15 +21,13 @@ import numpy.typing as npt
 
 from wind_node.analysis.calibration import manoeuvres
 from wind_node.analysis.calibration.common import (
-    DEG,
-    G0,
     CalibrationError,
     Interval,
     interval_mask,
     sample_period,
 )
 from wind_node.physics import airdata, estimator
-from wind_node.physics.constants import R_DRY
+from wind_node.physics.constants import DEG, G0, R_DRY
 from wind_node.physics.frames import body_to_ned, ned_to_body
 from wind_node.physics.limits import in_range, value_in_range
 

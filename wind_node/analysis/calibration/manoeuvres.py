@@ -28,7 +28,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from wind_node.analysis.calibration.common import (
-    DEG,
     CalibrationError,
     Interval,
     close_gaps,
@@ -39,6 +38,7 @@ from wind_node.analysis.calibration.common import (
     unwrap_heading,
     wrap_pi,
 )
+from wind_node.physics.constants import DEG
 
 LABELS = (
     "straight_level",
