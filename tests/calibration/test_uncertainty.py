@@ -8,6 +8,7 @@ import pytest
 from wind_node.analysis.calibration import uncertainty as U
 from wind_node.analysis.sim.scenarios import get_scenario
 from wind_node.analysis.sim.simulate import simulate
+from wind_node.physics import covariance as CV
 from wind_node.physics import estimator
 
 
@@ -31,7 +32,7 @@ def caravan_leg():
 
 def test_table5_reproduced(caravan_leg):
     r, aligned = caravan_leg
-    res = U.white_noise_propagation(aligned, r.installation, U.InputSigmas(), per_input=False)
+    res = U.white_noise_propagation(aligned, r.installation, CV.InputSigmas(), per_input=False)
     c = res["combined"]
     # Mallaun Table 5: along- and cross-wind 0.3 m/s, vertical 0.25 m/s (within 20 %)
     assert abs(c["u_f"] / 0.3 - 1) < 0.2, c
@@ -41,9 +42,9 @@ def test_table5_reproduced(caravan_leg):
 
 def test_analytic_agrees_with_white_noise(caravan_leg):
     r, aligned = caravan_leg
-    wn = U.white_noise_propagation(aligned, r.installation, U.InputSigmas())
+    wn = U.white_noise_propagation(aligned, r.installation, CV.InputSigmas())
     air = estimator.estimate_aligned(aligned, r.installation)
-    an = U.analytic_sigmas(aligned, air, r.installation, U.InputSigmas())
+    an = CV.analytic_sigmas(aligned, air, r.installation, CV.InputSigmas())
     for k in ("u_f", "v_f", "w", "u", "v"):
         assert abs(an["combined"][k] / wn["combined"][k] - 1) < 0.1, (k, an["combined"][k], wn["combined"][k])
     # per input, for the ones that matter (>= 0.05 m/s)
@@ -56,7 +57,7 @@ def test_analytic_agrees_with_white_noise(caravan_leg):
 def test_covariance_for_the_outputs(caravan_leg):
     r, aligned = caravan_leg
     air = estimator.estimate_aligned(aligned, r.installation)
-    cw, ca = U.wind_covariance(aligned, air, r.installation)
+    cw, ca = CV.wind_covariance(aligned, air, r.installation)
     n = len(aligned["t"])
     assert cw.shape == (n, 3, 3) and ca.shape == (n, 3, 3)
     i = n // 2
@@ -83,13 +84,13 @@ def test_one_sample_compiled_covariance_equals_the_array_path(model, moist):
         lever_arm=(3.0, -0.4, 0.5),
         static_error_poly=(1.0, 0.01, 1e-6, 1e-10),
     )
-    sig = U.InputSigmas(p_s=30.0, dp_beta=0.2, heading_deg=0.3, v_d=0.05)
+    sig = CV.InputSigmas(p_s=30.0, dp_beta=0.2, heading_deg=0.3, v_d=0.05)
     al = estimator.align(res.streams, inst)
     air = estimator.estimate_aligned(al, inst)
     n = len(al["t"])
     air["flags"] = air["flags"].copy()
     air["flags"][n // 3] |= estimator.LOW_TAS  # one invalid sample: NaN in both paths
-    cw_ref, ca_ref = U.covariance_elements(al, air, inst, sig)
+    cw_ref, ca_ref = CV.covariance_elements(al, air, inst, sig)
     checked = 0
     for i in list(np.linspace(0, n - 1, 40).astype(int)) + [n // 3]:
         a1 = {
@@ -100,7 +101,7 @@ def test_one_sample_compiled_covariance_equals_the_array_path(model, moist):
             k: (v[i : i + 1] if isinstance(v, np.ndarray) and v.shape[:1] == (n,) else v)
             for k, v in air.items()
         }
-        cw, ca = U._covariance_one(a1, r1, inst, sig, U.SOURCES)
+        cw, ca = CV._covariance_one(a1, r1, inst, sig, CV.SOURCES)
         scale = abs(cw_ref[0, 0][i]) + abs(ca_ref[0, 0][i])
         for ij in cw:
             for got, ref in ((cw[ij][0], cw_ref[ij][i]), (ca[ij][0], ca_ref[ij][i])):
@@ -112,5 +113,5 @@ def test_one_sample_compiled_covariance_equals_the_array_path(model, moist):
                     valid = (a1, r1)
     assert checked > 30 * 12
     assert kernel.covariance_warm()  # and covariance_elements takes it for one sample
-    one = U.covariance_elements(*valid, inst, sig)
-    assert one[0][0, 0][0] == U._covariance_one(*valid, inst, sig, U.SOURCES)[0][0, 0][0]
+    one = CV.covariance_elements(*valid, inst, sig)
+    assert one[0][0, 0][0] == CV._covariance_one(*valid, inst, sig, CV.SOURCES)[0][0, 0][0]

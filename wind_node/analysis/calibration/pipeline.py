@@ -24,7 +24,7 @@ from wind_node.analysis.calibration.common import (
     start_in_child,
 )
 from wind_node.analysis.calibration.flight import Flight, PressureReference
-from wind_node.physics import estimator
+from wind_node.physics import covariance, estimator
 
 if TYPE_CHECKING:
     from wind_node.analysis.calibration.common import Interval, StepResult
@@ -109,7 +109,7 @@ def calibrate_streams(
     method: str = "dlr",
     intervals: Iterable[Interval] | None = None,
     reference: PressureReference | StaticPressureSeries | None = None,
-    sigmas: uncertainty.InputSigmas | None = None,
+    sigmas: covariance.InputSigmas | None = None,
     run_methods: Sequence[str] = METHODS,
     progress: Callable[[str], object] | None = None,
     do_checks: bool = True,
@@ -146,7 +146,7 @@ def _calibrate(
     method: str,
     intervals: Iterable[Interval] | None,
     reference: PressureReference | StaticPressureSeries | None,
-    sigmas: uncertainty.InputSigmas | None,
+    sigmas: covariance.InputSigmas | None,
     run_methods: Sequence[str],
     do_checks: bool,
     do_uncertainty: bool,
@@ -247,7 +247,7 @@ def _propagate(
     }
     wn = uncertainty.white_noise_propagation(sub, out.fitted, out.sigmas)
     air = estimator.estimate_aligned(sub, out.fitted)
-    an = uncertainty.analytic_sigmas(sub, air, out.fitted, out.sigmas)
+    an = covariance.analytic_sigmas(sub, air, out.fitted, out.sigmas)
     out.uncertainty = {
         "white_noise": wn,
         "analytic": an,
@@ -257,7 +257,7 @@ def _propagate(
     }
     rng = np.random.default_rng(7)
     pert = estimator.estimate_aligned(
-        uncertainty.perturb(sub, air, out.fitted, out.sigmas, uncertainty.SOURCES, rng), out.fitted
+        uncertainty.perturb(sub, air, out.fitted, out.sigmas, covariance.SOURCES, rng), out.fitted
     )
     out.uncertainty["autocov_w_noisy"] = uncertainty.autocovariance(pert["w"], 30)
     out.uncertainty["series"] = {"t": sub["t"], "w": air["w"], "w_noisy": pert["w"]}
@@ -265,15 +265,15 @@ def _propagate(
 
 
 def sigmas_from_steps(
-    steps: Iterable[StepResult], base: uncertainty.InputSigmas | None = None
-) -> uncertainty.InputSigmas:
+    steps: Iterable[StepResult], base: covariance.InputSigmas | None = None
+) -> covariance.InputSigmas:
     """Input sigmas with the calibration terms of this flight where they are larger than Table 3's.
 
     The in-flight calibration uncertainties (eps_b, eta_b, beta gain) come from the fit's own
     sigma when it exceeds the default (Mallaun's flight-to-flight variability), so the published
     uncertainty is never smaller than the paper's.
     """
-    s = base or uncertainty.InputSigmas()
+    s = base or covariance.InputSigmas()
     ch = {}
     for st in steps:
         if not st.ok:

@@ -9,8 +9,7 @@ alpha error, beta gain) depend on derived quantities, so they are injected in th
 (Sect. 6.2): as the differential-pressure change that moves alpha/beta by the drawn error.
 
 The analytic first-order propagation (the covariance of the output messages) is the estimator's
-and lives in :mod:`wind_node.physics.covariance`; its names are re-exported here for the callers
-and tests that import them from this module.
+and lives in :mod:`wind_node.physics.covariance`.
 
 Units: Pa, K, rad (attitude sigmas are given in degrees), m/s.
 """
@@ -27,36 +26,12 @@ from numpy.typing import ArrayLike
 from wind_node.analysis.calibration.common import dot
 from wind_node.physics import estimator
 from wind_node.physics.constants import DEG
-from wind_node.physics.covariance import (
-    OUTPUTS,
-    SOURCES,
-    InputSigmas,
-    _angle_jacobian,
-    _covariance_one,
-    _sigma_of,
-    analytic_sigmas,
-    covariance_elements,
-    covariance_elements_fast,
-    wind_covariance,
-)
+from wind_node.physics.covariance import SOURCES, InputSigmas, _angle_jacobian, _sigma_of
 
 if TYPE_CHECKING:
     from wind_node.physics.installation import Installation
 
-__all__ = [
-    "OUTPUTS",
-    "SOURCES",
-    "InputSigmas",
-    "analytic_sigmas",
-    "autocovariance",
-    "covariance_elements",
-    "covariance_elements_fast",
-    "perturb",
-    "white_noise_propagation",
-    "white_noise_sigma",
-    "wind_covariance",
-    "_covariance_one",
-]
+__all__ = ["autocovariance", "perturb", "white_noise_propagation", "white_noise_sigma"]
 
 
 def white_noise_sigma(x: ArrayLike, lag: int = 2) -> float:
