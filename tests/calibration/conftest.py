@@ -83,24 +83,14 @@ def fork_in_a_test_worker():
     would send every test of the forked paths down the one-process path and they would skip. Here
     those threads are idle (they hold no lock the child needs), so the forked paths are tested as
     a user's single-threaded ``windcomp calibrate`` takes them."""
-    import multiprocessing
     import os
 
-    from wind_node.analysis.calibration import common, pipeline, recording, report
+    from wind_node.analysis.calibration import common
 
     if not os.environ.get("PYTEST_XDIST_WORKER"):
         yield
         return
-
-    def can_fork():
-        return (
-            (os.cpu_count() or 1) >= 2
-            and "fork" in multiprocessing.get_all_start_methods()
-            and not multiprocessing.current_process().daemon
-        )
-
     mp = pytest.MonkeyPatch()
-    for mod in (common, recording, pipeline, report):
-        mp.setattr(mod, "can_fork", can_fork)
+    mp.setattr(common, "FORK_BESIDE_IDLE_THREADS", True)
     yield
     mp.undo()

@@ -388,6 +388,11 @@ class _Lap:
 PARALLEL_MIN_SAMPLES = 50_000  # probe samples (8 min at 100 Hz): below, a forked child saves little
 
 
+# True only where the other threads are known to be idle and to hold no lock a child needs (a
+# pytest-xdist worker: tests/calibration/conftest.py); never in a command
+FORK_BESIDE_IDLE_THREADS = False
+
+
 def can_fork() -> bool:
     """Whether work can go to a forked child: more than one core, fork exists, this process is
     not a daemon (a worker of a multiprocessing pool may not have children) and runs one thread
@@ -398,7 +403,9 @@ def can_fork() -> bool:
 
     if (os.cpu_count() or 1) < 2 or "fork" not in multiprocessing.get_all_start_methods():
         return False
-    return not multiprocessing.current_process().daemon and threading.active_count() == 1
+    if multiprocessing.current_process().daemon:
+        return False
+    return FORK_BESIDE_IDLE_THREADS or threading.active_count() == 1
 
 
 def start_in_child(fn: Callable[[], T]) -> Callable[[], T | None] | None:
