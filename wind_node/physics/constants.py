@@ -32,3 +32,4 @@ ISA_T0_K = 288.15  # K
 ISA_LAPSE_K_PER_M = 0.0065  # K/m, temperature decrease with height in the troposphere
 ISA_P11_PA = 22632.06  # Pa at 11 km
 ISA_T11_K = 216.65  # K at 11 km
+ISA_R = 287.05287  # J/(kg K), Doc 7488's gas constant of air (not the estimator's R_DRY)

@@ -12,9 +12,9 @@ from wind_node.physics.constants import G0 as _G
 from wind_node.physics.constants import ISA_LAPSE_K_PER_M as _LAPSE
 from wind_node.physics.constants import ISA_P0_PA as _P0
 from wind_node.physics.constants import ISA_P11_PA as _P11
+from wind_node.physics.constants import ISA_R as _R
 from wind_node.physics.constants import ISA_T0_K as _T0
 from wind_node.physics.constants import ISA_T11_K as _T11
-from wind_node.physics.constants import R_DRY as _R  # ICAO's 287.05287: < 0.1 m below 20 km
 
 _FT = 0.3048  # m per ft
 
