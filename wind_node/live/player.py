@@ -191,7 +191,7 @@ class PlayerNode(Node):
             for one in replay.passes():
                 self._play_pass(one)
                 self.loops += 1
-        except Exception as exc:  # noqa: BLE001 - reported on /diagnostics and by main_play
+        except Exception as exc:  # noqa: BLE001 - reported on /diagnostics and by `windcomp play`
             self.error = f'{type(exc).__name__}: {exc}'.splitlines()[0]
             self.get_logger().error(f'playback failed: {self.error}')
         finally:
