@@ -16,6 +16,7 @@ def test_periods_are_kept_and_a_failing_callback_keeps_its_schedule(caplog):
         calls['b'].append(time.monotonic())
         raise RuntimeError('boom')
 
+    t_add = time.monotonic()
     tk.add(0.02, lambda: calls['a'].append(time.monotonic()))
     tk.add(0.05, bad)
     tk.start()
@@ -29,8 +30,10 @@ def test_periods_are_kept_and_a_failing_callback_keeps_its_schedule(caplog):
     # logged once (LOG_EVERY_S = 10 s), not at every call
     logged = [r for r in caplog.records if 'periodic callback' in r.getMessage()]
     assert len(logged) == 1 and logged[0].exc_info is not None
-    gaps = [b - a for a, b in zip(calls['a'], calls['a'][1:])]
-    assert min(gaps) > 0.012  # never two calls of one period back to back
+    # never two calls in one slot of the period's grid (a burst), never one before its slot;
+    # a late call followed by an on-time one is a short gap, not a burst
+    slots = [int((x - t_add) / 0.02) for x in calls['a']]
+    assert slots[0] >= 1 and all(b > a for a, b in zip(slots, slots[1:])), slots
     time.sleep(0.1)
     assert len(calls['a']) == n_a  # stopped means stopped
 
