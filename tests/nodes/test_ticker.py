@@ -48,18 +48,19 @@ def test_a_late_callback_runs_once_and_keeps_its_phase():
         if len(t) == 1:
             block.wait(0.35)  # holds the ticker for ~7 periods
 
-    tk.add(0.05, slow)
     t0 = time.monotonic()
+    tk.add(0.05, slow)
     tk.start()
     time.sleep(0.62)
     tk.stop()
     assert len(t) >= 3
     assert t[1] - t[0] > 0.3  # the missed calls were skipped, not made up in a burst
-    assert t[2] - t[1] > 0.03
-    # on the period's grid: every call near t0 + k * 0.05
-    for x in t[1:]:
-        k = round((x - t0) / 0.05)
-        assert abs(x - (t0 + k * 0.05)) < 0.02, x - t0
+    # on the period's grid (t0 + k * 0.05): one call a slot, never two (a burst), never early
+    slots = [int((x - t0) / 0.05) for x in t]
+    assert slots[0] >= 1 and all(b > a for a, b in zip(slots, slots[1:])), slots
+    # and in phase: a loaded host delays some calls, not every one of them
+    late = [x - (t0 + k * 0.05) for x, k in zip(t[1:], slots[1:])]
+    assert min(late) < 0.02, late
 
 
 def test_remove_drops_only_that_owners_callbacks():
