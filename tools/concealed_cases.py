@@ -241,7 +241,7 @@ def grid(args: argparse.Namespace) -> int:
             + (f" undetermined {r['undetermined']}" if r["undetermined"] else "")
             + (f" ambiguous {r['ambiguous']}" if r["ambiguous"] else "")
             + (
-                f" cover {[(c[0], round(c[1], 4), round(c[2], 4), c[4]) for c in r['coverage']]}"
+                f" cover {[(c[0], round(c[1], 4), round(c[2], 4), c[4], c[5]) for c in r['coverage']]}"
                 if r["coverage"]
                 else ""
             )
@@ -253,9 +253,10 @@ def grid(args: argparse.Namespace) -> int:
     print(
         "| air (turbulence / mean wind / mean vertical wind) | clean: named / unexplained | "
         "single effects: detected | ambiguous or undetermined | nothing named | named, parameter "
-        "outside tolerance | wrong effect named | false unexplained | +-2 sigma covers truth |"
+        "outside tolerance | wrong effect named | false unexplained | +-2 sigma covers truth | "
+        "95 % interval (selection-adjusted) covers truth |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     tot = {}
     for air in conds:
         rs = [r for r in results if r["air"] == air.name]
@@ -277,17 +278,18 @@ def grid(args: argparse.Namespace) -> int:
                 "parameter off",
                 "wrong",
                 "false unexplained",
-                "coverage",
+                "+-2 sigma covers",
+                "interval covers",
             )
         )
         + " |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for turb, row in tot.items():
         print(
             f"| {turb} ({TURBULENCE[turb][0]} m/s, L {TURBULENCE[turb][1]:.0f} m) | "
             + " | ".join(
-                f"{a}/{b}" + (f" ({100.0 * a / b:.0f} %)" if b and k in ("det", "cover") else "")
+                f"{a}/{b}" + (f" ({100.0 * a / b:.0f} %)" if b and k in ("det", "cover", "cover_iv") else "")
                 for k, (a, b) in row.items()
             )
             + " |"
@@ -378,6 +380,7 @@ def _grid_row(rs):
         "wrong": (len(wrong), len(rs)),
         "false_unexpl": (sum(1 for r in rs if r["unexplained"]), len(rs)),
         "cover": (sum(1 for c in cov if c[4]), len(cov)),
+        "cover_iv": (sum(1 for c in cov if c[5]), len(cov)),
     }
 
 

@@ -64,6 +64,14 @@ def test_cli_writes_report_fitted_file_and_plots(recorded: tuple, capsys: pytest
     b2 = load_config(str(fitted)).static_error_beta_poly[2]
     assert b2 == pytest.approx(res.installation.static_error_beta_poly[2], abs=0.15)
     assert first["parameters"]["static_error_beta_poly"][2] == pytest.approx(b2)
+    # the extension: each change's 95 % interval (selection-adjusted, README) holds the fitted
+    # value and the simulator's true one; this effect is named far past its threshold, so the
+    # selection leaves its +-2 sigma as it is
+    ch = first["changes"]["static_error_beta_poly[2]"]
+    lo, hi = ch["interval_95"]
+    assert lo <= ch["to"] <= hi and lo <= res.installation.static_error_beta_poly[2] <= hi
+    assert first["selection_adjusted"] is False and first["chi2_gain"] > 4 * 40
+    assert hi - lo == pytest.approx(4.0 * ch["sigma"], rel=1e-6)
     png = d / "report_1_static_pressure_sideslip.png"
     assert png.exists() and png.stat().st_size > 5000
     assert first["plot"].endswith(".png")

@@ -577,11 +577,12 @@ def run_case(
     for ex in d.explanations:
         if ex.effect not in hidden:
             continue
-        for p, sg in zip(ex.params, ex.sigma):
+        for p, sg, iv in zip(ex.params, ex.sigma, ex.intervals or [None] * len(ex.params)):
             if p.name in case.check and p.field != "moist_air":
                 est = ex.values_after[p.name]
                 tv = case.check[p.name][0]
-                cover.append((p.name, est, float(sg), tv, abs(est - tv) <= 2.0 * float(sg)))
+                in_iv = iv is not None and iv[0] <= tv <= iv[1]
+                cover.append((p.name, est, float(sg), tv, abs(est - tv) <= 2.0 * float(sg), in_iv))
     out = Outcome(
         case.name,
         seed,

@@ -45,7 +45,7 @@ from wind_node.analysis.diagnosis.data import Blocks, Evaluator, block_drivers, 
 from wind_node.analysis.diagnosis.reference import Projector, Reference
 from wind_node.analysis.diagnosis.segments import block_labels, segment, windows
 from wind_node.analysis.diagnosis.selfsim import reading_residuals, recorded, simulate_recording
-from wind_node.analysis.diagnosis.stats import ChannelNoise, FoldGram, NoiseModel
+from wind_node.analysis.diagnosis.stats import ChannelNoise, FoldGram, NoiseModel, selection_interval
 from wind_node.physics.constants import DEG, T0_C
 
 if TYPE_CHECKING:
@@ -143,6 +143,10 @@ class Explanation:
     fold_wins: int
     values_before: dict = field(default_factory=dict)
     values_after: dict = field(default_factory=dict)
+    # per parameter: the 95 % interval (lo, hi) of its value after the fit, selection-adjusted
+    # (None for a switch); ``selection_adjusted``: the adjustment reaches beyond +-2 sigma
+    intervals: list = field(default_factory=list)
+    selection_adjusted: bool = False
 
 
 class Diagnosis:
@@ -805,6 +809,7 @@ class Diagnosis:
             )
             ex.values_before = {p.name: E.value(self.inst0, p) for p in params}
             ex.values_after = {p.name: E.value(inst, p) for p in params}
+            self._intervals(ex, cand)
             ex.values_alone = {p.name: E.value(inst_k, p) for p in params}
             ex.inst_before = inst_prev
             ex.inst_after = inst_k
@@ -839,6 +844,33 @@ class Diagnosis:
                 self.identifiability[c.effect] = self._identify(
                     c.effect, getattr(c, "idx", None) or self.col_of[c.effect], [], fg
                 )
+
+    def _intervals(self, ex, cand):
+        """The 95 % interval of each fitted value: +-2 sigma, widened towards the file's value
+        by the selection (an effect is named only when its in-sample gain passed ``tau_in``, so
+        one named just past it was likely pushed there by the noise): the truncated-Gaussian
+        pivot of ``stats.selection_interval`` on the effect's gain, applied to each of its
+        parameters as a fraction of its fitted change (for a multi-parameter effect an
+        approximation along the fitted direction)."""
+        opt = self.opt
+        n = len(ex.params)
+        z = float(np.sqrt(max(cand.dchi2, 0.0)))
+        c = float(np.sqrt(opt.tau_in + opt.tau_in_per * (n - 1)))
+        f_lo, f_hi = selection_interval(z, c) if z > 0.0 else (0.0, 0.0)
+        f_lo, f_hi = (f_lo / z, f_hi / z) if z > 0.0 else (0.0, 0.0)
+        ex.intervals = []
+        ex.selection_adjusted = False
+        for p, sg in zip(ex.params, ex.sigma):
+            if p.field == "moist_air":
+                ex.intervals.append(None)
+                continue
+            before, after = ex.values_before[p.name], ex.values_after[p.name]
+            d = after - before
+            lo, hi = after - 2.0 * float(sg), after + 2.0 * float(sg)
+            a, b = sorted((before + f_lo * d, before + f_hi * d))
+            if a < lo or b > hi:
+                ex.selection_adjusted = True
+            ex.intervals.append((min(lo, a), max(hi, b)))
 
     def _plausible(self, d_n):
         """(mask of nuisance columns whose group is within its prior, {group: RMS / prior} of

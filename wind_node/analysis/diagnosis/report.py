@@ -268,10 +268,12 @@ def build(d: Diagnosis, plots: dict[str, str] | None = None) -> dict:
                     "from": ex.values_before[p.name],
                     "to": ex.values_after[p.name],
                     "sigma": float(s),
+                    "interval_95": None if iv is None else [float(iv[0]), float(iv[1])],
                     "unit": p.unit,
                 }
-                for p, s in zip(ex.params, ex.sigma)
+                for p, s, iv in zip(ex.params, ex.sigma, ex.intervals or [None] * len(ex.params))
             },
+            "selection_adjusted": bool(ex.selection_adjusted),
             "chi2_gain": round(ex.dchi2, 1),
             "heldout_chi2_gain": round(ex.gain_cv, 1),
             "heldout_reduction_pct": round(ex.cv_fraction, 1),
@@ -503,6 +505,11 @@ def summary(d: Diagnosis, report: dict, config_out: str | None = None, report_pa
         for k, e in enumerate(report["explanations"]):
             ch = ", ".join(
                 f"{n} {v['from']:.4g} -> {v['to']:.4g} +- {v['sigma']:.2g}"
+                + (
+                    f" (95 % {v['interval_95'][0]:.4g} .. {v['interval_95'][1]:.4g}, selection-adjusted)"
+                    if e.get("selection_adjusted") and v.get("interval_95")
+                    else ""
+                )
                 if not isinstance(v["to"], bool)
                 else f"{n} -> {v['to']}"
                 for n, v in e["changes"].items()

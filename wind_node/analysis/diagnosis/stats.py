@@ -409,3 +409,49 @@ class FoldGram:
             d, _, _ = self.fit(idx, exclude=f)
             per[f] = self.c[f] + 2.0 * self.b[f][idx] @ d + d @ self.G[f][np.ix_(idx, idx)] @ d
         return float(per.sum()), per
+
+
+def _selected_pivot(mu: float, z: float, c: float) -> float:
+    """P(Z <= z | |Z| >= c) for Z ~ N(mu, 1) and z >= c >= 0 (tails summed, never differenced
+    near 1, so it stays accurate many sigma out)."""
+    from scipy.special import ndtr  # the standard normal CDF
+
+    below = ndtr(-c - mu)  # the selected region under -c
+    above_c = ndtr(mu - c)
+    if mu > 0.5 * (z + c):
+        between = ndtr(z - mu) - ndtr(c - mu)
+    else:
+        between = above_c - ndtr(mu - z)
+    total = below + above_c
+    if total <= 0.0:
+        return 0.0 if mu > z else 1.0
+    return float(min(1.0, max(0.0, (below + between) / total)))
+
+
+def selection_interval(z: float, c: float, level: float = 0.95) -> tuple[float, float]:
+    """Confidence interval (in sigma units) for the mean of a unit Gaussian estimate ``z`` that
+    was only reported because |z| >= ``c``: the truncated-Gaussian pivot of selective inference
+    (Lee, Sun, Sun & Taylor 2016, Ann. Stat. 44, Eq. 5.1 for one selected statistic). An effect
+    named just past its threshold was named because the noise pushed it up; its plain
+    estimate +- 1.96 then covers the truth far less often than stated. Far past the threshold the
+    interval is z +- 1.96; at the threshold it reaches towards zero. ``c`` = 0: no selection."""
+    from scipy.optimize import brentq
+
+    z = float(z)
+    c = max(0.0, float(c))
+    if z < 0.0:
+        lo, hi = selection_interval(-z, c, level)
+        return -hi, -lo
+    c = min(c, z)  # an estimate reported below the threshold was not selected by it
+    a = 0.5 * (1.0 - level)
+    lo_mu, hi_mu = z - 40.0, z + 10.0
+
+    def solve(q: float) -> float:
+        f = lambda mu: _selected_pivot(mu, z, c) - q  # noqa: E731 - decreasing in mu
+        if f(lo_mu) < 0.0:
+            return lo_mu
+        if f(hi_mu) > 0.0:
+            return hi_mu
+        return float(brentq(f, lo_mu, hi_mu, xtol=1e-6))
+
+    return solve(1.0 - a), solve(a)
