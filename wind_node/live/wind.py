@@ -1,15 +1,16 @@
 """The wind node: the contract's input topics in, every output topic out, at the probe rate.
 
-Subscriptions are raw (CDR bytes): a callback only reads the header stamp and queues the bytes;
-decoding (one call per topic for everything pending: ``msgs_adapters.ros.SmallCodec`` for a few
-messages, ``msgs_adapters.cdr.decode`` for batches), the frame
-conversion (``msgs_adapters.convert``), the estimator (``wind_node.physics.estimator``) and the
-encoding of the outputs happen once per batch of ready probe scans.
+The node is wiring: rclpy subscriptions, timers and the in-process bus feed a
+``wind_node.live.scheduler.Scheduler`` (pairing, readiness, max_wait, stream timeouts, clock
+jumps, the input counts and the stream histories; every input reaches it through
+``Scheduler.offer``); the batches it releases go to a ``wind_node.live.computation.Computation``
+(decoding, the estimator, the covariance, the counts and CPU figures) and its outputs to the
+publishers; /diagnostics is ``wind_node.live.wind_status.WindStatus``'s. None of those three
+imports rclpy.
 
-The scheduling below (pairing, readiness, max_wait, stream timeouts, clock jumps, the input counts
-and the stream histories) is ``wind_node.live.scheduler.Scheduler``, without ROS; every input
-reaches it through ``Scheduler.offer``. This node wires it to rclpy and the bus and computes,
-encodes and publishes the batches it releases.
+Subscriptions are raw (CDR bytes): a callback only reads the header stamp and queues the bytes;
+decoding, the frame conversion, the estimator and the encoding of the outputs happen once per
+batch of ready probe scans.
 
 Alignment rule (the same result as ``windcomp process`` on the same messages): the four
 ``/probe/*`` pressures pair into a scan by identical stamp; a scan stamped t is computed at
@@ -44,47 +45,32 @@ timer runs every max(``check_period_s``, ``max_wait_s`` / 5), as only the max_wa
 The node's state is guarded by one lock, as the drivers' threads and the executor both reach it.
 A DDS publisher of such a topic outside the process is then not heard: /diagnostics says so.
 
-Outputs carry the first-order covariance of ``wind_node.physics.pipeline.add_covariance`` (what
-``windcomp process`` computes, with the installation's ``uncertainty`` sigmas), refreshed every
-``covariance_period_s``; in between the latest one is used, NaN on NaN samples.
+Outputs carry the covariance of ``Computation`` (``covariance``, refreshed every
+``covariance_period_s``: see ``wind_node.live.computation``).
 """
 
 from __future__ import annotations
 
-import struct
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
-import numpy as np
 from rclpy.node import Node
 
-from msgs_adapters import cdr
 from msgs_adapters.convert import OUTPUT_TOPICS, PROBE_TOPICS, air_to_columns
 from msgs_adapters.one_sample import ONE_SAMPLE_MAX, output_payloads
-from msgs_adapters.ros import drain, msg_class, quiet_subscription_events, small_codec, subscriber_qos
-from msgs_adapters.topics import topic_spec
+from msgs_adapters.ros import drain, msg_class, quiet_subscription_events, raw_stamp_ns, subscriber_qos
 from wind_node.io.config import WIND_DEFAULTS
+from wind_node.live.computation import FP, Computation, as_arrays
 from wind_node.live.diagnostics import Diagnostics
 from wind_node.live.local_bus import INS_READ, PROBE_SCAN, LocalBus
 from wind_node.live.params import declare_parameters, node_kwargs
 from wind_node.live.publishers import RawPublishers
-from wind_node.live.scheduler import (
-    PROBE_LIST,
-    PROBE_NAMES,
-    STREAM_OF,
-    USED,
-    WAITED,
-    Scan,
-    Scheduler,
-    StreamInput,
-)
-from wind_node.physics import estimator, kernel
+from wind_node.live.scheduler import PROBE_LIST, STREAM_OF, USED, Scan, Scheduler, StreamInput
+from wind_node.live.wind_status import WindStatus, add_latency
 from wind_node.physics.installation import Installation
-from wind_node.physics.pipeline import COVARIANCE_KEYS, add_covariance
 
 if TYPE_CHECKING:
     from rclpy.context import Context
@@ -92,55 +78,26 @@ if TYPE_CHECKING:
     from wind_node.physics.covariance import InputSigmas
 
 NS = 1_000_000_000
-FP = 'sensor_msgs/msg/FluidPressure'
-
-# the order of ``WindNode.stats`` (and of its /diagnostics values)
-STATS_KEYS = (
-    'computed',
-    'valid',
-    'nan',
-    'computed_waiting',
-    'incomplete_scans',
-    'bad_payloads',
-    'batches',
-    'duplicate_scans',
-    'out_of_order_scans',
-    'compute_errors',
-    'local_errors',
-)
-NAN_COVARIANCE = [float('nan')] * len(COVARIANCE_KEYS)
-COMPILE_AFTER_S = 10.0  # a fresh install's kernel compile starts by then without an output
-TIMING_EVERY = 8  # live, one scan in this many has its computing phases timed (diagnostics)
-DEFER_COVARIANCE_MAX = 4  # batches up to this size refresh the covariance after publishing
 
 
-@contextmanager
-def _numba_without_blas():
-    """numba looks for BLAS once a process, when its registries are first built, by importing
-    scipy.linalg (~0.5 s of CPU, a fifth of a warm start): the kernel uses no BLAS (no np.dot,
-    no linalg), so while it loads, scipy.linalg is made unimportable (numba then registers no
-    BLAS functions in this process: one that needed them would fail to compile and numpy would
-    serve). Nothing is hidden when scipy.linalg or numba's registries are already imported."""
-    import sys
+class _Batching:
+    """When the DDS callbacks compute (module docstring): at most every ``min_interval`` s after
+    the ``last`` batch (monotonic s); a scan under way is waited for up to ``coalesce`` s,
+    polling every ``poll`` s."""
 
-    hide = 'scipy.linalg' not in sys.modules and 'numba.np.arraymath' not in sys.modules
-    if hide:
-        sys.modules['scipy.linalg'] = None
-    try:
-        yield
-    finally:
-        if hide and sys.modules.get('scipy.linalg', 0) is None:
-            del sys.modules['scipy.linalg']
+    __slots__ = ('min_interval', 'coalesce', 'poll', 'last')
 
-
-def _arrays(cols: dict) -> dict:
-    """``estimate_scan(lists=True)``'s one-element lists as arrays (other values as they are)."""
-    return {k: np.array(v) if type(v) is list else v for k, v in cols.items()}
+    def __init__(self, min_interval: float, coalesce: float) -> None:
+        self.min_interval = min_interval
+        self.coalesce = coalesce
+        self.poll = max(1e-5, coalesce / 8.0)
+        self.last = 0.0
 
 
 class WindNode(Node):
     """Live estimator node (see the module docstring): the rclpy and bus wiring around a
-    ``Scheduler`` (pairing, readiness, counts, histories), the estimator and the publishers.
+    ``Scheduler`` (pairing, readiness, counts, histories), a ``Computation`` (the estimator,
+    covariance, counts) and the publishers.
     ``inst``: the installation (``wind_node.io.config.load_config``); ``params``: the node's own
     parameters (WIND_DEFAULTS); ``sigmas``: the input uncertainties of the covariance
     (``wind_node.io.config.load_sigmas``; None: Mallaun Table 3)."""
@@ -156,40 +113,28 @@ class WindNode(Node):
         sigmas: InputSigmas | None = None,
     ) -> None:
         super().__init__(node_name, context=context, **node_kwargs())
-        self.p = declare_parameters(self, WIND_DEFAULTS, params)
-        self.inst = inst
-        # load the fused estimator from numba's cache now, or (a fresh install: ~30 s to
-        # compile) have a child process build the cache while numpy serves this run, started
-        # after the first output (or COMPILE_AFTER_S without one) so that its minutes of CPU do
-        # not slow the way there. (Loading the cache beside the running graph was tried again:
-        # numba's registries hold the GIL for 80-160 ms at a time, and the first second's scans
-        # were late or lost INS samples.)
-        self._compile_later = kernel.available() and not kernel.is_warm() and not kernel._cached()
-        if not self._compile_later:
-            with _numba_without_blas():
-                kernel.warm_up_in_background()
+        self.p = p = declare_parameters(self, WIND_DEFAULTS, params)
+        if p['covariance'] and sigmas is None:
+            from wind_node.physics.covariance import InputSigmas
+
+            sigmas = InputSigmas()
+        # (starts loading the compiled estimator at once)
+        self.comp = Computation(
+            inst, sigmas if p['covariance'] else None, p['covariance_period_s'], time.monotonic()
+        )
         for key, value in inst.to_dict().items():  # visible, read-only copies
             self.declare_parameter(f'installation.{key}', value)
-        p = self.p
-        self.delay_s = float(inst.pressure_delay_s)
         jump_ns = int(max(p['jump_threshold_s'], 2.0 * inst.ins_max_gap_s, 2.0 * inst.slow_max_gap_s) * NS)
-        self._msgtypes = {t: topic_spec(t).msgtype for t in STREAM_OF}
-        self._codecs = {t: small_codec(m) for t, m in self._msgtypes.items()}
-        self._fp_codec = small_codec(FP)
-        # the plausibility check of a raw payload (before it is queued)
-        self._plausible = {t: self._fp_codec.plausible for t in PROBE_LIST}
-        self._plausible.update((t, c.plausible) for t, c in self._codecs.items())
         self.sched = Scheduler(
-            int(round(self.delay_s * NS)),
+            int(round(float(inst.pressure_delay_s) * NS)),
             jump_ns,
             p['max_wait_s'],
             p['stream_timeout_s'],
             p['history_samples'],
-            self._decode_raw,
+            self.comp.codecs.decode,
         )
-        self.min_interval = p['min_batch_interval_s']
-        self.coalesce = p['coalesce_s']
-        self.coalesce_poll = max(1e-5, p['coalesce_s'] / 8.0)
+        self.status = WindStatus(self.get_name(), self.sched, self.comp, time.monotonic())
+        self.batching = _Batching(p['min_batch_interval_s'], p['coalesce_s'])
         # outputs go to DDS and to the bus's raw subscribers (a replay's recorder)
         self.pubs = RawPublishers(self, p['qos_depth'], bus=bus)
         for topic in OUTPUT_TOPICS:
@@ -202,6 +147,7 @@ class WindNode(Node):
         self.local_topics: list[str] = []  # taken in-process from the bus
         self.subs = {}  # DDS subscriptions
         self.raw_local_topics: list[str] = []  # raw payloads from the bus (a replay's player)
+        msgtypes = self.comp.codecs.msgtypes
         for topic in (*PROBE_LIST, *STREAM_OF):
             if bus is not None and bus.raw_publishers(topic):
                 self.raw_local_topics.append(topic)
@@ -209,7 +155,7 @@ class WindNode(Node):
             if bus is not None and bus.publishers(topic):
                 self.local_topics.append(topic)  # subscribed on the bus at the end of __init__
                 continue
-            msgtype = FP if topic in PROBE_TOPICS else self._msgtypes[topic]
+            msgtype = FP if topic in PROBE_TOPICS else msgtypes[topic]
             self.subs[topic] = self.create_subscription(
                 msg_class(msgtype),
                 topic,
@@ -220,30 +166,6 @@ class WindNode(Node):
             )
         self._dds_topics = list(self.subs)  # probe ports first
         self._dds_probe = any(t in self.subs for t in PROBE_LIST)
-        self._last = None  # (air, index, probe stamp) of the latest valid sample: see ``last``
-        self.t_start = time.monotonic()
-        self._last_process = 0.0
-        self._stats = {
-            'computed': 0,
-            'valid': 0,
-            'nan': 0,
-            'bad_payloads': 0,
-            'batches': 0,
-            'duplicate_scans': 0,
-            'out_of_order_scans': 0,
-            'compute_errors': 0,
-            'local_errors': 0,
-        }
-        self.flag_counts: dict[str, int] = {}
-        self.latency_ns: deque = deque(maxlen=2000)
-        # CPU seconds of the computation per phase, in whichever thread computes (diagnostics:
-        # cpu_*_us_per_scan; benchmarks)
-        self.timing = {'decode': 0.0, 'estimate': 0.0, 'covariance': 0.0, 'publish': 0.0}
-        self._timing_prev = dict(self.timing)
-        self._timing_tick = 0
-        self._timed_scans = self._timed_prev = 0  # scans whose phases were timed
-        self._computed_prev = 0
-        self._diag_prev = time.monotonic()
         self.diag = Diagnostics(self)
         # every input in-process as records: no batch is held back, only the max_wait rule
         # needs the timer (raw payloads are batched as over DDS)
@@ -256,16 +178,7 @@ class WindNode(Node):
             self._housekeeping,
         )
         self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
-        self._cov = None
-        self._cov_last = None  # COVARIANCE_KEYS values of the latest valid sample
-        self._cov_pending = None
-        self._cov_time = 0.0
-        if p['covariance']:
-            from wind_node.physics.covariance import InputSigmas
-
-            self._cov = add_covariance
-            self.sigmas = InputSigmas() if sigmas is None else sigmas
-        self._warm_up()
+        self.comp.warm_up()
         # last: a driver thread may deliver as soon as this is done
         self._local_pending = False
         if bus is not None and (self.local_topics or bus.publishers(PROBE_SCAN) or bus.publishers(INS_READ)):
@@ -280,13 +193,24 @@ class WindNode(Node):
         for topic in self.raw_local_topics:
             bus.subscribe_raw(topic, self._local_raw_cb(topic))
 
-    # ------------------------------------------------------------------ the scheduler's state
+    # ------------------------------------------------------------------ state
     @property
     def stats(self) -> dict[str, int]:
         """The output counts (a copy): computed, valid, nan, bad_payloads, batches, ... and the
         scheduler's computed_waiting and incomplete_scans."""
-        counts = self.sched.counts
-        return {k: counts[k] if k in counts else self._stats[k] for k in STATS_KEYS}
+        return self.comp.stats(self.sched.counts)
+
+    @property
+    def flag_counts(self) -> dict[str, int]:
+        """The estimator's flags of the outputs so far, by name (``estimator.FLAG_NAMES``)."""
+        return self.comp.flag_counts
+
+    @property
+    def last(self) -> dict:
+        """The latest valid output sample (summary lines): u, v, w, tas, alpha, beta, p_s, T_s
+        (SI, physics frames) and the scan's stamp_ns; {} before the first. Built when asked."""
+        with self._lock:
+            return self.comp.last()
 
     @property
     def inputs(self) -> dict[str, StreamInput]:
@@ -317,21 +241,16 @@ class WindNode(Node):
     def _offer_raw(self, topic: str, msgs: list, now: float) -> None:
         """CDR payloads of ``topic`` to the scheduler, with their header stamps (None: not a
         plausible message)."""
-        check = self._plausible[topic]
-        stamps = []
-        for m in msgs:
-            t = _stamp(m)
-            stamps.append(t if t is not None and check(m) else None)
-        self.sched.offer(topic, msgs, now, stamps)
+        self.sched.offer(topic, msgs, now, self.comp.codecs.stamps(topic, msgs))
 
     def _dds_cb(self, topic: str) -> Callable[[bytes], None]:
         """A raw subscription's callback (also a replay's payloads from the bus)."""
-        check = self._plausible[topic]
+        check = self.comp.codecs.plausible[topic]
         offer = self.sched.offer
 
         def cb(raw: bytes) -> None:
             now = time.monotonic()
-            t = _stamp(raw)
+            t = raw_stamp_ns(raw)
             with self._lock:
                 offer(topic, [raw], now, [t if t is not None and check(raw) else None])
                 self._drain_all(now)
@@ -406,7 +325,7 @@ class WindNode(Node):
                 self._local_error('group', exc)
 
     def _local_error(self, topic: str, exc: BaseException) -> None:
-        self._stats['local_errors'] += 1
+        self.comp.counts['local_errors'] += 1
         self.get_logger().error(f'in-process {topic}: {exc!r}', throttle_duration_sec=5.0)
 
     def _drain_all(self, now: float) -> None:
@@ -417,23 +336,10 @@ class WindNode(Node):
             if msgs:
                 self._offer_raw(topic, msgs, now)
 
-    def _decode_raw(self, topic: str, raws: list) -> tuple[dict | None, int]:
-        """The scheduler's ``decode``: one call for the batch, else one by one (bad dropped)."""
-        msgtype = self._msgtypes[topic]
-        cols = _decode(msgtype, raws, self._codecs[topic])
-        if cols is None:
-            return _decode_each(msgtype, raws)
-        return cols, 0
-
-    def _start_compile(self) -> None:
-        self._compile_later = False
-        kernel.warm_up_in_background()
-
     def _housekeeping(self) -> None:
         with self._lock:
             now = time.monotonic()
-            if self._compile_later and now - self.t_start > COMPILE_AFTER_S:
-                self._start_compile()
+            self.comp.housekeeping(now)
             # take whatever the executor has not handed us yet, so that max_wait only counts
             # samples that really are late
             self._drain_all(now)
@@ -442,7 +348,8 @@ class WindNode(Node):
     def _maybe_process(self, now: float) -> bool:
         """Compute what is ready unless the last batch was under ``min_batch_interval_s`` ago
         (held: a later message or the housekeeping timer takes it). Called with the lock held."""
-        if now - self._last_process < self.min_interval:
+        b = self.batching
+        if now - b.last < b.min_interval:
             return True
         return self._process(now, stale_ok=False)
 
@@ -453,25 +360,27 @@ class WindNode(Node):
         while sleeping) instead. Not used for in-process inputs (no wake-ups to save)."""
         if not self._dds_topics:
             return
-        end = now + self.coalesce
+        b = self.batching
+        end = now + b.coalesce
         sched = self.sched
         while not done and sched.under_way() and time.monotonic() < end:
-            time.sleep(self.coalesce_poll)
+            time.sleep(b.poll)
             with self._lock:
                 t = time.monotonic()
                 self._drain_all(t)
                 done = self._process(t, stale_ok=False)
 
+    # ------------------------------------------------------------------ computing
     def _process(self, now: float, stale_ok: bool) -> bool:
         """Compute every ready scan; True when something was computed."""
         batch = self.sched.ready(now, stale_ok)
         if not batch:
             return False
-        self._last_process = now
+        self.batching.last = now
         try:
             self._compute(batch)
         except Exception as exc:  # noqa: BLE001 - never die: the samples go out as NaN
-            self._stats['compute_errors'] += 1
+            self.comp.counts['compute_errors'] += 1
             self.get_logger().error(f'batch of {len(batch)} scans failed: {exc!r}')
             try:
                 self._publish_nan(batch)
@@ -479,96 +388,12 @@ class WindNode(Node):
                 pass
         return True
 
-    def _publish_nan(self, batch: list[Scan]) -> None:
-        """NaN outputs (counted) for scans whose computation failed: never silently dropped."""
-        t_ns = np.fromiter((b.stamp_ns for b in batch), np.int64, len(batch)) - self.delay_ns()
-        nan = np.full(len(batch), np.nan)
-        air = {'t_ns': t_ns, 't': t_ns / 1e9}
-        for k in estimator.OUTPUT_KEYS[1:]:
-            air[k] = nan
-        for topic, cols in air_to_columns(air).items():
-            self.pubs.publish_columns(topic, cols)
-        self._stats['computed'] += len(batch)
-        self._stats['nan'] += len(batch)
-
-    # ------------------------------------------------------------------ computing
-    def _probe_stream(self, batch: list[Scan]) -> dict:
-        """The probe stream (``t_ns``, ``t`` s and the four pressures, Pa) of a batch: the
-        payloads decoded in one call, NaN for a port that never came or would not decode."""
-        n = len(batch)
-        stamps = np.fromiter((b.stamp_ns for b in batch), np.int64, n)
-        if all(b.whole for b in batch):  # in-process scans: the values themselves
-            values = np.array([b.values for b in batch], dtype=float).T
-            cols = dict(zip(PROBE_NAMES, values))
-            cols['t_ns'] = stamps
-            cols['t'] = stamps / 1e9
-            return cols
-        cols = {}
-        flat, where = [], []
-        values = np.full((n, 4), np.nan)
-        for i, scan in enumerate(batch):
-            for k, r in enumerate(scan.values):
-                if r is None:
-                    continue
-                if isinstance(r, float):  # in-process: the value itself
-                    values[i, k] = r
-                else:
-                    flat.append(r)
-                    where.append((i, k))
-        dec = _decode(FP, flat, self._fp_codec) if flat else {'fluid_pressure': np.empty(0)}
-        if dec is None:
-            dec, bad = _decode_each(FP, flat, keep_rows=True)
-            self._stats['bad_payloads'] += bad
-        if where:
-            rows = np.array(where, dtype=np.int64)
-            values[rows[:, 0], rows[:, 1]] = dec['fluid_pressure']
-        for k, topic in enumerate(PROBE_LIST):
-            cols[PROBE_TOPICS[topic]] = values[:, k]
-        cols['t_ns'] = stamps
-        cols['t'] = stamps / 1e9
-        return cols
-
     def _compute(self, batch: list[Scan]) -> None:
-        tm = self.timing
-        # the phases' CPU (a system call each) on one live scan in TIMING_EVERY, every batch
-        self._timing_tick += 1
-        timed = len(batch) > 1 or self._timing_tick % TIMING_EVERY == 0
-        clock = time.thread_time if timed else _no_clock
-        if timed:
-            self._timed_scans += len(batch)
-        c0 = clock()
-        sched = self.sched
-        sched.decode_pending()
-        res = None
-        if len(batch) == 1 and batch[0].whole:
-            # one in-process scan (live): alignment and estimator in one compiled call
-            hists = sched.hist
-            hist = {name: (h.data, h.n) for name, h in hists.items() if h.scan_rows}
-            if len(hist) == len(hists):
-                c1 = clock()
-                res = estimator.estimate_scan(batch[0].stamp_ns, batch[0].values, hist, self.inst, lists=True)
-        if res is None:
-            probe = self._probe_stream(batch)
-            stamps = probe['t_ns'].tolist()
-            c1 = clock()
-            aligned, air = self._align_estimate(probe)
-        else:
-            aligned, air = res
-            stamps = [batch[0].stamp_ns]
-        tm['decode'] += c1 - c0
-        c2 = clock()
-        tm['estimate'] += c2 - c1
-        flags = air['flags']
-        order = sched.computed(stamps[0], stamps[-1])  # duplicate or out-of-order scan
-        if order:
-            flags[0] |= order
-        # only the outputs somebody receives are converted and encoded (the others are counted)
-        pubs = self.pubs
+        """A ready batch through the computation, its outputs to the publishers: only the
+        outputs somebody receives are converted and encoded (the others are counted)."""
+        comp, pubs = self.comp, self.pubs
         wanted = pubs.wanted_topics(OUTPUT_TOPICS)
-        if self._cov is not None and ('/wind' in wanted or '/air_data/velocity' in wanted):
-            self._covariance(aligned, air)
-        c3 = clock()
-        tm['covariance'] += c3 - c2
+        air, stamps = comp.compute(batch, self.sched, '/wind' in wanted or '/air_data/velocity' in wanted)
         bus = self.bus
         if len(stamps) <= ONE_SAMPLE_MAX and not (
             bus is not None and any(bus.subscribers(t) for t in wanted)
@@ -580,142 +405,20 @@ class WindNode(Node):
                 dict.fromkeys(OUTPUT_TOPICS, len(stamps)), lambda topics: output_payloads(air, topics, frames)
             )
         else:
-            cols = air_to_columns(_arrays(air), topics=wanted) if wanted else {}
+            cols = air_to_columns(as_arrays(air), topics=wanted) if wanted else {}
             for topic in OUTPUT_TOPICS:
                 if topic in cols:
                     pubs.publish_columns(topic, cols[topic])
                 else:
                     pubs.skip(topic, len(stamps))
-        tm['publish'] += clock() - c3
-        done = time.time_ns()
-        if self._compile_later:
-            self._start_compile()
-        if self._cov_pending is not None:
-            c4 = clock()
-            self._refresh_covariance()
-            tm['covariance'] += clock() - c4
-        # bookkeeping on Python ints: one scan a batch live, where numpy calls cost most
-        st_ns = stamps
-        fl = flags.tolist()
-        self.latency_ns.extend(done - s for s in st_ns)
-        n = len(st_ns)
-        nan_bits = estimator.NAN_BITS
-        good = [i for i, f in enumerate(fl) if not f & nan_bits]
-        if good:
-            self._last = (air, good[-1], st_ns[good[-1]])
-        st = self._stats
-        st['computed'] += n
-        st['batches'] += 1
-        st['nan'] += n - len(good)
-        st['valid'] += len(good)
-        if any(fl):
-            st['duplicate_scans'] += sum(1 for f in fl if f & estimator.DUPLICATE_STAMP)
-            st['out_of_order_scans'] += sum(1 for f in fl if f & estimator.OUT_OF_ORDER)
-            for name, c in estimator.flag_counts(flags).items():
-                self.flag_counts[name] = self.flag_counts.get(name, 0) + c
+        comp.published(air, stamps)
 
-    def _align_estimate(self, probe: dict):
-        """estimator.align + estimate_aligned of a batch of probe scans over the histories'
-        windows (the Python paths: several scans, DDS payloads, or a window the compiled scan
-        does not take)."""
-        t_target = probe['t'] - self.delay_s
-        streams = {'probe': probe}
-        one = len(t_target) == 1
-        if one:
-            lo_t = hi_t = float(t_target[0])
-        else:
-            lo_t, hi_t = float(np.min(t_target)), float(np.max(t_target))
-        for name, h in self.sched.hist.items():
-            streams[name] = h.window(lo_t, hi_t, lists=one)
-        aligned = estimator.align(streams, self.inst)
-        return aligned, estimator.estimate_aligned(aligned, self.inst)
-
-    @property
-    def last(self) -> dict:
-        """The latest valid output sample (summary lines): u, v, w, tas, alpha, beta, p_s, T_s
-        (SI, physics frames) and the scan's stamp_ns; {} before the first. Built when asked."""
-        with self._lock:
-            if self._last is None:
-                return {}
-            air, i, stamp = self._last
-            out = {k: float(air[k][i]) for k in ('u', 'v', 'w', 'tas', 'alpha', 'beta', 'p_s', 'T_s')}
-            out['stamp_ns'] = stamp  # the probe scan's stamp
-            return out
-
-    def _warm_up(self) -> None:
-        """One throw-away sample through the estimator (and covariance), so that compiling or
-        loading its kernel does not delay the first live scan."""
-        t = np.array([0.0, 1.0])
-        one = lambda v: np.full(2, float(v))  # noqa: E731
-        streams = {
-            'probe': {'t': t, 'p_si': one(8e4), 'q_ci': one(2e3), 'dp_alpha': one(0.0), 'dp_beta': one(0.0)},
-            'attitude': {
-                't': t,
-                'roll': one(0),
-                'pitch': one(0),
-                'heading': one(0),
-                'p': one(0),
-                'q': one(0),
-                'r': one(0),
-            },
-            'velocity': {'t': t, 'v_n': one(60), 'v_e': one(0), 'v_d': one(0)},
-            'temperature': {'t': t, 'T_total': one(290)},
-            'humidity': {'t': t, 'rh': one(0.5)},
-        }
-        try:
-            aligned = estimator.align(streams, self.inst)
-            air = estimator.estimate_aligned(aligned, self.inst)
-            if self._cov is not None:
-                self._cov(aligned, air, self.inst, self.sigmas)
-        except Exception:  # noqa: BLE001 - a real scan will show the problem on /diagnostics
-            pass
-
-    def _covariance(self, aligned: dict, air: dict) -> None:
-        """First-order covariance of the wind and air velocity (``add_covariance``), computed
-        for a whole batch at most every ``covariance_period_s``: at one sample a batch it costs
-        more than the estimator itself, and it varies slowly (TAS, attitude, flow angles).
-        In between, a sample carries the latest computed covariance (NaN where invalid).
-        Live (a batch of a few scans) the refresh is computed after the batch is published
-        (``_refresh_covariance``), for the samples that follow: it costs more than the rest of
-        a scan and would otherwise sit in every tenth scan's latency."""
-        now = time.monotonic()
-        period = self.p['covariance_period_s']
-        due = self._cov_last is None or now - self._cov_time >= period
-        if due and (self._cov_last is None or len(air['t']) > DEFER_COVARIANCE_MAX):
-            self._new_covariance(aligned, air)
-            return
-        if due:
-            self._cov_pending = (aligned, dict(air))
-        flags = air['flags']
-        if len(flags) == 1:  # live: one scan (one-element tuples: no numpy set-up)
-            vals = NAN_COVARIANCE if int(flags[0]) & estimator.NAN_BITS else self._cov_last
-            cols = [(v,) for v in vals]
-        else:
-            bad = (flags & estimator.NAN_BITS) != 0
-            cols = np.repeat(np.array(self._cov_last)[:, None], len(bad), axis=1)
-            cols[:, bad] = np.nan
-        air.update(zip(COVARIANCE_KEYS, cols))
-
-    def _new_covariance(self, aligned: dict, air: dict) -> None:
-        """Fill the batch's covariance columns; its last valid sample becomes the latest one."""
-        if type(aligned['t']) is list and not kernel.covariance_warm():
-            # estimate_scan's one-element lists, for the numpy propagation
-            aligned, arrays = _arrays(aligned), _arrays(air)
-            self._cov(aligned, arrays, self.inst, self.sigmas)
-            air.update({k: arrays[k] for k in COVARIANCE_KEYS})
-        else:
-            self._cov(aligned, air, self.inst, self.sigmas)
-        self._cov_time = time.monotonic()
-        good = np.flatnonzero(np.isfinite(air['var_u']))
-        if good.size:
-            i = int(good[-1])
-            self._cov_last = [float(air[k][i]) for k in COVARIANCE_KEYS]
-
-    def _refresh_covariance(self) -> None:
-        """The covariance refresh that ``_covariance`` deferred (called after publishing)."""
-        pending, self._cov_pending = self._cov_pending, None
-        if pending is not None:
-            self._new_covariance(*pending)
+    def _publish_nan(self, batch: list[Scan]) -> None:
+        """NaN outputs (counted) for scans whose computation failed: never silently dropped."""
+        air = self.comp.nan_outputs(batch, self.delay_ns())
+        for topic, cols in air_to_columns(air).items():
+            self.pubs.publish_columns(topic, cols)
+        self.comp.counted_nan(len(batch))
 
     # ------------------------------------------------------------------ diagnostics
     def _publish_diagnostics(self) -> None:
@@ -723,11 +426,11 @@ class WindNode(Node):
         # (publishers not heard) and the message (~1-2 ms of CPU on a busy graph) outside it,
         # so that the scan that arrives meanwhile is not held up by them
         with self._lock:
-            statuses, lat, local = self._diagnostic_statuses()
+            statuses, lat, local = self.status.statuses(
+                time.monotonic(), self._dds_probe, {*self.local_topics, *self.raw_local_topics}
+            )
         values = statuses[0][4]
-        if lat.size:
-            values['latency_median_ms'] = float(np.median(lat))
-            values['latency_p99_ms'] = float(np.percentile(lat, 99))
+        add_latency(values, lat)
         if not self._dds_probe and self.bus is not None:
             values['probe_unheard_publishers'] = sum(self._unheard(t) for t in PROBE_LIST)
         for st in statuses[1:]:
@@ -742,72 +445,6 @@ class WindNode(Node):
         except Exception:  # noqa: BLE001 - context going down
             pass
 
-    def _diagnostic_statuses(self):
-        """([name, level, message, hardware id, values] of the outputs and of each input, the
-        latencies (ms) since the last call, the in-process input topics); lock held."""
-        now = time.monotonic()
-        dt = max(1e-6, now - self._diag_prev)
-        self._diag_prev = now
-        st = self.stats
-        sched = self.sched
-        n_new = st['computed'] - self._computed_prev
-        rate = n_new / dt
-        self._computed_prev = st['computed']
-        lat = np.array(self.latency_ns, dtype=float) / 1e6
-        self.latency_ns.clear()
-        values = dict(st)
-        values['rate_hz'] = rate
-        values['pending_scans'] = len(sched.scans)
-        values['probe_messages'] = sched.probe_count
-        values['probe_bad_payloads'] = sched.probe_bad
-        values['probe_delivery'] = 'DDS' if self._dds_probe else 'in-process'
-        values['estimator_path'] = kernel.serving()  # numpy while the kernel compiles or loads
-        timed = self._timed_scans - self._timed_prev
-        for k, v in self.timing.items():  # CPU of this node's computing, per (timed) scan
-            values[f'cpu_{k}_us_per_scan'] = 1e6 * (v - self._timing_prev[k]) / max(1, timed)
-        self._timing_prev = dict(self.timing)
-        self._timed_prev = self._timed_scans
-        for name, c in self.flag_counts.items():
-            values[f'flag {name}'] = c
-        for s, c in sched.wait_missing.items():
-            values[f'computed without {s}'] = c
-        if rate <= 0:
-            level, msg = 'warn', 'no probe scans computed'
-        elif st['nan'] and self._nan_prev() < st['nan']:
-            level, msg = 'warn', f'{rate:.1f} Hz, some outputs NaN ({self._flag_text()})'
-        else:
-            level, msg = 'ok', f'{rate:.1f} Hz'
-        self._nan_seen = st['nan']
-        statuses = [[f'{self.get_name()}: outputs', level, msg, 'wind_node', values]]
-        local = set()
-        for c in sched.input_counts(now):
-            topic, n, silent_s = c.pop('topic'), c.pop('new'), c.pop('silent_s')
-            waited = c.pop('stream') in WAITED
-            lvl = 'ok'
-            text = f'{n / dt:.1f} Hz'
-            if silent_s is None:
-                lvl, text = ('error' if waited else 'warn'), 'no message yet'
-            elif silent_s > sched.stream_timeout:
-                lvl, text = 'error' if waited else 'warn', f'silent for {silent_s:.1f} s'
-            is_local = topic in self.local_topics or topic in self.raw_local_topics
-            if is_local:
-                local.add(topic)
-            statuses.append(
-                [
-                    f'{self.get_name()}: input {topic}',
-                    lvl,
-                    text,
-                    topic,
-                    {
-                        'rate_hz': n / dt,
-                        **c,
-                        'delivery': 'in-process' if is_local else 'DDS',
-                        'unheard_publishers': 0,
-                    },
-                ]
-            )
-        return statuses, lat, local
-
     def _unheard(self, topic: str) -> int:
         """DDS publishers of an in-process topic beyond this process's own drivers."""
         try:
@@ -815,12 +452,6 @@ class WindNode(Node):
             return max(0, self.count_publishers(topic) - bus.publishers(topic) - bus.raw_publishers(topic))
         except Exception:  # noqa: BLE001 - context going down
             return 0
-
-    def _nan_prev(self) -> int:
-        return getattr(self, '_nan_seen', 0)
-
-    def _flag_text(self) -> str:
-        return ', '.join(f'{k} {v}' for k, v in sorted(self.flag_counts.items())) or 'none'
 
     def stop(self) -> None:
         """Compute whatever is still pending (the executor is stopped by then)."""
@@ -830,43 +461,3 @@ class WindNode(Node):
                 self._process(now, stale_ok=True)
         except Exception:  # noqa: BLE001
             pass
-
-
-def _no_clock() -> float:
-    return 0.0
-
-
-def _stamp(raw) -> int | None:
-    if len(raw) < 12:
-        return None
-    sec = int.from_bytes(raw[4:8], 'little' if raw[1] & 1 else 'big', signed=True)
-    nsec = int.from_bytes(raw[8:12], 'little' if raw[1] & 1 else 'big')
-    if sec < 0 or nsec >= NS:
-        return None
-    return sec * NS + nsec
-
-
-def _decode(msgtype: str, raws: list, codec=None):
-    try:
-        return codec.decode(raws) if codec is not None else cdr.decode(msgtype, raws)
-    except (cdr.CdrError, ValueError, struct.error):
-        return None
-
-
-def _decode_each(msgtype: str, raws: list, keep_rows: bool = False):
-    """Decode one by one; bad payloads are dropped (or NaN rows with ``keep_rows``)."""
-    good, bad_idx = [], []
-    for i, r in enumerate(raws):
-        if _decode(msgtype, [r]) is None:
-            bad_idx.append(i)
-        else:
-            good.append(r)
-    if not keep_rows:
-        return (cdr.decode(msgtype, good) if good else None), len(bad_idx)
-    fill = cdr.decode(msgtype, good) if good else None
-    out = {'fluid_pressure': np.full(len(raws), np.nan)}
-    if fill is not None:
-        mask = np.ones(len(raws), bool)
-        mask[bad_idx] = False
-        out['fluid_pressure'][mask] = fill['fluid_pressure']
-    return out, len(bad_idx)
