@@ -10,15 +10,15 @@ message queue, so the rules below are unit-tested on a simulated flight against
 Per batch: the queued input payloads are decoded in one call per topic (``Codecs``:
 ``msgs_adapters.ros.SmallCodec`` for a few messages, ``msgs_adapters.cdr.decode`` for batches),
 converted to physics frames (``msgs_adapters.convert``) and the estimator
-(``wind_node.physics.estimator``) runs once. Alignment rule (the same result as ``windcomp
-process`` on the same messages): a scan stamped t is computed at t - pressure_delay_s by linear
-interpolation between the two neighbouring samples of each stream (never extrapolated); what it
-lacks is flagged and its outputs are NaN (never a stale value presented as fresh).
+(``wind_node.physics.estimator``) runs once, on the scheduler's histories: a scan stamped t at
+t - pressure_delay_s, interpolated between the two neighbouring samples of each stream, never
+extrapolated (the alignment rule of ``wind_node.live.wind``: the same result as ``windcomp
+process`` on the same messages); what a scan lacks is flagged and its outputs are NaN.
 
 Estimator path: one in-process scan (a driver's read, ``Scan.whole``) with every history in the
 compiled kernel's row order goes through ``estimator.estimate_scan`` (alignment and estimator in
 one compiled call); anything else (several scans, CDR payloads, a window the compiled scan does
-not take) through ``estimator.align`` + ``estimate_aligned``, on Python floats for one scan. The
+not take, a kernel not loaded yet) through ``estimator.align`` + ``estimate_aligned``, on Python floats for one scan. The
 kernel is loaded from numba's cache at start, or, on a fresh install, compiled by a child process
 started after the first output (or ``COMPILE_AFTER_S`` without one) while numpy serves.
 
@@ -72,6 +72,7 @@ STATS_KEYS = (
     'compute_errors',
     'local_errors',
 )
+SCHEDULER_COUNTS = ('computed_waiting', 'incomplete_scans')  # of STATS_KEYS: Scheduler.counts
 NAN_COVARIANCE = [float('nan')] * len(COVARIANCE_KEYS)
 COMPILE_AFTER_S = 10.0  # a fresh install's kernel compile starts by then without an output
 TIMING_EVERY = 8  # live, one scan in this many has its computing phases timed (diagnostics)
@@ -298,22 +299,8 @@ class Computation:
         self.cov = None if sigmas is None else Covariance(inst, sigmas, covariance_period_s, clock)
         self.times = PhaseTimes()
         self.t_start = now
-        # the output counts of ``STATS_KEYS`` but the scheduler's (computed_waiting,
-        # incomplete_scans); compute_errors and local_errors are the node's to count
-        self.counts = dict.fromkeys(
-            (
-                'computed',
-                'valid',
-                'nan',
-                'bad_payloads',
-                'batches',
-                'duplicate_scans',
-                'out_of_order_scans',
-                'compute_errors',
-                'local_errors',
-            ),
-            0,
-        )
+        # the output counts but the scheduler's; compute_errors and local_errors are the node's
+        self.counts = dict.fromkeys((k for k in STATS_KEYS if k not in SCHEDULER_COUNTS), 0)
         self.flag_counts: dict[str, int] = {}
         self.latency_ns: deque = deque(maxlen=2000)  # probe stamp to published, wall ns
         self._last = None  # (air, index, probe stamp) of the latest valid sample: see ``last``

@@ -3,7 +3,7 @@
 ``Scheduler`` is pure logic: it never reads a clock (every call takes ``now``, monotonic seconds)
 and imports nothing of rclpy, so that its rules are unit-tested on hand-made times
 (tests/nodes/test_scheduler.py). ``wind_node.live.wind.WindNode`` wires it to rclpy and the
-in-process bus, and computes the batches it releases.
+in-process bus; ``wind_node.live.computation.Computation`` computes the batches it releases.
 
 One input protocol: every delivery, whatever carried it (a DDS raw subscription, the in-process
 bus's columns or records, a replay's raw payloads), is one call of ``Scheduler.offer(topic,
