@@ -182,8 +182,11 @@ def test_stamps_follow_the_sample_clock_not_the_arrival(tmp_path, domain_id):
             d = np.diff(s)[20:]  # after the running minimum has seen a quick arrival
             assert jitter_arrival > 1e-3
             dev_ = np.abs(d - 0.01)
-            # the stamp steps only when a quicker arrival lowers the offset estimate
-            assert np.median(dev_) < 5e-6 and np.max(dev_) < 5e-4, (np.median(dev_), dev_.max())
+            # the stamp steps only when a quicker arrival lowers the offset estimate: rarely, and
+            # by what the running minimum of the first 20 delays (0-6 ms each, plus the host's)
+            # had left (0.6 ms seen on a loaded host), never by the arrival jitter itself
+            assert np.median(dev_) < 5e-6 and np.max(dev_) < 1.5e-3, (np.median(dev_), dev_.max())
+            assert np.count_nonzero(dev_ > 5e-6) <= 10, np.count_nonzero(dev_ > 5e-6)
             assert np.std(d) < 0.1 * jitter_arrival
             # stamped at the sample time in host time: never after the frame's arrival
             assert drv.clock.counters['clock_jumps'] == 0
