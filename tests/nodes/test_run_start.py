@@ -81,8 +81,11 @@ def test_fresh_install_first_wind_while_the_kernel_compiles(tmp_path, domain_id)
     )
     assert after_up_s < FIRST_WIND_AFTER_UP_S
     # the graph served while the kernel was still compiling (before, it waited for the compile)
-    assert paths and paths[0] == 'numpy (kernel compiling in a child process)'
-    assert set(paths) <= {
+    # (a /diagnostics before the first output, on a slow host, says 'numpy': the compile starts
+    # after the first output)
+    started = [p for p in paths if p != 'numpy']
+    assert started and started[0] == 'numpy (kernel compiling in a child process)', paths
+    assert set(started) <= {
         'numpy (kernel compiling in a child process)',
         'numpy (kernel compiled: used from the next start)',
     }
