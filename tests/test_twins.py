@@ -33,8 +33,6 @@ from msgs_adapters import cdr, one_sample
 from msgs_adapters.convert import OUTPUT_TOPICS, PROBE_TOPICS, air_to_columns, streams_to_columns
 from msgs_adapters.ros import SMALL_BATCH, fixed_encoder, header_doubles_encoder, small_codec
 from msgs_adapters.topics import TOPICS, topic_spec
-from wind_node.analysis.calibration import common as cal_common
-from wind_node.analysis.diagnosis import segments
 from wind_node.physics import alignment, covariance, kernel
 from wind_node.physics import estimator as est
 from wind_node.physics.installation import Installation
@@ -478,19 +476,6 @@ def _bytes_equal(ref, got):
     assert list(got) == list(ref)
 
 
-def _running_mean_inputs(streams):
-    x = streams["probe"]["p_si"]
-    # segments._running_mean raises on an empty series (np.convolve), where running_mean gives an
-    # empty one: diagnose never asks it of an empty flight; the rule is the same elsewhere
-    return [(x, n) for n in (1, 3, 5, 21, 101) if n <= x.size]
-
-
-def _running_mean_equal(ref, got):
-    np.testing.assert_array_equal(np.isnan(got), np.isnan(ref))
-    ok = ~np.isnan(ref)
-    np.testing.assert_allclose(got[ok], ref[ok], rtol=1e-12, atol=0.0)
-
-
 @dataclass(frozen=True)
 class Twin:
     """One reference/fast pair: ``make(case streams)`` gives the argument tuples, ``same(ref,
@@ -598,17 +583,10 @@ TWINS: list[Twin] = [
         _bytes_equal,
         "one_sample payloads",
     ),
-    Twin(
-        "running mean: diagnosis.segments._running_mean vs calibration.common.running_mean",
-        cal_common.running_mean,
-        segments._running_mean,
-        _running_mean_inputs,
-        _running_mean_equal,
-        "diagnose's manoeuvre classes (odd windows)",
-    ),
 ]
 # Dropped (issue 14): kernel.align_columns, the compiled twin of alignment.align_stream, which
-# no command ran. Elsewhere in this module: kernel._exp/_log/_pow/_sincos/_tan vs numpy, und._jack_sums vs refits,
+# no command ran; diagnosis.segments._running_mean, now calibration.common.running_mean on an odd
+# window (tests/diagnosis/test_components.py holds its window rule). Elsewhere in this module: kernel._exp/_log/_pow/_sincos/_tan vs numpy, und._jack_sums vs refits,
 # diagnosis Blocks.mean vs np.bincount, Diagnosis._jacobian vs serial numpy differences,
 # locate.welch_linear vs scipy.signal.welch, locate.running_median vs scipy.ndimage.
 

@@ -188,3 +188,35 @@ def test_self_simulation_reproduces_a_recording_that_follows_its_assumptions() -
     assert np.nanmax(np.abs(sim["q_ci"] - rec["q_ci"])[ok]) < 1.0
     assert np.nanmax(np.abs(sim["p_si"] - rec["p_si"])[ok]) < 3.0  # the hydrostatic model
     assert np.nanmax(np.abs(sim["tas"] - rec["tas"])[ok]) < 0.02
+
+
+def test_block_running_mean_is_the_nan_aware_mean_of_its_odd_window() -> None:
+    """segments._running_mean (calibration.common.running_mean with the window made odd and no
+    longer than the series) against a direct nanmean of each centred window; an empty series
+    raises, as np.convolve did before the fold."""
+    from wind_node.analysis.calibration.common import running_mean
+    from wind_node.analysis.diagnosis import segments
+
+    rng = np.random.default_rng(11)
+    for size in (1, 2, 3, 6, 7, 40):
+        x = rng.normal(5.0, 3.0, size)
+        x[rng.random(size) < 0.25] = np.nan
+        for n in (0, 1, 2, 3, 4, 9, 100):
+            m = max(1, int(n) | 1)
+            m = max(1, min(m, size - (1 - size % 2)))  # odd, no longer than x
+            h = m // 2
+            want = np.array(
+                [
+                    np.mean(w[np.isfinite(w)]) if np.isfinite(w).any() else np.nan
+                    for w in (x[max(0, i - h) : i + h + 1] for i in range(size))
+                ]
+            )
+            got = segments._running_mean(x, n)
+            np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+            np.testing.assert_allclose(got[~np.isnan(want)], want[~np.isnan(want)], rtol=1e-12)
+            if n % 2 and n <= size:  # the odd windows: the calibration mean itself (was a twin)
+                ref = running_mean(x, n)
+                np.testing.assert_array_equal(np.isnan(got), np.isnan(ref))
+                np.testing.assert_allclose(got[~np.isnan(ref)], ref[~np.isnan(ref)], rtol=1e-12, atol=0.0)
+    with pytest.raises(ValueError):
+        segments._running_mean(np.array([]), 3)

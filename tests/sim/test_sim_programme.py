@@ -134,6 +134,7 @@ def test_tower_needs_low_altitude_and_descent_to_agl():
     [
         ([Segment("loop", {})], "unknown segment kind"),
         ([pitch_osc(2)], "at least 3 cycles"),
+        ([yaw_osc(2)], "yaw_osc needs at least 3 cycles"),
         ([descent(dh_m=2000.0)], "above the ground"),
         ([climb(to_alt_m=100.0)], "wrong way"),
         ([speed(500.0)], "outside 20..300"),
@@ -152,3 +153,18 @@ def test_programme_round_trips_through_dict():
     p = Programme(segments=(level(5), reverse(10.0), sideslip((2.0,))), tas=65.0, alt=900.0)
     q = Programme.from_dict(p.to_dict())
     assert q == p
+
+
+def test_oscillation_windows_steady_without_the_first_and_last_cycle():
+    # both oscillations (one rule since issue 14): n cycles of period P from t0 give the window
+    # [t0, t0 + n P], steady [t0 + P, t0 + (n - 1) P], the amplitude in degrees as asked
+    model = build(Programme(segments=(level(5.0), pitch_osc(4, 6.0, 2.5), yaw_osc(5, 8.0, 3.5)), alt=1500.0))
+    osc = {w.kind: w for w in model.windows if w.kind in ("pitch_osc", "yaw_osc")}
+    p, y = osc["pitch_osc"], osc["yaw_osc"]
+    assert p.t_end - p.t_start == pytest.approx(24.0) and y.t_end - y.t_start == pytest.approx(40.0)
+    assert p.info["t_steady"] == pytest.approx([p.t_start + 6.0, p.t_start + 18.0])
+    assert y.info["t_steady"] == pytest.approx([y.t_start + 8.0, y.t_start + 32.0])
+    assert (p.info["period_s"], y.info["period_s"]) == (6.0, 8.0)
+    assert p.info["pitch_amp_deg"] == pytest.approx(2.5) and y.info["beta_amp_deg"] == pytest.approx(3.5)
+    assert list(p.info)[-4:] == ["period_s", "pitch_amp_deg", "vz_amp", "t_steady"]
+    assert list(y.info)[-3:] == ["period_s", "beta_amp_deg", "t_steady"]

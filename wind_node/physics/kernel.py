@@ -58,6 +58,7 @@ import numpy as np
 from wind_node.physics import constants
 from wind_node.physics.constants import DEG
 from wind_node.physics.covariance import JACOBIAN_SOURCES, UA_SOURCES
+from wind_node.physics.estimator import ALIGNED_KEYS, OUTPUT_KEYS
 
 if TYPE_CHECKING:
     from subprocess import Popen
@@ -110,41 +111,8 @@ N_SOURCES = len(JACOBIAN_SOURCES)
 N_UA = len(UA_SOURCES) - 1  # the first rows, acting through the body air velocity (not static_source)
 MODELS = {"k_factor": 0, "aventech": 1, "radome": 2}
 
-OUT_ORDER = (
-    "u",
-    "v",
-    "w",
-    "tas",
-    "alpha",
-    "beta",
-    "p_s",
-    "q_c",
-    "T_s",
-    "mach",
-    "ua_x",
-    "ua_y",
-    "ua_z",
-    "alpha_i",
-    "beta_i",
-    "dps",
-)
-IN_ORDER = (
-    "p_si",
-    "q_ci",
-    "dp_alpha",
-    "dp_beta",
-    "T_total",
-    "rh",
-    "roll",
-    "pitch",
-    "heading",
-    "p",
-    "q",
-    "r",
-    "v_n",
-    "v_e",
-    "v_d",
-)
+OUT_ORDER = OUTPUT_KEYS[1:]  # the estimator's outputs but t: rows of run's outs
+IN_ORDER = ALIGNED_KEYS[1 : ALIGNED_KEYS.index("v_d") + 1]  # p_si .. v_d: rows of run's ins
 
 # error: set by disable(); warm, scan_warm, covariance_warm: compiled or loaded in this process
 _state = {"error": None, "warm": False, "scan_warm": False, "covariance_warm": False}
@@ -472,23 +440,7 @@ CHUNK = 256  # samples a chunk: the scratch (N_ROWS x CHUNK float64) stays in th
     R_NX,
     N_ROWS,
 ) = range(54)
-IN_ROWS = (
-    R_PSI,
-    R_QCI,
-    R_DPA,
-    R_DPB,
-    R_TT,
-    R_RH,
-    R_ROLL,
-    R_PITCH,
-    R_HEAD,
-    R_P,
-    R_Q,
-    R_R,
-    R_VN,
-    R_VE,
-    R_VD,
-)  # IN_ORDER
+IN_ROWS = tuple(range(R_PSI, R_VD + 1))  # the IN_ORDER columns load into the first rows
 
 
 @jit

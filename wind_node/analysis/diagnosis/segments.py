@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from wind_node.analysis.calibration.common import running_mean
 from wind_node.physics.constants import DEG
 
 LABELS = (
@@ -63,16 +64,12 @@ class Segment:
 
 
 def _running_mean(x, n):
-    """Centred running mean over n blocks ignoring NaN (n odd)."""
+    """Centred running mean over n blocks ignoring NaN: ``running_mean`` with the window made odd
+    and no longer than x (its last odd length); an empty x raises ValueError, as it always has."""
+    if x.size == 0:
+        raise ValueError("running mean of an empty block series")
     n = max(1, int(n) | 1)
-    n = max(1, min(n, x.size - (1 - x.size % 2)))  # odd and no longer than x
-    good = np.isfinite(x)
-    xs = np.where(good, x, 0.0)
-    k = np.ones(n)
-    s = np.convolve(xs, k, "same")
-    c = np.convolve(good.astype(float), k, "same")
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return s / c
+    return running_mean(x, max(1, min(n, x.size - (1 - x.size % 2))))
 
 
 def classify(drv: dict[str, np.ndarray], block_s: float) -> np.ndarray:

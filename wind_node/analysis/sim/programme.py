@@ -364,6 +364,33 @@ def _num(
     return float(v)
 
 
+def _oscillation(
+    p: dict, kind: str, period_s: float, amp_key: str, amp_deg: float
+) -> tuple[int, float, float]:
+    """(cycles, period s, amplitude rad) of an oscillation segment's parameters; at least 3
+    cycles: the first and last fade in and out."""
+    n = int(_num(p, "cycles", 10, positive=True, kind=kind))
+    per = _num(p, "period_s", period_s, positive=True, kind=kind)
+    amp = math.radians(_num(p, amp_key, amp_deg, kind=kind))
+    if n < 3:
+        raise ValueError(f"{kind} needs at least 3 cycles (one each to fade in and out)")
+    return n, per, amp
+
+
+def _oscillation_window(
+    label: str, t: float, n: int, per: float, kind: str, group: int, base_info: dict, **amplitudes: float
+) -> SegmentWindow:
+    """The window of n cycles of period per (s) from t; steady without the fading first and last."""
+    return SegmentWindow(
+        label,
+        t,
+        t + n * per,
+        kind,
+        group,
+        dict(base_info, period_s=per, **amplitudes, t_steady=[t + per, t + (n - 1) * per]),
+    )
+
+
 def build(
     prog: Programme, ground_alt: float = 0.0, trim_alpha: Callable[[float, float], float] | None = None
 ) -> ProgrammeModel:
@@ -465,11 +492,7 @@ def build(
                 gi,
             )
         elif k == "pitch_osc":
-            n = int(_num(p, "cycles", 10, positive=True, kind=k))
-            per = _num(p, "period_s", 7.0, positive=True, kind=k)
-            amp = math.radians(_num(p, "pitch_amp_deg", 3.0, kind=k))
-            if n < 3:
-                raise ValueError("pitch_osc needs at least 3 cycles (one each to fade in and out)")
+            n, per, amp = _oscillation(p, k, 7.0, "pitch_amp_deg", 3.0)
             w = 2.0 * math.pi / per
             # pitch = gamma + alpha(n): alpha - alpha_0 scales with the load factor
             # 1 + V*gamma_dot/g, a quarter period out of phase with gamma, so
@@ -479,43 +502,16 @@ def build(
             h_amp = v_now * math.sin(g_amp) / w  # altitude amplitude, m
             hdot.add_wave(t, n * per, per, h_amp, per, deriv=True)
             windows.append(
-                SegmentWindow(
-                    lab,
-                    t,
-                    t + n * per,
-                    k,
-                    gi,
-                    dict(
-                        base_info,
-                        period_s=per,
-                        pitch_amp_deg=math.degrees(amp),
-                        vz_amp=h_amp * w,
-                        t_steady=[t + per, t + (n - 1) * per],
-                    ),
+                _oscillation_window(
+                    lab, t, n, per, k, gi, base_info, pitch_amp_deg=math.degrees(amp), vz_amp=h_amp * w
                 )
             )
             t += n * per
         elif k == "yaw_osc":
-            n = int(_num(p, "cycles", 10, positive=True, kind=k))
-            per = _num(p, "period_s", 10.0, positive=True, kind=k)
-            amp = math.radians(_num(p, "beta_amp_deg", 4.0, kind=k))
-            if n < 3:
-                raise ValueError("yaw_osc needs at least 3 cycles (one each to fade in and out)")
+            n, per, amp = _oscillation(p, k, 10.0, "beta_amp_deg", 4.0)
             beta.add_wave(t, n * per, per, amp, per)
             windows.append(
-                SegmentWindow(
-                    lab,
-                    t,
-                    t + n * per,
-                    k,
-                    gi,
-                    dict(
-                        base_info,
-                        period_s=per,
-                        beta_amp_deg=math.degrees(amp),
-                        t_steady=[t + per, t + (n - 1) * per],
-                    ),
-                )
+                _oscillation_window(lab, t, n, per, k, gi, base_info, beta_amp_deg=math.degrees(amp))
             )
             t += n * per
         elif k == "sideslip":

@@ -9,27 +9,15 @@ from __future__ import annotations
 from wind_node.live.display.iwg1 import format_iwg1, parse_iwg1
 from wind_node.live.display.params import CONTRACT_TOPICS, DisplayParams
 
-__all__ = [
-    'CONTRACT_TOPICS',
-    'DisplayParams',
-    'format_iwg1',
-    'parse_iwg1',
+_LAZY = (
     'DisplayNode',
     'DisplayHandle',
     'start_display',
     'add_display_options',
     'display_params_from_args',
     'params_from_config',
-]
-
-_LAZY = {
-    'DisplayNode',
-    'DisplayHandle',
-    'start_display',
-    'add_display_options',
-    'display_params_from_args',
-    'params_from_config',
-}
+)
+__all__ = ['CONTRACT_TOPICS', 'DisplayParams', 'format_iwg1', 'parse_iwg1', *_LAZY]
 
 
 def __getattr__(name: str) -> object:
