@@ -320,6 +320,26 @@ def streams_to_columns(
     return out
 
 
+# The covariance elements of the twist topics: ((row, col) of the 6x6, air key, sign). Body FRD ->
+# FLU flips y and z: the variances stay, the covariances with one flipped axis change sign.
+WIND_COV = (
+    ((0, 0), "var_u", 1),
+    ((1, 1), "var_v", 1),
+    ((2, 2), "var_w", 1),
+    ((0, 1), "cov_uv", 1),
+    ((0, 2), "cov_uw", 1),
+    ((1, 2), "cov_vw", 1),
+)
+UA_COV = (
+    ((0, 0), "var_ua_x", 1),
+    ((1, 1), "var_ua_y", 1),
+    ((2, 2), "var_ua_z", 1),
+    ((0, 1), "cov_ua_xy", -1),
+    ((0, 2), "cov_ua_xz", -1),
+    ((1, 2), "cov_ua_yz", 1),
+)
+
+
 def air_to_columns(
     air: Mapping[str, ArrayLike], topics: Iterable[str] | None = None
 ) -> dict[str, dict[str, np.ndarray]]:
@@ -342,42 +362,41 @@ def _air_columns(air, ns, n, z, want):
     def wanted(topic):
         return want is None or topic in want
 
-    def cov6(prefix_vars):
+    def cov6(elements):
+        """The 6x6 twist covariance from ((row, col), key, sign) elements; angular diagonal -1."""
         if n == 1:  # one live sample: a list, not a dozen one-element array stores
             row = [0.0] * 36
-            for (i, j), key in prefix_vars.items():
+            for (i, j), key, sign in elements:
                 if key in air:
-                    row[6 * i + j] = row[6 * j + i] = float(air[key][0])
+                    v = float(air[key][0])
+                    row[6 * i + j] = row[6 * j + i] = v if sign > 0 else sign * v
             row[21] = row[28] = row[35] = -1.0
             return np.array([row])
         cov = np.zeros((n, 36))
-        for (i, j), key in prefix_vars.items():
+        for (i, j), key, sign in elements:
             if key in air:
-                cov[:, 6 * i + j] = cov[:, 6 * j + i] = air[key]
+                cov[:, 6 * i + j] = cov[:, 6 * j + i] = air[key] if sign > 0 else sign * np.asarray(air[key])
         cov[:, 21] = cov[:, 28] = cov[:, 35] = -1.0
         return cov
 
-    if wanted("/wind"):
-        wind_cov = cov6(
-            {
-                (0, 0): "var_u",
-                (1, 1): "var_v",
-                (2, 2): "var_w",
-                (0, 1): "cov_uv",
-                (0, 2): "cov_uw",
-                (1, 2): "cov_vw",
-            }
-        )
-        out["/wind"] = {
+    def twist(x, y, z_, cov):
+        """TwistWithCovarianceStamped columns: linear (x, y, z_), no angular part."""
+        return {
             "stamp_ns": ns,
-            "twist.twist.linear.x": np.asarray(air["u"], float),
-            "twist.twist.linear.y": np.asarray(air["v"], float),
-            "twist.twist.linear.z": np.asarray(air["w"], float),
+            "twist.twist.linear.x": x,
+            "twist.twist.linear.y": y,
+            "twist.twist.linear.z": z_,
             "twist.twist.angular.x": z,
             "twist.twist.angular.y": z,
             "twist.twist.angular.z": z,
-            "twist.covariance": wind_cov,
+            "twist.covariance": cov,
         }
+
+    if wanted("/wind"):
+        wind_cov = cov6(WIND_COV)
+        out["/wind"] = twist(
+            np.asarray(air["u"], float), np.asarray(air["v"], float), np.asarray(air["w"], float), wind_cov
+        )
     if wanted("/air_data/flow"):
         out["/air_data/flow"] = {
             "stamp_ns": ns,
@@ -386,30 +405,9 @@ def _air_columns(air, ns, n, z, want):
             "vector.z": np.asarray(air["beta"], float),
         }
     if wanted("/air_data/velocity"):
-        # body FRD -> FLU flips y and z: the variances stay, the covariances with one flipped axis change sign
-        ua_cov = np.zeros((n, 36))
-        for (i, j), key, sign in (
-            ((0, 0), "var_ua_x", 1),
-            ((1, 1), "var_ua_y", 1),
-            ((2, 2), "var_ua_z", 1),
-            ((0, 1), "cov_ua_xy", -1),
-            ((0, 2), "cov_ua_xz", -1),
-            ((1, 2), "cov_ua_yz", 1),
-        ):
-            if key in air:
-                ua_cov[:, 6 * i + j] = ua_cov[:, 6 * j + i] = sign * np.asarray(air[key])
-        ua_cov[:, 21] = ua_cov[:, 28] = ua_cov[:, 35] = -1.0
+        ua_cov = cov6(UA_COV)
         fx, fy, fz = frames.frd_to_flu(np.asarray(air["ua_x"], float), air["ua_y"], air["ua_z"])
-        out["/air_data/velocity"] = {
-            "stamp_ns": ns,
-            "twist.twist.linear.x": fx,
-            "twist.twist.linear.y": np.asarray(fy, float),
-            "twist.twist.linear.z": np.asarray(fz, float),
-            "twist.twist.angular.x": z,
-            "twist.twist.angular.y": z,
-            "twist.twist.angular.z": z,
-            "twist.covariance": ua_cov,
-        }
+        out["/air_data/velocity"] = twist(fx, np.asarray(fy, float), np.asarray(fz, float), ua_cov)
     if wanted("/air_data/static_pressure"):
         out["/air_data/static_pressure"] = {
             "stamp_ns": ns,

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
 
-from msgs_adapters.convert import PROBE_TOPICS, T0_C
+from msgs_adapters.convert import PROBE_TOPICS, T0_C, UA_COV, WIND_COV
 from msgs_adapters.ros import fixed_encoder
 from msgs_adapters.topics import topic_spec
 from wind_node.physics.frames import quat_enu_flu_from_euler
@@ -140,24 +140,6 @@ def _cov6(air, i, elements):
     return row
 
 
-_WIND_COV = (
-    ((0, 0), 'var_u', 1),
-    ((1, 1), 'var_v', 1),
-    ((2, 2), 'var_w', 1),
-    ((0, 1), 'cov_uv', 1),
-    ((0, 2), 'cov_uw', 1),
-    ((1, 2), 'cov_vw', 1),
-)
-_UA_COV = (
-    ((0, 0), 'var_ua_x', 1),
-    ((1, 1), 'var_ua_y', 1),
-    ((2, 2), 'var_ua_z', 1),
-    ((0, 1), 'cov_ua_xy', -1),
-    ((0, 2), 'cov_ua_xz', -1),
-    ((1, 2), 'cov_ua_yz', 1),
-)
-
-
 def output_payloads(air: dict, topics: Iterable[str], frames: Mapping[str, str] | None = None) -> dict:
     """{topic: [payload per sample]} of the output topics in ``topics`` from the estimator's
     ``air`` columns (``t_ns`` and OUTPUT_KEYS, the covariance keys when computed; sequences of a
@@ -176,14 +158,14 @@ def output_payloads(air: dict, topics: Iterable[str], frames: Mapping[str, str] 
         enc = _encoder(topic, frames)
         if topic == '/wind':
             out[topic] = [
-                enc(t, [f('u', i), f('v', i), f('w', i), 0.0, 0.0, 0.0, *_cov6(air, i, _WIND_COV)])
+                enc(t, [f('u', i), f('v', i), f('w', i), 0.0, 0.0, 0.0, *_cov6(air, i, WIND_COV)])
                 for i, t in enumerate(t_ns)
             ]
         elif topic == '/air_data/flow':
             out[topic] = [enc(t, [f('tas', i), f('alpha', i), f('beta', i)]) for i, t in enumerate(t_ns)]
         elif topic == '/air_data/velocity':
             out[topic] = [
-                enc(t, [f('ua_x', i), -f('ua_y', i), -f('ua_z', i), 0.0, 0.0, 0.0, *_cov6(air, i, _UA_COV)])
+                enc(t, [f('ua_x', i), -f('ua_y', i), -f('ua_z', i), 0.0, 0.0, 0.0, *_cov6(air, i, UA_COV)])
                 for i, t in enumerate(t_ns)
             ]
         elif topic == '/air_data/static_pressure':
