@@ -45,7 +45,7 @@ _WHERE = {
     "SimConfig": "simulate",
     "SimResult": "simulate",
     "simulate": "simulate",
-    "TruthRecord": "truth_io",
+    "TruthRecord": "simulate",
     "load_streams": "truth_io",
     "load_truth": "truth_io",
     "save_streams": "truth_io",

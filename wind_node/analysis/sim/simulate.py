@@ -119,13 +119,13 @@ class SimConfig:
 
 
 @dataclass
-class SimResult:
-    """``streams``: readings (dict of dicts of float64 arrays); ``truth``: columns at the probe's
-    physical times; ``segments``: (label, t_start, t_end) in absolute seconds, one per window;
+class TruthRecord:
+    """What really happened in a simulation: ``truth`` columns at the probe's physical times;
+    ``segments``: (label, t_start, t_end) in absolute seconds, one per window;
     ``segment_labels[i]`` the label of window i (``truth['segment']`` indexes these);
-    ``segment_info``: per window dict (kind, group, t_steady window, manoeuvre values)."""
+    ``segment_info``: per window dict (kind, group, t_steady window, manoeuvre values);
+    ``installation``; ``config``; ``epoch`` (s). ``truth_io.load_truth`` gives one back."""
 
-    streams: dict
     truth: dict
     segments: list
     segment_labels: list
@@ -133,6 +133,13 @@ class SimResult:
     installation: Installation
     config: SimConfig
     epoch: float
+
+
+@dataclass
+class SimResult(TruthRecord):
+    """The truth record and ``streams``: the readings (dict of dicts of float64 arrays)."""
+
+    streams: dict
 
 
 TRUTH_COLUMNS = {

@@ -7,15 +7,14 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from wind_node.analysis.sim.simulate import (
     TRUTH_COLUMNS,
-    SimConfig,
     SimResult,
+    TruthRecord,
     config_from_dict,
     config_to_dict,
 )
@@ -23,21 +22,6 @@ from wind_node.physics.installation import Installation
 
 FORMAT = "windcomp-sim-truth"
 VERSION = 1
-
-
-@dataclass
-class TruthRecord:
-    """A loaded truth: ``truth`` columns (as in SimResult.truth), ``segments`` [(label, t0, t1)],
-    ``segment_labels``, ``segment_info``, ``installation`` (Installation), ``config`` (SimConfig),
-    ``epoch`` (s)."""
-
-    truth: dict
-    segments: list
-    segment_labels: list
-    segment_info: list
-    installation: Installation
-    config: SimConfig
-    epoch: float
 
 
 def _json_safe(x: object) -> object:
