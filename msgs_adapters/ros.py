@@ -47,7 +47,6 @@ __all__ = [
     'quiet_subscription_events',
     'SmallCodec',
     'small_codec',
-    'HeaderDoublesEncoder',
     'header_doubles_encoder',
 ]
 
@@ -387,37 +386,65 @@ def small_codec(msgtype: str) -> SmallCodec:
     return SmallCodec(msgtype)
 
 
-class HeaderDoublesEncoder:
-    """Fast encoder of the types made of ``std_msgs/Header`` then float64 only (FluidPressure,
-    Temperature, RelativeHumidity, Vector3Stamped, Imu, TwistWithCovarianceStamped): the header
-    bytes of one frame_id are built once, the doubles copied from one (N, k) array. Columns as
-    ``msgs_adapters.cdr.encode`` takes them (missing ones 0, scalars broadcast)."""
+class FixedEncoder:
+    """Messages of a fixed-layout type (``SmallCodec``'s types: no sequences, one string at
+    most, the header's frame_id), byte-identical to ``cdr.encode`` (tests/test_twins.py): one
+    ``struct`` layout, checked against ``cdr.encode`` when built, serves both entries.
+
+    ``encode(stamp_ns, values)``: one message from Python numbers, ``values`` in the order of
+    ``fields`` (the flattened fields after the header; an array field is its elements in order):
+    the live path's encoder (``one_sample``). ``encode_columns(columns)``, for the types whose
+    fields after the header are all float64 (``doubles``: FluidPressure, Temperature,
+    RelativeHumidity, Vector3Stamped, Imu, TwistWithCovarianceStamped): a few messages from
+    columns as ``cdr.encode`` takes them (missing ones 0, scalars broadcast), the doubles copied
+    from one (N, k) array behind the header bytes built once (the live publishers)."""
 
     def __init__(self, msgtype: str, frame_id: str) -> None:
+        from msgs_adapters import cdr
+
         items = _flat_items(msgtype)
         if (
             not items
-            or len(items) < 3
             or items[0][:2] != ('stamp_ns', 'time')
             or items[1][:2] != ('frame_id', 'string')
-            or any(k != 'value' or c != 'd' for _, k, c, _ in items[2:])
+            or any(k != 'value' for _, k, _c, _n in items[2:])
         ):
-            raise ValueError(f'{msgtype} is not a header followed by float64 fields')
+            raise ValueError(f'{msgtype} is not a header followed by fixed-size fields')
         self.msgtype = msgtype
+        self.fields = [(col, max(count, 1)) for col, _k, _c, count in items[2:]]
+        self.width = sum(w for _, w in self.fields)
+        raw = frame_id.encode() + b'\x00'
+        lay = _Layout(items, len(raw))
+        self._struct = struct.Struct('<' + lay.fmt[len('<4x') :])
+        self._frame = (len(raw), raw)
+        zero = cdr.encode(msgtype, {'stamp_ns': np.zeros(1, np.int64)}, frame_id)
+        size = int(zero.lengths[0])
+        self._pad = b'\x00' * (size - 4 - self._struct.size)  # cdr's trailing alignment
+        if self.encode(0, [0] * self.width) != cdr.as_u8(zero.buffer).tobytes()[:size]:
+            raise ValueError(f'{msgtype}: struct layout differs from cdr.encode')
+        self.doubles = len(items) > 2 and all(c == 'd' for _, _k, c, _n in items[2:])
         self.columns = []  # (column, first index, width, is_array)
         k = 0
         for col, _kind, _code, count in items[2:]:
             w = max(count, 1)
             self.columns.append((col, k, w, count > 0))
             k += w
-        self.width = k
         self.known = {c[0] for c in self.columns} | {'stamp_ns', 'frame_id'}
-        raw = frame_id.encode() + b'\x00'
-        pos = 8 + 4 + len(raw)  # body offset after the string
-        self.tail = struct.pack('<I', len(raw)) + raw + b'\x00' * (-pos % 8)
-        self._row_le = struct.Struct(f'<{self.width}d')
+        if self.doubles:
+            # the header after the stamp (string length, frame_id, padding to the first
+            # double) as the checked layout packs it, then the doubles
+            body = self._struct.pack(0, 0, *self._frame, *[0.0] * self.width)
+            self.tail = body[8 : len(body) - 8 * self.width]
+            self._row_le = struct.Struct(f'<{self.width}d')
 
-    def encode(self, columns: Mapping[str, ArrayLike]) -> list[bytes]:
+    def encode(self, stamp_ns: int, values: Sequence[float]) -> bytes:
+        sec, nsec = divmod(int(stamp_ns), NS)
+        return b'\x00\x01\x00\x00' + self._struct.pack(sec, nsec, *self._frame, *values) + self._pad
+
+    def encode_columns(self, columns: Mapping[str, ArrayLike]) -> list[bytes]:
+        """Payloads of the messages in ``columns`` (a ``doubles`` type only)."""
+        if not self.doubles:
+            raise ValueError(f'{self.msgtype} is not a header followed by float64 fields')
         unknown = set(columns) - self.known
         if unknown:
             from msgs_adapters.cdr import CdrError
@@ -469,42 +496,6 @@ class HeaderDoublesEncoder:
         return row
 
 
-class FixedEncoder:
-    """One message of a fixed-layout type (``SmallCodec``'s types: no sequences, one string at
-    most, the header's frame_id) packed with one ``struct`` call from its values as Python numbers:
-    the live path's encoder, byte-identical to ``cdr.encode`` (tests/msgs_adapters/test_one_sample.py).
-    ``encode(stamp_ns, values)``: ``values`` in the order of ``fields`` (the flattened fields after
-    the header; an array field is its elements in order)."""
-
-    def __init__(self, msgtype: str, frame_id: str) -> None:
-        from msgs_adapters import cdr
-
-        items = _flat_items(msgtype)
-        if (
-            not items
-            or items[0][:2] != ('stamp_ns', 'time')
-            or items[1][:2] != ('frame_id', 'string')
-            or any(k != 'value' for _, k, _c, _n in items[2:])
-        ):
-            raise ValueError(f'{msgtype} is not a header followed by fixed-size fields')
-        self.msgtype = msgtype
-        self.fields = [(col, max(count, 1)) for col, _k, _c, count in items[2:]]
-        self.width = sum(w for _, w in self.fields)
-        raw = frame_id.encode() + b'\x00'
-        lay = _Layout(items, len(raw))
-        self._struct = struct.Struct('<' + lay.fmt[len('<4x') :])
-        self._frame = (len(raw), raw)
-        zero = cdr.encode(msgtype, {'stamp_ns': np.zeros(1, np.int64)}, frame_id)
-        size = int(zero.lengths[0])
-        self._pad = b'\x00' * (size - 4 - self._struct.size)  # cdr's trailing alignment
-        if self.encode(0, [0] * self.width) != cdr.as_u8(zero.buffer).tobytes()[:size]:
-            raise ValueError(f'{msgtype}: struct layout differs from cdr.encode')
-
-    def encode(self, stamp_ns: int, values: Sequence[float]) -> bytes:
-        sec, nsec = divmod(int(stamp_ns), NS)
-        return b'\x00\x01\x00\x00' + self._struct.pack(sec, nsec, *self._frame, *values) + self._pad
-
-
 @cache
 def fixed_encoder(msgtype: str, frame_id: str) -> FixedEncoder:
     """:class:`FixedEncoder` of ``msgtype`` with ``frame_id`` (cached)."""
@@ -512,12 +503,14 @@ def fixed_encoder(msgtype: str, frame_id: str) -> FixedEncoder:
 
 
 @cache
-def header_doubles_encoder(msgtype: str, frame_id: str) -> HeaderDoublesEncoder | None:
-    """:class:`HeaderDoublesEncoder` for ``msgtype``, or None when the type has other fields."""
+def header_doubles_encoder(msgtype: str, frame_id: str) -> FixedEncoder | None:
+    """:func:`fixed_encoder` of ``msgtype`` when its fields after the header are all float64
+    (``encode_columns`` serves it), else None."""
     try:
-        return HeaderDoublesEncoder(msgtype, frame_id)
+        enc = fixed_encoder(msgtype, frame_id)
     except ValueError:
         return None
+    return enc if enc.doubles else None
 
 
 def serialize(msg: object) -> bytes:

@@ -448,7 +448,7 @@ def _header_doubles_fast(msgtype, frame, cols, raws):
     enc = header_doubles_encoder(msgtype, frame)
     if enc is None:  # not a header-then-float64 type: cdr encodes it (the reference)
         return raws
-    return enc.encode(cols)
+    return enc.encode_columns(cols)
 
 
 def _fixed_fast(msgtype, frame, cols, raws):
@@ -568,7 +568,7 @@ TWINS: list[Twin] = [
         "live subscribers (nodes.publishers readers, display)",
     ),
     Twin(
-        "encode: ros.HeaderDoublesEncoder vs cdr.encode",
+        "encode: ros.FixedEncoder.encode_columns vs cdr.encode",
         _encoded_reference,
         _header_doubles_fast,
         _encoded_inputs,
@@ -576,7 +576,7 @@ TWINS: list[Twin] = [
         "nodes.publishers of header + float64 types",
     ),
     Twin(
-        "encode: ros.FixedEncoder vs cdr.encode",
+        "encode: ros.FixedEncoder.encode vs cdr.encode",
         _encoded_reference,
         _fixed_fast,
         _encoded_inputs,

@@ -242,7 +242,7 @@ def _header_doubles_types():
 @pytest.mark.parametrize('msgtype', _header_doubles_types())
 @pytest.mark.parametrize('n', [1, 4])
 def test_small_batch_encoder_is_read_by_rosbags_and_rclpy(msgtype, n):
-    """``ros.HeaderDoublesEncoder`` (the live publishers' encoder for a few messages of a
+    """``ros.FixedEncoder.encode_columns`` (the live publishers' encoder for a few messages of a
     header-plus-float64 type; its one-message path builds the payload from Python floats)
     against both deserialisers."""
     from msgs_adapters.ros import header_doubles_encoder
@@ -255,7 +255,7 @@ def test_small_batch_encoder_is_read_by_rosbags_and_rclpy(msgtype, n):
             columns = {k: v[trial % 4 : trial % 4 + 1] for k, v in columns.items()}
         if trial == 1:  # Python lists, as the drivers hand them over
             columns = {k: v.tolist() for k, v in columns.items()}
-        raw = enc.encode(columns)
+        raw = enc.encode_columns(columns)
         assert len(raw) == n
         cls = rclpy_class(msgtype)
         for i, payload in enumerate(raw):

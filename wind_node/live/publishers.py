@@ -128,7 +128,7 @@ class RawPublishers:
         delivered them otherwise). The encoded messages also go to the bus's raw subscribers of
         the topic (the graph's recorder), after their DDS publication.
 
-        A few messages of a header-plus-doubles type go through ``HeaderDoublesEncoder``
+        A few messages of a header-plus-doubles type go through ``FixedEncoder.encode_columns``
         (byte-identical to ``cdr.encode``, 3x faster for one message); batches through ``cdr``.
         """
         bus = self.bus
@@ -145,7 +145,7 @@ class RawPublishers:
             return n
         fast = header_doubles_encoder(self.types[topic], self.frames[topic])
         if fast is not None and len(columns['stamp_ns']) <= 16:
-            payloads = fast.encode(columns)
+            payloads = fast.encode_columns(columns)
         else:
             p = cdr.encode(self.types[topic], columns, self.frames[topic])
             buf = cdr.as_u8(p.buffer).tobytes()
