@@ -115,3 +115,17 @@ def test_too_little_straight_flight_is_refused_not_a_crash(level_only):
     off = {s.name: s for s in steps}["flow_angle_offsets"]
     assert not off.ok and "30 s" in off.reason
     assert fit.alpha_offset_deg == inst.alpha_offset_deg  # a refused step leaves its parameter
+
+
+def test_gain_steps_report_the_same_fields(cal_outcome):
+    # attack_gain and sideslip_gain record their gain/offset fit by one rule (dlr._gain_offset_found)
+    by = {s.name: s for s in cal_outcome.steps["dlr"]}
+    for step, angle, extra in (
+        ("attack_gain", "alpha", ["cross_validation_deg"]),
+        ("sideslip_gain", "beta", []),
+    ):
+        s = by[step]
+        assert s.ok and s.applied
+        assert list(s.found) == [f"{angle}_gain", f"{angle}_offset_deg"]
+        assert list(s.sigma) == [f"{angle}_gain", f"{angle}_offset_deg", "point_residual_deg", "dof", *extra]
+        assert all(v > 0 for v in s.sigma.values())

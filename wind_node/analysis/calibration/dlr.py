@@ -614,6 +614,22 @@ def _distinct_levels(x: npt.ArrayLike, tol: float) -> int:
 # --- step 2: attack angle gain (upwash) ----------------------------------------------------------
 
 
+def _gain_offset_found(
+    res: StepResult, angle: str, coef: np.ndarray, cov: np.ndarray, s: float, dof: float
+) -> None:
+    """Record a fit ``angle_ref = gain * angle_i + offset`` (deg) in ``res``: found, applied, the
+    standard errors (from ``cov``'s diagonal), the point residual ``s`` (deg) and ``dof``."""
+    res.ok = True
+    res.applied = True
+    res.found = {f"{angle}_gain": float(coef[0]), f"{angle}_offset_deg": float(coef[1])}
+    res.sigma = {
+        f"{angle}_gain": float(math.sqrt(cov[0, 0])),
+        f"{angle}_offset_deg": float(math.sqrt(cov[1, 1])),
+        "point_residual_deg": s,
+        "dof": dof,
+    }
+
+
 def attack_gain(flight: Flight, inst: Installation, *, block_s: float = 10.0) -> StepResult:
     """Fit alpha = gain * alpha_i + offset from alpha_ref = Theta (w = 0) in stabilised level flight."""
     res = StepResult("attack_gain", "dlr", "Attack angle: upwash gain (Mallaun Sect. 4.2.1)")
@@ -656,16 +672,8 @@ def attack_gain(flight: Flight, inst: Installation, *, block_s: float = 10.0) ->
     Z = np.column_stack([np.array([p[4] for p in pts]), np.ones_like(ai)])
     coef, cov, resid, s, dof = _iv_lstsq(X, Z, ar, legs)
     cv = _cross_validate(X, ar, legs)
-    res.ok = True
-    res.applied = True
-    res.found = {"alpha_gain": float(coef[0]), "alpha_offset_deg": float(coef[1])}
-    res.sigma = {
-        "alpha_gain": float(math.sqrt(cov[0, 0])),
-        "alpha_offset_deg": float(math.sqrt(cov[1, 1])),
-        "point_residual_deg": s,
-        "dof": dof,
-        "cross_validation_deg": float(np.sqrt(np.mean(cv**2))) if cv.size else float("nan"),
-    }
+    _gain_offset_found(res, "alpha", coef, cov, s, dof)
+    res.sigma["cross_validation_deg"] = float(np.sqrt(np.mean(cv**2))) if cv.size else float("nan")
     res.n_points = len(pts)
     res.intervals = sorted({id(p[3]): p[3] for p in pts}.values(), key=lambda iv: iv.t_start)
     res.notes.append(
@@ -892,15 +900,7 @@ def sideslip_gain(flight: Flight, inst: Installation) -> StepResult:
     seq_of = _sequence_index(flight)
     clusters = np.array([seq_of.get(id(p[2]), 10000 + flight.leg_id(p[2])) for p in pts])
     cov, dof = _clustered_cov(X, resid, clusters, cov)
-    res.ok = True
-    res.applied = True
-    res.found = {"beta_gain": float(coef[0]), "beta_offset_deg": float(coef[1])}
-    res.sigma = {
-        "beta_gain": float(math.sqrt(cov[0, 0])),
-        "beta_offset_deg": float(math.sqrt(cov[1, 1])),
-        "point_residual_deg": s,
-        "dof": dof,
-    }
+    _gain_offset_found(res, "beta", coef, cov, s, dof)
     res.n_points = len(pts)
     res.intervals = steps
     res.notes.append(
