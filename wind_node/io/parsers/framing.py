@@ -42,6 +42,7 @@ import binascii
 import re
 import time
 
+from wind_node.physics.constants import DEG
 from wind_node.physics.limits import LIMITS
 
 __all__ = [
@@ -388,6 +389,11 @@ NAN = float("nan")
 def fnum(s: str) -> float:
     """Float field; empty -> NaN (a missing value, as nmea_navsat_driver)."""
     return float(s) if s else NAN
+
+
+def frad(s: str) -> float:
+    """Angle field in degrees -> rad; empty -> NaN."""
+    return float(s) * DEG if s else NAN
 
 
 def inum(s: str, default: int = -1) -> int:

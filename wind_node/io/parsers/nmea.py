@@ -35,9 +35,8 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from wind_node.io.parsers.framing import NAN, LineParser, fmt_num, fnum, inum, nmea_wrap, range_checks
+from wind_node.io.parsers.framing import NAN, LineParser, fmt_num, fnum, frad, inum, nmea_wrap, range_checks
 from wind_node.io.parsers.stamping import GPS_WEEK_S, UTC_DAY_S, SampleClock
-from wind_node.physics.constants import DEG as _RAD
 
 __all__ = [
     "NmeaParser",
@@ -221,10 +220,6 @@ def _latlon(v: str, hemi: str, neg: str, pos: str) -> float:
     raise ValueError(f"bad hemisphere {hemi!r}")
 
 
-def _rad(s: str) -> float:
-    return float(s) * _RAD if s else NAN
-
-
 def _wrap(x: float) -> float:
     """An angle into [0, 2pi); an impossible one (beyond +-360 deg) is left for the range check."""
     return x % (2 * math.pi) if abs(x) <= 2 * math.pi else x
@@ -232,7 +227,7 @@ def _wrap(x: float) -> float:
 
 def _signed(v: str, hemi: str) -> float:
     """A deviation or variation field (deg) with its E/W letter -> rad, east positive."""
-    x = _rad(v)
+    x = frad(v)
     if hemi == "W":
         return -x
     if hemi in ("E", ""):
@@ -307,7 +302,7 @@ class NmeaParser(LineParser):
             raise ValueError("RMC needs 9 fields")
         if f[2] not in ("A", "V", ""):
             raise ValueError(f"bad RMC status {f[2]!r}")
-        var = _rad(f[10]) if len(f) > 10 else NAN
+        var = frad(f[10]) if len(f) > 10 else NAN
         if len(f) > 11 and f[11] == "W":
             var = -var
         return NmeaRMC(
@@ -318,7 +313,7 @@ class NmeaParser(LineParser):
             _latlon(f[3], f[4], "S", "N"),
             _latlon(f[5], f[6], "W", "E"),
             fnum(f[7]) * KNOT,
-            _wrap(_rad(f[8])),
+            _wrap(frad(f[8])),
             f[9],
             var,
         )
@@ -342,17 +337,17 @@ class NmeaParser(LineParser):
             speed = float(f[7]) / 3.6
         else:
             speed = NAN
-        return NmeaVTG(t_rx, NAN, f[0][:2], _wrap(_rad(f[1])), _rad(f[3]), speed, f[9])
+        return NmeaVTG(t_rx, NAN, f[0][:2], _wrap(frad(f[1])), frad(f[3]), speed, f[9])
 
     def _hdt(self, f: list[str], t_rx: float):
         if len(f) < 2:
             raise ValueError("HDT needs a heading")
-        return NmeaHDT(t_rx, NAN, f[0][:2], _rad(f[1]))
+        return NmeaHDT(t_rx, NAN, f[0][:2], frad(f[1]))
 
     def _hdg(self, f: list[str], t_rx: float):
         if len(f) < 6:
             raise ValueError("HDG needs 5 fields")
-        sensor = _rad(f[1])
+        sensor = frad(f[1])
         dev = _signed(f[2], f[3]) if f[2] else 0.0
         var = _signed(f[4], f[5])
         true = NAN
@@ -371,7 +366,7 @@ class NmeaParser(LineParser):
             fnum(f[2]),
             fnum(f[3]),
             fnum(f[4]),
-            _rad(f[5]),
+            frad(f[5]),
             fnum(f[6]),
             fnum(f[7]),
             fnum(f[8]),
@@ -385,9 +380,9 @@ class NmeaParser(LineParser):
                 return NmeaPashrAtt(
                     t_rx,
                     fnum(f[2]),
-                    _rad(f[3]),
-                    _rad(f[4]),
-                    _rad(f[5]),
+                    frad(f[3]),
+                    frad(f[4]),
+                    frad(f[5]),
                     fnum(f[6]),
                     fnum(f[7]),
                     inum(f[8]) if len(f) > 8 else -1,
@@ -399,14 +394,14 @@ class NmeaParser(LineParser):
         return NmeaPASHR(
             t_rx,
             parse_utc(f[1]),
-            _rad(f[2]),
+            frad(f[2]),
             f[3] == "T",
-            _rad(f[4]),
-            _rad(f[5]),
+            frad(f[4]),
+            frad(f[5]),
             fnum(f[6]),
-            _rad(f[7]),
-            _rad(f[8]),
-            _rad(f[9]),
+            frad(f[7]),
+            frad(f[8]),
+            frad(f[9]),
             inum(f[10]),
             inum(f[11]) if len(f) > 11 else -1,
         )

@@ -32,12 +32,12 @@ from wind_node.io.parsers.framing import (
     crc16_xmodem,
     fmt_num,
     fnum,
+    frad,
     nmea_wrap,
     range_checks,
     xor8,
 )
 from wind_node.io.parsers.stamping import GPS_WEEK_S, SampleClock
-from wind_node.physics.constants import DEG as _RAD
 from wind_node.physics.limits import value_in_range
 
 __all__ = ["VectorNavParser", "VnINS", "VnYMR", "VnReply", "encode_vnins", "encode_vnymr", "GAUSS"]
@@ -96,10 +96,6 @@ class VnReply(NamedTuple):
     non_data = True  # returned, but not counted as a data frame
 
 
-def _rad(s: str) -> float:
-    return float(s) * _RAD if s else math.nan
-
-
 class VectorNavParser(LineParser):
     """VectorNav ASCII parser: ``feed(bytes) -> [VnINS | VnYMR | VnReply]``."""
 
@@ -152,16 +148,16 @@ class VectorNavParser(LineParser):
             week,
             raw,
             status,
-            _rad(f[4]),
-            _rad(f[5]),
-            _rad(f[6]),
+            frad(f[4]),
+            frad(f[5]),
+            frad(f[6]),
             fnum(f[7]),
             fnum(f[8]),
             fnum(f[9]),
             fnum(f[10]),
             fnum(f[11]),
             fnum(f[12]),
-            _rad(f[13]),
+            frad(f[13]),
             fnum(f[14]),
             fnum(f[15]),
         )
@@ -173,9 +169,9 @@ class VectorNavParser(LineParser):
         return VnYMR(
             t_rx,
             math.nan,
-            _rad(f[1]),
-            _rad(f[2]),
-            _rad(f[3]),
+            frad(f[1]),
+            frad(f[2]),
+            frad(f[3]),
             fnum(f[4]) * GAUSS,
             fnum(f[5]) * GAUSS,
             fnum(f[6]) * GAUSS,
