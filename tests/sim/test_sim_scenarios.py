@@ -236,3 +236,14 @@ def test_parse_overrides():
         "a": {"b": 1, "c": {"d": [1, 2]}},
         "e": True,
     }
+
+
+def test_scaled_durations_and_counts_keep_their_floor():
+    # the scenarios' and the diagnosis's concealed-error programmes share these two rules
+    from wind_node.analysis.sim.scenarios import scaled_count, scaled_s
+
+    assert scaled_s(30, 1.0, 5) == 30.0 and scaled_s(30, 0.1, 5) == 5 and scaled_s(30, 0.5, 5) == 15.0
+    assert (
+        scaled_count(10, 1.0, 4) == 10 and scaled_count(10, 0.25, 4) == 4 and scaled_count(10, 0.62, 4) == 6
+    )
+    assert scaled_s(2.0, 0.1) == 1.0 and scaled_count(2, 0.1) == 1  # the default floors

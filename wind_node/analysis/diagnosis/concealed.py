@@ -25,7 +25,7 @@ import numpy as np
 from wind_node.analysis.sim import programme as P
 from wind_node.analysis.sim.atmosphere import Atmosphere, Turbulence
 from wind_node.analysis.sim.probe import BoomVibration, StaticRollError, TubeResonance
-from wind_node.analysis.sim.scenarios import CARAVAN_INSTALLATION
+from wind_node.analysis.sim.scenarios import CARAVAN_INSTALLATION, scaled_count, scaled_s
 from wind_node.analysis.sim.simulate import Extras, SimConfig, simulate
 from wind_node.physics import estimator
 
@@ -36,44 +36,36 @@ if TYPE_CHECKING:
 TRUTH = CARAVAN_INSTALLATION
 
 
-def _d(x, s, lo):
-    return max(lo, x * s)
-
-
-def _n(x, s, lo=3):
-    return max(lo, int(round(x * s)))
-
-
 # ------------------------------------------------------------------ flight programmes
 def prog_speeds(s: float, heading: float = 250.0) -> P.Programme:
     """Reverse-heading legs at 60 and 80 m/s, speed changes, a 360 deg turn."""
     segs = (
-        P.level(_d(30, s, 10)),
-        P.speed(60.0, _d(30, s, 12)),
-        P.reverse(_d(60, s, 20), 25.0),
-        P.speed(80.0, _d(40, s, 15)),
-        P.reverse(_d(60, s, 20), 25.0),
-        P.speed(70.0, _d(30, s, 12)),
+        P.level(scaled_s(30, s, 10)),
+        P.speed(60.0, scaled_s(30, s, 12)),
+        P.reverse(scaled_s(60, s, 20), 25.0),
+        P.speed(80.0, scaled_s(40, s, 15)),
+        P.reverse(scaled_s(60, s, 20), 25.0),
+        P.speed(70.0, scaled_s(30, s, 12)),
         P.turn(360.0, 25.0),
-        P.level(_d(30, s, 10)),
-        P.speed(85.0, _d(40, s, 15)),
-        P.level(_d(20, s, 8)),
-        P.speed(60.0, _d(40, s, 15)),
-        P.level(_d(20, s, 8)),
+        P.level(scaled_s(30, s, 10)),
+        P.speed(85.0, scaled_s(40, s, 15)),
+        P.level(scaled_s(20, s, 8)),
+        P.speed(60.0, scaled_s(40, s, 15)),
+        P.level(scaled_s(20, s, 8)),
     )
     return P.Programme(segments=segs, tas=70.0, heading_deg=heading, alt=2500.0)
 
 
 def prog_sideslip(s: float, heading: float = 250.0) -> P.Programme:
     """Sideslip steps +-3, +-5, +-7 deg on two headings, a level leg."""
-    hold, betw = _d(10, s, 8), _d(8, s, 5)
+    hold, betw = scaled_s(10, s, 8), scaled_s(8, s, 5)
     segs = (
-        P.level(_d(30, s, 10)),
+        P.level(scaled_s(30, s, 10)),
         P.sideslip(hold_s=hold, between_s=betw),
         P.turn(180.0, 25.0),
-        P.level(_d(20, s, 8)),
+        P.level(scaled_s(20, s, 8)),
         P.sideslip(hold_s=hold, between_s=betw),
-        P.level(_d(40, s, 15)),
+        P.level(scaled_s(40, s, 15)),
     )
     return P.Programme(segments=segs, tas=70.0, heading_deg=heading, alt=2500.0)
 
@@ -81,17 +73,17 @@ def prog_sideslip(s: float, heading: float = 250.0) -> P.Programme:
 def prog_oscillations(s: float, heading: float = 80.0) -> P.Programme:
     """Pitch and yaw oscillations on two headings, turns between."""
     segs = (
-        P.level(_d(30, s, 10)),
-        P.pitch_osc(_n(10, s, 4)),
-        P.level(_d(20, s, 8)),
-        P.yaw_osc(_n(10, s, 4)),
+        P.level(scaled_s(30, s, 10)),
+        P.pitch_osc(scaled_count(10, s, 4)),
+        P.level(scaled_s(20, s, 8)),
+        P.yaw_osc(scaled_count(10, s, 4)),
         P.turn(180.0, 25.0),
-        P.level(_d(20, s, 8)),
-        P.pitch_osc(_n(10, s, 4)),
-        P.level(_d(20, s, 8)),
-        P.yaw_osc(_n(10, s, 4)),
+        P.level(scaled_s(20, s, 8)),
+        P.pitch_osc(scaled_count(10, s, 4)),
+        P.level(scaled_s(20, s, 8)),
+        P.yaw_osc(scaled_count(10, s, 4)),
         P.turn(-180.0, 25.0),
-        P.level(_d(30, s, 10)),
+        P.level(scaled_s(30, s, 10)),
     )
     return P.Programme(segments=segs, tas=70.0, heading_deg=heading, alt=2500.0)
 
@@ -99,15 +91,15 @@ def prog_oscillations(s: float, heading: float = 80.0) -> P.Programme:
 def prog_turns(s: float, heading: float = 0.0) -> P.Programme:
     """360 deg turns both ways at 20-30 deg of bank, a reverse-heading pair."""
     segs = (
-        P.level(_d(30, s, 10)),
+        P.level(scaled_s(30, s, 10)),
         P.turn(360.0, 25.0),
-        P.level(_d(20, s, 8)),
+        P.level(scaled_s(20, s, 8)),
         P.turn(-360.0, 30.0),
-        P.level(_d(20, s, 8)),
-        P.reverse(_d(60, s, 20), 20.0),
-        P.level(_d(20, s, 8)),
+        P.level(scaled_s(20, s, 8)),
+        P.reverse(scaled_s(60, s, 20), 20.0),
+        P.level(scaled_s(20, s, 8)),
         P.turn(360.0, 20.0),
-        P.level(_d(30, s, 10)),
+        P.level(scaled_s(30, s, 10)),
     )
     return P.Programme(segments=segs, tas=70.0, heading_deg=heading, alt=2500.0)
 
@@ -116,15 +108,15 @@ def prog_attack(s: float, heading: float = 120.0) -> P.Programme:
     """Pitch oscillations at three speeds (the angle of attack changes with speed and in the
     oscillation), with a turn so that the wind is seen from two sides."""
     segs = (
-        P.level(_d(30, s, 10)),
-        P.speed(60.0, _d(30, s, 12)),
-        P.pitch_osc(_n(10, s, 4)),
-        P.speed(85.0, _d(40, s, 15)),
-        P.pitch_osc(_n(10, s, 4)),
+        P.level(scaled_s(30, s, 10)),
+        P.speed(60.0, scaled_s(30, s, 12)),
+        P.pitch_osc(scaled_count(10, s, 4)),
+        P.speed(85.0, scaled_s(40, s, 15)),
+        P.pitch_osc(scaled_count(10, s, 4)),
         P.turn(180.0, 25.0),
-        P.speed(70.0, _d(30, s, 12)),
-        P.pitch_osc(_n(10, s, 4)),
-        P.level(_d(30, s, 10)),
+        P.speed(70.0, scaled_s(30, s, 12)),
+        P.pitch_osc(scaled_count(10, s, 4)),
+        P.level(scaled_s(30, s, 10)),
     )
     return P.Programme(segments=segs, tas=70.0, heading_deg=heading, alt=2500.0)
 
@@ -132,22 +124,22 @@ def prog_attack(s: float, heading: float = 120.0) -> P.Programme:
 def prog_mixed(s: float, heading: float = 255.0) -> P.Programme:
     """A shortened calibration flight: reverse legs, speed changes, sideslip steps, pitch and yaw
     oscillations and turns."""
-    hold, betw = _d(10, s, 8), _d(8, s, 5)
+    hold, betw = scaled_s(10, s, 8), scaled_s(8, s, 5)
     segs = (
-        P.level(_d(30, s, 10)),
-        P.speed(60.0, _d(30, s, 12)),
-        P.reverse(_d(60, s, 20), 25.0),
-        P.speed(80.0, _d(40, s, 15)),
-        P.reverse(_d(60, s, 20), 25.0),
-        P.speed(70.0, _d(30, s, 12)),
+        P.level(scaled_s(30, s, 10)),
+        P.speed(60.0, scaled_s(30, s, 12)),
+        P.reverse(scaled_s(60, s, 20), 25.0),
+        P.speed(80.0, scaled_s(40, s, 15)),
+        P.reverse(scaled_s(60, s, 20), 25.0),
+        P.speed(70.0, scaled_s(30, s, 12)),
         P.sideslip(hold_s=hold, between_s=betw),
         P.turn(180.0, 25.0),
-        P.level(_d(20, s, 8)),
-        P.pitch_osc(_n(10, s, 4)),
-        P.level(_d(20, s, 8)),
-        P.yaw_osc(_n(10, s, 4)),
+        P.level(scaled_s(20, s, 8)),
+        P.pitch_osc(scaled_count(10, s, 4)),
+        P.level(scaled_s(20, s, 8)),
+        P.yaw_osc(scaled_count(10, s, 4)),
         P.turn(-360.0, 25.0),
-        P.level(_d(30, s, 10)),
+        P.level(scaled_s(30, s, 10)),
     )
     return P.Programme(segments=segs, tas=70.0, heading_deg=heading, alt=2500.0)
 

@@ -61,11 +61,13 @@ def _atm_calm(ground_alt: float = 580.0) -> Atmosphere:
     )
 
 
-def _n(x: float, scale: float, lo: int = 1) -> int:
+def scaled_count(x: float, scale: float, lo: int = 1) -> int:
+    """x cycles (or steps) scaled by a programme's duration scale, at least lo."""
     return max(lo, int(round(x * scale)))
 
 
-def _d(x: float, scale: float, lo: float = 1.0) -> float:
+def scaled_s(x: float, scale: float, lo: float = 1.0) -> float:
+    """x seconds scaled by a programme's duration scale, at least lo seconds."""
     return max(lo, x * scale)
 
 
@@ -73,13 +75,13 @@ def demo(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
     """About 3 minutes: level, a right turn, pitch and yaw oscillations, in light turbulence."""
     s = duration_scale
     segs = (
-        P.level(_d(40, s, 5)),
+        P.level(scaled_s(40, s, 5)),
         P.turn(180.0, 25.0),
-        P.level(_d(15, s, 3)),
-        P.pitch_osc(_n(4, s, 3)),
-        P.level(_d(10, s, 3)),
-        P.yaw_osc(_n(3, s, 3)),
-        P.level(_d(10, s, 3)),
+        P.level(scaled_s(15, s, 3)),
+        P.pitch_osc(scaled_count(4, s, 3)),
+        P.level(scaled_s(10, s, 3)),
+        P.yaw_osc(scaled_count(3, s, 3)),
+        P.level(scaled_s(10, s, 3)),
     )
     atm = Atmosphere(
         p0=101325.0,
@@ -105,61 +107,61 @@ def calibration(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
     agl = 2000.0 if s >= 0.5 else max(250.0, 2000.0 * s / 0.5)
     full = 360.0 if s >= 0.5 else 180.0  # short versions: half circles
     g = 580.0
-    leg = _d(50, s, 8)
-    segs = [P.level(_d(30, s, 8))]
+    leg = scaled_s(50, s, 8)
+    segs = [P.level(scaled_s(30, s, 8))]
     for v in (60.0, 70.0, 80.0):
-        segs += [P.speed(v, _d(25, s, 8)), P.reverse(leg, 25.0)]
+        segs += [P.speed(v, scaled_s(25, s, 8)), P.reverse(leg, 25.0)]
     segs += [
-        P.speed(70.0, _d(30, s, 8)),
-        P.level(_d(15, s, 5)),
-        P.sideslip(hold_s=_d(10, s, 8), between_s=_d(8, s, 5)),
+        P.speed(70.0, scaled_s(30, s, 8)),
+        P.level(scaled_s(15, s, 5)),
+        P.sideslip(hold_s=scaled_s(10, s, 8), between_s=scaled_s(8, s, 5)),
         P.turn(180.0, 25.0),
-        P.level(_d(15, s, 5)),
-        P.sideslip(hold_s=_d(10, s, 8), between_s=_d(8, s, 5)),
-        P.level(_d(15, s, 5)),
-        P.pitch_osc(_n(10, s, 3)),
-        P.level(_d(15, s, 5)),
+        P.level(scaled_s(15, s, 5)),
+        P.sideslip(hold_s=scaled_s(10, s, 8), between_s=scaled_s(8, s, 5)),
+        P.level(scaled_s(15, s, 5)),
+        P.pitch_osc(scaled_count(10, s, 3)),
+        P.level(scaled_s(15, s, 5)),
         P.turn(-180.0, 25.0),
-        P.level(_d(15, s, 5)),
-        P.pitch_osc(_n(10, s, 3)),
-        P.level(_d(15, s, 5)),
-        P.yaw_osc(_n(8, s, 3)),
-        P.level(_d(15, s, 5)),
+        P.level(scaled_s(15, s, 5)),
+        P.pitch_osc(scaled_count(10, s, 3)),
+        P.level(scaled_s(15, s, 5)),
+        P.yaw_osc(scaled_count(8, s, 3)),
+        P.level(scaled_s(15, s, 5)),
         P.turn(180.0, 25.0),
-        P.level(_d(15, s, 5)),
-        P.yaw_osc(_n(8, s, 3)),
-        P.level(_d(15, s, 5)),
+        P.level(scaled_s(15, s, 5)),
+        P.yaw_osc(scaled_count(8, s, 3)),
+        P.level(scaled_s(15, s, 5)),
         P.turn(full, 25.0),
-        P.level(_d(15, s, 5)),
+        P.level(scaled_s(15, s, 5)),
         P.turn(-full, 25.0),
-        P.level(_d(15, s, 5)),
+        P.level(scaled_s(15, s, 5)),
         P.turn(full, 30.0),
-        P.level(_d(15, s, 5)),
-        P.speed(85.0, _d(40, s, 10)),
-        P.level(_d(15, s, 5)),
-        P.speed(55.0, _d(40, s, 10)),
-        P.level(_d(15, s, 5)),
-        P.speed(70.0, _d(30, s, 8)),
-        P.level(_d(10, s, 3)),
+        P.level(scaled_s(15, s, 5)),
+        P.speed(85.0, scaled_s(40, s, 10)),
+        P.level(scaled_s(15, s, 5)),
+        P.speed(55.0, scaled_s(40, s, 10)),
+        P.level(scaled_s(15, s, 5)),
+        P.speed(70.0, scaled_s(30, s, 8)),
+        P.level(scaled_s(10, s, 3)),
         P.descent(to_agl_m=30.0, rate_ms=10.0),
-        P.speed(60.0, _d(20, s, 8)),
-        P.tower(_d(40, s, 10)),
+        P.speed(60.0, scaled_s(20, s, 8)),
+        P.tower(scaled_s(40, s, 10)),
         P.turn(180.0, 30.0),
-        P.speed(72.0, _d(20, s, 8)),
-        P.tower(_d(40, s, 10)),
+        P.speed(72.0, scaled_s(20, s, 8)),
+        P.tower(scaled_s(40, s, 10)),
         P.turn(180.0, 30.0),
-        P.speed(84.0, _d(20, s, 8)),
-        P.tower(_d(40, s, 10)),
-        P.speed(70.0, _d(20, s, 8)),
+        P.speed(84.0, scaled_s(20, s, 8)),
+        P.tower(scaled_s(40, s, 10)),
+        P.speed(70.0, scaled_s(20, s, 8)),
         P.climb(dh_m=300.0, rate_ms=5.0),
-        P.level(_d(15, s, 5)),
+        P.level(scaled_s(15, s, 5)),
     ]
     return P.Programme(segments=tuple(segs), tas=70.0, heading_deg=255.0, alt=g + agl), _atm_calm(g)
 
 
 def level(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
     """A 5-minute straight and level leg at 70 m/s, 3000 m, light turbulence."""
-    segs = (P.level(_d(300, duration_scale, 10)),)
+    segs = (P.level(scaled_s(300, duration_scale, 10)),)
     atm = _atm_calm()
     atm = dataclasses.replace(atm, turbulence=Turbulence.isotropic(0.3, 300.0))
     return P.Programme(segments=segs, tas=70.0, heading_deg=0.0, alt=3000.0), atm
@@ -169,15 +171,15 @@ def turns(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
     """Coordinated 360° turns right and left at 20, 25 and 30° bank with level legs between."""
     s = duration_scale
     segs = (
-        P.level(_d(30, s, 5)),
+        P.level(scaled_s(30, s, 5)),
         P.turn(360.0, 20.0),
-        P.level(_d(20, s, 5)),
+        P.level(scaled_s(20, s, 5)),
         P.turn(-360.0, 25.0),
-        P.level(_d(20, s, 5)),
+        P.level(scaled_s(20, s, 5)),
         P.turn(360.0, 30.0),
-        P.level(_d(20, s, 5)),
+        P.level(scaled_s(20, s, 5)),
         P.turn(-360.0, 30.0),
-        P.level(_d(30, s, 5)),
+        P.level(scaled_s(30, s, 5)),
     )
     return P.Programme(segments=segs, tas=70.0, heading_deg=0.0, alt=3000.0), _atm_calm()
 
@@ -185,14 +187,14 @@ def turns(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
 def sideslip(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
     """Steady-sideslip steps ±3, ±5, ±7° on one heading, a 180° turn, and again."""
     s = duration_scale
-    hold, betw = _d(10, s, 8), _d(8, s, 5)
+    hold, betw = scaled_s(10, s, 8), scaled_s(8, s, 5)
     segs = (
-        P.level(_d(30, s, 5)),
+        P.level(scaled_s(30, s, 5)),
         P.sideslip(hold_s=hold, between_s=betw),
         P.turn(180.0, 25.0),
-        P.level(_d(20, s, 5)),
+        P.level(scaled_s(20, s, 5)),
         P.sideslip(hold_s=hold, between_s=betw),
-        P.level(_d(20, s, 5)),
+        P.level(scaled_s(20, s, 5)),
     )
     return P.Programme(segments=segs, tas=70.0, heading_deg=250.0, alt=3000.0), _atm_calm()
 
@@ -201,11 +203,11 @@ def oscillations(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
     """Harmonic pitch (7 s, 3°) and yaw (10 s, ±4° sideslip) oscillations, Mallaun Sect. 5."""
     s = duration_scale
     segs = (
-        P.level(_d(30, s, 5)),
-        P.pitch_osc(_n(10, s, 3)),
-        P.level(_d(20, s, 5)),
-        P.yaw_osc(_n(10, s, 3)),
-        P.level(_d(20, s, 5)),
+        P.level(scaled_s(30, s, 5)),
+        P.pitch_osc(scaled_count(10, s, 3)),
+        P.level(scaled_s(20, s, 5)),
+        P.yaw_osc(scaled_count(10, s, 3)),
+        P.level(scaled_s(20, s, 5)),
     )
     return P.Programme(segments=segs, tas=70.0, heading_deg=80.0, alt=3000.0), _atm_calm()
 
@@ -215,19 +217,19 @@ def tower(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
     s = duration_scale
     g = 580.0
     segs = (
-        P.level(_d(20, s, 5)),
+        P.level(scaled_s(20, s, 5)),
         P.descent(to_agl_m=30.0, rate_ms=5.0),
-        P.speed(60.0, _d(20, s, 8)),
-        P.tower(_d(40, s, 10)),
+        P.speed(60.0, scaled_s(20, s, 8)),
+        P.tower(scaled_s(40, s, 10)),
         P.turn(180.0, 20.0),
-        P.speed(72.0, _d(20, s, 8)),
-        P.tower(_d(40, s, 10)),
+        P.speed(72.0, scaled_s(20, s, 8)),
+        P.tower(scaled_s(40, s, 10)),
         P.turn(180.0, 20.0),
-        P.speed(84.0, _d(20, s, 8)),
-        P.tower(_d(40, s, 10)),
-        P.speed(70.0, _d(20, s, 8)),
+        P.speed(84.0, scaled_s(20, s, 8)),
+        P.tower(scaled_s(40, s, 10)),
+        P.speed(70.0, scaled_s(20, s, 8)),
         P.climb(dh_m=200.0, rate_ms=5.0),
-        P.level(_d(10, s, 5)),
+        P.level(scaled_s(10, s, 5)),
     )
     return P.Programme(segments=segs, tas=70.0, heading_deg=255.0, alt=g + 300.0), _atm_calm(g)
 
@@ -236,7 +238,7 @@ def turbulence(duration_scale: float = 1.0) -> tuple[P.Programme, Atmosphere]:
     """A 6-minute leg in boundary-layer turbulence at 1800 m (von Kármán, σ ≈ 1 m/s, L 500 m).
 
     After Mallaun Sect. 5.3, Fig. 11: σ = 1.2/1.0/0.9 m/s along/across/vertical, for spectra."""
-    segs = (P.level(_d(360, duration_scale, 20)),)
+    segs = (P.level(scaled_s(360, duration_scale, 20)),)
     atm = Atmosphere(
         p0=101325.0,
         T0=295.15,
