@@ -37,15 +37,23 @@ TRUTH = CARAVAN_INSTALLATION
 
 
 # ------------------------------------------------------------------ flight programmes
-def prog_speeds(s: float, heading: float = 250.0) -> P.Programme:
-    """Reverse-heading legs at 60 and 80 m/s, speed changes, a 360 deg turn."""
-    segs = (
+def _speed_legs(s: float) -> tuple[P.Segment, ...]:
+    """Reverse-heading legs at 60 and 80 m/s between speed changes: how the speeds and the
+    mixed flights begin."""
+    return (
         P.level(scaled_s(30, s, 10)),
         P.speed(60.0, scaled_s(30, s, 12)),
         P.reverse(scaled_s(60, s, 20), 25.0),
         P.speed(80.0, scaled_s(40, s, 15)),
         P.reverse(scaled_s(60, s, 20), 25.0),
         P.speed(70.0, scaled_s(30, s, 12)),
+    )
+
+
+def prog_speeds(s: float, heading: float = 250.0) -> P.Programme:
+    """Reverse-heading legs at 60 and 80 m/s, speed changes, a 360 deg turn."""
+    segs = (
+        *_speed_legs(s),
         P.turn(360.0, 25.0),
         P.level(scaled_s(30, s, 10)),
         P.speed(85.0, scaled_s(40, s, 15)),
@@ -126,12 +134,7 @@ def prog_mixed(s: float, heading: float = 255.0) -> P.Programme:
     oscillations and turns."""
     hold, betw = scaled_s(10, s, 8), scaled_s(8, s, 5)
     segs = (
-        P.level(scaled_s(30, s, 10)),
-        P.speed(60.0, scaled_s(30, s, 12)),
-        P.reverse(scaled_s(60, s, 20), 25.0),
-        P.speed(80.0, scaled_s(40, s, 15)),
-        P.reverse(scaled_s(60, s, 20), 25.0),
-        P.speed(70.0, scaled_s(30, s, 12)),
+        *_speed_legs(s),
         P.sideslip(hold_s=hold, between_s=betw),
         P.turn(180.0, 25.0),
         P.level(scaled_s(20, s, 8)),
