@@ -33,8 +33,6 @@ from msgs_adapters import cdr, one_sample
 from msgs_adapters.convert import OUTPUT_TOPICS, PROBE_TOPICS, air_to_columns, streams_to_columns
 from msgs_adapters.ros import SMALL_BATCH, fixed_encoder, header_doubles_encoder, small_codec
 from msgs_adapters.topics import TOPICS, topic_spec
-from wind_node.analysis.calibration import common as cal_common
-from wind_node.analysis.diagnosis import segments
 from wind_node.physics import alignment, covariance, kernel
 from wind_node.physics import estimator as est
 from wind_node.physics.installation import Installation
@@ -450,7 +448,7 @@ def _header_doubles_fast(msgtype, frame, cols, raws):
     enc = header_doubles_encoder(msgtype, frame)
     if enc is None:  # not a header-then-float64 type: cdr encodes it (the reference)
         return raws
-    return enc.encode(cols)
+    return enc.encode_columns(cols)
 
 
 def _fixed_fast(msgtype, frame, cols, raws):
@@ -476,19 +474,6 @@ def _encoded_reference(msgtype, frame, cols, raws):
 
 def _bytes_equal(ref, got):
     assert list(got) == list(ref)
-
-
-def _running_mean_inputs(streams):
-    x = streams["probe"]["p_si"]
-    # segments._running_mean raises on an empty series (np.convolve), where running_mean gives an
-    # empty one: diagnose never asks it of an empty flight; the rule is the same elsewhere
-    return [(x, n) for n in (1, 3, 5, 21, 101) if n <= x.size]
-
-
-def _running_mean_equal(ref, got):
-    np.testing.assert_array_equal(np.isnan(got), np.isnan(ref))
-    ok = ~np.isnan(ref)
-    np.testing.assert_allclose(got[ok], ref[ok], rtol=1e-12, atol=0.0)
 
 
 @dataclass(frozen=True)
@@ -583,7 +568,7 @@ TWINS: list[Twin] = [
         "live subscribers (nodes.publishers readers, display)",
     ),
     Twin(
-        "encode: ros.HeaderDoublesEncoder vs cdr.encode",
+        "encode: ros.FixedEncoder.encode_columns vs cdr.encode",
         _encoded_reference,
         _header_doubles_fast,
         _encoded_inputs,
@@ -591,24 +576,17 @@ TWINS: list[Twin] = [
         "nodes.publishers of header + float64 types",
     ),
     Twin(
-        "encode: ros.FixedEncoder vs cdr.encode",
+        "encode: ros.FixedEncoder.encode vs cdr.encode",
         _encoded_reference,
         _fixed_fast,
         _encoded_inputs,
         _bytes_equal,
         "one_sample payloads",
     ),
-    Twin(
-        "running mean: diagnosis.segments._running_mean vs calibration.common.running_mean",
-        cal_common.running_mean,
-        segments._running_mean,
-        _running_mean_inputs,
-        _running_mean_equal,
-        "diagnose's manoeuvre classes (odd windows)",
-    ),
 ]
 # Dropped (issue 14): kernel.align_columns, the compiled twin of alignment.align_stream, which
-# no command ran. Elsewhere in this module: kernel._exp/_log/_pow/_sincos/_tan vs numpy, und._jack_sums vs refits,
+# no command ran; diagnosis.segments._running_mean, now calibration.common.running_mean on an odd
+# window (tests/diagnosis/test_components.py holds its window rule). Elsewhere in this module: kernel._exp/_log/_pow/_sincos/_tan vs numpy, und._jack_sums vs refits,
 # diagnosis Blocks.mean vs np.bincount, Diagnosis._jacobian vs serial numpy differences,
 # locate.welch_linear vs scipy.signal.welch, locate.running_median vs scipy.ndimage.
 
