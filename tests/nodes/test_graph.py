@@ -151,6 +151,10 @@ def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, do
     w = live['/wind']
     ok = np.isfinite(w['twist.twist.linear.x']) & np.isfinite(o['twist.twist.linear.x'])
     assert ok.sum() > 0.98 * n_scans
+    # after the first 0.5 s, as the stamps above: until a quick arrival has been seen, each
+    # driver's sample-clock offset may still hold its first frames' delay (tens of ms on a
+    # loaded host), and probe and INS are then aligned that far apart
+    ok[:50] = False
     for k in VALUE_KEYS['/wind']:
         assert np.max(np.abs(w[k][ok] - o[k][ok])) < 0.02, k
     if delivery == 'in_process_recorder':  # the display shows the last published sample
