@@ -165,8 +165,31 @@ def baseline(rec, cfg, out):
     return len(air["t"])
 
 
+# `python3 -m wind_node ARGS` that writes its own peak RSS (VmHWM of its address space) at exit.
+# (A child's ru_maxrss counts the RSS of the fork it was exec'd from, i.e. this benchmark's own
+# ~0.7 GB after simulating the flight: it said 697 MB for a command whose peak is ~330 MB.)
+_WITH_HWM = (
+    "import atexit, os, runpy, sys\n"
+    "def _hwm():\n"
+    "    with open('/proc/self/status') as f:\n"
+    "        kb = next(int(x.split()[1]) for x in f if x.startswith('VmHWM'))\n"
+    "    with open(os.environ['WINDCOMP_BENCH_HWM'], 'w') as f:\n"
+    "        f.write(str(kb))\n"
+    "atexit.register(_hwm)\n"
+    "sys.argv = ['windcomp', *sys.argv[1:]]\n"
+    "runpy.run_module('wind_node', run_name='__main__', alter_sys=True)\n"
+)
+
+
 def _child(cmd, env=None, cwd=None):
-    """Run ``cmd`` in a child process: (wall s, CPU s, peak RSS MB of that child, stdout)."""
+    """Run ``cmd`` in a child process: (wall s, CPU s, peak RSS MB of that child, stdout).
+    A ``python -m wind_node ...`` command reports its own peak (``_WITH_HWM``)."""
+    hwm_file = None
+    if cmd[1:3] == ["-m", "wind_node"] and os.path.exists("/proc/self/status"):
+        fd, hwm_file = tempfile.mkstemp(prefix="hwm_")
+        os.close(fd)
+        cmd = [cmd[0], "-c", _WITH_HWM, *cmd[3:]]
+        env = dict(os.environ if env is None else env, WINDCOMP_BENCH_HWM=hwm_file)
     t0 = time.perf_counter()
     with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
         p = subprocess.Popen(cmd, stdout=out, stderr=err, text=True, env=env, cwd=cwd)
@@ -177,7 +200,14 @@ def _child(cmd, env=None, cwd=None):
         err.seek(0)
         if p.returncode != 0:
             raise SystemExit(err.read().strip()[-2000:])
-        return wall, ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024, out.read().strip()
+        peak = ru.ru_maxrss / 1024
+        if hwm_file is not None:
+            with open(hwm_file) as f:
+                text = f.read().strip()
+            os.remove(hwm_file)
+            if text:  # (empty: the command ended with os._exit; ru_maxrss is all there is)
+                peak = int(text) / 1024
+        return wall, ru.ru_utime + ru.ru_stime, peak, out.read().strip()
 
 
 def main():
