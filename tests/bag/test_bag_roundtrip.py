@@ -243,3 +243,37 @@ def test_windows_read_in_threads_equal_iter_windows(tmp_path):
                     for k, v in cols.items():
                         if not isinstance(v, str):
                             np.testing.assert_array_equal(g.columns[topic][k], v, err_msg=topic)
+
+
+def test_reading_windows_keeps_memory_flat(tmp_path):
+    """Window after window, memory stays at what one read needs: each read's batch buffers
+    (up to BATCH_BYTES each) are freed when the read ends, not only when the cyclic garbage
+    collector runs (it is switched off here, as between its rare full passes in a long
+    `windcomp process`). Measured with tracemalloc (numpy reports its buffers to it)."""
+    import gc
+    import tracemalloc
+
+    from wind_node.io.bag.reader import BATCH_BYTES, BagReader, plan_windows, read_window
+
+    rng = np.random.default_rng(4)
+    bag = tmp_path / 'windows'
+    stamps = T0 + np.arange(4000) * 10_000_000
+    with BagWriter(bag, chunk_seconds=0.5) as writer:
+        writer.write_columns('/ins/imu', random_columns(TOPICS['/ins/imu'].msgtype, stamps, rng))
+    with BagReader(bag) as reader:
+        plan = plan_windows(reader, 1.0, margin_s=0.2)
+        assert len(plan.windows) >= 30
+        read_window(reader, plan, *plan.windows[0])
+        gc.collect()
+        gc.disable()
+        try:
+            tracemalloc.start()
+            base = tracemalloc.get_traced_memory()[0]
+            for b in plan.windows:
+                read_window(reader, plan, *b)
+            grown = tracemalloc.get_traced_memory()[0] - base
+        finally:
+            tracemalloc.stop()
+            gc.enable()
+    # a read needs two batch buffers of BATCH_BYTES; before, every read's stayed (~30 x 32 MiB)
+    assert grown < BATCH_BYTES, grown

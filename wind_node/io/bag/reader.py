@@ -419,7 +419,10 @@ class _Batches:
         """``consume(channel, buf, parts)``: what to do with a batch's messages of a channel
         (default: decode them into ``sinks``)."""
         self.src, self.chan_topic, self.sinks = src, chan_topic, sinks
-        self.consume = consume or self._decode
+        # (not ``consume or self._decode``: a bound method kept on the instance is a reference
+        # cycle, and each read's two ~5 MB buffers then waited for the cyclic collector: a
+        # 2-h recording's `process` grew to 0.8 GB)
+        self._consume = consume
         self.raw = np.empty(0, np.uint8)  # records and indexes as read from the file
         self.raw_pos = 0
         self.data = np.empty(0, np.uint8)  # uncompressed chunk records
@@ -494,8 +497,9 @@ class _Batches:
             for channel, e in found.items():
                 if len(e):
                     entries_of.setdefault(channel, []).append((base, e))
+        consume = self._consume or self._decode
         for channel, parts in entries_of.items():
-            self.consume(channel, buf, parts)
+            consume(channel, buf, parts)
         self.chunks, self.size, self.raw_pos = [], 0, 0
 
     def _decode(self, channel: int, buf: np.ndarray, parts: list) -> None:
