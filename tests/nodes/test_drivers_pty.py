@@ -324,7 +324,9 @@ def test_aimms_driver(tmp_path, domain_id):
             g.start()
             assert wait_until(lambda: drv.mode == 'live', 5)
             write_chunked(dev, b''.join(frames), rng, max_chunk=11)
-            assert wait_until(lambda: col.count('/aimms/wind') == 39, 5)
+            # every topic a met packet feeds (they arrive one after another, not at once)
+            for topic in ('/aimms/wind', '/aimms/air_temperature'):
+                assert wait_until(lambda topic=topic: col.count(topic) == 39, 5), topic
             assert wait_until(lambda: col.count('/aimms/flow') == 8, 5)
             w = col.columns('/aimms/wind')
             np.testing.assert_allclose(w['twist.twist.linear.x'], [x[0] for x in want], atol=5e-3)
@@ -385,7 +387,7 @@ def test_ins_driver_vectornav(tmp_path, domain_id):
                     + encode_vnymr(yaw[k], pitch[k], roll[k], 0, 0, 0, 0.1, -0.2, -9.8, *rates)
                 )
                 time.sleep(0.01)
-            assert wait_until(lambda: col.count('/ins/imu') == n and col.count('/ins/fix') == n, 5)
+            assert wait_until(lambda: all(col.count(t) == n for t in topics), 5)
             imu, vel = col.columns('/ins/imu'), col.columns('/ins/velocity')
             np.testing.assert_array_equal(stamps(imu), stamps(vel))  # one sample, one stamp
             d = np.diff(stamps(imu)) / 1e9
