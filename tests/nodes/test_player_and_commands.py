@@ -67,6 +67,8 @@ def test_play_keeps_recorded_timing_and_publishes_clock(recording, domain_id):
         assert wait_until(lambda: player.done.is_set(), 20)
         elapsed = time.monotonic() - t0
         assert wait_until(lambda: col.count('/probe/static_pressure') == n, 5)
+        # (topics arrive on their own DDS readers: the last IMU sample may come after the probe's)
+        wait_until(lambda: col.count('/ins/imu') >= len(ref['/ins/imu']['stamp_ns']), 5)
         sim_now = follower.get_clock().now().nanoseconds
     assert span / rate * 0.9 < elapsed < span / rate + 3.0, (elapsed, span / rate)
     got = col.columns('/probe/static_pressure')
