@@ -572,7 +572,7 @@ def run_case(
     for ex in d.explanations:
         if ex.effect not in hidden:
             continue
-        for p, sg, iv in zip(ex.params, ex.sigma, ex.intervals or [None] * len(ex.params)):
+        for p, sg, iv in zip(ex.params, ex.sigma, ex.intervals):
             if p.name in case.check and p.field != "moist_air":
                 est = ex.values_after[p.name]
                 tv = case.check[p.name][0]

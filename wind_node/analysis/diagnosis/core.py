@@ -856,8 +856,10 @@ class Diagnosis:
         n = len(ex.params)
         z = float(np.sqrt(max(cand.dchi2, 0.0)))
         c = float(np.sqrt(opt.tau_in + opt.tau_in_per * (n - 1)))
-        f_lo, f_hi = selection_interval(z, c) if z > 0.0 else (0.0, 0.0)
-        f_lo, f_hi = (f_lo / z, f_hi / z) if z > 0.0 else (0.0, 0.0)
+        f_lo = f_hi = 0.0  # no gain: +-2 sigma, reaching to the file's value
+        if z > 0.0:
+            lo_z, hi_z = selection_interval(z, c)
+            f_lo, f_hi = lo_z / z, hi_z / z
         ex.intervals = []
         ex.selection_adjusted = False
         for p, sg in zip(ex.params, ex.sigma):

@@ -271,7 +271,7 @@ def build(d: Diagnosis, plots: dict[str, str] | None = None) -> dict:
                     "interval_95": None if iv is None else [float(iv[0]), float(iv[1])],
                     "unit": p.unit,
                 }
-                for p, s, iv in zip(ex.params, ex.sigma, ex.intervals or [None] * len(ex.params))
+                for p, s, iv in zip(ex.params, ex.sigma, ex.intervals)
             },
             "selection_adjusted": bool(ex.selection_adjusted),
             "chi2_gain": round(ex.dchi2, 1),
