@@ -43,7 +43,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from msgs_adapters import cdr
-from msgs_adapters.convert import PROBE_TOPICS
 from msgs_adapters.ros import raw_stamp_ns, small_codec
 from msgs_adapters.topics import topic_spec
 from wind_node.live.scheduler import PROBE_LIST, PROBE_NAMES, STREAM_OF, Scan, Scheduler
@@ -363,12 +362,17 @@ class Computation:
         n = len(batch)
         stamps = np.fromiter((b.stamp_ns for b in batch), np.int64, n)
         if all(b.whole for b in batch):  # in-process scans: the values themselves
-            values = np.array([b.values for b in batch], dtype=float).T
-            cols = dict(zip(PROBE_NAMES, values))
-            cols['t_ns'] = stamps
-            cols['t'] = stamps / 1e9
-            return cols
-        cols = {}
+            cols = dict(zip(PROBE_NAMES, np.array([b.values for b in batch], dtype=float).T))
+        else:
+            cols = dict(zip(PROBE_NAMES, self._port_values(batch).T))
+        cols['t_ns'] = stamps
+        cols['t'] = stamps / 1e9
+        return cols
+
+    def _port_values(self, batch: list[Scan]) -> np.ndarray:
+        """(n, 4) pressures (Pa, PROBE_LIST order) of scans with CDR payloads or in-process
+        values per port, NaN for a port that never came or would not decode."""
+        n = len(batch)
         flat, where = [], []
         values = np.full((n, 4), np.nan)
         for i, scan in enumerate(batch):
@@ -385,11 +389,7 @@ class Computation:
         if where:
             rows = np.array(where, dtype=np.int64)
             values[rows[:, 0], rows[:, 1]] = dec['fluid_pressure']
-        for k, topic in enumerate(PROBE_LIST):
-            cols[PROBE_TOPICS[topic]] = values[:, k]
-        cols['t_ns'] = stamps
-        cols['t'] = stamps / 1e9
-        return cols
+        return values
 
     def align_estimate(self, probe: dict, hist: Mapping) -> tuple[dict, dict]:
         """estimator.align + estimate_aligned of a batch of probe scans over the histories'

@@ -61,7 +61,7 @@ from rclpy.node import Node
 
 from msgs_adapters.convert import OUTPUT_TOPICS, PROBE_TOPICS, air_to_columns
 from msgs_adapters.one_sample import ONE_SAMPLE_MAX, output_payloads
-from msgs_adapters.ros import drain, msg_class, quiet_subscription_events, raw_stamp_ns, subscriber_qos
+from msgs_adapters.ros import drain, msg_class, quiet_subscription_events, subscriber_qos
 from wind_node.io.config import WIND_DEFAULTS
 from wind_node.live.computation import FP, Computation, as_arrays
 from wind_node.live.diagnostics import Diagnostics
@@ -245,14 +245,15 @@ class WindNode(Node):
 
     def _dds_cb(self, topic: str) -> Callable[[bytes], None]:
         """A raw subscription's callback (also a replay's payloads from the bus)."""
-        check = self.comp.codecs.plausible[topic]
+        stamps = self.comp.codecs.stamps
         offer = self.sched.offer
 
         def cb(raw: bytes) -> None:
             now = time.monotonic()
-            t = raw_stamp_ns(raw)
+            msgs = [raw]
+            st = stamps(topic, msgs)  # (outside the lock: reads no shared state)
             with self._lock:
-                offer(topic, [raw], now, [t if t is not None and check(raw) else None])
+                offer(topic, msgs, now, st)
                 self._drain_all(now)
                 done = self._maybe_process(now)
             self._coalesce(now, done)
