@@ -208,6 +208,8 @@ def _grid_run(job):
         "ambiguous_alternatives": o.ambiguous_alternatives,
         "closer": o.closer_pct,
         "evidence": o.evidence,
+        "resolved": o.resolved,
+        "cannot_tell": o.cannot_tell,
         "s": time.perf_counter() - t0,
     }
 
@@ -329,6 +331,24 @@ def grid(args: argparse.Namespace) -> int:
         print(
             f"{turb}: {len(able)}/{len(sing)} single-effect flights with evidence >= {tau:g} "
             f"(the in-sample naming threshold); detected {len(det)}/{len(able)} of those"
+        )
+    # the report's own statement of what the flight resolves (resolution.py), against the truth:
+    # a hidden change at least its detectable change should be named in ~90 % of flights
+    for turb in turbs:
+        sing = [
+            r
+            for r in results
+            if r["case"] != "clean" and r["air"].startswith(turb + "/") and r["resolved"] is not None
+        ]
+        big = [r for r in sing if r["resolved"]]
+        small = [r for r in sing if not r["resolved"]]
+        ok = lambda rr: [r for r in rr if r["first_ok"] and r["params_ok"]]  # noqa: E731
+        miss = [r for r in sing if not (r["first_ok"] and r["params_ok"])]
+        print(
+            f"{turb}: hidden change >= the report's detectable change: detected {len(ok(big))}/{len(big)}; "
+            f"below it: detected {len(ok(small))}/{len(small)}; misses the report listed in "
+            f"cannot_tell: {sum(1 for r in miss if r['cannot_tell'])}/{len(miss)}, below the stated "
+            f"detectable change: {sum(1 for r in miss if not r['resolved'])}/{len(miss)}"
         )
     print(
         f"\nscale {args.scale}, {args.clean_seeds} clean flights and {args.effect_seeds} seed(s) per "

@@ -60,6 +60,19 @@ def test_upwash_in_a_slow_mean_vertical_wind_is_upwash_not_alpha_offset() -> Non
         assert abs(ex.values_after["alpha_gain"] - 0.78) <= 2.0 * ex.sigma[0] + 0.003
 
 
+def test_a_right_upwash_is_not_refuted_for_the_gusts_it_rescales() -> None:
+    """The file's alpha_gain 0.68 for the true 0.78 shrinks the recorded vertical gusts by 13 %;
+    the right gain gives them back, which a residual against gust-free air counts as worse. The
+    check of a pick's realised gain is made on the simulated flow its signature came from: in
+    moderate turbulence this upwash was refuted with a realised gain of -35 (its signature
+    promised ~60) and is now named, within its tolerance of the truth."""
+    case = dataclasses.replace(
+        CASES["upwash"], config={"alpha_gain": 0.68}, check={"alpha_gain": (0.78, 0.04)}
+    )
+    o = run_case(case, 1, 0.5, air=AIR["moderate/steady/no-w"])
+    assert o.named[:1] == ["upwash"] and o.params_ok, (o.named, o.fitted)
+
+
 def test_alpha_offset_that_the_flight_cannot_separate_is_undetermined_not_named() -> None:
     case = dataclasses.replace(CASES["alpha_offset"], programme="turns", config={"alpha_offset_deg": 2.35})
     o = run_case(case, 227, SCALE, keep=True)

@@ -72,12 +72,28 @@ def test_cli_writes_report_fitted_file_and_plots(recorded: tuple, capsys: pytest
     assert lo <= ch["to"] <= hi and lo <= res.installation.static_error_beta_poly[2] <= hi
     assert first["selection_adjusted"] is False and first["chi2_gain"] > 4 * 40
     assert hi - lo == pytest.approx(4.0 * ch["sigma"], rel=1e-6)
+    # the extension (README): what this flight resolves. Its sideslip steps resolve the sideslip
+    # static error (the simulator hid 0.43 Pa/deg^2 in c2, above the stated detectable change);
+    # with no pitch oscillations, an angle-of-attack gain error cannot be seen
+    rs = rep["resolution"]["static_pressure_sideslip"]
+    assert rs["resolved"] is True
+    det = rs["parameters"]["static_error_beta_poly[2]"]["detectable_change"]
+    hidden = abs(
+        res.installation.static_error_beta_poly[2]
+        - file_installation(CASES["static_pressure_sideslip"]).static_error_beta_poly[2]
+    )
+    assert 0 < det < hidden
+    blind = {c["effect"]: c for c in rep["cannot_tell"]}
+    assert "upwash" in blind and "static_pressure_sideslip" not in blind
+    assert rep["resolution"]["upwash"]["resolved"] is False
+    assert "pitch oscillations" in blind["upwash"]["fly"]
     png = d / "report_1_static_pressure_sideslip.png"
     assert png.exists() and png.stat().st_size > 5000
     assert first["plot"].endswith(".png")
     out = capsys.readouterr().out
     assert "static_pressure_sideslip" in out and "unexplained: no" in out
     assert "fitted installation" in out
+    assert "cannot see an error of plausible size in: " in out and "upwash" in out
 
 
 def test_a_given_simulation_as_the_reference(recorded: tuple) -> None:

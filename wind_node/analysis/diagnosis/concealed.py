@@ -459,6 +459,10 @@ class Outcome:
     coverage: list = field(default_factory=list)
     ambiguous_alternatives: dict = field(default_factory=dict)  # {flagged effect: [tied effects]}
     evidence: float | None = None  # chi^2 the concealed effect makes at most (see evidence())
+    # the hidden change at least the report's detectable change (resolution.py) for one of its
+    # checked parameters (None: no hidden effect); ``cannot_tell``: the report listed it as blind
+    resolved: bool | None = None
+    cannot_tell: bool | None = None
     diagnosis: object = None
     sim: object = None
 
@@ -560,6 +564,18 @@ def run_case(
         closer = 100.0 * (1.0 - s1 / s0) if s0 > 0 else None
         ratio = size_ratio(d, inst, res.installation)
         evid = evidence(d, inst, res.installation)
+    resolved = cannot = None
+    if case.effect in d.col_of:
+        from wind_node.analysis.diagnosis.resolution import flight_resolution
+
+        er = flight_resolution(d)[case.effect]
+        resolved = False
+        for pr in er.params:
+            if pr.name in case.check and pr.detectable is not None:
+                p = next(pp for pp in EFFECTS[case.effect].params if pp.name == pr.name)
+                hidden_change = case.check[pr.name][0] - pvalue(inst, p)
+                resolved = resolved or abs(hidden_change) >= pr.detectable
+        cannot = not er.resolved
     amb = []
     amb_alts = {}
     for ex in d.explanations:
@@ -594,6 +610,8 @@ def run_case(
         cover,
         amb_alts,
         evidence=evid,
+        resolved=resolved,
+        cannot_tell=cannot,
     )
     if keep:
         out.diagnosis, out.sim = d, res

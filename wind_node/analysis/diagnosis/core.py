@@ -672,7 +672,9 @@ class Diagnosis:
             # Gauss-Newton: re-estimate with all chosen effects, refit on what is left
             inst_prev, r_prev = inst_now, r_now
             inst_now, r_now = self._gauss_newton(chosen, inst_now, r_now, iterations=1)
-            why = self._refuted(picks, fg, r_now, inst_now, best.dchi2)
+            why = self._refuted(
+                picks, fg, self._realised(r_prev, inst_now, inst_prev, r_now), inst_now, best.dchi2
+            )
             if why:
                 # the linear fit promised what the re-estimated installation does not deliver
                 # (nonlinear, or a combination that only works to first order): not named
@@ -695,6 +697,19 @@ class Diagnosis:
             self.history.append(inst_now)
         self.chosen = chosen
         self.inst_selected = inst_now
+
+    def _realised(self, r_prev, inst_now, inst_prev, r_now):
+        """The residual after a pick as its check sees it: the residual before it plus the change
+        the re-estimated installation makes on the flow the signatures are computed on. On the
+        recorded flow a correct flow-angle gain also rescales the measured gusts (an upwash
+        0.73 -> 0.78 makes the recorded vertical gusts 7 % larger), which the self reference, with
+        no gusts, counts against it: a concealed upwash in calm air realised 37 of the 75 its
+        signature promised, 38 of them the gusts' rescaling, and was refuted. Against a stored
+        solution both sides hold the same gusts: the recorded residual."""
+        if self.jev is self.ev:
+            return r_now
+        diff = self.jev.difference(inst_now, inst_prev)
+        return r_prev + self.ref.stack(self.ref.residual(self.block_means(diff), linear=True))
 
     def _refuted(self, picks, fg, r_after, inst_after, predicted):
         """Why the effect(s) just chosen do not hold once the installation is re-estimated with

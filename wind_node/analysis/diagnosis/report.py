@@ -18,6 +18,7 @@ from wind_node.analysis.diagnosis import evidence as EV
 from wind_node.analysis.diagnosis import nuisance as NU
 from wind_node.analysis.diagnosis.locate import describe_mismatches
 from wind_node.analysis.diagnosis.reference import WORDS
+from wind_node.analysis.diagnosis.resolution import report_entry as resolution_entry
 
 if TYPE_CHECKING:
     from wind_node.analysis.diagnosis.core import Diagnosis, Explanation
@@ -371,6 +372,7 @@ def build(d: Diagnosis, plots: dict[str, str] | None = None) -> dict:
         a, b = _field_value(d.inst0, f), _field_value(d.inst_fit, f)
         if a != b:
             changed[f] = {"from": a, "to": b}
+    resolution, cannot_tell = resolution_entry(d)
     out = {
         "mismatches": mismatches,
         "explanations": explanations,
@@ -402,6 +404,8 @@ def build(d: Diagnosis, plots: dict[str, str] | None = None) -> dict:
         "candidates": [c for c in cands if c["effect"] not in named],
         "undetermined": _undetermined(d),
         "identifiability": _identifiability(d),
+        "resolution": resolution,
+        "cannot_tell": cannot_tell,
         "nuisances": _nuisances(d),
         "input_gaps": getattr(d, "input_gaps", {}),
         "spectral_lines": d.lines,
@@ -529,6 +533,18 @@ def summary(d: Diagnosis, report: dict, config_out: str | None = None, report_pa
             f"  cannot tell: {u['effect']} or {u['alternatives'][0]['effect']} "
             f"(correlation {u['alternatives'][0]['correlation']:.2f}); to decide, fly "
             f"{u['separated_by']}"
+        )
+    named = {e["effect"] for e in report["explanations"]}
+    blind = [c for c in report.get("cannot_tell", []) if c["effect"] not in named]
+    if blind:
+        L.append(
+            "this flight cannot see an error of plausible size in: "
+            + ", ".join(
+                f"{c['effect']} (~{c['more_needed']:.2g}x more {c['fly'].split(' (')[0]})"
+                if c["more_needed"] is not None
+                else c["effect"]
+                for c in blind
+            )
         )
     if report["unexplained"]:
         L.append("UNEXPLAINED: " + "; ".join(report["unexplained_reasons"]))
