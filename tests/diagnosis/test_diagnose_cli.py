@@ -86,7 +86,7 @@ def test_cli_writes_report_fitted_file_and_plots(recorded: tuple, capsys: pytest
     blind = {c["effect"]: c for c in rep["cannot_tell"]}
     assert "upwash" in blind and "static_pressure_sideslip" not in blind
     assert rep["resolution"]["upwash"]["resolved"] is False
-    assert "pitch oscillations" in blind["upwash"]["fly"]
+    assert "pitch oscillations" in blind["upwash"]["shows_in"]
     png = d / "report_1_static_pressure_sideslip.png"
     assert png.exists() and png.stat().st_size > 5000
     assert first["plot"].endswith(".png")

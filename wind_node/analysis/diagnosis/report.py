@@ -540,9 +540,8 @@ def summary(d: Diagnosis, report: dict, config_out: str | None = None, report_pa
         L.append(
             "this flight cannot see an error of plausible size in: "
             + ", ".join(
-                f"{c['effect']} (~{c['more_needed']:.2g}x more {c['fly'].split(' (')[0]})"
-                if c["more_needed"] is not None
-                else c["effect"]
+                f"{c['effect']} (sigma {c['sigma_too_large']:.2g}x too large; shows in "
+                f"{c['shows_in'].split(' (')[0]})"
                 for c in blind
             )
         )

@@ -16,9 +16,11 @@ passes the in-sample test in ~90 % of flights like this one (sqrt of the gain ~ 
 The held-out tests make it somewhat larger; the grid (``tools/concealed_cases.py``) measures how
 often a hidden change above it is named. A parameter the flight does not determine
 (sigma > plausible / 3) has no detectable change at all. ``resolved``: a change of the effect's
-plausible size would be named; ``more_needed``: about how many times the manoeuvre's information
-the flight would need for that (sigma falls as 1/sqrt(n) with independent repetitions; an effect
-that a nuisance mimics needs the separating manoeuvre of ``identifiability`` instead).
+plausible size would be named; ``sigma_too_large``: how many times smaller sigma would have to be
+for that. It is a fact of this flight, not a recipe: flying the same programme twice as long changed
+sigma by 0.71-1.32x in moderate air (8 flights, docs/diagnosis.md), since the nuisances grow with the
+flight and the manoeuvres' count, not the legs' length, carries the signature; an effect that a
+nuisance mimics needs the separating manoeuvre of ``identifiability``.
 """
 
 from __future__ import annotations
@@ -54,7 +56,7 @@ class EffectResolution:
     effect: str
     params: list = field(default_factory=list)  # ParamResolution
     resolved: bool = False  # a change of the plausible size would be named
-    more_needed: float | None = None  # factor of the manoeuvre's information needed to resolve it
+    sigma_too_large: float | None = None  # sigma / the sigma at which the plausible size is resolved
 
 
 def detectable_change(sigma: float, k: int, tau_in: float, tau_in_per: float) -> float:
@@ -94,10 +96,10 @@ def flight_resolution(d: Diagnosis) -> dict[str, EffectResolution]:
             # sigma needed: both the identifiability rule and the 90 % detection at the plausible size
             k = max(len(kept), 1)
             target = min(IDENTIFIABLE_RATIO, 1.0 / (math.sqrt(opt.tau_in + opt.tau_in_per * (k - 1)) + Z90))
-            need.append((sig[j] / (target * p.scale)) ** 2 if p.scale > 0 else math.inf)
+            need.append(sig[j] / (target * p.scale) if p.scale > 0 else math.inf)
         er.resolved = any(pr.detectable is not None and pr.detectable <= pr.plausible for pr in er.params)
         if not er.resolved:
-            er.more_needed = float(min(need))
+            er.sigma_too_large = float(min(need))
         out[eid] = er
     d._resolution = out
     return out
@@ -106,7 +108,8 @@ def flight_resolution(d: Diagnosis) -> dict[str, EffectResolution]:
 def report_entry(d: Diagnosis) -> tuple[dict, list]:
     """(``resolution`` and ``cannot_tell`` of the JSON report): per effect its parameters'
     sigma, detectable change and plausible size, whether a plausible-size change would be named;
-    and the effects this flight cannot tell at their plausible size, with the manoeuvre to fly."""
+    and the effects this flight cannot tell at their plausible size, with the manoeuvre that shows
+    each."""
     res = flight_resolution(d)
     table = {}
     cannot = []
@@ -127,11 +130,11 @@ def report_entry(d: Diagnosis) -> tuple[dict, list]:
             cannot.append(
                 {
                     "effect": eid,
-                    "more_needed": None if er.more_needed is None else round(er.more_needed, 1),
-                    "fly": NU.SHOWS_IN.get(eid, "its manoeuvre"),
+                    "sigma_too_large": None if er.sigma_too_large is None else round(er.sigma_too_large, 2),
+                    "shows_in": NU.SHOWS_IN.get(eid, "its manoeuvre"),
                 }
             )
-    cannot.sort(key=lambda c: -(c["more_needed"] or 0.0))
+    cannot.sort(key=lambda c: -(c["sigma_too_large"] or 0.0))
     return table, cannot
 
 
