@@ -69,6 +69,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--grid", action="store_true", help="the air-condition grid (see above)")
     ap.add_argument("--clean-seeds", type=int, default=3, help="grid: clean flights per condition")
     ap.add_argument("--effect-seeds", type=int, default=1, help="grid: seeds per listed effect per condition")
+    ap.add_argument(
+        "--first-seed",
+        type=int,
+        default=0,
+        help="grid: index of the first seed per cell (default 0; e.g. 1 after a run of one seed: new flights)",
+    )
     ap.add_argument("--air", default="", help="grid: comma-separated condition names (default all)")
     ap.add_argument(
         "--effects-air",
@@ -222,14 +228,16 @@ def grid(args: argparse.Namespace) -> int:
     jobs = []
     for air in conds:
         ai = AIR_GRID.index(air)  # seeds as in the full grid, whichever cells are picked
-        for k in range(args.clean_seeds if not pick or "clean" in pick else 0):
+        for k in range(
+            args.first_seed, args.first_seed + (args.clean_seeds if not pick or "clean" in pick else 0)
+        ):
             jobs.append(("clean", 5000 + 101 * ai + 7 * k, args.scale, air.name, HEADINGS[k % len(HEADINGS)]))
         if args.effects_air and air.name not in args.effects_air.split(","):
             continue
         for ei, name in enumerate(LISTED):
             if pick and name not in pick:
                 continue
-            for k in range(args.effect_seeds):
+            for k in range(args.first_seed, args.first_seed + args.effect_seeds):
                 seed = 7000 + 101 * ai + 13 * ei + 3 * k
                 jobs.append((name, seed, args.scale, air.name, HEADINGS[(ei + k + ai) % len(HEADINGS)]))
     t_all = time.perf_counter()
