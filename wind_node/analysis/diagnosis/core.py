@@ -699,17 +699,41 @@ class Diagnosis:
         self.inst_selected = inst_now
 
     def _realised(self, r_prev, inst_now, inst_prev, r_now):
-        """The residual after a pick as its check sees it: the residual before it plus the change
-        the re-estimated installation makes on the flow the signatures are computed on. On the
-        recorded flow a correct flow-angle gain also rescales the measured gusts (an upwash
-        0.73 -> 0.78 makes the recorded vertical gusts 7 % larger), which the self reference, with
-        no gusts, counts against it: a concealed upwash in calm air realised 37 of the 75 its
-        signature promised, 38 of them the gusts' rescaling, and was refuted. Against a stored
-        solution both sides hold the same gusts: the recorded residual."""
-        if self.jev is self.ev:
+        """The recorded residual after a pick as its check sees it, less the rescaling of the
+        recorded gusts that a flow-angle gain brings with it. The file's alpha_gain 0.73 for the
+        true 0.78 shrinks the recorded vertical gusts by 6 %; the right gain gives them back,
+        which the self reference, with no gusts, counts against it: a concealed upwash in calm air
+        realised 37 of the 75 its signature promised (38 of them the gusts' rescaling) and was
+        refuted. The part of the recorded change beyond the change on the simulated flow (where
+        the signatures come from) that is a multiple of the residual itself, per channel and at
+        most 1.5x the gains' relative change, is that rescaling and is taken out; anything else
+        the recorded flow does differently stays (a lever arm fitted to a sin(roll) static
+        error realises -137 of 701 on the recorded flow and is refuted). Only for picks that
+        change alpha_gain or beta_gain, and not against a stored solution (same gusts both
+        sides)."""
+        gains = [
+            (E.value(inst_now, p) - E.value(inst_prev, p)) / E.value(inst_prev, p)
+            for p in (
+                pp for e in E.EFFECTS.values() for pp in e.params if pp.field in ("alpha_gain", "beta_gain")
+            )
+            if E.value(inst_prev, p) != 0.0
+        ]
+        cap = 1.5 * max((abs(g) for g in gains), default=0.0)
+        if self.jev is self.ev or cap == 0.0:
             return r_now
         diff = self.jev.difference(inst_now, inst_prev)
-        return r_prev + self.ref.stack(self.ref.residual(self.block_means(diff), linear=True))
+        extra = r_now - r_prev - self.ref.stack(self.ref.residual(self.block_means(diff), linear=True))
+        out = r_now.copy()
+        use = self.fold_rows >= 0
+        for c in range(self.nc):
+            sl = slice(c * self.nb, (c + 1) * self.nb)
+            m = use[sl] & np.isfinite(r_prev[sl]) & np.isfinite(extra[sl])
+            den = float(np.dot(r_prev[sl][m], r_prev[sl][m]))
+            if den <= 0.0:
+                continue
+            kappa = float(np.clip(np.dot(extra[sl][m], r_prev[sl][m]) / den, -cap, cap))
+            out[sl] = r_now[sl] - kappa * r_prev[sl]
+        return out
 
     def _refuted(self, picks, fg, r_after, inst_after, predicted):
         """Why the effect(s) just chosen do not hold once the installation is re-estimated with
