@@ -102,6 +102,15 @@ def test_static_pressure_in_turns_with_sin_roll_is_unexplained_not_a_lever_arm()
     assert not lever.admissible
 
 
+def test_a_lever_arm_pair_fitted_to_sin_roll_is_refuted_on_the_recorded_flow() -> None:
+    """Full size, seed 1045 of tools/concealed_cases.py: the linear fit offers lever_arm with the
+    sideslip static error (a chi^2 gain of 701 on the signatures); re-estimated, the recorded
+    flow realises -137 of it, so nothing is named. Judged on the simulated flow alone the pair
+    held and was named (this session's first try of the gust-rescaling fix)."""
+    o = run_case(CASES["static_roll"], 1045, 1.0)
+    assert o.named == [] and o.unexplained is True, o.named
+
+
 def test_stated_sigma_of_a_fit_to_von_karman_turbulence_covers_zero() -> None:
     """A constant and a 7-s oscillation fitted to pure turbulence (L = 800 m at 70 m/s, 1-s
     blocks): the stated +-2 sigma must contain the true 0 in >= 90 % of 200 realisations."""
