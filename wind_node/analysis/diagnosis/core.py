@@ -31,6 +31,9 @@
 
 from __future__ import annotations
 
+import importlib
+import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -382,13 +385,19 @@ class Diagnosis:
         return J, meta
 
     # ------------------------------------------------------------------ main
-    def run(self) -> Diagnosis:
-        """Signatures, nuisances, noise model, selection, re-estimation and locate (all steps)."""
+    def run(self, on_step: Callable[[str, Diagnosis], object] | None = None) -> Diagnosis:
+        """Signatures, nuisances, noise model, selection, re-estimation and locate (all steps);
+        ``on_step(name, self)`` after "prepared" (the signatures: from here on one thread does
+        most of the work) and "fitted" (the explanations final, nothing located yet: what needs
+        only the fit, e.g. the plots, can start there)."""
+        step = on_step or (lambda name, d: None)
         self.prepare()
+        step("prepared", self)
         self.progress("selecting explanations (cross-validated by manoeuvre)")
         self._select()
         self.progress("modelling: re-estimating with the fitted effects")
         self._finalise()
+        step("fitted", self)
         self.progress("locating mismatches")
         self._locate()
         self.elapsed = time.perf_counter() - self.t_start
@@ -765,6 +774,10 @@ class Diagnosis:
     def _finalise(self):
         opt = self.opt
         chosen = self.chosen
+        if chosen and "scipy.optimize" not in sys.modules:
+            # the intervals' root finder (stats.selection_interval): its import (~0.4 s) runs
+            # beside the re-estimation below, whose estimator runs release the GIL
+            threading.Thread(target=_import_quietly, args=("scipy.optimize",), daemon=True).start()
         inst = self.inst_selected
         r = self.residual(inst)
         if chosen:
@@ -969,8 +982,12 @@ class Diagnosis:
         # what is located is what neither the explanations nor the atmosphere account for
         res_before = self.residual_dict(self.r0_clean)
         res_after = self.residual_dict(self.r_fit_clean)
-        self.full_before = self._reading_channels(self.inst0)
-        self.full_after = self._reading_channels(self.inst_fit) if self.explanations else self.full_before
+        if self.explanations:  # two estimator runs and forward simulations: in threads
+            self.full_before, self.full_after = thread_map(
+                self._reading_channels, [self.inst0, self.inst_fit]
+            )
+        else:
+            self.full_before = self.full_after = self._reading_channels(self.inst0)
         extra_b = {k: np.nan_to_num(self.blocks.mean(v)) for k, v in self.full_before.items()}
         extra_a = {k: np.nan_to_num(self.blocks.mean(v)) for k, v in self.full_after.items()}
         from wind_node.analysis.diagnosis.selfsim import UNITS as RU
@@ -998,11 +1015,9 @@ class Diagnosis:
         self.res_before_blocks = res_before
         self.res_after_blocks = res_after
         bs = self.blocks.block_s
-        self.mismatches = L.locate(
-            res_before, self.loc_noise, self.segs, self.drv, valid, self.blocks.t, ch_units, bs
-        )
-        self.remaining = L.locate(
-            res_after, self.loc_noise, self.segs, self.drv, valid, self.blocks.t, ch_units, bs
+        # before and after in one pass: the same regressors and noise models
+        self.mismatches, self.remaining = L.locate(
+            [res_before, res_after], self.loc_noise, self.segs, self.drv, valid, self.blocks.t, ch_units, bs
         )
         self.lines = []
         if self.opt.spectral and self.full_after:
@@ -1023,6 +1038,13 @@ class Diagnosis:
         self.remaining_strong = strong
 
 
+def _import_quietly(name: str) -> None:
+    try:
+        importlib.import_module(name)
+    except Exception:  # noqa: BLE001 - the import where it is needed says what is wrong
+        pass
+
+
 def diagnose(
     streams: dict[str, dict[str, np.ndarray]],
     inst: Installation,
@@ -1032,13 +1054,16 @@ def diagnose(
     options: Options | None = None,
     progress: Callable[[str], None] | None = None,
     name: str = "recording",
+    on_step: Callable[[str, Diagnosis], object] | None = None,
 ) -> Diagnosis:
     """Run the whole diagnosis; ``.report()`` of the result gives the JSON report.
 
     streams: the recording (internal data model); inst: the installation file's Installation;
     simulation: streams of a given simulated recording of the same flight (optional);
     solution: a stored solution of the same recording, dict with t (s) and any of u, v (m/s),
-    TASX (m/s), ATTACK, SSLIP (deg), ATX (deg C) (e.g. NCAR's, from the importer).
+    TASX (m/s), ATTACK, SSLIP (deg), ATX (deg C) (e.g. NCAR's, from the importer);
+    on_step: called with a step's name and the diagnosis after some steps (see
+    :meth:`Diagnosis.run`).
     """
     with single_blas():  # small matrices: one BLAS thread (see data.single_blas)
         return Diagnosis(
@@ -1049,4 +1074,4 @@ def diagnose(
             options=options,
             progress=progress,
             name=name,
-        ).run()
+        ).run(on_step)

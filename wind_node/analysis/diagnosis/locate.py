@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from wind_node.analysis.diagnosis.segments import WORDS
+from wind_node.analysis.diagnosis.stats import whiten_runs
 
 if TYPE_CHECKING:
     from wind_node.analysis.diagnosis.segments import Segment
@@ -86,14 +87,21 @@ def segment_test(
     noise: ChannelNoise,
     t: np.ndarray,
     pooled: bool = False,
-) -> tuple | None:
+) -> tuple | list[tuple | None] | None:
     """(chi2, threshold, systematic part, driver names, rows) of one channel in one group of
-    segments; ``pieces`` are contiguous block ranges (each whitened on its own)."""
+    segments; ``pieces`` are contiguous block ranges (each whitened on its own). ``r`` (nb,), or
+    several residuals of the channel with its noise model as columns (nb, k) (before and after
+    the explanations): then a list of k results, the regressors built, whitened and factorised
+    once and all the pieces whitened in one pass."""
+    r = np.asarray(r, dtype=float)
+    if r.ndim == 1:
+        return segment_test(r[:, None], pieces, drv, label, noise, t, pooled)[0]
     rows = np.concatenate(pieces)
     n = rows.size
+    none = [None] * r.shape[1]
     if n < 8:
-        return None
-    y = r[rows]
+        return none
+    Y = r[rows]
     tt = t[rows]
     cols = [np.ones(n)]
     names = ["const"]
@@ -113,45 +121,59 @@ def segment_test(
     m_max = max(2, usable // 4)
     cols, names = cols[:m_max], names[:m_max]
     X = np.stack(cols, axis=1)
-    yw, Xw = [], []
+    # every piece of more than two rows, whitened from its own start: one call, the run
+    # position restarting at each piece (the filter reaches back at most its order, and the
+    # first rows of each run take the transient rows)
+    keep, run = [], []
     k = 0
     for p in pieces:
         m = len(p)
         if m > 2:
-            w = noise.whiten_piece(np.column_stack([y[k : k + m], X[k : k + m]]))  # one pass
-            yw.append(w[:, 0])
-            Xw.append(w[:, 1:])
+            keep.append(np.arange(k, k + m))
+            run.append(np.arange(m))
         k += m
-    if not yw:
-        return None
-    yw = np.concatenate(yw)
-    Xw = np.concatenate(Xw)
-    if yw.size < X.shape[1] + 2:
-        return None
+    if not keep:
+        return none
+    sel = np.concatenate(keep)
+    W = whiten_runs(
+        np.column_stack([Y[sel], X[sel]]),
+        np.ones(sel.size, dtype=bool),
+        np.concatenate(run),
+        noise.phi,
+        noise.tri,
+        noise.scale,
+    )
+    nr = Y.shape[1]
+    Yw, Xw = W[:, :nr], W[:, nr:]
+    if Yw.shape[0] < X.shape[1] + 2:
+        return none
     G = Xw.T @ Xw
-    b = Xw.T @ yw
+    B = Xw.T @ Yw
     try:
-        coef = np.linalg.solve(G + 1e-9 * np.eye(G.shape[0]) * max(np.trace(G), 1e-30), b)
+        coef = np.linalg.solve(G + 1e-9 * np.eye(G.shape[0]) * max(np.trace(G), 1e-30), B)
     except np.linalg.LinAlgError:
-        return None
-    chi2 = float(b @ coef)
+        return none
+    chi2 = np.einsum("ij,ij->j", B, coef)
     thr = 30.0 + 4.0 * X.shape[1]
     # the size of the systematic part from a plain fit (the whitened one can leave the level of
     # collinear drivers free when the noise is nearly a random walk)
-    part = X @ np.linalg.lstsq(X, y, rcond=None)[0]
+    parts = X @ np.linalg.lstsq(X, Y, rcond=None)[0]
     # drivers that matter on their own (t > 3)
     try:
         cov = np.linalg.inv(G)
-        tv = coef / np.sqrt(np.maximum(np.diag(cov), 1e-300))
+        tv = coef / np.sqrt(np.maximum(np.diag(cov), 1e-300))[:, None]
     except np.linalg.LinAlgError:
         tv = np.zeros_like(coef)
-    named = []
-    for nm, tval in zip(names, tv):
-        if abs(tval) > 3.0:
-            w = DRIVER_WORDS[nm]
-            if w not in named:
-                named.append(w)
-    return chi2, thr, part, named, rows
+    out = []
+    for j in range(nr):
+        named = []
+        for nm, tval in zip(names, tv[:, j]):
+            if abs(tval) > 3.0:
+                w = DRIVER_WORDS[nm]
+                if w not in named:
+                    named.append(w)
+        out.append((float(chi2[j]), thr, parts[:, j], named, rows))
+    return out
 
 
 def groups(segs: list[Segment], block_s: float, join_s: float = 20.0) -> list[tuple[str, list[Segment]]]:
@@ -172,7 +194,7 @@ def groups(segs: list[Segment], block_s: float, join_s: float = 20.0) -> list[tu
 
 
 def locate(
-    res: dict[str, np.ndarray],
+    sets: Sequence[dict[str, np.ndarray]],
     noise: dict[str, ChannelNoise],
     segs: list[Segment],
     drv: dict[str, np.ndarray],
@@ -181,10 +203,11 @@ def locate(
     units: dict[str, str],
     block_s: float = 1.0,
     max_items: int = 300,
-) -> list[dict]:
+) -> list[list[dict]]:
     """Mismatch entries (dicts) for every channel and group of segments whose residual is
-    systematic."""
-    out = []
+    systematic, for each of several residual sets ({channel: block residual}) with the same
+    noise models (before and after the explanations: each channel and group is tested for all
+    of them at once)."""
     half = 0.5 * block_s
     grp = groups(segs, block_s)
     # and every kind of manoeuvre pooled over the flight (a small offset that no single leg
@@ -211,44 +234,56 @@ def locate(
             br = np.flatnonzero(np.diff(rows) > 1)
             pieces.extend(p for p in np.split(rows, br + 1) if p.size)
         pieces_of.append(pieces)
-    for ch, r in res.items():
-        nz = noise[ch]
-        for (label, members, is_pool), pieces in zip(grp, pieces_of):
+    tests = {}  # (channel, group) -> one test result per residual set that has the channel
+    channels = list(dict.fromkeys(ch for res in sets for ch in res))
+    for ch in channels:
+        which = [i for i, res in enumerate(sets) if ch in res]
+        rs = np.stack([np.asarray(sets[i][ch], dtype=float) for i in which], axis=1)
+        for g, ((label, _members, is_pool), pieces) in enumerate(zip(grp, pieces_of)):
             if not pieces:
                 continue
-            tst = segment_test(np.asarray(r, dtype=float), pieces, drv, label, nz, t_blocks, pooled=is_pool)
-            if tst is None:
-                continue
-            chi2, thr, part, named, rows = tst
-            if chi2 <= thr:
-                continue
-            name = (
-                members[0].name
-                if len(members) == 1
-                else f"{members[0].name}..{members[-1].name.split('#')[-1]}"
-            )
-            if is_pool:
+            got = segment_test(rs, pieces, drv, label, noise[ch], t_blocks, pooled=is_pool)
+            for i, tst in zip(which, got):
+                tests[(i, ch, g)] = tst
+    outs = []
+    for i, res in enumerate(sets):
+        out = []
+        for ch in res:
+            for g, (label, members, is_pool) in enumerate(grp):
+                tst = tests.get((i, ch, g))
+                if tst is None:
+                    continue
+                chi2, thr, part, named, rows = tst
+                if chi2 <= thr:
+                    continue
                 name = (
-                    f"all turns, both ways ({len(members)} segments)"
-                    if label == "turn"
-                    else f"all {label} ({len(members)} segments)"
+                    members[0].name
+                    if len(members) == 1
+                    else f"{members[0].name}..{members[-1].name.split('#')[-1]}"
                 )
-            out.append(
-                {
-                    "channel": ch,
-                    "t_start": float(t_blocks[rows[0]] - half),
-                    "t_end": float(t_blocks[rows[-1]] + half),
-                    "segment": name,
-                    "rms": float(np.sqrt(np.mean(part**2))),
-                    "unit": units.get(ch, ""),
-                    "manoeuvre": label,
-                    "chi2": round(chi2, 1),
-                    "threshold": thr,
-                    "drivers": named,
-                }
-            )
-    out.sort(key=lambda m: -m["chi2"] / m["threshold"])
-    return out[:max_items]
+                if is_pool:
+                    name = (
+                        f"all turns, both ways ({len(members)} segments)"
+                        if label == "turn"
+                        else f"all {label} ({len(members)} segments)"
+                    )
+                out.append(
+                    {
+                        "channel": ch,
+                        "t_start": float(t_blocks[rows[0]] - half),
+                        "t_end": float(t_blocks[rows[-1]] + half),
+                        "segment": name,
+                        "rms": float(np.sqrt(np.mean(part**2))),
+                        "unit": units.get(ch, ""),
+                        "manoeuvre": label,
+                        "chi2": round(chi2, 1),
+                        "threshold": thr,
+                        "drivers": named,
+                    }
+                )
+        out.sort(key=lambda m: -m["chi2"] / m["threshold"])
+        outs.append(out[:max_items])
+    return outs
 
 
 def describe_mismatches(ms: list[dict], limit: int = 4) -> str:

@@ -283,8 +283,6 @@ def build(d: Diagnosis, plots: dict[str, str] | None = None) -> dict:
             "confidence": level,
             "alternatives": _alternatives(ex, alt),
         }
-        if ex.effect in plots:
-            entry["plot"] = plots[ex.effect]
         explanations.append(entry)
     mismatches = []
     remaining_keys = {(m["channel"], m["segment"]) for m in d.remaining}
@@ -422,7 +420,15 @@ def build(d: Diagnosis, plots: dict[str, str] | None = None) -> dict:
         ],
         "elapsed_s": round(float(getattr(d, "elapsed", 0.0)), 2),
     }
-    return _plain(out)
+    return add_plots(_plain(out), plots)
+
+
+def add_plots(report: dict, plots: dict[str, str]) -> dict:
+    """Record the plots ({effect: PNG path}) in a built report's explanations (in place)."""
+    for entry in report["explanations"]:
+        if entry["effect"] in plots:
+            entry["plot"] = str(plots[entry["effect"]])
+    return report
 
 
 def write_json(report: dict, path: str) -> None:
@@ -431,26 +437,20 @@ def write_json(report: dict, path: str) -> None:
         fh.write("\n")
 
 
-def make_plots(d: Diagnosis, stem: str) -> dict[str, str]:
-    """Residual against the effect's driver, before and after, one PNG per explanation."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def plot_specs(d: Diagnosis) -> list[dict]:
+    """What each explanation's plot shows (residual against its driver, before and after), as
+    plain arrays and labels: :func:`render_plots` draws them (in this process or a child). Needs
+    only the fit (``_finalise``), not the located mismatches."""
     if not getattr(d, "details", None):
-        build(d)
-    paths = {}
+        d.details = [explanation_details(d, ex) for ex in d.explanations]
+    specs = []
     for k, (ex, det) in enumerate(zip(d.explanations, d.details)):
         key = det["driver"]
         x = EV.driver_values(d.drv, key)
         m = det["active"] & np.isfinite(x)
         if np.count_nonzero(m) < 5:
             m = d.ref.valid & np.isfinite(x)
-        fig, ax = plt.subplots(figsize=(7.0, 4.5))
-        unit = d.ref.units[det["main"]]
-        ax.plot(x[m], det["rb"][m], ".", ms=3, alpha=0.35, color="tab:red", label="before (file as given)")
-        ax.plot(x[m], det["ra"][m], ".", ms=3, alpha=0.35, color="tab:blue", label="after (fitted)")
+        binned = None
         if np.count_nonzero(m) >= 20:
             edges = np.unique(np.quantile(x[m], np.linspace(0, 1, 16)))
             if edges.size > 2:
@@ -461,20 +461,56 @@ def make_plots(d: Diagnosis, stem: str) -> dict[str, str]:
                         xc.append(0.5 * (lo + hi))
                         mb.append(np.mean(det["rb"][s]))
                         ma.append(np.mean(det["ra"][s]))
-                ax.plot(xc, mb, "-", color="darkred", lw=2, label="before, binned mean")
-                ax.plot(xc, ma, "-", color="navy", lw=2, label="after, binned mean")
-        ax.axhline(0.0, color="k", lw=0.6)
+                binned = (xc, mb, ma)
         w = EV.DRIVER[key]
-        ax.set_xlabel(f"{w[1]} ({w[2]})")
-        ax.set_ylabel(f"{WORDS[det['main']]} residual ({unit})")
-        ax.set_title(f"{k + 1}. {ex.effect}: residual against its driver", fontsize=11)
+        specs.append(
+            {
+                "effect": ex.effect,
+                "name": f"{k + 1}_{ex.effect}",
+                "x": x[m],
+                "before": det["rb"][m],
+                "after": det["ra"][m],
+                "binned": binned,
+                "xlabel": f"{w[1]} ({w[2]})",
+                "ylabel": f"{WORDS[det['main']]} residual ({d.ref.units[det['main']]})",
+                "title": f"{k + 1}. {ex.effect}: residual against its driver",
+            }
+        )
+    return specs
+
+
+def render_plots(specs: list[dict], stem: str) -> dict[str, str]:
+    """Draw :func:`plot_specs` into ``<stem>_<rank>_<effect>.png``: {effect: path}."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = {}
+    for sp in specs:
+        fig, ax = plt.subplots(figsize=(7.0, 4.5))
+        ax.plot(sp["x"], sp["before"], ".", ms=3, alpha=0.35, color="tab:red", label="before (file as given)")
+        ax.plot(sp["x"], sp["after"], ".", ms=3, alpha=0.35, color="tab:blue", label="after (fitted)")
+        if sp["binned"] is not None:
+            xc, mb, ma = sp["binned"]
+            ax.plot(xc, mb, "-", color="darkred", lw=2, label="before, binned mean")
+            ax.plot(xc, ma, "-", color="navy", lw=2, label="after, binned mean")
+        ax.axhline(0.0, color="k", lw=0.6)
+        ax.set_xlabel(sp["xlabel"])
+        ax.set_ylabel(sp["ylabel"])
+        ax.set_title(sp["title"], fontsize=11)
         ax.legend(fontsize=8, loc="best")
         fig.tight_layout()
-        path = f"{stem}_{k + 1}_{ex.effect}.png"
+        path = f"{stem}_{sp['name']}.png"
         fig.savefig(path, dpi=110)
         plt.close(fig)
-        paths[ex.effect] = path
+        paths[sp["effect"]] = path
     return paths
+
+
+def make_plots(d: Diagnosis, stem: str) -> dict[str, str]:
+    """Residual against the effect's driver, before and after, one PNG per explanation."""
+    return render_plots(plot_specs(d), stem)
 
 
 def summary(d: Diagnosis, report: dict, config_out: str | None = None, report_path: str | None = None) -> str:
