@@ -8,8 +8,9 @@ leaves out part of the sideslip static-pressure error and the pressure delay. Ti
 
 - the command as a user runs it: ``python3 -m wind_node diagnose REC --config CFG --report R
   --write-config F`` in a new process (start-up, imports, reading the bag, diagnosis, report,
-  plots, fitted file), ``--repeat`` times; with ``--compare-tree DIR`` the same command from
-  another source tree (e.g. the main checkout) too, alternately, and the ratio;
+  plots, fitted file), ``--repeat`` times; with ``--compare-tree DIR`` (repeatable) the same
+  command from other source trees (e.g. the main checkout) too, alternately, and the ratios,
+  with the host's load as each run starts;
 - in this process, ``diagnose()`` alone with its stages, and as baselines in the same
   invocation: the reference path (``diagnosis.data.FAST_PATHS = False``: the numpy estimator,
   one thread) and the diagnosis without the nuisance columns.
@@ -19,7 +20,7 @@ the numpy path (a first run after installing, until any windcomp node or test ha
 Prints figures and ratios; asserts nothing.
 
 Usage: python3 tools/bench_diagnose.py [--minutes 30] [--keep DIR | --recording DIR]
-       [--repeat N] [--compare-tree DIR] [--cold] [--no-baselines]
+       [--repeat N] [--compare-tree DIR ...] [--cold] [--no-baselines]
 """
 
 from __future__ import annotations
@@ -140,7 +141,9 @@ def main(argv=None):
     ap.add_argument(
         "--compare-tree",
         metavar="DIR",
-        help="also time the command from this source tree, alternately (ratio)",
+        action="append",
+        default=[],
+        help="also time the command from this source tree, alternately (ratio); may be repeated",
     )
     ap.add_argument("--no-baselines", action="store_true", help="skip the in-process diagnose() runs")
     ap.add_argument(
@@ -165,28 +168,39 @@ def main(argv=None):
     )
 
     trees = [("this tree", root)]
-    if args.compare_tree:
-        trees.append(("compare tree", os.path.abspath(args.compare_tree)))
+    for k, tree in enumerate(args.compare_tree):
+        trees.append(
+            (f"compare tree {k + 1}" if len(args.compare_tree) > 1 else "compare tree", os.path.abspath(tree))
+        )
     times = {tag: [] for tag, _ in trees}
+    loads = {tag: [] for tag, _ in trees}  # the 1-min load average as each run starts
     for i in range(max(1, args.repeat)):
-        for tag, tree in trees if i % 2 == 0 else trees[::-1]:
+        # this tree first, then last, alternately; the others rotate between
+        order = trees if i % 2 == 0 else trees[::-1]
+        for tag, tree in order:
+            loads[tag].append(os.getloadavg()[0])
             times[tag].append(command(tree, bag, cfg_path, work, tag.replace(" ", "_")))
     for tag, tree in trees:
         walls = ", ".join(f"{w:.1f}" for w, _ in times[tag])
         cpus = ", ".join(f"{c:.1f}" for _, c in times[tag])
+        ld = ", ".join(f"{x:.1f}" for x in loads[tag])
         print(
             f"windcomp diagnose (new process: start, read bag, diagnose, report, plots, fitted "
-            f"file), {tag} ({tree}): wall {walls} s; CPU {cpus} s",
+            f"file), {tag} ({tree}): wall {walls} s; CPU {cpus} s; host load at start {ld}",
             flush=True,
         )
-    if args.compare_tree:
-        a, b = (min(w for w, _ in times[t]) for t in ("this tree", "compare tree"))
-        ca, cb = (min(c for _, c in times[t]) for t in ("this tree", "compare tree"))
+    a = min(w for w, _ in times["this tree"])
+    ca = min(c for _, c in times["this tree"])
+    for tag, _tree in trees[1:]:
+        b = min(w for w, _ in times[tag])
+        cb = min(c for _, c in times[tag])
         print(
-            f"  best of each: this tree {a:.1f} s wall / {ca:.1f} s CPU, compare tree {b:.1f} s "
+            f"  best of each: this tree {a:.1f} s wall / {ca:.1f} s CPU, {tag} {b:.1f} s "
             f"wall / {cb:.1f} s CPU: ratio {a / b:.2f} wall, {ca / cb:.2f} CPU",
             flush=True,
         )
+        pairs = [w / v for (w, _), (v, _) in zip(times["this tree"], times[tag])]
+        print("  run by run (the same round): ratio " + ", ".join(f"{x:.2f}" for x in pairs), flush=True)
     if args.cold:
         with tempfile.TemporaryDirectory(prefix="numba_empty_") as empty:
             w, c = command(root, bag, cfg_path, work, "cold", {"NUMBA_CACHE_DIR": empty})

@@ -91,17 +91,24 @@ def segment_test(
     """(chi2, threshold, systematic part, driver names, rows) of one channel in one group of
     segments; ``pieces`` are contiguous block ranges (each whitened on its own). ``r`` (nb,), or
     several residuals of the channel with its noise model as columns (nb, k) (before and after
-    the explanations): then a list of k results, the regressors built, whitened and factorised
-    once and all the pieces whitened in one pass."""
+    the explanations): then a list of k results."""
     r = np.asarray(r, dtype=float)
     if r.ndim == 1:
         return segment_test(r[:, None], pieces, drv, label, noise, t, pooled)[0]
+    des = _design(pieces, drv, label, t, pooled)
+    if des is None:
+        return [None] * r.shape[1]
+    Y = r[des[0]]
+    return _tests(Y, _parts(des, Y), des, noise)
+
+
+def _design(pieces, drv, label, t, pooled):
+    """What a group's test needs whatever the channel: (rows, regressors X, their names, the
+    rows that are whitened, each one's position in its piece), or None when too short."""
     rows = np.concatenate(pieces)
     n = rows.size
-    none = [None] * r.shape[1]
     if n < 8:
-        return none
-    Y = r[rows]
+        return None
     tt = t[rows]
     cols = [np.ones(n)]
     names = ["const"]
@@ -133,31 +140,41 @@ def segment_test(
             run.append(np.arange(m))
         k += m
     if not keep:
-        return none
+        return None
     sel = np.concatenate(keep)
+    if sel.size < X.shape[1] + 2:
+        return None
+    return rows, X, names, sel, np.concatenate(run)
+
+
+def _parts(des, Y):
+    """The size of the systematic part from a plain fit, per column of Y (the whitened one can
+    leave the level of collinear drivers free when the noise is nearly a random walk)."""
+    X = des[1]
+    return X @ np.linalg.lstsq(X, Y, rcond=None)[0]
+
+
+def _tests(Y, parts, des, noise):
+    """The tests of the columns of Y (one channel's residuals on the group's rows)."""
+    rows, X, names, sel, run = des
+    nr = Y.shape[1]
     W = whiten_runs(
         np.column_stack([Y[sel], X[sel]]),
         np.ones(sel.size, dtype=bool),
-        np.concatenate(run),
+        run,
         noise.phi,
         noise.tri,
         noise.scale,
     )
-    nr = Y.shape[1]
     Yw, Xw = W[:, :nr], W[:, nr:]
-    if Yw.shape[0] < X.shape[1] + 2:
-        return none
     G = Xw.T @ Xw
     B = Xw.T @ Yw
     try:
         coef = np.linalg.solve(G + 1e-9 * np.eye(G.shape[0]) * max(np.trace(G), 1e-30), B)
     except np.linalg.LinAlgError:
-        return none
+        return [None] * nr
     chi2 = np.einsum("ij,ij->j", B, coef)
     thr = 30.0 + 4.0 * X.shape[1]
-    # the size of the systematic part from a plain fit (the whitened one can leave the level of
-    # collinear drivers free when the noise is nearly a random walk)
-    parts = X @ np.linalg.lstsq(X, Y, rcond=None)[0]
     # drivers that matter on their own (t > 3)
     try:
         cov = np.linalg.inv(G)
@@ -234,16 +251,32 @@ def locate(
             br = np.flatnonzero(np.diff(rows) > 1)
             pieces.extend(p for p in np.split(rows, br + 1) if p.size)
         pieces_of.append(pieces)
-    tests = {}  # (channel, group) -> one test result per residual set that has the channel
-    channels = list(dict.fromkeys(ch for res in sets for ch in res))
-    for ch in channels:
-        which = [i for i, res in enumerate(sets) if ch in res]
-        rs = np.stack([np.asarray(sets[i][ch], dtype=float) for i in which], axis=1)
-        for g, ((label, _members, is_pool), pieces) in enumerate(zip(grp, pieces_of)):
-            if not pieces:
-                continue
-            got = segment_test(rs, pieces, drv, label, noise[ch], t_blocks, pooled=is_pool)
-            for i, tst in zip(which, got):
+    # (set, channel, group) -> test; per group the regressors and the plain fit of every
+    # channel and set at once, per channel the whitened fit of its sets (adjacent columns)
+    cols = [
+        (i, ch)
+        for ch in dict.fromkeys(c for res in sets for c in res)
+        for i, res in enumerate(sets)
+        if ch in res
+    ]
+    if not cols:
+        return [[] for _ in sets]
+    R = np.stack([np.asarray(sets[i][ch], dtype=float) for i, ch in cols], axis=1)
+    spans = []  # (channel, first column, end column)
+    for j, (_, ch) in enumerate(cols):
+        if spans and spans[-1][0] == ch:
+            spans[-1][2] = j + 1
+        else:
+            spans.append([ch, j, j + 1])
+    tests = {}
+    for g, ((label, _members, is_pool), pieces) in enumerate(zip(grp, pieces_of)):
+        des = _design(pieces, drv, label, t_blocks, is_pool) if pieces else None
+        if des is None:
+            continue
+        Y = R[des[0]]
+        parts = _parts(des, Y)
+        for ch, j, k in spans:
+            for (i, _), tst in zip(cols[j:k], _tests(Y[:, j:k], parts[:, j:k], des, noise[ch])):
                 tests[(i, ch, g)] = tst
     outs = []
     for i, res in enumerate(sets):
