@@ -58,10 +58,25 @@ def _logged(func, log: Path, what: str):
 def test_helpers_and_their_fallback_write_the_same_files(
     cli_recording: tuple, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:
+    import numpy as np
+
     _, bag, cfg, _ = cli_recording
     log = tmp_path / "who.log"
     monkeypatch.setattr(cli, "read_recording", _logged(cli.read_recording, log, "read"))
     monkeypatch.setattr(cli.R, "render_plots", _logged(cli.R.render_plots, log, "plot"))
+    seen = []  # (streams, Diagnosis) of each run
+    real = cli.diagnose
+
+    def diagnosed(streams, inst, **kw):
+        seen.append((streams, real(streams, inst, **kw) if not seen else None))
+        if seen[-1][1] is None:  # the second run: the first one's diagnosis, the same steps
+            d = seen[0][1]
+            for step in ("prepared", "fitted"):
+                kw["on_step"](step, d)
+            seen[-1] = (streams, d)
+        return seen[-1][1]
+
+    monkeypatch.setattr(cli, "diagnose", diagnosed)
     # the helpers (other threads of the test process would keep them from being forked)
     monkeypatch.setattr(cli, "_forkable", lambda: True)
     with_helpers = _run(tmp_path, bag, cfg, "helpers")
@@ -74,6 +89,13 @@ def test_helpers_and_their_fallback_write_the_same_files(
     monkeypatch.setattr(cli, "_plot_work", lambda conn: os._exit(3))
     fallback = _run(tmp_path, bag, cfg, "fallback")
     assert log.read_text().split() == ["read", me, "plot", me]
+    # what the helper read is what this process reads
+    (a, _), (b, _) = seen
+    assert a.keys() == b.keys()
+    for k in a:
+        assert a[k].keys() == b[k].keys()
+        for c in a[k]:
+            assert np.array_equal(a[k][c], b[k][c], equal_nan=True), (k, c)
     rep, fitted, pngs = with_helpers
     assert rep["explanations"] and rep["explanations"][0]["plot"].endswith("_1_static_pressure_sideslip.png")
     assert set(pngs) == {e["plot"] for e in rep["explanations"]}
