@@ -88,17 +88,19 @@ def run_captured(argv: Sequence[str]) -> tuple[int, str]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run one subcommand; ``argv`` None: the process's command line (then a graph command ends
-    the process as soon as it is done, see ``_exit_now``)."""
+    """Run one subcommand; ``argv`` None: the process's command line (then a graph command, or
+    one that loaded the compiled estimator, ends the process as soon as it is done, see
+    ``_exit_now``)."""
     rc = _main(sys.argv[1:] if argv is None else list(argv))
-    if argv is None and "rclpy" in sys.modules:
+    if argv is None and ("rclpy" in sys.modules or "numba" in sys.modules):
         _exit_now(rc)
     return rc
 
 
 def _exit_now(rc: int) -> None:
-    """End the process now: the command has closed its bags and nodes; the DDS teardown of the
-    interpreter's finalisation takes 2-3 s more, which would make SIGINT/SIGTERM take that long."""
+    """End the process now: the command has closed its bags, files and nodes; the DDS teardown of
+    the interpreter's finalisation takes 2-3 s more, which would make SIGINT/SIGTERM take that
+    long, and numba's and LLVM's 0.3-0.7 s (a third of a second of every diagnosis)."""
     import logging
 
     logging.shutdown()

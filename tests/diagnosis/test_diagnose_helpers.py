@@ -78,14 +78,14 @@ def test_helpers_and_their_fallback_write_the_same_files(
 
     monkeypatch.setattr(cli, "diagnose", diagnosed)
     # the helpers (other threads of the test process would keep them from being forked)
-    monkeypatch.setattr(cli, "_forkable", lambda: True)
+    monkeypatch.setattr(cli, "can_fork", lambda: True)
     with_helpers = _run(tmp_path, bag, cfg, "helpers")
     who = log.read_text().split()
     me = str(os.getpid())
     assert who[0::2] == ["read", "plot"] and me not in who[1::2], who
     # helpers that die at once: the command reads and draws in this process
     log.unlink()
-    monkeypatch.setattr(cli, "_read_work", lambda conn, paths: os._exit(3))
+    monkeypatch.setattr(cli, "_read_all", lambda paths: os._exit(3))
     monkeypatch.setattr(cli, "_plot_work", lambda conn: os._exit(3))
     fallback = _run(tmp_path, bag, cfg, "fallback")
     assert log.read_text().split() == ["read", me, "plot", me]
@@ -107,7 +107,7 @@ def test_a_bad_recording_read_by_the_helper_is_one_error(
     cli_recording: tuple, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:
     _, bag, cfg, _ = cli_recording
-    monkeypatch.setattr(cli, "_forkable", lambda: True)
+    monkeypatch.setattr(cli, "can_fork", lambda: True)
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"not a recording at all")
     p = argparse.ArgumentParser()

@@ -10,8 +10,9 @@ Speed (the diagnosis itself holds both cores only while it computes the signatur
 helper processes take work off the main line. One reads the recording while this process loads
 the estimator's compiled kernel; the other imports matplotlib at once and draws the plots from
 the fitted diagnosis while this process locates the mismatches. Either helper failing or not
-starting (no ``fork``, other threads running, a daemonic parent) leaves that work to this
-process, with the same result.
+starting (``calibration.common.can_fork``: no ``fork``, one core, other threads running, a
+daemonic parent) leaves that work to this process, with the same result (a bad recording then
+raises its one-line error here).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import argparse
 import os
 import sys
 
+from wind_node.analysis.calibration.common import can_fork, start_in_child
 from wind_node.analysis.diagnosis import report as R
 from wind_node.analysis.diagnosis.core import Options, diagnose
 from wind_node.analysis.diagnosis.recording import read_recording
@@ -63,96 +65,73 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress or summary on the terminal")
 
 
-def _forkable() -> bool:
-    """Helpers may be forked: Linux's ``fork``, and no other thread in this process (a fork
-    copies only the calling thread: a lock another thread held would stay locked in the child)."""
-    import multiprocessing as mp
-    import threading
-
-    return (
-        sys.platform.startswith("linux")
-        and "fork" in mp.get_all_start_methods()
-        and (threading.active_count() == 1)
-    )
+def _read_all(paths):
+    """(progress messages, [(streams, solution)] of each path): the reading, in a forked child."""
+    msgs = []
+    return msgs, [read_recording(p, msgs.append) for p in paths]
 
 
 def _send(conn, msg) -> None:
     try:
         conn.send(msg)
-    except Exception as exc:  # noqa: BLE001 - e.g. an exception that does not pickle
-        try:
-            conn.send(("fail", [], f"{type(exc).__name__}: {exc}"))
-        except Exception:  # noqa: BLE001 - the parent is gone: nothing to tell
-            pass
+    except Exception:  # noqa: BLE001 - the parent is gone, or a result that does not pickle
+        pass
 
 
-def _child(work, conn, other, *args) -> None:
-    """Entry of a forked helper: the parent's end of the pipe closed (so that the parent's exit
-    ends the helper's wait), work(conn, *args); quiet on Ctrl-C (the parent reports it)."""
-    other.close()
+def _plot_work(conn) -> None:
+    """The plot helper: waits for "import" (matplotlib, while the parent diagnoses), then for
+    (plot specs, stem), draws them and answers {effect: path} (None: the parent draws)."""
     try:
-        work(conn, *args)
-    except KeyboardInterrupt:
+        while True:
+            try:
+                msg = conn.recv()
+            except (EOFError, OSError):
+                return
+            if msg != "import":
+                break
+            try:
+                import matplotlib
+
+                matplotlib.use("Agg")
+                import matplotlib.pyplot  # noqa: F401
+            except Exception:  # noqa: BLE001 - render_plots below says what is wrong
+                pass
+        if msg is None:
+            return
+        specs, stem = msg
+        try:
+            _send(conn, R.render_plots(specs, stem))
+        except Exception:  # noqa: BLE001 - the parent draws them itself
+            _send(conn, None)
+    except KeyboardInterrupt:  # the parent reports it
         pass
     finally:
         conn.close()
 
 
-def _read_work(conn, paths) -> None:
-    msgs = []
-    try:
-        out = [read_recording(p, msgs.append) for p in paths]
-    except Exception as exc:  # noqa: BLE001 - sent to the parent, which raises it
-        _send(conn, ("error", msgs, exc))
-        return
-    _send(conn, ("ok", msgs, out))
+class _Plotter:
+    """The forked plot helper and its pipe (``proc`` None: it did not start, or is done)."""
 
-
-def _plot_work(conn) -> None:
-    """Waits for "import" (matplotlib, while the parent diagnoses), then for the plot specs."""
-    while True:
-        try:
-            msg = conn.recv()
-        except (EOFError, OSError):
-            return
-        if msg != "import":
-            break
-        try:
-            import matplotlib
-
-            matplotlib.use("Agg")
-            import matplotlib.pyplot  # noqa: F401
-        except Exception:  # noqa: BLE001 - render_plots below says what is wrong
-            pass
-    if msg is None:
-        return
-    specs, stem = msg
-    try:
-        _send(conn, ("ok", [], R.render_plots(specs, stem)))
-    except Exception as exc:  # noqa: BLE001 - the parent draws them itself
-        _send(conn, ("fail", [], f"{type(exc).__name__}: {exc}"))
-
-
-class _Helper:
-    """One forked helper process and its pipe (``proc`` None: it did not start)."""
-
-    def __init__(self, work, *args) -> None:
+    def __init__(self) -> None:
         self.proc = self.conn = None
-        if not _forkable():
+        if not can_fork():
             return
         try:
             import multiprocessing as mp
 
             ctx = mp.get_context("fork")
             mine, theirs = ctx.Pipe()
-            for stream in (sys.stdout, sys.stderr):  # a fork copies unwritten output
-                stream.flush()
-            proc = ctx.Process(target=_child, args=(work, theirs, mine, *args), daemon=True)
+            proc = ctx.Process(target=self._child, args=(theirs, mine), daemon=True)
             proc.start()
             theirs.close()
-        except Exception:  # noqa: BLE001 - no helper: the work is done in this process
+        except Exception:  # noqa: BLE001 - no helper: the plots are drawn in this process
             return
         self.proc, self.conn = proc, mine
+
+    @staticmethod
+    def _child(conn, other) -> None:
+        other.close()  # the parent's end: its exit then ends the helper's wait
+        _plot_work(conn)
 
     def send(self, msg) -> bool:
         if self.proc is None:
@@ -160,26 +139,24 @@ class _Helper:
         try:
             self.conn.send(msg)
             return True
-        except Exception:  # noqa: BLE001 - a dead helper: the caller does the work
+        except Exception:  # noqa: BLE001 - a dead helper: this process draws
             self.close()
             return False
 
-    def receive(self, timeout: float | None = None):
-        """("ok" | "error" | "fail", progress messages, payload), or None when the helper died,
-        did not start or said nothing within ``timeout`` s (then it is ended)."""
+    def receive(self, timeout: float) -> dict | None:
+        """The helper's answer, or None when it died, did not start or said nothing within
+        ``timeout`` s (it is ended then)."""
         if self.proc is None:
             return None
         import time
 
-        t_end = None if timeout is None else time.monotonic() + timeout
+        t_end = time.monotonic() + timeout
         try:
             while not self.conn.poll(0.2):
-                if not self.proc.is_alive() and not self.conn.poll(0):
-                    return None
-                if t_end is not None and time.monotonic() > t_end:
+                if time.monotonic() > t_end or (not self.proc.is_alive() and not self.conn.poll(0)):
                     return None
             return self.conn.recv()
-        except Exception:  # noqa: BLE001 - EOF, a broken pipe, a message that does not unpickle
+        except Exception:  # noqa: BLE001 - EOF, a broken pipe, an answer that does not unpickle
             return None
         finally:
             self.close()
@@ -209,13 +186,14 @@ def main(args: argparse.Namespace) -> int:
 
     inst: Installation = load_config(args.config)
     paths = [args.recording] + ([args.simulation] if args.simulation else [])
-    # forked before this process starts any thread
-    reader = _Helper(_read_work, paths)
-    plotter = None if args.no_plots else _Helper(_plot_work)
+    # forked before this process starts any thread (a fork copies unwritten output)
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
+    reader = start_in_child(lambda: _read_all(paths)) if can_fork() else None
+    plotter = None if args.no_plots else _Plotter()
     try:
         return _run(args, inst, quiet, reader, plotter)
     finally:
-        reader.close()
         if plotter is not None:
             plotter.close()
 
@@ -229,19 +207,15 @@ def _run(args, inst, quiet, reader, plotter) -> int:
             print(f"diagnose: {msg}", file=sys.stderr, flush=True)
 
     recordings = None
-    if reader.proc is not None:
+    if reader is not None:
         if D.FAST_PATHS:
-            D.kernel_ready()  # while the helper reads (~0.5-1 s of loading numba and the kernel)
-        got = reader.receive()
+            D.kernel_ready()  # while the helper reads (~1 s of loading numba and the kernel)
+        got = reader()
         if got is not None:
-            kind, msgs, payload = got
+            msgs, recordings = got
             for m in msgs:
                 progress(m)
-            if kind == "error":
-                raise payload
-            if kind == "ok":
-                recordings = payload
-    if recordings is None:
+    if recordings is None:  # no helper, or it failed: read here (a bad recording raises here)
         recordings = [read_recording(args.recording, progress)]
         if args.simulation:
             recordings.append(read_recording(args.simulation, progress))
@@ -282,8 +256,8 @@ def _run(args, inst, quiet, reader, plotter) -> int:
     rep = R.build(d)
     if plotter is not None and d.explanations:
         got = plotter.receive(PLOT_TIMEOUT_S) if specs else None
-        if got is not None and got[0] == "ok":
-            plots = got[2]
+        if got is not None:
+            plots = got
         else:
             plots = R.render_plots(specs or R.plot_specs(d), stem)
         R.add_plots(rep, plots)
