@@ -4,6 +4,7 @@
     python3 tools/bench_graph.py live   [--seconds 20] [--domain-id 45] [--dds] [--display] [--record]
     python3 tools/bench_graph.py replay [--minutes 30] [--domain-id 46] [--no-record] [--dds]
     python3 tools/bench_graph.py start  [--repeat 2] [--domain-id 47] [--start-args "--no-display"]
+                                        [--compare /work/main]
     python3 tools/bench_graph.py all
 
 ``live``: ``windcomp run`` (a separate process: the probe and INS drivers, the wind node) reads two
@@ -25,7 +26,9 @@ each of: a fresh install (an empty numba cache and an empty windcomp cache: ``NU
 and ``WINDCOMP_CACHE_DIR`` pointed at new empty folders) and a warm one (the checkout's caches,
 after one run that fills them), alternating with the baseline: ``python3 -c "import rclpy"``
 (interpreter start + rclpy import: what any rclpy node pays before its first message), all in
-one invocation. The children a fresh run leaves behind (the kernel's compile) are ended with it
+one invocation. Each run is this script's checkout (PYTHONPATH); ``--compare TREE`` runs another
+checkout's ``windcomp`` (PYTHONPATH=TREE) in the same rounds (fresh and warm of each tree one after the other) and prints the ratio of the
+medians; the host's load average is printed before each round. The children a fresh run leaves behind (the kernel's compile) are ended with it
 (its own process group).
 """
 
@@ -462,23 +465,35 @@ def import_rclpy_s() -> tuple:
     )
 
 
-def bench_start(domain_id: int, repeat: int, args: list) -> dict:
+def _tree_env(tree: Path) -> dict:
+    """The environment that runs ``windcomp`` from the checkout ``tree``."""
+    return {'PYTHONPATH': os.pathsep.join(p for p in (str(tree), os.environ.get('PYTHONPATH')) if p)}
+
+
+def bench_start(domain_id: int, repeat: int, args: list, trees: list) -> dict:
+    """{tree: {'fresh': [...], 'warm': [...]}, 'baseline': [...], 'load': [...]}: the runs of
+    each checkout alternating, one fresh and one warm of each a
+    round, the rclpy baseline between rounds, the host's load average before each round."""
     args = ['--simulate', '--duration', '30', *args]
-    out = {'baseline': [], 'fresh': [], 'warm': []}
-    # the checkout's caches filled once (numba's kernel, the simulated flight)
-    first_wind_s(domain_id, {}, args, timeout=900.0)
+    out = {'baseline': [], 'load': [], **{t: {'fresh': [], 'warm': []} for t in trees}}
+    for tree in trees:  # each checkout's caches filled once (numba's kernel, the simulated flight)
+        first_wind_s(domain_id, _tree_env(tree), args, timeout=900.0)
     for _ in range(repeat):
+        out['load'].append(os.getloadavg()[0])
         out['baseline'].append(import_rclpy_s())
-        with tempfile.TemporaryDirectory(prefix='windcomp-fresh-') as tmp:
-            env = {
-                'NUMBA_CACHE_DIR': os.path.join(tmp, 'numba'),
-                'WINDCOMP_CACHE_DIR': os.path.join(tmp, 'windcomp'),
-            }
-            os.makedirs(env['NUMBA_CACHE_DIR'])
-            os.makedirs(env['WINDCOMP_CACHE_DIR'])
-            out['fresh'].append(first_wind_s(domain_id, env, args))
-        out['baseline'].append(import_rclpy_s())
-        out['warm'].append(first_wind_s(domain_id, {}, args))
+        for tree in trees:
+            with tempfile.TemporaryDirectory(prefix='windcomp-fresh-') as tmp:
+                env = {
+                    'NUMBA_CACHE_DIR': os.path.join(tmp, 'numba'),
+                    'WINDCOMP_CACHE_DIR': os.path.join(tmp, 'windcomp'),
+                    **_tree_env(tree),
+                }
+                os.makedirs(env['NUMBA_CACHE_DIR'])
+                os.makedirs(env['WINDCOMP_CACHE_DIR'])
+                out[tree]['fresh'].append(first_wind_s(domain_id, env, args))
+        for tree in trees:
+            out[tree]['warm'].append(first_wind_s(domain_id, _tree_env(tree), args))
+    out['load'].append(os.getloadavg()[0])
     return out
 
 
@@ -502,6 +517,13 @@ def main(argv=None) -> int:
         '--start-args',
         default='--no-display',
         help='start: options of `windcomp run` (besides --simulate --duration 30)',
+    )
+    ap.add_argument(
+        '--compare',
+        action='append',
+        default=[],
+        metavar='TREE',
+        help='start: also run `windcomp` from this checkout (PYTHONPATH=TREE), alternating',
     )
     a = ap.parse_args(argv)
     if a.what in ('live', 'all'):
@@ -553,29 +575,43 @@ def main(argv=None) -> int:
             lost += f', input messages lost: {r["input_messages_lost"]}'
         print(f'  {lost}')
     if a.what in ('start', 'all'):
-        r = bench_start(a.domain_id + 2, a.repeat, shlex.split(a.start_args))
+        trees = [ROOT, *(Path(t).resolve() for t in a.compare)]
+        r = bench_start(a.domain_id + 2, a.repeat, shlex.split(a.start_args), trees)
         base = [w for w, _c in r['baseline']]
         base_cpu = [c for _w, c in r['baseline']]
         print(
             f'start: `windcomp run --simulate {a.start_args}` -> first /wind received over '
-            f'loopback, from process start ({a.repeat} runs each, alternating):'
+            f'loopback, from process start ({a.repeat} runs each, alternating; host load '
+            f'average {", ".join(f"{x:.1f}" for x in r["load"])} on {os.cpu_count()} cores):'
         )
         print(
             f'  baseline `python3 -c "import rclpy"`: '
             f'{", ".join(f"{x:.2f}" for x in base)} s wall (median {np.median(base):.2f} s), '
             f'CPU {", ".join(f"{x:.2f}" for x in base_cpu)} s'
         )
-        for kind in ('fresh', 'warm'):
-            runs = r[kind]
-            fw = [x['first_wind_s'] for x in runs]
-            print(
-                f'  {kind} install: first /wind {", ".join(f"{x:.2f}" for x in fw)} s '
-                f'(median {np.median(fw):.2f} s = {np.median(fw) / np.median(base):.1f} x the '
-                f'baseline; aim <= 3 s); process CPU by then '
-                f'{", ".join(format(x["cpu_s"], ".2f") for x in runs)} s (its children not counted); '
-                f'"graph up" {", ".join(format(x["graph_up_s"], ".2f") for x in runs)} s; '
-                f'estimator_path: {runs[0]["estimator_path"]}'
-            )
+        for tree in trees:
+            if len(trees) > 1:
+                print(f'  {tree}:')
+            medians = {}
+            for kind in ('fresh', 'warm'):
+                runs = r[tree][kind]
+                fw = [x['first_wind_s'] for x in runs]
+                medians[kind] = float(np.median(fw))
+                print(
+                    f'  {kind} install: first /wind {", ".join(f"{x:.2f}" for x in fw)} s '
+                    f'(median {np.median(fw):.2f} s, range {min(fw):.2f}-{max(fw):.2f} s = '
+                    f'{np.median(fw) / np.median(base):.1f} x the baseline; aim <= 3 s); process '
+                    f'CPU by then {", ".join(format(x["cpu_s"], ".2f") for x in runs)} s (its '
+                    f'children not counted); "graph up" '
+                    f'{", ".join(format(x["graph_up_s"], ".2f") for x in runs)} s; '
+                    f'estimator_path: {runs[0]["estimator_path"]}'
+                )
+            if tree != ROOT:
+                for kind in ('fresh', 'warm'):
+                    mine = float(np.median([x['first_wind_s'] for x in r[ROOT][kind]]))
+                    print(
+                        f'    {kind}: median of {ROOT.name} / median of {tree.name} = {mine / medians[kind]:.2f}'
+                    )
     return 0
 
 

@@ -1,6 +1,9 @@
 """`windcomp run` publishes /wind within seconds of its start, on a fresh install (numba's cache
 empty: a child process compiles the kernel while the numpy path serves) and on a warm one (the
-cache loaded before the graph starts), and says on /diagnostics which estimator path is serving."""
+cache loaded before the graph starts), and says on /diagnostics which estimator path is serving;
+the first seconds after a warm start lose nothing (every probe scan and INS sample the simulated
+devices wrote is recorded as the simulator made it, and every scan's wind is the simulator's
+true wind)."""
 
 import os
 import subprocess
@@ -12,7 +15,10 @@ import numpy as np
 import pytest
 
 from msgs_adapters import cdr
+from msgs_adapters.convert import columns_to_streams
 from wind_node.io.bag import read_bag
+from wind_node.io.config import load_config
+from wind_node.live.graph_assembly import DEFAULT_CONFIG, graph_parameters, simulated_flight
 from wind_node.live.replay import iter_bag_messages
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -20,6 +26,11 @@ ROOT = Path(__file__).resolve().parents[2]
 # s on a fresh install). The interpreter start, imports and the simulated flight before "graph up"
 # are printed, not held to a bound: on a host shared by several sessions they take 3-20 s.
 FIRST_WIND_AFTER_UP_S = 3.0
+# the module's warm run (one `windcomp run` for two tests; tests run one after another, so no
+# other graph is up meanwhile)
+WARM_DOMAIN_ID = 49
+FIRST_SECONDS = 3.0  # the start's window held against the simulator: a GIL held by a load
+# beside the running graph made 42 of these 300 scans NaN (docs/performance.md)
 
 
 def _run(tmp_path, domain_id, cache_dir, seconds):
@@ -68,13 +79,13 @@ def _run(tmp_path, domain_id, cache_dir, seconds):
     for _t, _type, _ns, raw in iter_bag_messages(str(out), ['/diagnostics']):
         for st in cdr.decode('diagnostic_msgs/msg/DiagnosticArray', [raw])['message'][0].status:
             paths.extend(kv.value for kv in st.values if kv.key == 'estimator_path')
-    return first_s, after_up_s, paths
+    return first_s, after_up_s, paths, out
 
 
 def test_fresh_install_first_wind_while_the_kernel_compiles(tmp_path, domain_id):
     cache = tmp_path / 'numba-cache'  # nothing compiled: numba's cache is empty
     cache.mkdir()
-    first_s, after_up_s, paths = _run(tmp_path, domain_id, cache, 6.0)
+    first_s, after_up_s, paths, _out = _run(tmp_path, domain_id, cache, 6.0)
     print(
         f'fresh install: first /wind {first_s:.2f} s after start, {after_up_s:.2f} s after '
         f'"graph up"; /diagnostics: {paths}'
@@ -91,15 +102,67 @@ def test_fresh_install_first_wind_while_the_kernel_compiles(tmp_path, domain_id)
     }
 
 
-def test_warm_install_first_wind_from_the_kernel(tmp_path, domain_id):
+@pytest.fixture(scope='module')
+def warm_run(tmp_path_factory):
+    """A `windcomp run --simulate` with the checkout's numba cache: (first_s, after_up_s,
+    estimator paths, the recording)."""
     from wind_node.physics import kernel
 
     if kernel.warm_up() is None:  # the checkout's cache (tests/conftest.py compiled it)
         pytest.skip('numba unavailable')
-    first_s, after_up_s, paths = _run(tmp_path, domain_id, None, 6.0)
+    return _run(tmp_path_factory.mktemp('warm'), WARM_DOMAIN_ID, None, 6.0)
+
+
+def test_warm_install_first_wind_from_the_kernel(warm_run):
+    first_s, after_up_s, paths, _out = warm_run
     print(
         f'warm install: first /wind {first_s:.2f} s after start, {after_up_s:.2f} s after '
         f'"graph up"; /diagnostics: {paths}'
     )
     assert after_up_s < FIRST_WIND_AFTER_UP_S
     assert paths and set(paths) == {'numba kernel'}  # loaded before the graph started
+
+
+# (stream, column, tolerance): the recorded value of sample i against the simulator's sample i.
+# The tolerances are the devices' encoding resolution and far below a neighbour's difference
+# (measured: rate 5e-7 vs 1e-4 rad/s a step, heading 9e-6 vs 2e-4 rad, v_n 5e-4 vs 5e-3 m/s,
+# q_c 5e-4 vs 14 Pa), so a lost, doubled or reordered sample cannot pass.
+SAME_SAMPLE = (
+    ('probe', 'q_ci', 0.05),
+    ('probe', 'p_si', 0.05),
+    ('attitude', 'p', 1e-5),
+    ('attitude', 'heading', 5e-5),
+    ('velocity', 'v_n', 2e-3),
+)
+
+
+def test_first_seconds_after_a_warm_start_lose_nothing(warm_run):
+    """The first FIRST_SECONDS of the simulated flight, through the drivers and the wind node of
+    a warm start, against the simulator (the flight the run flew, from the flight cache): every
+    probe scan and INS sample is recorded in order as the simulator made it, and every scan has
+    its wind, valid (but the first: no INS sample precedes it) and the simulator's true wind."""
+    _first_s, _after_up_s, _paths, out = warm_run
+    graph = graph_parameters(DEFAULT_CONFIG)['graph']
+    flight = simulated_flight(graph, load_config(DEFAULT_CONFIG)).flight()
+    bag = read_bag(out)
+    got = columns_to_streams(bag)
+    t_probe = flight.streams['probe']['t']
+    n = int(np.sum(t_probe - t_probe[0] < FIRST_SECONDS))
+    assert n >= 99 * FIRST_SECONDS  # 100 Hz
+    for stream, col, tol in SAME_SAMPLE:
+        sim = np.asarray(flight.streams[stream]['t'])
+        m = int(np.sum(sim - sim[0] < FIRST_SECONDS))
+        rec = np.asarray(got[stream][col][:m])
+        assert len(rec) == m, (stream, len(rec), m)
+        err = np.abs(rec - np.asarray(flight.streams[stream][col][:m]))
+        assert err.max() < tol, (stream, col, int(np.argmax(err)), err.max())
+    wind = bag['/wind']
+    # one wind a scan, in order: the probe's stamps
+    np.testing.assert_array_equal(wind['stamp_ns'][:n], got['probe']['t_ns'][:n])
+    u = np.asarray(wind['twist.twist.linear.x'][:n])
+    v = np.asarray(wind['twist.twist.linear.y'][:n])
+    assert np.isfinite(u[1:]).all() and np.isfinite(v[1:]).all(), np.flatnonzero(~np.isfinite(u))
+    # the truth of the same samples (measured rms 0.2 m/s: the simulated sensors' noise)
+    for comp, key in ((u, 'u'), (v, 'v')):
+        rms = float(np.sqrt(np.mean((comp[1:] - flight.truth[key][1:n]) ** 2)))
+        assert rms < 0.5, (key, rms)

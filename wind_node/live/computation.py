@@ -258,23 +258,41 @@ class Covariance:
 
 
 # ---------------------------------------------------------------------- the computation
+# modules numba imports once a process, when its registries are first built, for support the
+# kernel does not use: scipy.linalg (its BLAS check, ~0.3-0.5 s of CPU) and cffi (typing of cffi
+# functions, ~0.06-0.1 s)
+_NUMBA_UNUSED = {'scipy.linalg': 'numba.np.arraymath', 'cffi': 'numba.core.typing.cffi_utils'}
+
+
 @contextmanager
-def _numba_without_blas() -> Iterator[None]:
-    """numba looks for BLAS once a process, when its registries are first built, by importing
-    scipy.linalg (~0.5 s of CPU, a fifth of a warm start): the kernel uses no BLAS (no np.dot,
-    no linalg), so while it loads, scipy.linalg is made unimportable (numba then registers no
-    BLAS functions in this process: one that needed them would fail to compile and numpy would
-    serve). Nothing is hidden when scipy.linalg or numba's registries are already imported."""
+def _numba_lean() -> Iterator[None]:
+    """While the kernel's cache loads (numba's typing and target registries are built then):
+    the modules of ``_NUMBA_UNUSED`` are unimportable (numba then registers no BLAS functions
+    and no cffi support in this process: a function that needed them would fail to compile
+    and numpy would serve), and numba's scan of the installed distributions for
+    ``numba_extensions`` entry points (~0.1 s of CPU with this host's ~260 distributions) is
+    skipped (the kernel uses only numba's own types; the next compile in this process, if any,
+    would still run it). Nothing is hidden that is already imported, or whose numba side is."""
     import sys
 
-    hide = 'scipy.linalg' not in sys.modules and 'numba.np.arraymath' not in sys.modules
-    if hide:
-        sys.modules['scipy.linalg'] = None
+    try:
+        import numba.core.entrypoints as entrypoints
+    except ImportError:  # no numba: nothing loads
+        entrypoints = None
+    hidden = [m for m, by in _NUMBA_UNUSED.items() if m not in sys.modules and by not in sys.modules]
+    for m in hidden:
+        sys.modules[m] = None
+    skip = entrypoints is not None and not getattr(entrypoints, '_already_initialized', True)
+    if skip:
+        entrypoints._already_initialized = True
     try:
         yield
     finally:
-        if hide and sys.modules.get('scipy.linalg', 0) is None:
-            del sys.modules['scipy.linalg']
+        if skip:
+            entrypoints._already_initialized = False
+        for m in hidden:
+            if sys.modules.get(m, 0) is None:
+                del sys.modules[m]
 
 
 class Computation:
@@ -312,7 +330,7 @@ class Computation:
         # were late or lost INS samples.)
         self.compile_later = kernel.available() and not kernel.is_warm() and not kernel._cached()
         if not self.compile_later:
-            with _numba_without_blas():
+            with _numba_lean():
                 kernel.warm_up_in_background()
 
     # ------------------------------------------------------------------ estimator path
