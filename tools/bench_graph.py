@@ -28,7 +28,10 @@ after one run that fills them), alternating with the baseline: ``python3 -c "imp
 (interpreter start + rclpy import: what any rclpy node pays before its first message), all in
 one invocation. Each run is this script's checkout (PYTHONPATH); ``--compare TREE`` runs another
 checkout's ``windcomp`` (PYTHONPATH=TREE) in the same rounds (fresh and warm of each tree one after the other) and prints the ratio of the
-medians; the host's load average is printed before each round. The children a fresh run leaves behind (the kernel's compile) are ended with it
+medians; the host's load average is printed before each round. Besides the reception, the
+time the first outputs left the process (``windcomp run``'s "first /wind" line, from its own
+process start): the difference is DDS discovery (Fast DDS: at once, or at the subscriber's next
+participant announcement, every 3 s). The children a fresh run leaves behind (the kernel's compile) are ended with it
 (its own process group).
 """
 
@@ -36,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import shlex
 import signal
 import subprocess
@@ -64,6 +68,8 @@ RUN = (
     'p = argparse.ArgumentParser(); add_arguments(p); sys.exit(main(p.parse_args()))'
 )
 ENV = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+# `windcomp run`'s own line: when its first outputs went out (from its process start)
+FIRST_LINE = re.compile(r'first /wind ([0-9.]+) s after the process start')
 
 
 def proc_cpu(pid: int) -> float:
@@ -432,13 +438,16 @@ def first_wind_s(domain_id: int, extra_env: dict, args: list, timeout: float = 9
             for line in proc.stderr:
                 if 'graph up' in line and not up:
                     up.append(time.monotonic())
+                m = FIRST_LINE.search(line)
+                if m and 'published' not in first:
+                    first['published'] = float(m.group(1))
 
         th = threading.Thread(target=watch, daemon=True)
         th.start()
         try:
             ok = got.wait(timeout)
             deadline = time.monotonic() + 3.0
-            while not paths and time.monotonic() < deadline:
+            while (not paths or 'published' not in first) and time.monotonic() < deadline:
                 time.sleep(0.05)
         finally:
             _kill_group(proc)
@@ -448,6 +457,7 @@ def first_wind_s(domain_id: int, extra_env: dict, args: list, timeout: float = 9
     return {
         'first_wind_s': first['wind'] - t0,
         'graph_up_s': (up[0] - t0) if up else float('nan'),
+        'published_s': first.get('published', float('nan')),
         'cpu_s': first.get('cpu', float('nan')),
         'estimator_path': paths[0] if paths else '?',
     }
@@ -596,6 +606,7 @@ def main(argv=None) -> int:
             for kind in ('fresh', 'warm'):
                 runs = r[tree][kind]
                 fw = [x['first_wind_s'] for x in runs]
+                pub = [x['published_s'] for x in runs]
                 medians[kind] = float(np.median(fw))
                 print(
                     f'  {kind} install: first /wind {", ".join(f"{x:.2f}" for x in fw)} s '
@@ -605,6 +616,14 @@ def main(argv=None) -> int:
                     f'children not counted); "graph up" '
                     f'{", ".join(format(x["graph_up_s"], ".2f") for x in runs)} s; '
                     f'estimator_path: {runs[0]["estimator_path"]}'
+                )
+                if all(x != x for x in pub):  # a checkout that does not print the line
+                    continue
+                print(
+                    f'    {kind}: first /wind out of the process (its own line, from its start): '
+                    f'{", ".join(f"{x:.2f}" for x in pub)} s (median {np.nanmedian(pub):.2f} s, '
+                    f'range {np.nanmin(pub):.2f}-{np.nanmax(pub):.2f} s); the rest to the '
+                    f'reception is DDS discovery'
                 )
             if tree != ROOT:
                 for kind in ('fresh', 'warm'):

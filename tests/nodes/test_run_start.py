@@ -6,6 +6,7 @@ devices wrote is recorded as the simulator made it, and every scan's wind is the
 true wind)."""
 
 import os
+import re
 import subprocess
 import sys
 import time
@@ -63,13 +64,21 @@ def _run(tmp_path, domain_id, cache_dir, seconds):
         text=True,
         env=env,
     )
-    up_ns, err = None, []
+    up_ns, said, err = None, None, []
     for line in proc.stderr:  # the time each line arrives
         err.append(line)
         if up_ns is None and 'graph up' in line:
             up_ns = time.time_ns()
+        m = re.search(r'first /wind ([0-9.]+) s after the process start', line)
+        if m and said is None:
+            said = (float(m.group(1)), (time.time_ns() - t0) / 1e9)
     assert proc.wait(timeout=seconds + 120) == 0, ''.join(err)[-2000:]
     assert up_ns is not None, ''.join(err)
+    # its own figure of the first output, against this side's clock: after the spawn, before
+    # the line arrived (10-ms ticks of the process start), about when the graph came up
+    assert said is not None, ''.join(err)
+    assert 0 < said[0] < said[1] + 0.02, said
+    assert said[0] > (up_ns - t0) / 1e9 - 0.5, (said, (up_ns - t0) / 1e9)
     wind = read_bag(out)['/wind']
     ok = np.isfinite(wind['twist.twist.linear.x'])
     assert ok.sum() > 50  # it computes real winds, not NaN placeholders

@@ -322,6 +322,7 @@ class Computation:
         self.latency_ns: deque = deque(maxlen=2000)  # probe stamp to published, wall ns
         self._last = None  # (air, index, probe stamp) of the latest valid sample: see ``last``
         self._mark = 0.0  # the clock at the end of ``compute`` (the publish phase's start)
+        self.first_output: float | None = None  # time.monotonic() when the first outputs went out
         # load the fused estimator from numba's cache now, or (a fresh install: ~30 s to
         # compile) have a child process build the cache while numpy serves this run, started
         # after the first output (or COMPILE_AFTER_S without one) so that its minutes of CPU do
@@ -470,6 +471,8 @@ class Computation:
         clock = self.times.clock
         tm['publish'] += clock() - self._mark
         done = time.time_ns()
+        if self.first_output is None:
+            self.first_output = time.monotonic()
         if self.compile_later:
             self.start_compile()
         cov = self.cov

@@ -443,8 +443,12 @@ def _serve(
             f'run: {mode} graph up ({", ".join(drivers) or "player"} -> wind_node'
             f'{" -> recorder " + plan.record if recorder else ""})'
         )
+        first_said = False
         while not stop.wait(0.1):
             now = time.monotonic()
+            if not first_said and wind.comp.first_output is not None:
+                first_said = True
+                plan.say(first_output_line(wind.comp.first_output))
             if g.error is not None:
                 raise RunError(f'executor failed: {g.error}')
             if duration is not None and now - t0 >= duration:
@@ -493,6 +497,28 @@ def _serve(
         )
         return 1
     return 0
+
+
+def process_age_s(at: float) -> float | None:
+    """Seconds from this process's start (the kernel's record, 10-ms ticks) to ``at``
+    (``time.monotonic()``); None where /proc does not tell (not Linux)."""
+    try:
+        with open('/proc/self/stat', 'rb') as fh:
+            fields = fh.read().rsplit(b')', 1)[1].split()
+        start = int(fields[19]) / os.sysconf('SC_CLK_TCK')  # starttime: s since boot
+        since_boot = time.clock_gettime(time.CLOCK_BOOTTIME) - time.monotonic() + at
+    except (OSError, ValueError, IndexError, AttributeError):
+        return None
+    return since_boot - start
+
+
+def first_output_line(at: float) -> str:
+    """The progress line of the first outputs, published at ``at`` (``time.monotonic()``)."""
+    from wind_node.physics import kernel
+
+    age = process_age_s(at)
+    when = f'{age:.2f} s after the process start' if age is not None else 'out'
+    return f'run: first /wind {when} (estimator: {kernel.serving()})'
 
 
 def wait_for(pred: Callable[[], bool], timeout: float) -> bool:

@@ -22,17 +22,27 @@ class MatchedReaders:
     publishing path (a graph query per message costs as much as the rest of a small
     publication): a reader that has just matched is seen within that time, as if discovery had
     taken it longer. 0.25 s: the live graph's 14 topics asked every 50 ms cost ~0.5 % of a core
-    (~20 us a query on the cold caches of a 100 Hz graph); discovery itself takes longer."""
+    (~20 us a query on the cold caches of a 100 Hz graph); discovery itself takes longer.
+    For the first ``start_s`` after it is made, a topic without a reader is asked every
+    ``start_ttl_s`` instead: the readers of the processes already up match then (Fast DDS: at
+    once, or at their next participant announcement, up to 3 s later), and the first output
+    reaches them within ``start_ttl_s`` of the match, not 0.25 s (~1 % of a core meanwhile)."""
 
-    def __init__(self, ttl_s: float = 0.25) -> None:
+    def __init__(self, ttl_s: float = 0.25, start_ttl_s: float = 0.02, start_s: float = 6.0) -> None:
         self.ttl_s = ttl_s
+        self.start_ttl_s = start_ttl_s
+        self.start_until = time.monotonic() + start_s
         self._hit: dict[str, tuple[float, int]] = {}  # topic -> (monotonic s, readers)
 
+    def ttl(self, now: float, readers: int = 0) -> float:
+        """How long a count of ``readers`` asked at ``now`` (monotonic s) is kept."""
+        return self.start_ttl_s if readers == 0 and now < self.start_until else self.ttl_s
+
     def count(self, topic: str, pub: Publisher) -> int:
-        """Matched readers of ``pub`` (``topic``'s), at most ``ttl_s`` old."""
+        """Matched readers of ``pub`` (``topic``'s), at most ``ttl`` old."""
         now = time.monotonic()
         hit = self._hit.get(topic)
-        if hit is not None and now - hit[0] < self.ttl_s:
+        if hit is not None and now - hit[0] < self.ttl(now, hit[1]):
             return hit[1]
         return self.fresh(topic, pub, now)
 
@@ -209,7 +219,7 @@ class RawPublishers:
         return len(payloads)
 
     def _table(self) -> dict:
-        """{topic: Listeners} of every topic, rebuilt at most every ``MatchedReaders.ttl_s``
+        """{topic: Listeners} of every topic, rebuilt at most every ``MatchedReaders.ttl``
         (and at once when the bus's subscriptions change): a publication asks it several
         times."""
         snap = self._snap
@@ -231,7 +241,8 @@ class RawPublishers:
                     bus.eager_raw_subscribers(topic),
                     bus.deferred_takers(topic),
                 )
-        self._snap = (now + self._matched.ttl_s, version, table)
+        unheard = any(not who.readers for who in table.values())
+        self._snap = (now + self._matched.ttl(now, 0 if unheard else 1), version, table)
         self._plans = {}
         return table
 
