@@ -372,7 +372,9 @@ def _kill_group(proc) -> None:
         pass
 
 
-def first_wind_s(domain_id: int, extra_env: dict, args: list, timeout: float = 90.0) -> dict:
+def first_wind_s(
+    domain_id: int, extra_env: dict, args: list, timeout: float = 90.0, cwd: Path = ROOT
+) -> dict:
     """Seconds from the spawn of ``windcomp run ARGS`` to the first /wind received here, and to
     its "graph up" line; the /diagnostics estimator_path of the first seconds."""
     from rclpy.node import Node
@@ -430,6 +432,7 @@ def first_wind_s(domain_id: int, extra_env: dict, args: list, timeout: float = 9
             stderr=subprocess.PIPE,
             text=True,
             start_new_session=True,
+            cwd=str(cwd),  # `python3 -m` puts the working directory first on sys.path
         )
         first['pid'] = proc.pid
         up = []
@@ -476,7 +479,8 @@ def import_rclpy_s() -> tuple:
 
 
 def _tree_env(tree: Path) -> dict:
-    """The environment that runs ``windcomp`` from the checkout ``tree``."""
+    """The environment that runs ``windcomp`` from the checkout ``tree`` (and the run's working
+    directory is ``tree``: ``python3 -m`` puts it first on sys.path)."""
     return {'PYTHONPATH': os.pathsep.join(p for p in (str(tree), os.environ.get('PYTHONPATH')) if p)}
 
 
@@ -487,7 +491,7 @@ def bench_start(domain_id: int, repeat: int, args: list, trees: list) -> dict:
     args = ['--simulate', '--duration', '30', *args]
     out = {'baseline': [], 'load': [], **{t: {'fresh': [], 'warm': []} for t in trees}}
     for tree in trees:  # each checkout's caches filled once (numba's kernel, the simulated flight)
-        first_wind_s(domain_id, _tree_env(tree), args, timeout=900.0)
+        first_wind_s(domain_id, _tree_env(tree), args, timeout=900.0, cwd=tree)
     for _ in range(repeat):
         out['load'].append(os.getloadavg()[0])
         out['baseline'].append(import_rclpy_s())
@@ -500,9 +504,9 @@ def bench_start(domain_id: int, repeat: int, args: list, trees: list) -> dict:
                 }
                 os.makedirs(env['NUMBA_CACHE_DIR'])
                 os.makedirs(env['WINDCOMP_CACHE_DIR'])
-                out[tree]['fresh'].append(first_wind_s(domain_id, env, args))
+                out[tree]['fresh'].append(first_wind_s(domain_id, env, args, cwd=tree))
         for tree in trees:
-            out[tree]['warm'].append(first_wind_s(domain_id, _tree_env(tree), args))
+            out[tree]['warm'].append(first_wind_s(domain_id, _tree_env(tree), args, cwd=tree))
     out['load'].append(os.getloadavg()[0])
     return out
 
