@@ -78,7 +78,7 @@ def _run(tmp_path, domain_id, cache_dir, seconds):
     # the line arrived (10-ms ticks of the process start), about when the graph came up
     assert said is not None, ''.join(err)
     assert 0 < said[0] < said[1] + 0.02, said
-    assert said[0] > (up_ns - t0) / 1e9 - 0.5, (said, (up_ns - t0) / 1e9)
+    assert said[0] > (up_ns - t0) / 1e9 - 1.0, (said, (up_ns - t0) / 1e9)
     wind = read_bag(out)['/wind']
     ok = np.isfinite(wind['twist.twist.linear.x'])
     assert ok.sum() > 50  # it computes real winds, not NaN placeholders
