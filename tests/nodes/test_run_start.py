@@ -72,6 +72,7 @@ def _run(tmp_path, domain_id, cache_dir, seconds):
         m = re.search(r'first /wind ([0-9.]+) s after the process start', line)
         if m and said is None:
             said = (float(m.group(1)), (time.time_ns() - t0) / 1e9)
+    proc.stderr.close()
     assert proc.wait(timeout=seconds + 120) == 0, ''.join(err)[-2000:]
     assert up_ns is not None, ''.join(err)
     # its own figure of the first output, against this side's clock: after the spawn, before
