@@ -150,7 +150,8 @@ def test_first_seconds_after_a_warm_start_lose_nothing(warm_run):
     """The first FIRST_SECONDS of the simulated flight, through the drivers and the wind node of
     a warm start, against the simulator (the flight the run flew, from the flight cache): every
     probe scan and INS sample is recorded in order as the simulator made it, and every scan has
-    its wind, valid (but the first: no INS sample precedes it) and the simulator's true wind."""
+    its wind, valid (but the scans stamped before the first INS sample) and the simulator's true
+    wind."""
     _first_s, _after_up_s, _paths, out = warm_run
     graph = graph_parameters(DEFAULT_CONFIG)['graph']
     flight = simulated_flight(graph, load_config(DEFAULT_CONFIG)).flight()
@@ -171,8 +172,21 @@ def test_first_seconds_after_a_warm_start_lose_nothing(warm_run):
     np.testing.assert_array_equal(wind['stamp_ns'][:n], got['probe']['t_ns'][:n])
     u = np.asarray(wind['twist.twist.linear.x'][:n])
     v = np.asarray(wind['twist.twist.linear.y'][:n])
-    assert np.isfinite(u[1:]).all() and np.isfinite(v[1:]).all(), np.flatnonzero(~np.isfinite(u))
+    # NaN by the contract: the scans stamped before the first INS sample (no attitude to
+    # interpolate at them). That is the first scan, or, when the drivers' first read finds
+    # several samples waiting (a loaded host), the first 2-3: the sample clock's first estimate
+    # stamps them alike (measured at load 10 on 2 cores: 3 scans at one stamp, before the INS
+    # burst's). Every scan after them has its valid wind.
+    first_ins = max(got['attitude']['t'][0], got['velocity']['t'][0])
+    k = int(np.sum(got['probe']['t'][:n] - inst_delay_s() < first_ins))
+    assert k <= 5, k
+    assert np.isfinite(u[k:]).all() and np.isfinite(v[k:]).all(), np.flatnonzero(~np.isfinite(u))
     # the truth of the same samples (measured rms 0.2 m/s: the simulated sensors' noise)
     for comp, key in ((u, 'u'), (v, 'v')):
-        rms = float(np.sqrt(np.mean((comp[1:] - flight.truth[key][1:n]) ** 2)))
+        rms = float(np.sqrt(np.mean((comp[k:] - flight.truth[key][k:n]) ** 2)))
         assert rms < 0.5, (key, rms)
+
+
+def inst_delay_s() -> float:
+    """The installation's pressure delay (s): a scan stamped t is computed at t - delay."""
+    return float(load_config(DEFAULT_CONFIG).pressure_delay_s)
