@@ -155,10 +155,16 @@ def test_run_without_serial_hardware_flies_the_simulation(tmp_path, domain_id):
     # subscribes to them over DDS as well): every sample the wind node computed, no more
     computed = int(proc.stdout.split('run (simulate): ')[1].split(' samples')[0])
     assert counts['/wind'] == counts['/air_data/flow'] == computed
-    w = read_bag(out, ['/wind'])['/wind']
+    bag = read_bag(out, ['/wind', '/ins/imu', '/ins/velocity'])
+    w = bag['/wind']
     u, v = w['twist.twist.linear.x'], w['twist.twist.linear.y']
+    # a scan stamped before the first INS sample has nothing to be aligned with: NaN by design
+    # (on a loaded host the drivers' first read can find 2-3 scans waiting, stamped before it)
+    first_ins = max(int(np.min(bag[t]['stamp_ns'])) for t in ('/ins/imu', '/ins/velocity'))
+    late = w['stamp_ns'] >= first_ins
+    assert np.count_nonzero(~late) <= 5
     ok = np.isfinite(u)
-    assert ok.mean() > 0.99
+    assert ok[late].mean() > 0.99
     # the demo's wind: 6-12 m/s from 250-260 deg
     frm = np.degrees(np.arctan2(-u[ok], -v[ok])) % 360
     assert 235 < np.median(frm) < 275 and 4 < np.median(np.hypot(u[ok], v[ok])) < 14
