@@ -13,6 +13,7 @@ import dataclasses
 import pytest
 
 from wind_node.analysis.diagnosis.concealed import CASES, run_case
+from wind_node.analysis.diagnosis.core import Options
 from wind_node.analysis.diagnosis.resolution import Z90, detectable_change, flight_resolution, report_entry
 
 SEED = 3
@@ -57,5 +58,8 @@ def test_a_hidden_change_a_third_of_it_is_not_named(stated: float) -> None:
 
 def test_the_detectable_change_is_the_in_sample_threshold_plus_the_90_percent_quantile() -> None:
     # one parameter: sqrt(gain) ~ N(delta / sigma, 1) must pass sqrt(40) in 90 % of flights
-    assert detectable_change(0.01, 1, 40.0, 15.0) == pytest.approx((40.0**0.5 + 1.2816) * 0.01)
-    assert detectable_change(1.0, 2, 40.0, 15.0) == pytest.approx(55.0**0.5 + Z90)
+    assert detectable_change(0.01, Options().naming_threshold(1)) == pytest.approx(
+        (40.0**0.5 + 1.2816) * 0.01
+    )
+    # two parameters: 40 + 15 for the second
+    assert detectable_change(1.0, Options().naming_threshold(2)) == pytest.approx(55.0**0.5 + Z90)

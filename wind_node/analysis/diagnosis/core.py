@@ -65,6 +65,9 @@ STRONG = 1.5
 # covered the truth in 22 of 25 fits there.
 MODEL_SIGMA_FLOOR = 0.05
 HUBER_C = 3.0  # whitened residual beyond which a block's weight falls as 1/|z|
+# a parameter whose standard error exceeds this share of its plausible size is not determined by
+# the flight (dropped from its effect, see Diagnosis._prune)
+IDENTIFIABLE_RATIO = 1.0 / 3.0
 # smallest innovation sigma per residual channel (units of reference.UNITS)
 SIGMA_FLOOR = {
     "wind_along": 0.02,
@@ -108,6 +111,10 @@ class Options:
     nuisances: bool = True  # fit the atmosphere's and sensors' slow errors beside the effects
     tau_worse: float = 16.0  # chi^2 by which a fit may make one channel worse (4 sigma) ...
     worse_share: float = 0.1  # ... plus this share of its total gain
+
+    def naming_threshold(self, k: int) -> float:
+        """In-sample chi^2 gain an effect of k parameters must pass to be named."""
+        return self.tau_in + self.tau_in_per * (k - 1)
 
 
 @dataclass
@@ -372,7 +379,7 @@ class Diagnosis:
                 h = p.step
                 diff = jev.difference(E.shifted(inst, [p], [h]), E.shifted(inst, [p], [-h]))
                 f = 1.0 / (2.0 * h)
-            return self.ref.stack(self.ref.residual(self.block_means(diff), linear=True)) * f
+            return self._linear_residual(diff) * f
 
         # the parameters that re-align the inputs (delay, heading) cost most: first
         order = sorted(
@@ -383,6 +390,11 @@ class Diagnosis:
         for j, c in zip(order, cols):
             J[:, j] = c
         return J, meta
+
+    def _linear_residual(self, diff: dict[str, np.ndarray]) -> np.ndarray:
+        """Stacked residual change of a difference of two estimator runs (full rate), through
+        the reference's linear map."""
+        return self.ref.stack(self.ref.residual(self.block_means(diff), linear=True))
 
     # ------------------------------------------------------------------ main
     def run(self, on_step: Callable[[str, Diagnosis], object] | None = None) -> Diagnosis:
@@ -509,7 +521,7 @@ class Diagnosis:
             se = np.sqrt(np.maximum(np.diag(cov)[len(base_idx) :], 0.0))
             ratio = se / self.scales[idx]
             w = int(np.argmax(ratio))
-            if ratio[w] <= 1.0 / 3.0:
+            if ratio[w] <= IDENTIFIABLE_RATIO:
                 break
             dropped.append(self.meta[idx[w]][1].name)
             idx.pop(w)
@@ -580,7 +592,7 @@ class Diagnosis:
                     f"is not this effect"
                 )
         if cand.admissible:
-            if cand.dchi2 < opt.tau_in + opt.tau_in_per * (k - 1):
+            if cand.dchi2 < opt.naming_threshold(k):
                 cand.admissible = False
                 cand.reason = f"in-sample gain chi2 {cand.dchi2:.1f} below threshold"
             elif cand.gain_cv < opt.tau_cv + opt.tau_cv_per * (k - 1):
@@ -721,17 +733,14 @@ class Diagnosis:
         change alpha_gain or beta_gain, and not against a stored solution (same gusts both
         sides)."""
         gains = [
-            (E.value(inst_now, p) - E.value(inst_prev, p)) / E.value(inst_prev, p)
-            for p in (
-                pp for e in E.EFFECTS.values() for pp in e.params if pp.field in ("alpha_gain", "beta_gain")
-            )
-            if E.value(inst_prev, p) != 0.0
+            (getattr(inst_now, f) - getattr(inst_prev, f)) / getattr(inst_prev, f)
+            for f in ("alpha_gain", "beta_gain")
+            if getattr(inst_prev, f) != 0.0
         ]
         cap = 1.5 * max((abs(g) for g in gains), default=0.0)
         if self.jev is self.ev or cap == 0.0:
             return r_now
-        diff = self.jev.difference(inst_now, inst_prev)
-        extra = r_now - r_prev - self.ref.stack(self.ref.residual(self.block_means(diff), linear=True))
+        extra = r_now - r_prev - self._linear_residual(self.jev.difference(inst_now, inst_prev))
         out = r_now.copy()
         use = self.fold_rows >= 0
         for c in range(self.nc):
@@ -769,7 +778,7 @@ class Diagnosis:
         d_b, chi_b, _ = fg.fit(self.nuis_idx)
         gain = chi_b - chi_a
         k = sum(len(idx) for _, idx in picks)
-        need = max(opt.tau_in + opt.tau_in_per * (k - 1), 0.5 * predicted)
+        need = max(opt.naming_threshold(k), 0.5 * predicted)
         if gain < need:
             return (
                 f"re-estimated with the pick, the chi2 gain is {gain:.0f} (the linear fit "
@@ -907,7 +916,7 @@ class Diagnosis:
         opt = self.opt
         n = len(ex.params)
         z = float(np.sqrt(max(cand.dchi2, 0.0)))
-        c = float(np.sqrt(opt.tau_in + opt.tau_in_per * (n - 1)))
+        c = float(np.sqrt(opt.naming_threshold(n)))
         f_lo = f_hi = 0.0  # no gain: +-2 sigma, reaching to the file's value
         if z > 0.0:
             lo_z, hi_z = selection_interval(z, c)

@@ -32,12 +32,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from wind_node.analysis.diagnosis import nuisance as NU
+from wind_node.analysis.diagnosis.core import IDENTIFIABLE_RATIO
 
 if TYPE_CHECKING:
     from wind_node.analysis.diagnosis.core import Diagnosis
 
 Z90 = 1.2816  # one-sided 90 % quantile of the unit normal
-IDENTIFIABLE_RATIO = 1.0 / 3.0  # sigma / plausible size above which a parameter is dropped (_prune)
 
 
 @dataclass
@@ -59,11 +59,10 @@ class EffectResolution:
     sigma_too_large: float | None = None  # sigma / the sigma at which the plausible size is resolved
 
 
-def detectable_change(sigma: float, k: int, tau_in: float, tau_in_per: float) -> float:
-    """Change of a parameter whose in-sample chi^2 gain passes the naming threshold of a k-parameter
-    effect in ~90 % of flights with this ``sigma`` (same units as sigma)."""
-    tau = tau_in + tau_in_per * (k - 1)
-    return (math.sqrt(tau) + Z90) * sigma
+def detectable_change(sigma: float, threshold: float) -> float:
+    """Change of a parameter whose in-sample chi^2 gain passes the naming ``threshold``
+    (``Options.naming_threshold``) in ~90 % of flights with this ``sigma`` (same units as sigma)."""
+    return (math.sqrt(threshold) + Z90) * sigma
 
 
 def flight_resolution(d: Diagnosis) -> dict[str, EffectResolution]:
@@ -71,7 +70,6 @@ def flight_resolution(d: Diagnosis) -> dict[str, EffectResolution]:
     cached = getattr(d, "_resolution", None)
     if cached is not None:
         return cached
-    opt = d.opt
     fg, _ = d._gram(d.r0)
     base = list(d.nuis_idx)
     out = {}
@@ -88,18 +86,17 @@ def flight_resolution(d: Diagnosis) -> dict[str, EffectResolution]:
                 _, _, cov = fg.fit(base + [j])
                 sig[j] = float(np.sqrt(max(cov[-1, -1], 0.0)))
         er = EffectResolution(eid)
-        need = []
+        tau = d.opt.naming_threshold(max(len(kept), 1))
         for j in cols:
             p = d.meta[j][1]
-            det = detectable_change(sig[j], len(kept), opt.tau_in, opt.tau_in_per) if j in kept else None
+            det = detectable_change(sig[j], tau) if j in kept else None
             er.params.append(ParamResolution(p.name, p.unit, float(p.scale), sig[j], det))
-            # sigma needed: both the identifiability rule and the 90 % detection at the plausible size
-            k = max(len(kept), 1)
-            target = min(IDENTIFIABLE_RATIO, 1.0 / (math.sqrt(opt.tau_in + opt.tau_in_per * (k - 1)) + Z90))
-            need.append(sig[j] / (target * p.scale) if p.scale > 0 else math.inf)
         er.resolved = any(pr.detectable is not None and pr.detectable <= pr.plausible for pr in er.params)
         if not er.resolved:
-            er.sigma_too_large = float(min(need))
+            # the sigma at which a plausible-size change is named: detected at 90 % and
+            # determined (the identifiability rule), whichever asks more
+            target = min(IDENTIFIABLE_RATIO, 1.0 / detectable_change(1.0, tau))
+            er.sigma_too_large = min(pr.sigma / (target * pr.plausible) for pr in er.params)
         out[eid] = er
     d._resolution = out
     return out
@@ -130,11 +127,11 @@ def report_entry(d: Diagnosis) -> tuple[dict, list]:
             cannot.append(
                 {
                     "effect": eid,
-                    "sigma_too_large": None if er.sigma_too_large is None else round(er.sigma_too_large, 2),
+                    "sigma_too_large": round(er.sigma_too_large, 2),
                     "shows_in": NU.SHOWS_IN.get(eid, "its manoeuvre"),
                 }
             )
-    cannot.sort(key=lambda c: -(c["sigma_too_large"] or 0.0))
+    cannot.sort(key=lambda c: -c["sigma_too_large"])
     return table, cannot
 
 
