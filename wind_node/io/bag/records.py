@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import struct
 import threading
-import zlib
 from dataclasses import dataclass, field
 
 import lz4.frame
 import numpy as np
 import zstandard
+from isal.isal_zlib import crc32 as _crc32  # ISA-L's CRC-32: ~5x zlib's on this host (bench_bagio)
 
 from wind_node.io.bag.errors import BagError
 
@@ -480,4 +480,5 @@ def decompress_prefix(data: bytes | memoryview, compression: str) -> bytes:
 
 
 def crc32(data: bytes | memoryview) -> int:
-    return zlib.crc32(data) & 0xFFFFFFFF
+    """The CRC-32 (ISO-HDLC, zlib's) that MCAP's records carry."""
+    return _crc32(data) & 0xFFFFFFFF
