@@ -4,7 +4,7 @@ least squares, np.cov), and the plotting envelope keeps every extreme."""
 import numpy as np
 
 from wind_node.analysis.calibration import dlr
-from wind_node.analysis.calibration.common import Blocks, cov2, fixed_blocks
+from wind_node.analysis.calibration.common import Blocks, cov2, fixed_blocks, running_mean
 from wind_node.analysis.calibration.report import envelope
 
 
@@ -62,3 +62,21 @@ def test_cov2_and_envelope():
     te, se = envelope(t, s, n_bins=1000)
     assert se.size <= 2 * 1000 + 200 and np.all(np.diff(te) >= 0)
     assert np.nanmax(se) == 9.0 and np.nanmin(se) == np.nanmin(s) and np.isnan(se).any()
+
+
+def test_running_mean_is_the_nan_aware_mean_of_its_window():
+    """Odd and even windows, longer than the series too: the window of sample i is
+    [i - n // 2, i - n // 2 + n) clipped to the series, NaNs left out, NaN where it holds none."""
+    rng = np.random.default_rng(5)
+    for size in (1, 2, 5, 10, 33):
+        x = rng.normal(2.0, 1.0, size)
+        x[rng.random(size) < 0.3] = np.nan
+        for n in (1, 2, 3, 4, 7, 10, 40):
+            want = []
+            for i in range(size):
+                w = x[max(0, i - n // 2) : max(0, i - n // 2 + n)]
+                w = w[np.isfinite(w)]
+                want.append(np.mean(w) if w.size else np.nan)
+            got = running_mean(x, n)
+            np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+            np.testing.assert_allclose(got[~np.isnan(got)], np.array(want)[~np.isnan(got)], rtol=1e-12)
