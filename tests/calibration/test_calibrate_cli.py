@@ -89,6 +89,30 @@ def test_bag_read_in_a_child_equals_read_here(recording):
             assert a.shape == b.shape and np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), (k, c)
 
 
+def test_a_long_recording_read_by_two_children_while_the_parent_works(recording, monkeypatch):
+    """A long recording (here: any, BAG_PARALLEL_BYTES 0) is read by two forked children while
+    ``meanwhile`` runs once in this process; the streams equal those read in one process."""
+    from wind_node.analysis.calibration.common import can_fork
+
+    if not can_fork():
+        pytest.skip("no fork on this machine")
+    _r, d, _cfg = recording
+    path = str(d / "sim" / "recording")
+    here, _ = cal_recording.read_calibration_streams(path, None, "/reference/static_pressure", 0.0)
+    calls = []
+    monkeypatch.setattr(cal_recording, "BAG_PARALLEL_BYTES", 0)
+    got, _ = cal_recording.read_calibration_streams(
+        path, None, "/reference/static_pressure", 0.0, meanwhile=lambda: calls.append(os.getpid())
+    )
+    assert calls == [os.getpid()]
+    assert sorted(got) == sorted(here) and {"probe", "attitude", "velocity"} <= set(here)
+    for k in here:
+        assert sorted(got[k]) == sorted(here[k])
+        for c in here[k]:
+            a, b = np.asarray(here[k][c]), np.asarray(got[k][c])
+            assert a.shape == b.shape and np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), (k, c)
+
+
 def test_bad_input_one_line(recording, tmp_path):
     r, d, cfg = recording
     with pytest.raises(CalibrationError, match="go together"):

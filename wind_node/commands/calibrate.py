@@ -100,9 +100,14 @@ def main(args: argparse.Namespace) -> int:
     """Calibrate, write the fitted file (and the report); exit status 0 (bad input: a
     CalibrationError, one line, exit 2)."""
     from wind_node.analysis.calibration import manoeuvres
-    from wind_node.analysis.calibration.flight import REFERENCE_TOPIC, PressureReference
-    from wind_node.analysis.calibration.pipeline import METHODS, calibrate_streams
-    from wind_node.analysis.calibration.recording import read_calibration_streams
+    from wind_node.analysis.calibration.common import METHODS
+    from wind_node.analysis.calibration.flight import (
+        KERNEL_MIN_SAMPLES,
+        REFERENCE_TOPIC,
+        PressureReference,
+        warm_kernel,
+    )
+    from wind_node.analysis.calibration.recording import is_long, read_calibration_streams
     from wind_node.io.config import ConfigError, load_config, save_config
 
     say = _progress(args.quiet)
@@ -127,7 +132,20 @@ def main(args: argparse.Namespace) -> int:
     if not os.path.isdir(out_dir):
         raise CalibrationError(f"directory of --out does not exist: {out_dir}")
     say(f"reading {args.bag}")
+
     sw = Stopwatch()
+
+    def meanwhile() -> None:
+        # while forked children read a long recording: the imports the calibration needs
+        # (scipy.signal and .stats, matplotlib: 2-4 s on a busy host) and the estimator's kernel
+        with sw("imports"):
+            from wind_node.analysis.calibration import pipeline  # noqa: F401
+
+            if not args.no_report:
+                from wind_node.analysis.calibration import report  # noqa: F401
+            if is_long(args.bag):
+                warm_kernel(KERNEL_MIN_SAMPLES)
+
     with sw("read_bag"):
         streams, ref = read_calibration_streams(
             args.bag,
@@ -136,7 +154,12 @@ def main(args: argparse.Namespace) -> int:
             args.reference_dz,
             use_topic=not args.ignore_reference_topic,
             topic_given=bool(args.reference_topic),
+            meanwhile=meanwhile,
         )
+    for d in (sw.wall, sw.cpu):  # the stages add up: read_bag is the reading beside the imports
+        d["read_bag"] -= d["imports"]
+    from wind_node.analysis.calibration.pipeline import calibrate_streams
+
     try:
         with np.errstate(all="ignore"):  # NaN inputs are flagged samples, not warnings on stderr
             outcome = calibrate_streams(

@@ -21,6 +21,8 @@ if TYPE_CHECKING:
 
 T = TypeVar("T")
 
+METHODS = ("dlr", "und", "aventech")  # the calibrations, in the order they are reported
+
 
 class CalibrationError(ValueError):
     """A calibration input that cannot be used (one-line reason)."""

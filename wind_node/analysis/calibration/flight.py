@@ -151,7 +151,7 @@ class Flight:
         self._derived: dict = {}
         self._align_key = (inst.pressure_delay_s, inst.heading_offset_deg)
         self.inst0 = inst
-        _warm_kernel(self.t.size)
+        warm_kernel(self.t.size)
         air = self.run(inst)
         if not np.isfinite(air["tas"]).any():
             raise CalibrationError("no valid air data in the recording (all samples flagged)")
@@ -298,7 +298,7 @@ class Flight:
 KERNEL_MIN_SAMPLES = 50_000  # 8 min at 100 Hz: the dozens of estimator runs pay for a compile
 
 
-def _warm_kernel(n: int) -> None:
+def warm_kernel(n: int) -> None:
     """Load the estimator's compiled kernel for a calibration of n samples.
 
     The estimator's "auto" keeps to numpy below 10^6 samples until the kernel is warm (for one

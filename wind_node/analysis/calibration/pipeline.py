@@ -16,6 +16,7 @@ import numpy as np
 
 from wind_node.analysis.calibration import aventech, checks, dlr, uncertainty, und
 from wind_node.analysis.calibration.common import (
+    METHODS,
     PARALLEL_MIN_SAMPLES,
     CalibrationError,
     Stopwatch,
@@ -30,8 +31,6 @@ if TYPE_CHECKING:
     from wind_node.analysis.calibration.common import Interval, StepResult
     from wind_node.analysis.calibration.flight import StaticPressureSeries
     from wind_node.physics.installation import Installation
-
-METHODS = ("dlr", "und", "aventech")
 
 
 @dataclass

@@ -4,6 +4,7 @@ pressure topic (a trailing cone) when it has one."""
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 
 import numpy as np
 
@@ -18,12 +19,14 @@ def read_calibration_streams(
     reference_dz: float,
     use_topic: bool = True,
     topic_given: bool = False,
+    meanwhile: Callable[[], None] | None = None,
 ) -> tuple[dict[str, dict[str, np.ndarray]], PressureReference | StaticPressureSeries | None]:
     """(streams, pressure reference) of the recording ``bag``: the input topics' streams (checked:
     the ones a calibration needs, each with a finite value) and ``ref``, or the ``ref_topic``
     series (``reference_dz`` m above the static ports) when ``use_topic`` and the recording has
-    it (``topic_given``: the topic was named, its absence is an error). CalibrationError (one
-    line) for what cannot be calibrated with."""
+    it (``topic_given``: the topic was named, its absence is an error). ``meanwhile()`` is called
+    in this process while forked children read a long recording (else before the reading).
+    CalibrationError (one line) for what cannot be calibrated with."""
     from msgs_adapters.convert import INPUT_TOPICS, PROBE_TOPICS, columns_to_streams
     from wind_node.io.bag import BagError
     from wind_node.io.bag.reader import BagReader
@@ -43,19 +46,29 @@ def read_calibration_streams(
             )
             groups = [g for g in groups if g]
             # a long recording: the INS attitude (the largest group after the probe) read by a
-            # forked child with a reader of its own, beside this process (same columns)
-            child = None
-            if len(groups) > 2 and os.path.getsize(_bag_file(bag)) > BAG_PARALLEL_BYTES and can_fork():
-                part = groups.pop(1)
-                child = start_in_child(lambda: _read_groups(BagReader, bag, [part], columns_to_streams))
-                if child is None:
-                    groups.insert(1, part)
+            # forked child with a reader of its own, beside this process (same columns); with
+            # work to do meanwhile, the other groups by a second child
+            parts = []
+            if len(groups) > 2 and is_long(bag) and can_fork():
+                parts = [[groups.pop(1)]] + ([groups] if meanwhile is not None else [])
+                groups = [] if meanwhile is not None else groups
+            children = [
+                (
+                    part,
+                    start_in_child(lambda part=part: _read_groups(BagReader, bag, part, columns_to_streams)),
+                )
+                for part in parts
+            ]
+            if meanwhile is not None:
+                meanwhile()
             for g in groups:
                 streams.update(columns_to_streams(reader.read(g)))
-            if child is not None:
-                got = child()
+            for part, child in children:
+                got = child() if child is not None else None
                 # the child failed (it says nothing): read it here, where an error is reported
-                streams.update(got if got is not None else columns_to_streams(reader.read(part)))
+                for g in part if got is None else ():
+                    streams.update(columns_to_streams(reader.read(g)))
+                streams.update(got or {})
             if use_topic and ref_topic in reader.topics:
                 ref = _reference_series(reader, ref_topic, bag, reference_dz, ref)
             elif topic_given and use_topic:
@@ -89,6 +102,15 @@ _NEEDED = {
 
 
 BAG_PARALLEL_BYTES = 50_000_000  # a recording this large is read by two processes
+
+
+def is_long(bag: str) -> bool:
+    """Whether the recording's files are large enough to be read by forked processes (False
+    when its size cannot be told: the reading then reports what is wrong)."""
+    try:
+        return os.path.getsize(_bag_file(bag)) > BAG_PARALLEL_BYTES
+    except OSError:
+        return False
 
 
 def _bag_file(path):
