@@ -35,7 +35,7 @@ from wind_node.analysis.calibration.common import (
     index_range,
     replace_inst,
 )
-from wind_node.analysis.calibration.flight import Flight, dw_d_offsets, valid
+from wind_node.analysis.calibration.flight import Flight, attitude_trig, dw_d_offsets, valid
 from wind_node.physics.constants import DEG, G0, R_DRY
 from wind_node.physics.estimator import NAN_BITS
 from wind_node.physics.static_error import polyval
@@ -963,10 +963,12 @@ def flow_angle_offsets(
     sub = flight.subset(idx)
     st_s, tu_s, roll_s = straight[idx], turns[idx], roll[idx]
     sin_s = np.sin(roll_s)
+    trig = attitude_trig(sub)
+    last = {}
 
     def run(inst_: Installation) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        air = flight.run_subset(inst_, idx, "offsets", cache=False)  # every trial is new
-        dwe, dwh = dw_d_offsets(air, sub)
+        air = last["air"] = flight.run_subset(inst_, idx, "offsets", cache=False)  # every trial is new
+        dwe, dwh = dw_d_offsets(air, sub, trig)
         return valid(air), np.asarray(air["w"]), dwe, dwh
 
     cur = inst
@@ -1048,7 +1050,7 @@ def flow_angle_offsets(
     step = max(1, int(m.sum() // 4000))
     # the indicated angles do not depend on the offsets: their means carry a gain's error into
     # the offset (alpha = g alpha_i + eps: d eps = -d g <alpha_i>), see calibrate()
-    ind = flight.run_subset(cur, idx, "offsets", cache=False)
+    ind = last["air"]  # the estimator's outputs for cur, from the last run
     ms, mt = st_s & good, tu_s & good
     res.points = {
         "mean_alpha_i_straight": float(np.mean(np.asarray(ind["alpha_i"])[ms])),

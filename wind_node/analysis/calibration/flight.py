@@ -150,6 +150,7 @@ class Flight:
         self._masks: dict = {}
         self._derived: dict = {}
         self._align_key = (inst.pressure_delay_s, inst.heading_offset_deg)
+        self._subset_inputs: tuple | None = None  # (subset key, alignment key, aligned columns)
         self.inst0 = inst
         warm_kernel(self.t.size)
         air = self.run(inst)
@@ -246,8 +247,11 @@ class Flight:
                 for k, v in full.items()
             }
         else:
-            aligned = self._aligned_for(inst)
-            air = estimator.estimate_aligned(self.subset(idx, aligned), inst)
+            # the last subset's inputs are kept: an iteration's trials differ only in installation
+            akey = (inst.pressure_delay_s, inst.heading_offset_deg)
+            if self._subset_inputs is None or self._subset_inputs[:2] != (key, akey):
+                self._subset_inputs = (key, akey, self.subset(idx, self._aligned_for(inst)))
+            air = estimator.estimate_aligned(self._subset_inputs[2], inst)
         if cache:
             self._cache[ck] = air
             self._trim()
@@ -318,13 +322,21 @@ def warm_kernel(n: int) -> None:
         kernel.disable(f"{type(exc).__name__}: {exc}".splitlines()[0])
 
 
-def dw_d_offsets(air: dict[str, np.ndarray], aligned: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """(dw/d eps_b, dw/d eta_b), m/s per rad (Mallaun Eqs. A4, A5)."""
+def attitude_trig(aligned: dict[str, np.ndarray]) -> tuple[np.ndarray, ...]:
+    """(sin, cos) of roll, then of pitch: what :func:`dw_d_offsets` needs of the attitude."""
+    ph, th = np.asarray(aligned["roll"]), np.asarray(aligned["pitch"])
+    return np.sin(ph), np.cos(ph), np.sin(th), np.cos(th)
+
+
+def dw_d_offsets(
+    air: dict[str, np.ndarray], aligned: dict[str, np.ndarray], trig: tuple[np.ndarray, ...] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(dw/d eps_b, dw/d eta_b), m/s per rad (Mallaun Eqs. A4, A5); ``trig``: the aligned
+    columns' :func:`attitude_trig`, when the caller has it (an iteration over trials)."""
     al, be = np.asarray(air["alpha"]), np.asarray(air["beta"])
     tas = np.asarray(air["tas"])
-    ph, th = np.asarray(aligned["roll"]), np.asarray(aligned["pitch"])
     sa, ca, sb, cb = np.sin(al), np.cos(al), np.sin(be), np.cos(be)
-    sp, cp, st, ct = np.sin(ph), np.cos(ph), np.sin(th), np.cos(th)
+    sp, cp, st, ct = attitude_trig(aligned) if trig is None else trig
     dwe = tas * (sa * cb * st + ca * cb * cp * ct)
     dwh = tas * (ca * sb * st + cb * sp * ct - sa * sb * cp * ct)
     return dwe, dwh
@@ -339,6 +351,7 @@ __all__ = [
     "PressureReference",
     "StaticPressureSeries",
     "REFERENCE_TOPIC",
+    "attitude_trig",
     "dw_d_offsets",
     "valid",
     "Interval",
