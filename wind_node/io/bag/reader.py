@@ -760,7 +760,13 @@ class BagReader:
         wanted = set(chan_topic)
         batches = _Batches(src, chan_topic, sinks)
         for chunk in src.chunks:
-            if chunk.end >= start and chunk.start < stop:
+            # a chunk whose index names none of the channels holds none of them (a recording
+            # read a few topics at a time: most chunks, skipped here at ~1 us each)
+            if (
+                chunk.end >= start
+                and chunk.start < stop
+                and (chunk.index_offsets is None or not wanted.isdisjoint(chunk.index_offsets))
+            ):
                 batches.add(chunk, start, stop)
         batches.decode()
         if src.loose:
