@@ -366,9 +366,12 @@ def spectra(
     for i0, i1 in pieces:
         hm = float(np.angle(np.mean(np.exp(1j * np.asarray(flight.aligned["heading"])[i0:i1]))))
         uf, vf = _flight_frame(np.asarray(air["u"])[i0:i1], np.asarray(air["v"])[i0:i1], hm)
-        for name, x in (("u_f", uf), ("v_f", vf), ("w", np.asarray(air["w"])[i0:i1])):
-            f, P = signal.welch(x, fs=fs, nperseg=nper, detrend="linear")
-            acc[name] = acc.get(name, 0.0) + P
+        # the three components in one call (rows): half the time of three
+        f, P = signal.welch(
+            np.vstack([uf, vf, np.asarray(air["w"])[i0:i1]]), fs=fs, nperseg=nper, detrend="linear"
+        )
+        for k, name in enumerate(("u_f", "v_f", "w")):
+            acc[name] = acc.get(name, 0.0) + P[k]
         n_seg += (i1 - i0 - nper) // (nper // 2) + 1
         count += 1
     if count == 0:
