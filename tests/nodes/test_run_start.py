@@ -190,3 +190,27 @@ def test_first_seconds_after_a_warm_start_lose_nothing(warm_run):
 def inst_delay_s() -> float:
     """The installation's pressure delay (s): a scan stamped t is computed at t - delay."""
     return float(load_config(DEFAULT_CONFIG).pressure_delay_s)
+
+
+def test_default_flight_is_flown_without_scipy():
+    """The child process that flies the built-in flight on a fresh install (the start's path)
+    imports no scipy: its imports were ~1.7 s of CPU (scipy.interpolate, .spatial, .fft) before
+    the simulator's own numpy helpers (tests/sim/test_sim_hermite.py holds them to scipy's)."""
+    graph = dict(graph_parameters(DEFAULT_CONFIG)['graph'])
+    args = [graph['scenario'], int(graph['seed']), float(graph['duration_scale'])]
+    code = (
+        'import sys; from wind_node.io.config import load_config; '
+        'from wind_node.live.flight_cache import fly; '
+        f'f = fly(*{args!r}, load_config({str(DEFAULT_CONFIG)!r}).to_dict()); '
+        'print(len(f.streams["probe"]["t"]), sorted(m for m in sys.modules if m.startswith("scipy")))'
+    )
+    out = subprocess.run(
+        [sys.executable, '-c', code],
+        capture_output=True,
+        text=True,
+        check=True,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+    )
+    n, mods = out.stdout.split(maxsplit=1)
+    assert int(n) > 10000  # the ~3-min flight at 100 Hz
+    assert mods.strip() == '[]'

@@ -1,8 +1,9 @@
 """The built-in simulated flight of ``windcomp run`` (no port answering, or ``--simulate``), kept
 between runs.
 
-Flying the demo flight costs ~0.2 s of CPU; importing the simulator (scipy.signal, .stats, .fft,
-.interpolate, .spatial) ~2 s, most of a start before this cache. The flight is a function of the
+Flying the demo flight costs ~0.3-0.5 s of CPU and importing the simulator ~0.5 s (numpy; the
+default flight needs no scipy since issue 18: scipy.interpolate, .spatial and .fft cost ~1.7 s
+more); on a fresh install it is on the start's path. The flight is a function of the
 scenario, seed, duration scale, installation and the simulator's code, so its streams and truth
 are kept in one ``.npz`` named by a hash of those (and of numpy's and scipy's versions) under
 ``WINDCOMP_CACHE_DIR`` (default ``$XDG_CACHE_HOME/windcomp``, else ``~/.cache/windcomp``; the

@@ -13,7 +13,7 @@ import sys
 import types
 
 # names -> submodule, imported on first use: ``wind_node.analysis.sim.probe`` (the diagnosis's forward
-# model) then does not load the aircraft, programme and scipy (~2 s on a busy 2-core host)
+# model) then does not load the aircraft and programme
 _WHERE = {
     "Atmosphere": "atmosphere",
     "Turbulence": "atmosphere",

@@ -11,7 +11,10 @@ R_nb = R_nw(χ, γ, μ)·R_bw(α, β)ᵀ with R_bw = Ry(−α)·Rz(β_s), sin β
 (so tanα = w_b/u_b, tanβ = v_b/u_b, the contract's Lenschow angles).
 Body rates come from the rotation itself: ω_b = log(R(t−h)ᵀR(t+h))/(2h), not from the Euler
 angles, so that tests can check them against the Euler-rate formula.
-Attitude uses scipy.spatial.transform.Rotation; nothing here imports wind_node.physics.
+Attitude is a unit quaternion (scipy's scalar-last order) and its matrix, written out here with
+the formulas of scipy.spatial.transform.Rotation (whose import, ~0.9 s of CPU, would sit on the
+first start's path; tests/sim/test_sim_hermite.py compares them with Rotation); nothing here
+imports wind_node.physics.
 """
 
 from __future__ import annotations
@@ -22,10 +25,9 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from scipy.interpolate import CubicHermiteSpline
-from scipy.spatial.transform import Rotation
 
 from wind_node.analysis.sim.atmosphere import Atmosphere
+from wind_node.analysis.sim.hermite import HermiteSpline
 from wind_node.analysis.sim.programme import G0, ProgrammeModel
 
 # WGS-84
@@ -102,6 +104,66 @@ def quat_mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     )
 
 
+def quat_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (3, 3, N) of quaternions q (N, 4), normalised first (Rotation.from_quat
+    then as_matrix): R[i, j] maps body axis j to earth axis i."""
+    q = q / np.sqrt(np.sum(q * q, axis=-1, keepdims=True))
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    x2, y2, z2, w2 = x * x, y * y, z * z, w * w
+    xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w
+    return np.array(
+        [
+            [x2 - y2 - z2 + w2, 2 * (xy - zw), 2 * (xz + yw)],
+            [2 * (xy + zw), -x2 + y2 - z2 + w2, 2 * (yz - xw)],
+            [2 * (xz - yw), 2 * (yz + xw), -x2 - y2 + z2 + w2],
+        ]
+    )
+
+
+def rotate(R: np.ndarray, v: np.ndarray, inverse: bool = False) -> np.ndarray:
+    """R·v (or Rᵀ·v with ``inverse``) for matrices R (3, 3, N) and vectors v (3, N) or (3,):
+    (3, N)."""
+    if inverse:
+        R = R.transpose(1, 0, 2)
+    v = np.asarray(v, dtype=float)
+    if v.ndim == 1:
+        v = v[:, None]
+    return R[:, 0] * v[0] + R[:, 1] * v[1] + R[:, 2] * v[2]
+
+
+def quat_euler_zyx(q: np.ndarray) -> np.ndarray:
+    """Intrinsic ZYX angles (N, 3) (yaw, pitch, roll, rad, each in [−π, π]) of unit quaternions q
+    (N, 4), as Rotation.as_euler('ZYX') (its quaternion method; the roll 0 at gimbal lock)."""
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    a, b, c, d = w - y, x + z, y + w, z - x
+    half_sum = np.arctan2(b, a)
+    half_diff = np.arctan2(d, c)
+    mid = 2 * np.arctan2(np.hypot(c, d), np.hypot(a, b))
+    lock0 = np.abs(mid) <= 1e-7
+    lock_pi = np.abs(mid - math.pi) <= 1e-7
+    free = ~(lock0 | lock_pi)
+    out = np.zeros(q.shape[:-1] + (3,))
+    out[..., 2] = np.where(free, half_sum - half_diff, 0.0)
+    out[..., 0] = np.where(free, half_sum + half_diff, np.where(lock0, 2 * half_sum, 2 * half_diff))
+    out[..., 1] = mid - math.pi / 2
+    out[out < -math.pi] += 2 * math.pi  # one turn added or taken, as scipy (not a modulo)
+    out[out > math.pi] -= 2 * math.pi
+    return out
+
+
+def quat_rotvec(q: np.ndarray) -> np.ndarray:
+    """Rotation vectors (N, 3) (axis × angle, rad) of unit quaternions q (N, 4), as
+    Rotation.as_rotvec (the angle in [0, π]; a series for angles <= 1e-3)."""
+    flip = (q[..., 3] < 0) | ((q[..., 3] == 0) & (q[..., 0] < 0))  # w >= 0 (w = 0: x >= 0)
+    q = np.where(flip[..., None], -q, q)
+    angle = 2 * np.arctan2(np.sqrt(np.sum(q[..., :3] ** 2, axis=-1)), q[..., 3])
+    small = angle <= 1e-3
+    a2 = angle**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(small, 2 + a2 / 12 + 7 * a2**2 / 2880, angle / np.sin(angle / 2.0))
+    return scale[..., None] * q[..., :3]
+
+
 class FlightModel:
     """Continuous aircraft state at any time t (s from the programme start, may be < 0)."""
 
@@ -131,8 +193,8 @@ class FlightModel:
         # zero at t = 0 exactly
         self._pos = []
         for i in range(2):
-            sp = CubicHermiteSpline(tb, pos[i], v[i])
-            self._pos.append(CubicHermiteSpline(tb, pos[i] - sp(0.0), v[i]))
+            sp = HermiteSpline(tb, pos[i], v[i])
+            self._pos.append(HermiteSpline(tb, pos[i] - sp(0.0), v[i]))
         self.t_lo, self.t_hi = tb[0], tb[-1]
         self._M, self._N = _radii(prog.lat0)
 
@@ -196,14 +258,15 @@ class FlightModel:
             "a_ned": a,
             "f_ned": f,
             "q_nb": q_nb,
-            "R_nb": Rotation.from_quat(q_nb),
+            "R_nb": quat_matrix(q_nb),
         }
 
     def state(self, t: npt.ArrayLike, rates: bool = True) -> dict[str, Any]:
         """Full INS-point state at times t (1-D array, s from start).
 
         Keys: V, chi (air-relative track), gamma, mu, alpha_cmd, beta_cmd, n (load factor),
-        h (altitude, m), v_ned, a_ned, f_ned (3, N), R_nb (Rotation), roll, pitch, heading
+        h (altitude, m), v_ned, a_ned, f_ned (3, N), q_nb (N, 4, scalar last), R_nb (3, 3, N:
+        R_nb[:, :, k] maps FRD to NED), roll, pitch, heading
         (rad, heading in [0, 2π)), f_b (specific force, FRD), omega_b (body rates, FRD, rad/s),
         north, east (m from the start point), lat, lon (deg), s (path length through the air, m).
         """
@@ -211,18 +274,20 @@ class FlightModel:
         if t.size and (t.min() < self.t_lo or t.max() > self.t_hi):
             raise ValueError("time outside the simulated programme")
         st = self._state(t)
-        R = st["R_nb"]
-        eul = R.as_euler("ZYX")
+        q = st["q_nb"]
+        eul = quat_euler_zyx(q / np.sqrt(np.sum(q * q, axis=-1, keepdims=True)))
         st["heading"] = np.mod(eul[:, 0], 2.0 * math.pi)
         st["pitch"] = eul[:, 1]
         st["roll"] = eul[:, 2]
-        st["f_b"] = R.inv().apply(st["f_ned"].T).T
+        st["f_b"] = rotate(st["R_nb"], st["f_ned"], inverse=True)
         if rates:
             hstep = self.RATE_STEP
             q_m = self._state(t - hstep)["q_nb"]
             q_p = self._state(t + hstep)["q_nb"]
             q_m = q_m * np.array([-1.0, -1.0, -1.0, 1.0])  # conjugate = inverse
-            st["omega_b"] = Rotation.from_quat(quat_mul(q_m, q_p)).as_rotvec().T / (2.0 * hstep)
+            dq = quat_mul(q_m, q_p)
+            dq = dq / np.sqrt(np.sum(dq * dq, axis=-1, keepdims=True))
+            st["omega_b"] = quat_rotvec(dq).T / (2.0 * hstep)
         st["north"] = self._pos[0](t)
         st["east"] = self._pos[1](t)
         # local tangent plane: constant radii of curvature at the start point (< 100 km legs)

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from wind_node.analysis.sim.hermite import pchip
+
 # the constants are shared facts (physics.constants), the equations here are written anew
 from wind_node.physics.constants import BOLTON_A_PA, BOLTON_B, BOLTON_C_K, G0, T0_C
 from wind_node.physics.constants import CP_DRY as CP_D
@@ -102,6 +104,26 @@ def turbulence_spectrum(
     return sigma**2 * (2.0 * L / math.pi) / (1.0 + a2) ** (5.0 / 6.0)
 
 
+def fast_len_real(n: int) -> int:
+    """The least 5-smooth integer (2^a 3^b 5^c) >= n: scipy.fft.next_fast_len(n, real=True), an
+    FFT length pocketfft is fast at. Here, and numpy.fft (bit-equal to scipy.fft's, the same
+    pocketfft), because importing scipy.fft costs ~0.9 s of CPU on ``windcomp run``'s first start."""
+    if n <= 6:
+        return max(int(n), 1)
+    best = 1 << (int(n) - 1).bit_length()  # the next power of 2
+    f5 = 1
+    while f5 < best:
+        f35 = f5
+        while f35 < best:
+            f = f35
+            while f < n:
+                f *= 2
+            best = min(best, f)
+            f35 *= 3
+        f5 *= 5
+    return best
+
+
 class TurbulenceField:
     """Gaussian frozen turbulence on a uniform path grid, synthesised by FFT filtering of white
     noise (|H|² = π Φ / ds), evaluated by linear interpolation at any path coordinate."""
@@ -109,14 +131,12 @@ class TurbulenceField:
     def __init__(
         self, turb: Turbulence, s_min: float, s_max: float, ds: float, rng: np.random.Generator
     ) -> None:
-        from scipy.fft import irfft, next_fast_len, rfft  # here: importing scipy costs ~1 s
-
         turb.validate()
         self.turb = turb
         pad = 10.0 * max(turb.length_scale)
         self.s0 = s_min - 2.0 * ds
         n = int(math.ceil((s_max - s_min + 4.0 * ds + pad) / ds)) + 1
-        n = next_fast_len(n, real=True)
+        n = fast_len_real(n)
         self.ds = ds
         self.n = n
         om = 2.0 * math.pi * np.fft.rfftfreq(n, d=ds)
@@ -127,7 +147,7 @@ class TurbulenceField:
             if sig <= 0:
                 continue
             phi = turbulence_spectrum(om, sig, turb.length_scale[i], turb.model, transverse=i > 0)
-            self.values[i] = irfft(rfft(white) * np.sqrt(math.pi * phi / ds), n=n)
+            self.values[i] = np.fft.irfft(np.fft.rfft(white) * np.sqrt(math.pi * phi / ds), n=n)
         self.grid_end = self.s0 + (n - 1) * ds
 
     def __call__(self, s: npt.ArrayLike) -> np.ndarray:
@@ -244,16 +264,14 @@ class Atmosphere:
         rows = np.asarray(self.wind_profile, dtype=float)
         if rows.shape[0] == 1:
             return None, rows[0]
-        from scipy.interpolate import PchipInterpolator
-
         h = rows[:, 0]
         frm = np.radians(rows[:, 2])
         # blow-to vector components, interpolated smoothly (C1) in height
         vn = -rows[:, 1] * np.cos(frm)
         ve = -rows[:, 1] * np.sin(frm)
         return (
-            PchipInterpolator(h, vn, extrapolate=False),
-            PchipInterpolator(h, ve, extrapolate=False),
+            pchip(h, vn, extrapolate=False),
+            pchip(h, ve, extrapolate=False),
             h[0],
             h[-1],
         ), None

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from wind_node.analysis.sim.aircraft import Airframe, FlightModel
+from wind_node.analysis.sim.aircraft import Airframe, FlightModel, rotate
 from wind_node.analysis.sim.atmosphere import (
     Atmosphere,
     SlowAir,
@@ -265,7 +265,7 @@ class _World:
         """True state at relative times t: the INS-point state plus the air at the probe."""
         st = self.fm.state(t, rates=rates)
         R = st["R_nb"]
-        r_ned = R.apply(self.L).T
+        r_ned = rotate(R, self.L)
         h_p = st["h"] - r_ned[2]
         wind, _ = self.atm.mean_wind(h_p)
         wind[2] -= self.atm.w_mean
@@ -289,8 +289,8 @@ class _World:
             "rh": self.atm.humidity(h_p),
         }
         if rates:
-            v_p = st["v_ned"] + R.apply(np.cross(st["omega_b"].T, self.L)).T
-            ua = R.inv().apply((v_p - wind).T).T
+            v_p = st["v_ned"] + rotate(R, np.cross(st["omega_b"].T, self.L).T)
+            ua = rotate(R, v_p - wind, inverse=True)
             out["ua"] = ua
             out["tas"] = np.sqrt(np.sum(ua * ua, axis=0))
             out["alpha"] = np.arctan2(ua[2], ua[0])
