@@ -108,15 +108,20 @@ def port_present(port: str) -> bool:
     return os.path.exists(port)
 
 
-def make_driver(kind: str, params: dict, context: rclpy.Context, bus: LocalBus | None = None) -> Node:
-    """The driver node of ``kind`` (probe, ins, aimms) with ``params``."""
+def driver_class(kind: str) -> type:
+    """The driver node class of ``kind`` (probe, ins, aimms), imported."""
     if kind == 'probe':
         from wind_node.live.drivers.probe_node import ProbeDriver as cls
     elif kind == 'ins':
         from wind_node.live.drivers.ins_node import InsDriver as cls
     else:
         from wind_node.live.drivers.aimms_node import AimmsDriver as cls
-    return cls(DRIVER_NODES[kind], params, context=context, bus=bus)
+    return cls
+
+
+def make_driver(kind: str, params: dict, context: rclpy.Context, bus: LocalBus | None = None) -> Node:
+    """The driver node of ``kind`` (probe, ins, aimms) with ``params``."""
+    return driver_class(kind)(DRIVER_NODES[kind], params, context=context, bus=bus)
 
 
 def simulated_flight(graph: dict, inst: Installation) -> FlightSource:
@@ -269,7 +274,12 @@ def run_simulated(plan: RunPlan) -> int:
     duration = plan.duration
     with Graph(plan.domain_id) as g:
         from wind_node.live.devices import FlightEncoder, SimulatedDevices
+        from wind_node.live.wind import WindNode  # noqa: F401
 
+        # the nodes' modules imported above and here (numba, the parsers: ~0.9 s of CPU) while
+        # a fresh install's child process flies the flight, not after it
+        for k in kinds:
+            driver_class(k)
         res = flight.flight()
         enc = FlightEncoder(res.streams, res.truth, devices=kinds)
         tmp = tempfile.TemporaryDirectory(prefix='windcomp-sim-')
