@@ -7,6 +7,7 @@ true wind)."""
 
 import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -110,6 +111,31 @@ def test_fresh_install_first_wind_while_the_kernel_compiles(tmp_path, domain_id)
         'numpy (kernel compiling in a child process)',
         'numpy (kernel compiled: used from the next start)',
     }
+    # the compile (~30 s of a core, it outlives the run to fill the cache) runs niced: the
+    # graph's threads come first
+    children = _compile_children(cache)
+    assert children, 'no compile child found'
+    for pid, nice in children:
+        assert nice >= min(19, os.nice(0) + 10), (pid, nice)
+        os.kill(pid, signal.SIGTERM)  # this test's own: not left to slow the next tests
+
+
+def _compile_children(cache: Path) -> list:
+    """(pid, nice) of the kernel-compiling processes that use numba cache ``cache``."""
+    out = []
+    for d in Path('/proc').iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            if b'kernel.warm_up' not in (d / 'cmdline').read_bytes():
+                continue
+            if f'NUMBA_CACHE_DIR={cache}'.encode() not in (d / 'environ').read_bytes().split(b'\0'):
+                continue
+            nice = int((d / 'stat').read_text().rsplit(')', 1)[1].split()[16])  # field 19
+        except (OSError, ValueError, IndexError):
+            continue
+        out.append((int(d.name), nice))
+    return out
 
 
 @pytest.fixture(scope='module')

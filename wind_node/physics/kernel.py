@@ -1078,9 +1078,11 @@ def warm_up_in_background() -> Popen | None:
         return None
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p))
+    # niced: its ~30 s of a core yield to the graph's threads (the scans' latency)
+    code = "import os; os.nice(10); from wind_node.physics import kernel; kernel.warm_up()"
     try:
         child = subprocess.Popen(
-            [sys.executable, "-c", "from wind_node.physics import kernel; " "kernel.warm_up()"],
+            [sys.executable, "-c", code],
             env=env,
             stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL,
