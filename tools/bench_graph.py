@@ -632,9 +632,16 @@ def main(argv=None) -> int:
             if tree != ROOT:
                 for kind in ('fresh', 'warm'):
                     mine = float(np.median([x['first_wind_s'] for x in r[ROOT][kind]]))
-                    print(
-                        f'    {kind}: median of {ROOT.name} / median of {tree.name} = {mine / medians[kind]:.2f}'
-                    )
+                    line = f'    {kind}: median of {ROOT.name} / median of {tree.name} = {mine / medians[kind]:.2f}'
+                    # out of the process: without the DDS discovery, which rounds the reception
+                    # up to the other participant's 3-s announcements
+                    outs = [
+                        [x['published_s'] for x in r[t][kind] if x['published_s'] == x['published_s']]
+                        for t in (ROOT, tree)
+                    ]
+                    if all(outs):
+                        line += f' (out of the process: {np.median(outs[0]) / np.median(outs[1]):.2f})'
+                    print(line)
     return 0
 
 
