@@ -7,6 +7,7 @@ true wind)."""
 
 import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -110,6 +111,31 @@ def test_fresh_install_first_wind_while_the_kernel_compiles(tmp_path, domain_id)
         'numpy (kernel compiling in a child process)',
         'numpy (kernel compiled: used from the next start)',
     }
+    # the compile (~30 s of a core, it outlives the run to fill the cache) runs niced: the
+    # graph's threads come first
+    children = _compile_children(cache)
+    assert children, 'no compile child found'
+    for pid, nice in children:
+        assert nice >= min(19, os.nice(0) + 10), (pid, nice)
+        os.kill(pid, signal.SIGTERM)  # this test's own: not left to slow the next tests
+
+
+def _compile_children(cache: Path) -> list:
+    """(pid, nice) of the kernel-compiling processes that use numba cache ``cache``."""
+    out = []
+    for d in Path('/proc').iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            if b'kernel.warm_up' not in (d / 'cmdline').read_bytes():
+                continue
+            if f'NUMBA_CACHE_DIR={cache}'.encode() not in (d / 'environ').read_bytes().split(b'\0'):
+                continue
+            nice = int((d / 'stat').read_text().rsplit(')', 1)[1].split()[16])  # field 19
+        except (OSError, ValueError, IndexError):
+            continue
+        out.append((int(d.name), nice))
+    return out
 
 
 @pytest.fixture(scope='module')
@@ -190,3 +216,27 @@ def test_first_seconds_after_a_warm_start_lose_nothing(warm_run):
 def inst_delay_s() -> float:
     """The installation's pressure delay (s): a scan stamped t is computed at t - delay."""
     return float(load_config(DEFAULT_CONFIG).pressure_delay_s)
+
+
+def test_default_flight_is_flown_without_scipy():
+    """The child process that flies the built-in flight on a fresh install (the start's path)
+    imports no scipy: its imports were ~1.7 s of CPU (scipy.interpolate, .spatial, .fft) before
+    the simulator's own numpy helpers (tests/sim/test_sim_hermite.py holds them to scipy's)."""
+    graph = dict(graph_parameters(DEFAULT_CONFIG)['graph'])
+    args = [graph['scenario'], int(graph['seed']), float(graph['duration_scale'])]
+    code = (
+        'import sys; from wind_node.io.config import load_config; '
+        'from wind_node.live.flight_cache import fly; '
+        f'f = fly(*{args!r}, load_config({str(DEFAULT_CONFIG)!r}).to_dict()); '
+        'print(len(f.streams["probe"]["t"]), sorted(m for m in sys.modules if m.startswith("scipy")))'
+    )
+    out = subprocess.run(
+        [sys.executable, '-c', code],
+        capture_output=True,
+        text=True,
+        check=True,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+    )
+    n, mods = out.stdout.split(maxsplit=1)
+    assert int(n) > 10000  # the ~3-min flight at 100 Hz
+    assert mods.strip() == '[]'
