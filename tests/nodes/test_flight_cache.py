@@ -1,7 +1,7 @@
 """The simulated flight of `windcomp run` is kept between runs (wind_node.live.flight_cache): the
 kept flight is the simulator's own, value for value; a second start reads it without importing
-the simulator (scipy); a damaged file is flown again. (One test: the child process that flies a
-miss imports scipy, seconds on a busy host.)"""
+the simulator; a damaged file is flown again. (One test: the child process that flies a miss
+imports the simulator, ~1 s on a busy host.)"""
 
 import os
 import subprocess

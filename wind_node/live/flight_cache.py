@@ -2,7 +2,7 @@
 between runs.
 
 Flying the demo flight costs ~0.3-0.5 s of CPU and importing the simulator ~0.5 s (numpy; the
-default flight needs no scipy since issue 18: scipy.interpolate, .spatial and .fft cost ~1.7 s
+default flight needs no scipy since issue 16: scipy.interpolate, .spatial and .fft cost ~1.7 s
 more); on a fresh install it is on the start's path. The flight is a function of the
 scenario, seed, duration scale, installation and the simulator's code, so its streams and truth
 are kept in one ``.npz`` named by a hash of those (and of numpy's and scipy's versions) under
