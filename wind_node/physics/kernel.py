@@ -238,6 +238,17 @@ if numba is not None:
             return builder.bitcast(args[0], _ir.IntType(64))
 
         return _types.int64(_types.float64), codegen
+
+    @_intrinsic
+    def _pick(typingctx, c, a, b):
+        """a if c else b for float64 a, b as one LLVM select: both are evaluated, so a load
+        feeding either stays a plain vector load (numba's ``x if c else y`` is a branch, which
+        LLVM turns into a masked load, vmaskmovpd, ~4x slower on AMD Zen)."""
+
+        def codegen(context, builder, signature, args):
+            return builder.select(args[0], args[1], args[2])
+
+        return _types.float64(_types.boolean, _types.float64, _types.float64), codegen
 else:
 
     def _bits_to_float(x):
@@ -245,6 +256,9 @@ else:
 
     def _float_to_bits(x):
         return int(np.float64(x).view(np.int64))
+
+    def _pick(c, a, b):
+        return a if c else b
 
 
 # --- vectorisable exp, log, tan ------------------------------------------------------------
@@ -479,19 +493,33 @@ def _expm1_small(d):
 
 
 @jit
-def _chunk_power(S, m, first, KD):
+def _chunk_start(S, m, KD, RD):
+    """The solver state before pass 0: indicated pressures, dry air, no correction yet, the
+    pressure ratios of the flow angles. (Written out here rather than picked under a condition
+    in the passes: LLVM turns a load under a condition into a masked load, vmaskmovpd, ~4x
+    slower on AMD Zen.)"""
+    C = CHUNK
+    for j in range(m):
+        qci = S[R_QCI * C + j]
+        S[R_PS * C + j] = S[R_PSI * C + j]
+        S[R_QC * C + j] = qci
+        S[R_KAP * C + j] = KD
+        S[R_RG * C + j] = RD
+        S[R_DPS * C + j] = 0.0
+        S[R_TS * C + j] = 0.0
+        S[R_RA * C + j] = S[R_DPA * C + j] / qci
+        S[R_RB * C + j] = S[R_DPB * C + j] / qci
+
+
+@jit
+def _chunk_power(S, m):
     """X = (1 + q_c/p_s)^((kappa-1)/kappa) - 1 of the Mach relation from scratch, into the rows
     NB (base), NL (its log), NZ (exponent times log), NX (X)."""
     C = CHUNK
     for j in range(m):
-        if first:  # pass 0: indicated pressures, dry air
-            ps = S[R_PSI * C + j]
-            qc = S[R_QCI * C + j]
-            kap = KD
-        else:
-            ps = S[R_PS * C + j]
-            qc = S[R_QC * C + j]
-            kap = S[R_KAP * C + j]
+        ps = S[R_PS * C + j]
+        qc = S[R_QC * C + j]
+        kap = S[R_KAP * C + j]
         b = 1.0 + qc / ps
         L = _log(np.inf if b == -np.inf else b)  # as _pow: (-inf)^e = inf
         z = ((kap - 1.0) / kap) * L
@@ -581,27 +609,19 @@ def _chunk_solve(S, m, k, Fp, moist, cubic, model, stag, bpoly, apoly):
     n_ts = 0
     for j in range(m):
         qci = S[R_QCI * C + j]
-        if first:
-            ps = S[R_PSI * C + j]
-            kap = KD
-            R = RD
-            d_prev = 0.0
-            T_prev = 0.0
-            r_a = S[R_DPA * C + j] / qci
-            r_b = S[R_DPB * C + j] / qci
-        else:
-            ps = S[R_PS * C + j]
-            kap = S[R_KAP * C + j]
-            R = S[R_RG * C + j]
-            d_prev = S[R_DPS * C + j]
-            T_prev = S[R_TS * C + j]
-            r_a = S[R_RA * C + j]
-            r_b = S[R_RB * C + j]
+        ps = S[R_PS * C + j]  # pass 0: _chunk_start's state
+        kap = S[R_KAP * C + j]
+        R = S[R_RG * C + j]
+        d_prev = S[R_DPS * C + j]
+        T_prev = S[R_TS * C + j]
+        r_a = S[R_RA * C + j]
+        r_b = S[R_RB * C + j]
+        h_in = _pick(moist, S[R_RH * C + j], 0.0)  # a plain load, not one under ``if moist``
         X = S[R_NX * C + j]  # from _chunk_power or _chunk_power_update
         ma = np.sqrt((2.0 / (kap - 1.0)) * X)
         Ts = S[R_TT * C + j] / (1.0 + rec * X)
         if moist:  # airdata.moist_gas with p_s and T_s of this pass
-            h = S[R_RH * C + j]
+            h = h_in
             h = 0.0 if h < 0.0 else h  # np.maximum / np.minimum keep a NaN
             h = 1.5 if h > 1.5 else h
             esat = e_a * _exp(e_b * (Ts - T0) / (Ts - e_c))  # saturation_vapour_pressure
@@ -714,10 +734,10 @@ def _chunk_wind(S, FL, m, lever, lx, ly, lz, min_tas, max_ang, b_nan, b_range, b
         ua = tas / np.sqrt(1.0 + ta * ta + tb * tb)  # wind.air_velocity_body
         va = ua * tb
         wa = ua * ta
+        p = _pick(lever, S[R_P * C + j], 0.0)  # plain loads, not under ``if lever`` (see _pick)
+        q = _pick(lever, S[R_Q * C + j], 0.0)
+        r = _pick(lever, S[R_R * C + j], 0.0)
         if lever:  # omega x L - air velocity, body FRD
-            p = S[R_P * C + j]
-            q = S[R_Q * C + j]
-            r = S[R_R * C + j]
             bx = (q * lz - r * ly) - ua
             by = (r * lx - p * lz) - va
             bz = (p * ly - q * lx) - wa
@@ -741,8 +761,11 @@ def _chunk_wind(S, FL, m, lever, lx, ly, lz, min_tas, max_ang, b_nan, b_range, b
         raw_nan = not np.isfinite(psi + S[R_QCI * C + j] + S[R_DPA * C + j] + S[R_DPB * C + j])
         al = S[R_AL * C + j]
         be = S[R_BE * C + j]
+        ps = S[R_PS * C + j]
         f = b_nan if raw_nan else 0
-        rng = psi <= 0 or S[R_PS * C + j] <= 0 or abs(al) > max_ang or abs(be) > max_ang
+        rng = (
+            (psi <= 0) | (ps <= 0) | (abs(al) > max_ang) | (abs(be) > max_ang)
+        )  # no short cut: no masked load
         f = f | (b_range if rng else 0)
         f = f | (b_low if not raw_nan and not tas >= min_tas else 0)
         FL[j] = f
@@ -776,7 +799,8 @@ def _store_valid(S, row, col, c0, m, FL, b_bits):
     src = S[row * CHUNK : row * CHUNK + m]
     nan = np.nan
     for j in range(m):
-        dst[j] = nan if (FL[j] & b_bits) != 0 else src[j]
+        x = src[j]  # read unconditionally (see _chunk_power)
+        dst[j] = nan if (FL[j] & b_bits) != 0 else x
 
 
 @jit
@@ -915,9 +939,10 @@ def kernel(
                 m = min(C, b1 - c0)
                 for row, col in zip(IN_ROWS, cols):
                     _load(S, row, col, c0, m)
+                _chunk_start(S, m, KD, RD)
                 for k in range(K + 1):  # K passes, then the final power
                     if k == 0 or _chunk_power_update(S, m) > 0:
-                        _chunk_power(S, m, k == 0, KD)
+                        _chunk_power(S, m)
                     if k == K:
                         break
                     a_, b_, c_ = _chunk_solve(S, m, k, Fp, moist, cubic, model, stag, bpoly, apoly)
