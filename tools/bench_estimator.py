@@ -8,9 +8,11 @@ memory-bandwidth limit (measured here with a large numpy copy, against the bytes
 must at least read and write per sample). Also the kernel's JIT cost: the first call of a fresh
 process (compile, or load from numba's cache) and a call of N = 1 against the numpy path's.
 Each path runs in its own child process so that its peak RSS is its own. And end to end, as a
-command runs it: ``align`` of recorded-like streams (INS between the probe samples, temperature and
-humidity at a tenth of the rate) followed by ``estimate_aligned``, both with the one alignment
-(``alignment.align_stream``).
+command runs it (``estimator.estimate``): ``align`` of recorded-like streams (INS between the probe
+samples, temperature and humidity at a tenth of the rate) followed by ``estimate_aligned``, each
+path with its own alignment (numba: ``kernel.align_batch``; numpy: ``alignment.align_stream``, the
+reference), outputs allocated by the call as a command's are; then the ratio numba / numpy of the
+end-to-end rates measured in this invocation.
 Usage: python3 tools/bench_estimator.py [--n 10000000] [--repeat 3] [--backend both|numba|numpy]
 """
 
@@ -101,9 +103,10 @@ def child(n, repeat, backend):
     streams = streams_from(a)
     del a
     e2e_cpu = e2e_wall = align_cpu = float("inf")
+    estimator.align({k: {c: v[:10] for c, v in s.items()} for k, s in streams.items()}, INST, backend=backend)
     for _ in range(repeat):
         c0, w0 = time.process_time(), time.perf_counter()
-        al = estimator.align(streams, INST)
+        al = estimator.align(streams, INST, backend=backend)
         c1 = time.process_time()
         out = estimator.estimate_aligned(al, INST, backend=backend)
         e2e_cpu = min(e2e_cpu, time.process_time() - c0)
@@ -170,6 +173,7 @@ def main():
         f"{bytes_per_sample} B/sample must move; memory bandwidth (numpy copy) {bw / 1e9:.1f} GB/s "
         f"-> bound {limit / 1e6:.1f} M samples/s"
     )
+    e2e_rates = {}
     for b in backends:
         res = subprocess.run(
             [
@@ -199,11 +203,16 @@ def main():
             f"N = 1: {r['one_sample_us']:.0f} us a call; "
             f"first call of the process {r['first_call_s']:.2f} s"
         )
-        e2e = args.n / r["e2e_cpu_s"]
+        e2e = e2e_rates[b] = args.n / r["e2e_cpu_s"]
         print(
             f"{b:5s}  end to end (align + estimate, what a command runs): {e2e / 1e6:6.2f} M samples/s "
             f"(process time; wall {args.n / r['e2e_wall_s'] / 1e6:.2f} M/s), of which the alignment "
-            f"{r['align_cpu_s'] / r['e2e_cpu_s']:.0%}"
+            f"{r['align_cpu_s'] / r['e2e_cpu_s']:.0%} ({args.n / r['align_cpu_s'] / 1e6:.2f} M samples/s alone)"
+        )
+    if len(e2e_rates) == 2:
+        print(
+            f"end to end numba / numpy (this invocation): {e2e_rates['numba'] / e2e_rates['numpy']:.2f}x; "
+            f"aim >= 5 M samples/s: numba {e2e_rates['numba'] / 1e6:.2f} M samples/s"
         )
     if "numba" in backends:
         print(

@@ -235,3 +235,112 @@ def test_a_rejected_sample_is_never_interpolated_across():
         kernel._align_rows(float(t), H, 4, 1, np.zeros(1, np.bool_), 0.05, A, 0)
         for got in (a, one['x'], A[0, 0]):
             assert _same(got, w), (t, got, w)
+
+
+# ---------------------------------------------------------------------------------------------
+# The compiled batch alignment (kernel.align_batch, estimator.align(backend='numba')) against the
+# array path (alignment.align_stream), bit for bit: unsorted, duplicated and NaN stamps in the
+# probe and in every stream, NaN and inf values, angles that wrap, gaps, exact hits, empty and
+# missing streams.
+
+
+def _batch_case(rng):
+    m = int(rng.integers(2, 60))
+    t0 = 1000.0
+    stamps = t0 + np.sort(rng.uniform(0, 1, m))
+    if rng.random() < 0.3:
+        stamps = rng.permutation(stamps)  # out-of-order probe scans
+    if rng.random() < 0.2:
+        stamps[int(rng.integers(0, m))] = np.nan
+    if rng.random() < 0.2:
+        stamps[1] = stamps[0]
+    probe = {
+        't': stamps,
+        'p_si': rng.uniform(7e4, 9e4, m),
+        'q_ci': rng.uniform(1e3, 3e3, m),
+        'dp_alpha': rng.normal(0, 1, m),
+        'dp_beta': rng.normal(0, 1, m),
+    }
+
+    def stream(names, dt, angles=()):
+        k = int(rng.integers(0, 40))
+        ts = t0 - 0.1 + np.cumsum(rng.uniform(0, 2 * dt, k))
+        if k and rng.random() < 0.3:
+            ts = rng.permutation(ts)
+        if k > 2 and rng.random() < 0.2:
+            ts[2] = ts[1]
+        if k and rng.random() < 0.2:
+            ts[int(rng.integers(0, k))] = np.nan
+        if k and rng.random() < 0.3:  # an exact hit on a target
+            ts[int(rng.integers(0, k))] = stamps[int(rng.integers(0, m))] - INST.pressure_delay_s
+        d = {'t': ts}
+        for name in names:
+            v = rng.normal(0, 1, k)
+            if name in angles:  # a wrapped path, or jumps of several turns
+                walk = np.mod(np.cumsum(rng.normal(0, 2.0, k)), 2 * np.pi)
+                v = walk if rng.random() < 0.7 else rng.normal(0, 40, k)
+            if k and rng.random() < 0.2:
+                v[int(rng.integers(0, k))] = np.nan
+            if k and rng.random() < 0.05:
+                v[int(rng.integers(0, k))] = np.inf
+            d[name] = v
+        return d if rng.random() > 0.05 else None
+
+    streams = {
+        'probe': probe,
+        'attitude': stream(('roll', 'pitch', 'heading', 'p', 'q', 'r'), 0.02, ('roll', 'heading')),
+        'velocity': stream(('v_n', 'v_e', 'v_d'), 0.02),
+        'temperature': stream(('T_total',), 0.02),
+        'humidity': stream(('rh',), 0.5),
+        'fix': stream(('alt', 'lat', 'lon'), 0.3),
+    }
+    return {k: v for k, v in streams.items() if v is not None}
+
+
+def test_compiled_batch_alignment_equals_array_path_bit_for_bit():
+    from wind_node.physics import kernel
+
+    if kernel.warm_up() is None:
+        pytest.skip(f'numba kernel unavailable: {kernel.unavailable_reason()}')
+    rng = np.random.default_rng(5)
+    for _ in range(400):
+        streams = _batch_case(rng)
+        with np.errstate(all='ignore'):
+            want = est.align(streams, INST, backend='numpy')
+            got = est.align(streams, INST, backend='numba')
+        assert list(got) == list(want)  # the same keys in the same order
+        for k in want:
+            assert got[k].dtype == want[k].dtype and got[k].shape == want[k].shape, k
+            if got[k].dtype.kind != 'f':
+                assert np.array_equal(got[k], want[k]), k
+                continue
+            # bit for bit: the same numbers, the same signs of zero, NaN where NaN (a NaN's sign
+            # bit is not a value: numpy's and the compiled code's differ)
+            nan = np.isnan(want[k])
+            assert np.array_equal(np.isnan(got[k]), nan), (k, want[k], got[k])
+            assert np.array_equal(got[k].view(np.int64)[~nan], want[k].view(np.int64)[~nan]), (
+                k,
+                want[k],
+                got[k],
+            )
+
+
+def test_compiled_mod_2pi_is_numpys_mod():
+    """kernel._mod_2pi's shortcut below 4 pi against numpy.mod, at the edges and signs of zero."""
+    from wind_node.physics import kernel
+
+    if kernel.warm_up() is None:
+        pytest.skip(f'numba kernel unavailable: {kernel.unavailable_reason()}')
+    two_pi = 2 * np.pi
+    edges = [0.0, -0.0, two_pi, -two_pi, 2 * two_pi, -2 * two_pi, np.pi, -np.pi, 1e-300, -1e-300, 5e-324]
+    edges += [
+        np.nextafter(x, d) for x in (two_pi, -two_pi, 2 * two_pi, -2 * two_pi) for d in (0.0, 50.0, -50.0)
+    ]
+    rand = np.random.default_rng(0).uniform(-20, 20, 2000)
+    xs = np.concatenate([edges, [np.nan, np.inf, -np.inf, 1e20, -1e20], rand])
+    with np.errstate(invalid='ignore'):
+        want = np.mod(xs, two_pi)
+    got = np.array([kernel._mod_2pi(float(x)) for x in xs])
+    nan = np.isnan(want)
+    assert np.array_equal(np.isnan(got), nan)
+    assert np.array_equal(got.view(np.int64)[~nan], want.view(np.int64)[~nan])  # signs of zero too

@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from wind_node.physics import flow_angles
-from wind_node.physics.alignment import align_stream, align_stream_one
+from wind_node.physics.alignment import align_stream, align_stream_one, clean_source
 from wind_node.physics.constants import DEG
 from wind_node.physics.static_error import solve_air_data
 from wind_node.physics.wind import wind_met
@@ -126,12 +126,19 @@ ALIGNED_STREAMS = (
 )
 
 
-def align(streams: Mapping[str, Mapping[str, ArrayLike]], inst: Installation) -> dict[str, np.ndarray]:
+def align(
+    streams: Mapping[str, Mapping[str, ArrayLike]], inst: Installation, backend: str = "auto"
+) -> dict[str, np.ndarray]:
     """All inputs at the probe's physical times t = stamp - pressure_delay_s (dict of arrays).
 
     Heading is corrected for ``heading_offset_deg`` (true = INS - offset). Includes ``flags`` with
-    the alignment bits set.
+    the alignment bits set. backend: ``"numpy"`` alignment.align_stream per stream (the
+    reference), ``"numba"`` kernel.align_batch (one compiled pass a stream, the same numbers),
+    ``"auto"`` (default) the compiled one when the kernel is already warm in this process (as
+    :func:`estimate_aligned` decides: importing numba costs more than it saves on one flight).
     """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, not {backend!r}")
     probe = streams.get("probe") or {}
     if "t" not in probe:
         raise ValueError("no probe stream: the recording has no /probe/* pressures")
@@ -151,6 +158,12 @@ def align(streams: Mapping[str, Mapping[str, ArrayLike]], inst: Installation) ->
     one = _align_streams_one(float(t[0]), streams, inst) if n == 1 else None
     if one is not None:
         return _aligned_one(out, one, inst)
+    if n > 1 and (backend == "numba" or (backend == "auto" and _kernel_warm())):
+        rows = _align_kernel(t, streams, inst, flags, strict=backend == "numba")
+        if rows is not None:
+            out.update(zip(kernel.BATCH_KEYS, rows))
+            out["flags"] = flags
+            return out
     aligned = [
         align_stream(t, streams.get(name), names, getattr(inst, gap), unwrap=unwrap)
         for name, names, gap, unwrap in ALIGNED_STREAMS
@@ -167,6 +180,47 @@ def align(streams: Mapping[str, Mapping[str, ArrayLike]], inst: Installation) ->
         out.update(d)
     out["flags"] = flags
     return out
+
+
+def _batch_rows(stream, names):
+    """A stream as kernel.align_batch takes it: (rows t + names, sorted unique finite stamps as
+    alignment.clean_source leaves them; n), or None when a column does not match the stamps."""
+    if not stream or "t" not in stream or len(stream["t"]) == 0:
+        return np.zeros((1 + len(names), 1)), 0
+    ts = np.asarray(stream["t"], dtype=float)
+    cols = [np.asarray(stream[k], dtype=float) for k in names]
+    if ts.ndim != 1 or any(c.shape != ts.shape for c in cols):
+        return None
+    idx = None if kernel.clean_stamps(ts) else clean_source(ts)
+    n = ts.size if idx is None else idx.size
+    H = np.empty((1 + len(names), max(n, 1)))
+    for i, c in enumerate([ts, *cols]):
+        H[i, :n] = c if idx is None else c[idx]
+    return H, n
+
+
+def _align_kernel(t, streams, inst, flags, strict):
+    """kernel.align_batch of the streams at times t: the BATCH_KEYS rows (flags updated in
+    place), or None when the numpy path must do it (kernel unavailable, odd columns)."""
+    if not kernel.available():
+        if strict:
+            raise RuntimeError(f"backend='numba': {kernel.unavailable_reason()}")
+        return None
+    args = []
+    for name, names, _gap, _unwrap in ALIGNED_STREAMS:
+        h = _batch_rows(streams.get(name), names)
+        if h is None:
+            return None
+        args.extend(h)
+    A = np.empty((len(kernel.BATCH_KEYS), t.size))
+    try:
+        kernel.align_batch(np.ascontiguousarray(t), *args, _scan_params(inst), A, flags)
+    except Exception as exc:  # a compile failure: numpy takes over
+        if strict:
+            raise
+        kernel.disable(f"{type(exc).__name__}: {exc}".splitlines()[0])
+        return None
+    return A
 
 
 def _align_streams_one(t, streams, inst):

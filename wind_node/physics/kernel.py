@@ -1075,6 +1075,8 @@ def warm_up() -> float | None:
         np.empty(2, dtype=np.uint32),
     )
     _state["scan_warm"] = True
+    hist = [x for h in H for x in (h, 0)]
+    align_batch(np.zeros(2), *hist, np.zeros(6), np.empty((len(BATCH_KEYS), 2)), np.zeros(2, dtype=np.uint32))
     covariance_one(np.ones(11), np.ones(10), F, I, np.arange(N_SOURCES), np.ones(N_SOURCES), np.empty(12))
     _state["covariance_warm"] = True
     return time.perf_counter() - t0
@@ -1121,7 +1123,7 @@ def _cached():
     """True when numba's cache holds the live node's compiled functions for this source (numba's
     own index, stale entries dropped); False when unsure (then a child process builds it)."""
     try:
-        return all(f._cache._cache_file._load_index() for f in (kernel, scan, covariance_one))
+        return all(f._cache._cache_file._load_index() for f in (kernel, scan, align_batch, covariance_one))
     except Exception:  # noqa: BLE001 - numba internals of another version
         return False
 
@@ -1165,8 +1167,10 @@ def scan_warm() -> bool:
 # notice a change in a callee defined in another file.
 if numba is not None:
     exact_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+    exact_inline = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 else:
     exact_jit = jit
+    exact_inline = jit
 
 # row order of the histories ``scan`` takes (row 0 the stamp in s): estimator.ALIGNED_STREAMS
 SCAN_STREAMS = ("attitude", "velocity", "temperature", "humidity", "fix")
@@ -1174,6 +1178,27 @@ SCAN_STREAMS = ("attitude", "velocity", "temperature", "humidity", "fix")
 SCAN_OK = 0
 SCAN_UNCLEAN = 1  # a window with unsorted or non-finite stamps, or a non-finite angle: not taken
 TWO_PI = 2.0 * math.pi
+
+
+@exact_inline
+def _bracket(t, ts, n, right, max_gap):
+    """alignment.interp_with_gaps for one target t of sorted unique stamps ts[:n] (n > 0), given
+    right = the number of stamps <= t (searchsorted side "right"; n for a NaN t): the samples
+    (lc, rc) to interpolate between, exact hit, valid (gap rule), weight w (NaN when invalid).
+    The one rule of the batch (:func:`align_batch`) and the one-scan (:func:`_align_rows`) paths."""
+    left = right - 1
+    lc = left if left > 0 else 0
+    rc = right if right < n - 1 else n - 1
+    exact = left >= 0 and ts[lc] == t
+    inside = left >= 0 and right < n and (ts[rc] - ts[lc]) <= max_gap
+    valid = exact or inside
+    if exact:
+        w = 0.0
+    elif valid:
+        w = (t - ts[lc]) / (ts[rc] - ts[lc])
+    else:
+        w = np.nan
+    return lc, rc, exact, valid, w
 
 
 @exact_jit
@@ -1186,9 +1211,7 @@ def _align_rows(t, H, n, rows, unwrap, max_gap, A, a0):
         return 0
     ts = H[0]
     right = np.searchsorted(ts[:n], t, side="right")
-    left = right - 1
-    lc = left if left > 0 else 0
-    rc = right if right < n - 1 else n - 1
+    lc, rc, exact, valid, w = _bracket(t, ts, n, right, max_gap)
     # the window alignment.align_stream_one sees: [lc, rc] (one sample at an exact hit or an end)
     lo = lc
     hi = np.searchsorted(ts[:n], t, side="left") + 1
@@ -1197,15 +1220,6 @@ def _align_rows(t, H, n, rows, unwrap, max_gap, A, a0):
     for i in range(lo, hi):
         if not np.isfinite(ts[i]) or (i > lo and ts[i] <= ts[i - 1]):
             return -1
-    exact = left >= 0 and ts[lc] == t
-    inside = left >= 0 and right < n and (ts[rc] - ts[lc]) <= max_gap
-    valid = exact or inside
-    if exact:
-        w = 0.0
-    elif valid:
-        w = (t - ts[lc]) / (ts[rc] - ts[lc])
-    else:
-        w = np.nan
     for i in range(rows):
         col = H[i + 1]
         a = col[lc]
@@ -1260,6 +1274,178 @@ def _scan_align(t, probe, att, n_att, vel, n_vel, tem, n_tem, hum, n_hum, fix, n
         A[6, 0] = 0.5
         flags |= b_hum
     return SCAN_OK, flags
+
+
+# --- a batch of target times: alignment.align_stream's rules in one pass -----------------------
+# estimator.align of a recording: numpy's searchsorted, clip, where and fancy indexing per stream
+# cost ~1.4 us a sample; this walks the sorted stamps once per stream. The same operations as
+# alignment.interp_with_gaps (numpy.unwrap of the whole angle column, the gap rule of _bracket),
+# so the same numbers: tests/physics/test_alignment.py holds the two equal bit for bit.
+
+
+@exact_inline
+def _mod_2pi(v):
+    """v % (2 pi) as Python and numpy.mod give it (fmod, then + 2 pi below zero, +0.0 for a zero
+    remainder), without the libm fmod call for |v| < 4 pi: there fmod(v, 2 pi) is v or v -+ 2 pi,
+    exact (Sterbenz), so the result is the same number."""
+    if v >= 0.0:
+        if v < TWO_PI:
+            return v + 0.0  # -0.0 -> +0.0
+        if v < 2.0 * TWO_PI:
+            return v - TWO_PI + 0.0
+    elif v >= -2.0 * TWO_PI:
+        r = v if v >= -TWO_PI else v + TWO_PI
+        return r + TWO_PI if r < 0.0 else 0.0
+    return v % TWO_PI
+
+
+@exact_jit
+def clean_stamps(ts: np.ndarray) -> bool:
+    """True when the stamps ts (s) are finite and strictly increasing (alignment.clean_source
+    would keep them all, in their order)."""
+    for i in range(ts.shape[0]):
+        if not np.isfinite(ts[i]) or (i > 0 and not ts[i] > ts[i - 1]):
+            return False
+    return True
+
+
+@exact_jit
+def _unwrap_finite(x, out):
+    """numpy.unwrap (period 2 pi) of the finite values of x into out (may be x), the others
+    copied as they are: alignment.align_stream's ``c[good] = np.unwrap(c[good])``, with the
+    correction summed in the order of numpy's cumsum."""
+    prev = 0.0
+    acc = 0.0
+    seen = 0  # finite values so far
+    for i in range(x.shape[0]):
+        p = x[i]
+        if not np.isfinite(p):
+            out[i] = p
+            continue
+        if seen == 0:
+            out[i] = p
+        else:
+            dd = p - prev
+            corr = 0.0
+            if not abs(dd) < math.pi:
+                ddmod = _mod_2pi(dd + math.pi) - math.pi
+                if ddmod == -math.pi and dd > 0:
+                    ddmod = math.pi
+                corr = ddmod - dd
+            acc = corr if seen == 1 else acc + corr
+            out[i] = p + acc
+        prev = p
+        seen += 1
+
+
+@exact_jit
+def _walk_rows(t, H, n, rows, unwrap, max_gap, A, a0, ok):
+    """alignment.align_stream of rows 1..rows of H (row 0 sorted unique finite stamps, n of them)
+    at the target times t into A[a0:a0+rows]; unwrap[i]: row i+1 is an angle, unwrapped over the
+    whole column IN PLACE (H is the caller's scratch copy; a separate one would cost its page
+    faults), the result re-wrapped to [0, 2 pi). ok[j]: target j valid. One merge walk when t is
+    sorted; a target earlier than the one before it is found by bisection."""
+    m = t.shape[0]
+    if n == 0:
+        for i in range(rows):
+            for j in range(m):
+                A[a0 + i, j] = np.nan
+        for j in range(m):
+            ok[j] = False
+        return
+    ts = H[0, :n]
+    for i in range(rows):
+        if unwrap[i]:
+            _unwrap_finite(H[i + 1, :n], H[i + 1, :n])
+    U = H[1:]
+    right = 0
+    for j in range(m):
+        tj = t[j]
+        if tj != tj:
+            right = n  # searchsorted puts NaN after every stamp
+        else:
+            if right > 0 and not ts[right - 1] <= tj:  # went back (or after a NaN): bisect
+                right = np.searchsorted(ts, tj, side="right")
+            while right < n and ts[right] <= tj:
+                right += 1
+        lc, rc, exact, valid, w = _bracket(tj, ts, n, right, max_gap)
+        ok[j] = valid
+        for i in range(rows):
+            a = U[i, lc]
+            b = U[i, rc]
+            v = a if exact else a + w * (b - a)
+            A[a0 + i, j] = _mod_2pi(v) if unwrap[i] else v
+
+
+@exact_jit
+def align_batch(
+    t: np.ndarray,
+    att: np.ndarray,
+    n_att: int,
+    vel: np.ndarray,
+    n_vel: int,
+    tem: np.ndarray,
+    n_tem: int,
+    hum: np.ndarray,
+    n_hum: int,
+    fix: np.ndarray,
+    n_fix: int,
+    G: np.ndarray,
+    A: np.ndarray,
+    flags: np.ndarray,
+) -> None:
+    """estimator.align's streams at the target times t (s) into A (BATCH_ROWS rows, len(t)
+    columns), and its alignment bits OR-ed into flags (uint32). Each stream: 2-D rows (t, then
+    its ALIGNED_STREAMS columns), the stamps sorted, unique and finite, n samples, the angle
+    rows unwrapped in place (pass copies); G: see _scan_align."""
+    m = t.shape[0]
+    ins_gap, slow_gap, off = G[0], G[1], G[2]
+    b_ins, b_tem, b_hum = np.uint32(G[3]), np.uint32(G[4]), np.uint32(G[5])
+    ok_a = np.empty(m, dtype=np.bool_)
+    ok_v = np.empty(m, dtype=np.bool_)
+    ok_t = np.empty(m, dtype=np.bool_)
+    ok_h = np.empty(m, dtype=np.bool_)
+    ok_f = np.empty(m, dtype=np.bool_)
+    no = np.zeros(3, dtype=np.bool_)
+    ang = np.zeros(6, dtype=np.bool_)  # attitude rows roll, pitch, heading, p, q, r
+    ang[0] = True
+    ang[2] = True
+    _walk_rows(t, att, n_att, 6, ang, ins_gap, A, 0, ok_a)
+    _walk_rows(t, vel, n_vel, 3, no, ins_gap, A, 6, ok_v)
+    _walk_rows(t, tem, n_tem, 1, no, slow_gap, A, 9, ok_t)
+    _walk_rows(t, hum, n_hum, 1, no, slow_gap, A, 10, ok_h)
+    _walk_rows(t, fix, n_fix, 3, no, slow_gap, A, 11, ok_f)
+    for j in range(m):
+        A[0, j] = _mod_2pi(A[0, j] + math.pi) - math.pi
+        A[2, j] = _mod_2pi(A[2, j] - off)
+        f = flags[j]
+        if not (ok_a[j] and ok_v[j]):
+            f |= b_ins
+        if not ok_t[j]:
+            f |= b_tem
+        if not ok_h[j] or not np.isfinite(A[10, j]):
+            A[10, j] = 0.5
+            f |= b_hum
+        flags[j] = f
+
+
+# the rows of align_batch's A: estimator.align's keys after the probe's, in its order
+BATCH_KEYS = (
+    "roll",
+    "pitch",
+    "heading",
+    "p",
+    "q",
+    "r",
+    "v_n",
+    "v_e",
+    "v_d",
+    "T_total",
+    "rh",
+    "alt",
+    "lat",
+    "lon",
+)
 
 
 @exact_jit
