@@ -270,6 +270,7 @@ PIO2_1 = 1.57079632673412561417e00  # pi/2 in three parts of 33 bits (fdlibm)
 PIO2_2 = 6.07710050630396597660e-11
 PIO2_3 = 2.02226624871116645580e-21
 TWO_OVER_PI = 6.36619772367581382433e-01
+TWO52 = 4503599627370496.0  # 2^52: x + 2^52 holds the integer x (0 <= x < 2^52) in its low bits
 TAN_MAX_ARG = 1e6  # beyond, the 3-part reduction loses digits: libm takes over
 # Taylor coefficients 1/k!
 _F = [1.0 / math.factorial(k) for k in range(20)]
@@ -301,9 +302,13 @@ def _exp(x):
     p = p * r + E2
     p = p * r + 1.0
     p = p * r + 1.0
-    k = np.int64(n)
-    h = k >> 1
-    y = p * _bits_to_float((h + 1023) << 52) * _bits_to_float((k - h + 1023) << 52)
+    # 2^h * 2^(n-h), h = floor(n/2): the exponent fields (h + 1023) << 52 made in float (the
+    # low bits of h + 1023 + 2^52 are h + 1023): AVX2 has no vector float-to-int64 conversion,
+    # and np.int64(n) would go through four scalar ones
+    h = np.floor(n * 0.5)
+    eh = _float_to_bits(h + (1023.0 + TWO52)) << 52
+    ek = _float_to_bits((n - h) + (1023.0 + TWO52)) << 52
+    y = p * _bits_to_float(eh) * _bits_to_float(ek)
     y = np.inf if x > 709.782712893384 else y
     y = 0.0 if x < -745.1332191019412 else y
     return y
