@@ -262,9 +262,14 @@ def _batch_case(rng):
         'dp_beta': rng.normal(0, 1, m),
     }
 
-    def stream(names, dt, angles=()):
-        k = int(rng.integers(0, 40))
+    def stream(names, dt, angles=(), like=None):
+        k = int(rng.integers(0, 40)) if like is None else len(like['t'])
         ts = t0 - 0.1 + np.cumsum(rng.uniform(0, 2 * dt, k))
+        if like is not None:  # stamped as another stream (one walk for both in align_batch)
+            d = {'t': like['t'].copy(), **{name: rng.normal(0, 1, k) for name in names}}
+            if k and rng.random() < 0.3:
+                d[names[0]][int(rng.integers(0, k))] = np.nan
+            return d
         if k and rng.random() < 0.3:
             ts = rng.permutation(ts)
         if k > 2 and rng.random() < 0.2:
@@ -286,12 +291,15 @@ def _batch_case(rng):
             d[name] = v
         return d if rng.random() > 0.05 else None
 
+    att = stream(('roll', 'pitch', 'heading', 'p', 'q', 'r'), 0.02, ('roll', 'heading'))
+    tem = stream(('T_total',), 0.02)
+    shared = rng.random() < 0.5
     streams = {
         'probe': probe,
-        'attitude': stream(('roll', 'pitch', 'heading', 'p', 'q', 'r'), 0.02, ('roll', 'heading')),
-        'velocity': stream(('v_n', 'v_e', 'v_d'), 0.02),
-        'temperature': stream(('T_total',), 0.02),
-        'humidity': stream(('rh',), 0.5),
+        'attitude': att,
+        'velocity': stream(('v_n', 'v_e', 'v_d'), 0.02, like=att if shared and att else None),
+        'temperature': tem,
+        'humidity': stream(('rh',), 0.5, like=tem if shared and tem else None),
         'fix': stream(('alt', 'lat', 'lon'), 0.3),
     }
     return {k: v for k, v in streams.items() if v is not None}

@@ -1344,17 +1344,22 @@ def _unwrap_finite(x, out):
 
 
 @exact_jit
-def _walk_rows(t, H, n, rows, unwrap, max_gap, A, a0, ok):
+def _walk_rows(t, H, n, rows, unwrap, H2, rows2, max_gap, A, a0, a2, ok):
     """alignment.align_stream of rows 1..rows of H (row 0 sorted unique finite stamps, n of them)
     at the target times t into A[a0:a0+rows]; unwrap[i]: row i+1 is an angle, unwrapped over the
     whole column IN PLACE (H is the caller's scratch copy; a separate one would cost its page
     faults), the result re-wrapped to [0, 2 pi). ok[j]: target j valid. One merge walk when t is
-    sorted; a target earlier than the one before it is found by bisection."""
+    sorted; a target earlier than the one before it is found by bisection. Rows 1..rows2 of H2,
+    a stream with the same stamps and gap (no angles), go with the same walk into A[a2:a2+rows2]
+    (rows2 = 0: none)."""
     m = t.shape[0]
     if n == 0:
         for i in range(rows):
             for j in range(m):
                 A[a0 + i, j] = np.nan
+        for i in range(rows2):
+            for j in range(m):
+                A[a2 + i, j] = np.nan
         for j in range(m):
             ok[j] = False
         return
@@ -1380,6 +1385,21 @@ def _walk_rows(t, H, n, rows, unwrap, max_gap, A, a0, ok):
             b = U[i, rc]
             v = a if exact else a + w * (b - a)
             A[a0 + i, j] = _mod_2pi(v) if unwrap[i] else v
+        for i in range(rows2):
+            a = H2[i + 1, lc]
+            b = H2[i + 1, rc]
+            A[a2 + i, j] = a if exact else a + w * (b - a)
+
+
+@exact_jit
+def _same_stamps(H, n, H2, n2):
+    """True when two histories have the same stamps (their walks are then the same)."""
+    if n != n2:
+        return False
+    for i in range(n):
+        if H[0, i] != H2[0, i]:
+            return False
+    return True
 
 
 @exact_jit
@@ -1415,11 +1435,21 @@ def align_batch(
     ang = np.zeros(6, dtype=np.bool_)  # attitude rows roll, pitch, heading, p, q, r
     ang[0] = True
     ang[2] = True
-    _walk_rows(t, att, n_att, 6, ang, ins_gap, A, 0, ok_a)
-    _walk_rows(t, vel, n_vel, 3, no, ins_gap, A, 6, ok_v)
-    _walk_rows(t, tem, n_tem, 1, no, slow_gap, A, 9, ok_t)
-    _walk_rows(t, hum, n_hum, 1, no, slow_gap, A, 10, ok_h)
-    _walk_rows(t, fix, n_fix, 3, no, slow_gap, A, 11, ok_f)
+    # attitude and velocity (temperature and humidity) stamped alike, as an INS (a met probe)
+    # sends them: one walk for both
+    if _same_stamps(att, n_att, vel, n_vel):
+        _walk_rows(t, att, n_att, 6, ang, vel, 3, ins_gap, A, 0, 6, ok_a)
+        ok_v[:] = ok_a
+    else:
+        _walk_rows(t, att, n_att, 6, ang, att, 0, ins_gap, A, 0, 0, ok_a)
+        _walk_rows(t, vel, n_vel, 3, no, vel, 0, ins_gap, A, 6, 0, ok_v)
+    if _same_stamps(tem, n_tem, hum, n_hum):
+        _walk_rows(t, tem, n_tem, 1, no, hum, 1, slow_gap, A, 9, 10, ok_t)
+        ok_h[:] = ok_t
+    else:
+        _walk_rows(t, tem, n_tem, 1, no, tem, 0, slow_gap, A, 9, 0, ok_t)
+        _walk_rows(t, hum, n_hum, 1, no, hum, 0, slow_gap, A, 10, 0, ok_h)
+    _walk_rows(t, fix, n_fix, 3, no, fix, 0, slow_gap, A, 11, 0, ok_f)
     for j in range(m):
         A[0, j] = _mod_2pi(A[0, j] + math.pi) - math.pi
         A[2, j] = _mod_2pi(A[2, j] - off)
