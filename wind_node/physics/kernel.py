@@ -23,7 +23,7 @@ used, special values (0, +-inf, NaN, negative) as numpy gives them, and argument
 (where the 3-part reduction would lose digits) recomputed with libm. The attitude's sines and
 cosines come from :func:`_sincos` directly where the numpy path goes through the half-angle
 tangent (frames.sincos): equal to rounding. After the first passes the pressures and kappa move
-little, and :func:`_chunk_power_update` advances the Mach relation's power by short series instead
+little, and :func:`_chunk_solve` advances the Mach relation's power by short series instead
 of a new exp and log. FMA contraction is allowed (``fastmath={"contract"}``: a*b+c rounded once,
 no other fast-math assumption, NaN and inf kept), and on AVX-512 CPUs LLVM may use 512-bit
 vectors (:func:`_prefer_512_bit_vectors`).
@@ -449,16 +449,12 @@ CHUNK = 256  # samples a chunk: the scratch (N_ROWS x CHUNK float64) stays in th
     R_SH,
     R_CH,
     R_BAD,
-    R_B,
-    R_L,
-    R_Z,
-    R_X,
     R_NB,
     R_NL,
     R_NZ,
     R_NX,
     N_ROWS,
-) = range(54)
+) = range(50)
 IN_ROWS = tuple(range(R_PSI, R_VD + 1))  # the IN_ORDER columns load into the first rows
 
 
@@ -535,34 +531,12 @@ def _chunk_power(S, m):
 
 
 @jit
-def _chunk_power_update(S, m):
-    """The same X from the previous power (rows B, L, Z, X) when the pressures and kappa moved
-    little since: log b and e^z updated by short series, no exp or log. Returns the number of
-    samples that moved too much (or are not finite): then the rows are not to be used."""
-    C = CHUNK
-    n_far = 0
-    for j in range(m):
-        kap = S[R_KAP * C + j]
-        b = 1.0 + S[R_QC * C + j] / S[R_PS * C + j]
-        b0 = S[R_B * C + j]
-        d = (b - b0) / b0
-        L = S[R_L * C + j] + _log1p_small(d)
-        z = ((kap - 1.0) / kap) * L
-        dz = z - S[R_Z * C + j]
-        X0 = S[R_X * C + j]
-        n_far += 0 if abs(d) < SMALL and abs(dz) < SMALL else 1
-        S[R_NB * C + j] = b
-        S[R_NL * C + j] = L
-        S[R_NZ * C + j] = z
-        S[R_NX * C + j] = X0 + (1.0 + X0) * _expm1_small(dz)
-    return n_far
-
-
-@jit
 def _chunk_solve(S, m, k, Fp, moist, cubic, model, stag, bpoly, apoly):
     """Pass k of static_error.solve_air_data over the chunk (the state rows are updated; pass 0
-    starts from p_si, q_ci and dry air). Returns the counts the stop rule needs: moves of dps
-    that are not NaN, moves of dps above tol_pa, moves of T_s above tol_k."""
+    starts from _chunk_start's state, the rows NB..NX from _chunk_power). Returns the counts the
+    stop rule needs: moves of dps that are not NaN, moves of dps above tol_pa, moves of T_s
+    above tol_k; and the samples whose power for the next pass (rows NB..NX, updated in the same
+    loop) is not to be used: then _chunk_power must compute them from scratch."""
     (
         KD,
         RD,
@@ -612,6 +586,7 @@ def _chunk_solve(S, m, k, Fp, moist, cubic, model, stag, bpoly, apoly):
     n_valid = 0
     n_dps = 0
     n_ts = 0
+    n_far = 0
     for j in range(m):
         qci = S[R_QCI * C + j]
         ps = S[R_PS * C + j]  # pass 0: _chunk_start's state
@@ -622,7 +597,7 @@ def _chunk_solve(S, m, k, Fp, moist, cubic, model, stag, bpoly, apoly):
         r_a = S[R_RA * C + j]
         r_b = S[R_RB * C + j]
         h_in = _pick(moist, S[R_RH * C + j], 0.0)  # a plain load, not one under ``if moist``
-        X = S[R_NX * C + j]  # from _chunk_power or _chunk_power_update
+        X = S[R_NX * C + j]  # from _chunk_power or the last pass
         ma = np.sqrt((2.0 / (kap - 1.0)) * X)
         Ts = S[R_TT * C + j] / (1.0 + rec * X)
         if moist:  # airdata.moist_gas with p_s and T_s of this pass
@@ -661,8 +636,10 @@ def _chunk_solve(S, m, k, Fp, moist, cubic, model, stag, bpoly, apoly):
         n_valid += 1 if md == md else 0
         n_dps += 1 if md - tol_pa > 0.0 else 0  # as numpy: max(|d dps| - tol_pa) > 0
         n_ts += 1 if abs(Ts - T_prev) > tol_k else 0
-        S[R_QC * C + j] = q_pitot + d
-        S[R_PS * C + j] = S[R_PSI * C + j] - d
+        qc_n = q_pitot + d
+        ps_n = S[R_PSI * C + j] - d
+        S[R_QC * C + j] = qc_n
+        S[R_PS * C + j] = ps_n
         S[R_DPS * C + j] = d
         S[R_TS * C + j] = Ts
         S[R_KAP * C + j] = kap
@@ -671,11 +648,21 @@ def _chunk_solve(S, m, k, Fp, moist, cubic, model, stag, bpoly, apoly):
         S[R_BI * C + j] = bi
         S[R_RA * C + j] = r_a
         S[R_RB * C + j] = r_b
-        S[R_B * C + j] = S[R_NB * C + j]  # this pass's power, for the next update
-        S[R_L * C + j] = S[R_NL * C + j]
-        S[R_Z * C + j] = S[R_NZ * C + j]
-        S[R_X * C + j] = X
-    return n_valid, n_dps, n_ts
+        # the power of the updated pressures and kappa from this pass's one (rows NB, NL, NZ,
+        # NX): log b and e^z advanced by short series, no exp or log; a sample that moved too
+        # far (or is not finite) is counted, and then _chunk_power computes the rows anew
+        b0 = S[R_NB * C + j]
+        b = 1.0 + qc_n / ps_n
+        db = (b - b0) / b0
+        L = S[R_NL * C + j] + _log1p_small(db)
+        z = ((kap - 1.0) / kap) * L
+        dz = z - S[R_NZ * C + j]
+        n_far += 0 if abs(db) < SMALL and abs(dz) < SMALL else 1
+        S[R_NB * C + j] = b
+        S[R_NL * C + j] = L
+        S[R_NZ * C + j] = z
+        S[R_NX * C + j] = X + (1.0 + X) * _expm1_small(dz)
+    return n_valid, n_dps, n_ts, n_far
 
 
 @jit
@@ -945,15 +932,14 @@ def kernel(
                 for row, col in zip(IN_ROWS, cols):
                     _load(S, row, col, c0, m)
                 _chunk_start(S, m, KD, RD)
-                for k in range(K + 1):  # K passes, then the final power
-                    if k == 0 or _chunk_power_update(S, m) > 0:
-                        _chunk_power(S, m)
-                    if k == K:
-                        break
-                    a_, b_, c_ = _chunk_solve(S, m, k, Fp, moist, cubic, model, stag, bpoly, apoly)
+                _chunk_power(S, m)
+                for k in range(K):  # K passes, each followed by the power of its result
+                    a_, b_, c_, far = _chunk_solve(S, m, k, Fp, moist, cubic, model, stag, bpoly, apoly)
                     n_valid[k] += a_
                     n_dps[k] += b_
                     n_ts[k] += c_
+                    if far > 0:
+                        _chunk_power(S, m)
                 _chunk_air(S, m, F[F_REC], F[F_GAIN], F[F_GAIN + 1], F[F_GAIN + 2], F[F_GAIN + 3])
                 _chunk_wind(
                     S,
