@@ -112,7 +112,10 @@ OUTPUT_KEYS = (
     "dps",
 )
 BLOCK = 16384
-AUTO_KERNEL_MIN_SAMPLES = 1_000_000  # numpy takes ~0.3 s here, about what loading the kernel costs
+# numpy's estimate of 1e6 samples takes ~0.7 s CPU on this host, the kernel's ~0.27 s after importing
+# numba (~0.65 s) and loading it from numba's cache (~1.0-1.3 s): break-even ~4e6 samples alone,
+# ~1.4e6 with the alignment (tools/bench_estimator.py, 2e6 samples, 07:00 UTC 2026-12-21)
+AUTO_KERNEL_MIN_SAMPLES = 1_000_000
 BACKENDS = ("auto", "numpy", "numba")
 
 

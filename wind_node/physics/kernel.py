@@ -1,4 +1,6 @@
-"""The estimator compiled with numba: ``estimate_aligned`` at ~10 M samples/s on one core.
+"""The estimator compiled with numba: ``estimate_aligned`` at ~3.7-3.9 M samples/s on one core of
+this project's host (AMD EPYC Zen 1, AVX2 on 128-bit units, ~1.3 GHz effective; ~10 M/s was
+measured on an AVX-512 host), and the batch alignment (:func:`align_batch`) at ~5.7 M/s.
 
 Why two paths compute the same thing: the numpy functions of ``airdata``, ``flow_angles``,
 ``static_error``, ``wind`` and ``frames`` are the readable reference of each equation, and
@@ -13,7 +15,10 @@ and NaNs, TAS and wind to ~1e-14 relative in practice (contract 1e-9), flow angl
 
 How it is fast: the samples go through in chunks of ``CHUNK`` held in one scratch array (rows of
 ``N_ROWS``) that stays in the L1/L2 cache, each step a loop over the chunk that LLVM turns into
-SIMD code, and only the outputs are written to memory. That needs the transcendental functions
+SIMD code, and only the outputs are written to memory. No load in those loops may sit under a
+condition (``x if c else S[...]``, ``a or S[...] <= 0``): LLVM makes it a masked load (vmaskmovpd),
+~4x slower on AMD Zen, so the rows are read first and the value picked (:func:`_pick`), and pass
+0's state is written out (:func:`_chunk_start`) rather than chosen in every pass. That needs the transcendental functions
 as inlinable arithmetic: numba calls the scalar libm otherwise (exp 9 ns, pow 17 ns, tan 8 ns a
 call; a fused scalar loop of this estimator measured no faster than numpy, whose ufuncs are SIMD)
 and neither SVML (the pip llvmlite is built without it) nor glibc's libmvec is reachable from
