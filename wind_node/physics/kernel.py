@@ -1197,6 +1197,41 @@ def _bracket(t, ts, n, right, max_gap):
     return lc, rc, exact, valid, w
 
 
+@exact_inline
+def _mod_2pi(v):
+    """v % (2 pi) as Python and numpy.mod give it (fmod, then + 2 pi below zero, +0.0 for a zero
+    remainder), without the libm fmod call for |v| < 4 pi: there fmod(v, 2 pi) is v or v -+ 2 pi,
+    exact (Sterbenz), so the result is the same number."""
+    if v >= 0.0:
+        if v < TWO_PI:
+            return v + 0.0  # -0.0 -> +0.0
+        if v < 2.0 * TWO_PI:
+            return v - TWO_PI + 0.0
+    elif v >= -2.0 * TWO_PI:
+        r = v if v >= -TWO_PI else v + TWO_PI
+        return r + TWO_PI if r < 0.0 else 0.0
+    return v % TWO_PI
+
+
+@exact_inline
+def _lerp(a, b, w, exact):
+    """alignment.interp_with_gaps' value between samples a and b at weight w (the sample itself
+    at an exact hit, whatever its neighbour)."""
+    return a if exact else a + w * (b - a)
+
+
+@exact_inline
+def _unwrap_step(dd):
+    """The correction numpy.unwrap (period 2 pi, discont pi) adds for a step dd between two
+    finite angles."""
+    if abs(dd) < math.pi:
+        return 0.0
+    ddmod = _mod_2pi(dd + math.pi) - math.pi
+    if ddmod == -math.pi and dd > 0:
+        ddmod = math.pi
+    return ddmod - dd
+
+
 @exact_jit
 def _align_rows(t, H, n, rows, unwrap, max_gap, A, a0):
     """align_stream_one of rows 1..rows of history H (n samples) at time t into A[a0:a0+rows, 0];
@@ -1225,15 +1260,10 @@ def _align_rows(t, H, n, rows, unwrap, max_gap, A, a0):
                 if not np.isfinite(col[j]):
                     return -1
             if hi - lo == 2:  # numpy.unwrap of the two-sample window
-                dd = b - a
-                ddmod = (dd + math.pi) % TWO_PI - math.pi
-                if ddmod == -math.pi and dd > 0:
-                    ddmod = math.pi
-                corr = 0.0 if abs(dd) < math.pi else ddmod - dd
-                b = b + corr
-            A[a0 + i, 0] = (a if exact else a + w * (b - a)) % TWO_PI
+                b = b + _unwrap_step(b - a)
+            A[a0 + i, 0] = _mod_2pi(_lerp(a, b, w, exact))
         else:
-            A[a0 + i, 0] = a if exact else a + w * (b - a)
+            A[a0 + i, 0] = _lerp(a, b, w, exact)
     return 1 if valid else 0
 
 
@@ -1279,22 +1309,6 @@ def _scan_align(t, probe, att, n_att, vel, n_vel, tem, n_tem, hum, n_hum, fix, n
 # so the same numbers: tests/physics/test_alignment.py holds the two equal bit for bit.
 
 
-@exact_inline
-def _mod_2pi(v):
-    """v % (2 pi) as Python and numpy.mod give it (fmod, then + 2 pi below zero, +0.0 for a zero
-    remainder), without the libm fmod call for |v| < 4 pi: there fmod(v, 2 pi) is v or v -+ 2 pi,
-    exact (Sterbenz), so the result is the same number."""
-    if v >= 0.0:
-        if v < TWO_PI:
-            return v + 0.0  # -0.0 -> +0.0
-        if v < 2.0 * TWO_PI:
-            return v - TWO_PI + 0.0
-    elif v >= -2.0 * TWO_PI:
-        r = v if v >= -TWO_PI else v + TWO_PI
-        return r + TWO_PI if r < 0.0 else 0.0
-    return v % TWO_PI
-
-
 @exact_jit
 def clean_stamps(ts: np.ndarray) -> bool:
     """True when the stamps ts (s) are finite and strictly increasing (alignment.clean_source
@@ -1321,13 +1335,7 @@ def _unwrap_finite(x, out):
         if seen == 0:
             out[i] = p
         else:
-            dd = p - prev
-            corr = 0.0
-            if not abs(dd) < math.pi:
-                ddmod = _mod_2pi(dd + math.pi) - math.pi
-                if ddmod == -math.pi and dd > 0:
-                    ddmod = math.pi
-                corr = ddmod - dd
+            corr = _unwrap_step(p - prev)
             acc = corr if seen == 1 else acc + corr
             out[i] = p + acc
         prev = p
@@ -1372,14 +1380,10 @@ def _walk_rows(t, H, n, rows, unwrap, H2, rows2, max_gap, A, a0, a2, ok):
         lc, rc, exact, valid, w = _bracket(tj, ts, n, right, max_gap)
         ok[j] = valid
         for i in range(rows):
-            a = U[i, lc]
-            b = U[i, rc]
-            v = a if exact else a + w * (b - a)
+            v = _lerp(U[i, lc], U[i, rc], w, exact)
             A[a0 + i, j] = _mod_2pi(v) if unwrap[i] else v
         for i in range(rows2):
-            a = H2[i + 1, lc]
-            b = H2[i + 1, rc]
-            A[a2 + i, j] = a if exact else a + w * (b - a)
+            A[a2 + i, j] = _lerp(H2[i + 1, lc], H2[i + 1, rc], w, exact)
 
 
 @exact_jit
