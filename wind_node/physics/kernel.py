@@ -1,6 +1,7 @@
-"""The estimator compiled with numba: ``estimate_aligned`` at ~3.7-3.9 M samples/s on one core of
-this project's host (AMD EPYC Zen 1, AVX2 on 128-bit units, ~1.3 GHz effective; ~10 M/s was
-measured on an AVX-512 host), and the batch alignment (:func:`align_batch`) at ~5.7 M/s.
+"""The estimator compiled with numba: ``estimate_aligned`` at 2.5-4.2 M samples/s on one core of
+this project's host (AMD EPYC Zen 1, AVX2 on 128-bit units, ~1.3 GHz effective; its speed moves by
+1.6x between processes; ~10 M/s was measured on an AVX-512 host), and the batch alignment
+(:func:`align_batch`) at 3.6-6.2 M/s.
 
 Why two paths compute the same thing: the numpy functions of ``airdata``, ``flow_angles``,
 ``static_error``, ``wind`` and ``frames`` are the readable reference of each equation, and
