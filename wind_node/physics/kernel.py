@@ -1,4 +1,7 @@
-"""The estimator compiled with numba: ``estimate_aligned`` at ~10 M samples/s on one core.
+"""The estimator compiled with numba: ``estimate_aligned`` at 2.5-4.2 M samples/s on one core of
+this project's host (AMD EPYC Zen 1, AVX2 on 128-bit units, ~1.3 GHz effective; its speed moves by
+1.6x between processes; ~10 M/s was measured on an AVX-512 host), and the batch alignment
+(:func:`align_batch`) at 3.6-6.2 M/s.
 
 Why two paths compute the same thing: the numpy functions of ``airdata``, ``flow_angles``,
 ``static_error``, ``wind`` and ``frames`` are the readable reference of each equation, and
@@ -13,7 +16,10 @@ and NaNs, TAS and wind to ~1e-14 relative in practice (contract 1e-9), flow angl
 
 How it is fast: the samples go through in chunks of ``CHUNK`` held in one scratch array (rows of
 ``N_ROWS``) that stays in the L1/L2 cache, each step a loop over the chunk that LLVM turns into
-SIMD code, and only the outputs are written to memory. That needs the transcendental functions
+SIMD code, and only the outputs are written to memory. No load in those loops may sit under a
+condition (``x if c else S[...]``, ``a or S[...] <= 0``): LLVM makes it a masked load (vmaskmovpd),
+~4x slower on AMD Zen, so the rows are read first and the value picked (:func:`_pick`), and pass
+0's state is written out (:func:`_chunk_start`) rather than chosen in every pass. That needs the transcendental functions
 as inlinable arithmetic: numba calls the scalar libm otherwise (exp 9 ns, pow 17 ns, tan 8 ns a
 call; a fused scalar loop of this estimator measured no faster than numpy, whose ufuncs are SIMD)
 and neither SVML (the pip llvmlite is built without it) nor glibc's libmvec is reachable from
@@ -23,7 +29,7 @@ used, special values (0, +-inf, NaN, negative) as numpy gives them, and argument
 (where the 3-part reduction would lose digits) recomputed with libm. The attitude's sines and
 cosines come from :func:`_sincos` directly where the numpy path goes through the half-angle
 tangent (frames.sincos): equal to rounding. After the first passes the pressures and kappa move
-little, and :func:`_chunk_power_update` advances the Mach relation's power by short series instead
+little, and :func:`_chunk_solve` advances the Mach relation's power by short series instead
 of a new exp and log. FMA contraction is allowed (``fastmath={"contract"}``: a*b+c rounded once,
 no other fast-math assumption, NaN and inf kept), and on AVX-512 CPUs LLVM may use 512-bit
 vectors (:func:`_prefer_512_bit_vectors`).
@@ -238,6 +244,17 @@ if numba is not None:
             return builder.bitcast(args[0], _ir.IntType(64))
 
         return _types.int64(_types.float64), codegen
+
+    @_intrinsic
+    def _pick(typingctx, c, a, b):
+        """a if c else b for float64 a, b as one LLVM select: both are evaluated, so a load
+        feeding either stays a plain vector load (numba's ``x if c else y`` is a branch, which
+        LLVM turns into a masked load, vmaskmovpd, ~4x slower on AMD Zen)."""
+
+        def codegen(context, builder, signature, args):
+            return builder.select(args[0], args[1], args[2])
+
+        return _types.float64(_types.boolean, _types.float64, _types.float64), codegen
 else:
 
     def _bits_to_float(x):
@@ -245,6 +262,9 @@ else:
 
     def _float_to_bits(x):
         return int(np.float64(x).view(np.int64))
+
+    def _pick(c, a, b):
+        return a if c else b
 
 
 # --- vectorisable exp, log, tan ------------------------------------------------------------
@@ -256,6 +276,7 @@ PIO2_1 = 1.57079632673412561417e00  # pi/2 in three parts of 33 bits (fdlibm)
 PIO2_2 = 6.07710050630396597660e-11
 PIO2_3 = 2.02226624871116645580e-21
 TWO_OVER_PI = 6.36619772367581382433e-01
+TWO52 = 4503599627370496.0  # 2^52: x + 2^52 holds the integer x (0 <= x < 2^52) in its low bits
 TAN_MAX_ARG = 1e6  # beyond, the 3-part reduction loses digits: libm takes over
 # Taylor coefficients 1/k!
 _F = [1.0 / math.factorial(k) for k in range(20)]
@@ -287,9 +308,13 @@ def _exp(x):
     p = p * r + E2
     p = p * r + 1.0
     p = p * r + 1.0
-    k = np.int64(n)
-    h = k >> 1
-    y = p * _bits_to_float((h + 1023) << 52) * _bits_to_float((k - h + 1023) << 52)
+    # 2^h * 2^(n-h), h = floor(n/2): the exponent fields (h + 1023) << 52 made in float (the
+    # low bits of h + 1023 + 2^52 are h + 1023): AVX2 has no vector float-to-int64 conversion,
+    # and np.int64(n) would go through four scalar ones
+    h = np.floor(n * 0.5)
+    eh = _float_to_bits(h + (1023.0 + TWO52)) << 52
+    ek = _float_to_bits((n - h) + (1023.0 + TWO52)) << 52
+    y = p * _bits_to_float(eh) * _bits_to_float(ek)
     y = np.inf if x > 709.782712893384 else y
     y = 0.0 if x < -745.1332191019412 else y
     return y
@@ -430,16 +455,12 @@ CHUNK = 256  # samples a chunk: the scratch (N_ROWS x CHUNK float64) stays in th
     R_SH,
     R_CH,
     R_BAD,
-    R_B,
-    R_L,
-    R_Z,
-    R_X,
     R_NB,
     R_NL,
     R_NZ,
     R_NX,
     N_ROWS,
-) = range(54)
+) = range(50)
 IN_ROWS = tuple(range(R_PSI, R_VD + 1))  # the IN_ORDER columns load into the first rows
 
 
@@ -479,19 +500,33 @@ def _expm1_small(d):
 
 
 @jit
-def _chunk_power(S, m, first, KD):
+def _chunk_start(S, m, KD, RD):
+    """The solver state before pass 0: indicated pressures, dry air, no correction yet, the
+    pressure ratios of the flow angles. (Written out here rather than picked under a condition
+    in the passes: LLVM turns a load under a condition into a masked load, vmaskmovpd, ~4x
+    slower on AMD Zen.)"""
+    C = CHUNK
+    for j in range(m):
+        qci = S[R_QCI * C + j]
+        S[R_PS * C + j] = S[R_PSI * C + j]
+        S[R_QC * C + j] = qci
+        S[R_KAP * C + j] = KD
+        S[R_RG * C + j] = RD
+        S[R_DPS * C + j] = 0.0
+        S[R_TS * C + j] = 0.0
+        S[R_RA * C + j] = S[R_DPA * C + j] / qci
+        S[R_RB * C + j] = S[R_DPB * C + j] / qci
+
+
+@jit
+def _chunk_power(S, m):
     """X = (1 + q_c/p_s)^((kappa-1)/kappa) - 1 of the Mach relation from scratch, into the rows
     NB (base), NL (its log), NZ (exponent times log), NX (X)."""
     C = CHUNK
     for j in range(m):
-        if first:  # pass 0: indicated pressures, dry air
-            ps = S[R_PSI * C + j]
-            qc = S[R_QCI * C + j]
-            kap = KD
-        else:
-            ps = S[R_PS * C + j]
-            qc = S[R_QC * C + j]
-            kap = S[R_KAP * C + j]
+        ps = S[R_PS * C + j]
+        qc = S[R_QC * C + j]
+        kap = S[R_KAP * C + j]
         b = 1.0 + qc / ps
         L = _log(np.inf if b == -np.inf else b)  # as _pow: (-inf)^e = inf
         z = ((kap - 1.0) / kap) * L
@@ -502,34 +537,12 @@ def _chunk_power(S, m, first, KD):
 
 
 @jit
-def _chunk_power_update(S, m):
-    """The same X from the previous power (rows B, L, Z, X) when the pressures and kappa moved
-    little since: log b and e^z updated by short series, no exp or log. Returns the number of
-    samples that moved too much (or are not finite): then the rows are not to be used."""
-    C = CHUNK
-    n_far = 0
-    for j in range(m):
-        kap = S[R_KAP * C + j]
-        b = 1.0 + S[R_QC * C + j] / S[R_PS * C + j]
-        b0 = S[R_B * C + j]
-        d = (b - b0) / b0
-        L = S[R_L * C + j] + _log1p_small(d)
-        z = ((kap - 1.0) / kap) * L
-        dz = z - S[R_Z * C + j]
-        X0 = S[R_X * C + j]
-        n_far += 0 if abs(d) < SMALL and abs(dz) < SMALL else 1
-        S[R_NB * C + j] = b
-        S[R_NL * C + j] = L
-        S[R_NZ * C + j] = z
-        S[R_NX * C + j] = X0 + (1.0 + X0) * _expm1_small(dz)
-    return n_far
-
-
-@jit
 def _chunk_solve(S, m, k, Fp, moist, cubic, model, stag, bpoly, apoly):
     """Pass k of static_error.solve_air_data over the chunk (the state rows are updated; pass 0
-    starts from p_si, q_ci and dry air). Returns the counts the stop rule needs: moves of dps
-    that are not NaN, moves of dps above tol_pa, moves of T_s above tol_k."""
+    starts from _chunk_start's state, the rows NB..NX from _chunk_power). Returns the counts the
+    stop rule needs: moves of dps that are not NaN, moves of dps above tol_pa, moves of T_s
+    above tol_k; and the samples whose power for the next pass (rows NB..NX, updated in the same
+    loop) is not to be used: then _chunk_power must compute them from scratch."""
     (
         KD,
         RD,
@@ -579,29 +592,22 @@ def _chunk_solve(S, m, k, Fp, moist, cubic, model, stag, bpoly, apoly):
     n_valid = 0
     n_dps = 0
     n_ts = 0
+    n_far = 0
     for j in range(m):
         qci = S[R_QCI * C + j]
-        if first:
-            ps = S[R_PSI * C + j]
-            kap = KD
-            R = RD
-            d_prev = 0.0
-            T_prev = 0.0
-            r_a = S[R_DPA * C + j] / qci
-            r_b = S[R_DPB * C + j] / qci
-        else:
-            ps = S[R_PS * C + j]
-            kap = S[R_KAP * C + j]
-            R = S[R_RG * C + j]
-            d_prev = S[R_DPS * C + j]
-            T_prev = S[R_TS * C + j]
-            r_a = S[R_RA * C + j]
-            r_b = S[R_RB * C + j]
-        X = S[R_NX * C + j]  # from _chunk_power or _chunk_power_update
+        ps = S[R_PS * C + j]  # pass 0: _chunk_start's state
+        kap = S[R_KAP * C + j]
+        R = S[R_RG * C + j]
+        d_prev = S[R_DPS * C + j]
+        T_prev = S[R_TS * C + j]
+        r_a = S[R_RA * C + j]
+        r_b = S[R_RB * C + j]
+        h_in = _pick(moist, S[R_RH * C + j], 0.0)  # a plain load, not one under ``if moist``
+        X = S[R_NX * C + j]  # from _chunk_power or the last pass
         ma = np.sqrt((2.0 / (kap - 1.0)) * X)
         Ts = S[R_TT * C + j] / (1.0 + rec * X)
         if moist:  # airdata.moist_gas with p_s and T_s of this pass
-            h = S[R_RH * C + j]
+            h = h_in
             h = 0.0 if h < 0.0 else h  # np.maximum / np.minimum keep a NaN
             h = 1.5 if h > 1.5 else h
             esat = e_a * _exp(e_b * (Ts - T0) / (Ts - e_c))  # saturation_vapour_pressure
@@ -636,8 +642,10 @@ def _chunk_solve(S, m, k, Fp, moist, cubic, model, stag, bpoly, apoly):
         n_valid += 1 if md == md else 0
         n_dps += 1 if md - tol_pa > 0.0 else 0  # as numpy: max(|d dps| - tol_pa) > 0
         n_ts += 1 if abs(Ts - T_prev) > tol_k else 0
-        S[R_QC * C + j] = q_pitot + d
-        S[R_PS * C + j] = S[R_PSI * C + j] - d
+        qc_n = q_pitot + d
+        ps_n = S[R_PSI * C + j] - d
+        S[R_QC * C + j] = qc_n
+        S[R_PS * C + j] = ps_n
         S[R_DPS * C + j] = d
         S[R_TS * C + j] = Ts
         S[R_KAP * C + j] = kap
@@ -646,11 +654,21 @@ def _chunk_solve(S, m, k, Fp, moist, cubic, model, stag, bpoly, apoly):
         S[R_BI * C + j] = bi
         S[R_RA * C + j] = r_a
         S[R_RB * C + j] = r_b
-        S[R_B * C + j] = S[R_NB * C + j]  # this pass's power, for the next update
-        S[R_L * C + j] = S[R_NL * C + j]
-        S[R_Z * C + j] = S[R_NZ * C + j]
-        S[R_X * C + j] = X
-    return n_valid, n_dps, n_ts
+        # the power of the updated pressures and kappa from this pass's one (rows NB, NL, NZ,
+        # NX): log b and e^z advanced by short series, no exp or log; a sample that moved too
+        # far (or is not finite) is counted, and then _chunk_power computes the rows anew
+        b0 = S[R_NB * C + j]
+        b = 1.0 + qc_n / ps_n
+        db = (b - b0) / b0
+        L = S[R_NL * C + j] + _log1p_small(db)
+        z = ((kap - 1.0) / kap) * L
+        dz = z - S[R_NZ * C + j]
+        n_far += 0 if abs(db) < SMALL and abs(dz) < SMALL else 1
+        S[R_NB * C + j] = b
+        S[R_NL * C + j] = L
+        S[R_NZ * C + j] = z
+        S[R_NX * C + j] = X + (1.0 + X) * _expm1_small(dz)
+    return n_valid, n_dps, n_ts, n_far
 
 
 @jit
@@ -714,10 +732,10 @@ def _chunk_wind(S, FL, m, lever, lx, ly, lz, min_tas, max_ang, b_nan, b_range, b
         ua = tas / np.sqrt(1.0 + ta * ta + tb * tb)  # wind.air_velocity_body
         va = ua * tb
         wa = ua * ta
+        p = _pick(lever, S[R_P * C + j], 0.0)  # plain loads, not under ``if lever`` (see _pick)
+        q = _pick(lever, S[R_Q * C + j], 0.0)
+        r = _pick(lever, S[R_R * C + j], 0.0)
         if lever:  # omega x L - air velocity, body FRD
-            p = S[R_P * C + j]
-            q = S[R_Q * C + j]
-            r = S[R_R * C + j]
             bx = (q * lz - r * ly) - ua
             by = (r * lx - p * lz) - va
             bz = (p * ly - q * lx) - wa
@@ -741,8 +759,11 @@ def _chunk_wind(S, FL, m, lever, lx, ly, lz, min_tas, max_ang, b_nan, b_range, b
         raw_nan = not np.isfinite(psi + S[R_QCI * C + j] + S[R_DPA * C + j] + S[R_DPB * C + j])
         al = S[R_AL * C + j]
         be = S[R_BE * C + j]
+        ps = S[R_PS * C + j]
         f = b_nan if raw_nan else 0
-        rng = psi <= 0 or S[R_PS * C + j] <= 0 or abs(al) > max_ang or abs(be) > max_ang
+        rng = (
+            (psi <= 0) | (ps <= 0) | (abs(al) > max_ang) | (abs(be) > max_ang)
+        )  # no short cut: no masked load
         f = f | (b_range if rng else 0)
         f = f | (b_low if not raw_nan and not tas >= min_tas else 0)
         FL[j] = f
@@ -776,7 +797,8 @@ def _store_valid(S, row, col, c0, m, FL, b_bits):
     src = S[row * CHUNK : row * CHUNK + m]
     nan = np.nan
     for j in range(m):
-        dst[j] = nan if (FL[j] & b_bits) != 0 else src[j]
+        x = src[j]  # read unconditionally (see _chunk_power)
+        dst[j] = nan if (FL[j] & b_bits) != 0 else x
 
 
 @jit
@@ -915,15 +937,15 @@ def kernel(
                 m = min(C, b1 - c0)
                 for row, col in zip(IN_ROWS, cols):
                     _load(S, row, col, c0, m)
-                for k in range(K + 1):  # K passes, then the final power
-                    if k == 0 or _chunk_power_update(S, m) > 0:
-                        _chunk_power(S, m, k == 0, KD)
-                    if k == K:
-                        break
-                    a_, b_, c_ = _chunk_solve(S, m, k, Fp, moist, cubic, model, stag, bpoly, apoly)
+                _chunk_start(S, m, KD, RD)
+                _chunk_power(S, m)
+                for k in range(K):  # K passes, each followed by the power of its result
+                    a_, b_, c_, far = _chunk_solve(S, m, k, Fp, moist, cubic, model, stag, bpoly, apoly)
                     n_valid[k] += a_
                     n_dps[k] += b_
                     n_ts[k] += c_
+                    if far > 0:
+                        _chunk_power(S, m)
                 _chunk_air(S, m, F[F_REC], F[F_GAIN], F[F_GAIN + 1], F[F_GAIN + 2], F[F_GAIN + 3])
                 _chunk_wind(
                     S,
@@ -1050,6 +1072,8 @@ def warm_up() -> float | None:
         np.empty(2, dtype=np.uint32),
     )
     _state["scan_warm"] = True
+    hist = [x for h in H for x in (h, 0)]
+    align_batch(np.zeros(2), *hist, np.zeros(6), np.empty((len(BATCH_KEYS), 2)), np.zeros(2, dtype=np.uint32))
     covariance_one(np.ones(11), np.ones(10), F, I, np.arange(N_SOURCES), np.ones(N_SOURCES), np.empty(12))
     _state["covariance_warm"] = True
     return time.perf_counter() - t0
@@ -1098,7 +1122,7 @@ def _cached():
     """True when numba's cache holds the live node's compiled functions for this source (numba's
     own index, stale entries dropped); False when unsure (then a child process builds it)."""
     try:
-        return all(f._cache._cache_file._load_index() for f in (kernel, scan, covariance_one))
+        return all(f._cache._cache_file._load_index() for f in (kernel, scan, align_batch, covariance_one))
     except Exception:  # noqa: BLE001 - numba internals of another version
         return False
 
@@ -1142,8 +1166,10 @@ def scan_warm() -> bool:
 # notice a change in a callee defined in another file.
 if numba is not None:
     exact_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+    exact_inline = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 else:
     exact_jit = jit
+    exact_inline = jit
 
 # row order of the histories ``scan`` takes (row 0 the stamp in s): estimator.ALIGNED_STREAMS
 SCAN_STREAMS = ("attitude", "velocity", "temperature", "humidity", "fix")
@@ -1151,6 +1177,62 @@ SCAN_STREAMS = ("attitude", "velocity", "temperature", "humidity", "fix")
 SCAN_OK = 0
 SCAN_UNCLEAN = 1  # a window with unsorted or non-finite stamps, or a non-finite angle: not taken
 TWO_PI = 2.0 * math.pi
+
+
+@exact_inline
+def _bracket(t, ts, n, right, max_gap):
+    """alignment.interp_with_gaps for one target t of sorted unique stamps ts[:n] (n > 0), given
+    right = the number of stamps <= t (searchsorted side "right"; n for a NaN t): the samples
+    (lc, rc) to interpolate between, exact hit, valid (gap rule), weight w (NaN when invalid).
+    The one rule of the batch (:func:`align_batch`) and the one-scan (:func:`_align_rows`) paths."""
+    left = right - 1
+    lc = left if left > 0 else 0
+    rc = right if right < n - 1 else n - 1
+    exact = left >= 0 and ts[lc] == t
+    inside = left >= 0 and right < n and (ts[rc] - ts[lc]) <= max_gap
+    valid = exact or inside
+    if exact:
+        w = 0.0
+    elif valid:
+        w = (t - ts[lc]) / (ts[rc] - ts[lc])
+    else:
+        w = np.nan
+    return lc, rc, exact, valid, w
+
+
+@exact_inline
+def _mod_2pi(v):
+    """v % (2 pi) as Python and numpy.mod give it (fmod, then + 2 pi below zero, +0.0 for a zero
+    remainder), without the libm fmod call for |v| < 4 pi: there fmod(v, 2 pi) is v or v -+ 2 pi,
+    exact (Sterbenz), so the result is the same number."""
+    if v >= 0.0:
+        if v < TWO_PI:
+            return v + 0.0  # -0.0 -> +0.0
+        if v < 2.0 * TWO_PI:
+            return v - TWO_PI + 0.0
+    elif v >= -2.0 * TWO_PI:
+        r = v if v >= -TWO_PI else v + TWO_PI
+        return r + TWO_PI if r < 0.0 else 0.0
+    return v % TWO_PI
+
+
+@exact_inline
+def _lerp(a, b, w, exact):
+    """alignment.interp_with_gaps' value between samples a and b at weight w (the sample itself
+    at an exact hit, whatever its neighbour)."""
+    return a if exact else a + w * (b - a)
+
+
+@exact_inline
+def _unwrap_step(dd):
+    """The correction numpy.unwrap (period 2 pi, discont pi) adds for a step dd between two
+    finite angles."""
+    if abs(dd) < math.pi:
+        return 0.0
+    ddmod = _mod_2pi(dd + math.pi) - math.pi
+    if ddmod == -math.pi and dd > 0:
+        ddmod = math.pi
+    return ddmod - dd
 
 
 @exact_jit
@@ -1163,9 +1245,7 @@ def _align_rows(t, H, n, rows, unwrap, max_gap, A, a0):
         return 0
     ts = H[0]
     right = np.searchsorted(ts[:n], t, side="right")
-    left = right - 1
-    lc = left if left > 0 else 0
-    rc = right if right < n - 1 else n - 1
+    lc, rc, exact, valid, w = _bracket(t, ts, n, right, max_gap)
     # the window alignment.align_stream_one sees: [lc, rc] (one sample at an exact hit or an end)
     lo = lc
     hi = np.searchsorted(ts[:n], t, side="left") + 1
@@ -1174,15 +1254,6 @@ def _align_rows(t, H, n, rows, unwrap, max_gap, A, a0):
     for i in range(lo, hi):
         if not np.isfinite(ts[i]) or (i > lo and ts[i] <= ts[i - 1]):
             return -1
-    exact = left >= 0 and ts[lc] == t
-    inside = left >= 0 and right < n and (ts[rc] - ts[lc]) <= max_gap
-    valid = exact or inside
-    if exact:
-        w = 0.0
-    elif valid:
-        w = (t - ts[lc]) / (ts[rc] - ts[lc])
-    else:
-        w = np.nan
     for i in range(rows):
         col = H[i + 1]
         a = col[lc]
@@ -1192,15 +1263,10 @@ def _align_rows(t, H, n, rows, unwrap, max_gap, A, a0):
                 if not np.isfinite(col[j]):
                     return -1
             if hi - lo == 2:  # numpy.unwrap of the two-sample window
-                dd = b - a
-                ddmod = (dd + math.pi) % TWO_PI - math.pi
-                if ddmod == -math.pi and dd > 0:
-                    ddmod = math.pi
-                corr = 0.0 if abs(dd) < math.pi else ddmod - dd
-                b = b + corr
-            A[a0 + i, 0] = (a if exact else a + w * (b - a)) % TWO_PI
+                b = b + _unwrap_step(b - a)
+            A[a0 + i, 0] = _mod_2pi(_lerp(a, b, w, exact))
         else:
-            A[a0 + i, 0] = a if exact else a + w * (b - a)
+            A[a0 + i, 0] = _lerp(a, b, w, exact)
     return 1 if valid else 0
 
 
@@ -1237,6 +1303,182 @@ def _scan_align(t, probe, att, n_att, vel, n_vel, tem, n_tem, hum, n_hum, fix, n
         A[6, 0] = 0.5
         flags |= b_hum
     return SCAN_OK, flags
+
+
+# --- a batch of target times: alignment.align_stream's rules in one pass -----------------------
+# estimator.align of a recording: numpy's searchsorted, clip, where and fancy indexing per stream
+# cost ~1.4 us a sample; this walks the sorted stamps once per stream. The same operations as
+# alignment.interp_with_gaps (numpy.unwrap of the whole angle column, the gap rule of _bracket),
+# so the same numbers: tests/physics/test_alignment.py holds the two equal bit for bit.
+
+
+@exact_jit
+def clean_stamps(ts: np.ndarray) -> bool:
+    """True when the stamps ts (s) are finite and strictly increasing (alignment.clean_source
+    would keep them all, in their order)."""
+    for i in range(ts.shape[0]):
+        if not np.isfinite(ts[i]) or (i > 0 and not ts[i] > ts[i - 1]):
+            return False
+    return True
+
+
+@exact_jit
+def _unwrap_finite(x, out):
+    """numpy.unwrap (period 2 pi) of the finite values of x into out (may be x), the others
+    copied as they are: alignment.align_stream's ``c[good] = np.unwrap(c[good])``, with the
+    correction summed in the order of numpy's cumsum."""
+    prev = 0.0
+    acc = 0.0
+    seen = 0  # finite values so far
+    for i in range(x.shape[0]):
+        p = x[i]
+        if not np.isfinite(p):
+            out[i] = p
+            continue
+        if seen == 0:
+            out[i] = p
+        else:
+            corr = _unwrap_step(p - prev)
+            acc = corr if seen == 1 else acc + corr
+            out[i] = p + acc
+        prev = p
+        seen += 1
+
+
+@exact_jit
+def _walk_rows(t, H, n, rows, unwrap, H2, rows2, max_gap, A, a0, a2, ok):
+    """alignment.align_stream of rows 1..rows of H (row 0 sorted unique finite stamps, n of them)
+    at the target times t into A[a0:a0+rows]; unwrap[i]: row i+1 is an angle, unwrapped over the
+    whole column IN PLACE (H is the caller's scratch copy; a separate one would cost its page
+    faults), the result re-wrapped to [0, 2 pi). ok[j]: target j valid. One merge walk when t is
+    sorted; a target earlier than the one before it is found by bisection. Rows 1..rows2 of H2,
+    a stream with the same stamps and gap (no angles), go with the same walk into A[a2:a2+rows2]
+    (rows2 = 0: none)."""
+    m = t.shape[0]
+    if n == 0:
+        for i in range(rows):
+            for j in range(m):
+                A[a0 + i, j] = np.nan
+        for i in range(rows2):
+            for j in range(m):
+                A[a2 + i, j] = np.nan
+        for j in range(m):
+            ok[j] = False
+        return
+    ts = H[0, :n]
+    for i in range(rows):
+        if unwrap[i]:
+            _unwrap_finite(H[i + 1, :n], H[i + 1, :n])
+    U = H[1:]
+    right = 0
+    for j in range(m):
+        tj = t[j]
+        if tj != tj:
+            right = n  # searchsorted puts NaN after every stamp
+        else:
+            if right > 0 and not ts[right - 1] <= tj:  # went back (or after a NaN): bisect
+                right = np.searchsorted(ts, tj, side="right")
+            while right < n and ts[right] <= tj:
+                right += 1
+        lc, rc, exact, valid, w = _bracket(tj, ts, n, right, max_gap)
+        ok[j] = valid
+        for i in range(rows):
+            v = _lerp(U[i, lc], U[i, rc], w, exact)
+            A[a0 + i, j] = _mod_2pi(v) if unwrap[i] else v
+        for i in range(rows2):
+            A[a2 + i, j] = _lerp(H2[i + 1, lc], H2[i + 1, rc], w, exact)
+
+
+@exact_jit
+def _same_stamps(H, n, H2, n2):
+    """True when two histories have the same stamps (their walks are then the same)."""
+    if n != n2:
+        return False
+    for i in range(n):
+        if H[0, i] != H2[0, i]:
+            return False
+    return True
+
+
+@exact_jit
+def align_batch(
+    t: np.ndarray,
+    att: np.ndarray,
+    n_att: int,
+    vel: np.ndarray,
+    n_vel: int,
+    tem: np.ndarray,
+    n_tem: int,
+    hum: np.ndarray,
+    n_hum: int,
+    fix: np.ndarray,
+    n_fix: int,
+    G: np.ndarray,
+    A: np.ndarray,
+    flags: np.ndarray,
+) -> None:
+    """estimator.align's streams at the target times t (s) into A (BATCH_ROWS rows, len(t)
+    columns), and its alignment bits OR-ed into flags (uint32). Each stream: 2-D rows (t, then
+    its ALIGNED_STREAMS columns), the stamps sorted, unique and finite, n samples, the angle
+    rows unwrapped in place (pass copies); G: see _scan_align."""
+    m = t.shape[0]
+    ins_gap, slow_gap, off = G[0], G[1], G[2]
+    b_ins, b_tem, b_hum = np.uint32(G[3]), np.uint32(G[4]), np.uint32(G[5])
+    ok_a = np.empty(m, dtype=np.bool_)
+    ok_v = np.empty(m, dtype=np.bool_)
+    ok_t = np.empty(m, dtype=np.bool_)
+    ok_h = np.empty(m, dtype=np.bool_)
+    ok_f = np.empty(m, dtype=np.bool_)
+    no = np.zeros(3, dtype=np.bool_)
+    ang = np.zeros(6, dtype=np.bool_)  # attitude rows roll, pitch, heading, p, q, r
+    ang[0] = True
+    ang[2] = True
+    # attitude and velocity (temperature and humidity) stamped alike, as an INS (a met probe)
+    # sends them: one walk for both
+    if _same_stamps(att, n_att, vel, n_vel):
+        _walk_rows(t, att, n_att, 6, ang, vel, 3, ins_gap, A, 0, 6, ok_a)
+        ok_v[:] = ok_a
+    else:
+        _walk_rows(t, att, n_att, 6, ang, att, 0, ins_gap, A, 0, 0, ok_a)
+        _walk_rows(t, vel, n_vel, 3, no, vel, 0, ins_gap, A, 6, 0, ok_v)
+    if _same_stamps(tem, n_tem, hum, n_hum):
+        _walk_rows(t, tem, n_tem, 1, no, hum, 1, slow_gap, A, 9, 10, ok_t)
+        ok_h[:] = ok_t
+    else:
+        _walk_rows(t, tem, n_tem, 1, no, tem, 0, slow_gap, A, 9, 0, ok_t)
+        _walk_rows(t, hum, n_hum, 1, no, hum, 0, slow_gap, A, 10, 0, ok_h)
+    _walk_rows(t, fix, n_fix, 3, no, fix, 0, slow_gap, A, 11, 0, ok_f)
+    for j in range(m):
+        A[0, j] = _mod_2pi(A[0, j] + math.pi) - math.pi
+        A[2, j] = _mod_2pi(A[2, j] - off)
+        f = flags[j]
+        if not (ok_a[j] and ok_v[j]):
+            f |= b_ins
+        if not ok_t[j]:
+            f |= b_tem
+        if not ok_h[j] or not np.isfinite(A[10, j]):
+            A[10, j] = 0.5
+            f |= b_hum
+        flags[j] = f
+
+
+# the rows of align_batch's A: estimator.align's keys after the probe's, in its order
+BATCH_KEYS = (
+    "roll",
+    "pitch",
+    "heading",
+    "p",
+    "q",
+    "r",
+    "v_n",
+    "v_e",
+    "v_d",
+    "T_total",
+    "rh",
+    "alt",
+    "lat",
+    "lon",
+)
 
 
 @exact_jit
