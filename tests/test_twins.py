@@ -588,7 +588,7 @@ TWINS: list[Twin] = [
 # no command ran; diagnosis.segments._running_mean, now calibration.common.running_mean on an odd
 # window (tests/diagnosis/test_components.py holds its window rule). Elsewhere in this module: kernel._exp/_log/_pow/_sincos/_tan vs numpy, und._jack_sums vs refits,
 # diagnosis Blocks.mean vs np.bincount, Diagnosis._jacobian vs serial numpy differences,
-# locate.welch_linear vs scipy.signal.welch, locate.running_median vs scipy.ndimage.
+# spectra.welch_linear vs scipy.signal.welch, locate.running_median vs scipy.ndimage.
 
 
 @pytest.mark.parametrize("case", list(CASES))
@@ -1047,16 +1047,24 @@ def test_signatures_equal_the_serial_numpy_finite_differences():
 def test_welch_with_segments_detrended_at_once_equals_scipy():
     from scipy import signal
 
-    from wind_node.analysis.diagnosis.locate import welch_linear
+    from wind_node.analysis.spectra import welch_linear
 
     rng = np.random.default_rng(5)
-    for n, nper in ((30001, 512), (4096 + 77, 256), (2048, 2048)):
+    for n, nper in ((30001, 512), (4096 + 77, 256), (2048, 2048), (3001, 2048), (3000, 1024)):
         i = np.arange(n)
         x = rng.normal(0.0, 1.0, n) + 3.0 * np.sin(0.3 * i) + 1e-3 * i + 50.0
         f0, P0 = signal.welch(x, fs=100.0, nperseg=nper, detrend="linear")
         f1, P1 = welch_linear(x, 100.0, nper)
         assert np.array_equal(f0, f1)
         assert np.allclose(P1, P0, rtol=1e-10, atol=0.0)
+        # rows (the calibration's u, v, w of a leg): each row as scipy's along the last axis
+        X = np.vstack([x, rng.normal(0.0, 2.0, n), -x + rng.normal(0.0, 0.1, n)])
+        f0, P0 = signal.welch(X, fs=20.0, nperseg=nper, detrend="linear")
+        f1, P1 = welch_linear(X, 20.0, nper)
+        assert np.array_equal(f0, f1) and P1.shape == P0.shape == (3, nper // 2 + 1)
+        assert np.allclose(P1, P0, rtol=1e-10, atol=0.0)
+    with pytest.raises(ValueError):
+        welch_linear(np.zeros(100), 1.0, 128)
 
 
 def test_running_median_equals_scipy_median_filter():

@@ -22,10 +22,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
-from scipy import signal
 
 from wind_node.analysis.calibration.common import cov2, index_range, running_mean, runs
 from wind_node.analysis.calibration.flight import Flight, valid
+from wind_node.analysis.spectra import welch_linear
 
 if TYPE_CHECKING:
     from wind_node.physics.installation import Installation
@@ -366,10 +366,8 @@ def spectra(
     for i0, i1 in pieces:
         hm = float(np.angle(np.mean(np.exp(1j * np.asarray(flight.aligned["heading"])[i0:i1]))))
         uf, vf = _flight_frame(np.asarray(air["u"])[i0:i1], np.asarray(air["v"])[i0:i1], hm)
-        # the three components in one call (rows): half the time of three
-        f, P = signal.welch(
-            np.vstack([uf, vf, np.asarray(air["w"])[i0:i1]]), fs=fs, nperseg=nper, detrend="linear"
-        )
+        # the three components as rows of one call
+        f, P = welch_linear(np.vstack([uf, vf, np.asarray(air["w"])[i0:i1]]), fs, nper)
         for k, name in enumerate(("u_f", "v_f", "w")):
             acc[name] = acc.get(name, 0.0) + P[k]
         n_seg += (i1 - i0 - nper) // (nper // 2) + 1

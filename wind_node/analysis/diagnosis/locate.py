@@ -24,6 +24,7 @@ import numpy as np
 
 from wind_node.analysis.diagnosis.segments import WORDS
 from wind_node.analysis.diagnosis.stats import whiten_runs
+from wind_node.analysis.spectra import welch_linear
 
 if TYPE_CHECKING:
     from wind_node.analysis.diagnosis.segments import Segment
@@ -337,25 +338,6 @@ def running_median(x: np.ndarray, w: int) -> np.ndarray:
     mode="nearest")``; importing scipy.ndimage costs ~1 s, more than the whole spectrum)."""
     xp = np.pad(np.asarray(x, dtype=float), w, mode="edge")
     return np.median(np.lib.stride_tricks.sliding_window_view(xp, 2 * w + 1), axis=1)
-
-
-def welch_linear(x: np.ndarray, fs: float, nperseg: int) -> tuple[np.ndarray, np.ndarray]:
-    """(f, P): ``scipy.signal.welch(x, fs, nperseg=nperseg, detrend="linear")`` (Hann window,
-    half overlap, one-sided density), with every segment detrended at once: scipy detrends each
-    segment in a Python loop (~1 s for 30 minutes at 100 Hz, against ~0.03 s here)."""
-    x = np.ascontiguousarray(x, dtype=float)
-    step = nperseg - nperseg // 2
-    nseg = (x.size - nperseg) // step + 1
-    seg = np.lib.stride_tricks.as_strided(
-        x, (nseg, nperseg), (x.strides[0] * step, x.strides[0]), writeable=False
-    )
-    tc = np.arange(nperseg) - 0.5 * (nperseg - 1)  # the least-squares line through each segment
-    seg = seg - seg.mean(axis=1, keepdims=True) - np.outer(seg @ tc / (tc @ tc), tc)
-    win = 0.5 + 0.5 * np.cos(np.linspace(-np.pi, np.pi, nperseg + 1))[:-1]  # periodic Hann, as scipy
-    F = np.fft.rfft(seg * win, axis=1)
-    P = (F.real**2 + F.imag**2).mean(axis=0) / (fs * (win @ win))
-    P[1 : -1 if nperseg % 2 == 0 else None] *= 2.0  # one-sided: all but DC (and Nyquist)
-    return np.fft.rfftfreq(nperseg, 1.0 / fs), P
 
 
 def spectral_lines(
