@@ -137,7 +137,7 @@ def main(args: argparse.Namespace) -> int:
 
     def meanwhile() -> None:
         # while forked children read a long recording: the imports the calibration needs
-        # (scipy.signal and .stats, matplotlib: 2-4 s on a busy host) and the estimator's kernel
+        # (scipy.optimize and .linalg, matplotlib: 1.5-3 s on a busy host) and the estimator's kernel
         with sw("imports"):
             from wind_node.analysis.calibration import pipeline  # noqa: F401
 
