@@ -12,7 +12,7 @@ from tests/physics/test_kernel.py, tests/calibration/test_calibration_fast_paths
 tests/diagnosis/test_diagnosis_fast_paths.py, asserts and tolerances unchanged).
 
 Elsewhere, deeper checks of registered pairs: tests/physics/test_alignment.py (align_stream_one and
-estimate_scan on 3000 random live windows), tests/msgs_adapters/test_one_sample.py (payloads with
+estimate_scan on 3000 random live windows, align_batch on 400 random batches), tests/msgs_adapters/test_one_sample.py (payloads with
 the INS driver's marks), tests/calibration/test_uncertainty.py (covariance_one over a flight),
 tests/calibration/test_calibration_fast_paths.py (the methods forked into a child).
 """
@@ -498,6 +498,29 @@ def _estimate(backend):
     return run
 
 
+def _align(backend):
+    def run(streams):
+        with np.errstate(all="ignore"):
+            return est.align(streams, INST, backend=backend)
+
+    return run
+
+
+def _aligned_bit_equal(ref, got):
+    """The same keys, dtypes and shapes; floats bit for bit (signs of zero too), NaN where NaN
+    (a NaN's sign bit is not a value: numpy's and the compiled code's differ)."""
+    assert list(got) == list(ref)
+    for k in ref:
+        r, g = np.asarray(ref[k]), np.asarray(got[k])
+        assert g.dtype == r.dtype and g.shape == r.shape, k
+        if r.dtype.kind != "f":
+            assert np.array_equal(g, r), k
+            continue
+        nan = np.isnan(r)
+        assert np.array_equal(np.isnan(g), nan), k
+        assert np.array_equal(g.view(np.int64)[~nan], r.view(np.int64)[~nan]), k
+
+
 TWINS: list[Twin] = [
     Twin(
         "estimator: kernel.run vs the numpy functions",
@@ -506,6 +529,15 @@ TWINS: list[Twin] = [
         _estimator_inputs,
         lambda r, g: assert_same(r, g),
         "estimate_aligned (auto: >= 1e6 samples or kernel warm): process, live node, diagnose",
+        True,
+    ),
+    Twin(
+        "batch alignment: kernel.align_batch vs align_stream",
+        _align("numpy"),
+        _align("numba"),
+        lambda streams: [(streams,)],
+        _aligned_bit_equal,
+        "estimator.align where the kernel is warm: calibrate, diagnose",
         True,
     ),
     Twin(

@@ -66,6 +66,15 @@ def test_calibrate_writes_config_and_report(recording, monkeypatch):
     assert (rep / "report.json").exists()
 
 
+def _same_streams(here, got):
+    """The same streams, columns, shapes and values (NaN where NaN)."""
+    for k in here:
+        assert sorted(got[k]) == sorted(here[k])
+        for c in here[k]:
+            a, b = np.asarray(here[k][c]), np.asarray(got[k][c])
+            assert a.shape == b.shape and np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), (k, c)
+
+
 def test_bag_read_in_a_child_equals_read_here(recording):
     from msgs_adapters.convert import columns_to_streams
     from wind_node.analysis.calibration.common import can_fork, start_in_child
@@ -82,11 +91,7 @@ def test_bag_read_in_a_child_equals_read_here(recording):
         )
         got = child()
     assert got is not None and sorted(got) == sorted(here) and here
-    for k in here:
-        assert sorted(got[k]) == sorted(here[k])
-        for c in here[k]:
-            a, b = np.asarray(here[k][c]), np.asarray(got[k][c])
-            assert a.shape == b.shape and np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), (k, c)
+    _same_streams(here, got)
 
 
 def test_a_long_recording_read_by_two_children_while_the_parent_works(recording, monkeypatch):
@@ -106,11 +111,7 @@ def test_a_long_recording_read_by_two_children_while_the_parent_works(recording,
     )
     assert calls == [os.getpid()]
     assert sorted(got) == sorted(here) and {"probe", "attitude", "velocity"} <= set(here)
-    for k in here:
-        assert sorted(got[k]) == sorted(here[k])
-        for c in here[k]:
-            a, b = np.asarray(here[k][c]), np.asarray(got[k][c])
-            assert a.shape == b.shape and np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), (k, c)
+    _same_streams(here, got)
 
 
 def test_bad_input_one_line(recording, tmp_path):
