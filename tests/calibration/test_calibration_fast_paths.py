@@ -27,6 +27,18 @@ def test_cluster_dof_analytic_cases():
     assert abs(dlr.t_widen(2.0) - 4.303 / 1.960) < 1e-3
 
 
+def test_t_widen_is_scipy_stats_ratio_of_quantiles():
+    """t_widen (scipy.special's stdtrit and ndtri, not scipy.stats: its import costs seconds)
+    against scipy.stats' t.ppf / norm.ppf, fractional degrees of freedom and the levels used."""
+    from scipy import stats
+
+    for level in (0.68, 0.9, 0.95):
+        q = 0.5 + level / 2
+        for dof in (0.5, 1.0, 1.37, 2.0, 3.5, 9.0, 40.0, 1e4):
+            want = float(stats.t.ppf(q, max(dof, 1.0))) / float(stats.norm.ppf(q))
+            assert dlr.t_widen(dof, level) == want, (level, dof)
+
+
 def test_methods_in_a_child_equal_one_after_the_other(cal_outcome):
     # the pipeline ran UND and Aventech in a forked child beside DLR (the flight is long enough):
     # the same steps here, in this process, give the same installation

@@ -453,10 +453,12 @@ def _choose_degree(cv: dict[int, tuple[float, float]]) -> int:
 def t_widen(dof: float, level: float = 0.95) -> float:
     """Factor t_level(dof) / z_level: a sigma estimated from `dof` degrees of freedom (may be
     fractional), widened so that +-2 sigma keeps its coverage with few independent pieces."""
-    from scipy import stats
+    # scipy.stats' t.ppf and norm.ppf are these two (the same numbers); importing scipy.stats
+    # costs ~1-2.5 s of CPU, scipy.special comes with scipy.optimize
+    from scipy import special
 
     dof = max(float(dof), 1.0)
-    return float(stats.t.ppf(0.5 + level / 2, dof)) / float(stats.norm.ppf(0.5 + level / 2))
+    return float(special.stdtrit(dof, 0.5 + level / 2)) / float(special.ndtri(0.5 + level / 2))
 
 
 def cluster_dof(Ai: np.ndarray, W: np.ndarray, groups: npt.ArrayLike) -> np.ndarray:
