@@ -549,7 +549,7 @@ def main(argv=None) -> int:
         print(
             f'  probe stamp -> /wind published (DDS source timestamp of every sample): median '
             f'{r["pub_latency_median_ms"]:.2f} ms, p99 {r["pub_latency_p99_ms"]:.2f} ms, '
-            f'max {r["pub_latency_max_ms"]:.2f} ms (aim: p99 < 5 ms)'
+            f'max {r["pub_latency_max_ms"]:.2f} ms (aim: p99 <= 2 ms, issue 16)'
         )
         print(
             f'  (the wind node\'s own /diagnostics, median of its 1-s figures: median '
@@ -563,7 +563,7 @@ def main(argv=None) -> int:
         extra = (" + display" if a.display else "") + (" + recorder" if a.record else "")
         print(
             f'  CPU of the graph process (drivers + wind node{extra}): '
-            f'{100 * r["cpu_share_of_one_core"]:.1f} % of one core (aim: < 15 %)'
+            f'{100 * r["cpu_share_of_one_core"]:.1f} % of one core (aim: <= 10 %, issue 16)'
         )
         busy = [f'{name} {100 * c:.1f} %' for name, c in r['threads'] if c >= 0.005]
         print(f'  by thread: {", ".join(busy)}')
