@@ -240,3 +240,30 @@ def test_default_flight_is_flown_without_scipy():
     n, mods = out.stdout.split(maxsplit=1)
     assert int(n) > 10000  # the ~3-min flight at 100 Hz
     assert mods.strip() == '[]'
+
+
+def test_a_fresh_install_does_not_import_numba_before_its_compile(tmp_path):
+    """With numba's cache empty (a fresh install) the wind node's computation serves numpy and
+    leaves numba unimported (its ~0.5 s of CPU would serve nothing in that run); with the cache
+    there it loads the kernel. Each in a fresh interpreter (this one has the kernel loaded)."""
+    code = (
+        'import sys; from wind_node.live.computation import Computation; '
+        'from wind_node.physics import kernel_cache; '
+        'from wind_node.physics.installation import Installation; '
+        'c = Computation(Installation(), None, 0.1, 0.0); '
+        'print(c.compile_later, "numba" in sys.modules, kernel_cache.serving())'
+    )
+
+    def run(**env):
+        out = subprocess.run(
+            [sys.executable, '-c', code],
+            capture_output=True,
+            text=True,
+            check=True,
+            env=dict(os.environ, PYTHONPATH=str(ROOT), **env),
+        )
+        return out.stdout.split(maxsplit=2)
+
+    assert run(NUMBA_CACHE_DIR=str(tmp_path)) == ['True', 'False', 'numpy\n']
+    env = {} if 'NUMBA_CACHE_DIR' not in os.environ else {'NUMBA_CACHE_DIR': os.environ['NUMBA_CACHE_DIR']}
+    assert run(**env) == ['False', 'True', 'numba kernel\n']

@@ -46,7 +46,7 @@ from msgs_adapters import cdr
 from msgs_adapters.ros import raw_stamp_ns, small_codec
 from msgs_adapters.topics import topic_spec
 from wind_node.live.scheduler import PROBE_LIST, PROBE_NAMES, STREAM_OF, Scan, Scheduler
-from wind_node.physics import estimator, kernel
+from wind_node.physics import estimator, kernel_cache
 from wind_node.physics.pipeline import COVARIANCE_KEYS, add_covariance
 
 if TYPE_CHECKING:
@@ -237,7 +237,7 @@ class Covariance:
 
     def _new(self, aligned: dict, air: dict) -> None:
         """Fill the batch's covariance columns; its last valid sample becomes the latest one."""
-        if type(aligned['t']) is list and not kernel.covariance_warm():
+        if type(aligned['t']) is list and not _covariance_compiled():
             # estimate_scan's one-element lists, for the numpy propagation
             aligned, arrays = as_arrays(aligned), as_arrays(air)
             add_covariance(aligned, arrays, self.inst, self.sigmas)
@@ -262,6 +262,12 @@ class Covariance:
 # kernel does not use: scipy.linalg (its BLAS check, ~0.3-0.5 s of CPU) and cffi (typing of cffi
 # functions, ~0.06-0.1 s)
 _NUMBA_UNUSED = {'scipy.linalg': 'numba.np.arraymath', 'cffi': 'numba.core.typing.cffi_utils'}
+
+
+def _covariance_compiled() -> bool:
+    """Whether the compiled one-sample covariance is loaded (never imports the kernel: numba)."""
+    module = kernel_cache.loaded()
+    return module is not None and module.covariance_warm()
 
 
 @contextmanager
@@ -329,7 +335,12 @@ class Computation:
         # not slow the way there. (Loading the cache beside the running graph was tried again:
         # numba's registries hold the GIL for 80-160 ms at a time, and the first second's scans
         # were late or lost INS samples.)
-        self.compile_later = kernel.available() and not kernel.is_warm() and not kernel._cached()
+        # (a fresh install, no cache to load: numba is not even imported in this run)
+        self.compile_later = kernel_cache.surely_uncompiled()
+        if not self.compile_later:
+            from wind_node.physics import kernel
+
+            self.compile_later = kernel.available() and not kernel.is_warm() and not kernel._cached()
         if not self.compile_later:
             with _numba_lean():
                 kernel.warm_up_in_background()
@@ -338,7 +349,7 @@ class Computation:
     def start_compile(self) -> None:
         """Have a child process compile the kernel now (a fresh install; see ``__init__``)."""
         self.compile_later = False
-        kernel.warm_up_in_background()
+        kernel_cache.start_compile()
 
     def housekeeping(self, now: float) -> None:
         """The periodic check (``now``: monotonic s): a fresh install's compile starts

@@ -524,11 +524,11 @@ def process_age_s(at: float) -> float | None:
 
 def first_output_line(at: float) -> str:
     """The progress line of the first outputs, published at ``at`` (``time.monotonic()``)."""
-    from wind_node.physics import kernel
+    from wind_node.physics import kernel_cache
 
     age = process_age_s(at)
     when = f'{age:.2f} s after the process start' if age is not None else 'out'
-    return f'run: first /wind {when} (estimator: {kernel.serving()})'
+    return f'run: first /wind {when} (estimator: {kernel_cache.serving()})'
 
 
 def wait_for(pred: Callable[[], bool], timeout: float) -> bool:

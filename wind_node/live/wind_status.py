@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from wind_node.live.scheduler import WAITED
-from wind_node.physics import kernel
+from wind_node.physics import kernel_cache
 
 if TYPE_CHECKING:
     from wind_node.live.computation import Computation
@@ -57,7 +57,7 @@ class WindStatus:
         values['probe_messages'] = sched.probe_count
         values['probe_bad_payloads'] = sched.probe_bad
         values['probe_delivery'] = 'DDS' if dds_probe else 'in-process'
-        values['estimator_path'] = kernel.serving()  # numpy while the kernel compiles or loads
+        values['estimator_path'] = kernel_cache.serving()  # numpy while the kernel compiles or loads
         values.update(comp.times.per_scan())  # CPU of this node's computing, per (timed) scan
         for name, c in comp.flag_counts.items():
             values[f'flag {name}'] = c

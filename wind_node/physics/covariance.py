@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from wind_node.physics import airdata, estimator, flow_angles
+from wind_node.physics import airdata, estimator, flow_angles, kernel_cache
 from wind_node.physics.constants import DEG
 from wind_node.physics.estimator import kernel  # imported on first use (numba)
 from wind_node.physics.frames import body_to_ned_matrix, rotate
@@ -443,7 +443,8 @@ def covariance_elements(
     NaN where the sample is invalid. Same propagation as :func:`analytic_covariance`, cheaper: this
     is what the live node and `windcomp process` run for every published wind.
     """
-    if len(aligned["t"]) == 1 and kernel.covariance_warm():
+    module = kernel_cache.loaded()  # not imported: not warm (and numba stays unloaded)
+    if len(aligned["t"]) == 1 and module is not None and module.covariance_warm():
         one = _covariance_one(aligned, air, inst, sigmas, sources)
         if one is not None:
             return one

@@ -19,7 +19,6 @@ and non-zero ``flags`` (bits below).
 from __future__ import annotations
 
 import math
-import sys
 import warnings
 from collections.abc import Mapping
 from typing import TYPE_CHECKING
@@ -27,7 +26,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike
 
-from wind_node.physics import flow_angles
+from wind_node.physics import flow_angles, kernel_cache
 from wind_node.physics.alignment import align_stream, align_stream_one, clean_source
 from wind_node.physics.constants import DEG
 from wind_node.physics.static_error import solve_air_data
@@ -48,7 +47,6 @@ class _LazyKernel:
 
 
 kernel = _LazyKernel()
-_KERNEL_MODULE = __name__.rsplit(".", 1)[0] + ".kernel"
 
 # Flag bits of the ``flags`` output (0 = valid). NaN_BITS make the sample NaN.
 NO_INS = 1 << 0  # no attitude or velocity within ins_max_gap_s
@@ -321,7 +319,8 @@ def estimate_scan(
     ``lists``: the float columns as one-element lists instead (``t_ns`` and ``flags`` stay
     arrays): 36 numpy row views cost more than the compiled scan itself.
     """
-    if not kernel.scan_warm():
+    module = kernel_cache.loaded()  # not imported: not warm (and numba stays unloaded)
+    if module is None or not module.scan_warm():
         return None
     F, I = _packed(inst)  # noqa: E741
     G = _scan_params(inst)
@@ -379,7 +378,7 @@ def _scan_params(inst):
 
 
 def _kernel_warm():
-    module = sys.modules.get(_KERNEL_MODULE)  # not imported: not warm (and numba stays unloaded)
+    module = kernel_cache.loaded()  # not imported: not warm (and numba stays unloaded)
     return module is not None and module.is_warm()
 
 

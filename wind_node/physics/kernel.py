@@ -61,7 +61,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from wind_node.physics import constants
+from wind_node.physics import constants, kernel_cache
 from wind_node.physics.constants import DEG
 from wind_node.physics.covariance import JACOBIAN_SOURCES, UA_SOURCES
 from wind_node.physics.estimator import ALIGNED_KEYS, OUTPUT_KEYS
@@ -1079,9 +1079,6 @@ def warm_up() -> float | None:
     return time.perf_counter() - t0
 
 
-_background: list = []  # the cache-building child of warm_up_in_background, once a process
-
-
 def warm_up_in_background() -> Popen | None:
     """For a live node at start-up: load the compiled functions now when numba's cache holds them
     (~0.5 s), else have a child process build the cache and return at once. A compile takes ~30 s
@@ -1089,10 +1086,7 @@ def warm_up_in_background() -> Popen | None:
     run (the next start loads the cache): loading it later, beside a running graph, would hold
     the GIL for long C++ calls and delay scans, and a compile in a thread of this process would
     slow the graph about as much as waiting for it. Returns the child process (or None)."""
-    import subprocess
-    import sys
-
-    if not available() or is_warm() or _background:
+    if not available() or is_warm() or kernel_cache.compile_status() is not None:
         return None
     if _cached():
         try:
@@ -1100,22 +1094,7 @@ def warm_up_in_background() -> Popen | None:
         except Exception as exc:  # noqa: BLE001 - a load failure: numpy serves
             disable(f"{type(exc).__name__}: {exc}".splitlines()[0])
         return None
-    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p))
-    # niced: its ~30 s of a core yield to the graph's threads (the scans' latency)
-    code = "import os; os.nice(10); from wind_node.physics import kernel; kernel.warm_up()"
-    try:
-        child = subprocess.Popen(
-            [sys.executable, "-c", code],
-            env=env,
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-    except OSError:
-        return None
-    _background.append(child)
-    return child
+    return kernel_cache.start_compile()
 
 
 def _cached():
@@ -1136,13 +1115,7 @@ def serving() -> str:
         return f"numpy (kernel unavailable: {why})"
     if _state.get("scan_warm"):
         return "numba kernel"
-    if _background:
-        if _background[0].poll() is None:
-            return "numpy (kernel compiling in a child process)"
-        if _background[0].returncode == 0:
-            return "numpy (kernel compiled: used from the next start)"
-        return f"numpy (kernel compile failed, status {_background[0].returncode})"
-    return "numpy"
+    return kernel_cache.compile_status() or "numpy"
 
 
 def covariance_warm() -> bool:
