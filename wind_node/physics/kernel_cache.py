@@ -10,13 +10,14 @@ import importlib.util
 import os
 import subprocess
 import sys
+from types import ModuleType
 
 KERNEL_MODULE = __name__.rsplit(".", 1)[0] + ".kernel"
 _SOURCE_DIR = os.path.dirname(os.path.abspath(__file__))
 _background: list = []  # the cache-building child, once a process
 
 
-def loaded():  # noqa: ANN201 - the kernel module, typed there
+def loaded() -> ModuleType | None:
     """The kernel module when this process has imported it, else None (never imports it)."""
     return sys.modules.get(KERNEL_MODULE)
 
