@@ -237,7 +237,7 @@ class Covariance:
 
     def _new(self, aligned: dict, air: dict) -> None:
         """Fill the batch's covariance columns; its last valid sample becomes the latest one."""
-        if type(aligned['t']) is list and not _covariance_compiled():
+        if type(aligned['t']) is list and not kernel_cache.warm("covariance_warm"):
             # estimate_scan's one-element lists, for the numpy propagation
             aligned, arrays = as_arrays(aligned), as_arrays(air)
             add_covariance(aligned, arrays, self.inst, self.sigmas)
@@ -262,12 +262,6 @@ class Covariance:
 # kernel does not use: scipy.linalg (its BLAS check, ~0.3-0.5 s of CPU) and cffi (typing of cffi
 # functions, ~0.06-0.1 s)
 _NUMBA_UNUSED = {'scipy.linalg': 'numba.np.arraymath', 'cffi': 'numba.core.typing.cffi_utils'}
-
-
-def _covariance_compiled() -> bool:
-    """Whether the compiled one-sample covariance is loaded (never imports the kernel: numba)."""
-    module = kernel_cache.loaded()
-    return module is not None and module.covariance_warm()
 
 
 @contextmanager

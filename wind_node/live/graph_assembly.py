@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING
 
 from wind_node.io.config import read_parameter_file, wind_node_parameters
 from wind_node.live.graph import Graph, install_stop_handlers
+from wind_node.physics import kernel_cache
 
 if TYPE_CHECKING:
     import rclpy
@@ -276,8 +277,8 @@ def run_simulated(plan: RunPlan) -> int:
         from wind_node.live.devices import FlightEncoder, SimulatedDevices
         from wind_node.live.wind import WindNode  # noqa: F401
 
-        # the nodes' modules imported above and here (numba, the parsers: ~0.9 s of CPU) while
-        # a fresh install's child process flies the flight, not after it
+        # the nodes' modules imported above and here (the drivers' parsers, the wind node's
+        # computation) while a fresh install's child process flies the flight, not after it
         for k in kinds:
             driver_class(k)
         res = flight.flight()
@@ -524,8 +525,6 @@ def process_age_s(at: float) -> float | None:
 
 def first_output_line(at: float) -> str:
     """The progress line of the first outputs, published at ``at`` (``time.monotonic()``)."""
-    from wind_node.physics import kernel_cache
-
     age = process_age_s(at)
     when = f'{age:.2f} s after the process start' if age is not None else 'out'
     return f'run: first /wind {when} (estimator: {kernel_cache.serving()})'

@@ -443,8 +443,7 @@ def covariance_elements(
     NaN where the sample is invalid. Same propagation as :func:`analytic_covariance`, cheaper: this
     is what the live node and `windcomp process` run for every published wind.
     """
-    module = kernel_cache.loaded()  # not imported: not warm (and numba stays unloaded)
-    if len(aligned["t"]) == 1 and module is not None and module.covariance_warm():
+    if len(aligned["t"]) == 1 and kernel_cache.warm("covariance_warm"):
         one = _covariance_one(aligned, air, inst, sigmas, sources)
         if one is not None:
             return one

@@ -159,7 +159,7 @@ def align(
     one = _align_streams_one(float(t[0]), streams, inst) if n == 1 else None
     if one is not None:
         return _aligned_one(out, one, inst)
-    if n > 1 and (backend == "numba" or (backend == "auto" and _kernel_warm())):
+    if n > 1 and (backend == "numba" or (backend == "auto" and kernel_cache.warm())):
         rows = _align_kernel(t, streams, inst, flags, strict=backend == "numba")
         if rows is not None:
             out.update(zip(kernel.BATCH_KEYS, rows))
@@ -291,7 +291,7 @@ def estimate_aligned(
         out["t_ns"] = a["t_ns"]
     flags_in = np.asarray(a.get("flags", np.zeros(n, dtype=np.uint32)), dtype=np.uint32)
     flags = None
-    if backend == "numba" or (backend == "auto" and (n >= AUTO_KERNEL_MIN_SAMPLES or _kernel_warm())):
+    if backend == "numba" or (backend == "auto" and (n >= AUTO_KERNEL_MIN_SAMPLES or kernel_cache.warm())):
         flags = _estimate_kernel(a, inst, block, out, flags_in, strict=backend == "numba")
     if flags is None:
         flags = np.array(flags_in, copy=True)
@@ -319,8 +319,7 @@ def estimate_scan(
     ``lists``: the float columns as one-element lists instead (``t_ns`` and ``flags`` stay
     arrays): 36 numpy row views cost more than the compiled scan itself.
     """
-    module = kernel_cache.loaded()  # not imported: not warm (and numba stays unloaded)
-    if module is None or not module.scan_warm():
+    if not kernel_cache.warm("scan_warm"):
         return None
     F, I = _packed(inst)  # noqa: E741
     G = _scan_params(inst)
@@ -375,11 +374,6 @@ def _scan_params(inst):
     )
     _SCAN_PARAMS[:] = [inst, G]
     return G
-
-
-def _kernel_warm():
-    module = kernel_cache.loaded()  # not imported: not warm (and numba stays unloaded)
-    return module is not None and module.is_warm()
 
 
 def _kernel_columns(a, n, strict):

@@ -64,7 +64,7 @@ import numpy as np
 from wind_node.physics import constants, kernel_cache
 from wind_node.physics.constants import DEG
 from wind_node.physics.covariance import JACOBIAN_SOURCES, UA_SOURCES
-from wind_node.physics.estimator import ALIGNED_KEYS, OUTPUT_KEYS
+from wind_node.physics.estimator import ALIGNED_KEYS, ALIGNED_STREAMS, OUTPUT_KEYS
 
 if TYPE_CHECKING:
     from subprocess import Popen
@@ -1144,8 +1144,9 @@ else:
     exact_jit = jit
     exact_inline = jit
 
-# row order of the histories ``scan`` takes (row 0 the stamp in s): estimator.ALIGNED_STREAMS
-SCAN_STREAMS = ("attitude", "velocity", "temperature", "humidity", "fix")
+# the histories ``scan`` and ``align_batch`` take, in estimator.ALIGNED_STREAMS' order (each's
+# rows: the stamp in s, then its columns)
+SCAN_STREAMS = tuple(name for name, _cols, _gap, _unwrap in ALIGNED_STREAMS)
 # status of ``scan``
 SCAN_OK = 0
 SCAN_UNCLEAN = 1  # a window with unsorted or non-finite stamps, or a non-finite angle: not taken
@@ -1436,22 +1437,7 @@ def align_batch(
 
 
 # the rows of align_batch's A: estimator.align's keys after the probe's, in its order
-BATCH_KEYS = (
-    "roll",
-    "pitch",
-    "heading",
-    "p",
-    "q",
-    "r",
-    "v_n",
-    "v_e",
-    "v_d",
-    "T_total",
-    "rh",
-    "alt",
-    "lat",
-    "lon",
-)
+BATCH_KEYS = tuple(c for _name, cols, _gap, _unwrap in ALIGNED_STREAMS for c in cols)
 
 
 @exact_jit

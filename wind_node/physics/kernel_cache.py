@@ -22,6 +22,14 @@ def loaded() -> ModuleType | None:
     return sys.modules.get(KERNEL_MODULE)
 
 
+def warm(part: str = "is_warm") -> bool:
+    """Whether the kernel module is imported and ``part`` of it loaded: ``"is_warm"`` (the batch
+    kernel), ``"scan_warm"`` (the live scan), ``"covariance_warm"`` (the one-sample covariance);
+    the kernel's own functions of those names. Never imports it (numba)."""
+    module = loaded()
+    return module is not None and getattr(module, part)()
+
+
 def surely_uncompiled() -> bool:
     """True only when numba's cache certainly holds no compiled kernel: numba is installed and
     its JIT on, and no ``kernel.*.nbi`` index is where numba keeps this source's cache (under
@@ -93,4 +101,12 @@ def serving() -> str:
     return compile_status() or "numpy"
 
 
-__all__ = ["loaded", "surely_uncompiled", "start_compile", "compile_status", "serving", "KERNEL_MODULE"]
+__all__ = [
+    "loaded",
+    "warm",
+    "surely_uncompiled",
+    "start_compile",
+    "compile_status",
+    "serving",
+    "KERNEL_MODULE",
+]

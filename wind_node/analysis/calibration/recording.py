@@ -50,8 +50,10 @@ def read_calibration_streams(
             # work to do meanwhile, the other groups by a second child
             parts = []
             if len(groups) > 2 and is_long(bag) and can_fork():
-                parts = [[groups.pop(1)]] + ([groups] if meanwhile is not None else [])
-                groups = [] if meanwhile is not None else groups
+                parts.append([groups.pop(1)])
+                if meanwhile is not None:
+                    parts.append(groups)
+                    groups = []
             children = [
                 (
                     part,
@@ -65,10 +67,11 @@ def read_calibration_streams(
                 streams.update(columns_to_streams(reader.read(g)))
             for part, child in children:
                 got = child() if child is not None else None
-                # the child failed (it says nothing): read it here, where an error is reported
-                for g in part if got is None else ():
-                    streams.update(columns_to_streams(reader.read(g)))
-                streams.update(got or {})
+                if got is None:  # the child failed (it says nothing): read here, where errors show
+                    got = {}
+                    for g in part:
+                        got.update(columns_to_streams(reader.read(g)))
+                streams.update(got)
             if use_topic and ref_topic in reader.topics:
                 ref = _reference_series(reader, ref_topic, bag, reference_dz, ref)
             elif topic_given and use_topic:
