@@ -10,11 +10,19 @@ SERIAL_DIRS = ("nodes", "display", "faults")
 SERIAL_FILES = ("bag/test_bag_topics.py", "bag/test_bag_order.py", "drivers/test_driver_rejections.py")
 
 
+# Files whose tests use the calibration flight (tests/calibration/conftest.py, ~16 s to fly and
+# calibrate) run on one worker, so that it is flown once, not once a worker.
+SHARED_FLIGHT = {"cal_sim", "cal_outcome", "cal_reference"}
+
+
 def pytest_collection_modifyitems(config, items):
+    rels = {item: item.path.relative_to(config.rootpath / "tests").as_posix() for item in items}
+    shared = {rels[item] for item in items if SHARED_FLIGHT & set(getattr(item, "fixturenames", ()))}
     for item in items:
-        rel = item.path.relative_to(config.rootpath / "tests").as_posix()
+        rel = rels[item]
         serial = rel.split("/")[0] in SERIAL_DIRS or rel in SERIAL_FILES
-        item.add_marker(pytest.mark.xdist_group("graph" if serial else rel))
+        group = "graph" if serial else "calibration-flight" if rel in shared else rel
+        item.add_marker(pytest.mark.xdist_group(group))
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -2,20 +2,25 @@
 # The test command: all set-up on a fresh machine (Python 3.11 + pip), then the whole suite.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# Debian's chromium for the cabin-display browser tests (headless), installed while pip installs
+# the project and numba first compiles its kernel; the tests say so if it is missing
+chromium_job=
+if ! command -v chromium >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
+    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) &
+    chromium_job=$!
+fi
 python3 -m pip install -q --disable-pip-version-check -e '.[test,cluster]'
-# numba's first compile of the kernel (~30 s, once a checkout) runs while chromium installs
+# numba's first compile of the kernel (~30 s, once a checkout) beside the habits' checks
 python3 -c 'from wind_node.physics import kernel; kernel.warm_up()' &
 warm=$!
-# Debian's chromium for the cabin-display browser test (headless); the test says so if it is missing
-if ! command -v chromium >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
-    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) \
-        || echo "run_tests: chromium could not be installed; the browser test will be skipped" >&2
-fi
-wait "$warm" || echo "run_tests: the kernel's compile failed; the tests will try again" >&2
 # the habits: lint, format, and the layers' one direction of imports (pyproject.toml)
 ruff check .
 ruff format --check .
 lint-imports
+wait "$warm" || echo "run_tests: the kernel's compile failed; the tests will try again" >&2
+if [ -n "$chromium_job" ]; then
+    wait "$chromium_job" || echo "run_tests: chromium could not be installed; the browser tests will be skipped" >&2
+fi
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 # two workers (the machine has two cores); tests/conftest.py keeps the graph tests on one
 python3 -m pytest -q -n 2 --dist loadgroup -p no:benchmark "$@"

@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -180,6 +181,7 @@ def test_dask_local_cluster(archive, tmp_path):
 def test_unreachable_scheduler_is_one_line(tmp_path, archive):
     pytest.importorskip("distributed")
     d, _ = archive
+    t0 = time.monotonic()
     r = windcomp(
         "process",
         str(d / "campaign"),
@@ -190,8 +192,11 @@ def test_unreachable_scheduler_is_one_line(tmp_path, archive):
         "--quiet",
     )
     assert r.returncode == 2
-    assert r.stderr.strip().startswith("windcomp process: error: tcp://127.0.0.1:9: cannot reach")
-    assert len(r.stderr.strip().splitlines()) == 1
+    assert r.stderr.strip() == (
+        "windcomp process: error: tcp://127.0.0.1:9: cannot reach the Dask scheduler (connection refused)"
+    )
+    # a refused port is said at once, not after the Dask client's 10-s connect timeout
+    assert time.monotonic() - t0 < 9.0
 
 
 def test_process_imports_only_what_it_needs(archive, tmp_path):

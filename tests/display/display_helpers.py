@@ -293,7 +293,8 @@ class Replayer:
                 time.sleep(0.02)
 
     def start(self, rate: float = 10.0, on_record=None) -> None:
-        """Replay `rate` times faster than recorded; `on_record(i)` after each stamp group."""
+        """Replay `rate` times faster than recorded; `on_record(i)` after each stamp group.
+        Time spent inside `on_record` is not replay time: a test may hold the replay there."""
 
         def run():
             t_rec0 = self.messages[0][0]
@@ -304,7 +305,9 @@ class Replayer:
                 if stamp != prev:
                     group += 1
                     if on_record is not None and prev is not None:
+                        held = time.monotonic()
                         on_record(group - 1)
+                        t_wall0 += time.monotonic() - held
                     delay = t_wall0 + (stamp - t_rec0) * 1e-9 / rate - time.monotonic()
                     if delay > 0:
                         time.sleep(delay)

@@ -4,6 +4,7 @@ message into its bag, and a browser that connects late catches up with the whole
 
 import socket
 import struct
+import threading
 import time
 
 import pytest
@@ -31,6 +32,7 @@ pytestmark = pytest.mark.skipif(
 
 N_RECORDS = 100
 RATE = 20.0  # 100 records in 5 s: 160 messages/s on 8 topics
+HOLD_REOPEN, HOLD_LATE = 40, 70  # records at which the replay waits for the test
 
 
 def test_browser_reconnect_does_not_disturb_the_graph(tmp_path):
@@ -38,6 +40,7 @@ def test_browser_reconnect_does_not_disturb_the_graph(tmp_path):
     messages = read_recording(write_recording(tmp_path / 'ncar_bag', tab))
     graph = Graph(domain_id=55)
     handle = b1 = b2 = None
+    gates = {}
     try:
         handle = start_display(graph.ctx, {'web_port': 0, 'iwg1_enable': False, 'foxglove_enable': False})
         rec = RecorderNode(
@@ -49,9 +52,14 @@ def test_browser_reconnect_does_not_disturb_the_graph(tmp_path):
         rep.wait_for_subscribers(count=2)  # the display and the recorder
         url = handle.web_url
         events = {}
+        # The replay holds at these records until the test has done what needs a stream still
+        # flowing (a slow host must not reach the end before the late joiner connects).
+        gates = {HOLD_REOPEN: threading.Event(), HOLD_LATE: threading.Event()}
 
         def on_record(i):
             events.setdefault('progress', []).append(i)
+            if i in gates:
+                gates[i].wait(60.0)
 
         b1 = Chromium(1280, 800)
         p1 = b1.open(url)
@@ -68,6 +76,7 @@ def test_browser_reconnect_does_not_disturb_the_graph(tmp_path):
             s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack('ii', 1, 0))
             s.close()  # RST, no goodbye
         p1b = b1.open(url)
+        gates[HOLD_REOPEN].set()
         wait_until(
             lambda: p1b.eval('window.windcomp ? window.windcomp.updates : 0'),
             15,
@@ -80,6 +89,7 @@ def test_browser_reconnect_does_not_disturb_the_graph(tmp_path):
         p2 = b2.open(url)
         wait_until(lambda: p2.eval('window.windcomp ? window.windcomp.inits : 0'), 30, what='late page')
         joined_at = len(events.get('progress', []))
+        gates[HOLD_LATE].set()
         rep.join()
         wait_until(
             lambda: all(rec.counts.get(t, 0) == sum(1 for m in rep.published if m[1] == t) for t in TYPES),
@@ -92,6 +102,8 @@ def test_browser_reconnect_does_not_disturb_the_graph(tmp_path):
         final = p2.eval(READ_PAGE_JS)
         counts = handle.state.counts()
     finally:
+        for g in gates.values():
+            g.set()
         for b in (b1, b2):
             if b is not None:
                 b.close()
@@ -111,6 +123,6 @@ def test_browser_reconnect_does_not_disturb_the_graph(tmp_path):
         assert counts[t]['rejected'] == 0
     # The late joiner (connected after ~`joined_at` records) has the whole trace the display
     # received (best-effort subscription: a sample or two may be missing, as above).
-    assert 0 < joined_at < N_RECORDS
+    assert 0 < joined_at <= HOLD_LATE + 1  # mid-stream: the replay held for it
     assert N_RECORDS - 2 <= final['points'] <= N_RECORDS
     assert abs(float(final['vals']['wind_dir']['text']) - tab['WDC'][-1]) <= 0.5 + 1e-3

@@ -15,6 +15,7 @@ import os
 
 import netCDF4
 import numpy as np
+from scipy.io import netcdf_file
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.abspath(os.path.join(HERE, "..", ".."))
@@ -80,21 +81,38 @@ def write(path, var, gattrs=None, fmt="NETCDF3_CLASSIC", dim_sizes=None):
     """Write {name: (dims, values, attrs)} as a netCDF file (Time unlimited, spsN of length N unless
     ``dim_sizes`` says otherwise)."""
     dim_sizes = dim_sizes or {}
+    sizes = {}
+    for dims, x, _ in var.values():
+        for i, d in enumerate(dims):
+            sizes.setdefault(d, None if d == "Time" else dim_sizes.get(d, np.shape(x)[i]))
+    if fmt == "NETCDF3_CLASSIC":
+        # scipy's writer lays out the record variables in one pass; netCDF-C writes them record by
+        # record, variable by variable (8x slower for nimbus's 479 at 25 Hz); the same file
+        with netcdf_file(path, "w", version=1) as f:
+            for d, n in sizes.items():
+                f.createDimension(d, n)
+            for name, (dims, x, attrs) in var.items():
+                v = f.createVariable(name, np.asarray(x).dtype, dims)
+                for k, a in attrs.items():
+                    setattr(v, k, a)
+                v[:] = x
+            for k, a in (gattrs or {}).items():
+                setattr(f, k, a)
+        return str(path)
     with netCDF4.Dataset(path, "w", format=fmt) as f:
         f.set_auto_maskandscale(False)
-        made = set()
+        for d, n in sizes.items():
+            f.createDimension(d, n)
+        # every definition first, then the data: each return to define mode moves the data
+        made = []
         for name, (dims, x, attrs) in var.items():
-            for i, d in enumerate(dims):
-                if d not in made:
-                    f.createDimension(d, None if d == "Time" else dim_sizes.get(d, np.shape(x)[i]))
-                    made.add(d)
-        for name, (dims, x, attrs) in var.items():
-            fill = attrs.get("_FillValue")
-            v = f.createVariable(name, np.asarray(x).dtype, dims, fill_value=fill)
+            v = f.createVariable(name, np.asarray(x).dtype, dims, fill_value=attrs.get("_FillValue"))
             v.setncatts({k: a for k, a in attrs.items() if k != "_FillValue"})
-            v[:] = x
+            made.append((v, x))
         if gattrs:
             f.setncatts(gattrs)
+        for v, x in made:
+            v[:] = x
     return str(path)
 
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import socket
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -270,6 +271,22 @@ def _run_local(jobs, n_jobs, on_done, run_command):
                 on_done(_failed(job, "its worker process died (out of memory, or a signal)"))
 
 
+def _refused_at_once(address: str) -> None:
+    """A tcp:// scheduler whose port refuses the connection is said so at once: Dask's Client
+    retries a refused connection until its 10-s timeout."""
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(address if "://" in address else f"tcp://{address}")
+    if parts.scheme != "tcp" or parts.hostname is None or parts.port is None:
+        return
+    try:
+        socket.create_connection((parts.hostname, parts.port), timeout=2.0).close()
+    except ConnectionRefusedError as exc:
+        raise CampaignError(f"{address}: cannot reach the Dask scheduler (connection refused)") from exc
+    except OSError:
+        return  # unreachable another way (timeout, no route): Dask's own connect says it
+
+
 def _run_dask(jobs, address, on_done, run_command):
     try:
         from distributed import Client, as_completed
@@ -277,6 +294,7 @@ def _run_dask(jobs, address, on_done, run_command):
         raise CampaignError(
             "--scheduler needs Dask's distributed scheduler: " "pip install -e '.[cluster]'"
         ) from exc
+    _refused_at_once(address)
     try:
         client = Client(address, timeout=10)
     except (OSError, TimeoutError) as exc:
