@@ -2,6 +2,7 @@
 """Benchmarks of the live node graph (figures for the README).
 
     python3 tools/bench_graph.py live   [--seconds 20] [--domain-id 45] [--dds] [--display] [--record]
+                                        [--compare TREE --repeat 2]
     python3 tools/bench_graph.py replay [--minutes 30] [--domain-id 46] [--no-record] [--dds]
     python3 tools/bench_graph.py start  [--repeat 2] [--domain-id 47] [--start-args "--no-display"]
                                         [--compare /work/main]
@@ -13,6 +14,9 @@ $VNINS + $VNYMR at 100 Hz). Prints the latency from the probe sample stamp to th
 /wind by a subscriber in this process (median, 99th percentile, max), the wind node's own
 stamp-to-publication latency (from /diagnostics) and the CPU of the graph process as a share of
 one core (from /proc, over the measurement window only).
+
+With ``--compare TREE`` the graph of that checkout runs too, alternating round by round
+(``--repeat`` rounds), and the ratios of the medians (p99, CPU) are printed.
 
 ``replay``: a simulated flight of ``--minutes`` (cached under /tmp/windcomp-bench) is replayed
 with ``windcomp run --replay BAG --rate 0 --record OUT`` (player -> wind node -> recorder, as
@@ -101,6 +105,46 @@ def pct(x, q):
 # ------------------------------------------------------------------------------------------ live
 
 
+class FeederProcess:
+    """``SimulatedDevices`` written from a forked child: the frames go out on time whatever this
+    process (its /wind subscriber, its GIL) is doing, as a real probe and INS send them."""
+
+    def __init__(self, devs) -> None:
+        import multiprocessing as mp
+
+        ctx = mp.get_context('fork')  # before any thread of this process (rclpy's) exists
+        self.devs = devs
+        self._go, self._stop = ctx.Event(), ctx.Event()
+        self._rx, tx = ctx.Pipe(duplex=False)
+        self._proc = ctx.Process(target=self._child, args=(tx,), daemon=True)
+        self._proc.start()
+        tx.close()
+        self.lateness: list = []
+
+    def _child(self, tx) -> None:
+        devs = self.devs
+        self._go.wait()
+        if not self._stop.is_set():
+            threading.Thread(target=lambda: (self._stop.wait(), devs._stop.set()), daemon=True).start()
+            devs._run()
+        tx.send(list(devs.lateness))
+
+    def start(self) -> None:
+        self._go.set()
+
+    def stop(self) -> list:
+        """Ends the feeding; (monotonic s due, s late) of every frame written."""
+        self._stop.set()
+        self._go.set()
+        if self._rx.poll(10.0):
+            self.lateness = self._rx.recv()
+        self._proc.join(5.0)
+        if self._proc.is_alive():
+            self._proc.kill()
+        self.devs.stop()  # this process's ends of the ptys
+        return self.lateness
+
+
 def bench_live(
     seconds: float,
     domain_id: int,
@@ -108,7 +152,9 @@ def bench_live(
     display: bool = False,
     dds: bool = False,
     record: bool = False,
+    tree: Path = ROOT,
 ) -> dict:
+    """One live run of the graph of checkout ``tree`` (``windcomp run`` with PYTHONPATH=tree)."""
     from rclpy.node import Node
 
     from msgs_adapters.ros import drain, msg_class, raw_stamp_ns, subscriber_qos
@@ -120,6 +166,7 @@ def bench_live(
     enc = FlightEncoder(res.streams, res.truth, devices=('probe', 'ins'))
     tmp = tempfile.TemporaryDirectory(prefix='windcomp-bench-')
     devs = SimulatedDevices(enc, tmp.name, rate=1.0)
+    feeder = FeederProcess(devs)
     graph = Path(tmp.name) / 'graph.yaml'
     graph.write_text(
         'graph:\n  ros__parameters:\n    drivers: [probe, ins]\n    simulate_when_no_port: false\n'
@@ -138,7 +185,7 @@ def bench_live(
             '-c',
             RUN,
             '--config',
-            str(CONFIG),
+            str(tree / CONFIG.relative_to(ROOT)),
             '--graph',
             str(graph),
             '--duration',
@@ -148,7 +195,8 @@ def bench_live(
             '--quiet',
             *display_args,
         ],
-        env=ENV,
+        env={**ENV, **_tree_env(tree)},
+        cwd=tree,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -208,7 +256,7 @@ def bench_live(
             while node.count_publishers('/wind') < 1 and time.monotonic() < deadline:
                 time.sleep(0.05)
             time.sleep(1.0)  # drivers open their ports
-            devs.start()
+            feeder.start()
             time.sleep(warmup)
             # the steady state: numba's kernel serving (it loads beside the graph at start)
             deadline = time.monotonic() + 60.0
@@ -221,7 +269,7 @@ def bench_live(
             measuring.clear()
             c1, t1, k1 = proc_cpu(proc.pid), time.monotonic(), task_cpu(proc.pid)
     finally:
-        devs.stop()
+        written = feeder.stop()
         proc.terminate()  # SIGTERM: `windcomp run` closes its graph and bag cleanly
         try:
             proc.wait(30)
@@ -230,6 +278,7 @@ def bench_live(
         tmp.cleanup()
     ms = np.array(lat, float) / 1e6
     pub_ms = np.array(pub_lat, float) / 1e6
+    late = np.array([x for due, x in written if t0 <= due < t1], float) * 1e3
     return {
         'samples': len(ms),
         'rate_hz': len(ms) / (t1 - t0),
@@ -240,6 +289,8 @@ def bench_live(
         'latency_median_ms': pct(ms, 50),
         'latency_p99_ms': pct(ms, 99),
         'latency_max_ms': float(ms.max()) if len(ms) else float('nan'),
+        'feeder_late_p99_ms': pct(late, 99),
+        'feeder_late_max_ms': float(late.max()) if len(late) else float('nan'),
         'node_latency_median_ms': float(np.median(diag.get('latency_median_ms', [np.nan]))),
         'node_latency_p99_ms': float(np.median(diag.get('latency_p99_ms', [np.nan]))),
         'cpu_share_of_one_core': (c1 - c0) / (t1 - t0),
@@ -511,6 +562,45 @@ def bench_start(domain_id: int, repeat: int, args: list, trees: list) -> dict:
     return out
 
 
+def print_live(r: dict, a: argparse.Namespace) -> None:
+    """The lines of one live run."""
+    print(
+        f'live graph at 100 Hz ({r["samples"]} /wind samples in {a.seconds:.0f} s, '
+        f'{r["rate_hz"]:.1f} Hz; drivers -> wind node {"over DDS" if a.dds else "in-process"}):'
+    )
+    print(
+        f'  probe stamp -> /wind published (DDS source timestamp of every sample): median '
+        f'{r["pub_latency_median_ms"]:.2f} ms, p99 {r["pub_latency_p99_ms"]:.2f} ms, '
+        f'max {r["pub_latency_max_ms"]:.2f} ms (aim: p99 <= 2 ms, issue 16)'
+    )
+    print(
+        f'  (frames written by the feeder (a child of this script) late by p99 {r["feeder_late_p99_ms"]:.2f} ms, max '
+        f'{r["feeder_late_max_ms"]:.2f} ms: the stamps are the device clocks, so that lateness is in '
+        f'the figures above)'
+    )
+    print(
+        f'  (the wind node\'s own /diagnostics, median of its 1-s figures: median '
+        f'{r["node_latency_median_ms"]:.2f} ms, p99 {r["node_latency_p99_ms"]:.2f} ms)'
+    )
+    print(
+        f'  probe stamp -> /wind received by a subscriber in another process: median '
+        f'{r["latency_median_ms"]:.2f} ms, p99 {r["latency_p99_ms"]:.2f} ms, '
+        f'max {r["latency_max_ms"]:.2f} ms'
+    )
+    extra = (" + display" if a.display else "") + (" + recorder" if a.record else "")
+    print(
+        f'  CPU of the graph process (drivers + wind node{extra}): '
+        f'{100 * r["cpu_share_of_one_core"]:.1f} % of one core (aim: <= 10 %, issue 16)'
+    )
+    busy = [f'{name} {100 * c:.1f} %' for name, c in r['threads'] if c >= 0.005]
+    print(f'  by thread: {", ".join(busy)}')
+    phases = ', '.join(f'{k} {v:.0f}' for k, v in r['node_cpu_us_per_scan'].items())
+    print(
+        f'  wind node CPU per scan (us, its own thread_time figures): {phases}; '
+        f'estimator_path: {r["estimator_path"]}'
+    )
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('what', choices=('live', 'replay', 'start', 'all'))
@@ -526,7 +616,9 @@ def main(argv=None) -> int:
         help='live: drivers -> wind node over DDS; replay: player -> wind node -> '
         'recorder over DDS (graph.in_process_inputs false)',
     )
-    ap.add_argument('--repeat', type=int, default=2, help='start: runs of each kind')
+    ap.add_argument(
+        '--repeat', type=int, default=2, help='start: runs of each kind; live with --compare: rounds'
+    )
     ap.add_argument(
         '--start-args',
         default='--no-display',
@@ -537,41 +629,36 @@ def main(argv=None) -> int:
         action='append',
         default=[],
         metavar='TREE',
-        help='start: also run `windcomp` from this checkout (PYTHONPATH=TREE), alternating',
+        help='start, live: also run `windcomp` from this checkout (PYTHONPATH=TREE), alternating',
     )
     a = ap.parse_args(argv)
     if a.what in ('live', 'all'):
-        r = bench_live(a.seconds, a.domain_id, display=a.display, dds=a.dds, record=a.record)
-        print(
-            f'live graph at 100 Hz ({r["samples"]} /wind samples in {a.seconds:.0f} s, '
-            f'{r["rate_hz"]:.1f} Hz; drivers -> wind node {"over DDS" if a.dds else "in-process"}):'
-        )
-        print(
-            f'  probe stamp -> /wind published (DDS source timestamp of every sample): median '
-            f'{r["pub_latency_median_ms"]:.2f} ms, p99 {r["pub_latency_p99_ms"]:.2f} ms, '
-            f'max {r["pub_latency_max_ms"]:.2f} ms (aim: p99 <= 2 ms, issue 16)'
-        )
-        print(
-            f'  (the wind node\'s own /diagnostics, median of its 1-s figures: median '
-            f'{r["node_latency_median_ms"]:.2f} ms, p99 {r["node_latency_p99_ms"]:.2f} ms)'
-        )
-        print(
-            f'  probe stamp -> /wind received by a subscriber in another process: median '
-            f'{r["latency_median_ms"]:.2f} ms, p99 {r["latency_p99_ms"]:.2f} ms, '
-            f'max {r["latency_max_ms"]:.2f} ms'
-        )
-        extra = (" + display" if a.display else "") + (" + recorder" if a.record else "")
-        print(
-            f'  CPU of the graph process (drivers + wind node{extra}): '
-            f'{100 * r["cpu_share_of_one_core"]:.1f} % of one core (aim: <= 10 %, issue 16)'
-        )
-        busy = [f'{name} {100 * c:.1f} %' for name, c in r['threads'] if c >= 0.005]
-        print(f'  by thread: {", ".join(busy)}')
-        phases = ', '.join(f'{k} {v:.0f}' for k, v in r['node_cpu_us_per_scan'].items())
-        print(
-            f'  wind node CPU per scan (us, its own thread_time figures): {phases}; '
-            f'estimator_path: {r["estimator_path"]}'
-        )
+        trees = [ROOT, *(Path(t).resolve() for t in a.compare)]
+        runs = {t: [] for t in trees}
+        rounds = a.repeat if len(trees) > 1 else 1
+        for k in range(rounds):  # the checkouts alternating, round by round
+            for tree in trees:
+                load = os.getloadavg()[0]
+                r = bench_live(
+                    a.seconds, a.domain_id, display=a.display, dds=a.dds, record=a.record, tree=tree
+                )
+                runs[tree].append(r)
+                if len(trees) > 1:
+                    print(f'round {k + 1}, {tree} (host load average {load:.1f}):')
+                print_live(r, a)
+        if len(trees) > 1:
+            mine = runs[ROOT]
+            for tree in trees[1:]:
+                for key, what in (
+                    ('pub_latency_p99_ms', 'p99 probe stamp -> /wind published'),
+                    ('cpu_share_of_one_core', 'CPU of the graph process'),
+                ):
+                    ratio = float(np.median([x[key] for x in mine]) / np.median([x[key] for x in runs[tree]]))
+                    print(
+                        f'  {what}: median of {ROOT.name} / median of {tree.name} = {ratio:.2f} '
+                        f'({", ".join(f"{x[key]:.3g}" for x in mine)} against '
+                        f'{", ".join(f"{x[key]:.3g}" for x in runs[tree])})'
+                    )
     if a.what in ('replay', 'all'):
         r = bench_replay(a.minutes, a.domain_id + 1, record=not a.no_record, dds=a.dds)
         print(

@@ -22,6 +22,7 @@ import os
 import threading
 import time
 import tty
+from collections import deque
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -215,6 +216,9 @@ class SimulatedDevices:
         self.paths = {d: str(p.link) for d, p in self.ptys.items()}
         self.written = {d: 0 for d in encoder.devices}
         self.sim_time = None
+        # (monotonic s the frame was due, s it was written after that) of the latest writes: a
+        # benchmark tells the feeder's own lateness from the graph's
+        self.lateness: deque[tuple[float, float]] = deque(maxlen=200_000)
         self.done = threading.Event()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name='sim-devices', daemon=True)
@@ -234,10 +238,12 @@ class SimulatedDevices:
                     elapsed = (t - enc.t0 + shift) / self.rate
                     if self.duration is not None and (t - enc.t0 + shift) > self.duration:
                         return
-                    wait = t_wall0 + elapsed - time.monotonic()
+                    due = t_wall0 + elapsed
+                    wait = due - time.monotonic()
                     if wait > 0 and self._stop.wait(wait):
                         return
                     self.ptys[dev].write(enc.frames(dev, i, shift))
+                    self.lateness.append((due, time.monotonic() - due))
                     self.written[dev] += 1
                     self.sim_time = t + shift
                 if not self.loop:
