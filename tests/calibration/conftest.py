@@ -79,18 +79,18 @@ def cal_outcome(cal_sim, cal_reference):
 @pytest.fixture(scope="session", autouse=True)
 def fork_in_a_test_worker():
     """Under pytest-xdist a worker carries the threads earlier tests left behind (idle pools,
-    Dask's offload thread), so ``common.can_fork`` — which refuses to fork beside other threads —
+    Dask's offload thread), so ``children.can_fork`` — which refuses to fork beside other threads —
     would send every test of the forked paths down the one-process path and they would skip. Here
     those threads are idle (they hold no lock the child needs), so the forked paths are tested as
     a user's single-threaded ``windcomp calibrate`` takes them."""
     import os
 
-    from wind_node.analysis.calibration import common
+    from wind_node.analysis import children
 
     if not os.environ.get("PYTEST_XDIST_WORKER"):
         yield
         return
     mp = pytest.MonkeyPatch()
-    mp.setattr(common, "FORK_BESIDE_IDLE_THREADS", True)
+    mp.setattr(children, "FORK_BESIDE_IDLE_THREADS", True)
     yield
     mp.undo()

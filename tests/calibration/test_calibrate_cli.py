@@ -77,7 +77,7 @@ def _same_streams(here, got):
 
 def test_bag_read_in_a_child_equals_read_here(recording):
     from msgs_adapters.convert import columns_to_streams
-    from wind_node.analysis.calibration.common import can_fork, start_in_child
+    from wind_node.analysis.children import can_fork, start_in_child
     from wind_node.io.bag.reader import BagReader
 
     if not can_fork():
@@ -97,7 +97,7 @@ def test_bag_read_in_a_child_equals_read_here(recording):
 def test_a_long_recording_read_by_two_children_while_the_parent_works(recording, monkeypatch):
     """A long recording (here: any, BAG_PARALLEL_BYTES 0) is read by two forked children while
     ``meanwhile`` runs once in this process; the streams equal those read in one process."""
-    from wind_node.analysis.calibration.common import can_fork
+    from wind_node.analysis.children import can_fork
 
     if not can_fork():
         pytest.skip("no fork on this machine")

@@ -42,7 +42,8 @@ def test_t_widen_is_scipy_stats_ratio_of_quantiles():
 def test_methods_in_a_child_equal_one_after_the_other(cal_outcome):
     # the pipeline ran UND and Aventech in a forked child beside DLR (the flight is long enough):
     # the same steps here, in this process, give the same installation
-    from wind_node.analysis.calibration.common import PARALLEL_MIN_SAMPLES, can_fork
+    from wind_node.analysis.calibration.common import PARALLEL_MIN_SAMPLES
+    from wind_node.analysis.children import can_fork
 
     if not can_fork():
         import pytest
@@ -56,7 +57,7 @@ def test_methods_in_a_child_equal_one_after_the_other(cal_outcome):
 def test_start_in_child_sees_this_process_and_says_when_it_failed():
     # what the report's figures and the other methods rely on: the child works on this
     # process's data as it was at the fork, its result comes back whole, a failure is None
-    from wind_node.analysis.calibration.common import can_fork, start_in_child
+    from wind_node.analysis.children import can_fork, start_in_child
 
     if not can_fork():
         import pytest

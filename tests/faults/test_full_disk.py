@@ -190,3 +190,18 @@ def test_record_on_a_full_disk_stops_at_sigterm_within_a_second(small_flight, sm
     assert recorder.returncode == 1, rest
     assert 'FAILED' in rest and 'Traceback' not in rest
     assert took < 1.0, took
+
+
+def test_process_on_a_full_disk_is_one_line_and_leaves_nothing(small_flight, small_disk):
+    """`windcomp process` with its output on a 512-KiB tmpfs (the output is ~1 MB): exit 2, one
+    line naming the output and the disk's error, and no half bag left (a rerun regenerates it,
+    so the line says so instead of offering `recover`)."""
+    res, rec, inst = small_flight
+    out = small_disk / 'out'
+    proc = windcomp('process', rec, '--config', inst, '--out', out, '--quiet')
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and 'Traceback' not in proc.stderr
+    assert str(out) in lines[0] and 'No space left on device' in lines[0] and 'removed' in lines[0]
+    assert 'recover' not in lines[0]
+    assert not out.exists()

@@ -20,6 +20,7 @@ from msgs_adapters.convert import (
     air_to_columns,
     columns_to_streams,
 )
+from wind_node.analysis.children import can_fork
 from wind_node.physics import estimator
 from wind_node.physics.pipeline import estimate_streams
 
@@ -29,6 +30,8 @@ if TYPE_CHECKING:
     from wind_node.physics.installation import Installation
 
 REQUIRED_TOPICS = tuple(PROBE_TOPICS) + ("/ins/imu", "/ins/velocity", "/air/total_temperature")
+# ~1 MB chunks (10 s of the six outputs): a tenth of the per-chunk work of the live 1-s chunks
+CHUNK_SECONDS = 10.0
 
 
 class ProcessError(ValueError):
@@ -131,6 +134,142 @@ class _Stage:
         self.check()
 
 
+class _ThreadWriter:
+    """The output bag written by a thread of this process (``put(air)``, ``close()`` as
+    ``_Stage``; a context manager that opens and finishes the bag)."""
+
+    def __init__(self, out: str, compression: str) -> None:
+        self.out, self.compression = out, compression
+
+    def __enter__(self) -> _ThreadWriter:
+        from wind_node.io.bag.writer import BagWriter
+
+        self._bag = BagWriter(self.out, compression=self.compression, chunk_seconds=CHUNK_SECONDS)
+        self._writer = self._bag.__enter__()
+        for topic in OUTPUT_TOPICS:
+            self._writer.add_topic(topic)
+        self._stage = _Stage("process-write", self._write)
+        return self
+
+    def _write(self, air: dict) -> None:  # one row of the six output messages a sample
+        self._writer.write_rows(air_to_columns(air))
+
+    def put(self, air: dict) -> None:
+        self._stage.put(air)
+
+    def close(self) -> None:
+        self._stage.close()
+
+    def __exit__(self, *exc: object) -> None:
+        self._bag.__exit__(*exc)
+
+
+def _write_in_child(out: str, compression: str, rx, tx, parent_end) -> None:
+    """The forked writer: the bag opened, then every ``air`` received written, until None."""
+    parent_end.close()  # the parent's end: a parent that dies gives EOF here
+    try:
+        from wind_node.io.bag.writer import BagWriter
+
+        with BagWriter(out, compression=compression, chunk_seconds=CHUNK_SECONDS) as writer:
+            for topic in OUTPUT_TOPICS:
+                writer.add_topic(topic)
+            tx.send(("ready", None))
+            # received in a thread while the last window is written: the parent's send of the
+            # next one does not wait for the writing (two windows in hand at most)
+            import queue
+            import threading
+
+            got: queue.Queue = queue.Queue(2)
+
+            def receive() -> None:
+                try:
+                    while (air := rx.recv()) is not None:
+                        got.put(air)
+                except (EOFError, OSError) as exc:  # the parent ended without its last None
+                    got.put(exc)
+                    return
+                got.put(None)
+
+            threading.Thread(target=receive, name="process-write-rx", daemon=True).start()
+            while (air := got.get()) is not None:
+                if isinstance(air, BaseException):
+                    raise air
+                writer.write_rows(air_to_columns(air))
+        tx.send(("done", None))
+    except BaseException as exc:  # noqa: BLE001 - handed to the parent, which raises it
+        try:
+            tx.send(("error", exc))
+        except Exception:  # noqa: BLE001 - an exception that does not pickle
+            tx.send(("error", RuntimeError(f"{type(exc).__name__}: {exc}")))
+
+
+class _ChildWriter(_ThreadWriter):
+    """The output bag written by a forked child: encoding, compression and file I/O on the
+    second core beside this process's reading and estimation (in one process they share the
+    GIL, and writing is about a third of the CPU of ``process``). Same bytes as ``_ThreadWriter``;
+    the child's error (a full disk, the output already there) is raised here as it was raised
+    there."""
+
+    def __enter__(self) -> _ChildWriter:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("fork")
+        rx, self._tx = ctx.Pipe(duplex=False)
+        self._results, res_tx = ctx.Pipe(duplex=False)
+        self._proc = ctx.Process(
+            target=_write_in_child,
+            args=(self.out, self.compression, rx, res_tx, self._tx),
+            name="process-write",
+            daemon=True,
+        )
+        self._proc.start()
+        rx.close()
+        res_tx.close()
+        self._closed = False
+        self._answer("ready")  # the bag could not be made: its error, before any reading
+        return self
+
+    def _answer(self, expect: str) -> None:
+        try:
+            what, exc = self._results.recv()
+        except (EOFError, OSError):
+            what, exc = (
+                "error",
+                ProcessError(f"{self.out}: the writer process ended (exit code {self._proc.exitcode})"),
+            )
+        except Exception as e:  # noqa: BLE001 - an exception the child sent that does not unpickle
+            what, exc = "error", RuntimeError(f"{self.out}: the writer process failed ({e})")
+        if what != expect:
+            self._closed = True
+            raise exc
+
+    def put(self, air: dict) -> None:
+        if self._results.poll():  # the child failed: its error now, not at the end
+            self._answer("none")
+        try:
+            self._tx.send(air)
+        except OSError:  # BrokenPipeError: the child has ended
+            self._answer("none")
+
+    def close(self) -> None:
+        """The last window sent: the child finishes the bag; its error, if it had one."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._tx.send(None)
+        except OSError:
+            pass
+        self._answer("done")
+
+    def __exit__(self, *exc: object) -> None:
+        self._tx.close()
+        self._proc.join(30.0)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join()
+
+
 def process_recording(
     path: str,
     inst: Installation,
@@ -139,29 +278,30 @@ def process_recording(
     compression: str = "zstd",
     progress: Callable[[int, Window], None] | None = None,
     sigmas: InputSigmas | None = None,
+    child_writer: bool | None = None,
 ) -> dict:
     """Estimate every probe sample of ``path`` with ``inst`` and write the output topics to ``out``.
 
     ``sigmas``: input uncertainties for the covariance of /wind and /air_data/velocity (None: Table 3).
     Returns {'samples': n, 'flags': {name: count}, 'seconds': wall time}.
 
-    Three threads overlap on the machine's cores: reading and decoding the next window, the
-    estimator and covariance of this one, encoding and writing the previous one (numpy, zstd and
-    file I/O release the GIL). The estimator runs its numpy path: over a recording it costs ~0.4 us
+    Reading and decoding the next window (two threads), the estimator and covariance of this
+    one, encoding and writing the previous one overlap on the machine's cores; the writing in a
+    forked child (``child_writer``; None: where ``children.can_fork`` allows, e.g. not beside
+    other threads), else in a thread (the same bytes either way). The estimator runs its numpy path: over a recording it costs ~0.4 us
     a sample, a tenth of what importing and loading the numba kernel costs for a 30-minute flight,
     and the same path every time keeps the output the same bit for bit, in a campaign too.
     """
     from wind_node.io.bag.reader import BagReader
-    from wind_node.io.bag.writer import BagWriter
     from wind_node.physics.covariance import InputSigmas
 
     sigmas = InputSigmas() if sigmas is None else sigmas
     t_start = time.perf_counter()
     with BagReader(path) as bag:  # one parse of the layout for the check and the windows
-        return _process(bag, path, inst, out, window_s, compression, progress, sigmas, t_start, BagWriter)
+        return _process(bag, path, inst, out, window_s, compression, progress, sigmas, t_start, child_writer)
 
 
-def _process(bag, path, inst, out, window_s, compression, progress, sigmas, t_start, BagWriter):
+def _process(bag, path, inst, out, window_s, compression, progress, sigmas, t_start, child_writer):
     topics = check_topics(path, bag.topics)
     wanted = [t for t in INPUT_TOPICS if t in topics]
     margin = max(inst.slow_max_gap_s, inst.ins_max_gap_s, inst.pressure_delay_s) + 1.0
@@ -208,16 +348,11 @@ def _process(bag, path, inst, out, window_s, compression, progress, sigmas, t_st
 
     n_total = 0
     flags = {}
-    # ~1 MB chunks (10 s of the six outputs): a tenth of the per-chunk work of the live 1-s chunks
-    with BagWriter(out, compression=compression, chunk_seconds=10.0) as writer:
-        for topic in OUTPUT_TOPICS:
-            writer.add_topic(topic)
-
-        def write(air):  # one row of the six output messages a sample, serialised side by side
-            writer.write_rows(air_to_columns(air))
-
+    if child_writer is None:
+        child_writer = can_fork()
+    # the child forked before this process starts its reader threads
+    with (_ChildWriter if child_writer else _ThreadWriter)(out, compression) as out_stage:
         reader = _Stage("process-read", lambda item: item, source=decoded())
-        out_stage = _Stage("process-write", write)
         try:
             while (item := reader.get()) is not _Stage.DONE:
                 win, streams, counts = item

@@ -10,7 +10,7 @@ Speed (the diagnosis itself holds both cores only while it computes the signatur
 helper processes take work off the main line. One reads the recording while this process loads
 the estimator's compiled kernel; the other imports matplotlib at once and draws the plots from
 the fitted diagnosis while this process locates the mismatches. Either helper failing or not
-starting (``calibration.common.can_fork``: no ``fork``, one core, other threads running, a
+starting (``wind_node.analysis.children.can_fork``: no ``fork``, one core, other threads running, a
 daemonic parent) leaves that work to this process, with the same result (a bad recording then
 raises its one-line error here).
 """
@@ -21,7 +21,7 @@ import argparse
 import os
 import sys
 
-from wind_node.analysis.calibration.common import can_fork, start_in_child
+from wind_node.analysis.children import can_fork, start_in_child
 from wind_node.analysis.diagnosis import report as R
 from wind_node.analysis.diagnosis.core import Options, diagnose
 from wind_node.analysis.diagnosis.recording import read_recording

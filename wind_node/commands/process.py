@@ -71,10 +71,19 @@ def main(args: argparse.Namespace) -> int:
         def progress(n, win):
             print(f"  {n} samples processed (to t = {win.stop_ns / 1e9:.1f} s)", file=sys.stderr)
 
+    from wind_node.io.bag import BagWriteError
     from wind_node.io.bag.writer import remove_failed_output
 
-    with remove_failed_output(args.out):  # a failed run leaves nothing that blocks a rerun
-        res = process_recording(inputs[0], inst, args.out, args.window, args.compression, progress, sigmas)
+    try:
+        with remove_failed_output(args.out):  # a failed run leaves nothing that blocks a rerun
+            res = process_recording(
+                inputs[0], inst, args.out, args.window, args.compression, progress, sigmas
+            )
+    except BagWriteError as exc:  # the writer's message offers `recover`; here the output is gone
+        why = getattr(exc, "reason", None) or "writing failed"
+        raise ProcessError(
+            f"{args.out}: {why}; the output was removed (process again once there is room)"
+        ) from exc
     bad = ", ".join(f"{k} {v}" for k, v in sorted(res["flags"].items())) or "none"
     dropped = ", ".join(f"{k} {v}" for k, v in sorted(res.get("inputs", {}).items())) or "none"
     print(

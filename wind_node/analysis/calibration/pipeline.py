@@ -20,11 +20,10 @@ from wind_node.analysis.calibration.common import (
     PARALLEL_MIN_SAMPLES,
     CalibrationError,
     Stopwatch,
-    can_fork,
     index_range,
-    start_in_child,
 )
 from wind_node.analysis.calibration.flight import Flight, PressureReference
+from wind_node.analysis.children import can_fork, start_in_child
 from wind_node.physics import covariance, estimator
 
 if TYPE_CHECKING:
@@ -226,7 +225,7 @@ def _store(out: Outcome, sw: Stopwatch, r: tuple[str, Installation, list[StepRes
 
 
 def _can_fork(flight: Flight) -> bool:
-    """A child process is worth it: a long flight (and a fork is possible, see common.can_fork)."""
+    """A child process is worth it: a long flight (and a fork is possible, see children.can_fork)."""
     return flight.t.size >= PARALLEL_MIN_SAMPLES and can_fork()
 
 

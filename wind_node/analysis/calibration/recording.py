@@ -8,8 +8,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from wind_node.analysis.calibration.common import CalibrationError, can_fork, start_in_child
+from wind_node.analysis.calibration.common import CalibrationError
 from wind_node.analysis.calibration.flight import PressureReference, StaticPressureSeries
+from wind_node.analysis.children import can_fork, start_in_child
 
 
 def read_calibration_streams(

@@ -25,9 +25,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 from wind_node.analysis.calibration.common import (  # noqa: E402
     PARALLEL_MIN_SAMPLES,
     _plain,
-    can_fork,
-    start_in_child,
 )
+from wind_node.analysis.children import can_fork, start_in_child  # noqa: E402
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes

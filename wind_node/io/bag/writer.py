@@ -434,11 +434,13 @@ class BagWriter:
             if stats.message_count
             else 'no message kept'
         )
-        return BagWriteError(
+        err = BagWriteError(
             f'{self.path}: recording stopped: {why} ({kept}; '
             f'`windcomp recover {self.path}` completes the bag once there is '
             f'room)'
         )
+        err.reason = why  # for a command that removes its output instead (windcomp process)
+        return err
 
     @property
     def kept_messages(self) -> int:
