@@ -69,7 +69,7 @@ def test_a_writer_child_that_dies_is_an_error_not_a_short_bag(flight, tmp_path):
                     p.join()
                     killed.append(p.exitcode)
 
-    with pytest.raises(ProcessError, match="the writer process ended"):
+    with pytest.raises(ProcessError, match=r"the writer process ended \(exit code -9\)"):
         process_recording(
             rec, res.installation, str(tmp_path / "out"), window_s=3.0, progress=progress, child_writer=True
         )

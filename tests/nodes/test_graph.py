@@ -93,7 +93,10 @@ def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, do
                 assert wait_until(lambda: all(wind.pubs.subscribers(t) for t in OUTPUT_TOPICS), 5)
             devs.start()
             assert devs.done.wait(30)
-            assert wait_until(lambda: rec.counts.get('/wind', 0) >= n_scans, 10), rec.counts
+            # the wind node counts a scan after its publication: wait for both
+            assert wait_until(
+                lambda: rec.counts.get('/wind', 0) >= n_scans and wind.stats['computed'] >= n_scans, 10
+            ), (rec.counts, wind.stats)
             stats = dict(wind.stats)
             assert stats['local_errors'] == 0
             if delivery == 'in_process_recorder':  # every message of the graph encoded there

@@ -68,9 +68,12 @@ def replay_through_graph(domain_id, recording, inst, out, rate=0.0, sigmas=None)
         )
         g.start()
         assert wait_until(lambda: player.done.is_set(), 60), 'player did not finish'
+        # the wind node counts a scan after its publication: wait for both
         assert wait_until(
-            lambda: all(rec.counts.get(t, 0) >= n_probe for t in OUTPUT_TOPICS), 20
-        ), f'recorded {rec.counts}, expected {n_probe} each'
+            lambda: all(rec.counts.get(t, 0) >= n_probe for t in OUTPUT_TOPICS)
+            and wind.stats['computed'] >= n_probe,
+            20,
+        ), f'recorded {rec.counts}, expected {n_probe} each; computed {wind.stats["computed"]}'
         stats = dict(wind.stats)
     return n_probe, stats
 

@@ -226,13 +226,18 @@ class _ChildWriter(_ThreadWriter):
         rx.close()
         res_tx.close()
         self._closed = False
-        self._answer("ready")  # the bag could not be made: its error, before any reading
+        try:
+            self._answer("ready")  # the bag could not be made: its error, before any reading
+        except BaseException:
+            self.__exit__()
+            raise
         return self
 
     def _answer(self, expect: str) -> None:
         try:
             what, exc = self._results.recv()
         except (EOFError, OSError):
+            self._proc.join(5.0)  # its exit code
             what, exc = (
                 "error",
                 ProcessError(f"{self.out}: the writer process ended (exit code {self._proc.exitcode})"),
