@@ -10,14 +10,19 @@ if ! command -v chromium >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1 &
     chromium_job=$!
 fi
 python3 -m pip install -q --disable-pip-version-check -e '.[test,cluster]'
-# numba's first compile of the kernel (~30 s, once a checkout) beside the habits' checks
-python3 -c 'from wind_node.physics import kernel; kernel.warm_up()' &
-warm=$!
+# numba's first compile of the kernel (30-90 s, once a checkout), its four functions in two
+# processes (numba caches each in its own files), beside the habits' checks
+python3 -c 'from wind_node.physics import kernel; kernel.warm_up(("run", "align"))' &
+warm1=$!
+python3 -c 'from wind_node.physics import kernel; kernel.warm_up(("scan", "covariance"))' &
+warm2=$!
 # the habits: lint, format, and the layers' one direction of imports (pyproject.toml)
 ruff check .
 ruff format --check .
 lint-imports
-wait "$warm" || echo "run_tests: the kernel's compile failed; the tests will try again" >&2
+for w in "$warm1" "$warm2"; do
+    wait "$w" || echo "run_tests: the kernel's compile failed; the tests will try again" >&2
+done
 if [ -n "$chromium_job" ]; then
     wait "$chromium_job" || echo "run_tests: chromium could not be installed; the browser tests will be skipped" >&2
 fi

@@ -1036,21 +1036,44 @@ def is_warm() -> bool:
     return bool(_state.get("warm"))
 
 
-def warm_up() -> float | None:
+WARM_PARTS = ("run", "scan", "align", "covariance")
+
+
+def warm_up(parts: tuple[str, ...] = WARM_PARTS) -> float | None:
     """Compile (or load from numba's cache) the loops now; returns the seconds it took, or None
-    when the kernel is unavailable. For a live node at start-up, so the first sample is not late."""
+    when the kernel is unavailable. For a live node at start-up, so the first sample is not late.
+    ``parts``: some of ``WARM_PARTS`` only (a set-up that compiles them in two processes at once:
+    numba caches each function in its own files)."""
     import time
 
     from wind_node.physics.installation import Installation
 
     if not available():
         return None
+    unknown = set(parts) - set(WARM_PARTS)
+    if unknown:
+        raise ValueError(f"warm_up: unknown part(s) {', '.join(sorted(unknown))}")
     t0 = time.perf_counter()
     F, I = pack(Installation(), (32, 16, 8, 59))  # noqa: E741  (any flag bits: the result is discarded)
-    ins = [np.ones(1) for _ in IN_ORDER]
-    outs = [np.empty(1) for _ in OUT_ORDER]
-    run(ins, outs, np.zeros(1, dtype=np.uint32), np.zeros(1, dtype=np.uint32), F, I, 1)
+    if "run" in parts:
+        ins = [np.ones(1) for _ in IN_ORDER]
+        outs = [np.empty(1) for _ in OUT_ORDER]
+        run(ins, outs, np.zeros(1, dtype=np.uint32), np.zeros(1, dtype=np.uint32), F, I, 1)
     H = [np.zeros((k, 1)) for k in (7, 4, 2, 2, 4)]
+    if "scan" in parts:
+        _warm_scan(H, F, I)
+    if "align" in parts:
+        hist = [x for h in H for x in (h, 0)]
+        align_batch(
+            np.zeros(2), *hist, np.zeros(6), np.empty((len(BATCH_KEYS), 2)), np.zeros(2, dtype=np.uint32)
+        )
+    if "covariance" in parts:
+        covariance_one(np.ones(11), np.ones(10), F, I, np.arange(N_SOURCES), np.ones(N_SOURCES), np.empty(12))
+        _state["covariance_warm"] = True
+    return time.perf_counter() - t0
+
+
+def _warm_scan(H: list, F: np.ndarray, I: np.ndarray) -> None:  # noqa: E741
     scan(
         0.0,
         (1.0, 1.0, 0.0, 0.0),
@@ -1072,11 +1095,6 @@ def warm_up() -> float | None:
         np.empty(2, dtype=np.uint32),
     )
     _state["scan_warm"] = True
-    hist = [x for h in H for x in (h, 0)]
-    align_batch(np.zeros(2), *hist, np.zeros(6), np.empty((len(BATCH_KEYS), 2)), np.zeros(2, dtype=np.uint32))
-    covariance_one(np.ones(11), np.ones(10), F, I, np.arange(N_SOURCES), np.ones(N_SOURCES), np.empty(12))
-    _state["covariance_warm"] = True
-    return time.perf_counter() - t0
 
 
 def warm_up_in_background() -> Popen | None:
