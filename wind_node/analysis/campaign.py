@@ -189,6 +189,10 @@ def _run_process(job):
             o.get("compression", "zstd"),
             None,
             load_sigmas(job["config"]),
+            # the writing in a thread: the pool's workers fill the cores already, and a forked
+            # writer a flight gained nothing measurable even at --jobs 1 (3 flights of 31.6 min,
+            # alternating: 9.37-9.61 s thread, 9.15-10.15 s child)
+            child_writer=False,
         )
     return {"samples": res["samples"], "flags": res["flags"], "inputs": res["inputs"], "output": job["out"]}
 
