@@ -146,8 +146,12 @@ class _ThreadWriter:
 
         self._bag = BagWriter(self.out, compression=self.compression, chunk_seconds=CHUNK_SECONDS)
         self._writer = self._bag.__enter__()
-        for topic in OUTPUT_TOPICS:
-            self._writer.add_topic(topic)
+        try:
+            for topic in OUTPUT_TOPICS:
+                self._writer.add_topic(topic)
+        except BaseException as exc:
+            self._bag.__exit__(type(exc), exc, exc.__traceback__)
+            raise
         self._stage = _Stage("process-write", self._write)
         return self
 
