@@ -125,8 +125,9 @@ class FeederProcess:
         devs = self.devs
         self._go.wait()
         if not self._stop.is_set():
-            threading.Thread(target=lambda: (self._stop.wait(), devs._stop.set()), daemon=True).start()
-            devs._run()
+            devs.start()
+            self._stop.wait()
+            devs.stop()
         tx.send(list(devs.lateness))
 
     def start(self) -> None:

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
 from msgs_adapters.convert import (
@@ -26,6 +27,7 @@ from wind_node.physics.pipeline import estimate_streams
 
 if TYPE_CHECKING:
     from wind_node.io.bag.reader import Window
+    from wind_node.io.bag.writer import BagWriter
     from wind_node.physics.covariance import InputSigmas
     from wind_node.physics.installation import Installation
 
@@ -134,6 +136,22 @@ class _Stage:
         self.check()
 
 
+@contextmanager
+def _output_bag(out: str, compression: str) -> Iterator[BagWriter]:
+    """The output bag, its topics added; finished (summary, metadata) when the block ends."""
+    from wind_node.io.bag.writer import BagWriter
+
+    with BagWriter(out, compression=compression, chunk_seconds=CHUNK_SECONDS) as writer:
+        for topic in OUTPUT_TOPICS:
+            writer.add_topic(topic)
+        yield writer
+
+
+def _write_window(writer: BagWriter, air: dict) -> None:
+    """One window's estimates: one row of the six output messages a sample."""
+    writer.write_rows(air_to_columns(air))
+
+
 class _ThreadWriter:
     """The output bag written by a thread of this process (``put(air)``, ``close()`` as
     ``_Stage``; a context manager that opens and finishes the bag)."""
@@ -142,21 +160,10 @@ class _ThreadWriter:
         self.out, self.compression = out, compression
 
     def __enter__(self) -> _ThreadWriter:
-        from wind_node.io.bag.writer import BagWriter
-
-        self._bag = BagWriter(self.out, compression=self.compression, chunk_seconds=CHUNK_SECONDS)
-        self._writer = self._bag.__enter__()
-        try:
-            for topic in OUTPUT_TOPICS:
-                self._writer.add_topic(topic)
-        except BaseException as exc:
-            self._bag.__exit__(type(exc), exc, exc.__traceback__)
-            raise
-        self._stage = _Stage("process-write", self._write)
+        self._bag = _output_bag(self.out, self.compression)
+        writer = self._bag.__enter__()
+        self._stage = _Stage("process-write", lambda air: _write_window(writer, air))
         return self
-
-    def _write(self, air: dict) -> None:  # one row of the six output messages a sample
-        self._writer.write_rows(air_to_columns(air))
 
     def put(self, air: dict) -> None:
         self._stage.put(air)
@@ -172,11 +179,7 @@ def _write_in_child(out: str, compression: str, rx, tx, parent_end) -> None:
     """The forked writer: the bag opened, then every ``air`` received written, until None."""
     parent_end.close()  # the parent's end: a parent that dies gives EOF here
     try:
-        from wind_node.io.bag.writer import BagWriter
-
-        with BagWriter(out, compression=compression, chunk_seconds=CHUNK_SECONDS) as writer:
-            for topic in OUTPUT_TOPICS:
-                writer.add_topic(topic)
+        with _output_bag(out, compression) as writer:
             tx.send(("ready", None))
             # received in a thread while the last window is written: the parent's send of the
             # next one does not wait for the writing (two windows in hand at most)
@@ -198,7 +201,7 @@ def _write_in_child(out: str, compression: str, rx, tx, parent_end) -> None:
             while (air := got.get()) is not None:
                 if isinstance(air, BaseException):
                     raise air
-                writer.write_rows(air_to_columns(air))
+                _write_window(writer, air)
         tx.send(("done", None))
     except BaseException as exc:  # noqa: BLE001 - handed to the parent, which raises it
         try:
@@ -297,9 +300,10 @@ def process_recording(
     Reading and decoding the next window (two threads), the estimator and covariance of this
     one, encoding and writing the previous one overlap on the machine's cores; the writing in a
     forked child (``child_writer``; None: where ``children.can_fork`` allows, e.g. not beside
-    other threads), else in a thread (the same bytes either way). The estimator runs its numpy path: over a recording it costs ~0.4 us
-    a sample, a tenth of what importing and loading the numba kernel costs for a 30-minute flight,
-    and the same path every time keeps the output the same bit for bit, in a campaign too.
+    other threads), else in a thread (the same bytes either way). The estimator runs its numpy
+    path: over a recording it costs ~0.4 us a sample, a tenth of what importing and loading the
+    numba kernel costs for a 30-minute flight, and the same path every time keeps the output
+    the same bit for bit, in a campaign too.
     """
     from wind_node.io.bag.reader import BagReader
     from wind_node.physics.covariance import InputSigmas
