@@ -13,10 +13,9 @@ if ! command -v chromium >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1 &
 fi
 python3 -m pip install -q --disable-pip-version-check -e '.[test,cluster]'
 phase "installed"
-# numba's first compile of the kernel (30-90 s, once a checkout), its four functions in two
+# numba's first compile of the kernel (40-60 s, once a checkout), its four functions in two
 # processes (numba caches each in its own files), beside the habits' checks. The live scan calls
-# the estimator's loop, so it goes with "run" (compiled after it, it reuses that compile: 40 s
-# instead of 76 s here); alignment and covariance in the other process
+# the estimator's loop, so it goes with "run" (after it, its compile reuses that one's)
 python3 -c 'from wind_node.physics import kernel; kernel.warm_up(("run", "scan"))' &
 warm1=$!
 python3 -c 'from wind_node.physics import kernel; kernel.warm_up(("align", "covariance"))' &

@@ -1169,6 +1169,12 @@ SCAN_STREAMS = tuple(name for name, _cols, _gap, _unwrap in ALIGNED_STREAMS)
 SCAN_OK = 0
 SCAN_UNCLEAN = 1  # a window with unsorted or non-finite stamps, or a non-finite angle: not taken
 TWO_PI = 2.0 * math.pi
+# numba compiles a jitted callee once for every distinct literal integer passed to it from
+# compiled code (a second compile of the whole estimator loop for scan's one sample, ~30 s;
+# one of _walk_rows per call site, ~4 s each): such constants go as plain int64 where the
+# specialisation buys nothing (the batch walk keeps its literal row counts: its loops unrolled,
+# the alignment ~13 % faster)
+I64 = np.int64
 
 
 @exact_inline
@@ -1277,11 +1283,11 @@ def _scan_align(t, probe, att, n_att, vel, n_vel, tem, n_tem, hum, n_hum, fix, n
     ang = np.zeros(6, dtype=np.bool_)
     ang[0] = True
     ang[2] = True
-    ok_att = _align_rows(t, att, n_att, 6, ang, ins_gap, A, 7)
-    ok_vel = _align_rows(t, vel, n_vel, 3, no.repeat(3), ins_gap, A, 13)
-    ok_tem = _align_rows(t, tem, n_tem, 1, no, slow_gap, A, 5)
-    ok_hum = _align_rows(t, hum, n_hum, 1, no, slow_gap, A, 6)
-    ok_fix = _align_rows(t, fix, n_fix, 3, no.repeat(3), slow_gap, A, 16)
+    ok_att = _align_rows(t, att, n_att, I64(6), ang, ins_gap, A, I64(7))
+    ok_vel = _align_rows(t, vel, n_vel, I64(3), no.repeat(3), ins_gap, A, I64(13))
+    ok_tem = _align_rows(t, tem, n_tem, I64(1), no, slow_gap, A, I64(5))
+    ok_hum = _align_rows(t, hum, n_hum, I64(1), no, slow_gap, A, I64(6))
+    ok_fix = _align_rows(t, fix, n_fix, I64(3), no.repeat(3), slow_gap, A, I64(16))
     if ok_att < 0 or ok_vel < 0 or ok_tem < 0 or ok_hum < 0 or ok_fix < 0:
         return SCAN_UNCLEAN, 0
     A[7, 0] = (A[7, 0] + math.pi) % TWO_PI - math.pi
@@ -1428,18 +1434,18 @@ def align_batch(
     # attitude and velocity (temperature and humidity) stamped alike, as an INS (a met probe)
     # sends them: one walk for both
     if _same_stamps(att, n_att, vel, n_vel):
-        _walk_rows(t, att, n_att, 6, ang, vel, 3, ins_gap, A, 0, 6, ok_a)
+        _walk_rows(t, att, n_att, 6, ang, vel, 3, ins_gap, A, I64(0), I64(6), ok_a)
         ok_v[:] = ok_a
     else:
-        _walk_rows(t, att, n_att, 6, ang, att, 0, ins_gap, A, 0, 0, ok_a)
-        _walk_rows(t, vel, n_vel, 3, no, vel, 0, ins_gap, A, 6, 0, ok_v)
+        _walk_rows(t, att, n_att, 6, ang, att, 0, ins_gap, A, I64(0), I64(0), ok_a)
+        _walk_rows(t, vel, n_vel, 3, no, vel, 0, ins_gap, A, I64(6), I64(0), ok_v)
     if _same_stamps(tem, n_tem, hum, n_hum):
-        _walk_rows(t, tem, n_tem, 1, no, hum, 1, slow_gap, A, 9, 10, ok_t)
+        _walk_rows(t, tem, n_tem, 1, no, hum, 1, slow_gap, A, I64(9), I64(10), ok_t)
         ok_h[:] = ok_t
     else:
-        _walk_rows(t, tem, n_tem, 1, no, tem, 0, slow_gap, A, 9, 0, ok_t)
-        _walk_rows(t, hum, n_hum, 1, no, hum, 0, slow_gap, A, 10, 0, ok_h)
-    _walk_rows(t, fix, n_fix, 3, no, fix, 0, slow_gap, A, 11, 0, ok_f)
+        _walk_rows(t, tem, n_tem, 1, no, tem, 0, slow_gap, A, I64(9), I64(0), ok_t)
+        _walk_rows(t, hum, n_hum, 1, no, hum, 0, slow_gap, A, I64(10), I64(0), ok_h)
+    _walk_rows(t, fix, n_fix, 3, no, fix, 0, slow_gap, A, I64(11), I64(0), ok_f)
     for j in range(m):
         A[0, j] = _mod_2pi(A[0, j] + math.pi) - math.pi
         A[2, j] = _mod_2pi(A[2, j] - off)
@@ -1493,7 +1499,7 @@ def scan(
     kernel(
         F,
         I,
-        1,
+        I64(1),
         A[1],
         A[2],
         A[3],
