@@ -184,7 +184,10 @@ def bench_live(seconds: float, rate: float, clients: int, browser: bool, domain:
         page = None
         if browser:
             if chromium_path() is None:
-                print('chromium not installed: browser latency skipped ' '(apt-get install -y chromium)')
+                print(
+                    'chromium not installed: browser latency skipped '
+                    '(apt-get install -y --no-install-recommends chromium fonts-liberation)'
+                )
             else:
                 b = Chromium(1600, 900)
                 page = b.open(url)

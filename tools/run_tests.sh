@@ -5,10 +5,12 @@ cd "$(dirname "$0")/.."
 start=$SECONDS
 phase() { echo "run_tests: $1 at $((SECONDS - start)) s" >&2; }
 # Debian's chromium for the cabin-display browser tests (headless), installed while pip installs
-# the project and numba first compiles its kernel; the tests say so if it is missing
+# the project and numba first compiles its kernel; the tests say so if it is missing. Without
+# its recommends (115 packages with them: printing, samba, avahi, perl; 68 against 32 s here,
+# the CPU going to the compile beside it), the fonts it recommends named
 chromium_job=
 if ! command -v chromium >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
-    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) &
+    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium fonts-liberation >/dev/null) &
     chromium_job=$!
 fi
 python3 -m pip install -q --disable-pip-version-check -e '.[test,cluster]'

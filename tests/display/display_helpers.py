@@ -366,7 +366,7 @@ def free_udp_socket() -> socket.socket:
 
 
 # ----------------------------------------------------------------------------- Chromium
-CHROMIUM_INSTALL = 'apt-get install -y chromium'
+CHROMIUM_INSTALL = 'apt-get install -y --no-install-recommends chromium fonts-liberation'
 
 
 def chromium_path() -> str | None:
