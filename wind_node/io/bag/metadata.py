@@ -11,6 +11,7 @@ import yaml
 from wind_node.io.bag.errors import BagError
 
 _Loader = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)  # libyaml: 10x faster
+_Dumper = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)  # libyaml: ~6x faster, the same text
 
 VERSION = 9
 ROS_DISTRO = 'jazzy'
@@ -32,7 +33,7 @@ def qos_yaml(profiles: list[dict]) -> str:
     """``offered_qos_profiles`` as the YAML text rosbag2 stores in MCAP channel metadata."""
     if not profiles:
         return ''
-    return yaml.safe_dump(profiles, sort_keys=False, default_flow_style=False).strip()
+    return yaml.dump(profiles, Dumper=_Dumper, sort_keys=False, default_flow_style=False).strip()
 
 
 def parse_qos_yaml(text: str) -> list[dict]:
@@ -102,7 +103,7 @@ def bag_information(
 
 def dump(info: dict) -> str:
     """YAML text of the ``rosbag2_bagfile_information`` mapping alone (MCAP metadata record)."""
-    return yaml.safe_dump(info, sort_keys=False, default_flow_style=False)
+    return yaml.dump(info, Dumper=_Dumper, sort_keys=False, default_flow_style=False)
 
 
 def write_metadata(bag_dir: Path, info: dict) -> None:
@@ -111,7 +112,12 @@ def write_metadata(bag_dir: Path, info: dict) -> None:
     tmp = path.with_suffix('.yaml.tmp')
     with open(tmp, 'w', encoding='utf-8') as f:
         f.write(
-            yaml.safe_dump({'rosbag2_bagfile_information': info}, sort_keys=False, default_flow_style=False)
+            yaml.dump(
+                {'rosbag2_bagfile_information': info},
+                Dumper=_Dumper,
+                sort_keys=False,
+                default_flow_style=False,
+            )
         )
         f.flush()
         os.fsync(f.fileno())
