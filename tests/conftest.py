@@ -1,5 +1,7 @@
 """Session set-up shared by every test directory."""
 
+import os
+
 import pytest
 
 # With pytest-xdist (`-n 2 --dist loadgroup`, as tools/run_tests.sh runs the suite): the tests
@@ -23,6 +25,23 @@ def pytest_collection_modifyitems(config, items):
         serial = rel.split("/")[0] in SERIAL_DIRS or rel in SERIAL_FILES
         group = "graph" if serial else "calibration-flight" if rel in shared else rel
         item.add_marker(pytest.mark.xdist_group(group))
+        item.stash[_GRAPH] = serial
+
+
+_GRAPH = pytest.StashKey[bool]()
+# Beside the graph tests (real time, timing asserted) the other worker's tests run at nice +10,
+# so that a graph test's bursts get a core at once on a slow or busy host. Only where the
+# priority can be raised back (root). (A third worker instead: 329 against 319 s here, the
+# suite being CPU-bound.)
+NICE_BESIDE_GRAPH = 10
+
+
+def pytest_runtest_setup(item):
+    if not os.environ.get("PYTEST_XDIST_WORKER") or os.geteuid() != 0:
+        return
+    want = 0 if item.stash.get(_GRAPH, False) else NICE_BESIDE_GRAPH
+    if os.getpriority(os.PRIO_PROCESS, 0) != want:
+        os.setpriority(os.PRIO_PROCESS, 0, want)
 
 
 @pytest.fixture(scope="session", autouse=True)
