@@ -93,11 +93,17 @@ def _pool_aimms(rng: random.Random) -> list:
     return pool
 
 
+def _q(x: float, whole=round) -> int | str:
+    """``whole(x)`` for a key, or the value's repr when it is not finite: a corrupted frame
+    that passes its checksum can carry a field the parser set to NaN (out of range, counted)."""
+    return whole(x) if math.isfinite(x) else repr(x)
+
+
 def _key_aimms(r):
     if isinstance(r, aimms.AimmsMet):
-        return ("M", int(r.t_sample), round(r.p_static / 2.0))
+        return ("M", _q(r.t_sample, int), _q(r.p_static / 2.0))
     if isinstance(r, aimms.AimmsState):
-        return ("S", int(r.t_sample), round(r.alt))
+        return ("S", _q(r.t_sample, int), _q(r.alt))
     return None
 
 
@@ -149,11 +155,11 @@ def _pool_nmea(rng: random.Random) -> list:
 
 def _key_nmea(r):
     if isinstance(r, (nmea.NmeaVTG,)):
-        return ("VTG", round(math.degrees(r.course) * 100))
+        return ("VTG", _q(math.degrees(r.course) * 100))
     if isinstance(r, nmea.NmeaHDT):
-        return ("HDT", round(math.degrees(r.heading) * 100))
+        return ("HDT", _q(math.degrees(r.heading) * 100))
     name = type(r).__name__[4:].upper()
-    return (name, round((r.t_sample - 3600.0) * 100))
+    return (name, _q((r.t_sample - 3600.0) * 100))
 
 
 def _pool_vn(rng: random.Random) -> list:
@@ -201,9 +207,9 @@ def _pool_vn(rng: random.Random) -> list:
 
 def _key_vn(r):
     if isinstance(r, vectornav.VnINS):
-        return ("INS", round((r.t_sample - 1000.0) / 0.005))
+        return ("INS", _q((r.t_sample - 1000.0) / 0.005))
     if isinstance(r, vectornav.VnYMR):
-        return ("YMR", round((math.degrees(r.yaw) + 180) / 0.05))
+        return ("YMR", _q((math.degrees(r.yaw) + 180) / 0.05))
     return None
 
 
@@ -258,7 +264,7 @@ def _pool_novatel(rng: random.Random) -> list:
 
 
 def _key_novatel(r):
-    return ("N", round((r.t_sample - 1000.0) / 0.005))
+    return ("N", _q((r.t_sample - 1000.0) / 0.005))
 
 
 SPEC = {

@@ -63,3 +63,21 @@ def test_out_of_range_checker_can_fail(monkeypatch):
     monkeypatch.setattr(vectornav.VnINS, "_checks", ())
     r = fz.fuzz_out_of_range("vectornav", per_field=3, seed=7)
     assert r["passed"] > 50
+
+
+def test_records_with_fields_set_to_nan_are_keyed():
+    """A corrupted frame that passes its checksum can carry an out-of-range value, which the
+    parser sets to NaN (counted): the fuzzer's record keys must take it (a 10^6-frame run ended
+    in ValueError on round(nan) before)."""
+    import math
+    import random
+
+    fz = _load()
+    for kind, (cls, mkpool, keyf, _rich) in fz.SPEC.items():
+        frame, _key = mkpool(random.Random(3))[0]
+        recs = cls().feed(frame, 0.0)
+        assert recs, kind
+        rec = recs[0]
+        floats = {f: math.nan for f, v in zip(rec._fields, rec) if isinstance(v, float)}
+        assert floats, kind
+        assert keyf(rec._replace(**floats)) is not None, kind
