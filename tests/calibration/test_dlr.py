@@ -6,7 +6,7 @@ import pytest
 from conftest import wrong_installation
 
 from wind_node.analysis.calibration import dlr
-from wind_node.analysis.calibration.flight import Flight
+from wind_node.analysis.calibration.flight import Flight, PressureReference
 from wind_node.analysis.sim.scenarios import get_scenario
 from wind_node.analysis.sim.simulate import simulate
 from wind_node.physics.static_error import polyval
@@ -96,6 +96,19 @@ def test_refuses_without_manoeuvres(level_only):
     assert fit.static_error_poly == inst.static_error_poly
     off = by["flow_angle_offsets"]
     assert off.ok and "beta_offset_deg" not in off.found and "no turns" in off.notes[0]
+
+
+def test_static_refusal_at_one_speed_names_the_speeds(level_only):
+    """A flight at one speed cannot give dps(q_c)'s shape, with or without a reference: the
+    refusal says it needs test points at >= 2 speeds, not that a reference would do (a strong-
+    turbulence flight with 46 tower points at one speed was told to get a reference)."""
+    inst = wrong_installation(level_only.installation)
+    atm = level_only.config.atmosphere
+    for ref in (None, PressureReference(atm.p0, atm.ground_alt, atm.T0)):
+        st = dlr.static_source_error(Flight.from_streams(level_only.streams, inst, reference=ref), inst)
+        assert not st.ok
+        assert "1 speed level" in st.reason and ">= 2 speeds" in st.reason, st.reason
+        assert "reference" not in st.reason, st.reason
 
 
 def test_too_little_straight_flight_is_refused_not_a_crash(level_only):

@@ -239,10 +239,16 @@ def static_source_error(
         informative = n_abs + sum(
             1 for g in rel_groups if np.ptp([r[0] for r in rows if r[2] == g]) > 0.1 * span
         )
-        if informative == 0 or levels < 2:
+        if informative == 0:
             return res.refuse(
-                f"test points cover {levels} speed level(s), {n_abs} absolute points: "
+                f"test points cover {levels} speed level(s) and none is absolute: "
                 "need an absolute reference or level legs at >= 2 speeds in one sequence"
+            )
+        if levels < 2:
+            # an absolute reference at one speed gives dps there, not the curve's shape in q_c
+            return res.refuse(
+                f"test points cover 1 speed level ({n_abs} absolute points): the curve needs "
+                "level test points at >= 2 speeds"
             )
         absolute = n_abs > 0
         yv = np.array([r[1] for r in rows])
