@@ -66,3 +66,43 @@ def test_every_method_meets_the_same_thresholds(turbulent):
         assert h < hmax and w < wmax, (air, m, err)
         # and as good as the DLR steps within a third (or the calm air's thresholds)
         assert h < max(1.33 * dh, 0.15) and w < max(1.33 * dw, 0.1), (air, m, err)
+
+
+def test_static_curve_from_a_strong_air_flight_whose_points_fill_the_range():
+    """Strong air, seed 316: the speed changes' test points fill every gap between the level legs'
+    speeds, and the static step, counting levels over all points, saw one level and refused (the
+    file kept the start's zero static error: 3.3 m/s of validation wind). Counted on the level
+    legs, it fits the curve: within 2 sigma of the truth over the flown range."""
+    import numpy as np
+
+    from wind_node.analysis.calibration import dlr
+    from wind_node.analysis.calibration.flight import Flight
+    from wind_node.physics.static_error import polyval
+
+    sigma, L, _ = AIR["strong"]
+    sim = simulate(get_scenario("calibration", seed=316, **_air(sigma, L)))
+    atm = sim.config.atmosphere
+    start = wrong_installation(sim.installation)
+    fl = Flight.from_streams(sim.streams, start, reference=PressureReference(atm.p0, atm.ground_alt, atm.T0))
+    st = dlr.static_source_error(fl, start)
+    assert st.ok, st.reason
+    lo, hi = st.info["valid_q_c_pa"]
+    assert hi - lo > 2000.0
+    q = np.linspace(lo, hi, 9)
+    err = polyval(st.found["static_error_poly"], q) - polyval(sim.installation.static_error_poly, q)
+    assert np.all(np.abs(err) < 2 * st.sigma["curve_max_pa"] + 1.0), err
+
+
+def test_speed_levels_are_counted_on_the_level_legs():
+    """Two level legs (2000 and 3000 Pa) with a speed change's points every 50 Pa between them:
+    two levels (a count over every point chains them into one); a speed change alone, one."""
+    from wind_node.analysis.calibration import dlr
+    from wind_node.analysis.calibration.common import Interval
+
+    leg = Interval("straight_level", 0.0, 30.0)
+    change = Interval("speed_change", 30.0, 40.0)
+    rows = [(q, 0.0, 0, False, leg) for q in (1990.0, 2000.0, 2010.0, 2990.0, 3000.0, 3010.0)]
+    rows += [(q, 0.0, 0, False, change) for q in range(2050, 3000, 50)]
+    assert dlr._distinct_levels([r[0] for r in rows], 100.0) == 1  # the chaining
+    assert dlr._speed_levels(rows, 100.0) == 2
+    assert dlr._speed_levels([r for r in rows if r[4] is change], 100.0) == 1

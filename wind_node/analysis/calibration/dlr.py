@@ -234,7 +234,7 @@ def static_source_error(
         if q_all.size < 3:
             return res.refuse(f"only {q_all.size} usable test points (need >= 3)")
         span = q_all.max() - q_all.min()
-        levels = _distinct_levels(q_all, max(0.04 * q_all.mean(), 20.0))
+        levels = _speed_levels(rows, max(0.04 * q_all.mean(), 20.0))
         # polynomial terms c1..cd are identifiable from absolute points or multi-speed sequences
         informative = n_abs + sum(
             1 for g in rel_groups if np.ptp([r[0] for r in rows if r[2] == g]) > 0.1 * span
@@ -610,6 +610,16 @@ def _iv_lstsq(
 
 def _leg_id(flight: Flight, iv: Interval) -> int:
     return flight.leg_id(iv)
+
+
+def _speed_levels(rows: Sequence[tuple], tol: float) -> int:
+    """Distinct q_c levels (Pa, ``tol`` apart) of the static step's test points ``rows`` ((q_c, y,
+    group, absolute, interval)), counted on the level legs' points: the points of the speed
+    changes between them would chain the levels into one (every gap under ``tol``) however wide
+    the flown range (a strong-turbulence flight over 1500..4300 Pa was refused as one level).
+    All points when there are no level legs."""
+    q = [r[0] for r in rows if r[4].label != "speed_change"] or [r[0] for r in rows]
+    return _distinct_levels(q, tol)
 
 
 def _distinct_levels(x: npt.ArrayLike, tol: float) -> int:
