@@ -134,7 +134,12 @@ def test_gain_steps_report_the_same_fields(cal_outcome):
     # attack_gain and sideslip_gain record their gain/offset fit by one rule (dlr._gain_offset_found)
     by = {s.name: s for s in cal_outcome.steps["dlr"]}
     for step, angle, extra in (
-        ("attack_gain", "alpha", ["cross_validation_deg"]),
+        (
+            "attack_gain",
+            "alpha",
+            [f"alpha_{k}_{part}" for k in ("gain", "offset_deg") for part in ("noise", "mean_w")]
+            + ["cross_validation_deg"],
+        ),
         ("sideslip_gain", "beta", []),
     ):
         s = by[step]

@@ -36,6 +36,7 @@ from wind_node.analysis.calibration.common import (
     replace_inst,
 )
 from wind_node.analysis.calibration.flight import Flight, attitude_trig, dw_d_offsets, valid
+from wind_node.analysis.diagnosis.nuisance import W_PRIOR as MEAN_W_PRIOR
 from wind_node.physics.constants import DEG, G0, R_DRY
 from wind_node.physics.estimator import NAN_BITS
 from wind_node.physics.static_error import polyval
@@ -664,15 +665,16 @@ def attack_gain(flight: Flight, inst: Installation, *, block_s: float = 10.0) ->
     blocks = _blocks(flight, ivs, block_s)
     B = Blocks([sl for _, sl in blocks])
     m_ai, m_ar = B.mean(air["alpha_i"], good), B.mean(a_ref, good)
+    m_dwe = B.mean(dwe, good)  # dw/d(alpha) per block, m/s per rad
     # the instrument: the angle of attack of the aircraft's motion, pitch minus the air-relative
     # flight-path angle (INS only, no gust in it)
     with np.errstate(invalid="ignore"):
         gam = np.arcsin(np.clip(-np.asarray(flight.aligned["v_d"]) / np.asarray(air["tas"]), -1.0, 1.0))
     m_z = B.mean((np.asarray(flight.aligned["pitch"]) - gam) / DEG, good)
     for k, (iv, _sl) in enumerate(blocks):
-        ai, ar, z = m_ai[k], m_ar[k], m_z[k]
-        if np.isfinite(ai) and np.isfinite(ar) and np.isfinite(z):
-            pts.append((float(ai), float(ar), flight.leg_id(iv), iv, float(z)))
+        ai, ar, z, de = m_ai[k], m_ar[k], m_z[k], m_dwe[k]
+        if np.isfinite(ai) and np.isfinite(ar) and np.isfinite(z) and np.isfinite(de) and de != 0.0:
+            pts.append((float(ai), float(ar), flight.leg_id(iv), iv, float(z), float(de)))
     if len(pts) < 4:
         return res.refuse(f"only {len(pts)} level test points (need >= 4)")
     ai = np.array([p[0] for p in pts])
@@ -691,6 +693,10 @@ def attack_gain(flight: Flight, inst: Installation, *, block_s: float = 10.0) ->
     coef, cov, resid, s, dof = _iv_lstsq(X, Z, ar, legs)
     cv = _cross_validate(X, ar, legs)
     _gain_offset_found(res, "alpha", coef, cov, s, dof)
+    # alpha_ref assumes w = 0: a mean vertical wind W moves each point by W / (dw/d alpha); the
+    # flight cannot tell it (it is the same for every point), so its prior is in the sigmas
+    dg, do = np.linalg.solve(Z.T @ X, Z.T @ (1.0 / np.array([p[5] for p in pts]) / DEG))
+    _widen_for_mean_w(res, {"alpha_gain": dg, "alpha_offset_deg": do})
     res.sigma["cross_validation_deg"] = float(np.sqrt(np.mean(cv**2))) if cv.size else float("nan")
     res.n_points = len(pts)
     res.intervals = sorted({id(p[3]): p[3] for p in pts}.values(), key=lambda iv: iv.t_start)
@@ -1054,6 +1060,10 @@ def flow_angle_offsets(
     res.applied = True
     res.found = {"alpha_offset_deg": cur.alpha_offset_deg}
     res.sigma = {"alpha_offset_deg": sig_eps}
+    # <w> = 0 on the straight legs is the assumption itself: a mean vertical wind W over them
+    # moves eps_b by W / <dw/d eps>, the same on every leg (not in their scatter)
+    m_st = st_s & good
+    _widen_for_mean_w(res, {"alpha_offset_deg": 1.0 / float(np.mean(dwe[m_st])) / DEG})
     if do_eta:
         res.found["beta_offset_deg"] = cur.beta_offset_deg
         res.sigma["beta_offset_deg"] = sig_eta
@@ -1177,6 +1187,29 @@ def reverse_heading_level(flight: Flight, inst: Installation, step: StepResult) 
     )
 
 
+def _widen_for_mean_w(res: StepResult, per_mps: dict[str, float]) -> None:
+    """Add to each parameter's sigma (in quadrature) what a mean vertical wind of the prior's
+    size (``MEAN_W_PRIOR``, m/s, the diagnosis' too) would move it by: ``per_mps`` {name: change
+    per m/s}. A calibration flight without a vertical-wind reference cannot tell that wind from
+    an angle-of-attack offset (Mallaun's <w> = 0); the parts are kept in ``res.sigma`` as
+    ``<name>_noise`` and ``<name>_mean_w``, and a note says so."""
+    parts = []
+    for name, d in per_mps.items():
+        s0 = res.sigma.get(name)
+        if s0 is None or not math.isfinite(d):
+            continue
+        sw = abs(d) * MEAN_W_PRIOR
+        res.sigma[f"{name}_noise"] = s0
+        res.sigma[f"{name}_mean_w"] = sw
+        res.sigma[name] = float(math.hypot(s0, sw)) if math.isfinite(s0) else float("nan")
+        parts.append(f"{name} by {abs(d) * 0.1:.3g} per 0.1 m/s")
+    if parts:
+        res.notes.append(
+            "assumes no mean vertical wind (w = 0 on average, not observable from this flight): "
+            f"one would move {', '.join(parts)}; a {MEAN_W_PRIOR:g} m/s prior is in the sigma"
+        )
+
+
 def add_gain_sigma(r5: StepResult, r_alpha_gain: StepResult | None, r_beta_gain: StepResult | None) -> None:
     """Widen the offsets' sigmas by what the gains' errors do to them.
 
@@ -1189,8 +1222,11 @@ def add_gain_sigma(r5: StepResult, r_alpha_gain: StepResult | None, r_beta_gain:
         ("alpha_offset_deg", r_alpha_gain, "alpha_gain", "mean_alpha_i_straight"),
         ("beta_offset_deg", r_beta_gain, "beta_gain", "mean_beta_i_turns"),
     ):
-        s0 = r5.sigma.get(key)
-        if s0 is None or r is None or not math.isfinite(r.sigma.get(gk, float("nan"))):
+        if r is None or not math.isfinite(r.sigma.get(gk, float("nan"))):
             continue
-        sg = r.sigma[gk] * abs(p.get(mk, 0.0))
-        r5.sigma[key] = float(math.hypot(s0, sg)) if math.isfinite(s0) else float(sg)
+        # the total, and its part without the mean vertical wind (from the gain's such part)
+        for k, gsig in ((key, r.sigma[gk]), (f"{key}_noise", r.sigma.get(f"{gk}_noise", r.sigma[gk]))):
+            s0 = r5.sigma.get(k)
+            if s0 is not None:
+                sg = gsig * abs(p.get(mk, 0.0))
+                r5.sigma[k] = float(math.hypot(s0, sg)) if math.isfinite(s0) else float(sg)

@@ -277,7 +277,10 @@ def sigmas_from_steps(
         if not st.ok:
             continue
         if st.name == "flow_angle_offsets":
-            v = st.sigma.get("alpha_offset_deg")
+            # the fit's scatter, not its mean-vertical-wind prior (dlr._widen_for_mean_w): that
+            # ambiguity is the calibration's to report; the paper's flight-to-flight figure
+            # (the default) already holds the mean vertical winds of its flights
+            v = st.sigma.get("alpha_offset_deg_noise", st.sigma.get("alpha_offset_deg"))
             if v is not None and math.isfinite(v) and v > s.alpha_offset_deg:
                 ch["alpha_offset_deg"] = float(v)
             v = st.sigma.get("beta_offset_deg")

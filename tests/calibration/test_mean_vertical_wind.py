@@ -1,0 +1,51 @@
+"""A mean vertical wind on the calibration flight: Mallaun's alpha_ref and <w> = 0 assume none, and
+the flight cannot tell one from an angle-of-attack offset. Against the simulator's truth: with a
+slowly varying mean vertical wind (0.15 m/s, 0.1 m/s over 240 s, as the diagnosis grid's "w" air)
+the offset came out 0.21 deg off with a stated sigma of 0.025 deg (z = -8.4, seed 101); its sigma
+now carries the prior of such a wind (dlr._widen_for_mean_w) and covers it, and the report says
+what the flight assumed."""
+
+import pytest
+from conftest import wrong_installation
+
+from wind_node.analysis.calibration.flight import PressureReference
+from wind_node.analysis.calibration.pipeline import calibrate_streams
+from wind_node.analysis.sim.scenarios import get_scenario
+from wind_node.analysis.sim.simulate import simulate
+
+W_AIR = {"atmosphere": {"w_mean": 0.15, "w_slow_sigma": 0.1, "w_slow_time_s": 240.0}}
+
+
+@pytest.fixture(scope="module")
+def w_outcome():
+    sim = simulate(get_scenario("calibration", seed=101, **W_AIR))
+    atm = sim.config.atmosphere
+    out = calibrate_streams(
+        sim.streams,
+        wrong_installation(sim.installation),
+        reference=PressureReference(atm.p0, atm.ground_alt, atm.T0),
+        run_methods=("dlr",),
+        do_checks=False,
+        do_uncertainty=False,
+    )
+    return sim, out
+
+
+def test_the_offset_sigma_covers_a_mean_vertical_wind(w_outcome):
+    sim, out = w_outcome
+    by = {s.name: s for s in out.steps["dlr"]}
+    off = by["flow_angle_offsets"]
+    err = out.fitted.alpha_offset_deg - sim.installation.alpha_offset_deg
+    assert abs(err) > 0.1  # the wind does move it: the case is not trivial
+    assert abs(err) <= 2.0 * off.sigma["alpha_offset_deg"], (err, off.sigma)
+    # the scatter alone would not have covered it
+    assert abs(err) > 2.0 * off.sigma["alpha_offset_deg_noise"], (err, off.sigma)
+    gain = by["attack_gain"]
+    assert abs(out.fitted.alpha_gain - sim.installation.alpha_gain) <= 2.0 * gain.sigma["alpha_gain"]
+
+
+def test_the_report_says_what_the_flight_assumed(w_outcome):
+    _sim, out = w_outcome
+    by = {s.name: s for s in out.steps["dlr"]}
+    for name in ("attack_gain", "flow_angle_offsets"):
+        assert any("assumes no mean vertical wind" in n for n in by[name].notes), by[name].notes
