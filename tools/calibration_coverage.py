@@ -11,7 +11,7 @@ installation is then applied to an independent validation flight (another seed, 
 its 1-s wind compared with the truth (the true installation's own figure beside it).
 
     python3 tools/calibration_coverage.py [--seeds 8] [--first-seed 100] [--scale 1.0]
-        [--turbulence SIGMA,L] [--methods dlr,und,aventech] [--jobs 2]
+        [--turbulence SIGMA,L] [--vertical-wind MEAN,SLOW] [--methods dlr,und,aventech] [--jobs 2]
 
 Prints one line per seed and the coverage and wind summaries. A few minutes per seed on a busy
 host (simulation ~10 s, calibration ~15-40 s).
@@ -204,6 +204,13 @@ def main():
         help="isotropic von Karman turbulence sigma (m/s) and length scale (m) instead of the "
         "scenario's 0.15 m/s, 200 m",
     )
+    ap.add_argument(
+        "--vertical-wind",
+        default=None,
+        metavar="MEAN,SLOW",
+        help="a mean vertical wind (m/s, up) and a slow variation of it (sigma, m/s, over 240 s), "
+        "as the diagnosis grid's 'w' air (0.15,0.1)",
+    )
     ap.add_argument("--methods", default="dlr,und,aventech")
     ap.add_argument("--jobs", type=int, default=1, help="seeds calibrated in parallel (processes)")
     ap.add_argument(
@@ -220,6 +227,9 @@ def main():
         over["atmosphere"] = {
             "turbulence": {"sigma": (s, s, s), "length_scale": (L, L, L), "model": "von_karman"}
         }
+    if a.vertical_wind:
+        wm, ws = (float(x) for x in a.vertical_wind.split(","))
+        over.setdefault("atmosphere", {}).update(w_mean=wm, w_slow_sigma=ws, w_slow_time_s=240.0)
     methods = tuple(m for m in a.methods.split(",") if m)
     cover = {p: [] for p in PARAMS}
     winds = {m: [] for m in methods + ("truth",)}
@@ -227,6 +237,7 @@ def main():
         f"calibration programme x{a.scale}, seeds {a.first_seed}..{a.first_seed + a.seeds - 1}, "
         f"wrong start, ground pressure reference; turbulence "
         f"{a.turbulence or '0.15 m/s, 200 m (scenario)'}"
+        + (f"; mean vertical wind {a.vertical_wind} (mean, slow sigma; m/s)" if a.vertical_wind else "")
     )
     sys.stdout.flush()
     seeds = [a.first_seed + k for k in range(a.seeds)]
