@@ -109,3 +109,15 @@ def test_series_rejects_impossible_values():
     s = StaticPressureSeries([0.0, 0.5, 10.0, 10.5], [90000.0, 90000.0, 91000.0, 91000.0])
     v = s.at_probe(np.array([0.25, 5.0, 10.25]), np.zeros(3), np.full(3, 280.0))
     assert np.isfinite(v[0]) and np.isnan(v[1]) and np.isfinite(v[2])
+
+
+def test_a_ground_reference_without_a_fly_by_says_so(cal_sim):
+    """A ground pressure whose height no level leg comes near: no absolute point, and the note
+    says that the fly-by is missing, not that no reference was given (a drifting-wind flight whose
+    fly-by legs were not detected as level was told it had no reference)."""
+    atm = cal_sim.config.atmosphere
+    ref = PressureReference(atm.p0, atm.ground_alt - 5000.0, atm.T0)
+    st = _fit(cal_sim, ref)
+    assert st.ok and not st.info["level_determined"]
+    note = next(n for n in st.notes if "NOT DETERMINED" in n)
+    assert "no tower fly-by" in note and "no absolute pressure reference" not in note, note

@@ -331,9 +331,16 @@ def static_source_error(
         "outside it the polynomial is an extrapolation"
     )
     if not absolute:
+        ground = flight.reference is not None and getattr(flight.reference, "kind", "ground") == "ground"
+        why = (
+            "a ground pressure was given, but no tower fly-by (a straight-and-level leg near its "
+            "height) was found"
+            if ground
+            else "no absolute pressure reference (tower fly-by with ground pressure, or a reference "
+            "static pressure)"
+        )
         res.notes.append(
-            f"ABSOLUTE LEVEL NOT DETERMINED: no absolute pressure reference (tower fly-by with "
-            f"ground pressure, or a reference static pressure); the level dps = "
+            f"ABSOLUTE LEVEL NOT DETERMINED: {why}; the level dps = "
             f"{res.found['dps_at_anchor_pa']:.1f} Pa at q_c = {q_a:.0f} Pa is kept from the "
             f"installation file and only the shape relative to it is fitted "
             f"(+-{res.sigma['curve_max_pa']:.1f} Pa over the range, relative to that level)"
