@@ -49,3 +49,10 @@ def test_the_report_says_what_the_flight_assumed(w_outcome):
     by = {s.name: s for s in out.steps["dlr"]}
     for name in ("attack_gain", "flow_angle_offsets"):
         assert any("assumes no mean vertical wind" in n for n in by[name].notes), by[name].notes
+
+
+def test_the_written_file_and_the_terminal_say_it(w_outcome):
+    # validity_lines: the fitted file's header and the command's last lines
+    _sim, out = w_outcome
+    lines = [ln for ln in out.validity_lines() if "assumes no mean vertical wind" in ln]
+    assert len(lines) == 1 and "per" not in lines[0] and "0.1 m/s of it is 0.0" in lines[0], lines

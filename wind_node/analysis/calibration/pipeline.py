@@ -58,15 +58,17 @@ class Outcome:
             (s for s in self.steps.get(self.method, []) if s.name == "static_source_error" and s.ok), None
         )
         if st is None:
-            return []
+            return self._mean_w_lines()
         lo, hi = st.info["valid_q_c_pa"]
         out = [
             f"static_error_poly (degree {st.info['degree']}) valid for q_c {lo:.0f}..{hi:.0f} Pa "
             "(the flown range); outside it an extrapolation"
         ]
         if not st.info["level_determined"]:
+            no_flyby = any("no tower fly-by" in n for n in st.notes)
+            why = "a ground pressure, but no tower fly-by found" if no_flyby else "no pressure reference"
             out.append(
-                f"its absolute level is NOT determined by this flight (no pressure reference): "
+                f"its absolute level is NOT determined by this flight ({why}): "
                 f"dps = {st.found['dps_at_anchor_pa']:.1f} Pa at q_c = {st.info['anchor_q_c_pa']:.0f} Pa "
                 "kept from the start file, the shape fitted relative to it"
             )
@@ -76,7 +78,27 @@ class Outcome:
                     f"check, not applied: {rh[2]} reverse-heading pairs say that level is "
                     f"{-rh[0]:+.0f} +- {rh[1]:.0f} Pa off, if the wind was steady over each pair"
                 )
-        return out
+        return out + self._mean_w_lines()
+
+    def _mean_w_lines(self) -> list[str]:
+        """What the angle-of-attack offset assumes (dlr._widen_for_mean_w), when it was fitted."""
+        from wind_node.analysis.calibration.dlr import MEAN_W_PRIOR
+
+        st = next(
+            (
+                s
+                for s in self.steps.get(self.method, [])
+                if s.name == "flow_angle_offsets" and s.ok and "alpha_offset_deg_mean_w" in s.sigma
+            ),
+            None,
+        )
+        if st is None:
+            return []
+        per = st.sigma["alpha_offset_deg_mean_w"] / MEAN_W_PRIOR * 0.1
+        return [
+            f"alpha_offset_deg assumes no mean vertical wind on the straight legs (not observable "
+            f"from this flight): 0.1 m/s of it is {per:.3f} deg; its sigma holds a {MEAN_W_PRIOR:g} m/s prior"
+        ]
 
     def summary_lines(self) -> list[str]:
         out = []
