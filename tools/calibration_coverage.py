@@ -11,7 +11,8 @@ installation is then applied to an independent validation flight (another seed, 
 its 1-s wind compared with the truth (the true installation's own figure beside it).
 
     python3 tools/calibration_coverage.py [--seeds 8] [--first-seed 100] [--scale 1.0]
-        [--turbulence SIGMA,L] [--vertical-wind MEAN,SLOW] [--methods dlr,und,aventech] [--jobs 2]
+        [--turbulence SIGMA,L] [--vertical-wind MEAN,SLOW] [--drifting] [--methods dlr,und,aventech]
+        [--jobs 2]
 
 Prints one line per seed and the coverage and wind summaries. A few minutes per seed on a busy
 host (simulation ~10 s, calibration ~15-40 s).
@@ -211,6 +212,12 @@ def main():
         help="a mean vertical wind (m/s, up) and a slow variation of it (sigma, m/s, over 240 s), "
         "as the diagnosis grid's 'w' air (0.15,0.1)",
     )
+    ap.add_argument(
+        "--drifting",
+        action="store_true",
+        help="the mean wind drifts as in the diagnosis grid's 'drifting' air (2.5 m/s per hour "
+        "plus a random 0.3 m/s over ~7 min)",
+    )
     ap.add_argument("--methods", default="dlr,und,aventech")
     ap.add_argument("--jobs", type=int, default=1, help="seeds calibrated in parallel (processes)")
     ap.add_argument(
@@ -230,6 +237,10 @@ def main():
     if a.vertical_wind:
         wm, ws = (float(x) for x in a.vertical_wind.split(","))
         over.setdefault("atmosphere", {}).update(w_mean=wm, w_slow_sigma=ws, w_slow_time_s=240.0)
+    if a.drifting:
+        over.setdefault("atmosphere", {}).update(
+            wind_drift_per_h=(2.0, -1.5), wind_slow_sigma=0.3, wind_slow_time_s=400.0
+        )
     methods = tuple(m for m in a.methods.split(",") if m)
     cover = {p: [] for p in PARAMS}
     winds = {m: [] for m in methods + ("truth",)}
@@ -238,6 +249,7 @@ def main():
         f"wrong start, ground pressure reference; turbulence "
         f"{a.turbulence or '0.15 m/s, 200 m (scenario)'}"
         + (f"; mean vertical wind {a.vertical_wind} (mean, slow sigma; m/s)" if a.vertical_wind else "")
+        + ("; drifting mean wind" if a.drifting else "")
     )
     sys.stdout.flush()
     seeds = [a.first_seed + k for k in range(a.seeds)]

@@ -106,3 +106,28 @@ def test_speed_levels_are_counted_on_the_level_legs():
     assert dlr._distinct_levels([r[0] for r in rows], 100.0) == 1  # the chaining
     assert dlr._speed_levels(rows, 100.0) == 2
     assert dlr._speed_levels([r for r in rows if r[4] is change], 100.0) == 1
+
+
+def test_fly_bys_found_in_a_drifting_wind():
+    """The diagnosis grid's drifting air, seed 507: the crosswind near the ground held beta_i
+    ~2 deg off the flight's baseline on the fly-by legs, which the detection took for sideslip
+    steps: no fly-by, the static level undetermined, 3 m/s of validation wind from the wrong
+    start. Legs at fly-by height are fly-bys whatever their sideslip: the level is found, within
+    2 sigma of the truth."""
+    from wind_node.analysis.calibration import dlr
+    from wind_node.analysis.calibration.flight import Flight
+    from wind_node.physics.static_error import polyval
+
+    drift = {
+        "atmosphere": {"wind_drift_per_h": (2.0, -1.5), "wind_slow_sigma": 0.3, "wind_slow_time_s": 400.0}
+    }
+    sim = simulate(get_scenario("calibration", seed=507, **drift))
+    atm = sim.config.atmosphere
+    start = wrong_installation(sim.installation)
+    fl = Flight.from_streams(sim.streams, start, reference=PressureReference(atm.p0, atm.ground_alt, atm.T0))
+    assert len(fl.of("tower_flyby")) >= 2
+    st = dlr.static_source_error(fl, start)
+    assert st.ok and st.info["level_determined"], st.notes
+    qa = st.info["anchor_q_c_pa"]
+    err = polyval(st.found["static_error_poly"], qa) - polyval(sim.installation.static_error_poly, qa)
+    assert abs(err) <= 2.0 * st.sigma["dps_at_anchor_pa"], (err, st.sigma)

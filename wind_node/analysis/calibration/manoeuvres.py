@@ -164,6 +164,12 @@ def detect(
 
     posc = (pitch_rms > P.pitch_osc_rms_deg) & not_turn
     posc = add(posc, "pitch_oscillation", P.osc_min_s, 3.0)
+    # legs at tower fly-by height are fly-bys whatever their sideslip: a crosswind near the ground
+    # (shear, a drifting wind) holds beta_i off the flight's baseline there, which the step test
+    # below took for sideslip steps (the fly-by lost, the static level undetermined)
+    near_ground = (
+        (alt - ground_altitude < P.flyby_height_m) if ground_altitude is not None else np.zeros(N, bool)
+    )
     # steps: plateaus of constant beta_i away from the level baseline (before the yaw oscillation,
     # whose high-passed rms the steps would also raise)
     step = (
@@ -171,6 +177,7 @@ def detect(
         & (beta_sd < max(P.step_std_deg, 1.5 * turb))
         & not_turn
         & ~_dilate(posc, _n(2.0, dt))
+        & ~near_ground
     )
     step = close_gaps(step, _n(0.3, dt))
     step_runs = runs(step, _n(P.step_min_s, dt))
@@ -193,7 +200,7 @@ def detect(
     level = (
         calm
         & (np.abs(acc) < level_acc)
-        & (np.abs(beta_m - base) < max(0.5 * P.step_beta_deg, 2.0 * turb))
+        & ((np.abs(beta_m - base) < max(0.5 * P.step_beta_deg, 2.0 * turb)) | near_ground)
         & ~_dilate(posc | yosc | stepm | turn, _n(3.0, dt))
     )
     lev_start = len(out)
