@@ -209,8 +209,8 @@ def main():
         "--vertical-wind",
         default=None,
         metavar="MEAN,SLOW",
-        help="a mean vertical wind (m/s, up) and a slow variation of it (sigma, m/s, over 240 s), "
-        "as the diagnosis grid's 'w' air (0.15,0.1)",
+        help="a mean vertical wind (m/s, up) and a slow variation of it (sigma, m/s, over the "
+        "diagnosis grid's 'w' air's time, 240 s); that air is 0.15,0.1",
     )
     ap.add_argument(
         "--drifting",
@@ -234,13 +234,13 @@ def main():
         over["atmosphere"] = {
             "turbulence": {"sigma": (s, s, s), "length_scale": (L, L, L), "model": "von_karman"}
         }
+    from wind_node.analysis.diagnosis.concealed import DRIFT_AIR, W_AIR
+
     if a.vertical_wind:
         wm, ws = (float(x) for x in a.vertical_wind.split(","))
-        over.setdefault("atmosphere", {}).update(w_mean=wm, w_slow_sigma=ws, w_slow_time_s=240.0)
+        over.setdefault("atmosphere", {}).update(W_AIR, w_mean=wm, w_slow_sigma=ws)
     if a.drifting:
-        over.setdefault("atmosphere", {}).update(
-            wind_drift_per_h=(2.0, -1.5), wind_slow_sigma=0.3, wind_slow_time_s=400.0
-        )
+        over.setdefault("atmosphere", {}).update(DRIFT_AIR)
     methods = tuple(m for m in a.methods.split(",") if m)
     cover = {p: [] for p in PARAMS}
     winds = {m: [] for m in methods + ("truth",)}

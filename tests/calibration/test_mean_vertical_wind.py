@@ -10,15 +10,14 @@ from conftest import wrong_installation
 
 from wind_node.analysis.calibration.flight import PressureReference
 from wind_node.analysis.calibration.pipeline import calibrate_streams
+from wind_node.analysis.diagnosis.concealed import W_AIR
 from wind_node.analysis.sim.scenarios import get_scenario
 from wind_node.analysis.sim.simulate import simulate
-
-W_AIR = {"atmosphere": {"w_mean": 0.15, "w_slow_sigma": 0.1, "w_slow_time_s": 240.0}}
 
 
 @pytest.fixture(scope="module")
 def w_outcome():
-    sim = simulate(get_scenario("calibration", seed=101, **W_AIR))
+    sim = simulate(get_scenario("calibration", seed=101, atmosphere=W_AIR))
     atm = sim.config.atmosphere
     out = calibrate_streams(
         sim.streams,

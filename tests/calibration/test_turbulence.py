@@ -116,12 +116,10 @@ def test_fly_bys_found_in_a_drifting_wind():
     2 sigma of the truth."""
     from wind_node.analysis.calibration import dlr
     from wind_node.analysis.calibration.flight import Flight
+    from wind_node.analysis.diagnosis.concealed import DRIFT_AIR
     from wind_node.physics.static_error import polyval
 
-    drift = {
-        "atmosphere": {"wind_drift_per_h": (2.0, -1.5), "wind_slow_sigma": 0.3, "wind_slow_time_s": 400.0}
-    }
-    sim = simulate(get_scenario("calibration", seed=507, **drift))
+    sim = simulate(get_scenario("calibration", seed=507, atmosphere=DRIFT_AIR))
     atm = sim.config.atmosphere
     start = wrong_installation(sim.installation)
     fl = Flight.from_streams(sim.streams, start, reference=PressureReference(atm.p0, atm.ground_alt, atm.T0))

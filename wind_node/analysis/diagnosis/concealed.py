@@ -190,6 +190,11 @@ def atmosphere(turb_sigma: float = 0.15, humid: bool = False, ground_alt: float 
 TURBULENCE = {"calm": (0.15, 300.0), "moderate": (0.5, 500.0), "strong": (1.0, 800.0)}
 
 
+# the grid's "drifting" and "w" air, as Atmosphere fields (also the calibration coverage's airs)
+DRIFT_AIR = {"wind_drift_per_h": (2.0, -1.5), "wind_slow_sigma": 0.3, "wind_slow_time_s": 400.0}
+W_AIR = {"w_mean": 0.15, "w_slow_sigma": 0.1, "w_slow_time_s": 240.0}
+
+
 @dataclass(frozen=True)
 class Air:
     """An air condition of the grid: ``turbulence`` a key of TURBULENCE; ``drift``: the mean
@@ -209,9 +214,9 @@ class Air:
         sig, L = TURBULENCE[self.turbulence]
         kw = {"turbulence": Turbulence.isotropic(sig, L, "von_karman")}
         if self.drift:
-            kw.update(wind_drift_per_h=(2.0, -1.5), wind_slow_sigma=0.3, wind_slow_time_s=400.0)
+            kw.update(DRIFT_AIR)
         if self.w:
-            kw.update(w_mean=0.15, w_slow_sigma=0.1, w_slow_time_s=240.0)
+            kw.update(W_AIR)
         return dataclasses.replace(base, **kw)
 
 
