@@ -121,3 +121,4 @@ def test_a_ground_reference_without_a_fly_by_says_so(cal_sim):
     assert st.ok and not st.info["level_determined"]
     note = next(n for n in st.notes if "NOT DETERMINED" in n)
     assert "no tower fly-by" in note and "no absolute pressure reference" not in note, note
+    assert "no tower fly-by" in st.info["level_missing"]  # the terminal's and the file header's line

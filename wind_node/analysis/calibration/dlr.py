@@ -332,6 +332,12 @@ def static_source_error(
     )
     if not absolute:
         ground = flight.reference is not None and getattr(flight.reference, "kind", "ground") == "ground"
+        # why, in short (the terminal and the fitted file's header, Outcome.validity_lines)
+        res.info["level_missing"] = (
+            "a ground pressure was given, but no tower fly-by was found"
+            if ground
+            else "no pressure reference"
+        )
         why = (
             "a ground pressure was given, but no tower fly-by (a straight-and-level leg near its "
             "height) was found"

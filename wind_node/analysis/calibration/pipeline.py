@@ -65,8 +65,7 @@ class Outcome:
             "(the flown range); outside it an extrapolation"
         ]
         if not st.info["level_determined"]:
-            no_flyby = any("no tower fly-by" in n for n in st.notes)
-            why = "a ground pressure, but no tower fly-by found" if no_flyby else "no pressure reference"
+            why = st.info.get("level_missing", "no pressure reference")
             out.append(
                 f"its absolute level is NOT determined by this flight ({why}): "
                 f"dps = {st.found['dps_at_anchor_pa']:.1f} Pa at q_c = {st.info['anchor_q_c_pa']:.0f} Pa "
