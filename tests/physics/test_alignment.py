@@ -334,7 +334,8 @@ def test_compiled_batch_alignment_equals_array_path_bit_for_bit():
 
 
 def test_compiled_mod_2pi_is_numpys_mod():
-    """kernel._mod_2pi's shortcut below 4 pi against numpy.mod, at the edges and signs of zero."""
+    """kernel._mod_2pi (a remainder by fma, the exact % where it is not sure) against numpy.mod,
+    at the edges, the multiples of 2 pi and the signs of zero."""
     from wind_node.physics import kernel
 
     if kernel.warm_up() is None:
@@ -345,10 +346,84 @@ def test_compiled_mod_2pi_is_numpys_mod():
         np.nextafter(x, d) for x in (two_pi, -two_pi, 2 * two_pi, -2 * two_pi) for d in (0.0, 50.0, -50.0)
     ]
     rand = np.random.default_rng(0).uniform(-20, 20, 2000)
-    xs = np.concatenate([edges, [np.nan, np.inf, -np.inf, 1e20, -1e20], rand])
+    # the remainder by k = floor(x / 2 pi) and one rounding: next to the multiples of 2 pi a k
+    # off by one, and values of every size
+    turns = np.arange(-1000, 1001) * two_pi
+    near = np.concatenate([turns, np.nextafter(turns, np.inf), np.nextafter(turns, -np.inf)])
+    sizes = np.random.default_rng(1).normal(0, 1, 3000) * 10.0 ** np.random.default_rng(2).integers(
+        -20, 20, 3000
+    )
+    xs = np.concatenate([edges, [np.nan, np.inf, -np.inf, 1e20, -1e20], rand, near, sizes])
     with np.errstate(invalid='ignore'):
         want = np.mod(xs, two_pi)
     got = np.array([kernel._mod_2pi(float(x)) for x in xs])
     nan = np.isnan(want)
     assert np.array_equal(np.isnan(got), nan)
     assert np.array_equal(got.view(np.int64)[~nan], want.view(np.int64)[~nan])  # signs of zero too
+
+
+def _long_case(rng):
+    """A recording's streams over several walk chunks: the INS 3 ms after each probe scan (the
+    regular chunks), with dropped samples, a gap, an exact hit and out-of-order scans in some
+    chunks (the gathered ones), a heading over many turns both ways, humidity every 10th."""
+    m = int(rng.integers(3000, 6000))
+    stamps = 500.0 + np.arange(m) * 0.01
+    probe = {'t': stamps.copy(), **{k: rng.normal(0, 1, m) for k in ('p_si', 'q_ci', 'dp_alpha', 'dp_beta')}}
+    if rng.random() < 0.5:
+        i = int(rng.integers(0, m - 10))
+        probe['t'][i : i + 3] = probe['t'][i : i + 3][::-1]  # out of order
+    ti = stamps + 0.003 - INST.pressure_delay_s
+    keep = rng.random(m) > (0.02 if rng.random() < 0.5 else 0.0)
+    g = int(rng.integers(0, m - 200))
+    keep[g : g + int(rng.integers(0, 60))] = False  # a gap
+    ti = ti[keep]
+    if rng.random() < 0.5:
+        ti[int(rng.integers(0, ti.size))] = stamps[int(rng.integers(0, m))] - INST.pressure_delay_s
+        ti = np.sort(ti)
+    k = ti.size
+    turns = np.cumsum(rng.normal(0, 0.05, k)) + rng.choice([0.0, 1.0, -1.0]) * np.linspace(0, 40 * np.pi, k)
+    att = {
+        't': ti,
+        'roll': np.mod(rng.normal(0, 0.3, k) + 2 * np.pi * rng.integers(-3, 4), 2 * np.pi),
+        'pitch': rng.normal(0, 0.1, k),
+        'heading': np.mod(turns, 2 * np.pi),
+        **{c: rng.normal(0, 0.05, k) for c in ('p', 'q', 'r')},
+    }
+    if rng.random() < 0.3:
+        att['heading'][int(rng.integers(0, k))] = np.nan
+    vel = {
+        't': ti.copy() if rng.random() < 0.7 else ti + 0.001,
+        **{c: rng.normal(0, 50, k) for c in ('v_n', 'v_e', 'v_d')},
+    }
+    slow = stamps[::10] + 0.002
+    return {
+        'probe': probe,
+        'attitude': att,
+        'velocity': vel,
+        'temperature': {'t': slow, 'T_total': rng.uniform(260, 300, slow.size)},
+        'humidity': {'t': slow, 'rh': rng.uniform(0, 1, slow.size)},
+    }
+
+
+def test_compiled_batch_alignment_over_many_chunks_bit_for_bit():
+    """kernel.align_batch's chunks (unit-stride loads where a chunk's targets fall between
+    consecutive samples, gathers elsewhere; angles by selects, the exact % where unsure) against
+    the array path on recordings longer than several chunks."""
+    from wind_node.physics import kernel
+
+    if kernel.warm_up() is None:
+        pytest.skip(f'numba kernel unavailable: {kernel.unavailable_reason()}')
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        streams = _long_case(rng)
+        assert streams['probe']['t'].size > 2 * kernel.WALK_CHUNK
+        with np.errstate(all='ignore'):
+            want = est.align(streams, INST, backend='numpy')
+            got = est.align(streams, INST, backend='numba')
+        for k in want:
+            if want[k].dtype.kind != 'f':
+                assert np.array_equal(got[k], want[k]), k
+                continue
+            nan = np.isnan(want[k])
+            assert np.array_equal(np.isnan(got[k]), nan), k
+            assert np.array_equal(got[k].view(np.int64)[~nan], want[k].view(np.int64)[~nan]), k

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import wind_node.physics.kernel as kernel_module
 
-# (callee, argument position) where a literal is meant: the batch walk's row counts (its loops
-# unrolled for each count: the alignment ~13 % faster)
-LITERAL_WANTED = {("_walk_rows", 3), ("_walk_rows", 6)}
+# (callee, argument position) where a literal is meant: none (the batch walk's columns come as
+# a tuple, whose length is part of its type)
+LITERAL_WANTED: set[tuple[str, int]] = set()
 JIT = {"jit", "exact_jit"}  # compiled functions called as functions (not inlined in numba's IR)
 ALL_JIT = JIT | {"inline", "exact_inline"}
 
@@ -68,6 +68,8 @@ def test_the_check_finds_a_literal():
     assert literal_calls(source) == [
         "scan -> kernel(arg 2 = 1)",
         "align_batch -> _walk_rows(arg 2 = 1)",
+        "align_batch -> _walk_rows(arg 3 = 6)",
+        "align_batch -> _walk_rows(arg 6 = 3)",
         "align_batch -> _walk_rows(arg 9 = 0)",
         "align_batch -> _walk_rows(arg 10 = -2)",
     ]

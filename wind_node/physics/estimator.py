@@ -183,21 +183,28 @@ def align(
     return out
 
 
-def _batch_rows(stream, names):
-    """A stream as kernel.align_batch takes it: (rows t + names, sorted unique finite stamps as
-    alignment.clean_source leaves them; n), or None when a column does not match the stamps."""
+def _batch_columns(stream, names, unwrap):
+    """A stream as kernel.align_batch takes it: (stamps, tuple of the columns, n) with the stamps
+    sorted, unique and finite as alignment.clean_source leaves them and the ``unwrap`` columns
+    unwrapped (copies; the others the caller's arrays where they are clean and contiguous), or
+    None when a column does not match the stamps."""
     if not stream or "t" not in stream or len(stream["t"]) == 0:
-        return np.zeros((1 + len(names), 1)), 0
-    ts = np.asarray(stream["t"], dtype=float)
-    cols = [np.asarray(stream[k], dtype=float) for k in names]
+        z = np.zeros(1)
+        return z, (z,) * len(names), 0
+    ts = np.ascontiguousarray(stream["t"], dtype=float)
+    cols = [np.ascontiguousarray(stream[k], dtype=float) for k in names]
     if ts.ndim != 1 or any(c.shape != ts.shape for c in cols):
         return None
-    idx = None if kernel.clean_stamps(ts) else clean_source(ts)
-    n = ts.size if idx is None else idx.size
-    H = np.empty((1 + len(names), max(n, 1)))
-    for i, c in enumerate([ts, *cols]):
-        H[i, :n] = c if idx is None else c[idx]
-    return H, n
+    if not kernel.clean_stamps(ts):
+        idx = clean_source(ts)
+        ts = ts[idx]
+        cols = [c[idx] for c in cols]
+    for i, k in enumerate(names):
+        if k in unwrap:
+            u = np.empty_like(cols[i])
+            kernel.unwrap_finite(cols[i], u)
+            cols[i] = u
+    return ts, tuple(cols), ts.size
 
 
 def _align_kernel(t, streams, inst, flags, strict):
@@ -208,8 +215,8 @@ def _align_kernel(t, streams, inst, flags, strict):
             raise RuntimeError(f"backend='numba': {kernel.unavailable_reason()}")
         return None
     args = []
-    for name, names, _gap, _unwrap in ALIGNED_STREAMS:
-        h = _batch_rows(streams.get(name), names)
+    for name, names, _gap, unwrap in ALIGNED_STREAMS:
+        h = _batch_columns(streams.get(name), names, unwrap)
         if h is None:
             return None
         args.extend(h)

@@ -1,7 +1,7 @@
 """The estimator compiled with numba: ``estimate_aligned`` at 2.5-4.2 M samples/s on one core of
 this project's host (AMD EPYC Zen 1, AVX2 on 128-bit units, ~1.3 GHz effective; its speed moves by
 1.6x between processes; ~10 M/s was measured on an AVX-512 host), and the batch alignment
-(:func:`align_batch`) at 3.6-6.2 M/s.
+(:func:`align_batch`) at 10-14 M/s on the Zen 3 host of 2026-12-21.
 
 Why two paths compute the same thing: the numpy functions of ``airdata``, ``flow_angles``,
 ``static_error``, ``wind`` and ``frames`` are the readable reference of each equation, and
@@ -209,6 +209,7 @@ try:  # numba is optional; without it ``available()`` is False and the numpy pat
     FASTMATH = {"contract"}
     from llvmlite import ir as _ir
     from numba import types as _types
+    from numba.core import cgutils as _cgutils
     from numba.extending import intrinsic as _intrinsic
 
     _IMPORT_ERROR = None
@@ -255,6 +256,20 @@ if numba is not None:
             return builder.select(args[0], args[1], args[2])
 
         return _types.float64(_types.boolean, _types.float64, _types.float64), codegen
+
+    @_intrinsic
+    def _fma(typingctx, a, b, c):
+        """a * b + c rounded once (LLVM's fma: one instruction where the CPU has FMA, libm's
+        correctly rounded fma() where not)."""
+
+        def codegen(context, builder, signature, args):
+            d = _ir.DoubleType()
+            fn = _cgutils.get_or_insert_function(
+                builder.module, _ir.FunctionType(d, [d, d, d]), "llvm.fma.f64"
+            )
+            return builder.call(fn, args)
+
+        return _types.float64(_types.float64, _types.float64, _types.float64), codegen
 else:
 
     def _bits_to_float(x):
@@ -265,6 +280,11 @@ else:
 
     def _pick(c, a, b):
         return a if c else b
+
+    def _fma(a, b, c):
+        from fractions import Fraction
+
+        return float(Fraction(a) * Fraction(b) + Fraction(c))
 
 
 # --- vectorisable exp, log, tan ------------------------------------------------------------
@@ -1063,9 +1083,13 @@ def warm_up(parts: tuple[str, ...] = WARM_PARTS) -> float | None:
     if "scan" in parts:
         _warm_scan(H, F, I)
     if "align" in parts:
-        hist = [x for h in H for x in (h, 0)]
+        cols = [
+            x
+            for _name, names, _gap, _unwrap in ALIGNED_STREAMS
+            for x in (np.zeros(1), (np.zeros(1),) * len(names), 0)
+        ]
         align_batch(
-            np.zeros(2), *hist, np.zeros(6), np.empty((len(BATCH_KEYS), 2)), np.zeros(2, dtype=np.uint32)
+            np.zeros(2), *cols, np.zeros(6), np.empty((len(BATCH_KEYS), 2)), np.zeros(2, dtype=np.uint32)
         )
     if "covariance" in parts:
         covariance_one(np.ones(11), np.ones(10), F, I, np.arange(N_SOURCES), np.ones(N_SOURCES), np.empty(12))
@@ -1169,6 +1193,7 @@ SCAN_STREAMS = tuple(name for name, _cols, _gap, _unwrap in ALIGNED_STREAMS)
 SCAN_OK = 0
 SCAN_UNCLEAN = 1  # a window with unsorted or non-finite stamps, or a non-finite angle: not taken
 TWO_PI = 2.0 * math.pi
+INV_TWO_PI = 1.0 / TWO_PI
 # numba compiles a jitted callee once for every distinct literal integer passed to it from
 # compiled code (a second compile of the whole estimator loop for scan's one sample, ~30 s;
 # one of _walk_rows per call site, ~4 s each): such constants go as plain int64 where the
@@ -1199,34 +1224,61 @@ def _bracket(t, ts, n, right, max_gap):
 
 
 @exact_inline
+def _mod_2pi_select(v):
+    """v % (2 pi) as Python and numpy.mod give it, without libm's fmod (~20 ns; every sample of an
+    unwrapped heading after two turns the same way): (r, ok), r the remainder where ok. r = v -
+    k 2pi rounded once, k ~ floor(v/2pi): when r lands in [0, 2pi) k is the true floor (rounding
+    is monotonic and 0, 2pi are doubles), and r is then numpy's value: fmod's exact remainder
+    (v >= 0), or that remainder + 2pi rounded once, as numpy adds it (v < 0); +0.0 for a zero.
+    not ok (a k off by one near a multiple, NaN, inf): the exact % decides. Selects only, no
+    branch (vectorisable; a random angle would mispredict one)."""
+    inside = (0.0 <= v) & (v < TWO_PI)
+    r = _fma(-np.floor(v * INV_TWO_PI), TWO_PI, v)
+    r = _pick(inside, v, r) + 0.0  # -0.0 -> +0.0
+    return r, inside | ((0.0 <= r) & (r < TWO_PI))
+
+
+@exact_inline
+def _mod_2pi_near(x):
+    """:func:`_mod_2pi` of x in [-2 pi, 4 pi) (an angle in [0, 2 pi) moved by at most 2 pi), by
+    selects: there numpy's fmod is x or x - 2 pi, exact (Sterbenz), and numpy adds 2 pi (rounded
+    once) to a negative remainder; +0.0 for a zero."""
+    below = x + TWO_PI
+    return _pick(x >= TWO_PI, x - TWO_PI, _pick(x >= 0.0, x, below)) + 0.0
+
+
+@exact_inline
 def _mod_2pi(v):
-    """v % (2 pi) as Python and numpy.mod give it (fmod, then + 2 pi below zero, +0.0 for a zero
-    remainder), without the libm fmod call for |v| < 4 pi: there fmod(v, 2 pi) is v or v -+ 2 pi,
-    exact (Sterbenz), so the result is the same number."""
-    if v >= 0.0:
-        if v < TWO_PI:
-            return v + 0.0  # -0.0 -> +0.0
-        if v < 2.0 * TWO_PI:
-            return v - TWO_PI + 0.0
-    elif v >= -2.0 * TWO_PI:
-        r = v if v >= -TWO_PI else v + TWO_PI
-        return r + TWO_PI if r < 0.0 else 0.0
-    return v % TWO_PI
+    """v % (2 pi) as Python and numpy.mod give it (see :func:`_mod_2pi_select`)."""
+    r, ok = _mod_2pi_select(v)
+    return r if ok else v % TWO_PI
 
 
 @exact_inline
 def _lerp(a, b, w, exact):
     """alignment.interp_with_gaps' value between samples a and b at weight w (the sample itself
-    at an exact hit, whatever its neighbour)."""
-    return a if exact else a + w * (b - a)
+    at an exact hit, whatever its neighbour; a select, not a branch)."""
+    return _pick(exact, a, a + w * (b - a))
+
+
+@exact_inline
+def _unwrap_step_select(dd):
+    """The correction numpy.unwrap (period 2 pi, discont pi) adds for a step dd between two
+    finite angles: (correction, ok), see :func:`_mod_2pi_select` (selects, not branches: a
+    step's size is as random as the angles)."""
+    r, ok = _mod_2pi_select(dd + math.pi)
+    ddmod = r - math.pi
+    ddmod = _pick((ddmod == -math.pi) & (dd > 0), math.pi, ddmod)
+    return _pick(abs(dd) < math.pi, 0.0, ddmod - dd), ok | (abs(dd) < math.pi)
 
 
 @exact_inline
 def _unwrap_step(dd):
     """The correction numpy.unwrap (period 2 pi, discont pi) adds for a step dd between two
     finite angles."""
-    if abs(dd) < math.pi:
-        return 0.0
+    corr, ok = _unwrap_step_select(dd)
+    if ok:
+        return corr
     ddmod = _mod_2pi(dd + math.pi) - math.pi
     if ddmod == -math.pi and dd > 0:
         ddmod = math.pi
@@ -1321,10 +1373,30 @@ def clean_stamps(ts: np.ndarray) -> bool:
 
 
 @exact_jit
-def _unwrap_finite(x, out):
-    """numpy.unwrap (period 2 pi) of the finite values of x into out (may be x), the others
+def unwrap_finite(x: np.ndarray, out: np.ndarray) -> None:
+    """numpy.unwrap (period 2 pi) of the finite values of x into out (not x), the others
     copied as they are: alignment.align_stream's ``c[good] = np.unwrap(c[good])``, with the
     correction summed in the order of numpy's cumsum."""
+    n = x.shape[0]
+    finite = True
+    for i in range(n):
+        finite &= np.isfinite(x[i])
+    if finite and n > 1:  # the usual column: every step's correction at once, then the sum
+        ok = True
+        for i in range(1, n):
+            corr, good = _unwrap_step_select(x[i] - x[i - 1])
+            out[i] = corr
+            ok &= good
+        if not ok:
+            for i in range(1, n):
+                out[i] = _unwrap_step(x[i] - x[i - 1])
+        out[0] = x[0]
+        acc = out[1]
+        out[1] = x[1] + acc
+        for i in range(2, n):
+            acc = acc + out[i]
+            out[i] = x[i] + acc
+        return
     prev = 0.0
     acc = 0.0
     seen = 0  # finite values so far
@@ -1343,57 +1415,98 @@ def _unwrap_finite(x, out):
         seen += 1
 
 
+# targets a chunk of the walk brackets before it interpolates each column (scratch in L1/L2)
+WALK_CHUNK = 1024
+
+
 @exact_jit
-def _walk_rows(t, H, n, rows, unwrap, H2, rows2, max_gap, A, a0, a2, ok):
-    """alignment.align_stream of rows 1..rows of H (row 0 sorted unique finite stamps, n of them)
-    at the target times t into A[a0:a0+rows]; unwrap[i]: row i+1 is an angle, unwrapped over the
-    whole column IN PLACE (H is the caller's scratch copy; a separate one would cost its page
-    faults), the result re-wrapped to [0, 2 pi). ok[j]: target j valid. One merge walk when t is
-    sorted; a target earlier than the one before it is found by bisection. Rows 1..rows2 of H2,
-    a stream with the same stamps and gap (no angles), go with the same walk into A[a2:a2+rows2]
-    (rows2 = 0: none)."""
+def _walk_cols(t, ts, n, C, roll, heading, off, max_gap, A, a0, ok):
+    """alignment.align_stream of the columns C (a tuple of arrays, the angle columns already
+    unwrapped) sampled at ts[:n] (sorted unique finite stamps) at the target times t, into
+    A[a0 : a0 + len(C)]. Column ``roll`` (or -1) is re-wrapped as estimator.align wraps roll
+    (to [0, 2 pi), then to [-pi, pi)), column ``heading`` (or -1) as its heading (to [0, 2 pi),
+    less ``off`` rad, to [0, 2 pi)). ok[j]: target j valid. One merge walk when t is sorted; a
+    target earlier than the one before it is found by bisection. Per chunk of targets the
+    brackets first, then column by column: each column a plain gather loop."""
     m = t.shape[0]
+    k_cols = len(C)
     if n == 0:
-        for i in range(rows):
+        for i in range(k_cols):
             for j in range(m):
                 A[a0 + i, j] = np.nan
-        for i in range(rows2):
-            for j in range(m):
-                A[a2 + i, j] = np.nan
         for j in range(m):
             ok[j] = False
         return
-    ts = H[0, :n]
-    for i in range(rows):
-        if unwrap[i]:
-            _unwrap_finite(H[i + 1, :n], H[i + 1, :n])
-    U = H[1:]
+    ts = ts[:n]
+    lcs = np.empty(WALK_CHUNK, dtype=np.int64)
+    rcs = np.empty(WALK_CHUNK, dtype=np.int64)
+    ws = np.empty(WALK_CHUNK)
+    ex = np.empty(WALK_CHUNK, dtype=np.bool_)
+    lo_s = np.empty(WALK_CHUNK)  # a chunk's samples when they must be gathered
+    hi_s = np.empty(WALK_CHUNK)
     right = 0
-    for j in range(m):
-        tj = t[j]
-        if tj != tj:
-            right = n  # searchsorted puts NaN after every stamp
-        else:
-            if right > 0 and not ts[right - 1] <= tj:  # went back (or after a NaN): bisect
-                right = np.searchsorted(ts, tj, side="right")
-            while right < n and ts[right] <= tj:
-                right += 1
-        lc, rc, exact, valid, w = _bracket(tj, ts, n, right, max_gap)
-        ok[j] = valid
-        for i in range(rows):
-            v = _lerp(U[i, lc], U[i, rc], w, exact)
-            A[a0 + i, j] = _mod_2pi(v) if unwrap[i] else v
-        for i in range(rows2):
-            A[a2 + i, j] = _lerp(H2[i + 1, lc], H2[i + 1, rc], w, exact)
+    for j0 in range(0, m, WALK_CHUNK):
+        j1 = min(m, j0 + WALK_CHUNK)
+        for j in range(j0, j1):
+            tj = t[j]
+            if tj != tj:
+                right = n  # searchsorted puts NaN after every stamp
+            else:
+                if right > 0 and not ts[right - 1] <= tj:  # went back (or after a NaN): bisect
+                    right = np.searchsorted(ts, tj, side="right")
+                while right < n and ts[right] <= tj:
+                    right += 1
+            lc, rc, exact, valid, w = _bracket(tj, ts, n, right, max_gap)
+            ok[j] = valid
+            k = j - j0
+            lcs[k] = lc
+            rcs[k] = rc
+            ws[k] = w
+            ex[k] = exact
+        L = j1 - j0
+        # the usual chunk: each target between consecutive samples, the samples in order; then
+        # the columns' loads are plain unit-stride loads (vectorised) instead of gathers
+        base = lcs[0]
+        regular = True
+        for k in range(L):
+            regular &= (lcs[k] == base + k) & (rcs[k] == base + k + 1)
+        for i in range(k_cols):
+            c = C[i]
+            row = A[a0 + i, j0:j1]
+            if regular:
+                lo = c[base : base + L]
+                hi = c[base + 1 : base + 1 + L]
+            else:
+                lo = lo_s[:L]
+                hi = hi_s[:L]
+                for k in range(L):
+                    lo[k] = c[lcs[k]]
+                    hi[k] = c[rcs[k]]
+            if i == roll or i == heading:
+                # selects; where one is not sure, the chunk again with the exact %
+                sure = True
+                for k in range(L):
+                    v, ok1 = _mod_2pi_select(_lerp(lo[k], hi[k], ws[k], ex[k]))
+                    x = _pick(i == roll, v + math.pi, v - off)
+                    r = _mod_2pi_near(x)
+                    row[k] = _pick(i == roll, r - math.pi, r)
+                    sure &= ok1 & (x >= -TWO_PI) & (x < 2.0 * TWO_PI)
+                if not sure:
+                    for k in range(L):
+                        v = _mod_2pi(_lerp(lo[k], hi[k], ws[k], ex[k]))
+                        row[k] = _mod_2pi(v + math.pi) - math.pi if i == roll else _mod_2pi(v - off)
+            else:
+                for k in range(L):
+                    row[k] = _lerp(lo[k], hi[k], ws[k], ex[k])
 
 
 @exact_jit
-def _same_stamps(H, n, H2, n2):
-    """True when two histories have the same stamps (their walks are then the same)."""
-    if n != n2:
+def _same_stamps(a, na, b, nb):
+    """True when two streams have the same stamps a[:na], b[:nb] (their walks are the same)."""
+    if na != nb:
         return False
-    for i in range(n):
-        if H[0, i] != H2[0, i]:
+    for i in range(na):
+        if a[i] != b[i]:
             return False
     return True
 
@@ -1401,24 +1514,30 @@ def _same_stamps(H, n, H2, n2):
 @exact_jit
 def align_batch(
     t: np.ndarray,
-    att: np.ndarray,
+    att_t: np.ndarray,
+    att: tuple,
     n_att: int,
-    vel: np.ndarray,
+    vel_t: np.ndarray,
+    vel: tuple,
     n_vel: int,
-    tem: np.ndarray,
+    tem_t: np.ndarray,
+    tem: tuple,
     n_tem: int,
-    hum: np.ndarray,
+    hum_t: np.ndarray,
+    hum: tuple,
     n_hum: int,
-    fix: np.ndarray,
+    fix_t: np.ndarray,
+    fix: tuple,
     n_fix: int,
     G: np.ndarray,
     A: np.ndarray,
     flags: np.ndarray,
 ) -> None:
-    """estimator.align's streams at the target times t (s) into A (BATCH_ROWS rows, len(t)
-    columns), and its alignment bits OR-ed into flags (uint32). Each stream: 2-D rows (t, then
-    its ALIGNED_STREAMS columns), the stamps sorted, unique and finite, n samples, the angle
-    rows unwrapped in place (pass copies); G: see _scan_align."""
+    """estimator.align's streams at the target times t (s) into A (BATCH_KEYS rows, len(t)
+    columns), and its alignment bits OR-ed into flags (uint32). Each stream: its stamps (s;
+    sorted, unique and finite, n of them) and a tuple of its ALIGNED_STREAMS columns (float64,
+    contiguous; the angle columns unwrapped: alignment.align_stream's ``np.unwrap``, see
+    :func:`unwrap_finite`); G: see _scan_align."""
     m = t.shape[0]
     ins_gap, slow_gap, off = G[0], G[1], G[2]
     b_ins, b_tem, b_hum = np.uint32(G[3]), np.uint32(G[4]), np.uint32(G[5])
@@ -1427,28 +1546,23 @@ def align_batch(
     ok_t = np.empty(m, dtype=np.bool_)
     ok_h = np.empty(m, dtype=np.bool_)
     ok_f = np.empty(m, dtype=np.bool_)
-    no = np.zeros(3, dtype=np.bool_)
-    ang = np.zeros(6, dtype=np.bool_)  # attitude rows roll, pitch, heading, p, q, r
-    ang[0] = True
-    ang[2] = True
-    # attitude and velocity (temperature and humidity) stamped alike, as an INS (a met probe)
-    # sends them: one walk for both
-    if _same_stamps(att, n_att, vel, n_vel):
-        _walk_rows(t, att, n_att, 6, ang, vel, 3, ins_gap, A, I64(0), I64(6), ok_a)
+    none = I64(-1)
+    # attitude (roll, pitch, heading, p, q, r) and velocity (temperature and humidity) stamped
+    # alike, as an INS (a met probe) sends them: one walk for both
+    if _same_stamps(att_t, n_att, vel_t, n_vel):
+        _walk_cols(t, att_t, n_att, att + vel, I64(0), I64(2), off, ins_gap, A, I64(0), ok_a)
         ok_v[:] = ok_a
     else:
-        _walk_rows(t, att, n_att, 6, ang, att, 0, ins_gap, A, I64(0), I64(0), ok_a)
-        _walk_rows(t, vel, n_vel, 3, no, vel, 0, ins_gap, A, I64(6), I64(0), ok_v)
-    if _same_stamps(tem, n_tem, hum, n_hum):
-        _walk_rows(t, tem, n_tem, 1, no, hum, 1, slow_gap, A, I64(9), I64(10), ok_t)
+        _walk_cols(t, att_t, n_att, att, I64(0), I64(2), off, ins_gap, A, I64(0), ok_a)
+        _walk_cols(t, vel_t, n_vel, vel, none, none, off, ins_gap, A, I64(6), ok_v)
+    if _same_stamps(tem_t, n_tem, hum_t, n_hum):
+        _walk_cols(t, tem_t, n_tem, tem + hum, none, none, off, slow_gap, A, I64(9), ok_t)
         ok_h[:] = ok_t
     else:
-        _walk_rows(t, tem, n_tem, 1, no, tem, 0, slow_gap, A, I64(9), I64(0), ok_t)
-        _walk_rows(t, hum, n_hum, 1, no, hum, 0, slow_gap, A, I64(10), I64(0), ok_h)
-    _walk_rows(t, fix, n_fix, 3, no, fix, 0, slow_gap, A, I64(11), I64(0), ok_f)
+        _walk_cols(t, tem_t, n_tem, tem, none, none, off, slow_gap, A, I64(9), ok_t)
+        _walk_cols(t, hum_t, n_hum, hum, none, none, off, slow_gap, A, I64(10), ok_h)
+    _walk_cols(t, fix_t, n_fix, fix, none, none, off, slow_gap, A, I64(11), ok_f)
     for j in range(m):
-        A[0, j] = _mod_2pi(A[0, j] + math.pi) - math.pi
-        A[2, j] = _mod_2pi(A[2, j] - off)
         f = flags[j]
         if not (ok_a[j] and ok_v[j]):
             f |= b_ins
