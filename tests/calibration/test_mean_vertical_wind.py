@@ -2,14 +2,15 @@
 the flight cannot tell one from an angle-of-attack offset. Against the simulator's truth: with a
 slowly varying mean vertical wind (0.15 m/s, 0.1 m/s over 240 s, as the diagnosis grid's "w" air)
 the offset came out 0.21 deg off with a stated sigma of 0.025 deg (z = -8.4, seed 101); its sigma
-now carries the prior of such a wind (dlr._widen_for_mean_w) and covers it, and the report says
-what the flight assumed."""
+now carries the prior of such a wind (dlr.widen_for_mean_w) and covers it, and the report says
+what the flight assumed. The same for UND's and Aventech's a0 (D&K Eq. 1's offset)."""
 
 import pytest
 from conftest import wrong_installation
 
 from wind_node.analysis.calibration.flight import PressureReference
 from wind_node.analysis.calibration.pipeline import calibrate_streams
+from wind_node.analysis.calibration.und import to_aventech
 from wind_node.analysis.diagnosis.concealed import W_AIR
 from wind_node.analysis.sim.scenarios import get_scenario
 from wind_node.analysis.sim.simulate import simulate
@@ -55,3 +56,32 @@ def test_the_written_file_and_the_terminal_say_it(w_outcome):
     _sim, out = w_outcome
     lines = [ln for ln in out.validity_lines() if "assumes no mean vertical wind" in ln]
     assert len(lines) == 1 and "per" not in lines[0] and "0.1 m/s of it is 0.0" in lines[0], lines
+
+
+@pytest.fixture(scope="module")
+def w_forms():
+    sim = simulate(get_scenario("calibration", seed=101, atmosphere=W_AIR))
+    atm = sim.config.atmosphere
+    out = calibrate_streams(
+        sim.streams,
+        wrong_installation(sim.installation),
+        reference=PressureReference(atm.p0, atm.ground_alt, atm.T0),
+        run_methods=("und", "aventech"),
+        do_checks=False,
+        do_uncertainty=False,
+    )
+    return sim, out
+
+
+@pytest.mark.parametrize(("method", "step"), [("und", "und_attack"), ("aventech", "aventech")])
+def test_und_and_aventech_a0_sigma_covers_a_mean_vertical_wind(w_forms, method, step):
+    # D&K's Eq. 1 fits (UND: w of zero mean; Aventech: alpha_ref with w = 0) rest on the same
+    # assumption: a0 came out 0.17-0.18 deg off with a stated sigma of 0.019-0.029 deg (z -6, -9)
+    sim, out = w_forms
+    st = next(s for s in out.steps[method] if s.name == step)
+    a0 = st.found["a0"] if "a0" in st.found else st.found["aventech_coefficients"][0]
+    err = a0 - to_aventech(sim.installation).aventech_coefficients[0]
+    assert abs(err) > 0.1
+    assert abs(err) <= 2.0 * st.sigma["a0"], (err, st.sigma)
+    assert abs(err) > 2.0 * st.sigma["a0_noise"], (err, st.sigma)
+    assert any("assumes no mean vertical wind" in n for n in st.notes), st.notes

@@ -35,6 +35,7 @@ from wind_node.analysis.calibration.dlr import (
     _reduced_pressure,
     _sequence_index,
     reference_wind,
+    widen_for_mean_w,
 )
 from wind_node.analysis.calibration.flight import Flight, dw_d_offsets, valid
 from wind_node.physics.constants import DEG
@@ -207,6 +208,8 @@ def calibrate(
         "level_determined": has_abs,
     }
     res.sigma = {n: float(s) for n, s in zip(names, sig)}
+    # alpha_ref takes w = 0: a mean vertical wind W moves it, and so a0, by -W / (dw/d alpha)
+    widen_for_mean_w(res, {"a0": float(np.nanmean(1.0 / dwe[good])) / DEG})
     res.sigma.update(alpha_residual_deg=sa, beta_residual_deg=sb, pressure_residual_pa=sp)
     res.n_points = len(P)
     res.intervals = ivs

@@ -709,7 +709,7 @@ def attack_gain(flight: Flight, inst: Installation, *, block_s: float = 10.0) ->
     # alpha_ref assumes w = 0: a mean vertical wind W moves each point by W / (dw/d alpha); the
     # flight cannot tell it (it is the same for every point), so its prior is in the sigmas
     dg, do = np.linalg.solve(Z.T @ X, Z.T @ (1.0 / np.array([p[5] for p in pts]) / DEG))
-    _widen_for_mean_w(res, {"alpha_gain": dg, "alpha_offset_deg": do})
+    widen_for_mean_w(res, {"alpha_gain": dg, "alpha_offset_deg": do})
     res.sigma["cross_validation_deg"] = float(np.sqrt(np.mean(cv**2))) if cv.size else float("nan")
     res.n_points = len(pts)
     res.intervals = sorted({id(p[3]): p[3] for p in pts}.values(), key=lambda iv: iv.t_start)
@@ -1076,7 +1076,7 @@ def flow_angle_offsets(
     # <w> = 0 on the straight legs is the assumption itself: a mean vertical wind W over them
     # moves eps_b by W / <dw/d eps>, the same on every leg (not in their scatter)
     m_st = st_s & good
-    _widen_for_mean_w(res, {"alpha_offset_deg": 1.0 / float(np.mean(dwe[m_st])) / DEG})
+    widen_for_mean_w(res, {"alpha_offset_deg": 1.0 / float(np.mean(dwe[m_st])) / DEG})
     if do_eta:
         res.found["beta_offset_deg"] = cur.beta_offset_deg
         res.sigma["beta_offset_deg"] = sig_eta
@@ -1200,7 +1200,7 @@ def reverse_heading_level(flight: Flight, inst: Installation, step: StepResult) 
     )
 
 
-def _widen_for_mean_w(res: StepResult, per_mps: dict[str, float]) -> None:
+def widen_for_mean_w(res: StepResult, per_mps: dict[str, float]) -> None:
     """Add to each parameter's sigma (in quadrature) what a mean vertical wind of the prior's
     size (``MEAN_W_PRIOR``, m/s, the diagnosis' too) would move it by: ``per_mps`` {name: change
     per m/s}. A calibration flight without a vertical-wind reference cannot tell that wind from

@@ -80,7 +80,7 @@ class Outcome:
         return out + self._mean_w_lines()
 
     def _mean_w_lines(self) -> list[str]:
-        """What the angle-of-attack offset assumes (dlr._widen_for_mean_w), when it was fitted."""
+        """What the angle-of-attack offset assumes (dlr.widen_for_mean_w), when it was fitted."""
         from wind_node.analysis.calibration.dlr import MEAN_W_PRIOR
 
         st = next(
@@ -298,7 +298,7 @@ def sigmas_from_steps(
         if not st.ok:
             continue
         if st.name == "flow_angle_offsets":
-            # the fit's scatter, not its mean-vertical-wind prior (dlr._widen_for_mean_w): that
+            # the fit's scatter, not its mean-vertical-wind prior (dlr.widen_for_mean_w): that
             # ambiguity is the calibration's to report; the paper's flight-to-flight figure
             # (the default) already holds the mean vertical winds of its flights
             v = st.sigma.get("alpha_offset_deg_noise", st.sigma.get("alpha_offset_deg"))

@@ -224,7 +224,7 @@ def attack_coefficients(
     with the manoeuvre and not with the gusts. Solved by Gauss-Newton (w is nearly linear in the
     coefficients); sigma by a jackknife over the intervals, t-widened.
     """
-    from wind_node.analysis.calibration.dlr import t_widen
+    from wind_node.analysis.calibration.dlr import t_widen, widen_for_mean_w
 
     res = StepResult("und_attack", "und", "UND attack angle coefficients (D&K Sect. 3c, Eq. 1)")
     cur = to_aventech(inst)
@@ -274,19 +274,21 @@ def attack_coefficients(
             grp, np.where(g[:, None], Z, 0.0), np.where(g[:, None], J, 0.0), np.where(g, w, 0.0)
         )
         sig = _jack_sums(ZJ, Zr, x)
-        return x, [s_ * t_widen(len(ivs) - 1) for s_ in sig], w
+        return x, [s_ * t_widen(len(ivs) - 1) for s_ in sig], w, float(np.mean(J[g, 0]))
 
-    x, sig, w = solve(use_ab)
+    x, sig, w, dw_da0 = solve(use_ab)
     if use_ab and not abs(x[2] - co0[2]) > 3.0 * sig[2]:
         # a_beta not determined by these manoeuvres (beta hardly varies in porpoises): fitted
         # anyway it would tilt alpha in every sideslip by its error
         use_ab = False
-        x, sig, w = solve(False)
+        x, sig, w, dw_da0 = solve(False)
     fitted = inst_of(x)
     res.ok = True
     names = ["a0", "a_alpha", "a_beta"]
     res.found = {names[i]: float(v) for i, v in enumerate(x)}
     res.sigma = {names[i]: float(s_) for i, s_ in enumerate(sig)}
+    # "zero mean" w is the assumption: a mean vertical wind W moves a0 by W / (dw/da0)
+    widen_for_mean_w(res, {"a0": 1.0 / dw_da0})
     if not use_ab:
         res.notes.append(
             "a_beta not determined by the porpoises (beta hardly varies, or its fit "
