@@ -44,6 +44,7 @@ from wind_node.analysis.diagnosis.concealed import (  # noqa: E402
     LISTED,
     PROGRAMMES,
     TURBULENCE,
+    oracle_detection,
     run_case,
 )
 
@@ -307,6 +308,7 @@ def grid(args: argparse.Namespace) -> int:
     # how much the flight and the air let each effect show: the chi^2 its own signature makes
     # against the noise model (concealed.evidence); below the naming threshold no fit can name it
     from wind_node.analysis.diagnosis.core import Options
+    from wind_node.analysis.diagnosis.effects import EFFECTS
 
     tau = Options().tau_in
     turbs = list(tot)
@@ -339,6 +341,31 @@ def grid(args: argparse.Namespace) -> int:
         print(
             f"{turb}: {len(able)}/{len(sing)} single-effect flights with evidence >= {tau:g} "
             f"(the in-sample naming threshold); detected {len(det)}/{len(able)} of those"
+        )
+    # what no fit could beat on these flights: the effect's own test, told which effect is hidden
+    # and with nothing else fitted (concealed.oracle_detection), at the diagnosis' threshold and
+    # at a generous one (chi^2_1 exceeded by pure Gaussian noise once in 10^4 tests)
+    from scipy.stats import chi2
+
+    tau_low = float(chi2.isf(1e-4, 1))
+    for turb in turbs:
+        sing = [
+            r
+            for r in results
+            if r["case"] != "clean" and r["air"].startswith(turb + "/") and r["evidence"] is not None
+        ]
+        if not sing:
+            continue
+        found = sum(1 for r in sing if r["first_ok"] and r["params_ok"])
+        bound = [
+            sum(oracle_detection(r["evidence"], x, len(EFFECTS[r["hidden"][0]].params)) for r in sing)
+            / len(sing)
+            for x in (tau, tau_low)
+        ]
+        print(
+            f"{turb}: the effect's own test, told which effect is hidden, would name {100 * bound[0]:.0f} % at chi^2 "
+            f"{tau:g} and {100 * bound[1]:.0f} % at {tau_low:.1f} (1e-4 false alarms a test); "
+            f"found {found}/{len(sing)} ({100 * found / len(sing):.0f} %)"
         )
     # the report's own statement of what the flight resolves (resolution.py), against the truth:
     # a hidden change at least its detectable change should be named in ~90 % of flights

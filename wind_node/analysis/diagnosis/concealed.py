@@ -522,6 +522,19 @@ def evidence(diag: Diagnosis, inst: Installation, true_inst: Installation) -> fl
     return float(np.sum(ew**2))
 
 
+def oracle_detection(evidence_chi2: float, tau: float, dof: int = 1) -> float:
+    """The chance that the best test for the hidden effect names it at threshold ``tau``: the
+    test the diagnosis makes (the effect's ``dof`` parameters fitted against this noise model,
+    named when the chi^2 gain exceeds tau), told which effect is hidden and with nothing else
+    fitted beside it. Its gain is noncentral chi^2 (dof degrees of freedom) with noncentrality
+    at most the effect's :func:`evidence` (equal where the signature spans the hidden
+    difference; nuisances or other candidates fitted beside it only take from it), so this
+    bounds the detection rate of any such fit with this noise model at that threshold."""
+    from scipy.stats import ncx2
+
+    return float(ncx2.sf(tau, dof, max(evidence_chi2, 0.0)))
+
+
 def run_case(
     case: Case,
     seed: int,
