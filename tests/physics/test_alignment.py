@@ -427,3 +427,37 @@ def test_compiled_batch_alignment_over_many_chunks_bit_for_bit():
             nan = np.isnan(want[k])
             assert np.array_equal(np.isnan(got[k]), nan), k
             assert np.array_equal(got[k].view(np.int64)[~nan], want[k].view(np.int64)[~nan]), k
+
+
+def test_compiled_batch_alignment_takes_read_only_and_strided_columns_without_a_new_compile():
+    """Columns as a bag decoder may hand them (read-only views of a buffer, float32, strided):
+    the same numbers as the array path, and no compile beyond the warm-up's types."""
+    from wind_node.physics import kernel
+
+    if kernel.warm_up() is None:
+        pytest.skip(f'numba kernel unavailable: {kernel.unavailable_reason()}')
+    streams = _long_case(np.random.default_rng(12))
+    odd = {}
+    for name, st in streams.items():
+        d = {}
+        for k, v in st.items():
+            if k == 't' or name == 'probe':
+                d[k] = v
+            elif k in ('pitch', 'v_e'):
+                d[k] = np.repeat(v, 2)[::2]  # strided
+            else:
+                ro = np.frombuffer(np.ascontiguousarray(v).tobytes(), dtype=float)
+                assert not ro.flags.writeable
+                d[k] = ro
+        odd[name] = d
+    before = len(kernel.align_batch.signatures)
+    with np.errstate(all='ignore'):
+        want = est.align(streams, INST, backend='numpy')
+        got = est.align(odd, INST, backend='numba')
+    assert len(kernel.align_batch.signatures) == before
+    for k in want:
+        if want[k].dtype.kind != 'f':
+            assert np.array_equal(got[k], want[k]), k
+            continue
+        nan = np.isnan(want[k])
+        assert np.array_equal(got[k].view(np.int64)[~nan], want[k].view(np.int64)[~nan]), k

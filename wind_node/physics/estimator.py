@@ -191,8 +191,10 @@ def _batch_columns(stream, names, unwrap):
     if not stream or "t" not in stream or len(stream["t"]) == 0:
         z = np.zeros(1)
         return z, (z,) * len(names), 0
-    ts = np.ascontiguousarray(stream["t"], dtype=float)
-    cols = [np.ascontiguousarray(stream[k], dtype=float) for k in names]
+    # float64, contiguous, writeable: the one array type the compiled walk is built for (a
+    # read-only column, as np.frombuffer gives, would be a new type: a compile of its own)
+    ts = np.require(stream["t"], dtype=float, requirements=("C", "W"))
+    cols = [np.require(stream[k], dtype=float, requirements=("C", "W")) for k in names]
     if ts.ndim != 1 or any(c.shape != ts.shape for c in cols):
         return None
     if not kernel.clean_stamps(ts):
