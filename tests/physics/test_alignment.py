@@ -384,7 +384,10 @@ def _long_case(rng):
     turns = np.cumsum(rng.normal(0, 0.05, k)) + rng.choice([0.0, 1.0, -1.0]) * np.linspace(0, 40 * np.pi, k)
     att = {
         't': ti,
-        'roll': np.mod(rng.normal(0, 0.3, k) + 2 * np.pi * rng.integers(-3, 4), 2 * np.pi),
+        # a roll that crosses 0 (wrapped to [0, 2 pi): unwrapped) or one that never steps by pi
+        'roll': np.mod(rng.normal(0, 0.3, k) + 2 * np.pi * rng.integers(-3, 4), 2 * np.pi)
+        if rng.random() < 0.5
+        else rng.normal(0, 0.3, k),
         'pitch': rng.normal(0, 0.1, k),
         'heading': np.mod(turns, 2 * np.pi),
         **{c: rng.normal(0, 0.05, k) for c in ('p', 'q', 'r')},

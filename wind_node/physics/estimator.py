@@ -186,7 +186,8 @@ def align(
 def _batch_columns(stream, names, unwrap):
     """A stream as kernel.align_batch takes it: (stamps, tuple of the columns, n) with the stamps
     sorted, unique and finite as alignment.clean_source leaves them and the ``unwrap`` columns
-    unwrapped (copies; the others the caller's arrays where they are clean and contiguous), or
+    unwrapped (copies, where unwrapping changes them; the others the caller's arrays where they
+    are clean and contiguous), or
     None when a column does not match the stamps."""
     if not stream or "t" not in stream or len(stream["t"]) == 0:
         z = np.zeros(1)
@@ -202,7 +203,7 @@ def _batch_columns(stream, names, unwrap):
         ts = ts[idx]
         cols = [c[idx] for c in cols]
     for i, k in enumerate(names):
-        if k in unwrap:
+        if k in unwrap and kernel.unwrap_changes(cols[i]):
             u = np.empty_like(cols[i])
             kernel.unwrap_finite(cols[i], u)
             cols[i] = u

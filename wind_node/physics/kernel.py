@@ -1373,6 +1373,19 @@ def clean_stamps(ts: np.ndarray) -> bool:
 
 
 @exact_jit
+def unwrap_changes(x: np.ndarray) -> bool:
+    """False when :func:`unwrap_finite` of x would give x itself (every value finite, no step of
+    pi or more: every correction 0; numpy's + 0.0 would turn a -0.0 into +0.0, which the angle
+    re-wrapping does anyway), so the column can be used as it is (a roll that never wraps)."""
+    steps = False
+    for i in range(x.shape[0]):
+        steps |= not np.isfinite(x[i])
+    for i in range(1, x.shape[0]):
+        steps |= not (abs(x[i] - x[i - 1]) < math.pi)
+    return steps
+
+
+@exact_jit
 def unwrap_finite(x: np.ndarray, out: np.ndarray) -> None:
     """numpy.unwrap (period 2 pi) of the finite values of x into out (not x), the others
     copied as they are: alignment.align_stream's ``c[good] = np.unwrap(c[good])``, with the
