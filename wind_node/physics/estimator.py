@@ -187,8 +187,7 @@ def _batch_columns(stream, names, unwrap):
     """A stream as kernel.align_batch takes it: (stamps, tuple of the columns, n) with the stamps
     sorted, unique and finite as alignment.clean_source leaves them and the ``unwrap`` columns
     unwrapped (copies, where unwrapping changes them; the others the caller's arrays where they
-    are clean and contiguous), or
-    None when a column does not match the stamps."""
+    are clean and contiguous), or None when a column does not match the stamps."""
     if not stream or "t" not in stream or len(stream["t"]) == 0:
         z = np.zeros(1)
         return z, (z,) * len(names), 0
