@@ -23,7 +23,10 @@ Per condition: clean flights (``--clean-seeds``) and each listed single effect
 (``--effect-seeds`` seeds each), reporting the detection rate, false attributions (an effect
 named that is not hidden), false "unexplained" (true on a clean or single-effect flight),
 ambiguous-or-undetermined and nothing-named counts, and the coverage of the stated intervals
-(how often the truth lies within +-2 sigma of a named hidden effect's fitted parameter).
+(how often the truth lies within +-2 sigma of a named hidden effect's fitted parameter). Then,
+per turbulence level, each hidden effect's evidence and the bound no fit can beat: how often the
+effect's own test, told which effect is hidden, would name it (``concealed.oracle_detection``)
+at the naming threshold and at a generous one.
 ``--jobs N`` runs N flights at once (the machine may be shared: default 1).
 """
 
