@@ -350,7 +350,7 @@ def grid(args: argparse.Namespace) -> int:
     # at a generous one (chi^2_1 exceeded by pure Gaussian noise once in 10^4 tests)
     from scipy.stats import chi2
 
-    tau_low = float(chi2.isf(1e-4, 1))
+    opt = Options()
     for turb in turbs:
         sing = [
             r
@@ -360,15 +360,15 @@ def grid(args: argparse.Namespace) -> int:
         if not sing:
             continue
         found = sum(1 for r in sing if r["first_ok"] and r["params_ok"])
-        bound = [
-            sum(oracle_detection(r["evidence"], x, len(EFFECTS[r["hidden"][0]].params)) for r in sing)
-            / len(sing)
-            for x in (tau, tau_low)
-        ]
+        ks = [len(EFFECTS[r["hidden"][0]].params) for r in sing]
+        at_tau = [oracle_detection(r["evidence"], opt.naming_threshold(k), k) for r, k in zip(sing, ks)]
+        at_low = [oracle_detection(r["evidence"], float(chi2.isf(1e-4, k)), k) for r, k in zip(sing, ks)]
         print(
-            f"{turb}: the effect's own test, told which effect is hidden, would name {100 * bound[0]:.0f} % at chi^2 "
-            f"{tau:g} and {100 * bound[1]:.0f} % at {tau_low:.1f} (1e-4 false alarms a test); "
-            f"found {found}/{len(sing)} ({100 * found / len(sing):.0f} %)"
+            f"{turb}: the effect's own test, told which effect is hidden, would name "
+            f"{100 * sum(at_tau) / len(sing):.0f} % at the naming threshold (chi^2 {tau:g} for one "
+            f"parameter) and {100 * sum(at_low) / len(sing):.0f} % at the chi^2 that pure Gaussian "
+            f"noise passes once in 1e4 tests ({float(chi2.isf(1e-4, 1)):.1f} for one); found "
+            f"{found}/{len(sing)} ({100 * found / len(sing):.0f} %)"
         )
     # the report's own statement of what the flight resolves (resolution.py), against the truth:
     # a hidden change at least its detectable change should be named in ~90 % of flights
