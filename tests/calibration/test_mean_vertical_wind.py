@@ -16,19 +16,24 @@ from wind_node.analysis.sim.scenarios import get_scenario
 from wind_node.analysis.sim.simulate import simulate
 
 
-@pytest.fixture(scope="module")
-def w_outcome():
+def _calibrated(methods):
+    """The grid's w air flight (seed 101) calibrated from the wrong start by ``methods``."""
     sim = simulate(get_scenario("calibration", seed=101, atmosphere=W_AIR))
     atm = sim.config.atmosphere
     out = calibrate_streams(
         sim.streams,
         wrong_installation(sim.installation),
         reference=PressureReference(atm.p0, atm.ground_alt, atm.T0),
-        run_methods=("dlr",),
+        run_methods=methods,
         do_checks=False,
         do_uncertainty=False,
     )
     return sim, out
+
+
+@pytest.fixture(scope="module")
+def w_outcome():
+    return _calibrated(("dlr",))
 
 
 def test_the_offset_sigma_covers_a_mean_vertical_wind(w_outcome):
@@ -60,17 +65,7 @@ def test_the_written_file_and_the_terminal_say_it(w_outcome):
 
 @pytest.fixture(scope="module")
 def w_forms():
-    sim = simulate(get_scenario("calibration", seed=101, atmosphere=W_AIR))
-    atm = sim.config.atmosphere
-    out = calibrate_streams(
-        sim.streams,
-        wrong_installation(sim.installation),
-        reference=PressureReference(atm.p0, atm.ground_alt, atm.T0),
-        run_methods=("und", "aventech"),
-        do_checks=False,
-        do_uncertainty=False,
-    )
-    return sim, out
+    return _calibrated(("und", "aventech"))
 
 
 @pytest.mark.parametrize(("method", "step"), [("und", "und_attack"), ("aventech", "aventech")])
