@@ -218,6 +218,7 @@ def _grid_run(job):
         "ambiguous_alternatives": o.ambiguous_alternatives,
         "closer": o.closer_pct,
         "evidence": o.evidence,
+        "evidence_net": o.evidence_net,
         "resolved": o.resolved,
         "cannot_tell": o.cannot_tell,
         "s": time.perf_counter() - t0,
@@ -363,12 +364,15 @@ def grid(args: argparse.Namespace) -> int:
         ks = [len(EFFECTS[r["hidden"][0]].params) for r in sing]
         at_tau = [oracle_detection(r["evidence"], opt.naming_threshold(k), k) for r, k in zip(sing, ks)]
         at_low = [oracle_detection(r["evidence"], float(chi2.isf(1e-4, k)), k) for r, k in zip(sing, ks)]
+        # beside the air's nuisances (what a fit that does not take the air for the effect keeps)
+        net = [oracle_detection(r["evidence_net"], opt.naming_threshold(k), k) for r, k in zip(sing, ks)]
         print(
             f"{turb}: the effect's own test, told which effect is hidden, would name "
             f"{100 * sum(at_tau) / len(sing):.0f} % at the naming threshold (chi^2 {tau:g} for one "
             f"parameter) and {100 * sum(at_low) / len(sing):.0f} % at the chi^2 that pure Gaussian "
-            f"noise passes once in 1e4 tests ({float(chi2.isf(1e-4, 1)):.1f} for one); found "
-            f"{found}/{len(sing)} ({100 * found / len(sing):.0f} %)"
+            f"noise passes once in 1e4 tests ({float(chi2.isf(1e-4, 1)):.1f} for one); with the "
+            f"nuisances fitted beside it {100 * sum(net) / len(sing):.0f} % at the naming threshold; "
+            f"found {found}/{len(sing)} ({100 * found / len(sing):.0f} %)"
         )
     # the report's own statement of what the flight resolves (resolution.py), against the truth:
     # a hidden change at least its detectable change should be named in ~90 % of flights

@@ -464,6 +464,7 @@ class Outcome:
     coverage: list = field(default_factory=list)
     ambiguous_alternatives: dict = field(default_factory=dict)  # {flagged effect: [tied effects]}
     evidence: float | None = None  # chi^2 the concealed effect makes at most (see evidence())
+    evidence_net: float | None = None  # of it, what the nuisances cannot make (evidence_beside_nuisances)
     # the hidden change at least the report's detectable change (resolution.py) for one of its
     # checked parameters (None: no hidden effect); ``cannot_tell``: the report listed it as blind
     resolved: bool | None = None
@@ -522,6 +523,27 @@ def evidence(diag: Diagnosis, inst: Installation, true_inst: Installation) -> fl
     return float(np.sum(ew**2))
 
 
+def evidence_beside_nuisances(diag: Diagnosis, inst: Installation, true_inst: Installation) -> float:
+    """:func:`evidence` less what the atmosphere's nuisances (the diagnosis' own columns and
+    priors) can take of it: the chi^2 the concealed effect makes that no slowly varying mean
+    vertical wind, wind drift, shear or GPS altitude error of the prior's size could make. A
+    fit that weighs the nuisances (as the diagnosis must, not to take the air for an
+    installation effect) can gain at most this from the effect."""
+    e = diag.residual(inst) - diag.residual(true_inst)
+    ok = diag.noise.rows_valid
+    ew = diag.noise.whiten(np.nan_to_num(e))
+    ew[~ok] = 0.0
+    total = float(np.sum(ew**2))
+    idx = list(diag.nuis_idx)
+    if not idx:
+        return total
+    N = diag.noise.whiten(diag.J[:, idx])
+    N[~ok] = 0.0
+    g = N.T @ ew
+    taken = float(g @ np.linalg.solve(N.T @ N + np.diag(diag.prior[idx]), g))
+    return max(total - taken, 0.0)
+
+
 def oracle_detection(evidence_chi2: float, tau: float, dof: int = 1) -> float:
     """The chance that the best test for the hidden effect names it at threshold ``tau``: the
     test the diagnosis makes (the effect's ``dof`` parameters fitted against this noise model,
@@ -575,13 +597,14 @@ def run_case(
     second_ok = case.second is None or case.second in named
     closer = None
     ratio = None
-    evid = None
+    evid = evid_net = None
     if case.effect:
         s0, _, _ = systematic_distance(res.streams, res.truth, inst, res.installation)
         s1, _, _ = systematic_distance(res.streams, res.truth, fitted_inst, res.installation)
         closer = 100.0 * (1.0 - s1 / s0) if s0 > 0 else None
         ratio = size_ratio(d, inst, res.installation)
         evid = evidence(d, inst, res.installation)
+        evid_net = evidence_beside_nuisances(d, inst, res.installation)
     resolved = cannot = None
     if case.effect in d.col_of:
         from wind_node.analysis.diagnosis.resolution import flight_resolution
@@ -628,6 +651,7 @@ def run_case(
         cover,
         amb_alts,
         evidence=evid,
+        evidence_net=evid_net,
         resolved=resolved,
         cannot_tell=cannot,
     )
