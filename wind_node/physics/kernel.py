@@ -1262,27 +1262,28 @@ def _lerp(a, b, w, exact):
 
 
 @exact_inline
-def _unwrap_step_select(dd):
+def _unwrap_correction(dd, r):
     """The correction numpy.unwrap (period 2 pi, discont pi) adds for a step dd between two
-    finite angles: (correction, ok), see :func:`_mod_2pi_select` (selects, not branches: a
-    step's size is as random as the angles)."""
-    r, ok = _mod_2pi_select(dd + math.pi)
+    finite angles, given r = (dd + pi) mod 2 pi (selects, not branches: a step's size is as
+    random as the angles)."""
     ddmod = r - math.pi
     ddmod = _pick((ddmod == -math.pi) & (dd > 0), math.pi, ddmod)
-    return _pick(abs(dd) < math.pi, 0.0, ddmod - dd), ok | (abs(dd) < math.pi)
+    return _pick(abs(dd) < math.pi, 0.0, ddmod - dd)
+
+
+@exact_inline
+def _unwrap_step_select(dd):
+    """:func:`_unwrap_step` of dd as (correction, ok), by :func:`_mod_2pi_select`; where not
+    ok, :func:`_unwrap_step` decides."""
+    r, ok = _mod_2pi_select(dd + math.pi)
+    return _unwrap_correction(dd, r), ok | (abs(dd) < math.pi)
 
 
 @exact_inline
 def _unwrap_step(dd):
     """The correction numpy.unwrap (period 2 pi, discont pi) adds for a step dd between two
     finite angles."""
-    corr, ok = _unwrap_step_select(dd)
-    if ok:
-        return corr
-    ddmod = _mod_2pi(dd + math.pi) - math.pi
-    if ddmod == -math.pi and dd > 0:
-        ddmod = math.pi
-    return ddmod - dd
+    return _unwrap_correction(dd, _mod_2pi(dd + math.pi))
 
 
 @exact_jit
