@@ -512,33 +512,42 @@ def size_ratio(diag: Diagnosis, inst: Installation, true_inst: Installation) -> 
     return best
 
 
-def evidence(diag: Diagnosis, inst: Installation, true_inst: Installation) -> float:
-    """The most any fit can gain from the concealed effect: chi^2 of the whitened difference of
-    the residuals with the file and with the true installation (the diagnosis' own noise model).
-    An effect whose evidence is below the naming threshold cannot be named by any estimator that
-    uses this noise model; it measures the flight and the air, not the selection."""
+def whitened_difference(diag: Diagnosis, inst: Installation, true_inst: Installation) -> np.ndarray:
+    """The residuals with the file less those with the true installation, whitened by the
+    diagnosis' own noise model (rows it does not use: 0)."""
     e = diag.residual(inst) - diag.residual(true_inst)
     ew = diag.noise.whiten(np.nan_to_num(e))
     ew[~diag.noise.rows_valid] = 0.0
+    return ew
+
+
+def evidence(
+    diag: Diagnosis, inst: Installation, true_inst: Installation, ew: np.ndarray | None = None
+) -> float:
+    """The most any fit can gain from the concealed effect: chi^2 of the whitened difference of
+    the residuals with the file and with the true installation (the diagnosis' own noise model;
+    ``ew``: :func:`whitened_difference`, when the caller has it). An effect whose evidence is
+    below the naming threshold cannot be named by any estimator that uses this noise model; it
+    measures the flight and the air, not the selection."""
+    ew = whitened_difference(diag, inst, true_inst) if ew is None else ew
     return float(np.sum(ew**2))
 
 
-def evidence_beside_nuisances(diag: Diagnosis, inst: Installation, true_inst: Installation) -> float:
+def evidence_beside_nuisances(
+    diag: Diagnosis, inst: Installation, true_inst: Installation, ew: np.ndarray | None = None
+) -> float:
     """:func:`evidence` less what the atmosphere's nuisances (the diagnosis' own columns and
     priors) can take of it: the chi^2 the concealed effect makes that no slowly varying mean
     vertical wind, wind drift, shear or GPS altitude error of the prior's size could make. A
     fit that weighs the nuisances (as the diagnosis must, not to take the air for an
-    installation effect) can gain at most this from the effect."""
-    e = diag.residual(inst) - diag.residual(true_inst)
-    ok = diag.noise.rows_valid
-    ew = diag.noise.whiten(np.nan_to_num(e))
-    ew[~ok] = 0.0
+    installation effect) can gain at most this from the effect. ``ew`` as for :func:`evidence`."""
+    ew = whitened_difference(diag, inst, true_inst) if ew is None else ew
     total = float(np.sum(ew**2))
     idx = list(diag.nuis_idx)
     if not idx:
         return total
     N = diag.noise.whiten(diag.J[:, idx])
-    N[~ok] = 0.0
+    N[~diag.noise.rows_valid] = 0.0
     g = N.T @ ew
     taken = float(g @ np.linalg.solve(N.T @ N + np.diag(diag.prior[idx]), g))
     return max(total - taken, 0.0)
@@ -603,8 +612,9 @@ def run_case(
         s1, _, _ = systematic_distance(res.streams, res.truth, fitted_inst, res.installation)
         closer = 100.0 * (1.0 - s1 / s0) if s0 > 0 else None
         ratio = size_ratio(d, inst, res.installation)
-        evid = evidence(d, inst, res.installation)
-        evid_net = evidence_beside_nuisances(d, inst, res.installation)
+        ew = whitened_difference(d, inst, res.installation)  # one pair of estimator runs for both
+        evid = evidence(d, inst, res.installation, ew)
+        evid_net = evidence_beside_nuisances(d, inst, res.installation, ew)
     resolved = cannot = None
     if case.effect in d.col_of:
         from wind_node.analysis.diagnosis.resolution import flight_resolution
