@@ -314,7 +314,8 @@ def grid(args: argparse.Namespace) -> int:
     from wind_node.analysis.diagnosis.core import Options
     from wind_node.analysis.diagnosis.effects import EFFECTS
 
-    tau = Options().tau_in
+    opt = Options()
+    tau = opt.tau_in
     turbs = list(tot)
     print()
     print(
@@ -335,13 +336,9 @@ def grid(args: argparse.Namespace) -> int:
         if any(c != "-" for c in cells):
             print(f"| {name} | " + " | ".join(cells) + " |")
     for turb in turbs:
-        sing = [
-            r
-            for r in results
-            if r["case"] != "clean" and r["air"].startswith(turb + "/") and r["evidence"] is not None
-        ]
+        sing = _single(results, turb, "evidence")
         able = [r for r in sing if r["evidence"] >= tau]
-        det = [r for r in able if r["first_ok"] and r["params_ok"]]
+        det = [r for r in able if _found(r)]
         print(
             f"{turb}: {len(able)}/{len(sing)} single-effect flights with evidence >= {tau:g} "
             f"(the in-sample naming threshold); detected {len(det)}/{len(able)} of those"
@@ -351,16 +348,11 @@ def grid(args: argparse.Namespace) -> int:
     # at a generous one (chi^2_1 exceeded by pure Gaussian noise once in 10^4 tests)
     from scipy.stats import chi2
 
-    opt = Options()
     for turb in turbs:
-        sing = [
-            r
-            for r in results
-            if r["case"] != "clean" and r["air"].startswith(turb + "/") and r["evidence"] is not None
-        ]
+        sing = _single(results, turb, "evidence")
         if not sing:
             continue
-        found = sum(1 for r in sing if r["first_ok"] and r["params_ok"])
+        found = sum(1 for r in sing if _found(r))
         ks = [len(EFFECTS[r["hidden"][0]].params) for r in sing]
         at_tau = [oracle_detection(r["evidence"], opt.naming_threshold(k), k) for r, k in zip(sing, ks)]
         at_low = [oracle_detection(r["evidence"], float(chi2.isf(1e-4, k)), k) for r, k in zip(sing, ks)]
@@ -377,20 +369,15 @@ def grid(args: argparse.Namespace) -> int:
     # the report's own statement of what the flight resolves (resolution.py), against the truth:
     # a hidden change at least its detectable change should be named in ~90 % of flights
     for turb in turbs:
-        sing = [
-            r
-            for r in results
-            if r["case"] != "clean" and r["air"].startswith(turb + "/") and r["resolved"] is not None
-        ]
+        sing = _single(results, turb, "resolved")
         big = [r for r in sing if r["resolved"]]
         small = [r for r in sing if not r["resolved"]]
-        ok = lambda rr: [r for r in rr if r["first_ok"] and r["params_ok"]]  # noqa: E731
-        miss = [r for r in sing if not (r["first_ok"] and r["params_ok"])]
+        miss = [r for r in sing if not _found(r)]
         print(
-            f"{turb}: hidden change >= the report's detectable change: detected {len(ok(big))}/{len(big)}; "
-            f"below it: detected {len(ok(small))}/{len(small)}; misses the report listed in "
-            f"cannot_tell: {sum(1 for r in miss if r['cannot_tell'])}/{len(miss)}, below the stated "
-            f"detectable change: {sum(1 for r in miss if not r['resolved'])}/{len(miss)}"
+            f"{turb}: hidden change >= the report's detectable change: detected "
+            f"{sum(map(_found, big))}/{len(big)}; below it: detected {sum(map(_found, small))}/{len(small)}; "
+            f"misses the report listed in cannot_tell: {sum(1 for r in miss if r['cannot_tell'])}/{len(miss)}, "
+            f"below the stated detectable change: {sum(1 for r in miss if not r['resolved'])}/{len(miss)}"
         )
     print(
         f"\nscale {args.scale}, {args.clean_seeds} clean flights and {args.effect_seeds} seed(s) per "
@@ -399,11 +386,23 @@ def grid(args: argparse.Namespace) -> int:
     return 0
 
 
+def _found(r):
+    """A grid flight's hidden effect named first, its parameters within tolerance."""
+    return r["first_ok"] and r["params_ok"]
+
+
+def _single(results, turb, key):
+    """The single-effect grid flights in ``turb`` turbulence that have ``key``."""
+    return [
+        r for r in results if r["case"] != "clean" and r["air"].startswith(turb + "/") and r[key] is not None
+    ]
+
+
 def _grid_row(rs):
     """{key: (count, of)} for one set of grid results."""
     clean = [r for r in rs if r["case"] == "clean"]
     single = [r for r in rs if r["case"] != "clean"]
-    det = [r for r in single if r["first_ok"] and r["params_ok"]]
+    det = [r for r in single if _found(r)]
     # a wrong effect named, unless it is flagged ambiguous with the hidden effect as its tie
     # (INTERFACE.md: an ambiguous explanation is a question for the next flight)
     wrong = [
@@ -417,7 +416,7 @@ def _grid_row(rs):
     amb = [
         r
         for r in single
-        if not (r["first_ok"] and r["params_ok"])
+        if not _found(r)
         and r not in wrong
         and (
             set(r["hidden"])
