@@ -32,6 +32,28 @@ def wrong_installation(truth):
     )
 
 
+def tower_reference(sim):
+    """The tower's barometer of a simulated flight: ground pressure and temperature at the
+    ground height."""
+    atm = sim.config.atmosphere
+    return PressureReference(atm.p0, atm.ground_alt, atm.T0)
+
+
+def calibrated_from_wrong_start(sim, **kw):
+    """A simulated flight calibrated from ``wrong_installation`` with the tower reference, no
+    checks and no error propagation (``kw``: more of calibrate_streams', e.g. run_methods)."""
+    from wind_node.analysis.calibration.pipeline import calibrate_streams
+
+    return calibrate_streams(
+        sim.streams,
+        wrong_installation(sim.installation),
+        reference=tower_reference(sim),
+        do_checks=False,
+        do_uncertainty=False,
+        **kw,
+    )
+
+
 def calibration_config(seed=2026):
     cfg = get_scenario("calibration", seed=seed, duration_scale=1.0)
     segs = []
@@ -62,9 +84,7 @@ def cal_sim():
 
 @pytest.fixture(scope="session")
 def cal_reference(cal_sim):
-    atm = cal_sim.config.atmosphere
-    # the tower's barometer: ground pressure and temperature at the ground height
-    return PressureReference(atm.p0, atm.ground_alt, atm.T0)
+    return tower_reference(cal_sim)
 
 
 @pytest.fixture(scope="session")

@@ -3,10 +3,10 @@ from a deliberately wrong installation; truth = the simulator's installation."""
 
 import numpy as np
 import pytest
-from conftest import wrong_installation
+from conftest import tower_reference, wrong_installation
 
 from wind_node.analysis.calibration import dlr
-from wind_node.analysis.calibration.flight import Flight, PressureReference
+from wind_node.analysis.calibration.flight import Flight
 from wind_node.analysis.sim.scenarios import get_scenario
 from wind_node.analysis.sim.simulate import simulate
 from wind_node.physics.static_error import polyval
@@ -103,8 +103,7 @@ def test_static_refusal_at_one_speed_names_the_speeds(level_only):
     refusal says it needs test points at >= 2 speeds, not that a reference would do (a strong-
     turbulence flight with 46 tower points at one speed was told to get a reference)."""
     inst = wrong_installation(level_only.installation)
-    atm = level_only.config.atmosphere
-    for ref in (None, PressureReference(atm.p0, atm.ground_alt, atm.T0)):
+    for ref in (None, tower_reference(level_only)):
         st = dlr.static_source_error(Flight.from_streams(level_only.streams, inst, reference=ref), inst)
         assert not st.ok
         assert "1 speed level" in st.reason and ">= 2 speeds" in st.reason, st.reason

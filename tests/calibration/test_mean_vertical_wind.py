@@ -6,10 +6,8 @@ now carries the prior of such a wind (dlr.widen_for_mean_w) and covers it, and t
 what the flight assumed. The same for UND's and Aventech's a0 (D&K Eq. 1's offset)."""
 
 import pytest
-from conftest import wrong_installation
+from conftest import calibrated_from_wrong_start
 
-from wind_node.analysis.calibration.flight import PressureReference
-from wind_node.analysis.calibration.pipeline import calibrate_streams
 from wind_node.analysis.calibration.und import to_aventech
 from wind_node.analysis.diagnosis.concealed import W_AIR
 from wind_node.analysis.sim.scenarios import get_scenario
@@ -19,16 +17,7 @@ from wind_node.analysis.sim.simulate import simulate
 def _calibrated(methods):
     """The grid's w air flight (seed 101) calibrated from the wrong start by ``methods``."""
     sim = simulate(get_scenario("calibration", seed=101, atmosphere=W_AIR))
-    atm = sim.config.atmosphere
-    out = calibrate_streams(
-        sim.streams,
-        wrong_installation(sim.installation),
-        reference=PressureReference(atm.p0, atm.ground_alt, atm.T0),
-        run_methods=methods,
-        do_checks=False,
-        do_uncertainty=False,
-    )
-    return sim, out
+    return sim, calibrated_from_wrong_start(sim, run_methods=methods)
 
 
 @pytest.fixture(scope="module")

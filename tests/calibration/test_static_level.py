@@ -9,6 +9,7 @@ shifted by +40 Pa (and the sideslip term true, so that nothing else moves the le
 
 import numpy as np
 import pytest
+from conftest import tower_reference
 
 from wind_node.analysis.calibration import dlr
 from wind_node.analysis.calibration.common import CalibrationError
@@ -67,8 +68,7 @@ def test_level_is_kept_without_reference(cal_sim):
 
 def test_ground_reference_fixes_the_level(cal_sim):
     truth = cal_sim.installation
-    atm = cal_sim.config.atmosphere
-    st = _fit(cal_sim, PressureReference(atm.p0, atm.ground_alt, atm.T0))
+    st = _fit(cal_sim, tower_reference(cal_sim))
     assert st.info["level_determined"]
     err = _error(st, truth)
     assert np.all(np.abs(err) < 3.0), err  # the +40 Pa of the start are gone

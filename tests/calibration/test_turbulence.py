@@ -11,11 +11,9 @@ and UND and Aventech must also be within a third of the DLR's own error on the s
 """
 
 import pytest
-from conftest import wrong_installation
+from conftest import calibrated_from_wrong_start, tower_reference, wrong_installation
 from test_wind_after import _rms_1hz
 
-from wind_node.analysis.calibration.flight import PressureReference
-from wind_node.analysis.calibration.pipeline import calibrate_streams
 from wind_node.analysis.sim.scenarios import get_scenario
 from wind_node.analysis.sim.simulate import simulate
 from wind_node.physics import estimator
@@ -34,14 +32,7 @@ def turbulent(request):
     sigma, L, seed = AIR[request.param]
     cal = simulate(get_scenario("calibration", seed=seed, **_air(sigma, L)))
     val = simulate(get_scenario("calibration", seed=10_000 + seed, duration_scale=0.3, **_air(sigma, L)))
-    atm = cal.config.atmosphere
-    out = calibrate_streams(
-        cal.streams,
-        wrong_installation(cal.installation),
-        reference=PressureReference(atm.p0, atm.ground_alt, atm.T0),
-        do_checks=False,
-        do_uncertainty=False,
-    )
+    out = calibrated_from_wrong_start(cal)
     err = {m: _rms_1hz(estimator.estimate(val.streams, out.fitted_by[m]), val.truth) for m in out.fitted_by}
     err["truth"] = _rms_1hz(estimator.estimate(val.streams, cal.installation), val.truth)
     err["start"] = _rms_1hz(estimator.estimate(val.streams, out.initial), val.truth)
@@ -81,9 +72,8 @@ def test_static_curve_from_a_strong_air_flight_whose_points_fill_the_range():
 
     sigma, L, _ = AIR["strong"]
     sim = simulate(get_scenario("calibration", seed=316, **_air(sigma, L)))
-    atm = sim.config.atmosphere
     start = wrong_installation(sim.installation)
-    fl = Flight.from_streams(sim.streams, start, reference=PressureReference(atm.p0, atm.ground_alt, atm.T0))
+    fl = Flight.from_streams(sim.streams, start, reference=tower_reference(sim))
     st = dlr.static_source_error(fl, start)
     assert st.ok, st.reason
     lo, hi = st.info["valid_q_c_pa"]
@@ -120,9 +110,8 @@ def test_fly_bys_found_in_a_drifting_wind():
     from wind_node.physics.static_error import polyval
 
     sim = simulate(get_scenario("calibration", seed=507, atmosphere=DRIFT_AIR))
-    atm = sim.config.atmosphere
     start = wrong_installation(sim.installation)
-    fl = Flight.from_streams(sim.streams, start, reference=PressureReference(atm.p0, atm.ground_alt, atm.T0))
+    fl = Flight.from_streams(sim.streams, start, reference=tower_reference(sim))
     assert len(fl.of("tower_flyby")) >= 2
     st = dlr.static_source_error(fl, start)
     assert st.ok and st.info["level_determined"], st.notes
