@@ -332,18 +332,20 @@ def static_source_error(
     )
     if not absolute:
         ground = flight.reference is not None and getattr(flight.reference, "kind", "ground") == "ground"
-        # why, in short (the terminal and the fitted file's header, Outcome.validity_lines)
-        res.info["level_missing"] = (
-            "a ground pressure was given, but no tower fly-by was found"
+        # why: in short (the terminal and the fitted file's header, Outcome.validity_lines), and
+        # for the step's note
+        res.info["level_missing"], why = (
+            (
+                "a ground pressure was given, but no tower fly-by was found",
+                "a ground pressure was given, but no tower fly-by (a straight-and-level leg near "
+                "its height) was found",
+            )
             if ground
-            else "no pressure reference"
-        )
-        why = (
-            "a ground pressure was given, but no tower fly-by (a straight-and-level leg near its "
-            "height) was found"
-            if ground
-            else "no absolute pressure reference (tower fly-by with ground pressure, or a reference "
-            "static pressure)"
+            else (
+                "no pressure reference",
+                "no absolute pressure reference (tower fly-by with ground pressure, or a reference "
+                "static pressure)",
+            )
         )
         res.notes.append(
             f"ABSOLUTE LEVEL NOT DETERMINED: {why}; the level dps = "
