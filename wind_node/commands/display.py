@@ -28,12 +28,14 @@ def main(args: argparse.Namespace) -> int:
     import rclpy
 
     from wind_node.live.display.node import start_display
+    from wind_node.live.graph import dds_environment
 
     done = threading.Event()
 
     def _quit(*_):
         done.set()
 
+    dds_environment()
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     # Our handlers (after rclpy's): a signal during start-up still ends cleanly.

@@ -33,9 +33,22 @@ if TYPE_CHECKING:
 _log = logging.getLogger(__name__)
 
 
-def _ensure_env() -> None:
-    # DDS discovery stays on this machine (the project's loopback-only rule).
+#: windcomp's Fast DDS participant profile: announcements every 0.5 s (the file says why)
+FASTDDS_PROFILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'fastdds_profile.xml')
+_PROFILE_VARS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE', 'SKIP_DEFAULT_XML')
+
+
+def dds_environment() -> None:
+    """Set what windcomp's DDS participants need before rclpy's first context in this process
+    (Fast DDS reads its profiles once, at its first participant): discovery stays on this
+    machine (the project's loopback-only rule), and, unless the user has a Fast DDS profile of
+    their own (the variables or Fast DDS's DEFAULT_FASTRTPS_PROFILES.xml in the working
+    directory), windcomp's profile (``FASTDDS_PROFILE``). Inherited by child processes."""
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    if not any(os.environ.get(v) for v in _PROFILE_VARS) and not os.path.exists(
+        'DEFAULT_FASTRTPS_PROFILES.xml'
+    ):
+        os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = FASTDDS_PROFILE
 
 
 class _Tick:
@@ -137,7 +150,7 @@ class Graph:
     """
 
     def __init__(self, domain_id: int | None = None) -> None:
-        _ensure_env()
+        dds_environment()
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
