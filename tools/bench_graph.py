@@ -2,6 +2,7 @@
 """Benchmarks of the live node graph (figures for the README).
 
     python3 tools/bench_graph.py live   [--seconds 20] [--domain-id 45] [--dds] [--display] [--record]
+                                        [--feeder-normal]
                                         [--compare TREE --repeat 2]
     python3 tools/bench_graph.py replay [--minutes 30] [--domain-id 46] [--no-record] [--dds]
     python3 tools/bench_graph.py start  [--repeat 2] [--domain-id 47] [--start-args "--no-display"]
@@ -13,7 +14,9 @@ pseudo-terminals that this script feeds in real time with a simulated flight ($P
 $VNINS + $VNYMR at 100 Hz). Prints the latency from the probe sample stamp to the reception of
 /wind by a subscriber in this process (median, 99th percentile, max), the wind node's own
 stamp-to-publication latency (from /diagnostics) and the CPU of the graph process as a share of
-one core (from /proc, over the measurement window only).
+one core (from /proc, over the measurement window only). The feeder (a forked child) runs at
+real-time priority where this user may (SCHED_FIFO 1; ``--feeder-normal``: not), as a device's
+UART sends on its own clock whatever the computer's CPUs do; its lateness is printed.
 
 With ``--compare TREE`` the graph of that checkout runs too, alternating round by round
 (``--repeat`` rounds), and the ratios of the medians (p99, CPU) are printed.
@@ -109,11 +112,12 @@ class FeederProcess:
     """``SimulatedDevices`` written from a forked child: the frames go out on time whatever this
     process (its /wind subscriber, its GIL) is doing, as a real probe and INS send them."""
 
-    def __init__(self, devs) -> None:
+    def __init__(self, devs, realtime: bool = True) -> None:
         import multiprocessing as mp
 
         ctx = mp.get_context('fork')  # before any thread of this process (rclpy's) exists
-        self.devs = devs
+        self.devs, self.realtime = devs, realtime
+        self._sched = ctx.Array('c', 64)
         self._go, self._stop = ctx.Event(), ctx.Event()
         self._rx, tx = ctx.Pipe(duplex=False)
         self._proc = ctx.Process(target=self._child, args=(tx,), daemon=True)
@@ -123,6 +127,17 @@ class FeederProcess:
 
     def _child(self, tx) -> None:
         devs = self.devs
+        # a device's UART sends on its own clock, whatever the computer's CPUs do: the feeder at
+        # real-time priority where allowed (root), so that the graph's load does not make the
+        # frames late (its lateness, printed, is in the stamp-based figures)
+        how = 'normal priority'
+        if self.realtime:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+                how = 'real-time priority (SCHED_FIFO 1)'
+            except (AttributeError, PermissionError, OSError) as exc:
+                how = f'normal priority (real-time not allowed: {exc.__class__.__name__})'
+        self._sched.value = how.encode()[:63]
         self._go.wait()
         if not self._stop.is_set():
             devs.start()
@@ -145,6 +160,10 @@ class FeederProcess:
         self.devs.stop()  # this process's ends of the ptys
         return self.lateness
 
+    @property
+    def scheduling(self) -> str:
+        return self._sched.value.decode()
+
 
 def bench_live(
     seconds: float,
@@ -154,6 +173,7 @@ def bench_live(
     dds: bool = False,
     record: bool = False,
     tree: Path = ROOT,
+    feeder_realtime: bool = True,
 ) -> dict:
     """One live run of the graph of checkout ``tree`` (``windcomp run`` with PYTHONPATH=tree)."""
     from rclpy.node import Node
@@ -167,7 +187,7 @@ def bench_live(
     enc = FlightEncoder(res.streams, res.truth, devices=('probe', 'ins'))
     tmp = tempfile.TemporaryDirectory(prefix='windcomp-bench-')
     devs = SimulatedDevices(enc, tmp.name, rate=1.0)
-    feeder = FeederProcess(devs)
+    feeder = FeederProcess(devs, feeder_realtime)
     graph = Path(tmp.name) / 'graph.yaml'
     graph.write_text(
         'graph:\n  ros__parameters:\n    drivers: [probe, ins]\n    simulate_when_no_port: false\n'
@@ -291,6 +311,7 @@ def bench_live(
         'latency_p99_ms': pct(ms, 99),
         'latency_max_ms': float(ms.max()) if len(ms) else float('nan'),
         'feeder_late_p99_ms': pct(late, 99),
+        'feeder_scheduling': feeder.scheduling,
         'feeder_late_max_ms': float(late.max()) if len(late) else float('nan'),
         'node_latency_median_ms': float(np.median(diag.get('latency_median_ms', [np.nan]))),
         'node_latency_p99_ms': float(np.median(diag.get('latency_p99_ms', [np.nan]))),
@@ -575,7 +596,8 @@ def print_live(r: dict, a: argparse.Namespace) -> None:
         f'max {r["pub_latency_max_ms"]:.2f} ms (aim: p99 <= 2 ms, issue 16)'
     )
     print(
-        f'  (frames written by the feeder (a child of this script) late by p99 {r["feeder_late_p99_ms"]:.2f} ms, max '
+        f'  (frames written by the feeder (a child of this script, {r["feeder_scheduling"]}) late by p99 '
+        f'{r["feeder_late_p99_ms"]:.2f} ms, max '
         f'{r["feeder_late_max_ms"]:.2f} ms: the stamps are the device clocks, so that lateness is in '
         f'the figures above)'
     )
@@ -612,6 +634,11 @@ def main(argv=None) -> int:
     ap.add_argument('--display', action='store_true', help='live: with the display feeds (no browser)')
     ap.add_argument('--record', action='store_true', help='live: with the recorder (every topic)')
     ap.add_argument(
+        '--feeder-normal',
+        action='store_true',
+        help='live: the feeder at normal priority (default: real-time where allowed, as a UART)',
+    )
+    ap.add_argument(
         '--dds',
         action='store_true',
         help='live: drivers -> wind node over DDS; replay: player -> wind node -> '
@@ -641,7 +668,13 @@ def main(argv=None) -> int:
             for tree in trees:
                 load = os.getloadavg()[0]
                 r = bench_live(
-                    a.seconds, a.domain_id, display=a.display, dds=a.dds, record=a.record, tree=tree
+                    a.seconds,
+                    a.domain_id,
+                    display=a.display,
+                    dds=a.dds,
+                    record=a.record,
+                    tree=tree,
+                    feeder_realtime=not a.feeder_normal,
                 )
                 runs[tree].append(r)
                 if len(trees) > 1:
