@@ -5,7 +5,7 @@ import time
 
 from rclpy.node import Node
 
-from wind_node.live.graph import Graph, Ticker
+from wind_node.live.graph import Graph, QuietWindow, Ticker, background
 
 
 def test_periods_are_kept_and_a_failing_callback_keeps_its_schedule(caplog):
@@ -36,6 +36,63 @@ def test_periods_are_kept_and_a_failing_callback_keeps_its_schedule(caplog):
     assert slots[0] >= 1 and all(b > a for a, b in zip(slots, slots[1:])), slots
     time.sleep(0.1)
     assert len(calls['a']) == n_a  # stopped means stopped
+
+
+def _flow(quiet, stop, period=0.01):
+    """Scans every ``period`` s, each ending with a mark (as the wind node after publishing)."""
+    nxt = time.monotonic()
+    while not stop.is_set():
+        nxt += period
+        time.sleep(max(0.0, nxt - time.monotonic()))
+        quiet.mark()
+
+
+def test_background_jobs_run_just_after_a_scan_while_scans_flow():
+    # a job of an incommensurate period (0.1037 s) falls at every phase of the 10-ms scans:
+    # on its own schedule it would run a median ~5 ms after the latest scan
+    quiet = QuietWindow()
+    after_mark = []
+    tk = Ticker('test-ticks', quiet=quiet)
+
+    @background
+    def job():
+        after_mark.append(time.monotonic() - quiet.last)
+
+    tk.add(0.1037, job)
+    stop = threading.Event()
+    flow = threading.Thread(target=_flow, args=(quiet, stop), daemon=True)
+    flow.start()
+    time.sleep(0.05)
+    tk.start()
+    time.sleep(1.6)
+    tk.stop()
+    stop.set()
+    flow.join()
+    assert len(after_mark) >= 10, after_mark
+    gaps = sorted(after_mark)
+    # right after a mark (a thread's wake-up: ~0.1 ms idle, a few ms on a loaded host)
+    assert gaps[len(gaps) // 2] < 0.002, gaps
+    assert max(gaps) < 0.01 + Ticker.QUIET_WAIT_S, gaps
+
+
+def test_without_scans_background_jobs_keep_their_schedule():
+    quiet = QuietWindow()  # never marked: nothing is flowing
+    late = []
+    tk = Ticker('test-ticks', quiet=quiet)
+    t0 = time.monotonic()
+
+    @background
+    def job():
+        x = time.monotonic() - t0
+        late.append(x - round(x / 0.05) * 0.05)  # from its slot on the period's grid
+
+    tk.add(0.05, job)
+    tk.start()
+    time.sleep(0.53)
+    tk.stop()
+    assert len(late) >= 6, late
+    # not held for a quiet window that never comes (QUIET_WAIT_S = 20 ms a call)
+    assert sorted(late)[len(late) // 2] < 0.005, late
 
 
 def test_a_late_callback_runs_once_and_keeps_its_phase():

@@ -59,18 +59,65 @@ class _Tick:
         self.logged = -1e9  # when its last exception was logged (monotonic s)
 
 
+class QuietWindow:
+    """When the live data flow last finished a cycle (``mark``: the wind node after publishing a
+    scan). Background jobs wait for the next mark (``wait``) and so run in the ~9 ms before the
+    next scan instead of beside one, where the two share the interpreter and the scan is late
+    (the recorder's batch, the display's take, the /diagnostics of every node: 1-8 ms each)."""
+
+    LIVE_S = 0.05  # a mark within this: scans are flowing (at >= 20 Hz)
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition()
+        self._waiters = 0
+        self.last = -1e9  # monotonic s of the latest mark
+
+    def mark(self) -> None:
+        self.last = time.monotonic()
+        if self._waiters:  # unlocked read: a waiter it misses waits its limit, no more
+            with self._cond:
+                self._cond.notify_all()
+
+    def wait(self, limit_s: float) -> None:
+        """Until the next mark, at most ``limit_s`` s; at once when no scans are flowing."""
+        if time.monotonic() - self.last > self.LIVE_S:
+            return
+        with self._cond:
+            self._waiters += 1
+            try:
+                self._cond.wait(limit_s)
+            finally:
+                self._waiters -= 1
+
+
+#: the process's live data flow (one a process: the graph's wind node marks it)
+QUIET = QuietWindow()
+
+
+def background(fn: Callable) -> Callable:
+    """Mark a periodic job that may wait for a quiet window (``Ticker``): its lateness of up to
+    ``Ticker.QUIET_WAIT_S`` matters to nobody (a recorder's batch, a display's take,
+    /diagnostics), unlike a scan's."""
+    fn.background = True
+    return fn
+
+
 class Ticker:
     """Periodic callbacks in one thread (``start``, ``stop``), each every ``period`` seconds of
     wall time (``time.monotonic``), as an rclpy timer on the system clock: late by more than a
     period, a callback runs once and keeps its phase (no burst of missed calls). A callback that
     raises is counted (``errors``, ``last_error``) and logged (at most every ``LOG_EVERY_S`` a
     callback) and keeps its schedule: the graph goes on. Callbacks of different owners run one
-    after another, never at the same time."""
+    after another, never at the same time. While scans flow, a due ``background`` callback first
+    waits for the scan under way to be published (``quiet``, at most ``QUIET_WAIT_S``): one
+    callback a quiet window."""
 
     LOG_EVERY_S = 10.0
+    QUIET_WAIT_S = 0.02
 
-    def __init__(self, name: str = 'graph-ticks') -> None:
+    def __init__(self, name: str = 'graph-ticks', quiet: QuietWindow | None = QUIET) -> None:
         self.name = name
+        self.quiet = quiet
         self._ticks: list[_Tick] = []
         self._lock = threading.Lock()
         self._wake = threading.Event()
@@ -129,6 +176,8 @@ class Ticker:
             for t in due:
                 if self._stopped:
                     return
+                if self.quiet is not None and getattr(t.callback, 'background', False):
+                    self.quiet.wait(self.QUIET_WAIT_S)
                 try:
                     t.callback()
                 except Exception as exc:  # noqa: BLE001 - a periodic job never stops the graph

@@ -35,6 +35,7 @@ from msgs_adapters import cdr
 from msgs_adapters.ros import clock_payload, drain, msg_class, publisher_qos, raw_stamp_ns, subscriber_qos
 from msgs_adapters.topics import CLOCK_QOS, CLOCK_TOPIC, rclpy_qos
 from wind_node.live.diagnostics import Diagnostics
+from wind_node.live.graph import background
 from wind_node.live.params import declare_parameters, node_kwargs
 from wind_node.live.publishers import MatchedReaders
 from wind_node.live.replay import NS, BagItem, bag_replay, bag_topic_types
@@ -257,6 +258,7 @@ class PlayerNode(Node):
                 return
             time.sleep(0.0005)
 
+    @background
     def _publish_diagnostics(self) -> None:
         level = 'error' if self.error else ('ok' if not self.done.is_set() else 'warn')
         msg = self.error or ('playing' if not self.done.is_set() else 'playback finished')

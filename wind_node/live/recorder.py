@@ -45,6 +45,7 @@ from msgs_adapters.ros import adapted_qos, drain, msg_class, qos_spec_of_profile
 from msgs_adapters.topics import INPUT_TOPICS, TOPICS, topic_spec
 from wind_node.io.bag import BagWriteError
 from wind_node.live.diagnostics import Diagnostics
+from wind_node.live.graph import background
 from wind_node.live.local_bus import Deferred
 from wind_node.live.params import declare_parameters, node_kwargs
 
@@ -158,6 +159,7 @@ class RecorderNode(Node):
         self.create_timer(self.p['discovery_period_s'], self._discover)
         self.create_timer(0.1, self._poll)
 
+    @background
     def _discover(self) -> None:
         if self._closed:
             return
@@ -342,6 +344,7 @@ class RecorderNode(Node):
             for topic, msgs in by_topic.items():
                 self._write_locked(topic, msgs, now)
 
+    @background
     def _poll(self) -> None:
         self._write_queued()
         with self._lock:

@@ -41,6 +41,7 @@ from msgs_adapters.topics import topic_spec
 from wind_node.io.parsers.capture import CaptureWriter
 from wind_node.io.parsers.stamping import stamp_to_ns
 from wind_node.live.diagnostics import Diagnostics
+from wind_node.live.graph import background
 from wind_node.live.params import declare_parameters, node_kwargs
 from wind_node.live.publishers import RawPublishers
 from wind_node.live.replay import NS, bag_replay, capture_replay, is_capture
@@ -521,6 +522,7 @@ class SerialDriver(Node):
         """Extra diagnostic key/values of the subclass."""
         return {}
 
+    @background
     def _publish_diagnostics(self) -> None:
         now = time.monotonic()
         c = self.parser.counters

@@ -65,6 +65,7 @@ from msgs_adapters.ros import drain, msg_class, quiet_subscription_events, subsc
 from wind_node.io.config import WIND_DEFAULTS
 from wind_node.live.computation import FP, Computation, as_arrays
 from wind_node.live.diagnostics import Diagnostics
+from wind_node.live.graph import QUIET, background
 from wind_node.live.local_bus import INS_READ, PROBE_SCAN, LocalBus
 from wind_node.live.params import declare_parameters, node_kwargs
 from wind_node.live.publishers import RawPublishers
@@ -405,13 +406,15 @@ class WindNode(Node):
             pubs.publish_made(
                 dict.fromkeys(OUTPUT_TOPICS, len(stamps)), lambda topics: output_payloads(air, topics, frames)
             )
-        else:
-            cols = air_to_columns(as_arrays(air), topics=wanted) if wanted else {}
-            for topic in OUTPUT_TOPICS:
-                if topic in cols:
-                    pubs.publish_columns(topic, cols[topic])
-                else:
-                    pubs.skip(topic, len(stamps))
+            comp.published(air, stamps)
+            QUIET.mark()  # the background jobs' turn, before the next scan
+            return
+        cols = air_to_columns(as_arrays(air), topics=wanted) if wanted else {}
+        for topic in OUTPUT_TOPICS:
+            if topic in cols:
+                pubs.publish_columns(topic, cols[topic])
+            else:
+                pubs.skip(topic, len(stamps))
         comp.published(air, stamps)
 
     def _publish_nan(self, batch: list[Scan]) -> None:
@@ -422,6 +425,7 @@ class WindNode(Node):
         self.comp.counted_nan(len(batch))
 
     # ------------------------------------------------------------------ diagnostics
+    @background
     def _publish_diagnostics(self) -> None:
         # the node's counters are read under its lock; the percentiles, the graph queries
         # (publishers not heard) and the message (~1-2 ms of CPU on a busy graph) outside it,

@@ -38,7 +38,7 @@ from wind_node.live.display.options import (  # noqa: F401
 from wind_node.live.display.params import CONTRACT_TOPICS, DISPLAY_TOPICS, DisplayParams, _coerce
 from wind_node.live.display.state import DisplayState
 from wind_node.live.display.web import WebDisplay
-from wind_node.live.graph import Ticker
+from wind_node.live.graph import Ticker, background
 from wind_node.live.local_bus import Deferred
 
 if TYPE_CHECKING:
@@ -164,6 +164,7 @@ class DisplayNode(Node):
             values[key] = _coerce(key, default, val)
         return DisplayParams.from_mapping(values)
 
+    @background
     def _take_local(self) -> None:
         """Everything the in-process publishers queued since the last call: every message
         counted (rates, ages; one count a topic a batch), the newest of each shown topic
