@@ -297,8 +297,8 @@ def process_recording(
     ``sigmas``: input uncertainties for the covariance of /wind and /air_data/velocity (None: Table 3).
     Returns {'samples': n, 'flags': {name: count}, 'seconds': wall time}.
 
-    Reading and decoding the next window (two threads), the estimator and covariance of this
-    one, encoding and writing the previous one overlap on the machine's cores; the writing in a
+    Reading and decoding the next window, the estimator and covariance of this one, encoding
+    and writing the previous one overlap on the machine's cores; the writing in a
     forked child (``child_writer``; None: where ``children.can_fork`` allows, e.g. not beside
     other threads), else in a thread (the same bytes either way). The estimator runs its numpy
     path: over a recording it costs ~0.4 us a sample, a tenth of what importing and loading the
@@ -339,31 +339,20 @@ def _process(bag, path, inst, out, window_s, compression, progress, sigmas, t_st
         return win, streams, counts
 
     def decoded():
-        # two windows read and decoded at once (decompression, CRC and numpy copies release the
-        # GIL: the second core), handed on in order
-        from concurrent.futures import ThreadPoolExecutor
-
-        pool = ThreadPoolExecutor(2, thread_name_prefix="process-read")
-        try:
-            pending = [pool.submit(decode, b) for b in plan.windows[:2]]
-            for bounds in plan.windows[2:] + [None]:
-                item = pending.pop(0).result()
-                if bounds is not None:
-                    pending.append(pool.submit(decode, bounds))
-                if item is not None:
-                    yield item
-            for f in pending:
-                item = f.result()
-                if item is not None:
-                    yield item
-        finally:
-            pool.shutdown(wait=True, cancel_futures=True)
+        # one window at a time, in the reader stage's thread, while this thread estimates the
+        # one before and the writer writes the one before that: two windows read at once (the
+        # second core for decompression and copies) made the command 14 % slower with the writer
+        # on that core (the three threads sharing the GIL and two cores)
+        for bounds in plan.windows:
+            item = decode(bounds)
+            if item is not None:
+                yield item
 
     n_total = 0
     flags = {}
     if child_writer is None:
         child_writer = can_fork()
-    # the child forked before this process starts its reader threads
+    # the child forked before this process starts its reader thread
     with (_ChildWriter if child_writer else _ThreadWriter)(out, compression) as out_stage:
         reader = _Stage("process-read", lambda item: item, source=decoded())
         try:
