@@ -277,3 +277,31 @@ def test_reading_windows_keeps_memory_flat(tmp_path):
             gc.enable()
     # a read needs two batch buffers of BATCH_BYTES; before, every read's stayed (~30 x 32 MiB)
     assert grown < BATCH_BYTES, grown
+
+
+@pytest.mark.parametrize('sync_seconds, during', [(None, 0), (0.0, 3)])
+def test_sync_seconds_spreads_the_fsyncs(tmp_path, monkeypatch, sync_seconds, during):
+    """fsync at most once per ``sync_seconds`` (default ``chunk_seconds``) after written data,
+    and always at ``close``: three windows written at once with a 10-s chunk give no fsync
+    before ``close`` by default, at least one a window with ``sync_seconds=0``."""
+    import os
+
+    from wind_node.io.bag import writer as writer_module
+
+    synced = []
+    real = os.fsync
+    monkeypatch.setattr(writer_module.os, 'fsync', lambda fd: (synced.append(fd), real(fd)))
+    rng = np.random.default_rng(7)
+    msgtype = TOPICS['/air_data/static_pressure'].msgtype
+    with BagWriter(tmp_path / 's', chunk_seconds=10.0, sync_seconds=sync_seconds) as writer:
+        writer.add_topic('/air_data/static_pressure')
+        for k in range(3):
+            stamps = T0 + (np.arange(100) + 100 * k) * 10_000_000
+            writer.write_rows({'/air_data/static_pressure': random_columns(msgtype, stamps, rng)})
+            writer.flush()
+        writer._drain()  # the I/O thread's queue done: its fsyncs counted
+        before_close = len(synced)
+        assert before_close >= during and (during or before_close == 0), synced
+    # at close: the file's and metadata.yaml's (with sync_seconds=0 the last flush's too)
+    assert len(synced) - before_close == (2 if during == 0 else 3), synced
+    assert len(read_bag(tmp_path / 's')['/air_data/static_pressure']['stamp_ns']) == 300

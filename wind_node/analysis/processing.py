@@ -34,6 +34,9 @@ if TYPE_CHECKING:
 REQUIRED_TOPICS = tuple(PROBE_TOPICS) + ("/ins/imu", "/ins/velocity", "/air/total_temperature")
 # ~1 MB chunks (10 s of the six outputs): a tenth of the per-chunk work of the live 1-s chunks
 CHUNK_SECONDS = 10.0
+# fsync every 0.25 s of writing: the disk writes back beside the encoding, not all at the end
+# (the last fsync of a 70-MB output took ~0.1 s, on the command's critical path)
+SYNC_SECONDS = 0.25
 
 
 class ProcessError(ValueError):
@@ -141,7 +144,9 @@ def _output_bag(out: str, compression: str) -> Iterator[BagWriter]:
     """The output bag, its topics added; finished (summary, metadata) when the block ends."""
     from wind_node.io.bag.writer import BagWriter
 
-    with BagWriter(out, compression=compression, chunk_seconds=CHUNK_SECONDS) as writer:
+    with BagWriter(
+        out, compression=compression, chunk_seconds=CHUNK_SECONDS, sync_seconds=SYNC_SECONDS
+    ) as writer:
         for topic in OUTPUT_TOPICS:
             writer.add_topic(topic)
         yield writer

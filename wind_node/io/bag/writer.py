@@ -352,7 +352,9 @@ class BagWriter:
 
     ``path``: the bag directory, which must not exist. ``compression``: 'zstd', 'lz4' or 'none'
     (MCAP chunk compression). ``chunk_seconds``: longest log-time span of a chunk and the
-    wall-time flush interval (s). ``custom_data``: strings for rosbag2's ``custom_data``.
+    wall-time flush interval (s). ``sync_seconds``: the least wall time between two fsyncs
+    (default ``chunk_seconds``; shorter spreads the disk's write-back over the writing instead
+    of leaving it all to ``close``). ``custom_data``: strings for rosbag2's ``custom_data``.
     A write error (full disk) sets ``failed``: the file is cut back to its last whole chunk,
     nothing more is written or held, and every later call raises ``BagWriteError``. Compression and file writes run in one background thread,
     overlapping with the caller's work; errors there surface on the next call. Call the
@@ -370,6 +372,7 @@ class BagWriter:
         chunk_seconds: float = 1.0,
         max_pending_bytes: int = MAX_PENDING_BYTES,
         custom_data: dict[str, str] | None = None,
+        sync_seconds: float | None = None,
     ) -> None:
         self.path = Path(path)
         self.custom_data = {str(k): str(v) for k, v in (custom_data or {}).items()}
@@ -390,6 +393,7 @@ class BagWriter:
         self._io = ThreadPoolExecutor(max_workers=1, thread_name_prefix='bag-writer')
         self._jobs: deque[Future] = deque()
         self.chunk_seconds = float(chunk_seconds)
+        self.sync_seconds = self.chunk_seconds if sync_seconds is None else float(sync_seconds)
         self._chunk_ns = max(1, int(round(chunk_seconds * 1e9)))
         self._max_pending = int(max_pending_bytes)
         self.topics: dict[str, BagTopic] = {}
@@ -621,7 +625,7 @@ class BagWriter:
                 index,
             )
         self._last_flush = time.monotonic()
-        self._submit(self._file.sync, False, self.chunk_seconds)
+        self._submit(self._file.sync, False, self.sync_seconds)
         return n * len(entries)
 
     def _rows_layout(self, items):
@@ -722,7 +726,7 @@ class BagWriter:
         self._pending = []
         self._pending_bytes = 0
         self._last_flush = time.monotonic()
-        self._submit(self._file.sync, False, self.chunk_seconds)
+        self._submit(self._file.sync, False, self.sync_seconds)
 
     def _write_blocks(self, blocks: list[_Block]) -> None:
         """Sort the messages of ``blocks`` by log time and hand them out as chunks."""
