@@ -23,7 +23,7 @@ from msgs_adapters.convert import (
 )
 from wind_node.analysis.children import can_fork
 from wind_node.physics import estimator
-from wind_node.physics.pipeline import estimate_streams
+from wind_node.physics.pipeline import estimate_inputs, with_covariance
 
 if TYPE_CHECKING:
     from wind_node.io.bag.reader import Window
@@ -152,26 +152,31 @@ def _output_bag(out: str, compression: str) -> Iterator[BagWriter]:
         yield writer
 
 
-def _write_window(writer: BagWriter, air: dict) -> None:
-    """One window's estimates: one row of the six output messages a sample."""
-    writer.write_rows(air_to_columns(air))
+def _write_window(writer: BagWriter, inst: Installation, sigmas: InputSigmas, item: tuple) -> None:
+    """One window's estimates, ``item`` = (its aligned inputs, its air columns), their
+    covariance added here (beside the next window's reading and estimation, which were the
+    command's longer stage): one row of the six output messages a sample."""
+    aligned, air = item
+    writer.write_rows(air_to_columns(with_covariance(aligned, air, inst, sigmas)))
 
 
 class _ThreadWriter:
-    """The output bag written by a thread of this process (``put(air)``, ``close()`` as
-    ``_Stage``; a context manager that opens and finishes the bag)."""
+    """The output bag written by a thread of this process (``put((aligned, air))``, ``close()``
+    as ``_Stage``; a context manager that opens and finishes the bag)."""
 
-    def __init__(self, out: str, compression: str) -> None:
-        self.out, self.compression = out, compression
+    def __init__(self, out: str, compression: str, inst: Installation, sigmas: InputSigmas) -> None:
+        self.out, self.compression, self.inst, self.sigmas = out, compression, inst, sigmas
 
     def __enter__(self) -> _ThreadWriter:
         self._bag = _output_bag(self.out, self.compression)
         writer = self._bag.__enter__()
-        self._stage = _Stage("process-write", lambda air: _write_window(writer, air))
+        self._stage = _Stage(
+            "process-write", lambda item: _write_window(writer, self.inst, self.sigmas, item)
+        )
         return self
 
-    def put(self, air: dict) -> None:
-        self._stage.put(air)
+    def put(self, item: tuple) -> None:
+        self._stage.put(item)
 
     def close(self) -> None:
         self._stage.close()
@@ -180,8 +185,9 @@ class _ThreadWriter:
         self._bag.__exit__(*exc)
 
 
-def _write_in_child(out: str, compression: str, rx, tx, parent_end) -> None:
-    """The forked writer: the bag opened, then every ``air`` received written, until None."""
+def _write_in_child(out: str, compression: str, inst, sigmas, rx, tx, parent_end) -> None:
+    """The forked writer: the bag opened, then every (aligned, air) received written, until
+    None."""
     parent_end.close()  # the parent's end: a parent that dies gives EOF here
     try:
         with _output_bag(out, compression) as writer:
@@ -206,7 +212,7 @@ def _write_in_child(out: str, compression: str, rx, tx, parent_end) -> None:
             while (air := got.get()) is not None:
                 if isinstance(air, BaseException):
                     raise air
-                _write_window(writer, air)
+                _write_window(writer, inst, sigmas, air)
         tx.send(("done", None))
     except BaseException as exc:  # noqa: BLE001 - handed to the parent, which raises it
         try:
@@ -230,7 +236,7 @@ class _ChildWriter(_ThreadWriter):
         self._results, res_tx = ctx.Pipe(duplex=False)
         self._proc = ctx.Process(
             target=_write_in_child,
-            args=(self.out, self.compression, rx, res_tx, self._tx),
+            args=(self.out, self.compression, self.inst, self.sigmas, rx, res_tx, self._tx),
             name="process-write",
             daemon=True,
         )
@@ -260,11 +266,11 @@ class _ChildWriter(_ThreadWriter):
             self._closed = True
             raise exc
 
-    def put(self, air: dict) -> None:
+    def put(self, item: tuple) -> None:
         if self._results.poll():  # the child failed: its error now, not at the end
             self._answer("none")
         try:
-            self._tx.send(air)
+            self._tx.send(item)
         except OSError:  # BrokenPipeError: the child has ended
             self._answer("none")
 
@@ -358,19 +364,19 @@ def _process(bag, path, inst, out, window_s, compression, progress, sigmas, t_st
     if child_writer is None:
         child_writer = can_fork()
     # the child forked before this process starts its reader thread
-    with (_ChildWriter if child_writer else _ThreadWriter)(out, compression) as out_stage:
+    with (_ChildWriter if child_writer else _ThreadWriter)(out, compression, inst, sigmas) as out_stage:
         reader = _Stage("process-read", lambda item: item, source=decoded())
         try:
             while (item := reader.get()) is not _Stage.DONE:
                 win, streams, counts = item
                 for name, c in counts.items():
                     inputs[name] = inputs.get(name, 0) + c
-                air = estimate_streams(streams, inst, sigmas, backend="numpy")
-                out_stage.put(air)
+                aligned, air = estimate_inputs(streams, inst, backend="numpy")
                 n = len(air["t"])
                 n_total += n
                 for name, c in estimator.flag_counts(air["flags"]).items():
                     flags[name] = flags.get(name, 0) + c
+                out_stage.put((aligned, air))  # the covariance is the writer's (_write_window)
                 if progress:
                     progress(n_total, win)
         finally:

@@ -53,8 +53,26 @@ def estimate_streams(
 ) -> dict[str, np.ndarray]:
     """Air data and wind at every probe sample, with covariance unless ``sigmas`` is None
     (``backend``: the estimator's, see ``estimator.estimate_aligned``)."""
+    return with_covariance(*estimate_inputs(streams, inst, backend), inst, sigmas)
+
+
+def estimate_inputs(
+    streams: dict[str, dict[str, np.ndarray]], inst: Installation, backend: str = "auto"
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """``estimate_streams``'s first part: (the aligned inputs, the air columns without the
+    covariance), for a caller that computes the covariance elsewhere (``with_covariance``)."""
     aligned = estimator.align(streams, inst)
-    air = estimator.estimate_aligned(aligned, inst, backend=backend)
+    return aligned, estimator.estimate_aligned(aligned, inst, backend=backend)
+
+
+def with_covariance(
+    aligned: dict[str, np.ndarray],
+    air: dict[str, np.ndarray],
+    inst: Installation,
+    sigmas: InputSigmas | None = InputSigmas(),
+) -> dict[str, np.ndarray]:
+    """``estimate_streams``'s second part: ``air`` with its covariance columns unless
+    ``sigmas`` is None (in place; returned)."""
     if sigmas is not None and len(air["t"]):
         add_covariance(aligned, air, inst, sigmas)
     return air
