@@ -178,6 +178,8 @@ class Ticker:
                     return
                 if self.quiet is not None and getattr(t.callback, 'background', False):
                     self.quiet.wait(self.QUIET_WAIT_S)
+                    if self._stopped:  # stopped while it waited: not started after stop()
+                        return
                 try:
                     t.callback()
                 except Exception as exc:  # noqa: BLE001 - a periodic job never stops the graph
