@@ -54,3 +54,25 @@ def test_groups_are_per_thread():
     release.set()
     t.join(5)
     assert seen == [False]
+
+
+def test_hand_over_runs_the_group_end_at_once_and_again_at_the_end():
+    # a driver hands its read over before publishing its own topics: the subscribers' work
+    # (the wind node's scan) runs then, and the group's end finds it done
+    bus = LocalBus()
+    order = []
+    pending = []
+
+    def scan_end():
+        if pending:  # the wind node computes what is pending, else nothing
+            order.append(('computed', pending.pop()))
+
+    bus.subscribe('ins read', lambda rec: pending.append(rec))
+    bus.on_group_end(scan_end)
+    bus.hand_over()  # outside a group: nothing to hand over
+    assert order == []
+    with bus.group():
+        bus.deliver('ins read', 7)
+        bus.hand_over()
+        order.append(('published own topics', 7))
+    assert order == [('computed', 7), ('published own topics', 7)]

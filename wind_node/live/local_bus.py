@@ -86,6 +86,15 @@ class LocalBus:
         """True inside a ``group()`` of the calling thread."""
         return getattr(self._local, 'depth', 0) > 0
 
+    def hand_over(self) -> None:
+        """Inside a ``group()``: the read's in-process records are all delivered, so the
+        group-end callbacks run now (the wind node's scan), before the driver's own topic
+        publications, not after them. They run again at the group's end, where a subscriber
+        finds nothing left to do (an ``on_group_end`` callback must allow a second call)."""
+        if self.grouped():
+            for cb in self._group_end:
+                cb()
+
     def on_group_end(self, callback: Callable[[], None]) -> None:
         with self._lock:
             self._group_end = self._group_end + (callback,)

@@ -102,6 +102,7 @@ class InsDriver(SerialDriver):
         whole = bus is not None and bus.subscribers(INS_READ) > 0
         if whole:
             bus.deliver(INS_READ, records)
+            bus.hand_over()  # the scan it completes is computed now; this read's topics after
         local = not whole
         if not self.pubs.dds_wanted(*(t for t, r in records.items() if r)):
             for topic, rec in records.items():

@@ -64,6 +64,7 @@ class ProbeDriver(SerialDriver):
         ]  # (topic, record) of the temperature and humidity
         if whole:  # the in-process wind node takes the read as one record
             bus.deliver(PROBE_SCAN, scan)
+            bus.hand_over()  # the scan computed now if its INS is in; this read's topics after
         if (whole or bus is None) and len(t_ns) <= ONE_SAMPLE_MAX:
             # a live read: what DDS readers or the recorder take, encoded on Python floats
             # (for the graph's recorder later, in its thread)
