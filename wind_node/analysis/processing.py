@@ -201,18 +201,18 @@ def _write_in_child(out: str, compression: str, inst, sigmas, rx, tx, parent_end
 
             def receive() -> None:
                 try:
-                    while (air := rx.recv()) is not None:
-                        got.put(air)
+                    while (item := rx.recv()) is not None:
+                        got.put(item)
                 except (EOFError, OSError) as exc:  # the parent ended without its last None
                     got.put(exc)
                     return
                 got.put(None)
 
             threading.Thread(target=receive, name="process-write-rx", daemon=True).start()
-            while (air := got.get()) is not None:
-                if isinstance(air, BaseException):
-                    raise air
-                _write_window(writer, inst, sigmas, air)
+            while (item := got.get()) is not None:
+                if isinstance(item, BaseException):
+                    raise item
+                _write_window(writer, inst, sigmas, item)
         tx.send(("done", None))
     except BaseException as exc:  # noqa: BLE001 - handed to the parent, which raises it
         try:
@@ -308,8 +308,8 @@ def process_recording(
     ``sigmas``: input uncertainties for the covariance of /wind and /air_data/velocity (None: Table 3).
     Returns {'samples': n, 'flags': {name: count}, 'seconds': wall time}.
 
-    Reading and decoding the next window, the estimator and covariance of this one, encoding
-    and writing the previous one overlap on the machine's cores; the writing in a
+    Reading and decoding the next window, the estimator of this one, the covariance, encoding
+    and writing of the previous one overlap on the machine's cores; the writing in a
     forked child (``child_writer``; None: where ``children.can_fork`` allows, e.g. not beside
     other threads), else in a thread (the same bytes either way). The estimator runs its numpy
     path: over a recording it costs ~0.4 us a sample, a tenth of what importing and loading the
