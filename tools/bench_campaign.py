@@ -24,15 +24,21 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 
 def windcomp(*args):
+    from bench_process import user_env
+
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "wind_node", *args], capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "wind_node", *args], capture_output=True, text=True, env=user_env()
+    )
     if r.returncode != 0:
         raise SystemExit(r.stderr.strip())
     return time.perf_counter() - t0
 
 
 def main():
-    from bench_process import make_recording
+    from bench_process import installed, make_recording
+
+    installed(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # as a user's install
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--flights", type=int, default=6)

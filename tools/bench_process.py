@@ -181,15 +181,33 @@ _WITH_HWM = (
 )
 
 
+def installed(tree):
+    """Byte-compile a checkout's packages, as ``pip install`` does: the timed commands then load
+    their modules as a user's install does (a shell with PYTHONDONTWRITEBYTECODE, as this
+    machine's, would otherwise compile every module from source at every start)."""
+    import compileall
+
+    for pkg in ("wind_node", "msgs_adapters"):
+        compileall.compile_dir(os.path.join(tree, pkg), quiet=1)
+
+
+def user_env(env=None):
+    """``env`` (default this process's) as a user's shell has it: byte code may be written
+    (PYTHONDONTWRITEBYTECODE dropped)."""
+    return {k: v for k, v in (os.environ if env is None else env).items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
 def _child(cmd, env=None, cwd=None):
     """Run ``cmd`` in a child process: (wall s, CPU s, peak RSS MB of that child, stdout).
-    A ``python -m wind_node ...`` command reports its own peak (``_WITH_HWM``)."""
+    A ``python -m wind_node ...`` command reports its own peak (``_WITH_HWM``). The child runs
+    in ``user_env(env)``."""
+    env = user_env(env)
     hwm_file = None
     if cmd[1:3] == ["-m", "wind_node"] and os.path.exists("/proc/self/status"):
         fd, hwm_file = tempfile.mkstemp(prefix="hwm_")
         os.close(fd)
         cmd = [cmd[0], "-c", _WITH_HWM, *cmd[3:]]
-        env = dict(os.environ if env is None else env, WINDCOMP_BENCH_HWM=hwm_file)
+        env = dict(env, WINDCOMP_BENCH_HWM=hwm_file)
     t0 = time.perf_counter()
     with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
         p = subprocess.Popen(cmd, stdout=out, stderr=err, text=True, env=env, cwd=cwd)
@@ -240,6 +258,9 @@ def main():
                 f"(simulated in {t_sim:.1f} s, written in {t_write:.1f} s)"
             )
         rec, cfg = os.path.join(flight, "recording"), os.path.join(flight, "installation.yaml")
+        installed(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+        if args.compare:
+            installed(os.path.abspath(args.compare))
         runs, other = [], []
         base = None
         for i in range(args.repeat):
