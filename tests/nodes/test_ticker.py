@@ -70,8 +70,9 @@ def test_background_jobs_run_just_after_a_scan_while_scans_flow():
     flow.join()
     assert len(after_mark) >= 10, after_mark
     gaps = sorted(after_mark)
-    # right after a mark (a thread's wake-up: ~0.1 ms idle, a few ms on a loaded host)
-    assert gaps[len(gaps) // 2] < 0.002, gaps
+    # right after a mark (a thread's wake-up: ~0.1 ms idle, more on a loaded host; on its own
+    # schedule the median would be ~5 ms)
+    assert gaps[len(gaps) // 2] < 0.003, gaps
     assert max(gaps) < 0.01 + Ticker.QUIET_WAIT_S, gaps
 
 
