@@ -92,8 +92,11 @@ class LocalBus:
         publications, not after them. They run again at the group's end, where a subscriber
         finds nothing left to do (an ``on_group_end`` callback must allow a second call)."""
         if self.grouped():
-            for cb in self._group_end:
-                cb()
+            self._end_of_group()
+
+    def _end_of_group(self) -> None:
+        for cb in self._group_end:
+            cb()
 
     def on_group_end(self, callback: Callable[[], None]) -> None:
         with self._lock:
@@ -161,8 +164,7 @@ class _Group:
         bus = self.bus
         bus._local.depth = self.depth
         if self.depth == 0:
-            for cb in bus._group_end:
-                cb()
+            bus._end_of_group()
 
 
 class Deferred:
