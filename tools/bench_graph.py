@@ -496,7 +496,9 @@ def first_wind_s(
         time.sleep(0.5)  # this participant is up before the child's
         # as installed: with the byte-code cache (pip writes it; this host's environment may
         # say PYTHONDONTWRITEBYTECODE, which would compile every module from source each start)
-        env = {k: v for k, v in dict(ENV, **extra_env).items() if k != 'PYTHONDONTWRITEBYTECODE'}
+        from bench_process import user_env
+
+        env = user_env(dict(ENV, **extra_env))
         t0 = time.monotonic()
         proc = subprocess.Popen(
             [sys.executable, '-m', 'wind_node', 'run', '--domain-id', str(domain_id), *args],
@@ -541,7 +543,9 @@ def first_wind_s(
 
 def import_rclpy_s() -> tuple:
     """(wall, CPU) seconds of ``python3 -c "import rclpy"``."""
-    env = {k: v for k, v in ENV.items() if k != 'PYTHONDONTWRITEBYTECODE'}
+    from bench_process import user_env
+
+    env = user_env(ENV)
     t0 = time.monotonic()
     c0 = os.times()
     subprocess.run([sys.executable, '-c', 'import rclpy'], env=env, check=True)

@@ -15,6 +15,8 @@ import sys
 import time
 from pathlib import Path
 
+from wind_node.live.graph import USER_PROFILE_VARS
+
 ROOT = Path(__file__).resolve().parents[2]
 # a node: rmw makes the context's DDS participant with its first node
 CHILD = (
@@ -35,7 +37,7 @@ def announcement_times(domain_id: int, **env_changes: str) -> list:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(('127.0.0.1', port))
     sock.settimeout(0.2)
-    env = {k: v for k, v in os.environ.items() if 'PROFILES_FILE' not in k and k != 'SKIP_DEFAULT_XML'}
+    env = {k: v for k, v in os.environ.items() if k not in USER_PROFILE_VARS}
     env.update(ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONPATH=str(ROOT), **env_changes)
     child = subprocess.Popen(
         [sys.executable, '-c', CHILD.format(domain=domain_id)],

@@ -35,7 +35,8 @@ _log = logging.getLogger(__name__)
 
 #: windcomp's Fast DDS participant profile: announcements every 0.5 s (the file says why)
 FASTDDS_PROFILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'fastdds_profile.xml')
-_PROFILE_VARS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE', 'SKIP_DEFAULT_XML')
+#: the variables by which a user gives Fast DDS profiles of their own
+USER_PROFILE_VARS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE', 'SKIP_DEFAULT_XML')
 
 
 def dds_environment() -> None:
@@ -45,7 +46,7 @@ def dds_environment() -> None:
     their own (the variables or Fast DDS's DEFAULT_FASTRTPS_PROFILES.xml in the working
     directory), windcomp's profile (``FASTDDS_PROFILE``). Inherited by child processes."""
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    if not any(os.environ.get(v) for v in _PROFILE_VARS) and not os.path.exists(
+    if not any(os.environ.get(v) for v in USER_PROFILE_VARS) and not os.path.exists(
         'DEFAULT_FASTRTPS_PROFILES.xml'
     ):
         os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = FASTDDS_PROFILE
