@@ -4,8 +4,8 @@ Simulates the ``calibration`` scenario stretched by ``--scale`` (4 = 1.94 h, 697
 100 Hz, turbulence and Table-3 noise), writes it as a bag with a deliberately wrong installation file,
 then runs ``python3 -m wind_node calibrate`` on it as a subprocess (read the bag, detect, DLR + UND +
 Aventech, checks, error propagation, fitted file, HTML report). Prints the command's wall time,
-its CPU time and peak memory (``ru_maxrss`` of the child: the calibrate command alone, not the
-simulation), and the wall/CPU seconds of each stage from the report's ``report.json``.
+its CPU time (with its helper process's) and peak memory (VmHWM of the command's process: not
+the simulation's; ``bench_process._child``, byte code compiled first as ``pip install`` does), and the wall/CPU seconds of each stage from the report's ``report.json``.
 
     python3 tools/bench_calibrate.py [--scale 4] [--keep DIR] [--reuse] [--methods dlr,und,aventech]
 
@@ -18,15 +18,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
 
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_process import _child as run_child  # noqa: E402
+from bench_process import installed  # noqa: E402
 
 
 def _prepare(d, scale):
@@ -130,23 +131,24 @@ def main():
         env = dict(
             os.environ, PYTHONPATH=os.path.abspath(root) + os.pathsep + os.environ.get("PYTHONPATH", "")
         )
-        b = resource.getrusage(resource.RUSAGE_CHILDREN)
-        t = time.perf_counter()
-        p = subprocess.run(
-            cmd, cwd=root, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
-        )
-        return p, time.perf_counter() - t, b, resource.getrusage(resource.RUSAGE_CHILDREN)
+        installed(root)
+        try:
+            wall, cpu, peak, _ = run_child(cmd, env=env, cwd=root)
+        except SystemExit as exc:  # the command failed: its stderr
+            return None, str(exc)
+        return (wall, cpu, peak), ""
 
     base = None
     if a.baseline_root:
-        p, w, b, e = command(a.baseline_root, os.path.join(d, "fitted_baseline.yaml"))
-        base = (w, (e.ru_utime - b.ru_utime) + (e.ru_stime - b.ru_stime)) if p.returncode == 0 else None
+        base, why = command(a.baseline_root, os.path.join(d, "fitted_baseline.yaml"))
         print(
             f"baseline {a.baseline_root}: "
-            + (f"wall {base[0]:.1f} s, CPU {base[1]:.1f} s" if base else f"failed: {p.stderr.strip()[:200]}")
+            + (f"wall {base[0]:.1f} s, CPU {base[1]:.1f} s" if base else f"failed: {why[:200]}")
         )
-    proc, wall, before, after = command(ROOT, out)
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    res, why = command(ROOT, out)
+    if res is None:
+        raise SystemExit(f"windcomp calibrate failed: {why}")
+    wall, cpu, peak = res
     with open(os.path.join(d, "fitted_report", "report.json"), encoding="utf-8") as f:
         rep = json.load(f)
     tw, tc = rep["timings_s"], rep.get("cpu_s", {})
@@ -154,16 +156,9 @@ def main():
         f"windcomp calibrate (subprocess): wall {wall:.1f} s (aim < 30 s), CPU {cpu:.1f} s"
         + (f"; against the baseline: wall x{wall / base[0]:.2f}, CPU x{cpu / base[1]:.2f}" if base else "")
     )
-    # ru_maxrss of RUSAGE_CHILDREN is the largest waited-for child so far: the calibrate command,
-    # unless a helper process of the simulation step was larger
-    print(
-        f"peak memory of the calibrate command (ru_maxrss of the child): {after.ru_maxrss / 1024:.0f} MB"
-        + (
-            " (NOT the calibrate command's: an earlier child was as large)"
-            if before.ru_maxrss >= after.ru_maxrss
-            else ""
-        )
-    )
+    # VmHWM of the command's own process (a child's ru_maxrss would count this process's RSS at
+    # the fork, the simulated flight's)
+    print(f"peak memory of the calibrate command (its process's VmHWM): {peak:.0f} MB")
     print(f"  {'stage':<14}{'wall s':>8}{'CPU s':>8}")
     staged_w = staged_c = 0.0
     for k, v in tw.items():

@@ -51,9 +51,14 @@ def cpu_self():
 
 
 def command(tree, bag, cfg, work, tag, extra_env=None):
-    """(wall s, CPU s) of ``python3 -m wind_node diagnose`` run from source tree ``tree``."""
+    """(wall s, CPU s) of ``python3 -m wind_node diagnose`` run from source tree ``tree``, byte
+    code compiled first and the child in a user's environment (``bench_process.installed``,
+    ``user_env``), as an installed windcomp runs."""
+    from bench_process import installed, user_env
+
+    installed(tree)
     env = dict(
-        os.environ,
+        user_env(),
         PYTHONPATH=os.pathsep.join(p for p in (tree, os.environ.get("PYTHONPATH")) if p),
         **(extra_env or {}),
     )

@@ -65,6 +65,16 @@ def aligned_inputs(n, rng):
     return a
 
 
+def peak_rss_mb():
+    """Peak RSS of this process so far (MB): VmHWM of its own address space. (ru_maxrss would
+    count the RSS of the fork this child was exec'd from: the parent's bandwidth copy, 1.6 GB.)"""
+    try:
+        with open("/proc/self/status") as f:
+            return next(int(x.split()[1]) for x in f if x.startswith("VmHWM")) / 1024
+    except (OSError, StopIteration):
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
 def copy_bandwidth(nbytes=800_000_000):
     """Sustained read+write bandwidth of a large array copy, bytes/s."""
     src = np.ones(nbytes // 8)
@@ -89,7 +99,7 @@ def child(n, repeat, backend):
         estimator.estimate_aligned(a1, INST, backend=backend)
     one = (time.process_time() - t0) / reps
     a = aligned_inputs(n, np.random.default_rng(0))
-    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    rss0 = peak_rss_mb()
     best_cpu = best_wall = float("inf")
     for _ in range(repeat):
         c0, w0 = time.process_time(), time.perf_counter()
@@ -97,7 +107,7 @@ def child(n, repeat, backend):
         best_cpu = min(best_cpu, time.process_time() - c0)
         best_wall = min(best_wall, time.perf_counter() - w0)
         del out
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    rss = peak_rss_mb()
     # end to end, what a command runs: the streams as recorded (INS between the probe samples,
     # temperature and humidity at a tenth of the rate) aligned, then estimated
     streams = streams_from(a)
