@@ -18,6 +18,7 @@ go there by ``TIMERS_ANY_THREAD = True`` (they may then run beside its subscript
 
 from __future__ import annotations
 
+import gc
 import logging
 import os
 import signal
@@ -50,6 +51,26 @@ def dds_environment() -> None:
         'DEFAULT_FASTRTPS_PROFILES.xml'
     ):
         os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = FASTDDS_PROFILE
+
+
+def freeze_heap(full: bool) -> None:
+    """Move every object alive now out of the cyclic garbage collector's reach (``gc.freeze``):
+    for a live graph once its nodes exist. A full collection looks at every tracked object, and
+    after start-up (numpy, rclpy, numba's registries, the display's servers) one held the GIL
+    for 40-70 ms, a stall of every scan under way, every ~20 s at 100 Hz; the objects made at
+    start live as long as the process, so later full collections need only look at the ones
+    made since. ``full``: collect everything first (~60 ms: before the drivers read), else only
+    the young generations (~0.3 ms: beside a running graph); garbage older than that stays
+    frozen with the rest (what a full collection would have found: a few hundred objects).
+    Frozen objects are still freed when their reference count drops to zero."""
+    gc.collect() if full else gc.collect(1)
+    gc.freeze()
+
+
+def thaw_heap() -> None:
+    """Undo :func:`freeze_heap` once the graph is closed: the objects go back to the collector
+    (whatever of them has become cyclic garbage since is collectable again)."""
+    gc.unfreeze()
 
 
 class _Tick:

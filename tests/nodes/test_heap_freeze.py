@@ -1,0 +1,149 @@
+"""The live graph's heap is frozen while it runs (``wind_node.live.graph.freeze_heap``).
+
+Why: after start-up a full collection of Python's cyclic garbage collector looked at every tracked
+object (numpy, rclpy, numba's registries, the display's servers) and held the GIL for 40-70 ms,
+every ~20 s at 100 Hz: the scans under way were that late (the live bench's maximum latency
+47-72 ms in 5 of 9 rounds without, 2.4-4.9 ms in 9 of 9 with). What is checked here is the cause,
+not a timing: what a full collection has to look at (``gc.get_objects()``: the tracked objects
+outside the frozen generation), against the objects alive, before and after; that garbage and
+reference counting still work; and that ``windcomp run`` freezes before its first scan and thaws
+when its graph is closed.
+"""
+
+from __future__ import annotations
+
+import gc
+import json
+import os
+import subprocess
+import sys
+import weakref
+
+import pytest
+
+from wind_node.analysis.sim import get_scenario, simulate
+from wind_node.analysis.sim.recording import write_simulation
+from wind_node.live.graph import freeze_heap, thaw_heap
+
+
+class Thing:
+    """A tracked object a weak reference can follow."""
+
+    def __init__(self) -> None:
+        self.other: Thing | None = None
+
+
+def test_freeze_collects_first_then_keeps_the_living_out_of_full_collections():
+    gc.disable()  # no automatic collection in between
+    try:
+        holder = [Thing()]
+        holder[0].other = Thing()
+        holder[0].other.other = holder[0]  # a cycle: only the collector frees it
+        dead = weakref.ref(holder[0])
+        gc.collect(1)  # alive: moved on to generation 1, then 2
+        gc.collect(1)
+        holder.clear()  # now garbage in the oldest generation: only a full collection finds it
+        before = len(gc.get_objects())
+        alive = Thing()
+        plain = Thing()  # no cycle: freed by its reference count, frozen or not
+        freed = weakref.ref(plain)
+        freeze_heap(full=True)
+        assert dead() is None, 'the old cycle made before the freeze was not collected'
+        looked_at = len(gc.get_objects())
+        assert gc.get_freeze_count() > 0.9 * before
+        assert looked_at < 0.05 * before, (looked_at, before)  # a full collection's work now
+        assert not any(o is alive for o in gc.get_objects())
+        del plain
+        assert freed() is None
+    finally:
+        thaw_heap()
+        gc.enable()
+    assert gc.get_freeze_count() == 0
+    assert any(o is alive for o in gc.get_objects())
+
+
+def test_young_freeze_leaves_old_garbage_frozen_until_thawed():
+    """``full=False`` (beside a running graph): only the young generations are collected
+    first, so a cycle that became garbage in the oldest generation stays frozen, and thawing
+    hands it back to the collector (the documented cost of not pausing the graph)."""
+    gc.disable()  # no automatic collection in between
+    try:
+        holder = [Thing()]
+        holder[0].other = Thing()
+        holder[0].other.other = holder[0]
+        dead = weakref.ref(holder[0])
+        gc.collect(1)  # alive: moved on to generation 1, then 2
+        gc.collect(1)
+        holder.clear()  # now garbage, in generation 2
+        freeze_heap(full=False)
+        gc.collect()
+        assert dead() is not None, 'a frozen cycle was collected'
+        thaw_heap()
+        gc.collect()
+        assert dead() is None, 'the thawed cycle was not collected'
+    finally:
+        thaw_heap()
+        gc.enable()
+
+
+RUN = r"""
+import argparse, gc, json, sys
+from wind_node.commands.run import add_arguments, main
+from wind_node.live import graph
+
+seen = {}
+start = graph.Graph.start
+
+
+def start_and_look(self):
+    # what a full collection would look at when the graph starts (its first scan after this)
+    seen.setdefault('frozen_at_start', gc.get_freeze_count())
+    seen.setdefault('tracked_at_start', len(gc.get_objects()))
+    return start(self)
+
+
+graph.Graph.start = start_and_look
+p = argparse.ArgumentParser()
+add_arguments(p)
+code = main(p.parse_args())
+seen['frozen_after'] = gc.get_freeze_count()
+print('SEEN ' + json.dumps(seen))
+sys.exit(code)
+"""
+
+
+@pytest.mark.parametrize('mode', ['replay', 'simulate'])
+def test_windcomp_run_freezes_before_the_first_scan_and_thaws_at_the_end(tmp_path, domain_id, mode):
+    """A replay (the player's graph) and the built-in flight through the serial drivers (the
+    live graph's path; ``run_live`` makes the same call before its drivers read)."""
+    res = simulate(get_scenario('level', seed=4, duration_scale=0.02))
+    write_simulation(res, str(tmp_path / 'flight'))
+    how = (
+        ['--replay', str(tmp_path / 'flight' / 'recording'), '--rate', '0']
+        if mode == 'replay'
+        else ['--simulate', '--duration', '3']
+    )
+    proc = subprocess.run(
+        [
+            sys.executable,
+            '-c',
+            RUN,
+            '--config',
+            str(tmp_path / 'flight' / 'installation.yaml'),
+            *how,
+            '--domain-id',
+            str(domain_id),
+            '--quiet',
+            '--no-display',
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST'),
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    seen = json.loads(next(line for line in proc.stdout.splitlines() if line.startswith('SEEN '))[5:])
+    # nearly everything alive at the start is out of the collector's reach while the graph runs
+    assert seen['frozen_at_start'] > 100_000, seen
+    assert seen['tracked_at_start'] < 0.02 * seen['frozen_at_start'], seen
+    assert seen['frozen_after'] == 0, seen
