@@ -6,8 +6,9 @@ every ~20 s at 100 Hz: the scans under way were that late (the live bench's maxi
 47-72 ms in 5 of 9 rounds without, 2.4-4.9 ms in 9 of 9 with). What is checked here is the cause,
 not a timing: what a full collection has to look at (``gc.get_objects()``: the tracked objects
 outside the frozen generation), against the objects alive, before and after; that garbage and
-reference counting still work; and that ``windcomp run`` freezes before its first scan and thaws
-when its graph is closed.
+reference counting still work; that a graph is frozen from its start to its close (``windcomp
+run``, ``record``, ``play``), a display started after it too, and ``windcomp display`` while it
+serves.
 """
 
 from __future__ import annotations
@@ -96,13 +97,25 @@ start = graph.Graph.start
 
 
 def start_and_look(self):
-    # what a full collection would look at when the graph starts (its first scan after this)
+    # what a full collection would look at once the graph has started
+    out = start(self)
     seen.setdefault('frozen_at_start', gc.get_freeze_count())
     seen.setdefault('tracked_at_start', len(gc.get_objects()))
-    return start(self)
+    return out
+
+
+close = graph.Graph.close
+
+
+def look_and_close(self):
+    # and when it closes, the display (started after the graph in run and simulate) included
+    seen.setdefault('frozen_at_close', gc.get_freeze_count())
+    seen.setdefault('tracked_at_close', len(gc.get_objects()))
+    return close(self)
 
 
 graph.Graph.start = start_and_look
+graph.Graph.close = look_and_close
 p = argparse.ArgumentParser()
 add_arguments(p)
 code = main(p.parse_args())
@@ -112,7 +125,7 @@ sys.exit(code)
 """
 
 
-@pytest.mark.parametrize('mode', ['replay', 'simulate'])
+@pytest.mark.parametrize('mode', ['replay', 'simulate', 'simulate with display'])
 def test_windcomp_run_freezes_before_the_first_scan_and_thaws_at_the_end(tmp_path, domain_id, mode):
     """A replay (the player's graph) and the built-in flight through the serial drivers (the
     live graph's path; ``run_live`` makes the same call before its drivers read)."""
@@ -122,6 +135,11 @@ def test_windcomp_run_freezes_before_the_first_scan_and_thaws_at_the_end(tmp_pat
         ['--replay', str(tmp_path / 'flight' / 'recording'), '--rate', '0']
         if mode == 'replay'
         else ['--simulate', '--duration', '3']
+    )
+    how += (
+        ['--web-port', '0', '--foxglove-port', '0', '--no-iwg1']
+        if mode.endswith('display')
+        else ['--no-display']
     )
     proc = subprocess.run(
         [
@@ -134,7 +152,6 @@ def test_windcomp_run_freezes_before_the_first_scan_and_thaws_at_the_end(tmp_pat
             '--domain-id',
             str(domain_id),
             '--quiet',
-            '--no-display',
         ],
         capture_output=True,
         text=True,
@@ -146,4 +163,58 @@ def test_windcomp_run_freezes_before_the_first_scan_and_thaws_at_the_end(tmp_pat
     # nearly everything alive at the start is out of the collector's reach while the graph runs
     assert seen['frozen_at_start'] > 100_000, seen
     assert seen['tracked_at_start'] < 0.02 * seen['frozen_at_start'], seen
+    # and still at the end: a display started after the graph was frozen too
+    assert seen['tracked_at_close'] < 0.05 * seen['frozen_at_close'], seen
+    assert seen['frozen_after'] == 0, seen
+
+
+def test_a_graph_is_frozen_from_its_start_to_its_close(domain_id):
+    """``Graph.start`` / ``close``: what ``windcomp record`` and ``play`` run on."""
+    from wind_node.live.graph import Graph
+
+    with Graph(domain_id) as g:
+        assert gc.get_freeze_count() == 0
+        g.start()
+        assert gc.get_freeze_count() > 10 * len(gc.get_objects())
+    assert gc.get_freeze_count() == 0
+
+
+DISPLAY = r"""
+import argparse, gc, json, os, signal, sys, threading, time
+from wind_node.commands.display import add_arguments, main
+
+seen = {}
+
+
+def stop_when_frozen():
+    end = time.monotonic() + 30
+    while time.monotonic() < end and not gc.get_freeze_count():
+        time.sleep(0.05)
+    seen['frozen_while_up'] = gc.get_freeze_count()
+    seen['tracked_while_up'] = len(gc.get_objects())
+    os.kill(os.getpid(), signal.SIGINT)
+
+
+threading.Thread(target=stop_when_frozen, daemon=True).start()
+p = argparse.ArgumentParser()
+add_arguments(p)
+code = main(p.parse_args())
+seen['frozen_after'] = gc.get_freeze_count()
+print('SEEN ' + json.dumps(seen))
+sys.exit(code)
+"""
+
+
+def test_windcomp_display_is_frozen_while_it_serves(domain_id):
+    proc = subprocess.run(
+        [sys.executable, '-c', DISPLAY, '--web-port', '0', '--no-foxglove', '--no-iwg1'],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(domain_id)),
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    seen = json.loads(next(line for line in proc.stdout.splitlines() if line.startswith('SEEN '))[5:])
+    assert seen['frozen_while_up'] > 10_000, seen
+    assert seen['tracked_while_up'] < 0.02 * seen['frozen_while_up'], seen
     assert seen['frozen_after'] == 0, seen

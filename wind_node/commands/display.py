@@ -28,7 +28,7 @@ def main(args: argparse.Namespace) -> int:
     import rclpy
 
     from wind_node.live.display.node import start_display
-    from wind_node.live.graph import dds_environment
+    from wind_node.live.graph import dds_environment, freeze_heap, thaw_heap
 
     done = threading.Event()
 
@@ -48,10 +48,12 @@ def main(args: argparse.Namespace) -> int:
             print(f'windcomp display: {exc}', file=sys.stderr)
             return 1
         print(handle.node.describe(), flush=True)
+        freeze_heap(full=True)  # its servers are up: no full collection of them while it shows
         while not done.wait(0.5):
             pass
         return 0
     finally:
+        thaw_heap()
         if handle is not None:
             handle.stop()
         for s, h in old.items():

@@ -55,11 +55,12 @@ def dds_environment() -> None:
 
 def freeze_heap(full: bool) -> None:
     """Move every object alive now out of the cyclic garbage collector's reach (``gc.freeze``):
-    for a live graph once its nodes exist. A full collection looks at every tracked object, and
+    for a live graph once its nodes exist (``Graph.start``; a display started later, and the
+    ``windcomp display`` process, again). A full collection looks at every tracked object, and
     after start-up (numpy, rclpy, numba's registries, the display's servers) one held the GIL
     for 40-70 ms, a stall of every scan under way, every ~20 s at 100 Hz; the objects made at
     start live as long as the process, so later full collections need only look at the ones
-    made since. ``full``: collect everything first (~60 ms: before the drivers read), else only
+    made since. ``full``: collect everything first (~60 ms, once, as the graph starts), else only
     the young generations (~0.3 ms: beside a running graph); garbage older than that stays
     frozen with the rest (what a full collection would have found: a few hundred objects).
     Frozen objects are still freed when their reference count drops to zero."""
@@ -68,8 +69,8 @@ def freeze_heap(full: bool) -> None:
 
 
 def thaw_heap() -> None:
-    """Undo :func:`freeze_heap` once the graph is closed: the objects go back to the collector
-    (whatever of them has become cyclic garbage since is collectable again)."""
+    """Undo :func:`freeze_heap` once the graph is closed (``Graph.close``): the objects go back
+    to the collector (whatever of them has become cyclic garbage since is collectable again)."""
     gc.unfreeze()
 
 
@@ -241,6 +242,7 @@ class Graph:
         self.nodes: list = []
         self._thread: threading.Thread | None = None
         self._closed = False
+        self._frozen = False
         self.error: BaseException | None = None
 
     def add(self, node: Node) -> Node:
@@ -259,7 +261,11 @@ class Graph:
         return node
 
     def start(self) -> Graph:
+        """Spin the executor and run the ticker; first the heap is frozen (``freeze_heap``: the
+        nodes exist; at most a driver's first reads wait for it), thawed again by ``close``."""
         if self._thread is None:
+            freeze_heap(full=True)
+            self._frozen = True
             self._thread = threading.Thread(target=self._spin, name='ros-spin', daemon=True)
             self._thread.start()
             self.ticker.start()
@@ -312,6 +318,8 @@ class Graph:
             rclpy.shutdown(context=self.context)
         except Exception:  # noqa: BLE001 - already shut down
             pass
+        if self._frozen:
+            thaw_heap()
 
     def __enter__(self) -> Graph:
         return self

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from wind_node.io.config import read_parameter_file, wind_node_parameters
-from wind_node.live.graph import Graph, freeze_heap, install_stop_handlers, thaw_heap
+from wind_node.live.graph import Graph, freeze_heap, install_stop_handlers
 from wind_node.physics import kernel_cache
 
 if TYPE_CHECKING:
@@ -258,7 +258,6 @@ def run_live(plan: RunPlan) -> int:
             drivers[k] = g.add(make_driver(k, p, g.context, bus))
         wind = _add_wind(g, plan, bus)
         recorder = _add_recorder(g, plan, bus, drivers, wind)
-        freeze_heap(full=True)  # before the drivers read
         g.start()
         return _serve(g, plan, 'live', stop, plan.duration, bus, wind, drivers, recorder, display_late=True)
 
@@ -303,7 +302,6 @@ def run_simulated(plan: RunPlan) -> int:
         )
         wind = _add_wind(g, plan, bus)
         recorder = _add_recorder(g, plan, bus, drivers, wind)
-        freeze_heap(full=True)  # before the drivers read
         g.start()
         # the drivers open their ptys (a read thread each) before the devices write
         wait_for(lambda: all(d.mode == 'live' for d in drivers.values()), 0.3)
@@ -362,7 +360,6 @@ def run_replay(plan: RunPlan, bag: str) -> int:
         recorder = _add_recorder(g, plan, bus, {}, wind, player, replay_start_ns)
         # the player waits for the display
         display = _start_display(g, plan, bus, {}, wind, player) if plan.display is not None else None
-        freeze_heap(full=True)  # before the player plays
         g.start()
         player.start()
         return _serve(
@@ -485,7 +482,6 @@ def _serve(
         if display is not None:
             display.stop()
         g.close()
-        thaw_heap()
         if cleanup is not None:
             cleanup()
     elapsed = time.monotonic() - t0
