@@ -26,6 +26,29 @@ from wind_node.analysis.sim import get_scenario, simulate
 from wind_node.analysis.sim.recording import write_simulation
 from wind_node.live.graph import freeze_heap, thaw_heap
 
+# the end of each command's script: the command run, then what the collector holds after it
+TAIL = r"""
+p = argparse.ArgumentParser()
+add_arguments(p)
+code = main(p.parse_args())
+seen['frozen_after'] = gc.get_freeze_count()
+print('SEEN ' + json.dumps(seen))
+sys.exit(code)
+"""
+
+
+def run_seen(script: str, args: list, **env: str) -> dict:
+    """A command's ``script`` + ``TAIL`` in a child process with ``args``: what it saw."""
+    proc = subprocess.run(
+        [sys.executable, '-c', script + TAIL, *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', **env),
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return json.loads(next(line for line in proc.stdout.splitlines() if line.startswith('SEEN '))[5:])
+
 
 class Thing:
     """A tracked object a weak reference can follow."""
@@ -116,12 +139,6 @@ def look_and_close(self):
 
 graph.Graph.start = start_and_look
 graph.Graph.close = look_and_close
-p = argparse.ArgumentParser()
-add_arguments(p)
-code = main(p.parse_args())
-seen['frozen_after'] = gc.get_freeze_count()
-print('SEEN ' + json.dumps(seen))
-sys.exit(code)
 """
 
 
@@ -141,11 +158,9 @@ def test_windcomp_run_freezes_before_the_first_scan_and_thaws_at_the_end(tmp_pat
         if mode.endswith('display')
         else ['--no-display']
     )
-    proc = subprocess.run(
+    seen = run_seen(
+        RUN,
         [
-            sys.executable,
-            '-c',
-            RUN,
             '--config',
             str(tmp_path / 'flight' / 'installation.yaml'),
             *how,
@@ -153,13 +168,7 @@ def test_windcomp_run_freezes_before_the_first_scan_and_thaws_at_the_end(tmp_pat
             str(domain_id),
             '--quiet',
         ],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST'),
     )
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    seen = json.loads(next(line for line in proc.stdout.splitlines() if line.startswith('SEEN '))[5:])
     # nearly everything alive at the start is out of the collector's reach while the graph runs
     assert seen['frozen_at_start'] > 100_000, seen
     assert seen['tracked_at_start'] < 0.02 * seen['frozen_at_start'], seen
@@ -196,25 +205,11 @@ def stop_when_frozen():
 
 
 threading.Thread(target=stop_when_frozen, daemon=True).start()
-p = argparse.ArgumentParser()
-add_arguments(p)
-code = main(p.parse_args())
-seen['frozen_after'] = gc.get_freeze_count()
-print('SEEN ' + json.dumps(seen))
-sys.exit(code)
 """
 
 
 def test_windcomp_display_is_frozen_while_it_serves(domain_id):
-    proc = subprocess.run(
-        [sys.executable, '-c', DISPLAY, '--web-port', '0', '--no-foxglove', '--no-iwg1'],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', ROS_DOMAIN_ID=str(domain_id)),
-    )
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    seen = json.loads(next(line for line in proc.stdout.splitlines() if line.startswith('SEEN '))[5:])
+    seen = run_seen(DISPLAY, ['--web-port', '0', '--no-foxglove', '--no-iwg1'], ROS_DOMAIN_ID=str(domain_id))
     assert seen['frozen_while_up'] > 10_000, seen
     assert seen['tracked_while_up'] < 0.02 * seen['frozen_while_up'], seen
     assert seen['frozen_after'] == 0, seen
