@@ -57,16 +57,23 @@ class Thing:
         self.other: Thing | None = None
 
 
+def old_garbage_cycle() -> weakref.ref:
+    """A weak reference to a reference cycle that became garbage in the oldest generation (only
+    a full collection finds it). With the collector disabled."""
+    holder = [Thing()]
+    holder[0].other = Thing()
+    holder[0].other.other = holder[0]  # a cycle: only the collector frees it
+    dead = weakref.ref(holder[0])
+    gc.collect(1)  # alive: moved on to generation 1, then 2
+    gc.collect(1)
+    holder.clear()  # now garbage
+    return dead
+
+
 def test_freeze_collects_first_then_keeps_the_living_out_of_full_collections():
     gc.disable()  # no automatic collection in between
     try:
-        holder = [Thing()]
-        holder[0].other = Thing()
-        holder[0].other.other = holder[0]  # a cycle: only the collector frees it
-        dead = weakref.ref(holder[0])
-        gc.collect(1)  # alive: moved on to generation 1, then 2
-        gc.collect(1)
-        holder.clear()  # now garbage in the oldest generation: only a full collection finds it
+        dead = old_garbage_cycle()
         before = len(gc.get_objects())
         alive = Thing()
         plain = Thing()  # no cycle: freed by its reference count, frozen or not
@@ -92,13 +99,7 @@ def test_young_freeze_leaves_old_garbage_frozen_until_thawed():
     hands it back to the collector (the documented cost of not pausing the graph)."""
     gc.disable()  # no automatic collection in between
     try:
-        holder = [Thing()]
-        holder[0].other = Thing()
-        holder[0].other.other = holder[0]
-        dead = weakref.ref(holder[0])
-        gc.collect(1)  # alive: moved on to generation 1, then 2
-        gc.collect(1)
-        holder.clear()  # now garbage, in generation 2
+        dead = old_garbage_cycle()
         freeze_heap(full=False)
         gc.collect()
         assert dead() is not None, 'a frozen cycle was collected'

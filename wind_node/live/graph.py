@@ -242,7 +242,6 @@ class Graph:
         self.nodes: list = []
         self._thread: threading.Thread | None = None
         self._closed = False
-        self._frozen = False
         self.error: BaseException | None = None
 
     def add(self, node: Node) -> Node:
@@ -265,7 +264,6 @@ class Graph:
         nodes exist; at most a driver's first reads wait for it), thawed again by ``close``."""
         if self._thread is None:
             freeze_heap(full=True)
-            self._frozen = True
             self._thread = threading.Thread(target=self._spin, name='ros-spin', daemon=True)
             self._thread.start()
             self.ticker.start()
@@ -318,7 +316,7 @@ class Graph:
             rclpy.shutdown(context=self.context)
         except Exception:  # noqa: BLE001 - already shut down
             pass
-        if self._frozen:
+        if self._thread is not None:  # started: frozen then
             thaw_heap()
 
     def __enter__(self) -> Graph:

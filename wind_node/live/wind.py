@@ -397,25 +397,26 @@ class WindNode(Node):
         wanted = pubs.wanted_topics(OUTPUT_TOPICS)
         air, stamps = comp.compute(batch, self.sched, '/wind' in wanted or '/air_data/velocity' in wanted)
         bus = self.bus
-        if len(stamps) <= ONE_SAMPLE_MAX and not (
+        live = len(stamps) <= ONE_SAMPLE_MAX and not (
             bus is not None and any(bus.subscribers(t) for t in wanted)
-        ):
+        )
+        if live:
             # a live scan: converted and encoded on Python floats (the same bytes), for the
             # graph's recorder in its own thread
             frames = pubs.frames
             pubs.publish_made(
                 dict.fromkeys(OUTPUT_TOPICS, len(stamps)), lambda topics: output_payloads(air, topics, frames)
             )
-            comp.published(air, stamps)
-            QUIET.mark()  # the background jobs' turn, before the next scan
-            return
-        cols = air_to_columns(as_arrays(air), topics=wanted) if wanted else {}
-        for topic in OUTPUT_TOPICS:
-            if topic in cols:
-                pubs.publish_columns(topic, cols[topic])
-            else:
-                pubs.skip(topic, len(stamps))
+        else:
+            cols = air_to_columns(as_arrays(air), topics=wanted) if wanted else {}
+            for topic in OUTPUT_TOPICS:
+                if topic in cols:
+                    pubs.publish_columns(topic, cols[topic])
+                else:
+                    pubs.skip(topic, len(stamps))
         comp.published(air, stamps)
+        if live:
+            QUIET.mark()  # the background jobs' turn, before the next scan
 
     def _publish_nan(self, batch: list[Scan]) -> None:
         """NaN outputs (counted) for scans whose computation failed: never silently dropped."""
