@@ -96,6 +96,40 @@ def test_cli_writes_report_fitted_file_and_plots(recorded: tuple, capsys: pytest
     assert "cannot see an error of plausible size in: " in out and "upwash" in out
 
 
+def test_an_ambiguous_explanation_is_not_written(
+    recorded: tuple, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture
+) -> None:
+    """INTERFACE.md: an ambiguous explanation is a question for the next flight, not a finding:
+    ``--write-config`` leaves its parameters at the given installation's values. The diagnosis
+    is made ambiguous by giving its explanation an alternative that explains the data as well
+    (what a tie is); the file written must then carry the installation file's value, not the
+    fitted one (the test above: the same flight's fit written when it is not ambiguous)."""
+    d, bag, cfg, res = recorded
+    real = cli.diagnose
+
+    def tied(*a, **k):
+        dg = real(*a, **k)
+        ex = dg.explanations[0]
+        ex.alternatives = [("alpha_offset", ex.score), *ex.alternatives]
+        return dg
+
+    monkeypatch.setattr(cli, "diagnose", tied)
+    fitted = tmp_path / "fitted.yaml"
+    rep_path = tmp_path / "report.json"
+    args = _parser().parse_args(
+        [str(bag), "--config", str(cfg), "--report", str(rep_path), "--write-config", str(fitted)]
+    )
+    assert cli.main(args) == 0
+    first = json.loads(rep_path.read_text())["explanations"][0]
+    assert first["effect"] == "static_pressure_sideslip" and first["confidence"] == "ambiguous"
+    given = file_installation(CASES["static_pressure_sideslip"]).static_error_beta_poly
+    assert first["changes"]["static_error_beta_poly[2]"]["to"] != pytest.approx(given[2], abs=0.1)
+    assert load_config(str(fitted)).static_error_beta_poly == pytest.approx(given)
+    text = fitted.read_text()
+    assert "static_pressure_sideslip: not written (ambiguous" in text and "alpha_offset" in text
+    assert "ambiguous, not written: static_pressure_sideslip" in capsys.readouterr().out
+
+
 def test_a_given_simulation_as_the_reference(recorded: tuple) -> None:
     """The simulation is flown with the installation file (which lacks the effect), the
     recording with the truth; the diagnosis must find what the file left out."""

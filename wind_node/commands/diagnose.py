@@ -49,7 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--write-config",
         metavar="FITTED_CFG",
-        help="write the installation file with the fitted effect(s) applied",
+        help="write the installation file with the fitted effect(s) applied (an ambiguous one is not: its parameters stay as in --config, and the file says so)",
     )
     parser.add_argument("--no-plots", action="store_true", help="do not write the PNG plots")
     parser.add_argument("--block-s", type=float, default=1.0, help="averaging block, s (default 1)")
@@ -262,16 +262,25 @@ def _run(args, inst, quiet, reader, plotter) -> int:
             plots = R.render_plots(specs or R.plot_specs(d), stem)
         R.add_plots(rep, plots)
     R.write_json(rep, args.report)
+    withheld: list[str] = []
     if args.write_config:
+        inst_out, _, withheld = R.written_installation(d)
         lines = [f"written by windcomp diagnose from {args.config} and {args.recording}"]
         for e in rep["explanations"]:
+            if e["effect"] in withheld:
+                alt = e["alternatives"][0]["effect"] if e["alternatives"] else "another effect"
+                lines.append(
+                    f"{e['effect']}: not written (ambiguous: this flight cannot tell it from {alt}; "
+                    "a question for the next flight)"
+                )
+                continue
             lines.append(
                 f"{e['effect']}: "
                 + ", ".join(f"{n} {v['from']} -> {v['to']}" for n, v in e["changes"].items())
             )
         if not rep["explanations"]:
             lines.append("no effect fitted: the installation is unchanged")
-        save_config(d.inst_fit, args.write_config, template=args.config, comment="\n".join(lines))
+        save_config(inst_out, args.write_config, template=args.config, comment="\n".join(lines))
     if not quiet:
-        print(R.summary(d, rep, args.write_config, args.report))
+        print(R.summary(d, rep, args.write_config, args.report, withheld))
     return 0

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from wind_node.analysis.diagnosis import effects as E
 from wind_node.analysis.diagnosis import evidence as EV
 from wind_node.analysis.diagnosis import nuisance as NU
 from wind_node.analysis.diagnosis.locate import describe_mismatches
@@ -22,6 +23,7 @@ from wind_node.analysis.diagnosis.resolution import report_entry as resolution_e
 
 if TYPE_CHECKING:
     from wind_node.analysis.diagnosis.core import Diagnosis, Explanation
+    from wind_node.physics.installation import Installation
 
 
 def _plain(x):
@@ -137,6 +139,21 @@ def _confidence(ex):
     else:
         level = "moderate"
     return level, z, alt[:3]
+
+
+def written_installation(d: Diagnosis) -> tuple[Installation, list[str], list[str]]:
+    """What ``--write-config`` writes: the fitted installation with every explanation applied
+    but the ambiguous ones, whose parameters stay at the given installation's values
+    (INTERFACE.md: an ambiguous explanation is a question for the next flight, not a finding).
+    Returns (Installation, effects written, effects withheld)."""
+    back, written, withheld = [], [], []
+    for ex in d.explanations:
+        if _confidence(ex)[0] == "ambiguous":
+            withheld.append(ex.effect)
+            back.extend((p, ex.values_before[p.name]) for p in ex.params)
+        else:
+            written.append(ex.effect)
+    return (E.with_values(d.inst_fit, back) if back else d.inst_fit), written, withheld
 
 
 def _alternatives(ex, alt):
@@ -517,8 +534,15 @@ def make_plots(d: Diagnosis, stem: str) -> dict[str, str]:
     return render_plots(plot_specs(d), stem)
 
 
-def summary(d: Diagnosis, report: dict, config_out: str | None = None, report_path: str | None = None) -> str:
-    """Readable terminal summary of a report."""
+def summary(
+    d: Diagnosis,
+    report: dict,
+    config_out: str | None = None,
+    report_path: str | None = None,
+    withheld: list[str] | None = None,
+) -> str:
+    """Readable terminal summary of a report (``withheld``: the ambiguous effects that the
+    written installation ``config_out`` leaves out, :func:`written_installation`)."""
     L = []
     L.append(
         f"windcomp diagnose: {report['recording']} ({report['duration_s']:.0f} s, "
@@ -588,5 +612,8 @@ def summary(d: Diagnosis, report: dict, config_out: str | None = None, report_pa
     if report_path:
         L.append(f"report: {report_path}")
     if config_out:
-        L.append(f"fitted installation: {config_out}")
+        L.append(
+            f"fitted installation: {config_out}"
+            + (f" (ambiguous, not written: {', '.join(withheld)})" if withheld else "")
+        )
     return "\n".join(L)
