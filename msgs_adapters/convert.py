@@ -145,6 +145,20 @@ def reject_unphysical(
     return streams
 
 
+def _unknown(c: Mapping, key: str, element: int) -> np.ndarray | None:
+    """Where a covariance column marks its element ``element`` unknown (REP-145: -1), the
+    samples whose value the source did not give (the drivers publish 0 there); None when the
+    columns carry no covariance or mark nothing."""
+    cov = c.get(key)
+    if cov is None:
+        return None
+    cov = np.asarray(cov, dtype=float)
+    if cov.ndim != 2 or cov.shape[1] <= element:
+        return None
+    unknown = cov[:, element] == -1.0
+    return unknown if unknown.any() else None
+
+
 def columns_to_streams(
     topic_columns: Mapping[str, Mapping[str, np.ndarray | str]],
     counts: dict[str, int] | None = None,
@@ -181,6 +195,9 @@ def columns_to_streams(
         p, q, r = frames.frd_to_flu(
             np.asarray(c["angular_velocity.x"], float), c["angular_velocity.y"], c["angular_velocity.z"]
         )
+        unknown = _unknown(c, "angular_velocity_covariance", 0)
+        if unknown is not None:  # a source without body rates: unknown, not zero
+            p, q, r = (np.where(unknown, np.nan, x) for x in (p, q, r))
         ax, ay, az = frames.frd_to_flu(
             np.asarray(c["linear_acceleration.x"], float),
             c["linear_acceleration.y"],
@@ -205,7 +222,11 @@ def columns_to_streams(
             np.asarray(c["twist.twist.linear.y"], float),
             np.asarray(c["twist.twist.linear.z"], float),
         )
-        streams["velocity"] = {"t": _seconds(_t(c)), "v_n": n, "v_e": e, "v_d": np.asarray(d, float)}
+        d = np.asarray(d, float)
+        unknown = _unknown(c, "twist.covariance", 14)
+        if unknown is not None:  # a source without vertical velocity (NMEA VTG): unknown, not zero
+            d = np.where(unknown, np.nan, d)
+        streams["velocity"] = {"t": _seconds(_t(c)), "v_n": n, "v_e": e, "v_d": d}
     c = topic_columns.get("/ins/fix")
     if c is not None:
         streams["fix"] = {

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from wind_node.physics import estimator
 from wind_node.physics.covariance import InputSigmas, covariance_elements, covariance_elements_fast
 
@@ -36,6 +38,11 @@ def add_covariance(
     """Fill the covariance columns of ``air`` in place (m^2/s^2) and return it (many samples: the
     closed-form sum ``covariance_elements_fast``, equal to the reference to rounding)."""
     n = len(air["t"])
+    if not any(inst.lever_arm):
+        # the rates enter only through omega x L: with no lever arm a source without body rates
+        # (NaN, unknown) gives the same covariance as any rates (0 * finite terms are exact zeros)
+        zero = np.zeros(np.shape(aligned["p"]))
+        aligned = {**aligned, "p": zero, "q": zero, "r": zero}
     cw, ca = (covariance_elements if n == 1 else covariance_elements_fast)(aligned, air, inst, sigmas)
     for key, ij in _PAIRS.items():
         air[key] = cw[ij]

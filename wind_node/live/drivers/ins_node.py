@@ -12,6 +12,8 @@ The attitude is published as the INS gives it (heading misalignment is the wind 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from msgs_adapters.one_sample import ONE_SAMPLE_MAX, ins_payloads
@@ -95,17 +97,18 @@ class InsDriver(SerialDriver):
         known_rates = streams.get('attitude', {}).pop('known_rates', None)
         known_vd = streams.get('velocity', {}).pop('known_vd', None)
         records = {IMU: streams.get('attitude'), VEL: streams.get('velocity'), FIX: streams.get('fix')}
+        mine = unknown_as_nan(records, known_rates, known_vd)  # for the in-process subscribers
         # records (t_ns + NED/FRD columns) go to in-process subscribers as they are (the
         # in-process wind node takes the read as one, local_bus.INS_READ); message columns
         # (ENU/FLU) are made only when somebody listens on DDS or records raw
         bus = self.pubs.bus
         whole = bus is not None and bus.subscribers(INS_READ) > 0
         if whole:
-            bus.deliver(INS_READ, records)
+            bus.deliver(INS_READ, mine)
             bus.hand_over()  # the scan it completes is computed now; this read's topics after
         local = not whole
         if not self.pubs.dds_wanted(*(t for t, r in records.items() if r)):
-            for topic, rec in records.items():
+            for topic, rec in mine.items():
                 if rec:
                     self.pubs.publish_columns(topic, None, record=rec, local=local)
             return
@@ -116,19 +119,37 @@ class InsDriver(SerialDriver):
             self.pubs.publish_made(
                 {t: len(r['t_ns']) for t, r in records.items() if r},
                 lambda topics: ins_payloads({t: records[t] for t in topics}, known_rates, known_vd, frames),
-                records=records if local else None,
+                records=mine if local else None,
             )
             return
         streams = {k: _as_arrays(v) for k, v in streams.items()}
         cols = ins_message_columns(streams, known_rates, known_vd)
         for topic in (IMU, VEL, FIX):
             if topic in cols:
-                self.pubs.publish_columns(topic, cols[topic], record=records[topic], local=local)
+                self.pubs.publish_columns(topic, cols[topic], record=mine[topic], local=local)
 
     def status_values(self) -> dict[str, object]:
         out = dict(self.clock.counters)
         out.update(dict(self.extra))
         return out
+
+
+def unknown_as_nan(records: dict, known_rates: list | None, known_vd: list | None) -> dict:
+    """A read's records as the in-process subscribers (the wind node) take them: a body rate or
+    vertical velocity that the source did not give (``known_*`` 0) is NaN, unknown, as
+    ``msgs_adapters.convert`` reads the messages' covariance -1 (REP-145); the messages keep
+    0 there with that mark. The same dict when the source gave everything."""
+    out = records
+    if known_rates is not None and not all(known_rates):
+        att = dict(records[IMU])
+        for k in ('p', 'q', 'r'):
+            att[k] = [x if known else math.nan for x, known in zip(att[k], known_rates)]
+        out = {**out, IMU: att}
+    if known_vd is not None and not all(known_vd):
+        vel = dict(records[VEL])
+        vel['v_d'] = [x if known else math.nan for x, known in zip(vel['v_d'], known_vd)]
+        out = {**out, VEL: vel}
+    return out
 
 
 def _columns(rows, names):
