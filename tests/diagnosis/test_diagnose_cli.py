@@ -19,6 +19,15 @@ from wind_node.io.config import load_config, save_config
 CONTRACT_KEYS = {"mismatches", "explanations", "unexplained"}
 MISMATCH_KEYS = {"channel", "t_start", "t_end", "segment", "rms"}
 EXPLANATION_KEYS = {"effect", "parameters", "evidence", "residual_rms_before", "residual_rms_after"}
+CONFIDENCE = {"high", "good", "moderate", "ambiguous"}
+CONTRACT_EFFECTS = set(
+    "static_source_error static_pressure_sideslip static_pressure_attack upwash sidewash alpha_offset "
+    "beta_offset lever_arm pressure_delay heading_offset stagnation_loss temperature_recovery "
+    "humidity".split()
+)
+CONTRACT_NUISANCES = set(
+    "mean_vertical_wind wind_drift wind_shear turbulence gps_altitude_noise ins_velocity_noise".split()
+)
 
 
 def _parser():
@@ -86,6 +95,20 @@ def test_cli_writes_report_fitted_file_and_plots(recorded: tuple, capsys: pytest
     blind = {c["effect"]: c for c in rep["cannot_tell"]}
     assert "upwash" in blind and "static_pressure_sideslip" not in blind
     assert rep["resolution"]["upwash"]["resolved"] is False
+    # README's meaning of the keys: resolved when the detectable change is at most the plausible
+    # size; for an effect it cannot tell, sigma would have to be sigma_too_large times smaller
+    assert det <= rs["parameters"]["static_error_beta_poly[2]"]["plausible_size"]
+    for prm in rep["resolution"]["upwash"]["parameters"].values():
+        assert prm["plausible_size"] > 0
+        assert prm["detectable_change"] is None or prm["detectable_change"] > prm["plausible_size"]
+    assert blind["upwash"]["sigma_too_large"] > 1.0
+    # the contract's confidence and alternatives (INTERFACE.md: its names, written out here)
+    assert first["confidence"] in {"high", "good", "moderate"}  # named far past its threshold
+    assert all(e["confidence"] in CONFIDENCE for e in ex)
+    for e in ex:
+        assert isinstance(e["alternatives"], list)
+        for a in e["alternatives"]:
+            assert a["effect"] in CONTRACT_EFFECTS | CONTRACT_NUISANCES and isinstance(a["score"], float)
     assert "pitch oscillations" in blind["upwash"]["shows_in"]
     png = d / "report_1_static_pressure_sideslip.png"
     assert png.exists() and png.stat().st_size > 5000
