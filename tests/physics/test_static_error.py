@@ -54,14 +54,31 @@ def forward(inst, p_s, q_c, alpha_i, beta_i, T_s, rh):
         + sum(c * alpha_i**i for i, c in enumerate(inst.static_error_alpha_poly))
     )
     s = inst.stagnation_loss
-    q_ci = (q_c - dps) * (1 - s * (np.radians(alpha_i) ** 2 + np.radians(beta_i) ** 2))
-    K = inst.k_factor[0] + inst.k_factor[1] * ma
+    f = 1 - s * (np.radians(alpha_i) ** 2 + np.radians(beta_i) ** 2)
+    if inst.flow_angle_model == "aventech":
+        # D&K Eqs. 1-2 solved for the ratios dp/q_ci; Eq. 3's C_p q_ci adds to the static error,
+        # so q_ci = (q_c - dps - C_p q_ci) f
+        a0, aa, ab, b0, ba, bb, c0, ca, cb = inst.aventech_coefficients
+        det = aa * bb - ab * ba
+        r_a = ((alpha_i - a0) * bb - ab * (beta_i - b0)) / det
+        r_b = (aa * (beta_i - b0) - ba * (alpha_i - a0)) / det
+        cp = c0 + ca * r_a + cb * r_b
+        q_ci = (q_c - dps) * f / (1 + cp * f)
+        dps = dps + cp * q_ci
+    else:
+        q_ci = (q_c - dps) * f
+        if inst.flow_angle_model == "radome":  # NCAR akrd form: angle = c0 + (dp/q_ci)(c1 + c2 M)
+            (a0, a1, a2), (b0, b1, b2) = inst.radome_alpha, inst.radome_beta
+            r_a, r_b = (alpha_i - a0) / (a1 + a2 * ma), (beta_i - b0) / (b1 + b2 * ma)
+        else:
+            K = inst.k_factor[0] + inst.k_factor[1] * ma
+            r_a, r_b = alpha_i * K, beta_i * K
     T_total = T_s * (1 + inst.temperature_recovery * (kappa - 1) / 2 * ma**2)
     return dict(
         p_si=p_s + dps,
         q_ci=q_ci,
-        dp_alpha=alpha_i * K * q_ci,
-        dp_beta=beta_i * K * q_ci,
+        dp_alpha=r_a * q_ci,
+        dp_beta=r_b * q_ci,
         T_total=T_total,
         tas=np.sqrt(2 * kappa / (kappa - 1) * R * T_s * ((1 + q_c / p_s) ** ((kappa - 1) / kappa) - 1)),
     )
@@ -84,7 +101,27 @@ def forward(inst, p_s, q_c, alpha_i, beta_i, T_s, rh):
             temperature_recovery=0.95,
             k_factor=(0.08, -0.002),
         ),
+        Installation(  # Delene & Kruse's form (its 21 March coefficients) with every effect on
+            flow_angle_model="aventech",
+            aventech_coefficients=(0.525, 7.569, -1.347, 1.447, 2.085, 11.571, 0.132, -0.0436, 0.0463),
+            static_error_poly=(-30.0, 0.08, 2e-6, -1e-10),
+            static_error_alpha_poly=(5.0, -3.0, 0.5),
+            static_error_beta_poly=(0.0, 2.0, -3.0),
+            stagnation_loss=0.8,
+            temperature_recovery=0.95,
+        ),
+        Installation(  # NCAR's GV radome form with every effect on
+            flow_angle_model="radome",
+            radome_alpha=(4.6049, 18.4376, 6.7646),
+            radome_beta=(-0.05288, 21.155, 0.0),
+            static_error_poly=(40.0, 0.06, 0.0, 0.0),
+            static_error_alpha_poly=(5.0, -3.0, 0.5),
+            static_error_beta_poly=(11.25, -9.29, -1.96),
+            stagnation_loss=0.8,
+            temperature_recovery=0.95,
+        ),
     ],
+    ids=["plain", "k_factor_polys", "k_factor_all", "aventech_all", "radome_all"],
 )
 def test_coupled_solution_inverts_the_forward_relations(inst):
     rng = np.random.default_rng(11)
