@@ -128,11 +128,20 @@ def _streams(
     return streams
 
 
+def _single() -> dict:
+    """One probe scan and of every other stream the samples either side of its time (stamp less
+    the pressure delay): one sample whose outputs are all finite."""
+    s = _streams(4, 21)
+    s["probe"] = {k: v[10:11] for k, v in s["probe"].items()}
+    t = float(s["probe"]["t"][0]) - INST.pressure_delay_s
+    return {name: st if name == "probe" else _window(st, t) for name, st in s.items()}
+
+
 CASES: dict[str, Callable[[], dict]] = {
     "random": lambda: _streams(1, 300),
     "nan": lambda: _streams(2, 300, nan=0.05),
     "empty": lambda: _streams(3, 0),
-    "single": lambda: _streams(4, 1),
+    "single": _single,
     "heading_across_north": lambda: _streams(5, 200, heading_across_north=True),
     "gaps": lambda: _streams(6, 300, gap=True),
 }
@@ -149,8 +158,14 @@ def _same_float(a: float, b: float) -> bool:
     return (math.isnan(a) and math.isnan(b)) or a == b
 
 
-def _equal_columns(ref: dict, got: dict) -> None:
-    """Every column equal bit for bit (NaN as NaN), the same keys and dtypes."""
+def _finite(x) -> int:
+    """How many finite values x holds (non-float values count whole)."""
+    a = np.asarray(x)
+    return int(np.isfinite(a).sum()) if a.dtype.kind == "f" else a.size
+
+
+def _equal_columns(ref: dict, got: dict) -> int:
+    """Every column equal bit for bit (NaN as NaN), the same keys and dtypes; the finite values."""
     assert set(got) == set(ref)
     for k, v in ref.items():
         if isinstance(v, str) or (isinstance(v, np.ndarray) and v.dtype == object):
@@ -158,6 +173,7 @@ def _equal_columns(ref: dict, got: dict) -> None:
             continue
         np.testing.assert_array_equal(np.asarray(got[k]), np.asarray(v), err_msg=k)
         assert np.asarray(got[k]).dtype == np.asarray(v).dtype, k
+    return sum(_finite(v) for v in ref.values())
 
 
 # --- input makers and comparisons of each pair -----------------------------------------------
@@ -184,10 +200,11 @@ def _align_stream_at(t, stream, names, gap, unwrap):
 
 def _one_equal(ref, got):
     if got is None:  # an unclean window (NaN angle): the live node takes the array path
-        return
+        return 0
     assert got[1] is ref[1]
     for k, v in ref[0].items():
         assert _same_float(got[0][k], v), (k, got[0][k], v)
+    return sum(_finite(v) for v in ref[0].values())
 
 
 def _history(stream, names):
@@ -248,7 +265,7 @@ def _scan_fast(t_ns, probe, hist, streams):
 def _scan_equal(ref, got):
     if ref is None:
         assert got is None
-        return
+        return 0
     assert got is not None
     for r, g in zip(ref, got):
         assert set(g) == set(r)
@@ -257,6 +274,7 @@ def _scan_equal(ref, got):
                 assert int(g[k][0]) == int(r[k][0]), k
             else:
                 assert _same_float(float(g[k][0]), float(r[k][0])), (k, g[k][0], r[k][0])
+    return sum(_finite(v[:1]) for r in ref for k, v in r.items() if k not in ("flags", "t_ns"))
 
 
 def _sample_inputs(streams):
@@ -287,12 +305,15 @@ def _jacobians_fast(al, air):
 
 
 def _jacobians_equal(ref, got):
+    held = 0
     for r, g in zip(ref, got):
         assert r.shape == g.shape == (3, len(covariance.JACOBIAN_SOURCES))
         if not np.isfinite(r).all():  # an invalid sample: the covariance is NaN there anyway
             continue
         scale = np.abs(r).max(axis=0) + 1e-300
         assert (np.abs(g - r) / scale).max() <= 1e-11
+        held += r.size
+    return held
 
 
 def _covariance_inputs(streams):
@@ -310,6 +331,7 @@ def _covariance_fast(al, air):
 
 
 def _covariance_equal(ref, got, tol=1e-12):
+    held = 0
     for r, g in zip(ref, got):
         for (i, j), x in r.items():
             y = g[i, j]
@@ -317,6 +339,8 @@ def _covariance_equal(ref, got, tol=1e-12):
             ok = np.isfinite(x)
             err = np.abs(y - x)[ok] / np.sqrt(np.abs(r[i, i] * r[j, j]))[ok]
             assert err.size == 0 or err.max() <= tol, f"{(i, j)}: {err.max():.3g}"
+            held += err.size
+    return held
 
 
 def _covariance_one_fast(al, air):
@@ -331,6 +355,7 @@ def _covariance_one_equal(ref, got):
                 assert math.isnan(g[ij][0])
             else:
                 assert abs(g[ij][0] - x[0]) <= 1e-13 * scale, (ij, g[ij][0], x[0])
+    return sum(_finite(x[:1]) for r in ref for x in r.values())
 
 
 def _payloads(msgtype, cols, frame):
@@ -417,6 +442,7 @@ def _payloads_equal(ref, got):
     assert set(got) == set(ref)
     for t in ref:
         assert got[t] == ref[t], t
+    return sum(map(len, ref.values()))  # payloads: every value in them, NaN or not
 
 
 def _encoded_inputs(streams):
@@ -427,6 +453,8 @@ def _encoded_inputs(streams):
     for topic, c in cols.items():
         spec = TOPICS[topic]
         n = len(c["stamp_ns"])
+        if n == 0:  # a read of no message
+            out.append((spec.msgtype, spec.frame_id, c, _payloads(spec.msgtype, c, spec.frame_id)))
         for lo in range(0, n, 41):  # a few messages a read, and one
             sub = {k: v[lo : lo + 3] for k, v in c.items()}
             out.append((spec.msgtype, spec.frame_id, sub, _payloads(spec.msgtype, sub, spec.frame_id)))
@@ -474,20 +502,24 @@ def _encoded_reference(msgtype, frame, cols, raws):
 
 def _bytes_equal(ref, got):
     assert list(got) == list(ref)
+    return len(ref)  # payloads
 
 
 @dataclass(frozen=True)
 class Twin:
     """One reference/fast pair: ``make(case streams)`` gives the argument tuples, ``same(ref,
-    got)`` asserts the contract between the results; ``used_by``: what runs the twin."""
+    got)`` asserts the contract between the results and returns how many finite values it held
+    equal; ``used_by``: what runs the twin; ``per_sample``: why empty input is meaningless for it
+    (one sample a call), else ''."""
 
     name: str
     reference: Callable
     fast: Callable
     make: Callable[[dict], list]
-    same: Callable[[object, object], None]
+    same: Callable[[object, object], int]
     used_by: str
     compiled: bool = False
+    per_sample: str = ""
 
 
 def _estimate(backend):
@@ -519,6 +551,7 @@ def _aligned_bit_equal(ref, got):
         nan = np.isnan(r)
         assert np.array_equal(np.isnan(g), nan), k
         assert np.array_equal(g.view(np.int64)[~nan], r.view(np.int64)[~nan]), k
+    return sum(_finite(v) for v in ref.values())
 
 
 TWINS: list[Twin] = [
@@ -547,6 +580,7 @@ TWINS: list[Twin] = [
         _one_time_inputs,
         _one_equal,
         "estimator.align of one scan: the live node without the kernel",
+        per_sample="one probe time a call",
     ),
     Twin(
         "live scan: kernel.scan (_align_rows + kernel) vs align + estimate_aligned",
@@ -556,6 +590,7 @@ TWINS: list[Twin] = [
         _scan_equal,
         "estimator.estimate_scan: the live node, every probe scan",
         True,
+        per_sample="one probe scan a call",
     ),
     Twin(
         "Jacobians: kernel.jacobians_one vs covariance.stacked_jacobians",
@@ -565,6 +600,7 @@ TWINS: list[Twin] = [
         _jacobians_equal,
         "kernel.covariance_one: the live node's covariance refresh",
         True,
+        per_sample="one aligned sample a call",
     ),
     Twin(
         "covariance: covariance._covariance_one (kernel) vs the Jacobian sum",
@@ -574,6 +610,7 @@ TWINS: list[Twin] = [
         _covariance_one_equal,
         "covariance_elements of one sample: the live node's covariance refresh",
         True,
+        per_sample="one aligned sample a call",
     ),
     Twin(
         "covariance: covariance_elements_fast (closed form) vs the Jacobian sum",
@@ -623,17 +660,57 @@ TWINS: list[Twin] = [
 # spectra.welch_linear vs scipy.signal.welch, locate.running_median vs scipy.ndimage.
 
 
-@pytest.mark.parametrize("case", list(CASES))
-@pytest.mark.parametrize(
-    "twin", TWINS, ids=[f"{i:02d}-{tw.name.split(':')[0]}" for i, tw in enumerate(TWINS)]
-)
+def _twin_id(i: int, tw: Twin) -> str:
+    return f"{i:02d}-{tw.name.split(':')[0]}"
+
+
+# every twin on every case, but empty input for the twins called one sample at a time (no
+# sample, no call: held by test_per_sample_twins_are_not_called_on_empty_input)
+PAIRS = [
+    pytest.param(tw, case, id=f"{_twin_id(i, tw)}-{case}")
+    for i, tw in enumerate(TWINS)
+    for case in CASES
+    if not (case == "empty" and tw.per_sample)
+]
+
+
+@pytest.mark.parametrize("twin", [tw for tw in TWINS if tw.per_sample], ids=lambda tw: tw.per_sample)
+def test_per_sample_twins_are_not_called_on_empty_input(twin):
+    assert twin.make(CASES["empty"]()) == []
+
+
+@pytest.mark.parametrize(("twin", "case"), PAIRS)
 def test_twin_equals_reference_on_the_shared_cases(twin, case):
     if twin.compiled and kernel.warm_up() is None:
         pytest.skip(f"numba kernel unavailable: {kernel.unavailable_reason()}")
     streams = CASES[case]()
     args = twin.make(streams)
+    held = 0
     for a in args:
-        twin.same(twin.reference(*a), twin.fast(*a))
+        ref, got = twin.reference(*a), twin.fast(*a)
+        held += twin.same(ref, got)
+        if case == "empty":
+            _same_layout(ref, got)
+    if case == "empty":
+        assert args, "the twin is not called on empty input"
+    else:  # no call, or NaN everywhere, holds nothing equal
+        assert held > 0, f"no finite value compared on {case}"
+
+
+def _same_layout(ref, got) -> None:
+    """The same keys, shapes and dtypes throughout (a topic without payloads as no topic)."""
+    if isinstance(ref, dict):
+        ref, got = ({k: v for k, v in d.items() if not (isinstance(v, list) and not v)} for d in (ref, got))
+        assert set(got) == set(ref), sorted(set(got) ^ set(ref))
+        for k, v in ref.items():
+            _same_layout(v, got[k])
+    elif isinstance(ref, (tuple, list)):
+        assert len(got) == len(ref)
+        for r, g in zip(ref, got):
+            _same_layout(r, g)
+    else:
+        r, g = np.asarray(ref), np.asarray(got)
+        assert (g.shape, g.dtype) == (r.shape, r.dtype), (g.shape, g.dtype, r.shape, r.dtype)
 
 
 def test_every_twin_meets_data_on_the_cases():
@@ -711,15 +788,17 @@ def installations():
 
 
 def assert_same(ref, got):
-    """The contract between the two paths (see above)."""
+    """The contract between the two paths (see above); the number of finite values held."""
     np.testing.assert_array_equal(got["flags"], ref["flags"])
     np.testing.assert_array_equal(got["t"], ref["t"])
     tas = np.abs(ref["tas"])
+    held = 0
     for k in est.OUTPUT_KEYS:
         x, y = ref[k], got[k]
         np.testing.assert_array_equal(np.isnan(y), np.isnan(x), err_msg=f"NaNs of {k}")
         ok = ~np.isnan(x)
         x, y = x[ok], y[ok]
+        held += _finite(x)
         if k in ("alpha", "beta"):
             err, tol = np.abs(y - x), 1e-12
         elif k in ("u", "v", "w", "ua_x", "ua_y", "ua_z"):
@@ -730,6 +809,7 @@ def assert_same(ref, got):
             with np.errstate(invalid="ignore", divide="ignore"):
                 err, tol = np.where(x == y, 0.0, np.abs(y - x) / np.abs(x)), 1e-9
         assert err.size == 0 or err.max() <= tol, f"{k}: worst difference {err.max():.3g} > {tol}"
+    return held
 
 
 @needs_kernel

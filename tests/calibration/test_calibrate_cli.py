@@ -244,7 +244,8 @@ def test_reference_topic_trailing_cone(recording, tmp_path, capsys):
 
 
 def test_bad_intervals_and_nan_inputs_one_line(recording, tmp_path, capsys):
-    """issue 18: `--intervals` with [] and NaN inputs: exit 2, one line naming the file, no traceback."""
+    """issue 18: `--intervals` with [] and NaN inputs: exit 2, one line naming the file, no
+    traceback; a recording only partly NaN is calibrated, to the truth."""
     import numpy as np
 
     r, d, cfg = recording
@@ -282,8 +283,8 @@ def test_bad_intervals_and_nan_inputs_one_line(recording, tmp_path, capsys):
         [b, "--config", cfg, "--out", tmp_path / "y.yaml", "--methods", "dlr", "--no-report", "--quiet"],
         capsys,
     )
-    assert rc in (0, 2) and not any("Traceback" in e for e in err), err
-    if rc == 2:
-        assert len(err) == 1 and "nan_part" in err[0]
-    else:
-        load_config(str(tmp_path / "y.yaml"))
+    assert rc == 0, err
+    # the NaN samples left out, the rest fits the simulator's installation (tolerances as above)
+    fit, t = load_config(str(tmp_path / "y.yaml")), r.installation
+    assert abs(fit.alpha_offset_deg - t.alpha_offset_deg) < 0.1, fit.alpha_offset_deg
+    assert abs(fit.beta_gain / t.beta_gain - 1) < 0.03, fit.beta_gain

@@ -132,7 +132,9 @@ def test_missing_recording_in_a_list_fails_alone(archive, tmp_path):
 
 
 def test_campaign_diagnose_on_two_flights(archive, tmp_path):
-    d, _ = archive
+    """Noiseless flights with their true installation: nothing named, nothing unexplained, and
+    each report about its own flight (its mean vertical wind that flight's, in the truth)."""
+    d, truths = archive
     r = windcomp(
         "campaign",
         "diagnose",
@@ -145,9 +147,15 @@ def test_campaign_diagnose_on_two_flights(archive, tmp_path):
         "--quiet",
     )
     assert r.returncode == 0, r.stderr
+    w = {name: float(np.mean(t.truth["w"])) for name, t in truths.items()}
+    tol = 0.04  # m/s; the flights' turbulence gives them means 0.13 apart
+    assert abs(w["flight_a"] - w["flight_b"]) > 2 * tol, w  # else the check below tells nothing
     for name in ("flight_a", "flight_b"):
         rep = json.loads((tmp_path / "diag" / name / "report.json").read_text())
-        assert rep  # the diagnosis' own report
+        assert rep["explanations"] == [] and rep["unexplained"] is False, (name, rep["explanations"])
+        assert rep["recording"].endswith(os.path.join(name, "recording")), rep["recording"]  # which flight
+        got = rep["nuisances"]["mean_vertical_wind"]["mean"]
+        assert abs(got - w[name]) < tol, (name, got, w)
 
 
 def test_dask_local_cluster(archive, tmp_path):

@@ -14,7 +14,8 @@ slowly varying mean vertical wind; concealed.AIR_GRID) and against sampling stat
   ``unexplained``, nothing attributed (not the lever arm), the residual named by channel,
   manoeuvre and driver;
 - the noise model's sigma means what it says on turbulence with a long integral scale: an
-  offset fitted to pure von Karman turbulence lies within +-2 sigma of zero in >= 90 % of cases;
+  offset fitted to pure von Karman turbulence lies within +-2 sigma of zero as often as a normal
+  variable would (95.4 %, within the binomial spread of the draws: neither under- nor overstated);
 - non-finite or impossible inputs: one line naming the column, not kPa-sized mismatches.
 Flights are short (scale 0.3) to keep the suite fast.
 """
@@ -26,6 +27,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from wind_node.analysis.diagnosis.concealed import AIR_GRID, CASES, file_installation, run_case, sim_config
 from wind_node.analysis.diagnosis.core import diagnose
@@ -113,7 +115,8 @@ def test_a_lever_arm_pair_fitted_to_sin_roll_is_refuted_on_the_recorded_flow() -
 
 def test_stated_sigma_of_a_fit_to_von_karman_turbulence_covers_zero() -> None:
     """A constant and a 7-s oscillation fitted to pure turbulence (L = 800 m at 70 m/s, 1-s
-    blocks): the stated +-2 sigma must contain the true 0 in >= 90 % of 200 realisations."""
+    blocks): the stated +-2 sigma must contain the true 0 in 95.4 % of 200 realisations, to
+    within the binomial spread (two-sided: an overstated sigma covers too often)."""
     turb = Turbulence.isotropic(1.0, 800.0, "von_karman")
     nb = 1200
     t = np.arange(nb, dtype=float)
@@ -129,7 +132,10 @@ def test_stated_sigma_of_a_fit_to_von_karman_turbulence_covers_zero() -> None:
         beta = np.linalg.solve(G, Xw.T @ yw)
         se = np.sqrt(np.diag(np.linalg.inv(G)))
         inside += np.abs(beta) <= 2.0 * se
-    assert np.all(inside / n >= 0.9), inside / n
+    # the counts a true 95.4 % gives but with probability 1 % (each side 0.5 %): 183..198 of 200
+    p = 2.0 * stats.norm.cdf(2.0) - 1.0
+    lo, hi = stats.binom.ppf(0.005, n, p), stats.binom.isf(0.005, n, p)
+    assert np.all((lo <= inside) & (inside <= hi)), (inside / n, lo / n, hi / n)
 
 
 def test_non_finite_inputs_are_refused_in_one_line() -> None:

@@ -250,7 +250,7 @@ def _run(args, inst, quiet, reader, plotter) -> int:
         solution=solution if args.against_solution else None,
         options=opt,
         progress=progress,
-        name=os.path.basename(os.path.normpath(args.recording)),
+        name=os.path.normpath(args.recording),  # as given: in a campaign every bag may be "recording"
         on_step=on_step,
     )
     rep = R.build(d)
