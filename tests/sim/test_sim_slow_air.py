@@ -44,8 +44,13 @@ def _pair(atm_changes=None, noise_changes=None, extras=None, segs=None):
 def test_slow_vertical_wind_adds_to_the_truth_and_changes_nothing_else():
     a, b = _pair({"w_mean": 0.1, "w_slow_sigma": 0.2, "w_slow_time_s": 60.0})
     dw = b.truth["w"] - a.truth["w"]
-    assert np.mean(dw) == pytest.approx(0.1, abs=0.2)
     assert 0.02 < np.std(dw) < 0.5  # a realisation of sigma 0.2 over two time scales
+    # by definition w_mean adds itself and the slow part scales with its sigma (one realisation
+    # of the seed): 0.2 m/s more mean is 0.2 m/s everywhere, twice the sigma twice the slow part
+    _, b_mean = _pair({"w_mean": 0.3, "w_slow_sigma": 0.2, "w_slow_time_s": 60.0})
+    np.testing.assert_allclose(b_mean.truth["w"] - b.truth["w"], 0.2, atol=1e-9)
+    _, b_sig = _pair({"w_mean": 0.1, "w_slow_sigma": 0.4, "w_slow_time_s": 60.0})
+    np.testing.assert_allclose(b_sig.truth["w"] - a.truth["w"] - 0.1, 2.0 * (dw - 0.1), atol=1e-9)
     # the horizontal wind, the turbulence and the other sensors' noise are the same realisation
     assert np.array_equal(a.truth["u"], b.truth["u"])
     assert np.array_equal(a.streams["velocity"]["v_n"], b.streams["velocity"]["v_n"])
