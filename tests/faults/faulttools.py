@@ -19,3 +19,15 @@ def windcomp(*args, timeout=180, **kw):
         env=env,
         **kw,
     )
+
+
+def one_line(proc, *needles):
+    """A refusal as the project makes it: exit 2, one stderr line holding ``needles``, no
+    traceback or numpy warning; returns the line."""
+    assert proc.returncode == 2, (proc.returncode, proc.stderr[-1500:])
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert 'Traceback' not in proc.stderr and 'RuntimeWarning' not in proc.stderr
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+    return lines[0]

@@ -8,6 +8,7 @@ import shutil
 
 import numpy as np
 import pytest
+from faulttools import one_line as _one_line
 from faulttools import windcomp
 
 from wind_node.io.bag import BagWriter
@@ -25,16 +26,6 @@ def broken(tmp_path_factory, small_flight):
     (d / 'cutbag').mkdir()
     (d / 'cutbag' / 'cutbag_0.mcap').write_bytes(data[: len(data) // 3])
     return d
-
-
-def _one_line(proc, *needles):
-    assert proc.returncode == 2, (proc.returncode, proc.stderr[-1500:])
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
-    assert 'Traceback' not in proc.stderr and 'RuntimeWarning' not in proc.stderr
-    for needle in needles:
-        assert needle in lines[0], lines[0]
-    return lines[0]
 
 
 @pytest.mark.parametrize(

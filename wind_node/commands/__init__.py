@@ -23,3 +23,15 @@ def positive_seconds(text: str) -> float:
     if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, not {text}")
     return value
+
+
+def check_output_file(path: str, option: str, *inputs: str) -> None:
+    """Refuse, before any work, an output file that cannot be written as one or that would
+    overwrite an input of the same run (``inputs``: paths, None skipped): ValueError, one line."""
+    import os
+
+    if os.path.isdir(path):
+        raise ValueError(f"{option} {path}: is a directory, not a file to write")
+    for given in inputs:
+        if given and os.path.exists(path) and os.path.exists(given) and os.path.samefile(path, given):
+            raise ValueError(f"{option} {path}: is the input {given}; write the result to another file")

@@ -16,6 +16,7 @@ import time
 import numpy as np
 
 from wind_node.analysis.calibration.common import CalibrationError, Stopwatch
+from wind_node.commands import check_output_file
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -131,6 +132,7 @@ def main(args: argparse.Namespace) -> int:
     out_dir = os.path.dirname(os.path.abspath(args.out))
     if not os.path.isdir(out_dir):
         raise CalibrationError(f"directory of --out does not exist: {out_dir}")
+    check_output_file(args.out, "--out", args.config, args.intervals)
     say(f"reading {args.bag}")
 
     sw = Stopwatch()

@@ -25,6 +25,7 @@ from wind_node.analysis.children import can_fork, start_in_child
 from wind_node.analysis.diagnosis import report as R
 from wind_node.analysis.diagnosis.core import Options, diagnose
 from wind_node.analysis.diagnosis.recording import read_recording
+from wind_node.commands import check_output_file, positive_seconds
 from wind_node.physics.installation import Installation
 
 PLOT_TIMEOUT_S = 60.0  # a plot helper silent this long is given up: the plots are drawn here
@@ -52,10 +53,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="write the installation file with the fitted effect(s) applied (an ambiguous one is not: its parameters stay as in --config, and the file says so)",
     )
     parser.add_argument("--no-plots", action="store_true", help="do not write the PNG plots")
-    parser.add_argument("--block-s", type=float, default=1.0, help="averaging block, s (default 1)")
+    parser.add_argument(
+        "--block-s", type=positive_seconds, default=1.0, help="averaging block, s (default 1)"
+    )
     parser.add_argument(
         "--wind-window-s",
-        type=float,
+        type=positive_seconds,
         default=180.0,
         help="mean wind taken as steady over windows of about this length, s (default 180)",
     )
@@ -180,10 +183,13 @@ def main(args: argparse.Namespace) -> int:
     """Diagnose, write the report (and plots, and the fitted file); exit status 0 (bad input: a
     ValueError, one line, exit 2)."""
     quiet = bool(getattr(args, "quiet", False))
-    if args.block_s <= 0 or args.wind_window_s <= 0 or args.folds < 2:
+    if not (args.block_s > 0 and args.wind_window_s > 0) or args.folds < 2:  # NaN too (a caller's Namespace)
         raise ValueError("--block-s and --wind-window-s must be > 0 and --folds >= 2")
     from wind_node.io.config import load_config
 
+    if args.write_config:
+        check_output_file(args.write_config, "--write-config", args.config)
+    check_output_file(args.report, "--report", args.config)
     inst: Installation = load_config(args.config)
     paths = [args.recording] + ([args.simulation] if args.simulation else [])
     # forked before this process starts any thread (a fork copies unwritten output)

@@ -66,6 +66,11 @@ def main(args: argparse.Namespace) -> int:
         if not args.scenario or args.out is None:
             raise ValueError("--scenario and --out are required")
         cfg = build_config(args)
+        cfg.validate()
+        out = Path(args.out)
+        if (out / RECORDING_NAME).exists():  # before anything is written over the old flight
+            raise ValueError(f"{out / RECORDING_NAME} exists already: choose another --out")
+        out.mkdir(parents=True, exist_ok=True)
         t0 = time.monotonic()
         print(f"simulating {cfg.name} (seed {cfg.seed}) ...", file=err, flush=True)
         res = simulate(cfg)
@@ -77,8 +82,6 @@ def main(args: argparse.Namespace) -> int:
             file=err,
             flush=True,
         )
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
         save_truth(res, out)
         print(f"  truth: {out / 'truth.npz'}, {out / 'truth.json'}", file=err, flush=True)
         if args.save_streams:

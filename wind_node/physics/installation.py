@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 FLOW_ANGLE_MODELS = ("k_factor", "aventech", "radome")
 K_FACTOR_RANGE = (0.005, 1.0)  # K per degree: near 0 every angle is huge, above 1 all are ~0
+STATIC_ERROR_MAX_PA = 10000.0  # |static source error| anywhere in flight (100 hPa: ~800 m of altitude)
 
 
 @dataclass(frozen=True)
@@ -144,6 +145,19 @@ class Installation:
             raise ValueError("ins_max_gap_s must be in (0, 10] s and slow_max_gap_s in (0, 60] s")
         if not (0.0 <= self.min_tas < 300.0):
             raise ValueError(f"min_tas {self.min_tas} outside 0..300 m/s")
+        # a static error beyond 100 hPa anywhere in flight is no calibration (1e30: every sample
+        # low_tas); only nonsense is refused: a fitted cubic may grow outside its flown range
+        for name, poly, xs in (
+            ("static_error_poly", self.static_error_poly, range(0, 10001, 250)),  # q_c, Pa
+            ("static_error_beta_poly", self.static_error_beta_poly, range(-20, 21)),  # beta_i, deg
+            ("static_error_alpha_poly", self.static_error_alpha_poly, range(-20, 21)),  # alpha_i, deg
+        ):
+            worst = max(abs(sum(c * float(x) ** i for i, c in enumerate(poly))) for x in xs)
+            if not worst <= STATIC_ERROR_MAX_PA:
+                raise ValueError(
+                    f"{name} {list(poly)} reaches {worst:.3g} Pa in flight (over "
+                    f"{STATIC_ERROR_MAX_PA:.0f} Pa): check units (Pa, q_c in Pa, angles in degrees)"
+                )
 
 
 # Not nodes.params.coerce_parameter: an installation file's numbers are all floats (an int is

@@ -81,10 +81,12 @@ def read_calibration_streams(
         raise CalibrationError(str(exc)) from None
     missing = [k for k in ("probe", "attitude", "velocity", "temperature") if k not in streams]
     if missing:
-        raise CalibrationError(f"recording lacks the {', '.join(missing)} stream(s) needed for a calibration")
+        raise CalibrationError(
+            f"{bag}: recording lacks the {', '.join(missing)} stream(s) needed for a calibration"
+        )
     if "fix" not in streams:
         raise CalibrationError(
-            "recording has no /ins/fix altitude: the pressure references need the DGPS height"
+            f"{bag}: recording has no /ins/fix altitude: the pressure references need the DGPS height"
         )
     _check_finite(streams, bag)
     return streams, ref

@@ -195,6 +195,13 @@ class Diagnosis:
         self.ev = Evaluator(streams, inst)
         a, out = self.ev.aligned, self.ev.out
         self.blocks = Blocks(out["t"], self.ev.valid, self.opt.block_s)
+        if self.blocks.nb < 2 * self.opt.folds:  # too few blocks to hold out manoeuvres
+            span = float(np.ptp(out["t"])) if len(out["t"]) else 0.0
+            raise ValueError(
+                f"{name}: {span:.0f} s of recording hold {self.blocks.nb} blocks of {self.opt.block_s:g} s, "
+                f"fewer than the {2 * self.opt.folds} that {self.opt.folds}-fold cross-validation needs "
+                "(--block-s, --folds)"
+            )
         self.drv = block_drivers(self.blocks, a, out, inst)
         bv = self.blocks.valid & np.isfinite(self.drv["heading"])
         self.segs = segment(self.drv, bv, self.blocks.block_s, self.opt.max_segment_s, folds=self.opt.folds)

@@ -110,6 +110,11 @@ class SimConfig:
     def replace(self, **changes: Any) -> SimConfig:
         return dataclasses.replace(self, **changes)
 
+    def validate(self) -> None:
+        """The checks :func:`simulate` makes first (ValueError, one line), for a caller that
+        wants them before any output."""
+        _validate(self)
+
     def to_dict(self) -> dict:
         return config_to_dict(self)
 

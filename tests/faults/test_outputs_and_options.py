@@ -1,0 +1,111 @@
+"""Outputs that would overwrite an input or cannot be written, and options that cannot make
+sense, are refused before any work (exit 2, one line naming the file or the option): never a
+result lost or silently changed (audit of 2026-12-21)."""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+
+import pytest
+from faulttools import one_line, windcomp
+
+
+def _md5(path):
+    return hashlib.md5(path.read_bytes()).hexdigest()
+
+
+def test_calibrate_never_writes_over_its_installation_file(small_flight, tmp_path):
+    _, rec, inst = small_flight
+    cfg = tmp_path / 'inst.yaml'
+    shutil.copy(inst, cfg)
+    before = _md5(cfg)
+    one_line(
+        windcomp('calibrate', rec, '--config', cfg, '--out', cfg, '--no-report', '--quiet'), str(cfg), 'input'
+    )
+    assert _md5(cfg) == before
+    one_line(
+        windcomp('calibrate', rec, '--config', cfg, '--out', tmp_path, '--no-report', '--quiet'), 'directory'
+    )
+
+
+def test_diagnose_checks_its_outputs_first(small_flight, tmp_path):
+    _, rec, inst = small_flight
+    cfg = tmp_path / 'inst.yaml'
+    shutil.copy(inst, cfg)
+    before = _md5(cfg)
+    rep = tmp_path / 'r.json'
+    args = ('diagnose', rec, '--config', cfg, '--report', rep, '--no-plots', '--quiet')
+    one_line(windcomp(*args, '--write-config', cfg), str(cfg), 'input')
+    assert _md5(cfg) == before and not rep.exists()
+    one_line(windcomp(*args, '--write-config', tmp_path), 'directory')
+    assert not rep.exists()  # refused before the report, not after it
+
+
+@pytest.mark.parametrize(
+    ('option', 'value', 'needle'),
+    [
+        ('--block-s', 'nan', '--block-s'),
+        ('--wind-window-s', 'inf', '--wind-window-s'),
+        ('--block-s', '1e9', 'blocks'),
+    ],
+)
+def test_diagnose_refuses_blocks_that_cannot_work(small_flight, tmp_path, option, value, needle):
+    _, rec, inst = small_flight
+    proc = windcomp(
+        'diagnose', rec, '--config', inst, '--report', tmp_path / 'r.json', '--quiet', option, value
+    )
+    line = one_line(proc, needle)
+    assert value != '1e9' or str(rec) in line  # a recording too short for them is named
+    assert not (tmp_path / 'r.json').exists()
+
+
+def test_calibrate_names_the_recording_it_cannot_use(small_flight, tmp_path):
+    from wind_node.io.bag import BagWriter
+
+    _, _, inst = small_flight
+    empty = tmp_path / 'empty'
+    with BagWriter(str(empty)):
+        pass
+    one_line(
+        windcomp('calibrate', empty, '--config', inst, '--out', tmp_path / 'f.yaml', '--quiet'),
+        str(empty),
+        'lacks',
+    )
+
+
+def test_simulate_keeps_an_existing_flight_whole(small_flight, tmp_path):
+    _, rec, _ = small_flight
+    out = tmp_path / 'flight'
+    shutil.copytree(rec.parent, out)
+    before = {p.name: _md5(p) for p in out.iterdir() if p.is_file()}
+    one_line(windcomp('simulate', '--scenario', 'turbulence', '--seed', '7', '--out', out), 'exists already')
+    assert {p.name: _md5(p) for p in out.iterdir() if p.is_file()} == before  # truth unchanged
+
+
+def test_simulate_refuses_in_one_line_before_it_flies(tmp_path):
+    one_line(
+        windcomp('simulate', '--scenario', 'level', '--out', tmp_path / 'a', '--set', 'rates.ins=abc'),
+        'rate ins',
+    )
+    blocker = tmp_path / 'file'
+    blocker.write_text('')
+    one_line(windcomp('simulate', '--scenario', 'level', '--out', blocker / 'x'), str(blocker))
+
+
+def test_a_static_error_no_flight_can_have_is_refused(small_flight, tmp_path):
+    _, rec, inst = small_flight
+    cfg = tmp_path / 'huge.yaml'
+    text = inst.read_text()
+    assert 'static_error_poly:' in text
+    lines = [
+        (ln[: ln.index('static_error_poly:')] + 'static_error_poly: [1.0e30, 0.0, 0.0, 0.0]')
+        if ln.strip().startswith('static_error_poly:')
+        else ln
+        for ln in text.splitlines()
+    ]
+    cfg.write_text('\n'.join(lines) + '\n')
+    one_line(
+        windcomp('process', rec, '--config', cfg, '--out', tmp_path / 'o'), str(cfg), 'static_error_poly'
+    )
+    assert not (tmp_path / 'o').exists()
