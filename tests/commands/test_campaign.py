@@ -221,3 +221,116 @@ def test_process_imports_only_what_it_needs(archive, tmp_path):
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip().splitlines()[-1] == "0 False False"
+
+
+def _one_error_line(r):
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1, (r.returncode, r.stderr)
+    return lines[0]
+
+
+@pytest.mark.parametrize(
+    "command, extra, option",
+    [
+        ("diagnose", "--no-plots --report {x}.json", "--report"),
+        ("diagnose", "--rep={x}.json", "--report"),  # argparse's abbreviation too
+        ("diagnose", "--write-config {x}.yaml", "--write-config"),
+        ("diagnose", "--config {x}.yaml", "--config"),
+        ("calibrate", "--out {x}.yaml", "--out"),
+        ("calibrate", "--report {x}", "--report"),
+    ],
+)
+def test_extra_cannot_move_a_flights_output(archive, tmp_path, command, extra, option):
+    # the user's --report came after the campaign's and won: every flight's report went to one
+    # file while campaign.json named OUTDIR/NAME/report.json, never written
+    d, _ = archive
+    x, out = tmp_path / "x", tmp_path / "o"
+    r = windcomp(
+        "campaign",
+        command,
+        str(d / "campaign" / "flight_a"),
+        "--out",
+        str(out),
+        "--extra",
+        extra.format(x=x),
+        "--quiet",
+        "--jobs",
+        "1",
+    )
+    line = _one_error_line(r)
+    assert "--extra: " + option in line, line
+    assert not out.exists() and not list(tmp_path.glob("x*"))  # refused before any flight ran
+
+
+def test_process_campaign_honours_extra(archive, tmp_path):
+    d, _ = archive
+    flight = str(d / "campaign" / "flight_a")
+    for extra, option in (("--window 0 --bogus", "--window"), ("--bogus", "--bogus"), ("--jobs 2", "--jobs")):
+        r = windcomp(
+            "campaign", "process", flight, "--out", str(tmp_path / "bad"), "--extra", extra, "--quiet"
+        )
+        line = _one_error_line(r)
+        assert line.startswith("windcomp process: error: --extra: ") and option in line, line
+        assert not (tmp_path / "bad").exists()
+    from wind_node.io.bag import bag_info
+
+    for compression in ("lz4", "none"):  # the default is zstd: the option is visible in the bag
+        out = tmp_path / compression
+        r = windcomp(
+            "campaign", "process", flight, "--out", str(out), "--extra", f"--compression {compression}"
+        )
+        assert r.returncode == 0, r.stderr
+        assert bag_info(str(out / "flight_a"))["compression"] == [compression]
+
+
+def test_extra_is_checked_once_before_any_flight(archive, tmp_path):
+    # a typo was one failure a flight (after each had started), with a message naming no option
+    d, _ = archive
+    r = windcomp(
+        "campaign",
+        "diagnose",
+        str(d / "campaign"),
+        "--out",
+        str(tmp_path / "o"),
+        "--extra",
+        "--folds two",
+        "--jobs",
+        "1",
+    )
+    line = _one_error_line(r)
+    assert line.startswith("windcomp diagnose: error: --extra: argument --folds: invalid int"), line
+    assert "(see windcomp diagnose --help)" in line and not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
+    "form", [("--extra", "--block-s=2"), ("--extra=--block-s=2",), ("--extra", "--no-plots")]
+)
+def test_extra_takes_a_lone_option_in_both_forms(archive, tmp_path, form):
+    # `--extra "--no-plots"` (README's form) was refused by argparse: one word starting with "--"
+    d, _ = archive
+    out = tmp_path / "o"
+    r = windcomp(
+        "campaign", "diagnose", str(d / "campaign" / "flight_a"), "--out", str(out), *form, "--quiet"
+    )
+    assert r.returncode == 0, r.stderr
+    report = out / "flight_a" / "report.json"
+    row = json.loads((out / "campaign.json").read_text())["flights"][0]
+    assert row["output"] == str(report)
+    block_s = json.loads(report.read_text())["block_s"]
+    assert block_s == pytest.approx(2.0 if "block" in form[-1] else 1.0, abs=1e-3)
+
+
+@pytest.mark.parametrize(
+    "content, problem",
+    [
+        (b"\x94I\xd1)\x8a\xbe", "not UTF-8 text"),
+        (b"", "names no recordings"),
+        (b"# none\n\n", "names no recordings"),
+    ],
+)
+def test_a_bad_list_file_is_named(tmp_path, content, problem):
+    lst = tmp_path / "flights.list"
+    lst.write_bytes(content)
+    r = windcomp("process", "--list", str(lst), "--out", str(tmp_path / "o"), "--quiet")
+    line = _one_error_line(r)
+    assert line.startswith(f"windcomp process: error: {lst}: ") and problem in line, line

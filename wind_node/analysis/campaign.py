@@ -9,6 +9,9 @@ numba kernel for the flights that follow), prints a line as each flight ends and
 per-flight status, samples, seconds, and the campaign's aggregate real-time factor (recorded
 seconds of the successful flights / campaign wall time). A recording that fails is reported
 (one line naming it and the problem) and the others go on; the exit status is 2 when any failed.
+``--extra "OPTIONS"`` (the command's own options) is parsed once, before any flight, by that
+command's parser; options the campaign sets for each flight (--config, --out, --report, and
+diagnose's --write-config) are refused there.
 
 ``--scheduler ADDRESS`` hands the flights to a running Dask distributed scheduler instead
 (``pip install -e '.[cluster]'``; the workers need windcomp installed and the recordings and DIR on
@@ -23,6 +26,8 @@ NAME is the recording's path relative to the folder it was found in (``/`` -> ``
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import os
 import socket
@@ -39,6 +44,31 @@ CONFIG_NAME = "installation.yaml"  # a flight's own installation file, as `windc
 
 class CampaignError(ValueError):
     """A campaign that cannot start (one-line message)."""
+
+
+_OWN = "is the campaign's own option (give it to the campaign, not in --extra)"
+# options --extra may not set (by dest): the campaign sets them for each flight, or they would
+# name one file for every flight (each overwriting the last)
+_NOT_IN_EXTRA = {
+    "process": {
+        "config": ("--config", _OWN),
+        "out": ("--out", "is set by the campaign for each flight (OUTDIR/NAME)"),
+        "list": ("--list", _OWN),
+        "jobs": ("--jobs", _OWN),
+        "scheduler": ("--scheduler", _OWN),
+    },
+    "diagnose": {
+        "config": ("--config", _OWN),
+        "report": ("--report", "is set by the campaign for each flight (OUTDIR/NAME/report.json)"),
+        "write_config": ("--write-config", "would be one file for every flight (each overwriting the last)"),
+    },
+    "calibrate": {
+        "config": ("--config", _OWN),
+        "out": ("--out", "is set by the campaign for each flight (OUTDIR/NAME/fitted.yaml)"),
+        "report": ("--report", "would be one folder for every flight (each overwriting the last)"),
+    },
+}
+PROCESS_OPTIONS = ("window", "compression")  # what a process job applies (_run_process)
 
 
 # ------------------------------------------------------------------ finding the recordings
@@ -69,17 +99,7 @@ def find_recordings(
 ) -> list[tuple[str, str]]:
     """[(name, path)] of the recordings named by ``inputs`` (recordings or folders searched for
     them) and ``list_file`` (one path a line, # comments); names unique, in the order given."""
-    paths = list(inputs)
-    if list_file:
-        try:
-            with open(list_file, encoding="utf-8") as fh:
-                base = os.path.dirname(os.path.abspath(list_file))
-                for line in fh:
-                    line = line.split("#", 1)[0].strip()
-                    if line:
-                        paths.append(line if os.path.isabs(line) else os.path.join(base, line))
-        except OSError as exc:
-            raise CampaignError(f"{list_file}: cannot read the list ({exc.strerror or exc})") from exc
+    paths = list(inputs) + (_list_entries(list_file) if list_file else [])
     found = []
     for p in paths:
         if is_campaign_input(p):
@@ -106,13 +126,36 @@ def find_recordings(
                 (_name(os.path.join(*parts[-2:])) if parts[-1] == "recording" else _name(parts[-1]), p)
             )
     if not found:
-        raise CampaignError(f"{', '.join(paths) or 'no input'}: no recordings found")
+        where = list(inputs) + ([list_file] if list_file else [])
+        raise CampaignError(f"{', '.join(where) or 'no input'}: no recordings found")
     seen, out = {}, []
     for name, path in found:
         k = seen.get(name, 0)
         seen[name] = k + 1
         out.append((name if k == 0 else f"{name}_{k + 1}", path))
     return out
+
+
+def _list_entries(list_file):
+    """The paths a list file names (relative ones to its folder); CampaignError names the file."""
+    try:
+        with open(list_file, encoding="utf-8") as fh:
+            lines = fh.read().splitlines()
+    except OSError as exc:
+        raise CampaignError(f"{list_file}: cannot read the list ({exc.strerror or exc})") from exc
+    except UnicodeDecodeError as exc:  # a ValueError: would be a message naming no file
+        raise CampaignError(
+            f"{list_file}: not a list of recordings (not UTF-8 text at byte {exc.start})"
+        ) from exc
+    base = os.path.dirname(os.path.abspath(list_file))
+    paths = []
+    for line in lines:
+        line = line.split("#", 1)[0].strip()
+        if line:
+            paths.append(line if os.path.isabs(line) else os.path.join(base, line))
+    if not paths:
+        raise CampaignError(f"{list_file}: the list names no recordings")
+    return paths
 
 
 def _name(rel):
@@ -139,6 +182,53 @@ def flight_config(path: str, config: str | None) -> str | None:
     return None
 
 
+def flight_argv(
+    command: str, recording: str, config: str | None, output: str, extra: Sequence[str]
+) -> list[str]:
+    """A flight's command line (for process only what :func:`check_extra` parses)."""
+    if command == "process":
+        return ["process", recording, "--out", output, *(["--config", config] if config else []), *extra]
+    out_option = "--report" if command == "diagnose" else "--out"
+    return [command, recording, "--config", config or "", out_option, output, "--quiet", *extra]
+
+
+def _parse(parse_command, argv, command):
+    buf = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
+            return parse_command(argv)
+    except SystemExit as exc:
+        lines = [ln for ln in buf.getvalue().splitlines() if ln.strip()]
+        if exc.code in (0, None) or not lines:  # --help
+            msg = "-h/--help is no option for a flight"
+        else:  # the parser's one line, minus its own "windcomp CMD: error: " and "(see ...)"
+            msg = lines[-1].split(": error: ", 1)[-1].split(" (see windcomp", 1)[0]
+        raise CampaignError(f"--extra: {msg} (see windcomp {command} --help)") from None
+
+
+def check_extra(
+    command: str, extra: Sequence[str], parse_command: Callable[[list[str]], argparse.Namespace]
+) -> dict:
+    """Parse ``extra`` once, up front, with ``command``'s own parser, as each flight's command
+    line will have it (``parse_command(argv) -> Namespace``, a usage error printed and SystemExit,
+    as wind_node.cli's parser does). CampaignError (one line) for a bad option, one the campaign
+    sets for each flight, or (process) one a process job does not apply. Returns {dest: value}
+    of what ``extra`` changes."""
+    if command not in COMMANDS:
+        raise CampaignError(f"{command}: not a campaign command ({', '.join(COMMANDS)})")
+    rec, cfg, out = "<recording>", "<config>", "<output>"
+    base = vars(_parse(parse_command, flight_argv(command, rec, cfg, out, []), command))
+    got = vars(_parse(parse_command, flight_argv(command, rec, cfg, out, list(extra)), command))
+    changed = {k: v for k, v in got.items() if k not in base or base[k] != v}
+    for dest in changed:
+        option, why = _NOT_IN_EXTRA[command].get(dest, (None, None))
+        if option is None and command == "process" and dest not in (*PROCESS_OPTIONS, "quiet"):
+            option, why = f"--{dest.replace('_', '-')}", "is not applied by a campaign's process"
+        if option:
+            raise CampaignError(f"--extra: {option} {why}")
+    return changed
+
+
 def make_jobs(
     command: str,
     recordings: Iterable[tuple[str, str]],
@@ -147,7 +237,10 @@ def make_jobs(
     extra: Sequence[str] = (),
     options: dict | None = None,
 ) -> list[dict]:
-    """One job dict a recording (what :func:`run_flight` takes)."""
+    """One job dict a recording (what :func:`run_flight` takes); a process job takes ``options``
+    (:data:`PROCESS_OPTIONS`, see :func:`check_extra`), not ``extra``."""
+    if command == "process" and extra:  # _run_process would ignore them
+        raise CampaignError("process jobs take options, not --extra (see check_extra)")
     return [
         {
             "command": command,
@@ -201,22 +294,20 @@ def _run_cli(job, run_command):
     """diagnose / calibrate through their own command-line entry (every option they have):
     ``run_command(argv) -> (exit status, output)`` (wind_node.cli.run_captured)."""
     os.makedirs(job["out"], exist_ok=True)
-    if job["command"] == "diagnose":
-        output = os.path.join(job["out"], "report.json")
-        argv = ["diagnose", job["input"], "--config", job["config"], "--report", output, "--quiet"]
-    else:
-        output = os.path.join(job["out"], "fitted.yaml")
-        argv = ["calibrate", job["input"], "--config", job["config"], "--out", output, "--quiet"]
+    output = os.path.join(job["out"], "report.json" if job["command"] == "diagnose" else "fitted.yaml")
+    argv = flight_argv(job["command"], job["input"], job["config"], output, job["extra"])
     if run_command is None:
         raise ValueError(f"{job['command']}: no command runner given to the campaign")
     try:
-        status, text = run_command(argv + job["extra"])
+        status, text = run_command(argv)
     except SystemExit as exc:
         raise ValueError(f"bad options for {job['command']}: {' '.join(job['extra'])}") from exc
     if status != 0:
         raise ValueError(
             text.strip().splitlines()[-1] if text.strip() else f"{job['command']} exited with status {status}"
         )
+    if not os.path.isfile(output):  # an option that moved it (check_extra refuses those)
+        raise ValueError(f"{job['command']} wrote no {output}")
     return {"output": output}
 
 
@@ -416,8 +507,18 @@ def campaign_main(
     options: dict | None = None,
     quiet: bool = False,
     run_command: Callable[[list[str]], tuple[int, str]] | None = None,
+    parse_command: Callable[[list[str]], argparse.Namespace] | None = None,
 ) -> int:
-    """The campaign commands' body; returns the exit status (0 all ok, 2 any failed)."""
+    """The campaign commands' body; returns the exit status (0 all ok, 2 any failed).
+    ``extra`` is checked first with ``parse_command`` (see :func:`check_extra`); for process it
+    becomes ``options``."""
+    if extra:
+        if parse_command is None:
+            raise CampaignError(f"--extra: no parser of {command}'s options given to the campaign")
+        changed = check_extra(command, extra, parse_command)
+        if command == "process":
+            options = {**(options or {}), **{k: changed[k] for k in PROCESS_OPTIONS if k in changed}}
+            extra = ()
     recordings = find_recordings(inputs, command, list_file)
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         raise CampaignError(f"{out_dir}: exists and is not a directory")

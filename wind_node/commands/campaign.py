@@ -15,6 +15,26 @@ from wind_node.analysis.campaign import (
 )
 
 
+def _value_after(parser: argparse.ArgumentParser, option: str) -> None:
+    """``OPTION VALUE`` with a VALUE such as ``--no-plots``: argparse takes a lone word starting
+    with '-' for an option, so it is joined (``OPTION=VALUE``) before the parser sees it."""
+    parse_known_args = parser.parse_known_args
+
+    def parse(args=None, namespace=None):
+        if args is None:
+            return parse_known_args(args, namespace)
+        args, out = list(args), []
+        while args:
+            a = args.pop(0)
+            if a == "--":  # what follows is no option
+                out += [a, *args]
+                break
+            out.append(f"{a}={args.pop(0)}" if a == option and args else a)
+        return parse_known_args(out, namespace)
+
+    parser.parse_known_args = parse  # the subcommand parser's, called by its parent
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``windcomp campaign``."""
     p = parser
@@ -26,9 +46,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         f"{CONFIG_NAME} beside its recording)",
     )
     p.add_argument("--out", required=True, help="output directory (one entry a flight + campaign.json)")
-    p.add_argument("--extra", default="", help="further options of the command, quoted as one string")
+    p.add_argument(
+        "--extra",
+        default="",
+        metavar='"OPTIONS"',
+        help="further options of the command, quoted as one string (not those the campaign sets "
+        "for each flight: --config, --out, --report, --write-config)",
+    )
+    _value_after(p, "--extra")
     add_campaign_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def _parse_command(argv: list[str]) -> argparse.Namespace:
+    from wind_node.cli import build_parser
+
+    return build_parser(argv[0]).parse_args(argv)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -37,6 +70,10 @@ def main(args: argparse.Namespace) -> int:
 
     if args.jobs is not None and args.jobs < 1:
         raise CampaignError(f"--jobs must be >= 1, got {args.jobs}")
+    try:
+        extra = shlex.split(args.extra)
+    except ValueError as exc:  # an unclosed quote: name the option
+        raise CampaignError(f"--extra: {exc}") from exc
     return campaign_main(
         args.command,
         args.inputs,
@@ -45,7 +82,8 @@ def main(args: argparse.Namespace) -> int:
         args.list,
         args.jobs,
         args.scheduler,
-        shlex.split(args.extra),
+        extra,
         quiet=args.quiet,
         run_command=run_captured,
+        parse_command=_parse_command,
     )
