@@ -109,3 +109,34 @@ def test_a_static_error_no_flight_can_have_is_refused(small_flight, tmp_path):
         windcomp('process', rec, '--config', cfg, '--out', tmp_path / 'o'), str(cfg), 'static_error_poly'
     )
     assert not (tmp_path / 'o').exists()
+
+
+def test_process_refuses_a_window_of_no_length(small_flight, tmp_path):
+    _, rec, inst = small_flight
+    proc = windcomp('process', rec, '--config', inst, '--out', tmp_path / 'o', '--window', '1e-9', timeout=30)
+    one_line(proc, '--window', 'at least 1 s')  # it ran for ever: 10^10 windows
+
+
+@pytest.mark.parametrize(
+    ('section', 'line', 'needle'),
+    [
+        ('graph', 'seed: abc', 'seed'),
+        ('graph', 'summary_period_s: -1.0', 'summary_period_s'),
+        ('graph', 'replay_batch_interval_s: .nan', 'replay_batch_interval_s'),
+        ('graph', 'duration_scale: -3.0', 'duration_scale'),
+        ('probe_driver', 'baud: -5', 'baud'),
+    ],
+)
+def test_run_names_the_graph_file_of_a_bad_parameter(
+    small_flight, tmp_path, domain_id, section, line, needle
+):
+    """A node's parameter from --graph: the file named, not only the node (printed 122 summary
+    lines in 12 s for summary_period_s -1)."""
+    _, _, inst = small_flight
+    graph = tmp_path / 'graph.yaml'
+    graph.write_text(f'{section}:\n  ros__parameters:\n    {line}\n')
+    proc = windcomp(
+        'run', '--simulate', '--scenario', 'level', '--graph', graph, '--config', inst,
+        '--no-display', '--quiet', '--duration', '3', '--domain-id', domain_id, timeout=60,
+    )  # fmt: skip
+    one_line(proc, str(graph), needle)

@@ -33,11 +33,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="output bag directory (must not exist); in a campaign " "the directory of the output bags",
     )
     p.add_argument(
-        "--window", type=positive_seconds, default=120.0, help="seconds of recording per processing window"
+        "--window",
+        type=_window_seconds,
+        default=120.0,
+        help="seconds of recording per processing window (at least 1)",
     )
     p.add_argument("--compression", default="zstd", choices=("zstd", "lz4", "none"))
     add_campaign_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def _window_seconds(text: str) -> float:
+    """argparse type of --window: seconds >= 1 (a window shorter than that holds a few scans, and
+    1e-9 s made 10^10 windows of a 15-s recording: no end)."""
+    value = positive_seconds(text)
+    if value < 1.0:
+        raise argparse.ArgumentTypeError(f"must be at least 1 s, not {text}")
+    return value
 
 
 def main(args: argparse.Namespace) -> int:

@@ -26,6 +26,7 @@ from wind_node.live.graph_assembly import (
     RunError,
     RunPlan,
     graph_parameters,
+    parameter_error,
     port_present,
     run_live,
     run_replay,
@@ -90,7 +91,15 @@ def main(args: argparse.Namespace) -> int:
     sys.setswitchinterval(0.0005)
     inst = load_config(args.config)
     sigmas = load_sigmas(args.config)  # the covariance's input sigmas, as `windcomp process`
-    params = graph_parameters(args.config, args.graph)
+    sources: dict[str, list[str]] = {}
+    try:
+        return _run(args, inst, sigmas, sources)
+    except ValueError as exc:  # a node's parameter: the file(s) it came from named
+        raise parameter_error(exc, sources) from None
+
+
+def _run(args: argparse.Namespace, inst, sigmas, sources: dict) -> int:
+    params = graph_parameters(args.config, args.graph, sources)
     graph = params['graph']
     if args.scenario:
         graph['scenario'] = args.scenario

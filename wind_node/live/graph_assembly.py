@@ -72,16 +72,22 @@ def _section(doc: dict, node: str) -> dict:
 
 
 def graph_parameters(
-    config_path: str | os.PathLike, graph_path: str | os.PathLike | None = None
+    config_path: str | os.PathLike,
+    graph_path: str | os.PathLike | None = None,
+    sources: dict[str, list[str]] | None = None,
 ) -> dict[str, dict]:
     """{node name: parameters} for the graph: ``graph_path`` (default config/graph.yaml when it
-    exists) overridden key by key by the node sections of the installation file."""
+    exists) overridden key by key by the node sections of the installation file. ``sources``
+    (a dict to fill): {node name: the files that have a section of it}, for
+    :func:`parameter_error`."""
     doc_cfg = read_parameter_file(config_path)
     gp = graph_path if graph_path is not None else (DEFAULT_GRAPH if DEFAULT_GRAPH.exists() else None)
     doc_graph = read_parameter_file(gp) if gp is not None else {}
     names = set(doc_graph) | set(doc_cfg)
     out = {}
     for node in names:
+        if sources is not None:
+            sources[node] = [str(f) for f, doc in ((gp, doc_graph), (config_path, doc_cfg)) if node in doc]
         merged = _section(doc_graph, node)
         merged.update(_section(doc_cfg, node))
         out[node] = merged
@@ -90,14 +96,35 @@ def graph_parameters(
     unknown = set(g) - set(GRAPH_DEFAULTS)
     if unknown:
         raise RunError(f'graph: unknown parameter(s) {", ".join(sorted(unknown))}')
+    from wind_node.live.params import coerce_parameter
+
+    g = {k: coerce_parameter('graph', k, v, GRAPH_DEFAULTS[k]) for k, v in g.items()}
+    for key, ok in (
+        ('seed', g['seed'] >= 0),
+        ('summary_period_s', math.isfinite(g['summary_period_s']) and g['summary_period_s'] > 0),
+        ('replay_batch_interval_s', 0 < g['replay_batch_interval_s'] <= 10.0),
+        ('duration_s', math.isfinite(g['duration_s']) and g['duration_s'] >= 0),
+    ):
+        if not ok:
+            raise RunError(f'graph: parameter {key} = {g[key]!r} is out of range')
     bad = [d for d in g['drivers'] if d not in DRIVER_NODES]
     if bad:
         raise RunError(
-            f'graph.drivers: unknown driver(s) {", ".join(bad)} ' f'(known: {", ".join(DRIVER_NODES)})'
+            f'graph: drivers: unknown driver(s) {", ".join(bad)} ' f'(known: {", ".join(DRIVER_NODES)})'
         )
     out['graph'] = g
     out['wind_node'] = wind_node_parameters(doc_cfg, str(config_path))
     return out
+
+
+def parameter_error(exc: ValueError, sources: dict[str, list[str]]) -> ValueError:
+    """A node's parameter error (its message starts with the node's name) with the file(s) its
+    parameters came from in front; another error as it is."""
+    node = str(exc).split(':', 1)[0]
+    files = sources.get(node)
+    if not files:
+        return exc
+    return RunError(f'{" and ".join(files)}: {exc}')
 
 
 def port_present(port: str) -> bool:
@@ -148,7 +175,10 @@ def _recorder(out: str, params: dict, context, bus, drivers: dict, wind, player,
     rp['out'] = out
     local = _local_topics(bus, drivers, wind, player)
     if player is None:
-        return RecorderNode('recorder', rp, context=context, bus=bus, local_topics=local)
+        try:
+            return RecorderNode('recorder', rp, context=context, bus=bus, local_topics=local)
+        except ValueError as exc:  # its bag writer's parameters: say whose
+            raise ValueError(str(exc) if str(exc).startswith('recorder') else f'recorder: {exc}') from None
     # a replay: one clock in the bag, the replay's (the recorded time being played); the
     # replayed topics and the wind node's outputs carry it in their stamps, the rest
     # (/diagnostics...) is logged at the time being played
@@ -281,7 +311,10 @@ def run_simulated(plan: RunPlan) -> int:
         # computation) while a fresh install's child process flies the flight, not after it
         for k in kinds:
             driver_class(k)
-        res = flight.flight()
+        try:
+            res = flight.flight()
+        except ValueError as exc:  # the scenario's own check of the graph's scenario, seed, scale
+            raise RunError(f'graph: {exc}') from None
         enc = FlightEncoder(res.streams, res.truth, devices=kinds)
         tmp = tempfile.TemporaryDirectory(prefix='windcomp-sim-')
         devices = SimulatedDevices(enc, tmp.name, rate=plan.rate, duration=duration)
