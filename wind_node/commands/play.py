@@ -10,9 +10,11 @@ import sys
 import threading
 import time
 
+from msgs_adapters.topics import CLOCK_TOPIC
+from wind_node.commands import positive_seconds
 from wind_node.live.graph import Graph
-from wind_node.live.player import PlayerNode
-from wind_node.live.replay import NS, bag_topic_types
+from wind_node.live.player import PlayerNode, check_pace
+from wind_node.live.replay import NS, bag_message_counts
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -40,22 +42,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         '--pace-topic',
         default='',
         metavar='TOPIC',
-        help='with --rate 0: stay within --pace-window seconds of this topic\'s stamps',
+        help='with --rate 0: stay within --pace-window seconds of this topic\'s stamps (a topic '
+        'of the bag or a wind node output, e.g. /wind)',
     )
-    p.add_argument('--pace-window', type=float, default=1.0)
+    p.add_argument(
+        '--pace-window',
+        type=positive_seconds,
+        default=1.0,
+        metavar='S',
+        help='seconds of recording the player may run ahead of --pace-topic (default 1)',
+    )
     p.add_argument(
         '--wait-subscribers',
         type=float,
         default=2.0,
         metavar='S',
-        help='wait up to S seconds for subscribers before playing (default 2)',
+        help='wait up to S seconds for subscribers before playing (default 2; 0 = do not wait)',
     )
     p.add_argument('--domain-id', type=int, default=None, help='ROS domain id (default: ROS_DOMAIN_ID)')
 
 
 def main(args: argparse.Namespace) -> int:
     """Play to the end (or, with ``--loop``, until SIGINT/SIGTERM); exit status 0 (a failed
-    replay is a ValueError: one line, exit 2)."""
+    replay is a ValueError: one line, exit 2). A bag with nothing to play ends at once; with
+    ``--loop`` it is refused."""
+    if not (math.isfinite(args.rate) and args.rate >= 0):
+        raise ValueError(f'--rate must be a finite number >= 0, not {args.rate}')
+    if not (math.isfinite(args.wait_subscribers) and args.wait_subscribers >= 0):
+        raise ValueError(
+            f'--wait-subscribers must be a finite number of seconds >= 0, not {args.wait_subscribers}'
+        )
     params = {
         'bag': args.bag,
         'rate': float(args.rate),
@@ -68,9 +84,18 @@ def main(args: argparse.Namespace) -> int:
     }
     if args.topics:
         params['topics'] = list(args.topics)
-    if not (math.isfinite(args.rate) and args.rate >= 0):
-        raise ValueError(f'--rate must be a finite number >= 0, not {args.rate}')
-    bag_topic_types(args.bag)  # one-line error for a missing, empty or broken bag before ROS
+    # before ROS: one-line errors for a missing, empty or broken bag, a pace topic never heard
+    counts = bag_message_counts(args.bag)
+    check_pace(args.bag, counts, args.pace_topic, args.pace_window)
+    missing = [t for t in args.topics or () if t not in counts]
+    if missing:
+        raise ValueError(f'{args.bag}: no topic {", ".join(missing)} in the bag')
+    played = [t for t in args.topics or counts if t != CLOCK_TOPIC]  # the player's exclude
+    if not sum(counts[t] for t in played):
+        if args.loop:  # a loop of nothing: refused, it could only spin or sleep forever
+            raise ValueError(f'{args.bag}: no message to play (--loop needs at least one)')
+        print('played 0 messages (the bag holds none to play)')
+        return 0
     stop = threading.Event()
     with Graph(args.domain_id) as g:
         node = g.add(PlayerNode('player', params, context=g.context))

@@ -4,13 +4,22 @@ to the last second (the recorder node: wind_node.live.recorder)."""
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import threading
 import time
 
+from wind_node.commands import positive_seconds
 from wind_node.live.graph import Graph, install_stop_handlers
-from wind_node.live.recorder import RecorderNode
+from wind_node.live.recorder import RecorderNode, full_topic_name
+
+
+def _topic_name(text: str) -> str:
+    """argparse type: a ROS topic name, resolved (``wind`` -> ``/wind``); a usage error
+    otherwise (an invalid name would record nothing)."""
+    try:
+        return full_topic_name(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -18,22 +27,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p = parser
     p.add_argument('out', help='bag directory to write (must not exist)')
     p.add_argument(
-        '--topics', nargs='+', default=None, metavar='TOPIC', help='topics to record (default: every topic)'
+        '--topics',
+        nargs='+',
+        type=_topic_name,
+        default=None,
+        metavar='TOPIC',
+        help='topics to record (default: every topic)',
     )
     p.add_argument('--exclude', nargs='+', default=['/rosout', '/parameter_events'], metavar='TOPIC')
     p.add_argument('--compression', default='zstd', choices=('zstd', 'lz4', 'none'))
     p.add_argument(
         '--chunk-seconds',
-        type=float,
+        type=positive_seconds,
         default=0.5,
         help='flush + fsync interval (default 0.5 s): a power cut loses less than 1 s',
     )
     p.add_argument(
         '--duration',
-        type=float,
-        default=0.0,
+        type=positive_seconds,
+        default=None,
         metavar='S',
-        help='stop after S seconds (default: until Ctrl-C / SIGTERM)',
+        help='stop after S seconds (> 0; default: until Ctrl-C / SIGTERM)',
     )
     p.add_argument('--domain-id', type=int, default=None, help='ROS domain id (default: ROS_DOMAIN_ID)')
 
@@ -41,10 +55,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     """Record until --duration, SIGINT or SIGTERM; exit status 0, or 1 when the recording
     failed (full disk...: what was written is kept, ``windcomp recover OUT`` completes it)."""
-    if not (math.isfinite(args.duration) and args.duration >= 0):
-        raise ValueError(f'--duration must be a finite number of seconds >= 0, not {args.duration}')
-    if not (math.isfinite(args.chunk_seconds) and args.chunk_seconds > 0):
-        raise ValueError(f'--chunk-seconds must be a finite number > 0, not {args.chunk_seconds}')
     params = {
         'out': args.out,
         'compression': args.compression,
@@ -63,7 +73,7 @@ def main(args: argparse.Namespace) -> int:
         last = t0
         while not stop.wait(0.2):
             now = time.monotonic()
-            if args.duration and now - t0 >= args.duration:
+            if args.duration is not None and now - t0 >= args.duration:
                 break
             if now - last >= 5.0:
                 last = now

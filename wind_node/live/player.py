@@ -24,6 +24,7 @@ fallback; this node adds the publishers, /clock, the pacing on ``pace_topic`` an
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Iterator, Mapping
@@ -33,7 +34,7 @@ from rclpy.node import Node
 
 from msgs_adapters import cdr
 from msgs_adapters.ros import clock_payload, drain, msg_class, publisher_qos, raw_stamp_ns, subscriber_qos
-from msgs_adapters.topics import CLOCK_QOS, CLOCK_TOPIC, rclpy_qos
+from msgs_adapters.topics import CLOCK_QOS, CLOCK_TOPIC, DIAGNOSTICS_TOPIC, OUTPUT_TOPICS, TOPICS, rclpy_qos
 from wind_node.live.diagnostics import Diagnostics
 from wind_node.live.graph import background
 from wind_node.live.params import declare_parameters, node_kwargs
@@ -44,6 +45,22 @@ if TYPE_CHECKING:
     from rclpy.context import Context
 
     from wind_node.live.local_bus import LocalBus
+
+
+def check_pace(bag: object, topics: Mapping[str, object], topic: str, window_s: float) -> None:
+    """ValueError (one line) for a pace topic that neither the bag (``topics``: its topics) nor
+    the wind node carries (never heard: the replay held back a timeout each window) or a window
+    that is not a finite number of seconds > 0 (<= 0 never releases, NaN fails int())."""
+    if not topic:
+        return
+    outputs = [t for t in OUTPUT_TOPICS if t != DIAGNOSTICS_TOPIC]  # stamped on the recorded time
+    if not (math.isfinite(window_s) and window_s > 0):
+        raise ValueError(f'pace window must be a finite number of seconds > 0, not {window_s}')
+    if topic not in topics and topic not in outputs:
+        raise ValueError(
+            f'{bag}: pace topic {topic} is neither in the bag ({", ".join(sorted(topics)) or "no topic"}) '
+            f'nor a wind node output ({", ".join(outputs)})'
+        )
 
 
 def rclpy_ok(context: object) -> bool:
@@ -97,6 +114,7 @@ class PlayerNode(Node):
         if not p['rate'] >= 0:  # NaN too
             raise ValueError(f'{node_name}: rate must be >= 0 (0 = as fast as possible)')
         types = bag_topic_types(p['bag'])
+        check_pace(p['bag'], types, p['pace_topic'], p['pace_window_s'])
         wanted = [t for t in p['topics'] if t]
         missing = [t for t in wanted if t not in types]
         if missing:
@@ -121,8 +139,10 @@ class PlayerNode(Node):
         )
         self.pace_t = -1
         self.pace_wall = time.monotonic()
+        self.pace_heard = False  # a message seen on pace_topic (else: warned once, see _pace)
+        self._pace_warned = False
         if p['pace_topic']:
-            pace_type = types.get(p['pace_topic'], 'geometry_msgs/msg/TwistWithCovarianceStamped')
+            pace_type = types.get(p['pace_topic']) or TOPICS[p['pace_topic']].msgtype
             self._pace_sub = self.create_subscription(
                 msg_class(pace_type), p['pace_topic'], self._on_pace, subscriber_qos(True), raw=True
             )
@@ -154,6 +174,8 @@ class PlayerNode(Node):
     def _on_pace(self, raw) -> None:
         for m in drain(self._pace_sub, raw):
             t = raw_stamp_ns(m)
+            if t is not None:
+                self.pace_heard = True
             if t is not None and t > self.pace_t:
                 self.pace_t = t
                 self.pace_wall = time.monotonic()
@@ -254,7 +276,14 @@ class PlayerNode(Node):
                 return  # nothing to pace against yet
             if time.monotonic() - self.pace_wall > timeout:
                 self.pace_wall = time.monotonic()
-                self.pace_t = max(self.pace_t, log_ns - window)
+                # a whole window free (log_ns - window freed one stamp a timeout: a crawl)
+                self.pace_t = max(self.pace_t, log_ns)
+                if not self.pace_heard and not self._pace_warned:
+                    self._pace_warned = True
+                    self.get_logger().warn(
+                        f'pace topic {self.p["pace_topic"]}: nothing received in {timeout} s; '
+                        f'playing {self.p["pace_window_s"]} s of recording every {timeout} s'
+                    )
                 return
             time.sleep(0.0005)
 

@@ -69,6 +69,26 @@ RECORDER_DEFAULTS = {
 IN_PROCESS = 'in-process'  # self.subs marker of a topic taken from the LocalBus
 
 
+def full_topic_name(name: str, node_name: str = 'recorder') -> str:
+    """``name`` as ROS resolves it for a node in the root namespace (``wind`` -> ``/wind``,
+    which discovery reports); ValueError (one line) for a name that is not a ROS topic name
+    (it would match nothing: an empty bag)."""
+    from rclpy.exceptions import NameValidationException
+    from rclpy.expand_topic_name import expand_topic_name
+    from rclpy.validate_full_topic_name import validate_full_topic_name
+
+    try:
+        full = expand_topic_name(name, node_name, '/')
+        validate_full_topic_name(full)
+    except NameValidationException as exc:  # 'Invalid topic name: REASON:' + a caret diagram
+        reason = str(exc).splitlines()[0].removeprefix('Invalid topic name: ').rstrip(':')
+        raise ValueError(f'not a ROS topic name: {name!r} ({reason})') from None
+    except ValueError as exc:  # rcl's 'topic name ... is invalid: REASON, at FILE:LINE'
+        reason = str(exc).partition(' is invalid: ')[2].rpartition(', at ')[0] or str(exc)
+        raise ValueError(f'not a ROS topic name: {name!r} ({reason})') from None
+    return full
+
+
 def stamped_first(msgtype: str) -> bool:
     """True when the first field of ``msgtype`` is a time: ``std_msgs/Header`` or a
     ``builtin_interfaces/Time`` (rosgraph_msgs/Clock)."""
@@ -126,7 +146,7 @@ class RecorderNode(Node):
         self.restamped = 0  # messages logged on the replay's clock instead of their stamps
         self.diag = Diagnostics(self)
         self._last_diag = 0.0
-        self.wanted = [t for t in self.p['topics'] if t]
+        self.wanted = [full_topic_name(t, node_name) for t in self.p['topics'] if t]
         self.subs: dict[str, object] = {}
         self.counts: dict[str, int] = {}
         self.unstamped: dict[str, int] = {}

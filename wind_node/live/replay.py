@@ -9,8 +9,8 @@ order a parser must see them even across a clock step). Pacing: ``wind_node.io.p
 Pacer`` (the rule is there, below this layer, because ``capture.replay`` uses it too).
 
 ``Replay(open_pass, stamp, rate, ...)``: ``passes()`` yields one iterator per pass (``loop``:
-again and again until stopped), each item released when due; ``start_delay_s`` is waited once
-before the first pass. ``sleep(dt)`` returns true (or raises) to stop; ``stopped()`` is asked
+again and again until stopped or a pass releases nothing), each item released when due;
+``start_delay_s`` is waited once before the first pass. ``sleep(dt)`` returns true (or raises) to stop; ``stopped()`` is asked
 before each item and each pass.
 """
 
@@ -66,16 +66,19 @@ class Replay(Generic[T]):
         self.stopped = stopped
         self.passes_started = 0
         self.halted = False  # sleep said stop: no further pass
+        self.released = 0  # items released by the current pass
 
     def passes(self) -> Iterator[Iterator[T]]:
         """One iterator of paced items per pass; the next pass starts when the caller asks
-        (after it has taken the previous one), not when stopped, and only with ``loop``."""
+        (after it has taken the previous one), not when stopped, and only with ``loop`` and
+        when the pass released an item (looping a recording of nothing would spin)."""
         if self.start_delay_s > 0 and self.pacer.sleep(self.start_delay_s):
             self.halted = True
         while not (self.halted or self.stopped()):
             self.passes_started += 1
+            self.released = 0
             yield self._paced(self.open_pass())
-            if not self.loop:
+            if not (self.loop and self.released):
                 return
 
     def __iter__(self) -> Iterator[T]:
@@ -91,6 +94,7 @@ class Replay(Generic[T]):
             if pacer.wait(stamp(item)):
                 self.halted = True
                 return
+            self.released += 1
             yield item
 
 
@@ -154,6 +158,15 @@ def bag_topic_types(path: str | os.PathLike) -> dict[str, str]:
 
     with BagReader(path) as reader:
         return dict(reader.topics)
+
+
+def bag_message_counts(path: str | os.PathLike) -> dict[str, int]:
+    """{topic: messages} of a bag (from its statistics or indexes); BagError as
+    ``bag_topic_types``."""
+    from wind_node.io.bag import BagReader
+
+    with BagReader(path) as reader:
+        return reader.message_counts()
 
 
 def iter_bag_messages(

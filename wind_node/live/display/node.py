@@ -89,22 +89,26 @@ class DisplayNode(Node):
         self.web: WebDisplay | None = None
         self.iwg1: IWG1Sender | None = None
         self.foxglove: FoxgloveBridge | None = None
+        where = 'display'  # the server being started, for its error
         try:
             self.params = p = self._declare(DisplayParams.from_mapping(params))
             self.state = DisplayState(p)
             if p.foxglove_enable:
+                where = f'Foxglove server {p.foxglove_host}:{p.foxglove_port}'
                 self.foxglove = FoxgloveBridge(p.foxglove_topic_types(), p.foxglove_host, p.foxglove_port)
             self._subscribe()
             # The servers start last: once a browser can connect, the node is complete.
             if p.web_enable:
+                where = f'web display {p.web_host}:{p.web_port}'
                 self.web = WebDisplay(self.state, p).start()
             if p.iwg1_enable:
+                where = f'IWG1 destination {p.iwg1_host}:{p.iwg1_port}'
                 self.iwg1 = IWG1Sender(
                     self.state.iwg1_sample, p.iwg1_host, p.iwg1_port, p.iwg1_rate_hz
                 ).start()
         except OSError as exc:
             self._abort()
-            raise ValueError(f'display: cannot open a server socket: {exc}') from None
+            raise ValueError(f'{where}: cannot open a server socket: {exc}') from None
         except BaseException:
             self._abort()
             raise

@@ -12,15 +12,14 @@ from wind_node.live.display.params import DisplayParams
 
 
 def params_from_config(path: str | Path, node_name: str = 'display') -> dict[str, Any]:
-    """The `node_name:` → `ros__parameters:` section of a ROS 2 parameters file ({} if absent)."""
-    import yaml
+    """The `node_name:` → `ros__parameters:` section of a ROS 2 parameters file ({} if absent);
+    ValueError with one line naming the file for one that is unreadable, not UTF-8 or not YAML."""
+    from wind_node.io.config import ConfigError, load_yaml
 
     try:
-        doc = yaml.safe_load(Path(path).read_text())
-    except OSError as exc:
-        raise ValueError(f'cannot read config {path}: {exc.strerror}') from None
-    except yaml.YAMLError as exc:
-        raise ValueError(f'config {path} is not YAML: {exc}') from None
+        doc = load_yaml(path)  # the installation file's reader: one line naming the file
+    except ConfigError as exc:
+        raise ValueError(f'cannot read config {exc}') from None
     if doc is None:
         return {}
     if not isinstance(doc, dict):
