@@ -75,7 +75,7 @@ PROCESS_OPTIONS = ("window", "compression")  # what a process job applies (_run_
 def _is_bag_dir(path):
     if not os.path.isdir(path):
         return False
-    if os.path.isfile(os.path.join(path, "metadata.yaml")):
+    if os.path.lexists(os.path.join(path, "metadata.yaml")):  # a broken one too: a bag, refused as one
         return True
     # a bag cut off before its metadata: MCAP files and no folders (a folder of flights has them)
     entries = os.listdir(path)

@@ -6,8 +6,11 @@ from __future__ import annotations
 import argparse
 import sys
 
+# (the package's name, not the module's: importing wind_node.io.bag.recover first would leave
+# the package attribute ``recover`` the module, and ``from wind_node.io.bag import recover``
+# elsewhere would get it instead of the function)
+from wind_node.io.bag import recover
 from wind_node.io.bag.errors import BagError
-from wind_node.io.bag.recover import recover
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -1,4 +1,4 @@
-"""The one exception of the bag package."""
+"""The exceptions of the bag package (ValueError: the CLI prints them as one line, exit 2)."""
 
 from __future__ import annotations
 
@@ -10,3 +10,8 @@ class BagError(ValueError):
 class BagWriteError(BagError):
     """Writing a bag failed (full disk, I/O error): the file keeps its whole chunks and no
     more is written; ``windcomp recover`` completes it."""
+
+
+class MetadataError(BagError):
+    """A bag's ``metadata.yaml`` that cannot be read or is no rosbag2 metadata (``windcomp
+    recover`` rewrites it from the MCAP files)."""

@@ -16,6 +16,8 @@ from __future__ import annotations
 import logging
 import math
 import os
+import stat
+import struct
 import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -88,6 +90,8 @@ class McapSource:
     fd: int = -1
     damaged: dict[int, DamagedChunk] = field(default_factory=dict)  # by chunk offset
     summary_damaged: bool = False  # its summary failed its CRC: read from the data section
+    header_repaired: bool = False  # its Header's length field was damaged (read around)
+    metadata_index: list[tuple[int, int, str]] = field(default_factory=list)  # offset, length, name
 
     def mark_damaged(self, chunk: ChunkRef, reason: str) -> None:
         """Note ``chunk`` as damaged and warn once (logging: on stderr without a handler)."""
@@ -122,22 +126,74 @@ def open_source(path: Path, allow_truncated: bool = False) -> McapSource:
         fd = os.open(path, os.O_RDONLY)
     except OSError as exc:
         raise BagError(f'{path}: cannot open ({exc.strerror})') from None
-    src = McapSource(Path(path), size=os.fstat(fd).st_size, fd=fd)
+    mode = os.fstat(fd)
+    if not stat.S_ISREG(mode.st_mode):  # a directory opens fine and fails at the first read
+        os.close(fd)
+        kind = 'a directory' if stat.S_ISDIR(mode.st_mode) else 'not a regular file'
+        raise BagError(f'{path}: {kind}, not an MCAP file')
+    src = McapSource(Path(path), size=mode.st_size, fd=fd)
     try:
         _parse_layout(src, allow_truncated)
+    except OSError as exc:  # an I/O error of the disk
+        src.close()
+        raise BagError(f'{path}: cannot read ({exc.strerror or exc})') from None
     except BaseException:
         src.close()
         raise
     return src
 
 
+def header_end(fd: int, size: int) -> tuple[int, bool] | None:
+    """(byte offset of the data section, whether the Header record's length field was damaged)
+    of the MCAP file open as ``fd`` of ``size`` bytes; None when it has no Header record.
+
+    A length that cuts the Header's two strings (profile, library), or leads past the end of
+    the file or to no record (a flipped bit), is replaced by the one the strings give, when that
+    leads to a record. (A longer one that leads to a record is kept: later MCAP versions may
+    add fields.)
+    """
+    body = 8 + rec.RECORD_PREFIX
+    head = os.pread(fd, body + 4, 0)
+    if len(head) < body or head[:8] != rec.MAGIC or head[8] != rec.OP_HEADER:
+        return None
+
+    def leads_to_record(end: int) -> bool:
+        if end >= size:
+            return end == size  # a file cut right after its header
+        op = os.pread(fd, 1, end)
+        return op[0] in rec.KNOWN_OPCODES and op[0] != rec.OP_HEADER
+
+    stored = body + int.from_bytes(head[9:17], 'little')
+    derived = None
+    if len(head) == body + 4:
+        profile = int.from_bytes(head[body:], 'little')
+        library = os.pread(fd, 4, body + 4 + profile) if body + 4 + profile < size else b''
+        if len(library) == 4:
+            derived = body + 8 + profile + int.from_bytes(library, 'little')
+            if derived >= size or not leads_to_record(derived):
+                derived = None
+    if derived is not None and stored < derived:
+        return derived, True
+    if leads_to_record(stored):
+        return stored, False
+    if derived is not None and derived != stored:
+        return derived, True
+    return stored, False  # (past the end: a file cut inside its header)
+
+
 def _parse_layout(src: McapSource, allow_truncated: bool) -> None:
-    head = os.pread(src.fd, 8 + rec.RECORD_PREFIX, 0)
+    head = os.pread(src.fd, 8, 0)
     if len(head) < 8 or head[:8] != rec.MAGIC:
         raise BagError(f'{src.path}: not an MCAP file')
-    if len(head) < 8 + rec.RECORD_PREFIX or head[8] != rec.OP_HEADER:
+    found = header_end(src.fd, src.size)
+    if found is None:
         raise truncated_error(src.path)
-    data_start = 8 + rec.RECORD_PREFIX + int.from_bytes(head[9:17], 'little')
+    data_start, src.header_repaired = found
+    if src.header_repaired:
+        log.warning(
+            f'{src.path}: damaged MCAP header (its length field): read from the header\'s '
+            f'strings; windcomp recover rewrites the file'
+        )
     tail_size = rec.FOOTER_SIZE + len(rec.MAGIC)
     footer = b''
     if src.size >= data_start + tail_size:
@@ -193,6 +249,11 @@ def _parse_summary(src: McapSource, data: bytes) -> None:
             indexes.append(rec.parse_chunk_index(body))
         elif op == rec.OP_STATISTICS:
             src.statistics = rec.parse_statistics(body)
+        elif op == rec.OP_METADATA_INDEX:
+            try:
+                src.metadata_index.append(rec.parse_metadata_index(body))
+            except struct.error:  # only recover reads them: it then goes without
+                pass
         pos += rec.RECORD_PREFIX + length
     for ci in indexes:
         if ci.message_index_length == 0:
@@ -530,6 +591,12 @@ def _in_range(entries: np.ndarray, start: int, stop: int) -> np.ndarray:
 
 def resolve_files(path: str | os.PathLike) -> tuple[Path | None, list[Path]]:
     """(bag directory or None for a bare file, its MCAP files)."""
+    bag_dir, files, _ = _resolve(path)
+    return bag_dir, files
+
+
+def _resolve(path: str | os.PathLike) -> tuple[Path | None, list[Path], dict | None]:
+    """(bag directory or None, its MCAP files, its metadata or None without a metadata.yaml)."""
     p = Path(path)
     if not p.exists():
         raise BagError(f'{p}: no such file or directory')
@@ -537,18 +604,20 @@ def resolve_files(path: str | os.PathLike) -> tuple[Path | None, list[Path]]:
         if p.name == 'metadata.yaml':
             p = p.parent
         else:
-            return None, [p]
-    if (p / 'metadata.yaml').exists():
+            return None, [p], None
+    # any entry of that name (a directory, a dangling link) is the bag's metadata: it fails
+    # with its reason rather than being passed over
+    if os.path.lexists(p / 'metadata.yaml'):
         info = read_metadata(p)
         files = [p / Path(name).name for name in info['relative_file_paths']]
         missing = [str(f) for f in files if not f.exists()]
         if missing:
             raise BagError(f'{p}: storage file(s) missing: {", ".join(missing)}')
-        return p, files
+        return p, files, info
     files = sorted(p.glob('*.mcap'))
     if not files:
         raise BagError(f'{p}: not a rosbag2 bag (no metadata.yaml and no .mcap file)')
-    return p, files
+    return p, files, None
 
 
 class Window(NamedTuple):
@@ -567,11 +636,9 @@ class BagReader:
 
     def __init__(self, path: str | os.PathLike, allow_truncated: bool = False) -> None:
         self.path = Path(path)
-        bag_dir, files = resolve_files(path)
+        _, files, metadata = _resolve(path)
         #: rosbag2's custom_data of metadata.yaml ({} without one)
-        self.custom_data: dict = {}
-        if bag_dir is not None and (bag_dir / 'metadata.yaml').exists():
-            self.custom_data = dict(read_metadata(bag_dir).get('custom_data') or {})
+        self.custom_data: dict[str, str] = dict((metadata or {}).get('custom_data') or {})
         self.sources: list[McapSource] = []
         self._channels: dict[str, list[tuple[McapSource, rec.Channel]]] = {}
         self._time_range: tuple[int, int] | None = None
@@ -640,7 +707,11 @@ class BagReader:
         counts = self.message_counts()
         topics = {}
         for topic, chans in self._channels.items():
-            qos = parse_qos_yaml(chans[0][1].metadata.get('offered_qos_profiles', ''))
+            src, channel = chans[0]
+            try:
+                qos = parse_qos_yaml(channel.metadata.get('offered_qos_profiles', ''))
+            except BagError as exc:  # (its message names neither file nor topic)
+                raise BagError(f'{src.path}: channel {topic}: {exc}') from None
             topics[topic] = {
                 'type': self.topics[topic],
                 'message_count': counts[topic],

@@ -303,6 +303,12 @@ def parse_metadata(body: bytes | memoryview) -> tuple[str, dict[str, str]]:
     return cur.string(), cur.string_map()
 
 
+def parse_metadata_index(body: bytes | memoryview) -> tuple[int, int, str]:
+    """(offset, length, name) of a MetadataIndex record: where its Metadata record is."""
+    cur = _Cursor(body)
+    return cur.u64(), cur.u64(), cur.string()
+
+
 def parse_chunk_header(body: bytes | memoryview) -> ChunkHeader:
     """Parse the start of a Chunk body (at least its fixed fields and compression name)."""
     cur = _Cursor(body)

@@ -10,8 +10,9 @@ trusted) and its log-time span reported; bytes that are no record (a damaged rec
 skipped to the next chunk. A complete file is checked the same way (every chunk's CRC and
 indexes) and rebuilt only when damaged.
 A new file is then written (the kept chunks, the salvaged messages, summary, footer), checked by
-reading it back, and put in place of the old one, which is kept as ``*.mcap.orig``;
-``metadata.yaml`` is rewritten from the recovered content.
+reading it back, and put in place of the old one, which is kept as ``*.mcap.orig`` (an earlier
+recovery's backup is kept too: ``.orig.1``, ...); ``metadata.yaml`` is rewritten from the
+recovered content (an unreadable one is kept as ``metadata.yaml.orig``).
 """
 
 from __future__ import annotations
@@ -25,9 +26,17 @@ import numpy as np
 
 from msgs_adapters import cdr
 from wind_node.io.bag import records as rec
-from wind_node.io.bag.errors import BagError
-from wind_node.io.bag.metadata import TopicInfo, bag_information, dump, parse_qos_yaml, write_metadata
-from wind_node.io.bag.reader import add_definition, open_source
+from wind_node.io.bag.errors import BagError, MetadataError
+from wind_node.io.bag.metadata import (
+    TopicInfo,
+    bag_information,
+    dump,
+    parse_qos_yaml,
+    read_metadata,
+    serialized_custom_data,
+    write_metadata,
+)
+from wind_node.io.bag.reader import McapSource, add_definition, header_end, open_source
 from wind_node.io.bag.writer import MAX_CHUNK_BYTES, McapFile, copy_segments, index_groups
 
 
@@ -50,9 +59,17 @@ class RecoveryReport:
     damaged: list[tuple[int, int, str]] = field(default_factory=list)  # dropped: start, end, why
     skipped_bytes: int = 0
     custom_data: dict[str, str] = field(default_factory=dict)  # the writer's (log_time_clock)
+    headers_repaired: int = 0  # files whose Header length field was damaged
+    metadata_rewritten: str = ''  # why a metadata.yaml the reader refuses was rewritten ('': none)
 
     def line(self) -> str:
         """One line for the terminal."""
+        if self.already_complete and self.metadata_rewritten:
+            return (
+                f'{self.path}: already complete, {self.messages} messages; metadata.yaml rewritten '
+                f'({self.metadata_rewritten})'
+                + (f'; original kept as {", ".join(self.backups)}' if self.backups else '')
+            )
         if self.already_complete:
             return f'{self.path}: already complete, {self.messages} messages (metadata checked)'
         return (
@@ -66,6 +83,8 @@ class RecoveryReport:
                 for a, b, why in self.damaged
             )
             + (f'; {self.skipped_bytes} unreadable bytes skipped' if self.skipped_bytes else '')
+            + ('; damaged header length repaired' if self.headers_repaired else '')
+            + (f'; metadata.yaml rewritten ({self.metadata_rewritten})' if self.metadata_rewritten else '')
             + (f'; original kept as {", ".join(self.backups)}' if self.backups else '')
         )
 
@@ -88,6 +107,7 @@ class _Scan:
     damaged: list[tuple[int, int, str]] = field(default_factory=list)  # (start, end ns, why)
     skipped_bytes: int = 0  # unreadable bytes jumped over to the next chunk
     last_time: int = 0  # log time of the last message of the chunks walked so far
+    header_repaired: bool = False  # the Header's length field was damaged
 
 
 def _chunk_length(fd: int, pos: int, size: int) -> int | None:
@@ -184,14 +204,17 @@ def _scan_chunk_content(scan: _Scan, data: bytes | memoryview) -> tuple[np.ndarr
 
 def _scan(fd: int, size: int) -> _Scan:
     scan = _Scan()
-    head = os.pread(fd, 8 + rec.RECORD_PREFIX, 0)
-    if len(head) < 8 + rec.RECORD_PREFIX or head[:8] != rec.MAGIC or head[8] != rec.OP_HEADER:
+    found = header_end(fd, size)
+    if found is None:
         raise BagError('not an MCAP file, or cut before its header: nothing to recover')
-    header_len = int.from_bytes(head[9:17], 'little')
-    pos = 8 + rec.RECORD_PREFIX + header_len
+    pos, scan.header_repaired = found
     if pos > size:
         raise BagError('file cut inside its header: nothing to recover')
-    scan.library = rec.parse_header(os.pread(fd, header_len, 8 + rec.RECORD_PREFIX))[1] or 'windcomp'
+    try:
+        body = os.pread(fd, pos - 8 - rec.RECORD_PREFIX, 8 + rec.RECORD_PREFIX)
+        scan.library = rec.parse_header(body)[1] or 'windcomp'
+    except Exception:  # noqa: BLE001 - a damaged header: the new file names this writer
+        scan.library = 'windcomp'
     scan.good_end = pos
     pending_chunk: list | None = None  # [offset, length, header, data, index records]
 
@@ -367,7 +390,7 @@ def _recover_file(path: Path, report: RecoveryReport, keep_original: bool) -> No
     finally:
         check.close()
     if keep_original:
-        backup = path.with_name(path.name + '.orig')
+        backup = _backup_name(path)
         os.replace(path, backup)
         report.backups.append(str(backup))
     os.replace(tmp, path)
@@ -380,6 +403,18 @@ def _recover_file(path: Path, report: RecoveryReport, keep_original: bool) -> No
     report.damaged += scan.damaged
     report.custom_data.update(scan.metadata.get('windcomp', {}))
     report.skipped_bytes += scan.skipped_bytes
+    report.headers_repaired += scan.header_repaired
+
+
+def _backup_name(path: Path) -> Path:
+    """``<name>.orig``, else the first free ``<name>.orig.1``, ``.orig.2``, ...: a backup of an
+    earlier recovery is never replaced."""
+    backup = path.with_name(path.name + '.orig')
+    n = 0
+    while os.path.lexists(backup):
+        n += 1
+        backup = path.with_name(f'{path.name}.orig.{n}')
+    return backup
 
 
 def _rewrite(fd: int, path: Path, scan: _Scan) -> int:
@@ -447,19 +482,36 @@ def _information(
 def recover(path: str | os.PathLike, keep_original: bool = True) -> RecoveryReport:
     """Make the bag (directory or ``.mcap`` file) of a killed writer readable again.
 
-    Complete files are left as they are (only a missing ``metadata.yaml`` is written). Damaged
-    files are rewritten (see the module docstring); ``keep_original`` keeps the damaged file
-    as ``<name>.mcap.orig``. Raises ``BagError`` when there is nothing to recover.
+    Complete files are left as they are (only a missing or unreadable ``metadata.yaml`` is
+    written). Damaged files are rewritten (see the module docstring); ``keep_original`` keeps
+    the damaged file as ``<name>.mcap.orig`` (``.orig.1``, ... when an earlier recovery's backup
+    is there), and an unreadable ``metadata.yaml`` as ``metadata.yaml.orig``. Raises
+    ``BagError`` when there is nothing to recover.
     """
     p = Path(path)
     if not p.exists():
         raise BagError(f'{p}: no such file or directory')
+    report = RecoveryReport(str(p))
+    old_meta: dict | None = None
     if p.is_dir():
+        meta = p / 'metadata.yaml'
+        if meta.is_dir():  # checked before any file is touched
+            raise BagError(f'{meta}: a directory, not a metadata file (move it away, then recover again)')
+        if os.path.lexists(meta):
+            try:
+                old_meta = read_metadata(p)
+            except MetadataError as exc:
+                report.metadata_rewritten = str(exc).split(': ', 1)[-1]
+            except BagError:
+                old_meta = {}  # a storage or compression this reader lacks: left as it is
+            else:
+                gone = [n for n in old_meta['relative_file_paths'] if not (p / Path(n).name).is_file()]
+                if gone:  # the reader would refuse the bag
+                    report.metadata_rewritten = f'it listed {", ".join(gone)}, not in the bag'
         files = _bag_files(p)
         bag_dir: Path | None = p
     else:
         files, bag_dir = [p], None
-    report = RecoveryReport(str(p))
     file_infos = []
     all_channels: dict[tuple[str, str], TopicInfo] = {}
     for file in files:
@@ -478,6 +530,7 @@ def recover(path: str | os.PathLike, keep_original: bool = True) -> RecoveryRepo
         try:
             stats = src.statistics or rec.Statistics()
             info = _information(file.name, src.channels, src.schemas, stats)
+            report.custom_data = {**_file_custom_data(src), **report.custom_data}
         finally:
             src.close()
         report.messages += stats.message_count
@@ -503,7 +556,14 @@ def recover(path: str | os.PathLike, keep_original: bool = True) -> RecoveryRepo
                     meta['type_description_hash'],
                     meta['serialization_format'],
                 )
-    if bag_dir is not None and (not report.already_complete or not (bag_dir / 'metadata.yaml').exists()):
+    if bag_dir is not None and (not report.already_complete or old_meta is None or report.metadata_rewritten):
+        meta = bag_dir / 'metadata.yaml'
+        if report.metadata_rewritten and keep_original:
+            backup = _backup_name(meta)
+            os.replace(meta, backup)
+            report.backups.append(str(backup))
+        # what the old metadata said beyond the files' content (a ros2 bag record's custom_data)
+        custom = {**((old_meta or {}).get('custom_data') or {}), **report.custom_data}
         write_metadata(
             bag_dir,
             bag_information(
@@ -517,17 +577,34 @@ def recover(path: str | os.PathLike, keep_original: bool = True) -> RecoveryRepo
                     for f in file_infos
                 ],
                 list(all_channels.values()),
-                custom_data=report.custom_data or None,
+                custom_data=custom or None,
             ),
         )
     return report
 
 
+def _file_custom_data(src: McapSource) -> dict[str, str]:
+    """The custom_data a complete file's Metadata records hold: the writer's ``windcomp``
+    record, then the ``rosbag2`` record's (metadata.yaml as written at close); {} if none can be
+    read."""
+    out: dict[str, str] = {}
+    for offset, length, name in sorted(src.metadata_index, key=lambda m: m[2] != 'windcomp'):
+        if name not in ('windcomp', 'rosbag2'):
+            continue
+        try:
+            _, values = rec.parse_metadata(src.pread(length, offset)[rec.RECORD_PREFIX :])
+            if name == 'windcomp':
+                out.update(values)
+                continue
+            out.update(serialized_custom_data(values.get('serialized_metadata', ''), str(src.path)))
+        except (BagError, ValueError, IndexError, struct.error):  # damaged: the others, or none
+            continue
+    return out
+
+
 def _bag_files(p: Path) -> list[Path]:
     """The MCAP files of the bag directory ``p``: those its metadata.yaml lists, else the
     ``<name>_<i>.mcap`` files rosbag2 writes. Unrelated MCAP files are never merged."""
-    from wind_node.io.bag.metadata import read_metadata
-
     files = sorted(f for f in p.glob('*.mcap') if f.is_file())
     if not files:
         raise BagError(f'{p}: no .mcap file to recover')
@@ -556,7 +633,7 @@ def _intact(src) -> bool:
     indexes point at its messages."""
     from wind_node.io.bag.reader import _CRC_AT, _entries_match, chunk_data
 
-    if src.summary_damaged:
+    if src.summary_damaged or src.header_repaired:
         return False
     for chunk in src.chunks:
         try:
