@@ -290,6 +290,27 @@ def test_replay_fallback_from_a_recording(tmp_path, domain_id):
         assert wait_until(lambda: 'replay' in diag_values(col, 'probe_driver')[1].get('mode', ''), 3)
 
 
+def test_a_looped_replay_of_nothing_does_not_spin(tmp_path, domain_id):
+    """replay_loop over a capture with no frame (or a file that fails): the driver waits between
+    passes with the reconnect back-off and says why, instead of looping at once (a core spun)."""
+    empty = tmp_path / 'empty.wcap'
+    empty.write_bytes(b'')
+    with Graph(domain_id) as g:
+        drv = g.add(
+            ProbeDriver(
+                'probe_driver',
+                dict(FAST, port='', replay='always', replay_file=str(empty), replay_loop=True),
+                context=g.context,
+            )
+        )
+        g.start()
+        time.sleep(2.0)
+        passes = drv.counters['replays']
+        assert 'gave nothing' in drv.reason, drv.reason
+    # back-off 0.05 s doubling to 0.2 s: about 12 passes in 2 s (tens of thousands before)
+    assert 2 <= passes <= 20, passes
+
+
 def test_aimms_driver(tmp_path, domain_id):
     rng = random.Random(5)
     dev = PtyDevice(tmp_path, 'aimms')

@@ -302,8 +302,14 @@ class SerialDriver(Node):
             ):
                 if p['replay'] == 'always':
                     self.reason = 'replay requested'
+                before = self.counters['replayed_messages']
                 self._replay()
                 if p['replay_loop']:
+                    if self.counters['replayed_messages'] == before:
+                        # an empty or unreadable file: looping it at once would spin a core
+                        self.reason = f'replay of {p["replay_file"]} gave nothing; again in {backoff:.2f} s'
+                        self._sleep(backoff)
+                        backoff = min(backoff * 2.0, p['reconnect_max_s'])
                     continue
                 fallback_done = True
                 if p['replay'] == 'always':
