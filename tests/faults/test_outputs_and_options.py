@@ -140,3 +140,23 @@ def test_run_names_the_graph_file_of_a_bad_parameter(
         '--no-display', '--quiet', '--duration', '3', '--domain-id', domain_id, timeout=60,
     )  # fmt: skip
     one_line(proc, str(graph), needle)
+
+
+def test_import_refuses_options_it_would_ignore_and_impossible_epochs(tmp_path):
+    capture = tmp_path / 'c.nmea'
+    capture.write_bytes(b'$GPGGA,120000.00,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,*47\r\n')
+    out = tmp_path / 'o'
+    # said to be wrong, not "no valid nmea frame in the capture"
+    one_line(
+        windcomp('import', 'serial-capture', '--format', 'nmea', capture, '--out', out, '--epoch', 'nan'),
+        '--epoch',
+    )
+    one_line(
+        windcomp('import', 'serial-capture', '--format', 'nmea', tmp_path, '--out', out), 'is a directory'
+    )
+    one_line(
+        windcomp('import', 'aimms-capture', capture, '--out', out, '--epoch', '5'),
+        '--epoch',
+        'serial-capture',
+    )
+    assert not out.exists()

@@ -5,6 +5,7 @@ wind_node.io.importers.serial_capture: any raw serial capture, ``--format``)."""
 from __future__ import annotations
 
 import argparse
+import math
 
 FORMATS = ("ncar-netcdf", "aimms-capture", "serial-capture")
 
@@ -48,8 +49,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+# the options of one kind of import: given to another they would be ignored, silently
+_ONLY_FOR = {
+    "serial_format": ("--format", ("serial-capture",)),
+    "epoch": ("--epoch", ("serial-capture",)),
+    "geoid_separation": ("--geoid-separation", ("serial-capture",)),
+    "aimms_checksum": ("--aimms-checksum", ("serial-capture", "aimms-capture")),
+}
+_DEFAULTS = {"serial_format": None, "epoch": None, "geoid_separation": 0.0, "aimms_checksum": "sum"}
+
+
 def main(args: argparse.Namespace) -> int:
     """Import the file into the bag ``--out``; exit status 0 (bad input: one line, exit 2)."""
+    for dest, (option, kinds) in _ONLY_FOR.items():
+        if args.format not in kinds and getattr(args, dest, _DEFAULTS[dest]) != _DEFAULTS[dest]:
+            raise ValueError(f"{option} applies to import {' and '.join(kinds)}, not to import {args.format}")
+    if args.epoch is not None and not (math.isfinite(args.epoch) and abs(args.epoch) < 1e10):
+        raise ValueError(f"--epoch {args.epoch}: not UTC seconds (a finite number within 1e10)")
+    if not math.isfinite(args.geoid_separation) or abs(args.geoid_separation) > 200.0:
+        raise ValueError(
+            f"--geoid-separation {args.geoid_separation} m: not a geoid separation (|N| <= 200 m)"
+        )
     if args.format == "serial-capture":
         from wind_node.io.importers.serial_capture import FORMATS as SERIAL_FORMATS
         from wind_node.io.importers.serial_capture import import_serial_capture

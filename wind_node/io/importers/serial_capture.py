@@ -182,7 +182,7 @@ def import_serial_capture(
     if fmt not in FORMATS:
         raise ValueError(f"unknown serial format {fmt!r}; one of {', '.join(FORMATS)}")
     if not os.path.isfile(path):
-        raise ValueError(f"{path}: no such file")
+        raise ValueError(f"{path}: {'is a directory' if os.path.isdir(path) else 'no such file'}")
     with tempfile.TemporaryDirectory(prefix="windcomp-import-") as tmp:
         src, note = path, ""
         if not is_capture(path):
