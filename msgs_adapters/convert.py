@@ -145,6 +145,11 @@ def reject_unphysical(
     return streams
 
 
+# |q|^2 of an orientation beyond 1 +- this is no rotation anyone meant (normalising a float32
+# quaternion leaves ~1e-7)
+QUATERNION_NORM2_TOL = 0.1
+
+
 def _unknown(c: Mapping, key: str, element: int) -> np.ndarray | None:
     """Where a covariance column marks its element ``element`` unknown (REP-145: -1), the
     samples whose value the source did not give (the drivers publish 0 there); None when the
@@ -189,9 +194,14 @@ def columns_to_streams(
         streams["humidity"] = {"t": _seconds(_t(c)), "rh": np.asarray(c["relative_humidity"], float)}
     c = topic_columns.get("/ins/imu")
     if c is not None:
-        roll, pitch, heading = frames.euler_from_quat_enu_flu(
-            c["orientation.x"], c["orientation.y"], c["orientation.z"], c["orientation.w"]
-        )
+        qx, qy, qz, qw = (np.asarray(c[f"orientation.{k}"], float) for k in "xyzw")
+        with np.errstate(over="ignore", invalid="ignore"):  # garbage enters here: rejected below
+            roll, pitch, heading = frames.euler_from_quat_enu_flu(qx, qy, qz, qw)
+            norm2 = qx * qx + qy * qy + qz * qz + qw * qw
+        bad = ~(np.abs(norm2 - 1.0) <= QUATERNION_NORM2_TOL)  # NaN and inf too
+        if bad.any():  # not a rotation (w = 1e200 read as level, heading 90 deg): no attitude
+            # (NaN: reject_unphysical counts them as rejected roll, pitch, heading)
+            roll, pitch, heading = (np.where(bad, np.nan, x) for x in (roll, pitch, heading))
         p, q, r = frames.frd_to_flu(
             np.asarray(c["angular_velocity.x"], float), c["angular_velocity.y"], c["angular_velocity.z"]
         )

@@ -110,3 +110,25 @@ def test_a_lever_arm_without_rates_or_no_vertical_velocity_is_no_wind(flight, ba
         got = pipeline.estimate_streams(_without(flight.streams, stream, keys), inst, backend=backend)
         assert not np.isfinite(got["u"] + got["v"] + got["w"]).any(), stream
         assert ((got["flags"] & estimator.NAN_BITS) != 0).all(), stream
+
+
+def test_an_orientation_that_is_no_rotation_is_rejected() -> None:
+    """|q| far from 1 (w = 1e200, inf, zeros) is no attitude: NaN there, not level with heading
+    90 deg (which moved that sample's wind by 70 m/s); a normalised float32 quaternion passes."""
+    st = _ins_streams(4)
+    cols = ins_message_columns({k: dict(v) for k, v in st.items()}, None, None)
+    imu = cols["/ins/imu"]
+    q = {k: np.array(imu[f"orientation.{k}"], dtype=float) for k in "xyzw"}
+    q["w"][1] = 1e200
+    q["x"][2] = np.inf
+    for k in "xyzw":
+        q[k][3] = 0.0
+    q32 = np.array([q[k][0] for k in "xyzw"], dtype=np.float32)
+    q["x"][0], q["y"][0], q["z"][0], q["w"][0] = (float(v) for v in q32 / np.linalg.norm(q32))
+    for k in "xyzw":
+        imu[f"orientation.{k}"] = q[k]
+    att = columns_to_streams(cols)["attitude"]
+    assert np.isfinite([att[k][0] for k in ("roll", "pitch", "heading")]).all()
+    assert att["roll"][0] == pytest.approx(0.1, abs=1e-6)
+    for i in (1, 2, 3):
+        assert all(math.isnan(att[k][i]) for k in ("roll", "pitch", "heading")), i
