@@ -21,7 +21,7 @@ def test_calibrate_never_writes_over_its_installation_file(small_flight, tmp_pat
     shutil.copy(inst, cfg)
     before = _md5(cfg)
     one_line(
-        windcomp('calibrate', rec, '--config', cfg, '--out', cfg, '--no-report', '--quiet'), str(cfg), 'input'
+        windcomp('calibrate', rec, '--config', cfg, '--out', cfg, '--no-report', '--quiet'), str(cfg), 'is also'
     )
     assert _md5(cfg) == before
     one_line(
@@ -36,7 +36,7 @@ def test_diagnose_checks_its_outputs_first(small_flight, tmp_path):
     before = _md5(cfg)
     rep = tmp_path / 'r.json'
     args = ('diagnose', rec, '--config', cfg, '--report', rep, '--no-plots', '--quiet')
-    one_line(windcomp(*args, '--write-config', cfg), str(cfg), 'input')
+    one_line(windcomp(*args, '--write-config', cfg), str(cfg), 'is also')
     assert _md5(cfg) == before and not rep.exists()
     one_line(windcomp(*args, '--write-config', tmp_path), 'directory')
     assert not rep.exists()  # refused before the report, not after it
@@ -160,3 +160,31 @@ def test_import_refuses_options_it_would_ignore_and_impossible_epochs(tmp_path):
         'serial-capture',
     )
     assert not out.exists()
+
+
+def test_two_outputs_of_one_run_are_never_one_file(small_flight, tmp_path):
+    _, rec, inst = small_flight
+    x = tmp_path / 'x.json'
+    proc = windcomp(
+        'diagnose', rec, '--config', inst, '--no-plots', '--quiet', '--report', x, '--write-config', x
+    )
+    one_line(proc, '--write-config', 'is also')  # the report was replaced by the YAML
+    assert not x.exists()
+    out = tmp_path / 'o.yaml'
+    one_line(
+        windcomp('calibrate', rec, '--config', inst, '--quiet', '--out', out, '--report', out), '--report'
+    )
+    one_line(
+        windcomp('calibrate', rec, '--config', inst, '--quiet', '--out', out, '--report', inst), 'is a file'
+    )
+    assert not out.exists()  # refused before the calibration, not after it
+
+
+def test_diagnose_names_a_recording_without_ins(small_flight, tmp_path):
+    from wind_node.analysis.sim.recording import write_recording
+
+    res, _, inst = small_flight
+    probe = tmp_path / 'probe_only'
+    write_recording({'probe': res.streams['probe']}, probe)
+    line = one_line(windcomp('diagnose', probe, '--config', inst, '--report', tmp_path / 'r.json', '--quiet'))
+    assert str(probe) in line and 'no attitude, velocity, temperature stream' in line

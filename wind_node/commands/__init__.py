@@ -27,11 +27,16 @@ def positive_seconds(text: str) -> float:
 
 def check_output_file(path: str, option: str, *inputs: str) -> None:
     """Refuse, before any work, an output file that cannot be written as one or that would
-    overwrite an input of the same run (``inputs``: paths, None skipped): ValueError, one line."""
+    overwrite an input or another output of the same run (``inputs``: paths, None skipped):
+    ValueError, one line."""
     import os
 
     if os.path.isdir(path):
         raise ValueError(f"{option} {path}: is a directory, not a file to write")
     for given in inputs:
-        if given and os.path.exists(path) and os.path.exists(given) and os.path.samefile(path, given):
-            raise ValueError(f"{option} {path}: is the input {given}; write the result to another file")
+        same = given and (
+            os.path.abspath(path) == os.path.abspath(given)
+            or (os.path.exists(path) and os.path.exists(given) and os.path.samefile(path, given))
+        )
+        if same:
+            raise ValueError(f"{option} {path}: is also {given} of this run; write it to another file")

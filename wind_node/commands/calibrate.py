@@ -133,6 +133,12 @@ def main(args: argparse.Namespace) -> int:
     if not os.path.isdir(out_dir):
         raise CalibrationError(f"directory of --out does not exist: {out_dir}")
     check_output_file(args.out, "--out", args.config, args.intervals)
+    if not args.no_report:  # a folder: neither an input nor the fitted file, and not there yet
+        rep = args.report or (os.path.splitext(args.out)[0] + "_report")
+        if os.path.exists(rep) and not os.path.isdir(rep):  # the input, the fitted file, any file
+            raise CalibrationError(f"--report {rep}: is a file, not the report's folder")
+        if os.path.abspath(rep) == os.path.abspath(args.out):
+            raise CalibrationError(f"--report {rep}: is also --out; give the report a folder of its own")
     say(f"reading {args.bag}")
 
     sw = Stopwatch()

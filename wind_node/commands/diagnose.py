@@ -188,7 +188,7 @@ def main(args: argparse.Namespace) -> int:
     from wind_node.io.config import load_config
 
     if args.write_config:
-        check_output_file(args.write_config, "--write-config", args.config)
+        check_output_file(args.write_config, "--write-config", args.config, args.report)
     check_output_file(args.report, "--report", args.config)
     inst: Installation = load_config(args.config)
     paths = [args.recording] + ([args.simulation] if args.simulation else [])

@@ -192,7 +192,10 @@ class Diagnosis:
 
         self.input_gaps = check_inputs(streams, name)
         self.progress("estimating with the installation file")
-        self.ev = Evaluator(streams, inst)
+        try:
+            self.ev = Evaluator(streams, inst)
+        except ValueError as exc:  # which recording
+            raise ValueError(f"{name}: {exc}") from None
         a, out = self.ev.aligned, self.ev.out
         self.blocks = Blocks(out["t"], self.ev.valid, self.opt.block_s)
         if self.blocks.nb < 2 * self.opt.folds:  # too few blocks to hold out manoeuvres
@@ -301,7 +304,10 @@ class Diagnosis:
         return tgt, chans, ok
 
     def _simulation_target(self, sim_streams):
-        sev = Evaluator(sim_streams, self.inst0, phi_ref=self.ev.phi_ref)
+        try:
+            sev = Evaluator(sim_streams, self.inst0, phi_ref=self.ev.phi_ref)
+        except ValueError as exc:
+            raise ValueError(f"the simulation (--simulation): {exc}") from None
         t = self.ev.out["t"]
         ts = sev.out["t"]
         shift = 0.0

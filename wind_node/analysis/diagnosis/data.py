@@ -115,9 +115,14 @@ class Evaluator:
             ok &= np.isfinite(self.out[k])
         self.valid = ok
         if np.count_nonzero(ok) < 10:
+            absent = [k for k in ("probe", "attitude", "velocity", "temperature") if not streams.get(k)]
             raise ValueError(
                 "fewer than 10 valid samples: the recording cannot be diagnosed "
-                "(check the probe, INS and temperature streams)"
+                + (
+                    f"(no {', '.join(absent)} stream)"
+                    if absent
+                    else "(check the probe, INS and temperature streams)"
+                )
             )
         alt = self.aligned["alt"]
         self.has_alt = bool(np.count_nonzero(np.isfinite(alt[ok])) > 0.5 * np.count_nonzero(ok))
