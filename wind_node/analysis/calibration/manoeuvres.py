@@ -325,12 +325,16 @@ def load_intervals(path: str) -> list[Interval]:
     out = []
     for k, d in enumerate(data):
         try:
-            if isinstance(d, (list, tuple)):
-                label, a, b = d[0], float(d[1]), float(d[2])
-            else:
-                label, a, b = d["label"], float(d["t_start"]), float(d["t_end"])
+            label, a, b = (
+                (d[0], d[1], d[2]) if isinstance(d, (list, tuple)) else (d["label"], d["t_start"], d["t_end"])
+            )
+            if isinstance(a, bool) or isinstance(b, bool):  # YAML's true is no time
+                raise TypeError
+            a, b = float(a), float(b)
         except (KeyError, IndexError, TypeError, ValueError):
-            raise CalibrationError(f"interval {k} in {path}: needs label, t_start, t_end") from None
+            raise CalibrationError(
+                f"interval {k} in {path}: needs label, t_start, t_end (numbers, s)"
+            ) from None
         label = normalise_label(str(label))
         if label not in LABELS:
             raise CalibrationError(
@@ -340,8 +344,24 @@ def load_intervals(path: str) -> list[Interval]:
             raise CalibrationError(f"interval {k} in {path}: t_start and t_end must be finite numbers")
         if not b > a:
             raise CalibrationError(f"interval {k} in {path}: t_end must be after t_start")
+        if not INTERVAL_MIN_S <= b - a <= INTERVAL_MAX_S:
+            raise CalibrationError(
+                f"interval {k} in {path}: {b - a:.3g} s long; a manoeuvre lasts "
+                f"{INTERVAL_MIN_S:g} s to {INTERVAL_MAX_S / 3600:g} h"
+            )
         out.append(Interval(label, a, b, {}))
-    return sorted(out, key=lambda iv: iv.t_start)
+    out.sort(key=lambda iv: iv.t_start)
+    for prev, iv in zip(out, out[1:]):  # the same samples twice would count their points twice
+        if iv.label == prev.label and iv.t_start < prev.t_end:
+            raise CalibrationError(
+                f"intervals in {path}: two {iv.label} intervals overlap "
+                f"({prev.t_start:.3f}..{prev.t_end:.3f} and {iv.t_start:.3f}..{iv.t_end:.3f} s)"
+            )
+    return out
+
+
+INTERVAL_MIN_S = 1.0  # shorter holds a few scans: no fit (a 1-ms one failed inside the fit)
+INTERVAL_MAX_S = 24 * 3600.0
 
 
 _ALIASES = {
