@@ -738,8 +738,16 @@ class BagReader:
         """{topic: (min, max of header stamp - log time, first, last stamp), ns} over the
         stamped ``topics`` (default all), from the stamps alone (no decoding); damaged chunks
         are skipped."""
+        return self._scan_stamps(topics)[0]
+
+    def _scan_stamps(
+        self, topics: Iterable[str] | None, gap_ns: int | None = None
+    ) -> tuple[dict[str, tuple[int, int, int, int]], dict[str, list[tuple[int, int]]]]:
+        """(``stamp_lags``, {topic: spans of its stamps}): with ``gap_ns``, the (first, last)
+        stamps of each run whose stamps lie at most ``gap_ns`` apart (else no spans)."""
         wanted = self._wanted(topics)
         out: dict[str, tuple[int, int, int, int]] = {}
+        spans: dict[str, list[tuple[int, int]]] = {}
         for src in self.sources:
             chan = {
                 ch.id: topic
@@ -760,6 +768,8 @@ class BagReader:
                     old = out[topic]
                     got = (min(got[0], old[0]), max(got[1], old[1]), min(got[2], old[2]), max(got[3], old[3]))
                 out[topic] = got
+                if gap_ns is not None:
+                    spans.setdefault(topic, []).extend(_spans(stamps, gap_ns))
 
             def consume(channel, buf, chunk_parts, note=note):
                 entries = np.concatenate([e for _, e in chunk_parts])
@@ -779,7 +789,32 @@ class BagReader:
                 for channel in set(chan).intersection(ids.tolist()):
                     e = entries[ids == channel]
                     note(channel, e[:, 0].astype(np.int64), _raw_stamps(buf, e[:, 1].astype(np.int64)))
-        return out
+        return out, {topic: _merge_spans(s, gap_ns or 0) for topic, s in spans.items()}
+
+    def _log_spans(self, topics: list[str], gap_ns: int) -> list[tuple[int, int]]:
+        """Spans (first, last log time, ns) that hold every message of ``topics``, runs of log
+        times at most ``gap_ns`` apart merged: from the chunk index, or from a chunk's message
+        index when the chunk itself spans more than ``gap_ns`` (a lone far message in it)."""
+        found: list[tuple[int, int]] = []
+        for src in self.sources:
+            wanted = {ch.id for topic in topics for s, ch in self._channels[topic] if s is src}
+            if not wanted:
+                continue
+            for chunk in src.chunks:
+                if chunk.index_offsets is not None and wanted.isdisjoint(chunk.index_offsets):
+                    continue
+                if chunk.end - chunk.start <= gap_ns:
+                    found.append((chunk.start, chunk.end))
+                    continue
+                entries, _, _, _ = chunk_entries(src, chunk, wanted, 0, _MAX_TIME)
+                for e in entries.values():
+                    found.extend(_spans(e[:, 0].astype(np.int64), gap_ns))
+            if src.loose:
+                data = b''.join(src.pread(length, off) for off, length in src.loose)
+                ids, entries, _, _, _ = rec.scan_messages(data)
+                for channel in wanted.intersection(ids.tolist()):
+                    found.extend(_spans(entries[ids == channel][:, 0].astype(np.int64), gap_ns))
+        return _merge_spans(found, gap_ns)
 
     # -------------------------------------------------------------- reading
 
@@ -1053,7 +1088,8 @@ def iter_windows(
     seconds (aligned on the first message), each with the messages in
     [start_ns - margin_s, stop_ns + margin_s): the margin lets a caller interpolate across
     window edges; a message lies in the core [start_ns, stop_ns) of exactly one window.
-    Memory stays at about one window.
+    A window with no message in it is skipped: after a gap the next one starts at the next
+    message. Memory stays at about one window.
 
     ``by_stamp``: windows of header stamps (``stamp_ns``; the log time of a topic without one),
     whatever the log times: a recording whose log times are receive times, or differ from the
@@ -1110,7 +1146,7 @@ def plan_windows(
     lo = hi = 0  # range of stamp - log time over the wanted topics, ns
     # a bag whose writer logged every message at its stamp says so: nothing to check
     trusted = reader.custom_data.get('log_time_is_stamp') == 'true'
-    lags = reader.stamp_lags(wanted) if by_stamp and not trusted else {}
+    lags, stamp_spans = reader._scan_stamps(wanted, window_ns) if by_stamp and not trusted else ({}, {})
     if lags:
         lo = min(0, *(v[0] for v in lags.values()))
         hi = max(0, *(v[1] for v in lags.values()))
@@ -1122,12 +1158,53 @@ def plan_windows(
                 first, last = first + lo, last + hi
     t0 = first if start_ns is None else int(start_ns)
     end = last + 1 if stop_ns is None else int(stop_ns)
+    # Where data lie, in each topic's window time (read_window): stamps of the shifted topics,
+    # log times of the others. Windows jump over the gaps between, so that one stamp of 0 or a
+    # days-long pause costs no empty windows (a grid over 1970..now: 10^7 of them).
+    by_stamp_topics = {t for t in lags if lags[t][:2] != (0, 0)} if (lo or hi) else set()
+    spans = [s for t in by_stamp_topics for s in stamp_spans.get(t, [])]
+    rest = [t for t in wanted if t not in by_stamp_topics]
+    if rest:
+        spans += reader._log_spans(rest, window_ns)
+    spans = _merge_spans(spans, window_ns)
     windows = []
+    i = 0
     while t0 < end:
+        while i < len(spans) and spans[i][1] < t0:
+            i += 1
+        if i == len(spans):
+            break
+        if spans[i][0] >= t0 + window_ns:  # nothing in [t0, t0 + window): on to the next data
+            t0 = spans[i][0]
+            if t0 >= end:
+                break
         t1 = min(t0 + window_ns, end)
         windows.append((t0, t1))
         t0 = t1
     return WindowPlan(windows, wanted, margin_ns, lags, lo, hi)
+
+
+def _spans(times: np.ndarray, gap_ns: int) -> list[tuple[int, int]]:
+    """(first, last) of each run of ``times`` whose neighbours lie at most ``gap_ns`` apart."""
+    if not len(times):
+        return []
+    t = np.sort(times)
+    cut = np.flatnonzero(np.diff(t) > gap_ns)
+    starts = np.concatenate(([t[0]], t[cut + 1]))
+    ends = np.concatenate((t[cut], [t[-1]]))
+    return list(zip(starts.tolist(), ends.tolist()))
+
+
+def _merge_spans(spans: list[tuple[int, int]], gap_ns: int) -> list[tuple[int, int]]:
+    """``spans`` sorted, those at most ``gap_ns`` apart merged (keeps the list short)."""
+    merged: list[tuple[int, int]] = []
+    for a, b in sorted(spans):
+        if merged and a - merged[-1][1] <= gap_ns:
+            if b > merged[-1][1]:
+                merged[-1] = (merged[-1][0], b)
+        else:
+            merged.append((a, b))
+    return merged
 
 
 def read_window(reader: BagReader, plan: WindowPlan, t0: int, t1: int) -> Window:
