@@ -205,3 +205,29 @@ def test_process_on_a_full_disk_is_one_line_and_leaves_nothing(small_flight, sma
     assert str(out) in lines[0] and 'No space left on device' in lines[0] and 'removed' in lines[0]
     assert 'recover' not in lines[0]
     assert not out.exists()
+
+
+def test_an_installation_file_or_report_on_a_full_disk_is_whole_or_absent(small_disk):
+    """diagnose --write-config / --report and calibrate --out on a full disk: one line naming the
+    file, and no cut file left (an 8192-byte invalid JSON was)."""
+    from wind_node.analysis.diagnosis.report import write_json
+    from wind_node.io.config import save_config
+    from wind_node.physics.installation import Installation
+
+    old = small_disk / 'fitted.yaml'
+    save_config(Installation(), old)  # a file there before
+    before = old.read_bytes()
+    with open(small_disk / 'fill', 'wb', buffering=0) as fh:  # fill the disk
+        try:
+            while fh.write(b'\0' * 4096):
+                pass
+        except OSError:
+            pass
+    big = {'x': 'y' * 200_000}
+    with pytest.raises(ValueError, match='report.json: cannot write'):
+        write_json(big, str(small_disk / 'report.json'))
+    assert not (small_disk / 'report.json').exists()
+    with pytest.raises(ValueError, match='fitted.yaml: cannot write'):
+        save_config(Installation(), old, comment='x' * 300_000)
+    assert old.read_bytes() == before
+    assert not [p.name for p in small_disk.iterdir() if '.tmp-' in p.name]

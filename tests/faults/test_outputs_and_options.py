@@ -21,7 +21,9 @@ def test_calibrate_never_writes_over_its_installation_file(small_flight, tmp_pat
     shutil.copy(inst, cfg)
     before = _md5(cfg)
     one_line(
-        windcomp('calibrate', rec, '--config', cfg, '--out', cfg, '--no-report', '--quiet'), str(cfg), 'is also'
+        windcomp('calibrate', rec, '--config', cfg, '--out', cfg, '--no-report', '--quiet'),
+        str(cfg),
+        'is also',
     )
     assert _md5(cfg) == before
     one_line(

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 
 import yaml
 
+from wind_node.io.files import write_text_atomically
 from wind_node.physics.installation import Installation
 
 if TYPE_CHECKING:
@@ -228,8 +229,5 @@ def save_config(
     section = doc.setdefault("wind_node", {}).setdefault("ros__parameters", {})
     section.update(inst.to_dict())
     text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
-    with open(path, "w", encoding="utf-8") as fh:
-        if comment:
-            for line in comment.splitlines():
-                fh.write(f"# {line}\n")
-        fh.write(text)
+    head = "".join(f"# {line}\n" for line in comment.splitlines()) if comment else ""
+    write_text_atomically(path, head + text)  # a full disk leaves no cut installation file

@@ -453,9 +453,10 @@ def add_plots(report: dict, plots: dict[str, str]) -> dict:
 
 
 def write_json(report: dict, path: str) -> None:
-    with open(path, "w", encoding="utf-8") as fh:
-        json.dump(report, fh, indent=1)
-        fh.write("\n")
+    """The report as JSON, whole or not at all (``io.files.write_text_atomically``)."""
+    from wind_node.io.files import write_text_atomically
+
+    write_text_atomically(path, json.dumps(report, indent=1) + "\n")
 
 
 def plot_specs(d: Diagnosis) -> list[dict]:
