@@ -34,7 +34,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar='TOPIC',
         help='topics to record (default: every topic)',
     )
-    p.add_argument('--exclude', nargs='+', default=['/rosout', '/parameter_events'], metavar='TOPIC')
+    p.add_argument(
+        '--exclude',
+        nargs='+',
+        type=_topic_name,  # resolved as --topics: `diagnostics` excludes /diagnostics
+        default=['/rosout', '/parameter_events'],
+        metavar='TOPIC',
+    )
     p.add_argument('--compression', default='zstd', choices=('zstd', 'lz4', 'none'))
     p.add_argument(
         '--chunk-seconds',

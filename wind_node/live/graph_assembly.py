@@ -23,7 +23,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -65,10 +65,18 @@ class RunError(ValueError):
 
 
 def _section(doc: dict, node: str) -> dict:
-    sec = doc.get(node) or {}
+    # messages start with the node's name: parameter_error then names the file
+    sec = doc.get(node)
+    if sec is None:
+        return {}
     if not isinstance(sec, dict):
-        raise RunError(f'section {node} is not a mapping')
-    return dict(sec.get('ros__parameters') or {})
+        raise RunError(f'{node}: section is not a mapping (expected {node}: ros__parameters: ...)')
+    rp = sec.get('ros__parameters')
+    if rp is None:
+        return {}
+    if not isinstance(rp, dict):
+        raise RunError(f'{node}: ros__parameters is not a mapping of parameter names, got {rp!r}'[:200])
+    return dict(rp)
 
 
 def graph_parameters(
@@ -107,6 +115,8 @@ def graph_parameters(
     ):
         if not ok:
             raise RunError(f'graph: parameter {key} = {g[key]!r} is out of range')
+    if not g['drivers']:
+        raise RunError(f'graph: parameter drivers is empty (one or more of {", ".join(DRIVER_NODES)})')
     bad = [d for d in g['drivers'] if d not in DRIVER_NODES]
     if bad:
         raise RunError(
@@ -275,17 +285,40 @@ class RunPlan:
             print(msg, file=sys.stderr, flush=True)
 
 
+def check_nodes(plan: RunPlan, kinds: Iterable[str], simulated: bool = False) -> None:
+    """Every node's parameters checked as the nodes check them, before anything starts (no
+    flight flown, no port opened, no bag created): ValueError starting with the node's name."""
+    from wind_node.live.params import check_wind_parameters
+    from wind_node.live.recorder import recorder_parameters
+
+    for k in kinds:
+        driver_class(k).check_parameters(DRIVER_NODES[k], _driver_params(plan, k, '' if simulated else None))
+    check_wind_parameters(_wind_params(plan.params['wind_node']), 'wind_node')
+    if plan.record:
+        recorder_parameters('recorder', {**plan.params.get('recorder', {}), 'out': plan.record})
+
+
+def _driver_params(plan: RunPlan, kind: str, sim_port: str | None = None) -> dict:
+    """The parameters of driver ``kind`` in this plan; ``sim_port``: the simulated device's."""
+    p = dict(plan.params.get(DRIVER_NODES[kind], {}))
+    if sim_port is not None:
+        p.update({'port': sim_port, 'replay': 'never', 'replay_file': ''})
+        if plan.rate != 1.0:  # device clocks run at rate x host time: stamp on receipt
+            p['stamping'] = 'receive'
+    elif plan.record:  # every byte read is recorded
+        p.setdefault('wait_for_subscribers_s', 3.0)
+    return p
+
+
 def run_live(plan: RunPlan) -> int:
     """The drivers read the ports of the configuration; returns the exit status."""
+    check_nodes(plan, plan.graph['drivers'])
     stop = _stop_event()
     bus = _bus(plan)
     with Graph(plan.domain_id) as g:
         drivers = {}
         for k in plan.graph['drivers']:
-            p = dict(plan.params.get(DRIVER_NODES[k], {}))
-            if plan.record:  # every byte read is recorded
-                p.setdefault('wait_for_subscribers_s', 3.0)
-            drivers[k] = g.add(make_driver(k, p, g.context, bus))
+            drivers[k] = g.add(make_driver(k, _driver_params(plan, k), g.context, bus))
         wind = _add_wind(g, plan, bus)
         recorder = _add_recorder(g, plan, bus, drivers, wind)
         g.start()
@@ -296,6 +329,7 @@ def run_simulated(plan: RunPlan) -> int:
     """The built-in simulated flight (``graph.scenario``, flown with ``plan.inst``), encoded in
     the drivers' byte formats and written in real time (x ``plan.rate``) into pseudo-terminals
     that the very same drivers read; returns the exit status."""
+    check_nodes(plan, plan.graph['drivers'], simulated=True)
     # the simulated flight first: a child process flies it (a cache miss) while this one builds
     # the graph
     flight = simulated_flight(plan.graph, plan.inst)
@@ -324,10 +358,7 @@ def run_simulated(plan: RunPlan) -> int:
         for k in kinds:
             if k not in devices.paths:
                 continue
-            p = dict(plan.params.get(DRIVER_NODES[k], {}))
-            p.update({'port': devices.paths[k], 'replay': 'never', 'replay_file': ''})
-            if plan.rate != 1.0:  # device clocks run at rate x host time: stamp on receipt
-                p['stamping'] = 'receive'
+            p = _driver_params(plan, k, devices.paths[k])
             drivers[k] = g.add(make_driver(k, p, g.context, bus))
         plan.say(
             f'run: no serial port answering: flying the simulated "{plan.graph["scenario"]}" '
@@ -358,6 +389,7 @@ def run_simulated(plan: RunPlan) -> int:
 def run_replay(plan: RunPlan, bag: str) -> int:
     """The recording's input topics played (recorded timing, ``plan.rate``; 0 = as fast as the
     graph takes it) into the wind node; returns the exit status."""
+    check_nodes(plan, ())
     stop = _stop_event()
     bus = _bus(plan)
     from msgs_adapters.convert import INPUT_TOPICS

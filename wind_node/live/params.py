@@ -10,6 +10,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
+from wind_node.io.config import WIND_DEFAULTS
+
 if TYPE_CHECKING:
     from rclpy.node import Node
 
@@ -78,3 +80,36 @@ def coerce_parameter(node: str, key: str, value: Any, default: Any) -> Any:
             raise bad
         return [float(x) for x in value]
     return value
+
+
+# (lowest, highest, lowest allowed itself) of WIND_DEFAULTS' numbers: NaN and infinities fail
+WIND_RANGES = {
+    'max_wait_s': (0.0, 60.0, True),
+    'stream_timeout_s': (0.0, 3600.0, False),  # 0: no stream waited for, every scan NaN
+    'check_period_s': (0.0, 10.0, False),
+    'min_batch_interval_s': (0.0, 10.0, True),
+    'coalesce_s': (0.0, 1.0, True),
+    'covariance_period_s': (0.0, 3600.0, False),
+    'history_samples': (1, 10_000_000, True),
+    'jump_threshold_s': (0.0, 1e6, False),
+    'diagnostics_period_s': (0.0, 1e7, False),
+    'qos_depth': (1, 1_000_000, True),
+}
+
+
+def check_wind_parameters(p: dict, node: str = 'wind_node') -> dict:
+    """The wind node's run-time parameters ``p`` (keys of WIND_DEFAULTS; missing ones take
+    their defaults) coerced and range-checked; ValueError (one line starting with ``node``,
+    naming the parameter) otherwise."""
+    out = {}
+    for key, default in WIND_DEFAULTS.items():
+        v = coerce_parameter(node, key, p.get(key, default), default)
+        if key in WIND_RANGES:
+            lo, hi, lo_ok = WIND_RANGES[key]
+            if not ((lo <= v if lo_ok else lo < v) and v <= hi):
+                cmp = "<=" if lo_ok else "<"
+                raise ValueError(
+                    f"{node}: parameter {key} = {v!r} is out of range ({lo} {cmp} {key} <= {hi})"
+                )
+        out[key] = v
+    return out

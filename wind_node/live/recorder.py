@@ -89,6 +89,45 @@ def full_topic_name(name: str, node_name: str = 'recorder') -> str:
     return full
 
 
+def check_recorder_parameters(name: str, p: Mapping[str, Any]) -> tuple[list[str], set[str]]:
+    """(the topics to record, resolved; [] = every one, the topics excluded, resolved) of the
+    recorder parameters ``p``; ValueError (one line starting with ``name``, naming the
+    parameter) otherwise. Checked before the bag is created: a refusal leaves no file."""
+    import math
+
+    if not p['out']:
+        raise ValueError(f'{name}: parameter out is empty')
+    lists = {}
+    for key in ('topics', 'exclude'):
+        try:
+            lists[key] = [full_topic_name(t, name) for t in p[key] if t]
+        except ValueError as exc:
+            raise ValueError(f'{name}: parameter {key}: {exc}') from None
+    if p['compression'] not in ('zstd', 'lz4', 'none'):
+        raise ValueError(f'{name}: parameter compression must be zstd, lz4 or none, not {p["compression"]!r}')
+    for key, hi in (('chunk_seconds', 3600.0), ('discovery_period_s', 3600.0)):
+        v = p[key]
+        if not (math.isfinite(v) and 0.0 < v <= hi):
+            raise ValueError(f'{name}: parameter {key} = {v!r} is out of range (0 < {key} <= {hi})')
+    return lists['topics'], set(lists['exclude'])
+
+
+def recorder_parameters(name: str, params: Mapping[str, Any] | None) -> dict[str, Any]:
+    """``params`` with RECORDER_DEFAULTS filled in, coerced and checked as the node does,
+    without a node (``windcomp run --record`` refuses a bad section before anything starts)."""
+    from wind_node.live.params import coerce_parameter
+
+    params = dict(params or {})
+    unknown = sorted(set(params) - set(RECORDER_DEFAULTS))
+    if unknown:
+        raise ValueError(
+            f'{name}: unknown parameter(s) {", ".join(unknown)} (known: {", ".join(sorted(RECORDER_DEFAULTS))})'
+        )
+    p = {k: coerce_parameter(name, k, params.get(k, d), d) for k, d in RECORDER_DEFAULTS.items()}
+    check_recorder_parameters(name, p)
+    return p
+
+
 def stamped_first(msgtype: str) -> bool:
     """True when the first field of ``msgtype`` is a time: ``std_msgs/Header`` or a
     ``builtin_interfaces/Time`` (rosgraph_msgs/Clock)."""
@@ -122,8 +161,8 @@ class RecorderNode(Node):
     ) -> None:
         super().__init__(node_name, context=context, **node_kwargs())
         self.p = declare_parameters(self, RECORDER_DEFAULTS, params)
-        if not self.p['out']:
-            raise ValueError(f'{node_name}: parameter out is empty')
+        # before the bag writer: a refused parameter leaves no bag behind
+        self.wanted, self.exclude = check_recorder_parameters(node_name, self.p)
         from wind_node.io.bag import BagWriter
 
         # clock(): the replay's current time (ns) or None; clock_topics (the replayed topics and
@@ -146,7 +185,6 @@ class RecorderNode(Node):
         self.restamped = 0  # messages logged on the replay's clock instead of their stamps
         self.diag = Diagnostics(self)
         self._last_diag = 0.0
-        self.wanted = [full_topic_name(t, node_name) for t in self.p['topics'] if t]
         self.subs: dict[str, object] = {}
         self.counts: dict[str, int] = {}
         self.unstamped: dict[str, int] = {}
@@ -161,12 +199,12 @@ class RecorderNode(Node):
         self.last_error = ''
         self.encoded_here = 0  # in-process messages whose publisher left the encoding to us
         for topic, msgtype in (local_topics or {}).items() if bus is not None else ():
-            if topic in self.p['exclude'] or (self.wanted and topic not in self.wanted):
+            if topic in self.exclude or (self.wanted and topic not in self.wanted):
                 continue
             self._subscribe(topic, msgtype, None, None, bus=bus)
         if self.p['presubscribe_contract']:
             for topic in TOPICS:
-                if topic in self.p['exclude'] or (self.wanted and topic not in self.wanted):
+                if topic in self.exclude or (self.wanted and topic not in self.wanted):
                     continue
                 if topic in self.subs:
                     continue  # in-process
@@ -185,7 +223,7 @@ class RecorderNode(Node):
             return
         own = {self.get_name()}
         for topic, types in self.get_topic_names_and_types():
-            if topic in self.subs or topic in self.p['exclude']:
+            if topic in self.subs or topic in self.exclude:
                 continue
             if self.wanted and topic not in self.wanted:
                 continue

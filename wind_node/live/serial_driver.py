@@ -122,6 +122,20 @@ def _posix_reader(ser, timeout: float):
     return read
 
 
+def _check_capture_dir(name: str, path: str) -> None:
+    """ValueError unless ``path`` is (or can be made) a directory this process can write in:
+    a capture that fails at the port's opening would lose the raw bytes."""
+    import tempfile
+
+    try:
+        Path(path).mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as exc:
+        why = exc.strerror or str(exc)
+        raise ValueError(f'{name}: parameter capture_dir {path}: not a writable directory ({why})') from None
+
+
 def _utc_tag() -> str:
     return _dt.datetime.now(_dt.UTC).strftime('%Y%m%dT%H%M%S')
 
@@ -192,9 +206,28 @@ class SerialDriver(Node):
         return list(self.pubs.pubs)
 
     # ---------------------------------------------------------------- parameters
-    def _check_params(self) -> None:
-        p = self.p
-        name = self.get_name()
+    @classmethod
+    def check_parameters(cls, name: str, params: Mapping[str, Any] | None) -> dict[str, Any]:
+        """The parameters of a driver named ``name`` (defaults filled in), checked as the node
+        checks them, without a node: ``windcomp run`` refuses a bad section before anything
+        starts. ValueError (one line, starting with ``name``)."""
+        from wind_node.live.params import coerce_parameter
+
+        defaults = {**COMMON_DEFAULTS, **cls.EXTRA_DEFAULTS}
+        params = dict(params or {})
+        unknown = sorted(set(params) - set(defaults))
+        if unknown:
+            raise ValueError(
+                f'{name}: unknown parameter(s) {", ".join(unknown)} '
+                f'(known: {", ".join(sorted(defaults))})'
+            )
+        p = {k: coerce_parameter(name, k, params.get(k, d), d) for k, d in defaults.items()}
+        cls.check_values(name, p)
+        return p
+
+    @classmethod
+    def check_values(cls, name: str, p: Mapping[str, Any]) -> None:
+        """ValueError (one line naming the node and the parameter) for a value out of range."""
         if p['replay'] not in ('auto', 'always', 'never'):
             raise ValueError(f'{name}: replay must be auto, always or never, not {p["replay"]!r}')
         if p['replay'] == 'always' and not p['replay_file']:
@@ -205,12 +238,39 @@ class SerialDriver(Node):
             raise ValueError(f'{name}: stamping must be sample_clock, receive or device')
         if p['replay_time'] not in ('recorded', 'now'):
             raise ValueError(f'{name}: replay_time must be recorded or now')
-        if not p['reconnect_min_s'] > 0 or p['reconnect_max_s'] < p['reconnect_min_s']:
+        # (key, lowest, highest, lowest allowed itself); NaN and infinities fail every bound
+        for key, lo, hi, lo_ok in (
+            ('baud', 0, 100_000_000, False),
+            ('read_timeout_s', 0.0, 60.0, False),  # 0 would make the read loop spin
+            ('reconnect_min_s', 0.0, 3600.0, False),
+            ('reconnect_max_s', 0.0, 3600.0, False),
+            ('answer_timeout_s', 0.0, 86400.0, True),
+            ('replay_rate', 0.0, 1e6, True),
+            ('device_epoch_s', -1e10, 1e10, True),
+            ('diagnostics_period_s', 0.0, 1e7, False),  # 1e7: off, in tests
+            ('qos_depth', 0, 1_000_000, False),  # rclpy refuses < 0, warns at 0
+            ('wait_for_subscribers_s', 0.0, 3600.0, True),
+            *cls.RANGES,
+        ):
+            v = p[key]
+            if not ((lo <= v if lo_ok else lo < v) and v <= hi):
+                lo_txt = f'{lo} <=' if lo_ok else f'{lo} <'
+                raise ValueError(f'{name}: parameter {key} = {v!r} is out of range ({lo_txt} {key} <= {hi})')
+        if p['reconnect_max_s'] < p['reconnect_min_s']:
             raise ValueError(f'{name}: need 0 < reconnect_min_s <= reconnect_max_s')
-        if not p['replay_rate'] >= 0:  # NaN too
-            raise ValueError(f'{name}: replay_rate must be >= 0 (0 = as fast as possible)')
-        if not p['baud'] > 0:
-            raise ValueError(f'{name}: baud must be positive')
+        if p['capture_dir']:
+            _check_capture_dir(name, p['capture_dir'])
+        cls.check_extra(name, p)
+
+    # (key, lowest, highest, lowest allowed itself) of a subclass's own numeric parameters
+    RANGES: tuple = ()
+
+    @classmethod
+    def check_extra(cls, name: str, p: Mapping[str, Any]) -> None:
+        """A subclass's checks of its other parameters (ValueError starting with ``name``)."""
+
+    def _check_params(self) -> None:
+        self.check_values(self.get_name(), self.p)
 
     # ---------------------------------------------------------------- stamping
     def stamp_ns(self, clock: SampleClock | None, t_sample: float, t_rx: float) -> int | None:
@@ -369,7 +429,11 @@ class SerialDriver(Node):
         ser.open()
         self._serial = ser
         if p['capture_dir']:
-            self._open_capture()
+            try:
+                self._open_capture()
+            except OSError as exc:  # the port is fine: read it, say the capture failed
+                self.last_error = f'capture: {exc}'.splitlines()[0][:160]
+                self.get_logger().error(f'capture into {p["capture_dir"]} failed: {exc}')
         return ser
 
     def _close_port(self) -> None:

@@ -67,7 +67,7 @@ from wind_node.live.computation import FP, Computation, as_arrays
 from wind_node.live.diagnostics import Diagnostics
 from wind_node.live.graph import QUIET, background
 from wind_node.live.local_bus import INS_READ, PROBE_SCAN, LocalBus
-from wind_node.live.params import declare_parameters, node_kwargs
+from wind_node.live.params import check_wind_parameters, declare_parameters, node_kwargs
 from wind_node.live.publishers import RawPublishers
 from wind_node.live.scheduler import PROBE_LIST, STREAM_OF, USED, Scan, Scheduler, StreamInput
 from wind_node.live.wind_status import WindStatus, add_latency
@@ -115,6 +115,7 @@ class WindNode(Node):
     ) -> None:
         super().__init__(node_name, context=context, **node_kwargs())
         self.p = p = declare_parameters(self, WIND_DEFAULTS, params)
+        check_wind_parameters(p, self.get_name())
         if p['covariance'] and sigmas is None:
             from wind_node.physics.covariance import InputSigmas
 

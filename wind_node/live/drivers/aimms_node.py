@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 
-from wind_node.io.parsers.aimms import AimmsMet, AimmsParser, AimmsState
+from wind_node.io.parsers.aimms import CHECKSUM_VARIANTS, AimmsMet, AimmsParser, AimmsState
 from wind_node.io.parsers.aimms_topics import (
     AIMMS_TOPICS,
     VERTICAL_WIND_MAX_AGE_NS,
@@ -39,6 +39,14 @@ class AimmsDriver(SerialDriver):
 
     DRIVER = 'aimms-20'
     EXTRA_DEFAULTS = {'checksum': 'sum', 'publish_humidity': False, 'publish_ins': False}
+
+    @classmethod
+    def check_extra(cls, name: str, p: dict) -> None:
+        if p['checksum'] not in CHECKSUM_VARIANTS:
+            raise ValueError(
+                f'{name}: parameter checksum must be one of {", ".join(CHECKSUM_VARIANTS)}, '
+                f'not {p["checksum"]!r}'
+            )
 
     def make_parser(self) -> StreamParser:
         return AimmsParser(checksum=self.p['checksum'])

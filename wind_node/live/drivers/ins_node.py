@@ -21,6 +21,7 @@ from wind_node.io.parsers.framing import StreamParser
 from wind_node.io.parsers.ins_assembly import (
     ATTITUDE_COLUMNS,
     FIX_COLUMNS,
+    FORMATS,
     VELOCITY_COLUMNS,
     InsAssembler,
     ins_message_columns,
@@ -48,6 +49,23 @@ class InsDriver(SerialDriver):
         'accept_unchecked': False,
         'geoid_separation_m': 0.0,
     }
+
+    RANGES = (
+        ('pair_window_s', 0.0, 1.0, True),  # receive-time window of one sample's sentences
+        ('geoid_separation_m', -200.0, 200.0, True),
+    )
+
+    @classmethod
+    def check_extra(cls, name: str, p: dict) -> None:
+        if p['format'] not in FORMATS:
+            raise ValueError(
+                f'{name}: parameter format must be vectornav, nmea or novatel, not {p["format"]!r}'
+            )
+        if p['imu_source'] not in ('vnymr', 'vnins'):
+            raise ValueError(f'{name}: parameter imu_source must be vnymr or vnins, not {p["imu_source"]!r}')
+        for key in ('pashr_roll_sign', 'pashr_pitch_sign'):
+            if p[key] not in (1.0, -1.0):
+                raise ValueError(f'{name}: parameter {key} must be 1 or -1, not {p[key]!r}')
 
     def make_parser(self) -> StreamParser:
         fmt = self.p['format']

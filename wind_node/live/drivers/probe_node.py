@@ -27,6 +27,8 @@ class ProbeDriver(SerialDriver):
     DRIVER = 'probe scan'
     EXTRA_DEFAULTS = {'publish_temperature': True, 'publish_humidity': True, 'max_line': 128}
 
+    RANGES = (('max_line', 8, 65536, True),)  # the parser's own floor: 8
+
     def make_parser(self) -> StreamParser:
         return ProbeScanParser(max_len=self.p['max_line'])
 
