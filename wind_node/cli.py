@@ -103,6 +103,13 @@ def _exit_now(rc: int) -> None:
     long, and numba's and LLVM's 0.3-0.7 s (a third of a second of every diagnosis)."""
     import logging
 
+    # os._exit skips multiprocessing's clean-up, which ends the daemonic children (forked
+    # helpers, analysis.children); after a signal one may still be at work, and would live on
+    mp = sys.modules.get("multiprocessing")
+    if mp is not None:
+        for child in mp.active_children():
+            if child.daemon:
+                child.kill()
     logging.shutdown()
     for stream in (sys.stdout, sys.stderr):
         try:
@@ -130,9 +137,10 @@ def _main(argv: list[str]) -> int:
     except BrokenPipeError:  # output piped into head & co.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except KeyboardInterrupt:
-        print("windcomp: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # SIGINT, or a command's SIGTERM (exit_status 143)
+        status = getattr(exc, "exit_status", 130)
+        print(f"windcomp: {'terminated' if status == 143 else 'interrupted'}", file=sys.stderr)
+        return status
     except (CommandError, ValueError, OSError) as exc:
         if os.environ.get("WINDCOMP_DEBUG"):
             raise

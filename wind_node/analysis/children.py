@@ -28,20 +28,61 @@ def can_fork() -> bool:
     return FORK_BESIDE_IDLE_THREADS or threading.active_count() == 1
 
 
+def _die_with_parent(parent: int) -> None:
+    """In a helper: end when the parent ends (a signal, os._exit), even in the middle of fn,
+    which may take seconds and hold hundreds of MB. Linux: the kernel's PR_SET_PDEATHSIG;
+    elsewhere a thread that watches the parent's pid."""
+    import os
+    import signal
+
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(1, signal.SIGKILL, 0, 0, 0) != 0:  # 1: PR_SET_PDEATHSIG
+            raise OSError
+    except (OSError, AttributeError):
+        import threading
+        import time
+
+        def watch() -> None:
+            while os.getppid() == parent:
+                time.sleep(0.5)
+            os._exit(1)
+
+        threading.Thread(target=watch, name="watch-parent", daemon=True).start()
+    if os.getppid() != parent:  # died before the prctl
+        os._exit(1)
+
+
 def start_in_child(fn: Callable[[], T]) -> Callable[[], T | None] | None:
     """Run fn() in a forked child (it sees this process's data as it is now); returns a function
     that waits for fn's result, which is None when the child failed (the caller then computes it
     itself), or returns None at once when no child could be started."""
     import multiprocessing
+    import os
 
     ctx = multiprocessing.get_context("fork")
     recv, send = ctx.Pipe(duplex=False)
 
+    parent = os.getpid()
+
     def target() -> None:
+        recv.close()  # only the parent's copy: its death then gives EPIPE, not a send() for good
+        _die_with_parent(parent)
         try:
-            send.send(fn())
+            got = fn()
         except BaseException:  # noqa: BLE001 - the parent computes it again
-            send.send(None)
+            got = None
+        try:
+            send.send(got)
+        except OSError:  # the parent is gone
+            pass
+        except BaseException:  # noqa: BLE001 - a result that does not pickle
+            try:
+                send.send(None)
+            except OSError:
+                pass
         finally:
             send.close()
 

@@ -187,11 +187,16 @@ class _ThreadWriter:
 
 def _write_in_child(out: str, compression: str, inst, sigmas, rx, tx, parent_end) -> None:
     """The forked writer: the bag opened, then every (aligned, air) received written, until
-    None."""
+    None. The end of the pipe without that None (the parent aborted or died) abandons the bag:
+    removed, never finished (a finished part would look like the whole flight)."""
+    import signal
+
     parent_end.close()  # the parent's end: a parent that dies gives EOF here
+    # Ctrl-C reaches the whole process group: the parent decides, then closes the pipe
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         with _output_bag(out, compression) as writer:
-            tx.send(("ready", None))
+            _send_or_abandon(tx, ("ready", None), out)
             # received in a thread while the last window is written: the parent's send of the
             # next one does not wait for the writing (two windows in hand at most)
             import queue
@@ -203,22 +208,38 @@ def _write_in_child(out: str, compression: str, inst, sigmas, rx, tx, parent_end
                 try:
                     while (item := rx.recv()) is not None:
                         got.put(item)
-                except (EOFError, OSError) as exc:  # the parent ended without its last None
-                    got.put(exc)
-                    return
+                except (EOFError, OSError):  # the parent ended without its last None
+                    _abandon(out)  # here, not after the windows still queued
                 got.put(None)
 
             threading.Thread(target=receive, name="process-write-rx", daemon=True).start()
             while (item := got.get()) is not None:
-                if isinstance(item, BaseException):
-                    raise item
                 _write_window(writer, inst, sigmas, item)
         tx.send(("done", None))
     except BaseException as exc:  # noqa: BLE001 - handed to the parent, which raises it
         try:
             tx.send(("error", exc))
+        except OSError:  # the parent is gone
+            pass
         except Exception:  # noqa: BLE001 - an exception that does not pickle
             tx.send(("error", RuntimeError(f"{type(exc).__name__}: {exc}")))
+
+
+def _abandon(out: str) -> None:
+    """In the writer child: remove the unfinished bag and end the child at once (any clean-up
+    would finish the bag)."""
+    import os
+    import shutil
+
+    shutil.rmtree(out, ignore_errors=True)
+    os._exit(1)
+
+
+def _send_or_abandon(tx, msg: tuple, out: str) -> None:
+    try:
+        tx.send(msg)
+    except OSError:  # the parent is gone
+        _abandon(out)
 
 
 class _ChildWriter(_ThreadWriter):
@@ -247,11 +268,24 @@ class _ChildWriter(_ThreadWriter):
         try:
             self._answer("ready")  # the bag could not be made: its error, before any reading
         except BaseException:
-            self.__exit__()
+            self.abort()
+            self.__exit__(*sys.exc_info())
             raise
         return self
 
+    # how long close() waits for the child to finish the bag (two windows in hand at most)
+    ANSWER_TIMEOUT_S = 120.0
+
     def _answer(self, expect: str) -> None:
+        deadline = time.monotonic() + self.ANSWER_TIMEOUT_S
+        # polled: a child that died, or hangs, must not block this process for good
+        while not self._results.poll(0.2):
+            if not self._proc.is_alive() and not self._results.poll(0.2):
+                break  # recv() below gives EOF
+            if time.monotonic() > deadline:
+                self._closed = True
+                self._proc.kill()
+                raise ProcessError(f"{self.out}: the writer process did not answer")
         try:
             what, exc = self._results.recv()
         except (EOFError, OSError):
@@ -285,9 +319,17 @@ class _ChildWriter(_ThreadWriter):
             pass
         self._answer("done")
 
+    def abort(self) -> None:
+        """After an error or a signal here: the pipe closed without the last None, so the child
+        removes the bag instead of finishing it (a send cut short by the signal would also have
+        left the pipe mid-message: a None after it would never be read)."""
+        self._closed = True
+        self._tx.close()
+
     def __exit__(self, *exc: object) -> None:
         self._tx.close()
-        self._proc.join(30.0)
+        # after an abort the child only removes the bag: it must not hold up the signal's exit
+        self._proc.join(30.0 if exc[:1] in ((), (None,)) else 2.0)
         if self._proc.is_alive():
             self._proc.kill()
             self._proc.join()
@@ -380,10 +422,14 @@ def _process(bag, path, inst, out, window_s, compression, progress, sigmas, t_st
                 if progress:
                     progress(n_total, win)
         finally:
+            failing = sys.exc_info()[0] is not None
             errors = []
             for stage in (reader, out_stage):
                 try:
-                    stage.close()
+                    if failing and hasattr(stage, "abort"):
+                        stage.abort()  # the child must not finish a bag this process did not
+                    else:
+                        stage.close()
                 except BaseException as exc:  # noqa: BLE001 - the first one is raised
                     errors.append(exc)
             if errors and sys.exc_info()[0] is None:

@@ -5,7 +5,9 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 
 from wind_node.analysis.campaign import add_campaign_options
 from wind_node.analysis.processing import ProcessError, process_recording
@@ -52,6 +54,17 @@ def _window_seconds(text: str) -> float:
     return value
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM raised as Ctrl-C is: the same clean-up (the writer child stopped, the partial
+    output removed) instead of a death that leaves both behind; the cli exits 143 on it."""
+
+    exit_status = 143
+
+
+def _terminated(signum, frame) -> None:
+    raise _Terminated()
+
+
 def main(args: argparse.Namespace) -> int:
     """Process one recording (or run the campaign); exit status 0 (bad input: one line, exit 2)."""
     from wind_node.analysis import campaign
@@ -86,6 +99,9 @@ def main(args: argparse.Namespace) -> int:
     from wind_node.io.bag import BagWriteError
     from wind_node.io.bag.writer import remove_failed_output
 
+    # signal handlers can be set only in the main thread (a test may run main elsewhere)
+    main_thread = threading.current_thread() is threading.main_thread()
+    old_term = signal.signal(signal.SIGTERM, _terminated) if main_thread else None
     try:
         with remove_failed_output(args.out):  # a failed run leaves nothing that blocks a rerun
             res = process_recording(
@@ -96,6 +112,9 @@ def main(args: argparse.Namespace) -> int:
         raise ProcessError(
             f"{args.out}: {why}; the output was removed (process again once there is room)"
         ) from exc
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, old_term)
     bad = ", ".join(f"{k} {v}" for k, v in sorted(res["flags"].items())) or "none"
     dropped = ", ".join(f"{k} {v}" for k, v in sorted(res.get("inputs", {}).items())) or "none"
     print(
