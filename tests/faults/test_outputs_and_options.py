@@ -190,3 +190,14 @@ def test_diagnose_names_a_recording_without_ins(small_flight, tmp_path):
     write_recording({'probe': res.streams['probe']}, probe)
     line = one_line(windcomp('diagnose', probe, '--config', inst, '--report', tmp_path / 'r.json', '--quiet'))
     assert str(probe) in line and 'no attitude, velocity, temperature stream' in line
+
+
+def test_run_names_the_file_of_a_bad_display_parameter(small_flight, tmp_path, domain_id):
+    _, _, inst = small_flight
+    graph = tmp_path / 'graph.yaml'
+    graph.write_text('display:\n  ros__parameters:\n    web_port: 70000\n')
+    proc = windcomp(
+        'run', '--simulate', '--scenario', 'level', '--graph', graph, '--config', inst, '--no-iwg1',
+        '--foxglove-port', '0', '--quiet', '--duration', '3', '--domain-id', domain_id, timeout=60,
+    )  # fmt: skip
+    one_line(proc, str(graph), 'web_port')

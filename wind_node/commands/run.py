@@ -98,6 +98,24 @@ def main(args: argparse.Namespace) -> int:
         raise parameter_error(exc, sources) from None
 
 
+def _display_params(params: dict, args: argparse.Namespace) -> dict:
+    """The display's parameters (the files' display section, the options over it), checked: an
+    error of the options names them, one of the files' section the node (so the file)."""
+    from wind_node.live.display.params import DisplayParams
+
+    given = display_params_from_args(args)
+    try:
+        DisplayParams.from_mapping(given)
+    except ValueError as exc:
+        raise RunError(f'display options: {exc}') from None
+    merged = {**params.get('display', {}), **given}
+    try:
+        DisplayParams.from_mapping(merged)
+    except ValueError as exc:
+        raise ValueError(f'display: {exc}') from None
+    return merged
+
+
 def _run(args: argparse.Namespace, inst, sigmas, sources: dict) -> int:
     params = graph_parameters(args.config, args.graph, sources)
     graph = params['graph']
@@ -120,7 +138,7 @@ def _run(args: argparse.Namespace, inst, sigmas, sources: dict) -> int:
         record=args.record,
         domain_id=args.domain_id,
         quiet=args.quiet,
-        display={**params.get('display', {}), **display_params_from_args(args)} if args.display else None,
+        display=_display_params(params, args) if args.display else None,
     )
     if args.replay:
         return run_replay(plan, args.replay)
