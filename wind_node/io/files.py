@@ -5,10 +5,10 @@ from __future__ import annotations
 import os
 
 
-def write_text_atomically(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file beside it and a rename, so that a
-    full disk or a kill leaves the old file (or none), never a cut one; ValueError naming the
-    path (one line) when it cannot be written."""
+def replace_atomically(path: str | os.PathLike, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file beside it (fsync'd) and a rename, so
+    that a full disk or a kill leaves the old file (or none), never a cut one; the temporary is
+    removed when the write fails (OSError raised as it came)."""
     path = os.fspath(path)
     tmp = f"{path}.tmp-{os.getpid()}"
     try:
@@ -17,9 +17,20 @@ def write_text_atomically(path: str | os.PathLike, text: str) -> None:
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except OSError as exc:
+    except OSError:
         try:
             os.unlink(tmp)
         except OSError:
             pass
-        raise ValueError(f"{path}: cannot write ({exc.strerror or exc}); nothing written") from None
+        raise
+
+
+def write_text_atomically(path: str | os.PathLike, text: str) -> None:
+    """:func:`replace_atomically` for a command's output: ValueError naming the path (one line)
+    when it cannot be written."""
+    try:
+        replace_atomically(path, text)
+    except OSError as exc:
+        raise ValueError(
+            f"{os.fspath(path)}: cannot write ({exc.strerror or exc}); nothing written"
+        ) from None

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NoReturn
@@ -10,6 +9,7 @@ from typing import NoReturn
 import yaml
 
 from wind_node.io.bag.errors import BagError, MetadataError
+from wind_node.io.files import replace_atomically
 
 _Loader = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)  # libyaml: 10x faster
 _Dumper = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)  # libyaml: ~6x faster, the same text
@@ -110,20 +110,10 @@ def dump(info: dict) -> str:
 
 def write_metadata(bag_dir: Path, info: dict) -> None:
     """Write ``bag_dir/metadata.yaml`` atomically (a reader never sees half a file)."""
-    path = Path(bag_dir) / 'metadata.yaml'
-    tmp = path.with_suffix('.yaml.tmp')
-    with open(tmp, 'w', encoding='utf-8') as f:
-        f.write(
-            yaml.dump(
-                {'rosbag2_bagfile_information': info},
-                Dumper=_Dumper,
-                sort_keys=False,
-                default_flow_style=False,
-            )
-        )
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    text = yaml.dump(
+        {'rosbag2_bagfile_information': info}, Dumper=_Dumper, sort_keys=False, default_flow_style=False
+    )
+    replace_atomically(Path(bag_dir) / 'metadata.yaml', text)
 
 
 MAX_METADATA_BYTES = 64 << 20  # a bag of thousands of topics writes a few MB
