@@ -7,6 +7,8 @@ from __future__ import annotations
 import argparse
 import math
 
+from wind_node.physics.limits import LIMITS, value_in_range
+
 FORMATS = ("ncar-netcdf", "aimms-capture", "serial-capture")
 
 
@@ -66,9 +68,10 @@ def main(args: argparse.Namespace) -> int:
             raise ValueError(f"{option} applies to import {' and '.join(kinds)}, not to import {args.format}")
     if args.epoch is not None and not (math.isfinite(args.epoch) and abs(args.epoch) < 1e10):
         raise ValueError(f"--epoch {args.epoch}: not UTC seconds (a finite number within 1e10)")
-    if not math.isfinite(args.geoid_separation) or abs(args.geoid_separation) > 200.0:
+    if not value_in_range("geoid_separation", args.geoid_separation):  # the NMEA parser's range
+        lim = LIMITS["geoid_separation"]
         raise ValueError(
-            f"--geoid-separation {args.geoid_separation} m: not a geoid separation (|N| <= 200 m)"
+            f"--geoid-separation {args.geoid_separation} m: not a geoid separation ({lim.lo:g}..{lim.hi:g} m)"
         )
     if args.format == "serial-capture":
         from wind_node.io.importers.serial_capture import FORMATS as SERIAL_FORMATS

@@ -104,17 +104,17 @@ def graph_parameters(
     unknown = set(g) - set(GRAPH_DEFAULTS)
     if unknown:
         raise RunError(f'graph: unknown parameter(s) {", ".join(sorted(unknown))}')
-    from wind_node.live.params import coerce_parameter
+    from wind_node.live.params import check_range, coerce_parameter
 
     g = {k: coerce_parameter('graph', k, v, GRAPH_DEFAULTS[k]) for k, v in g.items()}
-    for key, ok in (
-        ('seed', g['seed'] >= 0),
-        ('summary_period_s', math.isfinite(g['summary_period_s']) and g['summary_period_s'] > 0),
-        ('replay_batch_interval_s', 0 < g['replay_batch_interval_s'] <= 10.0),
-        ('duration_s', math.isfinite(g['duration_s']) and g['duration_s'] >= 0),
+    big = sys.float_info.max  # finite
+    for key, lo, hi, lo_ok in (
+        ('seed', 0, big, True),
+        ('summary_period_s', 0.0, big, False),
+        ('replay_batch_interval_s', 0.0, 10.0, False),
+        ('duration_s', 0.0, big, True),
     ):
-        if not ok:
-            raise RunError(f'graph: parameter {key} = {g[key]!r} is out of range')
+        check_range('graph', key, g[key], lo, hi, lo_ok)
     if not g['drivers']:
         raise RunError(f'graph: parameter drivers is empty (one or more of {", ".join(DRIVER_NODES)})')
     bad = [d for d in g['drivers'] if d not in DRIVER_NODES]

@@ -105,11 +105,14 @@ def check_wind_parameters(p: dict, node: str = 'wind_node') -> dict:
     for key, default in WIND_DEFAULTS.items():
         v = coerce_parameter(node, key, p.get(key, default), default)
         if key in WIND_RANGES:
-            lo, hi, lo_ok = WIND_RANGES[key]
-            if not ((lo <= v if lo_ok else lo < v) and v <= hi):
-                cmp = "<=" if lo_ok else "<"
-                raise ValueError(
-                    f"{node}: parameter {key} = {v!r} is out of range ({lo} {cmp} {key} <= {hi})"
-                )
+            check_range(node, key, v, *WIND_RANGES[key])
         out[key] = v
     return out
+
+
+def check_range(node: str, key: str, value: float, lo: float, hi: float, lo_ok: bool) -> None:
+    """ValueError (one line starting with ``node``, naming the parameter) unless ``lo < value
+    <= hi`` (``lo <= value`` when ``lo_ok``); NaN and infinities beyond the bounds fail."""
+    if not ((lo <= value if lo_ok else lo < value) and value <= hi):
+        cmp = '<=' if lo_ok else '<'
+        raise ValueError(f'{node}: parameter {key} = {value!r} is out of range ({lo} {cmp} {key} <= {hi})')

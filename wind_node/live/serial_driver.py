@@ -42,7 +42,7 @@ from wind_node.io.parsers.capture import CaptureWriter
 from wind_node.io.parsers.stamping import stamp_to_ns
 from wind_node.live.diagnostics import Diagnostics
 from wind_node.live.graph import background
-from wind_node.live.params import declare_parameters, node_kwargs
+from wind_node.live.params import check_range, declare_parameters, node_kwargs
 from wind_node.live.publishers import RawPublishers
 from wind_node.live.replay import NS, bag_replay, capture_replay, is_capture
 
@@ -252,10 +252,7 @@ class SerialDriver(Node):
             ('wait_for_subscribers_s', 0.0, 3600.0, True),
             *cls.RANGES,
         ):
-            v = p[key]
-            if not ((lo <= v if lo_ok else lo < v) and v <= hi):
-                lo_txt = f'{lo} <=' if lo_ok else f'{lo} <'
-                raise ValueError(f'{name}: parameter {key} = {v!r} is out of range ({lo_txt} {key} <= {hi})')
+            check_range(name, key, p[key], lo, hi, lo_ok)
         if p['reconnect_max_s'] < p['reconnect_min_s']:
             raise ValueError(f'{name}: need 0 < reconnect_min_s <= reconnect_max_s')
         if p['capture_dir']:

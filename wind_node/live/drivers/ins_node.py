@@ -31,6 +31,7 @@ from wind_node.io.parsers.novatel import NovatelParser
 from wind_node.io.parsers.vectornav import VectorNavParser
 from wind_node.live.local_bus import INS_READ
 from wind_node.live.serial_driver import SerialDriver
+from wind_node.physics.limits import LIMITS
 
 IMU, VEL, FIX = '/ins/imu', '/ins/velocity', '/ins/fix'
 GPS_EPOCH_UNIX = 315964800.0
@@ -52,7 +53,12 @@ class InsDriver(SerialDriver):
 
     RANGES = (
         ('pair_window_s', 0.0, 1.0, True),  # receive-time window of one sample's sentences
-        ('geoid_separation_m', -200.0, 200.0, True),
+        (
+            'geoid_separation_m',
+            LIMITS['geoid_separation'].lo,
+            LIMITS['geoid_separation'].hi,
+            True,
+        ),  # NmeaParser's
     )
 
     @classmethod
