@@ -35,6 +35,7 @@ ins_driver:
     format: vectornav              # vectornav | nmea | novatel
     geoid_separation_m: 0.0        # nmea: used where a GGA has no geoid separation (0: MSL published)
     imu_source: vnymr              # vnymr (attitude + rates) | vnins (attitude only)
+    rates_from_attitude: true      # a source without body rates (vnins, PASHR, INSPVA): from its attitude series
     pair_window_s: 0.004
     answer_timeout_s: 3.0
     replay: auto
@@ -47,7 +48,8 @@ aimms_driver:
     baud: 19200
     checksum: sum
     publish_humidity: false        # true when the AIMMS is the humidity source
-    publish_ins: false             # true when the AIMMS is the INS (no body rates: with a lever arm no wind, NaN)
+    publish_ins: false             # true when the AIMMS is the INS (no body rates in the packet)
+    rates_from_attitude: true      # body rates from the attitude series (false: unknown; with a lever arm no wind)
     answer_timeout_s: 3.0
     replay: auto
     replay_file: ''

@@ -49,7 +49,7 @@ def _ins_records(n, seed):
         'lon': rng.uniform(-180, 180, n).tolist(),
         'alt': _specials(rng, n).tolist(),
     }
-    known = (rng.uniform(size=n) > 0.3).astype(int).tolist()
+    known = rng.integers(0, 3, n).tolist()  # ins_assembly: 0 unknown, 1 given, 2 from the attitude
     return att, vel, fix, known
 
 
@@ -65,10 +65,14 @@ def test_ins_payloads_are_those_of_the_batch_path(n):
         }
     )
     unknown = np.asarray(known) == 0
-    # the INS driver's mark of a source without body rates / vertical velocity (ins_node)
-    for key in ('angular_velocity_covariance', 'linear_acceleration_covariance'):
+    # the INS driver's mark of a source without body rates / vertical velocity (ins_node); rates
+    # from the attitude series (2) are carried, the acceleration is still unknown
+    for key, mark in (
+        ('angular_velocity_covariance', unknown),
+        ('linear_acceleration_covariance', np.asarray(known) != 1),
+    ):
         c = np.array(cols[IMU][key], dtype=float)
-        c[unknown, 0] = -1.0
+        c[mark, 0] = -1.0
         cols[IMU][key] = c
     c = np.array(cols[VEL]['twist.covariance'], dtype=float)
     c[unknown, 14] = -1.0

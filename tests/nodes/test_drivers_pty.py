@@ -457,7 +457,7 @@ def test_ins_driver_nmea(tmp_path, domain_id):
                 dev.write(
                     encode_gga(t, 48.0 + 1e-5 * k, -11.5, 1000.0, undulation=47.0)
                     + encode_vtg(math.radians(30.0), 50.0)
-                    + encode_pashr(t, math.radians(90.0), math.radians(5.0), math.radians(-2.0))
+                    + encode_pashr(t, math.radians(90.0 + 0.3 * k), math.radians(5.0), math.radians(-2.0))
                 )
                 time.sleep(0.02)
             assert wait_until(
@@ -474,10 +474,21 @@ def test_ins_driver_nmea(tmp_path, domain_id):
             np.testing.assert_allclose(st['velocity']['v_n'], 50 * math.cos(math.radians(30)), atol=1e-3)
             np.testing.assert_allclose(st['velocity']['v_e'], 50 * math.sin(math.radians(30)), atol=1e-3)
             assert (vel['twist.covariance'][:, 14] == -1).all()  # vertical unknown
-            np.testing.assert_allclose(st['attitude']['heading'], math.radians(90.0), atol=1e-6)
-            np.testing.assert_allclose(st['attitude']['roll'], math.radians(5.0), atol=1e-6)
+            a = st['attitude']
+            np.testing.assert_allclose(a['heading'], np.radians(90.0 + 0.3 * np.arange(20)), atol=1e-6)
+            np.testing.assert_allclose(a['roll'], math.radians(5.0), atol=1e-6)
             imu = col.columns('/ins/imu')
-            assert (imu['angular_velocity_covariance'][:, 0] == -1).all()  # rates unknown
+            # PASHR has no rates: those of its attitude series (a turn of 0.3 deg a sample at
+            # roll 5, pitch -2 deg), the first unknown; the acceleration unknown throughout
+            assert list(np.flatnonzero(imu['angular_velocity_covariance'][:, 0] == -1)) == [0]
+            assert (imu['linear_acceleration_covariance'][:, 0] == -1).all()
+            # over the stamps' steps (this feed runs 5x faster than the sentences' clock)
+            yaw_rate = math.radians(0.3) / (np.diff(stamps(imu)) / 1e9)
+            pitch, roll = math.radians(-2.0), math.radians(5.0)
+            np.testing.assert_allclose(a['r'][1:], yaw_rate * math.cos(pitch) * math.cos(roll), atol=1e-4)
+            np.testing.assert_allclose(a['q'][1:], yaw_rate * math.cos(pitch) * math.sin(roll), atol=1e-4)
+            np.testing.assert_allclose(a['p'][1:], -yaw_rate * math.sin(pitch), atol=1e-4)
+            assert drv.extra['rates_from_attitude'] == 19 and drv.extra['rates_unknown'] == 1
             # VTG has no time: it takes the stamp of the GGA just before it
             np.testing.assert_array_equal(stamps(vel), stamps(fix))
     finally:

@@ -169,6 +169,77 @@ def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, do
         assert shown['t'] == pytest.approx(w['stamp_ns'][-1] / 1e9, abs=1e-6)
 
 
+def test_an_ins_without_rates_gives_wind_through_the_lever_arm(tmp_path, domain_id):
+    """The INS driver in ``imu_source: vnins`` (attitude without body rates) on the pty flight of
+    a 4-m lever arm: the rates of the attitude series (``rates_from_attitude``) give a wind at
+    every scan where unknown rates gave none; it is what ``windcomp process`` computes from the
+    recorded messages, and within the derived rates' noise of the wind from the gyro's rates."""
+    res = simulate(get_scenario('level', seed=5, duration_scale=0.02))
+    write_simulation(res, str(tmp_path / 'flight'))
+    streams = columns_to_streams(read_bag(tmp_path / 'flight' / 'recording'))
+    n_scans = len(streams['probe']['t'])
+    devs = SimulatedDevices(FlightEncoder(streams, devices=('probe', 'ins')), tmp_path / 'pty', rate=1.0)
+    out = tmp_path / 'live'
+    inst = res.installation
+    assert any(inst.lever_arm)
+    try:
+        bus = LocalBus()
+        with Graph(domain_id) as g:
+            probe = g.add(
+                ProbeDriver(
+                    'probe_driver',
+                    {'port': devs.paths['probe'], 'replay': 'never'},
+                    context=g.context,
+                    bus=bus,
+                )
+            )
+            ins = g.add(
+                InsDriver(
+                    'ins_driver',
+                    {'port': devs.paths['ins'], 'replay': 'never', 'imu_source': 'vnins'},
+                    context=g.context,
+                    bus=bus,
+                )
+            )
+            wind = g.add(WindNode(inst, {}, context=g.context, bus=bus))
+            rec = g.add(RecorderNode('recorder', {'out': str(out)}, context=g.context))
+            g.start()
+            assert wait_until(lambda: probe.mode == 'live' and ins.mode == 'live', 5)
+            assert wait_until(lambda: all(wind.pubs.subscribers(t) for t in OUTPUT_TOPICS), 5)
+            devs.start()
+            assert devs.done.wait(30)
+            assert wait_until(
+                lambda: rec.counts.get('/wind', 0) >= n_scans and wind.stats['computed'] >= n_scans, 10
+            ), (rec.counts, wind.stats)
+            extra = dict(ins.extra)
+    finally:
+        devs.stop()
+    n_att = len(streams['attitude']['t'])
+    assert extra['rates_from_attitude'] == n_att - 1 and extra['rates_unknown'] == 1
+    live = read_bag(out)
+    imu = live['/ins/imu']
+    assert (imu['angular_velocity_covariance'][1:, 0] == 0.0).all()
+    w = live['/wind']
+    u = w['twist.twist.linear.x']
+    assert np.isfinite(u).mean() > 0.98
+    # sample for sample `windcomp process` of the recorded messages (the derived rates in them)
+    _write_inputs(live, tmp_path / 'inputs')
+    process_recording(str(tmp_path / 'inputs'), inst, str(tmp_path / 'processed'))
+    batch = read_bag(tmp_path / 'processed')['/wind']
+    for k in VALUE_KEYS['/wind']:
+        np.testing.assert_allclose(w[k], batch[k], rtol=1e-9, atol=1e-8, equal_nan=True, err_msg=k)
+    # against the gyro's rates (the original recording): the attitude's white noise (0.004 deg,
+    # heading 0.01 deg) differenced at 100 Hz, 0.04-0.08 m/s rms through the lever arm; no bias
+    process_recording(str(tmp_path / 'flight' / 'recording'), inst, str(tmp_path / 'orig'))
+    o = read_bag(tmp_path / 'orig')['/wind']
+    ok = np.isfinite(u) & np.isfinite(o['twist.twist.linear.x'])
+    ok[:50] = False
+    for axis in 'xyz':
+        k = f'twist.twist.linear.{axis}'
+        d = w[k][ok] - o[k][ok]
+        assert np.sqrt(np.mean(d * d)) < 0.15 and abs(np.mean(d)) < 0.02, (axis, d.std(), d.mean())
+
+
 def _write_inputs(columns, out):
     from msgs_adapters.convert import INPUT_TOPICS
     from wind_node.io.bag import BagWriter

@@ -64,3 +64,33 @@ def test_sincos_accuracy():
 def test_zero_quaternion_gives_nan():
     r, p, h = frames.euler_from_quat_enu_flu(0.0, 0.0, 0.0, 0.0)
     assert np.isnan(r) and np.isnan(p) and np.isnan(h)
+
+
+def test_body_rates_over_step_recover_constant_body_rates():
+    """An attitude turned by constant body rates (scipy: C1 = C0 exp([w]x dt), any angles, steps
+    across north and roll past +-180 deg) gives those rates back, to rounding; the Euler-rate
+    relation agrees on a small step; signs: roll right wing down p > 0, nose up q > 0, turn
+    right r > 0."""
+    rng = np.random.default_rng(7)
+    n = 2000
+    e0 = np.c_[rng.uniform(-3.1, 3.1, n), rng.uniform(-1.5, 1.5, n), rng.uniform(0, 2 * np.pi, n)]
+    omega = rng.normal(0.0, 0.6, (n, 3))
+    dt = rng.uniform(0.002, 0.25, n)
+    r0 = Rotation.from_euler("ZYX", e0[:, ::-1])
+    e1 = (r0 * Rotation.from_rotvec(omega * dt[:, None])).as_euler("ZYX")[:, ::-1]
+    got = np.column_stack(frames.body_rates_over_step(dt, *e0.T, *e1.T))
+    np.testing.assert_allclose(got, omega, atol=1e-11)
+    # a small step from the Euler-angle rates (rad/s) at pitch 0.3, roll 0.5
+    d = 1e-6
+    rates = frames.euler_rates_to_body(0.5, 0.3, 0.02, -0.01, 0.05)
+    step = frames.body_rates_over_step(d, 0.5, 0.3, 1.0, 0.5 + 0.02 * d, 0.3 - 0.01 * d, 1.0 + 0.05 * d)
+    np.testing.assert_allclose(step, rates, atol=1e-7)
+    p, _, _ = frames.body_rates_over_step(0.1, 0.0, 0.0, 0.0, 0.01, 0.0, 0.0)
+    _, q, _ = frames.body_rates_over_step(0.1, 0.0, 0.0, 0.0, 0.0, 0.01, 0.0)
+    _, _, r = frames.body_rates_over_step(0.1, 0.0, 0.0, 6.28, 0.0, 0.0, 6.28 + 0.01)
+    assert p == pytest.approx(0.1) and q == pytest.approx(0.1) and r == pytest.approx(0.1)
+    # heading 359.9 -> 0.1 deg in 0.1 s: 2 deg/s, not -3598 deg/s
+    _, _, r = frames.body_rates_over_step(0.1, 0.0, 0.0, np.radians(359.9), 0.0, 0.0, np.radians(0.1))
+    assert r == pytest.approx(np.radians(2.0))
+    assert np.isnan(frames.body_rates_over_step(0.0, 0.0, 0.0, 0.0, 0.1, 0.0, 0.0)).all()
+    assert np.isnan(frames.body_rates_over_step(0.1, np.nan, 0.0, 0.0, 0.1, 0.0, 0.0)).all()

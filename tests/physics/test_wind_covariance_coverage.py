@@ -17,8 +17,10 @@ import dataclasses
 import math
 
 import numpy as np
+import pytest
 
 from wind_node.analysis.sim import get_scenario, simulate
+from wind_node.io.parsers.ins_assembly import RatesFromAttitude
 from wind_node.physics import pipeline
 from wind_node.physics.covariance import InputSigmas
 
@@ -29,11 +31,8 @@ def _z(res, air, c: str) -> np.ndarray:
     return z[np.isfinite(z)]
 
 
-def test_white_noise_propagates_to_unit_z() -> None:
-    cfg = get_scenario("demo", seed=5, duration_scale=0.3)
-    res = simulate(cfg)
-    nz = cfg.noise
-    sig = InputSigmas(  # the simulator's own white noise, nothing else
+def _white(nz, **kw) -> InputSigmas:
+    return InputSigmas(  # the simulator's own white noise, nothing else
         p_s=nz.p_si,
         q_c=nz.q_ci,
         static_source=0.0,
@@ -51,8 +50,14 @@ def test_white_noise_propagates_to_unit_z() -> None:
         beta_offset_deg=0.0,
         alpha_rel=0.0,
         beta_rel=0.0,
+        **kw,
     )
-    air = pipeline.estimate_streams(res.streams, res.installation, sig)
+
+
+def test_white_noise_propagates_to_unit_z() -> None:
+    cfg = get_scenario("demo", seed=5, duration_scale=0.3)
+    res = simulate(cfg)
+    air = pipeline.estimate_streams(res.streams, res.installation, _white(cfg.noise))
     for c in "uvw":
         z = _z(res, air, c)
         assert z.size > 10_000
@@ -60,6 +65,45 @@ def test_white_noise_propagates_to_unit_z() -> None:
         inside = float(np.mean(np.abs(z) <= 2.0))
         assert 0.945 <= inside <= 0.965, (c, inside)
         assert 0.95 <= float(np.sqrt(np.mean(z * z))) <= 1.05, c
+
+
+def test_rates_from_the_attitude_series_are_in_the_covariance() -> None:
+    """An INS without body rates (the drivers' ``rates_from_attitude``): the rates of each step
+    of the simulator's noisy attitude (white, Table 3's 0.004 deg / 0.01 deg at 100 Hz: ~0.01 and
+    0.025 rad/s of rate noise, 0.04-0.08 m/s of wind through the 4-m lever arm) replace its
+    gyro's, and ``uncertainty.rates_from_attitude_step_s`` states the term: z of unit rms again
+    (a little below); left out, u and v are overconfident."""
+    cfg = get_scenario("demo", seed=5, duration_scale=0.3)
+    res = simulate(cfg)
+    att = dict(res.streams["attitude"])
+    t_ns = np.round(att["t"] * 1e9).astype(np.int64)
+    step = float(np.median(np.diff(att["t"])))
+    assert step == pytest.approx(0.01, rel=1e-6)
+    derive = RatesFromAttitude({})
+    rows = [
+        derive.step(int(t), *(float(att[k][i]) for k in ("roll", "pitch", "heading")), True)
+        for i, t in enumerate(t_ns)
+    ]
+    assert rows[0] is None and all(r is not None for r in rows[1:])
+    for j, k in enumerate("pqr"):
+        att[k] = np.array([math.nan if r is None else r[j] for r in rows])
+    streams = {**res.streams, "attitude": att}
+    z_rms = {}
+    for stated in (step, 0.0):
+        air = pipeline.estimate_streams(
+            streams, res.installation, _white(cfg.noise, rates_from_attitude_step_s=stated)
+        )
+        for c in "uvw":
+            z = _z(res, air, c)
+            assert z.size > 10_000
+            z_rms[stated, c] = float(np.sqrt(np.mean(z * z)))
+            if stated:
+                # slightly conservative (the term's correlation with the attitude's own term is
+                # left out): rms z 0.95-1.00 on seeds 5-7, +-2 sigma 95.6-96.5 %
+                inside = float(np.mean(np.abs(z) <= 2.0))
+                assert 0.945 <= inside <= 0.975, (c, inside)
+                assert 0.92 <= z_rms[stated, c] <= 1.05, c
+    assert z_rms[0.0, "v"] > 1.15 and z_rms[0.0, "w"] > 1.1, z_rms  # measured 1.32, 1.23
 
 
 def test_stated_calibration_errors_cover_the_truth() -> None:

@@ -30,6 +30,8 @@ from wind_node.physics.frames import body_to_ned_matrix, rotate
 from wind_node.physics.static_error import polyder_val
 
 if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
     from wind_node.physics.installation import Installation
 
 Elements = dict[tuple[int, int], np.ndarray]  # {(i, j): element per sample} for i <= j
@@ -62,6 +64,11 @@ class InputSigmas:
     beta_offset_deg: float = 0.2  # eta_b
     alpha_rel: float = 0.05  # relative error of alpha
     beta_rel: float = 0.01  # relative error of beta (gain)
+    # s: the step of the attitude series when the body rates come from it (a source without
+    # rates, ins_assembly.RatesFromAttitude): the attitude noise above, differenced over that
+    # step, enters the wind through the lever arm (rate_error_covariance); 0: the INS gives rates
+    # (a gyro's ~1e-4 rad/s: < 1 mm/s of wind at a 5-m lever arm, left out)
+    rates_from_attitude_step_s: float = 0.0
 
     @property
     def p_si_independent(self) -> float:
@@ -84,6 +91,37 @@ class InputSigmas:
         if bad:
             raise ValueError(f"unknown uncertainty parameter {bad[0]!r}")
         return cls(**{k: float(v) for k, v in d.items()})
+
+
+def rate_error_covariance(
+    step_s: float,
+    sigmas_rad: Sequence[float],
+    lever_arm: Sequence[float],
+    roll: ArrayLike,
+    pitch: ArrayLike,
+    heading: ArrayLike,
+) -> tuple[np.ndarray, ...]:
+    """(var_u, var_v, var_w, cov_uv, cov_uw, cov_vw), ENU m^2/s^2, that body rates taken from an
+    attitude series (``ins_assembly.RatesFromAttitude``: the rotation of one step of ``step_s``)
+    add to the wind through omega x L, for white attitude noise of ``sigmas_rad`` (roll, pitch,
+    heading; rad) and ``lever_arm`` (FRD m; attitude rad, true heading). A step's angle errors
+    (variance 2 sigma^2 each) turn the body about the roll axis (body x), the pitch axis (the
+    heading's y) and the vertical; the wind moves by (axis x l) / step_s per radian, l = R_nb L.
+    The rates enter nothing else, so this term adds to the rest of the covariance (its
+    correlation with the attitude's own term, ~ L / (TAS step) of it, is left out)."""
+    m = body_to_ned_matrix(roll, pitch, heading)
+    ln, le, ld = rotate(m, *(float(x) for x in lever_arm))
+    sh, ch = np.sin(heading), np.cos(heading)
+    zero, one = np.zeros_like(sh), np.ones_like(sh)
+    axes = ((m[0], m[3], m[6]), (-sh, ch, zero), (zero, zero, one))  # NED
+    out = [np.zeros_like(ln) for _ in range(6)]
+    for sigma, (an, ae, ad) in zip(sigmas_rad, axes):
+        k = 2.0 * float(sigma) ** 2 / float(step_s) ** 2
+        gn, ge, gd = ae * ld - ad * le, ad * ln - an * ld, an * le - ae * ln
+        gu = -gd
+        for idx, val in enumerate((ge * ge, gn * gn, gu * gu, ge * gn, ge * gu, gn * gu)):
+            out[idx] = out[idx] + k * val
+    return tuple(out)
 
 
 # Sources of the white-noise propagation: name -> function(sigmas) giving the noise description.

@@ -105,6 +105,52 @@ def body_to_euler_rates(
     return roll_rate, pitch_rate, heading_rate
 
 
+def _quat_nb(roll: ArrayLike, pitch: ArrayLike, heading: ArrayLike) -> tuple[np.ndarray, ...]:
+    """(w, x, y, z) of R_nb = Rz(psi) Ry(theta) Rx(phi) (Hamilton: v_ned = q v_frd q*)."""
+    sr, cr = np.sin(0.5 * np.asarray(roll, float)), np.cos(0.5 * np.asarray(roll, float))
+    sp, cp = np.sin(0.5 * np.asarray(pitch, float)), np.cos(0.5 * np.asarray(pitch, float))
+    sy, cy = np.sin(0.5 * np.asarray(heading, float)), np.cos(0.5 * np.asarray(heading, float))
+    return (
+        cy * cp * cr + sy * sp * sr,
+        cy * cp * sr - sy * sp * cr,
+        cy * sp * cr + sy * cp * sr,
+        sy * cp * cr - cy * sp * sr,
+    )
+
+
+def body_rates_over_step(
+    dt_s: ArrayLike,
+    roll0: ArrayLike,
+    pitch0: ArrayLike,
+    heading0: ArrayLike,
+    roll1: ArrayLike,
+    pitch1: ArrayLike,
+    heading1: ArrayLike,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Body rates (p, q, r), FRD rad/s, that turn the attitude (roll0, pitch0, heading0) into
+    (roll1, pitch1, heading1) (ZYX Euler angles, rad) in ``dt_s`` seconds: the rotation vector of
+    R_nb0^T R_nb1 over dt, exact for body rates constant over the step (dC/dt = C [omega]x),
+    whatever the angles' wrapping, and without the Euler rates' singularity at pitch +-90 deg.
+    For an attitude series it is the mean rate of each step, i.e. half a step behind the later
+    sample. NaN where dt is not positive or an angle is not finite."""
+    w0, x0, y0, z0 = _quat_nb(roll0, pitch0, heading0)
+    w1, x1, y1, z1 = _quat_nb(roll1, pitch1, heading1)
+    # dq = conj(q0) (x) q1: the step in the body axes of sample 0
+    w = w0 * w1 + x0 * x1 + y0 * y1 + z0 * z1
+    x = w0 * x1 - x0 * w1 - y0 * z1 + z0 * y1
+    y = w0 * y1 + x0 * z1 - y0 * w1 - z0 * x1
+    z = w0 * z1 - x0 * y1 + y0 * x1 - z0 * w1
+    sign = np.where(w < 0.0, -1.0, 1.0)  # the shorter of the two rotations
+    w, x, y, z = w * sign, x * sign, y * sign, z * sign
+    s = np.sqrt(x * x + y * y + z * z)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        # angle / sin(angle / 2), -> 2 for a vanishing step
+        scale = np.where(s > 1e-12, 2.0 * np.arctan2(s, w) / np.where(s > 1e-12, s, 1.0), 2.0 / w)
+        dt = np.asarray(dt_s, dtype=float)
+        k = np.where(dt > 0.0, scale / dt, np.nan)
+    return x * k, y * k, z * k
+
+
 def wrap_2pi(angle: ArrayLike) -> np.ndarray:
     """Angle wrapped into [0, 2 pi)."""
     return np.mod(angle, TWO_PI)

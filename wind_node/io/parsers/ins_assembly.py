@@ -8,7 +8,7 @@ same messages either way.
 the NED velocity and the position. The ``$VNYMR`` that follows a ``$VNINS`` within
 ``pair_window_s`` of receive time is the same sample: its attitude, body rates and specific force
 take the ``$VNINS`` stamp (an unpaired ``$VNYMR`` is stamped on receipt and counted). With
-``imu_source: vnins`` the attitude comes from the ``$VNINS`` alone (rates unknown).
+``imu_source: vnins`` the attitude comes from the ``$VNINS`` alone (no rates: see below).
 
 ``format: nmea``: GGA -> fix (ellipsoidal height: MSL altitude + geoid separation; a GGA without
 the separation carries the parser's ``geoid_separation_m``, 0 by default, i.e. its MSL altitude;
@@ -16,7 +16,7 @@ a GGA of fix quality 0, or from 0 satellites, is published as NaN, counted ``fix
 gpsd drops it; an empty satellite count keeps the position); VTG -> velocity (course and
 speed; the vertical unknown; speed 0 gives a zero velocity whatever the course); RMC -> velocity
 only while the receiver has sent no VTG (receivers without VTG), ``rmc_invalid`` for status V;
-PASHR -> attitude (signs ``pashr_roll_sign``/``pashr_pitch_sign``; rates unknown). HDT and HDG
+PASHR -> attitude (signs ``pashr_roll_sign``/``pashr_pitch_sign``; no rates). HDT and HDG
 alone are no attitude: counted (``hdt_not_published``, ``hdg_not_published``;
 ``hdg_without_variation`` when an HDG gives no true heading). Sentences without a time (VTG, HDT,
 HDG) take the stamp of the last timed sentence received within ``pair_window_s``, else their
@@ -24,9 +24,17 @@ receive time.
 
 ``format: novatel`` (SPAN ASCII): INSPVA -> attitude (roll, pitch, azimuth as the heading: the
 aerospace angles for an IMU mounted along the vehicle frame [UNCONFIRMED for other mountings];
-rates unknown), velocity (north, east, and down = -up) and fix (ellipsoidal height), one stamp
+no rates), velocity (north, east, and down = -up) and fix (ellipsoidal height), one stamp
 (GPS seconds of week through the sample clock). RAWIMU counts need the IMU's scale factors: counted
 ``rawimu_not_published``.
+
+**Rates from the attitude** (``rates_from_attitude``, default on): an attitude without body rates
+(``vnins``, PASHR, INSPVA) gets the rates of its own series, the rotation from the previous
+attitude sample to it over their stamps' interval (``frames.body_rates_over_step``: the mean
+rate of the step, half a step late; ``RatesFromAttitude``), and ``known_rates`` 2: the messages
+carry them as rates (covariance 0: not given) and the acceleration as unknown (covariance -1).
+The first sample, one after a gap of more than ``RATE_STEP_MAX_S`` or a stamp that goes back keeps
+its rates unknown (``known_rates`` 0). Counted: ``rates_from_attitude``, ``rates_unknown``.
 
 A record whose sample time the stamping rejects (``stamp`` returns None) is dropped, with the
 ``$VNYMR`` paired to it (``ymr_of_rejected_ins``); the stamping counts it.
@@ -43,16 +51,56 @@ from msgs_adapters.convert import streams_to_columns
 from wind_node.io.parsers.nmea import NmeaGGA, NmeaHDG, NmeaHDT, NmeaParser, NmeaPASHR, NmeaRMC, NmeaVTG
 from wind_node.io.parsers.novatel import NovatelINSPVA, NovatelParser, NovatelRawImu
 from wind_node.io.parsers.vectornav import VectorNavParser, VnINS, VnYMR
+from wind_node.physics.frames import body_rates_over_step
 
-__all__ = ["InsAssembler", "ATTITUDE_COLUMNS", "VELOCITY_COLUMNS", "FIX_COLUMNS", "ins_message_columns"]
+__all__ = [
+    "InsAssembler",
+    "RatesFromAttitude",
+    "ATTITUDE_COLUMNS",
+    "VELOCITY_COLUMNS",
+    "FIX_COLUMNS",
+    "ins_message_columns",
+]
 
 ATTITUDE_COLUMNS = ('t_ns', 'roll', 'pitch', 'heading', 'p', 'q', 'r', 'a_x', 'a_y', 'a_z', 'known_rates')
 VELOCITY_COLUMNS = ('t_ns', 'v_n', 'v_e', 'v_d', 'known_vd')
 FIX_COLUMNS = ('t_ns', 'lat', 'lon', 'alt')
 TWO_PI = 2 * math.pi
+# known_rates: the source gave rates and acceleration / neither / rates from its attitude series
+RATES_GIVEN, RATES_UNKNOWN, RATES_FROM_ATTITUDE = 1, 0, 2
+# a longer step's mean rate is no body rate in turbulent air (a quarter of a roll oscillation)
+RATE_STEP_MAX_S = 0.25
 
 Stamp = Callable[[object, float, float], int | None]
 FORMATS = {'vectornav': VectorNavParser, 'nmea': NmeaParser, 'novatel': NovatelParser}
+
+
+class RatesFromAttitude:
+    """Body rates (FRD, rad/s) of an attitude series sample by sample (module docstring)."""
+
+    def __init__(self, counters: dict, max_step_s: float = RATE_STEP_MAX_S) -> None:
+        self.max_step_ns = int(round(max_step_s * 1e9))
+        self.counters = counters
+        counters.setdefault('rates_from_attitude', 0)
+        counters.setdefault('rates_unknown', 0)
+        self._last: tuple | None = None
+
+    def reset(self) -> None:
+        self._last = None
+
+    def step(self, t_ns: int, roll: float, pitch: float, heading: float, need: bool) -> tuple | None:
+        """Take the next attitude sample (stamp ns, rad); when ``need``, its (p, q, r) or None
+        (unknown: no usable previous sample)."""
+        last, self._last = self._last, (t_ns, roll, pitch, heading)
+        if not need:
+            return None
+        if last is not None and 0 < t_ns - last[0] <= self.max_step_ns:
+            p, q, r = body_rates_over_step((t_ns - last[0]) / 1e9, *last[1:], roll, pitch, heading)
+            if p == p and q == q and r == r:
+                self.counters['rates_from_attitude'] += 1
+                return float(p), float(q), float(r)
+        self.counters['rates_unknown'] += 1
+        return None
 
 
 class InsAssembler:
@@ -69,6 +117,7 @@ class InsAssembler:
         pair_window_s: float = 0.004,
         pashr_roll_sign: float = 1.0,
         pashr_pitch_sign: float = 1.0,
+        rates_from_attitude: bool = True,
     ) -> None:
         if fmt not in FORMATS:
             raise ValueError(f'format must be one of {", ".join(FORMATS)}, not {fmt!r}')
@@ -93,6 +142,7 @@ class InsAssembler:
             'rmc_velocity': 0,
             'rawimu_not_published': 0,
         }
+        self.rates = RatesFromAttitude(self.extra) if rates_from_attitude else None
         self.reset()
 
     def reset(self) -> None:
@@ -101,6 +151,8 @@ class InsAssembler:
         self._last = None  # (stamp_ns or None, t_rx, record) of the last timed sentence
         self._last_used = True
         self._vtg_seen = False
+        if self.rates is not None:
+            self.rates.reset()
 
     def rows(self, records: Sequence[tuple]) -> tuple[list, list, list]:
         """(attitude, velocity, fix) rows of ``records`` (columns ``*_COLUMNS``)."""
@@ -108,7 +160,16 @@ class InsAssembler:
         one = {'vectornav': self._vectornav, 'nmea': self._nmea, 'novatel': self._novatel}[self.fmt]
         for r in records:
             one(r, att, vel, fix)
+        if self.rates is not None and att:
+            att = [self._with_rates(row) for row in att]
         return att, vel, fix
+
+    def _with_rates(self, row: tuple) -> tuple:
+        need = row[10] == RATES_UNKNOWN
+        got = self.rates.step(row[0], row[1], row[2], row[3], need)
+        if got is None:
+            return row
+        return row[:4] + got + row[7:10] + (RATES_FROM_ATTITUDE,)
 
     def _vectornav(self, r, att, vel, fix) -> None:
         if isinstance(r, VnINS):
@@ -219,12 +280,16 @@ def ins_message_columns(
     known_vd: np.ndarray | None = None,
 ) -> dict[str, dict[str, np.ndarray]]:
     """Message columns of /ins/imu, /ins/velocity, /ins/fix from INS streams (arrays): an unknown
-    rate or vertical velocity gets covariance -1 (REP-145)."""
+    rate, acceleration or vertical velocity gets covariance -1 (REP-145; ``known_rates`` 2:
+    rates from the attitude, acceleration unknown)."""
     cols = streams_to_columns(streams)
     if '/ins/imu' in cols and known_rates is not None:
-        unknown = np.asarray(known_rates) == 0
-        if unknown.any():
-            for key in ('angular_velocity_covariance', 'linear_acceleration_covariance'):
+        known = np.asarray(known_rates)
+        for key, unknown in (
+            ('angular_velocity_covariance', known == RATES_UNKNOWN),
+            ('linear_acceleration_covariance', known != RATES_GIVEN),
+        ):
+            if unknown.any():
                 c = np.array(cols['/ins/imu'][key], dtype=float)
                 c[unknown, 0] = -1.0
                 cols['/ins/imu'][key] = c

@@ -49,6 +49,7 @@ class InsDriver(SerialDriver):
         'pashr_pitch_sign': 1.0,
         'accept_unchecked': False,
         'geoid_separation_m': 0.0,
+        'rates_from_attitude': True,
     }
 
     RANGES = (
@@ -93,6 +94,7 @@ class InsDriver(SerialDriver):
                 p['pair_window_s'],
                 p['pashr_roll_sign'],
                 p['pashr_pitch_sign'],
+                p['rates_from_attitude'],
             )
         except ValueError as exc:
             raise ValueError(f'{self.get_name()}: {exc}') from None
