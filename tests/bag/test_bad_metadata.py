@@ -303,3 +303,26 @@ def test_recover_keeps_the_first_backup(flight, tmp_path, capsys):
     assert capsys.readouterr().out.strip().endswith(f'original kept as {path}.orig.1')
     assert Path(f'{path}.orig').read_bytes() == first
     assert Path(f'{path}.orig.1').read_bytes() == second
+
+
+def test_an_mcap_file_that_metadata_does_not_list_is_named(flight, tmp_path, caplog):
+    """A storage file beside metadata.yaml that it does not list (a second recording copied in,
+    a split whose metadata was not rewritten) is not read, as rosbag2 reads only the listed
+    files, but not in silence: one warning names the bag and the file."""
+    bag = _copy(flight, tmp_path)
+    (only,) = sorted(bag.glob('*.mcap'))
+    whole = read_bag(bag)
+    shutil.copy(only, bag / 'extra_flight.mcap')
+    caplog.set_level(logging.WARNING, logger='wind_node.io.bag')
+    got = read_bag(bag)
+    lines = [r.getMessage() for r in caplog.records if 'metadata.yaml' in r.getMessage()]
+    assert lines == [
+        f'{bag}: extra_flight.mcap not listed in metadata.yaml: not read (rosbag2 reads only the listed files)'
+    ]
+    # what is read is the listed file, as before
+    assert got.keys() == whole.keys()
+    for topic in whole:
+        np.testing.assert_array_equal(got[topic]['stamp_ns'], whole[topic]['stamp_ns'])
+    # the command line says it on stderr too, and goes on
+    r = _windcomp('info', bag)
+    assert r.returncode == 0 and 'extra_flight.mcap not listed in metadata.yaml' in r.stderr, r.stderr

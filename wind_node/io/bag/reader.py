@@ -613,6 +613,14 @@ def _resolve(path: str | os.PathLike) -> tuple[Path | None, list[Path], dict | N
         missing = [str(f) for f in files if not f.exists()]
         if missing:
             raise BagError(f'{p}: storage file(s) missing: {", ".join(missing)}')
+        listed = {f.name for f in files}
+        unlisted = sorted(f.name for f in p.glob('*.mcap') if f.name not in listed)
+        if unlisted:  # rosbag2 reads what metadata.yaml lists; a file beside it is not silently part
+            log.warning(
+                '%s: %s not listed in metadata.yaml: not read (rosbag2 reads only the listed files)',
+                p,
+                ', '.join(unlisted),
+            )
         return p, files, info
     files = sorted(p.glob('*.mcap'))
     if not files:
