@@ -262,6 +262,36 @@ def test_extra_cannot_move_a_flights_output(archive, tmp_path, command, extra, o
     assert not out.exists() and not list(tmp_path.glob("x*"))  # refused before any flight ran
 
 
+@pytest.mark.parametrize(
+    "command, extra, option",
+    [
+        ("diagnose", "--simulation {sim}", "--simulation"),
+        ("calibrate", "--intervals {x}.yaml", "--intervals"),
+        ("calibrate", "--ground-pressure 101000 --ground-altitude 10", "--ground-pressure"),
+    ],
+)
+def test_one_flights_input_is_refused_for_several_flights(archive, tmp_path, command, extra, option):
+    # diagnose --simulation SIM of flight_a compared flight_b with flight_a's simulation too, and
+    # one flight's calibration intervals or tower fly-by reference fitted every flight with them
+    d, _ = archive
+    x = tmp_path / "x"
+    (tmp_path / "x.yaml").write_text("[{label: a, t_start: 0, t_end: 10}]\n")
+    sim = d / "campaign" / "flight_a" / "recording"
+    flights = [str(d / "campaign" / "flight_a"), str(d / "campaign" / "flight_b")]
+    out = tmp_path / "o"
+    args = ("campaign", command, *flights, "--out", str(out), "--extra", extra.format(x=x, sim=sim))
+    line = _one_error_line(windcomp(*args, "--quiet", "--jobs", "1"))
+    assert f"--extra: {option} is one flight's input, and each of the 2 recordings would use it" in line
+    assert not out.exists()
+    if command == "diagnose":  # one flight: its own input, taken
+        r = windcomp(
+            "campaign", command, flights[0], "--out", str(out), "--extra", f"--no-plots --simulation {sim}"
+        )
+        assert r.returncode == 0, r.stderr
+        rep = json.loads((out / "flight_a" / "report.json").read_text())
+        assert rep["explanations"] == [] and rep["unexplained"] is False
+
+
 def test_process_campaign_honours_extra(archive, tmp_path):
     d, _ = archive
     flight = str(d / "campaign" / "flight_a")

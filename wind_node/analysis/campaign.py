@@ -11,7 +11,9 @@ seconds of the successful flights / campaign wall time). A recording that fails 
 (one line naming it and the problem) and the others go on; the exit status is 2 when any failed.
 ``--extra "OPTIONS"`` (the command's own options) is parsed once, before any flight, by that
 command's parser; options the campaign sets for each flight (--config, --out, --report, and
-diagnose's --write-config) are refused there.
+diagnose's --write-config) are refused there, and so, for a campaign of several flights, are
+those that name one flight's own input (diagnose's --simulation; calibrate's --intervals and
+tower fly-by reference, --ground-*): each flight would be compared or fitted with it.
 
 ``--scheduler ADDRESS`` hands the flights to a running Dask distributed scheduler instead
 (``pip install -e '.[cluster]'``; the workers need windcomp installed and the recordings and DIR on
@@ -69,6 +71,16 @@ _NOT_IN_EXTRA = {
     },
 }
 PROCESS_OPTIONS = ("window", "compression")  # what a process job applies (_run_process)
+# options that name one flight's own input (by dest): with several flights each would use it
+_ONE_FLIGHTS_INPUT = {
+    "diagnose": {"simulation": "--simulation"},
+    "calibrate": {
+        "intervals": "--intervals",
+        "ground_pressure": "--ground-pressure",
+        "ground_altitude": "--ground-altitude",
+        "ground_temperature": "--ground-temperature",
+    },
+}
 
 
 # ------------------------------------------------------------------ finding the recordings
@@ -512,6 +524,7 @@ def campaign_main(
     """The campaign commands' body; returns the exit status (0 all ok, 2 any failed).
     ``extra`` is checked first with ``parse_command`` (see :func:`check_extra`); for process it
     becomes ``options``."""
+    changed: dict = {}
     if extra:
         if parse_command is None:
             raise CampaignError(f"--extra: no parser of {command}'s options given to the campaign")
@@ -520,6 +533,13 @@ def campaign_main(
             options = {**(options or {}), **{k: changed[k] for k in PROCESS_OPTIONS if k in changed}}
             extra = ()
     recordings = find_recordings(inputs, command, list_file)
+    if len(recordings) > 1:
+        for dest, option in _ONE_FLIGHTS_INPUT.get(command, {}).items():
+            if dest in changed:
+                raise CampaignError(
+                    f"--extra: {option} is one flight's input, and each of the {len(recordings)} "
+                    f"recordings would use it (run windcomp {command} on that flight alone)"
+                )
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         raise CampaignError(f"{out_dir}: exists and is not a directory")
     os.makedirs(out_dir, exist_ok=True)
