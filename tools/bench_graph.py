@@ -2,7 +2,7 @@
 """Benchmarks of the live node graph (figures for the README).
 
     python3 tools/bench_graph.py live   [--seconds 20] [--domain-id 45] [--dds] [--display] [--record]
-                                        [--feeder-normal]
+                                        [--feeder-normal] [--no-wind-reader]
                                         [--compare TREE --repeat 2]
     python3 tools/bench_graph.py replay [--minutes 30] [--domain-id 46] [--no-record] [--dds]
     python3 tools/bench_graph.py start  [--repeat 2] [--domain-id 47] [--start-args "--no-display"]
@@ -17,6 +17,10 @@ stamp-to-publication latency (from /diagnostics) and the CPU of the graph proces
 one core (from /proc, over the measurement window only). The feeder (a forked child) runs at
 real-time priority where this user may (SCHED_FIFO 1; ``--feeder-normal``: not), as a device's
 UART sends on its own clock whatever the computer's CPUs do; its lateness is printed.
+``--no-wind-reader``: this script takes no /wind over DDS (as `windcomp run --record` flies, its
+recorder and display in its own process: nobody reads /wind over DDS), only /diagnostics; the
+latency is then the wind node's own figures, and the CPU is without the DDS write a reader in
+another process costs the wind node's thread.
 
 With ``--compare TREE`` the graph of that checkout runs too, alternating round by round
 (``--repeat`` rounds), and the ratios of the medians (p99, CPU) are printed.
@@ -174,6 +178,7 @@ def bench_live(
     record: bool = False,
     tree: Path = ROOT,
     feeder_realtime: bool = True,
+    wind_reader: bool = True,
 ) -> dict:
     """One live run of the graph of checkout ``tree`` (``windcomp run`` with PYTHONPATH=tree)."""
     from rclpy.node import Node
@@ -246,7 +251,8 @@ def bench_live(
                         lat.append(now - st)
                         pub_lat.append(info['source_timestamp'] - st)
 
-            node.create_subscription(wtype, '/wind', on_wind, subscriber_qos(True), raw=True)
+            if wind_reader:
+                node.create_subscription(wtype, '/wind', on_wind, subscriber_qos(True), raw=True)
 
             def on_diag(raw):
                 from msgs_adapters import cdr
@@ -594,6 +600,8 @@ def print_live(r: dict, a: argparse.Namespace) -> None:
         f'live graph at 100 Hz ({r["samples"]} /wind samples in {a.seconds:.0f} s, '
         f'{r["rate_hz"]:.1f} Hz; drivers -> wind node {"over DDS" if a.dds else "in-process"}):'
     )
+    if not r['samples']:
+        print('  (no DDS reader of /wind in this script: --no-wind-reader)')
     print(
         f'  probe stamp -> /wind published (DDS source timestamp of every sample): median '
         f'{r["pub_latency_median_ms"]:.2f} ms, p99 {r["pub_latency_p99_ms"]:.2f} ms, '
@@ -643,6 +651,11 @@ def main(argv=None) -> int:
         help='live: the feeder at normal priority (default: real-time where allowed, as a UART)',
     )
     ap.add_argument(
+        '--no-wind-reader',
+        action='store_true',
+        help='live: no /wind subscriber here (latency from the wind node\'s /diagnostics only)',
+    )
+    ap.add_argument(
         '--dds',
         action='store_true',
         help='live: drivers -> wind node over DDS; replay: player -> wind node -> '
@@ -679,6 +692,7 @@ def main(argv=None) -> int:
                     record=a.record,
                     tree=tree,
                     feeder_realtime=not a.feeder_normal,
+                    wind_reader=not a.no_wind_reader,
                 )
                 runs[tree].append(r)
                 if len(trees) > 1:
