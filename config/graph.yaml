@@ -48,8 +48,7 @@ aimms_driver:
     baud: 19200
     checksum: sum
     publish_humidity: false        # true when the AIMMS is the humidity source
-    publish_ins: false             # true when the AIMMS is the INS (no body rates in the packet)
-    rates_from_attitude: true      # body rates from the attitude series (false: unknown; with a lever arm no wind)
+    publish_ins: false             # true when the AIMMS is the INS (no body rates: with a lever arm no wind, NaN)
     answer_timeout_s: 3.0
     replay: auto
     replay_file: ''

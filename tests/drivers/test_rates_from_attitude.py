@@ -1,20 +1,21 @@
-"""Body rates of an INS that gives none (VectorNav ``vnins``, NMEA PASHR, NovAtel INSPVA, the
-AIMMS-20 as the INS), from its own attitude series: the driver's assembly turns consecutive
-attitude samples into the rotation of the step (``ins_assembly.RatesFromAttitude``). Checked
-against attitudes that scipy turns by known constant body rates and writes as the devices'
-sentences (VectorNav angles to 0.001 deg), against the messages' REP-145 marks, and against
-the simulator's truth through the whole estimator (tests/physics/test_wind_covariance_coverage)."""
+"""Body rates of an INS that gives none (VectorNav ``vnins``, NMEA PASHR, NovAtel INSPVA), from
+its own attitude series: the driver's assembly turns consecutive attitude samples into the
+rotation of the step of their device times (``ins_assembly.RatesFromAttitude``). Checked against
+attitudes that scipy turns by known constant body rates and writes as the devices' sentences
+(VectorNav angles to 0.001 deg), read with host latency and jitter, against the messages'
+REP-145 marks, and against the simulator's truth through the whole estimator
+(tests/physics/test_wind_covariance_coverage, tests/nodes/test_graph)."""
 
 from __future__ import annotations
 
 import math
-from types import SimpleNamespace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from msgs_adapters.convert import columns_to_streams
-from wind_node.io.parsers.aimms_topics import state_columns, state_rates
+from wind_node.io.bag import read_bag
+from wind_node.io.importers.serial_capture import import_serial_capture
 from wind_node.io.parsers.ins_assembly import (
     ATTITUDE_COLUMNS,
     RATES_FROM_ATTITUDE,
@@ -23,7 +24,7 @@ from wind_node.io.parsers.ins_assembly import (
     RatesFromAttitude,
     ins_message_columns,
 )
-from wind_node.io.parsers.vectornav import VectorNavParser, encode_vnins
+from wind_node.io.parsers.vectornav import VectorNavParser, encode_vnins, encode_vnymr
 
 OMEGA = np.array([0.12, -0.05, 0.08])  # body FRD rad/s: rolling right, nose down, turning right
 
@@ -40,15 +41,20 @@ def _stamp(clock, t_sample, t_rx):
     return int(round((t_rx if clock is None else clock.stamp(t_sample, t_rx)) * 1e9))
 
 
-def _vnins_records(att: np.ndarray, dt: float, skip: range = range(0)) -> list:
+def _vnins_lines(att: np.ndarray, dt: float, skip: range = range(0)) -> list:
+    return [
+        encode_vnins(200000.0 + dt * k, 2400, 2, heading, pitch, roll, 48.1, 11.3, 600.0, 60.0, 0.0, 0.5)
+        for k, (roll, pitch, heading) in enumerate(att)
+        if k not in skip
+    ]
+
+
+def _vnins_records(att: np.ndarray, dt: float, skip: range = range(0), latency=None) -> list:
+    """The sentences as read: receive time = sample time + ``latency[k]`` (s; default 0)."""
     parser, out = VectorNavParser(), []
-    for k, (roll, pitch, heading) in enumerate(att):
-        if k in skip:
-            continue
-        line = encode_vnins(
-            200000.0 + dt * k, 2400, 2, heading, pitch, roll, 48.1, 11.3, 600.0, 60.0, 0.0, 0.5
-        )
-        out += parser.feed(line, 1000.0 + dt * k)
+    kept = [k for k in range(len(att)) if k not in skip]
+    for k, line in zip(kept, _vnins_lines(att, dt, skip)):
+        out += parser.feed(line, 1000.0 + dt * k + (0.0 if latency is None else latency[k]))
     return out
 
 
@@ -91,40 +97,67 @@ def test_reset_and_switched_off_leave_the_rates_unknown() -> None:
     assert [r[10] for r in first + second] == [0, 2, 2, 2, 2, 0, 2, 2, 2, 2]
     off = InsAssembler('vectornav', _stamp, imu_source='vnins', rates_from_attitude=False)
     rows, _, _ = off.rows(recs)
+    assert len(rows) == 10
     assert all(r[10] == RATES_UNKNOWN and r[4:7] == (0.0, 0.0, 0.0) for r in rows)
     assert 'rates_from_attitude' not in off.extra
-    # a source that gives rates (VNYMR) keeps them: nothing derived
-    assert InsAssembler('vectornav', _stamp).extra['rates_from_attitude'] == 0
 
 
-def test_a_stamp_that_goes_back_gives_no_rate() -> None:
-    r = RatesFromAttitude({})
-    assert r.step(10_000_000, 0.0, 0.0, 0.0, True) is None
-    assert r.step(20_000_000, 0.001, 0.0, 0.0, True) is not None
-    assert r.step(15_000_000, 0.002, 0.0, 0.0, True) is None  # back in time
-    assert r.step(15_000_000, 0.002, 0.0, 0.0, True) is None  # the same stamp
-    assert r.counters == {'rates_from_attitude': 1, 'rates_unknown': 3}
+def test_a_source_with_rates_keeps_its_own() -> None:
+    """$VNINS + $VNYMR (``imu_source: vnymr``): the gyro's rates as sent, nothing derived."""
+    dt, att = 0.01, _attitudes(10, 0.01)
+    parser, recs = VectorNavParser(), []
+    for k, (line, (roll, pitch, heading)) in enumerate(zip(_vnins_lines(att, dt), att)):
+        ymr = encode_vnymr(heading, pitch, roll, 0, 0, 0, 0.1, -0.2, -9.8, 0.3, 0.2, 0.1)
+        recs += parser.feed(line + ymr, 1000.0 + dt * k)
+    asm = InsAssembler('vectornav', _stamp)
+    rows, _, _ = asm.rows(recs)
+    assert len(rows) == 10 and all(r[10] == 1 for r in rows)
+    np.testing.assert_allclose([r[4:7] for r in rows], np.tile([0.3, 0.2, 0.1], (10, 1)), atol=1e-6)
+    assert asm.extra['rates_from_attitude'] == 0 and asm.extra['rates_unknown'] == 0
 
 
-def test_aimms_state_packets_get_the_rates_of_their_attitude() -> None:
-    dt, n = 0.05, 40  # the AIMMS-20's state packets at up to 20 Hz
+def test_the_step_is_the_devices_not_the_hosts() -> None:
+    """Host stamps carry the read's latency (receive stamping, or a sample clock that has not
+    yet seen a quick arrival): 0.1-5 ms of jitter on a 10-ms step made rates 2-10x too large
+    (20 rad/s for 0.2, review of this change). The device's own sample times make the step:
+    the rates are those of quiet reads, to the sentences' 0.001 deg."""
+    dt, n = 0.01, 300
     att = _attitudes(n, dt)
-    t_ns = (np.arange(n) * dt * 1e9).astype(np.int64) + 1_700_000_000_000_000_000
-    states = [SimpleNamespace(roll=r, pitch=p, heading=h % (2 * math.pi)) for r, p, h in att]
-    rates = state_rates(RatesFromAttitude({}), t_ns, states)
-    assert rates[3][0] == RATES_UNKNOWN and (rates[3][1:] == RATES_FROM_ATTITUDE).all()
-    np.testing.assert_allclose(np.c_[rates[0], rates[1], rates[2]][1:], np.tile(OMEGA, (n - 1, 1)), atol=1e-9)
-    full = [
-        SimpleNamespace(
-            **vars(s), v_n=50.0, v_e=0.0, v_d=0.0, lat=48.0, lon=11.0, alt=500.0, tas=50.0, sideslip=0.0
-        )
-        for s in states
-    ]
-    imu = state_columns(t_ns, full, rates)['/ins/imu']
+    rng = np.random.default_rng(3)
+    latency = rng.exponential(0.002, n) + np.where(rng.uniform(size=n) < 0.05, 0.03, 0.0)  # stalls
+    for stamping in ('receive', 'sample_clock'):
+        stamp = (lambda c, ts, rx: int(round(rx * 1e9))) if stamping == 'receive' else _stamp
+        asm = InsAssembler('vectornav', stamp, imu_source='vnins')
+        rows, _, _ = asm.rows(_vnins_records(att, dt, latency=latency))
+        a = _columns(rows)
+        steps = np.diff(a['t_ns']) / 1e9
+        assert steps.min() < 0.5 * dt or stamping == 'sample_clock', steps.min()  # the jitter is there
+        got = np.c_[a['p'], a['q'], a['r']][1:]
+        assert (a['known_rates'][1:] == RATES_FROM_ATTITUDE).all()
+        assert np.abs(got - OMEGA).max() < 4e-3, stamping
+
+
+def test_device_time_that_does_not_advance_gives_no_rate() -> None:
+    r = RatesFromAttitude({})
+    assert r.step(200000.00, 0.0, 0.0, 0.0) is None
+    assert r.step(200000.01, 0.001, 0.0, 0.0) is not None
+    assert r.step(200000.005, 0.002, 0.0, 0.0) is None  # back in time (a week's rollover)
+    assert r.step(200000.005, 0.002, 0.0, 0.0) is None  # the same time
+    assert r.step(200000.5, 0.002, 0.0, 0.0) is None  # a step over RATE_STEP_MAX_S
+    assert r.counters == {'rates_from_attitude': 1, 'rates_unknown': 4}
+
+
+def test_import_of_a_capture_without_vnymr_gives_the_attitude_and_its_rates(tmp_path) -> None:
+    """``windcomp import serial-capture --format vectornav`` of a VectorNav sending $VNINS alone
+    (the driver's ``imu_source: vnins``): its attitude, with the rates of its series, as the
+    driver publishes them; before, no /ins/imu at all."""
+    dt, n = 0.01, 50
+    path = tmp_path / 'vnins.log'
+    path.write_bytes(b''.join(_vnins_lines(_attitudes(n, dt), dt)))
+    import_serial_capture(str(path), str(tmp_path / 'bag'), 'vectornav')
+    imu = read_bag(tmp_path / 'bag')['/ins/imu']
+    assert len(imu['stamp_ns']) == n
     assert list(np.flatnonzero(imu['angular_velocity_covariance'][:, 0] == -1.0)) == [0]
-    assert (imu['linear_acceleration_covariance'][:, 0] == -1.0).all()
     back = columns_to_streams({'/ins/imu': imu})['attitude']
-    np.testing.assert_allclose(back['q'][1:], OMEGA[1], atol=1e-9)
-    # without rates (the old call): every sample unknown
-    none = state_columns(t_ns, full)['/ins/imu']
-    assert (none['angular_velocity_covariance'][:, 0] == -1.0).all()
+    got = np.c_[back['p'], back['q'], back['r']][1:]
+    assert np.abs(got - OMEGA).max() < 4e-3 and np.isnan(back['p'][0])

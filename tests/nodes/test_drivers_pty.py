@@ -478,12 +478,13 @@ def test_ins_driver_nmea(tmp_path, domain_id):
             np.testing.assert_allclose(a['heading'], np.radians(90.0 + 0.3 * np.arange(20)), atol=1e-6)
             np.testing.assert_allclose(a['roll'], math.radians(5.0), atol=1e-6)
             imu = col.columns('/ins/imu')
-            # PASHR has no rates: those of its attitude series (a turn of 0.3 deg a sample at
-            # roll 5, pitch -2 deg), the first unknown; the acceleration unknown throughout
+            # PASHR has no rates: those of its attitude series (a turn of 3 deg/s at roll 5,
+            # pitch -2 deg), the first unknown; the acceleration unknown throughout
             assert list(np.flatnonzero(imu['angular_velocity_covariance'][:, 0] == -1)) == [0]
             assert (imu['linear_acceleration_covariance'][:, 0] == -1).all()
-            # over the stamps' steps (this feed runs 5x faster than the sentences' clock)
-            yaw_rate = math.radians(0.3) / (np.diff(stamps(imu)) / 1e9)
+            # over the sentences' own 0.1-s steps (this feed runs 5x faster than that clock:
+            # the host's stamps would make them 5x too large)
+            yaw_rate = math.radians(3.0)
             pitch, roll = math.radians(-2.0), math.radians(5.0)
             np.testing.assert_allclose(a['r'][1:], yaw_rate * math.cos(pitch) * math.cos(roll), atol=1e-4)
             np.testing.assert_allclose(a['q'][1:], yaw_rate * math.cos(pitch) * math.sin(roll), atol=1e-4)

@@ -29,6 +29,27 @@ NCAR = Path(__file__).resolve().parents[3] / 'shared' / 'data' / 'ncar-gv-rafdat
 CONFIG = Path(__file__).resolve().parents[2] / 'config'
 
 
+def _drivers(g, devs, bus, **ins_params):
+    """The probe and INS drivers of graph ``g`` on the simulated devices' ports."""
+    probe = g.add(
+        ProbeDriver(
+            'probe_driver', {'port': devs.paths['probe'], 'replay': 'never'}, context=g.context, bus=bus
+        )
+    )
+    params = {'port': devs.paths['ins'], 'replay': 'never', **ins_params}
+    return probe, g.add(InsDriver('ins_driver', params, context=g.context, bus=bus))
+
+
+def _fly(devs, rec, wind, n_scans: int) -> None:
+    """Feed the devices' flight and wait until every scan is computed and recorded (the wind
+    node counts a scan after its publication: both)."""
+    devs.start()
+    assert devs.done.wait(30)
+    assert wait_until(
+        lambda: rec.counts.get('/wind', 0) >= n_scans and wind.stats['computed'] >= n_scans, 10
+    ), (rec.counts, wind.stats)
+
+
 @pytest.mark.parametrize('delivery', ['dds', 'in_process', 'in_process_recorder'])
 def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, domain_id, delivery):
     """``dds``: every hop over DDS; ``in_process``: the drivers hand their records to the wind
@@ -49,19 +70,7 @@ def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, do
     try:
         bus = LocalBus() if delivery != 'dds' else None
         with Graph(domain_id) as g:
-            probe = g.add(
-                ProbeDriver(
-                    'probe_driver',
-                    {'port': devs.paths['probe'], 'replay': 'never'},
-                    context=g.context,
-                    bus=bus,
-                )
-            )
-            ins = g.add(
-                InsDriver(
-                    'ins_driver', {'port': devs.paths['ins'], 'replay': 'never'}, context=g.context, bus=bus
-                )
-            )
+            probe, ins = _drivers(g, devs, bus)
             wind = g.add(WindNode(inst, {}, context=g.context, bus=bus))
             if bus is not None:  # the inputs really come in-process: no DDS subscription
                 assert wind.local_scans and not wind.subs
@@ -91,12 +100,7 @@ def test_simulated_recording_through_drivers_wind_node_and_recorder(tmp_path, do
                 assert not any(wind.pubs.subscribers(t) for t in OUTPUT_TOPICS)
             else:
                 assert wait_until(lambda: all(wind.pubs.subscribers(t) for t in OUTPUT_TOPICS), 5)
-            devs.start()
-            assert devs.done.wait(30)
-            # the wind node counts a scan after its publication: wait for both
-            assert wait_until(
-                lambda: rec.counts.get('/wind', 0) >= n_scans and wind.stats['computed'] >= n_scans, 10
-            ), (rec.counts, wind.stats)
+            _fly(devs, rec, wind, n_scans)
             stats = dict(wind.stats)
             assert stats['local_errors'] == 0
             if delivery == 'in_process_recorder':  # every message of the graph encoded there
@@ -185,32 +189,13 @@ def test_an_ins_without_rates_gives_wind_through_the_lever_arm(tmp_path, domain_
     try:
         bus = LocalBus()
         with Graph(domain_id) as g:
-            probe = g.add(
-                ProbeDriver(
-                    'probe_driver',
-                    {'port': devs.paths['probe'], 'replay': 'never'},
-                    context=g.context,
-                    bus=bus,
-                )
-            )
-            ins = g.add(
-                InsDriver(
-                    'ins_driver',
-                    {'port': devs.paths['ins'], 'replay': 'never', 'imu_source': 'vnins'},
-                    context=g.context,
-                    bus=bus,
-                )
-            )
+            probe, ins = _drivers(g, devs, bus, imu_source='vnins')
             wind = g.add(WindNode(inst, {}, context=g.context, bus=bus))
             rec = g.add(RecorderNode('recorder', {'out': str(out)}, context=g.context))
             g.start()
             assert wait_until(lambda: probe.mode == 'live' and ins.mode == 'live', 5)
             assert wait_until(lambda: all(wind.pubs.subscribers(t) for t in OUTPUT_TOPICS), 5)
-            devs.start()
-            assert devs.done.wait(30)
-            assert wait_until(
-                lambda: rec.counts.get('/wind', 0) >= n_scans and wind.stats['computed'] >= n_scans, 10
-            ), (rec.counts, wind.stats)
+            _fly(devs, rec, wind, n_scans)
             extra = dict(ins.extra)
     finally:
         devs.stop()

@@ -76,13 +76,12 @@ def test_rates_from_the_attitude_series_are_in_the_covariance() -> None:
     cfg = get_scenario("demo", seed=5, duration_scale=0.3)
     res = simulate(cfg)
     att = dict(res.streams["attitude"])
-    t_ns = np.round(att["t"] * 1e9).astype(np.int64)
     step = float(np.median(np.diff(att["t"])))
     assert step == pytest.approx(0.01, rel=1e-6)
     derive = RatesFromAttitude({})
     rows = [
-        derive.step(int(t), *(float(att[k][i]) for k in ("roll", "pitch", "heading")), True)
-        for i, t in enumerate(t_ns)
+        derive.step(float(t), *(float(att[k][i]) for k in ("roll", "pitch", "heading")))
+        for i, t in enumerate(att["t"])
     ]
     assert rows[0] is None and all(r is not None for r in rows[1:])
     for j, k in enumerate("pqr"):

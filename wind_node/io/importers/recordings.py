@@ -95,15 +95,8 @@ def import_aimms_capture(
     stamped by the packets' sample clock exactly as the live driver stamps them."""
     from wind_node.io.bag import BagWriter
     from wind_node.io.parsers.aimms import AimmsMet, AimmsParser, AimmsState
-    from wind_node.io.parsers.aimms_topics import (
-        AIMMS_TOPICS,
-        met_columns,
-        state_columns,
-        state_rates,
-        vertical_wind_for,
-    )
+    from wind_node.io.parsers.aimms_topics import AIMMS_TOPICS, met_columns, state_columns, vertical_wind_for
     from wind_node.io.parsers.capture import parse_capture
-    from wind_node.io.parsers.ins_assembly import RatesFromAttitude
 
     parser = AimmsParser(checksum=checksum)
     records, reader = parse_capture(path, parser)
@@ -122,8 +115,7 @@ def import_aimms_capture(
     t_met, t_state = ns(met_clock, mets), ns(state_clock, states)
     cols = {}
     if states:
-        rates = state_rates(RatesFromAttitude({}), t_state, states)
-        cols.update(state_columns(t_state, states, rates))
+        cols.update(state_columns(t_state, states))
     if mets:
         w = vertical_wind_for(t_met, t_state, [s.w_wind for s in states])
         cols.update(met_columns(t_met, mets, w))

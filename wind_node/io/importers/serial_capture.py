@@ -6,7 +6,8 @@ and record assembly (``wind_node.io.parsers``: the same records, stamps and mess
 nodes would publish from the same bytes):
 
 - ``nmea``, ``vectornav``, ``novatel``: ``/ins/imu``, ``/ins/velocity``, ``/ins/fix``
-  (``wind_node.io.parsers.ins_assembly``);
+  (``wind_node.io.parsers.ins_assembly``; a VectorNav capture without ``$VNYMR`` as the driver's
+  ``imu_source: vnins``; body rates from the attitude series where the source gives none);
 - ``pscan``: the four ``/probe/*`` topics, ``/air/total_temperature``, ``/air/relative_humidity``;
 - ``aimms``: the AIMMS-20's topics, by ``windcomp import aimms-capture`` itself.
 
@@ -42,6 +43,7 @@ from wind_node.io.parsers.ins_assembly import (
 from wind_node.io.parsers.nmea import NmeaRMC, NmeaZDA
 from wind_node.io.parsers.probe_scan import scan_record
 from wind_node.io.parsers.stamping import GPS_WEEK_S, UTC_DAY_S, stamp_to_ns
+from wind_node.io.parsers.vectornav import VnYMR
 
 FORMATS = ("nmea", "vectornav", "novatel", "pscan", "aimms")
 GPS_EPOCH_UNIX = 315964800.0
@@ -151,7 +153,10 @@ def capture_columns(
                 }
         cols = streams_to_columns(streams) if kept else {}
         return cols, dict(parser.counters), dict(clock.counters), reader
-    asm = InsAssembler(fmt, _stamp)
+    # a VectorNav that sends no $VNYMR is configured for $VNINS alone (the driver's
+    # imu_source: vnins): its attitude comes from the $VNINS, else there would be none
+    only_ins = fmt == "vectornav" and not any(isinstance(r, VnYMR) for r in records)
+    asm = InsAssembler(fmt, _stamp, imu_source="vnins" if only_ins else "vnymr")
     att, vel, fix = asm.rows(records)
     streams, known_rates, known_vd = {}, None, None
     if att:

@@ -8,9 +8,8 @@ capture replayed either way gives the same messages. What the packets carry:
   NaN; all NaN when the wind-valid bit is clear), ``/aimms/air_temperature`` (degC),
   ``/aimms/static_pressure`` (Pa), ``/aimms/relative_humidity`` (0..1);
 - aircraft-state packet (ID 1): ``/aimms/flow`` (Vector3Stamped: x TAS, y angle of attack (not in
-  the packet: NaN), z sideslip), and the contract's ``/ins/imu`` (the attitude; the packet has no
-  rates: those of its attitude series where given, ``state_rates``, else 0 with covariance[0] =
-  -1; no acceleration: covariance[0] = -1), ``/ins/velocity``, ``/ins/fix``.
+  the packet: NaN), z sideslip), and the contract's ``/ins/imu`` (attitude only: the packet has no
+  rates, so rates are 0 with covariance[0] = -1), ``/ins/velocity``, ``/ins/fix``.
 The raw probe pressures never leave the AIMMS's internal CAN bus, so the contract's /probe/* topics
 cannot be fed from this port.
 """
@@ -23,7 +22,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from msgs_adapters.convert import T0_C, streams_to_columns
-from wind_node.io.parsers.ins_assembly import RATES_FROM_ATTITUDE, RATES_UNKNOWN, RatesFromAttitude
 
 if TYPE_CHECKING:
     from wind_node.io.parsers.aimms import AimmsMet, AimmsState
@@ -83,51 +81,30 @@ def met_columns(
     }
 
 
-def state_rates(
-    rates: RatesFromAttitude, t_ns: Sequence[int], states: Sequence[AimmsState]
-) -> tuple[np.ndarray, ...]:
-    """(p, q, r, known) of state packets in order: the body rates of the attitude series
-    (``ins_assembly.RatesFromAttitude``, FRD rad/s; the packet has none), 0 and known 0 where
-    no previous packet serves."""
-    out = []
-    for t, s in zip(t_ns, states):
-        got = rates.step(int(t), s.roll, s.pitch, s.heading, True)
-        out.append((0.0, 0.0, 0.0, RATES_UNKNOWN) if got is None else (*got, RATES_FROM_ATTITUDE))
-    if not out:
-        return tuple(np.zeros(0) for _ in range(4))
-    p, q, r, known = (np.array(c) for c in zip(*out))
-    return p, q, r, known.astype(np.int64)
-
-
 def state_columns(
-    t_ns: np.ndarray | Sequence[int], states: Sequence[AimmsState], rates: tuple | None = None
+    t_ns: np.ndarray | Sequence[int], states: Sequence[AimmsState]
 ) -> dict[str, dict[str, np.ndarray]]:
-    """Columns of /aimms/flow and of the contract's /ins/imu, /ins/velocity, /ins/fix;
-    ``rates``: ``state_rates`` of the packets (None: rates unknown)."""
+    """Columns of /aimms/flow and of the contract's /ins/imu, /ins/velocity, /ins/fix."""
     t = np.asarray(t_ns, dtype=np.int64)
     col = lambda name: np.array([getattr(s, name) for s in states], dtype=float)  # noqa: E731
     zero = np.zeros(t.size)
-    p, q, r, known = (zero, zero, zero, np.zeros(t.size, np.int64)) if rates is None else rates
     streams = {
         "attitude": {
             "t_ns": t,
             "roll": col("roll"),
             "pitch": col("pitch"),
             "heading": np.mod(col("heading"), 2 * np.pi),
-            "p": np.asarray(p, float),
-            "q": np.asarray(q, float),
-            "r": np.asarray(r, float),
+            "p": zero,
+            "q": zero,
+            "r": zero,
         },
         "velocity": {"t_ns": t, "v_n": col("v_n"), "v_e": col("v_e"), "v_d": col("v_d")},
         "fix": {"t_ns": t, "lat": col("lat"), "lon": col("lon"), "alt": col("alt")},
     }
     cols = streams_to_columns(streams)
-    for key, unknown in (
-        ("angular_velocity_covariance", known == RATES_UNKNOWN),
-        ("linear_acceleration_covariance", np.ones(t.size, bool)),
-    ):
+    for key in ("angular_velocity_covariance", "linear_acceleration_covariance"):
         c = np.array(cols["/ins/imu"][key], dtype=float)
-        c[unknown, 0] = -1.0  # the packet has no rates (unless from its attitude) or accelerations
+        c[:, 0] = -1.0  # the packet has no rates or accelerations
         cols["/ins/imu"][key] = c
     out = {k: cols[k] for k in ("/ins/imu", "/ins/velocity", "/ins/fix")}
     out["/aimms/flow"] = {

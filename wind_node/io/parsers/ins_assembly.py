@@ -30,10 +30,11 @@ no rates), velocity (north, east, and down = -up) and fix (ellipsoidal height), 
 
 **Rates from the attitude** (``rates_from_attitude``, default on): an attitude without body rates
 (``vnins``, PASHR, INSPVA) gets the rates of its own series, the rotation from the previous
-attitude sample to it over their stamps' interval (``frames.body_rates_over_step``: the mean
-rate of the step, half a step late; ``RatesFromAttitude``), and ``known_rates`` 2: the messages
-carry them as rates (covariance 0: not given) and the acceleration as unknown (covariance -1).
-The first sample, one after a gap of more than ``RATE_STEP_MAX_S`` or a stamp that goes back keeps
+attitude sample to it over the step of their device times (the sentences' GPS time of week or
+UTC, not the host's stamps; ``frames.body_rates_over_step``: the mean rate of the step, half a
+step late; ``RatesFromAttitude``), and ``known_rates`` 2: the messages carry them as rates
+(covariance 0: not given) and the acceleration as unknown (covariance -1). The first sample,
+one after a step of more than ``RATE_STEP_MAX_S`` or a device time that does not advance keeps
 its rates unknown (``known_rates`` 0). Counted: ``rates_from_attitude``, ``rates_unknown``.
 
 A record whose sample time the stamping rejects (``stamp`` returns None) is dropped, with the
@@ -76,10 +77,12 @@ FORMATS = {'vectornav': VectorNavParser, 'nmea': NmeaParser, 'novatel': NovatelP
 
 
 class RatesFromAttitude:
-    """Body rates (FRD, rad/s) of an attitude series sample by sample (module docstring)."""
+    """Body rates (FRD, rad/s) of an attitude series sample by sample (module docstring). The
+    step is the device's own sample times (GPS time of week, UTC of day), not the host's stamps:
+    a stamp carries the read's latency, and 1 ms of jitter on a 10-ms step is a 10 % rate."""
 
     def __init__(self, counters: dict, max_step_s: float = RATE_STEP_MAX_S) -> None:
-        self.max_step_ns = int(round(max_step_s * 1e9))
+        self.max_step_s = float(max_step_s)
         self.counters = counters
         counters.setdefault('rates_from_attitude', 0)
         counters.setdefault('rates_unknown', 0)
@@ -88,14 +91,12 @@ class RatesFromAttitude:
     def reset(self) -> None:
         self._last = None
 
-    def step(self, t_ns: int, roll: float, pitch: float, heading: float, need: bool) -> tuple | None:
-        """Take the next attitude sample (stamp ns, rad); when ``need``, its (p, q, r) or None
-        (unknown: no usable previous sample)."""
-        last, self._last = self._last, (t_ns, roll, pitch, heading)
-        if not need:
-            return None
-        if last is not None and 0 < t_ns - last[0] <= self.max_step_ns:
-            p, q, r = body_rates_over_step((t_ns - last[0]) / 1e9, *last[1:], roll, pitch, heading)
+    def step(self, t_device_s: float, roll: float, pitch: float, heading: float) -> tuple | None:
+        """The next attitude sample (its device time, s; rad): its (p, q, r), or None (unknown:
+        no previous sample within ``max_step_s`` before it on the device's clock)."""
+        last, self._last = self._last, (t_device_s, roll, pitch, heading)
+        if last is not None and 0.0 < t_device_s - last[0] <= self.max_step_s:
+            p, q, r = body_rates_over_step(t_device_s - last[0], *last[1:], roll, pitch, heading)
             if p == p and q == q and r == r:
                 self.counters['rates_from_attitude'] += 1
                 return float(p), float(q), float(r)
@@ -160,16 +161,14 @@ class InsAssembler:
         one = {'vectornav': self._vectornav, 'nmea': self._nmea, 'novatel': self._novatel}[self.fmt]
         for r in records:
             one(r, att, vel, fix)
-        if self.rates is not None and att:
-            att = [self._with_rates(row) for row in att]
         return att, vel, fix
 
-    def _with_rates(self, row: tuple) -> tuple:
-        need = row[10] == RATES_UNKNOWN
-        got = self.rates.step(row[0], row[1], row[2], row[3], need)
+    def _without_rates(self, t: int, t_device: float, roll: float, pitch: float, heading: float) -> tuple:
+        """The attitude row of a source that gives no rates: those of its series where known."""
+        got = None if self.rates is None else self.rates.step(t_device, roll, pitch, heading)
         if got is None:
-            return row
-        return row[:4] + got + row[7:10] + (RATES_FROM_ATTITUDE,)
+            return (t, roll, pitch, heading, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, RATES_UNKNOWN)
+        return (t, roll, pitch, heading, *got, 0.0, 0.0, 0.0, RATES_FROM_ATTITUDE)
 
     def _vectornav(self, r, att, vel, fix) -> None:
         if isinstance(r, VnINS):
@@ -182,7 +181,7 @@ class InsAssembler:
             vel.append((t, r.v_n, r.v_e, r.v_d, 1))
             fix.append((t, r.lat, r.lon, r.alt))
             if self.imu_source == 'vnins':
-                att.append((t, r.roll, r.pitch, r.yaw % TWO_PI, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0))
+                att.append(self._without_rates(t, r.t_sample, r.roll, r.pitch, r.yaw % TWO_PI))
                 self._last_used = True
         elif isinstance(r, VnYMR) and self.imu_source == 'vnymr':
             last = self._last
@@ -204,7 +203,7 @@ class InsAssembler:
             t = self.stamp(self.clock, r.t_sample, r.t_rx)
             if t is None:
                 return
-            att.append((t, r.roll, r.pitch, r.azimuth % TWO_PI, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0))
+            att.append(self._without_rates(t, r.t_sample, r.roll, r.pitch, r.azimuth % TWO_PI))
             vel.append((t, r.v_n, r.v_e, -r.v_u, 1))
             fix.append((t, r.lat, r.lon, r.height))
         elif isinstance(r, NovatelRawImu):
@@ -230,21 +229,8 @@ class InsAssembler:
                     else:
                         self.extra['rmc_invalid'] += 1
             else:
-                att.append(
-                    (
-                        t,
-                        self.roll_sign * r.roll,
-                        self.pitch_sign * r.pitch,
-                        r.heading % TWO_PI,
-                        0.0,
-                        0.0,
-                        0.0,
-                        0.0,
-                        0.0,
-                        0.0,
-                        0,
-                    )
-                )
+                roll, pitch = self.roll_sign * r.roll, self.pitch_sign * r.pitch
+                att.append(self._without_rates(t, r.t_sample, roll, pitch, r.heading % TWO_PI))
             return
         if not isinstance(r, (NmeaVTG, NmeaHDT, NmeaHDG)):
             return

@@ -11,9 +11,8 @@ AIMMS's own solution on ``/aimms/...`` so it can be compared with ours:
   contract's ``/air/relative_humidity``;
 - aircraft-state packet (ID 1): ``/aimms/flow`` (geometry_msgs/Vector3Stamped: x = TAS, y =
   angle of attack (not in the packet: NaN), z = sideslip), and with ``publish_ins`` the
-  contract's ``/ins/imu`` (the attitude; the packet has no body rates: with
-  ``rates_from_attitude`` (default) those of the attitude series, ``aimms_topics.state_rates``,
-  else unknown, covariance[0] = -1), ``/ins/velocity`` and ``/ins/fix``.
+  contract's ``/ins/imu`` (attitude only: rates unknown, covariance[0] = -1),
+  ``/ins/velocity`` and ``/ins/fix``.
 
 The UTC of both packets is whole seconds: stamps follow the sample clock with a 1 s tick
 (``AimmsParser.make_sample_clock``). ``checksum`` selects the checksum variant (serial-formats.md
@@ -30,10 +29,8 @@ from wind_node.io.parsers.aimms_topics import (
     VERTICAL_WIND_MAX_AGE_NS,
     met_columns,
     state_columns,
-    state_rates,
 )
 from wind_node.io.parsers.framing import StreamParser
-from wind_node.io.parsers.ins_assembly import RatesFromAttitude
 from wind_node.live.serial_driver import SerialDriver
 
 
@@ -41,12 +38,7 @@ class AimmsDriver(SerialDriver):
     """AIMMS-20 driver (see the module docstring)."""
 
     DRIVER = 'aimms-20'
-    EXTRA_DEFAULTS = {
-        'checksum': 'sum',
-        'publish_humidity': False,
-        'publish_ins': False,
-        'rates_from_attitude': True,
-    }
+    EXTRA_DEFAULTS = {'checksum': 'sum', 'publish_humidity': False, 'publish_ins': False}
 
     @classmethod
     def check_extra(cls, name: str, p: dict) -> None:
@@ -70,15 +62,11 @@ class AimmsDriver(SerialDriver):
         self.met_clock = AimmsParser.make_sample_clock()
         self.state_clock = AimmsParser.make_sample_clock()
         self.extra = {'met_packets': 0, 'state_packets': 0, 'wind_invalid': 0}
-        want = self.p['publish_ins'] and self.p['rates_from_attitude']
-        self.rates = RatesFromAttitude(self.extra) if want else None
         self.reset()
 
     def reset(self) -> None:
         self.met_clock.reset()
         self.state_clock.reset()
-        if self.rates is not None:
-            self.rates.reset()
         self._w = None  # (stamp_ns, vertical wind) of the last state packet
 
     def on_records(self, records: list) -> None:
@@ -111,8 +99,7 @@ class AimmsDriver(SerialDriver):
         if t_ns is None:
             return
         self._w = (t_ns, r.w_wind)
-        rates = None if self.rates is None else state_rates(self.rates, [t_ns], [r])
-        cols = state_columns([t_ns], [r], rates)
+        cols = state_columns([t_ns], [r])
         self.pubs.publish_columns('/aimms/flow', cols['/aimms/flow'])
         if not self.p['publish_ins']:
             return
