@@ -28,7 +28,8 @@ from numpy.typing import ArrayLike
 
 from wind_node.physics import flow_angles, kernel_cache
 from wind_node.physics.alignment import align_stream, align_stream_one, clean_source
-from wind_node.physics.constants import DEG
+from wind_node.physics.constants import DEG, MW_OVER_MD, R_DRY
+from wind_node.physics.limits import LIMITS
 from wind_node.physics.static_error import solve_air_data
 from wind_node.physics.wind import wind_met
 
@@ -58,6 +59,16 @@ NAN_INPUT = 1 << 5
 DUPLICATE_STAMP = 1 << 6  # same probe stamp as the previous scan (computed, but flagged)
 OUT_OF_ORDER = 1 << 7  # probe stamp earlier than the previous scan (computed, but flagged)
 NAN_BITS = NO_INS | NO_TEMPERATURE | LOW_TAS | OUT_OF_RANGE | NAN_INPUT
+# out_of_range beyond the inputs' own: Mach at or above 1, a static source error over 100 hPa,
+# moist air with more than 10 % water vapour, a corrected static pressure above 120 kPa (the
+# kernel's _chunk_wind takes the same four)
+MACH_MAX = LIMITS["mach"].hi
+PS_MAX = LIMITS["p_si"].hi  # a corrected static pressure above any on Earth (with margin)
+DPS_MAX = LIMITS["static_source_error"].hi
+R_MOIST_MAX = R_DRY / (1.0 + (MW_OVER_MD - 1.0) * LIMITS["vapour_fraction"].hi)
+# q = rho v^2 / 2 with rho = p / (R T) in the warmest air: q_ci / p_si under this times min_tas^2
+# is slower than min_tas whatever the temperature (low_tas of a TAS that is not computed)
+Q_SLOW_PER_PA = 0.5 / (R_DRY * LIMITS["T_total"].hi)
 FLAG_NAMES = {
     NO_INS: "no_ins",
     NO_TEMPERATURE: "no_temperature",
@@ -518,8 +529,15 @@ def _estimate_numpy(a, inst, block, out, flags):
             raw_nan = ~np.isfinite(p_si + q_ci + a["dp_alpha"][s] + a["dp_beta"][s])
             f |= raw_nan.view(np.uint8) * np.uint32(NAN_INPUT)
             rng = (p_si <= 0) | (ad["p_s"] <= 0) | (np.abs(alpha) > max_ang) | (np.abs(beta) > max_ang)
+            # computed air data that no physics here describes (COMPUTED_LIMITS; NaN passes)
+            rng |= (ad["mach"] >= MACH_MAX) | (np.abs(ad["dps"]) > DPS_MAX) | (ad["R"] > R_MOIST_MAX)
+            rng |= ad["p_s"] > PS_MAX
             f |= rng.view(np.uint8) * np.uint32(OUT_OF_RANGE)
-            f |= (~raw_nan & ~(tas >= inst.min_tas)).view(np.uint8) * np.uint32(LOW_TAS)
+            # low TAS: a TAS computed and slow, or none computed from pressures that are surely
+            # slow (q_ci under min_tas's in the thinnest air: taxiing, the flow-angle ratios
+            # blow up); a TAS missing for another reason (temperature, angles) is not "low"
+            slow = (q_ci < Q_SLOW_PER_PA * inst.min_tas**2 * p_si) & ~raw_nan & ~(tas == tas)
+            f |= ((tas < inst.min_tas) | slow).view(np.uint8) * np.uint32(LOW_TAS)
             f |= (~finite_out & ((f & NAN_BITS) == 0)).view(np.uint8) * np.uint32(NAN_INPUT)
             vals = {
                 "u": u,

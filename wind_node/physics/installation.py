@@ -106,19 +106,28 @@ class Installation:
                     f"degree for Mach 0..1 (typical 0.06..0.09): flow angles would "
                     f"be nonsense"
                 )
+        # the angles' sensitivity to the pressure ratios, deg per unit dp/q_ci: at least what the
+        # largest K allows (1/K_max), else an angle barely depends on its pressure (or alpha and
+        # beta on the same one) and any flight's angles are the offsets
+        least = 1.0 / K_FACTOR_RANGE[1]
         if self.flow_angle_model == "aventech":
             c = self.aventech_coefficients
-            if (c[1] == 0 and c[2] == 0) or (c[4] == 0 and c[5] == 0):
+            det = c[1] * c[5] - c[2] * c[4]
+            if not abs(det) >= least * least:
                 raise ValueError(
-                    "aventech_coefficients: alpha or beta does not depend on the "
-                    "pressures (a_alpha = a_beta = 0 or b_alpha = b_beta = 0)"
+                    f"aventech_coefficients: alpha and beta do not follow the two pressures "
+                    f"(a_alpha b_beta - a_beta b_alpha = {det:.3g} deg^2, under {least * least:g}: "
+                    f"an angle independent of the pressures, or both of the same one)"
                 )
         if self.flow_angle_model == "radome":
-            if self.radome_alpha[1:] == (0.0, 0.0) or self.radome_beta[1:] == (0.0, 0.0):
-                raise ValueError(
-                    "radome_alpha/radome_beta: the angle does not depend on the "
-                    "pressures (a1 = a2 = 0 or b1 = b2 = 0)"
-                )
+            for name, (_, s1, s2) in (("radome_alpha", self.radome_alpha), ("radome_beta", self.radome_beta)):
+                ends = (s1, s1 + s2)  # the sensitivity at Mach 0 and 1 (linear between)
+                if not (min(ends) >= least or max(ends) <= -least):
+                    raise ValueError(
+                        f"{name}: the angle's sensitivity to its pressure ratio ({s1:.3g} + "
+                        f"{s2:.3g} Ma deg) comes below {least:g} deg or changes sign for Mach 0..1: "
+                        f"the angle would not follow the pressures"
+                    )
         if not (0.0 < self.max_flow_angle_deg <= 90.0):
             raise ValueError(
                 f"max_flow_angle_deg {self.max_flow_angle_deg} outside (0, 90]: "
@@ -134,8 +143,15 @@ class Installation:
             raise ValueError(f"pressure_delay_s {self.pressure_delay_s} outside 0..2 s")
         if abs(self.heading_offset_deg) > 30:
             raise ValueError("heading_offset_deg over 30 degrees")
-        if not (0.0 <= self.stagnation_loss < 5.0):
-            raise ValueError(f"stagnation_loss {self.stagnation_loss} outside 0..5")
+        # q_ci = (q_c - dps)(1 - s (alpha_i^2 + beta_i^2)) has a pole where the factor reaches 0:
+        # it must lie beyond the largest flow angle (a hemispherical head: s ~ 2.25)
+        worst = math.radians(self.max_flow_angle_deg) ** 2
+        if not (0.0 <= self.stagnation_loss and self.stagnation_loss * worst < 1.0):
+            raise ValueError(
+                f"stagnation_loss {self.stagnation_loss} outside 0..{1.0 / worst:.3g}: the probe "
+                f"would lose all of the dynamic pressure inside max_flow_angle_deg "
+                f"({self.max_flow_angle_deg:g})"
+            )
         if not (0.5 <= self.temperature_recovery <= 1.2):
             raise ValueError(
                 f"temperature_recovery {self.temperature_recovery} outside 0.5..1.2 "
@@ -145,6 +161,13 @@ class Installation:
             raise ValueError("ins_max_gap_s must be in (0, 10] s and slow_max_gap_s in (0, 60] s")
         if not (0.0 <= self.min_tas < 300.0):
             raise ValueError(f"min_tas {self.min_tas} outside 0..300 m/s")
+        # q_c = q_ci + dps(q_c) has no solution as c1 nears 1 (q_c = q_ci / (1 - c1)); a
+        # static source error that grows by half the dynamic pressure is no installation's
+        if not abs(self.static_error_poly[1]) < 0.5:
+            raise ValueError(
+                f"static_error_poly c1 {self.static_error_poly[1]:g}: a static source error "
+                f"growing by half the dynamic pressure or more (|c1| < 0.5; typical < 0.1)"
+            )
         # a static error beyond 100 hPa anywhere in flight is no calibration (1e30: every sample
         # low_tas); only nonsense is refused: a fitted cubic may grow outside its flown range
         for name, poly, xs in (

@@ -64,7 +64,16 @@ import numpy as np
 from wind_node.physics import constants, kernel_cache
 from wind_node.physics.constants import DEG
 from wind_node.physics.covariance import JACOBIAN_SOURCES, UA_SOURCES
-from wind_node.physics.estimator import ALIGNED_KEYS, ALIGNED_STREAMS, OUTPUT_KEYS
+from wind_node.physics.estimator import (
+    ALIGNED_KEYS,
+    ALIGNED_STREAMS,
+    DPS_MAX,
+    MACH_MAX,
+    OUTPUT_KEYS,
+    PS_MAX,
+    Q_SLOW_PER_PA,
+    R_MOIST_MAX,
+)
 
 if TYPE_CHECKING:
     from subprocess import Popen
@@ -782,10 +791,18 @@ def _chunk_wind(S, FL, m, lever, lx, ly, lz, min_tas, max_ang, b_nan, b_range, b
         ps = S[R_PS * C + j]
         f = b_nan if raw_nan else 0
         rng = (
-            (psi <= 0) | (ps <= 0) | (abs(al) > max_ang) | (abs(be) > max_ang)
-        )  # no short cut: no masked load
+            (psi <= 0)
+            | (ps <= 0)
+            | (abs(al) > max_ang)
+            | (abs(be) > max_ang)
+            | (S[R_MACH * C + j] >= MACH_MAX)
+            | (abs(S[R_DPS * C + j]) > DPS_MAX)
+            | (S[R_RG * C + j] > R_MOIST_MAX)
+            | (ps > PS_MAX)
+        )  # no short cut: no masked load; estimator's computed limits
         f = f | (b_range if rng else 0)
-        f = f | (b_low if not raw_nan and not tas >= min_tas else 0)
+        slow = not raw_nan and tas != tas and S[R_QCI * C + j] < Q_SLOW_PER_PA * min_tas * min_tas * psi
+        f = f | (b_low if tas < min_tas or slow else 0)
         FL[j] = f
         S[R_U * C + j] = u
         S[R_V * C + j] = v

@@ -81,6 +81,12 @@ LIMITS: dict[str, Limit] = {
     "sigma_velocity": Limit(0.0, 1.0e3, "m/s", "1-sigma velocity error"),
     "dop": Limit(0.0, 1.0e3, "1", "dilution of precision (receivers send 99.9 for none)"),
     "geoid_separation": Limit(-150.0, 150.0, "m", "geoid minus ellipsoid: -106 m to +85 m on Earth (EGM96)"),
+    # what the estimator computes (a sample outside is out_of_range: the physics has no answer)
+    "mach": Limit(0.0, 1.0, "1", "Mach number: the subsonic pitot relation (Mallaun Eq. 2) ends at 1"),
+    "vapour_fraction": Limit(
+        0.0, 0.1, "1", "water vapour mole fraction e/p_s: at most ~0.06 in the atmosphere (35 C dew point)"
+    ),
+    "static_source_error": Limit(-1.0e4, 1.0e4, "Pa", "static source error: 100 hPa, ~800 m of altitude"),
     # clocks
     "gps_week": Limit(0.0, 1.0e4, "week", "GPS week number (2170 in 2021; 10000 is in 2171)"),
     "time_of_week": Limit(0.0, 604800.0, "s", "seconds into the GPS week"),

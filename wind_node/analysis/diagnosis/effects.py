@@ -70,7 +70,7 @@ EFFECTS = {
         "static_source_error",
         (
             _p("static_error_poly[0]", "static_error_poly", 0, 10.0, 60.0, "Pa"),
-            _p("static_error_poly[1]", "static_error_poly", 1, 0.005, 0.04, "-"),
+            _p("static_error_poly[1]", "static_error_poly", 1, 0.005, 0.04, "-", -0.5, 0.5),  # Installation
         ),
         "static source error (in dynamic pressure)",
     ),
@@ -131,7 +131,7 @@ EFFECTS = {
     ),
     "stagnation_loss": Effect(
         "stagnation_loss",
-        (_p("stagnation_loss", "stagnation_loss", None, 0.1, 0.5, "-", 0.0, 5.0),),
+        (_p("stagnation_loss", "stagnation_loss", None, 0.1, 0.5, "-", 0.0, 3.5),),
         "stagnation (centre-port) loss off axis",
     ),
     "temperature_recovery": Effect(
