@@ -270,7 +270,8 @@ def test_values_outside_the_physical_range_are_rejected_where_they_enter(tmp_pat
         x[k] = bad
         var[name] = (var[name][0], x, var[name][2])
     r = read_ncar(L.write(tmp_path / "bad.nc", var, g))
-    assert r.rejected == {"p_si": 1, "heading": 1, "v_e": 1}
+    # PSXC is also NCAR's own copy of the static pressure (/ncar/...): rejected there too
+    assert r.rejected == {"p_si": 1, "heading": 1, "v_e": 1, "PSXC": 1}
     assert np.isnan(r.streams["probe"]["p_si"][10]) and np.isnan(r.streams["attitude"]["heading"][20])
     air = estimate(r.streams, inst)
     assert np.isnan(air["u"][10]) and air["flags"][10] != 0
@@ -468,3 +469,64 @@ def test_netcdf4_file_without_the_reader(tmp_path):
     assert nc4 in p.stderr and "needs the netCDF4 package" in p.stderr
     p = windcomp("import", "ncar-netcdf", L.GV, "--out", str(tmp_path / "o3"), env=env)
     assert p.returncode == 0, p.stderr
+
+
+def test_a_slow_variables_impossible_value_is_not_interpolated_into_its_neighbours(tmp_path):
+    """A 1-Hz PSXC record of 5000 hPa in a file whose probe stream is 25 Hz (ADIFR): rejected at
+    its own rate, before the interpolation, not after it (the 0.5 s either side carried 515-1076
+    hPa, physical-looking, while the truth was ~330 hPa); what it touches is NaN, nothing kept."""
+    var, g = L.derive(rates={"ADIFR": 25})
+    good = read_ncar(L.write(tmp_path / "good.nc", var, g)).streams["probe"]["p_si"]
+    x = var["PSXC"][1].copy()
+    x[150] = 5000.0
+    var["PSXC"] = (var["PSXC"][0], x, var["PSXC"][2])
+    r = read_ncar(L.write(tmp_path / "bad.nc", var, g))
+    got = r.streams["probe"]["p_si"]
+    assert r.rejected["p_si"] == 1
+    changed = ~(np.isclose(got, good, rtol=0, atol=1e-6) | np.isnan(got))
+    assert not changed.any(), got[changed]  # every value kept is the good file's
+    lost = np.flatnonzero(np.isnan(got) & np.isfinite(good))
+    assert 0 < lost.size <= 2 * 25 and abs(lost.mean() / 25 - 150) < 1.5  # the record's +-1 s
+
+
+def test_infinities_and_ncars_own_values_are_range_checked(tmp_path):
+    """inf in an input, and NCAR's own solution beyond any aircraft (TASX 5e4 m/s, WSC 9e3 m/s,
+    ATTACK 170 deg): NaN and counted, not written into the recording as they were."""
+    var, g = L.derive()
+    n = len(var["Time"][1])
+    var["GGEOIDHT"] = (("Time",), np.full(n, 18.5, np.float32), {"units": "m"})
+    for name, k, bad in (
+        ("QCXC", 10, np.inf),
+        ("GGALT", 11, -np.inf),
+        ("TASX", 12, 5e4),
+        ("WSC", 13, 9e3),
+        ("ATTACK", 14, 170.0),
+        ("GGEOIDHT", 15, 500.0),
+    ):
+        x = var[name][1].astype(float).copy()
+        x[k] = bad
+        var[name] = (var[name][0], x.astype(var[name][1].dtype), var[name][2])
+    r = read_ncar(L.write(tmp_path / "inf.nc", var, g))
+    assert {
+        "q_ci": 1,
+        "alt": 1,
+        "TASX": 1,
+        "WSC": 1,
+        "ATTACK": 1,
+        "geoid": 1,
+    }.items() <= r.rejected.items(), r.rejected
+    assert np.isnan(r.streams["fix"]["alt"][15])  # GGALT + an impossible geoid height: no height
+    assert np.isnan(r.streams["probe"]["q_ci"][10]) and np.isnan(r.streams["fix"]["alt"][11])
+    assert np.isnan(r.ref["TASX"][12]) and np.isnan(r.ref["u"][13]) and np.isnan(r.ref["ATTACK"][14])
+    for col in (r.streams["probe"]["q_ci"], r.streams["fix"]["alt"], r.ref["TASX"], r.ref["u"]):
+        assert not np.isinf(col).any()
+
+
+def test_a_slower_variable_is_never_extrapolated(tmp_path):
+    """docs/ncar-import.md: values are interpolated between a slower variable's samples, never
+    held beyond them. A 1-Hz PSXC beside a 25-Hz ADIFR: before its first sample (0.48 s into the
+    first record) and after its last, the 25-Hz probe stream is NaN, not the first value held."""
+    var, g = L.derive(rates={"ADIFR": 25})
+    r = read_ncar(L.write(tmp_path / "edge.nc", var, g))
+    p = r.streams["probe"]["p_si"]
+    assert np.isnan(p[:12]).all() and np.isfinite(p[12:-12]).all() and np.isnan(p[-12:]).all()

@@ -505,9 +505,13 @@ class _Clock:
         return (self.t_rec_ns[:, None] + off[None, :]).ravel()
 
 
-def _assemble(clock, cols, angles=()):
+def _assemble(clock, cols, angles=(), rejected=None, limit_of=None):
     """One stream from {column: (values (records, rate), rate)}: (t_ns, {column: 1-D}) at the
-    fastest member's rate, slower members interpolated in time (angles, in radians, unwrapped)."""
+    fastest member's rate, slower members interpolated in time (angles, in radians, unwrapped),
+    NaN outside a slower member's first and last samples (never extrapolated). With
+    ``rejected``, each member is range-checked at its own rate first (``_reject_values``;
+    ``limit_of``: {column: (LIMITS name, factor[, offset]) to its unit}, else the column's own name), so an
+    impossible value is never interpolated into its neighbours."""
     rate = max(r for _, r in cols.values())
     t_ns = clock.ns(rate)
     t0 = t_ns[0]
@@ -515,23 +519,35 @@ def _assemble(clock, cols, angles=()):
     out = {}
     for name, (x, r) in cols.items():
         y = np.array(x, dtype=float).ravel()  # a copy: rejection writes NaN into it
+        if rejected is not None:
+            key, *unit = (limit_of or {}).get(name, (name, 1.0))
+            _reject_values(key, y, rejected, name, *unit)
         if name in angles:
             y = _unwrap(y)
         if r != rate:
             ts = (clock.ns(r) - t0) * 1e-9
-            y = np.interp(t, ts, y)
+            y = np.interp(t, ts, y, left=np.nan, right=np.nan)
         out[name] = y
     return t_ns, out
+
+
+def _reject_values(key, x, rejected, counted_as, factor=1.0, offset=0.0):
+    """NaN in ``x`` where ``x * factor + offset`` is outside LIMITS[key] (infinities too; a
+    missing value, NaN, is not counted), counted under ``counted_as``."""
+    if key not in limits.LIMITS:
+        return
+    with np.errstate(invalid="ignore", over="ignore"):
+        bad = ~limits.in_range(key, x * factor + offset) & ~np.isnan(x)
+    if bad.any():
+        rejected[counted_as] = rejected.get(counted_as, 0) + int(bad.sum())
+        x[bad] = np.nan
 
 
 def _reject(stream, rejected):
     """Values outside the physical range become NaN where they enter (counted)."""
     for name, x in stream.items():
-        if name in limits.LIMITS and name not in ("t", "t_ns"):
-            bad = ~limits.in_range(name, x) & np.isfinite(x)
-            if bad.any():
-                rejected[name] = rejected.get(name, 0) + int(bad.sum())
-                x[bad] = np.nan
+        if name not in ("t", "t_ns"):
+            _reject_values(name, x, rejected, name)
 
 
 def _with_t(t_ns, cols):
@@ -605,12 +621,12 @@ def _read(path, rd):
     rej = out.rejected
 
     # probe
-    t_ns, pr = _assemble(clock, {k: load(k) for k in ("p_si", "q_ci", "dp_alpha", "dp_beta")})
+    t_ns, pr = _assemble(clock, {k: load(k) for k in ("p_si", "q_ci", "dp_alpha", "dp_beta")}, rejected=rej)
     _reject(pr, rej)
     out.streams["probe"] = _with_t(t_ns, pr)
 
     # temperature
-    t_ns, tt = _assemble(clock, {"T_total": load("T_total")})
+    t_ns, tt = _assemble(clock, {"T_total": load("T_total")}, rejected=rej)
     _reject(tt, rej)
     out.streams["temperature"] = _with_t(t_ns, tt)
 
@@ -630,9 +646,12 @@ def _read(path, rd):
         )
     else:
         if key == "rh_percent":
-            t_h, h = _assemble(clock, {"rh": load(key)})
+            t_h, h = _assemble(clock, {"rh": load(key)}, rejected=rej)
         else:
-            t_h, h = _assemble(clock, {"x": load(key), "T": T_amb})
+            dew = {"x": ("T_air", 1.0)} if key == "dew_point" else {}
+            t_h, h = _assemble(
+                clock, {"x": load(key), "T": T_amb}, rejected=rej, limit_of={"T": ("T_air", 1.0), **dew}
+            )
             # a dew point gives e = e_s(DP) over water, as nimbus's EWX from DPXC (the GV file: within
             # 0.6-1.1 % at DP -50 to -60 C, Bolton against nimbus's formula; 6e-5 m/s in TAS)
             e = h["x"] if key == "e_vapour" else airdata.saturation_vapour_pressure(h["x"])
@@ -658,7 +677,10 @@ def _read(path, rd):
 
     # velocity
     t_ns, v = _assemble(
-        clock, {"v_e": load("v_horizontal", 0), "v_n": load("v_horizontal", 1), "v_up": load("v_up")}
+        clock,
+        {"v_e": load("v_horizontal", 0), "v_n": load("v_horizontal", 1), "v_up": load("v_up")},
+        rejected=rej,
+        limit_of={"v_up": ("v_d", -1.0)},
     )
     vel = {"v_n": v["v_n"], "v_e": v["v_e"], "v_d": -v["v_up"]}
     _reject(vel, rej)
@@ -671,7 +693,7 @@ def _read(path, rd):
         cols["geoid"] = load("geoid")
     else:
         names.pop("geoid", None)
-    t_ns, fx = _assemble(clock, cols)
+    t_ns, fx = _assemble(clock, cols, rejected=rej, limit_of={"geoid": ("geoid_separation", 1.0)})
     if geoid:
         fx["alt"] = fx["alt"] + fx.pop("geoid")
         out.notes.append("altitude: GGALT + GGEOIDHT (ellipsoidal)")
@@ -717,7 +739,21 @@ def _solution(f, names, clock, T_amb, out):
     solution = any(k in cols for k in ("TASX", "ATTACK", "SSLIP", "WDC", "u", "WIC"))
     if not solution:
         out.notes.append("no NCAR solution (TASX, ATTACK, SSLIP, WDC/WSC, WIC) in the file")
-    t_ns, ref = _assemble(clock, cols, angles=angles)
+    # NCAR's own values are range-checked as ours (degrees, hPa and degC in the file's units)
+    checks = {
+        "TASX": ("tas", 1.0),
+        "ATTACK": ("flow_angle", np.pi / 180.0),
+        "SSLIP": ("flow_angle", np.pi / 180.0),
+        "WIC": ("w_wind", 1.0),
+        "WSC": ("wind_speed", 1.0),
+        "u": ("wind", 1.0),
+        "v": ("wind", 1.0),
+        "PSXC": ("p_si", 100.0),
+        "QCXC": ("q_ci", 100.0),
+        "ATX": ("T_air", 1.0, airdata.T0_C),
+    }
+    t_ns, ref = _assemble(clock, cols, angles=angles, rejected=out.rejected, limit_of=checks)
+
     ref = {"t": t_ns * 1e-9, "t_ns": t_ns, **ref}
     if "WDC" in ref:
         wd = ref["WDC"]
