@@ -173,3 +173,17 @@ def test_latlon_minute_rounding_carry():
     assert b",1100.00000000,N," in line and b",00000.00000000,W," in line
     (g,) = NmeaParser().feed(line, 0.0)
     assert g.lat == 11.0
+
+
+def test_an_impossible_geoid_separation_or_msl_altitude_gives_no_height():
+    """The height is MSL + separation: a separation of 500 m (Earth's: -106..+85 m) or an MSL
+    altitude of 30 050 m is NaN and counted, and so is the sum, which alone passed its range
+    (8500 m beside neighbours at 7980 m; 29 950 m)."""
+    p = nmea.NmeaParser()
+    (good,) = p.feed(nmea.encode_gga(3600.0, 48.0, 11.0, 8027.0, undulation=47.0), 0.0)
+    assert good.alt == pytest.approx(8027.0, abs=1e-3)
+    for alt, und in ((8500.0, 500.0), (29950.0, -100.0)):
+        before = p.counters["out_of_range"]
+        (r,) = p.feed(nmea.encode_gga(3600.0, 48.0, 11.0, alt, undulation=und), 0.0)
+        assert math.isnan(r.alt), (alt, und, r)
+        assert p.counters["out_of_range"] == before + 1

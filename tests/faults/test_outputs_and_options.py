@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import hashlib
 import shutil
+import sys
+from pathlib import Path
 
 import pytest
 from faulttools import one_line, windcomp
@@ -161,6 +163,34 @@ def test_import_refuses_options_it_would_ignore_and_impossible_epochs(tmp_path):
         '--epoch',
         'serial-capture',
     )
+    # within serial-capture, an option of another capture format (audit of 2026-12-22: exit 0,
+    # ignored; an --epoch before 1970 gave "no valid nmea frame in the capture")
+    for fmt, option in (
+        ('vectornav', ('--epoch', '1e6')),
+        ('vectornav', ('--geoid-separation', '-33.8')),
+        ('nmea', ('--aimms-checksum', 'twos_complement')),
+    ):
+        args = ('import', 'serial-capture', '--format', fmt, capture, '--out', out, *option)
+        one_line(windcomp(*args), option[0], 'not ' + fmt)
+    one_line(
+        windcomp('import', 'serial-capture', '--format', 'nmea', capture, '--out', out, '--epoch=-1e9'),
+        '--epoch',
+    )
+    assert not out.exists()
+
+
+def test_an_import_that_fails_leaves_nothing_and_names_its_file(tmp_path):
+    """Stamps beyond ROS time (an NCAR file whose Time counts from 1900): one line naming the
+    file, and no empty bag left behind (a re-run was refused: "exists already")."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'importers'))
+    import ncar_layouts as L
+
+    var, g = L.derive(records=30)
+    dims, t, attrs = var['Time']
+    var['Time'] = (dims, t, {**attrs, 'units': 'seconds since 1900-01-01 00:00:00 +0000'})
+    nc = L.write(tmp_path / 'old.nc', var, g)
+    out = tmp_path / 'o'
+    one_line(windcomp('import', 'ncar-netcdf', nc, '--out', out), str(nc), 'stamp')
     assert not out.exists()
 
 

@@ -5,7 +5,11 @@ wind_node.io.importers.serial_capture: any raw serial capture, ``--format``)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+import os
+import shutil
+from collections.abc import Iterator
 
 from wind_node.physics.limits import LIMITS, value_in_range
 
@@ -59,6 +63,13 @@ _ONLY_FOR = {
     "aimms_checksum": ("--aimms-checksum", ("serial-capture", "aimms-capture")),
 }
 _DEFAULTS = {"serial_format": None, "epoch": None, "geoid_separation": 0.0, "aimms_checksum": "sum"}
+# and within serial-capture, the capture formats each applies to (VectorNav and NovAtel stamp by
+# GPS week and seconds: no epoch)
+_SERIAL_ONLY_FOR = {
+    "epoch": ("--epoch", ("nmea", "pscan", "aimms")),
+    "geoid_separation": ("--geoid-separation", ("nmea",)),
+    "aimms_checksum": ("--aimms-checksum", ("aimms",)),
+}
 
 
 def main(args: argparse.Namespace) -> int:
@@ -66,8 +77,9 @@ def main(args: argparse.Namespace) -> int:
     for dest, (option, kinds) in _ONLY_FOR.items():
         if args.format not in kinds and getattr(args, dest, _DEFAULTS[dest]) != _DEFAULTS[dest]:
             raise ValueError(f"{option} applies to import {' and '.join(kinds)}, not to import {args.format}")
-    if args.epoch is not None and not (math.isfinite(args.epoch) and abs(args.epoch) < 1e10):
-        raise ValueError(f"--epoch {args.epoch}: not UTC seconds (a finite number within 1e10)")
+    if args.epoch is not None and not (math.isfinite(args.epoch) and 0.0 <= args.epoch < 4e9):
+        # ROS stamps are unsigned seconds since 1970 (int32 in rosbag2's messages: to 2038)
+        raise ValueError(f"--epoch {args.epoch}: not UTC seconds since 1970 (0 to 4e9)")
     if not value_in_range("geoid_separation", args.geoid_separation):  # the NMEA parser's range
         lim = LIMITS["geoid_separation"]
         raise ValueError(
@@ -80,8 +92,11 @@ def main(args: argparse.Namespace) -> int:
         fmt = getattr(args, "serial_format", None)
         if fmt is None:
             raise ValueError("import serial-capture needs --format " + "|".join(SERIAL_FORMATS))
-        print(
-            import_serial_capture(
+        for dest, (option, fmts) in _SERIAL_ONLY_FOR.items():
+            if fmt not in fmts and getattr(args, dest) != _DEFAULTS[dest]:
+                raise ValueError(f"{option} applies to serial-capture --format {'|'.join(fmts)}, not {fmt}")
+        with _whole_or_none(args.file, args.out):
+            line = import_serial_capture(
                 args.file,
                 args.out,
                 fmt,
@@ -90,8 +105,31 @@ def main(args: argparse.Namespace) -> int:
                 args.geoid_separation,
                 args.aimms_checksum,
             )
-        )
+        print(line)
         return 0
+    with _whole_or_none(args.file, args.out):
+        return _import_recording(args)
+
+
+@contextlib.contextmanager
+def _whole_or_none(source: str, out: str) -> Iterator[None]:
+    """An import that fails leaves no output behind (a re-run would be refused: "exists"), and its
+    one line names the file it was importing."""
+    existed = os.path.lexists(out)
+    try:
+        yield
+    except (ValueError, OSError) as exc:
+        if not existed and os.path.isdir(out):
+            shutil.rmtree(out, ignore_errors=True)
+        elif not existed and os.path.lexists(out):
+            os.remove(out)
+        msg = str(exc)
+        if source not in msg:
+            raise ValueError(f"{source}: {msg}") from None
+        raise
+
+
+def _import_recording(args: argparse.Namespace) -> int:
     from wind_node.io.importers.recordings import import_aimms_capture, import_ncar, ncar_summary
 
     if args.format == "ncar-netcdf":

@@ -37,6 +37,7 @@ from typing import NamedTuple
 
 from wind_node.io.parsers.framing import NAN, LineParser, fmt_num, fnum, frad, inum, nmea_wrap, range_checks
 from wind_node.io.parsers.stamping import GPS_WEEK_S, UTC_DAY_S, SampleClock
+from wind_node.physics.limits import value_in_range
 
 __all__ = [
     "NmeaParser",
@@ -280,13 +281,16 @@ class NmeaParser(LineParser):
                 self.counters["no_geoid_separation"] += 1
         lat = _latlon(f[2], f[3], "S", "N")
         lon = _latlon(f[4], f[5], "W", "E")
+        # the height from in-range parts only: an impossible separation (500 m) or MSL altitude
+        # is NaN in the record (range_checks) and must not move the sum that passes its own check
+        ok = value_in_range("geoid_separation", und) and value_in_range("alt", alt_msl)
         return NmeaGGA(
             t_rx,
             parse_utc(f[1]),
             f[0][:2],
             lat,
             lon,
-            alt_msl + und,
+            alt_msl + und if ok else math.nan,
             alt_msl,
             und,
             inum(f[6]),
