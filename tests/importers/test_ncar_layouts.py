@@ -530,3 +530,15 @@ def test_a_slower_variable_is_never_extrapolated(tmp_path):
     r = read_ncar(L.write(tmp_path / "edge.nc", var, g))
     p = r.streams["probe"]["p_si"]
     assert np.isnan(p[:12]).all() and np.isfinite(p[12:-12]).all() and np.isnan(p[-12:]).all()
+
+
+def test_high_rate_records_closer_than_a_second_are_refused(tmp_path):
+    """(Time, sps25) records 0.5 s apart: each record's 25 samples span a second, so they would
+    interleave with the next record's (imported as "25 Hz" before, ADIFR alternating); refused
+    with one line."""
+    var, g = L.derive(rates={"ADIFR": 25}, records=40)
+    dims, t, attrs = var["Time"]
+    var["Time"] = (dims, t[0] + 0.5 * np.arange(len(t)), attrs)
+    nc = L.write(tmp_path / "half.nc", var, g)
+    with pytest.raises(ValueError, match="0.5 s apart .* a high-rate record holds one second"):
+        read_ncar(nc)

@@ -613,6 +613,14 @@ def _read(path, rd):
     used = [n for alt in names.values() for n in alt]
     f.cache = {k: v for k, v in f.cache.items() if k in used}  # candidates not chosen: memory back
     fastest = max(f.rate(n) for n in used)
+    if fastest > 1 and float(np.min(np.diff(time))) < 1.0 - 1e-6:
+        # a (Time, spsN) record holds the N samples of its second: records closer than 1 s would
+        # interleave their samples into one series (ADIFR alternating between records)
+        i = int(np.argmin(np.diff(time)))
+        f.fail(
+            f"records {time[i + 1] - time[i]:g} s apart (record {i + 1}) with {fastest}-per-second "
+            f"variables: a high-rate record holds one second"
+        )
     t_rec_ns = np.round((time + epoch) * 1e9).astype(np.int64)
     clock = _Clock(t_rec_ns, fastest)
     out = NcarImport(streams={}, ref={}, attrs=dict(rd.attrs), records=int(time.size), file_format=rd.fmt)
