@@ -69,10 +69,11 @@ def test_vectornav_attitude_only_gets_the_rates_of_its_attitude_series() -> None
     rows, _, _ = asm.rows(_vnins_records(att, dt, skip=range(60, 90)))  # a 0.31-s gap
     a = _columns(rows)
     known = a['known_rates']
-    # unknown: the first sample and the one after the gap (a step longer than RATE_STEP_MAX_S)
-    assert list(np.flatnonzero(known == RATES_UNKNOWN)) == [0, 60]
+    # unknown: the first two samples (no step to compare the first with) and the two after the
+    # gap (a step longer than RATE_STEP_MAX_S, then one unlike it)
+    assert list(np.flatnonzero(known == RATES_UNKNOWN)) == [0, 1, 60, 61]
     assert (known[known != RATES_UNKNOWN] == RATES_FROM_ATTITUDE).all()
-    assert asm.extra['rates_from_attitude'] == n - 30 - 2 and asm.extra['rates_unknown'] == 2
+    assert asm.extra['rates_from_attitude'] == n - 30 - 4 and asm.extra['rates_unknown'] == 4
     got = np.c_[a['p'], a['q'], a['r']][known == RATES_FROM_ATTITUDE]
     # the angles are written to 0.001 deg: a step's rate to ~2e-3 rad/s
     assert np.abs(got - OMEGA).max() < 4e-3
@@ -80,10 +81,12 @@ def test_vectornav_attitude_only_gets_the_rates_of_its_attitude_series() -> None
     # the messages: rates carried (covariance 0), acceleration unknown (-1); unknown rates -1
     streams = {'attitude': {k: v for k, v in a.items() if k != 'known_rates'}}
     cols = ins_message_columns(streams, known, None)['/ins/imu']
-    assert list(np.flatnonzero(cols['angular_velocity_covariance'][:, 0] == -1.0)) == [0, 60]
+    assert list(np.flatnonzero(cols['angular_velocity_covariance'][:, 0] == -1.0)) == [0, 1, 60, 61]
     assert (cols['linear_acceleration_covariance'][:, 0] == -1.0).all()
     back = columns_to_streams({'/ins/imu': cols})['attitude']
-    assert np.isnan(back['p'][[0, 60]]).all() and np.isfinite(np.delete(back['p'], [0, 60])).all()
+    assert (
+        np.isnan(back['p'][[0, 1, 60, 61]]).all() and np.isfinite(np.delete(back['p'], [0, 1, 60, 61])).all()
+    )
     np.testing.assert_allclose(back['r'][known == RATES_FROM_ATTITUDE], got[:, 2], atol=1e-12)
 
 
@@ -94,7 +97,7 @@ def test_reset_and_switched_off_leave_the_rates_unknown() -> None:
     first, _, _ = asm.rows(recs[:5])
     asm.reset()  # a reconnect: the next sample has no previous one
     second, _, _ = asm.rows(recs[5:])
-    assert [r[10] for r in first + second] == [0, 2, 2, 2, 2, 0, 2, 2, 2, 2]
+    assert [r[10] for r in first + second] == [0, 0, 2, 2, 2, 0, 0, 2, 2, 2]
     off = InsAssembler('vectornav', _stamp, imu_source='vnins', rates_from_attitude=False)
     rows, _, _ = off.rows(recs)
     assert len(rows) == 10
@@ -132,19 +135,51 @@ def test_the_step_is_the_devices_not_the_hosts() -> None:
         a = _columns(rows)
         steps = np.diff(a['t_ns']) / 1e9
         assert steps.min() < 0.5 * dt or stamping == 'sample_clock', steps.min()  # the jitter is there
-        got = np.c_[a['p'], a['q'], a['r']][1:]
-        assert (a['known_rates'][1:] == RATES_FROM_ATTITUDE).all()
+        got = np.c_[a['p'], a['q'], a['r']][2:]
+        assert (a['known_rates'][2:] == RATES_FROM_ATTITUDE).all()
         assert np.abs(got - OMEGA).max() < 4e-3, stamping
 
 
-def test_device_time_that_does_not_advance_gives_no_rate() -> None:
-    r = RatesFromAttitude({})
-    assert r.step(200000.00, 0.0, 0.0, 0.0) is None
-    assert r.step(200000.01, 0.001, 0.0, 0.0) is not None
-    assert r.step(200000.005, 0.002, 0.0, 0.0) is None  # back in time (a week's rollover)
-    assert r.step(200000.005, 0.002, 0.0, 0.0) is None  # the same time
-    assert r.step(200000.5, 0.002, 0.0, 0.0) is None  # a step over RATE_STEP_MAX_S
-    assert r.counters == {'rates_from_attitude': 1, 'rates_unknown': 4}
+def test_a_device_time_that_jumps_repeats_or_goes_back_gives_no_rate() -> None:
+    """The right rotation over the wrong time is a wrong rate (an audit of this change: a clock
+    jump of 0.22 s made it 23x too small, one sample's time 0.1 s off 11x, a time field repeated
+    every other sample halved it, all marked known)."""
+    dt, att = 0.01, _attitudes(12, 0.01)
+    t = 200000.0 + dt * np.arange(12)
+
+    def run(times, angles=att):
+        r = RatesFromAttitude({})
+        return [r.step(float(x), *a) for x, a in zip(times, angles)], r.counters
+
+    got, c = run(t)
+    assert got[:2] == [None, None] and all(g is not None for g in got[2:])
+    np.testing.assert_allclose(got[5], OMEGA, atol=1e-9)
+    # a jump of the clock ahead: the step unlike the one before, and the one after it
+    jumped = t + np.where(np.arange(12) >= 6, 0.21, 0.0)
+    got, _ = run(jumped)
+    assert [g is None for g in got] == [True, True] + [False] * 4 + [True, True] + [False] * 4
+    # one sample's time 0.1 s off
+    off = t.copy()
+    off[6] += 0.1
+    got, _ = run(off)
+    assert all(got[k] is None for k in (6, 7, 8)) and got[9] is not None
+    np.testing.assert_allclose(got[9], OMEGA, atol=1e-9)
+    # a time field coarser than the samples (each time twice): the first of each time kept,
+    # the rate over the right interval, not half of it
+    coarse = 200000.0 + 0.02 * (np.arange(12) // 2)
+    got, c = run(coarse)
+    rates = [g for g in got if g is not None]
+    assert len(rates) >= 4 and np.allclose(rates, OMEGA, atol=1e-9), rates
+    # back in time (a week's rollover): unknown, and the series starts again
+    back = np.r_[t[:6], t[6:] - 604800.0]
+    got, _ = run(back)
+    assert all(got[k] is None for k in (6, 7)) and got[8] is not None
+    # an attitude that jumps (a heading re-alignment of 10 deg in one step): beyond any body rate
+    jump = att.copy()
+    jump[6:, 2] += np.radians(10.0)
+    got, c = run(t, jump)
+    assert got[6] is None and c['rates_out_of_range'] == 1
+    assert all(g is None or np.all(np.abs(g) <= 10.0) for g in got)
 
 
 def test_import_of_a_capture_without_vnymr_gives_the_attitude_and_its_rates(tmp_path) -> None:
@@ -157,7 +192,7 @@ def test_import_of_a_capture_without_vnymr_gives_the_attitude_and_its_rates(tmp_
     import_serial_capture(str(path), str(tmp_path / 'bag'), 'vectornav')
     imu = read_bag(tmp_path / 'bag')['/ins/imu']
     assert len(imu['stamp_ns']) == n
-    assert list(np.flatnonzero(imu['angular_velocity_covariance'][:, 0] == -1.0)) == [0]
+    assert list(np.flatnonzero(imu['angular_velocity_covariance'][:, 0] == -1.0)) == [0, 1]
     back = columns_to_streams({'/ins/imu': imu})['attitude']
-    got = np.c_[back['p'], back['q'], back['r']][1:]
-    assert np.abs(got - OMEGA).max() < 4e-3 and np.isnan(back['p'][0])
+    got = np.c_[back['p'], back['q'], back['r']][2:]
+    assert np.abs(got - OMEGA).max() < 4e-3 and np.isnan(back['p'][:2]).all()

@@ -479,17 +479,17 @@ def test_ins_driver_nmea(tmp_path, domain_id):
             np.testing.assert_allclose(a['roll'], math.radians(5.0), atol=1e-6)
             imu = col.columns('/ins/imu')
             # PASHR has no rates: those of its attitude series (a turn of 3 deg/s at roll 5,
-            # pitch -2 deg), the first unknown; the acceleration unknown throughout
-            assert list(np.flatnonzero(imu['angular_velocity_covariance'][:, 0] == -1)) == [0]
+            # pitch -2 deg), the first two unknown; the acceleration unknown throughout
+            assert list(np.flatnonzero(imu['angular_velocity_covariance'][:, 0] == -1)) == [0, 1]
             assert (imu['linear_acceleration_covariance'][:, 0] == -1).all()
             # over the sentences' own 0.1-s steps (this feed runs 5x faster than that clock:
             # the host's stamps would make them 5x too large)
             yaw_rate = math.radians(3.0)
             pitch, roll = math.radians(-2.0), math.radians(5.0)
-            np.testing.assert_allclose(a['r'][1:], yaw_rate * math.cos(pitch) * math.cos(roll), atol=1e-4)
-            np.testing.assert_allclose(a['q'][1:], yaw_rate * math.cos(pitch) * math.sin(roll), atol=1e-4)
-            np.testing.assert_allclose(a['p'][1:], -yaw_rate * math.sin(pitch), atol=1e-4)
-            assert drv.extra['rates_from_attitude'] == 19 and drv.extra['rates_unknown'] == 1
+            np.testing.assert_allclose(a['r'][2:], yaw_rate * math.cos(pitch) * math.cos(roll), atol=1e-4)
+            np.testing.assert_allclose(a['q'][2:], yaw_rate * math.cos(pitch) * math.sin(roll), atol=1e-4)
+            np.testing.assert_allclose(a['p'][2:], -yaw_rate * math.sin(pitch), atol=1e-4)
+            assert drv.extra['rates_from_attitude'] == 18 and drv.extra['rates_unknown'] == 2
             # VTG has no time: it takes the stamp of the GGA just before it
             np.testing.assert_array_equal(stamps(vel), stamps(fix))
     finally:

@@ -200,10 +200,10 @@ def test_an_ins_without_rates_gives_wind_through_the_lever_arm(tmp_path, domain_
     finally:
         devs.stop()
     n_att = len(streams['attitude']['t'])
-    assert extra['rates_from_attitude'] == n_att - 1 and extra['rates_unknown'] == 1
+    assert extra['rates_from_attitude'] == n_att - 2 and extra['rates_unknown'] == 2
     live = read_bag(out)
     imu = live['/ins/imu']
-    assert (imu['angular_velocity_covariance'][1:, 0] == 0.0).all()
+    assert (imu['angular_velocity_covariance'][2:, 0] == 0.0).all()
     w = live['/wind']
     u = w['twist.twist.linear.x']
     assert np.isfinite(u).mean() > 0.98

@@ -83,7 +83,7 @@ def test_rates_from_the_attitude_series_are_in_the_covariance() -> None:
         derive.step(float(t), *(float(att[k][i]) for k in ("roll", "pitch", "heading")))
         for i, t in enumerate(att["t"])
     ]
-    assert rows[0] is None and all(r is not None for r in rows[1:])
+    assert rows[:2] == [None, None] and all(r is not None for r in rows[2:])
     for j, k in enumerate("pqr"):
         att[k] = np.array([math.nan if r is None else r[j] for r in rows])
     streams = {**res.streams, "attitude": att}

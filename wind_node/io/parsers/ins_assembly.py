@@ -33,9 +33,12 @@ no rates), velocity (north, east, and down = -up) and fix (ellipsoidal height), 
 attitude sample to it over the step of their device times (the sentences' GPS time of week or
 UTC, not the host's stamps; ``frames.body_rates_over_step``: the mean rate of the step, half a
 step late; ``RatesFromAttitude``), and ``known_rates`` 2: the messages carry them as rates
-(covariance 0: not given) and the acceleration as unknown (covariance -1). The first sample,
-one after a step of more than ``RATE_STEP_MAX_S`` or a device time that does not advance keeps
-its rates unknown (``known_rates`` 0). Counted: ``rates_from_attitude``, ``rates_unknown``.
+(covariance 0: not given) and the acceleration as unknown (covariance -1). The first two
+samples, one after a step of more than ``RATE_STEP_MAX_S``, unlike the step before it (a clock
+jump, one sample's time off), or after a device time that goes back, a time repeated (the
+earlier sample kept), and a rate outside LIMITS (an attitude that jumped) keep their rates
+unknown (``known_rates`` 0). Counted: ``rates_from_attitude``, ``rates_unknown``,
+``rates_out_of_range``.
 
 A record whose sample time the stamping rejects (``stamp`` returns None) is dropped, with the
 ``$VNYMR`` paired to it (``ymr_of_rejected_ins``); the stamping counts it.
@@ -53,6 +56,7 @@ from wind_node.io.parsers.nmea import NmeaGGA, NmeaHDG, NmeaHDT, NmeaParser, Nme
 from wind_node.io.parsers.novatel import NovatelINSPVA, NovatelParser, NovatelRawImu
 from wind_node.io.parsers.vectornav import VectorNavParser, VnINS, VnYMR
 from wind_node.physics.frames import body_rates_over_step
+from wind_node.physics.limits import value_in_range
 
 __all__ = [
     "InsAssembler",
@@ -69,8 +73,11 @@ FIX_COLUMNS = ('t_ns', 'lat', 'lon', 'alt')
 TWO_PI = 2 * math.pi
 # known_rates: the source gave rates and acceleration / neither / rates from its attitude series
 RATES_GIVEN, RATES_UNKNOWN, RATES_FROM_ATTITUDE = 1, 0, 2
-# a longer step's mean rate is no body rate in turbulent air (a quarter of a roll oscillation)
-RATE_STEP_MAX_S = 0.25
+# a longer step's mean rate is no body rate (10 Hz: half a step, 50 ms, is 9 deg of a 0.5-Hz roll;
+# 5 % for a time field's rounding)
+RATE_STEP_MAX_S = 0.105
+# a step taken only within this factor of the one before (an INS samples at a steady rate)
+STEP_RATIO = 1.5
 
 Stamp = Callable[[object, float, float], int | None]
 FORMATS = {'vectornav': VectorNavParser, 'nmea': NmeaParser, 'novatel': NovatelParser}
@@ -79,27 +86,41 @@ FORMATS = {'vectornav': VectorNavParser, 'nmea': NmeaParser, 'novatel': NovatelP
 class RatesFromAttitude:
     """Body rates (FRD, rad/s) of an attitude series sample by sample (module docstring). The
     step is the device's own sample times (GPS time of week, UTC of day), not the host's stamps:
-    a stamp carries the read's latency, and 1 ms of jitter on a 10-ms step is a 10 % rate."""
+    a stamp carries the read's latency, and 1 ms of jitter on a 10-ms step is a 10 % rate. A step
+    is taken only when it is like the one before (within STEP_RATIO): a clock that jumps ahead,
+    or one sample's time off, would make a rate of the right rotation over the wrong time; a
+    time that repeats (a time field coarser than the samples) keeps the earlier sample; a rate
+    outside LIMITS (p, q, r) is an attitude that jumped (a re-alignment), not a turn."""
 
     def __init__(self, counters: dict, max_step_s: float = RATE_STEP_MAX_S) -> None:
         self.max_step_s = float(max_step_s)
         self.counters = counters
-        counters.setdefault('rates_from_attitude', 0)
-        counters.setdefault('rates_unknown', 0)
+        for key in ('rates_from_attitude', 'rates_unknown', 'rates_out_of_range'):
+            counters.setdefault(key, 0)
         self._last: tuple | None = None
+        self._step: float | None = None
 
     def reset(self) -> None:
         self._last = None
+        self._step = None
 
     def step(self, t_device_s: float, roll: float, pitch: float, heading: float) -> tuple | None:
         """The next attitude sample (its device time, s; rad): its (p, q, r), or None (unknown:
-        no previous sample within ``max_step_s`` before it on the device's clock)."""
-        last, self._last = self._last, (t_device_s, roll, pitch, heading)
-        if last is not None and 0.0 < t_device_s - last[0] <= self.max_step_s:
-            p, q, r = body_rates_over_step(t_device_s - last[0], *last[1:], roll, pitch, heading)
-            if p == p and q == q and r == r:
+        no previous sample on the device's clock a regular step before it)."""
+        last = self._last
+        if last is not None and t_device_s == last[0]:
+            self.counters['rates_unknown'] += 1  # the same time again: keep the first of it
+            return None
+        self._last = (t_device_s, roll, pitch, heading)
+        step = t_device_s - last[0] if last is not None else math.nan
+        before, self._step = self._step, (step if step > 0.0 else None)
+        regular = before is not None and 1.0 / STEP_RATIO <= step / before <= STEP_RATIO
+        if regular and step <= self.max_step_s:
+            rates = body_rates_over_step(step, *last[1:], roll, pitch, heading)
+            if all(value_in_range(k, x) for k, x in zip('pqr', rates)):
                 self.counters['rates_from_attitude'] += 1
-                return float(p), float(q), float(r)
+                return tuple(float(x) for x in rates)
+            self.counters['rates_out_of_range'] += 1
         self.counters['rates_unknown'] += 1
         return None
 
