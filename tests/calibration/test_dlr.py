@@ -143,6 +143,8 @@ def test_gain_steps_report_the_same_fields(cal_outcome):
     ):
         s = by[step]
         assert s.ok and s.applied
-        assert list(s.found) == [f"{angle}_gain", f"{angle}_offset_deg"]
-        assert list(s.sigma) == [f"{angle}_gain", f"{angle}_offset_deg", "point_residual_deg", "dof", *extra]
+        # the sideslip steps' reference wind is computed with the offset: only the gain is theirs
+        offset = [f"{angle}_offset_deg"] if angle == "alpha" else []
+        assert list(s.found) == [f"{angle}_gain", *offset]
+        assert list(s.sigma) == [f"{angle}_gain", *offset, "point_residual_deg", "dof", *extra]
         assert all(v > 0 for v in s.sigma.values())

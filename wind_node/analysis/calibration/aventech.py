@@ -131,6 +131,11 @@ def calibrate(
             else:
                 continue
             keep.append(k)
+        if len(rows) < 4:  # no block with a pressure reference or in a reverse-heading sequence
+            res.refuse(
+                f"{len(rows)} blocks with a static pressure reference or in a level sequence (need >= 4)"
+            )
+            return inst, [res]
         R = np.array(rows)
         keep = np.array(keep, dtype=int)
         groups = sorted({int(g) for g in R[:, 6] if g >= 0})

@@ -289,6 +289,8 @@ def leg_statistics(flight: Flight, inst: Installation, air: dict[str, np.ndarray
             x1 = np.where(g, x, np.nan).reshape(nb, n1)
             x1 = np.nanmean(x1, axis=1)
             x1 = x1[np.isfinite(x1)]
+            if x1.size < 2:  # no valid wind in this leg (a sensor dropout): no statistics of it
+                break
             p = np.percentile(x1, [5, 25, 50, 75, 95])
             row[c] = {
                 "mean": float(x1.mean()),
@@ -299,7 +301,8 @@ def leg_statistics(flight: Flight, inst: Installation, air: dict[str, np.ndarray
                 "p75": float(p[3]),
                 "p95": float(p[4]),
             }
-        legs.append(row)
+        else:
+            legs.append(row)
     summary = {}
     for cat, labs in cats.items():
         rows = [r for r in legs if r["label"] in labs]

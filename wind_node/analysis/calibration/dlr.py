@@ -940,12 +940,17 @@ def sideslip_gain(flight: Flight, inst: Installation) -> StepResult:
     clusters = np.array([seq_of.get(id(p[2]), 10000 + flight.leg_id(p[2])) for p in pts])
     cov, dof = _clustered_cov(X, resid, clusters, cov)
     _gain_offset_found(res, "beta", coef, cov, s, dof)
+    # the reference wind is the level flight's, computed with the offset being fitted: the fit
+    # returns that offset (the start value, +-0.06 deg: an audit found it 1.5 deg from the truth
+    # with sigma 0.1); only the gain is this step's, the offset the eta_b step's (turns)
+    res.info["fit_intercept_deg"] = res.found.pop("beta_offset_deg")  # the plotted line's, no finding
+    res.sigma.pop("beta_offset_deg")
     res.n_points = len(pts)
     res.intervals = steps
     res.notes.append(
         f"beta_i {bi.min():.1f}..{bi.max():.1f} deg; reference wind: mean of the level "
-        "flight within +-150 s on the same heading; the offset is refined by the eta_b "
-        "step (Sect. 2.2)"
+        "flight within +-150 s on the same heading; the offset is not determined here (the "
+        "reference wind is computed with it) but by the eta_b step (turns, Sect. 2.2)"
     )
     res.points = {
         "beta_i": bi,
@@ -1017,10 +1022,16 @@ def flow_angle_offsets(
         d_eta = 0.0
         if do_eta:
             m = tu_s & good
-            d_eta = -cov2(w[m], sin_s[m]) / cov2(dwh[m], sin_s[m]) / DEG
-            cur = replace_inst(cur, beta_offset_deg=cur.beta_offset_deg + d_eta)
-            good, w, dwe, dwh = run(cur)
+            if m.sum() < flight.n(10.0):  # turns flown, but without a valid wind (an INS gap)
+                do_eta = False
+                res.notes.append("less than 10 s of valid wind in the turns: eta_b kept, only eps_b fitted")
+            else:
+                d_eta = -cov2(w[m], sin_s[m]) / cov2(dwh[m], sin_s[m]) / DEG
+                cur = replace_inst(cur, beta_offset_deg=cur.beta_offset_deg + d_eta)
+                good, w, dwe, dwh = run(cur)
         m = st_s & good
+        if m.sum() < flight.n(30.0):
+            return res.refuse("less than 30 s of valid wind on the straight legs for <w> = 0"), inst
         d_eps = -float(np.mean(w[m])) / float(np.mean(dwe[m])) / DEG
         cur = replace_inst(cur, alpha_offset_deg=cur.alpha_offset_deg + d_eps)
         history.append((cur.alpha_offset_deg, cur.beta_offset_deg, d_eps, d_eta))
@@ -1045,6 +1056,11 @@ def flow_angle_offsets(
         if eps_legs.size > 2
         else float("nan")
     )
+    if eps_legs.size <= 2:
+        res.notes.append(
+            f"sigma of eps_b not determined: {eps_legs.size} straight leg(s), no scatter between "
+            "legs to measure it by (the attack-gain step's offset carries one)"
+        )
     sig_eta = float("nan")
     eta_jack = []
     if do_eta:
@@ -1148,7 +1164,7 @@ def calibrate(
     r4 = sideslip_gain(flight, cur)
     results.append(r4)
     if r4.ok:
-        cur = replace_inst(cur, beta_gain=r4.found["beta_gain"], beta_offset_deg=r4.found["beta_offset_deg"])
+        cur = replace_inst(cur, beta_gain=r4.found["beta_gain"])
     say("DLR 5/5: flow angle offsets")
     r5, cur5 = flow_angle_offsets(flight, cur)
     results.append(r5)
@@ -1158,7 +1174,34 @@ def calibrate(
     st = results[0]
     if st.ok and not st.info.get("level_determined", True):
         reverse_heading_level(flight, cur, st)
+    elif st.ok:
+        reference_against_pairs(flight, cur, st)
     return cur, results
+
+
+# a pressure reference whose level the reverse-heading pairs contradict by more than this
+# (beyond 3 of their sigma): the pairs assume a steady wind, worth tens of Pa in drifting air
+REFERENCE_CONFLICT_PA = 50.0
+
+
+def reference_against_pairs(flight: Flight, inst: Installation, step: StepResult) -> None:
+    """A level set by a pressure reference, checked by the reverse-heading pairs (which the
+    reference does not use): a tower's pressure or height in another datum, or a wrong value,
+    moved the level by hundreds of Pa with a sigma of 1 Pa while the pairs said otherwise (an
+    audit: 279 Pa, 230 sigma). Where they disagree by more than ``REFERENCE_CONFLICT_PA`` and 3
+    of the pairs' sigma, ``info['reference_conflict_pa']`` and a warning say so."""
+    got = _pairs_level(flight, inst)
+    if got is None:
+        return
+    corr, sig, n = got
+    step.info["reverse_heading_check_pa"] = [corr, sig, n]
+    if abs(corr) > REFERENCE_CONFLICT_PA + 3.0 * sig:
+        step.info["reference_conflict_pa"] = [corr, sig, n]
+        step.notes.append(
+            f"WARNING: {n} reverse-heading pairs say the level set by the pressure reference is "
+            f"{-corr:+.0f} +- {sig:.0f} Pa off: check the reference (its pressure, its height in "
+            "the datum of /ins/fix, a trailing cone's offset)"
+        )
 
 
 def reverse_heading_level(flight: Flight, inst: Installation, step: StepResult) -> None:
@@ -1171,6 +1214,21 @@ def reverse_heading_level(flight: Flight, inst: Installation, step: StepResult) 
     the step's notes and ``info['reverse_heading_level_pa']`` [correction, sigma, pairs], never
     applied.
     """
+    got = _pairs_level(flight, inst)
+    if got is None:
+        return
+    corr, sig, n = got
+    step.info["reverse_heading_level_pa"] = [corr, sig, n]
+    step.notes.append(
+        f"check, not applied: {n} reverse-heading pairs say the kept level is "
+        f"{-corr:+.0f} +- {sig:.0f} Pa off (a correction of {corr:+.0f} Pa), if "
+        "the wind was steady over each pair; a pressure reference would determine it"
+    )
+
+
+def _pairs_level(flight: Flight, inst: Installation) -> tuple[float, float, int] | None:
+    """(correction of the static level, Pa; its sigma; pairs) the reverse-heading pairs give
+    (``reverse_heading_level``), or None with fewer than two pairs."""
     from wind_node.analysis.calibration.checks import reverse_heading_consistency
 
     air = flight.run(inst)
@@ -1180,7 +1238,7 @@ def reverse_heading_level(flight: Flight, inst: Installation, step: StepResult) 
     legs = [iv for p in flight.pairs for iv in p]
     idx = np.concatenate([np.arange(*index_range(flight.t, iv)) for iv in legs]) if legs else np.zeros(0, int)
     if idx.size == 0:
-        return
+        return None
     moved = flight.run_subset(replace_inst(inst, static_error_poly=tuple(c)), idx, "level", cache=False)
     dtas = np.full(flight.t.size, np.nan)
     dtas[idx] = (np.asarray(moved["tas"]) - np.asarray(air["tas"])[idx]) / 10.0
@@ -1191,15 +1249,10 @@ def reverse_heading_level(flight: Flight, inst: Installation, step: StepResult) 
         if k > 0:
             d.append(-(ch.values["along"] / 2.0) / k)
     if len(d) < 2:
-        return
+        return None
     d = np.array(d)
     sig = float(np.std(d, ddof=1) / math.sqrt(d.size)) * t_widen(d.size - 1)
-    step.info["reverse_heading_level_pa"] = [float(d.mean()), sig, int(d.size)]
-    step.notes.append(
-        f"check, not applied: {d.size} reverse-heading pairs say the kept level is "
-        f"{-d.mean():+.0f} +- {sig:.0f} Pa off (a correction of {d.mean():+.0f} Pa), if "
-        "the wind was steady over each pair; a pressure reference would determine it"
-    )
+    return float(d.mean()), sig, int(d.size)
 
 
 def widen_for_mean_w(res: StepResult, per_mps: dict[str, float]) -> None:
@@ -1243,5 +1296,8 @@ def add_gain_sigma(r5: StepResult, r_alpha_gain: StepResult | None, r_beta_gain:
         for k, gsig in ((key, r.sigma[gk]), (f"{key}_noise", r.sigma.get(f"{gk}_noise", r.sigma[gk]))):
             s0 = r5.sigma.get(k)
             if s0 is not None:
+                # a scatter that the legs cannot give (two or fewer) stays unknown: the gain's
+                # part alone would drop the scatter and the mean vertical wind's part (an audit:
+                # 2.376 +- 0.060 against 2.5)
                 sg = gsig * abs(p.get(mk, 0.0))
-                r5.sigma[k] = float(math.hypot(s0, sg)) if math.isfinite(s0) else float(sg)
+                r5.sigma[k] = float(math.hypot(s0, sg)) if math.isfinite(s0) else float("nan")

@@ -58,12 +58,19 @@ class Outcome:
             (s for s in self.steps.get(self.method, []) if s.name == "static_source_error" and s.ok), None
         )
         if st is None:
-            return self._mean_w_lines()
+            return self._mean_w_lines() + self._kept_lines()
         lo, hi = st.info["valid_q_c_pa"]
         out = [
             f"static_error_poly (degree {st.info['degree']}) valid for q_c {lo:.0f}..{hi:.0f} Pa "
             "(the flown range); outside it an extrapolation"
         ]
+        rc = st.info.get("reference_conflict_pa")
+        if rc:
+            out.append(
+                f"WARNING: the absolute level comes from the pressure reference, but {rc[2]} "
+                f"reverse-heading pairs say it is {-rc[0]:+.0f} +- {rc[1]:.0f} Pa off: check the "
+                "reference (pressure, height in the datum of /ins/fix)"
+            )
         if not st.info["level_determined"]:
             why = st.info.get("level_missing", "no pressure reference")
             out.append(
@@ -77,7 +84,26 @@ class Outcome:
                     f"check, not applied: {rh[2]} reverse-heading pairs say that level is "
                     f"{-rh[0]:+.0f} +- {rh[1]:.0f} Pa off, if the wind was steady over each pair"
                 )
-        return out + self._mean_w_lines()
+        return out + self._mean_w_lines() + self._kept_lines()
+
+    def _kept_lines(self) -> list[str]:
+        """The parameters the chosen method's steps could fit but none determined (refused,
+        not applied, or not observable on this flight), and the delay, which no step fits: all
+        as in the start file."""
+        steps = self.steps.get(self.method, [])
+        could = dict.fromkeys(k for s in steps for k in s.before)
+        fitted = {k for s in steps if s.ok and s.applied for k in s.found}
+        kept = [k for k in could if k not in fitted]
+        out = []
+        if kept:
+            out.append(
+                f"kept from the start file, not determined by this flight: {', '.join(kept)} "
+                "(see each step's reason)"
+            )
+        out.append(
+            f"pressure_delay_s {self.initial.pressure_delay_s:g} s kept from the start file (no step fits the delay)"
+        )
+        return out
 
     def _mean_w_lines(self) -> list[str]:
         """What the angle-of-attack offset assumes (dlr.widen_for_mean_w), when it was fitted."""
@@ -187,7 +213,7 @@ def _calibrate(
     # one and its checks: every method starts from the same flight and installation, so the
     # results are the same as one after the other
     others = (
-        start_in_child(lambda: [_run_method(m, flight, inst, say) for m in order[1:]])
+        start_in_child(lambda: [_run_method(m, flight, inst, say, chosen=False) for m in order[1:]])
         if len(order) > 1 and _can_fork(flight)
         else None
     )
@@ -202,7 +228,7 @@ def _calibrate(
     if others is not None:
         got = others()
         if got is None:  # the child failed: the same steps here
-            got = [_run_method(m, flight, inst, say) for m in order[1:]]
+            got = [_run_method(m, flight, inst, say, chosen=False) for m in order[1:]]
         for r in got:
             _store(out, sw, r)
         out.steps = {m: out.steps[m] for m in order}
@@ -213,7 +239,11 @@ def _calibrate(
         if win is not None:
             with sw("uncertainty"):
                 say("white-noise error propagation")
-                _propagate(out, streams, inst, win)
+                try:
+                    _propagate(out, streams, inst, win)
+                except ValueError as exc:  # the longest level leg without valid samples (a gap)
+                    out.uncertainty = None
+                    say(f"white-noise error propagation not computed: {exc}")
     return out
 
 
@@ -221,15 +251,18 @@ RUNNERS = {"dlr": dlr.calibrate, "und": und.calibrate, "aventech": aventech.cali
 
 
 def _run_method(
-    m: str, flight: Flight, inst: Installation, say: Callable[[str], object]
+    m: str, flight: Flight, inst: Installation, say: Callable[[str], object], chosen: bool = True
 ) -> tuple[str, Installation, list[StepResult], float, float]:
-    """One method's steps: (method, fitted installation, steps, wall s, CPU s)."""
+    """One method's steps: (method, fitted installation, steps, wall s, CPU s). A method run
+    beside the chosen one (for the report) that fails on this flight is refused with its reason,
+    so that it never takes the chosen method's result with it."""
     import time
 
     w, c = time.perf_counter(), time.process_time()
+    cannot = (ValueError, np.linalg.LinAlgError) + (() if chosen else (ArithmeticError, IndexError))
     try:
         fit, steps = RUNNERS[m](flight, inst, progress=say)
-    except (ValueError, np.linalg.LinAlgError) as exc:  # a method that cannot run at all
+    except cannot as exc:  # a method that cannot run at all
         from wind_node.analysis.calibration.common import StepResult
 
         steps = [StepResult(m, m, f"{m.upper()} calibration").refuse(str(exc).splitlines()[0])]

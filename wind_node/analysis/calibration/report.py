@@ -223,7 +223,7 @@ def step_figures(out: Outcome, d: str) -> dict[str, str]:
                 marks=np.asarray(p["is_level"], bool),
             )
         elif s.name == "sideslip_gain":
-            g, e = s.found["beta_gain"], s.found["beta_offset_deg"]
+            g, e = s.found["beta_gain"], s.info["fit_intercept_deg"]
             figs[s.name] = _fit_fig(
                 p["beta_i"],
                 p["beta_ref"],
