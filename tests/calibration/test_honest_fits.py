@@ -133,3 +133,26 @@ def test_a_dropout_does_not_stop_the_calibration(audit_sim, gap):
     truth = cal_sim.installation
     r2 = _step(out, "attack_gain")
     assert r2.ok and abs(r2.found["alpha_gain"] - truth.alpha_gain) < 4 * r2.sigma["alpha_gain"]
+
+
+def test_a_straight_interval_with_turns_in_it_is_refused(cal_sim, cal_outcome):
+    """``--intervals`` is the user's word for what was flown, but a "straight_level" over turns
+    made eps_b of the turns' w (z 3.7, accepted): refused, one line."""
+    from wind_node.analysis.calibration.common import CalibrationError, Interval
+
+    t = cal_outcome.flight.t
+    whole = Interval("straight_level", float(t[0]), float(t[-1]))
+    with pytest.raises(CalibrationError, match="is not straight flight") as err:
+        calibrate_streams(
+            cal_sim.streams,
+            wrong_installation(cal_sim.installation),
+            intervals=[whole],
+            reference=tower_reference(cal_sim),
+            run_methods=("dlr",),
+            do_checks=False,
+            do_uncertainty=False,
+        )
+    assert "\n" not in str(err.value)
+    # the detected legs themselves pass (cal_outcome was calibrated from them)
+    legs = [iv for iv in cal_outcome.flight.intervals if iv.label == "straight_level"]
+    assert legs

@@ -52,6 +52,9 @@ LABELS = (
 )
 
 
+STRAIGHT_LABELS = ("straight_level", "tower_flyby", "speed_change")  # what eps_b takes as legs
+
+
 @dataclass(frozen=True)
 class DetectionParams:
     """Thresholds of the detector (angles in degrees, speeds m/s, times s)."""
@@ -399,6 +402,16 @@ def annotate(
         if b <= a:
             raise CalibrationError(f"interval {iv.label} {iv.t_start:.1f}-{iv.t_end:.1f} s holds no samples")
         sl = slice(a, b)
+        if iv.label in STRAIGHT_LABELS:
+            # a straight leg with turns in it: eps_b took the turns' w for <w> = 0 on straight
+            # flight (an audit: one "straight_level" over the whole flight, z 3.7, accepted)
+            roll = np.abs(np.asarray(aligned["roll"])[sl])
+            banked = float(np.mean(roll[np.isfinite(roll)] > np.radians(DetectionParams.turn_roll_deg)))
+            if banked > 0.1:
+                raise CalibrationError(
+                    f"interval {iv.label} {iv.t_start:.1f}-{iv.t_end:.1f} s is not straight flight: "
+                    f"|roll| > {DetectionParams.turn_roll_deg:g} deg for {100 * banked:.0f} % of it"
+                )
         h = np.angle(np.mean(np.exp(1j * np.asarray(aligned["heading"])[sl])))
         iv.info.setdefault("heading_deg", float(np.degrees(h) % 360.0))
         iv.info.setdefault("tas", float(np.nanmean(np.asarray(air["tas"])[sl])))
