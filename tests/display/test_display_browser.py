@@ -115,10 +115,11 @@ def test_page_shows_the_replayed_recording(tmp_path):
             lambda: page.eval('window.windcomp ? window.windcomp.inits : 0'), 30, what='page connected'
         )
         rep.start(rate=RATE)
-        readings = []
+        readings, live_labels = [], []
         for _ in range(3):  # while the recording plays
             time.sleep(1.2)
             readings.append(page.eval(READ_PAGE_JS))
+            live_labels.append(page.eval('window.windcomp.traceLabels || []'))
         rep.join()
         last_t = tab['t'][-1]
         wait_until(lambda: shown_stamp(page) == last_t, 5, what='last sample on the page')
@@ -156,6 +157,14 @@ def test_page_shows_the_replayed_recording(tmp_path):
         assert ok[1] > 150 and ok[0] < 100  # green
         assert err[0] > 200 and err[1] < 100  # red
         assert warn[0] > 200 and 100 <= warn[1] <= 200  # amber
+        # the trace's readings are current while it plays, '--' once the stopped feed is stale
+        # (an audit: u 3.0 m/s in bold 30 s after /wind and the flow had stopped)
+        assert all(len(x) == 4 and not x[0].startswith('--') for x in live_labels[1:]), live_labels
+        wait_until(
+            lambda: all(x.startswith('--') for x in page.eval('window.windcomp.traceLabels || [\'x\']')),
+            15,
+            what='stale trace labels',
+        )
         page.close()
     finally:
         if browser is not None:

@@ -410,3 +410,41 @@ def test_solar_zenith_and_azimuth_signs():
     # December: from 60 N at local noon the Sun is due south, 60 + 23.4 deg from the zenith.
     zen, az = solar_zenith_azimuth(t, 60.0, sub_lon)
     assert az == pytest.approx(180.0, abs=1e-6) and zen == pytest.approx(60.0 - dec, abs=1e-6)
+
+
+def test_a_stream_that_stops_is_not_sent_as_current():
+    """A 100-Hz /wind and INS that stop: their fields are empty from the first second without a
+    sample (an audit: the last second's wind sent for 3 more seconds, after 5 s of no packets at
+    all); a 0.5-Hz humidity holds its last value for 1.5 of its intervals (3 s), then empty."""
+    from wind_node.live.display.iwg1_mean import SecondMeans
+
+    now = [0.0]
+    m = SecondMeans(hold_s=5.0, clock=lambda: now[0])
+    t0 = 1_780_000_000 * 1_000_000_000
+
+    def feed(topic, t_s, q):
+        stamps = (t0 + np.asarray(t_s) * 1e9).astype(np.int64)
+        m.add(topic, stamps, {k: np.full(stamps.size, v) for k, v in q.items()})
+
+    fast = np.arange(0.0, 3.0, 0.01)  # wind and INS for 3 s, then only the fix (1 Hz) goes on
+    feed('/wind', fast, {'u': 3.0, 'v': 4.0, 'w': 0.0})
+    feed('/ins/velocity', fast, {'v_e': 50.0, 'v_n': 0.0, 'v_u': 0.0})
+    feed('/air/relative_humidity', np.arange(0.0, 3.0, 2.0), {'rh': 0.4})  # 0 s, 2 s
+    out = []
+    for k in range(3, 10):
+        now[0] += 1.0
+        feed('/ins/fix', [float(k)], {'lat': 48.0, 'lon': 11.0, 'alt_m': 1000.0})
+        feed('/air_data/static_temperature', [float(k)], {'T_s_c': 10.0})  # 1 Hz: dew point from rh
+        now[0] += 0.5
+        got, _ = m.take()
+        out += got
+    by_sec = {int(s['t']) - t0 // 1_000_000_000: s for s in out}
+    assert by_sec, out
+    for sec, s in by_sec.items():
+        if sec >= 3:  # no wind, no INS velocity in these seconds: nothing held
+            assert s.get('wind_speed') is None and s.get('grnd_spd') is None, (sec, s)
+    # humidity (0.5 Hz, last at 2 s) held to 2 + 3 s, not beyond (its dew point with the 1-Hz T_s)
+    rh = {sec: s.get('dew_point_c') for sec, s in by_sec.items() if sec >= 3}
+    assert all(v is not None for sec, v in rh.items() if sec <= 5) and all(
+        v is None for sec, v in rh.items() if sec > 5
+    ), rh

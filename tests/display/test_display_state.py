@@ -116,10 +116,23 @@ def test_time_jump_backwards_resets_trace():
     st = DisplayState(DisplayParams(history_rate_hz=1.0))
     feed(st, _wind_msgs([100.0, 101.0, 102.0]))
     e0 = st.history()['epoch']
-    feed(st, _wind_msgs([50.0, 51.0]))  # replay restarted
+    feed(st, _wind_msgs([50.0, 51.0, 52.0, 53.0]))  # replay restarted: a new timeline from its third
     h = st.history()
     assert h['epoch'] == e0 + 1
-    assert [p[1] for p in h['points']] == [50.0, 51.0]
+    assert [p[1] for p in h['points']] == [52.0, 53.0]
+
+
+def test_an_isolated_bad_stamp_does_not_wipe_the_trace():
+    """One or two samples stamped far off (+1e6 s, or 0: an INS before its time fix) wiped 300
+    s of trace (an audit: 1505 points to 6); they are dropped and counted, the history stays."""
+    st = DisplayState(DisplayParams(history_rate_hz=1.0, history_s=600.0))
+    good = list(np.arange(1000.0, 1200.0))
+    feed(
+        st,
+        _wind_msgs(good[:100] + [good[99] + 1e6, good[99] + 1e6 + 1.0] + good[100:150] + [0.0] + good[150:]),
+    )
+    h = st.history()
+    assert [p[1] for p in h['points']] == good and st.trace_dropped == 6  # 3 stamps, of 2 topics
 
 
 def test_history_ring_is_bounded():
@@ -299,3 +312,21 @@ def test_trace_pairs_batches_by_stamp():
     tas = [p[5] for p in pts]
     assert tas[1] is None  # the lost one (t0 + 0.2 s)
     assert all(x == pytest.approx(tab['TASX'][0]) for i, x in enumerate(tas) if i != 1)
+
+
+def test_a_fast_stream_is_stale_when_its_chip_says_no_data():
+    """A 100-Hz /wind that stops is marked stale when its stream shows red (age_error_s, 3 s),
+    not only after stale_s (5 s): the dial showed 5.0 m/s from 217 as current while the chip
+    already said NO DATA (an audit)."""
+    clock = FakeClock()
+    st = DisplayState(DisplayParams(age_error_s=3.0, stale_s=5.0), clock=clock)
+    for _, topic, raw in _wind_msgs(list(1.7e9 + np.arange(100) * 0.01)):
+        if topic == '/wind':
+            clock.t += 0.01
+        assert st.ingest_raw(topic, raw)
+    clock.t += 2.5
+    assert not st.snapshot()['groups']['wind']['stale']
+    clock.t += 1.0  # 3.5 s silent
+    snap = st.snapshot()
+    assert snap['groups']['wind']['stale']
+    assert {r['name']: r for r in snap['streams']}['/wind']['level'] == 'error'

@@ -144,7 +144,7 @@ def test_stuck_client_is_dropped_and_never_slows_the_others(monkeypatch):
         # Meanwhile the graph keeps feeding: every new trace point reaches the good client.
         feeder_done = threading.Event()
         fresh = {k: v[:30] for k, v in tab.items()}
-        fresh['t'] = 2.0e9 + np.arange(30) * 0.2
+        fresh['t'] = big['t'][-1] + 0.2 + np.arange(30) * 0.2  # the same timeline, on
 
         def feeder():
             for i in range(30):
@@ -161,7 +161,7 @@ def test_stuck_client_is_dropped_and_never_slows_the_others(monkeypatch):
         while len(got) < 30 and time.monotonic() < deadline:
             ev, up = good.next_event()
             if ev == 'update':
-                got += [p[1] for p in up['points'] if p[1] >= 2.0e9]
+                got += [p[1] for p in up['points'] if p[1] >= fresh['t'][0]]
         th.join()
         assert got == pytest.approx(list(fresh['t']))
         wait_until(lambda: wd.hub.count == 1, 10, what='stuck client dropped')

@@ -321,6 +321,7 @@ class Computation:
         self.flag_counts: dict[str, int] = {}
         self.latency_ns: deque = deque(maxlen=2000)  # probe stamp to published, wall ns
         self._last = None  # (air, index, probe stamp) of the latest valid sample: see ``last``
+        self._last_wall = 0.0  # monotonic s when it was published
         self._mark = 0.0  # the clock at the end of ``compute`` (the publish phase's start)
         self.first_output: float | None = None  # time.monotonic() when the first outputs went out
         # load the fused estimator from numba's cache now, or (a fresh install: ~30 s to
@@ -494,6 +495,7 @@ class Computation:
         good = [i for i, f in enumerate(fl) if not f & nan_bits]
         if good:
             self._last = (air, good[-1], stamps[good[-1]])
+            self._last_wall = time.monotonic()
         st = self.counts
         st['computed'] += n
         st['batches'] += 1
@@ -534,4 +536,5 @@ class Computation:
         air, i, stamp = self._last
         out = {k: float(air[k][i]) for k in ('u', 'v', 'w', 'tas', 'alpha', 'beta', 'p_s', 'T_s')}
         out['stamp_ns'] = stamp  # the probe scan's stamp
+        out['age_s'] = time.monotonic() - self._last_wall  # since it was published (wall s)
         return out

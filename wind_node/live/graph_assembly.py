@@ -232,12 +232,18 @@ def _wind_params(section: dict) -> dict:
     return {k: v for k, v in section.items() if k in WIND_DEFAULTS}
 
 
+SUMMARY_STALE_S = 2.0  # a last valid wind older than this (wall s) is not printed as current
+
+
 def summary_line(elapsed: float, wind: WindNode, drivers: dict, player: PlayerNode | None = None) -> str:
     """The periodic summary: rate, samples, NaN count, last wind, the drivers' modes."""
     st = wind.stats
     rate = getattr(wind, '_summary_rate', 0.0)
     last = wind.last
-    if last:
+    if last and last.get('age_s', 0.0) > SUMMARY_STALE_S:
+        # the last valid sample is no current wind (an audit: printed for 25 s after the INS died)
+        txt = f'wind -- (no valid sample for {last["age_s"]:.0f} s)'
+    elif last:
         u, v, w = last['u'], last['v'], last['w']
         speed = math.hypot(u, v)
         frm = math.degrees(math.atan2(-u, -v)) % 360.0

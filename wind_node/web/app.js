@@ -255,7 +255,12 @@
     const left = 150 * dpr, right = 70 * dpr, bottom = 18 * dpr;
     const pw = Math.max(1, w - left - right);
     const sh = (h - bottom) / STRIPS.length;
-    const tEnd = pts.length ? pts[pts.length - 1][1] : 0;
+    // "now" on the stamps' clock: the newest point plus the time since its group came in, so a
+    // feed that stopped visibly stops short of "now" (it ran up to it as if live before)
+    const groups = (S.snap && S.snap.groups) || {};
+    const age = groups.wind && groups.wind.age_s !== null && groups.wind.age_s > 0 ? groups.wind.age_s : 0;
+    const tEnd = pts.length ? pts[pts.length - 1][1] + age : 0;
+    const labels = [];
     const t0 = tEnd - win;
     let i0 = pts.length;
     while (i0 > 0 && pts[i0 - 1][1] >= t0) i0--;
@@ -306,11 +311,16 @@
       ctx.fillStyle = color; ctx.font = 'bold ' + Math.round(15 * dpr) + 'px sans-serif';
       ctx.fillText(s.name, 8 * dpr, y0 + sh * 0.35);
       ctx.fillStyle = text; ctx.font = 'bold ' + Math.round(17 * dpr) + 'px sans-serif';
-      ctx.fillText(fmt(last, 1) + ' ' + s.unit, 8 * dpr, y0 + sh * 0.7);
+      // a stale group's last value is no reading: '--' (it stayed in bold as current before)
+      const grp = groups[s.name === 'TAS' ? 'flow' : 'wind'];
+      const label = (grp && grp.stale ? '--' : fmt(last, 1)) + ' ' + s.unit;
+      labels.push(label);
+      ctx.fillText(label, 8 * dpr, y0 + sh * 0.7);
       ctx.fillStyle = dim; ctx.font = Math.round(11 * dpr) + 'px sans-serif';
       ctx.fillText(hi.toFixed(1), left + pw + 6 * dpr, y0 + 9 * dpr);
       ctx.fillText(lo.toFixed(1), left + pw + 6 * dpr, y1 - 9 * dpr);
     });
+    W.traceLabels = labels;
   }
 
   function frame() {

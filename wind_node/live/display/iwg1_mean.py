@@ -9,9 +9,10 @@ derived from several inputs (pressure altitude, Mach number, indicated airspeed,
 are computed from the 1-s means of their inputs.
 
 A second is complete ``SETTLE_S`` (wall time) after the clock topic (/wind; any topic when /wind
-is silent) first carried a stamp at or past its end; a topic with no sample in that second holds its latest earlier
-second for up to ``hold_s`` seconds of sample time (a slow stream, e.g. 0.5-Hz humidity), then its
-fields are empty.
+is silent for ``CLOCK_SILENT_S``) first carried a stamp at or past its end; a topic with no sample
+in that second holds its latest earlier second for up to 1.5 of its own sample intervals, at most
+``hold_s`` seconds of sample time (a slow stream, e.g. 0.5-Hz humidity; a stream of 1 Hz or more
+holds nothing), then its fields are empty.
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ NS = 1_000_000_000
 # in (over DDS the wind node's topics of one batch arrive a moment apart, and the executor may
 # take /wind of the next second before the flow of this one). Later samples are counted as late.
 SETTLE_S = 0.3
+# /wind silent this long (wall s): the seconds are completed by the other topics' stamps
+CLOCK_SILENT_S = 1.5
 CLOCK_TOPIC = '/wind'
 # Below this ground speed (m/s) the track (and so the drift) is undefined: empty, as NCAR's TKAT
 # and DRFTA are NaN on the ground (IDEAS-4 rf02, parked).
@@ -157,6 +160,7 @@ class SecondMeans:
         self._advances = {True: deque(maxlen=64), False: deque(maxlen=64)}
         self._bins: dict[str, dict[int, _Bin]] = {t: {} for t in TOPICS}
         self._newest_ns: dict[str, int] = {}
+        self._interval_s: dict[str, float] = {}  # topic -> its sample interval (s of stamps)
         self._clock_rx: float | None = None  # when the clock topic last came in (wall)
         self._sent: int | None = None  # last second handed out
         self.samples = 0  # finite-or-not samples taken in
@@ -190,6 +194,11 @@ class SecondMeans:
             for name, kind in kinds.items():
                 b.add(name, kind, np.asarray(q[name], float)[sel])
         newest = int(stamps_ns.max())
+        prev = self._newest_ns.get(topic)
+        steps = np.diff(np.sort(stamps_ns)) if stamps_ns.size > 1 else np.array([newest - (prev or newest)])
+        steps = steps[steps > 0]
+        if steps.size:  # the topic's own rate decides how long a missing second may be held
+            self._interval_s[topic] = float(np.median(steps)) / NS
         if newest > self._newest_ns.get(topic, -1 << 62):
             self._newest_ns[topic] = newest
         rx = np.full(secs.shape, self._clock()) if rx is None else np.asarray(rx, float)
@@ -224,8 +233,11 @@ class SecondMeans:
         return max(self._newest_ns.values(), default=None)
 
     def clock_alive(self) -> bool:
-        """True while the clock topic (/wind) came in within ``hold_s`` (wall time)."""
-        return self._clock_rx is not None and self._clock() - self._clock_rx <= self.hold_s
+        """True while the clock topic (/wind) came in within ``CLOCK_SILENT_S`` (wall time): a
+        /wind that stopped held every packet back for ``hold_s`` (5 s) before."""
+        return self._clock_rx is not None and self._clock() - self._clock_rx <= min(
+            self.hold_s, CLOCK_SILENT_S
+        )
 
     def take(self, clock_alive: bool | None = None, limit: int = 2) -> tuple[list[dict], int]:
         """(samples of the newest ``limit`` completed seconds not handed out yet, oldest first;
@@ -259,11 +271,14 @@ class SecondMeans:
                 del bins[s]
 
     def _mean(self, topic: str, sec: int) -> dict[str, float | None]:
-        """The topic's means for ``sec``, else of its latest earlier second within hold_s."""
+        """The topic's means for ``sec``, else of its latest earlier second within its hold: a
+        slow stream's (0.5-Hz humidity) 1.5 of its intervals, at most ``hold_s``; a stream of 1 Hz
+        or more holds nothing (a 100-Hz /wind that stopped was sent as current for 5 s)."""
         bins = self._bins[topic]
         b = bins.get(sec)
         if b is None:
-            earlier = [s for s in bins if sec - self.hold_s <= s < sec]
+            hold = min(self.hold_s, 1.5 * self._interval_s.get(topic, self.hold_s))
+            earlier = [s for s in bins if sec - hold <= s < sec] if hold >= 1.0 else []
             b = bins[max(earlier)] if earlier else None
         kinds = QUANTITIES[topic]
         if b is None:

@@ -94,6 +94,12 @@ _PEND_MAX = 256
 _RATE_WINDOW_S = 5.0
 
 
+# a trace sample more than this ahead of its topic's last, or 1 s behind, is off the timeline;
+# this many in a row (consistent among themselves) start a new one
+TRACE_JUMP_AHEAD_S = 60.0
+TRACE_NEW_TIMELINE = 3
+
+
 class DisplayState:
     """Thread-safe aggregate of the decoded display topics."""
 
@@ -117,6 +123,7 @@ class DisplayState:
         self._stats = {t: _TopicStats() for t in topics}
         self._groups: dict[str, dict[str, Any]] = {}
         self._rx: dict[str, float] = {}  # group → receipt time (monotonic)
+        self._interval: dict[str, float] = {}  # group → smoothed time between its updates (s)
         self._diag: dict[str, dict[str, Any]] = {}  # status name → row (+ 'rx', 'hw')
         maxlen = max(1, int(math.ceil(self.p.history_s * self.p.history_rate_hz)))
         self._points: deque[list] = deque(maxlen=maxlen)
@@ -124,6 +131,8 @@ class DisplayState:
         self._last_point_t: float | None = None
         self._pend: dict[float, dict] = {}  # stamp → partial trace point
         self._last_seen: dict[str, float] = {}  # topic → last stamp (jump detection)
+        self._odd: dict[str, list[float]] = {}  # topic → stamps off its timeline, in a row
+        self.trace_dropped = 0  # isolated stamps off the timeline, not traced
         self._epoch = 0
         self._version = 0  # bumped on every accepted sample
         self._period = 1.0 / self.p.history_rate_hz
@@ -251,6 +260,10 @@ class DisplayState:
 
     def _set(self, group: str, now: float, **vals: object) -> None:
         self._groups[group] = vals
+        prev = self._rx.get(group)
+        if prev is not None and now > prev:
+            iv = self._interval.get(group)
+            self._interval[group] = now - prev if iv is None else 0.9 * iv + 0.1 * (now - prev)
         self._rx[group] = now
 
     def _on_wind(self, msg: Any, now: float) -> None:
@@ -343,6 +356,22 @@ class DisplayState:
         if not math.isfinite(t):
             return
         last = self._last_seen.get(topic)
+        if last is not None and not (last - 1.0 <= t <= last + TRACE_JUMP_AHEAD_S):
+            # off the timeline: one or two samples are a bad stamp (dropped, counted: one wiped
+            # 300 s of trace before); TRACE_NEW_TIMELINE in a row are a new one (a replay that
+            # restarted, a clock reset or jump)
+            odd = self._odd.setdefault(topic, [])
+            if odd and not (odd[-1] - 1.0 <= t <= odd[-1] + TRACE_JUMP_AHEAD_S):
+                odd.clear()
+            odd.append(t)
+            if len(odd) < TRACE_NEW_TIMELINE:
+                self.trace_dropped += 1
+                return
+            self._odd.pop(topic, None)
+            if t > last:  # a jump ahead: the trace goes on after a gap
+                last = None
+        else:
+            self._odd.pop(topic, None)
         if last is not None and t < last - 1.0:
             # This topic jumped back (replay restarted, clock reset): start a new trace.
             self._points.clear()
@@ -405,7 +434,11 @@ class DisplayState:
             for name, vals in self._groups.items():
                 g = {k: compute.finite(v) for k, v in vals.items()}
                 g['age_s'] = now - self._rx[name]
-                g['stale'] = g['age_s'] > self.p.stale_s
+                # stale when its stream would show red (age_error_s, or 5 of its intervals), at
+                # most stale_s: a 100-Hz wind shown as current 5 s after it stopped, while its
+                # chip said NO DATA at 3 s, was an audit's finding
+                limit = max(self.p.age_error_s, 5.0 * self._interval.get(name, 0.0))
+                g['stale'] = g['age_s'] > min(self.p.stale_s, limit)
                 groups[name] = g
             pts = []
             if since_seq is not None:
