@@ -26,6 +26,9 @@ VEL = '/ins/velocity'
 FIX = '/ins/fix'
 _ZERO9 = [0.0] * 9
 _UNKNOWN9 = [-1.0] + [0.0] * 8  # REP-145: no estimate of this field
+# known_rates of an INS record: rates and acceleration given / neither / rates from the attitude
+# series, acceleration unknown (io.parsers.ins_assembly makes them)
+RATES_GIVEN, RATES_UNKNOWN, RATES_FROM_ATTITUDE = 1, 0, 2
 
 
 _ENCODERS: dict = {}  # (topic, frame_id or None) -> encode function
@@ -52,8 +55,8 @@ def ins_payloads(
     '/ins/velocity': velocity record, '/ins/fix': fix record}, each ``t_ns`` + its stream's columns
     as sequences, or None). ``known_rates`` / ``known_vd``: per sample, 0 where the source gave no
     body rates / no vertical velocity (the first covariance element of the field is then -1, as
-    the INS driver marks it); ``known_rates`` 2: rates from the attitude series, the acceleration
-    unknown (``ins_assembly.RATES_FROM_ATTITUDE``). ``frames``: {topic: frame_id} (default the contract's)."""
+    the INS driver marks it); ``known_rates`` RATES_FROM_ATTITUDE (2): rates from the attitude
+    series, the acceleration unknown. ``frames``: {topic: frame_id} (default the contract's)."""
     out = {}
     att = records.get(IMU)
     if att:
@@ -63,9 +66,9 @@ def ins_payloads(
             x, y, z, w = quat_enu_flu_from_euler(
                 att['roll'][i], att['pitch'][i], att['heading'][i], scalar=True
             )
-            known = 1 if known_rates is None else known_rates[i]
-            rate_cov = _UNKNOWN9 if known == 0 else _ZERO9
-            acc_cov = _ZERO9 if known == 1 else _UNKNOWN9
+            known = RATES_GIVEN if known_rates is None else known_rates[i]
+            rate_cov = _UNKNOWN9 if known == RATES_UNKNOWN else _ZERO9
+            acc_cov = _ZERO9 if known == RATES_GIVEN else _UNKNOWN9
             pays.append(
                 enc(
                     t,

@@ -94,21 +94,24 @@ class InputSigmas:
 
 
 def rate_error_covariance(
-    step_s: float,
-    sigmas_rad: Sequence[float],
+    sigmas: InputSigmas,
     lever_arm: Sequence[float],
     roll: ArrayLike,
     pitch: ArrayLike,
     heading: ArrayLike,
 ) -> tuple[np.ndarray, ...]:
     """(var_u, var_v, var_w, cov_uv, cov_uw, cov_vw), ENU m^2/s^2, that body rates taken from an
-    attitude series (``ins_assembly.RatesFromAttitude``: the rotation of one step of ``step_s``)
-    add to the wind through omega x L, for white attitude noise of ``sigmas_rad`` (roll, pitch,
-    heading; rad) and ``lever_arm`` (FRD m; attitude rad, true heading). A step's angle errors
+    attitude series (``ins_assembly.RatesFromAttitude``: the rotation of one step of
+    ``sigmas.rates_from_attitude_step_s``) add to the wind through omega x L, for white attitude
+    noise of the sigmas' roll, pitch and heading and ``lever_arm`` (FRD m; attitude rad, true
+    heading). A step's angle errors
     (variance 2 sigma^2 each) turn the body about the roll axis (body x), the pitch axis (the
     heading's y) and the vertical; the wind moves by (axis x l) / step_s per radian, l = R_nb L.
     The rates enter nothing else, so this term adds to the rest of the covariance (its
     correlation with the attitude's own term, ~ L / (TAS step) of it, is left out)."""
+    step_s = sigmas.rates_from_attitude_step_s
+    table = _sigma_table(sigmas)
+    sigmas_rad = (table["roll"], table["pitch"], table["heading"])
     m = body_to_ned_matrix(roll, pitch, heading)
     ln, le, ld = rotate(m, *(float(x) for x in lever_arm))
     sh, ch = np.sin(heading), np.cos(heading)

@@ -64,7 +64,7 @@ NAN_BITS = NO_INS | NO_TEMPERATURE | LOW_TAS | OUT_OF_RANGE | NAN_INPUT
 # kernel's _chunk_wind takes the same four)
 MACH_MAX = LIMITS["mach"].hi
 PS_MAX = LIMITS["p_si"].hi  # a corrected static pressure above any on Earth (with margin)
-DPS_MAX = LIMITS["static_source_error"].hi
+DPS_MAX = LIMITS["static_source_error"].hi  # installation.STATIC_ERROR_MAX_PA
 R_MOIST_MAX = R_DRY / (1.0 + (MW_OVER_MD - 1.0) * LIMITS["vapour_fraction"].hi)
 # q = rho v^2 / 2 with rho = p / (R T) in the warmest air: q_ci / p_si under this times min_tas^2
 # is slower than min_tas whatever the temperature (low_tas of a TAS that is not computed)
@@ -529,7 +529,7 @@ def _estimate_numpy(a, inst, block, out, flags):
             raw_nan = ~np.isfinite(p_si + q_ci + a["dp_alpha"][s] + a["dp_beta"][s])
             f |= raw_nan.view(np.uint8) * np.uint32(NAN_INPUT)
             rng = (p_si <= 0) | (ad["p_s"] <= 0) | (np.abs(alpha) > max_ang) | (np.abs(beta) > max_ang)
-            # computed air data that no physics here describes (COMPUTED_LIMITS; NaN passes)
+            # computed air data that no physics here describes (MACH_MAX .. PS_MAX; NaN passes)
             rng |= (ad["mach"] >= MACH_MAX) | (np.abs(ad["dps"]) > DPS_MAX) | (ad["R"] > R_MOIST_MAX)
             rng |= ad["p_s"] > PS_MAX
             f |= rng.view(np.uint8) * np.uint32(OUT_OF_RANGE)

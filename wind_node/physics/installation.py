@@ -14,9 +14,13 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+from wind_node.physics.limits import LIMITS
+
 FLOW_ANGLE_MODELS = ("k_factor", "aventech", "radome")
 K_FACTOR_RANGE = (0.005, 1.0)  # K per degree: near 0 every angle is huge, above 1 all are ~0
-STATIC_ERROR_MAX_PA = 10000.0  # |static source error| anywhere in flight (100 hPa: ~800 m of altitude)
+STATIC_ERROR_MAX_PA = LIMITS['static_source_error'].hi  # |dps| anywhere in flight, Pa (the estimator's too)
+# a static source error growing by this share of q_c or more: q_c = q_ci / (1 - c1) nears a pole
+STATIC_ERROR_SLOPE_MAX = 0.5
 
 
 @dataclass(frozen=True)
@@ -163,10 +167,10 @@ class Installation:
             raise ValueError(f"min_tas {self.min_tas} outside 0..300 m/s")
         # q_c = q_ci + dps(q_c) has no solution as c1 nears 1 (q_c = q_ci / (1 - c1)); a
         # static source error that grows by half the dynamic pressure is no installation's
-        if not abs(self.static_error_poly[1]) < 0.5:
+        if not abs(self.static_error_poly[1]) < STATIC_ERROR_SLOPE_MAX:
             raise ValueError(
                 f"static_error_poly c1 {self.static_error_poly[1]:g}: a static source error "
-                f"growing by half the dynamic pressure or more (|c1| < 0.5; typical < 0.1)"
+                f"growing by half the dynamic pressure or more (|c1| < {STATIC_ERROR_SLOPE_MAX:g}; typical < 0.1)"
             )
         # a static error beyond 100 hPa anywhere in flight is no calibration (1e30: every sample
         # low_tas); only nonsense is refused: a fitted cubic may grow outside its flown range

@@ -13,7 +13,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from wind_node.physics import estimator
-from wind_node.physics.constants import DEG
 from wind_node.physics.covariance import (
     InputSigmas,
     covariance_elements,
@@ -52,11 +51,9 @@ def add_covariance(
     cw, ca = (covariance_elements if n == 1 else covariance_elements_fast)(aligned, air, inst, sigmas)
     for key, ij in _PAIRS.items():
         air[key] = cw[ij]
-    step = sigmas.rates_from_attitude_step_s
-    if step > 0.0 and any(inst.lever_arm):
+    if sigmas.rates_from_attitude_step_s > 0.0 and any(inst.lever_arm):
         att = (np.asarray(aligned[k], dtype=float) for k in ("roll", "pitch", "heading"))
-        sig = tuple(x * DEG for x in (sigmas.roll_deg, sigmas.pitch_deg, sigmas.heading_deg))
-        for key, add in zip(_PAIRS, rate_error_covariance(step, sig, inst.lever_arm, *att)):
+        for key, add in zip(_PAIRS, rate_error_covariance(sigmas, inst.lever_arm, *att)):
             air[key] = air[key] + add
     # air velocity comes back in FLU; the air columns are FRD: flip y and z (variances unchanged)
     air["var_ua_x"], air["var_ua_y"], air["var_ua_z"] = ca[0, 0], ca[1, 1], ca[2, 2]

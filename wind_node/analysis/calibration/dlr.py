@@ -36,6 +36,7 @@ from wind_node.analysis.calibration.common import (
     replace_inst,
 )
 from wind_node.analysis.calibration.flight import Flight, attitude_trig, dw_d_offsets, valid
+from wind_node.analysis.calibration.manoeuvres import STRAIGHT_LABELS
 from wind_node.analysis.diagnosis.nuisance import W_PRIOR as MEAN_W_PRIOR
 from wind_node.physics.constants import DEG, G0, R_DRY
 from wind_node.physics.estimator import NAN_BITS
@@ -202,7 +203,7 @@ def static_source_error(
     level_inst = inst if level_from is None else level_from
     res = StepResult("static_source_error", "dlr", "Static source error dps(q_c) (Mallaun Sect. 4.1)")
     res.before = {"static_error_poly": list(inst.static_error_poly)}
-    ivs = flight.of("straight_level", "tower_flyby", "speed_change")
+    ivs = flight.of(*STRAIGHT_LABELS)
     if not ivs:
         return res.refuse("no straight-and-level legs, tower fly-bys or speed changes found")
     cur = inst
@@ -990,10 +991,10 @@ def flow_angle_offsets(
         "flow_angle_offsets", "dlr", "Flow angle offsets eps_b, eta_b (Mallaun Sect. 2.2, Eqs. 7-10)"
     )
     res.before = {"alpha_offset_deg": inst.alpha_offset_deg, "beta_offset_deg": inst.beta_offset_deg}
-    straight = flight.mask("straight_level", "tower_flyby", "speed_change")
+    straight = flight.mask(*STRAIGHT_LABELS)
     roll = np.asarray(flight.aligned["roll"])
     turns = flight.mask("turn_left", "turn_right") & (np.abs(roll) > turn_roll_deg * DEG)
-    legs = flight.of("straight_level", "tower_flyby", "speed_change")
+    legs = flight.of(*STRAIGHT_LABELS)
     tlist = flight.of("turn_left", "turn_right")
     if straight.sum() < flight.n(30.0):
         return res.refuse("less than 30 s of straight flight for <w> = 0"), inst

@@ -52,7 +52,7 @@ LABELS = (
 )
 
 
-STRAIGHT_LABELS = ("straight_level", "tower_flyby", "speed_change")  # what eps_b takes as legs
+STRAIGHT_LABELS = ("straight_level", "tower_flyby", "speed_change")  # the DLR steps' straight legs
 
 
 @dataclass(frozen=True)

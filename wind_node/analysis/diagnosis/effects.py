@@ -15,6 +15,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from wind_node.physics.installation import STATIC_ERROR_SLOPE_MAX as SLOPE_MAX
+
 if TYPE_CHECKING:
     from wind_node.physics.installation import Installation
 
@@ -70,7 +72,7 @@ EFFECTS = {
         "static_source_error",
         (
             _p("static_error_poly[0]", "static_error_poly", 0, 10.0, 60.0, "Pa"),
-            _p("static_error_poly[1]", "static_error_poly", 1, 0.005, 0.04, "-", -0.5, 0.5),  # Installation
+            _p("static_error_poly[1]", "static_error_poly", 1, 0.005, 0.04, "-", -SLOPE_MAX, SLOPE_MAX),
         ),
         "static source error (in dynamic pressure)",
     ),

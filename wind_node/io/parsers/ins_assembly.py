@@ -52,6 +52,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from msgs_adapters.convert import streams_to_columns
+from msgs_adapters.one_sample import RATES_FROM_ATTITUDE, RATES_GIVEN, RATES_UNKNOWN
 from wind_node.io.parsers.nmea import NmeaGGA, NmeaHDG, NmeaHDT, NmeaParser, NmeaPASHR, NmeaRMC, NmeaVTG
 from wind_node.io.parsers.novatel import NovatelINSPVA, NovatelParser, NovatelRawImu
 from wind_node.io.parsers.vectornav import VectorNavParser, VnINS, VnYMR
@@ -71,8 +72,6 @@ ATTITUDE_COLUMNS = ('t_ns', 'roll', 'pitch', 'heading', 'p', 'q', 'r', 'a_x', 'a
 VELOCITY_COLUMNS = ('t_ns', 'v_n', 'v_e', 'v_d', 'known_vd')
 FIX_COLUMNS = ('t_ns', 'lat', 'lon', 'alt')
 TWO_PI = 2 * math.pi
-# known_rates: the source gave rates and acceleration / neither / rates from its attitude series
-RATES_GIVEN, RATES_UNKNOWN, RATES_FROM_ATTITUDE = 1, 0, 2
 # a longer step's mean rate is no body rate (10 Hz: half a step, 50 ms, is 9 deg of a 0.5-Hz roll;
 # 5 % for a time field's rounding)
 RATE_STEP_MAX_S = 0.105
@@ -217,7 +216,7 @@ class InsAssembler:
                 self.extra['imu_unpaired'] += 1
                 if t is None:
                     return
-            att.append((t, r.roll, r.pitch, r.yaw % TWO_PI, r.p, r.q, r.r, r.a_x, r.a_y, r.a_z, 1))
+            att.append((t, r.roll, r.pitch, r.yaw % TWO_PI, r.p, r.q, r.r, r.a_x, r.a_y, r.a_z, RATES_GIVEN))
 
     def _novatel(self, r, att, vel, fix) -> None:
         if isinstance(r, NovatelINSPVA):

@@ -94,6 +94,16 @@ _PEND_MAX = 256
 _RATE_WINDOW_S = 5.0
 
 
+# the topic each value group of the page comes from (its handler's)
+_GROUP_TOPIC = {
+    'wind': '/wind',
+    'flow': '/air_data/flow',
+    'static_pressure': '/air_data/static_pressure',
+    'dynamic_pressure': '/air_data/dynamic_pressure',
+    'static_temperature': '/air_data/static_temperature',
+    'total_temperature': '/air/total_temperature',
+    'fix': '/ins/fix',
+}
 # a trace sample more than this ahead of its topic's last, or 1 s behind, is off the timeline;
 # this many in a row (consistent among themselves) start a new one
 TRACE_JUMP_AHEAD_S = 60.0
@@ -123,7 +133,6 @@ class DisplayState:
         self._stats = {t: _TopicStats() for t in topics}
         self._groups: dict[str, dict[str, Any]] = {}
         self._rx: dict[str, float] = {}  # group → receipt time (monotonic)
-        self._interval: dict[str, float] = {}  # group → smoothed time between its updates (s)
         self._diag: dict[str, dict[str, Any]] = {}  # status name → row (+ 'rx', 'hw')
         maxlen = max(1, int(math.ceil(self.p.history_s * self.p.history_rate_hz)))
         self._points: deque[list] = deque(maxlen=maxlen)
@@ -260,10 +269,6 @@ class DisplayState:
 
     def _set(self, group: str, now: float, **vals: object) -> None:
         self._groups[group] = vals
-        prev = self._rx.get(group)
-        if prev is not None and now > prev:
-            iv = self._interval.get(group)
-            self._interval[group] = now - prev if iv is None else 0.9 * iv + 0.1 * (now - prev)
         self._rx[group] = now
 
     def _on_wind(self, msg: Any, now: float) -> None:
@@ -425,6 +430,11 @@ class DisplayState:
             self._flush_pending(self._clock())
             return self._point_seq
 
+    def _red_after(self, st: _TopicStats) -> float:
+        """Age (s) from which a stream shows red: ``age_error_s``, or 5 of its sample periods."""
+        period = 1.0 / st.nominal_hz if st.nominal_hz > 0 else 0.0
+        return max(self.p.age_error_s, 5.0 * period)
+
     def snapshot(self, since_seq: int | None = None) -> dict[str, Any]:
         """JSON-ready latest state; `points` holds trace points with seq > since_seq."""
         now = self._clock()
@@ -434,10 +444,11 @@ class DisplayState:
             for name, vals in self._groups.items():
                 g = {k: compute.finite(v) for k, v in vals.items()}
                 g['age_s'] = now - self._rx[name]
-                # stale when its stream would show red (age_error_s, or 5 of its intervals), at
-                # most stale_s: a 100-Hz wind shown as current 5 s after it stopped, while its
-                # chip said NO DATA at 3 s, was an audit's finding
-                limit = max(self.p.age_error_s, 5.0 * self._interval.get(name, 0.0))
+                # stale when its stream shows red, at most stale_s: a 100-Hz wind shown as
+                # current 5 s after it stopped, while its chip said NO DATA at 3 s, was an
+                # audit's finding
+                st = self._stats.get(_GROUP_TOPIC.get(name, ''))
+                limit = self._red_after(st) if st is not None else self.p.stale_s
                 g['stale'] = g['age_s'] > min(self.p.stale_s, limit)
                 groups[name] = g
             pts = []
@@ -498,7 +509,7 @@ class DisplayState:
             period = 1.0 / st.nominal_hz if st.nominal_hz > 0 else 0.0
             if age is None:
                 level, msg = 'error', 'no message yet'
-            elif age > max(p.age_error_s, 5.0 * period):
+            elif age > self._red_after(st):
                 level, msg = 'error', f'silent for {age:.0f} s'
             elif age > max(p.age_warn_s, 2.5 * period):
                 level, msg = 'warn', 'late'
