@@ -630,12 +630,10 @@ def _read(path, rd):
 
     # probe
     t_ns, pr = _assemble(clock, {k: load(k) for k in ("p_si", "q_ci", "dp_alpha", "dp_beta")}, rejected=rej)
-    _reject(pr, rej)
     out.streams["probe"] = _with_t(t_ns, pr)
 
     # temperature
     t_ns, tt = _assemble(clock, {"T_total": load("T_total")}, rejected=rej)
-    _reject(tt, rej)
     out.streams["temperature"] = _with_t(t_ns, tt)
 
     # humidity: vapour pressure, else dew point (both with the ambient temperature), else RHUM; the
@@ -690,8 +688,7 @@ def _read(path, rd):
         rejected=rej,
         limit_of={"v_up": ("v_d", -1.0)},
     )
-    vel = {"v_n": v["v_n"], "v_e": v["v_e"], "v_d": -v["v_up"]}
-    _reject(vel, rej)
+    vel = {"v_n": v["v_n"], "v_e": v["v_e"], "v_d": -v["v_up"]}  # each checked as it entered
     out.streams["velocity"] = _with_t(t_ns, vel)
 
     # fix

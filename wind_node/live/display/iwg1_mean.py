@@ -199,7 +199,7 @@ class SecondMeans:
         steps = steps[steps > 0]
         if steps.size:  # the topic's own rate decides how long a missing second may be held
             self._interval_s[topic] = float(np.median(steps)) / NS
-        if newest > self._newest_ns.get(topic, -1 << 62):
+        if prev is None or newest > prev:
             self._newest_ns[topic] = newest
         rx = np.full(secs.shape, self._clock()) if rx is None else np.asarray(rx, float)
         if topic == CLOCK_TOPIC:
